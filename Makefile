@@ -1,0 +1,50 @@
+# Build, code generation and test entry points.  Works on a fresh clone:
+# the first target that needs Python creates $(VENV) and installs the project.
+
+VENV ?= .venv
+PY = $(VENV)/bin/python
+# python3.11 is the supported interpreter; any python3 >= 3.11 also works.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+
+PROTOS := $(wildcard proto/finemotion/v1/*.proto)
+GEN_STAMP := finemotion/v1/.gen-stamp
+BENCHES := $(wildcard bench/bench_*.py)
+
+.PHONY: all venv gen test demo bench clean distclean
+
+all: test
+
+venv: $(VENV)/.stamp
+
+# Reinstalls when the dependencies in pyproject.toml change.
+$(VENV)/.stamp: pyproject.toml
+	@test -x $(PY) || { test -n "$(PYTHON)" || { echo "python3.11 or python3 not found" >&2; exit 1; }; \
+		$(PYTHON) -m venv $(VENV); }
+	$(PY) -m pip install -q --disable-pip-version-check -e ".[test]"
+	@touch $@
+
+# One protoc run for all protos (they import each other); the stamp makes it
+# rerun whenever any .proto changes.
+gen: $(GEN_STAMP)
+
+$(GEN_STAMP): $(VENV)/.stamp $(PROTOS)
+	$(PY) -m grpc_tools.protoc -I proto --python_out=. --pyi_out=. --grpc_python_out=. $(PROTOS)
+	@touch $@
+
+test: gen
+	$(PY) -m pytest -q
+
+demo: gen
+	$(PY) -m clients.demo
+
+bench: gen
+	@test -n "$(BENCHES)" || echo "no benchmarks in bench/"
+	@set -e; for b in $(BENCHES); do echo "== $$b"; $(PY) $$b; done
+
+clean:
+	rm -f finemotion/v1/*_pb2.py finemotion/v1/*_pb2.pyi finemotion/v1/*_pb2_grpc.py $(GEN_STAMP)
+	rm -rf .pytest_cache .hypothesis out build dist *.egg-info
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf $(VENV)

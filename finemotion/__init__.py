@@ -1,0 +1,1 @@
+"""Generated protobuf code for the ``finemotion`` API (see proto/)."""

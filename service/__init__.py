@@ -1,0 +1,1 @@
+"""The gRPC planning service, a thin layer over solver/ (DESIGN §5)."""

@@ -1,0 +1,1 @@
+"""The planning core: pure, no I/O and no gRPC (DESIGN §5)."""
