@@ -261,7 +261,8 @@ def _key(p) -> Tuple[float, float]:
 
 def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
                   eta: float = DEFAULT_ETA,
-                  stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION) -> Complex:
+                  stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
+                  splits: Optional[Dict[int, List[float]]] = None) -> Complex:
     """Cell complex and transition graph for command θ (DESIGN §4.3–4.4).
 
     Parameters
@@ -275,6 +276,10 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     eta : widening of the cone (radians), > 0
     stop_speed_fraction : the executor's stop threshold (fraction of the
         nominal speed); slides slower than this count as stopping.
+    splits : {boundary edge index: [parameters in (0, 1)]}, optional
+        Extra cut points on F's boundary edges (edge order as in
+        ``space.rings``), so that 1-D cells nest inside caller-defined
+        intervals.
     """
     # Rays follow the cone widened by eta; behaviour is tested with the cone
     # widened by eta/2, so a sector bounded by rays is entered only if the
@@ -286,10 +291,13 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     A, B, surf = _boundary_arrays(space)
     dirs = [theta + half, theta - half, theta + half + math.pi, theta - half + math.pi]
     rays = _cast_rays(space, A, B, dirs, scale)
+    extra_splits = splits
     splits: Dict[int, List[float]] = {}
     for _, _, e, u in rays:
         splits.setdefault(e, []).append(u)
     for e, us in _goal_splits(A, B, goal).items():
+        splits.setdefault(e, []).extend(us)
+    for e, us in (extra_splits or {}).items():
         splits.setdefault(e, []).extend(us)
     bsegs, bowner = _split_boundary(A, B, splits)
     # Snap ray ends onto the split points so each foot is a shared vertex.
@@ -608,14 +616,20 @@ def backproject(cx: Complex) -> Preimage:
     return Preimage(complex=cx, strong=strong, weak=weak)
 
 
-def forward_project(cx: Complex, geom) -> ForwardProjection:
+def forward_project(cx: Complex, geom, *, at_rest_on_boundary: bool = False) -> ForwardProjection:
     """Forward projection of a point, segment or polygon under the command.
 
     Returns where the motion may end (terminal places), and whether the part
     may reach the workspace boundary, may never stop (a non-transient cycle),
     or meets a contact state the model does not cover.
+
+    With ``at_rest_on_boundary`` the part is known to rest in contact on
+    ``geom`` (a C-surface interval or vertex), so the motion starts from the
+    1-D and 0-D cells only, not from the free cells beside them.
     """
     start = cx.locate(geom)
+    if at_rest_on_boundary:
+        start = [i for i in start if cx.cells[i].kind != FACE]
     seen = set(start)
     todo = list(start)
     while todo:
@@ -655,3 +669,36 @@ def preimage(space: FreeSpace, goal, theta: float, eps_v: float, *,
     """
     cx = build_complex(space, theta, eps_v, goal, eta=eta, stop_speed_fraction=stop_speed_fraction)
     return backproject(cx)
+
+
+def reach_summary(cx: Complex) -> Tuple[List[int], List[bool]]:
+    """For every cell: the bitmask of rest cells reachable, and whether failure is.
+
+    Failure means the motion may reach the workspace boundary, may never stop
+    (a non-transient cycle, or a cell with no way on that cannot stop), or
+    meets an unmodelled contact state.  Computed once per complex over the
+    condensation (successor components first), so that the forward
+    projection of many sets costs one lookup each; it must agree with
+    :func:`forward_project`.
+    """
+    cells = cx.cells
+    comps = cx.components  # type: ignore[attr-defined]
+    mask = [0] * len(cells)
+    fail = [False] * len(cells)
+    for k, comp in enumerate(comps):
+        members = set(comp)
+        m, f = 0, not cx.transient_scc[k]
+        for v in comp:
+            c = cells[v]
+            if c.bad or (not c.succ and not c.may_stop):
+                f = True
+            elif c.may_stop:
+                m |= 1 << v
+            for w in c.succ:
+                if w not in members:
+                    m |= mask[w]
+                    f = f or fail[w]
+        for v in comp:
+            mask[v] = m
+            fail[v] = f
+    return mask, fail
