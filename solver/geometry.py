@@ -130,12 +130,20 @@ def minkowski_convex(p: np.ndarray, q: np.ndarray) -> Polygon:
     return shapely.MultiPoint(sums).convex_hull
 
 
+def _snap(ring: Sequence[Point]) -> List[Point]:
+    """Coordinates rounded to ``SNAP_GRID``."""
+    arr = np.round(np.asarray(ring, dtype=float) / SNAP_GRID) * SNAP_GRID + 0.0
+    return [(float(x), float(y)) for x, y in arr]
+
+
 def c_obstacle(obstacle: Sequence[Point], robot: Optional[Sequence[Point]]) -> object:
     """C-obstacle ``B ⊕ (−A)`` of obstacle B for a translating robot A.
 
     The robot at reference position c overlaps B iff some a in A has
     c + a in B, i.e. c in B − A.  With ``robot=None`` (a point robot) the
-    obstacle is returned unchanged.
+    obstacle is returned unchanged.  Otherwise both polygons are first
+    snapped to ``SNAP_GRID``: convex hulls of vertex sums are not robust for
+    coordinates of extreme dynamic range (e.g. 1e-261 next to 1).
 
     Examples
     --------
@@ -145,7 +153,8 @@ def c_obstacle(obstacle: Sequence[Point], robot: Optional[Sequence[Point]]) -> o
     """
     if robot is None:
         return Polygon(obstacle)
-    neg_robot = [(-x, -y) for x, y in robot]
+    obstacle = _snap(obstacle)
+    neg_robot = _snap([(-x, -y) for x, y in robot])
     pieces_b = convex_pieces(obstacle)
     pieces_a = convex_pieces(neg_robot)
     sums = [minkowski_convex(pb, pa) for pb in pieces_b for pa in pieces_a]
@@ -193,21 +202,52 @@ def build_free_space(task: Task) -> FreeSpace:
     scale = max(xmax - xmin, ymax - ymin)
     tol = GEOM_TOL * max(1.0, scale)
     cob_bounds = [c.boundary for c in cobs]
+    # What lies behind a boundary edge of F (an obstacle of some friction, or
+    # nothing: the open workspace side) can change in the middle of an edge
+    # that the union merged, e.g. two collinear floors of different friction,
+    # or an obstacle outside the box touching part of one of its sides.  Split
+    # every edge at the C-obstacle vertices lying on it, classify each piece by
+    # its midpoint, and merge consecutive pieces that classify alike.
+    cob_vertices = np.concatenate(
+        [np.asarray(shapely.get_coordinates(bd), float) for bd in cob_bounds]) if cobs else np.empty((0, 2))
+    vertex_tree = shapely.STRtree(shapely.points(cob_vertices))
+    bound_tree = shapely.STRtree(cob_bounds)
+
+    def classify(p: Point, q: Point) -> Optional[float]:
+        mid = ShPoint((p[0] + q[0]) / 2, (p[1] + q[1]) / 2)
+        touching = [frictions[i] for i in bound_tree.query(mid, predicate="dwithin", distance=tol)]
+        return max(touching) if touching else None
+
+    def pieces(a: Point, b: Point) -> List[Tuple[Point, Point, Optional[float]]]:
+        d = np.array([b[0] - a[0], b[1] - a[1]])
+        L2 = float(d @ d)
+        near = vertex_tree.query(LineString([a, b]), predicate="dwithin", distance=tol)
+        us = sorted({float((cob_vertices[k] - a) @ d) / L2 for k in near})
+        cuts = [a] + [(float(a[0] + u * d[0]), float(a[1] + u * d[1])) for u in us
+                      if tol < u * math.sqrt(L2) < math.sqrt(L2) - tol] + [b]
+        out: List[Tuple[Point, Point, Optional[float]]] = []
+        for p, q in zip(cuts[:-1], cuts[1:]):
+            f = classify(p, q)
+            if out and out[-1][2] == f:
+                out[-1] = (out[-1][0], q, f)
+            else:
+                out.append((p, q, f))
+        return out
+
     surfaces: List[CSurface] = []
     rings: List[List[BoundaryEdge]] = []
     for poly in _polygons(region):
         for ring in [poly.exterior, *poly.interiors]:
             out = []
-            for a, b in _ring_edges(ring.coords):
-                mid = ShPoint((a[0] + b[0]) / 2, (a[1] + b[1]) / 2)
-                touching = [frictions[i] for i, bd in enumerate(cob_bounds) if bd.distance(mid) <= tol]
-                if not touching:
-                    out.append(BoundaryEdge(a, b, None))
-                    continue
-                dx, dy = b[0] - a[0], b[1] - a[1]
-                n = math.hypot(dx, dy)
-                surfaces.append(CSurface(a, b, (-dy / n + 0.0, dx / n + 0.0), max(touching)))
-                out.append(BoundaryEdge(a, b, len(surfaces) - 1))
+            for a0, b0 in _ring_edges(ring.coords):
+                for a, b, friction in pieces(a0, b0):
+                    if friction is None:
+                        out.append(BoundaryEdge(a, b, None))
+                        continue
+                    dx, dy = b[0] - a[0], b[1] - a[1]
+                    n = math.hypot(dx, dy)
+                    surfaces.append(CSurface(a, b, (-dy / n + 0.0, dx / n + 0.0), friction))
+                    out.append(BoundaryEdge(a, b, len(surfaces) - 1))
             rings.append(out)
     return FreeSpace(region=region, workspace=task.workspace, c_obstacles=cobs,
                      surfaces=tuple(surfaces), rings=rings)

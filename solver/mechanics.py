@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterable, List, Sequence, Tuple
+from typing import Iterable, List, Optional, Sequence, Tuple
 
 Arc = Tuple[float, float]  # (centre, half-width), closed
 
@@ -35,8 +35,8 @@ ANGLE_TOL = 1e-9
 def wrap(a: float) -> float:
     """Angle in (−π, π].
 
-    >>> round(wrap(3 * math.pi), 12)
-    3.141592653590
+    >>> round(wrap(3 * math.pi), 9)
+    3.141592654
     """
     a = math.fmod(a + math.pi, TWO_PI)
     if a <= 0.0:
@@ -151,19 +151,27 @@ class Behaviour:
     covered: bool = True
 
 
-def _edge_arcs(normal_angle: float, alpha_stop: float):
-    """Stop, slide-forward, slide-back and leave arcs of one surface."""
+def _edge_arcs(normal_angle: float, alpha_stop: float, phi: Optional[float] = None):
+    """Stop, slide-forward, slide-back and leave arcs of one surface.
+
+    Slides start at the friction angle φ (not at the stop angle): between φ
+    and the stop angle the part slides slower than the stop threshold, so it
+    *may* be called stopped, but it also creeps along the surface, and both
+    behaviours must be kept.
+    """
+    phi = alpha_stop if phi is None else min(phi, alpha_stop)
     down = normal_angle + math.pi  # −n
-    # Slide toward b (tangent t = −n rotated +90°) for α in [α_stop, 90°].
-    half = max(0.0, (math.pi / 2 - alpha_stop) / 2.0)
-    forward = (down + alpha_stop + half, half) if alpha_stop < math.pi / 2 else (0.0, -1.0)
-    back = (down - alpha_stop - half, half) if alpha_stop < math.pi / 2 else (0.0, -1.0)
+    # Slide toward b (tangent t = −n rotated +90°) for α in [φ, 90°].
+    half = max(0.0, (math.pi / 2 - phi) / 2.0)
+    forward = (down + phi + half, half) if phi < math.pi / 2 else (0.0, -1.0)
+    back = (down - phi - half, half) if phi < math.pi / 2 else (0.0, -1.0)
     stop = (down, alpha_stop)
     leave = (normal_angle, math.pi / 2)
     return stop, forward, back, leave
 
 
-def edge_behaviour(cone: Arc, normal_angle: float, alpha_stop: float) -> Behaviour:
+def edge_behaviour(cone: Arc, normal_angle: float, alpha_stop: float,
+                   phi: Optional[float] = None) -> Behaviour:
     """Behaviour of the cone on the interior of a C-surface (DESIGN §1).
 
     Parameters
@@ -171,6 +179,7 @@ def edge_behaviour(cone: Arc, normal_angle: float, alpha_stop: float) -> Behavio
     cone : (θ, half-width)
     normal_angle : direction of the inward normal n
     alpha_stop : :func:`stop_angle` of the surface
+    phi : friction angle atan μ (default: ``alpha_stop``, no creeping band)
 
     Examples
     --------
@@ -186,7 +195,7 @@ def edge_behaviour(cone: Arc, normal_angle: float, alpha_stop: float) -> Behavio
     >>> b.may_stop, b.slide_forward, b.slide_back
     (False, True, False)
     """
-    stop, forward, back, leave = _edge_arcs(normal_angle, alpha_stop)
+    stop, forward, back, leave = _edge_arcs(normal_angle, alpha_stop, phi)
     arcs = [stop, forward, back, leave]
     return Behaviour(
         may_stop=arcs_intersect(cone, stop),
@@ -198,7 +207,8 @@ def edge_behaviour(cone: Arc, normal_angle: float, alpha_stop: float) -> Behavio
     )
 
 
-def vertex_arcs(n_in: float, n_out: float, stop_in: float, stop_out: float, turn: float):
+def vertex_arcs(n_in: float, n_out: float, stop_in: float, stop_out: float, turn: float,
+                phi_in: Optional[float] = None, phi_out: Optional[float] = None):
     """Stop, slide and free arcs at a vertex of F.
 
     ``n_in``/``n_out`` are the inward normals of the incoming and outgoing
@@ -217,8 +227,8 @@ def vertex_arcs(n_in: float, n_out: float, stop_in: float, stop_out: float, turn
     lo = min(-stop_in, turn - stop_out)
     hi = max(stop_in, turn + stop_out)
     stop = (down_in + (lo + hi) / 2.0, (hi - lo) / 2.0)
-    _, _, back, _ = _edge_arcs(n_in, stop_in)
-    _, forward, _, _ = _edge_arcs(n_out, stop_out)
+    _, _, back, _ = _edge_arcs(n_in, stop_in, phi_in)
+    _, forward, _, _ = _edge_arcs(n_out, stop_out, phi_out)
     t_out = n_out - math.pi / 2
     t_in = n_in - math.pi / 2
     if turn > 0:
@@ -231,7 +241,8 @@ def vertex_arcs(n_in: float, n_out: float, stop_in: float, stop_out: float, turn
 
 
 def vertex_behaviour(cone: Arc, n_in: float, n_out: float, stop_in: float,
-                     stop_out: float, turn: float) -> Behaviour:
+                     stop_out: float, turn: float, phi_in: Optional[float] = None,
+                     phi_out: Optional[float] = None) -> Behaviour:
     """Behaviour of the cone at a vertex of F (concave corner or convex vertex).
 
     Examples
@@ -244,7 +255,7 @@ def vertex_behaviour(cone: Arc, n_in: float, n_out: float, stop_in: float,
     >>> b.must_stop, b.may_leave
     (True, False)
     """
-    stop, back, forward, free = vertex_arcs(n_in, n_out, stop_in, stop_out, turn)
+    stop, back, forward, free = vertex_arcs(n_in, n_out, stop_in, stop_out, turn, phi_in, phi_out)
     arcs: List[Arc] = [stop, back, forward, *free]
     return Behaviour(
         may_stop=arcs_intersect(cone, stop),

@@ -2,8 +2,9 @@
 
 DESIGN §4.3–4.4 (LMT §2, Figs. 6–10; Erdmann's backprojections).  For a
 commanded direction θ with control error ε_v (time-varying inside the cone)
-free space is cut by the lines through every vertex of F parallel to the two
-extreme directions of the cone *widened* by ``eta``.  Inside a 2-D cell of
+free space is cut by the lines through every vertex of F (and every point
+where the goal's boundary crosses a C-surface) parallel to the two extreme
+directions of the cone *widened* by ``eta``.  Inside a 2-D cell of
 that complex the flow is uniform, and a cell face lying on such a line is
 crossed one way or not at all.  C-surfaces are split where rays land and
 where the goal boundary crosses them (1-D cells); vertices of F are 0-D cells.
@@ -162,7 +163,8 @@ def _boundary_arrays(space: FreeSpace):
     return np.asarray(A, float), np.asarray(B, float), np.asarray(surf, int)
 
 
-def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[float], scale: float):
+def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[float], scale: float,
+               extra_sources: Sequence[Tuple[int, float]] = ()):
     """Rays from every F vertex along ``dirs`` into F, clipped at the first hit.
 
     Returns a list of (start, end, edge_index, t_on_edge) for rays that
@@ -194,6 +196,16 @@ def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[fl
                     ds.append(_unit(a))
                     skip_pairs.append((i_in, i_out))
         ring_start += m
+    # Points inside a boundary edge (where the goal's boundary crosses it):
+    # rays go into the open half-plane on F's side of that edge.
+    for e, u in extra_sources:
+        t_e = math.atan2(*(D[e][::-1]))
+        for a in dirs:
+            off = (a - t_e) % mech.TWO_PI
+            if 1e-9 < off < math.pi - 1e-9:
+                starts.append(A[e] + u * D[e])
+                ds.append(_unit(a))
+                skip_pairs.append((e, e))
     if not starts:
         return rays
     P = np.asarray(starts)
@@ -290,12 +302,14 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     scale = max(xmax - xmin, ymax - ymin, 1.0)
     A, B, surf = _boundary_arrays(space)
     dirs = [theta + half, theta - half, theta + half + math.pi, theta - half + math.pi]
-    rays = _cast_rays(space, A, B, dirs, scale)
+    goal_splits = _goal_splits(A, B, goal)
+    rays = _cast_rays(space, A, B, dirs, scale,
+                      [(e, u) for e, us in goal_splits.items() for u in us if 1e-12 < u < 1 - 1e-12])
     extra_splits = splits
     splits: Dict[int, List[float]] = {}
     for _, _, e, u in rays:
         splits.setdefault(e, []).append(u)
-    for e, us in _goal_splits(A, B, goal).items():
+    for e, us in goal_splits.items():
         splits.setdefault(e, []).extend(us)
     for e, us in (extra_splits or {}).items():
         splits.setdefault(e, []).extend(us)
@@ -400,6 +414,7 @@ def _add_contact_behaviour(space, cells, edge_cells, vertex_index, vertex_edges,
     """Successors of edge and vertex cells, and face-to-vertex transitions."""
     surfaces = space.surfaces
     stop_of = [mech.stop_angle(s.friction, stop_speed_fraction) for s in surfaces]
+    phi_of = [math.atan(s.friction) for s in surfaces]
     normal_of = [mech.angle_of(s.normal) for s in surfaces]
     goal_prepared = None
     if goal is not None and not goal.is_empty:
@@ -424,7 +439,7 @@ def _add_contact_behaviour(space, cells, edge_cells, vertex_index, vertex_edges,
 
     for s_idx, lst in pieces_on.items():
         s = surfaces[s_idx]
-        beh = mech.edge_behaviour(cone, normal_of[s_idx], stop_of[s_idx])
+        beh = mech.edge_behaviour(cone, normal_of[s_idx], stop_of[s_idx], phi_of[s_idx])
         va = vertex_index.get(_key(s.a))
         vb = vertex_index.get(_key(s.b))
         for j, (_, ec) in enumerate(lst):
@@ -460,7 +475,7 @@ def _add_contact_behaviour(space, cells, edge_cells, vertex_index, vertex_edges,
         d_in, d_out = B[i_in] - A[i_in], B[i_out] - A[i_out]
         turn = mech.wrap(math.atan2(d_out[1], d_out[0]) - math.atan2(d_in[1], d_in[0]))
         beh = mech.vertex_behaviour(cone, normal_of[s_in], normal_of[s_out],
-                                    stop_of[s_in], stop_of[s_out], turn)
+                                    stop_of[s_in], stop_of[s_out], turn, phi_of[s_in], phi_of[s_out])
         c.may_stop = beh.may_stop
         c.in_goal = goal_prepared is not None and goal_prepared.covers(c.geom)
         lst_in, lst_out = pieces_on.get(s_in, []), pieces_on.get(s_out, [])

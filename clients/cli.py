@@ -1,0 +1,502 @@
+"""Command-line interface: ``python -m clients.cli`` (installed as ``finemotion``).
+
+Subcommands::
+
+    preimage TASK --direction DEG [--png OUT] [--json]
+    sweep    TASK [--directions N] [--png OUT] [--json]
+    render   TASK -o OUT.png|OUT.svg [--direction DEG]
+
+Exit codes (the same for every finemotion tool):
+
+====  ==========================================================================
+0     success
+1     internal error (a message; the traceback only with ``--debug``)
+2     invalid input: unreadable or malformed task file, invalid field, bad
+      argument, unwritable output.  The message names the field and the reason.
+3     infeasible: nothing found that certifies the task (``sweep``: no sampled
+      direction certifies the start region in one motion)
+4     time limit reached (``--time-limit``, default the task's
+      ``options.timeLimitSeconds``)
+====  ==========================================================================
+
+Each subcommand is one function decorated with :func:`subcommand`, which also
+names the function that declares its arguments; adding one needs nothing else.
+Results go to stdout, progress and errors to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Dict, Optional, Sequence, TextIO, Tuple
+
+from shapely.geometry import Polygon
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_INVALID = 2
+EXIT_INFEASIBLE = 3
+EXIT_TIME_LIMIT = 4
+
+PROG = "finemotion"
+#: Largest number of directions the sweep accepts from the command line.
+MAX_DIRECTIONS = 3600
+#: Simulated trajectories drawn in pictures unless asked otherwise.
+DEFAULT_TRAJECTORIES = 12
+
+
+class CliError(Exception):
+    """An error with an exit code and a one-line message (no traceback)."""
+
+    def __init__(self, code: int, message: str):
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+# ---------------------------------------------------------------------------
+# Subcommand registry
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Command:
+    name: str
+    help: str
+    arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+_COMMANDS: Dict[str, _Command] = {}
+
+
+def subcommand(name: str, help: str, arguments: Callable[[argparse.ArgumentParser], None]):
+    """Register ``run(args) -> exit code`` as subcommand ``name``.
+
+    ``arguments(parser)`` adds the subcommand's own arguments; the common ones
+    (``--debug``, ``--quiet``) are added for every subcommand.
+    """
+    def register(run: Callable[[argparse.Namespace], int]):
+        _COMMANDS[name] = _Command(name, help, arguments, run)
+        return run
+    return register
+
+
+# ---------------------------------------------------------------------------
+# Shared pieces
+# ---------------------------------------------------------------------------
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = _finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return value
+
+
+def _count(lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be between {lo} and {hi}, got {value}")
+        return value
+    return parse
+
+
+def _picture_path(option: str):
+    def parse(text: str) -> Path:
+        path = Path(text)
+        if path.suffix.lower() not in (".png", ".svg"):
+            raise argparse.ArgumentTypeError(f"{option}: the picture's name must end in .png or .svg, got {text!r}")
+        return path
+    return parse
+
+
+def _wrap(theta: float) -> float:
+    from solver.mechanics import wrap
+    return wrap(theta)
+
+
+def _deg(theta: float) -> float:
+    return math.degrees(theta)
+
+
+@dataclass
+class LoadedTask:
+    """A validated task with its free space, start region and goal."""
+
+    path: str
+    msg: object
+    task: object
+    space: object
+    start: object
+    goal: object
+
+
+def load(path: str) -> LoadedTask:
+    """Load, validate and prepare a task file.
+
+    Raises
+    ------
+    solver.taskmodel.TaskValidationError
+        Unreadable file, malformed JSON, invalid field, or a start region or
+        goal that does not meet free space.
+    """
+    from clients.taskio import load_task
+    from solver.geometry import build_free_space
+    from solver.taskmodel import TaskValidationError, validate_start_in_free_space
+
+    msg, task = load_task(path)
+    space = build_free_space(task)
+    violations = validate_start_in_free_space(task, space.region)
+    if violations:
+        raise TaskValidationError(violations, source=str(path))
+    start = Polygon(task.start).intersection(space.region)
+    return LoadedTask(str(path), msg, task, space, start, Polygon(task.goal))
+
+
+class Progress:
+    """Progress of a long computation on stderr.
+
+    On a terminal one line is rewritten in place; otherwise a line is written
+    every tenth of the work.  ``quiet`` writes nothing.
+    """
+
+    def __init__(self, what: str, stream: Optional[TextIO] = None, quiet: bool = False):
+        self.what = what
+        self.stream = stream if stream is not None else sys.stderr
+        self.quiet = quiet
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._last_decile = -1
+        self._t0 = time.monotonic()
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.quiet or total <= 0:
+            return
+        elapsed = time.monotonic() - self._t0
+        text = f"{self.what}: {done}/{total} ({elapsed:.1f} s)"
+        if self.tty:
+            self.stream.write("\r" + text + ("\n" if done >= total else ""))
+            self.stream.flush()
+            return
+        decile = (10 * done) // total
+        if decile > self._last_decile and (decile % 2 == 0 or done == total):
+            self._last_decile = decile
+            self.stream.write(text + "\n")
+            self.stream.flush()
+
+
+def _note(args, text: str) -> None:
+    if not getattr(args, "quiet", False):
+        print(text, file=sys.stderr)
+
+
+def _trajectories(args, loaded: LoadedTask, theta: float, n: int) -> Tuple[list, str]:
+    """Simulated motions for a picture, or ``([], reason)`` without a simulator."""
+    if n <= 0:
+        return [], ""
+    from clients.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
+
+    try:
+        options = loaded.task.options
+        outcomes = simulate_trajectories(loaded.space, loaded.start, loaded.goal, theta, loaded.task.eps_v, n,
+                                         seed=getattr(args, "seed", 0),
+                                         stop_speed_fraction=options.stop_speed_fraction,
+                                         settle_time=options.settle_time)
+    except SimulatorUnavailable as e:
+        _note(args, f"note: no simulated trajectories in the picture: {e}")
+        return [], f"no trajectories ({e})"
+    return outcomes, summarize(outcomes)
+
+
+def _write_picture(path: Path, draw: Callable[[], object]) -> str:
+    try:
+        draw()
+    except OSError as e:
+        raise CliError(EXIT_INVALID, f"cannot write picture {path}: {e.strerror or e}") from None
+    return str(path)
+
+
+def _bound_text(lo: float, hi: float) -> str:
+    return f"[{_deg(lo):.1f}°, {_deg(hi):.1f}°]"
+
+
+# ---------------------------------------------------------------------------
+# preimage
+# ---------------------------------------------------------------------------
+
+def _preimage_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("--direction", "-d", type=_finite_float, required=True, metavar="DEG",
+                   help="commanded direction in degrees (0 = +x, 90 = +y)")
+    p.add_argument("--png", type=_picture_path("--png"), metavar="OUT",
+                   help="write a picture (PNG, or SVG if OUT ends in .svg)")
+    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
+                   help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})")
+    p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+
+@subcommand("preimage", "strong and weak pre-image of the goal for one commanded direction",
+            _preimage_arguments)
+def cmd_preimage(args: argparse.Namespace) -> int:
+    """Pre-image of the goal for ``--direction``; reports whether it covers the start.
+
+    Exit 0 whether or not the start region is covered: the question asked was
+    what the pre-image is.
+    """
+    from clients.render import save_preimage_png
+    from solver.projection import preimage
+
+    loaded = load(args.task)
+    task = loaded.task
+    theta = _wrap(math.radians(args.direction))
+    pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
+                   stop_speed_fraction=task.options.stop_speed_fraction)
+    covers = bool(pre.strong_contains(loaded.start)) if not loaded.start.is_empty else False
+    result = {
+        "task": task.name,
+        "file": loaded.path,
+        "direction_deg": _deg(theta),
+        "direction_rad": theta,
+        "eps_v_rad": task.eps_v,
+        "friction": task.friction,
+        "strong_area": float(pre.strong_region.area),
+        "weak_area": float(pre.weak_region.area),
+        "start_area": float(loaded.start.area),
+        "covers_start": covers,
+        "png": None,
+        "trajectories": None,
+    }
+    if args.png is not None:
+        paths, summary = _trajectories(args, loaded, theta, args.trajectories)
+        result["png"] = _write_picture(args.png, lambda: save_preimage_png(
+            args.png, task, loaded.space, pre, theta, paths))
+        result["trajectories"] = summary or None
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return EXIT_OK
+    print(f"task              {task.name} ({loaded.path})")
+    print(f"command           θ = {_deg(theta):.2f}° ({theta:.4f} rad), cone ±{_deg(task.eps_v):.2f}°")
+    print(f"strong pre-image  area {result['strong_area']:.4f}")
+    print(f"weak pre-image    area {result['weak_area']:.4f}")
+    print(f"start region      area {result['start_area']:.4f}")
+    print("start covered     " + ("yes: the strong pre-image contains the whole start region" if covers
+                                  else "no: some start points are outside the strong pre-image"))
+    if result["png"]:
+        extra = f" ({result['trajectories']})" if result["trajectories"] else ""
+        print(f"picture           {result['png']}{extra}")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------
+# sweep
+# ---------------------------------------------------------------------------
+
+def _sweep_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("--directions", "-n", type=_count(1, MAX_DIRECTIONS), metavar="N",
+                   help="number of uniformly spaced directions (default: the task's options.directions)")
+    p.add_argument("--png", type=_picture_path("--png"), metavar="OUT",
+                   help="write a picture of the best direction and the sweep (PNG, or SVG)")
+    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
+                   help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})")
+    p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
+    p.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+                   help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+
+@subcommand("sweep", "which commanded directions certify the start region in one motion", _sweep_arguments)
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Sweep uniformly spaced directions; print the table and the certifying intervals.
+
+    Exit 3 when no sampled direction certifies, 4 on the time limit.
+    """
+    from clients.render import save_sweep_png
+    from solver.sweep import (SweepCancelled, best_direction, certifying_intervals, direction_sweep,
+                              interval_middle, interval_width)
+
+    loaded = load(args.task)
+    task = loaded.task
+    n = args.directions or task.options.directions
+    limit = args.time_limit if args.time_limit is not None else task.options.time_limit_seconds
+    deadline = time.monotonic() + limit
+    try:
+        points = direction_sweep(loaded.space, loaded.goal, loaded.start, task.eps_v, n,
+                                 stop_speed_fraction=task.options.stop_speed_fraction,
+                                 progress=Progress("sweep: directions", quiet=args.quiet),
+                                 cancel=lambda: time.monotonic() > deadline)
+    except SweepCancelled as e:
+        raise CliError(EXIT_TIME_LIMIT, f"time limit of {limit:g} s reached after {len(e.points)} of "
+                                        f"{e.total} directions") from None
+    intervals = certifying_intervals(points)
+    step = 360.0 / n
+    best = best_direction(loaded.space, loaded.goal, loaded.start, task.eps_v, points,
+                          stop_speed_fraction=task.options.stop_speed_fraction)
+    result = {
+        "task": task.name,
+        "file": loaded.path,
+        "directions": n,
+        "step_deg": step,
+        "eps_v_rad": task.eps_v,
+        "points": [{"direction_deg": _deg(p.theta), "covers_start": p.covers_start,
+                    "strong_area": p.strong_area} for p in points],
+        "intervals_deg": [[_deg(lo), _deg(hi)] for lo, hi in intervals],
+        "best_direction_deg": _deg(best[0]) if best else None,
+        "png": None,
+        "trajectories": None,
+    }
+    if args.png is not None:
+        if best is not None:
+            theta, pre = best
+        else:  # nothing certifies: show the direction with the largest strong pre-image
+            from solver.projection import preimage
+            theta = max(points, key=lambda p: p.strong_area).theta
+            pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
+                           stop_speed_fraction=task.options.stop_speed_fraction)
+        paths, summary = _trajectories(args, loaded, theta, args.trajectories)
+        result["png"] = _write_picture(args.png, lambda: save_sweep_png(
+            args.png, task, loaded.space, points, intervals=intervals, pre=pre, theta=theta,
+            trajectories=paths))
+        result["trajectories"] = summary or None
+    code = EXIT_OK if intervals else EXIT_INFEASIBLE
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return code
+    print(f"task {task.name} ({loaded.path}): {n} directions, step {step:.2f}°, cone ±{_deg(task.eps_v):.2f}°")
+    print(f"{'θ (deg)':>9}  {'certifies':>9}  {'strong area':>11}")
+    for p in points:
+        print(f"{_deg(p.theta):9.2f}  {'yes' if p.covers_start else 'no':>9}  {p.strong_area:11.4f}")
+    if intervals:
+        print(f"certifying intervals (sampled every {step:.2f}°: the samples in them certify, directions "
+              f"between samples were not checked, each end is known only to within one step):")
+        for iv in intervals:
+            print(f"  θ ∈ {_bound_text(*iv)}  width {_deg(interval_width(iv)):.1f}°, "
+                  f"middle {_deg(interval_middle(iv)):.1f}°")
+        print(f"best direction: θ = {_deg(best[0]):.2f}° (middle of the widest interval, checked again)")
+    else:
+        print("no sampled direction certifies the start region in one motion")
+    if result["png"]:
+        extra = f" ({result['trajectories']})" if result["trajectories"] else ""
+        print(f"picture: {result['png']}{extra}")
+    return code
+
+
+# ---------------------------------------------------------------------------
+# render
+# ---------------------------------------------------------------------------
+
+def _render_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("-o", "--output", type=_picture_path("-o"), required=True, metavar="OUT",
+                   help="picture to write (.png or .svg)")
+    p.add_argument("--direction", "-d", type=_finite_float, metavar="DEG",
+                   help="also draw the pre-image of the goal for this direction (degrees)")
+    p.add_argument("--trajectories", type=_count(0, 1000), default=0, metavar="N",
+                   help="simulated motions drawn with --direction (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
+
+
+@subcommand("render", "draw a task's configuration space (and a pre-image)", _render_arguments)
+def cmd_render(args: argparse.Namespace) -> int:
+    """Picture of the task; with ``--direction`` also the pre-image for it."""
+    from clients.render import save_preimage_png, save_task_png
+
+    loaded = load(args.task)
+    task = loaded.task
+    if args.direction is None:
+        written = _write_picture(args.output, lambda: save_task_png(args.output, task, loaded.space))
+    else:
+        from solver.projection import preimage
+        theta = _wrap(math.radians(args.direction))
+        pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
+                       stop_speed_fraction=task.options.stop_speed_fraction)
+        paths, _ = _trajectories(args, loaded, theta, args.trajectories)
+        written = _write_picture(args.output, lambda: save_preimage_png(
+            args.output, task, loaded.space, pre, theta, paths))
+    print(written)
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------
+# Entry point
+# ---------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every registered subcommand."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the traceback of internal errors")
+    common.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
+                        help="no progress or notes on stderr")
+    parser = argparse.ArgumentParser(
+        prog=PROG, parents=[common],
+        description="Certified fine-motion strategies: pre-images, direction sweeps and pictures.",
+        epilog="exit codes: 0 success, 1 internal error, 2 invalid input, 3 infeasible, 4 time limit")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for command in _COMMANDS.values():
+        p = sub.add_parser(command.name, help=command.help, description=command.help, parents=[common])
+        command.arguments(p)
+        p.set_defaults(_run=command.run)
+    return parser
+
+
+def _report_invalid(error) -> None:
+    source = f" {error.source}" if getattr(error, "source", None) else ""
+    for v in error.violations:
+        print(f"error: invalid task{source}: {v.field}: {v.description}", file=sys.stderr)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the command line; returns the exit code (never raises, never exits)."""
+    from solver.taskmodel import TaskValidationError
+
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a usage error (2), already printed
+        return e.code if isinstance(e.code, int) else EXIT_INVALID
+    args.debug = getattr(args, "debug", False)
+    args.quiet = getattr(args, "quiet", False)
+    try:
+        return args._run(args)
+    except TaskValidationError as e:
+        _report_invalid(e)
+        return EXIT_INVALID
+    except CliError as e:
+        print(f"error: {e.message}", file=sys.stderr)
+        return e.code
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return EXIT_OK
+    except Exception as e:  # the last resort: a message, not a crash
+        if args.debug:
+            traceback.print_exc()
+        print(f"error: internal error: {type(e).__name__}: {e}", file=sys.stderr)
+        if not args.debug:
+            print("(run again with --debug to see the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())
