@@ -20,7 +20,7 @@ venv: $(VENV)/.stamp
 $(VENV)/.stamp: pyproject.toml
 	@test -x $(PY) || { test -n "$(PYTHON)" || { echo "python3.11 or python3 not found" >&2; exit 1; }; \
 		$(PYTHON) -m venv $(VENV); }
-	$(PY) -m pip install -q --disable-pip-version-check -e ".[test]"
+	$(PY) -m pip install -q --disable-pip-version-check -e ".[test,gen]"
 	@touch $@
 
 # One protoc run for all protos (they import each other); the stamp makes it

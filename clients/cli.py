@@ -5,6 +5,11 @@ Subcommands::
     preimage TASK --direction DEG [--png OUT] [--json]
     sweep    TASK [--directions N] [--png OUT] [--json]
     render   TASK -o OUT.png|OUT.svg [--direction DEG]
+    serve    [--host HOST] [--port PORT] [--workers N] ...   (the gRPC service)
+
+``--server HOST:PORT`` on a subcommand that has an RPC (``preimage``) sends
+the same request to a running service instead of computing in-process
+(:mod:`clients.remote`); the output is the same.
 
 Exit codes (the same for every finemotion tool):
 
@@ -252,6 +257,7 @@ def _preimage_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})")
     p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    _server_option(p)
 
 
 @subcommand("preimage", "strong and weak pre-image of the goal for one commanded direction",
@@ -262,6 +268,8 @@ def cmd_preimage(args: argparse.Namespace) -> int:
     Exit 0 whether or not the start region is covered: the question asked was
     what the pre-image is.
     """
+    if getattr(args, "server", None):
+        return _print_preimage(args, _remote_preimage(args))
     from clients.render import save_preimage_png
     from solver.projection import preimage
 
@@ -290,11 +298,16 @@ def cmd_preimage(args: argparse.Namespace) -> int:
         result["png"] = _write_picture(args.png, lambda: save_preimage_png(
             args.png, task, loaded.space, pre, theta, paths))
         result["trajectories"] = summary or None
+    return _print_preimage(args, result)
+
+
+def _print_preimage(args: argparse.Namespace, result: dict) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return EXIT_OK
-    print(f"task              {task.name} ({loaded.path})")
-    print(f"command           θ = {_deg(theta):.2f}° ({theta:.4f} rad), cone ±{_deg(task.eps_v):.2f}°")
+    theta, covers = result["direction_rad"], result["covers_start"]
+    print(f"task              {result['task']} ({result['file']})")
+    print(f"command           θ = {_deg(theta):.2f}° ({theta:.4f} rad), cone ±{_deg(result['eps_v_rad']):.2f}°")
     print(f"strong pre-image  area {result['strong_area']:.4f}")
     print(f"weak pre-image    area {result['weak_area']:.4f}")
     print(f"start region      area {result['start_area']:.4f}")
@@ -434,6 +447,55 @@ def cmd_render(args: argparse.Namespace) -> int:
             args.output, task, loaded.space, pre, theta, paths))
     print(written)
     return EXIT_OK
+
+
+# ---------------------------------------------------------------------------
+# serve, and --server for the subcommands that have an RPC (clients/remote.py)
+
+def _server_option(p: argparse.ArgumentParser) -> None:
+    from clients.remote import add_server_option
+    add_server_option(p)
+
+
+def _remote_preimage(args: argparse.Namespace) -> dict:
+    """``preimage --server``: the same result dict, computed by the service."""
+    from clients import remote
+
+    if args.png is not None:
+        raise CliError(EXIT_INVALID, "--png draws the pre-image in-process; it cannot be combined with --server")
+    msg = remote.read_task(args.task)
+    theta = _wrap(math.radians(args.direction))
+    try:
+        with remote.connect(args, source=args.task) as planner:
+            r = remote.preimage(planner, msg, theta, timeout=args.timeout)
+    except remote.RemoteError as e:
+        raise CliError(e.code, e.message) from None
+    return {
+        "task": msg.name,
+        "file": str(args.task),
+        "direction_deg": _deg(r.direction),
+        "direction_rad": r.direction,
+        "eps_v_rad": msg.uncertainty.velocity_angle,
+        "friction": msg.friction,
+        "strong_area": r.strong_area,
+        "weak_area": r.weak_area,
+        "start_area": r.start_area,
+        "covers_start": r.covers_start,
+        "png": None,
+        "trajectories": None,
+    }
+
+
+def _serve_arguments(p: argparse.ArgumentParser) -> None:
+    from service.server import add_arguments
+    add_arguments(p)
+
+
+@subcommand("serve", "run the gRPC planning service (until SIGTERM or Ctrl-C)", _serve_arguments)
+def cmd_serve(args: argparse.Namespace) -> int:
+    """``python -m service`` under the CLI: same options, exit 0 after a clean shutdown."""
+    from service.server import run
+    return run(args)
 
 
 # ---------------------------------------------------------------------------

@@ -7,7 +7,7 @@ The solver speaks the canonical proto3 JSON form of Strategy and Certificate
 from __future__ import annotations
 
 import hashlib
-from typing import Iterable, List, Optional
+from typing import Iterable, List
 
 import shapely
 from google.protobuf import json_format
@@ -84,7 +84,3 @@ def synthesis_status(name: str) -> int:
 def status_name(value: int) -> str:
     """Inverse of :func:`synthesis_status`: ``EXACT_SOLUTION`` etc."""
     return planner_pb2.SynthesisStatus.Name(value).removeprefix("SYNTHESIS_STATUS_")
-
-
-def optional_polygon(msg, field: str) -> Optional[task_pb2.Polygon]:
-    return getattr(msg, field) if msg.HasField(field) else None

@@ -164,7 +164,8 @@ def _boundary_arrays(space: FreeSpace):
 
 
 def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[float], scale: float,
-               extra_sources: Sequence[Tuple[int, float]] = ()):
+               extra_sources: Sequence[Tuple[int, float]] = (),
+               point_sources: Sequence[Point] = ()):
     """Rays from every F vertex along ``dirs`` into F, clipped at the first hit.
 
     Returns a list of (start, end, edge_index, t_on_edge) for rays that
@@ -206,6 +207,11 @@ def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[fl
                 starts.append(A[e] + u * D[e])
                 ds.append(_unit(a))
                 skip_pairs.append((e, e))
+    for p in point_sources:
+        for a in dirs:
+            starts.append(np.asarray(p, float))
+            ds.append(_unit(a))
+            skip_pairs.append((-1, -1))
     if not starts:
         return rays
     P = np.asarray(starts)
@@ -218,8 +224,9 @@ def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[fl
         u = (diff[..., 0] * R[:, None, 1] - diff[..., 1] * R[:, None, 0]) / denom
     ok = (np.abs(denom) > 1e-15) & (t > eps_t) & (u >= -1e-12) & (u <= 1 + 1e-12)
     for r, (i_in, i_out) in enumerate(skip_pairs):
-        ok[r, i_in] = False
-        ok[r, i_out] = False
+        if i_in >= 0:
+            ok[r, i_in] = False
+            ok[r, i_out] = False
     t = np.where(ok, t, np.inf)
     best = np.argmin(t, axis=1)
     for r in range(len(P)):
@@ -231,6 +238,27 @@ def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[fl
         end = A[e] + uu * D[e]
         rays.append((tuple(P[r]), (float(end[0]), float(end[1])), e, uu))
     return rays
+
+
+def _classify_sources(space: FreeSpace, A, B, points, scale: float):
+    """Split extra ray sources into interior points and (edge, parameter) pairs."""
+    inner, on_edge = [], []
+    if not len(points):
+        return inner, on_edge
+    region = space.region
+    D = B - A
+    L2 = np.einsum("ij,ij->i", D, D)
+    for p in points:
+        p = np.asarray(p, float)
+        u = np.clip(np.einsum("ij,ij->i", p - A, D) / L2, 0.0, 1.0)
+        dist = np.hypot(*(A + u[:, None] * D - p).T)
+        e = int(np.argmin(dist))
+        if dist[e] <= GEOM_TOL * scale:
+            if 1e-12 < u[e] < 1 - 1e-12:
+                on_edge.append((e, float(u[e])))
+        elif region.contains(ShPoint(p)):
+            inner.append(tuple(p))
+    return inner, on_edge
 
 
 def _split_boundary(A, B, splits: Dict[int, List[float]]):
@@ -274,7 +302,8 @@ def _key(p) -> Tuple[float, float]:
 def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
                   eta: float = DEFAULT_ETA,
                   stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
-                  splits: Optional[Dict[int, List[float]]] = None) -> Complex:
+                  splits: Optional[Dict[int, List[float]]] = None,
+                  point_sources: Sequence[Point] = ()) -> Complex:
     """Cell complex and transition graph for command θ (DESIGN §4.3–4.4).
 
     Parameters
@@ -292,6 +321,9 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
         Extra cut points on F's boundary edges (edge order as in
         ``space.rings``), so that 1-D cells nest inside caller-defined
         intervals.
+    point_sources : points of F's interior, optional
+        Extra ray sources (rays in all four directions), e.g. the corners of
+        a start piece, so that free cells split along its shadow.
     """
     # Rays follow the cone widened by eta; behaviour is tested with the cone
     # widened by eta/2, so a sector bounded by rays is entered only if the
@@ -303,8 +335,12 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     A, B, surf = _boundary_arrays(space)
     dirs = [theta + half, theta - half, theta + half + math.pi, theta - half + math.pi]
     goal_splits = _goal_splits(A, B, goal)
+    inner, on_edge = _classify_sources(space, A, B, point_sources, scale)
+    for e, u in on_edge:
+        goal_splits.setdefault(e, []).append(u)
     rays = _cast_rays(space, A, B, dirs, scale,
-                      [(e, u) for e, us in goal_splits.items() for u in us if 1e-12 < u < 1 - 1e-12])
+                      [(e, u) for e, us in goal_splits.items() for u in us if 1e-12 < u < 1 - 1e-12],
+                      inner)
     extra_splits = splits
     splits: Dict[int, List[float]] = {}
     for _, _, e, u in rays:

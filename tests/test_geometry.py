@@ -396,7 +396,7 @@ def test_c_obstacle_nonconvex_robot_and_obstacle_area():
 # Property: b − a lies in the C-obstacle of B for robot A
 # ---------------------------------------------------------------------------
 
-coord = st.floats(-5, 5, allow_nan=False, allow_infinity=False)
+coord = st.floats(-5, 5, allow_nan=False, allow_infinity=False, allow_subnormal=False)
 point_sets = st.lists(st.tuples(coord, coord), min_size=3, max_size=8)
 
 

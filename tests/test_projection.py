@@ -244,7 +244,14 @@ def test_larger_control_error_never_enlarges_strong_preimage(key, theta, e1, e2)
 @settings(max_examples=25, deadline=None)
 @given(st.sampled_from(NAMES), st.floats(-math.pi, math.pi), st.floats(0.0, 0.3),
        st.floats(0.05, 1.0))
-def test_larger_goal_never_shrinks_preimages(name, theta, eps_v, grow):
+def test_larger_goal_never_shrinks_strong_preimage(name, theta, eps_v, grow):
+    """G ⊆ G' ⇒ strong(G) ⊆ strong(G').
+
+    Not asserted for the weak pre-image: it is computed over cells (a cell is
+    weak if *some* path of the cell graph reaches a resting place in the
+    goal), so it over-approximates, and the extra rays cast from the ends of
+    a bigger goal can make the complex finer and the weak region smaller.
+    """
     task, _ = _task_space(name)
     goal = Polygon(task.goal)
     bigger = goal.buffer(grow, join_style="mitre")
@@ -253,8 +260,6 @@ def test_larger_goal_never_shrinks_preimages(name, theta, eps_v, grow):
         p = Point(x, y)
         if pre.strong_contains(p):
             assert pre_big.strong_contains(p), (name, theta, eps_v, grow, (x, y))
-        if pre.weak_contains(p):
-            assert pre_big.weak_contains(p), (name, theta, eps_v, grow, (x, y))
 
 
 def _mirror(task):

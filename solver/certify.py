@@ -1,0 +1,1110 @@
+"""The certificate checker: proves or refutes every obligation of a strategy.
+
+DESIGN §3.  This module decides the obligations from the task and the
+strategy (with its witness) alone.  It imports neither the synthesis nor the
+projection code and trusts none of their tables: every fact is re-derived
+here with exact rational arithmetic (``fractions.Fraction``) or Z3 on linear
+real arithmetic, and a witness is only ever *checked*.
+
+What is proved, per level l and policy region Q with command θ:
+
+* **coverage** (top level): start ∩ F ⊆ R^L — Z3 (LRA).
+* **policy totality**: every observation c* with |c* − c| ≤ ε_c, c ∈ R^l,
+  lies in some policy region — Z3 (LRA), with the disk replaced by a
+  rational polygon that contains it.
+* **recognition**: every cell of R^l within ε_c of Q is among Q's
+  consistent cells, so the region's motion was checked from every state the
+  observation allows — Z3 (LRA).
+* **pre-image**: the witness's ranked pieces cover Q's consistent cells and
+  pass these local checks (exact rational arithmetic):
+  an area piece is convex, inside the workspace, disjoint from every
+  C-obstacle, and every edge or vertex through which the cone can leave it
+  leads only into pieces of lower rank; a C-surface interval lies on a real
+  wall (verified against the C-obstacles), has no two-way sliding, may stop
+  only inside R^(l−1), and its slides and departures lead to lower ranks; a
+  free-space vertex is a single-wedge corner with the same rules.  Ranks
+  strictly decrease along every possible transition and free flight in a
+  convex piece ends in finite time, so every motion stops, and only in
+  R^(l−1), and never reaches the workspace boundary.
+* **termination**: for STICK predicates this is the stop part of the
+  pre-image check; a "done" region must have all its consistent cells in
+  the goal.
+
+Model assumptions the checker relies on (and nothing else):
+1. The generalized-damper contact rules of DESIGN §1 at surfaces, convex
+   vertices and concave corners (the same rules as solver.mechanics), with
+   sticking over-approximated by the stop angle φ + asin(s cos φ) and slides
+   starting at the friction angle φ.
+2. The control error lies in the cone of half-width ε_v; the checker uses a
+   rational cone of half-width ε_v + η/2 (η the strategy's cone widening),
+   whose edge vectors are computed in floating point: the margin η/2 dwarfs
+   the 1e-15 rad rounding of those vectors.  The stop-angle tangent is
+   likewise rounded up by a relative 1e-9.
+3. Free-space motion follows the commanded cone (progress along θ), so a
+   bounded convex piece is left in finite time.
+4. The C-obstacles are the Minkowski sums of the task polygons with the
+   reflected robot (computed here exactly from the task's numbers).
+
+Limits: C-surfaces on which the cone may both leave and push back (θ nearly
+parallel to a wall) and pieces where two-way sliding is possible are not
+certified (UNKNOWN), even when the motion would in fact succeed.  The
+checker is meant to be read in one sitting: every check is a few lines.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from fractions import Fraction as Q
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+
+import shapely
+from shapely.geometry import Polygon
+
+from .task import Task
+
+CHECKER_VERSION = "1.0"
+FORMAT_VERSION = "1"
+#: Sides of the rational polygon that contains the sensing disk.
+BALL_SIDES = 16
+
+V = Tuple[Q, Q]
+
+
+# ---------------------------------------------------------------------------
+# Exact vectors, pseudo-angles and arcs of directions
+# ---------------------------------------------------------------------------
+
+def qv(p) -> V:
+    """Exact point from floats, ints, strings or a dict with x/y."""
+    if isinstance(p, dict):
+        p = (p.get("x", 0), p.get("y", 0))
+    return (Q(p[0]) if not isinstance(p[0], str) else Q(p[0]),
+            Q(p[1]) if not isinstance(p[1], str) else Q(p[1]))
+
+
+def sub(a: V, b: V) -> V:
+    return (a[0] - b[0], a[1] - b[1])
+
+
+def add(a: V, b: V) -> V:
+    return (a[0] + b[0], a[1] + b[1])
+
+
+def scale(a: V, k: Q) -> V:
+    return (a[0] * k, a[1] * k)
+
+
+def cross(a: V, b: V) -> Q:
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def dot(a: V, b: V) -> Q:
+    return a[0] * b[0] + a[1] * b[1]
+
+
+def neg(a: V) -> V:
+    return (-a[0], -a[1])
+
+
+def left(a: V) -> V:
+    """``a`` rotated by +90°."""
+    return (-a[1], a[0])
+
+
+def pang(v: V) -> Q:
+    """Pseudo-angle in [0, 4): exact, strictly increasing with the true angle."""
+    x, y = v
+    if x == 0 and y == 0:
+        raise ValueError("zero vector has no direction")
+    if y >= 0:
+        return y / (x + y) if x > 0 else 1 + (-x) / (-x + y)
+    return 2 + (-y) / (-x - y) if x < 0 else 3 + x / (x - y)
+
+
+Arc = Tuple[Q, Q]  # (start pseudo-angle, counter-clockwise width in [0, 4])
+FULL: Arc = (Q(0), Q(4))
+
+
+def arc(a: V, b: V) -> Arc:
+    """Closed arc swept counter-clockwise from direction a to direction b."""
+    s = pang(a)
+    return (s, (pang(b) - s) % 4)
+
+
+def in_arc(x: Q, r: Arc) -> bool:
+    return (x - r[0]) % 4 <= r[1] or r[1] >= 4
+
+
+def arcs_meet(r1: Arc, r2: Arc) -> bool:
+    return in_arc(r1[0], r2) or in_arc(r2[0], r1)
+
+
+def arc_within(r1: Arc, r2: Arc) -> bool:
+    if r2[1] >= 4:
+        return True
+    if r1[1] >= 4:
+        return False
+    d = (r1[0] - r2[0]) % 4
+    return d + r1[1] <= r2[1]
+
+
+def arcs_cover(target: Arc, arcs: Iterable[Arc]) -> bool:
+    """The union of closed arcs covers ``target``."""
+    spans = []
+    for s, w in arcs:
+        if w >= 4:
+            return True
+        d = (s - target[0]) % 4
+        spans.extend([(d, d + w), (d - 4, d - 4 + w)])
+    spans.sort()
+    reach = Q(0)
+    for a, b in spans:
+        if a > reach:
+            break
+        reach = max(reach, b)
+    return reach >= target[1]
+
+
+def union_runs(arcs: Sequence[Arc]) -> Optional[List[Arc]]:
+    """Disjoint maximal runs of the union of arcs (None: the whole circle)."""
+    if any(w >= 4 for _, w in arcs):
+        return None
+    if not arcs:
+        return []
+    pts = sorted((s % 4, w) for s, w in arcs)
+    runs: List[List[Q]] = []
+    for s, w in pts:
+        if runs and s <= runs[-1][1]:
+            runs[-1][1] = max(runs[-1][1], s + w)
+        else:
+            runs.append([s, s + w])
+    if len(runs) > 1 and runs[-1][1] >= runs[0][0] + 4:
+        runs[0][0] = runs[-1][0] - 4
+        runs[0][1] = max(runs[0][1], runs[-1][1] - 4)
+        runs.pop()
+    if runs and runs[0][1] - runs[0][0] >= 4:
+        return None
+    return [(a % 4, b - a) for a, b in runs]
+
+
+def dir_of(p: Q) -> V:
+    """A direction vector with pseudo-angle p."""
+    p = p % 4
+    k = int(p)
+    f = p - k
+    return [(1 - f, f), (-f, 1 - f), (-(1 - f), -f), (f, -(1 - f))][k]
+
+
+# ---------------------------------------------------------------------------
+# Exact task geometry: convex C-obstacle pieces
+# ---------------------------------------------------------------------------
+
+def area2(poly: Sequence[V]) -> Q:
+    return sum((cross(poly[i], poly[(i + 1) % len(poly)]) for i in range(len(poly))), Q(0))
+
+
+def convex_ccw(poly: Sequence[V]) -> bool:
+    n = len(poly)
+    if n < 3 or area2(poly) <= 0:
+        return False
+    return all(cross(sub(poly[(i + 1) % n], poly[i]), sub(poly[(i + 2) % n], poly[(i + 1) % n])) >= 0
+               for i in range(n))
+
+
+def hull(points: Iterable[V]) -> List[V]:
+    """Exact convex hull, counter-clockwise, collinear points dropped."""
+    pts = sorted(set(points))
+    if len(pts) <= 2:
+        return pts
+    lower: List[V] = []
+    upper: List[V] = []
+    for p in pts:
+        while len(lower) >= 2 and cross(sub(lower[-1], lower[-2]), sub(p, lower[-2])) <= 0:
+            lower.pop()
+        lower.append(p)
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(sub(upper[-1], upper[-2]), sub(p, upper[-2])) <= 0:
+            upper.pop()
+        upper.append(p)
+    return lower[:-1] + upper[:-1]
+
+
+def _proper_cross(a: V, b: V, c: V, d: V) -> bool:
+    d1, d2 = cross(sub(b, a), sub(c, a)), cross(sub(b, a), sub(d, a))
+    d3, d4 = cross(sub(d, c), sub(a, c)), cross(sub(d, c), sub(b, c))
+    return d1 * d2 < 0 and d3 * d4 < 0
+
+
+def in_simple(p: V, ring: Sequence[V]) -> bool:
+    """Exact point in (closed) simple polygon."""
+    inside = False
+    n = len(ring)
+    for i in range(n):
+        a, b = ring[i], ring[(i + 1) % n]
+        if cross(sub(b, a), sub(p, a)) == 0 and min(a[0], b[0]) <= p[0] <= max(a[0], b[0]) \
+                and min(a[1], b[1]) <= p[1] <= max(a[1], b[1]):
+            return True
+        if (a[1] > p[1]) != (b[1] > p[1]):
+            if a[0] + (p[1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1]) > p[0]:
+                inside = not inside
+    return inside
+
+
+def convex_parts(ring: Sequence) -> List[List[V]]:
+    """Convex pieces of a simple polygon, verified exactly to tile it.
+
+    A convex ring is returned as is; otherwise shapely's constrained
+    triangulation is used (its vertices are the ring's own) and checked:
+    every triangle is inside the ring (no proper crossing with a ring edge,
+    centroid inside) and the triangles' areas add up to the ring's area, so
+    with disjoint interiors they tile it.
+    """
+    pts = [qv(p) for p in ring]
+    if area2(pts) < 0:
+        pts.reverse()
+    if convex_ccw(pts):
+        return [pts]
+    tris = shapely.constrained_delaunay_triangles(Polygon([(float(x), float(y)) for x, y in pts]))
+    out = []
+    for t in tris.geoms:
+        tri = [qv(c) for c in list(t.exterior.coords)[:-1]]
+        if area2(tri) < 0:
+            tri.reverse()
+        out.append(tri)
+    vertex_set = set(pts)
+    n = len(pts)
+    for tri in out:
+        if not all(v in vertex_set for v in tri):
+            raise ValueError("triangulation introduced a vertex")
+        for i in range(3):
+            a, b = tri[i], tri[(i + 1) % 3]
+            if any(_proper_cross(a, b, pts[j], pts[(j + 1) % n]) for j in range(n)):
+                raise ValueError("triangle crosses the polygon boundary")
+        if not in_simple(scale(add(add(tri[0], tri[1]), tri[2]), Q(1, 3)), pts):
+            raise ValueError("triangle outside the polygon")
+    if sum(area2(t) for t in out) != area2(pts):
+        raise ValueError("triangles do not tile the polygon")
+    return out
+
+
+def c_obstacle_pieces(task: Task) -> List[Tuple[List[V], Q]]:
+    """Convex pieces of every C-obstacle, with the obstacle's friction."""
+    pieces = []
+    neg_robot = None
+    if task.robot is not None:
+        neg_robot = convex_parts([(-Q(x), -Q(y)) for x, y in task.robot])
+    for ob in task.obstacles:
+        for part in convex_parts(ob.points):
+            if neg_robot is None:
+                pieces.append((part, Q(ob.friction)))
+            else:
+                for r in neg_robot:
+                    pieces.append((hull(add(a, b) for a in part for b in r), Q(ob.friction)))
+    return pieces
+
+
+def locate_convex(p: V, poly: Sequence[V]) -> Optional[str]:
+    """'in' (interior), 'edge', 'vertex' or None (outside) for a CCW convex polygon."""
+    n = len(poly)
+    zero = 0
+    for i in range(n):
+        c = cross(sub(poly[(i + 1) % n], poly[i]), sub(p, poly[i]))
+        if c < 0:
+            return None
+        if c == 0:
+            zero += 1
+    return "in" if zero == 0 else ("edge" if zero == 1 else "vertex")
+
+
+def tangent_cone(p: V, poly: Sequence[V]) -> Optional[Arc]:
+    """Directions from p into the closed convex polygon (None: p outside)."""
+    where = locate_convex(p, poly)
+    if where is None:
+        return None
+    if where == "in":
+        return FULL
+    n = len(poly)
+    for i in range(n):
+        if poly[i] == p:
+            return arc(sub(poly[(i + 1) % n], p), sub(poly[i - 1], p))
+    for i in range(n):
+        a, b = poly[i], poly[(i + 1) % n]
+        if cross(sub(b, a), sub(p, a)) == 0:
+            return arc(sub(b, a), sub(a, b))
+    return None
+
+
+def interiors_disjoint(p: Sequence[V], q: Sequence[V]) -> bool:
+    """Separating-axis test for two CCW convex polygons (touching allowed)."""
+    for poly, other in ((p, q), (q, p)):
+        n = len(poly)
+        for i in range(n):
+            a, b = poly[i], poly[(i + 1) % n]
+            if all(cross(sub(b, a), sub(v, a)) <= 0 for v in other):
+                return True
+    return False
+
+
+def clip_half(poly: Sequence[V], a: V, b: V, keep_left: bool) -> List[V]:
+    """Convex polygon ∩ closed half-plane left (or right) of line a→b."""
+    t = sub(b, a)
+    out: List[V] = []
+    n = len(poly)
+    for i in range(n):
+        p, q = poly[i], poly[(i + 1) % n]
+        sp, sq = cross(t, sub(p, a)), cross(t, sub(q, a))
+        if not keep_left:
+            sp, sq = -sp, -sq
+        if sp >= 0:
+            out.append(p)
+        if (sp > 0 and sq < 0) or (sp < 0 and sq > 0):
+            k = sp / (sp - sq)
+            out.append(add(p, scale(sub(q, p), k)))
+    return out
+
+
+def convex_minus(r: Sequence[V], p: Sequence[V]) -> List[List[V]]:
+    """Positive-area convex pieces covering r minus the convex polygon p."""
+    out = []
+    rest = list(r)
+    n = len(p)
+    for i in range(n):
+        a, b = p[i], p[(i + 1) % n]
+        outside = clip_half(rest, a, b, keep_left=False)
+        if len(outside) >= 3 and area2(outside) > 0:
+            out.append(outside)
+        rest = clip_half(rest, a, b, keep_left=True)
+        if len(rest) < 3 or area2(rest) == 0:
+            break
+    return out
+
+
+def _bbox_apart(a: Sequence[V], b: Sequence[V]) -> bool:
+    return (max(x for x, _ in a) <= min(x for x, _ in b) or max(x for x, _ in b) <= min(x for x, _ in a)
+            or max(y for _, y in a) <= min(y for _, y in b) or max(y for _, y in b) <= min(y for _, y in a))
+
+
+class Geometry:
+    """Exact C-obstacles of a task and local questions about free space."""
+
+    def __init__(self, task: Task):
+        self.task = task
+        self.pieces = c_obstacle_pieces(task)
+        xmin, ymin, xmax, ymax = (Q(v) for v in task.workspace)
+        self.box = (xmin, ymin, xmax, ymax)
+
+    def blocked(self, p: V) -> Tuple[List[Arc], List[Q]]:
+        """Directions into C-obstacles at p, and the frictions met there."""
+        arcs, mus = [], []
+        for poly, mu in self.pieces:
+            c = tangent_cone(p, poly)
+            if c is not None:
+                arcs.append(c)
+                mus.append(mu)
+        return arcs, mus
+
+    def wall(self, p: V, q: V) -> Optional[Tuple[Q, Q]]:
+        """(μ_min, μ_max) if segment p→q is a C-surface with free space on its left."""
+        t = sub(q, p)
+        half = arc(neg(t), t)  # blocked side: to the right of p → q
+        cuts = {Q(0), Q(1)}
+        L2 = dot(t, t)
+        for poly, _ in self.pieces:
+            n = len(poly)
+            for i in range(n):
+                a, b = poly[i], poly[(i + 1) % n]
+                for v in (a, b):
+                    if cross(t, sub(v, p)) == 0:
+                        cuts.add(dot(sub(v, p), t) / L2)
+                e = sub(b, a)
+                den = cross(t, e)
+                if den != 0:
+                    u = cross(sub(a, p), e) / den
+                    cuts.add(u)
+        cuts = sorted(u for u in cuts if 0 <= u <= 1)
+        samples = [(u0 + u1) / 2 for u0, u1 in zip(cuts, cuts[1:])] + [u for u in cuts if 0 < u < 1]
+        mus: List[Q] = []
+        for u in samples:
+            x = add(p, scale(t, u))
+            arcs, m = self.blocked(x)
+            if not arcs or not arcs_cover(half, arcs) or not all(arc_within(a, half) for a in arcs):
+                return None
+            mus.extend(m)
+        return (min(mus), max(mus)) if mus else None
+
+    def corner(self, p: V) -> Optional[Tuple[V, V, Q, Q]]:
+        """(t_in, t_out, μ_min, μ_max) if p is a vertex of F with one free wedge."""
+        arcs, mus = self.blocked(p)
+        runs = union_runs(arcs)
+        if runs is None or len(runs) != 1:
+            return None
+        s, w = runs[0]
+        if w <= 0:
+            return None
+        # Free wedge from the end of the blocked run round to its start.
+        w1, w2 = dir_of(s + w), dir_of(s)
+        if cross(w1, w2) == 0 and dot(w1, w2) < 0:
+            return None  # a point inside a straight wall, not a vertex
+        return (neg(w2), w1, min(mus), max(mus))
+
+    def in_box(self, poly: Sequence[V]) -> bool:
+        xmin, ymin, xmax, ymax = self.box
+        return all(xmin <= x <= xmax and ymin <= y <= ymax for x, y in poly)
+
+    def free_polygon(self, poly: Sequence[V]) -> bool:
+        return self.in_box(poly) and all(interiors_disjoint(poly, c) for c, _ in self.pieces)
+
+
+# ---------------------------------------------------------------------------
+# Exact mechanics (DESIGN §1), for a rational cone
+# ---------------------------------------------------------------------------
+
+def cone_of(theta: float, eps_v: float, eta: float) -> Arc:
+    h = eps_v + eta / 2
+    lo = (Q(math.cos(theta - h)), Q(math.sin(theta - h)))
+    hi = (Q(math.cos(theta + h)), Q(math.sin(theta + h)))
+    return arc(lo, hi)
+
+
+def stop_tangent(mu: Q, s: float) -> Optional[Q]:
+    """Upper bound on tan(stop angle); None when every push may stop."""
+    phi = math.atan(float(mu))
+    a = phi + math.asin(min(1.0, s * math.cos(phi))) if s > 0 else phi
+    if a >= math.pi / 2 - 1e-9:
+        return None
+    if s <= 0:
+        return mu
+    return max(mu, Q(math.tan(a)) * (1 + Q(1, 10 ** 9)))
+
+
+def _stop_arc(t: V, mu_stop: Optional[Q]) -> Arc:
+    dn = neg(left(t))
+    if mu_stop is None:
+        return arc(neg(t), t)
+    return arc(sub(dn, scale(t, mu_stop)), add(dn, scale(t, mu_stop)))
+
+
+def surface_arcs(t: V, mu_lo: Q, mu_stop: Optional[Q]):
+    """(stop, slide toward +t, slide toward −t, leave) for a wall along t."""
+    dn = neg(left(t))
+    return (_stop_arc(t, mu_stop), arc(add(dn, scale(t, mu_lo)), t),
+            arc(neg(t), sub(dn, scale(t, mu_lo))), arc(t, neg(t)))
+
+
+def corner_arcs(t1: V, t2: V, mu_lo: Q, mu_stop: Optional[Q]):
+    """(stops, slide back along t1, slide on along t2, free) at a vertex."""
+    dn1, dn2 = neg(left(t1)), neg(left(t2))
+    concave = cross(t1, t2) > 0
+    between = arc(dn1, dn2) if concave else arc(dn2, dn1)
+    stops = [_stop_arc(t1, mu_stop), _stop_arc(t2, mu_stop), between]
+    back = arc(neg(t1), sub(dn1, scale(t1, mu_lo)))
+    fwd = arc(add(dn2, scale(t2, mu_lo)), t2)
+    free = [arc(t2, neg(t1))] if concave else [arc(t1, neg(t1)), arc(t2, neg(t2))]
+    return stops, back, fwd, free
+
+
+# ---------------------------------------------------------------------------
+# Z3 (linear real arithmetic)
+# ---------------------------------------------------------------------------
+
+class LRA:
+    """A fresh Z3 context per check, with a time limit; answers kept verbatim."""
+
+    def __init__(self, timeout_s: float = 30.0):
+        import z3
+
+        self.z3 = z3
+        self.ctx = z3.Context()
+        self.s = z3.Solver(ctx=self.ctx)
+        self.s.set("timeout", int(timeout_s * 1000))
+
+    def real(self, name):
+        return self.z3.Real(name, self.ctx)
+
+    def val(self, q: Q):
+        return self.z3.RealVal(f"{q.numerator}/{q.denominator}", self.ctx)
+
+    def inside(self, p, poly: Sequence[V], strict: bool = False):
+        """p in the closed (or open) convex CCW polygon."""
+        cs = []
+        n = len(poly)
+        for i in range(n):
+            a, b = poly[i], poly[(i + 1) % n]
+            e = sub(b, a)
+            lhs = self.val(e[0]) * (p[1] - self.val(a[1])) - self.val(e[1]) * (p[0] - self.val(a[0]))
+            cs.append(lhs > 0 if strict else lhs >= 0)
+        return self.z3.And(*cs)
+
+    def on_segment(self, p, a: V, b: V, name: str):
+        u = self.real(name)
+        return self.z3.And(u >= 0, u <= 1,
+                           p[0] == self.val(a[0]) + u * self.val(b[0] - a[0]),
+                           p[1] == self.val(a[1]) + u * self.val(b[1] - a[1]))
+
+    def in_cell(self, p, cell, name: str):
+        kind, geom = cell
+        if kind == "corner":
+            return self.z3.And(p[0] == self.val(geom[0]), p[1] == self.val(geom[1]))
+        if kind == "interval":
+            return self.on_segment(p, geom[0], geom[1], name)
+        return self.inside(p, geom)
+
+    def check(self):
+        r = self.s.check()
+        if r == self.z3.sat:
+            m = self.s.model()
+            return "sat", m
+        if r == self.z3.unsat:
+            return "unsat", None
+        return "unknown", self.s.reason_unknown()
+
+    def value(self, m, v) -> Q:
+        x = m.eval(v, model_completion=True)
+        return Q(x.numerator_as_long(), x.denominator_as_long())
+
+
+def ball_polygon(eps: Q) -> List[V]:
+    """Rational polygon containing the disk of radius eps (verified exactly)."""
+    if eps == 0:
+        return [(Q(0), Q(0))]
+    r = float(eps) / math.cos(math.pi / BALL_SIDES) * (1 + 1e-6)
+    pts = [(Q(r * math.cos(2 * math.pi * (k + 0.5) / BALL_SIDES)),
+            Q(r * math.sin(2 * math.pi * (k + 0.5) / BALL_SIDES))) for k in range(BALL_SIDES)]
+    for i in range(BALL_SIDES):
+        a, b = pts[i], pts[(i + 1) % BALL_SIDES]
+        e = sub(b, a)
+        if cross(e, neg(a)) ** 2 < eps * eps * dot(e, e) or cross(e, neg(a)) < 0:
+            raise ArithmeticError("ball polygon does not contain the disk")
+    return pts
+
+
+# ---------------------------------------------------------------------------
+# Strategy content
+# ---------------------------------------------------------------------------
+
+def region_cells(region: dict) -> List[Tuple[str, object]]:
+    """Cells of a Region message: ("interval", (p, q)), ("corner", p), ("area", [pts])."""
+    out: List[Tuple[str, object]] = []
+    for s in region.get("intervals", []):
+        out.append(("interval", (qv(s.get("a", {})), qv(s.get("b", {})))))
+    for c in region.get("corners", []):
+        out.append(("corner", qv(c)))
+    for a in region.get("areas", []):
+        pts = [qv(p) for p in a.get("exterior", {}).get("points", [])]
+        if area2(pts) < 0:
+            pts.reverse()
+        out.append(("area", pts))
+    return out
+
+
+def _areas(entries: Sequence[dict]) -> List[List[V]]:
+    out = []
+    for a in entries:
+        pts = [qv(p) for p in a.get("exterior", {}).get("points", [])]
+        if area2(pts) < 0:
+            pts.reverse()
+        out.append(pts)
+    return out
+
+
+def _collinear(a: V, b: V, p: V, q: V) -> bool:
+    t = sub(b, a)
+    return cross(t, sub(p, a)) == 0 and cross(t, sub(q, a)) == 0
+
+
+def interval_covered(p: V, q: V, segments: Iterable[Tuple[V, V]]) -> bool:
+    """Closed segment p→q lies in the union of the given closed segments."""
+    t = sub(q, p)
+    L2 = dot(t, t)
+    spans = []
+    for a, b in segments:
+        if not _collinear(p, q, a, b):
+            continue
+        u0, u1 = sorted((dot(sub(a, p), t) / L2, dot(sub(b, p), t) / L2))
+        spans.append((u0, u1))
+    spans.sort()
+    reach = Q(0)
+    for u0, u1 in spans:
+        if u0 > reach:
+            break
+        reach = max(reach, u1)
+    return reach >= 1 if spans and spans[0][0] <= 0 else False
+
+
+def point_on(p: V, a: V, b: V) -> bool:
+    return cross(sub(b, a), sub(p, a)) == 0 and dot(sub(p, a), sub(p, b)) <= 0
+
+
+# ---------------------------------------------------------------------------
+# The pre-image witness check
+# ---------------------------------------------------------------------------
+
+class WitnessCheck:
+    """Local checks of one policy region's ranked witness (see module docstring)."""
+
+    def __init__(self, geo: Geometry, cone: Arc, target: List[Tuple[str, object]],
+                 target_goal: Optional[List[List[V]]], pieces: List[dict], stop_speed: float):
+        self.geo, self.cone, self.s = geo, cone, stop_speed
+        self.target = target
+        self.goal = target_goal
+        self.areas, self.segs, self.corners = [], [], []
+        for p in pieces:
+            pts = [qv(x) for x in p.get("points", [])]
+            r = int(p.get("rank", 0))
+            if len(pts) == 1:
+                self.corners.append((pts[0], r))
+            elif len(pts) == 2:
+                self.segs.append((pts[0], pts[1], r))
+            else:
+                self.areas.append((pts, r))
+        self.edge_owner: Dict[Tuple[V, V], int] = {}
+        for i, (pts, _) in enumerate(self.areas):
+            for k in range(len(pts)):
+                self.edge_owner[(pts[k], pts[(k + 1) % len(pts)])] = i
+        self.problems: List[str] = []
+
+    # -- helpers ------------------------------------------------------------
+
+    def exits(self, m: V) -> bool:
+        """Some cone direction v has v·m > 0."""
+        s, w = self.cone
+        return dot(dir_of(s), m) > 0 or dot(dir_of(s + w), m) > 0
+
+    def fail(self, msg: str) -> bool:
+        self.problems.append(msg)
+        return False
+
+    def in_target(self, kind: str, geom) -> bool:
+        if self.goal is not None:
+            pts = [geom[0], geom[1]] if kind == "interval" else [geom]
+            if any(all(locate_convex(p, g) is not None for p in pts) for g in self.goal):
+                return True
+        segs = [g for k, g in self.target if k == "interval"]
+        if kind == "interval":
+            return interval_covered(geom[0], geom[1], segs)
+        return any(g == geom for k, g in self.target if k == "corner") or \
+            any(point_on(geom, a, b) for a, b in segs)
+
+    def lower_at(self, x: V, r: int, own: int) -> bool:
+        """Leaving area piece ``own`` (rank r) at its vertex x leads only to lower ranks.
+
+        Free directions must enter area pieces of rank < r (their tangent
+        cones at x must cover them); if the cone can hit an obstacle at x the
+        contact state there (the corner piece at a vertex of F, or the wall
+        pieces through x) must have rank < r.
+        """
+        cones = []
+        for i, (pts, rr) in enumerate(self.areas):
+            c = tangent_cone(x, pts)
+            if c is None:
+                continue
+            cones.append(c)
+            if i != own and rr >= r and arcs_meet(c, self.cone):
+                return self.fail(f"at {fmt(x)} the cone can enter area piece {i} of rank {rr} >= {r}")
+        blocked, _ = self.geo.blocked(x)
+        if any(arcs_meet(self.cone, b) for b in blocked):
+            if self.geo.corner(x) is not None:
+                if not any(c == x and rr < r for c, rr in self.corners):
+                    return self.fail(f"at {fmt(x)} the part may hit a vertex with no corner piece of rank < {r}")
+            elif not self.contact_at(x, r):
+                return False
+        if not arcs_cover(self.cone, cones + blocked):
+            return self.fail(f"at {fmt(x)} some cone direction leads outside the witness")
+        return True
+
+    def contact_at(self, x: V, r: int) -> bool:
+        """Hitting a wall at its interior point x leads only into lower ranks."""
+        here = [(p, q, rr) for p, q, rr in self.segs if point_on(x, p, q)]
+        if not here:
+            return self.fail(f"at {fmt(x)} the part may hit a wall with no wall piece")
+        p, q, _ = here[0]
+        wall = self.geo.wall(p, q)
+        if wall is None:
+            return self.fail(f"interval {fmt(p)}-{fmt(q)} is not a C-surface")
+        stop, fwd, back, _ = surface_arcs(sub(q, p), wall[0], stop_tangent(wall[1], self.s))
+        if arcs_meet(self.cone, stop) and not self.in_target("corner", x):
+            return self.fail(f"at {fmt(x)} the part may stop outside the next subgoal")
+        for go, ahead in ((arcs_meet(self.cone, fwd), True), (arcs_meet(self.cone, back), False)):
+            if go and not any(rr < r and (b != x if ahead else a != x) for a, b, rr in here):
+                return self.fail(f"at {fmt(x)} a slide enters no wall piece of rank < {r}")
+        return True
+
+    # -- the three kinds of pieces --------------------------------------------
+
+    def check_area(self, i: int) -> bool:
+        pts, r = self.areas[i]
+        if not convex_ccw(pts):
+            return self.fail(f"area piece {i} is not a convex counter-clockwise polygon")
+        if not self.geo.free_polygon(pts):
+            return self.fail(f"area piece {i} is not in free space")
+        n = len(pts)
+        for k in range(n):
+            a, b = pts[k], pts[(k + 1) % n]
+            m = (b[1] - a[1], a[0] - b[0])  # outward normal
+            if not self.exits(m):
+                continue
+            j = self.edge_owner.get((b, a))
+            if j is not None:
+                if self.areas[j][1] >= r:
+                    return self.fail(f"area piece {i} (rank {r}) flows into piece {j} of rank {self.areas[j][1]}")
+                continue
+            walls = [(p, q) for p, q, rr in self.segs if rr < r]
+            if interval_covered(b, a, walls) or interval_covered(a, b, walls):
+                continue
+            return self.fail(f"area piece {i} may leave through edge {fmt(a)}-{fmt(b)} into nothing of lower rank")
+        for k in range(n):
+            x = pts[k]
+            own = tangent_cone(x, pts)
+            if own is not None and arc_within(self.cone, own):
+                continue
+            if not self.lower_at(x, r, i):
+                return False
+        return True
+
+    def check_segment(self, j: int) -> bool:
+        p, q, r = self.segs[j]
+        wall = self.geo.wall(p, q)
+        if wall is None:
+            return self.fail(f"interval {fmt(p)}-{fmt(q)} is not a C-surface with free space on its left")
+        mu_lo, mu_hi = wall
+        t = sub(q, p)
+        stop, fwd, back, leave = surface_arcs(t, mu_lo, stop_tangent(mu_hi, self.s))
+        may_stop, f, b, lv = (arcs_meet(self.cone, a) for a in (stop, fwd, back, leave))
+        if f and b:
+            return self.fail(f"interval {fmt(p)}-{fmt(q)}: sliding both ways is possible")
+        if lv and (may_stop or f or b):
+            return self.fail(f"interval {fmt(p)}-{fmt(q)}: the cone may both leave and push")
+        if may_stop and not self.in_target("interval", (p, q)):
+            return self.fail(f"interval {fmt(p)}-{fmt(q)} may stop outside the next subgoal")
+        for end, go in ((q, f), (p, b)):
+            if go and not self._continues(end, p, q, r):
+                return False
+        if lv:
+            edges = [(pts[k], pts[(k + 1) % len(pts)]) for pts, rr in self.areas if rr < r
+                     for k in range(len(pts))]
+            if not interval_covered(p, q, edges):
+                return self.fail(f"interval {fmt(p)}-{fmt(q)}: leaving it enters nothing of lower rank")
+        return True
+
+    def _continues(self, end: V, p: V, q: V, r: int) -> bool:
+        """A slide reaching ``end`` goes on into a lower-rank piece."""
+        if self.geo.corner(end) is not None:
+            if any(c == end and rr < r for c, rr in self.corners):
+                return True
+            return self.fail(f"slide reaches the vertex {fmt(end)} with no corner piece of lower rank")
+        for a, b, rr in self.segs:
+            if rr < r and _collinear(p, q, a, b) and (a == end or b == end) and (a, b) != (p, q):
+                return True
+        return self.fail(f"slide reaches {fmt(end)} with no wall piece of lower rank beyond it")
+
+    def check_corner(self, k: int) -> bool:
+        x, r = self.corners[k]
+        c = self.geo.corner(x)
+        if c is None:
+            return self.fail(f"corner {fmt(x)} is not a vertex of free space with one free wedge")
+        t1, t2, mu_lo, mu_hi = c
+        stops, back, fwd, free = corner_arcs(t1, t2, mu_lo, stop_tangent(mu_hi, self.s))
+        if any(arcs_meet(self.cone, a) for a in stops) and not self.in_target("corner", x):
+            return self.fail(f"corner {fmt(x)} may stop outside the next subgoal")
+        for go, direction in ((arcs_meet(self.cone, back), neg(t1)), (arcs_meet(self.cone, fwd), t2)):
+            if go and not any(rr < r and ((a == x and cross(sub(b, a), direction) == 0 and dot(sub(b, a), direction) > 0)
+                                          or (b == x and cross(sub(a, b), direction) == 0 and dot(sub(a, b), direction) > 0))
+                              for a, b, rr in self.segs):
+                return self.fail(f"corner {fmt(x)}: a slide leads onto no wall piece of lower rank")
+        if any(arcs_meet(self.cone, f) for f in free):
+            for pts, rr in self.areas:
+                tc = tangent_cone(x, pts)
+                if tc is not None and rr >= r and arcs_meet(tc, self.cone):
+                    return self.fail(f"corner {fmt(x)}: leaving enters a piece of rank {rr} >= {r}")
+            cones = [tangent_cone(x, pts) for pts, _ in self.areas]
+            blocked, _ = self.geo.blocked(x)
+            if not arcs_cover(self.cone, [c for c in cones if c is not None] + blocked):
+                return self.fail(f"corner {fmt(x)}: some departure leads outside the witness")
+        return True
+
+    def run(self) -> bool:
+        ok = all(self.check_area(i) for i in range(len(self.areas)))
+        ok = ok and all(self.check_segment(j) for j in range(len(self.segs)))
+        return ok and all(self.check_corner(k) for k in range(len(self.corners)))
+
+    def _area_covered(self, g: List[V]) -> bool:
+        """Free points of convex cell g lie in the area pieces (exact clipping).
+
+        Subtracts C-obstacle pieces and witness pieces from g; what is left
+        must have zero area.  That suffices: the pieces are closed, so their
+        union covers the closure of g ∩ int(F), which is g ∩ F.
+        """
+        remaining = [g]
+        for poly in [c for c, _ in self.geo.pieces] + [pts for pts, _ in self.areas]:
+            nxt = []
+            for r in remaining:
+                if _bbox_apart(r, poly):
+                    nxt.append(r)
+                else:
+                    nxt.extend(convex_minus(r, poly))
+            remaining = nxt
+            if not remaining:
+                return True
+        left_over = next(r for r in remaining)
+        return self.fail(f"start cell region near {fmt(left_over[0])} is not covered by the witness")
+
+    def covers(self, cells: Sequence[Tuple[str, object]], lra_timeout: float) -> bool:
+        """Every consistent cell lies in the witness."""
+        seg_list = [(a, b) for a, b, _ in self.segs]
+        for kind, g in cells:
+            if kind == "corner":
+                if not any(c == g for c, _ in self.corners) and not any(point_on(g, a, b) for a, b in seg_list):
+                    return self.fail(f"cell {fmt(g)} is not covered by the witness")
+            elif kind == "interval":
+                if not interval_covered(g[0], g[1], seg_list):
+                    return self.fail(f"cell {fmt(g[0])}-{fmt(g[1])} is not covered by the witness")
+                for end in g:
+                    if self.geo.corner(end) is not None and not any(c == end for c, _ in self.corners):
+                        return self.fail(f"the vertex {fmt(end)} of a cell has no corner piece")
+            elif not self._area_covered(g):
+                return False
+        return True
+
+
+def fmt(p: V) -> str:
+    return f"({float(p[0]):.6g}, {float(p[1]):.6g})"
+
+
+# ---------------------------------------------------------------------------
+# Obligations
+# ---------------------------------------------------------------------------
+
+def _entry(kind: str, level: int, region: int, verdict: str, method: str, t0: float,
+           detail: str, counterexample: Optional[dict] = None) -> dict:
+    out = {"kind": f"OBLIGATION_KIND_{kind}", "level": level, "region": region,
+           "verdict": verdict, "method": method, "seconds": time.monotonic() - t0, "detail": detail}
+    if counterexample:
+        out["counterexample"] = counterexample
+    return out
+
+
+def _z3_outside(geo: Geometry, cells, covers: List[List[V]], *, ball: Optional[List[V]],
+                free_only: bool, timeout: float):
+    """Find a point of some cell (moved by a ball vector) outside every cover piece.
+
+    Returns ("unsat", None) when none exists, ("sat", (cell, point, moved)) or
+    ("unknown", reason).
+    """
+    z = LRA(timeout)
+    p = (z.real("px"), z.real("py"))
+    o = (z.real("ox"), z.real("oy"))
+    choices = []
+    for k, cell in enumerate(cells):
+        choices.append(z.in_cell(p, cell, f"u{k}"))
+    z.s.add(z.z3.Or(*choices) if choices else z.z3.BoolVal(False, z.ctx))
+    if free_only:
+        xmin, ymin, xmax, ymax = geo.box
+        z.s.add(p[0] >= z.val(xmin), p[0] <= z.val(xmax), p[1] >= z.val(ymin), p[1] <= z.val(ymax))
+        for poly, _ in geo.pieces:
+            z.s.add(z.z3.Not(z.inside(p, poly, strict=True)))
+    if ball is None:
+        z.s.add(o[0] == p[0], o[1] == p[1])
+    else:
+        b = (z.real("bx"), z.real("by"))
+        z.s.add(z.inside(b, ball) if len(ball) >= 3 else z.z3.And(b[0] == 0, b[1] == 0))
+        z.s.add(o[0] == p[0] + b[0], o[1] == p[1] + b[1])
+    for poly in covers:
+        z.s.add(z.z3.Not(z.inside(o, poly)))
+    res, m = z.check()
+    if res == "sat":
+        pt = (z.value(m, p[0]), z.value(m, p[1]))
+        ob = (z.value(m, o[0]), z.value(m, o[1]))
+        return "sat", (pt, ob)
+    return res, m
+
+
+def _cx(point: V, obs: Optional[V], failure: str) -> dict:
+    out = {"start": {"x": float(point[0]), "y": float(point[1])}, "failure": failure}
+    if obs is not None:
+        out["observations"] = [{"x": float(obs[0]), "y": float(obs[1])}]
+    return out
+
+
+def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> dict:
+    """Decide every obligation of DESIGN §3 for ``strategy`` on ``task``.
+
+    Parameters
+    ----------
+    task : solver.task.Task
+    strategy : dict
+        The proto3 JSON form of ``finemotion.v1.Strategy``.
+    replay : callable, optional
+        ``replay(kind, level, region, point, observation) -> dict or None``:
+        tries to turn a failed check into a concrete failing execution
+        (a Counterexample dict).  Without a replay a failed check is UNKNOWN,
+        never REFUTED.
+    timeout : float
+        Time limit for each Z3 query (seconds).
+
+    Returns
+    -------
+    dict
+        The proto3 JSON form of ``finemotion.v1.Certificate``.
+    """
+    import z3
+
+    t_all = time.monotonic()
+    geo = Geometry(task)
+    levels = strategy.get("levels", [])
+    assumptions = strategy.get("assumptions", {})
+    eta = float(assumptions.get("coneWidening", 1e-4))
+    stop_speed = float(assumptions.get("stopSpeedFraction", task.options.stop_speed_fraction))
+    ball = ball_polygon(Q(task.eps_c))
+    goal = convex_parts(task.goal)
+    obligations: List[dict] = []
+
+    def verdict_for(kind, level, region, point, obs, why, t0, method):
+        if replay is not None and point is not None:
+            cex = replay(kind, level, region, point, obs)
+            if cex:
+                obligations.append(_entry(kind, level, region, "REFUTED", "SIMULATION", t0, why, cex))
+                return
+        obligations.append(_entry(kind, level, region, "UNKNOWN", method, t0, why,
+                                  _cx(point, obs, why) if point is not None else None))
+
+    if not levels:
+        obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+                                  "strategy has no levels"))
+    for li, lv in enumerate(levels):
+        level = int(lv.get("level", len(levels) - li))
+        cells = [c for r in lv.get("cells", []) for c in region_cells(r)]
+        if not cells:
+            cells = region_cells(lv.get("subgoal", {}))
+        policy = lv.get("policy", [])
+        region_polys = [_areas(p.get("observation", [])) for p in policy]
+        bad_area = next((a for ps in region_polys for a in ps if not convex_ccw(a)), None)
+        bad_cell = next((g for k, g in cells if k == "area" and not convex_ccw(g)), None)
+        if bad_area is not None or bad_cell is not None:
+            obligations.append(_entry("POLICY_TOTALITY", level, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+                                      "areas must be convex counter-clockwise polygons"))
+            continue
+        # Coverage: start ∩ F ⊆ R^L.
+        if li == 0:
+            t0 = time.monotonic()
+            starts = [("area", part) for part in convex_parts(task.start)]
+            res, info = _z3_outside(geo, starts, [g for k, g in cells if k == "area"], ball=None,
+                                    free_only=True, timeout=timeout)
+            if res == "unsat":
+                obligations.append(_entry("COVERAGE", level, -1, "PROVED", "Z3_LRA", t0,
+                                          "start ∩ F lies in the top subgoal"))
+            elif res == "sat":
+                verdict_for("COVERAGE", level, -1, info[0], info[0],
+                            f"start point {fmt(info[0])} lies outside the top subgoal", t0, "Z3_LRA")
+            else:
+                obligations.append(_entry("COVERAGE", level, -1, "UNKNOWN", "Z3_LRA", t0, f"z3: {info}"))
+        # Totality: every possible observation lies in a policy region.
+        t0 = time.monotonic()
+        res, info = _z3_outside(geo, cells, [a for ps in region_polys for a in ps], ball=ball,
+                                free_only=False, timeout=timeout)
+        if res == "unsat":
+            obligations.append(_entry("POLICY_TOTALITY", level, -1, "PROVED", "Z3_LRA", t0,
+                                      f"R^{level} ⊕ B(ε_c) lies in the policy regions"))
+        elif res == "sat":
+            verdict_for("POLICY_TOTALITY", level, -1, info[0], info[1],
+                        f"observation {fmt(info[1])} of {fmt(info[0])} is in no policy region", t0, "Z3_LRA")
+        else:
+            obligations.append(_entry("POLICY_TOTALITY", level, -1, "UNKNOWN", "Z3_LRA", t0, f"z3: {info}"))
+        # Target of this level's motions.
+        if li + 1 < len(levels):
+            nxt = levels[li + 1]
+            target = [c for r in nxt.get("cells", []) for c in region_cells(r)] or \
+                region_cells(nxt.get("subgoal", {}))
+            target_goal = None
+        else:
+            target, target_goal = [], goal
+        for ri, pol in enumerate(policy):
+            listed = set(int(i) for i in pol.get("consistentCells", []))
+            mine = [cells[i] for i in sorted(listed) if 0 <= i < len(cells)]
+            others = [c for i, c in enumerate(cells) if i not in listed]
+            # Recognition: cells not listed are out of sensing range of the region.
+            t0 = time.monotonic()
+            res, info = _z3_inside_any(geo, others, region_polys[ri], ball, timeout)
+            if res == "unsat":
+                obligations.append(_entry("RECOGNITION", level, ri, "PROVED", "Z3_LRA", t0,
+                                          "every cell the observation allows was checked"))
+            elif res == "sat":
+                verdict_for("RECOGNITION", level, ri, info[0], info[1],
+                            f"{fmt(info[0])} can be observed in this region but was not checked", t0, "Z3_LRA")
+            else:
+                obligations.append(_entry("RECOGNITION", level, ri, "UNKNOWN", "Z3_LRA", t0, f"z3: {info}"))
+            t0 = time.monotonic()
+            if pol.get("done"):
+                res, info = _z3_outside(geo, mine, goal, ball=None, free_only=True, timeout=timeout)
+                ok = res == "unsat"
+                kind_detail = "every consistent cell lies in the goal" if ok else \
+                    (f"{fmt(info[0])} is consistent but not in the goal" if res == "sat" else f"z3: {info}")
+                if ok:
+                    obligations.append(_entry("TERMINATION", level, ri, "PROVED", "Z3_LRA", t0, kind_detail))
+                else:
+                    verdict_for("TERMINATION", level, ri, info[0] if res == "sat" else None,
+                                None, kind_detail, t0, "Z3_LRA")
+                continue
+            cone = cone_of(float(pol.get("direction", 0.0)), task.eps_v, eta)
+            wc = WitnessCheck(geo, cone, target, target_goal,
+                              pol.get("witness", {}).get("pieces", []), stop_speed)
+            ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, timeout) and wc.run()
+            why = "; ".join(wc.problems[:3]) if wc.problems else "strategy carries no witness"
+            if ok:
+                obligations.append(_entry("PRE_IMAGE", level, ri, "PROVED", "EXACT_RATIONAL", t0,
+                                          f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, "
+                                          f"{len(wc.corners)} corners; ranks decrease"))
+                obligations.append(_entry("TERMINATION", level, ri, "PROVED", "EXACT_RATIONAL", t0,
+                                          "the motion stops (ranks), only in the next subgoal; "
+                                          "the stick predicate then fires"))
+            else:
+                sample = _sample_point(mine)
+                verdict_for("PRE_IMAGE", level, ri, sample, None, why, t0, "EXACT_RATIONAL")
+                obligations.append(_entry("TERMINATION", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0,
+                                          "depends on the pre-image obligation"))
+    certified = bool(obligations) and all(o["verdict"] == "PROVED" for o in obligations)
+    return {
+        "formatVersion": FORMAT_VERSION,
+        "taskHash": strategy.get("taskHash", ""),
+        "strategyHash": strategy_hash(strategy),
+        "checkerVersion": CHECKER_VERSION,
+        "z3Version": z3.get_version_string(),
+        "obligations": obligations,
+        "certified": certified,
+        "seconds": time.monotonic() - t_all,
+    }
+
+
+def _z3_inside_any(geo, cells, polys, ball, timeout):
+    """A point of some cell whose observation can fall in one of ``polys``."""
+    if not cells or not polys:
+        return "unsat", None
+    z = LRA(timeout)
+    p = (z.real("px"), z.real("py"))
+    b = (z.real("bx"), z.real("by"))
+    z.s.add(z.z3.Or(*[z.in_cell(p, c, f"u{k}") for k, c in enumerate(cells)]))
+    z.s.add(z.inside(b, ball) if len(ball) >= 3 else z.z3.And(b[0] == 0, b[1] == 0))
+    o = (p[0] + b[0], p[1] + b[1])
+    z.s.add(z.z3.Or(*[z.inside(o, poly) for poly in polys]))
+    res, m = z.check()
+    if res == "sat":
+        return "sat", ((z.value(m, p[0]), z.value(m, p[1])),
+                       (z.value(m, p[0]) + z.value(m, b[0]), z.value(m, p[1]) + z.value(m, b[1])))
+    return res, m
+
+
+def _sample_point(cells) -> Optional[V]:
+    for kind, g in cells:
+        if kind == "corner":
+            return g
+        if kind == "interval":
+            return scale(add(g[0], g[1]), Q(1, 2))
+        return scale(add(g[0], g[1 if len(g) < 3 else 2]), Q(1, 2))
+    return None
+
+
+def strategy_hash(strategy: dict) -> str:
+    """SHA-256 of the strategy's canonical JSON, without its witnesses."""
+    return hashlib.sha256(json.dumps(strategy, sort_keys=True, separators=(",", ":")).encode()).hexdigest()

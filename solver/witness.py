@@ -1,0 +1,200 @@
+"""Untrusted builder of inductive witnesses for the certificate checker.
+
+For a policy region with command θ this builds the per-direction cell
+complex (:mod:`solver.projection`), marks the cells where stopping is
+allowed (those inside the next subgoal), computes the strong backprojection
+and keeps the cells reachable from the region's consistent cells, each with
+its rank (the position of its component in the condensation: every
+successor has a smaller rank).  Coordinates are then made exact: points on a
+C-obstacle vertex or edge are snapped onto it in rational arithmetic, so
+that the checker's exact tests see the walls the pieces lie on.
+
+Nothing here is trusted: :func:`solver.certify.check` verifies every piece.
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction as Q
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import shapely
+from shapely.geometry import LineString, Point as ShPoint, Polygon
+from shapely.ops import unary_union
+
+from . import certify as cert
+from .geometry import FreeSpace, GEOM_TOL
+from .projection import EDGE, FACE, VERTEX, backproject, build_complex
+from .task import Task
+
+SNAP_TOL = 1e-8
+
+
+class Snapper:
+    """Maps float points to exact points on the task's exact C-obstacles."""
+
+    def __init__(self, geo: cert.Geometry):
+        self.vertices = sorted({v for poly, _ in geo.pieces for v in poly})
+        self.edges = [(poly[i], poly[(i + 1) % len(poly)]) for poly, _ in geo.pieces for i in range(len(poly))]
+        xmin, ymin, xmax, ymax = geo.box
+        self.box_lines = [((xmin, ymin), (xmax, ymin)), ((xmax, ymin), (xmax, ymax)),
+                          ((xmax, ymax), (xmin, ymax)), ((xmin, ymax), (xmin, ymin))]
+        self.cache: Dict[Tuple[float, float], cert.V] = {}
+
+    def __call__(self, p) -> cert.V:
+        key = (float(p[0]), float(p[1]))
+        hit = self.cache.get(key)
+        if hit is not None:
+            return hit
+        x, y = key
+        for v in self.vertices:
+            if abs(float(v[0]) - x) <= SNAP_TOL and abs(float(v[1]) - y) <= SNAP_TOL:
+                self.cache[key] = v
+                return v
+        exact = (Q(x), Q(y))
+        for a, b in self.edges + self.box_lines:
+            ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+            dx, dy = bx - ax, by - ay
+            L2 = dx * dx + dy * dy
+            if L2 == 0:
+                continue
+            u = ((x - ax) * dx + (y - ay) * dy) / L2
+            if -1e-9 <= u <= 1 + 1e-9 and abs((x - ax) * dy - (y - ay) * dx) / math.sqrt(L2) <= SNAP_TOL:
+                t = cert.sub(b, a)
+                uq = cert.dot(cert.sub(exact, a), t) / cert.dot(t, t)
+                exact = cert.add(a, cert.scale(t, uq))
+                break
+        self.cache[key] = exact
+        return exact
+
+
+def _qs(v: cert.V) -> dict:
+    return {"x": str(v[0]), "y": str(v[1])}
+
+
+def _edge_splits(space: FreeSpace, points) -> Dict[int, List[float]]:
+    edges = [e for ring in space.rings for e in ring]
+    out: Dict[int, List[float]] = {}
+    for p in points:
+        for k, e in enumerate(edges):
+            ax, ay = e.a
+            dx, dy = e.b[0] - ax, e.b[1] - ay
+            L2 = dx * dx + dy * dy
+            u = ((p[0] - ax) * dx + (p[1] - ay) * dy) / L2
+            if 1e-12 < u < 1 - 1e-12 and abs((p[0] - ax) * dy - (p[1] - ay) * dx) / math.sqrt(L2) <= GEOM_TOL:
+                out.setdefault(k, []).append(u)
+    return out
+
+
+def _outline(polys) -> List[Tuple[float, float]]:
+    """Vertices of the union of the state areas: its shadow edges are what matters."""
+    if not polys:
+        return []
+    u = unary_union(polys)
+    out = []
+    for poly in getattr(u, "geoms", [u]):
+        for ring in [poly.exterior, *poly.interiors]:
+            out.extend(list(ring.coords)[:-1])
+    return out
+
+
+def _cell_geom(kind: str, g):
+    if kind == "corner":
+        return ShPoint(float(g[0]), float(g[1]))
+    if kind == "interval":
+        return LineString([(float(g[0][0]), float(g[0][1])), (float(g[1][0]), float(g[1][1]))])
+    return Polygon([(float(x), float(y)) for x, y in g])
+
+
+def build_witness(task: Task, space: FreeSpace, theta: float, states, target, goal_polygon,
+                  *, eta: float, stop_speed_fraction: float, snapper: Snapper) -> Optional[dict]:
+    """Witness dict for one policy region, or None if its motion is not provable this way.
+
+    ``states`` and ``target`` are lists of checker cells ("interval", (p, q)),
+    ("corner", p), ("area", pts); ``goal_polygon`` (shapely) replaces
+    ``target`` on the last level.
+    """
+    geoms = [_cell_geom(k, g) for k, g in states]
+    tgeoms = [_cell_geom(k, g) for k, g in target]
+    points = []
+    for k, g in list(states) + list(target):
+        if k == "corner":
+            points.append((float(g[0]), float(g[1])))
+        elif k == "interval":
+            points.extend((float(p[0]), float(p[1])) for p in g)
+        else:
+            points.extend((float(p[0]), float(p[1])) for p in g)
+    cx = build_complex(space, theta, task.eps_v, goal_polygon, eta=eta,
+                       stop_speed_fraction=stop_speed_fraction,
+                       splits=_edge_splits(space, points),
+                       point_sources=_outline([g for (k, _), g in zip(states, geoms) if k == "area"]))
+    target_geom = goal_polygon.buffer(GEOM_TOL) if goal_polygon is not None else \
+        unary_union([g.buffer(GEOM_TOL) for g in tgeoms]) if tgeoms else Polygon()
+    shapely.prepare(target_geom)
+    for c in cx.cells:
+        c.in_goal = c.kind != FACE and target_geom.covers(c.geom)
+    pre = backproject(cx)
+    start = set()
+    for (kind, _), g in zip(states, geoms):
+        hits = cx.locate(g)
+        if kind != "area":
+            hits = [h for h in hits if cx.cells[h].kind != FACE]
+        else:
+            # A point on a one-way face boundary moves into the downstream
+            # cell, which the graph reaches anyway; the checker verifies it.
+            hits = [h for h in hits if cx.cells[h].kind != FACE
+                    or cx.cells[h].geom.intersection(g).area > 1e-12]
+        start.update(hits)
+    seen, todo = set(start), list(start)
+    while todo:
+        v = todo.pop()
+        for w in cx.cells[v].succ:
+            if w not in seen:
+                seen.add(w)
+                todo.append(w)
+    if not seen or not all(pre.strong[v] for v in seen):
+        return None
+    pieces = []
+    for v in sorted(seen):
+        c = cx.cells[v]
+        rank = cx.scc_of[v]
+        if c.kind == FACE:
+            ring = list(shapely.orient_polygons(c.geom, exterior_cw=False).exterior.coords)[:-1]
+            pts = [snapper(p) for p in ring]
+            dedup = [p for i, p in enumerate(pts) if p != pts[i - 1]]
+            pieces.append({"rank": rank, "points": [_qs(p) for p in dedup]})
+        elif c.kind == EDGE:
+            p, q = c.geom.coords
+            pieces.append({"rank": rank, "points": [_qs(snapper(p)), _qs(snapper(q))]})
+        else:
+            pieces.append({"rank": rank, "points": [_qs(snapper(c.geom.coords[0]))]})
+    return {"pieces": pieces}
+
+
+def attach_witnesses(task: Task, strategy: dict, space: FreeSpace) -> int:
+    """Add a witness to every commanded policy region of ``strategy``; returns how many failed."""
+    geo = cert.Geometry(task)
+    snapper = Snapper(geo)
+    assumptions = strategy.get("assumptions", {})
+    eta = float(assumptions.get("coneWidening", 1e-4))
+    stop = float(assumptions.get("stopSpeedFraction", task.options.stop_speed_fraction))
+    levels = strategy.get("levels", [])
+    failed = 0
+    for li, lv in enumerate(levels):
+        cells = [c for r in lv.get("cells", []) for c in cert.region_cells(r)]
+        if li + 1 < len(levels):
+            target = [c for r in levels[li + 1].get("cells", []) for c in cert.region_cells(r)]
+            goal_polygon = None
+        else:
+            target, goal_polygon = [], Polygon(task.goal)
+        for pol in lv.get("policy", []):
+            if pol.get("done"):
+                continue
+            states = [cells[i] for i in pol.get("consistentCells", []) if 0 <= i < len(cells)]
+            w = build_witness(task, space, float(pol.get("direction", 0.0)), states, target, goal_polygon,
+                              eta=eta, stop_speed_fraction=stop, snapper=snapper)
+            if w is None:
+                failed += 1
+            else:
+                pol["witness"] = w
+    return failed

@@ -1,0 +1,525 @@
+"""End-to-end tests of the gRPC service against a real server process on loopback.
+
+One server subprocess (``python -m service --port 0``) serves the module;
+tests that need other settings (a tiny pool, a small message limit, a drain
+period) start their own, in-process (``create_server``) or as a subprocess.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import grpc
+import pytest
+from google.protobuf import descriptor_pool, json_format
+from grpc_reflection.v1alpha.proto_reflection_descriptor_database import ProtoReflectionDescriptorDatabase
+from shapely.geometry import Polygon
+from shapely.ops import unary_union
+
+from clients import Planner, PlannerError
+from clients import cli
+from finemotion.v1 import certificate_pb2, planner_pb2, strategy_pb2, task_pb2
+from service import ServiceConfig, create_server
+from solver.closedloop import simulate_strategy
+from solver.synthesis import synthesize, task_hash
+from solver.taskmodel import task_from_proto
+
+from tests.service_helpers import EXAMPLES, ServerProcess, comb_task, example, service_argv, with_options
+
+SERVICE = "finemotion.v1.PlannerService"
+EXACT = planner_pb2.SYNTHESIS_STATUS_EXACT_SOLUTION
+INFEASIBLE = planner_pb2.SYNTHESIS_STATUS_INFEASIBLE
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    proc = ServerProcess(service_argv("--workers", "4", "--max-queued", "32"),
+                         tmp_path_factory.mktemp("service") / "server.log")
+    yield proc
+    code = proc.terminate()
+    assert code == 0, proc.log_path.read_text()
+    # Every request was logged as one structured line with the agreed fields.
+    for entry in proc.requests():
+        assert {"ts", "method", "task_hash", "status", "duration_s"} <= set(entry), entry
+    assert proc.log()[-1]["event"] == "stopped"
+
+
+@pytest.fixture(scope="module")
+def planner(server):
+    with Planner(server.target, timeout=60) as p:
+        p.wait_until_ready(10)
+        yield p
+
+
+def task_message(d: dict) -> task_pb2.Task:
+    return json_format.ParseDict(d, task_pb2.Task())
+
+
+def in_process(d: dict):
+    """What the embedded default does: convert, then synthesize."""
+    return synthesize(task_from_proto(task_message(d)))
+
+
+def canonical_strategy(strategy) -> dict:
+    """The canonical JSON form of a strategy given as a dict or a message."""
+    if isinstance(strategy, dict):
+        strategy = json_format.ParseDict(strategy, strategy_pb2.Strategy())
+    return json_format.MessageToDict(strategy)
+
+
+def violations_of(error: PlannerError) -> dict:
+    return {v.field: v.description for v in error.violations}
+
+
+def assert_well_formed_certificate(cert: certificate_pb2.Certificate) -> None:
+    assert cert.obligations, "a certificate lists its obligations"
+    for ob in cert.obligations:
+        assert ob.kind != certificate_pb2.OBLIGATION_KIND_UNSPECIFIED
+        assert ob.verdict in (certificate_pb2.PROVED, certificate_pb2.REFUTED, certificate_pb2.UNKNOWN)
+    assert cert.certified == all(ob.verdict == certificate_pb2.PROVED for ob in cert.obligations)
+
+
+# --- health, reflection ------------------------------------------------------------------
+
+def test_health_is_serving(planner):
+    assert planner.health() == "SERVING"
+    assert planner.health(SERVICE) == "SERVING"
+
+
+def test_reflection_lists_the_planner_service(server):
+    with grpc.insecure_channel(server.target) as channel:
+        db = ProtoReflectionDescriptorDatabase(channel)
+        services = set(db.get_services())
+        assert SERVICE in services
+        assert "grpc.health.v1.Health" in services
+        # A generic client can learn the whole API from the server alone.
+        pool = descriptor_pool.DescriptorPool(db)
+        method = pool.FindServiceByName(SERVICE).FindMethodByName("SynthesizeStrategy")
+        assert method.server_streaming
+        assert "task" in method.input_type.fields_by_name
+
+
+# --- planning -----------------------------------------------------------------------------
+
+def test_plan_fig17_over_grpc_equals_in_process(planner, server):
+    task = example("lmt-fig17-sensing")
+    events = []
+    result = planner.plan(task, progress=events.append)
+    local = in_process(task)
+
+    assert local.status.name == "EXACT_SOLUTION" and local.motions == 2
+    assert result.status == EXACT
+    assert result.motions == local.motions == 2
+    assert list(result.infeasible_motions) == local.infeasible_motions == [1]
+    assert canonical_strategy(result.strategy) == canonical_strategy(local.strategy)
+    assert result.task_hash == local.strategy["taskHash"]
+    # Progress arrived from the stream, in order, before the result.
+    phases = [e.phase for e in events]
+    assert phases[0] == "geometry" and "projection" in phases and phases[-1] == "solve"
+    assert [e.elapsed_seconds for e in events] == sorted(e.elapsed_seconds for e in events)
+    assert result.stats["directions"] == local.stats["directions"]
+    # Certification: whatever the checker says, it is reported consistently.
+    if result.HasField("certificate"):
+        assert_well_formed_certificate(result.certificate)
+        assert result.certified == result.certificate.certified
+    else:
+        assert not result.certified and result.certification_detail
+    line = server.wait_for_request(method="SynthesizeStrategy", task_hash=result.task_hash, status="OK")
+    assert line["result"] == "EXACT_SOLUTION"
+
+
+def test_infeasible_task_is_a_normal_answer(planner):
+    task = with_options(example("infeasible-sticky"), directions=4)
+    result = planner.plan(task, skip_certification=True)
+    assert result.status == INFEASIBLE
+    assert not result.HasField("strategy") and result.reason
+    assert result.certification_detail == "" or not result.certified
+
+
+# --- malformed input ----------------------------------------------------------------------
+
+def _set(task: dict, path, value) -> dict:
+    out = json.loads(json.dumps(task))
+    node = out
+    for key in path[:-1]:
+        node = node[key]
+    if value is _DELETE:
+        del node[path[-1]]
+    else:
+        node[path[-1]] = value
+    return out
+
+
+_DELETE = object()
+BOWTIE = {"points": [{"x": -8, "y": 1}, {"x": 8, "y": 4}, {"x": 8, "y": 1}, {"x": -8, "y": 4}]}
+INSIDE_OBSTACLE = {"points": [{"x": -8, "y": -3}, {"x": -6, "y": -3}, {"x": -6, "y": -2}, {"x": -8, "y": -2}]}
+FAR_AWAY = {"points": [{"x": 50, "y": 50}, {"x": 51, "y": 50}, {"x": 51, "y": 51}]}
+
+MALFORMED = {
+    "missing workspace": (("workspace",), _DELETE, "task.workspace"),
+    "missing uncertainty": (("uncertainty",), _DELETE, "task.uncertainty"),
+    "self-intersecting start": (("start",), BOWTIE, "task.start.points"),
+    "too few goal points": (("goal", "points"), [{"x": 0, "y": 0}, {"x": 1, "y": 0}], "task.goal.points"),
+    "repeated vertex": (("obstacles", 0, "points", 1), {"x": -10, "y": -4}, "task.obstacles[0].points[1]"),
+    "NaN coordinate": (("goal", "points", 0, "x"), "NaN", "task.goal.points[0].x"),
+    "infinite coordinate": (("start", "points", 2, "y"), "Infinity", "task.start.points[2].y"),
+    "velocity error out of range": (("uncertainty", "velocityAngle"), 2.0, "task.uncertainty.velocity_angle"),
+    "negative sensing error": (("uncertainty", "position"), -0.1, "task.uncertainty.position"),
+    "negative friction": (("friction",), -1.0, "task.friction"),
+    "empty goal": (("goal",), FAR_AWAY, "task.goal"),
+    "start outside free space": (("start",), INSIDE_OBSTACLE, "task.start"),
+    "negative max motions": (("options", "maxMotions"), -1, "task.options.max_motions"),
+    "bad stop speed": (("options", "stopSpeedFraction"), 1.5, "task.options.stop_speed_fraction"),
+    "inverted workspace": (("workspace", "min", "x"), 20, "task.workspace"),
+}
+
+
+@pytest.mark.parametrize("kind", list(MALFORMED))
+def test_malformed_task_is_invalid_argument_naming_the_field(planner, kind):
+    path, value, field = MALFORMED[kind]
+    task = _set(example("lmt-fig11-two-motions"), path, value)
+    with pytest.raises(PlannerError) as info:
+        planner.plan(task)
+    error = info.value
+    assert error.code == grpc.StatusCode.INVALID_ARGUMENT
+    assert field in violations_of(error), error.violations
+    assert field in error.message
+    # Still serving, and serving correctly.
+    assert planner.health() == "SERVING"
+    assert planner.preimage(example("lmt-fig10-biased-search"), -0.87).covers_start
+
+
+def test_malformed_preimage_and_simulate_requests(planner):
+    task = example("lmt-fig10-biased-search")
+    with pytest.raises(PlannerError) as info:
+        planner.preimage(task, float("nan"))
+    assert info.value.code == grpc.StatusCode.INVALID_ARGUMENT and "direction" in violations_of(info.value)
+    with pytest.raises(PlannerError) as info:
+        planner.preimage(task, 0.0, goal={"points": [{"x": 0, "y": 0}, {"x": 1, "y": 1}]})
+    assert "goal.points" in violations_of(info.value)
+    with pytest.raises(PlannerError) as info:
+        planner.simulate(task, {"levels": []}, runs=5)
+    assert "strategy.levels" in violations_of(info.value)
+    # A JSON dict that is not a task fails before it is sent, naming the reason.
+    with pytest.raises(PlannerError) as info:
+        planner.plan(dict(task, maxMotion=3))
+    assert info.value.code == grpc.StatusCode.INVALID_ARGUMENT and "maxMotion" in info.value.message
+
+
+def test_limits_are_resource_exhausted_and_named(planner):
+    task = example("lmt-fig10-biased-search")
+    cases = [
+        (with_options(task, directions=100_000), "max_directions", "task.options.directions"),
+        (with_options(task, maxMotions=50), "max_motions", "task.options.max_motions"),
+        (with_options(task, timeLimitSeconds=1e6), "max_time_limit_seconds", "task.options.time_limit_seconds"),
+        (_set(task, ("obstacles", 0, "points"), [{"x": float(i), "y": float(i * i % 7)} for i in range(300)]),
+         "max_vertices_per_polygon", "task.obstacles[0].points"),
+    ]
+    for bad, limit, field in cases:
+        with pytest.raises(PlannerError) as info:
+            planner.plan(bad)
+        error = info.value
+        assert error.code == grpc.StatusCode.RESOURCE_EXHAUSTED, (limit, error)
+        assert limit in error.message
+        assert any(lim.subject == field and limit in lim.description for lim in error.limits), error.limits
+    with pytest.raises(PlannerError) as info:
+        planner.simulate(task, {"levels": [{"level": 1, "policy": [{"done": True}]}]}, runs=10 ** 7)
+    assert info.value.code == grpc.StatusCode.RESOURCE_EXHAUSTED
+    assert "max_simulation_runs" in info.value.message
+    assert planner.health() == "SERVING"
+
+
+def test_message_size_limit_is_resource_exhausted():
+    server, port = create_server(0, config=ServiceConfig(workers=1, max_message_bytes=32 * 1024))
+    try:
+        task = example("lmt-fig10-biased-search")
+        task["description"] = "x" * 64 * 1024
+        with Planner(f"127.0.0.1:{port}", timeout=10) as p:
+            with pytest.raises(PlannerError) as info:
+                p.plan(task)
+            assert info.value.code == grpc.StatusCode.RESOURCE_EXHAUSTED
+            assert "max" in info.value.message.lower()
+            assert p.health() == "SERVING"
+    finally:
+        server.stop(0).wait()
+
+
+# --- deadlines and cancellation ------------------------------------------------------------
+
+def test_deadline_interrupts_a_hard_task_and_frees_the_worker(planner, server):
+    hard = comb_task(30)
+    hard_hash = task_hash(task_from_proto(task_message(hard)))
+
+    def cancelled_plan() -> float:
+        t0 = time.monotonic()
+        with pytest.raises(PlannerError) as info:
+            planner.plan(hard, timeout=0.1)
+        elapsed = time.monotonic() - t0
+        assert info.value.code == grpc.StatusCode.DEADLINE_EXCEEDED
+        return elapsed
+
+    before = len(server.requests(method="SynthesizeStrategy", task_hash=hard_hash))
+    elapsed = cancelled_plan()
+    assert elapsed < 1.0, f"DEADLINE_EXCEEDED after {elapsed:.2f} s"
+    # The worker stopped: the request's line is written when its computation
+    # has ended, and it says how long the worker was busy.
+    deadline = time.monotonic() + 5
+    while len(server.requests(method="SynthesizeStrategy", task_hash=hard_hash)) <= before:
+        assert time.monotonic() < deadline, "the cancelled request was never logged (worker stuck?)"
+        time.sleep(0.02)
+    line = server.requests(method="SynthesizeStrategy", task_hash=hard_hash)[-1]
+    assert line["status"] == "DEADLINE_EXCEEDED"
+    assert line["duration_s"] < 2.0, line
+    # The next request is served normally.
+    quick = with_options(example("lmt-fig15-history"), directions=4)
+    assert planner.plan(quick, skip_certification=True).status == EXACT
+
+    # Memory returns to its level: more cancelled hard requests leave no residue.
+    rss0 = server.rss_kib()
+    for _ in range(3):
+        assert cancelled_plan() < 1.0
+    deadline = time.monotonic() + 5
+    while len(server.requests(method="SynthesizeStrategy", task_hash=hard_hash)) < before + 4:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    growth = server.rss_kib() - rss0
+    assert growth < 40 * 1024, f"RSS grew by {growth} KiB over 3 cancelled requests"
+
+
+def test_closing_the_stream_cancels_the_work(planner, server):
+    hard = comb_task(24)
+    hard_hash = task_hash(task_from_proto(task_message(hard)))
+    stream = planner.plan_stream(hard, timeout=60)
+    first = next(stream)
+    assert first.HasField("progress")
+    t0 = time.monotonic()
+    stream.close()
+    line = server.wait_for_request(method="SynthesizeStrategy", task_hash=hard_hash, timeout=5)
+    assert line["status"] == "CANCELLED"
+    assert time.monotonic() - t0 < 2.0
+
+
+# --- concurrency ---------------------------------------------------------------------------
+
+CONCURRENT_TASKS = [with_options(example(name), directions=4)
+                    for name in ("lmt-fig15-history", "lmt-fig11-two-motions", "infeasible-sticky",
+                                 "lmt-fig10-biased-search")]
+
+
+def test_16_concurrent_plans_all_complete_correctly(planner):
+    expected = []
+    for task in CONCURRENT_TASKS:
+        r = in_process(task)
+        expected.append((r.status.name, canonical_strategy(r.strategy) if r.strategy else None))
+    jobs = [i % len(CONCURRENT_TASKS) for i in range(16)]
+
+    def one(k):
+        r = planner.plan(CONCURRENT_TASKS[k], skip_certification=True)
+        got = (planner_pb2.SynthesisStatus.Name(r.status).removeprefix("SYNTHESIS_STATUS_"),
+               canonical_strategy(r.strategy) if r.HasField("strategy") else None)
+        return k, got
+
+    with ThreadPoolExecutor(16) as ex:
+        results = list(ex.map(one, jobs))
+    assert len(results) == 16
+    for k, got in results:
+        assert got == expected[k], CONCURRENT_TASKS[k]["name"]
+
+
+def test_requests_beyond_the_pool_are_queued_or_refused_never_lost():
+    workers, queued, n = 1, 1, 6
+    server, port = create_server(0, config=ServiceConfig(workers=workers, max_queued_requests=queued))
+    task = with_options(example("lmt-fig17-sensing"), directions=4)
+    expected = canonical_strategy(in_process(task).strategy)
+    outcomes = []
+    lock = threading.Lock()
+    barrier = threading.Barrier(n)
+    try:
+        with Planner(f"127.0.0.1:{port}", timeout=60) as p:
+            p.wait_until_ready(10)
+
+            def one(_):
+                barrier.wait()
+                try:
+                    r = p.plan(task, skip_certification=True)
+                    outcome = ("ok", canonical_strategy(r.strategy) == expected)
+                except PlannerError as e:
+                    outcome = (e.code.name, [lim.description for lim in e.limits])
+                with lock:
+                    outcomes.append(outcome)
+
+            with ThreadPoolExecutor(n) as ex:
+                list(ex.map(one, range(n)))
+            assert len(outcomes) == n  # every request got an answer
+            ok = [o for o in outcomes if o[0] == "ok"]
+            refused = [o for o in outcomes if o[0] != "ok"]
+            assert all(correct for _, correct in ok)
+            assert len(ok) >= workers + queued, outcomes
+            assert refused, outcomes
+            for code, limits in refused:
+                assert code == "RESOURCE_EXHAUSTED"
+                assert any("max_queued_requests" in text for text in limits), limits
+            # Once the pool drains, it serves again.
+            assert p.plan(task, skip_certification=True).status == EXACT
+    finally:
+        server.stop(0).wait()
+
+
+# --- pre-images, verification, simulation ---------------------------------------------------
+
+def test_preimage_equals_in_process(planner):
+    from solver.geometry import build_free_space
+    from solver.projection import preimage
+
+    d = example("lmt-fig10-biased-search")
+    r = planner.preimage(d, -0.87)
+    task = task_from_proto(task_message(d))
+    space = build_free_space(task)
+    pre = preimage(space, Polygon(task.goal), -0.87, task.eps_v,
+                   stop_speed_fraction=task.options.stop_speed_fraction)
+    assert r.covers_start and r.strong_area == pytest.approx(pre.strong_region.area, rel=1e-12)
+    assert r.weak_area == pytest.approx(pre.weak_region.area, rel=1e-12)
+
+    def union(areas):
+        return unary_union([Polygon([(p.x, p.y) for p in a.exterior.points],
+                                    [[(p.x, p.y) for p in h.points] for h in a.holes]) for a in areas])
+
+    assert union(r.strong).area == pytest.approx(r.strong_area, rel=1e-9)
+    assert union(r.strong).symmetric_difference(pre.strong_region).area < 1e-9
+    assert union(r.weak).buffer(1e-9).covers(union(r.strong))
+
+
+def test_verify_and_simulate_a_planned_strategy(planner):
+    from clients.executor import Executor
+
+    d = example("lmt-fig17-sensing")
+    local = in_process(d)
+    try:
+        cert = planner.verify(d, local.strategy)
+    except PlannerError as e:  # the checker is not part of this server
+        assert e.code in (grpc.StatusCode.UNIMPLEMENTED, grpc.StatusCode.FAILED_PRECONDITION), e
+    else:
+        assert_well_formed_certificate(cert)
+    sim = planner.simulate(d, local.strategy, runs=40, seed=3)
+    report = simulate_strategy(task_from_proto(task_message(d)), local.strategy, Executor, 40, seed=3)
+    assert (sim.runs, sim.successes) == (report.runs, report.successes) == (40, 40)
+    assert sim.success_rate == 1.0 and not sim.failures
+
+
+# --- CLI --server ------------------------------------------------------------------------------
+
+def test_cli_preimage_with_server_prints_the_same(server, capsys):
+    fig10 = str(EXAMPLES / "lmt-fig10-biased-search.json")
+    assert cli.main(["preimage", fig10, "-d", "-50", "--json"]) == 0
+    local = json.loads(capsys.readouterr().out)
+    assert cli.main(["preimage", fig10, "-d", "-50", "--json", "--server", server.target]) == 0
+    remote = json.loads(capsys.readouterr().out)
+    assert remote == local
+
+
+def test_remote_functions_return_the_in_process_types(planner):
+    """clients.remote gives what the in-process calls give, for the CLI's printers."""
+    from clients import remote
+    from clients.executor import Executor
+    from solver.closedloop import SimulationReport
+    from solver.synthesis import SynthesisResult
+
+    d = with_options(example("lmt-fig15-history"), directions=4)
+    msg = task_message(d)
+    local = in_process(d)
+    got = remote.plan(planner, msg)
+    assert isinstance(got.result, SynthesisResult)
+    assert (got.result.status, got.result.motions) == (local.status, local.motions)
+    assert canonical_strategy(got.result.strategy) == canonical_strategy(local.strategy)
+    assert got.result.stats["directions"] == local.stats["directions"]
+    assert got.certified == bool(got.certificate and got.certificate.get("certified"))
+    report = remote.simulate(planner, msg, got.result.strategy, 20, seed=5)
+    expected = simulate_strategy(task_from_proto(msg), local.strategy, Executor, 20, seed=5)
+    assert isinstance(report, SimulationReport)
+    assert (report.runs, report.successes) == (expected.runs, expected.successes)
+    try:
+        cert = remote.verify(planner, msg, got.result.strategy)
+    except PlannerError as e:  # the checker is not part of this server
+        assert e.code == grpc.StatusCode.UNIMPLEMENTED and "checker" in e.message
+    else:
+        assert_well_formed_certificate(json_format.ParseDict(cert, certificate_pb2.Certificate()))
+
+
+def test_cli_server_errors_have_the_cli_exit_codes(server, tmp_path, capsys):
+    bad = example("lmt-fig10-biased-search")
+    bad["uncertainty"]["velocityAngle"] = 3.0
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(bad))
+    assert cli.main(["preimage", str(path), "-d", "0", "--server", server.target]) == cli.EXIT_INVALID
+    err = capsys.readouterr().err
+    assert "uncertainty.velocity_angle" in err and str(path) in err
+    fig10 = str(EXAMPLES / "lmt-fig10-biased-search.json")
+    assert cli.main(["preimage", fig10, "-d", "0", "--server", "127.0.0.1:1", "--timeout", "2"]) == cli.EXIT_INTERNAL
+    assert "cannot reach" in capsys.readouterr().err
+
+
+# --- shutdown -----------------------------------------------------------------------------------
+
+def test_sigterm_drains_then_stops_cleanly(tmp_path):
+    proc = ServerProcess(service_argv("--workers", "1", "--drain", "1.5", "--grace", "0.5"), tmp_path / "log")
+    outcome = {}
+    try:
+        p = Planner(proc.target, timeout=60)
+        assert p.health() == "SERVING"
+        hard = comb_task(24)
+
+        def long_request():
+            try:
+                p.plan(hard)
+                outcome["code"] = "OK"
+            except PlannerError as e:
+                outcome["code"] = e.code.name
+
+        t = threading.Thread(target=long_request)
+        t.start()
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        proc.proc.send_signal(15)
+        seen = set()
+        while time.monotonic() - t0 < 1.2:
+            try:
+                seen.add(p.health(timeout=1))
+            except PlannerError:
+                pass
+            time.sleep(0.05)
+        assert "NOT_SERVING" in seen
+        assert proc.proc.wait(15) == 0
+        t.join(10)
+        # The running request was cancelled after the grace period, not left hanging.
+        assert outcome.get("code") in ("CANCELLED", "UNAVAILABLE"), outcome
+        events = [e["event"] for e in proc.log()]
+        assert events[-1] == "stopped" and "shutdown" in events
+        assert proc.log()[-1]["clean"] is True
+        p.close()
+    finally:
+        proc.kill()
+
+
+# --- without the certificate checker --------------------------------------------------------
+
+def test_without_the_checker_verify_is_unimplemented_and_plans_are_not_certified(monkeypatch):
+    import service.planner
+
+    monkeypatch.setattr(service.planner, "CHECKER_MODULE", "solver.no_such_checker")
+    server, port = create_server(0, config=ServiceConfig(workers=1))
+    try:
+        d = with_options(example("lmt-fig15-history"), directions=4)
+        with Planner(f"127.0.0.1:{port}", timeout=30) as p:
+            result = p.plan(d)
+            assert result.status == EXACT and not result.certified
+            assert not result.HasField("certificate")
+            assert "not available" in result.certification_detail
+            with pytest.raises(PlannerError) as info:
+                p.verify(d, result.strategy)
+            assert info.value.code == grpc.StatusCode.UNIMPLEMENTED
+            assert p.health() == "SERVING"
+    finally:
+        server.stop(0).wait()
