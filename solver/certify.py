@@ -592,18 +592,18 @@ def region_cells(region: dict) -> List[Tuple[str, object]]:
         out.append(("interval", (qv(s.get("a", {})), qv(s.get("b", {})))))
     for c in region.get("corners", []):
         out.append(("corner", qv(c)))
-    for a in region.get("areas", []):
-        pts = [qv(p) for p in a.get("exterior", {}).get("points", [])]
-        if area2(pts) < 0:
-            pts.reverse()
+    for pts in _areas(region.get("areas", [])):
         out.append(("area", pts))
     return out
 
 
 def _areas(entries: Sequence[dict]) -> List[List[V]]:
+    """Exact areas; one with holes is returned empty, which no check accepts."""
     out = []
     for a in entries:
         pts = [qv(p) for p in a.get("exterior", {}).get("points", [])]
+        if a.get("holes"):
+            pts = []
         if area2(pts) < 0:
             pts.reverse()
         out.append(pts)
@@ -665,8 +665,37 @@ class WitnessCheck:
             for k in range(len(pts)):
                 self.edge_owner[(pts[k], pts[(k + 1) % len(pts)])] = i
         self.problems: List[str] = []
+        s_, w_ = cone
+        self.bisector = add(dir_of(s_), dir_of(s_ + w_))
+        self._walls: Dict[int, object] = {}
+        self.start_areas: List[List[V]] = []
 
-    # -- helpers ------------------------------------------------------------
+    # -- helpers -------------------------------------------------------------
+
+    def seg_motion(self, j: int):
+        """(wall, may_stop, slide_forward, slide_back, leave, progressive) of wall piece j."""
+        if j not in self._walls:
+            p, q, _ = self.segs[j]
+            wall = self.geo.wall(p, q)
+            if wall is None:
+                self._walls[j] = None
+            else:
+                t = sub(q, p)
+                arcs_ = surface_arcs(t, wall[0], stop_tangent(wall[1], self.s))
+                st, f, b, lv = (arcs_meet(self.cone, a) for a in arcs_)
+                prog = not (f and b) and (not f or dot(t, self.bisector) > 0) \
+                    and (not b or dot(neg(t), self.bisector) > 0)
+                self._walls[j] = (wall, st, f, b, lv, prog)
+        return self._walls[j]
+
+    def seg_prog(self, j: int) -> bool:
+        m = self.seg_motion(j)
+        return m is not None and m[5]
+
+    @staticmethod
+    def step_ok(r_from: int, prog_from: bool, r_to: int, prog_to: bool) -> bool:
+        """Ranks decrease, or stay equal between pieces where all motion progresses along θ."""
+        return r_to < r_from or (r_to == r_from and prog_from and prog_to)
 
     def exits(self, m: V) -> bool:
         """Some cone direction v has v·m > 0."""
@@ -702,33 +731,34 @@ class WitnessCheck:
             if c is None:
                 continue
             cones.append(c)
-            if i != own and rr >= r and arcs_meet(c, self.cone):
+            if i != own and not self.step_ok(r, True, rr, True) and arcs_meet(c, self.cone):
                 return self.fail(f"at {fmt(x)} the cone can enter area piece {i} of rank {rr} >= {r}")
         blocked, _ = self.geo.blocked(x)
         if any(arcs_meet(self.cone, b) for b in blocked):
             if self.geo.corner(x) is not None:
-                if not any(c == x and rr < r for c, rr in self.corners):
+                if not any(c == x and self.step_ok(r, True, rr, True) for c, rr in self.corners):
                     return self.fail(f"at {fmt(x)} the part may hit a vertex with no corner piece of rank < {r}")
-            elif not self.contact_at(x, r):
+            elif not self.contact_at(x, r, True):
                 return False
         if not arcs_cover(self.cone, cones + blocked):
             return self.fail(f"at {fmt(x)} some cone direction leads outside the witness")
         return True
 
-    def contact_at(self, x: V, r: int) -> bool:
+    def contact_at(self, x: V, r: int, prog: bool) -> bool:
         """Hitting a wall at its interior point x leads only into lower ranks."""
-        here = [(p, q, rr) for p, q, rr in self.segs if point_on(x, p, q)]
+        here = [j for j, (p, q, _) in enumerate(self.segs) if point_on(x, p, q)]
         if not here:
             return self.fail(f"at {fmt(x)} the part may hit a wall with no wall piece")
-        p, q, _ = here[0]
-        wall = self.geo.wall(p, q)
-        if wall is None:
+        m = self.seg_motion(here[0])
+        if m is None:
+            p, q, _ = self.segs[here[0]]
             return self.fail(f"interval {fmt(p)}-{fmt(q)} is not a C-surface")
-        stop, fwd, back, _ = surface_arcs(sub(q, p), wall[0], stop_tangent(wall[1], self.s))
-        if arcs_meet(self.cone, stop) and not self.in_target("corner", x):
+        _, st, f, b, _, _ = m
+        if st and not self.in_target("corner", x):
             return self.fail(f"at {fmt(x)} the part may stop outside the next subgoal")
-        for go, ahead in ((arcs_meet(self.cone, fwd), True), (arcs_meet(self.cone, back), False)):
-            if go and not any(rr < r and (b != x if ahead else a != x) for a, b, rr in here):
+        for go, ahead in ((f, True), (b, False)):
+            if go and not any(self.step_ok(r, prog, self.segs[j][2], self.seg_prog(j))
+                              and (self.segs[j][1] != x if ahead else self.segs[j][0] != x) for j in here):
                 return self.fail(f"at {fmt(x)} a slide enters no wall piece of rank < {r}")
         return True
 
@@ -748,55 +778,61 @@ class WitnessCheck:
                 continue
             j = self.edge_owner.get((b, a))
             if j is not None:
-                if self.areas[j][1] >= r:
+                if not self.step_ok(r, True, self.areas[j][1], True):
                     return self.fail(f"area piece {i} (rank {r}) flows into piece {j} of rank {self.areas[j][1]}")
                 continue
-            walls = [(p, q) for p, q, rr in self.segs if rr < r]
+            walls = [(p, q) for jj, (p, q, rr) in enumerate(self.segs) if self.step_ok(r, True, rr, self.seg_prog(jj))]
             if interval_covered(b, a, walls) or interval_covered(a, b, walls):
                 continue
             return self.fail(f"area piece {i} may leave through edge {fmt(a)}-{fmt(b)} into nothing of lower rank")
+        back_cone = ((self.cone[0] + 2) % 4, self.cone[1])
         for k in range(n):
             x = pts[k]
             own = tangent_cone(x, pts)
             if own is not None and arc_within(self.cone, own):
                 continue
+            # The part reaches x from inside the piece only moving toward it;
+            # a start state may also sit at x.
+            if own is not None and not arcs_meet(back_cone, own) and not self.start_at(x):
+                continue
             if not self.lower_at(x, r, i):
                 return False
         return True
 
+    def start_at(self, x: V) -> bool:
+        return any(locate_convex(x, g) is not None for g in self.start_areas)
+
     def check_segment(self, j: int) -> bool:
         p, q, r = self.segs[j]
-        wall = self.geo.wall(p, q)
-        if wall is None:
+        m = self.seg_motion(j)
+        if m is None:
             return self.fail(f"interval {fmt(p)}-{fmt(q)} is not a C-surface with free space on its left")
-        mu_lo, mu_hi = wall
-        t = sub(q, p)
-        stop, fwd, back, leave = surface_arcs(t, mu_lo, stop_tangent(mu_hi, self.s))
-        may_stop, f, b, lv = (arcs_meet(self.cone, a) for a in (stop, fwd, back, leave))
+        _, may_stop, f, b, lv, prog = m
         if f and b:
             return self.fail(f"interval {fmt(p)}-{fmt(q)}: sliding both ways is possible")
-        if lv and (may_stop or f or b):
-            return self.fail(f"interval {fmt(p)}-{fmt(q)}: the cone may both leave and push")
         if may_stop and not self.in_target("interval", (p, q)):
             return self.fail(f"interval {fmt(p)}-{fmt(q)} may stop outside the next subgoal")
         for end, go in ((q, f), (p, b)):
-            if go and not self._continues(end, p, q, r):
+            if go and not self._continues(end, j):
                 return False
         if lv:
-            edges = [(pts[k], pts[(k + 1) % len(pts)]) for pts, rr in self.areas if rr < r
-                     for k in range(len(pts))]
+            edges = [(pts[k], pts[(k + 1) % len(pts)]) for pts, rr in self.areas
+                     if self.step_ok(r, prog, rr, True) for k in range(len(pts))]
             if not interval_covered(p, q, edges):
                 return self.fail(f"interval {fmt(p)}-{fmt(q)}: leaving it enters nothing of lower rank")
         return True
 
-    def _continues(self, end: V, p: V, q: V, r: int) -> bool:
-        """A slide reaching ``end`` goes on into a lower-rank piece."""
+    def _continues(self, end: V, j: int) -> bool:
+        """A slide along wall piece j reaching ``end`` goes on into a lower-rank piece."""
+        p, q, r = self.segs[j]
+        prog = self.seg_prog(j)
         if self.geo.corner(end) is not None:
-            if any(c == end and rr < r for c, rr in self.corners):
+            if any(c == end and self.step_ok(r, prog, rr, True) for c, rr in self.corners):
                 return True
             return self.fail(f"slide reaches the vertex {fmt(end)} with no corner piece of lower rank")
-        for a, b, rr in self.segs:
-            if rr < r and _collinear(p, q, a, b) and (a == end or b == end) and (a, b) != (p, q):
+        for k, (a, b, rr) in enumerate(self.segs):
+            if k != j and self.step_ok(r, prog, rr, self.seg_prog(k)) and _collinear(p, q, a, b) \
+                    and (a == end or b == end):
                 return True
         return self.fail(f"slide reaches {fmt(end)} with no wall piece of lower rank beyond it")
 
@@ -810,14 +846,15 @@ class WitnessCheck:
         if any(arcs_meet(self.cone, a) for a in stops) and not self.in_target("corner", x):
             return self.fail(f"corner {fmt(x)} may stop outside the next subgoal")
         for go, direction in ((arcs_meet(self.cone, back), neg(t1)), (arcs_meet(self.cone, fwd), t2)):
-            if go and not any(rr < r and ((a == x and cross(sub(b, a), direction) == 0 and dot(sub(b, a), direction) > 0)
-                                          or (b == x and cross(sub(a, b), direction) == 0 and dot(sub(a, b), direction) > 0))
-                              for a, b, rr in self.segs):
+            if go and not any(self.step_ok(r, True, rr, self.seg_prog(jj))
+                              and ((a == x and cross(sub(b, a), direction) == 0 and dot(sub(b, a), direction) > 0)
+                                   or (b == x and cross(sub(a, b), direction) == 0 and dot(sub(a, b), direction) > 0))
+                              for jj, (a, b, rr) in enumerate(self.segs)):
                 return self.fail(f"corner {fmt(x)}: a slide leads onto no wall piece of lower rank")
         if any(arcs_meet(self.cone, f) for f in free):
             for pts, rr in self.areas:
                 tc = tangent_cone(x, pts)
-                if tc is not None and rr >= r and arcs_meet(tc, self.cone):
+                if tc is not None and not self.step_ok(r, True, rr, True) and arcs_meet(tc, self.cone):
                     return self.fail(f"corner {fmt(x)}: leaving enters a piece of rank {rr} >= {r}")
             cones = [tangent_cone(x, pts) for pts, _ in self.areas]
             blocked, _ = self.geo.blocked(x)
@@ -854,6 +891,7 @@ class WitnessCheck:
     def covers(self, cells: Sequence[Tuple[str, object]], lra_timeout: float) -> bool:
         """Every consistent cell lies in the witness."""
         seg_list = [(a, b) for a, b, _ in self.segs]
+        self.start_areas = [g for kind, g in cells if kind == "area"]
         for kind, g in cells:
             if kind == "corner":
                 if not any(c == g for c, _ in self.corners) and not any(point_on(g, a, b) for a, b in seg_list):
@@ -975,14 +1013,16 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
                                   "strategy has no levels"))
     for li, lv in enumerate(levels):
         level = int(lv.get("level", len(levels) - li))
-        cells = [c for r in lv.get("cells", []) for c in region_cells(r)]
-        if not cells:
-            cells = region_cells(lv.get("subgoal", {}))
+        grouped = [region_cells(r) for r in lv.get("cells", [])] or \
+            [[c] for c in region_cells(lv.get("subgoal", {}))]
+        cells = [c for g in grouped for c in g]
         policy = lv.get("policy", [])
         region_polys = [_areas(p.get("observation", [])) for p in policy]
         bad_area = next((a for ps in region_polys for a in ps if not convex_ccw(a)), None)
+        if any(not convex_ccw(a) for a in _areas([x for r in lv.get("cells", []) for x in r.get("areas", [])])):
+            bad_area = []
         bad_cell = next((g for k, g in cells if k == "area" and not convex_ccw(g)), None)
-        if bad_area is not None or bad_cell is not None:
+        if bad_area is not None or bad_cell is not None:  # also areas with holes
             obligations.append(_entry("POLICY_TOTALITY", level, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
                                       "areas must be convex counter-clockwise polygons"))
             continue
@@ -1022,8 +1062,8 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
             target, target_goal = [], goal
         for ri, pol in enumerate(policy):
             listed = set(int(i) for i in pol.get("consistentCells", []))
-            mine = [cells[i] for i in sorted(listed) if 0 <= i < len(cells)]
-            others = [c for i, c in enumerate(cells) if i not in listed]
+            mine = [c for i in sorted(listed) if 0 <= i < len(grouped) for c in grouped[i]]
+            others = [c for i, g in enumerate(grouped) if i not in listed for c in g]
             # Recognition: cells not listed are out of sensing range of the region.
             t0 = time.monotonic()
             res, info = _z3_inside_any(geo, others, region_polys[ri], ball, timeout)

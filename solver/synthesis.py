@@ -194,7 +194,8 @@ def ball(radius: float, sides: int = BALL_SIDES) -> Polygon:
     >>> b.contains(ShPoint(0.999, 0)) and b.contains(ShPoint(0, -0.999))
     True
     """
-    r = radius / math.cos(math.pi / sides) * (1 + 1e-9) + 1e-12
+    # 1e-5 larger than the checker's ball, so policy regions cover what it checks.
+    r = radius / math.cos(math.pi / sides) * (1 + 1e-5) + 1e-12
     return Polygon([(r * math.cos(2 * math.pi * (k + 0.5) / sides),
                      r * math.sin(2 * math.pi * (k + 0.5) / sides)) for k in range(sides)])
 
@@ -699,10 +700,38 @@ def _area_json(poly: Polygon) -> dict:
     return out
 
 
-def _areas(geom) -> List[dict]:
-    geom = shapely.orient_polygons(geom, exterior_cw=False)
+def convex_polygons(geom) -> List[Polygon]:
+    """Convex pieces of a polygonal geometry: convex parts as they are, the
+    rest as constrained Delaunay triangles (whose vertices are the input's)."""
     polys = [geom] if geom.geom_type == "Polygon" else [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon"]
-    return [_area_json(p) for p in polys if p.area > 0]
+    out = []
+    for p in polys:
+        if p.area <= 0:
+            continue
+        p = shapely.orient_polygons(shapely.simplify(p, 0.0), exterior_cw=False)
+        if not p.interiors and _exactly_convex(p):
+            out.append(p)
+        else:
+            out.extend(t for t in shapely.constrained_delaunay_triangles(p).geoms if t.area > 0)
+    return [shapely.orient_polygons(p, exterior_cw=False) for p in out]
+
+
+def _exactly_convex(p: Polygon) -> bool:
+    """Convex in exact arithmetic on the float coordinates (what the checker sees)."""
+    from fractions import Fraction
+
+    pts = [(Fraction(x), Fraction(y)) for x, y in list(p.exterior.coords)[:-1]]
+    n = len(pts)
+    for i in range(n):
+        (ax, ay), (bx, by), (cx, cy) = pts[i], pts[(i + 1) % n], pts[(i + 2) % n]
+        if (bx - ax) * (cy - by) - (by - ay) * (cx - bx) < 0:
+            return False
+    return n >= 3
+
+
+def _areas(geom) -> List[dict]:
+    """Areas in the strategy are convex (the checker and executor rely on it)."""
+    return [_area_json(p) for p in convex_polygons(geom)]
 
 
 def _region_json(cells: Sequence[Cell]) -> dict:

@@ -181,7 +181,7 @@ def attach_witnesses(task: Task, strategy: dict, space: FreeSpace) -> int:
     levels = strategy.get("levels", [])
     failed = 0
     for li, lv in enumerate(levels):
-        cells = [c for r in lv.get("cells", []) for c in cert.region_cells(r)]
+        grouped = [cert.region_cells(r) for r in lv.get("cells", [])]
         if li + 1 < len(levels):
             target = [c for r in levels[li + 1].get("cells", []) for c in cert.region_cells(r)]
             goal_polygon = None
@@ -190,7 +190,7 @@ def attach_witnesses(task: Task, strategy: dict, space: FreeSpace) -> int:
         for pol in lv.get("policy", []):
             if pol.get("done"):
                 continue
-            states = [cells[i] for i in pol.get("consistentCells", []) if 0 <= i < len(cells)]
+            states = [c for i in pol.get("consistentCells", []) if 0 <= i < len(grouped) for c in grouped[i]]
             w = build_witness(task, space, float(pol.get("direction", 0.0)), states, target, goal_polygon,
                               eta=eta, stop_speed_fraction=stop, snapper=snapper)
             if w is None:
