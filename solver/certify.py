@@ -382,6 +382,79 @@ def convex_minus(r: Sequence[V], p: Sequence[V]) -> List[List[V]]:
     return out
 
 
+def closed_meet(p: Sequence[V], q: Sequence[V]) -> bool:
+    """Two convex CCW polygons (closed) share a point: no strictly separating edge line."""
+    for poly, other in ((p, q), (q, p)):
+        n = len(poly)
+        for i in range(n):
+            a, b = poly[i], poly[(i + 1) % n]
+            if all(cross(sub(b, a), sub(v, a)) < 0 for v in other):
+                return False
+    return True
+
+
+def uncovered(pieces: Sequence[Sequence[V]], covers: Sequence[Sequence[V]]) -> Optional[List[V]]:
+    """A positive-area part of the union of ``pieces`` outside every cover, or None.
+
+    Exact clipping.  Covers are closed, so covering all but a null set
+    covers everything.
+    """
+    index = _BoxIndex(covers)
+    for g in pieces:
+        remaining = [list(g)]
+        mid = _centroid(g)
+        # Subtract the covers that hold the piece's centroid first: usually
+        # one of them swallows the piece whole.
+        cand = sorted(index.near_box(g), key=lambda i: (locate_convex(mid, covers[i]) is None, i))
+        for i in cand:
+            nxt = []
+            for r in remaining:
+                nxt.extend([r] if _bbox_apart(r, covers[i]) else convex_minus(r, covers[i]))
+            remaining = nxt
+            if not remaining:
+                break
+        if remaining:
+            return remaining[0]
+    return None
+
+
+def intersection_area2(p: Sequence[V], q: Sequence[V]) -> Q:
+    """Twice the area of the intersection of two convex CCW polygons (exact)."""
+    r = list(p)
+    n = len(q)
+    for i in range(n):
+        r = clip_half(r, q[i], q[(i + 1) % n], keep_left=True)
+        if len(r) < 3:
+            return Q(0)
+    return area2(r)
+
+
+def pairwise_disjoint(polys: Sequence[Sequence[V]]) -> Optional[Tuple[int, int]]:
+    """A pair of polygons with overlapping interiors, or None."""
+    index = _BoxIndex(polys)
+    for i, p in enumerate(polys):
+        for j in index.near_box(p):
+            if j > i and not interiors_disjoint(p, polys[j]):
+                return (i, j)
+    return None
+
+
+def covered_by_partition(g: Sequence[V], parts: Sequence[Sequence[V]], index: "_BoxIndex") -> bool:
+    """g lies in the union of ``parts`` (pairwise interior-disjoint, checked by the caller).
+
+    With disjoint interiors the areas of the pieces of g add up to g's area
+    exactly when the closed parts cover g.
+    """
+    total = area2(g)
+    got = Q(0)
+    for i in index.near_box(g):
+        if not _bbox_apart(g, parts[i]):
+            got += intersection_area2(g, parts[i])
+            if got >= total:
+                return True
+    return got >= total
+
+
 def _bbox_apart(a: Sequence[V], b: Sequence[V]) -> bool:
     return (max(x for x, _ in a) <= min(x for x, _ in b) or max(x for x, _ in b) <= min(x for x, _ in a)
             or max(y for _, y in a) <= min(y for _, y in b) or max(y for _, y in b) <= min(y for _, y in a))
@@ -669,6 +742,8 @@ class WitnessCheck:
         self.bisector = add(dir_of(s_), dir_of(s_ + w_))
         self._walls: Dict[int, object] = {}
         self.start_areas: List[List[V]] = []
+        self._start_index = None
+        self._index = _BoxIndex([pts for pts, _ in self.areas])
 
     # -- helpers -------------------------------------------------------------
 
@@ -726,7 +801,8 @@ class WitnessCheck:
         pieces through x) must have rank < r.
         """
         cones = []
-        for i, (pts, rr) in enumerate(self.areas):
+        for i in self._index.near(x):
+            pts, rr = self.areas[i]
             c = tangent_cone(x, pts)
             if c is None:
                 continue
@@ -800,7 +876,9 @@ class WitnessCheck:
         return True
 
     def start_at(self, x: V) -> bool:
-        return any(locate_convex(x, g) is not None for g in self.start_areas)
+        if self._start_index is None:
+            self._start_index = _BoxIndex(self.start_areas)
+        return any(locate_convex(x, self.start_areas[i]) is not None for i in self._start_index.near(x))
 
     def check_segment(self, j: int) -> bool:
         p, q, r = self.segs[j]
@@ -852,11 +930,12 @@ class WitnessCheck:
                               for jj, (a, b, rr) in enumerate(self.segs)):
                 return self.fail(f"corner {fmt(x)}: a slide leads onto no wall piece of lower rank")
         if any(arcs_meet(self.cone, f) for f in free):
-            for pts, rr in self.areas:
+            near = [self.areas[i] for i in self._index.near(x)]
+            for pts, rr in near:
                 tc = tangent_cone(x, pts)
                 if tc is not None and not self.step_ok(r, True, rr, True) and arcs_meet(tc, self.cone):
                     return self.fail(f"corner {fmt(x)}: leaving enters a piece of rank {rr} >= {r}")
-            cones = [tangent_cone(x, pts) for pts, _ in self.areas]
+            cones = [tangent_cone(x, pts) for pts, _ in near]
             blocked, _ = self.geo.blocked(x)
             if not arcs_cover(self.cone, [c for c in cones if c is not None] + blocked):
                 return self.fail(f"corner {fmt(x)}: some departure leads outside the witness")
@@ -870,22 +949,13 @@ class WitnessCheck:
     def _area_covered(self, g: List[V]) -> bool:
         """Free points of convex cell g lie in the area pieces (exact clipping).
 
-        Subtracts C-obstacle pieces and witness pieces from g; what is left
-        must have zero area.  That suffices: the pieces are closed, so their
-        union covers the closure of g ∩ int(F), which is g ∩ F.
+        C-obstacle pieces and witness pieces are subtracted from g; what is
+        left must have zero area.  That suffices: the pieces are closed, so
+        their union covers the closure of g ∩ int(F), which is g ∩ F.
         """
-        remaining = [g]
-        for poly in [c for c, _ in self.geo.pieces] + [pts for pts, _ in self.areas]:
-            nxt = []
-            for r in remaining:
-                if _bbox_apart(r, poly):
-                    nxt.append(r)
-                else:
-                    nxt.extend(convex_minus(r, poly))
-            remaining = nxt
-            if not remaining:
-                return True
-        left_over = next(r for r in remaining)
+        left_over = uncovered([g], [c for c, _ in self.geo.pieces] + [pts for pts, _ in self.areas])
+        if left_over is None:
+            return True
         return self.fail(f"start cell region near {fmt(left_over[0])} is not covered by the witness")
 
     def covers(self, cells: Sequence[Tuple[str, object]], lra_timeout: float) -> bool:
@@ -905,6 +975,54 @@ class WitnessCheck:
             elif not self._area_covered(g):
                 return False
         return True
+
+
+class _BoxIndex:
+    """Candidate polygons near a point: a float grid over padded bounding boxes.
+
+    Only a filter: every candidate is then tested exactly, and the padding
+    (far above float rounding) keeps every polygon containing the point
+    among the candidates.
+    """
+
+    def __init__(self, polys: Sequence[Sequence[V]]):
+        self.boxes = []
+        for pts in polys:
+            xs = [float(x) for x, _ in pts]
+            ys = [float(y) for _, y in pts]
+            pad = 1e-9 * (1.0 + max(map(abs, xs + ys)))
+            self.boxes.append((min(xs) - pad, min(ys) - pad, max(xs) + pad, max(ys) + pad))
+        if self.boxes:
+            spans = sorted(max(b[2] - b[0], b[3] - b[1]) for b in self.boxes)
+            span = spans[len(spans) // 2]
+            self.h = max(span, 1e-6)
+        else:
+            self.h = 1.0
+        self.grid: Dict[Tuple[int, int], List[int]] = {}
+        for i, (x0, y0, x1, y1) in enumerate(self.boxes):
+            for gx in range(math.floor(x0 / self.h), math.floor(x1 / self.h) + 1):
+                for gy in range(math.floor(y0 / self.h), math.floor(y1 / self.h) + 1):
+                    self.grid.setdefault((gx, gy), []).append(i)
+
+    def near_box(self, pts: Sequence[V]) -> List[int]:
+        xs = [float(x) for x, _ in pts]
+        ys = [float(y) for _, y in pts]
+        x0, y0, x1, y1 = min(xs), min(ys), max(xs), max(ys)
+        out = set()
+        if (x1 - x0) / self.h * (y1 - y0) / self.h > 4 * len(self.boxes):
+            out.update(range(len(self.boxes)))
+        else:
+            for gx in range(math.floor(x0 / self.h), math.floor(x1 / self.h) + 1):
+                for gy in range(math.floor(y0 / self.h), math.floor(y1 / self.h) + 1):
+                    out.update(self.grid.get((gx, gy), []))
+        return [i for i in out if not (self.boxes[i][2] < x0 or self.boxes[i][0] > x1
+                                       or self.boxes[i][3] < y0 or self.boxes[i][1] > y1)]
+
+    def near(self, p: V) -> List[int]:
+        x, y = float(p[0]), float(p[1])
+        cands = self.grid.get((math.floor(x / self.h), math.floor(y / self.h)), [])
+        return [i for i in cands if self.boxes[i][0] <= x <= self.boxes[i][2]
+                and self.boxes[i][1] <= y <= self.boxes[i][3]]
 
 
 def fmt(p: V) -> str:
@@ -1026,32 +1144,47 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
             obligations.append(_entry("POLICY_TOTALITY", level, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
                                       "areas must be convex counter-clockwise polygons"))
             continue
-        # Coverage: start ∩ F ⊆ R^L.
+        all_policy = [a for ps in region_polys for a in ps]
+        dil = [dilated(c, ball) for c in cells] if task.eps_c > 0 else []
+        # Coverage: start ∩ F ⊆ R^L (exact clipping: start minus C-obstacles minus R^L).
         if li == 0:
             t0 = time.monotonic()
-            starts = [("area", part) for part in convex_parts(task.start)]
-            res, info = _z3_outside(geo, starts, [g for k, g in cells if k == "area"], ball=None,
-                                    free_only=True, timeout=timeout)
-            if res == "unsat":
-                obligations.append(_entry("COVERAGE", level, -1, "PROVED", "Z3_LRA", t0,
+            rest = uncovered(convex_parts(task.start),
+                             [c for c, _ in geo.pieces] + [g for k, g in cells if k == "area"])
+            if rest is None:
+                obligations.append(_entry("COVERAGE", level, -1, "PROVED", "EXACT_RATIONAL", t0,
                                           "start ∩ F lies in the top subgoal"))
-            elif res == "sat":
-                verdict_for("COVERAGE", level, -1, info[0], info[0],
-                            f"start point {fmt(info[0])} lies outside the top subgoal", t0, "Z3_LRA")
             else:
-                obligations.append(_entry("COVERAGE", level, -1, "UNKNOWN", "Z3_LRA", t0, f"z3: {info}"))
+                pt = _centroid(rest)
+                verdict_for("COVERAGE", level, -1, pt, pt,
+                            f"start point {fmt(pt)} lies outside the top subgoal", t0, "EXACT_RATIONAL")
         # Totality: every possible observation lies in a policy region.
         t0 = time.monotonic()
-        res, info = _z3_outside(geo, cells, [a for ps in region_polys for a in ps], ball=ball,
-                                free_only=False, timeout=timeout)
+        if task.eps_c > 0:
+            gap = None
+            overlap = pairwise_disjoint(all_policy)
+            index = _BoxIndex(all_policy)
+            for c, d in zip(cells, dil):
+                if overlap is None and covered_by_partition(d, all_policy, index):
+                    continue
+                rest = uncovered([d], all_policy)
+                if rest is not None:
+                    gap = (_sample_point([c]), _centroid(rest))
+                    break
+            res, info = ("unsat", None) if gap is None else ("sat", gap)
+            method = "EXACT_RATIONAL"
+        else:
+            res, info = _z3_outside(geo, cells, all_policy, ball=ball, free_only=False, timeout=timeout)
+            method = "Z3_LRA"
         if res == "unsat":
-            obligations.append(_entry("POLICY_TOTALITY", level, -1, "PROVED", "Z3_LRA", t0,
+            obligations.append(_entry("POLICY_TOTALITY", level, -1, "PROVED", method, t0,
                                       f"R^{level} ⊕ B(ε_c) lies in the policy regions"))
         elif res == "sat":
             verdict_for("POLICY_TOTALITY", level, -1, info[0], info[1],
-                        f"observation {fmt(info[1])} of {fmt(info[0])} is in no policy region", t0, "Z3_LRA")
+                        f"an observation near {fmt(info[1])} of a state near {fmt(info[0])} "
+                        f"is in no policy region", t0, method)
         else:
-            obligations.append(_entry("POLICY_TOTALITY", level, -1, "UNKNOWN", "Z3_LRA", t0, f"z3: {info}"))
+            obligations.append(_entry("POLICY_TOTALITY", level, -1, "UNKNOWN", method, t0, f"z3: {info}"))
         # Target of this level's motions.
         if li + 1 < len(levels):
             nxt = levels[li + 1]
@@ -1066,13 +1199,22 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
             others = [c for i, g in enumerate(grouped) if i not in listed for c in g]
             # Recognition: cells not listed are out of sensing range of the region.
             t0 = time.monotonic()
-            res, info = _z3_inside_any(geo, others, region_polys[ri], ball, timeout)
+            if task.eps_c > 0:
+                others_i = [i for i in range(len(cells)) if cells[i] not in mine]
+                near = _BoxIndex([dil[i] for i in others_i])
+                hit = next((cells[others_i[k]] for a in region_polys[ri] for k in near.near_box(a)
+                            if closed_meet(dil[others_i[k]], a)), None)
+                res, info = ("unsat", None) if hit is None else ("sat", (_sample_point([hit]), None))
+            else:
+                res, info = _z3_inside_any(geo, others, region_polys[ri], ball, timeout)
             if res == "unsat":
-                obligations.append(_entry("RECOGNITION", level, ri, "PROVED", "Z3_LRA", t0,
+                obligations.append(_entry("RECOGNITION", level, ri, "PROVED",
+                                          "EXACT_RATIONAL" if task.eps_c > 0 else "Z3_LRA", t0,
                                           "every cell the observation allows was checked"))
             elif res == "sat":
                 verdict_for("RECOGNITION", level, ri, info[0], info[1],
-                            f"{fmt(info[0])} can be observed in this region but was not checked", t0, "Z3_LRA")
+                            f"a state near {fmt(info[0])} can be observed in this region but was not checked",
+                            t0, "EXACT_RATIONAL" if task.eps_c > 0 else "Z3_LRA")
             else:
                 obligations.append(_entry("RECOGNITION", level, ri, "UNKNOWN", "Z3_LRA", t0, f"z3: {info}"))
             t0 = time.monotonic()
@@ -1133,6 +1275,24 @@ def _z3_inside_any(geo, cells, polys, ball, timeout):
         return "sat", ((z.value(m, p[0]), z.value(m, p[1])),
                        (z.value(m, p[0]) + z.value(m, b[0]), z.value(m, p[1]) + z.value(m, b[1])))
     return res, m
+
+
+def dilated(cell, ball: List[V]) -> List[V]:
+    """cell ⊕ ball, exactly (a convex polygon)."""
+    kind, g = cell
+    pts = [g] if kind == "corner" else list(g)
+    return hull(add(p, b) for p in pts for b in ball)
+
+
+def _centroid(pts: Sequence[V]) -> V:
+    return scale(sum_points(pts), Q(1, len(pts)))
+
+
+def sum_points(pts: Sequence[V]) -> V:
+    out = (Q(0), Q(0))
+    for p in pts:
+        out = add(out, p)
+    return out
 
 
 def _sample_point(cells) -> Optional[V]:

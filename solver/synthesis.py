@@ -96,6 +96,13 @@ class SynthesisResult:
     reason: str = ""
     infeasible_motions: List[int] = field(default_factory=list)
     stats: Dict[str, float] = field(default_factory=dict)
+    #: The independent checker's certificate (proto JSON of Certificate).
+    certificate: Optional[dict] = None
+
+    @property
+    def certified(self) -> bool:
+        """True only when the checker proved every obligation."""
+        return bool(self.certificate and self.certificate.get("certified"))
 
 
 class _Stop(Exception):
@@ -708,7 +715,7 @@ def convex_polygons(geom) -> List[Polygon]:
     for p in polys:
         if p.area <= 0:
             continue
-        p = shapely.orient_polygons(shapely.simplify(p, 0.0), exterior_cw=False)
+        p = shapely.orient_polygons(p, exterior_cw=False)
         if not p.interiors and _exactly_convex(p):
             out.append(p)
         else:
@@ -781,7 +788,9 @@ def extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s, direc
         for g in groups:
             faces = [obs.faces[f] for f in range(len(obs.faces)) if obs.face_owner[f] in g["sets"]
                      and any(c in members_here for c in obs.face_sets[f])]
-            region = unary_union(faces) if faces else Polygon()
+            # The faces form a coverage: merging them without re-noding keeps
+            # every shared boundary identical, so policy regions never overlap.
+            region = shapely.coverage_union_all(faces) if faces else Polygon()
             live = sorted({c for mi in g["sets"] for c in obs.maximal[mi] if c in members_here})
             entry = {"observation": _areas(region), "consistentCells": [local[c] for c in live]}
             if g["done"]:
@@ -824,12 +833,29 @@ def _cells_json(cells: Sequence[Cell]) -> List[dict]:
 # Driver
 # ---------------------------------------------------------------------------
 
+def _certify(task, strategy, space, stats, check, report, t0, time_left) -> dict:
+    from . import certify as checker
+    from .witness import attach_witnesses
+
+    check()
+    ts = time.monotonic()
+    report(Progress("witness", elapsed=ts - t0))
+    stats["witness_failures"] = attach_witnesses(task, strategy, space)
+    stats["witness_time"] = time.monotonic() - ts
+    check()
+    ts = time.monotonic()
+    report(Progress("certify", elapsed=ts - t0))
+    certificate = checker.check(task, strategy, timeout=time_left)
+    stats["certify_time"] = time.monotonic() - ts
+    return certificate
+
+
 def default_resolution(task: Task, space: FreeSpace) -> Tuple[float, float]:
     """Interval length for terminal places and grid side for start pieces."""
     total = sum(s.length for s in space.surfaces)
     h_t = max(task.eps_c / 2 if task.eps_c > 0 else 0.5, total / MAX_TERMINAL_CELLS, 1e-3)
     xmin, ymin, xmax, ymax = task.workspace
-    h_s = max(task.eps_c / 2 if task.eps_c > 0 else 0.5, 1e-3)
+    h_s = max(task.eps_c if task.eps_c > 0 else 0.5, 1e-3)
     return h_t, h_s
 
 
@@ -837,12 +863,18 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
                progress: Optional[Callable[[Progress], None]] = None,
                cancel: Optional[threading.Event] = None,
                time_limit: Optional[float] = None, seed: int = 0,
-               eta: float = DEFAULT_ETA) -> SynthesisResult:
+               eta: float = DEFAULT_ETA, certify: bool = True) -> SynthesisResult:
     """Plan a strategy with the fewest motions up to ``task.options.max_motions``.
 
     The termination condition is the time limit (default
     ``task.options.time_limit_seconds``) or the ``cancel`` event, checked
     between phases and wired to Z3's interrupt during solving.
+
+    With ``certify`` (the default) the strategy gets inductive witnesses
+    (:mod:`solver.witness`, untrusted) and is handed to the independent
+    checker (:func:`solver.certify.check`); ``result.certified`` is true only
+    if every obligation was proved.  A strategy that is not certified is still
+    returned, with its certificate, so that the failed obligations can be shown.
     """
     t0 = time.monotonic()
     opts = task.options
@@ -907,9 +939,13 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
                 continue
             strategy = extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s,
                                directions, class_of, members, eta=eta)
+            certificate = None
+            if certify:
+                certificate = _certify(task, strategy, space, stats, check, report, t0,
+                                       max(1.0, limit - (time.monotonic() - t0)))
             stats["total_time"] = time.monotonic() - t0
             return SynthesisResult(Status.EXACT_SOLUTION, strategy, motions=L,
-                                   infeasible_motions=infeasible, stats=stats)
+                                   infeasible_motions=infeasible, stats=stats, certificate=certificate)
         stats["total_time"] = time.monotonic() - t0
         return SynthesisResult(Status.INFEASIBLE, None, reason=(
             f"no strategy with at most {opts.max_motions} motion(s) within the limits"),
