@@ -79,7 +79,7 @@ def in_process_preimage(msg):
 
 
 def in_process_synthesis(msg):
-    return synthesize(task_from_proto(msg)).status
+    return synthesize(task_from_proto(msg), certify=False).status
 
 
 def run_clients(n_clients: int, per_client: int, make_call):

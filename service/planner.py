@@ -251,8 +251,13 @@ class PlannerServicer(planner_pb2_grpc.PlannerServiceServicer):
         def job():
             space = self._free_space(task, rename)
             limit = min(task.options.time_limit_seconds, call.time_left())
+            # Certification runs below, interruptible and reported separately.
             result = synthesize(task, space=space, progress=call.inbox.put, cancel=call.cancel,
-                                time_limit=limit, seed=seed)
+                                time_limit=limit, seed=seed, certify=False)
+            if result.strategy is not None and not skip and not call.cancel.is_set():
+                from solver.witness import attach_witnesses
+
+                attach_witnesses(task, result.strategy, space)
             return self._synthesis_result(task, result, skip, call.cancel, call.time_left)
 
         future = self._submit(call, job)

@@ -58,9 +58,16 @@ def task_message(d: dict) -> task_pb2.Task:
     return json_format.ParseDict(d, task_pb2.Task())
 
 
-def in_process(d: dict):
-    """What the embedded default does: convert, then synthesize."""
-    return synthesize(task_from_proto(task_message(d)))
+def in_process(d: dict, witnesses: bool = True):
+    """What the service does before its certificate check: synthesize, attach witnesses."""
+    from solver.geometry import build_free_space
+    from solver.witness import attach_witnesses
+
+    task = task_from_proto(task_message(d))
+    result = synthesize(task, certify=False)
+    if result.strategy is not None and witnesses:
+        attach_witnesses(task, result.strategy, build_free_space(task))
+    return result
 
 
 def canonical_strategy(strategy) -> dict:
@@ -312,7 +319,7 @@ CONCURRENT_TASKS = [with_options(example(name), directions=4)
 def test_16_concurrent_plans_all_complete_correctly(planner):
     expected = []
     for task in CONCURRENT_TASKS:
-        r = in_process(task)
+        r = in_process(task, witnesses=False)
         expected.append((r.status.name, canonical_strategy(r.strategy) if r.strategy else None))
     jobs = [i % len(CONCURRENT_TASKS) for i in range(16)]
 
@@ -333,7 +340,7 @@ def test_requests_beyond_the_pool_are_queued_or_refused_never_lost():
     workers, queued, n = 1, 1, 6
     server, port = create_server(0, config=ServiceConfig(workers=workers, max_queued_requests=queued))
     task = with_options(example("lmt-fig17-sensing"), directions=4)
-    expected = canonical_strategy(in_process(task).strategy)
+    expected = canonical_strategy(in_process(task, witnesses=False).strategy)
     outcomes = []
     lock = threading.Lock()
     barrier = threading.Barrier(n)
@@ -397,12 +404,9 @@ def test_verify_and_simulate_a_planned_strategy(planner):
 
     d = example("lmt-fig17-sensing")
     local = in_process(d)
-    try:
-        cert = planner.verify(d, local.strategy)
-    except PlannerError as e:  # the checker is not part of this server
-        assert e.code in (grpc.StatusCode.UNIMPLEMENTED, grpc.StatusCode.FAILED_PRECONDITION), e
-    else:
-        assert_well_formed_certificate(cert)
+    cert = planner.verify(d, local.strategy)
+    assert_well_formed_certificate(cert)
+    assert cert.certified, [o.detail for o in cert.obligations if o.verdict != 1]
     sim = planner.simulate(d, local.strategy, runs=40, seed=3)
     report = simulate_strategy(task_from_proto(task_message(d)), local.strategy, Executor, 40, seed=3)
     assert (sim.runs, sim.successes) == (report.runs, report.successes) == (40, 40)
