@@ -432,6 +432,30 @@ def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta,
 # Encoding
 # ---------------------------------------------------------------------------
 
+def widen_for_margin(table, directions: Sequence[float], margin: float):
+    """Out'(c, θ) = everything Out(c, θ') may do for θ' within ``margin`` of θ.
+
+    Planning with Out' makes every chosen command keep at least ``margin``
+    (at the sampling resolution) to the nearest sampled direction that fails.
+    """
+    n = len(directions)
+    out = []
+    for j in range(n):
+        near = [k for k in range(n) if mech.angular_distance(directions[j], directions[k]) <= margin + 1e-12]
+        row = []
+        for c in range(len(table[j])):
+            dest = set()
+            for k in near:
+                d = table[k][c]
+                if d is FAIL:
+                    dest = FAIL
+                    break
+                dest |= d
+            row.append(FAIL if dest is FAIL else frozenset(dest))
+        out.append(row)
+    return out
+
+
 def _classes(out_t, out_s) -> Tuple[List[int], List[List[int]]]:
     """Direction classes: directions with identical Out for every cell."""
     sig_to_class: Dict[Tuple, int] = {}
@@ -656,14 +680,17 @@ def _safe_samples(live, table, target, n) -> List[bool]:
     return safe
 
 
-def _policy_groups(obs, members_here, cells, table, target, directions, is_done, is_chosen):
+def _policy_groups(obs, members_here, cells, table, target, directions, is_done, is_chosen,
+                   true_table=None):
     """Group consistent sets under shared commands (fewer, larger policy regions).
 
     Each set keeps a command that is safe for it; a group's command is safe
     for every set in the group (the intersection of their safe samples), and
     is the middle of the widest such run.  Greedy: the direction safe for the
-    most remaining sets first.
+    most remaining sets first.  ``true_table`` (the Out table before widening
+    for a minimum margin) is what the reported margin is measured against.
     """
+    true_table = table if true_table is None else true_table
     n = len(directions)
     todo, done_sets, safes = [], [], {}
     for mi, M in enumerate(obs.maximal):
@@ -686,6 +713,12 @@ def _policy_groups(obs, members_here, cells, table, target, directions, is_done,
         group = [mi for mi in todo if safes[mi][best]]
         common = [all(safes[mi][j] for mi in group) for j in range(n)]
         theta, lo, hi, margin = _choose_direction(directions, common, {best})
+        if true_table is not table:
+            true_common = [all(s_ for s_ in (_safe_samples([c for c in obs.maximal[mi] if c in members_here],
+                                                            true_table, target, n)[j] for mi in group))
+                           for j in range(n)]
+            margin = min((mech.angular_distance(theta, directions[j]) for j in range(n) if not true_common[j]),
+                         default=math.pi)
         groups.append({"sets": set(group), "done": False, "direction": theta,
                        "lo": lo, "hi": hi, "margin": margin})
         todo = [mi for mi in todo if mi not in group]
@@ -765,7 +798,7 @@ def task_hash(task: Task) -> str:
 
 
 def extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s, directions,
-            class_of, members, *, eta) -> dict:
+            class_of, members, *, eta, true_t=None, true_s=None) -> dict:
     """Strategy dict (proto3 JSON form of finemotion.v1.Strategy) from a model."""
     opts = task.options
     in_sets = {0: {c for c, cell in enumerate(terminals) if cell.in_goal}}
@@ -781,9 +814,11 @@ def extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s, direc
         target = in_sets[level - 1]
         level_cells = sorted(members_here)
         local = {c: i for i, c in enumerate(level_cells)}
+        true_table = (true_s if top else true_t) if true_t is not None else None
         groups = _policy_groups(obs, members_here, cells, table, target, directions,
                                  lambda mi: f"d{level}_{mi}" in model,
-                                 lambda mi, j: f"x{level}_{mi}_{class_of[j]}" in model)
+                                 lambda mi, j: f"x{level}_{mi}_{class_of[j]}" in model,
+                                 true_table)
         policy = []
         for g in groups:
             faces = [obs.faces[f] for f in range(len(obs.faces)) if obs.face_owner[f] in g["sets"]
@@ -909,6 +944,11 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
                                  eta=eta, stop_speed_fraction=opts.stop_speed_fraction,
                                  check=check, progress=report, t0=t0)
         stats["projection_time"] = time.monotonic() - t0
+        true_tables = (None, None)
+        if opts.min_margin > 0:
+            true_tables = (out_t, out_s)
+            out_t = widen_for_margin(out_t, directions, opts.min_margin)
+            out_s = widen_for_margin(out_s, directions, opts.min_margin)
         check()
         obs_t = observation_sets(terminals, task.eps_c)
         obs_s = observation_sets(starts, task.eps_c)
@@ -938,7 +978,8 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
                 infeasible.append(L)
                 continue
             strategy = extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s,
-                               directions, class_of, members, eta=eta)
+                               directions, class_of, members, eta=eta,
+                               true_t=true_tables[0], true_s=true_tables[1])
             certificate = None
             if certify:
                 certificate = _certify(task, strategy, space, stats, check, report, t0,
