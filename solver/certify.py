@@ -69,6 +69,8 @@ CHECKER_VERSION = "1.0"
 FORMAT_VERSION = "1"
 #: Sides of the rational polygon that contains the sensing disk.
 BALL_SIDES = 16
+#: Least cone widening (radians) the checker applies, whatever the strategy says.
+MIN_WIDENING = 1e-6
 
 V = Tuple[Q, Q]
 
@@ -1111,8 +1113,12 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
     geo = Geometry(task)
     levels = strategy.get("levels", [])
     assumptions = strategy.get("assumptions", {})
-    eta = float(assumptions.get("coneWidening", 1e-4))
-    stop_speed = float(assumptions.get("stopSpeedFraction", task.options.stop_speed_fraction))
+    # The strategy's own numbers may only make the analysis more conservative:
+    # the cone is widened by at least MIN_WIDENING, and the stop threshold is
+    # the larger of the recorded one and each region's predicate (what the
+    # executor will actually use).
+    eta = max(float(assumptions.get("coneWidening", 1e-4)), MIN_WIDENING)
+    stop_speed = max(float(assumptions.get("stopSpeedFraction", 0.0)), task.options.stop_speed_fraction)
     ball = ball_polygon(Q(task.eps_c))
     goal = convex_parts(task.goal)
     obligations: List[dict] = []
@@ -1230,8 +1236,14 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
                                 None, kind_detail, t0, "Z3_LRA")
                 continue
             cone = cone_of(float(pol.get("direction", 0.0)), task.eps_v, eta)
+            pred = pol.get("predicate", {})
+            if pred.get("kind", "PREDICATE_KIND_STICK") != "PREDICATE_KIND_STICK":
+                obligations.append(_entry("TERMINATION", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0,
+                                          f"predicate {pred.get('kind')} is not supported by the checker"))
+                continue
+            region_stop = max(stop_speed, float(pred.get("speedThreshold", 0.0)))
             wc = WitnessCheck(geo, cone, target, target_goal,
-                              pol.get("witness", {}).get("pieces", []), stop_speed)
+                              pol.get("witness", {}).get("pieces", []), region_stop)
             ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, timeout) and wc.run()
             why = "; ".join(wc.problems[:3]) if wc.problems else "strategy carries no witness"
             if ok:
