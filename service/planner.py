@@ -314,6 +314,8 @@ class PlannerServicer(planner_pb2_grpc.PlannerServiceServicer):
         out.certificate.CopyFrom(certificate)
         out.certified = bool(out.certificate.certified)
         if not out.certified:
+            out.status = convert.synthesis_status("UNCERTIFIED")
+        if not out.certified:
             pending = [o for o in out.certificate.obligations if o.verdict != 1]
             out.certification_detail = (f"{len(pending)} obligation(s) not proved" if pending
                                         else "the checker did not certify the strategy")

@@ -73,6 +73,8 @@ class Status(enum.Enum):
     INFEASIBLE = "INFEASIBLE"
     TIMEOUT = "TIMEOUT"
     ABORTED = "ABORTED"
+    #: A strategy was found, but the checker did not prove every obligation.
+    UNCERTIFIED = "UNCERTIFIED"
 
 
 @dataclass
@@ -985,7 +987,15 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
                 certificate = _certify(task, strategy, space, stats, check, report, t0,
                                        max(1.0, limit - (time.monotonic() - t0)))
             stats["total_time"] = time.monotonic() - t0
-            return SynthesisResult(Status.EXACT_SOLUTION, strategy, motions=L,
+            status = Status.EXACT_SOLUTION
+            reason = ""
+            if certify and not (certificate and certificate.get("certified")):
+                status = Status.UNCERTIFIED
+                failed = [o for o in (certificate or {}).get("obligations", []) if o.get("verdict") != "PROVED"]
+                reason = f"{len(failed)} obligation(s) not proved: " + "; ".join(
+                    f"{o['kind'].removeprefix('OBLIGATION_KIND_')} level {o['level']} region {o['region']}: "
+                    f"{o['verdict']} ({o['detail']})" for o in failed[:3])
+            return SynthesisResult(status, strategy, motions=L, reason=reason,
                                    infeasible_motions=infeasible, stats=stats, certificate=certificate)
         stats["total_time"] = time.monotonic() - t0
         return SynthesisResult(Status.INFEASIBLE, None, reason=(
