@@ -6,6 +6,10 @@ ends in ``.svg``).  Figures are made with :class:`matplotlib.figure.Figure`
 directly, never through ``pyplot``, so nothing here needs or touches a display
 or the global backend; rasterizing uses Agg.
 
+The strategy pictures follow LMT Figs. 17-18: one per level, with the level's
+policy regions coloured by command, its subgoal and the next one, and
+closed-loop simulated motions.
+
 The pre-image picture follows LMT Fig. 10: configuration space with the
 C-obstacles, the goal, the start region, the strong pre-image of the goal for
 one commanded direction (weak pre-image outlined), the commanded velocity with
@@ -50,7 +54,8 @@ PathLike = Union[str, os.PathLike]
 __all__ = [
     "render_task", "render_preimage", "render_trajectories", "render_command",
     "render_sweep", "save_task_png", "save_preimage_png", "save_sweep_png",
-    "mu_label", "outcome_succeeded",
+    "mu_label", "outcome_succeeded", "render_region", "render_policy", "render_strategy_level",
+    "save_strategy_level_png", "save_strategy_pngs", "strategy_png_paths",
 ]
 
 
@@ -552,3 +557,204 @@ def save_sweep_png(path: PathLike, task: Task, space: FreeSpace, points: Sequenc
                               bounds=bounds is not None, intervals=bool(intervals))
     fig.legend(handles=handles, loc="outside lower center", ncol=6, fontsize=8, frameon=False)
     return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------
+# Strategies (after LMT Figs. 17-18)
+# ---------------------------------------------------------------------------
+
+SUBGOAL_COLOR = "#e07b00"
+NEXT_COLOR = "#0f6e3a"
+DONE_COLOR = "#9ccc9c"
+#: Colours of the policy regions, one per distinct commanded direction.
+POLICY_COLORS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860",
+                 "#da8bc3", "#8c8c8c", "#ccb974", "#64b5cd")
+
+
+def _strategy_level_number(strategy: dict, index: int) -> int:
+    levels = strategy.get("levels", [])
+    return int(levels[index].get("level", len(levels) - index))
+
+
+def _region_geoms(region: dict):
+    """(areas, segments, corners) of a Region dict as shapely geometry and point lists."""
+    from clients.strategies import area_union
+
+    segs = [((float(s.get("a", {}).get("x", 0.0)), float(s.get("a", {}).get("y", 0.0))),
+             (float(s.get("b", {}).get("x", 0.0)), float(s.get("b", {}).get("y", 0.0))))
+            for s in region.get("intervals", [])]
+    corners = [(float(c.get("x", 0.0)), float(c.get("y", 0.0))) for c in region.get("corners", [])]
+    return area_union(region.get("areas", [])), segs, corners
+
+
+def render_region(ax, region: dict, *, color: str, linewidth: float = 4.5, marker: str = "o",
+                  markersize: float = 7.0, fill_alpha: float = 0.35, zorder: float = 9) -> None:
+    """Draw a Region dict: intervals as thick lines, corners as dots, areas filled."""
+    areas, segs, corners = _region_geoms(region)
+    if not areas.is_empty:
+        _add_region(ax, areas, facecolor=color, edgecolor=color, alpha=fill_alpha, linewidth=0.8,
+                    zorder=zorder - 6)
+    for a, b in segs:
+        ax.plot([a[0], b[0]], [a[1], b[1]], color=color, linewidth=linewidth, solid_capstyle="butt",
+                alpha=0.9, zorder=zorder)
+    if corners:
+        xs, ys = zip(*corners)
+        ax.plot(xs, ys, marker, color=color, markersize=markersize, markeredgecolor="white",
+                markeredgewidth=0.8, linestyle="none", zorder=zorder + 0.5)
+
+
+def _direction_colors(policy: Sequence[dict]) -> dict:
+    thetas = sorted({round(float(p.get("direction", 0.0)), 9) for p in policy if not p.get("done")})
+    return {t: POLICY_COLORS[i % len(POLICY_COLORS)] for i, t in enumerate(thetas)}
+
+
+def _arrow_anchor(geom, space: FreeSpace):
+    """Where to draw a region's arrow: inside the region, in free space if possible."""
+    xmin, ymin, xmax, ymax = space.workspace
+    inside = geom.intersection(box(xmin, ymin, xmax, ymax))
+    for candidate in (inside.intersection(space.region), inside, geom):
+        polys = _polygons(candidate)
+        if polys:
+            big = max(polys, key=lambda p: p.area)
+            if big.area > 0:
+                p = big.representative_point()
+                return p.x, p.y
+    return None
+
+
+def render_policy(ax, space: FreeSpace, policy: Sequence[dict], *, eps_v: float = 0.0) -> list:
+    """Fill the policy regions of one level coloured by command, with an arrow of
+    the commanded direction in each; returns legend handles (one per command)."""
+    from clients.strategies import area_union
+
+    colors = _direction_colors(policy)
+    length = 0.07 * _diagonal(space)
+    handles, seen = [], set()
+    for ri, pol in enumerate(policy):
+        geom = area_union(pol.get("observation", []))
+        if geom.is_empty:
+            continue
+        done = bool(pol.get("done"))
+        theta = float(pol.get("direction", 0.0))
+        color = DONE_COLOR if done else colors[round(theta, 9)]
+        _add_region(ax, geom, facecolor=color, edgecolor=color, alpha=0.30, linewidth=1.0, zorder=2)
+        path = _polygon_path(geom)
+        if path is not None:  # a crisp outline over the translucent fill
+            ax.add_patch(PathPatch(path, facecolor="none", edgecolor=color, linewidth=1.2, zorder=2.5))
+        anchor = _arrow_anchor(geom, space)
+        if anchor is not None and not done:
+            x, y = anchor
+            dx, dy = length * math.cos(theta), length * math.sin(theta)
+            if eps_v > 0:
+                ax.add_patch(Wedge((x - dx / 2, y - dy / 2), length, math.degrees(theta - eps_v),
+                                   math.degrees(theta + eps_v), facecolor=color, alpha=0.35,
+                                   edgecolor="none", zorder=10))
+            ax.add_patch(FancyArrowPatch((x - dx / 2, y - dy / 2), (x + dx / 2, y + dy / 2), arrowstyle="-|>",
+                                         mutation_scale=16, color="black", linewidth=2.2, zorder=11))
+            ax.text(x + 0.6 * dx + 0.01 * _diagonal(space), y + 0.6 * dy, f"{ri}: {math.degrees(theta):.0f}°",
+                    fontsize=8, color="black", zorder=12, ha="left", va="center",
+                    bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=color, alpha=0.85))
+        elif anchor is not None:
+            ax.text(anchor[0], anchor[1], f"{ri}: done", fontsize=8, zorder=12, ha="center",
+                    bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=color, alpha=0.85))
+        key = "done" if done else round(theta, 9)
+        if key not in seen:
+            seen.add(key)
+            label = "observation ⇒ done (goal recognized)" if done else (
+                f"observation ⇒ θ = {math.degrees(theta):.1f}° (margin {math.degrees(float(pol.get('margin', 0.0))):.1f}°)")
+            handles.append(Patch(facecolor=color, edgecolor=color, alpha=0.45, label=label))
+    return handles
+
+
+def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, index: int,
+                          runs: Sequence = ()) -> Tuple[list, Tuple[int, int]]:
+    """Draw level ``strategy["levels"][index]``: C-space, its policy regions
+    coloured by command (arrow and cone in each), the subgoal R^l, the next
+    subgoal R^(l-1) (the goal for level 1) and the motions of ``runs``
+    (:func:`clients.strategies.closed_loop_runs`) that executed this level.
+
+    Returns the legend handles and the numbers of drawn motions of
+    successful and failed runs.
+    """
+    levels = strategy.get("levels", [])
+    lv = levels[index]
+    level = _strategy_level_number(strategy, index)
+    render_task(ax, task, space)
+    handles = render_policy(ax, space, lv.get("policy", []), eps_v=task.eps_v)
+    render_region(ax, lv.get("subgoal", {}), color=SUBGOAL_COLOR, linewidth=5.0, markersize=8)
+    nxt = levels[index + 1].get("subgoal", {}) if index + 1 < len(levels) else strategy.get("goal", {})
+    render_region(ax, nxt, color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=6, zorder=9.2)
+    ok = bad = 0
+    for run in runs:
+        for m in run.motions:
+            if m.level != level or len(m.path) < 1:
+                continue
+            pts = np.asarray(m.path, float)
+            c = TRAJ_OK_COLOR if run.success else TRAJ_FAIL_COLOR
+            ax.plot(pts[:, 0], pts[:, 1], color=c, linewidth=1.1, alpha=0.9, zorder=13)
+            ax.plot(pts[0, 0], pts[0, 1], "o", color=c, markersize=3.2, zorder=14)
+            ax.plot(pts[-1, 0], pts[-1, 1], "s" if run.success else "x", color=c,
+                    markersize=3.5 if run.success else 6, zorder=14)
+            if run.success:
+                ok += 1
+            else:
+                bad += 1
+    _set_view(ax, space)
+    what = "areas" if lv.get("subgoal", {}).get("areas") else "places"
+    legend = [
+        Patch(facecolor=OBSTACLE_COLOR, edgecolor="none", label="C-obstacle"),
+        Patch(facecolor=(0.12, 0.37, 0.75, 0.10), edgecolor=START_COLOR, hatch="///", label="start region"),
+        Patch(facecolor=GOAL_COLOR, edgecolor="#1d6b2d", alpha=0.85, label="goal"),
+        Line2D([], [], color=SUBGOAL_COLOR, linewidth=5.0, marker="o", markersize=6,
+               label=f"R^{level}: where level {level} starts ({what})"),
+        Line2D([], [], color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=5,
+               label=("the goal R^0" if level == 1 else f"R^{level - 1}: where the motion must end")),
+    ] + handles
+    if ok:
+        legend.append(Line2D([], [], color=TRAJ_OK_COLOR, marker="s", markersize=3.2, linewidth=1.0,
+                             label=f"simulated motion, run succeeded ({ok})"))
+    if bad:
+        legend.append(Line2D([], [], color=TRAJ_FAIL_COLOR, marker="x", markersize=5, linewidth=1.0,
+                             label=f"simulated motion, run failed ({bad})"))
+    return legend, (ok, bad)
+
+
+def save_strategy_level_png(path: PathLike, task: Task, space: FreeSpace, strategy: dict, index: int,
+                            runs: Sequence = (), title: Optional[str] = None) -> Path:
+    """Write the picture of one strategy level (PNG, or SVG for ``.svg``)."""
+    levels = strategy.get("levels", [])
+    level = _strategy_level_number(strategy, index)
+    fig, (ax,) = _new_figure(task, space)
+    legend, _ = render_strategy_level(ax, task, space, strategy, index, runs)
+    n = len(levels)
+    policy = levels[index].get("policy", [])
+    target = "the goal" if level == 1 else f"R^{level - 1}"
+    default = (f"{task.name or 'task'}: level {level} of {n} (motion {n - level + 1}) — from R^{level} to {target}\n"
+               f"{len(policy)} policy region{'s' * (len(policy) != 1)} chosen by the observed position;  "
+               f"ε_c = {task.eps_c:g},  ε_v = {math.degrees(task.eps_v):.1f}°,  μ = {mu_label(task, space)}")
+    ax.set_title(title or default, fontsize=10.5)
+    fig.legend(handles=legend, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
+    return _save(fig, path)
+
+
+def strategy_png_paths(out: PathLike, strategy: dict, *, prefix: Optional[str] = None) -> List[Path]:
+    """The file names :func:`save_strategy_pngs` writes, highest level first.
+
+    With ``prefix`` (``out`` a directory): ``out/PREFIX-level-L.png``.  Without
+    (``out`` a file): ``out`` itself for a one-level strategy, else
+    ``STEM-level-L.SUFFIX`` next to it.
+    """
+    levels = [_strategy_level_number(strategy, i) for i in range(len(strategy.get("levels", [])))]
+    out = Path(out)
+    if prefix is not None:
+        return [out / f"{prefix}-level-{lv}.png" for lv in levels]
+    if len(levels) == 1:
+        return [out]
+    return [out.with_name(f"{out.stem}-level-{lv}{out.suffix}") for lv in levels]
+
+
+def save_strategy_pngs(out: PathLike, task: Task, space: FreeSpace, strategy: dict, runs: Sequence = (), *,
+                       prefix: Optional[str] = None) -> List[Path]:
+    """One picture per level of ``strategy`` (names: :func:`strategy_png_paths`)."""
+    paths = strategy_png_paths(out, strategy, prefix=prefix)
+    return [save_strategy_level_png(p, task, space, strategy, i, runs) for i, p in enumerate(paths)]

@@ -448,9 +448,10 @@ def test_invalid_file_names_its_path(tmp_path):
 def convex_polygons(draw):
     """Strictly convex polygons: vertices on a circle at distinct whole degrees."""
     degrees = draw(st.lists(st.integers(0, 359), min_size=3, max_size=40, unique=True))
+    # Inside the fig10 workspace (-10..10, -4..6) whatever the arc drawn.
     cx = draw(st.floats(-8, 8))
-    cy = draw(st.floats(-3, 5))
-    r = draw(st.floats(0.05, 5))
+    cy = draw(st.floats(-2, 4))
+    r = draw(st.floats(0.05, 1.9))
     pts = [(cx + r * math.cos(math.radians(d)), cy + r * math.sin(math.radians(d))) for d in sorted(degrees)]
     # Vertices may crowd into a narrow arc: a thin sliver, still a valid polygon.
     if draw(st.booleans()):
