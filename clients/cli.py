@@ -4,12 +4,16 @@ Subcommands::
 
     preimage TASK --direction DEG [--png OUT] [--json]
     sweep    TASK [--directions N] [--png OUT] [--json]
-    render   TASK -o OUT.png|OUT.svg [--direction DEG]
+    plan     TASK -o STRATEGY.json [--png DIR] [--time-limit S] [--no-certify] [--json]
+    verify   TASK STRATEGY.json [--no-build-witness] [--json]
+    simulate TASK STRATEGY.json [--runs N] [--seed S] [--json]
+    render   TASK -o OUT.png|OUT.svg [--direction DEG | --strategy STRATEGY.json]
     serve    [--host HOST] [--port PORT] [--workers N] ...   (the gRPC service)
 
-``--server HOST:PORT`` on a subcommand that has an RPC (``preimage``) sends
-the same request to a running service instead of computing in-process
-(:mod:`clients.remote`); the output is the same.
+``--server HOST:PORT`` on a subcommand that has an RPC (``preimage``,
+``plan``, ``verify``, ``simulate``) sends the same request to a running
+service instead of computing in-process (:mod:`clients.remote`); the output
+is the same.
 
 Exit codes (the same for every finemotion tool):
 
@@ -22,6 +26,9 @@ Exit codes (the same for every finemotion tool):
       direction certifies the start region in one motion)
 4     time limit reached (``--time-limit``, default the task's
       ``options.timeLimitSeconds``)
+5     not certified: a strategy was found (``plan``, and written) or given
+      (``verify``, ``simulate``) but not every obligation of its certificate
+      was proved, or a simulated run failed (``simulate``)
 ====  ==========================================================================
 
 Each subcommand is one function decorated with :func:`subcommand`, which also
@@ -48,6 +55,10 @@ EXIT_INTERNAL = 1
 EXIT_INVALID = 2
 EXIT_INFEASIBLE = 3
 EXIT_TIME_LIMIT = 4
+EXIT_NOT_CERTIFIED = 5
+
+EXIT_CODES_TEXT = ("exit codes: 0 success, 1 internal error, 2 invalid input, 3 infeasible, "
+                   "4 time limit, 5 not certified")
 
 PROG = "finemotion"
 #: Largest number of directions the sweep accepts from the command line.
@@ -75,19 +86,22 @@ class _Command:
     help: str
     arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
+    epilog: Optional[str] = None
 
 
 _COMMANDS: Dict[str, _Command] = {}
 
 
-def subcommand(name: str, help: str, arguments: Callable[[argparse.ArgumentParser], None]):
+def subcommand(name: str, help: str, arguments: Callable[[argparse.ArgumentParser], None],
+               epilog: Optional[str] = None):
     """Register ``run(args) -> exit code`` as subcommand ``name``.
 
     ``arguments(parser)`` adds the subcommand's own arguments; the common ones
-    (``--debug``, ``--quiet``) are added for every subcommand.
+    (``--debug``, ``--quiet``) are added for every subcommand.  ``epilog`` is
+    printed at the end of the subcommand's ``--help`` as written.
     """
     def register(run: Callable[[argparse.Namespace], int]):
-        _COMMANDS[name] = _Command(name, help, arguments, run)
+        _COMMANDS[name] = _Command(name, help, arguments, run, epilog)
         return run
     return register
 
@@ -511,11 +525,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help="no progress or notes on stderr")
     parser = argparse.ArgumentParser(
         prog=PROG, parents=[common],
-        description="Certified fine-motion strategies: pre-images, direction sweeps and pictures.",
-        epilog="exit codes: 0 success, 1 internal error, 2 invalid input, 3 infeasible, 4 time limit")
+        description="Certified fine-motion strategies: planning, checking, simulation, pre-images, "
+                    "direction sweeps and pictures.",
+        epilog=EXIT_CODES_TEXT)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for command in _COMMANDS.values():
-        p = sub.add_parser(command.name, help=command.help, description=command.help, parents=[common])
+        p = sub.add_parser(command.name, help=command.help, description=command.help, parents=[common],
+                           epilog=command.epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
         command.arguments(p)
         p.set_defaults(_run=command.run)
     return parser

@@ -588,12 +588,17 @@ def _region_geoms(region: dict):
 
 
 def render_region(ax, region: dict, *, color: str, linewidth: float = 4.5, marker: str = "o",
-                  markersize: float = 7.0, fill_alpha: float = 0.35, zorder: float = 9) -> None:
-    """Draw a Region dict: intervals as thick lines, corners as dots, areas filled."""
+                  markersize: float = 7.0, fill_alpha: float = 0.0, zorder: float = 9) -> None:
+    """Draw a Region dict: intervals as thick lines, corners as dots, areas
+    outlined dashed (and filled with ``fill_alpha`` > 0)."""
     areas, segs, corners = _region_geoms(region)
     if not areas.is_empty:
-        _add_region(ax, areas, facecolor=color, edgecolor=color, alpha=fill_alpha, linewidth=0.8,
-                    zorder=zorder - 6)
+        if fill_alpha > 0:
+            _add_region(ax, areas, facecolor=color, edgecolor="none", alpha=fill_alpha, zorder=zorder - 6)
+        path = _polygon_path(areas)
+        if path is not None:
+            ax.add_patch(PathPatch(path, facecolor="none", edgecolor=color, linewidth=2.4,
+                                   linestyle=(0, (6, 3)), zorder=zorder))
     for a, b in segs:
         ax.plot([a[0], b[0]], [a[1], b[1]], color=color, linewidth=linewidth, solid_capstyle="butt",
                 alpha=0.9, zorder=zorder)
@@ -684,9 +689,13 @@ def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, inde
     render_region(ax, lv.get("subgoal", {}), color=SUBGOAL_COLOR, linewidth=5.0, markersize=8)
     nxt = levels[index + 1].get("subgoal", {}) if index + 1 < len(levels) else strategy.get("goal", {})
     render_region(ax, nxt, color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=6, zorder=9.2)
-    ok = bad = 0
+    ok = bad = earlier = 0
     for run in runs:
         for m in run.motions:
+            if m.level > level and len(m.path) >= 2:  # how the robot got here, for context
+                pts = np.asarray(m.path, float)
+                ax.plot(pts[:, 0], pts[:, 1], color="#8a8a8a", linewidth=0.8, alpha=0.7, zorder=12)
+                earlier += 1
             if m.level != level or len(m.path) < 1:
                 continue
             pts = np.asarray(m.path, float)
@@ -705,10 +714,11 @@ def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, inde
         Patch(facecolor=OBSTACLE_COLOR, edgecolor="none", label="C-obstacle"),
         Patch(facecolor=(0.12, 0.37, 0.75, 0.10), edgecolor=START_COLOR, hatch="///", label="start region"),
         Patch(facecolor=GOAL_COLOR, edgecolor="#1d6b2d", alpha=0.85, label="goal"),
-        Line2D([], [], color=SUBGOAL_COLOR, linewidth=5.0, marker="o", markersize=6,
-               label=f"R^{level}: where level {level} starts ({what})"),
+        Line2D([], [], color=SUBGOAL_COLOR, linewidth=4.0, marker="o", markersize=6,
+               linestyle=(0, (6, 3)) if what == "areas" else "-",
+               label=f"$R^{{{level}}}$: where level {level} starts ({what})"),
         Line2D([], [], color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=5,
-               label=("the goal R^0" if level == 1 else f"R^{level - 1}: where the motion must end")),
+               label=("the goal $R^0$" if level == 1 else f"$R^{{{level - 1}}}$: where the motion must end")),
     ] + handles
     if ok:
         legend.append(Line2D([], [], color=TRAJ_OK_COLOR, marker="s", markersize=3.2, linewidth=1.0,
@@ -716,6 +726,8 @@ def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, inde
     if bad:
         legend.append(Line2D([], [], color=TRAJ_FAIL_COLOR, marker="x", markersize=5, linewidth=1.0,
                              label=f"simulated motion, run failed ({bad})"))
+    if earlier:
+        legend.append(Line2D([], [], color="#8a8a8a", linewidth=0.8, label="earlier motions of those runs"))
     return legend, (ok, bad)
 
 
@@ -728,8 +740,9 @@ def save_strategy_level_png(path: PathLike, task: Task, space: FreeSpace, strate
     legend, _ = render_strategy_level(ax, task, space, strategy, index, runs)
     n = len(levels)
     policy = levels[index].get("policy", [])
-    target = "the goal" if level == 1 else f"R^{level - 1}"
-    default = (f"{task.name or 'task'}: level {level} of {n} (motion {n - level + 1}) — from R^{level} to {target}\n"
+    target = "the goal" if level == 1 else f"$R^{{{level - 1}}}$"
+    default = (f"{task.name or 'task'}: level {level} of {n} (motion {n - level + 1}) — from $R^{{{level}}}$ "
+               f"to {target}\n"
                f"{len(policy)} policy region{'s' * (len(policy) != 1)} chosen by the observed position;  "
                f"ε_c = {task.eps_c:g},  ε_v = {math.degrees(task.eps_v):.1f}°,  μ = {mu_label(task, space)}")
     ax.set_title(title or default, fontsize=10.5)
@@ -753,8 +766,14 @@ def strategy_png_paths(out: PathLike, strategy: dict, *, prefix: Optional[str] =
     return [out.with_name(f"{out.stem}-level-{lv}{out.suffix}") for lv in levels]
 
 
-def save_strategy_pngs(out: PathLike, task: Task, space: FreeSpace, strategy: dict, runs: Sequence = (), *,
+def save_strategy_pngs(out: PathLike, task: Task, space: FreeSpace, strategy: dict, runs=(), *,
                        prefix: Optional[str] = None) -> List[Path]:
-    """One picture per level of ``strategy`` (names: :func:`strategy_png_paths`)."""
+    """One picture per level of ``strategy`` (names: :func:`strategy_png_paths`).
+
+    ``runs`` is one sequence of runs drawn in every picture, or a dict from
+    level index (0 = highest level) to the runs for that picture.
+    """
     paths = strategy_png_paths(out, strategy, prefix=prefix)
-    return [save_strategy_level_png(p, task, space, strategy, i, runs) for i, p in enumerate(paths)]
+    return [save_strategy_level_png(p, task, space, strategy, i,
+                                     runs.get(i, ()) if isinstance(runs, dict) else runs)
+            for i, p in enumerate(paths)]

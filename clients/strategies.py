@@ -415,10 +415,44 @@ class Run:
     motions: List[Motion] = field(default_factory=list)
 
 
-def closed_loop_runs(task, space, strategy: dict, n: int, *, seed: int = 0, dt: float = 0.01) -> List[Run]:
+def _subgoal_points(region: dict, n: int, rng) -> List[Tuple[float, float]]:
+    """``n`` random points of a Region dict: its corners, points on its intervals, in its areas."""
+    from solver.closedloop import sample_starts
+
+    union = area_union(region.get("areas", []))
+    if not union.is_empty:
+        return sample_starts(union, n, rng)
+    segs = [((float(s["a"].get("x", 0.0)), float(s["a"].get("y", 0.0))),
+             (float(s["b"].get("x", 0.0)), float(s["b"].get("y", 0.0))))
+            for s in region.get("intervals", []) if "a" in s and "b" in s]
+    corners = [(float(c.get("x", 0.0)), float(c.get("y", 0.0))) for c in region.get("corners", [])]
+    lengths = [math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in segs]
+    total = sum(lengths)
+    pts: List[Tuple[float, float]] = []
+    for _ in range(n):
+        if corners and (total <= 0 or rng.random() < 0.15):
+            pts.append(corners[int(rng.integers(len(corners)))])
+            continue
+        if total <= 0:
+            break
+        u = rng.random() * total
+        for (a, b), length in zip(segs, lengths):
+            if u <= length or (a, b) == segs[-1]:
+                t = min(1.0, u / length) if length > 0 else 0.0
+                pts.append((a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])))
+                break
+            u -= length
+    return pts
+
+
+def closed_loop_runs(task, space, strategy: dict, n: int, *, seed: int = 0, level_index: int = 0,
+                     dt: float = 0.01) -> List[Run]:
     """Execute ``strategy`` ``n`` times with the executor on the damper simulator, keeping paths.
 
-    Random starts in start ∩ F, sensing error up to ε_c (a share of it on the
+    With ``level_index`` 0 the runs start at random points of start ∩ F; with
+    ``level_index`` k > 0 they start at random points of that level's
+    subgoal R^l (the robot at rest there, as after the motion before) and
+    execute levels l … 1.  Sensing error up to ε_c (a share of it on the
     circle), a random error history per motion from the simulator's standard
     family.  These runs illustrate a strategy; they are no evidence for it.
     """
@@ -429,13 +463,17 @@ def closed_loop_runs(task, space, strategy: dict, n: int, *, seed: int = 0, dt: 
     from solver.closedloop import sample_starts
     from solver.simulate import DamperWorld, simulate_motion, standard_histories
 
-    if n <= 0:
+    levels = strategy.get("levels", [])
+    if n <= 0 or not 0 <= level_index < len(levels):
         return []
     rng = np.random.default_rng(seed)
     world = DamperWorld(space)
-    start_region = Polygon(task.start).intersection(space.region)
-    if start_region.is_empty:
-        return []
+    if level_index == 0:
+        start_region = Polygon(task.start).intersection(space.region)
+        starts = sample_starts(start_region, n, rng) if not start_region.is_empty else []
+    else:
+        starts = _subgoal_points(levels[level_index].get("subgoal", {}), n, rng)
+        strategy = dict(strategy, levels=levels[level_index:])
     goal = Polygon(task.goal).buffer(1e-6)
     a = strategy.get("assumptions", {})
     speed = float(a.get("nominalSpeed", 1.0)) or 1.0
@@ -449,7 +487,7 @@ def closed_loop_runs(task, space, strategy: dict, n: int, *, seed: int = 0, dt: 
         return np.array([r * math.cos(ang), r * math.sin(ang)])
 
     runs = []
-    for s in sample_starts(start_region, n, rng):
+    for s in starts:
         p = np.array(s, dtype=float)
         ex = Executor(strategy, nominal_speed=speed)
         run = Run(tuple(map(float, s)), False, "")

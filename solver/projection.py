@@ -216,25 +216,33 @@ def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[fl
         return rays
     P = np.asarray(starts)
     R = np.asarray(ds)
-    # Solve P + t R = A + u D for all (ray, edge) pairs.
-    denom = R[:, None, 0] * D[None, :, 1] - R[:, None, 1] * D[None, :, 0]
-    diff = A[None, :, :] - P[:, None, :]
+    # Candidate (ray, edge) pairs from a spatial index (edges near the ray's
+    # whole length), then P + t R = A + u D solved for those pairs only.
+    far = P + R * (3.0 * scale)
+    tree = shapely.STRtree(shapely.linestrings(np.stack([A, B], axis=1)))
+    ray_lines = shapely.linestrings(np.stack([P, far], axis=1))
+    ri, ei = tree.query(ray_lines, predicate="intersects")
+    Rr, Pr, Ae, De = R[ri], P[ri], A[ei], D[ei]
+    denom = Rr[:, 0] * De[:, 1] - Rr[:, 1] * De[:, 0]
+    diff = Ae - Pr
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = (diff[..., 0] * D[None, :, 1] - diff[..., 1] * D[None, :, 0]) / denom
-        u = (diff[..., 0] * R[:, None, 1] - diff[..., 1] * R[:, None, 0]) / denom
+        t = (diff[:, 0] * De[:, 1] - diff[:, 1] * De[:, 0]) / denom
+        u = (diff[:, 0] * Rr[:, 1] - diff[:, 1] * Rr[:, 0]) / denom
     ok = (np.abs(denom) > 1e-15) & (t > eps_t) & (u >= -1e-12) & (u <= 1 + 1e-12)
-    for r, (i_in, i_out) in enumerate(skip_pairs):
-        if i_in >= 0:
-            ok[r, i_in] = False
-            ok[r, i_out] = False
+    skip = np.asarray(skip_pairs, dtype=int)
+    ok &= (ei != skip[ri, 0]) & (ei != skip[ri, 1])
     t = np.where(ok, t, np.inf)
-    best = np.argmin(t, axis=1)
+    best_t = np.full(len(P), np.inf)
+    np.minimum.at(best_t, ri, t)
+    best_k = np.full(len(P), -1)
+    hit = np.isfinite(t) & (t == best_t[ri])
+    best_k[ri[hit]] = np.nonzero(hit)[0]
     for r in range(len(P)):
-        e = int(best[r])
-        tr = t[r, e]
-        if not np.isfinite(tr):
+        k = int(best_k[r])
+        if k < 0:
             continue
-        uu = min(1.0, max(0.0, float(u[r, e])))
+        e = int(ei[k])
+        uu = min(1.0, max(0.0, float(u[k])))
         end = A[e] + uu * D[e]
         rays.append((tuple(P[r]), (float(end[0]), float(end[1])), e, uu))
     return rays
@@ -381,30 +389,40 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     seg_faces: Dict[Tuple, List[Tuple[int, np.ndarray]]] = {}
     face_vertex_sectors: List[Tuple[int, int, float, float]] = []  # (face cell, vertex cell, from, to)
     face_ids = []
-    for f in faces:
-        f = shapely.orient_polygons(f, exterior_cw=False)
+    # One nearest-boundary query for every ring segment of every face.
+    faces = [shapely.orient_polygons(f, exterior_cw=False) for f in faces]
+    rings_of = [[list(r.coords)[:-1] for r in [f.exterior, *f.interiors]] for f in faces]
+    all_mids = [((c[i][0] + c[(i + 1) % len(c)][0]) / 2, (c[i][1] + c[(i + 1) % len(c)][1]) / 2)
+                for rs in rings_of for c in rs for i in range(len(c))]
+    nearest_all = np.full(len(all_mids), -1)
+    dist_all = np.full(len(all_mids), np.inf)
+    if all_mids:
+        near, dist = btree.query_nearest(shapely.points(all_mids), return_distance=True, all_matches=False)
+        nearest_all[near[0]] = near[1]
+        dist_all[near[0]] = dist
+    cursor = 0
+    boundary_tol = GEOM_TOL * scale
+    for f, rings in zip(faces, rings_of):
         fid = len(cells)
         face_ids.append(fid)
         cells.append(Cell(FACE, f))
-        for ring in [f.exterior, *f.interiors]:
-            coords = list(ring.coords)[:-1]
+        for coords in rings:
             m = len(coords)
-            seg_list = [(coords[i], coords[(i + 1) % m]) for i in range(m)]
-            mids = shapely.points([((p[0] + q[0]) / 2, (p[1] + q[1]) / 2) for p, q in seg_list])
-            near, dist = btree.query_nearest(mids, return_distance=True, all_matches=False)
-            nearest_of = dict(zip(near[0].tolist(), near[1].tolist()))
-            dist_of = dict(zip(near[0].tolist(), dist.tolist()))
-            for i, (p, q) in enumerate(seg_list):
-                d = np.array([q[0] - p[0], q[1] - p[1]])
-                out_normal = np.array([d[1], -d[0]]) / max(1e-300, float(np.hypot(*d)))
-                on_boundary = dist_of.get(i, np.inf) <= GEOM_TOL * scale
-                key = (_key(p), _key(q)) if _key(p) < _key(q) else (_key(q), _key(p))
-                if on_boundary:
-                    e = bowner[nearest_of[i]]
+            keys = [_key(p) for p in coords]
+            for i in range(m):
+                p, q = coords[i], coords[(i + 1) % m]
+                dx, dy = q[0] - p[0], q[1] - p[1]
+                ln = math.hypot(dx, dy) or 1e-300
+                out_angle = math.atan2(-dx / ln, dy / ln)
+                kp, kq = keys[i], keys[(i + 1) % m]
+                key = (kp, kq) if kp < kq else (kq, kp)
+                j = cursor + i
+                if dist_all[j] <= boundary_tol:
+                    e = bowner[int(nearest_all[j])]
                     s = int(surf[e])
                     if s < 0:
                         # Workspace box: crossing it is failure.
-                        if mech.arcs_intersect(cone, (mech.angle_of(out_normal), math.pi / 2)):
+                        if mech.arcs_intersect(cone, (out_angle, math.pi / 2)):
                             cells[fid].bad = True
                             cells[fid].reason = "may leave the workspace"
                         continue
@@ -414,10 +432,11 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
                     ec = edge_cells[key]
                     cells[ec].succ.append(fid)  # leaving is filtered below
                     cells[ec].leave_face = fid  # type: ignore[attr-defined]
-                    if mech.arcs_intersect(cone, (mech.angle_of(out_normal), math.pi / 2)):
+                    if mech.arcs_intersect(cone, (out_angle, math.pi / 2)):
                         cells[fid].succ.append(ec)
                 else:
-                    seg_faces.setdefault(key, []).append((fid, out_normal))
+                    seg_faces.setdefault(key, []).append((fid, out_angle))
+            cursor += m
             # Angular sector of this face at each F vertex on its boundary.
             for i in range(m):
                 kv = _key(coords[i])
@@ -431,8 +450,8 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
 
     # Face-to-face crossings through ray segments: one-way by construction.
     for key, lst in seg_faces.items():
-        for fid, out_normal in lst:
-            if mech.arcs_intersect(cone, (mech.angle_of(out_normal), math.pi / 2)):
+        for fid, out_angle in lst:
+            if mech.arcs_intersect(cone, (out_angle, math.pi / 2)):
                 for gid, _ in lst:
                     if gid != fid:
                         cells[fid].succ.append(gid)
