@@ -435,18 +435,34 @@ def _render_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
     p.add_argument("-o", "--output", type=_picture_path("-o"), required=True, metavar="OUT",
                    help="picture to write (.png or .svg)")
-    p.add_argument("--direction", "-d", type=_finite_float, metavar="DEG",
-                   help="also draw the pre-image of the goal for this direction (degrees)")
-    p.add_argument("--trajectories", type=_count(0, 1000), default=0, metavar="N",
-                   help="simulated motions drawn with --direction (default 0)")
+    what = p.add_mutually_exclusive_group()
+    what.add_argument("--direction", "-d", type=_finite_float, metavar="DEG",
+                      help="also draw the pre-image of the goal for this direction (degrees)")
+    what.add_argument("--strategy", metavar="STRATEGY.json",
+                      help="draw a strategy, one picture per level (the pictures of plan --png): OUT "
+                           "itself for one level, else OUT's name with -level-L added")
+    p.add_argument("--trajectories", type=_count(0, 1000), default=None, metavar="N",
+                   help="simulated motions drawn with --direction (default 0), closed-loop runs per "
+                        f"picture with --strategy (default {DEFAULT_STRATEGY_TRAJECTORIES})")
     p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
 
 
-@subcommand("render", "draw a task's configuration space (and a pre-image)", _render_arguments)
+@subcommand("render", "draw a task's configuration space (and a pre-image or a strategy)", _render_arguments)
 def cmd_render(args: argparse.Namespace) -> int:
-    """Picture of the task; with ``--direction`` also the pre-image for it."""
+    """Picture of the task; with ``--direction`` also the pre-image for it;
+    with ``--strategy`` one picture per level of the strategy."""
     from clients.render import save_preimage_png, save_task_png
 
+    if args.strategy is not None:
+        strategy = _read_strategy(args.strategy)
+        loaded = load(args.task)
+        _task_hash_note(args, loaded.task, strategy)
+        n = DEFAULT_STRATEGY_TRAJECTORIES if args.trajectories is None else args.trajectories
+        for written in _write_strategy_pictures(args.output, loaded, strategy, n, args.seed):
+            print(written)
+        return EXIT_OK
+    if args.trajectories is None:
+        args.trajectories = 0
     loaded = load(args.task)
     task = loaded.task
     if args.direction is None:
@@ -461,6 +477,440 @@ def cmd_render(args: argparse.Namespace) -> int:
             args.output, task, loaded.space, pre, theta, paths))
     print(written)
     return EXIT_OK
+
+
+# ---------------------------------------------------------------------------
+# plan, verify, simulate: strategies (clients/strategies.py)
+# ---------------------------------------------------------------------------
+
+#: Closed-loop runs drawn per strategy picture unless asked otherwise.
+DEFAULT_STRATEGY_TRAJECTORIES = 10
+#: Closed-loop runs of ``simulate`` unless asked otherwise.
+DEFAULT_SIMULATION_RUNS = 500
+MAX_SIMULATION_RUNS = 1_000_000
+
+_STRATEGY_EXIT_TEXT = """\
+exit codes:
+  0  {ok}
+  1  internal error
+  2  invalid input (task or strategy file, argument, unwritable output)
+{extra}  5  {five}
+"""
+
+_PLAN_EPILOG = _STRATEGY_EXIT_TEXT.format(
+    ok="a strategy was found, written, and every obligation of its certificate PROVED",
+    extra=("  3  infeasible: proved that no strategy of this class (candidate directions,\n"
+           "     subgoal cells, stick termination) has 1..maxMotions motions; nothing written\n"
+           "  4  time limit reached (--time-limit, default the task's options.timeLimitSeconds)\n"),
+    five=("strategy found but NOT certified: it is written, the obligations that were\n"
+          "     not proved are listed (also with --no-certify, which skips the check)"))
+_VERIFY_EPILOG = _STRATEGY_EXIT_TEXT.format(
+    ok="every obligation PROVED (certified)", extra="",
+    five="NOT certified: some obligation REFUTED or UNKNOWN (listed, with counterexamples)")
+_SIMULATE_EPILOG = _STRATEGY_EXIT_TEXT.format(
+    ok="every simulated run reached the goal", extra="",
+    five="some run failed (listed); a simulation never certifies a strategy")
+
+
+class PhaseProgress:
+    """Synthesis progress on stderr: one line per phase, not one per event.
+
+    A line is written when the phase (or, while solving, the number of
+    motions) changes; the projection phase, which reports every direction,
+    is written once when it ends, with its final counts.  Takes local
+    (``solver.synthesis.Progress``) and remote (``SynthesisProgress``) events.
+    """
+
+    def __init__(self, stream: Optional[TextIO] = None, quiet: bool = False):
+        self.stream = stream if stream is not None else sys.stderr
+        self.quiet = quiet
+        self._key = None
+        self._pending = None
+
+    def __call__(self, p) -> None:
+        phase = str(getattr(p, "phase", "") or "?")
+        key = (phase, int(getattr(p, "level", 0) or 0))
+        if key == self._key:
+            if phase == "projection":
+                self._pending = p
+            return
+        self.flush()
+        self._key = key
+        if phase == "projection":
+            self._pending = p
+        else:
+            self._write(p)
+
+    def flush(self) -> None:
+        """Write the line of a phase still open."""
+        if self._pending is not None:
+            p, self._pending = self._pending, None
+            self._write(p)
+
+    def _write(self, p) -> None:
+        if self.quiet:
+            return
+        elapsed = getattr(p, "elapsed", None)
+        if elapsed is None:
+            elapsed = getattr(p, "elapsed_seconds", 0.0)
+        level, cells, dirs = int(p.level or 0), int(p.cells or 0), int(p.directions or 0)
+        message = str(getattr(p, "message", "") or "")
+        if p.phase == "solve":
+            message = {"sat": f"a strategy with {level} motion(s) exists",
+                       "unsat": f"proved: no strategy with {level} motion(s)"}.get(message, message)
+        elif p.phase == "witness":
+            message = message or "building inductive witnesses (untrusted)"
+        elif p.phase == "certify":
+            message = message or "independent check of every obligation"
+        fields = [f"plan: {p.phase:<10}", f"level {level}" if level else "level -",
+                  f"cells {cells}" if cells else "cells -", f"directions {dirs}" if dirs else "directions -",
+                  f"{float(elapsed):6.1f} s"]
+        self.stream.write("  ".join(fields) + (f"  {message}" if message else "") + "\n")
+        self.stream.flush()
+
+
+def _read_strategy(path) -> dict:
+    from clients.strategies import StrategyFileError, read_strategy
+
+    try:
+        return read_strategy(path)
+    except StrategyFileError as e:
+        raise CliError(EXIT_INVALID, str(e)) from None
+
+
+def _writable_file(path: Path, option: str) -> None:
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise CliError(EXIT_INVALID, f"{option}: {path} is a directory")
+    if not parent.is_dir():
+        raise CliError(EXIT_INVALID, f"{option}: cannot write {path}: directory {parent} does not exist")
+
+
+def _picture_dir(path: Path, option: str) -> Path:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CliError(EXIT_INVALID, f"{option}: cannot create directory {path}: {e.strerror or e}") from None
+    return path
+
+
+def _task_hash_note(args, task, strategy: dict) -> None:
+    from solver.synthesis import task_hash
+
+    planned = strategy.get("taskHash", "")
+    if planned and planned != task_hash(task):
+        _note(args, "note: the strategy was planned for a different task (its taskHash differs); "
+                    "it is checked against this one")
+
+
+def _strategy_runs(task, space, strategy: dict, n: int, seed: int) -> dict:
+    """Closed-loop runs for the pictures: from the start region for the top
+    level, from each lower level's subgoal for that level."""
+    from clients.strategies import closed_loop_runs
+
+    return {i: closed_loop_runs(task, space, strategy, n, seed=seed, level_index=i)
+            for i in range(len(strategy.get("levels", [])))}
+
+
+def _write_strategy_pictures(out, loaded: LoadedTask, strategy: dict, n: int, seed: int, *,
+                             prefix: Optional[str] = None) -> list:
+    from clients.render import save_strategy_pngs
+
+    runs = _strategy_runs(loaded.task, loaded.space, strategy, n, seed)
+    written = []
+    _write_picture(Path(out), lambda: written.extend(
+        save_strategy_pngs(out, loaded.task, loaded.space, strategy, runs, prefix=prefix)))
+    return [str(p) for p in written]
+
+
+def _print_lines(lines) -> None:
+    for line in lines:
+        print(line)
+
+
+def _certificate_json(certificate: Optional[dict]) -> Optional[dict]:
+    from clients.strategies import obligation_rows
+
+    if certificate is None:
+        return None
+    return {"certified": bool(certificate.get("certified")), "seconds": float(certificate.get("seconds", 0.0)),
+            "obligations": obligation_rows(certificate)}
+
+
+def _plan_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="STRATEGY.json",
+                   help="where to write the strategy (canonical proto3 JSON of finemotion.v1.Strategy)")
+    p.add_argument("--png", type=Path, metavar="DIR",
+                   help="write one picture per level to DIR (TASKFILE-level-L.png)")
+    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_STRATEGY_TRAJECTORIES, metavar="N",
+                   help=f"closed-loop simulated runs drawn per picture (default {DEFAULT_STRATEGY_TRAJECTORIES})")
+    p.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+                   help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)")
+    p.add_argument("--no-certify", action="store_true",
+                   help="skip the certificate check (the strategy is then NOT certified: exit code 5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the solver and of the pictures' runs (default 0)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    _server_option(p)
+
+
+@subcommand("plan", "synthesize a certified multi-motion strategy for a task", _plan_arguments, _PLAN_EPILOG)
+def cmd_plan(args: argparse.Namespace) -> int:
+    """Plan, certify, print the strategy in words and its certificate, write it."""
+    from clients.strategies import canonical, describe, failed_obligations, write_strategy
+    from solver.synthesis import Status
+
+    _writable_file(args.output, "-o")
+    if args.png is not None:
+        _picture_dir(args.png, "--png")
+    progress = PhaseProgress(quiet=args.quiet)
+    t0 = time.monotonic()
+    loaded = None
+    if getattr(args, "server", None):
+        result, certificate, detail, name, max_motions = _remote_plan(args, progress)
+    else:
+        loaded = load(args.task)
+        task = loaded.task
+        name, max_motions = task.name, task.options.max_motions
+        result = _synthesize(loaded, progress, args)
+        certificate, detail = result.certificate, ""
+        if result.strategy is not None and certificate is not None and not result.certified:
+            certificate = _recheck_with_replay(args, loaded, result.strategy, certificate)
+    progress.flush()
+    seconds = time.monotonic() - t0
+    status = result.status
+    _note(args, f"plan: done        {status.name} after {seconds:.1f} s")
+    out = {"task": name, "file": str(args.task), "status": status.name, "motions": int(result.motions),
+           "infeasible_motions": list(result.infeasible_motions), "reason": result.reason,
+           "certified": False, "certification": "", "strategy_file": None, "png": [],
+           "seconds": seconds, "stats": dict(result.stats)}
+    lines = []
+    if status == Status.INFEASIBLE:
+        upto = max(list(result.infeasible_motions) or [max_motions])
+        out["reason"] = (f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
+                         f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
+                         f"no strategy written")
+        code = EXIT_INFEASIBLE
+        lines.append(f"task {name}: INFEASIBLE — {out['reason']} ({seconds:.1f} s)")
+    elif status == Status.TIMEOUT:
+        code = EXIT_TIME_LIMIT
+        out["reason"] = f"time limit reached: {result.reason}; no strategy written"
+        lines.append(f"task {name}: TIMEOUT — {out['reason']}")
+    elif status not in (Status.EXACT_SOLUTION, Status.UNCERTIFIED) or result.strategy is None:
+        code = EXIT_INTERNAL
+        lines.append(f"task {name}: {status.name} — {result.reason or 'no strategy'}")
+    else:
+        strategy = canonical(result.strategy)
+        try:
+            out["strategy_file"] = write_strategy(args.output, strategy)
+        except OSError as e:
+            raise CliError(EXIT_INVALID, f"-o: cannot write {args.output}: {e.strerror or e}") from None
+        impossible = list(result.infeasible_motions)
+        lines.append(f"task {name}: {result.motions} motion(s)"
+                     + (f"; {', '.join(map(str, impossible))} motion(s) proved impossible" if impossible else "")
+                     + f" ({seconds:.1f} s)")
+        lines.extend(_strategy_text(strategy))
+        out["strategy"] = describe(strategy)
+        out["certificate"] = _certificate_json(certificate)
+        if certificate is not None:
+            from clients.strategies import certificate_lines
+            lines.extend(certificate_lines(certificate))
+        if args.png is not None:
+            if loaded is None:
+                loaded = load(args.task)
+            out["png"] = _write_strategy_pictures(args.png, loaded, strategy, args.trajectories, args.seed,
+                                                  prefix=Path(args.task).stem)
+        certified = bool(certificate and certificate.get("certified"))
+        out["certified"] = certified
+        if certified:
+            code = EXIT_OK
+            out["certification"] = "certified: every obligation PROVED"
+        else:
+            code = EXIT_NOT_CERTIFIED
+            if args.no_certify:
+                why = "the certificate check was skipped (--no-certify)"
+            elif certificate is None:
+                why = detail or "no certificate"
+            else:
+                failed = failed_obligations(certificate)
+                why = f"{len(failed)} obligation(s) not proved: " + "; ".join(
+                    f"{r['kind']} level {r['level']} region {r['region']} {r['verdict']}" for r in failed[:6]) + \
+                    (" ..." if len(failed) > 6 else "")
+            out["certification"] = f"strategy found but NOT certified: {why}"
+        lines.append(f"strategy written to {out['strategy_file']}")
+        for path in out["png"]:
+            lines.append(f"picture: {path}")
+        lines.append(("result: CERTIFIED" if certified else "result: " + out["certification"]))
+    if args.json:
+        print(json.dumps(out, indent=2, default=str))
+    else:
+        _print_lines(lines)
+    if code == EXIT_NOT_CERTIFIED:
+        _note(args, f"warning: {out['certification']}")
+    return code
+
+
+def _strategy_text(strategy: dict) -> list:
+    from clients.strategies import strategy_lines
+    return strategy_lines(strategy)
+
+
+def _synthesize(loaded: LoadedTask, progress, args):
+    from solver.synthesis import synthesize
+
+    return synthesize(loaded.task, space=loaded.space, progress=progress, time_limit=args.time_limit,
+                      seed=args.seed, certify=not args.no_certify)
+
+
+def _recheck_with_replay(args, loaded: LoadedTask, strategy: dict, certificate: dict) -> dict:
+    """Check a strategy that was not certified again, with the replay that
+    turns failed checks into counterexamples (when it is available)."""
+    from clients.strategies import make_replay
+    from solver import certify
+
+    replay = make_replay(loaded.task, strategy, loaded.space)
+    if replay is None:
+        return certificate
+    _note(args, "plan: certificate not proved; checking again with replayed counterexamples")
+    return certify.check(loaded.task, strategy, replay=replay)
+
+
+def _remote_plan(args, progress):
+    """``plan --server``: the same result, computed by the service."""
+    from clients import remote
+
+    msg = remote.read_task(args.task)
+    if args.time_limit is not None:
+        msg.options.time_limit_seconds = args.time_limit
+    try:
+        with remote.connect(args, source=args.task) as planner:
+            r = remote.plan(planner, msg, progress=progress, seed=args.seed,
+                            skip_certification=args.no_certify, timeout=args.timeout)
+    except remote.RemoteError as e:
+        raise CliError(e.code, e.message) from None
+    from solver.task import DEFAULT_MAX_MOTIONS
+    return r.result, r.certificate, r.certification_detail, msg.name, msg.options.max_motions or DEFAULT_MAX_MOTIONS
+
+
+def _verify_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("strategy", help="strategy file (canonical proto3 JSON of finemotion.v1.Strategy)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--build-witness", dest="build_witness", action="store_true", default=True,
+                       help="give every commanded policy region without a witness (or without consistent "
+                            "cells) one from the untrusted builder before checking (the default; the "
+                            "checker still proves everything)")
+    group.add_argument("--no-build-witness", dest="build_witness", action="store_false",
+                       help="check the strategy exactly as written (regions without a witness are not proved)")
+    p.add_argument("--json", action="store_true", help="print the certificate as JSON")
+    _server_option(p)
+
+
+@subcommand("verify", "check every proof obligation of a strategy (independent checker)", _verify_arguments,
+            _VERIFY_EPILOG)
+def cmd_verify(args: argparse.Namespace) -> int:
+    """Print the obligation table; exit 0 only when every obligation is PROVED."""
+    from clients.strategies import add_missing_evidence, certificate_lines
+
+    strategy = _read_strategy(args.strategy)
+    remote_mode = bool(getattr(args, "server", None))
+    loaded = None
+    if not remote_mode or args.build_witness:
+        loaded = load(args.task)
+        _task_hash_note(args, loaded.task, strategy)
+    if args.build_witness:
+        strategy, added = add_missing_evidence(loaded.task, strategy, loaded.space)
+        if added.consistent_cells:
+            _note(args, f"verify: listed the consistent cells of {added.consistent_cells} policy region(s) "
+                        "that listed none (untrusted; checked by the recognition obligation)")
+        if added.witnesses or added.witnesses_failed:
+            _note(args, f"verify: built witnesses for {added.witnesses} policy region(s) that carried none"
+                        + (f"; the builder found none for {added.witnesses_failed} (their motion does not "
+                           "provably reach the next subgoal)" if added.witnesses_failed else ""))
+    if remote_mode:
+        certificate = _remote_verify(args, loaded.msg if loaded is not None else None, strategy)
+    else:
+        from clients.strategies import make_replay
+        from solver import certify
+
+        replay = make_replay(loaded.task, strategy, loaded.space)
+        certificate = certify.check(loaded.task, strategy, replay=replay)
+    certified = bool(certificate.get("certified"))
+    if args.json:
+        print(json.dumps({"task": str(args.task), "strategy": str(args.strategy), "certified": certified,
+                          "certificate": _certificate_json(certificate)}, indent=2, default=str))
+    else:
+        _print_lines(certificate_lines(certificate))
+    return EXIT_OK if certified else EXIT_NOT_CERTIFIED
+
+
+def _remote_verify(args, msg, strategy: dict) -> dict:
+    from clients import remote
+
+    if msg is None:
+        msg = remote.read_task(args.task)
+    try:
+        with remote.connect(args, source=args.task) as planner:
+            return remote.verify(planner, msg, strategy, timeout=args.timeout)
+    except remote.RemoteError as e:
+        raise CliError(e.code, e.message) from None
+
+
+def _simulate_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("strategy", help="strategy file (canonical proto3 JSON of finemotion.v1.Strategy)")
+    p.add_argument("--runs", "-n", type=_count(1, MAX_SIMULATION_RUNS), default=DEFAULT_SIMULATION_RUNS,
+                   metavar="N", help=f"closed-loop runs (default {DEFAULT_SIMULATION_RUNS})")
+    p.add_argument("--seed", type=_count(0, 2 ** 63 - 1), default=0, help="random seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    _server_option(p)
+
+
+@subcommand("simulate", "closed-loop Monte-Carlo execution of a strategy", _simulate_arguments,
+            _SIMULATE_EPILOG)
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Success rate, mean motions and time over ``--runs`` runs; the failures listed."""
+    strategy = _read_strategy(args.strategy)
+    if getattr(args, "server", None):
+        from clients import remote
+
+        msg = remote.read_task(args.task)
+        try:
+            with remote.connect(args, source=args.task) as planner:
+                report = remote.simulate(planner, msg, strategy, args.runs, seed=args.seed, timeout=args.timeout)
+        except remote.RemoteError as e:
+            raise CliError(e.code, e.message) from None
+    else:
+        from clients.executor import Executor
+        from solver.closedloop import simulate_strategy
+
+        loaded = load(args.task)
+        _task_hash_note(args, loaded.task, strategy)
+        report = simulate_strategy(loaded.task, strategy, Executor, args.runs, seed=args.seed, space=loaded.space)
+    failures = [{"start": list(f.start), "reason": f.reason, "history": f.history,
+                 "rest_positions": [list(p) for p in f.positions]} for f in report.failures]
+    if args.json:
+        print(json.dumps({"task": str(args.task), "strategy": str(args.strategy), "runs": report.runs,
+                          "successes": report.successes, "success_rate": report.success_rate,
+                          "mean_motions": report.mean_motions, "mean_time": report.mean_time,
+                          "wall_seconds": report.wall_time, "failures": failures}, indent=2))
+    else:
+        print(f"closed-loop simulation of {args.strategy} on {args.task}: {report.runs} runs (seed {args.seed})")
+        print(f"  success rate  {report.success_rate:.4f} ({report.successes}/{report.runs})")
+        print(f"  mean motions  {report.mean_motions:.2f}   mean time {report.mean_time:.2f} s (simulated, "
+              f"successful runs)   wall {report.wall_time:.1f} s")
+        if failures:
+            print(f"  failures ({len(failures)}):")
+            for f in report.failures[:20]:
+                rest = " → ".join(f"({x:.3g}, {y:.3g})" for x, y in f.positions[1:6])
+                print(f"    start ({f.start[0]:.4g}, {f.start[1]:.4g}): {f.reason}"
+                      + (f"; error histories {f.history}" if f.history else "")
+                      + (f"; came to rest at {rest}" if rest else ""))
+            if len(failures) > 20:
+                print(f"    ... and {len(failures) - 20} more")
+        else:
+            print("  failures      none")
+    return EXIT_OK if report.runs and report.successes == report.runs else EXIT_NOT_CERTIFIED
 
 
 # ---------------------------------------------------------------------------

@@ -1,5 +1,8 @@
 """Demonstration: ``python -m clients.demo`` (``make demo``).
 
+Two parts: LMT Fig. 10 (one motion, a direction sweep) and LMT Figs. 16-18
+(two motions with sensing, planned, certified and simulated end to end).
+
 LMT Fig. 10, the biased search: a point robot starts anywhere in a region on the
 surface to the left of a hole and must end at the bottom of the hole, with
 friction μ = 0.25 and control uncertainty ε_v = 0.1 rad.  The demo sweeps
@@ -11,6 +14,14 @@ LMT's range, as angles β below the horizontal to the right (θ = −β): every
 velocity of the cone must lie outside the negated friction cone of the top
 surface (β < 90° − φ − ε_v, else the part may stick on the surface) and of the
 hole's right wall (β > φ + ε_v, else it may stick on the wall), φ = atan μ.
+
+LMT Figs. 16-18, sensing (:func:`demo_fig17`): the robot starts anywhere
+above a surface with a hole and senses its position to within ε_c = 0.6, too
+coarsely to aim at the hole directly.  The planner finds LMT's two-level
+plan: a first motion ends on the surface next to the hole or in it; the
+second is chosen from the sensed position and slides left or right into the
+hole.  The demo prints the strategy in words, the certificate's verdicts and
+the closed-loop success rate, and draws one picture per level.
 """
 
 from __future__ import annotations
@@ -29,6 +40,11 @@ FIG10_TASK = Path(__file__).resolve().parent.parent / "examples" / "lmt-fig10-bi
 FIG10_PNG = "fig10-preimage.png"
 DEMO_DIRECTIONS = 180
 DEMO_TRAJECTORIES = 12
+#: The reference task of LMT Figs. 16-18.
+FIG17_TASK = Path(__file__).resolve().parent.parent / "examples" / "lmt-fig17-sensing.json"
+FIG17_PREFIX = "fig17"
+FIG17_RUNS = 500
+FIG17_TRAJECTORIES = 10
 
 
 def _side(theta: float) -> str:
@@ -196,6 +212,152 @@ def demo_fig10(out_dir, *, directions: int = DEMO_DIRECTIONS, trajectories: int 
     }
 
 
+def _side_commands(strategy: dict) -> dict:
+    """The last level's commands by the side of the observation region:
+    ``{"left": [deg, ...], "right": [...], "middle": [...]}`` (region centre
+    x < −0.5, > 0.5, else)."""
+    from clients.strategies import area_union
+
+    out = {"left": [], "right": [], "middle": []}
+    last = strategy.get("levels", [])[-1] if strategy.get("levels") else {}
+    for pol in last.get("policy", []):
+        if pol.get("done"):
+            continue
+        obs = area_union(pol.get("observation", []))
+        if obs.is_empty:
+            continue
+        x = (obs.bounds[0] + obs.bounds[2]) / 2
+        side = "left" if x < -0.5 else "right" if x > 0.5 else "middle"
+        out[side].append(math.degrees(float(pol.get("direction", 0.0))))
+    return out
+
+
+def demo_fig17(out_dir, *, runs: int = FIG17_RUNS, trajectories: int = FIG17_TRAJECTORIES, seed: int = 0,
+               task_path=FIG17_TASK, stream=None, progress=None) -> dict:
+    """Plan LMT's sensing task end to end: strategy, certificate, simulation, pictures.
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        Directory for ``fig17-level-2.png``, ``fig17-level-1.png`` (one per
+        level) and ``fig17-strategy.json`` (created if missing).
+    runs : int
+        Closed-loop simulated runs for the success rate.
+    trajectories : int
+        Closed-loop runs drawn per picture.
+    seed : int
+        Seed of the solver, the simulation and the pictures' runs.
+    task_path : path-like
+        The task file (default: the shipped reference task).
+    stream : file or False, optional
+        Where the report goes (default stdout); ``False`` prints nothing.
+    progress : callable, optional
+        ``progress(p)`` with each synthesis progress event.
+
+    Returns
+    -------
+    dict
+        ``status`` (``"EXACT_SOLUTION"`` expected), ``motions`` (2 expected),
+        ``infeasible_motions`` (``[1]`` expected: one motion proved
+        impossible), ``certified``, ``verdicts`` (count per verdict),
+        ``commands`` (the strategy in words, :func:`clients.strategies.describe`),
+        ``side_commands`` (last level's commands in degrees by sensed side),
+        ``runs``, ``successes``, ``success_rate``, ``mean_motions``,
+        ``failures`` (reasons of the first failed runs), ``png`` (paths
+        written, highest level first), ``strategy_file``, ``task``,
+        ``task_file``, ``plan_seconds``, ``seconds``.
+    """
+    from clients.executor import Executor
+    from clients.render import save_strategy_pngs
+    from clients.strategies import (certificate_lines, closed_loop_runs, describe, obligation_rows,
+                                    strategy_lines, write_strategy)
+    from clients.taskio import load_task
+    from solver.closedloop import simulate_strategy
+    from solver.geometry import build_free_space
+    from solver.synthesis import synthesize
+
+    out = sys.stdout if stream is None else stream
+
+    def say(text: str = "") -> None:
+        if out is not False:
+            print(text, file=out)
+
+    t0 = time.monotonic()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _, task = load_task(task_path)
+    space = build_free_space(task)
+    say(f"LMT Figs. 16-18, sensing ({task.name})")
+    say(f"  start anywhere in a 16 × 3 box above a surface with a hole 2 wide and 2 deep; the goal is its bottom;")
+    say(f"  position sensing ε_c = {task.eps_c:g} (enough to tell the two sides of the hole apart, not to aim "
+        f"at it), ε_v = {task.eps_v:g} rad, μ = {task.friction:g}")
+    say("planning (fewest motions first; then witnesses and the independent certificate check) ...")
+    result = synthesize(task, space=space, progress=progress, seed=seed)
+    t_plan = time.monotonic() - t0
+    summary = {
+        "task": task.name, "task_file": str(task_path), "status": result.status.name,
+        "motions": int(result.motions), "infeasible_motions": list(result.infeasible_motions),
+        "certified": result.certified, "verdicts": {}, "commands": None, "side_commands": None,
+        "runs": 0, "successes": 0, "success_rate": 0.0, "mean_motions": 0.0, "failures": [],
+        "png": [], "strategy_file": None, "plan_seconds": t_plan, "seconds": 0.0,
+    }
+    if result.strategy is None:
+        say(f"no strategy: {result.status.name}: {result.reason}")
+        summary["seconds"] = time.monotonic() - t0
+        return summary
+    strategy = result.strategy
+    impossible = ", ".join(map(str, result.infeasible_motions))
+    say(f"  {result.motions} motions ({impossible} motion(s) proved impossible) in {t_plan:.1f} s")
+    say()
+    for line in strategy_lines(strategy):
+        say(line)
+    sides = _side_commands(strategy)
+    summary["side_commands"] = sides
+    summary["commands"] = describe(strategy)
+    if sides["left"] and sides["right"]:
+        say(f"  → the second command depends on the sensed side: left of the hole θ = "
+            f"{', '.join(f'{d:.0f}°' for d in sides['left'])} (slide right into it), right of it θ = "
+            f"{', '.join(f'{d:.0f}°' for d in sides['right'])} (slide left into it)")
+    say()
+    certificate = result.certificate or {}
+    rows = obligation_rows(certificate)
+    verdicts = {}
+    for r in rows:
+        verdicts[r["verdict"]] = verdicts.get(r["verdict"], 0) + 1
+    summary["verdicts"] = verdicts
+    say(certificate_lines(certificate)[0] if certificate else "certificate: none")
+    kinds = {}
+    for r in rows:
+        kinds.setdefault(r["kind"], {}).setdefault(r["verdict"], 0)
+        kinds[r["kind"]][r["verdict"]] += 1
+    for kind, counts in kinds.items():
+        say(f"  {kind:<12} " + ", ".join(f"{n} {v}" for v, n in counts.items()))
+    for line in certificate_lines(certificate)[2:]:
+        if line.startswith("not proved") or line.startswith("  ") and "PROVED" not in line:
+            say(line)
+    strategy_file = out_dir / f"{FIG17_PREFIX}-strategy.json"
+    summary["strategy_file"] = write_strategy(strategy_file, strategy)
+    say(f"strategy written to {strategy_file}")
+    say()
+    say(f"closed-loop simulation: {runs} runs (random starts including the start region's corners and edges, "
+        f"random and switching error histories, sensing error up to ε_c) ...")
+    report = simulate_strategy(task, strategy, Executor, runs, seed=seed, space=space)
+    summary.update(runs=report.runs, successes=report.successes, success_rate=report.success_rate,
+                   mean_motions=report.mean_motions, failures=[f.reason for f in report.failures[:10]])
+    say(f"  success rate {report.success_rate:.4f} ({report.successes}/{report.runs}), mean motions "
+        f"{report.mean_motions:.2f}, mean simulated time {report.mean_time:.1f} s ({report.wall_time:.1f} s wall)")
+    for f in report.failures[:5]:
+        say(f"  failure from ({f.start[0]:.3g}, {f.start[1]:.3g}): {f.reason}")
+    pictures = {i: closed_loop_runs(task, space, strategy, trajectories, seed=seed, level_index=i)
+                for i in range(len(strategy.get("levels", [])))}
+    paths = save_strategy_pngs(out_dir, task, space, strategy, pictures, prefix=FIG17_PREFIX)
+    summary["png"] = [str(p) for p in paths]
+    for p in paths:
+        say(f"picture: {p}")
+    summary["seconds"] = time.monotonic() - t0
+    return summary
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the demonstration; exit codes as for :mod:`clients.cli`."""
     from solver.taskmodel import TaskValidationError
@@ -205,6 +367,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("--directions", type=int, default=DEMO_DIRECTIONS,
                         help=f"directions to sweep (default {DEMO_DIRECTIONS})")
     parser.add_argument("--seed", type=int, default=0, help="seed for the simulated motions")
+    parser.add_argument("--runs", type=int, default=FIG17_RUNS,
+                        help=f"closed-loop runs of the Fig. 17 strategy (default {FIG17_RUNS})")
     try:
         args = parser.parse_args(argv)
     except SystemExit as e:
@@ -212,8 +376,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if not 1 <= args.directions <= 3600:
         print(f"error: --directions: must be between 1 and 3600, got {args.directions}", file=sys.stderr)
         return 2
+    if not 1 <= args.runs <= 1_000_000:
+        print(f"error: --runs: must be between 1 and 1000000, got {args.runs}", file=sys.stderr)
+        return 2
     try:
         result = demo_fig10(args.out_dir, directions=args.directions, seed=args.seed)
+        print()
+        print("=" * 78)
+        print()
+        fig17 = demo_fig17(args.out_dir, runs=args.runs, seed=args.seed)
     except TaskValidationError as e:
         for v in e.violations:
             print(f"error: invalid task {e.source or ''}: {v.field}: {v.description}", file=sys.stderr)
@@ -221,7 +392,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except OSError as e:
         print(f"error: cannot write to {args.out_dir}: {e.strerror or e}", file=sys.stderr)
         return 2
-    return 0 if result["intervals_deg"] else 3
+    if not result["intervals_deg"] or fig17["strategy_file"] is None:
+        return 3
+    if not fig17["certified"] or fig17["successes"] != fig17["runs"]:
+        return 5
+    return 0
 
 
 if __name__ == "__main__":

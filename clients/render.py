@@ -425,8 +425,8 @@ def _legend_handles(*, pre: bool, command: bool, trajectories: Tuple[int, ...],
     return handles
 
 
-def _new_figure(task: Task, space: FreeSpace, height_ratios=None) -> Tuple[Figure, list]:
-    xmin, ymin, xmax, ymax = space.workspace
+def _new_figure(task: Task, space: FreeSpace, height_ratios=None, view=None) -> Tuple[Figure, list]:
+    xmin, ymin, xmax, ymax = view if view is not None else space.workspace
     aspect = (ymax - ymin) / (xmax - xmin)
     width = 10.0
     plot_h = min(max(width * 0.82 * aspect, 3.0), 9.0)
@@ -613,9 +613,9 @@ def _direction_colors(policy: Sequence[dict]) -> dict:
     return {t: POLICY_COLORS[i % len(POLICY_COLORS)] for i, t in enumerate(thetas)}
 
 
-def _arrow_anchor(geom, space: FreeSpace):
-    """Where to draw a region's arrow: inside the region, in free space if possible."""
-    xmin, ymin, xmax, ymax = space.workspace
+def _arrow_anchor(geom, space: FreeSpace, view=None):
+    """Where to draw a region's arrow: inside the region and the view, in free space if possible."""
+    xmin, ymin, xmax, ymax = view if view is not None else space.workspace
     inside = geom.intersection(box(xmin, ymin, xmax, ymax))
     for candidate in (inside.intersection(space.region), inside, geom):
         polys = _polygons(candidate)
@@ -627,13 +627,20 @@ def _arrow_anchor(geom, space: FreeSpace):
     return None
 
 
-def render_policy(ax, space: FreeSpace, policy: Sequence[dict], *, eps_v: float = 0.0) -> list:
+def render_policy(ax, space: FreeSpace, policy: Sequence[dict], *, eps_v: float = 0.0,
+                  view=None) -> list:
     """Fill the policy regions of one level coloured by command, with an arrow of
-    the commanded direction in each; returns legend handles (one per command)."""
+    the commanded direction in each; returns legend handles (one per command).
+
+    ``view`` (xmin, ymin, xmax, ymax), the part of the plane shown, sizes the
+    arrows and keeps them inside it (default: the workspace).
+    """
     from clients.strategies import area_union
 
     colors = _direction_colors(policy)
-    length = 0.07 * _diagonal(space)
+    view = tuple(view) if view is not None else tuple(space.workspace)
+    diag = math.hypot(view[2] - view[0], view[3] - view[1])
+    length = 0.08 * diag
     handles, seen = [], set()
     for ri, pol in enumerate(policy):
         geom = area_union(pol.get("observation", []))
@@ -646,7 +653,7 @@ def render_policy(ax, space: FreeSpace, policy: Sequence[dict], *, eps_v: float 
         path = _polygon_path(geom)
         if path is not None:  # a crisp outline over the translucent fill
             ax.add_patch(PathPatch(path, facecolor="none", edgecolor=color, linewidth=1.2, zorder=2.5))
-        anchor = _arrow_anchor(geom, space)
+        anchor = _arrow_anchor(geom, space, view)
         if anchor is not None and not done:
             x, y = anchor
             dx, dy = length * math.cos(theta), length * math.sin(theta)
@@ -656,7 +663,7 @@ def render_policy(ax, space: FreeSpace, policy: Sequence[dict], *, eps_v: float 
                                    edgecolor="none", zorder=10))
             ax.add_patch(FancyArrowPatch((x - dx / 2, y - dy / 2), (x + dx / 2, y + dy / 2), arrowstyle="-|>",
                                          mutation_scale=16, color="black", linewidth=2.2, zorder=11))
-            ax.text(x + 0.6 * dx + 0.01 * _diagonal(space), y + 0.6 * dy, f"{ri}: {math.degrees(theta):.0f}°",
+            ax.text(x + 0.6 * dx + 0.01 * diag, y + 0.6 * dy, f"{ri}: {math.degrees(theta):.0f}°",
                     fontsize=8, color="black", zorder=12, ha="left", va="center",
                     bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=color, alpha=0.85))
         elif anchor is not None:
@@ -669,6 +676,41 @@ def render_policy(ax, space: FreeSpace, policy: Sequence[dict], *, eps_v: float 
                 f"observation ⇒ θ = {math.degrees(theta):.1f}° (margin {math.degrees(float(pol.get('margin', 0.0))):.1f}°)")
             handles.append(Patch(facecolor=color, edgecolor=color, alpha=0.45, label=label))
     return handles
+
+
+def strategy_view(task: Task, space: FreeSpace, strategy: dict, index: int, runs: Sequence = ()):
+    """The part of the plane a level's picture shows: its policy regions,
+    subgoals, start, goal and drawn motions with a margin, within the
+    workspace (a little beyond it, so that its outline shows)."""
+    from shapely.ops import unary_union
+
+    from clients.strategies import area_union
+
+    levels = strategy.get("levels", [])
+    lv = levels[index]
+    nxt = levels[index + 1].get("subgoal", {}) if index + 1 < len(levels) else strategy.get("goal", {})
+    parts = [Polygon(task.start).intersection(space.region), Polygon(task.goal).intersection(space.region)]
+    parts += [area_union(p.get("observation", [])) for p in lv.get("policy", [])]
+    for region in (lv.get("subgoal", {}), nxt):
+        areas, segs, corners = _region_geoms(region)
+        parts.append(areas)
+        parts += [LineString(sg) for sg in segs if sg[0] != sg[1]]
+        parts += [box(x, y, x, y) for x, y in corners]
+    level = _strategy_level_number(strategy, index)
+    for run in runs:
+        for m in run.motions:
+            if m.level == level and len(m.path) >= 2:
+                parts.append(LineString(m.path))
+    parts = [g for g in parts if g is not None and not g.is_empty]
+    wx0, wy0, wx1, wy1 = space.workspace
+    pad_w = 0.03 * max(wx1 - wx0, wy1 - wy0)
+    if not parts:
+        return (wx0 - pad_w, wy0 - pad_w, wx1 + pad_w, wy1 + pad_w)
+    x0, y0, x1, y1 = unary_union(parts).bounds
+    pad = max(0.12 * max(x1 - x0, y1 - y0), 0.04 * max(wx1 - wx0, wy1 - wy0))
+    x0, y0, x1, y1 = (max(x0 - pad, wx0 - pad_w), max(y0 - pad, wy0 - pad_w),
+                      min(x1 + pad, wx1 + pad_w), min(y1 + pad, wy1 + pad_w))
+    return (x0, y0, x1, y1)
 
 
 def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, index: int,
@@ -684,8 +726,9 @@ def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, inde
     levels = strategy.get("levels", [])
     lv = levels[index]
     level = _strategy_level_number(strategy, index)
+    view = strategy_view(task, space, strategy, index, runs)
     render_task(ax, task, space)
-    handles = render_policy(ax, space, lv.get("policy", []), eps_v=task.eps_v)
+    handles = render_policy(ax, space, lv.get("policy", []), eps_v=task.eps_v, view=view)
     render_region(ax, lv.get("subgoal", {}), color=SUBGOAL_COLOR, linewidth=5.0, markersize=8)
     nxt = levels[index + 1].get("subgoal", {}) if index + 1 < len(levels) else strategy.get("goal", {})
     render_region(ax, nxt, color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=6, zorder=9.2)
@@ -708,7 +751,9 @@ def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, inde
                 ok += 1
             else:
                 bad += 1
-    _set_view(ax, space)
+    ax.set_xlim(view[0], view[2])
+    ax.set_ylim(view[1], view[3])
+    ax.set_aspect("equal", adjustable="box")
     what = "areas" if lv.get("subgoal", {}).get("areas") else "places"
     legend = [
         Patch(facecolor=OBSTACLE_COLOR, edgecolor="none", label="C-obstacle"),
@@ -736,7 +781,7 @@ def save_strategy_level_png(path: PathLike, task: Task, space: FreeSpace, strate
     """Write the picture of one strategy level (PNG, or SVG for ``.svg``)."""
     levels = strategy.get("levels", [])
     level = _strategy_level_number(strategy, index)
-    fig, (ax,) = _new_figure(task, space)
+    fig, (ax,) = _new_figure(task, space, view=strategy_view(task, space, strategy, index, runs))
     legend, _ = render_strategy_level(ax, task, space, strategy, index, runs)
     n = len(levels)
     policy = levels[index].get("policy", [])

@@ -10,8 +10,8 @@ A strategy file is the canonical proto3 JSON form of ``finemotion.v1.Strategy``
 * writes one in canonical form (:func:`write_strategy`);
 * describes a strategy in words (:func:`describe`, :func:`strategy_lines`) and
   a certificate as a table (:func:`certificate_lines`);
-* adds untrusted witnesses where a hand-written strategy has none
-  (:func:`add_missing_witnesses`);
+* adds what a hand-written strategy lacks — consistent cells and witnesses —
+  from untrusted builders (:func:`add_missing_evidence`);
 * runs a few closed-loop executions with full paths for pictures
   (:func:`closed_loop_runs`; :mod:`solver.closedloop` gives the statistics).
 
@@ -62,7 +62,7 @@ def canonical(strategy: dict) -> dict:
     try:
         json_format.ParseDict(strategy, msg)
     except json_format.ParseError as e:
-        raise StrategyFileError(f"not a finemotion.v1.Strategy: {e}") from None
+        raise StrategyFileError("not a finemotion.v1.Strategy: " + " ".join(str(e).split())) from None
     return json_format.MessageToDict(msg)
 
 
@@ -74,12 +74,15 @@ def shape_problems(strategy: dict) -> List[str]:
     msg = json_format.ParseDict(strategy, strategy_pb2.Strategy())
     out = [f"{v.field}: {v.description}" for v in validate_strategy(msg, True)]
     for li, level in enumerate(msg.levels):
-        n = len(level.cells)
+        # Without a cells list each piece of the subgoal is one cell (as the checker reads it).
+        sg = level.subgoal
+        n = len(level.cells) or len(sg.intervals) + len(sg.corners) + len(sg.areas)
+        what = "cells" if level.cells else "subgoal pieces"
         for ri, region in enumerate(level.policy):
             bad = [i for i in region.consistent_cells if not 0 <= i < n]
             if bad:
                 out.append(f"strategy.levels[{li}].policy[{ri}].consistent_cells: index {bad[0]} is outside "
-                           f"the level's {n} cell(s)")
+                           f"the level's {n} {what}")
     return out
 
 
@@ -122,39 +125,116 @@ def write_strategy(path: PathLike, strategy: dict) -> str:
     return str(path)
 
 
-def add_missing_witnesses(task, strategy: dict, space) -> Tuple[dict, int, int]:
-    """A copy of ``strategy`` where every commanded policy region without a
-    witness gets one from the untrusted builder (:mod:`solver.witness`).
+def _cell_geom(region: dict):
+    """One cell (a Region dict) as shapely geometry."""
+    from shapely.geometry import LineString, Point as ShPoint
+    from shapely.ops import unary_union
 
-    Regions that carry a witness keep it (the checker is asked about the
-    strategy as written).  Returns ``(strategy, built, failed)``.
+    parts = [LineString([(float(i["a"].get("x", 0.0)), float(i["a"].get("y", 0.0))),
+                         (float(i["b"].get("x", 0.0)), float(i["b"].get("y", 0.0)))])
+             for i in region.get("intervals", []) if "a" in i and "b" in i]
+    parts += [ShPoint(float(c.get("x", 0.0)), float(c.get("y", 0.0))) for c in region.get("corners", [])]
+    areas = area_union(region.get("areas", []))
+    if not areas.is_empty:
+        parts.append(areas)
+    return unary_union(parts) if parts else None
+
+
+def _observable_cells(cells: Sequence[dict], observation: Sequence[dict], eps_c: float) -> List[int]:
+    """Indices of the cells that an observation in ``observation`` can come from
+    (the cell dilated by a disk of radius ε_c / cos(π/8), which contains every
+    regular polygon of 8 or more sides circumscribing the ε_c-disk, meets the
+    region)."""
+    obs = area_union(observation)
+    if obs.is_empty:
+        return []
+    radius = eps_c / math.cos(math.pi / 8) * (1 + 1e-6) + 1e-9 if eps_c > 0 else 1e-9
+    out = []
+    for i, cell in enumerate(cells):
+        g = _cell_geom(cell)
+        if g is not None and not g.is_empty and g.distance(obs) <= radius:
+            out.append(i)
+    return out
+
+
+@dataclass
+class Completion:
+    """What :func:`add_missing_evidence` added."""
+
+    witnesses: int = 0
+    witnesses_failed: int = 0
+    consistent_cells: int = 0
+
+
+def add_missing_evidence(task, strategy: dict, space) -> Tuple[dict, Completion]:
+    """A copy of ``strategy`` with the evidence a hand-written strategy lacks,
+    from untrusted builders (the checker proves or refutes all of it):
+
+    * a commanded policy region without ``consistentCells`` gets the cells of
+      its level an observation in the region can come from (the checker's
+      recognition obligation verifies the list);
+    * a commanded policy region without a witness gets one from
+      :func:`solver.witness.attach_witnesses`.
+
+    What the strategy carries is kept (it is checked as written).
     """
     from solver.witness import attach_witnesses
 
-    missing = [(li, ri) for li, lv in enumerate(strategy.get("levels", []))
-               for ri, pol in enumerate(lv.get("policy", []))
-               if not pol.get("done") and not pol.get("witness", {}).get("pieces")]
     out = copy.deepcopy(strategy)
+    done = Completion()
+    levels = out.get("levels", [])
+    for lv in levels:
+        cells = lv.get("cells") or subgoal_cells(lv.get("subgoal", {}))
+        for pol in lv.get("policy", []):
+            if not pol.get("consistentCells"):
+                found = _observable_cells(cells, pol.get("observation", []), task.eps_c)
+                if found:
+                    pol["consistentCells"] = found
+                    done.consistent_cells += 1
+    missing = [(li, ri) for li, lv in enumerate(levels) for ri, pol in enumerate(lv.get("policy", []))
+               if not pol.get("done") and not pol.get("witness", {}).get("pieces")]
     if not missing:
-        return out, 0, 0
-    built = copy.deepcopy(strategy)
+        return out, done
+    built = copy.deepcopy(out)
+    for lv in built.get("levels", []):
+        if not lv.get("cells"):  # as the checker reads it: one cell per piece of the subgoal
+            lv["cells"] = subgoal_cells(lv.get("subgoal", {}))
     attach_witnesses(task, built, space)
-    ok = 0
     for li, ri in missing:
         w = built["levels"][li]["policy"][ri].get("witness")
         if w and w.get("pieces"):
             out["levels"][li]["policy"][ri]["witness"] = w
-            ok += 1
-    return out, ok, len(missing) - ok
+            done.witnesses += 1
+        else:
+            done.witnesses_failed += 1
+    return out, done
+
+
+def subgoal_cells(region: dict) -> List[dict]:
+    """One Region per piece of ``region`` (intervals, then corners, then areas)."""
+    return ([{"intervals": [i]} for i in region.get("intervals", [])]
+            + [{"corners": [c]} for c in region.get("corners", [])]
+            + [{"areas": [a]} for a in region.get("areas", [])])
 
 
 def make_replay(task, strategy: dict, space=None):
     """The replay function for refutations, or None where it is not available."""
+    import inspect
+
     try:
         from solver.replay import make_replay as build
     except ImportError:
         return None
-    return build(task, strategy, space=space)
+    from clients.executor import Executor
+
+    kwargs = {"space": space}
+    try:
+        params = inspect.signature(build).parameters
+    except (TypeError, ValueError):
+        params = {}
+    if "executor_factory" in params:  # the replay runs the robot-side executor itself
+        kwargs["executor_factory"] = Executor
+    return build(task, strategy, **kwargs)
 
 
 # ---------------------------------------------------------------------------
@@ -290,7 +370,7 @@ def strategy_lines(strategy: dict) -> List[str]:
     a = d["assumptions"]
     n = d["motions"]
     lines = [f"strategy for {d['task'] or 'the task'}: {n} motion{'s' * (n != 1)} "
-             f"(levels {n} … 1); ε_c = {a['eps_c']:g}, ε_v = {a['eps_v']:g} rad "
+             f"({f'levels {n} … 1' if n > 1 else 'level 1'}); ε_c = {a['eps_c']:g}, ε_v = {a['eps_v']:g} rad "
              f"({math.degrees(a['eps_v']):.1f}°), μ ≤ {a['friction']:g}"]
     for lv in d["levels"]:
         level = lv["level"]

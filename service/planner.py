@@ -97,11 +97,31 @@ def _check_certificate(module, task, strategy: dict, cancel: threading.Event, ti
     kwargs = {}
     if "cancel" in params:
         kwargs["cancel"] = cancel
+    if "replay" in params:  # turns failed checks into replayed counterexamples, as the CLI does
+        replay = _replay(task, strategy)
+        if replay is not None:
+            kwargs["replay"] = replay
     if "timeout" in params and math.isfinite(time_left):
         default = params["timeout"].default
         limit = default if isinstance(default, (int, float)) and default > 0 else math.inf
         kwargs["timeout"] = max(0.1, min(limit, time_left))
     return check(task, strategy, **kwargs)
+
+
+def _replay(task, strategy: dict):
+    """``solver.replay.make_replay`` for ``strategy``, or None when it is not available."""
+    try:
+        from solver.replay import make_replay
+    except ImportError:
+        return None
+    from clients.executor import Executor
+
+    try:
+        params = inspect.signature(make_replay).parameters
+    except (TypeError, ValueError):
+        params = {}
+    kwargs = {"executor_factory": Executor} if "executor_factory" in params else {}
+    return make_replay(task, strategy, **kwargs)
 
 
 class _SimulationCancelled(Exception):

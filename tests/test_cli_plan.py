@@ -1,0 +1,251 @@
+"""The strategy subcommands of the CLI (plan, verify, simulate, render --strategy) and demo_fig17."""
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from clients.cli import (EXIT_INFEASIBLE, EXIT_INVALID, EXIT_NOT_CERTIFIED, EXIT_OK, EXIT_TIME_LIMIT,
+                         build_parser, main)
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = ROOT / "examples"
+FIG15 = str(EXAMPLES / "lmt-fig15-history.json")
+STICKY = str(EXAMPLES / "infeasible-sticky.json")
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def is_png(path: Path) -> bool:
+    return path.is_file() and path.stat().st_size > 1000 and path.read_bytes()[:8] == PNG_MAGIC
+
+
+def table_rows(out: str) -> list:
+    """The obligation rows of a printed certificate table: (kind, verdict)."""
+    kinds = {"coverage", "totality", "pre-image", "termination", "recognition"}
+    rows = []
+    for line in out.splitlines():
+        words = line.split()
+        if len(words) >= 4 and words[0] in kinds and line.startswith("  ") and not line.startswith("    "):
+            rows.append((words[0], words[3]))
+    return rows
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    """``plan`` on the fig15 task once, with pictures: (exit code, stdout, stderr, strategy, png dir)."""
+    d = tmp_path_factory.mktemp("plan")
+    out, pngs = d / "fig15.json", d / "png"
+    import contextlib
+    import io
+
+    o, e = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(o), contextlib.redirect_stderr(e):
+        code = main(["plan", FIG15, "-o", str(out), "--png", str(pngs), "--trajectories", "6"])
+    return code, o.getvalue(), e.getvalue(), out, pngs
+
+
+def test_plan_writes_a_certified_strategy(planned):
+    code, out, err, path, _ = planned
+    assert code == EXIT_OK, err
+    strategy = json.loads(path.read_text())
+    assert [lv["level"] for lv in strategy["levels"]] == [1]
+    assert strategy["levels"][0]["policy"][0]["witness"]["pieces"]
+    # The strategy in words, the certificate table, the verdict.
+    assert "level 1: the robot is in R^1" in out and "command θ = " in out and "margin" in out
+    assert "certificate: CERTIFIED" in out and "result: CERTIFIED" in out
+    rows = table_rows(out)
+    assert {k for k, _ in rows} == {"coverage", "totality", "pre-image", "termination", "recognition"}
+    assert all(v == "PROVED" for _, v in rows)
+    # Progress: one line per phase, not one per event.
+    phases = [line.split()[1] for line in err.splitlines() if line.startswith("plan: ")]
+    assert phases == ["geometry", "projection", "solve", "witness", "certify", "done"], err
+
+
+def test_plan_png_one_picture_per_level(planned):
+    code, out, _, _, pngs = planned
+    assert code == EXIT_OK
+    written = sorted(pngs.glob("*.png"))
+    assert [p.name for p in written] == ["lmt-fig15-history-level-1.png"]
+    assert is_png(written[0]) and f"picture: {written[0]}" in out
+
+
+def test_plan_infeasible_writes_nothing(capsys, tmp_path):
+    out_path = tmp_path / "sticky.json"
+    code, out, _ = run(capsys, "plan", STICKY, "-o", out_path)
+    assert code == EXIT_INFEASIBLE
+    assert "proved infeasible for 1..3 motions" in out
+    assert not out_path.exists()
+
+
+def test_plan_json_and_time_limit(capsys, tmp_path):
+    code, out, _ = run(capsys, "-q", "plan", STICKY, "-o", tmp_path / "s.json", "--json")
+    assert code == EXIT_INFEASIBLE
+    assert json.loads(out)["infeasible_motions"] == [1, 2, 3]
+    code, out, _ = run(capsys, "-q", "plan", FIG15, "-o", tmp_path / "t.json", "--time-limit", "1e-6", "--json")
+    assert code == EXIT_TIME_LIMIT
+    assert json.loads(out)["status"] == "TIMEOUT" and not (tmp_path / "t.json").exists()
+
+
+def test_plan_no_certify_is_exit_5_and_still_writes(capsys, tmp_path):
+    path = tmp_path / "s.json"
+    code, out, err = run(capsys, "plan", FIG15, "-o", path, "--no-certify")
+    assert code == EXIT_NOT_CERTIFIED
+    assert "NOT certified" in out and "NOT certified" in err
+    assert json.loads(path.read_text())["levels"]
+
+
+def test_plan_of_a_strategy_the_checker_does_not_prove_is_exit_5(capsys, tmp_path, monkeypatch):
+    import solver.certify
+
+    real = solver.certify.check
+
+    def doubtful(task, strategy, **kwargs):
+        certificate = real(task, strategy, **kwargs)
+        last = certificate["obligations"][-1]
+        last.update(verdict="UNKNOWN", detail="made up for the test")
+        certificate["certified"] = False
+        return certificate
+
+    monkeypatch.setattr(solver.certify, "check", doubtful)
+    path = tmp_path / "s.json"
+    code, out, err = run(capsys, "plan", FIG15, "-o", path)
+    assert code == EXIT_NOT_CERTIFIED, err
+    assert json.loads(path.read_text())["levels"]
+    assert "strategy found but NOT certified" in out and "made up for the test" in out
+    assert ("termination", "UNKNOWN") in table_rows(out)
+
+
+def test_verify_the_written_strategy(capsys, planned):
+    code, out, err = run(capsys, "verify", FIG15, planned[3])
+    assert code == EXIT_OK, err
+    rows = table_rows(out)
+    assert rows and all(v == "PROVED" for _, v in rows)
+
+
+def test_verify_a_tampered_strategy_is_not_certified(capsys, planned, tmp_path):
+    strategy = json.loads(planned[3].read_text())
+    strategy["levels"][0]["policy"][0]["direction"] += math.pi / 2
+    path = tmp_path / "rotated.json"
+    path.write_text(json.dumps(strategy))
+    code, out, _ = run(capsys, "verify", FIG15, path)
+    assert code == EXIT_NOT_CERTIFIED
+    assert ("pre-image", "PROVED") not in table_rows(out)
+    assert any(v in ("REFUTED", "UNKNOWN") for k, v in table_rows(out) if k == "pre-image")
+    assert "NOT CERTIFIED" in out
+
+
+def test_verify_a_hand_written_strategy(capsys, planned, tmp_path):
+    """Without cells, witnesses or consistent cells: the untrusted builders add them by default."""
+    strategy = json.loads(planned[3].read_text())
+    for lv in strategy["levels"]:
+        lv.pop("cells", None)
+        for pol in lv["policy"]:
+            for key in ("witness", "consistentCells", "safeInterval", "margin"):
+                pol.pop(key, None)
+    path = tmp_path / "hand.json"
+    path.write_text(json.dumps(strategy))
+    code, out, err = run(capsys, "verify", FIG15, path)
+    assert code == EXIT_OK, out + err
+    code, out, _ = run(capsys, "verify", FIG15, path, "--no-build-witness")
+    assert code == EXIT_NOT_CERTIFIED
+    assert ("pre-image", "PROVED") not in table_rows(out)
+
+
+def test_simulate(capsys, planned):
+    code, out, err = run(capsys, "simulate", FIG15, planned[3], "--runs", "150", "--seed", "3")
+    assert code == EXIT_OK, err
+    assert "success rate  1.0000 (150/150)" in out
+    code, out, _ = run(capsys, "simulate", FIG15, planned[3], "--runs", "20", "--json")
+    assert code == EXIT_OK and json.loads(out)["success_rate"] == 1.0
+
+
+def test_render_strategy(capsys, planned, tmp_path):
+    png = tmp_path / "r.png"
+    code, out, err = run(capsys, "render", FIG15, "-o", png, "--strategy", planned[3], "--trajectories", "3")
+    assert code == EXIT_OK, err
+    assert is_png(png) and out.strip() == str(png)
+
+
+def test_invalid_task_is_exit_2(capsys, tmp_path):
+    task = json.loads(Path(FIG15).read_text())
+    task["uncertainty"]["velocityAngle"] = -1
+    path = tmp_path / "bad-task.json"
+    path.write_text(json.dumps(task))
+    code, _, err = run(capsys, "plan", path, "-o", tmp_path / "s.json")
+    assert code == EXIT_INVALID and "velocity" in err.lower()
+    assert not (tmp_path / "s.json").exists()
+    code, _, err = run(capsys, "plan", FIG15, "-o", tmp_path / "missing-dir" / "s.json")
+    assert code == EXIT_INVALID and "does not exist" in err
+
+
+@pytest.mark.parametrize("text, words", [
+    ("not json", "not JSON"),
+    ("[1, 2]", "JSON object"),
+    ('{"levles": []}', "levles"),
+    ('{"levels": [{"level": "x"}]}', "level"),
+    ('{"levels": []}', "at least one level"),
+    ('{"levels": [{"level": 1, "policy": [{"direction": 1, "observation": [{"exterior": {"points": '
+     '[{"x": 0, "y": 0}]}}]}]}]}', "at least 3 points"),
+    ('{"levels": [{"level": 1, "policy": [{"direction": 1, "consistentCells": [4]}]}]}', "index 4"),
+])
+def test_bad_strategy_files_are_exit_2(capsys, tmp_path, text, words):
+    path = tmp_path / "bad.json"
+    path.write_text(text)
+    for command in ("verify", "simulate"):
+        code, _, err = run(capsys, command, FIG15, path)
+        assert code == EXIT_INVALID and words in err and str(path) in err, err
+    code, _, err = run(capsys, "render", FIG15, "-o", tmp_path / "x.png", "--strategy", path)
+    assert code == EXIT_INVALID and words in err
+
+
+def test_help_documents_exit_code_5():
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for name, words in (("plan", "NOT certified"), ("verify", "NOT certified"), ("simulate", "run failed")):
+        text = sub.choices[name].format_help()
+        assert "\n  5  " in text and words in text, name
+
+
+def test_remote_plan_and_verify_give_the_same_output(capsys, planned, tmp_path):
+    from service import create_server
+
+    server, port = create_server(0)
+    try:
+        target = f"127.0.0.1:{port}"
+        path = tmp_path / "remote.json"
+        code, out, err = run(capsys, "plan", FIG15, "-o", path, "--server", target)
+        assert code == EXIT_OK, err
+        assert json.loads(path.read_text()) == json.loads(planned[3].read_text())
+        assert [line for line in out.splitlines() if "command θ" in line] == \
+            [line for line in planned[1].splitlines() if "command θ" in line]
+        code, out, _ = run(capsys, "verify", FIG15, path, "--server", target)
+        assert code == EXIT_OK and all(v == "PROVED" for _, v in table_rows(out))
+        code, out, _ = run(capsys, "simulate", FIG15, path, "--runs", "30", "--server", target)
+        assert code == EXIT_OK and "(30/30)" in out
+    finally:
+        server.stop(0)
+
+
+def test_demo_fig17(tmp_path):
+    # Plans, certifies and simulates LMT's sensing task end to end: takes ~25-35 s.
+    from clients.demo import demo_fig17
+
+    result = demo_fig17(tmp_path, runs=500, trajectories=4, stream=False)
+    assert result["status"] == "EXACT_SOLUTION" and result["motions"] == 2
+    assert result["infeasible_motions"] == [1]
+    assert result["certified"] and set(result["verdicts"]) == {"PROVED"}
+    assert result["runs"] == 500 and result["success_rate"] == 1.0
+    # The second command depends on the sensed side of the hole.
+    sides = result["side_commands"]
+    assert sides["left"] and sides["right"]
+    assert all(math.cos(math.radians(d)) > 0 for d in sides["left"])
+    assert all(math.cos(math.radians(d)) < 0 for d in sides["right"])
+    assert [Path(p).name for p in result["png"]] == ["fig17-level-2.png", "fig17-level-1.png"]
+    assert all(is_png(Path(p)) for p in result["png"])
