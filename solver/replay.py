@@ -52,7 +52,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 import shapely
 from shapely.geometry import Point as ShPoint, Polygon
-from shapely.ops import unary_union
+from shapely.ops import nearest_points, unary_union
 
 from .closedloop import GOAL_TOL, sample_starts
 from .geometry import FreeSpace, build_free_space
@@ -440,12 +440,12 @@ def make_replay(task: Task, strategy: dict, space: Optional[FreeSpace] = None, *
     Each call simulates at most ``budget_runs`` motions and returns the
     first failing execution as a Counterexample dict, or None.
     """
-    space = space or build_free_space(task)
+    ctx = _Context(task, strategy, space, executor_factory)
 
     def replay(kind, level, region, point, observation) -> Optional[dict]:
-        ctx = _Context(task, strategy, space, executor_factory)
         if not ctx.levels or ctx.start_region.is_empty:
             return None
+        ctx.sims = 0  # the budget counts this call's new simulations (earlier ones are cached)
         salt = zlib.crc32(f"{kind}/{int(level)}/{int(region)}".encode())
         rng = np.random.default_rng([int(seed), salt])
         return _search(ctx, kind, int(level), int(region), _vec(point), _vec(observation), rng, budget_runs)
@@ -478,7 +478,7 @@ def _search(ctx: _Context, kind, level: int, region: int, point: Optional[Vec], 
     if point_is_start:
         primary.append(point)
     elif point is not None:
-        near = shapely.ops.nearest_points(ctx.start_region, ShPoint(point))[0]
+        near = nearest_points(ctx.start_region, ShPoint(point))[0]
         primary.append((float(near.x), float(near.y)))
     # Random starts: the obligation's own top-level cells first (the states
     # its motion is claimed for), then the whole start region.  They are
@@ -495,6 +495,11 @@ def _search(ctx: _Context, kind, level: int, region: int, point: Optional[Vec], 
     found: List[dict] = []
 
     def on_failure(start, obs, specs, reason, path):
+        # Confirm by an independent re-run (fresh simulator caches); its
+        # motions count against the budget too.
+        if ctx.sims + len(specs) > budget:
+            raise _Exhausted()
+        ctx.sims += len(specs)
         cex = _counterexample(ctx, start, obs, specs, reason, path)
         if replay_counterexample(ctx.task, ctx.strategy, cex, ctx.factory, space=ctx.space):
             found.append(cex)
@@ -563,17 +568,19 @@ def _search(ctx: _Context, kind, level: int, region: int, point: Optional[Vec], 
 
     # Stage 0 (constant histories) and 1 (with switching) from the given point;
     # stage 0 from the random starts; then random executions until the budget is spent.
-    plan = [(primary, 0, budget), (primary, 1, int(0.5 * budget)),
-            (others, 0, int(0.85 * budget)), (others[:6], 1, int(0.9 * budget))]
+    # A confirmation re-run needs up to max_motions motions: keep them in reserve.
+    room = max(0, budget - ctx.max_motions)
+    plan = [(primary, 0, room), (primary, 1, int(0.5 * room)),
+            (others, 0, int(0.85 * room)), (others[:6], 1, int(0.9 * room))]
     for starts, stage, cap in plan:
         if starts and ctx.sims < cap and attempt(starts, stage, cap):
             return found[0]
     pool = primary + others
     tries = 0
-    while pool and ctx.sims < budget and tries < 4 * budget:
+    while pool and ctx.sims < room and tries < 4 * budget:
         tries += 1
         s = pool[int(rng.integers(len(pool)))]
-        if attempt([s], 2, budget):
+        if attempt([s], 2, room):
             return found[0]
     return None
 

@@ -587,7 +587,33 @@ def encode(L: int, obs_t: Observation, obs_s: Observation, terminals, starts,
 _TRUE_DEF = re.compile(r"\(define-fun (\S+) \(\) Bool\s+true\)")
 
 
-def _solve(text: str, time_left: float, cancel: Optional[threading.Event], seed: int):
+def _enlarge(z3, ctx, solver, text: str, true_names: set, prefix: str, rounds: int = 6) -> set:
+    """Prefer a larger subgoal R^(L-1): a bigger subgoal leaves the first
+    motion more room, so its commands get wider safe intervals.  Greedy:
+    assume every such cell is in, drop the cells of each unsat core, retry.
+    Any model is a valid strategy; this only picks a better one.
+    """
+    names = sorted(set(re.findall(r"\(declare-const (" + re.escape(prefix) + r"\d+) Bool\)", text)))
+    want = {n: z3.Bool(n, ctx) for n in names if n not in true_names}
+    for _ in range(rounds):
+        if not want:
+            break
+        res = solver.check(*want.values())
+        if res == z3.sat:
+            return set(_TRUE_DEF.findall(solver.model().sexpr()))
+        if res != z3.unsat:
+            break
+        core = {str(c) for c in solver.unsat_core()}
+        if not core:
+            break
+        for n in core:
+            want.pop(n, None)
+    res = solver.check(*want.values()) if want else z3.unknown
+    return set(_TRUE_DEF.findall(solver.model().sexpr())) if res == z3.sat else true_names
+
+
+def _solve(text: str, time_left: float, cancel: Optional[threading.Event], seed: int,
+           enlarge_prefix: str = ""):
     import z3
 
     ctx = z3.Context()
@@ -610,6 +636,8 @@ def _solve(text: str, time_left: float, cancel: Optional[threading.Event], seed:
         if res == z3.sat:
             # Reading the model's text is far cheaper than one API call per variable.
             true_names = set(_TRUE_DEF.findall(solver.model().sexpr()))
+            if enlarge_prefix:
+                true_names = _enlarge(z3, ctx, solver, text, true_names, enlarge_prefix)
             return "sat", true_names, ""
         if res == z3.unsat:
             return "unsat", set(), ""
@@ -663,9 +691,11 @@ def _choose_direction(directions, safe: List[bool], preferred: set):
     idx, lo, hi = best
     mid = (lo + hi) / 2
     pick = min(idx, key=lambda i: mech.angular_distance(directions[i], mid))
-    unsafe = [directions[i] for i in range(n) if not safe[i]]
-    margin = min((mech.angular_distance(directions[pick], u) for u in unsafe), default=math.pi)
-    return directions[pick], lo, hi, margin
+    theta = directions[pick]
+    # Proven at the sampling resolution: every sample from lo to hi is safe.
+    t_un = lo + ((theta - lo) % (2 * math.pi))
+    margin = min(t_un - lo, hi - t_un) if not all(safe) else math.pi
+    return theta, lo, hi, margin
 
 
 def _safe_samples(live, table, target, n) -> List[bool]:
@@ -709,9 +739,16 @@ def _policy_groups(obs, members_here, cells, table, target, directions, is_done,
         groups.append({"sets": set(done_sets), "done": True})
     while todo:
         counts = [sum(safes[mi][j] for mi in todo) for j in range(n)]
-        best = max(range(n), key=lambda j: counts[j])
-        if counts[best] == 0:
+        top = max(counts)
+        if top == 0:
             raise RuntimeError("internal: a consistent set has no safe direction in the model")
+
+        def margin_of(j):
+            grp = [mi for mi in todo if safes[mi][j]]
+            return _run_margin(directions, [all(safes[mi][k] for mi in grp) for k in range(n)], directions[j])
+
+        # Among the directions safe for the most sets, the one with the widest margin.
+        best = max((j for j in range(n) if counts[j] == top), key=margin_of)
         group = [mi for mi in todo if safes[mi][best]]
         common = [all(safes[mi][j] for mi in group) for j in range(n)]
         theta, lo, hi, margin = _choose_direction(directions, common, {best})
@@ -719,12 +756,25 @@ def _policy_groups(obs, members_here, cells, table, target, directions, is_done,
             true_common = [all(s_ for s_ in (_safe_samples([c for c in obs.maximal[mi] if c in members_here],
                                                             true_table, target, n)[j] for mi in group))
                            for j in range(n)]
-            margin = min((mech.angular_distance(theta, directions[j]) for j in range(n) if not true_common[j]),
-                         default=math.pi)
+            margin = _run_margin(directions, true_common, theta)
         groups.append({"sets": set(group), "done": False, "direction": theta,
                        "lo": lo, "hi": hi, "margin": margin})
         todo = [mi for mi in todo if mi not in group]
     return groups
+
+
+def _run_margin(directions, safe, theta: float) -> float:
+    """Distance from θ to the edges of the run of safe samples containing it."""
+    n = len(directions)
+    if all(safe):
+        return math.pi
+    k = directions.index(theta)
+    lo = hi = k
+    while safe[(lo - 1) % n] and (lo - 1) % n != k:
+        lo -= 1
+    while safe[(hi + 1) % n] and (hi + 1) % n != k:
+        hi += 1
+    return min(mech.angular_distance(theta, directions[lo % n]), mech.angular_distance(theta, directions[hi % n]))
 
 
 def _vec(p) -> dict:
@@ -966,7 +1016,8 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
             stats[f"clauses_L{L}"] = text.count("(assert")
             stats[f"variables_L{L}"] = text.count("(declare-const")
             ts = time.monotonic()
-            status, model, why = _solve(text, limit - (ts - t0), cancel, seed)
+            status, model, why = _solve(text, limit - (ts - t0), cancel, seed,
+                                        enlarge_prefix=f"i{L - 1}_" if L > 1 else "")
             solver_time += time.monotonic() - ts
             stats["solver_time"] = solver_time
             report(Progress("solve", level=L, cells=len(terminals) + len(starts),

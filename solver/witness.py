@@ -180,10 +180,15 @@ def attach_witnesses(task: Task, strategy: dict, space: FreeSpace) -> int:
     stop = float(assumptions.get("stopSpeedFraction", task.options.stop_speed_fraction))
     levels = strategy.get("levels", [])
     failed = 0
+    def level_cells(lv):
+        # Same fallback as the checker: without a cells list, one cell per subgoal piece.
+        return [cert.region_cells(r) for r in lv.get("cells", [])] or \
+            [[c] for c in cert.region_cells(lv.get("subgoal", {}))]
+
     for li, lv in enumerate(levels):
-        grouped = [cert.region_cells(r) for r in lv.get("cells", [])]
+        grouped = level_cells(lv)
         if li + 1 < len(levels):
-            target = [c for r in levels[li + 1].get("cells", []) for c in cert.region_cells(r)]
+            target = [c for g in level_cells(levels[li + 1]) for c in g]
             goal_polygon = None
         else:
             target, goal_polygon = [], Polygon(task.goal)

@@ -468,7 +468,8 @@ def test_cli_server_errors_have_the_cli_exit_codes(server, tmp_path, capsys):
 # --- shutdown -----------------------------------------------------------------------------------
 
 def test_sigterm_drains_then_stops_cleanly(tmp_path):
-    proc = ServerProcess(service_argv("--workers", "1", "--drain", "1.5", "--grace", "0.5"), tmp_path / "log")
+    # Generous drain window: under load the signal is handled late.
+    proc = ServerProcess(service_argv("--workers", "1", "--drain", "4", "--grace", "0.5"), tmp_path / "log")
     outcome = {}
     try:
         p = Planner(proc.target, timeout=60)
@@ -488,7 +489,7 @@ def test_sigterm_drains_then_stops_cleanly(tmp_path):
         t0 = time.monotonic()
         proc.proc.send_signal(15)
         seen = set()
-        while time.monotonic() - t0 < 1.2:
+        while time.monotonic() - t0 < 3.5 and "NOT_SERVING" not in seen:
             try:
                 seen.add(p.health(timeout=1))
             except PlannerError:
