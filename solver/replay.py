@@ -12,10 +12,12 @@ and one observed position per decision (the start, and the end of every
 motion).  The search is adversarial in all three:
 
 * **starts**: the given point when it is a start point, else the start
-  point nearest to it; when the point is not a start point or the
-  obligation is below the top level (it concerns *reachable* states), also
-  random points of the start region — first of the obligation's own cells
-  at the top level, then of the whole region;
+  point nearest to it; then random points of the start region (its
+  vertices and boundary included) — first of the obligation's own cells at
+  the top level, then of the whole region.  They matter most when the
+  point is not a start point or the obligation lies below the top level:
+  the obligation then concerns states reached by earlier motions, and only
+  an execution from a real start shows that such a state is reachable;
 * **sensing**: at every decision the observation is chosen from the disc of
   radius ε_c around the true position so as to reach every distinct
   decision the executor can take there: an observation in no policy region
@@ -27,7 +29,12 @@ motion).  The search is adversarial in all three:
   (seeded, hence replayable).
 
 Every failure found is re-run from its counterexample alone by
-:func:`replay_counterexample` before it is returned.
+:func:`replay_counterexample` before it is returned.  A failure is what
+``simulate_strategy`` counts as one: a fault of the executor (an
+observation in no policy region), a motion that escapes the workspace or
+never stops, or "done" outside the goal.  Budget: at most ``budget_runs``
+motion simulations per call, the confirming re-run included; motions
+already simulated in an earlier call of the same replay are reused free.
 
 A counterexample is the proto3 JSON form of ``finemotion.v1.Counterexample``.
 Its ``errorHistory`` holds the error (radians) each motion starts with, which
@@ -143,12 +150,6 @@ def history_family(eps_v: float, rng: np.random.Generator, stage: int) -> List[S
 # ---------------------------------------------------------------------------
 # The execution model shared by the search and the replay
 # ---------------------------------------------------------------------------
-
-class _Failure(Exception):
-    def __init__(self, reason: str):
-        super().__init__(reason)
-        self.reason = reason
-
 
 class _Exhausted(Exception):
     pass

@@ -1,0 +1,486 @@
+"""Certificates (DESIGN §3): reference strategies are proved, broken ones are refuted.
+
+* Every reference strategy (``examples/*.json`` except the infeasible one)
+  is planned once and must come back certified, every obligation PROVED.
+* Mutation tests: each certified strategy is broken in the ways the
+  certificate issue lists (commands rotated past their margin, a policy
+  region enlarged over a deleted neighbour, a level dropped, two levels'
+  commands swapped, a subgoal shrunk, μ, ε_v or ε_c raised in the task after
+  the fact).  Whether a mutant *really* fails is decided by closed-loop
+  simulation (``simulate_strategy``) plus the adversarial search of
+  :mod:`solver.replay` — independently of the checker.  Then
+  ``check(task', mutant, replay=make_replay(...))`` must
+
+  - never certify a mutant that really fails (a soundness bug: the test
+    fails loudly with the failing execution), and
+  - refute it: some obligation REFUTED with a counterexample that
+    :func:`solver.replay.replay_counterexample` re-runs to a failure.
+
+  The kill rate (refuted / really failing) is printed as a table
+  (``pytest -s``) and kept in :data:`KILL_RATE`.
+* A hand-written strategy (LMT's Fig. 11 plan typed in as JSON, no witness)
+  is verified with the untrusted witness builder and the checker alone.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Optional, Tuple
+
+import numpy as np
+import pytest
+from google.protobuf import json_format
+from shapely import affinity
+from shapely.geometry import LineString, Point as ShPoint, Polygon, box
+
+from clients.executor import Executor
+from finemotion.v1 import certificate_pb2
+from solver import replay as replay_mod
+from solver.certify import check
+from solver.closedloop import sample_starts, simulate_strategy
+from solver.geometry import build_free_space
+from solver.replay import describe, make_replay, parse_spec, replay_counterexample
+from solver.simulate import constant, simulate_motion
+from solver.synthesis import Status, synthesize
+from solver.witness import attach_witnesses
+from tests.geometries import example_names, load_example
+
+REFERENCE = tuple(n for n in example_names() if n != "infeasible-sticky")
+DEG = math.pi / 180
+#: Closed-loop runs per mutant.
+SIM_RUNS = 200
+#: Checking lmt-fig17-sensing takes ~15-30 s per mutant: only these kinds run there.
+FIG17_KINDS = ("drop-top", "enlarge", "rotate-margin-top")
+#: One row per evaluated mutant, filled by the mutation tests (see test_kill_rate).
+KILL_RATE: List[dict] = []
+
+
+# ---------------------------------------------------------------------------
+# Planning each reference task once
+# ---------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def planned() -> Callable[[str], tuple]:
+    """``planned(name) -> (task, space, SynthesisResult)``, planned (and certified) once per module."""
+    cache: Dict[str, tuple] = {}
+
+    def get(name: str):
+        if name not in cache:
+            task = load_example(name)
+            space = build_free_space(task)
+            t0 = time.monotonic()
+            result = synthesize(task, space=space)
+            cache[name] = (task, space, result, time.monotonic() - t0)
+        return cache[name][:3]
+
+    return get
+
+
+def _verdicts(cert: dict) -> List[str]:
+    return [o["verdict"] for o in cert["obligations"]]
+
+
+@pytest.mark.parametrize("name", REFERENCE)
+def test_reference_strategy_is_fully_proved(planned, name):
+    task, _, result = planned(name)
+    assert result.status == Status.EXACT_SOLUTION, result.reason
+    cert = result.certificate
+    bad = [(o["kind"], o["level"], o["region"], o["verdict"], o["detail"])
+           for o in cert["obligations"] if o["verdict"] != "PROVED"]
+    assert not bad, f"{name}: unproved obligations {bad}"
+    assert result.certified and cert["certified"]
+    # One pre-image and one termination entry per commanded region, coverage once.
+    kinds = [o["kind"] for o in cert["obligations"]]
+    regions = sum(1 for lv in result.strategy["levels"] for p in lv["policy"] if not p.get("done"))
+    assert kinds.count("OBLIGATION_KIND_PRE_IMAGE") == regions
+    assert kinds.count("OBLIGATION_KIND_COVERAGE") == 1
+    assert kinds.count("OBLIGATION_KIND_POLICY_TOTALITY") == len(result.strategy["levels"])
+    # The certificate is the proto3 JSON form of finemotion.v1.Certificate.
+    json_format.ParseDict(cert, certificate_pb2.Certificate())
+
+
+# ---------------------------------------------------------------------------
+# Mutants
+# ---------------------------------------------------------------------------
+
+@dataclass
+class Mutant:
+    kind: str
+    label: str
+    task: object
+    strategy: dict
+
+
+def _strip(strategy: dict) -> dict:
+    """A copy without witnesses (each mutant gets fresh ones, as the planner would give it)."""
+    out = copy.deepcopy(strategy)
+    for lv in out["levels"]:
+        for pol in lv["policy"]:
+            pol.pop("witness", None)
+    return out
+
+
+def _past_margin(pol: dict, extra: float) -> float:
+    """Rotation by margin + extra toward the nearer end of the safe interval."""
+    d = float(pol["direction"])
+    si = pol.get("safeInterval", {})
+    lo, hi = float(si.get("lo", d)), float(si.get("hi", d))
+    sign = -1.0 if d - lo <= hi - d else 1.0
+    return sign * (float(pol.get("margin", 0.0)) + extra)
+
+
+def _cell_geom(cell: dict):
+    geoms = [LineString([(s["a"]["x"], s["a"]["y"]), (s["b"]["x"], s["b"]["y"])]) for s in cell.get("intervals", [])]
+    geoms += [ShPoint(c["x"], c["y"]) for c in cell.get("corners", [])]
+    geoms += [Polygon([(p["x"], p["y"]) for p in a["exterior"]["points"]]) for a in cell.get("areas", [])]
+    return geoms
+
+
+def _ends_of_top_level(task, space, strategy) -> List[Tuple[float, float]]:
+    """Where the first motion ends (observation = true position, constant extreme errors)."""
+    starts = sample_starts(Polygon(task.start).intersection(space.region), 40, np.random.default_rng(3))
+    ends = []
+    for s in starts:
+        theta = Executor(strategy).start(s)
+        if theta is None:
+            continue
+        for e in (task.eps_v, -task.eps_v, 0.0):
+            out = simulate_motion(space, s, math.atan2(theta[1], theta[0]), task.eps_v, constant(e))
+            if out.status == "stopped":
+                ends.append(out.position)
+    return ends
+
+
+def _shrink(strategy: dict, drop: set, reindex: bool) -> dict:
+    m = _strip(strategy)
+    lv = m["levels"][-1]
+    keep = [i for i in range(len(lv["cells"])) if i not in drop]
+    new_index = {old: new for new, old in enumerate(keep)}
+    lv["cells"] = [lv["cells"][i] for i in keep]
+    subgoal: Dict[str, list] = {}
+    for cell in lv["cells"]:
+        for key, items in cell.items():
+            subgoal.setdefault(key, []).extend(copy.deepcopy(items))
+    lv["subgoal"] = subgoal
+    if reindex:
+        for pol in lv["policy"]:
+            pol["consistentCells"] = [new_index[i] for i in pol.get("consistentCells", []) if i in new_index]
+    return m
+
+
+def mutants(name: str, task, space, strategy: dict) -> List[Mutant]:
+    """The issue's mutants of one certified strategy."""
+    out: List[Mutant] = []
+    levels = strategy["levels"]
+    for li, lv in enumerate(levels):
+        where = "top" if li == 0 else "low"
+        ri = max(range(len(lv["policy"])), key=lambda k: len(lv["policy"][k].get("consistentCells", [])))
+        tag = f"L{lv['level']}R{ri}"
+        m = _strip(strategy)
+        pol = m["levels"][li]["policy"][ri]
+        pol["direction"] += _past_margin(pol, 10 * DEG)
+        out.append(Mutant(f"rotate-margin-{where}", f"rotate {tag} by margin+10°", task, m))
+        m = _strip(strategy)
+        m["levels"][li]["policy"][ri]["direction"] += 90 * DEG
+        out.append(Mutant(f"rotate-90-{where}", f"rotate {tag} by 90°", task, m))
+        if len(lv["policy"]) >= 2:
+            # Region 0 swallows region 1's observations: its triangles are
+            # scaled up by 1.5 and region 1 is deleted.
+            m = _strip(strategy)
+            pol = m["levels"][li]["policy"]
+            for a in pol[0]["observation"]:
+                big = affinity.scale(Polygon([(p["x"], p["y"]) for p in a["exterior"]["points"]]),
+                                     1.5, 1.5, origin="centroid")
+                a["exterior"]["points"] = [{"x": x, "y": y} for x, y in list(big.exterior.coords)[:-1]]
+            del pol[1]
+            out.append(Mutant("enlarge", f"enlarge L{lv['level']}R0, delete R1", task, m))
+    if len(levels) >= 2:
+        m = _strip(strategy)
+        del m["levels"][0]
+        out.append(Mutant("drop-top", f"drop level {levels[0]['level']}", task, m))
+        m = _strip(strategy)
+        del m["levels"][-1]
+        out.append(Mutant("drop-bottom", f"drop level {levels[-1]['level']}", task, m))
+        m = _strip(strategy)
+        a, b = m["levels"][0]["policy"][0], m["levels"][1]["policy"][0]
+        a["direction"], b["direction"] = b["direction"], a["direction"]
+        out.append(Mutant("swap", f"swap L{levels[0]['level']}R0 / L{levels[1]['level']}R0 commands", task, m))
+        # Shrink R^1 where the top-level motions actually end.
+        ends = _ends_of_top_level(task, space, strategy)
+        drop = {i for i, cell in enumerate(levels[-1]["cells"])
+                if any(g.distance(ShPoint(p)) <= 1e-6 for g in _cell_geom(cell) for p in ends)}
+    else:
+        drop = {i for i in range(len(levels[-1]["cells"])) if i % 2 == 0}
+    lowest = levels[-1]["level"]
+    out.append(Mutant("shrink", f"shrink R{lowest} (-{len(drop)} cells, reindexed)", task, _shrink(strategy, drop, True)))
+    out.append(Mutant("shrink-stale", f"shrink R{lowest} (-{len(drop)} cells, stale indices)", task,
+                      _shrink(strategy, drop, False)))
+    start = affinity.scale(Polygon(task.start), 1.6, 1.6, origin="centroid").intersection(box(*task.workspace))
+    out.append(Mutant("grow-start", "task: start region x1.6", dataclasses.replace(
+        task, start=tuple(list(start.exterior.coords)[:-1])), _strip(strategy)))
+    obstacles = tuple(dataclasses.replace(o, friction=o.friction + 0.5) for o in task.obstacles)
+    out.append(Mutant("mu", "task: μ + 0.5", dataclasses.replace(task, friction=task.friction + 0.5,
+                                                                 obstacles=obstacles), _strip(strategy)))
+    out.append(Mutant("eps-v", "task: ε_v x3", dataclasses.replace(task, eps_v=3 * task.eps_v), _strip(strategy)))
+    out.append(Mutant("eps-c", "task: ε_c x2", dataclasses.replace(task, eps_c=2 * task.eps_c), _strip(strategy)))
+    if name == "lmt-fig17-sensing":
+        chosen = []
+        for kind in FIG17_KINDS:
+            chosen.extend([m for m in out if m.kind == kind][:1])
+        out = chosen
+    return out
+
+
+@dataclass
+class Outcome:
+    task_name: str
+    mutant: Mutant
+    really_fails: bool
+    evidence: str
+    certified: bool
+    counts: Dict[str, int]
+    refuted: List[dict]
+    confirmed: List[bool]
+    seconds: float
+    failing_run: Optional[str] = None
+    notes: List[str] = field(default_factory=list)
+
+    @property
+    def killed(self) -> bool:
+        return bool(self.refuted) and all(self.confirmed)
+
+
+def evaluate(name: str, m: Mutant) -> Outcome:
+    """Decide independently whether the mutant really fails, then check it."""
+    t0 = time.monotonic()
+    task, strategy = m.task, m.strategy
+    space = build_free_space(task)
+    attach_witnesses(task, strategy, space)
+    failing_run = None
+    evidence = ""
+    rep = simulate_strategy(task, strategy, Executor, SIM_RUNS, space=space, seed=11)
+    if rep.failures:
+        f = rep.failures[0]
+        evidence = f"simulation {len(rep.failures)}/{rep.runs}"
+        failing_run = f"start {f.start}: {f.reason} ({f.history})"
+    else:
+        top = strategy["levels"][0].get("level", len(strategy["levels"]))
+        cex = make_replay(task, strategy, space, executor_factory=Executor, seed=5)("PRE_IMAGE", top, -1, None, None)
+        if cex is not None:
+            evidence = "adversarial search"
+            failing_run = f"start {cex['start']}: {cex['failure']}"
+    cert = check(task, strategy, replay=make_replay(task, strategy, space, executor_factory=Executor))
+    refuted = [o for o in cert["obligations"] if o["verdict"] == "REFUTED"]
+    confirmed = [replay_counterexample(task, strategy, o.get("counterexample", {}), Executor, space=space)
+                 for o in refuted]
+    for o in refuted:  # the proto3 JSON form of finemotion.v1.Counterexample
+        json_format.ParseDict(o["counterexample"], certificate_pb2.Counterexample())
+    if not evidence and any(confirmed):
+        evidence = "checker's counterexample"
+        o = refuted[confirmed.index(True)]
+        failing_run = f"start {o['counterexample']['start']}: {o['counterexample']['failure']}"
+    vs = _verdicts(cert)
+    return Outcome(name, m, bool(evidence), evidence or "none found", bool(cert["certified"]),
+                   {v: vs.count(v) for v in ("PROVED", "REFUTED", "UNKNOWN")}, refuted, confirmed,
+                   time.monotonic() - t0, failing_run)
+
+
+@pytest.fixture(scope="module")
+def outcomes(planned) -> Callable[[str], List[Outcome]]:
+    cache: Dict[str, List[Outcome]] = {}
+
+    def get(name: str) -> List[Outcome]:
+        if name not in cache:
+            task, space, result = planned(name)
+            assert result.certified, f"{name}: reference strategy not certified"
+            cache[name] = [evaluate(name, m) for m in mutants(name, task, space, result.strategy)]
+        return cache[name]
+
+    return get
+
+
+@pytest.mark.parametrize("name", REFERENCE)
+def test_mutants_are_refuted_when_they_really_fail(outcomes, name):
+    results = outcomes(name)
+    assert len(results) >= 2
+    for r in results:
+        row = {"task": name, "mutant": r.mutant.label, "really_fails": r.really_fails, "evidence": r.evidence,
+               "certified": r.certified, "killed": r.killed, **r.counts, "seconds": round(r.seconds, 2)}
+        if row not in KILL_RATE:
+            KILL_RATE.append(row)
+    for r in results:
+        what = f"{name} / {r.mutant.label}"
+        # Soundness: a certified mutant must not fail in simulation.
+        if r.certified and r.really_fails:
+            pytest.fail(f"SOUNDNESS BUG: {what} is certified but really fails ({r.evidence}): {r.failing_run}")
+        # Every refutation carries a counterexample that replays to a failure.
+        for o, ok in zip(r.refuted, r.confirmed):
+            assert ok, f"{what}: {o['kind']} L{o['level']}R{o['region']} refuted, but its counterexample " \
+                       f"does not replay to a failure: {o.get('counterexample')}"
+        if r.really_fails:
+            assert not r.certified
+    # Mutants that really fail are refuted (and not merely UNKNOWN).
+    missed = [f"{r.mutant.label} ({r.evidence}; {r.counts})" for r in results if r.really_fails and not r.killed]
+    assert not missed, f"{name}: really failing mutants not refuted: {missed}"
+
+
+def test_kill_rate(outcomes):
+    rows = [r for name in REFERENCE for r in outcomes(name)]
+    failing = [r for r in rows if r.really_fails]
+    killed = [r for r in failing if r.killed]
+    lines = [f"{'task':26s} {'mutant':40s} {'really fails':>24s} {'verdicts P/R/U':>15s} {'cert':>5s} "
+             f"{'killed':>6s} {'s':>6s}"]
+    for r in rows:
+        c = r.counts
+        lines.append(f"{r.task_name:26s} {r.mutant.label:40s} {r.evidence if r.really_fails else 'no':>24s} "
+                     f"{c['PROVED']:>5d}/{c['REFUTED']}/{c['UNKNOWN']:<7d} {str(r.certified):>5s} "
+                     f"{('yes' if r.killed else 'NO') if r.really_fails else '-':>6s} {r.seconds:6.1f}")
+    lines.append(f"kill rate: {len(killed)}/{len(failing)} really failing mutants refuted"
+                 f" ({100.0 * len(killed) / max(1, len(failing)):.0f}%); {len(rows) - len(failing)} mutants"
+                 f" do not fail ({sum(1 for r in rows if not r.really_fails and r.certified)} of them certified)")
+    print("\n" + "\n".join(lines))
+    KILL_RATE[:] = [{"task": r.task_name, "mutant": r.mutant.label, "really_fails": r.really_fails,
+                     "evidence": r.evidence, "certified": r.certified, "killed": r.killed, **r.counts}
+                    for r in rows]
+    assert failing, "no mutant fails: the mutants are too weak"
+    assert not [r for r in failing if r.certified], "a really failing mutant was certified"
+    assert len(killed) == len(failing), "kill rate below 100%"
+
+
+def test_stale_witnesses_are_not_trusted(planned):
+    """A rotated command with the original (now wrong) witness is never certified."""
+    for name in ("lmt-fig11-two-motions", "lmt-fig15-history", "chamfered-peg"):
+        task, space, result = planned(name)
+        for delta in (90 * DEG, _past_margin(result.strategy["levels"][0]["policy"][0], 10 * DEG)):
+            m = copy.deepcopy(result.strategy)
+            m["levels"][0]["policy"][0]["direction"] += delta
+            cert = check(task, m, replay=make_replay(task, m, space, executor_factory=Executor))
+            assert not cert["certified"], name
+            pre = [o for o in cert["obligations"] if o["kind"] == "OBLIGATION_KIND_PRE_IMAGE"
+                   and o["level"] == m["levels"][0]["level"] and o["region"] == 0]
+            assert pre and pre[0]["verdict"] in ("REFUTED", "UNKNOWN")
+            for o in cert["obligations"]:
+                if o["verdict"] == "REFUTED":
+                    assert replay_counterexample(task, m, o["counterexample"], Executor, space=space)
+
+
+# ---------------------------------------------------------------------------
+# The replay search itself
+# ---------------------------------------------------------------------------
+
+def test_replay_respects_budget_and_finds_nothing_on_a_sound_strategy(planned, monkeypatch):
+    task, space, result = planned("lmt-fig11-two-motions")
+    calls = []
+    real = replay_mod.simulate_motion
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(replay_mod, "simulate_motion", counting)
+    replay = make_replay(task, result.strategy, space, executor_factory=Executor, budget_runs=120)
+    assert replay("PRE_IMAGE", 2, 0, (-2.0, 0.5), (-1.0, 2.0)) is None
+    assert 0 < len(calls) <= 120
+    calls.clear()
+    assert replay("PRE_IMAGE", 1, 0, (4.0, 0.5), None) is None  # not a start point: random starts
+    assert 0 < len(calls) <= 120
+
+
+def test_counterexample_replays_exactly_and_tampering_is_rejected(planned):
+    task, space, result = planned("lmt-fig11-two-motions")
+    m = _strip(result.strategy)
+    m["levels"][1]["policy"][0]["direction"] += 90 * DEG  # level 1 now pushes up-left
+    cex = make_replay(task, m, space, executor_factory=Executor)("PRE_IMAGE", 1, 0, (1.0, -1.0), None)
+    assert cex is not None
+    json_format.ParseDict(cex, certificate_pb2.Counterexample())
+    assert replay_counterexample(task, m, cex, Executor, space=space)
+    assert len(cex["errorHistory"]) >= 2 and len(cex["observations"]) >= 2 and len(cex["path"]) >= 2
+    # The original strategy survives the same execution.
+    assert not replay_counterexample(task, result.strategy, cex, Executor, space=space)
+    # Illegitimate executions are not counterexamples.
+    far = copy.deepcopy(cex)
+    far["observations"][0] = {"x": cex["start"]["x"] + 2 * task.eps_c, "y": cex["start"]["y"]}
+    assert not replay_counterexample(task, m, far, Executor, space=space)
+    outside = copy.deepcopy(cex)
+    outside["start"] = {"x": 9.0, "y": 5.0}
+    assert not replay_counterexample(task, m, outside, Executor, space=space)
+    wild = copy.deepcopy(cex)
+    wild["errorHistory"] = [3 * task.eps_v] * len(cex["errorHistory"])
+    wild["failure"] = "tampered; histories: " + " ".join(f"const({3 * task.eps_v!r})" for _ in cex["errorHistory"])
+    assert not replay_counterexample(task, m, wild, Executor, space=space)
+    for spec in (("const", -0.1), ("switch", 0.1, -0.1, 0.25), ("walk", 12345, 0.2), ("bang", 7, 0.3)):
+        assert parse_spec(describe(spec)) == spec
+
+
+# ---------------------------------------------------------------------------
+# A strategy typed in by hand: LMT's Fig. 11 plan
+# ---------------------------------------------------------------------------
+
+def _pt(x, y):
+    return {"x": x, "y": y}
+
+
+def _rect(x0, y0, x1, y1):
+    return {"exterior": {"points": [_pt(x0, y0), _pt(x1, y0), _pt(x1, y1), _pt(x0, y1)]}}
+
+
+STICK = {"kind": "PREDICATE_KIND_STICK", "speedThreshold": 0.05, "settleTime": 0.2}
+
+
+def lmt_fig11_by_hand(first_direction: float) -> dict:
+    """LMT's Fig. 11 plan as a user would type it (no witness, no planner).
+
+    Level 2: whatever is observed, move right (or down-right) until the walls
+    right of the hole stop the part; level 1: whatever is observed, move
+    down-left into the bottom-left corner of the hole.
+    """
+    walls = [
+        {"intervals": [{"a": _pt(4, 0), "b": _pt(4, 3)}]},   # the step's wall right of the hole
+        {"intervals": [{"a": _pt(1, -2), "b": _pt(1, 0)}]},  # the hole's right wall
+        {"corners": [_pt(4, 0)]},                            # the foot of the step
+        {"corners": [_pt(1, 0)]},                            # the rim of the hole
+        {"corners": [_pt(1, -2)]},                           # the hole's bottom-right corner
+    ]
+    return {
+        "formatVersion": "1",
+        "taskName": "lmt-fig11-two-motions",
+        "levels": [
+            {"level": 2,
+             "subgoal": {"areas": [_rect(-6, 0, 3.5, 1)]},
+             "cells": [{"areas": [_rect(-6, 0, 3.5, 1)]}],
+             "policy": [{"observation": [_rect(-20, -20, 20, 20)], "direction": first_direction,
+                         "predicate": STICK, "consistentCells": [0]}]},
+            {"level": 1,
+             "subgoal": {"intervals": [w["intervals"][0] for w in walls if "intervals" in w],
+                         "corners": [w["corners"][0] for w in walls if "corners" in w]},
+             "cells": walls,
+             "policy": [{"observation": [_rect(-20, -20, 20, 20)], "direction": -135 * DEG,
+                         "predicate": STICK, "consistentCells": list(range(len(walls)))}]},
+        ],
+    }
+
+
+@pytest.mark.parametrize("first", [0.0, -35 * DEG], ids=["right", "down-right-35"])
+def test_hand_written_fig11_strategy(first):
+    task = load_example("lmt-fig11-two-motions")
+    space = build_free_space(task)
+    strategy = lmt_fig11_by_hand(first)
+    failed = attach_witnesses(task, strategy, space)
+    cert = check(task, strategy, replay=make_replay(task, strategy, space, executor_factory=Executor))
+    rep = simulate_strategy(task, strategy, Executor, SIM_RUNS, space=space, seed=2)
+    print(f"\nhand-written Fig. 11 plan, first command {math.degrees(first):.0f}°: "
+          f"witness failures {failed}, certified {cert['certified']}, simulation {rep.successes}/{rep.runs}")
+    for o in cert["obligations"]:
+        print(f"  {o['kind'][16:]:16s} L{o['level']} R{o['region']:>2d} {o['verdict']:8s} {o['detail'][:90]}")
+    for o in cert["obligations"]:
+        if o["verdict"] == "REFUTED":
+            assert replay_counterexample(task, strategy, o["counterexample"], Executor, space=space)
+    if cert["certified"]:
+        assert rep.successes == rep.runs, rep.failures[:3]
+    if first != 0.0:
+        # With the command down-right the plan is fully proved.
+        assert cert["certified"], [o for o in cert["obligations"] if o["verdict"] != "PROVED"]
