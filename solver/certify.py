@@ -869,12 +869,31 @@ class WitnessCheck:
             own = tangent_cone(x, pts)
             if own is not None and arc_within(self.cone, own):
                 continue
-            # The part reaches x from inside the piece only moving toward it;
-            # a start state may also sit at x.
-            if own is not None and not arcs_meet(back_cone, own) and not self.start_at(x):
-                continue
-            if not self.lower_at(x, r, i):
+            # The part reaches x from inside the piece only moving toward it.
+            if own is None or arcs_meet(back_cone, own):
+                if not self.lower_at(x, r, i):
+                    return False
+            elif self.start_at(x) and not self.start_state_at(x):
                 return False
+        return True
+
+    def start_state_at(self, x: V) -> bool:
+        """A start state resting at x is itself a state of the witness.
+
+        It starts the motion there, so ranks do not matter; its contact state
+        must have a piece (the corner at a vertex of F, the wall pieces on a
+        wall) and every free direction must enter some area piece.
+        """
+        blocked, _ = self.geo.blocked(x)
+        if any(arcs_meet(self.cone, b) for b in blocked):
+            if self.geo.corner(x) is not None:
+                if not any(c == x for c, _ in self.corners):
+                    return self.fail(f"start state at the vertex {fmt(x)} has no corner piece")
+            elif not any(point_on(x, a, b) for a, b, _ in self.segs):
+                return self.fail(f"start state on a wall at {fmt(x)} has no wall piece")
+        cones = [tangent_cone(x, self.areas[i][0]) for i in self._index.near(x)]
+        if not arcs_cover(self.cone, [c for c in cones if c is not None] + blocked):
+            return self.fail(f"start state at {fmt(x)}: some cone direction leads outside the witness")
         return True
 
     def start_at(self, x: V) -> bool:

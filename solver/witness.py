@@ -33,13 +33,22 @@ SNAP_TOL = 1e-8
 class Snapper:
     """Maps float points to exact points on the task's exact C-obstacles."""
 
-    def __init__(self, geo: cert.Geometry):
-        self.vertices = sorted({v for poly, _ in geo.pieces for v in poly})
-        self.edges = [(poly[i], poly[(i + 1) % len(poly)]) for poly, _ in geo.pieces for i in range(len(poly))]
+    def __init__(self, geo: cert.Geometry, extra_polys: Sequence[Sequence[cert.V]] = ()):
+        self.geo = geo
+        polys = [poly for poly, _ in geo.pieces] + [list(p) for p in extra_polys]
+        self.vertices = sorted({v for poly in polys for v in poly})
+        self.edges = [(poly[i], poly[(i + 1) % len(poly)]) for poly in polys for i in range(len(poly))
+                      if len(poly) >= 2]
         xmin, ymin, xmax, ymax = geo.box
         self.box_lines = [((xmin, ymin), (xmax, ymin)), ((xmax, ymin), (xmax, ymax)),
                           ((xmax, ymax), (xmin, ymax)), ((xmin, ymax), (xmin, ymin))]
         self.cache: Dict[Tuple[float, float], cert.V] = {}
+
+    def with_cells(self, cells) -> "Snapper":
+        """A snapper that also snaps onto the given cells' vertices and edges
+        (so that pieces meet a start cell's boundary exactly, leaving no sliver)."""
+        extra = [g for k, g in cells if k == "area"] + [list(g) for k, g in cells if k == "interval"]
+        return Snapper(self.geo, extra) if extra else self
 
     def __call__(self, p) -> cert.V:
         key = (float(p[0]), float(p[1]))
@@ -115,6 +124,7 @@ def build_witness(task: Task, space: FreeSpace, theta: float, states, target, go
     ``target`` on the last level.
     """
     geoms = [_cell_geom(k, g) for k, g in states]
+    snapper = snapper.with_cells(states)
     tgeoms = [_cell_geom(k, g) for k, g in target]
     points = []
     for k, g in list(states) + list(target):
