@@ -962,10 +962,19 @@ class WitnessCheck:
                 return self.fail(f"corner {fmt(x)}: some departure leads outside the witness")
         return True
 
-    def run(self) -> bool:
-        ok = all(self.check_area(i) for i in range(len(self.areas)))
-        ok = ok and all(self.check_segment(j) for j in range(len(self.segs)))
-        return ok and all(self.check_corner(k) for k in range(len(self.corners)))
+    def run(self, interrupt=None) -> bool:
+        tick = interrupt or (lambda: None)
+
+        def each(fn, n):
+            for k in range(n):
+                if k % 16 == 0:
+                    tick()
+                if not fn(k):
+                    return False
+            return True
+
+        return each(self.check_area, len(self.areas)) and each(self.check_segment, len(self.segs)) \
+            and each(self.check_corner, len(self.corners))
 
     def _area_covered(self, g: List[V]) -> bool:
         """Free points of convex cell g lie in the area pieces (exact clipping).
@@ -1105,8 +1114,18 @@ def _cx(point: V, obs: Optional[V], failure: str) -> dict:
     return out
 
 
-def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> dict:
+class _Interrupted(Exception):
+    pass
+
+
+def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0,
+          deadline: Optional[float] = None, cancel=None) -> dict:
     """Decide every obligation of DESIGN §3 for ``strategy`` on ``task``.
+
+    ``deadline`` (a ``time.monotonic()`` value) and ``cancel`` (an event) stop
+    the check between obligations; whatever was not decided is UNKNOWN and
+    the strategy is not certified.  An internal error in a check is recorded
+    as UNKNOWN with its message, never raised, never certified.
 
     Parameters
     ----------
@@ -1129,7 +1148,6 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
     import z3
 
     t_all = time.monotonic()
-    geo = Geometry(task)
     levels = strategy.get("levels", [])
     assumptions = strategy.get("assumptions", {})
     # The strategy's own numbers may only make the analysis more conservative:
@@ -1138,8 +1156,6 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
     # executor will actually use).
     eta = max(float(assumptions.get("coneWidening", 1e-4)), MIN_WIDENING)
     stop_speed = max(float(assumptions.get("stopSpeedFraction", 0.0)), task.options.stop_speed_fraction)
-    ball = ball_polygon(Q(task.eps_c))
-    goal = convex_parts(task.goal)
     obligations: List[dict] = []
 
     def verdict_for(kind, level, region, point, obs, why, t0, method):
@@ -1154,7 +1170,43 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
     if not levels:
         obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
                                   "strategy has no levels"))
+
+    def interrupt_check():
+        if cancel is not None and cancel.is_set():
+            raise _Interrupted("cancelled")
+        if deadline is not None and time.monotonic() > deadline:
+            raise _Interrupted("time limit reached")
+
+    try:
+        geo = Geometry(task)
+        ball = ball_polygon(Q(task.eps_c))
+        goal = convex_parts(task.goal)
+        _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, timeout,
+                      obligations, verdict_for, interrupt_check)
+    except _Interrupted as stop:
+        obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+                                  f"check stopped ({stop}); remaining obligations not decided"))
+    except Exception as err:  # a malformed witness or strategy must never crash the caller
+        obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+                                  f"checker error: {type(err).__name__}: {err}"))
+    certified = bool(obligations) and all(o["verdict"] == "PROVED" for o in obligations)
+    return {
+        "formatVersion": FORMAT_VERSION,
+        "taskHash": strategy.get("taskHash", ""),
+        "strategyHash": strategy_hash(strategy),
+        "checkerVersion": CHECKER_VERSION,
+        "z3Version": z3.get_version_string(),
+        "obligations": obligations,
+        "certified": certified,
+        "seconds": time.monotonic() - t_all,
+    }
+
+
+def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, timeout,
+                  obligations, verdict_for, interrupt_check) -> None:
+    t_all = time.monotonic()
     for li, lv in enumerate(levels):
+        interrupt_check()
         level = int(lv.get("level", len(levels) - li))
         grouped = [region_cells(r) for r in lv.get("cells", [])] or \
             [[c] for c in region_cells(lv.get("subgoal", {}))]
@@ -1189,7 +1241,9 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
             gap = None
             overlap = pairwise_disjoint(all_policy)
             index = _BoxIndex(all_policy)
-            for c, d in zip(cells, dil):
+            for k, (c, d) in enumerate(zip(cells, dil)):
+                if k % 8 == 0:
+                    interrupt_check()
                 if overlap is None and covered_by_partition(d, all_policy, index):
                     continue
                 rest = uncovered([d], all_policy)
@@ -1219,6 +1273,7 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
         else:
             target, target_goal = [], goal
         for ri, pol in enumerate(policy):
+            interrupt_check()
             listed = set(int(i) for i in pol.get("consistentCells", []))
             mine = [c for i in sorted(listed) if 0 <= i < len(grouped) for c in grouped[i]]
             others = [c for i, g in enumerate(grouped) if i not in listed for c in g]
@@ -1263,7 +1318,8 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
             region_stop = max(stop_speed, float(pred.get("speedThreshold", 0.0)))
             wc = WitnessCheck(geo, cone, target, target_goal,
                               pol.get("witness", {}).get("pieces", []), region_stop)
-            ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, timeout) and wc.run()
+            ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, timeout) \
+                and wc.run(interrupt_check)
             why = "; ".join(wc.problems[:3]) if wc.problems else "strategy carries no witness"
             if ok:
                 obligations.append(_entry("PRE_IMAGE", level, ri, "PROVED", "EXACT_RATIONAL", t0,
@@ -1277,17 +1333,6 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0) -> 
                 verdict_for("PRE_IMAGE", level, ri, sample, None, why, t0, "EXACT_RATIONAL")
                 obligations.append(_entry("TERMINATION", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0,
                                           "depends on the pre-image obligation"))
-    certified = bool(obligations) and all(o["verdict"] == "PROVED" for o in obligations)
-    return {
-        "formatVersion": FORMAT_VERSION,
-        "taskHash": strategy.get("taskHash", ""),
-        "strategyHash": strategy_hash(strategy),
-        "checkerVersion": CHECKER_VERSION,
-        "z3Version": z3.get_version_string(),
-        "obligations": obligations,
-        "certified": certified,
-        "seconds": time.monotonic() - t_all,
-    }
 
 
 def _z3_inside_any(geo, cells, polys, ball, timeout):

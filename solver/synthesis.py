@@ -920,7 +920,7 @@ def _cells_json(cells: Sequence[Cell]) -> List[dict]:
 # Driver
 # ---------------------------------------------------------------------------
 
-def _certify(task, strategy, space, stats, check, report, t0, time_left) -> dict:
+def _certify(task, strategy, space, stats, check, report, t0, time_left, cancel) -> dict:
     from . import certify as checker
     from .witness import attach_witnesses
 
@@ -932,8 +932,9 @@ def _certify(task, strategy, space, stats, check, report, t0, time_left) -> dict
     check()
     ts = time.monotonic()
     report(Progress("certify", elapsed=ts - t0))
-    certificate = checker.check(task, strategy, timeout=time_left)
+    certificate = checker.check(task, strategy, timeout=time_left, deadline=ts + time_left, cancel=cancel)
     stats["certify_time"] = time.monotonic() - ts
+    check()
     return certificate
 
 
@@ -1036,7 +1037,7 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
             certificate = None
             if certify:
                 certificate = _certify(task, strategy, space, stats, check, report, t0,
-                                       max(1.0, limit - (time.monotonic() - t0)))
+                                       max(0.1, limit - (time.monotonic() - t0)), cancel)
             stats["total_time"] = time.monotonic() - t0
             status = Status.EXACT_SOLUTION
             reason = ""

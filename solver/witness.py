@@ -172,10 +172,15 @@ def build_witness(task: Task, space: FreeSpace, theta: float, states, target, go
             ring = list(shapely.orient_polygons(c.geom, exterior_cw=False).exterior.coords)[:-1]
             pts = [snapper(p) for p in ring]
             dedup = [p for i, p in enumerate(pts) if p != pts[i - 1]]
+            if len(dedup) < 3 or cert.area2(dedup) <= 0:
+                continue  # collapsed by snapping: nothing left to cover
             pieces.append({"rank": rank, "points": [_qs(p) for p in dedup]})
         elif c.kind == EDGE:
             p, q = c.geom.coords
-            pieces.append({"rank": rank, "points": [_qs(snapper(p)), _qs(snapper(q))]})
+            a, b = snapper(p), snapper(q)
+            if a == b:
+                continue
+            pieces.append({"rank": rank, "points": [_qs(a), _qs(b)]})
         else:
             pieces.append({"rank": rank, "points": [_qs(snapper(c.geom.coords[0]))]})
     return {"pieces": pieces}

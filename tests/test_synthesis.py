@@ -1,0 +1,541 @@
+"""Tests of multi-motion strategy synthesis (solver.synthesis).
+
+* The acceptance table on the reference tasks of ``examples/``: number of
+  motions, which motion counts were proved infeasible, and the qualitative
+  shape of the commands (which way the biased search goes, which side the
+  sensed second motion slides to).
+* The form of every returned strategy: valid proto3 JSON of
+  ``finemotion.v1.Strategy``, levels highest first, every command inside its
+  safe interval, its margin a positive lower bound on the angular distance to
+  a breaking direction.
+* Closed loop: every reference strategy executed 2,000 times through
+  ``clients.executor.Executor`` on the independent damper simulator.
+* Termination: time limit, cancellation (also inside Z3), progress reports,
+  one fresh Z3 context per solve and thread safety.
+* Soundness (hypothesis): a certified strategy for a random small staircase or
+  comb never fails in closed loop.
+
+Planning alone takes about 0.5–3 s per reference task, so the plans used only
+for their shape are made with ``certify=False`` and cached per module.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import threading
+import time
+from dataclasses import replace
+
+import pytest
+from google.protobuf import json_format
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+from shapely.geometry import Polygon
+from shapely.ops import unary_union
+
+from clients.executor import Executor
+from finemotion.v1 import strategy_pb2
+from solver import synthesis as syn
+from solver.closedloop import simulate_strategy
+from solver.synthesis import Progress, Status, synthesize
+from solver.task import Options
+from tests import geometries as geo
+
+FEASIBLE = ("lmt-fig10-biased-search", "lmt-fig11-two-motions", "lmt-fig17-sensing",
+            "lmt-fig15-history", "chamfered-peg")
+CLOSED_LOOP_RUNS = 2000
+ANGLE_TOL = 1e-9
+
+
+@functools.lru_cache(maxsize=None)
+def task_of(name: str):
+    return geo.load_example(name)
+
+
+@functools.lru_cache(maxsize=None)
+def plan(name: str):
+    """The uncertified plan of a reference task (deterministic, cached)."""
+    return synthesize(task_of(name), certify=False)
+
+
+def commands(level: dict):
+    """The policy regions of a level that command a motion (not ``done``)."""
+    return [p for p in level["policy"] if not p.get("done")]
+
+
+def friction_angle(task) -> float:
+    return math.atan(max([o.friction for o in task.obstacles] + [task.friction]))
+
+
+def observation_union(region: dict):
+    return unary_union([_polygon(a) for a in region["observation"]])
+
+
+def _polygon(area: dict):
+    ext = [(p.get("x", 0.0), p.get("y", 0.0)) for p in area["exterior"]["points"]]
+    holes = [[(p.get("x", 0.0), p.get("y", 0.0)) for p in h["points"]] for h in area.get("holes", [])]
+    return Polygon(ext, holes)
+
+
+def command_at(level: dict, obs):
+    """The executor's first command at ``level`` for observation ``obs``.
+
+    Returns the commanded angle, or None when the executor declares the goal
+    reached; raises StrategyFault when no policy region holds ``obs``.
+    """
+    d = Executor({"levels": [level]}).start(tuple(obs))
+    return None if d is None else math.atan2(d[1], d[0])
+
+
+def in_interval(theta: float, lo: float, hi: float, tol: float = ANGLE_TOL) -> bool:
+    """``theta`` lies in the counter-clockwise arc from ``lo`` to ``hi`` (closed)."""
+    width = (hi - lo) % (2 * math.pi) if hi - lo < 2 * math.pi else 2 * math.pi
+    return (theta - lo + tol) % (2 * math.pi) <= width + 2 * tol
+
+
+# ---------------------------------------------------------------------------
+# Acceptance table
+# ---------------------------------------------------------------------------
+
+def test_fig10_one_motion_down_right_outside_the_friction_cone():
+    task = task_of("lmt-fig10-biased-search")
+    res = plan("lmt-fig10-biased-search")
+    assert res.status is Status.EXACT_SOLUTION, res.reason
+    assert res.motions == 1 and res.infeasible_motions == []
+    (level,) = res.strategy["levels"]
+    cmds = commands(level)
+    assert cmds
+    phi, ev = friction_angle(task), task.eps_v
+    for p in cmds:
+        th = p["direction"]
+        assert -math.pi / 2 < th < 0, f"not down-right: {math.degrees(th):.1f} deg"
+        # Slides on the top surface (outside its friction cone, whatever the
+        # error) and down the hole's right wall.
+        assert -math.pi / 2 + phi + ev < th < -phi - ev, math.degrees(th)
+
+
+def test_fig11_two_motions_one_proved_infeasible():
+    res = plan("lmt-fig11-two-motions")
+    assert res.status is Status.EXACT_SOLUTION, res.reason
+    assert res.motions == 2
+    assert res.infeasible_motions == [1]
+    first, last = res.strategy["levels"]
+    assert first["level"] == 2 and last["level"] == 1
+    assert commands(first) and commands(last)
+    for p in commands(first):
+        assert math.cos(p["direction"]) > 0, f"first motion not right-ish: {p['direction']}"
+    for p in commands(last):
+        assert math.cos(p["direction"]) < 0 and math.sin(p["direction"]) < 0, \
+            f"last motion not down-left: {p['direction']}"
+
+
+def test_fig17_second_command_depends_on_the_sensed_side():
+    task = task_of("lmt-fig17-sensing")
+    res = plan("lmt-fig17-sensing")
+    assert res.status is Status.EXACT_SOLUTION, res.reason
+    assert res.motions == 2
+    assert res.infeasible_motions == [1]
+    second = res.strategy["levels"][1]
+    assert second["level"] == 1
+    cmds = commands(second)
+    assert len(cmds) >= 2
+    assert len({round(p["direction"], 9) for p in cmds}) >= 2, "the second command does not depend on sensing"
+    # Observations of resting places on the top surface left / right of the
+    # hole (the midpoints of the subgoal's intervals there, observed exactly
+    # and with the largest horizontal error that still lies off the hole).
+    intervals = second["subgoal"].get("intervals", [])
+    left, right = [], []
+    for iv in intervals:
+        (ax, ay), (bx, by) = (iv["a"].get("x", 0.0), iv["a"].get("y", 0.0)), (iv["b"].get("x", 0.0), iv["b"].get("y", 0.0))
+        if abs(ay) > 1e-9 or abs(by) > 1e-9:
+            continue
+        mx = (ax + bx) / 2
+        if max(ax, bx) <= -1:
+            left.append(mx)
+        elif min(ax, bx) >= 1:
+            right.append(mx)
+    assert left and right, "the second level's subgoal lacks the surface on both sides"
+    sides = {"left": set(), "right": set()}
+    for side, xs in (("left", left), ("right", right)):
+        for x in xs:
+            for dx in (0.0, -0.5 * task.eps_c, 0.5 * task.eps_c):
+                ox = x + dx
+                if -1 < ox < 1:
+                    continue
+                th = command_at(second, (ox, 0.0))
+                if th is None:
+                    continue
+                sides[side].add(round(th, 6))
+                if side == "left":
+                    assert math.cos(th) > 0, f"left of the hole at x={ox:.2f} the command {th:.3f} does not slide right"
+                else:
+                    assert math.cos(th) < 0, f"right of the hole at x={ox:.2f} the command {th:.3f} does not slide left"
+    assert sides["left"] and sides["right"]
+    # The regions used on each side lie on that side of the hole.
+    for p in cmds:
+        th = p["direction"]
+        u = observation_union(p)
+        if round(th, 6) in sides["left"] - sides["right"]:
+            assert u.centroid.x < 0
+        if round(th, 6) in sides["right"] - sides["left"]:
+            assert u.centroid.x > 0
+
+
+def test_fig15_one_motion_down_left():
+    res = plan("lmt-fig15-history")
+    assert res.status is Status.EXACT_SOLUTION, res.reason
+    assert res.motions == 1 and res.infeasible_motions == []
+    (level,) = res.strategy["levels"]
+    cmds = commands(level)
+    assert cmds
+    for p in cmds:
+        assert math.cos(p["direction"]) < 0 and math.sin(p["direction"]) < 0, p["direction"]
+
+
+def test_chamfered_peg_one_motion_straight_down():
+    res = plan("chamfered-peg")
+    assert res.status is Status.EXACT_SOLUTION, res.reason
+    assert res.motions == 1 and res.infeasible_motions == []
+    (level,) = res.strategy["levels"]
+    cmds = commands(level)
+    assert cmds
+    for p in cmds:
+        off = abs(math.remainder(p["direction"] + math.pi / 2, 2 * math.pi))
+        assert off <= math.radians(10), f"{math.degrees(p['direction']):.1f} deg is not straight down"
+
+
+def test_infeasible_sticky_is_proved_infeasible_quickly():
+    task = task_of("infeasible-sticky")
+    t0 = time.monotonic()
+    res = synthesize(task)
+    elapsed = time.monotonic() - t0
+    assert res.status is Status.INFEASIBLE, res.reason
+    assert res.strategy is None and res.certificate is None and not res.certified
+    assert res.infeasible_motions == list(range(1, task.options.max_motions + 1))
+    assert res.motions == 0
+    assert "motion" in res.reason
+    assert elapsed < 10.0, f"took {elapsed:.1f} s"
+
+
+@pytest.mark.parametrize("name", FEASIBLE)
+def test_strategy_form(name):
+    res = plan(name)
+    s = res.strategy
+    assert s is not None
+    # Proto3 JSON of finemotion.v1.Strategy: parses strictly, from the dict
+    # and from its JSON text.
+    msg = json_format.ParseDict(s, strategy_pb2.Strategy())
+    json_format.Parse(json.dumps(s), strategy_pb2.Strategy())
+    assert len(msg.levels) == res.motions
+    assert [lv["level"] for lv in s["levels"]] == list(range(res.motions, 0, -1))
+    assert s["assumptions"]["timeVaryingError"] is True
+    task = task_of(name)
+    assert s["assumptions"]["positionUncertainty"] == pytest.approx(task.eps_c)
+    assert s["assumptions"]["velocityAngle"] == pytest.approx(task.eps_v)
+    assert s["taskHash"] == syn.task_hash(task)
+    for lv in s["levels"]:
+        assert lv["policy"]
+        for p in lv["policy"]:
+            assert p["observation"]
+            if p.get("done"):
+                continue
+            th = p["direction"]
+            si = p["safeInterval"]
+            assert in_interval(th, si["lo"], si["hi"]), (lv["level"], th, si)
+            # The margin is a proved lower bound: no wider than the safe
+            # interval leaves on either side of the command.
+            room = min((th - si["lo"]) % (2 * math.pi), (si["hi"] - th) % (2 * math.pi))
+            assert 0 <= p["margin"] <= room + 1e-9 or p["margin"] == pytest.approx(math.pi)
+            assert p["predicate"]["kind"] == "PREDICATE_KIND_STICK"
+            assert p["predicate"]["speedThreshold"] > 0 and p["predicate"]["settleTime"] > 0
+
+
+@pytest.mark.parametrize("name", FEASIBLE)
+def test_commands_have_positive_margin(name):
+    """Every command keeps a proved angular margin to the directions that break it.
+
+    The margin is proved at the sampling resolution, so it is 0 exactly when a
+    single sampled direction is safe (the chamfered peg's safe interval is
+    about ±3° wide, narrower than the 5° grid): then the direction must be
+    that sample, and the interval must really be a single sample.
+    """
+    for lv in plan(name).strategy["levels"]:
+        for p in commands(lv):
+            si = p["safeInterval"]
+            where = (f"level {lv['level']}: command {math.degrees(p['direction']):.2f} deg, "
+                     f"safe interval [{math.degrees(si['lo']):.2f}, {math.degrees(si['hi']):.2f}] deg")
+            if p["margin"] == 0:
+                assert si["lo"] == si["hi"] == p["direction"], where
+            else:
+                assert p["margin"] > 0, where
+    if name != "chamfered-peg":
+        assert all(p["margin"] > 0 for lv in plan(name).strategy["levels"] for p in commands(lv))
+
+
+# ---------------------------------------------------------------------------
+# Closed loop
+# ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", FEASIBLE)
+def test_closed_loop_2000_runs_never_fail(name):
+    """2,000 closed-loop runs of the strategy through the robot-side executor.
+
+    ``solver.closedloop.simulate_strategy`` draws starts in the start region
+    (its vertices and boundary included), gives every motion a fresh error
+    history from ``solver.simulate.standard_histories`` (constant at either
+    cone edge and in the middle, switching between ±ε_v at three periods,
+    reflected random walks and bang-bang switching with random dwell
+    times), and adds sensing error of up to ε_c to every observation, 30 % of
+    it exactly on the ε_c circle.  Most runs end motions by the simulator's
+    stop rule, some feed the executor every step and let it end the motion.
+    """
+    task = task_of(name)
+    res = plan(name)
+    assert res.strategy is not None
+    rep = simulate_strategy(task, res.strategy, Executor, CLOSED_LOOP_RUNS, seed=2024)
+    assert rep.runs == CLOSED_LOOP_RUNS
+    detail = "; ".join(f"start {f.start}: {f.reason} [{f.history}] {f.positions}" for f in rep.failures[:5])
+    assert rep.successes == rep.runs, f"{rep.runs - rep.successes} failures: {detail}"
+    assert 1 <= rep.mean_motions <= res.motions
+
+
+# ---------------------------------------------------------------------------
+# Status and termination
+# ---------------------------------------------------------------------------
+
+def big_comb():
+    return replace(geo.comb(8, 0), options=Options(max_motions=3, directions=72, time_limit_seconds=60))
+
+
+def test_time_limit_gives_timeout():
+    t0 = time.monotonic()
+    res = synthesize(big_comb(), time_limit=0.5, certify=False)
+    elapsed = time.monotonic() - t0
+    assert res.status is Status.TIMEOUT
+    assert res.strategy is None and not res.certified
+    assert "time limit" in res.reason
+    assert elapsed < 3.0, f"returned after {elapsed:.2f} s"
+
+
+def test_task_time_limit_option_is_the_default():
+    task = replace(big_comb(), options=Options(max_motions=3, directions=72, time_limit_seconds=0.3))
+    t0 = time.monotonic()
+    res = synthesize(task, certify=False)
+    assert res.status is Status.TIMEOUT
+    assert time.monotonic() - t0 < 3.0
+
+
+def test_cancel_from_another_thread_aborts_quickly():
+    cancel = threading.Event()
+    fired = {}
+
+    def fire():
+        time.sleep(0.5)
+        fired["t"] = time.monotonic()
+        cancel.set()
+
+    th = threading.Thread(target=fire)
+    th.start()
+    res = synthesize(big_comb(), cancel=cancel, certify=False)
+    done = time.monotonic()
+    th.join()
+    assert res.status is Status.ABORTED, res.status
+    assert res.strategy is None
+    assert done - fired["t"] < 2.0, f"aborted {done - fired['t']:.2f} s after the cancel"
+
+
+def test_cancel_set_before_the_call_aborts_at_once():
+    cancel = threading.Event()
+    cancel.set()
+    t0 = time.monotonic()
+    res = synthesize(task_of("lmt-fig15-history"), cancel=cancel)
+    assert res.status is Status.ABORTED
+    assert time.monotonic() - t0 < 1.0
+
+
+def _pigeonhole(n: int) -> str:
+    """n + 1 pigeons in n holes: unsatisfiable and slow for plain CDCL."""
+    lines = [f"(declare-const p{i}_{j} Bool)" for i in range(n + 1) for j in range(n)]
+    for i in range(n + 1):
+        lines.append("(assert (or " + " ".join(f"p{i}_{j}" for j in range(n)) + "))")
+    for j in range(n):
+        for a in range(n + 1):
+            for b in range(a + 1, n + 1):
+                lines.append(f"(assert (or (not p{a}_{j}) (not p{b}_{j})))")
+    return "\n".join(lines)
+
+
+def test_cancel_interrupts_z3():
+    text = _pigeonhole(12)
+    cancel = threading.Event()
+    timer = threading.Timer(0.3, cancel.set)
+    t0 = time.monotonic()
+    timer.start()
+    status, _, _ = syn._solve(text, 60.0, cancel, 0)
+    elapsed = time.monotonic() - t0
+    timer.cancel()
+    assert status == "unknown"
+    assert elapsed < 3.0, f"Z3 ran {elapsed:.2f} s after a cancel at 0.3 s"
+
+
+def test_time_limit_bounds_z3():
+    t0 = time.monotonic()
+    status, _, why = syn._solve(_pigeonhole(12), 0.3, None, 0)
+    assert status == "unknown", why
+    assert time.monotonic() - t0 < 3.0
+
+
+def test_progress_phases_in_order_with_increasing_elapsed():
+    reports = []
+    res = synthesize(task_of("lmt-fig11-two-motions"), progress=reports.append, certify=False)
+    assert res.status is Status.EXACT_SOLUTION
+    assert all(isinstance(p, Progress) for p in reports)
+    phases = [p.phase for p in reports]
+    first = {ph: phases.index(ph) for ph in ("geometry", "projection", "solve")}
+    assert first["geometry"] < first["projection"] < first["solve"]
+    assert phases[0] == "geometry"
+    elapsed = [p.elapsed for p in reports]
+    assert all(b >= a for a, b in zip(elapsed, elapsed[1:])), elapsed
+    assert elapsed[-1] > elapsed[0]
+    proj = [p.directions for p in reports if p.phase == "projection"]
+    assert proj == sorted(proj) and proj[-1] == res.stats["directions"]
+    solves = [p for p in reports if p.phase == "solve"]
+    assert [p.level for p in solves] == [1, 2]
+    assert [p.message for p in solves] == ["unsat", "sat"]
+    assert solves[-1].solver_time >= solves[0].solver_time > 0
+    assert all(p.cells > 0 and p.directions > 0 for p in solves)
+
+
+def test_fresh_z3_context_per_solve(monkeypatch):
+    import z3
+
+    made = []
+    base = z3.Context
+
+    class Counting(base):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            made.append(self)
+
+    monkeypatch.setattr(z3, "Context", Counting)
+    res = synthesize(task_of("lmt-fig11-two-motions"), certify=False)
+    assert res.status is Status.EXACT_SOLUTION
+    # One solve per motion count tried (1: unsat, 2: sat), each in its own context.
+    assert len(made) == 2
+    assert len({id(c) for c in made}) == 2
+    assert all(c is not z3.main_ctx() for c in made)
+
+
+def test_concurrent_calls_match_sequential():
+    names = ("lmt-fig11-two-motions", "lmt-fig15-history")
+    sequential = {n: plan(n) for n in names}
+    out, errors = {}, []
+
+    def run(n):
+        try:
+            out[n] = synthesize(task_of(n), certify=False)
+        except BaseException as err:  # pragma: no cover - reported below
+            errors.append(err)
+
+    threads = [threading.Thread(target=run, args=(n,)) for n in names]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert not errors, errors
+    for n in names:
+        assert out[n].status is sequential[n].status
+        assert out[n].infeasible_motions == sequential[n].infeasible_motions
+        assert out[n].strategy == sequential[n].strategy
+
+
+def test_sequential_calls_are_deterministic():
+    a = synthesize(task_of("lmt-fig15-history"), certify=False)
+    assert a.strategy == plan("lmt-fig15-history").strategy
+
+
+def test_cancel_during_certification_aborts_quickly():
+    cancel = threading.Event()
+    fired = {}
+
+    def on_progress(p):
+        if p.phase == "certify" and not cancel.is_set():
+            fired["t"] = time.monotonic()
+            cancel.set()
+
+    # Certifying this task takes far longer than planning it.
+    res = synthesize(task_of("lmt-fig17-sensing"), cancel=cancel, progress=on_progress)
+    done = time.monotonic()
+    assert "t" in fired, "no certify phase was reported"
+    assert done - fired["t"] < 2.0, f"returned {done - fired['t']:.2f} s after the cancel ({res.status})"
+    assert res.status is Status.ABORTED
+
+
+def test_time_limit_holds_during_certification():
+    # Planning lmt-fig17-sensing takes a few seconds, certifying it much longer:
+    # the limit falls inside certification (or earlier on a slow machine).
+    limit = 6.0
+    t0 = time.monotonic()
+    res = synthesize(task_of("lmt-fig17-sensing"), time_limit=limit)
+    elapsed = time.monotonic() - t0
+    assert elapsed < limit + 2.0, f"returned after {elapsed:.1f} s with a {limit:g} s limit ({res.status})"
+    assert res.status is Status.TIMEOUT or res.certified
+
+
+# ---------------------------------------------------------------------------
+# Soundness property
+# ---------------------------------------------------------------------------
+
+@st.composite
+def small_tasks(draw):
+    if draw(st.booleans()):
+        task = geo.staircase(draw(st.integers(3, 6)), draw(st.integers(0, 10_000)),
+                             friction=draw(st.sampled_from([0.1, 0.25, 0.5])),
+                             eps_v=draw(st.sampled_from([0.05, 0.1, 0.2])))
+    else:
+        task = geo.comb(1, draw(st.integers(0, 10_000)),
+                        friction=draw(st.sampled_from([0.1, 0.25, 0.5])),
+                        eps_v=draw(st.sampled_from([0.05, 0.1, 0.2])))
+    # Widen the start region left and upward, inside the workspace.
+    (x0, y0), (x1, _), (_, y1), _ = task.start
+    xmin, ymin, xmax, ymax = task.workspace
+    wide = draw(st.sampled_from([0.0, 0.5, 1.0]))
+    up = draw(st.sampled_from([0.0, 1.0, 2.0]))
+    start = geo.box_ring(max(xmin + 0.01, x0 - wide), y0, x1, min(ymax - 0.01, y1 + up))
+    return replace(task, start=start, eps_c=draw(st.sampled_from([0.05, 0.1, 0.3])),
+                   options=Options(max_motions=2, directions=36, time_limit_seconds=60))
+
+
+# Each example plans and certifies (seconds each): few examples, no shrinking
+# (a failing example is printed in full and rebuilds from its parameters).
+@settings(max_examples=5, deadline=None, derandomize=True, print_blob=True,
+          phases=(Phase.explicit, Phase.reuse, Phase.generate),
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(small_tasks())
+def test_certified_strategies_never_fail_in_closed_loop(task):
+    """Soundness: whatever is reported certified succeeds in every closed-loop run."""
+    res = synthesize(task, certify=True)
+    assert res.status in (Status.EXACT_SOLUTION, Status.INFEASIBLE, Status.UNCERTIFIED), res.reason
+    if res.status is Status.EXACT_SOLUTION:
+        # A solution is only ever reported once the checker proved it.
+        assert res.certified, res.reason
+    if res.status is Status.EXACT_SOLUTION and res.certified:
+        rep = simulate_strategy(task, res.strategy, Executor, 300, seed=7)
+        detail = "; ".join(f"start {f.start}: {f.reason} [{f.history}]" for f in rep.failures[:5])
+        assert rep.successes == rep.runs, f"certified strategy failed: {detail}"
+
+
+def test_degenerate_witness_piece_does_not_crash_the_planner():
+    """Regression: a witness of this staircase has a wall piece of zero length.
+
+    A subgoal cell ends 3e-10 from a concave corner, so the complex has an
+    edge cell that short; both its ends snap onto the corner.  The checker
+    must reject (or ignore) such a piece and the planner must answer with a
+    status; neither may raise.
+    """
+    res = synthesize(geo.staircase(5, 1))
+    assert res.status in (Status.EXACT_SOLUTION, Status.UNCERTIFIED, Status.INFEASIBLE)
+    if res.status is Status.EXACT_SOLUTION:
+        assert res.certified
