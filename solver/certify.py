@@ -339,15 +339,22 @@ def tangent_cone(p: V, poly: Sequence[V]) -> Optional[Arc]:
     return None
 
 
-def interiors_disjoint(p: Sequence[V], q: Sequence[V]) -> bool:
-    """Separating-axis test for two CCW convex polygons (touching allowed)."""
+def _separating_edge(p: Sequence[V], q: Sequence[V], strict: bool) -> bool:
+    """Some edge line of one CCW convex polygon has the other on its outer
+    side (strictly, or allowing contact)."""
     for poly, other in ((p, q), (q, p)):
         n = len(poly)
         for i in range(n):
             a, b = poly[i], poly[(i + 1) % n]
-            if all(cross(sub(b, a), sub(v, a)) <= 0 for v in other):
+            sides = (cross(sub(b, a), sub(v, a)) for v in other)
+            if all(c < 0 for c in sides) if strict else all(c <= 0 for c in sides):
                 return True
     return False
+
+
+def interiors_disjoint(p: Sequence[V], q: Sequence[V]) -> bool:
+    """Separating-axis test for two CCW convex polygons (touching allowed)."""
+    return _separating_edge(p, q, strict=False)
 
 
 def clip_half(poly: Sequence[V], a: V, b: V, keep_left: bool) -> List[V]:
@@ -386,13 +393,7 @@ def convex_minus(r: Sequence[V], p: Sequence[V]) -> List[List[V]]:
 
 def closed_meet(p: Sequence[V], q: Sequence[V]) -> bool:
     """Two convex CCW polygons (closed) share a point: no strictly separating edge line."""
-    for poly, other in ((p, q), (q, p)):
-        n = len(poly)
-        for i in range(n):
-            a, b = poly[i], poly[(i + 1) % n]
-            if all(cross(sub(b, a), sub(v, a)) < 0 for v in other):
-                return False
-    return True
+    return not _separating_edge(p, q, strict=True)
 
 
 def uncovered(pieces: Sequence[Sequence[V]], covers: Sequence[Sequence[V]]) -> Optional[List[V]]:
