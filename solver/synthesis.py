@@ -59,7 +59,9 @@ FORMAT_VERSION = "1"
 BALL_SIDES = 16
 #: Most candidate directions examined, whatever the critical angles.
 MAX_CANDIDATES = 360
-#: Cap on cells per level; the subdivision coarsens to stay below it.
+#: Interval length is at least total C-surface length / this, so the number of
+#: terminal intervals stays near it (every C-surface keeps at least one
+#: interval and every corner adds a cell, so many-edged tasks exceed it).
 MAX_TERMINAL_CELLS = 600
 MAX_START_PIECES = 160
 
