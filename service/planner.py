@@ -39,6 +39,20 @@ _DONE = object()
 _CANCELLED = object()
 
 
+def _with_request_violations(bad: list, load):
+    """Run ``load()``; report the request's own field violations ``bad``
+    together with the task's (one INVALID_ARGUMENT listing all of them)."""
+    try:
+        result = load()
+    except RequestError as e:
+        if bad and e.code == grpc.StatusCode.INVALID_ARGUMENT:
+            raise invalid(bad + e.violations) from None
+        raise
+    if bad:
+        raise invalid(bad)
+    return result
+
+
 class _Call:
     """Per-RPC state: the log record, the cancellation event and an inbox.
 
@@ -356,14 +370,7 @@ class PlannerServicer(planner_pb2_grpc.PlannerServiceServicer):
         bad = []
         if not math.isfinite(request.direction):
             bad.append(FieldViolation("direction", f"not a finite number ({request.direction})"))
-        try:
-            _, task, rename = self._task(call, request, goal)
-        except RequestError as e:
-            if bad and e.code == grpc.StatusCode.INVALID_ARGUMENT:
-                raise invalid(bad + e.violations) from None
-            raise
-        if bad:
-            raise invalid(bad)
+        _, task, rename = _with_request_violations(bad, lambda: self._task(call, request, goal))
         theta = wrap(request.direction)
 
         def job():
@@ -449,14 +456,7 @@ class PlannerServicer(planner_pb2_grpc.PlannerServiceServicer):
             text = f"runs {runs} exceeds the limit max_simulation_runs = {self.config.max_simulation_runs}"
             raise RequestError(grpc.StatusCode.RESOURCE_EXHAUSTED, f"request exceeds service limits: runs: {text}",
                                [FieldViolation("runs", text)], [("max_simulation_runs", "runs", text)])
-        try:
-            task, rename, strategy = self._task_and_strategy(call, request)
-        except RequestError as e:
-            if bad and e.code == grpc.StatusCode.INVALID_ARGUMENT:
-                raise invalid(bad + e.violations) from None
-            raise
-        if bad:
-            raise invalid(bad)
+        task, rename, strategy = _with_request_violations(bad, lambda: self._task_and_strategy(call, request))
         cancel = call.cancel
 
         def executor(s):
