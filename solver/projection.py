@@ -36,6 +36,7 @@ count as reaching it (position termination is the synthesis layer's job).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Dict, Iterable, List, Optional, Sequence, Set, Tuple
@@ -83,6 +84,8 @@ class Complex:
     tree: object  # STRtree over cell geometries
     transient_scc: List[bool] = field(default_factory=list)
     scc_of: List[int] = field(default_factory=list)
+    #: Strongly connected components, successors' components first.
+    components: List[List[int]] = field(default_factory=list)
 
     def locate(self, geom) -> List[int]:
         """Indices of the cells whose closure meets ``geom``."""
@@ -105,12 +108,12 @@ class Preimage:
         faces = [c.geom for c, f in zip(self.complex.cells, flags) if f and c.kind == FACE]
         return unary_union(faces) if faces else Polygon()
 
-    @property
+    @functools.cached_property
     def strong_region(self):
         """Union of the strong pre-image's 2-D cells (a shapely geometry)."""
         return self._region(self.strong)
 
-    @property
+    @functools.cached_property
     def weak_region(self):
         return self._region(self.weak)
 
@@ -631,7 +634,7 @@ def _mark_sccs(cx: Complex) -> None:
     comps = _tarjan(succ)
     cx.scc_of = [0] * len(cx.cells)
     cx.transient_scc = []
-    cx.components = comps  # type: ignore[attr-defined]
+    cx.components = comps
     for k, comp in enumerate(comps):
         for v in comp:
             cx.scc_of[v] = k
@@ -649,7 +652,7 @@ def backproject(cx: Complex) -> Preimage:
     Weak: cells with a path to a goal cell where the motion may end.
     """
     cells = cx.cells
-    comps = cx.components  # type: ignore[attr-defined]
+    comps = cx.components
     strong = [False] * len(cells)
     for k, comp in enumerate(comps):  # reverse topological: successors first
         members = set(comp)
@@ -713,7 +716,7 @@ def forward_project(cx: Complex, geom, *, at_rest_on_boundary: bool = False) -> 
     rest = [v for v in reached if cells[v].may_stop and not cells[v].bad]
     escape = any(cells[v].bad and "workspace" in cells[v].reason for v in reached)
     unmodelled = any(cells[v].bad and "unmodelled" in cells[v].reason for v in reached)
-    comps = cx.components  # type: ignore[attr-defined]
+    comps = cx.components
     not_stop = any(not cx.transient_scc[cx.scc_of[v]] for v in reached)
     not_stop = not_stop or any(not cells[v].succ and not cells[v].may_stop for v in reached)
     return ForwardProjection(rest=[cells[v].geom for v in rest], rest_cells=rest,
@@ -752,7 +755,7 @@ def reach_summary(cx: Complex) -> Tuple[List[int], List[bool]]:
     :func:`forward_project`.
     """
     cells = cx.cells
-    comps = cx.components  # type: ignore[attr-defined]
+    comps = cx.components
     mask = [0] * len(cells)
     fail = [False] * len(cells)
     for k, comp in enumerate(comps):
