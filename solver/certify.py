@@ -3,7 +3,7 @@
 DESIGN §3.  This module decides the obligations from the task and the
 strategy (with its witness) alone.  It imports neither the synthesis nor the
 projection code and trusts none of their tables: every fact is re-derived
-here with exact rational arithmetic (``fractions.Fraction``) or Z3 on linear
+here with exact rational arithmetic (GMP rationals, ``gmpy2.mpq``) or Z3 on linear
 real arithmetic, and a witness is only ever *checked*.
 
 What is proved, per level l and policy region Q with command θ:
@@ -57,7 +57,7 @@ import hashlib
 import json
 import math
 import time
-from fractions import Fraction as Q
+from gmpy2 import mpq as Q
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import shapely
