@@ -219,36 +219,51 @@ def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[fl
         return rays
     P = np.asarray(starts)
     R = np.asarray(ds)
-    # Candidate (ray, edge) pairs from a spatial index (edges near the ray's
-    # whole length), then P + t R = A + u D solved for those pairs only.
-    far = P + R * (3.0 * scale)
     tree = shapely.STRtree(shapely.linestrings(np.stack([A, B], axis=1)))
-    ray_lines = shapely.linestrings(np.stack([P, far], axis=1))
-    ri, ei = tree.query(ray_lines, predicate="intersects")
+    skip = np.asarray(skip_pairs, dtype=int)
+    # Most rays stop near their source: a short probe first, then the full
+    # length for the rays it did not stop.  A valid hit within the probe is
+    # the first hit of the whole ray, so the result is the same.
+    best_t = np.full(len(P), np.inf)
+    best_e = np.full(len(P), -1)
+    best_u = np.zeros(len(P))
+    todo = np.arange(len(P))
+    for length in (0.05 * scale, 3.0 * scale):
+        if not len(todo):
+            break
+        t, u, ri, ei = _ray_hits(tree, P, R, A, D, skip, todo, length, eps_t)
+        np.minimum.at(best_t, ri, t)
+        hit = np.isfinite(t) & (t == best_t[ri])
+        best_e[ri[hit]] = ei[hit]
+        best_u[ri[hit]] = u[hit]
+        todo = todo[~np.isfinite(best_t[todo])]
+    rays = []
+    for r in range(len(P)):
+        e = int(best_e[r])
+        if e < 0:
+            continue
+        uu = min(1.0, max(0.0, float(best_u[r])))
+        end = A[e] + uu * D[e]
+        rays.append((tuple(P[r]), (float(end[0]), float(end[1])), e, uu))
+    return rays
+
+
+def _ray_hits(tree, P, R, A, D, skip, todo, length: float, eps_t: float):
+    """Valid (ray, edge) hits of rays ``todo`` cut at ``length``: t (inf when not valid), u, ray, edge."""
+    lines = shapely.linestrings(np.stack([P[todo], P[todo] + R[todo] * length], axis=1))
+    qi, ei = tree.query(lines, predicate="intersects")
+    ri = todo[qi]
     Rr, Pr, Ae, De = R[ri], P[ri], A[ei], D[ei]
     denom = Rr[:, 0] * De[:, 1] - Rr[:, 1] * De[:, 0]
     diff = Ae - Pr
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (diff[:, 0] * De[:, 1] - diff[:, 1] * De[:, 0]) / denom
         u = (diff[:, 0] * Rr[:, 1] - diff[:, 1] * Rr[:, 0]) / denom
-    ok = (np.abs(denom) > 1e-15) & (t > eps_t) & (u >= -1e-12) & (u <= 1 + 1e-12)
-    skip = np.asarray(skip_pairs, dtype=int)
+    # t <= length: a hit GEOS reports just past the probe's end is left to
+    # the longer pass, which also sees every edge before it.
+    ok = (np.abs(denom) > 1e-15) & (t > eps_t) & (t <= length) & (u >= -1e-12) & (u <= 1 + 1e-12)
     ok &= (ei != skip[ri, 0]) & (ei != skip[ri, 1])
-    t = np.where(ok, t, np.inf)
-    best_t = np.full(len(P), np.inf)
-    np.minimum.at(best_t, ri, t)
-    best_k = np.full(len(P), -1)
-    hit = np.isfinite(t) & (t == best_t[ri])
-    best_k[ri[hit]] = np.nonzero(hit)[0]
-    for r in range(len(P)):
-        k = int(best_k[r])
-        if k < 0:
-            continue
-        e = int(ei[k])
-        uu = min(1.0, max(0.0, float(u[k])))
-        end = A[e] + uu * D[e]
-        rays.append((tuple(P[r]), (float(end[0]), float(end[1])), e, uu))
-    return rays
+    return np.where(ok, t, np.inf), u, ri, ei
 
 
 def _classify_sources(space: FreeSpace, A, B, points, scale: float):
@@ -310,6 +325,19 @@ def _key(p) -> Tuple[float, float]:
     return (round(p[0], 9), round(p[1], 9))
 
 
+def _face_rings(faces) -> List[List[List[Tuple[float, float]]]]:
+    """Per face, its rings (exterior first) as open lists of (x, y) tuples."""
+    if not faces:
+        return []
+    rings, owner = shapely.get_rings(np.asarray(faces, dtype=object), return_index=True)
+    coords, ring_of = shapely.get_coordinates(rings, return_index=True)
+    cuts = np.flatnonzero(np.diff(ring_of)) + 1
+    out: List[List[List[Tuple[float, float]]]] = [[] for _ in faces]
+    for f, pts in zip(owner.tolist(), np.split(coords, cuts)):
+        out[f].append(list(map(tuple, pts[:-1].tolist())))
+    return out
+
+
 def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
                   eta: float = DEFAULT_ETA,
                   stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
@@ -361,17 +389,25 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     for e, us in (extra_splits or {}).items():
         splits.setdefault(e, []).extend(us)
     bsegs, bowner = _split_boundary(A, B, splits)
-    # Snap ray ends onto the split points so each foot is a shared vertex.
-    lines = [LineString(s) for s in bsegs] + [LineString([s, e]) for s, e, _, _ in rays if s != e]
-    noded = unary_union(MultiLineString([list(l.coords) for l in lines]))
-    raw_faces = list(polygonize(noded))
+    # Ray ends coincide with split points (same formula), so each foot is a
+    # shared vertex after noding.  Whole arrays go to GEOS at once.
+    ray_segs = [(s, e) for s, e, _, _ in rays if s != e]
+    bseg_geoms = shapely.linestrings(np.asarray(bsegs, float).reshape(-1, 2, 2))
+    all_lines = bseg_geoms
+    if ray_segs:
+        all_lines = np.concatenate([bseg_geoms, shapely.linestrings(np.asarray(ray_segs, float))])
+    noded = shapely.union_all(all_lines)
+    raw_faces = shapely.get_parts(shapely.polygonize([noded]))
     region = space.region
     shapely.prepare(region)
-    faces = [f for f in raw_faces if f.area > 0 and region.contains(f.representative_point())]
+    keep = np.zeros(len(raw_faces), bool)
+    if len(raw_faces):
+        keep = (shapely.area(raw_faces) > 0) & shapely.contains(region, shapely.point_on_surface(raw_faces))
+    faces = list(shapely.orient_polygons(raw_faces[keep], exterior_cw=False))
 
     cells: List[Cell] = []
     # Boundary segments (after noding) -> owner edge via nearest lookup on midpoints.
-    btree = shapely.STRtree([LineString(s) for s in bsegs])
+    btree = shapely.STRtree(bseg_geoms)
 
     # Vertex cells: every vertex of F.
     vertex_index: Dict[Tuple[float, float], int] = {}
@@ -393,25 +429,46 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     face_vertex_sectors: List[Tuple[int, int, float, float]] = []  # (face cell, vertex cell, from, to)
     face_ids = []
     # One nearest-boundary query for every ring segment of every face.
-    faces = [shapely.orient_polygons(f, exterior_cw=False) for f in faces]
-    rings_of = [[list(r.coords)[:-1] for r in [f.exterior, *f.interiors]] for f in faces]
-    all_mids = [((c[i][0] + c[(i + 1) % len(c)][0]) / 2, (c[i][1] + c[(i + 1) % len(c)][1]) / 2)
-                for rs in rings_of for c in rs for i in range(len(c))]
-    nearest_all = np.full(len(all_mids), -1)
-    dist_all = np.full(len(all_mids), np.inf)
-    if all_mids:
-        near, dist = btree.query_nearest(shapely.points(all_mids), return_distance=True, all_matches=False)
-        nearest_all[near[0]] = near[1]
-        dist_all[near[0]] = dist
+    rings_of = _face_rings(faces)
+    # A face segment equal to a split boundary segment is found by its end
+    # keys; the rest (ray segments, and any piece GEOS noded differently)
+    # fall back to the nearest boundary segment by midpoint.
+    seg_of_key: Dict[Tuple, Optional[int]] = {}
+    for k, (p, q) in enumerate(bsegs):
+        kp, kq = _key(p), _key(q)
+        kk = (kp, kq) if kp < kq else (kq, kp)
+        # Keys shared by two segments, or by both ends of a tiny one, are
+        # ambiguous: those go to the nearest-segment query.
+        seg_of_key[kk] = None if (kk in seg_of_key or kp == kq) else k
+    keys_of = [[[_key(p) for p in c] for c in rs] for rs in rings_of]
+    all_segs = [(c[i], c[(i + 1) % len(c)]) for rs in rings_of for c in rs for i in range(len(c))]
+    all_keys = [(ks[i], ks[(i + 1) % len(ks)]) for rk in keys_of for ks in rk for i in range(len(ks))]
+    nearest_all = np.full(len(all_segs), -1)
+    dist_all = np.full(len(all_segs), np.inf)
+    misses = []
+    for j, (kp, kq) in enumerate(all_keys):
+        k = seg_of_key.get((kp, kq) if kp < kq else (kq, kp))
+        if k is None:
+            misses.append(j)
+        else:
+            nearest_all[j], dist_all[j] = k, 0.0
+    if misses:
+        mids = [((all_segs[j][0][0] + all_segs[j][1][0]) / 2, (all_segs[j][0][1] + all_segs[j][1][1]) / 2)
+                for j in misses]
+        # Only distances up to the boundary tolerance matter below.
+        near, dist = btree.query_nearest(shapely.points(mids), max_distance=2 * GEOM_TOL * scale,
+                                         return_distance=True, all_matches=False)
+        miss = np.asarray(misses)
+        nearest_all[miss[near[0]]] = near[1]
+        dist_all[miss[near[0]]] = dist
     cursor = 0
     boundary_tol = GEOM_TOL * scale
-    for f, rings in zip(faces, rings_of):
+    for f, rings, ring_keys in zip(faces, rings_of, keys_of):
         fid = len(cells)
         face_ids.append(fid)
         cells.append(Cell(FACE, f))
-        for coords in rings:
+        for coords, keys in zip(rings, ring_keys):
             m = len(coords)
-            keys = [_key(p) for p in coords]
             for i in range(m):
                 p, q = coords[i], coords[(i + 1) % m]
                 dx, dy = q[0] - p[0], q[1] - p[1]
@@ -442,8 +499,7 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
             cursor += m
             # Angular sector of this face at each F vertex on its boundary.
             for i in range(m):
-                kv = _key(coords[i])
-                vc = vertex_index.get(kv)
+                vc = vertex_index.get(keys[i])
                 if vc is None:
                     continue
                 prev_p, nxt_p = coords[(i - 1) % m], coords[(i + 1) % m]
