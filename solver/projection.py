@@ -425,6 +425,7 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
         ring_start += m
 
     edge_cells: Dict[Tuple, int] = {}
+    edge_ends: Dict[int, Tuple[Tuple[float, float], Tuple[float, float]]] = {}
     seg_faces: Dict[Tuple, List[Tuple[int, np.ndarray]]] = {}
     face_vertex_sectors: List[Tuple[int, int, float, float]] = []  # (face cell, vertex cell, from, to)
     face_ids = []
@@ -488,7 +489,9 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
                         continue
                     if key not in edge_cells:
                         edge_cells[key] = len(cells)
-                        cells.append(Cell(EDGE, LineString([p, q]), surface=s))
+                        # Geometry made in one batch by _add_contact_behaviour.
+                        cells.append(Cell(EDGE, None, surface=s))
+                        edge_ends[len(cells) - 1] = (p, q)
                     ec = edge_cells[key]
                     cells[ec].succ.append(fid)  # leaving is filtered below
                     cells[ec].leave_face = fid  # type: ignore[attr-defined]
@@ -515,7 +518,7 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
                     if gid != fid:
                         cells[fid].succ.append(gid)
 
-    _add_contact_behaviour(space, cells, edge_cells, vertex_index, vertex_edges,
+    _add_contact_behaviour(space, cells, edge_cells, edge_ends, vertex_index, vertex_edges,
                            face_vertex_sectors, A, B, surf, cone, goal, stop_speed_fraction)
     tree = shapely.STRtree([c.geom for c in cells])
     cx = Complex(theta=theta, eps_v=eps_v, eta=eta, cells=cells, tree=tree)
@@ -523,7 +526,7 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     return cx
 
 
-def _add_contact_behaviour(space, cells, edge_cells, vertex_index, vertex_edges,
+def _add_contact_behaviour(space, cells, edge_cells, edge_ends, vertex_index, vertex_edges,
                            face_vertex_sectors, A, B, surf, cone, goal, stop_speed_fraction):
     """Successors of edge and vertex cells, and face-to-vertex transitions."""
     surfaces = space.surfaces
@@ -537,19 +540,27 @@ def _add_contact_behaviour(space, cells, edge_cells, vertex_index, vertex_edges,
 
     # Edge pieces ordered along each boundary edge, to find slide neighbours.
     pieces_on: Dict[int, List[Tuple[float, int]]] = {}
-    for ec in edge_cells.values():
+    order = list(edge_cells.values())
+    ends = []
+    for ec in order:
         c = cells[ec]
-        p, q = c.geom.coords
+        p, q = edge_ends[ec]
         # Orient the piece like its C-surface (F on the left of a -> b).
         s = surfaces[c.surface]
-        t = np.array(s.b) - np.array(s.a)
-        if np.dot(np.array(q) - np.array(p), t) < 0:
+        tx, ty = s.b[0] - s.a[0], s.b[1] - s.a[1]
+        if (q[0] - p[0]) * tx + (q[1] - p[1]) * ty < 0:
             p, q = q, p
-            c.geom = LineString([p, q])
-        u0 = float(np.dot(np.array(p) - np.array(s.a), t) / np.dot(t, t))
+        ends.append((p, q))
+        u0 = ((p[0] - s.a[0]) * tx + (p[1] - s.a[1]) * ty) / (tx * tx + ty * ty)
         pieces_on.setdefault(c.surface, []).append((u0, ec))
     for lst in pieces_on.values():
         lst.sort()
+    if order:
+        geoms = shapely.linestrings(np.asarray(ends, float))
+        in_goal = shapely.covers(goal_prepared, geoms) if goal_prepared is not None else np.zeros(len(order), bool)
+        for ec, g, ig in zip(order, geoms, in_goal.tolist()):
+            cells[ec].geom = g
+            cells[ec].in_goal = ig
 
     for s_idx, lst in pieces_on.items():
         s = surfaces[s_idx]
@@ -569,7 +580,6 @@ def _add_contact_behaviour(space, cells, edge_cells, vertex_index, vertex_edges,
             c.may_stop = beh.may_stop
             if not beh.covered or any(x is None for x in c.succ):
                 c.bad, c.reason = True, "unmodelled contact behaviour"
-            c.in_goal = goal_prepared is not None and goal_prepared.covers(c.geom)
 
     # Vertex cells.
     sectors_at: Dict[int, List[Tuple[int, float, float]]] = {}

@@ -312,23 +312,32 @@ class _CellIndex:
 
     def __init__(self, cells: Sequence[Cell]):
         self.cells = cells
-        self.tree = shapely.STRtree([c.geom for c in cells])
+        self.intervals = np.array([i for i, c in enumerate(cells) if c.kind == "interval"], dtype=int)
+        self.tree = shapely.STRtree([cells[i].geom for i in self.intervals])
         self.corner_of = {}
         for i, c in enumerate(cells):
             if c.kind == "corner":
                 x, y = c.geom.coords[0]
                 self.corner_of[(round(x, 9), round(y, 9))] = i
 
-    def of_rest(self, geom) -> Optional[int]:
-        if geom.geom_type == "Point":
-            x, y = geom.coords[0]
-            return self.corner_of.get((round(x, 9), round(y, 9)))
-        mid = geom.interpolate(0.5, normalized=True)
-        hits = self.tree.query(mid.buffer(GEOM_TOL * 10), predicate="intersects")
-        hits = [int(h) for h in hits if self.cells[int(h)].kind == "interval"]
-        if not hits:
-            return None
-        return min(hits, key=lambda h: self.cells[h].geom.distance(mid))
+    def of_rest(self, geoms: Sequence) -> List[Optional[int]]:
+        """The terminal cell holding each rest cell (a corner point, or the
+        interval nearest a segment's midpoint within 1e-8), else None."""
+        out: List[Optional[int]] = [None] * len(geoms)
+        segs = []
+        for k, g in enumerate(geoms):
+            if g.geom_type == "Point":
+                x, y = g.coords[0]
+                out[k] = self.corner_of.get((round(x, 9), round(y, 9)))
+            else:
+                segs.append(k)
+        if segs and len(self.intervals):
+            mids = shapely.line_interpolate_point(np.array([geoms[k] for k in segs], dtype=object), 0.5,
+                                                  normalized=True)
+            near = self.tree.query_nearest(mids, max_distance=GEOM_TOL * 10, all_matches=False)
+            for q, t in zip(near[0].tolist(), near[1].tolist()):
+                out[segs[q]] = int(self.intervals[t])
+        return out
 
 
 def _bits(m: int):
@@ -344,17 +353,33 @@ def _sweeps(pieces, theta: float, half: float, length: float) -> List[Polygon]:
     With time-varying error a free flight from p stays in p + cone, so every
     first contact of a motion from a piece lies in the hull of the piece and
     its translates along the cone's two edges (an over-approximation:
-    shadows of obstacles are ignored).
+    shadows of obstacles are ignored).  ``pieces`` is a list of cells or a
+    :class:`_Stacked` set of hull coordinates.
     """
+    if not isinstance(pieces, _Stacked):
+        if not pieces:
+            return []
+        pieces = _Stacked([np.asarray(c.geom.convex_hull.exterior.coords) for c in pieces])
+    if not pieces.count:
+        return []
     d1 = np.array([math.cos(theta + half), math.sin(theta + half)]) * length
     d2 = np.array([math.cos(theta - half), math.sin(theta - half)]) * length
-    if not pieces:
-        return []
-    hulls = pieces if isinstance(pieces[0], np.ndarray) else [
-        np.asarray(c.geom.convex_hull.exterior.coords) for c in pieces]
-    coords = np.vstack([np.vstack([h, h + d1, h + d2]) for h in hulls])
-    index = np.repeat(np.arange(len(hulls)), [3 * len(h) for h in hulls])
-    return list(shapely.convex_hull(shapely.multipoints(coords, indices=index)))
+    H = pieces.coords
+    coords = np.concatenate([H, H + d1, H + d2])[pieces.order]
+    return list(shapely.convex_hull(shapely.multipoints(coords, indices=pieces.index3)))
+
+
+class _Stacked:
+    """Hull coordinates of many pieces in one array, for :func:`_sweeps`."""
+
+    def __init__(self, hulls: Sequence[np.ndarray]):
+        self.count = len(hulls)
+        self.coords = np.vstack(hulls) if hulls else np.zeros((0, 2))
+        index = np.repeat(np.arange(len(hulls)), [len(h) for h in hulls])
+        # multipoints() wants its indices in increasing order.
+        index3 = np.concatenate([index, index, index])
+        self.order = np.argsort(index3, kind="stable")
+        self.index3 = index3[self.order]
 
 
 def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta, stop_speed_fraction,
@@ -372,7 +397,9 @@ def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta,
     scale = 2.0 * math.hypot(xmax - xmin, ymax - ymin)
     box_edges = [LineString([e.a, e.b]) for ring in space.rings for e in ring if e.surface is None]
     box_lines = shapely.MultiLineString(box_edges) if box_edges else None
-    start_hulls = [np.asarray(c.geom.convex_hull.exterior.coords) for c in starts]
+    if box_lines is not None:
+        shapely.prepare(box_lines)
+    start_hulls = _Stacked([np.asarray(c.geom.convex_hull.exterior.coords) for c in starts])
     t_geoms = np.array([c.geom for c in terminals], dtype=object)
     s_geoms = np.array([c.geom for c in starts], dtype=object)
     out_t: List[List[Optional[FrozenSet[int]]]] = []
@@ -382,15 +409,13 @@ def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta,
         cx = build_complex(space, theta, eps_v, goal, eta=eta,
                            stop_speed_fraction=stop_speed_fraction, splits=splits)
         mask, fail = reach_summary(cx)
-        term_of = {}
-        for v, c in enumerate(cx.cells):
-            if c.may_stop and not c.bad:
-                term_of[v] = index.of_rest(c.geom)
+        rest = [v for v, c in enumerate(cx.cells) if c.may_stop and not c.bad]
+        term_of = dict(zip(rest, index.of_rest([cx.cells[v].geom for v in rest])))
         rows = []
         contact = {w for c in cx.cells if c.kind == FACE for w in c.succ if cx.cells[w].kind != FACE}
         sweeps = _sweeps(start_hulls, theta, eps_v + eta / 2, scale)
-        escape = [bool(w.intersects(box_lines)) for w in sweeps] if box_lines is not None \
-            else [False] * len(sweeps)
+        escape = shapely.intersects(np.array(sweeps, dtype=object), box_lines).tolist() \
+            if box_lines is not None and sweeps else [False] * len(sweeps)
         for geoms, resting in ((t_geoms, True), (s_geoms, False)):
             hit_mask = [0] * len(geoms)
             hit_fail = [False] * len(geoms)
