@@ -243,13 +243,15 @@ def observation_sets(cells: Sequence[Cell], eps_c: float) -> Observation:
     radius = max(eps_c, 1e-9)
     dil = [dilate(c.geom, radius) for c in cells]
     lines = unary_union([d.exterior for d in dil])
-    faces = [f for f in polygonize(lines) if f.area > 0]
+    faces = shapely.get_parts(shapely.polygonize([lines]))
+    faces = list(faces[shapely.area(faces) > 0])
     tree = shapely.STRtree(dil)
-    reps = [f.representative_point() for f in faces]
-    sets = []
-    for r in reps:
-        hits = tree.query(r, predicate="within")
-        sets.append(frozenset(int(h) for h in hits))
+    members: List[List[int]] = [[] for _ in faces]
+    if faces:
+        reps = shapely.point_on_surface(np.array(faces, dtype=object))
+        for f, h in zip(*tree.query(reps, predicate="within").tolist()):
+            members[f].append(h)
+    sets = [frozenset(m) for m in members]
     keep = [i for i, s in enumerate(sets) if s]
     faces = [faces[i] for i in keep]
     sets = [sets[i] for i in keep]
@@ -413,6 +415,9 @@ def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta,
         term_of = dict(zip(rest, index.of_rest([cx.cells[v].geom for v in rest])))
         rows = []
         contact = {w for c in cx.cells if c.kind == FACE for w in c.succ if cx.cells[w].kind != FACE}
+        # Only edge and vertex cells matter below: a tree of those alone.
+        contact_of = np.array([v for v, c in enumerate(cx.cells) if c.kind != FACE], dtype=int)
+        ctree = shapely.STRtree([cx.cells[v].geom for v in contact_of])
         sweeps = _sweeps(start_hulls, theta, eps_v + eta / 2, scale)
         escape = shapely.intersects(np.array(sweeps, dtype=object), box_lines).tolist() \
             if box_lines is not None and sweeps else [False] * len(sweeps)
@@ -422,13 +427,12 @@ def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta,
             hit_any = [False] * len(geoms)
             pairs = []
             if len(geoms):
-                src, dst = cx.tree.query(geoms, predicate="intersects")
-                pairs.extend((a, v) for a, v in zip(src.tolist(), dst.tolist())
-                             if cx.cells[v].kind != FACE)
+                src, dst = ctree.query(geoms, predicate="intersects")
+                pairs.extend(zip(src.tolist(), contact_of[dst].tolist()))
                 if not resting:
                     # First contacts of free flight lie in the piece's sweep.
-                    src, dst = cx.tree.query(np.array(sweeps, dtype=object), predicate="intersects")
-                    pairs.extend((a, v) for a, v in zip(src.tolist(), dst.tolist()) if v in contact)
+                    src, dst = ctree.query(np.array(sweeps, dtype=object), predicate="intersects")
+                    pairs.extend((a, v) for a, v in zip(src.tolist(), contact_of[dst].tolist()) if v in contact)
                     for a in range(len(geoms)):
                         hit_fail[a] = escape[a]
             for a, v in pairs:
