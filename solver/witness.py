@@ -18,6 +18,7 @@ import math
 from fractions import Fraction as Q
 from typing import Dict, List, Optional, Sequence, Tuple
 
+import numpy as np
 import shapely
 from shapely.geometry import LineString, Point as ShPoint, Polygon
 from shapely.ops import unary_union
@@ -43,6 +44,13 @@ class Snapper:
         self.box_lines = [((xmin, ymin), (xmax, ymin)), ((xmax, ymin), (xmax, ymax)),
                           ((xmax, ymax), (xmin, ymax)), ((xmin, ymax), (xmin, ymin))]
         self.cache: Dict[Tuple[float, float], cert.V] = {}
+        # Float copies, only to find candidates; the snapped point is exact.
+        self._vf = np.array([(float(v[0]), float(v[1])) for v in self.vertices], float).reshape(-1, 2)
+        self._segs = [(a, b) for a, b in self.edges + self.box_lines]
+        ef = np.array([(float(a[0]), float(a[1]), float(b[0]), float(b[1])) for a, b in self._segs],
+                      float).reshape(-1, 4)
+        self._ea, self._ed = ef[:, :2], ef[:, 2:] - ef[:, :2]
+        self._el2 = np.einsum("ij,ij->i", self._ed, self._ed)
 
     def with_cells(self, cells) -> "Snapper":
         """A snapper that also snaps onto the given cells' vertices and edges
@@ -56,23 +64,22 @@ class Snapper:
         if hit is not None:
             return hit
         x, y = key
-        for v in self.vertices:
-            if abs(float(v[0]) - x) <= SNAP_TOL and abs(float(v[1]) - y) <= SNAP_TOL:
-                self.cache[key] = v
-                return v
+        near = np.flatnonzero((np.abs(self._vf[:, 0] - x) <= SNAP_TOL) & (np.abs(self._vf[:, 1] - y) <= SNAP_TOL))
+        if len(near):
+            v = self.vertices[int(near[0])]
+            self.cache[key] = v
+            return v
         exact = (Q(x), Q(y))
-        for a, b in self.edges + self.box_lines:
-            ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
-            dx, dy = bx - ax, by - ay
-            L2 = dx * dx + dy * dy
-            if L2 == 0:
-                continue
-            u = ((x - ax) * dx + (y - ay) * dy) / L2
-            if -1e-9 <= u <= 1 + 1e-9 and abs((x - ax) * dy - (y - ay) * dx) / math.sqrt(L2) <= SNAP_TOL:
-                t = cert.sub(b, a)
-                uq = cert.dot(cert.sub(exact, a), t) / cert.dot(t, t)
-                exact = cert.add(a, cert.scale(t, uq))
-                break
+        rx, ry = x - self._ea[:, 0], y - self._ea[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = (rx * self._ed[:, 0] + ry * self._ed[:, 1]) / self._el2
+            dist = np.abs(rx * self._ed[:, 1] - ry * self._ed[:, 0]) / np.sqrt(self._el2)
+        ok = np.flatnonzero((self._el2 > 0) & (u >= -1e-9) & (u <= 1 + 1e-9) & (dist <= SNAP_TOL))
+        if len(ok):
+            a, b = self._segs[int(ok[0])]
+            t = cert.sub(b, a)
+            uq = cert.dot(cert.sub(exact, a), t) / cert.dot(t, t)
+            exact = cert.add(a, cert.scale(t, uq))
         self.cache[key] = exact
         return exact
 
