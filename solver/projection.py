@@ -435,13 +435,16 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     # keys; the rest (ray segments, and any piece GEOS noded differently)
     # fall back to the nearest boundary segment by midpoint.
     seg_of_key: Dict[Tuple, Optional[int]] = {}
+    memo: Dict[Tuple[float, float], Tuple[float, float]] = {}  # point -> _key(point)
     for k, (p, q) in enumerate(bsegs):
-        kp, kq = _key(p), _key(q)
+        kp = memo[p] if p in memo else memo.setdefault(p, _key(p))
+        kq = memo[q] if q in memo else memo.setdefault(q, _key(q))
         kk = (kp, kq) if kp < kq else (kq, kp)
         # Keys shared by two segments, or by both ends of a tiny one, are
         # ambiguous: those go to the nearest-segment query.
         seg_of_key[kk] = None if (kk in seg_of_key or kp == kq) else k
-    keys_of = [[[_key(p) for p in c] for c in rs] for rs in rings_of]
+    keys_of = [[[memo[p] if p in memo else memo.setdefault(p, _key(p)) for p in c] for c in rs]
+               for rs in rings_of]
     all_segs = [(c[i], c[(i + 1) % len(c)]) for rs in rings_of for c in rs for i in range(len(c))]
     all_keys = [(ks[i], ks[(i + 1) % len(ks)]) for rk in keys_of for ks in rk for i in range(len(ks))]
     nearest_all = np.full(len(all_segs), -1)
