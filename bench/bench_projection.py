@@ -46,7 +46,7 @@ from tests import geometries as geo  # noqa: E402
 
 SIZES = (8, 16, 32, 64, 128, 256, 512, 1024)
 THETA = -math.pi / 4
-RUNS = 3
+RUNS = 5
 #: unary_union is timed this many times at least, and for at least UNION_BUDGET seconds.
 UNION_MIN_RUNS = 15
 UNION_BUDGET = 0.2
