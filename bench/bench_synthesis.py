@@ -165,17 +165,22 @@ def main(argv=None):
     print(fmt_row(["-" * w for _, w, _ in COLUMNS]))
     t_all = time.monotonic()
     ref_plan = []
+    ref_total = []  # planning plus witnesses and checker
     for label, task, certify in cases(args.quick):
         values, res = row(label, task, certify)
         print(fmt_row(values), flush=True)
         if res is not None and label in REFERENCE:
             ref_plan.append((label, res.stats.get("total_time", 0.0)))
+            ref_total.append((label, float(values[8])))
         if res is not None and res.reason and res.status.value not in ("EXACT_SOLUTION", "INFEASIBLE"):
             print(f"    {res.reason[:160]}")
     print()
     worst = max(ref_plan, key=lambda x: x[1])
     print(f"# reference tasks, planning without certification: slowest {worst[0]} {worst[1]:.2f} s "
           f"(target < 2 s: {'met' if worst[1] < 2.0 else 'missed'})")
+    worst = max(ref_total, key=lambda x: x[1])
+    print(f"# reference tasks, planning plus certification: slowest {worst[0]} {worst[1]:.2f} s "
+          f"({'under' if worst[1] < 2.0 else 'over'} 2 s)")
     print(f"# whole benchmark: {time.monotonic() - t_all:.1f} s")
 
 
