@@ -49,6 +49,12 @@ Limits: C-surfaces on which the cone may both leave and push back (θ nearly
 parallel to a wall) and pieces where two-way sliding is possible are not
 certified (UNKNOWN), even when the motion would in fact succeed.  The
 checker is meant to be read in one sitting: every check is a few lines.
+
+Speed-ups (exact bounding-box tests before clipping, quick containment
+exits, memoized free-space geometry, segments grouped by their line) only
+skip work whose exact outcome is already known; floating point is used only
+by the padded-box candidate index (_BoxIndex) and to choose which exact
+shortcut to try, never to decide anything.
 """
 
 from __future__ import annotations
@@ -205,7 +211,13 @@ def dir_of(p: Q) -> V:
 # ---------------------------------------------------------------------------
 
 def area2(poly: Sequence[V]) -> Q:
-    return sum((cross(poly[i], poly[(i + 1) % len(poly)]) for i in range(len(poly))), Q(0))
+    s = Q(0)
+    if poly:
+        px, py = poly[-1]
+        for x, y in poly:  # cross(poly[i - 1], poly[i]), summed
+            s += px * y - py * x
+            px, py = x, y
+    return s
 
 
 def convex_ccw(poly: Sequence[V]) -> bool:
@@ -221,17 +233,20 @@ def hull(points: Iterable[V]) -> List[V]:
     pts = sorted(set(points))
     if len(pts) <= 2:
         return pts
-    lower: List[V] = []
-    upper: List[V] = []
-    for p in pts:
-        while len(lower) >= 2 and cross(sub(lower[-1], lower[-2]), sub(p, lower[-2])) <= 0:
-            lower.pop()
-        lower.append(p)
-    for p in reversed(pts):
-        while len(upper) >= 2 and cross(sub(upper[-1], upper[-2]), sub(p, upper[-2])) <= 0:
-            upper.pop()
-        upper.append(p)
-    return lower[:-1] + upper[:-1]
+    def chain(seq):
+        out: List[V] = []
+        for p in seq:
+            px, py = p
+            # pop while cross(out[-1] - out[-2], p - out[-2]) <= 0
+            while len(out) >= 2:
+                (ax, ay), (bx, by) = out[-2], out[-1]
+                if (bx - ax) * (py - ay) - (by - ay) * (px - ax) > 0:
+                    break
+                out.pop()
+            out.append(p)
+        return out
+
+    return chain(pts)[:-1] + chain(reversed(pts))[:-1]
 
 
 def _proper_cross(a: V, b: V, c: V, d: V) -> bool:
@@ -310,14 +325,18 @@ def c_obstacle_pieces(task: Task) -> List[Tuple[List[V], Q]]:
 
 def locate_convex(p: V, poly: Sequence[V]) -> Optional[str]:
     """'in' (interior), 'edge', 'vertex' or None (outside) for a CCW convex polygon."""
-    n = len(poly)
+    px, py = p
     zero = 0
-    for i in range(n):
-        c = cross(sub(poly[(i + 1) % n], poly[i]), sub(p, poly[i]))
+    if not poly:
+        return "in"
+    ax, ay = poly[-1]
+    for bx, by in poly:  # every edge a→b (from the closing one on)
+        c = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
         if c < 0:
             return None
         if c == 0:
             zero += 1
+        ax, ay = bx, by
     return "in" if zero == 0 else ("edge" if zero == 1 else "vertex")
 
 
@@ -345,9 +364,14 @@ def _separating_edge(p: Sequence[V], q: Sequence[V], strict: bool) -> bool:
     for poly, other in ((p, q), (q, p)):
         n = len(poly)
         for i in range(n):
-            a, b = poly[i], poly[(i + 1) % n]
-            sides = (cross(sub(b, a), sub(v, a)) for v in other)
-            if all(c < 0 for c in sides) if strict else all(c <= 0 for c in sides):
+            (ax, ay), (bx, by) = poly[i], poly[(i + 1) % n]
+            tx, ty = bx - ax, by - ay
+            # all(cross(b - a, v - a) < 0 (or <= 0) for v in other)
+            for vx, vy in other:
+                c = tx * (vy - ay) - ty * (vx - ax)
+                if c > 0 or (strict and c == 0):
+                    break
+            else:
                 return True
     return False
 
@@ -359,36 +383,76 @@ def interiors_disjoint(p: Sequence[V], q: Sequence[V]) -> bool:
 
 def clip_half(poly: Sequence[V], a: V, b: V, keep_left: bool) -> List[V]:
     """Convex polygon ∩ closed half-plane left (or right) of line a→b."""
-    t = sub(b, a)
+    ax, ay = a
+    tx, ty = b[0] - ax, b[1] - ay
+    # Side of each vertex: cross(b - a, p - a), once per vertex.
+    if keep_left:
+        s = [tx * (y - ay) - ty * (x - ax) for x, y in poly]
+    else:
+        s = [ty * (x - ax) - tx * (y - ay) for x, y in poly]
+    if min(s, default=0) >= 0:
+        return list(poly)  # no vertex outside: nothing is cut off
+    if max(s) < 0:
+        return []
     out: List[V] = []
     n = len(poly)
     for i in range(n):
-        p, q = poly[i], poly[(i + 1) % n]
-        sp, sq = cross(t, sub(p, a)), cross(t, sub(q, a))
-        if not keep_left:
-            sp, sq = -sp, -sq
+        p, sp = poly[i], s[i]
+        j = i + 1 if i + 1 < n else 0
+        sq = s[j]
         if sp >= 0:
             out.append(p)
         if (sp > 0 and sq < 0) or (sp < 0 and sq > 0):
+            q = poly[j]
             k = sp / (sp - sq)
-            out.append(add(p, scale(sub(q, p), k)))
+            out.append((p[0] + (q[0] - p[0]) * k, p[1] + (q[1] - p[1]) * k))
     return out
 
 
-def convex_minus(r: Sequence[V], p: Sequence[V]) -> List[List[V]]:
-    """Positive-area convex pieces covering r minus the convex polygon p."""
+def convex_minus(r: Sequence[V], p: Sequence[V], positive: bool = False) -> List[List[V]]:
+    """Positive-area convex pieces covering r minus the convex polygon p.
+
+    ``positive``: the caller knows r has at least 3 vertices and positive area.
+    """
     out = []
     rest = list(r)
+    if not positive and (len(rest) < 3 or area2(rest) == 0):
+        return out  # nothing of positive area to subtract from
+    box = exact_box(rest)
     n = len(p)
     for i in range(n):
         a, b = p[i], p[(i + 1) % n]
+        if box_left(box, a, b):
+            continue  # rest lies left of a→b: nothing outside, rest unchanged
         outside = clip_half(rest, a, b, keep_left=False)
         if len(outside) >= 3 and area2(outside) > 0:
             out.append(outside)
         rest = clip_half(rest, a, b, keep_left=True)
         if len(rest) < 3 or area2(rest) == 0:
             break
+        box = exact_box(rest)
     return out
+
+
+def exact_box(pts: Sequence[V]) -> Tuple[Q, Q, Q, Q]:
+    """Exact bounding box (xmin, ymin, xmax, ymax) of a non-empty point list."""
+    xs = [x for x, _ in pts]
+    ys = [y for _, y in pts]
+    return (min(xs), min(ys), max(xs), max(ys))
+
+
+def box_left(box: Tuple[Q, Q, Q, Q], a: V, b: V) -> bool:
+    """The whole (exact) box lies in the closed half-plane left of a→b (a ≠ b).
+
+    cross(b − a, v − a) is linear in v, so its least value over the box is
+    at the corner picked by the signs of b − a; that one corner is tested.
+    """
+    x0, y0, x1, y1 = box
+    ax, ay = a
+    tx, ty = b[0] - ax, b[1] - ay
+    if tx == 0 and ty == 0:
+        return False  # no line (a == b): let the caller clip as usual
+    return tx * ((y0 if tx >= 0 else y1) - ay) - ty * ((x1 if ty >= 0 else x0) - ax) >= 0
 
 
 def closed_meet(p: Sequence[V], q: Sequence[V]) -> bool:
@@ -396,48 +460,68 @@ def closed_meet(p: Sequence[V], q: Sequence[V]) -> bool:
     return not _separating_edge(p, q, strict=True)
 
 
-def uncovered(pieces: Sequence[Sequence[V]], covers: Sequence[Sequence[V]]) -> Optional[List[V]]:
+def uncovered(pieces: Sequence[Sequence[V]], covers: Sequence[Sequence[V]],
+              index: Optional["_BoxIndex"] = None) -> Optional[List[V]]:
     """A positive-area part of the union of ``pieces`` outside every cover, or None.
 
     Exact clipping.  Covers are closed, so covering all but a null set
-    covers everything.
+    covers everything.  ``index``: a ``_BoxIndex`` of ``covers``, if at hand.
     """
-    index = _BoxIndex(covers)
+    if index is None:
+        index = _BoxIndex(covers)
     for g in pieces:
-        remaining = [list(g)]
+        # Each remaining piece with its exact box and whether it is known to
+        # have positive area (pieces made by convex_minus are).
+        remaining = [(list(g), exact_box(g) if g else None, False)]
         mid = _centroid(g)
         # Subtract the covers that hold the piece's centroid first: usually
         # one of them swallows the piece whole.
         cand = sorted(index.near_box(g), key=lambda i: (locate_convex(mid, covers[i]) is None, i))
         for i in cand:
             nxt = []
-            for r in remaining:
-                nxt.extend([r] if _bbox_apart(r, covers[i]) else convex_minus(r, covers[i]))
+            cb = index.exact_box(i)
+            for item in remaining:
+                r, rb, pos = item
+                if rb is not None and _boxes_apart(rb, cb):
+                    nxt.append(item)
+                else:
+                    nxt.extend((piece, exact_box(piece), True) for piece in convex_minus(r, covers[i], pos))
             remaining = nxt
             if not remaining:
                 break
         if remaining:
-            return remaining[0]
+            return remaining[0][0]
     return None
 
 
 def intersection_area2(p: Sequence[V], q: Sequence[V]) -> Q:
     """Twice the area of the intersection of two convex CCW polygons (exact)."""
     r = list(p)
+    if len(r) < 3:
+        return Q(0) if q else area2(r)
+    box = exact_box(r)
     n = len(q)
     for i in range(n):
-        r = clip_half(r, q[i], q[(i + 1) % n], keep_left=True)
+        a, b = q[i], q[(i + 1) % n]
+        if box_left(box, a, b):
+            continue  # r lies left of a→b: clipping would keep it as is
+        r = clip_half(r, a, b, keep_left=True)
         if len(r) < 3:
             return Q(0)
+        box = exact_box(r)
     return area2(r)
 
 
-def pairwise_disjoint(polys: Sequence[Sequence[V]]) -> Optional[Tuple[int, int]]:
-    """A pair of polygons with overlapping interiors, or None."""
-    index = _BoxIndex(polys)
+def pairwise_disjoint(polys: Sequence[Sequence[V]],
+                      index: Optional["_BoxIndex"] = None) -> Optional[Tuple[int, int]]:
+    """A pair of polygons with overlapping interiors, or None (``index``: a _BoxIndex of polys)."""
+    if index is None:
+        index = _BoxIndex(polys)
     for i, p in enumerate(polys):
         for j in index.near_box(p):
-            if j > i and not interiors_disjoint(p, polys[j]):
+            # Exact boxes apart (touching allowed) already separate the interiors.
+            if j > i and not _boxes_apart(index.exact_box(i), index.exact_box(j)) \
+                    and not interiors_disjoint(p, polys[j]):
                 return (i, j)
     return None
 
@@ -448,19 +532,52 @@ def covered_by_partition(g: Sequence[V], parts: Sequence[Sequence[V]], index: "_
     With disjoint interiors the areas of the pieces of g add up to g's area
     exactly when the closed parts cover g.
     """
+    gb = exact_box(g)
+    cands = [i for i in index.near_box(g) if not _boxes_apart(gb, index.exact_box(i))]
+    # The float boxes below only choose which exact shortcut to try: a
+    # shortcut not tried leaves the exact computation, which gives the same.
+    gx0, gy0, gx1, gy1 = _padded_box(g)
+    boxes = index.boxes
+    # Quick exit: g inside a single (closed, convex) part (exact vertex tests).
+    for i in cands:
+        x0, y0, x1, y1 = boxes[i]
+        if x0 <= gx0 and y0 <= gy0 and gx1 <= x1 and gy1 <= y1 and convex_within(g, parts[i]):
+            return True
     total = area2(g)
     got = Q(0)
-    for i in index.near_box(g):
-        if not _bbox_apart(g, parts[i]):
-            got += intersection_area2(g, parts[i])
-            if got >= total:
-                return True
+    for i in cands:
+        p = parts[i]
+        x0, y0, x1, y1 = boxes[i]
+        # A part inside g meets it in the whole part (exact vertex tests).
+        inside = gx0 <= x0 and gy0 <= y0 and x1 <= gx1 and y1 <= gy1 and convex_within(p, g)
+        got += area2(p) if inside else intersection_area2(g, p)
+        if got >= total:
+            return True
     return got >= total
 
 
-def _bbox_apart(a: Sequence[V], b: Sequence[V]) -> bool:
-    return (max(x for x, _ in a) <= min(x for x, _ in b) or max(x for x, _ in b) <= min(x for x, _ in a)
-            or max(y for _, y in a) <= min(y for _, y in b) or max(y for _, y in b) <= min(y for _, y in a))
+def convex_within(a: Sequence[V], b: Sequence[V]) -> bool:
+    """Every vertex of ``a`` lies in the closed convex CCW polygon ``b`` (so a ⊆ b if a is convex)."""
+    n = len(b)
+    if n < 3 or not a:
+        return False
+    box = exact_box(a)
+    for i in range(n):
+        e, f = b[i], b[i + 1 if i + 1 < n else 0]
+        if box_left(box, e, f):
+            continue  # a's whole bounding box is inside this edge's half-plane
+        ex, ey = e
+        tx, ty = f[0] - ex, f[1] - ey
+        for x, y in a:
+            if tx * (y - ey) - ty * (x - ex) < 0:
+                return False
+    return True
+
+
+def _boxes_apart(a: Tuple[Q, Q, Q, Q], b: Tuple[Q, Q, Q, Q]) -> bool:
+    """Two exact boxes (``exact_box``) meet at most on their boundary: the
+    polygons in them have disjoint interiors."""
+    return a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1]
 
 
 class Geometry:
@@ -469,37 +586,55 @@ class Geometry:
     def __init__(self, task: Task):
         self.task = task
         self.pieces = c_obstacle_pieces(task)
+        self.piece_boxes = [_padded_box(c) for c, _ in self.pieces]
+        self.piece_exact = [exact_box(c) if c else None for c, _ in self.pieces]
         xmin, ymin, xmax, ymax = (Q(v) for v in task.workspace)
         self.box = (xmin, ymin, xmax, ymax)
+        # blocked, wall and corner depend on their point(s) alone: memoized.
+        self._blocked: Dict[V, Tuple[List[Arc], List[Q]]] = {}
+        self._wall: Dict[Tuple[V, V], Optional[Tuple[Q, Q]]] = {}
+        self._corner: Dict[V, Optional[Tuple[V, V, Q, Q]]] = {}
 
     def blocked(self, p: V) -> Tuple[List[Arc], List[Q]]:
         """Directions into C-obstacles at p, and the frictions met there."""
-        arcs, mus = [], []
-        for poly, mu in self.pieces:
-            c = tangent_cone(p, poly)
-            if c is not None:
-                arcs.append(c)
-                mus.append(mu)
-        return arcs, mus
+        hit = self._blocked.get(p)
+        if hit is None:
+            arcs, mus = [], []
+            for poly, mu in self.pieces:
+                c = tangent_cone(p, poly)
+                if c is not None:
+                    arcs.append(c)
+                    mus.append(mu)
+            hit = self._blocked[p] = (arcs, mus)
+        return list(hit[0]), list(hit[1])
 
     def wall(self, p: V, q: V) -> Optional[Tuple[Q, Q]]:
         """(μ_min, μ_max) if segment p→q is a C-surface with free space on its left."""
+        if (p, q) not in self._wall:
+            self._wall[(p, q)] = self._wall_uncached(p, q)
+        return self._wall[(p, q)]
+
+    def _wall_uncached(self, p: V, q: V) -> Optional[Tuple[Q, Q]]:
         t = sub(q, p)
         half = arc(neg(t), t)  # blocked side: to the right of p → q
         cuts = {Q(0), Q(1)}
-        L2 = dot(t, t)
+        tx, ty = t
+        px, py = p
+        L2 = tx * tx + ty * ty
         for poly, _ in self.pieces:
             n = len(poly)
             for i in range(n):
+                # Vertices on the line p→q, and where the edge a→b's line
+                # crosses it (parameters along p→q); arithmetic written out.
                 a, b = poly[i], poly[(i + 1) % n]
-                for v in (a, b):
-                    if cross(t, sub(v, p)) == 0:
-                        cuts.add(dot(sub(v, p), t) / L2)
-                e = sub(b, a)
-                den = cross(t, e)
+                ax, ay = a[0] - px, a[1] - py
+                for vx, vy in ((ax, ay), (b[0] - px, b[1] - py)):
+                    if tx * vy - ty * vx == 0:
+                        cuts.add((vx * tx + vy * ty) / L2)
+                ex, ey = b[0] - a[0], b[1] - a[1]
+                den = tx * ey - ty * ex
                 if den != 0:
-                    u = cross(sub(a, p), e) / den
-                    cuts.add(u)
+                    cuts.add((ax * ey - ay * ex) / den)
         cuts = sorted(u for u in cuts if 0 <= u <= 1)
         samples = [(u0 + u1) / 2 for u0, u1 in zip(cuts, cuts[1:])] + [u for u in cuts if 0 < u < 1]
         mus: List[Q] = []
@@ -513,6 +648,11 @@ class Geometry:
 
     def corner(self, p: V) -> Optional[Tuple[V, V, Q, Q]]:
         """(t_in, t_out, μ_min, μ_max) if p is a vertex of F with one free wedge."""
+        if p not in self._corner:
+            self._corner[p] = self._corner_uncached(p)
+        return self._corner[p]
+
+    def _corner_uncached(self, p: V) -> Optional[Tuple[V, V, Q, Q]]:
         arcs, mus = self.blocked(p)
         runs = union_runs(arcs)
         if runs is None or len(runs) != 1:
@@ -531,7 +671,12 @@ class Geometry:
         return all(xmin <= x <= xmax and ymin <= y <= ymax for x, y in poly)
 
     def free_polygon(self, poly: Sequence[V]) -> bool:
-        return self.in_box(poly) and all(interiors_disjoint(poly, c) for c, _ in self.pieces)
+        if not self.in_box(poly):
+            return False
+        box = exact_box(poly) if poly else None
+        # Apart bounding boxes (touching allowed) already separate the interiors.
+        return all((box is not None and cb is not None and _boxes_apart(box, cb)) or interiors_disjoint(poly, c)
+                   for (c, _), cb in zip(self.pieces, self.piece_exact))
 
 
 # ---------------------------------------------------------------------------
@@ -691,27 +836,86 @@ def _collinear(a: V, b: V, p: V, q: V) -> bool:
     return cross(t, sub(p, a)) == 0 and cross(t, sub(q, a)) == 0
 
 
+def line_key(a: V, b: V):
+    """Exact key of the line through a and b (None if a == b): y = s·x + c or x = c."""
+    tx, ty = b[0] - a[0], b[1] - a[1]
+    if tx != 0:
+        s = ty / tx
+        return (0, s, a[1] - s * a[0])
+    if ty != 0:
+        return (1, a[0])
+    return None
+
+
+class _LineIndex:
+    """Segments grouped by the line through them: a superset of those collinear with a→b.
+
+    Two non-degenerate segments are collinear exactly when their line_keys
+    are equal; a degenerate segment (a point) may be collinear with any line,
+    so it is a candidate for every line.  Callers still test collinearity
+    exactly; this only skips segments that cannot pass that test.
+    """
+
+    def __init__(self, segments: Iterable[Tuple[V, V]]):
+        self.groups: Dict[object, List[int]] = {}
+        self.points: List[int] = []
+        self.n = 0
+        for j, (a, b) in enumerate(segments):
+            k = line_key(a, b)
+            if k is None:
+                self.points.append(j)
+            else:
+                self.groups.setdefault(k, []).append(j)
+            self.n = j + 1
+        for k in self.groups:
+            self.groups[k] = sorted(self.groups[k] + self.points)
+
+    def candidates(self, a: V, b: V) -> Sequence[int]:
+        """Indices, in order, of the segments that may be collinear with a→b."""
+        k = line_key(a, b)
+        if k is None:
+            return range(self.n)  # a == b: every segment passes _collinear
+        return self.groups.get(k, self.points)
+
+
 def interval_covered(p: V, q: V, segments: Iterable[Tuple[V, V]]) -> bool:
     """Closed segment p→q lies in the union of the given closed segments."""
-    t = sub(q, p)
-    L2 = dot(t, t)
+    px, py = p
+    tx, ty = q[0] - px, q[1] - py
+    L2 = tx * tx + ty * ty
+    if L2 == 0:  # p == q: every segment counts as collinear, and u = ·/0
+        if any(True for _ in segments):
+            raise ZeroDivisionError("division or modulo by zero")
+        return False
+    # Positions along p→q in units of 1/L2 (u·L2, L2 > 0): no division needed.
     spans = []
     for a, b in segments:
-        if not _collinear(p, q, a, b):
+        # _collinear(p, q, a, b) and the two dot products, written out.
+        ax, ay = a[0] - px, a[1] - py
+        if tx * ay - ty * ax != 0:
             continue
-        u0, u1 = sorted((dot(sub(a, p), t) / L2, dot(sub(b, p), t) / L2))
-        spans.append((u0, u1))
+        bx, by = b[0] - px, b[1] - py
+        if tx * by - ty * bx != 0:
+            continue
+        u0, u1 = ax * tx + ay * ty, bx * tx + by * ty
+        spans.append((u0, u1) if u0 <= u1 else (u1, u0))
     spans.sort()
     reach = Q(0)
     for u0, u1 in spans:
         if u0 > reach:
             break
-        reach = max(reach, u1)
-    return reach >= 1 if spans and spans[0][0] <= 0 else False
+        if u1 > reach:
+            reach = u1
+    return reach >= L2 if spans and spans[0][0] <= 0 else False
 
 
 def point_on(p: V, a: V, b: V) -> bool:
-    return cross(sub(b, a), sub(p, a)) == 0 and dot(sub(p, a), sub(p, b)) <= 0
+    """p lies on the closed segment a-b."""
+    px, py = p
+    ux, uy = px - a[0], py - a[1]
+    if (b[0] - a[0]) * uy - (b[1] - a[1]) * ux != 0:
+        return False
+    return ux * (px - b[0]) + uy * (py - b[1]) <= 0
 
 
 # ---------------------------------------------------------------------------
@@ -742,11 +946,19 @@ class WitnessCheck:
                 self.edge_owner[(pts[k], pts[(k + 1) % len(pts)])] = i
         self.problems: List[str] = []
         s_, w_ = cone
-        self.bisector = add(dir_of(s_), dir_of(s_ + w_))
+        self._cone_edges = (dir_of(s_), dir_of(s_ + w_))
+        self.bisector = add(*self._cone_edges)
         self._walls: Dict[int, object] = {}
         self.start_areas: List[List[V]] = []
         self._start_index = None
         self._index = _BoxIndex([pts for pts, _ in self.areas])
+        self._covers: List[List[V]] = []
+        self._seg_lines: Optional[_LineIndex] = None
+        self._edge_lines: Optional[_LineIndex] = None
+        self._edges = [(i, pts[k], pts[(k + 1) % len(pts)]) for i, (pts, _) in enumerate(self.areas)
+                       for k in range(len(pts))]
+        self._seg_index: Optional[_BoxIndex] = None
+        self._cover_index: Optional[_BoxIndex] = None
 
     # -- helpers -------------------------------------------------------------
 
@@ -766,6 +978,23 @@ class WitnessCheck:
                 self._walls[j] = (wall, st, f, b, lv, prog)
         return self._walls[j]
 
+    def _walls_below(self, r: int, a: V, b: V) -> List[Tuple[V, V]]:
+        """Wall pieces an area piece of rank r may flow into, among those that
+        can be collinear with a→b (all others are ignored by interval_covered)."""
+        cands = self.seg_lines().candidates(a, b)
+        return [self.segs[jj][:2] for jj in cands if self.step_ok(r, True, self.segs[jj][2], self.seg_prog(jj))]
+
+    def seg_lines(self) -> "_LineIndex":
+        if self._seg_lines is None:
+            self._seg_lines = _LineIndex((p, q) for p, q, _ in self.segs)
+        return self._seg_lines
+
+    def segs_at(self, x: V) -> List[int]:
+        """Indices, in order, of the wall pieces through x (exact; box index prefilter)."""
+        if self._seg_index is None:
+            self._seg_index = _BoxIndex([(p, q) for p, q, _ in self.segs])
+        return sorted(j for j in self._seg_index.near(x) if point_on(x, self.segs[j][0], self.segs[j][1]))
+
     def seg_prog(self, j: int) -> bool:
         m = self.seg_motion(j)
         return m is not None and m[5]
@@ -777,8 +1006,8 @@ class WitnessCheck:
 
     def exits(self, m: V) -> bool:
         """Some cone direction v has v·m > 0."""
-        s, w = self.cone
-        return dot(dir_of(s), m) > 0 or dot(dir_of(s + w), m) > 0
+        (ax, ay), (bx, by) = self._cone_edges
+        return ax * m[0] + ay * m[1] > 0 or bx * m[0] + by * m[1] > 0
 
     def fail(self, msg: str) -> bool:
         self.problems.append(msg)
@@ -825,7 +1054,7 @@ class WitnessCheck:
 
     def contact_at(self, x: V, r: int, prog: bool) -> bool:
         """Hitting a wall at its interior point x leads only into lower ranks."""
-        here = [j for j, (p, q, _) in enumerate(self.segs) if point_on(x, p, q)]
+        here = self.segs_at(x)
         if not here:
             return self.fail(f"at {fmt(x)} the part may hit a wall with no wall piece")
         m = self.seg_motion(here[0])
@@ -860,7 +1089,7 @@ class WitnessCheck:
                 if not self.step_ok(r, True, self.areas[j][1], True):
                     return self.fail(f"area piece {i} (rank {r}) flows into piece {j} of rank {self.areas[j][1]}")
                 continue
-            walls = [(p, q) for jj, (p, q, rr) in enumerate(self.segs) if self.step_ok(r, True, rr, self.seg_prog(jj))]
+            walls = self._walls_below(r, a, b)
             if interval_covered(b, a, walls) or interval_covered(a, b, walls):
                 continue
             return self.fail(f"area piece {i} may leave through edge {fmt(a)}-{fmt(b)} into nothing of lower rank")
@@ -890,7 +1119,7 @@ class WitnessCheck:
             if self.geo.corner(x) is not None:
                 if not any(c == x for c, _ in self.corners):
                     return self.fail(f"start state at the vertex {fmt(x)} has no corner piece")
-            elif not any(point_on(x, a, b) for a, b, _ in self.segs):
+            elif not self.segs_at(x):
                 return self.fail(f"start state on a wall at {fmt(x)} has no wall piece")
         cones = [tangent_cone(x, self.areas[i][0]) for i in self._index.near(x)]
         if not arcs_cover(self.cone, [c for c in cones if c is not None] + blocked):
@@ -916,8 +1145,12 @@ class WitnessCheck:
             if go and not self._continues(end, j):
                 return False
         if lv:
-            edges = [(pts[k], pts[(k + 1) % len(pts)]) for pts, rr in self.areas
-                     if self.step_ok(r, prog, rr, True) for k in range(len(pts))]
+            # Area edges that may be collinear with p→q (interval_covered ignores the rest).
+            if self._edge_lines is None:
+                self._edge_lines = _LineIndex((a, b) for _, a, b in self._edges)
+            edges = [(a, b) for a, b, rr in ((self._edges[e][1], self._edges[e][2], self.areas[self._edges[e][0]][1])
+                                             for e in self._edge_lines.candidates(p, q))
+                     if self.step_ok(r, prog, rr, True)]
             if not interval_covered(p, q, edges):
                 return self.fail(f"interval {fmt(p)}-{fmt(q)}: leaving it enters nothing of lower rank")
         return True
@@ -930,7 +1163,8 @@ class WitnessCheck:
             if any(c == end and self.step_ok(r, prog, rr, True) for c, rr in self.corners):
                 return True
             return self.fail(f"slide reaches the vertex {fmt(end)} with no corner piece of lower rank")
-        for k, (a, b, rr) in enumerate(self.segs):
+        for k in self.seg_lines().candidates(p, q):  # only those that may be collinear with p→q
+            a, b, rr = self.segs[k]
             if k != j and self.step_ok(r, prog, rr, self.seg_prog(k)) and _collinear(p, q, a, b) \
                     and (a == end or b == end):
                 return True
@@ -984,7 +1218,10 @@ class WitnessCheck:
         left must have zero area.  That suffices: the pieces are closed, so
         their union covers the closure of g ∩ int(F), which is g ∩ F.
         """
-        left_over = uncovered([g], [c for c, _ in self.geo.pieces] + [pts for pts, _ in self.areas])
+        if self._cover_index is None:
+            self._covers = [c for c, _ in self.geo.pieces] + [pts for pts, _ in self.areas]
+            self._cover_index = _BoxIndex(self._covers, self.geo.piece_boxes + self._index.boxes)
+        left_over = uncovered([g], self._covers, self._cover_index)
         if left_over is None:
             return True
         return self.fail(f"start cell region near {fmt(left_over[0])} is not covered by the witness")
@@ -995,7 +1232,7 @@ class WitnessCheck:
         self.start_areas = [g for kind, g in cells if kind == "area"]
         for kind, g in cells:
             if kind == "corner":
-                if not any(c == g for c, _ in self.corners) and not any(point_on(g, a, b) for a, b in seg_list):
+                if not any(c == g for c, _ in self.corners) and not self.segs_at(g):
                     return self.fail(f"cell {fmt(g)} is not covered by the witness")
             elif kind == "interval":
                 if not interval_covered(g[0], g[1], seg_list):
@@ -1008,6 +1245,14 @@ class WitnessCheck:
         return True
 
 
+def _padded_box(pts: Sequence[V]) -> Tuple[float, float, float, float]:
+    """Float bounding box of a polygon, padded far beyond float rounding."""
+    xs = [float(x) for x, _ in pts]
+    ys = [float(y) for _, y in pts]
+    pad = 1e-9 * (1.0 + max(map(abs, xs + ys)))
+    return (min(xs) - pad, min(ys) - pad, max(xs) + pad, max(ys) + pad)
+
+
 class _BoxIndex:
     """Candidate polygons near a point: a float grid over padded bounding boxes.
 
@@ -1016,13 +1261,11 @@ class _BoxIndex:
     among the candidates.
     """
 
-    def __init__(self, polys: Sequence[Sequence[V]]):
-        self.boxes = []
-        for pts in polys:
-            xs = [float(x) for x, _ in pts]
-            ys = [float(y) for _, y in pts]
-            pad = 1e-9 * (1.0 + max(map(abs, xs + ys)))
-            self.boxes.append((min(xs) - pad, min(ys) - pad, max(xs) + pad, max(ys) + pad))
+    def __init__(self, polys: Sequence[Sequence[V]], boxes: Optional[List[tuple]] = None):
+        # ``boxes``: the polygons' ``_padded_box``es, when the caller has them.
+        self.boxes = [_padded_box(pts) for pts in polys] if boxes is None else boxes
+        self.polys = polys
+        self._exact: Dict[int, Tuple[Q, Q, Q, Q]] = {}
         if self.boxes:
             spans = sorted(max(b[2] - b[0], b[3] - b[1]) for b in self.boxes)
             span = spans[len(spans) // 2]
@@ -1048,6 +1291,13 @@ class _BoxIndex:
                     out.update(self.grid.get((gx, gy), []))
         return [i for i in out if not (self.boxes[i][2] < x0 or self.boxes[i][0] > x1
                                        or self.boxes[i][3] < y0 or self.boxes[i][1] > y1)]
+
+    def exact_box(self, i: int) -> Tuple[Q, Q, Q, Q]:
+        """Exact bounding box of polygon i (computed once)."""
+        box = self._exact.get(i)
+        if box is None:
+            box = self._exact[i] = exact_box(self.polys[i])
+        return box
 
     def near(self, p: V) -> List[int]:
         x, y = float(p[0]), float(p[1])
@@ -1240,8 +1490,8 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
         t0 = time.monotonic()
         if task.eps_c > 0:
             gap = None
-            overlap = pairwise_disjoint(all_policy)
             index = _BoxIndex(all_policy)
+            overlap = pairwise_disjoint(all_policy, index)
             for k, (c, d) in enumerate(zip(cells, dil)):
                 if k % 8 == 0:
                     interrupt_check()
