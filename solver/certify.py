@@ -583,9 +583,11 @@ def _boxes_apart(a: Tuple[Q, Q, Q, Q], b: Tuple[Q, Q, Q, Q]) -> bool:
 class Geometry:
     """Exact C-obstacles of a task and local questions about free space."""
 
-    def __init__(self, task: Task):
+    def __init__(self, task: Task, pieces: Optional[List[Tuple[List[V], Q]]] = None):
+        # ``pieces``: a subset of c_obstacle_pieces(task), for callers that
+        # only ask about places those pieces alone decide (not the checker).
         self.task = task
-        self.pieces = c_obstacle_pieces(task)
+        self.pieces = c_obstacle_pieces(task) if pieces is None else pieces
         self.piece_boxes = [_padded_box(c) for c, _ in self.pieces]
         self.piece_exact = [exact_box(c) if c else None for c, _ in self.pieces]
         xmin, ymin, xmax, ymax = (Q(v) for v in task.workspace)

@@ -857,14 +857,21 @@ def _areas(geom) -> List[dict]:
     return [_area_json(p) for p in convex_polygons(geom)]
 
 
-def _region_json(cells: Sequence[Cell]) -> dict:
+def _region_json(cells: Sequence[Cell], places=None) -> dict:
+    """Region of the cells; ``places`` (a ``witness.PlaceSnapper``) moves
+    intervals and corners onto the task's exact C-surfaces."""
     out = {"intervals": [], "corners": [], "areas": []}
     for c in cells:
         if c.kind == "interval":
             a, b = c.geom.coords
-            out["intervals"].append({"a": _vec(a), "b": _vec(b)})
+            kind, g = places.interval(a, b) if places is not None else ("interval", (a, b))
+            if kind == "interval":
+                out["intervals"].append({"a": _vec(g[0]), "b": _vec(g[1])})
+            else:
+                out["corners"].append(_vec(g))
         elif c.kind == "corner":
-            out["corners"].append(_vec(c.geom.coords[0]))
+            p = c.geom.coords[0]
+            out["corners"].append(_vec(places.corner(p) if places is not None else p))
         else:
             out["areas"].extend(_areas(c.geom))
     return {k: v for k, v in out.items() if v}
@@ -883,7 +890,10 @@ def task_hash(task: Task) -> str:
 def extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s, directions,
             class_of, members, *, eta, true_t=None, true_s=None) -> dict:
     """Strategy dict (proto3 JSON form of finemotion.v1.Strategy) from a model."""
+    from .witness import PlaceSnapper
+
     opts = task.options
+    places = PlaceSnapper(task)
     in_sets = {0: {c for c, cell in enumerate(terminals) if cell.in_goal}}
     for level in range(1, L):
         in_sets[level] = {c for c in range(len(terminals)) if f"i{level}_{c}" in model}
@@ -924,8 +934,8 @@ def extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s, direc
                 })
             policy.append(entry)
         chosen_cells = [cells[c] for c in level_cells]
-        levels.append({"level": level, "subgoal": _region_json(chosen_cells),
-                       "cells": _cells_json(chosen_cells), "policy": policy})
+        levels.append({"level": level, "subgoal": _region_json(chosen_cells, places),
+                       "cells": _cells_json(chosen_cells, places), "policy": policy})
     return {
         "formatVersion": FORMAT_VERSION,
         "taskHash": task_hash(task),
@@ -938,13 +948,13 @@ def extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s, direc
             "coneWidening": eta, "ballSides": BALL_SIDES, "nominalSpeed": 1.0,
         },
         "levels": levels,
-        "goal": _region_json([c for c in terminals if c.in_goal]),
+        "goal": _region_json([c for c in terminals if c.in_goal], places),
     }
 
 
-def _cells_json(cells: Sequence[Cell]) -> List[dict]:
+def _cells_json(cells: Sequence[Cell], places=None) -> List[dict]:
     """One Region per cell, in the order consistent-cell indices use."""
-    return [_region_json([c]) for c in cells]
+    return [_region_json([c], places) for c in cells]
 
 
 # ---------------------------------------------------------------------------

@@ -84,6 +84,67 @@ class Snapper:
         return exact
 
 
+class PlaceSnapper:
+    """Moves terminal places from the planner's free space onto the task's exact C-surfaces.
+
+    The planner's F is rounded to ``geometry.SNAP_GRID`` while the checker
+    works on the exact C-obstacles, so an interval or vertex of F as the
+    planner has it can lie up to about 1e-9 off the wall the robot really
+    rests on — and the checker then (rightly) finds the motion stopping
+    outside the stated subgoal.  Strategy regions are doubles, so a place is
+    moved only when the exact snapped point is itself a double (axis-parallel
+    walls, vertices with double coordinates) and the result is verified
+    exactly: a corner must be a vertex of F, an interval a C-surface.
+    Anything else is left as it was.  Untrusted like the rest of this module:
+    the checker re-derives every fact.
+    """
+
+    def __init__(self, task: Task):
+        self.geo = cert.Geometry(task)
+        self.snap = Snapper(self.geo)
+        self._corners: Dict[Tuple[float, float], Tuple[float, float]] = {}
+        self._intervals: Dict[tuple, tuple] = {}
+        self._index = cert._BoxIndex([poly for poly, _ in self.geo.pieces])
+
+    def _near(self, pts) -> cert.Geometry:
+        """The exact geometry restricted to the C-obstacle pieces whose boxes meet ``pts``'
+        box: the same answers from ``wall`` and ``corner`` there (only pieces touching
+        the segment or point enter them), much faster on many-edged tasks."""
+        return cert.Geometry(self.geo.task, [self.geo.pieces[i] for i in sorted(self._index.near_box(pts))])
+
+    def _double(self, p) -> Optional[Tuple[float, float]]:
+        e = self.snap(p)
+        f = (float(e[0]), float(e[1]))
+        return f if cert.qv(f) == e else None
+
+    def corner(self, p) -> Tuple[float, float]:
+        key = (float(p[0]), float(p[1]))
+        if key not in self._corners:
+            f = self._double(key)
+            ok = f is not None and self._near([cert.qv(f)]).corner(cert.qv(f)) is not None
+            self._corners[key] = f if ok else key
+        return self._corners[key]
+
+    def interval(self, a, b):
+        """("interval", (a, b)) on the exact wall, or ("corner", p) when it collapses to a point."""
+        key = ((float(a[0]), float(a[1])), (float(b[0]), float(b[1])))
+        if key not in self._intervals:
+            self._intervals[key] = self._interval(*key)
+        return self._intervals[key]
+
+    def _interval(self, a, b):
+        fa, fb = self._double(a), self._double(b)
+        if fa is None or fb is None:
+            return "interval", (a, b)
+        if fa == fb:  # a sliver between the rounded and the exact end of a wall
+            return "corner", fa
+        qa, qb = cert.qv(fa), cert.qv(fb)
+        local = self._near([qa, qb])
+        if local.wall(qa, qb) is None and local.wall(qb, qa) is None:
+            return "interval", (a, b)
+        return "interval", (fa, fb)
+
+
 def _qs(v: cert.V) -> dict:
     return {"x": str(v[0]), "y": str(v[1])}
 
@@ -155,7 +216,13 @@ def build_witness(task: Task, space: FreeSpace, theta: float, states, target, go
     for (kind, _), g in zip(states, geoms):
         hits = cx.locate(g)
         if kind != "area":
-            hits = [h for h in hits if cx.cells[h].kind != FACE]
+            # The complex is built on the planner's F (rounded to SNAP_GRID)
+            # while the states lie on the exact walls: also take the 1-D and
+            # 0-D cells that lie within SNAP_TOL of the state.
+            tube = g.buffer(SNAP_TOL)
+            near = cx.tree.query(tube, predicate="intersects")
+            hits = sorted({h for h in hits if cx.cells[h].kind != FACE}
+                          | {int(h) for h in near if cx.cells[h].kind != FACE and tube.covers(cx.cells[h].geom)})
         else:
             # A point on a one-way face boundary moves into the downstream
             # cell, which the graph reaches anyway; the checker verifies it.
