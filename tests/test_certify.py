@@ -103,6 +103,25 @@ def test_reference_strategy_is_fully_proved(planned, name):
     json_format.ParseDict(cert, certificate_pb2.Certificate())
 
 
+def test_walls_off_the_planning_grid_still_certify():
+    """Free space is rounded to a 1e-9 grid for planning, but the checker uses
+    the exact walls.  A random staircase has walls at full double precision:
+    its subgoal cells must be written on the exact walls, or motions that
+    really end on a wall would be found stopping outside the subgoal."""
+    from tests import geometries as geo
+
+    st = geo.staircase(16, 0)
+    gx = st.goal[1][0]
+    task = dataclasses.replace(st, name="stair16-wide", start=geo.box_ring(gx - 3.0, 5.5, gx - 0.5, 6.5),
+                               options=dataclasses.replace(st.options, max_motions=3, directions=72))
+    result = synthesize(task)
+    assert result.status == Status.EXACT_SOLUTION, result.reason
+    bad = [(o["kind"], o["level"], o["region"], o["detail"])
+           for o in result.certificate["obligations"] if o["verdict"] != "PROVED"]
+    assert not bad
+    assert result.motions >= 2  # the hard case: an intermediate subgoal on the walls
+
+
 # ---------------------------------------------------------------------------
 # Mutants
 # ---------------------------------------------------------------------------
