@@ -809,11 +809,25 @@ def ball_polygon(eps: Q) -> List[V]:
 # ---------------------------------------------------------------------------
 
 def region_cells(region: dict) -> List[Tuple[str, object]]:
-    """Cells of a Region message: ("interval", (p, q)), ("corner", p), ("area", [pts])."""
+    """Cells of a Region message: ("interval", (p, q)), ("corner", p), ("area", [pts]).
+
+    Exact endpoints and corners (``exactA``/``exactB``, ``exactCorners``)
+    take the place of the doubles when present.  Subgoals only link the
+    obligations of adjacent levels, and every obligation reads a level's
+    cells through this one function, so whichever points are stated, the
+    proof is about the same sets.
+    """
     out: List[Tuple[str, object]] = []
     for s in region.get("intervals", []):
-        out.append(("interval", (qv(s.get("a", {})), qv(s.get("b", {})))))
-    for c in region.get("corners", []):
+        if "exactA" in s and "exactB" in s:
+            out.append(("interval", (qv(s["exactA"]), qv(s["exactB"]))))
+        else:
+            out.append(("interval", (qv(s.get("a", {})), qv(s.get("b", {})))))
+    corners = region.get("corners", [])
+    exact = region.get("exactCorners", [])
+    if exact and len(exact) != len(corners):
+        raise ValueError(f"region has {len(corners)} corners but {len(exact)} exactCorners")
+    for c in exact or corners:
         out.append(("corner", qv(c)))
     for pts in _areas(region.get("areas", [])):
         out.append(("area", pts))

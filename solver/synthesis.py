@@ -859,22 +859,47 @@ def _areas(geom) -> List[dict]:
 
 def _region_json(cells: Sequence[Cell], places=None) -> dict:
     """Region of the cells; ``places`` (a ``witness.PlaceSnapper``) moves
-    intervals and corners onto the task's exact C-surfaces."""
+    intervals and corners onto the task's exact C-surfaces, written as doubles
+    plus, where those differ, exact rationals for the checker."""
     out = {"intervals": [], "corners": [], "areas": []}
+    exact_corners = []
     for c in cells:
         if c.kind == "interval":
             a, b = c.geom.coords
             kind, g = places.interval(a, b) if places is not None else ("interval", (a, b))
             if kind == "interval":
-                out["intervals"].append({"a": _vec(g[0]), "b": _vec(g[1])})
+                out["intervals"].append(_exact_segment_json(*g))
             else:
                 out["corners"].append(_vec(g))
+                exact_corners.append(g)
         elif c.kind == "corner":
             p = c.geom.coords[0]
-            out["corners"].append(_vec(places.corner(p) if places is not None else p))
+            g = places.corner(p) if places is not None else p
+            out["corners"].append(_vec(g))
+            exact_corners.append(g)
         else:
             out["areas"].extend(_areas(c.geom))
+    if any(not _is_double(p) for p in exact_corners):
+        out["exactCorners"] = [_exact_json(p) for p in exact_corners]
     return {k: v for k, v in out.items() if v}
+
+
+def _is_double(p) -> bool:
+    return all(float(v) == v for v in p)
+
+
+def _exact_json(p) -> dict:
+    """A point as exact "p/q" strings (an ExactPoint)."""
+    from .certify import Q
+
+    return {"x": str(Q(p[0])), "y": str(Q(p[1]))}
+
+
+def _exact_segment_json(a, b) -> dict:
+    seg = {"a": _vec(a), "b": _vec(b)}
+    if not (_is_double(a) and _is_double(b)):
+        seg["exactA"], seg["exactB"] = _exact_json(a), _exact_json(b)
+    return seg
 
 
 def task_hash(task: Task) -> str:

@@ -91,18 +91,17 @@ class PlaceSnapper:
     works on the exact C-obstacles, so an interval or vertex of F as the
     planner has it can lie up to about 1e-9 off the wall the robot really
     rests on — and the checker then (rightly) finds the motion stopping
-    outside the stated subgoal.  Strategy regions are doubles, so a place is
-    moved only when the exact snapped point is itself a double (axis-parallel
-    walls, vertices with double coordinates) and the result is verified
-    exactly: a corner must be a vertex of F, an interval a C-surface.
-    Anything else is left as it was.  Untrusted like the rest of this module:
-    the checker re-derives every fact.
+    outside the stated subgoal.  Each place is snapped onto the exact wall
+    (rationals: on a slanted wall the points are rarely doubles) and the
+    result is verified exactly: a corner must be a vertex of F, an interval
+    a C-surface.  Anything else is left as it was.  Untrusted like the rest
+    of this module: the checker re-derives every fact.
     """
 
     def __init__(self, task: Task):
         self.geo = cert.Geometry(task)
         self.snap = Snapper(self.geo)
-        self._corners: Dict[Tuple[float, float], Tuple[float, float]] = {}
+        self._corners: Dict[Tuple[float, float], cert.V] = {}
         self._intervals: Dict[tuple, tuple] = {}
         self._index = cert._BoxIndex([poly for poly, _ in self.geo.pieces])
 
@@ -112,37 +111,30 @@ class PlaceSnapper:
         the segment or point enter them), much faster on many-edged tasks."""
         return cert.Geometry(self.geo.task, [self.geo.pieces[i] for i in sorted(self._index.near_box(pts))])
 
-    def _double(self, p) -> Optional[Tuple[float, float]]:
-        e = self.snap(p)
-        f = (float(e[0]), float(e[1]))
-        return f if cert.qv(f) == e else None
-
-    def corner(self, p) -> Tuple[float, float]:
+    def corner(self, p) -> cert.V:
+        """The exact vertex of F at p, or p itself (exactly) when there is none."""
         key = (float(p[0]), float(p[1]))
         if key not in self._corners:
-            f = self._double(key)
-            ok = f is not None and self._near([cert.qv(f)]).corner(cert.qv(f)) is not None
-            self._corners[key] = f if ok else key
+            e = self.snap(key)
+            self._corners[key] = e if self._near([e]).corner(e) is not None else cert.qv(key)
         return self._corners[key]
 
     def interval(self, a, b):
-        """("interval", (a, b)) on the exact wall, or ("corner", p) when it collapses to a point."""
+        """("interval", (a, b)) with exact ends on the exact wall, or ("corner", p)
+        when it collapses to a point; the given ends (exactly) when neither fits."""
         key = ((float(a[0]), float(a[1])), (float(b[0]), float(b[1])))
         if key not in self._intervals:
             self._intervals[key] = self._interval(*key)
         return self._intervals[key]
 
     def _interval(self, a, b):
-        fa, fb = self._double(a), self._double(b)
-        if fa is None or fb is None:
-            return "interval", (a, b)
-        if fa == fb:  # a sliver between the rounded and the exact end of a wall
-            return "corner", fa
-        qa, qb = cert.qv(fa), cert.qv(fb)
-        local = self._near([qa, qb])
-        if local.wall(qa, qb) is None and local.wall(qb, qa) is None:
-            return "interval", (a, b)
-        return "interval", (fa, fb)
+        ea, eb = self.snap(a), self.snap(b)
+        if ea == eb:  # a sliver between the rounded and the exact end of a wall
+            return "corner", ea
+        local = self._near([ea, eb])
+        if local.wall(ea, eb) is None and local.wall(eb, ea) is None:
+            return "interval", (cert.qv(a), cert.qv(b))
+        return "interval", (ea, eb)
 
 
 def _qs(v: cert.V) -> dict:

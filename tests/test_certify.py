@@ -29,6 +29,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
+from fractions import Fraction
 from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
@@ -120,6 +121,52 @@ def test_walls_off_the_planning_grid_still_certify():
            for o in result.certificate["obligations"] if o["verdict"] != "PROVED"]
     assert not bad
     assert result.motions >= 2  # the hard case: an intermediate subgoal on the walls
+
+
+def test_subgoals_on_slanted_walls_carry_exact_points():
+    """On the 45° chamfers of the peg task the exact C-surfaces hold almost no
+    points with double coordinates: a 2-motion plan (wide start) must state
+    its subgoal with exact rationals, and the checker must prove it."""
+    from tests import geometries as geo
+
+    peg = load_example("chamfered-peg")
+    task = dataclasses.replace(peg, name="peg-wide", start=geo.box_ring(-1.0, 0.5, 1.0, 1.5))
+    result = synthesize(task)
+    assert result.status == Status.EXACT_SOLUTION, result.reason
+    assert result.motions == 2
+    assert not [o for o in result.certificate["obligations"] if o["verdict"] != "PROVED"]
+    segs = [s for lv in result.strategy["levels"] for s in lv["subgoal"].get("intervals", [])]
+    exact = [s for s in segs if "exactA" in s]
+    assert exact, "expected exact endpoints on the chamfer walls"
+    for s in exact:  # the doubles are the rounding of the exact points
+        for end in "ab":
+            e = s["exact" + end.upper()]
+            assert abs(float(Fraction(e["x"])) - s[end]["x"]) < 1e-12
+            assert abs(float(Fraction(e["y"])) - s[end]["y"]) < 1e-12
+    # Dropping the exact points leaves doubles off the walls: no longer proved.
+    stripped = copy.deepcopy(result.strategy)
+    for lv in stripped["levels"]:
+        for r in [lv["subgoal"], *lv.get("cells", [])]:
+            for s in r.get("intervals", []):
+                s.pop("exactA", None)
+                s.pop("exactB", None)
+            r.pop("exactCorners", None)
+        for pol in lv["policy"]:
+            pol.pop("witness", None)
+    attach_witnesses(task, stripped, build_free_space(task))
+    assert not check(task, stripped)["certified"]
+
+
+def test_exact_corners_must_match_the_corners(planned):
+    task, _, result = planned("lmt-fig11-two-motions")
+    bad = copy.deepcopy(result.strategy)
+    lv = bad["levels"][-1]
+    lv["subgoal"]["exactCorners"] = [{"x": "0", "y": "0"}] * (len(lv["subgoal"].get("corners", [])) + 1)
+    for r in lv.get("cells", []):
+        r["exactCorners"] = [{"x": "0", "y": "0"}] * (len(r.get("corners", [])) + 1)
+    cert = check(task, bad)
+    assert not cert["certified"]
+    assert any("exactCorners" in o["detail"] for o in cert["obligations"])
 
 
 # ---------------------------------------------------------------------------
