@@ -186,11 +186,14 @@ def start_pieces(start_region, goal: Polygon, h: float) -> List[Cell]:
     goal_cover = goal.buffer(GEOM_TOL)
     nx = max(1, int(math.ceil((xmax - xmin) / h)))
     ny = max(1, int(math.ceil((ymax - ymin) / h)))
+    # The outer cuts are the region's own bounds: xmin + (xmax - xmin) * nx / nx
+    # can round past xmax and shave an ulp off the start region.
+    xs = [xmin] + [xmin + (xmax - xmin) * i / nx for i in range(1, nx)] + [xmax]
+    ys = [ymin] + [ymin + (ymax - ymin) * j / ny for j in range(1, ny)] + [ymax]
     cells = []
     for i in range(nx):
         for j in range(ny):
-            sq = box(xmin + (xmax - xmin) * i / nx, ymin + (ymax - ymin) * j / ny,
-                     xmin + (xmax - xmin) * (i + 1) / nx, ymin + (ymax - ymin) * (j + 1) / ny)
+            sq = box(xs[i], ys[j], xs[i + 1], ys[j + 1])
             piece = start_region.intersection(sq)
             if piece.is_empty or piece.area <= 0:
                 continue
@@ -243,14 +246,21 @@ def observation_sets(cells: Sequence[Cell], eps_c: float) -> Observation:
     radius = max(eps_c, 1e-9)
     dil = [dilate(c.geom, radius) for c in cells]
     lines = unary_union([d.exterior for d in dil])
-    faces = shapely.get_parts(shapely.polygonize([lines]))
-    faces = list(faces[shapely.area(faces) > 0])
+    faces = _valid_faces(shapely.get_parts(shapely.polygonize([lines])))
     tree = shapely.STRtree(dil)
     members: List[List[int]] = [[] for _ in faces]
     if faces:
         reps = shapely.point_on_surface(np.array(faces, dtype=object))
+        touching: List[int] = [0] * len(faces)
         for f, h in zip(*tree.query(reps, predicate="within").tolist()):
             members[f].append(h)
+        for f, h in zip(*tree.query(reps, predicate="intersects").tolist()):
+            touching[f] += 1
+        # A face's interior point can still sit on a dilation's boundary (where
+        # collinear edges meet): then decide by area, or a cell is lost.
+        for f in range(len(faces)):
+            if not members[f] or touching[f] != len(members[f]):
+                members[f] = _members_by_area(faces[f], dil, tree)
     sets = [frozenset(m) for m in members]
     keep = [i for i, s in enumerate(sets) if s]
     faces = [faces[i] for i in keep]
@@ -266,6 +276,23 @@ def observation_sets(cells: Sequence[Cell], eps_c: float) -> Observation:
     for s in sets:
         owner.append(next(i for i, m in enumerate(maximal) if s <= m))
     return Observation(dil, faces, sets, maximal, owner)
+
+
+def _valid_faces(faces) -> List[Polygon]:
+    """Positive-area faces; an invalid one (a ring with a spike, from collinear
+    overlapping edges) is replaced by the polygons of its valid form."""
+    out: List[Polygon] = []
+    for f, ok in zip(faces, shapely.is_valid(faces).tolist()):
+        parts = [f] if ok else [g for g in shapely.get_parts(shapely.make_valid(f)) if g.geom_type == "Polygon"]
+        out.extend(g for g in parts if g.area > 0)
+    return out
+
+
+def _members_by_area(face: Polygon, dil: Sequence[Polygon], tree) -> List[int]:
+    """Dilations that contain the face, up to a relative 1e-9 of its area."""
+    a = face.area
+    return sorted(int(h) for h in tree.query(face, predicate="intersects")
+                  if dil[int(h)].intersection(face).area >= a * (1 - 1e-9))
 
 
 # ---------------------------------------------------------------------------
