@@ -321,7 +321,8 @@ def _goal_splits(A, B, goal) -> Dict[int, List[float]]:
     return out
 
 
-def _key(p) -> Tuple[float, float]:
+def point_key(p) -> Tuple[float, float]:
+    """A point rounded to 1e-9: how cells of one complex find shared vertices."""
     return (round(p[0], 9), round(p[1], 9))
 
 
@@ -419,7 +420,7 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
             i_out = ring_start + k
             i_in = ring_start + (k - 1) % m
             p = tuple(A[i_out])
-            vertex_index[_key(p)] = len(cells)
+            vertex_index[point_key(p)] = len(cells)
             vertex_edges[len(cells)] = (i_in, i_out)
             cells.append(Cell(VERTEX, ShPoint(p)))
         ring_start += m
@@ -435,15 +436,15 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     # keys; the rest (ray segments, and any piece GEOS noded differently)
     # fall back to the nearest boundary segment by midpoint.
     seg_of_key: Dict[Tuple, Optional[int]] = {}
-    memo: Dict[Tuple[float, float], Tuple[float, float]] = {}  # point -> _key(point)
+    memo: Dict[Tuple[float, float], Tuple[float, float]] = {}  # point -> point_key(point)
     for k, (p, q) in enumerate(bsegs):
-        kp = memo[p] if p in memo else memo.setdefault(p, _key(p))
-        kq = memo[q] if q in memo else memo.setdefault(q, _key(q))
+        kp = memo[p] if p in memo else memo.setdefault(p, point_key(p))
+        kq = memo[q] if q in memo else memo.setdefault(q, point_key(q))
         kk = (kp, kq) if kp < kq else (kq, kp)
         # Keys shared by two segments, or by both ends of a tiny one, are
         # ambiguous: those go to the nearest-segment query.
         seg_of_key[kk] = None if (kk in seg_of_key or kp == kq) else k
-    keys_of = [[[memo[p] if p in memo else memo.setdefault(p, _key(p)) for p in c] for c in rs]
+    keys_of = [[[memo[p] if p in memo else memo.setdefault(p, point_key(p)) for p in c] for c in rs]
                for rs in rings_of]
     all_segs = [(c[i], c[(i + 1) % len(c)]) for rs in rings_of for c in rs for i in range(len(c))]
     all_keys = [(ks[i], ks[(i + 1) % len(ks)]) for rk in keys_of for ks in rk for i in range(len(ks))]
@@ -568,8 +569,8 @@ def _add_contact_behaviour(space, cells, edge_cells, edge_ends, vertex_index, ve
     for s_idx, lst in pieces_on.items():
         s = surfaces[s_idx]
         beh = mech.edge_behaviour(cone, normal_of[s_idx], stop_of[s_idx], phi_of[s_idx])
-        va = vertex_index.get(_key(s.a))
-        vb = vertex_index.get(_key(s.b))
+        va = vertex_index.get(point_key(s.a))
+        vb = vertex_index.get(point_key(s.b))
         for j, (_, ec) in enumerate(lst):
             c = cells[ec]
             leave_face = getattr(c, "leave_face", None)

@@ -25,7 +25,7 @@ from shapely.ops import unary_union
 
 from . import certify as cert
 from .geometry import FreeSpace, GEOM_TOL
-from .projection import EDGE, FACE, VERTEX, backproject, build_complex
+from .projection import EDGE, FACE, VERTEX, backproject, build_complex, point_key
 from .task import Task
 
 SNAP_TOL = 1e-8
@@ -218,8 +218,10 @@ def build_witness(task: Task, space: FreeSpace, theta: float, states, target, go
         else:
             # A point on a one-way face boundary moves into the downstream
             # cell, which the graph reaches anyway; the checker verifies it.
-            hits = [h for h in hits if cx.cells[h].kind != FACE
-                    or cx.cells[h].geom.intersection(g).area > 1e-12]
+            # A wall piece that meets the area only at a vertex of F holds
+            # no state but that vertex, whose own cell is a hit.
+            vertices = {point_key(cx.cells[h].geom.coords[0]) for h in hits if cx.cells[h].kind == VERTEX}
+            hits = [h for h in hits if _holds_states(cx.cells[h], g, vertices)]
         start.update(hits)
     seen, todo = set(start), list(start)
     while todo:
@@ -250,6 +252,17 @@ def build_witness(task: Task, space: FreeSpace, theta: float, states, target, go
         else:
             pieces.append({"rank": rank, "points": [_qs(snapper(c.geom.coords[0]))]})
     return {"pieces": pieces}
+
+
+def _holds_states(cell, area, vertices) -> bool:
+    """Whether a complex cell that meets a state area holds states of its own."""
+    if cell.kind == FACE:
+        return cell.geom.intersection(area).area > 1e-12
+    if cell.kind == EDGE:
+        meet = cell.geom.intersection(area)
+        pts = [point_key(tuple(q)) for q in shapely.get_coordinates(meet).tolist()]
+        return meet.length > 0 or not pts or not all(q in vertices for q in pts)
+    return True
 
 
 def attach_witnesses(task: Task, strategy: dict, space: FreeSpace) -> int:

@@ -169,6 +169,34 @@ def test_exact_corners_must_match_the_corners(planned):
     assert any("exactCorners" in o["detail"] for o in cert["obligations"])
 
 
+def _shifted(task, dx: float, dy: float):
+    """The same task translated by (dx, dy): the same problem in other numbers."""
+    def sh(ring):
+        return tuple((x + dx, y + dy) for x, y in ring)
+    x0, y0, x1, y1 = task.workspace
+    return dataclasses.replace(task, obstacles=tuple(dataclasses.replace(o, points=sh(o.points)) for o in task.obstacles),
+                               workspace=(x0 + dx, y0 + dy, x1 + dx, y1 + dy), start=sh(task.start), goal=sh(task.goal))
+
+
+#: Variants of the reference tasks that once came back UNCERTIFIED though
+#: their strategies were sound: non-dyadic coordinates (start pieces shaved
+#: by rounding; a spiky observation face dropped) and a finer ε_c (a wall
+#: piece touching a start area only at a vertex of F taken as a start).
+VARIANTS = {
+    "fig10 shifted by (1/3, 0.7)": lambda: _shifted(load_example("lmt-fig10-biased-search"), 1 / 3, 0.7),
+    "fig11 with eps_c 2": lambda: dataclasses.replace(load_example("lmt-fig11-two-motions"), eps_c=2.0),
+}
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_reference_variants_certify(name):
+    task = VARIANTS[name]()
+    result = synthesize(task)
+    assert result.status == Status.EXACT_SOLUTION, (result.status, result.reason)
+    assert not [(o["kind"], o["level"], o["detail"]) for o in result.certificate["obligations"]
+                if o["verdict"] != "PROVED"]
+
+
 # ---------------------------------------------------------------------------
 # Mutants
 # ---------------------------------------------------------------------------
