@@ -251,16 +251,13 @@ def observation_sets(cells: Sequence[Cell], eps_c: float) -> Observation:
     members: List[List[int]] = [[] for _ in faces]
     if faces:
         reps = shapely.point_on_surface(np.array(faces, dtype=object))
-        touching: List[int] = [0] * len(faces)
-        for f, h in zip(*tree.query(reps, predicate="within").tolist()):
+        # Every dilation within a hair of the face's interior point: a
+        # superset of the cells the face is consistent with (which is the
+        # safe side), robust to sliver faces and to interior points that sit
+        # on a boundary where collinear dilation edges meet.
+        hair = 1e-9 * max(1.0, radius)
+        for f, h in zip(*tree.query(reps, predicate="dwithin", distance=hair).tolist()):
             members[f].append(h)
-        for f, h in zip(*tree.query(reps, predicate="intersects").tolist()):
-            touching[f] += 1
-        # A face's interior point can still sit on a dilation's boundary (where
-        # collinear edges meet): then decide by area, or a cell is lost.
-        for f in range(len(faces)):
-            if not members[f] or touching[f] != len(members[f]):
-                members[f] = _members_by_area(faces[f], dil, tree)
     sets = [frozenset(m) for m in members]
     keep = [i for i, s in enumerate(sets) if s]
     faces = [faces[i] for i in keep]
@@ -286,13 +283,6 @@ def _valid_faces(faces) -> List[Polygon]:
         parts = [f] if ok else [g for g in shapely.get_parts(shapely.make_valid(f)) if g.geom_type == "Polygon"]
         out.extend(g for g in parts if g.area > 0)
     return out
-
-
-def _members_by_area(face: Polygon, dil: Sequence[Polygon], tree) -> List[int]:
-    """Dilations that contain the face, up to a relative 1e-9 of its area."""
-    a = face.area
-    return sorted(int(h) for h in tree.query(face, predicate="intersects")
-                  if dil[int(h)].intersection(face).area >= a * (1 - 1e-9))
 
 
 # ---------------------------------------------------------------------------

@@ -180,11 +180,12 @@ def _shifted(task, dx: float, dy: float):
 
 #: Variants of the reference tasks that once came back UNCERTIFIED though
 #: their strategies were sound: non-dyadic coordinates (start pieces shaved
-#: by rounding; a spiky observation face dropped) and a finer ε_c (a wall
+#: by rounding; spiky or sliver observation faces dropped) and a finer ε_c (a wall
 #: piece touching a start area only at a vertex of F taken as a start).
 VARIANTS = {
     "fig10 shifted by (1/3, 0.7)": lambda: _shifted(load_example("lmt-fig10-biased-search"), 1 / 3, 0.7),
     "fig11 with eps_c 2": lambda: dataclasses.replace(load_example("lmt-fig11-two-motions"), eps_c=2.0),
+    "fig11 shifted by (0.1, 0.1)": lambda: _shifted(load_example("lmt-fig11-two-motions"), 0.1, 0.1),
 }
 
 
