@@ -167,8 +167,14 @@ def terminal_cells(space: FreeSpace, goal: Polygon, h: float):
             fine.extend(u0 + (u1 - u0) * j / k for j in range(1, k + 1))
         fine = [u for i, u in enumerate(fine) if i == 0 or u - fine[i - 1] > 1e-12]
         splits[e] = [u for u in fine if 0.0 < u < 1.0]
-        for u0, u1 in zip(fine[:-1], fine[1:]):
-            g = LineString([tuple(a + u0 * d), tuple(a + u1 * d)])
+        # The ends are the edge's own vertices: a + 1.0 * (b - a) can miss b by
+        # an ulp, and then the last interval no longer touches the vertex of F,
+        # so its Out(c, θ) misses the corner's motion (the closed cell, which
+        # the checker proves, includes it).  Inner points use the complex's
+        # formula (projection._split_boundary), so they are its vertices too.
+        pts = [tuple(be.a)] + [tuple(a + u * d) for u in fine[1:-1]] + [tuple(be.b)]
+        for p, q in zip(pts[:-1], pts[1:]):
+            g = LineString([p, q])
             cells.append(Cell("interval", g, goal_cover.covers(g)))
     for ring in space.rings:
         m = len(ring)

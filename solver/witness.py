@@ -37,7 +37,13 @@ class Snapper:
     def __init__(self, geo: cert.Geometry, extra_polys: Sequence[Sequence[cert.V]] = ()):
         self.geo = geo
         polys = [poly for poly, _ in geo.pieces] + [list(p) for p in extra_polys]
-        self.vertices = sorted({v for poly in polys for v in poly})
+        # The C-obstacles' own vertices come first: a cell's vertex can sit
+        # within SNAP_TOL of a vertex of F without being one (a start piece cut
+        # by the planner's F, rounded to SNAP_GRID), and snapping onto it would
+        # move the corner off the exact walls.
+        own = sorted({v for poly, _ in geo.pieces for v in poly})
+        self._own_vertices = len(own)
+        self.vertices = own + sorted({v for poly in polys for v in poly} - set(own))
         self.edges = [(poly[i], poly[(i + 1) % len(poly)]) for poly in polys for i in range(len(poly))
                       if len(poly) >= 2]
         xmin, ymin, xmax, ymax = geo.box
@@ -66,7 +72,10 @@ class Snapper:
         x, y = key
         near = np.flatnonzero((np.abs(self._vf[:, 0] - x) <= SNAP_TOL) & (np.abs(self._vf[:, 1] - y) <= SNAP_TOL))
         if len(near):
-            v = self.vertices[int(near[0])]
+            # An own vertex if there is one, else a cell's; the nearest of those.
+            group = near[near < self._own_vertices] if (near < self._own_vertices).any() else near
+            d2 = (self._vf[group, 0] - x) ** 2 + (self._vf[group, 1] - y) ** 2
+            v = self.vertices[int(group[int(np.argmin(d2))])]
             self.cache[key] = v
             return v
         exact = (Q(x), Q(y))

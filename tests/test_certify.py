@@ -186,6 +186,15 @@ VARIANTS = {
     "fig10 shifted by (1/3, 0.7)": lambda: _shifted(load_example("lmt-fig10-biased-search"), 1 / 3, 0.7),
     "fig11 with eps_c 2": lambda: dataclasses.replace(load_example("lmt-fig11-two-motions"), eps_c=2.0),
     "fig11 shifted by (0.1, 0.1)": lambda: _shifted(load_example("lmt-fig11-two-motions"), 0.1, 0.1),
+    # The last terminal interval of a wall ended an ulp short of the vertex of
+    # F (a + 1.0 * (b - a) != b), so its Out(c, θ) missed the corner's slide
+    # off the shoulder; the checker's closed interval includes the corner.
+    "fig17 shifted by (0.37, -0.21)": lambda: _shifted(load_example("lmt-fig17-sensing"), 0.37, -0.21),
+    "fig17 shifted by (0.123456, -0.654321)":
+        lambda: _shifted(load_example("lmt-fig17-sensing"), 0.123456, -0.654321),
+    # A start piece's vertex at the rounded vertex of F captured the witness's
+    # corner (the snapper took the first vertex within SNAP_TOL).
+    "fig11 shifted by (1/3, 0.7)": lambda: _shifted(load_example("lmt-fig11-two-motions"), 1 / 3, 0.7),
 }
 
 

@@ -206,6 +206,37 @@ def test_chamfered_peg_one_motion_straight_down():
         assert off <= math.radians(10), f"{math.degrees(p['direction']):.1f} deg is not straight down"
 
 
+@pytest.mark.parametrize("dx,dy", [(0.0, 0.0), (0.37, -0.21), (1 / 3, 0.7), (-0.77, 0.45)])
+def test_terminal_intervals_end_exactly_on_the_vertices_of_free_space(dx, dy):
+    """Each wall's intervals start and end on its own vertices (not an ulp off:
+    the last interval must touch the corner, or Out(c, θ) misses its motion),
+    and consecutive intervals share their end points."""
+    from solver.geometry import build_free_space
+
+    base = task_of("lmt-fig17-sensing")
+    sh = lambda ring: tuple((x + dx, y + dy) for x, y in ring)  # noqa: E731
+    ws = base.workspace
+    task = replace(base, obstacles=tuple(replace(o, points=sh(o.points)) for o in base.obstacles),
+                   workspace=(ws[0] + dx, ws[1] + dy, ws[2] + dx, ws[3] + dy),
+                   start=sh(base.start), goal=sh(base.goal))
+    space = build_free_space(task)
+    cells, _ = syn.terminal_cells(space, Polygon(task.goal), syn.default_resolution(task, space)[0])
+    intervals = [tuple(c.geom.coords) for c in cells if c.kind == "interval"]
+    k = 0
+    for ring in space.rings:
+        for e in ring:
+            if e.surface is None:
+                continue
+            run = []
+            while k < len(intervals) and (not run or intervals[k][0] == run[-1][1]) and intervals[k][0] != tuple(e.b):
+                run.append(intervals[k])
+                k += 1
+                if run[-1][1] == tuple(e.b):
+                    break
+            assert run and run[0][0] == tuple(e.a) and run[-1][1] == tuple(e.b), (e.a, e.b, run[:1], run[-1:])
+    assert k == len(intervals)
+
+
 def test_infeasible_sticky_is_proved_infeasible_quickly():
     task = task_of("infeasible-sticky")
     t0 = time.monotonic()
