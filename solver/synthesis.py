@@ -64,6 +64,9 @@ MAX_CANDIDATES = 360
 #: interval and every corner adds a cell, so many-edged tasks exceed it).
 MAX_TERMINAL_CELLS = 600
 MAX_START_PIECES = 160
+#: A start piece touches the contact cells of a direction's complex (built on
+#: the rounded F) that lie within this distance of it.
+START_CONTACT_TOL = 1e-8
 
 FAIL = None
 
@@ -184,6 +187,32 @@ def terminal_cells(space: FreeSpace, goal: Polygon, h: float):
             p = ShPoint(ring[k].a)
             cells.append(Cell("corner", p, goal_cover.covers(p)))
     return cells, splits
+
+
+def start_region_of(task: Task, space: FreeSpace):
+    """start ∩ F on the task's own C-obstacles, not on the planner's F.
+
+    The planner's F is rounded to ``geometry.SNAP_GRID``; carving the start
+    pieces from it puts their vertices and edges up to ~5e-10 off the walls
+    the checker sees: a rounded wall above the exact one leaves a sliver of
+    start ∩ F outside every piece (coverage fails), and a rounded corner
+    becomes a start-cell vertex next to the exact corner.  Here the
+    C-obstacles are the checker's exact convex pieces rounded once to doubles
+    (for a point robot: the task's own polygons), so the pieces' vertices are
+    the task's vertices or float intersections of its edges.
+    """
+    from .certify import c_obstacle_pieces
+
+    ws = box(*task.workspace)
+    if task.robot is None:
+        cobs = [Polygon(o.points) for o in task.obstacles]
+    else:
+        try:
+            cobs = [Polygon([(float(x), float(y)) for x, y in poly]) for poly, _ in c_obstacle_pieces(task)]
+        except ValueError:  # an obstacle the checker cannot split either: the planner's own sums
+            cobs = list(space.c_obstacles)
+    region = Polygon(task.start).intersection(ws)
+    return region.difference(unary_union(cobs)) if cobs else region
 
 
 def start_pieces(start_region, goal: Polygon, h: float) -> List[Cell]:
@@ -450,7 +479,12 @@ def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta,
             hit_any = [False] * len(geoms)
             pairs = []
             if len(geoms):
-                src, dst = ctree.query(geoms, predicate="intersects")
+                # Start pieces lie on the task's own walls, the complex on the
+                # rounded F (up to ~5e-10 apart): a resting piece must not
+                # lose its wall cells through that gap (more contacts only
+                # add outcomes).
+                src, dst = ctree.query(geoms, predicate="intersects") if resting else \
+                    ctree.query(geoms, predicate="dwithin", distance=START_CONTACT_TOL)
                 pairs.extend(zip(src.tolist(), contact_of[dst].tolist()))
                 if not resting:
                     # First contacts of free flight lie in the piece's sweep.
@@ -1068,7 +1102,7 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
     try:
         space = space or build_free_space(task)
         goal = Polygon(task.goal)
-        start_region = Polygon(task.start).intersection(space.region)
+        start_region = start_region_of(task, space)
         h_t, h_s = default_resolution(task, space)
         terminals, splits = terminal_cells(space, goal, h_t)
         start_area = start_region.area

@@ -195,6 +195,10 @@ VARIANTS = {
     # A start piece's vertex at the rounded vertex of F captured the witness's
     # corner (the snapper took the first vertex within SNAP_TOL).
     "fig11 shifted by (1/3, 0.7)": lambda: _shifted(load_example("lmt-fig11-two-motions"), 1 / 3, 0.7),
+    # Start pieces carved from the rounded F left a sliver of start ∩ F
+    # between the rounded and the exact floor outside every piece.
+    "fig15 shifted by (-5/3, -1/9)": lambda: _shifted(load_example("lmt-fig15-history"), -5 / 3, -1 / 9),
+    "fig10 shifted by (-5/3, -1/9)": lambda: _shifted(load_example("lmt-fig10-biased-search"), -5 / 3, -1 / 9),
 }
 
 
