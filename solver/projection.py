@@ -332,10 +332,11 @@ def _face_rings(faces) -> List[List[List[Tuple[float, float]]]]:
         return []
     rings, owner = shapely.get_rings(np.asarray(faces, dtype=object), return_index=True)
     coords, ring_of = shapely.get_coordinates(rings, return_index=True)
-    cuts = np.flatnonzero(np.diff(ring_of)) + 1
+    bounds = [0, *(np.flatnonzero(np.diff(ring_of)) + 1).tolist(), len(coords)]
+    pts = list(map(tuple, coords.tolist()))
     out: List[List[List[Tuple[float, float]]]] = [[] for _ in faces]
-    for f, pts in zip(owner.tolist(), np.split(coords, cuts)):
-        out[f].append(list(map(tuple, pts[:-1].tolist())))
+    for f, lo, hi in zip(owner.tolist(), bounds[:-1], bounds[1:]):
+        out[f].append(pts[lo:hi - 1])  # rings are closed: drop the repeated point
     return out
 
 
@@ -422,8 +423,11 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
             p = tuple(A[i_out])
             vertex_index[point_key(p)] = len(cells)
             vertex_edges[len(cells)] = (i_in, i_out)
-            cells.append(Cell(VERTEX, ShPoint(p)))
+            cells.append(Cell(VERTEX, None))
         ring_start += m
+    if cells:  # the vertex points, made in one batch
+        for c, g in zip(cells, shapely.points(A[: len(cells)])):
+            c.geom = g
 
     edge_cells: Dict[Tuple, int] = {}
     edge_ends: Dict[int, Tuple[Tuple[float, float], Tuple[float, float]]] = {}
