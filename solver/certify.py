@@ -221,11 +221,23 @@ def area2(poly: Sequence[V]) -> Q:
 
 
 def convex_ccw(poly: Sequence[V]) -> bool:
+    """A simple convex polygon, counter-clockwise (repeated vertices allowed).
+
+    Left turns alone also admit stars such as a pentagram, which wind twice:
+    the edge directions must go round exactly once, with no reversal.
+    """
     n = len(poly)
     if n < 3 or area2(poly) <= 0:
         return False
-    return all(cross(sub(poly[(i + 1) % n], poly[i]), sub(poly[(i + 2) % n], poly[(i + 1) % n])) >= 0
-               for i in range(n))
+    dirs = [e for e in (sub(poly[(i + 1) % n], poly[i]) for i in range(n)) if e != (0, 0)]
+    m = len(dirs)
+    for i in range(m):
+        e, f = dirs[i], dirs[(i + 1) % m]
+        c = cross(e, f)
+        if c < 0 or (c == 0 and dot(e, f) < 0):
+            return False
+    angles = [pang(e) for e in dirs]
+    return sum(1 for i in range(m) if angles[(i + 1) % m] < angles[i]) == 1
 
 
 def hull(points: Iterable[V]) -> List[V]:

@@ -211,6 +211,22 @@ def test_reference_variants_certify(name):
                 if o["verdict"] != "PROVED"]
 
 
+def test_convex_areas_are_simple():
+    """Observation areas are read as convex polygons; left turns alone would
+    admit a pentagram (it winds twice, so its signed area counts its middle
+    twice) and spikes."""
+    from solver.certify import convex_ccw, qv
+
+    star = [qv((math.cos(math.pi / 2 + k * 4 * math.pi / 5), math.sin(math.pi / 2 + k * 4 * math.pi / 5)))
+            for k in range(5)]
+    assert not convex_ccw(star)
+    assert not convex_ccw([qv(p) for p in [(0, 0), (2, 0), (1, 0), (1, 1)]])  # a spike
+    assert not convex_ccw([qv(p) for p in [(0, 1), (1, 1), (1, 0), (0, 0)]])  # clockwise
+    for ok in ([(0, 0), (1, 0), (1, 1), (0, 1)], [(1, 0), (1, 1), (0, 1), (0, 0)],
+               [(0, 0), (1, 0), (2, 0), (2, 1), (0, 1)], [(0, 0), (1, 0), (1, 0), (1, 1), (0, 1)]):
+        assert convex_ccw([qv(p) for p in ok]), ok
+
+
 # ---------------------------------------------------------------------------
 # Mutants
 # ---------------------------------------------------------------------------
