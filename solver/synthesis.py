@@ -892,8 +892,43 @@ def convex_polygons(geom) -> List[Polygon]:
         if not p.interiors and _exactly_convex(p):
             out.append(p)
         else:
-            out.extend(t for t in shapely.constrained_delaunay_triangles(p).geoms if t.area > 0)
+            tris = [shapely.orient_polygons(t, exterior_cw=False)
+                    for t in shapely.constrained_delaunay_triangles(p).geoms if t.area > 0]
+            out.extend(Polygon(r) for r in _merge_convex([list(t.exterior.coords)[:-1] for t in tris]))
     return [shapely.orient_polygons(p, exterior_cw=False) for p in out]
+
+
+def _merge_convex(rings: List[List[Tuple[float, float]]]) -> List[List[Tuple[float, float]]]:
+    """Greedy Hertel–Mehlhorn: join CCW pieces across shared edges while the
+    union stays convex in exact arithmetic (the checker's own test), so a
+    region needs far fewer convex pieces than triangles.  The vertices stay
+    the input's, so shared boundaries with other regions are untouched."""
+    from .certify import convex_ccw, qv
+
+    alive = {i: r for i, r in enumerate(rings)}
+    changed = True
+    while changed:
+        changed = False
+        owner: Dict[Tuple, int] = {}
+        for i, r in alive.items():
+            for k in range(len(r)):
+                owner[(r[k], r[(k + 1) % len(r)])] = i
+        used = set()
+        for (u, v), i in list(owner.items()):
+            j = owner.get((v, u))
+            if j is None or i == j or i in used or j in used or i not in alive or j not in alive:
+                continue
+            a, b = alive[i], alive[j]
+            ia, jb = a.index(u), b.index(v)
+            a_rot = a[ia + 1:] + a[:ia + 1]  # v ... u
+            b_rot = b[jb + 1:] + b[:jb + 1]  # u ... v
+            merged = a_rot + b_rot[1:-1]
+            if len(set(merged)) == len(merged) and convex_ccw([qv(p) for p in merged]):
+                alive[i] = merged
+                del alive[j]
+                used.update((i, j))
+                changed = True
+    return list(alive.values())
 
 
 def _exactly_convex(p: Polygon) -> bool:
