@@ -570,3 +570,24 @@ def test_degenerate_witness_piece_does_not_crash_the_planner():
     assert res.status in (Status.EXACT_SOLUTION, Status.UNCERTIFIED, Status.INFEASIBLE)
     if res.status is Status.EXACT_SOLUTION:
         assert res.certified
+
+
+@pytest.mark.parametrize("ring", [
+    [(0, 0), (4, 0), (4, 1), (1, 1), (1, 3), (0, 3)],               # an L
+    [(0, 0), (3, 0), (3, 3), (2, 3), (2, 1), (1, 1), (1, 3), (0, 3)],  # a U
+    [(0, 0), (2, 0), (3, 1), (2, 2), (0, 2), (-1, 1)],              # convex hexagon
+])
+def test_convex_pieces_tile_the_region_and_are_few(ring):
+    """Policy areas: convex by the checker's exact test, tiling the region
+    exactly, and merged far below the triangle count."""
+    from solver.certify import convex_ccw, qv
+
+    region = Polygon(ring)
+    pieces = syn.convex_polygons(region)
+    assert all(convex_ccw([qv(p) for p in list(q.exterior.coords)[:-1]]) for q in pieces)
+    assert abs(sum(q.area for q in pieces) - region.area) < 1e-12
+    assert unary_union(pieces).symmetric_difference(region).area < 1e-12
+    triangles = len(ring) - 2
+    assert len(pieces) < triangles or len(pieces) == 1
+    if convex_ccw([qv(p) for p in ring]):
+        assert len(pieces) == 1
