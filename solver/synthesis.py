@@ -903,8 +903,6 @@ def _merge_convex(rings: List[List[Tuple[float, float]]]) -> List[List[Tuple[flo
     union stays convex in exact arithmetic (the checker's own test), so a
     region needs far fewer convex pieces than triangles.  The vertices stay
     the input's, so shared boundaries with other regions are untouched."""
-    from .certify import convex_ccw, qv
-
     alive = {i: r for i, r in enumerate(rings)}
     changed = True
     while changed:
@@ -923,12 +921,24 @@ def _merge_convex(rings: List[List[Tuple[float, float]]]) -> List[List[Tuple[flo
             a_rot = a[ia + 1:] + a[:ia + 1]  # v ... u
             b_rot = b[jb + 1:] + b[:jb + 1]  # u ... v
             merged = a_rot + b_rot[1:-1]
-            if len(set(merged)) == len(merged) and convex_ccw([qv(p) for p in merged]):
+            # Two convex pieces glued along an edge: only the turns at its
+            # ends can fail (exact test there; the checker re-tests it all).
+            if _left_turn(a_rot[-2], u, b_rot[1]) and _left_turn(b_rot[-2], v, a_rot[1]) \
+                    and len(set(merged)) == len(merged):
                 alive[i] = merged
                 del alive[j]
                 used.update((i, j))
                 changed = True
     return list(alive.values())
+
+
+def _left_turn(a, b, c) -> bool:
+    """a → b → c turns left or goes straight on (exact on the doubles)."""
+    from fractions import Fraction as F
+
+    (ax, ay), (bx, by), (cx, cy) = ((F(x), F(y)) for x, y in (a, b, c))
+    cr = (bx - ax) * (cy - by) - (by - ay) * (cx - bx)
+    return cr > 0 or (cr == 0 and (bx - ax) * (cx - bx) + (by - ay) * (cy - by) > 0)
 
 
 def _exactly_convex(p: Polygon) -> bool:
