@@ -440,16 +440,21 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     # keys; the rest (ray segments, and any piece GEOS noded differently)
     # fall back to the nearest boundary segment by midpoint.
     seg_of_key: Dict[Tuple, Optional[int]] = {}
-    memo: Dict[Tuple[float, float], Tuple[float, float]] = {}  # point -> point_key(point)
+    memo: Dict[Tuple[float, float], Tuple[float, float]] = {}
+
+    def key_of(p):  # point_key, once per distinct point
+        k = memo.get(p)
+        if k is None:
+            k = memo[p] = point_key(p)
+        return k
+
     for k, (p, q) in enumerate(bsegs):
-        kp = memo[p] if p in memo else memo.setdefault(p, point_key(p))
-        kq = memo[q] if q in memo else memo.setdefault(q, point_key(q))
+        kp, kq = key_of(p), key_of(q)
         kk = (kp, kq) if kp < kq else (kq, kp)
         # Keys shared by two segments, or by both ends of a tiny one, are
         # ambiguous: those go to the nearest-segment query.
         seg_of_key[kk] = None if (kk in seg_of_key or kp == kq) else k
-    keys_of = [[[memo[p] if p in memo else memo.setdefault(p, point_key(p)) for p in c] for c in rs]
-               for rs in rings_of]
+    keys_of = [[[key_of(p) for p in c] for c in rs] for rs in rings_of]
     all_segs = [(c[i], c[(i + 1) % len(c)]) for rs in rings_of for c in rs for i in range(len(c))]
     all_keys = [(ks[i], ks[(i + 1) % len(ks)]) for rk in keys_of for ks in rk for i in range(len(ks))]
     nearest_all = np.full(len(all_segs), -1)
@@ -763,6 +768,20 @@ def backproject(cx: Complex) -> Preimage:
     return Preimage(complex=cx, strong=strong, weak=weak)
 
 
+def reachable(cx: Complex, start: Iterable[int]) -> List[int]:
+    """Cells reachable from ``start`` in the transition graph (``start``
+    included), sorted."""
+    seen = set(start)
+    todo = list(seen)
+    while todo:
+        v = todo.pop()
+        for w in cx.cells[v].succ:
+            if w not in seen:
+                seen.add(w)
+                todo.append(w)
+    return sorted(seen)
+
+
 def forward_project(cx: Complex, geom, *, at_rest_on_boundary: bool = False) -> ForwardProjection:
     """Forward projection of a point, segment or polygon under the command.
 
@@ -777,15 +796,7 @@ def forward_project(cx: Complex, geom, *, at_rest_on_boundary: bool = False) -> 
     start = cx.locate(geom)
     if at_rest_on_boundary:
         start = [i for i in start if cx.cells[i].kind != FACE]
-    seen = set(start)
-    todo = list(start)
-    while todo:
-        v = todo.pop()
-        for w in cx.cells[v].succ:
-            if w not in seen:
-                seen.add(w)
-                todo.append(w)
-    reached = sorted(seen)
+    reached = reachable(cx, start)
     cells = cx.cells
     rest = [v for v in reached if cells[v].may_stop and not cells[v].bad]
     escape = any(cells[v].bad and "workspace" in cells[v].reason for v in reached)

@@ -51,7 +51,7 @@ from shapely.ops import polygonize, unary_union
 
 from . import mechanics as mech
 from .geometry import FreeSpace, GEOM_TOL, build_free_space
-from .projection import DEFAULT_ETA, FACE, build_complex, reach_summary
+from .projection import DEFAULT_ETA, FACE, build_complex, point_key, reach_summary
 from .task import Task
 
 FORMAT_VERSION = "1"
@@ -371,8 +371,7 @@ class _CellIndex:
         self.corner_of = {}
         for i, c in enumerate(cells):
             if c.kind == "corner":
-                x, y = c.geom.coords[0]
-                self.corner_of[(round(x, 9), round(y, 9))] = i
+                self.corner_of[point_key(c.geom.coords[0])] = i
 
     def of_rest(self, geoms: Sequence) -> List[Optional[int]]:
         """The terminal cell holding each rest cell (a corner point, or the
@@ -381,8 +380,7 @@ class _CellIndex:
         segs = []
         for k, g in enumerate(geoms):
             if g.geom_type == "Point":
-                x, y = g.coords[0]
-                out[k] = self.corner_of.get((round(x, 9), round(y, 9)))
+                out[k] = self.corner_of.get(point_key(g.coords[0]))
             else:
                 segs.append(k)
         if segs and len(self.intervals):
@@ -934,24 +932,18 @@ def _merge_convex(rings: List[List[Tuple[float, float]]]) -> List[List[Tuple[flo
 
 def _left_turn(a, b, c) -> bool:
     """a → b → c turns left or goes straight on (exact on the doubles)."""
-    from fractions import Fraction as F
+    from .certify import cross, dot, qv, sub
 
-    (ax, ay), (bx, by), (cx, cy) = ((F(x), F(y)) for x, y in (a, b, c))
-    cr = (bx - ax) * (cy - by) - (by - ay) * (cx - bx)
-    return cr > 0 or (cr == 0 and (bx - ax) * (cx - bx) + (by - ay) * (cy - by) > 0)
+    e, f = sub(qv(b), qv(a)), sub(qv(c), qv(b))
+    cr = cross(e, f)
+    return cr > 0 or (cr == 0 and dot(e, f) > 0)
 
 
 def _exactly_convex(p: Polygon) -> bool:
-    """Convex in exact arithmetic on the float coordinates (what the checker sees)."""
-    from fractions import Fraction
+    """Convex in exact arithmetic on the float coordinates: the checker's own test."""
+    from .certify import convex_ccw, qv
 
-    pts = [(Fraction(x), Fraction(y)) for x, y in list(p.exterior.coords)[:-1]]
-    n = len(pts)
-    for i in range(n):
-        (ax, ay), (bx, by), (cx, cy) = pts[i], pts[(i + 1) % n], pts[(i + 2) % n]
-        if (bx - ax) * (cy - by) - (by - ay) * (cx - bx) < 0:
-            return False
-    return n >= 3
+    return convex_ccw([qv(q) for q in list(p.exterior.coords)[:-1]])
 
 
 def _areas(geom) -> List[dict]:

@@ -25,7 +25,7 @@ from shapely.ops import unary_union
 
 from . import certify as cert
 from .geometry import FreeSpace, GEOM_TOL
-from .projection import EDGE, FACE, VERTEX, backproject, build_complex, point_key
+from .projection import EDGE, FACE, VERTEX, backproject, build_complex, point_key, reachable
 from .task import Task
 
 SNAP_TOL = 1e-8
@@ -232,17 +232,11 @@ def build_witness(task: Task, space: FreeSpace, theta: float, states, target, go
             vertices = {point_key(cx.cells[h].geom.coords[0]) for h in hits if cx.cells[h].kind == VERTEX}
             hits = [h for h in hits if _holds_states(cx.cells[h], g, vertices)]
         start.update(hits)
-    seen, todo = set(start), list(start)
-    while todo:
-        v = todo.pop()
-        for w in cx.cells[v].succ:
-            if w not in seen:
-                seen.add(w)
-                todo.append(w)
+    seen = reachable(cx, start)
     if not seen or not all(pre.strong[v] for v in seen):
         return None
     pieces = []
-    for v in sorted(seen):
+    for v in seen:
         c = cx.cells[v]
         rank = cx.scc_of[v]
         if c.kind == FACE:
