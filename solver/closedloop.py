@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, List, Optional
 
 import numpy as np
 import shapely
 from shapely.geometry import Point as ShPoint, Polygon
 
+from .frame import Frame
 from .geometry import FreeSpace, build_free_space
 from .simulate import DamperWorld, simulate_motion, standard_histories
 from .task import Task
@@ -53,6 +54,13 @@ class SimulationReport:
     mean_time: float
     wall_time: float
     failures: List[RunFailure] = field(default_factory=list)
+
+    def scaled(self, k: float) -> "SimulationReport":
+        """The same report with its positions multiplied by ``k``."""
+        def pt(p):
+            return (p[0] * k, p[1] * k)
+        return replace(self, failures=[replace(f, start=pt(f.start), positions=[pt(p) for p in f.positions])
+                                       for f in self.failures])
 
     @property
     def success_rate(self) -> float:
@@ -99,6 +107,11 @@ def simulate_strategy(task: Task, strategy: dict, executor_factory: Callable, ru
     goal (within ``GOAL_TOL``); a fault, an escape, a timeout, too many
     motions or a ``done`` outside the goal is a failure.
     """
+    frame = Frame.of(task)
+    if not frame.identity:  # simulated in the task's frame (solver.frame), like the planning
+        report = simulate_strategy(frame.task_in(task), frame.strategy_in(strategy), executor_factory, runs,
+                                   seed=seed, dt=dt, keep_failures=keep_failures)
+        return report.scaled(frame.unit)
     t_wall = time.monotonic()
     rng = np.random.default_rng(seed)
     space = space or build_free_space(task)

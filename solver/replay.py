@@ -62,6 +62,7 @@ from shapely.geometry import Point as ShPoint, Polygon
 from shapely.ops import nearest_points, unary_union
 
 from .closedloop import GOAL_TOL, sample_starts
+from .frame import Frame, scale_counterexample
 from .geometry import FreeSpace, build_free_space
 from .simulate import DamperWorld, bang_bang, constant, random_walk, simulate_motion, switching
 from .task import Task
@@ -384,6 +385,10 @@ def replay_counterexample(task: Task, strategy: dict, cex: dict, executor_factor
     """
     if not cex or "start" not in cex:
         return False
+    frame = Frame.of(task)
+    if not frame.identity:  # replayed in the task's frame (solver.frame), like the planning
+        return replay_counterexample(frame.task_in(task), frame.strategy_in(strategy),
+                                     scale_counterexample(cex, 1.0 / frame.unit), executor_factory)
     ctx = _Context(task, strategy, space, executor_factory)
     start = (float(cex["start"].get("x", 0.0)), float(cex["start"].get("y", 0.0)))
     if not ctx.is_start(start):
@@ -441,6 +446,20 @@ def make_replay(task: Task, strategy: dict, space: Optional[FreeSpace] = None, *
     Each call simulates at most ``budget_runs`` motions and returns the
     first failing execution as a Counterexample dict, or None.
     """
+    frame = Frame.of(task)
+    if not frame.identity:  # searched in the task's frame (solver.frame), like the planning
+        inner = make_replay(frame.task_in(task), frame.strategy_in(strategy),
+                            executor_factory=executor_factory, seed=seed, budget_runs=budget_runs)
+
+        def in_frame(p):
+            v = _vec(p)
+            return None if v is None else (frame.to_frame(v[0]), frame.to_frame(v[1]))
+
+        def replay_scaled(kind, level, region, point, observation) -> Optional[dict]:
+            cex = inner(kind, level, region, in_frame(point), in_frame(observation))
+            return None if cex is None else scale_counterexample(cex, frame.unit)
+
+        return replay_scaled
     ctx = _Context(task, strategy, space, executor_factory)
 
     def replay(kind, level, region, point, observation) -> Optional[dict]:

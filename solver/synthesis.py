@@ -50,6 +50,7 @@ from shapely.geometry import LineString, Point as ShPoint, Polygon, box
 from shapely.ops import polygonize, unary_union
 
 from . import mechanics as mech
+from .frame import Frame
 from .geometry import FreeSpace, GEOM_TOL, build_free_space
 from .projection import DEFAULT_ETA, FACE, build_complex, point_key, reach_summary
 from .task import Task
@@ -1008,7 +1009,11 @@ def task_hash(task: Task) -> str:
 
 def extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s, directions,
             class_of, members, *, eta, true_t=None, true_s=None) -> dict:
-    """Strategy dict (proto3 JSON form of finemotion.v1.Strategy) from a model."""
+    """Strategy dict (proto3 JSON form of finemotion.v1.Strategy) from a model.
+
+    ``task`` is in its planning frame (solver.frame), where the nominal speed
+    is one frame unit per second; scaled back, one task length unit per second.
+    """
     from .witness import PlaceSnapper
 
     opts = task.options
@@ -1080,15 +1085,10 @@ def _cells_json(cells: Sequence[Cell], places=None) -> List[dict]:
 # Driver
 # ---------------------------------------------------------------------------
 
-def _certify(task, strategy, space, stats, check, report, t0, time_left, cancel) -> dict:
+def _certify(task, strategy, stats, check, report, t0, time_left, cancel) -> dict:
+    """The independent check of ``strategy`` on the task as given (not its frame)."""
     from . import certify as checker
-    from .witness import attach_witnesses
 
-    check()
-    ts = time.monotonic()
-    report(Progress("witness", elapsed=ts - t0))
-    stats["witness_failures"] = attach_witnesses(task, strategy, space)
-    stats["witness_time"] = time.monotonic() - ts
     check()
     ts = time.monotonic()
     report(Progress("certify", elapsed=ts - t0))
@@ -1127,6 +1127,12 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
     t0 = time.monotonic()
     opts = task.options
     limit = opts.time_limit_seconds if time_limit is None else time_limit
+    # Plan in the task's frame (solver.frame): all tolerances below are stated
+    # for that size; the strategy is scaled back exactly before it is checked.
+    frame = Frame.of(task)
+    given, task = task, frame.task_in(task)
+    if not frame.identity:
+        space = None
     report = progress or (lambda p: None)
     stats: Dict[str, float] = {}
 
@@ -1150,7 +1156,7 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
             h_s *= 1.2
         directions = candidate_directions(space, task.eps_v, opts.directions, opts.stop_speed_fraction)
         stats.update(terminal_cells=len(terminals), start_pieces=len(starts),
-                     directions=len(directions), start_area=start_area)
+                     directions=len(directions), start_area=start_area * frame.unit ** 2)
         report(Progress("geometry", cells=len(terminals) + len(starts), directions=len(directions),
                         elapsed=time.monotonic() - t0))
         out_t, out_s = out_table(space, terminals, starts, splits, directions, task.eps_v, goal,
@@ -1194,9 +1200,19 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
             strategy = extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s,
                                directions, class_of, members, eta=eta,
                                true_t=true_tables[0], true_s=true_tables[1])
+            if certify:
+                from .witness import attach_witnesses
+
+                check()
+                ts = time.monotonic()
+                report(Progress("witness", elapsed=ts - t0))
+                stats["witness_failures"] = attach_witnesses(task, strategy, space)
+                stats["witness_time"] = time.monotonic() - ts
+            strategy = frame.strategy_out(strategy)
+            strategy.update(taskHash=task_hash(given), taskName=given.name)
             certificate = None
             if certify:
-                certificate = _certify(task, strategy, space, stats, check, report, t0,
+                certificate = _certify(given, strategy, stats, check, report, t0,
                                        max(0.1, limit - (time.monotonic() - t0)), cancel)
             stats["total_time"] = time.monotonic() - t0
             status = Status.EXACT_SOLUTION

@@ -26,10 +26,16 @@ from shapely.geometry import Polygon, box
 
 from finemotion.v1 import task_pb2
 from solver import task as tm
+from solver.frame import length_unit
 
 #: Friction coefficients above this are treated as input errors: mu = 100 is
 #: already a friction angle of 89.4 degrees, i.e. everything sticks.
 MAX_FRICTION = 100.0
+#: The floating-point range lengths may span (any unit of length): coordinates
+#: within ±MAX_MAGNITUDE and a workspace side of at least MIN_SIDE keep every
+#: quantity the planner derives, in its frame (solver.frame), a normal double.
+MAX_MAGNITUDE = 1e30
+MIN_SIDE = 1e-30
 
 
 class FieldViolation(NamedTuple):
@@ -82,9 +88,13 @@ class Limits:
         Upper bounds for ``options.max_motions`` and ``options.directions``.
     max_time_limit_seconds : float
         Upper bound for ``options.time_limit_seconds``.
-    max_abs_coordinate : float
-        Largest accepted coordinate magnitude; beyond it the fixed-precision
-        snapping grid of the geometry would lose too many digits.
+    max_coordinate_units : float
+        Largest accepted coordinate magnitude, in the task's length units
+        (``solver.frame.length_unit``: the power of two that brings the
+        workspace's larger side into [16, 32)).  Beyond it the planner's
+        snapping grid, 1e-9 units, would fall below the coordinates' own
+        floating-point resolution.  Relative, so a task and the same task
+        in other units of length are accepted alike.
     """
 
     max_vertices_per_polygon: int = 256
@@ -93,7 +103,7 @@ class Limits:
     max_motions: int = 8
     max_directions: int = 720
     max_time_limit_seconds: float = 600.0
-    max_abs_coordinate: float = 1e6
+    max_coordinate_units: float = 2.0 ** 20
 
 
 _DEFAULT_LIMITS = Limits()
@@ -111,26 +121,35 @@ def _check_number(path: str, value: float, out: list[FieldViolation]) -> bool:
     return True
 
 
-def _check_ring(path: str, points, limits: Limits, out: list[FieldViolation]) -> Optional[Polygon]:
+def _check_ring(path: str, points, limits: Limits, out: list[FieldViolation],
+                unit: Optional[float]) -> Optional[Polygon]:
     """Check that ``points`` (repeated Vec2 at ``path``) form a simple polygon.
 
-    Returns the shapely polygon when it is valid, else ``None``.
+    ``unit`` is the task's length unit (None when the workspace is unusable,
+    then only the floating-point range is checked).  Returns the shapely
+    polygon when it is valid, else ``None``.
     """
+    bound = MAX_MAGNITUDE if unit is None else min(MAX_MAGNITUDE, limits.max_coordinate_units * unit)
     n = len(points)
     if n > limits.max_vertices_per_polygon:
         # Checked first so that an oversized polygon costs no geometry work.
         out.append(FieldViolation(path, f"too many vertices: {n} > limit {limits.max_vertices_per_polygon}"))
         return None
     ok = True
+    far = 0
     for i, p in enumerate(points):
         for axis in ("x", "y"):
             value = getattr(p, axis)
             if not _check_number(f"{path}[{i}].{axis}", value, out):
                 ok = False
-            elif abs(value) > limits.max_abs_coordinate:
-                out.append(FieldViolation(
-                    f"{path}[{i}].{axis}",
-                    f"magnitude {abs(value):g} exceeds limit {limits.max_abs_coordinate:g}"))
+            elif abs(value) > bound and (far := far + 1) > 1:  # one violation per polygon is enough
+                ok = False
+            elif abs(value) > bound:
+                why = (f"outside the supported range ±{MAX_MAGNITUDE:g}" if unit is None or bound == MAX_MAGNITUDE
+                       else f"more than {limits.max_coordinate_units:g} times the task's length unit "
+                            f"({unit:g}, from the workspace size) from the origin; move the task nearer "
+                            "the origin or enlarge the workspace")
+                out.append(FieldViolation(f"{path}[{i}].{axis}", f"magnitude {abs(value):g} is {why}"))
                 ok = False
     if n < 3:
         out.append(FieldViolation(path, f"a polygon needs at least 3 points, got {n}"))
@@ -184,7 +203,12 @@ def _check_workspace(msg, out: list[FieldViolation]) -> Optional[Polygon]:
             ok = False
             continue
         for axis in ("x", "y"):
-            ok &= _check_number(f"workspace.{corner}.{axis}", getattr(getattr(ws, corner), axis), out)
+            value = getattr(getattr(ws, corner), axis)
+            if _check_number(f"workspace.{corner}.{axis}", value, out) and abs(value) > MAX_MAGNITUDE:
+                out.append(FieldViolation(f"workspace.{corner}.{axis}",
+                                          f"magnitude {abs(value):g} is outside the supported range ±{MAX_MAGNITUDE:g}"))
+                ok = False
+            ok &= math.isfinite(value)
     if not ok:
         return None
     for axis in ("x", "y"):
@@ -193,6 +217,9 @@ def _check_workspace(msg, out: list[FieldViolation]) -> Optional[Polygon]:
             out.append(FieldViolation(
                 "workspace", f"min.{axis} ({lo:g}) must be less than max.{axis} ({hi:g})"))
             ok = False
+    if ok and max(ws.max.x - ws.min.x, ws.max.y - ws.min.y) < MIN_SIDE:
+        out.append(FieldViolation("workspace", f"smaller than the supported {MIN_SIDE:g} on both sides"))
+        ok = False
     return box(ws.min.x, ws.min.y, ws.max.x, ws.max.y) if ok else None
 
 
@@ -271,26 +298,27 @@ def validate_task(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> list[
     if total > limits.max_total_vertices:
         out.append(FieldViolation("task", f"too many vertices in total: {total} > limit {limits.max_total_vertices}"))
 
+    workspace = _check_workspace(msg, out)
+    unit = None if workspace is None else length_unit(workspace.bounds)
+
     if msg.HasField("robot"):
-        _check_ring("robot.points", msg.robot.points, limits, out)
+        _check_ring("robot.points", msg.robot.points, limits, out, unit)
 
     if len(msg.obstacles) > limits.max_obstacles:
         # Do not spend time on each of an excessive number of obstacles.
         out.append(FieldViolation("obstacles", f"too many obstacles: {len(msg.obstacles)} > limit {limits.max_obstacles}"))
     else:
         for i, obstacle in enumerate(msg.obstacles):
-            _check_ring(f"obstacles[{i}].points", obstacle.points, limits, out)
+            _check_ring(f"obstacles[{i}].points", obstacle.points, limits, out, unit)
             if obstacle.HasField("friction"):
                 _check_friction(f"obstacles[{i}].friction", obstacle.friction, out)
-
-    workspace = _check_workspace(msg, out)
 
     regions = {}
     for name in ("start", "goal"):
         if not msg.HasField(name):
             out.append(FieldViolation(name, "required"))
         else:
-            regions[name] = _check_ring(f"{name}.points", getattr(msg, name).points, limits, out)
+            regions[name] = _check_ring(f"{name}.points", getattr(msg, name).points, limits, out, unit)
     if workspace is not None:
         start, goal = regions.get("start"), regions.get("goal")
         if start is not None and not start.intersects(workspace):

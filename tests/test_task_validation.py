@@ -156,7 +156,45 @@ def test_nan_from_json_is_rejected():
 def test_coordinate_too_large():
     msg = fig10()
     msg.goal.points[1].x = 2e6
-    rejected(msg, "goal.points[1].x", "exceeds limit")
+    rejected(msg, "goal.points[1].x", "times the task's length unit")
+
+
+def _scaled(msg, k):
+    out = task_pb2.Task()
+    out.CopyFrom(msg)
+    for ring in [out.start.points, out.goal.points] + [o.points for o in out.obstacles]:
+        for p in ring:
+            p.x, p.y = p.x * k, p.y * k
+    for corner in (out.workspace.min, out.workspace.max):
+        corner.x, corner.y = corner.x * k, corner.y * k
+    out.uncertainty.position *= k
+    return out
+
+
+@pytest.mark.parametrize("k", [1e-5, 1e-3, 1e3, 1e5])
+def test_coordinate_bound_is_relative_to_the_task_size(k):
+    # The bound is 2**20 length units: the same far-off coordinate is refused
+    # at every scale, and the task itself is accepted at every scale.
+    assert validate_task(_scaled(fig10(), k)) == []
+    far = fig10()
+    far.goal.points[1].x = 2e6
+    rejected(_scaled(far, k), "goal.points[1].x", "times the task's length unit")
+
+
+def test_translated_far_from_the_origin_is_accepted_within_the_bound():
+    msg = fig10()
+    for ring in [msg.start.points, msg.goal.points] + [o.points for o in msg.obstacles]:
+        for p in ring:
+            p.x += 1e6
+    msg.workspace.min.x += 1e6
+    msg.workspace.max.x += 1e6
+    assert validate_task(msg) == []
+
+
+def test_floating_range_is_bounded():
+    msg = fig10()
+    msg.workspace.max.x = 1e31
+    rejected(msg, "workspace.max.x", "supported range")
 
 
 # --- rejections: polygons ------------------------------------------------------------
