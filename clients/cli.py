@@ -689,7 +689,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         upto = max(list(result.infeasible_motions) or [max_motions])
         out["reason"] = (f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
                          f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
-                         f"no strategy written")
+                         f"no strategy written" + (f"; {result.abstraction}" if getattr(result, "abstraction", "") else ""))
         code = EXIT_INFEASIBLE
         lines.append(f"task {name}: INFEASIBLE — {out['reason']} ({seconds:.1f} s)")
     elif status == Status.TIMEOUT:

@@ -1,12 +1,17 @@
 """Closed-loop Monte-Carlo validation of a strategy (issue: synthesis §5).
 
 Runs a robot-side executor (``clients.executor.Executor`` or anything with
-its ``start``/``step`` interface, passed in so that ``solver`` does not depend
-on ``clients``) against the independent damper simulator of
+its ``start``/``step`` interface, built as ``factory(strategy, nominal_speed=s)``
+with the speed the simulation drives at, and passed in so that ``solver``
+does not depend on ``clients``) against the independent damper simulator of
 :mod:`solver.simulate`: random starts in the start region (its corners and
 edges included), a fresh error history for every motion (constant at the
 cone's edges, switching, random-walk, bang-bang) and sensing error up to
 ε_c, a share of it exactly on the ε_c circle.
+
+The simulation runs in the task's frame (:mod:`solver.frame`), so its
+tolerances and time step mean the same at every scale; reported positions
+are in the task's units, failure texts in the frame's.
 
 Two ways of ending a motion are exercised: most runs let the simulator apply
 the stop rule (the same rule, with the strategy's own threshold and settle
@@ -125,7 +130,7 @@ def simulate_strategy(task: Task, strategy: dict, executor_factory: Callable, ru
     successes, motions_total, time_total = 0, 0, 0.0
     failures: List[RunFailure] = []
     for run, s in enumerate(starts):
-        ex = executor_factory(strategy)
+        ex = executor_factory(strategy, nominal_speed=speed)
         p = np.array(s, dtype=float)
         positions = [tuple(p)]
         hist_names = []

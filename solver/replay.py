@@ -195,7 +195,7 @@ class _Context:
 
     def decide(self, observations: Sequence[Vec]) -> _Decision:
         """The executor's decision after ``observations`` (start, then one per ended motion)."""
-        ex = self.factory(self.strategy)
+        ex = self.factory(self.strategy, nominal_speed=self.speed)
         try:
             d = ex.start(tuple(observations[0]))
         except Exception as err:  # noqa: BLE001 - any refusal of the start observation is a fault

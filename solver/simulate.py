@@ -1173,7 +1173,8 @@ def simulate_motion(space, start, theta: float, eps_v: float, history: Callable,
         The stop rule: speed below ``stop_speed_fraction * speed`` for
         ``settle_time``.
     max_time : float, optional
-        Timeout; default :data:`MAX_TIME_DIAGONALS` workspace diagonals / speed.
+        Timeout; default :data:`MAX_TIME_DIAGONALS` workspace diagonals / speed,
+        plus twice the settle time.
     stop_when : callable, optional
         ``stop_when(t, p, v) -> bool`` evaluated at the end of every step;
         True ends the motion with status ``'stopped'``.
@@ -1198,7 +1199,9 @@ def simulate_motion(space, start, theta: float, eps_v: float, history: Callable,
     if not (dt > 0 and speed > 0 and settle_time >= 0):
         raise ValueError("dt and speed must be positive, settle_time non-negative")
     if max_time is None:
-        max_time = _default_max_time(world, speed)
+        # The stop rule needs settle_time after the part comes to rest, however
+        # fast it got there (a fast robot on a small part is not a timeout).
+        max_time = _default_max_time(world, speed) + 2 * settle_time
     p = np.array([float(start[0]), float(start[1])])
     if not np.all(np.isfinite(p)):
         raise ValueError("start must be finite")

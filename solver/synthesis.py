@@ -106,6 +106,8 @@ class SynthesisResult:
     stats: Dict[str, float] = field(default_factory=dict)
     #: The independent checker's certificate (proto JSON of Certificate).
     certificate: Optional[dict] = None
+    #: For INFEASIBLE: how fine the abstraction was against the task's smallest feature.
+    abstraction: str = ""
 
     @property
     def certified(self) -> bool:
@@ -1107,6 +1109,22 @@ def default_resolution(task: Task, space: FreeSpace) -> Tuple[float, float]:
     return h_t, h_s
 
 
+def abstraction_note(space: FreeSpace, h_t: float, h_s: float, unit: float = 1.0) -> str:
+    """How fine the abstraction was, against the task's smallest feature.
+
+    An INFEASIBLE answer holds for this class of strategies (DESIGN §4): it
+    says so, with the interval and piece sizes in the task's own units and
+    the shortest C-surface edge (the smallest feature the cells must resolve).
+    """
+    feature = min((sf.length for sf in space.surfaces), default=math.inf)
+    finer = h_t <= feature
+    return (f"abstraction: terminal intervals of at most {h_t * unit:.3g} and start pieces of at most "
+            f"{h_s * unit:.3g} (task units), {'finer' if finer else 'coarser'} than the smallest feature "
+            f"(the shortest C-surface edge, {feature * unit:.3g}); every C-surface edge is split at its "
+            "own ends, so features are resolved exactly, and a finer subdivision or more directions "
+            "can only find more")
+
+
 def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
                progress: Optional[Callable[[Progress], None]] = None,
                cancel: Optional[threading.Event] = None,
@@ -1226,9 +1244,10 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
             return SynthesisResult(status, strategy, motions=L, reason=reason,
                                    infeasible_motions=infeasible, stats=stats, certificate=certificate)
         stats["total_time"] = time.monotonic() - t0
+        note = abstraction_note(space, h_t, h_s, frame.unit)
         return SynthesisResult(Status.INFEASIBLE, None, reason=(
-            f"no strategy with at most {opts.max_motions} motion(s) within the limits"),
-            infeasible_motions=infeasible, stats=stats)
+            f"no strategy with at most {opts.max_motions} motion(s) within the limits; {note}"),
+            infeasible_motions=infeasible, stats=stats, abstraction=note)
     except _Stop as stop:
         stats["total_time"] = time.monotonic() - t0
         return SynthesisResult(stop.status, None, reason=stop.reason, stats=stats)

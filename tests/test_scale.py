@@ -1,0 +1,142 @@
+"""No absolute lengths: a task in any unit of length gets the same answer.
+
+* Every reference task scaled by 1e-5, 1e-3, 1e3 and 1e5, and translated by
+  1e6, plans to the same verdict and number of motions as at scale 1, is
+  certified by the checker on the scaled task itself, and succeeds in every
+  closed-loop run of the simulator on that task.
+* A power-of-two scaling is exact: the strategy of the scaled task is the
+  scaled strategy, number for number (solver.frame).
+* The strategy mapping scales every point a real strategy carries.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from clients.executor import Executor
+from solver.closedloop import simulate_strategy
+from solver.frame import Frame, length_unit, scale_strategy
+from solver.synthesis import Status, synthesize
+from solver.taskmodel import parse_task_json
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+REFERENCE = sorted(p.stem for p in EXAMPLES.glob("*.json"))
+RUNS = 100
+
+
+def transformed(doc: dict, k: float, shift: float = 0.0) -> dict:
+    """The task document with lengths times ``k`` and C-space shifted by ``shift``."""
+    d = copy.deepcopy(doc)
+
+    def moved(p):
+        return {"x": p.get("x", 0.0) * k + shift, "y": p.get("y", 0.0) * k + shift}
+
+    if "robot" in d:
+        d["robot"]["points"] = [{"x": p.get("x", 0.0) * k, "y": p.get("y", 0.0) * k} for p in d["robot"]["points"]]
+    for poly in d["obstacles"] + [d["start"], d["goal"]]:
+        poly["points"] = [moved(p) for p in poly["points"]]
+    d["workspace"] = {"min": moved(d["workspace"]["min"]), "max": moved(d["workspace"]["max"])}
+    d.setdefault("uncertainty", {})["position"] = d["uncertainty"].get("position", 0.0) * k
+    return d
+
+
+def load(doc: dict):
+    return parse_task_json(json.dumps(doc))[1]
+
+
+@functools.lru_cache(maxsize=None)
+def reference(name: str):
+    doc = json.loads((EXAMPLES / f"{name}.json").read_text())
+    return doc, synthesize(load(doc))
+
+
+def _all_succeed(task, strategy) -> bool:
+    report = simulate_strategy(task, strategy, Executor, RUNS, seed=3)
+    assert report.runs == RUNS
+    return report.successes == RUNS
+
+
+@pytest.mark.parametrize("variant", [(1e-5, 0.0), (1e-3, 0.0), (1e3, 0.0), (1e5, 0.0), (1.0, 1e6)],
+                         ids=["x1e-5", "x1e-3", "x1e3", "x1e5", "shift1e6"])
+@pytest.mark.parametrize("name", REFERENCE)
+def test_same_answer_at_every_scale(name, variant):
+    doc, base = reference(name)
+    assert base.status in (Status.EXACT_SOLUTION, Status.INFEASIBLE), base.reason
+    task = load(transformed(doc, *variant))
+    result = synthesize(task)
+    assert (result.status, result.motions) == (base.status, base.motions), result.reason
+    if result.status == Status.EXACT_SOLUTION:
+        assert result.certified
+        assert _all_succeed(task, result.strategy)
+    else:
+        assert "finer than the smallest feature" in result.reason
+
+
+def test_closed_loop_runs_of_a_scaled_strategy_succeed_like_the_original():
+    # The simulator is scale-free too: at scale 1e-5 the reference strategy,
+    # scaled by hand, succeeds exactly as often as at scale 1 (the closed
+    # loop used to time out on every run of a small task).
+    doc, base = reference("lmt-fig10-biased-search")
+    small = load(transformed(doc, 2.0 ** -17))
+    strategy = scale_strategy(base.strategy, 2.0 ** -17)
+    at_one = simulate_strategy(load(doc), base.strategy, Executor, 60, seed=1)
+    scaled = simulate_strategy(small, strategy, Executor, 60, seed=1)
+    assert at_one.successes == scaled.successes == 60
+    assert scaled.mean_motions == at_one.mean_motions
+
+
+def _without_hash(strategy: dict) -> dict:
+    return {k: v for k, v in strategy.items() if k not in ("taskHash",)}
+
+
+def test_power_of_two_scaling_is_exact():
+    doc, base = reference("lmt-fig11-two-motions")
+    k = 2.0 ** -17
+    result = synthesize(load(transformed(doc, k)))
+    assert result.certified
+    assert _without_hash(result.strategy) == _without_hash(scale_strategy(base.strategy, k))
+
+
+def _points(node, path=""):
+    """Every {x, y} point anywhere in a JSON tree, with its path."""
+    if isinstance(node, dict):
+        if set(node) <= {"x", "y"} and node:
+            yield path, node
+            return
+        for key, value in node.items():
+            yield from _points(value, f"{path}.{key}")
+    elif isinstance(node, list):
+        for i, value in enumerate(node):
+            yield from _points(value, f"{path}[{i}]")
+
+
+def test_scale_strategy_scales_every_point():
+    _, base = reference("lmt-fig17-sensing")
+    k = 2.0 ** 5
+    scaled = scale_strategy(base.strategy, k)
+    before, after = dict(_points(base.strategy)), dict(_points(scaled))
+    assert before.keys() == after.keys() and len(before) > 100
+    for path, p in before.items():
+        q = after[path]
+        for axis in ("x", "y"):
+            if isinstance(p.get(axis), str):  # an exact "p/q"
+                from fractions import Fraction
+                assert Fraction(q[axis]) == Fraction(p[axis]) * k, path
+            else:
+                assert q.get(axis, 0.0) == p.get(axis, 0.0) * k, path
+    assert scale_strategy(scaled, 1 / k) == base.strategy
+    assert scaled["assumptions"]["positionUncertainty"] == base.strategy["assumptions"]["positionUncertainty"] * k
+
+
+@pytest.mark.parametrize("side", [1e-30, 3e-7, 1.0, 16.0, 31.999, 32.0, 1e30])
+def test_length_unit_brings_the_workspace_into_the_frame(side):
+    unit = length_unit((0.0, 0.0, side, side / 3))
+    assert math.frexp(unit)[0] == 0.5  # a power of two
+    assert 16.0 <= side / unit < 32.0
+    assert Frame(unit).identity == (16.0 <= side < 32.0)
