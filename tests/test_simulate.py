@@ -399,7 +399,16 @@ def test_timeout(fig10):
 def test_default_max_time_scales_with_the_workspace(floor):
     out = simulate_motion(floor, (0.0, 0.0), -math.pi / 2, 0.3, switching([0.3, -0.3], 0.5))
     assert out.status == "timeout"
-    assert out.time == pytest.approx(sim.MAX_TIME_DIAGONALS * math.hypot(20, 10), abs=0.011)
+    # Plus twice the settle time, which the stop rule needs however fast the part is.
+    assert out.time == pytest.approx(sim.MAX_TIME_DIAGONALS * math.hypot(20, 10) + 2 * sim.DEFAULT_SETTLE_TIME,
+                                     abs=0.011)
+
+
+def test_a_fast_part_that_comes_to_rest_is_not_a_timeout(floor):
+    # At a speed that crosses the workspace in far less than the settle time,
+    # the motion still ends by the stop rule.
+    out = simulate_motion(floor, (0.0, 1.0), -math.pi / 2, 0.0, constant(0.0), speed=1e4)
+    assert out.status == "stopped"
 
 
 def test_history_values_are_clipped_to_the_cone(fig10):
