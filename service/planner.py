@@ -459,10 +459,10 @@ class PlannerServicer(planner_pb2_grpc.PlannerServiceServicer):
         task, rename, strategy = _with_request_violations(bad, lambda: self._task_and_strategy(call, request))
         cancel = call.cancel
 
-        def executor(s):
+        def executor(s, **kwargs):
             if cancel.is_set():  # checked before every run
                 raise _SimulationCancelled()
-            return Executor(s)
+            return Executor(s, **kwargs)
 
         def job():
             space = self._free_space(task, rename)
