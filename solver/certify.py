@@ -62,6 +62,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import time
 from gmpy2 import mpq as Q
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
@@ -694,15 +695,103 @@ class Geometry:
 
 
 # ---------------------------------------------------------------------------
-# Exact mechanics (DESIGN §1), for a rational cone
+# The control cone, with exact containment
 # ---------------------------------------------------------------------------
 
+#: Largest |direction| (radians) the checker accepts: cos and sin of a double
+#: this small are computed by every libm to within a few ulps, so the robot's
+#: command vector is the one checked here up to far less than η/4.
+MAX_DIRECTION = 4 * math.pi
+#: Largest cone widening (radians) a strategy may ask for.  Any widening is
+#: conservative (the cone only grows) as long as the cone stays narrower
+#: than a half-plane, which cone_of verifies exactly.
+MAX_WIDENING = 0.1
+
+
+def _sin_upper(x: Q) -> Q:
+    """Rational s >= sin(x) for x >= 0: a Taylor partial sum ending on a + term.
+
+    For x >= 0 the partial sums of the series of sin and cos alternate
+    around the function (integrate cos t <= 1 repeatedly), so a sum ending
+    on a + term bounds it from above and one ending on a − term from below.
+    """
+    term = total = x
+    for i in range(1, 25):  # term i has sign (-1)^i; 24 is even
+        term = -term * x * x / ((2 * i) * (2 * i + 1))
+        total += term
+    return total
+
+
+def _cos_lower(x: Q) -> Q:
+    """Rational c <= cos(x) for x >= 0: a Taylor partial sum ending on a − term."""
+    term = total = Q(1)
+    for i in range(1, 26):  # term i has sign (-1)^i; 25 is odd
+        term = -term * x * x / ((2 * i - 1) * (2 * i))
+        total += term
+    return total
+
+
+def tan_upper(a: Q) -> Optional[Q]:
+    """A rational T >= tan(a) for 0 <= a < π/2, or None when none is found."""
+    if a < 0 or a > 2:
+        return None
+    a = Q(math.ceil(a * 2 ** 48), 2 ** 48)  # a' >= a with a short denominator; tan grows
+    c = _cos_lower(a)
+    if c <= 0:
+        return None
+    return _sin_upper(a) / c
+
+
+def turns_at_least(u: V, v: V, a: Q, t_a: Optional[Q]) -> bool:
+    """The counter-clockwise angle from u to v lies in [a, π) (exact; t_a >= tan(a), a < π/2)."""
+    c, d = cross(u, v), dot(u, v)
+    if c <= 0:
+        return False  # angle 0 or >= π
+    if d <= 0:
+        return True  # angle >= π/2 > a
+    return t_a is not None and c >= t_a * d  # tan(angle) = c/d >= tan(a)
+
+
+def command_vector(theta: float) -> V:
+    """The unit command the executor issues for ``theta`` (its cos and sin, as exact rationals)."""
+    return (Q(math.cos(theta)), Q(math.sin(theta)))
+
+
 def cone_of(theta: float, eps_v: float, eta: float) -> Arc:
+    """Rational arc that contains every direction within ε_v of the command.
+
+    The command is the executor's vector (cos θ, sin θ) (``command_vector``).
+    The arc's edge vectors are computed in floating point at ±(ε_v + η/2)
+    from the reduced angle atan2(sin θ, cos θ) ∈ (−π, π]; then it is
+    verified exactly that each edge turns away from the command by at least
+    ε_v + η/4 (cross and dot products against a rational upper bound of
+    tan(ε_v + η/4) from Taylor partial sums), and that the arc is narrower
+    than a half-plane.  So no rounding can shrink the cone below K(θ): the
+    η/4 left over absorbs any libm's rounding of the executor's own cos and
+    sin.  Raises ValueError when θ is not finite or |θ| > MAX_DIRECTION,
+    ArithmeticError when the containment cannot be verified.
+    """
+    if not math.isfinite(theta) or abs(theta) > MAX_DIRECTION:
+        raise ValueError(f"direction {theta!r} is not a finite angle within ±4π")
+    if not (math.isfinite(eta) and 0 <= eta <= MAX_WIDENING):
+        raise ValueError(f"cone widening {eta!r} is outside [0, {MAX_WIDENING}]")
+    c = command_vector(theta)
+    base = math.atan2(math.sin(theta), math.cos(theta))
     h = eps_v + eta / 2
-    lo = (Q(math.cos(theta - h)), Q(math.sin(theta - h)))
-    hi = (Q(math.cos(theta + h)), Q(math.sin(theta + h)))
+    lo = (Q(math.cos(base - h)), Q(math.sin(base - h)))
+    hi = (Q(math.cos(base + h)), Q(math.sin(base + h)))
+    need = Q(eps_v) + Q(eta) / 4
+    t_need = tan_upper(need)
+    if not (turns_at_least(lo, c, need, t_need) and turns_at_least(c, hi, need, t_need)
+            and cross(lo, hi) > 0):
+        raise ArithmeticError(f"the rational cone for direction {theta!r} could not be verified "
+                              "to contain the control cone")
     return arc(lo, hi)
 
+
+# ---------------------------------------------------------------------------
+# Exact mechanics (DESIGN §1), for a rational cone
+# ---------------------------------------------------------------------------
 
 def stop_tangent(mu: Q, s: float) -> Optional[Q]:
     """Upper bound on tan(stop angle); None when every push may stop."""
@@ -1339,6 +1428,355 @@ def fmt(p: V) -> str:
 
 
 # ---------------------------------------------------------------------------
+# Validation of the strategy's numbers, before any obligation
+# ---------------------------------------------------------------------------
+
+#: Strategy format versions the checker implements (absent or "" counts as "1").
+FORMAT_VERSIONS = ("", "1")
+#: Predicate kinds the checker implements (absent counts as STICK, as for the executor).
+STICK_KINDS = (None, "PREDICATE_KIND_STICK", 1)
+#: What the executor uses when a STICK predicate omits its numbers
+#: (clients.executor.DEFAULT_SPEED_THRESHOLD / DEFAULT_SETTLE_TIME; a test keeps them equal).
+EXECUTOR_SPEED_THRESHOLD = 0.05
+EXECUTOR_SETTLE_TIME = 0.2
+#: Shortest settle time accepted: the executor ends a motion once the low
+#: speed has lasted settle − 1e-12 s, so a shorter one fires at any speed.
+MIN_SETTLE_TIME = 1e-9
+#: Longest exact-number string ("p/q" or decimal) accepted, in characters.
+MAX_RATIONAL_CHARS = 4000
+#: Longest list accepted anywhere in a strategy (a sanity bound of the checker's own).
+MAX_LIST = 200_000
+#: Coordinates must lie within this factor of the task's extent.
+MAX_COORD_FACTOR = 1e6
+#: Invalid fields listed in a certificate (the rest are counted).
+MAX_LISTED_PROBLEMS = 20
+
+#: An exact number: an integer, a decimal or "p/q" with q > 0 (no exponents, signs or spaces elsewhere).
+_EXACT_RE = re.compile(r"-?[0-9]+(?:/[0-9]*[1-9][0-9]*|\.[0-9]+)?")
+
+
+class _Validator:
+    """Collects (field path, reason) for every strategy value the checker may not use."""
+
+    def __init__(self, task: Task):
+        self.task = task
+        self.problems: List[Tuple[str, str]] = []
+        ext = max([abs(float(v)) for v in task.workspace] + [1.0, float(task.eps_c)])
+        self.max_coord = MAX_COORD_FACTOR * ext
+
+    def bad(self, path: str, reason: str) -> None:
+        self.problems.append((path, reason))
+
+    def obj(self, v, path: str) -> dict:
+        """A message (dict); absent means empty."""
+        if v is None:
+            return {}
+        if not isinstance(v, dict):
+            self.bad(path, f"must be an object, got {type(v).__name__}")
+            return {}
+        return v
+
+    def lst(self, v, path: str) -> list:
+        if v is None:
+            return []
+        if not isinstance(v, list):
+            self.bad(path, f"must be a list, got {type(v).__name__}")
+            return []
+        if len(v) > MAX_LIST:
+            self.bad(path, f"has {len(v)} entries, more than the checker's limit {MAX_LIST}")
+            return []
+        return v
+
+    def double(self, v, path: str, default: Optional[float] = None) -> Optional[float]:
+        """A finite double: a JSON number whose value is a double (absent: ``default``)."""
+        if v is None:
+            if default is None:
+                self.bad(path, "required")
+            return default
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.bad(path, f"must be a finite number, got {v!r}"[:200])
+            return None
+        if isinstance(v, int):
+            if abs(v) > 2 ** 53 or float(v) != v:
+                self.bad(path, f"integer {v} is not exactly a double"[:200])
+                return None
+            v = float(v)
+        if not math.isfinite(v):
+            self.bad(path, f"must be a finite number, got {v!r}")
+            return None
+        return v
+
+    def integer(self, v, path: str, lo: int, hi: int, default: Optional[int] = None) -> Optional[int]:
+        if v is None:
+            if default is None:
+                self.bad(path, "required")
+            return default
+        if isinstance(v, bool) or not isinstance(v, int):
+            self.bad(path, f"must be an integer, got {v!r}"[:200])
+            return None
+        if not lo <= v <= hi:
+            self.bad(path, f"must lie in [{lo}, {hi}], got {v}"[:200])
+            return None
+        return v
+
+    def coord(self, v, path: str) -> Optional[float]:
+        x = self.double(v, path, 0.0)
+        if x is not None and abs(x) > self.max_coord:
+            self.bad(path, f"{x!r} is beyond the task's extent × {MAX_COORD_FACTOR:g}")
+            return None
+        return x
+
+    def vec(self, v, path: str) -> Optional[Tuple[float, float]]:
+        v = self.obj(v, path)
+        x, y = self.coord(v.get("x"), f"{path}.x"), self.coord(v.get("y"), f"{path}.y")
+        return None if x is None or y is None else (x, y)
+
+    def exact(self, v, path: str) -> Optional[V]:
+        """An ExactPoint: both coordinates decimal or "p/q" strings of bounded length."""
+        v = self.obj(v, path)
+        out = []
+        for k in ("x", "y"):
+            s = v.get(k)
+            p = f"{path}.{k}"
+            if not isinstance(s, str):
+                self.bad(p, "required: an exact number as a string (decimal or \"p/q\")" if s is None
+                         else f"must be a string (decimal or \"p/q\"), got {type(s).__name__}")
+                return None
+            if len(s) > MAX_RATIONAL_CHARS:
+                self.bad(p, f"exact number of {len(s)} characters, more than {MAX_RATIONAL_CHARS}")
+                return None
+            if not _EXACT_RE.fullmatch(s):
+                self.bad(p, f"not a decimal or \"p/q\" number: {s[:40]!r}")
+                return None
+            q = Q(s)
+            if abs(q) > self.max_coord:
+                self.bad(p, f"{float(q):.6g} is beyond the task's extent × {MAX_COORD_FACTOR:g}")
+                return None
+            out.append(q)
+        return (out[0], out[1])
+
+    def agrees(self, exact: Optional[V], double: Optional[Tuple[float, float]], path: str) -> None:
+        """An exact point and the double stated for it differ by at most an ulp per coordinate."""
+        if exact is None or double is None:
+            return
+        for q, d, k in zip(exact, double, "xy"):
+            if abs(q - Q(d)) > Q(math.ulp(d)):
+                self.bad(f"{path}.{k}", f"exact value {float(q)!r} disagrees with its double {d!r} "
+                                        "by more than rounding")
+
+    def polygon(self, v, path: str) -> None:
+        pts = self.lst(self.obj(v, path).get("points"), f"{path}.points")
+        if len(pts) < 3:
+            self.bad(f"{path}.points", f"a polygon needs at least 3 points, got {len(pts)}")
+        for i, p in enumerate(pts):
+            self.vec(p, f"{path}.points[{i}]")
+
+    def area(self, v, path: str) -> None:
+        v = self.obj(v, path)
+        self.polygon(v.get("exterior"), f"{path}.exterior")
+        for i, h in enumerate(self.lst(v.get("holes"), f"{path}.holes")):
+            self.polygon(h, f"{path}.holes[{i}]")
+
+    def region(self, v, path: str) -> int:
+        """A Region message; returns its number of pieces (as region_cells reads them)."""
+        v = self.obj(v, path)
+        intervals = self.lst(v.get("intervals"), f"{path}.intervals")
+        for i, s in enumerate(intervals):
+            sp = f"{path}.intervals[{i}]"
+            s = self.obj(s, sp)
+            a, b = self.vec(s.get("a"), f"{sp}.a"), self.vec(s.get("b"), f"{sp}.b")
+            if ("exactA" in s) != ("exactB" in s):
+                self.bad(sp, "exactA and exactB must be given together")
+            elif "exactA" in s:
+                self.agrees(self.exact(s["exactA"], f"{sp}.exactA"), a, f"{sp}.exactA")
+                self.agrees(self.exact(s["exactB"], f"{sp}.exactB"), b, f"{sp}.exactB")
+        corners = self.lst(v.get("corners"), f"{path}.corners")
+        doubles = [self.vec(c, f"{path}.corners[{i}]") for i, c in enumerate(corners)]
+        exact = self.lst(v.get("exactCorners"), f"{path}.exactCorners")
+        if exact and len(exact) != len(corners):
+            self.bad(f"{path}.exactCorners", f"{len(exact)} exact corners for {len(corners)} corners")
+        elif exact:
+            for i, (e, d) in enumerate(zip(exact, doubles)):
+                self.agrees(self.exact(e, f"{path}.exactCorners[{i}]"), d, f"{path}.exactCorners[{i}]")
+        areas = self.lst(v.get("areas"), f"{path}.areas")
+        for i, a in enumerate(areas):
+            self.area(a, f"{path}.areas[{i}]")
+        return len(intervals) + len(corners) + len(areas)
+
+    def predicate(self, v, path: str) -> None:
+        v = self.obj(v, path)
+        opts = self.task.options
+        kind = v.get("kind")
+        if kind not in STICK_KINDS:
+            self.bad(f"{path}.kind", f"predicate kind {kind!r} is not implemented by the checker (STICK only)"[:200])
+        s = self.double(v.get("speedThreshold"), f"{path}.speedThreshold", EXECUTOR_SPEED_THRESHOLD)
+        if s is not None and not 0 < s < 1:
+            self.bad(f"{path}.speedThreshold", f"must lie strictly between 0 and 1 (a fraction of the "
+                                               f"nominal speed), got {s!r}")
+        t = self.double(v.get("settleTime"), f"{path}.settleTime", EXECUTOR_SETTLE_TIME)
+        if t is not None and not MIN_SETTLE_TIME <= t <= opts.settle_time:
+            self.bad(f"{path}.settleTime", f"must lie in [{MIN_SETTLE_TIME:g}, {opts.settle_time!r}] "
+                                           f"(at most the task's settleTime), got {t!r}")
+        d = self.double(v.get("maxDuration"), f"{path}.maxDuration", 0.0)
+        if d:
+            self.bad(f"{path}.maxDuration", f"a duration bound ({d!r}) is not proved by the checker "
+                                            "(0 or absent only)")
+        if v.get("goal") is not None:
+            self.polygon(v.get("goal"), f"{path}.goal")
+
+    def assumptions(self, v, path: str) -> None:
+        v = self.obj(v, path)
+        opts = self.task.options
+        w = self.double(v.get("coneWidening"), f"{path}.coneWidening", MIN_WIDENING)
+        if w is not None and not 0 <= w <= MAX_WIDENING:
+            self.bad(f"{path}.coneWidening", f"must lie in [0, {MAX_WIDENING}], got {w!r}")
+        s = self.double(v.get("stopSpeedFraction"), f"{path}.stopSpeedFraction", 0.0)
+        if s is not None and not 0 <= s < 1:
+            self.bad(f"{path}.stopSpeedFraction", f"must lie in [0, 1), got {s!r}")
+        t = self.double(v.get("settleTime"), f"{path}.settleTime", 0.0)
+        if t is not None and not 0 <= t <= opts.settle_time:
+            self.bad(f"{path}.settleTime", f"must lie in [0, {opts.settle_time!r}] (at most the task's "
+                                           f"settleTime), got {t!r}")
+        n = self.double(v.get("nominalSpeed"), f"{path}.nominalSpeed", 1.0)
+        if n is not None and n != 1.0:
+            self.bad(f"{path}.nominalSpeed", f"settle times are stated at unit nominal speed; got {n!r}")
+        # Records only (the checker uses the task's ε_c, ε_v, μ and its own ball): finite, not negative.
+        for k in ("positionUncertainty", "velocityAngle", "friction"):
+            x = self.double(v.get(k), f"{path}.{k}", 0.0)
+            if x is not None and x < 0:
+                self.bad(f"{path}.{k}", f"must not be negative, got {x!r}")
+        self.integer(v.get("ballSides"), f"{path}.ballSides", 0, 1 << 20, 0)
+        if not isinstance(v.get("timeVaryingError", False), bool):
+            self.bad(f"{path}.timeVaryingError", "must be true or false")
+
+    def policy_region(self, v, path: str, n_cells: int) -> None:
+        v = self.obj(v, path)
+        obs = self.lst(v.get("observation"), f"{path}.observation")
+        if not obs:
+            self.bad(f"{path}.observation", "a policy region needs at least one observation area")
+        for i, a in enumerate(obs):
+            self.area(a, f"{path}.observation[{i}]")
+        done = v.get("done", False)
+        if not isinstance(done, bool):
+            self.bad(f"{path}.done", f"must be true or false, got {done!r}"[:200])
+        th = self.double(v.get("direction"), f"{path}.direction", 0.0)
+        if th is not None and abs(th) > MAX_DIRECTION:
+            self.bad(f"{path}.direction", f"{th!r} lies beyond ±4π (the checker reduces directions "
+                                          f"only within ±{MAX_DIRECTION:.6f})")
+        si = self.obj(v.get("safeInterval"), f"{path}.safeInterval")
+        self.double(si.get("lo"), f"{path}.safeInterval.lo", 0.0)
+        self.double(si.get("hi"), f"{path}.safeInterval.hi", 0.0)
+        m = self.double(v.get("margin"), f"{path}.margin", 0.0)
+        if m is not None and m < 0:
+            self.bad(f"{path}.margin", f"must not be negative, got {m!r}")
+        if not done:
+            self.predicate(v.get("predicate"), f"{path}.predicate")
+        seen = set()
+        for i, c in enumerate(self.lst(v.get("consistentCells"), f"{path}.consistentCells")):
+            cp = f"{path}.consistentCells[{i}]"
+            if isinstance(c, bool) or not isinstance(c, int):
+                self.bad(cp, f"must be an integer, got {c!r}"[:200])
+            elif not 0 <= c < n_cells:
+                self.bad(cp, f"index {c} is outside the level's {n_cells} cells")
+            elif c in seen:
+                self.bad(cp, f"cell {c} is listed twice")
+            else:
+                seen.add(c)
+        pieces = self.lst(self.obj(v.get("witness"), f"{path}.witness").get("pieces"), f"{path}.witness.pieces")
+        for i, p in enumerate(pieces):
+            pp = f"{path}.witness.pieces[{i}]"
+            p = self.obj(p, pp)
+            self.integer(p.get("rank"), f"{pp}.rank", -(1 << 31), (1 << 31) - 1, 0)
+            pts = self.lst(p.get("points"), f"{pp}.points")
+            if not pts:
+                self.bad(f"{pp}.points", "a witness piece needs at least one point")
+            for j, q in enumerate(pts):
+                self.exact(q, f"{pp}.points[{j}]")
+
+    def strategy(self, s) -> None:
+        if not isinstance(s, dict):
+            self.bad("strategy", f"must be an object, got {type(s).__name__}")
+            return
+        fv = s.get("formatVersion", "")
+        if fv not in FORMAT_VERSIONS:
+            self.bad("formatVersion", f"format version {fv!r} is not implemented by the checker "
+                                      f"(it implements {FORMAT_VERSION!r})"[:200])
+        for k in ("taskHash", "taskName"):
+            if not isinstance(s.get(k, ""), str):
+                self.bad(k, "must be a string")
+        self.assumptions(s.get("assumptions"), "assumptions")
+        levels = self.lst(s.get("levels"), "levels")
+        if not levels:
+            self.bad("levels", "a strategy needs at least one level")
+        limit = self.task.options.max_motions
+        if limit > 0 and len(levels) > limit:
+            self.bad("levels", f"{len(levels)} levels (motions), more than the task's maxMotions {limit}")
+        for li, lv in enumerate(levels):
+            lp = f"levels[{li}]"
+            lv = self.obj(lv, lp)
+            want = len(levels) - li
+            self.integer(lv.get("level"), f"{lp}.level", want, want, want)
+            n_sub = self.region(lv.get("subgoal"), f"{lp}.subgoal")
+            cells = self.lst(lv.get("cells"), f"{lp}.cells")
+            for ci, c in enumerate(cells):
+                self.region(c, f"{lp}.cells[{ci}]")
+            policy = self.lst(lv.get("policy"), f"{lp}.policy")
+            if not policy:
+                self.bad(f"{lp}.policy", "a level needs at least one policy region")
+            for ri, pol in enumerate(policy):
+                self.policy_region(pol, f"{lp}.policy[{ri}]", len(cells) if cells else n_sub)
+        if s.get("goal") is not None:
+            self.region(s.get("goal"), "goal")
+
+
+def validate_strategy(task: Task, strategy) -> List[Tuple[str, str]]:
+    """Every strategy value the checker may not use, as (field path, reason).
+
+    Run by :func:`check` before any obligation; a non-empty answer makes
+    every obligation UNKNOWN.  The checker trusts no number it is handed:
+    doubles must be finite doubles (coordinates within ``MAX_COORD_FACTOR``
+    × the task's extent), directions within ±``MAX_DIRECTION``, the cone
+    widening within [0, ``MAX_WIDENING``], exact numbers decimal or "p/q"
+    strings of at most ``MAX_RATIONAL_CHARS`` characters that agree with
+    the doubles stated for them to within an ulp, counts and indices within
+    range (consistent cells: no duplicates), lists at most ``MAX_LIST``
+    long, polygons with at least 3 points, witness pieces with at least one.
+    The stop rule may be stricter than the task's options, never looser:
+    STICK predicates only, speed thresholds in (0, 1) (the analysis uses the
+    largest of them, the strategy's record and the task's), settle times in
+    [``MIN_SETTLE_TIME``, the task's settleTime], no duration bound; at most
+    the task's maxMotions levels, numbered L … 1 in order; the format
+    version implemented ("1"; absent counts as "1").  Absent fields read as
+    the executor reads them.  Never raises.
+    """
+    v = _Validator(task)
+    try:
+        v.strategy(strategy)
+    except Exception as err:  # a validator bug must not let anything through
+        v.bad("strategy", f"validation error: {type(err).__name__}: {err}")
+    return v.problems
+
+
+def _problem_entry(path: str, reason: str, levels_n: int, t0: float) -> dict:
+    """An UNKNOWN obligation for one invalid field, placed at the obligation it undermines."""
+    m = re.match(r"levels\[(\d+)\](?:\.policy\[(\d+)\])?", path)
+    level = levels_n - int(m.group(1)) if m else 0
+    region = int(m.group(2)) if m and m.group(2) is not None else -1
+    if ".predicate" in path:
+        kind = "TERMINATION"
+    elif ".direction" in path or ".witness" in path:
+        kind = "PRE_IMAGE"
+    elif ".consistentCells" in path:
+        kind = "RECOGNITION"
+    elif ".observation" in path or ".policy" in path:
+        kind = "POLICY_TOTALITY"
+    else:
+        kind = "COVERAGE"
+    return _entry(kind, level, region, "UNKNOWN", "EXACT_RATIONAL", t0,
+                  f"invalid strategy, no obligation decided: {path}: {reason}")
+
+
+# ---------------------------------------------------------------------------
 # Obligations
 # ---------------------------------------------------------------------------
 
@@ -1424,18 +1862,29 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0,
     dict
         The proto3 JSON form of ``finemotion.v1.Certificate``.
     """
-    import z3
-
     t_all = time.monotonic()
+    obligations: List[dict] = []
+    # Every strategy-supplied value is validated against the task first; if
+    # anything is out of bounds no obligation is decided (all UNKNOWN).
+    problems = validate_strategy(task, strategy)
+    if problems:
+        n_levels = len(strategy.get("levels", [])) if isinstance(strategy, dict) \
+            and isinstance(strategy.get("levels"), list) else 0
+        for path, reason in problems[:MAX_LISTED_PROBLEMS]:
+            obligations.append(_problem_entry(path, reason, n_levels, t_all))
+        if len(problems) > MAX_LISTED_PROBLEMS:
+            obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+                                      f"invalid strategy: {len(problems) - MAX_LISTED_PROBLEMS} more "
+                                      "invalid fields not listed"))
+        return _certificate(strategy, obligations, t_all)
     levels = strategy.get("levels", [])
     assumptions = strategy.get("assumptions", {})
-    # The strategy's own numbers may only make the analysis more conservative:
-    # the cone is widened by at least MIN_WIDENING, and the stop threshold is
-    # the larger of the recorded one and each region's predicate (what the
-    # executor will actually use).
-    eta = max(float(assumptions.get("coneWidening", 1e-4)), MIN_WIDENING)
+    # The strategy's own numbers (validated above) may only make the analysis
+    # more conservative: the cone is widened by at least MIN_WIDENING, and the
+    # stop threshold is the largest of the recorded one, the task's and each
+    # region's predicate (what the executor will actually use).
+    eta = max(float(assumptions.get("coneWidening", MIN_WIDENING)), MIN_WIDENING)
     stop_speed = max(float(assumptions.get("stopSpeedFraction", 0.0)), task.options.stop_speed_fraction)
-    obligations: List[dict] = []
 
     def verdict_for(kind, level, region, point, obs, why, t0, method):
         if replay is not None and point is not None:
@@ -1468,11 +1917,22 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0,
     except Exception as err:  # a malformed witness or strategy must never crash the caller
         obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
                                   f"checker error: {type(err).__name__}: {err}"))
+    return _certificate(strategy, obligations, t_all)
+
+
+def _certificate(strategy, obligations: List[dict], t_all: float) -> dict:
+    import z3
+
     certified = bool(obligations) and all(o["verdict"] == "PROVED" for o in obligations)
+    try:
+        digest = strategy_hash(strategy)
+    except (TypeError, ValueError):  # not JSON-serializable: not a strategy the checker read
+        digest = ""
+    task_hash = strategy.get("taskHash", "") if isinstance(strategy, dict) else ""
     return {
         "formatVersion": FORMAT_VERSION,
-        "taskHash": strategy.get("taskHash", ""),
-        "strategyHash": strategy_hash(strategy),
+        "taskHash": task_hash if isinstance(task_hash, str) else "",
+        "strategyHash": digest,
         "checkerVersion": CHECKER_VERSION,
         "z3Version": z3.get_version_string(),
         "obligations": obligations,
@@ -1588,13 +2048,20 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
                     verdict_for("TERMINATION", level, ri, info[0] if res == "sat" else None,
                                 None, kind_detail, t0, "Z3_LRA")
                 continue
-            cone = cone_of(float(pol.get("direction", 0.0)), task.eps_v, eta)
             pred = pol.get("predicate", {})
-            if pred.get("kind", "PREDICATE_KIND_STICK") != "PREDICATE_KIND_STICK":
+            if pred.get("kind") not in STICK_KINDS:
                 obligations.append(_entry("TERMINATION", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0,
                                           f"predicate {pred.get('kind')} is not supported by the checker"))
                 continue
-            region_stop = max(stop_speed, float(pred.get("speedThreshold", 0.0)))
+            try:
+                cone = cone_of(float(pol.get("direction", 0.0)), task.eps_v, eta)
+            except (ValueError, ArithmeticError) as err:
+                obligations.append(_entry("PRE_IMAGE", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0, str(err)))
+                obligations.append(_entry("TERMINATION", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0,
+                                          "depends on the pre-image obligation"))
+                continue
+            # The executor's threshold (its default when absent) counts if it is the largest.
+            region_stop = max(stop_speed, float(pred.get("speedThreshold", EXECUTOR_SPEED_THRESHOLD)))
             wc = WitnessCheck(geo, cone, target, target_goal,
                               pol.get("witness", {}).get("pieces", []), region_stop)
             ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, timeout) \
@@ -1606,7 +2073,8 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
                                           f"{len(wc.corners)} corners; ranks decrease"))
                 obligations.append(_entry("TERMINATION", level, ri, "PROVED", "EXACT_RATIONAL", t0,
                                           "the motion stops (ranks), only in the next subgoal; "
-                                          "the stick predicate then fires"))
+                                          "the stick predicate then fires (settle time within "
+                                          "the task's)"))
             else:
                 sample = _sample_point(mine)
                 verdict_for("PRE_IMAGE", level, ri, sample, None, why, t0, "EXACT_RATIONAL")
