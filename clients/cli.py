@@ -606,10 +606,14 @@ def _task_hash_note(args, task, strategy: dict) -> None:
 def _strategy_runs(task, space, strategy: dict, n: int, seed: int) -> dict:
     """Closed-loop runs for the pictures: from the start region for the top
     level, from each lower level's subgoal for that level."""
+    from clients.executor import UnsupportedStrategy
     from clients.strategies import closed_loop_runs
 
-    return {i: closed_loop_runs(task, space, strategy, n, seed=seed, level_index=i)
-            for i in range(len(strategy.get("levels", [])))}
+    try:
+        return {i: closed_loop_runs(task, space, strategy, n, seed=seed, level_index=i)
+                for i in range(len(strategy.get("levels", [])))}
+    except UnsupportedStrategy as e:
+        raise CliError(EXIT_INVALID, f"the executor cannot run this strategy: {e}") from None
 
 
 def _write_strategy_pictures(out, loaded: LoadedTask, strategy: dict, n: int, seed: int, *,
@@ -881,11 +885,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         except remote.RemoteError as e:
             raise CliError(e.code, e.message) from None
     else:
-        from clients.executor import Executor
+        from clients.executor import Executor, UnsupportedStrategy
         from solver.closedloop import simulate_strategy
 
         loaded = load(args.task)
         _task_hash_note(args, loaded.task, strategy)
+        try:
+            Executor(strategy)  # refuses what it does not implement, before any run
+        except UnsupportedStrategy as e:
+            raise CliError(EXIT_INVALID, f"strategy {args.strategy}: the executor cannot run it: {e}") from None
         report = simulate_strategy(loaded.task, strategy, Executor, args.runs, seed=args.seed, space=loaded.space)
     failures = [{"start": list(f.start), "reason": f.reason, "history": f.history,
                  "rest_positions": [list(p) for p in f.positions]} for f in report.failures]

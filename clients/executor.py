@@ -61,6 +61,126 @@ class StrategyFault(RuntimeError):
     """Raised by :meth:`Executor.start` when no policy region holds the observation."""
 
 
+class UnsupportedStrategy(ValueError):
+    """Raised by :class:`Executor` (at construction) for a strategy it cannot run as written.
+
+    ``field`` is the path of the offending field (e.g.
+    ``levels[0].policy[2].predicate.kind``), ``reason`` says what is wrong.
+    """
+
+    def __init__(self, field: str, reason: str):
+        super().__init__(f"{field}: {reason}")
+        self.field = field
+        self.reason = reason
+
+
+#: Strategy format versions this executor implements (absent or "" counts as "1").
+FORMAT_VERSIONS = ("", "1")
+#: Predicate kinds this executor implements (absent counts as STICK).
+STICK_KINDS = (None, "PREDICATE_KIND_STICK", 1)
+#: Largest |direction| (radians) accepted, as the checker (solver.certify.MAX_DIRECTION).
+MAX_DIRECTION = 4 * math.pi
+#: Shortest settle time accepted: a motion ends once the low speed has lasted
+#: settle − 1e-12 s, so a shorter one would end every motion at once.
+MIN_SETTLE_TIME = 1e-9
+
+
+def _finite(v, field: str, default: Optional[float] = None) -> float:
+    if v is None and default is not None:
+        return default
+    try:
+        x = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+    except OverflowError:  # an integer beyond the doubles
+        x = math.nan
+    if not math.isfinite(x):
+        raise UnsupportedStrategy(field, f"must be a finite number, got {v!r}"[:200])
+    return x
+
+
+def _check_polygon(poly, field: str) -> None:
+    if not isinstance(poly, dict) or not isinstance(poly.get("points", []), list):
+        raise UnsupportedStrategy(field, "must be a polygon (an object with a points list)")
+    pts = poly.get("points", [])
+    if len(pts) < 3:
+        raise UnsupportedStrategy(f"{field}.points", f"a polygon needs at least 3 points, got {len(pts)}")
+    for i, p in enumerate(pts):
+        if not isinstance(p, dict):
+            raise UnsupportedStrategy(f"{field}.points[{i}]", "must be an object with x and y")
+        _finite(p.get("x", 0.0), f"{field}.points[{i}].x")
+        _finite(p.get("y", 0.0), f"{field}.points[{i}].y")
+
+
+def check_supported(strategy: dict) -> None:
+    """Raise :class:`UnsupportedStrategy` unless this executor implements everything ``strategy`` asks.
+
+    Checked: the format version; every level's number and policy list; in
+    every policy region the observation polygons (finite points), ``done``,
+    the direction (finite, within ±4π), and the termination predicate: STICK
+    only, a speed threshold in (0, 1), a settle time of at least
+    ``MIN_SETTLE_TIME`` (both finite; absent means the defaults), and no
+    duration bound (``maxDuration``), which this executor does not implement.
+    """
+    if not isinstance(strategy, dict):
+        raise UnsupportedStrategy("strategy", f"must be an object, got {type(strategy).__name__}")
+    version = strategy.get("formatVersion", "")
+    if version not in FORMAT_VERSIONS:
+        raise UnsupportedStrategy("formatVersion", f"format version {version!r} is not implemented "
+                                                   "by this executor (it implements \"1\")"[:200])
+    levels = strategy.get("levels", [])
+    if not isinstance(levels, list):
+        raise UnsupportedStrategy("levels", "must be a list")
+    for li, level in enumerate(levels):
+        lp = f"levels[{li}]"
+        if not isinstance(level, dict):
+            raise UnsupportedStrategy(lp, "must be an object")
+        n = level.get("level", len(levels) - li)
+        if isinstance(n, bool) or not isinstance(n, int):
+            raise UnsupportedStrategy(f"{lp}.level", f"must be an integer, got {n!r}"[:200])
+        policy = level.get("policy", [])
+        if not isinstance(policy, list):
+            raise UnsupportedStrategy(f"{lp}.policy", "must be a list")
+        for ri, region in enumerate(policy):
+            rp = f"{lp}.policy[{ri}]"
+            if not isinstance(region, dict):
+                raise UnsupportedStrategy(rp, "must be an object")
+            areas = region.get("observation", [])
+            if not isinstance(areas, list):
+                raise UnsupportedStrategy(f"{rp}.observation", "must be a list")
+            for ai, area in enumerate(areas):
+                ap = f"{rp}.observation[{ai}]"
+                if not isinstance(area, dict) or not isinstance(area.get("holes", []), list):
+                    raise UnsupportedStrategy(ap, "must be an area (exterior and holes)")
+                _check_polygon(area.get("exterior", {}), f"{ap}.exterior")
+                for hi, hole in enumerate(area.get("holes", [])):
+                    _check_polygon(hole, f"{ap}.holes[{hi}]")
+            done = region.get("done", False)
+            if not isinstance(done, bool):
+                raise UnsupportedStrategy(f"{rp}.done", f"must be true or false, got {done!r}"[:200])
+            if done:
+                continue
+            th = _finite(region.get("direction", 0.0), f"{rp}.direction")
+            if abs(th) > MAX_DIRECTION:
+                raise UnsupportedStrategy(f"{rp}.direction", f"{th!r} lies beyond ±4π")
+            pred = region.get("predicate", {})
+            if not isinstance(pred, dict):
+                raise UnsupportedStrategy(f"{rp}.predicate", "must be an object")
+            kind = pred.get("kind")
+            if kind not in STICK_KINDS:
+                raise UnsupportedStrategy(f"{rp}.predicate.kind", f"predicate kind {kind!r} is not "
+                                                                  "implemented by this executor (STICK only)"[:200])
+            s = _finite(pred.get("speedThreshold"), f"{rp}.predicate.speedThreshold", DEFAULT_SPEED_THRESHOLD)
+            if not 0 < s < 1:
+                raise UnsupportedStrategy(f"{rp}.predicate.speedThreshold",
+                                          f"must lie strictly between 0 and 1, got {s!r}")
+            t = _finite(pred.get("settleTime"), f"{rp}.predicate.settleTime", DEFAULT_SETTLE_TIME)
+            if t < MIN_SETTLE_TIME:
+                raise UnsupportedStrategy(f"{rp}.predicate.settleTime",
+                                          f"must be at least {MIN_SETTLE_TIME:g} s, got {t!r}")
+            if _finite(pred.get("maxDuration"), f"{rp}.predicate.maxDuration", 0.0) != 0:
+                raise UnsupportedStrategy(f"{rp}.predicate.maxDuration",
+                                          "a duration bound is not implemented by this executor")
+
+
 def _ring(poly: dict) -> List[Vec]:
     return [(float(p.get("x", 0.0)), float(p.get("y", 0.0))) for p in poly.get("points", [])]
 
@@ -123,15 +243,23 @@ class Executor:
     nominal_speed : float
         The robot's speed in free space (task units per second); the stop
         threshold scales with it.
+
+    Raises
+    ------
+    UnsupportedStrategy
+        (a ``ValueError``) when the strategy asks for something this
+        executor does not implement or holds a malformed number in a field
+        it uses (see :func:`check_supported`); the message names the field.
     """
 
     def __init__(self, strategy, nominal_speed: float = 1.0):
         if not nominal_speed > 0:
             raise ValueError("nominal_speed must be positive")
         self.strategy = _as_dict(strategy)
+        check_supported(self.strategy)
         self.levels = list(self.strategy.get("levels", []))
         if not self.levels:
-            raise ValueError("strategy has no levels")
+            raise UnsupportedStrategy("levels", "strategy has no levels")
         self.nominal_speed = float(nominal_speed)
         self._index = 0  # into self.levels
         self._region: Optional[dict] = None
