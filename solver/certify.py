@@ -760,8 +760,8 @@ def command_vector(theta: float) -> V:
 def cone_of(theta: float, eps_v: float, eta: float) -> Arc:
     """Rational arc that contains every direction within ε_v of the command.
 
-    The command is the executor's vector (cos θ, sin θ) (``command_vector``).
-    The arc's edge vectors are computed in floating point at ±(ε_v + η/2)
+    The command is the executor's vector (cos θ, sin θ) (``command_vector``);
+    η is raised to at least MIN_WIDENING.  The arc's edge vectors are computed in floating point at ±(ε_v + η/2)
     from the reduced angle atan2(sin θ, cos θ) ∈ (−π, π]; then it is
     verified exactly that each edge turns away from the command by at least
     ε_v + η/4 (cross and dot products against a rational upper bound of
@@ -775,6 +775,7 @@ def cone_of(theta: float, eps_v: float, eta: float) -> Arc:
         raise ValueError(f"direction {theta!r} is not a finite angle within ±4π")
     if not (math.isfinite(eta) and 0 <= eta <= MAX_WIDENING):
         raise ValueError(f"cone widening {eta!r} is outside [0, {MAX_WIDENING}]")
+    eta = max(eta, MIN_WIDENING)
     c = command_vector(theta)
     base = math.atan2(math.sin(theta), math.cos(theta))
     h = eps_v + eta / 2
