@@ -794,15 +794,42 @@ def cone_of(theta: float, eps_v: float, eta: float) -> Arc:
 # Exact mechanics (DESIGN §1), for a rational cone
 # ---------------------------------------------------------------------------
 
+def _sqrt_lower(d: Q) -> Q:
+    """A rational r with 0 <= r <= sqrt(d) (d >= 0), within about 1e-15 relative of it."""
+    if d <= 0:
+        return Q(0)
+    r = Q(math.sqrt(float(d))) * (1 - Q(1, 10 ** 12))
+    while r * r > d:  # verified exactly; the float start is only a guess
+        r = r * (1 - Q(1, 10 ** 6))
+    return r
+
+
 def stop_tangent(mu: Q, s: float) -> Optional[Q]:
-    """Upper bound on tan(stop angle); None when every push may stop."""
-    phi = math.atan(float(mu))
-    a = phi + math.asin(min(1.0, s * math.cos(phi))) if s > 0 else phi
-    if a >= math.pi / 2 - 1e-9:
-        return None
+    """Upper bound on tan(stop angle); None when every push may stop.
+
+    The stop angle is φ + asin(s cos φ) with tan φ = μ.  Exactly:
+    tan(asin(s cos φ)) = s / sqrt(1 + μ² − s²) =: t, and
+    tan(φ + asin(·)) = (μ + t) / (1 − μ t) while μ t < 1, increasing in t.
+    So a rational upper bound of t (a rational lower bound of the square
+    root, verified by squaring) gives one of the tangent; it is then raised
+    by a relative 1e-9 more.  Angles within about 1e-9 of a right angle
+    (tangent above 1e9) count as every push may stop.
+    """
     if s <= 0:
         return mu
-    return max(mu, Q(math.tan(a)) * (1 + Q(1, 10 ** 9)))
+    sq = Q(s)
+    d = 1 + mu * mu - sq * sq
+    if d <= 0:
+        return None
+    r = _sqrt_lower(d)
+    if r <= 0:
+        return None
+    t = sq / r
+    den = 1 - mu * t
+    if den <= 0:
+        return None
+    up = (mu + t) / den * (1 + Q(1, 10 ** 9))
+    return None if up > 10 ** 9 else max(mu, up)
 
 
 def _stop_arc(t: V, mu_stop: Optional[Q]) -> Arc:
@@ -898,12 +925,40 @@ def ball_polygon(eps: Q) -> List[V]:
     r = float(eps) / math.cos(math.pi / BALL_SIDES) * (1 + 1e-6)
     pts = [(Q(r * math.cos(2 * math.pi * (k + 0.5) / BALL_SIDES)),
             Q(r * math.sin(2 * math.pi * (k + 0.5) / BALL_SIDES))) for k in range(BALL_SIDES)]
-    for i in range(BALL_SIDES):
-        a, b = pts[i], pts[(i + 1) % BALL_SIDES]
-        e = sub(b, a)
-        if cross(e, neg(a)) ** 2 < eps * eps * dot(e, e) or cross(e, neg(a)) < 0:
-            raise ArithmeticError("ball polygon does not contain the disk")
+    if not disk_inside(pts, eps):
+        raise ArithmeticError("ball polygon does not contain the disk")
     return pts
+
+
+def disk_inside(pts: Sequence[V], radius: Q) -> bool:
+    """The disk of ``radius`` about the origin lies in the CCW polygon ``pts`` (exact)."""
+    n = len(pts)
+    if n < 3:
+        return radius == 0 and n >= 1 and all(p == (0, 0) for p in pts)
+    for i in range(n):
+        a, b = pts[i], pts[(i + 1) % n]
+        e = sub(b, a)
+        c = cross(e, neg(a))  # |e| × the distance of the origin left of a→b
+        if c < 0 or c * c < radius * radius * dot(e, e):
+            return False
+    return True
+
+
+#: The executor counts an observation within this distance of a policy
+#: region's boundary as inside it (clients.executor.point_in_ring's tol);
+#: recognition covers twice that beyond ε_c (float rounding included).
+EXECUTOR_BOUNDARY_TOL = 1e-9
+
+
+def recognition_ball(eps: Q, ball: List[V]) -> List[V]:
+    """The sensing ball for recognition: ``ball`` if it contains the disk of
+    radius ε_c + 2·EXECUTOR_BOUNDARY_TOL (verified exactly; it does for
+    ε_c above about 2e-3, its inradius being ε_c·(1 + 1e-6)), else a polygon
+    that does."""
+    pad = 2 * Q(EXECUTOR_BOUNDARY_TOL)
+    if disk_inside(ball, eps + pad):
+        return ball
+    return ball_polygon(eps + pad)
 
 
 # ---------------------------------------------------------------------------
@@ -1715,8 +1770,8 @@ class _Validator:
         for li, lv in enumerate(levels):
             lp = f"levels[{li}]"
             lv = self.obj(lv, lp)
-            want = len(levels) - li
-            self.integer(lv.get("level"), f"{lp}.level", want, want, want)
+            # The level number is a label (checker and executor read levels in order).
+            self.integer(lv.get("level"), f"{lp}.level", -(1 << 31), (1 << 31) - 1, 0)
             n_sub = self.region(lv.get("subgoal"), f"{lp}.subgoal")
             cells = self.lst(lv.get("cells"), f"{lp}.cells")
             for ci, c in enumerate(cells):
@@ -1746,7 +1801,7 @@ def validate_strategy(task: Task, strategy) -> List[Tuple[str, str]]:
     STICK predicates only, speed thresholds in (0, 1) (the analysis uses the
     largest of them, the strategy's record and the task's), settle times in
     [``MIN_SETTLE_TIME``, the task's settleTime], no duration bound; at most
-    the task's maxMotions levels, numbered L … 1 in order; the format
+    the task's maxMotions levels (their numbers are labels: integers); the format
     version implemented ("1"; absent counts as "1").  Absent fields read as
     the executor reads them.  Never raises.
     """
@@ -1963,6 +2018,9 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
             continue
         all_policy = [a for ps in region_polys for a in ps]
         dil = [dilated(c, ball) for c in cells] if task.eps_c > 0 else []
+        # Recognition also covers the executor's boundary tolerance (see recognition_ball).
+        rec_ball = recognition_ball(Q(task.eps_c), ball)
+        rec_dil = dil if rec_ball is ball else ([dilated(c, rec_ball) for c in cells] if task.eps_c > 0 else [])
         # Coverage: start ∩ F ⊆ R^L (exact clipping: start minus C-obstacles minus R^L).
         if li == 0:
             t0 = time.monotonic()
@@ -2021,12 +2079,12 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
             t0 = time.monotonic()
             if task.eps_c > 0:
                 others_i = [i for i in range(len(cells)) if cells[i] not in mine]
-                near = _BoxIndex([dil[i] for i in others_i])
+                near = _BoxIndex([rec_dil[i] for i in others_i])
                 hit = next((cells[others_i[k]] for a in region_polys[ri] for k in near.near_box(a)
-                            if closed_meet(dil[others_i[k]], a)), None)
+                            if closed_meet(rec_dil[others_i[k]], a)), None)
                 res, info = ("unsat", None) if hit is None else ("sat", (_sample_point([hit]), None))
             else:
-                res, info = _z3_inside_any(geo, others, region_polys[ri], ball, timeout)
+                res, info = _z3_inside_any(geo, others, region_polys[ri], rec_ball, timeout)
             if res == "unsat":
                 obligations.append(_entry("RECOGNITION", level, ri, "PROVED",
                                           "EXACT_RATIONAL" if task.eps_c > 0 else "Z3_LRA", t0,
