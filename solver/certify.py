@@ -30,20 +30,31 @@ What is proved, per level l and policy region Q with command θ:
   pre-image check; a "done" region must have all its consistent cells in
   the goal.
 
+Before any obligation, ``validate_strategy`` checks every value the
+strategy supplies against the task (finite doubles, directions within ±4π,
+the cone widening, STICK predicates only with thresholds in (0, 1) and
+settle times within the task's, no duration bound, exact numbers of bounded
+length that agree with their doubles, indices and counts in range, the
+format version); anything out of bounds makes every obligation UNKNOWN,
+naming the field.  The trusted base is written down in docs/checker.md.
+
 Model assumptions the checker relies on (and nothing else):
 1. The generalized-damper contact rules of DESIGN §1 at surfaces, convex
    vertices and concave corners (the same rules as solver.mechanics), with
    sticking over-approximated by the stop angle φ + asin(s cos φ) and slides
-   starting at the friction angle φ.
-2. The control error lies in the cone of half-width ε_v; the checker uses a
-   rational cone of half-width ε_v + η/2 (η the strategy's cone widening),
-   whose edge vectors are computed in floating point: the margin η/2 dwarfs
-   the 1e-15 rad rounding of those vectors.  The stop-angle tangent is
-   likewise rounded up by a relative 1e-9.
+   starting at the friction angle φ.  The stop angle's tangent is bounded
+   from above in exact arithmetic (then raised by a relative 1e-9).
+2. The control error lies in the cone of half-width ε_v around the command
+   the executor issues, (cos θ, sin θ) for the strategy's double θ.  The
+   checker's rational cone is verified exactly to contain every direction
+   within ε_v + η/4 of that command (η ≥ MIN_WIDENING the strategy's cone
+   widening): floats only propose its edge vectors (cone_of).
 3. Free-space motion follows the commanded cone (progress along θ), so a
    bounded convex piece is left in finite time.
 4. The C-obstacles are the Minkowski sums of the task polygons with the
    reflected robot (computed here exactly from the task's numbers).
+5. The executor picks the first policy region holding the observation, with
+   a 1e-9 boundary tolerance, which recognition covers.
 
 Limits: C-surfaces on which the cone may both leave and push back (θ nearly
 parallel to a wall) and pieces where two-way sliding is possible are not
@@ -53,8 +64,9 @@ checker is meant to be read in one sitting: every check is a few lines.
 Speed-ups (exact bounding-box tests before clipping, quick containment
 exits, memoized free-space geometry, segments grouped by their line) only
 skip work whose exact outcome is already known; floating point is used only
-by the padded-box candidate index (_BoxIndex) and to choose which exact
-shortcut to try, never to decide anything.
+by the padded-box candidate index (_BoxIndex), to choose which exact
+shortcut to try and to propose rationals that are then verified exactly
+(cone edges, the sensing polygon, square roots), never to decide anything.
 """
 
 from __future__ import annotations
