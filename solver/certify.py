@@ -90,6 +90,8 @@ FORMAT_VERSION = "1"
 BALL_SIDES = 16
 #: Least cone widening (radians) the checker applies, whatever the strategy says.
 MIN_WIDENING = 1e-6
+#: Cone widening (radians) used when the strategy states none.
+DEFAULT_WIDENING = 1e-4
 
 V = Tuple[Q, Q]
 
@@ -1695,7 +1697,7 @@ class _Validator:
     def assumptions(self, v, path: str) -> None:
         v = self.obj(v, path)
         opts = self.task.options
-        w = self.double(v.get("coneWidening"), f"{path}.coneWidening", MIN_WIDENING)
+        w = self.double(v.get("coneWidening"), f"{path}.coneWidening", DEFAULT_WIDENING)
         if w is not None and not 0 <= w <= MAX_WIDENING:
             self.bad(f"{path}.coneWidening", f"must lie in [0, {MAX_WIDENING}], got {w!r}")
         s = self.double(v.get("stopSpeedFraction"), f"{path}.stopSpeedFraction", 0.0)
@@ -1951,7 +1953,7 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0,
     # more conservative: the cone is widened by at least MIN_WIDENING, and the
     # stop threshold is the largest of the recorded one, the task's and each
     # region's predicate (what the executor will actually use).
-    eta = max(float(assumptions.get("coneWidening", MIN_WIDENING)), MIN_WIDENING)
+    eta = max(float(assumptions.get("coneWidening", DEFAULT_WIDENING)), MIN_WIDENING)
     stop_speed = max(float(assumptions.get("stopSpeedFraction", 0.0)), task.options.stop_speed_fraction)
 
     def verdict_for(kind, level, region, point, obs, why, t0, method):
