@@ -220,14 +220,46 @@ def direction_wrap(s, rng):
     return f"direction {site} + {k}·2π", {}
 
 
+def huge_equivalent(theta: float, x0: float = 2.0 ** 56, n: int = 3000, tol: float = 2e-6) -> Optional[float]:
+    """A double near ``x0`` (≥ 7e16) pointing within ``tol`` of ``theta`` (libm's cos and sin), or None.
+
+    Baby steps i·ulp and giant steps x0 + j·n·ulp are exact doubles; their
+    angles add, so a sorted table of baby-step angles finds a match fast.
+    """
+    import bisect
+
+    ulp = math.ulp(x0)
+
+    def ang(x):
+        return math.atan2(math.sin(x), math.cos(x))
+
+    baby = sorted((ang(ulp * i), i) for i in range(n))
+    keys = [a for a, _ in baby]
+    for j in range(n):
+        want = math.remainder(theta - ang(x0 + ulp * n * j), TWO_PI)
+        for w in (want, want - TWO_PI, want + TWO_PI):
+            k = bisect.bisect_left(keys, w - tol)
+            while k < len(keys) and keys[k] <= w + tol:
+                x = x0 + ulp * n * j + ulp * baby[k][1]
+                if abs(math.remainder(ang(x) - theta, TWO_PI)) < tol:
+                    return x
+                k += 1
+    return None
+
+
 @mutator
 def direction_huge_equivalent(s, rng):
     site = _pick_commanded(s, rng)
-    k = rng.choice([10.0, 1e3, 1e6, 1e9, 1.6e16])
-    if site:
-        p = policy(s, *site)
-        p["direction"] = p.get("direction", 0.0) + k * TWO_PI
-    return f"direction {site} + {k:g}·2π", {}
+    if not site:
+        return "no commanded region", {}
+    p = policy(s, *site)
+    theta = p.get("direction", 0.0)
+    how = rng.choice(["search", "search", 10.0, 1e3, 1e6, 1e9, 1.6e16])
+    if how == "search":  # the same direction as libm sees it, written as a double of about 1e17
+        p["direction"] = huge_equivalent(theta, x0=rng.choice([2.0 ** 56, 2.0 ** 52, 2.0 ** 60])) or theta
+        return f"direction {site} = {p['direction']!r} (same direction)", {}
+    p["direction"] = theta + how * TWO_PI
+    return f"direction {site} + {how:g}·2π", {}
 
 
 @mutator
@@ -617,6 +649,35 @@ def test_every_mutator_on_every_corpus_strategy(op):
     for k, base in enumerate(BASES):
         s, patch, what = mutate(base, [op], seed=1000 + k)
         assert_sound(base, patch, s, what)
+
+
+#: Pairs of mutators where one loosens what the other would catch (the issue's
+#: false certificates were such pairs: a huge direction on a wider cone).
+PAIRS = [("direction_huge_equivalent", "task_velocity_angle"), ("assumptions_coneWidening", "task_velocity_angle"),
+         ("direction_wrap", "task_velocity_angle"), ("predicate_settleTime", "task_settle_time"),
+         ("predicate_speedThreshold", "task_stop_speed"), ("assumptions_stopSpeedFraction", "task_stop_speed")]
+
+
+@pytest.mark.parametrize("ops", PAIRS, ids=["+".join(p) for p in PAIRS])
+def test_mutator_pairs(ops):
+    for k, base in enumerate(BASES):
+        for seed in range(3):
+            s, patch, what = mutate(base, list(ops), seed=2000 + 10 * k + seed)
+            assert_sound(base, patch, s, what)
+
+
+@pytest.mark.parametrize("eps_v", [0.3, 0.8])
+def test_huge_equivalent_directions_on_wider_cones(eps_v):
+    """Issue 1, for every commanded region of the corpus: the planner's direction
+    written as a double of about 7e16 (same direction within 2e-6 rad), checked
+    on the task with a wider control cone, where the original is refuted."""
+    for base in BASES:
+        for li, ri in regions(base_strategy(base), commanded=True):
+            s = base_strategy(base)
+            p = policy(s, li, ri)
+            p["direction"] = huge_equivalent(p["direction"])
+            assert p["direction"] is not None and abs(p["direction"]) > 7e16
+            assert_sound(base, {"uncertainty": {"velocityAngle": eps_v}}, s, f"huge direction at ({li}, {ri})")
 
 
 @settings(max_examples=EXAMPLES, deadline=None, derandomize=not os.environ.get("FINEMOTION_ADVERSARIAL_EXAMPLES"),
