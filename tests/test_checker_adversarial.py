@@ -751,6 +751,19 @@ def test_verify_exits_non_zero_on_regressions(name, tmp_path, capsys):
     assert m["reason"] in out
 
 
+@pytest.mark.parametrize("m", regression_mutants(), ids=lambda m: m["name"])
+def test_regression_mutant_through_the_proto(m):
+    """As VerifyStrategy reads it: the message's canonical JSON (defaults dropped)."""
+    from google.protobuf import json_format
+
+    from finemotion.v1 import strategy_pb2
+
+    s, patch = build_regression(m)
+    canonical = json_format.MessageToDict(json_format.ParseDict(s, strategy_pb2.Strategy()))
+    _, task = task_for(m["base"], patch)
+    assert not certify.check(task, canonical)["certified"], m["name"]
+
+
 def test_issue_false_certificates_rebuilt():
     """The two false certificates of the issue, rebuilt from the original strategy."""
     fig10 = base_strategy("lmt-fig10-biased-search")
