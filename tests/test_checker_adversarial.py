@@ -205,6 +205,11 @@ def mutator(fn: Mutator) -> Mutator:
     return fn
 
 
+def num(v) -> float:
+    """A field's value as a number (0 when an earlier mutation made it something else)."""
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) < 1e300 else 0.0
+
+
 def _pick_commanded(s, rng):
     sites = regions(s, commanded=True)
     return rng.choice(sites) if sites else None
@@ -216,7 +221,7 @@ def direction_wrap(s, rng):
     k = rng.choice([-2, -1, 1, 2, 3])
     if site:
         p = policy(s, *site)
-        p["direction"] = p.get("direction", 0.0) + k * TWO_PI
+        p["direction"] = num(p.get("direction", 0.0)) + k * TWO_PI
     return f"direction {site} + {k}·2π", {}
 
 
@@ -253,7 +258,7 @@ def direction_huge_equivalent(s, rng):
     if not site:
         return "no commanded region", {}
     p = policy(s, *site)
-    theta = p.get("direction", 0.0)
+    theta = num(p.get("direction", 0.0))
     how = rng.choice(["search", "search", 10.0, 1e3, 1e6, 1e9, 1.6e16])
     if how == "search":  # the same direction as libm sees it, written as a double of about 1e17
         p["direction"] = huge_equivalent(theta, x0=rng.choice([2.0 ** 56, 2.0 ** 52, 2.0 ** 60])) or theta
@@ -270,7 +275,7 @@ def direction_nudge(s, rng):
     p = policy(s, *site)
     m = float(p.get("margin", 0.0)) if isinstance(p.get("margin"), float) else 0.0
     d = rng.choice([1e-12, 1e-7, m / 2, m, m + 0.02, 0.3, math.pi]) * rng.choice([-1, 1])
-    p["direction"] = p.get("direction", 0.0) + d
+    p["direction"] = num(p.get("direction", 0.0)) + d
     return f"direction {site} {d:+g}", {}
 
 
@@ -495,7 +500,7 @@ def delete_or_duplicate_region(s, rng):
     elif how == "duplicate":
         q = copy.deepcopy(pol[ri])
         if not q.get("done"):
-            q["direction"] = q.get("direction", 0.0) + rng.choice([0.0, 0.5, -0.5])
+            q["direction"] = num(q.get("direction", 0.0)) + rng.choice([0.0, 0.5, -0.5])
         pol.append(q)
     elif how == "duplicate-first":
         q = copy.deepcopy(pol[ri])
@@ -626,7 +631,11 @@ def mutate(base: str, ops: List[str], seed: int) -> Tuple[dict, dict, str]:
     patch: dict = {}
     what = []
     for op in ops:
-        text, p = MUTATORS[op](s, rng)
+        try:
+            text, p = MUTATORS[op](s, rng)
+        except (TypeError, ValueError, KeyError, IndexError, AttributeError, ZeroDivisionError) as e:
+            # An earlier mutation left a field this one cannot read: keep the mutant as it is.
+            text, p = f"not applicable ({type(e).__name__})", {}
         patch = merge(patch, p)
         what.append(f"{op}: {text}")
     return s, patch, "; ".join(what)
