@@ -122,6 +122,13 @@ def check_supported(strategy: dict) -> None:
     """
     if not isinstance(strategy, dict):
         raise UnsupportedStrategy("strategy", f"must be an object, got {type(strategy).__name__}")
+    assumptions = strategy.get("assumptions", {})
+    if not isinstance(assumptions, dict):
+        raise UnsupportedStrategy("assumptions", "must be an object")
+    eps = assumptions.get("positionUncertainty", 0.0)
+    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not (math.isfinite(eps) and eps >= 0):
+        raise UnsupportedStrategy("assumptions.positionUncertainty",
+                                  f"must be a finite number, not negative, got {eps!r}"[:200])
     version = strategy.get("formatVersion", "")
     if version not in FORMAT_VERSIONS:
         raise UnsupportedStrategy("formatVersion", f"format version {version!r} is not implemented "
@@ -193,7 +200,15 @@ def _on_segment(p: Vec, a: Vec, b: Vec, tol: float) -> bool:
     return math.hypot(px - t * ax, py - t * ay) <= tol
 
 
-def point_in_ring(p: Vec, ring: Sequence[Vec], tol: float = 1e-9) -> bool:
+#: An observation within this fraction of ε_c (the strategy's
+#: ``assumptions.positionUncertainty``) of a policy region counts as inside
+#: it, so that float rounding on a shared boundary never leaves a gap.  It is
+#: relative, as every length here is (docs/DESIGN.md §2.1), and the checker's
+#: recognition obligation covers twice it beyond ε_c (docs/checker.md).
+BOUNDARY_TOL_REL = 1e-8
+
+
+def point_in_ring(p: Vec, ring: Sequence[Vec], tol: float = 0.0) -> bool:
     """Closed point-in-polygon test (boundary counts as inside).
 
     >>> point_in_ring((0.5, 0.5), [(0, 0), (1, 0), (1, 1), (0, 1)])
@@ -217,8 +232,8 @@ def point_in_ring(p: Vec, ring: Sequence[Vec], tol: float = 1e-9) -> bool:
     return inside
 
 
-def _in_area(p: Vec, area: dict) -> bool:
-    if not point_in_ring(p, _ring(area.get("exterior", {}))):
+def _in_area(p: Vec, area: dict, tol: float) -> bool:
+    if not point_in_ring(p, _ring(area.get("exterior", {})), tol):
         return False
     return not any(point_in_ring(p, _ring(h), tol=-1.0) for h in area.get("holes", []))
 
@@ -261,6 +276,7 @@ class Executor:
         if not self.levels:
             raise UnsupportedStrategy("levels", "strategy has no levels")
         self.nominal_speed = float(nominal_speed)
+        self._tol = BOUNDARY_TOL_REL * float(self.strategy.get("assumptions", {}).get("positionUncertainty", 0.0))
         self._index = 0  # into self.levels
         self._region: Optional[dict] = None
         self._low_time = 0.0
@@ -270,7 +286,7 @@ class Executor:
 
     def _lookup(self, observed: Vec) -> Optional[dict]:
         for region in self.levels[self._index].get("policy", []):
-            if any(_in_area(observed, a) for a in region.get("observation", [])):
+            if any(_in_area(observed, a, self._tol) for a in region.get("observation", [])):
                 return region
         return None
 

@@ -54,7 +54,8 @@ Model assumptions the checker relies on (and nothing else):
 4. The C-obstacles are the Minkowski sums of the task polygons with the
    reflected robot (computed here exactly from the task's numbers).
 5. The executor picks the first policy region holding the observation, with
-   a 1e-9 boundary tolerance, which recognition covers.
+   a boundary tolerance of 1e-8 × the strategy's ε_c (at most the task's),
+   which recognition covers.
 
 Limits: C-surfaces on which the cone may both leave and push back (θ nearly
 parallel to a wall) and pieces where two-way sliding is possible are not
@@ -82,6 +83,7 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 import shapely
 from shapely.geometry import Polygon
 
+from .frame import length_unit
 from .task import Task
 
 CHECKER_VERSION = "1.0"
@@ -958,18 +960,18 @@ def disk_inside(pts: Sequence[V], radius: Q) -> bool:
     return True
 
 
-#: The executor counts an observation within this distance of a policy
-#: region's boundary as inside it (clients.executor.point_in_ring's tol);
+#: The executor counts an observation within this fraction of the strategy's
+#: ``assumptions.positionUncertainty`` (validated to be at most the task's ε_c)
+#: of a policy region's boundary as inside it (clients.executor.BOUNDARY_TOL_REL);
 #: recognition covers twice that beyond ε_c (float rounding included).
-EXECUTOR_BOUNDARY_TOL = 1e-9
+EXECUTOR_BOUNDARY_TOL_REL = 1e-8
 
 
 def recognition_ball(eps: Q, ball: List[V]) -> List[V]:
     """The sensing ball for recognition: ``ball`` if it contains the disk of
-    radius ε_c + 2·EXECUTOR_BOUNDARY_TOL (verified exactly; it does for
-    ε_c above about 2e-3, its inradius being ε_c·(1 + 1e-6)), else a polygon
-    that does."""
-    pad = 2 * Q(EXECUTOR_BOUNDARY_TOL)
+    radius ε_c·(1 + 2·EXECUTOR_BOUNDARY_TOL_REL) (verified exactly; it does,
+    its inradius being ε_c·(1 + 1e-6)), else a polygon that does."""
+    pad = 2 * Q(EXECUTOR_BOUNDARY_TOL_REL) * eps
     if disk_inside(ball, eps + pad):
         return ball
     return ball_polygon(eps + pad)
@@ -1707,11 +1709,22 @@ class _Validator:
         if t is not None and not 0 <= t <= opts.settle_time:
             self.bad(f"{path}.settleTime", f"must lie in [0, {opts.settle_time!r}] (at most the task's "
                                            f"settleTime), got {t!r}")
-        n = self.double(v.get("nominalSpeed"), f"{path}.nominalSpeed", 1.0)
-        if n is not None and n != 1.0:
-            self.bad(f"{path}.nominalSpeed", f"settle times are stated at unit nominal speed; got {n!r}")
-        # Records only (the checker uses the task's ε_c, ε_v, μ and its own ball): finite, not negative.
-        for k in ("positionUncertainty", "velocityAngle", "friction"):
+        # The speed the strategy is simulated at: one length unit per second
+        # (docs/DESIGN.md §2.1).  No obligation depends on it (the model is
+        # massless and the executor's threshold is a fraction of the robot's own
+        # speed), but a strategy may not change what it means.
+        unit = length_unit(self.task.workspace)
+        n = self.double(v.get("nominalSpeed"), f"{path}.nominalSpeed", unit)
+        if n is not None and n != unit:
+            self.bad(f"{path}.nominalSpeed", f"must be the task's length unit per second, {unit!r}, "
+                                             f"or absent; got {n!r}")
+        # The executor's boundary tolerance is a fraction of this one (recognition_ball).
+        e = self.double(v.get("positionUncertainty"), f"{path}.positionUncertainty", 0.0)
+        if e is not None and not 0 <= e <= self.task.eps_c:
+            self.bad(f"{path}.positionUncertainty", f"must lie in [0, {self.task.eps_c!r}] (at most the task's "
+                                                    f"ε_c), got {e!r}")
+        # Records only (the checker uses the task's ε_v, μ and its own ball): finite, not negative.
+        for k in ("velocityAngle", "friction"):
             x = self.double(v.get(k), f"{path}.{k}", 0.0)
             if x is not None and x < 0:
                 self.bad(f"{path}.{k}", f"must not be negative, got {x!r}")

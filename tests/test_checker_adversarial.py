@@ -105,8 +105,9 @@ def executor_view(strategy: dict) -> str:
     levels = [{"level": lv.get("level"),
                "policy": [{k: p.get(k) for k in ("observation", "done", "direction", "predicate")}
                           for p in lv.get("policy", [])]} for lv in strategy.get("levels", [])]
-    return json.dumps([strategy.get("formatVersion"), strategy.get("assumptions", {}).get("nominalSpeed"),
-                       levels], sort_keys=True, default=repr)
+    assumptions = strategy.get("assumptions", {})
+    return json.dumps([strategy.get("formatVersion"), assumptions.get("nominalSpeed"),
+                       assumptions.get("positionUncertainty"), levels], sort_keys=True, default=repr)
 
 
 def simulate(task_key: str, task, strategy: dict):
@@ -303,6 +304,9 @@ _assumption("stopSpeedFraction", [0.0, 1e-6, 0.05, 0.3, 0.6, 0.99, 1.0, 2.0, -0.
 _assumption("settleTime", [0.0, 1e-9, 0.1, 0.2, 0.2000001, 1.0, 1e6, -0.2, NAN, INF, None])
 _assumption("nominalSpeed", [1.0, 0.5, 2.0, 1e-9, 1e9, 0.0, -1.0, NAN, None])
 _assumption("velocityAngle", [0.0, 0.05, 1.0, -0.1, NAN, None])
+# The executor's boundary tolerance is a fraction of the recorded ε_c: a huge
+# one would let it take observations far outside a region as inside.
+_assumption("positionUncertainty", [0.0, 1e-9, 0.5, 1.0, 2.0, 1e3, 1e7, -0.1, NAN, INF, None])
 _assumption("ballSides", [3, 16, 0, -4, 2 ** 40, 1.5, None])
 
 
