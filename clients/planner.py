@@ -61,14 +61,22 @@ class PlannerError(Exception):
     violations : list of FieldProblem
         Field paths in the request (``task.start.points[3].x``) and reasons.
     limits : list of LimitProblem
-        The limits exceeded, for RESOURCE_EXHAUSTED.
+        The limits exceeded (a fixed size limit: INVALID_ARGUMENT; the
+        server's capacity or a request's memory budget: RESOURCE_EXHAUSTED).
+    reason : str
+        ``google.rpc.ErrorInfo.reason`` when the server sent one, e.g.
+        ``LIMIT_EXCEEDED``, ``UNDECODABLE_REQUEST``, ``SERVER_BUSY``,
+        ``MEMORY_BUDGET_EXCEEDED``, ``SHUTTING_DOWN``; ``metadata`` its map.
     """
 
-    def __init__(self, code: grpc.StatusCode, message: str, violations=(), limits=()):
+    def __init__(self, code: grpc.StatusCode, message: str, violations=(), limits=(), reason: str = "",
+                 metadata=None):
         self.code = code
         self.message = message
         self.violations: List[FieldProblem] = list(violations)
         self.limits: List[LimitProblem] = list(limits)
+        self.reason = reason
+        self.metadata = dict(metadata or {})
         super().__init__(f"{code.name}: {message}")
 
     @classmethod
@@ -79,6 +87,7 @@ class PlannerError(Exception):
         code = error.code() if hasattr(error, "code") else grpc.StatusCode.UNKNOWN
         message = error.details() if hasattr(error, "details") else str(error)
         violations, limits = [], []
+        reason, metadata = "", {}
         try:
             status = rpc_status.from_call(error)
         except ValueError:  # inconsistent status details; keep the plain message
@@ -93,7 +102,11 @@ class PlannerError(Exception):
                     quota = error_details_pb2.QuotaFailure()
                     detail.Unpack(quota)
                     limits += [LimitProblem(v.subject, v.description) for v in quota.violations]
-        return cls(code, message or "", violations, limits)
+                elif detail.Is(error_details_pb2.ErrorInfo.DESCRIPTOR):
+                    info = error_details_pb2.ErrorInfo()
+                    detail.Unpack(info)
+                    reason, metadata = info.reason, dict(info.metadata)
+        return cls(code, message or "", violations, limits, reason, metadata)
 
 
 def _message(value, cls, what: str):

@@ -76,6 +76,11 @@ def request_task_hash(msg: task_pb2.Task, task=None) -> str:
     return "raw:" + hashlib.sha256(msg.SerializeToString(deterministic=True)).hexdigest()
 
 
+def bytes_hash(data: bytes) -> str:
+    """The hash logged for a request that could not be decoded."""
+    return "raw:" + hashlib.sha256(data).hexdigest()
+
+
 def synthesis_status(name: str) -> int:
     """``SynthesisStatus`` value of a :class:`solver.synthesis.Status` name."""
     return planner_pb2.SynthesisStatus.Value("SYNTHESIS_STATUS_" + name)

@@ -1,14 +1,20 @@
 """Request errors and their gRPC status (google.rpc rich error model).
 
 A :class:`RequestError` carries a status code, a message and, for bad input,
-the field violations (sent as ``google.rpc.BadRequest``) and the exceeded
-limits (sent as ``google.rpc.QuotaFailure``), so that generic gRPC clients
-and :class:`clients.planner.Planner` can name the offending field.
+the field violations (sent as ``google.rpc.BadRequest``), the exceeded
+limits (sent as ``google.rpc.QuotaFailure``) and a machine-readable reason
+(``google.rpc.ErrorInfo``, domain ``finemotion.v1``), so that generic gRPC
+clients and :class:`clients.planner.Planner` can name the offending field.
+
+Codes: INVALID_ARGUMENT for anything wrong with the request itself,
+including a fixed size limit it breaks (retrying cannot help);
+RESOURCE_EXHAUSTED only for "busy, retry later" and for a request that ran
+out of its memory budget; UNAVAILABLE while the server shuts down.
 """
 
 from __future__ import annotations
 
-from typing import Iterable, List, Sequence, Tuple
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import grpc
 from google.protobuf import any_pb2
@@ -19,18 +25,28 @@ from solver.taskmodel import FieldViolation
 
 #: (limit name, subject, description) of one exceeded limit.
 LimitViolation = Tuple[str, str, str]
+#: ``google.rpc.ErrorInfo.domain`` of every error this service sends.
+ERROR_DOMAIN = "finemotion.v1"
 
 
 class RequestError(Exception):
     """A request the service refuses; becomes a gRPC status with details."""
 
     def __init__(self, code: grpc.StatusCode, message: str,
-                 violations: Sequence[FieldViolation] = (), limits: Sequence[LimitViolation] = ()):
+                 violations: Sequence[FieldViolation] = (), limits: Sequence[LimitViolation] = (),
+                 reason: str = "", metadata: Optional[Dict[str, str]] = None):
         super().__init__(message)
         self.code = code
         self.message = message
         self.violations: List[FieldViolation] = list(violations)
         self.limits: List[LimitViolation] = list(limits)
+        if not reason:
+            reason = ("LIMIT_EXCEEDED" if self.limits else "INVALID_REQUEST") \
+                if code == grpc.StatusCode.INVALID_ARGUMENT else ""
+        self.reason = reason
+        self.metadata: Dict[str, str] = dict(metadata or {})
+        if self.limits and "limits" not in self.metadata:
+            self.metadata["limits"] = ",".join(dict.fromkeys(name for name, _, _ in self.limits))
 
     def status(self) -> grpc.Status:
         """The ``grpc.Status`` to abort the RPC with."""
@@ -45,6 +61,9 @@ class RequestError(Exception):
                 error_details_pb2.QuotaFailure.Violation(subject=subject, description=description)
                 for _, subject, description in self.limits])
             details.append(_pack(quota))
+        if self.reason:
+            details.append(_pack(error_details_pb2.ErrorInfo(reason=self.reason, domain=ERROR_DOMAIN,
+                                                             metadata=self.metadata)))
         proto = status_pb2.Status(code=self.code.value[0], message=self.message, details=details)
         return rpc_status.to_status(proto)
 
@@ -77,11 +96,17 @@ def invalid(violations: Sequence[FieldViolation], what: str = "invalid request")
     return RequestError(grpc.StatusCode.INVALID_ARGUMENT, f"{what}: {head}{more}", violations)
 
 
-def over_limit(limits: Sequence[LimitViolation], violations: Sequence[FieldViolation]) -> RequestError:
-    """RESOURCE_EXHAUSTED naming each exceeded limit."""
+def over_limit(limits: Sequence[LimitViolation], violations: Sequence[FieldViolation] = ()) -> RequestError:
+    """INVALID_ARGUMENT naming each exceeded size limit.
+
+    A fixed limit is a property of the request, not of the server's load:
+    retrying cannot help.  Every limit is also a field violation (its
+    subject is the field's path), next to the request's other violations.
+    """
     head = "; ".join(f"{subject}: {description}" for _, subject, description in limits)
-    return RequestError(grpc.StatusCode.RESOURCE_EXHAUSTED, f"request exceeds service limits: {head}",
-                        violations, limits)
+    fields = [FieldViolation(subject, description) for _, subject, description in limits]
+    return RequestError(grpc.StatusCode.INVALID_ARGUMENT, f"request exceeds service limits: {head}",
+                        fields + list(violations), limits, "LIMIT_EXCEEDED")
 
 
 def unavailable_checker(detail: str) -> RequestError:

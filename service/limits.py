@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import List, Optional
 
 from finemotion.v1 import strategy_pb2, task_pb2
+from solver.strategylimits import StrategyLimits
 from solver.taskmodel import FieldViolation, Limits
 
 from .errors import LimitViolation
@@ -36,17 +37,36 @@ class ServiceConfig:
         Requests admitted to wait for a worker; beyond workers + this many
         pending requests a new one is refused with RESOURCE_EXHAUSTED.
     max_message_bytes : int
-        Largest request and response message (gRPC refuses larger ones with
-        RESOURCE_EXHAUSTED).
+        Largest request message: a larger one is INVALID_ARGUMENT naming the
+        limit.  The transport itself refuses messages over
+        ``transport_message_bytes`` (gRPC's own RESOURCE_EXHAUSTED).
     max_simulation_runs : int
         Upper bound of ``SimulateStrategyRequest.runs``.
     limits : solver.taskmodel.Limits
         Size limits of tasks (vertices, obstacles, directions, motions, time).
+    strategy_limits : solver.strategylimits.StrategyLimits
+        Size limits of strategies sent to VerifyStrategy and SimulateStrategy.
+    request_memory_bytes : int
+        Per-request memory budget: the address-space limit (``RLIMIT_AS``)
+        of the worker process that computes the request (default 4 GiB;
+        0 for none).  A request that needs more fails with
+        RESOURCE_EXHAUSTED naming this budget; other requests are unaffected.
     extra_rpcs : int
-        Concurrent RPCs admitted on top of the pool's capacity, for cheap
-        calls (health checks, reflection) that never wait for a worker.
+        gRPC threads on top of the pool's capacity for planning calls whose
+        request is still arriving (the health service has its own threads).
+    max_concurrent_streams : int
+        Concurrent calls per client connection (HTTP/2
+        SETTINGS_MAX_CONCURRENT_STREAMS); more wait on the client's side.
+    request_arrival_seconds : float
+        Time a planning call's request message may take to arrive once the
+        call has started; a call still waiting for it then is cancelled.
+    health_threads : int
+        Threads of the health and reflection services (never shared with
+        planning calls, so health checks are answered while planning is
+        saturated).
     shutdown_grace_seconds : float
-        On SIGTERM: time given to running requests before they are cancelled.
+        On SIGTERM: time given to running requests before they are stopped
+        (worker killed, answered UNAVAILABLE).
     drain_seconds : float
         On SIGTERM: time the server keeps answering NOT_SERVING to health
         checks (so that load balancers stop routing to it) before it stops
@@ -58,13 +78,47 @@ class ServiceConfig:
     max_message_bytes: int = 16 * 1024 * 1024
     max_simulation_runs: int = 10_000
     limits: Limits = Limits()
-    extra_rpcs: int = 16
+    strategy_limits: StrategyLimits = StrategyLimits()
+    request_memory_bytes: int = 4 * 2 ** 30
+    extra_rpcs: int = 32
+    max_concurrent_streams: int = 32
+    request_arrival_seconds: float = 10.0
+    health_threads: int = 4
     shutdown_grace_seconds: float = 10.0
     drain_seconds: float = 0.0
 
     @property
-    def maximum_concurrent_rpcs(self) -> int:
+    def planning_threads(self) -> int:
+        """gRPC threads for planning calls: every admitted request holds one."""
         return self.workers + self.max_queued_requests + self.extra_rpcs
+
+    @property
+    def transport_message_bytes(self) -> int:
+        """The transport's hard cap on a message (above ``max_message_bytes``,
+        so that the service itself answers oversized requests)."""
+        return self.max_message_bytes + max(1024 * 1024, self.max_message_bytes)
+
+
+def format_bytes(n: int) -> str:
+    """``4 GiB``, ``512 MiB``, ``3.5 MiB``: a byte count for messages."""
+    for unit, size in (("GiB", 2 ** 30), ("MiB", 2 ** 20), ("KiB", 2 ** 10)):
+        if n >= size:
+            value = n / size
+            return f"{value:.0f} {unit}" if value == int(value) else f"{value:.1f} {unit}"
+    return f"{n} bytes"
+
+
+def parse_bytes(text: str) -> int:
+    """``4G``, ``512M``, ``64k``, ``1000`` (bytes): a byte count from the command line."""
+    t = text.strip().upper().removesuffix("B").removesuffix("I")
+    scale = {"K": 2 ** 10, "M": 2 ** 20, "G": 2 ** 30, "T": 2 ** 40}
+    factor = 1
+    if t and t[-1] in scale:
+        factor, t = scale[t[-1]], t[:-1]
+    value = float(t)
+    if not value >= 0 or value == float("inf"):
+        raise ValueError(f"not a byte count: {text!r}")
+    return int(value * factor)
 
 
 def task_limit_violations(msg: task_pb2.Task, limits: Limits) -> List[LimitViolation]:

@@ -1,32 +1,49 @@
 """The ``finemotion.v1.PlannerService`` implementation.
 
-Each handler validates its request in the gRPC thread (cheap), then hands
-the computation to the bounded :class:`~service.pool.WorkerPool` together
-with a cancellation event that the RPC's termination sets (client deadline,
-client cancellation, server shutdown).  The solver gets that event as its
-``cancel`` argument, so an abandoned synthesis stops and frees its worker.
+Every RPC goes through the same steps, each of which can end it with a
+status and exactly one log line:
+
+1. *arrival*: the handler starts when the call starts; a call whose
+   deadline has already passed is refused (DEADLINE_EXCEEDED), and so is
+   any call while the server shuts down (UNAVAILABLE).  The request message
+   must then arrive within ``ServiceConfig.request_arrival_seconds``, or the
+   call is cancelled: a half-sent request holds a thread for a bounded time.
+2. *decoding*: the handler reads the raw bytes itself, so that a message
+   over ``max_message_bytes``, undecodable bytes and unknown fields are
+   INVALID_ARGUMENT naming the problem (``google.rpc.BadRequest`` and
+   ``ErrorInfo``), not gRPC's generic INTERNAL.
+3. *validation* in the gRPC thread (cheap): task, strategy and their size
+   limits (INVALID_ARGUMENT).
+4. *admission* to the bounded :class:`~service.pool.WorkerPool`
+   (RESOURCE_EXHAUSTED when ``workers + max_queued`` requests are in).
+5. *computation* in a killable child process (:mod:`service.worker`) under
+   the per-request memory budget; the RPC's end (deadline, cancellation,
+   shutdown) kills the child at once.
 """
 
 from __future__ import annotations
 
-import importlib
-import inspect
+import functools
+import importlib.util
 import logging
 import math
 import queue
 import threading
 import time
-from typing import Callable, List, Optional
+from typing import Callable, Dict, List, Optional, Tuple
 
 import grpc
-from shapely.geometry import Polygon
+from google.protobuf import message as pb_message
+from google.protobuf.descriptor import FieldDescriptor
+from google.protobuf.unknown_fields import UnknownFieldSet
 
-from finemotion.v1 import planner_pb2, planner_pb2_grpc, task_pb2
-from solver.taskmodel import FieldViolation, task_from_proto, validate_start_in_free_space, validate_task
+from finemotion.v1 import planner_pb2, task_pb2
+from solver.strategylimits import strategy_limit_violations
+from solver.taskmodel import FieldViolation, task_from_proto, validate_task
 
-from . import convert
+from . import convert, worker
 from .errors import RequestError, invalid, over_limit, prefixed, unavailable_checker
-from .limits import ServiceConfig, task_limit_violations, validate_strategy
+from .limits import ServiceConfig, format_bytes, task_limit_violations, validate_strategy
 from .pool import WorkerPool
 from .requestlog import RequestRecord, event
 
@@ -34,9 +51,21 @@ SERVICE_NAME = planner_pb2.DESCRIPTOR.services_by_name["PlannerService"].full_na
 #: Runs of SimulateStrategy when the request leaves ``runs`` at 0.
 DEFAULT_SIMULATION_RUNS = 100
 CHECKER_MODULE = "solver.certify"
+#: A termination this close to the deadline is the deadline (the client's
+#: timer and the server's run a little apart).
+DEADLINE_SLACK_SECONDS = 0.25
 
 _DONE = object()
 _CANCELLED = object()
+_SHUTDOWN = object()
+
+#: Method name -> (request message class, server-streaming response).
+METHODS: Dict[str, Tuple[type, bool]] = {
+    "SynthesizeStrategy": (planner_pb2.SynthesizeStrategyRequest, True),
+    "ComputePreimage": (planner_pb2.ComputePreimageRequest, False),
+    "VerifyStrategy": (planner_pb2.VerifyStrategyRequest, False),
+    "SimulateStrategy": (planner_pb2.SimulateStrategyRequest, False),
+}
 
 
 def _with_request_violations(bad: list, load):
@@ -46,7 +75,8 @@ def _with_request_violations(bad: list, load):
         result = load()
     except RequestError as e:
         if bad and e.code == grpc.StatusCode.INVALID_ARGUMENT:
-            raise invalid(bad + e.violations) from None
+            raise RequestError(e.code, invalid(bad + e.violations).message, bad + e.violations, e.limits,
+                               e.reason, e.metadata) from None
         raise
     if bad:
         raise invalid(bad)
@@ -58,16 +88,22 @@ class _Call:
 
     The inbox receives progress reports from the worker, then ``_DONE``
     when the job has finished; ``_CANCELLED`` arrives when the RPC ends
-    early (deadline, cancellation, shutdown).
+    early (deadline, cancellation), ``_SHUTDOWN`` when the server's grace
+    period is over.
     """
 
-    def __init__(self, method: str, context: grpc.ServicerContext):
+    def __init__(self, method: str, context: grpc.ServicerContext, arrival_seconds: float):
+        self.method = method
         self.context = context
         self.record = RequestRecord(method, context.peer() or "")
         self.cancel = threading.Event()
         self.inbox: "queue.Queue" = queue.Queue()
         self.completed = False  # the handler produced its answer
+        self.shutdown_reason: Optional[str] = None
+        self.arrival_seconds = arrival_seconds
+        self.arrival_timed_out = False
         remaining = context.time_remaining()
+        self.expired_on_arrival = remaining is not None and remaining <= 0
         self.deadline = None if remaining is None else time.monotonic() + remaining
         if not context.add_callback(self._terminated):
             self._terminated()
@@ -75,96 +111,269 @@ class _Call:
     def _terminated(self) -> None:
         if not self.completed:
             # The RPC ended before the handler answered.
-            if self.deadline is not None and time.monotonic() >= self.deadline - 1e-3:
+            if self.shutdown_reason is not None:
+                self.record.set_code("UNAVAILABLE", self.shutdown_reason)
+            elif self.arrival_timed_out:
+                self.record.set_code("CANCELLED", f"the request message did not arrive within "
+                                                  f"{self.arrival_seconds:g} s (request_arrival_seconds)")
+            elif self.deadline is not None and time.monotonic() >= self.deadline - DEADLINE_SLACK_SECONDS:
                 self.record.set_code("DEADLINE_EXCEEDED", "client deadline exceeded")
             else:
-                self.record.set_code("CANCELLED", "cancelled by the client or by shutdown")
+                self.record.set_code("CANCELLED", "cancelled by the client")
         self.cancel.set()
         self.inbox.put(_CANCELLED)
+
+    def stop_for_shutdown(self, reason: str) -> None:
+        self.shutdown_reason = reason
+        self.inbox.put(_SHUTDOWN)
+        self.cancel.set()
 
     def time_left(self) -> float:
         return math.inf if self.deadline is None else self.deadline - time.monotonic()
 
 
-def _checker():
-    """The certificate checker module, or raise RequestError(UNIMPLEMENTED)."""
+class ArrivalWatchdog:
+    """Cancels calls whose request message has not arrived in time (one thread)."""
+
+    def __init__(self):
+        self._lock = threading.Condition()
+        self._calls: Dict[_Call, float] = {}
+        self._thread: Optional[threading.Thread] = None
+
+    def watch(self, call: _Call) -> None:
+        if not math.isfinite(call.arrival_seconds):
+            return
+        with self._lock:
+            self._calls[call] = time.monotonic() + call.arrival_seconds
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, daemon=True, name="finemotion-arrival")
+                self._thread.start()
+            self._lock.notify()
+
+    def unwatch(self, call: _Call) -> None:
+        with self._lock:
+            self._calls.pop(call, None)
+
+    def _run(self) -> None:
+        while True:
+            with self._lock:
+                while not self._calls:
+                    self._lock.wait()
+                now = time.monotonic()
+                late = [c for c, t in self._calls.items() if t <= now]
+                for c in late:
+                    del self._calls[c]
+                wait = min(self._calls.values(), default=now + 1) - now
+            for c in late:
+                c.arrival_timed_out = True
+                c.context.cancel()
+            if not late:
+                with self._lock:
+                    self._lock.wait(timeout=max(0.01, min(wait, 1.0)))
+
+
+def unknown_field_paths(msg: pb_message.Message, path: str, out: List[FieldViolation], limit: int = 10) -> None:
+    """Field violations for every unknown field in ``msg`` (at most ``limit``)."""
+    if len(out) >= limit:
+        return
+    for f in UnknownFieldSet(msg):
+        if len(out) >= limit:
+            return
+        out.append(FieldViolation(path, f"unknown field number {f.field_number} "
+                                        f"(not in {msg.DESCRIPTOR.full_name})"))
+    for fd, value in msg.ListFields():
+        if fd.type != FieldDescriptor.TYPE_MESSAGE:
+            continue
+        sub = f"{path}.{fd.name}" if path else fd.name
+        if fd.message_type.GetOptions().map_entry:
+            vfd = fd.message_type.fields_by_name["value"]
+            if vfd.type == FieldDescriptor.TYPE_MESSAGE:
+                for k, v in value.items():
+                    unknown_field_paths(v, f"{sub}[{k!r}]", out, limit)
+        elif fd.label == FieldDescriptor.LABEL_REPEATED:
+            for i, v in enumerate(value):
+                unknown_field_paths(v, f"{sub}[{i}]", out, limit)
+        else:
+            unknown_field_paths(value, sub, out, limit)
+
+
+def _has_unknown_fields(msg: pb_message.Message) -> bool:
+    stripped = type(msg)()
+    stripped.CopyFrom(msg)
+    stripped.DiscardUnknownFields()
+    return stripped.ByteSize() != msg.ByteSize()
+
+
+def _checker_available(name: str) -> Optional[str]:
+    """None when the checker module ``name`` can be imported, else why not."""
     try:
-        module = importlib.import_module(CHECKER_MODULE)
-    except ModuleNotFoundError as e:
-        if e.name in (CHECKER_MODULE, CHECKER_MODULE.split(".")[0]):
-            raise unavailable_checker(f"module {CHECKER_MODULE} is not installed") from None
-        raise
-    if not callable(getattr(module, "check", None)):
-        raise unavailable_checker(f"{CHECKER_MODULE} has no check(task, strategy)")
-    return module
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None:
+        return f"module {name} is not installed"
+    return None
 
 
-def _check_certificate(module, task, strategy: dict, cancel: threading.Event, time_left: float) -> dict:
-    """``module.check(task, strategy)``, given the request's cancellation
-    event and remaining time when the checker accepts them (``cancel``,
-    ``timeout``)."""
-    check = module.check
-    try:
-        params = inspect.signature(check).parameters
-    except (TypeError, ValueError):
-        params = {}
-    kwargs = {}
-    if "cancel" in params:
-        kwargs["cancel"] = cancel
-    if "replay" in params:  # turns failed checks into replayed counterexamples, as the CLI does
-        replay = _replay(task, strategy)
-        if replay is not None:
-            kwargs["replay"] = replay
-    if "timeout" in params and math.isfinite(time_left):
-        default = params["timeout"].default
-        limit = default if isinstance(default, (int, float)) and default > 0 else math.inf
-        kwargs["timeout"] = max(0.1, min(limit, time_left))
-    return check(task, strategy, **kwargs)
+def _progress_message(item) -> planner_pb2.SynthesisProgress:
+    phase, level, cells, directions, elapsed, solver_time, message = item
+    return planner_pb2.SynthesisProgress(phase=phase, level=level, cells=cells, directions=directions,
+                                         elapsed_seconds=elapsed, solver_seconds=solver_time, message=message)
 
 
-def _replay(task, strategy: dict):
-    """``solver.replay.make_replay`` for ``strategy``, or None when it is not available."""
-    try:
-        from solver.replay import make_replay
-    except ImportError:
-        return None
-    from clients.executor import Executor
+class PlannerServicer:
+    """The four planner RPCs as raw-bytes handlers (see the module docstring)."""
 
-    try:
-        params = inspect.signature(make_replay).parameters
-    except (TypeError, ValueError):
-        params = {}
-    kwargs = {"executor_factory": Executor} if "executor_factory" in params else {}
-    return make_replay(task, strategy, **kwargs)
-
-
-class _SimulationCancelled(Exception):
-    pass
-
-
-class PlannerServicer(planner_pb2_grpc.PlannerServiceServicer):
     def __init__(self, config: ServiceConfig, pool: WorkerPool):
         self.config = config
         self.limits = config.limits
+        self.strategy_limits = config.strategy_limits
         self.pool = pool
-        self._active = 0
-        self._active_lock = threading.Lock()
+        self._lock = threading.Lock()
+        self._calls: set = set()
+        self._refusing: Optional[str] = None
+        self.watchdog = ArrivalWatchdog()
+
+    # ------------------------------------------------------------------
+    # Registration, lifecycle
+
+    def add_to_server(self, server: grpc.Server) -> None:
+        serialize = lambda m: m.SerializeToString()  # noqa: E731
+        handlers = {}
+        for name, (cls, streaming) in METHODS.items():
+            if streaming:
+                handlers[name] = grpc.stream_stream_rpc_method_handler(
+                    functools.partial(self._streaming, name, cls), request_deserializer=None,
+                    response_serializer=serialize)
+            else:
+                handlers[name] = grpc.stream_unary_rpc_method_handler(
+                    functools.partial(self._unary, name, cls), request_deserializer=None,
+                    response_serializer=serialize)
+        server.add_generic_rpc_handlers((grpc.method_handlers_generic_handler(SERVICE_NAME, handlers),))
 
     @property
     def active(self) -> int:
         """RPCs of this service whose handler has not returned yet."""
-        with self._active_lock:
-            return self._active
+        with self._lock:
+            return len(self._calls)
+
+    def refuse_new(self, reason: str) -> None:
+        """From now on, answer new calls UNAVAILABLE with ``reason``."""
+        with self._lock:
+            self._refusing = reason
+
+    def stop_all(self, reason: str) -> int:
+        """End every running call with UNAVAILABLE ``reason`` (its worker is killed)."""
+        with self._lock:
+            calls = list(self._calls)
+        for call in calls:
+            call.stop_for_shutdown(reason)
+        return len(calls)
 
     def _enter(self, method: str, context) -> _Call:
-        with self._active_lock:
-            self._active += 1
-        return _Call(method, context)
+        call = _Call(method, context, self.config.request_arrival_seconds)
+        with self._lock:
+            self._calls.add(call)
+            refusing = self._refusing
+        if call.expired_on_arrival:
+            call.record.set_code("DEADLINE_EXCEEDED", "the deadline had passed when the request arrived")
+        elif refusing is not None:
+            call.record.set_code("UNAVAILABLE", refusing)
+        return call
 
     def _leave(self, call: _Call) -> None:
-        with self._active_lock:
-            self._active -= 1
+        with self._lock:
+            self._calls.discard(call)
         call.record.release()
+
+    # ------------------------------------------------------------------
+    # Arrival and decoding
+
+    def _receive(self, call: _Call, requests, cls):
+        """The decoded request, or None when the call ended before it arrived."""
+        if call.expired_on_arrival:
+            call.completed = True
+            raise RequestError(grpc.StatusCode.DEADLINE_EXCEEDED,
+                               "the deadline had passed when the request arrived", reason="DEADLINE_ON_ARRIVAL")
+        if call.record.code == "UNAVAILABLE":
+            raise RequestError(grpc.StatusCode.UNAVAILABLE, call.record.error or "the server is shutting down",
+                               reason="SHUTTING_DOWN")
+        self.watchdog.watch(call)
+        try:
+            data = next(requests)
+        except StopIteration:
+            raise RequestError(grpc.StatusCode.INVALID_ARGUMENT, "the call ended without a request message",
+                               [FieldViolation("request", "missing")], reason="MISSING_REQUEST") from None
+        except grpc.RpcError:
+            return None  # cancelled (the termination callback logged why)
+        finally:
+            self.watchdog.unwatch(call)
+        call.record.extra["request_bytes"] = len(data)
+        limit = self.config.max_message_bytes
+        if len(data) > limit:
+            text = f"request of {len(data):,} bytes exceeds the limit max_message_bytes = {limit:,}"
+            raise over_limit([("max_message_bytes", "request", text)])
+        try:
+            msg = cls.FromString(data)
+        except pb_message.DecodeError as e:
+            call.record.task_hash = convert.bytes_hash(data)
+            raise RequestError(grpc.StatusCode.INVALID_ARGUMENT,
+                               f"the request is not a valid {cls.DESCRIPTOR.full_name} message: {e}",
+                               [FieldViolation("request", f"cannot be decoded as {cls.DESCRIPTOR.full_name}: {e}")],
+                               reason="UNDECODABLE_REQUEST") from None
+        if _has_unknown_fields(msg):
+            found: List[FieldViolation] = []
+            unknown_field_paths(msg, "", found)
+            if found:
+                found = [FieldViolation(v.field or "request", v.description) for v in found]
+                if msg.HasField("task") if "task" in cls.DESCRIPTOR.fields_by_name else False:
+                    call.record.task_hash = convert.request_task_hash(msg.task)
+                raise RequestError(grpc.StatusCode.INVALID_ARGUMENT,
+                                   invalid(found, "request has unknown fields").message, found,
+                                   reason="UNKNOWN_FIELDS")
+        return msg
+
+    # ------------------------------------------------------------------
+    # The handlers
+
+    def _fail(self, call: _Call, context, e: Exception):
+        call.completed = True
+        if isinstance(e, RequestError):
+            call.record.set_code(e.code.name, e.message)
+            context.abort_with_status(e.status())
+        call.record.set_code("INTERNAL", f"{type(e).__name__}: {e}")
+        event("internal_error", logging.ERROR, method=call.method, exc_info=(type(e), e, e.__traceback__))
+        context.abort(grpc.StatusCode.INTERNAL, f"internal error: {type(e).__name__}: {e}")
+
+    def _unary(self, method: str, cls, requests, context):
+        call = self._enter(method, context)
+        try:
+            request = self._receive(call, requests, cls)
+            if request is None:
+                return None
+            response = getattr(self, "_" + method)(call, request)
+            if response is None:  # the RPC already ended; nobody reads this
+                return None
+            call.completed = True
+            return response
+        except Exception as e:  # noqa: BLE001 - RequestError or a bug (INTERNAL)
+            self._fail(call, context, e)
+        finally:
+            call.cancel.set()
+            self._leave(call)
+
+    def _streaming(self, method: str, cls, requests, context):
+        call = self._enter(method, context)
+        try:
+            request = self._receive(call, requests, cls)
+            if request is not None:
+                yield from self._SynthesizeStrategy(call, request)
+        except Exception as e:  # noqa: BLE001
+            self._fail(call, context, e)
+        finally:
+            # Also reached when the stream is closed early: stop the work.
+            call.cancel.set()
+            self._leave(call)
 
     # ------------------------------------------------------------------
     # Shared plumbing
@@ -180,10 +389,10 @@ class PlannerServicer(planner_pb2_grpc.PlannerServiceServicer):
             msg.goal.CopyFrom(goal)
         rename = self._renamer(goal is not None)
         limits = [(name, rename(subject), text) for name, subject, text in task_limit_violations(msg, self.limits)]
-        violations = rename_all(validate_task(msg, self.limits), rename)
         if limits:
             call.record.task_hash = convert.request_task_hash(msg)
-            raise over_limit(limits, violations)
+            raise over_limit(limits)
+        violations = rename_all(validate_task(msg, self.limits), rename)
         if violations:
             call.record.task_hash = convert.request_task_hash(msg)
             raise invalid(violations, "invalid task")
@@ -199,252 +408,191 @@ class PlannerServicer(planner_pb2_grpc.PlannerServiceServicer):
             return prefixed([FieldViolation(field, "")], "task")[0].field
         return rename
 
-    @staticmethod
-    def _free_space(task, rename):
-        from solver.geometry import build_free_space
-
-        space = build_free_space(task)
-        violations = validate_start_in_free_space(task, space.region)
-        if violations:
-            raise invalid(rename_all(violations, rename), "invalid task")
-        return space
-
-    def _submit(self, call: _Call, fn: Callable[[], object]):
+    def _compute(self, call: _Call, kind: str, payload: dict, rename, on_progress=None):
+        """Run job ``kind`` in a worker process; the serialized answer, or None
+        if the RPC ended first.  Blocks until the worker has stopped."""
         record = call.record
+        payload = dict(payload, deadline=call.deadline)
+        budget = self.config.request_memory_bytes
 
         def job():
             record.worker_start = time.monotonic()
             try:
-                return fn()
+                outcome = worker.run(kind, payload, memory_bytes=budget, cancel=call.cancel,
+                                     on_message=(lambda item: call.inbox.put(item)) if on_progress else None)
+                record.extra["worker_peak_rss_mib"] = round(outcome.peak_rss_bytes / 2 ** 20, 1)
+                if outcome.stopped:
+                    record.extra["worker_killed"] = True
+                return outcome
             finally:
                 record.worker_end = time.monotonic()
 
         future = self.pool.submit(job, call.cancel)
         record.hold()
         future.add_done_callback(lambda f: (record.release(), call.inbox.put(_DONE)))
-        return future
-
-    @staticmethod
-    def _wait(call: _Call, future):
-        """The job's result, or None if the RPC ended first."""
         while True:
             item = call.inbox.get()
             if item is _DONE or future.done():
-                return future.result()
-            if item is _CANCELLED:
-                return None
-
-    def _unary(self, method: str, context, body: Callable[[_Call], object], empty):
-        call = self._enter(method, context)
+                break
+            if item is _SHUTDOWN or item is _CANCELLED:
+                # The worker is being killed; wait for it so that the request
+                # is answered (and logged) with its memory released.
+                future.exception()
+                break
+            if on_progress is not None:
+                on_progress(item)
+        if call.shutdown_reason is not None:
+            raise RequestError(grpc.StatusCode.UNAVAILABLE, call.shutdown_reason, reason="SHUTTING_DOWN")
+        if call.cancel.is_set() and not future.done():
+            return None
         try:
-            response = body(call)
-            if response is None:  # the RPC already ended; nobody reads this
-                return empty
-            call.completed = True
-            return response
-        except RequestError as e:
-            call.completed = True
-            call.record.set_code(e.code.name, e.message)
-            context.abort_with_status(e.status())
-        except Exception as e:  # a bug, not the client's fault: say so, keep serving
-            call.completed = True
-            call.record.set_code("INTERNAL", f"{type(e).__name__}: {e}")
-            event("internal_error", logging.ERROR, method=method, exc_info=True)
-            context.abort(grpc.StatusCode.INTERNAL, f"internal error: {type(e).__name__}: {e}")
-        finally:
-            self._leave(call)
+            outcome = future.result()
+        except worker.WorkerFailed as e:
+            raise self._worker_error(e, rename) from None
+        if outcome is None or outcome.stopped:
+            if call.shutdown_reason is not None:
+                raise RequestError(grpc.StatusCode.UNAVAILABLE, call.shutdown_reason, reason="SHUTTING_DOWN")
+            return None
+        return outcome.value
+
+    def _worker_error(self, e: "worker.WorkerFailed", rename) -> Exception:
+        if e.kind == "invalid":
+            return invalid(rename_all([FieldViolation(f, d) for f, d in e.payload], rename), "invalid task")
+        if e.kind == "memory":
+            budget = self.config.request_memory_bytes
+            text = (f"per-request memory budget of {format_bytes(budget)} (ServiceConfig.request_memory_bytes, "
+                    f"--request-memory) exceeded")
+            return RequestError(grpc.StatusCode.RESOURCE_EXHAUSTED, f"{text}: {e.message}",
+                                limits=[("request_memory_bytes", "request", text)],
+                                reason="MEMORY_BUDGET_EXCEEDED",
+                                metadata={"request_memory_bytes": str(budget)})
+        if e.kind == "crash":
+            return RuntimeError(e.message)
+        return RuntimeError(f"{e.message}\n{e.detail}" if e.detail else e.message)
+
+    def _strategy(self, call: _Call, request) -> dict:
+        violations = validate_strategy(request.strategy, request.HasField("strategy"))
+        if request.HasField("strategy"):
+            levels = request.strategy.levels
+            sl = self.strategy_limits
+            # Refuse the obviously oversized before converting the message.
+            quick = [("max_levels", "strategy.levels",
+                      f"number of levels {len(levels):,} exceeds the limit max_levels = {sl.max_levels:,}")] \
+                if len(levels) > sl.max_levels else []
+            quick += [("max_regions_per_level", f"strategy.levels[{i}].policy",
+                       f"number of policy regions {len(lv.policy):,} exceeds the limit "
+                       f"max_regions_per_level = {sl.max_regions_per_level:,}")
+                      for i, lv in enumerate(levels) if len(lv.policy) > sl.max_regions_per_level][:10]
+            if quick:
+                raise over_limit(quick)
+            strategy = convert.to_dict(request.strategy)
+            limits = strategy_limit_violations(strategy, sl)
+            if limits:
+                raise over_limit(limits)
+        if violations:
+            raise invalid(violations, "invalid strategy")
+        return strategy
+
+    def _task_and_strategy(self, call: _Call, request):
+        errors: List[FieldViolation] = []
+        limits: list = []
+        task = rename = strategy = None
+        for load in (lambda: self._task(call, request), lambda: self._strategy(call, request)):
+            try:
+                got = load()
+            except RequestError as e:
+                if e.code != grpc.StatusCode.INVALID_ARGUMENT:
+                    raise
+                errors.extend(e.violations)
+                limits.extend(e.limits)
+                continue
+            if isinstance(got, tuple):
+                _, task, rename = got
+            else:
+                strategy = got
+        if limits:
+            raise RequestError(grpc.StatusCode.INVALID_ARGUMENT, over_limit(limits).message, errors, limits,
+                               "LIMIT_EXCEEDED")
+        if errors:
+            raise invalid(errors)
+        return task, rename, strategy
 
     # ------------------------------------------------------------------
     # SynthesizeStrategy
 
-    def SynthesizeStrategy(self, request, context):
-        call = self._enter("SynthesizeStrategy", context)
-        try:
-            yield from self._synthesize(call, request)
-        except RequestError as e:
-            call.completed = True
-            call.record.set_code(e.code.name, e.message)
-            context.abort_with_status(e.status())
-        except Exception as e:
-            call.completed = True
-            call.record.set_code("INTERNAL", f"{type(e).__name__}: {e}")
-            event("internal_error", logging.ERROR, method="SynthesizeStrategy", exc_info=True)
-            context.abort(grpc.StatusCode.INTERNAL, f"internal error: {type(e).__name__}: {e}")
-        finally:
-            # Also reached when the stream is closed early: stop the work.
-            call.cancel.set()
-            self._leave(call)
-
-    def _synthesize(self, call: _Call, request):
-        from solver.synthesis import synthesize
-
+    def _SynthesizeStrategy(self, call: _Call, request):
         _, task, rename = self._task(call, request)
-        skip = request.skip_certification
-        seed = request.seed
+        payload = {"task": task, "seed": request.seed, "skip_certification": request.skip_certification,
+                   "checker": CHECKER_MODULE}
+        pending: "queue.SimpleQueue" = queue.SimpleQueue()
+        result: list = []
+        failure: list = []
 
-        def job():
-            space = self._free_space(task, rename)
-            limit = min(task.options.time_limit_seconds, call.time_left())
-            # Certification runs below, interruptible and reported separately.
-            result = synthesize(task, space=space, progress=call.inbox.put, cancel=call.cancel,
-                                time_limit=limit, seed=seed, certify=False)
-            if result.strategy is not None and not skip and not call.cancel.is_set():
-                from solver.witness import attach_witnesses
+        def compute():
+            try:
+                result.append(self._compute(call, "synthesize", payload, rename, on_progress=pending.put))
+            except BaseException as e:  # noqa: BLE001 - handed to the handler thread
+                failure.append(e)
+            finally:
+                pending.put(_DONE)
 
-                attach_witnesses(task, result.strategy, space)
-            return self._synthesis_result(task, result, skip, call.cancel, call.time_left)
-
-        future = self._submit(call, job)
+        # The handler thread yields progress while a helper waits for the worker.
+        helper = threading.Thread(target=compute, daemon=True, name="finemotion-relay")
+        helper.start()
         while True:
-            item = call.inbox.get()
-            if item is _CANCELLED:
-                return
+            item = pending.get()
             if item is _DONE:
-                response = future.result()
-                call.record.result = convert.status_name(response.status)
-                call.completed = True
-                yield planner_pb2.SynthesizeStrategyResponse(result=response)
-                return
-            yield planner_pb2.SynthesizeStrategyResponse(progress=planner_pb2.SynthesisProgress(
-                phase=item.phase, level=int(item.level), cells=int(item.cells), directions=int(item.directions),
-                elapsed_seconds=float(item.elapsed), solver_seconds=float(item.solver_time),
-                message=str(item.message)))
-
-    def _synthesis_result(self, task, result, skip: bool, cancel: threading.Event,
-                          time_left: Callable[[], float]) -> planner_pb2.SynthesisResult:
-        from solver.synthesis import task_hash
-
-        out = planner_pb2.SynthesisResult(
-            status=convert.synthesis_status(result.status.name), motions=int(result.motions),
-            reason=result.reason, infeasible_motions=[int(m) for m in result.infeasible_motions],
-            task_hash=task_hash(task))
-        for key, value in result.stats.items():
-            if isinstance(value, (int, float)) and not isinstance(value, bool):
-                out.stats[key] = float(value)
-        if result.strategy is None:
-            return out
-        out.strategy.CopyFrom(convert.strategy_message(result.strategy))
-        if skip:
-            out.certification_detail = "certificate check skipped on request"
-            return out
-        if cancel.is_set():
-            out.certification_detail = "cancelled before the certificate check"
-            return out
-        try:
-            module = _checker()
-        except RequestError as e:
-            out.certification_detail = e.message
-            return out
-        t0 = time.monotonic()
-        try:
-            certificate = convert.certificate_message(
-                _check_certificate(module, task, result.strategy, cancel, time_left()))
-        except Exception as e:  # the strategy stands; it is just not certified
-            event("certificate_error", logging.ERROR, exc_info=True)
-            out.certification_detail = f"the certificate check failed: {type(e).__name__}: {e}"
-            return out
-        finally:
-            out.stats["certificate_time"] = time.monotonic() - t0
-        out.certificate.CopyFrom(certificate)
-        out.certified = bool(out.certificate.certified)
-        if not out.certified:
-            out.status = convert.synthesis_status("UNCERTIFIED")
-        if not out.certified:
-            pending = [o for o in out.certificate.obligations if o.verdict != 1]
-            out.certification_detail = (f"{len(pending)} obligation(s) not proved" if pending
-                                        else "the checker did not certify the strategy")
-        return out
+                break
+            yield planner_pb2.SynthesizeStrategyResponse(progress=_progress_message(item))
+        helper.join()
+        if failure:
+            raise failure[0]
+        data = result[0] if result else None
+        if data is None:
+            return
+        response = planner_pb2.SynthesisResult.FromString(data)
+        call.record.result = convert.status_name(response.status)
+        call.completed = True
+        yield planner_pb2.SynthesizeStrategyResponse(result=response)
 
     # ------------------------------------------------------------------
     # ComputePreimage
 
-    def ComputePreimage(self, request, context):
-        return self._unary("ComputePreimage", context, lambda call: self._preimage(call, request),
-                           planner_pb2.ComputePreimageResponse())
-
-    def _preimage(self, call: _Call, request):
+    def _ComputePreimage(self, call: _Call, request):
         from solver.mechanics import wrap
-        from solver.projection import preimage
 
         goal = request.goal if request.HasField("goal") else None
         bad = []
         if not math.isfinite(request.direction):
             bad.append(FieldViolation("direction", f"not a finite number ({request.direction})"))
         _, task, rename = _with_request_violations(bad, lambda: self._task(call, request, goal))
-        theta = wrap(request.direction)
-
-        def job():
-            space = self._free_space(task, rename)
-            start = Polygon(task.start).intersection(space.region)
-            pre = preimage(space, Polygon(task.goal), theta, task.eps_v,
-                           stop_speed_fraction=task.options.stop_speed_fraction)
-            strong, weak = pre.strong_region, pre.weak_region
-            covers = bool(pre.strong_contains(start)) if not start.is_empty else False
-            return planner_pb2.ComputePreimageResponse(
-                direction=theta, strong=convert.areas(strong), weak=convert.areas(weak),
-                strong_area=float(strong.area), weak_area=float(weak.area), start_area=float(start.area),
-                covers_start=covers)
-
-        response = self._wait(call, self._submit(call, job))
-        if response is not None:
-            call.record.result = "covers_start" if response.covers_start else "does_not_cover_start"
+        data = self._compute(call, "preimage", {"task": task, "direction": wrap(request.direction)}, rename)
+        if data is None:
+            return None
+        response = planner_pb2.ComputePreimageResponse.FromString(data)
+        call.record.result = "covers_start" if response.covers_start else "does_not_cover_start"
         return response
 
     # ------------------------------------------------------------------
     # VerifyStrategy
 
-    def VerifyStrategy(self, request, context):
-        return self._unary("VerifyStrategy", context, lambda call: self._verify(call, request),
-                           planner_pb2.VerifyStrategyResponse())
-
-    def _strategy(self, call: _Call, request) -> dict:
-        violations = validate_strategy(request.strategy, request.HasField("strategy"))
-        if violations:
-            raise invalid(violations, "invalid strategy")
-        return convert.to_dict(request.strategy)
-
-    def _task_and_strategy(self, call: _Call, request):
-        errors: List[FieldViolation] = []
-        task = rename = None
-        try:
-            _, task, rename = self._task(call, request)
-        except RequestError as e:
-            if e.code != grpc.StatusCode.INVALID_ARGUMENT:
-                raise
-            errors.extend(e.violations)
-        try:
-            strategy = self._strategy(call, request)
-        except RequestError as e:
-            errors.extend(e.violations)
-        if errors:
-            raise invalid(errors)
-        return task, rename, strategy
-
-    def _verify(self, call: _Call, request):
+    def _VerifyStrategy(self, call: _Call, request):
         task, rename, strategy = self._task_and_strategy(call, request)
-        module = _checker()
-
-        def job():
-            self._free_space(task, rename)
-            certificate = _check_certificate(module, task, strategy, call.cancel, call.time_left())
-            return planner_pb2.VerifyStrategyResponse(certificate=convert.certificate_message(certificate))
-
-        response = self._wait(call, self._submit(call, job))
-        if response is not None:
-            call.record.result = "certified" if response.certificate.certified else "not_certified"
+        missing = _checker_available(CHECKER_MODULE)
+        if missing:
+            raise unavailable_checker(missing)
+        data = self._compute(call, "verify", {"task": task, "strategy": strategy, "checker": CHECKER_MODULE},
+                             rename)
+        if data is None:
+            return None
+        response = planner_pb2.VerifyStrategyResponse.FromString(data)
+        call.record.result = "certified" if response.certificate.certified else "not_certified"
         return response
 
     # ------------------------------------------------------------------
     # SimulateStrategy
 
-    def SimulateStrategy(self, request, context):
-        return self._unary("SimulateStrategy", context, lambda call: self._simulate(call, request),
-                           planner_pb2.SimulateStrategyResponse())
-
-    def _simulate(self, call: _Call, request):
-        from clients.executor import Executor
-        from solver.closedloop import simulate_strategy
-
+    def _SimulateStrategy(self, call: _Call, request):
         runs = request.runs or DEFAULT_SIMULATION_RUNS
         bad = []
         if runs < 0:
@@ -454,36 +602,16 @@ class PlannerServicer(planner_pb2_grpc.PlannerServiceServicer):
             bad.append(FieldViolation("seed", f"must not be negative, got {request.seed}"))
         if runs > self.config.max_simulation_runs:
             text = f"runs {runs} exceeds the limit max_simulation_runs = {self.config.max_simulation_runs}"
-            raise RequestError(grpc.StatusCode.RESOURCE_EXHAUSTED, f"request exceeds service limits: runs: {text}",
-                               [FieldViolation("runs", text)], [("max_simulation_runs", "runs", text)])
+            raise over_limit([("max_simulation_runs", "runs", text)], bad)
         task, rename, strategy = _with_request_violations(bad, lambda: self._task_and_strategy(call, request))
-        cancel = call.cancel
-
-        def executor(s):
-            if cancel.is_set():  # checked before every run
-                raise _SimulationCancelled()
-            return Executor(s)
-
-        def job():
-            space = self._free_space(task, rename)
-            try:
-                report = simulate_strategy(task, strategy, executor, runs, seed=int(request.seed), space=space)
-            except _SimulationCancelled:
-                return None
-            return planner_pb2.SimulateStrategyResponse(
-                runs=report.runs, successes=report.successes, success_rate=report.success_rate,
-                mean_motions=report.mean_motions, mean_time=report.mean_time, wall_seconds=report.wall_time,
-                failures=[planner_pb2.SimulatedFailure(start=convert.vec(f.start), reason=f.reason,
-                                                       history=f.history,
-                                                       path=[convert.vec(p) for p in f.positions])
-                          for f in report.failures])
-
-        response = self._wait(call, self._submit(call, job))
-        if response is not None:
-            call.record.result = f"{response.successes}/{response.runs}"
+        data = self._compute(call, "simulate", {"task": task, "strategy": strategy, "runs": runs,
+                                                "seed": int(request.seed)}, rename)
+        if data is None:
+            return None
+        response = planner_pb2.SimulateStrategyResponse.FromString(data)
+        call.record.result = f"{response.successes}/{response.runs}"
         return response
 
 
 def rename_all(violations, rename: Callable[[str], str]) -> List[FieldViolation]:
     return [FieldViolation(rename(v.field), v.description) for v in violations]
-

@@ -1,7 +1,8 @@
 """The bounded worker pool that runs the solver for the service.
 
 gRPC's own thread pool only carries requests; the solver runs in this pool
-of ``workers`` threads.  At most ``workers + max_queued`` requests are
+of ``workers`` threads, each of which runs one request at a time in a
+killable child process (:mod:`service.worker`).  At most ``workers + max_queued`` requests are
 admitted at a time (running or waiting); one more is refused at once with
 RESOURCE_EXHAUSTED, so that no request is ever silently dropped or left
 waiting without bound.  Every job gets the request's cancellation event;
@@ -55,7 +56,7 @@ class WorkerPool:
                          f"{self.workers} workers + max_queued_requests = {self.max_queued} is reached; "
                          "retry later")
                 raise RequestError(grpc.StatusCode.RESOURCE_EXHAUSTED,
-                                   "server busy: " + limit[2], limits=[limit])
+                                   "server busy: " + limit[2], limits=[limit], reason="SERVER_BUSY")
             self._admitted += 1
 
         def run():
@@ -75,7 +76,8 @@ class WorkerPool:
         except RuntimeError:  # the pool is shut down
             with self._lock:
                 self._admitted -= 1
-            raise RequestError(grpc.StatusCode.UNAVAILABLE, "the server is shutting down") from None
+            raise RequestError(grpc.StatusCode.UNAVAILABLE, "the server is shutting down",
+                               reason="SHUTTING_DOWN") from None
 
     def shutdown(self, wait: bool = True) -> None:
         self._executor.shutdown(wait=wait, cancel_futures=True)

@@ -2,9 +2,12 @@
 
 ``create_server(port=0)`` gives a started server on a free loopback port
 (tests, embedding); ``python -m service`` and ``finemotion serve`` run one
-until SIGTERM or SIGINT, then shut down gracefully: health turns
-NOT_SERVING, running requests get ``--grace`` seconds, then they are
-cancelled (which interrupts the solver) and the process exits 0.
+until SIGTERM or SIGINT, then shut down: health turns NOT_SERVING, after
+``--drain`` seconds new calls are refused (UNAVAILABLE), running requests
+get ``--grace`` seconds, then their worker processes are killed and they are
+answered UNAVAILABLE.  The process exits 0 when every request was answered
+and logged and every worker reaped, 1 otherwise.  A second signal ends the
+drain and grace periods at once.
 """
 
 from __future__ import annotations
@@ -25,10 +28,11 @@ from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 
 from finemotion.v1 import planner_pb2_grpc
+from solver.strategylimits import StrategyLimits
 from solver.taskmodel import Limits
 
-from . import requestlog
-from .limits import ServiceConfig
+from . import requestlog, worker
+from .limits import ServiceConfig, format_bytes, parse_bytes
 from .planner import SERVICE_NAME, PlannerServicer
 from .pool import WorkerPool
 
@@ -47,6 +51,47 @@ def address(host: str, port: int) -> str:
     return f"{host}:{port}"
 
 
+class _OwnThreads:
+    """Registers a servicer's handlers so that they run on their own threads.
+
+    Health checks and reflection get a small thread pool of their own, so
+    that they are answered however many planning calls hold the planning
+    threads (gRPC python picks the pool from the handler's
+    ``experimental_thread_pool``).
+    """
+
+    def __init__(self, server: grpc.Server, pool: futures.ThreadPoolExecutor):
+        self._server = server
+        self._pool = pool
+
+    def _wrap(self, handler):
+        pool = self._pool
+
+        def wrapper(behavior):
+            def run(*args, **kwargs):
+                return behavior(*args, **kwargs)
+            run.experimental_thread_pool = pool
+            return run
+
+        return grpc.experimental.wrap_server_method_handler(wrapper, handler) if handler else handler
+
+    def add_generic_rpc_handlers(self, handlers) -> None:
+        outer = self
+
+        class Pooled(grpc.GenericRpcHandler):
+            def __init__(self, inner):
+                self._inner = inner
+
+            def service(self, details):
+                return outer._wrap(self._inner.service(details))
+
+        self._server.add_generic_rpc_handlers(tuple(Pooled(h) for h in handlers))
+
+    def add_registered_method_handlers(self, service_name, method_handlers) -> None:
+        self._server.add_registered_method_handlers(
+            service_name, {name: self._wrap(h) for name, h in method_handlers.items()})
+
+
 class PlannerServer:
     """A gRPC server with the planner, health checking and reflection.
 
@@ -57,30 +102,54 @@ class PlannerServer:
     health : grpc_health.v1.health.HealthServicer
         SERVING for ``""`` and ``finemotion.v1.PlannerService`` once started,
         NOT_SERVING from the start of shutdown on.
+    shutdown_report : dict
+        After :meth:`stop` has finished: ``clean`` (every request ended and
+        every worker process was reaped in time), ``stopped_at_grace`` (requests
+        still running when the grace period ended, answered UNAVAILABLE),
+        ``duration_s``.
     """
+
+    #: After the grace period, time allowed for the stopped requests'
+    #: workers to be killed and their handlers to answer.
+    KILL_SECONDS = 5.0
 
     def __init__(self, host: str = DEFAULT_HOST, port: int = 0, config: Optional[ServiceConfig] = None):
         self.config = config or ServiceConfig()
         self.host = host
         self.pool = WorkerPool(self.config.workers, self.config.max_queued_requests)
-        concurrent = self.config.maximum_concurrent_rpcs
         options = [
-            ("grpc.max_receive_message_length", self.config.max_message_bytes),
+            # The service answers requests over max_message_bytes itself
+            # (INVALID_ARGUMENT, logged); the transport refuses far larger ones.
+            ("grpc.max_receive_message_length", self.config.transport_message_bytes),
             ("grpc.max_send_message_length", self.config.max_message_bytes),
+            # Calls per connection: one client cannot hold every thread.
+            ("grpc.max_concurrent_streams", self.config.max_concurrent_streams),
+            # Dead peers are found; abusive pings are refused.
+            ("grpc.keepalive_time_ms", 60_000),
+            ("grpc.keepalive_timeout_ms", 20_000),
+            ("grpc.http2.min_ping_interval_without_data_ms", 10_000),
+            ("grpc.http2.max_ping_strikes", 2),
+            ("grpc.max_connection_idle_ms", 15 * 60_000),
             # Never share a port with another process silently.
             ("grpc.so_reuseport", 0),
         ]
+        # No maximum_concurrent_rpcs: it would refuse health checks too.
+        # Admission is the worker pool's (RESOURCE_EXHAUSTED, logged).
         self._server = grpc.server(
-            futures.ThreadPoolExecutor(max_workers=concurrent, thread_name_prefix="finemotion-rpc"),
-            options=options, maximum_concurrent_rpcs=concurrent)
+            futures.ThreadPoolExecutor(max_workers=self.config.planning_threads,
+                                       thread_name_prefix="finemotion-rpc"),
+            options=options)
+        self._health_threads = futures.ThreadPoolExecutor(max_workers=self.config.health_threads,
+                                                          thread_name_prefix="finemotion-health")
+        own = _OwnThreads(self._server, self._health_threads)
         self.servicer = PlannerServicer(self.config, self.pool)
-        planner_pb2_grpc.add_PlannerServiceServicer_to_server(self.servicer, self._server)
+        self.servicer.add_to_server(self._server)
         self.health = health.HealthServicer()
-        health_pb2_grpc.add_HealthServicer_to_server(self.health, self._server)
+        health_pb2_grpc.add_HealthServicer_to_server(self.health, own)
         for name in ("", SERVICE_NAME):
             self.health.set(name, health_pb2.HealthCheckResponse.NOT_SERVING)
         reflection.enable_server_reflection(
-            (SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), self._server)
+            (SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), own)
         try:
             self.port = self._server.add_insecure_port(address(host, port))
         except RuntimeError as e:
@@ -89,6 +158,8 @@ class PlannerServer:
             raise OSError(f"cannot listen on {address(host, port)}")
         self._stopping = threading.Lock()
         self._stopped: Optional[threading.Event] = None
+        self._hurry = threading.Event()
+        self.shutdown_report: dict = {}
 
     @property
     def target(self) -> str:
@@ -96,19 +167,24 @@ class PlannerServer:
         return address(host, self.port)
 
     def start(self) -> "PlannerServer":
+        # Start the worker processes' fork server now, not on the first request.
+        warm = worker.warm_up()
         self._server.start()
         for name in ("", SERVICE_NAME):
             self.health.set(name, health_pb2.HealthCheckResponse.SERVING)
         requestlog.event("serving", host=self.host, port=self.port, workers=self.config.workers,
                          max_queued_requests=self.config.max_queued_requests,
-                         maximum_concurrent_rpcs=self.config.maximum_concurrent_rpcs)
+                         request_memory_bytes=self.config.request_memory_bytes,
+                         max_concurrent_streams=self.config.max_concurrent_streams,
+                         worker_start_s=round(warm, 3))
         return self
 
     def stop(self, grace: Optional[float] = None, drain: Optional[float] = None) -> threading.Event:
-        """Shut down: NOT_SERVING, ``drain`` s, then stop with ``grace`` s.
+        """Shut down: NOT_SERVING, ``drain`` s, refuse new calls, give running
+        ones ``grace`` s, then stop them (workers killed, UNAVAILABLE).
 
-        Returns an event set once the gRPC server has terminated (running
-        requests finished or cancelled).  Safe to call more than once.
+        Returns an event set once the gRPC server has terminated; the outcome
+        is in :attr:`shutdown_report`.  Safe to call more than once.
         """
         with self._stopping:
             if self._stopped is not None:
@@ -117,24 +193,47 @@ class PlannerServer:
             drain = self.config.drain_seconds if drain is None else drain
             self.health.enter_graceful_shutdown()
             running, waiting = self.pool.load()
-            requestlog.event("shutdown", grace_s=grace, drain_s=drain, running=running, waiting=waiting)
-            if drain > 0:
-                time.sleep(drain)
-            self._stopped = self._server.stop(grace)
-            if grace:
-                # gRPC waits for idle client connections until the grace
-                # period ends; stop at once when no request is running.
-                threading.Thread(target=self._stop_when_idle, args=(grace,), daemon=True,
-                                 name="finemotion-shutdown").start()
+            requestlog.event("shutdown", grace_s=grace, drain_s=drain, running=running, waiting=waiting,
+                             calls=self.servicer.active)
+            self._stopped = threading.Event()
+            threading.Thread(target=self._shutdown, args=(grace, drain), daemon=True,
+                             name="finemotion-shutdown").start()
             return self._stopped
 
-    def _stop_when_idle(self, grace: float) -> None:
-        end = time.monotonic() + grace
-        while time.monotonic() < end and not self._stopped.is_set():
-            if self.servicer.active == 0:
-                self._server.stop(0)
-                return
-            time.sleep(0.02)
+    def hurry(self) -> None:
+        """End the drain and grace periods of a shutdown now (a second signal)."""
+        self._hurry.set()
+
+    def _wait_idle(self, seconds: float) -> bool:
+        end = time.monotonic() + seconds
+        while self.servicer.active:
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            if self._hurry.wait(min(0.02, left)):
+                return self.servicer.active == 0
+        return True
+
+    def _shutdown(self, grace: float, drain: float) -> None:
+        t0 = time.monotonic()
+        try:
+            if drain > 0:
+                self._hurry.wait(drain)
+            self.servicer.refuse_new("the server is shutting down; retry on another server")
+            stopped = 0
+            if not self._wait_idle(grace):
+                stopped = self.servicer.stop_all(
+                    f"the server is shutting down: the request did not finish within the shutdown grace "
+                    f"period of {grace:g} s; retry on another server")
+            self._hurry.clear()
+            finished = self._wait_idle(self.KILL_SECONDS)
+            self._server.stop(0).wait(self.KILL_SECONDS)
+            self._health_threads.shutdown(wait=False, cancel_futures=True)
+            self.shutdown_report = {"clean": finished, "stopped_at_grace": stopped,
+                                    "unfinished": self.servicer.active,
+                                    "duration_s": round(time.monotonic() - t0, 3)}
+        finally:
+            self._stopped.set()
 
     def wait_for_termination(self, timeout: Optional[float] = None) -> bool:
         return self._server.wait_for_termination(timeout)
@@ -206,6 +305,13 @@ def _non_negative_float(text: str) -> float:
     return value
 
 
+def _bytes(text: str) -> int:
+    try:
+        return parse_bytes(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a byte count (e.g. 4G, 512M, 1000000): {text!r}") from None
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The server's command-line options (shared by ``finemotion serve``)."""
     base = ServiceConfig()
@@ -234,6 +340,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"largest options.timeLimitSeconds (default {lim.max_time_limit_seconds:g})")
     p.add_argument("--max-simulation-runs", type=_positive_int, default=base.max_simulation_runs, metavar="N",
                    help=f"largest SimulateStrategy runs (default {base.max_simulation_runs})")
+    sl = base.strategy_limits
+    p.add_argument("--request-memory", type=_bytes, default=base.request_memory_bytes, metavar="BYTES",
+                   help="per-request memory budget: address-space limit of the worker process that computes "
+                        f"a request, e.g. 4G or 512M, 0 for none (default {format_bytes(base.request_memory_bytes)})")
+    p.add_argument("--max-concurrent-streams", type=_positive_int, default=base.max_concurrent_streams,
+                   metavar="N", help=f"concurrent calls per client connection (default {base.max_concurrent_streams})")
+    p.add_argument("--request-arrival", type=_non_negative_float, default=base.request_arrival_seconds,
+                   metavar="SECONDS",
+                   help="time a request message may take to arrive once its call has started "
+                        f"(default {base.request_arrival_seconds:g})")
+    p.add_argument("--max-strategy-levels", type=_positive_int, default=sl.max_levels, metavar="N",
+                   help=f"levels of a strategy sent to VerifyStrategy/SimulateStrategy (default {sl.max_levels})")
+    p.add_argument("--max-strategy-regions", type=_positive_int, default=sl.max_total_regions, metavar="N",
+                   help=f"policy regions of such a strategy (default {sl.max_total_regions})")
+    p.add_argument("--max-strategy-vertices", type=_positive_int, default=sl.max_total_vertices, metavar="N",
+                   help=f"vertices of such a strategy (default {sl.max_total_vertices})")
     p.add_argument("--grace", type=_non_negative_float, default=base.shutdown_grace_seconds, metavar="SECONDS",
                    help="on SIGTERM, time running requests get before they are cancelled "
                         f"(default {base.shutdown_grace_seconds:g})")
@@ -250,9 +372,18 @@ def config_from_args(args: argparse.Namespace) -> ServiceConfig:
     limits = replace(Limits(), max_vertices_per_polygon=args.max_vertices,
                      max_total_vertices=args.max_total_vertices, max_directions=args.max_directions,
                      max_motions=args.max_motions, max_time_limit_seconds=args.max_time_limit)
+    strategy_limits = replace(StrategyLimits(), max_levels=args.max_strategy_levels,
+                              max_total_regions=args.max_strategy_regions,
+                              max_regions_per_level=min(StrategyLimits().max_regions_per_level,
+                                                        args.max_strategy_regions),
+                              max_total_vertices=args.max_strategy_vertices)
     return ServiceConfig(workers=args.workers, max_queued_requests=args.max_queued,
                          max_message_bytes=args.max_message_bytes, max_simulation_runs=args.max_simulation_runs,
-                         limits=limits, shutdown_grace_seconds=args.grace, drain_seconds=args.drain)
+                         limits=limits, strategy_limits=strategy_limits,
+                         request_memory_bytes=args.request_memory,
+                         max_concurrent_streams=args.max_concurrent_streams,
+                         request_arrival_seconds=args.request_arrival or float("inf"),
+                         shutdown_grace_seconds=args.grace, drain_seconds=args.drain)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -260,6 +391,9 @@ def run(args: argparse.Namespace) -> int:
 
     Prints ``finemotion service listening on HOST:PORT`` on stdout once the
     server accepts requests (with the real port when 0 was asked for).
+    Shutdown is clean when every request was answered and logged and every
+    worker process reaped within drain + grace + a few seconds; otherwise
+    the exit status is 1.
     """
     requestlog.configure(level=getattr(logging, args.log_level.upper()))
     port = _env_port() if args.port is None else args.port
@@ -274,6 +408,8 @@ def run(args: argparse.Namespace) -> int:
 
     def on_signal(signum, frame):
         received.append(signal.Signals(signum).name)
+        if stop.is_set():  # a second signal: do not wait any longer
+            server.hurry()
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
@@ -281,14 +417,22 @@ def run(args: argparse.Namespace) -> int:
         print(f"finemotion service listening on {address(args.host, bound)}", flush=True)
         while not stop.wait(3600):
             pass
+        t0 = time.monotonic()
         requestlog.event("signal", signal=received[0] if received else "?")
-        server.stop().wait()
-        if not server.join_workers(timeout=max(5.0, config.shutdown_grace_seconds)):
-            requestlog.event("stopped", logging.WARNING, clean=False,
-                             message="workers still busy after shutdown; exiting anyway")
+        done = server.stop()
+        while not done.wait(0.1):
+            pass
+        report = dict(server.shutdown_report)
+        workers_done = server.join_workers(timeout=PlannerServer.KILL_SECONDS)
+        clean = bool(report.get("clean")) and workers_done
+        report.update(clean=clean, workers_reaped=workers_done, duration_s=round(time.monotonic() - t0, 3))
+        if not clean:
+            requestlog.event("stopped", logging.WARNING, **report,
+                             message="requests or workers still running after shutdown; exiting with status 1")
             logging.shutdown()
-            os._exit(0)
-        requestlog.event("stopped", clean=True)
+            sys.stdout.flush()
+            os._exit(1)
+        requestlog.event("stopped", **report)
         return 0
     finally:
         for s, handler in previous.items():
