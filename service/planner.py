@@ -420,6 +420,10 @@ class PlannerServicer:
             try:
                 outcome = worker.run(kind, payload, memory_bytes=budget, cancel=call.cancel,
                                      on_message=(lambda item: call.inbox.put(item)) if on_progress else None)
+            except worker.WorkerFailed as e:
+                record.extra["worker_peak_rss_mib"] = round(e.peak_rss_bytes / 2 ** 20, 1)
+                raise
+            else:
                 record.extra["worker_peak_rss_mib"] = round(outcome.peak_rss_bytes / 2 ** 20, 1)
                 if outcome.stopped:
                     record.extra["worker_killed"] = True

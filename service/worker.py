@@ -113,6 +113,7 @@ class WorkerFailed(Exception):
         self.message = message
         self.detail = detail
         self.payload: Any = None
+        self.peak_rss_bytes = 0
 
 
 @dataclass
@@ -202,8 +203,15 @@ def run(kind: str, payload: dict, *, memory_bytes: int, cancel: threading.Event,
         out.exitcode = proc.exitcode
     if out.stopped:
         return out
+    try:
+        return _answer(out, result, last, memory_bytes, proc.exitcode)
+    except WorkerFailed as e:
+        e.peak_rss_bytes = out.peak_rss_bytes
+        raise
+
+
+def _answer(out: Outcome, result, last: Dict[str, int], memory_bytes: int, code) -> Outcome:
     if result is None:
-        code = proc.exitcode
         size = last.get("VmSize", 0)
         if memory_bytes and size >= 0.85 * memory_bytes:
             raise WorkerFailed("memory", f"worker process died at {size / 2**20:.0f} MiB of address space "

@@ -147,3 +147,43 @@ def clean_env() -> dict:
     env = dict(os.environ)
     env.pop("PYTHONPATH", None)
     return env
+
+
+def _ngon(cx: float, cy: float, r: float, n: int, phase: float = 0.0) -> dict:
+    import math
+
+    return {"points": [{"x": cx + r * math.cos(phase + 2 * math.pi * k / n),
+                        "y": cy + r * math.sin(phase + 2 * math.pi * k / n)} for k in range(n)]}
+
+
+def heavy_task(robot_vertices: int = 128, obstacles: int = 6, obstacle_vertices: int = 128,
+               region_vertices: int = 3) -> dict:
+    """A task inside every size limit whose free space is expensive: a round
+    robot of ``robot_vertices`` among ``obstacles`` round obstacles of
+    ``obstacle_vertices`` each (the Minkowski sums have robot x obstacle
+    vertices).  The defaults are the 902-vertex task (128 + 6 x 128 + 3 + 3);
+    ``heavy_task(256, 14, 256, 8)`` is the 3,856-vertex one."""
+    cols = 4
+    obs = []
+    for i in range(obstacles):
+        row, col = divmod(i, cols)
+        o = _ngon(-7.5 + 5 * col, -1.5 - 4 * row, 1.5, obstacle_vertices, phase=0.1 * i)
+        o["friction"] = 0.3
+        obs.append(o)
+    rows = (obstacles + cols - 1) // cols
+    return {
+        "name": f"heavy-{robot_vertices}-{obstacles}x{obstacle_vertices}",
+        "robot": _ngon(0, 0, 0.4, robot_vertices),
+        "obstacles": obs,
+        "workspace": {"min": {"x": -10, "y": -4 * rows - 1}, "max": {"x": 10, "y": 6}},
+        "start": _ngon(0, 3.5, 0.5, region_vertices),
+        "goal": _ngon(-5, 1.0, 0.3, region_vertices),
+        "uncertainty": {"position": 0.2, "velocityAngle": 0.1},
+        "friction": 0.3,
+        "options": {"maxMotions": 2, "directions": 16},
+    }
+
+
+def total_vertices(task: dict) -> int:
+    return (len(task.get("robot", {}).get("points", [])) + len(task["start"]["points"])
+            + len(task["goal"]["points"]) + sum(len(o["points"]) for o in task["obstacles"]))

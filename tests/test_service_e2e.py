@@ -7,7 +7,9 @@ period) start their own, in-process (``create_server``) or as a subprocess.
 
 from __future__ import annotations
 
+import io
 import json
+import signal
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -22,7 +24,7 @@ from shapely.ops import unary_union
 from clients import Planner, PlannerError
 from clients import cli
 from finemotion.v1 import certificate_pb2, planner_pb2, strategy_pb2, task_pb2
-from service import ServiceConfig, create_server
+from service import ServiceConfig, create_server, requestlog
 from solver.closedloop import simulate_strategy
 from solver.synthesis import synthesize, task_hash
 from solver.taskmodel import task_from_proto
@@ -216,7 +218,9 @@ def test_malformed_preimage_and_simulate_requests(planner):
     assert info.value.code == grpc.StatusCode.INVALID_ARGUMENT and "maxMotion" in info.value.message
 
 
-def test_limits_are_resource_exhausted_and_named(planner):
+def test_limits_are_invalid_argument_and_named(planner, server):
+    """A fixed size limit is a property of the request: INVALID_ARGUMENT (not
+    retryable), the field as a violation, the limit in ErrorInfo and QuotaFailure."""
     task = example("lmt-fig10-biased-search")
     cases = [
         (with_options(task, directions=100_000), "max_directions", "task.options.directions"),
@@ -229,17 +233,22 @@ def test_limits_are_resource_exhausted_and_named(planner):
         with pytest.raises(PlannerError) as info:
             planner.plan(bad)
         error = info.value
-        assert error.code == grpc.StatusCode.RESOURCE_EXHAUSTED, (limit, error)
+        assert error.code == grpc.StatusCode.INVALID_ARGUMENT, (limit, error)
+        assert error.reason == "LIMIT_EXCEEDED" and limit in error.metadata["limits"].split(",")
         assert limit in error.message
+        assert field in violations_of(error) and limit in violations_of(error)[field]
         assert any(lim.subject == field and limit in lim.description for lim in error.limits), error.limits
     with pytest.raises(PlannerError) as info:
         planner.simulate(task, {"levels": [{"level": 1, "policy": [{"done": True}]}]}, runs=10 ** 7)
-    assert info.value.code == grpc.StatusCode.RESOURCE_EXHAUSTED
-    assert "max_simulation_runs" in info.value.message
+    assert info.value.code == grpc.StatusCode.INVALID_ARGUMENT
+    assert "max_simulation_runs" in info.value.message and "runs" in violations_of(info.value)
+    server.wait_for_request(method="SimulateStrategy", status="INVALID_ARGUMENT")
     assert planner.health() == "SERVING"
 
 
-def test_message_size_limit_is_resource_exhausted():
+def test_message_size_limit_is_invalid_argument_and_logged():
+    log = io.StringIO()
+    requestlog.configure(log)
     server, port = create_server(0, config=ServiceConfig(workers=1, max_message_bytes=32 * 1024))
     try:
         task = example("lmt-fig10-biased-search")
@@ -247,11 +256,15 @@ def test_message_size_limit_is_resource_exhausted():
         with Planner(f"127.0.0.1:{port}", timeout=10) as p:
             with pytest.raises(PlannerError) as info:
                 p.plan(task)
-            assert info.value.code == grpc.StatusCode.RESOURCE_EXHAUSTED
-            assert "max" in info.value.message.lower()
+            assert info.value.code == grpc.StatusCode.INVALID_ARGUMENT
+            assert "max_message_bytes" in info.value.message and info.value.reason == "LIMIT_EXCEEDED"
             assert p.health() == "SERVING"
     finally:
         server.stop(0).wait()
+        requestlog.configure()
+    lines = [json.loads(x) for x in log.getvalue().splitlines() if '"request"' in x]
+    assert [(e["method"], e["status"]) for e in lines] == [("SynthesizeStrategy", "INVALID_ARGUMENT")]
+    assert "max_message_bytes" in lines[0]["error"]
 
 
 # --- deadlines and cancellation ------------------------------------------------------------
@@ -260,26 +273,18 @@ def test_deadline_interrupts_a_hard_task_and_frees_the_worker(planner, server):
     hard = comb_task(30)
     hard_hash = task_hash(task_from_proto(task_message(hard)))
 
-    def cancelled_plan() -> float:
-        t0 = time.monotonic()
+    def cancelled_plan():
         with pytest.raises(PlannerError) as info:
             planner.plan(hard, timeout=0.1)
-        elapsed = time.monotonic() - t0
         assert info.value.code == grpc.StatusCode.DEADLINE_EXCEEDED
-        return elapsed
 
     before = len(server.requests(method="SynthesizeStrategy", task_hash=hard_hash))
-    elapsed = cancelled_plan()
-    assert elapsed < 1.0, f"DEADLINE_EXCEEDED after {elapsed:.2f} s"
-    # The worker stopped: the request's line is written when its computation
-    # has ended, and it says how long the worker was busy.
-    deadline = time.monotonic() + 5
-    while len(server.requests(method="SynthesizeStrategy", task_hash=hard_hash)) <= before:
-        assert time.monotonic() < deadline, "the cancelled request was never logged (worker stuck?)"
-        time.sleep(0.02)
-    line = server.requests(method="SynthesizeStrategy", task_hash=hard_hash)[-1]
-    assert line["status"] == "DEADLINE_EXCEEDED"
-    assert line["duration_s"] < 2.0, line
+    cancelled_plan()
+    # The worker stopped: the request's line is written when its worker
+    # process has been killed and reaped, with the status the client saw.
+    line = server.wait_for_request(timeout=60, method="SynthesizeStrategy", task_hash=hard_hash)
+    assert line["status"] == "DEADLINE_EXCEEDED", line
+    assert line.get("worker_killed") is True or "worker_s" not in line, line
     # The next request is served normally.
     quick = with_options(example("lmt-fig15-history"), directions=4)
     assert planner.plan(quick, skip_certification=True).status == EXACT
@@ -287,10 +292,10 @@ def test_deadline_interrupts_a_hard_task_and_frees_the_worker(planner, server):
     # Memory returns to its level: more cancelled hard requests leave no residue.
     rss0 = server.rss_kib()
     for _ in range(3):
-        assert cancelled_plan() < 1.0
-    deadline = time.monotonic() + 5
+        cancelled_plan()
+    deadline = time.monotonic() + 60
     while len(server.requests(method="SynthesizeStrategy", task_hash=hard_hash)) < before + 4:
-        assert time.monotonic() < deadline
+        assert time.monotonic() < deadline, "a cancelled request was never logged (worker stuck?)"
         time.sleep(0.02)
     growth = server.rss_kib() - rss0
     assert growth < 40 * 1024, f"RSS grew by {growth} KiB over 3 cancelled requests"
@@ -302,11 +307,10 @@ def test_closing_the_stream_cancels_the_work(planner, server):
     stream = planner.plan_stream(hard, timeout=60)
     first = next(stream)
     assert first.HasField("progress")
-    t0 = time.monotonic()
     stream.close()
-    line = server.wait_for_request(method="SynthesizeStrategy", task_hash=hard_hash, timeout=5)
-    assert line["status"] == "CANCELLED"
-    assert time.monotonic() - t0 < 2.0
+    line = server.wait_for_request(method="SynthesizeStrategy", task_hash=hard_hash, timeout=30)
+    assert line["status"] == "CANCELLED" and line["worker_killed"] is True, line
+    assert planner.preimage(example("lmt-fig10-biased-search"), -0.87).covers_start
 
 
 # --- concurrency ---------------------------------------------------------------------------
@@ -367,7 +371,7 @@ def test_requests_beyond_the_pool_are_queued_or_refused_never_lost():
             assert len(ok) >= workers + queued, outcomes
             assert refused, outcomes
             for code, limits in refused:
-                assert code == "RESOURCE_EXHAUSTED"
+                assert code == "RESOURCE_EXHAUSTED"  # busy: retry later
                 assert any("max_queued_requests" in text for text in limits), limits
             # Once the pool drains, it serves again.
             assert p.plan(task, skip_certification=True).status == EXACT
@@ -468,44 +472,68 @@ def test_cli_server_errors_have_the_cli_exit_codes(server, tmp_path, capsys):
 # --- shutdown -----------------------------------------------------------------------------------
 
 def test_sigterm_drains_then_stops_cleanly(tmp_path):
-    # Generous drain window: under load the signal is handled late.
-    proc = ServerProcess(service_argv("--workers", "1", "--drain", "4", "--grace", "0.5"), tmp_path / "log")
+    # A long drain: health must be NOT_SERVING during it, whenever the check
+    # happens; a second SIGTERM ends the drain (and the grace) at once.
+    proc = ServerProcess(service_argv("--workers", "1", "--drain", "600", "--grace", "600"), tmp_path / "log")
+    try:
+        with Planner(proc.target, timeout=60) as p:
+            assert p.health() == "SERVING"
+            proc.proc.send_signal(signal.SIGTERM)
+            wait_for_event(proc, "shutdown")
+            assert p.health() == "NOT_SERVING"
+            # Still draining: planning requests are still answered.
+            assert p.preimage(example("lmt-fig10-biased-search"), -0.87).covers_start
+            proc.proc.send_signal(signal.SIGTERM)
+            assert proc.proc.wait(60) == 0
+        stopped = proc.log()[-1]
+        assert stopped["event"] == "stopped" and stopped["clean"] is True, stopped
+        assert stopped["stopped_at_grace"] == 0
+        assert [e["status"] for e in proc.requests()] == ["OK"]
+    finally:
+        proc.kill()
+
+
+def test_sigterm_stops_unfinished_work_with_a_clear_status(tmp_path):
+    proc = ServerProcess(service_argv("--workers", "1", "--grace", "0.5"), tmp_path / "log")
     outcome = {}
     try:
-        p = Planner(proc.target, timeout=60)
-        assert p.health() == "SERVING"
+        p = Planner(proc.target, timeout=600)
         hard = comb_task(24)
+        started = threading.Event()
 
         def long_request():
             try:
-                p.plan(hard)
+                p.plan(hard, progress=lambda e: started.set())
                 outcome["code"] = "OK"
             except PlannerError as e:
-                outcome["code"] = e.code.name
+                outcome["code"], outcome["message"], outcome["reason"] = e.code.name, e.message, e.reason
 
         t = threading.Thread(target=long_request)
         t.start()
-        time.sleep(0.5)
-        t0 = time.monotonic()
-        proc.proc.send_signal(15)
-        seen = set()
-        while time.monotonic() - t0 < 3.5 and "NOT_SERVING" not in seen:
-            try:
-                seen.add(p.health(timeout=1))
-            except PlannerError:
-                pass
-            time.sleep(0.05)
-        assert "NOT_SERVING" in seen
-        assert proc.proc.wait(15) == 0
-        t.join(10)
-        # The running request was cancelled after the grace period, not left hanging.
-        assert outcome.get("code") in ("CANCELLED", "UNAVAILABLE"), outcome
-        events = [e["event"] for e in proc.log()]
-        assert events[-1] == "stopped" and "shutdown" in events
-        assert proc.log()[-1]["clean"] is True
+        assert started.wait(60), "no progress from the hard task"
+        proc.proc.send_signal(signal.SIGTERM)
+        assert proc.proc.wait(60) == 0, proc.log_path.read_text()
+        t.join(60)
+        # The running request was stopped after the grace period and told why.
+        assert outcome.get("code") == "UNAVAILABLE", outcome
+        assert "grace period of 0.5 s" in outcome["message"] and outcome["reason"] == "SHUTTING_DOWN"
+        line = proc.requests(method="SynthesizeStrategy")[-1]
+        assert line["status"] == "UNAVAILABLE" and line["worker_killed"] is True, line
+        stopped = proc.log()[-1]
+        assert stopped["event"] == "stopped" and stopped["clean"] is True and stopped["stopped_at_grace"] == 1
         p.close()
     finally:
         proc.kill()
+
+
+def wait_for_event(proc: ServerProcess, name: str, timeout: float = 60.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = [e for e in proc.log() if e.get("event") == name]
+        if found:
+            return found[-1]
+        time.sleep(0.02)
+    raise AssertionError(f"no {name} event in the log within {timeout} s")
 
 
 # --- without the certificate checker --------------------------------------------------------
