@@ -190,7 +190,7 @@ def unknown_field_paths(msg: pb_message.Message, path: str, out: List[FieldViola
             if vfd.type == FieldDescriptor.TYPE_MESSAGE:
                 for k, v in value.items():
                     unknown_field_paths(v, f"{sub}[{k!r}]", out, limit)
-        elif fd.label == FieldDescriptor.LABEL_REPEATED:
+        elif fd.is_repeated:
             for i, v in enumerate(value):
                 unknown_field_paths(v, f"{sub}[{i}]", out, limit)
         else:

@@ -149,31 +149,34 @@ def clean_env() -> dict:
     return env
 
 
-def _ngon(cx: float, cy: float, r: float, n: int, phase: float = 0.0) -> dict:
+def _ngon(cx: float, cy: float, r: float, n: int, phase: float = 0.0, inner: float = 1.0) -> dict:
+    """A regular n-gon of radius r; with ``inner`` < 1 every other vertex is
+    pulled in to ``inner * r`` (a star: non-convex)."""
     import math
 
-    return {"points": [{"x": cx + r * math.cos(phase + 2 * math.pi * k / n),
-                        "y": cy + r * math.sin(phase + 2 * math.pi * k / n)} for k in range(n)]}
+    return {"points": [{"x": cx + r * (inner if k % 2 else 1) * math.cos(phase + 2 * math.pi * k / n),
+                        "y": cy + r * (inner if k % 2 else 1) * math.sin(phase + 2 * math.pi * k / n)}
+                       for k in range(n)]}
 
 
 def heavy_task(robot_vertices: int = 128, obstacles: int = 6, obstacle_vertices: int = 128,
                region_vertices: int = 3) -> dict:
-    """A task inside every size limit whose free space is expensive: a round
-    robot of ``robot_vertices`` among ``obstacles`` round obstacles of
-    ``obstacle_vertices`` each (the Minkowski sums have robot x obstacle
-    vertices).  The defaults are the 902-vertex task (128 + 6 x 128 + 3 + 3);
+    """A task inside every size limit whose free space is expensive: a
+    star-shaped robot of ``robot_vertices`` among ``obstacles`` star-shaped
+    obstacles of ``obstacle_vertices`` each (non-convex: the Minkowski sums
+    have up to robot x obstacle vertices).  The defaults are the 902-vertex task (128 + 6 x 128 + 3 + 3);
     ``heavy_task(256, 14, 256, 8)`` is the 3,856-vertex one."""
     cols = 4
     obs = []
     for i in range(obstacles):
         row, col = divmod(i, cols)
-        o = _ngon(-7.5 + 5 * col, -1.5 - 4 * row, 1.5, obstacle_vertices, phase=0.1 * i)
+        o = _ngon(-7.5 + 5 * col, -1.5 - 4 * row, 1.5, obstacle_vertices, phase=0.1 * i, inner=0.8)
         o["friction"] = 0.3
         obs.append(o)
     rows = (obstacles + cols - 1) // cols
     return {
         "name": f"heavy-{robot_vertices}-{obstacles}x{obstacle_vertices}",
-        "robot": _ngon(0, 0, 0.4, robot_vertices),
+        "robot": _ngon(0, 0, 0.4, robot_vertices, inner=0.8),
         "obstacles": obs,
         "workspace": {"min": {"x": -10, "y": -4 * rows - 1}, "max": {"x": 10, "y": 6}},
         "start": _ngon(0, 3.5, 0.5, region_vertices),

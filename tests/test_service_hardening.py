@@ -1,0 +1,315 @@
+"""The service bounds every request: time, memory, size, arrival, decoding.
+
+In-process servers (``create_server`` on port 0) with their request log
+captured; no test sleeps for timing or asserts a wall-clock race.  Where a
+bound in seconds is the point (a heavy task must not delay a small request
+past its own deadline by more than a second), it is measured against the
+small request's own latency in the same run.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import threading
+import time
+
+import grpc
+import pytest
+from google.protobuf import json_format
+
+from clients import Planner, PlannerError
+from finemotion.v1 import planner_pb2, task_pb2
+from service import ServiceConfig, create_server, requestlog, worker
+from solver.strategylimits import StrategyLimits
+from tests.service_helpers import example, heavy_task, total_vertices
+
+PREIMAGE = "/finemotion.v1.PlannerService/ComputePreimage"
+
+
+class LoggedServer:
+    """An in-process server whose JSON request log is kept in memory."""
+
+    def __init__(self, **config):
+        self.stream = io.StringIO()
+        requestlog.configure(self.stream)
+        self.server, self.port = create_server(0, config=ServiceConfig(**config))
+        self.target = f"127.0.0.1:{self.port}"
+
+    def requests(self, **match):
+        out = []
+        for line in self.stream.getvalue().splitlines():
+            e = json.loads(line)
+            if e.get("event") == "request" and all(e.get(k) == v for k, v in match.items()):
+                out.append(e)
+        return out
+
+    def wait_for_request(self, timeout: float = 60.0, **match) -> dict:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            found = self.requests(**match)
+            if found:
+                return found[-1]
+            time.sleep(0.02)
+        raise AssertionError(f"no request log line matching {match}; log:\n{self.stream.getvalue()}")
+
+    def close(self):
+        self.server.stop(0).wait()
+        requestlog.configure()
+
+
+@pytest.fixture
+def logged():
+    servers = []
+
+    def make(**config):
+        s = LoggedServer(**config)
+        servers.append(s)
+        return s
+
+    yield make
+    for s in servers:
+        s.close()
+
+
+def preimage_bytes(task: dict, direction: float = -0.87) -> bytes:
+    msg = planner_pb2.ComputePreimageRequest(task=json_format.ParseDict(task, task_pb2.Task()),
+                                             direction=direction)
+    return msg.SerializeToString()
+
+
+def rss_kib() -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    raise RuntimeError("no VmRSS")
+
+
+# --- time and memory -----------------------------------------------------------------------------
+
+HEAVY = {"902 vertices": (128, 6, 128, 3), "3856 vertices": (256, 14, 256, 8)}
+
+
+@pytest.mark.parametrize("name", list(HEAVY))
+def test_heavy_task_past_its_deadline_frees_the_worker_and_its_memory(logged, name):
+    task = heavy_task(*HEAVY[name])
+    assert total_vertices(task) == int(name.split()[0])
+    srv = logged(workers=1)  # one worker: the small request needs the heavy one's
+    small = example("lmt-fig10-biased-search")
+    with Planner(srv.target, timeout=60) as p:
+        t = time.monotonic()
+        assert p.preimage(small, -0.87).covers_start
+        reference = time.monotonic() - t  # the small request's own latency, now
+        rss0 = rss_kib()
+        t0 = time.monotonic()
+        with pytest.raises(PlannerError) as info:
+            p.preimage(task, -1.57, timeout=5)
+        assert info.value.code == grpc.StatusCode.DEADLINE_EXCEEDED
+        assert p.preimage(small, -0.87).covers_start
+        answered = time.monotonic() - t0
+    # The small request, queued behind the heavy one on the only worker, is
+    # answered within 1 s of the heavy one's deadline (plus its own latency).
+    assert answered < 5 + 1 + 2 * reference, (answered, reference)
+    line = srv.wait_for_request(method="ComputePreimage", status="DEADLINE_EXCEEDED")
+    assert line["worker_killed"] is True
+    assert line["worker_peak_rss_mib"] * 2 ** 20 < ServiceConfig().request_memory_bytes
+    # The memory was the worker's: the server itself did not grow.
+    assert rss_kib() - rss0 < 64 * 1024
+
+
+def test_a_request_over_its_memory_budget_fails_naming_the_budget(logged):
+    # A budget small requests fit in (the worker's address space starts near
+    # 190 MiB: the interpreter, Z3, GEOS, numpy) and the heavy task does not.
+    budget = 320 * 2 ** 20
+    srv = logged(workers=2, request_memory_bytes=budget)
+    heavy = heavy_task(*HEAVY["902 vertices"])
+    small = example("lmt-fig10-biased-search")
+    with Planner(srv.target, timeout=600) as p:
+        other = {}
+
+        def meanwhile():
+            other["covers"] = p.preimage(small, -0.87).covers_start
+
+        with pytest.raises(PlannerError) as info:
+            t = threading.Thread(target=meanwhile)
+            t.start()
+            try:
+                p.preimage(heavy, -1.57)
+            finally:
+                t.join(120)
+        error = info.value
+        assert error.code == grpc.StatusCode.RESOURCE_EXHAUSTED
+        assert error.reason == "MEMORY_BUDGET_EXCEEDED"
+        assert "per-request memory budget of 320 MiB" in error.message
+        assert "request_memory_bytes" in error.message
+        assert error.metadata["request_memory_bytes"] == str(budget)
+        # Other requests are unaffected.
+        assert other == {"covers": True}
+        assert p.preimage(small, -0.87).covers_start
+    line = srv.wait_for_request(method="ComputePreimage", status="RESOURCE_EXHAUSTED")
+    assert "memory budget" in line["error"]
+
+
+def test_worker_memory_budget_and_kill():
+    cancel = threading.Event()
+    ok = worker.run("allocate", {"bytes": 16 * 2 ** 20}, memory_bytes=1 * 2 ** 30, cancel=cancel)
+    assert not ok.stopped and ok.peak_rss_bytes >= 16 * 2 ** 20
+    with pytest.raises(worker.WorkerFailed) as info:
+        worker.run("allocate", {"bytes": 2 * 2 ** 30}, memory_bytes=1 * 2 ** 30, cancel=cancel)
+    assert info.value.kind == "memory"
+    # A child that would sleep for an hour is killed when its request ends.
+    timer = threading.Timer(0.2, cancel.set)
+    timer.start()
+    out = worker.run("allocate", {"bytes": 2 ** 20, "seconds": 3600}, memory_bytes=0, cancel=cancel)
+    assert out.stopped and out.exitcode == -9
+
+
+# --- transport ------------------------------------------------------------------------------------
+
+def test_90_half_sent_requests_on_one_connection_leave_health_and_planning_answered(logged):
+    srv = logged(workers=2)
+    release = threading.Event()
+    held = []
+
+    def blocked_body():
+        # A call whose request message never arrives (headers sent, no body).
+        release.wait()
+        if False:
+            yield b""
+
+    attacker = grpc.insecure_channel(srv.target)
+    hold = attacker.stream_unary(PREIMAGE, request_serializer=None, response_deserializer=None)
+    try:
+        for _ in range(90):
+            held.append(hold.future(blocked_body(), timeout=600))
+        # Health checks and a new planning call from another client are answered.
+        with Planner(srv.target, timeout=60) as p:
+            assert p.health() == "SERVING"
+            assert p.preimage(example("lmt-fig10-biased-search"), -0.87).covers_start
+            assert p.health("finemotion.v1.PlannerService") == "SERVING"
+    finally:
+        release.set()
+        for f in held:
+            f.cancel()
+        attacker.close()
+    assert srv.requests(method="ComputePreimage", status="OK")
+
+
+def test_a_request_that_does_not_arrive_in_time_is_cancelled_and_logged(logged):
+    srv = logged(workers=1, request_arrival_seconds=0.5)
+    release = threading.Event()
+
+    def blocked_body():
+        release.wait(120)
+        if False:
+            yield b""
+
+    with grpc.insecure_channel(srv.target) as channel:
+        call = channel.stream_unary(PREIMAGE, request_serializer=None, response_deserializer=None)
+        try:
+            with pytest.raises(grpc.RpcError) as info:
+                call(blocked_body(), timeout=120)
+            assert info.value.code() == grpc.StatusCode.CANCELLED
+        finally:
+            release.set()
+    line = srv.wait_for_request(method="ComputePreimage")
+    assert line["status"] == "CANCELLED" and "did not arrive within 0.5 s" in line["error"]
+
+
+def test_undecodable_bytes_are_invalid_argument_and_logged(logged):
+    srv = logged(workers=1)
+    with grpc.insecure_channel(srv.target) as channel:
+        call = channel.unary_unary(PREIMAGE, request_serializer=None, response_deserializer=None)
+        with pytest.raises(grpc.RpcError) as info:
+            call(b"\xff\xff\xff\xff", timeout=30)
+        assert info.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+        error = PlannerError.from_rpc_error(info.value)
+        assert error.reason == "UNDECODABLE_REQUEST"
+        assert error.violations and error.violations[0].field == "request"
+    line = srv.wait_for_request(method="ComputePreimage")
+    assert line["status"] == "INVALID_ARGUMENT" and line["task_hash"].startswith("raw:")
+
+
+def _varint(n: int) -> bytes:
+    out = b""
+    while True:
+        b, n = n & 0x7F, n >> 7
+        out += bytes([b | (0x80 if n else 0)])
+        if not n:
+            return out
+
+
+def test_unknown_fields_are_invalid_argument_naming_the_message(logged):
+    srv = logged(workers=1)
+    good = preimage_bytes(example("lmt-fig10-biased-search"))
+    top = good + _varint(99 << 3) + _varint(7)  # field 99 (varint) of the request
+    # ... and one inside the task: rewrite field 1 (task) with an extra field 77.
+    req = planner_pb2.ComputePreimageRequest.FromString(good)
+    task_bytes = req.task.SerializeToString() + _varint(77 << 3) + _varint(1)
+    nested = (_varint(1 << 3 | 2) + _varint(len(task_bytes)) + task_bytes
+              + planner_pb2.ComputePreimageRequest(direction=-0.87).SerializeToString())
+    with grpc.insecure_channel(srv.target) as channel:
+        call = channel.unary_unary(PREIMAGE, request_serializer=None, response_deserializer=None)
+        for data, field, number in ((top, "request", 99), (nested, "task", 77)):
+            with pytest.raises(grpc.RpcError) as info:
+                call(data, timeout=30)
+            assert info.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+            error = PlannerError.from_rpc_error(info.value)
+            assert error.reason == "UNKNOWN_FIELDS"
+            assert [(v.field, f"number {number}" in v.description) for v in error.violations] == [(field, True)]
+        assert planner_pb2.ComputePreimageResponse.FromString(call(good, timeout=30)).covers_start
+    assert [e["status"] for e in srv.requests(method="ComputePreimage")] == [
+        "INVALID_ARGUMENT", "INVALID_ARGUMENT", "OK"]
+
+
+def test_a_request_already_past_its_deadline_is_logged(logged):
+    srv = logged(workers=1)
+    with grpc.insecure_channel(srv.target) as channel:
+        grpc.channel_ready_future(channel).result(timeout=30)
+        call = channel.unary_unary(PREIMAGE, request_serializer=None, response_deserializer=None)
+        data = preimage_bytes(example("lmt-fig10-biased-search"))
+        # Tiny deadlines: whichever of these reach the server arrive expired
+        # (or expire while arriving); each that reaches it is logged once.
+        for _ in range(20):
+            with pytest.raises(grpc.RpcError) as info:
+                call(data, timeout=1e-4)
+            assert info.value.code() == grpc.StatusCode.DEADLINE_EXCEEDED
+        assert planner_pb2.ComputePreimageResponse.FromString(call(data, timeout=30)).covers_start
+    srv.wait_for_request(method="ComputePreimage", status="OK")
+    statuses = {e["status"] for e in srv.requests(method="ComputePreimage")}
+    assert statuses <= {"DEADLINE_EXCEEDED", "OK"}, statuses
+
+
+# --- strategy size limits ----------------------------------------------------------------------------
+
+def _strategy(levels: int = 1, regions: int = 1, digits: int = 0) -> dict:
+    region = {"observation": [{"exterior": {"points": [{"x": 0, "y": 0}, {"x": 1, "y": 0}, {"x": 0, "y": 1}]}}],
+              "direction": -1.0}
+    if digits:
+        region["witness"] = {"pieces": [{"rank": 0, "points": [{"x": "1" * digits + "/3", "y": "0"}]}]}
+    return {"levels": [{"level": i + 1, "policy": [region] * regions} for i in range(levels)]}
+
+
+@pytest.mark.parametrize("method", ["verify", "simulate"])
+def test_strategy_size_limits_are_invalid_argument_naming_the_field(logged, method):
+    srv = logged(workers=1, strategy_limits=StrategyLimits(max_levels=4, max_regions_per_level=50,
+                                                           max_rational_digits=100))
+    task = example("lmt-fig10-biased-search")
+    cases = [(_strategy(levels=5), "max_levels", "strategy.levels"),
+             (_strategy(regions=60), "max_regions_per_level", "strategy.levels[0].policy"),
+             (_strategy(digits=500), "max_rational_digits", "strategy.levels[0].policy[0].witness.pieces[0].points[0].x")]
+    with Planner(srv.target, timeout=60) as p:
+        for strategy, limit, field in cases:
+            with pytest.raises(PlannerError) as info:
+                if method == "verify":
+                    p.verify(task, strategy)
+                else:
+                    p.simulate(task, strategy, runs=5)
+            error = info.value
+            assert error.code == grpc.StatusCode.INVALID_ARGUMENT, error
+            assert error.reason == "LIMIT_EXCEEDED" and error.metadata["limits"] == limit
+            fields = {v.field: v.description for v in error.violations}
+            assert field in fields and limit in fields[field], fields
+        assert p.health() == "SERVING"
+    assert len(srv.requests(status="INVALID_ARGUMENT")) == len(cases)
