@@ -570,12 +570,20 @@ class PhaseProgress:
 
 
 def _read_strategy(path) -> dict:
+    """Read a strategy file; exit 2 naming the field when it is malformed or
+    exceeds a size limit of :mod:`solver.strategylimits` (levels, regions,
+    vertices, witness pieces, digits of exact rationals)."""
     from clients.strategies import StrategyFileError, read_strategy
+    from solver.strategylimits import describe, strategy_limit_violations
 
     try:
-        return read_strategy(path)
+        strategy = read_strategy(path)
     except StrategyFileError as e:
         raise CliError(EXIT_INVALID, str(e)) from None
+    too_large = strategy_limit_violations(strategy)
+    if too_large:
+        raise CliError(EXIT_INVALID, f"strategy {path} exceeds the size limits: {describe(too_large)}")
+    return strategy
 
 
 def _writable_file(path: Path, option: str) -> None:
