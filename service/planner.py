@@ -475,7 +475,6 @@ class PlannerServicer:
         return RuntimeError(f"{e.message}\n{e.detail}" if e.detail else e.message)
 
     def _strategy(self, call: _Call, request) -> dict:
-        violations = validate_strategy(request.strategy, request.HasField("strategy"))
         if request.HasField("strategy"):
             levels = request.strategy.levels
             sl = self.strategy_limits
@@ -493,6 +492,7 @@ class PlannerServicer:
             limits = strategy_limit_violations(strategy, sl)
             if limits:
                 raise over_limit(limits)
+        violations = validate_strategy(request.strategy, request.HasField("strategy"))
         if violations:
             raise invalid(violations, "invalid strategy")
         return strategy
