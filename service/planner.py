@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+from concurrent import futures
 import logging
 import math
 import queue
@@ -65,6 +66,14 @@ METHODS: Dict[str, Tuple[type, bool]] = {
     "ComputePreimage": (planner_pb2.ComputePreimageRequest, False),
     "VerifyStrategy": (planner_pb2.VerifyStrategyRequest, False),
     "SimulateStrategy": (planner_pb2.SimulateStrategyRequest, False),
+}
+
+
+#: What a unary handler returns when its RPC already ended (nobody reads it).
+EMPTY_RESPONSES = {
+    "ComputePreimage": planner_pb2.ComputePreimageResponse,
+    "VerifyStrategy": planner_pb2.VerifyStrategyResponse,
+    "SimulateStrategy": planner_pb2.SimulateStrategyResponse,
 }
 
 
@@ -350,10 +359,10 @@ class PlannerServicer:
         try:
             request = self._receive(call, requests, cls)
             if request is None:
-                return None
+                return EMPTY_RESPONSES[method]()
             response = getattr(self, "_" + method)(call, request)
             if response is None:  # the RPC already ended; nobody reads this
-                return None
+                return EMPTY_RESPONSES[method]()
             call.completed = True
             return response
         except Exception as e:  # noqa: BLE001 - RequestError or a bug (INTERNAL)
@@ -439,15 +448,17 @@ class PlannerServicer:
             if item is _DONE or future.done():
                 break
             if item is _SHUTDOWN or item is _CANCELLED:
-                # The worker is being killed; wait for it so that the request
-                # is answered (and logged) with its memory released.
-                future.exception()
+                # Not started yet: it never will.  Running: its worker is
+                # being killed; wait for it so that the request is answered
+                # (and logged) with its memory released.
+                if not future.cancel():
+                    futures.wait([future])
                 break
             if on_progress is not None:
                 on_progress(item)
         if call.shutdown_reason is not None:
             raise RequestError(grpc.StatusCode.UNAVAILABLE, call.shutdown_reason, reason="SHUTTING_DOWN")
-        if call.cancel.is_set() and not future.done():
+        if future.cancelled():
             return None
         try:
             outcome = future.result()

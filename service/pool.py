@@ -47,6 +47,7 @@ class WorkerPool:
 
         The returned future's result is ``fn()``'s; if ``cancel`` is set before
         a worker picks the job up, ``fn`` is not called and the result is None.
+        Cancelling the future before it starts releases its slot at once.
         """
         with self._lock:
             if self._admitted >= self.capacity:
@@ -71,8 +72,15 @@ class WorkerPool:
                     self._running -= 1
                     self._admitted -= 1
 
+        def forget(f: Future) -> None:
+            if f.cancelled():  # never started: run() will not release its slot
+                with self._lock:
+                    self._admitted -= 1
+
         try:
-            return self._executor.submit(run)
+            future = self._executor.submit(run)
+            future.add_done_callback(forget)
+            return future
         except RuntimeError:  # the pool is shut down
             with self._lock:
                 self._admitted -= 1

@@ -183,6 +183,11 @@ def test_90_half_sent_requests_on_one_connection_leave_health_and_planning_answe
     try:
         for _ in range(90):
             held.append(hold.future(blocked_body(), timeout=600))
+        # The server holds as many of them as one connection may open.
+        end = time.monotonic() + 60
+        while srv.server.servicer.active < ServiceConfig().max_concurrent_streams:
+            assert time.monotonic() < end, srv.server.servicer.active
+            time.sleep(0.01)
         # Health checks and a new planning call from another client are answered.
         with Planner(srv.target, timeout=60) as p:
             assert p.health() == "SERVING"
@@ -313,3 +318,23 @@ def test_strategy_size_limits_are_invalid_argument_naming_the_field(logged, meth
             assert field in fields and limit in fields[field], fields
         assert p.health() == "SERVING"
     assert len(srv.requests(status="INVALID_ARGUMENT")) == len(cases)
+
+
+def test_a_request_that_expires_while_queued_is_answered_and_logged_at_once(logged):
+    from tests.service_helpers import comb_task
+
+    srv = logged(workers=1, max_queued_requests=4)
+    with Planner(srv.target, timeout=600) as p:
+        stream = p.plan_stream(comb_task(24), timeout=600)
+        assert next(stream).HasField("progress")
+        with pytest.raises(PlannerError) as info:
+            p.preimage(example("lmt-fig10-biased-search"), -0.87, timeout=0.5)
+        assert info.value.code == grpc.StatusCode.DEADLINE_EXCEEDED
+        line = srv.wait_for_request(method="ComputePreimage")
+        assert line["status"] == "DEADLINE_EXCEEDED" and "worker_s" not in line
+        # ... while the long plan still holds the only worker.
+        assert not srv.requests(method="SynthesizeStrategy")
+        stream.close()
+    assert srv.wait_for_request(method="SynthesizeStrategy")["status"] == "CANCELLED"
+    # Both slots are free again.
+    assert srv.server.pool.load() == (0, 0)
