@@ -111,6 +111,7 @@ class _Call:
         self.shutdown_reason: Optional[str] = None
         self.arrival_seconds = arrival_seconds
         self.arrival_timed_out = False
+        self.receiving = False  # waiting for the request message
         remaining = context.time_remaining()
         self.expired_on_arrival = remaining is not None and remaining <= 0
         self.deadline = None if remaining is None else time.monotonic() + remaining
@@ -127,6 +128,12 @@ class _Call:
                                                   f"{self.arrival_seconds:g} s (request_arrival_seconds)")
             elif self.deadline is not None and time.monotonic() >= self.deadline - DEADLINE_SLACK_SECONDS:
                 self.record.set_code("DEADLINE_EXCEEDED", "client deadline exceeded")
+            elif self.receiving:
+                # gRPC does not tell the handler why; both look the same here.
+                self.record.set_code("CANCELLED", "the call ended before its request message arrived: "
+                                                  "cancelled by the client, or refused by the transport as "
+                                                  "larger than its limit (the client then saw "
+                                                  "RESOURCE_EXHAUSTED)")
             else:
                 self.record.set_code("CANCELLED", "cancelled by the client")
         self.cancel.set()
@@ -308,6 +315,7 @@ class PlannerServicer:
             raise RequestError(grpc.StatusCode.UNAVAILABLE, call.record.error or "the server is shutting down",
                                reason="SHUTTING_DOWN")
         self.watchdog.watch(call)
+        call.receiving = True
         try:
             data = next(requests)
         except StopIteration:
@@ -317,6 +325,7 @@ class PlannerServicer:
             return None  # cancelled (the termination callback logged why)
         finally:
             self.watchdog.unwatch(call)
+        call.receiving = False
         call.record.extra["request_bytes"] = len(data)
         limit = self.config.max_message_bytes
         if len(data) > limit:
