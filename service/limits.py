@@ -83,7 +83,7 @@ class ServiceConfig:
     extra_rpcs: int = 32
     max_concurrent_streams: int = 32
     request_arrival_seconds: float = 10.0
-    health_threads: int = 4
+    health_threads: int = 8
     shutdown_grace_seconds: float = 10.0
     drain_seconds: float = 0.0
 
