@@ -348,8 +348,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    metavar="N", help=f"concurrent calls per client connection (default {base.max_concurrent_streams})")
     p.add_argument("--request-arrival", type=_non_negative_float, default=base.request_arrival_seconds,
                    metavar="SECONDS",
-                   help="time a request message may take to arrive once its call has started "
-                        f"(default {base.request_arrival_seconds:g})")
+                   help="time a request message may take to arrive once its call has started, 0 for no "
+                        f"bound (default {base.request_arrival_seconds:g})")
     p.add_argument("--max-strategy-levels", type=_positive_int, default=sl.max_levels, metavar="N",
                    help=f"levels of a strategy sent to VerifyStrategy/SimulateStrategy (default {sl.max_levels})")
     p.add_argument("--max-strategy-regions", type=_positive_int, default=sl.max_total_regions, metavar="N",

@@ -338,3 +338,37 @@ def test_a_request_that_expires_while_queued_is_answered_and_logged_at_once(logg
     assert srv.wait_for_request(method="SynthesizeStrategy")["status"] == "CANCELLED"
     # Both slots are free again.
     assert srv.server.pool.load() == (0, 0)
+
+
+def test_a_shutdown_that_cannot_stop_a_request_is_reported_unclean(logged, monkeypatch):
+    """A worker that ignores its kill (simulated here) makes the shutdown
+    unclean: ``finemotion serve`` then exits with status 1."""
+    from service import server as server_module
+
+    stuck = threading.Event()
+    release = threading.Event()
+
+    def never_stops(kind, payload, **kwargs):
+        stuck.set()
+        release.wait(120)
+        return worker.Outcome(stopped=True)
+
+    monkeypatch.setattr(worker, "run", never_stops)
+    monkeypatch.setattr(server_module.PlannerServer, "KILL_SECONDS", 0.5)
+    srv = logged(workers=1)
+    outcome = {}
+    with Planner(srv.target, timeout=600) as p:
+        def call():
+            try:
+                p.preimage(example("lmt-fig10-biased-search"), -0.87)
+            except PlannerError as e:
+                outcome["code"] = e.code.name
+
+        t = threading.Thread(target=call)
+        t.start()
+        assert stuck.wait(60)
+        srv.server.stop(grace=0).wait(60)
+        report = srv.server.shutdown_report
+        release.set()
+        t.join(60)
+    assert report["clean"] is False and report["stopped_at_grace"] == 1 and report["unfinished"] == 1, report
