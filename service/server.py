@@ -42,6 +42,8 @@ DEFAULT_PORT = 50051
 #: container sets them; the health probe reads the same ones).
 HOST_ENV = "FINEMOTION_HOST"
 PORT_ENV = "FINEMOTION_PORT"
+#: Smallest per-request memory budget accepted on the command line.
+MIN_REQUEST_MEMORY = 256 * 2 ** 20
 
 
 def address(host: str, port: int) -> str:
@@ -369,6 +371,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> ServiceConfig:
     if args.max_queued < 0:
         raise ValueError(f"--max-queued must not be negative, got {args.max_queued}")
+    if 0 < args.request_memory < MIN_REQUEST_MEMORY:
+        raise ValueError(f"--request-memory must be 0 (no budget) or at least {format_bytes(MIN_REQUEST_MEMORY)} "
+                         f"(a worker process maps about 190 MiB when it starts), got {args.request_memory}")
     limits = replace(Limits(), max_vertices_per_polygon=args.max_vertices,
                      max_total_vertices=args.max_total_vertices, max_directions=args.max_directions,
                      max_motions=args.max_motions, max_time_limit_seconds=args.max_time_limit)
