@@ -281,7 +281,7 @@ class PlannerServicer:
     def stop_all(self, reason: str) -> int:
         """End every running call with UNAVAILABLE ``reason`` (its worker is killed)."""
         with self._lock:
-            calls = list(self._calls)
+            calls = [c for c in self._calls if not c.completed]  # answered ones are just leaving
         for call in calls:
             call.stop_for_shutdown(reason)
         return len(calls)
