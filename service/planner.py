@@ -440,6 +440,10 @@ class PlannerServicer:
                                      on_message=(lambda item: call.inbox.put(item)) if on_progress else None)
             except worker.WorkerFailed as e:
                 record.extra["worker_peak_rss_mib"] = round(e.peak_rss_bytes / 2 ** 20, 1)
+                record.extra["worker_error"] = f"{e.kind}: {e.message}"
+                raise
+            except BaseException as e:
+                record.extra["worker_error"] = f"{type(e).__name__}: {e}"
                 raise
             else:
                 record.extra["worker_peak_rss_mib"] = round(outcome.peak_rss_bytes / 2 ** 20, 1)

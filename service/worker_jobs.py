@@ -113,7 +113,7 @@ def synthesize_job(p: dict, progress: Callable) -> bytes:
     task, deadline = p["task"], p.get("deadline")
     cancel = threading.Event()  # never set: the parent kills this process instead
     space = free_space(task)
-    limit = min(task.options.time_limit_seconds, _time_left(deadline))
+    limit = max(0.0, min(task.options.time_limit_seconds, _time_left(deadline)))
 
     def report(item):
         progress((str(item.phase), int(item.level), int(item.cells), int(item.directions),

@@ -284,7 +284,9 @@ def test_deadline_interrupts_a_hard_task_and_frees_the_worker(planner, server):
     # process has been killed and reaped, with the status the client saw.
     line = server.wait_for_request(timeout=60, method="SynthesizeStrategy", task_hash=hard_hash)
     assert line["status"] == "DEADLINE_EXCEEDED", line
-    assert line.get("worker_killed") is True or "worker_s" not in line, line
+    # Killed, or (when the deadline had nearly passed as it started) it
+    # stopped on its own at the time limit it was given; never a failure.
+    assert line.get("worker_killed") is True or "worker_error" not in line, line
     # The next request is served normally.
     quick = with_options(example("lmt-fig15-history"), directions=4)
     assert planner.plan(quick, skip_certification=True).status == EXACT
