@@ -13,6 +13,7 @@ drain and grace periods at once.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import logging
 import os
 import signal
@@ -401,6 +402,8 @@ def run(args: argparse.Namespace) -> int:
     the exit status is 1.
     """
     requestlog.configure(level=getattr(logging, args.log_level.upper()))
+    # SIGUSR1 prints every thread's stack on stderr (a stuck shutdown, say).
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     port = _env_port() if args.port is None else args.port
     try:
         config = config_from_args(args)
@@ -431,14 +434,18 @@ def run(args: argparse.Namespace) -> int:
         workers_done = server.join_workers(timeout=PlannerServer.KILL_SECONDS)
         clean = bool(report.get("clean")) and workers_done
         report.update(clean=clean, workers_reaped=workers_done, duration_s=round(time.monotonic() - t0, 3))
-        if not clean:
+        if clean:
+            requestlog.event("stopped", **report)
+        else:
             requestlog.event("stopped", logging.WARNING, **report,
                              message="requests or workers still running after shutdown; exiting with status 1")
-            logging.shutdown()
-            sys.stdout.flush()
-            os._exit(1)
-        requestlog.event("stopped", **report)
-        return 0
+        # Exit now: the interpreter's own exit would join every thread pool
+        # thread without a time limit (a gRPC thread still sending to a slow
+        # client, say), and the shutdown's bound would no longer hold.
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0 if clean else 1)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)

@@ -119,6 +119,20 @@ class ServerProcess:
                 return int(line.split()[1])
         raise RuntimeError("no VmRSS")
 
+    def wait_exit(self, timeout: float = 60.0) -> int:
+        """The exit status; if the server does not exit in time, the
+        assertion carries every thread's stack (SIGUSR1) and the log."""
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.send_signal(signal.SIGUSR1)
+            try:
+                self.proc.wait(2)
+            except subprocess.TimeoutExpired:
+                pass
+            raise AssertionError(f"the server did not exit within {timeout} s; stderr:\n"
+                                 + self.log_path.read_text()[-20000:]) from None
+
     def terminate(self, timeout: float = 20.0) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)

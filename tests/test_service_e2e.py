@@ -486,7 +486,7 @@ def test_sigterm_drains_then_stops_cleanly(tmp_path):
             # Still draining: planning requests are still answered.
             assert p.preimage(example("lmt-fig10-biased-search"), -0.87).covers_start
             proc.proc.send_signal(signal.SIGTERM)
-            assert proc.proc.wait(60) == 0
+            assert proc.wait_exit(60) == 0
         stopped = proc.log()[-1]
         assert stopped["event"] == "stopped" and stopped["clean"] is True, stopped
         assert stopped["stopped_at_grace"] == 0
@@ -514,7 +514,7 @@ def test_sigterm_stops_unfinished_work_with_a_clear_status(tmp_path):
         t.start()
         assert started.wait(60), "no progress from the hard task"
         proc.proc.send_signal(signal.SIGTERM)
-        assert proc.proc.wait(60) == 0, proc.log_path.read_text()
+        assert proc.wait_exit(60) == 0, proc.log_path.read_text()
         t.join(60)
         # The running request was stopped after the grace period and told why.
         assert outcome.get("code") == "UNAVAILABLE", outcome
