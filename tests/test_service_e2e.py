@@ -482,15 +482,16 @@ def test_sigterm_drains_then_stops_cleanly(tmp_path):
             assert p.health() == "SERVING"
             proc.proc.send_signal(signal.SIGTERM)
             wait_for_event(proc, "shutdown")
-            assert p.health() == "NOT_SERVING"
+            assert p.health() == "NOT_SERVING", proc.log_path.read_text()
             # Still draining: planning requests are still answered.
             assert p.preimage(example("lmt-fig10-biased-search"), -0.87).covers_start
             proc.proc.send_signal(signal.SIGTERM)
             assert proc.wait_exit(60) == 0
+        log = proc.log_path.read_text()
         stopped = proc.log()[-1]
-        assert stopped["event"] == "stopped" and stopped["clean"] is True, stopped
-        assert stopped["stopped_at_grace"] == 0
-        assert [e["status"] for e in proc.requests()] == ["OK"]
+        assert stopped["event"] == "stopped" and stopped["clean"] is True, log
+        assert stopped["stopped_at_grace"] == 0, log
+        assert [e["status"] for e in proc.requests()] == ["OK"], log
     finally:
         proc.kill()
 
@@ -535,7 +536,7 @@ def wait_for_event(proc: ServerProcess, name: str, timeout: float = 60.0) -> dic
         if found:
             return found[-1]
         time.sleep(0.02)
-    raise AssertionError(f"no {name} event in the log within {timeout} s")
+    raise AssertionError(f"no {name} event in the log within {timeout} s:\n{proc.log_path.read_text()}")
 
 
 # --- without the certificate checker --------------------------------------------------------
