@@ -57,6 +57,11 @@ class ServiceConfig:
     max_concurrent_streams : int
         Concurrent calls per client connection (HTTP/2
         SETTINGS_MAX_CONCURRENT_STREAMS); more wait on the client's side.
+    max_request_seconds : float
+        The server's own bound on one request, from its arrival, whatever
+        the client's deadline (default 900 s: the largest task time limit,
+        600 s, plus the certificate check); past it the worker is killed and
+        the request answered DEADLINE_EXCEEDED naming this limit.
     request_arrival_seconds : float
         Time a planning call's request message may take to arrive once the
         call has started; a call still waiting for it then is cancelled.
@@ -82,6 +87,7 @@ class ServiceConfig:
     request_memory_bytes: int = 4 * 2 ** 30
     extra_rpcs: int = 32
     max_concurrent_streams: int = 32
+    max_request_seconds: float = 900.0
     request_arrival_seconds: float = 10.0
     health_threads: int = 8
     shutdown_grace_seconds: float = 10.0

@@ -101,7 +101,8 @@ class _Call:
     period is over.
     """
 
-    def __init__(self, method: str, context: grpc.ServicerContext, arrival_seconds: float):
+    def __init__(self, method: str, context: grpc.ServicerContext, arrival_seconds: float,
+                 max_seconds: float = math.inf):
         self.method = method
         self.context = context
         self.record = RequestRecord(method, context.peer() or "")
@@ -115,6 +116,9 @@ class _Call:
         remaining = context.time_remaining()
         self.expired_on_arrival = remaining is not None and remaining <= 0
         self.deadline = None if remaining is None else time.monotonic() + remaining
+        #: The server's own bound (ServiceConfig.max_request_seconds).
+        self.max_seconds = max_seconds
+        self.server_deadline = time.monotonic() + max_seconds if math.isfinite(max_seconds) else None
         if not context.add_callback(self._terminated):
             self._terminated()
 
@@ -146,6 +150,11 @@ class _Call:
 
     def time_left(self) -> float:
         return math.inf if self.deadline is None else self.deadline - time.monotonic()
+
+    def work_deadline(self) -> Optional[float]:
+        """When the work must stop: the client's deadline or the server's bound."""
+        ends = [t for t in (self.deadline, self.server_deadline) if t is not None]
+        return min(ends) if ends else None
 
 
 class ArrivalWatchdog:
@@ -287,7 +296,7 @@ class PlannerServicer:
         return len(calls)
 
     def _enter(self, method: str, context) -> _Call:
-        call = _Call(method, context, self.config.request_arrival_seconds)
+        call = _Call(method, context, self.config.request_arrival_seconds, self.config.max_request_seconds)
         with self._lock:
             self._calls.add(call)
             refusing = self._refusing
@@ -430,13 +439,14 @@ class PlannerServicer:
         """Run job ``kind`` in a worker process; the serialized answer, or None
         if the RPC ended first.  Blocks until the worker has stopped."""
         record = call.record
-        payload = dict(payload, deadline=call.deadline)
+        payload = dict(payload, deadline=call.work_deadline())
         budget = self.config.request_memory_bytes
 
         def job():
             record.worker_start = time.monotonic()
             try:
                 outcome = worker.run(kind, payload, memory_bytes=budget, cancel=call.cancel,
+                                     deadline=call.server_deadline,
                                      on_message=(lambda item: call.inbox.put(item)) if on_progress else None)
             except worker.WorkerFailed as e:
                 record.extra["worker_peak_rss_mib"] = round(e.peak_rss_bytes / 2 ** 20, 1)
@@ -477,6 +487,11 @@ class PlannerServicer:
             outcome = future.result()
         except worker.WorkerFailed as e:
             raise self._worker_error(e, rename) from None
+        if outcome is not None and outcome.timed_out and not call.cancel.is_set():
+            text = (f"the request ran longer than the server's limit of {call.max_seconds:g} s per request "
+                    f"(ServiceConfig.max_request_seconds, --max-request-seconds)")
+            raise RequestError(grpc.StatusCode.DEADLINE_EXCEEDED, text,
+                               limits=[("max_request_seconds", "request", text)], reason="SERVER_TIME_LIMIT")
         if outcome is None or outcome.stopped:
             if call.shutdown_reason is not None:
                 raise RequestError(grpc.StatusCode.UNAVAILABLE, call.shutdown_reason, reason="SHUTTING_DOWN")

@@ -349,6 +349,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         f"a request, e.g. 4G or 512M, 0 for none (default {format_bytes(base.request_memory_bytes)})")
     p.add_argument("--max-concurrent-streams", type=_positive_int, default=base.max_concurrent_streams,
                    metavar="N", help=f"concurrent calls per client connection (default {base.max_concurrent_streams})")
+    p.add_argument("--max-request-seconds", type=_non_negative_float, default=base.max_request_seconds,
+                   metavar="SECONDS",
+                   help="the server's bound on one request, whatever the client's deadline, 0 for none "
+                        f"(default {base.max_request_seconds:g})")
     p.add_argument("--request-arrival", type=_non_negative_float, default=base.request_arrival_seconds,
                    metavar="SECONDS",
                    help="time a request message may take to arrive once its call has started, 0 for no "
@@ -389,6 +393,7 @@ def config_from_args(args: argparse.Namespace) -> ServiceConfig:
                          request_memory_bytes=args.request_memory,
                          max_concurrent_streams=args.max_concurrent_streams,
                          request_arrival_seconds=args.request_arrival or float("inf"),
+                         max_request_seconds=args.max_request_seconds or float("inf"),
                          shutdown_grace_seconds=args.grace, drain_seconds=args.drain)
 
 

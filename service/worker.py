@@ -122,6 +122,7 @@ class Outcome:
 
     value: Any = None
     stopped: bool = False  # killed because the request ended
+    timed_out: bool = False  # killed at the server's own time bound
     peak_rss_bytes: int = 0
     start_seconds: float = 0.0
     exitcode: Optional[int] = None
@@ -141,12 +142,15 @@ def _status_bytes(pid: int) -> Dict[str, int]:
 
 
 def run(kind: str, payload: dict, *, memory_bytes: int, cancel: threading.Event,
+        deadline: Optional[float] = None,
         on_message: Optional[Callable[[Any], None]] = None,
         on_start: Optional[Callable[[int], None]] = None) -> Outcome:
     """Compute job ``kind`` in a child process; kill it when ``cancel`` is set.
 
     ``on_message`` gets every progress report; the outcome holds the final
-    value (``None`` and ``stopped`` when the child was killed).  Raises
+    value (``None`` and ``stopped`` when the child was killed; also
+    ``timed_out`` when it was killed at ``deadline``, a ``time.monotonic()``
+    value).  Raises
     :class:`WorkerFailed` when the child ran out of its memory budget,
     crashed, or raised.
     """
@@ -167,6 +171,10 @@ def run(kind: str, payload: dict, *, memory_bytes: int, cancel: threading.Event,
             if cancel.is_set():
                 proc.kill()
                 out.stopped = True
+                break
+            if deadline is not None and time.monotonic() >= deadline:
+                proc.kill()
+                out.stopped = out.timed_out = True
                 break
             ready = multiprocessing.connection.wait([r, proc.sentinel], timeout=POLL_SECONDS)
             sample = _status_bytes(proc.pid)

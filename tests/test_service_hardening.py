@@ -372,3 +372,19 @@ def test_a_shutdown_that_cannot_stop_a_request_is_reported_unclean(logged, monke
         release.set()
         t.join(60)
     assert report["clean"] is False and report["stopped_at_grace"] == 1 and report["unfinished"] == 1, report
+
+
+def test_a_request_without_a_deadline_is_bounded_by_the_server(logged):
+    srv = logged(workers=1, max_request_seconds=1.0)
+    with grpc.insecure_channel(srv.target) as channel:
+        call = channel.unary_unary(PREIMAGE, request_serializer=None, response_deserializer=None)
+        with pytest.raises(grpc.RpcError) as info:
+            call(preimage_bytes(heavy_task(*HEAVY["902 vertices"]), -1.57))  # no deadline
+        error = PlannerError.from_rpc_error(info.value)
+        assert error.code == grpc.StatusCode.DEADLINE_EXCEEDED and error.reason == "SERVER_TIME_LIMIT"
+        assert "max_request_seconds" in error.message
+        small = planner_pb2.ComputePreimageResponse.FromString(
+            call(preimage_bytes(example("lmt-fig10-biased-search")), timeout=60))
+        assert small.covers_start
+    line = srv.wait_for_request(method="ComputePreimage", status="DEADLINE_EXCEEDED")
+    assert line["worker_killed"] is True and "max_request_seconds" in line["error"]
