@@ -376,6 +376,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> ServiceConfig:
     if args.max_queued < 0:
         raise ValueError(f"--max-queued must not be negative, got {args.max_queued}")
+    if 0 < args.max_request_seconds < args.max_time_limit:
+        raise ValueError(f"--max-request-seconds ({args.max_request_seconds:g}) must be 0 (no bound) or at least "
+                         f"--max-time-limit ({args.max_time_limit:g}): planning would be cut short")
     if 0 < args.request_memory < MIN_REQUEST_MEMORY:
         raise ValueError(f"--request-memory must be 0 (no budget) or at least {format_bytes(MIN_REQUEST_MEMORY)} "
                          f"(a worker process maps about 190 MiB when it starts), got {args.request_memory}")
