@@ -111,4 +111,5 @@ def over_limit(limits: Sequence[LimitViolation], violations: Sequence[FieldViola
 
 def unavailable_checker(detail: str) -> RequestError:
     return RequestError(grpc.StatusCode.UNIMPLEMENTED,
-                        f"the certificate checker is not available on this server ({detail})")
+                        f"the certificate checker is not available on this server ({detail})",
+                        reason="CHECKER_UNAVAILABLE")
