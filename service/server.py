@@ -235,6 +235,11 @@ class PlannerServer:
             self.shutdown_report = {"clean": finished, "stopped_at_grace": stopped,
                                     "unfinished": self.servicer.active,
                                     "duration_s": round(time.monotonic() - t0, 3)}
+        except Exception as e:  # noqa: BLE001 - reported, and the shutdown is not clean
+            requestlog.event("shutdown_error", logging.ERROR, exc_info=True)
+            self.shutdown_report = {"clean": False, "error": f"{type(e).__name__}: {e}",
+                                    "unfinished": self.servicer.active,
+                                    "duration_s": round(time.monotonic() - t0, 3)}
         finally:
             self._stopped.set()
 

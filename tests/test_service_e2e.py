@@ -479,15 +479,16 @@ def test_sigterm_drains_then_stops_cleanly(tmp_path):
     proc = ServerProcess(service_argv("--workers", "1", "--drain", "600", "--grace", "600"), tmp_path / "log")
     try:
         with Planner(proc.target, timeout=60) as p:
-            assert p.health() == "SERVING"
+            assert p.health() == "SERVING", proc.log_path.read_text()
             proc.proc.send_signal(signal.SIGTERM)
             wait_for_event(proc, "shutdown")
             assert p.health() == "NOT_SERVING", proc.log_path.read_text()
             # Still draining: planning requests are still answered.
-            assert p.preimage(example("lmt-fig10-biased-search"), -0.87).covers_start
+            assert p.preimage(example("lmt-fig10-biased-search"), -0.87).covers_start, proc.log_path.read_text()
             proc.proc.send_signal(signal.SIGTERM)
-            assert proc.wait_exit(60) == 0
+            code = proc.wait_exit(60)
         log = proc.log_path.read_text()
+        assert code == 0, log
         stopped = proc.log()[-1]
         assert stopped["event"] == "stopped" and stopped["clean"] is True, log
         assert stopped["stopped_at_grace"] == 0, log
@@ -515,7 +516,8 @@ def test_sigterm_stops_unfinished_work_with_a_clear_status(tmp_path):
         t.start()
         assert started.wait(60), "no progress from the hard task"
         proc.proc.send_signal(signal.SIGTERM)
-        assert proc.wait_exit(60) == 0, proc.log_path.read_text()
+        code = proc.wait_exit(60)
+        assert code == 0, proc.log_path.read_text()
         t.join(60)
         # The running request was stopped after the grace period and told why.
         assert outcome.get("code") == "UNAVAILABLE", outcome
