@@ -38,6 +38,7 @@ from google.protobuf import message as pb_message
 from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.unknown_fields import UnknownFieldSet
 
+from clients.executor import UnsupportedStrategy, check_supported
 from finemotion.v1 import planner_pb2, task_pb2
 from solver.strategylimits import strategy_limit_violations
 from solver.taskmodel import FieldViolation, task_from_proto, validate_task
@@ -647,6 +648,10 @@ class PlannerServicer:
             text = f"runs {runs} exceeds the limit max_simulation_runs = {self.config.max_simulation_runs}"
             raise over_limit([("max_simulation_runs", "runs", text)], bad)
         task, rename, strategy = _with_request_violations(bad, lambda: self._task_and_strategy(call, request))
+        try:  # what the robot-side executor would refuse is the client's error, not ours
+            check_supported(strategy)
+        except UnsupportedStrategy as e:
+            raise invalid([FieldViolation(f"strategy.{e.field}", e.reason)], "strategy not executable") from None
         data = self._compute(call, "simulate", {"task": task, "strategy": strategy, "runs": runs,
                                                 "seed": int(request.seed)}, rename)
         if data is None:

@@ -388,3 +388,20 @@ def test_a_request_without_a_deadline_is_bounded_by_the_server(logged):
         assert small.covers_start
     line = srv.wait_for_request(method="ComputePreimage", status="DEADLINE_EXCEEDED")
     assert line["worker_killed"] is True and "max_request_seconds" in line["error"]
+
+
+def test_a_strategy_the_executor_cannot_run_is_invalid_argument_naming_the_field(logged):
+    # SimulateStrategy runs the robot-side executor: what it refuses (here a
+    # TIME predicate it does not implement) is the client's error, named.
+    srv = logged(workers=1)
+    task = example("lmt-fig10-biased-search")
+    strategy = _strategy()
+    strategy["levels"][0]["policy"][0]["predicate"] = {"kind": "PREDICATE_KIND_TIME"}
+    with Planner(srv.target, timeout=60) as p:
+        with pytest.raises(PlannerError) as info:
+            p.simulate(task, strategy, runs=5)
+    error = info.value
+    assert error.code == grpc.StatusCode.INVALID_ARGUMENT, error
+    fields = {v.field: v.description for v in error.violations}
+    assert "strategy.levels[0].policy[0].predicate.kind" in fields, fields
+    assert len(srv.requests(status="INVALID_ARGUMENT")) == 1
