@@ -329,6 +329,8 @@ class PlannerServicer:
         try:
             data = next(requests)
         except StopIteration:
+            if call.arrival_timed_out or call.cancel.is_set():
+                return None  # the stream ended because the call was cancelled (logged as such)
             raise RequestError(grpc.StatusCode.INVALID_ARGUMENT, "the call ended without a request message",
                                [FieldViolation("request", "missing")], reason="MISSING_REQUEST") from None
         except grpc.RpcError:
