@@ -11,12 +11,9 @@ ARG PYTHON_IMAGE=python:3.11-slim
 
 FROM ${PYTHON_IMAGE} AS build
 WORKDIR /src
-COPY pyproject.toml ./
+COPY pyproject.toml constraints.txt ./
 COPY proto ./proto
 COPY finemotion ./finemotion
-COPY solver ./solver
-COPY service ./service
-COPY clients ./clients
 COPY docker/install.sh ./docker/install.sh
 RUN PYTHON=python3 sh docker/install.sh /src /opt/finemotion /tmp/finemotion-build && rm -rf /tmp/finemotion-build
 
@@ -33,6 +30,6 @@ ENV PATH=/opt/finemotion/bin:$PATH \
     FINEMOTION_PORT=50051
 USER 10001:10001
 EXPOSE 50051
-HEALTHCHECK --interval=30s --timeout=5s --start-period=10s --retries=3 CMD ["python", "-m", "service.health"]
+HEALTHCHECK --interval=30s --timeout=5s --start-period=10s --retries=3 CMD ["python", "-m", "finemotion.service.health"]
 # Options after the image name are passed on, e.g. `docker run finemotion --workers 4`.
 ENTRYPOINT ["finemotion", "serve"]

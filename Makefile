@@ -17,10 +17,10 @@ all: test
 venv: $(VENV)/.stamp
 
 # Reinstalls when the dependencies in pyproject.toml change.
-$(VENV)/.stamp: pyproject.toml
+$(VENV)/.stamp: pyproject.toml constraints.txt
 	@test -x $(PY) || { test -n "$(PYTHON)" || { echo "python3.11 or python3 not found" >&2; exit 1; }; \
 		$(PYTHON) -m venv $(VENV); }
-	$(PY) -m pip install -q --disable-pip-version-check -e ".[test,gen]"
+	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e ".[test,gen]"
 	@touch $@
 
 # One protoc run for all protos (they import each other); the stamp makes it
@@ -35,7 +35,7 @@ test: gen
 	$(PY) -m pytest -q
 
 demo: gen
-	$(PY) -m clients.demo
+	$(PY) -m finemotion demo
 
 bench: gen
 	@test -n "$(BENCHES)" || echo "no benchmarks in bench/"

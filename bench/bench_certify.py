@@ -3,9 +3,9 @@
 For every reference task (``examples/*.json`` except the infeasible one) this
 times, once each,
 
-* ``solver.synthesis.synthesize(task, certify=False)`` — planning alone,
-* ``solver.witness.attach_witnesses`` — the untrusted witness builder,
-* ``solver.certify.check`` — the independent checker,
+* ``finemotion.core.synthesis.synthesize(task, certify=False)`` — planning alone,
+* ``finemotion.core.witness.attach_witnesses`` — the untrusted witness builder,
+* ``finemotion.core.certify.check`` — the independent checker,
 
 and prints one table with the number of obligations (and how many were
 proved), the number of witness pieces, and the ratios check / synthesis and
@@ -27,10 +27,10 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from solver.certify import check  # noqa: E402
-from solver.geometry import build_free_space  # noqa: E402
-from solver.synthesis import synthesize  # noqa: E402
-from solver.witness import attach_witnesses  # noqa: E402
+from finemotion.core.certify import check  # noqa: E402
+from finemotion.core.geometry import build_free_space  # noqa: E402
+from finemotion.core.synthesis import synthesize  # noqa: E402
+from finemotion.core.witness import attach_witnesses  # noqa: E402
 from tests.geometries import example_names, load_example  # noqa: E402
 
 SKIP = {"infeasible-sticky"}

@@ -3,8 +3,8 @@
 For random staircases and combs of 8 … 1024 edges (point robot, goal in the
 corner at the foot of one rising step / at the bottom of one slot) this times
 
-* ``solver.geometry.build_free_space`` (median of 3 runs),
-* ``solver.projection.preimage`` for the fixed command θ = −45° with the
+* ``finemotion.core.geometry.build_free_space`` (median of 3 runs),
+* ``finemotion.core.projection.preimage`` for the fixed command θ = −45° with the
   task's ε_v (median of 3 runs; includes building the cell complex), and
 * ``shapely.unary_union`` of the same C-obstacles (median of many runs),
 
@@ -40,8 +40,8 @@ import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 from shapely.geometry import Polygon  # noqa: E402
 
-from solver.geometry import build_free_space  # noqa: E402
-from solver.projection import preimage  # noqa: E402
+from finemotion.core.geometry import build_free_space  # noqa: E402
+from finemotion.core.projection import preimage  # noqa: E402
 from tests import geometries as geo  # noqa: E402
 
 SIZES = (8, 16, 32, 64, 128, 256, 512, 1024)

@@ -1,6 +1,6 @@
 """Benchmark: the gRPC service against the same work done in-process.
 
-Starts a real server process (``python -m service --port 0 --workers 16``)
+Starts a real server process (``python -m finemotion.service --port 0 --workers 16``)
 and, for ComputePreimage (lmt-fig10, θ = −50°) and SynthesizeStrategy
 (lmt-fig10, the whole stream), runs 1, 4 and 16 concurrent clients (one
 thread and one channel each) issuing requests back to back.  The in-process
@@ -43,12 +43,12 @@ if str(ROOT) not in sys.path:
 from google.protobuf import json_format  # noqa: E402
 from shapely.geometry import Polygon  # noqa: E402
 
-from clients import Planner  # noqa: E402
+from finemotion import Planner  # noqa: E402
 from finemotion.v1 import task_pb2  # noqa: E402
-from solver.geometry import build_free_space  # noqa: E402
-from solver.projection import preimage  # noqa: E402
-from solver.synthesis import synthesize  # noqa: E402
-from solver.taskmodel import task_from_proto, validate_start_in_free_space  # noqa: E402
+from finemotion.core.geometry import build_free_space  # noqa: E402
+from finemotion.core.projection import preimage  # noqa: E402
+from finemotion.core.synthesis import synthesize  # noqa: E402
+from finemotion.taskmodel import task_from_proto, validate_start_in_free_space  # noqa: E402
 
 CLIENTS = (1, 4, 16)
 THETA = math.radians(-50)
@@ -57,7 +57,7 @@ TARGET_OVERHEAD = 0.10
 
 
 def start_server(workers: int):
-    proc = subprocess.Popen([sys.executable, "-m", "service", "--port", "0", "--workers", str(workers),
+    proc = subprocess.Popen([sys.executable, "-m", "finemotion.service", "--port", "0", "--workers", str(workers),
                              "--log-level", "warning"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     line = proc.stdout.readline()

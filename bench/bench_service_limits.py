@@ -1,6 +1,6 @@
 """Benchmark: how the service bounds requests (time, memory, size, shutdown).
 
-Starts real server processes (``python -m service --port 0``) and measures
+Starts real server processes (``python -m finemotion.service --port 0``) and measures
 
 * worker start-up: a child process from the preloaded fork server;
 * time to free a worker after a deadline: ``SynthesizeStrategy`` on a hard
@@ -42,7 +42,7 @@ if str(ROOT) not in sys.path:
 
 import grpc  # noqa: E402
 
-from clients import Planner, PlannerError  # noqa: E402
+from finemotion import Planner, PlannerError  # noqa: E402
 from tests.service_helpers import (ServerProcess, comb_task, example, heavy_task, service_argv,  # noqa: E402
                                    total_vertices)
 
@@ -67,7 +67,7 @@ def wait_line(proc, n_before, method, timeout=600):
 
 
 def bench_worker_start():
-    from service import worker
+    from finemotion.service import worker
 
     worker.warm_up()
     cancel = threading.Event()

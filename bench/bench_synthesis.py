@@ -48,9 +48,9 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from solver.geometry import build_free_space  # noqa: E402
-from solver.synthesis import synthesize  # noqa: E402
-from solver.task import Options  # noqa: E402
+from finemotion.core.geometry import build_free_space  # noqa: E402
+from finemotion.core.synthesis import synthesize  # noqa: E402
+from finemotion.core.task import Options  # noqa: E402
 from tests import geometries as geo  # noqa: E402
 
 REFERENCE = ("lmt-fig10-biased-search", "lmt-fig11-two-motions", "lmt-fig17-sensing",
@@ -118,8 +118,8 @@ def certify_strategy(task, strategy, space):
 
     Returns (seconds, verdict) with verdict "yes", "no" or "ERROR: …".
     """
-    from solver import certify as checker
-    from solver.witness import attach_witnesses
+    from finemotion.core import certify as checker
+    from finemotion.core.witness import attach_witnesses
 
     t0 = time.monotonic()
     try:

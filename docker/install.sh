@@ -5,7 +5,7 @@
 #
 #   docker/install.sh SOURCE_DIR VENV_DIR [WORK_DIR]
 #
-# SOURCE_DIR  the project (pyproject.toml, proto/, solver/, ...); not modified.
+# SOURCE_DIR  the project (pyproject.toml, proto/, finemotion/core/, ...); not modified.
 # VENV_DIR    created; afterwards VENV_DIR/bin/finemotion is the entrypoint.
 # WORK_DIR    scratch space (default: a new temporary directory).
 #
@@ -30,7 +30,7 @@ step() { echo "install.sh: $*" >&2; }
 step "staging sources from $SRC"
 rm -rf "$WORK/src" "$WORK/dist"
 mkdir -p "$WORK/src" "$WORK/dist"
-for part in pyproject.toml proto solver service clients finemotion; do
+for part in pyproject.toml constraints.txt proto finemotion; do
     cp -R "$SRC/$part" "$WORK/src/"
 done
 find "$WORK/src" -name __pycache__ -type d -prune -exec rm -rf {} +
@@ -44,7 +44,7 @@ GEN_REQ=$("$PYTHON" -c 'import sys, tomllib; print(" ".join(tomllib.load(open(sy
 step "tool environment: $GEN_REQ"
 "$PYTHON" -m venv "$WORK/tools"
 # shellcheck disable=SC2086
-"$WORK/tools/bin/pip" install $PIP $GEN_REQ
+"$WORK/tools/bin/pip" install $PIP -c "$WORK/src/constraints.txt" $GEN_REQ
 step "generating protobuf modules"
 (cd "$WORK/src" && "$WORK/tools/bin/python" -m grpc_tools.protoc -I proto \
     --python_out=. --pyi_out=. --grpc_python_out=. proto/finemotion/v1/*.proto)
@@ -65,10 +65,11 @@ if missing or not protos:
     sys.exit(f"install.sh: the wheel lacks generated modules: {missing or 'no protos found'}")
 EOF
 
-# 4. The runtime environment: the wheel and its pinned dependencies only.
+# 4. The runtime environment: the wheel and its dependencies only, at the
+#    versions CI tests (constraints.txt).
 step "installing $(basename "$WHEEL") into $VENV"
 "$PYTHON" -m venv "$VENV"
 # shellcheck disable=SC2086
-"$VENV/bin/pip" install $PIP "$WHEEL"
+"$VENV/bin/pip" install $PIP -c "$WORK/src/constraints.txt" "$WHEEL"
 "$VENV/bin/finemotion" serve --help >/dev/null
 step "done: $VENV/bin/finemotion"

@@ -1,6 +1,6 @@
 """Canonical test geometries, shared by the tests and the benchmarks.
 
-Every function returns a :class:`solver.task.Task`.  Random generators are
+Every function returns a :class:`finemotion.core.task.Task`.  Random generators are
 deterministic functions of their arguments (a ``seed`` drives a
 ``numpy.random.default_rng``), so a failing case can be rebuilt from its
 parameters alone.
@@ -18,7 +18,7 @@ Catalogue
 ``comb(k, seed)``        ``k`` chamfered slots with a stepped floor
                          (``8k + 1`` C-surface edges), goal at the bottom of
                          one slot
-``load_example(name)``   ``examples/NAME.json`` through ``clients.taskio``
+``load_example(name)``   ``examples/NAME.json`` through ``finemotion.taskio``
 ``sliced(task, pieces)`` the same task with every obstacle cut into vertical
                          slabs (same F, many obstacles: for union benchmarks)
 
@@ -33,7 +33,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from solver.task import Obstacle, Options, Ring, Task
+from finemotion.core.task import Obstacle, Options, Ring, Task
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
@@ -302,8 +302,8 @@ def sliced(task: Task, pieces: int) -> Task:
 # ---------------------------------------------------------------------------
 
 def load_example(name: str) -> Task:
-    """Load ``examples/NAME.json`` (validated) as a :class:`solver.task.Task`."""
-    from clients.taskio import load_task
+    """Load ``examples/NAME.json`` (validated) as a :class:`finemotion.core.task.Task`."""
+    from finemotion.taskio import load_task
 
     _, task = load_task(EXAMPLES / f"{name}.json")
     return task

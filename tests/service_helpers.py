@@ -154,7 +154,7 @@ class ServerProcess:
 
 
 def service_argv(*extra: str) -> List[str]:
-    return [sys.executable, "-m", "service", "--port", "0", *extra]
+    return [sys.executable, "-m", "finemotion.service", "--port", "0", *extra]
 
 
 def clean_env() -> dict:

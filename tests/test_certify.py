@@ -8,13 +8,13 @@
   commands swapped, a subgoal shrunk, μ, ε_v or ε_c raised in the task after
   the fact).  Whether a mutant *really* fails is decided by closed-loop
   simulation (``simulate_strategy``) plus the adversarial search of
-  :mod:`solver.replay` — independently of the checker.  Then
+  :mod:`finemotion.core.replay` — independently of the checker.  Then
   ``check(task', mutant, replay=make_replay(...))`` must
 
   - never certify a mutant that really fails (a soundness bug: the test
     fails loudly with the failing execution), and
   - refute it: some obligation REFUTED with a counterexample that
-    :func:`solver.replay.replay_counterexample` re-runs to a failure.
+    :func:`finemotion.core.replay.replay_counterexample` re-runs to a failure.
 
   The kill rate (refuted / really failing) is printed as a table
   (``pytest -s``) and kept in :data:`KILL_RATE`.
@@ -38,16 +38,16 @@ from google.protobuf import json_format
 from shapely import affinity
 from shapely.geometry import LineString, Point as ShPoint, Polygon, box
 
-from clients.executor import Executor
+from finemotion.executor import Executor
 from finemotion.v1 import certificate_pb2
-from solver import replay as replay_mod
-from solver.certify import check
-from solver.closedloop import sample_starts, simulate_strategy
-from solver.geometry import build_free_space
-from solver.replay import describe, make_replay, parse_spec, replay_counterexample
-from solver.simulate import constant, simulate_motion
-from solver.synthesis import Status, synthesize
-from solver.witness import attach_witnesses
+from finemotion.core import replay as replay_mod
+from finemotion.core.certify import check
+from finemotion.core.closedloop import sample_starts, simulate_strategy
+from finemotion.core.geometry import build_free_space
+from finemotion.core.replay import describe, make_replay, parse_spec, replay_counterexample
+from finemotion.core.simulate import constant, simulate_motion
+from finemotion.core.synthesis import Status, synthesize
+from finemotion.core.witness import attach_witnesses
 from tests.geometries import example_names, load_example
 
 REFERENCE = tuple(n for n in example_names() if n != "infeasible-sticky")
@@ -215,7 +215,7 @@ def test_convex_areas_are_simple():
     """Observation areas are read as convex polygons; left turns alone would
     admit a pentagram (it winds twice, so its signed area counts its middle
     twice) and spikes."""
-    from solver.certify import convex_ccw, qv
+    from finemotion.core.certify import convex_ccw, qv
 
     star = [qv((math.cos(math.pi / 2 + k * 4 * math.pi / 5), math.sin(math.pi / 2 + k * 4 * math.pi / 5)))
             for k in range(5)]

@@ -1,4 +1,4 @@
-"""A standing adversarial test of the certificate checker (solver/certify.py).
+"""A standing adversarial test of the certificate checker (finemotion/core/certify.py).
 
 The checker trusts no number it is handed.  This file attacks it with
 mutants of the reference strategies in ``tests/corpus/`` (the planner's
@@ -41,12 +41,12 @@ from typing import Callable, Dict, List, Optional, Tuple
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from clients import cli
-from clients.executor import Executor
-from clients.taskio import parse_task_json
-from solver import certify
-from solver.closedloop import simulate_strategy
-from solver.geometry import build_free_space
+from finemotion.cli import main as cli
+from finemotion.executor import Executor
+from finemotion.taskio import parse_task_json
+from finemotion.core import certify
+from finemotion.core.closedloop import simulate_strategy
+from finemotion.core.geometry import build_free_space
 from tests.corpus.regenerate import TASKS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -841,7 +841,7 @@ def test_tan_upper_bounds():
 
 
 def test_checker_defaults_match_the_executor():
-    from clients import executor
+    from finemotion import executor
 
     assert certify.EXECUTOR_SPEED_THRESHOLD == executor.DEFAULT_SPEED_THRESHOLD
     assert certify.EXECUTOR_SETTLE_TIME == executor.DEFAULT_SETTLE_TIME

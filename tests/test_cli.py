@@ -1,4 +1,4 @@
-"""Command line (clients.cli), pictures (clients.render) and the demo (clients.demo)."""
+"""Command line (finemotion.cli.main), pictures (finemotion.cli.render) and the demo (finemotion.cli.demo)."""
 
 import json
 import math
@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 from shapely.geometry import Point
 
-from clients import cli
-from clients.demo import demo_fig10
-from clients.cli import EXIT_INFEASIBLE, EXIT_INTERNAL, EXIT_INVALID, EXIT_OK, EXIT_TIME_LIMIT, main
+from finemotion.cli import main as cli
+from finemotion.cli.demo import demo_fig10
+from finemotion.cli.main import EXIT_INFEASIBLE, EXIT_INTERNAL, EXIT_INVALID, EXIT_OK, EXIT_TIME_LIMIT, main
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
@@ -249,12 +249,12 @@ def test_help(capsys):
 
 
 def test_internal_error_without_traceback(capsys, monkeypatch):
-    import solver.projection
+    import finemotion.core.projection
 
     def boom(*args, **kwargs):
         raise RuntimeError("kaboom")
 
-    monkeypatch.setattr(solver.projection, "preimage", boom)
+    monkeypatch.setattr(finemotion.core.projection, "preimage", boom)
     code, _, err = run(capsys, "preimage", FIG10, "-d", "-50")
     assert code == EXIT_INTERNAL
     assert "internal error: RuntimeError: kaboom" in err
@@ -271,11 +271,11 @@ def test_subcommands_are_registered_once():
 
 def test_module_runs_as_a_program(tmp_path):
     png = tmp_path / "t.png"
-    proc = subprocess.run([sys.executable, "-m", "clients.cli", "render", FIG10, "-o", str(png)],
+    proc = subprocess.run([sys.executable, "-m", "finemotion.cli.main", "render", FIG10, "-o", str(png)],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert is_png(png)
-    proc = subprocess.run([sys.executable, "-m", "clients.cli", "preimage", str(tmp_path / "missing.json"),
+    proc = subprocess.run([sys.executable, "-m", "finemotion.cli.main", "preimage", str(tmp_path / "missing.json"),
                            "-d", "0"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == EXIT_INVALID and "cannot read file" in proc.stderr
 
@@ -287,10 +287,10 @@ def test_render_functions_on_an_axes(tmp_path):
     from matplotlib.figure import Figure
     from shapely.geometry import Polygon
 
-    from clients.render import render_preimage, render_task, render_trajectories
-    from clients.taskio import load_task
-    from solver.geometry import build_free_space
-    from solver.projection import preimage
+    from finemotion.cli.render import render_preimage, render_task, render_trajectories
+    from finemotion.taskio import load_task
+    from finemotion.core.geometry import build_free_space
+    from finemotion.core.projection import preimage
 
     _, task = load_task(FIG10)
     space = build_free_space(task)
@@ -327,7 +327,7 @@ def test_demo_fig10(tmp_path):
 
 
 def test_demo_main(tmp_path, capsys):
-    from clients.demo import main as demo_main
+    from finemotion.cli.demo import main as demo_main
 
     code = demo_main(["--out-dir", str(tmp_path), "--directions", "36"])
     out, _ = capsys.readouterr()
@@ -343,10 +343,10 @@ def test_demo_main(tmp_path, capsys):
 def test_module_doctests():
     import doctest
 
-    import clients.render
-    import clients.trajectories
+    import finemotion.cli.render
+    import finemotion.cli.trajectories
 
-    for module in (clients.render, clients.trajectories):
+    for module in (finemotion.cli.render, finemotion.cli.trajectories):
         result = doctest.testmod(module)
         assert result.attempted > 0 and result.failed == 0, module.__name__
 
@@ -355,7 +355,7 @@ def test_sample_points_in_areas_and_on_lines():
     import numpy as np
     from shapely.geometry import LineString, MultiLineString, box
 
-    from clients.trajectories import sample_points
+    from finemotion.cli.trajectories import sample_points
 
     rng = np.random.default_rng(1)
     region = box(0, 0, 1, 1).difference(box(0.2, 0.2, 0.8, 0.8))
@@ -370,9 +370,9 @@ def test_sample_points_in_areas_and_on_lines():
 def test_simulated_trajectories_of_a_certifying_direction_reach_the_goal():
     from shapely.geometry import Polygon
 
-    from clients.taskio import load_task
-    from clients.trajectories import simulate_trajectories, simulator_available, summarize
-    from solver.geometry import build_free_space
+    from finemotion.taskio import load_task
+    from finemotion.cli.trajectories import simulate_trajectories, simulator_available, summarize
+    from finemotion.core.geometry import build_free_space
 
     if not simulator_available():
         pytest.skip("no simulator")
@@ -390,7 +390,7 @@ def test_simulated_trajectories_of_a_certifying_direction_reach_the_goal():
 
 
 def test_pictures_without_a_simulator(capsys, tmp_path, monkeypatch):
-    import clients.trajectories as traj
+    import finemotion.cli.trajectories as traj
 
     def unavailable():
         raise traj.SimulatorUnavailable("no simulator (test)")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from clients.cli import (EXIT_INFEASIBLE, EXIT_INVALID, EXIT_NOT_CERTIFIED, EXIT_OK, EXIT_TIME_LIMIT,
+from finemotion.cli.main import (EXIT_INFEASIBLE, EXIT_INVALID, EXIT_NOT_CERTIFIED, EXIT_OK, EXIT_TIME_LIMIT,
                          build_parser, main)
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -102,9 +102,9 @@ def test_plan_no_certify_is_exit_5_and_still_writes(capsys, tmp_path):
 
 
 def test_plan_of_a_strategy_the_checker_does_not_prove_is_exit_5(capsys, tmp_path, monkeypatch):
-    import solver.certify
+    import finemotion.core.certify
 
-    real = solver.certify.check
+    real = finemotion.core.certify.check
 
     def doubtful(task, strategy, **kwargs):
         certificate = real(task, strategy, **kwargs)
@@ -113,7 +113,7 @@ def test_plan_of_a_strategy_the_checker_does_not_prove_is_exit_5(capsys, tmp_pat
         certificate["certified"] = False
         return certificate
 
-    monkeypatch.setattr(solver.certify, "check", doubtful)
+    monkeypatch.setattr(finemotion.core.certify, "check", doubtful)
     path = tmp_path / "s.json"
     code, out, err = run(capsys, "plan", FIG15, "-o", path)
     assert code == EXIT_NOT_CERTIFIED, err
@@ -214,7 +214,7 @@ def test_help_documents_exit_code_5():
 
 
 def test_remote_plan_and_verify_give_the_same_output(capsys, planned, tmp_path):
-    from service import create_server
+    from finemotion.service import create_server
 
     server, port = create_server(0)
     try:
@@ -235,7 +235,7 @@ def test_remote_plan_and_verify_give_the_same_output(capsys, planned, tmp_path):
 
 def test_demo_fig17(tmp_path):
     # Plans, certifies and simulates LMT's sensing task end to end: takes ~25-35 s.
-    from clients.demo import demo_fig17
+    from finemotion.cli.demo import demo_fig17
 
     result = demo_fig17(tmp_path, runs=500, trajectories=4, stream=False)
     assert result["status"] == "EXACT_SOLUTION" and result["motions"] == 2

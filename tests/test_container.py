@@ -83,7 +83,7 @@ def test_dockerfile_shape(dockerfile):
     (entry,) = [exec_form(rest) for ins, rest in runtime if ins == "ENTRYPOINT"]
     assert entry[:2] == ["finemotion", "serve"]
     (health,) = [rest for ins, rest in runtime if ins == "HEALTHCHECK"]
-    assert "CMD" in health and "service.health" in health
+    assert "CMD" in health and "finemotion.service.health" in health
 
 
 def _build_command(groups):
@@ -141,7 +141,7 @@ def test_wheel_installs_and_the_entrypoint_passes_its_healthcheck(dockerfile, tm
 
     # The installed package is the wheel's, with the generated code inside.
     site = subprocess.run([str(venv / "bin" / "python"), "-c",
-                           "import finemotion.v1.planner_pb2 as m, service, clients; print(m.__file__)"],
+                           "import finemotion.v1.planner_pb2 as m, finemotion.service, finemotion.cli.main; print(m.__file__)"],
                           cwd=tmp_path, capture_output=True, text=True, env={"PATH": os.environ["PATH"]})
     assert site.returncode == 0, site.stderr
     assert str(venv) in site.stdout and str(ROOT) not in site.stdout
@@ -165,7 +165,7 @@ def test_wheel_installs_and_the_entrypoint_passes_its_healthcheck(dockerfile, tm
         assert check.returncode == 0, check.stdout + check.stderr
         assert "SERVING" in check.stdout
         # One real request against the installed code.
-        from clients import Planner
+        from finemotion import Planner
 
         task = json.loads((ROOT / "examples" / "lmt-fig10-biased-search.json").read_text())
         with Planner(server.target, timeout=30) as planner:

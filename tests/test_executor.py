@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 from google.protobuf import json_format
 
-from clients import cli
-from clients.executor import Executor, UnsupportedStrategy
+from finemotion.cli import main as cli
+from finemotion.executor import Executor, UnsupportedStrategy
 from finemotion.v1 import strategy_pb2
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -97,8 +97,8 @@ def test_cli_simulate_refuses_with_exit_2(tmp_path, capsys):
 
 
 def test_closed_loop_simulation_raises_the_refusal():
-    from clients.taskio import load_task
-    from solver.closedloop import simulate_strategy
+    from finemotion.taskio import load_task
+    from finemotion.core.closedloop import simulate_strategy
 
     _, task = load_task(ROOT / "examples" / "lmt-fig11-two-motions.json")
     with pytest.raises(UnsupportedStrategy, match="formatVersion"):
@@ -107,8 +107,8 @@ def test_closed_loop_simulation_raises_the_refusal():
 
 def test_every_refusal_is_also_refused_by_the_checker():
     """The executor refuses nothing the checker would certify (so a certificate is always executable)."""
-    from clients.taskio import load_task
-    from solver.certify import validate_strategy
+    from finemotion.taskio import load_task
+    from finemotion.core.certify import validate_strategy
 
     _, task = load_task(ROOT / "examples" / "lmt-fig11-two-motions.json")
     for path, value, field in REFUSED:

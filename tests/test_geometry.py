@@ -1,4 +1,4 @@
-"""C-space geometry (solver.geometry) against brute force with shapely.
+"""C-space geometry (finemotion.core.geometry) against brute force with shapely.
 
 The C-obstacle of obstacle B for a translating robot A is B ⊕ (−A): the
 robot's reference point at c makes A + c overlap B exactly when c lies in
@@ -20,7 +20,7 @@ from shapely import affinity
 from shapely.geometry import LineString, MultiPoint, Point, Polygon
 from shapely.ops import unary_union
 
-from solver.geometry import FreeSpace, build_free_space, c_obstacle, convex_pieces, minkowski_convex
+from finemotion.core.geometry import FreeSpace, build_free_space, c_obstacle, convex_pieces, minkowski_convex
 from tests import geometries as geo
 
 #: Points this close to a C-obstacle boundary are ties (touching contact).

@@ -1,4 +1,4 @@
-"""Strong and weak backprojections and forward projections (solver.projection).
+"""Strong and weak backprojections and forward projections (finemotion.core.projection).
 
 Deterministic checks only (no simulator): the qualitative results of the
 paper figures and the chamfered peg, the agreement of the backward least
@@ -17,8 +17,8 @@ import shapely
 from hypothesis import given, settings, strategies as st
 from shapely.geometry import Point, Polygon, box
 
-from solver.geometry import build_free_space
-from solver.projection import forward_project, preimage
+from finemotion.core.geometry import build_free_space
+from finemotion.core.projection import forward_project, preimage
 from tests import geometries as geo
 
 DEG = math.pi / 180

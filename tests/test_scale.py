@@ -5,7 +5,7 @@
   certified by the checker on the scaled task itself, and succeeds in every
   closed-loop run of the simulator on that task.
 * A power-of-two scaling is exact: the strategy of the scaled task is the
-  scaled strategy, number for number (solver.frame).
+  scaled strategy, number for number (finemotion.core.frame).
 * The strategy mapping scales every point a real strategy carries.
 """
 
@@ -19,11 +19,11 @@ from pathlib import Path
 
 import pytest
 
-from clients.executor import Executor
-from solver.closedloop import simulate_strategy
-from solver.frame import Frame, length_unit, scale_strategy
-from solver.synthesis import Status, synthesize
-from solver.taskmodel import parse_task_json
+from finemotion.executor import Executor
+from finemotion.core.closedloop import simulate_strategy
+from finemotion.core.frame import Frame, length_unit, scale_strategy
+from finemotion.core.synthesis import Status, synthesize
+from finemotion.taskmodel import parse_task_json
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 REFERENCE = sorted(p.stem for p in EXAMPLES.glob("*.json"))

@@ -1,6 +1,6 @@
 """End-to-end tests of the gRPC service against a real server process on loopback.
 
-One server subprocess (``python -m service --port 0``) serves the module;
+One server subprocess (``python -m finemotion.service --port 0``) serves the module;
 tests that need other settings (a tiny pool, a small message limit, a drain
 period) start their own, in-process (``create_server``) or as a subprocess.
 """
@@ -21,13 +21,13 @@ from grpc_reflection.v1alpha.proto_reflection_descriptor_database import ProtoRe
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
-from clients import Planner, PlannerError
-from clients import cli
+from finemotion import Planner, PlannerError
+from finemotion.cli import main as cli
 from finemotion.v1 import certificate_pb2, planner_pb2, strategy_pb2, task_pb2
-from service import ServiceConfig, create_server, requestlog
-from solver.closedloop import simulate_strategy
-from solver.synthesis import synthesize, task_hash
-from solver.taskmodel import task_from_proto
+from finemotion.service import ServiceConfig, create_server, requestlog
+from finemotion.core.closedloop import simulate_strategy
+from finemotion.core.synthesis import synthesize, task_hash
+from finemotion.taskmodel import task_from_proto
 
 from tests.service_helpers import EXAMPLES, ServerProcess, comb_task, example, service_argv, with_options
 
@@ -62,8 +62,8 @@ def task_message(d: dict) -> task_pb2.Task:
 
 def in_process(d: dict, witnesses: bool = True):
     """What the service does before its certificate check: synthesize, attach witnesses."""
-    from solver.geometry import build_free_space
-    from solver.witness import attach_witnesses
+    from finemotion.core.geometry import build_free_space
+    from finemotion.core.witness import attach_witnesses
 
     task = task_from_proto(task_message(d))
     result = synthesize(task, certify=False)
@@ -384,8 +384,8 @@ def test_requests_beyond_the_pool_are_queued_or_refused_never_lost():
 # --- pre-images, verification, simulation ---------------------------------------------------
 
 def test_preimage_equals_in_process(planner):
-    from solver.geometry import build_free_space
-    from solver.projection import preimage
+    from finemotion.core.geometry import build_free_space
+    from finemotion.core.projection import preimage
 
     d = example("lmt-fig10-biased-search")
     r = planner.preimage(d, -0.87)
@@ -406,7 +406,7 @@ def test_preimage_equals_in_process(planner):
 
 
 def test_verify_and_simulate_a_planned_strategy(planner):
-    from clients.executor import Executor
+    from finemotion.executor import Executor
 
     d = example("lmt-fig17-sensing")
     local = in_process(d)
@@ -431,11 +431,11 @@ def test_cli_preimage_with_server_prints_the_same(server, capsys):
 
 
 def test_remote_functions_return_the_in_process_types(planner):
-    """clients.remote gives what the in-process calls give, for the CLI's printers."""
-    from clients import remote
-    from clients.executor import Executor
-    from solver.closedloop import SimulationReport
-    from solver.synthesis import SynthesisResult
+    """finemotion.cli.remote gives what the in-process calls give, for the CLI's printers."""
+    from finemotion.cli import remote
+    from finemotion.executor import Executor
+    from finemotion.core.closedloop import SimulationReport
+    from finemotion.core.synthesis import SynthesisResult
 
     d = with_options(example("lmt-fig15-history"), directions=4)
     msg = task_message(d)
@@ -544,9 +544,9 @@ def wait_for_event(proc: ServerProcess, name: str, timeout: float = 60.0) -> dic
 # --- without the certificate checker --------------------------------------------------------
 
 def test_without_the_checker_verify_is_unimplemented_and_plans_are_not_certified(monkeypatch):
-    import service.planner
+    import finemotion.service.planner
 
-    monkeypatch.setattr(service.planner, "CHECKER_MODULE", "solver.no_such_checker")
+    monkeypatch.setattr(finemotion.service.planner, "CHECKER_MODULE", "finemotion.core.no_such_checker")
     server, port = create_server(0, config=ServiceConfig(workers=1))
     try:
         d = with_options(example("lmt-fig15-history"), directions=4)

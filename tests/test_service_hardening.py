@@ -18,10 +18,10 @@ import grpc
 import pytest
 from google.protobuf import json_format
 
-from clients import Planner, PlannerError
+from finemotion import Planner, PlannerError
 from finemotion.v1 import planner_pb2, task_pb2
-from service import ServiceConfig, create_server, requestlog, worker
-from solver.strategylimits import StrategyLimits
+from finemotion.service import ServiceConfig, create_server, requestlog, worker
+from finemotion.core.strategylimits import StrategyLimits
 from tests.service_helpers import example, heavy_task, total_vertices
 
 PREIMAGE = "/finemotion.v1.PlannerService/ComputePreimage"
@@ -343,7 +343,7 @@ def test_a_request_that_expires_while_queued_is_answered_and_logged_at_once(logg
 def test_a_shutdown_that_cannot_stop_a_request_is_reported_unclean(logged, monkeypatch):
     """A worker that ignores its kill (simulated here) makes the shutdown
     unclean: ``finemotion serve`` then exits with status 1."""
-    from service import server as server_module
+    from finemotion.service import server as server_module
 
     stuck = threading.Event()
     release = threading.Event()

@@ -1,4 +1,4 @@
-"""Tests of the independent motion simulator (solver.simulate)."""
+"""Tests of the independent motion simulator (finemotion.core.simulate)."""
 
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, Point as ShPoint, Polygon, box
 from shapely.ops import unary_union
 
-from solver import simulate as sim
-from solver.geometry import BoundaryEdge, CSurface, FreeSpace
-from solver.simulate import (
+from finemotion.core import simulate as sim
+from finemotion.core.geometry import BoundaryEdge, CSurface, FreeSpace
+from finemotion.core.simulate import (
     DamperWorld,
     MotionOutcome,
     bang_bang,
@@ -28,7 +28,7 @@ from solver.simulate import (
     standard_histories,
     switching,
 )
-from solver.task import DEFAULT_SETTLE_TIME, DEFAULT_STOP_SPEED_FRACTION
+from finemotion.core.task import DEFAULT_SETTLE_TIME, DEFAULT_STOP_SPEED_FRACTION
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 MU = 0.25

@@ -1,4 +1,4 @@
-"""Strategy size limits (solver/strategylimits.py) and the CLI's use of them."""
+"""Strategy size limits (finemotion/core/strategylimits.py) and the CLI's use of them."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from clients import cli
-from solver.strategylimits import StrategyLimits, rational_digits, strategy_limit_violations
+from finemotion.cli import main as cli
+from finemotion.core.strategylimits import StrategyLimits, rational_digits, strategy_limit_violations
 from tests.service_helpers import EXAMPLES
 
 TRIANGLE = {"exterior": {"points": [{"x": 0, "y": 0}, {"x": 1, "y": 0}, {"x": 0, "y": 1}]}}
@@ -54,8 +54,8 @@ def test_the_planner_output_is_within_the_defaults():
     from google.protobuf import json_format
 
     from finemotion.v1 import task_pb2
-    from solver.synthesis import synthesize
-    from solver.taskmodel import task_from_proto
+    from finemotion.core.synthesis import synthesize
+    from finemotion.taskmodel import task_from_proto
 
     d = json.loads((EXAMPLES / "lmt-fig15-history.json").read_text())
     d.setdefault("options", {})["directions"] = 4

@@ -1,4 +1,4 @@
-"""Single-motion direction sweep (solver.sweep) on LMT Fig. 10 and synthetic inputs."""
+"""Single-motion direction sweep (finemotion.core.sweep) on LMT Fig. 10 and synthetic inputs."""
 
 import doctest
 import math
@@ -8,11 +8,11 @@ from pathlib import Path
 import pytest
 from shapely.geometry import Polygon
 
-import solver.sweep as sweep_mod
-from clients.taskio import load_task
-from solver.geometry import build_free_space
-from solver.projection import preimage
-from solver.sweep import (
+import finemotion.core.sweep as sweep_mod
+from finemotion.taskio import load_task
+from finemotion.core.geometry import build_free_space
+from finemotion.core.projection import preimage
+from finemotion.core.sweep import (
     SweepCancelled,
     SweepPoint,
     certifying_intervals,

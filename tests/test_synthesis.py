@@ -1,4 +1,4 @@
-"""Tests of multi-motion strategy synthesis (solver.synthesis).
+"""Tests of multi-motion strategy synthesis (finemotion.core.synthesis).
 
 * The acceptance table on the reference tasks of ``examples/``: number of
   motions, which motion counts were proved infeasible, and the qualitative
@@ -9,7 +9,7 @@
   safe interval, its margin a positive lower bound on the angular distance to
   a breaking direction.
 * Closed loop: every reference strategy executed 2,000 times through
-  ``clients.executor.Executor`` on the independent damper simulator.
+  ``finemotion.executor.Executor`` on the independent damper simulator.
 * Termination: time limit, cancellation (also inside Z3), progress reports,
   one fresh Z3 context per solve and thread safety.
 * Soundness (hypothesis): a certified strategy for a random small staircase or
@@ -35,12 +35,12 @@ from hypothesis import strategies as st
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
-from clients.executor import Executor
+from finemotion.executor import Executor
 from finemotion.v1 import strategy_pb2
-from solver import synthesis as syn
-from solver.closedloop import simulate_strategy
-from solver.synthesis import Progress, Status, synthesize
-from solver.task import Options
+from finemotion.core import synthesis as syn
+from finemotion.core.closedloop import simulate_strategy
+from finemotion.core.synthesis import Progress, Status, synthesize
+from finemotion.core.task import Options
 from tests import geometries as geo
 
 FEASIBLE = ("lmt-fig10-biased-search", "lmt-fig11-two-motions", "lmt-fig17-sensing",
@@ -211,7 +211,7 @@ def test_terminal_intervals_end_exactly_on_the_vertices_of_free_space(dx, dy):
     """Each wall's intervals start and end on its own vertices (not an ulp off:
     the last interval must touch the corner, or Out(c, θ) misses its motion),
     and consecutive intervals share their end points."""
-    from solver.geometry import build_free_space
+    from finemotion.core.geometry import build_free_space
 
     base = task_of("lmt-fig17-sensing")
     sh = lambda ring: tuple((x + dx, y + dy) for x, y in ring)  # noqa: E731
@@ -313,9 +313,9 @@ def test_commands_have_positive_margin(name):
 def test_closed_loop_2000_runs_never_fail(name):
     """2,000 closed-loop runs of the strategy through the robot-side executor.
 
-    ``solver.closedloop.simulate_strategy`` draws starts in the start region
+    ``finemotion.core.closedloop.simulate_strategy`` draws starts in the start region
     (its vertices and boundary included), gives every motion a fresh error
-    history from ``solver.simulate.standard_histories`` (constant at either
+    history from ``finemotion.core.simulate.standard_histories`` (constant at either
     cone edge and in the middle, switching between ±ε_v at three periods,
     reflected random walks and bang-bang switching with random dwell
     times), and adds sensing error of up to ε_c to every observation, 30 % of
@@ -580,7 +580,7 @@ def test_degenerate_witness_piece_does_not_crash_the_planner():
 def test_convex_pieces_tile_the_region_and_are_few(ring):
     """Policy areas: convex by the checker's exact test, tiling the region
     exactly, and merged far below the triangle count."""
-    from solver.certify import convex_ccw, qv
+    from finemotion.core.certify import convex_ccw, qv
 
     region = Polygon(ring)
     pieces = syn.convex_polygons(region)

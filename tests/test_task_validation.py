@@ -10,10 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon, box
 
-from clients.taskio import load_task, task_to_json
+from finemotion.taskio import load_task, task_to_json
 from finemotion.v1 import task_pb2
-from solver import task as tm
-from solver.taskmodel import (
+from finemotion.core import task as tm
+from finemotion.taskmodel import (
     FieldViolation,
     Limits,
     TaskValidationError,

@@ -2,7 +2,7 @@
 
     .venv/bin/python -m tests.corpus.regenerate
 
-Plans every corpus task with the planner (``solver.synthesis.synthesize``),
+Plans every corpus task with the planner (``finemotion.core.synthesis.synthesize``),
 and writes ``<name>.strategy.json`` (compact JSON) only for certified plans.
 The hand-built mutants (``mutants.json``) refer to these files by name and to
 fields by path; check them after regenerating (``pytest
@@ -28,8 +28,8 @@ TASKS = {
 
 def main() -> int:
     sys.path.insert(0, str(ROOT))
-    from clients.taskio import load_task
-    from solver.synthesis import synthesize
+    from finemotion.taskio import load_task
+    from finemotion.core.synthesis import synthesize
 
     for name, rel in TASKS.items():
         _, task = load_task(ROOT / rel)

@@ -1,0 +1,1 @@
+"""The command line (``finemotion``), the demo and the pictures."""

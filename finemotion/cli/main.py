@@ -1,0 +1,1060 @@
+"""Command-line interface: ``python -m finemotion.cli.main`` (installed as ``finemotion``).
+
+Subcommands::
+
+    preimage TASK --direction DEG [--png OUT] [--json]
+    sweep    TASK [--directions N] [--png OUT] [--json]
+    plan     TASK -o STRATEGY.json [--png DIR] [--time-limit S] [--no-certify] [--json]
+    verify   TASK STRATEGY.json [--no-build-witness] [--json]
+    simulate TASK STRATEGY.json [--runs N] [--seed S] [--json]
+    render   TASK -o OUT.png|OUT.svg [--direction DEG | --strategy STRATEGY.json]
+    serve    [--host HOST] [--port PORT] [--workers N] ...   (the gRPC service)
+
+``--server HOST:PORT`` on a subcommand that has an RPC (``preimage``,
+``plan``, ``verify``, ``simulate``) sends the same request to a running
+service instead of computing in-process (:mod:`finemotion.cli.remote`); the output
+is the same.
+
+Exit codes (the same for every finemotion tool):
+
+====  ==========================================================================
+0     success
+1     internal error (a message; the traceback only with ``--debug``)
+2     invalid input: unreadable or malformed task file, invalid field, bad
+      argument, unwritable output.  The message names the field and the reason.
+3     infeasible: nothing found that certifies the task (``sweep``: no sampled
+      direction certifies the start region in one motion)
+4     time limit reached (``--time-limit``, default the task's
+      ``options.timeLimitSeconds``)
+5     not certified: a strategy was found (``plan``, and written) or given
+      (``verify``, ``simulate``) but not every obligation of its certificate
+      was proved, or a simulated run failed (``simulate``)
+====  ==========================================================================
+
+Each subcommand is one function decorated with :func:`subcommand`, which also
+names the function that declares its arguments; adding one needs nothing else.
+Results go to stdout, progress and errors to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Dict, Optional, Sequence, TextIO, Tuple
+
+from shapely.geometry import Polygon
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_INVALID = 2
+EXIT_INFEASIBLE = 3
+EXIT_TIME_LIMIT = 4
+EXIT_NOT_CERTIFIED = 5
+
+EXIT_CODES_TEXT = ("exit codes: 0 success, 1 internal error, 2 invalid input, 3 infeasible, "
+                   "4 time limit, 5 not certified")
+
+PROG = "finemotion"
+#: Largest number of directions the sweep accepts from the command line.
+MAX_DIRECTIONS = 3600
+#: Simulated trajectories drawn in pictures unless asked otherwise.
+DEFAULT_TRAJECTORIES = 12
+
+
+class CliError(Exception):
+    """An error with an exit code and a one-line message (no traceback)."""
+
+    def __init__(self, code: int, message: str):
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+# ---------------------------------------------------------------------------
+# Subcommand registry
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Command:
+    name: str
+    help: str
+    arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+    epilog: Optional[str] = None
+
+
+_COMMANDS: Dict[str, _Command] = {}
+
+
+def subcommand(name: str, help: str, arguments: Callable[[argparse.ArgumentParser], None],
+               epilog: Optional[str] = None):
+    """Register ``run(args) -> exit code`` as subcommand ``name``.
+
+    ``arguments(parser)`` adds the subcommand's own arguments; the common ones
+    (``--debug``, ``--quiet``) are added for every subcommand.  ``epilog`` is
+    printed at the end of the subcommand's ``--help`` as written.
+    """
+    def register(run: Callable[[argparse.Namespace], int]):
+        _COMMANDS[name] = _Command(name, help, arguments, run, epilog)
+        return run
+    return register
+
+
+# ---------------------------------------------------------------------------
+# Shared pieces
+# ---------------------------------------------------------------------------
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = _finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return value
+
+
+def _count(lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be between {lo} and {hi}, got {value}")
+        return value
+    return parse
+
+
+def _picture_path(option: str):
+    def parse(text: str) -> Path:
+        path = Path(text)
+        if path.suffix.lower() not in (".png", ".svg"):
+            raise argparse.ArgumentTypeError(f"{option}: the picture's name must end in .png or .svg, got {text!r}")
+        return path
+    return parse
+
+
+def _wrap(theta: float) -> float:
+    from finemotion.core.mechanics import wrap
+    return wrap(theta)
+
+
+def _deg(theta: float) -> float:
+    return math.degrees(theta)
+
+
+@dataclass
+class LoadedTask:
+    """A validated task with its free space, start region and goal."""
+
+    path: str
+    msg: object
+    task: object
+    space: object
+    start: object
+    goal: object
+
+
+def load(path: str) -> LoadedTask:
+    """Load, validate and prepare a task file.
+
+    Raises
+    ------
+    finemotion.taskmodel.TaskValidationError
+        Unreadable file, malformed JSON, invalid field, or a start region or
+        goal that does not meet free space.
+    """
+    from finemotion.taskio import load_task
+    from finemotion.core.geometry import build_free_space
+    from finemotion.taskmodel import TaskValidationError, validate_start_in_free_space
+
+    msg, task = load_task(path)
+    space = build_free_space(task)
+    violations = validate_start_in_free_space(task, space.region)
+    if violations:
+        raise TaskValidationError(violations, source=str(path))
+    start = Polygon(task.start).intersection(space.region)
+    return LoadedTask(str(path), msg, task, space, start, Polygon(task.goal))
+
+
+class Progress:
+    """Progress of a long computation on stderr.
+
+    On a terminal one line is rewritten in place; otherwise a line is written
+    every tenth of the work.  ``quiet`` writes nothing.
+    """
+
+    def __init__(self, what: str, stream: Optional[TextIO] = None, quiet: bool = False):
+        self.what = what
+        self.stream = stream if stream is not None else sys.stderr
+        self.quiet = quiet
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._last_decile = -1
+        self._t0 = time.monotonic()
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.quiet or total <= 0:
+            return
+        elapsed = time.monotonic() - self._t0
+        text = f"{self.what}: {done}/{total} ({elapsed:.1f} s)"
+        if self.tty:
+            self.stream.write("\r" + text + ("\n" if done >= total else ""))
+            self.stream.flush()
+            return
+        decile = (10 * done) // total
+        if decile > self._last_decile and (decile % 2 == 0 or done == total):
+            self._last_decile = decile
+            self.stream.write(text + "\n")
+            self.stream.flush()
+
+
+def _note(args, text: str) -> None:
+    if not getattr(args, "quiet", False):
+        print(text, file=sys.stderr)
+
+
+def _trajectories(args, loaded: LoadedTask, theta: float, n: int) -> Tuple[list, str]:
+    """Simulated motions for a picture, or ``([], reason)`` without a simulator."""
+    if n <= 0:
+        return [], ""
+    from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
+
+    try:
+        options = loaded.task.options
+        outcomes = simulate_trajectories(loaded.space, loaded.start, loaded.goal, theta, loaded.task.eps_v, n,
+                                         seed=getattr(args, "seed", 0),
+                                         stop_speed_fraction=options.stop_speed_fraction,
+                                         settle_time=options.settle_time)
+    except SimulatorUnavailable as e:
+        _note(args, f"note: no simulated trajectories in the picture: {e}")
+        return [], f"no trajectories ({e})"
+    return outcomes, summarize(outcomes)
+
+
+def _write_picture(path: Path, draw: Callable[[], object]) -> str:
+    try:
+        draw()
+    except OSError as e:
+        raise CliError(EXIT_INVALID, f"cannot write picture {path}: {e.strerror or e}") from None
+    return str(path)
+
+
+def _bound_text(lo: float, hi: float) -> str:
+    return f"[{_deg(lo):.1f}°, {_deg(hi):.1f}°]"
+
+
+# ---------------------------------------------------------------------------
+# preimage
+# ---------------------------------------------------------------------------
+
+def _preimage_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("--direction", "-d", type=_finite_float, required=True, metavar="DEG",
+                   help="commanded direction in degrees (0 = +x, 90 = +y)")
+    p.add_argument("--png", type=_picture_path("--png"), metavar="OUT",
+                   help="write a picture (PNG, or SVG if OUT ends in .svg)")
+    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
+                   help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})")
+    p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    _server_option(p)
+
+
+@subcommand("preimage", "strong and weak pre-image of the goal for one commanded direction",
+            _preimage_arguments)
+def cmd_preimage(args: argparse.Namespace) -> int:
+    """Pre-image of the goal for ``--direction``; reports whether it covers the start.
+
+    Exit 0 whether or not the start region is covered: the question asked was
+    what the pre-image is.
+    """
+    if getattr(args, "server", None):
+        return _print_preimage(args, _remote_preimage(args))
+    from finemotion.cli.render import save_preimage_png
+    from finemotion.core.projection import preimage
+
+    loaded = load(args.task)
+    task = loaded.task
+    theta = _wrap(math.radians(args.direction))
+    pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
+                   stop_speed_fraction=task.options.stop_speed_fraction)
+    covers = bool(pre.strong_contains(loaded.start)) if not loaded.start.is_empty else False
+    result = {
+        "task": task.name,
+        "file": loaded.path,
+        "direction_deg": _deg(theta),
+        "direction_rad": theta,
+        "eps_v_rad": task.eps_v,
+        "friction": task.friction,
+        "strong_area": float(pre.strong_region.area),
+        "weak_area": float(pre.weak_region.area),
+        "start_area": float(loaded.start.area),
+        "covers_start": covers,
+        "png": None,
+        "trajectories": None,
+    }
+    if args.png is not None:
+        paths, summary = _trajectories(args, loaded, theta, args.trajectories)
+        result["png"] = _write_picture(args.png, lambda: save_preimage_png(
+            args.png, task, loaded.space, pre, theta, paths))
+        result["trajectories"] = summary or None
+    return _print_preimage(args, result)
+
+
+def _print_preimage(args: argparse.Namespace, result: dict) -> int:
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return EXIT_OK
+    theta, covers = result["direction_rad"], result["covers_start"]
+    print(f"task              {result['task']} ({result['file']})")
+    print(f"command           θ = {_deg(theta):.2f}° ({theta:.4f} rad), cone ±{_deg(result['eps_v_rad']):.2f}°")
+    print(f"strong pre-image  area {result['strong_area']:.4f}")
+    print(f"weak pre-image    area {result['weak_area']:.4f}")
+    print(f"start region      area {result['start_area']:.4f}")
+    print("start covered     " + ("yes: the strong pre-image contains the whole start region" if covers
+                                  else "no: some start points are outside the strong pre-image"))
+    if result["png"]:
+        extra = f" ({result['trajectories']})" if result["trajectories"] else ""
+        print(f"picture           {result['png']}{extra}")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------
+# sweep
+# ---------------------------------------------------------------------------
+
+def _sweep_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("--directions", "-n", type=_count(1, MAX_DIRECTIONS), metavar="N",
+                   help="number of uniformly spaced directions (default: the task's options.directions)")
+    p.add_argument("--png", type=_picture_path("--png"), metavar="OUT",
+                   help="write a picture of the best direction and the sweep (PNG, or SVG)")
+    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
+                   help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})")
+    p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
+    p.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+                   help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+
+@subcommand("sweep", "which commanded directions certify the start region in one motion", _sweep_arguments)
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Sweep uniformly spaced directions; print the table and the certifying intervals.
+
+    Exit 3 when no sampled direction certifies, 4 on the time limit.
+    """
+    from finemotion.cli.render import save_sweep_png
+    from finemotion.core.sweep import (SweepCancelled, best_direction, certifying_intervals, direction_sweep,
+                              interval_middle, interval_width)
+
+    loaded = load(args.task)
+    task = loaded.task
+    n = args.directions or task.options.directions
+    limit = args.time_limit if args.time_limit is not None else task.options.time_limit_seconds
+    deadline = time.monotonic() + limit
+    try:
+        points = direction_sweep(loaded.space, loaded.goal, loaded.start, task.eps_v, n,
+                                 stop_speed_fraction=task.options.stop_speed_fraction,
+                                 progress=Progress("sweep: directions", quiet=args.quiet),
+                                 cancel=lambda: time.monotonic() > deadline)
+    except SweepCancelled as e:
+        raise CliError(EXIT_TIME_LIMIT, f"time limit of {limit:g} s reached after {len(e.points)} of "
+                                        f"{e.total} directions") from None
+    intervals = certifying_intervals(points)
+    step = 360.0 / n
+    best = best_direction(loaded.space, loaded.goal, loaded.start, task.eps_v, points,
+                          stop_speed_fraction=task.options.stop_speed_fraction)
+    result = {
+        "task": task.name,
+        "file": loaded.path,
+        "directions": n,
+        "step_deg": step,
+        "eps_v_rad": task.eps_v,
+        "points": [{"direction_deg": _deg(p.theta), "covers_start": p.covers_start,
+                    "strong_area": p.strong_area} for p in points],
+        "intervals_deg": [[_deg(lo), _deg(hi)] for lo, hi in intervals],
+        "best_direction_deg": _deg(best[0]) if best else None,
+        "png": None,
+        "trajectories": None,
+    }
+    if args.png is not None:
+        if best is not None:
+            theta, pre = best
+        else:  # nothing certifies: show the direction with the largest strong pre-image
+            from finemotion.core.projection import preimage
+            theta = max(points, key=lambda p: p.strong_area).theta
+            pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
+                           stop_speed_fraction=task.options.stop_speed_fraction)
+        paths, summary = _trajectories(args, loaded, theta, args.trajectories)
+        result["png"] = _write_picture(args.png, lambda: save_sweep_png(
+            args.png, task, loaded.space, points, intervals=intervals, pre=pre, theta=theta,
+            trajectories=paths))
+        result["trajectories"] = summary or None
+    code = EXIT_OK if intervals else EXIT_INFEASIBLE
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return code
+    print(f"task {task.name} ({loaded.path}): {n} directions, step {step:.2f}°, cone ±{_deg(task.eps_v):.2f}°")
+    print(f"{'θ (deg)':>9}  {'certifies':>9}  {'strong area':>11}")
+    for p in points:
+        print(f"{_deg(p.theta):9.2f}  {'yes' if p.covers_start else 'no':>9}  {p.strong_area:11.4f}")
+    if intervals:
+        print(f"certifying intervals (sampled every {step:.2f}°: the samples in them certify, directions "
+              f"between samples were not checked, each end is known only to within one step):")
+        for iv in intervals:
+            print(f"  θ ∈ {_bound_text(*iv)}  width {_deg(interval_width(iv)):.1f}°, "
+                  f"middle {_deg(interval_middle(iv)):.1f}°")
+        print(f"best direction: θ = {_deg(best[0]):.2f}° (middle of the widest interval, checked again)")
+    else:
+        print("no sampled direction certifies the start region in one motion")
+    if result["png"]:
+        extra = f" ({result['trajectories']})" if result["trajectories"] else ""
+        print(f"picture: {result['png']}{extra}")
+    return code
+
+
+# ---------------------------------------------------------------------------
+# render
+# ---------------------------------------------------------------------------
+
+def _render_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("-o", "--output", type=_picture_path("-o"), required=True, metavar="OUT",
+                   help="picture to write (.png or .svg)")
+    what = p.add_mutually_exclusive_group()
+    what.add_argument("--direction", "-d", type=_finite_float, metavar="DEG",
+                      help="also draw the pre-image of the goal for this direction (degrees)")
+    what.add_argument("--strategy", metavar="STRATEGY.json",
+                      help="draw a strategy, one picture per level (the pictures of plan --png): OUT "
+                           "itself for one level, else OUT's name with -level-L added")
+    p.add_argument("--trajectories", type=_count(0, 1000), default=None, metavar="N",
+                   help="simulated motions drawn with --direction (default 0), closed-loop runs per "
+                        f"picture with --strategy (default {DEFAULT_STRATEGY_TRAJECTORIES})")
+    p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
+
+
+@subcommand("render", "draw a task's configuration space (and a pre-image or a strategy)", _render_arguments)
+def cmd_render(args: argparse.Namespace) -> int:
+    """Picture of the task; with ``--direction`` also the pre-image for it;
+    with ``--strategy`` one picture per level of the strategy."""
+    from finemotion.cli.render import save_preimage_png, save_task_png
+
+    if args.strategy is not None:
+        strategy = _read_strategy(args.strategy)
+        loaded = load(args.task)
+        _task_hash_note(args, loaded.task, strategy)
+        n = DEFAULT_STRATEGY_TRAJECTORIES if args.trajectories is None else args.trajectories
+        for written in _write_strategy_pictures(args.output, loaded, strategy, n, args.seed):
+            print(written)
+        return EXIT_OK
+    if args.trajectories is None:
+        args.trajectories = 0
+    loaded = load(args.task)
+    task = loaded.task
+    if args.direction is None:
+        written = _write_picture(args.output, lambda: save_task_png(args.output, task, loaded.space))
+    else:
+        from finemotion.core.projection import preimage
+        theta = _wrap(math.radians(args.direction))
+        pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
+                       stop_speed_fraction=task.options.stop_speed_fraction)
+        paths, _ = _trajectories(args, loaded, theta, args.trajectories)
+        written = _write_picture(args.output, lambda: save_preimage_png(
+            args.output, task, loaded.space, pre, theta, paths))
+    print(written)
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------
+# plan, verify, simulate: strategies (finemotion/cli/strategies.py)
+# ---------------------------------------------------------------------------
+
+#: Closed-loop runs drawn per strategy picture unless asked otherwise.
+DEFAULT_STRATEGY_TRAJECTORIES = 10
+#: Closed-loop runs of ``simulate`` unless asked otherwise.
+DEFAULT_SIMULATION_RUNS = 500
+MAX_SIMULATION_RUNS = 1_000_000
+
+_STRATEGY_EXIT_TEXT = """\
+exit codes:
+  0  {ok}
+  1  internal error
+  2  invalid input (task or strategy file, argument, unwritable output)
+{extra}  5  {five}
+"""
+
+_PLAN_EPILOG = _STRATEGY_EXIT_TEXT.format(
+    ok="a strategy was found, written, and every obligation of its certificate PROVED",
+    extra=("  3  infeasible: proved that no strategy of this class (candidate directions,\n"
+           "     subgoal cells, stick termination) has 1..maxMotions motions; nothing written\n"
+           "  4  time limit reached (--time-limit, default the task's options.timeLimitSeconds)\n"),
+    five=("strategy found but NOT certified: it is written, the obligations that were\n"
+          "     not proved are listed (also with --no-certify, which skips the check)"))
+_VERIFY_EPILOG = _STRATEGY_EXIT_TEXT.format(
+    ok="every obligation PROVED (certified)", extra="",
+    five="NOT certified: some obligation REFUTED or UNKNOWN (listed, with counterexamples)")
+_SIMULATE_EPILOG = _STRATEGY_EXIT_TEXT.format(
+    ok="every simulated run reached the goal", extra="",
+    five="some run failed (listed); a simulation never certifies a strategy")
+
+
+class PhaseProgress:
+    """Synthesis progress on stderr: one line per phase, not one per event.
+
+    A line is written when the phase (or, while solving, the number of
+    motions) changes; the projection phase, which reports every direction,
+    is written once when it ends, with its final counts.  Takes local
+    (``finemotion.core.synthesis.Progress``) and remote (``SynthesisProgress``) events.
+    """
+
+    def __init__(self, stream: Optional[TextIO] = None, quiet: bool = False):
+        self.stream = stream if stream is not None else sys.stderr
+        self.quiet = quiet
+        self._key = None
+        self._pending = None
+
+    def __call__(self, p) -> None:
+        phase = str(getattr(p, "phase", "") or "?")
+        key = (phase, int(getattr(p, "level", 0) or 0))
+        if key == self._key:
+            if phase == "projection":
+                self._pending = p
+            return
+        self.flush()
+        self._key = key
+        if phase == "projection":
+            self._pending = p
+        else:
+            self._write(p)
+
+    def flush(self) -> None:
+        """Write the line of a phase still open."""
+        if self._pending is not None:
+            p, self._pending = self._pending, None
+            self._write(p)
+
+    def _write(self, p) -> None:
+        if self.quiet:
+            return
+        elapsed = getattr(p, "elapsed", None)
+        if elapsed is None:
+            elapsed = getattr(p, "elapsed_seconds", 0.0)
+        level, cells, dirs = int(p.level or 0), int(p.cells or 0), int(p.directions or 0)
+        message = str(getattr(p, "message", "") or "")
+        if p.phase == "solve":
+            message = {"sat": f"a strategy with {level} motion(s) exists",
+                       "unsat": f"proved: no strategy with {level} motion(s)"}.get(message, message)
+        elif p.phase == "witness":
+            message = message or "building inductive witnesses (untrusted)"
+        elif p.phase == "certify":
+            message = message or "independent check of every obligation"
+        fields = [f"plan: {p.phase:<10}", f"level {level}" if level else "level -",
+                  f"cells {cells}" if cells else "cells -", f"directions {dirs}" if dirs else "directions -",
+                  f"{float(elapsed):6.1f} s"]
+        self.stream.write("  ".join(fields) + (f"  {message}" if message else "") + "\n")
+        self.stream.flush()
+
+
+def _read_strategy(path) -> dict:
+    """Read a strategy file; exit 2 naming the field when it is malformed or
+    exceeds a size limit of :mod:`finemotion.core.strategylimits` (levels, regions,
+    vertices, witness pieces, digits of exact rationals)."""
+    from finemotion.cli.strategies import StrategyFileError, read_strategy
+    from finemotion.core.strategylimits import describe, strategy_limit_violations
+
+    try:
+        strategy = read_strategy(path)
+    except StrategyFileError as e:
+        raise CliError(EXIT_INVALID, str(e)) from None
+    too_large = strategy_limit_violations(strategy)
+    if too_large:
+        raise CliError(EXIT_INVALID, f"strategy {path} exceeds the size limits: {describe(too_large)}")
+    return strategy
+
+
+def _writable_file(path: Path, option: str) -> None:
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise CliError(EXIT_INVALID, f"{option}: {path} is a directory")
+    if not parent.is_dir():
+        raise CliError(EXIT_INVALID, f"{option}: cannot write {path}: directory {parent} does not exist")
+
+
+def _picture_dir(path: Path, option: str) -> Path:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CliError(EXIT_INVALID, f"{option}: cannot create directory {path}: {e.strerror or e}") from None
+    return path
+
+
+def _task_hash_note(args, task, strategy: dict) -> None:
+    from finemotion.core.synthesis import task_hash
+
+    planned = strategy.get("taskHash", "")
+    if planned and planned != task_hash(task):
+        _note(args, "note: the strategy was planned for a different task (its taskHash differs); "
+                    "it is checked against this one")
+
+
+def _strategy_runs(task, space, strategy: dict, n: int, seed: int) -> dict:
+    """Closed-loop runs for the pictures: from the start region for the top
+    level, from each lower level's subgoal for that level."""
+    from finemotion.executor import UnsupportedStrategy
+    from finemotion.cli.strategies import closed_loop_runs
+
+    try:
+        return {i: closed_loop_runs(task, space, strategy, n, seed=seed, level_index=i)
+                for i in range(len(strategy.get("levels", [])))}
+    except UnsupportedStrategy as e:
+        raise CliError(EXIT_INVALID, f"the executor cannot run this strategy: {e}") from None
+
+
+def _write_strategy_pictures(out, loaded: LoadedTask, strategy: dict, n: int, seed: int, *,
+                             prefix: Optional[str] = None) -> list:
+    from finemotion.cli.render import save_strategy_pngs
+
+    runs = _strategy_runs(loaded.task, loaded.space, strategy, n, seed)
+    written = []
+    _write_picture(Path(out), lambda: written.extend(
+        save_strategy_pngs(out, loaded.task, loaded.space, strategy, runs, prefix=prefix)))
+    return [str(p) for p in written]
+
+
+def _print_lines(lines) -> None:
+    for line in lines:
+        print(line)
+
+
+def _certificate_json(certificate: Optional[dict]) -> Optional[dict]:
+    from finemotion.cli.strategies import obligation_rows
+
+    if certificate is None:
+        return None
+    return {"certified": bool(certificate.get("certified")), "seconds": float(certificate.get("seconds", 0.0)),
+            "obligations": obligation_rows(certificate)}
+
+
+def _plan_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="STRATEGY.json",
+                   help="where to write the strategy (canonical proto3 JSON of finemotion.v1.Strategy)")
+    p.add_argument("--png", type=Path, metavar="DIR",
+                   help="write one picture per level to DIR (TASKFILE-level-L.png)")
+    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_STRATEGY_TRAJECTORIES, metavar="N",
+                   help=f"closed-loop simulated runs drawn per picture (default {DEFAULT_STRATEGY_TRAJECTORIES})")
+    p.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+                   help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)")
+    p.add_argument("--no-certify", action="store_true",
+                   help="skip the certificate check (the strategy is then NOT certified: exit code 5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the solver and of the pictures' runs (default 0)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    _server_option(p)
+
+
+@subcommand("plan", "synthesize a certified multi-motion strategy for a task", _plan_arguments, _PLAN_EPILOG)
+def cmd_plan(args: argparse.Namespace) -> int:
+    """Plan, certify, print the strategy in words and its certificate, write it."""
+    from finemotion.cli.strategies import canonical, describe, failed_obligations, write_strategy
+    from finemotion.core.synthesis import Status
+
+    _writable_file(args.output, "-o")
+    if args.png is not None:
+        _picture_dir(args.png, "--png")
+    progress = PhaseProgress(quiet=args.quiet)
+    t0 = time.monotonic()
+    loaded = None
+    if getattr(args, "server", None):
+        result, certificate, detail, name, max_motions = _remote_plan(args, progress)
+    else:
+        loaded = load(args.task)
+        task = loaded.task
+        name, max_motions = task.name, task.options.max_motions
+        result = _synthesize(loaded, progress, args)
+        certificate, detail = result.certificate, ""
+        if result.strategy is not None and certificate is not None and not result.certified:
+            certificate = _recheck_with_replay(args, loaded, result.strategy, certificate)
+    progress.flush()
+    seconds = time.monotonic() - t0
+    status = result.status
+    _note(args, f"plan: done        {status.name} after {seconds:.1f} s")
+    out = {"task": name, "file": str(args.task), "status": status.name, "motions": int(result.motions),
+           "infeasible_motions": list(result.infeasible_motions), "reason": result.reason,
+           "certified": False, "certification": "", "strategy_file": None, "png": [],
+           "seconds": seconds, "stats": dict(result.stats)}
+    lines = []
+    if status == Status.INFEASIBLE:
+        upto = max(list(result.infeasible_motions) or [max_motions])
+        out["reason"] = (f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
+                         f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
+                         f"no strategy written" + (f"; {result.abstraction}" if getattr(result, "abstraction", "") else ""))
+        code = EXIT_INFEASIBLE
+        lines.append(f"task {name}: INFEASIBLE — {out['reason']} ({seconds:.1f} s)")
+    elif status == Status.TIMEOUT:
+        code = EXIT_TIME_LIMIT
+        out["reason"] = f"time limit reached: {result.reason}; no strategy written"
+        lines.append(f"task {name}: TIMEOUT — {out['reason']}")
+    elif status not in (Status.EXACT_SOLUTION, Status.UNCERTIFIED) or result.strategy is None:
+        code = EXIT_INTERNAL
+        lines.append(f"task {name}: {status.name} — {result.reason or 'no strategy'}")
+    else:
+        strategy = canonical(result.strategy)
+        try:
+            out["strategy_file"] = write_strategy(args.output, strategy)
+        except OSError as e:
+            raise CliError(EXIT_INVALID, f"-o: cannot write {args.output}: {e.strerror or e}") from None
+        impossible = list(result.infeasible_motions)
+        lines.append(f"task {name}: {result.motions} motion(s)"
+                     + (f"; {', '.join(map(str, impossible))} motion(s) proved impossible" if impossible else "")
+                     + f" ({seconds:.1f} s)")
+        lines.extend(_strategy_text(strategy))
+        out["strategy"] = describe(strategy)
+        out["certificate"] = _certificate_json(certificate)
+        if certificate is not None:
+            from finemotion.cli.strategies import certificate_lines
+            lines.extend(certificate_lines(certificate))
+        if args.png is not None:
+            if loaded is None:
+                loaded = load(args.task)
+            out["png"] = _write_strategy_pictures(args.png, loaded, strategy, args.trajectories, args.seed,
+                                                  prefix=Path(args.task).stem)
+        certified = bool(certificate and certificate.get("certified"))
+        out["certified"] = certified
+        if certified:
+            code = EXIT_OK
+            out["certification"] = "certified: every obligation PROVED"
+        else:
+            code = EXIT_NOT_CERTIFIED
+            if args.no_certify:
+                why = "the certificate check was skipped (--no-certify)"
+            elif certificate is None:
+                why = detail or "no certificate"
+            else:
+                failed = failed_obligations(certificate)
+                why = f"{len(failed)} obligation(s) not proved: " + "; ".join(
+                    f"{r['kind']} level {r['level']} region {r['region']} {r['verdict']}" for r in failed[:6]) + \
+                    (" ..." if len(failed) > 6 else "")
+            out["certification"] = f"strategy found but NOT certified: {why}"
+        lines.append(f"strategy written to {out['strategy_file']}")
+        for path in out["png"]:
+            lines.append(f"picture: {path}")
+        lines.append(("result: CERTIFIED" if certified else "result: " + out["certification"]))
+    if args.json:
+        print(json.dumps(out, indent=2, default=str))
+    else:
+        _print_lines(lines)
+    if code == EXIT_NOT_CERTIFIED:
+        _note(args, f"warning: {out['certification']}")
+    return code
+
+
+def _strategy_text(strategy: dict) -> list:
+    from finemotion.cli.strategies import strategy_lines
+    return strategy_lines(strategy)
+
+
+def _synthesize(loaded: LoadedTask, progress, args):
+    from finemotion.core.synthesis import synthesize
+
+    return synthesize(loaded.task, space=loaded.space, progress=progress, time_limit=args.time_limit,
+                      seed=args.seed, certify=not args.no_certify)
+
+
+def _recheck_with_replay(args, loaded: LoadedTask, strategy: dict, certificate: dict) -> dict:
+    """Check a strategy that was not certified again, with the replay that
+    turns failed checks into counterexamples (when it is available)."""
+    from finemotion.cli.strategies import make_replay
+    from finemotion.core import certify
+
+    replay = make_replay(loaded.task, strategy, loaded.space)
+    if replay is None:
+        return certificate
+    _note(args, "plan: certificate not proved; checking again with replayed counterexamples")
+    return certify.check(loaded.task, strategy, replay=replay)
+
+
+def _remote_plan(args, progress):
+    """``plan --server``: the same result, computed by the service."""
+    from finemotion.cli import remote
+
+    msg = remote.read_task(args.task)
+    if args.time_limit is not None:
+        msg.options.time_limit_seconds = args.time_limit
+    try:
+        with remote.connect(args, source=args.task) as planner:
+            r = remote.plan(planner, msg, progress=progress, seed=args.seed,
+                            skip_certification=args.no_certify, timeout=args.timeout)
+    except remote.RemoteError as e:
+        raise CliError(e.code, e.message) from None
+    from finemotion.core.task import DEFAULT_MAX_MOTIONS
+    return r.result, r.certificate, r.certification_detail, msg.name, msg.options.max_motions or DEFAULT_MAX_MOTIONS
+
+
+def _verify_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("strategy", help="strategy file (canonical proto3 JSON of finemotion.v1.Strategy)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--build-witness", dest="build_witness", action="store_true", default=True,
+                       help="give every commanded policy region without a witness (or without consistent "
+                            "cells) one from the untrusted builder before checking (the default; the "
+                            "checker still proves everything)")
+    group.add_argument("--no-build-witness", dest="build_witness", action="store_false",
+                       help="check the strategy exactly as written (regions without a witness are not proved)")
+    p.add_argument("--json", action="store_true", help="print the certificate as JSON")
+    _server_option(p)
+
+
+@subcommand("verify", "check every proof obligation of a strategy (independent checker)", _verify_arguments,
+            _VERIFY_EPILOG)
+def cmd_verify(args: argparse.Namespace) -> int:
+    """Print the obligation table; exit 0 only when every obligation is PROVED."""
+    from finemotion.cli.strategies import add_missing_evidence, certificate_lines
+
+    strategy = _read_strategy(args.strategy)
+    remote_mode = bool(getattr(args, "server", None))
+    loaded = None
+    if not remote_mode or args.build_witness:
+        loaded = load(args.task)
+        _task_hash_note(args, loaded.task, strategy)
+    if args.build_witness:
+        strategy, added = add_missing_evidence(loaded.task, strategy, loaded.space)
+        if added.consistent_cells:
+            _note(args, f"verify: listed the consistent cells of {added.consistent_cells} policy region(s) "
+                        "that listed none (untrusted; checked by the recognition obligation)")
+        if added.witnesses or added.witnesses_failed:
+            _note(args, f"verify: built witnesses for {added.witnesses} policy region(s) that carried none"
+                        + (f"; the builder found none for {added.witnesses_failed} (their motion does not "
+                           "provably reach the next subgoal)" if added.witnesses_failed else ""))
+    if remote_mode:
+        certificate = _remote_verify(args, loaded.msg if loaded is not None else None, strategy)
+    else:
+        from finemotion.cli.strategies import make_replay
+        from finemotion.core import certify
+
+        replay = make_replay(loaded.task, strategy, loaded.space)
+        certificate = certify.check(loaded.task, strategy, replay=replay)
+    certified = bool(certificate.get("certified"))
+    if args.json:
+        print(json.dumps({"task": str(args.task), "strategy": str(args.strategy), "certified": certified,
+                          "certificate": _certificate_json(certificate)}, indent=2, default=str))
+    else:
+        _print_lines(certificate_lines(certificate))
+    return EXIT_OK if certified else EXIT_NOT_CERTIFIED
+
+
+def _remote_verify(args, msg, strategy: dict) -> dict:
+    from finemotion.cli import remote
+
+    if msg is None:
+        msg = remote.read_task(args.task)
+    try:
+        with remote.connect(args, source=args.task) as planner:
+            return remote.verify(planner, msg, strategy, timeout=args.timeout)
+    except remote.RemoteError as e:
+        raise CliError(e.code, e.message) from None
+
+
+def _simulate_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument("strategy", help="strategy file (canonical proto3 JSON of finemotion.v1.Strategy)")
+    p.add_argument("--runs", "-n", type=_count(1, MAX_SIMULATION_RUNS), default=DEFAULT_SIMULATION_RUNS,
+                   metavar="N", help=f"closed-loop runs (default {DEFAULT_SIMULATION_RUNS})")
+    p.add_argument("--seed", type=_count(0, 2 ** 63 - 1), default=0, help="random seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    _server_option(p)
+
+
+@subcommand("simulate", "closed-loop Monte-Carlo execution of a strategy", _simulate_arguments,
+            _SIMULATE_EPILOG)
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Success rate, mean motions and time over ``--runs`` runs; the failures listed."""
+    strategy = _read_strategy(args.strategy)
+    if getattr(args, "server", None):
+        from finemotion.cli import remote
+
+        msg = remote.read_task(args.task)
+        try:
+            with remote.connect(args, source=args.task) as planner:
+                report = remote.simulate(planner, msg, strategy, args.runs, seed=args.seed, timeout=args.timeout)
+        except remote.RemoteError as e:
+            raise CliError(e.code, e.message) from None
+    else:
+        from finemotion.executor import Executor, UnsupportedStrategy
+        from finemotion.core.closedloop import simulate_strategy
+
+        loaded = load(args.task)
+        _task_hash_note(args, loaded.task, strategy)
+        try:
+            Executor(strategy)  # refuses what it does not implement, before any run
+        except UnsupportedStrategy as e:
+            raise CliError(EXIT_INVALID, f"strategy {args.strategy}: the executor cannot run it: {e}") from None
+        report = simulate_strategy(loaded.task, strategy, Executor, args.runs, seed=args.seed, space=loaded.space)
+    failures = [{"start": list(f.start), "reason": f.reason, "history": f.history,
+                 "rest_positions": [list(p) for p in f.positions]} for f in report.failures]
+    if args.json:
+        print(json.dumps({"task": str(args.task), "strategy": str(args.strategy), "runs": report.runs,
+                          "successes": report.successes, "success_rate": report.success_rate,
+                          "mean_motions": report.mean_motions, "mean_time": report.mean_time,
+                          "wall_seconds": report.wall_time, "failures": failures}, indent=2))
+    else:
+        print(f"closed-loop simulation of {args.strategy} on {args.task}: {report.runs} runs (seed {args.seed})")
+        print(f"  success rate  {report.success_rate:.4f} ({report.successes}/{report.runs})")
+        print(f"  mean motions  {report.mean_motions:.2f}   mean time {report.mean_time:.2f} s (simulated, "
+              f"successful runs)   wall {report.wall_time:.1f} s")
+        if failures:
+            print(f"  failures ({len(failures)}):")
+            for f in report.failures[:20]:
+                rest = " → ".join(f"({x:.3g}, {y:.3g})" for x, y in f.positions[1:6])
+                print(f"    start ({f.start[0]:.4g}, {f.start[1]:.4g}): {f.reason}"
+                      + (f"; error histories {f.history}" if f.history else "")
+                      + (f"; came to rest at {rest}" if rest else ""))
+            if len(failures) > 20:
+                print(f"    ... and {len(failures) - 20} more")
+        else:
+            print("  failures      none")
+    return EXIT_OK if report.runs and report.successes == report.runs else EXIT_NOT_CERTIFIED
+
+
+# ---------------------------------------------------------------------------
+# serve, and --server for the subcommands that have an RPC (finemotion/cli/remote.py)
+
+def _server_option(p: argparse.ArgumentParser) -> None:
+    from finemotion.cli.remote import add_server_option
+    add_server_option(p)
+
+
+def _remote_preimage(args: argparse.Namespace) -> dict:
+    """``preimage --server``: the same result dict, computed by the service."""
+    from finemotion.cli import remote
+
+    if args.png is not None:
+        raise CliError(EXIT_INVALID, "--png draws the pre-image in-process; it cannot be combined with --server")
+    msg = remote.read_task(args.task)
+    theta = _wrap(math.radians(args.direction))
+    try:
+        with remote.connect(args, source=args.task) as planner:
+            r = remote.preimage(planner, msg, theta, timeout=args.timeout)
+    except remote.RemoteError as e:
+        raise CliError(e.code, e.message) from None
+    return {
+        "task": msg.name,
+        "file": str(args.task),
+        "direction_deg": _deg(r.direction),
+        "direction_rad": r.direction,
+        "eps_v_rad": msg.uncertainty.velocity_angle,
+        "friction": msg.friction,
+        "strong_area": r.strong_area,
+        "weak_area": r.weak_area,
+        "start_area": r.start_area,
+        "covers_start": r.covers_start,
+        "png": None,
+        "trajectories": None,
+    }
+
+
+def _serve_arguments(p: argparse.ArgumentParser) -> None:
+    from finemotion.service.server import add_arguments
+    add_arguments(p)
+
+
+def _demo_arguments(p: argparse.ArgumentParser) -> None:
+    from finemotion.cli import demo
+
+    demo.add_arguments(p)
+
+
+@subcommand("demo", "plan the bundled reference tasks of LMT's Figs. 10 and 17 (no server needed), "
+                    "print and draw them", _demo_arguments)
+def cmd_demo(args: argparse.Namespace) -> int:
+    from finemotion.cli import demo
+
+    return demo.run(args)
+
+
+@subcommand("serve", "run the gRPC planning service (until SIGTERM or Ctrl-C)", _serve_arguments)
+def cmd_serve(args: argparse.Namespace) -> int:
+    """``python -m finemotion.service`` under the CLI: same options, exit 0 after a clean shutdown."""
+    from finemotion.service.server import run
+    return run(args)
+
+
+# ---------------------------------------------------------------------------
+# Entry point
+# ---------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every registered subcommand."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the traceback of internal errors")
+    common.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
+                        help="no progress or notes on stderr")
+    parser = argparse.ArgumentParser(
+        prog=PROG, parents=[common],
+        description="Certified fine-motion strategies: planning, checking, simulation, pre-images, "
+                    "direction sweeps and pictures.",
+        epilog=EXIT_CODES_TEXT)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for command in _COMMANDS.values():
+        p = sub.add_parser(command.name, help=command.help, description=command.help, parents=[common],
+                           epilog=command.epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
+        command.arguments(p)
+        p.set_defaults(_run=command.run)
+    return parser
+
+
+def _report_invalid(error) -> None:
+    source = f" {error.source}" if getattr(error, "source", None) else ""
+    for v in error.violations:
+        print(f"error: invalid task{source}: {v.field}: {v.description}", file=sys.stderr)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the command line; returns the exit code (never raises, never exits)."""
+    from finemotion.taskmodel import TaskValidationError
+
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a usage error (2), already printed
+        return e.code if isinstance(e.code, int) else EXIT_INVALID
+    args.debug = getattr(args, "debug", False)
+    args.quiet = getattr(args, "quiet", False)
+    try:
+        return args._run(args)
+    except TaskValidationError as e:
+        _report_invalid(e)
+        return EXIT_INVALID
+    except CliError as e:
+        print(f"error: {e.message}", file=sys.stderr)
+        return e.code
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return EXIT_OK
+    except Exception as e:  # the last resort: a message, not a crash
+        if args.debug:
+            traceback.print_exc()
+        print(f"error: internal error: {type(e).__name__}: {e}", file=sys.stderr)
+        if not args.debug:
+            print("(run again with --debug to see the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,824 @@
+"""Pictures of tasks, pre-images, direction sweeps and simulated trajectories.
+
+Drawing functions take a matplotlib ``Axes`` and add to it; the ``save_*``
+functions build a whole figure and write it to a file (PNG, or SVG when the path
+ends in ``.svg``).  Figures are made with :class:`matplotlib.figure.Figure`
+directly, never through ``pyplot``, so nothing here needs or touches a display
+or the global backend; rasterizing uses Agg.
+
+The strategy pictures follow LMT Figs. 17-18: one per level, with the level's
+policy regions coloured by command, its subgoal and the next one, and
+closed-loop simulated motions.
+
+The pre-image picture follows LMT Fig. 10: configuration space with the
+C-obstacles, the goal, the start region, the strong pre-image of the goal for
+one commanded direction (weak pre-image outlined), the commanded velocity with
+its uncertainty cone, and a few simulated trajectories.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Iterable, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import FancyArrowPatch, Patch, PathPatch, Wedge
+from matplotlib.path import Path as MplPath
+from shapely.geometry import LineString, MultiLineString, MultiPolygon, Polygon, box
+from shapely.geometry.polygon import orient
+
+from finemotion.core.geometry import FreeSpace
+from finemotion.core.task import Task
+
+# Colours (kept together so every picture uses the same legend).
+OBSTACLE_COLOR = "#b4b4b4"
+SURFACE_COLOR = "#3a3a3a"
+WORKSPACE_COLOR = "#555555"
+START_COLOR = "#1f5fbf"
+GOAL_COLOR = "#2e9e44"
+STRONG_COLOR = "#ffb347"
+STRONG_EDGE = "#d9822b"
+WEAK_COLOR = "#7b4fa6"
+CONE_COLOR = "#c0392b"
+TRAJ_OK_COLOR = "#0b2e59"
+TRAJ_FAIL_COLOR = "#d6336c"
+BOUNDS_COLOR = "#117a65"
+
+PathLike = Union[str, os.PathLike]
+
+__all__ = [
+    "render_task", "render_preimage", "render_trajectories", "render_command",
+    "render_sweep", "save_task_png", "save_preimage_png", "save_sweep_png",
+    "mu_label", "outcome_succeeded", "render_region", "render_policy", "render_strategy_level",
+    "save_strategy_level_png", "save_strategy_pngs", "strategy_png_paths",
+]
+
+
+# ---------------------------------------------------------------------------
+# Shapely -> matplotlib
+# ---------------------------------------------------------------------------
+
+def _polygons(geom) -> List[Polygon]:
+    if geom is None or geom.is_empty:
+        return []
+    if isinstance(geom, Polygon):
+        return [geom]
+    if isinstance(geom, MultiPolygon):
+        return list(geom.geoms)
+    return [p for g in getattr(geom, "geoms", []) for p in _polygons(g)]
+
+
+def _lines(geom) -> List[LineString]:
+    if geom is None or geom.is_empty:
+        return []
+    if isinstance(geom, LineString):
+        return [geom]
+    if isinstance(geom, MultiLineString):
+        return list(geom.geoms)
+    if isinstance(geom, (Polygon, MultiPolygon)):
+        return []
+    return [ln for g in getattr(geom, "geoms", []) for ln in _lines(g)]
+
+
+def _polygon_path(geom) -> Optional[MplPath]:
+    """One matplotlib path for all polygons of ``geom``, holes included."""
+    verts, codes = [], []
+    for poly in _polygons(geom):
+        poly = orient(poly, 1.0)  # exterior counter-clockwise, holes clockwise
+        for ring in [poly.exterior, *poly.interiors]:
+            pts = np.asarray(ring.coords)
+            if len(pts) < 4:
+                continue
+            verts.extend(pts.tolist())
+            codes.extend([MplPath.MOVETO] + [MplPath.LINETO] * (len(pts) - 2) + [MplPath.CLOSEPOLY])
+    if not verts:
+        return None
+    return MplPath(np.asarray(verts, float), codes)
+
+
+def _add_region(ax, geom, *, line_kw=None, **patch_kw) -> None:
+    """Fill the 2-D part of ``geom``; draw any 1-D part as lines."""
+    path = _polygon_path(geom)
+    if path is not None:
+        ax.add_patch(PathPatch(path, **patch_kw))
+    for ln in _lines(geom):
+        x, y = ln.xy
+        kw = {"color": patch_kw.get("edgecolor", "k"), "linewidth": 2.5}
+        kw.update(line_kw or {})
+        ax.plot(x, y, **kw)
+
+
+# ---------------------------------------------------------------------------
+# Drawing on an Axes
+# ---------------------------------------------------------------------------
+
+def mu_label(task: Task, space: Optional[FreeSpace] = None) -> str:
+    """``"0.25"`` for one friction coefficient, ``"0.1–0.3"`` for several."""
+    values = sorted({round(s.friction, 6) for s in space.surfaces}) if space is not None else []
+    if not values:
+        values = sorted({round(o.friction, 6) for o in task.obstacles}) or [task.friction]
+    if len(values) == 1:
+        return f"{values[0]:g}"
+    return f"{values[0]:g}–{values[-1]:g}"
+
+
+def _diagonal(space: FreeSpace) -> float:
+    xmin, ymin, xmax, ymax = space.workspace
+    return math.hypot(xmax - xmin, ymax - ymin)
+
+
+def _set_view(ax, space: FreeSpace) -> None:
+    xmin, ymin, xmax, ymax = space.workspace
+    mx, my = 0.03 * (xmax - xmin), 0.03 * (ymax - ymin)
+    m = max(mx, my)
+    ax.set_xlim(xmin - m, xmax + m)
+    ax.set_ylim(ymin - m, ymax + m)
+    ax.set_aspect("equal", adjustable="box")
+
+
+def render_task(ax, task: Task, space: FreeSpace) -> None:
+    """Draw the configuration space of a task.
+
+    C-obstacles (clipped to the workspace) in grey, the C-surfaces as dark lines,
+    the workspace box as a dash-dotted outline (it bounds the reference point; it
+    is not a wall), the start region ``start ∩ F`` hatched blue and the goal
+    ``goal ∩ F`` in green.  Sets equal aspect and the view to the workspace.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    task : finemotion.core.task.Task
+    space : finemotion.core.geometry.FreeSpace
+        Free space of ``task`` (:func:`finemotion.core.geometry.build_free_space`).
+    """
+    xmin, ymin, xmax, ymax = space.workspace
+    ws = box(xmin, ymin, xmax, ymax)
+    for cob in space.c_obstacles:
+        _add_region(ax, cob.intersection(ws), facecolor=OBSTACLE_COLOR, edgecolor="none", zorder=1)
+    for s in space.surfaces:
+        ax.plot([s.a[0], s.b[0]], [s.a[1], s.b[1]], color=SURFACE_COLOR, linewidth=1.6,
+                solid_capstyle="round", zorder=6)
+    ax.plot([xmin, xmax, xmax, xmin, xmin], [ymin, ymin, ymax, ymax, ymin], color=WORKSPACE_COLOR,
+            linewidth=1.0, linestyle="-.", zorder=6)
+    goal = Polygon(task.goal).intersection(space.region)
+    _add_region(ax, goal, facecolor=GOAL_COLOR, edgecolor="#1d6b2d", linewidth=1.0, alpha=0.85, zorder=4)
+    start = Polygon(task.start).intersection(space.region)
+    _add_region(ax, start, facecolor=(0.12, 0.37, 0.75, 0.10), edgecolor=START_COLOR, hatch="///",
+                linewidth=1.4, zorder=5)
+    _set_view(ax, space)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+
+
+def render_preimage(ax, pre) -> None:
+    """Draw a pre-image: the strong pre-image filled, the weak one outlined dashed.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    pre : finemotion.core.projection.Preimage
+    """
+    strong = pre.strong_region
+    weak = pre.weak_region
+    _add_region(ax, strong, facecolor=STRONG_COLOR, edgecolor=STRONG_EDGE, linewidth=1.0,
+                alpha=0.55, zorder=2)
+    path = _polygon_path(weak)
+    if path is not None:
+        ax.add_patch(PathPatch(path, facecolor="none", edgecolor=WEAK_COLOR, linewidth=1.3,
+                               linestyle=(0, (5, 3)), zorder=3))
+
+
+_SUCCESS_STATUSES = {"goal", "success", "succeeded", "reached", "reached_goal", "in_goal", "ok"}
+_FAILURE_STATUSES = {"escaped", "timeout", "failed", "failure", "error", "stuck_outside"}
+
+
+def outcome_succeeded(outcome) -> Optional[bool]:
+    """Whether a simulated motion reached the goal, or ``None`` if it cannot tell.
+
+    An explicit ``success`` (or ``reached_goal``) attribute decides.  Otherwise a
+    ``status`` decides when it is conclusive on its own (``"escaped"`` and
+    ``"timeout"`` are failures); ``"stopped"`` says nothing without the goal.
+    Plain point sequences give ``None``.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as NS
+    >>> outcome_succeeded(NS(status="stopped", success=True)), outcome_succeeded(NS(status="escaped"))
+    (True, False)
+    >>> outcome_succeeded(NS(status="stopped")) is None, outcome_succeeded([(0, 0), (1, 1)]) is None
+    (True, True)
+    """
+    for attr in ("success", "reached_goal", "succeeded"):
+        value = getattr(outcome, attr, None)
+        if isinstance(value, (bool, np.bool_)):
+            return bool(value)
+    status = getattr(outcome, "status", None)
+    if status is None:
+        return None
+    if isinstance(status, (bool, np.bool_)):
+        return bool(status)
+    name = str(getattr(status, "name", status)).lower().rsplit(".", 1)[-1]
+    if name in _SUCCESS_STATUSES:
+        return True
+    if name in _FAILURE_STATUSES:
+        return False
+    return None
+
+
+def _as_points(item) -> np.ndarray:
+    path = getattr(item, "path", item)
+    pts = np.asarray(path, dtype=float)
+    return pts.reshape(-1, 2) if pts.size else np.zeros((0, 2))
+
+
+def render_trajectories(ax, paths: Iterable, *, color: Optional[str] = None,
+                        linewidth: float = 1.0) -> Tuple[int, int, int]:
+    """Draw trajectories as polylines with a dot at the start and a mark at the end.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    paths : iterable
+        Each item is a sequence of ``(x, y)`` points, or an object with a
+        ``path`` attribute (a simulated trajectory or outcome).  Items that say
+        whether they reached the goal (:func:`outcome_succeeded`) are drawn dark
+        with a square at the end when they did, in pink with a cross when they
+        did not.
+    color : str, optional
+        Force one colour for every path.
+    linewidth : float, optional
+
+    Returns
+    -------
+    (int, int, int)
+        Numbers of paths drawn that succeeded, failed, and whose result is unknown.
+    """
+    counts = [0, 0, 0]
+    for item in paths:
+        pts = _as_points(item)
+        if len(pts) == 0:
+            continue
+        success = outcome_succeeded(item)
+        failed = success is False
+        c = color or (TRAJ_FAIL_COLOR if failed else TRAJ_OK_COLOR)
+        ax.plot(pts[:, 0], pts[:, 1], color=c, linewidth=linewidth, alpha=0.9, zorder=7)
+        ax.plot(pts[0, 0], pts[0, 1], "o", color=c, markersize=3.2, zorder=8)
+        ax.plot(pts[-1, 0], pts[-1, 1], "x" if failed else "s", color=c,
+                markersize=5 if failed else 3.2, zorder=8)
+        counts[0 if success else 1 if failed else 2] += 1
+    return tuple(counts)
+
+
+_INSET_W, _INSET_H = 0.18, 0.36
+_INSET_CORNERS = {"upper right": (0.805, 0.6), "lower right": (0.805, 0.02),
+                  "upper left": (0.01, 0.6), "lower left": (0.01, 0.02)}
+
+
+def _quiet_corner(ax, avoid: Sequence[Tuple[object, float]]) -> Tuple[float, float]:
+    """The inset corner covering least of the weighted geometries ``avoid``."""
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    best, best_score = _INSET_CORNERS["upper right"], math.inf
+    for fx, fy in _INSET_CORNERS.values():
+        rect = box(x0 + fx * (x1 - x0), y0 + fy * (y1 - y0),
+                   x0 + (fx + _INSET_W) * (x1 - x0), y0 + (fy + _INSET_H) * (y1 - y0))
+        score = sum(w * rect.intersection(g).area for g, w in avoid if g is not None and not g.is_empty)
+        if score < best_score - 1e-12:
+            best, best_score = (fx, fy), score
+    return best
+
+
+def render_command(ax, theta: float, eps_v: float, *, bounds=None, label: bool = True,
+                   avoid: Sequence[Tuple[object, float]] = (),
+                   intervals: Sequence[Tuple[float, float]] = ()) -> None:
+    """Draw the commanded direction θ with its cone [θ − ε_v, θ + ε_v] as an inset.
+
+    The inset is a small compass in a corner of ``ax``: it shows the direction
+    only (velocities have no position).  ``bounds`` ``(lo, hi)`` (radians), if
+    given, is drawn as an arc outside the circle, e.g. the range of directions a
+    theory predicts; ``intervals`` (radians), e.g. the certifying intervals of a
+    sweep, are drawn as thick arcs on the circle.  ``avoid`` lists ``(geometry, weight)`` pairs in data
+    coordinates; the corner covering the least weighted area is used (upper
+    right when nothing is given).  Call it after the view limits are set.
+    """
+    fx, fy = _quiet_corner(ax, avoid) if avoid else _INSET_CORNERS["upper right"]
+    inset = ax.inset_axes([fx, fy, _INSET_W, _INSET_H])
+    inset.set_xlim(-1.3, 1.3)
+    inset.set_ylim(-1.3, 1.55)
+    inset.set_aspect("equal")
+    inset.set_xticks([])
+    inset.set_yticks([])
+    inset.set_facecolor((1, 1, 1, 0.92))
+    for spine in inset.spines.values():
+        spine.set_edgecolor("#999999")
+    t = np.linspace(0, 2 * math.pi, 120)
+    inset.plot(np.cos(t), np.sin(t), color="#cccccc", linewidth=0.8)
+    inset.plot([-1.1, 1.1], [0, 0], color="#dddddd", linewidth=0.6)
+    inset.plot([0, 0], [-1.1, 1.1], color="#dddddd", linewidth=0.6)
+    if bounds is not None:
+        lo, hi = bounds
+        arc = np.linspace(lo, hi, 60)
+        inset.plot(1.12 * np.cos(arc), 1.12 * np.sin(arc), color=BOUNDS_COLOR, linewidth=2.2,
+                   solid_capstyle="butt")
+    for lo, hi in intervals:
+        arc = np.linspace(lo, hi, max(2, int(math.degrees(hi - lo)) + 2))
+        inset.plot(np.cos(arc), np.sin(arc), color=STRONG_EDGE, linewidth=4.0, alpha=0.8,
+                   solid_capstyle="round")
+    d0, d1 = math.degrees(theta - eps_v), math.degrees(theta + eps_v)
+    inset.add_patch(Wedge((0, 0), 1.0, d0, d1, facecolor=CONE_COLOR, alpha=0.3, edgecolor=CONE_COLOR,
+                          linewidth=0.8))
+    inset.add_patch(FancyArrowPatch((0, 0), (math.cos(theta), math.sin(theta)), arrowstyle="-|>",
+                                    mutation_scale=12, color=CONE_COLOR, linewidth=1.6))
+    if label:
+        inset.text(0.0, 1.42, f"θ = {math.degrees(theta):.1f}° ± {math.degrees(eps_v):.1f}°",
+                   ha="center", va="center", fontsize=7.5)
+
+
+def render_sweep(ax, points: Sequence, *, intervals: Sequence[Tuple[float, float]] = (),
+                 bounds: Optional[Tuple[float, float]] = None, chosen: Optional[float] = None) -> None:
+    """Strong pre-image area against commanded direction, certifying samples marked.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    points : sequence of finemotion.core.sweep.SweepPoint
+    intervals : sequence of (lo, hi), optional
+        Certifying intervals (radians) to shade.
+    bounds : (lo, hi), optional
+        A predicted range of directions (radians), outlined.
+    chosen : float, optional
+        The direction shown in the companion picture, marked by a line.
+    """
+    deg = np.array([math.degrees(p.theta) for p in points])
+    area = np.array([p.strong_area for p in points])
+    cov = np.array([bool(p.covers_start) for p in points])
+    order = np.argsort(deg)
+    deg, area, cov = deg[order], area[order], cov[order]
+
+    def spans(lo, hi):
+        a, b = math.degrees(lo), math.degrees(hi)
+        while a >= 180:
+            a, b = a - 360, b - 360
+        if b <= 180:
+            return [(a, b)]
+        return [(a, 180.0), (-180.0, b - 360)]
+
+    if bounds is not None:
+        for a, b in spans(*bounds):
+            ax.axvline(a, color=BOUNDS_COLOR, linewidth=1.0, linestyle="--", zorder=2)
+            ax.axvline(b, color=BOUNDS_COLOR, linewidth=1.0, linestyle="--", zorder=2)
+    for lo, hi in intervals:
+        for a, b in spans(lo, hi):
+            ax.axvspan(a, b, color=STRONG_COLOR, alpha=0.45, zorder=1, linewidth=0)
+    ax.plot(deg, area, color="#555555", linewidth=1.0, zorder=2)
+    ax.plot(deg[~cov], area[~cov], "o", color="#999999", markersize=2.5, zorder=3)
+    ax.plot(deg[cov], area[cov], "o", color=STRONG_EDGE, markersize=3.5, zorder=4)
+    if chosen is not None:
+        ax.axvline(math.degrees(chosen), color=CONE_COLOR, linewidth=1.4, zorder=5)
+    ax.set_xlim(-180, 180)
+    ax.set_xticks(range(-180, 181, 45))
+    ax.set_xlabel("commanded direction θ (degrees)")
+    ax.set_ylabel("strong pre-image area")
+    ax.grid(True, linewidth=0.4, alpha=0.5)
+
+
+# ---------------------------------------------------------------------------
+# Whole figures
+# ---------------------------------------------------------------------------
+
+def _legend_handles(*, pre: bool, command: bool, trajectories: Tuple[int, ...],
+                    bounds: bool = False, bounds_label: str = "predicted range of θ",
+                    intervals: bool = False) -> list:
+    handles = [
+        Patch(facecolor=OBSTACLE_COLOR, edgecolor="none", label="C-obstacle"),
+        Line2D([], [], color=SURFACE_COLOR, linewidth=1.6, label="C-surface"),
+        Line2D([], [], color=WORKSPACE_COLOR, linewidth=1.0, linestyle="-.", label="workspace bound"),
+        Patch(facecolor=(0.12, 0.37, 0.75, 0.10), edgecolor=START_COLOR, hatch="///", label="start region"),
+        Patch(facecolor=GOAL_COLOR, edgecolor="#1d6b2d", alpha=0.85, label="goal"),
+    ]
+    if pre:
+        handles += [
+            Patch(facecolor=STRONG_COLOR, edgecolor=STRONG_EDGE, alpha=0.55, label="strong pre-image"),
+            Patch(facecolor="none", edgecolor=WEAK_COLOR, linestyle=(0, (5, 3)), linewidth=1.3,
+                  label="weak pre-image"),
+        ]
+    if command:
+        handles.append(Patch(facecolor=CONE_COLOR, alpha=0.3, edgecolor=CONE_COLOR, label="command cone"))
+    if intervals:
+        handles.append(Line2D([], [], color=STRONG_EDGE, linewidth=4.0, alpha=0.8, label="certifying θ (sampled)"))
+    if bounds:
+        handles.append(Line2D([], [], color=BOUNDS_COLOR, linewidth=2.0, label=bounds_label))
+    ok, bad, unknown = (tuple(trajectories) + (0,))[:3]
+    if ok:
+        handles.append(Line2D([], [], color=TRAJ_OK_COLOR, marker="s", markersize=3.2, linewidth=1.0,
+                              label=f"simulated, stopped in goal ({ok})"))
+    if unknown:
+        handles.append(Line2D([], [], color=TRAJ_OK_COLOR, marker="s", markersize=3.2, linewidth=1.0,
+                              label=f"simulated ({unknown})"))
+    if bad:
+        handles.append(Line2D([], [], color=TRAJ_FAIL_COLOR, marker="x", markersize=5, linewidth=1.0,
+                              label=f"simulated, failed ({bad})"))
+    return handles
+
+
+def _new_figure(task: Task, space: FreeSpace, height_ratios=None, view=None) -> Tuple[Figure, list]:
+    xmin, ymin, xmax, ymax = view if view is not None else space.workspace
+    aspect = (ymax - ymin) / (xmax - xmin)
+    width = 10.0
+    plot_h = min(max(width * 0.82 * aspect, 3.0), 9.0)
+    extra = 0.0 if height_ratios is None else plot_h * height_ratios[1] / height_ratios[0]
+    fig = Figure(figsize=(width, plot_h + extra + 1.9), dpi=150, layout="constrained")
+    FigureCanvasAgg(fig)
+    fig.get_layout_engine().set(h_pad=0.06, w_pad=0.06)
+    if height_ratios is None:
+        axes = [fig.add_subplot(1, 1, 1)]
+    else:
+        axes = list(fig.subplots(2, 1, height_ratios=height_ratios))
+    # An equal-aspect axes shrinks inside its layout box; keeping it at the top
+    # leaves its title where the layout made room for it.
+    axes[0].set_anchor("N")
+    return fig, axes
+
+
+def _title(task: Task, space: FreeSpace, theta: Optional[float]) -> str:
+    parts = [task.name or "task"]
+    detail = []
+    if theta is not None:
+        detail.append(f"θ = {math.degrees(theta):.1f}°")
+    detail.append(f"ε_v = {math.degrees(task.eps_v):.1f}° ({task.eps_v:g} rad)")
+    detail.append(f"ε_c = {task.eps_c:g}")
+    detail.append(f"μ = {mu_label(task, space)}")
+    return parts[0] + "\n" + ",  ".join(detail)
+
+
+def _save(fig: Figure, path: PathLike) -> Path:
+    out = Path(path)
+    fmt = "svg" if out.suffix.lower() == ".svg" else "png"
+    if out.parent and not out.parent.exists():
+        out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, format=fmt)
+    return out
+
+
+def _compose(ax, task, space, pre, theta, trajectories, bounds, intervals=()) -> Tuple[int, int, int]:
+    render_task(ax, task, space)
+    if pre is not None:
+        render_preimage(ax, pre)
+    counts = (0, 0, 0)
+    if trajectories:
+        counts = render_trajectories(ax, trajectories)
+    if theta is not None:
+        avoid = [(Polygon(task.start).intersection(space.region), 10.0),
+                 (Polygon(task.goal).intersection(space.region), 10.0), (space.region, 1.0)]
+        if pre is not None:
+            avoid.append((pre.strong_region, 3.0))
+        for item in trajectories or ():
+            pts = _as_points(item)
+            if len(pts) >= 2:
+                avoid.append((LineString(pts).buffer(0.01 * _diagonal(space)), 10.0))
+        render_command(ax, theta, task.eps_v, bounds=bounds, avoid=avoid, intervals=intervals)
+    return counts
+
+
+def save_task_png(path: PathLike, task: Task, space: FreeSpace, title: Optional[str] = None) -> Path:
+    """Write a picture of the task's configuration space (PNG, or SVG for ``.svg``).
+
+    Returns the path written.
+    """
+    fig, (ax,) = _new_figure(task, space)
+    counts = _compose(ax, task, space, None, None, None, None)
+    ax.set_title(title or _title(task, space, None), fontsize=10.5)
+    fig.legend(handles=_legend_handles(pre=False, command=False, trajectories=counts),
+               loc="outside lower center", ncol=6, fontsize=8, frameon=False)
+    return _save(fig, path)
+
+
+def save_preimage_png(path: PathLike, task: Task, space: FreeSpace, pre, theta: float,
+                      trajectories: Optional[Sequence] = None, title: Optional[str] = None, *,
+                      bounds: Optional[Tuple[float, float]] = None,
+                      bounds_label: str = "predicted range of θ",
+                      intervals: Sequence[Tuple[float, float]] = ()) -> Path:
+    """Write the pre-image picture for one commanded direction (after LMT Fig. 10).
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output file; SVG if it ends in ``.svg``, PNG otherwise.  Missing parent
+        directories are created.
+    task, space :
+        The task and its free space.
+    pre : finemotion.core.projection.Preimage or None
+        Pre-image of the goal for ``theta``; ``None`` draws no pre-image.
+    theta : float
+        Commanded direction (radians), drawn with its cone ±ε_v.
+    trajectories : sequence, optional
+        Simulated paths or outcomes (see :func:`render_trajectories`).
+    title : str, optional
+        Replaces the default title (task name, θ, ε_v, ε_c, μ).
+    bounds : (lo, hi), optional
+        A predicted range of directions (radians) drawn in the command inset,
+        named ``bounds_label`` in the legend.
+    intervals : sequence of (lo, hi), optional
+        Certifying intervals of a sweep (radians), drawn in the command inset.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+    """
+    fig, (ax,) = _new_figure(task, space)
+    counts = _compose(ax, task, space, pre, theta, trajectories, bounds, intervals)
+    ax.set_title(title or _title(task, space, theta), fontsize=10.5)
+    fig.legend(handles=_legend_handles(pre=pre is not None, command=True, trajectories=counts,
+                                       bounds=bounds is not None, bounds_label=bounds_label,
+                                       intervals=bool(intervals)),
+               loc="outside lower center", ncol=6, fontsize=8, frameon=False)
+    return _save(fig, path)
+
+
+def save_sweep_png(path: PathLike, task: Task, space: FreeSpace, points: Sequence, *,
+                   intervals: Sequence[Tuple[float, float]] = (), pre=None, theta: Optional[float] = None,
+                   trajectories: Optional[Sequence] = None, bounds: Optional[Tuple[float, float]] = None,
+                   title: Optional[str] = None) -> Path:
+    """Write a direction-sweep picture: C-space with the pre-image for ``theta``
+    above, strong pre-image area against direction below.
+
+    Returns the path written.
+    """
+    fig, (ax, ax_sweep) = _new_figure(task, space, height_ratios=(3.0, 1.1))
+    counts = _compose(ax, task, space, pre, theta, trajectories, bounds, intervals)
+    ax.set_title(title or _title(task, space, theta), fontsize=10.5)
+    render_sweep(ax_sweep, points, intervals=intervals, bounds=bounds, chosen=theta)
+    handles = _legend_handles(pre=pre is not None, command=theta is not None, trajectories=counts,
+                              bounds=bounds is not None, intervals=bool(intervals))
+    fig.legend(handles=handles, loc="outside lower center", ncol=6, fontsize=8, frameon=False)
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------
+# Strategies (after LMT Figs. 17-18)
+# ---------------------------------------------------------------------------
+
+SUBGOAL_COLOR = "#e07b00"
+NEXT_COLOR = "#0f6e3a"
+DONE_COLOR = "#9ccc9c"
+#: Colours of the policy regions, one per distinct commanded direction.
+POLICY_COLORS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860",
+                 "#da8bc3", "#8c8c8c", "#ccb974", "#64b5cd")
+
+
+def _strategy_level_number(strategy: dict, index: int) -> int:
+    levels = strategy.get("levels", [])
+    return int(levels[index].get("level", len(levels) - index))
+
+
+def _region_geoms(region: dict):
+    """(areas, segments, corners) of a Region dict as shapely geometry and point lists."""
+    from finemotion.cli.strategies import area_union
+
+    segs = [((float(s.get("a", {}).get("x", 0.0)), float(s.get("a", {}).get("y", 0.0))),
+             (float(s.get("b", {}).get("x", 0.0)), float(s.get("b", {}).get("y", 0.0))))
+            for s in region.get("intervals", [])]
+    corners = [(float(c.get("x", 0.0)), float(c.get("y", 0.0))) for c in region.get("corners", [])]
+    return area_union(region.get("areas", [])), segs, corners
+
+
+def render_region(ax, region: dict, *, color: str, linewidth: float = 4.5, marker: str = "o",
+                  markersize: float = 7.0, fill_alpha: float = 0.0, zorder: float = 9) -> None:
+    """Draw a Region dict: intervals as thick lines, corners as dots, areas
+    outlined dashed (and filled with ``fill_alpha`` > 0)."""
+    areas, segs, corners = _region_geoms(region)
+    if not areas.is_empty:
+        if fill_alpha > 0:
+            _add_region(ax, areas, facecolor=color, edgecolor="none", alpha=fill_alpha, zorder=zorder - 6)
+        path = _polygon_path(areas)
+        if path is not None:
+            ax.add_patch(PathPatch(path, facecolor="none", edgecolor=color, linewidth=2.4,
+                                   linestyle=(0, (6, 3)), zorder=zorder))
+    for a, b in segs:
+        ax.plot([a[0], b[0]], [a[1], b[1]], color=color, linewidth=linewidth, solid_capstyle="butt",
+                alpha=0.9, zorder=zorder)
+    if corners:
+        xs, ys = zip(*corners)
+        ax.plot(xs, ys, marker, color=color, markersize=markersize, markeredgecolor="white",
+                markeredgewidth=0.8, linestyle="none", zorder=zorder + 0.5)
+
+
+def _direction_colors(policy: Sequence[dict]) -> dict:
+    thetas = sorted({round(float(p.get("direction", 0.0)), 9) for p in policy if not p.get("done")})
+    return {t: POLICY_COLORS[i % len(POLICY_COLORS)] for i, t in enumerate(thetas)}
+
+
+def _arrow_anchor(geom, space: FreeSpace, view=None):
+    """Where to draw a region's arrow: inside the region and the view, in free space if possible."""
+    xmin, ymin, xmax, ymax = view if view is not None else space.workspace
+    inside = geom.intersection(box(xmin, ymin, xmax, ymax))
+    for candidate in (inside.intersection(space.region), inside, geom):
+        polys = _polygons(candidate)
+        if polys:
+            big = max(polys, key=lambda p: p.area)
+            if big.area > 0:
+                p = big.representative_point()
+                return p.x, p.y
+    return None
+
+
+def render_policy(ax, space: FreeSpace, policy: Sequence[dict], *, eps_v: float = 0.0,
+                  view=None) -> list:
+    """Fill the policy regions of one level coloured by command, with an arrow of
+    the commanded direction in each; returns legend handles (one per command).
+
+    ``view`` (xmin, ymin, xmax, ymax), the part of the plane shown, sizes the
+    arrows and keeps them inside it (default: the workspace).
+    """
+    from finemotion.cli.strategies import area_union
+
+    colors = _direction_colors(policy)
+    view = tuple(view) if view is not None else tuple(space.workspace)
+    diag = math.hypot(view[2] - view[0], view[3] - view[1])
+    length = 0.08 * diag
+    handles, seen = [], set()
+    for ri, pol in enumerate(policy):
+        geom = area_union(pol.get("observation", []))
+        if geom.is_empty:
+            continue
+        done = bool(pol.get("done"))
+        theta = float(pol.get("direction", 0.0))
+        color = DONE_COLOR if done else colors[round(theta, 9)]
+        _add_region(ax, geom, facecolor=color, edgecolor=color, alpha=0.30, linewidth=1.0, zorder=2)
+        path = _polygon_path(geom)
+        if path is not None:  # a crisp outline over the translucent fill
+            ax.add_patch(PathPatch(path, facecolor="none", edgecolor=color, linewidth=1.2, zorder=2.5))
+        anchor = _arrow_anchor(geom, space, view)
+        if anchor is not None and not done:
+            x, y = anchor
+            dx, dy = length * math.cos(theta), length * math.sin(theta)
+            if eps_v > 0:
+                ax.add_patch(Wedge((x - dx / 2, y - dy / 2), length, math.degrees(theta - eps_v),
+                                   math.degrees(theta + eps_v), facecolor=color, alpha=0.35,
+                                   edgecolor="none", zorder=10))
+            ax.add_patch(FancyArrowPatch((x - dx / 2, y - dy / 2), (x + dx / 2, y + dy / 2), arrowstyle="-|>",
+                                         mutation_scale=16, color="black", linewidth=2.2, zorder=11))
+            ax.text(x + 0.6 * dx + 0.01 * diag, y + 0.6 * dy, f"{ri}: {math.degrees(theta):.0f}°",
+                    fontsize=8, color="black", zorder=12, ha="left", va="center",
+                    bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=color, alpha=0.85))
+        elif anchor is not None:
+            ax.text(anchor[0], anchor[1], f"{ri}: done", fontsize=8, zorder=12, ha="center",
+                    bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=color, alpha=0.85))
+        key = "done" if done else round(theta, 9)
+        if key not in seen:
+            seen.add(key)
+            label = "observation ⇒ done (goal recognized)" if done else (
+                f"observation ⇒ θ = {math.degrees(theta):.1f}° (margin {math.degrees(float(pol.get('margin', 0.0))):.1f}°)")
+            handles.append(Patch(facecolor=color, edgecolor=color, alpha=0.45, label=label))
+    return handles
+
+
+def strategy_view(task: Task, space: FreeSpace, strategy: dict, index: int, runs: Sequence = ()):
+    """The part of the plane a level's picture shows: its policy regions,
+    subgoals, start, goal and drawn motions with a margin, within the
+    workspace (a little beyond it, so that its outline shows)."""
+    from shapely.ops import unary_union
+
+    from finemotion.cli.strategies import area_union
+
+    levels = strategy.get("levels", [])
+    lv = levels[index]
+    nxt = levels[index + 1].get("subgoal", {}) if index + 1 < len(levels) else strategy.get("goal", {})
+    parts = [Polygon(task.start).intersection(space.region), Polygon(task.goal).intersection(space.region)]
+    parts += [area_union(p.get("observation", [])) for p in lv.get("policy", [])]
+    for region in (lv.get("subgoal", {}), nxt):
+        areas, segs, corners = _region_geoms(region)
+        parts.append(areas)
+        parts += [LineString(sg) for sg in segs if sg[0] != sg[1]]
+        parts += [box(x, y, x, y) for x, y in corners]
+    level = _strategy_level_number(strategy, index)
+    for run in runs:
+        for m in run.motions:
+            if m.level == level and len(m.path) >= 2:
+                parts.append(LineString(m.path))
+    parts = [g for g in parts if g is not None and not g.is_empty]
+    wx0, wy0, wx1, wy1 = space.workspace
+    pad_w = 0.03 * max(wx1 - wx0, wy1 - wy0)
+    if not parts:
+        return (wx0 - pad_w, wy0 - pad_w, wx1 + pad_w, wy1 + pad_w)
+    x0, y0, x1, y1 = unary_union(parts).bounds
+    pad = max(0.12 * max(x1 - x0, y1 - y0), 0.04 * max(wx1 - wx0, wy1 - wy0))
+    x0, y0, x1, y1 = (max(x0 - pad, wx0 - pad_w), max(y0 - pad, wy0 - pad_w),
+                      min(x1 + pad, wx1 + pad_w), min(y1 + pad, wy1 + pad_w))
+    return (x0, y0, x1, y1)
+
+
+def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, index: int,
+                          runs: Sequence = ()) -> Tuple[list, Tuple[int, int]]:
+    """Draw level ``strategy["levels"][index]``: C-space, its policy regions
+    coloured by command (arrow and cone in each), the subgoal R^l, the next
+    subgoal R^(l-1) (the goal for level 1) and the motions of ``runs``
+    (:func:`finemotion.cli.strategies.closed_loop_runs`) that executed this level.
+
+    Returns the legend handles and the numbers of drawn motions of
+    successful and failed runs.
+    """
+    levels = strategy.get("levels", [])
+    lv = levels[index]
+    level = _strategy_level_number(strategy, index)
+    view = strategy_view(task, space, strategy, index, runs)
+    render_task(ax, task, space)
+    handles = render_policy(ax, space, lv.get("policy", []), eps_v=task.eps_v, view=view)
+    render_region(ax, lv.get("subgoal", {}), color=SUBGOAL_COLOR, linewidth=5.0, markersize=8)
+    nxt = levels[index + 1].get("subgoal", {}) if index + 1 < len(levels) else strategy.get("goal", {})
+    render_region(ax, nxt, color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=6, zorder=9.2)
+    ok = bad = earlier = 0
+    for run in runs:
+        for m in run.motions:
+            if m.level > level and len(m.path) >= 2:  # how the robot got here, for context
+                pts = np.asarray(m.path, float)
+                ax.plot(pts[:, 0], pts[:, 1], color="#8a8a8a", linewidth=0.8, alpha=0.7, zorder=12)
+                earlier += 1
+            if m.level != level or len(m.path) < 1:
+                continue
+            pts = np.asarray(m.path, float)
+            c = TRAJ_OK_COLOR if run.success else TRAJ_FAIL_COLOR
+            ax.plot(pts[:, 0], pts[:, 1], color=c, linewidth=1.1, alpha=0.9, zorder=13)
+            ax.plot(pts[0, 0], pts[0, 1], "o", color=c, markersize=3.2, zorder=14)
+            ax.plot(pts[-1, 0], pts[-1, 1], "s" if run.success else "x", color=c,
+                    markersize=3.5 if run.success else 6, zorder=14)
+            if run.success:
+                ok += 1
+            else:
+                bad += 1
+    ax.set_xlim(view[0], view[2])
+    ax.set_ylim(view[1], view[3])
+    ax.set_aspect("equal", adjustable="box")
+    what = "areas" if lv.get("subgoal", {}).get("areas") else "places"
+    legend = [
+        Patch(facecolor=OBSTACLE_COLOR, edgecolor="none", label="C-obstacle"),
+        Patch(facecolor=(0.12, 0.37, 0.75, 0.10), edgecolor=START_COLOR, hatch="///", label="start region"),
+        Patch(facecolor=GOAL_COLOR, edgecolor="#1d6b2d", alpha=0.85, label="goal"),
+        Line2D([], [], color=SUBGOAL_COLOR, linewidth=4.0, marker="o", markersize=6,
+               linestyle=(0, (6, 3)) if what == "areas" else "-",
+               label=f"$R^{{{level}}}$: where level {level} starts ({what})"),
+        Line2D([], [], color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=5,
+               label=("the goal $R^0$" if level == 1 else f"$R^{{{level - 1}}}$: where the motion must end")),
+    ] + handles
+    if ok:
+        legend.append(Line2D([], [], color=TRAJ_OK_COLOR, marker="s", markersize=3.2, linewidth=1.0,
+                             label=f"simulated motion, run succeeded ({ok})"))
+    if bad:
+        legend.append(Line2D([], [], color=TRAJ_FAIL_COLOR, marker="x", markersize=5, linewidth=1.0,
+                             label=f"simulated motion, run failed ({bad})"))
+    if earlier:
+        legend.append(Line2D([], [], color="#8a8a8a", linewidth=0.8, label="earlier motions of those runs"))
+    return legend, (ok, bad)
+
+
+def save_strategy_level_png(path: PathLike, task: Task, space: FreeSpace, strategy: dict, index: int,
+                            runs: Sequence = (), title: Optional[str] = None) -> Path:
+    """Write the picture of one strategy level (PNG, or SVG for ``.svg``)."""
+    levels = strategy.get("levels", [])
+    level = _strategy_level_number(strategy, index)
+    fig, (ax,) = _new_figure(task, space, view=strategy_view(task, space, strategy, index, runs))
+    legend, _ = render_strategy_level(ax, task, space, strategy, index, runs)
+    n = len(levels)
+    policy = levels[index].get("policy", [])
+    target = "the goal" if level == 1 else f"$R^{{{level - 1}}}$"
+    default = (f"{task.name or 'task'}: level {level} of {n} (motion {n - level + 1}) — from $R^{{{level}}}$ "
+               f"to {target}\n"
+               f"{len(policy)} policy region{'s' * (len(policy) != 1)} chosen by the observed position;  "
+               f"ε_c = {task.eps_c:g},  ε_v = {math.degrees(task.eps_v):.1f}°,  μ = {mu_label(task, space)}")
+    ax.set_title(title or default, fontsize=10.5)
+    fig.legend(handles=legend, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
+    return _save(fig, path)
+
+
+def strategy_png_paths(out: PathLike, strategy: dict, *, prefix: Optional[str] = None) -> List[Path]:
+    """The file names :func:`save_strategy_pngs` writes, highest level first.
+
+    With ``prefix`` (``out`` a directory): ``out/PREFIX-level-L.png``.  Without
+    (``out`` a file): ``out`` itself for a one-level strategy, else
+    ``STEM-level-L.SUFFIX`` next to it.
+    """
+    levels = [_strategy_level_number(strategy, i) for i in range(len(strategy.get("levels", [])))]
+    out = Path(out)
+    if prefix is not None:
+        return [out / f"{prefix}-level-{lv}.png" for lv in levels]
+    if len(levels) == 1:
+        return [out]
+    return [out.with_name(f"{out.stem}-level-{lv}{out.suffix}") for lv in levels]
+
+
+def save_strategy_pngs(out: PathLike, task: Task, space: FreeSpace, strategy: dict, runs=(), *,
+                       prefix: Optional[str] = None) -> List[Path]:
+    """One picture per level of ``strategy`` (names: :func:`strategy_png_paths`).
+
+    ``runs`` is one sequence of runs drawn in every picture, or a dict from
+    level index (0 = highest level) to the runs for that picture.
+    """
+    paths = strategy_png_paths(out, strategy, prefix=prefix)
+    return [save_strategy_level_png(p, task, space, strategy, i,
+                                     runs.get(i, ()) if isinstance(runs, dict) else runs)
+            for i, p in enumerate(paths)]

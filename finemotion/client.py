@@ -1,0 +1,270 @@
+"""Python client of the finemotion gRPC service.
+
+>>> from finemotion import Planner                         # doctest: +SKIP
+>>> with Planner("127.0.0.1:50051") as planner:          # doctest: +SKIP
+...     result = planner.plan(task_dict)
+...     print(result.status, result.certified, result.motions)
+
+Every method accepts the task (and strategy) as the proto message or as its
+canonical JSON dict (what ``json.load`` gives for a task file) and returns
+the response message; :func:`to_dict` turns any of them into canonical JSON.
+A failed call raises :class:`PlannerError` with the gRPC status code, the
+server's message, and the field violations / exceeded limits it named.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Iterator, List, NamedTuple, Optional, Union
+
+import grpc
+from google.protobuf import json_format
+from google.protobuf.message import Message
+
+from finemotion.v1 import (certificate_pb2, planner_pb2, planner_pb2_grpc, strategy_pb2,
+                           task_pb2)
+
+#: Deadline of a call when none is given (seconds).
+DEFAULT_TIMEOUT = 120.0
+#: Extra time a plan() call allows beyond the task's own time limit.
+PLAN_MARGIN = 30.0
+#: Largest message the client sends or accepts.
+MAX_MESSAGE_BYTES = 64 * 1024 * 1024
+
+TaskLike = Union[task_pb2.Task, dict]
+StrategyLike = Union[strategy_pb2.Strategy, dict]
+
+
+class FieldProblem(NamedTuple):
+    """One field violation reported by the server (``google.rpc.BadRequest``)."""
+
+    field: str
+    description: str
+
+
+class LimitProblem(NamedTuple):
+    """One exceeded limit reported by the server (``google.rpc.QuotaFailure``)."""
+
+    subject: str
+    description: str
+
+
+class PlannerError(Exception):
+    """A call the server refused or could not complete.
+
+    Attributes
+    ----------
+    code : grpc.StatusCode
+        E.g. INVALID_ARGUMENT, RESOURCE_EXHAUSTED, DEADLINE_EXCEEDED, UNAVAILABLE.
+    message : str
+        The server's (or the channel's) message.
+    violations : list of FieldProblem
+        Field paths in the request (``task.start.points[3].x``) and reasons.
+    limits : list of LimitProblem
+        The limits exceeded (a fixed size limit: INVALID_ARGUMENT; the
+        server's capacity or a request's memory budget: RESOURCE_EXHAUSTED).
+    reason : str
+        ``google.rpc.ErrorInfo.reason`` when the server sent one, e.g.
+        ``LIMIT_EXCEEDED``, ``UNDECODABLE_REQUEST``, ``SERVER_BUSY``,
+        ``MEMORY_BUDGET_EXCEEDED``, ``SHUTTING_DOWN``; ``metadata`` its map.
+    """
+
+    def __init__(self, code: grpc.StatusCode, message: str, violations=(), limits=(), reason: str = "",
+                 metadata=None):
+        self.code = code
+        self.message = message
+        self.violations: List[FieldProblem] = list(violations)
+        self.limits: List[LimitProblem] = list(limits)
+        self.reason = reason
+        self.metadata = dict(metadata or {})
+        super().__init__(f"{code.name}: {message}")
+
+    @classmethod
+    def from_rpc_error(cls, error: grpc.RpcError) -> "PlannerError":
+        from google.rpc import error_details_pb2
+        from grpc_status import rpc_status
+
+        code = error.code() if hasattr(error, "code") else grpc.StatusCode.UNKNOWN
+        message = error.details() if hasattr(error, "details") else str(error)
+        violations, limits = [], []
+        reason, metadata = "", {}
+        try:
+            status = rpc_status.from_call(error)
+        except ValueError:  # inconsistent status details; keep the plain message
+            status = None
+        if status is not None:
+            for detail in status.details:
+                if detail.Is(error_details_pb2.BadRequest.DESCRIPTOR):
+                    bad = error_details_pb2.BadRequest()
+                    detail.Unpack(bad)
+                    violations += [FieldProblem(v.field, v.description) for v in bad.field_violations]
+                elif detail.Is(error_details_pb2.QuotaFailure.DESCRIPTOR):
+                    quota = error_details_pb2.QuotaFailure()
+                    detail.Unpack(quota)
+                    limits += [LimitProblem(v.subject, v.description) for v in quota.violations]
+                elif detail.Is(error_details_pb2.ErrorInfo.DESCRIPTOR):
+                    info = error_details_pb2.ErrorInfo()
+                    detail.Unpack(info)
+                    reason, metadata = info.reason, dict(info.metadata)
+        return cls(code, message or "", violations, limits, reason, metadata)
+
+
+def _message(value, cls, what: str):
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Message):
+        raise TypeError(f"{what}: expected {cls.DESCRIPTOR.full_name}, got {value.DESCRIPTOR.full_name}")
+    if isinstance(value, dict):
+        try:
+            return json_format.ParseDict(value, cls())
+        except json_format.ParseError as e:
+            raise PlannerError(grpc.StatusCode.INVALID_ARGUMENT, f"{what}: {e}",
+                               [FieldProblem(what, str(e))]) from None
+    raise TypeError(f"{what}: expected a {cls.DESCRIPTOR.full_name} message or its JSON dict, "
+                    f"got {type(value).__name__}")
+
+
+def task_message(task: TaskLike) -> task_pb2.Task:
+    """A ``Task`` message from a message or its canonical JSON dict."""
+    return _message(task, task_pb2.Task, "task")
+
+
+def strategy_message(strategy: StrategyLike) -> strategy_pb2.Strategy:
+    """A ``Strategy`` message from a message or its canonical JSON dict."""
+    return _message(strategy, strategy_pb2.Strategy, "strategy")
+
+
+def to_dict(msg: Message) -> dict:
+    """The canonical proto3 JSON form of a message, as a dict."""
+    return json_format.MessageToDict(msg)
+
+
+class Planner:
+    """Client of a running finemotion service.
+
+    Parameters
+    ----------
+    target : str
+        ``host:port`` of the server.
+    timeout : float, optional
+        Default deadline of each call in seconds.  ``plan`` allows at least
+        the task's own time limit plus a margin.
+    channel : grpc.Channel, optional
+        Use this channel instead of opening an insecure one to ``target``.
+    """
+
+    def __init__(self, target: str = "127.0.0.1:50051", timeout: float = DEFAULT_TIMEOUT,
+                 channel: Optional[grpc.Channel] = None):
+        if not (timeout > 0 and math.isfinite(timeout)):
+            raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
+        self.target = target
+        self.timeout = timeout
+        self._own = channel is None
+        self._channel = channel or grpc.insecure_channel(target, options=[
+            ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
+            ("grpc.max_send_message_length", MAX_MESSAGE_BYTES)])
+        self._stub = planner_pb2_grpc.PlannerServiceStub(self._channel)
+
+    # -- lifecycle -----------------------------------------------------------
+
+    def close(self) -> None:
+        if self._own:
+            self._channel.close()
+
+    def __enter__(self) -> "Planner":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def wait_until_ready(self, timeout: float = 10.0) -> None:
+        """Block until the channel is connected; raises PlannerError(UNAVAILABLE)."""
+        try:
+            grpc.channel_ready_future(self._channel).result(timeout=timeout)
+        except grpc.FutureTimeoutError:
+            raise PlannerError(grpc.StatusCode.UNAVAILABLE,
+                               f"no server at {self.target} within {timeout:g} s") from None
+
+    def health(self, service: str = "", timeout: float = 5.0) -> str:
+        """The server's health status name (``SERVING``, ``NOT_SERVING``, ...)."""
+        from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+        stub = health_pb2_grpc.HealthStub(self._channel)
+        try:
+            reply = stub.Check(health_pb2.HealthCheckRequest(service=service), timeout=timeout)
+        except grpc.RpcError as e:
+            raise PlannerError.from_rpc_error(e) from None
+        return health_pb2.HealthCheckResponse.ServingStatus.Name(reply.status)
+
+    # -- calls ---------------------------------------------------------------
+
+    def _timeout(self, timeout: Optional[float]) -> float:
+        return self.timeout if timeout is None else timeout
+
+    def plan_stream(self, task: TaskLike, *, seed: int = 0, skip_certification: bool = False,
+                    timeout: Optional[float] = None) -> Iterator[planner_pb2.SynthesizeStrategyResponse]:
+        """The raw SynthesizeStrategy stream: progress events, then the result.
+
+        Closing the iterator early cancels the call (and the server's work).
+        """
+        msg = task_message(task)
+        if timeout is None:
+            limit = msg.options.time_limit_seconds or 60.0
+            timeout = max(self.timeout, limit + PLAN_MARGIN) if math.isfinite(limit) else self.timeout
+        request = planner_pb2.SynthesizeStrategyRequest(task=msg, seed=seed, skip_certification=skip_certification)
+        call = self._stub.SynthesizeStrategy(request, timeout=timeout)
+        try:
+            for response in call:
+                yield response
+        except grpc.RpcError as e:
+            raise PlannerError.from_rpc_error(e) from None
+        finally:
+            call.cancel()  # a no-op once the stream has ended
+
+    def plan(self, task: TaskLike, *, progress: Optional[Callable[[planner_pb2.SynthesisProgress], None]] = None,
+             seed: int = 0, skip_certification: bool = False,
+             timeout: Optional[float] = None) -> planner_pb2.SynthesisResult:
+        """Plan a strategy; ``progress`` is called with each progress event.
+
+        Returns the final ``SynthesisResult`` (an infeasible task is a result
+        with status SYNTHESIS_STATUS_INFEASIBLE, not an error).
+        """
+        stream = self.plan_stream(task, seed=seed, skip_certification=skip_certification, timeout=timeout)
+        try:
+            for response in stream:
+                if response.HasField("progress"):
+                    if progress is not None:
+                        progress(response.progress)
+                elif response.HasField("result"):
+                    return response.result
+        finally:
+            stream.close()
+        raise PlannerError(grpc.StatusCode.INTERNAL, "the server's stream ended without a result")
+
+    def preimage(self, task: TaskLike, direction: float, *, goal=None,
+                 timeout: Optional[float] = None) -> planner_pb2.ComputePreimageResponse:
+        """Strong and weak pre-images of the goal (or ``goal``) for ``direction`` (radians)."""
+        request = planner_pb2.ComputePreimageRequest(task=task_message(task), direction=float(direction))
+        if goal is not None:
+            request.goal.CopyFrom(goal if isinstance(goal, task_pb2.Polygon)
+                                  else _message(goal, task_pb2.Polygon, "goal"))
+        return self._unary(self._stub.ComputePreimage, request, timeout)
+
+    def verify(self, task: TaskLike, strategy: StrategyLike, *,
+               timeout: Optional[float] = None) -> certificate_pb2.Certificate:
+        """The independent checker's certificate for ``strategy``."""
+        request = planner_pb2.VerifyStrategyRequest(task=task_message(task), strategy=strategy_message(strategy))
+        return self._unary(self._stub.VerifyStrategy, request, timeout).certificate
+
+    def simulate(self, task: TaskLike, strategy: StrategyLike, runs: int = 100, *, seed: int = 0,
+                 timeout: Optional[float] = None) -> planner_pb2.SimulateStrategyResponse:
+        """Closed-loop Monte-Carlo execution: ``runs`` runs with ``seed``."""
+        request = planner_pb2.SimulateStrategyRequest(task=task_message(task), strategy=strategy_message(strategy),
+                                                      runs=runs, seed=seed)
+        return self._unary(self._stub.SimulateStrategy, request, timeout)
+
+    def _unary(self, method, request, timeout):
+        try:
+            return method(request, timeout=self._timeout(timeout))
+        except grpc.RpcError as e:
+            raise PlannerError.from_rpc_error(e) from None

@@ -1,0 +1,2216 @@
+"""The certificate checker: proves or refutes every obligation of a strategy.
+
+DESIGN §3.  This module decides the obligations from the task and the
+strategy (with its witness) alone.  It imports neither the synthesis nor the
+projection code and trusts none of their tables: every fact is re-derived
+here with exact rational arithmetic (GMP rationals, ``gmpy2.mpq``) or Z3 on linear
+real arithmetic, and a witness is only ever *checked*.
+
+What is proved, per level l and policy region Q with command θ:
+
+* **coverage** (top level): start ∩ F ⊆ R^L — Z3 (LRA).
+* **policy totality**: every observation c* with |c* − c| ≤ ε_c, c ∈ R^l,
+  lies in some policy region — Z3 (LRA), with the disk replaced by a
+  rational polygon that contains it.
+* **recognition**: every cell of R^l within ε_c of Q is among Q's
+  consistent cells, so the region's motion was checked from every state the
+  observation allows — Z3 (LRA).
+* **pre-image**: the witness's ranked pieces cover Q's consistent cells and
+  pass these local checks (exact rational arithmetic):
+  an area piece is convex, inside the workspace, disjoint from every
+  C-obstacle, and every edge or vertex through which the cone can leave it
+  leads only into pieces of lower rank; a C-surface interval lies on a real
+  wall (verified against the C-obstacles), has no two-way sliding, may stop
+  only inside R^(l−1), and its slides and departures lead to lower ranks; a
+  free-space vertex is a single-wedge corner with the same rules.  Ranks
+  strictly decrease along every possible transition and free flight in a
+  convex piece ends in finite time, so every motion stops, and only in
+  R^(l−1), and never reaches the workspace boundary.
+* **termination**: for STICK predicates this is the stop part of the
+  pre-image check; a "done" region must have all its consistent cells in
+  the goal.
+
+Before any obligation, ``validate_strategy`` checks every value the
+strategy supplies against the task (finite doubles, directions within ±4π,
+the cone widening, STICK predicates only with thresholds in (0, 1) and
+settle times within the task's, no duration bound, exact numbers of bounded
+length that agree with their doubles, indices and counts in range, the
+format version); anything out of bounds makes every obligation UNKNOWN,
+naming the field.  The trusted base is written down in docs/checker.md.
+
+Model assumptions the checker relies on (and nothing else):
+1. The generalized-damper contact rules of DESIGN §1 at surfaces, convex
+   vertices and concave corners (the same rules as finemotion.core.mechanics), with
+   sticking over-approximated by the stop angle φ + asin(s cos φ) and slides
+   starting at the friction angle φ.  The stop angle's tangent is bounded
+   from above in exact arithmetic (then raised by a relative 1e-9).
+2. The control error lies in the cone of half-width ε_v around the command
+   the executor issues, (cos θ, sin θ) for the strategy's double θ.  The
+   checker's rational cone is verified exactly to contain every direction
+   within ε_v + η/4 of that command (η ≥ MIN_WIDENING the strategy's cone
+   widening): floats only propose its edge vectors (cone_of).
+3. Free-space motion follows the commanded cone (progress along θ), so a
+   bounded convex piece is left in finite time.
+4. The C-obstacles are the Minkowski sums of the task polygons with the
+   reflected robot (computed here exactly from the task's numbers).
+5. The executor picks the first policy region holding the observation, with
+   a boundary tolerance of 1e-8 × the strategy's ε_c (at most the task's),
+   which recognition covers.
+
+Limits: C-surfaces on which the cone may both leave and push back (θ nearly
+parallel to a wall) and pieces where two-way sliding is possible are not
+certified (UNKNOWN), even when the motion would in fact succeed.  The
+checker is meant to be read in one sitting: every check is a few lines.
+
+Speed-ups (exact bounding-box tests before clipping, quick containment
+exits, memoized free-space geometry, segments grouped by their line) only
+skip work whose exact outcome is already known; floating point is used only
+by the padded-box candidate index (_BoxIndex), to choose which exact
+shortcut to try and to propose rationals that are then verified exactly
+(cone edges, the sensing polygon, square roots), never to decide anything.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import time
+import z3
+from gmpy2 import mpq as Q
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+
+import shapely
+from shapely.geometry import Polygon
+
+from .frame import length_unit
+from .task import Task
+
+CHECKER_VERSION = "1.0"
+FORMAT_VERSION = "1"
+#: Sides of the rational polygon that contains the sensing disk.
+BALL_SIDES = 16
+#: Least cone widening (radians) the checker applies, whatever the strategy says.
+MIN_WIDENING = 1e-6
+#: Cone widening (radians) used when the strategy states none.
+DEFAULT_WIDENING = 1e-4
+
+V = Tuple[Q, Q]
+
+
+# ---------------------------------------------------------------------------
+# Exact vectors, pseudo-angles and arcs of directions
+# ---------------------------------------------------------------------------
+
+def qv(p) -> V:
+    """Exact point from floats, ints, strings or a dict with x/y."""
+    if isinstance(p, dict):
+        p = (p.get("x", 0), p.get("y", 0))
+    return (Q(p[0]) if not isinstance(p[0], str) else Q(p[0]),
+            Q(p[1]) if not isinstance(p[1], str) else Q(p[1]))
+
+
+def sub(a: V, b: V) -> V:
+    return (a[0] - b[0], a[1] - b[1])
+
+
+def add(a: V, b: V) -> V:
+    return (a[0] + b[0], a[1] + b[1])
+
+
+def scale(a: V, k: Q) -> V:
+    return (a[0] * k, a[1] * k)
+
+
+def cross(a: V, b: V) -> Q:
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def dot(a: V, b: V) -> Q:
+    return a[0] * b[0] + a[1] * b[1]
+
+
+def neg(a: V) -> V:
+    return (-a[0], -a[1])
+
+
+def left(a: V) -> V:
+    """``a`` rotated by +90°."""
+    return (-a[1], a[0])
+
+
+def pang(v: V) -> Q:
+    """Pseudo-angle in [0, 4): exact, strictly increasing with the true angle."""
+    x, y = v
+    if x == 0 and y == 0:
+        raise ValueError("zero vector has no direction")
+    if y >= 0:
+        return y / (x + y) if x > 0 else 1 + (-x) / (-x + y)
+    return 2 + (-y) / (-x - y) if x < 0 else 3 + x / (x - y)
+
+
+Arc = Tuple[Q, Q]  # (start pseudo-angle, counter-clockwise width in [0, 4])
+FULL: Arc = (Q(0), Q(4))
+
+
+def arc(a: V, b: V) -> Arc:
+    """Closed arc swept counter-clockwise from direction a to direction b."""
+    s = pang(a)
+    return (s, (pang(b) - s) % 4)
+
+
+def in_arc(x: Q, r: Arc) -> bool:
+    return (x - r[0]) % 4 <= r[1] or r[1] >= 4
+
+
+def arcs_meet(r1: Arc, r2: Arc) -> bool:
+    return in_arc(r1[0], r2) or in_arc(r2[0], r1)
+
+
+def arc_within(r1: Arc, r2: Arc) -> bool:
+    if r2[1] >= 4:
+        return True
+    if r1[1] >= 4:
+        return False
+    d = (r1[0] - r2[0]) % 4
+    return d + r1[1] <= r2[1]
+
+
+def arcs_cover(target: Arc, arcs: Iterable[Arc]) -> bool:
+    """The union of closed arcs covers ``target``."""
+    spans = []
+    for s, w in arcs:
+        if w >= 4:
+            return True
+        d = (s - target[0]) % 4
+        spans.extend([(d, d + w), (d - 4, d - 4 + w)])
+    spans.sort()
+    reach = Q(0)
+    for a, b in spans:
+        if a > reach:
+            break
+        reach = max(reach, b)
+    return reach >= target[1]
+
+
+def union_runs(arcs: Sequence[Arc]) -> Optional[List[Arc]]:
+    """Disjoint maximal runs of the union of arcs (None: the whole circle)."""
+    if any(w >= 4 for _, w in arcs):
+        return None
+    if not arcs:
+        return []
+    pts = sorted((s % 4, w) for s, w in arcs)
+    runs: List[List[Q]] = []
+    for s, w in pts:
+        if runs and s <= runs[-1][1]:
+            runs[-1][1] = max(runs[-1][1], s + w)
+        else:
+            runs.append([s, s + w])
+    if len(runs) > 1 and runs[-1][1] >= runs[0][0] + 4:
+        runs[0][0] = runs[-1][0] - 4
+        runs[0][1] = max(runs[0][1], runs[-1][1] - 4)
+        runs.pop()
+    if runs and runs[0][1] - runs[0][0] >= 4:
+        return None
+    return [(a % 4, b - a) for a, b in runs]
+
+
+def dir_of(p: Q) -> V:
+    """A direction vector with pseudo-angle p."""
+    p = p % 4
+    k = int(p)
+    f = p - k
+    return [(1 - f, f), (-f, 1 - f), (-(1 - f), -f), (f, -(1 - f))][k]
+
+
+# ---------------------------------------------------------------------------
+# Exact task geometry: convex C-obstacle pieces
+# ---------------------------------------------------------------------------
+
+def area2(poly: Sequence[V]) -> Q:
+    s = Q(0)
+    if poly:
+        px, py = poly[-1]
+        for x, y in poly:  # cross(poly[i - 1], poly[i]), summed
+            s += px * y - py * x
+            px, py = x, y
+    return s
+
+
+def convex_ccw(poly: Sequence[V]) -> bool:
+    """A simple convex polygon, counter-clockwise (repeated vertices allowed).
+
+    Left turns alone also admit stars such as a pentagram, which wind twice:
+    the edge directions must go round exactly once, with no reversal.
+    """
+    n = len(poly)
+    if n < 3 or area2(poly) <= 0:
+        return False
+    dirs = [e for e in (sub(poly[(i + 1) % n], poly[i]) for i in range(n)) if e != (0, 0)]
+    m = len(dirs)
+    for i in range(m):
+        e, f = dirs[i], dirs[(i + 1) % m]
+        c = cross(e, f)
+        if c < 0 or (c == 0 and dot(e, f) < 0):
+            return False
+    angles = [pang(e) for e in dirs]
+    return sum(1 for i in range(m) if angles[(i + 1) % m] < angles[i]) == 1
+
+
+def hull(points: Iterable[V]) -> List[V]:
+    """Exact convex hull, counter-clockwise, collinear points dropped."""
+    pts = sorted(set(points))
+    if len(pts) <= 2:
+        return pts
+    def chain(seq):
+        out: List[V] = []
+        for p in seq:
+            px, py = p
+            # pop while cross(out[-1] - out[-2], p - out[-2]) <= 0
+            while len(out) >= 2:
+                (ax, ay), (bx, by) = out[-2], out[-1]
+                if (bx - ax) * (py - ay) - (by - ay) * (px - ax) > 0:
+                    break
+                out.pop()
+            out.append(p)
+        return out
+
+    return chain(pts)[:-1] + chain(reversed(pts))[:-1]
+
+
+def _proper_cross(a: V, b: V, c: V, d: V) -> bool:
+    d1, d2 = cross(sub(b, a), sub(c, a)), cross(sub(b, a), sub(d, a))
+    d3, d4 = cross(sub(d, c), sub(a, c)), cross(sub(d, c), sub(b, c))
+    return d1 * d2 < 0 and d3 * d4 < 0
+
+
+def in_simple(p: V, ring: Sequence[V]) -> bool:
+    """Exact point in (closed) simple polygon."""
+    inside = False
+    n = len(ring)
+    for i in range(n):
+        a, b = ring[i], ring[(i + 1) % n]
+        if cross(sub(b, a), sub(p, a)) == 0 and min(a[0], b[0]) <= p[0] <= max(a[0], b[0]) \
+                and min(a[1], b[1]) <= p[1] <= max(a[1], b[1]):
+            return True
+        if (a[1] > p[1]) != (b[1] > p[1]):
+            if a[0] + (p[1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1]) > p[0]:
+                inside = not inside
+    return inside
+
+
+def convex_parts(ring: Sequence) -> List[List[V]]:
+    """Convex pieces of a simple polygon, verified exactly to tile it.
+
+    A convex ring is returned as is; otherwise shapely's constrained
+    triangulation is used (its vertices are the ring's own) and checked:
+    every triangle is inside the ring (no proper crossing with a ring edge,
+    centroid inside) and the triangles' areas add up to the ring's area, so
+    with disjoint interiors they tile it.
+    """
+    pts = [qv(p) for p in ring]
+    if area2(pts) < 0:
+        pts.reverse()
+    if convex_ccw(pts):
+        return [pts]
+    tris = shapely.constrained_delaunay_triangles(Polygon([(float(x), float(y)) for x, y in pts]))
+    out = []
+    for t in tris.geoms:
+        tri = [qv(c) for c in list(t.exterior.coords)[:-1]]
+        if area2(tri) < 0:
+            tri.reverse()
+        out.append(tri)
+    vertex_set = set(pts)
+    n = len(pts)
+    for tri in out:
+        if not all(v in vertex_set for v in tri):
+            raise ValueError("triangulation introduced a vertex")
+        for i in range(3):
+            a, b = tri[i], tri[(i + 1) % 3]
+            if any(_proper_cross(a, b, pts[j], pts[(j + 1) % n]) for j in range(n)):
+                raise ValueError("triangle crosses the polygon boundary")
+        if not in_simple(scale(add(add(tri[0], tri[1]), tri[2]), Q(1, 3)), pts):
+            raise ValueError("triangle outside the polygon")
+    if sum(area2(t) for t in out) != area2(pts):
+        raise ValueError("triangles do not tile the polygon")
+    return out
+
+
+def c_obstacle_pieces(task: Task) -> List[Tuple[List[V], Q]]:
+    """Convex pieces of every C-obstacle, with the obstacle's friction."""
+    pieces = []
+    neg_robot = None
+    if task.robot is not None:
+        neg_robot = convex_parts([(-Q(x), -Q(y)) for x, y in task.robot])
+    for ob in task.obstacles:
+        for part in convex_parts(ob.points):
+            if neg_robot is None:
+                pieces.append((part, Q(ob.friction)))
+            else:
+                for r in neg_robot:
+                    pieces.append((hull(add(a, b) for a in part for b in r), Q(ob.friction)))
+    return pieces
+
+
+def locate_convex(p: V, poly: Sequence[V]) -> Optional[str]:
+    """'in' (interior), 'edge', 'vertex' or None (outside) for a CCW convex polygon."""
+    px, py = p
+    zero = 0
+    if not poly:
+        return "in"
+    ax, ay = poly[-1]
+    for bx, by in poly:  # every edge a→b (from the closing one on)
+        c = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+        if c < 0:
+            return None
+        if c == 0:
+            zero += 1
+        ax, ay = bx, by
+    return "in" if zero == 0 else ("edge" if zero == 1 else "vertex")
+
+
+def tangent_cone(p: V, poly: Sequence[V]) -> Optional[Arc]:
+    """Directions from p into the closed convex polygon (None: p outside)."""
+    where = locate_convex(p, poly)
+    if where is None:
+        return None
+    if where == "in":
+        return FULL
+    n = len(poly)
+    for i in range(n):
+        if poly[i] == p:
+            return arc(sub(poly[(i + 1) % n], p), sub(poly[i - 1], p))
+    for i in range(n):
+        a, b = poly[i], poly[(i + 1) % n]
+        if cross(sub(b, a), sub(p, a)) == 0:
+            return arc(sub(b, a), sub(a, b))
+    return None
+
+
+def _separating_edge(p: Sequence[V], q: Sequence[V], strict: bool) -> bool:
+    """Some edge line of one CCW convex polygon has the other on its outer
+    side (strictly, or allowing contact)."""
+    for poly, other in ((p, q), (q, p)):
+        n = len(poly)
+        for i in range(n):
+            (ax, ay), (bx, by) = poly[i], poly[(i + 1) % n]
+            tx, ty = bx - ax, by - ay
+            # all(cross(b - a, v - a) < 0 (or <= 0) for v in other)
+            for vx, vy in other:
+                c = tx * (vy - ay) - ty * (vx - ax)
+                if c > 0 or (strict and c == 0):
+                    break
+            else:
+                return True
+    return False
+
+
+def interiors_disjoint(p: Sequence[V], q: Sequence[V]) -> bool:
+    """Separating-axis test for two CCW convex polygons (touching allowed)."""
+    return _separating_edge(p, q, strict=False)
+
+
+def clip_half(poly: Sequence[V], a: V, b: V, keep_left: bool) -> List[V]:
+    """Convex polygon ∩ closed half-plane left (or right) of line a→b."""
+    ax, ay = a
+    tx, ty = b[0] - ax, b[1] - ay
+    # Side of each vertex: cross(b - a, p - a), once per vertex.
+    if keep_left:
+        s = [tx * (y - ay) - ty * (x - ax) for x, y in poly]
+    else:
+        s = [ty * (x - ax) - tx * (y - ay) for x, y in poly]
+    if min(s, default=0) >= 0:
+        return list(poly)  # no vertex outside: nothing is cut off
+    if max(s) < 0:
+        return []
+    out: List[V] = []
+    n = len(poly)
+    for i in range(n):
+        p, sp = poly[i], s[i]
+        j = i + 1 if i + 1 < n else 0
+        sq = s[j]
+        if sp >= 0:
+            out.append(p)
+        if (sp > 0 and sq < 0) or (sp < 0 and sq > 0):
+            q = poly[j]
+            k = sp / (sp - sq)
+            out.append((p[0] + (q[0] - p[0]) * k, p[1] + (q[1] - p[1]) * k))
+    return out
+
+
+def convex_minus(r: Sequence[V], p: Sequence[V], positive: bool = False) -> List[List[V]]:
+    """Positive-area convex pieces covering r minus the convex polygon p.
+
+    ``positive``: the caller knows r has at least 3 vertices and positive area.
+    """
+    out = []
+    rest = list(r)
+    if not positive and (len(rest) < 3 or area2(rest) == 0):
+        return out  # nothing of positive area to subtract from
+    box = exact_box(rest)
+    n = len(p)
+    for i in range(n):
+        a, b = p[i], p[(i + 1) % n]
+        if box_left(box, a, b):
+            continue  # rest lies left of a→b: nothing outside, rest unchanged
+        outside = clip_half(rest, a, b, keep_left=False)
+        if len(outside) >= 3 and area2(outside) > 0:
+            out.append(outside)
+        rest = clip_half(rest, a, b, keep_left=True)
+        if len(rest) < 3 or area2(rest) == 0:
+            break
+        box = exact_box(rest)
+    return out
+
+
+def exact_box(pts: Sequence[V]) -> Tuple[Q, Q, Q, Q]:
+    """Exact bounding box (xmin, ymin, xmax, ymax) of a non-empty point list."""
+    xs = [x for x, _ in pts]
+    ys = [y for _, y in pts]
+    return (min(xs), min(ys), max(xs), max(ys))
+
+
+def box_left(box: Tuple[Q, Q, Q, Q], a: V, b: V) -> bool:
+    """The whole (exact) box lies in the closed half-plane left of a→b (a ≠ b).
+
+    cross(b − a, v − a) is linear in v, so its least value over the box is
+    at the corner picked by the signs of b − a; that one corner is tested.
+    """
+    x0, y0, x1, y1 = box
+    ax, ay = a
+    tx, ty = b[0] - ax, b[1] - ay
+    if tx == 0 and ty == 0:
+        return False  # no line (a == b): let the caller clip as usual
+    return tx * ((y0 if tx >= 0 else y1) - ay) - ty * ((x1 if ty >= 0 else x0) - ax) >= 0
+
+
+def closed_meet(p: Sequence[V], q: Sequence[V]) -> bool:
+    """Two convex CCW polygons (closed) share a point: no strictly separating edge line."""
+    return not _separating_edge(p, q, strict=True)
+
+
+def uncovered(pieces: Sequence[Sequence[V]], covers: Sequence[Sequence[V]],
+              index: Optional["_BoxIndex"] = None) -> Optional[List[V]]:
+    """A positive-area part of the union of ``pieces`` outside every cover, or None.
+
+    Exact clipping.  Covers are closed, so covering all but a null set
+    covers everything.  ``index``: a ``_BoxIndex`` of ``covers``, if at hand.
+    """
+    if index is None:
+        index = _BoxIndex(covers)
+    for g in pieces:
+        # Each remaining piece with its exact box and whether it is known to
+        # have positive area (pieces made by convex_minus are).
+        remaining = [(list(g), exact_box(g) if g else None, False)]
+        mid = _centroid(g)
+        # Subtract the covers that hold the piece's centroid first: usually
+        # one of them swallows the piece whole.
+        cand = sorted(index.near_box(g), key=lambda i: (locate_convex(mid, covers[i]) is None, i))
+        for i in cand:
+            nxt = []
+            cb = index.exact_box(i)
+            for item in remaining:
+                r, rb, pos = item
+                if rb is not None and _boxes_apart(rb, cb):
+                    nxt.append(item)
+                else:
+                    nxt.extend((piece, exact_box(piece), True) for piece in convex_minus(r, covers[i], pos))
+            remaining = nxt
+            if not remaining:
+                break
+        if remaining:
+            return remaining[0][0]
+    return None
+
+
+def intersection_area2(p: Sequence[V], q: Sequence[V]) -> Q:
+    """Twice the area of the intersection of two convex CCW polygons (exact)."""
+    r = list(p)
+    if len(r) < 3:
+        return Q(0) if q else area2(r)
+    box = exact_box(r)
+    n = len(q)
+    for i in range(n):
+        a, b = q[i], q[(i + 1) % n]
+        if box_left(box, a, b):
+            continue  # r lies left of a→b: clipping would keep it as is
+        r = clip_half(r, a, b, keep_left=True)
+        if len(r) < 3:
+            return Q(0)
+        box = exact_box(r)
+    return area2(r)
+
+
+def pairwise_disjoint(polys: Sequence[Sequence[V]],
+                      index: Optional["_BoxIndex"] = None) -> Optional[Tuple[int, int]]:
+    """A pair of polygons with overlapping interiors, or None (``index``: a _BoxIndex of polys)."""
+    if index is None:
+        index = _BoxIndex(polys)
+    for i, p in enumerate(polys):
+        for j in index.near_box(p):
+            # Exact boxes apart (touching allowed) already separate the interiors.
+            if j > i and not _boxes_apart(index.exact_box(i), index.exact_box(j)) \
+                    and not interiors_disjoint(p, polys[j]):
+                return (i, j)
+    return None
+
+
+def covered_by_partition(g: Sequence[V], parts: Sequence[Sequence[V]], index: "_BoxIndex") -> bool:
+    """g lies in the union of ``parts`` (pairwise interior-disjoint, checked by the caller).
+
+    With disjoint interiors the areas of the pieces of g add up to g's area
+    exactly when the closed parts cover g.
+    """
+    gb = exact_box(g)
+    cands = [i for i in index.near_box(g) if not _boxes_apart(gb, index.exact_box(i))]
+    # The float boxes below only choose which exact shortcut to try: a
+    # shortcut not tried leaves the exact computation, which gives the same.
+    gx0, gy0, gx1, gy1 = _padded_box(g)
+    boxes = index.boxes
+    # Quick exit: g inside a single (closed, convex) part (exact vertex tests).
+    for i in cands:
+        x0, y0, x1, y1 = boxes[i]
+        if x0 <= gx0 and y0 <= gy0 and gx1 <= x1 and gy1 <= y1 and convex_within(g, parts[i]):
+            return True
+    total = area2(g)
+    got = Q(0)
+    for i in cands:
+        p = parts[i]
+        x0, y0, x1, y1 = boxes[i]
+        # A part inside g meets it in the whole part (exact vertex tests).
+        inside = gx0 <= x0 and gy0 <= y0 and x1 <= gx1 and y1 <= gy1 and convex_within(p, g)
+        got += area2(p) if inside else intersection_area2(g, p)
+        if got >= total:
+            return True
+    return got >= total
+
+
+def convex_within(a: Sequence[V], b: Sequence[V]) -> bool:
+    """Every vertex of ``a`` lies in the closed convex CCW polygon ``b`` (so a ⊆ b if a is convex)."""
+    n = len(b)
+    if n < 3 or not a:
+        return False
+    box = exact_box(a)
+    for i in range(n):
+        e, f = b[i], b[i + 1 if i + 1 < n else 0]
+        if box_left(box, e, f):
+            continue  # a's whole bounding box is inside this edge's half-plane
+        ex, ey = e
+        tx, ty = f[0] - ex, f[1] - ey
+        for x, y in a:
+            if tx * (y - ey) - ty * (x - ex) < 0:
+                return False
+    return True
+
+
+def _boxes_apart(a: Tuple[Q, Q, Q, Q], b: Tuple[Q, Q, Q, Q]) -> bool:
+    """Two exact boxes (``exact_box``) meet at most on their boundary: the
+    polygons in them have disjoint interiors."""
+    return a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1]
+
+
+class Geometry:
+    """Exact C-obstacles of a task and local questions about free space."""
+
+    def __init__(self, task: Task, pieces: Optional[List[Tuple[List[V], Q]]] = None):
+        # ``pieces``: a subset of c_obstacle_pieces(task), for callers that
+        # only ask about places those pieces alone decide (not the checker).
+        self.task = task
+        self.pieces = c_obstacle_pieces(task) if pieces is None else pieces
+        self.piece_boxes = [_padded_box(c) for c, _ in self.pieces]
+        self.piece_exact = [exact_box(c) if c else None for c, _ in self.pieces]
+        xmin, ymin, xmax, ymax = (Q(v) for v in task.workspace)
+        self.box = (xmin, ymin, xmax, ymax)
+        # blocked, wall and corner depend on their point(s) alone: memoized.
+        self._blocked: Dict[V, Tuple[List[Arc], List[Q]]] = {}
+        self._wall: Dict[Tuple[V, V], Optional[Tuple[Q, Q]]] = {}
+        self._corner: Dict[V, Optional[Tuple[V, V, Q, Q]]] = {}
+
+    def blocked(self, p: V) -> Tuple[List[Arc], List[Q]]:
+        """Directions into C-obstacles at p, and the frictions met there."""
+        hit = self._blocked.get(p)
+        if hit is None:
+            arcs, mus = [], []
+            for poly, mu in self.pieces:
+                c = tangent_cone(p, poly)
+                if c is not None:
+                    arcs.append(c)
+                    mus.append(mu)
+            hit = self._blocked[p] = (arcs, mus)
+        return list(hit[0]), list(hit[1])
+
+    def wall(self, p: V, q: V) -> Optional[Tuple[Q, Q]]:
+        """(μ_min, μ_max) if segment p→q is a C-surface with free space on its left."""
+        if (p, q) not in self._wall:
+            self._wall[(p, q)] = self._wall_uncached(p, q)
+        return self._wall[(p, q)]
+
+    def _wall_uncached(self, p: V, q: V) -> Optional[Tuple[Q, Q]]:
+        t = sub(q, p)
+        half = arc(neg(t), t)  # blocked side: to the right of p → q
+        cuts = {Q(0), Q(1)}
+        tx, ty = t
+        px, py = p
+        L2 = tx * tx + ty * ty
+        for poly, _ in self.pieces:
+            n = len(poly)
+            for i in range(n):
+                # Vertices on the line p→q, and where the edge a→b's line
+                # crosses it (parameters along p→q); arithmetic written out.
+                a, b = poly[i], poly[(i + 1) % n]
+                ax, ay = a[0] - px, a[1] - py
+                for vx, vy in ((ax, ay), (b[0] - px, b[1] - py)):
+                    if tx * vy - ty * vx == 0:
+                        cuts.add((vx * tx + vy * ty) / L2)
+                ex, ey = b[0] - a[0], b[1] - a[1]
+                den = tx * ey - ty * ex
+                if den != 0:
+                    cuts.add((ax * ey - ay * ex) / den)
+        cuts = sorted(u for u in cuts if 0 <= u <= 1)
+        samples = [(u0 + u1) / 2 for u0, u1 in zip(cuts, cuts[1:])] + [u for u in cuts if 0 < u < 1]
+        mus: List[Q] = []
+        for u in samples:
+            x = add(p, scale(t, u))
+            arcs, m = self.blocked(x)
+            if not arcs or not arcs_cover(half, arcs) or not all(arc_within(a, half) for a in arcs):
+                return None
+            mus.extend(m)
+        return (min(mus), max(mus)) if mus else None
+
+    def corner(self, p: V) -> Optional[Tuple[V, V, Q, Q]]:
+        """(t_in, t_out, μ_min, μ_max) if p is a vertex of F with one free wedge."""
+        if p not in self._corner:
+            self._corner[p] = self._corner_uncached(p)
+        return self._corner[p]
+
+    def _corner_uncached(self, p: V) -> Optional[Tuple[V, V, Q, Q]]:
+        arcs, mus = self.blocked(p)
+        runs = union_runs(arcs)
+        if runs is None or len(runs) != 1:
+            return None
+        s, w = runs[0]
+        if w <= 0:
+            return None
+        # Free wedge from the end of the blocked run round to its start.
+        w1, w2 = dir_of(s + w), dir_of(s)
+        if cross(w1, w2) == 0 and dot(w1, w2) < 0:
+            return None  # a point inside a straight wall, not a vertex
+        return (neg(w2), w1, min(mus), max(mus))
+
+    def in_box(self, poly: Sequence[V]) -> bool:
+        xmin, ymin, xmax, ymax = self.box
+        return all(xmin <= x <= xmax and ymin <= y <= ymax for x, y in poly)
+
+    def free_polygon(self, poly: Sequence[V]) -> bool:
+        if not self.in_box(poly):
+            return False
+        box = exact_box(poly) if poly else None
+        # Apart bounding boxes (touching allowed) already separate the interiors.
+        return all((box is not None and cb is not None and _boxes_apart(box, cb)) or interiors_disjoint(poly, c)
+                   for (c, _), cb in zip(self.pieces, self.piece_exact))
+
+
+# ---------------------------------------------------------------------------
+# The control cone, with exact containment
+# ---------------------------------------------------------------------------
+
+#: Largest |direction| (radians) the checker accepts: cos and sin of a double
+#: this small are computed by every libm to within a few ulps, so the robot's
+#: command vector is the one checked here up to far less than η/4.
+MAX_DIRECTION = 4 * math.pi
+#: Largest cone widening (radians) a strategy may ask for.  Any widening is
+#: conservative (the cone only grows) as long as the cone stays narrower
+#: than a half-plane, which cone_of verifies exactly.
+MAX_WIDENING = 0.1
+
+
+def _sin_upper(x: Q) -> Q:
+    """Rational s >= sin(x) for x >= 0: a Taylor partial sum ending on a + term.
+
+    For x >= 0 the partial sums of the series of sin and cos alternate
+    around the function (integrate cos t <= 1 repeatedly), so a sum ending
+    on a + term bounds it from above and one ending on a − term from below.
+    """
+    term = total = x
+    for i in range(1, 25):  # term i has sign (-1)^i; 24 is even
+        term = -term * x * x / ((2 * i) * (2 * i + 1))
+        total += term
+    return total
+
+
+def _cos_lower(x: Q) -> Q:
+    """Rational c <= cos(x) for x >= 0: a Taylor partial sum ending on a − term."""
+    term = total = Q(1)
+    for i in range(1, 26):  # term i has sign (-1)^i; 25 is odd
+        term = -term * x * x / ((2 * i - 1) * (2 * i))
+        total += term
+    return total
+
+
+def tan_upper(a: Q) -> Optional[Q]:
+    """A rational T >= tan(a) for 0 <= a < π/2, or None when none is found."""
+    if a < 0 or a > 2:
+        return None
+    a = Q(math.ceil(a * 2 ** 48), 2 ** 48)  # a' >= a with a short denominator; tan grows
+    c = _cos_lower(a)
+    if c <= 0:
+        return None
+    return _sin_upper(a) / c
+
+
+def turns_at_least(u: V, v: V, a: Q, t_a: Optional[Q]) -> bool:
+    """The counter-clockwise angle from u to v lies in [a, π) (exact; t_a >= tan(a), a < π/2)."""
+    c, d = cross(u, v), dot(u, v)
+    if c <= 0:
+        return False  # angle 0 or >= π
+    if d <= 0:
+        return True  # angle >= π/2 > a
+    return t_a is not None and c >= t_a * d  # tan(angle) = c/d >= tan(a)
+
+
+def command_vector(theta: float) -> V:
+    """The unit command the executor issues for ``theta`` (its cos and sin, as exact rationals)."""
+    return (Q(math.cos(theta)), Q(math.sin(theta)))
+
+
+def cone_of(theta: float, eps_v: float, eta: float) -> Arc:
+    """Rational arc that contains every direction within ε_v of the command.
+
+    The command is the executor's vector (cos θ, sin θ) (``command_vector``);
+    η is raised to at least MIN_WIDENING.  The arc's edge vectors are computed in floating point at ±(ε_v + η/2)
+    from the reduced angle atan2(sin θ, cos θ) ∈ (−π, π]; then it is
+    verified exactly that each edge turns away from the command by at least
+    ε_v + η/4 (cross and dot products against a rational upper bound of
+    tan(ε_v + η/4) from Taylor partial sums), and that the arc is narrower
+    than a half-plane.  So no rounding can shrink the cone below K(θ): the
+    η/4 left over absorbs any libm's rounding of the executor's own cos and
+    sin.  Raises ValueError when θ is not finite or |θ| > MAX_DIRECTION,
+    ArithmeticError when the containment cannot be verified.
+    """
+    if not math.isfinite(theta) or abs(theta) > MAX_DIRECTION:
+        raise ValueError(f"direction {theta!r} is not a finite angle within ±4π")
+    if not (math.isfinite(eta) and 0 <= eta <= MAX_WIDENING):
+        raise ValueError(f"cone widening {eta!r} is outside [0, {MAX_WIDENING}]")
+    eta = max(eta, MIN_WIDENING)
+    c = command_vector(theta)
+    base = math.atan2(math.sin(theta), math.cos(theta))
+    h = eps_v + eta / 2
+    lo = (Q(math.cos(base - h)), Q(math.sin(base - h)))
+    hi = (Q(math.cos(base + h)), Q(math.sin(base + h)))
+    need = Q(eps_v) + Q(eta) / 4
+    t_need = tan_upper(need)
+    if not (turns_at_least(lo, c, need, t_need) and turns_at_least(c, hi, need, t_need)
+            and cross(lo, hi) > 0):
+        raise ArithmeticError(f"the rational cone for direction {theta!r} could not be verified "
+                              "to contain the control cone")
+    return arc(lo, hi)
+
+
+# ---------------------------------------------------------------------------
+# Exact mechanics (DESIGN §1), for a rational cone
+# ---------------------------------------------------------------------------
+
+def _sqrt_lower(d: Q) -> Q:
+    """A rational r with 0 <= r <= sqrt(d) (d >= 0), within about 1e-15 relative of it."""
+    if d <= 0:
+        return Q(0)
+    r = Q(math.sqrt(float(d))) * (1 - Q(1, 10 ** 12))
+    while r * r > d:  # verified exactly; the float start is only a guess
+        r = r * (1 - Q(1, 10 ** 6))
+    return r
+
+
+def stop_tangent(mu: Q, s: float) -> Optional[Q]:
+    """Upper bound on tan(stop angle); None when every push may stop.
+
+    The stop angle is φ + asin(s cos φ) with tan φ = μ.  Exactly:
+    tan(asin(s cos φ)) = s / sqrt(1 + μ² − s²) =: t, and
+    tan(φ + asin(·)) = (μ + t) / (1 − μ t) while μ t < 1, increasing in t.
+    So a rational upper bound of t (a rational lower bound of the square
+    root, verified by squaring) gives one of the tangent; it is then raised
+    by a relative 1e-9 more.  Angles within about 1e-9 of a right angle
+    (tangent above 1e9) count as every push may stop.
+    """
+    if s <= 0:
+        return mu
+    sq = Q(s)
+    d = 1 + mu * mu - sq * sq
+    if d <= 0:
+        return None
+    r = _sqrt_lower(d)
+    if r <= 0:
+        return None
+    t = sq / r
+    den = 1 - mu * t
+    if den <= 0:
+        return None
+    up = (mu + t) / den * (1 + Q(1, 10 ** 9))
+    return None if up > 10 ** 9 else max(mu, up)
+
+
+def _stop_arc(t: V, mu_stop: Optional[Q]) -> Arc:
+    dn = neg(left(t))
+    if mu_stop is None:
+        return arc(neg(t), t)
+    return arc(sub(dn, scale(t, mu_stop)), add(dn, scale(t, mu_stop)))
+
+
+def surface_arcs(t: V, mu_lo: Q, mu_stop: Optional[Q]):
+    """(stop, slide toward +t, slide toward −t, leave) for a wall along t."""
+    dn = neg(left(t))
+    return (_stop_arc(t, mu_stop), arc(add(dn, scale(t, mu_lo)), t),
+            arc(neg(t), sub(dn, scale(t, mu_lo))), arc(t, neg(t)))
+
+
+def corner_arcs(t1: V, t2: V, mu_lo: Q, mu_stop: Optional[Q]):
+    """(stops, slide back along t1, slide on along t2, free) at a vertex."""
+    dn1, dn2 = neg(left(t1)), neg(left(t2))
+    concave = cross(t1, t2) > 0
+    between = arc(dn1, dn2) if concave else arc(dn2, dn1)
+    stops = [_stop_arc(t1, mu_stop), _stop_arc(t2, mu_stop), between]
+    back = arc(neg(t1), sub(dn1, scale(t1, mu_lo)))
+    fwd = arc(add(dn2, scale(t2, mu_lo)), t2)
+    free = [arc(t2, neg(t1))] if concave else [arc(t1, neg(t1)), arc(t2, neg(t2))]
+    return stops, back, fwd, free
+
+
+# ---------------------------------------------------------------------------
+# Z3 (linear real arithmetic)
+# ---------------------------------------------------------------------------
+
+class LRA:
+    """A fresh Z3 context per check, with a time limit; answers kept verbatim."""
+
+    def __init__(self, timeout_s: float = 30.0):
+        self.z3 = z3
+        self.ctx = z3.Context()
+        self.s = z3.Solver(ctx=self.ctx)
+        self.s.set("timeout", int(timeout_s * 1000))
+
+    def real(self, name):
+        return self.z3.Real(name, self.ctx)
+
+    def val(self, q: Q):
+        return self.z3.RealVal(f"{q.numerator}/{q.denominator}", self.ctx)
+
+    def inside(self, p, poly: Sequence[V], strict: bool = False):
+        """p in the closed (or open) convex CCW polygon."""
+        cs = []
+        n = len(poly)
+        for i in range(n):
+            a, b = poly[i], poly[(i + 1) % n]
+            e = sub(b, a)
+            lhs = self.val(e[0]) * (p[1] - self.val(a[1])) - self.val(e[1]) * (p[0] - self.val(a[0]))
+            cs.append(lhs > 0 if strict else lhs >= 0)
+        return self.z3.And(*cs)
+
+    def on_segment(self, p, a: V, b: V, name: str):
+        u = self.real(name)
+        return self.z3.And(u >= 0, u <= 1,
+                           p[0] == self.val(a[0]) + u * self.val(b[0] - a[0]),
+                           p[1] == self.val(a[1]) + u * self.val(b[1] - a[1]))
+
+    def in_cell(self, p, cell, name: str):
+        kind, geom = cell
+        if kind == "corner":
+            return self.z3.And(p[0] == self.val(geom[0]), p[1] == self.val(geom[1]))
+        if kind == "interval":
+            return self.on_segment(p, geom[0], geom[1], name)
+        return self.inside(p, geom)
+
+    def check(self):
+        r = self.s.check()
+        if r == self.z3.sat:
+            m = self.s.model()
+            return "sat", m
+        if r == self.z3.unsat:
+            return "unsat", None
+        return "unknown", self.s.reason_unknown()
+
+    def value(self, m, v) -> Q:
+        x = m.eval(v, model_completion=True)
+        return Q(x.numerator_as_long(), x.denominator_as_long())
+
+
+def ball_polygon(eps: Q) -> List[V]:
+    """Rational polygon containing the disk of radius eps (verified exactly)."""
+    if eps == 0:
+        return [(Q(0), Q(0))]
+    r = float(eps) / math.cos(math.pi / BALL_SIDES) * (1 + 1e-6)
+    pts = [(Q(r * math.cos(2 * math.pi * (k + 0.5) / BALL_SIDES)),
+            Q(r * math.sin(2 * math.pi * (k + 0.5) / BALL_SIDES))) for k in range(BALL_SIDES)]
+    if not disk_inside(pts, eps):
+        raise ArithmeticError("ball polygon does not contain the disk")
+    return pts
+
+
+def disk_inside(pts: Sequence[V], radius: Q) -> bool:
+    """The disk of ``radius`` about the origin lies in the CCW polygon ``pts`` (exact)."""
+    n = len(pts)
+    if n < 3:
+        return radius == 0 and n >= 1 and all(p == (0, 0) for p in pts)
+    for i in range(n):
+        a, b = pts[i], pts[(i + 1) % n]
+        e = sub(b, a)
+        c = cross(e, neg(a))  # |e| × the distance of the origin left of a→b
+        if c < 0 or c * c < radius * radius * dot(e, e):
+            return False
+    return True
+
+
+#: The executor counts an observation within this fraction of the strategy's
+#: ``assumptions.positionUncertainty`` (validated to be at most the task's ε_c)
+#: of a policy region's boundary as inside it (finemotion.executor.BOUNDARY_TOL_REL);
+#: recognition covers twice that beyond ε_c (float rounding included).
+EXECUTOR_BOUNDARY_TOL_REL = 1e-8
+
+
+def recognition_ball(eps: Q, ball: List[V]) -> List[V]:
+    """The sensing ball for recognition: ``ball`` if it contains the disk of
+    radius ε_c·(1 + 2·EXECUTOR_BOUNDARY_TOL_REL) (verified exactly; it does,
+    its inradius being ε_c·(1 + 1e-6)), else a polygon that does."""
+    pad = 2 * Q(EXECUTOR_BOUNDARY_TOL_REL) * eps
+    if disk_inside(ball, eps + pad):
+        return ball
+    return ball_polygon(eps + pad)
+
+
+# ---------------------------------------------------------------------------
+# Strategy content
+# ---------------------------------------------------------------------------
+
+def region_cells(region: dict) -> List[Tuple[str, object]]:
+    """Cells of a Region message: ("interval", (p, q)), ("corner", p), ("area", [pts]).
+
+    Exact endpoints and corners (``exactA``/``exactB``, ``exactCorners``)
+    take the place of the doubles when present.  Subgoals only link the
+    obligations of adjacent levels, and every obligation reads a level's
+    cells through this one function, so whichever points are stated, the
+    proof is about the same sets.
+    """
+    out: List[Tuple[str, object]] = []
+    for s in region.get("intervals", []):
+        if "exactA" in s and "exactB" in s:
+            out.append(("interval", (qv(s["exactA"]), qv(s["exactB"]))))
+        else:
+            out.append(("interval", (qv(s.get("a", {})), qv(s.get("b", {})))))
+    corners = region.get("corners", [])
+    exact = region.get("exactCorners", [])
+    if exact and len(exact) != len(corners):
+        raise ValueError(f"region has {len(corners)} corners but {len(exact)} exactCorners")
+    for c in exact or corners:
+        out.append(("corner", qv(c)))
+    for pts in _areas(region.get("areas", [])):
+        out.append(("area", pts))
+    return out
+
+
+def _areas(entries: Sequence[dict]) -> List[List[V]]:
+    """Exact areas; one with holes is returned empty, which no check accepts."""
+    out = []
+    for a in entries:
+        pts = [qv(p) for p in a.get("exterior", {}).get("points", [])]
+        if a.get("holes"):
+            pts = []
+        if area2(pts) < 0:
+            pts.reverse()
+        out.append(pts)
+    return out
+
+
+def _collinear(a: V, b: V, p: V, q: V) -> bool:
+    t = sub(b, a)
+    return cross(t, sub(p, a)) == 0 and cross(t, sub(q, a)) == 0
+
+
+def line_key(a: V, b: V):
+    """Exact key of the line through a and b (None if a == b): y = s·x + c or x = c."""
+    tx, ty = b[0] - a[0], b[1] - a[1]
+    if tx != 0:
+        s = ty / tx
+        return (0, s, a[1] - s * a[0])
+    if ty != 0:
+        return (1, a[0])
+    return None
+
+
+class _LineIndex:
+    """Segments grouped by the line through them: a superset of those collinear with a→b.
+
+    Two non-degenerate segments are collinear exactly when their line_keys
+    are equal; a degenerate segment (a point) may be collinear with any line,
+    so it is a candidate for every line.  Callers still test collinearity
+    exactly; this only skips segments that cannot pass that test.
+    """
+
+    def __init__(self, segments: Iterable[Tuple[V, V]]):
+        self.groups: Dict[object, List[int]] = {}
+        self.points: List[int] = []
+        self.n = 0
+        for j, (a, b) in enumerate(segments):
+            k = line_key(a, b)
+            if k is None:
+                self.points.append(j)
+            else:
+                self.groups.setdefault(k, []).append(j)
+            self.n = j + 1
+        for k in self.groups:
+            self.groups[k] = sorted(self.groups[k] + self.points)
+
+    def candidates(self, a: V, b: V) -> Sequence[int]:
+        """Indices, in order, of the segments that may be collinear with a→b."""
+        k = line_key(a, b)
+        if k is None:
+            return range(self.n)  # a == b: every segment passes _collinear
+        return self.groups.get(k, self.points)
+
+
+def interval_covered(p: V, q: V, segments: Iterable[Tuple[V, V]]) -> bool:
+    """Closed segment p→q lies in the union of the given closed segments."""
+    px, py = p
+    tx, ty = q[0] - px, q[1] - py
+    L2 = tx * tx + ty * ty
+    if L2 == 0:  # p == q: every segment counts as collinear, and u = ·/0
+        if any(True for _ in segments):
+            raise ZeroDivisionError("division or modulo by zero")
+        return False
+    # Positions along p→q in units of 1/L2 (u·L2, L2 > 0): no division needed.
+    spans = []
+    for a, b in segments:
+        # _collinear(p, q, a, b) and the two dot products, written out.
+        ax, ay = a[0] - px, a[1] - py
+        if tx * ay - ty * ax != 0:
+            continue
+        bx, by = b[0] - px, b[1] - py
+        if tx * by - ty * bx != 0:
+            continue
+        u0, u1 = ax * tx + ay * ty, bx * tx + by * ty
+        spans.append((u0, u1) if u0 <= u1 else (u1, u0))
+    spans.sort()
+    reach = Q(0)
+    for u0, u1 in spans:
+        if u0 > reach:
+            break
+        if u1 > reach:
+            reach = u1
+    return reach >= L2 if spans and spans[0][0] <= 0 else False
+
+
+def point_on(p: V, a: V, b: V) -> bool:
+    """p lies on the closed segment a-b."""
+    px, py = p
+    ux, uy = px - a[0], py - a[1]
+    if (b[0] - a[0]) * uy - (b[1] - a[1]) * ux != 0:
+        return False
+    return ux * (px - b[0]) + uy * (py - b[1]) <= 0
+
+
+# ---------------------------------------------------------------------------
+# The pre-image witness check
+# ---------------------------------------------------------------------------
+
+class WitnessCheck:
+    """Local checks of one policy region's ranked witness (see module docstring)."""
+
+    def __init__(self, geo: Geometry, cone: Arc, target: List[Tuple[str, object]],
+                 target_goal: Optional[List[List[V]]], pieces: List[dict], stop_speed: float):
+        self.geo, self.cone, self.s = geo, cone, stop_speed
+        self.target = target
+        self.goal = target_goal
+        self.areas, self.segs, self.corners = [], [], []
+        for p in pieces:
+            pts = [qv(x) for x in p.get("points", [])]
+            r = int(p.get("rank", 0))
+            if len(pts) == 1:
+                self.corners.append((pts[0], r))
+            elif len(pts) == 2:
+                self.segs.append((pts[0], pts[1], r))
+            else:
+                self.areas.append((pts, r))
+        self.edge_owner: Dict[Tuple[V, V], int] = {}
+        for i, (pts, _) in enumerate(self.areas):
+            for k in range(len(pts)):
+                self.edge_owner[(pts[k], pts[(k + 1) % len(pts)])] = i
+        self.problems: List[str] = []
+        s_, w_ = cone
+        self._cone_edges = (dir_of(s_), dir_of(s_ + w_))
+        self.bisector = add(*self._cone_edges)
+        self._walls: Dict[int, object] = {}
+        self.start_areas: List[List[V]] = []
+        self._start_index = None
+        self._index = _BoxIndex([pts for pts, _ in self.areas])
+        self._covers: List[List[V]] = []
+        self._seg_lines: Optional[_LineIndex] = None
+        self._edge_lines: Optional[_LineIndex] = None
+        self._edges = [(i, pts[k], pts[(k + 1) % len(pts)]) for i, (pts, _) in enumerate(self.areas)
+                       for k in range(len(pts))]
+        self._seg_index: Optional[_BoxIndex] = None
+        self._cover_index: Optional[_BoxIndex] = None
+
+    # -- helpers -------------------------------------------------------------
+
+    def seg_motion(self, j: int):
+        """(wall, may_stop, slide_forward, slide_back, leave, progressive) of wall piece j."""
+        if j not in self._walls:
+            p, q, _ = self.segs[j]
+            wall = self.geo.wall(p, q)
+            if wall is None:
+                self._walls[j] = None
+            else:
+                t = sub(q, p)
+                arcs_ = surface_arcs(t, wall[0], stop_tangent(wall[1], self.s))
+                st, f, b, lv = (arcs_meet(self.cone, a) for a in arcs_)
+                prog = not (f and b) and (not f or dot(t, self.bisector) > 0) \
+                    and (not b or dot(neg(t), self.bisector) > 0)
+                self._walls[j] = (wall, st, f, b, lv, prog)
+        return self._walls[j]
+
+    def _walls_below(self, r: int, a: V, b: V) -> List[Tuple[V, V]]:
+        """Wall pieces an area piece of rank r may flow into, among those that
+        can be collinear with a→b (all others are ignored by interval_covered)."""
+        cands = self.seg_lines().candidates(a, b)
+        return [self.segs[jj][:2] for jj in cands if self.step_ok(r, True, self.segs[jj][2], self.seg_prog(jj))]
+
+    def seg_lines(self) -> "_LineIndex":
+        if self._seg_lines is None:
+            self._seg_lines = _LineIndex((p, q) for p, q, _ in self.segs)
+        return self._seg_lines
+
+    def segs_at(self, x: V) -> List[int]:
+        """Indices, in order, of the wall pieces through x (exact; box index prefilter)."""
+        if self._seg_index is None:
+            self._seg_index = _BoxIndex([(p, q) for p, q, _ in self.segs])
+        return sorted(j for j in self._seg_index.near(x) if point_on(x, self.segs[j][0], self.segs[j][1]))
+
+    def seg_prog(self, j: int) -> bool:
+        m = self.seg_motion(j)
+        return m is not None and m[5]
+
+    @staticmethod
+    def step_ok(r_from: int, prog_from: bool, r_to: int, prog_to: bool) -> bool:
+        """Ranks decrease, or stay equal between pieces where all motion progresses along θ."""
+        return r_to < r_from or (r_to == r_from and prog_from and prog_to)
+
+    def exits(self, m: V) -> bool:
+        """Some cone direction v has v·m > 0."""
+        (ax, ay), (bx, by) = self._cone_edges
+        return ax * m[0] + ay * m[1] > 0 or bx * m[0] + by * m[1] > 0
+
+    def fail(self, msg: str) -> bool:
+        self.problems.append(msg)
+        return False
+
+    def in_target(self, kind: str, geom) -> bool:
+        if self.goal is not None:
+            pts = [geom[0], geom[1]] if kind == "interval" else [geom]
+            if any(all(locate_convex(p, g) is not None for p in pts) for g in self.goal):
+                return True
+        segs = [g for k, g in self.target if k == "interval"]
+        if kind == "interval":
+            return interval_covered(geom[0], geom[1], segs)
+        return any(g == geom for k, g in self.target if k == "corner") or \
+            any(point_on(geom, a, b) for a, b in segs)
+
+    def lower_at(self, x: V, r: int, own: int) -> bool:
+        """Leaving area piece ``own`` (rank r) at its vertex x leads only to lower ranks.
+
+        Free directions must enter area pieces of rank < r (their tangent
+        cones at x must cover them); if the cone can hit an obstacle at x the
+        contact state there (the corner piece at a vertex of F, or the wall
+        pieces through x) must have rank < r.
+        """
+        cones = []
+        for i in self._index.near(x):
+            pts, rr = self.areas[i]
+            c = tangent_cone(x, pts)
+            if c is None:
+                continue
+            cones.append(c)
+            if i != own and not self.step_ok(r, True, rr, True) and arcs_meet(c, self.cone):
+                return self.fail(f"at {fmt(x)} the cone can enter area piece {i} of rank {rr} >= {r}")
+        blocked, _ = self.geo.blocked(x)
+        if any(arcs_meet(self.cone, b) for b in blocked):
+            if self.geo.corner(x) is not None:
+                if not any(c == x and self.step_ok(r, True, rr, True) for c, rr in self.corners):
+                    return self.fail(f"at {fmt(x)} the part may hit a vertex with no corner piece of rank < {r}")
+            elif not self.contact_at(x, r, True):
+                return False
+        if not arcs_cover(self.cone, cones + blocked):
+            return self.fail(f"at {fmt(x)} some cone direction leads outside the witness")
+        return True
+
+    def contact_at(self, x: V, r: int, prog: bool) -> bool:
+        """Hitting a wall at its interior point x leads only into lower ranks."""
+        here = self.segs_at(x)
+        if not here:
+            return self.fail(f"at {fmt(x)} the part may hit a wall with no wall piece")
+        m = self.seg_motion(here[0])
+        if m is None:
+            p, q, _ = self.segs[here[0]]
+            return self.fail(f"interval {fmt(p)}-{fmt(q)} is not a C-surface")
+        _, st, f, b, _, _ = m
+        if st and not self.in_target("corner", x):
+            return self.fail(f"at {fmt(x)} the part may stop outside the next subgoal")
+        for go, ahead in ((f, True), (b, False)):
+            if go and not any(self.step_ok(r, prog, self.segs[j][2], self.seg_prog(j))
+                              and (self.segs[j][1] != x if ahead else self.segs[j][0] != x) for j in here):
+                return self.fail(f"at {fmt(x)} a slide enters no wall piece of rank < {r}")
+        return True
+
+    # -- the three kinds of pieces --------------------------------------------
+
+    def check_area(self, i: int) -> bool:
+        pts, r = self.areas[i]
+        if not convex_ccw(pts):
+            return self.fail(f"area piece {i} is not a convex counter-clockwise polygon")
+        if not self.geo.free_polygon(pts):
+            return self.fail(f"area piece {i} is not in free space")
+        n = len(pts)
+        for k in range(n):
+            a, b = pts[k], pts[(k + 1) % n]
+            m = (b[1] - a[1], a[0] - b[0])  # outward normal
+            if not self.exits(m):
+                continue
+            j = self.edge_owner.get((b, a))
+            if j is not None:
+                if not self.step_ok(r, True, self.areas[j][1], True):
+                    return self.fail(f"area piece {i} (rank {r}) flows into piece {j} of rank {self.areas[j][1]}")
+                continue
+            walls = self._walls_below(r, a, b)
+            if interval_covered(b, a, walls) or interval_covered(a, b, walls):
+                continue
+            return self.fail(f"area piece {i} may leave through edge {fmt(a)}-{fmt(b)} into nothing of lower rank")
+        back_cone = ((self.cone[0] + 2) % 4, self.cone[1])
+        for k in range(n):
+            x = pts[k]
+            own = tangent_cone(x, pts)
+            if own is not None and arc_within(self.cone, own):
+                continue
+            # The part reaches x from inside the piece only moving toward it.
+            if own is None or arcs_meet(back_cone, own):
+                if not self.lower_at(x, r, i):
+                    return False
+            elif self.start_at(x) and not self.start_state_at(x):
+                return False
+        return True
+
+    def start_state_at(self, x: V) -> bool:
+        """A start state resting at x is itself a state of the witness.
+
+        It starts the motion there, so ranks do not matter; its contact state
+        must have a piece (the corner at a vertex of F, the wall pieces on a
+        wall) and every free direction must enter some area piece.
+        """
+        blocked, _ = self.geo.blocked(x)
+        if any(arcs_meet(self.cone, b) for b in blocked):
+            if self.geo.corner(x) is not None:
+                if not any(c == x for c, _ in self.corners):
+                    return self.fail(f"start state at the vertex {fmt(x)} has no corner piece")
+            elif not self.segs_at(x):
+                return self.fail(f"start state on a wall at {fmt(x)} has no wall piece")
+        cones = [tangent_cone(x, self.areas[i][0]) for i in self._index.near(x)]
+        if not arcs_cover(self.cone, [c for c in cones if c is not None] + blocked):
+            return self.fail(f"start state at {fmt(x)}: some cone direction leads outside the witness")
+        return True
+
+    def start_at(self, x: V) -> bool:
+        if self._start_index is None:
+            self._start_index = _BoxIndex(self.start_areas)
+        return any(locate_convex(x, self.start_areas[i]) is not None for i in self._start_index.near(x))
+
+    def check_segment(self, j: int) -> bool:
+        p, q, r = self.segs[j]
+        m = self.seg_motion(j)
+        if m is None:
+            return self.fail(f"interval {fmt(p)}-{fmt(q)} is not a C-surface with free space on its left")
+        _, may_stop, f, b, lv, prog = m
+        if f and b:
+            return self.fail(f"interval {fmt(p)}-{fmt(q)}: sliding both ways is possible")
+        if may_stop and not self.in_target("interval", (p, q)):
+            return self.fail(f"interval {fmt(p)}-{fmt(q)} may stop outside the next subgoal")
+        for end, go in ((q, f), (p, b)):
+            if go and not self._continues(end, j):
+                return False
+        if lv:
+            # Area edges that may be collinear with p→q (interval_covered ignores the rest).
+            if self._edge_lines is None:
+                self._edge_lines = _LineIndex((a, b) for _, a, b in self._edges)
+            edges = [(a, b) for a, b, rr in ((self._edges[e][1], self._edges[e][2], self.areas[self._edges[e][0]][1])
+                                             for e in self._edge_lines.candidates(p, q))
+                     if self.step_ok(r, prog, rr, True)]
+            if not interval_covered(p, q, edges):
+                return self.fail(f"interval {fmt(p)}-{fmt(q)}: leaving it enters nothing of lower rank")
+        return True
+
+    def _continues(self, end: V, j: int) -> bool:
+        """A slide along wall piece j reaching ``end`` goes on into a lower-rank piece."""
+        p, q, r = self.segs[j]
+        prog = self.seg_prog(j)
+        if self.geo.corner(end) is not None:
+            if any(c == end and self.step_ok(r, prog, rr, True) for c, rr in self.corners):
+                return True
+            return self.fail(f"slide reaches the vertex {fmt(end)} with no corner piece of lower rank")
+        for k in self.seg_lines().candidates(p, q):  # only those that may be collinear with p→q
+            a, b, rr = self.segs[k]
+            if k != j and self.step_ok(r, prog, rr, self.seg_prog(k)) and _collinear(p, q, a, b) \
+                    and (a == end or b == end):
+                return True
+        return self.fail(f"slide reaches {fmt(end)} with no wall piece of lower rank beyond it")
+
+    def check_corner(self, k: int) -> bool:
+        x, r = self.corners[k]
+        c = self.geo.corner(x)
+        if c is None:
+            return self.fail(f"corner {fmt(x)} is not a vertex of free space with one free wedge")
+        t1, t2, mu_lo, mu_hi = c
+        stops, back, fwd, free = corner_arcs(t1, t2, mu_lo, stop_tangent(mu_hi, self.s))
+        if any(arcs_meet(self.cone, a) for a in stops) and not self.in_target("corner", x):
+            return self.fail(f"corner {fmt(x)} may stop outside the next subgoal")
+        for go, direction in ((arcs_meet(self.cone, back), neg(t1)), (arcs_meet(self.cone, fwd), t2)):
+            if go and not any(self.step_ok(r, True, rr, self.seg_prog(jj))
+                              and ((a == x and cross(sub(b, a), direction) == 0 and dot(sub(b, a), direction) > 0)
+                                   or (b == x and cross(sub(a, b), direction) == 0 and dot(sub(a, b), direction) > 0))
+                              for jj, (a, b, rr) in enumerate(self.segs)):
+                return self.fail(f"corner {fmt(x)}: a slide leads onto no wall piece of lower rank")
+        if any(arcs_meet(self.cone, f) for f in free):
+            near = [self.areas[i] for i in self._index.near(x)]
+            for pts, rr in near:
+                tc = tangent_cone(x, pts)
+                if tc is not None and not self.step_ok(r, True, rr, True) and arcs_meet(tc, self.cone):
+                    return self.fail(f"corner {fmt(x)}: leaving enters a piece of rank {rr} >= {r}")
+            cones = [tangent_cone(x, pts) for pts, _ in near]
+            blocked, _ = self.geo.blocked(x)
+            if not arcs_cover(self.cone, [c for c in cones if c is not None] + blocked):
+                return self.fail(f"corner {fmt(x)}: some departure leads outside the witness")
+        return True
+
+    def run(self, interrupt=None) -> bool:
+        tick = interrupt or (lambda: None)
+
+        def each(fn, n):
+            for k in range(n):
+                if k % 16 == 0:
+                    tick()
+                if not fn(k):
+                    return False
+            return True
+
+        return each(self.check_area, len(self.areas)) and each(self.check_segment, len(self.segs)) \
+            and each(self.check_corner, len(self.corners))
+
+    def _area_covered(self, g: List[V]) -> bool:
+        """Free points of convex cell g lie in the area pieces (exact clipping).
+
+        C-obstacle pieces and witness pieces are subtracted from g; what is
+        left must have zero area.  That suffices: the pieces are closed, so
+        their union covers the closure of g ∩ int(F), which is g ∩ F.
+        """
+        if self._cover_index is None:
+            self._covers = [c for c, _ in self.geo.pieces] + [pts for pts, _ in self.areas]
+            self._cover_index = _BoxIndex(self._covers, self.geo.piece_boxes + self._index.boxes)
+        left_over = uncovered([g], self._covers, self._cover_index)
+        if left_over is None:
+            return True
+        return self.fail(f"start cell region near {fmt(left_over[0])} is not covered by the witness")
+
+    def covers(self, cells: Sequence[Tuple[str, object]], lra_timeout: float) -> bool:
+        """Every consistent cell lies in the witness."""
+        seg_list = [(a, b) for a, b, _ in self.segs]
+        self.start_areas = [g for kind, g in cells if kind == "area"]
+        for kind, g in cells:
+            if kind == "corner":
+                if not any(c == g for c, _ in self.corners) and not self.segs_at(g):
+                    return self.fail(f"cell {fmt(g)} is not covered by the witness")
+            elif kind == "interval":
+                if not interval_covered(g[0], g[1], seg_list):
+                    return self.fail(f"cell {fmt(g[0])}-{fmt(g[1])} is not covered by the witness")
+                for end in g:
+                    if self.geo.corner(end) is not None and not any(c == end for c, _ in self.corners):
+                        return self.fail(f"the vertex {fmt(end)} of a cell has no corner piece")
+            elif not self._area_covered(g):
+                return False
+        return True
+
+
+def _padded_box(pts: Sequence[V]) -> Tuple[float, float, float, float]:
+    """Float bounding box of a polygon, padded far beyond float rounding."""
+    xs = [float(x) for x, _ in pts]
+    ys = [float(y) for _, y in pts]
+    pad = 1e-9 * (1.0 + max(map(abs, xs + ys)))
+    return (min(xs) - pad, min(ys) - pad, max(xs) + pad, max(ys) + pad)
+
+
+class _BoxIndex:
+    """Candidate polygons near a point: a float grid over padded bounding boxes.
+
+    Only a filter: every candidate is then tested exactly, and the padding
+    (far above float rounding) keeps every polygon containing the point
+    among the candidates.
+    """
+
+    def __init__(self, polys: Sequence[Sequence[V]], boxes: Optional[List[tuple]] = None):
+        # ``boxes``: the polygons' ``_padded_box``es, when the caller has them.
+        self.boxes = [_padded_box(pts) for pts in polys] if boxes is None else boxes
+        self.polys = polys
+        self._exact: Dict[int, Tuple[Q, Q, Q, Q]] = {}
+        if self.boxes:
+            spans = sorted(max(b[2] - b[0], b[3] - b[1]) for b in self.boxes)
+            span = spans[len(spans) // 2]
+            self.h = max(span, 1e-6)
+        else:
+            self.h = 1.0
+        self.grid: Dict[Tuple[int, int], List[int]] = {}
+        for i, (x0, y0, x1, y1) in enumerate(self.boxes):
+            for gx in range(math.floor(x0 / self.h), math.floor(x1 / self.h) + 1):
+                for gy in range(math.floor(y0 / self.h), math.floor(y1 / self.h) + 1):
+                    self.grid.setdefault((gx, gy), []).append(i)
+
+    def near_box(self, pts: Sequence[V]) -> List[int]:
+        xs = [float(x) for x, _ in pts]
+        ys = [float(y) for _, y in pts]
+        x0, y0, x1, y1 = min(xs), min(ys), max(xs), max(ys)
+        out = set()
+        if (x1 - x0) / self.h * (y1 - y0) / self.h > 4 * len(self.boxes):
+            out.update(range(len(self.boxes)))
+        else:
+            for gx in range(math.floor(x0 / self.h), math.floor(x1 / self.h) + 1):
+                for gy in range(math.floor(y0 / self.h), math.floor(y1 / self.h) + 1):
+                    out.update(self.grid.get((gx, gy), []))
+        return [i for i in out if not (self.boxes[i][2] < x0 or self.boxes[i][0] > x1
+                                       or self.boxes[i][3] < y0 or self.boxes[i][1] > y1)]
+
+    def exact_box(self, i: int) -> Tuple[Q, Q, Q, Q]:
+        """Exact bounding box of polygon i (computed once)."""
+        box = self._exact.get(i)
+        if box is None:
+            box = self._exact[i] = exact_box(self.polys[i])
+        return box
+
+    def near(self, p: V) -> List[int]:
+        x, y = float(p[0]), float(p[1])
+        cands = self.grid.get((math.floor(x / self.h), math.floor(y / self.h)), [])
+        return [i for i in cands if self.boxes[i][0] <= x <= self.boxes[i][2]
+                and self.boxes[i][1] <= y <= self.boxes[i][3]]
+
+
+def fmt(p: V) -> str:
+    return f"({float(p[0]):.6g}, {float(p[1]):.6g})"
+
+
+# ---------------------------------------------------------------------------
+# Validation of the strategy's numbers, before any obligation
+# ---------------------------------------------------------------------------
+
+#: Strategy format versions the checker implements (absent or "" counts as "1").
+FORMAT_VERSIONS = ("", "1")
+#: Predicate kinds the checker implements (absent counts as STICK, as for the executor).
+STICK_KINDS = (None, "PREDICATE_KIND_STICK", 1)
+#: What the executor uses when a STICK predicate omits its numbers
+#: (finemotion.executor.DEFAULT_SPEED_THRESHOLD / DEFAULT_SETTLE_TIME; a test keeps them equal).
+EXECUTOR_SPEED_THRESHOLD = 0.05
+EXECUTOR_SETTLE_TIME = 0.2
+#: Shortest settle time accepted: the executor ends a motion once the low
+#: speed has lasted settle − 1e-12 s, so a shorter one fires at any speed.
+MIN_SETTLE_TIME = 1e-9
+#: Longest exact-number string ("p/q" or decimal) accepted, in characters.
+MAX_RATIONAL_CHARS = 4000
+#: Longest list accepted anywhere in a strategy (a sanity bound of the checker's own).
+MAX_LIST = 200_000
+#: Coordinates must lie within this factor of the task's extent.
+MAX_COORD_FACTOR = 1e6
+#: Invalid fields listed in a certificate (the rest are counted).
+MAX_LISTED_PROBLEMS = 20
+
+#: An exact number: an integer, a decimal or "p/q" with q > 0 (no exponents, signs or spaces elsewhere).
+_EXACT_RE = re.compile(r"-?[0-9]+(?:/[0-9]*[1-9][0-9]*|\.[0-9]+)?")
+
+
+class _Validator:
+    """Collects (field path, reason) for every strategy value the checker may not use."""
+
+    def __init__(self, task: Task):
+        self.task = task
+        self.problems: List[Tuple[str, str]] = []
+        ext = max([abs(float(v)) for v in task.workspace] + [1.0, float(task.eps_c)])
+        self.max_coord = MAX_COORD_FACTOR * ext
+
+    def bad(self, path: str, reason: str) -> None:
+        self.problems.append((path, reason))
+
+    def obj(self, v, path: str) -> dict:
+        """A message (dict); absent means empty."""
+        if v is None:
+            return {}
+        if not isinstance(v, dict):
+            self.bad(path, f"must be an object, got {type(v).__name__}")
+            return {}
+        return v
+
+    def lst(self, v, path: str) -> list:
+        if v is None:
+            return []
+        if not isinstance(v, list):
+            self.bad(path, f"must be a list, got {type(v).__name__}")
+            return []
+        if len(v) > MAX_LIST:
+            self.bad(path, f"has {len(v)} entries, more than the checker's limit {MAX_LIST}")
+            return []
+        return v
+
+    def double(self, v, path: str, default: Optional[float] = None) -> Optional[float]:
+        """A finite double: a JSON number whose value is a double (absent: ``default``)."""
+        if v is None:
+            if default is None:
+                self.bad(path, "required")
+            return default
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.bad(path, f"must be a finite number, got {v!r}"[:200])
+            return None
+        if isinstance(v, int):
+            if abs(v) > 2 ** 53 or float(v) != v:
+                self.bad(path, f"integer {v} is not exactly a double"[:200])
+                return None
+            v = float(v)
+        if not math.isfinite(v):
+            self.bad(path, f"must be a finite number, got {v!r}")
+            return None
+        return v
+
+    def integer(self, v, path: str, lo: int, hi: int, default: Optional[int] = None) -> Optional[int]:
+        if v is None:
+            if default is None:
+                self.bad(path, "required")
+            return default
+        if isinstance(v, bool) or not isinstance(v, int):
+            self.bad(path, f"must be an integer, got {v!r}"[:200])
+            return None
+        if not lo <= v <= hi:
+            self.bad(path, f"must lie in [{lo}, {hi}], got {v}"[:200])
+            return None
+        return v
+
+    def coord(self, v, path: str) -> Optional[float]:
+        x = self.double(v, path, 0.0)
+        if x is not None and abs(x) > self.max_coord:
+            self.bad(path, f"{x!r} is beyond the task's extent × {MAX_COORD_FACTOR:g}")
+            return None
+        return x
+
+    def vec(self, v, path: str) -> Optional[Tuple[float, float]]:
+        v = self.obj(v, path)
+        x, y = self.coord(v.get("x"), f"{path}.x"), self.coord(v.get("y"), f"{path}.y")
+        return None if x is None or y is None else (x, y)
+
+    def exact(self, v, path: str) -> Optional[V]:
+        """An ExactPoint: both coordinates decimal or "p/q" strings of bounded length."""
+        v = self.obj(v, path)
+        out = []
+        for k in ("x", "y"):
+            s = v.get(k)
+            p = f"{path}.{k}"
+            if not isinstance(s, str):
+                self.bad(p, "required: an exact number as a string (decimal or \"p/q\")" if s is None
+                         else f"must be a string (decimal or \"p/q\"), got {type(s).__name__}")
+                return None
+            if len(s) > MAX_RATIONAL_CHARS:
+                self.bad(p, f"exact number of {len(s)} characters, more than {MAX_RATIONAL_CHARS}")
+                return None
+            if not _EXACT_RE.fullmatch(s):
+                self.bad(p, f"not a decimal or \"p/q\" number: {s[:40]!r}")
+                return None
+            q = Q(s)
+            if abs(q) > self.max_coord:
+                self.bad(p, f"{float(q):.6g} is beyond the task's extent × {MAX_COORD_FACTOR:g}")
+                return None
+            out.append(q)
+        return (out[0], out[1])
+
+    def agrees(self, exact: Optional[V], double: Optional[Tuple[float, float]], path: str) -> None:
+        """An exact point and the double stated for it differ by at most an ulp per coordinate."""
+        if exact is None or double is None:
+            return
+        for q, d, k in zip(exact, double, "xy"):
+            if abs(q - Q(d)) > Q(math.ulp(d)):
+                self.bad(f"{path}.{k}", f"exact value {float(q)!r} disagrees with its double {d!r} "
+                                        "by more than rounding")
+
+    def polygon(self, v, path: str) -> None:
+        pts = self.lst(self.obj(v, path).get("points"), f"{path}.points")
+        if len(pts) < 3:
+            self.bad(f"{path}.points", f"a polygon needs at least 3 points, got {len(pts)}")
+        for i, p in enumerate(pts):
+            self.vec(p, f"{path}.points[{i}]")
+
+    def area(self, v, path: str) -> None:
+        v = self.obj(v, path)
+        self.polygon(v.get("exterior"), f"{path}.exterior")
+        for i, h in enumerate(self.lst(v.get("holes"), f"{path}.holes")):
+            self.polygon(h, f"{path}.holes[{i}]")
+
+    def region(self, v, path: str) -> int:
+        """A Region message; returns its number of pieces (as region_cells reads them)."""
+        v = self.obj(v, path)
+        intervals = self.lst(v.get("intervals"), f"{path}.intervals")
+        for i, s in enumerate(intervals):
+            sp = f"{path}.intervals[{i}]"
+            s = self.obj(s, sp)
+            a, b = self.vec(s.get("a"), f"{sp}.a"), self.vec(s.get("b"), f"{sp}.b")
+            if ("exactA" in s) != ("exactB" in s):
+                self.bad(sp, "exactA and exactB must be given together")
+            elif "exactA" in s:
+                self.agrees(self.exact(s["exactA"], f"{sp}.exactA"), a, f"{sp}.exactA")
+                self.agrees(self.exact(s["exactB"], f"{sp}.exactB"), b, f"{sp}.exactB")
+        corners = self.lst(v.get("corners"), f"{path}.corners")
+        doubles = [self.vec(c, f"{path}.corners[{i}]") for i, c in enumerate(corners)]
+        exact = self.lst(v.get("exactCorners"), f"{path}.exactCorners")
+        if exact and len(exact) != len(corners):
+            self.bad(f"{path}.exactCorners", f"{len(exact)} exact corners for {len(corners)} corners")
+        elif exact:
+            for i, (e, d) in enumerate(zip(exact, doubles)):
+                self.agrees(self.exact(e, f"{path}.exactCorners[{i}]"), d, f"{path}.exactCorners[{i}]")
+        areas = self.lst(v.get("areas"), f"{path}.areas")
+        for i, a in enumerate(areas):
+            self.area(a, f"{path}.areas[{i}]")
+        return len(intervals) + len(corners) + len(areas)
+
+    def predicate(self, v, path: str) -> None:
+        v = self.obj(v, path)
+        opts = self.task.options
+        kind = v.get("kind")
+        if kind not in STICK_KINDS:
+            self.bad(f"{path}.kind", f"predicate kind {kind!r} is not implemented by the checker (STICK only)"[:200])
+        s = self.double(v.get("speedThreshold"), f"{path}.speedThreshold", EXECUTOR_SPEED_THRESHOLD)
+        if s is not None and not 0 < s < 1:
+            self.bad(f"{path}.speedThreshold", f"must lie strictly between 0 and 1 (a fraction of the "
+                                               f"nominal speed), got {s!r}")
+        t = self.double(v.get("settleTime"), f"{path}.settleTime", EXECUTOR_SETTLE_TIME)
+        if t is not None and not MIN_SETTLE_TIME <= t <= opts.settle_time:
+            self.bad(f"{path}.settleTime", f"must lie in [{MIN_SETTLE_TIME:g}, {opts.settle_time!r}] "
+                                           f"(at most the task's settleTime), got {t!r}")
+        d = self.double(v.get("maxDuration"), f"{path}.maxDuration", 0.0)
+        if d:
+            self.bad(f"{path}.maxDuration", f"a duration bound ({d!r}) is not proved by the checker "
+                                            "(0 or absent only)")
+        if v.get("goal") is not None:
+            self.polygon(v.get("goal"), f"{path}.goal")
+
+    def assumptions(self, v, path: str) -> None:
+        v = self.obj(v, path)
+        opts = self.task.options
+        w = self.double(v.get("coneWidening"), f"{path}.coneWidening", DEFAULT_WIDENING)
+        if w is not None and not 0 <= w <= MAX_WIDENING:
+            self.bad(f"{path}.coneWidening", f"must lie in [0, {MAX_WIDENING}], got {w!r}")
+        s = self.double(v.get("stopSpeedFraction"), f"{path}.stopSpeedFraction", 0.0)
+        if s is not None and not 0 <= s < 1:
+            self.bad(f"{path}.stopSpeedFraction", f"must lie in [0, 1), got {s!r}")
+        t = self.double(v.get("settleTime"), f"{path}.settleTime", 0.0)
+        if t is not None and not 0 <= t <= opts.settle_time:
+            self.bad(f"{path}.settleTime", f"must lie in [0, {opts.settle_time!r}] (at most the task's "
+                                           f"settleTime), got {t!r}")
+        # The speed the strategy is simulated at: one length unit per second
+        # (docs/DESIGN.md §2.1).  No obligation depends on it (the model is
+        # massless and the executor's threshold is a fraction of the robot's own
+        # speed), but a strategy may not change what it means.
+        unit = length_unit(self.task.workspace)
+        n = self.double(v.get("nominalSpeed"), f"{path}.nominalSpeed", unit)
+        if n is not None and n != unit:
+            self.bad(f"{path}.nominalSpeed", f"must be the task's length unit per second, {unit!r}, "
+                                             f"or absent; got {n!r}")
+        # The executor's boundary tolerance is a fraction of this one (recognition_ball).
+        e = self.double(v.get("positionUncertainty"), f"{path}.positionUncertainty", 0.0)
+        if e is not None and not 0 <= e <= self.task.eps_c:
+            self.bad(f"{path}.positionUncertainty", f"must lie in [0, {self.task.eps_c!r}] (at most the task's "
+                                                    f"ε_c), got {e!r}")
+        # Records only (the checker uses the task's ε_v, μ and its own ball): finite, not negative.
+        for k in ("velocityAngle", "friction"):
+            x = self.double(v.get(k), f"{path}.{k}", 0.0)
+            if x is not None and x < 0:
+                self.bad(f"{path}.{k}", f"must not be negative, got {x!r}")
+        self.integer(v.get("ballSides"), f"{path}.ballSides", 0, 1 << 20, 0)
+        if not isinstance(v.get("timeVaryingError", False), bool):
+            self.bad(f"{path}.timeVaryingError", "must be true or false")
+
+    def policy_region(self, v, path: str, n_cells: int) -> None:
+        v = self.obj(v, path)
+        obs = self.lst(v.get("observation"), f"{path}.observation")
+        if not obs:
+            self.bad(f"{path}.observation", "a policy region needs at least one observation area")
+        for i, a in enumerate(obs):
+            self.area(a, f"{path}.observation[{i}]")
+        done = v.get("done", False)
+        if not isinstance(done, bool):
+            self.bad(f"{path}.done", f"must be true or false, got {done!r}"[:200])
+        th = self.double(v.get("direction"), f"{path}.direction", 0.0)
+        if th is not None and abs(th) > MAX_DIRECTION:
+            self.bad(f"{path}.direction", f"{th!r} lies beyond ±4π (the checker reduces directions "
+                                          f"only within ±{MAX_DIRECTION:.6f})")
+        si = self.obj(v.get("safeInterval"), f"{path}.safeInterval")
+        self.double(si.get("lo"), f"{path}.safeInterval.lo", 0.0)
+        self.double(si.get("hi"), f"{path}.safeInterval.hi", 0.0)
+        m = self.double(v.get("margin"), f"{path}.margin", 0.0)
+        if m is not None and m < 0:
+            self.bad(f"{path}.margin", f"must not be negative, got {m!r}")
+        if not done:
+            self.predicate(v.get("predicate"), f"{path}.predicate")
+        seen = set()
+        for i, c in enumerate(self.lst(v.get("consistentCells"), f"{path}.consistentCells")):
+            cp = f"{path}.consistentCells[{i}]"
+            if isinstance(c, bool) or not isinstance(c, int):
+                self.bad(cp, f"must be an integer, got {c!r}"[:200])
+            elif not 0 <= c < n_cells:
+                self.bad(cp, f"index {c} is outside the level's {n_cells} cells")
+            elif c in seen:
+                self.bad(cp, f"cell {c} is listed twice")
+            else:
+                seen.add(c)
+        pieces = self.lst(self.obj(v.get("witness"), f"{path}.witness").get("pieces"), f"{path}.witness.pieces")
+        for i, p in enumerate(pieces):
+            pp = f"{path}.witness.pieces[{i}]"
+            p = self.obj(p, pp)
+            self.integer(p.get("rank"), f"{pp}.rank", -(1 << 31), (1 << 31) - 1, 0)
+            pts = self.lst(p.get("points"), f"{pp}.points")
+            if not pts:
+                self.bad(f"{pp}.points", "a witness piece needs at least one point")
+            for j, q in enumerate(pts):
+                self.exact(q, f"{pp}.points[{j}]")
+
+    def strategy(self, s) -> None:
+        if not isinstance(s, dict):
+            self.bad("strategy", f"must be an object, got {type(s).__name__}")
+            return
+        fv = s.get("formatVersion", "")
+        if fv not in FORMAT_VERSIONS:
+            self.bad("formatVersion", f"format version {fv!r} is not implemented by the checker "
+                                      f"(it implements {FORMAT_VERSION!r})"[:200])
+        for k in ("taskHash", "taskName"):
+            if not isinstance(s.get(k, ""), str):
+                self.bad(k, "must be a string")
+        self.assumptions(s.get("assumptions"), "assumptions")
+        levels = self.lst(s.get("levels"), "levels")
+        if not levels:
+            self.bad("levels", "a strategy needs at least one level")
+        limit = self.task.options.max_motions
+        if limit > 0 and len(levels) > limit:
+            self.bad("levels", f"{len(levels)} levels (motions), more than the task's maxMotions {limit}")
+        for li, lv in enumerate(levels):
+            lp = f"levels[{li}]"
+            lv = self.obj(lv, lp)
+            # The level number is a label (checker and executor read levels in order).
+            self.integer(lv.get("level"), f"{lp}.level", -(1 << 31), (1 << 31) - 1, 0)
+            n_sub = self.region(lv.get("subgoal"), f"{lp}.subgoal")
+            cells = self.lst(lv.get("cells"), f"{lp}.cells")
+            for ci, c in enumerate(cells):
+                self.region(c, f"{lp}.cells[{ci}]")
+            policy = self.lst(lv.get("policy"), f"{lp}.policy")
+            if not policy:
+                self.bad(f"{lp}.policy", "a level needs at least one policy region")
+            for ri, pol in enumerate(policy):
+                self.policy_region(pol, f"{lp}.policy[{ri}]", len(cells) if cells else n_sub)
+        if s.get("goal") is not None:
+            self.region(s.get("goal"), "goal")
+
+
+def validate_strategy(task: Task, strategy) -> List[Tuple[str, str]]:
+    """Every strategy value the checker may not use, as (field path, reason).
+
+    Run by :func:`check` before any obligation; a non-empty answer makes
+    every obligation UNKNOWN.  The checker trusts no number it is handed:
+    doubles must be finite doubles (coordinates within ``MAX_COORD_FACTOR``
+    × the task's extent), directions within ±``MAX_DIRECTION``, the cone
+    widening within [0, ``MAX_WIDENING``], exact numbers decimal or "p/q"
+    strings of at most ``MAX_RATIONAL_CHARS`` characters that agree with
+    the doubles stated for them to within an ulp, counts and indices within
+    range (consistent cells: no duplicates), lists at most ``MAX_LIST``
+    long, polygons with at least 3 points, witness pieces with at least one.
+    The stop rule may be stricter than the task's options, never looser:
+    STICK predicates only, speed thresholds in (0, 1) (the analysis uses the
+    largest of them, the strategy's record and the task's), settle times in
+    [``MIN_SETTLE_TIME``, the task's settleTime], no duration bound; at most
+    the task's maxMotions levels (their numbers are labels: integers); the format
+    version implemented ("1"; absent counts as "1").  Absent fields read as
+    the executor reads them.  Never raises.
+    """
+    v = _Validator(task)
+    try:
+        v.strategy(strategy)
+    except Exception as err:  # a validator bug must not let anything through
+        v.bad("strategy", f"validation error: {type(err).__name__}: {err}")
+    return v.problems
+
+
+def _problem_entry(path: str, reason: str, levels_n: int, t0: float) -> dict:
+    """An UNKNOWN obligation for one invalid field, placed at the obligation it undermines."""
+    m = re.match(r"levels\[(\d+)\](?:\.policy\[(\d+)\])?", path)
+    level = levels_n - int(m.group(1)) if m else 0
+    region = int(m.group(2)) if m and m.group(2) is not None else -1
+    if ".predicate" in path:
+        kind = "TERMINATION"
+    elif ".direction" in path or ".witness" in path:
+        kind = "PRE_IMAGE"
+    elif ".consistentCells" in path:
+        kind = "RECOGNITION"
+    elif ".observation" in path or ".policy" in path:
+        kind = "POLICY_TOTALITY"
+    else:
+        kind = "COVERAGE"
+    return _entry(kind, level, region, "UNKNOWN", "EXACT_RATIONAL", t0,
+                  f"invalid strategy, no obligation decided: {path}: {reason}")
+
+
+# ---------------------------------------------------------------------------
+# Obligations
+# ---------------------------------------------------------------------------
+
+def _entry(kind: str, level: int, region: int, verdict: str, method: str, t0: float,
+           detail: str, counterexample: Optional[dict] = None) -> dict:
+    out = {"kind": f"OBLIGATION_KIND_{kind}", "level": level, "region": region,
+           "verdict": verdict, "method": method, "seconds": time.monotonic() - t0, "detail": detail}
+    if counterexample:
+        out["counterexample"] = counterexample
+    return out
+
+
+def _z3_outside(geo: Geometry, cells, covers: List[List[V]], *, ball: Optional[List[V]],
+                free_only: bool, timeout: float):
+    """Find a point of some cell (moved by a ball vector) outside every cover piece.
+
+    Returns ("unsat", None) when none exists, ("sat", (cell, point, moved)) or
+    ("unknown", reason).
+    """
+    z = LRA(timeout)
+    p = (z.real("px"), z.real("py"))
+    o = (z.real("ox"), z.real("oy"))
+    choices = []
+    for k, cell in enumerate(cells):
+        choices.append(z.in_cell(p, cell, f"u{k}"))
+    z.s.add(z.z3.Or(*choices) if choices else z.z3.BoolVal(False, z.ctx))
+    if free_only:
+        xmin, ymin, xmax, ymax = geo.box
+        z.s.add(p[0] >= z.val(xmin), p[0] <= z.val(xmax), p[1] >= z.val(ymin), p[1] <= z.val(ymax))
+        for poly, _ in geo.pieces:
+            z.s.add(z.z3.Not(z.inside(p, poly, strict=True)))
+    if ball is None:
+        z.s.add(o[0] == p[0], o[1] == p[1])
+    else:
+        b = (z.real("bx"), z.real("by"))
+        z.s.add(z.inside(b, ball) if len(ball) >= 3 else z.z3.And(b[0] == 0, b[1] == 0))
+        z.s.add(o[0] == p[0] + b[0], o[1] == p[1] + b[1])
+    for poly in covers:
+        z.s.add(z.z3.Not(z.inside(o, poly)))
+    res, m = z.check()
+    if res == "sat":
+        pt = (z.value(m, p[0]), z.value(m, p[1]))
+        ob = (z.value(m, o[0]), z.value(m, o[1]))
+        return "sat", (pt, ob)
+    return res, m
+
+
+def _cx(point: V, obs: Optional[V], failure: str) -> dict:
+    out = {"start": {"x": float(point[0]), "y": float(point[1])}, "failure": failure}
+    if obs is not None:
+        out["observations"] = [{"x": float(obs[0]), "y": float(obs[1])}]
+    return out
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0,
+          deadline: Optional[float] = None, cancel=None) -> dict:
+    """Decide every obligation of DESIGN §3 for ``strategy`` on ``task``.
+
+    ``deadline`` (a ``time.monotonic()`` value) and ``cancel`` (an event) stop
+    the check between obligations; whatever was not decided is UNKNOWN and
+    the strategy is not certified.  An internal error in a check is recorded
+    as UNKNOWN with its message, never raised, never certified.
+
+    Parameters
+    ----------
+    task : finemotion.core.task.Task
+    strategy : dict
+        The proto3 JSON form of ``finemotion.v1.Strategy``.
+    replay : callable, optional
+        ``replay(kind, level, region, point, observation) -> dict or None``:
+        tries to turn a failed check into a concrete failing execution
+        (a Counterexample dict).  Without a replay a failed check is UNKNOWN,
+        never REFUTED.
+    timeout : float
+        Time limit for each Z3 query (seconds).
+
+    Returns
+    -------
+    dict
+        The proto3 JSON form of ``finemotion.v1.Certificate``.
+    """
+    t_all = time.monotonic()
+    obligations: List[dict] = []
+    # Every strategy-supplied value is validated against the task first; if
+    # anything is out of bounds no obligation is decided (all UNKNOWN).
+    problems = validate_strategy(task, strategy)
+    if problems:
+        n_levels = len(strategy.get("levels", [])) if isinstance(strategy, dict) \
+            and isinstance(strategy.get("levels"), list) else 0
+        for path, reason in problems[:MAX_LISTED_PROBLEMS]:
+            obligations.append(_problem_entry(path, reason, n_levels, t_all))
+        if len(problems) > MAX_LISTED_PROBLEMS:
+            obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+                                      f"invalid strategy: {len(problems) - MAX_LISTED_PROBLEMS} more "
+                                      "invalid fields not listed"))
+        return _certificate(strategy, obligations, t_all)
+    levels = strategy.get("levels", [])
+    assumptions = strategy.get("assumptions", {})
+    # The strategy's own numbers (validated above) may only make the analysis
+    # more conservative: the cone is widened by at least MIN_WIDENING, and the
+    # stop threshold is the largest of the recorded one, the task's and each
+    # region's predicate (what the executor will actually use).
+    eta = max(float(assumptions.get("coneWidening", DEFAULT_WIDENING)), MIN_WIDENING)
+    stop_speed = max(float(assumptions.get("stopSpeedFraction", 0.0)), task.options.stop_speed_fraction)
+
+    def verdict_for(kind, level, region, point, obs, why, t0, method):
+        if replay is not None and point is not None:
+            cex = replay(kind, level, region, point, obs)
+            if cex:
+                obligations.append(_entry(kind, level, region, "REFUTED", "SIMULATION", t0, why, cex))
+                return
+        obligations.append(_entry(kind, level, region, "UNKNOWN", method, t0, why,
+                                  _cx(point, obs, why) if point is not None else None))
+
+    if not levels:
+        obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+                                  "strategy has no levels"))
+
+    def interrupt_check():
+        if cancel is not None and cancel.is_set():
+            raise _Interrupted("cancelled")
+        if deadline is not None and time.monotonic() > deadline:
+            raise _Interrupted("time limit reached")
+
+    try:
+        geo = Geometry(task)
+        ball = ball_polygon(Q(task.eps_c))
+        goal = convex_parts(task.goal)
+        _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, timeout,
+                      obligations, verdict_for, interrupt_check)
+    except _Interrupted as stop:
+        obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+                                  f"check stopped ({stop}); remaining obligations not decided"))
+    except Exception as err:  # a malformed witness or strategy must never crash the caller
+        obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+                                  f"checker error: {type(err).__name__}: {err}"))
+    return _certificate(strategy, obligations, t_all)
+
+
+def _certificate(strategy, obligations: List[dict], t_all: float) -> dict:
+    certified = bool(obligations) and all(o["verdict"] == "PROVED" for o in obligations)
+    try:
+        digest = strategy_hash(strategy)
+    except (TypeError, ValueError):  # not JSON-serializable: not a strategy the checker read
+        digest = ""
+    task_hash = strategy.get("taskHash", "") if isinstance(strategy, dict) else ""
+    return {
+        "formatVersion": FORMAT_VERSION,
+        "taskHash": task_hash if isinstance(task_hash, str) else "",
+        "strategyHash": digest,
+        "checkerVersion": CHECKER_VERSION,
+        "z3Version": z3.get_version_string(),
+        "obligations": obligations,
+        "certified": certified,
+        "seconds": time.monotonic() - t_all,
+    }
+
+
+def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, timeout,
+                  obligations, verdict_for, interrupt_check) -> None:
+    t_all = time.monotonic()
+    for li, lv in enumerate(levels):
+        interrupt_check()
+        level = int(lv.get("level", len(levels) - li))
+        grouped = [region_cells(r) for r in lv.get("cells", [])] or \
+            [[c] for c in region_cells(lv.get("subgoal", {}))]
+        cells = [c for g in grouped for c in g]
+        policy = lv.get("policy", [])
+        region_polys = [_areas(p.get("observation", [])) for p in policy]
+        bad_area = next((a for ps in region_polys for a in ps if not convex_ccw(a)), None)
+        if any(not convex_ccw(a) for a in _areas([x for r in lv.get("cells", []) for x in r.get("areas", [])])):
+            bad_area = []
+        bad_cell = next((g for k, g in cells if k == "area" and not convex_ccw(g)), None)
+        if bad_area is not None or bad_cell is not None:  # also areas with holes
+            obligations.append(_entry("POLICY_TOTALITY", level, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+                                      "areas must be convex counter-clockwise polygons"))
+            continue
+        all_policy = [a for ps in region_polys for a in ps]
+        dil = [dilated(c, ball) for c in cells] if task.eps_c > 0 else []
+        # Recognition also covers the executor's boundary tolerance (see recognition_ball).
+        rec_ball = recognition_ball(Q(task.eps_c), ball)
+        rec_dil = dil if rec_ball is ball else ([dilated(c, rec_ball) for c in cells] if task.eps_c > 0 else [])
+        # Coverage: start ∩ F ⊆ R^L (exact clipping: start minus C-obstacles minus R^L).
+        if li == 0:
+            t0 = time.monotonic()
+            rest = uncovered(convex_parts(task.start),
+                             [c for c, _ in geo.pieces] + [g for k, g in cells if k == "area"])
+            if rest is None:
+                obligations.append(_entry("COVERAGE", level, -1, "PROVED", "EXACT_RATIONAL", t0,
+                                          "start ∩ F lies in the top subgoal"))
+            else:
+                pt = _centroid(rest)
+                verdict_for("COVERAGE", level, -1, pt, pt,
+                            f"start point {fmt(pt)} lies outside the top subgoal", t0, "EXACT_RATIONAL")
+        # Totality: every possible observation lies in a policy region.
+        t0 = time.monotonic()
+        if task.eps_c > 0:
+            gap = None
+            index = _BoxIndex(all_policy)
+            overlap = pairwise_disjoint(all_policy, index)
+            for k, (c, d) in enumerate(zip(cells, dil)):
+                if k % 8 == 0:
+                    interrupt_check()
+                if overlap is None and covered_by_partition(d, all_policy, index):
+                    continue
+                rest = uncovered([d], all_policy)
+                if rest is not None:
+                    gap = (_sample_point([c]), _centroid(rest))
+                    break
+            res, info = ("unsat", None) if gap is None else ("sat", gap)
+            method = "EXACT_RATIONAL"
+        else:
+            res, info = _z3_outside(geo, cells, all_policy, ball=ball, free_only=False, timeout=timeout)
+            method = "Z3_LRA"
+        if res == "unsat":
+            obligations.append(_entry("POLICY_TOTALITY", level, -1, "PROVED", method, t0,
+                                      f"R^{level} ⊕ B(ε_c) lies in the policy regions"))
+        elif res == "sat":
+            verdict_for("POLICY_TOTALITY", level, -1, info[0], info[1],
+                        f"an observation near {fmt(info[1])} of a state near {fmt(info[0])} "
+                        f"is in no policy region", t0, method)
+        else:
+            obligations.append(_entry("POLICY_TOTALITY", level, -1, "UNKNOWN", method, t0, f"z3: {info}"))
+        # Target of this level's motions.
+        if li + 1 < len(levels):
+            nxt = levels[li + 1]
+            target = [c for r in nxt.get("cells", []) for c in region_cells(r)] or \
+                region_cells(nxt.get("subgoal", {}))
+            target_goal = None
+        else:
+            target, target_goal = [], goal
+        for ri, pol in enumerate(policy):
+            interrupt_check()
+            listed = set(int(i) for i in pol.get("consistentCells", []))
+            mine = [c for i in sorted(listed) if 0 <= i < len(grouped) for c in grouped[i]]
+            others = [c for i, g in enumerate(grouped) if i not in listed for c in g]
+            # Recognition: cells not listed are out of sensing range of the region.
+            t0 = time.monotonic()
+            if task.eps_c > 0:
+                others_i = [i for i in range(len(cells)) if cells[i] not in mine]
+                near = _BoxIndex([rec_dil[i] for i in others_i])
+                hit = next((cells[others_i[k]] for a in region_polys[ri] for k in near.near_box(a)
+                            if closed_meet(rec_dil[others_i[k]], a)), None)
+                res, info = ("unsat", None) if hit is None else ("sat", (_sample_point([hit]), None))
+            else:
+                res, info = _z3_inside_any(geo, others, region_polys[ri], rec_ball, timeout)
+            if res == "unsat":
+                obligations.append(_entry("RECOGNITION", level, ri, "PROVED",
+                                          "EXACT_RATIONAL" if task.eps_c > 0 else "Z3_LRA", t0,
+                                          "every cell the observation allows was checked"))
+            elif res == "sat":
+                verdict_for("RECOGNITION", level, ri, info[0], info[1],
+                            f"a state near {fmt(info[0])} can be observed in this region but was not checked",
+                            t0, "EXACT_RATIONAL" if task.eps_c > 0 else "Z3_LRA")
+            else:
+                obligations.append(_entry("RECOGNITION", level, ri, "UNKNOWN", "Z3_LRA", t0, f"z3: {info}"))
+            t0 = time.monotonic()
+            if pol.get("done"):
+                res, info = _z3_outside(geo, mine, goal, ball=None, free_only=True, timeout=timeout)
+                ok = res == "unsat"
+                kind_detail = "every consistent cell lies in the goal" if ok else \
+                    (f"{fmt(info[0])} is consistent but not in the goal" if res == "sat" else f"z3: {info}")
+                if ok:
+                    obligations.append(_entry("TERMINATION", level, ri, "PROVED", "Z3_LRA", t0, kind_detail))
+                else:
+                    verdict_for("TERMINATION", level, ri, info[0] if res == "sat" else None,
+                                None, kind_detail, t0, "Z3_LRA")
+                continue
+            pred = pol.get("predicate", {})
+            if pred.get("kind") not in STICK_KINDS:
+                obligations.append(_entry("TERMINATION", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0,
+                                          f"predicate {pred.get('kind')} is not supported by the checker"))
+                continue
+            try:
+                cone = cone_of(float(pol.get("direction", 0.0)), task.eps_v, eta)
+            except (ValueError, ArithmeticError) as err:
+                obligations.append(_entry("PRE_IMAGE", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0, str(err)))
+                obligations.append(_entry("TERMINATION", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0,
+                                          "depends on the pre-image obligation"))
+                continue
+            # The executor's threshold (its default when absent) counts if it is the largest.
+            region_stop = max(stop_speed, float(pred.get("speedThreshold", EXECUTOR_SPEED_THRESHOLD)))
+            wc = WitnessCheck(geo, cone, target, target_goal,
+                              pol.get("witness", {}).get("pieces", []), region_stop)
+            ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, timeout) \
+                and wc.run(interrupt_check)
+            why = "; ".join(wc.problems[:3]) if wc.problems else "strategy carries no witness"
+            if ok:
+                obligations.append(_entry("PRE_IMAGE", level, ri, "PROVED", "EXACT_RATIONAL", t0,
+                                          f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, "
+                                          f"{len(wc.corners)} corners; ranks decrease"))
+                obligations.append(_entry("TERMINATION", level, ri, "PROVED", "EXACT_RATIONAL", t0,
+                                          "the motion stops (ranks), only in the next subgoal; "
+                                          "the stick predicate then fires (settle time within "
+                                          "the task's)"))
+            else:
+                sample = _sample_point(mine)
+                verdict_for("PRE_IMAGE", level, ri, sample, None, why, t0, "EXACT_RATIONAL")
+                obligations.append(_entry("TERMINATION", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0,
+                                          "depends on the pre-image obligation"))
+
+
+def _z3_inside_any(geo, cells, polys, ball, timeout):
+    """A point of some cell whose observation can fall in one of ``polys``."""
+    if not cells or not polys:
+        return "unsat", None
+    z = LRA(timeout)
+    p = (z.real("px"), z.real("py"))
+    b = (z.real("bx"), z.real("by"))
+    z.s.add(z.z3.Or(*[z.in_cell(p, c, f"u{k}") for k, c in enumerate(cells)]))
+    z.s.add(z.inside(b, ball) if len(ball) >= 3 else z.z3.And(b[0] == 0, b[1] == 0))
+    o = (p[0] + b[0], p[1] + b[1])
+    z.s.add(z.z3.Or(*[z.inside(o, poly) for poly in polys]))
+    res, m = z.check()
+    if res == "sat":
+        return "sat", ((z.value(m, p[0]), z.value(m, p[1])),
+                       (z.value(m, p[0]) + z.value(m, b[0]), z.value(m, p[1]) + z.value(m, b[1])))
+    return res, m
+
+
+def dilated(cell, ball: List[V]) -> List[V]:
+    """cell ⊕ ball, exactly (a convex polygon)."""
+    kind, g = cell
+    pts = [g] if kind == "corner" else list(g)
+    return hull(add(p, b) for p in pts for b in ball)
+
+
+def _centroid(pts: Sequence[V]) -> V:
+    return scale(sum_points(pts), Q(1, len(pts)))
+
+
+def sum_points(pts: Sequence[V]) -> V:
+    out = (Q(0), Q(0))
+    for p in pts:
+        out = add(out, p)
+    return out
+
+
+def _sample_point(cells) -> Optional[V]:
+    for kind, g in cells:
+        if kind == "corner":
+            return g
+        if kind == "interval":
+            return scale(add(g[0], g[1]), Q(1, 2))
+        return scale(add(g[0], g[1 if len(g) < 3 else 2]), Q(1, 2))
+    return None
+
+
+def strategy_hash(strategy: dict) -> str:
+    """SHA-256 of the strategy's canonical JSON, without its witnesses."""
+    return hashlib.sha256(json.dumps(strategy, sort_keys=True, separators=(",", ":")).encode()).hexdigest()

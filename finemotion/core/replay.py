@@ -1,0 +1,626 @@
+"""Turn a failed certificate check into a concrete failing execution.
+
+:func:`finemotion.core.certify.check` proves obligations with local checks; when a
+check fails it asks a ``replay(kind, level, region, point, observation)``
+callable for a counterexample, and only a counterexample makes the verdict
+REFUTED.  :func:`make_replay` builds that callable: a bounded, deterministic
+search for a closed-loop execution of the strategy that really fails in the
+independent simulator (:mod:`finemotion.core.simulate`).
+
+An execution is a start point in start ∩ F, one error history per motion
+and one observed position per decision (the start, and the end of every
+motion).  The search is adversarial in all three:
+
+* **starts**: the given point when it is a start point, else the start
+  point nearest to it; then random points of the start region (its
+  vertices and boundary included) — first of the obligation's own cells at
+  the top level, then of the whole region.  They matter most when the
+  point is not a start point or the obligation lies below the top level:
+  the obligation then concerns states reached by earlier motions, and only
+  an execution from a real start shows that such a state is reachable;
+* **sensing**: at every decision the observation is chosen from the disc of
+  radius ε_c around the true position so as to reach every distinct
+  decision the executor can take there: an observation in no policy region
+  (a fault), one in each policy region (computed by intersecting the disc
+  with the regions), the given observation (or the point of the disc
+  nearest to it) at the obligation's level, and points on the ε_c circle;
+* **control**: histories constant at ±ε_v and 0, switching between ±ε_v at
+  several periods and in both phases, random walks and bang-bang switching
+  (seeded, hence replayable).
+
+Every failure found is re-run from its counterexample alone by
+:func:`replay_counterexample` before it is returned.  A failure is what
+``simulate_strategy`` counts as one: a fault of the executor (an
+observation in no policy region), a motion that escapes the workspace or
+never stops, or "done" outside the goal.  Budget: at most ``budget_runs``
+motion simulations per call, the confirming re-run included; motions
+already simulated in an earlier call of the same replay are reused free.
+
+A counterexample is the proto3 JSON form of ``finemotion.v1.Counterexample``.
+Its ``errorHistory`` holds the error (radians) each motion starts with, which
+is the whole history for a constant one; the exact history of every motion
+is also written at the end of ``failure`` as ``histories: h1 h2 …`` with
+``h`` one of ``const(e)``, ``switch(a,b/period)``, ``walk(seed/sigma)``,
+``bang(seed/dwell)``, so that the execution can be replayed exactly.
+Observations are kept strictly inside the ε_c disc (by a relative 1e-9).
+
+Pure: no I/O.  The executor class is passed in (``executor_factory``, e.g.
+``finemotion.executor.Executor``) so that ``solver`` does not import ``clients``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import zlib
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+import shapely
+from shapely.geometry import Point as ShPoint, Polygon
+from shapely.ops import nearest_points, unary_union
+
+from .closedloop import GOAL_TOL, sample_starts
+from .frame import Frame, scale_counterexample
+from .geometry import FreeSpace, build_free_space
+from .simulate import DamperWorld, bang_bang, constant, random_walk, simulate_motion, switching
+from .task import Task
+
+#: Integration step of every simulated motion (as in ``simulate_strategy``).
+DT = 0.01
+#: Observations stay this relative amount inside the ε_c disc.
+OBS_SHRINK = 1.0 - 1e-9
+#: A start point may lie this far outside start ∩ F (rounding of exact points).
+START_TOL = 1e-9
+#: Directions on the ε_c circle tried at every decision.
+CIRCLE_DIRECTIONS = 8
+#: Most points kept in a counterexample's path.
+MAX_PATH_POINTS = 400
+
+Vec = Tuple[float, float]
+Spec = Tuple  # ("const", e) | ("switch", a, b, period) | ("walk", seed, sigma) | ("bang", seed, dwell)
+
+
+# ---------------------------------------------------------------------------
+# Error histories as replayable specifications
+# ---------------------------------------------------------------------------
+
+def history_of(spec: Spec, eps_v: float):
+    """A fresh error history for ``spec``."""
+    kind = spec[0]
+    if kind == "const":
+        return constant(spec[1])
+    if kind == "switch":
+        return switching([spec[1], spec[2]], spec[3])
+    if kind == "walk":
+        return random_walk(int(spec[1]), eps_v, spec[2])
+    if kind == "bang":
+        return bang_bang(int(spec[1]), eps_v, spec[2])
+    raise ValueError(f"unknown history {spec!r}")
+
+
+def describe(spec: Spec) -> str:
+    kind = spec[0]
+    if kind == "const":
+        return f"const({spec[1]!r})"
+    if kind == "switch":
+        return f"switch({spec[1]!r},{spec[2]!r}/{spec[3]!r})"
+    return f"{kind}({int(spec[1])}/{spec[2]!r})"
+
+
+_SPEC_RE = re.compile(r"^(const|switch|walk|bang)\((.*)\)$")
+
+
+def parse_spec(text: str) -> Spec:
+    m = _SPEC_RE.match(text.strip())
+    if not m:
+        raise ValueError(f"not a history: {text!r}")
+    kind, body = m.groups()
+    if kind == "const":
+        return ("const", float(body))
+    head, tail = body.split("/")
+    if kind == "switch":
+        a, b = head.split(",")
+        return ("switch", float(a), float(b), float(tail))
+    return (kind, int(head), float(tail))
+
+
+def first_value(spec: Spec, eps_v: float) -> float:
+    return float(np.clip(float(history_of(spec, eps_v)(0.0)), -abs(eps_v), abs(eps_v)))
+
+
+def history_family(eps_v: float, rng: np.random.Generator, stage: int) -> List[Spec]:
+    """Histories tried for one motion: stage 0 constants, 1 adds switching, 2 adds random ones."""
+    e = abs(float(eps_v))
+    out: List[Spec] = [("const", e), ("const", -e), ("const", 0.0)]
+    if stage >= 1:
+        out += [("const", e / 2), ("const", -e / 2)]
+        for period in (0.1, 0.5, 2.0, 0.25, 1.0):
+            out += [("switch", e, -e, period), ("switch", -e, e, period)]
+    if stage >= 2:
+        for i in range(8):
+            seed = int(rng.integers(2 ** 31))
+            if i % 2 == 0:
+                out.append(("walk", seed, e * float(rng.uniform(0.5, 4.0))))
+            else:
+                out.append(("bang", seed, float(np.exp(rng.uniform(math.log(0.03), math.log(1.0))))))
+    return out
+
+
+# ---------------------------------------------------------------------------
+# The execution model shared by the search and the replay
+# ---------------------------------------------------------------------------
+
+class _Exhausted(Exception):
+    pass
+
+
+@dataclass(frozen=True)
+class _Decision:
+    kind: str                  # "command", "done" or "fault"
+    theta: float = 0.0
+    threshold: float = 0.05
+    settle: float = 0.2
+    reason: str = ""
+
+    @property
+    def key(self):
+        return (self.kind, self.theta, self.threshold, self.settle) if self.kind == "command" else (self.kind,)
+
+
+class _Context:
+    """Task, strategy and simulator state shared by one search or replay."""
+
+    def __init__(self, task: Task, strategy: dict, space: Optional[FreeSpace], executor_factory: Callable):
+        self.task = task
+        self.strategy = strategy
+        self.factory = executor_factory
+        self.space = space or build_free_space(task)
+        self.world = DamperWorld(self.space)
+        self.levels = list(strategy.get("levels", []))
+        self.goal = Polygon(task.goal).buffer(GOAL_TOL)
+        shapely.prepare(self.goal)
+        self.start_region = Polygon(task.start).intersection(self.space.region)
+        assumptions = strategy.get("assumptions", {})
+        self.speed = float(assumptions.get("nominalSpeed", 1.0)) or 1.0
+        self.default_pred = (float(assumptions.get("stopSpeedFraction", task.options.stop_speed_fraction)),
+                             float(assumptions.get("settleTime", task.options.settle_time)))
+        self.max_motions = len(self.levels) + 1
+        self.sims = 0
+        self._motions: Dict[tuple, object] = {}
+        self._regions: Dict[int, tuple] = {}
+
+    # -- the executor, as a function of the observations ------------------------
+
+    def decide(self, observations: Sequence[Vec]) -> _Decision:
+        """The executor's decision after ``observations`` (start, then one per ended motion)."""
+        ex = self.factory(self.strategy, nominal_speed=self.speed)
+        try:
+            d = ex.start(tuple(observations[0]))
+        except Exception as err:  # noqa: BLE001 - any refusal of the start observation is a fault
+            return _Decision("fault", reason=f"fault at start: {err}")
+        dec = self._as_decision(ex, "command" if d is not None else "done", d, "")
+        for obs in observations[1:]:
+            if dec.kind != "command":
+                break
+            step = ex.step(tuple(obs), (0.0, 0.0), DT)
+            guard = 0
+            while step.kind == "continue" and guard < 100_000:
+                step = ex.step(tuple(obs), (0.0, 0.0), DT)
+                guard += 1
+            dec = self._as_decision(ex, step.kind, step.direction, step.reason)
+        return dec
+
+    def _as_decision(self, ex, kind, direction, reason) -> _Decision:
+        if kind != "command":
+            return _Decision(kind if kind in ("done", "fault") else "fault", reason=reason or kind)
+        region = getattr(ex, "_region", None) or {}
+        pred = region.get("predicate", {})
+        thr = float(pred.get("speedThreshold", self.default_pred[0]))
+        settle = float(pred.get("settleTime", self.default_pred[1]))
+        return _Decision("command", math.atan2(direction[1], direction[0]), thr, settle)
+
+    # -- motions ----------------------------------------------------------------
+
+    def motion(self, p: Vec, dec: _Decision, spec: Spec, budget: Optional[int]):
+        key = (p, dec.theta, dec.threshold, dec.settle, spec)
+        hit = self._motions.get(key)
+        if hit is not None:
+            return hit
+        if budget is not None and self.sims >= budget:
+            raise _Exhausted()
+        self.sims += 1
+        out = simulate_motion(self.world, p, dec.theta, self.task.eps_v, history_of(spec, self.task.eps_v),
+                              speed=self.speed, dt=DT, stop_speed_fraction=dec.threshold,
+                              settle_time=dec.settle)
+        self._motions[key] = out
+        return out
+
+    def in_goal(self, p: Vec) -> bool:
+        return bool(self.goal.covers(ShPoint(p)))
+
+    def is_start(self, p: Vec) -> bool:
+        return bool(self.start_region.distance(ShPoint(p)) <= START_TOL)
+
+    # -- observation candidates ---------------------------------------------------
+
+    def _level_regions(self, li: int):
+        if li not in self._regions:
+            regions, done_before = [], []
+            for k, pol in enumerate(self.levels[li].get("policy", [])):
+                polys = []
+                for a in pol.get("observation", []):
+                    ext = [(float(q.get("x", 0.0)), float(q.get("y", 0.0)))
+                           for q in a.get("exterior", {}).get("points", [])]
+                    holes = [[(float(q.get("x", 0.0)), float(q.get("y", 0.0))) for q in h.get("points", [])]
+                             for h in a.get("holes", [])]
+                    if len(ext) >= 3:
+                        polys.append(Polygon(ext, holes).buffer(0))
+                geom = unary_union(polys) if polys else Polygon()
+                # The executor takes the first region that holds the observation.
+                eff = geom.difference(unary_union(done_before)) if done_before else geom
+                done_before.append(geom)
+                regions.append((k, eff))
+            union = unary_union([g for _, g in regions]) if regions else Polygon()
+            for _, g in regions:
+                shapely.prepare(g)
+            self._regions[li] = (regions, union)
+        return self._regions[li]
+
+    def predicted_region(self, q: Vec, li: int) -> int:
+        """The policy region of level index ``li`` holding ``q`` (-1: none), by shapely.
+
+        Only used to skip observations the executor would treat alike; the
+        decision itself always comes from the executor.
+        """
+        if li >= len(self.levels):
+            return -2
+        regions, _ = self._level_regions(li)
+        pt = ShPoint(q)
+        for k, geom in regions:
+            if not geom.is_empty and geom.covers(pt):
+                return k
+        return -1
+
+    def observation_candidates(self, p: Vec, li: int, hint: Optional[Vec]) -> List[Vec]:
+        """Observations of the true position ``p`` (all within ε_c) reaching every distinct decision."""
+        eps = float(self.task.eps_c)
+        out: List[Vec] = []
+        if hint is not None:
+            out.append(_toward(p, hint, eps * OBS_SHRINK))
+        out.append(p)
+        if eps <= 0 or li >= len(self.levels):
+            return out
+        r = eps * OBS_SHRINK
+        disc = ShPoint(p).buffer(r, quad_segs=8)  # inscribed polygon: inside the disc
+        regions, union = self._level_regions(li)
+        gap = disc.difference(union)
+        out.extend(_representatives(gap))
+        for _, geom in regions:
+            if geom.is_empty or not geom.intersects(disc):
+                continue
+            out.extend(_representatives(disc.intersection(geom)))
+        for j in range(CIRCLE_DIRECTIONS):
+            a = 2 * math.pi * (j + 0.5) / CIRCLE_DIRECTIONS
+            out.append((p[0] + r * math.cos(a), p[1] + r * math.sin(a)))
+        return [q for q in out if math.hypot(q[0] - p[0], q[1] - p[1]) <= eps]
+
+
+def _toward(p: Vec, q: Vec, r: float) -> Vec:
+    d = math.hypot(q[0] - p[0], q[1] - p[1])
+    if d <= r:
+        return (float(q[0]), float(q[1]))
+    return (p[0] + (q[0] - p[0]) * r / d, p[1] + (q[1] - p[1]) * r / d)
+
+
+def _representatives(geom, most: int = 3) -> List[Vec]:
+    if geom is None or geom.is_empty:
+        return []
+    parts = [g for g in getattr(geom, "geoms", [geom]) if not g.is_empty]
+    parts.sort(key=lambda g: -g.area)
+    out = []
+    for g in parts[:most]:
+        q = g.point_on_surface() if g.area > 0 else g.representative_point()
+        out.append((float(q.x), float(q.y)))
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Running one fixed execution
+# ---------------------------------------------------------------------------
+
+def _run(ctx: _Context, start: Vec, observations: Sequence[Vec], specs: Sequence[Spec]):
+    """Run exactly this execution; returns (failure reason or None, path, observations used)."""
+    obs = [tuple(map(float, o)) for o in observations]
+    p = (float(start[0]), float(start[1]))
+    path = [p]
+    used = [obs[0] if obs else p]
+    dec = ctx.decide(used)
+    n = 0
+    while dec.kind == "command":
+        if n >= ctx.max_motions or n >= len(specs):
+            return ("too many motions" if n >= ctx.max_motions else "incomplete"), path, used
+        out = ctx.motion(p, dec, specs[n], None)
+        n += 1
+        path.extend((float(x), float(y)) for x, y in out.path[1:])
+        p = (float(out.position[0]), float(out.position[1]))
+        if out.status != "stopped":
+            return f"motion {n} {out.status} at {_fmt(p)}", path, used
+        used.append(obs[n] if n < len(obs) else p)
+        dec = ctx.decide(used)
+    if dec.kind == "fault":
+        return f"executor fault after {n} motion(s): {dec.reason}", path, used
+    if not ctx.in_goal(p):
+        return f"done outside the goal at {_fmt(p)} after {n} motion(s)", path, used
+    return None, path, used
+
+
+def _fmt(p: Vec) -> str:
+    return f"({p[0]:.6g}, {p[1]:.6g})"
+
+
+def _counterexample(ctx: _Context, start: Vec, observations: Sequence[Vec], specs: Sequence[Spec],
+                    reason: str, path: Sequence[Vec]) -> dict:
+    if len(path) > MAX_PATH_POINTS:
+        stride = math.ceil(len(path) / MAX_PATH_POINTS)
+        path = list(path[::stride]) + [path[-1]]
+    eps_v = ctx.task.eps_v
+    return {
+        "start": {"x": float(start[0]), "y": float(start[1])},
+        "errorHistory": [first_value(s, eps_v) for s in specs],
+        "observations": [{"x": float(o[0]), "y": float(o[1])} for o in observations],
+        "failure": f"{reason}; histories: " + " ".join(describe(s) for s in specs),
+        "path": [{"x": float(x), "y": float(y)} for x, y in path],
+    }
+
+
+def replay_counterexample(task: Task, strategy: dict, cex: dict, executor_factory: Callable, *,
+                          space: Optional[FreeSpace] = None) -> bool:
+    """Re-run exactly the execution ``cex`` describes; True if it fails.
+
+    The execution must be legitimate: the start in start ∩ F, every
+    observation within ε_c of the true position, every error within ±ε_v.
+    A counterexample that is not (or that does not fail) gives False.
+    """
+    if not cex or "start" not in cex:
+        return False
+    frame = Frame.of(task)
+    if not frame.identity:  # replayed in the task's frame (finemotion.core.frame), like the planning
+        return replay_counterexample(frame.task_in(task), frame.strategy_in(strategy),
+                                     scale_counterexample(cex, 1.0 / frame.unit), executor_factory)
+    ctx = _Context(task, strategy, space, executor_factory)
+    start = (float(cex["start"].get("x", 0.0)), float(cex["start"].get("y", 0.0)))
+    if not ctx.is_start(start):
+        return False
+    errors = [float(e) for e in cex.get("errorHistory", [])]
+    m = re.search(r"histories:((?: \S+)*)\s*$", cex.get("failure", ""))
+    if m and m.group(1).strip():
+        specs = [parse_spec(s) for s in m.group(1).split()]
+    else:
+        specs = [("const", e) for e in errors]
+    if len(errors) not in (0, len(specs)):
+        return False
+    eps_v = abs(float(task.eps_v))
+    for s, e in zip(specs, errors or [None] * len(specs)):
+        if s[0] in ("const", "switch") and any(abs(v) > eps_v * (1 + 1e-12) for v in s[1:3 if s[0] == "switch" else 2]):
+            return False
+        if e is not None and abs(first_value(s, eps_v) - e) > 1e-12:
+            return False
+    observations = [(float(o.get("x", 0.0)), float(o.get("y", 0.0))) for o in cex.get("observations", [])]
+    reason, path, used = _run(ctx, start, observations, specs)
+    if reason in (None, "incomplete"):
+        return False
+    # Every observation must have been a possible one.
+    positions = _decision_positions(ctx, start, used, specs)
+    if positions is None:
+        return False
+    return all(math.hypot(o[0] - q[0], o[1] - q[1]) <= task.eps_c for o, q in zip(used, positions))
+
+
+def _decision_positions(ctx: _Context, start: Vec, used: Sequence[Vec], specs: Sequence[Spec]):
+    """True positions at each decision of the execution (re-derived from the cached motions)."""
+    p = (float(start[0]), float(start[1]))
+    out = [p]
+    for n in range(1, len(used)):
+        dec = ctx.decide(used[:n])
+        if dec.kind != "command":
+            return None
+        o = ctx.motion(p, dec, specs[n - 1], None)
+        p = (float(o.position[0]), float(o.position[1]))
+        out.append(p)
+    return out
+
+
+# ---------------------------------------------------------------------------
+# The search
+# ---------------------------------------------------------------------------
+
+def make_replay(task: Task, strategy: dict, space: Optional[FreeSpace] = None, *,
+                executor_factory: Callable, seed: int = 0, budget_runs: int = 400) -> Callable:
+    """A ``replay(kind, level, region, point, observation)`` for :func:`finemotion.core.certify.check`.
+
+    ``point`` (a state the failed check points at; may be None) and
+    ``observation`` (an observation of it, or None) guide the search;
+    ``level`` and ``region`` say which policy region's motion to try first.
+    Each call simulates at most ``budget_runs`` motions and returns the
+    first failing execution as a Counterexample dict, or None.
+    """
+    frame = Frame.of(task)
+    if not frame.identity:  # searched in the task's frame (finemotion.core.frame), like the planning
+        inner = make_replay(frame.task_in(task), frame.strategy_in(strategy),
+                            executor_factory=executor_factory, seed=seed, budget_runs=budget_runs)
+
+        def in_frame(p):
+            v = _vec(p)
+            return None if v is None else (frame.to_frame(v[0]), frame.to_frame(v[1]))
+
+        def replay_scaled(kind, level, region, point, observation) -> Optional[dict]:
+            cex = inner(kind, level, region, in_frame(point), in_frame(observation))
+            return None if cex is None else scale_counterexample(cex, frame.unit)
+
+        return replay_scaled
+    ctx = _Context(task, strategy, space, executor_factory)
+
+    def replay(kind, level, region, point, observation) -> Optional[dict]:
+        if not ctx.levels or ctx.start_region.is_empty:
+            return None
+        ctx.sims = 0  # the budget counts this call's new simulations (earlier ones are cached)
+        salt = zlib.crc32(f"{kind}/{int(level)}/{int(region)}".encode())
+        rng = np.random.default_rng([int(seed), salt])
+        return _search(ctx, kind, int(level), int(region), _vec(point), _vec(observation), rng, budget_runs)
+
+    return replay
+
+
+def _vec(p) -> Optional[Vec]:
+    if p is None:
+        return None
+    if isinstance(p, dict):
+        return (float(p.get("x", 0.0)), float(p.get("y", 0.0)))
+    return (float(p[0]), float(p[1]))
+
+
+def _search(ctx: _Context, kind, level: int, region: int, point: Optional[Vec], hint: Optional[Vec],
+            rng: np.random.Generator, budget: int) -> Optional[dict]:
+    levels = ctx.levels
+    numbers = [int(lv.get("level", len(levels) - i)) for i, lv in enumerate(levels)]
+    target_li = numbers.index(level) if level in numbers else None
+    target_theta = None
+    if target_li is not None and 0 <= region < len(levels[target_li].get("policy", [])):
+        pol = levels[target_li]["policy"][region]
+        if not pol.get("done"):
+            target_theta = float(pol.get("direction", 0.0))
+
+    # Starts: the given point (or the nearest start point), then random ones.
+    primary: List[Vec] = []
+    point_is_start = point is not None and ctx.is_start(point)
+    if point_is_start:
+        primary.append(point)
+    elif point is not None:
+        near = nearest_points(ctx.start_region, ShPoint(point))[0]
+        primary.append((float(near.x), float(near.y)))
+    # Random starts: the obligation's own top-level cells first (the states
+    # its motion is claimed for), then the whole start region.  They are
+    # needed when the point is no start point or the obligation lies below
+    # the top level (it concerns reachable states); otherwise they only run
+    # once the given point is exhausted.
+    others: List[Vec] = []
+    own = _own_start_area(ctx, target_li, region)
+    if own is not None and not own.is_empty and own.area > 0:
+        others.extend(sample_starts(own, 12, rng))
+    others.extend(sample_starts(ctx.start_region, 24, rng))
+    hint_li = target_li if hint is not None else None
+
+    found: List[dict] = []
+
+    def on_failure(start, obs, specs, reason, path):
+        # Confirm by an independent re-run (fresh simulator caches); its
+        # motions count against the budget too.
+        if ctx.sims + len(specs) > budget:
+            raise _Exhausted()
+        ctx.sims += len(specs)
+        cex = _counterexample(ctx, start, obs, specs, reason, path)
+        if replay_counterexample(ctx.task, ctx.strategy, cex, ctx.factory, space=ctx.space):
+            found.append(cex)
+            return True
+        return False
+
+    def explore(start, obs, specs, p, path, stage, cap):
+        li = len(specs)  # the executor's level index at this decision
+        hint_here = hint if (hint_li is not None and li == hint_li) else None
+        branches = []
+        seen = set()
+        classes = set()
+        for o in ctx.observation_candidates(p, li, hint_here):
+            cls = ctx.predicted_region(o, li)
+            if cls in classes:
+                continue  # the executor would (very likely) decide the same
+            classes.add(cls)
+            dec = ctx.decide(obs + [o])
+            if dec.key in seen:
+                continue
+            seen.add(dec.key)
+            branches.append((o, dec))
+        # Failing decisions first, then the obligation's own command.
+        branches.sort(key=lambda b: (b[1].kind == "command",
+                                     not (target_li == li and b[1].kind == "command"
+                                          and target_theta is not None and abs(b[1].theta - target_theta) < 1e-12)))
+        for o, dec in branches:
+            o_seq = obs + [o]
+            if dec.kind == "fault":
+                if on_failure(start, o_seq, specs, f"executor fault after {li} motion(s): {dec.reason}", path):
+                    return True
+                continue
+            if dec.kind == "done":
+                if not ctx.in_goal(p) and on_failure(
+                        start, o_seq, specs, f"done outside the goal at {_fmt(p)} after {li} motion(s)", path):
+                    return True
+                continue
+            if li >= ctx.max_motions:
+                if on_failure(start, o_seq, specs, "too many motions", path):
+                    return True
+                continue
+            fam = history_family(ctx.task.eps_v, rng, stage)
+            if stage >= 2:
+                fam = [fam[int(rng.integers(len(fam)))]]
+            for spec in fam:
+                out = ctx.motion(p, dec, spec, cap)
+                q = (float(out.position[0]), float(out.position[1]))
+                new_path = path + [(float(x), float(y)) for x, y in out.path[1:]]
+                if out.status != "stopped":
+                    if on_failure(start, o_seq, specs + [spec], f"motion {li + 1} {out.status} at {_fmt(q)}",
+                                  new_path):
+                        return True
+                    continue
+                if explore(start, o_seq, specs + [spec], q, new_path, stage, cap):
+                    return True
+        return False
+
+    def attempt(starts, stage, cap):
+        for s in starts:
+            try:
+                if explore(s, [], [], s, [s], stage, cap):
+                    return True
+            except _Exhausted:
+                return False
+        return False
+
+    # Stage 0 (constant histories) and 1 (with switching) from the given point;
+    # stage 0 from the random starts; then random executions until the budget is spent.
+    # A confirmation re-run needs up to max_motions motions: keep them in reserve.
+    room = max(0, budget - ctx.max_motions)
+    plan = [(primary, 0, room), (primary, 1, int(0.5 * room)),
+            (others, 0, int(0.85 * room)), (others[:6], 1, int(0.9 * room))]
+    for starts, stage, cap in plan:
+        if starts and ctx.sims < cap and attempt(starts, stage, cap):
+            return found[0]
+    pool = primary + others
+    tries = 0
+    while pool and ctx.sims < room and tries < 4 * budget:
+        tries += 1
+        s = pool[int(rng.integers(len(pool)))]
+        if attempt([s], 2, room):
+            return found[0]
+    return None
+
+
+def _own_start_area(ctx: _Context, li: Optional[int], region: int):
+    """The top-level cells an obligation's region is claimed for, as a shapely geometry."""
+    if li != 0 or not ctx.levels:
+        return None
+    lv = ctx.levels[0]
+    policy = lv.get("policy", [])
+    if not 0 <= region < len(policy):
+        return None
+    cells = lv.get("cells", [])
+    polys = []
+    for i in policy[region].get("consistentCells", []):
+        if 0 <= int(i) < len(cells):
+            for a in cells[int(i)].get("areas", []):
+                pts = [(float(q.get("x", 0.0)), float(q.get("y", 0.0))) for q in a.get("exterior", {}).get("points", [])]
+                if len(pts) >= 3:
+                    polys.append(Polygon(pts).buffer(0))
+    if not polys:
+        return None
+    return unary_union(polys).intersection(ctx.start_region)

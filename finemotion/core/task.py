@@ -1,0 +1,72 @@
+"""The task model used by the solver core.
+
+A :class:`Task` is the plain, immutable counterpart of the proto message
+``finemotion.v1.Task`` (DESIGN §2).  The solver never sees protobuf or JSON:
+``finemotion.taskmodel.task_from_proto`` converts a *validated* message into a
+:class:`Task`.  All lengths are in the user's unit, angles in radians.
+
+Preconditions (enforced by validation, assumed here): polygons are simple,
+non-degenerate and finite; ``0 <= eps_c``; ``0 <= eps_v < pi/2``;
+``friction >= 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional, Tuple
+
+Point = Tuple[float, float]
+Ring = Tuple[Point, ...]
+
+#: Default planning limits (DESIGN §2 ``options``); every option has one.
+DEFAULT_MAX_MOTIONS = 3
+DEFAULT_DIRECTIONS = 72
+DEFAULT_TIME_LIMIT_SECONDS = 60.0
+#: The executor calls a motion stopped when the observed speed stays below
+#: this fraction of the nominal speed for ``DEFAULT_SETTLE_TIME`` (DESIGN §1,
+#: "sliding speed and stopped").  The planner counts every place where the
+#: slowest cone-consistent slide can fall below it as a place the motion may end.
+DEFAULT_STOP_SPEED_FRACTION = 0.05
+DEFAULT_SETTLE_TIME = 0.2
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A polygonal obstacle (a C-obstacle when the robot is a point)."""
+
+    points: Ring
+    friction: float
+
+
+@dataclass(frozen=True)
+class Options:
+    """Planning limits with documented defaults."""
+
+    max_motions: int = DEFAULT_MAX_MOTIONS
+    directions: int = DEFAULT_DIRECTIONS
+    time_limit_seconds: float = DEFAULT_TIME_LIMIT_SECONDS
+    stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION
+    settle_time: float = DEFAULT_SETTLE_TIME
+    min_margin: float = 0.0
+
+
+@dataclass(frozen=True)
+class Task:
+    """A fine-motion task (DESIGN §2).
+
+    ``robot`` is ``None`` for a point robot, in which case ``obstacles`` are
+    already C-obstacles.  ``workspace`` is ``(xmin, ymin, xmax, ymax)`` and
+    bounds the robot's reference point; leaving it is failure.
+    """
+
+    name: str
+    robot: Optional[Ring]
+    obstacles: Tuple[Obstacle, ...]
+    workspace: Tuple[float, float, float, float]
+    start: Ring
+    goal: Ring
+    eps_c: float
+    eps_v: float
+    friction: float
+    options: Options = field(default_factory=Options)
+    description: str = ""

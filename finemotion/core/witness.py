@@ -1,0 +1,302 @@
+"""Untrusted builder of inductive witnesses for the certificate checker.
+
+For a policy region with command θ this builds the per-direction cell
+complex (:mod:`finemotion.core.projection`), marks the cells where stopping is
+allowed (those inside the next subgoal), computes the strong backprojection
+and keeps the cells reachable from the region's consistent cells, each with
+its rank (the position of its component in the condensation: every
+successor has a smaller rank).  Coordinates are then made exact: points on a
+C-obstacle vertex or edge are snapped onto it in rational arithmetic, so
+that the checker's exact tests see the walls the pieces lie on.
+
+Nothing here is trusted: :func:`finemotion.core.certify.check` verifies every piece.
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction as Q
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Point as ShPoint, Polygon
+from shapely.ops import unary_union
+
+from . import certify as cert
+from .geometry import FreeSpace, GEOM_TOL
+from .projection import EDGE, FACE, VERTEX, backproject, build_complex, point_key, reachable
+from .task import Task
+
+SNAP_TOL = 1e-8
+
+
+class Snapper:
+    """Maps float points to exact points on the task's exact C-obstacles."""
+
+    def __init__(self, geo: cert.Geometry, extra_polys: Sequence[Sequence[cert.V]] = ()):
+        self.geo = geo
+        polys = [poly for poly, _ in geo.pieces] + [list(p) for p in extra_polys]
+        # The C-obstacles' own vertices come first: a cell's vertex can sit
+        # within SNAP_TOL of a vertex of F without being one (a start piece cut
+        # by the planner's F, rounded to SNAP_GRID), and snapping onto it would
+        # move the corner off the exact walls.
+        own = sorted({v for poly, _ in geo.pieces for v in poly})
+        self._own_vertices = len(own)
+        self.vertices = own + sorted({v for poly in polys for v in poly} - set(own))
+        self.edges = [(poly[i], poly[(i + 1) % len(poly)]) for poly in polys for i in range(len(poly))
+                      if len(poly) >= 2]
+        xmin, ymin, xmax, ymax = geo.box
+        self.box_lines = [((xmin, ymin), (xmax, ymin)), ((xmax, ymin), (xmax, ymax)),
+                          ((xmax, ymax), (xmin, ymax)), ((xmin, ymax), (xmin, ymin))]
+        self.cache: Dict[Tuple[float, float], cert.V] = {}
+        # Float copies, only to find candidates; the snapped point is exact.
+        self._vf = np.array([(float(v[0]), float(v[1])) for v in self.vertices], float).reshape(-1, 2)
+        self._segs = [(a, b) for a, b in self.edges + self.box_lines]
+        ef = np.array([(float(a[0]), float(a[1]), float(b[0]), float(b[1])) for a, b in self._segs],
+                      float).reshape(-1, 4)
+        self._ea, self._ed = ef[:, :2], ef[:, 2:] - ef[:, :2]
+        self._el2 = np.einsum("ij,ij->i", self._ed, self._ed)
+
+    def with_cells(self, cells) -> "Snapper":
+        """A snapper that also snaps onto the given cells' vertices and edges
+        (so that pieces meet a start cell's boundary exactly, leaving no sliver)."""
+        extra = [g for k, g in cells if k == "area"] + [list(g) for k, g in cells if k == "interval"]
+        return Snapper(self.geo, extra) if extra else self
+
+    def __call__(self, p) -> cert.V:
+        key = (float(p[0]), float(p[1]))
+        hit = self.cache.get(key)
+        if hit is not None:
+            return hit
+        x, y = key
+        near = np.flatnonzero((np.abs(self._vf[:, 0] - x) <= SNAP_TOL) & (np.abs(self._vf[:, 1] - y) <= SNAP_TOL))
+        if len(near):
+            # An own vertex if there is one, else a cell's; the nearest of those.
+            group = near[near < self._own_vertices] if (near < self._own_vertices).any() else near
+            d2 = (self._vf[group, 0] - x) ** 2 + (self._vf[group, 1] - y) ** 2
+            v = self.vertices[int(group[int(np.argmin(d2))])]
+            self.cache[key] = v
+            return v
+        exact = (Q(x), Q(y))
+        rx, ry = x - self._ea[:, 0], y - self._ea[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = (rx * self._ed[:, 0] + ry * self._ed[:, 1]) / self._el2
+            dist = np.abs(rx * self._ed[:, 1] - ry * self._ed[:, 0]) / np.sqrt(self._el2)
+        ok = np.flatnonzero((self._el2 > 0) & (u >= -1e-9) & (u <= 1 + 1e-9) & (dist <= SNAP_TOL))
+        if len(ok):
+            a, b = self._segs[int(ok[0])]
+            t = cert.sub(b, a)
+            uq = cert.dot(cert.sub(exact, a), t) / cert.dot(t, t)
+            exact = cert.add(a, cert.scale(t, uq))
+        self.cache[key] = exact
+        return exact
+
+
+class PlaceSnapper:
+    """Moves terminal places from the planner's free space onto the task's exact C-surfaces.
+
+    The planner's F is rounded to ``geometry.SNAP_GRID`` while the checker
+    works on the exact C-obstacles, so an interval or vertex of F as the
+    planner has it can lie up to about 1e-9 off the wall the robot really
+    rests on — and the checker then (rightly) finds the motion stopping
+    outside the stated subgoal.  Each place is snapped onto the exact wall
+    (rationals: on a slanted wall the points are rarely doubles) and the
+    result is verified exactly: a corner must be a vertex of F, an interval
+    a C-surface.  Anything else is left as it was.  Untrusted like the rest
+    of this module: the checker re-derives every fact.
+    """
+
+    def __init__(self, task: Task):
+        self.geo = cert.Geometry(task)
+        self.snap = Snapper(self.geo)
+        self._corners: Dict[Tuple[float, float], cert.V] = {}
+        self._intervals: Dict[tuple, tuple] = {}
+        self._index = cert._BoxIndex([poly for poly, _ in self.geo.pieces])
+
+    def _near(self, pts) -> cert.Geometry:
+        """The exact geometry restricted to the C-obstacle pieces whose boxes meet ``pts``'
+        box: the same answers from ``wall`` and ``corner`` there (only pieces touching
+        the segment or point enter them), much faster on many-edged tasks."""
+        return cert.Geometry(self.geo.task, [self.geo.pieces[i] for i in sorted(self._index.near_box(pts))])
+
+    def corner(self, p) -> cert.V:
+        """The exact vertex of F at p, or p itself (exactly) when there is none."""
+        key = (float(p[0]), float(p[1]))
+        if key not in self._corners:
+            e = self.snap(key)
+            self._corners[key] = e if self._near([e]).corner(e) is not None else cert.qv(key)
+        return self._corners[key]
+
+    def interval(self, a, b):
+        """("interval", (a, b)) with exact ends on the exact wall, or ("corner", p)
+        when it collapses to a point; the given ends (exactly) when neither fits."""
+        key = ((float(a[0]), float(a[1])), (float(b[0]), float(b[1])))
+        if key not in self._intervals:
+            self._intervals[key] = self._interval(*key)
+        return self._intervals[key]
+
+    def _interval(self, a, b):
+        ea, eb = self.snap(a), self.snap(b)
+        if ea == eb:  # a sliver between the rounded and the exact end of a wall
+            return "corner", ea
+        local = self._near([ea, eb])
+        if local.wall(ea, eb) is None and local.wall(eb, ea) is None:
+            return "interval", (cert.qv(a), cert.qv(b))
+        return "interval", (ea, eb)
+
+
+def _qs(v: cert.V) -> dict:
+    return {"x": str(v[0]), "y": str(v[1])}
+
+
+def _edge_splits(space: FreeSpace, points) -> Dict[int, List[float]]:
+    edges = [e for ring in space.rings for e in ring]
+    out: Dict[int, List[float]] = {}
+    for p in points:
+        for k, e in enumerate(edges):
+            ax, ay = e.a
+            dx, dy = e.b[0] - ax, e.b[1] - ay
+            L2 = dx * dx + dy * dy
+            u = ((p[0] - ax) * dx + (p[1] - ay) * dy) / L2
+            if 1e-12 < u < 1 - 1e-12 and abs((p[0] - ax) * dy - (p[1] - ay) * dx) / math.sqrt(L2) <= GEOM_TOL:
+                out.setdefault(k, []).append(u)
+    return out
+
+
+def _outline(polys) -> List[Tuple[float, float]]:
+    """Vertices of the union of the state areas: its shadow edges are what matters."""
+    if not polys:
+        return []
+    u = unary_union(polys)
+    out = []
+    for poly in getattr(u, "geoms", [u]):
+        for ring in [poly.exterior, *poly.interiors]:
+            out.extend(list(ring.coords)[:-1])
+    return out
+
+
+def _cell_geom(kind: str, g):
+    if kind == "corner":
+        return ShPoint(float(g[0]), float(g[1]))
+    if kind == "interval":
+        return LineString([(float(g[0][0]), float(g[0][1])), (float(g[1][0]), float(g[1][1]))])
+    return Polygon([(float(x), float(y)) for x, y in g])
+
+
+def build_witness(task: Task, space: FreeSpace, theta: float, states, target, goal_polygon,
+                  *, eta: float, stop_speed_fraction: float, snapper: Snapper) -> Optional[dict]:
+    """Witness dict for one policy region, or None if its motion is not provable this way.
+
+    ``states`` and ``target`` are lists of checker cells ("interval", (p, q)),
+    ("corner", p), ("area", pts); ``goal_polygon`` (shapely) replaces
+    ``target`` on the last level.
+    """
+    geoms = [_cell_geom(k, g) for k, g in states]
+    snapper = snapper.with_cells(states)
+    tgeoms = [_cell_geom(k, g) for k, g in target]
+    points = []
+    for k, g in list(states) + list(target):
+        if k == "corner":
+            points.append((float(g[0]), float(g[1])))
+        elif k == "interval":
+            points.extend((float(p[0]), float(p[1])) for p in g)
+        else:
+            points.extend((float(p[0]), float(p[1])) for p in g)
+    cx = build_complex(space, theta, task.eps_v, goal_polygon, eta=eta,
+                       stop_speed_fraction=stop_speed_fraction,
+                       splits=_edge_splits(space, points),
+                       point_sources=_outline([g for (k, _), g in zip(states, geoms) if k == "area"]))
+    target_geom = goal_polygon.buffer(GEOM_TOL) if goal_polygon is not None else \
+        unary_union([g.buffer(GEOM_TOL) for g in tgeoms]) if tgeoms else Polygon()
+    shapely.prepare(target_geom)
+    for c in cx.cells:
+        c.in_goal = c.kind != FACE and target_geom.covers(c.geom)
+    pre = backproject(cx)
+    start = set()
+    for (kind, _), g in zip(states, geoms):
+        hits = cx.locate(g)
+        if kind != "area":
+            # The complex is built on the planner's F (rounded to SNAP_GRID)
+            # while the states lie on the exact walls: also take the 1-D and
+            # 0-D cells that lie within SNAP_TOL of the state.
+            tube = g.buffer(SNAP_TOL)
+            near = cx.tree.query(tube, predicate="intersects")
+            hits = sorted({h for h in hits if cx.cells[h].kind != FACE}
+                          | {int(h) for h in near if cx.cells[h].kind != FACE and tube.covers(cx.cells[h].geom)})
+        else:
+            # A point on a one-way face boundary moves into the downstream
+            # cell, which the graph reaches anyway; the checker verifies it.
+            # A wall piece that meets the area only at a vertex of F holds
+            # no state but that vertex, whose own cell is a hit.
+            vertices = {point_key(cx.cells[h].geom.coords[0]) for h in hits if cx.cells[h].kind == VERTEX}
+            hits = [h for h in hits if _holds_states(cx.cells[h], g, vertices)]
+        start.update(hits)
+    seen = reachable(cx, start)
+    if not seen or not all(pre.strong[v] for v in seen):
+        return None
+    pieces = []
+    for v in seen:
+        c = cx.cells[v]
+        rank = cx.scc_of[v]
+        if c.kind == FACE:
+            ring = list(shapely.orient_polygons(c.geom, exterior_cw=False).exterior.coords)[:-1]
+            pts = [snapper(p) for p in ring]
+            dedup = [p for i, p in enumerate(pts) if p != pts[i - 1]]
+            if len(dedup) < 3 or cert.area2(dedup) <= 0:
+                continue  # collapsed by snapping: nothing left to cover
+            pieces.append({"rank": rank, "points": [_qs(p) for p in dedup]})
+        elif c.kind == EDGE:
+            p, q = c.geom.coords
+            a, b = snapper(p), snapper(q)
+            if a == b:
+                continue
+            pieces.append({"rank": rank, "points": [_qs(a), _qs(b)]})
+        else:
+            pieces.append({"rank": rank, "points": [_qs(snapper(c.geom.coords[0]))]})
+    return {"pieces": pieces}
+
+
+def _holds_states(cell, area, vertices) -> bool:
+    """Whether a complex cell that meets a state area holds states of its own."""
+    if cell.kind == FACE:
+        return cell.geom.intersection(area).area > 1e-12
+    if cell.kind == EDGE:
+        meet = cell.geom.intersection(area)
+        pts = [point_key(tuple(q)) for q in shapely.get_coordinates(meet).tolist()]
+        return meet.length > 0 or not pts or not all(q in vertices for q in pts)
+    return True
+
+
+def attach_witnesses(task: Task, strategy: dict, space: FreeSpace) -> int:
+    """Add a witness to every commanded policy region of ``strategy``; returns how many failed."""
+    geo = cert.Geometry(task)
+    snapper = Snapper(geo)
+    assumptions = strategy.get("assumptions", {})
+    eta = float(assumptions.get("coneWidening", 1e-4))
+    stop = float(assumptions.get("stopSpeedFraction", task.options.stop_speed_fraction))
+    levels = strategy.get("levels", [])
+    failed = 0
+    def level_cells(lv):
+        # Same fallback as the checker: without a cells list, one cell per subgoal piece.
+        return [cert.region_cells(r) for r in lv.get("cells", [])] or \
+            [[c] for c in cert.region_cells(lv.get("subgoal", {}))]
+
+    for li, lv in enumerate(levels):
+        grouped = level_cells(lv)
+        if li + 1 < len(levels):
+            target = [c for g in level_cells(levels[li + 1]) for c in g]
+            goal_polygon = None
+        else:
+            target, goal_polygon = [], Polygon(task.goal)
+        for pol in lv.get("policy", []):
+            if pol.get("done"):
+                continue
+            states = [c for i in pol.get("consistentCells", []) if 0 <= i < len(grouped) for c in grouped[i]]
+            w = build_witness(task, space, float(pol.get("direction", 0.0)), states, target, goal_polygon,
+                              eta=eta, stop_speed_fraction=stop, snapper=snapper)
+            if w is None:
+                failed += 1
+            else:
+                pol["witness"] = w
+    return failed

@@ -1,0 +1,213 @@
+"""Service configuration, size limits and request validation.
+
+Validation of a task is :func:`finemotion.taskmodel.validate_task`; this module
+adds what is specific to the service: which violations are *limits* (answered
+with RESOURCE_EXHAUSTED and the limit's name rather than INVALID_ARGUMENT),
+the fields of the requests around the task, and a structural check of a
+strategy sent by a client.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import List, Optional
+
+from finemotion.v1 import strategy_pb2, task_pb2
+from finemotion.core.strategylimits import StrategyLimits
+from finemotion.taskmodel import FieldViolation, Limits
+
+from .errors import LimitViolation
+
+
+def _default_workers() -> int:
+    return max(1, min(8, os.cpu_count() or 1))
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """Everything that bounds what one server does.
+
+    Attributes
+    ----------
+    workers : int
+        Requests computed at the same time (the planning worker pool).
+    max_queued_requests : int
+        Requests admitted to wait for a worker; beyond workers + this many
+        pending requests a new one is refused with RESOURCE_EXHAUSTED.
+    max_message_bytes : int
+        Largest request message: a larger one is INVALID_ARGUMENT naming the
+        limit.  The transport itself refuses messages over
+        ``transport_message_bytes`` (gRPC's own RESOURCE_EXHAUSTED).
+    max_simulation_runs : int
+        Upper bound of ``SimulateStrategyRequest.runs``.
+    limits : finemotion.taskmodel.Limits
+        Size limits of tasks (vertices, obstacles, directions, motions, time).
+    strategy_limits : finemotion.core.strategylimits.StrategyLimits
+        Size limits of strategies sent to VerifyStrategy and SimulateStrategy.
+    request_memory_bytes : int
+        Per-request memory budget: the address-space limit (``RLIMIT_AS``)
+        of the worker process that computes the request (default 4 GiB;
+        0 for none).  A request that needs more fails with
+        RESOURCE_EXHAUSTED naming this budget; other requests are unaffected.
+    extra_rpcs : int
+        gRPC threads on top of the pool's capacity for planning calls whose
+        request is still arriving (the health service has its own threads).
+    max_concurrent_streams : int
+        Concurrent calls per client connection (HTTP/2
+        SETTINGS_MAX_CONCURRENT_STREAMS); more wait on the client's side.
+    max_request_seconds : float
+        The server's own bound on one request, from its arrival, whatever
+        the client's deadline (default 900 s: the largest task time limit,
+        600 s, plus the certificate check); past it the worker is killed and
+        the request answered DEADLINE_EXCEEDED naming this limit.
+    request_arrival_seconds : float
+        Time a planning call's request message may take to arrive once the
+        call has started; a call still waiting for it then is cancelled.
+    health_threads : int
+        Threads of the health and reflection services (never shared with
+        planning calls, so health checks are answered while planning is
+        saturated).
+    shutdown_grace_seconds : float
+        On SIGTERM: time given to running requests before they are stopped
+        (worker killed, answered UNAVAILABLE).
+    drain_seconds : float
+        On SIGTERM: time the server keeps answering NOT_SERVING to health
+        checks (so that load balancers stop routing to it) before it stops
+        accepting requests.
+    """
+
+    workers: int = field(default_factory=_default_workers)
+    max_queued_requests: int = 64
+    max_message_bytes: int = 16 * 1024 * 1024
+    max_simulation_runs: int = 10_000
+    limits: Limits = Limits()
+    strategy_limits: StrategyLimits = StrategyLimits()
+    request_memory_bytes: int = 4 * 2 ** 30
+    extra_rpcs: int = 32
+    max_concurrent_streams: int = 32
+    max_request_seconds: float = 900.0
+    request_arrival_seconds: float = 10.0
+    health_threads: int = 8
+    shutdown_grace_seconds: float = 10.0
+    drain_seconds: float = 0.0
+
+    @property
+    def planning_threads(self) -> int:
+        """gRPC threads for planning calls: every admitted request holds one."""
+        return self.workers + self.max_queued_requests + self.extra_rpcs
+
+    @property
+    def transport_message_bytes(self) -> int:
+        """The transport's hard cap on a message (above ``max_message_bytes``,
+        so that the service itself answers oversized requests)."""
+        return self.max_message_bytes + max(1024 * 1024, self.max_message_bytes)
+
+
+def format_bytes(n: int) -> str:
+    """``4 GiB``, ``512 MiB``, ``3.5 MiB``: a byte count for messages."""
+    for unit, size in (("GiB", 2 ** 30), ("MiB", 2 ** 20), ("KiB", 2 ** 10)):
+        if n >= size:
+            value = n / size
+            return f"{value:.0f} {unit}" if value == int(value) else f"{value:.1f} {unit}"
+    return f"{n} bytes"
+
+
+def parse_bytes(text: str) -> int:
+    """``4G``, ``512M``, ``64k``, ``1000`` (bytes): a byte count from the command line."""
+    t = text.strip().upper().removesuffix("B").removesuffix("I")
+    scale = {"K": 2 ** 10, "M": 2 ** 20, "G": 2 ** 30, "T": 2 ** 40}
+    factor = 1
+    if t and t[-1] in scale:
+        factor, t = scale[t[-1]], t[:-1]
+    value = float(t)
+    if not value >= 0 or value == float("inf"):
+        raise ValueError(f"not a byte count: {text!r}")
+    return int(value * factor)
+
+
+def task_limit_violations(msg: task_pb2.Task, limits: Limits) -> List[LimitViolation]:
+    """The limits a task exceeds, as (limit name, field, description).
+
+    Only "too large" is a limit; a malformed value (a negative number of
+    directions, say) is a plain invalid argument and is not listed here.
+    """
+    out: List[LimitViolation] = []
+
+    def exceeds(limit: str, subject: str, what: str, value, bound) -> None:
+        out.append((limit, subject, f"{what} {value:g} exceeds the limit {limit} = {bound:g}"))
+
+    polygons = [("start.points", msg.start.points), ("goal.points", msg.goal.points)]
+    if msg.HasField("robot"):
+        polygons.append(("robot.points", msg.robot.points))
+    if len(msg.obstacles) > limits.max_obstacles:
+        exceeds("max_obstacles", "obstacles", "number of obstacles", len(msg.obstacles), limits.max_obstacles)
+    else:
+        polygons += [(f"obstacles[{i}].points", o.points) for i, o in enumerate(msg.obstacles)]
+    for path, points in polygons:
+        if len(points) > limits.max_vertices_per_polygon:
+            exceeds("max_vertices_per_polygon", path, "number of vertices", len(points),
+                    limits.max_vertices_per_polygon)
+    total = len(msg.start.points) + len(msg.goal.points) + len(msg.robot.points) + sum(
+        len(o.points) for o in msg.obstacles)
+    if total > limits.max_total_vertices:
+        exceeds("max_total_vertices", "task", "total number of vertices", total, limits.max_total_vertices)
+    o = msg.options
+    if o.max_motions > limits.max_motions:
+        exceeds("max_motions", "options.max_motions", "options.max_motions", o.max_motions, limits.max_motions)
+    if o.directions > limits.max_directions:
+        exceeds("max_directions", "options.directions", "options.directions", o.directions,
+                limits.max_directions)
+    if math.isfinite(o.time_limit_seconds) and o.time_limit_seconds > limits.max_time_limit_seconds:
+        exceeds("max_time_limit_seconds", "options.time_limit_seconds", "options.time_limit_seconds",
+                o.time_limit_seconds, limits.max_time_limit_seconds)
+    return out
+
+
+def _check_ring(path: str, ring: task_pb2.Polygon, out: List[FieldViolation]) -> None:
+    if len(ring.points) < 3:
+        out.append(FieldViolation(f"{path}.points", f"a polygon needs at least 3 points, got {len(ring.points)}"))
+    for i, p in enumerate(ring.points):
+        for axis in ("x", "y"):
+            value = getattr(p, axis)
+            if not math.isfinite(value):
+                out.append(FieldViolation(f"{path}.points[{i}].{axis}", f"not a finite number ({value})"))
+
+
+def _check_areas(path: str, areas, out: List[FieldViolation]) -> None:
+    for i, area in enumerate(areas):
+        _check_ring(f"{path}[{i}].exterior", area.exterior, out)
+        for j, hole in enumerate(area.holes):
+            _check_ring(f"{path}[{i}].holes[{j}]", hole, out)
+
+
+def validate_strategy(msg: Optional[strategy_pb2.Strategy], has_field: bool,
+                      path: str = "strategy") -> List[FieldViolation]:
+    """Structural problems of a strategy sent by a client.
+
+    This is not the certificate check: it only makes sure the executor and
+    the checker get something they can read (levels with policies, finite
+    directions, polygons with at least three finite vertices).
+    """
+    if not has_field:
+        return [FieldViolation(path, "required")]
+    out: List[FieldViolation] = []
+    if not msg.levels:
+        out.append(FieldViolation(f"{path}.levels", "a strategy needs at least one level"))
+    for li, level in enumerate(msg.levels):
+        lp = f"{path}.levels[{li}]"
+        if not level.policy:
+            out.append(FieldViolation(f"{lp}.policy", "a level needs at least one policy region"))
+        for ri, region in enumerate(level.policy):
+            rp = f"{lp}.policy[{ri}]"
+            _check_areas(f"{rp}.observation", region.observation, out)
+            if not region.done and not math.isfinite(region.direction):
+                out.append(FieldViolation(f"{rp}.direction", f"not a finite number ({region.direction})"))
+            pred = region.predicate
+            for name in ("speed_threshold", "settle_time", "max_duration"):
+                value = getattr(pred, name)
+                if not math.isfinite(value) or value < 0:
+                    out.append(FieldViolation(f"{rp}.predicate.{name}",
+                                              f"must be a finite number >= 0, got {value}"))
+    return out

@@ -1,0 +1,667 @@
+"""The ``finemotion.v1.PlannerService`` implementation.
+
+Every RPC goes through the same steps, each of which can end it with a
+status and exactly one log line:
+
+1. *arrival*: the handler starts when the call starts; a call whose
+   deadline has already passed is refused (DEADLINE_EXCEEDED), and so is
+   any call while the server shuts down (UNAVAILABLE).  The request message
+   must then arrive within ``ServiceConfig.request_arrival_seconds``, or the
+   call is cancelled: a half-sent request holds a thread for a bounded time.
+2. *decoding*: the handler reads the raw bytes itself, so that a message
+   over ``max_message_bytes``, undecodable bytes and unknown fields are
+   INVALID_ARGUMENT naming the problem (``google.rpc.BadRequest`` and
+   ``ErrorInfo``), not gRPC's generic INTERNAL.
+3. *validation* in the gRPC thread (cheap): task, strategy and their size
+   limits (INVALID_ARGUMENT).
+4. *admission* to the bounded :class:`~finemotion.service.pool.WorkerPool`
+   (RESOURCE_EXHAUSTED when ``workers + max_queued`` requests are in).
+5. *computation* in a killable child process (:mod:`finemotion.service.worker`) under
+   the per-request memory budget; the RPC's end (deadline, cancellation,
+   shutdown) kills the child at once.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+from concurrent import futures
+import logging
+import math
+import queue
+import threading
+import time
+from typing import Callable, Dict, List, Optional, Tuple
+
+import grpc
+from google.protobuf import message as pb_message
+from google.protobuf.descriptor import FieldDescriptor
+from google.protobuf.unknown_fields import UnknownFieldSet
+
+from finemotion.executor import UnsupportedStrategy, check_supported
+from finemotion.v1 import planner_pb2, task_pb2
+from finemotion.core.strategylimits import strategy_limit_violations
+from finemotion.taskmodel import FieldViolation, task_from_proto, validate_task
+
+from . import convert, worker
+from .errors import RequestError, invalid, over_limit, prefixed, unavailable_checker
+from .limits import ServiceConfig, format_bytes, task_limit_violations, validate_strategy
+from .pool import WorkerPool
+from .requestlog import RequestRecord, event
+
+SERVICE_NAME = planner_pb2.DESCRIPTOR.services_by_name["PlannerService"].full_name
+#: Runs of SimulateStrategy when the request leaves ``runs`` at 0.
+DEFAULT_SIMULATION_RUNS = 100
+CHECKER_MODULE = "finemotion.core.certify"
+#: A termination this close to the deadline is the deadline (the client's
+#: timer and the server's run a little apart).
+DEADLINE_SLACK_SECONDS = 0.25
+
+_DONE = object()
+_CANCELLED = object()
+_SHUTDOWN = object()
+
+#: Method name -> (request message class, server-streaming response).
+METHODS: Dict[str, Tuple[type, bool]] = {
+    "SynthesizeStrategy": (planner_pb2.SynthesizeStrategyRequest, True),
+    "ComputePreimage": (planner_pb2.ComputePreimageRequest, False),
+    "VerifyStrategy": (planner_pb2.VerifyStrategyRequest, False),
+    "SimulateStrategy": (planner_pb2.SimulateStrategyRequest, False),
+}
+
+
+#: What a unary handler returns when its RPC already ended (nobody reads it).
+EMPTY_RESPONSES = {
+    "ComputePreimage": planner_pb2.ComputePreimageResponse,
+    "VerifyStrategy": planner_pb2.VerifyStrategyResponse,
+    "SimulateStrategy": planner_pb2.SimulateStrategyResponse,
+}
+
+
+def _with_request_violations(bad: list, load):
+    """Run ``load()``; report the request's own field violations ``bad``
+    together with the task's (one INVALID_ARGUMENT listing all of them)."""
+    try:
+        result = load()
+    except RequestError as e:
+        if bad and e.code == grpc.StatusCode.INVALID_ARGUMENT:
+            raise RequestError(e.code, invalid(bad + e.violations).message, bad + e.violations, e.limits,
+                               e.reason, e.metadata) from None
+        raise
+    if bad:
+        raise invalid(bad)
+    return result
+
+
+class _Call:
+    """Per-RPC state: the log record, the cancellation event and an inbox.
+
+    The inbox receives progress reports from the worker, then ``_DONE``
+    when the job has finished; ``_CANCELLED`` arrives when the RPC ends
+    early (deadline, cancellation), ``_SHUTDOWN`` when the server's grace
+    period is over.
+    """
+
+    def __init__(self, method: str, context: grpc.ServicerContext, arrival_seconds: float,
+                 max_seconds: float = math.inf):
+        self.method = method
+        self.context = context
+        self.record = RequestRecord(method, context.peer() or "")
+        self.cancel = threading.Event()
+        self.inbox: "queue.Queue" = queue.Queue()
+        self.completed = False  # the handler produced its answer
+        self.shutdown_reason: Optional[str] = None
+        self.arrival_seconds = arrival_seconds
+        self.arrival_timed_out = False
+        self.receiving = False  # waiting for the request message
+        remaining = context.time_remaining()
+        self.expired_on_arrival = remaining is not None and remaining <= 0
+        self.deadline = None if remaining is None else time.monotonic() + remaining
+        #: The server's own bound (ServiceConfig.max_request_seconds).
+        self.max_seconds = max_seconds
+        self.server_deadline = time.monotonic() + max_seconds if math.isfinite(max_seconds) else None
+        if not context.add_callback(self._terminated):
+            self._terminated()
+
+    def _terminated(self) -> None:
+        if not self.completed:
+            # The RPC ended before the handler answered.
+            if self.shutdown_reason is not None:
+                self.record.set_code("UNAVAILABLE", self.shutdown_reason)
+            elif self.arrival_timed_out:
+                self.record.set_code("CANCELLED", f"the request message did not arrive within "
+                                                  f"{self.arrival_seconds:g} s (request_arrival_seconds)")
+            elif self.deadline is not None and time.monotonic() >= self.deadline - DEADLINE_SLACK_SECONDS:
+                self.record.set_code("DEADLINE_EXCEEDED", "client deadline exceeded")
+            elif self.receiving:
+                # gRPC does not tell the handler why; both look the same here.
+                self.record.set_code("CANCELLED", "the call ended before its request message arrived: "
+                                                  "cancelled by the client, or refused by the transport as "
+                                                  "larger than its limit (the client then saw "
+                                                  "RESOURCE_EXHAUSTED)")
+            else:
+                self.record.set_code("CANCELLED", "cancelled by the client")
+        self.cancel.set()
+        self.inbox.put(_CANCELLED)
+
+    def stop_for_shutdown(self, reason: str) -> None:
+        self.shutdown_reason = reason
+        self.inbox.put(_SHUTDOWN)
+        self.cancel.set()
+
+    def time_left(self) -> float:
+        return math.inf if self.deadline is None else self.deadline - time.monotonic()
+
+    def work_deadline(self) -> Optional[float]:
+        """When the work must stop: the client's deadline or the server's bound."""
+        ends = [t for t in (self.deadline, self.server_deadline) if t is not None]
+        return min(ends) if ends else None
+
+
+class ArrivalWatchdog:
+    """Cancels calls whose request message has not arrived in time (one thread)."""
+
+    def __init__(self):
+        self._lock = threading.Condition()
+        self._calls: Dict[_Call, float] = {}
+        self._thread: Optional[threading.Thread] = None
+
+    def watch(self, call: _Call) -> None:
+        if not math.isfinite(call.arrival_seconds):
+            return
+        with self._lock:
+            self._calls[call] = time.monotonic() + call.arrival_seconds
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, daemon=True, name="finemotion-arrival")
+                self._thread.start()
+            self._lock.notify()
+
+    def unwatch(self, call: _Call) -> None:
+        with self._lock:
+            self._calls.pop(call, None)
+
+    def _run(self) -> None:
+        while True:
+            with self._lock:
+                while not self._calls:
+                    self._lock.wait()
+                now = time.monotonic()
+                late = [c for c, t in self._calls.items() if t <= now]
+                for c in late:
+                    del self._calls[c]
+                wait = min(self._calls.values(), default=now + 1) - now
+            for c in late:
+                c.arrival_timed_out = True
+                c.context.cancel()
+            if not late:
+                with self._lock:
+                    self._lock.wait(timeout=max(0.01, min(wait, 1.0)))
+
+
+def unknown_field_paths(msg: pb_message.Message, path: str, out: List[FieldViolation], limit: int = 10) -> None:
+    """Field violations for every unknown field in ``msg`` (at most ``limit``)."""
+    if len(out) >= limit:
+        return
+    for f in UnknownFieldSet(msg):
+        if len(out) >= limit:
+            return
+        out.append(FieldViolation(path, f"unknown field number {f.field_number} "
+                                        f"(not in {msg.DESCRIPTOR.full_name})"))
+    for fd, value in msg.ListFields():
+        if fd.type != FieldDescriptor.TYPE_MESSAGE:
+            continue
+        sub = f"{path}.{fd.name}" if path else fd.name
+        if fd.message_type.GetOptions().map_entry:
+            vfd = fd.message_type.fields_by_name["value"]
+            if vfd.type == FieldDescriptor.TYPE_MESSAGE:
+                for k, v in value.items():
+                    unknown_field_paths(v, f"{sub}[{k!r}]", out, limit)
+        elif fd.is_repeated:
+            for i, v in enumerate(value):
+                unknown_field_paths(v, f"{sub}[{i}]", out, limit)
+        else:
+            unknown_field_paths(value, sub, out, limit)
+
+
+def _has_unknown_fields(msg: pb_message.Message) -> bool:
+    stripped = type(msg)()
+    stripped.CopyFrom(msg)
+    stripped.DiscardUnknownFields()
+    return stripped.ByteSize() != msg.ByteSize()
+
+
+def _checker_available(name: str) -> Optional[str]:
+    """None when the checker module ``name`` can be imported, else why not."""
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None:
+        return f"module {name} is not installed"
+    return None
+
+
+def _progress_message(item) -> planner_pb2.SynthesisProgress:
+    phase, level, cells, directions, elapsed, solver_time, message = item
+    return planner_pb2.SynthesisProgress(phase=phase, level=level, cells=cells, directions=directions,
+                                         elapsed_seconds=elapsed, solver_seconds=solver_time, message=message)
+
+
+class PlannerServicer:
+    """The four planner RPCs as raw-bytes handlers (see the module docstring)."""
+
+    def __init__(self, config: ServiceConfig, pool: WorkerPool):
+        self.config = config
+        self.limits = config.limits
+        self.strategy_limits = config.strategy_limits
+        self.pool = pool
+        self._lock = threading.Lock()
+        self._calls: set = set()
+        self._refusing: Optional[str] = None
+        self.watchdog = ArrivalWatchdog()
+
+    # ------------------------------------------------------------------
+    # Registration, lifecycle
+
+    def add_to_server(self, server: grpc.Server) -> None:
+        serialize = lambda m: m.SerializeToString()  # noqa: E731
+        handlers = {}
+        for name, (cls, streaming) in METHODS.items():
+            if streaming:
+                handlers[name] = grpc.stream_stream_rpc_method_handler(
+                    functools.partial(self._streaming, name, cls), request_deserializer=None,
+                    response_serializer=serialize)
+            else:
+                handlers[name] = grpc.stream_unary_rpc_method_handler(
+                    functools.partial(self._unary, name, cls), request_deserializer=None,
+                    response_serializer=serialize)
+        server.add_generic_rpc_handlers((grpc.method_handlers_generic_handler(SERVICE_NAME, handlers),))
+
+    @property
+    def active(self) -> int:
+        """RPCs of this service whose handler has not returned yet."""
+        with self._lock:
+            return len(self._calls)
+
+    def refuse_new(self, reason: str) -> None:
+        """From now on, answer new calls UNAVAILABLE with ``reason``."""
+        with self._lock:
+            self._refusing = reason
+
+    def stop_all(self, reason: str) -> int:
+        """End every running call with UNAVAILABLE ``reason`` (its worker is killed)."""
+        with self._lock:
+            calls = [c for c in self._calls if not c.completed]  # answered ones are just leaving
+        for call in calls:
+            call.stop_for_shutdown(reason)
+        return len(calls)
+
+    def _enter(self, method: str, context) -> _Call:
+        call = _Call(method, context, self.config.request_arrival_seconds, self.config.max_request_seconds)
+        with self._lock:
+            self._calls.add(call)
+            refusing = self._refusing
+        if call.expired_on_arrival:
+            call.record.set_code("DEADLINE_EXCEEDED", "the deadline had passed when the request arrived")
+        elif refusing is not None:
+            call.record.set_code("UNAVAILABLE", refusing)
+        return call
+
+    def _leave(self, call: _Call) -> None:
+        with self._lock:
+            self._calls.discard(call)
+        call.record.release()
+
+    # ------------------------------------------------------------------
+    # Arrival and decoding
+
+    def _receive(self, call: _Call, requests, cls):
+        """The decoded request, or None when the call ended before it arrived."""
+        if call.expired_on_arrival:
+            call.completed = True
+            raise RequestError(grpc.StatusCode.DEADLINE_EXCEEDED,
+                               "the deadline had passed when the request arrived", reason="DEADLINE_ON_ARRIVAL")
+        if call.record.code == "UNAVAILABLE":
+            raise RequestError(grpc.StatusCode.UNAVAILABLE, call.record.error or "the server is shutting down",
+                               reason="SHUTTING_DOWN")
+        self.watchdog.watch(call)
+        call.receiving = True
+        try:
+            data = next(requests)
+        except StopIteration:
+            if call.arrival_timed_out or call.cancel.is_set():
+                return None  # the stream ended because the call was cancelled (logged as such)
+            raise RequestError(grpc.StatusCode.INVALID_ARGUMENT, "the call ended without a request message",
+                               [FieldViolation("request", "missing")], reason="MISSING_REQUEST") from None
+        except grpc.RpcError:
+            return None  # cancelled (the termination callback logged why)
+        finally:
+            self.watchdog.unwatch(call)
+        call.receiving = False
+        call.record.extra["request_bytes"] = len(data)
+        limit = self.config.max_message_bytes
+        if len(data) > limit:
+            text = f"request of {len(data):,} bytes exceeds the limit max_message_bytes = {limit:,}"
+            raise over_limit([("max_message_bytes", "request", text)])
+        try:
+            msg = cls.FromString(data)
+        except pb_message.DecodeError as e:
+            call.record.task_hash = convert.bytes_hash(data)
+            raise RequestError(grpc.StatusCode.INVALID_ARGUMENT,
+                               f"the request is not a valid {cls.DESCRIPTOR.full_name} message: {e}",
+                               [FieldViolation("request", f"cannot be decoded as {cls.DESCRIPTOR.full_name}: {e}")],
+                               reason="UNDECODABLE_REQUEST") from None
+        if _has_unknown_fields(msg):
+            found: List[FieldViolation] = []
+            unknown_field_paths(msg, "", found)
+            if found:
+                found = [FieldViolation(v.field or "request", v.description) for v in found]
+                if msg.HasField("task") if "task" in cls.DESCRIPTOR.fields_by_name else False:
+                    call.record.task_hash = convert.request_task_hash(msg.task)
+                raise RequestError(grpc.StatusCode.INVALID_ARGUMENT,
+                                   invalid(found, "request has unknown fields").message, found,
+                                   reason="UNKNOWN_FIELDS")
+        return msg
+
+    # ------------------------------------------------------------------
+    # The handlers
+
+    def _fail(self, call: _Call, context, e: Exception):
+        call.completed = True
+        if isinstance(e, RequestError):
+            call.record.set_code(e.code.name, e.message)
+            context.abort_with_status(e.status())
+        call.record.set_code("INTERNAL", f"{type(e).__name__}: {e}")
+        event("internal_error", logging.ERROR, method=call.method, exc_info=(type(e), e, e.__traceback__))
+        context.abort(grpc.StatusCode.INTERNAL, f"internal error: {type(e).__name__}: {e}")
+
+    def _unary(self, method: str, cls, requests, context):
+        call = self._enter(method, context)
+        try:
+            request = self._receive(call, requests, cls)
+            if request is None:
+                return EMPTY_RESPONSES[method]()
+            response = getattr(self, "_" + method)(call, request)
+            if response is None:  # the RPC already ended; nobody reads this
+                return EMPTY_RESPONSES[method]()
+            call.completed = True
+            return response
+        except Exception as e:  # noqa: BLE001 - RequestError or a bug (INTERNAL)
+            self._fail(call, context, e)
+        finally:
+            call.cancel.set()
+            self._leave(call)
+
+    def _streaming(self, method: str, cls, requests, context):
+        call = self._enter(method, context)
+        try:
+            request = self._receive(call, requests, cls)
+            if request is not None:
+                yield from self._SynthesizeStrategy(call, request)
+        except Exception as e:  # noqa: BLE001
+            self._fail(call, context, e)
+        finally:
+            # Also reached when the stream is closed early: stop the work.
+            call.cancel.set()
+            self._leave(call)
+
+    # ------------------------------------------------------------------
+    # Shared plumbing
+
+    def _task(self, call: _Call, request, goal: Optional[task_pb2.Polygon] = None):
+        """Validate ``request.task`` (and a replacing goal) and convert it."""
+        if not request.HasField("task"):
+            raise invalid([FieldViolation("task", "required")])
+        msg = request.task
+        if goal is not None:
+            msg = task_pb2.Task()
+            msg.CopyFrom(request.task)
+            msg.goal.CopyFrom(goal)
+        rename = self._renamer(goal is not None)
+        limits = [(name, rename(subject), text) for name, subject, text in task_limit_violations(msg, self.limits)]
+        if limits:
+            call.record.task_hash = convert.request_task_hash(msg)
+            raise over_limit(limits)
+        violations = rename_all(validate_task(msg, self.limits), rename)
+        if violations:
+            call.record.task_hash = convert.request_task_hash(msg)
+            raise invalid(violations, "invalid task")
+        task = task_from_proto(msg, self.limits)
+        call.record.task_hash = convert.request_task_hash(msg, task)
+        return msg, task, rename
+
+    @staticmethod
+    def _renamer(goal_in_request: bool) -> Callable[[str], str]:
+        def rename(field: str) -> str:
+            if goal_in_request and (field == "goal" or field.startswith("goal.")):
+                return field
+            return prefixed([FieldViolation(field, "")], "task")[0].field
+        return rename
+
+    def _compute(self, call: _Call, kind: str, payload: dict, rename, on_progress=None):
+        """Run job ``kind`` in a worker process; the serialized answer, or None
+        if the RPC ended first.  Blocks until the worker has stopped."""
+        record = call.record
+        payload = dict(payload, deadline=call.work_deadline())
+        budget = self.config.request_memory_bytes
+
+        def job():
+            record.worker_start = time.monotonic()
+            try:
+                outcome = worker.run(kind, payload, memory_bytes=budget, cancel=call.cancel,
+                                     deadline=call.server_deadline,
+                                     on_message=(lambda item: call.inbox.put(item)) if on_progress else None)
+            except worker.WorkerFailed as e:
+                record.extra["worker_peak_rss_mib"] = round(e.peak_rss_bytes / 2 ** 20, 1)
+                record.extra["worker_error"] = f"{e.kind}: {e.message}"
+                raise
+            except BaseException as e:
+                record.extra["worker_error"] = f"{type(e).__name__}: {e}"
+                raise
+            else:
+                record.extra["worker_peak_rss_mib"] = round(outcome.peak_rss_bytes / 2 ** 20, 1)
+                if outcome.stopped:
+                    record.extra["worker_killed"] = True
+                return outcome
+            finally:
+                record.worker_end = time.monotonic()
+
+        future = self.pool.submit(job, call.cancel)
+        record.hold()
+        future.add_done_callback(lambda f: (record.release(), call.inbox.put(_DONE)))
+        while True:
+            item = call.inbox.get()
+            if item is _DONE or future.done():
+                break
+            if item is _SHUTDOWN or item is _CANCELLED:
+                # Not started yet: it never will.  Running: its worker is
+                # being killed; wait for it so that the request is answered
+                # (and logged) with its memory released.
+                if not future.cancel():
+                    futures.wait([future])
+                break
+            if on_progress is not None:
+                on_progress(item)
+        if call.shutdown_reason is not None:
+            raise RequestError(grpc.StatusCode.UNAVAILABLE, call.shutdown_reason, reason="SHUTTING_DOWN")
+        if future.cancelled():
+            return None
+        try:
+            outcome = future.result()
+        except worker.WorkerFailed as e:
+            raise self._worker_error(e, rename) from None
+        if outcome is not None and outcome.timed_out and not call.cancel.is_set():
+            text = (f"the request ran longer than the server's limit of {call.max_seconds:g} s per request "
+                    f"(ServiceConfig.max_request_seconds, --max-request-seconds)")
+            raise RequestError(grpc.StatusCode.DEADLINE_EXCEEDED, text,
+                               limits=[("max_request_seconds", "request", text)], reason="SERVER_TIME_LIMIT")
+        if outcome is None or outcome.stopped:
+            if call.shutdown_reason is not None:
+                raise RequestError(grpc.StatusCode.UNAVAILABLE, call.shutdown_reason, reason="SHUTTING_DOWN")
+            return None
+        return outcome.value
+
+    def _worker_error(self, e: "worker.WorkerFailed", rename) -> Exception:
+        if e.kind == "invalid":
+            return invalid(rename_all([FieldViolation(f, d) for f, d in e.payload], rename), "invalid task")
+        if e.kind == "memory":
+            budget = self.config.request_memory_bytes
+            text = (f"per-request memory budget of {format_bytes(budget)} (ServiceConfig.request_memory_bytes, "
+                    f"--request-memory) exceeded")
+            return RequestError(grpc.StatusCode.RESOURCE_EXHAUSTED, f"{text}: {e.message}",
+                                limits=[("request_memory_bytes", "request", text)],
+                                reason="MEMORY_BUDGET_EXCEEDED",
+                                metadata={"request_memory_bytes": str(budget)})
+        if e.kind == "crash":
+            return RuntimeError(e.message)
+        return RuntimeError(f"{e.message}\n{e.detail}" if e.detail else e.message)
+
+    def _strategy(self, call: _Call, request) -> dict:
+        if request.HasField("strategy"):
+            levels = request.strategy.levels
+            sl = self.strategy_limits
+            # Refuse the obviously oversized before converting the message.
+            quick = [("max_levels", "strategy.levels",
+                      f"number of levels {len(levels):,} exceeds the limit max_levels = {sl.max_levels:,}")] \
+                if len(levels) > sl.max_levels else []
+            quick += [("max_regions_per_level", f"strategy.levels[{i}].policy",
+                       f"number of policy regions {len(lv.policy):,} exceeds the limit "
+                       f"max_regions_per_level = {sl.max_regions_per_level:,}")
+                      for i, lv in enumerate(levels) if len(lv.policy) > sl.max_regions_per_level][:10]
+            if quick:
+                raise over_limit(quick)
+            strategy = convert.to_dict(request.strategy)
+            limits = strategy_limit_violations(strategy, sl)
+            if limits:
+                raise over_limit(limits)
+        violations = validate_strategy(request.strategy, request.HasField("strategy"))
+        if violations:
+            raise invalid(violations, "invalid strategy")
+        return strategy
+
+    def _task_and_strategy(self, call: _Call, request):
+        errors: List[FieldViolation] = []
+        limits: list = []
+        task = rename = strategy = None
+        for load in (lambda: self._task(call, request), lambda: self._strategy(call, request)):
+            try:
+                got = load()
+            except RequestError as e:
+                if e.code != grpc.StatusCode.INVALID_ARGUMENT:
+                    raise
+                errors.extend(e.violations)
+                limits.extend(e.limits)
+                continue
+            if isinstance(got, tuple):
+                _, task, rename = got
+            else:
+                strategy = got
+        if limits:
+            raise RequestError(grpc.StatusCode.INVALID_ARGUMENT, over_limit(limits).message, errors, limits,
+                               "LIMIT_EXCEEDED")
+        if errors:
+            raise invalid(errors)
+        return task, rename, strategy
+
+    # ------------------------------------------------------------------
+    # SynthesizeStrategy
+
+    def _SynthesizeStrategy(self, call: _Call, request):
+        _, task, rename = self._task(call, request)
+        payload = {"task": task, "seed": request.seed, "skip_certification": request.skip_certification,
+                   "checker": CHECKER_MODULE}
+        pending: "queue.SimpleQueue" = queue.SimpleQueue()
+        result: list = []
+        failure: list = []
+
+        def compute():
+            try:
+                result.append(self._compute(call, "synthesize", payload, rename, on_progress=pending.put))
+            except BaseException as e:  # noqa: BLE001 - handed to the handler thread
+                failure.append(e)
+            finally:
+                pending.put(_DONE)
+
+        # The handler thread yields progress while a helper waits for the worker.
+        helper = threading.Thread(target=compute, daemon=True, name="finemotion-relay")
+        helper.start()
+        while True:
+            item = pending.get()
+            if item is _DONE:
+                break
+            yield planner_pb2.SynthesizeStrategyResponse(progress=_progress_message(item))
+        helper.join()
+        if failure:
+            raise failure[0]
+        data = result[0] if result else None
+        if data is None:
+            return
+        response = planner_pb2.SynthesisResult.FromString(data)
+        call.record.result = convert.status_name(response.status)
+        call.completed = True
+        yield planner_pb2.SynthesizeStrategyResponse(result=response)
+
+    # ------------------------------------------------------------------
+    # ComputePreimage
+
+    def _ComputePreimage(self, call: _Call, request):
+        from finemotion.core.mechanics import wrap
+
+        goal = request.goal if request.HasField("goal") else None
+        bad = []
+        if not math.isfinite(request.direction):
+            bad.append(FieldViolation("direction", f"not a finite number ({request.direction})"))
+        _, task, rename = _with_request_violations(bad, lambda: self._task(call, request, goal))
+        data = self._compute(call, "preimage", {"task": task, "direction": wrap(request.direction)}, rename)
+        if data is None:
+            return None
+        response = planner_pb2.ComputePreimageResponse.FromString(data)
+        call.record.result = "covers_start" if response.covers_start else "does_not_cover_start"
+        return response
+
+    # ------------------------------------------------------------------
+    # VerifyStrategy
+
+    def _VerifyStrategy(self, call: _Call, request):
+        task, rename, strategy = self._task_and_strategy(call, request)
+        missing = _checker_available(CHECKER_MODULE)
+        if missing:
+            raise unavailable_checker(missing)
+        data = self._compute(call, "verify", {"task": task, "strategy": strategy, "checker": CHECKER_MODULE},
+                             rename)
+        if data is None:
+            return None
+        response = planner_pb2.VerifyStrategyResponse.FromString(data)
+        call.record.result = "certified" if response.certificate.certified else "not_certified"
+        return response
+
+    # ------------------------------------------------------------------
+    # SimulateStrategy
+
+    def _SimulateStrategy(self, call: _Call, request):
+        runs = request.runs or DEFAULT_SIMULATION_RUNS
+        bad = []
+        if runs < 0:
+            bad.append(FieldViolation("runs", f"must be positive (0 for the default {DEFAULT_SIMULATION_RUNS}), "
+                                              f"got {runs}"))
+        if request.seed < 0:
+            bad.append(FieldViolation("seed", f"must not be negative, got {request.seed}"))
+        if runs > self.config.max_simulation_runs:
+            text = f"runs {runs} exceeds the limit max_simulation_runs = {self.config.max_simulation_runs}"
+            raise over_limit([("max_simulation_runs", "runs", text)], bad)
+        task, rename, strategy = _with_request_violations(bad, lambda: self._task_and_strategy(call, request))
+        try:  # what the robot-side executor would refuse is the client's error, not ours
+            check_supported(strategy)
+        except UnsupportedStrategy as e:
+            raise invalid([FieldViolation(f"strategy.{e.field}", e.reason)], "strategy not executable") from None
+        data = self._compute(call, "simulate", {"task": task, "strategy": strategy, "runs": runs,
+                                                "seed": int(request.seed)}, rename)
+        if data is None:
+            return None
+        response = planner_pb2.SimulateStrategyResponse.FromString(data)
+        call.record.result = f"{response.successes}/{response.runs}"
+        return response
+
+
+def rename_all(violations, rename: Callable[[str], str]) -> List[FieldViolation]:
+    return [FieldViolation(rename(v.field), v.description) for v in violations]

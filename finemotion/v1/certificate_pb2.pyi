@@ -1,0 +1,100 @@
+from finemotion.v1 import task_pb2 as _task_pb2
+from google.protobuf.internal import containers as _containers
+from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
+from google.protobuf import descriptor as _descriptor
+from google.protobuf import message as _message
+from collections.abc import Iterable as _Iterable, Mapping as _Mapping
+from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
+
+DESCRIPTOR: _descriptor.FileDescriptor
+
+class ObligationKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    OBLIGATION_KIND_UNSPECIFIED: _ClassVar[ObligationKind]
+    OBLIGATION_KIND_COVERAGE: _ClassVar[ObligationKind]
+    OBLIGATION_KIND_POLICY_TOTALITY: _ClassVar[ObligationKind]
+    OBLIGATION_KIND_PRE_IMAGE: _ClassVar[ObligationKind]
+    OBLIGATION_KIND_TERMINATION: _ClassVar[ObligationKind]
+    OBLIGATION_KIND_RECOGNITION: _ClassVar[ObligationKind]
+
+class Verdict(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    VERDICT_UNSPECIFIED: _ClassVar[Verdict]
+    PROVED: _ClassVar[Verdict]
+    REFUTED: _ClassVar[Verdict]
+    UNKNOWN: _ClassVar[Verdict]
+
+class Method(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    METHOD_UNSPECIFIED: _ClassVar[Method]
+    EXACT_RATIONAL: _ClassVar[Method]
+    Z3_LRA: _ClassVar[Method]
+    SIMULATION: _ClassVar[Method]
+OBLIGATION_KIND_UNSPECIFIED: ObligationKind
+OBLIGATION_KIND_COVERAGE: ObligationKind
+OBLIGATION_KIND_POLICY_TOTALITY: ObligationKind
+OBLIGATION_KIND_PRE_IMAGE: ObligationKind
+OBLIGATION_KIND_TERMINATION: ObligationKind
+OBLIGATION_KIND_RECOGNITION: ObligationKind
+VERDICT_UNSPECIFIED: Verdict
+PROVED: Verdict
+REFUTED: Verdict
+UNKNOWN: Verdict
+METHOD_UNSPECIFIED: Method
+EXACT_RATIONAL: Method
+Z3_LRA: Method
+SIMULATION: Method
+
+class Counterexample(_message.Message):
+    __slots__ = ("start", "error_history", "observations", "failure", "path")
+    START_FIELD_NUMBER: _ClassVar[int]
+    ERROR_HISTORY_FIELD_NUMBER: _ClassVar[int]
+    OBSERVATIONS_FIELD_NUMBER: _ClassVar[int]
+    FAILURE_FIELD_NUMBER: _ClassVar[int]
+    PATH_FIELD_NUMBER: _ClassVar[int]
+    start: _task_pb2.Vec2
+    error_history: _containers.RepeatedScalarFieldContainer[float]
+    observations: _containers.RepeatedCompositeFieldContainer[_task_pb2.Vec2]
+    failure: str
+    path: _containers.RepeatedCompositeFieldContainer[_task_pb2.Vec2]
+    def __init__(self, start: _Optional[_Union[_task_pb2.Vec2, _Mapping]] = ..., error_history: _Optional[_Iterable[float]] = ..., observations: _Optional[_Iterable[_Union[_task_pb2.Vec2, _Mapping]]] = ..., failure: _Optional[str] = ..., path: _Optional[_Iterable[_Union[_task_pb2.Vec2, _Mapping]]] = ...) -> None: ...
+
+class Obligation(_message.Message):
+    __slots__ = ("kind", "level", "region", "verdict", "method", "seconds", "detail", "counterexample")
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    LEVEL_FIELD_NUMBER: _ClassVar[int]
+    REGION_FIELD_NUMBER: _ClassVar[int]
+    VERDICT_FIELD_NUMBER: _ClassVar[int]
+    METHOD_FIELD_NUMBER: _ClassVar[int]
+    SECONDS_FIELD_NUMBER: _ClassVar[int]
+    DETAIL_FIELD_NUMBER: _ClassVar[int]
+    COUNTEREXAMPLE_FIELD_NUMBER: _ClassVar[int]
+    kind: ObligationKind
+    level: int
+    region: int
+    verdict: Verdict
+    method: Method
+    seconds: float
+    detail: str
+    counterexample: Counterexample
+    def __init__(self, kind: _Optional[_Union[ObligationKind, str]] = ..., level: _Optional[int] = ..., region: _Optional[int] = ..., verdict: _Optional[_Union[Verdict, str]] = ..., method: _Optional[_Union[Method, str]] = ..., seconds: _Optional[float] = ..., detail: _Optional[str] = ..., counterexample: _Optional[_Union[Counterexample, _Mapping]] = ...) -> None: ...
+
+class Certificate(_message.Message):
+    __slots__ = ("format_version", "task_hash", "strategy_hash", "checker_version", "z3_version", "obligations", "certified", "seconds")
+    FORMAT_VERSION_FIELD_NUMBER: _ClassVar[int]
+    TASK_HASH_FIELD_NUMBER: _ClassVar[int]
+    STRATEGY_HASH_FIELD_NUMBER: _ClassVar[int]
+    CHECKER_VERSION_FIELD_NUMBER: _ClassVar[int]
+    Z3_VERSION_FIELD_NUMBER: _ClassVar[int]
+    OBLIGATIONS_FIELD_NUMBER: _ClassVar[int]
+    CERTIFIED_FIELD_NUMBER: _ClassVar[int]
+    SECONDS_FIELD_NUMBER: _ClassVar[int]
+    format_version: str
+    task_hash: str
+    strategy_hash: str
+    checker_version: str
+    z3_version: str
+    obligations: _containers.RepeatedCompositeFieldContainer[Obligation]
+    certified: bool
+    seconds: float
+    def __init__(self, format_version: _Optional[str] = ..., task_hash: _Optional[str] = ..., strategy_hash: _Optional[str] = ..., checker_version: _Optional[str] = ..., z3_version: _Optional[str] = ..., obligations: _Optional[_Iterable[_Union[Obligation, _Mapping]]] = ..., certified: bool = ..., seconds: _Optional[float] = ...) -> None: ...

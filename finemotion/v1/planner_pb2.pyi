@@ -1,0 +1,177 @@
+from finemotion.v1 import certificate_pb2 as _certificate_pb2
+from finemotion.v1 import strategy_pb2 as _strategy_pb2
+from finemotion.v1 import task_pb2 as _task_pb2
+from google.protobuf.internal import containers as _containers
+from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
+from google.protobuf import descriptor as _descriptor
+from google.protobuf import message as _message
+from collections.abc import Iterable as _Iterable, Mapping as _Mapping
+from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
+
+DESCRIPTOR: _descriptor.FileDescriptor
+
+class SynthesisStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    SYNTHESIS_STATUS_UNSPECIFIED: _ClassVar[SynthesisStatus]
+    SYNTHESIS_STATUS_EXACT_SOLUTION: _ClassVar[SynthesisStatus]
+    SYNTHESIS_STATUS_INFEASIBLE: _ClassVar[SynthesisStatus]
+    SYNTHESIS_STATUS_TIMEOUT: _ClassVar[SynthesisStatus]
+    SYNTHESIS_STATUS_ABORTED: _ClassVar[SynthesisStatus]
+    SYNTHESIS_STATUS_UNCERTIFIED: _ClassVar[SynthesisStatus]
+SYNTHESIS_STATUS_UNSPECIFIED: SynthesisStatus
+SYNTHESIS_STATUS_EXACT_SOLUTION: SynthesisStatus
+SYNTHESIS_STATUS_INFEASIBLE: SynthesisStatus
+SYNTHESIS_STATUS_TIMEOUT: SynthesisStatus
+SYNTHESIS_STATUS_ABORTED: SynthesisStatus
+SYNTHESIS_STATUS_UNCERTIFIED: SynthesisStatus
+
+class SynthesizeStrategyRequest(_message.Message):
+    __slots__ = ("task", "seed", "skip_certification")
+    TASK_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    SKIP_CERTIFICATION_FIELD_NUMBER: _ClassVar[int]
+    task: _task_pb2.Task
+    seed: int
+    skip_certification: bool
+    def __init__(self, task: _Optional[_Union[_task_pb2.Task, _Mapping]] = ..., seed: _Optional[int] = ..., skip_certification: bool = ...) -> None: ...
+
+class SynthesisProgress(_message.Message):
+    __slots__ = ("phase", "level", "cells", "directions", "elapsed_seconds", "solver_seconds", "message")
+    PHASE_FIELD_NUMBER: _ClassVar[int]
+    LEVEL_FIELD_NUMBER: _ClassVar[int]
+    CELLS_FIELD_NUMBER: _ClassVar[int]
+    DIRECTIONS_FIELD_NUMBER: _ClassVar[int]
+    ELAPSED_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    SOLVER_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    MESSAGE_FIELD_NUMBER: _ClassVar[int]
+    phase: str
+    level: int
+    cells: int
+    directions: int
+    elapsed_seconds: float
+    solver_seconds: float
+    message: str
+    def __init__(self, phase: _Optional[str] = ..., level: _Optional[int] = ..., cells: _Optional[int] = ..., directions: _Optional[int] = ..., elapsed_seconds: _Optional[float] = ..., solver_seconds: _Optional[float] = ..., message: _Optional[str] = ...) -> None: ...
+
+class SynthesisResult(_message.Message):
+    __slots__ = ("status", "strategy", "certificate", "certified", "certification_detail", "motions", "reason", "infeasible_motions", "stats", "task_hash")
+    class StatsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    STRATEGY_FIELD_NUMBER: _ClassVar[int]
+    CERTIFICATE_FIELD_NUMBER: _ClassVar[int]
+    CERTIFIED_FIELD_NUMBER: _ClassVar[int]
+    CERTIFICATION_DETAIL_FIELD_NUMBER: _ClassVar[int]
+    MOTIONS_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    INFEASIBLE_MOTIONS_FIELD_NUMBER: _ClassVar[int]
+    STATS_FIELD_NUMBER: _ClassVar[int]
+    TASK_HASH_FIELD_NUMBER: _ClassVar[int]
+    status: SynthesisStatus
+    strategy: _strategy_pb2.Strategy
+    certificate: _certificate_pb2.Certificate
+    certified: bool
+    certification_detail: str
+    motions: int
+    reason: str
+    infeasible_motions: _containers.RepeatedScalarFieldContainer[int]
+    stats: _containers.ScalarMap[str, float]
+    task_hash: str
+    def __init__(self, status: _Optional[_Union[SynthesisStatus, str]] = ..., strategy: _Optional[_Union[_strategy_pb2.Strategy, _Mapping]] = ..., certificate: _Optional[_Union[_certificate_pb2.Certificate, _Mapping]] = ..., certified: bool = ..., certification_detail: _Optional[str] = ..., motions: _Optional[int] = ..., reason: _Optional[str] = ..., infeasible_motions: _Optional[_Iterable[int]] = ..., stats: _Optional[_Mapping[str, float]] = ..., task_hash: _Optional[str] = ...) -> None: ...
+
+class SynthesizeStrategyResponse(_message.Message):
+    __slots__ = ("progress", "result")
+    PROGRESS_FIELD_NUMBER: _ClassVar[int]
+    RESULT_FIELD_NUMBER: _ClassVar[int]
+    progress: SynthesisProgress
+    result: SynthesisResult
+    def __init__(self, progress: _Optional[_Union[SynthesisProgress, _Mapping]] = ..., result: _Optional[_Union[SynthesisResult, _Mapping]] = ...) -> None: ...
+
+class ComputePreimageRequest(_message.Message):
+    __slots__ = ("task", "direction", "goal")
+    TASK_FIELD_NUMBER: _ClassVar[int]
+    DIRECTION_FIELD_NUMBER: _ClassVar[int]
+    GOAL_FIELD_NUMBER: _ClassVar[int]
+    task: _task_pb2.Task
+    direction: float
+    goal: _task_pb2.Polygon
+    def __init__(self, task: _Optional[_Union[_task_pb2.Task, _Mapping]] = ..., direction: _Optional[float] = ..., goal: _Optional[_Union[_task_pb2.Polygon, _Mapping]] = ...) -> None: ...
+
+class ComputePreimageResponse(_message.Message):
+    __slots__ = ("direction", "strong", "weak", "strong_area", "weak_area", "start_area", "covers_start")
+    DIRECTION_FIELD_NUMBER: _ClassVar[int]
+    STRONG_FIELD_NUMBER: _ClassVar[int]
+    WEAK_FIELD_NUMBER: _ClassVar[int]
+    STRONG_AREA_FIELD_NUMBER: _ClassVar[int]
+    WEAK_AREA_FIELD_NUMBER: _ClassVar[int]
+    START_AREA_FIELD_NUMBER: _ClassVar[int]
+    COVERS_START_FIELD_NUMBER: _ClassVar[int]
+    direction: float
+    strong: _containers.RepeatedCompositeFieldContainer[_strategy_pb2.Area]
+    weak: _containers.RepeatedCompositeFieldContainer[_strategy_pb2.Area]
+    strong_area: float
+    weak_area: float
+    start_area: float
+    covers_start: bool
+    def __init__(self, direction: _Optional[float] = ..., strong: _Optional[_Iterable[_Union[_strategy_pb2.Area, _Mapping]]] = ..., weak: _Optional[_Iterable[_Union[_strategy_pb2.Area, _Mapping]]] = ..., strong_area: _Optional[float] = ..., weak_area: _Optional[float] = ..., start_area: _Optional[float] = ..., covers_start: bool = ...) -> None: ...
+
+class VerifyStrategyRequest(_message.Message):
+    __slots__ = ("task", "strategy")
+    TASK_FIELD_NUMBER: _ClassVar[int]
+    STRATEGY_FIELD_NUMBER: _ClassVar[int]
+    task: _task_pb2.Task
+    strategy: _strategy_pb2.Strategy
+    def __init__(self, task: _Optional[_Union[_task_pb2.Task, _Mapping]] = ..., strategy: _Optional[_Union[_strategy_pb2.Strategy, _Mapping]] = ...) -> None: ...
+
+class VerifyStrategyResponse(_message.Message):
+    __slots__ = ("certificate",)
+    CERTIFICATE_FIELD_NUMBER: _ClassVar[int]
+    certificate: _certificate_pb2.Certificate
+    def __init__(self, certificate: _Optional[_Union[_certificate_pb2.Certificate, _Mapping]] = ...) -> None: ...
+
+class SimulateStrategyRequest(_message.Message):
+    __slots__ = ("task", "strategy", "runs", "seed")
+    TASK_FIELD_NUMBER: _ClassVar[int]
+    STRATEGY_FIELD_NUMBER: _ClassVar[int]
+    RUNS_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    task: _task_pb2.Task
+    strategy: _strategy_pb2.Strategy
+    runs: int
+    seed: int
+    def __init__(self, task: _Optional[_Union[_task_pb2.Task, _Mapping]] = ..., strategy: _Optional[_Union[_strategy_pb2.Strategy, _Mapping]] = ..., runs: _Optional[int] = ..., seed: _Optional[int] = ...) -> None: ...
+
+class SimulatedFailure(_message.Message):
+    __slots__ = ("start", "reason", "history", "path")
+    START_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    HISTORY_FIELD_NUMBER: _ClassVar[int]
+    PATH_FIELD_NUMBER: _ClassVar[int]
+    start: _task_pb2.Vec2
+    reason: str
+    history: str
+    path: _containers.RepeatedCompositeFieldContainer[_task_pb2.Vec2]
+    def __init__(self, start: _Optional[_Union[_task_pb2.Vec2, _Mapping]] = ..., reason: _Optional[str] = ..., history: _Optional[str] = ..., path: _Optional[_Iterable[_Union[_task_pb2.Vec2, _Mapping]]] = ...) -> None: ...
+
+class SimulateStrategyResponse(_message.Message):
+    __slots__ = ("runs", "successes", "success_rate", "mean_motions", "mean_time", "wall_seconds", "failures")
+    RUNS_FIELD_NUMBER: _ClassVar[int]
+    SUCCESSES_FIELD_NUMBER: _ClassVar[int]
+    SUCCESS_RATE_FIELD_NUMBER: _ClassVar[int]
+    MEAN_MOTIONS_FIELD_NUMBER: _ClassVar[int]
+    MEAN_TIME_FIELD_NUMBER: _ClassVar[int]
+    WALL_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    FAILURES_FIELD_NUMBER: _ClassVar[int]
+    runs: int
+    successes: int
+    success_rate: float
+    mean_motions: float
+    mean_time: float
+    wall_seconds: float
+    failures: _containers.RepeatedCompositeFieldContainer[SimulatedFailure]
+    def __init__(self, runs: _Optional[int] = ..., successes: _Optional[int] = ..., success_rate: _Optional[float] = ..., mean_motions: _Optional[float] = ..., mean_time: _Optional[float] = ..., wall_seconds: _Optional[float] = ..., failures: _Optional[_Iterable[_Union[SimulatedFailure, _Mapping]]] = ...) -> None: ...

@@ -1,0 +1,123 @@
+"""The wheel, built from what a fresh clone holds, works on its own.
+
+The tracked (and not ignored) files are copied to a temporary directory, as
+a clone would have them; ``pip wheel`` builds the package from there (the
+generated protobuf modules are part of the tree, the example tasks package
+data).  Then, from a directory outside any source tree:
+
+* a clean virtual environment with the wheel and its dependencies (at the
+  versions of constraints.txt) runs ``finemotion --help``, ``finemotion demo``
+  and ``finemotion plan`` on a bundled example;
+* a second clean environment gets the wheel *without* dependencies, as a
+  robot controller would, and runs the executor: it needs nothing but the
+  standard library.
+
+Needs the package index (as ``pip install .`` does); about a minute.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+THIRD_PARTY = ("numpy", "shapely", "z3", "grpc", "google", "gmpy2", "matplotlib")
+
+
+def _run(args, cwd, timeout=600, env=None):
+    proc = subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=timeout,
+                          env=env or {"PATH": os.environ["PATH"], "HOME": os.environ.get("HOME", str(cwd))})
+    return proc
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    tree = tmp_path_factory.mktemp("clone")
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True,
+                           text=True, check=True).stdout.split("\n")
+    for f in filter(None, files):
+        src = ROOT / f
+        if not src.exists() or src.is_dir():
+            continue
+        dst = tree / f
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if src.is_symlink():
+            os.symlink(os.readlink(src), dst)
+        else:
+            shutil.copy2(src, dst)
+    dist = tmp_path_factory.mktemp("dist")
+    proc = _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--disable-pip-version-check",
+                 "-w", str(dist), str(tree)], cwd=dist, env=dict(os.environ))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (whl,) = dist.glob("finemotion-*.whl")
+    return whl
+
+
+def _venv(path: Path) -> Path:
+    subprocess.run([sys.executable, "-m", "venv", str(path)], check=True, timeout=300)
+    return path / "bin"
+
+
+def test_wheel_carries_the_generated_code_and_the_examples(wheel):
+    import zipfile
+
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for proto in ("task", "strategy", "certificate", "planner"):
+        assert f"finemotion/v1/{proto}_pb2.py" in names
+    assert "finemotion/examples/lmt-fig17-sensing.json" in names
+    assert "finemotion/py.typed" in names
+    assert not any(n.split("/")[0] in ("solver", "service", "clients", "tests") for n in names)
+
+
+def test_installed_wheel_runs_help_demo_and_plan(wheel, tmp_path):
+    bin_ = _venv(tmp_path / "venv")
+    proc = _run([str(bin_ / "pip"), "install", "-q", "--disable-pip-version-check",
+                 "-c", str(ROOT / "constraints.txt"), str(wheel)], cwd=tmp_path, env=dict(os.environ))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    help_ = _run([str(bin_ / "finemotion"), "--help"], cwd=work)
+    assert help_.returncode == 0 and "demo" in help_.stdout and "plan" in help_.stdout, help_.stderr
+    demo = _run([str(bin_ / "finemotion"), "demo", "--out-dir", "pics", "--runs", "20", "--directions", "36"],
+                cwd=work)
+    assert demo.returncode == 0, demo.stdout[-2000:] + demo.stderr[-2000:]
+    assert (work / "pics" / "fig17-level-1.png").exists()
+    example = _run([str(bin_ / "python"), "-c",
+                    "import finemotion, pathlib; print(pathlib.Path(finemotion.__file__).parent / 'examples')"],
+                   cwd=work).stdout.strip()
+    assert str(ROOT) not in example
+    plan = _run([str(bin_ / "finemotion"), "plan", f"{example}/lmt-fig10-biased-search.json", "-o", "s.json"],
+                cwd=work)
+    assert plan.returncode == 0, plan.stdout + plan.stderr
+    assert json.loads((work / "s.json").read_text())["levels"]
+
+
+def test_the_executor_installs_without_dependencies(wheel, tmp_path):
+    bin_ = _venv(tmp_path / "robot")
+    proc = _run([str(bin_ / "pip"), "install", "-q", "--no-deps", "--disable-pip-version-check", str(wheel)],
+                cwd=tmp_path, env=dict(os.environ))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    script = f"""
+import sys, json
+from finemotion.executor import Executor
+strategy = {{"levels": [{{"level": 1, "policy": [{{"observation": [{{"exterior": {{"points": [
+    {{"x": -1, "y": -1}}, {{"x": 1, "y": -1}}, {{"x": 1, "y": 1}}, {{"x": -1, "y": 1}}]}}}}],
+    "direction": -1.5707963267948966,
+    "predicate": {{"kind": "PREDICATE_KIND_STICK", "speedThreshold": 0.05, "settleTime": 0.2}}}}]}}]}}
+ex = Executor(strategy)
+d = ex.start((0.0, 0.5))
+kinds = [ex.step((0.0, 0.0), (0.0, 0.0), 0.1).kind for _ in range(3)]
+loaded = sorted(m for m in sys.modules if m.split(".")[0] in {THIRD_PARTY!r})
+print(json.dumps({{"direction": d, "kinds": kinds, "third_party": loaded}}))
+"""
+    out = _run([str(bin_ / "python"), "-c", script], cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["third_party"] == []
+    assert result["kinds"][-1] == "done" and abs(result["direction"][1] + 1) < 1e-12
