@@ -10,7 +10,7 @@ PROTOS := $(wildcard proto/finemotion/v1/*.proto)
 GEN_STAMP := finemotion/v1/.gen-stamp
 BENCHES := $(wildcard bench/bench_*.py)
 
-.PHONY: all venv gen test demo bench clean distclean
+.PHONY: all venv gen test test-fast demo bench clean distclean
 
 all: test
 
@@ -34,6 +34,12 @@ $(GEN_STAMP): $(VENV)/.stamp $(PROTOS)
 test: gen
 	$(PY) -m pytest -q
 
+# The inner loop: everything but the wheel/container builds and the long
+# adversarial and scale matrices (CI runs the full suite).
+test-fast: gen
+	$(PY) -m pytest -q -x --ignore=tests/test_wheel.py --ignore=tests/test_container.py \
+		--ignore=tests/test_checker_adversarial.py --ignore=tests/test_scale.py
+
 demo: gen
 	$(PY) -m finemotion demo
 
@@ -42,7 +48,7 @@ bench: gen
 	@set -e; for b in $(BENCHES); do echo "== $$b"; $(PY) $$b; done
 
 clean:
-	rm -f finemotion/v1/*_pb2.py finemotion/v1/*_pb2.pyi finemotion/v1/*_pb2_grpc.py $(GEN_STAMP)
+	rm -f $(GEN_STAMP)
 	rm -rf .pytest_cache .hypothesis out build dist *.egg-info
 	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
 
