@@ -26,7 +26,11 @@ if _version_not_supported:
 
 
 class PlannerServiceStub(object):
-    """Missing associated documentation comment in .proto file."""
+    """Plans certified fine-motion strategies, computes pre-images, checks
+    strategies and simulates them in closed loop. Every request is computed in
+    a worker process of its own, killed when its deadline passes. Errors follow
+    the status model in the opening comment of planner.proto.
+    """
 
     def __init__(self, channel):
         """Constructor.
@@ -57,7 +61,11 @@ class PlannerServiceStub(object):
 
 
 class PlannerServiceServicer(object):
-    """Missing associated documentation comment in .proto file."""
+    """Plans certified fine-motion strategies, computes pre-images, checks
+    strategies and simulates them in closed loop. Every request is computed in
+    a worker process of its own, killed when its deadline passes. Errors follow
+    the status model in the opening comment of planner.proto.
+    """
 
     def SynthesizeStrategy(self, request, context):
         """Plan a strategy with the fewest motions (up to task.options.max_motions).
@@ -121,7 +129,11 @@ def add_PlannerServiceServicer_to_server(servicer, server):
 
  # This class is part of an EXPERIMENTAL API.
 class PlannerService(object):
-    """Missing associated documentation comment in .proto file."""
+    """Plans certified fine-motion strategies, computes pre-images, checks
+    strategies and simulates them in closed loop. Every request is computed in
+    a worker process of its own, killed when its deadline passes. Errors follow
+    the status model in the opening comment of planner.proto.
+    """
 
     @staticmethod
     def SynthesizeStrategy(request,
