@@ -1,0 +1,292 @@
+"""Red-team findings against the certificate checker (solver/certify.py).
+
+Each test builds a valid task and a strategy that ``certify.check`` certifies
+although it fails: the closed-loop simulator (or one hand-made execution
+through the robot-side ``Executor`` from a legitimate start, with sensing
+error 0 ≤ ε_c and a constant control error inside ±ε_v) does not reach the
+goal.  The tests assert the property "certified ⇒ every execution succeeds"
+and are marked ``xfail(strict=True)``: they document holes, and will start
+failing (XPASS) once a hole is closed, at which point the mark should go.
+
+The last test documents a resource problem: hostile policy regions make the
+checker's ``_BoxIndex`` allocate a grid with ~1e13 cells (memory blow-up; it
+only answers because the test caps the address space and ``check`` turns the
+MemoryError into UNKNOWN).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import Point, Polygon
+
+from clients.executor import Executor
+from solver.certify import check
+from solver.closedloop import simulate_strategy
+from solver.frame import Frame
+from solver.geometry import build_free_space
+from solver.simulate import DamperWorld, constant, simulate_motion
+from solver.taskmodel import parse_task_json
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def P(x, y):
+    return {"x": x, "y": y}
+
+
+def poly(pts):
+    return {"points": [P(x, y) for x, y in pts]}
+
+
+def E(x, y):
+    return {"x": str(x), "y": str(y)}
+
+
+def load(task_json: dict):
+    return parse_task_json(json.dumps(task_json))[1]
+
+
+def certified(task, strategy) -> bool:
+    cert = check(task, strategy)
+    return bool(cert["certified"])
+
+
+def run_once(task, strategy, start, error: float):
+    """One execution through the Executor from ``start`` (task units): exact
+    observations (sensing error 0), constant control error ``error``.
+    Runs in the task's frame, like simulate_strategy.  Returns (ok, why)."""
+    frame = Frame.of(task)
+    ft, fs = frame.task_in(task), frame.strategy_in(strategy)
+    k = 1.0 / frame.unit
+    world = DamperWorld(build_free_space(ft))
+    ex = Executor(fs, nominal_speed=1.0)
+    p = (start[0] * k, start[1] * k)
+    d = ex.start(p)
+    for _ in range(len(fs["levels"]) + 1):
+        if d is None:
+            break
+        pred = ex._region.get("predicate", {})
+        out = simulate_motion(world, p, math.atan2(d[1], d[0]), ft.eps_v, constant(error), speed=1.0,
+                              dt=0.01, stop_speed_fraction=float(pred.get("speedThreshold", 0.05)),
+                              settle_time=float(pred.get("settleTime", 0.2)))
+        p = tuple(out.position)
+        if out.status != "stopped":
+            return False, f"motion {out.status} at {p}"
+        dec = ex.step(p, (0.0, 0.0), 0.01)
+        while dec.kind == "continue":
+            dec = ex.step(p, (0.0, 0.0), 0.01)
+        if dec.kind == "done":
+            inside = Polygon(ft.goal).buffer(1e-6).covers(Point(p))
+            return inside, f"done at {p} (goal: {inside})"
+        if dec.kind == "fault":
+            return False, dec.reason
+        d = dec.direction
+    return False, "too many motions"
+
+
+# ---------------------------------------------------------------------------
+# Finding 1: wall and corner pieces (and stopping places) are never confined
+# to the workspace box.  Area pieces are (Geometry.free_polygon), but
+# check_segment / check_corner / in_target do not look at the box, and the
+# goal polygon may extend beyond the workspace (only goal ∩ workspace must
+# have area).  A slide that leaves the workspace along a C-surface that
+# extends past it is certified.
+# ---------------------------------------------------------------------------
+
+ESCAPE_TASK = {
+    "name": "escape-along-wall",
+    # Floor y <= 0 from x = -5 to 13 and a wall at x = 12: both reach past the workspace.
+    "obstacles": [{"points": [P(-5, -2), P(13, -2), P(13, 5), P(12, 5), P(12, 0), P(-5, 0)], "friction": 0.1}],
+    "workspace": {"min": P(0, -1), "max": P(10, 10)},
+    "start": poly([(1, 2), (3, 2), (3, 4), (1, 4)]),
+    "goal": poly([(8, 0), (14, 0), (14, 2), (8, 2)]),  # goal ∩ workspace = [8,10]×[0,2]
+    "uncertainty": {"position": 0.1, "velocityAngle": 0.05},
+    "friction": 0.1,
+    "options": {"maxMotions": 2},
+}
+ESCAPE_STRATEGY = {
+    "formatVersion": "1",
+    "assumptions": {"positionUncertainty": 0.1},
+    "levels": [{
+        "level": 1,
+        "subgoal": {"areas": [{"exterior": poly([(1, 2), (3, 2), (3, 4), (1, 4)])}]},
+        "policy": [{
+            "observation": [{"exterior": poly([(0, 1), (4, 1), (4, 5), (0, 5)])}],
+            "direction": -math.pi / 4,
+            "predicate": {"kind": "PREDICATE_KIND_STICK"},
+            "consistentCells": [0],
+            "witness": {"pieces": [
+                {"points": [E(1, 0), E(8, 0), E(3, 4), E(1, 4)], "rank": 3},  # free flight onto the floor
+                {"points": [E(1, 0), E(12, 0)], "rank": 2},  # slide right: passes x = 10 (the box edge)
+                {"points": [E(12, 0)], "rank": 1},  # sticks in the corner (12, 0), outside the workspace
+            ]},
+        }],
+    }],
+}
+
+
+@pytest.mark.xfail(strict=True, reason="wall/corner witness pieces and stopping places are not confined "
+                                       "to the workspace box: a slide out of the workspace is certified")
+def test_slide_out_of_the_workspace_is_not_certified():
+    task = load(ESCAPE_TASK)
+    if certified(task, ESCAPE_STRATEGY):
+        rep = simulate_strategy(task, ESCAPE_STRATEGY, Executor, 50)
+        assert rep.successes == rep.runs, [f.reason for f in rep.failures[:3]]  # observed: 0/50, all 'escaped'
+
+
+# ---------------------------------------------------------------------------
+# Finding 2: overlapping wall pieces of equal rank that end at the same point
+# q of a straight wall are each other's "continuation" (WitnessCheck._continues
+# accepts any collinear piece with an endpoint at q, including one lying
+# *behind* q; step_ok allows equal ranks between progressive pieces), so the
+# slide past q is never analysed.  Here it slides to the workspace edge.
+# ---------------------------------------------------------------------------
+
+CORNER_TASK = {
+    "name": "floor-and-left-wall",
+    "obstacles": [{"points": [P(0, 0), P(10, 0), P(10, 1), P(2, 1), P(2, 10), P(0, 10)], "friction": 0.1}],
+    "workspace": {"min": P(0, 0), "max": P(10, 10)},
+    "start": poly([(3, 4), (5, 4), (4.5, 3)]),
+    "goal": poly([(2, 1), (3, 1), (3, 2), (2, 2)]),
+    "uncertainty": {"position": 0.1, "velocityAngle": 0.05},
+    "friction": 0.1,
+    "options": {"maxMotions": 1},
+}
+OVERLAP_STRATEGY = {
+    "formatVersion": "1",
+    "assumptions": {"positionUncertainty": 0.1},
+    "levels": [{
+        "level": 1,
+        "subgoal": {"areas": [{"exterior": poly([(3, 4), (5, 4), (4.5, 3)])}]},
+        "policy": [{
+            "observation": [{"exterior": poly([(2, 2), (6, 2), (6, 5), (2, 5)])}],
+            "direction": -math.pi / 4,  # away from the goal: slides right along the floor to x = 10
+            "predicate": {"kind": "PREDICATE_KIND_STICK"},
+            "consistentCells": [0],
+            "witness": {"pieces": [
+                {"points": [E(3, 4), E("27/5", 1), E("35/4", 1), E(5, 4)], "rank": 3},
+                {"points": [E("27/5", 1), E("35/4", 1)], "rank": 2},
+                {"points": [E(6, 1), E("35/4", 1)], "rank": 2},  # "continues" the first at (35/4, 1)
+            ]},
+        }],
+    }],
+}
+
+
+@pytest.mark.xfail(strict=True, reason="_continues accepts an overlapping equal-rank wall piece ending at "
+                                       "the same point as the continuation of a slide: a motion that never "
+                                       "stops (and escapes) is certified")
+def test_equal_rank_wall_pieces_ending_together_do_not_continue_a_slide():
+    task = load(CORNER_TASK)
+    if certified(task, OVERLAP_STRATEGY):
+        rep = simulate_strategy(task, OVERLAP_STRATEGY, Executor, 50)
+        assert rep.successes == rep.runs, [f.reason for f in rep.failures[:3]]  # observed: 0/50, 'escaped'
+
+
+# ---------------------------------------------------------------------------
+# Finding 3: with ε_c = 0 the executor's boundary tolerance is 1e-8·0 = 0 and
+# its float point-in-polygon test (crossing number with a rounded division)
+# counts points lying ~4e-17 *outside* a region as inside; the checker's
+# recognition ball for ε_c = 0 is the single point (0, 0), no padding, exact.
+# A region Q2 put first, whose edge passes just outside the start vertex
+# (6, 4), is proved unreachable (no consistent cells, a trivially valid
+# witness) yet the executor picks it at (6, 4) and commands Q2's direction.
+# ---------------------------------------------------------------------------
+
+Q2_A = (4.426785231624287, 2.6336448746220595)
+Q2_B = (8.42243006713475, 6.103908382144508)
+Q2_C = (3.4267852316242866, 7.103908382144508)
+ZERO_EPS_TASK = dict(CORNER_TASK, name="zero-eps-rounding", start=poly([(6, 4), (8, 4), (7, 2.5)]),
+                     uncertainty={"position": 0.0, "velocityAngle": 0.05})
+ZERO_EPS_HONEST = {
+    "formatVersion": "1",
+    "assumptions": {"positionUncertainty": 0.0},
+    "levels": [{
+        "level": 1,
+        "subgoal": {"areas": [{"exterior": poly([(6, 4), (8, 4), (7, 2.5)])}]},
+        "policy": [{
+            "observation": [{"exterior": poly([(5, 2), (9, 2), (9, 5), (5, 5)])}],
+            "direction": -3 * math.pi / 4,  # down-left: floor, slide left, stick in the corner (2, 1)
+            "predicate": {"kind": "PREDICATE_KIND_STICK"},
+            "consistentCells": [0],
+            "witness": {"pieces": [
+                {"points": [E("9/4", 1), E(6, 1), E(8, 4), E(6, 4)], "rank": 3},
+                {"points": [E(2, 1), E(6, 1)], "rank": 2},
+                {"points": [E(2, 1)], "rank": 1}]},
+        }],
+    }],
+}
+
+
+def zero_eps_mutant() -> dict:
+    s = copy.deepcopy(ZERO_EPS_HONEST)
+    s["levels"][0]["policy"].insert(0, {
+        "observation": [{"exterior": poly([Q2_A, Q2_B, Q2_C])}],
+        "direction": -95 * math.pi / 180,  # nearly straight down: sticks on the floor where it lands
+        "predicate": {"kind": "PREDICATE_KIND_STICK"},
+        "consistentCells": [],
+        "witness": {"pieces": [{"points": [E(2, 1)], "rank": 0}]},  # valid, covers nothing that matters
+    })
+    return s
+
+
+def test_zero_eps_honest_strategy_is_certified_and_works():
+    task = load(ZERO_EPS_TASK)
+    assert certified(task, ZERO_EPS_HONEST)
+    assert run_once(task, ZERO_EPS_HONEST, (6.0, 4.0), 0.0)[0]
+
+
+@pytest.mark.xfail(strict=True, reason="ε_c = 0: the executor's float point-in-polygon (tolerance 0) puts "
+                                       "a start 4e-17 outside a region inside it; recognition is exact "
+                                       "with no padding")
+def test_zero_eps_region_just_outside_a_start_is_not_certified():
+    task = load(ZERO_EPS_TASK)
+    mutant = zero_eps_mutant()
+    if certified(task, mutant):
+        # The start vertex (6, 4) is exactly outside Q2 (cross product −3.9e-17), but:
+        ex = Executor(mutant)
+        ex.start((6.0, 4.0))
+        assert ex._region is mutant["levels"][0]["policy"][0]  # the executor picked Q2
+        ok, why = run_once(task, mutant, (6.0, 4.0), 0.0)
+        assert ok, why  # observed: done at (≈5.74, 1) on the floor, outside the goal
+
+
+# ---------------------------------------------------------------------------
+# Resource finding: _BoxIndex sizes its grid by the *median* box span and then
+# enumerates every grid cell every box covers.  Three 1e-7-wide observation
+# triangles next to one ordinary region make the grid cell 1e-6 wide and the
+# ordinary region cover ~1.6e13 cells: unbounded memory and time in check().
+# ---------------------------------------------------------------------------
+
+@pytest.mark.xfail(strict=True, reason="_BoxIndex grid blows up on tiny + large polygons (memory/time)")
+def test_tiny_observation_regions_do_not_blow_up_the_checker():
+    code = textwrap.dedent(f"""
+        import json, math, resource, sys, time
+        sys.path.insert(0, {str(ROOT)!r})
+        resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
+        from tests.test_redteam_findings import ESCAPE_TASK, ESCAPE_STRATEGY, poly, load
+        from solver.certify import check
+        import copy
+        s = copy.deepcopy(ESCAPE_STRATEGY)
+        def tiny(x):
+            return {{"observation": [{{"exterior": poly([(x, 9), (x + 1e-7, 9), (x, 9 + 1e-7)])}}],
+                    "direction": -math.pi / 4, "consistentCells": []}}
+        s["levels"][0]["policy"] += [tiny(5), tiny(6), tiny(7)]
+        t = time.monotonic()
+        cert = check(load(ESCAPE_TASK), s, timeout=10)
+        print(json.dumps({{"seconds": time.monotonic() - t,
+                          "errors": [o["detail"] for o in cert["obligations"] if "MemoryError" in o["detail"]]}}))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert not res["errors"] and res["seconds"] < 5, res
