@@ -198,8 +198,8 @@ def test_equal_rank_wall_pieces_ending_together_do_not_continue_a_slide():
 # counts points lying ~4e-17 *outside* a region as inside; the checker's
 # recognition ball for ε_c = 0 is the single point (0, 0), no padding, exact.
 # A region Q2 put first, whose edge passes just outside the start vertex
-# (6, 4), is proved unreachable (no consistent cells, a trivially valid
-# witness) yet the executor picks it at (6, 4) and commands Q2's direction.
+# (6, 4), is proved unreachable from the start triangle (its one cell is a
+# dummy start cell in the goal), yet the executor picks it at (6, 4).
 # ---------------------------------------------------------------------------
 
 Q2_A = (4.426785231624287, 2.6336448746220595)
@@ -228,13 +228,28 @@ ZERO_EPS_HONEST = {
 
 
 def zero_eps_mutant() -> dict:
+    """The honest strategy plus a region Q2, put first, commanding nearly straight down.
+
+    Q2 is proved for one cell only, a small dummy start cell in the goal
+    (observed through Q2's second area), where falling straight down sticks
+    in the goal; its first area, the triangle A-B-C, is exactly disjoint from
+    the start triangle, so recognition proves no start state observed in it.
+    (Q2 lists a consistent cell so that ``finemotion verify`` does not rebuild
+    an empty list: the CLI certifies this file too.)
+    """
     s = copy.deepcopy(ZERO_EPS_HONEST)
-    s["levels"][0]["policy"].insert(0, {
-        "observation": [{"exterior": poly([Q2_A, Q2_B, Q2_C])}],
+    lv = s["levels"][0]
+    lv["subgoal"]["areas"].append({"exterior": poly([(2.2, 1.2), (2.4, 1.2), (2.2, 1.4)])})
+    lv["policy"].insert(0, {
+        "observation": [{"exterior": poly([Q2_A, Q2_B, Q2_C])},
+                        {"exterior": poly([(2.1, 1.1), (2.5, 1.1), (2.5, 1.5), (2.1, 1.5)])}],
         "direction": -95 * math.pi / 180,  # nearly straight down: sticks on the floor where it lands
         "predicate": {"kind": "PREDICATE_KIND_STICK"},
-        "consistentCells": [],
-        "witness": {"pieces": [{"points": [E(2, 1)], "rank": 0}]},  # valid, covers nothing that matters
+        "consistentCells": [1],
+        "witness": {"pieces": [
+            {"points": [E("2.1", 1), E("2.4", 1), E("2.4", "1.4"), E("2.2", "1.4")], "rank": 3},
+            {"points": [E(2, 1), E("2.4", 1)], "rank": 2},
+            {"points": [E(2, 1)], "rank": 1}]},
     })
     return s
 
