@@ -8,6 +8,13 @@ goal.  The tests assert the property "certified ⇒ every execution succeeds"
 and are marked ``xfail(strict=True)``: they document holes, and will start
 failing (XPASS) once a hole is closed, at which point the mark should go.
 
+Findings: (1) wall/corner pieces and stopping places outside the workspace
+box; (2) overlapping equal-rank wall pieces ending at the same point count
+as each other's continuation; (3) ε_c = 0: the executor's float region
+lookup (tolerance 0) disagrees with the exact recognition; (3b) the same
+with ε_c = 1e-6 > 0 on a task shifted by 4e5 (tolerances relative to ε_c,
+rounding relative to the coordinates).
+
 The last test documents a resource problem: hostile policy regions make the
 checker's ``_BoxIndex`` allocate a grid with ~1e13 cells (memory blow-up; it
 only answers because the test caps the address space and ``check`` turns the
@@ -60,17 +67,19 @@ def certified(task, strategy) -> bool:
     return bool(cert["certified"])
 
 
-def run_once(task, strategy, start, error: float):
+def run_once(task, strategy, start, error: float, first_observation=None):
     """One execution through the Executor from ``start`` (task units): exact
-    observations (sensing error 0), constant control error ``error``.
-    Runs in the task's frame, like simulate_strategy.  Returns (ok, why)."""
+    observations (sensing error 0) except ``first_observation`` if given (the
+    caller checks it lies within ε_c of ``start``), constant control error
+    ``error``.  Runs in the task's frame, like simulate_strategy.  Returns (ok, why)."""
     frame = Frame.of(task)
     ft, fs = frame.task_in(task), frame.strategy_in(strategy)
     k = 1.0 / frame.unit
     world = DamperWorld(build_free_space(ft))
     ex = Executor(fs, nominal_speed=1.0)
     p = (start[0] * k, start[1] * k)
-    d = ex.start(p)
+    o = p if first_observation is None else (first_observation[0] * k, first_observation[1] * k)
+    d = ex.start(o)
     for _ in range(len(fs["levels"]) + 1):
         if d is None:
             break
@@ -273,6 +282,80 @@ def test_zero_eps_region_just_outside_a_start_is_not_certified():
         assert ex._region is mutant["levels"][0]["policy"][0]  # the executor picked Q2
         ok, why = run_once(task, mutant, (6.0, 4.0), 0.0)
         assert ok, why  # observed: done at (≈5.74, 1) on the floor, outside the goal
+
+
+# ---------------------------------------------------------------------------
+# Finding 3b: the same hole with ε_c > 0 (1e-6) and the strategy's honest
+# positionUncertainty = ε_c, on the task shifted by 4e5 (within the
+# documented 2^20 length units).  The executor's boundary tolerance is
+# 1e-8·ε_c = 1e-14 and recognition pads by ε_c·1e-6 = 1e-12, but the float
+# crossing test at |x| = 4e5 rounds by up to ulp/2 ≈ 2.9e-11: an observation
+# within ε_c of the start vertex (400008, 400004) and exactly outside Q2
+# (its edge is ~1e-11 beyond the checker's recognition ball) is counted
+# inside Q2.  Neither tolerance is relative to the coordinates' magnitude.
+# ---------------------------------------------------------------------------
+
+SHIFT = 400000.0
+BIG_EPS = 1e-6
+BIG_Q2 = ((400007.8086592076, 400004.4619401489), (400008.1913426402, 400003.5380606164),
+          (400009.0000009239, 400004.00000038266))
+BIG_START = (400008.0, 400004.0)
+BIG_OBSERVATION = (400008.0000009239, 400004.00000038266)
+
+
+def _sh(pts):
+    return [(x + SHIFT, y + SHIFT) for x, y in pts]
+
+
+def _shift_strategy(s: dict) -> dict:
+    from fractions import Fraction
+    s = copy.deepcopy(s)
+    s["assumptions"]["positionUncertainty"] = BIG_EPS
+    for lv in s["levels"]:
+        for a in lv["subgoal"]["areas"]:
+            a["exterior"] = poly(_sh([(q["x"], q["y"]) for q in a["exterior"]["points"]]))
+        for pol in lv["policy"]:
+            for a in pol["observation"]:
+                a["exterior"] = poly(_sh([(q["x"], q["y"]) for q in a["exterior"]["points"]]))
+            for pc in pol["witness"]["pieces"]:
+                pc["points"] = [{"x": str(Fraction(q["x"]) + Fraction(SHIFT)),
+                                 "y": str(Fraction(q["y"]) + Fraction(SHIFT))} for q in pc["points"]]
+    return s
+
+
+BIG_TASK = dict(ZERO_EPS_TASK, name="shifted-small-eps",
+                obstacles=[{"points": [P(x + SHIFT, y + SHIFT) for x, y in
+                                       [(0, 0), (10, 0), (10, 1), (2, 1), (2, 10), (0, 10)]], "friction": 0.1}],
+                workspace={"min": P(SHIFT, SHIFT), "max": P(SHIFT + 10, SHIFT + 10)},
+                start=poly(_sh([(6, 4), (8, 4), (7, 2.5)])),
+                goal=poly(_sh([(2, 1), (3, 1), (3, 2), (2, 2)])),
+                uncertainty={"position": BIG_EPS, "velocityAngle": 0.05})
+
+
+def big_shift_mutant() -> dict:
+    s = zero_eps_mutant()
+    # A dummy cell with binary coordinates, so that it shifts exactly.
+    s["levels"][0]["subgoal"]["areas"][1] = {"exterior": poly([(2.25, 1.25), (2.375, 1.25), (2.25, 1.375)])}
+    s = _shift_strategy(s)
+    s["levels"][0]["policy"][0]["observation"][0]["exterior"] = poly(BIG_Q2)
+    return s
+
+
+@pytest.mark.xfail(strict=True, reason="the executor's boundary tolerance and the recognition padding are "
+                                       "relative to ε_c, not to the coordinates: float rounding at 4e5 "
+                                       "exceeds both")
+def test_shifted_task_small_eps_region_lookup_is_sound():
+    from fractions import Fraction
+    task = load(BIG_TASK)
+    mutant = big_shift_mutant()
+    d2 = sum((Fraction(a) - Fraction(b)) ** 2 for a, b in zip(BIG_OBSERVATION, BIG_START))
+    assert d2 <= Fraction(BIG_EPS) ** 2  # a legitimate observation of the start vertex
+    if certified(task, mutant):
+        ex = Executor(mutant)
+        ex.start(BIG_OBSERVATION)
+        assert ex._region is mutant["levels"][0]["policy"][0]  # the executor picked Q2
+        ok, why = run_once(task, mutant, BIG_START, 0.0, first_observation=BIG_OBSERVATION)
+        assert ok, why  # observed: done on the floor near (400007.7, 400001), outside the goal
 
 
 # ---------------------------------------------------------------------------
