@@ -10,7 +10,7 @@ PROTOS := $(wildcard proto/finemotion/v1/*.proto)
 GEN_STAMP := finemotion/v1/.gen-stamp
 BENCHES := $(wildcard bench/bench_*.py)
 
-.PHONY: all venv gen test test-fast demo bench clean distclean
+.PHONY: all venv gen test test-fast lint demo bench clean distclean
 
 all: test
 
@@ -20,7 +20,7 @@ venv: $(VENV)/.stamp
 $(VENV)/.stamp: pyproject.toml constraints.txt
 	@test -x $(PY) || { test -n "$(PYTHON)" || { echo "python3.11 or python3 not found" >&2; exit 1; }; \
 		$(PYTHON) -m venv $(VENV); }
-	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e ".[test,gen]"
+	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e ".[test,gen,lint]"
 	@touch $@
 
 # One protoc run for all protos (they import each other); the stamp makes it
@@ -39,6 +39,11 @@ test: gen
 test-fast: gen
 	$(PY) -m pytest -q -x --ignore=tests/test_wheel.py --ignore=tests/test_container.py \
 		--ignore=tests/test_checker_adversarial.py --ignore=tests/test_scale.py
+
+# ruff (pyproject.toml [tool.ruff]) on the Python code, buf lint on the API.
+lint: venv
+	$(PY) -m ruff check finemotion tests bench
+	tools/proto-lint.sh
 
 demo: gen
 	$(PY) -m finemotion demo

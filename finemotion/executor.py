@@ -200,12 +200,29 @@ def _on_segment(p: Vec, a: Vec, b: Vec, tol: float) -> bool:
     return math.hypot(px - t * ax, py - t * ay) <= tol
 
 
-#: An observation within this fraction of ε_c (the strategy's
-#: ``assumptions.positionUncertainty``) of a policy region counts as inside
-#: it, so that float rounding on a shared boundary never leaves a gap.  It is
-#: relative, as every length here is (docs/DESIGN.md §2.1), and the checker's
-#: recognition obligation covers twice it beyond ε_c (docs/checker.md).
+#: An observation within ``BOUNDARY_TOL_REL × ε_c + BOUNDARY_TOL_ULP × M`` of
+#: a policy region counts as inside it (ε_c: the strategy's
+#: ``assumptions.positionUncertainty``; M: the largest coordinate magnitude of
+#: the strategy's observation regions).  The second term dwarfs the float
+#: rounding of the point-in-polygon test (a few units of 2^-53 M), so rounding
+#: never decides; both are relative, as every length here is (docs/DESIGN.md
+#: §2.1), and the checker's recognition obligation covers twice the sum
+#: beyond ε_c (docs/checker.md).
 BOUNDARY_TOL_REL = 1e-8
+BOUNDARY_TOL_ULP = 2.0 ** -44
+
+
+def boundary_tolerance(strategy: dict) -> float:
+    """How far outside a policy region an observation still counts as inside it."""
+    m = 0.0
+    for level in strategy.get("levels", []):
+        for region in level.get("policy", []):
+            for area in region.get("observation", []):
+                for ring in [area.get("exterior", {})] + list(area.get("holes", [])):
+                    for p in ring.get("points", []):
+                        m = max(m, abs(float(p.get("x", 0.0))), abs(float(p.get("y", 0.0))))
+    eps = float(strategy.get("assumptions", {}).get("positionUncertainty", 0.0))
+    return BOUNDARY_TOL_REL * eps + BOUNDARY_TOL_ULP * m
 
 
 def point_in_ring(p: Vec, ring: Sequence[Vec], tol: float = 0.0) -> bool:
@@ -276,7 +293,7 @@ class Executor:
         if not self.levels:
             raise UnsupportedStrategy("levels", "strategy has no levels")
         self.nominal_speed = float(nominal_speed)
-        self._tol = BOUNDARY_TOL_REL * float(self.strategy.get("assumptions", {}).get("positionUncertainty", 0.0))
+        self._tol = boundary_tolerance(self.strategy)
         self._index = 0  # into self.levels
         self._region: Optional[dict] = None
         self._low_time = 0.0

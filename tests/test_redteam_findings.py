@@ -1,24 +1,20 @@
-"""Red-team findings against the certificate checker (solver/certify.py).
+"""Adversarial regression tests: strategies that an earlier checker certified although they fail.
 
-Each test builds a valid task and a strategy that ``certify.check`` certifies
-although it fails: the closed-loop simulator (or one hand-made execution
-through the robot-side ``Executor`` from a legitimate start, with sensing
-error 0 ≤ ε_c and a constant control error inside ±ε_v) does not reach the
-goal.  The tests assert the property "certified ⇒ every execution succeeds"
-and are marked ``xfail(strict=True)``: they document holes, and will start
-failing (XPASS) once a hole is closed, at which point the mark should go.
+Each test builds a valid task and a strategy that the checker once
+certified although it fails: the closed-loop simulator (or one hand-made
+execution through the robot-side ``Executor`` from a legitimate start, with
+sensing error ≤ ε_c and a constant control error inside ±ε_v) does not reach
+the goal.  The tests assert the property "certified ⇒ every execution
+succeeds", so each would fail again if its hole reopened.
 
-Findings: (1) wall/corner pieces and stopping places outside the workspace
-box; (2) overlapping equal-rank wall pieces ending at the same point count
-as each other's continuation; (3) ε_c = 0: the executor's float region
-lookup (tolerance 0) disagrees with the exact recognition; (3b) the same
-with ε_c = 1e-6 > 0 on a task shifted by 4e5 (tolerances relative to ε_c,
-rounding relative to the coordinates).
-
-The last test documents a resource problem: hostile policy regions make the
-checker's ``_BoxIndex`` allocate a grid with ~1e13 cells (memory blow-up; it
-only answers because the test caps the address space and ``check`` turns the
-MemoryError into UNKNOWN).
+The holes: (1) wall/corner pieces and stopping places outside the workspace
+box; (2) overlapping equal-rank wall pieces ending at the same point counted
+as each other's continuation; (3) ε_c = 0: the executor's float region lookup
+(tolerance 0) disagreed with the exact recognition; (3b) the same with
+ε_c = 1e-6 > 0 on a task shifted by 4e5 (tolerances relative to ε_c, rounding
+relative to the coordinates).  The last test is a resource bound: hostile
+policy regions made the checker's candidate index allocate a grid with
+~1e13 cells; it must now answer within a small memory cap.
 """
 
 from __future__ import annotations
@@ -35,13 +31,13 @@ import numpy as np
 import pytest
 from shapely.geometry import Point, Polygon
 
-from clients.executor import Executor
-from solver.certify import check
-from solver.closedloop import simulate_strategy
-from solver.frame import Frame
-from solver.geometry import build_free_space
-from solver.simulate import DamperWorld, constant, simulate_motion
-from solver.taskmodel import parse_task_json
+from finemotion.executor import Executor
+from finemotion.core.certify import check
+from finemotion.core.closedloop import simulate_strategy
+from finemotion.core.frame import Frame
+from finemotion.core.geometry import build_free_space
+from finemotion.core.simulate import DamperWorld, constant, simulate_motion
+from finemotion.taskmodel import parse_task_json
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -143,8 +139,6 @@ ESCAPE_STRATEGY = {
 }
 
 
-@pytest.mark.xfail(strict=True, reason="wall/corner witness pieces and stopping places are not confined "
-                                       "to the workspace box: a slide out of the workspace is certified")
 def test_slide_out_of_the_workspace_is_not_certified():
     task = load(ESCAPE_TASK)
     if certified(task, ESCAPE_STRATEGY):
@@ -191,9 +185,6 @@ OVERLAP_STRATEGY = {
 }
 
 
-@pytest.mark.xfail(strict=True, reason="_continues accepts an overlapping equal-rank wall piece ending at "
-                                       "the same point as the continuation of a slide: a motion that never "
-                                       "stops (and escapes) is certified")
 def test_equal_rank_wall_pieces_ending_together_do_not_continue_a_slide():
     task = load(CORNER_TASK)
     if certified(task, OVERLAP_STRATEGY):
@@ -269,9 +260,6 @@ def test_zero_eps_honest_strategy_is_certified_and_works():
     assert run_once(task, ZERO_EPS_HONEST, (6.0, 4.0), 0.0)[0]
 
 
-@pytest.mark.xfail(strict=True, reason="ε_c = 0: the executor's float point-in-polygon (tolerance 0) puts "
-                                       "a start 4e-17 outside a region inside it; recognition is exact "
-                                       "with no padding")
 def test_zero_eps_region_just_outside_a_start_is_not_certified():
     task = load(ZERO_EPS_TASK)
     mutant = zero_eps_mutant()
@@ -341,9 +329,6 @@ def big_shift_mutant() -> dict:
     return s
 
 
-@pytest.mark.xfail(strict=True, reason="the executor's boundary tolerance and the recognition padding are "
-                                       "relative to ε_c, not to the coordinates: float rounding at 4e5 "
-                                       "exceeds both")
 def test_shifted_task_small_eps_region_lookup_is_sound():
     from fractions import Fraction
     task = load(BIG_TASK)
@@ -365,14 +350,13 @@ def test_shifted_task_small_eps_region_lookup_is_sound():
 # ordinary region cover ~1.6e13 cells: unbounded memory and time in check().
 # ---------------------------------------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason="_BoxIndex grid blows up on tiny + large polygons (memory/time)")
 def test_tiny_observation_regions_do_not_blow_up_the_checker():
     code = textwrap.dedent(f"""
         import json, math, resource, sys, time
         sys.path.insert(0, {str(ROOT)!r})
         resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
         from tests.test_redteam_findings import ESCAPE_TASK, ESCAPE_STRATEGY, poly, load
-        from solver.certify import check
+        from finemotion.core.certify import check
         import copy
         s = copy.deepcopy(ESCAPE_STRATEGY)
         def tiny(x):

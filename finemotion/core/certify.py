@@ -959,18 +959,35 @@ def disk_inside(pts: Sequence[V], radius: Q) -> bool:
     return True
 
 
-#: The executor counts an observation within this fraction of the strategy's
+#: The executor counts an observation within REL × the strategy's
 #: ``assumptions.positionUncertainty`` (validated to be at most the task's ε_c)
-#: of a policy region's boundary as inside it (finemotion.executor.BOUNDARY_TOL_REL);
-#: recognition covers twice that beyond ε_c (float rounding included).
+#: plus ULP × M (M the largest coordinate magnitude of the strategy's
+#: observation regions) of a policy region as inside it
+#: (finemotion.executor.boundary_tolerance); recognition covers twice that
+#: beyond ε_c, so neither that tolerance nor the float rounding of its
+#: point-in-polygon test (a few units of 2^-53 M) can pick a region whose
+#: consistent cells miss the true state.
 EXECUTOR_BOUNDARY_TOL_REL = 1e-8
+EXECUTOR_BOUNDARY_TOL_ULP = Q(1, 2 ** 44)
 
 
-def recognition_ball(eps: Q, ball: List[V]) -> List[V]:
+def observation_magnitude(strategy: dict) -> Q:
+    """M: the largest |coordinate| of the strategy's observation regions (exact)."""
+    m = Q(0)
+    for level in strategy.get("levels", []):
+        for region in level.get("policy", []):
+            for area in region.get("observation", []):
+                for ring in [area.get("exterior", {})] + list(area.get("holes", [])):
+                    for p in ring.get("points", []):
+                        m = max(m, abs(Q(float(p.get("x", 0.0)))), abs(Q(float(p.get("y", 0.0)))))
+    return m
+
+
+def recognition_ball(eps: Q, ball: List[V], magnitude: Q = Q(0)) -> List[V]:
     """The sensing ball for recognition: ``ball`` if it contains the disk of
-    radius ε_c·(1 + 2·EXECUTOR_BOUNDARY_TOL_REL) (verified exactly; it does,
-    its inradius being ε_c·(1 + 1e-6)), else a polygon that does."""
-    pad = 2 * Q(EXECUTOR_BOUNDARY_TOL_REL) * eps
+    radius ε_c + 2·(REL·ε_c + ULP·M) (verified exactly), else a polygon that
+    does (for ε_c = 0, or coordinates far from the origin)."""
+    pad = 2 * (Q(EXECUTOR_BOUNDARY_TOL_REL) * eps + EXECUTOR_BOUNDARY_TOL_ULP * magnitude)
     if disk_inside(ball, eps + pad):
         return ball
     return ball_polygon(eps + pad)
@@ -1321,6 +1338,9 @@ class WitnessCheck:
 
     def check_segment(self, j: int) -> bool:
         p, q, r = self.segs[j]
+        if not self.geo.in_box([p, q]):
+            # Reaching the workspace box is failure: walls count only inside it.
+            return self.fail(f"interval {fmt(p)}-{fmt(q)} leaves the workspace")
         m = self.seg_motion(j)
         if m is None:
             return self.fail(f"interval {fmt(p)}-{fmt(q)} is not a C-surface with free space on its left")
@@ -1351,15 +1371,20 @@ class WitnessCheck:
             if any(c == end and self.step_ok(r, prog, rr, True) for c, rr in self.corners):
                 return True
             return self.fail(f"slide reaches the vertex {fmt(end)} with no corner piece of lower rank")
+        # The slide's direction at ``end``: the piece it goes on along must
+        # start at ``end`` and lie beyond it (not overlap the piece behind).
+        d = sub(q, p) if end == q else sub(p, q)
         for k in self.seg_lines().candidates(p, q):  # only those that may be collinear with p→q
             a, b, rr = self.segs[k]
             if k != j and self.step_ok(r, prog, rr, self.seg_prog(k)) and _collinear(p, q, a, b) \
-                    and (a == end or b == end):
+                    and ((a == end and dot(sub(b, a), d) > 0) or (b == end and dot(sub(a, b), d) > 0)):
                 return True
         return self.fail(f"slide reaches {fmt(end)} with no wall piece of lower rank beyond it")
 
     def check_corner(self, k: int) -> bool:
         x, r = self.corners[k]
+        if not self.geo.in_box([x]):
+            return self.fail(f"corner {fmt(x)} lies outside the workspace")
         c = self.geo.corner(x)
         if c is None:
             return self.fail(f"corner {fmt(x)} is not a vertex of free space with one free wedge")
@@ -1449,33 +1474,50 @@ class _BoxIndex:
     among the candidates.
     """
 
+    #: The grid has at most this many cells a side over all the boxes, and a box
+    #: covering more than LARGE cells is kept apart and offered to every query,
+    #: so that memory and time stay linear in the number of polygons whatever
+    #: their sizes (a relative bound: no absolute length).
+    SIDE = 2048
+    LARGE = 256
+
     def __init__(self, polys: Sequence[Sequence[V]], boxes: Optional[List[tuple]] = None):
         # ``boxes``: the polygons' ``_padded_box``es, when the caller has them.
         self.boxes = [_padded_box(pts) for pts in polys] if boxes is None else boxes
         self.polys = polys
         self._exact: Dict[int, Tuple[Q, Q, Q, Q]] = {}
+        self.h = 1.0
         if self.boxes:
             spans = sorted(max(b[2] - b[0], b[3] - b[1]) for b in self.boxes)
-            span = spans[len(spans) // 2]
-            self.h = max(span, 1e-6)
-        else:
-            self.h = 1.0
+            extent = max(max(b[2] for b in self.boxes) - min(b[0] for b in self.boxes),
+                         max(b[3] for b in self.boxes) - min(b[1] for b in self.boxes))
+            self.h = max(spans[len(spans) // 2], extent / self.SIDE) or 1.0
         self.grid: Dict[Tuple[int, int], List[int]] = {}
-        for i, (x0, y0, x1, y1) in enumerate(self.boxes):
-            for gx in range(math.floor(x0 / self.h), math.floor(x1 / self.h) + 1):
-                for gy in range(math.floor(y0 / self.h), math.floor(y1 / self.h) + 1):
+        self.large: List[int] = []
+        for i, b in enumerate(self.boxes):
+            gx0, gy0, gx1, gy1 = self._cells(b)
+            if (gx1 - gx0 + 1) * (gy1 - gy0 + 1) > self.LARGE:
+                self.large.append(i)
+                continue
+            for gx in range(gx0, gx1 + 1):
+                for gy in range(gy0, gy1 + 1):
                     self.grid.setdefault((gx, gy), []).append(i)
+
+    def _cells(self, b) -> Tuple[int, int, int, int]:
+        x0, y0, x1, y1 = b
+        return (math.floor(x0 / self.h), math.floor(y0 / self.h), math.floor(x1 / self.h), math.floor(y1 / self.h))
 
     def near_box(self, pts: Sequence[V]) -> List[int]:
         xs = [float(x) for x, _ in pts]
         ys = [float(y) for _, y in pts]
         x0, y0, x1, y1 = min(xs), min(ys), max(xs), max(ys)
-        out = set()
-        if (x1 - x0) / self.h * (y1 - y0) / self.h > 4 * len(self.boxes):
+        gx0, gy0, gx1, gy1 = self._cells((x0, y0, x1, y1))
+        out = set(self.large)
+        if (gx1 - gx0 + 1) * (gy1 - gy0 + 1) > 4 * len(self.boxes):
             out.update(range(len(self.boxes)))
         else:
-            for gx in range(math.floor(x0 / self.h), math.floor(x1 / self.h) + 1):
-                for gy in range(math.floor(y0 / self.h), math.floor(y1 / self.h) + 1):
+            for gx in range(gx0, gx1 + 1):
+                for gy in range(gy0, gy1 + 1):
                     out.update(self.grid.get((gx, gy), []))
         return [i for i in out if not (self.boxes[i][2] < x0 or self.boxes[i][0] > x1
                                        or self.boxes[i][3] < y0 or self.boxes[i][1] > y1)]
@@ -1489,7 +1531,7 @@ class _BoxIndex:
 
     def near(self, p: V) -> List[int]:
         x, y = float(p[0]), float(p[1])
-        cands = self.grid.get((math.floor(x / self.h), math.floor(y / self.h)), [])
+        cands = self.grid.get((math.floor(x / self.h), math.floor(y / self.h)), []) + self.large
         return [i for i in cands if self.boxes[i][0] <= x <= self.boxes[i][2]
                 and self.boxes[i][1] <= y <= self.boxes[i][3]]
 
@@ -2024,6 +2066,7 @@ def _certificate(strategy, obligations: List[dict], t_all: float) -> dict:
 def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, timeout,
                   obligations, verdict_for, interrupt_check) -> None:
     t_all = time.monotonic()
+    magnitude = observation_magnitude(strategy)
     for li, lv in enumerate(levels):
         interrupt_check()
         level = int(lv.get("level", len(levels) - li))
@@ -2043,7 +2086,7 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
         all_policy = [a for ps in region_polys for a in ps]
         dil = [dilated(c, ball) for c in cells] if task.eps_c > 0 else []
         # Recognition also covers the executor's boundary tolerance (see recognition_ball).
-        rec_ball = recognition_ball(Q(task.eps_c), ball)
+        rec_ball = recognition_ball(Q(task.eps_c), ball, magnitude)
         rec_dil = dil if rec_ball is ball else ([dilated(c, rec_ball) for c in cells] if task.eps_c > 0 else [])
         # Coverage: start ∩ F ⊆ R^L (exact clipping: start minus C-obstacles minus R^L).
         if li == 0:
