@@ -618,3 +618,32 @@ def test_arcs_cover_against_sampling(c, w, arcs):
             outside = True
     if outside:
         assert not got
+
+
+@settings(max_examples=200, deadline=None)
+@given(normal=angles, mu=st.floats(0.0, 2.0), s=st.sampled_from([0.0, 0.1]),
+       eps=st.floats(0.0, 0.3), off=st.floats(-1e-3, 1e-3), side=st.sampled_from([-1, 1]))
+def test_edge_cone_edge_near_the_stop_angle(normal, mu, s, eps, off, side):
+    """A cone whose near edge sits ``off`` past the stop angle may stop iff off <= 0."""
+    a, phi = stop_by_formula(mu, s), math.atan(mu)
+    near, far = a + off, a + off + 2 * eps  # the cone's edges, as angles from −n
+    if (near <= 0 or far >= PI / 2 or abs(off) < 1e-8 or abs(far - a) < 1e-8
+            or abs(far - phi) < 1e-8):
+        return  # rounding may decide these; the table has the exact boundary rows
+    theta = normal + PI + side * (near + eps)
+    b = m.edge_behaviour((theta, eps), normal, a, phi)
+    assert b.may_stop is (off < 0)
+    assert b.must_stop is (far < a)
+    assert (b.slide_forward if side > 0 else b.slide_back) is (far >= phi)
+    assert not (b.slide_back if side > 0 else b.slide_forward)
+
+
+@settings(max_examples=200, deadline=None)
+@given(c=angles, w=st.floats(0.01, 1.0), cut=st.floats(-0.9, 0.9),
+       gap=st.sampled_from([0.0, 1e-10, 1e-7, 1e-6, 1e-3]))
+def test_arcs_cover_with_one_gap(c, w, cut, gap):
+    """Two arcs tiling the cone except for a hole of width ``gap`` at ``cut``."""
+    x = cut * w  # hole [x, x + gap] in cone coordinates
+    left = (m.wrap(c + (-w - 0.1 + x) / 2), (x + w + 0.1) / 2)  # [−w − 0.1, x]
+    right = (m.wrap(c + (x + gap + w + 0.1) / 2), (w + 0.1 - x - gap) / 2)  # [x + gap, w + 0.1]
+    assert m.arcs_cover((c, w), [right, left]) is (gap < 1e-9)
