@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 #: The project's top-level packages (one ``finemotion`` package after the move).
-PACKAGES = ["solver", "service", "clients"]
+PACKAGES = ["finemotion"]
 
 OPTIONFLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
 

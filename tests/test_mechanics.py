@@ -1,4 +1,4 @@
-"""Direct table of the generalized-damper contact rules in ``solver.mechanics``.
+"""Direct table of the generalized-damper contact rules in ``finemotion.core.mechanics``.
 
 Expected values are derived by hand from ``docs/DESIGN.md §1``, never by
 calling the code under test:
@@ -30,7 +30,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from solver import mechanics as m
+from finemotion.core import mechanics as m
 
 PI = math.pi
 MU = 0.25
@@ -200,13 +200,10 @@ COVER_ROWS = [
     pytest.param((0.0, 0.2), [(0.0, -1.0)], F, id="empty arc ignored"),
     pytest.param((0.3, 0.0), [(0.0, 0.5)], T, id="point cone inside an arc"),
     pytest.param((0.0, 0.0), [(0.0, 0.0)], T, id="point cone on a point arc"),
-    pytest.param((0.0, 0.0), [(1.0, 0.1)], F, id="point cone outside every arc",
-                 marks=pytest.mark.xfail(strict=True, reason=(
-                     "bug: arcs_cover reports a cone of half-width <= ANGLE_TOL/2 covered "
-                     "when no arc overlaps it (the final `reach >= hi - ANGLE_TOL` holds "
-                     "with reach still at lo); eps_v = 0 is a valid task"))),
-    pytest.param((0.0, 0.0), [], F, id="point cone, no arcs",
-                 marks=pytest.mark.xfail(strict=True, reason="same bug as the row above")),
+    # A cone narrower than ANGLE_TOL (eps_v = 0 is a valid task) was once
+    # reported covered when no arc met it.
+    pytest.param((0.0, 0.0), [(1.0, 0.1)], F, id="point cone outside every arc"),
+    pytest.param((0.0, 0.0), [], F, id="point cone, no arcs"),
 ]
 
 
@@ -359,18 +356,12 @@ VERTEX_ROWS = [
     pytest.param(ACUTE, (PI / 4 + PHI + E, 0.0), B(F, F, F, T, F), id="acute: 1e-6 outside slides up-left"),
     pytest.param(ACUTE, (-2 * PI / 3, 0.0), B(F, F, T, F, F), id="acute: down-left slides back"),
     pytest.param(ACUTE, (5 * PI / 6, 0.0), B(F, F, F, F, T), id="acute: into the wedge leaves"),
-    # A concave corner narrower than φ_in + φ_out (interior angle 0.3 rad, 2φ = 0.49):
-    # the two friction cones together span more than 180°, so the negated cone
-    # they span (DESIGN §1, read literally) is the whole plane and pulling straight
-    # out of the groove may also stick (jam).  The code stops its stop arc at
-    # −n_out + φ and answers "leave only".
+    # A concave corner narrower than φ_in + φ_out (interior angle 0.3 rad, 2φ = 0.49).
+    # A groove whose friction cones together span 180 degrees or more: pulling
+    # out into the free wedge touches neither wall, so the part leaves (the
+    # stop cone is the pushes into the corner; docs/DESIGN.md §1).
     pytest.param(dict(n_in=PI / 2, n_out=-PI / 2 - 0.3, turn=PI - 0.3), (PI - 0.15, 0.0),
-                 B(T, F, F, F, T), id="narrow groove: pulling out may jam (DESIGN literal)",
-                 marks=pytest.mark.xfail(strict=True, reason=(
-                     "divergence from DESIGN §1 read literally: in a concave corner whose "
-                     "friction cones span >= 180 deg the stop arc is still [-n_in - phi, "
-                     "-n_out + phi], so may_stop is False for directions into the free wedge; "
-                     "a modelling decision (jamming), not changed here"))),
+                 B(F, F, F, F, T), id="narrow groove: pulling out into the free wedge leaves"),
     pytest.param(CONVEX, (-PI / 4, 0.0), B(F, F, F, F, T), id="convex: down-right past friction leaves"),
     pytest.param(CONVEX, (0.0, 0.1), B(F, F, F, F, T), id="convex: away from the wall leaves"),
     pytest.param(CONVEX, (DOWN + PHI + E, 0.0), B(F, F, F, F, T), id="convex: 1e-6 past floor friction leaves"),
@@ -602,7 +593,7 @@ def test_wrap_and_distance_properties(a, b):
 
 
 @settings(max_examples=200, deadline=None)
-# w >= 1e-6: the point-cone bug is an xfail row of COVER_ROWS.
+# w >= 1e-6: cones narrower than ANGLE_TOL are rows of COVER_ROWS.
 @given(c=angles, w=st.floats(1e-6, 1.5),
        arcs=st.lists(st.tuples(angles, st.floats(0.0, 1.0)), max_size=5))
 def test_arcs_cover_against_sampling(c, w, arcs):

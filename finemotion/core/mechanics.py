@@ -101,7 +101,7 @@ def arcs_cover(k: Arc, arcs: Iterable[Arc]) -> bool:
         d = wrap(c - k[0])
         for shift in (-TWO_PI, 0.0, TWO_PI):
             a, b = d + shift - w, d + shift + w
-            if b >= lo and a <= hi:
+            if b >= lo - ANGLE_TOL and a <= hi + ANGLE_TOL:
                 spans.append((a, b))
     spans.sort()
     reach = lo
@@ -111,7 +111,8 @@ def arcs_cover(k: Arc, arcs: Iterable[Arc]) -> bool:
         reach = max(reach, b)
         if reach >= hi:
             return True
-    return reach >= hi - ANGLE_TOL
+    # No span at all covers nothing, not even a cone narrower than the slack.
+    return bool(spans) and reach >= hi - ANGLE_TOL
 
 
 def stop_angle(mu: float, stop_speed_fraction: float) -> float:
