@@ -50,7 +50,6 @@ if str(ROOT) not in sys.path:
 
 from finemotion.core.geometry import build_free_space  # noqa: E402
 from finemotion.core.synthesis import synthesize  # noqa: E402
-from finemotion.core.task import Options  # noqa: E402
 from tests import geometries as geo  # noqa: E402
 
 REFERENCE = ("lmt-fig10-biased-search", "lmt-fig11-two-motions", "lmt-fig17-sensing",

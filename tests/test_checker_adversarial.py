@@ -34,7 +34,6 @@ import json
 import math
 import os
 import random
-import time
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Tuple
 

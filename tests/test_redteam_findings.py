@@ -27,8 +27,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-import numpy as np
-import pytest
 from shapely.geometry import Point, Polygon
 
 from finemotion.executor import Executor

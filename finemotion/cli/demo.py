@@ -288,7 +288,7 @@ def demo_fig17(out_dir, *, runs: int = FIG17_RUNS, trajectories: int = FIG17_TRA
     _, task = load_task(task_path)
     space = build_free_space(task)
     say(f"LMT Figs. 16-18, sensing ({task.name})")
-    say(f"  start anywhere in a 16 × 3 box above a surface with a hole 2 wide and 2 deep; the goal is its bottom;")
+    say("  start anywhere in a 16 × 3 box above a surface with a hole 2 wide and 2 deep; the goal is its bottom;")
     say(f"  position sensing ε_c = {task.eps_c:g} (enough to tell the two sides of the hole apart, not to aim "
         f"at it), ε_v = {task.eps_v:g} rad, μ = {task.friction:g}")
     say("planning (fewest motions first; then witnesses and the independent certificate check) ...")

@@ -25,7 +25,7 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 import shapely
-from shapely.geometry import LineString, MultiPolygon, Point as ShPoint, Polygon, box
+from shapely.geometry import LineString, Point as ShPoint, Polygon, box
 from shapely.ops import unary_union
 
 from .task import Point, Task

@@ -39,12 +39,12 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
-from typing import Dict, Iterable, List, Optional, Sequence, Set, Tuple
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 import shapely
-from shapely.geometry import LineString, MultiLineString, Point as ShPoint, Polygon
-from shapely.ops import polygonize, unary_union
+from shapely.geometry import LineString, Point as ShPoint, Polygon
+from shapely.ops import unary_union
 
 from . import mechanics as mech
 from .geometry import FreeSpace, GEOM_TOL
@@ -801,7 +801,6 @@ def forward_project(cx: Complex, geom, *, at_rest_on_boundary: bool = False) -> 
     rest = [v for v in reached if cells[v].may_stop and not cells[v].bad]
     escape = any(cells[v].bad and "workspace" in cells[v].reason for v in reached)
     unmodelled = any(cells[v].bad and "unmodelled" in cells[v].reason for v in reached)
-    comps = cx.components
     not_stop = any(not cx.transient_scc[cx.scc_of[v]] for v in reached)
     not_stop = not_stop or any(not cells[v].succ and not cells[v].may_stop for v in reached)
     return ForwardProjection(rest=[cells[v].geom for v in rest], rest_cells=rest,

@@ -47,7 +47,7 @@ from typing import Callable, Dict, FrozenSet, List, Optional, Sequence, Tuple
 import numpy as np
 import shapely
 from shapely.geometry import LineString, Point as ShPoint, Polygon, box
-from shapely.ops import polygonize, unary_union
+from shapely.ops import unary_union
 
 import z3
 
@@ -611,7 +611,6 @@ def encode(L: int, obs_t: Observation, obs_s: Observation, terminals, starts,
     for level in range(L, 0, -1):
         top = level == L
         obs = obs_s if top else obs_t
-        cells = starts if top else terminals
         table = out_s if top else out_t
         for mi, M in enumerate(obs.maximal):
             choice = []
@@ -749,7 +748,6 @@ def _runs(ok: List[bool]) -> List[Tuple[int, int]]:
         return [(0, n - 1)]
     runs = []
     start = next(i for i in range(n) if not ok[i])
-    i = start + 1
     cur = None
     for step in range(n):
         j = (start + 1 + step) % n

@@ -28,7 +28,6 @@ import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 
-from finemotion.v1 import planner_pb2_grpc
 from finemotion.core.strategylimits import StrategyLimits
 from finemotion.taskmodel import Limits
 

@@ -24,7 +24,6 @@ solver object crosses the process boundary.
 
 from __future__ import annotations
 
-import math
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -33,8 +32,8 @@ import signal
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, Optional, Tuple
 
 #: Modules the fork server imports once, before it forks any child.
 PRELOAD = ["finemotion.service.worker_jobs"]
