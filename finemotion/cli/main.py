@@ -322,9 +322,9 @@ def _print_preimage(args: argparse.Namespace, result: dict) -> int:
     theta, covers = result["direction_rad"], result["covers_start"]
     print(f"task              {result['task']} ({result['file']})")
     print(f"command           θ = {_deg(theta):.2f}° ({theta:.4f} rad), cone ±{_deg(result['eps_v_rad']):.2f}°")
-    print(f"strong pre-image  area {result['strong_area']:.4f}")
-    print(f"weak pre-image    area {result['weak_area']:.4f}")
-    print(f"start region      area {result['start_area']:.4f}")
+    print(f"strong pre-image  area {result['strong_area']:.6g}")
+    print(f"weak pre-image    area {result['weak_area']:.6g}")
+    print(f"start region      area {result['start_area']:.6g}")
     print("start covered     " + ("yes: the strong pre-image contains the whole start region" if covers
                                   else "no: some start points are outside the strong pre-image"))
     if result["png"]:
