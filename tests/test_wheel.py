@@ -78,7 +78,7 @@ def test_wheel_carries_the_generated_code_and_the_examples(wheel):
 def test_installed_wheel_runs_help_demo_and_plan(wheel, tmp_path):
     bin_ = _venv(tmp_path / "venv")
     proc = _run([str(bin_ / "pip"), "install", "-q", "--disable-pip-version-check",
-                 "-c", str(ROOT / "constraints.txt"), str(wheel)], cwd=tmp_path, env=dict(os.environ))
+                 "-c", str(ROOT / "constraints.txt"), f"{wheel}[plot]"], cwd=tmp_path, env=dict(os.environ))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     work = tmp_path / "elsewhere"
     work.mkdir()

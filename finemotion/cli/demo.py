@@ -99,7 +99,6 @@ def demo_fig10(out_dir, *, directions: int = DEMO_DIRECTIONS, trajectories: int 
         ``n_trajectories``, ``reached_goal``, ``directions``, ``step_deg``,
         ``task``, ``task_file`` and ``seconds``.
     """
-    from finemotion.cli.render import save_preimage_png
     from finemotion.taskio import load_task
     from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
     from finemotion.core.geometry import build_free_space
@@ -186,12 +185,16 @@ def demo_fig10(out_dir, *, directions: int = DEMO_DIRECTIONS, trajectories: int 
     say(f"simulation: {summary}")
 
     out_path = Path(out_dir) / FIG10_PNG
-    save_preimage_png(out_path, task, space, pre, theta, paths, bounds=bound, bounds_label="LMT's range of θ",
-                      intervals=intervals,
-                      title=(f"{task.name}: strong pre-image for θ = {math.degrees(theta):.1f}°\n"
-                             f"ε_v = {math.degrees(eps_v):.1f}°, μ = {task.friction:g}; "
-                             "(compass: command, certifying sample range, LMT's range)"))
-    say(f"picture: {out_path}")
+    render = _render(say)
+    if render is None:
+        out_path = None
+    else:
+        render.save_preimage_png(out_path, task, space, pre, theta, paths, bounds=bound,
+                                 bounds_label="LMT's range of θ", intervals=intervals,
+                                 title=(f"{task.name}: strong pre-image for θ = {math.degrees(theta):.1f}°\n"
+                                        f"ε_v = {math.degrees(eps_v):.1f}°, μ = {task.friction:g}; "
+                                        "(compass: command, certifying sample range, LMT's range)"))
+        say(f"picture: {out_path}")
     return {
         "task": task.name,
         "task_file": str(task_path),
@@ -204,7 +207,7 @@ def demo_fig10(out_dir, *, directions: int = DEMO_DIRECTIONS, trajectories: int 
         "side": side if best is not None else None,
         "best_direction_deg": math.degrees(theta) if best is not None else None,
         "best_covers": covers,
-        "png": str(out_path),
+        "png": None if out_path is None else str(out_path),
         "trajectories": summary,
         "n_trajectories": len(paths),
         "reached_goal": sum(1 for p in paths if p.success),
@@ -268,7 +271,6 @@ def demo_fig17(out_dir, *, runs: int = FIG17_RUNS, trajectories: int = FIG17_TRA
         ``task_file``, ``plan_seconds``, ``seconds``.
     """
     from finemotion.executor import Executor
-    from finemotion.cli.render import save_strategy_pngs
     from finemotion.cli.strategies import (certificate_lines, closed_loop_runs, describe, obligation_rows,
                                     strategy_lines, write_strategy)
     from finemotion.taskio import load_task
@@ -348,14 +350,27 @@ def demo_fig17(out_dir, *, runs: int = FIG17_RUNS, trajectories: int = FIG17_TRA
         f"{report.mean_motions:.2f}, mean simulated time {report.mean_time:.1f} s ({report.wall_time:.1f} s wall)")
     for f in report.failures[:5]:
         say(f"  failure from ({f.start[0]:.3g}, {f.start[1]:.3g}): {f.reason}")
-    pictures = {i: closed_loop_runs(task, space, strategy, trajectories, seed=seed, level_index=i)
-                for i in range(len(strategy.get("levels", [])))}
-    paths = save_strategy_pngs(out_dir, task, space, strategy, pictures, prefix=FIG17_PREFIX)
+    render = _render(say)
+    paths = []
+    if render is not None:
+        pictures = {i: closed_loop_runs(task, space, strategy, trajectories, seed=seed, level_index=i)
+                    for i in range(len(strategy.get("levels", [])))}
+        paths = render.save_strategy_pngs(out_dir, task, space, strategy, pictures, prefix=FIG17_PREFIX)
     summary["png"] = [str(p) for p in paths]
     for p in paths:
         say(f"picture: {p}")
     summary["seconds"] = time.monotonic() - t0
     return summary
+
+
+def _render(say):
+    """The picture module, or None (and a note) without the ``plot`` extra."""
+    try:
+        from finemotion.cli import render
+    except ImportError as e:
+        say(f"pictures: skipped ({e.name} is not installed; pip install 'finemotion[plot]')")
+        return None
+    return render
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

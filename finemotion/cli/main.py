@@ -245,6 +245,16 @@ def _trajectories(args, loaded: LoadedTask, theta: float, n: int) -> Tuple[list,
     return outcomes, summarize(outcomes)
 
 
+def _render():
+    """The picture module; pictures need the ``plot`` extra (matplotlib)."""
+    try:
+        from finemotion.cli import render
+    except ImportError as e:
+        raise CliError(EXIT_INVALID, f"pictures need matplotlib ({e.name} is not installed): "
+                                     "pip install 'finemotion[plot]'") from None
+    return render
+
+
 def _write_picture(path: Path, draw: Callable[[], object]) -> str:
     try:
         draw()
@@ -284,7 +294,6 @@ def cmd_preimage(args: argparse.Namespace) -> int:
     """
     if getattr(args, "server", None):
         return _print_preimage(args, _remote_preimage(args))
-    from finemotion.cli.render import save_preimage_png
     from finemotion.core.projection import preimage
 
     loaded = load(args.task)
@@ -309,7 +318,7 @@ def cmd_preimage(args: argparse.Namespace) -> int:
     }
     if args.png is not None:
         paths, summary = _trajectories(args, loaded, theta, args.trajectories)
-        result["png"] = _write_picture(args.png, lambda: save_preimage_png(
+        result["png"] = _write_picture(args.png, lambda: _render().save_preimage_png(
             args.png, task, loaded.space, pre, theta, paths))
         result["trajectories"] = summary or None
     return _print_preimage(args, result)
@@ -357,7 +366,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     Exit 3 when no sampled direction certifies, 4 on the time limit.
     """
-    from finemotion.cli.render import save_sweep_png
     from finemotion.core.sweep import (SweepCancelled, best_direction, certifying_intervals, direction_sweep,
                               interval_middle, interval_width)
 
@@ -400,7 +408,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
                            stop_speed_fraction=task.options.stop_speed_fraction)
         paths, summary = _trajectories(args, loaded, theta, args.trajectories)
-        result["png"] = _write_picture(args.png, lambda: save_sweep_png(
+        result["png"] = _write_picture(args.png, lambda: _render().save_sweep_png(
             args.png, task, loaded.space, points, intervals=intervals, pre=pre, theta=theta,
             trajectories=paths))
         result["trajectories"] = summary or None
@@ -451,7 +459,6 @@ def _render_arguments(p: argparse.ArgumentParser) -> None:
 def cmd_render(args: argparse.Namespace) -> int:
     """Picture of the task; with ``--direction`` also the pre-image for it;
     with ``--strategy`` one picture per level of the strategy."""
-    from finemotion.cli.render import save_preimage_png, save_task_png
 
     if args.strategy is not None:
         strategy = _read_strategy(args.strategy)
@@ -466,14 +473,14 @@ def cmd_render(args: argparse.Namespace) -> int:
     loaded = load(args.task)
     task = loaded.task
     if args.direction is None:
-        written = _write_picture(args.output, lambda: save_task_png(args.output, task, loaded.space))
+        written = _write_picture(args.output, lambda: _render().save_task_png(args.output, task, loaded.space))
     else:
         from finemotion.core.projection import preimage
         theta = _wrap(math.radians(args.direction))
         pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
                        stop_speed_fraction=task.options.stop_speed_fraction)
         paths, _ = _trajectories(args, loaded, theta, args.trajectories)
-        written = _write_picture(args.output, lambda: save_preimage_png(
+        written = _write_picture(args.output, lambda: _render().save_preimage_png(
             args.output, task, loaded.space, pre, theta, paths))
     print(written)
     return EXIT_OK
@@ -626,12 +633,11 @@ def _strategy_runs(task, space, strategy: dict, n: int, seed: int) -> dict:
 
 def _write_strategy_pictures(out, loaded: LoadedTask, strategy: dict, n: int, seed: int, *,
                              prefix: Optional[str] = None) -> list:
-    from finemotion.cli.render import save_strategy_pngs
 
     runs = _strategy_runs(loaded.task, loaded.space, strategy, n, seed)
     written = []
     _write_picture(Path(out), lambda: written.extend(
-        save_strategy_pngs(out, loaded.task, loaded.space, strategy, runs, prefix=prefix)))
+        _render().save_strategy_pngs(out, loaded.task, loaded.space, strategy, runs, prefix=prefix)))
     return [str(p) for p in written]
 
 
