@@ -403,3 +403,16 @@ def test_pictures_without_a_simulator(capsys, tmp_path, monkeypatch):
     assert "no simulated trajectories" in err
     result = demo_fig10(tmp_path, stream=False, directions=24)
     assert result["n_trajectories"] == 0 and is_png(Path(result["png"]))
+
+
+def test_pictures_without_the_plot_extra_name_it(monkeypatch, capsys, tmp_path):
+    # matplotlib is the `plot` extra: a picture asked for without it is a clear
+    # error naming the extra (exit 2), never a traceback.
+    import sys as _sys
+
+    monkeypatch.setitem(_sys.modules, "matplotlib", None)
+    monkeypatch.setitem(_sys.modules, "finemotion.cli.render", None)
+    code = cli.main(["render", FIG10, "-o", str(tmp_path / "t.png")])
+    err = capsys.readouterr().err
+    assert code == EXIT_INVALID and "finemotion[plot]" in err, err
+    assert not (tmp_path / "t.png").exists()
