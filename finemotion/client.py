@@ -140,23 +140,39 @@ def to_dict(msg: Message) -> dict:
 
 
 class Planner:
-    """Client of a running finemotion service.
+    """Client of a finemotion service: an embedded one by default, or a running one.
+
+    ``Planner()`` starts the service in this process, on a free loopback
+    port, and stops it on :meth:`close`; ``Planner("host:50051")`` talks to a
+    running server.  Both run the very same service code, so results, errors,
+    limits, cancellation and time limits are the same.
 
     Parameters
     ----------
-    target : str
-        ``host:port`` of the server.
+    target : str, optional
+        ``host:port`` of the server; None (the default) for an embedded one.
     timeout : float, optional
         Default deadline of each call in seconds.  ``plan`` allows at least
         the task's own time limit plus a margin.
     channel : grpc.Channel, optional
         Use this channel instead of opening an insecure one to ``target``.
+    config : finemotion.service.ServiceConfig, optional
+        Configuration of the embedded server (with ``target`` None only).
     """
 
-    def __init__(self, target: str = "127.0.0.1:50051", timeout: float = DEFAULT_TIMEOUT,
-                 channel: Optional[grpc.Channel] = None):
+    def __init__(self, target: Optional[str] = None, timeout: float = DEFAULT_TIMEOUT,
+                 channel: Optional[grpc.Channel] = None, config=None):
         if not (timeout > 0 and math.isfinite(timeout)):
             raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
+        if config is not None and (target is not None or channel is not None):
+            raise ValueError("config configures the embedded server: give it without target or channel")
+        self._server = None
+        if target is None and channel is None:
+            # Imported here: a client of a remote server needs no solver.
+            from finemotion.service import create_server
+
+            self._server, port = create_server(0, config=config)
+            target = f"127.0.0.1:{port}"
         self.target = target
         self.timeout = timeout
         self._own = channel is None
@@ -170,6 +186,9 @@ class Planner:
     def close(self) -> None:
         if self._own:
             self._channel.close()
+        if self._server is not None:
+            self._server.stop(0).wait()
+            self._server = None
 
     def __enter__(self) -> "Planner":
         return self

@@ -561,3 +561,21 @@ def test_without_the_checker_verify_is_unimplemented_and_plans_are_not_certified
             assert p.health() == "SERVING"
     finally:
         server.stop(0).wait()
+
+
+def test_the_embedded_default_plans_like_a_server():
+    # Planner() runs the same service in this process: same result as the
+    # in-process solver, and the embedded server is gone after close().
+    task = example("lmt-fig10-biased-search")
+    with Planner(timeout=120) as embedded:
+        assert embedded.health() == "SERVING"
+        result = embedded.plan(task)
+        target = embedded.target
+    local = in_process(task)
+    assert result.status == EXACT and result.motions == local.motions == 1
+    assert canonical_strategy(result.strategy) == canonical_strategy(local.strategy)
+    assert result.certificate.certified
+    with Planner(target, timeout=5) as gone:
+        with pytest.raises(PlannerError) as info:
+            gone.health(timeout=2)
+    assert info.value.code in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.DEADLINE_EXCEEDED)
