@@ -339,3 +339,70 @@ def test_stick_slide_chattering_motion_terminates():
                           dt=0.001, max_time=120.0)
     # observed: 'timeout' at t = 120 s on the floor; by construction it never stops
     assert out.status == "stopped", f"certified, but the motion {out.status} at {out.position} after {out.time} s"
+
+
+# ---------------------------------------------------------------------------
+# Finding 4: a level whose ``cells`` are all empty Regions is checked over no
+# cells at all, while the level above aims at its ``subgoal``.
+# _check_levels reads a level's own cells as
+#     [region_cells(r) for r in lv["cells"]] or [[c] for c in subgoal]
+# (a list of empty lists is truthy: no cells), but the level above's target as
+#     [c for r in nxt["cells"] for c in region_cells(r)] or region_cells(nxt["subgoal"])
+# (flattened: empty, so it falls back to the subgoal).  Level 2 is proved to
+# end in the corner (2, 1), level 1's subgoal; level 1 has cells [{}] and one
+# "done" region over the whole workspace, whose termination obligation
+# ("every consistent cell lies in the goal") holds vacuously.  The executor
+# declares the goal reached at (2, 1); the goal is at (8..9, 8..9).
+# Simulator: 0/20.
+# ---------------------------------------------------------------------------
+
+EMPTY_CELLS_TASK = {
+    "name": "empty-cells",
+    "obstacles": [{"points": [P(0, 0), P(10, 0), P(10, 1), P(2, 1), P(2, 10), P(0, 10)], "friction": 0.1}],
+    "workspace": {"min": P(0, 0), "max": P(10, 10)},
+    "start": poly([(6, 4), (8, 4), (7, 2.5)]),
+    "goal": poly([(8, 8), (9, 8), (9, 9), (8, 9)]),
+    "uncertainty": {"position": 0.1, "velocityAngle": 0.05},
+    "friction": 0.1,
+    "options": {"maxMotions": 2},
+}
+EMPTY_CELLS_STRATEGY = {
+    "formatVersion": "1",
+    "assumptions": {"positionUncertainty": 0.1},
+    "levels": [
+        {"level": 2,
+         "subgoal": {"areas": [{"exterior": poly([(6, 4), (8, 4), (7, 2.5)])}]},
+         "policy": [{"observation": [{"exterior": poly([(5, 2), (9, 2), (9, 5), (5, 5)])}],
+                     "direction": -3 * math.pi / 4,  # floor, slide left, stick in the corner (2, 1)
+                     "predicate": {"kind": "PREDICATE_KIND_STICK"},
+                     "consistentCells": [0],
+                     "witness": {"pieces": [
+                         {"points": [E("9/4", 1), E(6, 1), E(8, 4), E(6, 4)], "rank": 3},
+                         {"points": [E(2, 1), E(6, 1)], "rank": 2},
+                         {"points": [E(2, 1)], "rank": 1}]}}]},
+        {"level": 1,
+         "subgoal": {"corners": [P(2, 1)]},
+         "cells": [{}],  # one empty cell: level 1 is checked over nothing
+         "policy": [{"observation": [{"exterior": poly([(0, 0), (10, 0), (10, 10), (0, 10)])}],
+                     "done": True, "consistentCells": [0]}]},
+    ],
+}
+
+
+@pytest.mark.xfail(strict=True, reason="finding 4: empty cells make a level vacuous while the level above "
+                                       "targets its subgoal")
+def test_empty_cells_do_not_make_a_level_vacuous(tmp_path):
+    import subprocess
+    import sys
+    from finemotion.core.closedloop import simulate_strategy
+    task = load(EMPTY_CELLS_TASK)
+    (tmp_path / "t.json").write_text(json.dumps(EMPTY_CELLS_TASK))
+    (tmp_path / "s.json").write_text(json.dumps(EMPTY_CELLS_STRATEGY))
+    cli = subprocess.run([sys.executable, "-m", "finemotion.cli.main", "verify", str(tmp_path / "t.json"),
+                          str(tmp_path / "s.json"), "--no-build-witness"], capture_output=True, text=True)
+    if not certified(task, EMPTY_CELLS_STRATEGY) and cli.returncode != 0:
+        return
+    rep = simulate_strategy(task, EMPTY_CELLS_STRATEGY, Executor, 20)
+    assert rep.successes == rep.runs, (f"check() certified: {certified(task, EMPTY_CELLS_STRATEGY)}, "
+                                       f"verify exit {cli.returncode}; simulator {rep.successes}/{rep.runs}: "
+                                       f"{rep.failures[0].reason}")
