@@ -9,7 +9,16 @@ Executions are either the closed-loop simulator or hand-made: a
 piecewise-linear trajectory of the DESIGN §1 model (generalized damper,
 exact task geometry, constant control error 0, exact observations) fed
 through the robot-side ``Executor``; every piece of it is checked exactly
-(``fractions``) against the task's obstacles.
+against the task's obstacles.
+
+Findings: (1) a slide is continued collinearly through a pinch vertex of F
+(two C-obstacles touching, two free wedges) instead of falling into the gap;
+(2) ``finemotion verify`` certifies the protobuf round trip of the file
+(snake_case field names renamed) while the Executor reads the file's own
+keys, e.g. a different stop threshold; (3) model level: stick/slide
+chattering on one may-stop wall piece keeps the stop rule from ever firing;
+(4) a level whose ``cells`` are all empty Regions is vacuous while the level
+above aims at its ``subgoal``.
 """
 
 from __future__ import annotations
