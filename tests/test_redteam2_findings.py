@@ -1,24 +1,23 @@
-"""Second adversarial review: strategies the checker certifies although a
+"""Second adversarial review: strategies an earlier checker certified although a
 legitimate execution fails.
 
-Each test asserts "certified ⇒ the execution succeeds" and is marked
-``xfail(strict=True)`` while the hole is open: once the checker is fixed
-(the strategy no longer certifies) the test passes and the marker must go.
+Each test asserts "certified ⇒ the execution succeeds", so it fails again if
+its hole reopens.  Executions are either the closed-loop simulator or
+hand-made: a piecewise-linear trajectory of the docs/DESIGN.md §1 model
+(generalized damper, exact task geometry, constant control error 0, exact
+observations) fed through the robot-side ``Executor``; every piece of it is
+checked exactly against the task's obstacles.
 
-Executions are either the closed-loop simulator or hand-made: a
-piecewise-linear trajectory of the DESIGN §1 model (generalized damper,
-exact task geometry, constant control error 0, exact observations) fed
-through the robot-side ``Executor``; every piece of it is checked exactly
-against the task's obstacles.
+The holes, closed: (1) a slide was continued collinearly through a pinch
+vertex of F (two C-obstacles touching, two free wedges) instead of falling
+into the gap; (2) ``finemotion verify`` certified the protobuf round trip of
+the file (snake_case field names renamed) while the Executor reads the
+file's own keys; (4) a level whose ``cells`` were all empty Regions was
+vacuous while the level above aimed at its ``subgoal``.
 
-Findings: (1) a slide is continued collinearly through a pinch vertex of F
-(two C-obstacles touching, two free wedges) instead of falling into the gap;
-(2) ``finemotion verify`` certifies the protobuf round trip of the file
-(snake_case field names renamed) while the Executor reads the file's own
-keys, e.g. a different stop threshold; (3) model level: stick/slide
-chattering on one may-stop wall piece keeps the stop rule from ever firing;
-(4) a level whose ``cells`` are all empty Regions is vacuous while the level
-above aims at its ``subgoal``.
+Still open, outside the stated model (docs/DESIGN.md §3.1, xfail): (3)
+stick/slide chattering on one may-stop wall piece, driven by a time-varying
+error, keeps the stop rule from ever firing.
 """
 
 from __future__ import annotations
@@ -140,8 +139,6 @@ def _feed(ex: Executor, path, speed: float, dt: float = 0.01) -> str:
     return "continue"
 
 
-@pytest.mark.xfail(strict=True, reason="finding 1: a slide is continued collinearly through a pinch vertex "
-                                       "of F (two free wedges); the part falls into the gap")
 def test_slide_through_a_pinch_vertex_is_not_certified():
     task = load(PINCH_TASK)
     cert = certified(task, PINCH_STRATEGY)
@@ -246,8 +243,6 @@ def _run_executor(task, strategy, start, error=0.0):
     return out.status == "stopped" and in_goal, f"{out.status} at {q} (in goal: {in_goal})"
 
 
-@pytest.mark.xfail(strict=True, reason="finding 2: `finemotion verify` certifies the protobuf round trip "
-                                       "(snake_case names renamed); the Executor reads the file's own keys")
 def test_verify_certifies_what_the_executor_reads(tmp_path):
     import subprocess
     import sys
@@ -334,8 +329,9 @@ def _chatter_history(eps, t0, stick, d0, r):
     return Chatter()
 
 
-@pytest.mark.xfail(strict=True, reason="finding 3: stick/slide chattering on one may-stop wall piece keeps the "
-                                       "stop rule from ever firing (time-varying error)")
+@pytest.mark.xfail(strict=True, reason="outside the stated model (docs/DESIGN.md §3.1, stopping): an adversary "
+                                       "that alternates sticking and sliding so that neither the stop rule fires "
+                                       "nor the slide makes progress")
 def test_stick_slide_chattering_motion_terminates():
     task = load(CHATTER_TASK)
     if not certified(task, CHATTER_STRATEGY):
@@ -398,8 +394,6 @@ EMPTY_CELLS_STRATEGY = {
 }
 
 
-@pytest.mark.xfail(strict=True, reason="finding 4: empty cells make a level vacuous while the level above "
-                                       "targets its subgoal")
 def test_empty_cells_do_not_make_a_level_vacuous(tmp_path):
     import subprocess
     import sys

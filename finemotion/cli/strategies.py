@@ -86,6 +86,24 @@ def shape_problems(strategy: dict) -> List[str]:
     return out
 
 
+def _non_canonical_name(node, path: str) -> str:
+    """The path of the first field named in snake_case (a proto field-name alias), or ""."""
+    if isinstance(node, dict):
+        for key, value in node.items():
+            here = f"{path}.{key}" if path else str(key)
+            if "_" in str(key):
+                return here
+            found = _non_canonical_name(value, here)
+            if found:
+                return found
+    elif isinstance(node, list):
+        for i, value in enumerate(node):
+            found = _non_canonical_name(value, f"{path}[{i}]")
+            if found:
+                return found
+    return ""
+
+
 def read_strategy(path: PathLike) -> dict:
     """Read and shape-check a strategy file; returns its canonical JSON dict.
 
@@ -106,6 +124,12 @@ def read_strategy(path: PathLike) -> dict:
         raise StrategyFileError(f"strategy {path}: not JSON: {e.msg} at line {e.lineno}, column {e.colno}") from None
     if not isinstance(data, dict):
         raise StrategyFileError(f"strategy {path}: a strategy must be a JSON object, got {type(data).__name__}")
+    alias = _non_canonical_name(data, "")
+    if alias:
+        # protobuf's parser would accept it and rename it, so the checker would
+        # read a strategy the robot's executor (which reads the file) does not.
+        raise StrategyFileError(f"strategy {path}: {alias}: field names must be proto3 JSON's lowerCamelCase "
+                                "(the executor reads only those)")
     try:
         strategy = canonical(data)
     except StrategyFileError as e:

@@ -1371,6 +1371,14 @@ class WitnessCheck:
             if any(c == end and self.step_ok(r, prog, rr, True) for c, rr in self.corners):
                 return True
             return self.fail(f"slide reaches the vertex {fmt(end)} with no corner piece of lower rank")
+        # Not a vertex of F with one free wedge: the slide goes on straight only
+        # if the wall itself does, i.e. the blocked directions at ``end`` are
+        # exactly the half-plane behind the wall (where two obstacles merely
+        # touch, free space opens below and the part leaves).
+        arcs, _ = self.geo.blocked(end)
+        behind = arc(neg(sub(q, p)), sub(q, p))
+        if not arcs or not arcs_cover(behind, arcs) or not all(arc_within(a, behind) for a in arcs):
+            return self.fail(f"slide reaches {fmt(end)}, where the wall does not go on straight")
         # The slide's direction at ``end``: the piece it goes on along must
         # start at ``end`` and lie beyond it (not overlap the piece behind).
         d = sub(q, p) if end == q else sub(p, q)
@@ -1843,7 +1851,9 @@ class _Validator:
             n_sub = self.region(lv.get("subgoal"), f"{lp}.subgoal")
             cells = self.lst(lv.get("cells"), f"{lp}.cells")
             for ci, c in enumerate(cells):
-                self.region(c, f"{lp}.cells[{ci}]")
+                if self.region(c, f"{lp}.cells[{ci}]") == 0:
+                    # An empty cell would make the level's obligations vacuous.
+                    self.bad(f"{lp}.cells[{ci}]", "a cell must hold at least one place (interval, corner or area)")
             policy = self.lst(lv.get("policy"), f"{lp}.policy")
             if not policy:
                 self.bad(f"{lp}.policy", "a level needs at least one policy region")
@@ -2063,6 +2073,16 @@ def _certificate(strategy, obligations: List[dict], t_all: float) -> dict:
     }
 
 
+def level_cells(lv: dict) -> List[List[Tuple[str, object]]]:
+    """A level's cells, grouped as ``consistentCells`` indexes them: its
+    ``cells`` when it lists any place, else one group per place of its
+    subgoal.  The one reading of R^l, for the level itself and the level above."""
+    grouped = [region_cells(r) for r in lv.get("cells", [])]
+    if any(grouped):
+        return grouped
+    return [[c] for c in region_cells(lv.get("subgoal", {}))]
+
+
 def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, timeout,
                   obligations, verdict_for, interrupt_check) -> None:
     t_all = time.monotonic()
@@ -2070,8 +2090,7 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
     for li, lv in enumerate(levels):
         interrupt_check()
         level = int(lv.get("level", len(levels) - li))
-        grouped = [region_cells(r) for r in lv.get("cells", [])] or \
-            [[c] for c in region_cells(lv.get("subgoal", {}))]
+        grouped = level_cells(lv)
         cells = [c for g in grouped for c in g]
         policy = lv.get("policy", [])
         region_polys = [_areas(p.get("observation", [])) for p in policy]
@@ -2132,8 +2151,7 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
         # Target of this level's motions.
         if li + 1 < len(levels):
             nxt = levels[li + 1]
-            target = [c for r in nxt.get("cells", []) for c in region_cells(r)] or \
-                region_cells(nxt.get("subgoal", {}))
+            target = [c for g in level_cells(nxt) for c in g]
             target_goal = None
         else:
             target, target_goal = [], goal
