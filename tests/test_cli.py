@@ -410,8 +410,11 @@ def test_pictures_without_the_plot_extra_name_it(monkeypatch, capsys, tmp_path):
     # error naming the extra (exit 2), never a traceback.
     import sys as _sys
 
+    import finemotion.cli
+
     monkeypatch.setitem(_sys.modules, "matplotlib", None)
     monkeypatch.setitem(_sys.modules, "finemotion.cli.render", None)
+    monkeypatch.delattr(finemotion.cli, "render", raising=False)  # imported by an earlier test
     code = cli.main(["render", FIG10, "-o", str(tmp_path / "t.png")])
     err = capsys.readouterr().err
     assert code == EXIT_INVALID and "finemotion[plot]" in err, err

@@ -260,6 +260,9 @@ def _write_picture(path: Path, draw: Callable[[], object]) -> str:
         draw()
     except OSError as e:
         raise CliError(EXIT_INVALID, f"cannot write picture {path}: {e.strerror or e}") from None
+    except ImportError as e:  # matplotlib's own lazy imports
+        raise CliError(EXIT_INVALID, f"pictures need matplotlib ({e.name} is not installed): "
+                                     "pip install 'finemotion[plot]'") from None
     return str(path)
 
 
