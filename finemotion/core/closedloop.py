@@ -31,6 +31,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Point as ShPoint, Polygon
 
+from . import tolerances
 from .frame import Frame
 from .geometry import FreeSpace, build_free_space
 from .simulate import DamperWorld, simulate_motion, standard_histories
@@ -40,7 +41,8 @@ from .task import Task
 CIRCLE_SHARE = 0.3
 #: Share of runs in which the executor sees every integration step.
 STEPWISE_SHARE = 0.05
-GOAL_TOL = 1e-6
+#: finemotion/core/tolerances.py
+GOAL_TOL = tolerances.GOAL_TOL
 
 
 @dataclass

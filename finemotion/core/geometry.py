@@ -29,11 +29,9 @@ from shapely.geometry import LineString, Point as ShPoint, Polygon, box
 from shapely.ops import unary_union
 
 from .task import Point, Task
-
-#: Coordinates of F are rounded to this grid (task units).
-SNAP_GRID = 1e-9
-#: Two points closer than this are treated as one when classifying edges.
-GEOM_TOL = 1e-7
+# F's snapping grid and the edge-classification distance (frame units;
+# finemotion/core/tolerances.py says why).
+from .tolerances import GEOM_TOL, SNAP_GRID
 
 
 @dataclass(frozen=True)

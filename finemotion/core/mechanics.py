@@ -24,12 +24,14 @@ import math
 from dataclasses import dataclass
 from typing import Iterable, List, Optional, Sequence, Tuple
 
+from .tolerances import MECHANICS_ANGLE_TOL
+
 Arc = Tuple[float, float]  # (centre, half-width), closed
 
 TWO_PI = 2.0 * math.pi
 #: Slack added to every closed-arc intersection test so that rounding can
-#: only ever add behaviours, never remove them.
-ANGLE_TOL = 1e-9
+#: only ever add behaviours, never remove them (finemotion/core/tolerances.py).
+ANGLE_TOL = MECHANICS_ANGLE_TOL
 
 
 def wrap(a: float) -> float:

@@ -47,13 +47,14 @@ from shapely.geometry import LineString, Point as ShPoint, Polygon
 from shapely.ops import unary_union
 
 from . import mechanics as mech
+from . import tolerances
 from .geometry import FreeSpace, GEOM_TOL
 from .task import DEFAULT_STOP_SPEED_FRACTION, Point
 
 #: Default widening of the control cone (radians).  Rays are cast along the
 #: widened cone's edges and behaviour is tested with the widened cone, which
 #: keeps ray faces one-way and only ever adds behaviours.
-DEFAULT_ETA = 1e-4
+DEFAULT_ETA = tolerances.DEFAULT_ETA
 
 FACE, EDGE, VERTEX = 0, 1, 2
 KIND_NAMES = {FACE: "face", EDGE: "edge", VERTEX: "vertex"}

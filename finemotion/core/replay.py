@@ -61,6 +61,7 @@ import shapely
 from shapely.geometry import Point as ShPoint, Polygon
 from shapely.ops import nearest_points, unary_union
 
+from . import tolerances
 from .closedloop import GOAL_TOL, sample_starts
 from .frame import Frame, scale_counterexample
 from .geometry import FreeSpace, build_free_space
@@ -69,10 +70,10 @@ from .task import Task
 
 #: Integration step of every simulated motion (as in ``simulate_strategy``).
 DT = 0.01
-#: Observations stay this relative amount inside the ε_c disc.
-OBS_SHRINK = 1.0 - 1e-9
-#: A start point may lie this far outside start ∩ F (rounding of exact points).
-START_TOL = 1e-9
+#: Observations stay this relative amount inside the ε_c disc; a start point
+#: may lie this far outside start ∩ F (finemotion/core/tolerances.py).
+OBS_SHRINK = tolerances.REPLAY_OBS_SHRINK
+START_TOL = tolerances.REPLAY_START_TOL
 #: Directions on the ε_c circle tried at every decision.
 CIRCLE_DIRECTIONS = 8
 #: Most points kept in a counterexample's path.

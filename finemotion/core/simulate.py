@@ -77,15 +77,16 @@ import numpy as np
 import shapely
 from shapely.geometry import Point as _ShPoint, Polygon as _ShPolygon
 
+from . import tolerances
 from .geometry import FreeSpace
 from .task import DEFAULT_SETTLE_TIME, DEFAULT_STOP_SPEED_FRACTION, Point
 
 #: Distance within which the robot is in contact with a wall (or a vertex,
 #: or the workspace box).  Contact points are snapped exactly onto the wall.
-CONTACT_TOL = 1e-9
+CONTACT_TOL = tolerances.CONTACT_TOL
 #: Angular tolerance (radians) of the friction-cone tests; within it the
 #: boundary case is taken, which is sticking.
-ANGLE_TOL = 1e-9
+ANGLE_TOL = tolerances.SIMULATOR_ANGLE_TOL
 #: After this many consecutive contact events that consume no time (a
 #: numerically degenerate spot) the robot is held for the rest of the step.
 MAX_STALLED_EVENTS = 64

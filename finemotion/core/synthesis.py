@@ -52,6 +52,7 @@ from shapely.ops import unary_union
 import z3
 
 from . import certify as checker
+from . import tolerances
 from . import mechanics as mech
 from .certify import Q, c_obstacle_pieces, convex_ccw, cross, dot, qv, sub
 from .frame import Frame
@@ -72,7 +73,7 @@ MAX_TERMINAL_CELLS = 600
 MAX_START_PIECES = 160
 #: A start piece touches the contact cells of a direction's complex (built on
 #: the rounded F) that lie within this distance of it.
-START_CONTACT_TOL = 1e-8
+START_CONTACT_TOL = tolerances.START_CONTACT_TOL
 
 FAIL = None
 

@@ -24,11 +24,13 @@ from shapely.geometry import LineString, Point as ShPoint, Polygon
 from shapely.ops import unary_union
 
 from . import certify as cert
+from . import tolerances
 from .geometry import FreeSpace, GEOM_TOL
 from .projection import EDGE, FACE, VERTEX, backproject, build_complex, point_key, reachable
 from .task import Task
 
-SNAP_TOL = 1e-8
+#: finemotion/core/tolerances.py
+SNAP_TOL = tolerances.WITNESS_SNAP_TOL
 
 
 class Snapper:
