@@ -22,42 +22,18 @@ error, keeps the stop rule from ever firing.
 
 from __future__ import annotations
 
+import json
 import math
 from fractions import Fraction as Fr
 
 import pytest
-from shapely.geometry import LineString, Point, Polygon
+from shapely.geometry import LineString, Polygon
 
-from finemotion.core.certify import check
 from finemotion.core.frame import Frame
 from finemotion.core.geometry import build_free_space
 from finemotion.core.simulate import constant, simulate_motion
 from finemotion.executor import Executor
-from finemotion.taskmodel import parse_task_json
-
-import json
-
-
-def P(x, y):
-    return {"x": x, "y": y}
-
-
-def poly(pts):
-    return {"points": [P(x, y) for x, y in pts]}
-
-
-def E(x, y):
-    return {"x": str(x), "y": str(y)}
-
-
-def load(task_json: dict):
-    msg, task = parse_task_json(json.dumps(task_json))
-    assert task is not None, msg
-    return task
-
-
-def certified(task, strategy) -> bool:
-    return bool(check(task, strategy)["certified"])
+from tests.holes import E, P, certified, load, poly, run_once
 
 
 # ---------------------------------------------------------------------------
@@ -224,25 +200,6 @@ SNAKE_STRATEGY = {
 }
 
 
-def _run_executor(task, strategy, start, error=0.0):
-    """One execution through the Executor given ``strategy`` as is, exact
-    observations, constant control error; in the task's frame (as simulate_strategy)."""
-    frame = Frame.of(task)
-    ft, fs = frame.task_in(task), frame.strategy_in(strategy)
-    k = 1.0 / frame.unit
-    space = build_free_space(ft)
-    ex = Executor(fs, nominal_speed=1.0)
-    p = (start[0] * k, start[1] * k)
-    d = ex.start(p)
-    pred = ex._region.get("predicate", {})  # what this executor reads
-    out = simulate_motion(space, p, math.atan2(d[1], d[0]), ft.eps_v, constant(error), speed=1.0, dt=0.01,
-                          stop_speed_fraction=float(pred.get("speedThreshold", 0.05)),
-                          settle_time=float(pred.get("settleTime", 0.2)))
-    q = (out.position[0] / k, out.position[1] / k)
-    in_goal = Polygon(task.goal).buffer(1e-6).covers(Point(q))
-    return out.status == "stopped" and in_goal, f"{out.status} at {q} (in goal: {in_goal})"
-
-
 def test_verify_certifies_what_the_executor_reads(tmp_path):
     import subprocess
     import sys
@@ -255,7 +212,7 @@ def test_verify_certifies_what_the_executor_reads(tmp_path):
     if rc.returncode != 0:
         return  # not certified: fine
     robot = json.loads((tmp_path / "s.json").read_text())  # what the robot loads
-    ok, why = _run_executor(task, robot, (6.5, 3.5))
+    ok, why = run_once(task, robot, (6.5, 3.5), 0.0)
     assert ok, f"`finemotion verify` exit 0, but the Executor on the file: {why}"
 
 
