@@ -245,13 +245,18 @@ def _trajectories(args, loaded: LoadedTask, theta: float, n: int) -> Tuple[list,
     return outcomes, summarize(outcomes)
 
 
+def _no_plot(e: ImportError) -> CliError:
+    """The error for a picture asked for without the ``plot`` extra (matplotlib)."""
+    return CliError(EXIT_INVALID, f"pictures need matplotlib ({e.name} is not installed): "
+                                  "pip install 'finemotion[plot]'")
+
+
 def _render():
     """The picture module; pictures need the ``plot`` extra (matplotlib)."""
     try:
         from finemotion.cli import render
     except ImportError as e:
-        raise CliError(EXIT_INVALID, f"pictures need matplotlib ({e.name} is not installed): "
-                                     "pip install 'finemotion[plot]'") from None
+        raise _no_plot(e) from None
     return render
 
 
@@ -261,8 +266,7 @@ def _write_picture(path: Path, draw: Callable[[], object]) -> str:
     except OSError as e:
         raise CliError(EXIT_INVALID, f"cannot write picture {path}: {e.strerror or e}") from None
     except ImportError as e:  # matplotlib's own lazy imports
-        raise CliError(EXIT_INVALID, f"pictures need matplotlib ({e.name} is not installed): "
-                                     "pip install 'finemotion[plot]'") from None
+        raise _no_plot(e) from None
     return str(path)
 
 

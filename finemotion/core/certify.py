@@ -77,11 +77,11 @@ import json
 import math
 import re
 import time
-import z3
-from gmpy2 import mpq as Q
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import shapely
+import z3
+from gmpy2 import mpq as Q
 from shapely.geometry import Polygon
 
 from .frame import length_unit

@@ -2,8 +2,8 @@
 
 Runs a robot-side executor (``finemotion.executor.Executor`` or anything with
 its ``start``/``step`` interface, built as ``factory(strategy, nominal_speed=s)``
-with the speed the simulation drives at, and passed in so that ``solver``
-does not depend on ``clients``) against the independent damper simulator of
+with the speed the simulation drives at, and passed in so that the core
+does not depend on the executor) against the independent damper simulator of
 :mod:`finemotion.core.simulate`: random starts in the start region (its corners and
 edges included), a fresh error history for every motion (constant at the
 cone's edges, switching, random-walk, bang-bang) and sensing error up to

@@ -45,7 +45,7 @@ is also written at the end of ``failure`` as ``histories: h1 h2 …`` with
 Observations are kept strictly inside the ε_c disc (by a relative 1e-9).
 
 Pure: no I/O.  The executor class is passed in (``executor_factory``, e.g.
-``finemotion.executor.Executor``) so that ``solver`` does not import ``clients``.
+``finemotion.executor.Executor``) so that the core does not import the executor.
 """
 
 from __future__ import annotations

@@ -52,8 +52,8 @@ from shapely.ops import unary_union
 import z3
 
 from . import certify as checker
-from . import tolerances
 from . import mechanics as mech
+from . import tolerances
 from .certify import Q, c_obstacle_pieces, convex_ccw, cross, dot, qv, sub
 from .frame import Frame
 from .geometry import FreeSpace, GEOM_TOL, build_free_space
@@ -210,7 +210,6 @@ def start_region_of(task: Task, space: FreeSpace):
     (for a point robot: the task's own polygons), so the pieces' vertices are
     the task's vertices or float intersections of its edges.
     """
-
     ws = box(*task.workspace)
     if task.robot is None:
         cobs = [Polygon(o.points) for o in task.obstacles]
@@ -707,7 +706,6 @@ def _enlarge(z3, ctx, solver, text: str, true_names: set, prefix: str, rounds: i
 
 def _solve(text: str, time_left: float, cancel: Optional[threading.Event], seed: int,
            enlarge_prefix: str = ""):
-
     ctx = z3.Context()
     solver = z3.Solver(ctx=ctx)
     solver.set("timeout", max(1, int(time_left * 1000)))
@@ -937,7 +935,6 @@ def _merge_convex(rings: List[List[Tuple[float, float]]]) -> List[List[Tuple[flo
 
 def _left_turn(a, b, c) -> bool:
     """a → b → c turns left or goes straight on (exact on the doubles)."""
-
     e, f = sub(qv(b), qv(a)), sub(qv(c), qv(b))
     cr = cross(e, f)
     return cr > 0 or (cr == 0 and dot(e, f) > 0)
@@ -945,7 +942,6 @@ def _left_turn(a, b, c) -> bool:
 
 def _exactly_convex(p: Polygon) -> bool:
     """Convex in exact arithmetic on the float coordinates: the checker's own test."""
-
     return convex_ccw([qv(q) for q in list(p.exterior.coords)[:-1]])
 
 
@@ -1014,7 +1010,6 @@ def extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s, direc
     ``task`` is in its planning frame (finemotion.core.frame), where the nominal speed
     is one frame unit per second; scaled back, one task length unit per second.
     """
-
     opts = task.options
     places = PlaceSnapper(task)
     in_sets = {0: {c for c, cell in enumerate(terminals) if cell.in_goal}}
@@ -1086,7 +1081,6 @@ def _cells_json(cells: Sequence[Cell], places=None) -> List[dict]:
 
 def _certify(task, strategy, stats, check, report, t0, time_left, cancel) -> dict:
     """The independent check of ``strategy`` on the task as given (not its frame)."""
-
     check()
     ts = time.monotonic()
     report(Progress("certify", elapsed=ts - t0))

@@ -20,7 +20,7 @@ def to_dict(msg: Message) -> dict:
     """The canonical proto3 JSON form of a message, as a dict.
 
     Fields with default values are omitted, as in a file written by
-    ``json_format.MessageToJson``; every consumer in ``solver`` and
+    ``json_format.MessageToJson``; every consumer in ``finemotion.core`` and
     ``finemotion.executor`` reads absent fields as their defaults.
     """
     return json_format.MessageToDict(msg)
