@@ -195,6 +195,13 @@ class Message:
             values[spec.name] = _read(spec, v, f"{path}.{spec.json}")
         return cls(**values)
 
+    @classmethod
+    def coerce(cls: Type[M], value: Any, path: Optional[str] = None) -> M:
+        """``value`` itself if it is a ``cls``, else ``cls.from_dict(value)``: for functions that take either."""
+        if isinstance(value, cls):
+            return value
+        return cls.from_dict(value, path)
+
     def to_dict(self) -> Dict[str, Any]:
         """The canonical proto3 JSON form: default-valued fields left out."""
         out: Dict[str, Any] = {}

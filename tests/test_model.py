@@ -188,3 +188,12 @@ def test_certificate_not_proved_lists_exactly_the_others():
         {"kind": "OBLIGATION_KIND_PRE_IMAGE", "verdict": "VERDICT_UNKNOWN", "region": 3}]})
     assert [o.region for o in c.not_proved()] == [3]
     assert c.not_proved()[0].kind is model.ObligationKind.PRE_IMAGE
+
+
+def test_coerce_takes_the_model_or_its_dict_and_nothing_else():
+    s = model.Strategy.from_dict({"taskName": "t"})
+    assert model.Strategy.coerce(s) is s
+    assert model.Strategy.coerce({"taskName": "t"}) == s
+    with pytest.raises(model.ModelError) as err:
+        model.Strategy.coerce([1, 2])
+    assert err.value.field == "strategy"
