@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from finemotion.core.certify import check  # noqa: E402
+from finemotion.core.certify import Verdict, check  # noqa: E402
 from finemotion.core.geometry import build_free_space  # noqa: E402
 from finemotion.core.synthesis import synthesize  # noqa: E402
 from finemotion.core.witness import attach_witnesses  # noqa: E402
@@ -56,7 +56,7 @@ def bench_one(name: str) -> dict:
     return {
         "name": name, "status": result.status.name, "motions": result.motions,
         "synthesis": t_syn, "witness": t_wit, "check": t_chk,
-        "obligations": len(obligations), "proved": sum(o["verdict"] == "PROVED" for o in obligations),
+        "obligations": len(obligations), "proved": sum(o["verdict"] == Verdict.PROVED for o in obligations),
         "pieces": pieces, "witness_failures": failed, "certified": cert["certified"],
     }
 

@@ -41,7 +41,7 @@ from shapely.geometry import LineString, Point as ShPoint, Polygon, box
 from finemotion.executor import Executor
 from finemotion.v1 import certificate_pb2
 from finemotion.core import replay as replay_mod
-from finemotion.core.certify import check
+from finemotion.core.certify import Method, Verdict, check
 from finemotion.core.closedloop import sample_starts, simulate_strategy
 from finemotion.core.geometry import build_free_space
 from finemotion.core.replay import describe, make_replay, parse_spec, replay_counterexample
@@ -91,7 +91,7 @@ def test_reference_strategy_is_fully_proved(planned, name):
     assert result.status == Status.EXACT_SOLUTION, result.reason
     cert = result.certificate
     bad = [(o["kind"], o["level"], o["region"], o["verdict"], o["detail"])
-           for o in cert["obligations"] if o["verdict"] != "PROVED"]
+           for o in cert["obligations"] if o["verdict"] != Verdict.PROVED]
     assert not bad, f"{name}: unproved obligations {bad}"
     assert result.certified and cert["certified"]
     # One pre-image and one termination entry per commanded region, coverage once.
@@ -102,6 +102,15 @@ def test_reference_strategy_is_fully_proved(planned, name):
     assert kinds.count("OBLIGATION_KIND_POLICY_TOTALITY") == len(result.strategy["levels"])
     # The certificate is the proto3 JSON form of finemotion.v1.Certificate.
     json_format.ParseDict(cert, certificate_pb2.Certificate())
+
+
+def test_verdict_and_method_names_are_the_proto_enum_values():
+    """The checker writes the proto's own value names (JSON parses them; no number is guessed)."""
+    for ours, theirs in ((Verdict, certificate_pb2.Verdict), (Method, certificate_pb2.Method)):
+        assert {m.value: theirs.Value(m.value) for m in ours} == \
+            {name: number for name, number in theirs.items() if number != 0}
+    assert [(m.name, m.value) for m in Verdict] == [
+        ("PROVED", "VERDICT_PROVED"), ("REFUTED", "VERDICT_REFUTED"), ("UNKNOWN", "VERDICT_UNKNOWN")]
 
 
 def test_walls_off_the_planning_grid_still_certify():
@@ -118,7 +127,7 @@ def test_walls_off_the_planning_grid_still_certify():
     result = synthesize(task)
     assert result.status == Status.EXACT_SOLUTION, result.reason
     bad = [(o["kind"], o["level"], o["region"], o["detail"])
-           for o in result.certificate["obligations"] if o["verdict"] != "PROVED"]
+           for o in result.certificate["obligations"] if o["verdict"] != Verdict.PROVED]
     assert not bad
     assert result.motions >= 2  # the hard case: an intermediate subgoal on the walls
 
@@ -134,7 +143,7 @@ def test_subgoals_on_slanted_walls_carry_exact_points():
     result = synthesize(task)
     assert result.status == Status.EXACT_SOLUTION, result.reason
     assert result.motions == 2
-    assert not [o for o in result.certificate["obligations"] if o["verdict"] != "PROVED"]
+    assert not [o for o in result.certificate["obligations"] if o["verdict"] != Verdict.PROVED]
     segs = [s for lv in result.strategy["levels"] for s in lv["subgoal"].get("intervals", [])]
     exact = [s for s in segs if "exactA" in s]
     assert exact, "expected exact endpoints on the chamfer walls"
@@ -208,7 +217,7 @@ def test_reference_variants_certify(name):
     result = synthesize(task)
     assert result.status == Status.EXACT_SOLUTION, (result.status, result.reason)
     assert not [(o["kind"], o["level"], o["detail"]) for o in result.certificate["obligations"]
-                if o["verdict"] != "PROVED"]
+                if o["verdict"] != Verdict.PROVED]
 
 
 def test_convex_areas_are_simple():
@@ -398,7 +407,7 @@ def evaluate(name: str, m: Mutant) -> Outcome:
             evidence = "adversarial search"
             failing_run = f"start {cex['start']}: {cex['failure']}"
     cert = check(task, strategy, replay=make_replay(task, strategy, space, executor_factory=Executor))
-    refuted = [o for o in cert["obligations"] if o["verdict"] == "REFUTED"]
+    refuted = [o for o in cert["obligations"] if o["verdict"] == Verdict.REFUTED]
     confirmed = [replay_counterexample(task, strategy, o.get("counterexample", {}), Executor, space=space)
                  for o in refuted]
     for o in refuted:  # the proto3 JSON form of finemotion.v1.Counterexample
@@ -409,7 +418,7 @@ def evaluate(name: str, m: Mutant) -> Outcome:
         failing_run = f"start {o['counterexample']['start']}: {o['counterexample']['failure']}"
     vs = _verdicts(cert)
     return Outcome(name, m, bool(evidence), evidence or "none found", bool(cert["certified"]),
-                   {v: vs.count(v) for v in ("PROVED", "REFUTED", "UNKNOWN")}, refuted, confirmed,
+                   {v.name: vs.count(v) for v in Verdict}, refuted, confirmed,
                    time.monotonic() - t0, failing_run)
 
 
@@ -486,9 +495,9 @@ def test_stale_witnesses_are_not_trusted(planned):
             assert not cert["certified"], name
             pre = [o for o in cert["obligations"] if o["kind"] == "OBLIGATION_KIND_PRE_IMAGE"
                    and o["level"] == m["levels"][0]["level"] and o["region"] == 0]
-            assert pre and pre[0]["verdict"] in ("REFUTED", "UNKNOWN")
+            assert pre and pre[0]["verdict"] in (Verdict.REFUTED, Verdict.UNKNOWN)
             for o in cert["obligations"]:
-                if o["verdict"] == "REFUTED":
+                if o["verdict"] == Verdict.REFUTED:
                     assert replay_counterexample(task, m, o["counterexample"], Executor, space=space)
 
 
@@ -601,10 +610,10 @@ def test_hand_written_fig11_strategy(first):
     for o in cert["obligations"]:
         print(f"  {o['kind'][16:]:16s} L{o['level']} R{o['region']:>2d} {o['verdict']:8s} {o['detail'][:90]}")
     for o in cert["obligations"]:
-        if o["verdict"] == "REFUTED":
+        if o["verdict"] == Verdict.REFUTED:
             assert replay_counterexample(task, strategy, o["counterexample"], Executor, space=space)
     if cert["certified"]:
         assert rep.successes == rep.runs, rep.failures[:3]
     if first != 0.0:
         # With the command down-right the plan is fully proved.
-        assert cert["certified"], [o for o in cert["obligations"] if o["verdict"] != "PROVED"]
+        assert cert["certified"], [o for o in cert["obligations"] if o["verdict"] != Verdict.PROVED]

@@ -653,7 +653,7 @@ def test_corpus_strategies_certify_and_succeed():
     """The unmutated corpus: certified, and every simulated run succeeds."""
     for base in BASES:
         cert = assert_sound(base, {}, base_strategy(base), "none")
-        assert cert["certified"], [o["detail"] for o in cert["obligations"] if o["verdict"] != "PROVED"]
+        assert cert["certified"], [o["detail"] for o in cert["obligations"] if o["verdict"] != certify.Verdict.PROVED]
 
 
 @pytest.mark.parametrize("op", sorted(MUTATORS))
@@ -743,9 +743,9 @@ def test_regression_mutant_is_not_certified(m):
     _, task = task_for(m["base"], patch)
     cert = certify.check(task, s)
     assert not cert["certified"], m["name"]
-    assert all(o["verdict"] in ("UNKNOWN", "REFUTED", "PROVED") for o in cert["obligations"])
+    assert all(o["verdict"] in set(certify.Verdict) for o in cert["obligations"])
     if m.get("reason"):
-        details = " | ".join(o["detail"] for o in cert["obligations"] if o["verdict"] != "PROVED")
+        details = " | ".join(o["detail"] for o in cert["obligations"] if o["verdict"] != certify.Verdict.PROVED)
         assert m["reason"] + ":" in details, details
 
 

@@ -27,7 +27,7 @@ def is_png(path: Path) -> bool:
 
 
 def table_rows(out: str) -> list:
-    """The obligation rows of a printed certificate table: (kind, verdict)."""
+    """The obligation rows of a printed certificate table: (kind, verdict word such as PROVED)."""
     kinds = {"coverage", "totality", "pre-image", "termination", "recognition"}
     rows = []
     for line in out.splitlines():
@@ -109,7 +109,7 @@ def test_plan_of_a_strategy_the_checker_does_not_prove_is_exit_5(capsys, tmp_pat
     def doubtful(task, strategy, **kwargs):
         certificate = real(task, strategy, **kwargs)
         last = certificate["obligations"][-1]
-        last.update(verdict="UNKNOWN", detail="made up for the test")
+        last.update(verdict="VERDICT_UNKNOWN", detail="made up for the test")
         certificate["certified"] = False
         return certificate
 

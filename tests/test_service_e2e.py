@@ -87,8 +87,9 @@ def assert_well_formed_certificate(cert: certificate_pb2.Certificate) -> None:
     assert cert.obligations, "a certificate lists its obligations"
     for ob in cert.obligations:
         assert ob.kind != certificate_pb2.OBLIGATION_KIND_UNSPECIFIED
-        assert ob.verdict in (certificate_pb2.PROVED, certificate_pb2.REFUTED, certificate_pb2.UNKNOWN)
-    assert cert.certified == all(ob.verdict == certificate_pb2.PROVED for ob in cert.obligations)
+        assert ob.verdict in (certificate_pb2.VERDICT_PROVED, certificate_pb2.VERDICT_REFUTED,
+                              certificate_pb2.VERDICT_UNKNOWN)
+    assert cert.certified == all(ob.verdict == certificate_pb2.VERDICT_PROVED for ob in cert.obligations)
 
 
 # --- health, reflection ------------------------------------------------------------------
@@ -412,7 +413,7 @@ def test_verify_and_simulate_a_planned_strategy(planner):
     local = in_process(d)
     cert = planner.verify(d, local.strategy)
     assert_well_formed_certificate(cert)
-    assert cert.certified, [o.detail for o in cert.obligations if o.verdict != 1]
+    assert cert.certified, [o.detail for o in cert.obligations if o.verdict != certificate_pb2.VERDICT_PROVED]
     sim = planner.simulate(d, local.strategy, runs=40, seed=3)
     report = simulate_strategy(task_from_proto(task_message(d)), local.strategy, Executor, 40, seed=3)
     assert (sim.runs, sim.successes) == (report.runs, report.successes) == (40, 40)

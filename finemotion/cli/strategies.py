@@ -40,7 +40,12 @@ KIND_NAMES = {
     "OBLIGATION_KIND_TERMINATION": "termination",
     "OBLIGATION_KIND_RECOGNITION": "recognition",
 }
-METHOD_NAMES = {"EXACT_RATIONAL": "exact rational", "Z3_LRA": "z3 (LRA)", "SIMULATION": "simulation"}
+# The table keeps a verdict's short word; the certificate's JSON spells the
+# enum value (VERDICT_PROVED).
+VERDICT_NAMES = {"VERDICT_PROVED": "PROVED", "VERDICT_REFUTED": "REFUTED", "VERDICT_UNKNOWN": "UNKNOWN"}
+PROVED = VERDICT_NAMES["VERDICT_PROVED"]
+METHOD_NAMES = {"METHOD_EXACT_RATIONAL": "exact rational", "METHOD_Z3_LRA": "z3 (LRA)",
+                "METHOD_SIMULATION": "simulation"}
 
 
 class StrategyFileError(ValueError):
@@ -429,7 +434,7 @@ def obligation_rows(certificate: dict) -> List[dict]:
             "kind": KIND_NAMES.get(o.get("kind", ""), o.get("kind", "?").removeprefix("OBLIGATION_KIND_").lower()),
             "level": int(o.get("level", 0)),
             "region": "-" if region < 0 else str(region),
-            "verdict": o.get("verdict", "VERDICT_UNSPECIFIED"),
+            "verdict": VERDICT_NAMES.get(o.get("verdict", ""), o.get("verdict", "VERDICT_UNSPECIFIED")),
             "method": METHOD_NAMES.get(o.get("method", ""), o.get("method", "?")),
             "seconds": float(o.get("seconds", 0.0)),
             "detail": o.get("detail", ""),
@@ -465,7 +470,7 @@ def certificate_lines(certificate: dict) -> List[str]:
     counts: Dict[str, int] = {}
     for r in rows:
         counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
-    tally = ", ".join(f"{counts[v]} {v}" for v in ("PROVED", "REFUTED", "UNKNOWN", "VERDICT_UNSPECIFIED")
+    tally = ", ".join(f"{counts[v]} {v}" for v in (*VERDICT_NAMES.values(), "VERDICT_UNSPECIFIED")
                       if counts.get(v))
     certified = bool(certificate.get("certified"))
     head = "CERTIFIED: every obligation PROVED" if certified else "NOT CERTIFIED"
@@ -479,7 +484,7 @@ def certificate_lines(certificate: dict) -> List[str]:
         lines.append(f"  {r['kind']:<{widths[0]}} {r['level']:>{widths[1]}} {r['region']:>{widths[2]}} "
                      f"{r['verdict']:<{widths[3]}} {r['method']:<{widths[4]}} {r['seconds']:>{widths[5]}.2f}  "
                      f"{detail}")
-    failed = [r for r in rows if r["verdict"] != "PROVED"]
+    failed = [r for r in rows if r["verdict"] != PROVED]
     if failed:
         lines.append(f"not proved ({len(failed)}):")
         for r in failed:
@@ -492,7 +497,7 @@ def certificate_lines(certificate: dict) -> List[str]:
 
 
 def failed_obligations(certificate: Optional[dict]) -> List[dict]:
-    return [r for r in obligation_rows(certificate or {}) if r["verdict"] != "PROVED"]
+    return [r for r in obligation_rows(certificate or {}) if r["verdict"] != PROVED]
 
 
 # ---------------------------------------------------------------------------

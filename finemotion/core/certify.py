@@ -77,6 +77,7 @@ import json
 import math
 import re
 import time
+from enum import StrEnum
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import shapely
@@ -89,6 +90,23 @@ from .task import Task
 
 CHECKER_VERSION = "1.0"
 FORMAT_VERSION = "1"
+
+
+class Verdict(StrEnum):
+    """An obligation's verdict, valued by its proto3 JSON name (finemotion.v1.Verdict)."""
+
+    PROVED = "VERDICT_PROVED"
+    REFUTED = "VERDICT_REFUTED"
+    UNKNOWN = "VERDICT_UNKNOWN"
+
+
+class Method(StrEnum):
+    """How a verdict was reached, valued by its proto3 JSON name (finemotion.v1.Method)."""
+
+    EXACT_RATIONAL = "METHOD_EXACT_RATIONAL"
+    Z3_LRA = "METHOD_Z3_LRA"
+    SIMULATION = "METHOD_SIMULATION"
+
 #: Sides of the rational polygon that contains the sensing disk.
 BALL_SIDES = 16
 #: Least cone widening (radians) the checker applies, whatever the strategy says.
@@ -1906,7 +1924,7 @@ def _problem_entry(path: str, reason: str, levels_n: int, t0: float) -> dict:
         kind = "POLICY_TOTALITY"
     else:
         kind = "COVERAGE"
-    return _entry(kind, level, region, "UNKNOWN", "EXACT_RATIONAL", t0,
+    return _entry(kind, level, region, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
                   f"invalid strategy, no obligation decided: {path}: {reason}")
 
 
@@ -1914,10 +1932,11 @@ def _problem_entry(path: str, reason: str, levels_n: int, t0: float) -> dict:
 # Obligations
 # ---------------------------------------------------------------------------
 
-def _entry(kind: str, level: int, region: int, verdict: str, method: str, t0: float,
+def _entry(kind: str, level: int, region: int, verdict: Verdict, method: Method, t0: float,
            detail: str, counterexample: Optional[dict] = None) -> dict:
+    # Plain strings, not the enum members: the certificate is JSON data.
     out = {"kind": f"OBLIGATION_KIND_{kind}", "level": level, "region": region,
-           "verdict": verdict, "method": method, "seconds": time.monotonic() - t0, "detail": detail}
+           "verdict": verdict.value, "method": method.value, "seconds": time.monotonic() - t0, "detail": detail}
     if counterexample:
         out["counterexample"] = counterexample
     return out
@@ -2007,7 +2026,7 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0,
         for path, reason in problems[:MAX_LISTED_PROBLEMS]:
             obligations.append(_problem_entry(path, reason, n_levels, t_all))
         if len(problems) > MAX_LISTED_PROBLEMS:
-            obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+            obligations.append(_entry("COVERAGE", 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
                                       f"invalid strategy: {len(problems) - MAX_LISTED_PROBLEMS} more "
                                       "invalid fields not listed"))
         return _certificate(strategy, obligations, t_all)
@@ -2024,13 +2043,13 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0,
         if replay is not None and point is not None:
             cex = replay(kind, level, region, point, obs)
             if cex:
-                obligations.append(_entry(kind, level, region, "REFUTED", "SIMULATION", t0, why, cex))
+                obligations.append(_entry(kind, level, region, Verdict.REFUTED, Method.SIMULATION, t0, why, cex))
                 return
-        obligations.append(_entry(kind, level, region, "UNKNOWN", method, t0, why,
+        obligations.append(_entry(kind, level, region, Verdict.UNKNOWN, method, t0, why,
                                   _cx(point, obs, why) if point is not None else None))
 
     if not levels:
-        obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+        obligations.append(_entry("COVERAGE", 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
                                   "strategy has no levels"))
 
     def interrupt_check():
@@ -2046,16 +2065,16 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0,
         _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, timeout,
                       obligations, verdict_for, interrupt_check)
     except _Interrupted as stop:
-        obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+        obligations.append(_entry("COVERAGE", 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
                                   f"check stopped ({stop}); remaining obligations not decided"))
     except Exception as err:  # a malformed witness or strategy must never crash the caller
-        obligations.append(_entry("COVERAGE", 0, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+        obligations.append(_entry("COVERAGE", 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
                                   f"checker error: {type(err).__name__}: {err}"))
     return _certificate(strategy, obligations, t_all)
 
 
 def _certificate(strategy, obligations: List[dict], t_all: float) -> dict:
-    certified = bool(obligations) and all(o["verdict"] == "PROVED" for o in obligations)
+    certified = bool(obligations) and all(o["verdict"] == Verdict.PROVED for o in obligations)
     try:
         digest = strategy_hash(strategy)
     except (TypeError, ValueError):  # not JSON-serializable: not a strategy the checker read
@@ -2099,7 +2118,7 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
             bad_area = []
         bad_cell = next((g for k, g in cells if k == "area" and not convex_ccw(g)), None)
         if bad_area is not None or bad_cell is not None:  # also areas with holes
-            obligations.append(_entry("POLICY_TOTALITY", level, -1, "UNKNOWN", "EXACT_RATIONAL", t_all,
+            obligations.append(_entry("POLICY_TOTALITY", level, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
                                       "areas must be convex counter-clockwise polygons"))
             continue
         all_policy = [a for ps in region_polys for a in ps]
@@ -2113,12 +2132,12 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
             rest = uncovered(convex_parts(task.start),
                              [c for c, _ in geo.pieces] + [g for k, g in cells if k == "area"])
             if rest is None:
-                obligations.append(_entry("COVERAGE", level, -1, "PROVED", "EXACT_RATIONAL", t0,
+                obligations.append(_entry("COVERAGE", level, -1, Verdict.PROVED, Method.EXACT_RATIONAL, t0,
                                           "start ∩ F lies in the top subgoal"))
             else:
                 pt = _centroid(rest)
                 verdict_for("COVERAGE", level, -1, pt, pt,
-                            f"start point {fmt(pt)} lies outside the top subgoal", t0, "EXACT_RATIONAL")
+                            f"start point {fmt(pt)} lies outside the top subgoal", t0, Method.EXACT_RATIONAL)
         # Totality: every possible observation lies in a policy region.
         t0 = time.monotonic()
         if task.eps_c > 0:
@@ -2135,19 +2154,19 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
                     gap = (_sample_point([c]), _centroid(rest))
                     break
             res, info = ("unsat", None) if gap is None else ("sat", gap)
-            method = "EXACT_RATIONAL"
+            method = Method.EXACT_RATIONAL
         else:
             res, info = _z3_outside(geo, cells, all_policy, ball=ball, free_only=False, timeout=timeout)
-            method = "Z3_LRA"
+            method = Method.Z3_LRA
         if res == "unsat":
-            obligations.append(_entry("POLICY_TOTALITY", level, -1, "PROVED", method, t0,
+            obligations.append(_entry("POLICY_TOTALITY", level, -1, Verdict.PROVED, method, t0,
                                       f"R^{level} ⊕ B(ε_c) lies in the policy regions"))
         elif res == "sat":
             verdict_for("POLICY_TOTALITY", level, -1, info[0], info[1],
                         f"an observation near {fmt(info[1])} of a state near {fmt(info[0])} "
                         f"is in no policy region", t0, method)
         else:
-            obligations.append(_entry("POLICY_TOTALITY", level, -1, "UNKNOWN", method, t0, f"z3: {info}"))
+            obligations.append(_entry("POLICY_TOTALITY", level, -1, Verdict.UNKNOWN, method, t0, f"z3: {info}"))
         # Target of this level's motions.
         if li + 1 < len(levels):
             nxt = levels[li + 1]
@@ -2171,15 +2190,15 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
             else:
                 res, info = _z3_inside_any(geo, others, region_polys[ri], rec_ball, timeout)
             if res == "unsat":
-                obligations.append(_entry("RECOGNITION", level, ri, "PROVED",
-                                          "EXACT_RATIONAL" if task.eps_c > 0 else "Z3_LRA", t0,
+                obligations.append(_entry("RECOGNITION", level, ri, Verdict.PROVED,
+                                          Method.EXACT_RATIONAL if task.eps_c > 0 else Method.Z3_LRA, t0,
                                           "every cell the observation allows was checked"))
             elif res == "sat":
                 verdict_for("RECOGNITION", level, ri, info[0], info[1],
                             f"a state near {fmt(info[0])} can be observed in this region but was not checked",
-                            t0, "EXACT_RATIONAL" if task.eps_c > 0 else "Z3_LRA")
+                            t0, Method.EXACT_RATIONAL if task.eps_c > 0 else Method.Z3_LRA)
             else:
-                obligations.append(_entry("RECOGNITION", level, ri, "UNKNOWN", "Z3_LRA", t0, f"z3: {info}"))
+                obligations.append(_entry("RECOGNITION", level, ri, Verdict.UNKNOWN, Method.Z3_LRA, t0, f"z3: {info}"))
             t0 = time.monotonic()
             if pol.get("done"):
                 res, info = _z3_outside(geo, mine, goal, ball=None, free_only=True, timeout=timeout)
@@ -2187,21 +2206,21 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
                 kind_detail = "every consistent cell lies in the goal" if ok else \
                     (f"{fmt(info[0])} is consistent but not in the goal" if res == "sat" else f"z3: {info}")
                 if ok:
-                    obligations.append(_entry("TERMINATION", level, ri, "PROVED", "Z3_LRA", t0, kind_detail))
+                    obligations.append(_entry("TERMINATION", level, ri, Verdict.PROVED, Method.Z3_LRA, t0, kind_detail))
                 else:
                     verdict_for("TERMINATION", level, ri, info[0] if res == "sat" else None,
-                                None, kind_detail, t0, "Z3_LRA")
+                                None, kind_detail, t0, Method.Z3_LRA)
                 continue
             pred = pol.get("predicate", {})
             if pred.get("kind") not in STICK_KINDS:
-                obligations.append(_entry("TERMINATION", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0,
+                obligations.append(_entry("TERMINATION", level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
                                           f"predicate {pred.get('kind')} is not supported by the checker"))
                 continue
             try:
                 cone = cone_of(float(pol.get("direction", 0.0)), task.eps_v, eta)
             except (ValueError, ArithmeticError) as err:
-                obligations.append(_entry("PRE_IMAGE", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0, str(err)))
-                obligations.append(_entry("TERMINATION", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0,
+                obligations.append(_entry("PRE_IMAGE", level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, str(err)))
+                obligations.append(_entry("TERMINATION", level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
                                           "depends on the pre-image obligation"))
                 continue
             # The executor's threshold (its default when absent) counts if it is the largest.
@@ -2212,17 +2231,17 @@ def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, time
                 and wc.run(interrupt_check)
             why = "; ".join(wc.problems[:3]) if wc.problems else "strategy carries no witness"
             if ok:
-                obligations.append(_entry("PRE_IMAGE", level, ri, "PROVED", "EXACT_RATIONAL", t0,
+                obligations.append(_entry("PRE_IMAGE", level, ri, Verdict.PROVED, Method.EXACT_RATIONAL, t0,
                                           f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, "
                                           f"{len(wc.corners)} corners; ranks decrease"))
-                obligations.append(_entry("TERMINATION", level, ri, "PROVED", "EXACT_RATIONAL", t0,
+                obligations.append(_entry("TERMINATION", level, ri, Verdict.PROVED, Method.EXACT_RATIONAL, t0,
                                           "the motion stops (ranks), only in the next subgoal; "
                                           "the stick predicate then fires (settle time within "
                                           "the task's)"))
             else:
                 sample = _sample_point(mine)
-                verdict_for("PRE_IMAGE", level, ri, sample, None, why, t0, "EXACT_RATIONAL")
-                obligations.append(_entry("TERMINATION", level, ri, "UNKNOWN", "EXACT_RATIONAL", t0,
+                verdict_for("PRE_IMAGE", level, ri, sample, None, why, t0, Method.EXACT_RATIONAL)
+                obligations.append(_entry("TERMINATION", level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
                                           "depends on the pre-image obligation"))
 
 

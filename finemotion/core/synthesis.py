@@ -1225,10 +1225,11 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
             reason = ""
             if certify and not (certificate and certificate.get("certified")):
                 status = Status.UNCERTIFIED
-                failed = [o for o in (certificate or {}).get("obligations", []) if o.get("verdict") != "PROVED"]
+                failed = [o for o in (certificate or {}).get("obligations", [])
+                          if o.get("verdict") != checker.Verdict.PROVED]
                 reason = f"{len(failed)} obligation(s) not proved: " + "; ".join(
                     f"{o['kind'].removeprefix('OBLIGATION_KIND_')} level {o['level']} region {o['region']}: "
-                    f"{o['verdict']} ({o['detail']})" for o in failed[:3])
+                    f"{o['verdict'].removeprefix('VERDICT_')} ({o['detail']})" for o in failed[:3])
             return SynthesisResult(status, strategy, motions=L, reason=reason,
                                    infeasible_motions=infeasible, stats=stats, certificate=certificate)
         stats["total_time"] = time.monotonic() - t0

@@ -19,7 +19,7 @@ from typing import Callable, Dict, List
 
 from shapely.geometry import Polygon
 
-from finemotion.v1 import planner_pb2
+from finemotion.v1 import certificate_pb2, planner_pb2
 from finemotion.core import closedloop, geometry, mechanics, projection, synthesis, witness  # noqa: F401 - preload
 from finemotion.taskmodel import FieldViolation, validate_start_in_free_space
 
@@ -164,7 +164,7 @@ def _synthesis_result(task, result, skip: bool, checker_name: str, cancel, deadl
     out.certified = bool(out.certificate.certified)
     if not out.certified:
         out.status = convert.synthesis_status("UNCERTIFIED")
-        pending = [o for o in out.certificate.obligations if o.verdict != 1]
+        pending = [o for o in out.certificate.obligations if o.verdict != certificate_pb2.VERDICT_PROVED]
         out.certification_detail = (f"{len(pending)} obligation(s) not proved" if pending
                                     else "the checker did not certify the strategy")
     return out

@@ -20,16 +20,16 @@ class ObligationKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
 class Verdict(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     VERDICT_UNSPECIFIED: _ClassVar[Verdict]
-    PROVED: _ClassVar[Verdict]
-    REFUTED: _ClassVar[Verdict]
-    UNKNOWN: _ClassVar[Verdict]
+    VERDICT_PROVED: _ClassVar[Verdict]
+    VERDICT_REFUTED: _ClassVar[Verdict]
+    VERDICT_UNKNOWN: _ClassVar[Verdict]
 
 class Method(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     METHOD_UNSPECIFIED: _ClassVar[Method]
-    EXACT_RATIONAL: _ClassVar[Method]
-    Z3_LRA: _ClassVar[Method]
-    SIMULATION: _ClassVar[Method]
+    METHOD_EXACT_RATIONAL: _ClassVar[Method]
+    METHOD_Z3_LRA: _ClassVar[Method]
+    METHOD_SIMULATION: _ClassVar[Method]
 OBLIGATION_KIND_UNSPECIFIED: ObligationKind
 OBLIGATION_KIND_COVERAGE: ObligationKind
 OBLIGATION_KIND_POLICY_TOTALITY: ObligationKind
@@ -37,13 +37,13 @@ OBLIGATION_KIND_PRE_IMAGE: ObligationKind
 OBLIGATION_KIND_TERMINATION: ObligationKind
 OBLIGATION_KIND_RECOGNITION: ObligationKind
 VERDICT_UNSPECIFIED: Verdict
-PROVED: Verdict
-REFUTED: Verdict
-UNKNOWN: Verdict
+VERDICT_PROVED: Verdict
+VERDICT_REFUTED: Verdict
+VERDICT_UNKNOWN: Verdict
 METHOD_UNSPECIFIED: Method
-EXACT_RATIONAL: Method
-Z3_LRA: Method
-SIMULATION: Method
+METHOD_EXACT_RATIONAL: Method
+METHOD_Z3_LRA: Method
+METHOD_SIMULATION: Method
 
 class Counterexample(_message.Message):
     __slots__ = ("start", "error_history", "observations", "failure", "path")
