@@ -35,8 +35,6 @@ more directions can only find more.
 from __future__ import annotations
 
 import enum
-import hashlib
-import json
 import math
 import re
 import threading
@@ -58,7 +56,7 @@ from .certify import Q, c_obstacle_pieces, convex_ccw, cross, dot, qv, sub
 from .frame import Frame
 from .geometry import FreeSpace, GEOM_TOL, build_free_space
 from .projection import DEFAULT_ETA, FACE, build_complex, point_key, reach_summary
-from .task import Task
+from .task import Task, task_hash
 from .witness import PlaceSnapper, attach_witnesses
 
 FORMAT_VERSION = "1"
@@ -991,16 +989,6 @@ def _exact_segment_json(a, b) -> dict:
     if not (_is_double(a) and _is_double(b)):
         seg["exactA"], seg["exactB"] = _exact_json(a), _exact_json(b)
     return seg
-
-
-def task_hash(task: Task) -> str:
-    """SHA-256 of the task's content (independent of field order)."""
-    payload = json.dumps({
-        "robot": task.robot, "obstacles": [(o.points, o.friction) for o in task.obstacles],
-        "workspace": task.workspace, "start": task.start, "goal": task.goal,
-        "eps_c": task.eps_c, "eps_v": task.eps_v, "friction": task.friction,
-    }, sort_keys=True)
-    return hashlib.sha256(payload.encode()).hexdigest()
 
 
 def extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s, directions,

@@ -12,6 +12,8 @@ non-degenerate and finite; ``0 <= eps_c``; ``0 <= eps_v < pi/2``;
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
@@ -70,3 +72,13 @@ class Task:
     friction: float
     options: Options = field(default_factory=Options)
     description: str = ""
+
+
+def task_hash(task: Task) -> str:
+    """SHA-256 of the task's content (independent of field order)."""
+    payload = json.dumps({
+        "robot": task.robot, "obstacles": [(o.points, o.friction) for o in task.obstacles],
+        "workspace": task.workspace, "start": task.start, "goal": task.goal,
+        "eps_c": task.eps_c, "eps_v": task.eps_v, "friction": task.friction,
+    }, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()

@@ -14,6 +14,7 @@ from google.protobuf import json_format
 from google.protobuf.message import Message
 
 from finemotion.v1 import certificate_pb2, planner_pb2, strategy_pb2, task_pb2
+from finemotion.core.task import task_hash
 
 
 def to_dict(msg: Message) -> dict:
@@ -65,13 +66,11 @@ def vec(p) -> task_pb2.Vec2:
 def request_task_hash(msg: task_pb2.Task, task=None) -> str:
     """The hash logged for a request's task.
 
-    For a valid task it is :func:`finemotion.core.synthesis.task_hash` (the value a
+    For a valid task it is :func:`finemotion.core.task.task_hash` (the value a
     strategy carries in ``task_hash``); for one that could not be converted,
     the SHA-256 of its deterministic serialization, prefixed ``raw:``.
     """
     if task is not None:
-        from finemotion.core.synthesis import task_hash
-
         return task_hash(task)
     return "raw:" + hashlib.sha256(msg.SerializeToString(deterministic=True)).hexdigest()
 

@@ -3,8 +3,8 @@
 Validation of a task is :func:`finemotion.taskmodel.validate_task`; this module
 adds what is specific to the service: which violations are *limits* (answered
 with RESOURCE_EXHAUSTED and the limit's name rather than INVALID_ARGUMENT),
-the fields of the requests around the task, and a structural check of a
-strategy sent by a client.
+and the fields of the requests around the task.  The structural check of a
+strategy sent by a client is :func:`finemotion.strategymodel.validate_strategy`.
 """
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
-from typing import List, Optional
+from typing import List
 
-from finemotion.v1 import strategy_pb2, task_pb2
+from finemotion.v1 import task_pb2
 from finemotion.core.strategylimits import StrategyLimits
-from finemotion.taskmodel import FieldViolation, Limits
+from finemotion.taskmodel import Limits
 
 from .errors import LimitViolation
 
@@ -162,52 +162,4 @@ def task_limit_violations(msg: task_pb2.Task, limits: Limits) -> List[LimitViola
     if math.isfinite(o.time_limit_seconds) and o.time_limit_seconds > limits.max_time_limit_seconds:
         exceeds("max_time_limit_seconds", "options.time_limit_seconds", "options.time_limit_seconds",
                 o.time_limit_seconds, limits.max_time_limit_seconds)
-    return out
-
-
-def _check_ring(path: str, ring: task_pb2.Polygon, out: List[FieldViolation]) -> None:
-    if len(ring.points) < 3:
-        out.append(FieldViolation(f"{path}.points", f"a polygon needs at least 3 points, got {len(ring.points)}"))
-    for i, p in enumerate(ring.points):
-        for axis in ("x", "y"):
-            value = getattr(p, axis)
-            if not math.isfinite(value):
-                out.append(FieldViolation(f"{path}.points[{i}].{axis}", f"not a finite number ({value})"))
-
-
-def _check_areas(path: str, areas, out: List[FieldViolation]) -> None:
-    for i, area in enumerate(areas):
-        _check_ring(f"{path}[{i}].exterior", area.exterior, out)
-        for j, hole in enumerate(area.holes):
-            _check_ring(f"{path}[{i}].holes[{j}]", hole, out)
-
-
-def validate_strategy(msg: Optional[strategy_pb2.Strategy], has_field: bool,
-                      path: str = "strategy") -> List[FieldViolation]:
-    """Structural problems of a strategy sent by a client.
-
-    This is not the certificate check: it only makes sure the executor and
-    the checker get something they can read (levels with policies, finite
-    directions, polygons with at least three finite vertices).
-    """
-    if not has_field:
-        return [FieldViolation(path, "required")]
-    out: List[FieldViolation] = []
-    if not msg.levels:
-        out.append(FieldViolation(f"{path}.levels", "a strategy needs at least one level"))
-    for li, level in enumerate(msg.levels):
-        lp = f"{path}.levels[{li}]"
-        if not level.policy:
-            out.append(FieldViolation(f"{lp}.policy", "a level needs at least one policy region"))
-        for ri, region in enumerate(level.policy):
-            rp = f"{lp}.policy[{ri}]"
-            _check_areas(f"{rp}.observation", region.observation, out)
-            if not region.done and not math.isfinite(region.direction):
-                out.append(FieldViolation(f"{rp}.direction", f"not a finite number ({region.direction})"))
-            pred = region.predicate
-            for name in ("speed_threshold", "settle_time", "max_duration"):
-                value = getattr(pred, name)
-                if not math.isfinite(value) or value < 0:
-                    out.append(FieldViolation(f"{rp}.predicate.{name}",
-                                              f"must be a finite number >= 0, got {value}"))
     return out

@@ -40,12 +40,14 @@ from google.protobuf.unknown_fields import UnknownFieldSet
 
 from finemotion.executor import UnsupportedStrategy, check_supported
 from finemotion.v1 import planner_pb2, task_pb2
+from finemotion.core.mechanics import wrap
 from finemotion.core.strategylimits import strategy_limit_violations
+from finemotion.strategymodel import validate_strategy
 from finemotion.taskmodel import FieldViolation, task_from_proto, validate_task
 
 from . import convert, worker
 from .errors import RequestError, invalid, over_limit, prefixed, unavailable_checker
-from .limits import ServiceConfig, format_bytes, task_limit_violations, validate_strategy
+from .limits import ServiceConfig, format_bytes, task_limit_violations
 from .pool import WorkerPool
 from .requestlog import RequestRecord, event
 
@@ -605,8 +607,6 @@ class PlannerServicer:
     # ComputePreimage
 
     def _ComputePreimage(self, call: _Call, request):
-        from finemotion.core.mechanics import wrap
-
         goal = request.goal if request.HasField("goal") else None
         bad = []
         if not math.isfinite(request.direction):
