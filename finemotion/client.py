@@ -20,9 +20,15 @@ from typing import Callable, Iterator, List, NamedTuple, Optional, Union
 import grpc
 from google.protobuf import json_format
 from google.protobuf.message import Message
+from google.rpc import error_details_pb2
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+from grpc_status import rpc_status
 
 from finemotion.v1 import (certificate_pb2, planner_pb2, planner_pb2_grpc, strategy_pb2,
                            task_pb2)
+# The embedded server of Planner(); it runs the solver in worker processes
+# only, so a client (embedded or remote) does not import the solver.
+from finemotion.service.server import create_server
 
 #: Deadline of a call when none is given (seconds).
 DEFAULT_TIMEOUT = 120.0
@@ -81,9 +87,6 @@ class PlannerError(Exception):
 
     @classmethod
     def from_rpc_error(cls, error: grpc.RpcError) -> "PlannerError":
-        from google.rpc import error_details_pb2
-        from grpc_status import rpc_status
-
         code = error.code() if hasattr(error, "code") else grpc.StatusCode.UNKNOWN
         message = error.details() if hasattr(error, "details") else str(error)
         violations, limits = [], []
@@ -156,7 +159,7 @@ class Planner:
         the task's own time limit plus a margin.
     channel : grpc.Channel, optional
         Use this channel instead of opening an insecure one to ``target``.
-    config : finemotion.service.ServiceConfig, optional
+    config : finemotion.service.limits.ServiceConfig, optional
         Configuration of the embedded server (with ``target`` None only).
     """
 
@@ -168,9 +171,6 @@ class Planner:
             raise ValueError("config configures the embedded server: give it without target or channel")
         self._server = None
         if target is None and channel is None:
-            # Imported here: a client of a remote server needs no solver.
-            from finemotion.service import create_server
-
             self._server, port = create_server(0, config=config)
             target = f"127.0.0.1:{port}"
         self.target = target
@@ -206,8 +206,6 @@ class Planner:
 
     def health(self, service: str = "", timeout: float = 5.0) -> str:
         """The server's health status name (``SERVING``, ``NOT_SERVING``, ...)."""
-        from grpc_health.v1 import health_pb2, health_pb2_grpc
-
         stub = health_pb2_grpc.HealthStub(self._channel)
         try:
             reply = stub.Check(health_pb2.HealthCheckRequest(service=service), timeout=timeout)

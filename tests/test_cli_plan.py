@@ -214,7 +214,7 @@ def test_help_documents_exit_code_5():
 
 
 def test_remote_plan_and_verify_give_the_same_output(capsys, planned, tmp_path):
-    from finemotion.service import create_server
+    from finemotion.service.server import create_server
 
     server, port = create_server(0)
     try:

@@ -24,7 +24,9 @@ from shapely.ops import unary_union
 from finemotion import Planner, PlannerError
 from finemotion.cli import main as cli
 from finemotion.v1 import certificate_pb2, planner_pb2, strategy_pb2, task_pb2
-from finemotion.service import ServiceConfig, create_server, requestlog
+from finemotion.service import requestlog
+from finemotion.service.limits import ServiceConfig
+from finemotion.service.server import create_server
 from finemotion.core.closedloop import simulate_strategy
 from finemotion.core.synthesis import synthesize, task_hash
 from finemotion.taskmodel import task_from_proto

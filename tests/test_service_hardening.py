@@ -20,7 +20,9 @@ from google.protobuf import json_format
 
 from finemotion import Planner, PlannerError
 from finemotion.v1 import planner_pb2, task_pb2
-from finemotion.service import ServiceConfig, create_server, requestlog, worker
+from finemotion.service import requestlog, worker
+from finemotion.service.limits import ServiceConfig
+from finemotion.service.server import create_server
 from finemotion.core.strategylimits import StrategyLimits
 from tests.service_helpers import example, heavy_task, total_vertices
 

@@ -24,6 +24,7 @@ solver object crosses the process boundary.
 
 from __future__ import annotations
 
+import importlib
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -33,10 +34,18 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, Optional, Tuple
+from multiprocessing import spawn
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
+from finemotion.taskmodel import FieldViolation
+
+#: The jobs a child computes (:mod:`finemotion.service.worker_jobs`).  This
+#: process never imports it: it imports the solver, Z3 and the native
+#: libraries, which only the children need.  The fork server imports it by
+#: this name before it forks any child.
+JOBS_MODULE = "finemotion.service.worker_jobs"
 #: Modules the fork server imports once, before it forks any child.
-PRELOAD = ["finemotion.service.worker_jobs"]
+PRELOAD = [JOBS_MODULE]
 #: How often the parent looks at a running child (cancellation, memory).
 POLL_SECONDS = 0.02
 
@@ -55,8 +64,6 @@ def _install_preparation_filter() -> None:
     The job function lives in this module, so for this module's processes
     that step is dropped.
     """
-    from multiprocessing import spawn
-
     original = spawn.get_preparation_data
     if getattr(original, "_finemotion", False):
         return
@@ -101,6 +108,15 @@ def warm_up(timeout: float = 60.0) -> float:
         r.close()
     p.join(timeout)
     return time.monotonic() - t0
+
+
+class InvalidTask(Exception):
+    """Raised by a job: the task is well-formed but unusable (e.g. its start is
+    not in free space); the child answers ``("invalid", violations)``."""
+
+    def __init__(self, violations: List[FieldViolation]):
+        super().__init__("invalid task")
+        self.violations = violations
 
 
 class WorkerFailed(Exception):
@@ -259,11 +275,10 @@ def _child_main(conn, kind: str, payload: dict, memory_bytes: int) -> None:
         if kind == "ping":
             conn.send(("result", None))
             return
-        from . import worker_jobs
-
-        value = worker_jobs.JOBS[kind](payload, lambda item: conn.send(("progress", item)))
+        jobs = importlib.import_module(JOBS_MODULE).JOBS  # preloaded: already imported
+        value = jobs[kind](payload, lambda item: conn.send(("progress", item)))
         conn.send(("result", value))
-    except worker_jobs_invalid() as e:
+    except InvalidTask as e:
         conn.send(("invalid", [(v.field, v.description) for v in e.violations]))
     except BaseException as e:  # noqa: BLE001 - everything goes to the parent
         try:
@@ -279,8 +294,3 @@ def _child_main(conn, kind: str, payload: dict, memory_bytes: int) -> None:
         except BaseException:  # noqa: BLE001
             pass
 
-
-def worker_jobs_invalid():
-    from .worker_jobs import InvalidTask
-
-    return InvalidTask

@@ -15,15 +15,18 @@ import logging
 import math
 import threading
 import time
-from typing import Callable, Dict, List
+from typing import Callable, Dict
 
 from shapely.geometry import Polygon
 
 from finemotion.v1 import planner_pb2
 from finemotion.core import closedloop, geometry, mechanics, projection, synthesis, witness  # noqa: F401 - preload
-from finemotion.taskmodel import FieldViolation, validate_start_in_free_space
+from finemotion.core.replay import make_replay
+from finemotion.executor import Executor
+from finemotion.taskmodel import validate_start_in_free_space
 
 from . import convert
+from .worker import InvalidTask
 
 CHECKER_MODULE = "finemotion.core.certify"
 
@@ -31,18 +34,6 @@ try:  # preload the checker too when it is there
     importlib.import_module(CHECKER_MODULE)
 except ImportError:  # pragma: no cover - a build without the checker
     pass
-try:
-    from finemotion import executor as _executor  # noqa: F401 - preload
-except ImportError:  # pragma: no cover
-    pass
-
-
-class InvalidTask(Exception):
-    """The task is well-formed but unusable (e.g. its start is not in free space)."""
-
-    def __init__(self, violations: List[FieldViolation]):
-        super().__init__("invalid task")
-        self.violations = violations
 
 
 def _time_left(deadline) -> float:
@@ -80,30 +71,12 @@ def check_certificate(module, task, strategy: dict, cancel: threading.Event, tim
     if "cancel" in params:
         kwargs["cancel"] = cancel
     if "replay" in params:  # turns failed checks into replayed counterexamples, as the CLI does
-        replay = _replay(task, strategy)
-        if replay is not None:
-            kwargs["replay"] = replay
+        kwargs["replay"] = make_replay(task, strategy, executor_factory=Executor)
     if "timeout" in params and math.isfinite(time_left):
         default = params["timeout"].default
         limit = default if isinstance(default, (int, float)) and default > 0 else math.inf
         kwargs["timeout"] = max(0.1, min(limit, time_left))
     return check(task, strategy, **kwargs)
-
-
-def _replay(task, strategy: dict):
-    """``finemotion.core.replay.make_replay`` for ``strategy``, or None when it is not available."""
-    try:
-        from finemotion.core.replay import make_replay
-    except ImportError:
-        return None
-    from finemotion.executor import Executor
-
-    try:
-        params = inspect.signature(make_replay).parameters
-    except (TypeError, ValueError):
-        params = {}
-    kwargs = {"executor_factory": Executor} if "executor_factory" in params else {}
-    return make_replay(task, strategy, **kwargs)
 
 
 # ---------------------------------------------------------------------------
@@ -196,8 +169,6 @@ def verify_job(p: dict, progress: Callable) -> bytes:
 
 
 def simulate_job(p: dict, progress: Callable) -> bytes:
-    from finemotion.executor import Executor
-
     task, strategy = p["task"], p["strategy"]
     space = free_space(task)
     report = closedloop.simulate_strategy(task, strategy, Executor, p["runs"], seed=int(p.get("seed", 0)),
