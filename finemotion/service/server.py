@@ -31,8 +31,8 @@ from grpc_reflection.v1alpha import reflection
 from finemotion.core.strategylimits import StrategyLimits
 from finemotion.taskmodel import Limits
 
-from . import requestlog, worker
-from .limits import ServiceConfig, format_bytes, parse_bytes
+from . import argtypes, requestlog, worker
+from .limits import ServiceConfig, format_bytes
 from .planner import SERVICE_NAME, PlannerServicer
 from .pool import WorkerPool
 
@@ -282,95 +282,58 @@ def _env_port() -> int:
         raise SystemExit(f"error: {PORT_ENV}={text!r} is not a port number") from None
 
 
-def _port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"must be between 0 and 65535, got {value}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
-def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-    return value
-
-
-def _bytes(text: str) -> int:
-    try:
-        return parse_bytes(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a byte count (e.g. 4G, 512M, 1000000): {text!r}") from None
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The server's command-line options (shared by ``finemotion serve``)."""
     base = ServiceConfig()
     lim = base.limits
     p.add_argument("--host", default=os.environ.get(HOST_ENV, DEFAULT_HOST),
                    help=f"address to listen on (default ${HOST_ENV} or {DEFAULT_HOST}; 0.0.0.0 for all)")
-    p.add_argument("--port", type=_port, default=None,
+    p.add_argument("--port", type=argtypes.port, default=None,
                    help=f"port to listen on, 0 for any free port (default ${PORT_ENV} or {DEFAULT_PORT})")
-    p.add_argument("--workers", type=_positive_int, default=base.workers, metavar="N",
+    p.add_argument("--workers", type=argtypes.positive_int, default=base.workers, metavar="N",
                    help=f"requests computed at the same time (default {base.workers})")
     p.add_argument("--max-queued", type=int, default=base.max_queued_requests, metavar="N",
                    help="requests that may wait for a worker before new ones are refused with "
                         f"RESOURCE_EXHAUSTED (default {base.max_queued_requests})")
-    p.add_argument("--max-message-bytes", type=_positive_int, default=base.max_message_bytes, metavar="BYTES",
+    p.add_argument("--max-message-bytes", type=argtypes.positive_int, default=base.max_message_bytes, metavar="BYTES",
                    help=f"largest request or response (default {base.max_message_bytes})")
-    p.add_argument("--max-vertices", type=_positive_int, default=lim.max_vertices_per_polygon, metavar="N",
+    p.add_argument("--max-vertices", type=argtypes.positive_int, default=lim.max_vertices_per_polygon, metavar="N",
                    help=f"vertices per polygon (default {lim.max_vertices_per_polygon})")
-    p.add_argument("--max-total-vertices", type=_positive_int, default=lim.max_total_vertices, metavar="N",
+    p.add_argument("--max-total-vertices", type=argtypes.positive_int, default=lim.max_total_vertices, metavar="N",
                    help=f"vertices per task (default {lim.max_total_vertices})")
-    p.add_argument("--max-directions", type=_positive_int, default=lim.max_directions, metavar="N",
+    p.add_argument("--max-directions", type=argtypes.positive_int, default=lim.max_directions, metavar="N",
                    help=f"largest options.directions (default {lim.max_directions})")
-    p.add_argument("--max-motions", type=_positive_int, default=lim.max_motions, metavar="N",
+    p.add_argument("--max-motions", type=argtypes.positive_int, default=lim.max_motions, metavar="N",
                    help=f"largest options.maxMotions (default {lim.max_motions})")
-    p.add_argument("--max-time-limit", type=_non_negative_float, default=lim.max_time_limit_seconds,
+    p.add_argument("--max-time-limit", type=argtypes.non_negative_float, default=lim.max_time_limit_seconds,
                    metavar="SECONDS",
                    help=f"largest options.timeLimitSeconds (default {lim.max_time_limit_seconds:g})")
-    p.add_argument("--max-simulation-runs", type=_positive_int, default=base.max_simulation_runs, metavar="N",
+    p.add_argument("--max-simulation-runs", type=argtypes.positive_int, default=base.max_simulation_runs, metavar="N",
                    help=f"largest SimulateStrategy runs (default {base.max_simulation_runs})")
     sl = base.strategy_limits
-    p.add_argument("--request-memory", type=_bytes, default=base.request_memory_bytes, metavar="BYTES",
+    p.add_argument("--request-memory", type=argtypes.byte_count, default=base.request_memory_bytes, metavar="BYTES",
                    help="per-request memory budget: address-space limit of the worker process that computes "
                         f"a request, e.g. 4G or 512M, 0 for none (default {format_bytes(base.request_memory_bytes)})")
-    p.add_argument("--max-concurrent-streams", type=_positive_int, default=base.max_concurrent_streams,
+    p.add_argument("--max-concurrent-streams", type=argtypes.positive_int, default=base.max_concurrent_streams,
                    metavar="N", help=f"concurrent calls per client connection (default {base.max_concurrent_streams})")
-    p.add_argument("--max-request-seconds", type=_non_negative_float, default=base.max_request_seconds,
+    p.add_argument("--max-request-seconds", type=argtypes.non_negative_float, default=base.max_request_seconds,
                    metavar="SECONDS",
                    help="the server's bound on one request, whatever the client's deadline, 0 for none "
                         f"(default {base.max_request_seconds:g})")
-    p.add_argument("--request-arrival", type=_non_negative_float, default=base.request_arrival_seconds,
+    p.add_argument("--request-arrival", type=argtypes.non_negative_float, default=base.request_arrival_seconds,
                    metavar="SECONDS",
                    help="time a request message may take to arrive once its call has started, 0 for no "
                         f"bound (default {base.request_arrival_seconds:g})")
-    p.add_argument("--max-strategy-levels", type=_positive_int, default=sl.max_levels, metavar="N",
+    p.add_argument("--max-strategy-levels", type=argtypes.positive_int, default=sl.max_levels, metavar="N",
                    help=f"levels of a strategy sent to VerifyStrategy/SimulateStrategy (default {sl.max_levels})")
-    p.add_argument("--max-strategy-regions", type=_positive_int, default=sl.max_total_regions, metavar="N",
+    p.add_argument("--max-strategy-regions", type=argtypes.positive_int, default=sl.max_total_regions, metavar="N",
                    help=f"policy regions of such a strategy (default {sl.max_total_regions})")
-    p.add_argument("--max-strategy-vertices", type=_positive_int, default=sl.max_total_vertices, metavar="N",
+    p.add_argument("--max-strategy-vertices", type=argtypes.positive_int, default=sl.max_total_vertices, metavar="N",
                    help=f"vertices of such a strategy (default {sl.max_total_vertices})")
-    p.add_argument("--grace", type=_non_negative_float, default=base.shutdown_grace_seconds, metavar="SECONDS",
+    p.add_argument("--grace", type=argtypes.non_negative_float, default=base.shutdown_grace_seconds, metavar="SECONDS",
                    help="on SIGTERM, time running requests get before they are cancelled "
                         f"(default {base.shutdown_grace_seconds:g})")
-    p.add_argument("--drain", type=_non_negative_float, default=base.drain_seconds, metavar="SECONDS",
+    p.add_argument("--drain", type=argtypes.non_negative_float, default=base.drain_seconds, metavar="SECONDS",
                    help="on SIGTERM, time health checks answer NOT_SERVING before the server stops "
                         f"accepting requests (default {base.drain_seconds:g})")
     p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"],
