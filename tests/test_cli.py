@@ -249,12 +249,10 @@ def test_help(capsys):
 
 
 def test_internal_error_without_traceback(capsys, monkeypatch):
-    import finemotion.core.projection
-
     def boom(*args, **kwargs):
         raise RuntimeError("kaboom")
 
-    monkeypatch.setattr(finemotion.core.projection, "preimage", boom)
+    monkeypatch.setattr(cli, "preimage", boom)  # the core's function, as the CLI imported it
     code, _, err = run(capsys, "preimage", FIG10, "-d", "-50")
     assert code == EXIT_INTERNAL
     assert "internal error: RuntimeError: kaboom" in err

@@ -35,6 +35,18 @@ from typing import Optional, Sequence
 
 from shapely.geometry import Polygon
 
+from finemotion.cli.strategies import (area_union, certificate_lines, closed_loop_runs, describe, obligation_rows,
+                                       strategy_lines, write_strategy)
+from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
+from finemotion.core.closedloop import simulate_strategy
+from finemotion.core.geometry import build_free_space
+from finemotion.core.projection import preimage
+from finemotion.core.sweep import best_direction, certifying_intervals, direction_sweep, interval_width
+from finemotion.core.synthesis import synthesize
+from finemotion.executor import Executor
+from finemotion.taskio import load_task
+from finemotion.taskmodel import TaskValidationError
+
 #: The reference task of LMT Fig. 10, shipped with the project.
 FIG10_TASK = Path(__file__).resolve().parent.parent / "examples" / "lmt-fig10-biased-search.json"
 FIG10_PNG = "fig10-preimage.png"
@@ -99,11 +111,6 @@ def demo_fig10(out_dir, *, directions: int = DEMO_DIRECTIONS, trajectories: int 
         ``n_trajectories``, ``reached_goal``, ``directions``, ``step_deg``,
         ``task``, ``task_file`` and ``seconds``.
     """
-    from finemotion.taskio import load_task
-    from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
-    from finemotion.core.geometry import build_free_space
-    from finemotion.core.sweep import best_direction, certifying_intervals, direction_sweep, interval_width
-
     out = sys.stdout if stream is None else stream
 
     def say(text: str = "") -> None:
@@ -162,7 +169,6 @@ def demo_fig10(out_dir, *, directions: int = DEMO_DIRECTIONS, trajectories: int 
         theta, pre = best
         covers = bool(pre.strong_contains(start))
     else:
-        from finemotion.core.projection import preimage
         theta = max(points, key=lambda p: p.strong_area).theta
         pre = preimage(space, goal, theta, eps_v, stop_speed_fraction=stop)
         covers = False
@@ -219,8 +225,6 @@ def _side_commands(strategy: dict) -> dict:
     """The last level's commands by the side of the observation region:
     ``{"left": [deg, ...], "right": [...], "middle": [...]}`` (region centre
     x < −0.5, > 0.5, else)."""
-    from finemotion.cli.strategies import area_union
-
     out = {"left": [], "right": [], "middle": []}
     last = strategy.get("levels", [])[-1] if strategy.get("levels") else {}
     for pol in last.get("policy", []):
@@ -270,14 +274,6 @@ def demo_fig17(out_dir, *, runs: int = FIG17_RUNS, trajectories: int = FIG17_TRA
         written, highest level first), ``strategy_file``, ``task``,
         ``task_file``, ``plan_seconds``, ``seconds``.
     """
-    from finemotion.executor import Executor
-    from finemotion.cli.strategies import (certificate_lines, closed_loop_runs, describe, obligation_rows,
-                                    strategy_lines, write_strategy)
-    from finemotion.taskio import load_task
-    from finemotion.core.closedloop import simulate_strategy
-    from finemotion.core.geometry import build_free_space
-    from finemotion.core.synthesis import synthesize
-
     out = sys.stdout if stream is None else stream
 
     def say(text: str = "") -> None:
@@ -396,8 +392,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """The demonstration for parsed ``args`` (see :func:`add_arguments`)."""
-    from finemotion.taskmodel import TaskValidationError
-
     if not 1 <= args.directions <= 3600:
         print(f"error: --directions: must be between 1 and 3600, got {args.directions}", file=sys.stderr)
         return 2

@@ -50,6 +50,29 @@ from typing import Callable, Dict, Optional, Sequence, TextIO, Tuple
 
 from shapely.geometry import Polygon
 
+from finemotion.cli import demo, remote
+from finemotion.cli.strategies import (StrategyFileError, add_missing_evidence, canonical, certificate_lines,
+                                       closed_loop_runs, describe, failed_obligations, make_replay,
+                                       obligation_rows, read_strategy, strategy_lines, write_strategy)
+from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
+from finemotion.client import DEFAULT_TIMEOUT
+from finemotion.core import certify, strategylimits
+from finemotion.core.closedloop import simulate_strategy
+from finemotion.core.geometry import build_free_space
+from finemotion.core.mechanics import wrap
+from finemotion.core.projection import preimage
+from finemotion.core.sweep import (SweepCancelled, best_direction, certifying_intervals, direction_sweep,
+                                   interval_middle, interval_width)
+from finemotion.core.synthesis import Status, synthesize, task_hash
+from finemotion.core.task import DEFAULT_MAX_MOTIONS
+from finemotion.executor import Executor, UnsupportedStrategy
+# `finemotion serve` runs the service in this process; the other subcommands
+# reach a running one through the client (finemotion/cli/remote.py).
+from finemotion.service import server
+from finemotion.service.argtypes import finite_float, integer, positive_float
+from finemotion.taskio import load_task
+from finemotion.taskmodel import TaskValidationError, validate_start_in_free_space
+
 EXIT_OK = 0
 EXIT_INTERNAL = 1
 EXIT_INVALID = 2
@@ -110,35 +133,6 @@ def subcommand(name: str, help: str, arguments: Callable[[argparse.ArgumentParse
 # Shared pieces
 # ---------------------------------------------------------------------------
 
-def _finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    value = _finite_float(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
-    return value
-
-
-def _count(lo: int, hi: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-        if not lo <= value <= hi:
-            raise argparse.ArgumentTypeError(f"must be between {lo} and {hi}, got {value}")
-        return value
-    return parse
-
-
 def _picture_path(option: str):
     def parse(text: str) -> Path:
         path = Path(text)
@@ -146,11 +140,6 @@ def _picture_path(option: str):
             raise argparse.ArgumentTypeError(f"{option}: the picture's name must end in .png or .svg, got {text!r}")
         return path
     return parse
-
-
-def _wrap(theta: float) -> float:
-    from finemotion.core.mechanics import wrap
-    return wrap(theta)
 
 
 def _deg(theta: float) -> float:
@@ -178,10 +167,6 @@ def load(path: str) -> LoadedTask:
         Unreadable file, malformed JSON, invalid field, or a start region or
         goal that does not meet free space.
     """
-    from finemotion.taskio import load_task
-    from finemotion.core.geometry import build_free_space
-    from finemotion.taskmodel import TaskValidationError, validate_start_in_free_space
-
     msg, task = load_task(path)
     space = build_free_space(task)
     violations = validate_start_in_free_space(task, space.region)
@@ -231,7 +216,6 @@ def _trajectories(args, loaded: LoadedTask, theta: float, n: int) -> Tuple[list,
     """Simulated motions for a picture, or ``([], reason)`` without a simulator."""
     if n <= 0:
         return [], ""
-    from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
 
     try:
         options = loaded.task.options
@@ -280,11 +264,11 @@ def _bound_text(lo: float, hi: float) -> str:
 
 def _preimage_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
-    p.add_argument("--direction", "-d", type=_finite_float, required=True, metavar="DEG",
+    p.add_argument("--direction", "-d", type=finite_float, required=True, metavar="DEG",
                    help="commanded direction in degrees (0 = +x, 90 = +y)")
     p.add_argument("--png", type=_picture_path("--png"), metavar="OUT",
                    help="write a picture (PNG, or SVG if OUT ends in .svg)")
-    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
+    p.add_argument("--trajectories", type=integer(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
                    help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})")
     p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -301,11 +285,10 @@ def cmd_preimage(args: argparse.Namespace) -> int:
     """
     if getattr(args, "server", None):
         return _print_preimage(args, _remote_preimage(args))
-    from finemotion.core.projection import preimage
 
     loaded = load(args.task)
     task = loaded.task
-    theta = _wrap(math.radians(args.direction))
+    theta = wrap(math.radians(args.direction))
     pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
                    stop_speed_fraction=task.options.stop_speed_fraction)
     covers = bool(pre.strong_contains(loaded.start)) if not loaded.start.is_empty else False
@@ -355,14 +338,14 @@ def _print_preimage(args: argparse.Namespace, result: dict) -> int:
 
 def _sweep_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
-    p.add_argument("--directions", "-n", type=_count(1, MAX_DIRECTIONS), metavar="N",
+    p.add_argument("--directions", "-n", type=integer(1, MAX_DIRECTIONS), metavar="N",
                    help="number of uniformly spaced directions (default: the task's options.directions)")
     p.add_argument("--png", type=_picture_path("--png"), metavar="OUT",
                    help="write a picture of the best direction and the sweep (PNG, or SVG)")
-    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
+    p.add_argument("--trajectories", type=integer(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
                    help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})")
     p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
-    p.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+    p.add_argument("--time-limit", type=positive_float, metavar="SECONDS",
                    help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
@@ -373,9 +356,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     Exit 3 when no sampled direction certifies, 4 on the time limit.
     """
-    from finemotion.core.sweep import (SweepCancelled, best_direction, certifying_intervals, direction_sweep,
-                              interval_middle, interval_width)
-
     loaded = load(args.task)
     task = loaded.task
     n = args.directions or task.options.directions
@@ -410,7 +390,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         if best is not None:
             theta, pre = best
         else:  # nothing certifies: show the direction with the largest strong pre-image
-            from finemotion.core.projection import preimage
             theta = max(points, key=lambda p: p.strong_area).theta
             pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
                            stop_speed_fraction=task.options.stop_speed_fraction)
@@ -451,12 +430,12 @@ def _render_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", type=_picture_path("-o"), required=True, metavar="OUT",
                    help="picture to write (.png or .svg)")
     what = p.add_mutually_exclusive_group()
-    what.add_argument("--direction", "-d", type=_finite_float, metavar="DEG",
+    what.add_argument("--direction", "-d", type=finite_float, metavar="DEG",
                       help="also draw the pre-image of the goal for this direction (degrees)")
     what.add_argument("--strategy", metavar="STRATEGY.json",
                       help="draw a strategy, one picture per level (the pictures of plan --png): OUT "
                            "itself for one level, else OUT's name with -level-L added")
-    p.add_argument("--trajectories", type=_count(0, 1000), default=None, metavar="N",
+    p.add_argument("--trajectories", type=integer(0, 1000), default=None, metavar="N",
                    help="simulated motions drawn with --direction (default 0), closed-loop runs per "
                         f"picture with --strategy (default {DEFAULT_STRATEGY_TRAJECTORIES})")
     p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
@@ -482,8 +461,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     if args.direction is None:
         written = _write_picture(args.output, lambda: _render().save_task_png(args.output, task, loaded.space))
     else:
-        from finemotion.core.projection import preimage
-        theta = _wrap(math.radians(args.direction))
+        theta = wrap(math.radians(args.direction))
         pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
                        stop_speed_fraction=task.options.stop_speed_fraction)
         paths, _ = _trajectories(args, loaded, theta, args.trajectories)
@@ -587,16 +565,14 @@ def _read_strategy(path) -> dict:
     """Read a strategy file; exit 2 naming the field when it is malformed or
     exceeds a size limit of :mod:`finemotion.core.strategylimits` (levels, regions,
     vertices, witness pieces, digits of exact rationals)."""
-    from finemotion.cli.strategies import StrategyFileError, read_strategy
-    from finemotion.core.strategylimits import describe, strategy_limit_violations
-
     try:
         strategy = read_strategy(path)
     except StrategyFileError as e:
         raise CliError(EXIT_INVALID, str(e)) from None
-    too_large = strategy_limit_violations(strategy)
+    too_large = strategylimits.strategy_limit_violations(strategy)
     if too_large:
-        raise CliError(EXIT_INVALID, f"strategy {path} exceeds the size limits: {describe(too_large)}")
+        raise CliError(EXIT_INVALID, f"strategy {path} exceeds the size limits: "
+                                     f"{strategylimits.describe(too_large)}")
     return strategy
 
 
@@ -617,8 +593,6 @@ def _picture_dir(path: Path, option: str) -> Path:
 
 
 def _task_hash_note(args, task, strategy: dict) -> None:
-    from finemotion.core.synthesis import task_hash
-
     planned = strategy.get("taskHash", "")
     if planned and planned != task_hash(task):
         _note(args, "note: the strategy was planned for a different task (its taskHash differs); "
@@ -628,9 +602,6 @@ def _task_hash_note(args, task, strategy: dict) -> None:
 def _strategy_runs(task, space, strategy: dict, n: int, seed: int) -> dict:
     """Closed-loop runs for the pictures: from the start region for the top
     level, from each lower level's subgoal for that level."""
-    from finemotion.executor import UnsupportedStrategy
-    from finemotion.cli.strategies import closed_loop_runs
-
     try:
         return {i: closed_loop_runs(task, space, strategy, n, seed=seed, level_index=i)
                 for i in range(len(strategy.get("levels", [])))}
@@ -654,8 +625,6 @@ def _print_lines(lines) -> None:
 
 
 def _certificate_json(certificate: Optional[dict]) -> Optional[dict]:
-    from finemotion.cli.strategies import obligation_rows
-
     if certificate is None:
         return None
     return {"certified": bool(certificate.get("certified")), "seconds": float(certificate.get("seconds", 0.0)),
@@ -668,9 +637,9 @@ def _plan_arguments(p: argparse.ArgumentParser) -> None:
                    help="where to write the strategy (canonical proto3 JSON of finemotion.v1.Strategy)")
     p.add_argument("--png", type=Path, metavar="DIR",
                    help="write one picture per level to DIR (TASKFILE-level-L.png)")
-    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_STRATEGY_TRAJECTORIES, metavar="N",
+    p.add_argument("--trajectories", type=integer(0, 1000), default=DEFAULT_STRATEGY_TRAJECTORIES, metavar="N",
                    help=f"closed-loop simulated runs drawn per picture (default {DEFAULT_STRATEGY_TRAJECTORIES})")
-    p.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+    p.add_argument("--time-limit", type=positive_float, metavar="SECONDS",
                    help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)")
     p.add_argument("--no-certify", action="store_true",
                    help="skip the certificate check (the strategy is then NOT certified: exit code 5)")
@@ -682,9 +651,6 @@ def _plan_arguments(p: argparse.ArgumentParser) -> None:
 @subcommand("plan", "synthesize a certified multi-motion strategy for a task", _plan_arguments, _PLAN_EPILOG)
 def cmd_plan(args: argparse.Namespace) -> int:
     """Plan, certify, print the strategy in words and its certificate, write it."""
-    from finemotion.cli.strategies import canonical, describe, failed_obligations, write_strategy
-    from finemotion.core.synthesis import Status
-
     _writable_file(args.output, "-o")
     if args.png is not None:
         _picture_dir(args.png, "--png")
@@ -738,7 +704,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
         out["strategy"] = describe(strategy)
         out["certificate"] = _certificate_json(certificate)
         if certificate is not None:
-            from finemotion.cli.strategies import certificate_lines
             lines.extend(certificate_lines(certificate))
         if args.png is not None:
             if loaded is None:
@@ -776,34 +741,24 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _strategy_text(strategy: dict) -> list:
-    from finemotion.cli.strategies import strategy_lines
     return strategy_lines(strategy)
 
 
 def _synthesize(loaded: LoadedTask, progress, args):
-    from finemotion.core.synthesis import synthesize
-
     return synthesize(loaded.task, space=loaded.space, progress=progress, time_limit=args.time_limit,
                       seed=args.seed, certify=not args.no_certify)
 
 
 def _recheck_with_replay(args, loaded: LoadedTask, strategy: dict, certificate: dict) -> dict:
     """Check a strategy that was not certified again, with the replay that
-    turns failed checks into counterexamples (when it is available)."""
-    from finemotion.cli.strategies import make_replay
-    from finemotion.core import certify
-
+    turns failed checks into counterexamples."""
     replay = make_replay(loaded.task, strategy, loaded.space)
-    if replay is None:
-        return certificate
     _note(args, "plan: certificate not proved; checking again with replayed counterexamples")
     return certify.check(loaded.task, strategy, replay=replay)
 
 
 def _remote_plan(args, progress):
     """``plan --server``: the same result, computed by the service."""
-    from finemotion.cli import remote
-
     msg = remote.read_task(args.task)
     if args.time_limit is not None:
         msg.options.time_limit_seconds = args.time_limit
@@ -813,7 +768,6 @@ def _remote_plan(args, progress):
                             skip_certification=args.no_certify, timeout=args.timeout)
     except remote.RemoteError as e:
         raise CliError(e.code, e.message) from None
-    from finemotion.core.task import DEFAULT_MAX_MOTIONS
     return r.result, r.certificate, r.certification_detail, msg.name, msg.options.max_motions or DEFAULT_MAX_MOTIONS
 
 
@@ -835,8 +789,6 @@ def _verify_arguments(p: argparse.ArgumentParser) -> None:
             _VERIFY_EPILOG)
 def cmd_verify(args: argparse.Namespace) -> int:
     """Print the obligation table; exit 0 only when every obligation is PROVED."""
-    from finemotion.cli.strategies import add_missing_evidence, certificate_lines
-
     strategy = _read_strategy(args.strategy)
     remote_mode = bool(getattr(args, "server", None))
     loaded = None
@@ -855,9 +807,6 @@ def cmd_verify(args: argparse.Namespace) -> int:
     if remote_mode:
         certificate = _remote_verify(args, loaded.msg if loaded is not None else None, strategy)
     else:
-        from finemotion.cli.strategies import make_replay
-        from finemotion.core import certify
-
         replay = make_replay(loaded.task, strategy, loaded.space)
         certificate = certify.check(loaded.task, strategy, replay=replay)
     certified = bool(certificate.get("certified"))
@@ -870,8 +819,6 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _remote_verify(args, msg, strategy: dict) -> dict:
-    from finemotion.cli import remote
-
     if msg is None:
         msg = remote.read_task(args.task)
     try:
@@ -884,9 +831,9 @@ def _remote_verify(args, msg, strategy: dict) -> dict:
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
     p.add_argument("strategy", help="strategy file (canonical proto3 JSON of finemotion.v1.Strategy)")
-    p.add_argument("--runs", "-n", type=_count(1, MAX_SIMULATION_RUNS), default=DEFAULT_SIMULATION_RUNS,
+    p.add_argument("--runs", "-n", type=integer(1, MAX_SIMULATION_RUNS), default=DEFAULT_SIMULATION_RUNS,
                    metavar="N", help=f"closed-loop runs (default {DEFAULT_SIMULATION_RUNS})")
-    p.add_argument("--seed", type=_count(0, 2 ** 63 - 1), default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=integer(0, 2 ** 63 - 1), default=0, help="random seed (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     _server_option(p)
 
@@ -897,8 +844,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     """Success rate, mean motions and time over ``--runs`` runs; the failures listed."""
     strategy = _read_strategy(args.strategy)
     if getattr(args, "server", None):
-        from finemotion.cli import remote
-
         msg = remote.read_task(args.task)
         try:
             with remote.connect(args, source=args.task) as planner:
@@ -906,9 +851,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         except remote.RemoteError as e:
             raise CliError(e.code, e.message) from None
     else:
-        from finemotion.executor import Executor, UnsupportedStrategy
-        from finemotion.core.closedloop import simulate_strategy
-
         loaded = load(args.task)
         _task_hash_note(args, loaded.task, strategy)
         try:
@@ -946,18 +888,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 # serve, and --server for the subcommands that have an RPC (finemotion/cli/remote.py)
 
 def _server_option(p: argparse.ArgumentParser) -> None:
-    from finemotion.cli.remote import add_server_option
-    add_server_option(p)
+    """``--server HOST:PORT`` and ``--timeout`` for a subcommand that has an RPC."""
+    p.add_argument("--server", metavar="HOST:PORT",
+                   help="send the request to a running finemotion service instead of computing in-process")
+    p.add_argument("--timeout", type=positive_float, default=None, metavar="SECONDS",
+                   help=f"deadline of the request with --server (default {DEFAULT_TIMEOUT:g} s; "
+                        "plan: at least the task's time limit plus a margin)")
 
 
 def _remote_preimage(args: argparse.Namespace) -> dict:
     """``preimage --server``: the same result dict, computed by the service."""
-    from finemotion.cli import remote
-
     if args.png is not None:
         raise CliError(EXIT_INVALID, "--png draws the pre-image in-process; it cannot be combined with --server")
     msg = remote.read_task(args.task)
-    theta = _wrap(math.radians(args.direction))
+    theta = wrap(math.radians(args.direction))
     try:
         with remote.connect(args, source=args.task) as planner:
             r = remote.preimage(planner, msg, theta, timeout=args.timeout)
@@ -980,29 +924,23 @@ def _remote_preimage(args: argparse.Namespace) -> dict:
 
 
 def _serve_arguments(p: argparse.ArgumentParser) -> None:
-    from finemotion.service.server import add_arguments
-    add_arguments(p)
+    server.add_arguments(p)
 
 
 def _demo_arguments(p: argparse.ArgumentParser) -> None:
-    from finemotion.cli import demo
-
     demo.add_arguments(p)
 
 
 @subcommand("demo", "plan the bundled reference tasks of LMT's Figs. 10 and 17 (no server needed), "
                     "print and draw them", _demo_arguments)
 def cmd_demo(args: argparse.Namespace) -> int:
-    from finemotion.cli import demo
-
     return demo.run(args)
 
 
 @subcommand("serve", "run the gRPC planning service (until SIGTERM or Ctrl-C)", _serve_arguments)
 def cmd_serve(args: argparse.Namespace) -> int:
     """``python -m finemotion.service`` under the CLI: same options, exit 0 after a clean shutdown."""
-    from finemotion.service.server import run
-    return run(args)
+    return server.run(args)
 
 
 # ---------------------------------------------------------------------------
@@ -1038,8 +976,6 @@ def _report_invalid(error) -> None:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the command line; returns the exit code (never raises, never exits)."""
-    from finemotion.taskmodel import TaskValidationError
-
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -22,7 +22,6 @@ invalid input or a limit exceeded, 4 deadline exceeded, 1 anything else
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from contextlib import contextmanager
 from typing import Iterator, NamedTuple, Optional, TextIO
@@ -31,31 +30,14 @@ import grpc
 from google.protobuf import json_format
 
 from finemotion.v1 import planner_pb2, task_pb2
-
 from finemotion.client import DEFAULT_TIMEOUT, Planner, PlannerError, to_dict
+from finemotion.core.closedloop import RunFailure, SimulationReport
+from finemotion.core.synthesis import Status, SynthesisResult
+from finemotion.taskmodel import FieldViolation, TaskValidationError, parse_task_json
 
 EXIT_INTERNAL = 1
 EXIT_INVALID = 2
 EXIT_TIME_LIMIT = 4
-
-
-def add_server_option(p: argparse.ArgumentParser) -> None:
-    """``--server HOST:PORT`` and ``--timeout`` for a subcommand that has an RPC."""
-    p.add_argument("--server", metavar="HOST:PORT",
-                   help="send the request to a running finemotion service instead of computing in-process")
-    p.add_argument("--timeout", type=_timeout, default=None, metavar="SECONDS",
-                   help=f"deadline of the request with --server (default {DEFAULT_TIMEOUT:g} s; "
-                        "plan: at least the task's time limit plus a margin)")
-
-
-def _timeout(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
-    return value
 
 
 def read_task(path: str) -> task_pb2.Task:
@@ -64,8 +46,6 @@ def read_task(path: str) -> task_pb2.Task:
     Raises ``TaskValidationError`` for an unreadable file or malformed JSON,
     with the same messages as the in-process CLI.
     """
-    from finemotion.taskmodel import FieldViolation, TaskValidationError, parse_task_json
-
     try:
         with open(path, encoding="utf-8") as f:
             text = f.read()
@@ -97,8 +77,6 @@ class RemoteError(Exception):
 
 def _error(error: PlannerError, source: Optional[str], target: str) -> Exception:
     """The CLI exception for a failed call."""
-    from finemotion.taskmodel import FieldViolation, TaskValidationError
-
     code = error.code
     if code == grpc.StatusCode.INVALID_ARGUMENT and error.violations:
         task_fields = [v for v in error.violations if v.field == "task" or v.field.startswith("task.")]
@@ -178,8 +156,6 @@ def _stat(key: str, value: float):
 def plan(planner: Planner, task: task_pb2.Task, *, progress=None, seed: int = 0,
          skip_certification: bool = False, timeout: Optional[float] = None) -> RemotePlan:
     """SynthesizeStrategy, with ``progress`` called for each event of the stream."""
-    from finemotion.core.synthesis import Status, SynthesisResult
-
     r = planner.plan(task, progress=progress, seed=seed, skip_certification=skip_certification, timeout=timeout)
     result = SynthesisResult(
         status=Status[planner_pb2.SynthesisStatus.Name(r.status).removeprefix("SYNTHESIS_STATUS_")],
@@ -203,8 +179,6 @@ def verify(planner: Planner, task: task_pb2.Task, strategy: dict, *, timeout: Op
 def simulate(planner: Planner, task: task_pb2.Task, strategy: dict, runs: int, *, seed: int = 0,
              timeout: Optional[float] = None):
     """SimulateStrategy; returns a ``finemotion.core.closedloop.SimulationReport``."""
-    from finemotion.core.closedloop import RunFailure, SimulationReport
-
     r = planner.simulate(task, strategy, runs, seed=seed, timeout=timeout)
     return SimulationReport(
         runs=r.runs, successes=r.successes, mean_motions=r.mean_motions, mean_time=r.mean_time,

@@ -31,7 +31,9 @@ from matplotlib.patches import FancyArrowPatch, Patch, PathPatch, Wedge
 from matplotlib.path import Path as MplPath
 from shapely.geometry import LineString, MultiLineString, MultiPolygon, Polygon, box
 from shapely.geometry.polygon import orient
+from shapely.ops import unary_union
 
+from finemotion.cli.strategies import area_union
 from finemotion.core.geometry import FreeSpace
 from finemotion.core.task import Task
 
@@ -578,8 +580,6 @@ def _strategy_level_number(strategy: dict, index: int) -> int:
 
 def _region_geoms(region: dict):
     """(areas, segments, corners) of a Region dict as shapely geometry and point lists."""
-    from finemotion.cli.strategies import area_union
-
     segs = [((float(s.get("a", {}).get("x", 0.0)), float(s.get("a", {}).get("y", 0.0))),
              (float(s.get("b", {}).get("x", 0.0)), float(s.get("b", {}).get("y", 0.0))))
             for s in region.get("intervals", [])]
@@ -635,8 +635,6 @@ def render_policy(ax, space: FreeSpace, policy: Sequence[dict], *, eps_v: float 
     ``view`` (xmin, ymin, xmax, ymax), the part of the plane shown, sizes the
     arrows and keeps them inside it (default: the workspace).
     """
-    from finemotion.cli.strategies import area_union
-
     colors = _direction_colors(policy)
     view = tuple(view) if view is not None else tuple(space.workspace)
     diag = math.hypot(view[2] - view[0], view[3] - view[1])
@@ -682,10 +680,6 @@ def strategy_view(task: Task, space: FreeSpace, strategy: dict, index: int, runs
     """The part of the plane a level's picture shows: its policy regions,
     subgoals, start, goal and drawn motions with a margin, within the
     workspace (a little beyond it, so that its outline shows)."""
-    from shapely.ops import unary_union
-
-    from finemotion.cli.strategies import area_union
-
     levels = strategy.get("levels", [])
     lv = levels[index]
     nxt = levels[index + 1].get("subgoal", {}) if index + 1 < len(levels) else strategy.get("goal", {})

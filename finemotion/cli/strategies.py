@@ -28,7 +28,19 @@ import os
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple, Union
 
+import numpy as np
+import shapely
 from google.protobuf import json_format
+from shapely.geometry import LineString, Point as ShPoint, Polygon
+from shapely.ops import unary_union
+
+from finemotion.v1 import strategy_pb2
+from finemotion.core.closedloop import sample_starts
+from finemotion.core.replay import make_replay as build_replay
+from finemotion.core.simulate import DamperWorld, simulate_motion, standard_histories
+from finemotion.core.witness import attach_witnesses
+from finemotion.executor import Executor, StrategyFault
+from finemotion.strategymodel import validate_strategy
 
 PathLike = Union[str, os.PathLike]
 
@@ -56,8 +68,6 @@ def canonical(strategy: dict) -> dict:
 
     Raises ``StrategyFileError`` when the dict is not a ``Strategy``.
     """
-    from finemotion.v1 import strategy_pb2
-
     msg = strategy_pb2.Strategy()
     try:
         json_format.ParseDict(strategy, msg)
@@ -68,9 +78,6 @@ def canonical(strategy: dict) -> dict:
 
 def shape_problems(strategy: dict) -> List[str]:
     """What keeps the executor or the checker from reading ``strategy`` ("field: reason")."""
-    from finemotion.v1 import strategy_pb2
-    from finemotion.service.limits import validate_strategy
-
     msg = json_format.ParseDict(strategy, strategy_pb2.Strategy())
     out = [f"{v.field}: {v.description}" for v in validate_strategy(msg, True)]
     for li, level in enumerate(msg.levels):
@@ -151,9 +158,6 @@ def write_strategy(path: PathLike, strategy: dict) -> str:
 
 def _cell_geom(region: dict):
     """One cell (a Region dict) as shapely geometry."""
-    from shapely.geometry import LineString, Point as ShPoint
-    from shapely.ops import unary_union
-
     parts = [LineString([(float(i["a"].get("x", 0.0)), float(i["a"].get("y", 0.0))),
                          (float(i["b"].get("x", 0.0)), float(i["b"].get("y", 0.0)))])
              for i in region.get("intervals", []) if "a" in i and "b" in i]
@@ -202,8 +206,6 @@ def add_missing_evidence(task, strategy: dict, space) -> Tuple[dict, Completion]
 
     What the strategy carries is kept (it is checked as written).
     """
-    from finemotion.core.witness import attach_witnesses
-
     out = copy.deepcopy(strategy)
     done = Completion()
     levels = out.get("levels", [])
@@ -242,23 +244,9 @@ def subgoal_cells(region: dict) -> List[dict]:
 
 
 def make_replay(task, strategy: dict, space=None):
-    """The replay function for refutations, or None where it is not available."""
-    import inspect
-
-    try:
-        from finemotion.core.replay import make_replay as build
-    except ImportError:
-        return None
-    from finemotion.executor import Executor
-
-    kwargs = {"space": space}
-    try:
-        params = inspect.signature(build).parameters
-    except (TypeError, ValueError):
-        params = {}
-    if "executor_factory" in params:  # the replay runs the robot-side executor itself
-        kwargs["executor_factory"] = Executor
-    return build(task, strategy, **kwargs)
+    """The replay that turns the checker's failed checks into counterexamples
+    (:func:`finemotion.core.replay.make_replay`, running the robot-side executor)."""
+    return build_replay(task, strategy, space=space, executor_factory=Executor)
 
 
 # ---------------------------------------------------------------------------
@@ -266,8 +254,6 @@ def make_replay(task, strategy: dict, space=None):
 # ---------------------------------------------------------------------------
 
 def _polys(areas: Sequence[dict]):
-    from shapely.geometry import Polygon
-
     out = []
     for a in areas:
         ext = [(float(p.get("x", 0.0)), float(p.get("y", 0.0))) for p in a.get("exterior", {}).get("points", [])]
@@ -280,9 +266,6 @@ def _polys(areas: Sequence[dict]):
 
 def area_union(areas: Sequence[dict]):
     """The union of a list of Area dicts as a shapely geometry (possibly empty)."""
-    import shapely
-    from shapely.geometry import Polygon
-
     polys = [p if p.is_valid else p.buffer(0) for p in _polys(areas)]
     return shapely.union_all(polys) if polys else Polygon()
 
@@ -521,8 +504,6 @@ class Run:
 
 def _subgoal_points(region: dict, n: int, rng) -> List[Tuple[float, float]]:
     """``n`` random points of a Region dict: its corners, points on its intervals, in its areas."""
-    from finemotion.core.closedloop import sample_starts
-
     union = area_union(region.get("areas", []))
     if not union.is_empty:
         return sample_starts(union, n, rng)
@@ -560,13 +541,6 @@ def closed_loop_runs(task, space, strategy: dict, n: int, *, seed: int = 0, leve
     circle), a random error history per motion from the simulator's standard
     family.  These runs illustrate a strategy; they are no evidence for it.
     """
-    import numpy as np
-    from shapely.geometry import Point as ShPoint, Polygon
-
-    from finemotion.executor import Executor, StrategyFault
-    from finemotion.core.closedloop import sample_starts
-    from finemotion.core.simulate import DamperWorld, simulate_motion, standard_histories
-
     levels = strategy.get("levels", [])
     if n <= 0 or not 0 <= level_index < len(levels):
         return []
