@@ -30,8 +30,9 @@ import argparse
 import math
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Tuple
 
 from shapely.geometry import Polygon
 
@@ -39,10 +40,11 @@ from finemotion.cli.strategies import (area_union, certificate_lines, closed_loo
                                        strategy_lines, write_strategy)
 from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
 from finemotion.core.closedloop import simulate_strategy
-from finemotion.core.geometry import build_free_space
+from finemotion.core.geometry import FreeSpace, build_free_space
 from finemotion.core.projection import preimage
 from finemotion.core.sweep import best_direction, certifying_intervals, direction_sweep, interval_width
 from finemotion.core.synthesis import synthesize
+from finemotion.core.task import Task
 from finemotion.executor import Executor
 from finemotion.taskio import load_task
 from finemotion.taskmodel import TaskValidationError
@@ -75,6 +77,141 @@ def _short_table(points, every: int) -> list:
         if p.covers_start and (not points[k - 1].covers_start or not points[(k + 1) % n].covers_start):
             keep.update({(k - 1) % n, k, (k + 1) % n})
     return [points[k] for k in sorted(keep)]
+
+
+def _reporter(stream):
+    """``say(text)``: one line of the report on ``stream`` (default stdout; ``False``: nowhere)."""
+    out = sys.stdout if stream is None else stream
+
+    def say(text: str = "") -> None:
+        if out is not False:
+            print(text, file=out)
+
+    return say
+
+
+@dataclass(frozen=True)
+class _Fig10:
+    """The Fig. 10 task with its free space, start region (within free space),
+    goal, and LMT's range of directions as angles β below the horizontal."""
+
+    task: Task
+    space: FreeSpace
+    start: object
+    goal: Polygon
+    below: Tuple[float, float]
+
+    @property
+    def bound(self) -> Tuple[float, float]:
+        """LMT's range as θ."""
+        return (-self.below[1], -self.below[0])
+
+    @property
+    def stop(self) -> float:
+        return self.task.options.stop_speed_fraction
+
+
+def _fig10_task(task_path) -> _Fig10:
+    _, task = load_task(task_path)
+    space = build_free_space(task)
+    phi = math.atan(task.friction)
+    below = (phi + task.eps_v, math.pi / 2 - phi - task.eps_v)
+    return _Fig10(task, space, Polygon(task.start).intersection(space.region), Polygon(task.goal), below)
+
+
+def _fig10_sweep(f: _Fig10, directions: int, progress, say, t0: float) -> list:
+    """Describe the task, sweep ``directions`` directions and print the short table."""
+    task, start, step = f.task, f.start, 360.0 / directions
+    phi, eps_v = math.atan(task.friction), task.eps_v
+    say(f"LMT Fig. 10, biased search ({task.name})")
+    say(f"  point robot, hole of half-width 1 and depth 2; μ = {task.friction:g} (φ = {math.degrees(phi):.1f}°), "
+        f"ε_v = {eps_v:g} rad ({math.degrees(eps_v):.1f}°)")
+    say(f"  start region x ∈ [{start.bounds[0]:g}, {start.bounds[2]:g}], y ∈ [{start.bounds[1]:g}, "
+        f"{start.bounds[3]:g}], left of the hole; goal: the bottom of the hole")
+    say(f"sweeping {directions} commanded directions ({step:.1f}° apart) ...")
+    points = direction_sweep(f.space, f.goal, start, eps_v, directions, stop_speed_fraction=f.stop,
+                             progress=progress)
+    t_sweep = time.monotonic() - t0
+
+    say(f"  {'θ (deg)':>8}  {'certifies':>9}  {'strong area':>11}")
+    for p in _short_table(points, max(1, directions // 12)):
+        say(f"  {math.degrees(p.theta):8.1f}  {'yes' if p.covers_start else 'no':>9}  {p.strong_area:11.2f}")
+    say(f"  (every {max(1, directions // 12) * step:.0f}° and the ends of each certifying run; "
+        f"sweep took {t_sweep:.1f} s)")
+    return points
+
+
+def _fig10_range(f: _Fig10, points, intervals, step: float, say) -> bool:
+    """Print the certifying intervals and LMT's range; whether every certifying sample lies inside it."""
+    below, bound = f.below, f.bound
+    certifying = [p.theta for p in points if p.covers_start]
+    inside = bool(certifying) and all(bound[0] < t < bound[1] for t in certifying)
+    say()
+    if intervals:
+        say(f"certifying interval(s) of θ (sampled every {step:.1f}°; each end is known only to within one step):")
+        for lo, hi in intervals:
+            say(f"  θ ∈ [{math.degrees(lo):.1f}°, {math.degrees(hi):.1f}°], i.e. "
+                f"{-math.degrees(hi):.1f}° to {-math.degrees(lo):.1f}° below the horizontal "
+                f"(width {math.degrees(interval_width((lo, hi))):.1f}°)")
+    else:
+        say("no sampled direction certifies the start region in one motion")
+    say(f"LMT's range: (φ + ε_v, 90° − φ − ε_v) = ({math.degrees(below[0]):.1f}°, {math.degrees(below[1]):.1f}°) "
+        f"below the horizontal, to the right")
+    say(f"  inside that range: {'yes' if inside else 'NO'}"
+        + ("" if inside or not certifying else " (some certifying direction lies outside it)"))
+    if inside:
+        say("  (LMT's range is necessary, not sufficient: the whole start region must be covered, and a slide\n"
+            "   slower than the stop threshold counts as stopping, so the certifying set is narrower)")
+    return inside
+
+
+def _fig10_best(f: _Fig10, points, say):
+    """``(θ, pre-image, covers, side)`` of the best direction, printed; when no
+    direction certifies, the largest strong pre-image's, side None."""
+    start, eps_v = f.start, f.task.eps_v
+    best = best_direction(f.space, f.goal, start, eps_v, points, stop_speed_fraction=f.stop)
+    if best is None:
+        theta = max(points, key=lambda p: p.strong_area).theta
+        return theta, preimage(f.space, f.goal, theta, eps_v, stop_speed_fraction=f.stop), False, None
+    theta, pre = best
+    covers = bool(pre.strong_contains(start))
+    side = _side(theta)
+    say(f"side: {side}" + (" — LMT's biased search: push down and to the right, outside the friction\n"
+                           "  cone of the top surface, so the part slides right along it and into the hole"
+                           if side == "down-right" else ""))
+    say(f"best direction: θ = {math.degrees(theta):.1f}° (middle of the widest interval); "
+        f"start region in its strong pre-image: {'yes' if covers else 'no'}")
+    return theta, pre, covers, side
+
+
+def _fig10_simulation(f: _Fig10, theta: float, n: int, seed: int, say):
+    """``n`` simulated motions for ``theta`` and their summary (none without a simulator)."""
+    paths, summary = [], "no simulated motions"
+    if n > 0:
+        try:
+            paths = simulate_trajectories(f.space, f.start, f.goal, theta, f.task.eps_v, n, seed=seed,
+                                          stop_speed_fraction=f.stop, settle_time=f.task.options.settle_time)
+            summary = summarize(paths)
+        except SimulatorUnavailable as e:
+            summary = f"no simulated motions ({e})"
+    say(f"simulation: {summary}")
+    return paths, summary
+
+
+def _fig10_picture(out_dir, f: _Fig10, pre, theta: float, paths, intervals, say) -> Optional[Path]:
+    """Write the picture; its path, or None without the ``plot`` extra."""
+    task = f.task
+    out_path = Path(out_dir) / FIG10_PNG
+    render = _render(say)
+    if render is None:
+        return None
+    render.save_preimage_png(out_path, task, f.space, pre, theta, paths, bounds=f.bound,
+                             bounds_label="LMT's range of θ", intervals=intervals,
+                             title=(f"{task.name}: strong pre-image for θ = {math.degrees(theta):.1f}°\n"
+                                    f"ε_v = {math.degrees(task.eps_v):.1f}°, μ = {task.friction:g}; "
+                                    "(compass: command, certifying sample range, LMT's range)"))
+    say(f"picture: {out_path}")
+    return out_path
 
 
 def demo_fig10(out_dir, *, directions: int = DEMO_DIRECTIONS, trajectories: int = DEMO_TRAJECTORIES,
@@ -111,107 +248,24 @@ def demo_fig10(out_dir, *, directions: int = DEMO_DIRECTIONS, trajectories: int 
         ``n_trajectories``, ``reached_goal``, ``directions``, ``step_deg``,
         ``task``, ``task_file`` and ``seconds``.
     """
-    out = sys.stdout if stream is None else stream
-
-    def say(text: str = "") -> None:
-        if out is not False:
-            print(text, file=out)
-
+    say = _reporter(stream)
     t0 = time.monotonic()
-    _, task = load_task(task_path)
-    space = build_free_space(task)
-    start = Polygon(task.start).intersection(space.region)
-    goal = Polygon(task.goal)
-    phi = math.atan(task.friction)
-    eps_v = task.eps_v
-    below = (phi + eps_v, math.pi / 2 - phi - eps_v)   # β below the horizontal
-    bound = (-below[1], -below[0])                      # as θ
+    f = _fig10_task(task_path)
     step = 360.0 / directions
-
-    say(f"LMT Fig. 10, biased search ({task.name})")
-    say(f"  point robot, hole of half-width 1 and depth 2; μ = {task.friction:g} (φ = {math.degrees(phi):.1f}°), "
-        f"ε_v = {eps_v:g} rad ({math.degrees(eps_v):.1f}°)")
-    say(f"  start region x ∈ [{start.bounds[0]:g}, {start.bounds[2]:g}], y ∈ [{start.bounds[1]:g}, "
-        f"{start.bounds[3]:g}], left of the hole; goal: the bottom of the hole")
-    say(f"sweeping {directions} commanded directions ({step:.1f}° apart) ...")
-    stop = task.options.stop_speed_fraction
-    points = direction_sweep(space, goal, start, eps_v, directions, stop_speed_fraction=stop, progress=progress)
+    points = _fig10_sweep(f, directions, progress, say, t0)
     intervals = certifying_intervals(points)
-    t_sweep = time.monotonic() - t0
-
-    say(f"  {'θ (deg)':>8}  {'certifies':>9}  {'strong area':>11}")
-    for p in _short_table(points, max(1, directions // 12)):
-        say(f"  {math.degrees(p.theta):8.1f}  {'yes' if p.covers_start else 'no':>9}  {p.strong_area:11.2f}")
-    say(f"  (every {max(1, directions // 12) * step:.0f}° and the ends of each certifying run; "
-        f"sweep took {t_sweep:.1f} s)")
-
-    certifying = [p.theta for p in points if p.covers_start]
-    inside = bool(certifying) and all(bound[0] < t < bound[1] for t in certifying)
-    say()
-    if intervals:
-        say(f"certifying interval(s) of θ (sampled every {step:.1f}°; each end is known only to within one step):")
-        for lo, hi in intervals:
-            say(f"  θ ∈ [{math.degrees(lo):.1f}°, {math.degrees(hi):.1f}°], i.e. "
-                f"{-math.degrees(hi):.1f}° to {-math.degrees(lo):.1f}° below the horizontal "
-                f"(width {math.degrees(interval_width((lo, hi))):.1f}°)")
-    else:
-        say("no sampled direction certifies the start region in one motion")
-    say(f"LMT's range: (φ + ε_v, 90° − φ − ε_v) = ({math.degrees(below[0]):.1f}°, {math.degrees(below[1]):.1f}°) "
-        f"below the horizontal, to the right")
-    say(f"  inside that range: {'yes' if inside else 'NO'}"
-        + ("" if inside or not certifying else " (some certifying direction lies outside it)"))
-    if inside:
-        say("  (LMT's range is necessary, not sufficient: the whole start region must be covered, and a slide\n"
-            "   slower than the stop threshold counts as stopping, so the certifying set is narrower)")
-
-    best = best_direction(space, goal, start, eps_v, points, stop_speed_fraction=stop)
-    if best is not None:
-        theta, pre = best
-        covers = bool(pre.strong_contains(start))
-    else:
-        theta = max(points, key=lambda p: p.strong_area).theta
-        pre = preimage(space, goal, theta, eps_v, stop_speed_fraction=stop)
-        covers = False
-    side = _side(theta)
-    if best is not None:
-        say(f"side: {side}" + (" — LMT's biased search: push down and to the right, outside the friction\n"
-                               "  cone of the top surface, so the part slides right along it and into the hole"
-                               if side == "down-right" else ""))
-        say(f"best direction: θ = {math.degrees(theta):.1f}° (middle of the widest interval); "
-            f"start region in its strong pre-image: {'yes' if covers else 'no'}")
-
-    paths, summary = [], "no simulated motions"
-    if trajectories > 0:
-        try:
-            paths = simulate_trajectories(space, start, goal, theta, eps_v, trajectories, seed=seed,
-                                          stop_speed_fraction=stop, settle_time=task.options.settle_time)
-            summary = summarize(paths)
-        except SimulatorUnavailable as e:
-            summary = f"no simulated motions ({e})"
-    say(f"simulation: {summary}")
-
-    out_path = Path(out_dir) / FIG10_PNG
-    render = _render(say)
-    if render is None:
-        out_path = None
-    else:
-        render.save_preimage_png(out_path, task, space, pre, theta, paths, bounds=bound,
-                                 bounds_label="LMT's range of θ", intervals=intervals,
-                                 title=(f"{task.name}: strong pre-image for θ = {math.degrees(theta):.1f}°\n"
-                                        f"ε_v = {math.degrees(eps_v):.1f}°, μ = {task.friction:g}; "
-                                        "(compass: command, certifying sample range, LMT's range)"))
-        say(f"picture: {out_path}")
+    inside = _fig10_range(f, points, intervals, step, say)
+    theta, pre, covers, side = _fig10_best(f, points, say)
+    paths, summary = _fig10_simulation(f, theta, trajectories, seed, say)
+    out_path = _fig10_picture(out_dir, f, pre, theta, paths, intervals, say)
     return {
-        "task": task.name,
-        "task_file": str(task_path),
-        "directions": directions,
-        "step_deg": step,
+        "task": f.task.name, "task_file": str(task_path), "directions": directions, "step_deg": step,
         "intervals_deg": [(math.degrees(lo), math.degrees(hi)) for lo, hi in intervals],
-        "bound_deg": (math.degrees(bound[0]), math.degrees(bound[1])),
-        "bound_below_horizontal_deg": (math.degrees(below[0]), math.degrees(below[1])),
+        "bound_deg": (math.degrees(f.bound[0]), math.degrees(f.bound[1])),
+        "bound_below_horizontal_deg": (math.degrees(f.below[0]), math.degrees(f.below[1])),
         "inside": inside,
-        "side": side if best is not None else None,
-        "best_direction_deg": math.degrees(theta) if best is not None else None,
+        "side": side,
+        "best_direction_deg": math.degrees(theta) if side is not None else None,
         "best_covers": covers,
         "png": None if out_path is None else str(out_path),
         "trajectories": summary,
@@ -237,6 +291,92 @@ def _side_commands(strategy: dict) -> dict:
         side = "left" if x < -0.5 else "right" if x > 0.5 else "middle"
         out[side].append(math.degrees(float(pol.get("direction", 0.0))))
     return out
+
+
+def _fig17_plan(task_path, seed: int, progress, say):
+    """Describe and plan the task; returns ``(task, free space, synthesis result)``."""
+    _, task = load_task(task_path)
+    space = build_free_space(task)
+    say(f"LMT Figs. 16-18, sensing ({task.name})")
+    say("  start anywhere in a 16 × 3 box above a surface with a hole 2 wide and 2 deep; the goal is its bottom;")
+    say(f"  position sensing ε_c = {task.eps_c:g} (enough to tell the two sides of the hole apart, not to aim "
+        f"at it), ε_v = {task.eps_v:g} rad, μ = {task.friction:g}")
+    say("planning (fewest motions first; then witnesses and the independent certificate check) ...")
+    return task, space, synthesize(task, space=space, progress=progress, seed=seed)
+
+
+def _fig17_summary(task, task_path, result, t_plan: float) -> dict:
+    """What :func:`demo_fig17` returns, as far as the plan goes."""
+    return {
+        "task": task.name, "task_file": str(task_path), "status": result.status.name,
+        "motions": int(result.motions), "infeasible_motions": list(result.infeasible_motions),
+        "certified": result.certified, "verdicts": {}, "commands": None, "side_commands": None,
+        "runs": 0, "successes": 0, "success_rate": 0.0, "mean_motions": 0.0, "failures": [],
+        "png": [], "strategy_file": None, "plan_seconds": t_plan, "seconds": 0.0,
+    }
+
+
+def _fig17_strategy(result, t_plan: float, say) -> dict:
+    """Print the strategy found in words and how its last command depends on
+    the sensed side; returns the last level's commands by side."""
+    strategy = result.strategy
+    impossible = ", ".join(map(str, result.infeasible_motions))
+    say(f"  {result.motions} motions ({impossible} motion(s) proved impossible) in {t_plan:.1f} s")
+    say()
+    for line in strategy_lines(strategy):
+        say(line)
+    sides = _side_commands(strategy)
+    if sides["left"] and sides["right"]:
+        say(f"  → the second command depends on the sensed side: left of the hole θ = "
+            f"{', '.join(f'{d:.0f}°' for d in sides['left'])} (slide right into it), right of it θ = "
+            f"{', '.join(f'{d:.0f}°' for d in sides['right'])} (slide left into it)")
+    say()
+    return sides
+
+
+def _fig17_certificate(certificate: dict, say) -> dict:
+    """Print the certificate's verdicts by obligation kind and what was not
+    proved; returns the number of obligations per verdict."""
+    rows = obligation_rows(certificate)
+    verdicts = {}
+    for r in rows:
+        verdicts[r["verdict"]] = verdicts.get(r["verdict"], 0) + 1
+    say(certificate_lines(certificate)[0] if certificate else "certificate: none")
+    kinds = {}
+    for r in rows:
+        kinds.setdefault(r["kind"], {}).setdefault(r["verdict"], 0)
+        kinds[r["kind"]][r["verdict"]] += 1
+    for kind, counts in kinds.items():
+        say(f"  {kind:<12} " + ", ".join(f"{n} {v}" for v, n in counts.items()))
+    for line in certificate_lines(certificate)[2:]:
+        if line.startswith("not proved") or line.startswith("  ") and "PROVED" not in line:
+            say(line)
+    return verdicts
+
+
+def _fig17_simulation(task, space, strategy: dict, runs: int, seed: int, say):
+    """``runs`` closed-loop runs of the strategy, their statistics printed."""
+    say(f"closed-loop simulation: {runs} runs (random starts including the start region's corners and edges, "
+        f"random and switching error histories, sensing error up to ε_c) ...")
+    report = simulate_strategy(task, strategy, Executor, runs, seed=seed, space=space)
+    say(f"  success rate {report.success_rate:.4f} ({report.successes}/{report.runs}), mean motions "
+        f"{report.mean_motions:.2f}, mean simulated time {report.mean_time:.1f} s ({report.wall_time:.1f} s wall)")
+    for f in report.failures[:5]:
+        say(f"  failure from ({f.start[0]:.3g}, {f.start[1]:.3g}): {f.reason}")
+    return report
+
+
+def _fig17_pictures(out_dir: Path, task, space, strategy: dict, trajectories: int, seed: int, say) -> list:
+    """One picture per level with closed-loop runs drawn (none without the ``plot`` extra)."""
+    render = _render(say)
+    paths = []
+    if render is not None:
+        pictures = {i: closed_loop_runs(task, space, strategy, trajectories, seed=seed, level_index=i)
+                    for i in range(len(strategy.get("levels", [])))}
+        paths = render.save_strategy_pngs(out_dir, task, space, strategy, pictures, prefix=FIG17_PREFIX)
+    for p in paths:
+        say(f"picture: {p}")
+    return [str(p) for p in paths]
 
 
 def demo_fig17(out_dir, *, runs: int = FIG17_RUNS, trajectories: int = FIG17_TRAJECTORIES, seed: int = 0,
@@ -274,87 +414,28 @@ def demo_fig17(out_dir, *, runs: int = FIG17_RUNS, trajectories: int = FIG17_TRA
         written, highest level first), ``strategy_file``, ``task``,
         ``task_file``, ``plan_seconds``, ``seconds``.
     """
-    out = sys.stdout if stream is None else stream
-
-    def say(text: str = "") -> None:
-        if out is not False:
-            print(text, file=out)
-
+    say = _reporter(stream)
     t0 = time.monotonic()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    _, task = load_task(task_path)
-    space = build_free_space(task)
-    say(f"LMT Figs. 16-18, sensing ({task.name})")
-    say("  start anywhere in a 16 × 3 box above a surface with a hole 2 wide and 2 deep; the goal is its bottom;")
-    say(f"  position sensing ε_c = {task.eps_c:g} (enough to tell the two sides of the hole apart, not to aim "
-        f"at it), ε_v = {task.eps_v:g} rad, μ = {task.friction:g}")
-    say("planning (fewest motions first; then witnesses and the independent certificate check) ...")
-    result = synthesize(task, space=space, progress=progress, seed=seed)
+    task, space, result = _fig17_plan(task_path, seed, progress, say)
     t_plan = time.monotonic() - t0
-    summary = {
-        "task": task.name, "task_file": str(task_path), "status": result.status.name,
-        "motions": int(result.motions), "infeasible_motions": list(result.infeasible_motions),
-        "certified": result.certified, "verdicts": {}, "commands": None, "side_commands": None,
-        "runs": 0, "successes": 0, "success_rate": 0.0, "mean_motions": 0.0, "failures": [],
-        "png": [], "strategy_file": None, "plan_seconds": t_plan, "seconds": 0.0,
-    }
+    summary = _fig17_summary(task, task_path, result, t_plan)
     if result.strategy is None:
         say(f"no strategy: {result.status.name}: {result.reason}")
         summary["seconds"] = time.monotonic() - t0
         return summary
     strategy = result.strategy
-    impossible = ", ".join(map(str, result.infeasible_motions))
-    say(f"  {result.motions} motions ({impossible} motion(s) proved impossible) in {t_plan:.1f} s")
-    say()
-    for line in strategy_lines(strategy):
-        say(line)
-    sides = _side_commands(strategy)
-    summary["side_commands"] = sides
-    summary["commands"] = describe(strategy)
-    if sides["left"] and sides["right"]:
-        say(f"  → the second command depends on the sensed side: left of the hole θ = "
-            f"{', '.join(f'{d:.0f}°' for d in sides['left'])} (slide right into it), right of it θ = "
-            f"{', '.join(f'{d:.0f}°' for d in sides['right'])} (slide left into it)")
-    say()
-    certificate = result.certificate or {}
-    rows = obligation_rows(certificate)
-    verdicts = {}
-    for r in rows:
-        verdicts[r["verdict"]] = verdicts.get(r["verdict"], 0) + 1
-    summary["verdicts"] = verdicts
-    say(certificate_lines(certificate)[0] if certificate else "certificate: none")
-    kinds = {}
-    for r in rows:
-        kinds.setdefault(r["kind"], {}).setdefault(r["verdict"], 0)
-        kinds[r["kind"]][r["verdict"]] += 1
-    for kind, counts in kinds.items():
-        say(f"  {kind:<12} " + ", ".join(f"{n} {v}" for v, n in counts.items()))
-    for line in certificate_lines(certificate)[2:]:
-        if line.startswith("not proved") or line.startswith("  ") and "PROVED" not in line:
-            say(line)
+    summary.update(side_commands=_fig17_strategy(result, t_plan, say), commands=describe(strategy))
+    summary["verdicts"] = _fig17_certificate(result.certificate or {}, say)
     strategy_file = out_dir / f"{FIG17_PREFIX}-strategy.json"
     summary["strategy_file"] = write_strategy(strategy_file, strategy)
     say(f"strategy written to {strategy_file}")
     say()
-    say(f"closed-loop simulation: {runs} runs (random starts including the start region's corners and edges, "
-        f"random and switching error histories, sensing error up to ε_c) ...")
-    report = simulate_strategy(task, strategy, Executor, runs, seed=seed, space=space)
+    report = _fig17_simulation(task, space, strategy, runs, seed, say)
     summary.update(runs=report.runs, successes=report.successes, success_rate=report.success_rate,
                    mean_motions=report.mean_motions, failures=[f.reason for f in report.failures[:10]])
-    say(f"  success rate {report.success_rate:.4f} ({report.successes}/{report.runs}), mean motions "
-        f"{report.mean_motions:.2f}, mean simulated time {report.mean_time:.1f} s ({report.wall_time:.1f} s wall)")
-    for f in report.failures[:5]:
-        say(f"  failure from ({f.start[0]:.3g}, {f.start[1]:.3g}): {f.reason}")
-    render = _render(say)
-    paths = []
-    if render is not None:
-        pictures = {i: closed_loop_runs(task, space, strategy, trajectories, seed=seed, level_index=i)
-                    for i in range(len(strategy.get("levels", [])))}
-        paths = render.save_strategy_pngs(out_dir, task, space, strategy, pictures, prefix=FIG17_PREFIX)
-    summary["png"] = [str(p) for p in paths]
-    for p in paths:
-        say(f"picture: {p}")
+    summary["png"] = _fig17_pictures(out_dir, task, space, strategy, trajectories, seed, say)
     summary["seconds"] = time.monotonic() - t0
     return summary
 
