@@ -46,7 +46,7 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Dict, Optional, Sequence, TextIO, Tuple
+from typing import Callable, Dict, NamedTuple, Optional, Sequence, TextIO, Tuple
 
 from shapely.geometry import Polygon
 
@@ -359,25 +359,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     loaded = load(args.task)
     task = loaded.task
     n = args.directions or task.options.directions
-    limit = args.time_limit if args.time_limit is not None else task.options.time_limit_seconds
-    deadline = time.monotonic() + limit
-    try:
-        points = direction_sweep(loaded.space, loaded.goal, loaded.start, task.eps_v, n,
-                                 stop_speed_fraction=task.options.stop_speed_fraction,
-                                 progress=Progress("sweep: directions", quiet=args.quiet),
-                                 cancel=lambda: time.monotonic() > deadline)
-    except SweepCancelled as e:
-        raise CliError(EXIT_TIME_LIMIT, f"time limit of {limit:g} s reached after {len(e.points)} of "
-                                        f"{e.total} directions") from None
+    points = _sweep_points(args, loaded, n)
     intervals = certifying_intervals(points)
-    step = 360.0 / n
     best = best_direction(loaded.space, loaded.goal, loaded.start, task.eps_v, points,
                           stop_speed_fraction=task.options.stop_speed_fraction)
     result = {
         "task": task.name,
         "file": loaded.path,
         "directions": n,
-        "step_deg": step,
+        "step_deg": 360.0 / n,
         "eps_v_rad": task.eps_v,
         "points": [{"direction_deg": _deg(p.theta), "covers_start": p.covers_start,
                     "strong_area": p.strong_area} for p in points],
@@ -387,21 +377,50 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         "trajectories": None,
     }
     if args.png is not None:
-        if best is not None:
-            theta, pre = best
-        else:  # nothing certifies: show the direction with the largest strong pre-image
-            theta = max(points, key=lambda p: p.strong_area).theta
-            pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
-                           stop_speed_fraction=task.options.stop_speed_fraction)
-        paths, summary = _trajectories(args, loaded, theta, args.trajectories)
-        result["png"] = _write_picture(args.png, lambda: _render().save_sweep_png(
-            args.png, task, loaded.space, points, intervals=intervals, pre=pre, theta=theta,
-            trajectories=paths))
-        result["trajectories"] = summary or None
+        _sweep_picture(args, loaded, points, intervals, best, result)
     code = EXIT_OK if intervals else EXIT_INFEASIBLE
     if args.json:
         print(json.dumps(result, indent=2))
-        return code
+    else:
+        _print_sweep(loaded, points, intervals, best, result)
+    return code
+
+
+def _sweep_points(args, loaded: LoadedTask, n: int) -> list:
+    """The sweep of ``n`` directions, within the time limit (exit 4 past it)."""
+    task = loaded.task
+    limit = args.time_limit if args.time_limit is not None else task.options.time_limit_seconds
+    deadline = time.monotonic() + limit
+    try:
+        return direction_sweep(loaded.space, loaded.goal, loaded.start, task.eps_v, n,
+                               stop_speed_fraction=task.options.stop_speed_fraction,
+                               progress=Progress("sweep: directions", quiet=args.quiet),
+                               cancel=lambda: time.monotonic() > deadline)
+    except SweepCancelled as e:
+        raise CliError(EXIT_TIME_LIMIT, f"time limit of {limit:g} s reached after {len(e.points)} of "
+                                        f"{e.total} directions") from None
+
+
+def _sweep_picture(args, loaded: LoadedTask, points, intervals, best, result: dict) -> None:
+    """Draw the sweep with the best direction (or, when nothing certifies, the
+    direction with the largest strong pre-image)."""
+    task = loaded.task
+    if best is not None:
+        theta, pre = best
+    else:
+        theta = max(points, key=lambda p: p.strong_area).theta
+        pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
+                       stop_speed_fraction=task.options.stop_speed_fraction)
+    paths, summary = _trajectories(args, loaded, theta, args.trajectories)
+    result["png"] = _write_picture(args.png, lambda: _render().save_sweep_png(
+        args.png, task, loaded.space, points, intervals=intervals, pre=pre, theta=theta,
+        trajectories=paths))
+    result["trajectories"] = summary or None
+
+
+def _print_sweep(loaded: LoadedTask, points, intervals, best, result: dict) -> None:
+    """The sweep as a table, its certifying intervals and the best direction."""
+    task, n, step = loaded.task, result["directions"], result["step_deg"]
     print(f"task {task.name} ({loaded.path}): {n} directions, step {step:.2f}°, cone ±{_deg(task.eps_v):.2f}°")
     print(f"{'θ (deg)':>9}  {'certifies':>9}  {'strong area':>11}")
     for p in points:
@@ -418,7 +437,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if result["png"]:
         extra = f" ({result['trajectories']})" if result["trajectories"] else ""
         print(f"picture: {result['png']}{extra}")
-    return code
 
 
 # ---------------------------------------------------------------------------
@@ -656,81 +674,20 @@ def cmd_plan(args: argparse.Namespace) -> int:
         _picture_dir(args.png, "--png")
     progress = PhaseProgress(quiet=args.quiet)
     t0 = time.monotonic()
-    loaded = None
-    if getattr(args, "server", None):
-        result, certificate, detail, name, max_motions = _remote_plan(args, progress)
-    else:
-        loaded = load(args.task)
-        task = loaded.task
-        name, max_motions = task.name, task.options.max_motions
-        result = _synthesize(loaded, progress, args)
-        certificate, detail = result.certificate, ""
-        if result.strategy is not None and certificate is not None and not result.certified:
-            certificate = _recheck_with_replay(args, loaded, result.strategy, certificate)
+    planned = _remote_plan(args, progress) if getattr(args, "server", None) else _local_plan(args, progress)
     progress.flush()
     seconds = time.monotonic() - t0
-    status = result.status
-    _note(args, f"plan: done        {status.name} after {seconds:.1f} s")
-    out = {"task": name, "file": str(args.task), "status": status.name, "motions": int(result.motions),
-           "infeasible_motions": list(result.infeasible_motions), "reason": result.reason,
-           "certified": False, "certification": "", "strategy_file": None, "png": [],
+    result = planned.result
+    _note(args, f"plan: done        {result.status.name} after {seconds:.1f} s")
+    out = {"task": planned.name, "file": str(args.task), "status": result.status.name,
+           "motions": int(result.motions), "infeasible_motions": list(result.infeasible_motions),
+           "reason": result.reason, "certified": False, "certification": "", "strategy_file": None, "png": [],
            "seconds": seconds, "stats": dict(result.stats)}
     lines = []
-    if status == Status.INFEASIBLE:
-        upto = max(list(result.infeasible_motions) or [max_motions])
-        out["reason"] = (f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
-                         f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
-                         f"no strategy written" + (f"; {result.abstraction}" if getattr(result, "abstraction", "") else ""))
-        code = EXIT_INFEASIBLE
-        lines.append(f"task {name}: INFEASIBLE — {out['reason']} ({seconds:.1f} s)")
-    elif status == Status.TIMEOUT:
-        code = EXIT_TIME_LIMIT
-        out["reason"] = f"time limit reached: {result.reason}; no strategy written"
-        lines.append(f"task {name}: TIMEOUT — {out['reason']}")
-    elif status not in (Status.EXACT_SOLUTION, Status.UNCERTIFIED) or result.strategy is None:
-        code = EXIT_INTERNAL
-        lines.append(f"task {name}: {status.name} — {result.reason or 'no strategy'}")
+    if result.status in (Status.EXACT_SOLUTION, Status.UNCERTIFIED) and result.strategy is not None:
+        code = _plan_found(args, planned, seconds, out, lines)
     else:
-        strategy = canonical(result.strategy)
-        try:
-            out["strategy_file"] = write_strategy(args.output, strategy)
-        except OSError as e:
-            raise CliError(EXIT_INVALID, f"-o: cannot write {args.output}: {e.strerror or e}") from None
-        impossible = list(result.infeasible_motions)
-        lines.append(f"task {name}: {result.motions} motion(s)"
-                     + (f"; {', '.join(map(str, impossible))} motion(s) proved impossible" if impossible else "")
-                     + f" ({seconds:.1f} s)")
-        lines.extend(_strategy_text(strategy))
-        out["strategy"] = describe(strategy)
-        out["certificate"] = _certificate_json(certificate)
-        if certificate is not None:
-            lines.extend(certificate_lines(certificate))
-        if args.png is not None:
-            if loaded is None:
-                loaded = load(args.task)
-            out["png"] = _write_strategy_pictures(args.png, loaded, strategy, args.trajectories, args.seed,
-                                                  prefix=Path(args.task).stem)
-        certified = bool(certificate and certificate.get("certified"))
-        out["certified"] = certified
-        if certified:
-            code = EXIT_OK
-            out["certification"] = "certified: every obligation PROVED"
-        else:
-            code = EXIT_NOT_CERTIFIED
-            if args.no_certify:
-                why = "the certificate check was skipped (--no-certify)"
-            elif certificate is None:
-                why = detail or "no certificate"
-            else:
-                failed = failed_obligations(certificate)
-                why = f"{len(failed)} obligation(s) not proved: " + "; ".join(
-                    f"{r['kind']} level {r['level']} region {r['region']} {r['verdict']}" for r in failed[:6]) + \
-                    (" ..." if len(failed) > 6 else "")
-            out["certification"] = f"strategy found but NOT certified: {why}"
-        lines.append(f"strategy written to {out['strategy_file']}")
-        for path in out["png"]:
-            lines.append(f"picture: {path}")
-        lines.append(("result: CERTIFIED" if certified else "result: " + out["certification"]))
+        code = _plan_not_found(planned, seconds, out, lines)
     if args.json:
         print(json.dumps(out, indent=2, default=str))
     else:
@@ -738,6 +695,95 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if code == EXIT_NOT_CERTIFIED:
         _note(args, f"warning: {out['certification']}")
     return code
+
+
+class _Planned(NamedTuple):
+    """What ``plan`` computed, in-process or by a service."""
+
+    result: object
+    certificate: Optional[dict]
+    #: Why a strategy found carries no certificate, as the service says ("" in-process).
+    detail: str
+    name: str
+    max_motions: int
+    #: The task as loaded in-process (None when a service planned it).
+    loaded: Optional[LoadedTask]
+
+
+def _local_plan(args, progress) -> _Planned:
+    loaded = load(args.task)
+    task = loaded.task
+    result = _synthesize(loaded, progress, args)
+    certificate = result.certificate
+    if result.strategy is not None and certificate is not None and not result.certified:
+        certificate = _recheck_with_replay(args, loaded, result.strategy, certificate)
+    return _Planned(result, certificate, "", task.name, task.options.max_motions, loaded)
+
+
+def _plan_not_found(planned: _Planned, seconds: float, out: dict, lines: list) -> int:
+    """The result of a plan without a strategy (infeasible, time limit, other): its exit code and lines."""
+    result, name, status = planned.result, planned.name, planned.result.status
+    if status == Status.INFEASIBLE:
+        upto = max(list(result.infeasible_motions) or [planned.max_motions])
+        out["reason"] = (f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
+                         f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
+                         f"no strategy written" + (f"; {result.abstraction}" if getattr(result, "abstraction", "") else ""))
+        lines.append(f"task {name}: INFEASIBLE — {out['reason']} ({seconds:.1f} s)")
+        return EXIT_INFEASIBLE
+    if status == Status.TIMEOUT:
+        out["reason"] = f"time limit reached: {result.reason}; no strategy written"
+        lines.append(f"task {name}: TIMEOUT — {out['reason']}")
+        return EXIT_TIME_LIMIT
+    lines.append(f"task {name}: {status.name} — {result.reason or 'no strategy'}")
+    return EXIT_INTERNAL
+
+
+def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list) -> int:
+    """Write the strategy found, describe it and its certificate, draw it: the exit code."""
+    result, certificate = planned.result, planned.certificate
+    strategy = canonical(result.strategy)
+    try:
+        out["strategy_file"] = write_strategy(args.output, strategy)
+    except OSError as e:
+        raise CliError(EXIT_INVALID, f"-o: cannot write {args.output}: {e.strerror or e}") from None
+    impossible = list(result.infeasible_motions)
+    lines.append(f"task {planned.name}: {result.motions} motion(s)"
+                 + (f"; {', '.join(map(str, impossible))} motion(s) proved impossible" if impossible else "")
+                 + f" ({seconds:.1f} s)")
+    lines.extend(_strategy_text(strategy))
+    out["strategy"] = describe(strategy)
+    out["certificate"] = _certificate_json(certificate)
+    if certificate is not None:
+        lines.extend(certificate_lines(certificate))
+    if args.png is not None:
+        loaded = planned.loaded if planned.loaded is not None else load(args.task)
+        out["png"] = _write_strategy_pictures(args.png, loaded, strategy, args.trajectories, args.seed,
+                                              prefix=Path(args.task).stem)
+    certified = bool(certificate and certificate.get("certified"))
+    out["certified"] = certified
+    if certified:
+        code = EXIT_OK
+        out["certification"] = "certified: every obligation PROVED"
+    else:
+        code = EXIT_NOT_CERTIFIED
+        out["certification"] = f"strategy found but NOT certified: {_not_certified(args, certificate, planned.detail)}"
+    lines.append(f"strategy written to {out['strategy_file']}")
+    for path in out["png"]:
+        lines.append(f"picture: {path}")
+    lines.append(("result: CERTIFIED" if certified else "result: " + out["certification"]))
+    return code
+
+
+def _not_certified(args, certificate: Optional[dict], detail: str) -> str:
+    """Why a strategy found is not certified."""
+    if args.no_certify:
+        return "the certificate check was skipped (--no-certify)"
+    if certificate is None:
+        return detail or "no certificate"
+    failed = failed_obligations(certificate)
+    return f"{len(failed)} obligation(s) not proved: " + "; ".join(
+        f"{r['kind']} level {r['level']} region {r['region']} {r['verdict']}" for r in failed[:6]) + \
+        (" ..." if len(failed) > 6 else "")
 
 
 def _strategy_text(strategy: dict) -> list:
@@ -768,7 +814,8 @@ def _remote_plan(args, progress):
                             skip_certification=args.no_certify, timeout=args.timeout)
     except remote.RemoteError as e:
         raise CliError(e.code, e.message) from None
-    return r.result, r.certificate, r.certification_detail, msg.name, msg.options.max_motions or DEFAULT_MAX_MOTIONS
+    return _Planned(r.result, r.certificate, r.certification_detail, msg.name,
+                    msg.options.max_motions or DEFAULT_MAX_MOTIONS, None)
 
 
 def _verify_arguments(p: argparse.ArgumentParser) -> None:
