@@ -530,6 +530,88 @@ def _subgoal_points(region: dict, n: int, rng) -> List[Tuple[float, float]]:
     return pts
 
 
+@dataclass
+class _ClosedLoop:
+    """What the runs of :func:`closed_loop_runs` share: the task, the
+    simulator's world, the strategy executed and one random generator (each
+    run draws its sensing errors and error histories from it in turn)."""
+
+    task: object
+    world: DamperWorld
+    strategy: dict
+    rng: np.random.Generator
+    dt: float
+
+    def __post_init__(self):
+        self.assumptions = self.strategy.get("assumptions", {})
+        self.speed = float(self.assumptions.get("nominalSpeed", 1.0)) or 1.0
+        self.max_motions = len(self.strategy.get("levels", [])) + 1
+        self.goal = Polygon(self.task.goal).buffer(1e-6)
+
+    def noise(self) -> np.ndarray:
+        """A sensing error: up to ε_c, a share of it on the circle."""
+        eps_c, rng = self.task.eps_c, self.rng
+        if eps_c <= 0:
+            return np.zeros(2)
+        ang = rng.uniform(0, 2 * math.pi)
+        r = eps_c if rng.random() < 0.3 else eps_c * math.sqrt(rng.random())
+        return np.array([r * math.cos(ang), r * math.sin(ang)])
+
+    def run(self, s) -> Run:
+        """One execution from ``s`` until the executor is done, faults, or a motion does not stop."""
+        p = np.array(s, dtype=float)
+        ex = Executor(self.strategy, nominal_speed=self.speed)
+        run = Run(tuple(map(float, s)), False, "")
+        try:
+            d = ex.start(tuple(p + self.noise()))
+        except StrategyFault as e:
+            run.reason = f"fault at start: {e}"
+            return run
+        kind = "done" if d is None else "command"
+        while kind == "command":
+            if len(run.motions) >= self.max_motions:
+                run.reason = "too many motions"
+                break
+            p = self._motion(ex, run, p, d)
+            if run.reason:
+                break
+            dec = self._decision(ex, p)
+            kind, d = dec.kind, dec.direction
+            if kind == "fault":
+                run.reason = f"executor fault after motion {len(run.motions)}: {dec.reason}"
+        if not run.reason and kind == "done":
+            run.success = bool(self.goal.covers(ShPoint(p)))
+            if not run.success:
+                run.reason = f"done outside the goal at ({p[0]:.4g}, {p[1]:.4g})"
+        return run
+
+    def _motion(self, ex: Executor, run: Run, p: np.ndarray, d) -> np.ndarray:
+        """Simulate the motion commanded along ``d`` from ``p`` under a random
+        error history and add it to ``run``; returns where it came to rest
+        (``run.reason`` says why when it did not)."""
+        task, a = self.task, self.assumptions
+        pred = (getattr(ex, "_region", None) or {}).get("predicate", {})
+        thr = float(pred.get("speedThreshold", a.get("stopSpeedFraction", task.options.stop_speed_fraction)))
+        settle = float(pred.get("settleTime", a.get("settleTime", task.options.settle_time)))
+        hs = standard_histories(task.eps_v, self.rng, 4)
+        _, hist = hs[int(self.rng.integers(len(hs)))]
+        theta = math.atan2(d[1], d[0])
+        out = simulate_motion(self.world, tuple(p), theta, task.eps_v, hist, speed=self.speed, dt=self.dt,
+                              stop_speed_fraction=thr, settle_time=settle)
+        run.motions.append(Motion(ex.level, theta, [tuple(map(float, q)) for q in out.path], out.status))
+        if out.status != "stopped":
+            run.reason = f"motion {len(run.motions)} {out.status}"
+        return np.array(out.position, dtype=float)
+
+    def _decision(self, ex: Executor, p: np.ndarray):
+        """The executor's next decision for the robot at rest at ``p`` (sensed with error)."""
+        for _ in range(10_000):
+            dec = ex.step(tuple(p + self.noise()), (0.0, 0.0), self.dt)
+            if dec.kind != "continue":
+                break
+        return dec
+
+
 def closed_loop_runs(task, space, strategy: dict, n: int, *, seed: int = 0, level_index: int = 0,
                      dt: float = 0.01) -> List[Run]:
     """Execute ``strategy`` ``n`` times with the executor on the damper simulator, keeping paths.
@@ -552,60 +634,5 @@ def closed_loop_runs(task, space, strategy: dict, n: int, *, seed: int = 0, leve
     else:
         starts = _subgoal_points(levels[level_index].get("subgoal", {}), n, rng)
         strategy = dict(strategy, levels=levels[level_index:])
-    goal = Polygon(task.goal).buffer(1e-6)
-    a = strategy.get("assumptions", {})
-    speed = float(a.get("nominalSpeed", 1.0)) or 1.0
-    max_motions = len(strategy.get("levels", [])) + 1
-
-    def noise():
-        if task.eps_c <= 0:
-            return np.zeros(2)
-        ang = rng.uniform(0, 2 * math.pi)
-        r = task.eps_c if rng.random() < 0.3 else task.eps_c * math.sqrt(rng.random())
-        return np.array([r * math.cos(ang), r * math.sin(ang)])
-
-    runs = []
-    for s in starts:
-        p = np.array(s, dtype=float)
-        ex = Executor(strategy, nominal_speed=speed)
-        run = Run(tuple(map(float, s)), False, "")
-        try:
-            d = ex.start(tuple(p + noise()))
-        except StrategyFault as e:
-            run.reason = f"fault at start: {e}"
-            runs.append(run)
-            continue
-        kind = "done" if d is None else "command"
-        while kind == "command":
-            if len(run.motions) >= max_motions:
-                run.reason = "too many motions"
-                break
-            level = ex.level
-            pred = (getattr(ex, "_region", None) or {}).get("predicate", {})
-            thr = float(pred.get("speedThreshold", a.get("stopSpeedFraction", task.options.stop_speed_fraction)))
-            settle = float(pred.get("settleTime", a.get("settleTime", task.options.settle_time)))
-            hs = standard_histories(task.eps_v, rng, 4)
-            _, hist = hs[int(rng.integers(len(hs)))]
-            theta = math.atan2(d[1], d[0])
-            out = simulate_motion(world, tuple(p), theta, task.eps_v, hist, speed=speed, dt=dt,
-                                  stop_speed_fraction=thr, settle_time=settle)
-            run.motions.append(Motion(level, theta, [tuple(map(float, q)) for q in out.path], out.status))
-            p = np.array(out.position, dtype=float)
-            if out.status != "stopped":
-                run.reason = f"motion {len(run.motions)} {out.status}"
-                break
-            dec = None
-            for _ in range(10_000):
-                dec = ex.step(tuple(p + noise()), (0.0, 0.0), dt)
-                if dec.kind != "continue":
-                    break
-            kind = dec.kind if dec is not None else "fault"
-            d = dec.direction if dec is not None else None
-            if kind == "fault":
-                run.reason = f"executor fault after motion {len(run.motions)}: {dec.reason if dec else ''}"
-        if not run.reason and kind == "done":
-            run.success = bool(goal.covers(ShPoint(p)))
-            if not run.success:
-                run.reason = f"done outside the goal at ({p[0]:.4g}, {p[1]:.4g})"
-        runs.append(run)
-    return runs
+    loop = _ClosedLoop(task, world, strategy, rng, dt)
+    return [loop.run(s) for s in starts]
