@@ -179,51 +179,12 @@ def run(kind: str, payload: dict, *, memory_bytes: int, cancel: threading.Event,
     out = Outcome()
     if on_start is not None:
         on_start(proc.pid)
-    last: Dict[str, int] = {}
     result: Optional[Tuple] = None
+    last: Dict[str, int] = {}
     try:
-        while True:
-            if cancel.is_set():
-                proc.kill()
-                out.stopped = True
-                break
-            if deadline is not None and time.monotonic() >= deadline:
-                proc.kill()
-                out.stopped = out.timed_out = True
-                break
-            ready = multiprocessing.connection.wait([r, proc.sentinel], timeout=POLL_SECONDS)
-            sample = _status_bytes(proc.pid)
-            if sample:
-                last = sample
-                out.peak_rss_bytes = max(out.peak_rss_bytes, sample.get("VmHWM", 0), sample.get("VmRSS", 0))
-            if r in ready:
-                try:
-                    msg = r.recv()
-                except (EOFError, OSError):
-                    msg = None
-                if msg is None:  # the child is gone without an answer
-                    proc.join(5)
-                    break
-                tag = msg[0]
-                if tag == "started":
-                    out.start_seconds = time.monotonic() - t0
-                elif tag == "progress":
-                    if on_message is not None:
-                        on_message(msg[1])
-                else:
-                    result = msg
-                    break
-            elif proc.sentinel in ready and not r.poll():
-                break
+        result = _relay(proc, r, out, t0, cancel, deadline, on_message, last)
     finally:
-        if result is None and not out.stopped and proc.is_alive():
-            proc.kill()
-        proc.join(10)
-        if proc.is_alive():  # should never happen after SIGKILL
-            os.kill(proc.pid, signal.SIGKILL)
-            proc.join(10)
-        r.close()
-        out.exitcode = proc.exitcode
+        _reap(proc, r, out, killed=result is None and not out.stopped)
     if out.stopped:
         return out
     try:
@@ -231,6 +192,62 @@ def run(kind: str, payload: dict, *, memory_bytes: int, cancel: threading.Event,
     except WorkerFailed as e:
         e.peak_rss_bytes = out.peak_rss_bytes
         raise
+
+
+def _relay(proc, r, out: Outcome, t0: float, cancel: threading.Event, deadline: Optional[float],
+           on_message: Optional[Callable[[Any], None]], last: Dict[str, int]) -> Optional[Tuple]:
+    """Watch the child until it answers, dies, or has to be killed.
+
+    Relays progress reports to ``on_message``, records the child's start
+    time and peak memory in ``out`` (``last``: its latest memory sample), and
+    kills it when ``cancel`` is set or at ``deadline`` (``out.stopped``).
+    Returns the child's answer, or None when there is none.
+    """
+    while True:
+        if cancel.is_set():
+            proc.kill()
+            out.stopped = True
+            return None
+        if deadline is not None and time.monotonic() >= deadline:
+            proc.kill()
+            out.stopped = out.timed_out = True
+            return None
+        ready = multiprocessing.connection.wait([r, proc.sentinel], timeout=POLL_SECONDS)
+        sample = _status_bytes(proc.pid)
+        if sample:
+            last.clear()
+            last.update(sample)
+            out.peak_rss_bytes = max(out.peak_rss_bytes, sample.get("VmHWM", 0), sample.get("VmRSS", 0))
+        if r in ready:
+            try:
+                msg = r.recv()
+            except (EOFError, OSError):
+                msg = None
+            if msg is None:  # the child is gone without an answer
+                proc.join(5)
+                return None
+            tag = msg[0]
+            if tag == "started":
+                out.start_seconds = time.monotonic() - t0
+            elif tag == "progress":
+                if on_message is not None:
+                    on_message(msg[1])
+            else:
+                return msg
+        elif proc.sentinel in ready and not r.poll():
+            return None
+
+
+def _reap(proc, r, out: Outcome, killed: bool) -> None:
+    """Make sure the child is gone (killed first if ``killed``) and close the pipe."""
+    if killed and proc.is_alive():
+        proc.kill()
+    proc.join(10)
+    if proc.is_alive():  # should never happen after SIGKILL
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.join(10)
+    r.close()
+    out.exitcode = proc.exitcode
 
 
 def _answer(out: Outcome, result, last: Dict[str, int], memory_bytes: int, code) -> Outcome:
