@@ -1,5 +1,6 @@
 """Command line (finemotion.cli.main), pictures (finemotion.cli.render) and the demo (finemotion.cli.demo)."""
 
+import argparse
 import json
 import math
 import subprocess
@@ -243,6 +244,43 @@ def test_help(capsys):
     assert code == EXIT_OK
     for name in ("preimage", "sweep", "render"):
         assert name in out
+
+
+# --- option values: one definition, shared with the service ------------------------------
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["serve", "--port", "65536"], "argument --port: must be between 0 and 65535, got 65536"),
+    (["serve", "--port", "http"], "argument --port: not a port number: 'http'"),
+    (["serve", "--workers", "0"], "argument --workers: must be at least 1, got 0"),
+    (["serve", "--grace", "inf"], "argument --grace: must be a finite number >= 0, got 'inf'"),
+    (["serve", "--request-memory", "lots"], "argument --request-memory: not a byte count"),
+    (["sweep", FIG10, "-n", "0"], "argument --directions/-n: must be between 1 and 3600, got 0"),
+    (["sweep", FIG10, "--time-limit", "-1"], "argument --time-limit: must be positive, got '-1'"),
+    (["plan", FIG10, "-o", "x.json", "--timeout", "0"], "argument --timeout: must be positive, got '0'"),
+    (["preimage", FIG10, "-d", "nan"], "argument --direction/-d: not a finite number: 'nan'"),
+    (["simulate", FIG10, "s.json", "--runs", "x"], "argument --runs/-n: not an integer: 'x'"),
+])
+def test_bad_option_values_exit_2_naming_the_option(capsys, argv, message):
+    code = cli.main(argv)
+    assert code == EXIT_INVALID
+    assert message in capsys.readouterr().err
+
+
+def test_the_cli_and_the_server_check_option_values_with_the_same_functions():
+    from finemotion.service import argtypes, server
+
+    def types(parser):
+        return {a.dest: a.type for a in parser._actions if a.type is not None}
+
+    sub = next(a for a in cli.build_parser()._actions if a.dest == "command").choices
+    serve = argparse.ArgumentParser()
+    server.add_arguments(serve)
+    assert types(sub["serve"]) == types(serve)
+    assert types(serve)["port"] is argtypes.port and types(serve)["workers"] is argtypes.positive_int
+    assert types(sub["sweep"])["time_limit"] is argtypes.positive_float
+    assert types(sub["plan"])["timeout"] is argtypes.positive_float
+    assert types(sub["preimage"])["direction"] is argtypes.finite_float
 
 
 # --- internal errors -------------------------------------------------------------------
