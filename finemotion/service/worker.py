@@ -184,7 +184,7 @@ def run(kind: str, payload: dict, *, memory_bytes: int, cancel: threading.Event,
     try:
         result = _relay(proc, r, out, t0, cancel, deadline, on_message, last)
     finally:
-        _reap(proc, r, out, killed=result is None and not out.stopped)
+        _reap(proc, r, out, kill=result is None and not out.stopped)
     if out.stopped:
         return out
     try:
@@ -238,9 +238,9 @@ def _relay(proc, r, out: Outcome, t0: float, cancel: threading.Event, deadline: 
             return None
 
 
-def _reap(proc, r, out: Outcome, killed: bool) -> None:
-    """Make sure the child is gone (killed first if ``killed``) and close the pipe."""
-    if killed and proc.is_alive():
+def _reap(proc, r, out: Outcome, kill: bool) -> None:
+    """Make sure the child is gone (killed first if ``kill``) and close the pipe."""
+    if kill and proc.is_alive():
         proc.kill()
     proc.join(10)
     if proc.is_alive():  # should never happen after SIGKILL
