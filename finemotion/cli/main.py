@@ -46,9 +46,32 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Dict, Optional, Sequence, TextIO, Tuple
+from typing import Callable, Dict, NamedTuple, Optional, Sequence, TextIO, Tuple
 
 from shapely.geometry import Polygon
+
+from finemotion.cli import demo, remote
+from finemotion.cli.strategies import (StrategyFileError, add_missing_evidence, canonical, certificate_lines,
+                                       closed_loop_runs, describe, failed_obligations, make_replay,
+                                       obligation_rows, read_strategy, strategy_lines, write_strategy)
+from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
+from finemotion.client import DEFAULT_TIMEOUT
+from finemotion.core import certify, strategylimits
+from finemotion.core.closedloop import simulate_strategy
+from finemotion.core.geometry import build_free_space
+from finemotion.core.mechanics import wrap
+from finemotion.core.projection import preimage
+from finemotion.core.sweep import (SweepCancelled, best_direction, certifying_intervals, direction_sweep,
+                                   interval_middle, interval_width)
+from finemotion.core.synthesis import Status, synthesize, task_hash
+from finemotion.core.task import DEFAULT_MAX_MOTIONS
+from finemotion.executor import Executor, UnsupportedStrategy
+# `finemotion serve` runs the service in this process; the other subcommands
+# reach a running one through the client (finemotion/cli/remote.py).
+from finemotion.service import server
+from finemotion.service.argtypes import finite_float, integer, positive_float
+from finemotion.taskio import load_task
+from finemotion.taskmodel import TaskValidationError, validate_start_in_free_space
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -110,35 +133,6 @@ def subcommand(name: str, help: str, arguments: Callable[[argparse.ArgumentParse
 # Shared pieces
 # ---------------------------------------------------------------------------
 
-def _finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    value = _finite_float(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
-    return value
-
-
-def _count(lo: int, hi: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-        if not lo <= value <= hi:
-            raise argparse.ArgumentTypeError(f"must be between {lo} and {hi}, got {value}")
-        return value
-    return parse
-
-
 def _picture_path(option: str):
     def parse(text: str) -> Path:
         path = Path(text)
@@ -146,11 +140,6 @@ def _picture_path(option: str):
             raise argparse.ArgumentTypeError(f"{option}: the picture's name must end in .png or .svg, got {text!r}")
         return path
     return parse
-
-
-def _wrap(theta: float) -> float:
-    from finemotion.core.mechanics import wrap
-    return wrap(theta)
 
 
 def _deg(theta: float) -> float:
@@ -178,10 +167,6 @@ def load(path: str) -> LoadedTask:
         Unreadable file, malformed JSON, invalid field, or a start region or
         goal that does not meet free space.
     """
-    from finemotion.taskio import load_task
-    from finemotion.core.geometry import build_free_space
-    from finemotion.taskmodel import TaskValidationError, validate_start_in_free_space
-
     msg, task = load_task(path)
     space = build_free_space(task)
     violations = validate_start_in_free_space(task, space.region)
@@ -231,7 +216,6 @@ def _trajectories(args, loaded: LoadedTask, theta: float, n: int) -> Tuple[list,
     """Simulated motions for a picture, or ``([], reason)`` without a simulator."""
     if n <= 0:
         return [], ""
-    from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
 
     try:
         options = loaded.task.options
@@ -280,11 +264,11 @@ def _bound_text(lo: float, hi: float) -> str:
 
 def _preimage_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
-    p.add_argument("--direction", "-d", type=_finite_float, required=True, metavar="DEG",
+    p.add_argument("--direction", "-d", type=finite_float, required=True, metavar="DEG",
                    help="commanded direction in degrees (0 = +x, 90 = +y)")
     p.add_argument("--png", type=_picture_path("--png"), metavar="OUT",
                    help="write a picture (PNG, or SVG if OUT ends in .svg)")
-    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
+    p.add_argument("--trajectories", type=integer(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
                    help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})")
     p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -301,11 +285,10 @@ def cmd_preimage(args: argparse.Namespace) -> int:
     """
     if getattr(args, "server", None):
         return _print_preimage(args, _remote_preimage(args))
-    from finemotion.core.projection import preimage
 
     loaded = load(args.task)
     task = loaded.task
-    theta = _wrap(math.radians(args.direction))
+    theta = wrap(math.radians(args.direction))
     pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
                    stop_speed_fraction=task.options.stop_speed_fraction)
     covers = bool(pre.strong_contains(loaded.start)) if not loaded.start.is_empty else False
@@ -355,14 +338,14 @@ def _print_preimage(args: argparse.Namespace, result: dict) -> int:
 
 def _sweep_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
-    p.add_argument("--directions", "-n", type=_count(1, MAX_DIRECTIONS), metavar="N",
+    p.add_argument("--directions", "-n", type=integer(1, MAX_DIRECTIONS), metavar="N",
                    help="number of uniformly spaced directions (default: the task's options.directions)")
     p.add_argument("--png", type=_picture_path("--png"), metavar="OUT",
                    help="write a picture of the best direction and the sweep (PNG, or SVG)")
-    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
+    p.add_argument("--trajectories", type=integer(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
                    help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})")
     p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
-    p.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+    p.add_argument("--time-limit", type=positive_float, metavar="SECONDS",
                    help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
@@ -373,31 +356,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     Exit 3 when no sampled direction certifies, 4 on the time limit.
     """
-    from finemotion.core.sweep import (SweepCancelled, best_direction, certifying_intervals, direction_sweep,
-                              interval_middle, interval_width)
-
     loaded = load(args.task)
     task = loaded.task
     n = args.directions or task.options.directions
-    limit = args.time_limit if args.time_limit is not None else task.options.time_limit_seconds
-    deadline = time.monotonic() + limit
-    try:
-        points = direction_sweep(loaded.space, loaded.goal, loaded.start, task.eps_v, n,
-                                 stop_speed_fraction=task.options.stop_speed_fraction,
-                                 progress=Progress("sweep: directions", quiet=args.quiet),
-                                 cancel=lambda: time.monotonic() > deadline)
-    except SweepCancelled as e:
-        raise CliError(EXIT_TIME_LIMIT, f"time limit of {limit:g} s reached after {len(e.points)} of "
-                                        f"{e.total} directions") from None
+    points = _sweep_points(args, loaded, n)
     intervals = certifying_intervals(points)
-    step = 360.0 / n
     best = best_direction(loaded.space, loaded.goal, loaded.start, task.eps_v, points,
                           stop_speed_fraction=task.options.stop_speed_fraction)
     result = {
         "task": task.name,
         "file": loaded.path,
         "directions": n,
-        "step_deg": step,
+        "step_deg": 360.0 / n,
         "eps_v_rad": task.eps_v,
         "points": [{"direction_deg": _deg(p.theta), "covers_start": p.covers_start,
                     "strong_area": p.strong_area} for p in points],
@@ -407,22 +377,50 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         "trajectories": None,
     }
     if args.png is not None:
-        if best is not None:
-            theta, pre = best
-        else:  # nothing certifies: show the direction with the largest strong pre-image
-            from finemotion.core.projection import preimage
-            theta = max(points, key=lambda p: p.strong_area).theta
-            pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
-                           stop_speed_fraction=task.options.stop_speed_fraction)
-        paths, summary = _trajectories(args, loaded, theta, args.trajectories)
-        result["png"] = _write_picture(args.png, lambda: _render().save_sweep_png(
-            args.png, task, loaded.space, points, intervals=intervals, pre=pre, theta=theta,
-            trajectories=paths))
-        result["trajectories"] = summary or None
+        _sweep_picture(args, loaded, points, intervals, best, result)
     code = EXIT_OK if intervals else EXIT_INFEASIBLE
     if args.json:
         print(json.dumps(result, indent=2))
-        return code
+    else:
+        _print_sweep(loaded, points, intervals, best, result)
+    return code
+
+
+def _sweep_points(args, loaded: LoadedTask, n: int) -> list:
+    """The sweep of ``n`` directions, within the time limit (exit 4 past it)."""
+    task = loaded.task
+    limit = args.time_limit if args.time_limit is not None else task.options.time_limit_seconds
+    deadline = time.monotonic() + limit
+    try:
+        return direction_sweep(loaded.space, loaded.goal, loaded.start, task.eps_v, n,
+                               stop_speed_fraction=task.options.stop_speed_fraction,
+                               progress=Progress("sweep: directions", quiet=args.quiet),
+                               cancel=lambda: time.monotonic() > deadline)
+    except SweepCancelled as e:
+        raise CliError(EXIT_TIME_LIMIT, f"time limit of {limit:g} s reached after {len(e.points)} of "
+                                        f"{e.total} directions") from None
+
+
+def _sweep_picture(args, loaded: LoadedTask, points, intervals, best, result: dict) -> None:
+    """Draw the sweep with the best direction (or, when nothing certifies, the
+    direction with the largest strong pre-image)."""
+    task = loaded.task
+    if best is not None:
+        theta, pre = best
+    else:
+        theta = max(points, key=lambda p: p.strong_area).theta
+        pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
+                       stop_speed_fraction=task.options.stop_speed_fraction)
+    paths, summary = _trajectories(args, loaded, theta, args.trajectories)
+    result["png"] = _write_picture(args.png, lambda: _render().save_sweep_png(
+        args.png, task, loaded.space, points, intervals=intervals, pre=pre, theta=theta,
+        trajectories=paths))
+    result["trajectories"] = summary or None
+
+
+def _print_sweep(loaded: LoadedTask, points, intervals, best, result: dict) -> None:
+    """The sweep as a table, its certifying intervals and the best direction."""
+    task, n, step = loaded.task, result["directions"], result["step_deg"]
     print(f"task {task.name} ({loaded.path}): {n} directions, step {step:.2f}°, cone ±{_deg(task.eps_v):.2f}°")
     print(f"{'θ (deg)':>9}  {'certifies':>9}  {'strong area':>11}")
     for p in points:
@@ -439,7 +437,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if result["png"]:
         extra = f" ({result['trajectories']})" if result["trajectories"] else ""
         print(f"picture: {result['png']}{extra}")
-    return code
 
 
 # ---------------------------------------------------------------------------
@@ -451,12 +448,12 @@ def _render_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", type=_picture_path("-o"), required=True, metavar="OUT",
                    help="picture to write (.png or .svg)")
     what = p.add_mutually_exclusive_group()
-    what.add_argument("--direction", "-d", type=_finite_float, metavar="DEG",
+    what.add_argument("--direction", "-d", type=finite_float, metavar="DEG",
                       help="also draw the pre-image of the goal for this direction (degrees)")
     what.add_argument("--strategy", metavar="STRATEGY.json",
                       help="draw a strategy, one picture per level (the pictures of plan --png): OUT "
                            "itself for one level, else OUT's name with -level-L added")
-    p.add_argument("--trajectories", type=_count(0, 1000), default=None, metavar="N",
+    p.add_argument("--trajectories", type=integer(0, 1000), default=None, metavar="N",
                    help="simulated motions drawn with --direction (default 0), closed-loop runs per "
                         f"picture with --strategy (default {DEFAULT_STRATEGY_TRAJECTORIES})")
     p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
@@ -482,8 +479,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     if args.direction is None:
         written = _write_picture(args.output, lambda: _render().save_task_png(args.output, task, loaded.space))
     else:
-        from finemotion.core.projection import preimage
-        theta = _wrap(math.radians(args.direction))
+        theta = wrap(math.radians(args.direction))
         pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
                        stop_speed_fraction=task.options.stop_speed_fraction)
         paths, _ = _trajectories(args, loaded, theta, args.trajectories)
@@ -587,16 +583,14 @@ def _read_strategy(path) -> dict:
     """Read a strategy file; exit 2 naming the field when it is malformed or
     exceeds a size limit of :mod:`finemotion.core.strategylimits` (levels, regions,
     vertices, witness pieces, digits of exact rationals)."""
-    from finemotion.cli.strategies import StrategyFileError, read_strategy
-    from finemotion.core.strategylimits import describe, strategy_limit_violations
-
     try:
         strategy = read_strategy(path)
     except StrategyFileError as e:
         raise CliError(EXIT_INVALID, str(e)) from None
-    too_large = strategy_limit_violations(strategy)
+    too_large = strategylimits.strategy_limit_violations(strategy)
     if too_large:
-        raise CliError(EXIT_INVALID, f"strategy {path} exceeds the size limits: {describe(too_large)}")
+        raise CliError(EXIT_INVALID, f"strategy {path} exceeds the size limits: "
+                                     f"{strategylimits.describe(too_large)}")
     return strategy
 
 
@@ -617,8 +611,6 @@ def _picture_dir(path: Path, option: str) -> Path:
 
 
 def _task_hash_note(args, task, strategy: dict) -> None:
-    from finemotion.core.synthesis import task_hash
-
     planned = strategy.get("taskHash", "")
     if planned and planned != task_hash(task):
         _note(args, "note: the strategy was planned for a different task (its taskHash differs); "
@@ -628,9 +620,6 @@ def _task_hash_note(args, task, strategy: dict) -> None:
 def _strategy_runs(task, space, strategy: dict, n: int, seed: int) -> dict:
     """Closed-loop runs for the pictures: from the start region for the top
     level, from each lower level's subgoal for that level."""
-    from finemotion.executor import UnsupportedStrategy
-    from finemotion.cli.strategies import closed_loop_runs
-
     try:
         return {i: closed_loop_runs(task, space, strategy, n, seed=seed, level_index=i)
                 for i in range(len(strategy.get("levels", [])))}
@@ -654,8 +643,6 @@ def _print_lines(lines) -> None:
 
 
 def _certificate_json(certificate: Optional[dict]) -> Optional[dict]:
-    from finemotion.cli.strategies import obligation_rows
-
     if certificate is None:
         return None
     return {"certified": bool(certificate.get("certified")), "seconds": float(certificate.get("seconds", 0.0)),
@@ -668,9 +655,9 @@ def _plan_arguments(p: argparse.ArgumentParser) -> None:
                    help="where to write the strategy (canonical proto3 JSON of finemotion.v1.Strategy)")
     p.add_argument("--png", type=Path, metavar="DIR",
                    help="write one picture per level to DIR (TASKFILE-level-L.png)")
-    p.add_argument("--trajectories", type=_count(0, 1000), default=DEFAULT_STRATEGY_TRAJECTORIES, metavar="N",
+    p.add_argument("--trajectories", type=integer(0, 1000), default=DEFAULT_STRATEGY_TRAJECTORIES, metavar="N",
                    help=f"closed-loop simulated runs drawn per picture (default {DEFAULT_STRATEGY_TRAJECTORIES})")
-    p.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+    p.add_argument("--time-limit", type=positive_float, metavar="SECONDS",
                    help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)")
     p.add_argument("--no-certify", action="store_true",
                    help="skip the certificate check (the strategy is then NOT certified: exit code 5)")
@@ -682,90 +669,25 @@ def _plan_arguments(p: argparse.ArgumentParser) -> None:
 @subcommand("plan", "synthesize a certified multi-motion strategy for a task", _plan_arguments, _PLAN_EPILOG)
 def cmd_plan(args: argparse.Namespace) -> int:
     """Plan, certify, print the strategy in words and its certificate, write it."""
-    from finemotion.cli.strategies import canonical, describe, failed_obligations, write_strategy
-    from finemotion.core.synthesis import Status
-
     _writable_file(args.output, "-o")
     if args.png is not None:
         _picture_dir(args.png, "--png")
     progress = PhaseProgress(quiet=args.quiet)
     t0 = time.monotonic()
-    loaded = None
-    if getattr(args, "server", None):
-        result, certificate, detail, name, max_motions = _remote_plan(args, progress)
-    else:
-        loaded = load(args.task)
-        task = loaded.task
-        name, max_motions = task.name, task.options.max_motions
-        result = _synthesize(loaded, progress, args)
-        certificate, detail = result.certificate, ""
-        if result.strategy is not None and certificate is not None and not result.certified:
-            certificate = _recheck_with_replay(args, loaded, result.strategy, certificate)
+    planned = _remote_plan(args, progress) if getattr(args, "server", None) else _local_plan(args, progress)
     progress.flush()
     seconds = time.monotonic() - t0
-    status = result.status
-    _note(args, f"plan: done        {status.name} after {seconds:.1f} s")
-    out = {"task": name, "file": str(args.task), "status": status.name, "motions": int(result.motions),
-           "infeasible_motions": list(result.infeasible_motions), "reason": result.reason,
-           "certified": False, "certification": "", "strategy_file": None, "png": [],
+    result = planned.result
+    _note(args, f"plan: done        {result.status.name} after {seconds:.1f} s")
+    out = {"task": planned.name, "file": str(args.task), "status": result.status.name,
+           "motions": int(result.motions), "infeasible_motions": list(result.infeasible_motions),
+           "reason": result.reason, "certified": False, "certification": "", "strategy_file": None, "png": [],
            "seconds": seconds, "stats": dict(result.stats)}
     lines = []
-    if status == Status.INFEASIBLE:
-        upto = max(list(result.infeasible_motions) or [max_motions])
-        out["reason"] = (f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
-                         f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
-                         f"no strategy written" + (f"; {result.abstraction}" if getattr(result, "abstraction", "") else ""))
-        code = EXIT_INFEASIBLE
-        lines.append(f"task {name}: INFEASIBLE — {out['reason']} ({seconds:.1f} s)")
-    elif status == Status.TIMEOUT:
-        code = EXIT_TIME_LIMIT
-        out["reason"] = f"time limit reached: {result.reason}; no strategy written"
-        lines.append(f"task {name}: TIMEOUT — {out['reason']}")
-    elif status not in (Status.EXACT_SOLUTION, Status.UNCERTIFIED) or result.strategy is None:
-        code = EXIT_INTERNAL
-        lines.append(f"task {name}: {status.name} — {result.reason or 'no strategy'}")
+    if result.status in (Status.EXACT_SOLUTION, Status.UNCERTIFIED) and result.strategy is not None:
+        code = _plan_found(args, planned, seconds, out, lines)
     else:
-        strategy = canonical(result.strategy)
-        try:
-            out["strategy_file"] = write_strategy(args.output, strategy)
-        except OSError as e:
-            raise CliError(EXIT_INVALID, f"-o: cannot write {args.output}: {e.strerror or e}") from None
-        impossible = list(result.infeasible_motions)
-        lines.append(f"task {name}: {result.motions} motion(s)"
-                     + (f"; {', '.join(map(str, impossible))} motion(s) proved impossible" if impossible else "")
-                     + f" ({seconds:.1f} s)")
-        lines.extend(_strategy_text(strategy))
-        out["strategy"] = describe(strategy)
-        out["certificate"] = _certificate_json(certificate)
-        if certificate is not None:
-            from finemotion.cli.strategies import certificate_lines
-            lines.extend(certificate_lines(certificate))
-        if args.png is not None:
-            if loaded is None:
-                loaded = load(args.task)
-            out["png"] = _write_strategy_pictures(args.png, loaded, strategy, args.trajectories, args.seed,
-                                                  prefix=Path(args.task).stem)
-        certified = bool(certificate and certificate.get("certified"))
-        out["certified"] = certified
-        if certified:
-            code = EXIT_OK
-            out["certification"] = "certified: every obligation PROVED"
-        else:
-            code = EXIT_NOT_CERTIFIED
-            if args.no_certify:
-                why = "the certificate check was skipped (--no-certify)"
-            elif certificate is None:
-                why = detail or "no certificate"
-            else:
-                failed = failed_obligations(certificate)
-                why = f"{len(failed)} obligation(s) not proved: " + "; ".join(
-                    f"{r['kind']} level {r['level']} region {r['region']} {r['verdict']}" for r in failed[:6]) + \
-                    (" ..." if len(failed) > 6 else "")
-            out["certification"] = f"strategy found but NOT certified: {why}"
-        lines.append(f"strategy written to {out['strategy_file']}")
-        for path in out["png"]:
-            lines.append(f"picture: {path}")
-        lines.append(("result: CERTIFIED" if certified else "result: " + out["certification"]))
+        code = _plan_not_found(planned, seconds, out, lines)
     if args.json:
         print(json.dumps(out, indent=2, default=str))
     else:
@@ -775,35 +697,114 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return code
 
 
+class _Planned(NamedTuple):
+    """What ``plan`` computed, in-process or by a service."""
+
+    result: object
+    certificate: Optional[dict]
+    #: Why a strategy found carries no certificate, as the service says ("" in-process).
+    detail: str
+    name: str
+    max_motions: int
+    #: The task as loaded in-process (None when a service planned it).
+    loaded: Optional[LoadedTask]
+
+
+def _local_plan(args, progress) -> _Planned:
+    loaded = load(args.task)
+    task = loaded.task
+    result = _synthesize(loaded, progress, args)
+    certificate = result.certificate
+    if result.strategy is not None and certificate is not None and not result.certified:
+        certificate = _recheck_with_replay(args, loaded, result.strategy, certificate)
+    return _Planned(result, certificate, "", task.name, task.options.max_motions, loaded)
+
+
+def _plan_not_found(planned: _Planned, seconds: float, out: dict, lines: list) -> int:
+    """The result of a plan without a strategy (infeasible, time limit, other): its exit code and lines."""
+    result, name, status = planned.result, planned.name, planned.result.status
+    if status == Status.INFEASIBLE:
+        upto = max(list(result.infeasible_motions) or [planned.max_motions])
+        out["reason"] = (f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
+                         f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
+                         f"no strategy written" + (f"; {result.abstraction}" if getattr(result, "abstraction", "") else ""))
+        lines.append(f"task {name}: INFEASIBLE — {out['reason']} ({seconds:.1f} s)")
+        return EXIT_INFEASIBLE
+    if status == Status.TIMEOUT:
+        out["reason"] = f"time limit reached: {result.reason}; no strategy written"
+        lines.append(f"task {name}: TIMEOUT — {out['reason']}")
+        return EXIT_TIME_LIMIT
+    lines.append(f"task {name}: {status.name} — {result.reason or 'no strategy'}")
+    return EXIT_INTERNAL
+
+
+def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list) -> int:
+    """Write the strategy found, describe it and its certificate, draw it: the exit code."""
+    result, certificate = planned.result, planned.certificate
+    strategy = canonical(result.strategy)
+    try:
+        out["strategy_file"] = write_strategy(args.output, strategy)
+    except OSError as e:
+        raise CliError(EXIT_INVALID, f"-o: cannot write {args.output}: {e.strerror or e}") from None
+    impossible = list(result.infeasible_motions)
+    lines.append(f"task {planned.name}: {result.motions} motion(s)"
+                 + (f"; {', '.join(map(str, impossible))} motion(s) proved impossible" if impossible else "")
+                 + f" ({seconds:.1f} s)")
+    lines.extend(_strategy_text(strategy))
+    out["strategy"] = describe(strategy)
+    out["certificate"] = _certificate_json(certificate)
+    if certificate is not None:
+        lines.extend(certificate_lines(certificate))
+    if args.png is not None:
+        loaded = planned.loaded if planned.loaded is not None else load(args.task)
+        out["png"] = _write_strategy_pictures(args.png, loaded, strategy, args.trajectories, args.seed,
+                                              prefix=Path(args.task).stem)
+    certified = bool(certificate and certificate.get("certified"))
+    out["certified"] = certified
+    if certified:
+        code = EXIT_OK
+        out["certification"] = "certified: every obligation PROVED"
+    else:
+        code = EXIT_NOT_CERTIFIED
+        out["certification"] = f"strategy found but NOT certified: {_not_certified(args, certificate, planned.detail)}"
+    lines.append(f"strategy written to {out['strategy_file']}")
+    for path in out["png"]:
+        lines.append(f"picture: {path}")
+    lines.append(("result: CERTIFIED" if certified else "result: " + out["certification"]))
+    return code
+
+
+def _not_certified(args, certificate: Optional[dict], detail: str) -> str:
+    """Why a strategy found is not certified."""
+    if args.no_certify:
+        return "the certificate check was skipped (--no-certify)"
+    if certificate is None:
+        return detail or "no certificate"
+    failed = failed_obligations(certificate)
+    return f"{len(failed)} obligation(s) not proved: " + "; ".join(
+        f"{r['kind']} level {r['level']} region {r['region']} {r['verdict']}" for r in failed[:6]) + \
+        (" ..." if len(failed) > 6 else "")
+
+
 def _strategy_text(strategy: dict) -> list:
-    from finemotion.cli.strategies import strategy_lines
     return strategy_lines(strategy)
 
 
 def _synthesize(loaded: LoadedTask, progress, args):
-    from finemotion.core.synthesis import synthesize
-
     return synthesize(loaded.task, space=loaded.space, progress=progress, time_limit=args.time_limit,
                       seed=args.seed, certify=not args.no_certify)
 
 
 def _recheck_with_replay(args, loaded: LoadedTask, strategy: dict, certificate: dict) -> dict:
     """Check a strategy that was not certified again, with the replay that
-    turns failed checks into counterexamples (when it is available)."""
-    from finemotion.cli.strategies import make_replay
-    from finemotion.core import certify
-
+    turns failed checks into counterexamples."""
     replay = make_replay(loaded.task, strategy, loaded.space)
-    if replay is None:
-        return certificate
     _note(args, "plan: certificate not proved; checking again with replayed counterexamples")
     return certify.check(loaded.task, strategy, replay=replay)
 
 
 def _remote_plan(args, progress):
     """``plan --server``: the same result, computed by the service."""
-    from finemotion.cli import remote
-
     msg = remote.read_task(args.task)
     if args.time_limit is not None:
         msg.options.time_limit_seconds = args.time_limit
@@ -813,8 +814,8 @@ def _remote_plan(args, progress):
                             skip_certification=args.no_certify, timeout=args.timeout)
     except remote.RemoteError as e:
         raise CliError(e.code, e.message) from None
-    from finemotion.core.task import DEFAULT_MAX_MOTIONS
-    return r.result, r.certificate, r.certification_detail, msg.name, msg.options.max_motions or DEFAULT_MAX_MOTIONS
+    return _Planned(r.result, r.certificate, r.certification_detail, msg.name,
+                    msg.options.max_motions or DEFAULT_MAX_MOTIONS, None)
 
 
 def _verify_arguments(p: argparse.ArgumentParser) -> None:
@@ -835,8 +836,6 @@ def _verify_arguments(p: argparse.ArgumentParser) -> None:
             _VERIFY_EPILOG)
 def cmd_verify(args: argparse.Namespace) -> int:
     """Print the obligation table; exit 0 only when every obligation is PROVED."""
-    from finemotion.cli.strategies import add_missing_evidence, certificate_lines
-
     strategy = _read_strategy(args.strategy)
     remote_mode = bool(getattr(args, "server", None))
     loaded = None
@@ -855,9 +854,6 @@ def cmd_verify(args: argparse.Namespace) -> int:
     if remote_mode:
         certificate = _remote_verify(args, loaded.msg if loaded is not None else None, strategy)
     else:
-        from finemotion.cli.strategies import make_replay
-        from finemotion.core import certify
-
         replay = make_replay(loaded.task, strategy, loaded.space)
         certificate = certify.check(loaded.task, strategy, replay=replay)
     certified = bool(certificate.get("certified"))
@@ -870,8 +866,6 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _remote_verify(args, msg, strategy: dict) -> dict:
-    from finemotion.cli import remote
-
     if msg is None:
         msg = remote.read_task(args.task)
     try:
@@ -884,9 +878,9 @@ def _remote_verify(args, msg, strategy: dict) -> dict:
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
     p.add_argument("strategy", help="strategy file (canonical proto3 JSON of finemotion.v1.Strategy)")
-    p.add_argument("--runs", "-n", type=_count(1, MAX_SIMULATION_RUNS), default=DEFAULT_SIMULATION_RUNS,
+    p.add_argument("--runs", "-n", type=integer(1, MAX_SIMULATION_RUNS), default=DEFAULT_SIMULATION_RUNS,
                    metavar="N", help=f"closed-loop runs (default {DEFAULT_SIMULATION_RUNS})")
-    p.add_argument("--seed", type=_count(0, 2 ** 63 - 1), default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=integer(0, 2 ** 63 - 1), default=0, help="random seed (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     _server_option(p)
 
@@ -897,8 +891,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     """Success rate, mean motions and time over ``--runs`` runs; the failures listed."""
     strategy = _read_strategy(args.strategy)
     if getattr(args, "server", None):
-        from finemotion.cli import remote
-
         msg = remote.read_task(args.task)
         try:
             with remote.connect(args, source=args.task) as planner:
@@ -906,9 +898,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         except remote.RemoteError as e:
             raise CliError(e.code, e.message) from None
     else:
-        from finemotion.executor import Executor, UnsupportedStrategy
-        from finemotion.core.closedloop import simulate_strategy
-
         loaded = load(args.task)
         _task_hash_note(args, loaded.task, strategy)
         try:
@@ -946,18 +935,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 # serve, and --server for the subcommands that have an RPC (finemotion/cli/remote.py)
 
 def _server_option(p: argparse.ArgumentParser) -> None:
-    from finemotion.cli.remote import add_server_option
-    add_server_option(p)
+    """``--server HOST:PORT`` and ``--timeout`` for a subcommand that has an RPC."""
+    p.add_argument("--server", metavar="HOST:PORT",
+                   help="send the request to a running finemotion service instead of computing in-process")
+    p.add_argument("--timeout", type=positive_float, default=None, metavar="SECONDS",
+                   help=f"deadline of the request with --server (default {DEFAULT_TIMEOUT:g} s; "
+                        "plan: at least the task's time limit plus a margin)")
 
 
 def _remote_preimage(args: argparse.Namespace) -> dict:
     """``preimage --server``: the same result dict, computed by the service."""
-    from finemotion.cli import remote
-
     if args.png is not None:
         raise CliError(EXIT_INVALID, "--png draws the pre-image in-process; it cannot be combined with --server")
     msg = remote.read_task(args.task)
-    theta = _wrap(math.radians(args.direction))
+    theta = wrap(math.radians(args.direction))
     try:
         with remote.connect(args, source=args.task) as planner:
             r = remote.preimage(planner, msg, theta, timeout=args.timeout)
@@ -980,29 +971,23 @@ def _remote_preimage(args: argparse.Namespace) -> dict:
 
 
 def _serve_arguments(p: argparse.ArgumentParser) -> None:
-    from finemotion.service.server import add_arguments
-    add_arguments(p)
+    server.add_arguments(p)
 
 
 def _demo_arguments(p: argparse.ArgumentParser) -> None:
-    from finemotion.cli import demo
-
     demo.add_arguments(p)
 
 
 @subcommand("demo", "plan the bundled reference tasks of LMT's Figs. 10 and 17 (no server needed), "
                     "print and draw them", _demo_arguments)
 def cmd_demo(args: argparse.Namespace) -> int:
-    from finemotion.cli import demo
-
     return demo.run(args)
 
 
 @subcommand("serve", "run the gRPC planning service (until SIGTERM or Ctrl-C)", _serve_arguments)
 def cmd_serve(args: argparse.Namespace) -> int:
     """``python -m finemotion.service`` under the CLI: same options, exit 0 after a clean shutdown."""
-    from finemotion.service.server import run
-    return run(args)
+    return server.run(args)
 
 
 # ---------------------------------------------------------------------------
@@ -1038,8 +1023,6 @@ def _report_invalid(error) -> None:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the command line; returns the exit code (never raises, never exits)."""
-    from finemotion.taskmodel import TaskValidationError
-
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -24,6 +24,7 @@ solver object crosses the process boundary.
 
 from __future__ import annotations
 
+import importlib
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -33,10 +34,18 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, Optional, Tuple
+from multiprocessing import spawn
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
+from finemotion.taskmodel import FieldViolation
+
+#: The jobs a child computes (:mod:`finemotion.service.worker_jobs`).  This
+#: process never imports it: it imports the solver, Z3 and the native
+#: libraries, which only the children need.  The fork server imports it by
+#: this name before it forks any child.
+JOBS_MODULE = "finemotion.service.worker_jobs"
 #: Modules the fork server imports once, before it forks any child.
-PRELOAD = ["finemotion.service.worker_jobs"]
+PRELOAD = [JOBS_MODULE]
 #: How often the parent looks at a running child (cancellation, memory).
 POLL_SECONDS = 0.02
 
@@ -55,8 +64,6 @@ def _install_preparation_filter() -> None:
     The job function lives in this module, so for this module's processes
     that step is dropped.
     """
-    from multiprocessing import spawn
-
     original = spawn.get_preparation_data
     if getattr(original, "_finemotion", False):
         return
@@ -101,6 +108,15 @@ def warm_up(timeout: float = 60.0) -> float:
         r.close()
     p.join(timeout)
     return time.monotonic() - t0
+
+
+class InvalidTask(Exception):
+    """Raised by a job: the task is well-formed but unusable (e.g. its start is
+    not in free space); the child answers ``("invalid", violations)``."""
+
+    def __init__(self, violations: List[FieldViolation]):
+        super().__init__("invalid task")
+        self.violations = violations
 
 
 class WorkerFailed(Exception):
@@ -163,51 +179,12 @@ def run(kind: str, payload: dict, *, memory_bytes: int, cancel: threading.Event,
     out = Outcome()
     if on_start is not None:
         on_start(proc.pid)
-    last: Dict[str, int] = {}
     result: Optional[Tuple] = None
+    last: Dict[str, int] = {}
     try:
-        while True:
-            if cancel.is_set():
-                proc.kill()
-                out.stopped = True
-                break
-            if deadline is not None and time.monotonic() >= deadline:
-                proc.kill()
-                out.stopped = out.timed_out = True
-                break
-            ready = multiprocessing.connection.wait([r, proc.sentinel], timeout=POLL_SECONDS)
-            sample = _status_bytes(proc.pid)
-            if sample:
-                last = sample
-                out.peak_rss_bytes = max(out.peak_rss_bytes, sample.get("VmHWM", 0), sample.get("VmRSS", 0))
-            if r in ready:
-                try:
-                    msg = r.recv()
-                except (EOFError, OSError):
-                    msg = None
-                if msg is None:  # the child is gone without an answer
-                    proc.join(5)
-                    break
-                tag = msg[0]
-                if tag == "started":
-                    out.start_seconds = time.monotonic() - t0
-                elif tag == "progress":
-                    if on_message is not None:
-                        on_message(msg[1])
-                else:
-                    result = msg
-                    break
-            elif proc.sentinel in ready and not r.poll():
-                break
+        result = _relay(proc, r, out, t0, cancel, deadline, on_message, last)
     finally:
-        if result is None and not out.stopped and proc.is_alive():
-            proc.kill()
-        proc.join(10)
-        if proc.is_alive():  # should never happen after SIGKILL
-            os.kill(proc.pid, signal.SIGKILL)
-            proc.join(10)
-        r.close()
-        out.exitcode = proc.exitcode
+        _reap(proc, r, out, kill=result is None and not out.stopped)
     if out.stopped:
         return out
     try:
@@ -215,6 +192,62 @@ def run(kind: str, payload: dict, *, memory_bytes: int, cancel: threading.Event,
     except WorkerFailed as e:
         e.peak_rss_bytes = out.peak_rss_bytes
         raise
+
+
+def _relay(proc, r, out: Outcome, t0: float, cancel: threading.Event, deadline: Optional[float],
+           on_message: Optional[Callable[[Any], None]], last: Dict[str, int]) -> Optional[Tuple]:
+    """Watch the child until it answers, dies, or has to be killed.
+
+    Relays progress reports to ``on_message``, records the child's start
+    time and peak memory in ``out`` (``last``: its latest memory sample), and
+    kills it when ``cancel`` is set or at ``deadline`` (``out.stopped``).
+    Returns the child's answer, or None when there is none.
+    """
+    while True:
+        if cancel.is_set():
+            proc.kill()
+            out.stopped = True
+            return None
+        if deadline is not None and time.monotonic() >= deadline:
+            proc.kill()
+            out.stopped = out.timed_out = True
+            return None
+        ready = multiprocessing.connection.wait([r, proc.sentinel], timeout=POLL_SECONDS)
+        sample = _status_bytes(proc.pid)
+        if sample:
+            last.clear()
+            last.update(sample)
+            out.peak_rss_bytes = max(out.peak_rss_bytes, sample.get("VmHWM", 0), sample.get("VmRSS", 0))
+        if r in ready:
+            try:
+                msg = r.recv()
+            except (EOFError, OSError):
+                msg = None
+            if msg is None:  # the child is gone without an answer
+                proc.join(5)
+                return None
+            tag = msg[0]
+            if tag == "started":
+                out.start_seconds = time.monotonic() - t0
+            elif tag == "progress":
+                if on_message is not None:
+                    on_message(msg[1])
+            else:
+                return msg
+        elif proc.sentinel in ready and not r.poll():
+            return None
+
+
+def _reap(proc, r, out: Outcome, kill: bool) -> None:
+    """Make sure the child is gone (killed first if ``kill``) and close the pipe."""
+    if kill and proc.is_alive():
+        proc.kill()
+    proc.join(10)
+    if proc.is_alive():  # should never happen after SIGKILL
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.join(10)
+    r.close()
+    out.exitcode = proc.exitcode
 
 
 def _answer(out: Outcome, result, last: Dict[str, int], memory_bytes: int, code) -> Outcome:
@@ -259,11 +292,10 @@ def _child_main(conn, kind: str, payload: dict, memory_bytes: int) -> None:
         if kind == "ping":
             conn.send(("result", None))
             return
-        from . import worker_jobs
-
-        value = worker_jobs.JOBS[kind](payload, lambda item: conn.send(("progress", item)))
+        jobs = importlib.import_module(JOBS_MODULE).JOBS  # preloaded: already imported
+        value = jobs[kind](payload, lambda item: conn.send(("progress", item)))
         conn.send(("result", value))
-    except worker_jobs_invalid() as e:
+    except InvalidTask as e:
         conn.send(("invalid", [(v.field, v.description) for v in e.violations]))
     except BaseException as e:  # noqa: BLE001 - everything goes to the parent
         try:
@@ -279,8 +311,3 @@ def _child_main(conn, kind: str, payload: dict, memory_bytes: int) -> None:
         except BaseException:  # noqa: BLE001
             pass
 
-
-def worker_jobs_invalid():
-    from .worker_jobs import InvalidTask
-
-    return InvalidTask
