@@ -90,6 +90,12 @@ ANGLE_TOL = tolerances.SIMULATOR_ANGLE_TOL
 #: After this many consecutive contact events that consume no time (a
 #: numerically degenerate spot) the robot is held for the rest of the step.
 MAX_STALLED_EVENTS = 64
+# Step and time tolerances (units and reasons: finemotion/core/tolerances.py).
+START_TOL = tolerances.SIM_START_TOL
+STEP_ROUNDING = tolerances.SIM_STEP_ROUNDING
+SETTLE_TOL = tolerances.SIM_SETTLE_TOL
+STALL_REL = tolerances.SIM_STALL_REL
+IN_GOAL_TOL = tolerances.SIM_IN_GOAL_TOL
 #: One recorded path point per this many integration steps (plus every
 #: contact event).
 PATH_STRIDE = 10
@@ -452,6 +458,47 @@ class _Loc:
         self.active = active
 
 
+@dataclass
+class _Integration:
+    """State of one exact integration over an interval (:meth:`DamperWorld._advance`).
+
+    Maintains: ``pieces`` are the linear pieces ``(t_offset, dur, x, y, vx,
+    vy, surface)`` integrated so far, back to back from offset 0 to
+    ``t_off``; ``p`` is the position at ``t_off``; ``tau`` is the time left
+    (``t_off + tau`` is the interval's length, up to rounding); ``mode``,
+    ``surface`` (-1: none) and ``vel`` are those of the latest piece.
+    """
+
+    p: np.ndarray
+    tau: float
+    t_off: float = 0.0
+    vel: Tuple[float, float] = (0.0, 0.0)
+    mode: int = _M_FREE
+    surface: int = -1
+    escaped: bool = False
+    pieces: List[tuple] = field(default_factory=list)
+    tau_prev: Optional[float] = None
+    n_stalled: int = 0
+
+    def piece(self, dur: float, vel, surface: int) -> None:
+        """Append a piece of length ``dur`` from ``p`` at ``vel``; the caller moves ``p``."""
+        self.pieces.append((self.t_off, dur, self.p[0], self.p[1], vel[0], vel[1], surface))
+        self.t_off += dur
+        self.tau -= dur
+
+    def hold(self) -> None:
+        """Stick at ``p`` (on ``surface``) for the rest of the interval."""
+        self.mode, self.vel = _M_STICK, (0.0, 0.0)
+        self.piece(self.tau, self.vel, self.surface)
+
+    def stalled(self, limit: float) -> int:
+        """Count one more event; return how many in a row advanced time by at most ``limit``."""
+        if self.tau_prev is not None:
+            self.n_stalled = self.n_stalled + 1 if self.tau_prev - self.tau <= limit else 0
+        self.tau_prev = self.tau
+        return self.n_stalled
+
+
 def _rot(v, ang):
     c, s = math.cos(ang), math.sin(ang)
     return (c * v[0] - s * v[1], s * v[0] + c * v[1])
@@ -474,6 +521,9 @@ class DamperWorld:
         the workspace box minus the walls lying on it.
     contact_tol : float
         Contact distance (default :data:`CONTACT_TOL`).
+    angle_tol : float
+        Slack (radians) of the friction-cone and sector tests, within which
+        the boundary case is taken (default :data:`ANGLE_TOL`).
 
     Examples
     --------
@@ -485,11 +535,14 @@ class DamperWorld:
     ('slide', 0, 0.329935, 0.0)
     """
 
-    def __init__(self, space: FreeSpace, *, contact_tol: float = CONTACT_TOL):
+    def __init__(self, space: FreeSpace, *, contact_tol: float = CONTACT_TOL, angle_tol: float = ANGLE_TOL):
         if not contact_tol > 0:
             raise ValueError("contact_tol must be positive")
+        if not angle_tol >= 0:
+            raise ValueError("angle_tol must be non-negative")
         self.space = space
         self.contact_tol = float(contact_tol)
+        self.angle_tol = float(angle_tol)
         xmin, ymin, xmax, ymax = (float(c) for c in space.workspace)
         if not (xmin < xmax and ymin < ymax):
             raise ValueError("workspace box is empty")
@@ -654,7 +707,7 @@ class DamperWorld:
             lo, hi = min(angs), max(angs)
             s.start = _rot(s.n_ccw, lo)
             s.span = hi - lo
-            s.whole = s.span > math.pi + ANGLE_TOL
+            s.whole = s.span > math.pi + self.angle_tol
             s.r_mid = _rot(s.r_cw, 0.5 * beta)
             out.append(s)
         return out
@@ -716,19 +769,18 @@ class DamperWorld:
         vn = V0[:, 0] * n[0] + V0[:, 1] * n[1]
         vt = V0[:, 0] * t[0] + V0[:, 1] * t[1]
         alpha = np.arctan2(np.abs(vt), -vn)
-        stick = alpha <= self.PHI[i] + ANGLE_TOL
+        stick = alpha <= self.PHI[i] + self.angle_tol
         mode = np.where(vn >= 0, _M_FREE,
                         np.where(stick, _M_STICK, np.where(vt > 0, _M_SLIDE_A, _M_SLIDE_B)))
         speed = np.where(mode >= _M_SLIDE_A,
                          s * np.maximum(np.abs(vt) - self.MU[i] * np.abs(vn), 0.0), 0.0)
         return mode, speed
 
-    @staticmethod
-    def _slide_ok(V0, r, n, mu, phi):
+    def _slide_ok(self, V0, r, n, mu, phi):
         """Can the robot slide along ray ``r`` (away from the vertex) on a wall?"""
         vn = V0[:, 0] * n[0] + V0[:, 1] * n[1]
         vr = V0[:, 0] * r[0] + V0[:, 1] * r[1]
-        ok = (vn < 0) & (vr > 0) & (np.arctan2(vr, -vn) > phi + ANGLE_TOL)
+        ok = (vn < 0) & (vr > 0) & (np.arctan2(vr, -vn) > phi + self.angle_tol)
         return ok, np.maximum(vr - mu * np.abs(vn), 0.0), vn
 
     def _sector_modes(self, sec: _Sector, V0: np.ndarray, s: float):
@@ -745,7 +797,7 @@ class DamperWorld:
             return mode, speed, surf
         ok_a, spd_a, vn_a = self._slide_ok(V0, sec.r_cw, sec.n_cw, sec.mu_cw, sec.phi_cw)
         ok_b, spd_b, vn_b = self._slide_ok(V0, sec.r_ccw, sec.n_ccw, sec.mu_ccw, sec.phi_ccw)
-        concave = sec.beta <= math.pi + ANGLE_TOL
+        concave = sec.beta <= math.pi + self.angle_tol
         if concave:
             free = (vn_a >= 0) & (vn_b >= 0)
             if sec.whole:
@@ -754,7 +806,7 @@ class DamperWorld:
                 st = sec.start
                 wx, wy = -V0[:, 0], -V0[:, 1]
                 ang = np.mod(np.arctan2(st[0] * wy - st[1] * wx, st[0] * wx + st[1] * wy), _TWO_PI)
-                cone = (ang <= sec.span + ANGLE_TOL) | (ang >= _TWO_PI - ANGLE_TOL)
+                cone = (ang <= sec.span + self.angle_tol) | (ang >= _TWO_PI - self.angle_tol)
             ok_a &= ~cone
             ok_b &= ~cone
         else:
@@ -836,136 +888,154 @@ class DamperWorld:
         u = min(max(u, 0.0), float(self.L[i]))
         return np.array([self.A[i, 0] + u * self.T[i, 0], self.A[i, 1] + u * self.T[i, 1]])
 
-    def _advance(self, p, v0, duration: float, s: float):
+    def _advance(self, p, v0, duration: float, s: float, *, stall_tol: float = STALL_REL):
         """Integrate exactly for ``duration`` under constant unit ``v0``.
+
+        Each pass of the loop is one contact event: locate the robot, choose
+        its local motion there (:meth:`_local_motion`), then fly
+        (:meth:`_fly`), stick or slide (:meth:`_slide`) until the next event
+        or the end of the interval.  ``stall_tol`` (relative to
+        ``duration``) is the time an event may consume and still count as
+        consuming none.
 
         Returns ``(p, velocity, info, pieces, escaped)`` where ``pieces`` is a
         list of ``(t_offset, dur, x, y, vx, vy, surface)`` linear pieces.
         """
-        p = np.array(p, dtype=float)
+        st = _Integration(np.array(p, dtype=float), float(duration))
         v0 = (float(v0[0]), float(v0[1]))
         V0 = np.array([v0])
-        pieces: List[tuple] = []
-        t_off, tau = 0.0, float(duration)
-        vel = (0.0, 0.0)
-        mode, surface = _M_FREE, -1
-        escaped = False
         loc = None
-        stalled, tau_prev = 0, None
         while True:
-            loc = self._locate(p)
+            loc = self._locate(st.p)
             if loc.kind == _LOC_ESCAPED:
-                escaped = True
+                st.escaped = True
                 break
-            if tau <= 0.0:
+            if st.tau <= 0.0:
                 break
-            if tau_prev is not None:
-                stalled = stalled + 1 if tau_prev - tau <= 1e-13 * duration else 0
-            tau_prev = tau
-            if stalled > MAX_STALLED_EVENTS:
+            if st.stalled(stall_tol * duration) > MAX_STALLED_EVENTS:
                 # Events that consume no time (a numerically degenerate
                 # spot): hold the robot for the rest of the interval.
-                mode, vel = _M_STICK, (0.0, 0.0)
-                pieces.append((t_off, tau, p[0], p[1], 0.0, 0.0, surface))
-                t_off += tau
-                tau = 0.0
+                st.hold()
                 continue
-            ignore: Tuple[int, ...] = ()
-            slide = None  # (wall, u0, sigma, speed)
-            if loc.kind == _LOC_FREE:
-                mode = _M_FREE
-            elif loc.kind == _LOC_EDGE:
-                i = loc.wall
-                p = self._snap_to_wall(p, i)
-                m, c = self._edge_modes(i, V0, s)
-                mode = int(m[0])
-                if mode == _M_FREE:
-                    ignore = (i,)
-                elif mode == _M_STICK:
-                    surface = i
-                else:
-                    sigma = 1.0 if mode == _M_SLIDE_A else -1.0
-                    u0 = min(max(loc.u, 0.0), float(self.L[i]))
-                    slide = (i, u0, sigma, float(c[0]))
-            else:
-                vtx = self.vertices[loc.vertex]
-                p = vtx.point.copy()
-                sec = self._pick_sector(vtx, v0)
-                if sec is None:
-                    mode, surface = _M_STICK, vtx.walls[0]
-                else:
-                    m, c, sf = self._sector_modes(sec, V0, s)
-                    mode, surface = int(m[0]), int(sf[0])
-                    if mode == _M_FREE:
-                        ignore = vtx.walls
-                    elif mode in (_M_SLIDE_A, _M_SLIDE_B):
-                        j = surface
-                        r = sec.r_cw if mode == _M_SLIDE_A else sec.r_ccw
-                        sigma = 1.0 if r[0] * self.T[j, 0] + r[1] * self.T[j, 1] > 0 else -1.0
-                        u0 = (p[0] - self.A[j, 0]) * self.T[j, 0] + (p[1] - self.A[j, 1]) * self.T[j, 1]
-                        u0 = min(max(u0, 0.0), float(self.L[j]))
-                        slide = (j, u0, sigma, float(c[0]))
-            if mode == _M_FREE:
-                surface = -1
-                vel = (s * v0[0], s * v0[1])
-                d = (vel[0] * tau, vel[1] * tau)
-                hit = self._raycast(p, d, ignore)
-                if hit is None:
-                    pieces.append((t_off, tau, p[0], p[1], vel[0], vel[1], -1))
-                    p = np.array([p[0] + d[0], p[1] + d[1]])
-                    t_off += tau
-                    tau = 0.0
-                    continue
-                lam, is_esc, k = hit
-                step_t = lam * tau
-                pieces.append((t_off, step_t, p[0], p[1], vel[0], vel[1], -1))
-                q = np.array([p[0] + lam * d[0], p[1] + lam * d[1]])
-                t_off += step_t
-                tau -= step_t
-                if is_esc:
-                    p = q
-                    escaped = True
-                    loc = _Loc(_LOC_ESCAPED)
+            ignore, slide = self._local_motion(st, loc, v0, V0, s)
+            if st.mode == _M_FREE:
+                self._fly(st, v0, s, ignore)
+                if st.escaped:
                     break
-                p = self._snap_to_wall(q, k)
-                continue
-            if mode == _M_STICK or slide is None or slide[3] <= 0.0:
-                mode = _M_STICK
-                vel = (0.0, 0.0)
-                pieces.append((t_off, tau, p[0], p[1], 0.0, 0.0, surface))
-                t_off += tau
-                tau = 0.0
-                continue
-            j, u0, sigma, c = slide
-            surface = j
-            mode = _M_SLIDE_A
-            tx, ty = float(self.T[j, 0]), float(self.T[j, 1])
-            vel = (sigma * c * tx, sigma * c * ty)
-            dist = (float(self.L[j]) - u0) if sigma > 0 else u0
-            if c * tau < dist:
-                u1 = u0 + sigma * c * tau
-                pieces.append((t_off, tau, p[0], p[1], vel[0], vel[1], j))
-                p = np.array([self.A[j, 0] + u1 * tx, self.A[j, 1] + u1 * ty])
-                t_off += tau
-                tau = 0.0
-                continue
-            step_t = dist / c
-            pieces.append((t_off, step_t, p[0], p[1], vel[0], vel[1], j))
-            end = 1 if sigma > 0 else 0
-            p = self.vertices[int(self.end_vid[j, end])].point.copy()
-            t_off += step_t
-            tau -= step_t
-        if escaped:
-            info = ContactInfo("escaped", None, (), None)
-        else:
-            vertex = None
-            if loc is not None and loc.kind == _LOC_VERTEX:
-                pt = self.vertices[loc.vertex].point
-                vertex = (float(pt[0]), float(pt[1]))
-            active = loc.active if loc is not None else ()
-            info = ContactInfo(_MODE_NAMES[mode], None if surface < 0 else surface,
-                               tuple(active), vertex)
-        return p, np.array(vel), info, pieces, escaped
+            elif st.mode == _M_STICK or slide is None or slide[3] <= 0.0:
+                st.hold()
+            else:
+                self._slide(st, *slide)
+        return st.p, np.array(st.vel), self._contact_info(st, loc), st.pieces, st.escaped
+
+    def _local_motion(self, st: "_Integration", loc: _Loc, v0, V0, s: float):
+        """Snap ``st.p`` onto the contact at ``loc`` and choose the motion there.
+
+        Sets ``st.mode`` (free, stick or slide) and, where the contact
+        decides it, ``st.surface``.  Returns ``(ignore, slide)``: the walls
+        free flight leaves from (not hit again at once), and for a slide
+        ``(wall, u0, sigma, speed)`` (arc length on the wall, ``±1`` along
+        its tangent, speed), else None.
+        """
+        if loc.kind == _LOC_FREE:
+            st.mode = _M_FREE
+            return (), None
+        if loc.kind == _LOC_EDGE:
+            return self._edge_motion(st, loc, V0, s)
+        return self._vertex_motion(st, loc, v0, V0, s)
+
+    def _edge_motion(self, st: "_Integration", loc: _Loc, V0, s: float):
+        """:meth:`_local_motion` on the interior of one wall."""
+        i = loc.wall
+        st.p = self._snap_to_wall(st.p, i)
+        m, c = self._edge_modes(i, V0, s)
+        st.mode = int(m[0])
+        if st.mode == _M_FREE:
+            return (i,), None
+        if st.mode == _M_STICK:
+            st.surface = i
+            return (), None
+        sigma = 1.0 if st.mode == _M_SLIDE_A else -1.0
+        u0 = min(max(loc.u, 0.0), float(self.L[i]))
+        return (), (i, u0, sigma, float(c[0]))
+
+    def _vertex_motion(self, st: "_Integration", loc: _Loc, v0, V0, s: float):
+        """:meth:`_local_motion` at a vertex (the sector holding ``-v0``)."""
+        vtx = self.vertices[loc.vertex]
+        st.p = vtx.point.copy()
+        sec = self._pick_sector(vtx, v0)
+        if sec is None:
+            st.mode, st.surface = _M_STICK, vtx.walls[0]
+            return (), None
+        m, c, sf = self._sector_modes(sec, V0, s)
+        st.mode, st.surface = int(m[0]), int(sf[0])
+        if st.mode == _M_FREE:
+            return vtx.walls, None
+        if st.mode not in (_M_SLIDE_A, _M_SLIDE_B):
+            return (), None
+        j = st.surface
+        r = sec.r_cw if st.mode == _M_SLIDE_A else sec.r_ccw
+        sigma = 1.0 if r[0] * self.T[j, 0] + r[1] * self.T[j, 1] > 0 else -1.0
+        u0 = (st.p[0] - self.A[j, 0]) * self.T[j, 0] + (st.p[1] - self.A[j, 1]) * self.T[j, 1]
+        u0 = min(max(u0, 0.0), float(self.L[j]))
+        return (), (j, u0, sigma, float(c[0]))
+
+    def _fly(self, st: "_Integration", v0, s: float, ignore) -> None:
+        """Free flight at ``s * v0`` to the first wall or box side hit, or for the rest of ``st.tau``.
+
+        A wall hit leaves ``st.p`` snapped onto it; reaching the escape
+        boundary sets ``st.escaped``.
+        """
+        st.surface = -1
+        vel = (s * v0[0], s * v0[1])
+        st.vel = vel
+        d = (vel[0] * st.tau, vel[1] * st.tau)
+        hit = self._raycast(st.p, d, ignore)
+        if hit is None:
+            st.piece(st.tau, vel, -1)
+            st.p = np.array([st.p[0] + d[0], st.p[1] + d[1]])
+            return
+        lam, is_esc, k = hit
+        q = np.array([st.p[0] + lam * d[0], st.p[1] + lam * d[1]])
+        st.piece(lam * st.tau, vel, -1)
+        if is_esc:
+            st.p = q
+            st.escaped = True
+            return
+        st.p = self._snap_to_wall(q, k)
+
+    def _slide(self, st: "_Integration", j: int, u0: float, sigma: float, c: float) -> None:
+        """Slide on wall ``j`` from arc length ``u0`` at speed ``c`` toward ``sigma * t``.
+
+        Runs for the rest of ``st.tau`` or, if the wall ends first, to the
+        vertex at its end.
+        """
+        st.surface = j
+        st.mode = _M_SLIDE_A
+        tx, ty = float(self.T[j, 0]), float(self.T[j, 1])
+        vel = (sigma * c * tx, sigma * c * ty)
+        st.vel = vel
+        dist = (float(self.L[j]) - u0) if sigma > 0 else u0
+        if c * st.tau < dist:
+            u1 = u0 + sigma * c * st.tau
+            st.piece(st.tau, vel, j)
+            st.p = np.array([self.A[j, 0] + u1 * tx, self.A[j, 1] + u1 * ty])
+            return
+        st.piece(dist / c, vel, j)
+        end = 1 if sigma > 0 else 0
+        st.p = self.vertices[int(self.end_vid[j, end])].point.copy()
+
+    def _contact_info(self, st: "_Integration", loc: Optional[_Loc]) -> ContactInfo:
+        """The :class:`ContactInfo` of an integration that ended at ``loc``."""
+        if st.escaped:
+            return ContactInfo("escaped", None, (), None)
+        vertex = None
+        if loc is not None and loc.kind == _LOC_VERTEX:
+            pt = self.vertices[loc.vertex].point
+            vertex = (float(pt[0]), float(pt[1]))
+        active = loc.active if loc is not None else ()
+        return ContactInfo(_MODE_NAMES[st.mode], None if st.surface < 0 else st.surface,
+                           tuple(active), vertex)
 
     def step(self, p, v0, dt: float, speed: float = 1.0):
         """Integrate one step of length ``dt`` under a constant nominal velocity.
@@ -1117,11 +1187,16 @@ class MotionOutcome:
 
 
 class _StopDetector:
-    """The executor's rule, in continuous time over linear pieces."""
+    """The executor's rule, in continuous time over linear pieces.
 
-    def __init__(self, threshold: float, settle: float):
+    ``tol`` (time units) is the slack on the settle time: pieces that add
+    up to it only up to rounding still fire the rule.
+    """
+
+    def __init__(self, threshold: float, settle: float, *, tol: float = SETTLE_TOL):
         self.thr = threshold
         self.settle = settle
+        self.tol = tol
         self.since: Optional[float] = None
 
     def feed(self, t0: np.ndarray, dur: np.ndarray, spd: np.ndarray):
@@ -1133,7 +1208,7 @@ class _StopDetector:
         rs_idx = last_not + 1
         first_start = self.since if self.since is not None else (t0[0] if n else 0.0)
         rs = np.where(rs_idx == 0, first_start, t0[np.minimum(rs_idx, n - 1)])
-        fire = below & (t0 + dur - rs >= self.settle - 1e-12)
+        fire = below & (t0 + dur - rs >= self.settle - self.tol)
         if fire.any():
             k = int(np.argmax(fire))
             return k, float(max(rs[k] + self.settle, t0[k]))
@@ -1145,6 +1220,214 @@ class _StopDetector:
 def _default_max_time(space, speed: float) -> float:
     xmin, ymin, xmax, ymax = space.workspace if not isinstance(space, DamperWorld) else space.box
     return MAX_TIME_DIAGONALS * math.hypot(xmax - xmin, ymax - ymin) / speed
+
+
+def _start_point(world: DamperWorld, start, *, tol: float = START_TOL) -> np.ndarray:
+    """``start`` as an array, checked to be finite and within ``tol`` (frame units) of F."""
+    p = np.array([float(start[0]), float(start[1])])
+    if not np.all(np.isfinite(p)):
+        raise ValueError("start must be finite")
+    region = getattr(world.space, "region", None)
+    if region is not None:
+        if shapely.distance(region, shapely.points(p[0], p[1])) > tol:
+            raise ValueError(f"start {tuple(p)} is not in free space")
+    return p
+
+
+@dataclass
+class _Motion:
+    """One simulated motion between integration steps (:func:`simulate_motion`).
+
+    Maintains: ``p`` is the robot's position at time ``k * dt`` and
+    ``0 <= k <= max_steps``; ``path`` starts at the start position and ends
+    with the latest recorded point; ``det`` has been fed every piece of
+    ``[0, k * dt)``; ``_CHUNK_MIN <= chunk <= _CHUNK_MAX`` is the number of
+    steps the next bulk evaluation tries.  Every step method either advances
+    ``k`` (and ``p``) or returns the motion's :class:`MotionOutcome`.
+    """
+
+    world: DamperWorld
+    hist: _HistoryEval
+    theta: float
+    speed: float
+    dt: float
+    max_steps: int
+    det: _StopDetector
+    stop_when: Optional[Callable]
+    p: np.ndarray
+    path: List[Point]
+    k: int = 0
+    chunk: int = _CHUNK_MIN
+
+    def finish(self, status: str, pos, t: float, surf) -> MotionOutcome:
+        """The outcome ending at ``pos`` at time ``t`` (``surf`` < 0 or None: no surface)."""
+        pos = (float(pos[0]), float(pos[1]))
+        if self.path[-1] != pos:
+            self.path.append(pos)
+        return MotionOutcome(status, pos, float(t), self.path,
+                             None if surf is None or surf < 0 else int(surf))
+
+    def run(self, vectorize: bool) -> MotionOutcome:
+        """Integrate until the motion stops, escapes or times out.
+
+        Where the history is constant over at least :data:`_BIG_STEP_MIN`
+        steps they are integrated as one exact step; otherwise runs of steps
+        in one contact state are evaluated in bulk; the step where the state
+        changes is integrated exactly.  A start on the escape boundary has
+        escaped at time 0.
+        """
+        if self.k == 0 and self.world._locate(self.p).kind == _LOC_ESCAPED:
+            return self.finish("escaped", self.p, 0.0, None)
+        while self.k < self.max_steps:
+            if vectorize and self.stop_when is None:
+                n = self.constant_steps()
+                if n >= _BIG_STEP_MIN:
+                    out = self.exact_step(n)
+                    if out is not None:
+                        return out
+                    continue
+            if vectorize:
+                out, whole = self.bulk_chunk()
+                if out is not None:
+                    return out
+                if whole:
+                    continue
+                if self.k >= self.max_steps:
+                    break
+            out = self.exact_step(1)
+            if out is not None:
+                return out
+        return self.finish("timeout", self.p, self.max_steps * self.dt, None)
+
+    def constant_steps(self, *, tol: float = STEP_ROUNDING) -> int:
+        """How many of the remaining steps the history is constant over, from step ``k``.
+
+        ``tol`` (steps) absorbs the rounding of a constant interval that
+        ends on a step.
+        """
+        t = self.k * self.dt
+        horizon = self.hist.constant_until(t)
+        n = int(math.floor((horizon - t) / self.dt + tol)) if math.isfinite(horizon) else self.max_steps
+        return min(n, self.max_steps - self.k)
+
+    def exact_step(self, n_steps: int) -> Optional[MotionOutcome]:
+        """Integrate ``n_steps`` steps exactly under the error sampled at step ``k``."""
+        t = self.k * self.dt
+        e = self.hist.value(t)
+        v0 = (math.cos(self.theta + e), math.sin(self.theta + e))
+        p_new, vel, info, pieces, escaped = self.world._advance(self.p, v0, n_steps * self.dt, self.speed)
+        out = self.record_pieces(pieces, t) if pieces else None
+        if out is not None:
+            return out
+        self.k += n_steps
+        self.p = p_new
+        if escaped:
+            t_end = t + (pieces[-1][0] + pieces[-1][1] if pieces else 0.0)
+            return self.finish("escaped", self.p, t_end, None)
+        if self.stop_when is not None and self.stop_when(
+                self.k * self.dt, (self.p[0], self.p[1]), (vel[0], vel[1])):
+            return self.finish("stopped", self.p, self.k * self.dt, info.surface)
+        return None
+
+    def record_pieces(self, pieces, t_base: float) -> Optional[MotionOutcome]:
+        """Add the pieces of an exact step starting at ``t_base`` to the path and the stop rule.
+
+        Returns the outcome if the stop rule fires within them.
+        """
+        arr = np.array(pieces, dtype=float).reshape(-1, 7)
+        arr[:, 0] += t_base
+        spd = np.hypot(arr[:, 4], arr[:, 5])
+        fired = self.det.feed(arr[:, 0], arr[:, 1], spd)
+        for pc in arr:
+            pt = (float(pc[2]), float(pc[3]))
+            if self.path[-1] != pt:
+                self.path.append(pt)
+        if fired is None:
+            return None
+        j, ts = fired
+        pc = arr[j]
+        pos = (pc[2] + pc[4] * (ts - pc[0]), pc[3] + pc[5] * (ts - pc[0]))
+        return self.finish("stopped", pos, ts, int(pc[6]))
+
+    def bulk_chunk(self) -> Tuple[Optional[MotionOutcome], bool]:
+        """Evaluate up to ``chunk`` steps in bulk from the current contact state.
+
+        Returns ``(outcome or None, whether every step tried was taken)``;
+        ``chunk`` doubles after a whole chunk and halves otherwise.
+        """
+        K = min(self.chunk, self.max_steps - self.k)
+        ts = (self.k + np.arange(K)) * self.dt
+        E = self.hist.values(ts)
+        V0 = np.column_stack([np.cos(self.theta + E), np.sin(self.theta + E)])
+        n_ok, out = self.bulk_in_state(V0)
+        if out is not None:
+            return out, False
+        if n_ok == K:
+            self.chunk = min(2 * self.chunk, _CHUNK_MAX)
+            return None, True
+        self.chunk = max(_CHUNK_MIN, self.chunk // 2)
+        return None, False
+
+    def bulk_in_state(self, V0: np.ndarray) -> Tuple[int, Optional[MotionOutcome]]:
+        """Take the leading steps of ``V0`` that keep the current contact state.
+
+        Free flight, one wall's interior, or a vertex with one sector where
+        the robot sticks; elsewhere (and at the first step that would change
+        the state) none.  Returns ``(steps taken, outcome or None)``.
+        """
+        world, p, dt, s = self.world, self.p, self.dt, self.speed
+        loc = world._locate(p)
+        if loc.kind == _LOC_FREE:
+            n_ok, P = world._free_chunk(p, V0, dt, s)
+            if n_ok:
+                return n_ok, self.accept_batch(n_ok, P, V0 * s, np.full(n_ok, -1))
+            return 0, None
+        if loc.kind == _LOC_EDGE and len(loc.active) == 1:
+            n_ok, P, vel = world._edge_chunk(loc.wall, loc.u, V0, dt, s)
+            if n_ok:
+                return n_ok, self.accept_batch(n_ok, P, vel, np.full(n_ok, loc.wall))
+            return 0, None
+        if loc.kind == _LOC_VERTEX:
+            vtx = world.vertices[loc.vertex]
+            if len(vtx.sectors) == 1:
+                n_ok, surf = world._vertex_chunk(vtx, vtx.sectors[0], V0, s)
+                if n_ok:
+                    P = np.repeat(vtx.point[None, :], n_ok + 1, axis=0)
+                    return n_ok, self.accept_batch(n_ok, P, np.zeros((n_ok, 2)), surf)
+        return 0, None
+
+    def accept_batch(self, n_ok: int, P, vel, surf) -> Optional[MotionOutcome]:
+        """Accept ``n_ok`` bulk steps (positions ``P``, velocities ``vel``, surfaces ``surf``).
+
+        Stops at the first step where the stop rule or ``stop_when`` fires,
+        whichever comes first.
+        """
+        k, dt = self.k, self.dt
+        t0 = (k + np.arange(n_ok)) * dt
+        spd = np.hypot(vel[:n_ok, 0], vel[:n_ok, 1])
+        fired = self.det.feed(t0, np.full(n_ok, dt), spd)
+        limit = n_ok if fired is None else fired[0] + 1
+        pred = None
+        if self.stop_when is not None:
+            for j in range(limit):
+                if self.stop_when((k + j + 1) * dt, (P[j + 1, 0], P[j + 1, 1]), (vel[j, 0], vel[j, 1])):
+                    pred = j
+                    break
+        if pred is not None and (fired is None or pred < fired[0] or (k + pred + 1) * dt <= fired[1]):
+            self._record_stride(P, pred + 1)
+            return self.finish("stopped", P[pred + 1], (k + pred + 1) * dt, surf[pred])
+        if fired is not None:
+            j, ts = fired
+            self._record_stride(P, j + 1)
+            return self.finish("stopped", P[j] + vel[j] * (ts - t0[j]), ts, surf[j])
+        self._record_stride(P, n_ok)
+        self.p = P[n_ok].copy()
+        self.k += n_ok
+        return None
+
+    def _record_stride(self, P, stop: int) -> None:
+        """Record every :data:`PATH_STRIDE`-th of the positions ``P[1:stop]``."""
+        self.path.extend((float(x), float(y)) for x, y in P[PATH_STRIDE:stop:PATH_STRIDE])
 
 
 def simulate_motion(space, start, theta: float, eps_v: float, history: Callable, *,
@@ -1205,143 +1488,15 @@ def simulate_motion(space, start, theta: float, eps_v: float, history: Callable,
         # The stop rule needs settle_time after the part comes to rest, however
         # fast it got there (a fast robot on a small part is not a timeout).
         max_time = _default_max_time(world, speed) + 2 * settle_time
-    p = np.array([float(start[0]), float(start[1])])
-    if not np.all(np.isfinite(p)):
-        raise ValueError("start must be finite")
-    region = getattr(world.space, "region", None)
-    if region is not None:
-        if shapely.distance(region, shapely.points(p[0], p[1])) > 1e-6:
-            raise ValueError(f"start {tuple(p)} is not in free space")
-    hist = _HistoryEval(history, eps_v)
-    theta = float(theta)
-    det = _StopDetector(stop_speed_fraction * speed, settle_time)
-    max_steps = max(0, int(math.ceil(max_time / dt - 1e-9)))
-    path: List[Point] = [(p[0], p[1])]
-    k = 0
-    chunk = _CHUNK_MIN
-
-    def finish(status, pos, t, surf):
-        pos = (float(pos[0]), float(pos[1]))
-        if path[-1] != pos:
-            path.append(pos)
-        return MotionOutcome(status, pos, float(t), path, None if surf is None or surf < 0 else int(surf))
-
-    def direction(e):
-        return (math.cos(theta + e), math.sin(theta + e))
-
-    def run_pieces(pieces, t_base):
-        arr = np.array(pieces, dtype=float).reshape(-1, 7)
-        arr[:, 0] += t_base
-        spd = np.hypot(arr[:, 4], arr[:, 5])
-        fired = det.feed(arr[:, 0], arr[:, 1], spd)
-        for pc in arr:
-            pt = (float(pc[2]), float(pc[3]))
-            if path[-1] != pt:
-                path.append(pt)
-        if fired is None:
-            return None
-        j, ts = fired
-        pc = arr[j]
-        pos = (pc[2] + pc[4] * (ts - pc[0]), pc[3] + pc[5] * (ts - pc[0]))
-        return finish("stopped", pos, ts, int(pc[6]))
-
-    def exact_step(n_steps):
-        nonlocal p, k
-        t = k * dt
-        v0 = direction(hist.value(t))
-        p_new, vel, info, pieces, escaped = world._advance(p, v0, n_steps * dt, speed)
-        out = run_pieces(pieces, t) if pieces else None
-        if out is not None:
-            return out
-        k += n_steps
-        p = p_new
-        if escaped:
-            t_end = t + (pieces[-1][0] + pieces[-1][1] if pieces else 0.0)
-            return finish("escaped", p, t_end, None)
-        if stop_when is not None and stop_when(k * dt, (p[0], p[1]), (vel[0], vel[1])):
-            return finish("stopped", p, k * dt, info.surface)
-        return None
-
-    def run_batch(n_ok, P, vel, surf):
-        """Accept ``n_ok`` bulk steps (positions P, velocities vel)."""
-        nonlocal p, k
-        t0 = (k + np.arange(n_ok)) * dt
-        spd = np.hypot(vel[:n_ok, 0], vel[:n_ok, 1])
-        fired = det.feed(t0, np.full(n_ok, dt), spd)
-        limit = n_ok if fired is None else fired[0] + 1
-        pred = None
-        if stop_when is not None:
-            for j in range(limit):
-                if stop_when((k + j + 1) * dt, (P[j + 1, 0], P[j + 1, 1]),
-                             (vel[j, 0], vel[j, 1])):
-                    pred = j
-                    break
-        if pred is not None and (fired is None or pred < fired[0]
-                                 or (k + pred + 1) * dt <= fired[1]):
-            path.extend((float(x), float(y)) for x, y in P[PATH_STRIDE:pred + 1:PATH_STRIDE])
-            return finish("stopped", P[pred + 1], (k + pred + 1) * dt, surf[pred])
-        if fired is not None:
-            j, ts = fired
-            path.extend((float(x), float(y)) for x, y in P[PATH_STRIDE:j + 1:PATH_STRIDE])
-            pos = P[j] + vel[j] * (ts - t0[j])
-            return finish("stopped", pos, ts, surf[j])
-        path.extend((float(x), float(y)) for x, y in P[PATH_STRIDE:n_ok:PATH_STRIDE])
-        p = P[n_ok].copy()
-        k += n_ok
-        return None
-
-    if world._locate(p).kind == _LOC_ESCAPED:
-        return finish("escaped", p, 0.0, None)
-
-    while k < max_steps:
-        out = None
-        if vectorize and stop_when is None:
-            t = k * dt
-            horizon = hist.constant_until(t)
-            n = int(math.floor((horizon - t) / dt + 1e-9)) if math.isfinite(horizon) else max_steps
-            n = min(n, max_steps - k)
-            if n >= _BIG_STEP_MIN:
-                out = exact_step(n)
-                if out is not None:
-                    return out
-                continue
-        if vectorize:
-            K = min(chunk, max_steps - k)
-            ts = (k + np.arange(K)) * dt
-            E = hist.values(ts)
-            V0 = np.column_stack([np.cos(theta + E), np.sin(theta + E)])
-            loc = world._locate(p)
-            n_ok = 0
-            if loc.kind == _LOC_FREE:
-                n_ok, P = world._free_chunk(p, V0, dt, speed)
-                if n_ok:
-                    out = run_batch(n_ok, P, V0 * speed, np.full(n_ok, -1))
-            elif loc.kind == _LOC_EDGE and len(loc.active) == 1:
-                n_ok, P, vel = world._edge_chunk(loc.wall, loc.u, V0, dt, speed)
-                if n_ok:
-                    out = run_batch(n_ok, P, vel, np.full(n_ok, loc.wall))
-            elif loc.kind == _LOC_VERTEX:
-                vtx = world.vertices[loc.vertex]
-                if len(vtx.sectors) == 1:
-                    n_ok, surf = world._vertex_chunk(vtx, vtx.sectors[0], V0, speed)
-                    if n_ok:
-                        P = np.repeat(vtx.point[None, :], n_ok + 1, axis=0)
-                        out = run_batch(n_ok, P, np.zeros((n_ok, 2)), surf)
-            if out is not None:
-                return out
-            if n_ok == K:
-                chunk = min(2 * chunk, _CHUNK_MAX)
-                continue
-            chunk = max(_CHUNK_MIN, chunk // 2)
-            if k >= max_steps:
-                break
-        out = exact_step(1)
-        if out is not None:
-            return out
-    return finish("timeout", p, max_steps * dt, None)
+    p = _start_point(world, start)
+    motion = _Motion(world=world, hist=_HistoryEval(history, eps_v), theta=float(theta), speed=speed, dt=dt,
+                     max_steps=max(0, int(math.ceil(max_time / dt - STEP_ROUNDING))),
+                     det=_StopDetector(stop_speed_fraction * speed, settle_time), stop_when=stop_when,
+                     p=p, path=[(p[0], p[1])])
+    return motion.run(vectorize)
 
 
-def in_goal(outcome: MotionOutcome, goal_polygon, tol: float = 1e-9) -> bool:
+def in_goal(outcome: MotionOutcome, goal_polygon, tol: float = IN_GOAL_TOL) -> bool:
     """Did the motion stop within ``tol`` of the goal?
 
     Parameters
@@ -1349,6 +1504,8 @@ def in_goal(outcome: MotionOutcome, goal_polygon, tol: float = 1e-9) -> bool:
     outcome : MotionOutcome
     goal_polygon : shapely geometry or sequence of (x, y)
     tol : float
+        Distance (frame units) from the goal within which a stop counts as
+        in it; default :data:`IN_GOAL_TOL`.
 
     Examples
     --------

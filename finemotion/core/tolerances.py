@@ -57,3 +57,40 @@ SIMULATOR_ANGLE_TOL = 1e-9
 GOAL_TOL = 1e-6
 REPLAY_OBS_SHRINK = 1.0 - 1e-9
 REPLAY_START_TOL = 1e-9
+
+# ---------------------------------------------------------------------------
+# The simulator's step and time tolerances and the replayer's bounds
+# (finemotion/core/simulate.py, finemotion/core/replay.py).  Each is the
+# default of a ``tol=`` keyword of the function that applies it.
+# ---------------------------------------------------------------------------
+
+#: frame units.  A simulated motion may start this far from F: a start drawn
+#: from start ∩ F, or the stop point of the previous motion, may lie a
+#: rounding outside the shapely polygon of F (``simulate.simulate_motion``).
+SIM_START_TOL = 1e-6
+#: integration steps.  A time is turned into a whole number of steps after
+#: moving it this fraction of a step toward that number, so that a timeout
+#: or a constant interval that is a whole number of steps up to rounding
+#: gives exactly that number (no extra step, none lost).
+SIM_STEP_ROUNDING = 1e-9
+#: time units (frame units / nominal speed).  The stop rule fires once the
+#: speed has stayed below its threshold for the settle time less this: the
+#: pieces that make up the settle time sum to it only up to rounding.
+SIM_SETTLE_TOL = 1e-12
+#: relative, to the length of the integrated interval.  A contact event that
+#: advances time by no more than this consumes no time; after
+#: ``simulate.MAX_STALLED_EVENTS`` of them in a row the robot is held.
+SIM_STALL_REL = 1e-13
+#: frame units.  ``simulate.in_goal``'s default: a motion that stopped this
+#: close to the goal polygon stopped in it.
+SIM_IN_GOAL_TOL = 1e-9
+#: relative, to ε_v.  A replayed counterexample's constant or switching error
+#: may exceed ε_v by this share of it: a counterexample is proto3 JSON text,
+#: and a value written with fewer digits than it was computed with rounds.
+REPLAY_ERROR_TOL_REL = 1e-12
+#: radians.  A counterexample's recorded first error must equal the first
+#: value of its history to within this (the same rounding of JSON text).
+REPLAY_ERROR_TOL = 1e-12
+#: radians.  Two commands this close are the same command when the search
+#: orders its branches (the obligation's own command right after the faults).
+REPLAY_DIRECTION_TOL = 1e-12
