@@ -42,7 +42,7 @@ is the whole history for a constant one; the exact history of every motion
 is also written at the end of ``failure`` as ``histories: h1 h2 …`` with
 ``h`` one of ``const(e)``, ``switch(a,b/period)``, ``walk(seed/sigma)``,
 ``bang(seed/dwell)``, so that the execution can be replayed exactly.
-Observations are kept strictly inside the ε_c disc (by a relative 1e-9).
+Observations are kept strictly inside the ε_c disc (shrunk by :data:`OBS_SHRINK`).
 
 Pure: no I/O.  The executor class is passed in (``executor_factory``, e.g.
 ``finemotion.executor.Executor``) so that the core does not import the executor.
@@ -74,6 +74,12 @@ DT = 0.01
 #: may lie this far outside start ∩ F (finemotion/core/tolerances.py).
 OBS_SHRINK = tolerances.REPLAY_OBS_SHRINK
 START_TOL = tolerances.REPLAY_START_TOL
+#: How far a counterexample's errors may exceed ε_v (relative) or differ
+#: from their histories' first values (radians); two commands closer than
+#: DIRECTION_TOL (radians) are one (finemotion/core/tolerances.py).
+ERROR_TOL_REL = tolerances.REPLAY_ERROR_TOL_REL
+ERROR_TOL = tolerances.REPLAY_ERROR_TOL
+DIRECTION_TOL = tolerances.REPLAY_DIRECTION_TOL
 #: Directions on the ε_c circle tried at every decision.
 CIRCLE_DIRECTIONS = 8
 #: Most points kept in a counterexample's path.
@@ -241,8 +247,9 @@ class _Context:
     def in_goal(self, p: Vec) -> bool:
         return bool(self.goal.covers(ShPoint(p)))
 
-    def is_start(self, p: Vec) -> bool:
-        return bool(self.start_region.distance(ShPoint(p)) <= START_TOL)
+    def is_start(self, p: Vec, *, tol: float = START_TOL) -> bool:
+        """Is ``p`` within ``tol`` (frame units) of start ∩ F?"""
+        return bool(self.start_region.distance(ShPoint(p)) <= tol)
 
     # -- observation candidates ---------------------------------------------------
 
@@ -395,19 +402,9 @@ def replay_counterexample(task: Task, strategy: dict, cex: dict, executor_factor
     if not ctx.is_start(start):
         return False
     errors = [float(e) for e in cex.get("errorHistory", [])]
-    m = re.search(r"histories:((?: \S+)*)\s*$", cex.get("failure", ""))
-    if m and m.group(1).strip():
-        specs = [parse_spec(s) for s in m.group(1).split()]
-    else:
-        specs = [("const", e) for e in errors]
-    if len(errors) not in (0, len(specs)):
+    specs = _histories_of(cex, errors)
+    if not _legitimate_histories(specs, errors, task.eps_v):
         return False
-    eps_v = abs(float(task.eps_v))
-    for s, e in zip(specs, errors or [None] * len(specs)):
-        if s[0] in ("const", "switch") and any(abs(v) > eps_v * (1 + 1e-12) for v in s[1:3 if s[0] == "switch" else 2]):
-            return False
-        if e is not None and abs(first_value(s, eps_v) - e) > 1e-12:
-            return False
     observations = [(float(o.get("x", 0.0)), float(o.get("y", 0.0))) for o in cex.get("observations", [])]
     reason, path, used = _run(ctx, start, observations, specs)
     if reason in (None, "incomplete"):
@@ -417,6 +414,32 @@ def replay_counterexample(task: Task, strategy: dict, cex: dict, executor_factor
     if positions is None:
         return False
     return all(math.hypot(o[0] - q[0], o[1] - q[1]) <= task.eps_c for o, q in zip(used, positions))
+
+
+def _histories_of(cex: dict, errors: Sequence[float]) -> List[Spec]:
+    """The history of every motion: from ``failure``'s ``histories:`` list, else constant ``errors``."""
+    m = re.search(r"histories:((?: \S+)*)\s*$", cex.get("failure", ""))
+    if m and m.group(1).strip():
+        return [parse_spec(s) for s in m.group(1).split()]
+    return [("const", e) for e in errors]
+
+
+def _legitimate_histories(specs: Sequence[Spec], errors: Sequence[float], eps_v: float, *,
+                          tol: float = ERROR_TOL, tol_rel: float = ERROR_TOL_REL) -> bool:
+    """Do the histories stay within ±ε_v (``tol_rel`` relative) and start at ``errors`` (``tol`` radians)?
+
+    ``errors`` is empty or has one error per history.
+    """
+    if len(errors) not in (0, len(specs)):
+        return False
+    eps_v = abs(float(eps_v))
+    for s, e in zip(specs, errors or [None] * len(specs)):
+        if s[0] in ("const", "switch") and any(abs(v) > eps_v * (1 + tol_rel)
+                                               for v in s[1:3 if s[0] == "switch" else 2]):
+            return False
+        if e is not None and abs(first_value(s, eps_v) - e) > tol:
+            return False
+    return True
 
 
 def _decision_positions(ctx: _Context, start: Vec, used: Sequence[Vec], specs: Sequence[Spec]):
@@ -484,6 +507,14 @@ def _vec(p) -> Optional[Vec]:
 
 def _search(ctx: _Context, kind, level: int, region: int, point: Optional[Vec], hint: Optional[Vec],
             rng: np.random.Generator, budget: int) -> Optional[dict]:
+    """One replay call's search: its target, its starts, then the staged executions."""
+    target_li, target_theta = _target(ctx, level, region)
+    primary, others = _search_starts(ctx, point, target_li, region, rng)
+    return _Search(ctx, rng, budget, target_li, target_theta, hint).run(primary, others)
+
+
+def _target(ctx: _Context, level: int, region: int) -> Tuple[Optional[int], Optional[float]]:
+    """The level index of the obligation's level and its region's command (None: none or done)."""
     levels = ctx.levels
     numbers = [int(lv.get("level", len(levels) - i)) for i, lv in enumerate(levels)]
     target_li = numbers.index(level) if level in numbers else None
@@ -492,44 +523,100 @@ def _search(ctx: _Context, kind, level: int, region: int, point: Optional[Vec], 
         pol = levels[target_li]["policy"][region]
         if not pol.get("done"):
             target_theta = float(pol.get("direction", 0.0))
+    return target_li, target_theta
 
-    # Starts: the given point (or the nearest start point), then random ones.
+
+def _search_starts(ctx: _Context, point: Optional[Vec], target_li: Optional[int], region: int,
+                   rng: np.random.Generator) -> Tuple[List[Vec], List[Vec]]:
+    """The starts of a search: ``(primary, others)``.
+
+    ``primary`` is the given point, or the start point nearest to it.
+    ``others`` are random starts: the obligation's own top-level cells
+    first (the states its motion is claimed for), then the whole start
+    region.  They are needed when the point is no start point or the
+    obligation lies below the top level (it concerns reachable states);
+    otherwise they only run once the given point is exhausted.
+    """
     primary: List[Vec] = []
-    point_is_start = point is not None and ctx.is_start(point)
-    if point_is_start:
-        primary.append(point)
-    elif point is not None:
-        near = nearest_points(ctx.start_region, ShPoint(point))[0]
-        primary.append((float(near.x), float(near.y)))
-    # Random starts: the obligation's own top-level cells first (the states
-    # its motion is claimed for), then the whole start region.  They are
-    # needed when the point is no start point or the obligation lies below
-    # the top level (it concerns reachable states); otherwise they only run
-    # once the given point is exhausted.
+    if point is not None:
+        if ctx.is_start(point):
+            primary.append(point)
+        else:
+            near = nearest_points(ctx.start_region, ShPoint(point))[0]
+            primary.append((float(near.x), float(near.y)))
     others: List[Vec] = []
     own = _own_start_area(ctx, target_li, region)
     if own is not None and not own.is_empty and own.area > 0:
         others.extend(sample_starts(own, 12, rng))
     others.extend(sample_starts(ctx.start_region, 24, rng))
-    hint_li = target_li if hint is not None else None
+    return primary, others
 
-    found: List[dict] = []
 
-    def on_failure(start, obs, specs, reason, path):
-        # Confirm by an independent re-run (fresh simulator caches); its
-        # motions count against the budget too.
-        if ctx.sims + len(specs) > budget:
-            raise _Exhausted()
-        ctx.sims += len(specs)
-        cex = _counterexample(ctx, start, obs, specs, reason, path)
-        if replay_counterexample(ctx.task, ctx.strategy, cex, ctx.factory, space=ctx.space):
-            found.append(cex)
-            return True
+class _Search:
+    """The executions one search tries, depth first over decisions and histories.
+
+    Maintains: ``found`` holds only counterexamples confirmed by an
+    independent re-run (:func:`replay_counterexample`); ``ctx.sims`` counts
+    this call's motion simulations, confirmations included, and never
+    exceeds ``budget`` (:class:`_Exhausted` ends the start being explored).
+    """
+
+    def __init__(self, ctx: _Context, rng: np.random.Generator, budget: int, target_li: Optional[int],
+                 target_theta: Optional[float], hint: Optional[Vec]):
+        self.ctx = ctx
+        self.rng = rng
+        self.budget = budget
+        self.target_li = target_li
+        self.target_theta = target_theta
+        self.hint = hint
+        # The hint observes a state at the obligation's level.
+        self.hint_li = target_li if hint is not None else None
+        self.found: List[dict] = []
+
+    def run(self, primary: List[Vec], others: List[Vec]) -> Optional[dict]:
+        """Stages 0 (constant histories) and 1 (with switching) from the given
+        point, stage 0 from the random starts, then random executions until
+        the budget is spent; returns the first confirmed counterexample."""
+        ctx = self.ctx
+        # A confirmation re-run needs up to max_motions motions: keep them in reserve.
+        room = max(0, self.budget - ctx.max_motions)
+        plan = [(primary, 0, room), (primary, 1, int(0.5 * room)),
+                (others, 0, int(0.85 * room)), (others[:6], 1, int(0.9 * room))]
+        for starts, stage, cap in plan:
+            if starts and ctx.sims < cap and self.attempt(starts, stage, cap):
+                return self.found[0]
+        pool = primary + others
+        tries = 0
+        while pool and ctx.sims < room and tries < 4 * self.budget:
+            tries += 1
+            s = pool[int(self.rng.integers(len(pool)))]
+            if self.attempt([s], 2, room):
+                return self.found[0]
+        return None
+
+    def attempt(self, starts: Sequence[Vec], stage: int, cap: int) -> bool:
+        """Explore from each start in turn, simulating while ``ctx.sims < cap``."""
+        for s in starts:
+            try:
+                if self.explore(s, [], [], s, [s], stage, cap):
+                    return True
+            except _Exhausted:
+                return False
         return False
 
-    def explore(start, obs, specs, p, path, stage, cap):
-        li = len(specs)  # the executor's level index at this decision
-        hint_here = hint if (hint_li is not None and li == hint_li) else None
+    def explore(self, start: Vec, obs: List[Vec], specs: List[Spec], p: Vec, path: List[Vec],
+                stage: int, cap: int) -> bool:
+        """Try every distinct decision at true position ``p`` after ``obs`` and ``specs``."""
+        for o, dec in self.branches(obs, p, len(specs)):
+            if self.follow(start, obs + [o], specs, p, path, dec, stage, cap):
+                return True
+        return False
+
+    def branches(self, obs: List[Vec], p: Vec, li: int) -> List[Tuple[Vec, _Decision]]:
+        """One observation per distinct decision at ``p`` (level index ``li``): failing decisions
+        first, then the obligation's own command."""
+        ctx = self.ctx
+        hint_here = self.hint if (self.hint_li is not None and li == self.hint_li) else None
         branches = []
         seen = set()
         classes = set()
@@ -543,67 +630,62 @@ def _search(ctx: _Context, kind, level: int, region: int, point: Optional[Vec], 
                 continue
             seen.add(dec.key)
             branches.append((o, dec))
-        # Failing decisions first, then the obligation's own command.
-        branches.sort(key=lambda b: (b[1].kind == "command",
-                                     not (target_li == li and b[1].kind == "command"
-                                          and target_theta is not None and abs(b[1].theta - target_theta) < 1e-12)))
-        for o, dec in branches:
-            o_seq = obs + [o]
-            if dec.kind == "fault":
-                if on_failure(start, o_seq, specs, f"executor fault after {li} motion(s): {dec.reason}", path):
+        branches.sort(key=lambda b: (b[1].kind == "command", not self.is_target(b[1], li)))
+        return branches
+
+    def is_target(self, dec: _Decision, li: int, *, tol: float = DIRECTION_TOL) -> bool:
+        """Is ``dec`` the obligation's own command (to within ``tol`` radians)?"""
+        return (self.target_li == li and dec.kind == "command" and self.target_theta is not None
+                and abs(dec.theta - self.target_theta) < tol)
+
+    def follow(self, start: Vec, o_seq: List[Vec], specs: List[Spec], p: Vec, path: List[Vec],
+               dec: _Decision, stage: int, cap: int) -> bool:
+        """Take decision ``dec`` (made after observations ``o_seq``) at ``p``."""
+        li = len(specs)
+        if dec.kind == "fault":
+            return self.confirm(start, o_seq, specs, f"executor fault after {li} motion(s): {dec.reason}", path)
+        if dec.kind == "done":
+            return not self.ctx.in_goal(p) and self.confirm(
+                start, o_seq, specs, f"done outside the goal at {_fmt(p)} after {li} motion(s)", path)
+        if li >= self.ctx.max_motions:
+            return self.confirm(start, o_seq, specs, "too many motions", path)
+        return self.move(start, o_seq, specs, p, path, dec, stage, cap)
+
+    def move(self, start: Vec, o_seq: List[Vec], specs: List[Spec], p: Vec, path: List[Vec],
+             dec: _Decision, stage: int, cap: int) -> bool:
+        """Run the command ``dec`` from ``p`` under each history of the stage's family."""
+        ctx = self.ctx
+        li = len(specs)
+        fam = history_family(ctx.task.eps_v, self.rng, stage)
+        if stage >= 2:
+            fam = [fam[int(self.rng.integers(len(fam)))]]
+        for spec in fam:
+            out = ctx.motion(p, dec, spec, cap)
+            q = (float(out.position[0]), float(out.position[1]))
+            new_path = path + [(float(x), float(y)) for x, y in out.path[1:]]
+            if out.status != "stopped":
+                if self.confirm(start, o_seq, specs + [spec], f"motion {li + 1} {out.status} at {_fmt(q)}",
+                                new_path):
                     return True
                 continue
-            if dec.kind == "done":
-                if not ctx.in_goal(p) and on_failure(
-                        start, o_seq, specs, f"done outside the goal at {_fmt(p)} after {li} motion(s)", path):
-                    return True
-                continue
-            if li >= ctx.max_motions:
-                if on_failure(start, o_seq, specs, "too many motions", path):
-                    return True
-                continue
-            fam = history_family(ctx.task.eps_v, rng, stage)
-            if stage >= 2:
-                fam = [fam[int(rng.integers(len(fam)))]]
-            for spec in fam:
-                out = ctx.motion(p, dec, spec, cap)
-                q = (float(out.position[0]), float(out.position[1]))
-                new_path = path + [(float(x), float(y)) for x, y in out.path[1:]]
-                if out.status != "stopped":
-                    if on_failure(start, o_seq, specs + [spec], f"motion {li + 1} {out.status} at {_fmt(q)}",
-                                  new_path):
-                        return True
-                    continue
-                if explore(start, o_seq, specs + [spec], q, new_path, stage, cap):
-                    return True
+            if self.explore(start, o_seq, specs + [spec], q, new_path, stage, cap):
+                return True
         return False
 
-    def attempt(starts, stage, cap):
-        for s in starts:
-            try:
-                if explore(s, [], [], s, [s], stage, cap):
-                    return True
-            except _Exhausted:
-                return False
-        return False
+    def confirm(self, start: Vec, obs: List[Vec], specs: List[Spec], reason: str, path: List[Vec]) -> bool:
+        """Keep the failure found if an independent re-run (fresh simulator caches) confirms it.
 
-    # Stage 0 (constant histories) and 1 (with switching) from the given point;
-    # stage 0 from the random starts; then random executions until the budget is spent.
-    # A confirmation re-run needs up to max_motions motions: keep them in reserve.
-    room = max(0, budget - ctx.max_motions)
-    plan = [(primary, 0, room), (primary, 1, int(0.5 * room)),
-            (others, 0, int(0.85 * room)), (others[:6], 1, int(0.9 * room))]
-    for starts, stage, cap in plan:
-        if starts and ctx.sims < cap and attempt(starts, stage, cap):
-            return found[0]
-    pool = primary + others
-    tries = 0
-    while pool and ctx.sims < room and tries < 4 * budget:
-        tries += 1
-        s = pool[int(rng.integers(len(pool)))]
-        if attempt([s], 2, room):
-            return found[0]
-    return None
+        The re-run's motions count against the budget too.
+        """
+        ctx = self.ctx
+        if ctx.sims + len(specs) > self.budget:
+            raise _Exhausted()
+        ctx.sims += len(specs)
+        cex = _counterexample(ctx, start, obs, specs, reason, path)
+        if replay_counterexample(ctx.task, ctx.strategy, cex, ctx.factory, space=ctx.space):
+            self.found.append(cex)
+            return True
+        return False
 
 
 def _own_start_area(ctx: _Context, li: Optional[int], region: int):
