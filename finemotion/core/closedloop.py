@@ -122,78 +122,22 @@ def simulate_strategy(task: Task, strategy: dict, executor_factory: Callable, ru
     t_wall = time.monotonic()
     rng = np.random.default_rng(seed)
     space = space or build_free_space(task)
-    world = DamperWorld(space)
+    speed = float(strategy.get("assumptions", {}).get("nominalSpeed", 1.0)) or 1.0
+    loop = _Loop(task, strategy, executor_factory, DamperWorld(space), speed,
+                 len(strategy.get("levels", [])) + 1, dt, rng)
     goal = Polygon(task.goal).buffer(GOAL_TOL)
-    start_region = Polygon(task.start).intersection(space.region)
-    starts = sample_starts(start_region, runs, rng)
-    assumptions = strategy.get("assumptions", {})
-    speed = float(assumptions.get("nominalSpeed", 1.0)) or 1.0
-    max_motions = len(strategy.get("levels", [])) + 1
+    starts = sample_starts(Polygon(task.start).intersection(space.region), runs, rng)
     successes, motions_total, time_total = 0, 0, 0.0
     failures: List[RunFailure] = []
-    for run, s in enumerate(starts):
-        ex = executor_factory(strategy, nominal_speed=speed)
-        p = np.array(s, dtype=float)
-        positions = [tuple(p)]
-        hist_names = []
-        reason = ""
-        t_run = 0.0
-        n_mot = 0
-        stepwise = rng.random() < STEPWISE_SHARE
-        try:
-            d = ex.start(tuple(p + _noise(rng, task.eps_c)))
-        except Exception as err:  # a fault of the strategy at the start
-            d, reason = None, f"fault at start: {err}"
-        decision_kind = "command" if d is not None else ("done" if not reason else "fault")
-        while decision_kind == "command":
-            if n_mot >= max_motions:
-                reason = "too many motions"
-                break
-            n_mot += 1
-            name, hist = _pick_history(task.eps_v, rng)
-            hist_names.append(name)
-            theta = math.atan2(d[1], d[0])
-            pred = _predicate(ex)
-            seen = {}
-            stop_when = None
-            if stepwise:
-                def stop_when(t, pos, vel, _seen=seen):
-                    dec = ex.step(tuple(np.asarray(pos) + _noise(rng, task.eps_c)), vel, dt)
-                    if dec.kind != "continue":
-                        _seen["decision"] = dec
-                        return True
-                    return False
-            out = simulate_motion(world, tuple(p), theta, task.eps_v, hist, speed=speed, dt=dt,
-                                  stop_speed_fraction=pred[0], settle_time=pred[1],
-                                  stop_when=stop_when)
-            t_run += out.time
-            p = np.array(out.position)
-            positions.append(tuple(p))
-            if out.status != "stopped":
-                reason = f"motion {n_mot} {out.status}"
-                break
-            dec = seen.get("decision")
-            guard = 0
-            while dec is None or dec.kind == "continue":
-                dec = ex.step(tuple(p + _noise(rng, task.eps_c)), (0.0, 0.0), dt)
-                guard += 1
-                if guard > 10_000:
-                    break
-            decision_kind = dec.kind
-            d = dec.direction
-            if dec.kind == "fault":
-                reason = f"executor fault after motion {n_mot}: {dec.reason}"
-        if not reason and decision_kind == "done":
-            if goal.covers(ShPoint(p)):
-                successes += 1
-                motions_total += n_mot
-                time_total += t_run
-                continue
-            reason = f"done outside the goal at {tuple(np.round(p, 6))}"
+    for s in starts:
+        run = _execute(loop, s)
+        reason = _failure_reason(run, goal)
         if not reason:
-            reason = f"ended with {decision_kind}"
-        if len(failures) < keep_failures:
-            failures.append(RunFailure(tuple(s), reason, ",".join(hist_names), positions))
+            successes += 1
+            motions_total += run.motions
+            time_total += run.time
+        elif len(failures) < keep_failures:
+            failures.append(RunFailure(tuple(s), reason, ",".join(run.histories), run.positions))
         else:
             failures.append(RunFailure(tuple(s), reason, "", []))
     return SimulationReport(runs=len(starts), successes=successes,
@@ -202,7 +146,111 @@ def simulate_strategy(task: Task, strategy: dict, executor_factory: Callable, ru
                             wall_time=time.monotonic() - t_wall, failures=failures)
 
 
-_HISTORY_CACHE = {}
+@dataclass
+class _Loop:
+    """What every run of one :func:`simulate_strategy` shares (``rng`` is drawn from in run order)."""
+
+    task: Task
+    strategy: dict
+    factory: Callable
+    world: DamperWorld
+    speed: float
+    max_motions: int
+    dt: float
+    rng: np.random.Generator
+
+
+@dataclass
+class _Run:
+    """One closed-loop execution (:func:`_execute`).
+
+    Maintains: ``p`` is the robot's true position; ``positions`` holds the
+    start and then the end of every motion (``positions[-1] == tuple(p)``);
+    ``histories`` names one error history per motion (``motions`` of them);
+    ``time`` is the motions' total time; ``decision`` is the executor's
+    latest decision kind; ``reason`` stays empty until the run fails.
+    """
+
+    p: np.ndarray
+    positions: List[tuple] = field(default_factory=list)
+    histories: List[str] = field(default_factory=list)
+    motions: int = 0
+    time: float = 0.0
+    decision: str = ""
+    reason: str = ""
+
+
+def _execute(loop: _Loop, start) -> _Run:
+    """Run the executor from ``start`` until it is done, faults, or a motion fails."""
+    rng, eps_c = loop.rng, loop.task.eps_c
+    ex = loop.factory(loop.strategy, nominal_speed=loop.speed)
+    run = _Run(np.array(start, dtype=float))
+    run.positions.append(tuple(run.p))
+    stepwise = rng.random() < STEPWISE_SHARE
+    d = None
+    try:
+        d = ex.start(tuple(run.p + _noise(rng, eps_c)))
+    except Exception as err:  # a fault of the strategy at the start
+        run.reason = f"fault at start: {err}"
+    run.decision = "command" if d is not None else ("done" if not run.reason else "fault")
+    while run.decision == "command" and not run.reason:
+        if run.motions >= loop.max_motions:
+            run.reason = "too many motions"
+            break
+        d = _motion(loop, run, ex, d, stepwise)
+    return run
+
+
+def _motion(loop: _Loop, run: _Run, ex, d, stepwise: bool):
+    """One commanded motion along ``d`` and the executor's decision after it; returns its next direction.
+
+    ``stepwise``: the executor sees every integration step and its decision
+    may end the motion; otherwise the simulator's stop rule ends it and the
+    executor then observes the settled robot.
+    """
+    rng, eps_c, dt = loop.rng, loop.task.eps_c, loop.dt
+    run.motions += 1
+    name, hist = _pick_history(loop.task.eps_v, rng)
+    run.histories.append(name)
+    pred = _predicate(ex)
+    seen: dict = {}
+    stop_when = None
+    if stepwise:
+        def stop_when(t, pos, vel):
+            dec = ex.step(tuple(np.asarray(pos) + _noise(rng, eps_c)), vel, dt)
+            if dec.kind != "continue":
+                seen["decision"] = dec
+                return True
+            return False
+    out = simulate_motion(loop.world, tuple(run.p), math.atan2(d[1], d[0]), loop.task.eps_v, hist,
+                          speed=loop.speed, dt=dt, stop_speed_fraction=pred[0], settle_time=pred[1],
+                          stop_when=stop_when)
+    run.time += out.time
+    run.p = np.array(out.position)
+    run.positions.append(tuple(run.p))
+    if out.status != "stopped":
+        run.reason = f"motion {run.motions} {out.status}"
+        return d
+    dec = seen.get("decision")
+    guard = 0
+    while dec is None or dec.kind == "continue":
+        dec = ex.step(tuple(run.p + _noise(rng, eps_c)), (0.0, 0.0), dt)
+        guard += 1
+        if guard > 10_000:
+            break
+    run.decision = dec.kind
+    if dec.kind == "fault":
+        run.reason = f"executor fault after motion {run.motions}: {dec.reason}"
+    return dec.direction
+
+
+def _failure_reason(run: _Run, goal) -> str:
+    """Why the run failed; empty for a success (``done`` in the goal)."""
+    if not run.reason and run.decision == "done":
+        if goal.covers(ShPoint(run.p)):
+            return ""
+        return f"done outside the goal at {tuple(np.round(run.p, 6))}"
+    return run.reason or f"ended with {run.decision}"
 
 
 def _pick_history(eps_v: float, rng: np.random.Generator):
