@@ -558,7 +558,9 @@ class _Search:
     Maintains: ``found`` holds only counterexamples confirmed by an
     independent re-run (:func:`replay_counterexample`); ``ctx.sims`` counts
     this call's motion simulations, confirmations included, and never
-    exceeds ``budget`` (:class:`_Exhausted` ends the start being explored).
+    exceeds ``budget``: a simulation past a stage's cap, or a confirmation
+    past the budget, raises :class:`_Exhausted`, which ends that stage's
+    attempt.
     """
 
     def __init__(self, ctx: _Context, rng: np.random.Generator, budget: int, target_li: Optional[int],
