@@ -29,9 +29,9 @@ from shapely.geometry import LineString, Point as ShPoint, Polygon, box
 from shapely.ops import unary_union
 
 from .task import Point, Task
-# F's snapping grid and the edge-classification distance (frame units;
-# finemotion/core/tolerances.py says why).
-from .tolerances import GEOM_TOL, SNAP_GRID
+# F's snapping grid, the edge-classification distance (frame units) and the
+# convexity test's slack (finemotion/core/tolerances.py says why).
+from .tolerances import CONVEX_AREA_TOL_REL, GEOM_TOL, SNAP_GRID
 
 
 @dataclass(frozen=True)
@@ -101,10 +101,11 @@ class FreeSpace:
 # Construction
 # ---------------------------------------------------------------------------
 
-def convex_pieces(ring: Sequence[Point]) -> List[np.ndarray]:
+def convex_pieces(ring: Sequence[Point], *, tol: float = CONVEX_AREA_TOL_REL) -> List[np.ndarray]:
     """Split a simple polygon into convex pieces.
 
-    Convex input is returned whole; otherwise the constrained Delaunay
+    Convex input (its hull's area exceeds its own by at most ``tol`` ×
+    max(1, hull area)) is returned whole; otherwise the constrained Delaunay
     triangulation is used (every triangle is convex).
 
     Examples
@@ -116,7 +117,7 @@ def convex_pieces(ring: Sequence[Point]) -> List[np.ndarray]:
     """
     poly = Polygon(ring)
     hull = poly.convex_hull
-    if abs(hull.area - poly.area) <= 1e-12 * max(1.0, hull.area):
+    if abs(hull.area - poly.area) <= tol * max(1.0, hull.area):
         return [np.asarray(poly.exterior.coords[:-1], dtype=float)]
     tris = shapely.constrained_delaunay_triangles(poly)
     return [np.asarray(t.exterior.coords[:-1], dtype=float) for t in tris.geoms if t.area > 0]
@@ -174,8 +175,13 @@ def _ring_edges(coords) -> List[Tuple[Point, Point]]:
     return [(pts[i], pts[(i + 1) % len(pts)]) for i in range(len(pts))]
 
 
-def build_free_space(task: Task) -> FreeSpace:
+def build_free_space(task: Task, *, tol: float = GEOM_TOL) -> FreeSpace:
     """Free space F of ``task`` with its C-surfaces (DESIGN §4.1).
+
+    ``tol`` (frame units, × max(1, the workspace's larger side)) is how close
+    a boundary edge of F must lie to a C-obstacle's boundary to be a
+    C-surface of it, and how close a C-obstacle vertex must lie to an edge
+    to split it.
 
     Examples
     --------
@@ -198,7 +204,7 @@ def build_free_space(task: Task) -> FreeSpace:
     region = shapely.simplify(region, 0.0)
     region = shapely.orient_polygons(region, exterior_cw=False)
     scale = max(xmax - xmin, ymax - ymin)
-    tol = GEOM_TOL * max(1.0, scale)
+    near_tol = tol * max(1.0, scale)
     cob_bounds = [c.boundary for c in cobs]
     # What lies behind a boundary edge of F (an obstacle of some friction, or
     # nothing: the open workspace side) can change in the middle of an edge
@@ -213,16 +219,16 @@ def build_free_space(task: Task) -> FreeSpace:
 
     def classify(p: Point, q: Point) -> Optional[float]:
         mid = ShPoint((p[0] + q[0]) / 2, (p[1] + q[1]) / 2)
-        touching = [frictions[i] for i in bound_tree.query(mid, predicate="dwithin", distance=tol)]
+        touching = [frictions[i] for i in bound_tree.query(mid, predicate="dwithin", distance=near_tol)]
         return max(touching) if touching else None
 
     def pieces(a: Point, b: Point) -> List[Tuple[Point, Point, Optional[float]]]:
         d = np.array([b[0] - a[0], b[1] - a[1]])
         L2 = float(d @ d)
-        near = vertex_tree.query(LineString([a, b]), predicate="dwithin", distance=tol)
+        near = vertex_tree.query(LineString([a, b]), predicate="dwithin", distance=near_tol)
         us = sorted({float((cob_vertices[k] - a) @ d) / L2 for k in near})
         cuts = [a] + [(float(a[0] + u * d[0]), float(a[1] + u * d[1])) for u in us
-                      if tol < u * math.sqrt(L2) < math.sqrt(L2) - tol] + [b]
+                      if near_tol < u * math.sqrt(L2) < math.sqrt(L2) - near_tol] + [b]
         out: List[Tuple[Point, Point, Optional[float]]] = []
         for p, q in zip(cuts[:-1], cuts[1:]):
             f = classify(p, q)

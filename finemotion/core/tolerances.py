@@ -44,6 +44,75 @@ REPLAY_OBS_SHRINK           relative   replayed observations stay this much insi
 REPLAY_START_TOL            frame      a replayed start may lie this far outside
                                        start ∩ F (rounding of exact points)
 ==========================  =========  ==========================================
+
+The per-direction complex (:mod:`finemotion.core.projection`), the synthesis
+cells (:mod:`finemotion.core.synthesis`) and F's convex pieces
+(:mod:`finemotion.core.geometry`) take the following ones as their ``tol=``
+keyword parameters.  *Relative* means a fraction of the quantity named.
+
+==========================  =========  ==========================================
+name                        unit       why this value
+==========================  =========  ==========================================
+EDGE_PARAM_TOL              relative   of a boundary edge's length: a cut this
+                                       close to another cut or to the edge's ends
+                                       is that point (3e-11 on a 32-unit edge:
+                                       below the snap grid, above the rounding of
+                                       a + u·(b − a))
+POINT_KEY_DIGITS            frame      decimal digits of :func:`projection.point_key`
+                                       (1e-9, the snap grid): a vertex of F and the
+                                       same point computed again get one key
+RAY_ANGLE_TOL               rad        a ray leaves its source only this far inside
+                                       the free wedge; a ray along an incident edge
+                                       is that edge, which is already a cut
+RAY_MIN_T_REL               relative   of the workspace size: a hit this close to
+                                       the ray's source is the source itself
+RAY_PARALLEL_TOL            frame      |unit ray × edge vector| at most this: the
+                                       ray is parallel to the edge and its hit
+                                       parameters are not computed (it meets the
+                                       edges at that edge's ends)
+PROGRESS_TOL                relative   cosine of a slide's angle to θ: a cycle of
+                                       slides is transient only if each gains more
+                                       than this along θ (rounding of a slide
+                                       square to θ never counts as progress)
+LOCATE_TOL                  frame      10 × GEOM_TOL: a point rounded just off every
+                                       cell, or a rest cell's midpoint, is looked
+                                       up this far; ten times the distance at which
+                                       edges are classified, so a point the complex
+                                       puts on a cell's boundary is always found
+CONVEX_AREA_TOL_REL         relative   of max(1, area): a polygon whose hull is no
+                                       larger than this is convex (a convex ring's
+                                       hull area differs only by rounding)
+INTERVAL_COUNT_SLACK        relative   of the interval length h: a stretch whose
+                                       length is a whole number of h up to rounding
+                                       gets that number of intervals, not one more
+BALL_MARGIN_REL             relative   the planner's sensing ball is this much larger
+                                       than the circumscribed polygon, 10 × the
+                                       checker's 1e-6, so policy regions cover
+                                       every ball the checker tests
+BALL_MARGIN_ABS             frame      and this much on top: at MIN_BALL_RADIUS the
+                                       relative margin is 1e-14, about the doubles'
+                                       resolution at 16-32 units (ulp 3.6e-15 to
+                                       7.1e-15); this keeps it far above
+MIN_BALL_RADIUS             frame      the dilation radius at ε_c = 0: dilated cells
+                                       stay polygons with area (the snap grid)
+OBSERVATION_HAIR            frame      × max(1, radius): an arrangement face is
+                                       consistent with every dilation this close to
+                                       its interior point (a superset: the safe side)
+CRITICAL_ANGLE_DIGITS       rad        decimal digits of critical angles (1e-12):
+                                       equal angles from different C-surfaces merge
+DIRECTION_RESOLUTION        rad        candidate directions closer than this are one,
+                                       and a critical interval narrower than this
+                                       gets no representative of its own
+MARGIN_ANGLE_TOL            rad        a sampled direction exactly ``margin`` away
+                                       (up to the rounding of the angular distance)
+                                       is within the margin
+MIN_CELL_SIZE               frame      floor on the terminal interval length and the
+                                       start piece side when ε_c is tiny (a
+                                       resolution, not a slack): 1/16000 to 1/32000
+                                       of the workspace; the synthesis then bounds
+                                       the counts (MAX_TERMINAL_CELLS, coarsening to
+                                       MAX_START_PIECES)
+==========================  =========  ==========================================
 """
 
 SNAP_GRID = 1e-9
@@ -57,3 +126,21 @@ SIMULATOR_ANGLE_TOL = 1e-9
 GOAL_TOL = 1e-6
 REPLAY_OBS_SHRINK = 1.0 - 1e-9
 REPLAY_START_TOL = 1e-9
+
+EDGE_PARAM_TOL = 1e-12
+POINT_KEY_DIGITS = 9
+RAY_ANGLE_TOL = 1e-9
+RAY_MIN_T_REL = 1e-12
+RAY_PARALLEL_TOL = 1e-15
+PROGRESS_TOL = 1e-9
+LOCATE_TOL = 10 * GEOM_TOL
+CONVEX_AREA_TOL_REL = 1e-12
+INTERVAL_COUNT_SLACK = 1e-9
+BALL_MARGIN_REL = 1e-5
+BALL_MARGIN_ABS = 1e-12
+MIN_BALL_RADIUS = 1e-9
+OBSERVATION_HAIR = 1e-9
+CRITICAL_ANGLE_DIGITS = 12
+DIRECTION_RESOLUTION = 1e-6
+MARGIN_ANGLE_TOL = 1e-12
+MIN_CELL_SIZE = 1e-3
