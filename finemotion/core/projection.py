@@ -72,6 +72,9 @@ class Cell:
     bad: bool = False  # may reach the workspace boundary or has an unmodelled behaviour
     reason: str = ""
     succ: List[int] = field(default_factory=list)
+    #: For an EDGE cell: the FACE cell beside it, which a part leaving the
+    #: C-surface enters (None for the other kinds).
+    leave_face: Optional[int] = None
 
 
 @dataclass
@@ -88,12 +91,12 @@ class Complex:
     #: Strongly connected components, successors' components first.
     components: List[List[int]] = field(default_factory=list)
 
-    def locate(self, geom) -> List[int]:
-        """Indices of the cells whose closure meets ``geom``."""
+    def locate(self, geom, *, tol: float = tolerances.LOCATE_TOL) -> List[int]:
+        """Indices of the cells whose closure meets ``geom`` (else those within ``tol``)."""
         hits = self.tree.query(geom, predicate="intersects")
         if len(hits) == 0:
             # Points rounded just off a cell boundary: fall back to a tolerance.
-            hits = self.tree.query(geom.buffer(GEOM_TOL * 10), predicate="intersects")
+            hits = self.tree.query(geom.buffer(tol), predicate="intersects")
         return sorted(int(h) for h in hits)
 
 
@@ -151,6 +154,18 @@ class ForwardProjection:
 # ---------------------------------------------------------------------------
 # Building the complex
 # ---------------------------------------------------------------------------
+#
+# build_complex runs these steps in order (DESIGN §4.3; LMT §2, Figs. 6-10):
+#   1. the widened control cone and the four ray directions (_widened_cone);
+#   2. the ray sources: vertices of F, goal crossings of C-surfaces, and extra
+#      points (_ray_sources);
+#   3. rays cast from them, clipped at the first boundary hit (_cast_rays);
+#   4. F's boundary cut at ray feet and crossings (_boundary_cuts, _split_boundary);
+#   5. the arrangement's 2-D cells (_arrangement_faces);
+#   6. 0-D cells at F's vertices (_vertex_cells);
+#   7. each face's sides matched to the boundary pieces (_match_face_sides);
+#   8. 2-D and 1-D cells, free flight across sides (_face_cells, _ray_face_crossings);
+#   9. contact behaviour of 1-D and 0-D cells (_add_contact_behaviour).
 
 def _unit(a: float) -> np.ndarray:
     return np.array([math.cos(a), math.sin(a)])
@@ -167,64 +182,148 @@ def _boundary_arrays(space: FreeSpace):
     return np.asarray(A, float), np.asarray(B, float), np.asarray(surf, int)
 
 
-def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[float], scale: float,
-               extra_sources: Sequence[Tuple[int, float]] = (),
-               point_sources: Sequence[Point] = ()):
-    """Rays from every F vertex along ``dirs`` into F, clipped at the first hit.
+def _widened_cone(theta: float, eps_v: float, eta: float):
+    """The behaviour cone and the four ray directions for command θ.
 
-    Returns a list of (start, end, edge_index, t_on_edge) for rays that
-    enter F's interior.  A ray leaving a vertex along an incident edge or
-    into the obstacle is skipped.
+    Invariant (DESIGN §4.7, "widen, never narrow"): rays follow the control
+    cone K(θ) widened by ``eta``, behaviour is tested with K(θ) widened by
+    ``eta / 2``, so a sector bounded by rays is entered only if the widened
+    cone really points into it, and the abstraction only ever adds
+    behaviours.  Returns ``(cone, dirs)``: ``cone = (θ, ε_v + η/2)`` as a
+    (centre, half-width) arc; ``dirs`` are the widened cone's two edges and
+    their opposites (the rays go both ways from a source).
     """
-    n_edges = len(A)
-    rays = []
-    if n_edges == 0:
-        return rays
-    D = B - A
-    eps_t = 1e-12 * scale
+    half = eps_v + eta
+    cone = (theta, eps_v + eta / 2)
+    dirs = [theta + half, theta - half, theta + half + math.pi, theta - half + math.pi]
+    return cone, dirs
+
+
+def _workspace_scale(space: FreeSpace) -> float:
+    """The workspace's larger side (at least 1): lengths relative to the task's size."""
+    xmin, ymin, xmax, ymax = space.workspace
+    return max(xmax - xmin, ymax - ymin, 1.0)
+
+
+def _ray_sources(space: FreeSpace, A, B, goal, point_sources, scale: float, *,
+                 tol: float = GEOM_TOL, param_tol: float = tolerances.EDGE_PARAM_TOL):
+    """Ray sources other than F's vertices, and the cuts they put on F's boundary.
+
+    Returns ``(cuts, edge_sources, inner)``: ``cuts`` maps a boundary edge to
+    the parameters where the goal's boundary crosses it, or where a point of
+    ``point_sources`` lies on it; ``edge_sources`` are those cuts strictly
+    inside their edges, as (edge, parameter) pairs; ``inner`` are the points
+    of ``point_sources`` in F's interior.  Every 1-D cell then lies inside or
+    outside the goal (LMT §2: the goal's boundary is where a backprojection
+    changes).
+    """
+    cuts = _goal_splits(A, B, goal)
+    inner, on_edge = _classify_sources(space, A, B, point_sources, scale, tol=tol, param_tol=param_tol)
+    for e, u in on_edge:
+        cuts.setdefault(e, []).append(u)
+    edge_sources = [(e, u) for e, us in cuts.items() for u in us if param_tol < u < 1 - param_tol]
+    return cuts, edge_sources, inner
+
+
+def _vertex_ray_sources(space: FreeSpace, A: np.ndarray, D: np.ndarray, dirs: Sequence[float], *,
+                        tol: float = tolerances.RAY_ANGLE_TOL):
+    """Rays from the vertices of F into F: (start, direction angle, edges to skip).
+
+    Precondition: ``A`` and ``D = B - A`` are the boundary edges in
+    ``space.rings`` order (F on the left of each edge).  A ray leaves a
+    vertex only into the vertex's free wedge, from the outgoing edge's
+    direction counter-clockwise to the reversed incoming edge, more than
+    ``tol`` radians inside it: a ray along an incident edge would be that
+    edge, and one into the obstacle is not in F.  The two incident edges
+    are skipped when the ray's first hit is looked for.
+    """
+    out = []
     ring_start = 0
-    starts, ds, skip_pairs = [], [], []
     for ring in space.rings:
         m = len(ring)
         for k in range(m):
             i_out = ring_start + k
             i_in = ring_start + (k - 1) % m
-            v = A[i_out]
             t_in = math.atan2(*(D[i_in][::-1]))
             t_out = math.atan2(*(D[i_out][::-1]))
-            # Free wedge at the vertex: from t_out counter-clockwise to −t_in.
             wedge = (t_in + math.pi - t_out) % mech.TWO_PI
             for a in dirs:
                 off = (a - t_out) % mech.TWO_PI
-                if 1e-9 < off < wedge - 1e-9:
-                    starts.append(v)
-                    ds.append(_unit(a))
-                    skip_pairs.append((i_in, i_out))
+                if tol < off < wedge - tol:
+                    out.append((A[i_out], a, (i_in, i_out)))
         ring_start += m
-    # Points inside a boundary edge (where the goal's boundary crosses it):
-    # rays go into the open half-plane on F's side of that edge.
-    for e, u in extra_sources:
+    return out
+
+
+def _edge_ray_sources(A: np.ndarray, D: np.ndarray, edge_sources: Sequence[Tuple[int, float]],
+                      dirs: Sequence[float], *, tol: float = tolerances.RAY_ANGLE_TOL):
+    """Rays from points inside boundary edges: (start, direction angle, edges to skip).
+
+    A point at parameter u of edge e sends the rays that point into the open
+    half-plane on F's side of e (more than ``tol`` radians off the edge's
+    line); the edge itself is skipped when the first hit is looked for.
+    """
+    out = []
+    for e, u in edge_sources:
         t_e = math.atan2(*(D[e][::-1]))
         for a in dirs:
             off = (a - t_e) % mech.TWO_PI
-            if 1e-9 < off < math.pi - 1e-9:
-                starts.append(A[e] + u * D[e])
-                ds.append(_unit(a))
-                skip_pairs.append((e, e))
-    for p in point_sources:
-        for a in dirs:
-            starts.append(np.asarray(p, float))
-            ds.append(_unit(a))
-            skip_pairs.append((-1, -1))
-    if not starts:
-        return rays
-    P = np.asarray(starts)
-    R = np.asarray(ds)
+            if tol < off < math.pi - tol:
+                out.append((A[e] + u * D[e], a, (e, e)))
+    return out
+
+
+def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[float], scale: float,
+               extra_sources: Sequence[Tuple[int, float]] = (),
+               point_sources: Sequence[Point] = (), *,
+               angle_tol: float = tolerances.RAY_ANGLE_TOL,
+               tol: float = tolerances.RAY_MIN_T_REL):
+    """Rays from every F vertex along ``dirs`` into F, clipped at the first hit.
+
+    Sources are F's vertices (:func:`_vertex_ray_sources`), the points
+    ``extra_sources`` inside boundary edges (:func:`_edge_ray_sources`) and
+    the interior points ``point_sources`` (every direction).  These are the
+    lines of LMT's backprojection construction (§2, Figs. 6-10): through
+    every vertex, parallel to the edges of the cone.  Returns a list of
+    (start, end, edge_index, t_on_edge) for rays that enter F's interior
+    and hit its boundary; a hit closer to the source than ``tol`` × ``scale``
+    is the source itself.
+    """
+    if len(A) == 0:
+        return []
+    D = B - A
+    sources = _vertex_ray_sources(space, A, D, dirs, tol=angle_tol)
+    sources += _edge_ray_sources(A, D, extra_sources, dirs, tol=angle_tol)
+    sources += [(np.asarray(p, float), a, (-1, -1)) for p in point_sources for a in dirs]
+    if not sources:
+        return []
+    P = np.asarray([s for s, _, _ in sources])
+    R = np.asarray([_unit(a) for _, a, _ in sources])
+    skip = np.asarray([k for _, _, k in sources], dtype=int)
+    best_e, best_u = _first_hits(A, B, P, R, skip, scale, tol * scale)
+    rays = []
+    for r in range(len(P)):
+        e = int(best_e[r])
+        if e < 0:
+            continue
+        uu = min(1.0, max(0.0, float(best_u[r])))
+        end = A[e] + uu * D[e]
+        rays.append((tuple(P[r]), (float(end[0]), float(end[1])), e, uu))
+    return rays
+
+
+def _first_hits(A, B, P, R, skip, scale: float, eps_t: float):
+    """For each ray (source ``P``, unit direction ``R``) the first boundary edge
+    it hits and the parameter on that edge: ``(edge, u)`` arrays, edge -1 for
+    none.
+
+    Most rays stop near their source: a short probe first, then the full
+    length (3 × ``scale``, beyond the workspace's diagonal) for the rays it
+    did not stop.  A valid hit within the probe is the first hit of the
+    whole ray, so the result is that of one pass at full length.
+    """
+    D = B - A
     tree = shapely.STRtree(shapely.linestrings(np.stack([A, B], axis=1)))
-    skip = np.asarray(skip_pairs, dtype=int)
-    # Most rays stop near their source: a short probe first, then the full
-    # length for the rays it did not stop.  A valid hit within the probe is
-    # the first hit of the whole ray, so the result is the same.
     best_t = np.full(len(P), np.inf)
     best_e = np.full(len(P), -1)
     best_u = np.zeros(len(P))
@@ -238,19 +337,19 @@ def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[fl
         best_e[ri[hit]] = ei[hit]
         best_u[ri[hit]] = u[hit]
         todo = todo[~np.isfinite(best_t[todo])]
-    rays = []
-    for r in range(len(P)):
-        e = int(best_e[r])
-        if e < 0:
-            continue
-        uu = min(1.0, max(0.0, float(best_u[r])))
-        end = A[e] + uu * D[e]
-        rays.append((tuple(P[r]), (float(end[0]), float(end[1])), e, uu))
-    return rays
+    return best_e, best_u
 
 
-def _ray_hits(tree, P, R, A, D, skip, todo, length: float, eps_t: float):
-    """Valid (ray, edge) hits of rays ``todo`` cut at ``length``: t (inf when not valid), u, ray, edge."""
+def _ray_hits(tree, P, R, A, D, skip, todo, length: float, eps_t: float, *,
+              parallel_tol: float = tolerances.RAY_PARALLEL_TOL,
+              param_tol: float = tolerances.EDGE_PARAM_TOL):
+    """Valid (ray, edge) hits of rays ``todo`` cut at ``length``: t (inf when not valid), u, ray, edge.
+
+    A hit is valid when the ray is not parallel to the edge (``parallel_tol``),
+    lies beyond ``eps_t`` from the source and within ``length``, falls on
+    the closed edge up to ``param_tol``, and the edge is not one the source
+    lies on.
+    """
     lines = shapely.linestrings(np.stack([P[todo], P[todo] + R[todo] * length], axis=1))
     qi, ei = tree.query(lines, predicate="intersects")
     ri = todo[qi]
@@ -262,13 +361,20 @@ def _ray_hits(tree, P, R, A, D, skip, todo, length: float, eps_t: float):
         u = (diff[:, 0] * Rr[:, 1] - diff[:, 1] * Rr[:, 0]) / denom
     # t <= length: a hit GEOS reports just past the probe's end is left to
     # the longer pass, which also sees every edge before it.
-    ok = (np.abs(denom) > 1e-15) & (t > eps_t) & (t <= length) & (u >= -1e-12) & (u <= 1 + 1e-12)
+    ok = (np.abs(denom) > parallel_tol) & (t > eps_t) & (t <= length) & (u >= -param_tol) & (u <= 1 + param_tol)
     ok &= (ei != skip[ri, 0]) & (ei != skip[ri, 1])
     return np.where(ok, t, np.inf), u, ri, ei
 
 
-def _classify_sources(space: FreeSpace, A, B, points, scale: float):
-    """Split extra ray sources into interior points and (edge, parameter) pairs."""
+def _classify_sources(space: FreeSpace, A, B, points, scale: float, *,
+                      tol: float = GEOM_TOL, param_tol: float = tolerances.EDGE_PARAM_TOL):
+    """Split extra ray sources into interior points and (edge, parameter) pairs.
+
+    A point within ``tol`` × ``scale`` of F's boundary is on its nearest
+    edge (kept only strictly inside it, by ``param_tol``: at an edge's end it
+    is a vertex of F, already a source); a point farther away is kept when
+    it lies in F's interior, and dropped otherwise.
+    """
     inner, on_edge = [], []
     if not len(points):
         return inner, on_edge
@@ -280,19 +386,37 @@ def _classify_sources(space: FreeSpace, A, B, points, scale: float):
         u = np.clip(np.einsum("ij,ij->i", p - A, D) / L2, 0.0, 1.0)
         dist = np.hypot(*(A + u[:, None] * D - p).T)
         e = int(np.argmin(dist))
-        if dist[e] <= GEOM_TOL * scale:
-            if 1e-12 < u[e] < 1 - 1e-12:
+        if dist[e] <= tol * scale:
+            if param_tol < u[e] < 1 - param_tol:
                 on_edge.append((e, float(u[e])))
         elif region.contains(ShPoint(p)):
             inner.append(tuple(p))
     return inner, on_edge
 
 
-def _split_boundary(A, B, splits: Dict[int, List[float]]):
-    """Boundary edges split at the given parameters, as coordinate pairs."""
+def _boundary_cuts(rays, goal_cuts: Dict[int, List[float]],
+                   extra: Optional[Dict[int, List[float]]]) -> Dict[int, List[float]]:
+    """Every cut on F's boundary: ray feet, then goal crossings, then the caller's ``extra``."""
+    cuts: Dict[int, List[float]] = {}
+    for _, _, e, u in rays:
+        cuts.setdefault(e, []).append(u)
+    for e, us in goal_cuts.items():
+        cuts.setdefault(e, []).extend(us)
+    for e, us in (extra or {}).items():
+        cuts.setdefault(e, []).extend(us)
+    return cuts
+
+
+def _split_boundary(A, B, splits: Dict[int, List[float]], *, tol: float = tolerances.EDGE_PARAM_TOL):
+    """Boundary edges split at the given parameters, as coordinate pairs.
+
+    Parameters within ``tol`` of an edge's ends are its ends; each cut point
+    is ``A + u (B − A)``, the formula the rays' feet use, so a foot and its
+    cut are the same double.  Returns ``(segments, owner edge of each)``.
+    """
     segs, owner = [], []
     for e in range(len(A)):
-        us = sorted(set(u for u in splits.get(e, []) if 1e-12 < u < 1 - 1e-12))
+        us = sorted(set(u for u in splits.get(e, []) if tol < u < 1 - tol))
         pts = [tuple(A[e])] + [tuple(A[e] + u * (B[e] - A[e])) for u in us] + [tuple(B[e])]
         for p, q in zip(pts[:-1], pts[1:]):
             if p != q:
@@ -323,8 +447,33 @@ def _goal_splits(A, B, goal) -> Dict[int, List[float]]:
 
 
 def point_key(p) -> Tuple[float, float]:
-    """A point rounded to 1e-9: how cells of one complex find shared vertices."""
-    return (round(p[0], 9), round(p[1], 9))
+    """A point rounded to 1e-9 (``tolerances.POINT_KEY_DIGITS``): how cells of
+    one complex find shared vertices."""
+    return (round(p[0], tolerances.POINT_KEY_DIGITS), round(p[1], tolerances.POINT_KEY_DIGITS))
+
+
+def _arrangement_faces(space: FreeSpace, bsegs, rays):
+    """The 2-D cells: faces of F's split boundary and the ray segments, noded.
+
+    Precondition: ray ends coincide with split points (same formula,
+    :func:`_split_boundary`), so each foot is a shared vertex after
+    noding.  Only positive-area faces whose interior point lies in F are
+    kept (DESIGN §4.7), oriented counter-clockwise (F's interior on the left
+    of every exterior side).  Returns ``(faces, boundary segment geometries)``.
+    """
+    ray_segs = [(s, e) for s, e, _, _ in rays if s != e]
+    bseg_geoms = shapely.linestrings(np.asarray(bsegs, float).reshape(-1, 2, 2))
+    all_lines = bseg_geoms
+    if ray_segs:
+        all_lines = np.concatenate([bseg_geoms, shapely.linestrings(np.asarray(ray_segs, float))])
+    noded = shapely.union_all(all_lines)
+    raw_faces = shapely.get_parts(shapely.polygonize([noded]))
+    region = space.region
+    shapely.prepare(region)
+    keep = np.zeros(len(raw_faces), bool)
+    if len(raw_faces):
+        keep = (shapely.area(raw_faces) > 0) & shapely.contains(region, shapely.point_on_surface(raw_faces))
+    return list(shapely.orient_polygons(raw_faces[keep], exterior_cw=False)), bseg_geoms
 
 
 def _face_rings(faces) -> List[List[List[Tuple[float, float]]]]:
@@ -341,11 +490,211 @@ def _face_rings(faces) -> List[List[List[Tuple[float, float]]]]:
     return out
 
 
+@dataclass
+class _Parts:
+    """The cells of one complex while they are made, and the indices the steps share."""
+
+    cells: List[Cell]
+    #: point_key of an F vertex -> its VERTEX cell.
+    vertex_index: Dict[Tuple[float, float], int]
+    #: VERTEX cell -> (incoming, outgoing) boundary edge index.
+    vertex_edges: Dict[int, Tuple[int, int]]
+    #: Key of a boundary piece (its sorted end keys) -> its EDGE cell.
+    edge_cells: Dict[Tuple, int] = field(default_factory=dict)
+    #: EDGE cell -> its ends, as the first face found it.
+    edge_ends: Dict[int, Tuple[Tuple[float, float], Tuple[float, float]]] = field(default_factory=dict)
+    #: Key of a side inside F (a ray segment) -> (face, outward normal angle) of the faces along it.
+    seg_faces: Dict[Tuple, List[Tuple[int, float]]] = field(default_factory=dict)
+    #: (face cell, vertex cell, from, to): the face's angular sector at an F vertex.
+    face_vertex_sectors: List[Tuple[int, int, float, float]] = field(default_factory=list)
+
+
+def _vertex_cells(space: FreeSpace, A: np.ndarray) -> _Parts:
+    """One VERTEX cell per vertex of F, in ``space.rings`` order (cell i is A[i])."""
+    cells: List[Cell] = []
+    vertex_index: Dict[Tuple[float, float], int] = {}
+    vertex_edges: Dict[int, Tuple[int, int]] = {}
+    ring_start = 0
+    for ring in space.rings:
+        m = len(ring)
+        for k in range(m):
+            i_out = ring_start + k
+            vertex_index[point_key(tuple(A[i_out]))] = len(cells)
+            vertex_edges[len(cells)] = (ring_start + (k - 1) % m, i_out)
+            cells.append(Cell(VERTEX, None))
+        ring_start += m
+    if cells:  # the vertex points, made in one batch
+        for c, g in zip(cells, shapely.points(A[: len(cells)])):
+            c.geom = g
+    return _Parts(cells, vertex_index, vertex_edges)
+
+
+def _side_key(kp, kq) -> Tuple:
+    """A side's key: its two end keys, in order (either direction gives the same key)."""
+    return (kp, kq) if kp < kq else (kq, kp)
+
+
+@dataclass
+class _FaceSides:
+    """Every face's sides, and the boundary piece each lies on."""
+
+    #: Per face, its rings (exterior first) as open lists of points.
+    rings: List[List[List[Tuple[float, float]]]]
+    #: The same, as point keys.
+    keys: List[List[List[Tuple[float, float]]]]
+    #: For every side, in face / ring / side order: the nearest boundary piece
+    #: (index into the split boundary) and its distance (inf: none near).
+    nearest: np.ndarray
+    dist: np.ndarray
+
+
+def _match_face_sides(faces, bsegs, bseg_geoms, max_distance: float) -> _FaceSides:
+    """Which split boundary piece each face side lies on.
+
+    A side whose end keys are those of exactly one boundary piece is that
+    piece (distance 0).  The rest (ray segments, tiny pieces with equal end
+    keys, pieces GEOS noded differently) go to one nearest-piece query by
+    midpoint, up to ``max_distance``; beyond it a side is inside F.
+    """
+    memo: Dict[Tuple[float, float], Tuple[float, float]] = {}
+
+    def key_of(p):  # point_key, once per distinct point
+        k = memo.get(p)
+        if k is None:
+            k = memo[p] = point_key(p)
+        return k
+
+    piece_of_key: Dict[Tuple, Optional[int]] = {}
+    for k, (p, q) in enumerate(bsegs):
+        kp, kq = key_of(p), key_of(q)
+        kk = _side_key(kp, kq)
+        # Keys shared by two segments, or by both ends of a tiny one, are
+        # ambiguous: those go to the nearest-segment query.
+        piece_of_key[kk] = None if (kk in piece_of_key or kp == kq) else k
+    rings_of = _face_rings(faces)
+    keys_of = [[[key_of(p) for p in c] for c in rs] for rs in rings_of]
+    all_segs = [(c[i], c[(i + 1) % len(c)]) for rs in rings_of for c in rs for i in range(len(c))]
+    all_keys = [(ks[i], ks[(i + 1) % len(ks)]) for rk in keys_of for ks in rk for i in range(len(ks))]
+    nearest = np.full(len(all_segs), -1)
+    dist = np.full(len(all_segs), np.inf)
+    misses = []
+    for j, (kp, kq) in enumerate(all_keys):
+        k = piece_of_key.get(_side_key(kp, kq))
+        if k is None:
+            misses.append(j)
+        else:
+            nearest[j], dist[j] = k, 0.0
+    if misses:
+        mids = [((all_segs[j][0][0] + all_segs[j][1][0]) / 2, (all_segs[j][0][1] + all_segs[j][1][1]) / 2)
+                for j in misses]
+        near, d = shapely.STRtree(bseg_geoms).query_nearest(
+            shapely.points(mids), max_distance=max_distance, return_distance=True, all_matches=False)
+        miss = np.asarray(misses)
+        nearest[miss[near[0]]] = near[1]
+        dist[miss[near[0]]] = d
+    return _FaceSides(rings_of, keys_of, nearest, dist)
+
+
+def _crosses(cone, out_angle: float) -> bool:
+    """Some velocity of the cone has a positive component along ``out_angle``."""
+    return mech.arcs_intersect(cone, (out_angle, math.pi / 2))
+
+
+def _face_side(parts: _Parts, fid: int, p, q, key, edge: Optional[int], surf, cone) -> None:
+    """One side p -> q of face ``fid`` (the face on its left).
+
+    ``edge`` is the boundary edge the side lies on, or None for a side inside
+    F (a ray segment: recorded for :func:`_ray_face_crossings`).  On the
+    workspace box the face is bad when the cone may cross the side (reaching
+    the box is failure).  On a C-surface the side is an EDGE cell (one per
+    piece, shared by key); the cone may carry the part from the face onto it,
+    and a part leaving the C-surface enters this face.
+    """
+    dx, dy = q[0] - p[0], q[1] - p[1]
+    ln = math.hypot(dx, dy) or 1e-300  # no tolerance: only guards a zero-length side
+    out_angle = math.atan2(-dx / ln, dy / ln)
+    cells = parts.cells
+    if edge is None:
+        parts.seg_faces.setdefault(key, []).append((fid, out_angle))
+        return
+    s = int(surf[edge])
+    if s < 0:
+        if _crosses(cone, out_angle):
+            cells[fid].bad = True
+            cells[fid].reason = "may leave the workspace"
+        return
+    if key not in parts.edge_cells:
+        parts.edge_cells[key] = len(cells)
+        # Geometry made in one batch by _add_contact_behaviour.
+        cells.append(Cell(EDGE, None, surface=s))
+        parts.edge_ends[len(cells) - 1] = (p, q)
+    ec = parts.edge_cells[key]
+    cells[ec].leave_face = fid
+    if _crosses(cone, out_angle):
+        cells[fid].succ.append(ec)
+
+
+def _face_sectors(parts: _Parts, fid: int, coords, keys) -> None:
+    """The angular sector of face ``fid`` at each F vertex on one of its rings.
+
+    Precondition: ``coords`` is a ring of the face oriented with the face on
+    its left, so at a vertex the face spans from the next side's direction
+    counter-clockwise to the previous side's.
+    """
+    m = len(coords)
+    for i in range(m):
+        vc = parts.vertex_index.get(keys[i])
+        if vc is None:
+            continue
+        prev_p, nxt_p = coords[(i - 1) % m], coords[(i + 1) % m]
+        a_from = math.atan2(nxt_p[1] - coords[i][1], nxt_p[0] - coords[i][0])
+        a_to = math.atan2(prev_p[1] - coords[i][1], prev_p[0] - coords[i][0])
+        parts.face_vertex_sectors.append((fid, vc, a_from, a_to))
+
+
+def _face_cells(parts: _Parts, faces, sides: _FaceSides, bowner, surf, cone, boundary_tol: float) -> None:
+    """A FACE cell per face, after the vertex cells; EDGE cells as their sides meet C-surfaces.
+
+    A side lies on a boundary piece when its matched piece is within
+    ``boundary_tol`` (frame units); otherwise it is inside F.
+    """
+    cursor = 0
+    for f, rings, ring_keys in zip(faces, sides.rings, sides.keys):
+        fid = len(parts.cells)
+        parts.cells.append(Cell(FACE, f))
+        for coords, keys in zip(rings, ring_keys):
+            m = len(coords)
+            for i in range(m):
+                j = cursor + i
+                edge = bowner[int(sides.nearest[j])] if sides.dist[j] <= boundary_tol else None
+                _face_side(parts, fid, coords[i], coords[(i + 1) % m], _side_key(keys[i], keys[(i + 1) % m]),
+                           edge, surf, cone)
+            cursor += m
+            _face_sectors(parts, fid, coords, keys)
+
+
+def _ray_face_crossings(parts: _Parts, cone) -> None:
+    """Free flight across ray segments: face to the faces beside it.
+
+    One-way by construction (:func:`_widened_cone`): a ray segment is
+    parallel to an edge of the widened cone, so the behaviour cone crosses
+    it from one side only.
+    """
+    cells = parts.cells
+    for lst in parts.seg_faces.values():
+        for fid, out_angle in lst:
+            if _crosses(cone, out_angle):
+                for gid, _ in lst:
+                    if gid != fid:
+                        cells[fid].succ.append(gid)
+
+
 def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
                   eta: float = DEFAULT_ETA,
                   stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
                   splits: Optional[Dict[int, List[float]]] = None,
-                  point_sources: Sequence[Point] = ()) -> Complex:
+                  point_sources: Sequence[Point] = (),
+                  tol: float = GEOM_TOL) -> Complex:
     """Cell complex and transition graph for command θ (DESIGN §4.3–4.4).
 
     Parameters
@@ -366,200 +715,70 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
     point_sources : points of F's interior, optional
         Extra ray sources (rays in all four directions), e.g. the corners of
         a start piece, so that free cells split along its shadow.
+    tol : frame units, relative to the workspace's size
+        A face side this close to F's boundary (× the workspace's larger
+        side) lies on it, and a point this close is on it.
     """
-    # Rays follow the cone widened by eta; behaviour is tested with the cone
-    # widened by eta/2, so a sector bounded by rays is entered only if the
-    # true cone really points into it, and still only behaviours are added.
-    half = eps_v + eta
-    cone = (theta, eps_v + eta / 2)
-    xmin, ymin, xmax, ymax = space.workspace
-    scale = max(xmax - xmin, ymax - ymin, 1.0)
+    cone, dirs = _widened_cone(theta, eps_v, eta)
+    scale = _workspace_scale(space)
     A, B, surf = _boundary_arrays(space)
-    dirs = [theta + half, theta - half, theta + half + math.pi, theta - half + math.pi]
-    goal_splits = _goal_splits(A, B, goal)
-    inner, on_edge = _classify_sources(space, A, B, point_sources, scale)
-    for e, u in on_edge:
-        goal_splits.setdefault(e, []).append(u)
-    rays = _cast_rays(space, A, B, dirs, scale,
-                      [(e, u) for e, us in goal_splits.items() for u in us if 1e-12 < u < 1 - 1e-12],
-                      inner)
-    extra_splits = splits
-    splits: Dict[int, List[float]] = {}
-    for _, _, e, u in rays:
-        splits.setdefault(e, []).append(u)
-    for e, us in goal_splits.items():
-        splits.setdefault(e, []).extend(us)
-    for e, us in (extra_splits or {}).items():
-        splits.setdefault(e, []).extend(us)
-    bsegs, bowner = _split_boundary(A, B, splits)
-    # Ray ends coincide with split points (same formula), so each foot is a
-    # shared vertex after noding.  Whole arrays go to GEOS at once.
-    ray_segs = [(s, e) for s, e, _, _ in rays if s != e]
-    bseg_geoms = shapely.linestrings(np.asarray(bsegs, float).reshape(-1, 2, 2))
-    all_lines = bseg_geoms
-    if ray_segs:
-        all_lines = np.concatenate([bseg_geoms, shapely.linestrings(np.asarray(ray_segs, float))])
-    noded = shapely.union_all(all_lines)
-    raw_faces = shapely.get_parts(shapely.polygonize([noded]))
-    region = space.region
-    shapely.prepare(region)
-    keep = np.zeros(len(raw_faces), bool)
-    if len(raw_faces):
-        keep = (shapely.area(raw_faces) > 0) & shapely.contains(region, shapely.point_on_surface(raw_faces))
-    faces = list(shapely.orient_polygons(raw_faces[keep], exterior_cw=False))
-
-    cells: List[Cell] = []
-    # Boundary segments (after noding) -> owner edge via nearest lookup on midpoints.
-    btree = shapely.STRtree(bseg_geoms)
-
-    # Vertex cells: every vertex of F.
-    vertex_index: Dict[Tuple[float, float], int] = {}
-    ring_start = 0
-    vertex_edges = {}
-    for ring in space.rings:
-        m = len(ring)
-        for k in range(m):
-            i_out = ring_start + k
-            i_in = ring_start + (k - 1) % m
-            p = tuple(A[i_out])
-            vertex_index[point_key(p)] = len(cells)
-            vertex_edges[len(cells)] = (i_in, i_out)
-            cells.append(Cell(VERTEX, None))
-        ring_start += m
-    if cells:  # the vertex points, made in one batch
-        for c, g in zip(cells, shapely.points(A[: len(cells)])):
-            c.geom = g
-
-    edge_cells: Dict[Tuple, int] = {}
-    edge_ends: Dict[int, Tuple[Tuple[float, float], Tuple[float, float]]] = {}
-    seg_faces: Dict[Tuple, List[Tuple[int, np.ndarray]]] = {}
-    face_vertex_sectors: List[Tuple[int, int, float, float]] = []  # (face cell, vertex cell, from, to)
-    face_ids = []
-    # One nearest-boundary query for every ring segment of every face.
-    rings_of = _face_rings(faces)
-    # A face segment equal to a split boundary segment is found by its end
-    # keys; the rest (ray segments, and any piece GEOS noded differently)
-    # fall back to the nearest boundary segment by midpoint.
-    seg_of_key: Dict[Tuple, Optional[int]] = {}
-    memo: Dict[Tuple[float, float], Tuple[float, float]] = {}
-
-    def key_of(p):  # point_key, once per distinct point
-        k = memo.get(p)
-        if k is None:
-            k = memo[p] = point_key(p)
-        return k
-
-    for k, (p, q) in enumerate(bsegs):
-        kp, kq = key_of(p), key_of(q)
-        kk = (kp, kq) if kp < kq else (kq, kp)
-        # Keys shared by two segments, or by both ends of a tiny one, are
-        # ambiguous: those go to the nearest-segment query.
-        seg_of_key[kk] = None if (kk in seg_of_key or kp == kq) else k
-    keys_of = [[[key_of(p) for p in c] for c in rs] for rs in rings_of]
-    all_segs = [(c[i], c[(i + 1) % len(c)]) for rs in rings_of for c in rs for i in range(len(c))]
-    all_keys = [(ks[i], ks[(i + 1) % len(ks)]) for rk in keys_of for ks in rk for i in range(len(ks))]
-    nearest_all = np.full(len(all_segs), -1)
-    dist_all = np.full(len(all_segs), np.inf)
-    misses = []
-    for j, (kp, kq) in enumerate(all_keys):
-        k = seg_of_key.get((kp, kq) if kp < kq else (kq, kp))
-        if k is None:
-            misses.append(j)
-        else:
-            nearest_all[j], dist_all[j] = k, 0.0
-    if misses:
-        mids = [((all_segs[j][0][0] + all_segs[j][1][0]) / 2, (all_segs[j][0][1] + all_segs[j][1][1]) / 2)
-                for j in misses]
-        # Only distances up to the boundary tolerance matter below.
-        near, dist = btree.query_nearest(shapely.points(mids), max_distance=2 * GEOM_TOL * scale,
-                                         return_distance=True, all_matches=False)
-        miss = np.asarray(misses)
-        nearest_all[miss[near[0]]] = near[1]
-        dist_all[miss[near[0]]] = dist
-    cursor = 0
-    boundary_tol = GEOM_TOL * scale
-    for f, rings, ring_keys in zip(faces, rings_of, keys_of):
-        fid = len(cells)
-        face_ids.append(fid)
-        cells.append(Cell(FACE, f))
-        for coords, keys in zip(rings, ring_keys):
-            m = len(coords)
-            for i in range(m):
-                p, q = coords[i], coords[(i + 1) % m]
-                dx, dy = q[0] - p[0], q[1] - p[1]
-                ln = math.hypot(dx, dy) or 1e-300
-                out_angle = math.atan2(-dx / ln, dy / ln)
-                kp, kq = keys[i], keys[(i + 1) % m]
-                key = (kp, kq) if kp < kq else (kq, kp)
-                j = cursor + i
-                if dist_all[j] <= boundary_tol:
-                    e = bowner[int(nearest_all[j])]
-                    s = int(surf[e])
-                    if s < 0:
-                        # Workspace box: crossing it is failure.
-                        if mech.arcs_intersect(cone, (out_angle, math.pi / 2)):
-                            cells[fid].bad = True
-                            cells[fid].reason = "may leave the workspace"
-                        continue
-                    if key not in edge_cells:
-                        edge_cells[key] = len(cells)
-                        # Geometry made in one batch by _add_contact_behaviour.
-                        cells.append(Cell(EDGE, None, surface=s))
-                        edge_ends[len(cells) - 1] = (p, q)
-                    ec = edge_cells[key]
-                    cells[ec].succ.append(fid)  # leaving is filtered below
-                    cells[ec].leave_face = fid  # type: ignore[attr-defined]
-                    if mech.arcs_intersect(cone, (out_angle, math.pi / 2)):
-                        cells[fid].succ.append(ec)
-                else:
-                    seg_faces.setdefault(key, []).append((fid, out_angle))
-            cursor += m
-            # Angular sector of this face at each F vertex on its boundary.
-            for i in range(m):
-                vc = vertex_index.get(keys[i])
-                if vc is None:
-                    continue
-                prev_p, nxt_p = coords[(i - 1) % m], coords[(i + 1) % m]
-                a_from = math.atan2(nxt_p[1] - coords[i][1], nxt_p[0] - coords[i][0])
-                a_to = math.atan2(prev_p[1] - coords[i][1], prev_p[0] - coords[i][0])
-                face_vertex_sectors.append((fid, vc, a_from, a_to))
-
-    # Face-to-face crossings through ray segments: one-way by construction.
-    for key, lst in seg_faces.items():
-        for fid, out_angle in lst:
-            if mech.arcs_intersect(cone, (out_angle, math.pi / 2)):
-                for gid, _ in lst:
-                    if gid != fid:
-                        cells[fid].succ.append(gid)
-
-    _add_contact_behaviour(space, cells, edge_cells, edge_ends, vertex_index, vertex_edges,
-                           face_vertex_sectors, A, B, surf, cone, goal, stop_speed_fraction)
-    tree = shapely.STRtree([c.geom for c in cells])
-    cx = Complex(theta=theta, eps_v=eps_v, eta=eta, cells=cells, tree=tree)
+    goal_cuts, edge_sources, inner = _ray_sources(space, A, B, goal, point_sources, scale, tol=tol)
+    rays = _cast_rays(space, A, B, dirs, scale, edge_sources, inner)
+    bsegs, bowner = _split_boundary(A, B, _boundary_cuts(rays, goal_cuts, splits))
+    faces, bseg_geoms = _arrangement_faces(space, bsegs, rays)
+    parts = _vertex_cells(space, A)
+    sides = _match_face_sides(faces, bsegs, bseg_geoms, 2 * tol * scale)
+    _face_cells(parts, faces, sides, bowner, surf, cone, tol * scale)
+    _ray_face_crossings(parts, cone)
+    _add_contact_behaviour(space, parts, A, B, surf, cone, goal, stop_speed_fraction)
+    tree = shapely.STRtree([c.geom for c in parts.cells])
+    cx = Complex(theta=theta, eps_v=eps_v, eta=eta, cells=parts.cells, tree=tree)
     _mark_sccs(cx)
     return cx
 
 
-def _add_contact_behaviour(space, cells, edge_cells, edge_ends, vertex_index, vertex_edges,
-                           face_vertex_sectors, A, B, surf, cone, goal, stop_speed_fraction):
-    """Successors of edge and vertex cells, and face-to-vertex transitions."""
-    surfaces = space.surfaces
-    stop_of = [mech.stop_angle(s.friction, stop_speed_fraction) for s in surfaces]
-    phi_of = [math.atan(s.friction) for s in surfaces]
-    normal_of = [mech.angle_of(s.normal) for s in surfaces]
-    goal_prepared = None
-    if goal is not None and not goal.is_empty:
-        goal_prepared = goal.buffer(GEOM_TOL)
-        shapely.prepare(goal_prepared)
+# ---------------------------------------------------------------------------
+# Contact behaviour (LMT's generalized damper, DESIGN §1; mechanics.py)
+# ---------------------------------------------------------------------------
 
-    # Edge pieces ordered along each boundary edge, to find slide neighbours.
+@dataclass(frozen=True)
+class _Damper:
+    """Per C-surface: stop angle, friction angle φ = atan μ and inward normal's angle."""
+
+    stop: List[float]
+    phi: List[float]
+    normal: List[float]
+
+    @classmethod
+    def of(cls, surfaces, stop_speed_fraction: float) -> "_Damper":
+        return cls([mech.stop_angle(s.friction, stop_speed_fraction) for s in surfaces],
+                   [math.atan(s.friction) for s in surfaces],
+                   [mech.angle_of(s.normal) for s in surfaces])
+
+
+def _goal_cover(goal, tol: float):
+    """The goal grown by ``tol`` (prepared), or None: a 1-D or 0-D cell it covers is in the goal."""
+    if goal is None or goal.is_empty:
+        return None
+    cover = goal.buffer(tol)
+    shapely.prepare(cover)
+    return cover
+
+
+def _edge_pieces(parts: _Parts, surfaces) -> Tuple[Dict[int, List[Tuple[float, int]]], List[int], List]:
+    """EDGE cells ordered along their C-surfaces, to find slide neighbours.
+
+    Returns ``(pieces_on, order, ends)``: ``pieces_on[s]`` lists (parameter
+    of the first end on surface s, EDGE cell), sorted along the surface;
+    ``order`` the EDGE cells in creation order and ``ends`` their ends
+    oriented like their C-surface (F on the left of a -> b).
+    """
     pieces_on: Dict[int, List[Tuple[float, int]]] = {}
-    order = list(edge_cells.values())
+    order = list(parts.edge_cells.values())
     ends = []
     for ec in order:
-        c = cells[ec]
-        p, q = edge_ends[ec]
-        # Orient the piece like its C-surface (F on the left of a -> b).
+        c = parts.cells[ec]
+        p, q = parts.edge_ends[ec]
         s = surfaces[c.surface]
         tx, ty = s.b[0] - s.a[0], s.b[1] - s.a[1]
         if (q[0] - p[0]) * tx + (q[1] - p[1]) * ty < 0:
@@ -569,24 +788,39 @@ def _add_contact_behaviour(space, cells, edge_cells, edge_ends, vertex_index, ve
         pieces_on.setdefault(c.surface, []).append((u0, ec))
     for lst in pieces_on.values():
         lst.sort()
-    if order:
-        geoms = shapely.linestrings(np.asarray(ends, float))
-        in_goal = shapely.covers(goal_prepared, geoms) if goal_prepared is not None else np.zeros(len(order), bool)
-        for ec, g, ig in zip(order, geoms, in_goal.tolist()):
-            cells[ec].geom = g
-            cells[ec].in_goal = ig
+    return pieces_on, order, ends
 
+
+def _edge_geometry(cells: List[Cell], order: List[int], ends, goal_cover) -> None:
+    """The EDGE cells' segments (oriented ends, one batch) and whether the goal covers each."""
+    if not order:
+        return
+    geoms = shapely.linestrings(np.asarray(ends, float))
+    in_goal = shapely.covers(goal_cover, geoms) if goal_cover is not None else np.zeros(len(order), bool)
+    for ec, g, ig in zip(order, geoms, in_goal.tolist()):
+        cells[ec].geom = g
+        cells[ec].in_goal = ig
+
+
+def _edge_successors(parts: _Parts, pieces_on, surfaces, damper: _Damper, cone) -> None:
+    """Successors of EDGE cells: leave into the face, slide to a neighbour, stick.
+
+    Precondition: ``pieces_on`` from :func:`_edge_pieces`.  A slide goes to
+    the next piece along the surface, or at its end to the vertex cell of
+    the surface's end; a behaviour :mod:`mechanics` does not cover, or a
+    slide with nowhere to go, makes the cell bad.
+    """
+    cells = parts.cells
     for s_idx, lst in pieces_on.items():
         s = surfaces[s_idx]
-        beh = mech.edge_behaviour(cone, normal_of[s_idx], stop_of[s_idx], phi_of[s_idx])
-        va = vertex_index.get(point_key(s.a))
-        vb = vertex_index.get(point_key(s.b))
+        beh = mech.edge_behaviour(cone, damper.normal[s_idx], damper.stop[s_idx], damper.phi[s_idx])
+        va = parts.vertex_index.get(point_key(s.a))
+        vb = parts.vertex_index.get(point_key(s.b))
         for j, (_, ec) in enumerate(lst):
             c = cells[ec]
-            leave_face = getattr(c, "leave_face", None)
             c.succ = []
-            if beh.may_leave and leave_face is not None:
-                c.succ.append(leave_face)
+            if beh.may_leave and c.leave_face is not None:
+                c.succ.append(c.leave_face)
             if beh.slide_forward:
                 c.succ.append(lst[j + 1][1] if j + 1 < len(lst) else vb)
             if beh.slide_back:
@@ -595,15 +829,35 @@ def _add_contact_behaviour(space, cells, edge_cells, edge_ends, vertex_index, ve
             if not beh.covered or any(x is None for x in c.succ):
                 c.bad, c.reason = True, "unmodelled contact behaviour"
 
-    # Vertex cells.
+
+def _face_vertex_entries(parts: _Parts, cone) -> Dict[int, List[Tuple[int, float, float]]]:
+    """Face -> vertex transitions, and each vertex's face sectors.
+
+    A face reaches an F vertex on its boundary when some velocity of the
+    cone points from inside the face's sector at the vertex towards it.
+    Returns, per VERTEX cell, its (face, from, to) sectors.
+    """
     sectors_at: Dict[int, List[Tuple[int, float, float]]] = {}
-    for fid, vc, a_from, a_to in face_vertex_sectors:
+    back_cone = (cone[0] + math.pi, cone[1])
+    for fid, vc, a_from, a_to in parts.face_vertex_sectors:
         sectors_at.setdefault(vc, []).append((fid, a_from, a_to))
-        # Face -> vertex: some velocity points from inside the face at the vertex.
-        back_cone = (cone[0] + math.pi, cone[1])
         if mech.arcs_intersect(back_cone, mech.arc_from_to(a_from, a_to)):
-            cells[fid].succ.append(vc)
-    for vc, (i_in, i_out) in vertex_edges.items():
+            parts.cells[fid].succ.append(vc)
+    return sectors_at
+
+
+def _vertex_successors(parts: _Parts, pieces_on, sectors_at, A, B, surf, damper: _Damper, cone,
+                       goal_cover) -> None:
+    """Successors of VERTEX cells: slide onto an incident piece, leave into a face, stick.
+
+    A vertex on the workspace box is bad (and may stop there).  Otherwise
+    :func:`mechanics.vertex_behaviour` of the two incident C-surfaces
+    decides: a slide back goes to the last piece of the incoming surface, a
+    slide forward to the first piece of the outgoing one, leaving to every
+    face sector the cone points into.
+    """
+    cells = parts.cells
+    for vc, (i_in, i_out) in parts.vertex_edges.items():
         c = cells[vc]
         s_in, s_out = int(surf[i_in]), int(surf[i_out])
         if s_in < 0 or s_out < 0:
@@ -612,10 +866,11 @@ def _add_contact_behaviour(space, cells, edge_cells, edge_ends, vertex_index, ve
             continue
         d_in, d_out = B[i_in] - A[i_in], B[i_out] - A[i_out]
         turn = mech.wrap(math.atan2(d_out[1], d_out[0]) - math.atan2(d_in[1], d_in[0]))
-        beh = mech.vertex_behaviour(cone, normal_of[s_in], normal_of[s_out],
-                                    stop_of[s_in], stop_of[s_out], turn, phi_of[s_in], phi_of[s_out])
+        beh = mech.vertex_behaviour(cone, damper.normal[s_in], damper.normal[s_out],
+                                    damper.stop[s_in], damper.stop[s_out], turn,
+                                    damper.phi[s_in], damper.phi[s_out])
         c.may_stop = beh.may_stop
-        c.in_goal = goal_prepared is not None and goal_prepared.covers(c.geom)
+        c.in_goal = goal_cover is not None and goal_cover.covers(c.geom)
         lst_in, lst_out = pieces_on.get(s_in, []), pieces_on.get(s_out, [])
         if beh.slide_back and lst_in:
             c.succ.append(lst_in[-1][1])
@@ -627,7 +882,25 @@ def _add_contact_behaviour(space, cells, edge_cells, edge_ends, vertex_index, ve
                     c.succ.append(fid)
         if not beh.covered:
             c.bad, c.reason = True, "unmodelled contact behaviour"
-    for c in cells:
+
+
+def _add_contact_behaviour(space: FreeSpace, parts: _Parts, A, B, surf, cone, goal, stop_speed_fraction,
+                           *, tol: float = GEOM_TOL) -> None:
+    """Successors of edge and vertex cells, and face-to-vertex transitions.
+
+    Runs after every face, edge and vertex cell exists; ends with every
+    cell's successors sorted and without repeats.  A 1-D or 0-D cell is in
+    the goal when the goal grown by ``tol`` covers it.
+    """
+    surfaces = space.surfaces
+    damper = _Damper.of(surfaces, stop_speed_fraction)
+    goal_cover = _goal_cover(goal, tol)
+    pieces_on, order, ends = _edge_pieces(parts, surfaces)
+    _edge_geometry(parts.cells, order, ends, goal_cover)
+    _edge_successors(parts, pieces_on, surfaces, damper, cone)
+    sectors_at = _face_vertex_entries(parts, cone)
+    _vertex_successors(parts, pieces_on, sectors_at, A, B, surf, damper, cone, goal_cover)
+    for c in parts.cells:
         c.succ = sorted(set(c.succ))
 
 
@@ -682,8 +955,11 @@ def _tarjan(succ: List[List[int]]) -> List[List[int]]:
     return comps
 
 
-def _progressive(cx: Complex, i: int) -> bool:
-    """Every velocity the part may have in cell ``i`` has positive θ-progress."""
+def _progressive(cx: Complex, i: int, *, tol: float = tolerances.PROGRESS_TOL) -> bool:
+    """Every velocity the part may have in cell ``i`` has positive θ-progress.
+
+    Positive means the cosine of the slide's angle to θ exceeds ``tol``.
+    """
     c = cx.cells[i]
     if c.kind == FACE:
         return True
@@ -698,7 +974,7 @@ def _progressive(cx: Complex, i: int) -> bool:
         if nc.kind == FACE:
             continue
         direction = t if _is_forward(cx, i, nxt, t) else -t
-        if float(direction @ th) <= 1e-9:
+        if float(direction @ th) <= tol:
             return False
     return True
 
