@@ -185,6 +185,39 @@ def test_a_parallel_ray_does_not_hit_the_edge_it_runs_along():
     assert valid == {(1, 1): (0.5, 0.25)}
 
 
+def test_a_nearly_parallel_ray_hits_nothing_within_the_parallel_tolerance():
+    import shapely
+    A, B = np.array([[0.0, 0.0]]), np.array([[4.0, 0.0]])
+    tree = shapely.STRtree(shapely.linestrings(np.stack([A, B], axis=1)))
+    # From just below the edge, crossing its line at x = 2 (t = 1, u = 0.5)
+    # with |unit ray x edge| = 4e-16, below RAY_PARALLEL_TOL.
+    P, R = np.array([[1.0, -1e-16]]), np.array([[1.0, 1e-16]])
+    args = (tree, P, R, A, B - A, np.full((1, 2), -1), np.arange(1), 10.0, 1e-12)
+    t, u, _, _ = pj._ray_hits(*args)
+    assert not np.isfinite(t).any()
+    t, u, _, _ = pj._ray_hits(*args, parallel_tol=0.0)
+    assert t.tolist() == [1.0] and u.tolist() == [0.5]
+
+
+def test_a_ray_never_hits_the_edges_its_source_lies_on():
+    """Even with no minimum distance, the skipped edges are not hits."""
+    _, space = _space("block")
+    A, B, _ = pj._boundary_arrays(space)
+    D = B - A
+    _, dirs = pj._widened_cone(0.3, 0.05, pj.DEFAULT_ETA)
+    src = pj._vertex_ray_sources(space, A, D, dirs)
+    src += pj._edge_ray_sources(A, D, [(e, 0.5) for e in range(len(A))], dirs)
+    P = np.asarray([s for s, _, _ in src])
+    R = np.asarray([pj._unit(a) for _, a, _ in src])
+    skip = np.asarray([k for _, _, k in src], dtype=int)
+    import shapely
+    tree = shapely.STRtree(shapely.linestrings(np.stack([A, B], axis=1)))
+    t, _, ri, ei = pj._ray_hits(tree, P, R, A, D, skip, np.arange(len(P)), 30.0, 0.0)
+    ok = np.isfinite(t)
+    assert ok.any()
+    assert not ((ei[ok] == skip[ri[ok], 0]) | (ei[ok] == skip[ri[ok], 1])).any()
+
+
 def test_classify_sources_interior_edge_and_outside_points():
     _, space = _space("block")
     A, B, _ = pj._boundary_arrays(space)

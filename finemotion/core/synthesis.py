@@ -17,7 +17,8 @@ DESIGN §4.5–4.6, LMT §3.2–3.5 (Figs. 15–18).
   The faces of the arrangement of the dilated cells are the places where the
   consistent set is constant; one policy choice per maximal set suffices.
 * **Encoding.**  Booleans ``in[l][c]`` (c ∈ R^l), ``x[l][M][k]`` (the policy
-  for consistent set M at level l uses direction class k), ``done[l][M]``.
+  for consistent set M at level l uses direction class k), ``done[l][M]``,
+  named in one place (:class:`SmtVar`).
   ``x ∧ in[l][c] ⇒ in[l−1][c']`` for every c' ∈ Out(c, k) (LMT's condition
   that B(c*) ∩ R admits one command whose pre-image contains it); every set
   that meets R^l needs a choice; ``in[0]`` is the goal; the start pieces are
@@ -71,6 +72,9 @@ MAX_CANDIDATES = 360
 #: interval and every corner adds a cell, so many-edged tasks exceed it).
 MAX_TERMINAL_CELLS = 600
 MAX_START_PIECES = 160
+#: Terminal intervals and start pieces are at least this long (frame units;
+#: finemotion/core/tolerances.py).
+MIN_CELL_SIZE = tolerances.MIN_CELL_SIZE
 #: A start piece touches the contact cells of a direction's complex (built on
 #: the rounded F) that lie within this distance of it.
 START_CONTACT_TOL = tolerances.START_CONTACT_TOL
@@ -148,15 +152,18 @@ def _ring_edges(space: FreeSpace):
     return out
 
 
-def terminal_cells(space: FreeSpace, goal: Polygon, h: float):
+def terminal_cells(space: FreeSpace, goal: Polygon, h: float, *, tol: float = GEOM_TOL,
+                   param_tol: float = tolerances.EDGE_PARAM_TOL):
     """Terminal places common to all directions, and the edge splits they need.
 
     Returns ``(cells, splits)`` where ``splits`` maps boundary-edge index to
     the cut parameters so that per-direction 1-D cells nest inside these.
+    A cell is in the goal when the goal grown by ``tol`` covers it; cut
+    parameters closer than ``param_tol`` are one.
     """
     edges = _ring_edges(space)
     goal_b = goal.boundary
-    goal_cover = goal.buffer(GEOM_TOL)
+    goal_cover = goal.buffer(tol)
     shapely.prepare(goal_cover)
     cells: List[Cell] = []
     splits: Dict[int, List[float]] = {}
@@ -175,9 +182,9 @@ def terminal_cells(space: FreeSpace, goal: Polygon, h: float):
         ordered = sorted(us)
         fine = [0.0]
         for u0, u1 in zip(ordered[:-1], ordered[1:]):
-            k = max(1, int(math.ceil((u1 - u0) * length / h - 1e-9)))
+            k = max(1, int(math.ceil((u1 - u0) * length / h - tolerances.INTERVAL_COUNT_SLACK)))
             fine.extend(u0 + (u1 - u0) * j / k for j in range(1, k + 1))
-        fine = [u for i, u in enumerate(fine) if i == 0 or u - fine[i - 1] > 1e-12]
+        fine = [u for i, u in enumerate(fine) if i == 0 or u - fine[i - 1] > param_tol]
         splits[e] = [u for u in fine if 0.0 < u < 1.0]
         # The ends are the edge's own vertices: a + 1.0 * (b - a) can miss b by
         # an ulp, and then the last interval no longer touches the vertex of F,
@@ -222,10 +229,11 @@ def start_region_of(task: Task, space: FreeSpace):
     return region.difference(unary_union(cobs)) if cobs else region
 
 
-def start_pieces(start_region, goal: Polygon, h: float) -> List[Cell]:
-    """The start region cut by a square grid of side ``h``."""
+def start_pieces(start_region, goal: Polygon, h: float, *, tol: float = GEOM_TOL) -> List[Cell]:
+    """The start region cut by a square grid of side ``h`` (a piece the goal
+    grown by ``tol`` covers is in the goal)."""
     xmin, ymin, xmax, ymax = start_region.bounds
-    goal_cover = goal.buffer(GEOM_TOL)
+    goal_cover = goal.buffer(tol)
     nx = max(1, int(math.ceil((xmax - xmin) / h)))
     ny = max(1, int(math.ceil((ymax - ymin) / h)))
     # The outer cuts are the region's own bounds: xmin + (xmax - xmin) * nx / nx
@@ -250,8 +258,8 @@ def ball(radius: float, sides: int = BALL_SIDES) -> Polygon:
     >>> b.contains(ShPoint(0.999, 0)) and b.contains(ShPoint(0, -0.999))
     True
     """
-    # 1e-5 larger than the checker's ball, so policy regions cover what it checks.
-    r = radius / math.cos(math.pi / sides) * (1 + 1e-5) + 1e-12
+    # Larger than the checker's ball, so policy regions cover what it checks.
+    r = radius / math.cos(math.pi / sides) * (1 + tolerances.BALL_MARGIN_REL) + tolerances.BALL_MARGIN_ABS
     return Polygon([(r * math.cos(2 * math.pi * (k + 0.5) / sides),
                      r * math.sin(2 * math.pi * (k + 0.5) / sides)) for k in range(sides)])
 
@@ -268,8 +276,9 @@ def dilate(geom, radius: float) -> Polygon:
     return shapely.MultiPoint((pts[:, None, :] + b[None]).reshape(-1, 2)).convex_hull
 
 
-def _is_convex(poly: Polygon) -> bool:
-    return abs(poly.convex_hull.area - poly.area) <= 1e-12 * max(1.0, poly.area)
+def _is_convex(poly: Polygon, *, tol: float = tolerances.CONVEX_AREA_TOL_REL) -> bool:
+    """Convex up to ``tol`` × max(1, area) of hull area."""
+    return abs(poly.convex_hull.area - poly.area) <= tol * max(1.0, poly.area)
 
 
 @dataclass
@@ -283,9 +292,14 @@ class Observation:
     face_owner: List[int]  # index into maximal for every face
 
 
-def observation_sets(cells: Sequence[Cell], eps_c: float) -> Observation:
-    """Faces of the arrangement of ε_c-dilated cells and their consistent sets."""
-    radius = max(eps_c, 1e-9)
+def observation_sets(cells: Sequence[Cell], eps_c: float, *,
+                     tol: float = tolerances.OBSERVATION_HAIR) -> Observation:
+    """Faces of the arrangement of ε_c-dilated cells and their consistent sets.
+
+    A face is consistent with every dilation within ``tol`` × max(1, radius)
+    of its interior point.
+    """
+    radius = max(eps_c, tolerances.MIN_BALL_RADIUS)
     dil = [dilate(c.geom, radius) for c in cells]
     lines = unary_union([d.exterior for d in dil])
     faces = _valid_faces(shapely.get_parts(shapely.polygonize([lines])))
@@ -297,7 +311,7 @@ def observation_sets(cells: Sequence[Cell], eps_c: float) -> Observation:
         # superset of the cells the face is consistent with (which is the
         # safe side), robust to sliver faces and to interior points that sit
         # on a boundary where collinear dilation edges meet.
-        hair = 1e-9 * max(1.0, radius)
+        hair = tol * max(1.0, radius)
         for f, h in zip(*tree.query(reps, predicate="dwithin", distance=hair).tolist()):
             members[f].append(h)
     sets = [frozenset(m) for m in members]
@@ -332,12 +346,14 @@ def _valid_faces(faces) -> List[Polygon]:
 # ---------------------------------------------------------------------------
 
 def candidate_directions(space: FreeSpace, eps_v: float, n: int, stop_speed_fraction: float,
-                         max_candidates: int = MAX_CANDIDATES) -> List[float]:
+                         max_candidates: int = MAX_CANDIDATES, *,
+                         tol: float = tolerances.DIRECTION_RESOLUTION) -> List[float]:
     """Uniform grid of ``n`` angles plus a representative between critical angles.
 
     Critical angles (DESIGN §4.2) are where the cone's edge crosses a stick-arc
     or tangent boundary of some C-surface: −n ± (α_stop + ε_v) and the surface
-    directions ± ε_v.  Sorted in [−π, π).
+    directions ± ε_v.  Sorted in [−π, π); directions closer than ``tol``
+    radians are one, and an interval narrower than it gets no representative.
     """
     grid = [-math.pi + 2 * math.pi * k / n for k in range(n)]
     crit = set()
@@ -346,20 +362,20 @@ def candidate_directions(space: FreeSpace, eps_v: float, n: int, stop_speed_frac
         a = mech.stop_angle(s.friction, stop_speed_fraction)
         for base in (nu + math.pi + a, nu + math.pi - a, nu + math.pi / 2, nu - math.pi / 2):
             for sgn in (1, -1):
-                crit.add(round(mech.wrap(base + sgn * eps_v), 12))
+                crit.add(round(mech.wrap(base + sgn * eps_v), tolerances.CRITICAL_ANGLE_DIGITS))
     crit = sorted(crit)
     reps = []
     for i, c in enumerate(crit):
         nxt = crit[(i + 1) % len(crit)] + (2 * math.pi if i + 1 == len(crit) else 0.0)
         width = nxt - c
-        if width > 1e-6:
+        if width > tol:
             reps.append((width, mech.wrap(c + width / 2)))
     reps.sort(reverse=True)
     room = max(0, max_candidates - n)
     chosen = grid + [r for _, r in reps[:room]]
     out = []
     for a in sorted(mech.wrap(x) for x in chosen):
-        if not out or a - out[-1] > 1e-6:
+        if not out or a - out[-1] > tol:
             out.append(a)
     return out
 
@@ -380,9 +396,9 @@ class _CellIndex:
             if c.kind == "corner":
                 self.corner_of[point_key(c.geom.coords[0])] = i
 
-    def of_rest(self, geoms: Sequence) -> List[Optional[int]]:
+    def of_rest(self, geoms: Sequence, *, tol: float = tolerances.LOCATE_TOL) -> List[Optional[int]]:
         """The terminal cell holding each rest cell (a corner point, or the
-        interval nearest a segment's midpoint within 1e-8), else None."""
+        interval nearest a segment's midpoint within ``tol``), else None."""
         out: List[Optional[int]] = [None] * len(geoms)
         segs = []
         for k, g in enumerate(geoms):
@@ -393,7 +409,7 @@ class _CellIndex:
         if segs and len(self.intervals):
             mids = shapely.line_interpolate_point(np.array([geoms[k] for k in segs], dtype=object), 0.5,
                                                   normalized=True)
-            near = self.tree.query_nearest(mids, max_distance=GEOM_TOL * 10, all_matches=False)
+            near = self.tree.query_nearest(mids, max_distance=tol, all_matches=False)
             for q, t in zip(near[0].tolist(), near[1].tolist()):
                 out[segs[q]] = int(self.intervals[t])
         return out
@@ -441,6 +457,96 @@ class _Stacked:
         self.index3 = index3[self.order]
 
 
+def _workspace_box_lines(space: FreeSpace):
+    """The workspace box's pieces of F's boundary, prepared (None if F never meets the box)."""
+    box_edges = [LineString([e.a, e.b]) for ring in space.rings for e in ring if e.surface is None]
+    if not box_edges:
+        return None
+    box_lines = shapely.MultiLineString(box_edges)
+    shapely.prepare(box_lines)
+    return box_lines
+
+
+class _ContactIndex:
+    """The contact (EDGE and VERTEX) cells of one direction's complex, for entry lookups."""
+
+    def __init__(self, cx):
+        #: Contact cells some face may reach in free flight.
+        self.reached = {w for c in cx.cells if c.kind == FACE for w in c.succ if cx.cells[w].kind != FACE}
+        self.cells = np.array([v for v, c in enumerate(cx.cells) if c.kind != FACE], dtype=int)
+        self.tree = shapely.STRtree([cx.cells[v].geom for v in self.cells])
+
+    def entries(self, geoms, resting: bool, sweeps, *, tol: float = START_CONTACT_TOL):
+        """(piece, contact cell) pairs: where a motion from each piece enters the graph.
+
+        A resting piece (a terminal place) enters at the contact cells it
+        meets.  A start piece enters at the contact cells within ``tol`` of
+        it (start pieces lie on the task's own walls, the complex on the
+        rounded F, up to ~5e-10 apart, and more contacts only add outcomes)
+        and at every contact cell that free flight may reach inside its
+        sweep: first contacts of free flight lie there (:func:`_sweeps`).
+        """
+        if not len(geoms):
+            return []
+        if resting:
+            src, dst = self.tree.query(geoms, predicate="intersects")
+        else:
+            src, dst = self.tree.query(geoms, predicate="dwithin", distance=tol)
+        pairs = list(zip(src.tolist(), self.cells[dst].tolist()))
+        if not resting:
+            src, dst = self.tree.query(np.array(sweeps, dtype=object), predicate="intersects")
+            pairs.extend((a, v) for a, v in zip(src.tolist(), self.cells[dst].tolist()) if v in self.reached)
+        return pairs
+
+
+def _out_row(n: int, pairs, fail_first: Sequence[bool], mask, fail, term_of) -> List[Optional[FrozenSet[int]]]:
+    """Out(c, θ) of ``n`` pieces from their entry cells ``pairs``.
+
+    ``mask``/``fail`` are the direction's :func:`reach_summary`; ``term_of``
+    maps a rest cell to its terminal cell.  A piece is FAIL when it enters
+    nowhere, when failure is reachable (or ``fail_first`` says it is), or
+    when it may rest in a place no terminal cell holds.
+    """
+    hit_mask = [0] * n
+    hit_fail = list(fail_first)
+    hit_any = [False] * n
+    for a, v in pairs:
+        hit_any[a] = True
+        hit_mask[a] |= mask[v]
+        hit_fail[a] = hit_fail[a] or fail[v]
+    row: List[Optional[FrozenSet[int]]] = []
+    for a in range(n):
+        if hit_fail[a] or not hit_any[a]:
+            row.append(FAIL)
+            continue
+        dest = set()
+        for v in _bits(hit_mask[a]):
+            k = term_of.get(v)
+            if k is None:
+                dest = None
+                break
+            dest.add(k)
+        row.append(frozenset(dest) if dest is not None else FAIL)
+    return row
+
+
+def _direction_out(cx, index: _CellIndex, t_geoms, s_geoms, sweeps, box_lines):
+    """Out(·, θ) for the terminal cells and the start pieces on one direction's complex.
+
+    A start piece whose sweep meets the workspace box may escape (FAIL).
+    """
+    mask, fail = reach_summary(cx)
+    rest = [v for v, c in enumerate(cx.cells) if c.may_stop and not c.bad]
+    term_of = dict(zip(rest, index.of_rest([cx.cells[v].geom for v in rest])))
+    contacts = _ContactIndex(cx)
+    escape = shapely.intersects(np.array(sweeps, dtype=object), box_lines).tolist() \
+        if box_lines is not None and sweeps else [False] * len(sweeps)
+    row_t = _out_row(len(t_geoms), contacts.entries(t_geoms, True, sweeps), [False] * len(t_geoms),
+                     mask, fail, term_of)
+    row_s = _out_row(len(s_geoms), contacts.entries(s_geoms, False, sweeps), escape, mask, fail, term_of)
+    return row_t, row_s
+
+
 def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta, stop_speed_fraction,
               check: Callable[[], None], progress: Callable[[Progress], None], t0: float):
     """Out(c, θ) for every terminal cell and start piece and every direction.
@@ -453,11 +559,8 @@ def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta,
     """
     index = _CellIndex(terminals)
     xmin, ymin, xmax, ymax = space.workspace
-    scale = 2.0 * math.hypot(xmax - xmin, ymax - ymin)
-    box_edges = [LineString([e.a, e.b]) for ring in space.rings for e in ring if e.surface is None]
-    box_lines = shapely.MultiLineString(box_edges) if box_edges else None
-    if box_lines is not None:
-        shapely.prepare(box_lines)
+    length = 2.0 * math.hypot(xmax - xmin, ymax - ymin)  # beyond the workspace's diagonal
+    box_lines = _workspace_box_lines(space)
     start_hulls = _Stacked([np.asarray(c.geom.convex_hull.exterior.coords) for c in starts])
     t_geoms = np.array([c.geom for c in terminals], dtype=object)
     s_geoms = np.array([c.geom for c in starts], dtype=object)
@@ -467,56 +570,10 @@ def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta,
         check()
         cx = build_complex(space, theta, eps_v, goal, eta=eta,
                            stop_speed_fraction=stop_speed_fraction, splits=splits)
-        mask, fail = reach_summary(cx)
-        rest = [v for v, c in enumerate(cx.cells) if c.may_stop and not c.bad]
-        term_of = dict(zip(rest, index.of_rest([cx.cells[v].geom for v in rest])))
-        rows = []
-        contact = {w for c in cx.cells if c.kind == FACE for w in c.succ if cx.cells[w].kind != FACE}
-        # Only edge and vertex cells matter below: a tree of those alone.
-        contact_of = np.array([v for v, c in enumerate(cx.cells) if c.kind != FACE], dtype=int)
-        ctree = shapely.STRtree([cx.cells[v].geom for v in contact_of])
-        sweeps = _sweeps(start_hulls, theta, eps_v + eta / 2, scale)
-        escape = shapely.intersects(np.array(sweeps, dtype=object), box_lines).tolist() \
-            if box_lines is not None and sweeps else [False] * len(sweeps)
-        for geoms, resting in ((t_geoms, True), (s_geoms, False)):
-            hit_mask = [0] * len(geoms)
-            hit_fail = [False] * len(geoms)
-            hit_any = [False] * len(geoms)
-            pairs = []
-            if len(geoms):
-                # Start pieces lie on the task's own walls, the complex on the
-                # rounded F (up to ~5e-10 apart): a resting piece must not
-                # lose its wall cells through that gap (more contacts only
-                # add outcomes).
-                src, dst = ctree.query(geoms, predicate="intersects") if resting else \
-                    ctree.query(geoms, predicate="dwithin", distance=START_CONTACT_TOL)
-                pairs.extend(zip(src.tolist(), contact_of[dst].tolist()))
-                if not resting:
-                    # First contacts of free flight lie in the piece's sweep.
-                    src, dst = ctree.query(np.array(sweeps, dtype=object), predicate="intersects")
-                    pairs.extend((a, v) for a, v in zip(src.tolist(), contact_of[dst].tolist()) if v in contact)
-                    for a in range(len(geoms)):
-                        hit_fail[a] = escape[a]
-            for a, v in pairs:
-                hit_any[a] = True
-                hit_mask[a] |= mask[v]
-                hit_fail[a] = hit_fail[a] or fail[v]
-            row = []
-            for a in range(len(geoms)):
-                if hit_fail[a] or not hit_any[a]:
-                    row.append(FAIL)
-                    continue
-                dest = set()
-                for v in _bits(hit_mask[a]):
-                    k = term_of.get(v)
-                    if k is None:
-                        dest = None
-                        break
-                    dest.add(k)
-                row.append(frozenset(dest) if dest is not None else FAIL)
-            rows.append(row)
-        out_t.append(rows[0])
-        out_s.append(rows[1])
+        sweeps = _sweeps(start_hulls, theta, eps_v + eta / 2, length)
+        row_t, row_s = _direction_out(cx, index, t_geoms, s_geoms, sweeps, box_lines)
+        out_t.append(row_t)
+        out_s.append(row_s)
         if j % 8 == 0 or j == len(directions) - 1:
             progress(Progress("projection", cells=len(terminals) + len(starts), directions=j + 1,
                               elapsed=time.monotonic() - t0))
@@ -527,16 +584,18 @@ def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta,
 # Encoding
 # ---------------------------------------------------------------------------
 
-def widen_for_margin(table, directions: Sequence[float], margin: float):
+def widen_for_margin(table, directions: Sequence[float], margin: float, *,
+                     tol: float = tolerances.MARGIN_ANGLE_TOL):
     """Out'(c, θ) = everything Out(c, θ') may do for θ' within ``margin`` of θ.
 
     Planning with Out' makes every chosen command keep at least ``margin``
-    (at the sampling resolution) to the nearest sampled direction that fails.
+    (at the sampling resolution) to the nearest sampled direction that fails;
+    a direction ``margin`` + ``tol`` radians away is within it.
     """
     n = len(directions)
     out = []
     for j in range(n):
-        near = [k for k in range(n) if mech.angular_distance(directions[j], directions[k]) <= margin + 1e-12]
+        near = [k for k in range(n) if mech.angular_distance(directions[j], directions[k]) <= margin + tol]
         row = []
         for c in range(len(table[j])):
             dest = set()
@@ -565,6 +624,89 @@ def _classes(out_t, out_s) -> Tuple[List[int], List[List[int]]]:
     return class_of, members
 
 
+class SmtVar:
+    """The encoding's Boolean variables: their SMT-LIB names, defined once.
+
+    ``in`` (level, c): cell c is in R^level.  ``choice`` (level, M, k): the
+    policy for maximal consistent set M at that level uses direction class k.
+    ``done`` (level, M): from set M the goal is recognized (no motion).
+    :func:`encode` declares them, :func:`_enlarge` and :func:`extract` read
+    them back from the model.
+
+    >>> SmtVar.name("choice", 2, 3, 4)
+    'x2_3_4'
+    >>> SmtVar.parse("x2_3_4")
+    ('choice', 2, (3, 4))
+    >>> SmtVar.parse("k1") is None
+    True
+    """
+
+    #: kind -> (prefix letter, number of indices after the level).
+    SPEC = {"in": ("i", 1), "choice": ("x", 2), "done": ("d", 1)}
+    ARITY = {k: a for k, (_, a) in SPEC.items()}
+    _FORMAT = {k: p + "{}" + "_{}" * a for k, (p, a) in SPEC.items()}
+    _KIND = {p: k for k, (p, _) in SPEC.items()}
+    _SYNTAX = re.compile(r"([a-z])(\d+)((?:_\d+)+)")
+
+    @classmethod
+    def name(cls, kind: str, level: int, *index: int) -> str:
+        """The variable of ``kind`` at ``level`` with indices ``index``."""
+        arity = cls.ARITY.get(kind)
+        if arity is None:
+            raise ValueError(f"SmtVar.name: unknown kind {kind!r} (one of {', '.join(cls.SPEC)})")
+        if len(index) != arity:
+            raise ValueError(f"SmtVar.name: {kind!r} takes {arity} index(es), got {len(index)}")
+        return cls._FORMAT[kind].format(level, *index)
+
+    @classmethod
+    def parse(cls, text: str) -> Optional[Tuple[str, int, Tuple[int, ...]]]:
+        """``(kind, level, indices)`` of a name :meth:`name` makes, else None."""
+        m = cls._SYNTAX.fullmatch(text)
+        kind = cls._KIND.get(m.group(1)) if m else None
+        if kind is None:
+            return None
+        index = tuple(int(i) for i in m.group(3)[1:].split("_"))
+        if len(index) != cls.ARITY[kind] or cls.name(kind, int(m.group(2)), *index) != text:
+            return None  # e.g. leading zeros: not a name this class makes
+        return kind, int(m.group(2)), index
+
+
+@dataclass(frozen=True)
+class Abstraction:
+    """The finite abstraction an L-motion problem is posed on (LMT §3.2–3.5).
+
+    Built once per task by :func:`synthesize`; :func:`encode` and
+    :func:`extract` read it.  ``out_t[j][c]`` / ``out_s[j][c]`` are Out(c, θ_j)
+    of terminal cell / start piece c (FAIL or a frozenset of terminal
+    cells), possibly widened for a minimum margin; ``true_t``/``true_s`` are
+    the tables before that widening (None when there was none), against
+    which margins are reported.  Directions with identical Out for every
+    cell form one class: ``class_of[j]`` and ``members[k]``.
+    """
+
+    terminals: Sequence[Cell]
+    starts: Sequence[Cell]
+    obs_t: Observation
+    obs_s: Observation
+    out_t: Sequence
+    out_s: Sequence
+    directions: Sequence[float]
+    class_of: Sequence[int]
+    members: Sequence[Sequence[int]]
+    true_t: Optional[Sequence] = None
+    true_s: Optional[Sequence] = None
+
+    def level(self, top: bool):
+        """``(observation, cells, Out table, true Out table or None)`` of a level.
+
+        The top level's cells are the start pieces, every lower level's the
+        terminal places (the robot is at rest when each later motion starts).
+        """
+        if top:
+            return self.obs_s, self.starts, self.out_s, self.true_s
+        return self.obs_t, self.terminals, self.out_t, self.true_t
+
+
 def possible_subgoals(L: int, terminals, out_t, members) -> Dict[int, set]:
     """Cells that can belong to R^l at all: an over-approximation by levels.
 
@@ -590,86 +732,108 @@ def possible_subgoals(L: int, terminals, out_t, members) -> Dict[int, set]:
     return possible
 
 
-def encode(L: int, obs_t: Observation, obs_s: Observation, terminals, starts,
-           out_t, out_s, members) -> str:
+class _InLiteral:
+    """in[level][c] as a literal: a variable name, or a constant bool.
+
+    Level 0 is the goal (constant); a cell outside ``possible[level]`` is
+    constant false.
+    """
+
+    def __init__(self, possible: Dict[int, set]):
+        self.goal = possible[0]
+        # Names made once: the clauses ask for them many times over.
+        self.names = {level: {c: SmtVar.name("in", level, c) for c in cells}
+                      for level, cells in possible.items() if level > 0}
+
+    def __call__(self, level: int, c: int):
+        if level == 0:
+            return c in self.goal
+        return self.names[level].get(c, False)
+
+
+def _choice_clauses(x: str, M, row, level: int, top: bool, in_lit: _InLiteral) -> Optional[List[str]]:
+    """Clauses of choice variable ``x`` (set M takes the class whose Out row is ``row``).
+
+    LMT's condition (§3.3): x ∧ in[level][c] ⇒ in[level−1][c'] for every c'
+    ∈ Out(c), for every c of M.  At the top level every c of M is a start
+    piece (no guard).  Returns None when the choice can never hold there (a
+    start piece would FAIL or leave the possible subgoal).
+    """
+    clauses = []
+    for c in M:
+        guard = None if top else in_lit(level, c)
+        if guard is False:
+            continue
+        dest = row[c]
+        if dest is FAIL:
+            if guard is None:
+                return None
+            clauses.append(f"(or (not {x}) (not {guard}))")
+            continue
+        for d in dest:
+            tgt = in_lit(level - 1, d)
+            if tgt is True:
+                continue
+            if tgt is False:
+                if guard is None:
+                    return None
+                clauses.append(f"(or (not {x}) (not {guard}))")
+                break
+            clauses.append(f"(or (not {x}) {tgt})" if guard is None
+                           else f"(or (not {x}) (not {guard}) {tgt})")
+    return clauses
+
+
+def _encode_set(level: int, top: bool, mi: int, M, ab: Abstraction, in_lit: _InLiteral,
+                decl: List[str], asserts: List[str]) -> None:
+    """Declarations and assertions of maximal consistent set ``M`` (index ``mi``) at ``level``.
+
+    Every set that may meet R^level needs a choice: a direction class whose
+    clauses hold, or ``done`` (the goal is recognized: at the top level only
+    if every piece of M is in the goal, below only where no cell of M
+    outside the goal is in R^level).
+    """
+    _, cells, table, _ = ab.level(top)
+    choice = []
+    for k, j in enumerate(m[0] for m in ab.members):
+        x = SmtVar.name("choice", level, mi, k)
+        clauses = _choice_clauses(x, M, table[j], level, top, in_lit)
+        if clauses is None:
+            continue
+        decl.append(f"(declare-const {x} Bool)")
+        asserts.extend(dict.fromkeys(clauses))
+        choice.append(x)
+    if not top or all(cells[c].in_goal for c in M):
+        dn = SmtVar.name("done", level, mi)
+        decl.append(f"(declare-const {dn} Bool)")
+        if not top:
+            for c in M:
+                g = in_lit(level, c)
+                if not cells[c].in_goal and g is not False:
+                    asserts.append(f"(or (not {dn}) (not {g}))")
+        choice.append(dn)
+    body = " ".join(choice) if choice else "false"
+    if top:
+        asserts.append(f"(or {body} false)")
+    else:
+        guards = " ".join(g for g in (in_lit(level, c) for c in M) if g is not False)
+        if guards:
+            asserts.append(f"(or (not (or {guards} false)) {body} false)")
+
+
+def encode(L: int, ab: Abstraction) -> str:
     """SMT-LIB text of the L-motion problem (see module docstring)."""
-    decl, asserts = [], []
-    possible = possible_subgoals(L, terminals, out_t, members)
-
-    def in_var(level: int, c: int):
-        """in[level][c]: a variable name, or a constant bool."""
-        if level == 0 or c not in possible[level]:
-            return c in possible[0] if level == 0 else False
-        return f"i{level}_{c}"
-
-    lit_in = in_var
-
-    for level in range(1, L):
-        for c in sorted(possible[level]):
-            decl.append(f"(declare-const i{level}_{c} Bool)")
-    reps = [m[0] for m in members]
+    possible = possible_subgoals(L, ab.terminals, ab.out_t, ab.members)
+    in_lit = _InLiteral(possible)
+    decl = [f"(declare-const {SmtVar.name('in', level, c)} Bool)"
+            for level in range(1, L) for c in sorted(possible[level])]
+    asserts: List[str] = []
     for level in range(L, 0, -1):
         top = level == L
-        obs = obs_s if top else obs_t
-        table = out_s if top else out_t
+        obs = ab.obs_s if top else ab.obs_t
         for mi, M in enumerate(obs.maximal):
-            choice = []
-            for k, j in enumerate(reps):
-                x = f"x{level}_{mi}_{k}"
-                clauses = []
-                feasible = True
-                for c in M:
-                    guard = None if top else in_var(level, c)
-                    if guard is False:
-                        continue
-                    dest = table[j][c]
-                    if dest is FAIL:
-                        if guard is None:
-                            feasible = False
-                            break
-                        clauses.append(f"(or (not {x}) (not {guard}))")
-                        continue
-                    for d in dest:
-                        tgt = lit_in(level - 1, d)
-                        if tgt is True:
-                            continue
-                        if tgt is False:
-                            if guard is None:
-                                feasible = False
-                                break
-                            clauses.append(f"(or (not {x}) (not {guard}))")
-                            break
-                        clauses.append(f"(or (not {x}) {tgt})" if guard is None
-                                       else f"(or (not {x}) (not {guard}) {tgt})")
-                    if not feasible:
-                        break
-                if not feasible:
-                    continue
-                decl.append(f"(declare-const {x} Bool)")
-                asserts.extend(dict.fromkeys(clauses))
-                choice.append(x)
-            # done: the goal is recognized from this observation.
-            goal_here = starts if top else terminals
-            if all(goal_here[c].in_goal for c in M) or not top:
-                dn = f"d{level}_{mi}"
-                decl.append(f"(declare-const {dn} Bool)")
-                for c in M:
-                    if not goal_here[c].in_goal:
-                        if top:
-                            break
-                        g = in_var(level, c)
-                        if g is not False:
-                            asserts.append(f"(or (not {dn}) (not {g}))")
-                choice.append(dn)
-            body = " ".join(choice) if choice else "false"
-            if top:
-                asserts.append(f"(or {body} false)")
-            else:
-                guards = " ".join(g for g in (in_var(level, c) for c in M) if g is not False)
-                if guards:
-                    asserts.append(f"(or (not (or {guards} false)) {body} false)")
-    lines = decl + [f"(assert {a})" for a in asserts]
-    return "\n".join(lines)
+            _encode_set(level, top, mi, M, ab, in_lit, decl, asserts)
+    return "\n".join(decl + [f"(assert {a})" for a in asserts])
 
 
 # ---------------------------------------------------------------------------
@@ -677,15 +841,16 @@ def encode(L: int, obs_t: Observation, obs_s: Observation, terminals, starts,
 # ---------------------------------------------------------------------------
 
 _TRUE_DEF = re.compile(r"\(define-fun (\S+) \(\) Bool\s+true\)")
+_DECLARED = re.compile(r"\(declare-const (\S+) Bool\)")
 
 
-def _enlarge(z3, ctx, solver, text: str, true_names: set, prefix: str, rounds: int = 6) -> set:
-    """Prefer a larger subgoal R^(L-1): a bigger subgoal leaves the first
+def _enlarge(z3, ctx, solver, text: str, true_names: set, level: int, rounds: int = 6) -> set:
+    """Prefer a larger subgoal R^level (level = L − 1): a bigger subgoal leaves the first
     motion more room, so its commands get wider safe intervals.  Greedy:
     assume every such cell is in, drop the cells of each unsat core, retry.
     Any model is a valid strategy; this only picks a better one.
     """
-    names = sorted(set(re.findall(r"\(declare-const (" + re.escape(prefix) + r"\d+) Bool\)", text)))
+    names = sorted({n for n in _DECLARED.findall(text) if (SmtVar.parse(n) or ("", -1))[:2] == ("in", level)})
     want = {n: z3.Bool(n, ctx) for n in names if n not in true_names}
     for _ in range(rounds):
         if not want:
@@ -705,7 +870,12 @@ def _enlarge(z3, ctx, solver, text: str, true_names: set, prefix: str, rounds: i
 
 
 def _solve(text: str, time_left: float, cancel: Optional[threading.Event], seed: int,
-           enlarge_prefix: str = ""):
+           enlarge_level: int = 0):
+    """Solve ``text`` in a fresh context: ``(status, names true in the model, why unknown)``.
+
+    With ``enlarge_level`` > 0 the model is one with a larger subgoal at that
+    level (:func:`_enlarge`).
+    """
     ctx = z3.Context()
     solver = z3.Solver(ctx=ctx)
     solver.set("timeout", max(1, int(time_left * 1000)))
@@ -726,8 +896,8 @@ def _solve(text: str, time_left: float, cancel: Optional[threading.Event], seed:
         if res == z3.sat:
             # Reading the model's text is far cheaper than one API call per variable.
             true_names = set(_TRUE_DEF.findall(solver.model().sexpr()))
-            if enlarge_prefix:
-                true_names = _enlarge(z3, ctx, solver, text, true_names, enlarge_prefix)
+            if enlarge_level:
+                true_names = _enlarge(z3, ctx, solver, text, true_names, enlarge_level)
             return "sat", true_names, ""
         if res == z3.unsat:
             return "unsat", set(), ""
@@ -1003,57 +1173,73 @@ def task_hash(task: Task) -> str:
     return hashlib.sha256(payload.encode()).hexdigest()
 
 
-def extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s, directions,
-            class_of, members, *, eta, true_t=None, true_s=None) -> dict:
+def _in_sets(L: int, model: set, terminals) -> Dict[int, set]:
+    """R^0 (the goal's cells) and, from the model, R^1 … R^(L−1) as terminal cell sets."""
+    in_sets = {0: {c for c, cell in enumerate(terminals) if cell.in_goal}}
+    for level in range(1, L):
+        in_sets[level] = {c for c in range(len(terminals)) if SmtVar.name("in", level, c) in model}
+    return in_sets
+
+
+def _policy_entry(group: dict, obs: Observation, members_here: set, local: Dict[int, int], opts) -> dict:
+    """One policy region of a level: its observation area, its cells and its command (or done).
+
+    The region is the union of the arrangement faces whose maximal set is in
+    the group and that meet the level's cells.
+    """
+    faces = [obs.faces[f] for f in range(len(obs.faces)) if obs.face_owner[f] in group["sets"]
+             and any(c in members_here for c in obs.face_sets[f])]
+    # The faces form a coverage: merging them without re-noding keeps
+    # every shared boundary identical, so policy regions never overlap.
+    region = shapely.coverage_union_all(faces) if faces else Polygon()
+    live = sorted({c for mi in group["sets"] for c in obs.maximal[mi] if c in members_here})
+    entry = {"observation": _areas(region), "consistentCells": [local[c] for c in live]}
+    if group["done"]:
+        entry["done"] = True
+    else:
+        entry.update({
+            "direction": group["direction"],
+            "safeInterval": {"lo": group["lo"], "hi": group["hi"]},
+            "margin": group["margin"],
+            "predicate": {"kind": "PREDICATE_KIND_STICK",
+                          "speedThreshold": opts.stop_speed_fraction,
+                          "settleTime": opts.settle_time},
+        })
+    return entry
+
+
+def _level_json(level: int, top: bool, ab: Abstraction, in_sets: Dict[int, set], model: set,
+                opts, places) -> dict:
+    """One level of the strategy: its subgoal R^level, its cells and its policy.
+
+    The level's commands take every cell of R^level into R^(level−1)
+    (``in_sets``); at the top level R^L is every start piece.
+    """
+    obs, cells, table, true_table = ab.level(top)
+    members_here = set(range(len(cells))) if top else in_sets[level]
+    level_cells = sorted(members_here)
+    local = {c: i for i, c in enumerate(level_cells)}
+    groups = _policy_groups(obs, members_here, cells, table, in_sets[level - 1], ab.directions,
+                            lambda mi: SmtVar.name("done", level, mi) in model,
+                            lambda mi, j: SmtVar.name("choice", level, mi, ab.class_of[j]) in model,
+                            true_table)
+    policy = [_policy_entry(g, obs, members_here, local, opts) for g in groups]
+    chosen_cells = [cells[c] for c in level_cells]
+    return {"level": level, "subgoal": _region_json(chosen_cells, places),
+            "cells": _cells_json(chosen_cells, places), "policy": policy}
+
+
+def extract(task, L: int, model: set, ab: Abstraction, *, eta: float) -> dict:
     """Strategy dict (proto3 JSON form of finemotion.v1.Strategy) from a model.
 
+    ``model`` is the set of variable names (:class:`SmtVar`) true in it.
     ``task`` is in its planning frame (finemotion.core.frame), where the nominal speed
     is one frame unit per second; scaled back, one task length unit per second.
     """
     opts = task.options
     places = PlaceSnapper(task)
-    in_sets = {0: {c for c, cell in enumerate(terminals) if cell.in_goal}}
-    for level in range(1, L):
-        in_sets[level] = {c for c in range(len(terminals)) if f"i{level}_{c}" in model}
-    levels = []
-    for level in range(L, 0, -1):
-        top = level == L
-        obs = obs_s if top else obs_t
-        cells = starts if top else terminals
-        table = out_s if top else out_t
-        members_here = set(range(len(cells))) if top else in_sets[level]
-        target = in_sets[level - 1]
-        level_cells = sorted(members_here)
-        local = {c: i for i, c in enumerate(level_cells)}
-        true_table = (true_s if top else true_t) if true_t is not None else None
-        groups = _policy_groups(obs, members_here, cells, table, target, directions,
-                                 lambda mi: f"d{level}_{mi}" in model,
-                                 lambda mi, j: f"x{level}_{mi}_{class_of[j]}" in model,
-                                 true_table)
-        policy = []
-        for g in groups:
-            faces = [obs.faces[f] for f in range(len(obs.faces)) if obs.face_owner[f] in g["sets"]
-                     and any(c in members_here for c in obs.face_sets[f])]
-            # The faces form a coverage: merging them without re-noding keeps
-            # every shared boundary identical, so policy regions never overlap.
-            region = shapely.coverage_union_all(faces) if faces else Polygon()
-            live = sorted({c for mi in g["sets"] for c in obs.maximal[mi] if c in members_here})
-            entry = {"observation": _areas(region), "consistentCells": [local[c] for c in live]}
-            if g["done"]:
-                entry["done"] = True
-            else:
-                entry.update({
-                    "direction": g["direction"],
-                    "safeInterval": {"lo": g["lo"], "hi": g["hi"]},
-                    "margin": g["margin"],
-                    "predicate": {"kind": "PREDICATE_KIND_STICK",
-                                  "speedThreshold": opts.stop_speed_fraction,
-                                  "settleTime": opts.settle_time},
-                })
-            policy.append(entry)
-        chosen_cells = [cells[c] for c in level_cells]
-        levels.append({"level": level, "subgoal": _region_json(chosen_cells, places),
-                       "cells": _cells_json(chosen_cells, places), "policy": policy})
+    in_sets = _in_sets(L, model, ab.terminals)
+    levels = [_level_json(level, level == L, ab, in_sets, model, opts, places) for level in range(L, 0, -1)]
     return {
         "formatVersion": FORMAT_VERSION,
         "taskHash": task_hash(task),
@@ -1066,7 +1252,7 @@ def extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s, direc
             "coneWidening": eta, "ballSides": BALL_SIDES, "nominalSpeed": 1.0,
         },
         "levels": levels,
-        "goal": _region_json([c for c in terminals if c.in_goal], places),
+        "goal": _region_json([c for c in ab.terminals if c.in_goal], places),
     }
 
 
@@ -1093,9 +1279,8 @@ def _certify(task, strategy, stats, check, report, t0, time_left, cancel) -> dic
 def default_resolution(task: Task, space: FreeSpace) -> Tuple[float, float]:
     """Interval length for terminal places and grid side for start pieces."""
     total = sum(s.length for s in space.surfaces)
-    h_t = max(task.eps_c / 2 if task.eps_c > 0 else 0.5, total / MAX_TERMINAL_CELLS, 1e-3)
-    xmin, ymin, xmax, ymax = task.workspace
-    h_s = max(task.eps_c if task.eps_c > 0 else 0.5, 1e-3)
+    h_t = max(task.eps_c / 2 if task.eps_c > 0 else 0.5, total / MAX_TERMINAL_CELLS, MIN_CELL_SIZE)
+    h_s = max(task.eps_c if task.eps_c > 0 else 0.5, MIN_CELL_SIZE)
     return h_t, h_s
 
 
@@ -1115,6 +1300,129 @@ def abstraction_note(space: FreeSpace, h_t: float, h_s: float, unit: float = 1.0
             "can only find more")
 
 
+@dataclass
+class _Cells:
+    """The geometry phase's output: goal, cells, boundary splits, directions and resolution."""
+
+    goal: Polygon
+    terminals: List[Cell]
+    splits: Dict[int, List[float]]
+    starts: List[Cell]
+    directions: List[float]
+    h_t: float
+    h_s: float
+
+
+def _stop_check(cancel: Optional[threading.Event], t0: float, limit: float) -> Callable[[], None]:
+    """A check that raises :class:`_Stop` once ``cancel`` is set or ``limit`` seconds have passed."""
+    def check():
+        if cancel is not None and cancel.is_set():
+            raise _Stop(Status.ABORTED, "cancelled")
+        if time.monotonic() - t0 > limit:
+            raise _Stop(Status.TIMEOUT, f"time limit of {limit:g} s reached")
+    return check
+
+
+def _geometry_phase(task: Task, space: FreeSpace, stats: Dict[str, float], report, t0: float,
+                    unit: float) -> _Cells:
+    """Terminal places, start pieces (coarsened until at most MAX_START_PIECES) and directions.
+
+    ``task`` is in its planning frame; ``unit`` is the frame's length unit
+    (the start area in ``stats`` is reported in the task's own units).
+    """
+    opts = task.options
+    goal = Polygon(task.goal)
+    start_region = start_region_of(task, space)
+    h_t, h_s = default_resolution(task, space)
+    terminals, splits = terminal_cells(space, goal, h_t)
+    while True:
+        starts = start_pieces(start_region, goal, h_s)
+        if len(starts) <= MAX_START_PIECES:
+            break
+        h_s *= 1.2
+    directions = candidate_directions(space, task.eps_v, opts.directions, opts.stop_speed_fraction)
+    stats.update(terminal_cells=len(terminals), start_pieces=len(starts),
+                 directions=len(directions), start_area=start_region.area * unit ** 2)
+    report(Progress("geometry", cells=len(terminals) + len(starts), directions=len(directions),
+                    elapsed=time.monotonic() - t0))
+    return _Cells(goal, terminals, splits, starts, directions, h_t, h_s)
+
+
+def _abstraction_phase(task: Task, space: FreeSpace, geo: _Cells, eta: float, stats: Dict[str, float],
+                       check, report, t0: float) -> Abstraction:
+    """Out tables (widened for ``min_margin``), observation sets and direction classes."""
+    opts = task.options
+    out_t, out_s = out_table(space, geo.terminals, geo.starts, geo.splits, geo.directions, task.eps_v,
+                             geo.goal, eta=eta, stop_speed_fraction=opts.stop_speed_fraction,
+                             check=check, progress=report, t0=t0)
+    stats["projection_time"] = time.monotonic() - t0
+    true_t = true_s = None
+    if opts.min_margin > 0:
+        true_t, true_s = out_t, out_s
+        out_t = widen_for_margin(out_t, geo.directions, opts.min_margin)
+        out_s = widen_for_margin(out_s, geo.directions, opts.min_margin)
+    check()
+    obs_t = observation_sets(geo.terminals, task.eps_c)
+    obs_s = observation_sets(geo.starts, task.eps_c)
+    class_of, members = _classes(out_t, out_s)
+    stats.update(direction_classes=len(members), terminal_sets=len(obs_t.maximal),
+                 start_sets=len(obs_s.maximal))
+    stats["geometry_time"] = time.monotonic() - t0
+    return Abstraction(geo.terminals, geo.starts, obs_t, obs_s, out_t, out_s, geo.directions,
+                       class_of, members, true_t, true_s)
+
+
+def _solve_level(L: int, ab: Abstraction, stats: Dict[str, float], report, t0: float, limit: float,
+                 cancel: Optional[threading.Event], seed: int) -> Optional[set]:
+    """Encode and solve the L-motion problem: the model's true names, or None when unsat.
+
+    Raises :class:`_Stop` when the solver gives up (time limit or cancel).
+    """
+    text = encode(L, ab)
+    stats[f"clauses_L{L}"] = text.count("(assert")
+    stats[f"variables_L{L}"] = text.count("(declare-const")
+    ts = time.monotonic()
+    status, model, why = _solve(text, limit - (ts - t0), cancel, seed, enlarge_level=L - 1)
+    solver_time = stats.get("solver_time", 0.0) + (time.monotonic() - ts)
+    stats["solver_time"] = solver_time
+    report(Progress("solve", level=L, cells=len(ab.terminals) + len(ab.starts),
+                    directions=len(ab.directions), elapsed=time.monotonic() - t0,
+                    solver_time=solver_time, message=status))
+    if status == "unknown":
+        if cancel is not None and cancel.is_set():
+            raise _Stop(Status.ABORTED, f"cancelled ({why})")
+        raise _Stop(Status.TIMEOUT, f"solver: {why}")
+    return model if status == "sat" else None
+
+
+def _finish(task, given, frame, space, strategy, L, infeasible, stats, check, report, t0, limit, cancel,
+            certify) -> SynthesisResult:
+    """Witnesses, the strategy scaled back to the task's frame, the independent check, and the result."""
+    if certify:
+        check()
+        ts = time.monotonic()
+        report(Progress("witness", elapsed=ts - t0))
+        stats["witness_failures"] = attach_witnesses(task, strategy, space)
+        stats["witness_time"] = time.monotonic() - ts
+    strategy = frame.strategy_out(strategy)
+    strategy.update(taskHash=task_hash(given), taskName=given.name)
+    certificate = None
+    if certify:
+        certificate = _certify(given, strategy, stats, check, report, t0,
+                               max(0.1, limit - (time.monotonic() - t0)), cancel)
+    stats["total_time"] = time.monotonic() - t0
+    status = Status.EXACT_SOLUTION
+    reason = ""
+    if certify and not (certificate and certificate.get("certified")):
+        status = Status.UNCERTIFIED
+        failed = [o for o in (certificate or {}).get("obligations", []) if o.get("verdict") != "PROVED"]
+        reason = f"{len(failed)} obligation(s) not proved: " + "; ".join(
+            f"{o['kind'].removeprefix('OBLIGATION_KIND_')} level {o['level']} region {o['region']}: "
+            f"{o['verdict']} ({o['detail']})" for o in failed[:3])
+    return SynthesisResult(status, strategy, motions=L, reason=reason,
+                           infeasible_motions=infeasible, stats=stats, certificate=certificate)
+
+
 def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
                progress: Optional[Callable[[Progress], None]] = None,
                cancel: Optional[threading.Event] = None,
@@ -1131,6 +1439,11 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
     checker (:func:`finemotion.core.certify.check`); ``result.certified`` is true only
     if every obligation was proved.  A strategy that is not certified is still
     returned, with its certificate, so that the failed obligations can be shown.
+
+    Phases: geometry (cells and directions), abstraction (Out tables,
+    observation sets), one solve per motion count L = 1, 2, … (iterative
+    deepening: the first sat L has the fewest motions), extraction of the
+    strategy from that model, then witnesses and the check.
     """
     t0 = time.monotonic()
     opts = task.options
@@ -1143,96 +1456,23 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
         space = None
     report = progress or (lambda p: None)
     stats: Dict[str, float] = {}
-
-    def check():
-        if cancel is not None and cancel.is_set():
-            raise _Stop(Status.ABORTED, "cancelled")
-        if time.monotonic() - t0 > limit:
-            raise _Stop(Status.TIMEOUT, f"time limit of {limit:g} s reached")
-
+    check = _stop_check(cancel, t0, limit)
     try:
         space = space or build_free_space(task)
-        goal = Polygon(task.goal)
-        start_region = start_region_of(task, space)
-        h_t, h_s = default_resolution(task, space)
-        terminals, splits = terminal_cells(space, goal, h_t)
-        start_area = start_region.area
-        while True:
-            starts = start_pieces(start_region, goal, h_s)
-            if len(starts) <= MAX_START_PIECES:
-                break
-            h_s *= 1.2
-        directions = candidate_directions(space, task.eps_v, opts.directions, opts.stop_speed_fraction)
-        stats.update(terminal_cells=len(terminals), start_pieces=len(starts),
-                     directions=len(directions), start_area=start_area * frame.unit ** 2)
-        report(Progress("geometry", cells=len(terminals) + len(starts), directions=len(directions),
-                        elapsed=time.monotonic() - t0))
-        out_t, out_s = out_table(space, terminals, starts, splits, directions, task.eps_v, goal,
-                                 eta=eta, stop_speed_fraction=opts.stop_speed_fraction,
-                                 check=check, progress=report, t0=t0)
-        stats["projection_time"] = time.monotonic() - t0
-        true_tables = (None, None)
-        if opts.min_margin > 0:
-            true_tables = (out_t, out_s)
-            out_t = widen_for_margin(out_t, directions, opts.min_margin)
-            out_s = widen_for_margin(out_s, directions, opts.min_margin)
-        check()
-        obs_t = observation_sets(terminals, task.eps_c)
-        obs_s = observation_sets(starts, task.eps_c)
-        class_of, members = _classes(out_t, out_s)
-        stats.update(direction_classes=len(members), terminal_sets=len(obs_t.maximal),
-                     start_sets=len(obs_s.maximal))
-        stats["geometry_time"] = time.monotonic() - t0
+        geo = _geometry_phase(task, space, stats, report, t0, frame.unit)
+        ab = _abstraction_phase(task, space, geo, eta, stats, check, report, t0)
         infeasible = []
-        solver_time = 0.0
         for L in range(1, opts.max_motions + 1):
             check()
-            text = encode(L, obs_t, obs_s, terminals, starts, out_t, out_s, members)
-            stats[f"clauses_L{L}"] = text.count("(assert")
-            stats[f"variables_L{L}"] = text.count("(declare-const")
-            ts = time.monotonic()
-            status, model, why = _solve(text, limit - (ts - t0), cancel, seed,
-                                        enlarge_prefix=f"i{L - 1}_" if L > 1 else "")
-            solver_time += time.monotonic() - ts
-            stats["solver_time"] = solver_time
-            report(Progress("solve", level=L, cells=len(terminals) + len(starts),
-                            directions=len(directions), elapsed=time.monotonic() - t0,
-                            solver_time=solver_time, message=status))
-            if status == "unknown":
-                if cancel is not None and cancel.is_set():
-                    raise _Stop(Status.ABORTED, f"cancelled ({why})")
-                raise _Stop(Status.TIMEOUT, f"solver: {why}")
-            if status == "unsat":
+            model = _solve_level(L, ab, stats, report, t0, limit, cancel, seed)
+            if model is None:
                 infeasible.append(L)
                 continue
-            strategy = extract(task, L, model, obs_t, obs_s, terminals, starts, out_t, out_s,
-                               directions, class_of, members, eta=eta,
-                               true_t=true_tables[0], true_s=true_tables[1])
-            if certify:
-                check()
-                ts = time.monotonic()
-                report(Progress("witness", elapsed=ts - t0))
-                stats["witness_failures"] = attach_witnesses(task, strategy, space)
-                stats["witness_time"] = time.monotonic() - ts
-            strategy = frame.strategy_out(strategy)
-            strategy.update(taskHash=task_hash(given), taskName=given.name)
-            certificate = None
-            if certify:
-                certificate = _certify(given, strategy, stats, check, report, t0,
-                                       max(0.1, limit - (time.monotonic() - t0)), cancel)
-            stats["total_time"] = time.monotonic() - t0
-            status = Status.EXACT_SOLUTION
-            reason = ""
-            if certify and not (certificate and certificate.get("certified")):
-                status = Status.UNCERTIFIED
-                failed = [o for o in (certificate or {}).get("obligations", []) if o.get("verdict") != "PROVED"]
-                reason = f"{len(failed)} obligation(s) not proved: " + "; ".join(
-                    f"{o['kind'].removeprefix('OBLIGATION_KIND_')} level {o['level']} region {o['region']}: "
-                    f"{o['verdict']} ({o['detail']})" for o in failed[:3])
-            return SynthesisResult(status, strategy, motions=L, reason=reason,
-                                   infeasible_motions=infeasible, stats=stats, certificate=certificate)
+            strategy = extract(task, L, model, ab, eta=eta)
+            return _finish(task, given, frame, space, strategy, L, infeasible, stats, check, report, t0,
+                           limit, cancel, certify)
         stats["total_time"] = time.monotonic() - t0
-        note = abstraction_note(space, h_t, h_s, frame.unit)
+        note = abstraction_note(space, geo.h_t, geo.h_s, frame.unit)
         return SynthesisResult(Status.INFEASIBLE, None, reason=(
             f"no strategy with at most {opts.max_motions} motion(s) within the limits; {note}"),
             infeasible_motions=infeasible, stats=stats, abstraction=note)
