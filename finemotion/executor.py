@@ -5,12 +5,16 @@ at level l it knows it is in subgoal R^l, reads the observed position c*,
 finds the policy region containing c*, commands that region's direction and
 watches the termination predicate; when it fires the robot is in R^(l-1).
 
+It reads the typed model (:class:`finemotion.model.Strategy`); a dict is
+read as the strategy's proto3 JSON and a protobuf message is converted, so
+that plain users need no protobuf.
+
 Stop detection (the STICK predicate): the motion has ended when the observed
 speed stays below ``speed_threshold × nominal_speed`` for ``settle_time``
 seconds.  Both numbers come from the strategy (the planner proved the
-strategy for exactly that rule; defaults 0.05 and 0.2 s); the planner counts
-every place where the slowest cone-consistent slide can fall below the
-threshold as a place where the motion may end.
+strategy for exactly that rule; 0 or absent means the defaults 0.05 and
+0.2 s); the planner counts every place where the slowest cone-consistent
+slide can fall below the threshold as a place where the motion may end.
 
 Example
 -------
@@ -20,41 +24,86 @@ Example
 ...      "direction": -1.5707963267948966,
 ...      "predicate": {"kind": "PREDICATE_KIND_STICK", "speedThreshold": 0.05, "settleTime": 0.2}}]}]}
 >>> ex = Executor(strategy)
+>>> ex.locate((0.0, 0.5))
+Location(level=1, level_index=0, region_index=0, done=False)
 >>> dx, dy = ex.start((0.0, 0.5))
 >>> round(dx, 9), round(dy, 9)
 (0.0, -1.0)
+>>> ex.level, ex.region_index, ex.region.direction
+(1, 0, -1.5707963267948966)
 >>> ex.step((0.0, 0.2), (0.0, -1.0), 0.1).kind
-'continue'
->>> [ex.step((0.0, 0.0), (0.0, 0.0), 0.1).kind for _ in range(2)]
+<DecisionKind.CONTINUE: 'continue'>
+>>> [str(ex.step((0.0, 0.0), (0.0, 0.0), 0.1).kind) for _ in range(2)]
 ['continue', 'done']
+>>> ex.level, ex.region
+(0, None)
 """
 
 from __future__ import annotations
 
+import enum
 import math
+import dataclasses
 from dataclasses import dataclass
-from typing import List, Optional, Sequence, Tuple
+from typing import Any, NamedTuple, Optional, Sequence, Tuple
+
+from finemotion.model import ModelAssumptions, ModelError, PolicyRegion, Polygon, PredicateKind, Strategy, \
+    TerminationPredicate
 
 Vec = Tuple[float, float]
+Ring = Tuple[Vec, ...]
 
 DEFAULT_SPEED_THRESHOLD = 0.05
 DEFAULT_SETTLE_TIME = 0.2
+
+
+class DecisionKind(str, enum.Enum):
+    """What a :class:`Decision` tells the robot; equal to its value (``DecisionKind.DONE == "done"``)."""
+
+    CONTINUE = "continue"
+    COMMAND = "command"
+    DONE = "done"
+    FAULT = "fault"
+
+    # Messages built with f-strings show the value, as they did when the kinds were plain strings.
+    def __str__(self) -> str:
+        return self.value
+
+    def __format__(self, spec: str) -> str:
+        return format(self.value, spec)
 
 
 @dataclass(frozen=True)
 class Decision:
     """What the robot should do now.
 
-    ``kind`` is ``"continue"`` (keep the current command), ``"command"``
-    (start a new motion along ``direction``, a unit (dx, dy)), ``"done"``
-    (the goal is reached) or ``"fault"`` (an observation no level accounts
-    for: the strategy's assumptions were violated; stop the robot).
+    ``kind`` is ``CONTINUE`` (keep the current command), ``COMMAND`` (start
+    a new motion along ``direction``, a unit (dx, dy)), ``DONE`` (the goal
+    is reached) or ``FAULT`` (an observation no level accounts for: the
+    strategy's assumptions were violated; stop the robot).
     """
 
-    kind: str
+    kind: DecisionKind
     direction: Optional[Vec] = None
     level: int = 0
     reason: str = ""
+
+
+@dataclass(frozen=True)
+class Location:
+    """Which policy region of which level holds an observation (see :meth:`Executor.locate`).
+
+    ``level`` is the level number (L … 1), ``level_index`` its index in
+    ``strategy.levels``, ``region_index`` the region's index in that level's
+    policy and ``region`` the region itself; ``done`` is the region's
+    ``done`` flag (the goal is recognized there).
+    """
+
+    level: int
+    level_index: int
+    region_index: int
+    region: PolicyRegion = dataclasses.field(repr=False)
+    done: bool
 
 
 class StrategyFault(RuntimeError):
@@ -74,10 +123,11 @@ class UnsupportedStrategy(ValueError):
         self.reason = reason
 
 
-#: Strategy format versions this executor implements (absent or "" counts as "1").
+#: Strategy format versions this executor implements ("" — absent — counts as "1").
 FORMAT_VERSIONS = ("", "1")
-#: Predicate kinds this executor implements (absent counts as STICK).
-STICK_KINDS = (None, "PREDICATE_KIND_STICK", 1)
+#: Predicate kinds this executor implements: STICK, and UNSPECIFIED, which is
+#: what an absent kind reads as (proto3 cannot tell the two apart).
+STICK_KINDS = (PredicateKind.UNSPECIFIED, PredicateKind.STICK)
 #: Largest |direction| (radians) accepted, as the checker (finemotion.core.certify.MAX_DIRECTION).
 MAX_DIRECTION = 4 * math.pi
 #: Shortest settle time accepted: a motion ends once the low speed has lasted
@@ -85,111 +135,109 @@ MAX_DIRECTION = 4 * math.pi
 MIN_SETTLE_TIME = 1e-9
 
 
-def _finite(v, field: str, default: Optional[float] = None) -> float:
-    if v is None and default is not None:
-        return default
+def _as_strategy(strategy: Any) -> Strategy:
+    """``strategy`` as the typed model: a Strategy as it is, a dict read as its proto3 JSON, a message converted.
+
+    A dict that is not a strategy's proto3 JSON raises :class:`UnsupportedStrategy` naming the field.
+    """
+    if isinstance(strategy, Strategy):
+        return strategy
+    if not isinstance(strategy, dict) and hasattr(strategy, "DESCRIPTOR"):
+        # A protobuf message: converted lazily so that plain users need no protobuf.
+        from google.protobuf import json_format
+
+        strategy = json_format.MessageToDict(strategy)
     try:
-        x = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
-    except OverflowError:  # an integer beyond the doubles
-        x = math.nan
+        return Strategy.from_dict(strategy)
+    except ModelError as e:
+        # The model's paths start at "strategy."; the executor's, as the checker's, at the field.
+        prefix = Strategy.ROOT + "."
+        raise UnsupportedStrategy(e.field[len(prefix):] if e.field.startswith(prefix) else e.field,
+                                  e.reason) from None
+
+
+def _finite(v: Any, field: str) -> float:
+    # A typed model built by hand may hold anything; one parsed from "NaN"/"Infinity" holds non-finite floats.
+    x = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
     if not math.isfinite(x):
         raise UnsupportedStrategy(field, f"must be a finite number, got {v!r}"[:200])
     return x
 
 
-def _check_polygon(poly, field: str) -> None:
-    if not isinstance(poly, dict) or not isinstance(poly.get("points", []), list):
-        raise UnsupportedStrategy(field, "must be a polygon (an object with a points list)")
-    pts = poly.get("points", [])
+def _setting(v: Any, field: str, default: float) -> float:
+    """A predicate number: 0 is proto3's absent and means ``default``."""
+    x = _finite(v, field)
+    return default if x == 0 else x
+
+
+def _check_polygon(poly: Optional[Polygon], field: str) -> None:
+    pts = poly.points if poly is not None else ()
     if len(pts) < 3:
         raise UnsupportedStrategy(f"{field}.points", f"a polygon needs at least 3 points, got {len(pts)}")
     for i, p in enumerate(pts):
-        if not isinstance(p, dict):
-            raise UnsupportedStrategy(f"{field}.points[{i}]", "must be an object with x and y")
-        _finite(p.get("x", 0.0), f"{field}.points[{i}].x")
-        _finite(p.get("y", 0.0), f"{field}.points[{i}].y")
+        _finite(p.x, f"{field}.points[{i}].x")
+        _finite(p.y, f"{field}.points[{i}].y")
 
 
-def check_supported(strategy: dict) -> None:
+def _check_predicate(pred: TerminationPredicate, path: str) -> None:
+    if pred.kind not in STICK_KINDS:
+        raise UnsupportedStrategy(f"{path}.kind", f"predicate kind {pred.kind.value!r} is not "
+                                                  "implemented by this executor (STICK only)")
+    s = _setting(pred.speed_threshold, f"{path}.speedThreshold", DEFAULT_SPEED_THRESHOLD)
+    if not 0 < s < 1:
+        raise UnsupportedStrategy(f"{path}.speedThreshold", f"must lie strictly between 0 and 1, got {s!r}")
+    t = _setting(pred.settle_time, f"{path}.settleTime", DEFAULT_SETTLE_TIME)
+    if t < MIN_SETTLE_TIME:
+        raise UnsupportedStrategy(f"{path}.settleTime", f"must be at least {MIN_SETTLE_TIME:g} s, got {t!r}")
+    if _finite(pred.max_duration, f"{path}.maxDuration") != 0:
+        raise UnsupportedStrategy(f"{path}.maxDuration", "a duration bound is not implemented by this executor")
+
+
+def check_supported(strategy: Any) -> None:
     """Raise :class:`UnsupportedStrategy` unless this executor implements everything ``strategy`` asks.
 
-    Checked: the format version; every level's number and policy list; in
-    every policy region the observation polygons (finite points), ``done``,
-    the direction (finite, within ±4π), and the termination predicate: STICK
-    only, a speed threshold in (0, 1), a settle time of at least
-    ``MIN_SETTLE_TIME`` (both finite; absent means the defaults), and no
-    duration bound (``maxDuration``), which this executor does not implement.
+    ``strategy`` is a :class:`~finemotion.model.Strategy`, its proto3 JSON
+    dict (read strictly: an unknown field or a wrong type is refused) or the
+    protobuf message.  Checked: ``assumptions.positionUncertainty`` (finite,
+    not negative); the format version; at least one level; every level's number (an integer; 0,
+    proto3's absent, means its position from the end); in every policy
+    region the observation polygons (at least 3 finite points), and unless
+    ``done`` the direction (finite, within ±4π) and the termination
+    predicate: STICK only (UNSPECIFIED is an absent kind and counts as
+    STICK), a speed threshold in (0, 1), a settle time of at least
+    ``MIN_SETTLE_TIME``, and no duration bound (``maxDuration``), which this
+    executor does not implement.
+
+    As in proto3, a threshold or settle time of 0 is the same as absent and
+    means the default (``DEFAULT_SPEED_THRESHOLD``, ``DEFAULT_SETTLE_TIME``),
+    exactly as the checker reads it.  Non-finite numbers (JSON "NaN",
+    "Infinity") are refused, naming the field.
     """
-    if not isinstance(strategy, dict):
-        raise UnsupportedStrategy("strategy", f"must be an object, got {type(strategy).__name__}")
-    assumptions = strategy.get("assumptions", {})
-    if not isinstance(assumptions, dict):
-        raise UnsupportedStrategy("assumptions", "must be an object")
-    eps = assumptions.get("positionUncertainty", 0.0)
-    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not (math.isfinite(eps) and eps >= 0):
-        raise UnsupportedStrategy("assumptions.positionUncertainty",
-                                  f"must be a finite number, not negative, got {eps!r}"[:200])
-    version = strategy.get("formatVersion", "")
-    if version not in FORMAT_VERSIONS:
-        raise UnsupportedStrategy("formatVersion", f"format version {version!r} is not implemented "
+    s = _as_strategy(strategy)
+    eps = (s.assumptions or ModelAssumptions()).position_uncertainty
+    if not _finite(eps, "assumptions.positionUncertainty") >= 0:
+        raise UnsupportedStrategy("assumptions.positionUncertainty", f"must not be negative, got {eps!r}")
+    if s.format_version not in FORMAT_VERSIONS:
+        raise UnsupportedStrategy("formatVersion", f"format version {s.format_version!r} is not implemented "
                                                    "by this executor (it implements \"1\")"[:200])
-    levels = strategy.get("levels", [])
-    if not isinstance(levels, list):
-        raise UnsupportedStrategy("levels", "must be a list")
-    for li, level in enumerate(levels):
+    if not s.levels:
+        raise UnsupportedStrategy("levels", "strategy has no levels")
+    for li, level in enumerate(s.levels):
         lp = f"levels[{li}]"
-        if not isinstance(level, dict):
-            raise UnsupportedStrategy(lp, "must be an object")
-        n = level.get("level", len(levels) - li)
-        if isinstance(n, bool) or not isinstance(n, int):
-            raise UnsupportedStrategy(f"{lp}.level", f"must be an integer, got {n!r}"[:200])
-        policy = level.get("policy", [])
-        if not isinstance(policy, list):
-            raise UnsupportedStrategy(f"{lp}.policy", "must be a list")
-        for ri, region in enumerate(policy):
+        if isinstance(level.level, bool) or not isinstance(level.level, int):
+            raise UnsupportedStrategy(f"{lp}.level", f"must be an integer, got {level.level!r}"[:200])
+        for ri, region in enumerate(level.policy):
             rp = f"{lp}.policy[{ri}]"
-            if not isinstance(region, dict):
-                raise UnsupportedStrategy(rp, "must be an object")
-            areas = region.get("observation", [])
-            if not isinstance(areas, list):
-                raise UnsupportedStrategy(f"{rp}.observation", "must be a list")
-            for ai, area in enumerate(areas):
+            for ai, area in enumerate(region.observation):
                 ap = f"{rp}.observation[{ai}]"
-                if not isinstance(area, dict) or not isinstance(area.get("holes", []), list):
-                    raise UnsupportedStrategy(ap, "must be an area (exterior and holes)")
-                _check_polygon(area.get("exterior", {}), f"{ap}.exterior")
-                for hi, hole in enumerate(area.get("holes", [])):
+                _check_polygon(area.exterior, f"{ap}.exterior")
+                for hi, hole in enumerate(area.holes):
                     _check_polygon(hole, f"{ap}.holes[{hi}]")
-            done = region.get("done", False)
-            if not isinstance(done, bool):
-                raise UnsupportedStrategy(f"{rp}.done", f"must be true or false, got {done!r}"[:200])
-            if done:
+            if region.done:
                 continue
-            th = _finite(region.get("direction", 0.0), f"{rp}.direction")
-            if abs(th) > MAX_DIRECTION:
-                raise UnsupportedStrategy(f"{rp}.direction", f"{th!r} lies beyond ±4π")
-            pred = region.get("predicate", {})
-            if not isinstance(pred, dict):
-                raise UnsupportedStrategy(f"{rp}.predicate", "must be an object")
-            kind = pred.get("kind")
-            if kind not in STICK_KINDS:
-                raise UnsupportedStrategy(f"{rp}.predicate.kind", f"predicate kind {kind!r} is not "
-                                                                  "implemented by this executor (STICK only)"[:200])
-            s = _finite(pred.get("speedThreshold"), f"{rp}.predicate.speedThreshold", DEFAULT_SPEED_THRESHOLD)
-            if not 0 < s < 1:
-                raise UnsupportedStrategy(f"{rp}.predicate.speedThreshold",
-                                          f"must lie strictly between 0 and 1, got {s!r}")
-            t = _finite(pred.get("settleTime"), f"{rp}.predicate.settleTime", DEFAULT_SETTLE_TIME)
-            if t < MIN_SETTLE_TIME:
-                raise UnsupportedStrategy(f"{rp}.predicate.settleTime",
-                                          f"must be at least {MIN_SETTLE_TIME:g} s, got {t!r}")
-            if _finite(pred.get("maxDuration"), f"{rp}.predicate.maxDuration", 0.0) != 0:
-                raise UnsupportedStrategy(f"{rp}.predicate.maxDuration",
-                                          "a duration bound is not implemented by this executor")
-
-
-def _ring(poly: dict) -> List[Vec]:
-    return [(float(p.get("x", 0.0)), float(p.get("y", 0.0))) for p in poly.get("points", [])]
+            if abs(_finite(region.direction, f"{rp}.direction")) > MAX_DIRECTION:
+                raise UnsupportedStrategy(f"{rp}.direction", f"{region.direction!r} lies beyond ±4π")
+            _check_predicate(region.predicate or TerminationPredicate(), f"{rp}.predicate")
 
 
 def _on_segment(p: Vec, a: Vec, b: Vec, tol: float) -> bool:
@@ -212,16 +260,21 @@ BOUNDARY_TOL_REL = 1e-8
 BOUNDARY_TOL_ULP = 2.0 ** -44
 
 
-def boundary_tolerance(strategy: dict) -> float:
-    """How far outside a policy region an observation still counts as inside it."""
+def boundary_tolerance(strategy: Strategy) -> float:
+    """How far outside a policy region an observation still counts as inside it.
+
+    ``strategy`` is the typed model (a dict or message is read as by
+    :func:`check_supported`).
+    """
+    s = _as_strategy(strategy)
     m = 0.0
-    for level in strategy.get("levels", []):
-        for region in level.get("policy", []):
-            for area in region.get("observation", []):
-                for ring in [area.get("exterior", {})] + list(area.get("holes", [])):
-                    for p in ring.get("points", []):
-                        m = max(m, abs(float(p.get("x", 0.0))), abs(float(p.get("y", 0.0))))
-    eps = float(strategy.get("assumptions", {}).get("positionUncertainty", 0.0))
+    for level in s.levels:
+        for region in level.policy:
+            for area in region.observation:
+                for ring in ((area.exterior,) if area.exterior is not None else ()) + area.holes:
+                    for p in ring.points:
+                        m = max(m, abs(p.x), abs(p.y))
+    eps = (s.assumptions or ModelAssumptions()).position_uncertainty
     return BOUNDARY_TOL_REL * eps + BOUNDARY_TOL_ULP * m
 
 
@@ -249,19 +302,33 @@ def point_in_ring(p: Vec, ring: Sequence[Vec], tol: float = 0.0) -> bool:
     return inside
 
 
-def _in_area(p: Vec, area: dict, tol: float) -> bool:
-    if not point_in_ring(p, _ring(area.get("exterior", {})), tol):
-        return False
-    return not any(point_in_ring(p, _ring(h), tol=-1.0) for h in area.get("holes", []))
+def _ring(poly: Optional[Polygon]) -> Ring:
+    return tuple((p.x, p.y) for p in poly.points) if poly is not None else ()
 
 
-def _as_dict(strategy) -> dict:
-    if isinstance(strategy, dict):
-        return strategy
-    # A protobuf message: converted lazily so that plain-dict users need no protobuf.
-    from google.protobuf import json_format
+class _Region(NamedTuple):
+    """A policy region compiled for the control loop: what lookup and every step read."""
 
-    return json_format.MessageToDict(strategy)
+    index: int
+    region: PolicyRegion
+    areas: Tuple[Tuple[Ring, Tuple[Ring, ...]], ...]  # (exterior, holes) of each observation area
+    direction: Vec  # the commanded unit vector
+    threshold: float  # speed threshold × nominal speed
+    settle: float
+
+
+class _Level(NamedTuple):
+    number: int
+    regions: Tuple[_Region, ...]
+
+
+def _compile_region(index: int, region: PolicyRegion, nominal_speed: float) -> _Region:
+    areas = tuple((_ring(a.exterior), tuple(_ring(h) for h in a.holes)) for a in region.observation)
+    pred = region.predicate or TerminationPredicate()
+    th = region.direction
+    return _Region(index, region, areas, (math.cos(th), math.sin(th)),
+                   (pred.speed_threshold or DEFAULT_SPEED_THRESHOLD) * nominal_speed,
+                   pred.settle_time or DEFAULT_SETTLE_TIME)
 
 
 class Executor:
@@ -269,9 +336,10 @@ class Executor:
 
     Parameters
     ----------
-    strategy : dict or finemotion.v1.Strategy
-        The parsed strategy JSON (a dict, top-level ``levels`` highest first)
-        or the proto message.
+    strategy : finemotion.model.Strategy, dict or finemotion.v1.Strategy
+        The typed strategy, its proto3 JSON (a dict, top-level ``levels``
+        highest first, read with ``Strategy.from_dict``) or the proto
+        message.  ``self.strategy`` is the typed model.
     nominal_speed : float
         The robot's speed in free space (task units per second); the stop
         threshold scales with it.
@@ -279,49 +347,56 @@ class Executor:
     Raises
     ------
     UnsupportedStrategy
-        (a ``ValueError``) when the strategy asks for something this
-        executor does not implement or holds a malformed number in a field
-        it uses (see :func:`check_supported`); the message names the field.
+        (a ``ValueError``) when the strategy is not a strategy's proto3
+        JSON, asks for something this executor does not implement or holds
+        a malformed number in a field it uses (see :func:`check_supported`);
+        the message names the field.
     """
 
     def __init__(self, strategy, nominal_speed: float = 1.0):
         if not nominal_speed > 0:
             raise ValueError("nominal_speed must be positive")
-        self.strategy = _as_dict(strategy)
+        self.strategy: Strategy = _as_strategy(strategy)
         check_supported(self.strategy)
-        self.levels = list(self.strategy.get("levels", []))
-        if not self.levels:
-            raise UnsupportedStrategy("levels", "strategy has no levels")
+        self.levels = self.strategy.levels
         self.nominal_speed = float(nominal_speed)
         self._tol = boundary_tolerance(self.strategy)
+        # Compiled once: the lookup and the stop rule read plain tuples of floats, not the dataclasses.
+        n = len(self.levels)
+        self._levels = tuple(
+            _Level(level.level or n - li,
+                   tuple(_compile_region(ri, r, self.nominal_speed) for ri, r in enumerate(level.policy)))
+            for li, level in enumerate(self.levels))
         self._index = 0  # into self.levels
-        self._region: Optional[dict] = None
+        self._active: Optional[_Region] = None  # the region whose motion is running
         self._low_time = 0.0
         self._finished = False
 
     # -- policy lookup --------------------------------------------------------
 
-    def _lookup(self, observed: Vec) -> Optional[dict]:
-        for region in self.levels[self._index].get("policy", []):
-            if any(_in_area(observed, a, self._tol) for a in region.get("observation", [])):
-                return region
+    def _lookup(self, observed: Vec, li: int) -> Optional[_Region]:
+        tol = self._tol
+        for region in self._levels[li].regions:
+            for exterior, holes in region.areas:
+                if point_in_ring(observed, exterior, tol) and \
+                        not any(point_in_ring(observed, h, -1.0) for h in holes):
+                    return region
         return None
 
     def _decide(self, observed: Vec) -> Decision:
-        level = int(self.levels[self._index].get("level", len(self.levels) - self._index))
-        region = self._lookup(observed)
+        level = self._levels[self._index].number
+        region = self._lookup(observed, self._index)
         if region is None:
-            self._region = None
-            return Decision("fault", level=level,
+            self._active = None
+            return Decision(DecisionKind.FAULT, level=level,
                             reason=f"observation {observed} is outside every policy region of level {level}")
-        if region.get("done"):
+        if region.region.done:
             self._finished = True
-            self._region = None
-            return Decision("done", level=level, reason="goal recognized")
-        self._region = region
+            self._active = None
+            return Decision(DecisionKind.DONE, level=level, reason="goal recognized")
+        self._active = region
         self._low_time = 0.0
-        th = float(region.get("direction", 0.0))
-        return Decision("command", (math.cos(th), math.sin(th)), level=level)
+        return Decision(DecisionKind.COMMAND, region.direction, level=level)
 
     # -- public API -----------------------------------------------------------
 
@@ -330,7 +405,47 @@ class Executor:
         """The current level number (L … 1), 0 once done."""
         if self._finished:
             return 0
-        return int(self.levels[self._index].get("level", len(self.levels) - self._index))
+        return self._levels[self._index].number
+
+    @property
+    def region(self) -> Optional[PolicyRegion]:
+        """The policy region whose motion is running; ``None`` before :meth:`start`, once done or after a fault."""
+        return self._active.region if self._active is not None else None
+
+    @property
+    def region_index(self) -> Optional[int]:
+        """The index of :attr:`region` in the current level's policy, or ``None``."""
+        return self._active.index if self._active is not None else None
+
+    @property
+    def _region(self) -> Optional[dict]:
+        # The active region's predicate as proto3 JSON, for the callers that
+        # still read the executor's state as dicts (finemotion.core.closedloop,
+        # finemotion.core.replay, finemotion.cli.strategies); use `region`.
+        if self._active is None:
+            return None
+        pred = self._active.region.predicate
+        return {"predicate": pred.to_dict()} if pred is not None else {}
+
+    def locate(self, observed_position: Vec) -> Optional[Location]:
+        """The policy region of the current level that holds ``observed_position``, without changing state.
+
+        The region is the one :meth:`start` (at the top level) or the end of
+        the running motion would pick: the first in the level's policy whose
+        observation areas hold the observation, within the boundary tolerance
+        (:func:`boundary_tolerance`).  During a motion the current level is
+        the motion's own; when it ends the executor looks in the next one.
+        ``None`` when no region holds the observation (the executor would
+        fault) or once done.
+        """
+        if self._finished:
+            return None
+        p = (float(observed_position[0]), float(observed_position[1]))
+        region = self._lookup(p, self._index)
+        if region is None:
+            return None
+        return Location(self._levels[self._index].number, self._index, region.index, region.region,
+                        region.region.done)
 
     def start(self, observed_position: Vec) -> Optional[Vec]:
         """First command from the observed start position.
@@ -342,30 +457,28 @@ class Executor:
         self._index = 0
         self._finished = False
         d = self._decide(tuple(map(float, observed_position)))
-        if d.kind == "fault":
+        if d.kind is DecisionKind.FAULT:
             raise StrategyFault(d.reason)
         return d.direction
 
     def step(self, observed_position: Vec, observed_velocity: Vec, dt: float) -> Decision:
         """Advance the executor by ``dt`` seconds of observations."""
         if self._finished:
-            return Decision("done")
-        if self._region is None:
-            return Decision("fault", reason="no active motion (start() not called or a fault occurred)")
-        pred = self._region.get("predicate", {})
-        threshold = float(pred.get("speedThreshold", DEFAULT_SPEED_THRESHOLD)) * self.nominal_speed
-        settle = float(pred.get("settleTime", DEFAULT_SETTLE_TIME))
+            return Decision(DecisionKind.DONE)
+        region = self._active
+        if region is None:
+            return Decision(DecisionKind.FAULT, reason="no active motion (start() not called or a fault occurred)")
         speed = math.hypot(float(observed_velocity[0]), float(observed_velocity[1]))
-        if speed < threshold:
+        if speed < region.threshold:
             self._low_time += dt
         else:
             self._low_time = 0.0
-        if self._low_time + 1e-12 < settle:
-            return Decision("continue", level=self.level)
+        if self._low_time + 1e-12 < region.settle:
+            return Decision(DecisionKind.CONTINUE, level=self._levels[self._index].number)
         # The motion has ended: the robot is now in the next level's subgoal.
-        if self._index + 1 >= len(self.levels):
+        if self._index + 1 >= len(self._levels):
             self._finished = True
-            self._region = None
-            return Decision("done", level=0, reason="last motion ended")
+            self._active = None
+            return Decision(DecisionKind.DONE, level=0, reason="last motion ended")
         self._index += 1
         return self._decide(tuple(map(float, observed_position)))

@@ -16,7 +16,8 @@ from finemotion.core.certify import check
 from finemotion.core.frame import Frame
 from finemotion.core.geometry import build_free_space
 from finemotion.core.simulate import DamperWorld, constant, simulate_motion
-from finemotion.executor import Executor
+from finemotion.executor import DEFAULT_SETTLE_TIME, DEFAULT_SPEED_THRESHOLD, Executor
+from finemotion.model import TerminationPredicate
 from finemotion.taskmodel import parse_task_json
 
 
@@ -57,10 +58,10 @@ def run_once(task, strategy, start, error: float, first_observation=None):
     for _ in range(len(fs["levels"]) + 1):
         if d is None:
             break
-        pred = ex._region.get("predicate", {})
+        pred = ex.region.predicate or TerminationPredicate()
         out = simulate_motion(world, p, math.atan2(d[1], d[0]), ft.eps_v, constant(error), speed=1.0,
-                              dt=0.01, stop_speed_fraction=float(pred.get("speedThreshold", 0.05)),
-                              settle_time=float(pred.get("settleTime", 0.2)))
+                              dt=0.01, stop_speed_fraction=pred.speed_threshold or DEFAULT_SPEED_THRESHOLD,
+                              settle_time=pred.settle_time or DEFAULT_SETTLE_TIME)
         p = tuple(out.position)
         if out.status != "stopped":
             return False, f"motion {out.status} at {p}"

@@ -5,13 +5,16 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 from pathlib import Path
 
 import pytest
 from google.protobuf import json_format
 
 from finemotion.cli import main as cli
-from finemotion.executor import Executor, UnsupportedStrategy
+from finemotion.executor import DecisionKind, Executor, Location, StrategyFault, UnsupportedStrategy, \
+    boundary_tolerance, check_supported
+from finemotion.model import ModelError, Strategy
 from finemotion.v1 import strategy_pb2
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -39,34 +42,103 @@ REFUSED = [
     (["formatVersion"], "99", "formatVersion"),
     (["formatVersion"], 1, "formatVersion"),
     (PRED + ["kind"], "PREDICATE_KIND_TIME", "levels[1].policy[0].predicate.kind"),
+    (PRED + ["kind"], 4, "levels[1].policy[0].predicate.kind"),
     (PRED + ["kind"], "PREDICATE_KIND_POSITION", "levels[1].policy[0].predicate.kind"),
     (PRED + ["kind"], "PREDICATE_KIND_VELOCITY_SIGNATURE", "levels[1].policy[0].predicate.kind"),
-    (PRED + ["kind"], "PREDICATE_KIND_UNSPECIFIED", "levels[1].policy[0].predicate.kind"),
-    (PRED + ["speedThreshold"], 0.0, "levels[1].policy[0].predicate.speedThreshold"),
+    (PRED + ["kind"], "PREDICATE_KIND_NONE", "levels[1].policy[0].predicate.kind"),
+    (PRED + ["speedThreshold"], -0.05, "levels[1].policy[0].predicate.speedThreshold"),
     (PRED + ["speedThreshold"], 1.0, "levels[1].policy[0].predicate.speedThreshold"),
     (PRED + ["speedThreshold"], float("nan"), "levels[1].policy[0].predicate.speedThreshold"),
-    (PRED + ["speedThreshold"], "0.05", "levels[1].policy[0].predicate.speedThreshold"),
-    (PRED + ["settleTime"], 0.0, "levels[1].policy[0].predicate.settleTime"),
+    (PRED + ["speedThreshold"], "NaN", "levels[1].policy[0].predicate.speedThreshold"),
+    (PRED + ["speedThreshold"], "slow", "levels[1].policy[0].predicate.speedThreshold"),
+    (PRED + ["settleTime"], -0.2, "levels[1].policy[0].predicate.settleTime"),
+    (PRED + ["settleTime"], 1e-10, "levels[1].policy[0].predicate.settleTime"),
     (PRED + ["settleTime"], float("inf"), "levels[1].policy[0].predicate.settleTime"),
+    (PRED + ["settleTime"], "Infinity", "levels[1].policy[0].predicate.settleTime"),
     (PRED + ["maxDuration"], 5.0, "levels[1].policy[0].predicate.maxDuration"),
+    (PRED + ["maxDuration"], "-Infinity", "levels[1].policy[0].predicate.maxDuration"),
     (REGION + ["direction"], float("nan"), "levels[1].policy[0].direction"),
+    (REGION + ["direction"], "Infinity", "levels[1].policy[0].direction"),
     (REGION + ["direction"], 1.0000000003082755e+17, "levels[1].policy[0].direction"),
     (REGION + ["direction"], 10 ** 400, "levels[1].policy[0].direction"),
     (REGION + ["done"], "yes", "levels[1].policy[0].done"),
     (OBS_X, float("nan"), "levels[1].policy[0].observation[0].exterior.points[0].x"),
+    (OBS_X, "-Infinity", "levels[1].policy[0].observation[0].exterior.points[0].x"),
     (REGION + ["observation", 0, "exterior", "points"], [], "levels[1].policy[0].observation[0].exterior.points"),
-    (["levels", 0, "level"], "2", "levels[0].level"),
+    (["assumptions", "positionUncertainty"], -0.1, "assumptions.positionUncertainty"),
+    (["assumptions", "positionUncertainty"], "NaN", "assumptions.positionUncertainty"),
+    (["levels", 0, "level"], 1.5, "levels[0].level"),
+    (["levels", 0, "level"], "two", "levels[0].level"),
     (["levels"], [], "levels"),
 ]
 
 
 @pytest.mark.parametrize("path, value, field", REFUSED, ids=[f"{r[2]}={r[1]!r}"[:60] for r in REFUSED])
 def test_refuses_at_construction_naming_the_field(path, value, field):
-    with pytest.raises(UnsupportedStrategy) as info:
-        Executor(_with(path, value))
-    assert isinstance(info.value, ValueError)
-    assert info.value.field == field
-    assert str(info.value).startswith(field + ":")
+    for strategy in (_with(path, value), Strategy.from_dict(_with(path, value)) if _parses(path, value) else None):
+        if strategy is None:
+            continue
+        with pytest.raises(UnsupportedStrategy) as info:
+            Executor(strategy)
+        assert isinstance(info.value, ValueError)
+        assert info.value.field == field
+        assert str(info.value).startswith(field + ":")
+        with pytest.raises(UnsupportedStrategy, match=re.escape(field)):
+            check_supported(strategy)
+
+
+def _parses(path, value) -> bool:
+    try:
+        Strategy.from_dict(_with(path, value))
+        return True
+    except ModelError:
+        return False
+
+
+def test_refuses_what_is_not_a_strategy_naming_the_field():
+    """The dict is read strictly as proto3 JSON: what is not a strategy is refused, naming the field."""
+    cases = [
+        (_with(REGION + ["directoin"], 1.0), "levels[1].policy[0].directoin", "unknown field"),
+        (_with(["levels", 0, "policy"], {"direction": 1.0}), "levels[0].policy", "list"),
+        ([FIG11], "strategy", "object"),
+    ]
+    for strategy, field, reason in cases:
+        with pytest.raises(UnsupportedStrategy) as info:
+            Executor(strategy)
+        assert info.value.field == field and reason in info.value.reason, str(info.value)
+
+
+def _motion_end(strategy, speeds, dt=0.05):
+    """After how many steps the first motion ends, fed ``speeds`` (fractions of the nominal speed) in turn."""
+    ex = Executor(strategy, nominal_speed=2.0)
+    start = ex.strategy.levels[0].policy[0].observation[0].exterior.points[0].xy
+    assert ex.start(start) is not None
+    for n, v in enumerate(speeds):
+        if ex.step(start, (2.0 * v, 0.0), dt).kind != DecisionKind.CONTINUE:
+            return n
+    return None
+
+
+def test_zero_threshold_and_settle_time_mean_the_defaults():
+    """proto3 cannot tell 0 from absent: a 0 threshold or settle time is the default (0.05, 0.2 s)."""
+    def with_pred(**pred):
+        s = copy.deepcopy(FIG11)
+        for lv in s["levels"]:
+            for p in lv["policy"]:
+                if not p.get("done"):
+                    p["predicate"] = pred
+        return s
+
+    speeds = [0.049] * 3 + [0.051] + [0.049] * 4 + [0.0] * 2  # low for 0.15 s, fast, low for 0.2 s
+    assert _motion_end(with_pred(), speeds) == 7
+    for pred in ({"speedThreshold": 0.0, "settleTime": 0.0}, {"speedThreshold": 0, "settleTime": 0},
+                 {"kind": "PREDICATE_KIND_UNSPECIFIED"}, {"kind": 0}, {"kind": 1, "speedThreshold": "0.05"},
+                 {"speedThreshold": 0.05, "settleTime": 0.2}):
+        assert _motion_end(with_pred(**pred), speeds) == 7, pred
+    # The numbers are read: another threshold or settle time decides otherwise.
+    assert _motion_end(with_pred(speedThreshold=0.04), speeds) is None
+    assert _motion_end(with_pred(speedThreshold=0.06), speeds) == 3  # 0.051 is low too: 0.2 s after 4 steps
+    assert _motion_end(with_pred(settleTime=0.1), speeds) == 1
 
 
 def test_runs_what_it_implements():
@@ -78,8 +150,50 @@ def test_runs_what_it_implements():
         for p in lv["policy"]:
             p["predicate"] = {}
     Executor(s)
-    # The proto message works as well.
-    Executor(json_format.ParseDict(FIG11, strategy_pb2.Strategy()))
+    Executor(_with(["levels", 0, "level"], "2"))  # an int32 may be a JSON string
+
+
+def test_reads_the_typed_model_the_dict_and_the_message_alike():
+    typed = Strategy.from_dict(FIG11)
+    ex = Executor(typed)
+    assert ex.strategy is typed
+    assert Executor(FIG11).strategy == typed
+    assert Executor(json_format.ParseDict(FIG11, strategy_pb2.Strategy())).strategy == typed
+    check_supported(typed)
+    assert boundary_tolerance(typed) == boundary_tolerance(FIG11) > 0
+
+
+def test_the_level_and_region_are_public_and_locate_changes_nothing():
+    ex = Executor(FIG11)
+    assert (ex.level, ex.region, ex.region_index) == (2, None, None)
+    top = ex.strategy.levels[0]
+    inside = top.policy[0].observation[0].exterior.points[0].xy
+    loc = ex.locate(inside)
+    assert loc == Location(2, 0, 0, top.policy[0], False)
+    assert (ex.level, ex.region, ex.region_index) == (2, None, None)  # locate() does not start
+    assert ex.locate((1e6, 1e6)) is None
+    d = ex.start(inside)
+    assert ex.region is top.policy[0] and ex.region_index == 0 and ex.level == 2
+    assert d == pytest.approx((math.cos(top.policy[0].direction), math.sin(top.policy[0].direction)))
+    # The motion ends: the robot is in level 1's subgoal, where the executor looks next.
+    lower = ex.strategy.levels[1]
+    where = lower.policy[0].observation[0].exterior.points[0].xy
+    assert ex.locate(inside) == loc  # during the motion, the current level is still the motion's
+    dec = ex.step(where, (0.0, 0.0), 1.0)
+    assert dec.kind == DecisionKind.COMMAND == "command" and dec.level == 1
+    assert (ex.level, ex.region_index, ex.region) == (1, 0, lower.policy[0])
+    assert ex.locate(where) == Location(1, 1, 0, lower.policy[0], False)
+    dec = ex.step(where, (0.0, 0.0), 1.0)
+    assert dec.kind is DecisionKind.DONE and f"{dec.kind}" == "done"
+    assert (ex.level, ex.region, ex.region_index, ex.locate(where)) == (0, None, None, None)
+
+
+def test_a_fault_leaves_no_active_region():
+    ex = Executor(FIG11)
+    with pytest.raises(StrategyFault):
+        ex.start((1e6, 1e6))
+    assert ex.region is None and ex.region_index is None
+    assert ex.step((0.0, 0.0), (0.0, 0.0), 0.1).kind is DecisionKind.FAULT
 
 
 def test_cli_simulate_refuses_with_exit_2(tmp_path, capsys):

@@ -106,7 +106,7 @@ def test_checker_imports_only_the_task_model_and_exact_arithmetic():
 def test_executor_needs_only_the_standard_library():
     found = imports("finemotion.executor", PKG / "executor.py")
     outside = [(m, line) for m, line, inside in found if top(m) not in STDLIB and m != "__future__"
-               and not (inside and top(m) == "google")]
+               and m != "finemotion.model" and not (inside and top(m) == "google")]
     assert not outside, outside
 
 

@@ -203,7 +203,7 @@ def test_zero_eps_region_just_outside_a_start_is_not_certified():
         # The start vertex (6, 4) is exactly outside Q2 (cross product −3.9e-17), but:
         ex = Executor(mutant)
         ex.start((6.0, 4.0))
-        assert ex._region is mutant["levels"][0]["policy"][0]  # the executor picked Q2
+        assert ex.region is ex.strategy.levels[0].policy[0]  # the executor picked Q2
         ok, why = run_once(task, mutant, (6.0, 4.0), 0.0)
         assert ok, why  # observed: done at (≈5.74, 1) on the floor, outside the goal
 
@@ -274,7 +274,7 @@ def test_shifted_task_small_eps_region_lookup_is_sound():
     if certified(task, mutant):
         ex = Executor(mutant)
         ex.start(BIG_OBSERVATION)
-        assert ex._region is mutant["levels"][0]["policy"][0]  # the executor picked Q2
+        assert ex.region is ex.strategy.levels[0].policy[0]  # the executor picked Q2
         ok, why = run_once(task, mutant, BIG_START, 0.0, first_observation=BIG_OBSERVATION)
         assert ok, why  # observed: done on the floor near (400007.7, 400001), outside the goal
 
