@@ -43,9 +43,10 @@ from __future__ import annotations
 
 import enum
 import math
+import marshal
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, NamedTuple, Optional, Sequence, Tuple
+from typing import Any, Dict, NamedTuple, Optional, Sequence, Tuple
 
 from finemotion.model import ModelAssumptions, ModelError, PolicyRegion, Polygon, PredicateKind, Strategy, \
     TerminationPredicate
@@ -148,12 +149,37 @@ def _as_strategy(strategy: Any) -> Strategy:
 
         strategy = json_format.MessageToDict(strategy)
     try:
-        return Strategy.from_dict(strategy)
+        return _read_dict(strategy)
     except ModelError as e:
         # The model's paths start at "strategy."; the executor's, as the checker's, at the field.
         prefix = Strategy.ROOT + "."
         raise UnsupportedStrategy(e.field[len(prefix):] if e.field.startswith(prefix) else e.field,
                                   e.reason) from None
+
+
+#: Strategies read from dicts, by the marshal serialization of the dict, at
+#: most ``_READ_LIMIT`` of them: closed-loop simulation builds an executor per
+#: run from one dict, and reading it is most of the construction time.
+#: marshal takes only the exact built-in types (what json.load gives) and
+#: writes the type and exact value of each (bool is not int, tuple is not
+#: list, a float is its bits), so equal bytes are read alike.
+_READ: Dict[bytes, Strategy] = {}
+_READ_LIMIT = 4
+
+
+def _read_dict(d: Any) -> Strategy:
+    try:
+        key: Optional[bytes] = marshal.dumps(d)
+    except ValueError:  # a type marshal does not take: read without the cache
+        key = None
+    s = _READ.get(key) if key is not None else None
+    if s is None:
+        s = Strategy.from_dict(d)
+        if key is not None:
+            if len(_READ) >= _READ_LIMIT:
+                _READ.clear()
+            _READ[key] = s
+    return s
 
 
 def _finite(v: Any, field: str) -> float:

@@ -163,6 +163,24 @@ def test_reads_the_typed_model_the_dict_and_the_message_alike():
     assert boundary_tolerance(typed) == boundary_tolerance(FIG11) > 0
 
 
+def test_a_dict_is_read_again_when_it_changes():
+    """Dicts are read once per content (closed-loop runs share one); a change, even of type alone, is read anew."""
+    s = copy.deepcopy(FIG11)
+    first = Executor(s).strategy
+    assert Executor(copy.deepcopy(FIG11)).strategy is first  # equal content: read once
+    s["formatVersion"] = "99"
+    with pytest.raises(UnsupportedStrategy, match="formatVersion"):
+        Executor(s)
+    s["formatVersion"] = "1"
+    s["levels"][1]["policy"][0]["done"] = 0  # == False, but not a bool
+    with pytest.raises(UnsupportedStrategy, match=re.escape("levels[1].policy[0].done")):
+        Executor(s)
+    s["levels"][1]["policy"][0]["done"] = False
+    s["levels"][1]["policy"][0]["observation"] = tuple(s["levels"][1]["policy"][0]["observation"])
+    with pytest.raises(UnsupportedStrategy, match=re.escape("levels[1].policy[0].observation")):
+        Executor(s)
+
+
 def test_the_level_and_region_are_public_and_locate_changes_nothing():
     ex = Executor(FIG11)
     assert (ex.level, ex.region, ex.region_index) == (2, None, None)
