@@ -56,7 +56,7 @@ def bench_one(name: str) -> dict:
     return {
         "name": name, "status": result.status.name, "motions": result.motions,
         "synthesis": t_syn, "witness": t_wit, "check": t_chk,
-        "obligations": len(obligations), "proved": sum(o["verdict"] == Verdict.PROVED for o in obligations),
+        "obligations": len(obligations), "proved": sum(o["verdict"] == Verdict.PROVED.value for o in obligations),
         "pieces": pieces, "witness_failures": failed, "certified": cert["certified"],
     }
 

@@ -38,6 +38,7 @@ from google.protobuf import json_format
 from shapely import affinity
 from shapely.geometry import LineString, Point as ShPoint, Polygon, box
 
+from finemotion import model
 from finemotion.executor import Executor
 from finemotion.v1 import certificate_pb2
 from finemotion.core import replay as replay_mod
@@ -91,7 +92,7 @@ def test_reference_strategy_is_fully_proved(planned, name):
     assert result.status == Status.EXACT_SOLUTION, result.reason
     cert = result.certificate
     bad = [(o["kind"], o["level"], o["region"], o["verdict"], o["detail"])
-           for o in cert["obligations"] if o["verdict"] != Verdict.PROVED]
+           for o in cert["obligations"] if o["verdict"] != Verdict.PROVED.value]
     assert not bad, f"{name}: unproved obligations {bad}"
     assert result.certified and cert["certified"]
     # One pre-image and one termination entry per commanded region, coverage once.
@@ -106,10 +107,10 @@ def test_reference_strategy_is_fully_proved(planned, name):
 
 def test_verdict_and_method_names_are_the_proto_enum_values():
     """The checker writes the proto's own value names (JSON parses them; no number is guessed)."""
+    assert Verdict is model.Verdict and Method is model.Method  # one definition, the model's
     for ours, theirs in ((Verdict, certificate_pb2.Verdict), (Method, certificate_pb2.Method)):
-        assert {m.value: theirs.Value(m.value) for m in ours} == \
-            {name: number for name, number in theirs.items() if number != 0}
-    assert [(m.name, m.value) for m in Verdict] == [
+        assert {m.value: m.number for m in ours} == dict(theirs.items())
+    assert [(m.name, m.value) for m in Verdict if m.number] == [
         ("PROVED", "VERDICT_PROVED"), ("REFUTED", "VERDICT_REFUTED"), ("UNKNOWN", "VERDICT_UNKNOWN")]
 
 
@@ -127,7 +128,7 @@ def test_walls_off_the_planning_grid_still_certify():
     result = synthesize(task)
     assert result.status == Status.EXACT_SOLUTION, result.reason
     bad = [(o["kind"], o["level"], o["region"], o["detail"])
-           for o in result.certificate["obligations"] if o["verdict"] != Verdict.PROVED]
+           for o in result.certificate["obligations"] if o["verdict"] != Verdict.PROVED.value]
     assert not bad
     assert result.motions >= 2  # the hard case: an intermediate subgoal on the walls
 
@@ -143,7 +144,7 @@ def test_subgoals_on_slanted_walls_carry_exact_points():
     result = synthesize(task)
     assert result.status == Status.EXACT_SOLUTION, result.reason
     assert result.motions == 2
-    assert not [o for o in result.certificate["obligations"] if o["verdict"] != Verdict.PROVED]
+    assert not [o for o in result.certificate["obligations"] if o["verdict"] != Verdict.PROVED.value]
     segs = [s for lv in result.strategy["levels"] for s in lv["subgoal"].get("intervals", [])]
     exact = [s for s in segs if "exactA" in s]
     assert exact, "expected exact endpoints on the chamfer walls"
@@ -217,7 +218,7 @@ def test_reference_variants_certify(name):
     result = synthesize(task)
     assert result.status == Status.EXACT_SOLUTION, (result.status, result.reason)
     assert not [(o["kind"], o["level"], o["detail"]) for o in result.certificate["obligations"]
-                if o["verdict"] != Verdict.PROVED]
+                if o["verdict"] != Verdict.PROVED.value]
 
 
 def test_convex_areas_are_simple():
@@ -407,7 +408,7 @@ def evaluate(name: str, m: Mutant) -> Outcome:
             evidence = "adversarial search"
             failing_run = f"start {cex['start']}: {cex['failure']}"
     cert = check(task, strategy, replay=make_replay(task, strategy, space, executor_factory=Executor))
-    refuted = [o for o in cert["obligations"] if o["verdict"] == Verdict.REFUTED]
+    refuted = [o for o in cert["obligations"] if o["verdict"] == Verdict.REFUTED.value]
     confirmed = [replay_counterexample(task, strategy, o.get("counterexample", {}), Executor, space=space)
                  for o in refuted]
     for o in refuted:  # the proto3 JSON form of finemotion.v1.Counterexample
@@ -418,7 +419,7 @@ def evaluate(name: str, m: Mutant) -> Outcome:
         failing_run = f"start {o['counterexample']['start']}: {o['counterexample']['failure']}"
     vs = _verdicts(cert)
     return Outcome(name, m, bool(evidence), evidence or "none found", bool(cert["certified"]),
-                   {v.name: vs.count(v) for v in Verdict}, refuted, confirmed,
+                   {v.name: vs.count(v.value) for v in Verdict if v.number}, refuted, confirmed,
                    time.monotonic() - t0, failing_run)
 
 
@@ -495,9 +496,9 @@ def test_stale_witnesses_are_not_trusted(planned):
             assert not cert["certified"], name
             pre = [o for o in cert["obligations"] if o["kind"] == "OBLIGATION_KIND_PRE_IMAGE"
                    and o["level"] == m["levels"][0]["level"] and o["region"] == 0]
-            assert pre and pre[0]["verdict"] in (Verdict.REFUTED, Verdict.UNKNOWN)
+            assert pre and pre[0]["verdict"] in (Verdict.REFUTED.value, Verdict.UNKNOWN.value)
             for o in cert["obligations"]:
-                if o["verdict"] == Verdict.REFUTED:
+                if o["verdict"] == Verdict.REFUTED.value:
                     assert replay_counterexample(task, m, o["counterexample"], Executor, space=space)
 
 
@@ -610,10 +611,118 @@ def test_hand_written_fig11_strategy(first):
     for o in cert["obligations"]:
         print(f"  {o['kind'][16:]:16s} L{o['level']} R{o['region']:>2d} {o['verdict']:8s} {o['detail'][:90]}")
     for o in cert["obligations"]:
-        if o["verdict"] == Verdict.REFUTED:
+        if o["verdict"] == Verdict.REFUTED.value:
             assert replay_counterexample(task, strategy, o["counterexample"], Executor, space=space)
     if cert["certified"]:
         assert rep.successes == rep.runs, rep.failures[:3]
     if first != 0.0:
         # With the command down-right the plan is fully proved.
-        assert cert["certified"], [o for o in cert["obligations"] if o["verdict"] != Verdict.PROVED]
+        assert cert["certified"], [o for o in cert["obligations"] if o["verdict"] != Verdict.PROVED.value]
+
+
+# ---------------------------------------------------------------------------
+# Reading the strategy: the typed model, one hash, proto3's defaults
+# ---------------------------------------------------------------------------
+
+def _corpus(name: str) -> Tuple[object, dict]:
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent
+    return load_example(name), json.loads((root / "corpus" / f"{name}.strategy.json").read_text())
+
+
+def _decided(cert: dict) -> List[tuple]:
+    """The certificate without its timings: what was decided."""
+    return [(o["kind"], o["level"], o["region"], o["verdict"], o["method"], o["detail"]) for o in cert["obligations"]]
+
+
+def test_one_strategy_one_hash_and_one_certificate():
+    """The in-process dict (explicit zeros), protobuf's JSON of it and the typed model are one
+    strategy: the same hash (of the canonical JSON, witnesses included) and the same verdicts."""
+    from finemotion.v1 import strategy_pb2
+
+    task, s = _corpus("lmt-fig15-history")
+    proto = json_format.MessageToDict(json_format.ParseDict(s, strategy_pb2.Strategy()))
+    assert proto != s  # protobuf drops the zeros the planner writes
+    certs = [check(task, x) for x in (s, proto, model.Strategy.from_dict(s))]
+    assert all(c["certified"] for c in certs)
+    assert len({c["strategyHash"] for c in certs}) == 1
+    assert _decided(certs[0]) == _decided(certs[1]) == _decided(certs[2])
+    import hashlib
+    import json
+    assert certs[0]["strategyHash"] == hashlib.sha256(
+        json.dumps(proto, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    moved = copy.deepcopy(s)
+    point = moved["levels"][0]["policy"][0]["witness"]["pieces"][0]["points"][0]
+    point["x"] = str(Fraction(point["x"]) + Fraction(1, 10 ** 9))
+    assert check(task, moved)["strategyHash"] != certs[0]["strategyHash"]
+
+
+@pytest.mark.parametrize("field, value", [("speedThreshold", 0.0), ("settleTime", 0.0), ("kind", 0)])
+def test_a_zero_is_the_default_as_in_proto3(field, value):
+    """0 (or the UNSPECIFIED kind) cannot be told from absent: it reads as the executor's
+    default (0.05, 0.2 s, STICK), the same strategy as with the field left out."""
+    task, s = _corpus("lmt-fig15-history")
+    zero, absent = copy.deepcopy(s), copy.deepcopy(s)
+    zero["levels"][0]["policy"][0]["predicate"][field] = value
+    del absent["levels"][0]["policy"][0]["predicate"][field]
+    a, b = check(task, zero), check(task, absent)
+    assert a["certified"] and b["certified"]
+    assert a["strategyHash"] == b["strategyHash"] and _decided(a) == _decided(b)
+    negative = copy.deepcopy(s)
+    negative["levels"][0]["policy"][0]["predicate"]["speedThreshold"] = -0.0  # written out by protobuf: a value
+    assert not check(task, negative)["certified"]
+
+
+@pytest.mark.parametrize("path, value, field", [
+    (["levels", 0, "policy", 0, "direction"], "east", "levels[0].policy[0].direction"),
+    (["levels", 0, "policy", 0, "done"], 1, "levels[0].policy[0].done"),
+    (["levels", 0, "policy", 0, "consistentCells"], [0, 1.5], "levels[0].policy[0].consistentCells[1]"),
+    (["levels", 0, "policy", 0, "predicate", "kind"], "stick", "levels[0].policy[0].predicate.kind"),
+    (["levels", 0, "policy", 0, "predicate", "speed_threshold"], 0.01,
+     "levels[0].policy[0].predicate.speed_threshold"),
+    (["levels", 0, "cells", 0, "areas", 0, "colour"], "red", "levels[0].cells[0].areas[0].colour"),
+    (["assumptions"], [], "assumptions"),
+])
+def test_an_unreadable_strategy_decides_nothing(path, value, field):
+    """A dict that is not a Strategy's proto3 JSON (wrong type, unknown field, a proto field
+    name the executor would not read) is refused before any obligation, the field named."""
+    task, s = _corpus("lmt-fig15-history")
+    d = s
+    for k in path[:-1]:
+        d = d[k]
+    d[path[-1]] = value
+    cert = check(task, s)
+    assert not cert["certified"]
+    assert cert["obligations"] and all(o["verdict"] == Verdict.UNKNOWN.value for o in cert["obligations"])
+    assert cert["obligations"][0]["detail"].startswith(f"invalid strategy, no obligation decided: {field}: "), \
+        cert["obligations"][0]["detail"]
+    assert cert["strategyHash"] == ""  # no strategy was read
+    from finemotion.core.certify import validate_strategy
+    assert [p for p, _ in validate_strategy(task, s)] == [field]
+
+
+def test_a_typed_strategy_is_checked_like_its_dict():
+    """A model.Strategy is read again from its canonical JSON: in-process nothing checks the
+    types of a dataclass's fields, so a wrong one is refused, never raised or certified."""
+    import dataclasses as dc
+
+    task, s = _corpus("lmt-fig15-history")
+    typed = model.Strategy.from_dict(s)
+    assert _decided(check(task, typed)) == _decided(check(task, s))
+    region = dc.replace(typed.levels[0].policy[0], direction="east")
+    broken = dc.replace(typed, levels=(dc.replace(typed.levels[0], policy=(region,)),))
+    cert = check(task, broken)
+    assert not cert["certified"] and all(o["verdict"] == Verdict.UNKNOWN.value for o in cert["obligations"])
+    assert "invalid strategy" in cert["obligations"][0]["detail"]
+
+
+def test_an_absent_level_number_is_its_place():
+    """proto3 reads an absent level number as 0: the level is labelled by its place (L … 1)."""
+    task, s = _corpus("lmt-fig11-two-motions")
+    for lv in s["levels"]:
+        lv.pop("level")
+    cert = check(task, s)
+    assert cert["certified"]
+    assert sorted({o["level"] for o in cert["obligations"]}) == [1, 2]

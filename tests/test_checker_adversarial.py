@@ -40,8 +40,9 @@ from typing import Callable, Dict, List, Optional, Tuple
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+from finemotion import model
 from finemotion.cli import main as cli
-from finemotion.executor import Executor
+from finemotion.executor import Executor, UnsupportedStrategy
 from finemotion.taskio import parse_task_json
 from finemotion.core import certify
 from finemotion.core.closedloop import simulate_strategy
@@ -122,13 +123,22 @@ def simulate(task_key: str, task, strategy: dict):
 
 
 def assert_sound(base: str, task_patch: dict, mutant: dict, what: str) -> dict:
-    """The property: a certified mutant succeeds in every simulated run."""
+    """The property: a certified mutant succeeds in every simulated run.
+
+    The executor runs the message the checker read and certified: its
+    canonical proto3 JSON (``model.Strategy.to_dict()``, whose hash the
+    certificate carries), as the CLI and the service hand it over.  (A
+    dict the executor reads otherwise, proto field names, is refused by the
+    checker; tests/test_executor.py keeps the rest in step.)
+    """
     task_key, task = task_for(base, task_patch)
     cert = certify.check(task, mutant)
     STATS["mutants"] += 1
     if cert["certified"]:
         STATS["certified"] += 1
-        report = simulate(task_key, task, mutant)
+        robot = model.Strategy.from_dict(mutant).to_dict()
+        assert certify.strategy_hash(robot) == cert["strategyHash"]
+        report = simulate(task_key, task, robot)
         assert report.successes == report.runs, (
             f"SOUNDNESS: {base} mutant [{what}] (task {task_patch}) is certified but fails "
             f"{report.runs - report.successes}/{report.runs} simulated runs: {report.failures[:2]}")
@@ -653,7 +663,7 @@ def test_corpus_strategies_certify_and_succeed():
     """The unmutated corpus: certified, and every simulated run succeeds."""
     for base in BASES:
         cert = assert_sound(base, {}, base_strategy(base), "none")
-        assert cert["certified"], [o["detail"] for o in cert["obligations"] if o["verdict"] != certify.Verdict.PROVED]
+        assert cert["certified"], [o["detail"] for o in cert["obligations"] if o["verdict"] != certify.Verdict.PROVED.value]
 
 
 @pytest.mark.parametrize("op", sorted(MUTATORS))
@@ -743,9 +753,9 @@ def test_regression_mutant_is_not_certified(m):
     _, task = task_for(m["base"], patch)
     cert = certify.check(task, s)
     assert not cert["certified"], m["name"]
-    assert all(o["verdict"] in set(certify.Verdict) for o in cert["obligations"])
+    assert all(o["verdict"] in {v.value for v in certify.Verdict if v.number} for o in cert["obligations"])
     if m.get("reason"):
-        details = " | ".join(o["detail"] for o in cert["obligations"] if o["verdict"] != certify.Verdict.PROVED)
+        details = " | ".join(o["detail"] for o in cert["obligations"] if o["verdict"] != certify.Verdict.PROVED.value)
         assert m["reason"] + ":" in details, details
 
 
@@ -847,4 +857,24 @@ def test_checker_defaults_match_the_executor():
     assert certify.MAX_DIRECTION == executor.MAX_DIRECTION
     assert certify.MIN_SETTLE_TIME == executor.MIN_SETTLE_TIME
     assert certify.FORMAT_VERSIONS == executor.FORMAT_VERSIONS
-    assert certify.STICK_KINDS == executor.STICK_KINDS
+
+
+def test_executor_runs_the_predicate_kinds_the_checker_implements():
+    """STICK, and UNSPECIFIED (proto3's absent kind, read as STICK): the executor runs
+    them as handed over (canonical JSON); every other kind both refuse, naming the field."""
+    _, task = task_for("lmt-fig15-history")
+    s = base_strategy("lmt-fig15-history")
+    field = "levels[0].policy[0].predicate.kind"
+    assert set(certify.STICK_KINDS) == {model.PredicateKind.UNSPECIFIED, model.PredicateKind.STICK}
+    for kind in model.PredicateKind:
+        policy(s, 0, 0)["predicate"]["kind"] = kind.value
+        canonical = model.Strategy.from_dict(s).to_dict()
+        problems = [p for p, _ in certify.validate_strategy(task, s)]
+        if kind in certify.STICK_KINDS:
+            assert problems == [], kind
+            Executor(canonical)
+        else:
+            assert problems == [field], kind
+            with pytest.raises(UnsupportedStrategy) as info:
+                Executor(canonical)
+            assert info.value.field == field

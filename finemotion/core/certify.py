@@ -30,7 +30,9 @@ What is proved, per level l and policy region Q with command θ:
   pre-image check; a "done" region must have all its consistent cells in
   the goal.
 
-Before any obligation, ``validate_strategy`` checks every value the
+Before any obligation the strategy is read into the typed model
+(``finemotion.model.Strategy``: a dict strictly as proto3 JSON, lowerCamelCase
+names only) and ``validate_strategy`` checks every value the
 strategy supplies against the task (finite doubles, directions within ±4π,
 the cone widening, STICK predicates only with thresholds in (0, 1) and
 settle times within the task's, no duration bound, exact numbers of bounded
@@ -77,7 +79,6 @@ import json
 import math
 import re
 import time
-from enum import StrEnum
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import shapely
@@ -85,27 +86,18 @@ import z3
 from gmpy2 import mpq as Q
 from shapely.geometry import Polygon
 
+from .. import model
 from .frame import length_unit
 from .task import Task
 
 CHECKER_VERSION = "1.0"
 FORMAT_VERSION = "1"
 
-
-class Verdict(StrEnum):
-    """An obligation's verdict, valued by its proto3 JSON name (finemotion.v1.Verdict)."""
-
-    PROVED = "VERDICT_PROVED"
-    REFUTED = "VERDICT_REFUTED"
-    UNKNOWN = "VERDICT_UNKNOWN"
-
-
-class Method(StrEnum):
-    """How a verdict was reached, valued by its proto3 JSON name (finemotion.v1.Method)."""
-
-    EXACT_RATIONAL = "METHOD_EXACT_RATIONAL"
-    Z3_LRA = "METHOD_Z3_LRA"
-    SIMULATION = "METHOD_SIMULATION"
+#: An obligation's verdict and how it was reached: the model's enums, whose
+#: values are the proto3 JSON names (``Verdict.PROVED.value == "VERDICT_PROVED"``).
+Verdict = model.Verdict
+Method = model.Method
+Kind = model.ObligationKind
 
 #: Sides of the rational polygon that contains the sensing disk.
 BALL_SIDES = 16
@@ -122,7 +114,9 @@ V = Tuple[Q, Q]
 # ---------------------------------------------------------------------------
 
 def qv(p) -> V:
-    """Exact point from floats, ints, strings or a dict with x/y."""
+    """Exact point from floats, ints, strings, a ``model.Vec2`` or ``model.ExactPoint``, or a dict with x/y."""
+    if isinstance(p, (model.Vec2, model.ExactPoint)):
+        return (Q(p.x), Q(p.y))
     if isinstance(p, dict):
         p = (p.get("x", 0), p.get("y", 0))
     return (Q(p[0]) if not isinstance(p[0], str) else Q(p[0]),
@@ -989,15 +983,18 @@ EXECUTOR_BOUNDARY_TOL_REL = 1e-8
 EXECUTOR_BOUNDARY_TOL_ULP = Q(1, 2 ** 44)
 
 
-def observation_magnitude(strategy: dict) -> Q:
-    """M: the largest |coordinate| of the strategy's observation regions (exact)."""
+def observation_magnitude(strategy) -> Q:
+    """M: the largest |coordinate| of the strategy's observation regions (exact).
+
+    ``strategy``: a ``model.Strategy`` or its proto3 JSON dict.
+    """
     m = Q(0)
-    for level in strategy.get("levels", []):
-        for region in level.get("policy", []):
-            for area in region.get("observation", []):
-                for ring in [area.get("exterior", {})] + list(area.get("holes", [])):
-                    for p in ring.get("points", []):
-                        m = max(m, abs(Q(float(p.get("x", 0.0)))), abs(Q(float(p.get("y", 0.0)))))
+    for level in model.Strategy.coerce(strategy).levels:
+        for region in level.policy:
+            for area in region.observation:
+                for ring in ([area.exterior] if area.exterior is not None else []) + list(area.holes):
+                    for p in ring.points:
+                        m = max(m, abs(Q(p.x)), abs(Q(p.y)))
     return m
 
 
@@ -1015,39 +1012,43 @@ def recognition_ball(eps: Q, ball: List[V], magnitude: Q = Q(0)) -> List[V]:
 # Strategy content
 # ---------------------------------------------------------------------------
 
-def region_cells(region: dict) -> List[Tuple[str, object]]:
+#: An absent point or region message reads as its default: the origin, nothing.
+_ORIGIN = model.Vec2()
+_NO_REGION = model.Region()
+
+
+def region_cells(region) -> List[Tuple[str, object]]:
     """Cells of a Region message: ("interval", (p, q)), ("corner", p), ("area", [pts]).
 
-    Exact endpoints and corners (``exactA``/``exactB``, ``exactCorners``)
-    take the place of the doubles when present.  Subgoals only link the
-    obligations of adjacent levels, and every obligation reads a level's
-    cells through this one function, so whichever points are stated, the
-    proof is about the same sets.
+    ``region``: a ``model.Region`` or its proto3 JSON dict.  Exact endpoints
+    and corners (``exactA``/``exactB``, ``exactCorners``) take the place of
+    the doubles when present.  Subgoals only link the obligations of
+    adjacent levels, and every obligation reads a level's cells through this
+    one function, so whichever points are stated, the proof is about the
+    same sets.
     """
+    region = model.Region.coerce(region)
     out: List[Tuple[str, object]] = []
-    for s in region.get("intervals", []):
-        if "exactA" in s and "exactB" in s:
-            out.append(("interval", (qv(s["exactA"]), qv(s["exactB"]))))
+    for s in region.intervals:
+        if s.exact_a is not None and s.exact_b is not None:
+            out.append(("interval", (qv(s.exact_a), qv(s.exact_b))))
         else:
-            out.append(("interval", (qv(s.get("a", {})), qv(s.get("b", {})))))
-    corners = region.get("corners", [])
-    exact = region.get("exactCorners", [])
+            out.append(("interval", (qv(s.a or _ORIGIN), qv(s.b or _ORIGIN))))
+    corners, exact = region.corners, region.exact_corners
     if exact and len(exact) != len(corners):
         raise ValueError(f"region has {len(corners)} corners but {len(exact)} exactCorners")
     for c in exact or corners:
         out.append(("corner", qv(c)))
-    for pts in _areas(region.get("areas", [])):
+    for pts in _areas(region.areas):
         out.append(("area", pts))
     return out
 
 
-def _areas(entries: Sequence[dict]) -> List[List[V]]:
+def _areas(entries: Sequence[model.Area]) -> List[List[V]]:
     """Exact areas; one with holes is returned empty, which no check accepts."""
     out = []
     for a in entries:
-        pts = [qv(p) for p in a.get("exterior", {}).get("points", [])]
-        if a.get("holes"):
-            pts = []
+        pts = [] if a.holes or a.exterior is None else [qv(p) for p in a.exterior.points]
         if area2(pts) < 0:
             pts.reverse()
         out.append(pts)
@@ -1149,14 +1150,14 @@ class WitnessCheck:
     """Local checks of one policy region's ranked witness (see module docstring)."""
 
     def __init__(self, geo: Geometry, cone: Arc, target: List[Tuple[str, object]],
-                 target_goal: Optional[List[List[V]]], pieces: List[dict], stop_speed: float):
+                 target_goal: Optional[List[List[V]]], pieces: Sequence[model.WitnessPiece], stop_speed: float):
         self.geo, self.cone, self.s = geo, cone, stop_speed
         self.target = target
         self.goal = target_goal
         self.areas, self.segs, self.corners = [], [], []
         for p in pieces:
-            pts = [qv(x) for x in p.get("points", [])]
-            r = int(p.get("rank", 0))
+            pts = [qv(x) for x in p.points]
+            r = p.rank
             if len(pts) == 1:
                 self.corners.append((pts[0], r))
             elif len(pts) == 2:
@@ -1567,14 +1568,16 @@ def fmt(p: V) -> str:
 
 
 # ---------------------------------------------------------------------------
-# Validation of the strategy's numbers, before any obligation
+# Reading and validating the strategy, before any obligation
 # ---------------------------------------------------------------------------
 
 #: Strategy format versions the checker implements (absent or "" counts as "1").
 FORMAT_VERSIONS = ("", "1")
-#: Predicate kinds the checker implements (absent counts as STICK, as for the executor).
-STICK_KINDS = (None, "PREDICATE_KIND_STICK", 1)
-#: What the executor uses when a STICK predicate omits its numbers
+#: Predicate kinds the checker implements: STICK, and UNSPECIFIED, which is how
+#: proto3 reads an absent kind (absent counts as STICK, as for the executor).
+STICK_KINDS = (model.PredicateKind.UNSPECIFIED, model.PredicateKind.STICK)
+#: What the executor uses when a STICK predicate omits its numbers (or gives
+#: 0, which proto3 cannot tell from absent)
 #: (finemotion.executor.DEFAULT_SPEED_THRESHOLD / DEFAULT_SETTLE_TIME; a test keeps them equal).
 EXECUTOR_SPEED_THRESHOLD = 0.05
 EXECUTOR_SETTLE_TIME = 0.2
@@ -1593,9 +1596,114 @@ MAX_LISTED_PROBLEMS = 20
 #: An exact number: an integer, a decimal or "p/q" with q > 0 (no exponents, signs or spaces elsewhere).
 _EXACT_RE = re.compile(r"-?[0-9]+(?:/[0-9]*[1-9][0-9]*|\.[0-9]+)?")
 
+_NO_ASSUMPTIONS = model.ModelAssumptions()
+_NO_PREDICATE = model.TerminationPredicate()
+
+
+def _or_default(x: float, default: float) -> float:
+    """``x``, or ``default`` where x is proto3's default +0.0 (absent from the canonical JSON).
+
+    -0.0 is written out by protobuf, so it is a value, not an absence.
+    """
+    return default if x == 0 and math.copysign(1.0, x) > 0 else x
+
+
+def speed_threshold(pred: Optional[model.TerminationPredicate]) -> float:
+    """A STICK predicate's speed threshold as the executor reads it (0 or absent: its default)."""
+    return _or_default((pred or _NO_PREDICATE).speed_threshold, EXECUTOR_SPEED_THRESHOLD)
+
+
+def settle_time(pred: Optional[model.TerminationPredicate]) -> float:
+    """A STICK predicate's settle time as the executor reads it (0 or absent: its default)."""
+    return _or_default((pred or _NO_PREDICATE).settle_time, EXECUTOR_SETTLE_TIME)
+
+
+def cone_widening(assumptions: Optional[model.ModelAssumptions]) -> float:
+    """The strategy's stated cone widening η (radians; 0 or absent: ``DEFAULT_WIDENING``)."""
+    return _or_default((assumptions or _NO_ASSUMPTIONS).cone_widening, DEFAULT_WIDENING)
+
+
+def level_number(level: model.Level, index: int, n_levels: int) -> int:
+    """The label of the level at ``index`` of ``n_levels``: its ``level`` number, or,
+    when that is 0 (absent), its place in the order L … 1 (levels are read in order)."""
+    return level.level or n_levels - index
+
+
+def _path(field: str) -> str:
+    """A model error's field path in the checker's style (``levels[0].direction``, not ``strategy.levels…``)."""
+    return field[len("strategy."):] if field.startswith("strategy.") else field
+
+
+def _proto_name(node, path: str = "") -> str:
+    """The path of the first key of a strategy dict that is a proto field name
+    (snake_case) rather than its lowerCamelCase JSON name, or ""."""
+    if not path and not _any_proto_name(node):
+        return ""
+    if isinstance(node, dict):
+        for key, value in node.items():
+            here = f"{path}.{key}" if path else str(key)
+            if "_" in str(key):
+                return here
+            found = _proto_name(value, here)
+            if found:
+                return found
+    elif isinstance(node, list):
+        for i, value in enumerate(node):
+            found = _proto_name(value, f"{path}[{i}]")
+            if found:
+                return found
+    return ""
+
+
+def _any_proto_name(node) -> bool:
+    """Some key of the (read) strategy dict holds "_": a quick pass, paths only when needed."""
+    stack = [node]
+    while stack:
+        x = stack.pop()
+        if isinstance(x, dict):
+            for k, v in x.items():
+                if "_" in str(k):
+                    return True
+                if isinstance(v, (dict, list)):
+                    stack.append(v)
+        elif isinstance(x, list):
+            stack.extend(v for v in x if isinstance(v, (dict, list)))
+    return False
+
+
+def _read(strategy) -> Tuple[Optional[model.Strategy], List[Tuple[str, str]]]:
+    """The typed strategy to decide, read strictly, or the (field path, reason) that stops it.
+
+    A dict is read with ``model.Strategy.from_dict`` (proto3 JSON: every
+    type checked, the field named).  Its keys must be the lowerCamelCase
+    JSON names: protobuf also accepts the proto names, but a reader of the
+    dict itself (the executor given ``json.load`` of the file) does not, and
+    would run other numbers than the ones proved.  A ``model.Strategy`` was
+    built in-process, where nothing checks the types of a dataclass's
+    fields, so it is re-read from its canonical JSON.
+    """
+    built = isinstance(strategy, model.Strategy)
+    try:
+        raw = strategy.to_dict() if built else strategy
+    except (TypeError, ValueError, AttributeError) as err:  # a field of the wrong type
+        return None, [("strategy", f"not a well-formed model.Strategy: {type(err).__name__}: {err}")]
+    try:
+        typed = model.Strategy.from_dict(raw)
+    except model.ModelError as err:
+        return None, [(_path(err.field), err.reason)]
+    alias = "" if built else _proto_name(raw)  # to_dict writes lowerCamelCase only
+    if alias:
+        return None, [(alias, "field names must be proto3 JSON's lowerCamelCase (the executor reads only those)")]
+    return typed, []
+
 
 class _Validator:
-    """Collects (field path, reason) for every strategy value the checker may not use."""
+    """Collects (field path, reason) for every value of a typed strategy the checker may not use.
+
+    The model has checked every type (messages, lists, numbers, booleans,
+    strings, int32 ranges, enum names); what is left are the values, against
+    the task.  Like proto3, a number 0 is the same as absent.
+    """
 
     def __init__(self, task: Task):
         self.task = task
@@ -1606,80 +1714,43 @@ class _Validator:
     def bad(self, path: str, reason: str) -> None:
         self.problems.append((path, reason))
 
-    def obj(self, v, path: str) -> dict:
-        """A message (dict); absent means empty."""
-        if v is None:
-            return {}
-        if not isinstance(v, dict):
-            self.bad(path, f"must be an object, got {type(v).__name__}")
-            return {}
-        return v
+    def entries(self, items: Sequence, path: str) -> Sequence:
+        """A repeated field, or nothing when it is longer than MAX_LIST (named)."""
+        if len(items) > MAX_LIST:
+            self.bad(path, f"has {len(items)} entries, more than the checker's limit {MAX_LIST}")
+            return ()
+        return items
 
-    def lst(self, v, path: str) -> list:
-        if v is None:
-            return []
-        if not isinstance(v, list):
-            self.bad(path, f"must be a list, got {type(v).__name__}")
-            return []
-        if len(v) > MAX_LIST:
-            self.bad(path, f"has {len(v)} entries, more than the checker's limit {MAX_LIST}")
-            return []
-        return v
+    def finite(self, x: float, path: str) -> Optional[float]:
+        if not math.isfinite(x):
+            self.bad(path, f"must be a finite number, got {x!r}")
+            return None
+        return x
 
-    def double(self, v, path: str, default: Optional[float] = None) -> Optional[float]:
-        """A finite double: a JSON number whose value is a double (absent: ``default``)."""
-        if v is None:
-            if default is None:
-                self.bad(path, "required")
-            return default
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            self.bad(path, f"must be a finite number, got {v!r}"[:200])
-            return None
-        if isinstance(v, int):
-            if abs(v) > 2 ** 53 or float(v) != v:
-                self.bad(path, f"integer {v} is not exactly a double"[:200])
-                return None
-            v = float(v)
-        if not math.isfinite(v):
-            self.bad(path, f"must be a finite number, got {v!r}")
-            return None
-        return v
+    def within(self, x: float, path: str, ok: bool, reason: str) -> None:
+        """A finite ``x`` must satisfy ``ok``; ``reason`` says what the range is."""
+        if self.finite(x, path) is not None and not ok:
+            self.bad(path, f"{reason}, got {x!r}")
 
-    def integer(self, v, path: str, lo: int, hi: int, default: Optional[int] = None) -> Optional[int]:
-        if v is None:
-            if default is None:
-                self.bad(path, "required")
-            return default
-        if isinstance(v, bool) or not isinstance(v, int):
-            self.bad(path, f"must be an integer, got {v!r}"[:200])
-            return None
-        if not lo <= v <= hi:
-            self.bad(path, f"must lie in [{lo}, {hi}], got {v}"[:200])
-            return None
-        return v
-
-    def coord(self, v, path: str) -> Optional[float]:
-        x = self.double(v, path, 0.0)
+    def coord(self, x: float, path: str) -> Optional[float]:
+        x = self.finite(x, path)
         if x is not None and abs(x) > self.max_coord:
             self.bad(path, f"{x!r} is beyond the task's extent × {MAX_COORD_FACTOR:g}")
             return None
         return x
 
-    def vec(self, v, path: str) -> Optional[Tuple[float, float]]:
-        v = self.obj(v, path)
-        x, y = self.coord(v.get("x"), f"{path}.x"), self.coord(v.get("y"), f"{path}.y")
+    def vec(self, v: Optional[model.Vec2], path: str) -> Optional[Tuple[float, float]]:
+        v = v or _ORIGIN
+        x, y = self.coord(v.x, f"{path}.x"), self.coord(v.y, f"{path}.y")
         return None if x is None or y is None else (x, y)
 
-    def exact(self, v, path: str) -> Optional[V]:
+    def exact(self, e: model.ExactPoint, path: str) -> Optional[V]:
         """An ExactPoint: both coordinates decimal or "p/q" strings of bounded length."""
-        v = self.obj(v, path)
         out = []
-        for k in ("x", "y"):
-            s = v.get(k)
+        for k, s in (("x", e.x), ("y", e.y)):
             p = f"{path}.{k}"
-            if not isinstance(s, str):
-                self.bad(p, "required: an exact number as a string (decimal or \"p/q\")" if s is None
-                         else f"must be a string (decimal or \"p/q\"), got {type(s).__name__}")
+            if not s:
+                self.bad(p, "required: an exact number as a string (decimal or \"p/q\")")
                 return None
             if len(s) > MAX_RATIONAL_CHARS:
                 self.bad(p, f"exact number of {len(s)} characters, more than {MAX_RATIONAL_CHARS}")
@@ -1703,159 +1774,130 @@ class _Validator:
                 self.bad(f"{path}.{k}", f"exact value {float(q)!r} disagrees with its double {d!r} "
                                         "by more than rounding")
 
-    def polygon(self, v, path: str) -> None:
-        pts = self.lst(self.obj(v, path).get("points"), f"{path}.points")
+    def polygon(self, poly: Optional[model.Polygon], path: str) -> None:
+        pts = self.entries(poly.points if poly is not None else (), f"{path}.points")
         if len(pts) < 3:
             self.bad(f"{path}.points", f"a polygon needs at least 3 points, got {len(pts)}")
         for i, p in enumerate(pts):
             self.vec(p, f"{path}.points[{i}]")
 
-    def area(self, v, path: str) -> None:
-        v = self.obj(v, path)
-        self.polygon(v.get("exterior"), f"{path}.exterior")
-        for i, h in enumerate(self.lst(v.get("holes"), f"{path}.holes")):
+    def area(self, a: model.Area, path: str) -> None:
+        self.polygon(a.exterior, f"{path}.exterior")
+        for i, h in enumerate(self.entries(a.holes, f"{path}.holes")):
             self.polygon(h, f"{path}.holes[{i}]")
 
-    def region(self, v, path: str) -> int:
+    def region(self, r: Optional[model.Region], path: str) -> int:
         """A Region message; returns its number of pieces (as region_cells reads them)."""
-        v = self.obj(v, path)
-        intervals = self.lst(v.get("intervals"), f"{path}.intervals")
+        r = r or _NO_REGION
+        intervals = self.entries(r.intervals, f"{path}.intervals")
         for i, s in enumerate(intervals):
             sp = f"{path}.intervals[{i}]"
-            s = self.obj(s, sp)
-            a, b = self.vec(s.get("a"), f"{sp}.a"), self.vec(s.get("b"), f"{sp}.b")
-            if ("exactA" in s) != ("exactB" in s):
+            a, b = self.vec(s.a, f"{sp}.a"), self.vec(s.b, f"{sp}.b")
+            if (s.exact_a is None) != (s.exact_b is None):
                 self.bad(sp, "exactA and exactB must be given together")
-            elif "exactA" in s:
-                self.agrees(self.exact(s["exactA"], f"{sp}.exactA"), a, f"{sp}.exactA")
-                self.agrees(self.exact(s["exactB"], f"{sp}.exactB"), b, f"{sp}.exactB")
-        corners = self.lst(v.get("corners"), f"{path}.corners")
+            elif s.exact_a is not None:
+                self.agrees(self.exact(s.exact_a, f"{sp}.exactA"), a, f"{sp}.exactA")
+                self.agrees(self.exact(s.exact_b, f"{sp}.exactB"), b, f"{sp}.exactB")
+        corners = self.entries(r.corners, f"{path}.corners")
         doubles = [self.vec(c, f"{path}.corners[{i}]") for i, c in enumerate(corners)]
-        exact = self.lst(v.get("exactCorners"), f"{path}.exactCorners")
+        exact = self.entries(r.exact_corners, f"{path}.exactCorners")
         if exact and len(exact) != len(corners):
             self.bad(f"{path}.exactCorners", f"{len(exact)} exact corners for {len(corners)} corners")
         elif exact:
             for i, (e, d) in enumerate(zip(exact, doubles)):
                 self.agrees(self.exact(e, f"{path}.exactCorners[{i}]"), d, f"{path}.exactCorners[{i}]")
-        areas = self.lst(v.get("areas"), f"{path}.areas")
+        areas = self.entries(r.areas, f"{path}.areas")
         for i, a in enumerate(areas):
             self.area(a, f"{path}.areas[{i}]")
         return len(intervals) + len(corners) + len(areas)
 
-    def predicate(self, v, path: str) -> None:
-        v = self.obj(v, path)
-        opts = self.task.options
-        kind = v.get("kind")
-        if kind not in STICK_KINDS:
-            self.bad(f"{path}.kind", f"predicate kind {kind!r} is not implemented by the checker (STICK only)"[:200])
-        s = self.double(v.get("speedThreshold"), f"{path}.speedThreshold", EXECUTOR_SPEED_THRESHOLD)
-        if s is not None and not 0 < s < 1:
-            self.bad(f"{path}.speedThreshold", f"must lie strictly between 0 and 1 (a fraction of the "
-                                               f"nominal speed), got {s!r}")
-        t = self.double(v.get("settleTime"), f"{path}.settleTime", EXECUTOR_SETTLE_TIME)
-        if t is not None and not MIN_SETTLE_TIME <= t <= opts.settle_time:
-            self.bad(f"{path}.settleTime", f"must lie in [{MIN_SETTLE_TIME:g}, {opts.settle_time!r}] "
-                                           f"(at most the task's settleTime), got {t!r}")
-        d = self.double(v.get("maxDuration"), f"{path}.maxDuration", 0.0)
+    def predicate(self, p: Optional[model.TerminationPredicate], path: str) -> None:
+        p = p or _NO_PREDICATE
+        if p.kind not in STICK_KINDS:
+            self.bad(f"{path}.kind", f"predicate kind {p.kind.value!r} is not implemented by the checker (STICK only)")
+        s = speed_threshold(p)
+        self.within(s, f"{path}.speedThreshold", 0 < s < 1,
+                    "must lie strictly between 0 and 1 (a fraction of the nominal speed; 0 or absent: "
+                    f"the executor's {EXECUTOR_SPEED_THRESHOLD})")
+        t, most = settle_time(p), self.task.options.settle_time
+        self.within(t, f"{path}.settleTime", MIN_SETTLE_TIME <= t <= most,
+                    f"must lie in [{MIN_SETTLE_TIME:g}, {most!r}] (at most the task's settleTime; "
+                    f"0 or absent: the executor's {EXECUTOR_SETTLE_TIME})")
+        d = self.finite(p.max_duration, f"{path}.maxDuration")
         if d:
             self.bad(f"{path}.maxDuration", f"a duration bound ({d!r}) is not proved by the checker "
                                             "(0 or absent only)")
-        if v.get("goal") is not None:
-            self.polygon(v.get("goal"), f"{path}.goal")
+        if p.goal is not None:
+            self.polygon(p.goal, f"{path}.goal")
 
-    def assumptions(self, v, path: str) -> None:
-        v = self.obj(v, path)
-        opts = self.task.options
-        w = self.double(v.get("coneWidening"), f"{path}.coneWidening", DEFAULT_WIDENING)
-        if w is not None and not 0 <= w <= MAX_WIDENING:
-            self.bad(f"{path}.coneWidening", f"must lie in [0, {MAX_WIDENING}], got {w!r}")
-        s = self.double(v.get("stopSpeedFraction"), f"{path}.stopSpeedFraction", 0.0)
-        if s is not None and not 0 <= s < 1:
-            self.bad(f"{path}.stopSpeedFraction", f"must lie in [0, 1), got {s!r}")
-        t = self.double(v.get("settleTime"), f"{path}.settleTime", 0.0)
-        if t is not None and not 0 <= t <= opts.settle_time:
-            self.bad(f"{path}.settleTime", f"must lie in [0, {opts.settle_time!r}] (at most the task's "
-                                           f"settleTime), got {t!r}")
+    def assumptions(self, a: Optional[model.ModelAssumptions], path: str) -> None:
+        a = a or _NO_ASSUMPTIONS
+        task = self.task
+        w = cone_widening(a)
+        self.within(w, f"{path}.coneWidening", 0 <= w <= MAX_WIDENING, f"must lie in [0, {MAX_WIDENING}]")
+        s = a.stop_speed_fraction
+        self.within(s, f"{path}.stopSpeedFraction", 0 <= s < 1, "must lie in [0, 1)")
+        t = a.settle_time
+        self.within(t, f"{path}.settleTime", 0 <= t <= task.options.settle_time,
+                    f"must lie in [0, {task.options.settle_time!r}] (at most the task's settleTime)")
         # The speed the strategy is simulated at: one length unit per second
         # (docs/DESIGN.md §2.1).  No obligation depends on it (the model is
         # massless and the executor's threshold is a fraction of the robot's own
         # speed), but a strategy may not change what it means.
-        unit = length_unit(self.task.workspace)
-        n = self.double(v.get("nominalSpeed"), f"{path}.nominalSpeed", unit)
-        if n is not None and n != unit:
-            self.bad(f"{path}.nominalSpeed", f"must be the task's length unit per second, {unit!r}, "
-                                             f"or absent; got {n!r}")
+        unit = length_unit(task.workspace)
+        n = _or_default(a.nominal_speed, unit)
+        self.within(n, f"{path}.nominalSpeed", n == unit,
+                    f"must be the task's length unit per second, {unit!r}, or absent")
         # The executor's boundary tolerance is a fraction of this one (recognition_ball).
-        e = self.double(v.get("positionUncertainty"), f"{path}.positionUncertainty", 0.0)
-        if e is not None and not 0 <= e <= self.task.eps_c:
-            self.bad(f"{path}.positionUncertainty", f"must lie in [0, {self.task.eps_c!r}] (at most the task's "
-                                                    f"ε_c), got {e!r}")
-        # Records only (the checker uses the task's ε_v, μ and its own ball): finite, not negative.
-        for k in ("velocityAngle", "friction"):
-            x = self.double(v.get(k), f"{path}.{k}", 0.0)
-            if x is not None and x < 0:
-                self.bad(f"{path}.{k}", f"must not be negative, got {x!r}")
-        self.integer(v.get("ballSides"), f"{path}.ballSides", 0, 1 << 20, 0)
-        if not isinstance(v.get("timeVaryingError", False), bool):
-            self.bad(f"{path}.timeVaryingError", "must be true or false")
+        e = a.position_uncertainty
+        self.within(e, f"{path}.positionUncertainty", 0 <= e <= task.eps_c,
+                    f"must lie in [0, {task.eps_c!r}] (at most the task's ε_c)")
+        # Records only (the checker uses the task's ε_v, μ and its own ball).
+        for k, x in (("velocityAngle", a.velocity_angle), ("friction", a.friction)):
+            self.within(x, f"{path}.{k}", x >= 0, "must not be negative")
+        if not 0 <= a.ball_sides <= 1 << 20:
+            self.bad(f"{path}.ballSides", f"must lie in [0, {1 << 20}], got {a.ball_sides}")
 
-    def policy_region(self, v, path: str, n_cells: int) -> None:
-        v = self.obj(v, path)
-        obs = self.lst(v.get("observation"), f"{path}.observation")
+    def policy_region(self, pol: model.PolicyRegion, path: str, n_cells: int) -> None:
+        obs = self.entries(pol.observation, f"{path}.observation")
         if not obs:
             self.bad(f"{path}.observation", "a policy region needs at least one observation area")
         for i, a in enumerate(obs):
             self.area(a, f"{path}.observation[{i}]")
-        done = v.get("done", False)
-        if not isinstance(done, bool):
-            self.bad(f"{path}.done", f"must be true or false, got {done!r}"[:200])
-        th = self.double(v.get("direction"), f"{path}.direction", 0.0)
+        th = self.finite(pol.direction, f"{path}.direction")
         if th is not None and abs(th) > MAX_DIRECTION:
             self.bad(f"{path}.direction", f"{th!r} lies beyond ±4π (the checker reduces directions "
                                           f"only within ±{MAX_DIRECTION:.6f})")
-        si = self.obj(v.get("safeInterval"), f"{path}.safeInterval")
-        self.double(si.get("lo"), f"{path}.safeInterval.lo", 0.0)
-        self.double(si.get("hi"), f"{path}.safeInterval.hi", 0.0)
-        m = self.double(v.get("margin"), f"{path}.margin", 0.0)
-        if m is not None and m < 0:
-            self.bad(f"{path}.margin", f"must not be negative, got {m!r}")
-        if not done:
-            self.predicate(v.get("predicate"), f"{path}.predicate")
+        si = pol.safe_interval or model.SafeInterval()
+        self.finite(si.lo, f"{path}.safeInterval.lo")
+        self.finite(si.hi, f"{path}.safeInterval.hi")
+        self.within(pol.margin, f"{path}.margin", pol.margin >= 0, "must not be negative")
+        if not pol.done:
+            self.predicate(pol.predicate, f"{path}.predicate")
         seen = set()
-        for i, c in enumerate(self.lst(v.get("consistentCells"), f"{path}.consistentCells")):
+        for i, c in enumerate(self.entries(pol.consistent_cells, f"{path}.consistentCells")):
             cp = f"{path}.consistentCells[{i}]"
-            if isinstance(c, bool) or not isinstance(c, int):
-                self.bad(cp, f"must be an integer, got {c!r}"[:200])
-            elif not 0 <= c < n_cells:
+            if not 0 <= c < n_cells:
                 self.bad(cp, f"index {c} is outside the level's {n_cells} cells")
             elif c in seen:
                 self.bad(cp, f"cell {c} is listed twice")
             else:
                 seen.add(c)
-        pieces = self.lst(self.obj(v.get("witness"), f"{path}.witness").get("pieces"), f"{path}.witness.pieces")
-        for i, p in enumerate(pieces):
+        pieces = pol.witness.pieces if pol.witness is not None else ()
+        for i, piece in enumerate(self.entries(pieces, f"{path}.witness.pieces")):
             pp = f"{path}.witness.pieces[{i}]"
-            p = self.obj(p, pp)
-            self.integer(p.get("rank"), f"{pp}.rank", -(1 << 31), (1 << 31) - 1, 0)
-            pts = self.lst(p.get("points"), f"{pp}.points")
+            pts = self.entries(piece.points, f"{pp}.points")
             if not pts:
                 self.bad(f"{pp}.points", "a witness piece needs at least one point")
             for j, q in enumerate(pts):
                 self.exact(q, f"{pp}.points[{j}]")
 
-    def strategy(self, s) -> None:
-        if not isinstance(s, dict):
-            self.bad("strategy", f"must be an object, got {type(s).__name__}")
-            return
-        fv = s.get("formatVersion", "")
-        if fv not in FORMAT_VERSIONS:
-            self.bad("formatVersion", f"format version {fv!r} is not implemented by the checker "
+    def strategy(self, s: model.Strategy) -> None:
+        if s.format_version not in FORMAT_VERSIONS:
+            self.bad("formatVersion", f"format version {s.format_version!r} is not implemented by the checker "
                                       f"(it implements {FORMAT_VERSION!r})"[:200])
-        for k in ("taskHash", "taskName"):
-            if not isinstance(s.get(k, ""), str):
-                self.bad(k, "must be a string")
-        self.assumptions(s.get("assumptions"), "assumptions")
-        levels = self.lst(s.get("levels"), "levels")
+        self.assumptions(s.assumptions, "assumptions")
+        levels = self.entries(s.levels, "levels")
         if not levels:
             self.bad("levels", "a strategy needs at least one level")
         limit = self.task.options.max_motions
@@ -1863,30 +1905,45 @@ class _Validator:
             self.bad("levels", f"{len(levels)} levels (motions), more than the task's maxMotions {limit}")
         for li, lv in enumerate(levels):
             lp = f"levels[{li}]"
-            lv = self.obj(lv, lp)
             # The level number is a label (checker and executor read levels in order).
-            self.integer(lv.get("level"), f"{lp}.level", -(1 << 31), (1 << 31) - 1, 0)
-            n_sub = self.region(lv.get("subgoal"), f"{lp}.subgoal")
-            cells = self.lst(lv.get("cells"), f"{lp}.cells")
+            n_sub = self.region(lv.subgoal, f"{lp}.subgoal")
+            cells = self.entries(lv.cells, f"{lp}.cells")
             for ci, c in enumerate(cells):
                 if self.region(c, f"{lp}.cells[{ci}]") == 0:
                     # An empty cell would make the level's obligations vacuous.
                     self.bad(f"{lp}.cells[{ci}]", "a cell must hold at least one place (interval, corner or area)")
-            policy = self.lst(lv.get("policy"), f"{lp}.policy")
+            policy = self.entries(lv.policy, f"{lp}.policy")
             if not policy:
                 self.bad(f"{lp}.policy", "a level needs at least one policy region")
             for ri, pol in enumerate(policy):
                 self.policy_region(pol, f"{lp}.policy[{ri}]", len(cells) if cells else n_sub)
-        if s.get("goal") is not None:
-            self.region(s.get("goal"), "goal")
+        if s.goal is not None:
+            self.region(s.goal, "goal")
+
+
+def _read_and_validate(task: Task, strategy) -> Tuple[Optional[model.Strategy], List[Tuple[str, str]]]:
+    """The typed strategy and every problem with it (no strategy when it cannot be read); never raises."""
+    typed = None
+    try:
+        typed, problems = _read(strategy)
+        if typed is not None:
+            v = _Validator(task)
+            v.strategy(typed)
+            problems = v.problems
+    except Exception as err:  # a validator bug must not let anything through
+        problems = [("strategy", f"validation error: {type(err).__name__}: {err}")]
+    return typed, problems
 
 
 def validate_strategy(task: Task, strategy) -> List[Tuple[str, str]]:
     """Every strategy value the checker may not use, as (field path, reason).
 
     Run by :func:`check` before any obligation; a non-empty answer makes
-    every obligation UNKNOWN.  The checker trusts no number it is handed:
-    doubles must be finite doubles (coordinates within ``MAX_COORD_FACTOR``
+    every obligation UNKNOWN.  ``strategy`` is a ``model.Strategy`` or its
+    proto3 JSON dict, which is read with ``model.Strategy.from_dict`` (an
+    unknown field, a wrong type or an int32 out of range is named; keys must
+    be the lowerCamelCase names).  The checker trusts no number it is
+    handed: doubles must be finite (coordinates within ``MAX_COORD_FACTOR``
     × the task's extent), directions within ±``MAX_DIRECTION``, the cone
     widening within [0, ``MAX_WIDENING``], exact numbers decimal or "p/q"
     strings of at most ``MAX_RATIONAL_CHARS`` characters that agree with
@@ -1897,49 +1954,75 @@ def validate_strategy(task: Task, strategy) -> List[Tuple[str, str]]:
     STICK predicates only, speed thresholds in (0, 1) (the analysis uses the
     largest of them, the strategy's record and the task's), settle times in
     [``MIN_SETTLE_TIME``, the task's settleTime], no duration bound; at most
-    the task's maxMotions levels (their numbers are labels: integers); the format
-    version implemented ("1"; absent counts as "1").  Absent fields read as
-    the executor reads them.  Never raises.
+    the task's maxMotions levels; the format version implemented ("1";
+    absent counts as "1").  As in proto3, a number 0 is the same as absent,
+    and absent fields read as the executor reads them (a 0 threshold or
+    settle time is the executor's default).  Never raises.
     """
-    v = _Validator(task)
-    try:
-        v.strategy(strategy)
-    except Exception as err:  # a validator bug must not let anything through
-        v.bad("strategy", f"validation error: {type(err).__name__}: {err}")
-    return v.problems
+    return _read_and_validate(task, strategy)[1]
 
 
-def _problem_entry(path: str, reason: str, levels_n: int, t0: float) -> dict:
+def _problem_entry(path: str, reason: str, levels_n: int, t0: float) -> model.Obligation:
     """An UNKNOWN obligation for one invalid field, placed at the obligation it undermines."""
     m = re.match(r"levels\[(\d+)\](?:\.policy\[(\d+)\])?", path)
     level = levels_n - int(m.group(1)) if m else 0
     region = int(m.group(2)) if m and m.group(2) is not None else -1
     if ".predicate" in path:
-        kind = "TERMINATION"
+        kind = Kind.TERMINATION
     elif ".direction" in path or ".witness" in path:
-        kind = "PRE_IMAGE"
+        kind = Kind.PRE_IMAGE
     elif ".consistentCells" in path:
-        kind = "RECOGNITION"
+        kind = Kind.RECOGNITION
     elif ".observation" in path or ".policy" in path:
-        kind = "POLICY_TOTALITY"
+        kind = Kind.POLICY_TOTALITY
     else:
-        kind = "COVERAGE"
+        kind = Kind.COVERAGE
     return _entry(kind, level, region, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
                   f"invalid strategy, no obligation decided: {path}: {reason}")
+
+
+def _invalid(strategy, typed: Optional[model.Strategy], problems: List[Tuple[str, str]],
+             t0: float) -> List[model.Obligation]:
+    """The obligations of a strategy that did not validate: one UNKNOWN per invalid field (at most
+    MAX_LISTED_PROBLEMS, the rest counted); nothing is decided."""
+    if typed is not None:
+        n_levels = len(typed.levels)
+    else:  # unreadable: its levels list, if it has one, still places the problem
+        raw = strategy.get("levels") if isinstance(strategy, dict) else None
+        n_levels = len(raw) if isinstance(raw, list) else 0
+    out = [_problem_entry(path, reason, n_levels, t0) for path, reason in problems[:MAX_LISTED_PROBLEMS]]
+    if len(problems) > MAX_LISTED_PROBLEMS:
+        out.append(_entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
+                          f"invalid strategy: {len(problems) - MAX_LISTED_PROBLEMS} more invalid fields not listed"))
+    return out
 
 
 # ---------------------------------------------------------------------------
 # Obligations
 # ---------------------------------------------------------------------------
 
-def _entry(kind: str, level: int, region: int, verdict: Verdict, method: Method, t0: float,
-           detail: str, counterexample: Optional[dict] = None) -> dict:
-    # Plain strings, not the enum members: the certificate is JSON data.
-    out = {"kind": f"OBLIGATION_KIND_{kind}", "level": level, "region": region,
-           "verdict": verdict.value, "method": method.value, "seconds": time.monotonic() - t0, "detail": detail}
-    if counterexample:
-        out["counterexample"] = counterexample
+def _entry(kind: model.ObligationKind, level: int, region: int, verdict: model.Verdict, method: model.Method,
+           t0: float, detail: str, counterexample: Optional[model.Counterexample] = None) -> model.Obligation:
+    return model.Obligation(kind=kind, level=level, region=region, verdict=verdict, method=method,
+                            seconds=time.monotonic() - t0, detail=detail, counterexample=counterexample)
+
+
+def _obligation_json(o: model.Obligation) -> dict:
+    """An obligation's proto3 JSON, with level, region, seconds and detail written even at
+    their defaults (callers index them)."""
+    out = {"kind": o.kind.value, "level": o.level, "region": o.region, "verdict": o.verdict.value,
+           "method": o.method.value, "seconds": o.seconds, "detail": o.detail}
+    if o.counterexample is not None:
+        out["counterexample"] = o.counterexample.to_dict()
     return out
+
+
+def _certificate_json(c: model.Certificate) -> dict:
+    """The certificate's proto3 JSON, every field written (as callers of :func:`check` read it)."""
+    return {"formatVersion": c.format_version, "taskHash": c.task_hash, "strategyHash": c.strategy_hash,
+            "checkerVersion": c.checker_version, "z3Version": c.z3_version,
+            "obligations": [_obligation_json(o) for o in c.obligations],
+            "certified": c.certified, "seconds": c.seconds}
 
 
 def _z3_outside(geo: Geometry, cells, covers: List[List[V]], *, ball: Optional[List[V]],
@@ -1977,21 +2060,78 @@ def _z3_outside(geo: Geometry, cells, covers: List[List[V]], *, ball: Optional[L
     return res, m
 
 
-def _cx(point: V, obs: Optional[V], failure: str) -> dict:
-    out = {"start": {"x": float(point[0]), "y": float(point[1])}, "failure": failure}
-    if obs is not None:
-        out["observations"] = [{"x": float(obs[0]), "y": float(obs[1])}]
-    return out
+def _cx(point: V, obs: Optional[V], failure: str) -> model.Counterexample:
+    """The checker's own counterexample: the state (and observation) a failed check points at."""
+    return model.Counterexample(start=model.Vec2(float(point[0]), float(point[1])), failure=failure,
+                                observations=() if obs is None else (model.Vec2(float(obs[0]), float(obs[1])),))
 
 
 class _Interrupted(Exception):
     pass
 
 
-def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0,
+class _Context:
+    """What every obligation of one check reads, and where its verdict goes.
+
+    The task's exact geometry (C-obstacles, the rational sensing ball, the
+    goal's convex parts), the analysis numbers the strategy may only make
+    more conservative, the Z3 time limit, and the obligations decided so far.
+    """
+
+    def __init__(self, task: Task, strategy: model.Strategy, *, replay, timeout: float,
+                 deadline: Optional[float], cancel, obligations: List[model.Obligation]):
+        self.task, self.replay, self.timeout = task, replay, timeout
+        self.deadline, self.cancel = deadline, cancel
+        self.obligations = obligations
+        self.geo = Geometry(task)
+        self.ball = ball_polygon(Q(task.eps_c))
+        self.goal = convex_parts(task.goal)
+        # Recognition also covers the executor's boundary tolerance (see recognition_ball).
+        self.rec_ball = recognition_ball(Q(task.eps_c), self.ball, observation_magnitude(strategy))
+        # The strategy's own numbers (validated) may only make the analysis
+        # more conservative: the cone is widened by at least MIN_WIDENING, and
+        # the stop threshold is the largest of the recorded one, the task's and
+        # each region's predicate (what the executor will actually use).
+        a = strategy.assumptions or _NO_ASSUMPTIONS
+        self.eta = max(cone_widening(a), MIN_WIDENING)
+        self.stop_speed = max(a.stop_speed_fraction, task.options.stop_speed_fraction)
+
+    def add(self, kind: model.ObligationKind, level: int, region: int, verdict: model.Verdict,
+            method: model.Method, t0: float, detail: str) -> None:
+        self.obligations.append(_entry(kind, level, region, verdict, method, t0, detail))
+
+    def proved(self, kind: model.ObligationKind, level: int, region: int, method: model.Method,
+               t0: float, detail: str) -> None:
+        self.add(kind, level, region, Verdict.PROVED, method, t0, detail)
+
+    def failed(self, kind: model.ObligationKind, level: int, region: int, point: Optional[V],
+               obs: Optional[V], why: str, t0: float, method: model.Method) -> None:
+        """A check that did not prove its obligation: REFUTED if the replay turns the
+        point into a failing execution, else UNKNOWN (with the point, if any)."""
+        if self.replay is not None and point is not None:
+            cex = self.replay(kind.name, level, region, point, obs)
+            if cex:
+                self.obligations.append(_entry(kind, level, region, Verdict.REFUTED, Method.SIMULATION, t0, why,
+                                               model.Counterexample.coerce(cex)))
+                return
+        self.obligations.append(_entry(kind, level, region, Verdict.UNKNOWN, method, t0, why,
+                                       _cx(point, obs, why) if point is not None else None))
+
+    def interrupt(self) -> None:
+        """Stop between obligations when cancelled or past the deadline."""
+        if self.cancel is not None and self.cancel.is_set():
+            raise _Interrupted("cancelled")
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            raise _Interrupted("time limit reached")
+
+
+def check(task: Task, strategy, *, replay=None, timeout: float = 60.0,
           deadline: Optional[float] = None, cancel=None) -> dict:
     """Decide every obligation of DESIGN §3 for ``strategy`` on ``task``.
 
+    Every value the strategy supplies is read and validated against the task
+    first (:func:`validate_strategy`); if anything is wrong no obligation is
+    decided: each problem is an UNKNOWN obligation naming the field.
     ``deadline`` (a ``time.monotonic()`` value) and ``cancel`` (an event) stop
     the check between obligations; whatever was not decided is UNKNOWN and
     the strategy is not certified.  An internal error in a check is recorded
@@ -2000,8 +2140,8 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0,
     Parameters
     ----------
     task : finemotion.core.task.Task
-    strategy : dict
-        The proto3 JSON form of ``finemotion.v1.Strategy``.
+    strategy : finemotion.model.Strategy or dict
+        The strategy, or its proto3 JSON form (``finemotion.v1.Strategy``).
     replay : callable, optional
         ``replay(kind, level, region, point, observation) -> dict or None``:
         tries to turn a failed check into a concrete failing execution
@@ -2016,233 +2156,229 @@ def check(task: Task, strategy: dict, *, replay=None, timeout: float = 60.0,
         The proto3 JSON form of ``finemotion.v1.Certificate``.
     """
     t_all = time.monotonic()
-    obligations: List[dict] = []
-    # Every strategy-supplied value is validated against the task first; if
-    # anything is out of bounds no obligation is decided (all UNKNOWN).
-    problems = validate_strategy(task, strategy)
+    typed, problems = _read_and_validate(task, strategy)
     if problems:
-        n_levels = len(strategy.get("levels", [])) if isinstance(strategy, dict) \
-            and isinstance(strategy.get("levels"), list) else 0
-        for path, reason in problems[:MAX_LISTED_PROBLEMS]:
-            obligations.append(_problem_entry(path, reason, n_levels, t_all))
-        if len(problems) > MAX_LISTED_PROBLEMS:
-            obligations.append(_entry("COVERAGE", 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
-                                      f"invalid strategy: {len(problems) - MAX_LISTED_PROBLEMS} more "
-                                      "invalid fields not listed"))
-        return _certificate(strategy, obligations, t_all)
-    levels = strategy.get("levels", [])
-    assumptions = strategy.get("assumptions", {})
-    # The strategy's own numbers (validated above) may only make the analysis
-    # more conservative: the cone is widened by at least MIN_WIDENING, and the
-    # stop threshold is the largest of the recorded one, the task's and each
-    # region's predicate (what the executor will actually use).
-    eta = max(float(assumptions.get("coneWidening", DEFAULT_WIDENING)), MIN_WIDENING)
-    stop_speed = max(float(assumptions.get("stopSpeedFraction", 0.0)), task.options.stop_speed_fraction)
-
-    def verdict_for(kind, level, region, point, obs, why, t0, method):
-        if replay is not None and point is not None:
-            cex = replay(kind, level, region, point, obs)
-            if cex:
-                obligations.append(_entry(kind, level, region, Verdict.REFUTED, Method.SIMULATION, t0, why, cex))
-                return
-        obligations.append(_entry(kind, level, region, Verdict.UNKNOWN, method, t0, why,
-                                  _cx(point, obs, why) if point is not None else None))
-
-    if not levels:
-        obligations.append(_entry("COVERAGE", 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
+        return _certificate(typed, _invalid(strategy, typed, problems, t_all), t_all)
+    obligations: List[model.Obligation] = []
+    if not typed.levels:  # refused by the validator; kept so that no strategy certifies vacuously
+        obligations.append(_entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
                                   "strategy has no levels"))
-
-    def interrupt_check():
-        if cancel is not None and cancel.is_set():
-            raise _Interrupted("cancelled")
-        if deadline is not None and time.monotonic() > deadline:
-            raise _Interrupted("time limit reached")
-
     try:
-        geo = Geometry(task)
-        ball = ball_polygon(Q(task.eps_c))
-        goal = convex_parts(task.goal)
-        _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, timeout,
-                      obligations, verdict_for, interrupt_check)
+        ctx = _Context(task, typed, replay=replay, timeout=timeout, deadline=deadline, cancel=cancel,
+                       obligations=obligations)
+        _check_levels(ctx, typed.levels)
     except _Interrupted as stop:
-        obligations.append(_entry("COVERAGE", 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
+        obligations.append(_entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
                                   f"check stopped ({stop}); remaining obligations not decided"))
     except Exception as err:  # a malformed witness or strategy must never crash the caller
-        obligations.append(_entry("COVERAGE", 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
+        obligations.append(_entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
                                   f"checker error: {type(err).__name__}: {err}"))
-    return _certificate(strategy, obligations, t_all)
+    return _certificate(typed, obligations, t_all)
 
 
-def _certificate(strategy, obligations: List[dict], t_all: float) -> dict:
-    certified = bool(obligations) and all(o["verdict"] == Verdict.PROVED for o in obligations)
-    try:
-        digest = strategy_hash(strategy)
-    except (TypeError, ValueError):  # not JSON-serializable: not a strategy the checker read
-        digest = ""
-    task_hash = strategy.get("taskHash", "") if isinstance(strategy, dict) else ""
-    return {
-        "formatVersion": FORMAT_VERSION,
-        "taskHash": task_hash if isinstance(task_hash, str) else "",
-        "strategyHash": digest,
-        "checkerVersion": CHECKER_VERSION,
-        "z3Version": z3.get_version_string(),
-        "obligations": obligations,
-        "certified": certified,
-        "seconds": time.monotonic() - t_all,
-    }
+def _certificate(strategy: Optional[model.Strategy], obligations: List[model.Obligation], t_all: float) -> dict:
+    """The certificate: certified only when there are obligations and every one is PROVED."""
+    cert = model.Certificate(
+        format_version=FORMAT_VERSION,
+        task_hash=strategy.task_hash if strategy is not None else "",
+        strategy_hash=strategy_hash(strategy) if strategy is not None else "",
+        checker_version=CHECKER_VERSION, z3_version=z3.get_version_string(),
+        obligations=tuple(obligations),
+        certified=bool(obligations) and all(o.verdict is Verdict.PROVED for o in obligations),
+        seconds=time.monotonic() - t_all)
+    return _certificate_json(cert)
 
 
-def level_cells(lv: dict) -> List[List[Tuple[str, object]]]:
+def level_cells(lv) -> List[List[Tuple[str, object]]]:
     """A level's cells, grouped as ``consistentCells`` indexes them: its
     ``cells`` when it lists any place, else one group per place of its
-    subgoal.  The one reading of R^l, for the level itself and the level above."""
-    grouped = [region_cells(r) for r in lv.get("cells", [])]
+    subgoal.  The one reading of R^l, for the level itself and the level above.
+
+    ``lv``: a ``model.Level`` or its proto3 JSON dict.
+    """
+    lv = model.Level.coerce(lv)
+    grouped = [region_cells(r) for r in lv.cells]
     if any(grouped):
         return grouped
-    return [[c] for c in region_cells(lv.get("subgoal", {}))]
+    return [[c] for c in region_cells(lv.subgoal or _NO_REGION)]
 
 
-def _check_levels(task, strategy, levels, geo, ball, goal, eta, stop_speed, timeout,
-                  obligations, verdict_for, interrupt_check) -> None:
-    t_all = time.monotonic()
-    magnitude = observation_magnitude(strategy)
+def _convex_areas(lv: model.Level, cells, region_polys: List[List[List[V]]]) -> bool:
+    """Every area the level states (observation polygons, its cells' areas) is a convex
+    counter-clockwise polygon without holes: the only areas the exact checks handle."""
+    areas = [a for ps in region_polys for a in ps] + _areas([x for r in lv.cells for x in r.areas]) \
+        + [g for k, g in cells if k == "area"]
+    return all(convex_ccw(a) for a in areas)
+
+
+def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
+    """Decide the obligations of every level, top (l = L) first (DESIGN §3.1–§3.5)."""
     for li, lv in enumerate(levels):
-        interrupt_check()
-        level = int(lv.get("level", len(levels) - li))
+        ctx.interrupt()
+        t0 = time.monotonic()
+        level = level_number(lv, li, len(levels))
         grouped = level_cells(lv)
         cells = [c for g in grouped for c in g]
-        policy = lv.get("policy", [])
-        region_polys = [_areas(p.get("observation", [])) for p in policy]
-        bad_area = next((a for ps in region_polys for a in ps if not convex_ccw(a)), None)
-        if any(not convex_ccw(a) for a in _areas([x for r in lv.get("cells", []) for x in r.get("areas", [])])):
-            bad_area = []
-        bad_cell = next((g for k, g in cells if k == "area" and not convex_ccw(g)), None)
-        if bad_area is not None or bad_cell is not None:  # also areas with holes
-            obligations.append(_entry("POLICY_TOTALITY", level, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
-                                      "areas must be convex counter-clockwise polygons"))
+        region_polys = [_areas(p.observation) for p in lv.policy]
+        if not _convex_areas(lv, cells, region_polys):
+            ctx.add(Kind.POLICY_TOTALITY, level, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
+                    "areas must be convex counter-clockwise polygons")
             continue
-        all_policy = [a for ps in region_polys for a in ps]
-        dil = [dilated(c, ball) for c in cells] if task.eps_c > 0 else []
-        # Recognition also covers the executor's boundary tolerance (see recognition_ball).
-        rec_ball = recognition_ball(Q(task.eps_c), ball, magnitude)
-        rec_dil = dil if rec_ball is ball else ([dilated(c, rec_ball) for c in cells] if task.eps_c > 0 else [])
-        # Coverage: start ∩ F ⊆ R^L (exact clipping: start minus C-obstacles minus R^L).
+        eps_c = ctx.task.eps_c
+        dil = [dilated(c, ctx.ball) for c in cells] if eps_c > 0 else []
+        rec_dil = dil if ctx.rec_ball is ctx.ball else ([dilated(c, ctx.rec_ball) for c in cells] if eps_c > 0 else [])
         if li == 0:
-            t0 = time.monotonic()
-            rest = uncovered(convex_parts(task.start),
-                             [c for c, _ in geo.pieces] + [g for k, g in cells if k == "area"])
-            if rest is None:
-                obligations.append(_entry("COVERAGE", level, -1, Verdict.PROVED, Method.EXACT_RATIONAL, t0,
-                                          "start ∩ F lies in the top subgoal"))
-            else:
-                pt = _centroid(rest)
-                verdict_for("COVERAGE", level, -1, pt, pt,
-                            f"start point {fmt(pt)} lies outside the top subgoal", t0, Method.EXACT_RATIONAL)
-        # Totality: every possible observation lies in a policy region.
-        t0 = time.monotonic()
-        if task.eps_c > 0:
-            gap = None
-            index = _BoxIndex(all_policy)
-            overlap = pairwise_disjoint(all_policy, index)
-            for k, (c, d) in enumerate(zip(cells, dil)):
-                if k % 8 == 0:
-                    interrupt_check()
-                if overlap is None and covered_by_partition(d, all_policy, index):
-                    continue
-                rest = uncovered([d], all_policy)
-                if rest is not None:
-                    gap = (_sample_point([c]), _centroid(rest))
-                    break
-            res, info = ("unsat", None) if gap is None else ("sat", gap)
-            method = Method.EXACT_RATIONAL
-        else:
-            res, info = _z3_outside(geo, cells, all_policy, ball=ball, free_only=False, timeout=timeout)
-            method = Method.Z3_LRA
-        if res == "unsat":
-            obligations.append(_entry("POLICY_TOTALITY", level, -1, Verdict.PROVED, method, t0,
-                                      f"R^{level} ⊕ B(ε_c) lies in the policy regions"))
-        elif res == "sat":
-            verdict_for("POLICY_TOTALITY", level, -1, info[0], info[1],
-                        f"an observation near {fmt(info[1])} of a state near {fmt(info[0])} "
-                        f"is in no policy region", t0, method)
-        else:
-            obligations.append(_entry("POLICY_TOTALITY", level, -1, Verdict.UNKNOWN, method, t0, f"z3: {info}"))
-        # Target of this level's motions.
+            _check_coverage(ctx, level, cells)
+        _check_totality(ctx, level, cells, dil, [a for ps in region_polys for a in ps])
+        # Target of this level's motions: the next level's cells, or the goal at the last.
         if li + 1 < len(levels):
-            nxt = levels[li + 1]
-            target = [c for g in level_cells(nxt) for c in g]
-            target_goal = None
+            target, target_goal = [c for g in level_cells(levels[li + 1]) for c in g], None
         else:
-            target, target_goal = [], goal
-        for ri, pol in enumerate(policy):
-            interrupt_check()
-            listed = set(int(i) for i in pol.get("consistentCells", []))
+            target, target_goal = [], ctx.goal
+        for ri, pol in enumerate(lv.policy):
+            ctx.interrupt()
+            listed = set(pol.consistent_cells)
             mine = [c for i in sorted(listed) if 0 <= i < len(grouped) for c in grouped[i]]
             others = [c for i, g in enumerate(grouped) if i not in listed for c in g]
-            # Recognition: cells not listed are out of sensing range of the region.
-            t0 = time.monotonic()
-            if task.eps_c > 0:
-                others_i = [i for i in range(len(cells)) if cells[i] not in mine]
-                near = _BoxIndex([rec_dil[i] for i in others_i])
-                hit = next((cells[others_i[k]] for a in region_polys[ri] for k in near.near_box(a)
-                            if closed_meet(rec_dil[others_i[k]], a)), None)
-                res, info = ("unsat", None) if hit is None else ("sat", (_sample_point([hit]), None))
+            _check_recognition(ctx, level, ri, cells, mine, others, rec_dil, region_polys[ri])
+            if pol.done:
+                _check_done(ctx, level, ri, mine)
             else:
-                res, info = _z3_inside_any(geo, others, region_polys[ri], rec_ball, timeout)
-            if res == "unsat":
-                obligations.append(_entry("RECOGNITION", level, ri, Verdict.PROVED,
-                                          Method.EXACT_RATIONAL if task.eps_c > 0 else Method.Z3_LRA, t0,
-                                          "every cell the observation allows was checked"))
-            elif res == "sat":
-                verdict_for("RECOGNITION", level, ri, info[0], info[1],
-                            f"a state near {fmt(info[0])} can be observed in this region but was not checked",
-                            t0, Method.EXACT_RATIONAL if task.eps_c > 0 else Method.Z3_LRA)
-            else:
-                obligations.append(_entry("RECOGNITION", level, ri, Verdict.UNKNOWN, Method.Z3_LRA, t0, f"z3: {info}"))
-            t0 = time.monotonic()
-            if pol.get("done"):
-                res, info = _z3_outside(geo, mine, goal, ball=None, free_only=True, timeout=timeout)
-                ok = res == "unsat"
-                kind_detail = "every consistent cell lies in the goal" if ok else \
-                    (f"{fmt(info[0])} is consistent but not in the goal" if res == "sat" else f"z3: {info}")
-                if ok:
-                    obligations.append(_entry("TERMINATION", level, ri, Verdict.PROVED, Method.Z3_LRA, t0, kind_detail))
-                else:
-                    verdict_for("TERMINATION", level, ri, info[0] if res == "sat" else None,
-                                None, kind_detail, t0, Method.Z3_LRA)
+                _check_motion(ctx, level, ri, pol, mine, target, target_goal)
+
+
+def _check_coverage(ctx: _Context, level: int, cells) -> None:
+    """Coverage (DESIGN §3.1): start ∩ F ⊆ R^L, by exact clipping (start minus the
+    C-obstacles minus the top level's areas leaves nothing of positive area)."""
+    t0 = time.monotonic()
+    rest = uncovered(convex_parts(ctx.task.start),
+                     [c for c, _ in ctx.geo.pieces] + [g for k, g in cells if k == "area"])
+    if rest is None:
+        ctx.proved(Kind.COVERAGE, level, -1, Method.EXACT_RATIONAL, t0, "start ∩ F lies in the top subgoal")
+    else:
+        pt = _centroid(rest)
+        ctx.failed(Kind.COVERAGE, level, -1, pt, pt, f"start point {fmt(pt)} lies outside the top subgoal",
+                   t0, Method.EXACT_RATIONAL)
+
+
+def _check_totality(ctx: _Context, level: int, cells, dil: List[List[V]], policy: List[List[V]]) -> None:
+    """Policy totality (DESIGN §3.2): every observation of a state of R^l, R^l ⊕ B(ε_c),
+    lies in some policy region of the level.
+
+    With ε_c > 0 each dilated cell is clipped exactly against the regions
+    (or, when the regions do not overlap, their areas inside it add up to
+    its own); at ε_c = 0 Z3 looks for a point of R^l outside every region.
+    """
+    t0 = time.monotonic()
+    if ctx.task.eps_c > 0:
+        gap = None
+        index = _BoxIndex(policy)
+        overlap = pairwise_disjoint(policy, index)
+        for k, (c, d) in enumerate(zip(cells, dil)):
+            if k % 8 == 0:
+                ctx.interrupt()
+            if overlap is None and covered_by_partition(d, policy, index):
                 continue
-            pred = pol.get("predicate", {})
-            if pred.get("kind") not in STICK_KINDS:
-                obligations.append(_entry("TERMINATION", level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
-                                          f"predicate {pred.get('kind')} is not supported by the checker"))
-                continue
-            try:
-                cone = cone_of(float(pol.get("direction", 0.0)), task.eps_v, eta)
-            except (ValueError, ArithmeticError) as err:
-                obligations.append(_entry("PRE_IMAGE", level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, str(err)))
-                obligations.append(_entry("TERMINATION", level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
-                                          "depends on the pre-image obligation"))
-                continue
-            # The executor's threshold (its default when absent) counts if it is the largest.
-            region_stop = max(stop_speed, float(pred.get("speedThreshold", EXECUTOR_SPEED_THRESHOLD)))
-            wc = WitnessCheck(geo, cone, target, target_goal,
-                              pol.get("witness", {}).get("pieces", []), region_stop)
-            ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, timeout) \
-                and wc.run(interrupt_check)
-            why = "; ".join(wc.problems[:3]) if wc.problems else "strategy carries no witness"
-            if ok:
-                obligations.append(_entry("PRE_IMAGE", level, ri, Verdict.PROVED, Method.EXACT_RATIONAL, t0,
-                                          f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, "
-                                          f"{len(wc.corners)} corners; ranks decrease"))
-                obligations.append(_entry("TERMINATION", level, ri, Verdict.PROVED, Method.EXACT_RATIONAL, t0,
-                                          "the motion stops (ranks), only in the next subgoal; "
-                                          "the stick predicate then fires (settle time within "
-                                          "the task's)"))
-            else:
-                sample = _sample_point(mine)
-                verdict_for("PRE_IMAGE", level, ri, sample, None, why, t0, Method.EXACT_RATIONAL)
-                obligations.append(_entry("TERMINATION", level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
-                                          "depends on the pre-image obligation"))
+            rest = uncovered([d], policy)
+            if rest is not None:
+                gap = (_sample_point([c]), _centroid(rest))
+                break
+        res, info = ("unsat", None) if gap is None else ("sat", gap)
+        method = Method.EXACT_RATIONAL
+    else:
+        res, info = _z3_outside(ctx.geo, cells, policy, ball=ctx.ball, free_only=False, timeout=ctx.timeout)
+        method = Method.Z3_LRA
+    if res == "unsat":
+        ctx.proved(Kind.POLICY_TOTALITY, level, -1, method, t0, f"R^{level} ⊕ B(ε_c) lies in the policy regions")
+    elif res == "sat":
+        ctx.failed(Kind.POLICY_TOTALITY, level, -1, info[0], info[1],
+                   f"an observation near {fmt(info[1])} of a state near {fmt(info[0])} is in no policy region",
+                   t0, method)
+    else:
+        ctx.add(Kind.POLICY_TOTALITY, level, -1, Verdict.UNKNOWN, method, t0, f"z3: {info}")
+
+
+def _check_recognition(ctx: _Context, level: int, ri: int, cells, mine, others, rec_dil: List[List[V]],
+                       observation: List[List[V]]) -> None:
+    """Recognition (DESIGN §3.5): no cell of R^l outside policy region ``ri``'s consistent
+    cells can be observed in the region, so its motion was checked from every state its
+    observation allows.
+
+    The sensing ball is ``recognition_ball``'s, which also covers the
+    executor's boundary tolerance.  With ε_c > 0: no such dilated cell meets
+    an observation polygon (exact); at ε_c = 0, Z3.
+    """
+    t0 = time.monotonic()
+    exact = ctx.task.eps_c > 0
+    if exact:
+        others_i = [i for i in range(len(cells)) if cells[i] not in mine]
+        near = _BoxIndex([rec_dil[i] for i in others_i])
+        hit = next((cells[others_i[k]] for a in observation for k in near.near_box(a)
+                    if closed_meet(rec_dil[others_i[k]], a)), None)
+        res, info = ("unsat", None) if hit is None else ("sat", (_sample_point([hit]), None))
+    else:
+        res, info = _z3_inside_any(ctx.geo, others, observation, ctx.rec_ball, ctx.timeout)
+    method = Method.EXACT_RATIONAL if exact else Method.Z3_LRA
+    if res == "unsat":
+        ctx.proved(Kind.RECOGNITION, level, ri, method, t0, "every cell the observation allows was checked")
+    elif res == "sat":
+        ctx.failed(Kind.RECOGNITION, level, ri, info[0], info[1],
+                   f"a state near {fmt(info[0])} can be observed in this region but was not checked", t0, method)
+    else:
+        ctx.add(Kind.RECOGNITION, level, ri, Verdict.UNKNOWN, Method.Z3_LRA, t0, f"z3: {info}")
+
+
+def _check_done(ctx: _Context, level: int, ri: int, mine) -> None:
+    """Termination of a "done" region (DESIGN §3.4): every free point of its consistent
+    cells lies in the goal — Z3."""
+    t0 = time.monotonic()
+    res, info = _z3_outside(ctx.geo, mine, ctx.goal, ball=None, free_only=True, timeout=ctx.timeout)
+    if res == "unsat":
+        ctx.proved(Kind.TERMINATION, level, ri, Method.Z3_LRA, t0, "every consistent cell lies in the goal")
+        return
+    why = f"{fmt(info[0])} is consistent but not in the goal" if res == "sat" else f"z3: {info}"
+    ctx.failed(Kind.TERMINATION, level, ri, info[0] if res == "sat" else None, None, why, t0, Method.Z3_LRA)
+
+
+def _check_motion(ctx: _Context, level: int, ri: int, pol: model.PolicyRegion, mine, target,
+                  target_goal: Optional[List[List[V]]]) -> None:
+    """Pre-image and termination of a commanded region (DESIGN §3.3, §3.4).
+
+    The region's ranked witness must cover its consistent cells and pass the
+    local checks of :class:`WitnessCheck` for the rational cone that contains
+    K(θ) (``cone_of``) and the largest stop threshold the executor may use:
+    then every motion from those cells stops, only in R^(l−1) (or the goal),
+    and the STICK predicate fires there.  Termination depends on the
+    pre-image: it is PROVED with it, UNKNOWN otherwise.
+    """
+    t0 = time.monotonic()
+    pred = pol.predicate or _NO_PREDICATE
+    if pred.kind not in STICK_KINDS:  # refused by the validator
+        ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
+                f"predicate {pred.kind.value} is not supported by the checker")
+        return
+    depends = "depends on the pre-image obligation"
+    try:
+        cone = cone_of(pol.direction, ctx.task.eps_v, ctx.eta)
+    except (ValueError, ArithmeticError) as err:
+        ctx.add(Kind.PRE_IMAGE, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, str(err))
+        ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, depends)
+        return
+    # The executor's threshold (its default when absent) counts if it is the largest.
+    region_stop = max(ctx.stop_speed, speed_threshold(pred))
+    wc = WitnessCheck(ctx.geo, cone, target, target_goal, pol.witness.pieces if pol.witness else (), region_stop)
+    ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, ctx.timeout) and wc.run(ctx.interrupt)
+    if ok:
+        ctx.proved(Kind.PRE_IMAGE, level, ri, Method.EXACT_RATIONAL, t0,
+                   f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, {len(wc.corners)} corners; "
+                   "ranks decrease")
+        ctx.proved(Kind.TERMINATION, level, ri, Method.EXACT_RATIONAL, t0,
+                   "the motion stops (ranks), only in the next subgoal; the stick predicate then fires "
+                   "(settle time within the task's)")
+    else:
+        why = "; ".join(wc.problems[:3]) if wc.problems else "strategy carries no witness"
+        ctx.failed(Kind.PRE_IMAGE, level, ri, _sample_point(mine), None, why, t0, Method.EXACT_RATIONAL)
+        ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, depends)
 
 
 def _z3_inside_any(geo, cells, polys, ball, timeout):
@@ -2291,6 +2427,14 @@ def _sample_point(cells) -> Optional[V]:
     return None
 
 
-def strategy_hash(strategy: dict) -> str:
-    """SHA-256 of the strategy's canonical JSON, without its witnesses."""
-    return hashlib.sha256(json.dumps(strategy, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+def strategy_hash(strategy) -> str:
+    """SHA-256 of the strategy's canonical proto3 JSON, witnesses included.
+
+    The canonical JSON is ``model.Strategy.to_dict()`` (fields at their
+    default left out, as ``MessageToDict`` writes them), keys sorted, no
+    spaces: one strategy has one hash, whether it is handed over as the
+    model, as a dict with explicit zeros or as protobuf's JSON.
+    ``strategy``: a ``model.Strategy`` or its proto3 JSON dict.
+    """
+    canonical = model.Strategy.coerce(strategy).to_dict()
+    return hashlib.sha256(json.dumps(canonical, sort_keys=True, separators=(",", ":")).encode()).hexdigest()

@@ -275,19 +275,16 @@ def attach_witnesses(task: Task, strategy: dict, space: FreeSpace) -> int:
     geo = cert.Geometry(task)
     snapper = Snapper(geo)
     assumptions = strategy.get("assumptions", {})
-    eta = float(assumptions.get("coneWidening", 1e-4))
+    # The widening the checker will use (0 or absent: its default).
+    eta = float(assumptions.get("coneWidening") or cert.DEFAULT_WIDENING)
     stop = float(assumptions.get("stopSpeedFraction", task.options.stop_speed_fraction))
     levels = strategy.get("levels", [])
     failed = 0
-    def level_cells(lv):
-        # Same fallback as the checker: without a cells list, one cell per subgoal piece.
-        return [cert.region_cells(r) for r in lv.get("cells", [])] or \
-            [[c] for c in cert.region_cells(lv.get("subgoal", {}))]
-
     for li, lv in enumerate(levels):
-        grouped = level_cells(lv)
+        # The checker's own reading of R^l (the level's dict read as a model.Level).
+        grouped = cert.level_cells(lv)
         if li + 1 < len(levels):
-            target = [c for g in level_cells(levels[li + 1]) for c in g]
+            target = [c for g in cert.level_cells(levels[li + 1]) for c in g]
             goal_polygon = None
         else:
             target, goal_polygon = [], Polygon(task.goal)
