@@ -105,6 +105,21 @@ BALL_SIDES = 16
 MIN_WIDENING = 1e-6
 #: Cone widening (radians) used when the strategy states none.
 DEFAULT_WIDENING = 1e-4
+#: The sensing polygon's circumradius is ε_c / cos(π/BALL_SIDES) enlarged by
+#: this relative amount (DESIGN §3.1): its vertices come from float cos and
+#: sin, and the margin lets the exact containment check (disk_inside) pass.
+BALL_ENLARGEMENT = 1e-6
+#: tan_upper rounds its angle up to a multiple of 2^-48 rad: a short
+#: denominator keeps the Taylor sums small; tan grows, so the bound holds.
+TAN_ANGLE_GRID = 2 ** 48
+#: The stop angle's tangent bound is raised by this relative amount: a push at
+#: the stop angle itself, which the executor's floating-point speed test may
+#: see on either side of the threshold, counts as one that may stop (a wider
+#: stop arc only adds places where a motion may end).
+STOP_TANGENT_RAISE = Q(1, 10 ** 9)
+#: A stop-angle tangent above this (an angle within about 1e-9 rad of a right
+#: angle) counts as "every push may stop".
+STOP_TANGENT_MAX = 10 ** 9
 
 V = Tuple[Q, Q]
 
@@ -764,7 +779,7 @@ def tan_upper(a: Q) -> Optional[Q]:
     """A rational T >= tan(a) for 0 <= a < π/2, or None when none is found."""
     if a < 0 or a > 2:
         return None
-    a = Q(math.ceil(a * 2 ** 48), 2 ** 48)  # a' >= a with a short denominator; tan grows
+    a = Q(math.ceil(a * TAN_ANGLE_GRID), TAN_ANGLE_GRID)  # a' >= a with a short denominator; tan grows
     c = _cos_lower(a)
     if c <= 0:
         return None
@@ -824,11 +839,14 @@ def cone_of(theta: float, eps_v: float, eta: float) -> Arc:
 # ---------------------------------------------------------------------------
 
 def _sqrt_lower(d: Q) -> Q:
-    """A rational r with 0 <= r <= sqrt(d) (d >= 0), within about 1e-15 relative of it."""
+    """A rational r with 0 <= r <= sqrt(d) (d >= 0), within about 1e-12 relative of it."""
     if d <= 0:
         return Q(0)
+    # The float root (within an ulp, ~1e-16 relative) is only a guess: shrunk by
+    # a relative 1e-12 it almost always passes the exact test; if not, by 1e-6 more
+    # until it does.
     r = Q(math.sqrt(float(d))) * (1 - Q(1, 10 ** 12))
-    while r * r > d:  # verified exactly; the float start is only a guess
+    while r * r > d:
         r = r * (1 - Q(1, 10 ** 6))
     return r
 
@@ -857,8 +875,8 @@ def stop_tangent(mu: Q, s: float) -> Optional[Q]:
     den = 1 - mu * t
     if den <= 0:
         return None
-    up = (mu + t) / den * (1 + Q(1, 10 ** 9))
-    return None if up > 10 ** 9 else max(mu, up)
+    up = (mu + t) / den * (1 + STOP_TANGENT_RAISE)
+    return None if up > STOP_TANGENT_MAX else max(mu, up)
 
 
 def _stop_arc(t: V, mu_stop: Optional[Q]) -> Arc:
@@ -949,7 +967,7 @@ def ball_polygon(eps: Q) -> List[V]:
     """Rational polygon containing the disk of radius eps (verified exactly)."""
     if eps == 0:
         return [(Q(0), Q(0))]
-    r = float(eps) / math.cos(math.pi / BALL_SIDES) * (1 + 1e-6)
+    r = float(eps) / math.cos(math.pi / BALL_SIDES) * (1 + BALL_ENLARGEMENT)
     pts = [(Q(r * math.cos(2 * math.pi * (k + 0.5) / BALL_SIDES)),
             Q(r * math.sin(2 * math.pi * (k + 0.5) / BALL_SIDES))) for k in range(BALL_SIDES)]
     if not disk_inside(pts, eps):
@@ -1485,11 +1503,17 @@ class WitnessCheck:
         return True
 
 
+#: Padding of the float candidate boxes, relative to the coordinates' magnitude
+#: (plus one task length unit, for boxes at the origin): far beyond float
+#: rounding (2^-53 relative), so no candidate of an exact test is left out.
+BOX_PAD = 1e-9
+
+
 def _padded_box(pts: Sequence[V]) -> Tuple[float, float, float, float]:
     """Float bounding box of a polygon, padded far beyond float rounding."""
     xs = [float(x) for x, _ in pts]
     ys = [float(y) for _, y in pts]
-    pad = 1e-9 * (1.0 + max(map(abs, xs + ys)))
+    pad = BOX_PAD * (1.0 + max(map(abs, xs + ys)))
     return (min(xs) - pad, min(ys) - pad, max(xs) + pad, max(ys) + pad)
 
 
