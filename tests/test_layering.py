@@ -4,7 +4,8 @@
   service, the CLI, the client, the generated protobuf modules nor
   protobuf/gRPC, and hides no import inside a function;
 * the checker (``finemotion.core.certify``) imports only the task model,
-  exact arithmetic and the standard library (plus shapely's triangulation of
+  the API's typed data model (``finemotion.model``, itself standard library
+  only), exact arithmetic and the standard library (plus shapely's triangulation of
   the task's own polygons), never the synthesis, projection or witness code
   whose work it checks;
 * the robot-side executor imports only the standard library (protobuf only
@@ -94,13 +95,17 @@ def test_core_imports_no_outer_layer_and_hides_no_import(name, path):
 
 def test_checker_imports_only_the_task_model_and_exact_arithmetic():
     path = PKG / "core" / "certify.py"
-    allowed = {"finemotion.core.task", "finemotion.core.frame", "gmpy2", "z3", "shapely", "shapely.geometry"}
+    allowed = {"finemotion.core.task", "finemotion.core.frame", "finemotion.model", "gmpy2", "z3", "shapely",
+               "shapely.geometry"}
     found = {m for m, _, _ in imports("finemotion.core.certify", path)}
     extra = {m for m in found if top(m) not in STDLIB and m not in allowed and m != "__future__"}
     assert not extra, f"the checker imports {sorted(extra)}"
     # And the frame module it uses is itself only the task model.
     frame = {m for m, _, _ in imports("finemotion.core.frame", PKG / "core" / "frame.py")}
     assert {m for m in frame if top(m) not in STDLIB and m != "__future__"} <= {"finemotion.core.task"}
+    # The typed model it reads strategies with is the standard library alone.
+    data = {m for m, _, _ in imports("finemotion.model", PKG / "model.py")}
+    assert {m for m in data if top(m) not in STDLIB and m != "__future__"} == set()
 
 
 def test_executor_needs_only_the_standard_library():
