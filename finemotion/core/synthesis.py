@@ -1404,7 +1404,7 @@ def _finish(task, given, frame, space, strategy, L, infeasible, stats, check, re
     if certify and not (certificate and certificate.get("certified")):
         status = Status.UNCERTIFIED
         failed = [o for o in (certificate or {}).get("obligations", [])
-                  if o.get("verdict") != checker.Verdict.PROVED]
+                  if o.get("verdict") != checker.Verdict.PROVED.value]
         reason = f"{len(failed)} obligation(s) not proved: " + "; ".join(
             f"{o['kind'].removeprefix('OBLIGATION_KIND_')} level {o['level']} region {o['region']}: "
             f"{o['verdict'].removeprefix('VERDICT_')} ({o['detail']})" for o in failed[:3])
