@@ -237,21 +237,6 @@ def test_closed_loop_simulation_raises_the_refusal():
         simulate_strategy(task, _with(["formatVersion"], "99"), Executor, 2)
 
 
-#: Entries of REFUSED that proto3 JSON reads as valid values, and so does the
-#: checker (it reads a dict as protobuf does, with finemotion.model): a 0
-#: threshold or settle time is the same as absent (the executor's default),
-#: UNSPECIFIED is an absent kind (STICK), a number may be written as a string.
-#: The checker certifies the message it read; the CLI and the service hand the
-#: executor that message's canonical JSON, which the executor runs.
-PROTO3_READS_AS_VALID = {
-    ("levels[1].policy[0].predicate.kind", "PREDICATE_KIND_UNSPECIFIED"),
-    ("levels[1].policy[0].predicate.speedThreshold", 0.0),
-    ("levels[1].policy[0].predicate.speedThreshold", "0.05"),
-    ("levels[1].policy[0].predicate.settleTime", 0.0),
-    ("levels[0].level", "2"),
-}
-
-
 def test_every_refusal_is_also_refused_by_the_checker():
     """The executor refuses nothing the checker would certify (so a certificate is always executable)."""
     from finemotion import model
@@ -269,6 +254,8 @@ def test_every_refusal_is_also_refused_by_the_checker():
             continue
         assert any(p == field or p.startswith(field + ".") or p.startswith(field + "[") for p, _ in problems), \
             (field, problems)
-    assert accepted == PROTO3_READS_AS_VALID
+    # Both read the strategy through finemotion.model, with proto3's reading
+    # of zeros and UNSPECIFIED: nothing the executor refuses passes the checker.
+    assert not accepted, accepted
     assert validate_strategy(task, FIG11) == []
     assert math.isfinite(FIG11["levels"][0]["policy"][0]["direction"])
