@@ -442,9 +442,36 @@ class _Sector:
                  "mu_ccw", "phi_cw", "phi_ccw", "beta", "start", "span", "whole",
                  "single", "r_mid")
 
+    # Set by DamperWorld._sectors; the wall on each side, its ray away from
+    # the vertex, inward normal, friction coefficient and friction angle.
+    cw_wall: int
+    ccw_wall: int
+    r_cw: Tuple[float, float]
+    r_ccw: Tuple[float, float]
+    n_cw: Tuple[float, float]
+    n_ccw: Tuple[float, float]
+    mu_cw: float
+    mu_ccw: float
+    phi_cw: float
+    phi_ccw: float
+    #: Opening angle (2π for a lone wall end).
+    beta: float
+    #: The union of both friction cones: its first direction, angular span,
+    #: and whether it covers every direction.
+    start: Tuple[float, float]
+    span: float
+    whole: bool
+    #: One wall ending here, no second side.
+    single: bool
+    r_mid: Tuple[float, float]
+
 
 class _Vertex:
     __slots__ = ("point", "walls", "sectors")
+
+    point: np.ndarray
+    walls: Tuple[int, ...]
+    sectors: List[_Sector]
 
 
 class _Loc:
@@ -644,20 +671,20 @@ class DamperWorld:
         self.end_vid = vid.reshape(2, m).T if m else np.zeros((0, 2), dtype=np.int64)
         self.vertices: List[_Vertex] = []
         for j, pt in enumerate(points):
-            rays = []  # (angle, dir, typ, wall); typ +1: F on the CCW side
+            spokes: List[Tuple[Tuple[float, float], int, int]] = []  # (dir, typ, wall); typ +1: F on the CCW side
             for i in range(m):
                 if self.end_vid[i, 0] == j:
-                    rays.append((tuple(self.T[i]), +1, i))
+                    spokes.append((tuple(self.T[i]), +1, i))
                 elif self.end_vid[i, 1] == j:
-                    rays.append(((-self.T[i, 0], -self.T[i, 1]), -1, i))
+                    spokes.append(((-self.T[i, 0], -self.T[i, 1]), -1, i))
                 else:  # a wall passing through the vertex (T-junction)
                     w = (pt[0] - self.A[i, 0], pt[1] - self.A[i, 1])
                     u = w[0] * self.T[i, 0] + w[1] * self.T[i, 1]
                     h = w[0] * self.N[i, 0] + w[1] * self.N[i, 1]
                     if abs(h) <= tol and tol < u < self.L[i] - tol:
-                        rays.append((tuple(self.T[i]), +1, i))
-                        rays.append(((-self.T[i, 0], -self.T[i, 1]), -1, i))
-            rays = [(math.atan2(d[1], d[0]), d, typ, i) for (d, typ, i) in rays]
+                        spokes.append((tuple(self.T[i]), +1, i))
+                        spokes.append(((-self.T[i, 0], -self.T[i, 1]), -1, i))
+            rays = [(math.atan2(d[1], d[0]), d, typ, i) for (d, typ, i) in spokes]  # (angle, dir, typ, wall)
             rays.sort(key=lambda r: r[0])
             v = _Vertex()
             v.point = np.array(pt)
