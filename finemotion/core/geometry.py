@@ -26,6 +26,7 @@ from typing import List, Optional, Sequence, Tuple
 import numpy as np
 import shapely
 from shapely.geometry import LineString, Point as ShPoint, Polygon, box
+from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 from .task import Point, Task
@@ -90,9 +91,9 @@ class FreeSpace:
         The boundary rings of F, each a closed cycle with F on the left.
     """
 
-    region: object
+    region: BaseGeometry
     workspace: Tuple[float, float, float, float]
-    c_obstacles: List[object]
+    c_obstacles: List[BaseGeometry]
     surfaces: Tuple[CSurface, ...]
     rings: List[List[BoundaryEdge]] = field(default_factory=list)
 
@@ -135,7 +136,7 @@ def _snap(ring: Sequence[Point]) -> List[Point]:
     return [(float(x), float(y)) for x, y in arr]
 
 
-def c_obstacle(obstacle: Sequence[Point], robot: Optional[Sequence[Point]]) -> object:
+def c_obstacle(obstacle: Sequence[Point], robot: Optional[Sequence[Point]]) -> BaseGeometry:
     """C-obstacle ``B ⊕ (−A)`` of obstacle B for a translating robot A.
 
     The robot at reference position c overlaps B iff some a in A has

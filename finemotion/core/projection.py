@@ -44,6 +44,7 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 import shapely
 from shapely.geometry import LineString, Point as ShPoint, Polygon
+from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 from . import mechanics as mech
@@ -65,7 +66,7 @@ class Cell:
     """One cell of the per-direction complex."""
 
     kind: int
-    geom: object
+    geom: BaseGeometry  # Polygon (FACE), LineString (EDGE) or Point (VERTEX)
     surface: Optional[int] = None  # C-surface index for EDGE cells
     may_stop: bool = False
     in_goal: bool = False
@@ -85,7 +86,7 @@ class Complex:
     eps_v: float
     eta: float
     cells: List[Cell]
-    tree: object  # STRtree over cell geometries
+    tree: shapely.STRtree  # over the cells' geometries, in order
     transient_scc: List[bool] = field(default_factory=list)
     scc_of: List[int] = field(default_factory=list)
     #: Strongly connected components, successors' components first.
@@ -108,7 +109,7 @@ class Preimage:
     strong: List[bool]
     weak: List[bool]
 
-    def _region(self, flags) -> object:
+    def _region(self, flags) -> BaseGeometry:
         faces = [c.geom for c, f in zip(self.complex.cells, flags) if f and c.kind == FACE]
         return unary_union(faces) if faces else Polygon()
 
@@ -139,7 +140,7 @@ class Preimage:
 class ForwardProjection:
     """Where a command may take the part from a set (DESIGN §1)."""
 
-    rest: List[object]  # geometries of places where the motion may end
+    rest: List[BaseGeometry]  # geometries of places where the motion may end
     rest_cells: List[int]
     may_escape: bool
     may_not_stop: bool
@@ -375,7 +376,8 @@ def _classify_sources(space: FreeSpace, A, B, points, scale: float, *,
     is a vertex of F, already a source); a point farther away is kept when
     it lies in F's interior, and dropped otherwise.
     """
-    inner, on_edge = [], []
+    inner: List[Point] = []
+    on_edge: List[Tuple[int, float]] = []
     if not len(points):
         return inner, on_edge
     region = space.region
@@ -577,13 +579,13 @@ def _match_face_sides(faces, bsegs, bseg_geoms, max_distance: float) -> _FaceSid
     all_keys = [(ks[i], ks[(i + 1) % len(ks)]) for rk in keys_of for ks in rk for i in range(len(ks))]
     nearest = np.full(len(all_segs), -1)
     dist = np.full(len(all_segs), np.inf)
-    misses = []
+    misses: List[int] = []
     for j, (kp, kq) in enumerate(all_keys):
-        k = piece_of_key.get(_side_key(kp, kq))
-        if k is None:
+        piece = piece_of_key.get(_side_key(kp, kq))
+        if piece is None:
             misses.append(j)
         else:
-            nearest[j], dist[j] = k, 0.0
+            nearest[j], dist[j] = piece, 0.0
     if misses:
         mids = [((all_segs[j][0][0] + all_segs[j][1][0]) / 2, (all_segs[j][0][1] + all_segs[j][1][1]) / 2)
                 for j in misses]
@@ -778,6 +780,7 @@ def _edge_pieces(parts: _Parts, surfaces) -> Tuple[Dict[int, List[Tuple[float, i
     ends = []
     for ec in order:
         c = parts.cells[ec]
+        assert c.surface is not None  # an EDGE cell lies on a C-surface
         p, q = parts.edge_ends[ec]
         s = surfaces[c.surface]
         tx, ty = s.b[0] - s.a[0], s.b[1] - s.a[1]
