@@ -79,7 +79,7 @@ import json
 import math
 import re
 import time
-from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import shapely
 import z3
@@ -122,6 +122,11 @@ STOP_TANGENT_RAISE = Q(1, 10 ** 9)
 STOP_TANGENT_MAX = 10 ** 9
 
 V = Tuple[Q, Q]
+#: A cell of a region (:func:`region_cells`): ("interval", (p, q)),
+#: ("corner", p) or ("area", [points]).  The geometry is Any because which
+#: of the three it is follows from the tag, a correlation between two tuple
+#: items that a type checker does not track.
+RegionCell = Tuple[str, Any]
 
 
 # ---------------------------------------------------------------------------
@@ -471,7 +476,7 @@ def convex_minus(r: Sequence[V], p: Sequence[V], positive: bool = False) -> List
 
     ``positive``: the caller knows r has at least 3 vertices and positive area.
     """
-    out = []
+    out: List[List[V]] = []
     rest = list(r)
     if not positive and (len(rest) < 3 or area2(rest) == 0):
         return out  # nothing of positive area to subtract from
@@ -676,7 +681,7 @@ class Geometry:
     def _wall_uncached(self, p: V, q: V) -> Optional[Tuple[Q, Q]]:
         t = sub(q, p)
         half = arc(neg(t), t)  # blocked side: to the right of p → q
-        cuts = {Q(0), Q(1)}
+        cut_set = {Q(0), Q(1)}
         tx, ty = t
         px, py = p
         L2 = tx * tx + ty * ty
@@ -689,12 +694,12 @@ class Geometry:
                 ax, ay = a[0] - px, a[1] - py
                 for vx, vy in ((ax, ay), (b[0] - px, b[1] - py)):
                     if tx * vy - ty * vx == 0:
-                        cuts.add((vx * tx + vy * ty) / L2)
+                        cut_set.add((vx * tx + vy * ty) / L2)
                 ex, ey = b[0] - a[0], b[1] - a[1]
                 den = tx * ey - ty * ex
                 if den != 0:
-                    cuts.add((ax * ey - ay * ex) / den)
-        cuts = sorted(u for u in cuts if 0 <= u <= 1)
+                    cut_set.add((ax * ey - ay * ex) / den)
+        cuts = sorted(u for u in cut_set if 0 <= u <= 1)
         samples = [(u0 + u1) / 2 for u0, u1 in zip(cuts, cuts[1:])] + [u for u in cuts if 0 < u < 1]
         mus: List[Q] = []
         for u in samples:
@@ -1035,7 +1040,7 @@ _ORIGIN = model.Vec2()
 _NO_REGION = model.Region()
 
 
-def region_cells(region) -> List[Tuple[str, object]]:
+def region_cells(region) -> List[RegionCell]:
     """Cells of a Region message: ("interval", (p, q)), ("corner", p), ("area", [pts]).
 
     ``region``: a ``model.Region`` or its proto3 JSON dict.  Exact endpoints
@@ -1046,7 +1051,7 @@ def region_cells(region) -> List[Tuple[str, object]]:
     same sets.
     """
     region = model.Region.coerce(region)
-    out: List[Tuple[str, object]] = []
+    out: List[RegionCell] = []
     for s in region.intervals:
         if s.exact_a is not None and s.exact_b is not None:
             out.append(("interval", (qv(s.exact_a), qv(s.exact_b))))
@@ -1164,10 +1169,16 @@ def point_on(p: V, a: V, b: V) -> bool:
 # The pre-image witness check
 # ---------------------------------------------------------------------------
 
+#: What a wall piece's motion may do (:meth:`WitnessCheck.seg_motion`):
+#: (μ_min, μ_max) of its wall, then may_stop, slide_forward, slide_back,
+#: leave, progressive.
+_SegMotion = Tuple[Tuple[Q, Q], bool, bool, bool, bool, bool]
+
+
 class WitnessCheck:
     """Local checks of one policy region's ranked witness (see module docstring)."""
 
-    def __init__(self, geo: Geometry, cone: Arc, target: List[Tuple[str, object]],
+    def __init__(self, geo: Geometry, cone: Arc, target: List[RegionCell],
                  target_goal: Optional[List[List[V]]], pieces: Sequence[model.WitnessPiece], stop_speed: float):
         self.geo, self.cone, self.s = geo, cone, stop_speed
         self.target = target
@@ -1190,9 +1201,9 @@ class WitnessCheck:
         s_, w_ = cone
         self._cone_edges = (dir_of(s_), dir_of(s_ + w_))
         self.bisector = add(*self._cone_edges)
-        self._walls: Dict[int, object] = {}
+        self._walls: Dict[int, Optional[_SegMotion]] = {}
         self.start_areas: List[List[V]] = []
-        self._start_index = None
+        self._start_index: Optional[_BoxIndex] = None
         self._index = _BoxIndex([pts for pts, _ in self.areas])
         self._covers: List[List[V]] = []
         self._seg_lines: Optional[_LineIndex] = None
@@ -1204,7 +1215,7 @@ class WitnessCheck:
 
     # -- helpers -------------------------------------------------------------
 
-    def seg_motion(self, j: int):
+    def seg_motion(self, j: int) -> Optional[_SegMotion]:
         """(wall, may_stop, slide_forward, slide_back, leave, progressive) of wall piece j."""
         if j not in self._walls:
             p, q, _ = self.segs[j]
@@ -1484,7 +1495,7 @@ class WitnessCheck:
             return True
         return self.fail(f"start cell region near {fmt(left_over[0])} is not covered by the witness")
 
-    def covers(self, cells: Sequence[Tuple[str, object]], lra_timeout: float) -> bool:
+    def covers(self, cells: Sequence[RegionCell], lra_timeout: float) -> bool:
         """Every consistent cell lies in the witness."""
         seg_list = [(a, b) for a, b, _ in self.segs]
         self.start_areas = [g for kind, g in cells if kind == "area"]
@@ -1757,11 +1768,11 @@ class _Validator:
             self.bad(path, f"{reason}, got {x!r}")
 
     def coord(self, x: float, path: str) -> Optional[float]:
-        x = self.finite(x, path)
-        if x is not None and abs(x) > self.max_coord:
-            self.bad(path, f"{x!r} is beyond the task's extent × {MAX_COORD_FACTOR:g}")
+        v = self.finite(x, path)
+        if v is not None and abs(v) > self.max_coord:
+            self.bad(path, f"{v!r} is beyond the task's extent × {MAX_COORD_FACTOR:g}")
             return None
-        return x
+        return v
 
     def vec(self, v: Optional[model.Vec2], path: str) -> Optional[Tuple[float, float]]:
         v = v or _ORIGIN
@@ -2183,6 +2194,7 @@ def check(task: Task, strategy, *, replay=None, timeout: float = 60.0,
     typed, problems = _read_and_validate(task, strategy)
     if problems:
         return _certificate(typed, _invalid(strategy, typed, problems, t_all), t_all)
+    assert typed is not None  # _read_and_validate names a problem whenever it has no strategy
     obligations: List[model.Obligation] = []
     if not typed.levels:  # refused by the validator; kept so that no strategy certifies vacuously
         obligations.append(_entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
@@ -2213,7 +2225,7 @@ def _certificate(strategy: Optional[model.Strategy], obligations: List[model.Obl
     return _certificate_json(cert)
 
 
-def level_cells(lv) -> List[List[Tuple[str, object]]]:
+def level_cells(lv) -> List[List[RegionCell]]:
     """A level's cells, grouped as ``consistentCells`` indexes them: its
     ``cells`` when it lists any place, else one group per place of its
     subgoal.  The one reading of R^l, for the level itself and the level above.
@@ -2294,6 +2306,8 @@ def _check_totality(ctx: _Context, level: int, cells, dil: List[List[V]], policy
     its own); at ε_c = 0 Z3 looks for a point of R^l outside every region.
     """
     t0 = time.monotonic()
+    res: str
+    info: Any  # "sat": (state, observation); "unknown": Z3's reason
     if ctx.task.eps_c > 0:
         gap = None
         index = _BoxIndex(policy)
@@ -2333,6 +2347,8 @@ def _check_recognition(ctx: _Context, level: int, ri: int, cells, mine, others, 
     an observation polygon (exact); at ε_c = 0, Z3.
     """
     t0 = time.monotonic()
+    res: str
+    info: Any  # "sat": (state, observation or None); "unknown": Z3's reason
     exact = ctx.task.eps_c > 0
     if exact:
         others_i = [i for i in range(len(cells)) if cells[i] not in mine]
