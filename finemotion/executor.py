@@ -335,7 +335,8 @@ def _ring(poly: Optional[Polygon]) -> Ring:
 class _Region(NamedTuple):
     """A policy region compiled for the control loop: what lookup and every step read."""
 
-    index: int
+    # Not "index": a NamedTuple field of that name would hide tuple.index.
+    policy_index: int  # in its level's policy
     region: PolicyRegion
     areas: Tuple[Tuple[Ring, Tuple[Ring, ...]], ...]  # (exterior, holes) of each observation area
     direction: Vec  # the commanded unit vector
@@ -441,7 +442,7 @@ class Executor:
     @property
     def region_index(self) -> Optional[int]:
         """The index of :attr:`region` in the current level's policy, or ``None``."""
-        return self._active.index if self._active is not None else None
+        return self._active.policy_index if self._active is not None else None
 
     @property
     def _region(self) -> Optional[dict]:
@@ -470,7 +471,7 @@ class Executor:
         region = self._lookup(p, self._index)
         if region is None:
             return None
-        return Location(self._levels[self._index].number, self._index, region.index, region.region,
+        return Location(self._levels[self._index].number, self._index, region.policy_index, region.region,
                         region.region.done)
 
     def start(self, observed_position: Vec) -> Optional[Vec]:
@@ -482,7 +483,7 @@ class Executor:
         """
         self._index = 0
         self._finished = False
-        d = self._decide(tuple(map(float, observed_position)))
+        d = self._decide((float(observed_position[0]), float(observed_position[1])))
         if d.kind is DecisionKind.FAULT:
             raise StrategyFault(d.reason)
         return d.direction
@@ -507,4 +508,4 @@ class Executor:
             self._active = None
             return Decision(DecisionKind.DONE, level=0, reason="last motion ended")
         self._index += 1
-        return self._decide(tuple(map(float, observed_position)))
+        return self._decide((float(observed_position[0]), float(observed_position[1])))
