@@ -40,9 +40,11 @@ test-fast: gen
 	$(PY) -m pytest -q -x --ignore=tests/test_wheel.py --ignore=tests/test_container.py \
 		--ignore=tests/test_checker_adversarial.py --ignore=tests/test_scale.py
 
-# ruff (pyproject.toml [tool.ruff]) on the Python code, buf lint on the API.
+# ruff (pyproject.toml [tool.ruff]) on the Python code, mypy on the files
+# [tool.mypy] lists, buf lint on the API.
 lint: venv
 	$(PY) -m ruff check finemotion tests bench
+	$(PY) -m mypy
 	tools/proto-lint.sh
 
 demo: gen
@@ -54,7 +56,7 @@ bench: gen
 
 clean:
 	rm -f $(GEN_STAMP)
-	rm -rf .pytest_cache .hypothesis out build dist *.egg-info
+	rm -rf .pytest_cache .mypy_cache .hypothesis out build dist *.egg-info
 	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
 
 distclean: clean
