@@ -182,25 +182,25 @@ def pang(v: V) -> Q:
     return 2 + (-y) / (-x - y) if x < 0 else 3 + x / (x - y)
 
 
-Arc = Tuple[Q, Q]  # (start pseudo-angle, counter-clockwise width in [0, 4])
-FULL: Arc = (Q(0), Q(4))
+PseudoArc = Tuple[Q, Q]  # (start pseudo-angle, counter-clockwise width in [0, 4])
+FULL: PseudoArc = (Q(0), Q(4))
 
 
-def arc(a: V, b: V) -> Arc:
+def arc(a: V, b: V) -> PseudoArc:
     """Closed arc swept counter-clockwise from direction a to direction b."""
     s = pang(a)
     return (s, (pang(b) - s) % 4)
 
 
-def in_arc(x: Q, r: Arc) -> bool:
+def in_arc(x: Q, r: PseudoArc) -> bool:
     return (x - r[0]) % 4 <= r[1] or r[1] >= 4
 
 
-def arcs_meet(r1: Arc, r2: Arc) -> bool:
+def arcs_meet(r1: PseudoArc, r2: PseudoArc) -> bool:
     return in_arc(r1[0], r2) or in_arc(r2[0], r1)
 
 
-def arc_within(r1: Arc, r2: Arc) -> bool:
+def pseudo_arc_within(r1: PseudoArc, r2: PseudoArc) -> bool:
     if r2[1] >= 4:
         return True
     if r1[1] >= 4:
@@ -209,7 +209,7 @@ def arc_within(r1: Arc, r2: Arc) -> bool:
     return d + r1[1] <= r2[1]
 
 
-def arcs_cover(target: Arc, arcs: Iterable[Arc]) -> bool:
+def pseudo_arcs_cover(target: PseudoArc, arcs: Iterable[PseudoArc]) -> bool:
     """The union of closed arcs covers ``target``."""
     spans = []
     for s, w in arcs:
@@ -226,7 +226,7 @@ def arcs_cover(target: Arc, arcs: Iterable[Arc]) -> bool:
     return reach >= target[1]
 
 
-def union_runs(arcs: Sequence[Arc]) -> Optional[List[Arc]]:
+def union_runs(arcs: Sequence[PseudoArc]) -> Optional[List[PseudoArc]]:
     """Disjoint maximal runs of the union of arcs (None: the whole circle)."""
     if any(w >= 4 for _, w in arcs):
         return None
@@ -402,7 +402,7 @@ def locate_convex(p: V, poly: Sequence[V]) -> Optional[str]:
     return "in" if zero == 0 else ("edge" if zero == 1 else "vertex")
 
 
-def tangent_cone(p: V, poly: Sequence[V]) -> Optional[Arc]:
+def tangent_cone(p: V, poly: Sequence[V]) -> Optional[PseudoArc]:
     """Directions from p into the closed convex polygon (None: p outside)."""
     where = locate_convex(p, poly)
     if where is None:
@@ -655,11 +655,11 @@ class Geometry:
         xmin, ymin, xmax, ymax = (Q(v) for v in task.workspace)
         self.box = (xmin, ymin, xmax, ymax)
         # blocked, wall and corner depend on their point(s) alone: memoized.
-        self._blocked: Dict[V, Tuple[List[Arc], List[Q]]] = {}
+        self._blocked: Dict[V, Tuple[List[PseudoArc], List[Q]]] = {}
         self._wall: Dict[Tuple[V, V], Optional[Tuple[Q, Q]]] = {}
         self._corner: Dict[V, Optional[Tuple[V, V, Q, Q]]] = {}
 
-    def blocked(self, p: V) -> Tuple[List[Arc], List[Q]]:
+    def blocked(self, p: V) -> Tuple[List[PseudoArc], List[Q]]:
         """Directions into C-obstacles at p, and the frictions met there."""
         hit = self._blocked.get(p)
         if hit is None:
@@ -705,7 +705,7 @@ class Geometry:
         for u in samples:
             x = add(p, scale(t, u))
             arcs, m = self.blocked(x)
-            if not arcs or not arcs_cover(half, arcs) or not all(arc_within(a, half) for a in arcs):
+            if not arcs or not pseudo_arcs_cover(half, arcs) or not all(pseudo_arc_within(a, half) for a in arcs):
                 return None
             mus.extend(m)
         return (min(mus), max(mus)) if mus else None
@@ -806,7 +806,7 @@ def command_vector(theta: float) -> V:
     return (Q(math.cos(theta)), Q(math.sin(theta)))
 
 
-def cone_of(theta: float, eps_v: float, eta: float) -> Arc:
+def cone_of(theta: float, eps_v: float, eta: float) -> PseudoArc:
     """Rational arc that contains every direction within ε_v of the command.
 
     The command is the executor's vector (cos θ, sin θ) (``command_vector``);
@@ -884,7 +884,7 @@ def stop_tangent(mu: Q, s: float) -> Optional[Q]:
     return None if up > STOP_TANGENT_MAX else max(mu, up)
 
 
-def _stop_arc(t: V, mu_stop: Optional[Q]) -> Arc:
+def _stop_arc(t: V, mu_stop: Optional[Q]) -> PseudoArc:
     dn = neg(left(t))
     if mu_stop is None:
         return arc(neg(t), t)
@@ -1178,7 +1178,7 @@ _SegMotion = Tuple[Tuple[Q, Q], bool, bool, bool, bool, bool]
 class WitnessCheck:
     """Local checks of one policy region's ranked witness (see module docstring)."""
 
-    def __init__(self, geo: Geometry, cone: Arc, target: List[RegionCell],
+    def __init__(self, geo: Geometry, cone: PseudoArc, target: List[RegionCell],
                  target_goal: Optional[List[List[V]]], pieces: Sequence[model.WitnessPiece], stop_speed: float):
         self.geo, self.cone, self.s = geo, cone, stop_speed
         self.target = target
@@ -1301,7 +1301,7 @@ class WitnessCheck:
                     return self.fail(f"at {fmt(x)} the part may hit a vertex with no corner piece of rank < {r}")
             elif not self.contact_at(x, r, True):
                 return False
-        if not arcs_cover(self.cone, cones + blocked):
+        if not pseudo_arcs_cover(self.cone, cones + blocked):
             return self.fail(f"at {fmt(x)} some cone direction leads outside the witness")
         return True
 
@@ -1350,7 +1350,7 @@ class WitnessCheck:
         for k in range(n):
             x = pts[k]
             own = tangent_cone(x, pts)
-            if own is not None and arc_within(self.cone, own):
+            if own is not None and pseudo_arc_within(self.cone, own):
                 continue
             # The part reaches x from inside the piece only moving toward it.
             if own is None or arcs_meet(back_cone, own):
@@ -1375,7 +1375,7 @@ class WitnessCheck:
             elif not self.segs_at(x):
                 return self.fail(f"start state on a wall at {fmt(x)} has no wall piece")
         cones = [tangent_cone(x, self.areas[i][0]) for i in self._index.near(x)]
-        if not arcs_cover(self.cone, [c for c in cones if c is not None] + blocked):
+        if not pseudo_arcs_cover(self.cone, [c for c in cones if c is not None] + blocked):
             return self.fail(f"start state at {fmt(x)}: some cone direction leads outside the witness")
         return True
 
@@ -1425,7 +1425,7 @@ class WitnessCheck:
         # touch, free space opens below and the part leaves).
         arcs, _ = self.geo.blocked(end)
         behind = arc(neg(sub(q, p)), sub(q, p))
-        if not arcs or not arcs_cover(behind, arcs) or not all(arc_within(a, behind) for a in arcs):
+        if not arcs or not pseudo_arcs_cover(behind, arcs) or not all(pseudo_arc_within(a, behind) for a in arcs):
             return self.fail(f"slide reaches {fmt(end)}, where the wall does not go on straight")
         # The slide's direction at ``end``: the piece it goes on along must
         # start at ``end`` and lie beyond it (not overlap the piece behind).
@@ -1462,7 +1462,7 @@ class WitnessCheck:
                     return self.fail(f"corner {fmt(x)}: leaving enters a piece of rank {rr} >= {r}")
             cones = [tangent_cone(x, pts) for pts, _ in near]
             blocked, _ = self.geo.blocked(x)
-            if not arcs_cover(self.cone, [c for c in cones if c is not None] + blocked):
+            if not pseudo_arcs_cover(self.cone, [c for c in cones if c is not None] + blocked):
                 return self.fail(f"corner {fmt(x)}: some departure leads outside the witness")
         return True
 

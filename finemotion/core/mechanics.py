@@ -26,7 +26,7 @@ from typing import Iterable, List, Optional, Sequence, Tuple
 
 from .tolerances import MECHANICS_ANGLE_TOL
 
-Arc = Tuple[float, float]  # (centre, half-width), closed
+CentredArc = Tuple[float, float]  # (centre, half-width), closed
 
 TWO_PI = 2.0 * math.pi
 #: Slack added to every closed-arc intersection test so that rounding can
@@ -56,7 +56,7 @@ def angular_distance(a: float, b: float) -> float:
     return abs(wrap(a - b))
 
 
-def arcs_intersect(p: Arc, q: Arc) -> bool:
+def arcs_intersect(p: CentredArc, q: CentredArc) -> bool:
     """Closed arcs intersect (with :data:`ANGLE_TOL` slack).
 
     >>> arcs_intersect((0.0, 0.1), (0.3, 0.2))
@@ -69,20 +69,20 @@ def arcs_intersect(p: Arc, q: Arc) -> bool:
     return angular_distance(p[0], q[0]) <= p[1] + q[1] + ANGLE_TOL
 
 
-def arc_within(p: Arc, q: Arc) -> bool:
-    """Arc ``p`` lies inside arc ``q`` (strictly conservative: no slack)."""
+def arc_within(p: CentredArc, q: CentredArc) -> bool:
+    """CentredArc ``p`` lies inside arc ``q`` (strictly conservative: no slack)."""
     if q[1] >= math.pi:
         return True
     return angular_distance(p[0], q[0]) + p[1] < q[1] - ANGLE_TOL
 
 
-def arc_from_to(start: float, end: float) -> Arc:
+def arc_from_to(start: float, end: float) -> CentredArc:
     """The closed arc swept counter-clockwise from ``start`` to ``end``."""
     sweep = (end - start) % TWO_PI
     return (wrap(start + sweep / 2.0), sweep / 2.0)
 
 
-def arcs_cover(k: Arc, arcs: Iterable[Arc]) -> bool:
+def arcs_cover(k: CentredArc, arcs: Iterable[CentredArc]) -> bool:
     """Whether the union of closed ``arcs`` covers arc ``k``.
 
     Used as a safety net: a contact state whose rules leave some cone
@@ -173,7 +173,7 @@ def _edge_arcs(normal_angle: float, alpha_stop: float, phi: Optional[float] = No
     return stop, forward, back, leave
 
 
-def edge_behaviour(cone: Arc, normal_angle: float, alpha_stop: float,
+def edge_behaviour(cone: CentredArc, normal_angle: float, alpha_stop: float,
                    phi: Optional[float] = None) -> Behaviour:
     """Behaviour of the cone on the interior of a C-surface (DESIGN §1).
 
@@ -243,7 +243,7 @@ def vertex_arcs(n_in: float, n_out: float, stop_in: float, stop_out: float, turn
     return stop, back, forward, free
 
 
-def vertex_behaviour(cone: Arc, n_in: float, n_out: float, stop_in: float,
+def vertex_behaviour(cone: CentredArc, n_in: float, n_out: float, stop_in: float,
                      stop_out: float, turn: float, phi_in: Optional[float] = None,
                      phi_out: Optional[float] = None) -> Behaviour:
     """Behaviour of the cone at a vertex of F (concave corner or convex vertex).
@@ -259,7 +259,7 @@ def vertex_behaviour(cone: Arc, n_in: float, n_out: float, stop_in: float,
     (True, False)
     """
     stop, back, forward, free = vertex_arcs(n_in, n_out, stop_in, stop_out, turn, phi_in, phi_out)
-    arcs: List[Arc] = [stop, back, forward, *free]
+    arcs: List[CentredArc] = [stop, back, forward, *free]
     return Behaviour(
         may_stop=arcs_intersect(cone, stop),
         must_stop=arc_within(cone, stop),
