@@ -407,3 +407,62 @@ def test_a_strategy_the_executor_cannot_run_is_invalid_argument_naming_the_field
     fields = {v.field: v.description for v in error.violations}
     assert "strategy.levels[0].policy[0].predicate.kind" in fields, fields
     assert len(srv.requests(status="INVALID_ARGUMENT")) == 1
+
+
+# --- conversions between the messages and the typed model ------------------------------------------
+
+def test_convert_takes_the_model_or_its_dict_and_round_trips():
+    from finemotion import model
+    from finemotion.service import convert
+    from finemotion.v1 import strategy_pb2
+
+    d = _strategy(levels=2, digits=3)
+    d["levels"][0]["policy"][0]["predicate"] = {"kind": "PREDICATE_KIND_STICK", "settleTime": 0.2}
+    typed = model.Strategy.from_dict(d)
+    msg = convert.strategy_message(typed)
+    assert msg == convert.strategy_message(d) == json_format.ParseDict(d, strategy_pb2.Strategy())
+    assert convert.strategy_model(msg) == typed
+    assert convert.from_message(msg, model.Strategy).to_dict() == json_format.MessageToDict(msg)
+    cert = {"obligations": [{"kind": "OBLIGATION_KIND_COVERAGE", "verdict": "VERDICT_PROVED"}], "certified": True}
+    assert convert.certificate_message(cert) == convert.certificate_message(model.Certificate.from_dict(cert))
+    # A dict the message does not describe is refused naming the field, never sent half-read.
+    with pytest.raises(model.ModelError) as err:
+        convert.certificate_message(dict(cert, verdicts=[]))
+    assert err.value.field == "certificate.verdicts"
+    assert convert.synthesis_status("UNCERTIFIED") == planner_pb2.SYNTHESIS_STATUS_UNCERTIFIED
+    assert convert.status_name(planner_pb2.SYNTHESIS_STATUS_TIMEOUT) == "TIMEOUT"
+
+
+def test_structural_validation_reads_the_typed_strategy_with_proto_field_paths():
+    from finemotion import model
+    from finemotion.strategymodel import validate_strategy
+
+    good = _strategy()
+    assert validate_strategy(model.Strategy.from_dict(good)) == []
+    bad = _strategy(levels=2)
+    bad["levels"][0]["policy"][0] = {"direction": "NaN", "predicate": {"settleTime": -1},
+                                     "observation": [{"exterior": {"points": [{"x": 0, "y": "Infinity"}]}}, {}]}
+    bad["levels"][1]["policy"] = []
+    found = {v.field: v.description for v in validate_strategy(model.Strategy.from_dict(bad))}
+    p = "strategy.levels[0].policy[0]"
+    assert set(found) == {f"{p}.direction", f"{p}.predicate.settle_time", f"{p}.observation[0].exterior.points",
+                          f"{p}.observation[0].exterior.points[0].y", f"{p}.observation[1].exterior.points",
+                          "strategy.levels[1].policy"}, found
+    assert "got 0" in found[f"{p}.observation[1].exterior.points"]  # an absent exterior has no points
+    # A done region needs no direction; an absent strategy is required.
+    done = {"levels": [{"policy": [{"done": True, "direction": "NaN"}]}]}
+    assert validate_strategy(model.Strategy.from_dict(done)) == []
+    assert [v.field for v in validate_strategy(None)] == ["strategy"]
+
+
+def test_the_service_refuses_a_structurally_bad_strategy_naming_the_field(logged):
+    srv = logged(workers=1)
+    strategy = _strategy()
+    strategy["levels"][0]["policy"][0]["direction"] = "Infinity"
+    with Planner(srv.target, timeout=60) as p:
+        for call in (lambda: p.verify(example("lmt-fig10-biased-search"), strategy),
+                     lambda: p.simulate(example("lmt-fig10-biased-search"), strategy, runs=3)):
+            with pytest.raises(PlannerError) as info:
+                call()
+            assert info.value.code == grpc.StatusCode.INVALID_ARGUMENT
+            assert "strategy.levels[0].policy[0].direction" in {v.field for v in info.value.violations}

@@ -34,6 +34,7 @@ from google.protobuf import json_format
 from shapely.geometry import LineString, Point as ShPoint, Polygon
 from shapely.ops import unary_union
 
+from finemotion.model import Strategy
 from finemotion.v1 import strategy_pb2
 from finemotion.core.closedloop import sample_starts
 from finemotion.core.replay import make_replay as build_replay
@@ -84,7 +85,7 @@ def canonical(strategy: dict) -> dict:
 def shape_problems(strategy: dict) -> List[str]:
     """What keeps the executor or the checker from reading ``strategy`` ("field: reason")."""
     msg = json_format.ParseDict(strategy, strategy_pb2.Strategy())
-    out = [f"{v.field}: {v.description}" for v in validate_strategy(msg, True)]
+    out = [f"{v.field}: {v.description}" for v in validate_strategy(Strategy.from_dict(strategy))]
     for li, level in enumerate(msg.levels):
         # Without a cells list each piece of the subgoal is one cell (as the checker reads it).
         sg = level.subgoal

@@ -1,20 +1,28 @@
-"""Conversions between the wire messages and the solver's plain values.
+"""Conversions between the wire messages, the typed model and the solver's values.
 
-The solver speaks the canonical proto3 JSON form of Strategy and Certificate
-(Python dicts) and shapely geometries; the service speaks messages.
+The service speaks protobuf messages; the rest of finemotion speaks the typed
+model (:mod:`finemotion.model`), whose dict form is the messages' canonical
+proto3 JSON, and the solver also the plain dicts of that JSON and shapely
+geometries.  A message becomes a model object through its canonical JSON
+(:func:`from_message`) and back (:func:`to_message`); what the core returns
+may be a model object or its dict, and both are accepted (``coerce``).
 """
 
 from __future__ import annotations
 
 import hashlib
-from typing import Iterable, List
+from typing import Any, Iterable, List, Type, TypeVar
 
 import shapely
 from google.protobuf import json_format
 from google.protobuf.message import Message
 
-from finemotion.v1 import certificate_pb2, planner_pb2, strategy_pb2, task_pb2
+from finemotion import model
+from finemotion.v1 import certificate_pb2, strategy_pb2, task_pb2
 from finemotion.core.task import task_hash
+
+M = TypeVar("M", bound=model.Message)
+P = TypeVar("P", bound=Message)
 
 
 def to_dict(msg: Message) -> dict:
@@ -27,14 +35,36 @@ def to_dict(msg: Message) -> dict:
     return json_format.MessageToDict(msg)
 
 
-def strategy_message(strategy: dict) -> strategy_pb2.Strategy:
-    """A ``Strategy`` message from its JSON dict (unknown fields are errors)."""
-    return json_format.ParseDict(strategy, strategy_pb2.Strategy())
+def from_message(msg: Message, cls: Type[M]) -> M:
+    """The model object of ``msg`` (``cls`` mirrors its message type).
+
+    A message always converts: the model mirrors the messages field for field.
+    """
+    return cls.from_dict(json_format.MessageToDict(msg))
 
 
-def certificate_message(certificate: dict) -> certificate_pb2.Certificate:
-    """A ``Certificate`` message from the checker's JSON dict."""
-    return json_format.ParseDict(certificate, certificate_pb2.Certificate())
+def to_message(value: Any, cls: Type[M], message_class: Type[P]) -> P:
+    """The ``message_class`` message of ``value``, a ``cls`` model object or its dict.
+
+    A dict is read strictly (:meth:`finemotion.model.Message.coerce`): a
+    field the message does not have raises :class:`finemotion.model.ModelError`.
+    """
+    return json_format.ParseDict(cls.coerce(value).to_dict(), message_class())
+
+
+def strategy_message(strategy: Any) -> strategy_pb2.Strategy:
+    """A ``Strategy`` message from a :class:`finemotion.model.Strategy` or its JSON dict."""
+    return to_message(strategy, model.Strategy, strategy_pb2.Strategy)
+
+
+def certificate_message(certificate: Any) -> certificate_pb2.Certificate:
+    """A ``Certificate`` message from the checker's :class:`finemotion.model.Certificate` or its JSON dict."""
+    return to_message(certificate, model.Certificate, certificate_pb2.Certificate)
+
+
+def strategy_model(msg: strategy_pb2.Strategy) -> model.Strategy:
+    """The typed strategy of a ``Strategy`` message."""
+    return from_message(msg, model.Strategy)
 
 
 def _ring(coords) -> task_pb2.Polygon:
@@ -81,10 +111,10 @@ def bytes_hash(data: bytes) -> str:
 
 
 def synthesis_status(name: str) -> int:
-    """``SynthesisStatus`` value of a :class:`finemotion.core.synthesis.Status` name."""
-    return planner_pb2.SynthesisStatus.Value("SYNTHESIS_STATUS_" + name)
+    """``SynthesisStatus`` number of a :class:`finemotion.core.synthesis.Status` name (``EXACT_SOLUTION``)."""
+    return model.PlanStatus[name].number
 
 
 def status_name(value: int) -> str:
     """Inverse of :func:`synthesis_status`: ``EXACT_SOLUTION`` etc."""
-    return planner_pb2.SynthesisStatus.Name(value).removeprefix("SYNTHESIS_STATUS_")
+    return model.PlanStatus.parse(value, "status").name

@@ -4,7 +4,8 @@ Validation of a task is :func:`finemotion.taskmodel.validate_task`; this module
 adds what is specific to the service: which violations are *limits* (answered
 with RESOURCE_EXHAUSTED and the limit's name rather than INVALID_ARGUMENT),
 and the fields of the requests around the task.  The structural check of a
-strategy sent by a client is :func:`finemotion.strategymodel.validate_strategy`.
+strategy sent by a client is :func:`finemotion.strategymodel.validate_strategy`,
+on the request's strategy read as the typed model (:class:`finemotion.model.Strategy`).
 """
 
 from __future__ import annotations

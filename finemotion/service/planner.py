@@ -38,6 +38,7 @@ from google.protobuf import message as pb_message
 from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.unknown_fields import UnknownFieldSet
 
+from finemotion import model
 from finemotion.executor import UnsupportedStrategy, check_supported
 from finemotion.v1 import planner_pb2, task_pb2
 from finemotion.core.mechanics import wrap
@@ -519,27 +520,30 @@ class PlannerServicer:
         return RuntimeError(f"{e.message}\n{e.detail}" if e.detail else e.message)
 
     def _strategy(self, call: _Call, request) -> dict:
-        if request.HasField("strategy"):
-            levels = request.strategy.levels
-            sl = self.strategy_limits
-            # Refuse the obviously oversized before converting the message.
-            quick = [("max_levels", "strategy.levels",
-                      f"number of levels {len(levels):,} exceeds the limit max_levels = {sl.max_levels:,}")] \
-                if len(levels) > sl.max_levels else []
-            quick += [("max_regions_per_level", f"strategy.levels[{i}].policy",
-                       f"number of policy regions {len(lv.policy):,} exceeds the limit "
-                       f"max_regions_per_level = {sl.max_regions_per_level:,}")
-                      for i, lv in enumerate(levels) if len(lv.policy) > sl.max_regions_per_level][:10]
-            if quick:
-                raise over_limit(quick)
-            strategy = convert.to_dict(request.strategy)
-            limits = strategy_limit_violations(strategy, sl)
-            if limits:
-                raise over_limit(limits)
-        violations = validate_strategy(request.strategy, request.HasField("strategy"))
+        """The request's strategy, checked (limits, structure), as the proto3 JSON dict the core reads."""
+        if not request.HasField("strategy"):
+            raise invalid(validate_strategy(None), "invalid strategy")
+        levels = request.strategy.levels
+        sl = self.strategy_limits
+        # Refuse the obviously oversized before converting the message.
+        quick = [("max_levels", "strategy.levels",
+                  f"number of levels {len(levels):,} exceeds the limit max_levels = {sl.max_levels:,}")] \
+            if len(levels) > sl.max_levels else []
+        quick += [("max_regions_per_level", f"strategy.levels[{i}].policy",
+                   f"number of policy regions {len(lv.policy):,} exceeds the limit "
+                   f"max_regions_per_level = {sl.max_regions_per_level:,}")
+                  for i, lv in enumerate(levels) if len(lv.policy) > sl.max_regions_per_level][:10]
+        if quick:
+            raise over_limit(quick)
+        data = convert.to_dict(request.strategy)
+        limits = strategy_limit_violations(data, sl)
+        if limits:
+            raise over_limit(limits)
+        # The dict of a message always reads: the model mirrors the message.
+        violations = validate_strategy(model.Strategy.from_dict(data))
         if violations:
             raise invalid(violations, "invalid strategy")
-        return strategy
+        return data
 
     def _task_and_strategy(self, call: _Call, request):
         errors: List[FieldViolation] = []
