@@ -122,6 +122,36 @@ def test_plan_of_a_strategy_the_checker_does_not_prove_is_exit_5(capsys, tmp_pat
     assert ("termination", "UNKNOWN") in table_rows(out)
 
 
+def test_strategy_files_are_read_as_the_model_and_written_canonical(planned, tmp_path):
+    from finemotion import model
+    from finemotion.cli.strategies import read_strategy, write_strategy
+
+    strategy = read_strategy(planned[3])
+    assert isinstance(strategy, model.Strategy) and strategy.levels[0].policy[0].witness.pieces
+    # Written as protobuf writes it: canonical proto3 JSON, zero-valued fields left out.
+    text = planned[3].read_text()
+    assert text == json.dumps(strategy.to_dict(), indent=1) + "\n"
+
+    def zeros(node, path=""):
+        """Paths of the fields at their default (a list's scalar items, e.g. cell 0, are values)."""
+        if isinstance(node, list):
+            return [z for i, v in enumerate(node) if isinstance(v, (dict, list)) for z in zeros(v, f"{path}[{i}]")] \
+                if node else [path]
+        if isinstance(node, dict):
+            return [z for k, v in node.items() for z in zeros(v, f"{path}.{k}")]
+        return [path] if node in (0, "", False) and not (isinstance(node, float) and math.copysign(1, node) < 0) \
+            else []
+
+    assert zeros(json.loads(text)) == []
+    assert zeros({"a": [{"b": 0.0, "c": [0]}], "d": []}) == [".a[0].b", ".d"]  # the check itself sees defaults
+    # Reading then writing gives the same file; a dict is written alike.
+    copy = tmp_path / "copy.json"
+    write_strategy(copy, strategy)
+    assert copy.read_text() == text
+    write_strategy(copy, json.loads(text))
+    assert copy.read_text() == text
+
+
 def test_verify_the_written_strategy(capsys, planned):
     code, out, err = run(capsys, "verify", FIG15, planned[3])
     assert code == EXIT_OK, err
@@ -189,7 +219,9 @@ def test_invalid_task_is_exit_2(capsys, tmp_path):
     ("not json", "not JSON"),
     ("[1, 2]", "JSON object"),
     ('{"levles": []}', "levles"),
-    ('{"levels": [{"level": "x"}]}', "level"),
+    ('{"levels": [{"level": "x"}]}', "strategy.levels[0].level: must be an integer"),
+    ('{"levels": [{"level": 1, "policy": [{"predicate": {"kind": "PREDICATE_KIND_MAGIC"}}]}]}',
+     "strategy.levels[0].policy[0].predicate.kind: unknown PredicateKind"),
     ('{"levels": []}', "at least one level"),
     ('{"levels": [{"level": 1, "policy": [{"direction": 1, "observation": [{"exterior": {"points": '
      '[{"x": 0, "y": 0}]}}]}]}]}', "at least 3 points"),
@@ -201,6 +233,7 @@ def test_bad_strategy_files_are_exit_2(capsys, tmp_path, text, words):
     for command in ("verify", "simulate"):
         code, _, err = run(capsys, command, FIG15, path)
         assert code == EXIT_INVALID and words in err and str(path) in err, err
+        assert "Traceback" not in err and err.count("\n") == 1, err
     code, _, err = run(capsys, "render", FIG15, "-o", tmp_path / "x.png", "--strategy", path)
     assert code == EXIT_INVALID and words in err
 

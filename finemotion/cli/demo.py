@@ -36,8 +36,8 @@ from typing import Optional, Sequence, Tuple
 
 from shapely.geometry import Polygon
 
-from finemotion.cli.strategies import (area_union, certificate_lines, closed_loop_runs, describe, obligation_rows,
-                                       strategy_lines, write_strategy)
+from finemotion.cli.strategies import (area_union, certificate_lines, closed_loop_runs, core_form, describe,
+                                       obligation_rows, simulation_report, strategy_lines, write_strategy)
 from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
 from finemotion.core.closedloop import simulate_strategy
 from finemotion.core.geometry import FreeSpace, build_free_space
@@ -46,6 +46,7 @@ from finemotion.core.sweep import best_direction, certifying_intervals, directio
 from finemotion.core.synthesis import synthesize
 from finemotion.core.task import Task
 from finemotion.executor import Executor
+from finemotion.model import Certificate, SimulationReport, Strategy
 from finemotion.taskio import load_task
 from finemotion.taskmodel import TaskValidationError
 
@@ -275,21 +276,21 @@ def demo_fig10(out_dir, *, directions: int = DEMO_DIRECTIONS, trajectories: int 
     }
 
 
-def _side_commands(strategy: dict) -> dict:
+def _side_commands(strategy: Strategy) -> dict:
     """The last level's commands by the side of the observation region:
     ``{"left": [deg, ...], "right": [...], "middle": [...]}`` (region centre
     x < −0.5, > 0.5, else)."""
     out = {"left": [], "right": [], "middle": []}
-    last = strategy.get("levels", [])[-1] if strategy.get("levels") else {}
-    for pol in last.get("policy", []):
-        if pol.get("done"):
+    last = strategy.levels[-1].policy if strategy.levels else ()
+    for pol in last:
+        if pol.done:
             continue
-        obs = area_union(pol.get("observation", []))
+        obs = area_union(pol.observation)
         if obs.is_empty:
             continue
         x = (obs.bounds[0] + obs.bounds[2]) / 2
         side = "left" if x < -0.5 else "right" if x > 0.5 else "middle"
-        out[side].append(math.degrees(float(pol.get("direction", 0.0))))
+        out[side].append(math.degrees(pol.direction))
     return out
 
 
@@ -316,10 +317,9 @@ def _fig17_summary(task, task_path, result, t_plan: float) -> dict:
     }
 
 
-def _fig17_strategy(result, t_plan: float, say) -> dict:
+def _fig17_strategy(result, strategy: Strategy, t_plan: float, say) -> dict:
     """Print the strategy found in words and how its last command depends on
     the sensed side; returns the last level's commands by side."""
-    strategy = result.strategy
     impossible = ", ".join(map(str, result.infeasible_motions))
     say(f"  {result.motions} motions ({impossible} motion(s) proved impossible) in {t_plan:.1f} s")
     say()
@@ -334,45 +334,47 @@ def _fig17_strategy(result, t_plan: float, say) -> dict:
     return sides
 
 
-def _fig17_certificate(certificate: dict, say) -> dict:
+def _fig17_certificate(certificate: Optional[Certificate], say) -> dict:
     """Print the certificate's verdicts by obligation kind and what was not
-    proved; returns the number of obligations per verdict."""
-    rows = obligation_rows(certificate)
+    proved (``None``: the planner returned none); returns the number of
+    obligations per verdict."""
+    rows = obligation_rows(certificate) if certificate is not None else []
+    lines = certificate_lines(certificate) if certificate is not None else []
     verdicts = {}
     for r in rows:
         verdicts[r["verdict"]] = verdicts.get(r["verdict"], 0) + 1
-    say(certificate_lines(certificate)[0] if certificate else "certificate: none")
+    say(lines[0] if lines else "certificate: none")
     kinds = {}
     for r in rows:
         kinds.setdefault(r["kind"], {}).setdefault(r["verdict"], 0)
         kinds[r["kind"]][r["verdict"]] += 1
     for kind, counts in kinds.items():
         say(f"  {kind:<12} " + ", ".join(f"{n} {v}" for v, n in counts.items()))
-    for line in certificate_lines(certificate)[2:]:
+    for line in lines[2:]:
         if line.startswith("not proved") or line.startswith("  ") and "PROVED" not in line:
             say(line)
     return verdicts
 
 
-def _fig17_simulation(task, space, strategy: dict, runs: int, seed: int, say):
+def _fig17_simulation(task, space, strategy: Strategy, runs: int, seed: int, say) -> SimulationReport:
     """``runs`` closed-loop runs of the strategy, their statistics printed."""
     say(f"closed-loop simulation: {runs} runs (random starts including the start region's corners and edges, "
         f"random and switching error histories, sensing error up to ε_c) ...")
-    report = simulate_strategy(task, strategy, Executor, runs, seed=seed, space=space)
+    report = simulation_report(simulate_strategy(task, core_form(strategy), Executor, runs, seed=seed, space=space))
     say(f"  success rate {report.success_rate:.4f} ({report.successes}/{report.runs}), mean motions "
-        f"{report.mean_motions:.2f}, mean simulated time {report.mean_time:.1f} s ({report.wall_time:.1f} s wall)")
+        f"{report.mean_motions:.2f}, mean simulated time {report.mean_time:.1f} s ({report.wall_seconds:.1f} s wall)")
     for f in report.failures[:5]:
-        say(f"  failure from ({f.start[0]:.3g}, {f.start[1]:.3g}): {f.reason}")
+        say(f"  failure from ({f.start.x:.3g}, {f.start.y:.3g}): {f.reason}")
     return report
 
 
-def _fig17_pictures(out_dir: Path, task, space, strategy: dict, trajectories: int, seed: int, say) -> list:
+def _fig17_pictures(out_dir: Path, task, space, strategy: Strategy, trajectories: int, seed: int, say) -> list:
     """One picture per level with closed-loop runs drawn (none without the ``plot`` extra)."""
     render = _render(say)
     paths = []
     if render is not None:
         pictures = {i: closed_loop_runs(task, space, strategy, trajectories, seed=seed, level_index=i)
-                    for i in range(len(strategy.get("levels", [])))}
+                    for i in range(len(strategy.levels))}
         paths = render.save_strategy_pngs(out_dir, task, space, strategy, pictures, prefix=FIG17_PREFIX)
     for p in paths:
         say(f"picture: {p}")
@@ -425,9 +427,10 @@ def demo_fig17(out_dir, *, runs: int = FIG17_RUNS, trajectories: int = FIG17_TRA
         say(f"no strategy: {result.status.name}: {result.reason}")
         summary["seconds"] = time.monotonic() - t0
         return summary
-    strategy = result.strategy
-    summary.update(side_commands=_fig17_strategy(result, t_plan, say), commands=describe(strategy))
-    summary["verdicts"] = _fig17_certificate(result.certificate or {}, say)
+    strategy = Strategy.coerce(result.strategy)
+    certificate = None if result.certificate is None else Certificate.coerce(result.certificate)
+    summary.update(side_commands=_fig17_strategy(result, strategy, t_plan, say), commands=describe(strategy))
+    summary["verdicts"] = _fig17_certificate(certificate, say)
     strategy_file = out_dir / f"{FIG17_PREFIX}-strategy.json"
     summary["strategy_file"] = write_strategy(strategy_file, strategy)
     say(f"strategy written to {strategy_file}")

@@ -51,10 +51,11 @@ from typing import Callable, Dict, NamedTuple, Optional, Sequence, TextIO, Tuple
 from shapely.geometry import Polygon
 
 from finemotion.cli import demo, remote
-from finemotion.cli.strategies import (StrategyFileError, add_missing_evidence, canonical, certificate_lines,
-                                       closed_loop_runs, describe, failed_obligations, make_replay,
-                                       obligation_rows, read_strategy, strategy_lines, write_strategy)
+from finemotion.cli.strategies import (StrategyFileError, add_missing_evidence, certificate_lines, closed_loop_runs,
+                                       core_form, describe, failed_obligations, make_replay, obligation_rows,
+                                       read_strategy, simulation_report, strategy_lines, write_strategy)
 from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
+from finemotion import model
 from finemotion.client import DEFAULT_TIMEOUT
 from finemotion.core import certify, strategylimits
 from finemotion.core.closedloop import simulate_strategy
@@ -63,7 +64,7 @@ from finemotion.core.mechanics import wrap
 from finemotion.core.projection import preimage
 from finemotion.core.sweep import (SweepCancelled, best_direction, certifying_intervals, direction_sweep,
                                    interval_middle, interval_width)
-from finemotion.core.synthesis import Status, synthesize, task_hash
+from finemotion.core.synthesis import synthesize, task_hash
 from finemotion.core.task import DEFAULT_MAX_MOTIONS
 from finemotion.executor import Executor, UnsupportedStrategy
 # `finemotion serve` runs the service in this process; the other subcommands
@@ -579,7 +580,7 @@ class PhaseProgress:
         self.stream.flush()
 
 
-def _read_strategy(path) -> dict:
+def _read_strategy(path) -> model.Strategy:
     """Read a strategy file; exit 2 naming the field when it is malformed or
     exceeds a size limit of :mod:`finemotion.core.strategylimits` (levels, regions,
     vertices, witness pieces, digits of exact rationals)."""
@@ -587,7 +588,7 @@ def _read_strategy(path) -> dict:
         strategy = read_strategy(path)
     except StrategyFileError as e:
         raise CliError(EXIT_INVALID, str(e)) from None
-    too_large = strategylimits.strategy_limit_violations(strategy)
+    too_large = strategylimits.strategy_limit_violations(core_form(strategy))
     if too_large:
         raise CliError(EXIT_INVALID, f"strategy {path} exceeds the size limits: "
                                      f"{strategylimits.describe(too_large)}")
@@ -610,26 +611,25 @@ def _picture_dir(path: Path, option: str) -> Path:
     return path
 
 
-def _task_hash_note(args, task, strategy: dict) -> None:
-    planned = strategy.get("taskHash", "")
+def _task_hash_note(args, task, strategy: model.Strategy) -> None:
+    planned = strategy.task_hash
     if planned and planned != task_hash(task):
         _note(args, "note: the strategy was planned for a different task (its taskHash differs); "
                     "it is checked against this one")
 
 
-def _strategy_runs(task, space, strategy: dict, n: int, seed: int) -> dict:
+def _strategy_runs(task, space, strategy: model.Strategy, n: int, seed: int) -> dict:
     """Closed-loop runs for the pictures: from the start region for the top
     level, from each lower level's subgoal for that level."""
     try:
         return {i: closed_loop_runs(task, space, strategy, n, seed=seed, level_index=i)
-                for i in range(len(strategy.get("levels", [])))}
+                for i in range(len(strategy.levels))}
     except UnsupportedStrategy as e:
         raise CliError(EXIT_INVALID, f"the executor cannot run this strategy: {e}") from None
 
 
-def _write_strategy_pictures(out, loaded: LoadedTask, strategy: dict, n: int, seed: int, *,
+def _write_strategy_pictures(out, loaded: LoadedTask, strategy: model.Strategy, n: int, seed: int, *,
                              prefix: Optional[str] = None) -> list:
-
     runs = _strategy_runs(loaded.task, loaded.space, strategy, n, seed)
     written = []
     _write_picture(Path(out), lambda: written.extend(
@@ -642,10 +642,10 @@ def _print_lines(lines) -> None:
         print(line)
 
 
-def _certificate_json(certificate: Optional[dict]) -> Optional[dict]:
+def _certificate_json(certificate: Optional[model.Certificate]) -> Optional[dict]:
     if certificate is None:
         return None
-    return {"certified": bool(certificate.get("certified")), "seconds": float(certificate.get("seconds", 0.0)),
+    return {"certified": certificate.certified, "seconds": certificate.seconds,
             "obligations": obligation_rows(certificate)}
 
 
@@ -678,13 +678,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
     progress.flush()
     seconds = time.monotonic() - t0
     result = planned.result
-    _note(args, f"plan: done        {result.status.name} after {seconds:.1f} s")
-    out = {"task": planned.name, "file": str(args.task), "status": result.status.name,
+    status = _status(result)
+    _note(args, f"plan: done        {status.name} after {seconds:.1f} s")
+    out = {"task": planned.name, "file": str(args.task), "status": status.name,
            "motions": int(result.motions), "infeasible_motions": list(result.infeasible_motions),
            "reason": result.reason, "certified": False, "certification": "", "strategy_file": None, "png": [],
            "seconds": seconds, "stats": dict(result.stats)}
     lines = []
-    if result.status in (Status.EXACT_SOLUTION, Status.UNCERTIFIED) and result.strategy is not None:
+    if status in (model.PlanStatus.EXACT_SOLUTION, model.PlanStatus.UNCERTIFIED) and result.strategy is not None:
         code = _plan_found(args, planned, seconds, out, lines)
     else:
         code = _plan_not_found(planned, seconds, out, lines)
@@ -700,8 +701,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
 class _Planned(NamedTuple):
     """What ``plan`` computed, in-process or by a service."""
 
+    #: The core's SynthesisResult in-process, a model.PlanResult from a service.
     result: object
-    certificate: Optional[dict]
+    #: A model.Certificate or its dict.
+    certificate: object
     #: Why a strategy found carries no certificate, as the service says ("" in-process).
     detail: str
     name: str
@@ -720,17 +723,22 @@ def _local_plan(args, progress) -> _Planned:
     return _Planned(result, certificate, "", task.name, task.options.max_motions, loaded)
 
 
+def _status(result) -> model.PlanStatus:
+    """The status of an in-process (``finemotion.core.synthesis.Status``) or a service's result, typed."""
+    return model.PlanStatus[result.status.name]
+
+
 def _plan_not_found(planned: _Planned, seconds: float, out: dict, lines: list) -> int:
     """The result of a plan without a strategy (infeasible, time limit, other): its exit code and lines."""
-    result, name, status = planned.result, planned.name, planned.result.status
-    if status == Status.INFEASIBLE:
+    result, name, status = planned.result, planned.name, _status(planned.result)
+    if status is model.PlanStatus.INFEASIBLE:
         upto = max(list(result.infeasible_motions) or [planned.max_motions])
         out["reason"] = (f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
                          f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
                          f"no strategy written" + (f"; {result.abstraction}" if getattr(result, "abstraction", "") else ""))
         lines.append(f"task {name}: INFEASIBLE — {out['reason']} ({seconds:.1f} s)")
         return EXIT_INFEASIBLE
-    if status == Status.TIMEOUT:
+    if status is model.PlanStatus.TIMEOUT:
         out["reason"] = f"time limit reached: {result.reason}; no strategy written"
         lines.append(f"task {name}: TIMEOUT — {out['reason']}")
         return EXIT_TIME_LIMIT
@@ -740,8 +748,9 @@ def _plan_not_found(planned: _Planned, seconds: float, out: dict, lines: list) -
 
 def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list) -> int:
     """Write the strategy found, describe it and its certificate, draw it: the exit code."""
-    result, certificate = planned.result, planned.certificate
-    strategy = canonical(result.strategy)
+    result = planned.result
+    certificate = None if planned.certificate is None else model.Certificate.coerce(planned.certificate)
+    strategy = model.Strategy.coerce(result.strategy)
     try:
         out["strategy_file"] = write_strategy(args.output, strategy)
     except OSError as e:
@@ -759,7 +768,7 @@ def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list)
         loaded = planned.loaded if planned.loaded is not None else load(args.task)
         out["png"] = _write_strategy_pictures(args.png, loaded, strategy, args.trajectories, args.seed,
                                               prefix=Path(args.task).stem)
-    certified = bool(certificate and certificate.get("certified"))
+    certified = certificate is not None and certificate.certified
     out["certified"] = certified
     if certified:
         code = EXIT_OK
@@ -774,7 +783,7 @@ def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list)
     return code
 
 
-def _not_certified(args, certificate: Optional[dict], detail: str) -> str:
+def _not_certified(args, certificate: Optional[model.Certificate], detail: str) -> str:
     """Why a strategy found is not certified."""
     if args.no_certify:
         return "the certificate check was skipped (--no-certify)"
@@ -786,7 +795,7 @@ def _not_certified(args, certificate: Optional[dict], detail: str) -> str:
         (" ..." if len(failed) > 6 else "")
 
 
-def _strategy_text(strategy: dict) -> list:
+def _strategy_text(strategy: model.Strategy) -> list:
     return strategy_lines(strategy)
 
 
@@ -836,14 +845,14 @@ def _verify_arguments(p: argparse.ArgumentParser) -> None:
             _VERIFY_EPILOG)
 def cmd_verify(args: argparse.Namespace) -> int:
     """Print the obligation table; exit 0 only when every obligation is PROVED."""
-    strategy = _read_strategy(args.strategy)
+    typed = _read_strategy(args.strategy)
     remote_mode = bool(getattr(args, "server", None))
     loaded = None
     if not remote_mode or args.build_witness:
         loaded = load(args.task)
-        _task_hash_note(args, loaded.task, strategy)
+        _task_hash_note(args, loaded.task, typed)
     if args.build_witness:
-        strategy, added = add_missing_evidence(loaded.task, strategy, loaded.space)
+        typed, added = add_missing_evidence(loaded.task, typed, loaded.space)
         if added.consistent_cells:
             _note(args, f"verify: listed the consistent cells of {added.consistent_cells} policy region(s) "
                         "that listed none (untrusted; checked by the recognition obligation)")
@@ -851,12 +860,14 @@ def cmd_verify(args: argparse.Namespace) -> int:
             _note(args, f"verify: built witnesses for {added.witnesses} policy region(s) that carried none"
                         + (f"; the builder found none for {added.witnesses_failed} (their motion does not "
                            "provably reach the next subgoal)" if added.witnesses_failed else ""))
+    strategy = core_form(typed)  # what the checker reads
     if remote_mode:
         certificate = _remote_verify(args, loaded.msg if loaded is not None else None, strategy)
     else:
         replay = make_replay(loaded.task, strategy, loaded.space)
         certificate = certify.check(loaded.task, strategy, replay=replay)
-    certified = bool(certificate.get("certified"))
+    certificate = model.Certificate.coerce(certificate)
+    certified = certificate.certified
     if args.json:
         print(json.dumps({"task": str(args.task), "strategy": str(args.strategy), "certified": certified,
                           "certificate": _certificate_json(certificate)}, indent=2, default=str))
@@ -865,7 +876,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
     return EXIT_OK if certified else EXIT_NOT_CERTIFIED
 
 
-def _remote_verify(args, msg, strategy: dict) -> dict:
+def _remote_verify(args, msg, strategy) -> model.Certificate:
     if msg is None:
         msg = remote.read_task(args.task)
     try:
@@ -894,41 +905,51 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         msg = remote.read_task(args.task)
         try:
             with remote.connect(args, source=args.task) as planner:
-                report = remote.simulate(planner, msg, strategy, args.runs, seed=args.seed, timeout=args.timeout)
+                report = simulation_report(remote.simulate(planner, msg, core_form(strategy), args.runs,
+                                                           seed=args.seed, timeout=args.timeout))
         except remote.RemoteError as e:
             raise CliError(e.code, e.message) from None
     else:
         loaded = load(args.task)
         _task_hash_note(args, loaded.task, strategy)
+        executable = core_form(strategy)
         try:
-            Executor(strategy)  # refuses what it does not implement, before any run
+            Executor(executable)  # refuses what it does not implement, before any run
         except UnsupportedStrategy as e:
             raise CliError(EXIT_INVALID, f"strategy {args.strategy}: the executor cannot run it: {e}") from None
-        report = simulate_strategy(loaded.task, strategy, Executor, args.runs, seed=args.seed, space=loaded.space)
-    failures = [{"start": list(f.start), "reason": f.reason, "history": f.history,
-                 "rest_positions": [list(p) for p in f.positions]} for f in report.failures]
+        report = simulation_report(simulate_strategy(loaded.task, executable, Executor, args.runs, seed=args.seed,
+                                                     space=loaded.space))
+    _print_simulation(args, report)
+    return EXIT_OK if report.runs and report.successes == report.runs else EXIT_NOT_CERTIFIED
+
+
+def _print_simulation(args, report: model.SimulationReport) -> None:
+    """The closed-loop report as text or (``--json``) one JSON object."""
+    origin = model.Vec2()
+    failures = [{"start": list((f.start or origin).xy), "reason": f.reason, "history": f.history,
+                 "rest_positions": [list(p.xy) for p in f.path]} for f in report.failures]
     if args.json:
         print(json.dumps({"task": str(args.task), "strategy": str(args.strategy), "runs": report.runs,
                           "successes": report.successes, "success_rate": report.success_rate,
                           "mean_motions": report.mean_motions, "mean_time": report.mean_time,
-                          "wall_seconds": report.wall_time, "failures": failures}, indent=2))
+                          "wall_seconds": report.wall_seconds, "failures": failures}, indent=2))
     else:
         print(f"closed-loop simulation of {args.strategy} on {args.task}: {report.runs} runs (seed {args.seed})")
         print(f"  success rate  {report.success_rate:.4f} ({report.successes}/{report.runs})")
         print(f"  mean motions  {report.mean_motions:.2f}   mean time {report.mean_time:.2f} s (simulated, "
-              f"successful runs)   wall {report.wall_time:.1f} s")
+              f"successful runs)   wall {report.wall_seconds:.1f} s")
         if failures:
             print(f"  failures ({len(failures)}):")
             for f in report.failures[:20]:
-                rest = " → ".join(f"({x:.3g}, {y:.3g})" for x, y in f.positions[1:6])
-                print(f"    start ({f.start[0]:.4g}, {f.start[1]:.4g}): {f.reason}"
+                start = f.start or origin
+                rest = " → ".join(f"({p.x:.3g}, {p.y:.3g})" for p in f.path[1:6])
+                print(f"    start ({start.x:.4g}, {start.y:.4g}): {f.reason}"
                       + (f"; error histories {f.history}" if f.history else "")
                       + (f"; came to rest at {rest}" if rest else ""))
             if len(failures) > 20:
                 print(f"    ... and {len(failures) - 20} more")
         else:
             print("  failures      none")
-    return EXIT_OK if report.runs and report.successes == report.runs else EXIT_NOT_CERTIFIED
 
 
 # ---------------------------------------------------------------------------

@@ -33,7 +33,8 @@ from shapely.geometry import LineString, MultiLineString, MultiPolygon, Polygon,
 from shapely.geometry.polygon import orient
 from shapely.ops import unary_union
 
-from finemotion.cli.strategies import area_union
+from finemotion.cli.strategies import area_union, level_number
+from finemotion.model import PolicyRegion, Region, Strategy, Vec2
 from finemotion.core.geometry import FreeSpace
 from finemotion.core.task import Task
 
@@ -573,25 +574,31 @@ POLICY_COLORS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860
                  "#da8bc3", "#8c8c8c", "#ccb974", "#64b5cd")
 
 
-def _strategy_level_number(strategy: dict, index: int) -> int:
-    levels = strategy.get("levels", [])
-    return int(levels[index].get("level", len(levels) - index))
+_ORIGIN = Vec2()
+_NO_REGION = Region()
 
 
-def _region_geoms(region: dict):
-    """(areas, segments, corners) of a Region dict as shapely geometry and point lists."""
-    segs = [((float(s.get("a", {}).get("x", 0.0)), float(s.get("a", {}).get("y", 0.0))),
-             (float(s.get("b", {}).get("x", 0.0)), float(s.get("b", {}).get("y", 0.0))))
-            for s in region.get("intervals", [])]
-    corners = [(float(c.get("x", 0.0)), float(c.get("y", 0.0))) for c in region.get("corners", [])]
-    return area_union(region.get("areas", [])), segs, corners
+def _region_geoms(region: Optional[Region]):
+    """(areas, segments, corners) of a region as shapely geometry and point lists
+    (an interval without an end point reads it as the origin, as the message does)."""
+    region = region or _NO_REGION
+    segs = [((s.a or _ORIGIN).xy, (s.b or _ORIGIN).xy) for s in region.intervals]
+    corners = [c.xy for c in region.corners]
+    return area_union(region.areas), segs, corners
 
 
-def render_region(ax, region: dict, *, color: str, linewidth: float = 4.5, marker: str = "o",
+def _next_subgoal(strategy: Strategy, index: int) -> Optional[Region]:
+    """R^(l-1) of level ``index``: the next level's subgoal, the goal for the last level."""
+    levels = strategy.levels
+    return levels[index + 1].subgoal if index + 1 < len(levels) else strategy.goal
+
+
+def render_region(ax, region, *, color: str, linewidth: float = 4.5, marker: str = "o",
                   markersize: float = 7.0, fill_alpha: float = 0.0, zorder: float = 9) -> None:
-    """Draw a Region dict: intervals as thick lines, corners as dots, areas
-    outlined dashed (and filled with ``fill_alpha`` > 0)."""
-    areas, segs, corners = _region_geoms(region)
+    """Draw a :class:`~finemotion.model.Region` (or its dict, or None for an
+    empty one): intervals as thick lines, corners as dots, areas outlined
+    dashed (and filled with ``fill_alpha`` > 0)."""
+    areas, segs, corners = _region_geoms(None if region is None else Region.coerce(region))
     if not areas.is_empty:
         if fill_alpha > 0:
             _add_region(ax, areas, facecolor=color, edgecolor="none", alpha=fill_alpha, zorder=zorder - 6)
@@ -608,8 +615,8 @@ def render_region(ax, region: dict, *, color: str, linewidth: float = 4.5, marke
                 markeredgewidth=0.8, linestyle="none", zorder=zorder + 0.5)
 
 
-def _direction_colors(policy: Sequence[dict]) -> dict:
-    thetas = sorted({round(float(p.get("direction", 0.0)), 9) for p in policy if not p.get("done")})
+def _direction_colors(policy: Sequence[PolicyRegion]) -> dict:
+    thetas = sorted({round(p.direction, 9) for p in policy if not p.done})
     return {t: POLICY_COLORS[i % len(POLICY_COLORS)] for i, t in enumerate(thetas)}
 
 
@@ -627,25 +634,27 @@ def _arrow_anchor(geom, space: FreeSpace, view=None):
     return None
 
 
-def render_policy(ax, space: FreeSpace, policy: Sequence[dict], *, eps_v: float = 0.0,
+def render_policy(ax, space: FreeSpace, policy: Sequence, *, eps_v: float = 0.0,
                   view=None) -> list:
-    """Fill the policy regions of one level coloured by command, with an arrow of
-    the commanded direction in each; returns legend handles (one per command).
+    """Fill the policy regions of one level (:class:`~finemotion.model.PolicyRegion`
+    objects or their dicts) coloured by command, with an arrow of the
+    commanded direction in each; returns legend handles (one per command).
 
     ``view`` (xmin, ymin, xmax, ymax), the part of the plane shown, sizes the
     arrows and keeps them inside it (default: the workspace).
     """
+    policy = [PolicyRegion.coerce(p) for p in policy]
     colors = _direction_colors(policy)
     view = tuple(view) if view is not None else tuple(space.workspace)
     diag = math.hypot(view[2] - view[0], view[3] - view[1])
     length = 0.08 * diag
     handles, seen = [], set()
     for ri, pol in enumerate(policy):
-        geom = area_union(pol.get("observation", []))
+        geom = area_union(pol.observation)
         if geom.is_empty:
             continue
-        done = bool(pol.get("done"))
-        theta = float(pol.get("direction", 0.0))
+        done = pol.done
+        theta = pol.direction
         color = DONE_COLOR if done else colors[round(theta, 9)]
         _add_region(ax, geom, facecolor=color, edgecolor=color, alpha=0.30, linewidth=1.0, zorder=2)
         path = _polygon_path(geom)
@@ -671,26 +680,25 @@ def render_policy(ax, space: FreeSpace, policy: Sequence[dict], *, eps_v: float 
         if key not in seen:
             seen.add(key)
             label = "observation ⇒ done (goal recognized)" if done else (
-                f"observation ⇒ θ = {math.degrees(theta):.1f}° (margin {math.degrees(float(pol.get('margin', 0.0))):.1f}°)")
+                f"observation ⇒ θ = {math.degrees(theta):.1f}° (margin {math.degrees(pol.margin):.1f}°)")
             handles.append(Patch(facecolor=color, edgecolor=color, alpha=0.45, label=label))
     return handles
 
 
-def strategy_view(task: Task, space: FreeSpace, strategy: dict, index: int, runs: Sequence = ()):
+def strategy_view(task: Task, space: FreeSpace, strategy, index: int, runs: Sequence = ()):
     """The part of the plane a level's picture shows: its policy regions,
     subgoals, start, goal and drawn motions with a margin, within the
     workspace (a little beyond it, so that its outline shows)."""
-    levels = strategy.get("levels", [])
-    lv = levels[index]
-    nxt = levels[index + 1].get("subgoal", {}) if index + 1 < len(levels) else strategy.get("goal", {})
+    strategy = Strategy.coerce(strategy)
+    lv = strategy.levels[index]
     parts = [Polygon(task.start).intersection(space.region), Polygon(task.goal).intersection(space.region)]
-    parts += [area_union(p.get("observation", [])) for p in lv.get("policy", [])]
-    for region in (lv.get("subgoal", {}), nxt):
+    parts += [area_union(p.observation) for p in lv.policy]
+    for region in (lv.subgoal, _next_subgoal(strategy, index)):
         areas, segs, corners = _region_geoms(region)
         parts.append(areas)
         parts += [LineString(sg) for sg in segs if sg[0] != sg[1]]
         parts += [box(x, y, x, y) for x, y in corners]
-    level = _strategy_level_number(strategy, index)
+    level = level_number(strategy, index)
     for run in runs:
         for m in run.motions:
             if m.level == level and len(m.path) >= 2:
@@ -707,9 +715,9 @@ def strategy_view(task: Task, space: FreeSpace, strategy: dict, index: int, runs
     return (x0, y0, x1, y1)
 
 
-def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, index: int,
+def render_strategy_level(ax, task: Task, space: FreeSpace, strategy, index: int,
                           runs: Sequence = ()) -> Tuple[list, Tuple[int, int]]:
-    """Draw level ``strategy["levels"][index]``: C-space, its policy regions
+    """Draw level ``strategy.levels[index]``: C-space, its policy regions
     coloured by command (arrow and cone in each), the subgoal R^l, the next
     subgoal R^(l-1) (the goal for level 1) and the motions of ``runs``
     (:func:`finemotion.cli.strategies.closed_loop_runs`) that executed this level.
@@ -717,15 +725,15 @@ def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, inde
     Returns the legend handles and the numbers of drawn motions of
     successful and failed runs.
     """
-    levels = strategy.get("levels", [])
-    lv = levels[index]
-    level = _strategy_level_number(strategy, index)
+    strategy = Strategy.coerce(strategy)
+    lv = strategy.levels[index]
+    level = level_number(strategy, index)
     view = strategy_view(task, space, strategy, index, runs)
     render_task(ax, task, space)
-    handles = render_policy(ax, space, lv.get("policy", []), eps_v=task.eps_v, view=view)
-    render_region(ax, lv.get("subgoal", {}), color=SUBGOAL_COLOR, linewidth=5.0, markersize=8)
-    nxt = levels[index + 1].get("subgoal", {}) if index + 1 < len(levels) else strategy.get("goal", {})
-    render_region(ax, nxt, color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=6, zorder=9.2)
+    handles = render_policy(ax, space, lv.policy, eps_v=task.eps_v, view=view)
+    render_region(ax, lv.subgoal, color=SUBGOAL_COLOR, linewidth=5.0, markersize=8)
+    render_region(ax, _next_subgoal(strategy, index), color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=6,
+                  zorder=9.2)
     ok = bad = earlier = 0
     for run in runs:
         for m in run.motions:
@@ -748,7 +756,7 @@ def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, inde
     ax.set_xlim(view[0], view[2])
     ax.set_ylim(view[1], view[3])
     ax.set_aspect("equal", adjustable="box")
-    what = "areas" if lv.get("subgoal", {}).get("areas") else "places"
+    what = "areas" if lv.subgoal is not None and lv.subgoal.areas else "places"
     legend = [
         Patch(facecolor=OBSTACLE_COLOR, edgecolor="none", label="C-obstacle"),
         Patch(facecolor=(0.12, 0.37, 0.75, 0.10), edgecolor=START_COLOR, hatch="///", label="start region"),
@@ -770,15 +778,16 @@ def render_strategy_level(ax, task: Task, space: FreeSpace, strategy: dict, inde
     return legend, (ok, bad)
 
 
-def save_strategy_level_png(path: PathLike, task: Task, space: FreeSpace, strategy: dict, index: int,
+def save_strategy_level_png(path: PathLike, task: Task, space: FreeSpace, strategy, index: int,
                             runs: Sequence = (), title: Optional[str] = None) -> Path:
     """Write the picture of one strategy level (PNG, or SVG for ``.svg``)."""
-    levels = strategy.get("levels", [])
-    level = _strategy_level_number(strategy, index)
+    strategy = Strategy.coerce(strategy)
+    levels = strategy.levels
+    level = level_number(strategy, index)
     fig, (ax,) = _new_figure(task, space, view=strategy_view(task, space, strategy, index, runs))
     legend, _ = render_strategy_level(ax, task, space, strategy, index, runs)
     n = len(levels)
-    policy = levels[index].get("policy", [])
+    policy = levels[index].policy
     target = "the goal" if level == 1 else f"$R^{{{level - 1}}}$"
     default = (f"{task.name or 'task'}: level {level} of {n} (motion {n - level + 1}) — from $R^{{{level}}}$ "
                f"to {target}\n"
@@ -789,14 +798,15 @@ def save_strategy_level_png(path: PathLike, task: Task, space: FreeSpace, strate
     return _save(fig, path)
 
 
-def strategy_png_paths(out: PathLike, strategy: dict, *, prefix: Optional[str] = None) -> List[Path]:
+def strategy_png_paths(out: PathLike, strategy, *, prefix: Optional[str] = None) -> List[Path]:
     """The file names :func:`save_strategy_pngs` writes, highest level first.
 
     With ``prefix`` (``out`` a directory): ``out/PREFIX-level-L.png``.  Without
     (``out`` a file): ``out`` itself for a one-level strategy, else
     ``STEM-level-L.SUFFIX`` next to it.
     """
-    levels = [_strategy_level_number(strategy, i) for i in range(len(strategy.get("levels", [])))]
+    strategy = Strategy.coerce(strategy)
+    levels = [level_number(strategy, i) for i in range(len(strategy.levels))]
     out = Path(out)
     if prefix is not None:
         return [out / f"{prefix}-level-{lv}.png" for lv in levels]
@@ -805,13 +815,15 @@ def strategy_png_paths(out: PathLike, strategy: dict, *, prefix: Optional[str] =
     return [out.with_name(f"{out.stem}-level-{lv}{out.suffix}") for lv in levels]
 
 
-def save_strategy_pngs(out: PathLike, task: Task, space: FreeSpace, strategy: dict, runs=(), *,
+def save_strategy_pngs(out: PathLike, task: Task, space: FreeSpace, strategy, runs=(), *,
                        prefix: Optional[str] = None) -> List[Path]:
-    """One picture per level of ``strategy`` (names: :func:`strategy_png_paths`).
+    """One picture per level of ``strategy`` (a :class:`~finemotion.model.Strategy`
+    or its dict; names: :func:`strategy_png_paths`).
 
     ``runs`` is one sequence of runs drawn in every picture, or a dict from
     level index (0 = highest level) to the runs for that picture.
     """
+    strategy = Strategy.coerce(strategy)
     paths = strategy_png_paths(out, strategy, prefix=prefix)
     return [save_strategy_level_png(p, task, space, strategy, i,
                                      runs.get(i, ()) if isinstance(runs, dict) else runs)

@@ -1,13 +1,16 @@
 """Strategy files for the command line: reading, writing, words and tables.
 
 A strategy file is the canonical proto3 JSON form of ``finemotion.v1.Strategy``
-(top level ``levels``, highest level first).  This module
+(top level ``levels``, highest level first), read as the typed model
+:class:`finemotion.model.Strategy`.  This module
 
 * reads one and checks its shape (:func:`read_strategy`): JSON, the message's
-  fields and types, and what the executor and checker need to read it (levels
-  with policies, finite directions, polygons of at least three finite points,
-  consistent-cell indices inside their level);
-* writes one in canonical form (:func:`write_strategy`);
+  fields and types (:meth:`finemotion.model.Strategy.from_dict`), and what the
+  executor and checker need to read it (levels with policies, finite
+  directions, polygons of at least three finite points, consistent-cell
+  indices inside their level);
+* writes one in canonical form (:func:`write_strategy`: zero-valued fields
+  left out, as protobuf writes them);
 * describes a strategy in words (:func:`describe`, :func:`strategy_lines`) and
   a certificate as a table (:func:`certificate_lines`);
 * adds what a hand-written strategy lacks — consistent cells and witnesses —
@@ -15,27 +18,30 @@ A strategy file is the canonical proto3 JSON form of ``finemotion.v1.Strategy``
 * runs a few closed-loop executions with full paths for pictures
   (:func:`closed_loop_runs`; :mod:`finemotion.core.closedloop` gives the statistics).
 
-Nothing here decides whether a strategy is correct: that is the certificate
-checker's job (:func:`finemotion.core.certify.check`).
+Every function takes a strategy (or certificate) as the model object or its
+JSON dict, so that it reads what the core returns in either form; the core
+itself is handed dicts (:func:`core_form`).  Nothing here decides whether a
+strategy is correct: that is the certificate checker's job
+(:func:`finemotion.core.certify.check`).
 """
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import os
-from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence, Tuple, Union
+from dataclasses import dataclass, field, replace
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import shapely
-from google.protobuf import json_format
 from shapely.geometry import LineString, Point as ShPoint, Polygon
 from shapely.ops import unary_union
 
-from finemotion.model import Strategy
-from finemotion.v1 import strategy_pb2
+from finemotion import model
+from finemotion.model import (Area, Certificate, Counterexample, ModelAssumptions, ModelError, ObligationKind,
+                              PolicyRegion, PredicateKind, Region, SimulatedFailure, SimulationReport, Strategy,
+                              TerminationPredicate, Vec2, Verdict)
 from finemotion.core.closedloop import sample_starts
 from finemotion.core.replay import make_replay as build_replay
 from finemotion.core.simulate import DamperWorld, simulate_motion, standard_histories
@@ -47,48 +53,60 @@ PathLike = Union[str, os.PathLike]
 
 #: How an obligation kind, verdict and method are printed.
 KIND_NAMES = {
-    "OBLIGATION_KIND_COVERAGE": "coverage",
-    "OBLIGATION_KIND_POLICY_TOTALITY": "totality",
-    "OBLIGATION_KIND_PRE_IMAGE": "pre-image",
-    "OBLIGATION_KIND_TERMINATION": "termination",
-    "OBLIGATION_KIND_RECOGNITION": "recognition",
+    ObligationKind.COVERAGE: "coverage",
+    ObligationKind.POLICY_TOTALITY: "totality",
+    ObligationKind.PRE_IMAGE: "pre-image",
+    ObligationKind.TERMINATION: "termination",
+    ObligationKind.RECOGNITION: "recognition",
 }
 # The table keeps a verdict's short word; the certificate's JSON spells the
-# enum value (VERDICT_PROVED).
-VERDICT_NAMES = {"VERDICT_PROVED": "PROVED", "VERDICT_REFUTED": "REFUTED", "VERDICT_UNKNOWN": "UNKNOWN"}
-PROVED = VERDICT_NAMES["VERDICT_PROVED"]
-METHOD_NAMES = {"METHOD_EXACT_RATIONAL": "exact rational", "METHOD_Z3_LRA": "z3 (LRA)",
-                "METHOD_SIMULATION": "simulation"}
+# enum value (VERDICT_PROVED).  An unspecified verdict is spelled out: it is
+# never a word a reader could take for a decision.
+VERDICT_NAMES = {Verdict.PROVED: "PROVED", Verdict.REFUTED: "REFUTED", Verdict.UNKNOWN: "UNKNOWN"}
+PROVED = VERDICT_NAMES[Verdict.PROVED]
+METHOD_NAMES = {model.Method.EXACT_RATIONAL: "exact rational", model.Method.Z3_LRA: "z3 (LRA)",
+                model.Method.SIMULATION: "simulation"}
+
+_ORIGIN = Vec2()
+_NO_REGION = Region()
+_NO_PREDICATE = TerminationPredicate()
+_NO_ASSUMPTIONS = ModelAssumptions()
 
 
 class StrategyFileError(ValueError):
     """A strategy file that cannot be used; the message names the problem."""
 
 
+def core_form(strategy: Any) -> dict:
+    """What the core and the executor read today: the strategy's proto3 JSON dict.
+
+    A model object is written out; a dict (what the core itself returned) is
+    handed back as it is.
+    """
+    return strategy.to_dict() if isinstance(strategy, model.Message) else strategy
+
+
 # ---------------------------------------------------------------------------
 # Reading and writing
 # ---------------------------------------------------------------------------
 
-def canonical(strategy: dict) -> dict:
-    """The canonical proto3 JSON form of a strategy dict (round trip through the message).
+def canonical(strategy: Any) -> dict:
+    """The canonical proto3 JSON form of a strategy (a model object or a dict).
 
     Raises ``StrategyFileError`` when the dict is not a ``Strategy``.
     """
-    msg = strategy_pb2.Strategy()
     try:
-        json_format.ParseDict(strategy, msg)
-    except json_format.ParseError as e:
-        raise StrategyFileError("not a finemotion.v1.Strategy: " + " ".join(str(e).split())) from None
-    return json_format.MessageToDict(msg)
+        return Strategy.coerce(strategy).to_dict()
+    except ModelError as e:
+        raise StrategyFileError(f"not a finemotion.v1.Strategy: {e}") from None
 
 
-def shape_problems(strategy: dict) -> List[str]:
+def shape_problems(strategy: Strategy) -> List[str]:
     """What keeps the executor or the checker from reading ``strategy`` ("field: reason")."""
-    msg = json_format.ParseDict(strategy, strategy_pb2.Strategy())
-    out = [f"{v.field}: {v.description}" for v in validate_strategy(Strategy.from_dict(strategy))]
-    for li, level in enumerate(msg.levels):
+    out = [f"{v.field}: {v.description}" for v in validate_strategy(strategy)]
+    for li, level in enumerate(strategy.levels):
         # Without a cells list each piece of the subgoal is one cell (as the checker reads it).
-        sg = level.subgoal
+        sg = level.subgoal or _NO_REGION
         n = len(level.cells) or len(sg.intervals) + len(sg.corners) + len(sg.areas)
         what = "cells" if level.cells else "subgoal pieces"
         for ri, region in enumerate(level.policy):
@@ -117,14 +135,15 @@ def _non_canonical_name(node, path: str) -> str:
     return ""
 
 
-def read_strategy(path: PathLike) -> dict:
-    """Read and shape-check a strategy file; returns its canonical JSON dict.
+def read_strategy(path: PathLike) -> Strategy:
+    """Read and shape-check a strategy file.
 
     Raises
     ------
     StrategyFileError
-        The file cannot be read, is not JSON, is not a ``Strategy`` message,
-        or lacks what the executor and the checker need.
+        The file cannot be read, is not JSON, is not a ``Strategy`` message
+        (the message names the field, as :class:`finemotion.model.ModelError`
+        does), or lacks what the executor and the checker need.
     """
     try:
         with open(path, encoding="utf-8") as f:
@@ -139,14 +158,14 @@ def read_strategy(path: PathLike) -> dict:
         raise StrategyFileError(f"strategy {path}: a strategy must be a JSON object, got {type(data).__name__}")
     alias = _non_canonical_name(data, "")
     if alias:
-        # protobuf's parser would accept it and rename it, so the checker would
-        # read a strategy the robot's executor (which reads the file) does not.
+        # The model would accept it as the proto name, so the checker would
+        # read a strategy that a robot-side reader of lowerCamel JSON does not.
         raise StrategyFileError(f"strategy {path}: {alias}: field names must be proto3 JSON's lowerCamelCase "
                                 "(the executor reads only those)")
     try:
-        strategy = canonical(data)
-    except StrategyFileError as e:
-        raise StrategyFileError(f"strategy {path}: {e}") from None
+        strategy = Strategy.from_dict(data)
+    except ModelError as e:
+        raise StrategyFileError(f"strategy {path}: not a finemotion.v1.Strategy: {e.field}: {e.reason}") from None
     problems = shape_problems(strategy)
     if problems:
         more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
@@ -154,7 +173,7 @@ def read_strategy(path: PathLike) -> dict:
     return strategy
 
 
-def write_strategy(path: PathLike, strategy: dict) -> str:
+def write_strategy(path: PathLike, strategy: Any) -> str:
     """Write ``strategy`` in canonical form (one JSON object, newline-terminated)."""
     text = json.dumps(canonical(strategy), indent=1) + "\n"
     with open(path, "w", encoding="utf-8") as f:
@@ -162,19 +181,17 @@ def write_strategy(path: PathLike, strategy: dict) -> str:
     return str(path)
 
 
-def _cell_geom(region: dict):
-    """One cell (a Region dict) as shapely geometry."""
-    parts = [LineString([(float(i["a"].get("x", 0.0)), float(i["a"].get("y", 0.0))),
-                         (float(i["b"].get("x", 0.0)), float(i["b"].get("y", 0.0)))])
-             for i in region.get("intervals", []) if "a" in i and "b" in i]
-    parts += [ShPoint(float(c.get("x", 0.0)), float(c.get("y", 0.0))) for c in region.get("corners", [])]
-    areas = area_union(region.get("areas", []))
+def _cell_geom(region: Region):
+    """One cell as shapely geometry."""
+    parts = [LineString([i.a.xy, i.b.xy]) for i in region.intervals if i.a is not None and i.b is not None]
+    parts += [ShPoint(c.x, c.y) for c in region.corners]
+    areas = area_union(region.areas)
     if not areas.is_empty:
         parts.append(areas)
     return unary_union(parts) if parts else None
 
 
-def _observable_cells(cells: Sequence[dict], observation: Sequence[dict], eps_c: float) -> List[int]:
+def _observable_cells(cells: Sequence[Region], observation: Sequence[Area], eps_c: float) -> List[int]:
     """Indices of the cells that an observation in ``observation`` can come from
     (the cell dilated by a disk of radius ε_c / cos(π/8), which contains every
     regular polygon of 8 or more sides circumscribing the ε_c-disk, meets the
@@ -200,9 +217,21 @@ class Completion:
     consistent_cells: int = 0
 
 
-def add_missing_evidence(task, strategy: dict, space) -> Tuple[dict, Completion]:
-    """A copy of ``strategy`` with the evidence a hand-written strategy lacks,
-    from untrusted builders (the checker proves or refutes all of it):
+def _has_witness(pol: PolicyRegion) -> bool:
+    return pol.witness is not None and bool(pol.witness.pieces)
+
+
+def _with_policy(strategy: Strategy, li: int, ri: int, pol: PolicyRegion) -> Strategy:
+    levels = list(strategy.levels)
+    policy = list(levels[li].policy)
+    policy[ri] = pol
+    levels[li] = replace(levels[li], policy=tuple(policy))
+    return replace(strategy, levels=tuple(levels))
+
+
+def add_missing_evidence(task, strategy: Any, space) -> Tuple[Strategy, Completion]:
+    """``strategy`` with the evidence a hand-written strategy lacks, from
+    untrusted builders (the checker proves or refutes all of it):
 
     * a commanded policy region without ``consistentCells`` gets the cells of
       its level an observation in the region can come from (the checker's
@@ -212,66 +241,65 @@ def add_missing_evidence(task, strategy: dict, space) -> Tuple[dict, Completion]
 
     What the strategy carries is kept (it is checked as written).
     """
-    out = copy.deepcopy(strategy)
+    out = Strategy.coerce(strategy)
     done = Completion()
-    levels = out.get("levels", [])
-    for lv in levels:
-        cells = lv.get("cells") or subgoal_cells(lv.get("subgoal", {}))
-        for pol in lv.get("policy", []):
-            if not pol.get("consistentCells"):
-                found = _observable_cells(cells, pol.get("observation", []), task.eps_c)
+    for li, lv in enumerate(out.levels):
+        cells = lv.cells or subgoal_cells(lv.subgoal)
+        for ri, pol in enumerate(lv.policy):
+            if not pol.consistent_cells:
+                found = _observable_cells(cells, pol.observation, task.eps_c)
                 if found:
-                    pol["consistentCells"] = found
+                    out = _with_policy(out, li, ri, replace(pol, consistent_cells=tuple(found)))
                     done.consistent_cells += 1
-    missing = [(li, ri) for li, lv in enumerate(levels) for ri, pol in enumerate(lv.get("policy", []))
-               if not pol.get("done") and not pol.get("witness", {}).get("pieces")]
+    missing = [(li, ri) for li, lv in enumerate(out.levels) for ri, pol in enumerate(lv.policy)
+               if not pol.done and not _has_witness(pol)]
     if not missing:
         return out, done
-    built = copy.deepcopy(out)
-    for lv in built.get("levels", []):
-        if not lv.get("cells"):  # as the checker reads it: one cell per piece of the subgoal
-            lv["cells"] = subgoal_cells(lv.get("subgoal", {}))
-    attach_witnesses(task, built, space)
+    # As the checker reads it: one cell per piece of the subgoal where a level lists none.
+    built = core_form(replace(out, levels=tuple(lv if lv.cells else replace(lv, cells=tuple(subgoal_cells(lv.subgoal)))
+                                                for lv in out.levels)))
+    attach_witnesses(task, built, space)  # adds them to the dict
+    witnessed = Strategy.coerce(built)
     for li, ri in missing:
-        w = built["levels"][li]["policy"][ri].get("witness")
-        if w and w.get("pieces"):
-            out["levels"][li]["policy"][ri]["witness"] = w
+        w = witnessed.levels[li].policy[ri].witness
+        if w is not None and w.pieces:
+            out = _with_policy(out, li, ri, replace(out.levels[li].policy[ri], witness=w))
             done.witnesses += 1
         else:
             done.witnesses_failed += 1
     return out, done
 
 
-def subgoal_cells(region: dict) -> List[dict]:
+def subgoal_cells(region: Optional[Region]) -> List[Region]:
     """One Region per piece of ``region`` (intervals, then corners, then areas)."""
-    return ([{"intervals": [i]} for i in region.get("intervals", [])]
-            + [{"corners": [c]} for c in region.get("corners", [])]
-            + [{"areas": [a]} for a in region.get("areas", [])])
+    region = region or _NO_REGION
+    return ([Region(intervals=(i,)) for i in region.intervals]
+            + [Region(corners=(c,)) for c in region.corners]
+            + [Region(areas=(a,)) for a in region.areas])
 
 
-def make_replay(task, strategy: dict, space=None):
+def make_replay(task, strategy: Any, space=None):
     """The replay that turns the checker's failed checks into counterexamples
     (:func:`finemotion.core.replay.make_replay`, running the robot-side executor)."""
-    return build_replay(task, strategy, space=space, executor_factory=Executor)
+    return build_replay(task, core_form(strategy), space=space, executor_factory=Executor)
 
 
 # ---------------------------------------------------------------------------
 # Words
 # ---------------------------------------------------------------------------
 
-def _polys(areas: Sequence[dict]):
+def _polys(areas: Sequence[Area]):
     out = []
     for a in areas:
-        ext = [(float(p.get("x", 0.0)), float(p.get("y", 0.0))) for p in a.get("exterior", {}).get("points", [])]
-        holes = [[(float(p.get("x", 0.0)), float(p.get("y", 0.0))) for p in h.get("points", [])]
-                 for h in a.get("holes", [])]
+        ext = list(a.exterior.coords) if a.exterior is not None else []
+        holes = [list(h.coords) for h in a.holes]
         if len(ext) >= 3:
             out.append(Polygon(ext, [h for h in holes if len(h) >= 3]))
     return out
 
 
-def area_union(areas: Sequence[dict]):
-    """The union of a list of Area dicts as a shapely geometry (possibly empty)."""
+def area_union(areas: Sequence[Area]):
+    """The union of a list of areas as a shapely geometry (possibly empty)."""
     polys = [p if p.is_valid else p.buffer(0) for p in _polys(areas)]
     return shapely.union_all(polys) if polys else Polygon()
 
@@ -282,77 +310,74 @@ def _bbox(geom) -> Optional[List[float]]:
     return [float(v) for v in geom.bounds]
 
 
-def region_summary(region: dict) -> dict:
-    """Sizes of a Region dict: interval count and length, corners, areas and area."""
-    intervals = region.get("intervals", [])
-    length = sum(math.hypot(float(s.get("b", {}).get("x", 0.0)) - float(s.get("a", {}).get("x", 0.0)),
-                            float(s.get("b", {}).get("y", 0.0)) - float(s.get("a", {}).get("y", 0.0)))
-                 for s in intervals)
-    areas = region.get("areas", [])
-    union = area_union(areas)
-    pts = [(float(p.get(k, {}).get("x", 0.0)), float(p.get(k, {}).get("y", 0.0)))
-           for p in intervals for k in ("a", "b")]
-    pts += [(float(c.get("x", 0.0)), float(c.get("y", 0.0))) for c in region.get("corners", [])]
+def region_summary(region: Optional[Region]) -> dict:
+    """Sizes of a region: interval count and length, corners, areas and area."""
+    region = region or _NO_REGION
+    intervals = region.intervals
+    # An interval without an end point reads it as the origin, as the message does.
+    ends = [((s.a or _ORIGIN).xy, (s.b or _ORIGIN).xy) for s in intervals]
+    length = sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in ends)
+    union = area_union(region.areas)
+    pts = [p for pair in ends for p in pair] + [c.xy for c in region.corners]
     bounds = _bbox(union)
     if pts:
         xs, ys = [p[0] for p in pts], [p[1] for p in pts]
         b = [min(xs), min(ys), max(xs), max(ys)]
         bounds = b if bounds is None else [min(b[0], bounds[0]), min(b[1], bounds[1]),
                                            max(b[2], bounds[2]), max(b[3], bounds[3])]
-    return {"intervals": len(intervals), "interval_length": length, "corners": len(region.get("corners", [])),
-            "areas": len(areas), "area": float(union.area), "bbox": bounds}
+    return {"intervals": len(intervals), "interval_length": length, "corners": len(region.corners),
+            "areas": len(region.areas), "area": float(union.area), "bbox": bounds}
 
 
-def predicate_text(pred: dict) -> str:
+def predicate_text(pred: Optional[TerminationPredicate]) -> str:
     """A termination predicate in words."""
-    kind = pred.get("kind", "PREDICATE_KIND_UNSPECIFIED")
-    if kind == "PREDICATE_KIND_STICK":
-        return (f"stop when the speed stays below {float(pred.get('speedThreshold', 0.0)):g} × nominal "
-                f"for {float(pred.get('settleTime', 0.0)):g} s")
-    if kind == "PREDICATE_KIND_POSITION":
+    pred = pred or _NO_PREDICATE
+    if pred.kind is PredicateKind.STICK:
+        return (f"stop when the speed stays below {pred.speed_threshold:g} × nominal "
+                f"for {pred.settle_time:g} s")
+    if pred.kind is PredicateKind.POSITION:
         return "stop when the observation ball lies in the goal"
-    if kind == "PREDICATE_KIND_VELOCITY_SIGNATURE":
+    if pred.kind is PredicateKind.VELOCITY_SIGNATURE:
         return "stop on the goal surface's velocity signature"
-    if kind == "PREDICATE_KIND_TIME":
-        return f"stop after {float(pred.get('maxDuration', 0.0)):g} s"
+    if pred.kind is PredicateKind.TIME:
+        return f"stop after {pred.max_duration:g} s"
     return "no termination predicate"
 
 
-def describe(strategy: dict) -> dict:
-    """A strategy summarized level by level (what the text and ``--json`` print)."""
-    levels = strategy.get("levels", [])
-    out = []
-    for li, lv in enumerate(levels):
-        level = int(lv.get("level", len(levels) - li))
-        regions = []
-        for ri, pol in enumerate(lv.get("policy", [])):
-            obs = area_union(pol.get("observation", []))
-            entry = {"region": ri, "observation_bbox": _bbox(obs), "observation_area": float(obs.area),
-                     "observation_pieces": len(pol.get("observation", [])),
-                     "consistent_cells": len(pol.get("consistentCells", []))}
-            if pol.get("done"):
-                entry["done"] = True
-            else:
-                theta = float(pol.get("direction", 0.0))
-                safe = pol.get("safeInterval")
-                entry.update({
-                    "done": False,
-                    "direction_deg": math.degrees(theta),
-                    "direction_rad": theta,
-                    "safe_interval_deg": ([math.degrees(float(safe.get("lo", 0.0))),
-                                           math.degrees(float(safe.get("hi", 0.0)))] if safe else None),
-                    "margin_deg": math.degrees(float(pol.get("margin", 0.0))),
-                    "predicate": predicate_text(pol.get("predicate", {})),
-                    "witness_pieces": len(pol.get("witness", {}).get("pieces", [])),
-                })
-            regions.append(entry)
-        out.append({"level": level, "subgoal": region_summary(lv.get("subgoal", {})), "policy": regions})
-    a = strategy.get("assumptions", {})
-    return {"task": strategy.get("taskName", ""), "motions": len(levels), "levels": out,
-            "assumptions": {"eps_c": float(a.get("positionUncertainty", 0.0)),
-                            "eps_v": float(a.get("velocityAngle", 0.0)),
-                            "friction": float(a.get("friction", 0.0))}}
+def _region_entry(ri: int, pol: PolicyRegion) -> dict:
+    obs = area_union(pol.observation)
+    entry = {"region": ri, "observation_bbox": _bbox(obs), "observation_area": float(obs.area),
+             "observation_pieces": len(pol.observation), "consistent_cells": len(pol.consistent_cells)}
+    if pol.done:
+        entry["done"] = True
+        return entry
+    theta, safe = pol.direction, pol.safe_interval
+    entry.update({
+        "done": False,
+        "direction_deg": math.degrees(theta),
+        "direction_rad": theta,
+        "safe_interval_deg": [math.degrees(safe.lo), math.degrees(safe.hi)] if safe is not None else None,
+        "margin_deg": math.degrees(pol.margin),
+        "predicate": predicate_text(pol.predicate),
+        "witness_pieces": len(pol.witness.pieces) if pol.witness is not None else 0,
+    })
+    return entry
 
+
+def level_number(strategy: Strategy, index: int) -> int:
+    """The number of level ``index`` (0 = highest); proto3's absent 0 means its position from the end."""
+    return strategy.levels[index].level or len(strategy.levels) - index
+
+
+def describe(strategy: Any) -> dict:
+    """A strategy summarized level by level (what the text and ``--json`` print)."""
+    strategy = Strategy.coerce(strategy)
+    out = [{"level": level_number(strategy, li), "subgoal": region_summary(lv.subgoal),
+            "policy": [_region_entry(ri, pol) for ri, pol in enumerate(lv.policy)]}
+           for li, lv in enumerate(strategy.levels)]
+    a = strategy.assumptions or _NO_ASSUMPTIONS
+    return {"task": strategy.task_name, "motions": len(strategy.levels), "levels": out,
+            "assumptions": {"eps_c": a.position_uncertainty, "eps_v": a.velocity_angle, "friction": a.friction}}
 
 def _num(v: float) -> str:
     return f"{v:.3g}" if abs(v) < 1e-3 or abs(v) >= 1e4 else f"{v:.2f}".rstrip("0").rstrip(".")
@@ -409,57 +434,54 @@ def strategy_lines(strategy: dict) -> List[str]:
 # Certificates
 # ---------------------------------------------------------------------------
 
-def obligation_rows(certificate: dict) -> List[dict]:
-    """One plain row per obligation: kind, level, region, verdict, method, seconds, detail."""
-    rows = []
-    for o in certificate.get("obligations", []):
-        region = int(o.get("region", 0))
-        rows.append({
-            "kind": KIND_NAMES.get(o.get("kind", ""), o.get("kind", "?").removeprefix("OBLIGATION_KIND_").lower()),
-            "level": int(o.get("level", 0)),
-            "region": "-" if region < 0 else str(region),
-            "verdict": VERDICT_NAMES.get(o.get("verdict", ""), o.get("verdict", "VERDICT_UNSPECIFIED")),
-            "method": METHOD_NAMES.get(o.get("method", ""), o.get("method", "?")),
-            "seconds": float(o.get("seconds", 0.0)),
-            "detail": o.get("detail", ""),
-            "counterexample": o.get("counterexample"),
-        })
-    return rows
+def obligation_rows(certificate: Any) -> List[dict]:
+    """One plain row per obligation: kind, level, region, verdict, method, seconds, detail,
+    counterexample (its JSON dict, or None)."""
+    return [{
+        "kind": KIND_NAMES.get(o.kind, o.kind.name.lower()),
+        "level": o.level,
+        "region": "-" if o.region < 0 else str(o.region),
+        "verdict": VERDICT_NAMES.get(o.verdict, o.verdict.value),
+        "method": METHOD_NAMES.get(o.method, "?"),
+        "seconds": o.seconds,
+        "detail": o.detail,
+        "counterexample": o.counterexample.to_dict() if o.counterexample is not None else None,
+    } for o in Certificate.coerce(certificate).obligations]
 
 
-def _pt(p: Optional[dict]) -> str:
-    if not p:
+def _pt(p: Optional[Vec2]) -> str:
+    if p is None:
         return "?"
-    return f"({float(p.get('x', 0.0)):.4g}, {float(p.get('y', 0.0)):.4g})"
+    return f"({p.x:.4g}, {p.y:.4g})"
 
 
-def counterexample_lines(cex: dict, indent: str = "      ") -> List[str]:
+def counterexample_lines(cex: Counterexample, indent: str = "      ") -> List[str]:
     """A counterexample in words: start, error history, observations, failure."""
-    lines = [f"{indent}start {_pt(cex.get('start'))}"]
-    if cex.get("errorHistory"):
-        lines.append(f"{indent}error history (rad per motion) "
-                     + ", ".join(f"{float(e):+.4f}" for e in cex["errorHistory"]))
-    if cex.get("observations"):
-        obs = cex["observations"]
+    cex = Counterexample.coerce(cex)
+    lines = [f"{indent}start {_pt(cex.start)}"]
+    if cex.error_history:
+        lines.append(f"{indent}error history (rad per motion) " + ", ".join(f"{e:+.4f}" for e in cex.error_history))
+    if cex.observations:
+        obs = cex.observations
         shown = ", ".join(_pt(p) for p in obs[:6]) + (f", … ({len(obs)} in all)" if len(obs) > 6 else "")
         lines.append(f"{indent}observations {shown}")
-    if cex.get("failure"):
-        lines.append(f"{indent}failure: {cex['failure']}")
+    if cex.failure:
+        lines.append(f"{indent}failure: {cex.failure}")
     return lines
 
 
-def certificate_lines(certificate: dict) -> List[str]:
+def certificate_lines(certificate: Any) -> List[str]:
     """The certificate as a table, then what was not proved (with counterexamples)."""
+    certificate = Certificate.coerce(certificate)
     rows = obligation_rows(certificate)
     counts: Dict[str, int] = {}
     for r in rows:
         counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
-    tally = ", ".join(f"{counts[v]} {v}" for v in (*VERDICT_NAMES.values(), "VERDICT_UNSPECIFIED")
+    tally = ", ".join(f"{counts[v]} {v}" for v in (*VERDICT_NAMES.values(), Verdict.UNSPECIFIED.value)
                       if counts.get(v))
-    certified = bool(certificate.get("certified"))
-    head = "CERTIFIED: every obligation PROVED" if certified else "NOT CERTIFIED"
+    head = "CERTIFIED: every obligation PROVED" if certificate.certified else "NOT CERTIFIED"
     lines = [f"certificate: {head} ({len(rows)} obligations: {tally or 'none'}; "
-             f"checked in {float(certificate.get('seconds', 0.0)):.1f} s)"]
+             f"checked in {certificate.seconds:.1f} s)"]
     widths = (11, 5, 6, 7, 14, 8)
     lines.append(f"  {'obligation':<{widths[0]}} {'level':>{widths[1]}} {'region':>{widths[2]}} "
                  f"{'verdict':<{widths[3]}} {'method':<{widths[4]}} {'seconds':>{widths[5]}}  detail")
@@ -468,20 +490,35 @@ def certificate_lines(certificate: dict) -> List[str]:
         lines.append(f"  {r['kind']:<{widths[0]}} {r['level']:>{widths[1]}} {r['region']:>{widths[2]}} "
                      f"{r['verdict']:<{widths[3]}} {r['method']:<{widths[4]}} {r['seconds']:>{widths[5]}.2f}  "
                      f"{detail}")
-    failed = [r for r in rows if r["verdict"] != PROVED]
+    failed = [(r, o) for r, o in zip(rows, certificate.obligations) if r["verdict"] != PROVED]
     if failed:
         lines.append(f"not proved ({len(failed)}):")
-        for r in failed:
+        for r, o in failed:
             where = f"level {r['level']}" + ("" if r["region"] == "-" else f", region {r['region']}")
             lines.append(f"  {r['kind']} ({where}): {r['verdict']}: {r['detail']}")
-            if r["counterexample"]:
+            if o.counterexample is not None:
                 lines.append("    counterexample:")
-                lines.extend(counterexample_lines(r["counterexample"]))
+                lines.extend(counterexample_lines(o.counterexample))
     return lines
 
 
-def failed_obligations(certificate: Optional[dict]) -> List[dict]:
-    return [r for r in obligation_rows(certificate or {}) if r["verdict"] != PROVED]
+def failed_obligations(certificate: Any) -> List[dict]:
+    """The rows of :func:`obligation_rows` whose verdict is not PROVED (none without a certificate)."""
+    if certificate is None:
+        return []
+    return [r for r in obligation_rows(certificate) if r["verdict"] != PROVED]
+
+
+def simulation_report(report: Any) -> SimulationReport:
+    """The typed report of closed-loop runs (:func:`finemotion.core.closedloop.simulate_strategy`'s, or one already typed)."""
+    if isinstance(report, SimulationReport):
+        return report
+    return SimulationReport(
+        runs=report.runs, successes=report.successes, success_rate=report.success_rate,
+        mean_motions=report.mean_motions, mean_time=report.mean_time, wall_seconds=report.wall_time,
+        failures=tuple(SimulatedFailure(start=Vec2(*map(float, f.start)), reason=f.reason, history=f.history,
+                                        path=tuple(Vec2(*map(float, q)) for q in f.positions))
+                       for f in report.failures))
 
 
 # ---------------------------------------------------------------------------
@@ -508,15 +545,14 @@ class Run:
     motions: List[Motion] = field(default_factory=list)
 
 
-def _subgoal_points(region: dict, n: int, rng) -> List[Tuple[float, float]]:
-    """``n`` random points of a Region dict: its corners, points on its intervals, in its areas."""
-    union = area_union(region.get("areas", []))
+def _subgoal_points(region: Optional[Region], n: int, rng) -> List[Tuple[float, float]]:
+    """``n`` random points of a region: its corners, points on its intervals, in its areas."""
+    region = region or _NO_REGION
+    union = area_union(region.areas)
     if not union.is_empty:
         return sample_starts(union, n, rng)
-    segs = [((float(s["a"].get("x", 0.0)), float(s["a"].get("y", 0.0))),
-             (float(s["b"].get("x", 0.0)), float(s["b"].get("y", 0.0))))
-            for s in region.get("intervals", []) if "a" in s and "b" in s]
-    corners = [(float(c.get("x", 0.0)), float(c.get("y", 0.0))) for c in region.get("corners", [])]
+    segs = [(s.a.xy, s.b.xy) for s in region.intervals if s.a is not None and s.b is not None]
+    corners = [c.xy for c in region.corners]
     lengths = [math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in segs]
     total = sum(lengths)
     pts: List[Tuple[float, float]] = []
@@ -536,6 +572,16 @@ def _subgoal_points(region: dict, n: int, rng) -> List[Tuple[float, float]]:
     return pts
 
 
+def _active_predicate(ex: Executor) -> TerminationPredicate:
+    """The termination predicate of the motion ``ex`` is running."""
+    region = getattr(ex, "region", None)
+    if isinstance(region, PolicyRegion):
+        return region.predicate or _NO_PREDICATE
+    # An executor that keeps its state as the strategy's dicts.
+    state = getattr(ex, "_region", None) or {}
+    return TerminationPredicate.from_dict(state.get("predicate", {}))
+
+
 @dataclass
 class _ClosedLoop:
     """What the runs of :func:`closed_loop_runs` share: the task, the
@@ -544,15 +590,16 @@ class _ClosedLoop:
 
     task: object
     world: DamperWorld
-    strategy: dict
+    strategy: Strategy
     rng: np.random.Generator
     dt: float
 
     def __post_init__(self):
-        self.assumptions = self.strategy.get("assumptions", {})
-        self.speed = float(self.assumptions.get("nominalSpeed", 1.0)) or 1.0
-        self.max_motions = len(self.strategy.get("levels", [])) + 1
+        self.assumptions = self.strategy.assumptions or _NO_ASSUMPTIONS
+        self.speed = self.assumptions.nominal_speed or 1.0
+        self.max_motions = len(self.strategy.levels) + 1
         self.goal = Polygon(self.task.goal).buffer(1e-6)
+        self.executable = core_form(self.strategy)  # what the executor reads (it also takes the model)
 
     def noise(self) -> np.ndarray:
         """A sensing error: up to ε_c, a share of it on the circle."""
@@ -566,7 +613,7 @@ class _ClosedLoop:
     def run(self, s) -> Run:
         """One execution from ``s`` until the executor is done, faults, or a motion does not stop."""
         p = np.array(s, dtype=float)
-        ex = Executor(self.strategy, nominal_speed=self.speed)
+        ex = Executor(self.executable, nominal_speed=self.speed)
         run = Run(tuple(map(float, s)), False, "")
         try:
             d = ex.start(tuple(p + self.noise()))
@@ -596,9 +643,10 @@ class _ClosedLoop:
         error history and add it to ``run``; returns where it came to rest
         (``run.reason`` says why when it did not)."""
         task, a = self.task, self.assumptions
-        pred = (getattr(ex, "_region", None) or {}).get("predicate", {})
-        thr = float(pred.get("speedThreshold", a.get("stopSpeedFraction", task.options.stop_speed_fraction)))
-        settle = float(pred.get("settleTime", a.get("settleTime", task.options.settle_time)))
+        # proto3: a zero is absent, and the next source decides (as the executor reads it).
+        pred = _active_predicate(ex)
+        thr = pred.speed_threshold or a.stop_speed_fraction or task.options.stop_speed_fraction
+        settle = pred.settle_time or a.settle_time or task.options.settle_time
         hs = standard_histories(task.eps_v, self.rng, 4)
         _, hist = hs[int(self.rng.integers(len(hs)))]
         theta = math.atan2(d[1], d[0])
@@ -618,7 +666,7 @@ class _ClosedLoop:
         return dec
 
 
-def closed_loop_runs(task, space, strategy: dict, n: int, *, seed: int = 0, level_index: int = 0,
+def closed_loop_runs(task, space, strategy: Any, n: int, *, seed: int = 0, level_index: int = 0,
                      dt: float = 0.01) -> List[Run]:
     """Execute ``strategy`` ``n`` times with the executor on the damper simulator, keeping paths.
 
@@ -629,7 +677,8 @@ def closed_loop_runs(task, space, strategy: dict, n: int, *, seed: int = 0, leve
     circle), a random error history per motion from the simulator's standard
     family.  These runs illustrate a strategy; they are no evidence for it.
     """
-    levels = strategy.get("levels", [])
+    strategy = Strategy.coerce(strategy)
+    levels = strategy.levels
     if n <= 0 or not 0 <= level_index < len(levels):
         return []
     rng = np.random.default_rng(seed)
@@ -638,7 +687,7 @@ def closed_loop_runs(task, space, strategy: dict, n: int, *, seed: int = 0, leve
         start_region = Polygon(task.start).intersection(space.region)
         starts = sample_starts(start_region, n, rng) if not start_region.is_empty else []
     else:
-        starts = _subgoal_points(levels[level_index].get("subgoal", {}), n, rng)
-        strategy = dict(strategy, levels=levels[level_index:])
+        starts = _subgoal_points(levels[level_index].subgoal, n, rng)
+        strategy = replace(strategy, levels=levels[level_index:])
     loop = _ClosedLoop(task, world, strategy, rng, dt)
     return [loop.run(s) for s in starts]
