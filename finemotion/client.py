@@ -1,21 +1,65 @@
-"""Python client of the finemotion gRPC service.
+"""The in-process Python API of finemotion: :class:`Planner`.
 
->>> from finemotion import Planner                         # doctest: +SKIP
->>> with Planner("127.0.0.1:50051") as planner:          # doctest: +SKIP
-...     result = planner.plan(task_dict)
-...     print(result.status, result.certified, result.motions)
+``Planner()`` starts the service in this process (an embedded server on a
+free loopback port, its solver in worker processes) and ``Planner("host:port")``
+talks to a running one; both run the same service code and return the same
+typed results, :mod:`finemotion.model` objects whose enums print as names:
 
-Every method accepts the task (and strategy) as the proto message or as its
-canonical JSON dict (what ``json.load`` gives for a task file) and returns
-the response message; :func:`to_dict` turns any of them into canonical JSON.
+=====================================  ==========================================
+call                                   returns
+=====================================  ==========================================
+:meth:`Planner.plan`                   :class:`~finemotion.model.PlanResult`
+                                       (``progress`` gets :class:`~finemotion.model.PlanProgress`)
+:meth:`Planner.verify`                 :class:`~finemotion.model.Certificate`
+:meth:`Planner.simulate`               :class:`~finemotion.model.SimulationReport`
+:meth:`Planner.preimage`               :class:`~finemotion.model.PreimageResult`
+:meth:`Planner.plan_stream`            the raw ``SynthesizeStrategyResponse`` messages
+=====================================  ==========================================
+
+A task is given as the ``finemotion.v1.Task`` message or its canonical JSON
+dict (what ``json.load`` gives for a task file); a strategy as a
+:class:`~finemotion.model.Strategy`, its JSON dict or the message.  Every
+result has ``to_dict()``, its canonical proto3 JSON (what the service sends).
 A failed call raises :class:`PlannerError` with the gRPC status code, the
 server's message, and the field violations / exceeded limits it named.
+
+Example
+-------
+A one-motion task planned by the embedded service (a few seconds):
+
+>>> from finemotion import Planner, model
+>>> task = {"name": "slot", "friction": 0.2,
+...         "obstacles": [{"points": [{"x": -3, "y": -2}, {"x": 3, "y": -2}, {"x": 3, "y": 0},
+...                                   {"x": 0.3, "y": 0}, {"x": 0.3, "y": -1}, {"x": -0.3, "y": -1},
+...                                   {"x": -0.3, "y": 0}, {"x": -3, "y": 0}]}],
+...         "workspace": {"min": {"x": -3, "y": -2}, "max": {"x": 3, "y": 2}},
+...         "start": {"points": [{"x": -0.2, "y": 0.5}, {"x": 0.2, "y": 0.5},
+...                              {"x": 0.2, "y": 1}, {"x": -0.2, "y": 1}]},
+...         "goal": {"points": [{"x": -0.3, "y": -1}, {"x": 0.3, "y": -1},
+...                             {"x": 0.3, "y": -0.8}, {"x": -0.3, "y": -0.8}]},
+...         "uncertainty": {"position": 0.05, "velocityAngle": 0.1},
+...         "options": {"maxMotions": 1, "directions": 8}}
+>>> with Planner() as planner:
+...     result = planner.plan(task)
+...     report = planner.simulate(task, result.strategy, runs=20)
+>>> result.status, result.certified, result.motions
+(<PlanStatus.EXACT_SOLUTION: 'SYNTHESIS_STATUS_EXACT_SOLUTION'>, True, 1)
+>>> isinstance(result.strategy, model.Strategy), result.certificate.not_proved()
+(True, ())
+>>> report.successes == report.runs == 20
+True
+
+A running server is reached the same way:
+
+>>> with Planner("127.0.0.1:50051") as planner:   # doctest: +SKIP
+...     print(planner.plan(task).status.name)
+EXACT_SOLUTION
 """
 
 from __future__ import annotations
 
 import math
-from typing import Callable, Iterator, List, NamedTuple, Optional, Union
+from typing import Callable, Iterator, List, NamedTuple, Optional, Type, TypeVar, Union
 
 import grpc
 from google.protobuf import json_format
@@ -24,8 +68,8 @@ from google.rpc import error_details_pb2
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_status import rpc_status
 
-from finemotion.v1 import (certificate_pb2, planner_pb2, planner_pb2_grpc, strategy_pb2,
-                           task_pb2)
+from finemotion import model
+from finemotion.v1 import planner_pb2, planner_pb2_grpc, strategy_pb2, task_pb2
 # The embedded server of Planner(); it runs the solver in worker processes
 # only, so a client (embedded or remote) does not import the solver.
 from finemotion.service.server import create_server
@@ -38,7 +82,10 @@ PLAN_MARGIN = 30.0
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 
 TaskLike = Union[task_pb2.Task, dict]
-StrategyLike = Union[strategy_pb2.Strategy, dict]
+StrategyLike = Union[model.Strategy, strategy_pb2.Strategy, dict]
+PolygonLike = Union[model.Polygon, task_pb2.Polygon, dict]
+
+M = TypeVar("M", bound=model.Message)
 
 
 class FieldProblem(NamedTuple):
@@ -117,13 +164,15 @@ def _message(value, cls, what: str):
         return value
     if isinstance(value, Message):
         raise TypeError(f"{what}: expected {cls.DESCRIPTOR.full_name}, got {value.DESCRIPTOR.full_name}")
+    if isinstance(value, model.Message):
+        value = value.to_dict()
     if isinstance(value, dict):
         try:
             return json_format.ParseDict(value, cls())
         except json_format.ParseError as e:
             raise PlannerError(grpc.StatusCode.INVALID_ARGUMENT, f"{what}: {e}",
                                [FieldProblem(what, str(e))]) from None
-    raise TypeError(f"{what}: expected a {cls.DESCRIPTOR.full_name} message or its JSON dict, "
+    raise TypeError(f"{what}: expected a {cls.DESCRIPTOR.full_name} message, its model or its JSON dict, "
                     f"got {type(value).__name__}")
 
 
@@ -133,13 +182,26 @@ def task_message(task: TaskLike) -> task_pb2.Task:
 
 
 def strategy_message(strategy: StrategyLike) -> strategy_pb2.Strategy:
-    """A ``Strategy`` message from a message or its canonical JSON dict."""
+    """A ``Strategy`` message from a :class:`finemotion.model.Strategy`, a message or its JSON dict."""
+    if isinstance(strategy, model.Message) and not isinstance(strategy, model.Strategy):
+        raise TypeError(f"strategy: expected a finemotion.model.Strategy, got {type(strategy).__name__}")
     return _message(strategy, strategy_pb2.Strategy, "strategy")
 
 
-def to_dict(msg: Message) -> dict:
-    """The canonical proto3 JSON form of a message, as a dict."""
-    return json_format.MessageToDict(msg)
+def typed(msg: Message, cls: Type[M]) -> M:
+    """The :mod:`finemotion.model` object of a response message (``cls`` mirrors its type).
+
+    The conversion goes through the message's canonical proto3 JSON, which
+    the model reads field for field.
+    """
+    return cls.from_dict(json_format.MessageToDict(msg))
+
+
+def to_dict(value) -> dict:
+    """The canonical proto3 JSON form of a message or a model object, as a dict."""
+    if isinstance(value, model.Message):
+        return value.to_dict()
+    return json_format.MessageToDict(value)
 
 
 class Planner:
@@ -220,9 +282,11 @@ class Planner:
 
     def plan_stream(self, task: TaskLike, *, seed: int = 0, skip_certification: bool = False,
                     timeout: Optional[float] = None) -> Iterator[planner_pb2.SynthesizeStrategyResponse]:
-        """The raw SynthesizeStrategy stream: progress events, then the result.
+        """The raw SynthesizeStrategy stream: progress events, then the result, as protobuf messages.
 
-        Closing the iterator early cancels the call (and the server's work).
+        The escape hatch below :meth:`plan`, for callers that want the wire
+        messages themselves (e.g. to forward them); :func:`typed` converts
+        one.  Closing the iterator early cancels the call (and the server's work).
         """
         msg = task_message(task)
         if timeout is None:
@@ -238,47 +302,46 @@ class Planner:
         finally:
             call.cancel()  # a no-op once the stream has ended
 
-    def plan(self, task: TaskLike, *, progress: Optional[Callable[[planner_pb2.SynthesisProgress], None]] = None,
-             seed: int = 0, skip_certification: bool = False,
-             timeout: Optional[float] = None) -> planner_pb2.SynthesisResult:
+    def plan(self, task: TaskLike, *, progress: Optional[Callable[[model.PlanProgress], None]] = None,
+             seed: int = 0, skip_certification: bool = False, timeout: Optional[float] = None) -> model.PlanResult:
         """Plan a strategy; ``progress`` is called with each progress event.
 
-        Returns the final ``SynthesisResult`` (an infeasible task is a result
-        with status SYNTHESIS_STATUS_INFEASIBLE, not an error).
+        Returns the final result (an infeasible task is a result with status
+        ``PlanStatus.INFEASIBLE``, not an error; a task time limit reached is
+        ``PlanStatus.TIMEOUT``).
         """
         stream = self.plan_stream(task, seed=seed, skip_certification=skip_certification, timeout=timeout)
         try:
             for response in stream:
                 if response.HasField("progress"):
                     if progress is not None:
-                        progress(response.progress)
+                        progress(typed(response.progress, model.PlanProgress))
                 elif response.HasField("result"):
-                    return response.result
+                    return typed(response.result, model.PlanResult)
         finally:
             stream.close()
         raise PlannerError(grpc.StatusCode.INTERNAL, "the server's stream ended without a result")
 
-    def preimage(self, task: TaskLike, direction: float, *, goal=None,
-                 timeout: Optional[float] = None) -> planner_pb2.ComputePreimageResponse:
+    def preimage(self, task: TaskLike, direction: float, *, goal: Optional[PolygonLike] = None,
+                 timeout: Optional[float] = None) -> model.PreimageResult:
         """Strong and weak pre-images of the goal (or ``goal``) for ``direction`` (radians)."""
         request = planner_pb2.ComputePreimageRequest(task=task_message(task), direction=float(direction))
         if goal is not None:
-            request.goal.CopyFrom(goal if isinstance(goal, task_pb2.Polygon)
-                                  else _message(goal, task_pb2.Polygon, "goal"))
-        return self._unary(self._stub.ComputePreimage, request, timeout)
+            request.goal.CopyFrom(_message(goal, task_pb2.Polygon, "goal"))
+        return typed(self._unary(self._stub.ComputePreimage, request, timeout), model.PreimageResult)
 
     def verify(self, task: TaskLike, strategy: StrategyLike, *,
-               timeout: Optional[float] = None) -> certificate_pb2.Certificate:
+               timeout: Optional[float] = None) -> model.Certificate:
         """The independent checker's certificate for ``strategy``."""
         request = planner_pb2.VerifyStrategyRequest(task=task_message(task), strategy=strategy_message(strategy))
-        return self._unary(self._stub.VerifyStrategy, request, timeout).certificate
+        return typed(self._unary(self._stub.VerifyStrategy, request, timeout).certificate, model.Certificate)
 
     def simulate(self, task: TaskLike, strategy: StrategyLike, runs: int = 100, *, seed: int = 0,
-                 timeout: Optional[float] = None) -> planner_pb2.SimulateStrategyResponse:
+                 timeout: Optional[float] = None) -> model.SimulationReport:
         """Closed-loop Monte-Carlo execution: ``runs`` runs with ``seed``."""
         request = planner_pb2.SimulateStrategyRequest(task=task_message(task), strategy=strategy_message(strategy),
                                                       runs=runs, seed=seed)
-        return self._unary(self._stub.SimulateStrategy, request, timeout)
+        return typed(self._unary(self._stub.SimulateStrategy, request, timeout), model.SimulationReport)
 
     def _unary(self, method, request, timeout):
         try:

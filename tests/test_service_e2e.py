@@ -21,9 +21,9 @@ from grpc_reflection.v1alpha.proto_reflection_descriptor_database import ProtoRe
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
-from finemotion import Planner, PlannerError
+from finemotion import Planner, PlannerError, model
 from finemotion.cli import main as cli
-from finemotion.v1 import certificate_pb2, planner_pb2, strategy_pb2, task_pb2
+from finemotion.v1 import strategy_pb2, task_pb2
 from finemotion.service import requestlog
 from finemotion.service.limits import ServiceConfig
 from finemotion.service.server import create_server
@@ -34,8 +34,8 @@ from finemotion.taskmodel import task_from_proto
 from tests.service_helpers import EXAMPLES, ServerProcess, comb_task, example, service_argv, with_options
 
 SERVICE = "finemotion.v1.PlannerService"
-EXACT = planner_pb2.SYNTHESIS_STATUS_EXACT_SOLUTION
-INFEASIBLE = planner_pb2.SYNTHESIS_STATUS_INFEASIBLE
+EXACT = model.PlanStatus.EXACT_SOLUTION
+INFEASIBLE = model.PlanStatus.INFEASIBLE
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +75,9 @@ def in_process(d: dict, witnesses: bool = True):
 
 
 def canonical_strategy(strategy) -> dict:
-    """The canonical JSON form of a strategy given as a dict or a message."""
+    """The canonical JSON form of a strategy given as a model object, a dict or a message."""
+    if isinstance(strategy, model.Strategy):
+        return strategy.to_dict()
     if isinstance(strategy, dict):
         strategy = json_format.ParseDict(strategy, strategy_pb2.Strategy())
     return json_format.MessageToDict(strategy)
@@ -85,13 +87,13 @@ def violations_of(error: PlannerError) -> dict:
     return {v.field: v.description for v in error.violations}
 
 
-def assert_well_formed_certificate(cert: certificate_pb2.Certificate) -> None:
+def assert_well_formed_certificate(cert: model.Certificate) -> None:
+    assert isinstance(cert, model.Certificate)
     assert cert.obligations, "a certificate lists its obligations"
     for ob in cert.obligations:
-        assert ob.kind != certificate_pb2.OBLIGATION_KIND_UNSPECIFIED
-        assert ob.verdict in (certificate_pb2.VERDICT_PROVED, certificate_pb2.VERDICT_REFUTED,
-                              certificate_pb2.VERDICT_UNKNOWN)
-    assert cert.certified == all(ob.verdict == certificate_pb2.VERDICT_PROVED for ob in cert.obligations)
+        assert ob.kind is not model.ObligationKind.UNSPECIFIED
+        assert ob.verdict in (model.Verdict.PROVED, model.Verdict.REFUTED, model.Verdict.UNKNOWN)
+    assert cert.certified == all(ob.verdict is model.Verdict.PROVED for ob in cert.obligations)
 
 
 # --- health, reflection ------------------------------------------------------------------
@@ -123,18 +125,19 @@ def test_plan_fig17_over_grpc_equals_in_process(planner, server):
     local = in_process(task)
 
     assert local.status.name == "EXACT_SOLUTION" and local.motions == 2
-    assert result.status == EXACT
+    assert isinstance(result, model.PlanResult) and result.status is EXACT
     assert result.motions == local.motions == 2
     assert list(result.infeasible_motions) == local.infeasible_motions == [1]
     assert canonical_strategy(result.strategy) == canonical_strategy(local.strategy)
     assert result.task_hash == local.strategy["taskHash"]
     # Progress arrived from the stream, in order, before the result.
+    assert all(isinstance(e, model.PlanProgress) for e in events)
     phases = [e.phase for e in events]
     assert phases[0] == "geometry" and "projection" in phases and phases[-1] == "solve"
     assert [e.elapsed_seconds for e in events] == sorted(e.elapsed_seconds for e in events)
     assert result.stats["directions"] == local.stats["directions"]
     # Certification: whatever the checker says, it is reported consistently.
-    if result.HasField("certificate"):
+    if result.certificate is not None:
         assert_well_formed_certificate(result.certificate)
         assert result.certified == result.certificate.certified
     else:
@@ -146,8 +149,8 @@ def test_plan_fig17_over_grpc_equals_in_process(planner, server):
 def test_infeasible_task_is_a_normal_answer(planner):
     task = with_options(example("infeasible-sticky"), directions=4)
     result = planner.plan(task, skip_certification=True)
-    assert result.status == INFEASIBLE
-    assert not result.HasField("strategy") and result.reason
+    assert result.status is INFEASIBLE
+    assert result.strategy is None and result.reason
     assert result.certification_detail == "" or not result.certified
 
 
@@ -334,8 +337,7 @@ def test_16_concurrent_plans_all_complete_correctly(planner):
 
     def one(k):
         r = planner.plan(CONCURRENT_TASKS[k], skip_certification=True)
-        got = (planner_pb2.SynthesisStatus.Name(r.status).removeprefix("SYNTHESIS_STATUS_"),
-               canonical_strategy(r.strategy) if r.HasField("strategy") else None)
+        got = (r.status.name, canonical_strategy(r.strategy) if r.strategy is not None else None)
         return k, got
 
     with ThreadPoolExecutor(16) as ex:
@@ -415,8 +417,9 @@ def test_verify_and_simulate_a_planned_strategy(planner):
     local = in_process(d)
     cert = planner.verify(d, local.strategy)
     assert_well_formed_certificate(cert)
-    assert cert.certified, [o.detail for o in cert.obligations if o.verdict != certificate_pb2.VERDICT_PROVED]
+    assert cert.certified, [o.detail for o in cert.not_proved()]
     sim = planner.simulate(d, local.strategy, runs=40, seed=3)
+    assert isinstance(sim, model.SimulationReport)
     report = simulate_strategy(task_from_proto(task_message(d)), local.strategy, Executor, 40, seed=3)
     assert (sim.runs, sim.successes) == (report.runs, report.successes) == (40, 40)
     assert sim.success_rate == 1.0 and not sim.failures
@@ -433,32 +436,30 @@ def test_cli_preimage_with_server_prints_the_same(server, capsys):
     assert remote == local
 
 
-def test_remote_functions_return_the_in_process_types(planner):
-    """finemotion.cli.remote gives what the in-process calls give, for the CLI's printers."""
+def test_remote_functions_return_the_typed_model(planner):
+    """finemotion.cli.remote gives the typed model, with the in-process values, for the CLI's printers."""
     from finemotion.cli import remote
     from finemotion.executor import Executor
-    from finemotion.core.closedloop import SimulationReport
-    from finemotion.core.synthesis import SynthesisResult
 
     d = with_options(example("lmt-fig15-history"), directions=4)
     msg = task_message(d)
     local = in_process(d)
     got = remote.plan(planner, msg)
-    assert isinstance(got.result, SynthesisResult)
-    assert (got.result.status, got.result.motions) == (local.status, local.motions)
-    assert canonical_strategy(got.result.strategy) == canonical_strategy(local.strategy)
-    assert got.result.stats["directions"] == local.stats["directions"]
-    assert got.certified == bool(got.certificate and got.certificate.get("certified"))
-    report = remote.simulate(planner, msg, got.result.strategy, 20, seed=5)
+    assert isinstance(got, model.PlanResult)
+    assert (got.status.name, got.motions) == (local.status.name, local.motions)
+    assert canonical_strategy(got.strategy) == canonical_strategy(local.strategy)
+    # Counts are ints again, as in-process; times stay floats.
+    assert got.stats["directions"] == local.stats["directions"] and isinstance(got.stats["directions"], int)
+    assert isinstance(got.stats["projection_time"], float)
+    assert got.certified == (got.certificate is not None and got.certificate.certified)
+    report = remote.simulate(planner, msg, got.strategy, 20, seed=5)
     expected = simulate_strategy(task_from_proto(msg), local.strategy, Executor, 20, seed=5)
-    assert isinstance(report, SimulationReport)
+    assert isinstance(report, model.SimulationReport)
     assert (report.runs, report.successes) == (expected.runs, expected.successes)
-    try:
-        cert = remote.verify(planner, msg, got.result.strategy)
-    except PlannerError as e:  # the checker is not part of this server
-        assert e.code == grpc.StatusCode.UNIMPLEMENTED and "checker" in e.message
-    else:
-        assert_well_formed_certificate(json_format.ParseDict(cert, certificate_pb2.Certificate()))
+    cert = remote.verify(planner, msg, got.strategy)
+    assert_well_formed_certificate(cert)
+    pre = remote.preimage(planner, msg, -1.57)
+    assert isinstance(pre, model.PreimageResult) and pre.direction == pytest.approx(-1.57)
 
 
 def test_cli_server_errors_have_the_cli_exit_codes(server, tmp_path, capsys):
@@ -555,8 +556,8 @@ def test_without_the_checker_verify_is_unimplemented_and_plans_are_not_certified
         d = with_options(example("lmt-fig15-history"), directions=4)
         with Planner(f"127.0.0.1:{port}", timeout=30) as p:
             result = p.plan(d)
-            assert result.status == EXACT and not result.certified
-            assert not result.HasField("certificate")
+            assert result.status is EXACT and not result.certified
+            assert result.certificate is None
             assert "not available" in result.certification_detail
             with pytest.raises(PlannerError) as info:
                 p.verify(d, result.strategy)
@@ -575,10 +576,78 @@ def test_the_embedded_default_plans_like_a_server():
         result = embedded.plan(task)
         target = embedded.target
     local = in_process(task)
-    assert result.status == EXACT and result.motions == local.motions == 1
+    assert result.status is EXACT and result.motions == local.motions == 1
     assert canonical_strategy(result.strategy) == canonical_strategy(local.strategy)
     assert result.certificate.certified
     with Planner(target, timeout=5) as gone:
         with pytest.raises(PlannerError) as info:
             gone.health(timeout=2)
     assert info.value.code in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.DEADLINE_EXCEEDED)
+
+
+# --- Planner() and Planner("host:port"): the same typed results -----------------------------------
+
+def _untimed(d):
+    """A result's canonical JSON without what depends on the clock (``seconds``, ``wallSeconds``, ``*_time`` stats)."""
+    if isinstance(d, dict):
+        return {k: _untimed(v) for k, v in d.items() if not k.lower().endswith("seconds") and not k.endswith("_time")}
+    if isinstance(d, list):
+        return [_untimed(v) for v in d]
+    return d
+
+
+@pytest.fixture(scope="module")
+def both_planners():
+    """An embedded Planner() and a Planner("host:port") of a server started with create_server(0)."""
+    server, port = create_server(0, config=ServiceConfig(workers=2))
+    try:
+        with Planner(timeout=120) as embedded, Planner(f"127.0.0.1:{port}", timeout=120) as remote:
+            remote.wait_until_ready(10)
+            yield {"embedded": embedded, "remote": remote}
+    finally:
+        server.stop(0).wait()
+
+
+def test_embedded_and_remote_planners_give_the_same_typed_result(both_planners):
+    task = example("lmt-fig15-history")
+    results, events = {}, {}
+    for name, planner in both_planners.items():
+        events[name] = []
+        results[name] = planner.plan(task, progress=events[name].append)
+    embedded, remote = results["embedded"], results["remote"]
+    for r in (embedded, remote):
+        assert isinstance(r, model.PlanResult) and isinstance(r.strategy, model.Strategy)
+        assert isinstance(r.certificate, model.Certificate) and r.certified
+        # The status is the enum member, printed by name (the proto number is .number).
+        assert r.status is model.PlanStatus.EXACT_SOLUTION and r.status.number == 1
+        assert "EXACT_SOLUTION" in str(r.status) and str(r.status) != "1"
+        assert {o.verdict for o in r.certificate.obligations} == {model.Verdict.PROVED}
+    assert _untimed(embedded.to_dict()) == _untimed(remote.to_dict())
+    assert embedded.strategy == remote.strategy  # the typed objects themselves are equal
+    assert [e.phase for e in events["embedded"]] == [e.phase for e in events["remote"]]
+    assert all(isinstance(e, model.PlanProgress) for e in events["embedded"] + events["remote"])
+    # Verify, simulate and pre-image answer alike too.
+    certs = [p.verify(task, embedded.strategy) for p in both_planners.values()]
+    assert _untimed(certs[0].to_dict()) == _untimed(certs[1].to_dict()) and certs[0].certified
+    sims = [p.simulate(task, embedded.strategy, runs=10, seed=2) for p in both_planners.values()]
+    assert _untimed(sims[0].to_dict()) == _untimed(sims[1].to_dict()) and sims[0].successes == 10
+    pres = [p.preimage(task, -1.2) for p in both_planners.values()]
+    assert pres[0] == pres[1] and isinstance(pres[0], model.PreimageResult)
+
+
+@pytest.mark.parametrize("which", ["embedded", "remote"])
+def test_time_limit_and_cancellation_behave_alike(both_planners, which):
+    planner = both_planners[which]
+    # The task's own time limit reached: a normal answer, TIMEOUT, no strategy.
+    r = planner.plan(with_options(example("lmt-fig17-sensing"), timeLimitSeconds=1e-3))
+    assert r.status is model.PlanStatus.TIMEOUT and r.strategy is None and not r.certified
+    assert r.reason
+    # The call's deadline passed: an error, DEADLINE_EXCEEDED.
+    with pytest.raises(PlannerError) as info:
+        planner.plan(comb_task(24), timeout=0.2)
+    assert info.value.code == grpc.StatusCode.DEADLINE_EXCEEDED
+    # Closing the raw stream cancels; the planner serves on.
+    stream = planner.plan_stream(comb_task(24), timeout=60)
+    assert next(stream).HasField("progress")
+    stream.close()
+    assert planner.preimage(example("lmt-fig10-biased-search"), -0.87).covers_start

@@ -823,7 +823,7 @@ def _remote_plan(args, progress):
                             skip_certification=args.no_certify, timeout=args.timeout)
     except remote.RemoteError as e:
         raise CliError(e.code, e.message) from None
-    return _Planned(r.result, r.certificate, r.certification_detail, msg.name,
+    return _Planned(r, r.certificate, r.certification_detail, msg.name,
                     msg.options.max_motions or DEFAULT_MAX_MOTIONS, None)
 
 
@@ -862,7 +862,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
                            "provably reach the next subgoal)" if added.witnesses_failed else ""))
     strategy = core_form(typed)  # what the checker reads
     if remote_mode:
-        certificate = _remote_verify(args, loaded.msg if loaded is not None else None, strategy)
+        certificate = _remote_verify(args, loaded.msg if loaded is not None else None, typed)
     else:
         replay = make_replay(loaded.task, strategy, loaded.space)
         certificate = certify.check(loaded.task, strategy, replay=replay)
@@ -905,8 +905,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         msg = remote.read_task(args.task)
         try:
             with remote.connect(args, source=args.task) as planner:
-                report = simulation_report(remote.simulate(planner, msg, core_form(strategy), args.runs,
-                                                           seed=args.seed, timeout=args.timeout))
+                report = remote.simulate(planner, msg, strategy, args.runs, seed=args.seed, timeout=args.timeout)
         except remote.RemoteError as e:
             raise CliError(e.code, e.message) from None
     else:

@@ -1,16 +1,17 @@
 """The CLI's remote mode: ``--server HOST:PORT`` sends the request to a service.
 
 Each function here is the remote twin of an in-process call and returns the
-same kind of value, so that a subcommand prints the same output whichever
-way it computed it:
+typed model (:mod:`finemotion.model`), which the subcommands print whichever
+way they computed it:
 
 ==========================  ==============================================
 in-process                  remote (this module)
 ==========================  ==============================================
-``synthesize(task)``        :func:`plan` → ``SynthesisResult`` + certificate
-``preimage(...)``           :func:`preimage` → areas, covers_start
-``certify.check(...)``      :func:`verify` → certificate dict
-``simulate_strategy(...)``  :func:`simulate` → ``SimulationReport``
+``synthesize(task)``        :func:`plan` → ``model.PlanResult`` (with its
+                            certificate)
+``preimage(...)``           :func:`preimage` → ``model.PreimageResult``
+``certify.check(...)``      :func:`verify` → ``model.Certificate``
+``simulate_strategy(...)``  :func:`simulate` → ``model.SimulationReport``
 ==========================  ==============================================
 
 Server errors become :class:`RemoteError` (or ``TaskValidationError`` for
@@ -24,15 +25,15 @@ from __future__ import annotations
 import argparse
 import sys
 from contextlib import contextmanager
-from typing import Iterator, NamedTuple, Optional, TextIO
+from dataclasses import replace
+from typing import Any, Iterator, Optional, TextIO
 
 import grpc
 from google.protobuf import json_format
 
-from finemotion.v1 import planner_pb2, task_pb2
-from finemotion.client import DEFAULT_TIMEOUT, Planner, PlannerError, to_dict
-from finemotion.core.closedloop import RunFailure, SimulationReport
-from finemotion.core.synthesis import Status, SynthesisResult
+from finemotion import model
+from finemotion.v1 import task_pb2
+from finemotion.client import DEFAULT_TIMEOUT, Planner, PlannerError
 from finemotion.taskmodel import FieldViolation, TaskValidationError, parse_task_json
 
 EXIT_INTERNAL = 1
@@ -134,18 +135,6 @@ class StreamProgress:
         self.stream.flush()
 
 
-class RemotePlan(NamedTuple):
-    """What :func:`plan` returns."""
-
-    #: The planner's answer, as ``finemotion.core.synthesis.synthesize`` returns it.
-    result: object
-    #: The checker's certificate (JSON dict), or None if it did not run.
-    certificate: Optional[dict]
-    certified: bool
-    #: Why a strategy found is not certified ("" when it is).
-    certification_detail: str
-
-
 def _stat(key: str, value: float):
     # Counts travel as doubles; give them back as ints like the solver does.
     if float(value).is_integer() and not (key.endswith("_time") or key.endswith("_area")):
@@ -154,34 +143,28 @@ def _stat(key: str, value: float):
 
 
 def plan(planner: Planner, task: task_pb2.Task, *, progress=None, seed: int = 0,
-         skip_certification: bool = False, timeout: Optional[float] = None) -> RemotePlan:
-    """SynthesizeStrategy, with ``progress`` called for each event of the stream."""
+         skip_certification: bool = False, timeout: Optional[float] = None) -> model.PlanResult:
+    """SynthesizeStrategy, with ``progress`` called for each event of the stream.
+
+    The counts among ``stats`` are ints again, as the in-process planner gives them.
+    """
     r = planner.plan(task, progress=progress, seed=seed, skip_certification=skip_certification, timeout=timeout)
-    result = SynthesisResult(
-        status=Status[planner_pb2.SynthesisStatus.Name(r.status).removeprefix("SYNTHESIS_STATUS_")],
-        strategy=to_dict(r.strategy) if r.HasField("strategy") else None,
-        motions=r.motions, reason=r.reason, infeasible_motions=list(r.infeasible_motions),
-        stats={k: _stat(k, v) for k, v in r.stats.items()})
-    certificate = to_dict(r.certificate) if r.HasField("certificate") else None
-    return RemotePlan(result, certificate, r.certified, r.certification_detail)
+    return replace(r, stats={k: _stat(k, v) for k, v in r.stats.items()})
 
 
-def preimage(planner: Planner, task: task_pb2.Task, theta: float, *, timeout: Optional[float] = None):
-    """ComputePreimage; returns the response message (areas, covers_start, ...)."""
+def preimage(planner: Planner, task: task_pb2.Task, theta: float, *,
+             timeout: Optional[float] = None) -> model.PreimageResult:
+    """ComputePreimage: areas, covers_start, ..."""
     return planner.preimage(task, theta, timeout=timeout)
 
 
-def verify(planner: Planner, task: task_pb2.Task, strategy: dict, *, timeout: Optional[float] = None) -> dict:
-    """VerifyStrategy; returns the certificate as its JSON dict (like ``certify.check``)."""
-    return to_dict(planner.verify(task, strategy, timeout=timeout))
+def verify(planner: Planner, task: task_pb2.Task, strategy: Any, *,
+           timeout: Optional[float] = None) -> model.Certificate:
+    """VerifyStrategy: the certificate (``strategy`` a model Strategy or its dict)."""
+    return planner.verify(task, strategy, timeout=timeout)
 
 
-def simulate(planner: Planner, task: task_pb2.Task, strategy: dict, runs: int, *, seed: int = 0,
-             timeout: Optional[float] = None):
-    """SimulateStrategy; returns a ``finemotion.core.closedloop.SimulationReport``."""
-    r = planner.simulate(task, strategy, runs, seed=seed, timeout=timeout)
-    return SimulationReport(
-        runs=r.runs, successes=r.successes, mean_motions=r.mean_motions, mean_time=r.mean_time,
-        wall_time=r.wall_seconds,
-        failures=[RunFailure(start=(f.start.x, f.start.y), reason=f.reason, history=f.history,
-                             positions=[(p.x, p.y) for p in f.path]) for f in r.failures])
+def simulate(planner: Planner, task: task_pb2.Task, strategy: Any, runs: int, *, seed: int = 0,
+             timeout: Optional[float] = None) -> model.SimulationReport:
+    """SimulateStrategy: the closed-loop report."""
+    return planner.simulate(task, strategy, runs, seed=seed, timeout=timeout)
