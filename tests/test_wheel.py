@@ -7,7 +7,9 @@ data).  Then, from a directory outside any source tree:
 
 * a clean virtual environment with the wheel and its dependencies (at the
   versions of constraints.txt) runs ``finemotion --help``, ``finemotion demo``
-  and ``finemotion plan`` on a bundled example;
+  and ``finemotion plan`` on a bundled example, then ``finemotion serve`` on
+  a free port, plans through it with ``plan --server`` and stops it with
+  SIGTERM (a clean shutdown exits 0);
 * a second clean environment gets the wheel *without* dependencies, as a
   robot controller would, and runs the executor: it needs nothing but the
   standard library.
@@ -19,9 +21,12 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -96,6 +101,32 @@ def test_installed_wheel_runs_help_demo_and_plan(wheel, tmp_path):
                 cwd=work)
     assert plan.returncode == 0, plan.stdout + plan.stderr
     assert json.loads((work / "s.json").read_text())["levels"]
+    _serve_and_plan_remotely(bin_, work, f"{example}/lmt-fig10-biased-search.json")
+
+
+def _serve_and_plan_remotely(bin_: Path, work: Path, task: str) -> None:
+    server = subprocess.Popen([str(bin_ / "finemotion"), "serve", "--host", "127.0.0.1", "--port", "0",
+                               "--workers", "1"], cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True, env={"PATH": os.environ["PATH"], "HOME": str(work)})
+    lines: "queue.Queue[str]" = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in server.stdout], daemon=True).start()
+    try:
+        address = None
+        while address is None:
+            line = lines.get(timeout=120)  # the server prints its address once it accepts requests
+            if "listening on" in line:
+                address = line.rsplit(" ", 1)[-1].strip()
+        plan = _run([str(bin_ / "finemotion"), "plan", task, "--server", address, "-o", "remote.json"], cwd=work)
+        assert plan.returncode == 0, plan.stdout + plan.stderr
+        assert json.loads((work / "remote.json").read_text())["levels"]
+    finally:
+        server.send_signal(signal.SIGTERM)
+        try:
+            code = server.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            raise
+    assert code == 0, server.stderr.read()[-2000:]
 
 
 def test_the_executor_installs_without_dependencies(wheel, tmp_path):
