@@ -193,59 +193,85 @@ def build_free_space(task: Task, *, tol: float = GEOM_TOL) -> FreeSpace:
     >>> [(s.a, s.b, s.normal) for s in fs.surfaces]  # F lies left of a -> b
     [((-5.0, 0.0), (5.0, 0.0), (0.0, 1.0))]
     """
+    region, cobs, frictions = _free_region(task)
+    xmin, ymin, xmax, ymax = task.workspace
+    edges = _EdgeClassifier(cobs, frictions, tol * max(1.0, xmax - xmin, ymax - ymin))
+    surfaces, rings = _surfaces_and_rings(region, edges)
+    return FreeSpace(region=region, workspace=task.workspace, c_obstacles=cobs,
+                     surfaces=tuple(surfaces), rings=rings)
+
+
+def _free_region(task: Task) -> Tuple[BaseGeometry, List[BaseGeometry], List[float]]:
+    """F = workspace box minus the union of the C-obstacles, on the snap grid,
+    without collinear vertices (so each C-surface is one edge), counter-clockwise
+    exteriors; with the C-obstacles and their frictions."""
     xmin, ymin, xmax, ymax = task.workspace
     ws_box = box(xmin, ymin, xmax, ymax)
-    cobs, frictions = [], []
-    for ob in task.obstacles:
-        cobs.append(c_obstacle(ob.points, task.robot))
-        frictions.append(ob.friction)
+    cobs = [c_obstacle(ob.points, task.robot) for ob in task.obstacles]
+    frictions = [ob.friction for ob in task.obstacles]
     region = ws_box.difference(unary_union(cobs)) if cobs else ws_box
     region = shapely.set_precision(region, SNAP_GRID)
-    # Drop collinear vertices left by the union so each C-surface is one edge.
     region = shapely.simplify(region, 0.0)
     region = shapely.orient_polygons(region, exterior_cw=False)
-    scale = max(xmax - xmin, ymax - ymin)
-    near_tol = tol * max(1.0, scale)
-    cob_bounds = [c.boundary for c in cobs]
-    # What lies behind a boundary edge of F (an obstacle of some friction, or
-    # nothing: the open workspace side) can change in the middle of an edge
-    # that the union merged, e.g. two collinear floors of different friction,
-    # or an obstacle outside the box touching part of one of its sides.  Split
-    # every edge at the C-obstacle vertices lying on it, classify each piece by
-    # its midpoint, and merge consecutive pieces that classify alike.
-    cob_vertices = np.concatenate(
-        [np.asarray(shapely.get_coordinates(bd), float) for bd in cob_bounds]) if cobs else np.empty((0, 2))
-    vertex_tree = shapely.STRtree(shapely.points(cob_vertices))
-    bound_tree = shapely.STRtree(cob_bounds)
+    return region, cobs, frictions
 
-    def classify(p: Point, q: Point) -> Optional[float]:
+
+class _EdgeClassifier:
+    """What lies behind a boundary edge of F: an obstacle of some friction, or
+    nothing (the open workspace side).
+
+    That can change in the middle of an edge that the union merged, e.g. two
+    collinear floors of different friction, or an obstacle outside the box
+    touching part of one of its sides.  :meth:`pieces` splits an edge at the
+    C-obstacle vertices lying on it (within ``near_tol``), classifies each
+    piece by its midpoint, and merges consecutive pieces that classify alike.
+    """
+
+    def __init__(self, cobs: Sequence[BaseGeometry], frictions: Sequence[float], near_tol: float):
+        bounds = [c.boundary for c in cobs]
+        self.frictions = list(frictions)
+        self.near_tol = near_tol
+        self.vertices = np.concatenate(
+            [np.asarray(shapely.get_coordinates(bd), float) for bd in bounds]) if bounds else np.empty((0, 2))
+        self.vertex_tree = shapely.STRtree(shapely.points(self.vertices))
+        self.bound_tree = shapely.STRtree(bounds)
+
+    def classify(self, p: Point, q: Point) -> Optional[float]:
+        """The largest friction of the C-obstacles touching the midpoint of p–q, None for none."""
         mid = ShPoint((p[0] + q[0]) / 2, (p[1] + q[1]) / 2)
-        touching = [frictions[i] for i in bound_tree.query(mid, predicate="dwithin", distance=near_tol)]
+        touching = [self.frictions[i] for i in self.bound_tree.query(mid, predicate="dwithin",
+                                                                     distance=self.near_tol)]
         return max(touching) if touching else None
 
-    def pieces(a: Point, b: Point) -> List[Tuple[Point, Point, Optional[float]]]:
+    def pieces(self, a: Point, b: Point) -> List[Tuple[Point, Point, Optional[float]]]:
+        """Edge a–b as maximal consecutive pieces (p, q, friction or None) that classify alike."""
         d = np.array([b[0] - a[0], b[1] - a[1]])
         L2 = float(d @ d)
-        near = vertex_tree.query(LineString([a, b]), predicate="dwithin", distance=near_tol)
-        us = sorted({float((cob_vertices[k] - a) @ d) / L2 for k in near})
+        near = self.vertex_tree.query(LineString([a, b]), predicate="dwithin", distance=self.near_tol)
+        us = sorted({float((self.vertices[k] - a) @ d) / L2 for k in near})
         cuts = [a] + [(float(a[0] + u * d[0]), float(a[1] + u * d[1])) for u in us
-                      if near_tol < u * math.sqrt(L2) < math.sqrt(L2) - near_tol] + [b]
+                      if self.near_tol < u * math.sqrt(L2) < math.sqrt(L2) - self.near_tol] + [b]
         out: List[Tuple[Point, Point, Optional[float]]] = []
         for p, q in zip(cuts[:-1], cuts[1:]):
-            f = classify(p, q)
+            f = self.classify(p, q)
             if out and out[-1][2] == f:
                 out[-1] = (out[-1][0], q, f)
             else:
                 out.append((p, q, f))
         return out
 
+
+def _surfaces_and_rings(region: BaseGeometry, edges: _EdgeClassifier
+                        ) -> Tuple[List[CSurface], List[List[BoundaryEdge]]]:
+    """The C-surfaces of F (pieces of its boundary with an obstacle behind, F on
+    their left) and every boundary ring as edges that name their C-surface or None."""
     surfaces: List[CSurface] = []
     rings: List[List[BoundaryEdge]] = []
     for poly in _polygons(region):
         for ring in [poly.exterior, *poly.interiors]:
             out = []
             for a0, b0 in _ring_edges(ring.coords):
-                for a, b, friction in pieces(a0, b0):
+                for a, b, friction in edges.pieces(a0, b0):
                     if friction is None:
                         out.append(BoundaryEdge(a, b, None))
                         continue
@@ -254,5 +280,4 @@ def build_free_space(task: Task, *, tol: float = GEOM_TOL) -> FreeSpace:
                     surfaces.append(CSurface(a, b, (-dy / n + 0.0, dx / n + 0.0), friction))
                     out.append(BoundaryEdge(a, b, len(surfaces) - 1))
             rings.append(out)
-    return FreeSpace(region=region, workspace=task.workspace, c_obstacles=cobs,
-                     surfaces=tuple(surfaces), rings=rings)
+    return surfaces, rings
