@@ -46,18 +46,18 @@ def bench_one(name: str) -> dict:
     if strategy is None:
         return {"name": name, "status": result.status.name}
     t0 = time.perf_counter()
-    failed = attach_witnesses(task, strategy, space)
+    strategy, failed = attach_witnesses(task, strategy, space)
     t_wit = time.perf_counter() - t0
     t0 = time.perf_counter()
     cert = check(task, strategy)
     t_chk = time.perf_counter() - t0
-    obligations = cert["obligations"]
-    pieces = sum(len(p.get("witness", {}).get("pieces", [])) for lv in strategy["levels"] for p in lv["policy"])
+    obligations = cert.obligations
+    pieces = sum(len(p.witness.pieces) for lv in strategy.levels for p in lv.policy if p.witness is not None)
     return {
         "name": name, "status": result.status.name, "motions": result.motions,
         "synthesis": t_syn, "witness": t_wit, "check": t_chk,
-        "obligations": len(obligations), "proved": sum(o["verdict"] == Verdict.PROVED.value for o in obligations),
-        "pieces": pieces, "witness_failures": failed, "certified": cert["certified"],
+        "obligations": len(obligations), "proved": sum(o.verdict is Verdict.PROVED for o in obligations),
+        "pieces": pieces, "witness_failures": failed, "certified": cert.certified,
     }
 
 

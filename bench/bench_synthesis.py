@@ -113,18 +113,18 @@ def fmt_row(values):
 
 
 def certify_strategy(task, strategy, space):
-    """Witnesses plus the independent checker, as ``synthesize(certify=True)`` runs them.
+    """Witnesses plus the independent checker, as ``synthesize(certify=True)`` runs them
+    (:func:`finemotion.core.pipeline.certify_strategy`).
 
     Returns (seconds, verdict) with verdict "yes", "no" or "ERROR: …".
     """
-    from finemotion.core import certify as checker
-    from finemotion.core.witness import attach_witnesses
+    from finemotion.core import pipeline
 
     t0 = time.monotonic()
     try:
-        attach_witnesses(task, strategy, space)
-        cert = checker.check(task, strategy, timeout=task.options.time_limit_seconds)
-        verdict = "yes" if cert.get("certified") else "no"
+        done = pipeline.certify_strategy(task, strategy, space=space, complete_evidence=True,
+                                         timeout=task.options.time_limit_seconds)
+        verdict = "yes" if done.certified else "no"
     except Exception as err:  # a crash is a finding, not the end of the benchmark
         verdict = f"ERROR: {type(err).__name__}: {err}"
     return time.monotonic() - t0, verdict
@@ -150,7 +150,7 @@ def row(label, task, certify):
     dirs = f"{task.options.directions}/{int(s.get('directions', 0))}"
     return [label, len(space.surfaces), dirs, cells, enc, f"{s.get('geometry_time', float('nan')):.2f}",
             f"{s.get('solver_time', 0.0):.2f}", cert, f"{total:.2f}", res.motions or "-",
-            res.status.value, verdict], res
+            res.status.name, verdict], res
 
 
 def main(argv=None):
@@ -171,7 +171,7 @@ def main(argv=None):
         if res is not None and label in REFERENCE:
             ref_plan.append((label, res.stats.get("total_time", 0.0)))
             ref_total.append((label, float(values[8])))
-        if res is not None and res.reason and res.status.value not in ("EXACT_SOLUTION", "INFEASIBLE"):
+        if res is not None and res.reason and res.status.name not in ("EXACT_SOLUTION", "INFEASIBLE"):
             print(f"    {res.reason[:160]}")
     print()
     worst = max(ref_plan, key=lambda x: x[1])

@@ -445,9 +445,9 @@ class Executor:
 
     @property
     def _region(self) -> Optional[dict]:
-        # The active region's predicate as proto3 JSON, for the callers that
-        # still read the executor's state as dicts (finemotion.core.closedloop,
-        # finemotion.core.replay, finemotion.cli.strategies); use `region`.
+        # The active region's predicate as proto3 JSON, for the caller that
+        # still reads the executor's state as dicts (finemotion.cli.strategies);
+        # use `region`.
         if self._active is None:
             return None
         pred = self._active.region.predicate

@@ -38,8 +38,7 @@ def load(task_json: dict):
 
 
 def certified(task, strategy) -> bool:
-    cert = check(task, strategy)
-    return bool(cert["certified"])
+    return check(task, strategy).certified
 
 
 def run_once(task, strategy, start, error: float, first_observation=None):
@@ -55,7 +54,7 @@ def run_once(task, strategy, start, error: float, first_observation=None):
     p = (start[0] * k, start[1] * k)
     o = p if first_observation is None else (first_observation[0] * k, first_observation[1] * k)
     d = ex.start(o)
-    for _ in range(len(fs["levels"]) + 1):
+    for _ in range(len(fs.levels) + 1):
         if d is None:
             break
         pred = ex.region.predicate or TerminationPredicate()

@@ -42,12 +42,13 @@ from finemotion import model
 from finemotion.executor import Executor
 from finemotion.v1 import certificate_pb2
 from finemotion.core import replay as replay_mod
-from finemotion.core.certify import Method, Verdict, check
+from finemotion.core.certify import Kind, Method, Verdict, check
 from finemotion.core.closedloop import sample_starts, simulate_strategy
 from finemotion.core.geometry import build_free_space
 from finemotion.core.replay import describe, make_replay, parse_spec, replay_counterexample
 from finemotion.core.simulate import constant, simulate_motion
-from finemotion.core.synthesis import Status, synthesize
+from finemotion.core.synthesis import synthesize
+from finemotion.model import PlanStatus as Status
 from finemotion.core.witness import attach_witnesses
 from tests.geometries import example_names, load_example
 
@@ -82,8 +83,12 @@ def planned() -> Callable[[str], tuple]:
     return get
 
 
-def _verdicts(cert: dict) -> List[str]:
-    return [o["verdict"] for o in cert["obligations"]]
+def _verdicts(cert: model.Certificate) -> List[model.Verdict]:
+    return [o.verdict for o in cert.obligations]
+
+
+def _unproved(cert: model.Certificate) -> List[tuple]:
+    return [(o.kind.name, o.level, o.region, o.verdict.name, o.detail) for o in cert.not_proved()]
 
 
 @pytest.mark.parametrize("name", REFERENCE)
@@ -91,18 +96,17 @@ def test_reference_strategy_is_fully_proved(planned, name):
     task, _, result = planned(name)
     assert result.status == Status.EXACT_SOLUTION, result.reason
     cert = result.certificate
-    bad = [(o["kind"], o["level"], o["region"], o["verdict"], o["detail"])
-           for o in cert["obligations"] if o["verdict"] != Verdict.PROVED.value]
-    assert not bad, f"{name}: unproved obligations {bad}"
-    assert result.certified and cert["certified"]
+    assert not _unproved(cert), f"{name}: unproved obligations {_unproved(cert)}"
+    assert result.certified and cert.certified and result.certification_detail == ""
     # One pre-image and one termination entry per commanded region, coverage once.
-    kinds = [o["kind"] for o in cert["obligations"]]
-    regions = sum(1 for lv in result.strategy["levels"] for p in lv["policy"] if not p.get("done"))
-    assert kinds.count("OBLIGATION_KIND_PRE_IMAGE") == regions
-    assert kinds.count("OBLIGATION_KIND_COVERAGE") == 1
-    assert kinds.count("OBLIGATION_KIND_POLICY_TOTALITY") == len(result.strategy["levels"])
-    # The certificate is the proto3 JSON form of finemotion.v1.Certificate.
-    json_format.ParseDict(cert, certificate_pb2.Certificate())
+    kinds = [o.kind for o in cert.obligations]
+    regions = sum(1 for lv in result.strategy.levels for p in lv.policy if not p.done)
+    assert kinds.count(Kind.PRE_IMAGE) == regions
+    assert kinds.count(Kind.COVERAGE) == 1
+    assert kinds.count(Kind.POLICY_TOTALITY) == len(result.strategy.levels)
+    # Its dict is the proto3 JSON form of finemotion.v1.Certificate.
+    assert json_format.MessageToDict(json_format.ParseDict(cert.to_dict(), certificate_pb2.Certificate())) \
+        == cert.to_dict()
 
 
 def test_verdict_and_method_names_are_the_proto_enum_values():
@@ -127,9 +131,7 @@ def test_walls_off_the_planning_grid_still_certify():
                                options=dataclasses.replace(st.options, max_motions=3, directions=72))
     result = synthesize(task)
     assert result.status == Status.EXACT_SOLUTION, result.reason
-    bad = [(o["kind"], o["level"], o["region"], o["detail"])
-           for o in result.certificate["obligations"] if o["verdict"] != Verdict.PROVED.value]
-    assert not bad
+    assert not _unproved(result.certificate)
     assert result.motions >= 2  # the hard case: an intermediate subgoal on the walls
 
 
@@ -144,17 +146,16 @@ def test_subgoals_on_slanted_walls_carry_exact_points():
     result = synthesize(task)
     assert result.status == Status.EXACT_SOLUTION, result.reason
     assert result.motions == 2
-    assert not [o for o in result.certificate["obligations"] if o["verdict"] != Verdict.PROVED.value]
-    segs = [s for lv in result.strategy["levels"] for s in lv["subgoal"].get("intervals", [])]
-    exact = [s for s in segs if "exactA" in s]
+    assert not _unproved(result.certificate)
+    segs = [s for lv in result.strategy.levels for s in lv.subgoal.intervals]
+    exact = [s for s in segs if s.exact_a is not None]
     assert exact, "expected exact endpoints on the chamfer walls"
     for s in exact:  # the doubles are the rounding of the exact points
-        for end in "ab":
-            e = s["exact" + end.upper()]
-            assert abs(float(Fraction(e["x"])) - s[end]["x"]) < 1e-12
-            assert abs(float(Fraction(e["y"])) - s[end]["y"]) < 1e-12
+        for e, v in ((s.exact_a, s.a), (s.exact_b, s.b)):
+            assert abs(float(Fraction(e.x)) - v.x) < 1e-12
+            assert abs(float(Fraction(e.y)) - v.y) < 1e-12
     # Dropping the exact points leaves doubles off the walls: no longer proved.
-    stripped = copy.deepcopy(result.strategy)
+    stripped = result.strategy.to_dict()
     for lv in stripped["levels"]:
         for r in [lv["subgoal"], *lv.get("cells", [])]:
             for s in r.get("intervals", []):
@@ -163,20 +164,20 @@ def test_subgoals_on_slanted_walls_carry_exact_points():
             r.pop("exactCorners", None)
         for pol in lv["policy"]:
             pol.pop("witness", None)
-    attach_witnesses(task, stripped, build_free_space(task))
-    assert not check(task, stripped)["certified"]
+    stripped, _ = attach_witnesses(task, stripped, build_free_space(task))
+    assert not check(task, stripped).certified
 
 
 def test_exact_corners_must_match_the_corners(planned):
     task, _, result = planned("lmt-fig11-two-motions")
-    bad = copy.deepcopy(result.strategy)
+    bad = result.strategy.to_dict()
     lv = bad["levels"][-1]
     lv["subgoal"]["exactCorners"] = [{"x": "0", "y": "0"}] * (len(lv["subgoal"].get("corners", [])) + 1)
     for r in lv.get("cells", []):
         r["exactCorners"] = [{"x": "0", "y": "0"}] * (len(r.get("corners", [])) + 1)
     cert = check(task, bad)
-    assert not cert["certified"]
-    assert any("exactCorners" in o["detail"] for o in cert["obligations"])
+    assert not cert.certified
+    assert any("exactCorners" in o.detail for o in cert.obligations)
 
 
 def _shifted(task, dx: float, dy: float):
@@ -217,8 +218,7 @@ def test_reference_variants_certify(name):
     task = VARIANTS[name]()
     result = synthesize(task)
     assert result.status == Status.EXACT_SOLUTION, (result.status, result.reason)
-    assert not [(o["kind"], o["level"], o["detail"]) for o in result.certificate["obligations"]
-                if o["verdict"] != Verdict.PROVED.value]
+    assert not _unproved(result.certificate)
 
 
 def test_convex_areas_are_simple():
@@ -260,17 +260,22 @@ def _strip(strategy: dict) -> dict:
 
 def _past_margin(pol: dict, extra: float) -> float:
     """Rotation by margin + extra toward the nearer end of the safe interval."""
-    d = float(pol["direction"])
+    d = float(pol.get("direction", 0.0))
     si = pol.get("safeInterval", {})
     lo, hi = float(si.get("lo", d)), float(si.get("hi", d))
     sign = -1.0 if d - lo <= hi - d else 1.0
     return sign * (float(pol.get("margin", 0.0)) + extra)
 
 
+def _turn(pol: dict, delta: float) -> None:
+    pol["direction"] = pol.get("direction", 0.0) + delta
+
+
 def _cell_geom(cell: dict):
-    geoms = [LineString([(s["a"]["x"], s["a"]["y"]), (s["b"]["x"], s["b"]["y"])]) for s in cell.get("intervals", [])]
-    geoms += [ShPoint(c["x"], c["y"]) for c in cell.get("corners", [])]
-    geoms += [Polygon([(p["x"], p["y"]) for p in a["exterior"]["points"]]) for a in cell.get("areas", [])]
+    cell = model.Region.coerce(cell)
+    geoms = [LineString([s.a.xy, s.b.xy]) for s in cell.intervals]
+    geoms += [ShPoint(c.xy) for c in cell.corners]
+    geoms += [Polygon(a.exterior.coords) for a in cell.areas]
     return geoms
 
 
@@ -316,10 +321,10 @@ def mutants(name: str, task, space, strategy: dict) -> List[Mutant]:
         tag = f"L{lv['level']}R{ri}"
         m = _strip(strategy)
         pol = m["levels"][li]["policy"][ri]
-        pol["direction"] += _past_margin(pol, 10 * DEG)
+        _turn(pol, _past_margin(pol, 10 * DEG))
         out.append(Mutant(f"rotate-margin-{where}", f"rotate {tag} by margin+10°", task, m))
         m = _strip(strategy)
-        m["levels"][li]["policy"][ri]["direction"] += 90 * DEG
+        _turn(m["levels"][li]["policy"][ri], 90 * DEG)
         out.append(Mutant(f"rotate-90-{where}", f"rotate {tag} by 90°", task, m))
         if len(lv["policy"]) >= 2:
             # Region 0 swallows region 1's observations: its triangles are
@@ -327,8 +332,7 @@ def mutants(name: str, task, space, strategy: dict) -> List[Mutant]:
             m = _strip(strategy)
             pol = m["levels"][li]["policy"]
             for a in pol[0]["observation"]:
-                big = affinity.scale(Polygon([(p["x"], p["y"]) for p in a["exterior"]["points"]]),
-                                     1.5, 1.5, origin="centroid")
+                big = affinity.scale(Polygon(model.Area.coerce(a).exterior.coords), 1.5, 1.5, origin="centroid")
                 a["exterior"]["points"] = [{"x": x, "y": y} for x, y in list(big.exterior.coords)[:-1]]
             del pol[1]
             out.append(Mutant("enlarge", f"enlarge L{lv['level']}R0, delete R1", task, m))
@@ -341,7 +345,7 @@ def mutants(name: str, task, space, strategy: dict) -> List[Mutant]:
         out.append(Mutant("drop-bottom", f"drop level {levels[-1]['level']}", task, m))
         m = _strip(strategy)
         a, b = m["levels"][0]["policy"][0], m["levels"][1]["policy"][0]
-        a["direction"], b["direction"] = b["direction"], a["direction"]
+        a["direction"], b["direction"] = b.get("direction", 0.0), a.get("direction", 0.0)
         out.append(Mutant("swap", f"swap L{levels[0]['level']}R0 / L{levels[1]['level']}R0 commands", task, m))
         # Shrink R^1 where the top-level motions actually end.
         ends = _ends_of_top_level(task, space, strategy)
@@ -377,7 +381,7 @@ class Outcome:
     evidence: str
     certified: bool
     counts: Dict[str, int]
-    refuted: List[dict]
+    refuted: List[model.Obligation]
     confirmed: List[bool]
     seconds: float
     failing_run: Optional[str] = None
@@ -391,9 +395,9 @@ class Outcome:
 def evaluate(name: str, m: Mutant) -> Outcome:
     """Decide independently whether the mutant really fails, then check it."""
     t0 = time.monotonic()
-    task, strategy = m.task, m.strategy
+    task = m.task
     space = build_free_space(task)
-    attach_witnesses(task, strategy, space)
+    strategy, _ = attach_witnesses(task, m.strategy, space)
     failing_run = None
     evidence = ""
     rep = simulate_strategy(task, strategy, Executor, SIM_RUNS, space=space, seed=11)
@@ -402,24 +406,23 @@ def evaluate(name: str, m: Mutant) -> Outcome:
         evidence = f"simulation {len(rep.failures)}/{rep.runs}"
         failing_run = f"start {f.start}: {f.reason} ({f.history})"
     else:
-        top = strategy["levels"][0].get("level", len(strategy["levels"]))
+        top = strategy.levels[0].level or len(strategy.levels)
         cex = make_replay(task, strategy, space, executor_factory=Executor, seed=5)("PRE_IMAGE", top, -1, None, None)
         if cex is not None:
             evidence = "adversarial search"
-            failing_run = f"start {cex['start']}: {cex['failure']}"
+            failing_run = f"start {cex.start}: {cex.failure}"
     cert = check(task, strategy, replay=make_replay(task, strategy, space, executor_factory=Executor))
-    refuted = [o for o in cert["obligations"] if o["verdict"] == Verdict.REFUTED.value]
-    confirmed = [replay_counterexample(task, strategy, o.get("counterexample", {}), Executor, space=space)
-                 for o in refuted]
-    for o in refuted:  # the proto3 JSON form of finemotion.v1.Counterexample
-        json_format.ParseDict(o["counterexample"], certificate_pb2.Counterexample())
+    refuted = [o for o in cert.obligations if o.verdict is Verdict.REFUTED]
+    confirmed = [replay_counterexample(task, strategy, o.counterexample, Executor, space=space) for o in refuted]
+    for o in refuted:  # its dict is the proto3 JSON form of finemotion.v1.Counterexample
+        json_format.ParseDict(o.counterexample.to_dict(), certificate_pb2.Counterexample())
     if not evidence and any(confirmed):
         evidence = "checker's counterexample"
         o = refuted[confirmed.index(True)]
-        failing_run = f"start {o['counterexample']['start']}: {o['counterexample']['failure']}"
+        failing_run = f"start {o.counterexample.start}: {o.counterexample.failure}"
     vs = _verdicts(cert)
-    return Outcome(name, m, bool(evidence), evidence or "none found", bool(cert["certified"]),
-                   {v.name: vs.count(v.value) for v in Verdict if v.number}, refuted, confirmed,
+    return Outcome(name, m, bool(evidence), evidence or "none found", cert.certified,
+                   {v.name: vs.count(v) for v in Verdict if v.number}, refuted, confirmed,
                    time.monotonic() - t0, failing_run)
 
 
@@ -431,7 +434,7 @@ def outcomes(planned) -> Callable[[str], List[Outcome]]:
         if name not in cache:
             task, space, result = planned(name)
             assert result.certified, f"{name}: reference strategy not certified"
-            cache[name] = [evaluate(name, m) for m in mutants(name, task, space, result.strategy)]
+            cache[name] = [evaluate(name, m) for m in mutants(name, task, space, result.strategy.to_dict())]
         return cache[name]
 
     return get
@@ -453,8 +456,8 @@ def test_mutants_are_refuted_when_they_really_fail(outcomes, name):
             pytest.fail(f"SOUNDNESS BUG: {what} is certified but really fails ({r.evidence}): {r.failing_run}")
         # Every refutation carries a counterexample that replays to a failure.
         for o, ok in zip(r.refuted, r.confirmed):
-            assert ok, f"{what}: {o['kind']} L{o['level']}R{o['region']} refuted, but its counterexample " \
-                       f"does not replay to a failure: {o.get('counterexample')}"
+            assert ok, f"{what}: {o.kind.name} L{o.level}R{o.region} refuted, but its counterexample " \
+                       f"does not replay to a failure: {o.counterexample}"
         if r.really_fails:
             assert not r.certified
     # Mutants that really fail are refuted (and not merely UNKNOWN).
@@ -489,17 +492,17 @@ def test_stale_witnesses_are_not_trusted(planned):
     """A rotated command with the original (now wrong) witness is never certified."""
     for name in ("lmt-fig11-two-motions", "lmt-fig15-history", "chamfered-peg"):
         task, space, result = planned(name)
-        for delta in (90 * DEG, _past_margin(result.strategy["levels"][0]["policy"][0], 10 * DEG)):
-            m = copy.deepcopy(result.strategy)
-            m["levels"][0]["policy"][0]["direction"] += delta
+        for delta in (90 * DEG, _past_margin(result.strategy.to_dict()["levels"][0]["policy"][0], 10 * DEG)):
+            m = result.strategy.to_dict()
+            _turn(m["levels"][0]["policy"][0], delta)
             cert = check(task, m, replay=make_replay(task, m, space, executor_factory=Executor))
-            assert not cert["certified"], name
-            pre = [o for o in cert["obligations"] if o["kind"] == "OBLIGATION_KIND_PRE_IMAGE"
-                   and o["level"] == m["levels"][0]["level"] and o["region"] == 0]
-            assert pre and pre[0]["verdict"] in (Verdict.REFUTED.value, Verdict.UNKNOWN.value)
-            for o in cert["obligations"]:
-                if o["verdict"] == Verdict.REFUTED.value:
-                    assert replay_counterexample(task, m, o["counterexample"], Executor, space=space)
+            assert not cert.certified, name
+            pre = [o for o in cert.obligations if o.kind is Kind.PRE_IMAGE
+                   and o.level == m["levels"][0]["level"] and o.region == 0]
+            assert pre and pre[0].verdict in (Verdict.REFUTED, Verdict.UNKNOWN)
+            for o in cert.obligations:
+                if o.verdict is Verdict.REFUTED:
+                    assert replay_counterexample(task, m, o.counterexample, Executor, space=space)
 
 
 # ---------------------------------------------------------------------------
@@ -526,18 +529,20 @@ def test_replay_respects_budget_and_finds_nothing_on_a_sound_strategy(planned, m
 
 def test_counterexample_replays_exactly_and_tampering_is_rejected(planned):
     task, space, result = planned("lmt-fig11-two-motions")
-    m = _strip(result.strategy)
-    m["levels"][1]["policy"][0]["direction"] += 90 * DEG  # level 1 now pushes up-left
-    cex = make_replay(task, m, space, executor_factory=Executor)("PRE_IMAGE", 1, 0, (1.0, -1.0), None)
-    assert cex is not None
+    m = _strip(result.strategy.to_dict())
+    _turn(m["levels"][1]["policy"][0], 90 * DEG)  # level 1 now pushes up-left
+    found = make_replay(task, m, space, executor_factory=Executor)("PRE_IMAGE", 1, 0, (1.0, -1.0), None)
+    assert isinstance(found, model.Counterexample)
+    cex = found.to_dict()
     json_format.ParseDict(cex, certificate_pb2.Counterexample())
+    assert replay_counterexample(task, m, found, Executor, space=space)
     assert replay_counterexample(task, m, cex, Executor, space=space)
     assert len(cex["errorHistory"]) >= 2 and len(cex["observations"]) >= 2 and len(cex["path"]) >= 2
     # The original strategy survives the same execution.
     assert not replay_counterexample(task, result.strategy, cex, Executor, space=space)
     # Illegitimate executions are not counterexamples.
     far = copy.deepcopy(cex)
-    far["observations"][0] = {"x": cex["start"]["x"] + 2 * task.eps_c, "y": cex["start"]["y"]}
+    far["observations"][0] = {"x": found.start.x + 2 * task.eps_c, "y": found.start.y}
     assert not replay_counterexample(task, m, far, Executor, space=space)
     outside = copy.deepcopy(cex)
     outside["start"] = {"x": 9.0, "y": 5.0}
@@ -602,22 +607,21 @@ def lmt_fig11_by_hand(first_direction: float) -> dict:
 def test_hand_written_fig11_strategy(first):
     task = load_example("lmt-fig11-two-motions")
     space = build_free_space(task)
-    strategy = lmt_fig11_by_hand(first)
-    failed = attach_witnesses(task, strategy, space)
+    strategy, failed = attach_witnesses(task, lmt_fig11_by_hand(first), space)
     cert = check(task, strategy, replay=make_replay(task, strategy, space, executor_factory=Executor))
     rep = simulate_strategy(task, strategy, Executor, SIM_RUNS, space=space, seed=2)
     print(f"\nhand-written Fig. 11 plan, first command {math.degrees(first):.0f}°: "
-          f"witness failures {failed}, certified {cert['certified']}, simulation {rep.successes}/{rep.runs}")
-    for o in cert["obligations"]:
-        print(f"  {o['kind'][16:]:16s} L{o['level']} R{o['region']:>2d} {o['verdict']:8s} {o['detail'][:90]}")
-    for o in cert["obligations"]:
-        if o["verdict"] == Verdict.REFUTED.value:
-            assert replay_counterexample(task, strategy, o["counterexample"], Executor, space=space)
-    if cert["certified"]:
+          f"witness failures {failed}, certified {cert.certified}, simulation {rep.successes}/{rep.runs}")
+    for o in cert.obligations:
+        print(f"  {o.kind.name:16s} L{o.level} R{o.region:>2d} {o.verdict.name:8s} {o.detail[:90]}")
+    for o in cert.obligations:
+        if o.verdict is Verdict.REFUTED:
+            assert replay_counterexample(task, strategy, o.counterexample, Executor, space=space)
+    if cert.certified:
         assert rep.successes == rep.runs, rep.failures[:3]
     if first != 0.0:
         # With the command down-right the plan is fully proved.
-        assert cert["certified"], [o for o in cert["obligations"] if o["verdict"] != Verdict.PROVED.value]
+        assert cert.certified, _unproved(cert)
 
 
 # ---------------------------------------------------------------------------
@@ -632,31 +636,31 @@ def _corpus(name: str) -> Tuple[object, dict]:
     return load_example(name), json.loads((root / "corpus" / f"{name}.strategy.json").read_text())
 
 
-def _decided(cert: dict) -> List[tuple]:
+def _decided(cert: model.Certificate) -> List[tuple]:
     """The certificate without its timings: what was decided."""
-    return [(o["kind"], o["level"], o["region"], o["verdict"], o["method"], o["detail"]) for o in cert["obligations"]]
+    return [(o.kind, o.level, o.region, o.verdict, o.method, o.detail) for o in cert.obligations]
 
 
 def test_one_strategy_one_hash_and_one_certificate():
-    """The in-process dict (explicit zeros), protobuf's JSON of it and the typed model are one
+    """A dict with explicit zeros, protobuf's JSON of it and the typed model are one
     strategy: the same hash (of the canonical JSON, witnesses included) and the same verdicts."""
     from finemotion.v1 import strategy_pb2
 
     task, s = _corpus("lmt-fig15-history")
     proto = json_format.MessageToDict(json_format.ParseDict(s, strategy_pb2.Strategy()))
-    assert proto != s  # protobuf drops the zeros the planner writes
+    assert proto != s  # the corpus file writes zeros (as the planner once did); protobuf drops them
     certs = [check(task, x) for x in (s, proto, model.Strategy.from_dict(s))]
-    assert all(c["certified"] for c in certs)
-    assert len({c["strategyHash"] for c in certs}) == 1
+    assert all(c.certified for c in certs)
+    assert len({c.strategy_hash for c in certs}) == 1
     assert _decided(certs[0]) == _decided(certs[1]) == _decided(certs[2])
     import hashlib
     import json
-    assert certs[0]["strategyHash"] == hashlib.sha256(
+    assert certs[0].strategy_hash == hashlib.sha256(
         json.dumps(proto, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
     moved = copy.deepcopy(s)
     point = moved["levels"][0]["policy"][0]["witness"]["pieces"][0]["points"][0]
     point["x"] = str(Fraction(point["x"]) + Fraction(1, 10 ** 9))
-    assert check(task, moved)["strategyHash"] != certs[0]["strategyHash"]
+    assert check(task, moved).strategy_hash != certs[0].strategy_hash
 
 
 @pytest.mark.parametrize("field, value", [("speedThreshold", 0.0), ("settleTime", 0.0), ("kind", 0)])
@@ -668,11 +672,11 @@ def test_a_zero_is_the_default_as_in_proto3(field, value):
     zero["levels"][0]["policy"][0]["predicate"][field] = value
     del absent["levels"][0]["policy"][0]["predicate"][field]
     a, b = check(task, zero), check(task, absent)
-    assert a["certified"] and b["certified"]
-    assert a["strategyHash"] == b["strategyHash"] and _decided(a) == _decided(b)
+    assert a.certified and b.certified
+    assert a.strategy_hash == b.strategy_hash and _decided(a) == _decided(b)
     negative = copy.deepcopy(s)
     negative["levels"][0]["policy"][0]["predicate"]["speedThreshold"] = -0.0  # written out by protobuf: a value
-    assert not check(task, negative)["certified"]
+    assert not check(task, negative).certified
 
 
 @pytest.mark.parametrize("path, value, field", [
@@ -694,11 +698,11 @@ def test_an_unreadable_strategy_decides_nothing(path, value, field):
         d = d[k]
     d[path[-1]] = value
     cert = check(task, s)
-    assert not cert["certified"]
-    assert cert["obligations"] and all(o["verdict"] == Verdict.UNKNOWN.value for o in cert["obligations"])
-    assert cert["obligations"][0]["detail"].startswith(f"invalid strategy, no obligation decided: {field}: "), \
-        cert["obligations"][0]["detail"]
-    assert cert["strategyHash"] == ""  # no strategy was read
+    assert not cert.certified
+    assert cert.obligations and all(o.verdict is Verdict.UNKNOWN for o in cert.obligations)
+    assert cert.obligations[0].detail.startswith(f"invalid strategy, no obligation decided: {field}: "), \
+        cert.obligations[0].detail
+    assert cert.strategy_hash == ""  # no strategy was read
     from finemotion.core.certify import validate_strategy
     assert [p for p, _ in validate_strategy(task, s)] == [field]
 
@@ -714,8 +718,8 @@ def test_a_typed_strategy_is_checked_like_its_dict():
     region = dc.replace(typed.levels[0].policy[0], direction="east")
     broken = dc.replace(typed, levels=(dc.replace(typed.levels[0], policy=(region,)),))
     cert = check(task, broken)
-    assert not cert["certified"] and all(o["verdict"] == Verdict.UNKNOWN.value for o in cert["obligations"])
-    assert "invalid strategy" in cert["obligations"][0]["detail"]
+    assert not cert.certified and all(o.verdict is Verdict.UNKNOWN for o in cert.obligations)
+    assert "invalid strategy" in cert.obligations[0].detail
 
 
 def test_an_absent_level_number_is_its_place():
@@ -724,5 +728,5 @@ def test_an_absent_level_number_is_its_place():
     for lv in s["levels"]:
         lv.pop("level")
     cert = check(task, s)
-    assert cert["certified"]
-    assert sorted({o["level"] for o in cert["obligations"]}) == [1, 2]
+    assert cert.certified
+    assert sorted({o.level for o in cert.obligations}) == [1, 2]

@@ -134,10 +134,10 @@ def assert_sound(base: str, task_patch: dict, mutant: dict, what: str) -> dict:
     task_key, task = task_for(base, task_patch)
     cert = certify.check(task, mutant)
     STATS["mutants"] += 1
-    if cert["certified"]:
+    if cert.certified:
         STATS["certified"] += 1
         robot = model.Strategy.from_dict(mutant).to_dict()
-        assert certify.strategy_hash(robot) == cert["strategyHash"]
+        assert certify.strategy_hash(robot) == cert.strategy_hash
         report = simulate(task_key, task, robot)
         assert report.successes == report.runs, (
             f"SOUNDNESS: {base} mutant [{what}] (task {task_patch}) is certified but fails "
@@ -663,7 +663,7 @@ def test_corpus_strategies_certify_and_succeed():
     """The unmutated corpus: certified, and every simulated run succeeds."""
     for base in BASES:
         cert = assert_sound(base, {}, base_strategy(base), "none")
-        assert cert["certified"], [o["detail"] for o in cert["obligations"] if o["verdict"] != certify.Verdict.PROVED.value]
+        assert cert.certified, [o.detail for o in cert.not_proved()]
 
 
 @pytest.mark.parametrize("op", sorted(MUTATORS))
@@ -752,10 +752,10 @@ def test_regression_mutant_is_not_certified(m):
     s, patch = build_regression(m)
     _, task = task_for(m["base"], patch)
     cert = certify.check(task, s)
-    assert not cert["certified"], m["name"]
-    assert all(o["verdict"] in {v.value for v in certify.Verdict if v.number} for o in cert["obligations"])
+    assert not cert.certified, m["name"]
+    assert all(o.verdict.number for o in cert.obligations)
     if m.get("reason"):
-        details = " | ".join(o["detail"] for o in cert["obligations"] if o["verdict"] != certify.Verdict.PROVED.value)
+        details = " | ".join(o.detail for o in cert.not_proved())
         assert m["reason"] + ":" in details, details
 
 
@@ -786,7 +786,7 @@ def test_regression_mutant_through_the_proto(m):
     s, patch = build_regression(m)
     canonical = json_format.MessageToDict(json_format.ParseDict(s, strategy_pb2.Strategy()))
     _, task = task_for(m["base"], patch)
-    assert not certify.check(task, canonical)["certified"], m["name"]
+    assert not certify.check(task, canonical).certified, m["name"]
 
 
 def test_issue_false_certificates_rebuilt():
@@ -798,17 +798,17 @@ def test_issue_false_certificates_rebuilt():
     assert abs(math.remainder(math.atan2(math.sin(huge), math.cos(huge)) - theta, TWO_PI)) < 2e-6
     _, wide = task_for("lmt-fig10-biased-search", {"uncertainty": {"velocityAngle": 0.8}})
     # ... and the original direction is not certified with ε_v = 0.8,
-    assert not certify.check(wide, fig10)["certified"]
+    assert not certify.check(wide, fig10).certified
     # so neither is the huge one.
     s = copy.deepcopy(fig10)
     s["levels"][0]["policy"][0]["direction"] = huge
     cert = certify.check(wide, s)
-    assert not cert["certified"]
+    assert not cert.certified
     # A settle time of 1e6 s: every simulated motion times out; not certified.
     s = copy.deepcopy(fig10)
     s["levels"][0]["policy"][0]["predicate"]["settleTime"] = 1e6
     _, task = task_for("lmt-fig10-biased-search")
-    assert not certify.check(task, s)["certified"]
+    assert not certify.check(task, s).certified
 
 
 # ---------------------------------------------------------------------------

@@ -1,11 +1,13 @@
 """The strategy subcommands of the CLI (plan, verify, simulate, render --strategy) and demo_fig17."""
 
+import dataclasses
 import json
 import math
 from pathlib import Path
 
 import pytest
 
+from finemotion.model import Verdict
 from finemotion.cli.main import (EXIT_INFEASIBLE, EXIT_INVALID, EXIT_NOT_CERTIFIED, EXIT_OK, EXIT_TIME_LIMIT,
                          build_parser, main)
 
@@ -108,10 +110,9 @@ def test_plan_of_a_strategy_the_checker_does_not_prove_is_exit_5(capsys, tmp_pat
 
     def doubtful(task, strategy, **kwargs):
         certificate = real(task, strategy, **kwargs)
-        last = certificate["obligations"][-1]
-        last.update(verdict="VERDICT_UNKNOWN", detail="made up for the test")
-        certificate["certified"] = False
-        return certificate
+        *proved, last = certificate.obligations
+        last = dataclasses.replace(last, verdict=Verdict.UNKNOWN, detail="made up for the test")
+        return dataclasses.replace(certificate, obligations=(*proved, last), certified=False)
 
     monkeypatch.setattr(finemotion.core.certify, "check", doubtful)
     path = tmp_path / "s.json"
@@ -120,6 +121,8 @@ def test_plan_of_a_strategy_the_checker_does_not_prove_is_exit_5(capsys, tmp_pat
     assert json.loads(path.read_text())["levels"]
     assert "strategy found but NOT certified" in out and "made up for the test" in out
     assert ("termination", "UNKNOWN") in table_rows(out)
+    # One check, with replayed counterexamples from the start: nothing is checked again.
+    assert "checking again" not in err
 
 
 def test_verify_the_written_strategy(capsys, planned):
@@ -249,3 +252,35 @@ def test_demo_fig17(tmp_path):
     assert all(math.cos(math.radians(d)) < 0 for d in sides["right"])
     assert [Path(p).name for p in result["png"]] == ["fig17-level-2.png", "fig17-level-1.png"]
     assert all(is_png(Path(p)) for p in result["png"])
+
+
+def test_ctrl_c_stops_a_plan_as_an_interrupted_command(tmp_path):
+    """SIGINT cancels the planner's termination condition: the plan stops at its next
+    check (inside Z3 too) and the command ends as an interrupted one (exit 130)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tests.service_helpers import comb_task
+
+    task, out_path = tmp_path / "comb.json", tmp_path / "s.json"
+    task.write_text(json.dumps(comb_task(24)))  # far longer to plan than the test waits
+    proc = subprocess.Popen([sys.executable, "-m", "finemotion", "plan", str(task), "-o", str(out_path)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        seen = []
+        for line in proc.stderr:
+            seen.append(line)
+            if line.startswith("plan: projection"):  # planning is under way
+                break
+        assert seen and seen[-1].startswith("plan: projection"), "".join(seen)
+        proc.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert time.monotonic() - t0 < 10.0
+    assert "error: interrupted" in err and "Traceback" not in err
+    assert not out_path.exists()

@@ -127,9 +127,10 @@ def test_checker_imports_only_the_task_model_and_exact_arithmetic():
     found = {m for m, _, _ in imports("finemotion.core.certify", path)}
     extra = {m for m in found if top(m) not in STDLIB and m not in allowed and m != "__future__"}
     assert not extra, f"the checker imports {sorted(extra)}"
-    # And the frame module it uses is itself only the task model.
+    # And the frame module it uses is itself only the task model and the typed model.
     frame = {m for m, _, _ in imports("finemotion.core.frame", PKG / "core" / "frame.py")}
-    assert {m for m in frame if top(m) not in STDLIB and m != "__future__"} <= {"finemotion.core.task"}
+    assert {m for m in frame if top(m) not in STDLIB and m != "__future__"} <= {"finemotion.core.task",
+                                                                               "finemotion.model"}
     # The typed model it reads strategies with is the standard library alone.
     data = {m for m, _, _ in imports("finemotion.model", PKG / "model.py")}
     assert {m for m in data if top(m) not in STDLIB and m != "__future__"} == set()

@@ -302,7 +302,7 @@ def test_tiny_observation_regions_do_not_blow_up_the_checker():
         t = time.monotonic()
         cert = check(load(ESCAPE_TASK), s, timeout=10)
         print(json.dumps({{"seconds": time.monotonic() - t,
-                          "errors": [o["detail"] for o in cert["obligations"] if "MemoryError" in o["detail"]]}}))
+                          "errors": [o.detail for o in cert.obligations if "MemoryError" in o.detail]}}))
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]

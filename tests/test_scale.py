@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 import json
 import math
@@ -19,10 +20,12 @@ from pathlib import Path
 
 import pytest
 
+from finemotion import model
 from finemotion.executor import Executor
 from finemotion.core.closedloop import simulate_strategy
-from finemotion.core.frame import Frame, length_unit, scale_strategy
-from finemotion.core.synthesis import Status, synthesize
+from finemotion.core.frame import Frame, length_unit, scale_counterexample, scale_strategy
+from finemotion.core.synthesis import synthesize
+from finemotion.model import PlanStatus as Status
 from finemotion.taskmodel import parse_task_json
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -91,8 +94,8 @@ def test_closed_loop_runs_of_a_scaled_strategy_succeed_like_the_original():
     assert scaled.mean_motions == at_one.mean_motions
 
 
-def _without_hash(strategy: dict) -> dict:
-    return {k: v for k, v in strategy.items() if k not in ("taskHash",)}
+def _without_hash(strategy: model.Strategy) -> model.Strategy:
+    return dataclasses.replace(strategy, task_hash="")
 
 
 def test_power_of_two_scaling_is_exact():
@@ -120,7 +123,8 @@ def test_scale_strategy_scales_every_point():
     _, base = reference("lmt-fig17-sensing")
     k = 2.0 ** 5
     scaled = scale_strategy(base.strategy, k)
-    before, after = dict(_points(base.strategy)), dict(_points(scaled))
+    assert isinstance(scaled, model.Strategy)
+    before, after = dict(_points(base.strategy.to_dict())), dict(_points(scaled.to_dict()))
     assert before.keys() == after.keys() and len(before) > 100
     for path, p in before.items():
         q = after[path]
@@ -131,7 +135,19 @@ def test_scale_strategy_scales_every_point():
             else:
                 assert q.get(axis, 0.0) == p.get(axis, 0.0) * k, path
     assert scale_strategy(scaled, 1 / k) == base.strategy
-    assert scaled["assumptions"]["positionUncertainty"] == base.strategy["assumptions"]["positionUncertainty"] * k
+    assert scale_strategy(scaled.to_dict(), 1 / k) == base.strategy  # its proto3 JSON maps alike
+    a, b = scaled.assumptions, base.strategy.assumptions
+    assert (a.position_uncertainty, a.nominal_speed) == (b.position_uncertainty * k, b.nominal_speed * k)
+    assert (a.velocity_angle, a.friction, a.settle_time) == (b.velocity_angle, b.friction, b.settle_time)
+
+
+def test_scale_counterexample_scales_its_points():
+    cex = model.Counterexample(start=model.Vec2(1.0, -2.0), error_history=(0.1, -0.1),
+                               observations=(model.Vec2(0.5, 0.25),), failure="why",
+                               path=(model.Vec2(1.0, -2.0), model.Vec2(3.0, 4.0)))
+    scaled = scale_counterexample(cex.to_dict(), 4.0)
+    assert scaled == dataclasses.replace(cex, start=model.Vec2(4.0, -8.0), observations=(model.Vec2(2.0, 1.0),),
+                                         path=(model.Vec2(4.0, -8.0), model.Vec2(12.0, 16.0)))
 
 
 @pytest.mark.parametrize("side", [1e-30, 3e-7, 1.0, 16.0, 31.999, 32.0, 1e30])

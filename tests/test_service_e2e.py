@@ -7,6 +7,7 @@ period) start their own, in-process (``create_server``) or as a subprocess.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import signal
@@ -21,7 +22,7 @@ from grpc_reflection.v1alpha.proto_reflection_descriptor_database import ProtoRe
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
-from finemotion import Planner, PlannerError
+from finemotion import Planner, PlannerError, model
 from finemotion.cli import main as cli
 from finemotion.v1 import certificate_pb2, planner_pb2, strategy_pb2, task_pb2
 from finemotion.service import requestlog
@@ -63,19 +64,23 @@ def task_message(d: dict) -> task_pb2.Task:
 
 
 def in_process(d: dict, witnesses: bool = True):
-    """What the service does before its certificate check: synthesize, attach witnesses."""
-    from finemotion.core.geometry import build_free_space
-    from finemotion.core.witness import attach_witnesses
+    """The plan the service returns, computed in-process: synthesize, then the witnesses
+    its certification adds (finemotion.core.pipeline), without the check."""
+    from finemotion.core import pipeline
 
     task = task_from_proto(task_message(d))
     result = synthesize(task, certify=False)
     if result.strategy is not None and witnesses:
-        attach_witnesses(task, result.strategy, build_free_space(task))
+        strategy, added = pipeline.complete_evidence(task, result.strategy)
+        assert added.witnesses and not added.witnesses_failed
+        result = dataclasses.replace(result, strategy=strategy)
     return result
 
 
 def canonical_strategy(strategy) -> dict:
-    """The canonical JSON form of a strategy given as a dict or a message."""
+    """The canonical JSON form of a strategy given as the model, a dict or a message."""
+    if isinstance(strategy, model.Strategy):
+        strategy = strategy.to_dict()
     if isinstance(strategy, dict):
         strategy = json_format.ParseDict(strategy, strategy_pb2.Strategy())
     return json_format.MessageToDict(strategy)
@@ -125,12 +130,13 @@ def test_plan_fig17_over_grpc_equals_in_process(planner, server):
     assert local.status.name == "EXACT_SOLUTION" and local.motions == 2
     assert result.status == EXACT
     assert result.motions == local.motions == 2
-    assert list(result.infeasible_motions) == local.infeasible_motions == [1]
+    assert list(result.infeasible_motions) == list(local.infeasible_motions) == [1]
     assert canonical_strategy(result.strategy) == canonical_strategy(local.strategy)
-    assert result.task_hash == local.strategy["taskHash"]
+    assert result.task_hash == local.strategy.task_hash == local.task_hash
     # Progress arrived from the stream, in order, before the result.
     phases = [e.phase for e in events]
-    assert phases[0] == "geometry" and "projection" in phases and phases[-1] == "solve"
+    assert phases[0] == "geometry" and "projection" in phases and phases[-2:] == ["witness", "certify"]
+    assert phases[phases.index("witness") - 1] == "solve"
     assert [e.elapsed_seconds for e in events] == sorted(e.elapsed_seconds for e in events)
     assert result.stats["directions"] == local.stats["directions"]
     # Certification: whatever the checker says, it is reported consistently.
@@ -413,10 +419,10 @@ def test_verify_and_simulate_a_planned_strategy(planner):
 
     d = example("lmt-fig17-sensing")
     local = in_process(d)
-    cert = planner.verify(d, local.strategy)
+    cert = planner.verify(d, local.strategy.to_dict())
     assert_well_formed_certificate(cert)
     assert cert.certified, [o.detail for o in cert.obligations if o.verdict != certificate_pb2.VERDICT_PROVED]
-    sim = planner.simulate(d, local.strategy, runs=40, seed=3)
+    sim = planner.simulate(d, local.strategy.to_dict(), runs=40, seed=3)
     report = simulate_strategy(task_from_proto(task_message(d)), local.strategy, Executor, 40, seed=3)
     assert (sim.runs, sim.successes) == (report.runs, report.successes) == (40, 40)
     assert sim.success_rate == 1.0 and not sim.failures

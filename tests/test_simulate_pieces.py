@@ -9,11 +9,13 @@ object states and the ``tol=`` keywords the pieces take.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
 from shapely.geometry import Point as ShPoint, Polygon, box
 
+from finemotion import model
 from finemotion.core import closedloop, replay, simulate as sim, tolerances
 from finemotion.core.geometry import CSurface, FreeSpace
 from finemotion.core.simulate import DamperWorld, constant, switching
@@ -235,9 +237,9 @@ def test_legitimate_histories_bounds():
 
 
 def test_histories_of_reads_the_failure_text_else_the_errors():
-    cex = {"failure": "motion 1 escaped; histories: const(0.1) switch(0.1,-0.1/0.5)"}
+    cex = model.Counterexample(failure="motion 1 escaped; histories: const(0.1) switch(0.1,-0.1/0.5)")
     assert replay._histories_of(cex, [0.1, 0.1]) == [("const", 0.1), ("switch", 0.1, -0.1, 0.5)]
-    assert replay._histories_of({"failure": "x"}, [0.02]) == [("const", 0.02)]
+    assert replay._histories_of(model.Counterexample(failure="x"), [0.02]) == [("const", 0.02)]
 
 
 class _Ctx:
@@ -252,7 +254,8 @@ class _Ctx:
 
 
 def test_target_names_the_level_index_and_command():
-    levels = [{"level": 2, "policy": [{"direction": 1.5}, {"done": True}]}, {"level": 1, "policy": []}]
+    levels = model.Strategy.from_dict({"levels": [{"level": 2, "policy": [{"direction": 1.5}, {"done": True}]},
+                                                  {"level": 1}]}).levels
     ctx = _Ctx(levels)
     assert replay._target(ctx, 2, 0) == (0, 1.5)
     assert replay._target(ctx, 2, 1) == (0, None)  # a done region has no command
@@ -261,7 +264,7 @@ def test_target_names_the_level_index_and_command():
 
 
 def test_search_starts_move_a_point_into_the_start_region():
-    ctx = _Ctx([{"level": 1, "policy": []}], box(0.0, 0.0, 1.0, 1.0))
+    ctx = _Ctx([model.Level(level=1)], box(0.0, 0.0, 1.0, 1.0))
     rng = np.random.default_rng(0)
     primary, others = replay._search_starts(ctx, (3.0, 0.5), 0, 0, rng)
     assert primary == [(1.0, 0.5)]
@@ -305,7 +308,7 @@ class _DownThenDone:
 
     def __init__(self, strategy, nominal_speed):
         self.after = strategy["after"]
-        self._region = {"predicate": {"speedThreshold": 0.05, "settleTime": 0.2}}
+        self.region = model.PolicyRegion(predicate=model.TerminationPredicate(speed_threshold=0.05, settle_time=0.2))
 
     def start(self, obs):
         if self.after == "refuse":
@@ -344,3 +347,29 @@ def test_execute_counts_motions(floor_world):
     run = closedloop._execute(_loop(floor_world, "command", max_motions=1), (1.0, 2.0))
     # "command" after the motion keeps commanding: the second is one too many.
     assert run.motions == 1 and run.reason == "too many motions"
+
+
+def test_simulate_strategy_stops_between_runs_when_told():
+    """The runs done before the termination condition held are reported, and why it stopped."""
+    from finemotion.core.termination import Termination
+    from finemotion.executor import Executor
+    from tests.geometries import load_example
+    from tests.test_certify import lmt_fig11_by_hand
+
+    task = load_example("lmt-fig11-two-motions")
+    strategy = model.Strategy.from_dict(lmt_fig11_by_hand(-35 * math.pi / 180))
+    termination = Termination.never()
+    made = []
+
+    def third_run_cancels(s, nominal_speed):
+        made.append(1)
+        if len(made) == 3:
+            termination.cancel()
+        return Executor(s, nominal_speed=nominal_speed)
+
+    report = closedloop.simulate_strategy(task, strategy, third_run_cancels, 20, seed=1, termination=termination)
+    assert report.runs == 3 and report.stopped == "cancelled after 3 of 20 runs"
+    full = closedloop.simulate_strategy(task, strategy.to_dict(), Executor, 3, seed=1)
+    assert (full.runs, full.successes, full.stopped) == (3, report.successes, "")
+    late = closedloop.simulate_strategy(task, strategy, Executor, 20, termination=Termination(time.monotonic() - 1))
+    assert late.runs == 0 and late.stopped == "time limit reached after 0 of 20 runs"

@@ -35,12 +35,15 @@ from hypothesis import strategies as st
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
+from finemotion import model
 from finemotion.executor import Executor
+from finemotion.model import PlanStatus as Status
 from finemotion.v1 import strategy_pb2
 from finemotion.core import synthesis as syn
 from finemotion.core.closedloop import simulate_strategy
-from finemotion.core.synthesis import Progress, Status, synthesize
+from finemotion.core.synthesis import Progress, synthesize
 from finemotion.core.task import Options
+from finemotion.core.termination import Termination
 from tests import geometries as geo
 
 FEASIBLE = ("lmt-fig10-biased-search", "lmt-fig11-two-motions", "lmt-fig17-sensing",
@@ -60,32 +63,26 @@ def plan(name: str):
     return synthesize(task_of(name), certify=False)
 
 
-def commands(level: dict):
+def commands(level: model.Level):
     """The policy regions of a level that command a motion (not ``done``)."""
-    return [p for p in level["policy"] if not p.get("done")]
+    return [p for p in level.policy if not p.done]
 
 
 def friction_angle(task) -> float:
     return math.atan(max([o.friction for o in task.obstacles] + [task.friction]))
 
 
-def observation_union(region: dict):
-    return unary_union([_polygon(a) for a in region["observation"]])
+def observation_union(region: model.PolicyRegion):
+    return unary_union([Polygon(a.exterior.coords, [h.coords for h in a.holes]) for a in region.observation])
 
 
-def _polygon(area: dict):
-    ext = [(p.get("x", 0.0), p.get("y", 0.0)) for p in area["exterior"]["points"]]
-    holes = [[(p.get("x", 0.0), p.get("y", 0.0)) for p in h["points"]] for h in area.get("holes", [])]
-    return Polygon(ext, holes)
-
-
-def command_at(level: dict, obs):
+def command_at(level: model.Level, obs):
     """The executor's first command at ``level`` for observation ``obs``.
 
     Returns the commanded angle, or None when the executor declares the goal
     reached; raises StrategyFault when no policy region holds ``obs``.
     """
-    d = Executor({"levels": [level]}).start(tuple(obs))
+    d = Executor(model.Strategy(levels=(level,))).start(tuple(obs))
     return None if d is None else math.atan2(d[1], d[0])
 
 
@@ -103,13 +100,13 @@ def test_fig10_one_motion_down_right_outside_the_friction_cone():
     task = task_of("lmt-fig10-biased-search")
     res = plan("lmt-fig10-biased-search")
     assert res.status is Status.EXACT_SOLUTION, res.reason
-    assert res.motions == 1 and res.infeasible_motions == []
-    (level,) = res.strategy["levels"]
+    assert res.motions == 1 and res.infeasible_motions == ()
+    (level,) = res.strategy.levels
     cmds = commands(level)
     assert cmds
     phi, ev = friction_angle(task), task.eps_v
     for p in cmds:
-        th = p["direction"]
+        th = p.direction
         assert -math.pi / 2 < th < 0, f"not down-right: {math.degrees(th):.1f} deg"
         # Slides on the top surface (outside its friction cone, whatever the
         # error) and down the hole's right wall.
@@ -120,15 +117,15 @@ def test_fig11_two_motions_one_proved_infeasible():
     res = plan("lmt-fig11-two-motions")
     assert res.status is Status.EXACT_SOLUTION, res.reason
     assert res.motions == 2
-    assert res.infeasible_motions == [1]
-    first, last = res.strategy["levels"]
-    assert first["level"] == 2 and last["level"] == 1
+    assert res.infeasible_motions == (1,)
+    first, last = res.strategy.levels
+    assert first.level == 2 and last.level == 1
     assert commands(first) and commands(last)
     for p in commands(first):
-        assert math.cos(p["direction"]) > 0, f"first motion not right-ish: {p['direction']}"
+        assert math.cos(p.direction) > 0, f"first motion not right-ish: {p.direction}"
     for p in commands(last):
-        assert math.cos(p["direction"]) < 0 and math.sin(p["direction"]) < 0, \
-            f"last motion not down-left: {p['direction']}"
+        assert math.cos(p.direction) < 0 and math.sin(p.direction) < 0, \
+            f"last motion not down-left: {p.direction}"
 
 
 def test_fig17_second_command_depends_on_the_sensed_side():
@@ -136,19 +133,19 @@ def test_fig17_second_command_depends_on_the_sensed_side():
     res = plan("lmt-fig17-sensing")
     assert res.status is Status.EXACT_SOLUTION, res.reason
     assert res.motions == 2
-    assert res.infeasible_motions == [1]
-    second = res.strategy["levels"][1]
-    assert second["level"] == 1
+    assert res.infeasible_motions == (1,)
+    second = res.strategy.levels[1]
+    assert second.level == 1
     cmds = commands(second)
     assert len(cmds) >= 2
-    assert len({round(p["direction"], 9) for p in cmds}) >= 2, "the second command does not depend on sensing"
+    assert len({round(p.direction, 9) for p in cmds}) >= 2, "the second command does not depend on sensing"
     # Observations of resting places on the top surface left / right of the
     # hole (the midpoints of the subgoal's intervals there, observed exactly
     # and with the largest horizontal error that still lies off the hole).
-    intervals = second["subgoal"].get("intervals", [])
+    intervals = second.subgoal.intervals
     left, right = [], []
     for iv in intervals:
-        (ax, ay), (bx, by) = (iv["a"].get("x", 0.0), iv["a"].get("y", 0.0)), (iv["b"].get("x", 0.0), iv["b"].get("y", 0.0))
+        (ax, ay), (bx, by) = iv.a.xy, iv.b.xy
         if abs(ay) > 1e-9 or abs(by) > 1e-9:
             continue
         mx = (ax + bx) / 2
@@ -175,7 +172,7 @@ def test_fig17_second_command_depends_on_the_sensed_side():
     assert sides["left"] and sides["right"]
     # The regions used on each side lie on that side of the hole.
     for p in cmds:
-        th = p["direction"]
+        th = p.direction
         u = observation_union(p)
         if round(th, 6) in sides["left"] - sides["right"]:
             assert u.centroid.x < 0
@@ -186,24 +183,24 @@ def test_fig17_second_command_depends_on_the_sensed_side():
 def test_fig15_one_motion_down_left():
     res = plan("lmt-fig15-history")
     assert res.status is Status.EXACT_SOLUTION, res.reason
-    assert res.motions == 1 and res.infeasible_motions == []
-    (level,) = res.strategy["levels"]
+    assert res.motions == 1 and res.infeasible_motions == ()
+    (level,) = res.strategy.levels
     cmds = commands(level)
     assert cmds
     for p in cmds:
-        assert math.cos(p["direction"]) < 0 and math.sin(p["direction"]) < 0, p["direction"]
+        assert math.cos(p.direction) < 0 and math.sin(p.direction) < 0, p.direction
 
 
 def test_chamfered_peg_one_motion_straight_down():
     res = plan("chamfered-peg")
     assert res.status is Status.EXACT_SOLUTION, res.reason
-    assert res.motions == 1 and res.infeasible_motions == []
-    (level,) = res.strategy["levels"]
+    assert res.motions == 1 and res.infeasible_motions == ()
+    (level,) = res.strategy.levels
     cmds = commands(level)
     assert cmds
     for p in cmds:
-        off = abs(math.remainder(p["direction"] + math.pi / 2, 2 * math.pi))
-        assert off <= math.radians(10), f"{math.degrees(p['direction']):.1f} deg is not straight down"
+        off = abs(math.remainder(p.direction + math.pi / 2, 2 * math.pi))
+        assert off <= math.radians(10), f"{math.degrees(p.direction):.1f} deg is not straight down"
 
 
 @pytest.mark.parametrize("dx,dy", [(0.0, 0.0), (0.37, -0.21), (1 / 3, 0.7), (-0.77, 0.45)])
@@ -244,9 +241,10 @@ def test_infeasible_sticky_is_proved_infeasible_quickly():
     elapsed = time.monotonic() - t0
     assert res.status is Status.INFEASIBLE, res.reason
     assert res.strategy is None and res.certificate is None and not res.certified
-    assert res.infeasible_motions == list(range(1, task.options.max_motions + 1))
+    assert res.infeasible_motions == tuple(range(1, task.options.max_motions + 1))
     assert res.motions == 0
-    assert "motion" in res.reason
+    assert "motion" in res.reason and "abstraction: terminal intervals of at most" in res.reason
+    assert res.task_hash == syn.task_hash(task)
     assert elapsed < 10.0, f"took {elapsed:.1f} s"
 
 
@@ -254,33 +252,35 @@ def test_infeasible_sticky_is_proved_infeasible_quickly():
 def test_strategy_form(name):
     res = plan(name)
     s = res.strategy
-    assert s is not None
-    # Proto3 JSON of finemotion.v1.Strategy: parses strictly, from the dict
-    # and from its JSON text.
-    msg = json_format.ParseDict(s, strategy_pb2.Strategy())
-    json_format.Parse(json.dumps(s), strategy_pb2.Strategy())
+    assert isinstance(s, model.Strategy)
+    # Its dict is proto3 JSON of finemotion.v1.Strategy: parses strictly, from
+    # the dict and from its JSON text, and reads back as the same strategy.
+    d = s.to_dict()
+    msg = json_format.ParseDict(d, strategy_pb2.Strategy())
+    json_format.Parse(json.dumps(d), strategy_pb2.Strategy())
+    assert json_format.MessageToDict(msg) == d and model.Strategy.from_dict(d) == s
     assert len(msg.levels) == res.motions
-    assert [lv["level"] for lv in s["levels"]] == list(range(res.motions, 0, -1))
-    assert s["assumptions"]["timeVaryingError"] is True
+    assert [lv.level for lv in s.levels] == list(range(res.motions, 0, -1))
+    assert s.assumptions.time_varying_error is True
     task = task_of(name)
-    assert s["assumptions"]["positionUncertainty"] == pytest.approx(task.eps_c)
-    assert s["assumptions"]["velocityAngle"] == pytest.approx(task.eps_v)
-    assert s["taskHash"] == syn.task_hash(task)
-    for lv in s["levels"]:
-        assert lv["policy"]
-        for p in lv["policy"]:
-            assert p["observation"]
-            if p.get("done"):
+    assert s.assumptions.position_uncertainty == pytest.approx(task.eps_c)
+    assert s.assumptions.velocity_angle == pytest.approx(task.eps_v)
+    assert s.task_hash == res.task_hash == syn.task_hash(task)
+    for lv in s.levels:
+        assert lv.policy
+        for p in lv.policy:
+            assert p.observation
+            if p.done:
                 continue
-            th = p["direction"]
-            si = p["safeInterval"]
-            assert in_interval(th, si["lo"], si["hi"]), (lv["level"], th, si)
+            th = p.direction
+            si = p.safe_interval
+            assert in_interval(th, si.lo, si.hi), (lv.level, th, si)
             # The margin is a proved lower bound: no wider than the safe
             # interval leaves on either side of the command.
-            room = min((th - si["lo"]) % (2 * math.pi), (si["hi"] - th) % (2 * math.pi))
-            assert 0 <= p["margin"] <= room + 1e-9 or p["margin"] == pytest.approx(math.pi)
-            assert p["predicate"]["kind"] == "PREDICATE_KIND_STICK"
-            assert p["predicate"]["speedThreshold"] > 0 and p["predicate"]["settleTime"] > 0
+            room = min((th - si.lo) % (2 * math.pi), (si.hi - th) % (2 * math.pi))
+            assert 0 <= p.margin <= room + 1e-9 or p.margin == pytest.approx(math.pi)
+            assert p.predicate.kind is model.PredicateKind.STICK
+            assert p.predicate.speed_threshold > 0 and p.predicate.settle_time > 0
 
 
 @pytest.mark.parametrize("name", FEASIBLE)
@@ -292,17 +292,17 @@ def test_commands_have_positive_margin(name):
     about ±3° wide, narrower than the 5° grid): then the direction must be
     that sample, and the interval must really be a single sample.
     """
-    for lv in plan(name).strategy["levels"]:
+    for lv in plan(name).strategy.levels:
         for p in commands(lv):
-            si = p["safeInterval"]
-            where = (f"level {lv['level']}: command {math.degrees(p['direction']):.2f} deg, "
-                     f"safe interval [{math.degrees(si['lo']):.2f}, {math.degrees(si['hi']):.2f}] deg")
-            if p["margin"] == 0:
-                assert si["lo"] == si["hi"] == p["direction"], where
+            si = p.safe_interval
+            where = (f"level {lv.level}: command {math.degrees(p.direction):.2f} deg, "
+                     f"safe interval [{math.degrees(si.lo):.2f}, {math.degrees(si.hi):.2f}] deg")
+            if p.margin == 0:
+                assert si.lo == si.hi == p.direction, where
             else:
-                assert p["margin"] > 0, where
+                assert p.margin > 0, where
     if name != "chamfered-peg":
-        assert all(p["margin"] > 0 for lv in plan(name).strategy["levels"] for p in commands(lv))
+        assert all(p.margin > 0 for lv in plan(name).strategy.levels for p in commands(lv))
 
 
 # ---------------------------------------------------------------------------
@@ -342,12 +342,20 @@ def big_comb():
 
 def test_time_limit_gives_timeout():
     t0 = time.monotonic()
-    res = synthesize(big_comb(), time_limit=0.5, certify=False)
+    res = synthesize(big_comb(), termination=Termination.after(0.5), certify=False)
     elapsed = time.monotonic() - t0
     assert res.status is Status.TIMEOUT
     assert res.strategy is None and not res.certified
-    assert "time limit" in res.reason
+    assert res.reason == "time limit of 0.5 s reached"
     assert elapsed < 3.0, f"returned after {elapsed:.2f} s"
+
+
+def test_a_passed_deadline_gives_timeout_and_time_limit_narrows_it():
+    res = synthesize(task_of("lmt-fig15-history"), termination=Termination(time.monotonic() - 1.0))
+    assert res.status is Status.TIMEOUT and res.strategy is None and res.certificate is None
+    assert res.reason == "time limit reached" and res.task_hash == syn.task_hash(task_of("lmt-fig15-history"))
+    res = synthesize(task_of("lmt-fig15-history"), termination=Termination.never(), time_limit=0.0)
+    assert res.status is Status.TIMEOUT and res.reason == "time limit of 0 s reached"
 
 
 def test_task_time_limit_option_is_the_default():
@@ -359,17 +367,17 @@ def test_task_time_limit_option_is_the_default():
 
 
 def test_cancel_from_another_thread_aborts_quickly():
-    cancel = threading.Event()
+    termination = Termination.never()
     fired = {}
 
     def fire():
         time.sleep(0.5)
         fired["t"] = time.monotonic()
-        cancel.set()
+        termination.cancel()
 
     th = threading.Thread(target=fire)
     th.start()
-    res = synthesize(big_comb(), cancel=cancel, certify=False)
+    res = synthesize(big_comb(), termination=termination, certify=False)
     done = time.monotonic()
     th.join()
     assert res.status is Status.ABORTED, res.status
@@ -378,12 +386,29 @@ def test_cancel_from_another_thread_aborts_quickly():
 
 
 def test_cancel_set_before_the_call_aborts_at_once():
-    cancel = threading.Event()
-    cancel.set()
+    termination = Termination.never()
+    termination.cancel()
     t0 = time.monotonic()
-    res = synthesize(task_of("lmt-fig15-history"), cancel=cancel)
-    assert res.status is Status.ABORTED
+    res = synthesize(task_of("lmt-fig15-history"), termination=termination)
+    assert res.status is Status.ABORTED and res.reason == "cancelled"
     assert time.monotonic() - t0 < 1.0
+
+
+def test_cancel_during_the_solve_aborts():
+    """Cancelled once the first motion count is solved (from the progress report): ABORTED,
+    without a strategy, before the second is tried."""
+    termination = Termination.never()
+    solves = []
+
+    def on_progress(p):
+        if p.phase == "solve":
+            solves.append(p.level)
+            termination.cancel()
+
+    res = synthesize(task_of("lmt-fig11-two-motions"), termination=termination, progress=on_progress)
+    assert res.status is Status.ABORTED and res.reason == "cancelled"
+    assert res.strategy is None and res.certificate is None and not res.certified
+    assert solves == [1] and res.motions == 0
 
 
 def _pigeonhole(n: int) -> str:
@@ -400,11 +425,11 @@ def _pigeonhole(n: int) -> str:
 
 def test_cancel_interrupts_z3():
     text = _pigeonhole(12)
-    cancel = threading.Event()
-    timer = threading.Timer(0.3, cancel.set)
+    termination = Termination.never()
+    timer = threading.Timer(0.3, termination.cancel)
     t0 = time.monotonic()
     timer.start()
-    status, _, _ = syn._solve(text, 60.0, cancel, 0)
+    status, _, _ = syn._solve(text, 60.0, termination, 0)
     elapsed = time.monotonic() - t0
     timer.cancel()
     assert status == "unknown"
@@ -479,7 +504,7 @@ def test_concurrent_calls_match_sequential():
     for n in names:
         assert out[n].status is sequential[n].status
         assert out[n].infeasible_motions == sequential[n].infeasible_motions
-        assert out[n].strategy == sequential[n].strategy
+        assert out[n].strategy == sequential[n].strategy is not None
 
 
 def test_sequential_calls_are_deterministic():
@@ -487,21 +512,56 @@ def test_sequential_calls_are_deterministic():
     assert a.strategy == plan("lmt-fig15-history").strategy
 
 
-def test_cancel_during_certification_aborts_quickly():
-    cancel = threading.Event()
+def _stopped_check(res, why: str) -> None:
+    """A strategy found, then its check stopped: UNCERTIFIED, the undecided obligations UNKNOWN."""
+    assert res.status is Status.UNCERTIFIED and res.strategy is not None and not res.certified
+    stop = res.certificate.obligations[-1]
+    assert stop.verdict is model.Verdict.UNKNOWN and stop.detail == f"check stopped ({why}); remaining " \
+                                                                    "obligations not decided"
+    assert not any(o.verdict is model.Verdict.REFUTED for o in res.certificate.obligations)
+    assert res.certification_detail.endswith("obligation(s) not proved") and "UNKNOWN" in res.reason
+
+
+def test_cancel_during_certification_leaves_the_rest_unknown():
+    termination = Termination.never()
     fired = {}
 
     def on_progress(p):
-        if p.phase == "certify" and not cancel.is_set():
+        if p.phase == "certify" and not termination.cancelled():
             fired["t"] = time.monotonic()
-            cancel.set()
+            termination.cancel()
 
-    # Certifying this task takes far longer than planning it.
-    res = synthesize(task_of("lmt-fig17-sensing"), cancel=cancel, progress=on_progress)
-    done = time.monotonic()
+    res = synthesize(task_of("lmt-fig15-history"), termination=termination, progress=on_progress)
     assert "t" in fired, "no certify phase was reported"
+    _stopped_check(res, "cancelled")
+    # Cancelled before the first obligation: none was decided.
+    assert len(res.certificate.obligations) == 1
+
+
+def test_cancel_in_the_middle_of_certification_returns_quickly(monkeypatch):
+    """Cancelled once the checker has decided its first pre-image (of several): the
+    obligations decided stand, the rest are UNKNOWN, and the call returns at once."""
+    from finemotion.core import certify
+
+    termination = Termination.never()
+    fired = {}
+    real = certify._check_motion
+
+    def first_then_cancel(*args, **kwargs):
+        real(*args, **kwargs)
+        if not termination.cancelled():
+            fired["t"] = time.monotonic()
+            termination.cancel()
+
+    monkeypatch.setattr(certify, "_check_motion", first_then_cancel)
+    res = synthesize(task_of("lmt-fig17-sensing"), termination=termination)
+    done = time.monotonic()
+    assert "t" in fired, "the checker decided no pre-image"
     assert done - fired["t"] < 2.0, f"returned {done - fired['t']:.2f} s after the cancel ({res.status})"
-    assert res.status is Status.ABORTED
+    _stopped_check(res, "cancelled")
+    decided = [o for o in res.certificate.obligations if o.kind is model.ObligationKind.PRE_IMAGE]
+    regions = sum(1 for lv in res.strategy.levels for p in lv.policy if not p.done)
+    assert len(decided) == 1 < regions and decided[0].verdict is model.Verdict.PROVED
 
 
 def test_time_limit_holds_during_certification():
@@ -512,7 +572,10 @@ def test_time_limit_holds_during_certification():
     res = synthesize(task_of("lmt-fig17-sensing"), time_limit=limit)
     elapsed = time.monotonic() - t0
     assert elapsed < limit + 2.0, f"returned after {elapsed:.1f} s with a {limit:g} s limit ({res.status})"
-    assert res.status is Status.TIMEOUT or res.certified
+    if res.status is Status.UNCERTIFIED:
+        _stopped_check(res, f"time limit of {limit:g} s reached")
+    else:
+        assert res.status is Status.TIMEOUT or res.certified
 
 
 # ---------------------------------------------------------------------------

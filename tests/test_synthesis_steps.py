@@ -15,7 +15,6 @@ import dataclasses
 import itertools
 import math
 import re
-import threading
 import time
 
 import pytest
@@ -27,6 +26,8 @@ from finemotion.core import synthesis as syn
 from finemotion.core import tolerances
 from finemotion.core.geometry import build_free_space
 from finemotion.core.task import Obstacle, Task
+from finemotion.core.termination import Termination
+from finemotion.model import PlanStatus
 from tests import geometries as geo
 
 KINDS = ("in", "choice", "done")
@@ -275,16 +276,16 @@ def test_a_start_piece_enters_at_the_walls_its_sweep_meets():
 # ---------------------------------------------------------------------------
 
 def test_stop_check_raises_on_cancel_and_on_time():
-    cancel = threading.Event()
-    check = syn._stop_check(cancel, time.monotonic(), 60.0)
+    termination = Termination.after(60.0)
+    check = syn._stop_check(termination)
     check()
-    cancel.set()
+    termination.cancel()
     with pytest.raises(syn._Stop) as e:
         check()
-    assert e.value.status is syn.Status.ABORTED
+    assert e.value.status is PlanStatus.ABORTED and e.value.reason == "cancelled"
     with pytest.raises(syn._Stop) as e:
-        syn._stop_check(None, time.monotonic() - 2.0, 1.0)()
-    assert e.value.status is syn.Status.TIMEOUT
+        syn._stop_check(Termination(time.monotonic() - 1.0, limit=1.0))()
+    assert e.value.status is PlanStatus.TIMEOUT and e.value.reason == "time limit of 1 s reached"
 
 
 def test_geometry_phase_pieces_tile_the_start_region_and_are_bounded():

@@ -30,7 +30,7 @@ import argparse
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Optional, Sequence, Tuple
 
@@ -302,7 +302,10 @@ def _fig17_plan(task_path, seed: int, progress, say):
     say(f"  position sensing ε_c = {task.eps_c:g} (enough to tell the two sides of the hole apart, not to aim "
         f"at it), ε_v = {task.eps_v:g} rad, μ = {task.friction:g}")
     say("planning (fewest motions first; then witnesses and the independent certificate check) ...")
-    return task, space, synthesize(task, space=space, progress=progress, seed=seed)
+    result = synthesize(task, space=space, progress=progress, seed=seed)
+    # The printers below read the strategy and the certificate as their proto3 JSON.
+    return task, space, replace(result, strategy=result.strategy and result.strategy.to_dict(),
+                                certificate=result.certificate and result.certificate.to_dict())
 
 
 def _fig17_summary(task, task_path, result, t_plan: float) -> dict:

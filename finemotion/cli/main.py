@@ -39,9 +39,12 @@ Results go to stdout, progress and errors to stderr.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import signal
 import sys
+import threading
 import time
 import traceback
 from dataclasses import dataclass
@@ -51,12 +54,12 @@ from typing import Callable, Dict, NamedTuple, Optional, Sequence, TextIO, Tuple
 from shapely.geometry import Polygon
 
 from finemotion.cli import demo, remote
-from finemotion.cli.strategies import (StrategyFileError, add_missing_evidence, canonical, certificate_lines,
-                                       closed_loop_runs, describe, failed_obligations, make_replay,
-                                       obligation_rows, read_strategy, strategy_lines, write_strategy)
+from finemotion.cli.strategies import (StrategyFileError, canonical, certificate_lines, closed_loop_runs, describe,
+                                       failed_obligations, obligation_rows, read_strategy, strategy_lines,
+                                       write_strategy)
 from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
 from finemotion.client import DEFAULT_TIMEOUT
-from finemotion.core import certify, strategylimits
+from finemotion.core import pipeline, strategylimits
 from finemotion.core.closedloop import simulate_strategy
 from finemotion.core.geometry import build_free_space
 from finemotion.core.mechanics import wrap
@@ -65,6 +68,7 @@ from finemotion.core.sweep import (SweepCancelled, best_direction, certifying_in
                                    interval_middle, interval_width)
 from finemotion.core.synthesis import Status, synthesize, task_hash
 from finemotion.core.task import DEFAULT_MAX_MOTIONS
+from finemotion.core.termination import Termination
 from finemotion.executor import Executor, UnsupportedStrategy
 # `finemotion serve` runs the service in this process; the other subcommands
 # reach a running one through the client (finemotion/cli/remote.py).
@@ -714,20 +718,21 @@ def _local_plan(args, progress) -> _Planned:
     loaded = load(args.task)
     task = loaded.task
     result = _synthesize(loaded, progress, args)
-    certificate = result.certificate
-    if result.strategy is not None and certificate is not None and not result.certified:
-        certificate = _recheck_with_replay(args, loaded, result.strategy, certificate)
-    return _Planned(result, certificate, "", task.name, task.options.max_motions, loaded)
+    certificate = result.certificate.to_dict() if result.certificate is not None else None
+    return _Planned(result, certificate, result.certification_detail, task.name, task.options.max_motions, loaded)
 
 
 def _plan_not_found(planned: _Planned, seconds: float, out: dict, lines: list) -> int:
     """The result of a plan without a strategy (infeasible, time limit, other): its exit code and lines."""
     result, name, status = planned.result, planned.name, planned.result.status
     if status == Status.INFEASIBLE:
+        # In-process the reason ends with the abstraction's resolution (synthesis.abstraction_note).
+        note = result.reason[result.reason.find("abstraction: "):] \
+            if planned.loaded is not None and "abstraction: " in result.reason else ""
         upto = max(list(result.infeasible_motions) or [planned.max_motions])
         out["reason"] = (f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
                          f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
-                         f"no strategy written" + (f"; {result.abstraction}" if getattr(result, "abstraction", "") else ""))
+                         f"no strategy written" + (f"; {note}" if note else ""))
         lines.append(f"task {name}: INFEASIBLE — {out['reason']} ({seconds:.1f} s)")
         return EXIT_INFEASIBLE
     if status == Status.TIMEOUT:
@@ -741,7 +746,7 @@ def _plan_not_found(planned: _Planned, seconds: float, out: dict, lines: list) -
 def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list) -> int:
     """Write the strategy found, describe it and its certificate, draw it: the exit code."""
     result, certificate = planned.result, planned.certificate
-    strategy = canonical(result.strategy)
+    strategy = canonical(result.strategy.to_dict() if hasattr(result.strategy, "to_dict") else result.strategy)
     try:
         out["strategy_file"] = write_strategy(args.output, strategy)
     except OSError as e:
@@ -790,17 +795,41 @@ def _strategy_text(strategy: dict) -> list:
     return strategy_lines(strategy)
 
 
+@contextlib.contextmanager
+def _cancel_on_interrupt(termination: Termination):
+    """Ctrl-C (SIGINT) cancels ``termination`` instead of raising: the computation
+    stops at its next check and returns its honest outcome.  A second Ctrl-C
+    interrupts as usual.  Only in the main thread, where signals arrive."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+
+    def on_interrupt(signum, frame):
+        termination.cancel()
+        signal.signal(signal.SIGINT, previous)
+
+    signal.signal(signal.SIGINT, on_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _synthesize(loaded: LoadedTask, progress, args):
-    return synthesize(loaded.task, space=loaded.space, progress=progress, time_limit=args.time_limit,
-                      seed=args.seed, certify=not args.no_certify)
+    """Plan and certify in-process until ``--time-limit`` (default the task's) or Ctrl-C.
 
-
-def _recheck_with_replay(args, loaded: LoadedTask, strategy: dict, certificate: dict) -> dict:
-    """Check a strategy that was not certified again, with the replay that
-    turns failed checks into counterexamples."""
-    replay = make_replay(loaded.task, strategy, loaded.space)
-    _note(args, "plan: certificate not proved; checking again with replayed counterexamples")
-    return certify.check(loaded.task, strategy, replay=replay)
+    An interrupted plan ends as any interrupted command does (KeyboardInterrupt:
+    "error: interrupted", exit 130), once the planner has stopped.
+    """
+    limit = args.time_limit if args.time_limit is not None else loaded.task.options.time_limit_seconds
+    termination = Termination.after(limit)
+    with _cancel_on_interrupt(termination):
+        result = synthesize(loaded.task, space=loaded.space, progress=progress, termination=termination,
+                            seed=args.seed, certify=not args.no_certify)
+    if termination.cancelled():
+        raise KeyboardInterrupt
+    return result
 
 
 def _remote_plan(args, progress):
@@ -843,7 +872,9 @@ def cmd_verify(args: argparse.Namespace) -> int:
         loaded = load(args.task)
         _task_hash_note(args, loaded.task, strategy)
     if args.build_witness:
-        strategy, added = add_missing_evidence(loaded.task, strategy, loaded.space)
+        completed, added = pipeline.complete_evidence(loaded.task, strategy, loaded.space)
+        if any(added):
+            strategy = completed.to_dict()
         if added.consistent_cells:
             _note(args, f"verify: listed the consistent cells of {added.consistent_cells} policy region(s) "
                         "that listed none (untrusted; checked by the recognition obligation)")
@@ -854,8 +885,12 @@ def cmd_verify(args: argparse.Namespace) -> int:
     if remote_mode:
         certificate = _remote_verify(args, loaded.msg if loaded is not None else None, strategy)
     else:
-        replay = make_replay(loaded.task, strategy, loaded.space)
-        certificate = certify.check(loaded.task, strategy, replay=replay)
+        termination = Termination.never()
+        with _cancel_on_interrupt(termination):
+            certificate = pipeline.certify_strategy(loaded.task, strategy, space=loaded.space,
+                                                    termination=termination).certificate.to_dict()
+        if termination.cancelled():
+            raise KeyboardInterrupt
     certified = bool(certificate.get("certified"))
     if args.json:
         print(json.dumps({"task": str(args.task), "strategy": str(args.strategy), "certified": certified,

@@ -11,7 +11,8 @@ A strategy file is the canonical proto3 JSON form of ``finemotion.v1.Strategy``
 * describes a strategy in words (:func:`describe`, :func:`strategy_lines`) and
   a certificate as a table (:func:`certificate_lines`);
 * adds what a hand-written strategy lacks — consistent cells and witnesses —
-  from untrusted builders (:func:`add_missing_evidence`);
+  from untrusted builders (:func:`add_missing_evidence`, which is
+  :func:`finemotion.core.pipeline.complete_evidence`);
 * runs a few closed-loop executions with full paths for pictures
   (:func:`closed_loop_runs`; :mod:`finemotion.core.closedloop` gives the statistics).
 
@@ -21,7 +22,6 @@ checker's job (:func:`finemotion.core.certify.check`).
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import os
@@ -31,14 +31,12 @@ from typing import Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 import shapely
 from google.protobuf import json_format
-from shapely.geometry import LineString, Point as ShPoint, Polygon
-from shapely.ops import unary_union
+from shapely.geometry import Point as ShPoint, Polygon
 
 from finemotion.v1 import strategy_pb2
+from finemotion.core import pipeline
 from finemotion.core.closedloop import sample_starts
-from finemotion.core.replay import make_replay as build_replay
 from finemotion.core.simulate import DamperWorld, simulate_motion, standard_histories
-from finemotion.core.witness import attach_witnesses
 from finemotion.executor import Executor, StrategyFault
 from finemotion.strategymodel import validate_strategy
 
@@ -161,97 +159,11 @@ def write_strategy(path: PathLike, strategy: dict) -> str:
     return str(path)
 
 
-def _cell_geom(region: dict):
-    """One cell (a Region dict) as shapely geometry."""
-    parts = [LineString([(float(i["a"].get("x", 0.0)), float(i["a"].get("y", 0.0))),
-                         (float(i["b"].get("x", 0.0)), float(i["b"].get("y", 0.0)))])
-             for i in region.get("intervals", []) if "a" in i and "b" in i]
-    parts += [ShPoint(float(c.get("x", 0.0)), float(c.get("y", 0.0))) for c in region.get("corners", [])]
-    areas = area_union(region.get("areas", []))
-    if not areas.is_empty:
-        parts.append(areas)
-    return unary_union(parts) if parts else None
-
-
-def _observable_cells(cells: Sequence[dict], observation: Sequence[dict], eps_c: float) -> List[int]:
-    """Indices of the cells that an observation in ``observation`` can come from
-    (the cell dilated by a disk of radius ε_c / cos(π/8), which contains every
-    regular polygon of 8 or more sides circumscribing the ε_c-disk, meets the
-    region)."""
-    obs = area_union(observation)
-    if obs.is_empty:
-        return []
-    radius = eps_c / math.cos(math.pi / 8) * (1 + 1e-6) + 1e-9 if eps_c > 0 else 1e-9
-    out = []
-    for i, cell in enumerate(cells):
-        g = _cell_geom(cell)
-        if g is not None and not g.is_empty and g.distance(obs) <= radius:
-            out.append(i)
-    return out
-
-
-@dataclass
-class Completion:
-    """What :func:`add_missing_evidence` added."""
-
-    witnesses: int = 0
-    witnesses_failed: int = 0
-    consistent_cells: int = 0
-
-
-def add_missing_evidence(task, strategy: dict, space) -> Tuple[dict, Completion]:
-    """A copy of ``strategy`` with the evidence a hand-written strategy lacks,
-    from untrusted builders (the checker proves or refutes all of it):
-
-    * a commanded policy region without ``consistentCells`` gets the cells of
-      its level an observation in the region can come from (the checker's
-      recognition obligation verifies the list);
-    * a commanded policy region without a witness gets one from
-      :func:`finemotion.core.witness.attach_witnesses`.
-
-    What the strategy carries is kept (it is checked as written).
-    """
-    out = copy.deepcopy(strategy)
-    done = Completion()
-    levels = out.get("levels", [])
-    for lv in levels:
-        cells = lv.get("cells") or subgoal_cells(lv.get("subgoal", {}))
-        for pol in lv.get("policy", []):
-            if not pol.get("consistentCells"):
-                found = _observable_cells(cells, pol.get("observation", []), task.eps_c)
-                if found:
-                    pol["consistentCells"] = found
-                    done.consistent_cells += 1
-    missing = [(li, ri) for li, lv in enumerate(levels) for ri, pol in enumerate(lv.get("policy", []))
-               if not pol.get("done") and not pol.get("witness", {}).get("pieces")]
-    if not missing:
-        return out, done
-    built = copy.deepcopy(out)
-    for lv in built.get("levels", []):
-        if not lv.get("cells"):  # as the checker reads it: one cell per piece of the subgoal
-            lv["cells"] = subgoal_cells(lv.get("subgoal", {}))
-    attach_witnesses(task, built, space)
-    for li, ri in missing:
-        w = built["levels"][li]["policy"][ri].get("witness")
-        if w and w.get("pieces"):
-            out["levels"][li]["policy"][ri]["witness"] = w
-            done.witnesses += 1
-        else:
-            done.witnesses_failed += 1
-    return out, done
-
-
-def subgoal_cells(region: dict) -> List[dict]:
-    """One Region per piece of ``region`` (intervals, then corners, then areas)."""
-    return ([{"intervals": [i]} for i in region.get("intervals", [])]
-            + [{"corners": [c]} for c in region.get("corners", [])]
-            + [{"areas": [a]} for a in region.get("areas", [])])
-
-
-def make_replay(task, strategy: dict, space=None):
-    """The replay that turns the checker's failed checks into counterexamples
-    (:func:`finemotion.core.replay.make_replay`, running the robot-side executor)."""
-    return build_replay(task, strategy, space=space, executor_factory=Executor)
+# Completing a hand-written strategy's evidence and building the replay are
+# steps of the core's one certification pipeline (finemotion.core.pipeline).
+Completion = pipeline.Evidence
+add_missing_evidence = pipeline.complete_evidence
+make_replay = pipeline.make_replay
 
 
 # ---------------------------------------------------------------------------

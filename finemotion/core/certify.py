@@ -105,6 +105,9 @@ BALL_SIDES = 16
 MIN_WIDENING = 1e-6
 #: Cone widening (radians) used when the strategy states none.
 DEFAULT_WIDENING = 1e-4
+#: Shortest time limit of one Z3 query (seconds), however near the deadline:
+#: a query cut shorter only turns into UNKNOWN.
+MIN_QUERY_SECONDS = 0.1
 #: The sensing polygon's circumradius is ε_c / cos(π/BALL_SIDES) enlarged by
 #: this relative amount (DESIGN §3.1): its vertices come from float cos and
 #: sin, and the margin lets the exact containment check (disk_inside) pass.
@@ -2031,24 +2034,6 @@ def _entry(kind: model.ObligationKind, level: int, region: int, verdict: model.V
                             seconds=time.monotonic() - t0, detail=detail, counterexample=counterexample)
 
 
-def _obligation_json(o: model.Obligation) -> dict:
-    """An obligation's proto3 JSON, with level, region, seconds and detail written even at
-    their defaults (callers index them)."""
-    out = {"kind": o.kind.value, "level": o.level, "region": o.region, "verdict": o.verdict.value,
-           "method": o.method.value, "seconds": o.seconds, "detail": o.detail}
-    if o.counterexample is not None:
-        out["counterexample"] = o.counterexample.to_dict()
-    return out
-
-
-def _certificate_json(c: model.Certificate) -> dict:
-    """The certificate's proto3 JSON, every field written (as callers of :func:`check` read it)."""
-    return {"formatVersion": c.format_version, "taskHash": c.task_hash, "strategyHash": c.strategy_hash,
-            "checkerVersion": c.checker_version, "z3Version": c.z3_version,
-            "obligations": [_obligation_json(o) for o in c.obligations],
-            "certified": c.certified, "seconds": c.seconds}
-
-
 def _z3_outside(geo: Geometry, cells, covers: List[List[V]], *, ball: Optional[List[V]],
                 free_only: bool, timeout: float):
     """Find a point of some cell (moved by a ball vector) outside every cover piece.
@@ -2103,9 +2088,9 @@ class _Context:
     """
 
     def __init__(self, task: Task, strategy: model.Strategy, *, replay, timeout: float,
-                 deadline: Optional[float], cancel, obligations: List[model.Obligation]):
-        self.task, self.replay, self.timeout = task, replay, timeout
-        self.deadline, self.cancel = deadline, cancel
+                 termination, obligations: List[model.Obligation]):
+        self.task, self.replay, self._timeout = task, replay, timeout
+        self.termination = termination
         self.obligations = obligations
         self.geo = Geometry(task)
         self.ball = ball_polygon(Q(task.eps_c))
@@ -2141,24 +2126,31 @@ class _Context:
         self.obligations.append(_entry(kind, level, region, Verdict.UNKNOWN, method, t0, why,
                                        _cx(point, obs, why) if point is not None else None))
 
+    @property
+    def timeout(self) -> float:
+        """The time limit of the next Z3 query: the per-query limit, or less when the
+        termination condition's deadline is nearer (at least MIN_QUERY_SECONDS)."""
+        if self.termination is None:
+            return self._timeout
+        return max(MIN_QUERY_SECONDS, min(self._timeout, self.termination.time_left()))
+
     def interrupt(self) -> None:
-        """Stop between obligations when cancelled or past the deadline."""
-        if self.cancel is not None and self.cancel.is_set():
-            raise _Interrupted("cancelled")
-        if self.deadline is not None and time.monotonic() > self.deadline:
-            raise _Interrupted("time limit reached")
+        """Stop between obligations once the termination condition holds."""
+        if self.termination is not None and self.termination.should_stop():
+            raise _Interrupted(self.termination.reason())
 
 
 def check(task: Task, strategy, *, replay=None, timeout: float = 60.0,
-          deadline: Optional[float] = None, cancel=None) -> dict:
+          termination=None) -> model.Certificate:
     """Decide every obligation of DESIGN §3 for ``strategy`` on ``task``.
 
     Every value the strategy supplies is read and validated against the task
     first (:func:`validate_strategy`); if anything is wrong no obligation is
     decided: each problem is an UNKNOWN obligation naming the field.
-    ``deadline`` (a ``time.monotonic()`` value) and ``cancel`` (an event) stop
-    the check between obligations; whatever was not decided is UNKNOWN and
-    the strategy is not certified.  An internal error in a check is recorded
+    ``termination`` (a :class:`finemotion.core.termination.Termination`: a
+    deadline, a cancel) stops the check between obligations and bounds every
+    Z3 query by the time left; whatever was not decided is UNKNOWN and the
+    strategy is not certified.  An internal error in a check is recorded
     as UNKNOWN with its message, never raised, never certified.
 
     Parameters
@@ -2173,11 +2165,13 @@ def check(task: Task, strategy, *, replay=None, timeout: float = 60.0,
         never REFUTED.
     timeout : float
         Time limit for each Z3 query (seconds).
+    termination : finemotion.core.termination.Termination, optional
+        When to stop (never without one).
 
     Returns
     -------
-    dict
-        The proto3 JSON form of ``finemotion.v1.Certificate``.
+    finemotion.model.Certificate
+        ``finemotion.v1.Certificate``; its ``to_dict()`` is the proto3 JSON.
     """
     t_all = time.monotonic()
     typed, problems = _read_and_validate(task, strategy)
@@ -2188,7 +2182,7 @@ def check(task: Task, strategy, *, replay=None, timeout: float = 60.0,
         obligations.append(_entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
                                   "strategy has no levels"))
     try:
-        ctx = _Context(task, typed, replay=replay, timeout=timeout, deadline=deadline, cancel=cancel,
+        ctx = _Context(task, typed, replay=replay, timeout=timeout, termination=termination,
                        obligations=obligations)
         _check_levels(ctx, typed.levels)
     except _Interrupted as stop:
@@ -2200,9 +2194,10 @@ def check(task: Task, strategy, *, replay=None, timeout: float = 60.0,
     return _certificate(typed, obligations, t_all)
 
 
-def _certificate(strategy: Optional[model.Strategy], obligations: List[model.Obligation], t_all: float) -> dict:
+def _certificate(strategy: Optional[model.Strategy], obligations: List[model.Obligation],
+                 t_all: float) -> model.Certificate:
     """The certificate: certified only when there are obligations and every one is PROVED."""
-    cert = model.Certificate(
+    return model.Certificate(
         format_version=FORMAT_VERSION,
         task_hash=strategy.task_hash if strategy is not None else "",
         strategy_hash=strategy_hash(strategy) if strategy is not None else "",
@@ -2210,7 +2205,6 @@ def _certificate(strategy: Optional[model.Strategy], obligations: List[model.Obl
         obligations=tuple(obligations),
         certified=bool(obligations) and all(o.verdict is Verdict.PROVED for o in obligations),
         seconds=time.monotonic() - t_all)
-    return _certificate_json(cert)
 
 
 def level_cells(lv) -> List[List[Tuple[str, object]]]:

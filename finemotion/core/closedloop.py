@@ -13,6 +13,9 @@ The simulation runs in the task's frame (:mod:`finemotion.core.frame`), so its
 tolerances and time step mean the same at every scale; reported positions
 are in the task's units, failure texts in the frame's.
 
+A :class:`finemotion.core.termination.Termination` ends the simulation
+early: the report then covers the runs done and says why it stopped.
+
 Two ways of ending a motion are exercised: most runs let the simulator apply
 the stop rule (the same rule, with the strategy's own threshold and settle
 time) and then hand the executor the observations of the settled robot; a
@@ -31,11 +34,13 @@ import numpy as np
 import shapely
 from shapely.geometry import Point as ShPoint, Polygon
 
+from .. import model
 from . import tolerances
 from .frame import Frame
 from .geometry import FreeSpace, build_free_space
 from .simulate import DamperWorld, simulate_motion, standard_histories
 from .task import Task
+from .termination import Termination
 
 #: Share of observations whose error lies exactly on the ε_c circle.
 CIRCLE_SHARE = 0.3
@@ -61,6 +66,8 @@ class SimulationReport:
     mean_time: float
     wall_time: float
     failures: List[RunFailure] = field(default_factory=list)
+    #: Why the simulation stopped before its last run ("" when it did them all).
+    stopped: str = ""
 
     def scaled(self, k: float) -> "SimulationReport":
         """The same report with its positions multiplied by ``k``."""
@@ -105,31 +112,40 @@ def _noise(rng: np.random.Generator, eps_c: float) -> np.ndarray:
     return np.array([r * math.cos(a), r * math.sin(a)])
 
 
-def simulate_strategy(task: Task, strategy: dict, executor_factory: Callable, runs: int, *,
+def simulate_strategy(task: Task, strategy, executor_factory: Callable, runs: int, *,
                       seed: int = 0, space: Optional[FreeSpace] = None,
-                      dt: float = 0.01, keep_failures: int = 10) -> SimulationReport:
-    """Execute ``strategy`` ``runs`` times in closed loop and report the outcome.
+                      dt: float = 0.01, keep_failures: int = 10,
+                      termination: Optional[Termination] = None) -> SimulationReport:
+    """Execute ``strategy`` (a ``model.Strategy`` or its proto3 JSON) ``runs`` times
+    in closed loop and report the outcome.
 
     A run succeeds when the executor says ``done`` and the robot is in the
     goal (within ``GOAL_TOL``); a fault, an escape, a timeout, too many
-    motions or a ``done`` outside the goal is a failure.
+    motions or a ``done`` outside the goal is a failure.  Once
+    ``termination`` holds no further run starts: the report counts the runs
+    done and ``stopped`` says why.
     """
+    strategy = model.Strategy.coerce(strategy)
     frame = Frame.of(task)
     if not frame.identity:  # simulated in the task's frame (finemotion.core.frame), like the planning
         report = simulate_strategy(frame.task_in(task), frame.strategy_in(strategy), executor_factory, runs,
-                                   seed=seed, dt=dt, keep_failures=keep_failures)
+                                   seed=seed, dt=dt, keep_failures=keep_failures, termination=termination)
         return report.scaled(frame.unit)
     t_wall = time.monotonic()
     rng = np.random.default_rng(seed)
     space = space or build_free_space(task)
-    speed = float(strategy.get("assumptions", {}).get("nominalSpeed", 1.0)) or 1.0
-    loop = _Loop(task, strategy, executor_factory, DamperWorld(space), speed,
-                 len(strategy.get("levels", [])) + 1, dt, rng)
+    speed = (strategy.assumptions.nominal_speed if strategy.assumptions is not None else 0.0) or 1.0
+    loop = _Loop(task, strategy, executor_factory, DamperWorld(space), speed, len(strategy.levels) + 1, dt, rng)
     goal = Polygon(task.goal).buffer(GOAL_TOL)
     starts = sample_starts(Polygon(task.start).intersection(space.region), runs, rng)
     successes, motions_total, time_total = 0, 0, 0.0
     failures: List[RunFailure] = []
-    for s in starts:
+    stopped = ""
+    for k, s in enumerate(starts):
+        if termination is not None and termination.should_stop():
+            stopped = f"{termination.reason()} after {k} of {len(starts)} runs"
+            starts = starts[:k]
+            break
         run = _execute(loop, s)
         reason = _failure_reason(run, goal)
         if not reason:
@@ -143,7 +159,7 @@ def simulate_strategy(task: Task, strategy: dict, executor_factory: Callable, ru
     return SimulationReport(runs=len(starts), successes=successes,
                             mean_motions=motions_total / successes if successes else 0.0,
                             mean_time=time_total / successes if successes else 0.0,
-                            wall_time=time.monotonic() - t_wall, failures=failures)
+                            wall_time=time.monotonic() - t_wall, failures=failures, stopped=stopped)
 
 
 @dataclass
@@ -151,7 +167,7 @@ class _Loop:
     """What every run of one :func:`simulate_strategy` shares (``rng`` is drawn from in run order)."""
 
     task: Task
-    strategy: dict
+    strategy: object  # what the executor factory is given
     factory: Callable
     world: DamperWorld
     speed: float
@@ -260,6 +276,9 @@ def _pick_history(eps_v: float, rng: np.random.Generator):
 
 
 def _predicate(ex) -> tuple:
-    region = getattr(ex, "_region", None) or {}
-    pred = region.get("predicate", {})
-    return float(pred.get("speedThreshold", 0.05)), float(pred.get("settleTime", 0.2))
+    """The running region's stop threshold and settle time (the executor's defaults when absent)."""
+    region = ex.region
+    pred = region.predicate if region is not None else None
+    if pred is None:
+        return 0.05, 0.2
+    return pred.speed_threshold or 0.05, pred.settle_time or 0.2

@@ -33,7 +33,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from fractions import Fraction
-from typing import Tuple
+from typing import Optional, Tuple
+
+from .. import model
 
 from .task import Obstacle, Task
 
@@ -79,90 +81,67 @@ def scale_task(task: Task, k: float) -> Task:
 
 
 def _exact(s: str, k: Fraction) -> str:
-    return str(Fraction(s) * k)
+    return str(Fraction(s or "0") * k)
 
 
-def _vec(v: dict, k: float) -> dict:
-    return {a: float(v.get(a, 0.0)) * k for a in ("x", "y")}
+def _vec(v: Optional[model.Vec2], k: float) -> Optional[model.Vec2]:
+    return None if v is None else model.Vec2(float(v.x) * k, float(v.y) * k)
 
 
-def _exact_point(v: dict, k: Fraction) -> dict:
-    return {a: _exact(v.get(a, "0"), k) for a in ("x", "y")}
+def _exact_point(v: Optional[model.ExactPoint], k: Fraction) -> Optional[model.ExactPoint]:
+    return None if v is None else model.ExactPoint(_exact(v.x, k), _exact(v.y, k))
 
 
-def _polygon(p: dict, k: float) -> dict:
-    return {**p, "points": [_vec(v, k) for v in p.get("points", [])]}
+def _polygon(p: Optional[model.Polygon], k: float) -> Optional[model.Polygon]:
+    return None if p is None else replace(p, points=tuple(_vec(v, k) for v in p.points))
 
 
-def _area(a: dict, k: float) -> dict:
-    out = dict(a)
-    if "exterior" in a:
-        out["exterior"] = _polygon(a["exterior"], k)
-    if "holes" in a:
-        out["holes"] = [_polygon(h, k) for h in a["holes"]]
-    return out
+def _area(a: model.Area, k: float) -> model.Area:
+    return replace(a, exterior=_polygon(a.exterior, k), holes=tuple(_polygon(h, k) for h in a.holes))
 
 
-def _region(r: dict, k: float, q: Fraction) -> dict:
-    out = dict(r)
-    if "intervals" in r:
-        out["intervals"] = [_segment(s, k, q) for s in r["intervals"]]
-    if "corners" in r:
-        out["corners"] = [_vec(c, k) for c in r["corners"]]
-    if "areas" in r:
-        out["areas"] = [_area(a, k) for a in r["areas"]]
-    if "exactCorners" in r:
-        out["exactCorners"] = [_exact_point(c, q) for c in r["exactCorners"]]
-    return out
+def _region(r: Optional[model.Region], k: float, q: Fraction) -> Optional[model.Region]:
+    if r is None:
+        return None
+    return replace(r, intervals=tuple(_segment(s, k, q) for s in r.intervals),
+                   corners=tuple(_vec(c, k) for c in r.corners),
+                   areas=tuple(_area(a, k) for a in r.areas),
+                   exact_corners=tuple(_exact_point(c, q) for c in r.exact_corners))
 
 
-def _segment(s: dict, k: float, q: Fraction) -> dict:
-    out = dict(s)
-    for name in ("a", "b"):
-        if name in s:
-            out[name] = _vec(s[name], k)
-    for name in ("exactA", "exactB"):
-        if name in s:
-            out[name] = _exact_point(s[name], q)
-    return out
+def _segment(s: model.Segment, k: float, q: Fraction) -> model.Segment:
+    return replace(s, a=_vec(s.a, k), b=_vec(s.b, k),
+                   exact_a=_exact_point(s.exact_a, q), exact_b=_exact_point(s.exact_b, q))
 
 
-def _policy_region(p: dict, k: float, q: Fraction) -> dict:
-    out = dict(p)
-    if "observation" in p:
-        out["observation"] = [_area(a, k) for a in p["observation"]]
-    if "predicate" in p and "goal" in p["predicate"]:
-        out["predicate"] = {**p["predicate"], "goal": _polygon(p["predicate"]["goal"], k)}
-    if "witness" in p:
-        out["witness"] = {**p["witness"], "pieces": [
-            {**w, "points": [_exact_point(v, q) for v in w.get("points", [])]}
-            for w in p["witness"].get("pieces", [])]}
-    return out
+def _policy_region(p: model.PolicyRegion, k: float, q: Fraction) -> model.PolicyRegion:
+    pred = p.predicate
+    if pred is not None and pred.goal is not None:
+        pred = replace(pred, goal=_polygon(pred.goal, k))
+    witness = p.witness
+    if witness is not None:
+        witness = replace(witness, pieces=tuple(replace(w, points=tuple(_exact_point(v, q) for v in w.points))
+                                                for w in witness.pieces))
+    return replace(p, observation=tuple(_area(a, k) for a in p.observation), predicate=pred, witness=witness)
 
 
-def scale_strategy(strategy: dict, k: float) -> dict:
-    """A copy of ``strategy`` (proto3 JSON) with every length multiplied by
-    the power of two ``k``; exact points stay exact."""
+def _level(lv: model.Level, k: float, q: Fraction) -> model.Level:
+    return replace(lv, subgoal=_region(lv.subgoal, k, q), cells=tuple(_region(c, k, q) for c in lv.cells),
+                   policy=tuple(_policy_region(p, k, q) for p in lv.policy))
+
+
+def scale_strategy(strategy, k: float) -> model.Strategy:
+    """``strategy`` (a ``model.Strategy`` or its proto3 JSON) with every length
+    multiplied by the power of two ``k``; exact points stay exact."""
+    strategy = model.Strategy.coerce(strategy)
     if k == 1.0:
         return strategy
     q = Fraction(k)
-    out = dict(strategy)
-    if "assumptions" in strategy:
-        a = dict(strategy["assumptions"])
-        for name in ("positionUncertainty", "nominalSpeed"):
-            if name in a:
-                a[name] = float(a[name]) * k
-        out["assumptions"] = a
-    if "levels" in strategy:
-        out["levels"] = [{
-            **lv,
-            **({"subgoal": _region(lv["subgoal"], k, q)} if "subgoal" in lv else {}),
-            **({"cells": [_region(c, k, q) for c in lv["cells"]]} if "cells" in lv else {}),
-            **({"policy": [_policy_region(p, k, q) for p in lv["policy"]]} if "policy" in lv else {}),
-        } for lv in strategy["levels"]]
-    if "goal" in strategy:
-        out["goal"] = _region(strategy["goal"], k, q)
-    return out
+    a = strategy.assumptions
+    if a is not None:
+        a = replace(a, position_uncertainty=a.position_uncertainty * k, nominal_speed=a.nominal_speed * k)
+    return replace(strategy, assumptions=a, levels=tuple(_level(lv, k, q) for lv in strategy.levels),
+                   goal=_region(strategy.goal, k, q))
 
 
 @dataclass(frozen=True)
@@ -194,19 +173,15 @@ class Frame:
     def task_in(self, task: Task) -> Task:
         return scale_task(task, 1.0 / self.unit)
 
-    def strategy_in(self, strategy: dict) -> dict:
+    def strategy_in(self, strategy) -> model.Strategy:
         return scale_strategy(strategy, 1.0 / self.unit)
 
-    def strategy_out(self, strategy: dict) -> dict:
+    def strategy_out(self, strategy) -> model.Strategy:
         return scale_strategy(strategy, self.unit)
 
 
-def scale_counterexample(cex: dict, k: float) -> dict:
-    """A copy of a Counterexample dict (proto3 JSON) with its points scaled by ``k``."""
-    out = dict(cex)
-    if "start" in cex:
-        out["start"] = _vec(cex["start"], k)
-    for name in ("observations", "path"):
-        if name in cex:
-            out[name] = [_vec(p, k) for p in cex[name]]
-    return out
+def scale_counterexample(cex, k: float) -> model.Counterexample:
+    """A counterexample (a ``model.Counterexample`` or its proto3 JSON) with its points scaled by ``k``."""
+    cex = model.Counterexample.coerce(cex)
+    return replace(cex, start=_vec(cex.start, k), observations=tuple(_vec(p, k) for p in cex.observations),
+                   path=tuple(_vec(p, k) for p in cex.path))

@@ -36,13 +36,15 @@ never stops, or "done" outside the goal.  Budget: at most ``budget_runs``
 motion simulations per call, the confirming re-run included; motions
 already simulated in an earlier call of the same replay are reused free.
 
-A counterexample is the proto3 JSON form of ``finemotion.v1.Counterexample``.
-Its ``errorHistory`` holds the error (radians) each motion starts with, which
+A counterexample is a ``finemotion.model.Counterexample``
+(``finemotion.v1.Counterexample``).  Its ``error_history`` holds the error (radians) each motion starts with, which
 is the whole history for a constant one; the exact history of every motion
 is also written at the end of ``failure`` as ``histories: h1 h2 …`` with
 ``h`` one of ``const(e)``, ``switch(a,b/period)``, ``walk(seed/sigma)``,
 ``bang(seed/dwell)``, so that the execution can be replayed exactly.
 Observations are kept strictly inside the ε_c disc (shrunk by :data:`OBS_SHRINK`).
+A search stops early, finding nothing, once its termination condition
+(:class:`finemotion.core.termination.Termination`) holds.
 
 Pure: no I/O.  The executor class is passed in (``executor_factory``, e.g.
 ``finemotion.executor.Executor``) so that the core does not import the executor.
@@ -61,12 +63,14 @@ import shapely
 from shapely.geometry import Point as ShPoint, Polygon
 from shapely.ops import nearest_points, unary_union
 
+from .. import model
 from . import tolerances
 from .closedloop import GOAL_TOL, sample_starts
 from .frame import Frame, scale_counterexample
 from .geometry import FreeSpace, build_free_space
 from .simulate import DamperWorld, bang_bang, constant, random_walk, simulate_motion, switching
 from .task import Task
+from .termination import Termination
 
 #: Integration step of every simulated motion (as in ``simulate_strategy``).
 DT = 0.01
@@ -179,22 +183,25 @@ class _Decision:
 class _Context:
     """Task, strategy and simulator state shared by one search or replay."""
 
-    def __init__(self, task: Task, strategy: dict, space: Optional[FreeSpace], executor_factory: Callable):
+    def __init__(self, task: Task, strategy: model.Strategy, space: Optional[FreeSpace],
+                 executor_factory: Callable):
         self.task = task
         self.strategy = strategy
         self.factory = executor_factory
         self.space = space or build_free_space(task)
         self.world = DamperWorld(self.space)
-        self.levels = list(strategy.get("levels", []))
+        self.levels = strategy.levels
         self.goal = Polygon(task.goal).buffer(GOAL_TOL)
         shapely.prepare(self.goal)
         self.start_region = Polygon(task.start).intersection(self.space.region)
-        assumptions = strategy.get("assumptions", {})
-        self.speed = float(assumptions.get("nominalSpeed", 1.0)) or 1.0
-        self.default_pred = (float(assumptions.get("stopSpeedFraction", task.options.stop_speed_fraction)),
-                             float(assumptions.get("settleTime", task.options.settle_time)))
+        a = strategy.assumptions or model.ModelAssumptions()
+        self.speed = a.nominal_speed or 1.0
+        self.default_pred = (a.stop_speed_fraction or task.options.stop_speed_fraction,
+                             a.settle_time or task.options.settle_time)
         self.max_motions = len(self.levels) + 1
         self.sims = 0
+        #: Ends the current search when it holds (None: only the budget does).
+        self.termination: Optional[Termination] = None
         self._motions: Dict[tuple, object] = {}
         self._regions: Dict[int, tuple] = {}
 
@@ -222,10 +229,10 @@ class _Context:
     def _as_decision(self, ex, kind, direction, reason) -> _Decision:
         if kind != "command":
             return _Decision(kind if kind in ("done", "fault") else "fault", reason=reason or kind)
-        region = getattr(ex, "_region", None) or {}
-        pred = region.get("predicate", {})
-        thr = float(pred.get("speedThreshold", self.default_pred[0]))
-        settle = float(pred.get("settleTime", self.default_pred[1]))
+        region = ex.region
+        pred = region.predicate if region is not None else None
+        thr = pred.speed_threshold if pred is not None and pred.speed_threshold else self.default_pred[0]
+        settle = pred.settle_time if pred is not None and pred.settle_time else self.default_pred[1]
         return _Decision("command", math.atan2(direction[1], direction[0]), thr, settle)
 
     # -- motions ----------------------------------------------------------------
@@ -235,7 +242,7 @@ class _Context:
         hit = self._motions.get(key)
         if hit is not None:
             return hit
-        if budget is not None and self.sims >= budget:
+        if budget is not None and (self.sims >= budget or self.stopped()):
             raise _Exhausted()
         self.sims += 1
         out = simulate_motion(self.world, p, dec.theta, self.task.eps_v, history_of(spec, self.task.eps_v),
@@ -243,6 +250,9 @@ class _Context:
                               settle_time=dec.settle)
         self._motions[key] = out
         return out
+
+    def stopped(self) -> bool:
+        return self.termination is not None and self.termination.should_stop()
 
     def in_goal(self, p: Vec) -> bool:
         return bool(self.goal.covers(ShPoint(p)))
@@ -256,15 +266,12 @@ class _Context:
     def _level_regions(self, li: int):
         if li not in self._regions:
             regions, done_before = [], []
-            for k, pol in enumerate(self.levels[li].get("policy", [])):
+            for k, pol in enumerate(self.levels[li].policy):
                 polys = []
-                for a in pol.get("observation", []):
-                    ext = [(float(q.get("x", 0.0)), float(q.get("y", 0.0)))
-                           for q in a.get("exterior", {}).get("points", [])]
-                    holes = [[(float(q.get("x", 0.0)), float(q.get("y", 0.0))) for q in h.get("points", [])]
-                             for h in a.get("holes", [])]
+                for a in pol.observation:
+                    ext = a.exterior.coords if a.exterior is not None else ()
                     if len(ext) >= 3:
-                        polys.append(Polygon(ext, holes).buffer(0))
+                        polys.append(Polygon(ext, [h.coords for h in a.holes]).buffer(0))
                 geom = unary_union(polys) if polys else Polygon()
                 # The executor takes the first region that holds the observation.
                 eff = geom.difference(unary_union(done_before)) if done_before else geom
@@ -368,44 +375,50 @@ def _fmt(p: Vec) -> str:
     return f"({p[0]:.6g}, {p[1]:.6g})"
 
 
+def _v2(p: Vec) -> model.Vec2:
+    return model.Vec2(float(p[0]), float(p[1]))
+
+
 def _counterexample(ctx: _Context, start: Vec, observations: Sequence[Vec], specs: Sequence[Spec],
-                    reason: str, path: Sequence[Vec]) -> dict:
+                    reason: str, path: Sequence[Vec]) -> model.Counterexample:
     if len(path) > MAX_PATH_POINTS:
         stride = math.ceil(len(path) / MAX_PATH_POINTS)
         path = list(path[::stride]) + [path[-1]]
     eps_v = ctx.task.eps_v
-    return {
-        "start": {"x": float(start[0]), "y": float(start[1])},
-        "errorHistory": [first_value(s, eps_v) for s in specs],
-        "observations": [{"x": float(o[0]), "y": float(o[1])} for o in observations],
-        "failure": f"{reason}; histories: " + " ".join(describe(s) for s in specs),
-        "path": [{"x": float(x), "y": float(y)} for x, y in path],
-    }
+    return model.Counterexample(
+        start=_v2(start), error_history=tuple(first_value(s, eps_v) for s in specs),
+        observations=tuple(_v2(o) for o in observations),
+        failure=f"{reason}; histories: " + " ".join(describe(s) for s in specs),
+        path=tuple(_v2(p) for p in path))
 
 
-def replay_counterexample(task: Task, strategy: dict, cex: dict, executor_factory: Callable, *,
+def replay_counterexample(task: Task, strategy, cex, executor_factory: Callable, *,
                           space: Optional[FreeSpace] = None) -> bool:
     """Re-run exactly the execution ``cex`` describes; True if it fails.
 
-    The execution must be legitimate: the start in start ∩ F, every
-    observation within ε_c of the true position, every error within ±ε_v.
-    A counterexample that is not (or that does not fail) gives False.
+    ``strategy`` and ``cex`` are the model's (or their proto3 JSON).  The
+    execution must be legitimate: the start in start ∩ F, every observation
+    within ε_c of the true position, every error within ±ε_v.  A
+    counterexample that is not (or that does not fail) gives False.
     """
-    if not cex or "start" not in cex:
+    if not cex:
+        return False
+    cex = model.Counterexample.coerce(cex)
+    if cex.start is None:
         return False
     frame = Frame.of(task)
     if not frame.identity:  # replayed in the task's frame (finemotion.core.frame), like the planning
         return replay_counterexample(frame.task_in(task), frame.strategy_in(strategy),
                                      scale_counterexample(cex, 1.0 / frame.unit), executor_factory)
-    ctx = _Context(task, strategy, space, executor_factory)
-    start = (float(cex["start"].get("x", 0.0)), float(cex["start"].get("y", 0.0)))
+    ctx = _Context(task, model.Strategy.coerce(strategy), space, executor_factory)
+    start = cex.start.xy
     if not ctx.is_start(start):
         return False
-    errors = [float(e) for e in cex.get("errorHistory", [])]
+    errors = list(cex.error_history)
     specs = _histories_of(cex, errors)
     if not _legitimate_histories(specs, errors, task.eps_v):
         return False
-    observations = [(float(o.get("x", 0.0)), float(o.get("y", 0.0))) for o in cex.get("observations", [])]
+    observations = [o.xy for o in cex.observations]
     reason, path, used = _run(ctx, start, observations, specs)
     if reason in (None, "incomplete"):
         return False
@@ -416,9 +429,9 @@ def replay_counterexample(task: Task, strategy: dict, cex: dict, executor_factor
     return all(math.hypot(o[0] - q[0], o[1] - q[1]) <= task.eps_c for o, q in zip(used, positions))
 
 
-def _histories_of(cex: dict, errors: Sequence[float]) -> List[Spec]:
+def _histories_of(cex: model.Counterexample, errors: Sequence[float]) -> List[Spec]:
     """The history of every motion: from ``failure``'s ``histories:`` list, else constant ``errors``."""
-    m = re.search(r"histories:((?: \S+)*)\s*$", cex.get("failure", ""))
+    m = re.search(r"histories:((?: \S+)*)\s*$", cex.failure)
     if m and m.group(1).strip():
         return [parse_spec(s) for s in m.group(1).split()]
     return [("const", e) for e in errors]
@@ -460,36 +473,46 @@ def _decision_positions(ctx: _Context, start: Vec, used: Sequence[Vec], specs: S
 # The search
 # ---------------------------------------------------------------------------
 
-def make_replay(task: Task, strategy: dict, space: Optional[FreeSpace] = None, *,
-                executor_factory: Callable, seed: int = 0, budget_runs: int = 400) -> Callable:
+def make_replay(task: Task, strategy, space: Optional[FreeSpace] = None, *,
+                executor_factory: Callable, seed: int = 0, budget_runs: int = 400,
+                termination: Optional[Termination] = None) -> Callable:
     """A ``replay(kind, level, region, point, observation)`` for :func:`finemotion.core.certify.check`.
 
-    ``point`` (a state the failed check points at; may be None) and
-    ``observation`` (an observation of it, or None) guide the search;
-    ``level`` and ``region`` say which policy region's motion to try first.
-    Each call simulates at most ``budget_runs`` motions and returns the
-    first failing execution as a Counterexample dict, or None.
+    ``strategy`` is a ``model.Strategy`` (or its proto3 JSON).  ``point`` (a
+    state the failed check points at; may be None) and ``observation`` (an
+    observation of it, or None) guide the search; ``level`` and ``region``
+    say which policy region's motion to try first.  Each call simulates at
+    most ``budget_runs`` motions and returns the first failing execution as
+    a ``model.Counterexample``, or None; none either once ``termination``
+    holds.  The simulator is set up at the first call (most checks need none).
     """
+    strategy = model.Strategy.coerce(strategy)
     frame = Frame.of(task)
     if not frame.identity:  # searched in the task's frame (finemotion.core.frame), like the planning
-        inner = make_replay(frame.task_in(task), frame.strategy_in(strategy),
-                            executor_factory=executor_factory, seed=seed, budget_runs=budget_runs)
+        inner = make_replay(frame.task_in(task), frame.strategy_in(strategy), executor_factory=executor_factory,
+                            seed=seed, budget_runs=budget_runs, termination=termination)
 
         def in_frame(p):
             v = _vec(p)
             return None if v is None else (frame.to_frame(v[0]), frame.to_frame(v[1]))
 
-        def replay_scaled(kind, level, region, point, observation) -> Optional[dict]:
+        def replay_scaled(kind, level, region, point, observation) -> Optional[model.Counterexample]:
             cex = inner(kind, level, region, in_frame(point), in_frame(observation))
             return None if cex is None else scale_counterexample(cex, frame.unit)
 
         return replay_scaled
-    ctx = _Context(task, strategy, space, executor_factory)
+    made: List[_Context] = []
 
-    def replay(kind, level, region, point, observation) -> Optional[dict]:
+    def replay(kind, level, region, point, observation) -> Optional[model.Counterexample]:
+        if termination is not None and termination.should_stop():
+            return None
+        if not made:
+            made.append(_Context(task, strategy, space, executor_factory))
+        ctx = made[0]
         if not ctx.levels or ctx.start_region.is_empty:
             return None
         ctx.sims = 0  # the budget counts this call's new simulations (earlier ones are cached)
+        ctx.termination = termination
         salt = zlib.crc32(f"{kind}/{int(level)}/{int(region)}".encode())
         rng = np.random.default_rng([int(seed), salt])
         return _search(ctx, kind, int(level), int(region), _vec(point), _vec(observation), rng, budget_runs)
@@ -500,13 +523,15 @@ def make_replay(task: Task, strategy: dict, space: Optional[FreeSpace] = None, *
 def _vec(p) -> Optional[Vec]:
     if p is None:
         return None
+    if isinstance(p, model.Vec2):
+        return p.xy
     if isinstance(p, dict):
         return (float(p.get("x", 0.0)), float(p.get("y", 0.0)))
     return (float(p[0]), float(p[1]))
 
 
 def _search(ctx: _Context, kind, level: int, region: int, point: Optional[Vec], hint: Optional[Vec],
-            rng: np.random.Generator, budget: int) -> Optional[dict]:
+            rng: np.random.Generator, budget: int) -> Optional[model.Counterexample]:
     """One replay call's search: its target, its starts, then the staged executions."""
     target_li, target_theta = _target(ctx, level, region)
     primary, others = _search_starts(ctx, point, target_li, region, rng)
@@ -516,13 +541,13 @@ def _search(ctx: _Context, kind, level: int, region: int, point: Optional[Vec], 
 def _target(ctx: _Context, level: int, region: int) -> Tuple[Optional[int], Optional[float]]:
     """The level index of the obligation's level and its region's command (None: none or done)."""
     levels = ctx.levels
-    numbers = [int(lv.get("level", len(levels) - i)) for i, lv in enumerate(levels)]
+    numbers = [lv.level or len(levels) - i for i, lv in enumerate(levels)]
     target_li = numbers.index(level) if level in numbers else None
     target_theta = None
-    if target_li is not None and 0 <= region < len(levels[target_li].get("policy", [])):
-        pol = levels[target_li]["policy"][region]
-        if not pol.get("done"):
-            target_theta = float(pol.get("direction", 0.0))
+    if target_li is not None and 0 <= region < len(levels[target_li].policy):
+        pol = levels[target_li].policy[region]
+        if not pol.done:
+            target_theta = pol.direction
     return target_li, target_theta
 
 
@@ -558,9 +583,9 @@ class _Search:
     Maintains: ``found`` holds only counterexamples confirmed by an
     independent re-run (:func:`replay_counterexample`); ``ctx.sims`` counts
     this call's motion simulations, confirmations included, and never
-    exceeds ``budget``: a simulation past a stage's cap, or a confirmation
-    past the budget, raises :class:`_Exhausted`, which ends that stage's
-    attempt.
+    exceeds ``budget``: a simulation past a stage's cap (or once
+    ``ctx.termination`` holds), or a confirmation past the budget, raises
+    :class:`_Exhausted`, which ends that stage's attempt.
     """
 
     def __init__(self, ctx: _Context, rng: np.random.Generator, budget: int, target_li: Optional[int],
@@ -573,9 +598,9 @@ class _Search:
         self.hint = hint
         # The hint observes a state at the obligation's level.
         self.hint_li = target_li if hint is not None else None
-        self.found: List[dict] = []
+        self.found: List[model.Counterexample] = []
 
-    def run(self, primary: List[Vec], others: List[Vec]) -> Optional[dict]:
+    def run(self, primary: List[Vec], others: List[Vec]) -> Optional[model.Counterexample]:
         """Stages 0 (constant histories) and 1 (with switching) from the given
         point, stage 0 from the random starts, then random executions until
         the budget is spent; returns the first confirmed counterexample."""
@@ -589,7 +614,7 @@ class _Search:
                 return self.found[0]
         pool = primary + others
         tries = 0
-        while pool and ctx.sims < room and tries < 4 * self.budget:
+        while pool and ctx.sims < room and tries < 4 * self.budget and not ctx.stopped():
             tries += 1
             s = pool[int(self.rng.integers(len(pool)))]
             if self.attempt([s], 2, room):
@@ -695,15 +720,13 @@ def _own_start_area(ctx: _Context, li: Optional[int], region: int):
     if li != 0 or not ctx.levels:
         return None
     lv = ctx.levels[0]
-    policy = lv.get("policy", [])
-    if not 0 <= region < len(policy):
+    if not 0 <= region < len(lv.policy):
         return None
-    cells = lv.get("cells", [])
     polys = []
-    for i in policy[region].get("consistentCells", []):
-        if 0 <= int(i) < len(cells):
-            for a in cells[int(i)].get("areas", []):
-                pts = [(float(q.get("x", 0.0)), float(q.get("y", 0.0))) for q in a.get("exterior", {}).get("points", [])]
+    for i in lv.policy[region].consistent_cells:
+        if 0 <= i < len(lv.cells):
+            for a in lv.cells[i].areas:
+                pts = a.exterior.coords if a.exterior is not None else ()
                 if len(pts) >= 3:
                     polys.append(Polygon(pts).buffer(0))
     if not polys:

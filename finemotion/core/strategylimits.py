@@ -4,8 +4,8 @@ A strategy read from a file or received by the service is untrusted input
 whose size sets the cost of checking or simulating it: the number of levels
 and policy regions, the vertices of every polygon, the pieces of the
 inductive witnesses and the digits of every exact rational.  This module
-holds the limits and one pure function that lists what a strategy (its
-canonical proto3 JSON dict, lowerCamelCase keys) exceeds; the service turns
+holds the limits and one pure function that lists what a strategy (a
+``finemotion.model.Strategy``, or its proto3 JSON dict as received) exceeds; the service turns
 the list into INVALID_ARGUMENT with field violations, the CLI into a message
 and exit status 2.  No protobuf, no I/O.
 
@@ -19,6 +19,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from typing import Any, List, Tuple
+
+from .. import model
 
 #: (limit name, field path, description) of one exceeded limit.
 StrategyLimitViolation = Tuple[str, str, str]
@@ -90,12 +92,16 @@ def strategy_limit_violations(strategy: Any, limits: StrategyLimits = DEFAULT_ST
                               path: str = "strategy") -> List[StrategyLimitViolation]:
     """The limits ``strategy`` exceeds, as (limit name, field path, description).
 
-    ``strategy`` is the canonical proto3 JSON dict of ``finemotion.v1.Strategy``.
-    Field paths use the proto field names (``strategy.levels[2].policy``).
-    Anything that is not a dict of the expected shape is left to the
-    structural checks; this function only counts.
+    ``strategy`` is a ``finemotion.model.Strategy`` (counted on its canonical
+    JSON) or the proto3 JSON dict of ``finemotion.v1.Strategy`` as received:
+    a dict is counted before anything reads it, since reading is what the
+    limits bound.  Field paths use the proto field names
+    (``strategy.levels[2].policy``).  Anything that is not a dict of the
+    expected shape is left to the structural checks; this function only counts.
     """
     out: List[StrategyLimitViolation] = []
+    if isinstance(strategy, model.Strategy):
+        strategy = strategy.to_dict()
     if not isinstance(strategy, dict):
         return out
 

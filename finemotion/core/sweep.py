@@ -30,6 +30,7 @@ from .geometry import FreeSpace
 from .mechanics import wrap
 from .projection import DEFAULT_ETA, preimage
 from .task import DEFAULT_STOP_SPEED_FRACTION
+from .termination import Termination
 
 Interval = Tuple[float, float]
 
@@ -54,7 +55,7 @@ class SweepPoint:
 
 
 class SweepCancelled(Exception):
-    """Raised when the ``cancel`` callback of :func:`direction_sweep` asks to stop.
+    """Raised when :func:`direction_sweep` is asked to stop (its termination condition or ``cancel``).
 
     Attributes
     ----------
@@ -87,7 +88,8 @@ def direction_sweep(space: FreeSpace, goal, start_region, eps_v: float, n: int, 
                     stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
                     eta: float = DEFAULT_ETA,
                     progress: Optional[Callable[[int, int], None]] = None,
-                    cancel: Optional[Callable[[], bool]] = None) -> List[SweepPoint]:
+                    cancel: Optional[Callable[[], bool]] = None,
+                    termination: Optional[Termination] = None) -> List[SweepPoint]:
     """Evaluate ``n`` uniformly spaced commanded directions for one motion.
 
     Parameters
@@ -113,6 +115,8 @@ def direction_sweep(space: FreeSpace, goal, start_region, eps_v: float, n: int, 
         Polled before each direction; when it returns true the sweep stops by
         raising :class:`SweepCancelled` carrying the points computed so far.
         ``threading.Event().is_set`` works.
+    termination : finemotion.core.termination.Termination, optional
+        Polled likewise: the sweep stops the same way once it holds.
 
     Returns
     -------
@@ -140,7 +144,7 @@ def direction_sweep(space: FreeSpace, goal, start_region, eps_v: float, n: int, 
     points: List[SweepPoint] = []
     empty = start_region is None or start_region.is_empty
     for k, theta in enumerate(thetas):
-        if cancel is not None and cancel():
+        if (cancel is not None and cancel()) or (termination is not None and termination.should_stop()):
             raise SweepCancelled(points, n)
         pre = preimage(space, goal, theta, eps_v, eta=eta, stop_speed_fraction=stop_speed_fraction)
         covers = (not empty) and pre.strong_contains(start_region)

@@ -25,7 +25,8 @@ DESIGN §4.5–4.6, LMT §3.2–3.5 (Figs. 15–18).
   all in R^L.  The encoding is emitted as SMT-LIB text (building terms through
   the Python API is an order of magnitude slower, DESIGN §4.7) and solved in
   a fresh ``z3.Context`` with a time limit and an interrupt wired to the
-  cancellation event.  Iterative deepening on L gives the fewest motions.
+  termination condition (:mod:`finemotion.core.termination`).  Iterative
+  deepening on L gives the fewest motions.
 
 Limits: INFEASIBLE means *no strategy of this class* — commands from the
 candidate set, subgoals made of these cells, sticking termination — within
@@ -35,12 +36,11 @@ more directions can only find more.
 
 from __future__ import annotations
 
-import enum
+import contextlib
 import math
 import re
-import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from typing import Callable, Dict, FrozenSet, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -50,15 +50,18 @@ from shapely.ops import unary_union
 
 import z3
 
-from . import certify as checker
+from .. import model
+from ..model import PlanStatus
 from . import mechanics as mech
+from . import pipeline
 from . import tolerances
 from .certify import Q, c_obstacle_pieces, convex_ccw, cross, dot, qv, sub
 from .frame import Frame
 from .geometry import FreeSpace, GEOM_TOL, build_free_space
 from .projection import DEFAULT_ETA, FACE, build_complex, point_key, reach_summary
 from .task import Task, task_hash
-from .witness import PlaceSnapper, attach_witnesses
+from .termination import Stopped, Termination
+from .witness import PlaceSnapper
 
 FORMAT_VERSION = "1"
 #: Sides of the circumscribed polygon standing in for the sensing disk.
@@ -80,17 +83,6 @@ START_CONTACT_TOL = tolerances.START_CONTACT_TOL
 FAIL = None
 
 
-class Status(enum.Enum):
-    """Planner outcome (OMPL-style)."""
-
-    EXACT_SOLUTION = "EXACT_SOLUTION"
-    INFEASIBLE = "INFEASIBLE"
-    TIMEOUT = "TIMEOUT"
-    ABORTED = "ABORTED"
-    #: A strategy was found, but the checker did not prove every obligation.
-    UNCERTIFIED = "UNCERTIFIED"
-
-
 @dataclass
 class Progress:
     """One progress report: phase, level, sizes and elapsed time."""
@@ -104,27 +96,14 @@ class Progress:
     message: str = ""
 
 
-@dataclass
-class SynthesisResult:
-    status: Status
-    strategy: Optional[dict] = None
-    motions: int = 0
-    reason: str = ""
-    infeasible_motions: List[int] = field(default_factory=list)
-    stats: Dict[str, float] = field(default_factory=dict)
-    #: The independent checker's certificate (proto JSON of Certificate).
-    certificate: Optional[dict] = None
-    #: For INFEASIBLE: how fine the abstraction was against the task's smallest feature.
-    abstraction: str = ""
-
-    @property
-    def certified(self) -> bool:
-        """True only when the checker proved every obligation."""
-        return bool(self.certificate and self.certificate.get("certified"))
+#: The planner's outcome and result are the API's (finemotion.model); these names
+#: are the ones the CLI's remote mode builds its results with.
+Status = PlanStatus
+SynthesisResult = model.PlanResult
 
 
 class _Stop(Exception):
-    def __init__(self, status: Status, reason: str):
+    def __init__(self, status: PlanStatus, reason: str):
         super().__init__(reason)
         self.status = status
         self.reason = reason
@@ -867,29 +846,21 @@ def _enlarge(z3, ctx, solver, text: str, true_names: set, level: int, rounds: in
     return set(_TRUE_DEF.findall(solver.model().sexpr())) if res == z3.sat else true_names
 
 
-def _solve(text: str, time_left: float, cancel: Optional[threading.Event], seed: int,
+def _solve(text: str, time_left: float, termination: Optional[Termination], seed: int,
            enlarge_level: int = 0):
     """Solve ``text`` in a fresh context: ``(status, names true in the model, why unknown)``.
 
-    With ``enlarge_level`` > 0 the model is one with a larger subgoal at that
-    level (:func:`_enlarge`).
+    Z3 gives up after ``time_left`` seconds, or when ``termination`` comes to
+    hold (wired to the context's interrupt).  With ``enlarge_level`` > 0 the
+    model is one with a larger subgoal at that level (:func:`_enlarge`).
     """
     ctx = z3.Context()
     solver = z3.Solver(ctx=ctx)
-    solver.set("timeout", max(1, int(time_left * 1000)))
+    if math.isfinite(time_left):
+        solver.set("timeout", max(1, int(time_left * 1000)))
     solver.set("random_seed", seed)
     solver.from_string(text)
-    done = threading.Event()
-    watcher = None
-    if cancel is not None:
-        def watch():
-            while not done.is_set():
-                if cancel.wait(0.05):
-                    ctx.interrupt()
-                    return
-        watcher = threading.Thread(target=watch, daemon=True)
-        watcher.start()
-    try:
+    with termination.watch(ctx.interrupt) if termination is not None else contextlib.nullcontext():
         res = solver.check()
         if res == z3.sat:
             # Reading the model's text is far cheaper than one API call per variable.
@@ -900,8 +871,6 @@ def _solve(text: str, time_left: float, cancel: Optional[threading.Event], seed:
         if res == z3.unsat:
             return "unsat", set(), ""
         return "unknown", set(), solver.reason_unknown()
-    finally:
-        done.set()
 
 
 # ---------------------------------------------------------------------------
@@ -1034,19 +1003,16 @@ def _run_margin(directions, safe, theta: float) -> float:
     return min(mech.angular_distance(theta, directions[lo % n]), mech.angular_distance(theta, directions[hi % n]))
 
 
-def _vec(p) -> dict:
-    return {"x": float(p[0]), "y": float(p[1])}
+def _vec(p) -> model.Vec2:
+    return model.Vec2(float(p[0]), float(p[1]))
 
 
-def _poly_json(poly: Polygon) -> dict:
-    return {"points": [_vec(p) for p in list(poly.exterior.coords)[:-1]]}
+def _polygon(ring) -> model.Polygon:
+    return model.Polygon(tuple(_vec(p) for p in list(ring.coords)[:-1]))
 
 
-def _area_json(poly: Polygon) -> dict:
-    out = {"exterior": _poly_json(poly)}
-    if poly.interiors:
-        out["holes"] = [{"points": [_vec(p) for p in list(r.coords)[:-1]]} for r in poly.interiors]
-    return out
+def _area(poly: Polygon) -> model.Area:
+    return model.Area(exterior=_polygon(poly.exterior), holes=tuple(_polygon(r) for r in poly.interiors))
 
 
 def convex_polygons(geom) -> List[Polygon]:
@@ -1113,63 +1079,61 @@ def _exactly_convex(p: Polygon) -> bool:
     return convex_ccw([qv(q) for q in list(p.exterior.coords)[:-1]])
 
 
-def _areas(geom) -> List[dict]:
+def _areas(geom) -> Tuple[model.Area, ...]:
     """Areas in the strategy are convex (the checker and executor rely on it)."""
-    return [_area_json(p) for p in convex_polygons(geom)]
+    return tuple(_area(p) for p in convex_polygons(geom))
 
 
-def _region_json(cells: Sequence[Cell], places=None) -> dict:
+def _region(cells: Sequence[Cell], places=None) -> model.Region:
     """Region of the cells; ``places`` (a ``witness.PlaceSnapper``) moves
     intervals and corners onto the task's exact C-surfaces, written as doubles
     plus, where those differ, exact rationals for the checker."""
-    out = {"intervals": [], "corners": [], "areas": []}
-    exact_corners = []
+    intervals, corners, areas, exact_corners = [], [], [], []
     for c in cells:
         if c.kind == "interval":
             a, b = c.geom.coords
             kind, g = places.interval(a, b) if places is not None else ("interval", (a, b))
             if kind == "interval":
-                out["intervals"].append(_exact_segment_json(*g))
+                intervals.append(_segment(*g))
             else:
-                out["corners"].append(_vec(g))
+                corners.append(_vec(g))
                 exact_corners.append(g)
         elif c.kind == "corner":
             p = c.geom.coords[0]
             g = places.corner(p) if places is not None else p
-            out["corners"].append(_vec(g))
+            corners.append(_vec(g))
             exact_corners.append(g)
         else:
-            out["areas"].extend(_areas(c.geom))
-    if any(not _is_double(p) for p in exact_corners):
-        out["exactCorners"] = [_exact_json(p) for p in exact_corners]
-    return {k: v for k, v in out.items() if v}
+            areas.extend(_areas(c.geom))
+    exact = tuple(_exact_point(p) for p in exact_corners) if any(not _is_double(p) for p in exact_corners) else ()
+    return model.Region(intervals=tuple(intervals), corners=tuple(corners), areas=tuple(areas), exact_corners=exact)
 
 
 def _is_double(p) -> bool:
     return all(float(v) == v for v in p)
 
 
-def _exact_json(p) -> dict:
-    """A point as exact "p/q" strings (an ExactPoint)."""
-    return {"x": str(Q(p[0])), "y": str(Q(p[1]))}
+def _exact_point(p) -> model.ExactPoint:
+    """A point as exact "p/q" strings."""
+    return model.ExactPoint(str(Q(p[0])), str(Q(p[1])))
 
 
-def _exact_segment_json(a, b) -> dict:
-    seg = {"a": _vec(a), "b": _vec(b)}
-    if not (_is_double(a) and _is_double(b)):
-        seg["exactA"], seg["exactB"] = _exact_json(a), _exact_json(b)
-    return seg
+def _segment(a, b) -> model.Segment:
+    if _is_double(a) and _is_double(b):
+        return model.Segment(_vec(a), _vec(b))
+    return model.Segment(_vec(a), _vec(b), _exact_point(a), _exact_point(b))
 
 
-def _in_sets(L: int, model: set, terminals) -> Dict[int, set]:
+def _in_sets(L: int, model_names: set, terminals) -> Dict[int, set]:
     """R^0 (the goal's cells) and, from the model, R^1 … R^(L−1) as terminal cell sets."""
     in_sets = {0: {c for c, cell in enumerate(terminals) if cell.in_goal}}
     for level in range(1, L):
-        in_sets[level] = {c for c in range(len(terminals)) if SmtVar.name("in", level, c) in model}
+        in_sets[level] = {c for c in range(len(terminals)) if SmtVar.name("in", level, c) in model_names}
     return in_sets
 
 
-def _policy_entry(group: dict, obs: Observation, members_here: set, local: Dict[int, int], opts) -> dict:
+def _policy_region(group: dict, obs: Observation, members_here: set, local: Dict[int, int],
+                   opts) -> model.PolicyRegion:
     """One policy region of a level: its observation area, its cells and its command (or done).
 
     The region is the union of the arrangement faces whose maximal set is in
@@ -1181,23 +1145,18 @@ def _policy_entry(group: dict, obs: Observation, members_here: set, local: Dict[
     # every shared boundary identical, so policy regions never overlap.
     region = shapely.coverage_union_all(faces) if faces else Polygon()
     live = sorted({c for mi in group["sets"] for c in obs.maximal[mi] if c in members_here})
-    entry = {"observation": _areas(region), "consistentCells": [local[c] for c in live]}
+    entry = model.PolicyRegion(observation=_areas(region), consistent_cells=tuple(local[c] for c in live))
     if group["done"]:
-        entry["done"] = True
-    else:
-        entry.update({
-            "direction": group["direction"],
-            "safeInterval": {"lo": group["lo"], "hi": group["hi"]},
-            "margin": group["margin"],
-            "predicate": {"kind": "PREDICATE_KIND_STICK",
-                          "speedThreshold": opts.stop_speed_fraction,
-                          "settleTime": opts.settle_time},
-        })
-    return entry
+        return replace(entry, done=True)
+    return replace(entry, direction=group["direction"],
+                   safe_interval=model.SafeInterval(group["lo"], group["hi"]), margin=group["margin"],
+                   predicate=model.TerminationPredicate(kind=model.PredicateKind.STICK,
+                                                        speed_threshold=opts.stop_speed_fraction,
+                                                        settle_time=opts.settle_time))
 
 
-def _level_json(level: int, top: bool, ab: Abstraction, in_sets: Dict[int, set], model: set,
-                opts, places) -> dict:
+def _level(level: int, top: bool, ab: Abstraction, in_sets: Dict[int, set], model_names: set,
+           opts, places) -> model.Level:
     """One level of the strategy: its subgoal R^level, its cells and its policy.
 
     The level's commands take every cell of R^level into R^(level−1)
@@ -1208,61 +1167,41 @@ def _level_json(level: int, top: bool, ab: Abstraction, in_sets: Dict[int, set],
     level_cells = sorted(members_here)
     local = {c: i for i, c in enumerate(level_cells)}
     groups = _policy_groups(obs, members_here, cells, table, in_sets[level - 1], ab.directions,
-                            lambda mi: SmtVar.name("done", level, mi) in model,
-                            lambda mi, j: SmtVar.name("choice", level, mi, ab.class_of[j]) in model,
+                            lambda mi: SmtVar.name("done", level, mi) in model_names,
+                            lambda mi, j: SmtVar.name("choice", level, mi, ab.class_of[j]) in model_names,
                             true_table)
-    policy = [_policy_entry(g, obs, members_here, local, opts) for g in groups]
     chosen_cells = [cells[c] for c in level_cells]
-    return {"level": level, "subgoal": _region_json(chosen_cells, places),
-            "cells": _cells_json(chosen_cells, places), "policy": policy}
+    return model.Level(level=level, subgoal=_region(chosen_cells, places),
+                       policy=tuple(_policy_region(g, obs, members_here, local, opts) for g in groups),
+                       cells=tuple(_region([c], places) for c in chosen_cells))
 
 
-def extract(task, L: int, model: set, ab: Abstraction, *, eta: float) -> dict:
-    """Strategy dict (proto3 JSON form of finemotion.v1.Strategy) from a model.
+def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> model.Strategy:
+    """The strategy (``finemotion.v1.Strategy``) of a model of the L-motion problem.
 
-    ``model`` is the set of variable names (:class:`SmtVar`) true in it.
+    ``model_names`` is the set of variable names (:class:`SmtVar`) true in it.
     ``task`` is in its planning frame (finemotion.core.frame), where the nominal speed
     is one frame unit per second; scaled back, one task length unit per second.
+    The cells of a level are listed in the order consistent-cell indices use.
     """
     opts = task.options
     places = PlaceSnapper(task)
-    in_sets = _in_sets(L, model, ab.terminals)
-    levels = [_level_json(level, level == L, ab, in_sets, model, opts, places) for level in range(L, 0, -1)]
-    return {
-        "formatVersion": FORMAT_VERSION,
-        "taskHash": task_hash(task),
-        "taskName": task.name,
-        "assumptions": {
-            "positionUncertainty": task.eps_c, "velocityAngle": task.eps_v,
-            "friction": max([o.friction for o in task.obstacles] + [task.friction]),
-            "timeVaryingError": True,
-            "stopSpeedFraction": opts.stop_speed_fraction, "settleTime": opts.settle_time,
-            "coneWidening": eta, "ballSides": BALL_SIDES, "nominalSpeed": 1.0,
-        },
-        "levels": levels,
-        "goal": _region_json([c for c in ab.terminals if c.in_goal], places),
-    }
-
-
-def _cells_json(cells: Sequence[Cell], places=None) -> List[dict]:
-    """One Region per cell, in the order consistent-cell indices use."""
-    return [_region_json([c], places) for c in cells]
+    in_sets = _in_sets(L, model_names, ab.terminals)
+    return model.Strategy(
+        format_version=FORMAT_VERSION, task_hash=task_hash(task), task_name=task.name,
+        assumptions=model.ModelAssumptions(
+            position_uncertainty=task.eps_c, velocity_angle=task.eps_v,
+            friction=max([o.friction for o in task.obstacles] + [task.friction]),
+            time_varying_error=True, stop_speed_fraction=opts.stop_speed_fraction,
+            settle_time=opts.settle_time, cone_widening=eta, ball_sides=BALL_SIDES, nominal_speed=1.0),
+        levels=tuple(_level(level, level == L, ab, in_sets, model_names, opts, places)
+                     for level in range(L, 0, -1)),
+        goal=_region([c for c in ab.terminals if c.in_goal], places))
 
 
 # ---------------------------------------------------------------------------
 # Driver
 # ---------------------------------------------------------------------------
-
-def _certify(task, strategy, stats, check, report, t0, time_left, cancel) -> dict:
-    """The independent check of ``strategy`` on the task as given (not its frame)."""
-    check()
-    ts = time.monotonic()
-    report(Progress("certify", elapsed=ts - t0))
-    certificate = checker.check(task, strategy, timeout=time_left, deadline=ts + time_left, cancel=cancel)
-    stats["certify_time"] = time.monotonic() - ts
-    check()
-    return certificate
-
 
 def default_resolution(task: Task, space: FreeSpace) -> Tuple[float, float]:
     """Interval length for terminal places and grid side for start pieces."""
@@ -1301,13 +1240,13 @@ class _Cells:
     h_s: float
 
 
-def _stop_check(cancel: Optional[threading.Event], t0: float, limit: float) -> Callable[[], None]:
-    """A check that raises :class:`_Stop` once ``cancel`` is set or ``limit`` seconds have passed."""
+def _stop_check(termination: Termination) -> Callable[[], None]:
+    """A check that raises :class:`_Stop` once ``termination`` holds (ABORTED when cancelled, else TIMEOUT)."""
     def check():
-        if cancel is not None and cancel.is_set():
-            raise _Stop(Status.ABORTED, "cancelled")
-        if time.monotonic() - t0 > limit:
-            raise _Stop(Status.TIMEOUT, f"time limit of {limit:g} s reached")
+        try:
+            termination.check()
+        except Stopped as stop:
+            raise _Stop(PlanStatus.ABORTED if stop.cancelled else PlanStatus.TIMEOUT, stop.reason) from None
     return check
 
 
@@ -1360,8 +1299,8 @@ def _abstraction_phase(task: Task, space: FreeSpace, geo: _Cells, eta: float, st
                        class_of, members, true_t, true_s)
 
 
-def _solve_level(L: int, ab: Abstraction, stats: Dict[str, float], report, t0: float, limit: float,
-                 cancel: Optional[threading.Event], seed: int) -> Optional[set]:
+def _solve_level(L: int, ab: Abstraction, stats: Dict[str, float], report, t0: float,
+                 termination: Termination, seed: int) -> Optional[set]:
     """Encode and solve the L-motion problem: the model's true names, or None when unsat.
 
     Raises :class:`_Stop` when the solver gives up (time limit or cancel).
@@ -1370,73 +1309,96 @@ def _solve_level(L: int, ab: Abstraction, stats: Dict[str, float], report, t0: f
     stats[f"clauses_L{L}"] = text.count("(assert")
     stats[f"variables_L{L}"] = text.count("(declare-const")
     ts = time.monotonic()
-    status, model, why = _solve(text, limit - (ts - t0), cancel, seed, enlarge_level=L - 1)
+    status, names, why = _solve(text, termination.time_left(), termination, seed, enlarge_level=L - 1)
     solver_time = stats.get("solver_time", 0.0) + (time.monotonic() - ts)
     stats["solver_time"] = solver_time
     report(Progress("solve", level=L, cells=len(ab.terminals) + len(ab.starts),
                     directions=len(ab.directions), elapsed=time.monotonic() - t0,
                     solver_time=solver_time, message=status))
     if status == "unknown":
-        if cancel is not None and cancel.is_set():
-            raise _Stop(Status.ABORTED, f"cancelled ({why})")
-        raise _Stop(Status.TIMEOUT, f"solver: {why}")
-    return model if status == "sat" else None
+        if termination.cancelled():
+            raise _Stop(PlanStatus.ABORTED, f"cancelled ({why})")
+        raise _Stop(PlanStatus.TIMEOUT, f"solver: {why}")
+    return names if status == "sat" else None
 
 
-def _finish(task, given, frame, space, strategy, L, infeasible, stats, check, report, t0, limit, cancel,
-            certify) -> SynthesisResult:
-    """Witnesses, the strategy scaled back to the task's frame, the independent check, and the result."""
-    if certify:
-        check()
-        ts = time.monotonic()
-        report(Progress("witness", elapsed=ts - t0))
-        stats["witness_failures"] = attach_witnesses(task, strategy, space)
-        stats["witness_time"] = time.monotonic() - ts
-    strategy = frame.strategy_out(strategy)
-    strategy.update(taskHash=task_hash(given), taskName=given.name)
-    certificate = None
-    if certify:
-        certificate = _certify(given, strategy, stats, check, report, t0,
-                               max(0.1, limit - (time.monotonic() - t0)), cancel)
+def _certification_detail(certificate: Optional[model.Certificate]) -> str:
+    """Why a strategy found is not certified, as ``SynthesisResult.certification_detail`` says it
+    ("" when it is)."""
+    if certificate is None:
+        return "no certificate"
+    if certificate.certified:
+        return ""
+    pending = certificate.not_proved()
+    return f"{len(pending)} obligation(s) not proved" if pending else "the checker did not certify the strategy"
+
+
+def _not_proved_reason(certificate: model.Certificate) -> str:
+    failed = certificate.not_proved()
+    return f"{len(failed)} obligation(s) not proved: " + "; ".join(
+        f"{o.kind.name} level {o.level} region {o.region}: {o.verdict.name} ({o.detail})" for o in failed[:3])
+
+
+def _found(given: Task, strategy: model.Strategy, space: Optional[FreeSpace], L: int, infeasible: List[int],
+           stats: Dict[str, float], report, t0: float, termination: Termination, certify: bool) -> model.PlanResult:
+    """The result for a strategy found.  With ``certify``: witnesses and the independent
+    check (with replayed counterexamples) on the task as given, EXACT_SOLUTION only when
+    it certifies; a check that raises leaves the strategy standing, not certified.
+    Without: EXACT_SOLUTION, not certified."""
+    def phase(name: str) -> None:
+        report(Progress(name, elapsed=time.monotonic() - t0))
+
+    found = dict(motions=L, infeasible_motions=tuple(infeasible), stats=stats, task_hash=strategy.task_hash)
+    if not certify:
+        stats["total_time"] = time.monotonic() - t0
+        return model.PlanResult(status=PlanStatus.EXACT_SOLUTION, strategy=strategy,
+                                certification_detail="certificate check skipped on request", **found)
+    try:
+        done = pipeline.certify_strategy(given, strategy, space=space, termination=termination,
+                                         complete_evidence=True, progress=phase)
+    except MemoryError:
+        raise
+    except Exception as err:  # noqa: BLE001 - the strategy stands; it is just not certified
+        detail = f"the certificate check failed: {type(err).__name__}: {err}"
+        stats["total_time"] = time.monotonic() - t0
+        return model.PlanResult(status=PlanStatus.UNCERTIFIED, strategy=strategy, certification_detail=detail,
+                                reason=detail, **found)
+    stats.update(done.stats)
     stats["total_time"] = time.monotonic() - t0
-    status = Status.EXACT_SOLUTION
-    reason = ""
-    if certify and not (certificate and certificate.get("certified")):
-        status = Status.UNCERTIFIED
-        failed = [o for o in (certificate or {}).get("obligations", [])
-                  if o.get("verdict") != checker.Verdict.PROVED.value]
-        reason = f"{len(failed)} obligation(s) not proved: " + "; ".join(
-            f"{o['kind'].removeprefix('OBLIGATION_KIND_')} level {o['level']} region {o['region']}: "
-            f"{o['verdict'].removeprefix('VERDICT_')} ({o['detail']})" for o in failed[:3])
-    return SynthesisResult(status, strategy, motions=L, reason=reason,
-                           infeasible_motions=infeasible, stats=stats, certificate=certificate)
+    cert = done.certificate
+    return model.PlanResult(
+        status=PlanStatus.EXACT_SOLUTION if cert.certified else PlanStatus.UNCERTIFIED,
+        strategy=done.strategy, certificate=cert, certified=cert.certified,
+        certification_detail=_certification_detail(cert), reason="" if cert.certified else _not_proved_reason(cert),
+        **found)
 
 
 def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
                progress: Optional[Callable[[Progress], None]] = None,
-               cancel: Optional[threading.Event] = None,
-               time_limit: Optional[float] = None, seed: int = 0,
-               eta: float = DEFAULT_ETA, certify: bool = True) -> SynthesisResult:
+               termination: Optional[Termination] = None, time_limit: Optional[float] = None,
+               seed: int = 0, eta: float = DEFAULT_ETA, certify: bool = True) -> model.PlanResult:
     """Plan a strategy with the fewest motions up to ``task.options.max_motions``.
 
-    The termination condition is the time limit (default
-    ``task.options.time_limit_seconds``) or the ``cancel`` event, checked
-    between phases and wired to Z3's interrupt during solving.
+    Phases: geometry (cells, directions), abstraction (Out tables, observation
+    sets), one solve per motion count L = 1, 2, … (the first sat L has the
+    fewest motions), extraction, then, with ``certify``, witnesses and the
+    independent check (:func:`finemotion.core.pipeline.certify_strategy`).
+    Returns the ``SynthesisResult`` (:class:`finemotion.model.PlanResult`):
+    ``certified`` only if every obligation was proved, UNCERTIFIED (with the
+    certificate) otherwise; an INFEASIBLE reason ends with :func:`abstraction_note`.
 
-    With ``certify`` (the default) the strategy gets inductive witnesses
-    (:mod:`finemotion.core.witness`, untrusted) and is handed to the independent
-    checker (:func:`finemotion.core.certify.check`); ``result.certified`` is true only
-    if every obligation was proved.  A strategy that is not certified is still
-    returned, with its certificate, so that the failed obligations can be shown.
-
-    Phases: geometry (cells and directions), abstraction (Out tables,
-    observation sets), one solve per motion count L = 1, 2, … (iterative
-    deepening: the first sat L has the fewest motions), extraction of the
-    strategy from that model, then witnesses and the check.
+    ``termination`` (:class:`finemotion.core.termination.Termination`; default
+    ``time_limit`` seconds, else ``task.options.time_limit_seconds``; with both,
+    the sooner) is checked between phases, interrupts Z3 and bounds the check:
+    stopped before a strategy is found, the result is ABORTED (cancelled) or
+    TIMEOUT; after, UNCERTIFIED with the undecided obligations UNKNOWN.
     """
     t0 = time.monotonic()
     opts = task.options
-    limit = opts.time_limit_seconds if time_limit is None else time_limit
+    if termination is None:
+        termination = Termination.after(opts.time_limit_seconds if time_limit is None else time_limit)
+    elif time_limit is not None:
+        termination = termination.within(time_limit)
     # Plan in the task's frame (finemotion.core.frame): all tolerances below are stated
     # for that size; the strategy is scaled back exactly before it is checked.
     frame = Frame.of(task)
@@ -1445,26 +1407,28 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
         space = None
     report = progress or (lambda p: None)
     stats: Dict[str, float] = {}
-    check = _stop_check(cancel, t0, limit)
+    check = _stop_check(termination)
+    hash_given = task_hash(given)
     try:
         space = space or build_free_space(task)
         geo = _geometry_phase(task, space, stats, report, t0, frame.unit)
         ab = _abstraction_phase(task, space, geo, eta, stats, check, report, t0)
-        infeasible = []
+        infeasible: List[int] = []
         for L in range(1, opts.max_motions + 1):
             check()
-            model = _solve_level(L, ab, stats, report, t0, limit, cancel, seed)
-            if model is None:
+            names = _solve_level(L, ab, stats, report, t0, termination, seed)
+            if names is None:
                 infeasible.append(L)
                 continue
-            strategy = extract(task, L, model, ab, eta=eta)
-            return _finish(task, given, frame, space, strategy, L, infeasible, stats, check, report, t0,
-                           limit, cancel, certify)
+            strategy = replace(frame.strategy_out(extract(task, L, names, ab, eta=eta)),
+                               task_hash=hash_given, task_name=given.name)
+            return _found(given, strategy, space if frame.identity else None, L, infeasible, stats, report, t0,
+                          termination, certify)
         stats["total_time"] = time.monotonic() - t0
         note = abstraction_note(space, geo.h_t, geo.h_s, frame.unit)
-        return SynthesisResult(Status.INFEASIBLE, None, reason=(
+        return model.PlanResult(status=PlanStatus.INFEASIBLE, reason=(
             f"no strategy with at most {opts.max_motions} motion(s) within the limits; {note}"),
-            infeasible_motions=infeasible, stats=stats, abstraction=note)
+            infeasible_motions=tuple(infeasible), stats=stats, task_hash=hash_given)
     except _Stop as stop:
         stats["total_time"] = time.monotonic() - t0
-        return SynthesisResult(stop.status, None, reason=stop.reason, stats=stats)
+        return model.PlanResult(status=stop.status, reason=stop.reason, stats=stats, task_hash=hash_given)

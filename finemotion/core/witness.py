@@ -15,6 +15,7 @@ Nothing here is trusted: :func:`finemotion.core.certify.check` verifies every pi
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from fractions import Fraction as Q
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -23,11 +24,13 @@ import shapely
 from shapely.geometry import LineString, Point as ShPoint, Polygon
 from shapely.ops import unary_union
 
+from .. import model
 from . import certify as cert
 from . import tolerances
 from .geometry import FreeSpace, GEOM_TOL
 from .projection import EDGE, FACE, VERTEX, backproject, build_complex, point_key, reachable
 from .task import Task
+from .termination import Termination
 
 #: finemotion/core/tolerances.py
 SNAP_TOL = tolerances.WITNESS_SNAP_TOL
@@ -148,8 +151,8 @@ class PlaceSnapper:
         return "interval", (ea, eb)
 
 
-def _qs(v: cert.V) -> dict:
-    return {"x": str(v[0]), "y": str(v[1])}
+def _qs(v: cert.V) -> model.ExactPoint:
+    return model.ExactPoint(str(v[0]), str(v[1]))
 
 
 def _edge_splits(space: FreeSpace, points) -> Dict[int, List[float]]:
@@ -187,8 +190,8 @@ def _cell_geom(kind: str, g):
 
 
 def build_witness(task: Task, space: FreeSpace, theta: float, states, target, goal_polygon,
-                  *, eta: float, stop_speed_fraction: float, snapper: Snapper) -> Optional[dict]:
-    """Witness dict for one policy region, or None if its motion is not provable this way.
+                  *, eta: float, stop_speed_fraction: float, snapper: Snapper) -> Optional[model.Witness]:
+    """The witness of one policy region, or None if its motion is not provable this way.
 
     ``states`` and ``target`` are lists of checker cells ("interval", (p, q)),
     ("corner", p), ("area", pts); ``goal_polygon`` (shapely) replaces
@@ -247,16 +250,16 @@ def build_witness(task: Task, space: FreeSpace, theta: float, states, target, go
             dedup = [p for i, p in enumerate(pts) if p != pts[i - 1]]
             if len(dedup) < 3 or cert.area2(dedup) <= 0:
                 continue  # collapsed by snapping: nothing left to cover
-            pieces.append({"rank": rank, "points": [_qs(p) for p in dedup]})
+            pieces.append(model.WitnessPiece(rank, tuple(_qs(p) for p in dedup)))
         elif c.kind == EDGE:
             p, q = c.geom.coords
             a, b = snapper(p), snapper(q)
             if a == b:
                 continue
-            pieces.append({"rank": rank, "points": [_qs(a), _qs(b)]})
+            pieces.append(model.WitnessPiece(rank, (_qs(a), _qs(b))))
         else:
-            pieces.append({"rank": rank, "points": [_qs(snapper(c.geom.coords[0]))]})
-    return {"pieces": pieces}
+            pieces.append(model.WitnessPiece(rank, (_qs(snapper(c.geom.coords[0])),)))
+    return model.Witness(tuple(pieces))
 
 
 def _holds_states(cell, area, vertices) -> bool:
@@ -270,32 +273,44 @@ def _holds_states(cell, area, vertices) -> bool:
     return True
 
 
-def attach_witnesses(task: Task, strategy: dict, space: FreeSpace) -> int:
-    """Add a witness to every commanded policy region of ``strategy``; returns how many failed."""
-    geo = cert.Geometry(task)
-    snapper = Snapper(geo)
-    assumptions = strategy.get("assumptions", {})
-    # The widening the checker will use (0 or absent: its default).
-    eta = float(assumptions.get("coneWidening") or cert.DEFAULT_WIDENING)
-    stop = float(assumptions.get("stopSpeedFraction", task.options.stop_speed_fraction))
-    levels = strategy.get("levels", [])
+def attach_witnesses(task: Task, strategy, space: FreeSpace, *, missing_only: bool = False,
+                     termination: Optional[Termination] = None) -> Tuple[model.Strategy, int]:
+    """``strategy`` (a ``model.Strategy`` or its proto3 JSON) with a new witness on
+    every commanded policy region, and how many regions got none (they keep what
+    they carried).
+
+    With ``missing_only`` a region that carries witness pieces keeps them and
+    is not counted.  Once ``termination`` holds no further witness is built
+    (the regions left count as getting none).
+    """
+    strategy = model.Strategy.coerce(strategy)
+    snapper = Snapper(cert.Geometry(task))
+    a = strategy.assumptions or model.ModelAssumptions()
+    # The widening and stop threshold the checker will use (0, absent: their defaults).
+    eta = a.cone_widening or cert.DEFAULT_WIDENING
+    stop = a.stop_speed_fraction or task.options.stop_speed_fraction
+    levels = strategy.levels
     failed = 0
+    out = []
     for li, lv in enumerate(levels):
-        # The checker's own reading of R^l (the level's dict read as a model.Level).
+        # The checker's own reading of R^l.
         grouped = cert.level_cells(lv)
         if li + 1 < len(levels):
             target = [c for g in cert.level_cells(levels[li + 1]) for c in g]
             goal_polygon = None
         else:
             target, goal_polygon = [], Polygon(task.goal)
-        for pol in lv.get("policy", []):
-            if pol.get("done"):
+        policy = []
+        for pol in lv.policy:
+            if pol.done or (missing_only and pol.witness is not None and pol.witness.pieces):
+                policy.append(pol)
                 continue
-            states = [c for i in pol.get("consistentCells", []) if 0 <= i < len(grouped) for c in grouped[i]]
-            w = build_witness(task, space, float(pol.get("direction", 0.0)), states, target, goal_polygon,
-                              eta=eta, stop_speed_fraction=stop, snapper=snapper)
-            if w is None:
-                failed += 1
-            else:
-                pol["witness"] = w
-    return failed
+            w = None
+            if termination is None or not termination.should_stop():
+                states = [c for i in pol.consistent_cells if 0 <= i < len(grouped) for c in grouped[i]]
+                w = build_witness(task, space, pol.direction, states, target, goal_polygon,
+                                  eta=eta, stop_speed_fraction=stop, snapper=snapper)
+            failed += w is None
+            policy.append(pol if w is None else replace(pol, witness=w))
+        out.append(replace(lv, policy=tuple(policy)))
+    return replace(strategy, levels=tuple(out)), failed

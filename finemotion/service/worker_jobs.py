@@ -10,18 +10,17 @@ libraries, which is why the fork server preloads it.
 from __future__ import annotations
 
 import importlib
-import inspect
-import logging
 import math
-import threading
 import time
+from dataclasses import replace
 from typing import Callable, Dict
 
+from google.protobuf import json_format
 from shapely.geometry import Polygon
 
-from finemotion.v1 import certificate_pb2, planner_pb2
-from finemotion.core import closedloop, geometry, mechanics, projection, synthesis, witness  # noqa: F401 - preload
-from finemotion.core.replay import make_replay
+from finemotion.v1 import planner_pb2
+from finemotion.core import closedloop, geometry, mechanics, pipeline, projection, synthesis  # noqa: F401 - preload
+from finemotion.core.termination import Termination
 from finemotion.executor import Executor
 from finemotion.taskmodel import validate_start_in_free_space
 
@@ -59,88 +58,34 @@ def checker(name: str):
     return module if callable(getattr(module, "check", None)) else None
 
 
-def check_certificate(module, task, strategy: dict, cancel: threading.Event, time_left: float) -> dict:
-    """``module.check(task, strategy)``, given a cancellation event and the
-    remaining time when the checker accepts them (``cancel``, ``timeout``)."""
-    check = module.check
-    try:
-        params = inspect.signature(check).parameters
-    except (TypeError, ValueError):
-        params = {}
-    kwargs = {}
-    if "cancel" in params:
-        kwargs["cancel"] = cancel
-    if "replay" in params:  # turns failed checks into replayed counterexamples, as the CLI does
-        kwargs["replay"] = make_replay(task, strategy, executor_factory=Executor)
-    if "timeout" in params and math.isfinite(time_left):
-        default = params["timeout"].default
-        limit = default if isinstance(default, (int, float)) and default > 0 else math.inf
-        kwargs["timeout"] = max(0.1, min(limit, time_left))
-    return check(task, strategy, **kwargs)
-
-
 # ---------------------------------------------------------------------------
 # Jobs
 
+def _termination(deadline, limit: float = math.inf) -> Termination:
+    """The job's termination condition: ``limit`` seconds, or less to the request's
+    ``deadline``.  Nothing cancels it here: when the request ends early the
+    parent kills this process."""
+    return Termination.after(max(0.0, min(limit, _time_left(deadline))))
+
+
 def synthesize_job(p: dict, progress: Callable) -> bytes:
     task, deadline = p["task"], p.get("deadline")
-    cancel = threading.Event()  # never set: the parent kills this process instead
     space = free_space(task)
-    limit = max(0.0, min(task.options.time_limit_seconds, _time_left(deadline)))
 
     def report(item):
         progress((str(item.phase), int(item.level), int(item.cells), int(item.directions),
                   float(item.elapsed), float(item.solver_time), str(item.message)))
 
-    # Certification runs below, reported separately.
-    result = synthesis.synthesize(task, space=space, progress=report, cancel=cancel, time_limit=limit,
-                                  seed=p.get("seed", 0), certify=False)
     skip = p.get("skip_certification", False)
-    if result.strategy is not None and not skip:
-        witness.attach_witnesses(task, result.strategy, space)
-    out = _synthesis_result(task, result, skip, p.get("checker", CHECKER_MODULE), cancel, deadline)
-    return out.SerializeToString()
-
-
-def _synthesis_result(task, result, skip: bool, checker_name: str, cancel, deadline) -> planner_pb2.SynthesisResult:
-    out = planner_pb2.SynthesisResult(
-        status=convert.synthesis_status(result.status.name), motions=int(result.motions),
-        reason=result.reason, infeasible_motions=[int(m) for m in result.infeasible_motions],
-        task_hash=synthesis.task_hash(task))
-    for key, value in result.stats.items():
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            out.stats[key] = float(value)
-    if result.strategy is None:
-        return out
-    out.strategy.CopyFrom(convert.strategy_message(result.strategy))
-    if skip:
-        out.certification_detail = "certificate check skipped on request"
-        return out
-    module = checker(checker_name)
-    if module is None:
-        out.certification_detail = f"the certificate checker is not available on this server " \
-                                   f"(module {checker_name} is not installed)"
-        return out
-    t0 = time.monotonic()
-    try:
-        certificate = convert.certificate_message(
-            check_certificate(module, task, result.strategy, cancel, _time_left(deadline)))
-    except MemoryError:
-        raise
-    except Exception as e:  # the strategy stands; it is just not certified
-        logging.getLogger("finemotion.service").debug("certificate check failed", exc_info=True)
-        out.certification_detail = f"the certificate check failed: {type(e).__name__}: {e}"
-        return out
-    finally:
-        out.stats["certificate_time"] = time.monotonic() - t0
-    out.certificate.CopyFrom(certificate)
-    out.certified = bool(out.certificate.certified)
-    if not out.certified:
-        out.status = convert.synthesis_status("UNCERTIFIED")
-        pending = [o for o in out.certificate.obligations if o.verdict != certificate_pb2.VERDICT_PROVED]
-        out.certification_detail = (f"{len(pending)} obligation(s) not proved" if pending
-                                    else "the checker did not certify the strategy")
-    return out
+    checker_name = p.get("checker", CHECKER_MODULE)
+    available = skip or checker(checker_name) is not None
+    result = synthesis.synthesize(task, space=space, progress=report, seed=p.get("seed", 0),
+                                  termination=_termination(deadline, task.options.time_limit_seconds),
+                                  certify=not skip and available)
+    if not available and result.strategy is not None:
+        result = replace(result, certification_detail=f"the certificate checker is not available on this "
+                                                      f"server (module {checker_name} is not installed)")
+    return json_format.ParseDict(result.to_dict(), planner_pb2.SynthesisResult()).SerializeToString()
 
 
 def preimage_job(p: dict, progress: Callable) -> bytes:
@@ -159,13 +104,12 @@ def preimage_job(p: dict, progress: Callable) -> bytes:
 
 def verify_job(p: dict, progress: Callable) -> bytes:
     task, strategy = p["task"], p["strategy"]
-    free_space(task)
-    module = checker(p.get("checker", CHECKER_MODULE))
-    if module is None:
+    space = free_space(task)
+    if checker(p.get("checker", CHECKER_MODULE)) is None:
         raise RuntimeError(f"checker {p.get('checker')} disappeared")
-    certificate = check_certificate(module, task, strategy, threading.Event(), _time_left(p.get("deadline")))
+    done = pipeline.certify_strategy(task, strategy, space=space, termination=_termination(p.get("deadline")))
     return planner_pb2.VerifyStrategyResponse(
-        certificate=convert.certificate_message(certificate)).SerializeToString()
+        certificate=convert.certificate_message(done.certificate.to_dict())).SerializeToString()
 
 
 def simulate_job(p: dict, progress: Callable) -> bytes:

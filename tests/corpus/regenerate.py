@@ -38,7 +38,7 @@ def main() -> int:
             print(f"{name}: not certified ({result.status}); file left as it was", file=sys.stderr)
             continue
         out = HERE / f"{name}.strategy.json"
-        out.write_text(json.dumps(result.strategy, separators=(",", ":"), sort_keys=True) + "\n")
+        out.write_text(json.dumps(result.strategy.to_dict(), separators=(",", ":"), sort_keys=True) + "\n")
         print(f"{name}: {out.stat().st_size} bytes")
     return 0
 
