@@ -7,6 +7,7 @@ period) start their own, in-process (``create_server``) or as a subprocess.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import signal
@@ -63,14 +64,16 @@ def task_message(d: dict) -> task_pb2.Task:
 
 
 def in_process(d: dict, witnesses: bool = True):
-    """What the service does before its certificate check: synthesize, attach witnesses."""
-    from finemotion.core.geometry import build_free_space
-    from finemotion.core.witness import attach_witnesses
+    """The plan the service returns, computed in-process: synthesize, then the witnesses
+    its certification adds (finemotion.core.pipeline), without the check."""
+    from finemotion.core import pipeline
 
     task = task_from_proto(task_message(d))
     result = synthesize(task, certify=False)
     if result.strategy is not None and witnesses:
-        attach_witnesses(task, result.strategy, build_free_space(task))
+        strategy, added = pipeline.complete_evidence(task, result.strategy)
+        assert added.witnesses and not added.witnesses_failed
+        result = dataclasses.replace(result, strategy=strategy)
     return result
 
 
@@ -127,13 +130,14 @@ def test_plan_fig17_over_grpc_equals_in_process(planner, server):
     assert local.status.name == "EXACT_SOLUTION" and local.motions == 2
     assert isinstance(result, model.PlanResult) and result.status is EXACT
     assert result.motions == local.motions == 2
-    assert list(result.infeasible_motions) == local.infeasible_motions == [1]
+    assert list(result.infeasible_motions) == list(local.infeasible_motions) == [1]
     assert canonical_strategy(result.strategy) == canonical_strategy(local.strategy)
-    assert result.task_hash == local.strategy["taskHash"]
+    assert result.task_hash == local.strategy.task_hash == local.task_hash
     # Progress arrived from the stream, in order, before the result.
     assert all(isinstance(e, model.PlanProgress) for e in events)
     phases = [e.phase for e in events]
-    assert phases[0] == "geometry" and "projection" in phases and phases[-1] == "solve"
+    assert phases[0] == "geometry" and "projection" in phases and phases[-2:] == ["witness", "certify"]
+    assert phases[phases.index("witness") - 1] == "solve"
     assert [e.elapsed_seconds for e in events] == sorted(e.elapsed_seconds for e in events)
     assert result.stats["directions"] == local.stats["directions"]
     # Certification: whatever the checker says, it is reported consistently.
@@ -415,7 +419,7 @@ def test_verify_and_simulate_a_planned_strategy(planner):
 
     d = example("lmt-fig17-sensing")
     local = in_process(d)
-    cert = planner.verify(d, local.strategy)
+    cert = planner.verify(d, local.strategy.to_dict())
     assert_well_formed_certificate(cert)
     assert cert.certified, [o.detail for o in cert.not_proved()]
     sim = planner.simulate(d, local.strategy, runs=40, seed=3)

@@ -14,7 +14,8 @@ A strategy file is the canonical proto3 JSON form of ``finemotion.v1.Strategy``
 * describes a strategy in words (:func:`describe`, :func:`strategy_lines`) and
   a certificate as a table (:func:`certificate_lines`);
 * adds what a hand-written strategy lacks — consistent cells and witnesses —
-  from untrusted builders (:func:`add_missing_evidence`);
+  from untrusted builders (:func:`add_missing_evidence`, which is
+  :func:`finemotion.core.pipeline.complete_evidence`);
 * runs a few closed-loop executions with full paths for pictures
   (:func:`closed_loop_runs`; :mod:`finemotion.core.closedloop` gives the statistics).
 
@@ -35,17 +36,15 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import shapely
-from shapely.geometry import LineString, Point as ShPoint, Polygon
-from shapely.ops import unary_union
+from shapely.geometry import Point as ShPoint, Polygon
 
 from finemotion import model
+from finemotion.core import pipeline
 from finemotion.model import (Area, Certificate, Counterexample, ModelAssumptions, ModelError, ObligationKind,
                               PolicyRegion, PredicateKind, Region, SimulatedFailure, SimulationReport, Strategy,
                               TerminationPredicate, Vec2, Verdict)
 from finemotion.core.closedloop import sample_starts
-from finemotion.core.replay import make_replay as build_replay
 from finemotion.core.simulate import DamperWorld, simulate_motion, standard_histories
-from finemotion.core.witness import attach_witnesses
 from finemotion.executor import Executor, StrategyFault
 from finemotion.strategymodel import validate_strategy
 
@@ -181,107 +180,11 @@ def write_strategy(path: PathLike, strategy: Any) -> str:
     return str(path)
 
 
-def _cell_geom(region: Region):
-    """One cell as shapely geometry."""
-    parts = [LineString([i.a.xy, i.b.xy]) for i in region.intervals if i.a is not None and i.b is not None]
-    parts += [ShPoint(c.x, c.y) for c in region.corners]
-    areas = area_union(region.areas)
-    if not areas.is_empty:
-        parts.append(areas)
-    return unary_union(parts) if parts else None
-
-
-def _observable_cells(cells: Sequence[Region], observation: Sequence[Area], eps_c: float) -> List[int]:
-    """Indices of the cells that an observation in ``observation`` can come from
-    (the cell dilated by a disk of radius ε_c / cos(π/8), which contains every
-    regular polygon of 8 or more sides circumscribing the ε_c-disk, meets the
-    region)."""
-    obs = area_union(observation)
-    if obs.is_empty:
-        return []
-    radius = eps_c / math.cos(math.pi / 8) * (1 + 1e-6) + 1e-9 if eps_c > 0 else 1e-9
-    out = []
-    for i, cell in enumerate(cells):
-        g = _cell_geom(cell)
-        if g is not None and not g.is_empty and g.distance(obs) <= radius:
-            out.append(i)
-    return out
-
-
-@dataclass
-class Completion:
-    """What :func:`add_missing_evidence` added."""
-
-    witnesses: int = 0
-    witnesses_failed: int = 0
-    consistent_cells: int = 0
-
-
-def _has_witness(pol: PolicyRegion) -> bool:
-    return pol.witness is not None and bool(pol.witness.pieces)
-
-
-def _with_policy(strategy: Strategy, li: int, ri: int, pol: PolicyRegion) -> Strategy:
-    levels = list(strategy.levels)
-    policy = list(levels[li].policy)
-    policy[ri] = pol
-    levels[li] = replace(levels[li], policy=tuple(policy))
-    return replace(strategy, levels=tuple(levels))
-
-
-def add_missing_evidence(task, strategy: Any, space) -> Tuple[Strategy, Completion]:
-    """``strategy`` with the evidence a hand-written strategy lacks, from
-    untrusted builders (the checker proves or refutes all of it):
-
-    * a commanded policy region without ``consistentCells`` gets the cells of
-      its level an observation in the region can come from (the checker's
-      recognition obligation verifies the list);
-    * a commanded policy region without a witness gets one from
-      :func:`finemotion.core.witness.attach_witnesses`.
-
-    What the strategy carries is kept (it is checked as written).
-    """
-    out = Strategy.coerce(strategy)
-    done = Completion()
-    for li, lv in enumerate(out.levels):
-        cells = lv.cells or subgoal_cells(lv.subgoal)
-        for ri, pol in enumerate(lv.policy):
-            if not pol.consistent_cells:
-                found = _observable_cells(cells, pol.observation, task.eps_c)
-                if found:
-                    out = _with_policy(out, li, ri, replace(pol, consistent_cells=tuple(found)))
-                    done.consistent_cells += 1
-    missing = [(li, ri) for li, lv in enumerate(out.levels) for ri, pol in enumerate(lv.policy)
-               if not pol.done and not _has_witness(pol)]
-    if not missing:
-        return out, done
-    # As the checker reads it: one cell per piece of the subgoal where a level lists none.
-    built = core_form(replace(out, levels=tuple(lv if lv.cells else replace(lv, cells=tuple(subgoal_cells(lv.subgoal)))
-                                                for lv in out.levels)))
-    attach_witnesses(task, built, space)  # adds them to the dict
-    witnessed = Strategy.coerce(built)
-    for li, ri in missing:
-        w = witnessed.levels[li].policy[ri].witness
-        if w is not None and w.pieces:
-            out = _with_policy(out, li, ri, replace(out.levels[li].policy[ri], witness=w))
-            done.witnesses += 1
-        else:
-            done.witnesses_failed += 1
-    return out, done
-
-
-def subgoal_cells(region: Optional[Region]) -> List[Region]:
-    """One Region per piece of ``region`` (intervals, then corners, then areas)."""
-    region = region or _NO_REGION
-    return ([Region(intervals=(i,)) for i in region.intervals]
-            + [Region(corners=(c,)) for c in region.corners]
-            + [Region(areas=(a,)) for a in region.areas])
-
-
-def make_replay(task, strategy: Any, space=None):
-    """The replay that turns the checker's failed checks into counterexamples
-    (:func:`finemotion.core.replay.make_replay`, running the robot-side executor)."""
-    return build_replay(task, core_form(strategy), space=space, executor_factory=Executor)
+# Completing a hand-written strategy's evidence and building the replay are
+# steps of the core's one certification pipeline (finemotion.core.pipeline).
+Completion = pipeline.Evidence
+add_missing_evidence = pipeline.complete_evidence
+make_replay = pipeline.make_replay
 
 
 # ---------------------------------------------------------------------------
