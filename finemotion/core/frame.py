@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from fractions import Fraction
-from typing import Optional, Tuple
+from typing import Any, Callable, Optional, Tuple, TypeVar
 
 from .. import model
 
@@ -73,7 +73,7 @@ def scale_task(task: Task, k: float) -> Task:
         task,
         robot=None if task.robot is None else _ring(task.robot, k),
         obstacles=tuple(Obstacle(_ring(o.points, k), o.friction) for o in task.obstacles),
-        workspace=tuple(v * k for v in task.workspace),
+        workspace=(task.workspace[0] * k, task.workspace[1] * k, task.workspace[2] * k, task.workspace[3] * k),
         start=_ring(task.start, k),
         goal=_ring(task.goal, k),
         eps_c=task.eps_c * k,
@@ -84,25 +84,31 @@ def _exact(s: str, k: Fraction) -> str:
     return str(Fraction(s or "0") * k)
 
 
-def _vec(v: Optional[model.Vec2], k: float) -> Optional[model.Vec2]:
-    return None if v is None else model.Vec2(float(v.x) * k, float(v.y) * k)
+T = TypeVar("T")
 
 
-def _exact_point(v: Optional[model.ExactPoint], k: Fraction) -> Optional[model.ExactPoint]:
-    return None if v is None else model.ExactPoint(_exact(v.x, k), _exact(v.y, k))
+def _maybe(scale: Callable[..., T], v: Optional[Any], *k: Any) -> Optional[T]:
+    """``scale(v, *k)`` for a message field that may be unset (None stays None)."""
+    return None if v is None else scale(v, *k)
 
 
-def _polygon(p: Optional[model.Polygon], k: float) -> Optional[model.Polygon]:
-    return None if p is None else replace(p, points=tuple(_vec(v, k) for v in p.points))
+def _vec(v: model.Vec2, k: float) -> model.Vec2:
+    return model.Vec2(float(v.x) * k, float(v.y) * k)
+
+
+def _exact_point(v: model.ExactPoint, k: Fraction) -> model.ExactPoint:
+    return model.ExactPoint(_exact(v.x, k), _exact(v.y, k))
+
+
+def _polygon(p: model.Polygon, k: float) -> model.Polygon:
+    return replace(p, points=tuple(_vec(v, k) for v in p.points))
 
 
 def _area(a: model.Area, k: float) -> model.Area:
-    return replace(a, exterior=_polygon(a.exterior, k), holes=tuple(_polygon(h, k) for h in a.holes))
+    return replace(a, exterior=_maybe(_polygon, a.exterior, k), holes=tuple(_polygon(h, k) for h in a.holes))
 
 
-def _region(r: Optional[model.Region], k: float, q: Fraction) -> Optional[model.Region]:
-    if r is None:
-        return None
+def _region(r: model.Region, k: float, q: Fraction) -> model.Region:
     return replace(r, intervals=tuple(_segment(s, k, q) for s in r.intervals),
                    corners=tuple(_vec(c, k) for c in r.corners),
                    areas=tuple(_area(a, k) for a in r.areas),
@@ -110,8 +116,8 @@ def _region(r: Optional[model.Region], k: float, q: Fraction) -> Optional[model.
 
 
 def _segment(s: model.Segment, k: float, q: Fraction) -> model.Segment:
-    return replace(s, a=_vec(s.a, k), b=_vec(s.b, k),
-                   exact_a=_exact_point(s.exact_a, q), exact_b=_exact_point(s.exact_b, q))
+    return replace(s, a=_maybe(_vec, s.a, k), b=_maybe(_vec, s.b, k),
+                   exact_a=_maybe(_exact_point, s.exact_a, q), exact_b=_maybe(_exact_point, s.exact_b, q))
 
 
 def _policy_region(p: model.PolicyRegion, k: float, q: Fraction) -> model.PolicyRegion:
@@ -126,7 +132,7 @@ def _policy_region(p: model.PolicyRegion, k: float, q: Fraction) -> model.Policy
 
 
 def _level(lv: model.Level, k: float, q: Fraction) -> model.Level:
-    return replace(lv, subgoal=_region(lv.subgoal, k, q), cells=tuple(_region(c, k, q) for c in lv.cells),
+    return replace(lv, subgoal=_maybe(_region, lv.subgoal, k, q), cells=tuple(_region(c, k, q) for c in lv.cells),
                    policy=tuple(_policy_region(p, k, q) for p in lv.policy))
 
 
@@ -141,7 +147,7 @@ def scale_strategy(strategy, k: float) -> model.Strategy:
     if a is not None:
         a = replace(a, position_uncertainty=a.position_uncertainty * k, nominal_speed=a.nominal_speed * k)
     return replace(strategy, assumptions=a, levels=tuple(_level(lv, k, q) for lv in strategy.levels),
-                   goal=_region(strategy.goal, k, q))
+                   goal=_maybe(_region, strategy.goal, k, q))
 
 
 @dataclass(frozen=True)
@@ -183,5 +189,5 @@ class Frame:
 def scale_counterexample(cex, k: float) -> model.Counterexample:
     """A counterexample (a ``model.Counterexample`` or its proto3 JSON) with its points scaled by ``k``."""
     cex = model.Counterexample.coerce(cex)
-    return replace(cex, start=_vec(cex.start, k), observations=tuple(_vec(p, k) for p in cex.observations),
+    return replace(cex, start=_maybe(_vec, cex.start, k), observations=tuple(_vec(p, k) for p in cex.observations),
                    path=tuple(_vec(p, k) for p in cex.path))

@@ -283,7 +283,7 @@ def certify_strategy(task: Task, strategy, *, space: Optional[FreeSpace] = None,
     report("certify")
     t0 = time.monotonic()
     checked = typed if typed is not None else strategy
-    kwargs = {} if timeout is None else {"timeout": timeout}
+    kwargs: Dict[str, Any] = {} if timeout is None else {"timeout": timeout}
     if typed is not None:
         kwargs["replay"] = make_replay(task, typed, space, termination=termination)
     certificate = certify.check(task, checked, termination=termination, **kwargs)

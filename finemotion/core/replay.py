@@ -56,7 +56,7 @@ import math
 import re
 import zlib
 from dataclasses import dataclass
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import shapely
@@ -265,7 +265,8 @@ class _Context:
 
     def _level_regions(self, li: int):
         if li not in self._regions:
-            regions, done_before = [], []
+            regions: List[Any] = []
+            done_before: List[Any] = []
             for k, pol in enumerate(self.levels[li].policy):
                 polys = []
                 for a in pol.observation:
@@ -347,7 +348,7 @@ def _representatives(geom, most: int = 3) -> List[Vec]:
 
 def _run(ctx: _Context, start: Vec, observations: Sequence[Vec], specs: Sequence[Spec]):
     """Run exactly this execution; returns (failure reason or None, path, observations used)."""
-    obs = [tuple(map(float, o)) for o in observations]
+    obs = [(float(o[0]), float(o[1])) for o in observations]
     p = (float(start[0]), float(start[1]))
     path = [p]
     used = [obs[0] if obs else p]
@@ -446,7 +447,8 @@ def _legitimate_histories(specs: Sequence[Spec], errors: Sequence[float], eps_v:
     if len(errors) not in (0, len(specs)):
         return False
     eps_v = abs(float(eps_v))
-    for s, e in zip(specs, errors or [None] * len(specs)):
+    padded: Sequence[Optional[float]] = errors or [None] * len(specs)
+    for s, e in zip(specs, padded):
         if s[0] in ("const", "switch") and any(abs(v) > eps_v * (1 + tol_rel)
                                                for v in s[1:3 if s[0] == "switch" else 2]):
             return False

@@ -41,11 +41,12 @@ import math
 import re
 import time
 from dataclasses import dataclass, replace
-from typing import Callable, Dict, FrozenSet, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, FrozenSet, List, Optional, Sequence, Set, Tuple
 
 import numpy as np
 import shapely
 from shapely.geometry import LineString, Point as ShPoint, Polygon, box
+from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 import z3
@@ -114,7 +115,7 @@ class Cell:
     """A terminal place or a start piece."""
 
     kind: str  # "interval", "corner" or "area"
-    geom: object
+    geom: BaseGeometry
     in_goal: bool
 
 
@@ -333,14 +334,14 @@ def candidate_directions(space: FreeSpace, eps_v: float, n: int, stop_speed_frac
     radians are one, and an interval narrower than it gets no representative.
     """
     grid = [-math.pi + 2 * math.pi * k / n for k in range(n)]
-    crit = set()
+    angles: Set[float] = set()
     for s in space.surfaces:
         nu = mech.angle_of(s.normal)
         a = mech.stop_angle(s.friction, stop_speed_fraction)
         for base in (nu + math.pi + a, nu + math.pi - a, nu + math.pi / 2, nu - math.pi / 2):
             for sgn in (1, -1):
-                crit.add(round(mech.wrap(base + sgn * eps_v), tolerances.CRITICAL_ANGLE_DIGITS))
-    crit = sorted(crit)
+                angles.add(round(mech.wrap(base + sgn * eps_v), tolerances.CRITICAL_ANGLE_DIGITS))
+    crit = sorted(angles)
     reps = []
     for i, c in enumerate(crit):
         nxt = crit[(i + 1) % len(crit)] + (2 * math.pi if i + 1 == len(crit) else 0.0)
@@ -350,7 +351,7 @@ def candidate_directions(space: FreeSpace, eps_v: float, n: int, stop_speed_frac
     reps.sort(reverse=True)
     room = max(0, max_candidates - n)
     chosen = grid + [r for _, r in reps[:room]]
-    out = []
+    out: List[float] = []
     for a in sorted(mech.wrap(x) for x in chosen):
         if not out or a - out[-1] > tol:
             out.append(a)
@@ -496,14 +497,16 @@ def _out_row(n: int, pairs, fail_first: Sequence[bool], mask, fail, term_of) -> 
         if hit_fail[a] or not hit_any[a]:
             row.append(FAIL)
             continue
-        dest = set()
+        dest: Set[int] = set()
         for v in _bits(hit_mask[a]):
             k = term_of.get(v)
-            if k is None:
-                dest = None
+            if k is None:  # a rest cell that is no terminal cell: the motion may fail
                 break
             dest.add(k)
-        row.append(frozenset(dest) if dest is not None else FAIL)
+        else:
+            row.append(frozenset(dest))
+            continue
+        row.append(FAIL)
     return row
 
 
@@ -590,7 +593,8 @@ def widen_for_margin(table, directions: Sequence[float], margin: float, *,
 def _classes(out_t, out_s) -> Tuple[List[int], List[List[int]]]:
     """Direction classes: directions with identical Out for every cell."""
     sig_to_class: Dict[Tuple, int] = {}
-    class_of, members = [], []
+    class_of: List[int] = []
+    members: List[List[int]] = []
     for j in range(len(out_t)):
         sig = (tuple(out_t[j]), tuple(out_s[j]))
         k = sig_to_class.setdefault(sig, len(members))
@@ -640,7 +644,7 @@ class SmtVar:
         """``(kind, level, indices)`` of a name :meth:`name` makes, else None."""
         m = cls._SYNTAX.fullmatch(text)
         kind = cls._KIND.get(m.group(1)) if m else None
-        if kind is None:
+        if m is None or kind is None:
             return None
         index = tuple(int(i) for i in m.group(3)[1:].split("_"))
         if len(index) != cls.ARITY[kind] or cls.name(kind, int(m.group(2)), *index) != text:
@@ -914,6 +918,7 @@ def _choose_direction(directions, safe: List[bool], preferred: set):
         hi = directions[b] + (2 * math.pi if b < a else 0.0)
         if best is None or hi - lo > best[2] - best[1]:
             best = (idx, lo, hi)
+    assert best is not None, "a preferred direction lies in some safe run"
     idx, lo, hi = best
     mid = (lo + hi) / 2
     pick = min(idx, key=lambda i: mech.angular_distance(directions[i], mid))
@@ -1046,7 +1051,7 @@ def _merge_convex(rings: List[List[Tuple[float, float]]]) -> List[List[Tuple[flo
         for i, r in alive.items():
             for k in range(len(r)):
                 owner[(r[k], r[(k + 1) % len(r)])] = i
-        used = set()
+        used: Set[int] = set()
         for (u, v), i in list(owner.items()):
             j = owner.get((v, u))
             if j is None or i == j or i in used or j in used or i not in alive or j not in alive:
@@ -1088,7 +1093,10 @@ def _region(cells: Sequence[Cell], places=None) -> model.Region:
     """Region of the cells; ``places`` (a ``witness.PlaceSnapper``) moves
     intervals and corners onto the task's exact C-surfaces, written as doubles
     plus, where those differ, exact rationals for the checker."""
-    intervals, corners, areas, exact_corners = [], [], [], []
+    intervals: List[Any] = []
+    corners: List[Any] = []
+    areas: List[Any] = []
+    exact_corners: List[Any] = []
     for c in cells:
         if c.kind == "interval":
             a, b = c.geom.coords
@@ -1348,7 +1356,7 @@ def _found(given: Task, strategy: model.Strategy, space: Optional[FreeSpace], L:
     def phase(name: str) -> None:
         report(Progress(name, elapsed=time.monotonic() - t0))
 
-    found = dict(motions=L, infeasible_motions=tuple(infeasible), stats=stats, task_hash=strategy.task_hash)
+    found: Dict[str, Any] = dict(motions=L, infeasible_motions=tuple(infeasible), stats=stats, task_hash=strategy.task_hash)
     if not certify:
         stats["total_time"] = time.monotonic() - t0
         return model.PlanResult(status=PlanStatus.EXACT_SOLUTION, strategy=strategy,
