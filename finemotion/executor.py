@@ -1,6 +1,6 @@
 """Robot-side executor of a finemotion strategy (needs neither Z3 nor gRPC).
 
-The executor runs LMT's recursive strategy unrolled into levels (DESIGN §1):
+The executor runs LMT's recursive strategy unrolled into levels (docs/DESIGN.md §1):
 at level l it knows it is in subgoal R^l, reads the observed position c*,
 finds the policy region containing c*, commands that region's direction and
 watches the termination predicate; when it fires the robot is in R^(l-1).

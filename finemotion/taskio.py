@@ -1,4 +1,4 @@
-"""Reading and writing task files (DESIGN §2: a task's canonical proto3 JSON)."""
+"""Reading and writing task files (docs/DESIGN.md §2: a task's canonical proto3 JSON)."""
 
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ It is pure: no file I/O and no gRPC.  Validation collects *every* problem it
 can find, each as a :class:`FieldViolation` naming the field by its proto
 path (``obstacles[2].points``, ``start.points[3].x``,
 ``uncertainty.velocity_angle``), so that a caller can report them all at once
-(DESIGN §2: "never a crash, never a silent repair").
+(docs/DESIGN.md §2: "never a crash, never a silent repair").
 
 Whether the start and goal meet free space depends on the C-space geometry,
 which is computed elsewhere; :func:`validate_start_in_free_space` is the hook

@@ -1,4 +1,4 @@
-"""Certificates (DESIGN §3): reference strategies are proved, broken ones are refuted.
+"""Certificates (docs/DESIGN.md §3): reference strategies are proved, broken ones are refuted.
 
 * Every reference strategy (``examples/*.json`` except the infeasible one)
   is planned once and must come back certified, every obligation PROVED.

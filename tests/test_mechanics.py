@@ -42,7 +42,7 @@ DOWN = -PI / 2  # −n of the floor
 
 
 def stop_by_formula(mu: float, s: float) -> float:
-    """DESIGN §1: the α ≤ 90° where sin α − μ cos α = s (sin(α−φ)/cos φ = s)."""
+    """docs/DESIGN.md §1: the α ≤ 90° where sin α − μ cos α = s (sin(α−φ)/cos φ = s)."""
     phi = math.atan(mu)
     return min(PI / 2, phi + math.asin(min(1.0, s * math.cos(phi))))
 
@@ -393,7 +393,7 @@ def dot(u, v):
 
 
 def point_on_edge(d, normal, mu, s, tol):
-    """Behaviours of one direction on a surface, by the DESIGN §1 vector rule.
+    """Behaviours of one direction on a surface, by the docs/DESIGN.md §1 vector rule.
 
     ``tol`` widens every boundary (tol > 0) or narrows it (tol < 0).
     """
@@ -466,7 +466,7 @@ def test_edge_cone_is_tight(normal, theta, eps, mu):
 
 
 def point_at_vertex(d, n_in, n_out, mu, concave, tol):
-    """Behaviours of one direction at a vertex (DESIGN §1, s = 0).
+    """Behaviours of one direction at a vertex (docs/DESIGN.md §1, s = 0).
 
     Sticks when −v0 is a nonnegative combination of the two friction cones'
     edge rays (concave: two contacts; convex: one contact whose normal may be

@@ -47,7 +47,7 @@ from tests.holes import E, P, certified, load, poly, run_once
 # y = 1 for x in [1, 5], hypotenuse (1, 1)-(5, -3) below it) touch at
 # q = (1, 1); between A's right side and E's hypotenuse a free gap opens
 # downwards (directions 270°..315°).  The command -63° slides the part
-# right along A's top; at q it leaves A (a convex vertex of A, DESIGN §1)
+# right along A's top; at q it leaves A (a convex vertex of A, docs/DESIGN.md §1)
 # and, pushed at 297° (inside the gap's wedge), falls freely through the gap
 # to the bottom of the workspace.  The checker follows E's top edge to the
 # corner (5, 1) in the goal and certifies.  (The closed-loop simulator makes
@@ -130,7 +130,7 @@ def test_slide_through_a_pinch_vertex_is_not_certified():
     land = (start[0] + c * t1, 1.0)
     assert 0 < land[0] < 1 and _free_segment(PINCH_TASK, start, land)
     assert _feed(ex, (start, land), 1.0) == "continue"
-    # 2. slide right on A's top (DESIGN §1: |v0·t| − μ|v0·n| > the stop threshold)
+    # 2. slide right on A's top (docs/DESIGN.md §1: |v0·t| − μ|v0·n| > the stop threshold)
     slide = abs(c) - mu * abs(s)
     assert slide > 0.05 and math.atan2(abs(c), abs(s)) > math.atan(mu)
     assert _feed(ex, (land, (1.0, 1.0)), slide) == "continue"
@@ -228,7 +228,7 @@ def test_verify_certifies_what_the_executor_reads(tmp_path):
 # executor's settle timer, and the slides add up to at most 0.093·40 = 3.7
 # frame units, less than the distance to the corner: the stop rule never
 # fires.  The control error lies in ±ε_v at every instant; the switching
-# times do not accumulate (every stick lasts 0.15 s).  DESIGN §3.1 rules out
+# times do not accumulate (every stick lasts 0.15 s).  docs/DESIGN.md §3.1 rules out
 # only "an adversary that keeps a creeping slide just above the threshold";
 # here every slide is fast.  Almost every certified strategy that lands on a
 # goal surface where it may both stick and slide is affected.

@@ -526,7 +526,7 @@ def test_concave_corner_obeys_coulomb_and_is_unique(beta, mu_cw, mu_ccw, ang):
     conditions, independently of the simulator's classification.  At least
     one is always consistent.  In a sharp corner with high friction both
     jamming and sliding out can be consistent (e.g. β = 0.5, μ = (0, 1), v0 at
-    1 rad); the model (DESIGN §1) then sticks.  Otherwise the solution is
+    1 rad); the model (docs/DESIGN.md §1) then sticks.  Otherwise the solution is
     unique.
     """
     world = _corner_world(beta, mu_cw, mu_ccw)

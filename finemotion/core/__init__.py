@@ -1,1 +1,1 @@
-"""The planning core: pure, no I/O and no gRPC (DESIGN §5)."""
+"""The planning core: pure, no I/O and no gRPC (docs/DESIGN.md §5)."""

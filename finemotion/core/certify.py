@@ -1,6 +1,6 @@
 """The certificate checker: proves or refutes every obligation of a strategy.
 
-DESIGN §3.  This module decides the obligations from the task and the
+docs/DESIGN.md §3.  This module decides the obligations from the task and the
 strategy (with its witness) alone.  It imports neither the synthesis nor the
 projection code and trusts none of their tables: every fact is re-derived
 here with exact rational arithmetic (GMP rationals, ``gmpy2.mpq``) or Z3 on linear
@@ -41,7 +41,7 @@ format version); anything out of bounds makes every obligation UNKNOWN,
 naming the field.  The trusted base is written down in docs/checker.md.
 
 Model assumptions the checker relies on (and nothing else):
-1. The generalized-damper contact rules of DESIGN §1 at surfaces, convex
+1. The generalized-damper contact rules of docs/DESIGN.md §1 at surfaces, convex
    vertices and concave corners (the same rules as finemotion.core.mechanics), with
    sticking over-approximated by the stop angle φ + asin(s cos φ) and slides
    starting at the friction angle φ.  The stop angle's tangent is bounded
@@ -109,7 +109,7 @@ DEFAULT_WIDENING = 1e-4
 #: a query cut shorter only turns into UNKNOWN.
 MIN_QUERY_SECONDS = 0.1
 #: The sensing polygon's circumradius is ε_c / cos(π/BALL_SIDES) enlarged by
-#: this relative amount (DESIGN §3.1): its vertices come from float cos and
+#: this relative amount (docs/DESIGN.md §3.1): its vertices come from float cos and
 #: sin, and the margin lets the exact containment check (disk_inside) pass.
 BALL_ENLARGEMENT = 1e-6
 #: tan_upper rounds its angle up to a multiple of 2^-48 rad: a short
@@ -843,7 +843,7 @@ def cone_of(theta: float, eps_v: float, eta: float) -> PseudoArc:
 
 
 # ---------------------------------------------------------------------------
-# Exact mechanics (DESIGN §1), for a rational cone
+# Exact mechanics (docs/DESIGN.md §1), for a rational cone
 # ---------------------------------------------------------------------------
 
 def _sqrt_lower(d: Q) -> Q:
@@ -2153,7 +2153,7 @@ class _Context:
 
 def check(task: Task, strategy, *, replay=None, timeout: float = 60.0,
           termination=None) -> model.Certificate:
-    """Decide every obligation of DESIGN §3 for ``strategy`` on ``task``.
+    """Decide every obligation of docs/DESIGN.md §3 for ``strategy`` on ``task``.
 
     Every value the strategy supplies is read and validated against the task
     first (:func:`validate_strategy`); if anything is wrong no obligation is
@@ -2242,7 +2242,7 @@ def _convex_areas(lv: model.Level, cells, region_polys: List[List[List[V]]]) -> 
 
 
 def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
-    """Decide the obligations of every level, top (l = L) first (DESIGN §3.1–§3.5)."""
+    """Decide the obligations of every level, top (l = L) first (docs/DESIGN.md §3.1–§3.5)."""
     for li, lv in enumerate(levels):
         ctx.interrupt()
         t0 = time.monotonic()
@@ -2278,7 +2278,7 @@ def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
 
 
 def _check_coverage(ctx: _Context, level: int, cells) -> None:
-    """Coverage (DESIGN §3.1): start ∩ F ⊆ R^L, by exact clipping (start minus the
+    """Coverage (docs/DESIGN.md §3.1): start ∩ F ⊆ R^L, by exact clipping (start minus the
     C-obstacles minus the top level's areas leaves nothing of positive area)."""
     t0 = time.monotonic()
     rest = uncovered(convex_parts(ctx.task.start),
@@ -2292,7 +2292,7 @@ def _check_coverage(ctx: _Context, level: int, cells) -> None:
 
 
 def _check_totality(ctx: _Context, level: int, cells, dil: List[List[V]], policy: List[List[V]]) -> None:
-    """Policy totality (DESIGN §3.2): every observation of a state of R^l, R^l ⊕ B(ε_c),
+    """Policy totality (docs/DESIGN.md §3.2): every observation of a state of R^l, R^l ⊕ B(ε_c),
     lies in some policy region of the level.
 
     With ε_c > 0 each dilated cell is clipped exactly against the regions
@@ -2332,7 +2332,7 @@ def _check_totality(ctx: _Context, level: int, cells, dil: List[List[V]], policy
 
 def _check_recognition(ctx: _Context, level: int, ri: int, cells, mine, others, rec_dil: List[List[V]],
                        observation: List[List[V]]) -> None:
-    """Recognition (DESIGN §3.5): no cell of R^l outside policy region ``ri``'s consistent
+    """Recognition (docs/DESIGN.md §3.5): no cell of R^l outside policy region ``ri``'s consistent
     cells can be observed in the region, so its motion was checked from every state its
     observation allows.
 
@@ -2363,7 +2363,7 @@ def _check_recognition(ctx: _Context, level: int, ri: int, cells, mine, others, 
 
 
 def _check_done(ctx: _Context, level: int, ri: int, mine) -> None:
-    """Termination of a "done" region (DESIGN §3.4): every free point of its consistent
+    """Termination of a "done" region (docs/DESIGN.md §3.4): every free point of its consistent
     cells lies in the goal — Z3."""
     t0 = time.monotonic()
     res, info = _z3_outside(ctx.geo, mine, ctx.goal, ball=None, free_only=True, timeout=ctx.timeout)
@@ -2376,7 +2376,7 @@ def _check_done(ctx: _Context, level: int, ri: int, mine) -> None:
 
 def _check_motion(ctx: _Context, level: int, ri: int, pol: model.PolicyRegion, mine, target,
                   target_goal: Optional[List[List[V]]]) -> None:
-    """Pre-image and termination of a commanded region (DESIGN §3.3, §3.4).
+    """Pre-image and termination of a commanded region (docs/DESIGN.md §3.3, §3.4).
 
     The region's ranked witness must cover its consistent cells and pass the
     local checks of :class:`WitnessCheck` for the rational cone that contains

@@ -1,6 +1,6 @@
 """Configuration-space geometry: C-obstacles, free space and C-surfaces.
 
-DESIGN §4.1.  For a translating polygonal robot A among polygonal obstacles
+docs/DESIGN.md §4.1.  For a translating polygonal robot A among polygonal obstacles
 B_i the C-obstacles are ``B_i ⊕ (−A)``; non-convex parts are split into convex
 pieces (constrained Delaunay triangles) whose pairwise Minkowski sums are the
 convex hulls of vertex sums.  Free space F is the workspace box minus the
@@ -75,7 +75,7 @@ class BoundaryEdge:
 
 @dataclass
 class FreeSpace:
-    """Free space F of a task (DESIGN §1, §4.1).
+    """Free space F of a task (docs/DESIGN.md §1, §4.1).
 
     Attributes
     ----------
@@ -177,7 +177,7 @@ def _ring_edges(coords) -> List[Tuple[Point, Point]]:
 
 
 def build_free_space(task: Task, *, tol: float = GEOM_TOL) -> FreeSpace:
-    """Free space F of ``task`` with its C-surfaces (DESIGN §4.1).
+    """Free space F of ``task`` with its C-surfaces (docs/DESIGN.md §4.1).
 
     ``tol`` (frame units, × max(1, the workspace's larger side)) is how close
     a boundary edge of F must lie to a C-obstacle's boundary to be a

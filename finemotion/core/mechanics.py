@@ -1,4 +1,4 @@
-"""Generalized-damper contact rules under a velocity cone (DESIGN §1; LMT appendix).
+"""Generalized-damper contact rules under a velocity cone (docs/DESIGN.md §1; LMT appendix).
 
 The controller's actual nominal velocity lies, at every instant, in the cone
 ``K(θ) = [θ − ε_v, θ + ε_v]`` and may change arbitrarily inside it.  These
@@ -175,7 +175,7 @@ def _edge_arcs(normal_angle: float, alpha_stop: float, phi: Optional[float] = No
 
 def edge_behaviour(cone: CentredArc, normal_angle: float, alpha_stop: float,
                    phi: Optional[float] = None) -> Behaviour:
-    """Behaviour of the cone on the interior of a C-surface (DESIGN §1).
+    """Behaviour of the cone on the interior of a C-surface (docs/DESIGN.md §1).
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """Forward projections and strong/weak backprojections for one command.
 
-DESIGN §4.3–4.4 (LMT §2, Figs. 6–10; Erdmann's backprojections).  For a
+docs/DESIGN.md §4.3–4.4 (LMT §2, Figs. 6–10; Erdmann's backprojections).  For a
 commanded direction θ with control error ε_v (time-varying inside the cone)
 free space is cut by the lines through every vertex of F (and every point
 where the goal's boundary crosses a C-surface) parallel to the two extreme
@@ -138,7 +138,7 @@ class Preimage:
 
 @dataclass
 class ForwardProjection:
-    """Where a command may take the part from a set (DESIGN §1)."""
+    """Where a command may take the part from a set (docs/DESIGN.md §1)."""
 
     rest: List[BaseGeometry]  # geometries of places where the motion may end
     rest_cells: List[int]
@@ -156,7 +156,7 @@ class ForwardProjection:
 # Building the complex
 # ---------------------------------------------------------------------------
 #
-# build_complex runs these steps in order (DESIGN §4.3; LMT §2, Figs. 6-10):
+# build_complex runs these steps in order (docs/DESIGN.md §4.3; LMT §2, Figs. 6-10):
 #   1. the widened control cone and the four ray directions (_widened_cone);
 #   2. the ray sources: vertices of F, goal crossings of C-surfaces, and extra
 #      points (_ray_sources);
@@ -186,7 +186,7 @@ def _boundary_arrays(space: FreeSpace):
 def _widened_cone(theta: float, eps_v: float, eta: float):
     """The behaviour cone and the four ray directions for command θ.
 
-    Invariant (DESIGN §4.7, "widen, never narrow"): rays follow the control
+    Invariant (docs/DESIGN.md §4.7, "widen, never narrow"): rays follow the control
     cone K(θ) widened by ``eta``, behaviour is tested with K(θ) widened by
     ``eta / 2``, so a sector bounded by rays is entered only if the widened
     cone really points into it, and the abstraction only ever adds
@@ -460,7 +460,7 @@ def _arrangement_faces(space: FreeSpace, bsegs, rays):
     Precondition: ray ends coincide with split points (same formula,
     :func:`_split_boundary`), so each foot is a shared vertex after
     noding.  Only positive-area faces whose interior point lies in F are
-    kept (DESIGN §4.7), oriented counter-clockwise (F's interior on the left
+    kept (docs/DESIGN.md §4.7), oriented counter-clockwise (F's interior on the left
     of every exterior side).  Returns ``(faces, boundary segment geometries)``.
     """
     ray_segs = [(s, e) for s, e, _, _ in rays if s != e]
@@ -697,7 +697,7 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
                   splits: Optional[Dict[int, List[float]]] = None,
                   point_sources: Sequence[Point] = (),
                   tol: float = GEOM_TOL) -> Complex:
-    """Cell complex and transition graph for command θ (DESIGN §4.3–4.4).
+    """Cell complex and transition graph for command θ (docs/DESIGN.md §4.3–4.4).
 
     Parameters
     ----------
@@ -740,7 +740,7 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
 
 
 # ---------------------------------------------------------------------------
-# Contact behaviour (LMT's generalized damper, DESIGN §1; mechanics.py)
+# Contact behaviour (LMT's generalized damper, docs/DESIGN.md §1; mechanics.py)
 # ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)

@@ -1,9 +1,9 @@
-"""Monte-Carlo simulation of the generalized-damper motion model (DESIGN §1).
+"""Monte-Carlo simulation of the generalized-damper motion model (docs/DESIGN.md §1).
 
 This module is an *independent* implementation of the physics the planner
 reasons about.  It shares only the data classes of :mod:`finemotion.core.geometry`
 with the planner; all contact logic is derived here from the model, so that
-agreement between the two is a genuine cross-check (DESIGN §7).
+agreement between the two is a genuine cross-check (docs/DESIGN.md §7).
 
 Model
 -----

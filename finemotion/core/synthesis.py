@@ -1,6 +1,6 @@
 """Multi-motion strategy synthesis: the LMT fixed point R = P_R(G) in Z3.
 
-DESIGN §4.5–4.6, LMT §3.2–3.5 (Figs. 15–18).
+docs/DESIGN.md §4.5–4.6, LMT §3.2–3.5 (Figs. 15–18).
 
 * **Cells.**  Below the top level the robot is at rest at the start of every
   motion, so subgoals are made of *terminal places*: C-surface intervals and
@@ -23,7 +23,7 @@ DESIGN §4.5–4.6, LMT §3.2–3.5 (Figs. 15–18).
   that B(c*) ∩ R admits one command whose pre-image contains it); every set
   that meets R^l needs a choice; ``in[0]`` is the goal; the start pieces are
   all in R^L.  The encoding is emitted as SMT-LIB text (building terms through
-  the Python API is an order of magnitude slower, DESIGN §4.7) and solved in
+  the Python API is an order of magnitude slower, docs/DESIGN.md §4.7) and solved in
   a fresh ``z3.Context`` with a time limit and an interrupt wired to the
   termination condition (:mod:`finemotion.core.termination`).  Iterative
   deepening on L gives the fewest motions.
@@ -328,7 +328,7 @@ def candidate_directions(space: FreeSpace, eps_v: float, n: int, stop_speed_frac
                          tol: float = tolerances.DIRECTION_RESOLUTION) -> List[float]:
     """Uniform grid of ``n`` angles plus a representative between critical angles.
 
-    Critical angles (DESIGN §4.2) are where the cone's edge crosses a stick-arc
+    Critical angles (docs/DESIGN.md §4.2) are where the cone's edge crosses a stick-arc
     or tangent boundary of some C-surface: −n ± (α_stop + ε_v) and the surface
     directions ± ε_v.  Sorted in [−π, π); directions closer than ``tol``
     radians are one, and an interval narrower than it gets no representative.
@@ -1222,7 +1222,7 @@ def default_resolution(task: Task, space: FreeSpace) -> Tuple[float, float]:
 def abstraction_note(space: FreeSpace, h_t: float, h_s: float, unit: float = 1.0) -> str:
     """How fine the abstraction was, against the task's smallest feature.
 
-    An INFEASIBLE answer holds for this class of strategies (DESIGN §4): it
+    An INFEASIBLE answer holds for this class of strategies (docs/DESIGN.md §4): it
     says so, with the interval and piece sizes in the task's own units and
     the shortest C-surface edge (the smallest feature the cells must resolve).
     """

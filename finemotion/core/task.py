@@ -1,7 +1,7 @@
 """The task model used by the solver core.
 
 A :class:`Task` is the plain, immutable counterpart of the proto message
-``finemotion.v1.Task`` (DESIGN §2).  The solver never sees protobuf or JSON:
+``finemotion.v1.Task`` (docs/DESIGN.md §2).  The solver never sees protobuf or JSON:
 ``finemotion.taskmodel.task_from_proto`` converts a *validated* message into a
 :class:`Task`.  All lengths are in the user's unit, angles in radians.
 
@@ -20,12 +20,12 @@ from typing import Optional, Tuple
 Point = Tuple[float, float]
 Ring = Tuple[Point, ...]
 
-#: Default planning limits (DESIGN §2 ``options``); every option has one.
+#: Default planning limits (docs/DESIGN.md §2 ``options``); every option has one.
 DEFAULT_MAX_MOTIONS = 3
 DEFAULT_DIRECTIONS = 72
 DEFAULT_TIME_LIMIT_SECONDS = 60.0
 #: The executor calls a motion stopped when the observed speed stays below
-#: this fraction of the nominal speed for ``DEFAULT_SETTLE_TIME`` (DESIGN §1,
+#: this fraction of the nominal speed for ``DEFAULT_SETTLE_TIME`` (docs/DESIGN.md §1,
 #: "sliding speed and stopped").  The planner counts every place where the
 #: slowest cone-consistent slide can fall below it as a place the motion may end.
 DEFAULT_STOP_SPEED_FRACTION = 0.05
@@ -54,7 +54,7 @@ class Options:
 
 @dataclass(frozen=True)
 class Task:
-    """A fine-motion task (DESIGN §2).
+    """A fine-motion task (docs/DESIGN.md §2).
 
     ``robot`` is ``None`` for a point robot, in which case ``obstacles`` are
     already C-obstacles.  ``workspace`` is ``(xmin, ymin, xmax, ymax)`` and

@@ -1,4 +1,4 @@
-"""The gRPC planning service, a thin layer over finemotion/core/ (DESIGN §5).
+"""The gRPC planning service, a thin layer over finemotion/core/ (docs/DESIGN.md §5).
 
 ``python -m finemotion.service [--host HOST] [--port PORT]`` (or ``finemotion serve``)
 runs it; :func:`finemotion.service.server.create_server` builds one in-process,
