@@ -40,10 +40,12 @@ test-fast: gen
 	$(PY) -m pytest -q -x --ignore=tests/test_wheel.py --ignore=tests/test_container.py \
 		--ignore=tests/test_checker_adversarial.py --ignore=tests/test_scale.py
 
-# ruff (pyproject.toml [tool.ruff]) on the Python code, mypy on the files
-# [tool.mypy] lists, buf lint on the API.
+# ruff (lint, and the formatter as a check; pyproject.toml [tool.ruff]) on the
+# Python code, mypy on the files [tool.mypy] lists (the core, the model, the
+# executor), buf lint on the API.
 lint: venv
-	$(PY) -m ruff check finemotion tests bench
+	$(PY) -m ruff check finemotion tests bench tools
+	$(PY) -m ruff format --check finemotion tests bench tools
 	$(PY) -m mypy
 	tools/proto-lint.sh
 

@@ -54,27 +54,38 @@ def bench_one(name: str) -> dict:
     obligations = cert.obligations
     pieces = sum(len(p.witness.pieces) for lv in strategy.levels for p in lv.policy if p.witness is not None)
     return {
-        "name": name, "status": result.status.name, "motions": result.motions,
-        "synthesis": t_syn, "witness": t_wit, "check": t_chk,
-        "obligations": len(obligations), "proved": sum(o.verdict is Verdict.PROVED for o in obligations),
-        "pieces": pieces, "witness_failures": failed, "certified": cert.certified,
+        "name": name,
+        "status": result.status.name,
+        "motions": result.motions,
+        "synthesis": t_syn,
+        "witness": t_wit,
+        "check": t_chk,
+        "obligations": len(obligations),
+        "proved": sum(o.verdict is Verdict.PROVED for o in obligations),
+        "pieces": pieces,
+        "witness_failures": failed,
+        "certified": cert.certified,
     }
 
 
 def main() -> None:
     print(f"bench_certify: python {platform.python_version()} on {platform.machine()}")
     rows = [bench_one(n) for n in example_names() if n not in SKIP]
-    head = (f"{'task':26s} {'L':>2s} {'synth s':>8s} {'witness s':>9s} {'check s':>8s} "
-            f"{'check/synth':>11s} {'(w+c)/synth':>11s} {'oblig.':>6s} {'proved':>6s} {'pieces':>7s} {'cert':>5s}")
+    head = (
+        f"{'task':26s} {'L':>2s} {'synth s':>8s} {'witness s':>9s} {'check s':>8s} "
+        f"{'check/synth':>11s} {'(w+c)/synth':>11s} {'oblig.':>6s} {'proved':>6s} {'pieces':>7s} {'cert':>5s}"
+    )
     print(head)
     print("-" * len(head))
     for r in rows:
         if "synthesis" not in r:
             print(f"{r['name']:26s} {r['status']}")
             continue
-        print(f"{r['name']:26s} {r['motions']:>2d} {r['synthesis']:8.2f} {r['witness']:9.2f} {r['check']:8.2f} "
-              f"{r['check'] / r['synthesis']:11.2f} {(r['witness'] + r['check']) / r['synthesis']:11.2f} "
-              f"{r['obligations']:>6d} {r['proved']:>6d} {r['pieces']:>7d} {str(r['certified']):>5s}")
+        print(
+            f"{r['name']:26s} {r['motions']:>2d} {r['synthesis']:8.2f} {r['witness']:9.2f} {r['check']:8.2f} "
+            f"{r['check'] / r['synthesis']:11.2f} {(r['witness'] + r['check']) / r['synthesis']:11.2f} "
+            f"{r['obligations']:>6d} {r['proved']:>6d} {r['pieces']:>7d} {str(r['certified']):>5s}"
+        )
     done = [r for r in rows if "synthesis" in r]
     if done:
         syn = sum(r["synthesis"] for r in done)

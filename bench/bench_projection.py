@@ -89,12 +89,18 @@ def main() -> None:
         usable = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         usable = cores
-    print(f"machine: {platform.machine()}, {cores} cores ({usable} usable), "
-          f"Python {platform.python_version()}, shapely {shapely.__version__} (GEOS {shapely.geos_version_string})")
-    print(f"command θ = {math.degrees(THETA):.0f}°, median of {RUNS} runs "
-          f"(unary_union: median of >= {UNION_MIN_RUNS} runs)")
-    header = (f"{'family':<10} {'edges':>6} {'obst':>5} {'cells':>6} {'strong':>6} {'free space ms':>13} "
-              f"{'backprojection ms':>17} {'unary_union ms':>14} {'ratio':>8}")
+    print(
+        f"machine: {platform.machine()}, {cores} cores ({usable} usable), "
+        f"Python {platform.python_version()}, shapely {shapely.__version__} (GEOS {shapely.geos_version_string})"
+    )
+    print(
+        f"command θ = {math.degrees(THETA):.0f}°, median of {RUNS} runs "
+        f"(unary_union: median of >= {UNION_MIN_RUNS} runs)"
+    )
+    header = (
+        f"{'family':<10} {'edges':>6} {'obst':>5} {'cells':>6} {'strong':>6} {'free space ms':>13} "
+        f"{'backprojection ms':>17} {'unary_union ms':>14} {'ratio':>8}"
+    )
     print(header)
     print("-" * len(header))
     rows = []
@@ -108,22 +114,29 @@ def main() -> None:
             edges = len(fs.surfaces)
             cells = len(pre.complex.cells)
             rows.append((family, edges, cells, t_fs, t_pre, t_union))
-            print(f"{family:<10} {edges:>6} {len(task.obstacles):>5} {cells:>6} {sum(pre.strong):>6} {t_fs * 1e3:>13.2f} "
-                  f"{t_pre * 1e3:>17.2f} {t_union * 1e3:>14.4f} {t_pre / t_union:>8.0f}", flush=True)
+            print(
+                f"{family:<10} {edges:>6} {len(task.obstacles):>5} {cells:>6} {sum(pre.strong):>6} {t_fs * 1e3:>13.2f} "
+                f"{t_pre * 1e3:>17.2f} {t_union * 1e3:>14.4f} {t_pre / t_union:>8.0f}",
+                flush=True,
+            )
     print()
     for family in ("staircase", "comb"):
         fam = [r for r in rows if r[0] == family and r[1] >= FIT_FROM]
         edges = [r[1] for r in fam]
-        print(f"{family}: growth exponent over edges >= {FIT_FROM}: "
-              f"backprojection {_slope(edges, [r[4] for r in fam]):.2f}, "
-              f"free space {_slope(edges, [r[3] for r in fam]):.2f}, "
-              f"cells {_slope(edges, [r[2] for r in fam]):.2f}")
+        print(
+            f"{family}: growth exponent over edges >= {FIT_FROM}: "
+            f"backprojection {_slope(edges, [r[4] for r in fam]):.2f}, "
+            f"free space {_slope(edges, [r[3] for r in fam]):.2f}, "
+            f"cells {_slope(edges, [r[2] for r in fam]):.2f}"
+        )
     for family in ("staircase", "comb"):
         big = max((r for r in rows if r[0] == family), key=lambda r: r[1])
         total = big[3] + big[4]
         verdict = "under" if big[4] < TARGET_SECONDS else "NOT under"
-        print(f"{family} with {big[1]} edges: backprojection {big[4]:.3f} s ({verdict} {TARGET_SECONDS} s); "
-              f"with free space {total:.3f} s")
+        print(
+            f"{family} with {big[1]} edges: backprojection {big[4]:.3f} s ({verdict} {TARGET_SECONDS} s); "
+            f"with free space {total:.3f} s"
+        )
     print(f"total benchmark time {time.perf_counter() - t_all:.1f} s")
 
 

@@ -57,9 +57,23 @@ TARGET_OVERHEAD = 0.10
 
 
 def start_server(workers: int):
-    proc = subprocess.Popen([sys.executable, "-m", "finemotion.service", "--port", "0", "--workers", str(workers),
-                             "--log-level", "warning"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "finemotion.service",
+            "--port",
+            "0",
+            "--workers",
+            str(workers),
+            "--log-level",
+            "warning",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     line = proc.stdout.readline()
     m = re.search(r":(\d+)\s*$", line)
     if not m:
@@ -73,8 +87,7 @@ def in_process_preimage(msg):
     space = build_free_space(task)
     assert not validate_start_in_free_space(task, space.region)
     start = Polygon(task.start).intersection(space.region)
-    pre = preimage(space, Polygon(task.goal), THETA, task.eps_v,
-                   stop_speed_fraction=task.options.stop_speed_fraction)
+    pre = preimage(space, Polygon(task.goal), THETA, task.eps_v, stop_speed_fraction=task.options.stop_speed_fraction)
     return pre.strong_region.area, pre.weak_region.area, pre.strong_contains(start)
 
 
@@ -142,11 +155,12 @@ def main(argv=None) -> int:
                 if method == "ComputePreimage":
                     return lambda: p.preimage(msg, THETA)
                 return lambda: p.plan(msg, skip_certification=True)
+
             return make
 
         def local(method):
             fn = in_process_preimage if method == "ComputePreimage" else in_process_synthesis
-            return lambda: (lambda: fn(msg))
+            return lambda: lambda: fn(msg)
 
         # Warm both sides up (imports, caches, connections).
         remote("ComputePreimage")()()
@@ -158,8 +172,19 @@ def main(argv=None) -> int:
                 per = budget[method][n]
                 g_lat, g_wall = run_clients(n, per, remote(method))
                 l_lat, l_wall = run_clients(n, per, local(method))
-                rows.append((method, n, len(g_lat), len(g_lat) / g_wall, percentile(g_lat, .5), percentile(g_lat, .99),
-                             len(l_lat) / l_wall, percentile(l_lat, .5), percentile(l_lat, .99)))
+                rows.append(
+                    (
+                        method,
+                        n,
+                        len(g_lat),
+                        len(g_lat) / g_wall,
+                        percentile(g_lat, 0.5),
+                        percentile(g_lat, 0.99),
+                        len(l_lat) / l_wall,
+                        percentile(l_lat, 0.5),
+                        percentile(l_lat, 0.99),
+                    )
+                )
                 print(f"  {method} × {n}: done", file=sys.stderr, flush=True)
         for p in planners:
             p.close()
@@ -167,21 +192,29 @@ def main(argv=None) -> int:
         proc.terminate()
         proc.wait(30)
 
-    print(f"finemotion service benchmark — {platform.python_implementation()} {platform.python_version()}, "
-          f"{os.cpu_count()} CPUs, task {TASK.stem}, server workers {max(CLIENTS)}")
-    head = (f"{'method':<19} {'clients':>7} {'requests':>8}  {'gRPC req/s':>10} {'p50 ms':>9} {'p99 ms':>9}  "
-            f"{'local req/s':>11} {'p50 ms':>9} {'p99 ms':>9}  {'p50 ratio':>9}")
+    print(
+        f"finemotion service benchmark — {platform.python_implementation()} {platform.python_version()}, "
+        f"{os.cpu_count()} CPUs, task {TASK.stem}, server workers {max(CLIENTS)}"
+    )
+    head = (
+        f"{'method':<19} {'clients':>7} {'requests':>8}  {'gRPC req/s':>10} {'p50 ms':>9} {'p99 ms':>9}  "
+        f"{'local req/s':>11} {'p50 ms':>9} {'p99 ms':>9}  {'p50 ratio':>9}"
+    )
     print(head)
     print("-" * len(head))
     for method, n, count, g_rps, g50, g99, l_rps, l50, l99 in rows:
-        print(f"{method:<19} {n:>7} {count:>8}  {g_rps:>10.2f} {g50 * 1e3:>9.1f} {g99 * 1e3:>9.1f}  "
-              f"{l_rps:>11.2f} {l50 * 1e3:>9.1f} {l99 * 1e3:>9.1f}  {g50 / l50:>9.2f}")
+        print(
+            f"{method:<19} {n:>7} {count:>8}  {g_rps:>10.2f} {g50 * 1e3:>9.1f} {g99 * 1e3:>9.1f}  "
+            f"{l_rps:>11.2f} {l50 * 1e3:>9.1f} {l99 * 1e3:>9.1f}  {g50 / l50:>9.2f}"
+        )
     synth = [r for r in rows if r[0] == "SynthesizeStrategy" and r[1] == 1][0]
     pre = [r for r in rows if r[0] == "ComputePreimage" and r[1] == 1][0]
     overhead = synth[4] / synth[7] - 1
-    print(f"gRPC overhead, 1 client (p50 gRPC / in-process − 1): SynthesizeStrategy {overhead:+.1%} "
-          f"(target < {TARGET_OVERHEAD:.0%}: {'met' if overhead < TARGET_OVERHEAD else 'NOT met'}), "
-          f"ComputePreimage {pre[4] / pre[7] - 1:+.1%} (+{(pre[4] - pre[7]) * 1e3:.1f} ms per call)")
+    print(
+        f"gRPC overhead, 1 client (p50 gRPC / in-process − 1): SynthesizeStrategy {overhead:+.1%} "
+        f"(target < {TARGET_OVERHEAD:.0%}: {'met' if overhead < TARGET_OVERHEAD else 'NOT met'}), "
+        f"ComputePreimage {pre[4] / pre[7] - 1:+.1%} (+{(pre[4] - pre[7]) * 1e3:.1f} ms per call)"
+    )
     return 0
 
 

@@ -43,8 +43,14 @@ if str(ROOT) not in sys.path:
 import grpc  # noqa: E402
 
 from finemotion import Planner, PlannerError  # noqa: E402
-from tests.service_helpers import (ServerProcess, comb_task, example, heavy_task, service_argv,  # noqa: E402
-                                   total_vertices)
+from tests.service_helpers import (  # noqa: E402
+    ServerProcess,
+    comb_task,
+    example,
+    heavy_task,
+    service_argv,
+    total_vertices,
+)
 
 HEAVY = [("902 vertices", (128, 6, 128, 3)), ("3,856 vertices", (256, 14, 256, 8))]
 
@@ -76,8 +82,11 @@ def bench_worker_start():
         t = time.monotonic()
         worker.run("allocate", {"bytes": 0}, memory_bytes=0, cancel=cancel)
         times.append(time.monotonic() - t)
-    table("worker process start-up (fork server, solver preloaded), 20 runs",
-          ["median ms", "max ms"], [[f"{1000 * statistics.median(times):.1f}", f"{1000 * max(times):.1f}"]])
+    table(
+        "worker process start-up (fork server, solver preloaded), 20 runs",
+        ["median ms", "max ms"],
+        [[f"{1000 * statistics.median(times):.1f}", f"{1000 * max(times):.1f}"]],
+    )
 
 
 def bench_deadline(tmp):
@@ -96,12 +105,21 @@ def bench_deadline(tmp):
                 t = time.monotonic()
                 line, when = wait_line(proc, n, "SynthesizeStrategy")
                 frees.append(when - t)
-            rows.append(["comb-30 plan, 0.1 s deadline", f"{1000 * statistics.median(frees):.0f}",
-                         f"{1000 * max(frees):.0f}", line and line.get("worker_peak_rss_mib")])
+            rows.append(
+                [
+                    "comb-30 plan, 0.1 s deadline",
+                    f"{1000 * statistics.median(frees):.0f}",
+                    f"{1000 * max(frees):.0f}",
+                    line and line.get("worker_peak_rss_mib"),
+                ]
+            )
     finally:
         proc.terminate()
-    table("time from the client's DEADLINE_EXCEEDED to the worker freed (log line), 5 runs",
-          ["request", "median ms", "max ms", "worker peak RSS MiB"], rows)
+    table(
+        "time from the client's DEADLINE_EXCEEDED to the worker freed (log line), 5 runs",
+        ["request", "median ms", "max ms", "worker peak RSS MiB"],
+        rows,
+    )
 
 
 def bench_heavy(tmp, full: bool):
@@ -135,14 +153,36 @@ def bench_heavy(tmp, full: bool):
                 th.join()
                 line = [e for e in proc.requests(method="ComputePreimage")[n:] if e["status"] != "OK"]
                 peak = line[0].get("worker_peak_rss_mib") if line else None
-                rows.append([name, f"{total_vertices(task)}", f"{size / 1000:.0f} KB", result["code"],
-                             f"{result['t']:.2f}", f"{t_small:.2f}", peak, f"{rss0 / 1024:.0f}",
-                             f"{proc.rss_kib() / 1024:.0f}"])
+                rows.append(
+                    [
+                        name,
+                        f"{total_vertices(task)}",
+                        f"{size / 1000:.0f} KB",
+                        result["code"],
+                        f"{result['t']:.2f}",
+                        f"{t_small:.2f}",
+                        peak,
+                        f"{rss0 / 1024:.0f}",
+                        f"{proc.rss_kib() / 1024:.0f}",
+                    ]
+                )
     finally:
         proc.terminate()
-    table("heavy ComputePreimage with a 5 s deadline, one worker; a small request queued behind it",
-          ["task", "vertices", "size", "status", "answered s", "small answered s", "worker peak RSS MiB",
-           "server RSS MiB before", "after"], rows)
+    table(
+        "heavy ComputePreimage with a 5 s deadline, one worker; a small request queued behind it",
+        [
+            "task",
+            "vertices",
+            "size",
+            "status",
+            "answered s",
+            "small answered s",
+            "worker peak RSS MiB",
+            "server RSS MiB before",
+            "after",
+        ],
+        rows,
+    )
     if not full:
         return
     rows = []
@@ -161,8 +201,11 @@ def bench_heavy(tmp, full: bool):
                 rows.append([name, code, f"{time.monotonic() - t0:.1f}", line.get("worker_peak_rss_mib"), msg])
     finally:
         proc.terminate()
-    table("heavy ComputePreimage without a deadline, default memory budget (4 GiB)",
-          ["task", "status", "seconds", "worker peak RSS MiB", "message"], rows)
+    table(
+        "heavy ComputePreimage without a deadline, default memory budget (4 GiB)",
+        ["task", "status", "seconds", "worker peak RSS MiB", "message"],
+        rows,
+    )
 
 
 def bench_strategy_limits(tmp):
@@ -170,14 +213,29 @@ def bench_strategy_limits(tmp):
     tri = {"exterior": {"points": [{"x": 0, "y": 0}, {"x": 0.01, "y": 0}, {"x": 0, "y": 0.01}]}}
     many = {"levels": [{"level": 1, "policy": [{"observation": [tri], "direction": -1.0}] * 60_000}]}
     deep = {"levels": [{"level": i + 1, "policy": [{"observation": [tri], "direction": -1.0}]} for i in range(300)]}
-    digits = {"levels": [{"level": 1, "policy": [{"observation": [tri], "direction": -1.0, "witness": {
-        "pieces": [{"rank": 0, "points": [{"x": "1" * 100_000 + "/3", "y": "0"}]}]}}]}]}
+    digits = {
+        "levels": [
+            {
+                "level": 1,
+                "policy": [
+                    {
+                        "observation": [tri],
+                        "direction": -1.0,
+                        "witness": {"pieces": [{"rank": 0, "points": [{"x": "1" * 100_000 + "/3", "y": "0"}]}]},
+                    }
+                ],
+            }
+        ]
+    }
     rows = []
     try:
         with Planner(proc.target, timeout=600) as p:
             task = example("lmt-fig10-biased-search")
-            for name, s in (("60,000 policy regions", many), ("300 levels", deep),
-                            ("a 100,000-digit rational", digits)):
+            for name, s in (
+                ("60,000 policy regions", many),
+                ("300 levels", deep),
+                ("a 100,000-digit rational", digits),
+            ):
                 t = time.monotonic()
                 try:
                     p.verify(task, s)
@@ -205,6 +263,7 @@ def bench_sigterm(tmp):
                     p.plan(comb_task(24), progress=lambda e: started.set())
                 except PlannerError as e:
                     outcome["code"] = e.code.name
+
             th = threading.Thread(target=run)
             th.start()
             started.wait(60)
@@ -215,8 +274,16 @@ def bench_sigterm(tmp):
         if th:
             th.join(30)
         stopped = proc.log()[-1]
-        rows.append([name, f"{elapsed:.2f}", code, stopped.get("clean"), stopped.get("stopped_at_grace"),
-                     outcome.get("code", "-")])
+        rows.append(
+            [
+                name,
+                f"{elapsed:.2f}",
+                code,
+                stopped.get("clean"),
+                stopped.get("stopped_at_grace"),
+                outcome.get("code", "-"),
+            ]
+        )
         p.close()
         proc.kill()
     table("SIGTERM to exit", ["server", "seconds", "exit status", "clean", "stopped at grace", "client saw"], rows)

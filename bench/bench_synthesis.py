@@ -52,8 +52,14 @@ from finemotion.core.geometry import build_free_space  # noqa: E402
 from finemotion.core.synthesis import synthesize  # noqa: E402
 from tests import geometries as geo  # noqa: E402
 
-REFERENCE = ("lmt-fig10-biased-search", "lmt-fig11-two-motions", "lmt-fig17-sensing",
-             "lmt-fig15-history", "chamfered-peg", "infeasible-sticky")
+REFERENCE = (
+    "lmt-fig10-biased-search",
+    "lmt-fig11-two-motions",
+    "lmt-fig17-sensing",
+    "lmt-fig15-history",
+    "chamfered-peg",
+    "infeasible-sticky",
+)
 
 
 def with_options(task, name=None, **kw):
@@ -80,32 +86,73 @@ def cases(quick: bool):
     for n in (16, 64):
         st = geo.staircase(n, 0)
         gx = st.goal[1][0]
-        out.append((f"staircase-{n} wide start",
-                    with_options(with_start(st, f"stair{n}-wide", gx - 3.0, 5.5, gx - 0.5, 6.5),
-                                 max_motions=3, directions=72), False))
+        out.append(
+            (
+                f"staircase-{n} wide start",
+                with_options(
+                    with_start(st, f"stair{n}-wide", gx - 3.0, 5.5, gx - 0.5, 6.5), max_motions=3, directions=72
+                ),
+                False,
+            )
+        )
     for k in (2, 4, 8):
         cb = geo.comb(k, 0)
         x0 = cb.start[0][0]
-        out.append((f"comb-{k} start 2.0 wide",
-                    with_options(with_start(cb, f"comb{k}-wide", x0 - 1.0, 0.5, x0 + 1.0, 1.5),
-                                 max_motions=3, directions=72), False))
+        out.append(
+            (
+                f"comb-{k} start 2.0 wide",
+                with_options(
+                    with_start(cb, f"comb{k}-wide", x0 - 1.0, 0.5, x0 + 1.0, 1.5), max_motions=3, directions=72
+                ),
+                False,
+            )
+        )
     if not quick:
         st = geo.staircase(200, 0)
         gx = st.goal[1][0]
-        out.append(("staircase-200 wide start",
-                    with_options(with_start(st, "stair200-wide", gx - 3.0, 5.5, gx - 0.5, 6.5),
-                                 max_motions=3, directions=72, time_limit_seconds=600), True))
+        out.append(
+            (
+                "staircase-200 wide start",
+                with_options(
+                    with_start(st, "stair200-wide", gx - 3.0, 5.5, gx - 0.5, 6.5),
+                    max_motions=3,
+                    directions=72,
+                    time_limit_seconds=600,
+                ),
+                True,
+            )
+        )
         cb = geo.comb(25, 0)
         x0 = cb.start[0][0]
-        out.append(("comb-25 start 4.0 wide",
-                    with_options(with_start(cb, "comb25-wide", x0 - 2.0, 0.5, x0 + 2.0, 1.5),
-                                 max_motions=3, directions=72, time_limit_seconds=600), False))
+        out.append(
+            (
+                "comb-25 start 4.0 wide",
+                with_options(
+                    with_start(cb, "comb25-wide", x0 - 2.0, 0.5, x0 + 2.0, 1.5),
+                    max_motions=3,
+                    directions=72,
+                    time_limit_seconds=600,
+                ),
+                False,
+            )
+        )
     return out
 
 
-COLUMNS = [("task", 26, "<"), ("edges", 5, ">"), ("dirs", 7, ">"), ("cells", 8, ">"),
-           ("vars/clauses by L", 30, "<"), ("geom", 6, ">"), ("solve", 6, ">"), ("cert", 6, ">"),
-           ("total", 6, ">"), ("L", 2, ">"), ("status", 14, "<"), ("certified", 9, "<")]
+COLUMNS = [
+    ("task", 26, "<"),
+    ("edges", 5, ">"),
+    ("dirs", 7, ">"),
+    ("cells", 8, ">"),
+    ("vars/clauses by L", 30, "<"),
+    ("geom", 6, ">"),
+    ("solve", 6, ">"),
+    ("cert", 6, ">"),
+    ("total", 6, ">"),
+    ("L", 2, ">"),
+    ("status", 14, "<"),
+    ("certified", 9, "<"),
+]
 
 
 def fmt_row(values):
@@ -122,8 +169,9 @@ def certify_strategy(task, strategy, space):
 
     t0 = time.monotonic()
     try:
-        done = pipeline.certify_strategy(task, strategy, space=space, complete_evidence=True,
-                                         timeout=task.options.time_limit_seconds)
+        done = pipeline.certify_strategy(
+            task, strategy, space=space, complete_evidence=True, timeout=task.options.time_limit_seconds
+        )
         verdict = "yes" if done.certified else "no"
     except Exception as err:  # a crash is a finding, not the end of the benchmark
         verdict = f"ERROR: {type(err).__name__}: {err}"
@@ -136,10 +184,22 @@ def row(label, task, certify):
     try:
         res = synthesize(task, space=space, certify=False)
     except Exception as err:
-        return [label, len(space.surfaces), task.options.directions, "-", "-", "-", "-", "-",
-                f"{time.monotonic() - t0:.2f}", "-", "ERROR", f"{type(err).__name__}: {err}"], None
+        return [
+            label,
+            len(space.surfaces),
+            task.options.directions,
+            "-",
+            "-",
+            "-",
+            "-",
+            "-",
+            f"{time.monotonic() - t0:.2f}",
+            "-",
+            "ERROR",
+            f"{type(err).__name__}: {err}",
+        ], None
     s = res.stats
-    levels = sorted(int(k[len("variables_L"):]) for k in s if k.startswith("variables_L"))
+    levels = sorted(int(k[len("variables_L") :]) for k in s if k.startswith("variables_L"))
     enc = " ".join(f"{int(s[f'variables_L{L}'])}/{int(s[f'clauses_L{L}'])}" for L in levels) or "-"
     cert, verdict = "-", "-"
     if certify and res.strategy is not None:
@@ -148,17 +208,30 @@ def row(label, task, certify):
     total = time.monotonic() - t0
     cells = f"{int(s.get('terminal_cells', 0))}+{int(s.get('start_pieces', 0))}"
     dirs = f"{task.options.directions}/{int(s.get('directions', 0))}"
-    return [label, len(space.surfaces), dirs, cells, enc, f"{s.get('geometry_time', float('nan')):.2f}",
-            f"{s.get('solver_time', 0.0):.2f}", cert, f"{total:.2f}", res.motions or "-",
-            res.status.name, verdict], res
+    return [
+        label,
+        len(space.surfaces),
+        dirs,
+        cells,
+        enc,
+        f"{s.get('geometry_time', float('nan')):.2f}",
+        f"{s.get('solver_time', 0.0):.2f}",
+        cert,
+        f"{total:.2f}",
+        res.motions or "-",
+        res.status.name,
+        verdict,
+    ], res
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="skip the 200-edge rows")
     args = ap.parse_args(argv)
-    print(f"# finemotion synthesis benchmark — {platform.python_implementation()} "
-          f"{platform.python_version()}, {os.cpu_count()} CPUs, {platform.machine()}")
+    print(
+        f"# finemotion synthesis benchmark — {platform.python_implementation()} "
+        f"{platform.python_version()}, {os.cpu_count()} CPUs, {platform.machine()}"
+    )
     print("# times in seconds; geom includes the forward projections; cert = witnesses + checker")
     print(fmt_row([c for c, _, _ in COLUMNS]))
     print(fmt_row(["-" * w for _, w, _ in COLUMNS]))
@@ -175,11 +248,15 @@ def main(argv=None):
             print(f"    {res.reason[:160]}")
     print()
     worst = max(ref_plan, key=lambda x: x[1])
-    print(f"# reference tasks, planning without certification: slowest {worst[0]} {worst[1]:.2f} s "
-          f"(target < 2 s: {'met' if worst[1] < 2.0 else 'missed'})")
+    print(
+        f"# reference tasks, planning without certification: slowest {worst[0]} {worst[1]:.2f} s "
+        f"(target < 2 s: {'met' if worst[1] < 2.0 else 'missed'})"
+    )
     worst = max(ref_total, key=lambda x: x[1])
-    print(f"# reference tasks, planning plus certification: slowest {worst[0]} {worst[1]:.2f} s "
-          f"({'under' if worst[1] < 2.0 else 'over'} 2 s)")
+    print(
+        f"# reference tasks, planning plus certification: slowest {worst[0]} {worst[1]:.2f} s "
+        f"({'under' if worst[1] < 2.0 else 'over'} 2 s)"
+    )
     print(f"# whole benchmark: {time.monotonic() - t_all:.1f} s")
 
 

@@ -22,5 +22,6 @@ __all__ = ["Planner", "PlannerError"]
 def __getattr__(name):
     if name in __all__:
         from . import client
+
         return getattr(client, name)
     raise AttributeError(f"module 'finemotion' has no attribute {name!r}")

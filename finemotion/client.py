@@ -70,6 +70,7 @@ from grpc_status import rpc_status
 
 from finemotion import model
 from finemotion.v1 import planner_pb2, planner_pb2_grpc, strategy_pb2, task_pb2
+
 # The embedded server of Planner(); it runs the solver in worker processes
 # only, so a client (embedded or remote) does not import the solver.
 from finemotion.service.server import create_server
@@ -122,8 +123,7 @@ class PlannerError(Exception):
         ``MEMORY_BUDGET_EXCEEDED``, ``SHUTTING_DOWN``; ``metadata`` its map.
     """
 
-    def __init__(self, code: grpc.StatusCode, message: str, violations=(), limits=(), reason: str = "",
-                 metadata=None):
+    def __init__(self, code: grpc.StatusCode, message: str, violations=(), limits=(), reason: str = "", metadata=None):
         self.code = code
         self.message = message
         self.violations: List[FieldProblem] = list(violations)
@@ -170,10 +170,10 @@ def _message(value, cls, what: str):
         try:
             return json_format.ParseDict(value, cls())
         except json_format.ParseError as e:
-            raise PlannerError(grpc.StatusCode.INVALID_ARGUMENT, f"{what}: {e}",
-                               [FieldProblem(what, str(e))]) from None
-    raise TypeError(f"{what}: expected a {cls.DESCRIPTOR.full_name} message, its model or its JSON dict, "
-                    f"got {type(value).__name__}")
+            raise PlannerError(grpc.StatusCode.INVALID_ARGUMENT, f"{what}: {e}", [FieldProblem(what, str(e))]) from None
+    raise TypeError(
+        f"{what}: expected a {cls.DESCRIPTOR.full_name} message, its model or its JSON dict, got {type(value).__name__}"
+    )
 
 
 def task_message(task: TaskLike) -> task_pb2.Task:
@@ -225,8 +225,13 @@ class Planner:
         Configuration of the embedded server (with ``target`` None only).
     """
 
-    def __init__(self, target: Optional[str] = None, timeout: float = DEFAULT_TIMEOUT,
-                 channel: Optional[grpc.Channel] = None, config=None):
+    def __init__(
+        self,
+        target: Optional[str] = None,
+        timeout: float = DEFAULT_TIMEOUT,
+        channel: Optional[grpc.Channel] = None,
+        config=None,
+    ):
         if not (timeout > 0 and math.isfinite(timeout)):
             raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
         if config is not None and (target is not None or channel is not None):
@@ -238,9 +243,13 @@ class Planner:
         self.target = target
         self.timeout = timeout
         self._own = channel is None
-        self._channel = channel or grpc.insecure_channel(target, options=[
-            ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
-            ("grpc.max_send_message_length", MAX_MESSAGE_BYTES)])
+        self._channel = channel or grpc.insecure_channel(
+            target,
+            options=[
+                ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
+                ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
+            ],
+        )
         self._stub = planner_pb2_grpc.PlannerServiceStub(self._channel)
 
     # -- lifecycle -----------------------------------------------------------
@@ -263,8 +272,9 @@ class Planner:
         try:
             grpc.channel_ready_future(self._channel).result(timeout=timeout)
         except grpc.FutureTimeoutError:
-            raise PlannerError(grpc.StatusCode.UNAVAILABLE,
-                               f"no server at {self.target} within {timeout:g} s") from None
+            raise PlannerError(
+                grpc.StatusCode.UNAVAILABLE, f"no server at {self.target} within {timeout:g} s"
+            ) from None
 
     def health(self, service: str = "", timeout: float = 5.0) -> str:
         """The server's health status name (``SERVING``, ``NOT_SERVING``, ...)."""
@@ -280,8 +290,9 @@ class Planner:
     def _timeout(self, timeout: Optional[float]) -> float:
         return self.timeout if timeout is None else timeout
 
-    def plan_stream(self, task: TaskLike, *, seed: int = 0, skip_certification: bool = False,
-                    timeout: Optional[float] = None) -> Iterator[planner_pb2.SynthesizeStrategyResponse]:
+    def plan_stream(
+        self, task: TaskLike, *, seed: int = 0, skip_certification: bool = False, timeout: Optional[float] = None
+    ) -> Iterator[planner_pb2.SynthesizeStrategyResponse]:
         """The raw SynthesizeStrategy stream: progress events, then the result, as protobuf messages.
 
         The escape hatch below :meth:`plan`, for callers that want the wire
@@ -302,8 +313,15 @@ class Planner:
         finally:
             call.cancel()  # a no-op once the stream has ended
 
-    def plan(self, task: TaskLike, *, progress: Optional[Callable[[model.PlanProgress], None]] = None,
-             seed: int = 0, skip_certification: bool = False, timeout: Optional[float] = None) -> model.PlanResult:
+    def plan(
+        self,
+        task: TaskLike,
+        *,
+        progress: Optional[Callable[[model.PlanProgress], None]] = None,
+        seed: int = 0,
+        skip_certification: bool = False,
+        timeout: Optional[float] = None,
+    ) -> model.PlanResult:
         """Plan a strategy; ``progress`` is called with each progress event.
 
         Returns the final result (an infeasible task is a result with status
@@ -322,25 +340,27 @@ class Planner:
             stream.close()
         raise PlannerError(grpc.StatusCode.INTERNAL, "the server's stream ended without a result")
 
-    def preimage(self, task: TaskLike, direction: float, *, goal: Optional[PolygonLike] = None,
-                 timeout: Optional[float] = None) -> model.PreimageResult:
+    def preimage(
+        self, task: TaskLike, direction: float, *, goal: Optional[PolygonLike] = None, timeout: Optional[float] = None
+    ) -> model.PreimageResult:
         """Strong and weak pre-images of the goal (or ``goal``) for ``direction`` (radians)."""
         request = planner_pb2.ComputePreimageRequest(task=task_message(task), direction=float(direction))
         if goal is not None:
             request.goal.CopyFrom(_message(goal, task_pb2.Polygon, "goal"))
         return typed(self._unary(self._stub.ComputePreimage, request, timeout), model.PreimageResult)
 
-    def verify(self, task: TaskLike, strategy: StrategyLike, *,
-               timeout: Optional[float] = None) -> model.Certificate:
+    def verify(self, task: TaskLike, strategy: StrategyLike, *, timeout: Optional[float] = None) -> model.Certificate:
         """The independent checker's certificate for ``strategy``."""
         request = planner_pb2.VerifyStrategyRequest(task=task_message(task), strategy=strategy_message(strategy))
         return typed(self._unary(self._stub.VerifyStrategy, request, timeout).certificate, model.Certificate)
 
-    def simulate(self, task: TaskLike, strategy: StrategyLike, runs: int = 100, *, seed: int = 0,
-                 timeout: Optional[float] = None) -> model.SimulationReport:
+    def simulate(
+        self, task: TaskLike, strategy: StrategyLike, runs: int = 100, *, seed: int = 0, timeout: Optional[float] = None
+    ) -> model.SimulationReport:
         """Closed-loop Monte-Carlo execution: ``runs`` runs with ``seed``."""
-        request = planner_pb2.SimulateStrategyRequest(task=task_message(task), strategy=strategy_message(strategy),
-                                                      runs=runs, seed=seed)
+        request = planner_pb2.SimulateStrategyRequest(
+            task=task_message(task), strategy=strategy_message(strategy), runs=runs, seed=seed
+        )
         return typed(self._unary(self._stub.SimulateStrategy, request, timeout), model.SimulationReport)
 
     def _unary(self, method, request, timeout):

@@ -48,8 +48,15 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Dict, NamedTuple, Optional, Sequence, Tuple
 
-from finemotion.model import ModelAssumptions, ModelError, PolicyRegion, Polygon, PredicateKind, Strategy, \
-    TerminationPredicate
+from finemotion.model import (
+    ModelAssumptions,
+    ModelError,
+    PolicyRegion,
+    Polygon,
+    PredicateKind,
+    Strategy,
+    TerminationPredicate,
+)
 
 Vec = Tuple[float, float]
 Ring = Tuple[Vec, ...]
@@ -153,8 +160,7 @@ def _as_strategy(strategy: Any) -> Strategy:
     except ModelError as e:
         # The model's paths start at "strategy."; the executor's, as the checker's, at the field.
         prefix = Strategy.ROOT + "."
-        raise UnsupportedStrategy(e.field[len(prefix):] if e.field.startswith(prefix) else e.field,
-                                  e.reason) from None
+        raise UnsupportedStrategy(e.field[len(prefix) :] if e.field.startswith(prefix) else e.field, e.reason) from None
 
 
 #: Strategies read from dicts, by the marshal serialization of the dict, at
@@ -207,8 +213,9 @@ def _check_polygon(poly: Optional[Polygon], field: str) -> None:
 
 def _check_predicate(pred: TerminationPredicate, path: str) -> None:
     if pred.kind not in STICK_KINDS:
-        raise UnsupportedStrategy(f"{path}.kind", f"predicate kind {pred.kind.value!r} is not "
-                                                  "implemented by this executor (STICK only)")
+        raise UnsupportedStrategy(
+            f"{path}.kind", f"predicate kind {pred.kind.value!r} is not implemented by this executor (STICK only)"
+        )
     s = _setting(pred.speed_threshold, f"{path}.speedThreshold", DEFAULT_SPEED_THRESHOLD)
     if not 0 < s < 1:
         raise UnsupportedStrategy(f"{path}.speedThreshold", f"must lie strictly between 0 and 1, got {s!r}")
@@ -244,8 +251,10 @@ def check_supported(strategy: Any) -> None:
     if not _finite(eps, "assumptions.positionUncertainty") >= 0:
         raise UnsupportedStrategy("assumptions.positionUncertainty", f"must not be negative, got {eps!r}")
     if s.format_version not in FORMAT_VERSIONS:
-        raise UnsupportedStrategy("formatVersion", f"format version {s.format_version!r} is not implemented "
-                                                   "by this executor (it implements \"1\")"[:200])
+        raise UnsupportedStrategy(
+            "formatVersion",
+            f'format version {s.format_version!r} is not implemented by this executor (it implements "1")'[:200],
+        )
     if not s.levels:
         raise UnsupportedStrategy("levels", "strategy has no levels")
     for li, level in enumerate(s.levels):
@@ -283,7 +292,7 @@ def _on_segment(p: Vec, a: Vec, b: Vec, tol: float) -> bool:
 #: §2.1), and the checker's recognition obligation covers twice the sum
 #: beyond ε_c (docs/checker.md).
 BOUNDARY_TOL_REL = 1e-8
-BOUNDARY_TOL_ULP = 2.0 ** -44
+BOUNDARY_TOL_ULP = 2.0**-44
 
 
 def boundary_tolerance(strategy: Strategy) -> float:
@@ -353,9 +362,14 @@ def _compile_region(index: int, region: PolicyRegion, nominal_speed: float) -> _
     areas = tuple((_ring(a.exterior), tuple(_ring(h) for h in a.holes)) for a in region.observation)
     pred = region.predicate or TerminationPredicate()
     th = region.direction
-    return _Region(index, region, areas, (math.cos(th), math.sin(th)),
-                   (pred.speed_threshold or DEFAULT_SPEED_THRESHOLD) * nominal_speed,
-                   pred.settle_time or DEFAULT_SETTLE_TIME)
+    return _Region(
+        index,
+        region,
+        areas,
+        (math.cos(th), math.sin(th)),
+        (pred.speed_threshold or DEFAULT_SPEED_THRESHOLD) * nominal_speed,
+        pred.settle_time or DEFAULT_SETTLE_TIME,
+    )
 
 
 class Executor:
@@ -391,9 +405,12 @@ class Executor:
         # Compiled once: the lookup and the stop rule read plain tuples of floats, not the dataclasses.
         n = len(self.levels)
         self._levels = tuple(
-            _Level(level.level or n - li,
-                   tuple(_compile_region(ri, r, self.nominal_speed) for ri, r in enumerate(level.policy)))
-            for li, level in enumerate(self.levels))
+            _Level(
+                level.level or n - li,
+                tuple(_compile_region(ri, r, self.nominal_speed) for ri, r in enumerate(level.policy)),
+            )
+            for li, level in enumerate(self.levels)
+        )
         self._index = 0  # into self.levels
         self._active: Optional[_Region] = None  # the region whose motion is running
         self._low_time = 0.0
@@ -405,8 +422,7 @@ class Executor:
         tol = self._tol
         for region in self._levels[li].regions:
             for exterior, holes in region.areas:
-                if point_in_ring(observed, exterior, tol) and \
-                        not any(point_in_ring(observed, h, -1.0) for h in holes):
+                if point_in_ring(observed, exterior, tol) and not any(point_in_ring(observed, h, -1.0) for h in holes):
                     return region
         return None
 
@@ -415,8 +431,11 @@ class Executor:
         region = self._lookup(observed, self._index)
         if region is None:
             self._active = None
-            return Decision(DecisionKind.FAULT, level=level,
-                            reason=f"observation {observed} is outside every policy region of level {level}")
+            return Decision(
+                DecisionKind.FAULT,
+                level=level,
+                reason=f"observation {observed} is outside every policy region of level {level}",
+            )
         if region.region.done:
             self._finished = True
             self._active = None
@@ -471,8 +490,9 @@ class Executor:
         region = self._lookup(p, self._index)
         if region is None:
             return None
-        return Location(self._levels[self._index].number, self._index, region.policy_index, region.region,
-                        region.region.done)
+        return Location(
+            self._levels[self._index].number, self._index, region.policy_index, region.region, region.region.done
+        )
 
     def start(self, observed_position: Vec) -> Optional[Vec]:
         """First command from the observed start position.

@@ -41,17 +41,41 @@ from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar, Dict, NamedTuple, Optional, Tuple, Type, TypeVar
 
 __all__ = [
-    "ModelError", "ProtoEnum", "Message",
-    "Vec2", "Polygon", "ExactPoint", "Segment", "Area", "Region",
-    "PredicateKind", "TerminationPredicate", "SafeInterval", "WitnessPiece", "Witness", "PolicyRegion",
-    "Level", "ModelAssumptions", "Strategy",
-    "ObligationKind", "Verdict", "Method", "Counterexample", "Obligation", "Certificate",
-    "PlanStatus", "PlanResult", "PlanProgress", "SimulatedFailure", "SimulationReport", "PreimageResult",
+    "ModelError",
+    "ProtoEnum",
+    "Message",
+    "Vec2",
+    "Polygon",
+    "ExactPoint",
+    "Segment",
+    "Area",
+    "Region",
+    "PredicateKind",
+    "TerminationPredicate",
+    "SafeInterval",
+    "WitnessPiece",
+    "Witness",
+    "PolicyRegion",
+    "Level",
+    "ModelAssumptions",
+    "Strategy",
+    "ObligationKind",
+    "Verdict",
+    "Method",
+    "Counterexample",
+    "Obligation",
+    "Certificate",
+    "PlanStatus",
+    "PlanResult",
+    "PlanProgress",
+    "SimulatedFailure",
+    "SimulationReport",
+    "PreimageResult",
 ]
 
 M = TypeVar("M", bound="Message")
 
-INT32_MIN, INT32_MAX = -(2 ** 31), 2 ** 31 - 1
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 _DECIMAL = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
 _SPECIAL = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
 
@@ -106,6 +130,7 @@ class ProtoEnum(enum.Enum):
 
 
 # -- scalar readers: each returns the value or raises ModelError -------------
+
 
 def _double(v: Any, path: str) -> float:
     if isinstance(v, bool):
@@ -233,8 +258,10 @@ def _spec(cls: type) -> Tuple[Tuple[_Field, ...], Dict[str, _Field]]:
     """A message class's fields in order, and by both their JSON and proto names (computed once)."""
     spec = _SPECS.get(cls)
     if spec is None:
-        order = tuple(_Field(f.name, _json_name(f.name), f.metadata["kind"], f.metadata["repeated"],
-                             f.metadata["map_of"]) for f in fields(cls))
+        order = tuple(
+            _Field(f.name, _json_name(f.name), f.metadata["kind"], f.metadata["repeated"], f.metadata["map_of"])
+            for f in fields(cls)
+        )
         by_name = {f.json: f for f in order}
         by_name.update({f.name: f for f in order})
         spec = _SPECS[cls] = (order, by_name)
@@ -288,6 +315,7 @@ def _write(kind: Any, v: Any) -> Any:
 
 # -- task.proto (the parts strategies use) -----------------------------------
 
+
 @dataclass(frozen=True)
 class Vec2(Message):
     """A point or vector (task units)."""
@@ -314,6 +342,7 @@ class Polygon(Message):
 
 
 # -- strategy.proto -----------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class ExactPoint(Message):
@@ -460,6 +489,7 @@ class Strategy(Message):
 
 # -- certificate.proto --------------------------------------------------------
 
+
 class ObligationKind(ProtoEnum):
     """What an obligation states (docs/DESIGN.md §4)."""
 
@@ -536,6 +566,7 @@ class Certificate(Message):
 
 
 # -- planner.proto ------------------------------------------------------------
+
 
 class PlanStatus(ProtoEnum):
     """Outcome of planning (OMPL's planner status)."""

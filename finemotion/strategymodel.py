@@ -76,6 +76,5 @@ def validate_strategy(strategy: Optional[Strategy], path: str = "strategy") -> L
             for name in ("speed_threshold", "settle_time", "max_duration"):
                 value = getattr(pred, name)
                 if not math.isfinite(value) or value < 0:
-                    out.append(FieldViolation(f"{rp}.predicate.{name}",
-                                              f"must be a finite number >= 0, got {value}"))
+                    out.append(FieldViolation(f"{rp}.predicate.{name}", f"must be a finite number >= 0, got {value}"))
     return out

@@ -103,7 +103,7 @@ class Limits:
     max_motions: int = 8
     max_directions: int = 720
     max_time_limit_seconds: float = 600.0
-    max_coordinate_units: float = 2.0 ** 20
+    max_coordinate_units: float = 2.0**20
 
 
 _DEFAULT_LIMITS = Limits()
@@ -121,8 +121,9 @@ def _check_number(path: str, value: float, out: list[FieldViolation]) -> bool:
     return True
 
 
-def _check_ring(path: str, points, limits: Limits, out: list[FieldViolation],
-                unit: Optional[float]) -> Optional[Polygon]:
+def _check_ring(
+    path: str, points, limits: Limits, out: list[FieldViolation], unit: Optional[float]
+) -> Optional[Polygon]:
     """Check that ``points`` (repeated Vec2 at ``path``) form a simple polygon.
 
     ``unit`` is the task's length unit (None when the workspace is unusable,
@@ -145,10 +146,13 @@ def _check_ring(path: str, points, limits: Limits, out: list[FieldViolation],
             elif abs(value) > bound and (far := far + 1) > 1:  # one violation per polygon is enough
                 ok = False
             elif abs(value) > bound:
-                why = (f"outside the supported range ±{MAX_MAGNITUDE:g}" if unit is None or bound == MAX_MAGNITUDE
-                       else f"more than {limits.max_coordinate_units:g} times the task's length unit "
-                            f"({unit:g}, from the workspace size) from the origin; move the task nearer "
-                            "the origin or enlarge the workspace")
+                why = (
+                    f"outside the supported range ±{MAX_MAGNITUDE:g}"
+                    if unit is None or bound == MAX_MAGNITUDE
+                    else f"more than {limits.max_coordinate_units:g} times the task's length unit "
+                    f"({unit:g}, from the workspace size) from the origin; move the task nearer "
+                    "the origin or enlarge the workspace"
+                )
                 out.append(FieldViolation(f"{path}[{i}].{axis}", f"magnitude {abs(value):g} is {why}"))
                 ok = False
     if n < 3:
@@ -164,8 +168,9 @@ def _check_ring(path: str, points, limits: Limits, out: list[FieldViolation],
     if coords[-1] == coords[0]:
         # The ring closes implicitly; a repeated closing vertex would be a
         # zero-length edge.
-        out.append(FieldViolation(
-            f"{path}[{n - 1}]", f"repeats the first vertex {path}[0] (do not close the ring explicitly)"))
+        out.append(
+            FieldViolation(f"{path}[{n - 1}]", f"repeats the first vertex {path}[0] (do not close the ring explicitly)")
+        )
         ok = False
     if not ok:
         return None
@@ -187,8 +192,9 @@ def _check_friction(path: str, value: float, out: list[FieldViolation]) -> None:
     if value < 0:
         out.append(FieldViolation(path, f"friction coefficient must not be negative, got {value:g}"))
     elif value > MAX_FRICTION:
-        out.append(FieldViolation(
-            path, f"friction coefficient {value:g} is implausibly large (more than {MAX_FRICTION:g})"))
+        out.append(
+            FieldViolation(path, f"friction coefficient {value:g} is implausibly large (more than {MAX_FRICTION:g})")
+        )
 
 
 def _check_workspace(msg, out: list[FieldViolation]) -> Optional[Polygon]:
@@ -205,8 +211,12 @@ def _check_workspace(msg, out: list[FieldViolation]) -> Optional[Polygon]:
         for axis in ("x", "y"):
             value = getattr(getattr(ws, corner), axis)
             if _check_number(f"workspace.{corner}.{axis}", value, out) and abs(value) > MAX_MAGNITUDE:
-                out.append(FieldViolation(f"workspace.{corner}.{axis}",
-                                          f"magnitude {abs(value):g} is outside the supported range ±{MAX_MAGNITUDE:g}"))
+                out.append(
+                    FieldViolation(
+                        f"workspace.{corner}.{axis}",
+                        f"magnitude {abs(value):g} is outside the supported range ±{MAX_MAGNITUDE:g}",
+                    )
+                )
                 ok = False
             ok &= math.isfinite(value)
     if not ok:
@@ -214,8 +224,7 @@ def _check_workspace(msg, out: list[FieldViolation]) -> Optional[Polygon]:
     for axis in ("x", "y"):
         lo, hi = getattr(ws.min, axis), getattr(ws.max, axis)
         if lo >= hi:
-            out.append(FieldViolation(
-                "workspace", f"min.{axis} ({lo:g}) must be less than max.{axis} ({hi:g})"))
+            out.append(FieldViolation("workspace", f"min.{axis} ({lo:g}) must be less than max.{axis} ({hi:g})"))
             ok = False
     if ok and max(ws.max.x - ws.min.x, ws.max.y - ws.min.y) < MIN_SIDE:
         out.append(FieldViolation("workspace", f"smaller than the supported {MIN_SIDE:g} on both sides"))
@@ -237,18 +246,24 @@ def _check_uncertainty(msg, workspace: Optional[Polygon], out: list[FieldViolati
             xmin, ymin, xmax, ymax = workspace.bounds
             diagonal = math.hypot(xmax - xmin, ymax - ymin)
             if u.position > diagonal:
-                out.append(FieldViolation(
-                    "uncertainty.position",
-                    f"{u.position:g} is larger than the workspace diagonal ({diagonal:g})"))
+                out.append(
+                    FieldViolation(
+                        "uncertainty.position", f"{u.position:g} is larger than the workspace diagonal ({diagonal:g})"
+                    )
+                )
     if _check_number("uncertainty.velocity_angle", u.velocity_angle, out):
         if u.velocity_angle < 0:
-            out.append(FieldViolation(
-                "uncertainty.velocity_angle", f"must not be negative, got {u.velocity_angle:g} rad"))
+            out.append(
+                FieldViolation("uncertainty.velocity_angle", f"must not be negative, got {u.velocity_angle:g} rad")
+            )
         elif u.velocity_angle >= math.pi / 2:
-            out.append(FieldViolation(
-                "uncertainty.velocity_angle",
-                f"{u.velocity_angle:g} rad is not below pi/2: a control cone of half-angle >= 90 degrees "
-                "has no progress direction"))
+            out.append(
+                FieldViolation(
+                    "uncertainty.velocity_angle",
+                    f"{u.velocity_angle:g} rad is not below pi/2: a control cone of half-angle >= 90 degrees "
+                    "has no progress direction",
+                )
+            )
 
 
 def _check_options(msg, limits: Limits, out: list[FieldViolation]) -> None:
@@ -263,9 +278,11 @@ def _check_options(msg, limits: Limits, out: list[FieldViolation]) -> None:
         bad("directions", f"must be between 4 and {limits.max_directions} (0 for the default), got {o.directions}")
     if _check_number("options.time_limit_seconds", o.time_limit_seconds, out):
         if o.time_limit_seconds < 0 or o.time_limit_seconds > limits.max_time_limit_seconds:
-            bad("time_limit_seconds",
+            bad(
+                "time_limit_seconds",
                 f"must be positive and at most {limits.max_time_limit_seconds:g} s (0 for the default), "
-                f"got {o.time_limit_seconds:g}")
+                f"got {o.time_limit_seconds:g}",
+            )
     if _check_number("options.stop_speed_fraction", o.stop_speed_fraction, out):
         if o.stop_speed_fraction != 0 and not 0 < o.stop_speed_fraction < 1:
             bad("stop_speed_fraction", f"must lie strictly between 0 and 1, got {o.stop_speed_fraction:g}")
@@ -306,7 +323,9 @@ def validate_task(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> list[
 
     if len(msg.obstacles) > limits.max_obstacles:
         # Do not spend time on each of an excessive number of obstacles.
-        out.append(FieldViolation("obstacles", f"too many obstacles: {len(msg.obstacles)} > limit {limits.max_obstacles}"))
+        out.append(
+            FieldViolation("obstacles", f"too many obstacles: {len(msg.obstacles)} > limit {limits.max_obstacles}")
+        )
     else:
         for i, obstacle in enumerate(msg.obstacles):
             _check_ring(f"obstacles[{i}].points", obstacle.points, limits, out, unit)
@@ -358,8 +377,11 @@ def validate_start_in_free_space(task: tm.Task, free_region) -> list[FieldViolat
     # ``intersects`` (not area) so that a start region touching F only along
     # a C-surface, e.g. resting on a surface, is still accepted.
     if not Polygon(task.start).intersects(free_region):
-        out.append(FieldViolation(
-            "start", "start region does not meet free space (it lies inside obstacles or outside the workspace)"))
+        out.append(
+            FieldViolation(
+                "start", "start region does not meet free space (it lies inside obstacles or outside the workspace)"
+            )
+        )
     if not Polygon(task.goal).intersects(free_region):
         out.append(FieldViolation("goal", "goal does not meet free space"))
     return out
@@ -401,8 +423,8 @@ def task_from_proto(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> tm.
         description=msg.description,
         robot=_ring(msg.robot.points) if msg.HasField("robot") else None,
         obstacles=tuple(
-            tm.Obstacle(_ring(ob.points), ob.friction if ob.HasField("friction") else friction)
-            for ob in msg.obstacles),
+            tm.Obstacle(_ring(ob.points), ob.friction if ob.HasField("friction") else friction) for ob in msg.obstacles
+        ),
         workspace=(ws.min.x, ws.min.y, ws.max.x, ws.max.y),
         start=_ring(msg.start.points),
         goal=_ring(msg.goal.points),
@@ -426,7 +448,7 @@ def _parse_error_violation(error: json_format.ParseError) -> FieldViolation:
     """Turn a json_format error into a violation naming the field if it can."""
     text = str(error)
     if text.startswith("Failed to load JSON: "):
-        return FieldViolation("task", "invalid JSON: " + text[len("Failed to load JSON: "):].rstrip("."))
+        return FieldViolation("task", "invalid JSON: " + text[len("Failed to load JSON: ") :].rstrip("."))
     chain = _FAILED_FIELD.findall(text)
     at = _AT_PATH.search(text)
     if at:

@@ -43,6 +43,7 @@ EXAMPLES = ROOT / "examples"
 # Helpers
 # ---------------------------------------------------------------------------
 
+
 def _ring(points: Sequence[Sequence[float]]) -> Ring:
     return tuple((float(x), float(y)) for x, y in points)
 
@@ -74,28 +75,52 @@ def peg_in_hole(friction: float = 0.25, eps_v: float = 0.1, eps_c: float = 0.5) 
     """
     ob = Obstacle(_ring([(-10, -4), (10, -4), (10, 0), *_HOLE, (-10, 0)]), friction)
     return Task(
-        name="peg-in-hole", robot=None, obstacles=(ob,), workspace=(-10.0, -4.0, 10.0, 6.0),
-        start=box_ring(-6, 0, -2, 1.5), goal=box_ring(-1, -2, 1, -1.8),
-        eps_c=eps_c, eps_v=eps_v, friction=friction, options=Options(max_motions=3),
-        description="point robot, hole half-width 1 and depth 2 (LMT Fig. 10)")
+        name="peg-in-hole",
+        robot=None,
+        obstacles=(ob,),
+        workspace=(-10.0, -4.0, 10.0, 6.0),
+        start=box_ring(-6, 0, -2, 1.5),
+        goal=box_ring(-1, -2, 1, -1.8),
+        eps_c=eps_c,
+        eps_v=eps_v,
+        friction=friction,
+        options=Options(max_motions=3),
+        description="point robot, hole half-width 1 and depth 2 (LMT Fig. 10)",
+    )
 
 
 def step_and_hole(friction: float = 0.25, eps_v: float = 0.1, eps_c: float = 4.0) -> Task:
     """The fig10 hole with a 3-high step from x = 4 rightwards (LMT Fig. 11)."""
     ob = Obstacle(_ring([(-10, -4), (10, -4), (10, 3), (4, 3), (4, 0), *_HOLE, (-10, 0)]), friction)
     return Task(
-        name="step-and-hole", robot=None, obstacles=(ob,), workspace=(-10.0, -4.0, 10.0, 6.0),
-        start=box_ring(-6, 0, 3.5, 1), goal=box_ring(-1, -2, 1, -1.8),
-        eps_c=eps_c, eps_v=eps_v, friction=friction, options=Options(max_motions=4),
-        description="hole plus a raised step to its right (LMT Fig. 11)")
+        name="step-and-hole",
+        robot=None,
+        obstacles=(ob,),
+        workspace=(-10.0, -4.0, 10.0, 6.0),
+        start=box_ring(-6, 0, 3.5, 1),
+        goal=box_ring(-1, -2, 1, -1.8),
+        eps_c=eps_c,
+        eps_v=eps_v,
+        friction=friction,
+        options=Options(max_motions=4),
+        description="hole plus a raised step to its right (LMT Fig. 11)",
+    )
 
 
 def _peg_task(name: str, obstacle: Ring, description: str, friction: float, eps_v: float) -> Task:
     return Task(
-        name=name, robot=rect_robot(1.8, 3.0), obstacles=(Obstacle(obstacle, friction),),
-        workspace=(-9.0, -4.0, 9.0, 6.0), start=box_ring(-0.6, 0.5, 0.6, 1.0),
-        goal=box_ring(-0.2, -2.2, 0.2, -1.9), eps_c=0.3, eps_v=eps_v, friction=friction,
-        options=Options(max_motions=3), description=description)
+        name=name,
+        robot=rect_robot(1.8, 3.0),
+        obstacles=(Obstacle(obstacle, friction),),
+        workspace=(-9.0, -4.0, 9.0, 6.0),
+        start=box_ring(-0.6, 0.5, 0.6, 1.0),
+        goal=box_ring(-0.2, -2.2, 0.2, -1.9),
+        eps_c=0.3,
+        eps_v=eps_v,
+        friction=friction,
+        options=Options(max_motions=3),
+        description=description,
+    )
 
 
 def chamfered_peg(friction: float = 0.2, eps_v: float = 0.05) -> Task:
@@ -104,10 +129,8 @@ def chamfered_peg(friction: float = 0.2, eps_v: float = 0.05) -> Task:
     C-space: the hole is x in [-0.1, 0.1] below y = -0.6 and the chamfer
     C-surfaces run from (±0.7, 0) to (±0.1, -0.6) (normals at 45° from +y).
     """
-    ob = _ring([(-10, -4), (10, -4), (10, 0), (1.6, 0), (1, -0.6), (1, -2),
-                (-1, -2), (-1, -0.6), (-1.6, 0), (-10, 0)])
-    return _peg_task("chamfered-peg", ob, "1.8-wide peg, 2.0-wide hole with 0.6 chamfers",
-                     friction, eps_v)
+    ob = _ring([(-10, -4), (10, -4), (10, 0), (1.6, 0), (1, -0.6), (1, -2), (-1, -2), (-1, -0.6), (-1.6, 0), (-10, 0)])
+    return _peg_task("chamfered-peg", ob, "1.8-wide peg, 2.0-wide hole with 0.6 chamfers", friction, eps_v)
 
 
 def unchamfered_peg(friction: float = 0.2, eps_v: float = 0.05) -> Task:
@@ -138,18 +161,27 @@ def l_robot_scene(eps_v: float = 0.1) -> Task:
     quad = Obstacle(_ring([(7, 2), (9, 2.5), (8.5, 4.5), (6.5, 4)]), 0.1)
     cup = Obstacle(_ring([(3, 6), (9, 6), (9, 9), (8, 9), (8, 7), (4, 7), (4, 9), (3, 9)]), 0.5)
     return Task(
-        name="l-robot-scene", robot=L_ROBOT, obstacles=(floor, triangle, quad, cup),
-        workspace=(0.0, 0.0, 12.0, 10.5), start=box_ring(10.5, 8.5, 11.0, 9.0),
-        goal=box_ring(5.0, 7.0, 7.0, 7.5), eps_c=0.2, eps_v=eps_v, friction=0.25,
-        description="L-shaped robot among convex and non-convex obstacles")
+        name="l-robot-scene",
+        robot=L_ROBOT,
+        obstacles=(floor, triangle, quad, cup),
+        workspace=(0.0, 0.0, 12.0, 10.5),
+        start=box_ring(10.5, 8.5, 11.0, 9.0),
+        goal=box_ring(5.0, 7.0, 7.0, 7.5),
+        eps_c=0.2,
+        eps_v=eps_v,
+        friction=0.25,
+        description="L-shaped robot among convex and non-convex obstacles",
+    )
 
 
 # ---------------------------------------------------------------------------
 # Random families for sweeps and benchmarks
 # ---------------------------------------------------------------------------
 
-def staircase(n_edges: int = 16, seed: int = 0, *, robot: Optional[Ring] = None,
-              friction: float = 0.25, eps_v: float = 0.1) -> Task:
+
+def staircase(
+    n_edges: int = 16, seed: int = 0, *, robot: Optional[Ring] = None, friction: float = 0.25, eps_v: float = 0.1
+) -> Task:
     """A random staircase whose top is a polyline of ``n_edges`` edges.
 
     Treads (width 0.5–1.5) alternate with risers (height 0.3–1.0, randomly up
@@ -200,14 +232,22 @@ def staircase(n_edges: int = 16, seed: int = 0, *, robot: Optional[Ring] = None,
     goal = box_ring(cx - 0.3, cy, cx, cy + 0.2)
     start = box_ring(cx - 0.45, cy + 0.1, cx - 0.35, cy + 0.25)
     return Task(
-        name=f"staircase-{n_edges}-{seed}", robot=robot, obstacles=(ob,),
-        workspace=(0.0, ymin, width, ymax), start=start, goal=goal, eps_c=0.1,
-        eps_v=eps_v, friction=friction,
-        description=f"random staircase, {n_edges} edges, seed {seed}")
+        name=f"staircase-{n_edges}-{seed}",
+        robot=robot,
+        obstacles=(ob,),
+        workspace=(0.0, ymin, width, ymax),
+        start=start,
+        goal=goal,
+        eps_c=0.1,
+        eps_v=eps_v,
+        friction=friction,
+        description=f"random staircase, {n_edges} edges, seed {seed}",
+    )
 
 
-def comb(k_slots: int = 4, seed: int = 0, *, robot: Optional[Ring] = None,
-         friction: float = 0.25, eps_v: float = 0.1) -> Task:
+def comb(
+    k_slots: int = 4, seed: int = 0, *, robot: Optional[Ring] = None, friction: float = 0.25, eps_v: float = 0.1
+) -> Task:
     """``k_slots`` chamfered slots in a comb whose teeth tops are at y = 0.
 
     Per slot, left to right: tooth top, chamfer, wall down, lower floor,
@@ -257,10 +297,17 @@ def comb(k_slots: int = 4, seed: int = 0, *, robot: Optional[Ring] = None,
     goal = box_ring(x0, -depth, x1, -depth + riser + 0.1)
     start = box_ring(x0 - 0.5, 0.5, x0, 1.0)
     return Task(
-        name=f"comb-{k_slots}-{seed}", robot=robot, obstacles=(ob,),
-        workspace=(0.0, ymin, width, ymax), start=start, goal=goal, eps_c=0.1,
-        eps_v=eps_v, friction=friction,
-        description=f"comb of {k_slots} chamfered slots, seed {seed}")
+        name=f"comb-{k_slots}-{seed}",
+        robot=robot,
+        obstacles=(ob,),
+        workspace=(0.0, ymin, width, ymax),
+        start=start,
+        goal=goal,
+        eps_c=0.1,
+        eps_v=eps_v,
+        friction=friction,
+        description=f"comb of {k_slots} chamfered slots, seed {seed}",
+    )
 
 
 def sliced(task: Task, pieces: int) -> Task:
@@ -300,6 +347,7 @@ def sliced(task: Task, pieces: int) -> Task:
 # ---------------------------------------------------------------------------
 # Example files
 # ---------------------------------------------------------------------------
+
 
 def load_example(name: str) -> Task:
     """Load ``examples/NAME.json`` (validated) as a :class:`finemotion.core.task.Task`."""

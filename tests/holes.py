@@ -58,9 +58,17 @@ def run_once(task, strategy, start, error: float, first_observation=None):
         if d is None:
             break
         pred = ex.region.predicate or TerminationPredicate()
-        out = simulate_motion(world, p, math.atan2(d[1], d[0]), ft.eps_v, constant(error), speed=1.0,
-                              dt=0.01, stop_speed_fraction=pred.speed_threshold or DEFAULT_SPEED_THRESHOLD,
-                              settle_time=pred.settle_time or DEFAULT_SETTLE_TIME)
+        out = simulate_motion(
+            world,
+            p,
+            math.atan2(d[1], d[0]),
+            ft.eps_v,
+            constant(error),
+            speed=1.0,
+            dt=0.01,
+            stop_speed_fraction=pred.speed_threshold or DEFAULT_SPEED_THRESHOLD,
+            settle_time=pred.settle_time or DEFAULT_SETTLE_TIME,
+        )
         p = tuple(out.position)
         if out.status != "stopped":
             return False, f"motion {out.status} at {p}"

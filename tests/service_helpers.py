@@ -45,8 +45,9 @@ def comb_task(teeth: int = 30) -> dict:
         "obstacles": [{"points": [{"x": x, "y": y} for x, y in pts], "friction": 0.3}],
         "workspace": {"min": {"x": -10, "y": -4}, "max": {"x": 10, "y": 6}},
         "start": {"points": [{"x": -8, "y": 1}, {"x": 8, "y": 1}, {"x": 8, "y": 4}, {"x": -8, "y": 4}]},
-        "goal": {"points": [{"x": -0.3, "y": -2.5}, {"x": 0.3, "y": -2.5}, {"x": 0.3, "y": -0.8},
-                            {"x": -0.3, "y": -0.8}]},
+        "goal": {
+            "points": [{"x": -0.3, "y": -2.5}, {"x": 0.3, "y": -2.5}, {"x": 0.3, "y": -0.8}, {"x": -0.3, "y": -0.8}]
+        },
         "uncertainty": {"position": 0.3, "velocityAngle": 0.05},
         "friction": 0.3,
         "options": {"maxMotions": 4, "directions": 360, "timeLimitSeconds": 600},
@@ -62,12 +63,19 @@ def free_port() -> int:
 class ServerProcess:
     """A service subprocess; its JSON log goes to ``log_path``."""
 
-    def __init__(self, argv: Sequence[str], log_path: Path, env: Optional[dict] = None,
-                 cwd: Optional[Path] = None, startup_timeout: float = 30.0):
+    def __init__(
+        self,
+        argv: Sequence[str],
+        log_path: Path,
+        env: Optional[dict] = None,
+        cwd: Optional[Path] = None,
+        startup_timeout: float = 30.0,
+    ):
         self.log_path = Path(log_path)
         self._log = open(self.log_path, "w")
-        self.proc = subprocess.Popen(list(argv), stdout=subprocess.PIPE, stderr=self._log, text=True,
-                                     env=env, cwd=str(cwd or ROOT))
+        self.proc = subprocess.Popen(
+            list(argv), stdout=subprocess.PIPE, stderr=self._log, text=True, env=env, cwd=str(cwd or ROOT)
+        )
         self.port = self._wait_listening(startup_timeout)
         self.target = f"127.0.0.1:{self.port}"
 
@@ -101,8 +109,7 @@ class ServerProcess:
         return out
 
     def requests(self, **match) -> List[dict]:
-        return [e for e in self.log() if e.get("event") == "request"
-                and all(e.get(k) == v for k, v in match.items())]
+        return [e for e in self.log() if e.get("event") == "request" and all(e.get(k) == v for k, v in match.items())]
 
     def wait_for_request(self, timeout: float = 10.0, **match) -> dict:
         deadline = time.monotonic() + timeout
@@ -130,8 +137,9 @@ class ServerProcess:
                 self.proc.wait(2)
             except subprocess.TimeoutExpired:
                 pass
-            raise AssertionError(f"the server did not exit within {timeout} s; stderr:\n"
-                                 + self.log_path.read_text()[-20000:]) from None
+            raise AssertionError(
+                f"the server did not exit within {timeout} s; stderr:\n" + self.log_path.read_text()[-20000:]
+            ) from None
 
     def terminate(self, timeout: float = 20.0) -> int:
         if self.proc.poll() is None:
@@ -168,13 +176,20 @@ def _ngon(cx: float, cy: float, r: float, n: int, phase: float = 0.0, inner: flo
     pulled in to ``inner * r`` (a star: non-convex)."""
     import math
 
-    return {"points": [{"x": cx + r * (inner if k % 2 else 1) * math.cos(phase + 2 * math.pi * k / n),
-                        "y": cy + r * (inner if k % 2 else 1) * math.sin(phase + 2 * math.pi * k / n)}
-                       for k in range(n)]}
+    return {
+        "points": [
+            {
+                "x": cx + r * (inner if k % 2 else 1) * math.cos(phase + 2 * math.pi * k / n),
+                "y": cy + r * (inner if k % 2 else 1) * math.sin(phase + 2 * math.pi * k / n),
+            }
+            for k in range(n)
+        ]
+    }
 
 
-def heavy_task(robot_vertices: int = 128, obstacles: int = 6, obstacle_vertices: int = 128,
-               region_vertices: int = 3) -> dict:
+def heavy_task(
+    robot_vertices: int = 128, obstacles: int = 6, obstacle_vertices: int = 128, region_vertices: int = 3
+) -> dict:
     """A task inside every size limit whose free space is expensive: a
     star-shaped robot of ``robot_vertices`` among ``obstacles`` star-shaped
     obstacles of ``obstacle_vertices`` each (non-convex: the Minkowski sums
@@ -202,5 +217,9 @@ def heavy_task(robot_vertices: int = 128, obstacles: int = 6, obstacle_vertices:
 
 
 def total_vertices(task: dict) -> int:
-    return (len(task.get("robot", {}).get("points", [])) + len(task["start"]["points"])
-            + len(task["goal"]["points"]) + sum(len(o["points"]) for o in task["obstacles"]))
+    return (
+        len(task.get("robot", {}).get("points", []))
+        + len(task["start"]["points"])
+        + len(task["goal"]["points"])
+        + sum(len(o["points"]) for o in task["obstacles"])
+    )

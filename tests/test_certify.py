@@ -66,6 +66,7 @@ KILL_RATE: List[dict] = []
 # Planning each reference task once
 # ---------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def planned() -> Callable[[str], tuple]:
     """``planned(name) -> (task, space, SynthesisResult)``, planned (and certified) once per module."""
@@ -105,8 +106,10 @@ def test_reference_strategy_is_fully_proved(planned, name):
     assert kinds.count(Kind.COVERAGE) == 1
     assert kinds.count(Kind.POLICY_TOTALITY) == len(result.strategy.levels)
     # Its dict is the proto3 JSON form of finemotion.v1.Certificate.
-    assert json_format.MessageToDict(json_format.ParseDict(cert.to_dict(), certificate_pb2.Certificate())) \
+    assert (
+        json_format.MessageToDict(json_format.ParseDict(cert.to_dict(), certificate_pb2.Certificate()))
         == cert.to_dict()
+    )
 
 
 def test_verdict_and_method_names_are_the_proto_enum_values():
@@ -115,7 +118,10 @@ def test_verdict_and_method_names_are_the_proto_enum_values():
     for ours, theirs in ((Verdict, certificate_pb2.Verdict), (Method, certificate_pb2.Method)):
         assert {m.value: m.number for m in ours} == dict(theirs.items())
     assert [(m.name, m.value) for m in Verdict if m.number] == [
-        ("PROVED", "VERDICT_PROVED"), ("REFUTED", "VERDICT_REFUTED"), ("UNKNOWN", "VERDICT_UNKNOWN")]
+        ("PROVED", "VERDICT_PROVED"),
+        ("REFUTED", "VERDICT_REFUTED"),
+        ("UNKNOWN", "VERDICT_UNKNOWN"),
+    ]
 
 
 def test_walls_off_the_planning_grid_still_certify():
@@ -127,8 +133,12 @@ def test_walls_off_the_planning_grid_still_certify():
 
     st = geo.staircase(16, 0)
     gx = st.goal[1][0]
-    task = dataclasses.replace(st, name="stair16-wide", start=geo.box_ring(gx - 3.0, 5.5, gx - 0.5, 6.5),
-                               options=dataclasses.replace(st.options, max_motions=3, directions=72))
+    task = dataclasses.replace(
+        st,
+        name="stair16-wide",
+        start=geo.box_ring(gx - 3.0, 5.5, gx - 0.5, 6.5),
+        options=dataclasses.replace(st.options, max_motions=3, directions=72),
+    )
     result = synthesize(task)
     assert result.status == Status.EXACT_SOLUTION, result.reason
     assert not _unproved(result.certificate)
@@ -182,11 +192,18 @@ def test_exact_corners_must_match_the_corners(planned):
 
 def _shifted(task, dx: float, dy: float):
     """The same task translated by (dx, dy): the same problem in other numbers."""
+
     def sh(ring):
         return tuple((x + dx, y + dy) for x, y in ring)
+
     x0, y0, x1, y1 = task.workspace
-    return dataclasses.replace(task, obstacles=tuple(dataclasses.replace(o, points=sh(o.points)) for o in task.obstacles),
-                               workspace=(x0 + dx, y0 + dy, x1 + dx, y1 + dy), start=sh(task.start), goal=sh(task.goal))
+    return dataclasses.replace(
+        task,
+        obstacles=tuple(dataclasses.replace(o, points=sh(o.points)) for o in task.obstacles),
+        workspace=(x0 + dx, y0 + dy, x1 + dx, y1 + dy),
+        start=sh(task.start),
+        goal=sh(task.goal),
+    )
 
 
 #: Variants of the reference tasks that once came back UNCERTIFIED though
@@ -201,8 +218,7 @@ VARIANTS = {
     # F (a + 1.0 * (b - a) != b), so its Out(c, θ) missed the corner's slide
     # off the shoulder; the checker's closed interval includes the corner.
     "fig17 shifted by (0.37, -0.21)": lambda: _shifted(load_example("lmt-fig17-sensing"), 0.37, -0.21),
-    "fig17 shifted by (0.123456, -0.654321)":
-        lambda: _shifted(load_example("lmt-fig17-sensing"), 0.123456, -0.654321),
+    "fig17 shifted by (0.123456, -0.654321)": lambda: _shifted(load_example("lmt-fig17-sensing"), 0.123456, -0.654321),
     # A start piece's vertex at the rounded vertex of F captured the witness's
     # corner (the snapper took the first vertex within SNAP_TOL).
     "fig11 shifted by (1/3, 0.7)": lambda: _shifted(load_example("lmt-fig11-two-motions"), 1 / 3, 0.7),
@@ -227,19 +243,25 @@ def test_convex_areas_are_simple():
     twice) and spikes."""
     from finemotion.core.certify import convex_ccw, qv
 
-    star = [qv((math.cos(math.pi / 2 + k * 4 * math.pi / 5), math.sin(math.pi / 2 + k * 4 * math.pi / 5)))
-            for k in range(5)]
+    star = [
+        qv((math.cos(math.pi / 2 + k * 4 * math.pi / 5), math.sin(math.pi / 2 + k * 4 * math.pi / 5))) for k in range(5)
+    ]
     assert not convex_ccw(star)
     assert not convex_ccw([qv(p) for p in [(0, 0), (2, 0), (1, 0), (1, 1)]])  # a spike
     assert not convex_ccw([qv(p) for p in [(0, 1), (1, 1), (1, 0), (0, 0)]])  # clockwise
-    for ok in ([(0, 0), (1, 0), (1, 1), (0, 1)], [(1, 0), (1, 1), (0, 1), (0, 0)],
-               [(0, 0), (1, 0), (2, 0), (2, 1), (0, 1)], [(0, 0), (1, 0), (1, 0), (1, 1), (0, 1)]):
+    for ok in (
+        [(0, 0), (1, 0), (1, 1), (0, 1)],
+        [(1, 0), (1, 1), (0, 1), (0, 0)],
+        [(0, 0), (1, 0), (2, 0), (2, 1), (0, 1)],
+        [(0, 0), (1, 0), (1, 0), (1, 1), (0, 1)],
+    ):
         assert convex_ccw([qv(p) for p in ok]), ok
 
 
 # ---------------------------------------------------------------------------
 # Mutants
 # ---------------------------------------------------------------------------
+
 
 @dataclass
 class Mutant:
@@ -349,20 +371,43 @@ def mutants(name: str, task, space, strategy: dict) -> List[Mutant]:
         out.append(Mutant("swap", f"swap L{levels[0]['level']}R0 / L{levels[1]['level']}R0 commands", task, m))
         # Shrink R^1 where the top-level motions actually end.
         ends = _ends_of_top_level(task, space, strategy)
-        drop = {i for i, cell in enumerate(levels[-1]["cells"])
-                if any(g.distance(ShPoint(p)) <= 1e-6 for g in _cell_geom(cell) for p in ends)}
+        drop = {
+            i
+            for i, cell in enumerate(levels[-1]["cells"])
+            if any(g.distance(ShPoint(p)) <= 1e-6 for g in _cell_geom(cell) for p in ends)
+        }
     else:
         drop = {i for i in range(len(levels[-1]["cells"])) if i % 2 == 0}
     lowest = levels[-1]["level"]
-    out.append(Mutant("shrink", f"shrink R{lowest} (-{len(drop)} cells, reindexed)", task, _shrink(strategy, drop, True)))
-    out.append(Mutant("shrink-stale", f"shrink R{lowest} (-{len(drop)} cells, stale indices)", task,
-                      _shrink(strategy, drop, False)))
+    out.append(
+        Mutant("shrink", f"shrink R{lowest} (-{len(drop)} cells, reindexed)", task, _shrink(strategy, drop, True))
+    )
+    out.append(
+        Mutant(
+            "shrink-stale",
+            f"shrink R{lowest} (-{len(drop)} cells, stale indices)",
+            task,
+            _shrink(strategy, drop, False),
+        )
+    )
     start = affinity.scale(Polygon(task.start), 1.6, 1.6, origin="centroid").intersection(box(*task.workspace))
-    out.append(Mutant("grow-start", "task: start region x1.6", dataclasses.replace(
-        task, start=tuple(list(start.exterior.coords)[:-1])), _strip(strategy)))
+    out.append(
+        Mutant(
+            "grow-start",
+            "task: start region x1.6",
+            dataclasses.replace(task, start=tuple(list(start.exterior.coords)[:-1])),
+            _strip(strategy),
+        )
+    )
     obstacles = tuple(dataclasses.replace(o, friction=o.friction + 0.5) for o in task.obstacles)
-    out.append(Mutant("mu", "task: μ + 0.5", dataclasses.replace(task, friction=task.friction + 0.5,
-                                                                 obstacles=obstacles), _strip(strategy)))
+    out.append(
+        Mutant(
+            "mu",
+            "task: μ + 0.5",
+            dataclasses.replace(task, friction=task.friction + 0.5, obstacles=obstacles),
+            _strip(strategy),
+        )
+    )
     out.append(Mutant("eps-v", "task: ε_v x3", dataclasses.replace(task, eps_v=3 * task.eps_v), _strip(strategy)))
     out.append(Mutant("eps-c", "task: ε_c x2", dataclasses.replace(task, eps_c=2 * task.eps_c), _strip(strategy)))
     if name == "lmt-fig17-sensing":
@@ -421,9 +466,18 @@ def evaluate(name: str, m: Mutant) -> Outcome:
         o = refuted[confirmed.index(True)]
         failing_run = f"start {o.counterexample.start}: {o.counterexample.failure}"
     vs = _verdicts(cert)
-    return Outcome(name, m, bool(evidence), evidence or "none found", cert.certified,
-                   {v.name: vs.count(v) for v in Verdict if v.number}, refuted, confirmed,
-                   time.monotonic() - t0, failing_run)
+    return Outcome(
+        name,
+        m,
+        bool(evidence),
+        evidence or "none found",
+        cert.certified,
+        {v.name: vs.count(v) for v in Verdict if v.number},
+        refuted,
+        confirmed,
+        time.monotonic() - t0,
+        failing_run,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -445,8 +499,16 @@ def test_mutants_are_refuted_when_they_really_fail(outcomes, name):
     results = outcomes(name)
     assert len(results) >= 2
     for r in results:
-        row = {"task": name, "mutant": r.mutant.label, "really_fails": r.really_fails, "evidence": r.evidence,
-               "certified": r.certified, "killed": r.killed, **r.counts, "seconds": round(r.seconds, 2)}
+        row = {
+            "task": name,
+            "mutant": r.mutant.label,
+            "really_fails": r.really_fails,
+            "evidence": r.evidence,
+            "certified": r.certified,
+            "killed": r.killed,
+            **r.counts,
+            "seconds": round(r.seconds, 2),
+        }
         if row not in KILL_RATE:
             KILL_RATE.append(row)
     for r in results:
@@ -456,8 +518,10 @@ def test_mutants_are_refuted_when_they_really_fail(outcomes, name):
             pytest.fail(f"SOUNDNESS BUG: {what} is certified but really fails ({r.evidence}): {r.failing_run}")
         # Every refutation carries a counterexample that replays to a failure.
         for o, ok in zip(r.refuted, r.confirmed):
-            assert ok, f"{what}: {o.kind.name} L{o.level}R{o.region} refuted, but its counterexample " \
-                       f"does not replay to a failure: {o.counterexample}"
+            assert ok, (
+                f"{what}: {o.kind.name} L{o.level}R{o.region} refuted, but its counterexample "
+                f"does not replay to a failure: {o.counterexample}"
+            )
         if r.really_fails:
             assert not r.certified
     # Mutants that really fail are refuted (and not merely UNKNOWN).
@@ -469,20 +533,35 @@ def test_kill_rate(outcomes):
     rows = [r for name in REFERENCE for r in outcomes(name)]
     failing = [r for r in rows if r.really_fails]
     killed = [r for r in failing if r.killed]
-    lines = [f"{'task':26s} {'mutant':40s} {'really fails':>24s} {'verdicts P/R/U':>15s} {'cert':>5s} "
-             f"{'killed':>6s} {'s':>6s}"]
+    lines = [
+        f"{'task':26s} {'mutant':40s} {'really fails':>24s} {'verdicts P/R/U':>15s} {'cert':>5s} "
+        f"{'killed':>6s} {'s':>6s}"
+    ]
     for r in rows:
         c = r.counts
-        lines.append(f"{r.task_name:26s} {r.mutant.label:40s} {r.evidence if r.really_fails else 'no':>24s} "
-                     f"{c['PROVED']:>5d}/{c['REFUTED']}/{c['UNKNOWN']:<7d} {str(r.certified):>5s} "
-                     f"{('yes' if r.killed else 'NO') if r.really_fails else '-':>6s} {r.seconds:6.1f}")
-    lines.append(f"kill rate: {len(killed)}/{len(failing)} really failing mutants refuted"
-                 f" ({100.0 * len(killed) / max(1, len(failing)):.0f}%); {len(rows) - len(failing)} mutants"
-                 f" do not fail ({sum(1 for r in rows if not r.really_fails and r.certified)} of them certified)")
+        lines.append(
+            f"{r.task_name:26s} {r.mutant.label:40s} {r.evidence if r.really_fails else 'no':>24s} "
+            f"{c['PROVED']:>5d}/{c['REFUTED']}/{c['UNKNOWN']:<7d} {str(r.certified):>5s} "
+            f"{('yes' if r.killed else 'NO') if r.really_fails else '-':>6s} {r.seconds:6.1f}"
+        )
+    lines.append(
+        f"kill rate: {len(killed)}/{len(failing)} really failing mutants refuted"
+        f" ({100.0 * len(killed) / max(1, len(failing)):.0f}%); {len(rows) - len(failing)} mutants"
+        f" do not fail ({sum(1 for r in rows if not r.really_fails and r.certified)} of them certified)"
+    )
     print("\n" + "\n".join(lines))
-    KILL_RATE[:] = [{"task": r.task_name, "mutant": r.mutant.label, "really_fails": r.really_fails,
-                     "evidence": r.evidence, "certified": r.certified, "killed": r.killed, **r.counts}
-                    for r in rows]
+    KILL_RATE[:] = [
+        {
+            "task": r.task_name,
+            "mutant": r.mutant.label,
+            "really_fails": r.really_fails,
+            "evidence": r.evidence,
+            "certified": r.certified,
+            "killed": r.killed,
+            **r.counts,
+        }
+        for r in rows
+    ]
     assert failing, "no mutant fails: the mutants are too weak"
     assert not [r for r in failing if r.certified], "a really failing mutant was certified"
     assert len(killed) == len(failing), "kill rate below 100%"
@@ -497,8 +576,11 @@ def test_stale_witnesses_are_not_trusted(planned):
             _turn(m["levels"][0]["policy"][0], delta)
             cert = check(task, m, replay=make_replay(task, m, space, executor_factory=Executor))
             assert not cert.certified, name
-            pre = [o for o in cert.obligations if o.kind is Kind.PRE_IMAGE
-                   and o.level == m["levels"][0]["level"] and o.region == 0]
+            pre = [
+                o
+                for o in cert.obligations
+                if o.kind is Kind.PRE_IMAGE and o.level == m["levels"][0]["level"] and o.region == 0
+            ]
             assert pre and pre[0].verdict in (Verdict.REFUTED, Verdict.UNKNOWN)
             for o in cert.obligations:
                 if o.verdict is Verdict.REFUTED:
@@ -508,6 +590,7 @@ def test_stale_witnesses_are_not_trusted(planned):
 # ---------------------------------------------------------------------------
 # The replay search itself
 # ---------------------------------------------------------------------------
+
 
 def test_replay_respects_budget_and_finds_nothing_on_a_sound_strategy(planned, monkeypatch):
     task, space, result = planned("lmt-fig11-two-motions")
@@ -559,6 +642,7 @@ def test_counterexample_replays_exactly_and_tampering_is_rejected(planned):
 # A strategy typed in by hand: LMT's Fig. 11 plan
 # ---------------------------------------------------------------------------
 
+
 def _pt(x, y):
     return {"x": x, "y": y}
 
@@ -578,27 +662,45 @@ def lmt_fig11_by_hand(first_direction: float) -> dict:
     down-left into the bottom-left corner of the hole.
     """
     walls = [
-        {"intervals": [{"a": _pt(4, 0), "b": _pt(4, 3)}]},   # the step's wall right of the hole
+        {"intervals": [{"a": _pt(4, 0), "b": _pt(4, 3)}]},  # the step's wall right of the hole
         {"intervals": [{"a": _pt(1, -2), "b": _pt(1, 0)}]},  # the hole's right wall
-        {"corners": [_pt(4, 0)]},                            # the foot of the step
-        {"corners": [_pt(1, 0)]},                            # the rim of the hole
-        {"corners": [_pt(1, -2)]},                           # the hole's bottom-right corner
+        {"corners": [_pt(4, 0)]},  # the foot of the step
+        {"corners": [_pt(1, 0)]},  # the rim of the hole
+        {"corners": [_pt(1, -2)]},  # the hole's bottom-right corner
     ]
     return {
         "formatVersion": "1",
         "taskName": "lmt-fig11-two-motions",
         "levels": [
-            {"level": 2,
-             "subgoal": {"areas": [_rect(-6, 0, 3.5, 1)]},
-             "cells": [{"areas": [_rect(-6, 0, 3.5, 1)]}],
-             "policy": [{"observation": [_rect(-20, -20, 20, 20)], "direction": first_direction,
-                         "predicate": STICK, "consistentCells": [0]}]},
-            {"level": 1,
-             "subgoal": {"intervals": [w["intervals"][0] for w in walls if "intervals" in w],
-                         "corners": [w["corners"][0] for w in walls if "corners" in w]},
-             "cells": walls,
-             "policy": [{"observation": [_rect(-20, -20, 20, 20)], "direction": -135 * DEG,
-                         "predicate": STICK, "consistentCells": list(range(len(walls)))}]},
+            {
+                "level": 2,
+                "subgoal": {"areas": [_rect(-6, 0, 3.5, 1)]},
+                "cells": [{"areas": [_rect(-6, 0, 3.5, 1)]}],
+                "policy": [
+                    {
+                        "observation": [_rect(-20, -20, 20, 20)],
+                        "direction": first_direction,
+                        "predicate": STICK,
+                        "consistentCells": [0],
+                    }
+                ],
+            },
+            {
+                "level": 1,
+                "subgoal": {
+                    "intervals": [w["intervals"][0] for w in walls if "intervals" in w],
+                    "corners": [w["corners"][0] for w in walls if "corners" in w],
+                },
+                "cells": walls,
+                "policy": [
+                    {
+                        "observation": [_rect(-20, -20, 20, 20)],
+                        "direction": -135 * DEG,
+                        "predicate": STICK,
+                        "consistentCells": list(range(len(walls))),
+                    }
+                ],
+            },
         ],
     }
 
@@ -610,8 +712,10 @@ def test_hand_written_fig11_strategy(first):
     strategy, failed = attach_witnesses(task, lmt_fig11_by_hand(first), space)
     cert = check(task, strategy, replay=make_replay(task, strategy, space, executor_factory=Executor))
     rep = simulate_strategy(task, strategy, Executor, SIM_RUNS, space=space, seed=2)
-    print(f"\nhand-written Fig. 11 plan, first command {math.degrees(first):.0f}°: "
-          f"witness failures {failed}, certified {cert.certified}, simulation {rep.successes}/{rep.runs}")
+    print(
+        f"\nhand-written Fig. 11 plan, first command {math.degrees(first):.0f}°: "
+        f"witness failures {failed}, certified {cert.certified}, simulation {rep.successes}/{rep.runs}"
+    )
     for o in cert.obligations:
         print(f"  {o.kind.name:16s} L{o.level} R{o.region:>2d} {o.verdict.name:8s} {o.detail[:90]}")
     for o in cert.obligations:
@@ -627,6 +731,7 @@ def test_hand_written_fig11_strategy(first):
 # ---------------------------------------------------------------------------
 # Reading the strategy: the typed model, one hash, proto3's defaults
 # ---------------------------------------------------------------------------
+
 
 def _corpus(name: str) -> Tuple[object, dict]:
     import json
@@ -655,11 +760,14 @@ def test_one_strategy_one_hash_and_one_certificate():
     assert _decided(certs[0]) == _decided(certs[1]) == _decided(certs[2])
     import hashlib
     import json
-    assert certs[0].strategy_hash == hashlib.sha256(
-        json.dumps(proto, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+    assert (
+        certs[0].strategy_hash
+        == hashlib.sha256(json.dumps(proto, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    )
     moved = copy.deepcopy(s)
     point = moved["levels"][0]["policy"][0]["witness"]["pieces"][0]["points"][0]
-    point["x"] = str(Fraction(point["x"]) + Fraction(1, 10 ** 9))
+    point["x"] = str(Fraction(point["x"]) + Fraction(1, 10**9))
     assert check(task, moved).strategy_hash != certs[0].strategy_hash
 
 
@@ -679,16 +787,22 @@ def test_a_zero_is_the_default_as_in_proto3(field, value):
     assert not check(task, negative).certified
 
 
-@pytest.mark.parametrize("path, value, field", [
-    (["levels", 0, "policy", 0, "direction"], "east", "levels[0].policy[0].direction"),
-    (["levels", 0, "policy", 0, "done"], 1, "levels[0].policy[0].done"),
-    (["levels", 0, "policy", 0, "consistentCells"], [0, 1.5], "levels[0].policy[0].consistentCells[1]"),
-    (["levels", 0, "policy", 0, "predicate", "kind"], "stick", "levels[0].policy[0].predicate.kind"),
-    (["levels", 0, "policy", 0, "predicate", "speed_threshold"], 0.01,
-     "levels[0].policy[0].predicate.speed_threshold"),
-    (["levels", 0, "cells", 0, "areas", 0, "colour"], "red", "levels[0].cells[0].areas[0].colour"),
-    (["assumptions"], [], "assumptions"),
-])
+@pytest.mark.parametrize(
+    "path, value, field",
+    [
+        (["levels", 0, "policy", 0, "direction"], "east", "levels[0].policy[0].direction"),
+        (["levels", 0, "policy", 0, "done"], 1, "levels[0].policy[0].done"),
+        (["levels", 0, "policy", 0, "consistentCells"], [0, 1.5], "levels[0].policy[0].consistentCells[1]"),
+        (["levels", 0, "policy", 0, "predicate", "kind"], "stick", "levels[0].policy[0].predicate.kind"),
+        (
+            ["levels", 0, "policy", 0, "predicate", "speed_threshold"],
+            0.01,
+            "levels[0].policy[0].predicate.speed_threshold",
+        ),
+        (["levels", 0, "cells", 0, "areas", 0, "colour"], "red", "levels[0].cells[0].areas[0].colour"),
+        (["assumptions"], [], "assumptions"),
+    ],
+)
 def test_an_unreadable_strategy_decides_nothing(path, value, field):
     """A dict that is not a Strategy's proto3 JSON (wrong type, unknown field, a proto field
     name the executor would not read) is refused before any obligation, the field named."""
@@ -700,10 +814,12 @@ def test_an_unreadable_strategy_decides_nothing(path, value, field):
     cert = check(task, s)
     assert not cert.certified
     assert cert.obligations and all(o.verdict is Verdict.UNKNOWN for o in cert.obligations)
-    assert cert.obligations[0].detail.startswith(f"invalid strategy, no obligation decided: {field}: "), \
+    assert cert.obligations[0].detail.startswith(f"invalid strategy, no obligation decided: {field}: "), (
         cert.obligations[0].detail
+    )
     assert cert.strategy_hash == ""  # no strategy was read
     from finemotion.core.certify import validate_strategy
+
     assert [p for p, _ in validate_strategy(task, s)] == [field]
 
 

@@ -59,8 +59,26 @@ EXAMPLES = int(os.environ.get("FINEMOTION_ADVERSARIAL_EXAMPLES", "25"))
 TWO_PI = 2 * math.pi
 NAN, INF = float("nan"), float("inf")
 #: Odd values for any numeric field.
-WEIRD = [0.0, -0.0, 5e-324, 1e-300, -1.0, 1e17, 1e308, -1e308, NAN, INF, -INF, "NaN", "Infinity",
-         "0.5", 2 ** 53 + 1, 10 ** 400, True, None]
+WEIRD = [
+    0.0,
+    -0.0,
+    5e-324,
+    1e-300,
+    -1.0,
+    1e17,
+    1e308,
+    -1e308,
+    NAN,
+    INF,
+    -INF,
+    "NaN",
+    "Infinity",
+    "0.5",
+    2**53 + 1,
+    10**400,
+    True,
+    None,
+]
 #: Figures for the report, filled by the tests.
 STATS: Dict[str, int] = {"mutants": 0, "certified": 0, "simulated": 0, "sim_runs": 0}
 
@@ -102,12 +120,26 @@ def task_for(name: str, patch: Optional[dict] = None):
 
 def executor_view(strategy: dict) -> str:
     """What the executor and the simulator read of a strategy (a simulation cache key)."""
-    levels = [{"level": lv.get("level"),
-               "policy": [{k: p.get(k) for k in ("observation", "done", "direction", "predicate")}
-                          for p in lv.get("policy", [])]} for lv in strategy.get("levels", [])]
+    levels = [
+        {
+            "level": lv.get("level"),
+            "policy": [
+                {k: p.get(k) for k in ("observation", "done", "direction", "predicate")} for p in lv.get("policy", [])
+            ],
+        }
+        for lv in strategy.get("levels", [])
+    ]
     assumptions = strategy.get("assumptions", {})
-    return json.dumps([strategy.get("formatVersion"), assumptions.get("nominalSpeed"),
-                       assumptions.get("positionUncertainty"), levels], sort_keys=True, default=repr)
+    return json.dumps(
+        [
+            strategy.get("formatVersion"),
+            assumptions.get("nominalSpeed"),
+            assumptions.get("positionUncertainty"),
+            levels,
+        ],
+        sort_keys=True,
+        default=repr,
+    )
 
 
 def simulate(task_key: str, task, strategy: dict):
@@ -141,7 +173,8 @@ def assert_sound(base: str, task_patch: dict, mutant: dict, what: str) -> dict:
         report = simulate(task_key, task, robot)
         assert report.successes == report.runs, (
             f"SOUNDNESS: {base} mutant [{what}] (task {task_patch}) is certified but fails "
-            f"{report.runs - report.successes}/{report.runs} simulated runs: {report.failures[:2]}")
+            f"{report.runs - report.successes}/{report.runs} simulated runs: {report.failures[:2]}"
+        )
     return cert
 
 
@@ -149,14 +182,20 @@ def assert_sound(base: str, task_patch: dict, mutant: dict, what: str) -> dict:
 # Where things are in a strategy
 # ---------------------------------------------------------------------------
 
+
 def regions(s: dict, commanded: bool = False) -> List[Tuple[int, int]]:
-    return [(li, ri) for li, lv in enumerate(s.get("levels", [])) for ri, p in enumerate(lv.get("policy", []))
-            if not (commanded and p.get("done"))]
+    return [
+        (li, ri)
+        for li, lv in enumerate(s.get("levels", []))
+        for ri, p in enumerate(lv.get("policy", []))
+        if not (commanded and p.get("done"))
+    ]
 
 
 def pieces(s: dict) -> List[dict]:
-    return [pc for lv in s.get("levels", []) for p in lv.get("policy", [])
-            for pc in p.get("witness", {}).get("pieces", [])]
+    return [
+        pc for lv in s.get("levels", []) for p in lv.get("policy", []) for pc in p.get("witness", {}).get("pieces", [])
+    ]
 
 
 def exact_sites(s: dict) -> List[Tuple[dict, str]]:
@@ -236,7 +275,7 @@ def direction_wrap(s, rng):
     return f"direction {site} + {k}·2π", {}
 
 
-def huge_equivalent(theta: float, x0: float = 2.0 ** 56, n: int = 3000, tol: float = 2e-6) -> Optional[float]:
+def huge_equivalent(theta: float, x0: float = 2.0**56, n: int = 3000, tol: float = 2e-6) -> Optional[float]:
     """A double near ``x0`` (≥ 7e16) pointing within ``tol`` of ``theta`` (libm's cos and sin), or None.
 
     Baby steps i·ulp and giant steps x0 + j·n·ulp are exact doubles; their
@@ -272,7 +311,7 @@ def direction_huge_equivalent(s, rng):
     theta = num(p.get("direction", 0.0))
     how = rng.choice(["search", "search", 10.0, 1e3, 1e6, 1e9, 1.6e16])
     if how == "search":  # the same direction as libm sees it, written as a double of about 1e17
-        p["direction"] = huge_equivalent(theta, x0=rng.choice([2.0 ** 56, 2.0 ** 52, 2.0 ** 60])) or theta
+        p["direction"] = huge_equivalent(theta, x0=rng.choice([2.0**56, 2.0**52, 2.0**60])) or theta
         return f"direction {site} = {p['direction']!r} (same direction)", {}
     p["direction"] = theta + how * TWO_PI
     return f"direction {site} + {how:g}·2π", {}
@@ -304,6 +343,7 @@ def _assumption(key, values):
         v = rng.choice(values)
         put(s.setdefault("assumptions", {}), key, v)
         return f"assumptions.{key} = {v!r}"[:80], {}
+
     mutate.__name__ = f"assumptions_{key}"
     return mutator(mutate)
 
@@ -316,7 +356,7 @@ _assumption("velocityAngle", [0.0, 0.05, 1.0, -0.1, NAN, None])
 # The executor's boundary tolerance is a fraction of the recorded ε_c: a huge
 # one would let it take observations far outside a region as inside.
 _assumption("positionUncertainty", [0.0, 1e-9, 0.5, 1.0, 2.0, 1e3, 1e7, -0.1, NAN, INF, None])
-_assumption("ballSides", [3, 16, 0, -4, 2 ** 40, 1.5, None])
+_assumption("ballSides", [3, 16, 0, -4, 2**40, 1.5, None])
 
 
 def _predicate(key, values):
@@ -326,14 +366,26 @@ def _predicate(key, values):
         if site:
             put(policy(s, *site).setdefault("predicate", {}), key, v)
         return f"predicate {site}.{key} = {v!r}"[:80], {}
+
     mutate.__name__ = f"predicate_{key}"
     return mutator(mutate)
 
 
 _predicate("speedThreshold", [1e-300, 1e-3, 0.05, 0.2, 0.5, 0.9, 0.999, 1.0, 5.0, 0.0, -0.05, NAN, INF, "0.05", None])
 _predicate("settleTime", [0.0, 1e-13, 1e-9, 1e-3, 0.1, 0.2, 0.2000000001, 0.5, 1e6, NAN, INF, -0.2, None])
-_predicate("kind", ["PREDICATE_KIND_TIME", "PREDICATE_KIND_POSITION", "PREDICATE_KIND_VELOCITY_SIGNATURE",
-                    "PREDICATE_KIND_UNSPECIFIED", 4, 0, "stick", None])
+_predicate(
+    "kind",
+    [
+        "PREDICATE_KIND_TIME",
+        "PREDICATE_KIND_POSITION",
+        "PREDICATE_KIND_VELOCITY_SIGNATURE",
+        "PREDICATE_KIND_UNSPECIFIED",
+        4,
+        0,
+        "stick",
+        None,
+    ],
+)
 _predicate("maxDuration", [0.0, 1e-3, 5.0, 1e9, NAN, -1.0])
 
 
@@ -348,12 +400,27 @@ def _rational_variant(text: str, rng) -> object:
     from gmpy2 import mpq
 
     q = mpq(text)
-    k = rng.choice([3, 10 ** 20])
-    return rng.choice([
-        f"{q.numerator * k}/{q.denominator * k}",          # the same number, written otherwise
-        str(q + mpq(1, 10 ** 30)), str(q - mpq(1, 10 ** 12)), str(q * 2), str(-q), str(q + 1),
-        f"{q.numerator * 10 ** 2100}/{q.denominator * 10 ** 2100}",  # the same number, absurd digits
-        "1e5", "1/0", " 1/2", "1_0", "", "abc", "0x10", 0.5, None])
+    k = rng.choice([3, 10**20])
+    return rng.choice(
+        [
+            f"{q.numerator * k}/{q.denominator * k}",  # the same number, written otherwise
+            str(q + mpq(1, 10**30)),
+            str(q - mpq(1, 10**12)),
+            str(q * 2),
+            str(-q),
+            str(q + 1),
+            f"{q.numerator * 10**2100}/{q.denominator * 10**2100}",  # the same number, absurd digits
+            "1e5",
+            "1/0",
+            " 1/2",
+            "1_0",
+            "",
+            "abc",
+            "0x10",
+            0.5,
+            None,
+        ]
+    )
 
 
 @mutator
@@ -379,7 +446,7 @@ def witness_nudge(s, rng):
         return "empty piece", {}
     e = rng.choice(pc["points"])
     k = rng.choice("xy")
-    step = rng.choice([mpq(1, 10 ** 12), mpq(1, 10 ** 9), mpq(1, 1000), mpq(1, 10), mpq(1)]) * rng.choice([-1, 1])
+    step = rng.choice([mpq(1, 10**12), mpq(1, 10**9), mpq(1, 1000), mpq(1, 10), mpq(1)]) * rng.choice([-1, 1])
     e[k] = str(mpq(e[k]) + step)
     return f"witness point {k} {float(step):+g}", {}
 
@@ -401,7 +468,7 @@ def witness_rank(s, rng):
         for pc in ps:
             pc["rank"] = 1
     else:
-        a["rank"] = {"big": 2 ** 31, "bool": True, "float": 1.5, "str": "3"}[how]
+        a["rank"] = {"big": 2**31, "bool": True, "float": 1.5, "str": "3"}[how]
     return f"ranks {how}", {}
 
 
@@ -538,7 +605,7 @@ def consistent_cells(s, rng):
     if how == "remove" and cc:
         cc.pop(rng.randrange(len(cc)))
     elif how == "add-out":
-        cc.append(n + rng.choice([0, 1, 10 ** 6]))
+        cc.append(n + rng.choice([0, 1, 10**6]))
     elif how == "duplicate" and cc:
         cc.append(rng.choice(cc))
     elif how == "negative":
@@ -604,8 +671,11 @@ def observation_area(s, rng):
     p = policy(s, *rng.choice(sites))
     how = rng.choice(["huge", "delete", "shrink", "empty-ring", "hole"])
     obs = p.setdefault("observation", [])
-    big = {"exterior": {"points": [{"x": -1e3, "y": -1e3}, {"x": 1e3, "y": -1e3}, {"x": 1e3, "y": 1e3},
-                                   {"x": -1e3, "y": 1e3}]}}
+    big = {
+        "exterior": {
+            "points": [{"x": -1e3, "y": -1e3}, {"x": 1e3, "y": -1e3}, {"x": 1e3, "y": 1e3}, {"x": -1e3, "y": 1e3}]
+        }
+    }
     if how == "huge":
         p["observation"] = [big]
     elif how == "delete" and obs:
@@ -627,6 +697,7 @@ def _task_patch(name, make):
     def mutate(s, rng):
         patch = make(s, rng)
         return f"task {patch}", patch
+
     mutate.__name__ = f"task_{name}"
     return mutator(mutate)
 
@@ -659,6 +730,7 @@ def mutate(base: str, ops: List[str], seed: int) -> Tuple[dict, dict, str]:
 # The property
 # ---------------------------------------------------------------------------
 
+
 def test_corpus_strategies_certify_and_succeed():
     """The unmutated corpus: certified, and every simulated run succeeds."""
     for base in BASES:
@@ -676,9 +748,14 @@ def test_every_mutator_on_every_corpus_strategy(op):
 
 #: Pairs of mutators where one loosens what the other would catch (the issue's
 #: false certificates were such pairs: a huge direction on a wider cone).
-PAIRS = [("direction_huge_equivalent", "task_velocity_angle"), ("assumptions_coneWidening", "task_velocity_angle"),
-         ("direction_wrap", "task_velocity_angle"), ("predicate_settleTime", "task_settle_time"),
-         ("predicate_speedThreshold", "task_stop_speed"), ("assumptions_stopSpeedFraction", "task_stop_speed")]
+PAIRS = [
+    ("direction_huge_equivalent", "task_velocity_angle"),
+    ("assumptions_coneWidening", "task_velocity_angle"),
+    ("direction_wrap", "task_velocity_angle"),
+    ("predicate_settleTime", "task_settle_time"),
+    ("predicate_speedThreshold", "task_stop_speed"),
+    ("assumptions_stopSpeedFraction", "task_stop_speed"),
+]
 
 
 @pytest.mark.parametrize("ops", PAIRS, ids=["+".join(p) for p in PAIRS])
@@ -703,10 +780,18 @@ def test_huge_equivalent_directions_on_wider_cones(eps_v):
             assert_sound(base, {"uncertainty": {"velocityAngle": eps_v}}, s, f"huge direction at ({li}, {ri})")
 
 
-@settings(max_examples=EXAMPLES, deadline=None, derandomize=not os.environ.get("FINEMOTION_ADVERSARIAL_EXAMPLES"),
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large], database=None)
-@given(base=st.sampled_from(BASES), ops=st.lists(st.sampled_from(sorted(MUTATORS)), min_size=1, max_size=3),
-       seed=st.integers(0, 2 ** 32 - 1))
+@settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    derandomize=not os.environ.get("FINEMOTION_ADVERSARIAL_EXAMPLES"),
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    database=None,
+)
+@given(
+    base=st.sampled_from(BASES),
+    ops=st.lists(st.sampled_from(sorted(MUTATORS)), min_size=1, max_size=3),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_certified_mutants_succeed_in_every_run(base, ops, seed):
     s, patch, what = mutate(base, ops, seed)
     assert_sound(base, patch, s, what)
@@ -714,14 +799,17 @@ def test_certified_mutants_succeed_in_every_run(base, ops, seed):
 
 def test_report_figures():
     """Printed with ``pytest -s``: how many mutants, certified and simulated."""
-    print(f"\nadversarial checker test: {STATS['mutants']} mutants checked, {STATS['certified']} certified, "
-          f"{STATS['simulated']} distinct executions simulated ({STATS['sim_runs']} runs, all successful)")
+    print(
+        f"\nadversarial checker test: {STATS['mutants']} mutants checked, {STATS['certified']} certified, "
+        f"{STATS['simulated']} distinct executions simulated ({STATS['sim_runs']} runs, all successful)"
+    )
     assert STATS["mutants"] == 0 or STATS["certified"] < STATS["mutants"]
 
 
 # ---------------------------------------------------------------------------
 # Named regressions
 # ---------------------------------------------------------------------------
+
 
 def _value(v):
     if isinstance(v, dict) and "$huge_rational" in v:
@@ -793,7 +881,7 @@ def test_issue_false_certificates_rebuilt():
     """The two false certificates of the issue, rebuilt from the original strategy."""
     fig10 = base_strategy("lmt-fig10-biased-search")
     theta = fig10["levels"][0]["policy"][0]["direction"]
-    huge = 1.0000000003082755e+17
+    huge = 1.0000000003082755e17
     # It points the same way as the planner's direction (within 2e-6 rad) ...
     assert abs(math.remainder(math.atan2(math.sin(huge), math.cos(huge)) - theta, TWO_PI)) < 2e-6
     _, wide = task_for("lmt-fig10-biased-search", {"uncertainty": {"velocityAngle": 0.8}})
@@ -815,10 +903,14 @@ def test_issue_false_certificates_rebuilt():
 # The exact cone
 # ---------------------------------------------------------------------------
 
+
 @settings(max_examples=300, deadline=None)
-@given(theta=st.floats(-certify.MAX_DIRECTION, certify.MAX_DIRECTION),
-       eps_v=st.floats(0.0, 1.5), eta=st.floats(0.0, certify.MAX_WIDENING),
-       frac=st.floats(-1.0, 1.0))
+@given(
+    theta=st.floats(-certify.MAX_DIRECTION, certify.MAX_DIRECTION),
+    eps_v=st.floats(0.0, 1.5),
+    eta=st.floats(0.0, certify.MAX_WIDENING),
+    frac=st.floats(-1.0, 1.0),
+)
 def test_cone_contains_the_control_cone(theta, eps_v, eta, frac):
     """The rational cone holds every direction within ε_v of the executor's command."""
     cone = certify.cone_of(theta, eps_v, eta)
@@ -831,7 +923,7 @@ def test_cone_contains_the_control_cone(theta, eps_v, eta, frac):
 
 
 def test_cone_refuses_what_it_cannot_reduce():
-    for theta in (1.0000000003082755e+17, -13.0, NAN, INF):
+    for theta in (1.0000000003082755e17, -13.0, NAN, INF):
         with pytest.raises(ValueError):
             certify.cone_of(theta, 0.1, 1e-4)
     for eta in (-1e-4, 0.2, 4.6, NAN):
@@ -844,8 +936,8 @@ def test_cone_refuses_what_it_cannot_reduce():
 def test_tan_upper_bounds():
     for a in [0.0, 1e-9, 0.05, 0.1, 0.5, 0.8, 1.0, 1.3, 1.5, 1.57]:
         t = certify.tan_upper(certify.Q(a))
-        assert t is not None and t >= certify.Q(math.tan(a)) * (1 - certify.Q(1, 10 ** 12))
-        assert t <= certify.Q(math.tan(a)) * (1 + certify.Q(1, 10 ** 6)) + certify.Q(1, 10 ** 9)
+        assert t is not None and t >= certify.Q(math.tan(a)) * (1 - certify.Q(1, 10**12))
+        assert t <= certify.Q(math.tan(a)) * (1 + certify.Q(1, 10**6)) + certify.Q(1, 10**9)
     assert certify.tan_upper(certify.Q(2.5)) is None
 
 

@@ -225,14 +225,17 @@ def test_every_violation_is_reported(capsys, tmp_path):
     assert len([line for line in err.splitlines() if line.startswith("error: ")]) >= 2
 
 
-@pytest.mark.parametrize("argv, word", [
-    (["preimage", FIG10, "--direction", "nan"], "finite"),
-    (["preimage", FIG10], "--direction"),
-    (["sweep", FIG10, "--directions", "0"], "between"),
-    (["sweep", FIG10, "--time-limit", "-1"], "positive"),
-    (["frobnicate", FIG10], "invalid choice"),
-    ([], "COMMAND"),
-])
+@pytest.mark.parametrize(
+    "argv, word",
+    [
+        (["preimage", FIG10, "--direction", "nan"], "finite"),
+        (["preimage", FIG10], "--direction"),
+        (["sweep", FIG10, "--directions", "0"], "between"),
+        (["sweep", FIG10, "--time-limit", "-1"], "positive"),
+        (["frobnicate", FIG10], "invalid choice"),
+        ([], "COMMAND"),
+    ],
+)
 def test_bad_arguments(capsys, argv, word):
     code, _, err = run(capsys, *argv)
     assert code == EXIT_INVALID
@@ -249,18 +252,21 @@ def test_help(capsys):
 # --- option values: one definition, shared with the service ------------------------------
 
 
-@pytest.mark.parametrize("argv,message", [
-    (["serve", "--port", "65536"], "argument --port: must be between 0 and 65535, got 65536"),
-    (["serve", "--port", "http"], "argument --port: not a port number: 'http'"),
-    (["serve", "--workers", "0"], "argument --workers: must be at least 1, got 0"),
-    (["serve", "--grace", "inf"], "argument --grace: must be a finite number >= 0, got 'inf'"),
-    (["serve", "--request-memory", "lots"], "argument --request-memory: not a byte count"),
-    (["sweep", FIG10, "-n", "0"], "argument --directions/-n: must be between 1 and 3600, got 0"),
-    (["sweep", FIG10, "--time-limit", "-1"], "argument --time-limit: must be positive, got '-1'"),
-    (["plan", FIG10, "-o", "x.json", "--timeout", "0"], "argument --timeout: must be positive, got '0'"),
-    (["preimage", FIG10, "-d", "nan"], "argument --direction/-d: not a finite number: 'nan'"),
-    (["simulate", FIG10, "s.json", "--runs", "x"], "argument --runs/-n: not an integer: 'x'"),
-])
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["serve", "--port", "65536"], "argument --port: must be between 0 and 65535, got 65536"),
+        (["serve", "--port", "http"], "argument --port: not a port number: 'http'"),
+        (["serve", "--workers", "0"], "argument --workers: must be at least 1, got 0"),
+        (["serve", "--grace", "inf"], "argument --grace: must be a finite number >= 0, got 'inf'"),
+        (["serve", "--request-memory", "lots"], "argument --request-memory: not a byte count"),
+        (["sweep", FIG10, "-n", "0"], "argument --directions/-n: must be between 1 and 3600, got 0"),
+        (["sweep", FIG10, "--time-limit", "-1"], "argument --time-limit: must be positive, got '-1'"),
+        (["plan", FIG10, "-o", "x.json", "--timeout", "0"], "argument --timeout: must be positive, got '0'"),
+        (["preimage", FIG10, "-d", "nan"], "argument --direction/-d: not a finite number: 'nan'"),
+        (["simulate", FIG10, "s.json", "--runs", "x"], "argument --runs/-n: not an integer: 'x'"),
+    ],
+)
 def test_bad_option_values_exit_2_naming_the_option(capsys, argv, message):
     code = cli.main(argv)
     assert code == EXIT_INVALID
@@ -307,12 +313,22 @@ def test_subcommands_are_registered_once():
 
 def test_module_runs_as_a_program(tmp_path):
     png = tmp_path / "t.png"
-    proc = subprocess.run([sys.executable, "-m", "finemotion.cli.main", "render", FIG10, "-o", str(png)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "finemotion.cli.main", "render", FIG10, "-o", str(png)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     assert is_png(png)
-    proc = subprocess.run([sys.executable, "-m", "finemotion.cli.main", "preimage", str(tmp_path / "missing.json"),
-                           "-d", "0"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "finemotion.cli.main", "preimage", str(tmp_path / "missing.json"), "-d", "0"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == EXIT_INVALID and "cannot read file" in proc.stderr
 
 
@@ -415,9 +431,17 @@ def test_simulated_trajectories_of_a_certifying_direction_reach_the_goal():
     _, task = load_task(FIG10)
     space = build_free_space(task)
     start = Polygon(task.start).intersection(space.region)
-    runs = simulate_trajectories(space, start, Polygon(task.goal), math.radians(-50), task.eps_v, 12, seed=3,
-                                 stop_speed_fraction=task.options.stop_speed_fraction,
-                                 settle_time=task.options.settle_time)
+    runs = simulate_trajectories(
+        space,
+        start,
+        Polygon(task.goal),
+        math.radians(-50),
+        task.eps_v,
+        12,
+        seed=3,
+        stop_speed_fraction=task.options.stop_speed_fraction,
+        settle_time=task.options.settle_time,
+    )
     assert len(runs) == 12
     assert len({r.history for r in runs}) >= 10  # mixed error histories
     assert all(r.success for r in runs), summarize(runs)

@@ -8,8 +8,15 @@ from pathlib import Path
 import pytest
 
 from finemotion.model import Verdict
-from finemotion.cli.main import (EXIT_INFEASIBLE, EXIT_INVALID, EXIT_NOT_CERTIFIED, EXIT_OK, EXIT_TIME_LIMIT,
-                         build_parser, main)
+from finemotion.cli.main import (
+    EXIT_INFEASIBLE,
+    EXIT_INVALID,
+    EXIT_NOT_CERTIFIED,
+    EXIT_OK,
+    EXIT_TIME_LIMIT,
+    build_parser,
+    main,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
@@ -138,12 +145,14 @@ def test_strategy_files_are_read_as_the_model_and_written_canonical(planned, tmp
     def zeros(node, path=""):
         """Paths of the fields at their default (a list's scalar items, e.g. cell 0, are values)."""
         if isinstance(node, list):
-            return [z for i, v in enumerate(node) if isinstance(v, (dict, list)) for z in zeros(v, f"{path}[{i}]")] \
-                if node else [path]
+            return (
+                [z for i, v in enumerate(node) if isinstance(v, (dict, list)) for z in zeros(v, f"{path}[{i}]")]
+                if node
+                else [path]
+            )
         if isinstance(node, dict):
             return [z for k, v in node.items() for z in zeros(v, f"{path}.{k}")]
-        return [path] if node in (0, "", False) and not (isinstance(node, float) and math.copysign(1, node) < 0) \
-            else []
+        return [path] if node in (0, "", False) and not (isinstance(node, float) and math.copysign(1, node) < 0) else []
 
     assert zeros(json.loads(text)) == []
     assert zeros({"a": [{"b": 0.0, "c": [0]}], "d": []}) == [".a[0].b", ".d"]  # the check itself sees defaults
@@ -218,18 +227,26 @@ def test_invalid_task_is_exit_2(capsys, tmp_path):
     assert code == EXIT_INVALID and "does not exist" in err
 
 
-@pytest.mark.parametrize("text, words", [
-    ("not json", "not JSON"),
-    ("[1, 2]", "JSON object"),
-    ('{"levles": []}', "levles"),
-    ('{"levels": [{"level": "x"}]}', "strategy.levels[0].level: must be an integer"),
-    ('{"levels": [{"level": 1, "policy": [{"predicate": {"kind": "PREDICATE_KIND_MAGIC"}}]}]}',
-     "strategy.levels[0].policy[0].predicate.kind: unknown PredicateKind"),
-    ('{"levels": []}', "at least one level"),
-    ('{"levels": [{"level": 1, "policy": [{"direction": 1, "observation": [{"exterior": {"points": '
-     '[{"x": 0, "y": 0}]}}]}]}]}', "at least 3 points"),
-    ('{"levels": [{"level": 1, "policy": [{"direction": 1, "consistentCells": [4]}]}]}', "index 4"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("not json", "not JSON"),
+        ("[1, 2]", "JSON object"),
+        ('{"levles": []}', "levles"),
+        ('{"levels": [{"level": "x"}]}', "strategy.levels[0].level: must be an integer"),
+        (
+            '{"levels": [{"level": 1, "policy": [{"predicate": {"kind": "PREDICATE_KIND_MAGIC"}}]}]}',
+            "strategy.levels[0].policy[0].predicate.kind: unknown PredicateKind",
+        ),
+        ('{"levels": []}', "at least one level"),
+        (
+            '{"levels": [{"level": 1, "policy": [{"direction": 1, "observation": [{"exterior": {"points": '
+            '[{"x": 0, "y": 0}]}}]}]}]}',
+            "at least 3 points",
+        ),
+        ('{"levels": [{"level": 1, "policy": [{"direction": 1, "consistentCells": [4]}]}]}', "index 4"),
+    ],
+)
 def test_bad_strategy_files_are_exit_2(capsys, tmp_path, text, words):
     path = tmp_path / "bad.json"
     path.write_text(text)
@@ -259,8 +276,9 @@ def test_remote_plan_and_verify_give_the_same_output(capsys, planned, tmp_path):
         code, out, err = run(capsys, "plan", FIG15, "-o", path, "--server", target)
         assert code == EXIT_OK, err
         assert json.loads(path.read_text()) == json.loads(planned[3].read_text())
-        assert [line for line in out.splitlines() if "command θ" in line] == \
-            [line for line in planned[1].splitlines() if "command θ" in line]
+        assert [line for line in out.splitlines() if "command θ" in line] == [
+            line for line in planned[1].splitlines() if "command θ" in line
+        ]
         code, out, _ = run(capsys, "verify", FIG15, path, "--server", target)
         assert code == EXIT_OK and all(v == "PROVED" for _, v in table_rows(out))
         code, out, _ = run(capsys, "simulate", FIG15, path, "--runs", "30", "--server", target)
@@ -299,8 +317,13 @@ def test_ctrl_c_stops_a_plan_as_an_interrupted_command(tmp_path):
 
     task, out_path = tmp_path / "comb.json", tmp_path / "s.json"
     task.write_text(json.dumps(comb_task(24)))  # far longer to plan than the test waits
-    proc = subprocess.Popen([sys.executable, "-m", "finemotion", "plan", str(task), "-o", str(out_path)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "finemotion", "plan", str(task), "-o", str(out_path)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         seen = []
         for line in proc.stderr:

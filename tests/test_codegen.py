@@ -16,8 +16,15 @@ def _generate(out: Path) -> None:
     # Same invocation as `make gen` (python -m grpc_tools.protoc also adds
     # the bundled well-known-type protos to the include path).
     well_known = importlib.resources.files("grpc_tools") / "_proto"
-    args = ["protoc", f"-I{PROTO_DIR}", f"--python_out={out}", f"--pyi_out={out}",
-            f"--grpc_python_out={out}", *map(str, PROTOS), f"-I{well_known}"]
+    args = [
+        "protoc",
+        f"-I{PROTO_DIR}",
+        f"--python_out={out}",
+        f"--pyi_out={out}",
+        f"--grpc_python_out={out}",
+        *map(str, PROTOS),
+        f"-I{well_known}",
+    ]
     assert protoc.main(args) == 0, "protoc failed"
 
 
@@ -33,5 +40,4 @@ def test_generated_code_is_current(proto, tmp_path):
         fresh = tmp_path / f"{rel}{suffix}"
         in_tree = ROOT / f"{rel}{suffix}"
         assert in_tree.exists(), f"{in_tree.relative_to(ROOT)} is missing: run `make gen`"
-        assert in_tree.read_bytes() == fresh.read_bytes(), (
-            f"{in_tree.relative_to(ROOT)} is stale: run `make gen`")
+        assert in_tree.read_bytes() == fresh.read_bytes(), f"{in_tree.relative_to(ROOT)} is stale: run `make gen`"

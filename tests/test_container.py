@@ -63,8 +63,7 @@ def exec_form(args: str):
 def dockerfile():
     text = DOCKERFILE.read_text()
     groups = stages(text)
-    args = {k: v for ins, rest in instructions(text) if ins == "ARG" and "=" in rest
-            for k, v in [rest.split("=", 1)]}
+    args = {k: v for ins, rest in instructions(text) if ins == "ARG" and "=" in rest for k, v in [rest.split("=", 1)]}
     return text, groups, args
 
 
@@ -96,13 +95,14 @@ def _build_command(groups):
         k, v = words.pop(0).split("=", 1)
         env[k] = v
     i = next(k for k, w in enumerate(words) if w.endswith(SCRIPT))
-    return env, words[:i], words[i + 1:]
+    return env, words[:i], words[i + 1 :]
 
 
 def _is_python311_or_later(name: str) -> bool:
     try:
-        out = subprocess.run([name, "-c", "import sys; print(sys.version_info >= (3, 11))"],
-                             capture_output=True, text=True, timeout=30)
+        out = subprocess.run(
+            [name, "-c", "import sys; print(sys.version_info >= (3, 11))"], capture_output=True, text=True, timeout=30
+        )
     except OSError:
         return False
     return out.stdout.strip() == "True"
@@ -134,15 +134,28 @@ def test_wheel_installs_and_the_entrypoint_passes_its_healthcheck(dockerfile, tm
         # the interpreter running the tests.
         build_env["PYTHON"] = sys.executable
     t0 = time.monotonic()
-    proc = subprocess.run([*(interpreter or ["sh"]), str(ROOT / SCRIPT), str(ROOT), str(venv), str(tmp_path / "build")],
-                          env=build_env, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [*(interpreter or ["sh"]), str(ROOT / SCRIPT), str(ROOT), str(venv), str(tmp_path / "build")],
+        env=build_env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     build_seconds = time.monotonic() - t0
 
     # The installed package is the wheel's, with the generated code inside.
-    site = subprocess.run([str(venv / "bin" / "python"), "-c",
-                           "import finemotion.v1.planner_pb2 as m, finemotion.service, finemotion.cli.main; print(m.__file__)"],
-                          cwd=tmp_path, capture_output=True, text=True, env={"PATH": os.environ["PATH"]})
+    site = subprocess.run(
+        [
+            str(venv / "bin" / "python"),
+            "-c",
+            "import finemotion.v1.planner_pb2 as m, finemotion.service, finemotion.cli.main; print(m.__file__)",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env={"PATH": os.environ["PATH"]},
+    )
     assert site.returncode == 0, site.stderr
     assert str(venv) in site.stdout and str(ROOT) not in site.stdout
 
@@ -150,7 +163,7 @@ def test_wheel_installs_and_the_entrypoint_passes_its_healthcheck(dockerfile, tm
     env = _runtime_env(groups, venv_in_image, venv, port)
     (entry,) = [exec_form(rest) for ins, rest in groups[-1] if ins == "ENTRYPOINT"]
     (health,) = [rest for ins, rest in groups[-1] if ins == "HEALTHCHECK"]
-    probe = exec_form(health[health.index("CMD") + 3:].strip())
+    probe = exec_form(health[health.index("CMD") + 3 :].strip())
     assert (venv / "bin" / entry[0]).exists()
 
     server = ServerProcess(entry, tmp_path / "server.log", env=env, cwd=tmp_path)

@@ -87,4 +87,5 @@ def test_entry_points_have_no_doctests(name):
     pkg, _, _ = name.rpartition(".")
     path = Path(importlib.import_module(pkg).__path__[0]) / "__main__.py"
     assert ">>>" not in path.read_text(encoding="utf-8"), (
-        f"{name} is not imported by this test (it runs the program); move its examples elsewhere")
+        f"{name} is not imported by this test (it runs the program); move its examples elsewhere"
+    )

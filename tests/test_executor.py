@@ -12,8 +12,15 @@ import pytest
 from google.protobuf import json_format
 
 from finemotion.cli import main as cli
-from finemotion.executor import DecisionKind, Executor, Location, StrategyFault, UnsupportedStrategy, \
-    boundary_tolerance, check_supported
+from finemotion.executor import (
+    DecisionKind,
+    Executor,
+    Location,
+    StrategyFault,
+    UnsupportedStrategy,
+    boundary_tolerance,
+    check_supported,
+)
 from finemotion.model import ModelError, Strategy
 from finemotion.v1 import strategy_pb2
 
@@ -59,8 +66,8 @@ REFUSED = [
     (PRED + ["maxDuration"], "-Infinity", "levels[1].policy[0].predicate.maxDuration"),
     (REGION + ["direction"], float("nan"), "levels[1].policy[0].direction"),
     (REGION + ["direction"], "Infinity", "levels[1].policy[0].direction"),
-    (REGION + ["direction"], 1.0000000003082755e+17, "levels[1].policy[0].direction"),
-    (REGION + ["direction"], 10 ** 400, "levels[1].policy[0].direction"),
+    (REGION + ["direction"], 1.0000000003082755e17, "levels[1].policy[0].direction"),
+    (REGION + ["direction"], 10**400, "levels[1].policy[0].direction"),
     (REGION + ["done"], "yes", "levels[1].policy[0].done"),
     (OBS_X, float("nan"), "levels[1].policy[0].observation[0].exterior.points[0].x"),
     (OBS_X, "-Infinity", "levels[1].policy[0].observation[0].exterior.points[0].x"),
@@ -121,6 +128,7 @@ def _motion_end(strategy, speeds, dt=0.05):
 
 def test_zero_threshold_and_settle_time_mean_the_defaults():
     """proto3 cannot tell 0 from absent: a 0 threshold or settle time is the default (0.05, 0.2 s)."""
+
     def with_pred(**pred):
         s = copy.deepcopy(FIG11)
         for lv in s["levels"]:
@@ -131,9 +139,14 @@ def test_zero_threshold_and_settle_time_mean_the_defaults():
 
     speeds = [0.049] * 3 + [0.051] + [0.049] * 4 + [0.0] * 2  # low for 0.15 s, fast, low for 0.2 s
     assert _motion_end(with_pred(), speeds) == 7
-    for pred in ({"speedThreshold": 0.0, "settleTime": 0.0}, {"speedThreshold": 0, "settleTime": 0},
-                 {"kind": "PREDICATE_KIND_UNSPECIFIED"}, {"kind": 0}, {"kind": 1, "speedThreshold": "0.05"},
-                 {"speedThreshold": 0.05, "settleTime": 0.2}):
+    for pred in (
+        {"speedThreshold": 0.0, "settleTime": 0.0},
+        {"speedThreshold": 0, "settleTime": 0},
+        {"kind": "PREDICATE_KIND_UNSPECIFIED"},
+        {"kind": 0},
+        {"kind": 1, "speedThreshold": "0.05"},
+        {"speedThreshold": 0.05, "settleTime": 0.2},
+    ):
         assert _motion_end(with_pred(**pred), speeds) == 7, pred
     # The numbers are read: another threshold or settle time decides otherwise.
     assert _motion_end(with_pred(speedThreshold=0.04), speeds) is None
@@ -217,14 +230,14 @@ def test_a_fault_leaves_no_active_region():
 def test_cli_simulate_refuses_with_exit_2(tmp_path, capsys):
     strategy = tmp_path / "s.json"
     strategy.write_text(json.dumps(_with(PRED + ["kind"], "PREDICATE_KIND_TIME")))
-    code = cli.main(["simulate", str(ROOT / "examples" / "lmt-fig11-two-motions.json"), str(strategy),
-                     "--runs", "3"])
+    code = cli.main(["simulate", str(ROOT / "examples" / "lmt-fig11-two-motions.json"), str(strategy), "--runs", "3"])
     err = capsys.readouterr().err
     assert code == cli.EXIT_INVALID
     assert "levels[1].policy[0].predicate.kind" in err and "Traceback" not in err
     strategy.write_text(json.dumps(_with(["formatVersion"], "99")))
-    assert cli.main(["simulate", str(ROOT / "examples" / "lmt-fig11-two-motions.json"), str(strategy)]) \
-        == cli.EXIT_INVALID
+    assert (
+        cli.main(["simulate", str(ROOT / "examples" / "lmt-fig11-two-motions.json"), str(strategy)]) == cli.EXIT_INVALID
+    )
     assert "formatVersion" in capsys.readouterr().err
 
 
@@ -252,8 +265,10 @@ def test_every_refusal_is_also_refused_by_the_checker():
             accepted.add((field, value))
             Executor(model.Strategy.from_dict(strategy).to_dict())  # the message the checker read: runs
             continue
-        assert any(p == field or p.startswith(field + ".") or p.startswith(field + "[") for p, _ in problems), \
-            (field, problems)
+        assert any(p == field or p.startswith(field + ".") or p.startswith(field + "[") for p, _ in problems), (
+            field,
+            problems,
+        )
     # Both read the strategy through finemotion.model, with proto3's reading
     # of zeros and UNSPECIFIED: nothing the executor refuses passes the checker.
     assert not accepted, accepted

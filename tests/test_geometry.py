@@ -41,8 +41,7 @@ ROBOT_TASKS = {
     "unchamfered_peg": geo.unchamfered_peg,
     "l_robot_scene": geo.l_robot_scene,
     "comb_rect_robot": lambda: geo.comb(3, seed=2, robot=geo.rect_robot(0.4, 1.0)),
-    "staircase_triangle_robot": lambda: geo.staircase(
-        11, seed=3, robot=((-0.2, 0.0), (0.25, 0.05), (0.0, 0.4))),
+    "staircase_triangle_robot": lambda: geo.staircase(11, seed=3, robot=((-0.2, 0.0), (0.25, 0.05), (0.0, 0.4))),
     "example_chamfered_peg": lambda: geo.load_example("chamfered-peg"),
 }
 
@@ -68,6 +67,7 @@ def space_of(name: str):
 # ---------------------------------------------------------------------------
 # Brute force
 # ---------------------------------------------------------------------------
+
 
 def overlap_flags(task, points: np.ndarray, area_eps: float = AREA_EPS) -> np.ndarray:
     """Whether the robot at each point overlaps some obstacle by more than ``area_eps``."""
@@ -120,6 +120,7 @@ def sample_points(task, fs: FreeSpace, seed: int, n_uniform: int = 2500, per_sur
 # C-obstacles and F against brute force
 # ---------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("name", sorted(ROBOT_TASKS))
 def test_c_obstacles_match_brute_force(name):
     task, fs = space_of(name)
@@ -134,7 +135,8 @@ def test_c_obstacles_match_brute_force(name):
     bad = np.nonzero(in_cobs != overlap)[0]
     assert len(bad) == 0, (
         f"{len(bad)} disagreements, e.g. c = {pts[bad[0]].tolist()}: "
-        f"in C-obstacle {bool(in_cobs[bad[0]])}, robot overlaps {bool(overlap[bad[0]])}")
+        f"in C-obstacle {bool(in_cobs[bad[0]])}, robot overlaps {bool(overlap[bad[0]])}"
+    )
     # Both outcomes are exercised.
     assert in_cobs.any() and (~in_cobs).any()
 
@@ -170,6 +172,7 @@ def test_robot_contact_configurations_touch():
 # ---------------------------------------------------------------------------
 # C-surface and ring invariants
 # ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("name", sorted(ALL_TASKS))
 def test_surface_normals_point_into_free_space(name):
@@ -229,10 +232,14 @@ def test_boundary_rings_are_closed_cycles(name):
 def _on_box_side(e, ws, tol=1e-9) -> bool:
     xmin, ymin, xmax, ymax = ws
     (ax, ay), (bx, by) = e.a, e.b
-    return any([abs(ax - xmin) < tol and abs(bx - xmin) < tol,
-                abs(ax - xmax) < tol and abs(bx - xmax) < tol,
-                abs(ay - ymin) < tol and abs(by - ymin) < tol,
-                abs(ay - ymax) < tol and abs(by - ymax) < tol])
+    return any(
+        [
+            abs(ax - xmin) < tol and abs(bx - xmin) < tol,
+            abs(ax - xmax) < tol and abs(bx - xmax) < tol,
+            abs(ay - ymin) < tol and abs(by - ymin) < tol,
+            abs(ay - ymax) < tol and abs(by - ymax) < tol,
+        ]
+    )
 
 
 @pytest.mark.parametrize("name", sorted(ALL_TASKS))
@@ -267,6 +274,7 @@ def test_random_families_have_the_requested_edge_counts():
 # Chamfered peg
 # ---------------------------------------------------------------------------
 
+
 def _free_intervals_at(fs, y):
     cut = fs.region.intersection(LineString([(fs.workspace[0], y), (fs.workspace[2], y)]))
     segs = list(getattr(cut, "geoms", [cut]))
@@ -275,10 +283,10 @@ def _free_intervals_at(fs, y):
 
 def test_chamfered_peg_c_space_hole():
     _, fs = space_of("chamfered_peg")
-    (lo, hi), = _free_intervals_at(fs, -1.0)
+    ((lo, hi),) = _free_intervals_at(fs, -1.0)
     assert lo == pytest.approx(-0.1, abs=1e-9) and hi == pytest.approx(0.1, abs=1e-9)
     # The chamfers widen the mouth: at y = -0.3 the free interval is 0.8 wide.
-    (lo, hi), = _free_intervals_at(fs, -0.3)
+    ((lo, hi),) = _free_intervals_at(fs, -0.3)
     assert hi - lo == pytest.approx(0.8, abs=1e-9)
     diag = [s for s in fs.surfaces if abs(s.normal[0]) > 1e-9 and abs(s.normal[1]) > 1e-9]
     assert len(diag) == 2
@@ -295,7 +303,7 @@ def test_chamfered_peg_c_space_hole():
 def test_unchamfered_peg_c_space_hole():
     _, fs = space_of("unchamfered_peg")
     for y in (-1.9, -1.0, -0.3, -0.01):
-        (lo, hi), = _free_intervals_at(fs, y)
+        ((lo, hi),) = _free_intervals_at(fs, y)
         assert (lo, hi) == (pytest.approx(-0.1, abs=1e-9), pytest.approx(0.1, abs=1e-9))
     assert all(abs(s.normal[0]) < 1e-12 or abs(s.normal[1]) < 1e-12 for s in fs.surfaces)
 
@@ -303,6 +311,7 @@ def test_unchamfered_peg_c_space_hole():
 # ---------------------------------------------------------------------------
 # convex_pieces and minkowski_convex
 # ---------------------------------------------------------------------------
+
 
 def _is_convex(ring) -> bool:
     p = Polygon(ring)
@@ -317,8 +326,10 @@ NONCONVEX = {
     "chamfer_obstacle": list(geo.chamfered_peg().obstacles[0].points),
     "staircase": list(geo.staircase(25, seed=9).obstacles[0].points),
     "comb": list(geo.comb(3, seed=9).obstacles[0].points),
-    "star": [(math.cos(k * math.pi / 5) * (2 if k % 2 == 0 else 0.7),
-              math.sin(k * math.pi / 5) * (2 if k % 2 == 0 else 0.7)) for k in range(10)],
+    "star": [
+        (math.cos(k * math.pi / 5) * (2 if k % 2 == 0 else 0.7), math.sin(k * math.pi / 5) * (2 if k % 2 == 0 else 0.7))
+        for k in range(10)
+    ],
 }
 
 
@@ -336,12 +347,15 @@ def test_convex_pieces_cover_polygon_exactly(name):
     assert union.symmetric_difference(poly).area < 1e-9 * poly.area
 
 
-@pytest.mark.parametrize("ring", [
-    [(0, 0), (2, 0), (2, 2), (0, 2)],
-    [(0, 0), (2, 0), (2, 2), (0, 2)][::-1],
-    [(0, 0), (3, 0), (1, 2)],
-    [(0, 0), (1, 0), (2, 0), (2, 1), (0, 1)],  # collinear vertex
-])
+@pytest.mark.parametrize(
+    "ring",
+    [
+        [(0, 0), (2, 0), (2, 2), (0, 2)],
+        [(0, 0), (2, 0), (2, 2), (0, 2)][::-1],
+        [(0, 0), (3, 0), (1, 2)],
+        [(0, 0), (1, 0), (2, 0), (2, 1), (0, 1)],  # collinear vertex
+    ],
+)
 def test_convex_pieces_keeps_convex_polygon_whole(ring):
     pieces = convex_pieces(ring)
     assert len(pieces) == 1
@@ -382,14 +396,12 @@ def test_c_obstacle_nonconvex_robot_and_obstacle_area():
     assert cob.is_valid and cob.geom_type == "Polygon"
     xmin, ymin, xmax, ymax = cob.bounds
     rng = np.random.default_rng(11)
-    pts = np.column_stack([rng.uniform(xmin - 0.1, xmax + 0.1, 3000),
-                           rng.uniform(ymin - 0.1, ymax + 0.1, 3000)])
+    pts = np.column_stack([rng.uniform(xmin - 0.1, xmax + 0.1, 3000), rng.uniform(ymin - 0.1, ymax + 0.1, 3000)])
     sp = shapely.points(pts)
     dist = shapely.distance(cob.boundary, sp)
     keep = dist > TIE
     sub = dataclasses.replace(task, obstacles=(task.obstacles[3],))
-    assert np.array_equal(shapely.contains(cob, sp[keep]),
-                          overlap_brute_force(sub, pts[keep], dist[keep]))
+    assert np.array_equal(shapely.contains(cob, sp[keep]), overlap_brute_force(sub, pts[keep], dist[keep]))
 
 
 # ---------------------------------------------------------------------------
@@ -406,7 +418,7 @@ def _convex(points):
         return None
     ring = shapely.orient_polygons(hull).exterior.coords[:-1]
     # Reject slivers whose vertices are nearly collinear.
-    if hull.area < 1e-3 * hull.length ** 2:
+    if hull.area < 1e-3 * hull.length**2:
         return None
     return [tuple(p) for p in ring]
 
@@ -454,7 +466,7 @@ def test_c_obstacle_interior_points_overlap(pa, pb, seed):
     sp = shapely.points(pts)
     inside = shapely.contains(cob, sp) & (shapely.distance(cob.boundary, sp) > 1e-6)
     robot, ob = Polygon(A), Polygon(B)
-    for (x, y) in pts[inside]:
+    for x, y in pts[inside]:
         assert affinity.translate(robot, x, y).intersection(ob).area > 0
 
 
@@ -462,9 +474,19 @@ def test_c_obstacle_interior_points_overlap(pa, pb, seed):
 # Regressions: what lies behind an edge changes in the middle of a merged edge
 # ---------------------------------------------------------------------------
 
+
 def _floor_task(obstacles, robot=None):
-    return geo.Task("t", robot, tuple(obstacles), (-5.0, -1.0, 5.0, 5.0), geo.box_ring(0, 1, 1, 2),
-                    geo.box_ring(0, 0, 1, 1), 0.1, 0.1, 0.3)
+    return geo.Task(
+        "t",
+        robot,
+        tuple(obstacles),
+        (-5.0, -1.0, 5.0, 5.0),
+        geo.box_ring(0, 1, 1, 2),
+        geo.box_ring(0, 0, 1, 1),
+        0.1,
+        0.1,
+        0.3,
+    )
 
 
 @pytest.mark.parametrize("robot", [None, ((-0.5, 0.0), (0.5, 0.0), (0.0, 1.0))])
@@ -485,8 +507,12 @@ def test_obstacle_touching_part_of_a_box_side_from_outside():
     floor = geo.Obstacle(geo.box_ring(-6, -2, 6, 0), 0.3)
     outside = geo.Obstacle(geo.box_ring(-7, 0, -5, 3), 0.3)
     fs = build_free_space(_floor_task([floor, outside]))
-    left = sorted((min(e.a[1], e.b[1]), max(e.a[1], e.b[1]), e.surface is None)
-                  for ring in fs.rings for e in ring if e.a[0] == e.b[0] == -5.0)
+    left = sorted(
+        (min(e.a[1], e.b[1]), max(e.a[1], e.b[1]), e.surface is None)
+        for ring in fs.rings
+        for e in ring
+        if e.a[0] == e.b[0] == -5.0
+    )
     assert left == [(0.0, 3.0, False), (3.0, 5.0, True)]
 
 
@@ -497,8 +523,9 @@ def test_c_obstacle_with_extreme_dynamic_range():
     assert c_obstacle(tri, robot).area == pytest.approx(3.0)
 
 
-@pytest.mark.parametrize("task", [geo.staircase(30, seed=2), geo.comb(4, seed=3), geo.chamfered_peg()],
-                         ids=lambda t: t.name)
+@pytest.mark.parametrize(
+    "task", [geo.staircase(30, seed=2), geo.comb(4, seed=3), geo.chamfered_peg()], ids=lambda t: t.name
+)
 def test_sliced_obstacles_give_the_same_free_space(task):
     fs = build_free_space(task)
     cut = geo.sliced(task, 13)

@@ -84,8 +84,10 @@ def imports(name: str, path: Path, source: str | None = None):
                 if child.module is None or (child.level and not child.module):
                     out.extend((f"{mod}.{a.name}", child.lineno, in_function) for a in child.names)
                 else:
-                    out.extend((f"{mod}.{a.name}" if _is_module(f"{mod}.{a.name}") else mod, child.lineno,
-                                in_function) for a in child.names)
+                    out.extend(
+                        (f"{mod}.{a.name}" if _is_module(f"{mod}.{a.name}") else mod, child.lineno, in_function)
+                        for a in child.names
+                    )
             visit(child, nested)
 
     visit(tree, False)
@@ -97,9 +99,19 @@ def top(mod: str) -> str:
 
 
 CORE = list(modules("core"))
-FORBIDDEN_IN_CORE = ("finemotion.service", "finemotion.cli", "finemotion.client", "finemotion.v1",
-                     "finemotion.taskmodel", "finemotion.taskio", "google", "grpc", "grpc_status",
-                     "grpc_health", "grpc_reflection")
+FORBIDDEN_IN_CORE = (
+    "finemotion.service",
+    "finemotion.cli",
+    "finemotion.client",
+    "finemotion.v1",
+    "finemotion.taskmodel",
+    "finemotion.taskio",
+    "google",
+    "grpc",
+    "grpc_status",
+    "grpc_health",
+    "grpc_reflection",
+)
 
 
 def _starts(mod: str, prefixes) -> bool:
@@ -108,8 +120,13 @@ def _starts(mod: str, prefixes) -> bool:
 
 def test_the_layout_has_the_layers():
     names = {n for n, _ in modules()}
-    assert {"finemotion.core.certify", "finemotion.core.synthesis", "finemotion.executor",
-            "finemotion.service.server", "finemotion.cli.main"} <= names
+    assert {
+        "finemotion.core.certify",
+        "finemotion.core.synthesis",
+        "finemotion.executor",
+        "finemotion.service.server",
+        "finemotion.cli.main",
+    } <= names
 
 
 @pytest.mark.parametrize("name,path", CORE, ids=[n for n, _ in CORE])
@@ -122,15 +139,24 @@ def test_core_imports_no_outer_layer_and_hides_no_import(name, path):
 
 def test_checker_imports_only_the_task_model_and_exact_arithmetic():
     path = PKG / "core" / "certify.py"
-    allowed = {"finemotion.core.task", "finemotion.core.frame", "finemotion.model", "gmpy2", "z3", "shapely",
-               "shapely.geometry"}
+    allowed = {
+        "finemotion.core.task",
+        "finemotion.core.frame",
+        "finemotion.model",
+        "gmpy2",
+        "z3",
+        "shapely",
+        "shapely.geometry",
+    }
     found = {m for m, _, _ in imports("finemotion.core.certify", path)}
     extra = {m for m in found if top(m) not in STDLIB and m not in allowed and m != "__future__"}
     assert not extra, f"the checker imports {sorted(extra)}"
     # And the frame module it uses is itself only the task model and the typed model.
     frame = {m for m, _, _ in imports("finemotion.core.frame", PKG / "core" / "frame.py")}
-    assert {m for m in frame if top(m) not in STDLIB and m != "__future__"} <= {"finemotion.core.task",
-                                                                               "finemotion.model"}
+    assert {m for m in frame if top(m) not in STDLIB and m != "__future__"} <= {
+        "finemotion.core.task",
+        "finemotion.model",
+    }
     # The typed model it reads strategies with is the standard library alone.
     data = {m for m, _, _ in imports("finemotion.model", PKG / "model.py")}
     assert {m for m in data if top(m) not in STDLIB and m != "__future__"} == set()
@@ -138,8 +164,14 @@ def test_checker_imports_only_the_task_model_and_exact_arithmetic():
 
 def test_executor_needs_only_the_standard_library():
     found = imports("finemotion.executor", PKG / "executor.py")
-    outside = [(m, line) for m, line, inside in found if top(m) not in STDLIB and m != "__future__"
-               and m != "finemotion.model" and not (inside and top(m) == "google")]
+    outside = [
+        (m, line)
+        for m, line, inside in found
+        if top(m) not in STDLIB
+        and m != "__future__"
+        and m != "finemotion.model"
+        and not (inside and top(m) == "google")
+    ]
     assert not outside, outside
 
 
@@ -166,10 +198,14 @@ def test_the_rules_can_fail(tmp_path):
 #: The only imports allowed inside a function: (importing module, imported
 #: module) -> why it is lazy.
 LAZY = {
-    ("finemotion", "finemotion.client"):
-        "`from finemotion import Planner`: importing the executor needs neither gRPC nor the service",
-    ("finemotion.executor", "google.protobuf"):
-        "a strategy handed over as a message; the robot side is otherwise standard library only",
+    (
+        "finemotion",
+        "finemotion.client",
+    ): "`from finemotion import Planner`: importing the executor needs neither gRPC nor the service",
+    (
+        "finemotion.executor",
+        "google.protobuf",
+    ): "a strategy handed over as a message; the robot side is otherwise standard library only",
     ("finemotion.cli.main", "finemotion.cli.render"): "the pictures need the plot extra (matplotlib)",
     ("finemotion.cli.demo", "finemotion.cli.render"): "the demo's figures need the plot extra (matplotlib)",
 }
@@ -178,8 +214,10 @@ EXTRA_MODULES = {"finemotion.cli.render": "plot"}
 #: The modules outside the service that may import it, and what they import.
 SERVICE_USERS = {
     "finemotion.client": {"finemotion.service.server"},  # Planner(): an embedded server
-    "finemotion.cli.main": {"finemotion.service.server",  # finemotion serve
-                            "finemotion.service.argtypes"},  # the same option value types
+    "finemotion.cli.main": {
+        "finemotion.service.server",  # finemotion serve
+        "finemotion.service.argtypes",
+    },  # the same option value types
 }
 
 
@@ -193,8 +231,11 @@ def problems(name: str, path: Path, source: str | None = None) -> list:
             out.append(f"line {line}: the service imports {mod}")
         if name == "finemotion.client" and _starts(mod, ("finemotion.cli",)):
             out.append(f"line {line}: the client imports {mod}")
-        if (_starts(mod, ("finemotion.service",)) and not _starts(name, ("finemotion.service",))
-                and mod not in SERVICE_USERS.get(name, ())):
+        if (
+            _starts(mod, ("finemotion.service",))
+            and not _starts(name, ("finemotion.service",))
+            and mod not in SERVICE_USERS.get(name, ())
+        ):
             out.append(f"line {line}: imports {mod}, but only {sorted(SERVICE_USERS)} import the service")
     return out
 
@@ -216,8 +257,7 @@ def test_the_modules_of_an_extra_are_imported_lazily_only():
     project = tomllib.loads((PKG.parent / "pyproject.toml").read_text())["project"]
     required = {d.split(">")[0].split("<")[0].split("=")[0].strip() for d in project["dependencies"]}
     for module, extra in EXTRA_MODULES.items():
-        wanted = {d.split(">")[0].split("<")[0].split("=")[0].strip()
-                  for d in project["optional-dependencies"][extra]}
+        wanted = {d.split(">")[0].split("<")[0].split("=")[0].strip() for d in project["optional-dependencies"][extra]}
         path = PKG.parent.joinpath(*module.split(".")).with_suffix(".py")
         needs = {top(m) for m, _, _ in imports(module, path)} & wanted
         assert needs and not needs & required, (module, extra, needs)
@@ -230,15 +270,20 @@ def test_the_modules_of_an_extra_are_imported_lazily_only():
     assert others == {("finemotion", "finemotion.client"), ("finemotion.executor", "google.protobuf")}
 
 
-@pytest.mark.parametrize("module,absent", [
-    # The solver runs in worker processes: the fork server imports
-    # worker_jobs by name (finemotion.service.worker.JOBS_MODULE).
-    ("finemotion.service.server", ["z3", "finemotion.core.synthesis", "finemotion.service.worker_jobs",
-                                   "finemotion.cli", "matplotlib"]),
-    ("finemotion.client", ["z3", "finemotion.core.synthesis", "finemotion.service.worker_jobs", "finemotion.cli"]),
-    ("finemotion.service.health", ["finemotion.service.server", "z3", "shapely"]),
-    ("finemotion.executor", ["grpc", "google.protobuf", "z3", "shapely", "numpy"]),
-])
+@pytest.mark.parametrize(
+    "module,absent",
+    [
+        # The solver runs in worker processes: the fork server imports
+        # worker_jobs by name (finemotion.service.worker.JOBS_MODULE).
+        (
+            "finemotion.service.server",
+            ["z3", "finemotion.core.synthesis", "finemotion.service.worker_jobs", "finemotion.cli", "matplotlib"],
+        ),
+        ("finemotion.client", ["z3", "finemotion.core.synthesis", "finemotion.service.worker_jobs", "finemotion.cli"]),
+        ("finemotion.service.health", ["finemotion.service.server", "z3", "shapely"]),
+        ("finemotion.executor", ["grpc", "google.protobuf", "z3", "shapely", "numpy"]),
+    ],
+)
 def test_what_an_import_loads(module, absent):
     code = f"import sys, {module}; print(sorted(m for m in {absent!r} if m in sys.modules))"
     proc = subprocess.run([sys.executable, "-c", code], cwd=PKG.parent, capture_output=True, text=True, timeout=120)
@@ -246,28 +291,54 @@ def test_what_an_import_loads(module, absent):
     assert proc.stdout.strip() == "[]", f"importing {module} loads {proc.stdout.strip()}"
 
 
-@pytest.mark.parametrize("name,source,caught", [
-    ("finemotion.cli.strategies", "def f():\n    import numpy\n", "imports numpy inside a function"),
-    ("finemotion.cli.strategies", "class A:\n    def m(self):\n        from json import dumps\n",
-     "imports json inside a function"),
-    ("finemotion.service.planner", "async def f():\n    import os\n", "imports os inside a function"),
-    ("finemotion.cli.render", "f = lambda: 1\ndef g():\n    from . import strategies\n",
-     "imports finemotion.cli.strategies inside a function"),
-    # The allow-list is per importing module.
-    ("finemotion.cli.strategies", "def f():\n    from finemotion.cli import render\n",
-     "imports finemotion.cli.render inside a function"),
-    ("finemotion.cli.main", "def f():\n    from finemotion.cli import render\n", None),
-    ("finemotion.cli.main", "import os\nif os.name:\n    import json\n", None),  # module level
-    ("finemotion.service.server", "from finemotion.cli import main\n", "the service imports finemotion.cli.main"),
-    ("finemotion.service.worker", "from ..client import Planner\n", "the service imports finemotion.client"),
-    ("finemotion.client", "from finemotion.cli.remote import connect\n", "the client imports finemotion.cli.remote"),
-    ("finemotion.cli.remote", "from finemotion.service.server import create_server\n",
-     "imports finemotion.service.server, but only"),
-    ("finemotion.cli.main", "from finemotion.service import planner\n", "imports finemotion.service.planner, but only"),
-    ("finemotion.cli.main", "from finemotion.service import server\n", None),
-    ("finemotion.taskmodel", "from finemotion.service.limits import ServiceConfig\n",
-     "imports finemotion.service.limits, but only"),
-])
+@pytest.mark.parametrize(
+    "name,source,caught",
+    [
+        ("finemotion.cli.strategies", "def f():\n    import numpy\n", "imports numpy inside a function"),
+        (
+            "finemotion.cli.strategies",
+            "class A:\n    def m(self):\n        from json import dumps\n",
+            "imports json inside a function",
+        ),
+        ("finemotion.service.planner", "async def f():\n    import os\n", "imports os inside a function"),
+        (
+            "finemotion.cli.render",
+            "f = lambda: 1\ndef g():\n    from . import strategies\n",
+            "imports finemotion.cli.strategies inside a function",
+        ),
+        # The allow-list is per importing module.
+        (
+            "finemotion.cli.strategies",
+            "def f():\n    from finemotion.cli import render\n",
+            "imports finemotion.cli.render inside a function",
+        ),
+        ("finemotion.cli.main", "def f():\n    from finemotion.cli import render\n", None),
+        ("finemotion.cli.main", "import os\nif os.name:\n    import json\n", None),  # module level
+        ("finemotion.service.server", "from finemotion.cli import main\n", "the service imports finemotion.cli.main"),
+        ("finemotion.service.worker", "from ..client import Planner\n", "the service imports finemotion.client"),
+        (
+            "finemotion.client",
+            "from finemotion.cli.remote import connect\n",
+            "the client imports finemotion.cli.remote",
+        ),
+        (
+            "finemotion.cli.remote",
+            "from finemotion.service.server import create_server\n",
+            "imports finemotion.service.server, but only",
+        ),
+        (
+            "finemotion.cli.main",
+            "from finemotion.service import planner\n",
+            "imports finemotion.service.planner, but only",
+        ),
+        ("finemotion.cli.main", "from finemotion.service import server\n", None),
+        (
+            "finemotion.taskmodel",
+            "from finemotion.service.limits import ServiceConfig\n",
+            "imports finemotion.service.limits, but only",
+        ),
+    ],
+)
 def test_the_package_rules_catch(name, source, caught):
     path = PKG.parent.joinpath(*name.split(".")).with_suffix(".py")
     found = problems(name, path, source)

@@ -276,9 +276,15 @@ EDGE_ROWS = [
     pytest.param((DOWN, PHI - E), FLOOR, PHI, PHI, B(T, T, F, F, F), id="cone 1e-6 narrower than friction cone"),
     pytest.param((DOWN, PHI + E), FLOOR, PHI, PHI, B(T, F, T, T, F), id="cone 1e-6 wider: both slides"),
     pytest.param((DOWN + 0.1, PHI - 0.1 - E), FLOOR, PHI, PHI, B(T, T, F, F, F), id="off-centre cone edge 1e-6 inside"),
-    pytest.param((DOWN + 0.1, PHI - 0.1 + E), FLOOR, PHI, PHI, B(T, F, F, T, F), id="off-centre cone edge 1e-6 outside"),
-    pytest.param((DOWN + PHI + 0.1, 0.1 - E), FLOOR, PHI, PHI, B(F, F, F, T, F), id="slide cone 1e-6 short of friction cone"),
-    pytest.param((DOWN + PHI + 0.1, 0.1 + E), FLOOR, PHI, PHI, B(T, F, F, T, F), id="slide cone 1e-6 into friction cone"),
+    pytest.param(
+        (DOWN + 0.1, PHI - 0.1 + E), FLOOR, PHI, PHI, B(T, F, F, T, F), id="off-centre cone edge 1e-6 outside"
+    ),
+    pytest.param(
+        (DOWN + PHI + 0.1, 0.1 - E), FLOOR, PHI, PHI, B(F, F, F, T, F), id="slide cone 1e-6 short of friction cone"
+    ),
+    pytest.param(
+        (DOWN + PHI + 0.1, 0.1 + E), FLOOR, PHI, PHI, B(T, F, F, T, F), id="slide cone 1e-6 into friction cone"
+    ),
     pytest.param((-PI / 4, 0.1), FLOOR, PHI, PHI, B(F, F, F, T, F), id="down-right 45 slides forward"),
     pytest.param((-3 * PI / 4, 0.1), FLOOR, PHI, PHI, B(F, F, T, F, F), id="down-left 45 slides back"),
     pytest.param((0.0, 0.0), FLOOR, PHI, PHI, B(F, F, F, T, T), id="tangent +t: slide and leave (closed)"),
@@ -298,7 +304,9 @@ EDGE_ROWS = [
     pytest.param((DOWN + ALPHA_S - E, 0.0), FLOOR, ALPHA_S, PHI, B(T, T, F, T, F), id="1e-6 inside the stop angle"),
     pytest.param((DOWN + ALPHA_S + E, 0.0), FLOOR, ALPHA_S, PHI, B(F, F, F, T, F), id="1e-6 past the stop angle"),
     pytest.param((DOWN - ALPHA_S - E, 0.0), FLOOR, ALPHA_S, PHI, B(F, F, T, F, F), id="1e-6 past the stop angle, back"),
-    pytest.param((DOWN + PHI - E, 0.0), FLOOR, ALPHA_S, PHI, B(T, T, F, F, F), id="band: 1e-6 inside friction cone, no slide"),
+    pytest.param(
+        (DOWN + PHI - E, 0.0), FLOOR, ALPHA_S, PHI, B(T, T, F, F, F), id="band: 1e-6 inside friction cone, no slide"
+    ),
     pytest.param((DOWN + PHI + 0.05, 0.0), FLOOR, ALPHA_S, None, B(T, T, F, F, F), id="phi omitted: no creeping band"),
     # other orientations (exercise wrapping); t = n turned −90°
     pytest.param((PI, 0.0), 0.0, PHI, PHI, B(T, T, F, F, F), id="wall n=+x pushed -x sticks"),
@@ -306,7 +314,9 @@ EDGE_ROWS = [
     pytest.param((PI - PHI - E, 0.0), 0.0, PHI, PHI, B(F, F, T, F, F), id="wall n=+x: slides toward -t=+y"),
     pytest.param((PI - PHI + E, 0.0), 0.0, PHI, PHI, B(T, T, F, F, F), id="wall n=+x: 1e-6 inside across pi"),
     pytest.param((PI / 4, 0.0), -PI / 2, PHI, PHI, B(F, F, T, F, F), id="ceiling pushed up-right slides toward -t=+x"),
-    pytest.param((3 * PI / 4, 0.0), -PI / 2, PHI, PHI, B(F, F, F, T, F), id="ceiling pushed up-left slides toward t=-x"),
+    pytest.param(
+        (3 * PI / 4, 0.0), -PI / 2, PHI, PHI, B(F, F, F, T, F), id="ceiling pushed up-left slides toward t=-x"
+    ),
     pytest.param((-PI / 4 + PHI - E, 0.0), 3 * PI / 4, PHI, PHI, B(T, T, F, F, F), id="slanted n=135deg 1e-6 inside"),
     pytest.param((-PI / 4 + PHI + E, 0.0), 3 * PI / 4, PHI, PHI, B(F, F, F, T, F), id="slanted n=135deg 1e-6 outside"),
 ]
@@ -343,7 +353,9 @@ VERTEX_ROWS = [
     pytest.param(CONCAVE, (PHI + E, 0.0), B(F, F, F, T, F), id="concave: 1e-6 outside slides up the wall"),
     pytest.param(CONCAVE, (DOWN - PHI + E, 0.0), B(T, T, F, F, F), id="concave: 1e-6 inside floor's friction edge"),
     pytest.param(CONCAVE, (DOWN - PHI - E, 0.0), B(F, F, T, F, F), id="concave: 1e-6 outside slides back on the floor"),
-    pytest.param(CONCAVE, (-PI / 4, PI / 4 + PHI - E), B(T, T, F, F, F), id="concave: cone 1e-6 inside the spanned cone"),
+    pytest.param(
+        CONCAVE, (-PI / 4, PI / 4 + PHI - E), B(T, T, F, F, F), id="concave: cone 1e-6 inside the spanned cone"
+    ),
     pytest.param(CONCAVE, (-PI / 4, PI / 4 + PHI + E), B(T, F, T, T, F), id="concave: cone 1e-6 wider, both slides"),
     pytest.param(CONCAVE, (3 * PI / 4, 0.1), B(F, F, F, F, T), id="concave: up-left leaves"),
     pytest.param(CONCAVE, (PI / 2, 0.0), B(F, F, F, T, T), id="concave: straight up, along the wall"),
@@ -360,12 +372,18 @@ VERTEX_ROWS = [
     # A groove whose friction cones together span 180 degrees or more: pulling
     # out into the free wedge touches neither wall, so the part leaves (the
     # stop cone is the pushes into the corner; docs/DESIGN.md §1).
-    pytest.param(dict(n_in=PI / 2, n_out=-PI / 2 - 0.3, turn=PI - 0.3), (PI - 0.15, 0.0),
-                 B(F, F, F, F, T), id="narrow groove: pulling out into the free wedge leaves"),
+    pytest.param(
+        dict(n_in=PI / 2, n_out=-PI / 2 - 0.3, turn=PI - 0.3),
+        (PI - 0.15, 0.0),
+        B(F, F, F, F, T),
+        id="narrow groove: pulling out into the free wedge leaves",
+    ),
     pytest.param(CONVEX, (-PI / 4, 0.0), B(F, F, F, F, T), id="convex: down-right past friction leaves"),
     pytest.param(CONVEX, (0.0, 0.1), B(F, F, F, F, T), id="convex: away from the wall leaves"),
     pytest.param(CONVEX, (DOWN + PHI + E, 0.0), B(F, F, F, F, T), id="convex: 1e-6 past floor friction leaves"),
-    pytest.param(CONVEX, (DOWN + PHI - E, 0.0), B(T, T, F, F, T), id="convex: 1e-6 inside floor friction may stick at the end"),
+    pytest.param(
+        CONVEX, (DOWN + PHI - E, 0.0), B(T, T, F, F, T), id="convex: 1e-6 inside floor friction may stick at the end"
+    ),
     pytest.param(CONVEX, (DOWN, 0.0), B(T, T, F, T, T), id="convex: straight down (along the wall)"),
     pytest.param(CONVEX, (-3 * PI / 4, 0.0), B(T, T, T, T, F), id="convex: into the tip"),
     pytest.param(CONVEX, (PI - PHI - E, 0.0), B(F, F, F, F, T), id="convex: 1e-6 past wall friction leaves"),
@@ -383,6 +401,7 @@ def test_vertex_behaviour(corner, cone, expected):
 # ---------------------------------------------------------------------------
 # Properties: cone answers against a brute-force point classifier
 # ---------------------------------------------------------------------------
+
 
 def unit(a):
     return (math.cos(a), math.sin(a))
@@ -424,8 +443,9 @@ angles = st.floats(-PI, PI)
 
 
 @settings(max_examples=200, deadline=None)
-@given(normal=angles, theta=angles, eps=st.floats(0.0, 0.6), mu=st.floats(0.0, 2.0),
-       s=st.sampled_from([0.0, 0.05, 0.2]))
+@given(
+    normal=angles, theta=angles, eps=st.floats(0.0, 0.6), mu=st.floats(0.0, 2.0), s=st.sampled_from([0.0, 0.05, 0.2])
+)
 def test_edge_cone_against_brute_force(normal, theta, eps, mu, s):
     phi = math.atan(mu)
     b = m.edge_behaviour((theta, eps), normal, stop_by_formula(mu, s), phi)
@@ -459,8 +479,12 @@ def test_edge_cone_is_tight(normal, theta, eps, mu):
     seen = set()
     for d in cone_samples((theta, eps), k):
         seen |= point_on_edge(d, normal, mu, 0.0, tol)
-    for flag, name in ((b.may_stop, "stop"), (b.slide_forward, "forward"),
-                       (b.slide_back, "back"), (b.may_leave, "leave")):
+    for flag, name in (
+        (b.may_stop, "stop"),
+        (b.slide_forward, "forward"),
+        (b.slide_back, "back"),
+        (b.may_leave, "leave"),
+    ):
         if flag:
             assert name in seen, name
 
@@ -502,9 +526,9 @@ def point_at_vertex(d, n_in, n_out, mu, concave, tol):
 
 # Vertices whose friction cones together span less than 180° (see the jamming
 # row in VERTEX_ROWS for the narrower concave corners).
-vertex_cases = st.tuples(angles, st.one_of(st.floats(0.05, 2.5), st.floats(-2.5, -0.05)),
-                         st.floats(0.0, 0.5)).filter(
-    lambda c: abs(c[1]) + 2 * math.atan(c[2]) < PI - 0.01)
+vertex_cases = st.tuples(angles, st.one_of(st.floats(0.05, 2.5), st.floats(-2.5, -0.05)), st.floats(0.0, 0.5)).filter(
+    lambda c: abs(c[1]) + 2 * math.atan(c[2]) < PI - 0.01
+)
 
 
 @settings(max_examples=200, deadline=None)
@@ -547,9 +571,15 @@ def test_vertex_cone_is_the_union_of_its_directions(case, theta, eps):
 
 
 @settings(max_examples=150, deadline=None)
-@given(normal=angles, theta=angles, eps=st.floats(0.0, 0.6), mu=st.floats(0.0, 2.0),
-       s=st.sampled_from([0.0, 0.1]), rot=angles,
-       turn=st.one_of(st.floats(0.05, 2.5), st.floats(-2.5, -0.05)))
+@given(
+    normal=angles,
+    theta=angles,
+    eps=st.floats(0.0, 0.6),
+    mu=st.floats(0.0, 2.0),
+    s=st.sampled_from([0.0, 0.1]),
+    rot=angles,
+    turn=st.one_of(st.floats(0.05, 2.5), st.floats(-2.5, -0.05)),
+)
 def test_rotation_and_reflection_invariance(normal, theta, eps, mu, s, rot, turn):
     """Rotating the whole configuration changes nothing; mirroring swaps the slides."""
     phi = math.atan(mu)
@@ -559,10 +589,15 @@ def test_rotation_and_reflection_invariance(normal, theta, eps, mu, s, rot, turn
     def robust(f):
         # Skip configurations within `margin` of a boundary: there a rounding
         # of 1e-16 may legitimately flip an inclusive test.
-        return (f((theta, eps)) == f((theta + margin, eps)) == f((theta - margin, eps))
-                == f((theta, eps + margin)) == f((theta, max(0.0, eps - margin))))
+        return (
+            f((theta, eps))
+            == f((theta + margin, eps))
+            == f((theta - margin, eps))
+            == f((theta, eps + margin))
+            == f((theta, max(0.0, eps - margin)))
+        )
 
-    edge = lambda r: (lambda c: m.edge_behaviour((c[0] + r, c[1]), normal + r, a, phi))  # noqa: E731
+    edge = lambda r: lambda c: m.edge_behaviour((c[0] + r, c[1]), normal + r, a, phi)  # noqa: E731
     if robust(edge(0.0)):
         assert edge(rot)((theta, eps)) == edge(0.0)((theta, eps))
         # mirror in the normal's line: θ → 2n − θ swaps forward and back
@@ -572,8 +607,18 @@ def test_rotation_and_reflection_invariance(normal, theta, eps, mu, s, rot, turn
         assert (mir.slide_back, mir.slide_forward) == (e0.slide_forward, e0.slide_back)
 
     n_out = normal + turn
-    vert = lambda r: (lambda c: m.vertex_behaviour((c[0] + r, c[1]), normal + r, n_out + r,  # noqa: E731
-                                                   a, a, turn, phi, phi))
+    vert = lambda r: (  # noqa: E731
+        lambda c: m.vertex_behaviour(
+            (c[0] + r, c[1]),
+            normal + r,
+            n_out + r,
+            a,
+            a,
+            turn,
+            phi,
+            phi,
+        )
+    )
     if robust(vert(0.0)):
         assert vert(rot)((theta, eps)) == vert(0.0)((theta, eps))
 
@@ -594,8 +639,7 @@ def test_wrap_and_distance_properties(a, b):
 
 @settings(max_examples=200, deadline=None)
 # w >= 1e-6: cones narrower than ANGLE_TOL are rows of COVER_ROWS.
-@given(c=angles, w=st.floats(1e-6, 1.5),
-       arcs=st.lists(st.tuples(angles, st.floats(0.0, 1.0)), max_size=5))
+@given(c=angles, w=st.floats(1e-6, 1.5), arcs=st.lists(st.tuples(angles, st.floats(0.0, 1.0)), max_size=5))
 def test_arcs_cover_against_sampling(c, w, arcs):
     """Covered ⇒ every sampled cone direction lies in some arc (with tolerance); a sample
     robustly outside every arc ⇒ not covered."""
@@ -612,14 +656,19 @@ def test_arcs_cover_against_sampling(c, w, arcs):
 
 
 @settings(max_examples=200, deadline=None)
-@given(normal=angles, mu=st.floats(0.0, 2.0), s=st.sampled_from([0.0, 0.1]),
-       eps=st.floats(0.0, 0.3), off=st.floats(-1e-3, 1e-3), side=st.sampled_from([-1, 1]))
+@given(
+    normal=angles,
+    mu=st.floats(0.0, 2.0),
+    s=st.sampled_from([0.0, 0.1]),
+    eps=st.floats(0.0, 0.3),
+    off=st.floats(-1e-3, 1e-3),
+    side=st.sampled_from([-1, 1]),
+)
 def test_edge_cone_edge_near_the_stop_angle(normal, mu, s, eps, off, side):
     """A cone whose near edge sits ``off`` past the stop angle may stop iff off <= 0."""
     a, phi = stop_by_formula(mu, s), math.atan(mu)
     near, far = a + off, a + off + 2 * eps  # the cone's edges, as angles from −n
-    if (near <= 0 or far >= PI / 2 or abs(off) < 1e-8 or abs(far - a) < 1e-8
-            or abs(far - phi) < 1e-8):
+    if near <= 0 or far >= PI / 2 or abs(off) < 1e-8 or abs(far - a) < 1e-8 or abs(far - phi) < 1e-8:
         return  # rounding may decide these; the table has the exact boundary rows
     theta = normal + PI + side * (near + eps)
     b = m.edge_behaviour((theta, eps), normal, a, phi)
@@ -630,8 +679,7 @@ def test_edge_cone_edge_near_the_stop_angle(normal, mu, s, eps, off, side):
 
 
 @settings(max_examples=200, deadline=None)
-@given(c=angles, w=st.floats(0.01, 1.0), cut=st.floats(-0.9, 0.9),
-       gap=st.sampled_from([0.0, 1e-10, 1e-7, 1e-6, 1e-3]))
+@given(c=angles, w=st.floats(0.01, 1.0), cut=st.floats(-0.9, 0.9), gap=st.sampled_from([0.0, 1e-10, 1e-7, 1e-6, 1e-3]))
 def test_arcs_cover_with_one_gap(c, w, cut, gap):
     """Two arcs tiling the cone except for a hole of width ``gap`` at ``cut``."""
     x = cut * w  # hole [x, x + gap] in cone coordinates

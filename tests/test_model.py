@@ -24,26 +24,42 @@ from finemotion.v1 import certificate_pb2, planner_pb2, strategy_pb2, task_pb2
 CORPUS = Path(__file__).parent / "corpus"
 
 PAIRS = [
-    (model.Vec2, task_pb2.Vec2), (model.Polygon, task_pb2.Polygon),
-    (model.ExactPoint, strategy_pb2.ExactPoint), (model.Segment, strategy_pb2.Segment),
-    (model.Area, strategy_pb2.Area), (model.Region, strategy_pb2.Region),
+    (model.Vec2, task_pb2.Vec2),
+    (model.Polygon, task_pb2.Polygon),
+    (model.ExactPoint, strategy_pb2.ExactPoint),
+    (model.Segment, strategy_pb2.Segment),
+    (model.Area, strategy_pb2.Area),
+    (model.Region, strategy_pb2.Region),
     (model.TerminationPredicate, strategy_pb2.TerminationPredicate),
-    (model.SafeInterval, strategy_pb2.SafeInterval), (model.WitnessPiece, strategy_pb2.WitnessPiece),
-    (model.Witness, strategy_pb2.Witness), (model.PolicyRegion, strategy_pb2.PolicyRegion),
-    (model.Level, strategy_pb2.Level), (model.ModelAssumptions, strategy_pb2.ModelAssumptions),
+    (model.SafeInterval, strategy_pb2.SafeInterval),
+    (model.WitnessPiece, strategy_pb2.WitnessPiece),
+    (model.Witness, strategy_pb2.Witness),
+    (model.PolicyRegion, strategy_pb2.PolicyRegion),
+    (model.Level, strategy_pb2.Level),
+    (model.ModelAssumptions, strategy_pb2.ModelAssumptions),
     (model.Strategy, strategy_pb2.Strategy),
-    (model.Counterexample, certificate_pb2.Counterexample), (model.Obligation, certificate_pb2.Obligation),
+    (model.Counterexample, certificate_pb2.Counterexample),
+    (model.Obligation, certificate_pb2.Obligation),
     (model.Certificate, certificate_pb2.Certificate),
-    (model.PlanProgress, planner_pb2.SynthesisProgress), (model.PlanResult, planner_pb2.SynthesisResult),
+    (model.PlanProgress, planner_pb2.SynthesisProgress),
+    (model.PlanResult, planner_pb2.SynthesisResult),
     (model.SimulatedFailure, planner_pb2.SimulatedFailure),
     (model.SimulationReport, planner_pb2.SimulateStrategyResponse),
     (model.PreimageResult, planner_pb2.ComputePreimageResponse),
 ]
-ENUMS = [(model.PredicateKind, strategy_pb2.PredicateKind), (model.ObligationKind, certificate_pb2.ObligationKind),
-         (model.Verdict, certificate_pb2.Verdict), (model.Method, certificate_pb2.Method),
-         (model.PlanStatus, planner_pb2.SynthesisStatus)]
-SCALAR = {FieldDescriptor.TYPE_DOUBLE: "double", FieldDescriptor.TYPE_INT32: "int32",
-          FieldDescriptor.TYPE_BOOL: "bool", FieldDescriptor.TYPE_STRING: "string"}
+ENUMS = [
+    (model.PredicateKind, strategy_pb2.PredicateKind),
+    (model.ObligationKind, certificate_pb2.ObligationKind),
+    (model.Verdict, certificate_pb2.Verdict),
+    (model.Method, certificate_pb2.Method),
+    (model.PlanStatus, planner_pb2.SynthesisStatus),
+]
+SCALAR = {
+    FieldDescriptor.TYPE_DOUBLE: "double",
+    FieldDescriptor.TYPE_INT32: "int32",
+    FieldDescriptor.TYPE_BOOL: "bool",
+    FieldDescriptor.TYPE_STRING: "string",
+}
 BY_PROTO = {pb.DESCRIPTOR.full_name: cls for cls, pb in PAIRS}
 ENUM_BY_PROTO = {pb.DESCRIPTOR.full_name: cls for cls, pb in ENUMS}
 
@@ -98,28 +114,77 @@ vec = st.fixed_dictionaries({}, optional={"x": finite, "y": finite})
 exact = st.fixed_dictionaries({}, optional={"x": st.text(max_size=5), "y": st.text(max_size=5)})
 poly = st.fixed_dictionaries({}, optional={"points": st.lists(vec, max_size=4)})
 area = st.fixed_dictionaries({}, optional={"exterior": poly, "holes": st.lists(poly, max_size=2)})
-region = st.fixed_dictionaries({}, optional={
-    "intervals": st.lists(st.fixed_dictionaries({}, optional={"a": vec, "b": vec, "exactA": exact}), max_size=2),
-    "corners": st.lists(vec, max_size=2), "areas": st.lists(area, max_size=2),
-    "exactCorners": st.lists(exact, max_size=2)})
-predicate = st.fixed_dictionaries({}, optional={
-    "kind": st.sampled_from([m.value for m in model.PredicateKind] + [0, 1, 2]),
-    "speedThreshold": finite | st.sampled_from(["NaN", "Infinity", "-Infinity", "1e3"]),
-    "settleTime": finite, "goal": poly, "maxDuration": finite})
-policy = st.fixed_dictionaries({}, optional={
-    "observation": st.lists(area, max_size=2), "done": st.booleans(), "direction": finite,
-    "safeInterval": st.fixed_dictionaries({}, optional={"lo": finite, "hi": finite}), "margin": finite,
-    "predicate": predicate, "consistent_cells": st.lists(st.integers(-2 ** 31, 2 ** 31 - 1), max_size=3),
-    "witness": st.fixed_dictionaries({}, optional={"pieces": st.lists(st.fixed_dictionaries(
-        {}, optional={"rank": st.integers(0, 100), "points": st.lists(exact, max_size=3)}), max_size=2)})})
-strategy = st.fixed_dictionaries({}, optional={
-    "formatVersion": st.text(max_size=3), "task_hash": st.text(max_size=8), "taskName": st.text(max_size=8),
-    "assumptions": st.fixed_dictionaries({}, optional={
-        "positionUncertainty": finite, "timeVaryingError": st.booleans(), "ballSides": st.integers(0, 64)}),
-    "levels": st.lists(st.fixed_dictionaries({}, optional={
-        "level": st.integers(-5, 5), "subgoal": region, "policy": st.lists(policy, max_size=2),
-        "cells": st.lists(region, max_size=2)}), max_size=2),
-    "goal": region})
+region = st.fixed_dictionaries(
+    {},
+    optional={
+        "intervals": st.lists(st.fixed_dictionaries({}, optional={"a": vec, "b": vec, "exactA": exact}), max_size=2),
+        "corners": st.lists(vec, max_size=2),
+        "areas": st.lists(area, max_size=2),
+        "exactCorners": st.lists(exact, max_size=2),
+    },
+)
+predicate = st.fixed_dictionaries(
+    {},
+    optional={
+        "kind": st.sampled_from([m.value for m in model.PredicateKind] + [0, 1, 2]),
+        "speedThreshold": finite | st.sampled_from(["NaN", "Infinity", "-Infinity", "1e3"]),
+        "settleTime": finite,
+        "goal": poly,
+        "maxDuration": finite,
+    },
+)
+policy = st.fixed_dictionaries(
+    {},
+    optional={
+        "observation": st.lists(area, max_size=2),
+        "done": st.booleans(),
+        "direction": finite,
+        "safeInterval": st.fixed_dictionaries({}, optional={"lo": finite, "hi": finite}),
+        "margin": finite,
+        "predicate": predicate,
+        "consistent_cells": st.lists(st.integers(-(2**31), 2**31 - 1), max_size=3),
+        "witness": st.fixed_dictionaries(
+            {},
+            optional={
+                "pieces": st.lists(
+                    st.fixed_dictionaries(
+                        {}, optional={"rank": st.integers(0, 100), "points": st.lists(exact, max_size=3)}
+                    ),
+                    max_size=2,
+                )
+            },
+        ),
+    },
+)
+strategy = st.fixed_dictionaries(
+    {},
+    optional={
+        "formatVersion": st.text(max_size=3),
+        "task_hash": st.text(max_size=8),
+        "taskName": st.text(max_size=8),
+        "assumptions": st.fixed_dictionaries(
+            {},
+            optional={
+                "positionUncertainty": finite,
+                "timeVaryingError": st.booleans(),
+                "ballSides": st.integers(0, 64),
+            },
+        ),
+        "levels": st.lists(
+            st.fixed_dictionaries(
+                {},
+                optional={
+                    "level": st.integers(-5, 5),
+                    "subgoal": region,
+                    "policy": st.lists(policy, max_size=2),
+                    "cells": st.lists(region, max_size=2),
+                },
+            ),
+            max_size=2,
+        ),
+        "goal": region,
+    },
+)
 
 
 def _same(a, b) -> bool:
@@ -137,19 +202,28 @@ HOSTILE = [
     ({"levels": {"level": 1}}, "strategy.levels", "must be a list"),
     ({"levels": [{"policy": [{"direction": "east"}]}]}, "strategy.levels[0].policy[0].direction", "number"),
     ({"levels": [{"policy": [{"direction": True}]}]}, "strategy.levels[0].policy[0].direction", "number"),
-    ({"levels": [{"level": 2 ** 31}]}, "strategy.levels[0].level", "32-bit"),
+    ({"levels": [{"level": 2**31}]}, "strategy.levels[0].level", "32-bit"),
     ({"levels": [{"level": 1.5}]}, "strategy.levels[0].level", "integer"),
-    ({"levels": [{"policy": [{"predicate": {"kind": "PREDICATE_KIND_MAGIC"}}]}]},
-     "strategy.levels[0].policy[0].predicate.kind", "unknown PredicateKind"),
-    ({"levels": [{"policy": [{"predicate": {"kind": 9}}]}]},
-     "strategy.levels[0].policy[0].predicate.kind", "unknown PredicateKind number"),
+    (
+        {"levels": [{"policy": [{"predicate": {"kind": "PREDICATE_KIND_MAGIC"}}]}]},
+        "strategy.levels[0].policy[0].predicate.kind",
+        "unknown PredicateKind",
+    ),
+    (
+        {"levels": [{"policy": [{"predicate": {"kind": 9}}]}]},
+        "strategy.levels[0].policy[0].predicate.kind",
+        "unknown PredicateKind number",
+    ),
     ({"levels": [{"policy": [{"done": "yes"}]}]}, "strategy.levels[0].policy[0].done", "true or false"),
     ({"taskHash": 5}, "strategy.taskHash", "string"),
     ({"levels": [{"polcy": []}]}, "strategy.levels[0].polcy", "unknown field"),
     ({"taskHash": "a", "task_hash": "b"}, "strategy.task_hash", "given twice"),
-    ({"goal": {"corners": [{"x": 10 ** 400}]}}, "strategy.goal.corners[0].x", "range of a double"),
-    ({"levels": [{"policy": [{"witness": {"pieces": [{"points": [{"x": 1}]}]}}]}]},
-     "strategy.levels[0].policy[0].witness.pieces[0].points[0].x", "string"),
+    ({"goal": {"corners": [{"x": 10**400}]}}, "strategy.goal.corners[0].x", "range of a double"),
+    (
+        {"levels": [{"policy": [{"witness": {"pieces": [{"points": [{"x": 1}]}]}}]}]},
+        "strategy.levels[0].policy[0].witness.pieces[0].points[0].x",
+        "string",
+    ),
 ]
 
 
@@ -183,9 +257,14 @@ def test_non_finite_doubles_parse_and_write_as_protobuf_does():
 
 
 def test_certificate_not_proved_lists_exactly_the_others():
-    c = model.Certificate.from_dict({"obligations": [
-        {"kind": "OBLIGATION_KIND_COVERAGE", "verdict": "VERDICT_PROVED"},
-        {"kind": "OBLIGATION_KIND_PRE_IMAGE", "verdict": "VERDICT_UNKNOWN", "region": 3}]})
+    c = model.Certificate.from_dict(
+        {
+            "obligations": [
+                {"kind": "OBLIGATION_KIND_COVERAGE", "verdict": "VERDICT_PROVED"},
+                {"kind": "OBLIGATION_KIND_PRE_IMAGE", "verdict": "VERDICT_UNKNOWN", "region": 3},
+            ]
+        }
+    )
     assert [o.region for o in c.not_proved()] == [3]
     assert c.not_proved()[0].kind is model.ObligationKind.PRE_IMAGE
 

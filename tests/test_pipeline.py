@@ -38,8 +38,9 @@ def _turned(strategy: model.Strategy, delta: float) -> model.Strategy:
     """The strategy with its top level's first command turned by ``delta``."""
     top = strategy.levels[0]
     pol = dataclasses.replace(top.policy[0], direction=top.policy[0].direction + delta)
-    return dataclasses.replace(strategy, levels=(dataclasses.replace(top, policy=(pol, *top.policy[1:])),
-                                                 *strategy.levels[1:]))
+    return dataclasses.replace(
+        strategy, levels=(dataclasses.replace(top, policy=(pol, *top.policy[1:])), *strategy.levels[1:])
+    )
 
 
 @pytest.fixture
@@ -51,8 +52,10 @@ def misplanned(monkeypatch):
 
 def _verdicts(obligations) -> list:
     """What was decided where, and whether a counterexample (an execution) came with it."""
-    return [(o.kind, o.level, o.region, o.verdict, o.method, o.counterexample is not None and bool(o.counterexample.path))
-            for o in obligations]
+    return [
+        (o.kind, o.level, o.region, o.verdict, o.method, o.counterexample is not None and bool(o.counterexample.path))
+        for o in obligations
+    ]
 
 
 def test_in_process_synthesis_refutes_where_the_service_and_the_cli_do(misplanned, tmp_path, capsys):
@@ -72,8 +75,9 @@ def test_in_process_synthesis_refutes_where_the_service_and_the_cli_do(misplanne
     assert served.certification_detail == local.certification_detail and served.reason == local.reason
     as_model = model.PlanResult.from_dict(json_format.MessageToDict(served))
     assert _verdicts(as_model.certificate.obligations) == _verdicts(local.certificate.obligations)
-    assert [o.counterexample for o in as_model.certificate.obligations if o.verdict is Verdict.REFUTED] == \
-        [refuted[0].counterexample]
+    assert [o.counterexample for o in as_model.certificate.obligations if o.verdict is Verdict.REFUTED] == [
+        refuted[0].counterexample
+    ]
     assert as_model.strategy == local.strategy
 
     # finemotion plan prints the same table, REFUTED at the same place, and writes the strategy.
@@ -90,8 +94,9 @@ def test_a_verified_strategy_gets_the_certificate_of_its_plan(misplanned):
     task = load_example("lmt-fig15-history")
     local = syn.synthesize(task)
     data = worker_jobs.verify_job({"task": task, "strategy": local.strategy.to_dict()}, lambda item: None)
-    cert = model.Certificate.from_dict(json_format.MessageToDict(
-        planner_pb2.VerifyStrategyResponse.FromString(data).certificate))
+    cert = model.Certificate.from_dict(
+        json_format.MessageToDict(planner_pb2.VerifyStrategyResponse.FromString(data).certificate)
+    )
     assert _verdicts(cert.obligations) == _verdicts(local.certificate.obligations)
     assert cert.strategy_hash == local.certificate.strategy_hash
     again = pipeline.certify_strategy(task, local.strategy)
@@ -114,7 +119,7 @@ def test_evidence_is_added_only_where_missing_and_in_the_planning_frame():
     same, nothing = pipeline.complete_evidence(task, done, space)
     assert same is done and nothing == pipeline.Evidence()
     # The same task at 1/1024 the size: the same evidence, scaled exactly (built in the frame).
-    k = 2.0 ** -10
+    k = 2.0**-10
     small, added_small = pipeline.complete_evidence(scale_task(task, k), scale_strategy(hand, k))
     assert added_small == added and small == scale_strategy(done, k)
     checked = pipeline.certify_strategy(task, hand, space=space, complete_evidence=True)
@@ -131,11 +136,14 @@ def test_an_unreadable_strategy_is_handed_to_the_checker_as_it_is():
     assert only.verdict is Verdict.UNKNOWN and "levels[0].policy[0].direction" in only.detail
 
 
-@pytest.mark.parametrize("stop, why", [
-    (lambda: Termination(time.monotonic() - 1.0), "time limit reached"),
-    (lambda: Termination.after(0.0), "time limit of 0 s reached"),
-    (lambda: _cancelled(), "cancelled"),
-])
+@pytest.mark.parametrize(
+    "stop, why",
+    [
+        (lambda: Termination(time.monotonic() - 1.0), "time limit reached"),
+        (lambda: Termination.after(0.0), "time limit of 0 s reached"),
+        (lambda: _cancelled(), "cancelled"),
+    ],
+)
 def test_a_condition_that_holds_decides_nothing(stop, why):
     task = load_example("lmt-fig11-two-motions")
     hand = lmt_fig11_by_hand(-35 * math.pi / 180)
@@ -143,8 +151,9 @@ def test_a_condition_that_holds_decides_nothing(stop, why):
     # No witness was built, no obligation decided, and nothing was guessed.
     assert checked.added == pipeline.Evidence(witnesses_failed=2)
     (only,) = checked.certificate.obligations
-    assert only.verdict is Verdict.UNKNOWN and only.detail == \
-        f"check stopped ({why}); remaining obligations not decided"
+    assert (
+        only.verdict is Verdict.UNKNOWN and only.detail == f"check stopped ({why}); remaining obligations not decided"
+    )
     assert not checked.certified
 
 

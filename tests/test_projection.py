@@ -78,6 +78,7 @@ def _points_in_free_space(name: str, n: int, seed: int, on_surfaces: int = 0) ->
 # LMT Fig. 10: the biased search
 # ---------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("name", ["peg_in_hole", "fig10_file"])
 def test_fig10_down_right_covers_start(name):
     pre = _pre(name, -45 * DEG)
@@ -117,6 +118,7 @@ def test_fig10_certifying_directions_lie_between_the_friction_cones():
 # Chamfers (LMT §1.1)
 # ---------------------------------------------------------------------------
 
+
 def test_chamfered_peg_straight_down_covers_start():
     pre = _pre("chamfered_peg", -90 * DEG)
     assert _covers_start(pre, "chamfered_peg")
@@ -142,8 +144,7 @@ def test_chamfers_widen_the_straight_down_preimage():
 # Strong ⊆ weak; strong region inside F
 # ---------------------------------------------------------------------------
 
-NAMES = ["peg_in_hole", "step_and_hole", "chamfered_peg", "unchamfered_peg", "l_robot_scene",
-         "staircase", "comb"]
+NAMES = ["peg_in_hole", "step_and_hole", "chamfered_peg", "unchamfered_peg", "l_robot_scene", "staircase", "comb"]
 THETAS = [-90 * DEG, -45 * DEG, -135 * DEG, -60 * DEG, -10 * DEG, 0.0, 170 * DEG]
 
 
@@ -160,6 +161,7 @@ def test_strong_cells_are_weak(name, theta):
 # ---------------------------------------------------------------------------
 # Forward / backward agreement
 # ---------------------------------------------------------------------------
+
 
 def _ends_only_in_goal(pre, point) -> bool:
     cells = pre.complex.cells
@@ -204,8 +206,10 @@ def test_forward_projection_of_start_region_fig10():
 #: the middle of C-surfaces) and goals whose boundary meets F's boundary only
 #: at vertices of F (whole floors, a whole hole, a whole tread).
 MONO_GOALS = {
-    **{f"{name}_task_goal": (name, "task") for name in
-       ["peg_in_hole", "step_and_hole", "chamfered_peg", "l_robot_scene", "staircase", "comb"]},
+    **{
+        f"{name}_task_goal": (name, "task")
+        for name in ["peg_in_hole", "step_and_hole", "chamfered_peg", "l_robot_scene", "staircase", "comb"]
+    },
     "peg_floor": ("peg_in_hole", box(-1, -2.2, 1, -2)),
     "peg_hole": ("peg_in_hole", box(-1, -2, 1, 0)),
     "step_floor": ("step_and_hole", box(-1, -2.2, 1, -2)),
@@ -228,8 +232,7 @@ def _mono_goal(key):
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.sampled_from(sorted(MONO_GOALS)), st.floats(-math.pi, math.pi),
-       st.floats(0.0, 0.35), st.floats(0.0, 0.35))
+@given(st.sampled_from(sorted(MONO_GOALS)), st.floats(-math.pi, math.pi), st.floats(0.0, 0.35), st.floats(0.0, 0.35))
 def test_larger_control_error_never_enlarges_strong_preimage(key, theta, e1, e2):
     name, goal = _mono_goal(key)
     small, large = sorted((e1, e2))
@@ -242,8 +245,7 @@ def test_larger_control_error_never_enlarges_strong_preimage(key, theta, e1, e2)
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.sampled_from(NAMES), st.floats(-math.pi, math.pi), st.floats(0.0, 0.3),
-       st.floats(0.05, 1.0))
+@given(st.sampled_from(NAMES), st.floats(-math.pi, math.pi), st.floats(0.0, 0.3), st.floats(0.05, 1.0))
 def test_larger_goal_never_shrinks_strong_preimage(name, theta, eps_v, grow):
     """G ⊆ G' ⇒ strong(G) ⊆ strong(G').
 
@@ -266,14 +268,21 @@ def _mirror(task):
     m = lambda ring: tuple((-x, y) for x, y in ring)  # noqa: E731
     xmin, ymin, xmax, ymax = task.workspace
     return dataclasses.replace(
-        task, robot=None if task.robot is None else m(task.robot),
+        task,
+        robot=None if task.robot is None else m(task.robot),
         obstacles=tuple(dataclasses.replace(o, points=m(o.points)) for o in task.obstacles),
-        workspace=(-xmax, ymin, -xmin, ymax), start=m(task.start), goal=m(task.goal))
+        workspace=(-xmax, ymin, -xmin, ymax),
+        start=m(task.start),
+        goal=m(task.goal),
+    )
 
 
 @settings(max_examples=15, deadline=None)
-@given(st.sampled_from(["step_and_hole", "chamfered_peg", "l_robot_scene", "comb"]),
-       st.floats(-math.pi, math.pi), st.floats(0.0, 0.3))
+@given(
+    st.sampled_from(["step_and_hole", "chamfered_peg", "l_robot_scene", "comb"]),
+    st.floats(-math.pi, math.pi),
+    st.floats(0.0, 0.3),
+)
 def test_mirror_symmetry(name, theta, eps_v):
     """Mirroring the task in x and the command (θ -> π − θ) mirrors the pre-images."""
     task, fs = _task_space(name)
@@ -296,6 +305,7 @@ def test_high_friction_makes_down_right_stick_on_top():
 # ---------------------------------------------------------------------------
 # Goals that end in the middle of a C-surface
 # ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("eps_v", [0.0, 0.02, 0.05])
 def test_partial_wall_goal_reached_by_horizontal_motion(eps_v):

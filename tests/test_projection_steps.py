@@ -63,8 +63,21 @@ def _parts(name: str, theta: float, eps_v: float = 0.05, eta: float = pj.DEFAULT
     parts = pj._vertex_cells(space, A)
     sides = pj._match_face_sides(faces, bsegs, bseg_geoms, 2 * pj.GEOM_TOL * scale)
     pj._face_cells(parts, faces, sides, bowner, surf, cone, pj.GEOM_TOL * scale)
-    return dict(space=space, goal=goal, cone=cone, dirs=dirs, scale=scale, A=A, B=B, surf=surf, rays=rays,
-                faces=faces, parts=parts, sides=sides, bsegs=bsegs)
+    return dict(
+        space=space,
+        goal=goal,
+        cone=cone,
+        dirs=dirs,
+        scale=scale,
+        A=A,
+        B=B,
+        surf=surf,
+        rays=rays,
+        faces=faces,
+        parts=parts,
+        sides=sides,
+        bsegs=bsegs,
+    )
 
 
 def _cone_velocities(cone, n: int = 401) -> np.ndarray:
@@ -75,6 +88,7 @@ def _cone_velocities(cone, n: int = 401) -> np.ndarray:
 # ---------------------------------------------------------------------------
 # Step 1: the widened cone
 # ---------------------------------------------------------------------------
+
 
 @given(st.floats(-math.pi, math.pi), st.floats(0.0, 1.2), st.floats(1e-6, 0.1))
 def test_rays_follow_the_cone_widened_by_eta_and_behaviour_the_cone_widened_by_half(theta, eps_v, eta):
@@ -91,6 +105,7 @@ def test_rays_follow_the_cone_widened_by_eta_and_behaviour_the_cone_widened_by_h
 # ---------------------------------------------------------------------------
 # Steps 2-3: ray sources and rays
 # ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("name", SPACES)
 @pytest.mark.parametrize("theta", THETAS)
@@ -159,6 +174,7 @@ def test_probe_then_full_length_equals_one_full_length_pass():
     scale = pj._workspace_scale(space)
     best_e, best_u = pj._first_hits(A, B, P, R, skip, scale, 1e-12 * scale)
     import shapely
+
     tree = shapely.STRtree(shapely.linestrings(np.stack([A, B], axis=1)))
     t, u, ri, ei = pj._ray_hits(tree, P, R, A, D, skip, np.arange(len(P)), 3.0 * scale, 1e-12 * scale)
     for r in range(len(P)):
@@ -174,6 +190,7 @@ def test_a_parallel_ray_does_not_hit_the_edge_it_runs_along():
     B = np.array([[4.0, 0.0], [4.0, 1.0]])
     D = B - A
     import shapely
+
     tree = shapely.STRtree(shapely.linestrings(np.stack([A, B], axis=1)))
     P = np.array([[1.0, 0.0], [1.0, 0.5]])
     R = np.array([[1.0, 0.0], [0.0, 1.0]])
@@ -187,6 +204,7 @@ def test_a_parallel_ray_does_not_hit_the_edge_it_runs_along():
 
 def test_a_nearly_parallel_ray_hits_nothing_within_the_parallel_tolerance():
     import shapely
+
     A, B = np.array([[0.0, 0.0]]), np.array([[4.0, 0.0]])
     tree = shapely.STRtree(shapely.linestrings(np.stack([A, B], axis=1)))
     # From just below the edge, crossing its line at x = 2 (t = 1, u = 0.5)
@@ -211,6 +229,7 @@ def test_a_ray_never_hits_the_edges_its_source_lies_on():
     R = np.asarray([pj._unit(a) for _, a, _ in src])
     skip = np.asarray([k for _, _, k in src], dtype=int)
     import shapely
+
     tree = shapely.STRtree(shapely.linestrings(np.stack([A, B], axis=1)))
     t, _, ri, ei = pj._ray_hits(tree, P, R, A, D, skip, np.arange(len(P)), 30.0, 0.0)
     ok = np.isfinite(t)
@@ -239,6 +258,7 @@ def test_classify_sources_interior_edge_and_outside_points():
 # Step 4: boundary cuts
 # ---------------------------------------------------------------------------
 
+
 @given(st.lists(st.floats(-0.5, 1.5), max_size=8), st.floats(1e-14, 1e-3))
 def test_split_boundary_tiles_each_edge_and_drops_cuts_near_its_ends(us, tol):
     A = np.array([[0.0, 0.0], [3.0, 0.0]])
@@ -265,10 +285,12 @@ def test_boundary_cuts_merge_ray_feet_goal_crossings_and_extra_cuts():
 # Steps 5-8: faces, vertex, edge cells
 # ---------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("name", SPACES)
 @pytest.mark.parametrize("theta", THETAS[:3])
 def test_faces_tile_free_space(name, theta):
     from shapely.ops import unary_union
+
     p = _parts(name, theta)
     area = p["space"].region.area
     faces = p["faces"]
@@ -358,8 +380,11 @@ def test_face_side_on_the_workspace_box_makes_the_face_bad_only_when_the_cone_cr
         p = _parts("floor", theta)
         # Faces on the box's top side only (those on its left or right sides
         # may cross those under either command).
-        top = [f for f, c in enumerate(p["parts"].cells) if c.kind == pj.FACE and c.geom.bounds[3] == 5.0
-               and -5.0 < c.geom.bounds[0] and c.geom.bounds[2] < 5.0]
+        top = [
+            f
+            for f, c in enumerate(p["parts"].cells)
+            if c.kind == pj.FACE and c.geom.bounds[3] == 5.0 and -5.0 < c.geom.bounds[0] and c.geom.bounds[2] < 5.0
+        ]
         assert top and all(p["parts"].cells[f].bad == bad for f in top)
         if bad:
             assert all("workspace" in p["parts"].cells[f].reason for f in top)
@@ -369,11 +394,11 @@ def test_face_side_on_the_workspace_box_makes_the_face_bad_only_when_the_cone_cr
 # Step 9: contact behaviour
 # ---------------------------------------------------------------------------
 
+
 def _contact(name, theta, eps_v=0.05):
     p = _parts(name, theta, eps_v)
     pj._ray_face_crossings(p["parts"], p["cone"])
-    pj._add_contact_behaviour(p["space"], p["parts"], p["A"], p["B"], p["surf"], p["cone"], p["goal"],
-                              0.05)
+    pj._add_contact_behaviour(p["space"], p["parts"], p["A"], p["B"], p["surf"], p["cone"], p["goal"], 0.05)
     return p
 
 
@@ -407,8 +432,12 @@ def test_down_right_outside_the_friction_cone_slides_right_along_the_floor():
     assert len(floor) > 2
     for (_, i), (_, j) in zip(floor[:-1], floor[1:]):
         assert j in cells[i].succ and not cells[i].may_stop
-    assert all(cells[s].geom.bounds[0] >= cells[i].geom.bounds[0] for _, i in floor for s in cells[i].succ
-               if cells[s].kind != pj.FACE)
+    assert all(
+        cells[s].geom.bounds[0] >= cells[i].geom.bounds[0]
+        for _, i in floor
+        for s in cells[i].succ
+        if cells[s].kind != pj.FACE
+    )
     # The last piece slides into the floor's right end, a vertex on the workspace box.
     end = cells[floor[-1][1]].succ
     assert any(cells[s].kind == pj.VERTEX and cells[s].bad for s in end)
@@ -435,6 +464,7 @@ def test_faces_reach_a_vertex_only_when_the_cone_points_into_it():
 # ---------------------------------------------------------------------------
 # The assembled complex and its tolerances
 # ---------------------------------------------------------------------------
+
 
 def test_cell_declares_leave_face():
     assert "leave_face" in {f.name for f in dataclasses.fields(pj.Cell)}

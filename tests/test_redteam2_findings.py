@@ -59,9 +59,9 @@ from tests.holes import E, P, certified, load, poly, run_once
 PINCH_TASK = {
     "name": "pinch-gap",
     "obstacles": [
-        {"points": [P(0, -3), P(1, -3), P(1, 1), P(0, 1)]},      # A
-        {"points": [P(1, 1), P(5, -3), P(5, 1)]},                # E
-        {"points": [P(5, -3), P(6, -3), P(6, 6), P(5, 6)]},      # G: right wall
+        {"points": [P(0, -3), P(1, -3), P(1, 1), P(0, 1)]},  # A
+        {"points": [P(1, 1), P(5, -3), P(5, 1)]},  # E
+        {"points": [P(5, -3), P(6, -3), P(6, 6), P(5, 6)]},  # G: right wall
     ],
     "workspace": {"min": P(0, -3), "max": P(6, 6)},
     "start": poly([(0.1, 1.5), (0.2, 1.5), (0.2, 1.7), (0.1, 1.7)]),
@@ -74,22 +74,28 @@ PINCH_THETA = -63 * math.pi / 180
 PINCH_STRATEGY = {
     "formatVersion": "1",
     "assumptions": {"positionUncertainty": 0.01},
-    "levels": [{
-        "level": 1,
-        "subgoal": {"areas": [{"exterior": poly([(0.1, 1.5), (0.2, 1.5), (0.2, 1.7), (0.1, 1.7)])}]},
-        "policy": [{
-            "observation": [{"exterior": poly([(0, 1.2), (1, 1.2), (1, 2.5), (0, 2.5)])}],
-            "direction": PINCH_THETA,
-            "predicate": {"kind": "PREDICATE_KIND_STICK"},
-            "consistentCells": [0],
-            "witness": {"pieces": [
-                {"points": [E("0.05", 1), E(1, 1), E("0.3", 2), E("0.05", 2)], "rank": 4},  # fall onto A
-                {"points": [E("0.05", 1), E(1, 1)], "rank": 3},  # slide right on A's top to the pinch
-                {"points": [E(1, 1), E(5, 1)], "rank": 2},       # "continues" on E's top
-                {"points": [E(5, 1)], "rank": 1},                # sticks in the corner, in the goal
-            ]},
-        }],
-    }],
+    "levels": [
+        {
+            "level": 1,
+            "subgoal": {"areas": [{"exterior": poly([(0.1, 1.5), (0.2, 1.5), (0.2, 1.7), (0.1, 1.7)])}]},
+            "policy": [
+                {
+                    "observation": [{"exterior": poly([(0, 1.2), (1, 1.2), (1, 2.5), (0, 2.5)])}],
+                    "direction": PINCH_THETA,
+                    "predicate": {"kind": "PREDICATE_KIND_STICK"},
+                    "consistentCells": [0],
+                    "witness": {
+                        "pieces": [
+                            {"points": [E("0.05", 1), E(1, 1), E("0.3", 2), E("0.05", 2)], "rank": 4},  # fall onto A
+                            {"points": [E("0.05", 1), E(1, 1)], "rank": 3},  # slide right on A's top to the pinch
+                            {"points": [E(1, 1), E(5, 1)], "rank": 2},  # "continues" on E's top
+                            {"points": [E(5, 1)], "rank": 1},  # sticks in the corner, in the goal
+                        ]
+                    },
+                }
+            ],
+        }
+    ],
 }
 
 
@@ -148,9 +154,10 @@ def test_slide_through_a_pinch_vertex_is_not_certified():
     k = 1.0 / frame.unit
     p = ((1 + c * 1e-6) * k, (1 + s * 1e-6) * k)
     out = simulate_motion(build_free_space(frame.task_in(task)), p, PINCH_THETA, task.eps_v, constant(0.0))
-    assert cert and outcome == "done" and out.status == "stopped", \
-        f"certified, but the executor is still '{outcome}' when the part leaves the workspace at " \
+    assert cert and outcome == "done" and out.status == "stopped", (
+        f"certified, but the executor is still '{outcome}' when the part leaves the workspace at "
         f"{exit_pt}; simulator from inside the gap: {out.status}"
+    )
 
 
 # ---------------------------------------------------------------------------
@@ -183,32 +190,51 @@ SNAKE_THETA = -math.pi / 2 - 7.4 * math.pi / 180  # 7.4° off the floor's normal
 SNAKE_STRATEGY = {
     "formatVersion": "1",
     "assumptions": {"positionUncertainty": 0.05},
-    "levels": [{
-        "level": 1,
-        "subgoal": {"areas": [{"exterior": poly([(6, 3), (7, 3), (7, 4), (6, 4)])}]},
-        "policy": [{
-            "observation": [{"exterior": poly([(5, 2), (8, 2), (8, 5), (5, 5)])}],
-            "direction": SNAKE_THETA,
-            "predicate": {"kind": "PREDICATE_KIND_STICK", "speed_threshold": 0.01},
-            "consistentCells": [0],
-            "witness": {"pieces": [
-                {"points": [E(5, 1), E(7, 1), E(7, 4), E(6, 4)], "rank": 3},
-                {"points": [E(2, 1), E(7, 1)], "rank": 2},
-                {"points": [E(2, 1)], "rank": 1}]},
-        }],
-    }],
+    "levels": [
+        {
+            "level": 1,
+            "subgoal": {"areas": [{"exterior": poly([(6, 3), (7, 3), (7, 4), (6, 4)])}]},
+            "policy": [
+                {
+                    "observation": [{"exterior": poly([(5, 2), (8, 2), (8, 5), (5, 5)])}],
+                    "direction": SNAKE_THETA,
+                    "predicate": {"kind": "PREDICATE_KIND_STICK", "speed_threshold": 0.01},
+                    "consistentCells": [0],
+                    "witness": {
+                        "pieces": [
+                            {"points": [E(5, 1), E(7, 1), E(7, 4), E(6, 4)], "rank": 3},
+                            {"points": [E(2, 1), E(7, 1)], "rank": 2},
+                            {"points": [E(2, 1)], "rank": 1},
+                        ]
+                    },
+                }
+            ],
+        }
+    ],
 }
 
 
 def test_verify_certifies_what_the_executor_reads(tmp_path):
     import subprocess
     import sys
+
     task = load(SNAKE_TASK)
     assert not certified(task, SNAKE_STRATEGY)  # check() on the file's own dict: refused
     (tmp_path / "t.json").write_text(json.dumps(SNAKE_TASK))
     (tmp_path / "s.json").write_text(json.dumps(SNAKE_STRATEGY))
-    rc = subprocess.run([sys.executable, "-m", "finemotion.cli.main", "verify", str(tmp_path / "t.json"),
-                         str(tmp_path / "s.json"), "--no-build-witness"], capture_output=True, text=True)
+    rc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "finemotion.cli.main",
+            "verify",
+            str(tmp_path / "t.json"),
+            str(tmp_path / "s.json"),
+            "--no-build-witness",
+        ],
+        capture_output=True,
+        text=True,
+    )
     if rc.returncode != 0:
         return  # not certified: fine
     robot = json.loads((tmp_path / "s.json").read_text())  # what the robot loads
@@ -235,27 +261,39 @@ def test_verify_certifies_what_the_executor_reads(tmp_path):
 # ---------------------------------------------------------------------------
 
 CHATTER_EPS = 5 * math.pi / 180
-CHATTER_TASK = dict(SNAKE_TASK, name="chatter", start=poly([(5, 3), (6, 3), (6, 4), (5, 4)]),
-                    goal=poly([(2, 1), (8, 1), (8, 2), (2, 2)]),
-                    uncertainty={"position": 0.05, "velocityAngle": CHATTER_EPS}, options={"maxMotions": 1})
+CHATTER_TASK = dict(
+    SNAKE_TASK,
+    name="chatter",
+    start=poly([(5, 3), (6, 3), (6, 4), (5, 4)]),
+    goal=poly([(2, 1), (8, 1), (8, 2), (2, 2)]),
+    uncertainty={"position": 0.05, "velocityAngle": CHATTER_EPS},
+    options={"maxMotions": 1},
+)
 CHATTER_THETA = -math.pi / 2 - 6 * math.pi / 180
 CHATTER_STRATEGY = {
     "formatVersion": "1",
     "assumptions": {"positionUncertainty": 0.05},
-    "levels": [{
-        "level": 1,
-        "subgoal": {"areas": [{"exterior": poly([(5, 3), (6, 3), (6, 4), (5, 4)])}]},
-        "policy": [{
-            "observation": [{"exterior": poly([(4, 2), (7, 2), (7, 5), (4, 5)])}],
-            "direction": CHATTER_THETA,
-            "predicate": {"kind": "PREDICATE_KIND_STICK"},
-            "consistentCells": [0],
-            "witness": {"pieces": [
-                {"points": [E(4, 1), E(7, 1), E(7, 4), E(5, 4)], "rank": 3},
-                {"points": [E(2, 1), E(8, 1)], "rank": 2},   # may stick (goal) or slide left
-                {"points": [E(2, 1)], "rank": 1}]},
-        }],
-    }],
+    "levels": [
+        {
+            "level": 1,
+            "subgoal": {"areas": [{"exterior": poly([(5, 3), (6, 3), (6, 4), (5, 4)])}]},
+            "policy": [
+                {
+                    "observation": [{"exterior": poly([(4, 2), (7, 2), (7, 5), (4, 5)])}],
+                    "direction": CHATTER_THETA,
+                    "predicate": {"kind": "PREDICATE_KIND_STICK"},
+                    "consistentCells": [0],
+                    "witness": {
+                        "pieces": [
+                            {"points": [E(4, 1), E(7, 1), E(7, 4), E(5, 4)], "rank": 3},
+                            {"points": [E(2, 1), E(8, 1)], "rank": 2},  # may stick (goal) or slide left
+                            {"points": [E(2, 1)], "rank": 1},
+                        ]
+                    },
+                }
+            ],
+        }
+    ],
 }
 
 
@@ -264,6 +302,7 @@ def _chatter_history(eps, t0, stick, d0, r):
 
     class Chatter(ErrorHistory):
         """−ε_v (fast) until t0; then +ε_v (stick) for ``stick`` s and −ε_v for d0·r^k s, repeated."""
+
         vectorized = False
 
         def _phase(self, t):
@@ -273,9 +312,9 @@ def _chatter_history(eps, t0, stick, d0, r):
             while True:
                 if t < start + stick:
                     return eps, start + stick
-                if t < start + stick + d0 * r ** k:
-                    return -eps, start + stick + d0 * r ** k
-                start, k = start + stick + d0 * r ** k, k + 1
+                if t < start + stick + d0 * r**k:
+                    return -eps, start + stick + d0 * r**k
+                start, k = start + stick + d0 * r**k, k + 1
 
         def __call__(self, t):
             return self._phase(float(t))[0]
@@ -286,9 +325,12 @@ def _chatter_history(eps, t0, stick, d0, r):
     return Chatter()
 
 
-@pytest.mark.xfail(strict=True, reason="outside the stated model (docs/DESIGN.md §3.1, stopping): an adversary "
-                                       "that alternates sticking and sliding so that neither the stop rule fires "
-                                       "nor the slide makes progress")
+@pytest.mark.xfail(
+    strict=True,
+    reason="outside the stated model (docs/DESIGN.md §3.1, stopping): an adversary "
+    "that alternates sticking and sliding so that neither the stop rule fires "
+    "nor the slide makes progress",
+)
 def test_stick_slide_chattering_motion_terminates():
     task = load(CHATTER_TASK)
     if not certified(task, CHATTER_STRATEGY):
@@ -297,8 +339,9 @@ def test_stick_slide_chattering_motion_terminates():
     ft = frame.task_in(task)
     k = 1.0 / frame.unit
     h = _chatter_history(ft.eps_v, 8.0, 0.15, 0.04, 0.999)
-    out = simulate_motion(build_free_space(ft), (5.5 * k, 3.5 * k), CHATTER_THETA, ft.eps_v, h,
-                          dt=0.001, max_time=120.0)
+    out = simulate_motion(
+        build_free_space(ft), (5.5 * k, 3.5 * k), CHATTER_THETA, ft.eps_v, h, dt=0.001, max_time=120.0
+    )
     # observed: 'timeout' at t = 120 s on the floor; by construction it never stops
     assert out.status == "stopped", f"certified, but the motion {out.status} at {out.position} after {out.time} s"
 
@@ -332,21 +375,37 @@ EMPTY_CELLS_STRATEGY = {
     "formatVersion": "1",
     "assumptions": {"positionUncertainty": 0.1},
     "levels": [
-        {"level": 2,
-         "subgoal": {"areas": [{"exterior": poly([(6, 4), (8, 4), (7, 2.5)])}]},
-         "policy": [{"observation": [{"exterior": poly([(5, 2), (9, 2), (9, 5), (5, 5)])}],
-                     "direction": -3 * math.pi / 4,  # floor, slide left, stick in the corner (2, 1)
-                     "predicate": {"kind": "PREDICATE_KIND_STICK"},
-                     "consistentCells": [0],
-                     "witness": {"pieces": [
-                         {"points": [E("9/4", 1), E(6, 1), E(8, 4), E(6, 4)], "rank": 3},
-                         {"points": [E(2, 1), E(6, 1)], "rank": 2},
-                         {"points": [E(2, 1)], "rank": 1}]}}]},
-        {"level": 1,
-         "subgoal": {"corners": [P(2, 1)]},
-         "cells": [{}],  # one empty cell: level 1 is checked over nothing
-         "policy": [{"observation": [{"exterior": poly([(0, 0), (10, 0), (10, 10), (0, 10)])}],
-                     "done": True, "consistentCells": [0]}]},
+        {
+            "level": 2,
+            "subgoal": {"areas": [{"exterior": poly([(6, 4), (8, 4), (7, 2.5)])}]},
+            "policy": [
+                {
+                    "observation": [{"exterior": poly([(5, 2), (9, 2), (9, 5), (5, 5)])}],
+                    "direction": -3 * math.pi / 4,  # floor, slide left, stick in the corner (2, 1)
+                    "predicate": {"kind": "PREDICATE_KIND_STICK"},
+                    "consistentCells": [0],
+                    "witness": {
+                        "pieces": [
+                            {"points": [E("9/4", 1), E(6, 1), E(8, 4), E(6, 4)], "rank": 3},
+                            {"points": [E(2, 1), E(6, 1)], "rank": 2},
+                            {"points": [E(2, 1)], "rank": 1},
+                        ]
+                    },
+                }
+            ],
+        },
+        {
+            "level": 1,
+            "subgoal": {"corners": [P(2, 1)]},
+            "cells": [{}],  # one empty cell: level 1 is checked over nothing
+            "policy": [
+                {
+                    "observation": [{"exterior": poly([(0, 0), (10, 0), (10, 10), (0, 10)])}],
+                    "done": True,
+                    "consistentCells": [0],
+                }
+            ],
+        },
     ],
 }
 
@@ -355,14 +414,28 @@ def test_empty_cells_do_not_make_a_level_vacuous(tmp_path):
     import subprocess
     import sys
     from finemotion.core.closedloop import simulate_strategy
+
     task = load(EMPTY_CELLS_TASK)
     (tmp_path / "t.json").write_text(json.dumps(EMPTY_CELLS_TASK))
     (tmp_path / "s.json").write_text(json.dumps(EMPTY_CELLS_STRATEGY))
-    cli = subprocess.run([sys.executable, "-m", "finemotion.cli.main", "verify", str(tmp_path / "t.json"),
-                          str(tmp_path / "s.json"), "--no-build-witness"], capture_output=True, text=True)
+    cli = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "finemotion.cli.main",
+            "verify",
+            str(tmp_path / "t.json"),
+            str(tmp_path / "s.json"),
+            "--no-build-witness",
+        ],
+        capture_output=True,
+        text=True,
+    )
     if not certified(task, EMPTY_CELLS_STRATEGY) and cli.returncode != 0:
         return
     rep = simulate_strategy(task, EMPTY_CELLS_STRATEGY, Executor, 20)
-    assert rep.successes == rep.runs, (f"check() certified: {certified(task, EMPTY_CELLS_STRATEGY)}, "
-                                       f"verify exit {cli.returncode}; simulator {rep.successes}/{rep.runs}: "
-                                       f"{rep.failures[0].reason}")
+    assert rep.successes == rep.runs, (
+        f"check() certified: {certified(task, EMPTY_CELLS_STRATEGY)}, "
+        f"verify exit {cli.returncode}; simulator {rep.successes}/{rep.runs}: "
+        f"{rep.failures[0].reason}"
+    )

@@ -57,21 +57,27 @@ ESCAPE_TASK = {
 ESCAPE_STRATEGY = {
     "formatVersion": "1",
     "assumptions": {"positionUncertainty": 0.1},
-    "levels": [{
-        "level": 1,
-        "subgoal": {"areas": [{"exterior": poly([(1, 2), (3, 2), (3, 4), (1, 4)])}]},
-        "policy": [{
-            "observation": [{"exterior": poly([(0, 1), (4, 1), (4, 5), (0, 5)])}],
-            "direction": -math.pi / 4,
-            "predicate": {"kind": "PREDICATE_KIND_STICK"},
-            "consistentCells": [0],
-            "witness": {"pieces": [
-                {"points": [E(1, 0), E(8, 0), E(3, 4), E(1, 4)], "rank": 3},  # free flight onto the floor
-                {"points": [E(1, 0), E(12, 0)], "rank": 2},  # slide right: passes x = 10 (the box edge)
-                {"points": [E(12, 0)], "rank": 1},  # sticks in the corner (12, 0), outside the workspace
-            ]},
-        }],
-    }],
+    "levels": [
+        {
+            "level": 1,
+            "subgoal": {"areas": [{"exterior": poly([(1, 2), (3, 2), (3, 4), (1, 4)])}]},
+            "policy": [
+                {
+                    "observation": [{"exterior": poly([(0, 1), (4, 1), (4, 5), (0, 5)])}],
+                    "direction": -math.pi / 4,
+                    "predicate": {"kind": "PREDICATE_KIND_STICK"},
+                    "consistentCells": [0],
+                    "witness": {
+                        "pieces": [
+                            {"points": [E(1, 0), E(8, 0), E(3, 4), E(1, 4)], "rank": 3},  # free flight onto the floor
+                            {"points": [E(1, 0), E(12, 0)], "rank": 2},  # slide right: passes x = 10 (the box edge)
+                            {"points": [E(12, 0)], "rank": 1},  # sticks in the corner (12, 0), outside the workspace
+                        ]
+                    },
+                }
+            ],
+        }
+    ],
 }
 
 
@@ -103,21 +109,27 @@ CORNER_TASK = {
 OVERLAP_STRATEGY = {
     "formatVersion": "1",
     "assumptions": {"positionUncertainty": 0.1},
-    "levels": [{
-        "level": 1,
-        "subgoal": {"areas": [{"exterior": poly([(3, 4), (5, 4), (4.5, 3)])}]},
-        "policy": [{
-            "observation": [{"exterior": poly([(2, 2), (6, 2), (6, 5), (2, 5)])}],
-            "direction": -math.pi / 4,  # away from the goal: slides right along the floor to x = 10
-            "predicate": {"kind": "PREDICATE_KIND_STICK"},
-            "consistentCells": [0],
-            "witness": {"pieces": [
-                {"points": [E(3, 4), E("27/5", 1), E("35/4", 1), E(5, 4)], "rank": 3},
-                {"points": [E("27/5", 1), E("35/4", 1)], "rank": 2},
-                {"points": [E(6, 1), E("35/4", 1)], "rank": 2},  # "continues" the first at (35/4, 1)
-            ]},
-        }],
-    }],
+    "levels": [
+        {
+            "level": 1,
+            "subgoal": {"areas": [{"exterior": poly([(3, 4), (5, 4), (4.5, 3)])}]},
+            "policy": [
+                {
+                    "observation": [{"exterior": poly([(2, 2), (6, 2), (6, 5), (2, 5)])}],
+                    "direction": -math.pi / 4,  # away from the goal: slides right along the floor to x = 10
+                    "predicate": {"kind": "PREDICATE_KIND_STICK"},
+                    "consistentCells": [0],
+                    "witness": {
+                        "pieces": [
+                            {"points": [E(3, 4), E("27/5", 1), E("35/4", 1), E(5, 4)], "rank": 3},
+                            {"points": [E("27/5", 1), E("35/4", 1)], "rank": 2},
+                            {"points": [E(6, 1), E("35/4", 1)], "rank": 2},  # "continues" the first at (35/4, 1)
+                        ]
+                    },
+                }
+            ],
+        }
+    ],
 }
 
 
@@ -141,25 +153,36 @@ def test_equal_rank_wall_pieces_ending_together_do_not_continue_a_slide():
 Q2_A = (4.426785231624287, 2.6336448746220595)
 Q2_B = (8.42243006713475, 6.103908382144508)
 Q2_C = (3.4267852316242866, 7.103908382144508)
-ZERO_EPS_TASK = dict(CORNER_TASK, name="zero-eps-rounding", start=poly([(6, 4), (8, 4), (7, 2.5)]),
-                     uncertainty={"position": 0.0, "velocityAngle": 0.05})
+ZERO_EPS_TASK = dict(
+    CORNER_TASK,
+    name="zero-eps-rounding",
+    start=poly([(6, 4), (8, 4), (7, 2.5)]),
+    uncertainty={"position": 0.0, "velocityAngle": 0.05},
+)
 ZERO_EPS_HONEST = {
     "formatVersion": "1",
     "assumptions": {"positionUncertainty": 0.0},
-    "levels": [{
-        "level": 1,
-        "subgoal": {"areas": [{"exterior": poly([(6, 4), (8, 4), (7, 2.5)])}]},
-        "policy": [{
-            "observation": [{"exterior": poly([(5, 2), (9, 2), (9, 5), (5, 5)])}],
-            "direction": -3 * math.pi / 4,  # down-left: floor, slide left, stick in the corner (2, 1)
-            "predicate": {"kind": "PREDICATE_KIND_STICK"},
-            "consistentCells": [0],
-            "witness": {"pieces": [
-                {"points": [E("9/4", 1), E(6, 1), E(8, 4), E(6, 4)], "rank": 3},
-                {"points": [E(2, 1), E(6, 1)], "rank": 2},
-                {"points": [E(2, 1)], "rank": 1}]},
-        }],
-    }],
+    "levels": [
+        {
+            "level": 1,
+            "subgoal": {"areas": [{"exterior": poly([(6, 4), (8, 4), (7, 2.5)])}]},
+            "policy": [
+                {
+                    "observation": [{"exterior": poly([(5, 2), (9, 2), (9, 5), (5, 5)])}],
+                    "direction": -3 * math.pi / 4,  # down-left: floor, slide left, stick in the corner (2, 1)
+                    "predicate": {"kind": "PREDICATE_KIND_STICK"},
+                    "consistentCells": [0],
+                    "witness": {
+                        "pieces": [
+                            {"points": [E("9/4", 1), E(6, 1), E(8, 4), E(6, 4)], "rank": 3},
+                            {"points": [E(2, 1), E(6, 1)], "rank": 2},
+                            {"points": [E(2, 1)], "rank": 1},
+                        ]
+                    },
+                }
+            ],
+        }
+    ],
 }
 
 
@@ -176,17 +199,25 @@ def zero_eps_mutant() -> dict:
     s = copy.deepcopy(ZERO_EPS_HONEST)
     lv = s["levels"][0]
     lv["subgoal"]["areas"].append({"exterior": poly([(2.2, 1.2), (2.4, 1.2), (2.2, 1.4)])})
-    lv["policy"].insert(0, {
-        "observation": [{"exterior": poly([Q2_A, Q2_B, Q2_C])},
-                        {"exterior": poly([(2.1, 1.1), (2.5, 1.1), (2.5, 1.5), (2.1, 1.5)])}],
-        "direction": -95 * math.pi / 180,  # nearly straight down: sticks on the floor where it lands
-        "predicate": {"kind": "PREDICATE_KIND_STICK"},
-        "consistentCells": [1],
-        "witness": {"pieces": [
-            {"points": [E("2.1", 1), E("2.4", 1), E("2.4", "1.4"), E("2.2", "1.4")], "rank": 3},
-            {"points": [E(2, 1), E("2.4", 1)], "rank": 2},
-            {"points": [E(2, 1)], "rank": 1}]},
-    })
+    lv["policy"].insert(
+        0,
+        {
+            "observation": [
+                {"exterior": poly([Q2_A, Q2_B, Q2_C])},
+                {"exterior": poly([(2.1, 1.1), (2.5, 1.1), (2.5, 1.5), (2.1, 1.5)])},
+            ],
+            "direction": -95 * math.pi / 180,  # nearly straight down: sticks on the floor where it lands
+            "predicate": {"kind": "PREDICATE_KIND_STICK"},
+            "consistentCells": [1],
+            "witness": {
+                "pieces": [
+                    {"points": [E("2.1", 1), E("2.4", 1), E("2.4", "1.4"), E("2.2", "1.4")], "rank": 3},
+                    {"points": [E(2, 1), E("2.4", 1)], "rank": 2},
+                    {"points": [E(2, 1)], "rank": 1},
+                ]
+            },
+        },
+    )
     return s
 
 
@@ -221,8 +252,11 @@ def test_zero_eps_region_just_outside_a_start_is_not_certified():
 
 SHIFT = 400000.0
 BIG_EPS = 1e-6
-BIG_Q2 = ((400007.8086592076, 400004.4619401489), (400008.1913426402, 400003.5380606164),
-          (400009.0000009239, 400004.00000038266))
+BIG_Q2 = (
+    (400007.8086592076, 400004.4619401489),
+    (400008.1913426402, 400003.5380606164),
+    (400009.0000009239, 400004.00000038266),
+)
 BIG_START = (400008.0, 400004.0)
 BIG_OBSERVATION = (400008.0000009239, 400004.00000038266)
 
@@ -233,6 +267,7 @@ def _sh(pts):
 
 def _shift_strategy(s: dict) -> dict:
     from fractions import Fraction
+
     s = copy.deepcopy(s)
     s["assumptions"]["positionUncertainty"] = BIG_EPS
     for lv in s["levels"]:
@@ -242,18 +277,27 @@ def _shift_strategy(s: dict) -> dict:
             for a in pol["observation"]:
                 a["exterior"] = poly(_sh([(q["x"], q["y"]) for q in a["exterior"]["points"]]))
             for pc in pol["witness"]["pieces"]:
-                pc["points"] = [{"x": str(Fraction(q["x"]) + Fraction(SHIFT)),
-                                 "y": str(Fraction(q["y"]) + Fraction(SHIFT))} for q in pc["points"]]
+                pc["points"] = [
+                    {"x": str(Fraction(q["x"]) + Fraction(SHIFT)), "y": str(Fraction(q["y"]) + Fraction(SHIFT))}
+                    for q in pc["points"]
+                ]
     return s
 
 
-BIG_TASK = dict(ZERO_EPS_TASK, name="shifted-small-eps",
-                obstacles=[{"points": [P(x + SHIFT, y + SHIFT) for x, y in
-                                       [(0, 0), (10, 0), (10, 1), (2, 1), (2, 10), (0, 10)]], "friction": 0.1}],
-                workspace={"min": P(SHIFT, SHIFT), "max": P(SHIFT + 10, SHIFT + 10)},
-                start=poly(_sh([(6, 4), (8, 4), (7, 2.5)])),
-                goal=poly(_sh([(2, 1), (3, 1), (3, 2), (2, 2)])),
-                uncertainty={"position": BIG_EPS, "velocityAngle": 0.05})
+BIG_TASK = dict(
+    ZERO_EPS_TASK,
+    name="shifted-small-eps",
+    obstacles=[
+        {
+            "points": [P(x + SHIFT, y + SHIFT) for x, y in [(0, 0), (10, 0), (10, 1), (2, 1), (2, 10), (0, 10)]],
+            "friction": 0.1,
+        }
+    ],
+    workspace={"min": P(SHIFT, SHIFT), "max": P(SHIFT + 10, SHIFT + 10)},
+    start=poly(_sh([(6, 4), (8, 4), (7, 2.5)])),
+    goal=poly(_sh([(2, 1), (3, 1), (3, 2), (2, 2)])),
+    uncertainty={"position": BIG_EPS, "velocityAngle": 0.05},
+)
 
 
 def big_shift_mutant() -> dict:
@@ -267,6 +311,7 @@ def big_shift_mutant() -> dict:
 
 def test_shifted_task_small_eps_region_lookup_is_sound():
     from fractions import Fraction
+
     task = load(BIG_TASK)
     mutant = big_shift_mutant()
     d2 = sum((Fraction(a) - Fraction(b)) ** 2 for a, b in zip(BIG_OBSERVATION, BIG_START))
@@ -285,6 +330,7 @@ def test_shifted_task_small_eps_region_lookup_is_sound():
 # triangles next to one ordinary region make the grid cell 1e-6 wide and the
 # ordinary region cover ~1.6e13 cells: unbounded memory and time in check().
 # ---------------------------------------------------------------------------
+
 
 def test_tiny_observation_regions_do_not_blow_up_the_checker():
     code = textwrap.dedent(f"""

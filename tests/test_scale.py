@@ -65,8 +65,11 @@ def _all_succeed(task, strategy) -> bool:
     return report.successes == RUNS
 
 
-@pytest.mark.parametrize("variant", [(1e-5, 0.0), (1e-3, 0.0), (1e3, 0.0), (1e5, 0.0), (1.0, 1e6)],
-                         ids=["x1e-5", "x1e-3", "x1e3", "x1e5", "shift1e6"])
+@pytest.mark.parametrize(
+    "variant",
+    [(1e-5, 0.0), (1e-3, 0.0), (1e3, 0.0), (1e5, 0.0), (1.0, 1e6)],
+    ids=["x1e-5", "x1e-3", "x1e3", "x1e5", "shift1e6"],
+)
 @pytest.mark.parametrize("name", REFERENCE)
 def test_same_answer_at_every_scale(name, variant):
     doc, base = reference(name)
@@ -86,8 +89,8 @@ def test_closed_loop_runs_of_a_scaled_strategy_succeed_like_the_original():
     # scaled by hand, succeeds exactly as often as at scale 1 (the closed
     # loop used to time out on every run of a small task).
     doc, base = reference("lmt-fig10-biased-search")
-    small = load(transformed(doc, 2.0 ** -17))
-    strategy = scale_strategy(base.strategy, 2.0 ** -17)
+    small = load(transformed(doc, 2.0**-17))
+    strategy = scale_strategy(base.strategy, 2.0**-17)
     at_one = simulate_strategy(load(doc), base.strategy, Executor, 60, seed=1)
     scaled = simulate_strategy(small, strategy, Executor, 60, seed=1)
     assert at_one.successes == scaled.successes == 60
@@ -100,7 +103,7 @@ def _without_hash(strategy: model.Strategy) -> model.Strategy:
 
 def test_power_of_two_scaling_is_exact():
     doc, base = reference("lmt-fig11-two-motions")
-    k = 2.0 ** -17
+    k = 2.0**-17
     result = synthesize(load(transformed(doc, k)))
     assert result.certified
     assert _without_hash(result.strategy) == _without_hash(scale_strategy(base.strategy, k))
@@ -121,7 +124,7 @@ def _points(node, path=""):
 
 def test_scale_strategy_scales_every_point():
     _, base = reference("lmt-fig17-sensing")
-    k = 2.0 ** 5
+    k = 2.0**5
     scaled = scale_strategy(base.strategy, k)
     assert isinstance(scaled, model.Strategy)
     before, after = dict(_points(base.strategy.to_dict())), dict(_points(scaled.to_dict()))
@@ -131,6 +134,7 @@ def test_scale_strategy_scales_every_point():
         for axis in ("x", "y"):
             if isinstance(p.get(axis), str):  # an exact "p/q"
                 from fractions import Fraction
+
                 assert Fraction(q[axis]) == Fraction(p[axis]) * k, path
             else:
                 assert q.get(axis, 0.0) == p.get(axis, 0.0) * k, path
@@ -142,12 +146,20 @@ def test_scale_strategy_scales_every_point():
 
 
 def test_scale_counterexample_scales_its_points():
-    cex = model.Counterexample(start=model.Vec2(1.0, -2.0), error_history=(0.1, -0.1),
-                               observations=(model.Vec2(0.5, 0.25),), failure="why",
-                               path=(model.Vec2(1.0, -2.0), model.Vec2(3.0, 4.0)))
+    cex = model.Counterexample(
+        start=model.Vec2(1.0, -2.0),
+        error_history=(0.1, -0.1),
+        observations=(model.Vec2(0.5, 0.25),),
+        failure="why",
+        path=(model.Vec2(1.0, -2.0), model.Vec2(3.0, 4.0)),
+    )
     scaled = scale_counterexample(cex.to_dict(), 4.0)
-    assert scaled == dataclasses.replace(cex, start=model.Vec2(4.0, -8.0), observations=(model.Vec2(2.0, 1.0),),
-                                         path=(model.Vec2(4.0, -8.0), model.Vec2(12.0, 16.0)))
+    assert scaled == dataclasses.replace(
+        cex,
+        start=model.Vec2(4.0, -8.0),
+        observations=(model.Vec2(2.0, 1.0),),
+        path=(model.Vec2(4.0, -8.0), model.Vec2(12.0, 16.0)),
+    )
 
 
 @pytest.mark.parametrize("side", [1e-30, 3e-7, 1.0, 16.0, 31.999, 32.0, 1e30])

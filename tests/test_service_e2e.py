@@ -41,8 +41,9 @@ INFEASIBLE = model.PlanStatus.INFEASIBLE
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    proc = ServerProcess(service_argv("--workers", "4", "--max-queued", "32"),
-                         tmp_path_factory.mktemp("service") / "server.log")
+    proc = ServerProcess(
+        service_argv("--workers", "4", "--max-queued", "32"), tmp_path_factory.mktemp("service") / "server.log"
+    )
     yield proc
     code = proc.terminate()
     assert code == 0, proc.log_path.read_text()
@@ -101,6 +102,7 @@ def assert_well_formed_certificate(cert: model.Certificate) -> None:
 
 # --- health, reflection ------------------------------------------------------------------
 
+
 def test_health_is_serving(planner):
     assert planner.health() == "SERVING"
     assert planner.health(SERVICE) == "SERVING"
@@ -120,6 +122,7 @@ def test_reflection_lists_the_planner_service(server):
 
 
 # --- planning -----------------------------------------------------------------------------
+
 
 def test_plan_fig17_over_grpc_equals_in_process(planner, server):
     task = example("lmt-fig17-sensing")
@@ -159,6 +162,7 @@ def test_infeasible_task_is_a_normal_answer(planner):
 
 
 # --- malformed input ----------------------------------------------------------------------
+
 
 def _set(task: dict, path, value) -> dict:
     out = json.loads(json.dumps(task))
@@ -236,8 +240,11 @@ def test_limits_are_invalid_argument_and_named(planner, server):
         (with_options(task, directions=100_000), "max_directions", "task.options.directions"),
         (with_options(task, maxMotions=50), "max_motions", "task.options.max_motions"),
         (with_options(task, timeLimitSeconds=1e6), "max_time_limit_seconds", "task.options.time_limit_seconds"),
-        (_set(task, ("obstacles", 0, "points"), [{"x": float(i), "y": float(i * i % 7)} for i in range(300)]),
-         "max_vertices_per_polygon", "task.obstacles[0].points"),
+        (
+            _set(task, ("obstacles", 0, "points"), [{"x": float(i), "y": float(i * i % 7)} for i in range(300)]),
+            "max_vertices_per_polygon",
+            "task.obstacles[0].points",
+        ),
     ]
     for bad, limit, field in cases:
         with pytest.raises(PlannerError) as info:
@@ -249,7 +256,7 @@ def test_limits_are_invalid_argument_and_named(planner, server):
         assert field in violations_of(error) and limit in violations_of(error)[field]
         assert any(lim.subject == field and limit in lim.description for lim in error.limits), error.limits
     with pytest.raises(PlannerError) as info:
-        planner.simulate(task, {"levels": [{"level": 1, "policy": [{"done": True}]}]}, runs=10 ** 7)
+        planner.simulate(task, {"levels": [{"level": 1, "policy": [{"done": True}]}]}, runs=10**7)
     assert info.value.code == grpc.StatusCode.INVALID_ARGUMENT
     assert "max_simulation_runs" in info.value.message and "runs" in violations_of(info.value)
     server.wait_for_request(method="SimulateStrategy", status="INVALID_ARGUMENT")
@@ -278,6 +285,7 @@ def test_message_size_limit_is_invalid_argument_and_logged():
 
 
 # --- deadlines and cancellation ------------------------------------------------------------
+
 
 def test_deadline_interrupts_a_hard_task_and_frees_the_worker(planner, server):
     hard = comb_task(30)
@@ -327,9 +335,10 @@ def test_closing_the_stream_cancels_the_work(planner, server):
 
 # --- concurrency ---------------------------------------------------------------------------
 
-CONCURRENT_TASKS = [with_options(example(name), directions=4)
-                    for name in ("lmt-fig15-history", "lmt-fig11-two-motions", "infeasible-sticky",
-                                 "lmt-fig10-biased-search")]
+CONCURRENT_TASKS = [
+    with_options(example(name), directions=4)
+    for name in ("lmt-fig15-history", "lmt-fig11-two-motions", "infeasible-sticky", "lmt-fig10-biased-search")
+]
 
 
 def test_16_concurrent_plans_all_complete_correctly(planner):
@@ -392,6 +401,7 @@ def test_requests_beyond_the_pool_are_queued_or_refused_never_lost():
 
 # --- pre-images, verification, simulation ---------------------------------------------------
 
+
 def test_preimage_equals_in_process(planner):
     from finemotion.core.geometry import build_free_space
     from finemotion.core.projection import preimage
@@ -400,14 +410,17 @@ def test_preimage_equals_in_process(planner):
     r = planner.preimage(d, -0.87)
     task = task_from_proto(task_message(d))
     space = build_free_space(task)
-    pre = preimage(space, Polygon(task.goal), -0.87, task.eps_v,
-                   stop_speed_fraction=task.options.stop_speed_fraction)
+    pre = preimage(space, Polygon(task.goal), -0.87, task.eps_v, stop_speed_fraction=task.options.stop_speed_fraction)
     assert r.covers_start and r.strong_area == pytest.approx(pre.strong_region.area, rel=1e-12)
     assert r.weak_area == pytest.approx(pre.weak_region.area, rel=1e-12)
 
     def union(areas):
-        return unary_union([Polygon([(p.x, p.y) for p in a.exterior.points],
-                                    [[(p.x, p.y) for p in h.points] for h in a.holes]) for a in areas])
+        return unary_union(
+            [
+                Polygon([(p.x, p.y) for p in a.exterior.points], [[(p.x, p.y) for p in h.points] for h in a.holes])
+                for a in areas
+            ]
+        )
 
     assert union(r.strong).area == pytest.approx(r.strong_area, rel=1e-9)
     assert union(r.strong).symmetric_difference(pre.strong_region).area < 1e-9
@@ -430,6 +443,7 @@ def test_verify_and_simulate_a_planned_strategy(planner):
 
 
 # --- CLI --server ------------------------------------------------------------------------------
+
 
 def test_cli_preimage_with_server_prints_the_same(server, capsys):
     fig10 = str(EXAMPLES / "lmt-fig10-biased-search.json")
@@ -480,6 +494,7 @@ def test_cli_server_errors_have_the_cli_exit_codes(server, tmp_path, capsys):
 
 
 # --- shutdown -----------------------------------------------------------------------------------
+
 
 def test_sigterm_drains_then_stops_cleanly(tmp_path):
     # A long drain: health must be NOT_SERVING during it, whenever the check
@@ -551,6 +566,7 @@ def wait_for_event(proc: ServerProcess, name: str, timeout: float = 60.0) -> dic
 
 # --- without the certificate checker --------------------------------------------------------
 
+
 def test_without_the_checker_verify_is_unimplemented_and_plans_are_not_certified(monkeypatch):
     import finemotion.service.planner
 
@@ -590,6 +606,7 @@ def test_the_embedded_default_plans_like_a_server():
 
 
 # --- Planner() and Planner("host:port"): the same typed results -----------------------------------
+
 
 def _untimed(d):
     """A result's canonical JSON without what depends on the clock (``seconds``, ``wallSeconds``, ``*_time`` stats)."""

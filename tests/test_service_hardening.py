@@ -75,8 +75,7 @@ def logged():
 
 
 def preimage_bytes(task: dict, direction: float = -0.87) -> bytes:
-    msg = planner_pb2.ComputePreimageRequest(task=json_format.ParseDict(task, task_pb2.Task()),
-                                             direction=direction)
+    msg = planner_pb2.ComputePreimageRequest(task=json_format.ParseDict(task, task_pb2.Task()), direction=direction)
     return msg.SerializeToString()
 
 
@@ -115,7 +114,7 @@ def test_heavy_task_past_its_deadline_frees_the_worker_and_its_memory(logged, na
     assert answered < 5 + 1 + 2 * reference, (answered, reference)
     line = srv.wait_for_request(method="ComputePreimage", status="DEADLINE_EXCEEDED")
     assert line["worker_killed"] is True
-    assert line["worker_peak_rss_mib"] * 2 ** 20 < ServiceConfig().request_memory_bytes
+    assert line["worker_peak_rss_mib"] * 2**20 < ServiceConfig().request_memory_bytes
     # The memory was the worker's: the server itself did not grow.
     assert rss_kib() - rss0 < 64 * 1024
 
@@ -123,7 +122,7 @@ def test_heavy_task_past_its_deadline_frees_the_worker_and_its_memory(logged, na
 def test_a_request_over_its_memory_budget_fails_naming_the_budget(logged):
     # A budget small requests fit in (the worker's address space starts near
     # 190 MiB: the interpreter, Z3, GEOS, numpy) and the heavy task does not.
-    budget = 320 * 2 ** 20
+    budget = 320 * 2**20
     srv = logged(workers=2, request_memory_bytes=budget)
     heavy = heavy_task(*HEAVY["902 vertices"])
     small = example("lmt-fig10-biased-search")
@@ -155,19 +154,20 @@ def test_a_request_over_its_memory_budget_fails_naming_the_budget(logged):
 
 def test_worker_memory_budget_and_kill():
     cancel = threading.Event()
-    ok = worker.run("allocate", {"bytes": 16 * 2 ** 20}, memory_bytes=1 * 2 ** 30, cancel=cancel)
-    assert not ok.stopped and ok.peak_rss_bytes >= 16 * 2 ** 20
+    ok = worker.run("allocate", {"bytes": 16 * 2**20}, memory_bytes=1 * 2**30, cancel=cancel)
+    assert not ok.stopped and ok.peak_rss_bytes >= 16 * 2**20
     with pytest.raises(worker.WorkerFailed) as info:
-        worker.run("allocate", {"bytes": 2 * 2 ** 30}, memory_bytes=1 * 2 ** 30, cancel=cancel)
+        worker.run("allocate", {"bytes": 2 * 2**30}, memory_bytes=1 * 2**30, cancel=cancel)
     assert info.value.kind == "memory"
     # A child that would sleep for an hour is killed when its request ends.
     timer = threading.Timer(0.2, cancel.set)
     timer.start()
-    out = worker.run("allocate", {"bytes": 2 ** 20, "seconds": 3600}, memory_bytes=0, cancel=cancel)
+    out = worker.run("allocate", {"bytes": 2**20, "seconds": 3600}, memory_bytes=0, cancel=cancel)
     assert out.stopped and out.exitcode == -9
 
 
 # --- transport ------------------------------------------------------------------------------------
+
 
 def test_90_half_sent_requests_on_one_connection_leave_health_and_planning_answered(logged):
     srv = logged(workers=2)
@@ -254,8 +254,12 @@ def test_unknown_fields_are_invalid_argument_naming_the_message(logged):
     # ... and one inside the task: rewrite field 1 (task) with an extra field 77.
     req = planner_pb2.ComputePreimageRequest.FromString(good)
     task_bytes = req.task.SerializeToString() + _varint(77 << 3) + _varint(1)
-    nested = (_varint(1 << 3 | 2) + _varint(len(task_bytes)) + task_bytes
-              + planner_pb2.ComputePreimageRequest(direction=-0.87).SerializeToString())
+    nested = (
+        _varint(1 << 3 | 2)
+        + _varint(len(task_bytes))
+        + task_bytes
+        + planner_pb2.ComputePreimageRequest(direction=-0.87).SerializeToString()
+    )
     with grpc.insecure_channel(srv.target) as channel:
         call = channel.unary_unary(PREIMAGE, request_serializer=None, response_deserializer=None)
         for data, field, number in ((top, "request", 99), (nested, "task", 77)):
@@ -267,7 +271,10 @@ def test_unknown_fields_are_invalid_argument_naming_the_message(logged):
             assert [(v.field, f"number {number}" in v.description) for v in error.violations] == [(field, True)]
         assert planner_pb2.ComputePreimageResponse.FromString(call(good, timeout=30)).covers_start
     assert [e["status"] for e in srv.requests(method="ComputePreimage")] == [
-        "INVALID_ARGUMENT", "INVALID_ARGUMENT", "OK"]
+        "INVALID_ARGUMENT",
+        "INVALID_ARGUMENT",
+        "OK",
+    ]
 
 
 def test_a_request_already_past_its_deadline_is_logged(logged):
@@ -290,9 +297,12 @@ def test_a_request_already_past_its_deadline_is_logged(logged):
 
 # --- strategy size limits ----------------------------------------------------------------------------
 
+
 def _strategy(levels: int = 1, regions: int = 1, digits: int = 0) -> dict:
-    region = {"observation": [{"exterior": {"points": [{"x": 0, "y": 0}, {"x": 1, "y": 0}, {"x": 0, "y": 1}]}}],
-              "direction": -1.0}
+    region = {
+        "observation": [{"exterior": {"points": [{"x": 0, "y": 0}, {"x": 1, "y": 0}, {"x": 0, "y": 1}]}}],
+        "direction": -1.0,
+    }
     if digits:
         region["witness"] = {"pieces": [{"rank": 0, "points": [{"x": "1" * digits + "/3", "y": "0"}]}]}
     return {"levels": [{"level": i + 1, "policy": [region] * regions} for i in range(levels)]}
@@ -300,12 +310,15 @@ def _strategy(levels: int = 1, regions: int = 1, digits: int = 0) -> dict:
 
 @pytest.mark.parametrize("method", ["verify", "simulate"])
 def test_strategy_size_limits_are_invalid_argument_naming_the_field(logged, method):
-    srv = logged(workers=1, strategy_limits=StrategyLimits(max_levels=4, max_regions_per_level=50,
-                                                           max_rational_digits=100))
+    srv = logged(
+        workers=1, strategy_limits=StrategyLimits(max_levels=4, max_regions_per_level=50, max_rational_digits=100)
+    )
     task = example("lmt-fig10-biased-search")
-    cases = [(_strategy(levels=5), "max_levels", "strategy.levels"),
-             (_strategy(regions=60), "max_regions_per_level", "strategy.levels[0].policy"),
-             (_strategy(digits=500), "max_rational_digits", "strategy.levels[0].policy[0].witness.pieces[0].points[0].x")]
+    cases = [
+        (_strategy(levels=5), "max_levels", "strategy.levels"),
+        (_strategy(regions=60), "max_regions_per_level", "strategy.levels[0].policy"),
+        (_strategy(digits=500), "max_rational_digits", "strategy.levels[0].policy[0].witness.pieces[0].points[0].x"),
+    ]
     with Planner(srv.target, timeout=60) as p:
         for strategy, limit, field in cases:
             with pytest.raises(PlannerError) as info:
@@ -360,6 +373,7 @@ def test_a_shutdown_that_cannot_stop_a_request_is_reported_unclean(logged, monke
     srv = logged(workers=1)
     outcome = {}
     with Planner(srv.target, timeout=600) as p:
+
         def call():
             try:
                 p.preimage(example("lmt-fig10-biased-search"), -0.87)
@@ -386,7 +400,8 @@ def test_a_request_without_a_deadline_is_bounded_by_the_server(logged):
         assert error.code == grpc.StatusCode.DEADLINE_EXCEEDED and error.reason == "SERVER_TIME_LIMIT"
         assert "max_request_seconds" in error.message
         small = planner_pb2.ComputePreimageResponse.FromString(
-            call(preimage_bytes(example("lmt-fig10-biased-search")), timeout=60))
+            call(preimage_bytes(example("lmt-fig10-biased-search")), timeout=60)
+        )
         assert small.covers_start
     line = srv.wait_for_request(method="ComputePreimage", status="DEADLINE_EXCEEDED")
     assert line["worker_killed"] is True and "max_request_seconds" in line["error"]
@@ -410,6 +425,7 @@ def test_a_strategy_the_executor_cannot_run_is_invalid_argument_naming_the_field
 
 
 # --- conversions between the messages and the typed model ------------------------------------------
+
 
 def test_convert_takes_the_model_or_its_dict_and_round_trips():
     from finemotion import model
@@ -440,14 +456,22 @@ def test_structural_validation_reads_the_typed_strategy_with_proto_field_paths()
     good = _strategy()
     assert validate_strategy(model.Strategy.from_dict(good)) == []
     bad = _strategy(levels=2)
-    bad["levels"][0]["policy"][0] = {"direction": "NaN", "predicate": {"settleTime": -1},
-                                     "observation": [{"exterior": {"points": [{"x": 0, "y": "Infinity"}]}}, {}]}
+    bad["levels"][0]["policy"][0] = {
+        "direction": "NaN",
+        "predicate": {"settleTime": -1},
+        "observation": [{"exterior": {"points": [{"x": 0, "y": "Infinity"}]}}, {}],
+    }
     bad["levels"][1]["policy"] = []
     found = {v.field: v.description for v in validate_strategy(model.Strategy.from_dict(bad))}
     p = "strategy.levels[0].policy[0]"
-    assert set(found) == {f"{p}.direction", f"{p}.predicate.settle_time", f"{p}.observation[0].exterior.points",
-                          f"{p}.observation[0].exterior.points[0].y", f"{p}.observation[1].exterior.points",
-                          "strategy.levels[1].policy"}, found
+    assert set(found) == {
+        f"{p}.direction",
+        f"{p}.predicate.settle_time",
+        f"{p}.observation[0].exterior.points",
+        f"{p}.observation[0].exterior.points[0].y",
+        f"{p}.observation[1].exterior.points",
+        "strategy.levels[1].policy",
+    }, found
     assert "got 0" in found[f"{p}.observation[1].exterior.points"]  # an absent exterior has no points
     # A done region needs no direction; an absent strategy is required.
     done = {"levels": [{"policy": [{"done": True, "direction": "NaN"}]}]}
@@ -460,8 +484,10 @@ def test_the_service_refuses_a_structurally_bad_strategy_naming_the_field(logged
     strategy = _strategy()
     strategy["levels"][0]["policy"][0]["direction"] = "Infinity"
     with Planner(srv.target, timeout=60) as p:
-        for call in (lambda: p.verify(example("lmt-fig10-biased-search"), strategy),
-                     lambda: p.simulate(example("lmt-fig10-biased-search"), strategy, runs=3)):
+        for call in (
+            lambda: p.verify(example("lmt-fig10-biased-search"), strategy),
+            lambda: p.simulate(example("lmt-fig10-biased-search"), strategy, runs=3),
+        ):
             with pytest.raises(PlannerError) as info:
                 call()
             assert info.value.code == grpc.StatusCode.INVALID_ARGUMENT

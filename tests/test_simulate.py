@@ -48,8 +48,9 @@ def build_space(obstacles, workspace):
     parts = list(free.geoms) if hasattr(free, "geoms") else [free]
 
     def on_box(a, b):
-        return any(abs(a[k] - c) < 1e-12 and abs(b[k] - c) < 1e-12
-                   for k, c in ((0, xmin), (0, xmax), (1, ymin), (1, ymax)))
+        return any(
+            abs(a[k] - c) < 1e-12 and abs(b[k] - c) < 1e-12 for k, c in ((0, xmin), (0, xmax), (1, ymin), (1, ymax))
+        )
 
     surfaces, rings = [], []
     for part in parts:
@@ -61,8 +62,7 @@ def build_space(obstacles, workspace):
                     edges.append(BoundaryEdge(a, b, None))
                     continue
                 mid = LineString([a, b]).interpolate(0.5, normalized=True)
-                mu = max(f for (_, f), pg in zip(obstacles, polys)
-                         if pg.boundary.distance(mid) < 1e-9)
+                mu = max(f for (_, f), pg in zip(obstacles, polys) if pg.boundary.distance(mid) < 1e-9)
                 length = math.hypot(b[0] - a[0], b[1] - a[1])
                 normal = (-(b[1] - a[1]) / length, (b[0] - a[0]) / length)
                 surfaces.append(CSurface(a, b, normal, mu))
@@ -73,8 +73,9 @@ def build_space(obstacles, workspace):
 
 def load_task_space(name):
     data = json.loads((EXAMPLES / name).read_text())
-    obstacles = [([(p["x"], p["y"]) for p in o["points"]], o.get("friction", data["friction"]))
-                 for o in data["obstacles"]]
+    obstacles = [
+        ([(p["x"], p["y"]) for p in o["points"]], o.get("friction", data["friction"])) for o in data["obstacles"]
+    ]
     ws = data["workspace"]
     workspace = (ws["min"]["x"], ws["min"]["y"], ws["max"]["x"], ws["max"]["y"])
     ring = lambda key: [(p["x"], p["y"]) for p in data[key]["points"]]  # noqa: E731
@@ -102,14 +103,29 @@ def floor():
 @pytest.fixture(scope="module")
 def bent():
     """Floor flat for x < 0, then descending with slope -0.2 (a convex vertex at 0)."""
-    return build_space([([(-10, -4), (10, -4), (10, -2), (0, 0), (-10, 0)], MU)],
-                       (-10, -4, 10, 6))
+    return build_space([([(-10, -4), (10, -4), (10, -2), (0, 0), (-10, 0)], MU)], (-10, -4, 10, 6))
 
 
 CLUTTER_OBSTACLES = [
     # chamfered hole at x in [-2, 2] and a V-notch at x in [4, 6]
-    ([(-10, -4), (10, -4), (10, 0), (6, 0), (5, -1.5), (4, 0), (2, 0), (1, -1), (1, -3),
-      (-1, -3), (-1, -1), (-2, 0), (-10, 0)], 0.25),
+    (
+        [
+            (-10, -4),
+            (10, -4),
+            (10, 0),
+            (6, 0),
+            (5, -1.5),
+            (4, 0),
+            (2, 0),
+            (1, -1),
+            (1, -3),
+            (-1, -3),
+            (-1, -1),
+            (-2, 0),
+            (-10, 0),
+        ],
+        0.25,
+    ),
     ([(-6, 2), (-4, 2), (-5, 3.5)], 0.5),  # floating triangle
     ([(3, 3), (7, 3), (7, 3.05), (3, 3.05)], 0.1),  # thin plate
     ([(-9, 4), (-7, 4.5), (-8, 5.5)], 1.0),  # sharp spike
@@ -195,8 +211,7 @@ def test_step_resolves_several_events(fig10):
     p, v, info = world.step((-4.0, 1.0), unit(-math.pi / 2 + 0.6), 100.0)
     assert p.tolist() == [1.0, -2.0] and v.tolist() == [0.0, 0.0]
     assert info.mode == "stick" and info.vertex == (1.0, -2.0)
-    assert set(info.surfaces) == {surface_index(space, (-1, -2), (1, -2)),
-                                  surface_index(space, (1, -2), (1, 0))}
+    assert set(info.surfaces) == {surface_index(space, (-1, -2), (1, -2)), surface_index(space, (1, -2), (1, 0))}
 
 
 # ---------------------------------------------------------------------------
@@ -259,8 +274,9 @@ def test_sliding_off_the_lip_falls_into_the_hole(fig10):
     assert np.any(np.all(np.abs(path - landing) < 1e-9, axis=1))
     assert np.all(path[path[:, 0] < -1.0 + 1e-12][:, 1] >= -1e-12)  # on top until the lip
     # ... and the time is the sum of the three pieces
-    expected = (3.0 / slide_speed(alpha) + 2.0 / math.cos(alpha)
-                + (1.0 - landing[0]) / slide_speed(alpha) + DEFAULT_SETTLE_TIME)
+    expected = (
+        3.0 / slide_speed(alpha) + 2.0 / math.cos(alpha) + (1.0 - landing[0]) / slide_speed(alpha) + DEFAULT_SETTLE_TIME
+    )
     assert out.time == pytest.approx(expected, abs=1e-9)
 
 
@@ -308,8 +324,9 @@ def test_slide_that_decelerates_below_threshold_counts_as_stopped(floor):
     _, v, info = world.step(out.position, unit(-math.pi / 2 + e_slow), 0.01)
     assert info.mode == "slide" and 0 < v[0] < thr
     # with a lower threshold the same motion never stops in time
-    out2 = simulate_motion(floor, (-5.0, 0.0), -math.pi / 2, 0.6, history,
-                           stop_speed_fraction=0.5 * slide_speed(e_slow), max_time=20.0)
+    out2 = simulate_motion(
+        floor, (-5.0, 0.0), -math.pi / 2, 0.6, history, stop_speed_fraction=0.5 * slide_speed(e_slow), max_time=20.0
+    )
     assert out2.status == "timeout" and out2.time == pytest.approx(20.0)
 
 
@@ -324,8 +341,9 @@ def test_sign_flipping_history_on_a_flat_floor(floor):
     thr = DEFAULT_STOP_SPEED_FRACTION
     eps_fast = 0.3
     assert slide_speed(eps_fast) > thr
-    out = simulate_motion(floor, (0.0, 0.0), -math.pi / 2, eps_fast,
-                          switching([eps_fast, -eps_fast], 0.5), max_time=30.0)
+    out = simulate_motion(
+        floor, (0.0, 0.0), -math.pi / 2, eps_fast, switching([eps_fast, -eps_fast], 0.5), max_time=30.0
+    )
     assert out.status == "timeout"
     xs = np.array(out.path)[:, 0]
     c = slide_speed(eps_fast)
@@ -333,8 +351,9 @@ def test_sign_flipping_history_on_a_flat_floor(floor):
     assert abs(out.position[0]) <= 0.5 * c + 1e-9
     eps_slow = 0.27
     assert slide_speed(eps_slow) < thr
-    out = simulate_motion(floor, (0.0, 0.0), -math.pi / 2, eps_slow,
-                          switching([eps_slow, -eps_slow], 0.5), max_time=30.0)
+    out = simulate_motion(
+        floor, (0.0, 0.0), -math.pi / 2, eps_slow, switching([eps_slow, -eps_slow], 0.5), max_time=30.0
+    )
     assert out.status == "stopped"
     assert out.time == pytest.approx(DEFAULT_SETTLE_TIME)
 
@@ -374,16 +393,16 @@ def test_convex_vertex_flies_off_when_direction_points_into_free_space(bent):
 def test_large_steps_do_not_tunnel_through_a_thin_plate(clutter):
     # plate top is y = 3.05 for x in [3, 7]
     for dt in (0.5, 1.0, 3.0):
-        out = simulate_motion(clutter, (5.0, 5.5), -math.pi / 2, 0.1,
-                              random_walk(1, 0.1, 0.3), dt=dt)
+        out = simulate_motion(clutter, (5.0, 5.5), -math.pi / 2, 0.1, random_walk(1, 0.1, 0.3), dt=dt)
         assert out.status == "stopped", dt
         assert out.position[1] == pytest.approx(3.05, abs=1e-12), dt
 
 
 def test_stop_when_ends_the_motion(fig10):
     space, _, _ = fig10
-    out = simulate_motion(space, (-4.0, 1.0), -math.pi / 2 + 0.6, 0.0, constant(0.0),
-                          stop_when=lambda t, p, v: p[1] < -1.0)
+    out = simulate_motion(
+        space, (-4.0, 1.0), -math.pi / 2 + 0.6, 0.0, constant(0.0), stop_when=lambda t, p, v: p[1] < -1.0
+    )
     assert out.status == "stopped"
     assert -1.0 - 0.011 <= out.position[1] < -1.0
     assert out.stuck_surface is None
@@ -400,8 +419,9 @@ def test_default_max_time_scales_with_the_workspace(floor):
     out = simulate_motion(floor, (0.0, 0.0), -math.pi / 2, 0.3, switching([0.3, -0.3], 0.5))
     assert out.status == "timeout"
     # Plus twice the settle time, which the stop rule needs however fast the part is.
-    assert out.time == pytest.approx(sim.MAX_TIME_DIAGONALS * math.hypot(20, 10) + 2 * sim.DEFAULT_SETTLE_TIME,
-                                     abs=0.011)
+    assert out.time == pytest.approx(
+        sim.MAX_TIME_DIAGONALS * math.hypot(20, 10) + 2 * sim.DEFAULT_SETTLE_TIME, abs=0.011
+    )
 
 
 def test_a_fast_part_that_comes_to_rest_is_not_a_timeout(floor):
@@ -456,9 +476,15 @@ def clutter_world(clutter):
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(x=st.floats(-10, 10), y=st.floats(-4, 6), theta=st.floats(-math.pi, math.pi),
-       eps=st.floats(0.0, 0.4), kind=st.integers(0, 3), seed=st.integers(0, 2 ** 32 - 1),
-       dt=st.sampled_from([0.01, 0.05, 0.3]))
+@given(
+    x=st.floats(-10, 10),
+    y=st.floats(-4, 6),
+    theta=st.floats(-math.pi, math.pi),
+    eps=st.floats(0.0, 0.4),
+    kind=st.integers(0, 3),
+    seed=st.integers(0, 2**32 - 1),
+    dt=st.sampled_from([0.01, 0.05, 0.3]),
+)
 def test_never_inside_an_obstacle(clutter_world, clutter, x, y, theta, eps, kind, seed, dt):
     world, grown = clutter_world
     assume(clutter.region.contains(ShPoint(x, y)))
@@ -473,14 +499,19 @@ def test_never_inside_an_obstacle(clutter_world, clutter, x, y, theta, eps, kind
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(x=st.floats(-10, 10), y=st.floats(-4, 6), theta=st.floats(-math.pi, math.pi),
-       eps=st.floats(0.0, 0.4), kind=st.integers(0, 3), seed=st.integers(0, 2 ** 32 - 1))
+@given(
+    x=st.floats(-10, 10),
+    y=st.floats(-4, 6),
+    theta=st.floats(-math.pi, math.pi),
+    eps=st.floats(0.0, 0.4),
+    kind=st.integers(0, 3),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_bulk_and_stepwise_integration_agree(clutter_world, clutter, x, y, theta, eps, kind, seed):
     world, _ = clutter_world
     assume(clutter.region.contains(ShPoint(x, y)))
     a = simulate_motion(world, (x, y), theta, eps, _history(kind, seed, eps), max_time=15.0)
-    b = simulate_motion(world, (x, y), theta, eps, _history(kind, seed, eps), max_time=15.0,
-                        vectorize=False)
+    b = simulate_motion(world, (x, y), theta, eps, _history(kind, seed, eps), max_time=15.0, vectorize=False)
     assert a.status == b.status
     assert a.position == pytest.approx(b.position, abs=1e-6)
     assert a.time == pytest.approx(b.time, abs=1e-6)
@@ -515,8 +546,12 @@ def _in_cone(w, rays):
 
 
 @settings(max_examples=400, deadline=None)
-@given(beta=st.floats(0.15, math.pi - 0.01), mu_cw=st.floats(0.0, 1.5), mu_ccw=st.floats(0.0, 1.5),
-       ang=st.floats(-math.pi, math.pi))
+@given(
+    beta=st.floats(0.15, math.pi - 0.01),
+    mu_cw=st.floats(0.0, 1.5),
+    mu_ccw=st.floats(0.0, 1.5),
+    ang=st.floats(-math.pi, math.pi),
+)
 def test_concave_corner_obeys_coulomb_and_is_unique(beta, mu_cw, mu_ccw, ang):
     """At a concave corner a damper solution exists and the model's one is returned.
 
@@ -531,8 +566,10 @@ def test_concave_corner_obeys_coulomb_and_is_unique(beta, mu_cw, mu_ccw, ang):
     """
     world = _corner_world(beta, mu_cw, mu_ccw)
     v0 = np.array(unit(ang))
-    walls = [(np.array([1.0, 0.0]), np.array([0.0, 1.0]), mu_cw),
-             (np.array(unit(beta)), np.array([math.sin(beta), -math.cos(beta)]), mu_ccw)]
+    walls = [
+        (np.array([1.0, 0.0]), np.array([0.0, 1.0]), mu_cw),
+        (np.array(unit(beta)), np.array([math.sin(beta), -math.cos(beta)]), mu_ccw),
+    ]
     margin = 1e-6
     dots = [v0 @ n for _, n, _ in walls]
     valid = []
@@ -541,8 +578,10 @@ def test_concave_corner_obeys_coulomb_and_is_unique(beta, mu_cw, mu_ccw, ang):
     rays = []  # edges of both friction cones
     for _, n, mu in walls:
         c, s = math.cos(math.atan(mu)), math.sin(math.atan(mu))
-        rays += [np.array([c * n[0] - s * n[1], s * n[0] + c * n[1]]),
-                 np.array([c * n[0] + s * n[1], -s * n[0] + c * n[1]])]
+        rays += [
+            np.array([c * n[0] - s * n[1], s * n[0] + c * n[1]]),
+            np.array([c * n[0] + s * n[1], -s * n[0] + c * n[1]]),
+        ]
     if min(dots) < 0 and _in_cone(-v0, rays):
         valid.append("stick")
     for k, (r, n, mu) in enumerate(walls):
@@ -574,14 +613,20 @@ def test_concave_corner_obeys_coulomb_and_is_unique(beta, mu_cw, mu_ccw, ang):
 
 
 @settings(max_examples=300, deadline=None)
-@given(beta=st.floats(math.pi + 0.01, 2 * math.pi - 0.15), mu_cw=st.floats(0.0, 1.5),
-       mu_ccw=st.floats(0.0, 1.5), ang=st.floats(-math.pi, math.pi))
+@given(
+    beta=st.floats(math.pi + 0.01, 2 * math.pi - 0.15),
+    mu_cw=st.floats(0.0, 1.5),
+    mu_ccw=st.floats(0.0, 1.5),
+    ang=st.floats(-math.pi, math.pi),
+)
 def test_convex_vertex_motion_is_physical(beta, mu_cw, mu_ccw, ang):
     """At a convex vertex the result stays in F and obeys Coulomb on its wall."""
     world = _corner_world(beta, mu_cw, mu_ccw)
     v0 = np.array(unit(ang))
-    walls = [(np.array([1.0, 0.0]), np.array([0.0, 1.0]), mu_cw),
-             (np.array(unit(beta)), np.array([math.sin(beta), -math.cos(beta)]), mu_ccw)]
+    walls = [
+        (np.array([1.0, 0.0]), np.array([0.0, 1.0]), mu_cw),
+        (np.array(unit(beta)), np.array([math.sin(beta), -math.cos(beta)]), mu_ccw),
+    ]
     dots = [v0 @ n for _, n, _ in walls]
     assume(min(abs(d) for d in dots) > 1e-6)
     p, v, info = world.step((0.0, 0.0), v0, 1e-3)
@@ -591,8 +636,7 @@ def test_convex_vertex_motion_is_physical(beta, mu_cw, mu_ccw, ang):
     if max(dots) >= 0:
         assert info.mode == "free" and v == pytest.approx(v0, abs=1e-12)
         return
-    slides = [k for k, (r, n, mu) in enumerate(walls)
-              if v0 @ r - mu * abs(v0 @ n) > 1e-6]
+    slides = [k for k, (r, n, mu) in enumerate(walls) if v0 @ r - mu * abs(v0 @ n) > 1e-6]
     if not slides:
         assert info.mode == "stick" and v.tolist() == [0.0, 0.0]
         return

@@ -148,9 +148,18 @@ def test_angle_tol_decides_the_friction_cone_boundary():
 
 def _motion(world, start, theta, history, *, max_steps=1000, stop_when=None):
     p = np.array(start, dtype=float)
-    return sim._Motion(world=world, hist=sim._HistoryEval(history, 0.1), theta=theta, speed=1.0, dt=0.01,
-                       max_steps=max_steps, det=sim._StopDetector(0.05, 0.2), stop_when=stop_when,
-                       p=p, path=[(p[0], p[1])])
+    return sim._Motion(
+        world=world,
+        hist=sim._HistoryEval(history, 0.1),
+        theta=theta,
+        speed=1.0,
+        dt=0.01,
+        max_steps=max_steps,
+        det=sim._StopDetector(0.05, 0.2),
+        stop_when=stop_when,
+        p=p,
+        path=[(p[0], p[1])],
+    )
 
 
 def test_motion_state_position_follows_the_step_count(floor_world):
@@ -215,7 +224,12 @@ def test_start_point_tolerance(floor_world):
 
 def test_named_tolerances_keep_their_values():
     assert (sim.START_TOL, sim.STEP_ROUNDING, sim.SETTLE_TOL, sim.STALL_REL, sim.IN_GOAL_TOL) == (
-        1e-6, 1e-9, 1e-12, 1e-13, 1e-9)
+        1e-6,
+        1e-9,
+        1e-12,
+        1e-13,
+        1e-9,
+    )
     assert (replay.ERROR_TOL_REL, replay.ERROR_TOL, replay.DIRECTION_TOL) == (1e-12, 1e-12, 1e-12)
     assert tolerances.SIM_START_TOL is sim.START_TOL
 
@@ -254,8 +268,9 @@ class _Ctx:
 
 
 def test_target_names_the_level_index_and_command():
-    levels = model.Strategy.from_dict({"levels": [{"level": 2, "policy": [{"direction": 1.5}, {"done": True}]},
-                                                  {"level": 1}]}).levels
+    levels = model.Strategy.from_dict(
+        {"levels": [{"level": 2, "policy": [{"direction": 1.5}, {"done": True}]}, {"level": 1}]}
+    ).levels
     ctx = _Ctx(levels)
     assert replay._target(ctx, 2, 0) == (0, 1.5)
     assert replay._target(ctx, 2, 1) == (0, None)  # a done region has no command
@@ -321,8 +336,9 @@ class _DownThenDone:
 
 def _loop(world, after, max_motions=2):
     task = type("T", (), {"eps_c": 0.0, "eps_v": 0.0})()
-    return closedloop._Loop(task, {"after": after}, _DownThenDone, world, 1.0, max_motions, 0.01,
-                            np.random.default_rng(0))
+    return closedloop._Loop(
+        task, {"after": after}, _DownThenDone, world, 1.0, max_motions, 0.01, np.random.default_rng(0)
+    )
 
 
 def test_execute_records_one_position_per_motion(floor_world):

@@ -30,11 +30,18 @@ def test_a_small_strategy_is_within_the_defaults():
 
 
 def test_each_limit_is_named_with_its_field():
-    lim = StrategyLimits(max_levels=3, max_regions_per_level=4, max_total_regions=10, max_total_vertices=100,
-                         max_witness_pieces=5, max_rational_digits=30)
+    lim = StrategyLimits(
+        max_levels=3,
+        max_regions_per_level=4,
+        max_total_regions=10,
+        max_total_vertices=100,
+        max_witness_pieces=5,
+        max_rational_digits=30,
+    )
     assert names(strategy_limit_violations(strategy(levels=4), lim)) == {("max_levels", "strategy.levels")}
     assert names(strategy_limit_violations(strategy(regions=5), lim)) == {
-        ("max_regions_per_level", "strategy.levels[0].policy")}
+        ("max_regions_per_level", "strategy.levels[0].policy")
+    }
     assert ("max_total_regions", "strategy.levels") in names(strategy_limit_violations(strategy(3, 4), lim))
     assert ("max_total_vertices", "strategy") in names(strategy_limit_violations(strategy(3, 4, pieces=10), lim))
     assert ("max_witness_pieces", "strategy") in names(strategy_limit_violations(strategy(pieces=6), lim))
@@ -47,7 +54,7 @@ def test_rational_digits():
     assert rational_digits("12/345") == 5
     assert rational_digits("-0.25") == 3
     assert rational_digits("1e5000") == 5001
-    assert rational_digits("1e" + "9" * 20) > 10 ** 9
+    assert rational_digits("1e" + "9" * 20) > 10**9
 
 
 def test_the_planner_output_is_within_the_defaults():

@@ -40,8 +40,7 @@ def fig10():
 @pytest.fixture(scope="module")
 def fig10_sweep(fig10):
     task, space, start, goal = fig10
-    return direction_sweep(space, goal, start, task.eps_v, 72,
-                           stop_speed_fraction=task.options.stop_speed_fraction)
+    return direction_sweep(space, goal, start, task.eps_v, 72, stop_speed_fraction=task.options.stop_speed_fraction)
 
 
 def pts(flags, offset=-math.pi):
@@ -170,7 +169,7 @@ def test_intervals_simple_runs():
 
 def test_intervals_wrap_around():
     flags = [True, True, False, False, False, False, False, True]
-    (lo, hi), = certifying_intervals(pts(flags))
+    ((lo, hi),) = certifying_intervals(pts(flags))
     assert math.degrees(lo) == pytest.approx(135)
     assert math.degrees(hi) == pytest.approx(225)
     assert math.degrees(interval_width((lo, hi))) == pytest.approx(90)
@@ -211,8 +210,10 @@ def test_intervals_ignore_input_order():
 def test_partial_sweep_does_not_wrap():
     # Only half the circle was sampled (e.g. a cancelled sweep): the first and
     # last samples are not neighbours, so their runs stay separate.
-    half = [SweepPoint(-math.pi + k * math.pi / 8, f, 0.0)
-            for k, f in enumerate([True, False, False, False, False, False, False, True])]
+    half = [
+        SweepPoint(-math.pi + k * math.pi / 8, f, 0.0)
+        for k, f in enumerate([True, False, False, False, False, False, False, True])
+    ]
     out = certifying_intervals(half)
     assert len(out) == 2 and all(a == b for a, b in out)
 

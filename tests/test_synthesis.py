@@ -46,8 +46,13 @@ from finemotion.core.task import Options
 from finemotion.core.termination import Termination
 from tests import geometries as geo
 
-FEASIBLE = ("lmt-fig10-biased-search", "lmt-fig11-two-motions", "lmt-fig17-sensing",
-            "lmt-fig15-history", "chamfered-peg")
+FEASIBLE = (
+    "lmt-fig10-biased-search",
+    "lmt-fig11-two-motions",
+    "lmt-fig17-sensing",
+    "lmt-fig15-history",
+    "chamfered-peg",
+)
 CLOSED_LOOP_RUNS = 2000
 ANGLE_TOL = 1e-9
 
@@ -96,6 +101,7 @@ def in_interval(theta: float, lo: float, hi: float, tol: float = ANGLE_TOL) -> b
 # Acceptance table
 # ---------------------------------------------------------------------------
 
+
 def test_fig10_one_motion_down_right_outside_the_friction_cone():
     task = task_of("lmt-fig10-biased-search")
     res = plan("lmt-fig10-biased-search")
@@ -124,8 +130,7 @@ def test_fig11_two_motions_one_proved_infeasible():
     for p in commands(first):
         assert math.cos(p.direction) > 0, f"first motion not right-ish: {p.direction}"
     for p in commands(last):
-        assert math.cos(p.direction) < 0 and math.sin(p.direction) < 0, \
-            f"last motion not down-left: {p.direction}"
+        assert math.cos(p.direction) < 0 and math.sin(p.direction) < 0, f"last motion not down-left: {p.direction}"
 
 
 def test_fig17_second_command_depends_on_the_sensed_side():
@@ -213,9 +218,13 @@ def test_terminal_intervals_end_exactly_on_the_vertices_of_free_space(dx, dy):
     base = task_of("lmt-fig17-sensing")
     sh = lambda ring: tuple((x + dx, y + dy) for x, y in ring)  # noqa: E731
     ws = base.workspace
-    task = replace(base, obstacles=tuple(replace(o, points=sh(o.points)) for o in base.obstacles),
-                   workspace=(ws[0] + dx, ws[1] + dy, ws[2] + dx, ws[3] + dy),
-                   start=sh(base.start), goal=sh(base.goal))
+    task = replace(
+        base,
+        obstacles=tuple(replace(o, points=sh(o.points)) for o in base.obstacles),
+        workspace=(ws[0] + dx, ws[1] + dy, ws[2] + dx, ws[3] + dy),
+        start=sh(base.start),
+        goal=sh(base.goal),
+    )
     space = build_free_space(task)
     cells, _ = syn.terminal_cells(space, Polygon(task.goal), syn.default_resolution(task, space)[0])
     intervals = [tuple(c.geom.coords) for c in cells if c.kind == "interval"]
@@ -295,8 +304,10 @@ def test_commands_have_positive_margin(name):
     for lv in plan(name).strategy.levels:
         for p in commands(lv):
             si = p.safe_interval
-            where = (f"level {lv.level}: command {math.degrees(p.direction):.2f} deg, "
-                     f"safe interval [{math.degrees(si.lo):.2f}, {math.degrees(si.hi):.2f}] deg")
+            where = (
+                f"level {lv.level}: command {math.degrees(p.direction):.2f} deg, "
+                f"safe interval [{math.degrees(si.lo):.2f}, {math.degrees(si.hi):.2f}] deg"
+            )
             if p.margin == 0:
                 assert si.lo == si.hi == p.direction, where
             else:
@@ -308,6 +319,7 @@ def test_commands_have_positive_margin(name):
 # ---------------------------------------------------------------------------
 # Closed loop
 # ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("name", FEASIBLE)
 def test_closed_loop_2000_runs_never_fail(name):
@@ -335,6 +347,7 @@ def test_closed_loop_2000_runs_never_fail(name):
 # ---------------------------------------------------------------------------
 # Status and termination
 # ---------------------------------------------------------------------------
+
 
 def big_comb():
     return replace(geo.comb(8, 0), options=Options(max_motions=3, directions=72, time_limit_seconds=60))
@@ -516,8 +529,10 @@ def _stopped_check(res, why: str) -> None:
     """A strategy found, then its check stopped: UNCERTIFIED, the undecided obligations UNKNOWN."""
     assert res.status is Status.UNCERTIFIED and res.strategy is not None and not res.certified
     stop = res.certificate.obligations[-1]
-    assert stop.verdict is model.Verdict.UNKNOWN and stop.detail == f"check stopped ({why}); remaining " \
-                                                                    "obligations not decided"
+    assert (
+        stop.verdict is model.Verdict.UNKNOWN
+        and stop.detail == f"check stopped ({why}); remaining obligations not decided"
+    )
     assert not any(o.verdict is model.Verdict.REFUTED for o in res.certificate.obligations)
     assert res.certification_detail.endswith("obligation(s) not proved") and "UNKNOWN" in res.reason
 
@@ -582,31 +597,47 @@ def test_time_limit_holds_during_certification():
 # Soundness property
 # ---------------------------------------------------------------------------
 
+
 @st.composite
 def small_tasks(draw):
     if draw(st.booleans()):
-        task = geo.staircase(draw(st.integers(3, 6)), draw(st.integers(0, 10_000)),
-                             friction=draw(st.sampled_from([0.1, 0.25, 0.5])),
-                             eps_v=draw(st.sampled_from([0.05, 0.1, 0.2])))
+        task = geo.staircase(
+            draw(st.integers(3, 6)),
+            draw(st.integers(0, 10_000)),
+            friction=draw(st.sampled_from([0.1, 0.25, 0.5])),
+            eps_v=draw(st.sampled_from([0.05, 0.1, 0.2])),
+        )
     else:
-        task = geo.comb(1, draw(st.integers(0, 10_000)),
-                        friction=draw(st.sampled_from([0.1, 0.25, 0.5])),
-                        eps_v=draw(st.sampled_from([0.05, 0.1, 0.2])))
+        task = geo.comb(
+            1,
+            draw(st.integers(0, 10_000)),
+            friction=draw(st.sampled_from([0.1, 0.25, 0.5])),
+            eps_v=draw(st.sampled_from([0.05, 0.1, 0.2])),
+        )
     # Widen the start region left and upward, inside the workspace.
     (x0, y0), (x1, _), (_, y1), _ = task.start
     xmin, ymin, xmax, ymax = task.workspace
     wide = draw(st.sampled_from([0.0, 0.5, 1.0]))
     up = draw(st.sampled_from([0.0, 1.0, 2.0]))
     start = geo.box_ring(max(xmin + 0.01, x0 - wide), y0, x1, min(ymax - 0.01, y1 + up))
-    return replace(task, start=start, eps_c=draw(st.sampled_from([0.05, 0.1, 0.3])),
-                   options=Options(max_motions=2, directions=36, time_limit_seconds=60))
+    return replace(
+        task,
+        start=start,
+        eps_c=draw(st.sampled_from([0.05, 0.1, 0.3])),
+        options=Options(max_motions=2, directions=36, time_limit_seconds=60),
+    )
 
 
 # Each example plans and certifies (seconds each): few examples, no shrinking
 # (a failing example is printed in full and rebuilds from its parameters).
-@settings(max_examples=5, deadline=None, derandomize=True, print_blob=True,
-          phases=(Phase.explicit, Phase.reuse, Phase.generate),
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(
+    max_examples=5,
+    deadline=None,
+    derandomize=True,
+    print_blob=True,
+    phases=(Phase.explicit, Phase.reuse, Phase.generate),
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 @given(small_tasks())
 def test_certified_strategies_never_fail_in_closed_loop(task):
     """Soundness: whatever is reported certified succeeds in every closed-loop run."""
@@ -635,11 +666,14 @@ def test_degenerate_witness_piece_does_not_crash_the_planner():
         assert res.certified
 
 
-@pytest.mark.parametrize("ring", [
-    [(0, 0), (4, 0), (4, 1), (1, 1), (1, 3), (0, 3)],               # an L
-    [(0, 0), (3, 0), (3, 3), (2, 3), (2, 1), (1, 1), (1, 3), (0, 3)],  # a U
-    [(0, 0), (2, 0), (3, 1), (2, 2), (0, 2), (-1, 1)],              # convex hexagon
-])
+@pytest.mark.parametrize(
+    "ring",
+    [
+        [(0, 0), (4, 0), (4, 1), (1, 1), (1, 3), (0, 3)],  # an L
+        [(0, 0), (3, 0), (3, 3), (2, 3), (2, 1), (1, 1), (1, 3), (0, 3)],  # a U
+        [(0, 0), (2, 0), (3, 1), (2, 2), (0, 2), (-1, 1)],  # convex hexagon
+    ],
+)
 def test_convex_pieces_tile_the_region_and_are_few(ring):
     """Policy areas: convex by the checker's exact test, tiling the region
     exactly, and merged far below the triangle count."""

@@ -37,23 +37,28 @@ KINDS = ("in", "choice", "done")
 # Variable names
 # ---------------------------------------------------------------------------
 
-@given(st.sampled_from(KINDS), st.integers(0, 10 ** 6), st.lists(st.integers(0, 10 ** 6), min_size=2, max_size=2))
+
+@given(st.sampled_from(KINDS), st.integers(0, 10**6), st.lists(st.integers(0, 10**6), min_size=2, max_size=2))
 def test_variable_names_round_trip(kind, level, idx):
-    index = tuple(idx[:syn.SmtVar.ARITY[kind]])
+    index = tuple(idx[: syn.SmtVar.ARITY[kind]])
     name = syn.SmtVar.name(kind, level, *index)
     assert re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name)  # a plain SMT-LIB symbol
     assert syn.SmtVar.parse(name) == (kind, level, index)
 
 
 def test_variable_names_are_distinct_across_kinds_levels_and_indices():
-    names = {syn.SmtVar.name(k, lv, *ix)
-             for k in KINDS for lv in range(12)
-             for ix in itertools.product(range(12), repeat=syn.SmtVar.ARITY[k])}
+    names = {
+        syn.SmtVar.name(k, lv, *ix)
+        for k in KINDS
+        for lv in range(12)
+        for ix in itertools.product(range(12), repeat=syn.SmtVar.ARITY[k])
+    }
     assert len(names) == 12 * 12 + 12 * 144 + 12 * 12
 
 
-@pytest.mark.parametrize("text", ["", "i1", "q1_2", "i01_2", "i1_02", "x1_2", "i1_2_3", "d1_2_3", "I1_2",
-                                  "i1_2 ", "x1_2_", "i-1_2"])
+@pytest.mark.parametrize(
+    "text", ["", "i1", "q1_2", "i01_2", "i1_02", "x1_2", "i1_2_3", "d1_2_3", "I1_2", "i1_2 ", "x1_2_", "i-1_2"]
+)
 def test_parse_refuses_what_name_never_makes(text):
     assert syn.SmtVar.parse(text) is None
 
@@ -71,9 +76,9 @@ def test_name_refuses_a_wrong_number_of_indices():
 # The encoding against brute force
 # ---------------------------------------------------------------------------
 
+
 def _observation(maximal):
-    return syn.Observation(dilated=[], faces=[], face_sets=[], maximal=[frozenset(m) for m in maximal],
-                           face_owner=[])
+    return syn.Observation(dilated=[], faces=[], face_sets=[], maximal=[frozenset(m) for m in maximal], face_owner=[])
 
 
 def _cover(draw, n):
@@ -94,8 +99,17 @@ def abstractions(draw):
     out_t = [[draw(dest) for _ in range(n_t)] for _ in range(n_d)]
     out_s = [[draw(dest) for _ in range(n_s)] for _ in range(n_d)]
     class_of, members = syn._classes(out_t, out_s)
-    return syn.Abstraction(terminals, starts, _observation(_cover(draw, n_t)), _observation(_cover(draw, n_s)),
-                           out_t, out_s, list(range(n_d)), class_of, members)
+    return syn.Abstraction(
+        terminals,
+        starts,
+        _observation(_cover(draw, n_t)),
+        _observation(_cover(draw, n_s)),
+        out_t,
+        out_s,
+        list(range(n_d)),
+        class_of,
+        members,
+    )
 
 
 def _level_ok(ab, top, R, target):
@@ -107,19 +121,21 @@ def _level_ok(ab, top, R, target):
             continue
         if all(cells[c].in_goal for c in live):
             continue
-        if not any(all(table[m[0]][c] is not None and table[m[0]][c] <= target for c in live)
-                   for m in ab.members):
+        if not any(all(table[m[0]][c] is not None and table[m[0]][c] <= target for c in live) for m in ab.members):
             return False
     return True
 
 
 def _brute_force(ab, L):
     goal = {c for c, cell in enumerate(ab.terminals) if cell.in_goal}
-    subsets = [set(s) for r in range(len(ab.terminals) + 1) for s in itertools.combinations(range(len(ab.terminals)), r)]
+    subsets = [
+        set(s) for r in range(len(ab.terminals) + 1) for s in itertools.combinations(range(len(ab.terminals)), r)
+    ]
     for chain in itertools.product(subsets, repeat=L - 1):
         R = [goal, *chain]
-        if _level_ok(ab, True, set(range(len(ab.starts))), R[L - 1]) and \
-                all(_level_ok(ab, False, R[lv], R[lv - 1]) for lv in range(1, L)):
+        if _level_ok(ab, True, set(range(len(ab.starts))), R[L - 1]) and all(
+            _level_ok(ab, False, R[lv], R[lv - 1]) for lv in range(1, L)
+        ):
             return True
     return False
 
@@ -143,10 +159,17 @@ def test_encoding_is_sat_exactly_when_brute_force_finds_subgoals(ab, L):
 
 def _abstraction(terminals_in_goal, starts_in_goal, obs_t, obs_s, out_t, out_s):
     class_of, members = syn._classes(out_t, out_s)
-    return syn.Abstraction([syn.Cell("interval", None, g) for g in terminals_in_goal],
-                           [syn.Cell("area", None, g) for g in starts_in_goal],
-                           _observation(obs_t), _observation(obs_s), out_t, out_s,
-                           [float(j) for j in range(len(out_t))], class_of, members)
+    return syn.Abstraction(
+        [syn.Cell("interval", None, g) for g in terminals_in_goal],
+        [syn.Cell("area", None, g) for g in starts_in_goal],
+        _observation(obs_t),
+        _observation(obs_s),
+        out_t,
+        out_s,
+        [float(j) for j in range(len(out_t))],
+        class_of,
+        members,
+    )
 
 
 def test_a_consistent_set_outside_the_goal_needs_one_command_for_all_its_cells():
@@ -173,12 +196,14 @@ def test_choice_clauses_of_a_hand_made_row():
     # Below: x ∧ in[1][c] ⇒ in[0][c'], with in[0] the goal (constant).
     assert syn._choice_clauses(x, frozenset({1}), [None, None], 1, False, lit) == ["(or (not x1_0_0) (not i1_1))"]
     assert syn._choice_clauses(x, frozenset({1}), [None, frozenset({0})], 1, False, lit) == []
-    assert syn._choice_clauses(x, frozenset({1}), [None, frozenset({2})], 1, False, lit) == \
-        ["(or (not x1_0_0) (not i1_1))"]
+    assert syn._choice_clauses(x, frozenset({1}), [None, frozenset({2})], 1, False, lit) == [
+        "(or (not x1_0_0) (not i1_1))"
+    ]
     lit2 = syn._InLiteral({0: {0}, 1: {0, 1}, 2: {0, 1, 2}})
     x2 = syn.SmtVar.name("choice", 2, 0, 0)
-    assert syn._choice_clauses(x2, frozenset({2}), [None, None, frozenset({1})], 2, False, lit2) == \
-        ["(or (not x2_0_0) (not i2_2) i1_1)"]
+    assert syn._choice_clauses(x2, frozenset({2}), [None, None, frozenset({1})], 2, False, lit2) == [
+        "(or (not x2_0_0) (not i2_2) i1_1)"
+    ]
 
 
 def test_in_literal_is_constant_at_level_zero_and_outside_the_possible_cells():
@@ -188,8 +213,12 @@ def test_in_literal_is_constant_at_level_zero_and_outside_the_possible_cells():
 
 
 def test_enlarge_prefers_a_larger_subgoal_at_its_level_only():
-    decl = ["(declare-const i1_0 Bool)", "(declare-const i1_1 Bool)", "(declare-const i11_0 Bool)",
-            "(declare-const x1_0_0 Bool)"]
+    decl = [
+        "(declare-const i1_0 Bool)",
+        "(declare-const i1_1 Bool)",
+        "(declare-const i11_0 Bool)",
+        "(declare-const x1_0_0 Bool)",
+    ]
     text = "\n".join(decl + ["(assert (or (not i1_0) x1_0_0))"])
     status, plain, _ = syn._solve(text, 10.0, None, 0)
     status2, enlarged, _ = syn._solve(text, 10.0, None, 0, enlarge_level=1)
@@ -200,8 +229,19 @@ def test_enlarge_prefers_a_larger_subgoal_at_its_level_only():
 
 
 def test_abstraction_is_frozen_and_gives_each_level_its_cells():
-    ab = syn.Abstraction(["t"], ["s"], _observation([{0}]), _observation([{0}]), [["ot"]], [["os"]], [0.0],
-                         [0], [[0]], [["tt"]], [["ts"]])
+    ab = syn.Abstraction(
+        ["t"],
+        ["s"],
+        _observation([{0}]),
+        _observation([{0}]),
+        [["ot"]],
+        [["os"]],
+        [0.0],
+        [0],
+        [[0]],
+        [["tt"]],
+        [["ts"]],
+    )
     with pytest.raises(dataclasses.FrozenInstanceError):
         ab.out_t = []
     assert ab.level(True) == (ab.obs_s, ["s"], [["os"]], [["ts"]])
@@ -211,6 +251,7 @@ def test_abstraction_is_frozen_and_gives_each_level_its_cells():
 # ---------------------------------------------------------------------------
 # Out(c, θ)
 # ---------------------------------------------------------------------------
+
 
 def test_out_row_unions_the_entry_cells_and_fails_where_it_must():
     mask = [0b011, 0b100, 0b000, 0b1000]
@@ -233,6 +274,7 @@ def test_out_of_terminal_cells_is_their_forward_projection(theta):
     index = syn._CellIndex(terminals)
     t_geoms = [c.geom for c in terminals]
     import numpy as np
+
     row, _ = syn._direction_out(cx, index, np.array(t_geoms, dtype=object), np.array([], dtype=object), [], None)
     rest_term = {}
     for c, g in enumerate(t_geoms):
@@ -249,14 +291,24 @@ def test_out_of_terminal_cells_is_their_forward_projection(theta):
 
 def test_a_start_piece_enters_at_the_walls_its_sweep_meets():
     floor = Obstacle(((-5, -1), (5, -1), (5, 0), (-5, 0)), 0.25)
-    task = Task("floor", None, (floor,), (-5, -1, 5, 5), ((0, 1), (1, 1), (1, 2)),
-                ((-1, 0), (1, 0), (1, 0.1), (-1, 0.1)), 0.1, 0.05, 0.25)
+    task = Task(
+        "floor",
+        None,
+        (floor,),
+        (-5, -1, 5, 5),
+        ((0, 1), (1, 1), (1, 2)),
+        ((-1, 0), (1, 0), (1, 0.1), (-1, 0.1)),
+        0.1,
+        0.05,
+        0.25,
+    )
     space = build_free_space(task)
     cx = pj.build_complex(space, -math.pi / 2, 0.05, Polygon(task.goal))
     contacts = syn._ContactIndex(cx)
     piece = box(0, 1, 1, 2)
     sweeps = syn._sweeps([syn.Cell("area", piece, False)], -math.pi / 2, 0.05, 20.0)
     import numpy as np
+
     pairs = contacts.entries(np.array([piece], dtype=object), False, sweeps)
     entered = {v for _, v in pairs}
     assert entered and all(cx.cells[v].kind != pj.FACE for v in entered)
@@ -274,6 +326,7 @@ def test_a_start_piece_enters_at_the_walls_its_sweep_meets():
 # ---------------------------------------------------------------------------
 # Phases of synthesize
 # ---------------------------------------------------------------------------
+
 
 def test_stop_check_raises_on_cancel_and_on_time():
     termination = Termination.after(60.0)
@@ -310,6 +363,7 @@ def test_in_sets_read_the_model_through_the_variable_names():
 # Tolerances as parameters
 # ---------------------------------------------------------------------------
 
+
 def test_every_named_tolerance_is_in_the_table_with_a_unit():
     doc = tolerances.__doc__
     names = [n for n in vars(tolerances) if n.isupper()]
@@ -339,6 +393,7 @@ def test_candidate_directions_merge_within_their_tolerance():
 
 def test_convexity_tests_take_their_tolerance():
     from finemotion.core.geometry import convex_pieces
+
     dent = [(0, 0), (2, 0), (2, 2), (1, 2 - 1e-7), (0, 2)]  # hull larger by 1e-7
     assert not syn._is_convex(Polygon(dent))
     assert syn._is_convex(Polygon(dent), tol=1e-6)

@@ -321,8 +321,9 @@ def test_start_in_free_space_hook():
     assert validate_start_in_free_space(touching, free) == []
     buried = tm.Task(**{**task.__dict__, "start": tuple(square(-6, -3)), "goal": tuple(square(5, -3))})
     assert validate_start_in_free_space(buried, free) == [
-        FieldViolation("start", "start region does not meet free space "
-                       "(it lies inside obstacles or outside the workspace)"),
+        FieldViolation(
+            "start", "start region does not meet free space (it lies inside obstacles or outside the workspace)"
+        ),
         FieldViolation("goal", "goal does not meet free space"),
     ]
 
@@ -393,20 +394,23 @@ def test_velocity_cone_too_wide(value):
 # --- rejections: options -------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name, value, word", [
-    ("max_motions", -1, "between 1"),
-    ("max_motions", 9, "between 1 and 8"),
-    ("directions", 3, "between 4"),
-    ("directions", -5, "between 4"),
-    ("directions", 721, "720"),
-    ("time_limit_seconds", -1.0, "positive"),
-    ("time_limit_seconds", 601.0, "at most 600"),
-    ("stop_speed_fraction", 1.0, "between 0 and 1"),
-    ("stop_speed_fraction", -0.1, "between 0 and 1"),
-    ("settle_time", -0.2, "positive"),
-    ("min_margin", -0.01, "[0, pi)"),
-    ("min_margin", math.nan, "finite"),
-])
+@pytest.mark.parametrize(
+    "name, value, word",
+    [
+        ("max_motions", -1, "between 1"),
+        ("max_motions", 9, "between 1 and 8"),
+        ("directions", 3, "between 4"),
+        ("directions", -5, "between 4"),
+        ("directions", 721, "720"),
+        ("time_limit_seconds", -1.0, "positive"),
+        ("time_limit_seconds", 601.0, "at most 600"),
+        ("stop_speed_fraction", 1.0, "between 0 and 1"),
+        ("stop_speed_fraction", -0.1, "between 0 and 1"),
+        ("settle_time", -0.2, "positive"),
+        ("min_margin", -0.01, "[0, pi)"),
+        ("min_margin", math.nan, "finite"),
+    ],
+)
 def test_bad_option(name, value, word):
     msg = fig10()
     setattr(msg.options, name, value)

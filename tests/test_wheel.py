@@ -36,16 +36,23 @@ THIRD_PARTY = ("numpy", "shapely", "z3", "grpc", "google", "gmpy2", "matplotlib"
 
 
 def _run(args, cwd, timeout=600, env=None):
-    proc = subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=timeout,
-                          env=env or {"PATH": os.environ["PATH"], "HOME": os.environ.get("HOME", str(cwd))})
+    proc = subprocess.run(
+        args,
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env or {"PATH": os.environ["PATH"], "HOME": os.environ.get("HOME", str(cwd))},
+    )
     return proc
 
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory):
     tree = tmp_path_factory.mktemp("clone")
-    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True,
-                           text=True, check=True).stdout.split("\n")
+    files = subprocess.run(
+        ["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.split("\n")
     for f in filter(None, files):
         src = ROOT / f
         if not src.exists() or src.is_dir():
@@ -57,8 +64,22 @@ def wheel(tmp_path_factory):
         else:
             shutil.copy2(src, dst)
     dist = tmp_path_factory.mktemp("dist")
-    proc = _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--disable-pip-version-check",
-                 "-w", str(dist), str(tree)], cwd=dist, env=dict(os.environ))
+    proc = _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-deps",
+            "--disable-pip-version-check",
+            "-w",
+            str(dist),
+            str(tree),
+        ],
+        cwd=dist,
+        env=dict(os.environ),
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     (whl,) = dist.glob("finemotion-*.whl")
     return whl
@@ -82,32 +103,51 @@ def test_wheel_carries_the_generated_code_and_the_examples(wheel):
 
 def test_installed_wheel_runs_help_demo_and_plan(wheel, tmp_path):
     bin_ = _venv(tmp_path / "venv")
-    proc = _run([str(bin_ / "pip"), "install", "-q", "--disable-pip-version-check",
-                 "-c", str(ROOT / "constraints.txt"), f"{wheel}[plot]"], cwd=tmp_path, env=dict(os.environ))
+    proc = _run(
+        [
+            str(bin_ / "pip"),
+            "install",
+            "-q",
+            "--disable-pip-version-check",
+            "-c",
+            str(ROOT / "constraints.txt"),
+            f"{wheel}[plot]",
+        ],
+        cwd=tmp_path,
+        env=dict(os.environ),
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     work = tmp_path / "elsewhere"
     work.mkdir()
     help_ = _run([str(bin_ / "finemotion"), "--help"], cwd=work)
     assert help_.returncode == 0 and "demo" in help_.stdout and "plan" in help_.stdout, help_.stderr
-    demo = _run([str(bin_ / "finemotion"), "demo", "--out-dir", "pics", "--runs", "20", "--directions", "36"],
-                cwd=work)
+    demo = _run([str(bin_ / "finemotion"), "demo", "--out-dir", "pics", "--runs", "20", "--directions", "36"], cwd=work)
     assert demo.returncode == 0, demo.stdout[-2000:] + demo.stderr[-2000:]
     assert (work / "pics" / "fig17-level-1.png").exists()
-    example = _run([str(bin_ / "python"), "-c",
-                    "import finemotion, pathlib; print(pathlib.Path(finemotion.__file__).parent / 'examples')"],
-                   cwd=work).stdout.strip()
+    example = _run(
+        [
+            str(bin_ / "python"),
+            "-c",
+            "import finemotion, pathlib; print(pathlib.Path(finemotion.__file__).parent / 'examples')",
+        ],
+        cwd=work,
+    ).stdout.strip()
     assert str(ROOT) not in example
-    plan = _run([str(bin_ / "finemotion"), "plan", f"{example}/lmt-fig10-biased-search.json", "-o", "s.json"],
-                cwd=work)
+    plan = _run([str(bin_ / "finemotion"), "plan", f"{example}/lmt-fig10-biased-search.json", "-o", "s.json"], cwd=work)
     assert plan.returncode == 0, plan.stdout + plan.stderr
     assert json.loads((work / "s.json").read_text())["levels"]
     _serve_and_plan_remotely(bin_, work, f"{example}/lmt-fig10-biased-search.json")
 
 
 def _serve_and_plan_remotely(bin_: Path, work: Path, task: str) -> None:
-    server = subprocess.Popen([str(bin_ / "finemotion"), "serve", "--host", "127.0.0.1", "--port", "0",
-                               "--workers", "1"], cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True, env={"PATH": os.environ["PATH"], "HOME": str(work)})
+    server = subprocess.Popen(
+        [str(bin_ / "finemotion"), "serve", "--host", "127.0.0.1", "--port", "0", "--workers", "1"],
+        cwd=work,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={"PATH": os.environ["PATH"], "HOME": str(work)},
+    )
     lines: "queue.Queue[str]" = queue.Queue()
     threading.Thread(target=lambda: [lines.put(line) for line in server.stdout], daemon=True).start()
     try:
@@ -131,8 +171,11 @@ def _serve_and_plan_remotely(bin_: Path, work: Path, task: str) -> None:
 
 def test_the_executor_installs_without_dependencies(wheel, tmp_path):
     bin_ = _venv(tmp_path / "robot")
-    proc = _run([str(bin_ / "pip"), "install", "-q", "--no-deps", "--disable-pip-version-check", str(wheel)],
-                cwd=tmp_path, env=dict(os.environ))
+    proc = _run(
+        [str(bin_ / "pip"), "install", "-q", "--no-deps", "--disable-pip-version-check", str(wheel)],
+        cwd=tmp_path,
+        env=dict(os.environ),
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     script = f"""
 import sys, json

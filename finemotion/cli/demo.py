@@ -36,8 +36,17 @@ from typing import Optional, Sequence, Tuple
 
 from shapely.geometry import Polygon
 
-from finemotion.cli.strategies import (area_union, certificate_lines, closed_loop_runs, core_form, describe,
-                                       obligation_rows, simulation_report, strategy_lines, write_strategy)
+from finemotion.cli.strategies import (
+    area_union,
+    certificate_lines,
+    closed_loop_runs,
+    core_form,
+    describe,
+    obligation_rows,
+    simulation_report,
+    strategy_lines,
+    write_strategy,
+)
 from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
 from finemotion.core.closedloop import simulate_strategy
 from finemotion.core.geometry import FreeSpace, build_free_space
@@ -125,20 +134,25 @@ def _fig10_sweep(f: _Fig10, directions: int, progress, say, t0: float) -> list:
     task, start, step = f.task, f.start, 360.0 / directions
     phi, eps_v = math.atan(task.friction), task.eps_v
     say(f"LMT Fig. 10, biased search ({task.name})")
-    say(f"  point robot, hole of half-width 1 and depth 2; μ = {task.friction:g} (φ = {math.degrees(phi):.1f}°), "
-        f"ε_v = {eps_v:g} rad ({math.degrees(eps_v):.1f}°)")
-    say(f"  start region x ∈ [{start.bounds[0]:g}, {start.bounds[2]:g}], y ∈ [{start.bounds[1]:g}, "
-        f"{start.bounds[3]:g}], left of the hole; goal: the bottom of the hole")
+    say(
+        f"  point robot, hole of half-width 1 and depth 2; μ = {task.friction:g} (φ = {math.degrees(phi):.1f}°), "
+        f"ε_v = {eps_v:g} rad ({math.degrees(eps_v):.1f}°)"
+    )
+    say(
+        f"  start region x ∈ [{start.bounds[0]:g}, {start.bounds[2]:g}], y ∈ [{start.bounds[1]:g}, "
+        f"{start.bounds[3]:g}], left of the hole; goal: the bottom of the hole"
+    )
     say(f"sweeping {directions} commanded directions ({step:.1f}° apart) ...")
-    points = direction_sweep(f.space, f.goal, start, eps_v, directions, stop_speed_fraction=f.stop,
-                             progress=progress)
+    points = direction_sweep(f.space, f.goal, start, eps_v, directions, stop_speed_fraction=f.stop, progress=progress)
     t_sweep = time.monotonic() - t0
 
     say(f"  {'θ (deg)':>8}  {'certifies':>9}  {'strong area':>11}")
     for p in _short_table(points, max(1, directions // 12)):
         say(f"  {math.degrees(p.theta):8.1f}  {'yes' if p.covers_start else 'no':>9}  {p.strong_area:11.2f}")
-    say(f"  (every {max(1, directions // 12) * step:.0f}° and the ends of each certifying run; "
-        f"sweep took {t_sweep:.1f} s)")
+    say(
+        f"  (every {max(1, directions // 12) * step:.0f}° and the ends of each certifying run; "
+        f"sweep took {t_sweep:.1f} s)"
+    )
     return points
 
 
@@ -151,18 +165,26 @@ def _fig10_range(f: _Fig10, points, intervals, step: float, say) -> bool:
     if intervals:
         say(f"certifying interval(s) of θ (sampled every {step:.1f}°; each end is known only to within one step):")
         for lo, hi in intervals:
-            say(f"  θ ∈ [{math.degrees(lo):.1f}°, {math.degrees(hi):.1f}°], i.e. "
+            say(
+                f"  θ ∈ [{math.degrees(lo):.1f}°, {math.degrees(hi):.1f}°], i.e. "
                 f"{-math.degrees(hi):.1f}° to {-math.degrees(lo):.1f}° below the horizontal "
-                f"(width {math.degrees(interval_width((lo, hi))):.1f}°)")
+                f"(width {math.degrees(interval_width((lo, hi))):.1f}°)"
+            )
     else:
         say("no sampled direction certifies the start region in one motion")
-    say(f"LMT's range: (φ + ε_v, 90° − φ − ε_v) = ({math.degrees(below[0]):.1f}°, {math.degrees(below[1]):.1f}°) "
-        f"below the horizontal, to the right")
-    say(f"  inside that range: {'yes' if inside else 'NO'}"
-        + ("" if inside or not certifying else " (some certifying direction lies outside it)"))
+    say(
+        f"LMT's range: (φ + ε_v, 90° − φ − ε_v) = ({math.degrees(below[0]):.1f}°, {math.degrees(below[1]):.1f}°) "
+        f"below the horizontal, to the right"
+    )
+    say(
+        f"  inside that range: {'yes' if inside else 'NO'}"
+        + ("" if inside or not certifying else " (some certifying direction lies outside it)")
+    )
     if inside:
-        say("  (LMT's range is necessary, not sufficient: the whole start region must be covered, and a slide\n"
-            "   slower than the stop threshold counts as stopping, so the certifying set is narrower)")
+        say(
+            "  (LMT's range is necessary, not sufficient: the whole start region must be covered, and a slide\n"
+            "   slower than the stop threshold counts as stopping, so the certifying set is narrower)"
+        )
     return inside
 
 
@@ -177,11 +199,19 @@ def _fig10_best(f: _Fig10, points, say):
     theta, pre = best
     covers = bool(pre.strong_contains(start))
     side = _side(theta)
-    say(f"side: {side}" + (" — LMT's biased search: push down and to the right, outside the friction\n"
-                           "  cone of the top surface, so the part slides right along it and into the hole"
-                           if side == "down-right" else ""))
-    say(f"best direction: θ = {math.degrees(theta):.1f}° (middle of the widest interval); "
-        f"start region in its strong pre-image: {'yes' if covers else 'no'}")
+    say(
+        f"side: {side}"
+        + (
+            " — LMT's biased search: push down and to the right, outside the friction\n"
+            "  cone of the top surface, so the part slides right along it and into the hole"
+            if side == "down-right"
+            else ""
+        )
+    )
+    say(
+        f"best direction: θ = {math.degrees(theta):.1f}° (middle of the widest interval); "
+        f"start region in its strong pre-image: {'yes' if covers else 'no'}"
+    )
     return theta, pre, covers, side
 
 
@@ -190,8 +220,17 @@ def _fig10_simulation(f: _Fig10, theta: float, n: int, seed: int, say):
     paths, summary = [], "no simulated motions"
     if n > 0:
         try:
-            paths = simulate_trajectories(f.space, f.start, f.goal, theta, f.task.eps_v, n, seed=seed,
-                                          stop_speed_fraction=f.stop, settle_time=f.task.options.settle_time)
+            paths = simulate_trajectories(
+                f.space,
+                f.start,
+                f.goal,
+                theta,
+                f.task.eps_v,
+                n,
+                seed=seed,
+                stop_speed_fraction=f.stop,
+                settle_time=f.task.options.settle_time,
+            )
             summary = summarize(paths)
         except SimulatorUnavailable as e:
             summary = f"no simulated motions ({e})"
@@ -206,17 +245,36 @@ def _fig10_picture(out_dir, f: _Fig10, pre, theta: float, paths, intervals, say)
     render = _render(say)
     if render is None:
         return None
-    render.save_preimage_png(out_path, task, f.space, pre, theta, paths, bounds=f.bound,
-                             bounds_label="LMT's range of θ", intervals=intervals,
-                             title=(f"{task.name}: strong pre-image for θ = {math.degrees(theta):.1f}°\n"
-                                    f"ε_v = {math.degrees(task.eps_v):.1f}°, μ = {task.friction:g}; "
-                                    "(compass: command, certifying sample range, LMT's range)"))
+    render.save_preimage_png(
+        out_path,
+        task,
+        f.space,
+        pre,
+        theta,
+        paths,
+        bounds=f.bound,
+        bounds_label="LMT's range of θ",
+        intervals=intervals,
+        title=(
+            f"{task.name}: strong pre-image for θ = {math.degrees(theta):.1f}°\n"
+            f"ε_v = {math.degrees(task.eps_v):.1f}°, μ = {task.friction:g}; "
+            "(compass: command, certifying sample range, LMT's range)"
+        ),
+    )
     say(f"picture: {out_path}")
     return out_path
 
 
-def demo_fig10(out_dir, *, directions: int = DEMO_DIRECTIONS, trajectories: int = DEMO_TRAJECTORIES,
-               seed: int = 0, task_path=FIG10_TASK, stream=None, progress=None) -> dict:
+def demo_fig10(
+    out_dir,
+    *,
+    directions: int = DEMO_DIRECTIONS,
+    trajectories: int = DEMO_TRAJECTORIES,
+    seed: int = 0,
+    task_path=FIG10_TASK,
+    stream=None,
+    progress=None,
+) -> dict:
     """Run the Fig. 10 demonstration, print its report and write its picture.
 
     Parameters
@@ -260,7 +318,10 @@ def demo_fig10(out_dir, *, directions: int = DEMO_DIRECTIONS, trajectories: int 
     paths, summary = _fig10_simulation(f, theta, trajectories, seed, say)
     out_path = _fig10_picture(out_dir, f, pre, theta, paths, intervals, say)
     return {
-        "task": f.task.name, "task_file": str(task_path), "directions": directions, "step_deg": step,
+        "task": f.task.name,
+        "task_file": str(task_path),
+        "directions": directions,
+        "step_deg": step,
         "intervals_deg": [(math.degrees(lo), math.degrees(hi)) for lo, hi in intervals],
         "bound_deg": (math.degrees(f.bound[0]), math.degrees(f.bound[1])),
         "bound_below_horizontal_deg": (math.degrees(f.below[0]), math.degrees(f.below[1])),
@@ -300,23 +361,45 @@ def _fig17_plan(task_path, seed: int, progress, say):
     space = build_free_space(task)
     say(f"LMT Figs. 16-18, sensing ({task.name})")
     say("  start anywhere in a 16 × 3 box above a surface with a hole 2 wide and 2 deep; the goal is its bottom;")
-    say(f"  position sensing ε_c = {task.eps_c:g} (enough to tell the two sides of the hole apart, not to aim "
-        f"at it), ε_v = {task.eps_v:g} rad, μ = {task.friction:g}")
+    say(
+        f"  position sensing ε_c = {task.eps_c:g} (enough to tell the two sides of the hole apart, not to aim "
+        f"at it), ε_v = {task.eps_v:g} rad, μ = {task.friction:g}"
+    )
     say("planning (fewest motions first; then witnesses and the independent certificate check) ...")
     result = synthesize(task, space=space, progress=progress, seed=seed)
     # The printers below read the strategy and the certificate as their proto3 JSON.
-    return task, space, replace(result, strategy=result.strategy and result.strategy.to_dict(),
-                                certificate=result.certificate and result.certificate.to_dict())
+    return (
+        task,
+        space,
+        replace(
+            result,
+            strategy=result.strategy and result.strategy.to_dict(),
+            certificate=result.certificate and result.certificate.to_dict(),
+        ),
+    )
 
 
 def _fig17_summary(task, task_path, result, t_plan: float) -> dict:
     """What :func:`demo_fig17` returns, as far as the plan goes."""
     return {
-        "task": task.name, "task_file": str(task_path), "status": result.status.name,
-        "motions": int(result.motions), "infeasible_motions": list(result.infeasible_motions),
-        "certified": result.certified, "verdicts": {}, "commands": None, "side_commands": None,
-        "runs": 0, "successes": 0, "success_rate": 0.0, "mean_motions": 0.0, "failures": [],
-        "png": [], "strategy_file": None, "plan_seconds": t_plan, "seconds": 0.0,
+        "task": task.name,
+        "task_file": str(task_path),
+        "status": result.status.name,
+        "motions": int(result.motions),
+        "infeasible_motions": list(result.infeasible_motions),
+        "certified": result.certified,
+        "verdicts": {},
+        "commands": None,
+        "side_commands": None,
+        "runs": 0,
+        "successes": 0,
+        "success_rate": 0.0,
+        "mean_motions": 0.0,
+        "failures": [],
+        "png": [],
+        "strategy_file": None,
+        "plan_seconds": t_plan,
+        "seconds": 0.0,
     }
 
 
@@ -330,9 +413,11 @@ def _fig17_strategy(result, strategy: Strategy, t_plan: float, say) -> dict:
         say(line)
     sides = _side_commands(strategy)
     if sides["left"] and sides["right"]:
-        say(f"  → the second command depends on the sensed side: left of the hole θ = "
+        say(
+            f"  → the second command depends on the sensed side: left of the hole θ = "
             f"{', '.join(f'{d:.0f}°' for d in sides['left'])} (slide right into it), right of it θ = "
-            f"{', '.join(f'{d:.0f}°' for d in sides['right'])} (slide left into it)")
+            f"{', '.join(f'{d:.0f}°' for d in sides['right'])} (slide left into it)"
+        )
     say()
     return sides
 
@@ -361,11 +446,15 @@ def _fig17_certificate(certificate: Optional[Certificate], say) -> dict:
 
 def _fig17_simulation(task, space, strategy: Strategy, runs: int, seed: int, say) -> SimulationReport:
     """``runs`` closed-loop runs of the strategy, their statistics printed."""
-    say(f"closed-loop simulation: {runs} runs (random starts including the start region's corners and edges, "
-        f"random and switching error histories, sensing error up to ε_c) ...")
+    say(
+        f"closed-loop simulation: {runs} runs (random starts including the start region's corners and edges, "
+        f"random and switching error histories, sensing error up to ε_c) ..."
+    )
     report = simulation_report(simulate_strategy(task, core_form(strategy), Executor, runs, seed=seed, space=space))
-    say(f"  success rate {report.success_rate:.4f} ({report.successes}/{report.runs}), mean motions "
-        f"{report.mean_motions:.2f}, mean simulated time {report.mean_time:.1f} s ({report.wall_seconds:.1f} s wall)")
+    say(
+        f"  success rate {report.success_rate:.4f} ({report.successes}/{report.runs}), mean motions "
+        f"{report.mean_motions:.2f}, mean simulated time {report.mean_time:.1f} s ({report.wall_seconds:.1f} s wall)"
+    )
     for f in report.failures[:5]:
         say(f"  failure from ({f.start.x:.3g}, {f.start.y:.3g}): {f.reason}")
     return report
@@ -376,16 +465,26 @@ def _fig17_pictures(out_dir: Path, task, space, strategy: Strategy, trajectories
     render = _render(say)
     paths = []
     if render is not None:
-        pictures = {i: closed_loop_runs(task, space, strategy, trajectories, seed=seed, level_index=i)
-                    for i in range(len(strategy.levels))}
+        pictures = {
+            i: closed_loop_runs(task, space, strategy, trajectories, seed=seed, level_index=i)
+            for i in range(len(strategy.levels))
+        }
         paths = render.save_strategy_pngs(out_dir, task, space, strategy, pictures, prefix=FIG17_PREFIX)
     for p in paths:
         say(f"picture: {p}")
     return [str(p) for p in paths]
 
 
-def demo_fig17(out_dir, *, runs: int = FIG17_RUNS, trajectories: int = FIG17_TRAJECTORIES, seed: int = 0,
-               task_path=FIG17_TASK, stream=None, progress=None) -> dict:
+def demo_fig17(
+    out_dir,
+    *,
+    runs: int = FIG17_RUNS,
+    trajectories: int = FIG17_TRAJECTORIES,
+    seed: int = 0,
+    task_path=FIG17_TASK,
+    stream=None,
+    progress=None,
+) -> dict:
     """Plan LMT's sensing task end to end: strategy, certificate, simulation, pictures.
 
     Parameters
@@ -439,8 +538,13 @@ def demo_fig17(out_dir, *, runs: int = FIG17_RUNS, trajectories: int = FIG17_TRA
     say(f"strategy written to {strategy_file}")
     say()
     report = _fig17_simulation(task, space, strategy, runs, seed, say)
-    summary.update(runs=report.runs, successes=report.successes, success_rate=report.success_rate,
-                   mean_motions=report.mean_motions, failures=[f.reason for f in report.failures[:10]])
+    summary.update(
+        runs=report.runs,
+        successes=report.successes,
+        success_rate=report.success_rate,
+        mean_motions=report.mean_motions,
+        failures=[f.reason for f in report.failures[:10]],
+    )
     summary["png"] = _fig17_pictures(out_dir, task, space, strategy, trajectories, seed, say)
     summary["seconds"] = time.monotonic() - t0
     return summary
@@ -459,11 +563,13 @@ def _render(say):
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The demonstration's options (``finemotion demo`` and ``python -m finemotion.cli.demo``)."""
     parser.add_argument("--out-dir", default="out", help="directory for the pictures (default: out)")
-    parser.add_argument("--directions", type=int, default=DEMO_DIRECTIONS,
-                        help=f"directions to sweep (default {DEMO_DIRECTIONS})")
+    parser.add_argument(
+        "--directions", type=int, default=DEMO_DIRECTIONS, help=f"directions to sweep (default {DEMO_DIRECTIONS})"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed for the simulated motions")
-    parser.add_argument("--runs", type=int, default=FIG17_RUNS,
-                        help=f"closed-loop runs of the Fig. 17 strategy (default {FIG17_RUNS})")
+    parser.add_argument(
+        "--runs", type=int, default=FIG17_RUNS, help=f"closed-loop runs of the Fig. 17 strategy (default {FIG17_RUNS})"
+    )
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -54,9 +54,19 @@ from typing import Callable, Dict, NamedTuple, Optional, Sequence, TextIO, Tuple
 from shapely.geometry import Polygon
 
 from finemotion.cli import demo, remote
-from finemotion.cli.strategies import (StrategyFileError, certificate_lines, closed_loop_runs,
-                                       core_form, describe, failed_obligations, obligation_rows,
-                                       read_strategy, simulation_report, strategy_lines, write_strategy)
+from finemotion.cli.strategies import (
+    StrategyFileError,
+    certificate_lines,
+    closed_loop_runs,
+    core_form,
+    describe,
+    failed_obligations,
+    obligation_rows,
+    read_strategy,
+    simulation_report,
+    strategy_lines,
+    write_strategy,
+)
 from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
 from finemotion import model
 from finemotion.client import DEFAULT_TIMEOUT
@@ -65,12 +75,19 @@ from finemotion.core.closedloop import simulate_strategy
 from finemotion.core.geometry import build_free_space
 from finemotion.core.mechanics import wrap
 from finemotion.core.projection import preimage
-from finemotion.core.sweep import (SweepCancelled, best_direction, certifying_intervals, direction_sweep,
-                                   interval_middle, interval_width)
+from finemotion.core.sweep import (
+    SweepCancelled,
+    best_direction,
+    certifying_intervals,
+    direction_sweep,
+    interval_middle,
+    interval_width,
+)
 from finemotion.core.synthesis import synthesize, task_hash
 from finemotion.core.task import DEFAULT_MAX_MOTIONS
 from finemotion.core.termination import Termination
 from finemotion.executor import Executor, UnsupportedStrategy
+
 # `finemotion serve` runs the service in this process; the other subcommands
 # reach a running one through the client (finemotion/cli/remote.py).
 from finemotion.service import server
@@ -85,8 +102,9 @@ EXIT_INFEASIBLE = 3
 EXIT_TIME_LIMIT = 4
 EXIT_NOT_CERTIFIED = 5
 
-EXIT_CODES_TEXT = ("exit codes: 0 success, 1 internal error, 2 invalid input, 3 infeasible, "
-                   "4 time limit, 5 not certified")
+EXIT_CODES_TEXT = (
+    "exit codes: 0 success, 1 internal error, 2 invalid input, 3 infeasible, 4 time limit, 5 not certified"
+)
 
 PROG = "finemotion"
 #: Largest number of directions the sweep accepts from the command line.
@@ -108,6 +126,7 @@ class CliError(Exception):
 # Subcommand registry
 # ---------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class _Command:
     name: str
@@ -120,17 +139,20 @@ class _Command:
 _COMMANDS: Dict[str, _Command] = {}
 
 
-def subcommand(name: str, help: str, arguments: Callable[[argparse.ArgumentParser], None],
-               epilog: Optional[str] = None):
+def subcommand(
+    name: str, help: str, arguments: Callable[[argparse.ArgumentParser], None], epilog: Optional[str] = None
+):
     """Register ``run(args) -> exit code`` as subcommand ``name``.
 
     ``arguments(parser)`` adds the subcommand's own arguments; the common ones
     (``--debug``, ``--quiet``) are added for every subcommand.  ``epilog`` is
     printed at the end of the subcommand's ``--help`` as written.
     """
+
     def register(run: Callable[[argparse.Namespace], int]):
         _COMMANDS[name] = _Command(name, help, arguments, run, epilog)
         return run
+
     return register
 
 
@@ -138,12 +160,14 @@ def subcommand(name: str, help: str, arguments: Callable[[argparse.ArgumentParse
 # Shared pieces
 # ---------------------------------------------------------------------------
 
+
 def _picture_path(option: str):
     def parse(text: str) -> Path:
         path = Path(text)
         if path.suffix.lower() not in (".png", ".svg"):
             raise argparse.ArgumentTypeError(f"{option}: the picture's name must end in .png or .svg, got {text!r}")
         return path
+
     return parse
 
 
@@ -224,10 +248,17 @@ def _trajectories(args, loaded: LoadedTask, theta: float, n: int) -> Tuple[list,
 
     try:
         options = loaded.task.options
-        outcomes = simulate_trajectories(loaded.space, loaded.start, loaded.goal, theta, loaded.task.eps_v, n,
-                                         seed=getattr(args, "seed", 0),
-                                         stop_speed_fraction=options.stop_speed_fraction,
-                                         settle_time=options.settle_time)
+        outcomes = simulate_trajectories(
+            loaded.space,
+            loaded.start,
+            loaded.goal,
+            theta,
+            loaded.task.eps_v,
+            n,
+            seed=getattr(args, "seed", 0),
+            stop_speed_fraction=options.stop_speed_fraction,
+            settle_time=options.settle_time,
+        )
     except SimulatorUnavailable as e:
         _note(args, f"note: no simulated trajectories in the picture: {e}")
         return [], f"no trajectories ({e})"
@@ -236,8 +267,9 @@ def _trajectories(args, loaded: LoadedTask, theta: float, n: int) -> Tuple[list,
 
 def _no_plot(e: ImportError) -> CliError:
     """The error for a picture asked for without the ``plot`` extra (matplotlib)."""
-    return CliError(EXIT_INVALID, f"pictures need matplotlib ({e.name} is not installed): "
-                                  "pip install 'finemotion[plot]'")
+    return CliError(
+        EXIT_INVALID, f"pictures need matplotlib ({e.name} is not installed): pip install 'finemotion[plot]'"
+    )
 
 
 def _render():
@@ -267,21 +299,33 @@ def _bound_text(lo: float, hi: float) -> str:
 # preimage
 # ---------------------------------------------------------------------------
 
+
 def _preimage_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
-    p.add_argument("--direction", "-d", type=finite_float, required=True, metavar="DEG",
-                   help="commanded direction in degrees (0 = +x, 90 = +y)")
-    p.add_argument("--png", type=_picture_path("--png"), metavar="OUT",
-                   help="write a picture (PNG, or SVG if OUT ends in .svg)")
-    p.add_argument("--trajectories", type=integer(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
-                   help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})")
+    p.add_argument(
+        "--direction",
+        "-d",
+        type=finite_float,
+        required=True,
+        metavar="DEG",
+        help="commanded direction in degrees (0 = +x, 90 = +y)",
+    )
+    p.add_argument(
+        "--png", type=_picture_path("--png"), metavar="OUT", help="write a picture (PNG, or SVG if OUT ends in .svg)"
+    )
+    p.add_argument(
+        "--trajectories",
+        type=integer(0, 1000),
+        default=DEFAULT_TRAJECTORIES,
+        metavar="N",
+        help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     _server_option(p)
 
 
-@subcommand("preimage", "strong and weak pre-image of the goal for one commanded direction",
-            _preimage_arguments)
+@subcommand("preimage", "strong and weak pre-image of the goal for one commanded direction", _preimage_arguments)
 def cmd_preimage(args: argparse.Namespace) -> int:
     """Pre-image of the goal for ``--direction``; reports whether it covers the start.
 
@@ -294,8 +338,7 @@ def cmd_preimage(args: argparse.Namespace) -> int:
     loaded = load(args.task)
     task = loaded.task
     theta = wrap(math.radians(args.direction))
-    pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
-                   stop_speed_fraction=task.options.stop_speed_fraction)
+    pre = preimage(loaded.space, loaded.goal, theta, task.eps_v, stop_speed_fraction=task.options.stop_speed_fraction)
     covers = bool(pre.strong_contains(loaded.start)) if not loaded.start.is_empty else False
     result = {
         "task": task.name,
@@ -313,8 +356,9 @@ def cmd_preimage(args: argparse.Namespace) -> int:
     }
     if args.png is not None:
         paths, summary = _trajectories(args, loaded, theta, args.trajectories)
-        result["png"] = _write_picture(args.png, lambda: _render().save_preimage_png(
-            args.png, task, loaded.space, pre, theta, paths))
+        result["png"] = _write_picture(
+            args.png, lambda: _render().save_preimage_png(args.png, task, loaded.space, pre, theta, paths)
+        )
         result["trajectories"] = summary or None
     return _print_preimage(args, result)
 
@@ -329,8 +373,14 @@ def _print_preimage(args: argparse.Namespace, result: dict) -> int:
     print(f"strong pre-image  area {result['strong_area']:.6g}")
     print(f"weak pre-image    area {result['weak_area']:.6g}")
     print(f"start region      area {result['start_area']:.6g}")
-    print("start covered     " + ("yes: the strong pre-image contains the whole start region" if covers
-                                  else "no: some start points are outside the strong pre-image"))
+    print(
+        "start covered     "
+        + (
+            "yes: the strong pre-image contains the whole start region"
+            if covers
+            else "no: some start points are outside the strong pre-image"
+        )
+    )
     if result["png"]:
         extra = f" ({result['trajectories']})" if result["trajectories"] else ""
         print(f"picture           {result['png']}{extra}")
@@ -341,17 +391,36 @@ def _print_preimage(args: argparse.Namespace, result: dict) -> int:
 # sweep
 # ---------------------------------------------------------------------------
 
+
 def _sweep_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
-    p.add_argument("--directions", "-n", type=integer(1, MAX_DIRECTIONS), metavar="N",
-                   help="number of uniformly spaced directions (default: the task's options.directions)")
-    p.add_argument("--png", type=_picture_path("--png"), metavar="OUT",
-                   help="write a picture of the best direction and the sweep (PNG, or SVG)")
-    p.add_argument("--trajectories", type=integer(0, 1000), default=DEFAULT_TRAJECTORIES, metavar="N",
-                   help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})")
+    p.add_argument(
+        "--directions",
+        "-n",
+        type=integer(1, MAX_DIRECTIONS),
+        metavar="N",
+        help="number of uniformly spaced directions (default: the task's options.directions)",
+    )
+    p.add_argument(
+        "--png",
+        type=_picture_path("--png"),
+        metavar="OUT",
+        help="write a picture of the best direction and the sweep (PNG, or SVG)",
+    )
+    p.add_argument(
+        "--trajectories",
+        type=integer(0, 1000),
+        default=DEFAULT_TRAJECTORIES,
+        metavar="N",
+        help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
-    p.add_argument("--time-limit", type=positive_float, metavar="SECONDS",
-                   help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)")
+    p.add_argument(
+        "--time-limit",
+        type=positive_float,
+        metavar="SECONDS",
+        help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)",
+    )
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
@@ -366,16 +435,24 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     n = args.directions or task.options.directions
     points = _sweep_points(args, loaded, n)
     intervals = certifying_intervals(points)
-    best = best_direction(loaded.space, loaded.goal, loaded.start, task.eps_v, points,
-                          stop_speed_fraction=task.options.stop_speed_fraction)
+    best = best_direction(
+        loaded.space,
+        loaded.goal,
+        loaded.start,
+        task.eps_v,
+        points,
+        stop_speed_fraction=task.options.stop_speed_fraction,
+    )
     result = {
         "task": task.name,
         "file": loaded.path,
         "directions": n,
         "step_deg": 360.0 / n,
         "eps_v_rad": task.eps_v,
-        "points": [{"direction_deg": _deg(p.theta), "covers_start": p.covers_start,
-                    "strong_area": p.strong_area} for p in points],
+        "points": [
+            {"direction_deg": _deg(p.theta), "covers_start": p.covers_start, "strong_area": p.strong_area}
+            for p in points
+        ],
         "intervals_deg": [[_deg(lo), _deg(hi)] for lo, hi in intervals],
         "best_direction_deg": _deg(best[0]) if best else None,
         "png": None,
@@ -397,13 +474,20 @@ def _sweep_points(args, loaded: LoadedTask, n: int) -> list:
     limit = args.time_limit if args.time_limit is not None else task.options.time_limit_seconds
     deadline = time.monotonic() + limit
     try:
-        return direction_sweep(loaded.space, loaded.goal, loaded.start, task.eps_v, n,
-                               stop_speed_fraction=task.options.stop_speed_fraction,
-                               progress=Progress("sweep: directions", quiet=args.quiet),
-                               cancel=lambda: time.monotonic() > deadline)
+        return direction_sweep(
+            loaded.space,
+            loaded.goal,
+            loaded.start,
+            task.eps_v,
+            n,
+            stop_speed_fraction=task.options.stop_speed_fraction,
+            progress=Progress("sweep: directions", quiet=args.quiet),
+            cancel=lambda: time.monotonic() > deadline,
+        )
     except SweepCancelled as e:
-        raise CliError(EXIT_TIME_LIMIT, f"time limit of {limit:g} s reached after {len(e.points)} of "
-                                        f"{e.total} directions") from None
+        raise CliError(
+            EXIT_TIME_LIMIT, f"time limit of {limit:g} s reached after {len(e.points)} of {e.total} directions"
+        ) from None
 
 
 def _sweep_picture(args, loaded: LoadedTask, points, intervals, best, result: dict) -> None:
@@ -414,12 +498,16 @@ def _sweep_picture(args, loaded: LoadedTask, points, intervals, best, result: di
         theta, pre = best
     else:
         theta = max(points, key=lambda p: p.strong_area).theta
-        pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
-                       stop_speed_fraction=task.options.stop_speed_fraction)
+        pre = preimage(
+            loaded.space, loaded.goal, theta, task.eps_v, stop_speed_fraction=task.options.stop_speed_fraction
+        )
     paths, summary = _trajectories(args, loaded, theta, args.trajectories)
-    result["png"] = _write_picture(args.png, lambda: _render().save_sweep_png(
-        args.png, task, loaded.space, points, intervals=intervals, pre=pre, theta=theta,
-        trajectories=paths))
+    result["png"] = _write_picture(
+        args.png,
+        lambda: _render().save_sweep_png(
+            args.png, task, loaded.space, points, intervals=intervals, pre=pre, theta=theta, trajectories=paths
+        ),
+    )
     result["trajectories"] = summary or None
 
 
@@ -431,11 +519,15 @@ def _print_sweep(loaded: LoadedTask, points, intervals, best, result: dict) -> N
     for p in points:
         print(f"{_deg(p.theta):9.2f}  {'yes' if p.covers_start else 'no':>9}  {p.strong_area:11.4f}")
     if intervals:
-        print(f"certifying intervals (sampled every {step:.2f}°: the samples in them certify, directions "
-              f"between samples were not checked, each end is known only to within one step):")
+        print(
+            f"certifying intervals (sampled every {step:.2f}°: the samples in them certify, directions "
+            f"between samples were not checked, each end is known only to within one step):"
+        )
         for iv in intervals:
-            print(f"  θ ∈ {_bound_text(*iv)}  width {_deg(interval_width(iv)):.1f}°, "
-                  f"middle {_deg(interval_middle(iv)):.1f}°")
+            print(
+                f"  θ ∈ {_bound_text(*iv)}  width {_deg(interval_width(iv)):.1f}°, "
+                f"middle {_deg(interval_middle(iv)):.1f}°"
+            )
         print(f"best direction: θ = {_deg(best[0]):.2f}° (middle of the widest interval, checked again)")
     else:
         print("no sampled direction certifies the start region in one motion")
@@ -448,19 +540,34 @@ def _print_sweep(loaded: LoadedTask, points, intervals, best, result: dict) -> N
 # render
 # ---------------------------------------------------------------------------
 
+
 def _render_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
-    p.add_argument("-o", "--output", type=_picture_path("-o"), required=True, metavar="OUT",
-                   help="picture to write (.png or .svg)")
+    p.add_argument(
+        "-o", "--output", type=_picture_path("-o"), required=True, metavar="OUT", help="picture to write (.png or .svg)"
+    )
     what = p.add_mutually_exclusive_group()
-    what.add_argument("--direction", "-d", type=finite_float, metavar="DEG",
-                      help="also draw the pre-image of the goal for this direction (degrees)")
-    what.add_argument("--strategy", metavar="STRATEGY.json",
-                      help="draw a strategy, one picture per level (the pictures of plan --png): OUT "
-                           "itself for one level, else OUT's name with -level-L added")
-    p.add_argument("--trajectories", type=integer(0, 1000), default=None, metavar="N",
-                   help="simulated motions drawn with --direction (default 0), closed-loop runs per "
-                        f"picture with --strategy (default {DEFAULT_STRATEGY_TRAJECTORIES})")
+    what.add_argument(
+        "--direction",
+        "-d",
+        type=finite_float,
+        metavar="DEG",
+        help="also draw the pre-image of the goal for this direction (degrees)",
+    )
+    what.add_argument(
+        "--strategy",
+        metavar="STRATEGY.json",
+        help="draw a strategy, one picture per level (the pictures of plan --png): OUT "
+        "itself for one level, else OUT's name with -level-L added",
+    )
+    p.add_argument(
+        "--trajectories",
+        type=integer(0, 1000),
+        default=None,
+        metavar="N",
+        help="simulated motions drawn with --direction (default 0), closed-loop runs per "
+        f"picture with --strategy (default {DEFAULT_STRATEGY_TRAJECTORIES})",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
 
 
@@ -485,11 +592,13 @@ def cmd_render(args: argparse.Namespace) -> int:
         written = _write_picture(args.output, lambda: _render().save_task_png(args.output, task, loaded.space))
     else:
         theta = wrap(math.radians(args.direction))
-        pre = preimage(loaded.space, loaded.goal, theta, task.eps_v,
-                       stop_speed_fraction=task.options.stop_speed_fraction)
+        pre = preimage(
+            loaded.space, loaded.goal, theta, task.eps_v, stop_speed_fraction=task.options.stop_speed_fraction
+        )
         paths, _ = _trajectories(args, loaded, theta, args.trajectories)
-        written = _write_picture(args.output, lambda: _render().save_preimage_png(
-            args.output, task, loaded.space, pre, theta, paths))
+        written = _write_picture(
+            args.output, lambda: _render().save_preimage_png(args.output, task, loaded.space, pre, theta, paths)
+        )
     print(written)
     return EXIT_OK
 
@@ -514,17 +623,26 @@ exit codes:
 
 _PLAN_EPILOG = _STRATEGY_EXIT_TEXT.format(
     ok="a strategy was found, written, and every obligation of its certificate PROVED",
-    extra=("  3  infeasible: proved that no strategy of this class (candidate directions,\n"
-           "     subgoal cells, stick termination) has 1..maxMotions motions; nothing written\n"
-           "  4  time limit reached (--time-limit, default the task's options.timeLimitSeconds)\n"),
-    five=("strategy found but NOT certified: it is written, the obligations that were\n"
-          "     not proved are listed (also with --no-certify, which skips the check)"))
+    extra=(
+        "  3  infeasible: proved that no strategy of this class (candidate directions,\n"
+        "     subgoal cells, stick termination) has 1..maxMotions motions; nothing written\n"
+        "  4  time limit reached (--time-limit, default the task's options.timeLimitSeconds)\n"
+    ),
+    five=(
+        "strategy found but NOT certified: it is written, the obligations that were\n"
+        "     not proved are listed (also with --no-certify, which skips the check)"
+    ),
+)
 _VERIFY_EPILOG = _STRATEGY_EXIT_TEXT.format(
-    ok="every obligation PROVED (certified)", extra="",
-    five="NOT certified: some obligation REFUTED or UNKNOWN (listed, with counterexamples)")
+    ok="every obligation PROVED (certified)",
+    extra="",
+    five="NOT certified: some obligation REFUTED or UNKNOWN (listed, with counterexamples)",
+)
 _SIMULATE_EPILOG = _STRATEGY_EXIT_TEXT.format(
-    ok="every simulated run reached the goal", extra="",
-    five="some run failed (listed); a simulation never certifies a strategy")
+    ok="every simulated run reached the goal",
+    extra="",
+    five="some run failed (listed); a simulation never certifies a strategy",
+)
 
 
 class PhaseProgress:
@@ -571,15 +689,21 @@ class PhaseProgress:
         level, cells, dirs = int(p.level or 0), int(p.cells or 0), int(p.directions or 0)
         message = str(getattr(p, "message", "") or "")
         if p.phase == "solve":
-            message = {"sat": f"a strategy with {level} motion(s) exists",
-                       "unsat": f"proved: no strategy with {level} motion(s)"}.get(message, message)
+            message = {
+                "sat": f"a strategy with {level} motion(s) exists",
+                "unsat": f"proved: no strategy with {level} motion(s)",
+            }.get(message, message)
         elif p.phase == "witness":
             message = message or "building inductive witnesses (untrusted)"
         elif p.phase == "certify":
             message = message or "independent check of every obligation"
-        fields = [f"plan: {p.phase:<10}", f"level {level}" if level else "level -",
-                  f"cells {cells}" if cells else "cells -", f"directions {dirs}" if dirs else "directions -",
-                  f"{float(elapsed):6.1f} s"]
+        fields = [
+            f"plan: {p.phase:<10}",
+            f"level {level}" if level else "level -",
+            f"cells {cells}" if cells else "cells -",
+            f"directions {dirs}" if dirs else "directions -",
+            f"{float(elapsed):6.1f} s",
+        ]
         self.stream.write("  ".join(fields) + (f"  {message}" if message else "") + "\n")
         self.stream.flush()
 
@@ -594,8 +718,7 @@ def _read_strategy(path) -> model.Strategy:
         raise CliError(EXIT_INVALID, str(e)) from None
     too_large = strategylimits.strategy_limit_violations(core_form(strategy))
     if too_large:
-        raise CliError(EXIT_INVALID, f"strategy {path} exceeds the size limits: "
-                                     f"{strategylimits.describe(too_large)}")
+        raise CliError(EXIT_INVALID, f"strategy {path} exceeds the size limits: {strategylimits.describe(too_large)}")
     return strategy
 
 
@@ -618,26 +741,35 @@ def _picture_dir(path: Path, option: str) -> Path:
 def _task_hash_note(args, task, strategy: model.Strategy) -> None:
     planned = strategy.task_hash
     if planned and planned != task_hash(task):
-        _note(args, "note: the strategy was planned for a different task (its taskHash differs); "
-                    "it is checked against this one")
+        _note(
+            args,
+            "note: the strategy was planned for a different task (its taskHash differs); "
+            "it is checked against this one",
+        )
 
 
 def _strategy_runs(task, space, strategy: model.Strategy, n: int, seed: int) -> dict:
     """Closed-loop runs for the pictures: from the start region for the top
     level, from each lower level's subgoal for that level."""
     try:
-        return {i: closed_loop_runs(task, space, strategy, n, seed=seed, level_index=i)
-                for i in range(len(strategy.levels))}
+        return {
+            i: closed_loop_runs(task, space, strategy, n, seed=seed, level_index=i) for i in range(len(strategy.levels))
+        }
     except UnsupportedStrategy as e:
         raise CliError(EXIT_INVALID, f"the executor cannot run this strategy: {e}") from None
 
 
-def _write_strategy_pictures(out, loaded: LoadedTask, strategy: model.Strategy, n: int, seed: int, *,
-                             prefix: Optional[str] = None) -> list:
+def _write_strategy_pictures(
+    out, loaded: LoadedTask, strategy: model.Strategy, n: int, seed: int, *, prefix: Optional[str] = None
+) -> list:
     runs = _strategy_runs(loaded.task, loaded.space, strategy, n, seed)
     written = []
-    _write_picture(Path(out), lambda: written.extend(
-        _render().save_strategy_pngs(out, loaded.task, loaded.space, strategy, runs, prefix=prefix)))
+    _write_picture(
+        Path(out),
+        lambda: written.extend(
+            _render().save_strategy_pngs(out, loaded.task, loaded.space, strategy, runs, prefix=prefix)
+        ),
+    )
     return [str(p) for p in written]
 
 
@@ -649,22 +781,42 @@ def _print_lines(lines) -> None:
 def _certificate_json(certificate: Optional[model.Certificate]) -> Optional[dict]:
     if certificate is None:
         return None
-    return {"certified": certificate.certified, "seconds": certificate.seconds,
-            "obligations": obligation_rows(certificate)}
+    return {
+        "certified": certificate.certified,
+        "seconds": certificate.seconds,
+        "obligations": obligation_rows(certificate),
+    }
 
 
 def _plan_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="STRATEGY.json",
-                   help="where to write the strategy (canonical proto3 JSON of finemotion.v1.Strategy)")
-    p.add_argument("--png", type=Path, metavar="DIR",
-                   help="write one picture per level to DIR (TASKFILE-level-L.png)")
-    p.add_argument("--trajectories", type=integer(0, 1000), default=DEFAULT_STRATEGY_TRAJECTORIES, metavar="N",
-                   help=f"closed-loop simulated runs drawn per picture (default {DEFAULT_STRATEGY_TRAJECTORIES})")
-    p.add_argument("--time-limit", type=positive_float, metavar="SECONDS",
-                   help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)")
-    p.add_argument("--no-certify", action="store_true",
-                   help="skip the certificate check (the strategy is then NOT certified: exit code 5)")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        required=True,
+        metavar="STRATEGY.json",
+        help="where to write the strategy (canonical proto3 JSON of finemotion.v1.Strategy)",
+    )
+    p.add_argument("--png", type=Path, metavar="DIR", help="write one picture per level to DIR (TASKFILE-level-L.png)")
+    p.add_argument(
+        "--trajectories",
+        type=integer(0, 1000),
+        default=DEFAULT_STRATEGY_TRAJECTORIES,
+        metavar="N",
+        help=f"closed-loop simulated runs drawn per picture (default {DEFAULT_STRATEGY_TRAJECTORIES})",
+    )
+    p.add_argument(
+        "--time-limit",
+        type=positive_float,
+        metavar="SECONDS",
+        help="stop with exit code 4 after this long (default: the task's options.timeLimitSeconds)",
+    )
+    p.add_argument(
+        "--no-certify",
+        action="store_true",
+        help="skip the certificate check (the strategy is then NOT certified: exit code 5)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the solver and of the pictures' runs (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     _server_option(p)
@@ -684,10 +836,20 @@ def cmd_plan(args: argparse.Namespace) -> int:
     result = planned.result
     status = _status(result)
     _note(args, f"plan: done        {status.name} after {seconds:.1f} s")
-    out = {"task": planned.name, "file": str(args.task), "status": status.name,
-           "motions": int(result.motions), "infeasible_motions": list(result.infeasible_motions),
-           "reason": result.reason, "certified": False, "certification": "", "strategy_file": None, "png": [],
-           "seconds": seconds, "stats": dict(result.stats)}
+    out = {
+        "task": planned.name,
+        "file": str(args.task),
+        "status": status.name,
+        "motions": int(result.motions),
+        "infeasible_motions": list(result.infeasible_motions),
+        "reason": result.reason,
+        "certified": False,
+        "certification": "",
+        "strategy_file": None,
+        "png": [],
+        "seconds": seconds,
+        "stats": dict(result.stats),
+    }
     lines = []
     if status in (model.PlanStatus.EXACT_SOLUTION, model.PlanStatus.UNCERTIFIED) and result.strategy is not None:
         code = _plan_found(args, planned, seconds, out, lines)
@@ -735,12 +897,17 @@ def _plan_not_found(planned: _Planned, seconds: float, out: dict, lines: list) -
     result, name, status = planned.result, planned.name, _status(planned.result)
     if status is model.PlanStatus.INFEASIBLE:
         # In-process the reason ends with the abstraction's resolution (synthesis.abstraction_note).
-        note = result.reason[result.reason.find("abstraction: "):] \
-            if planned.loaded is not None and "abstraction: " in result.reason else ""
+        note = (
+            result.reason[result.reason.find("abstraction: ") :]
+            if planned.loaded is not None and "abstraction: " in result.reason
+            else ""
+        )
         upto = max(list(result.infeasible_motions) or [planned.max_motions])
-        out["reason"] = (f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
-                         f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
-                         f"no strategy written" + (f"; {note}" if note else ""))
+        out["reason"] = (
+            f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
+            f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
+            f"no strategy written" + (f"; {note}" if note else "")
+        )
         lines.append(f"task {name}: INFEASIBLE — {out['reason']} ({seconds:.1f} s)")
         return EXIT_INFEASIBLE
     if status is model.PlanStatus.TIMEOUT:
@@ -761,9 +928,11 @@ def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list)
     except OSError as e:
         raise CliError(EXIT_INVALID, f"-o: cannot write {args.output}: {e.strerror or e}") from None
     impossible = list(result.infeasible_motions)
-    lines.append(f"task {planned.name}: {result.motions} motion(s)"
-                 + (f"; {', '.join(map(str, impossible))} motion(s) proved impossible" if impossible else "")
-                 + f" ({seconds:.1f} s)")
+    lines.append(
+        f"task {planned.name}: {result.motions} motion(s)"
+        + (f"; {', '.join(map(str, impossible))} motion(s) proved impossible" if impossible else "")
+        + f" ({seconds:.1f} s)"
+    )
     lines.extend(_strategy_text(strategy))
     out["strategy"] = describe(strategy)
     out["certificate"] = _certificate_json(certificate)
@@ -771,8 +940,9 @@ def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list)
         lines.extend(certificate_lines(certificate))
     if args.png is not None:
         loaded = planned.loaded if planned.loaded is not None else load(args.task)
-        out["png"] = _write_strategy_pictures(args.png, loaded, strategy, args.trajectories, args.seed,
-                                              prefix=Path(args.task).stem)
+        out["png"] = _write_strategy_pictures(
+            args.png, loaded, strategy, args.trajectories, args.seed, prefix=Path(args.task).stem
+        )
     certified = certificate is not None and certificate.certified
     out["certified"] = certified
     if certified:
@@ -795,9 +965,11 @@ def _not_certified(args, certificate: Optional[model.Certificate], detail: str) 
     if certificate is None:
         return detail or "no certificate"
     failed = failed_obligations(certificate)
-    return f"{len(failed)} obligation(s) not proved: " + "; ".join(
-        f"{r['kind']} level {r['level']} region {r['region']} {r['verdict']}" for r in failed[:6]) + \
-        (" ..." if len(failed) > 6 else "")
+    return (
+        f"{len(failed)} obligation(s) not proved: "
+        + "; ".join(f"{r['kind']} level {r['level']} region {r['region']} {r['verdict']}" for r in failed[:6])
+        + (" ..." if len(failed) > 6 else "")
+    )
 
 
 def _strategy_text(strategy: model.Strategy) -> list:
@@ -834,8 +1006,14 @@ def _synthesize(loaded: LoadedTask, progress, args):
     limit = args.time_limit if args.time_limit is not None else loaded.task.options.time_limit_seconds
     termination = Termination.after(limit)
     with _cancel_on_interrupt(termination):
-        result = synthesize(loaded.task, space=loaded.space, progress=progress, termination=termination,
-                            seed=args.seed, certify=not args.no_certify)
+        result = synthesize(
+            loaded.task,
+            space=loaded.space,
+            progress=progress,
+            termination=termination,
+            seed=args.seed,
+            certify=not args.no_certify,
+        )
     if termination.cancelled():
         raise KeyboardInterrupt
     return result
@@ -848,30 +1026,47 @@ def _remote_plan(args, progress):
         msg.options.time_limit_seconds = args.time_limit
     try:
         with remote.connect(args, source=args.task) as planner:
-            r = remote.plan(planner, msg, progress=progress, seed=args.seed,
-                            skip_certification=args.no_certify, timeout=args.timeout)
+            r = remote.plan(
+                planner,
+                msg,
+                progress=progress,
+                seed=args.seed,
+                skip_certification=args.no_certify,
+                timeout=args.timeout,
+            )
     except remote.RemoteError as e:
         raise CliError(e.code, e.message) from None
-    return _Planned(r, r.certificate, r.certification_detail, msg.name,
-                    msg.options.max_motions or DEFAULT_MAX_MOTIONS, None)
+    return _Planned(
+        r, r.certificate, r.certification_detail, msg.name, msg.options.max_motions or DEFAULT_MAX_MOTIONS, None
+    )
 
 
 def _verify_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
     p.add_argument("strategy", help="strategy file (canonical proto3 JSON of finemotion.v1.Strategy)")
     group = p.add_mutually_exclusive_group()
-    group.add_argument("--build-witness", dest="build_witness", action="store_true", default=True,
-                       help="give every commanded policy region without a witness (or without consistent "
-                            "cells) one from the untrusted builder before checking (the default; the "
-                            "checker still proves everything)")
-    group.add_argument("--no-build-witness", dest="build_witness", action="store_false",
-                       help="check the strategy exactly as written (regions without a witness are not proved)")
+    group.add_argument(
+        "--build-witness",
+        dest="build_witness",
+        action="store_true",
+        default=True,
+        help="give every commanded policy region without a witness (or without consistent "
+        "cells) one from the untrusted builder before checking (the default; the "
+        "checker still proves everything)",
+    )
+    group.add_argument(
+        "--no-build-witness",
+        dest="build_witness",
+        action="store_false",
+        help="check the strategy exactly as written (regions without a witness are not proved)",
+    )
     p.add_argument("--json", action="store_true", help="print the certificate as JSON")
     _server_option(p)
 
 
-@subcommand("verify", "check every proof obligation of a strategy (independent checker)", _verify_arguments,
-            _VERIFY_EPILOG)
+@subcommand(
+    "verify", "check every proof obligation of a strategy (independent checker)", _verify_arguments, _VERIFY_EPILOG
+)
 def cmd_verify(args: argparse.Namespace) -> int:
     """Print the obligation table; exit 0 only when every obligation is PROVED."""
     typed = _read_strategy(args.strategy)
@@ -883,27 +1078,48 @@ def cmd_verify(args: argparse.Namespace) -> int:
     if args.build_witness:
         typed, added = pipeline.complete_evidence(loaded.task, typed, loaded.space)
         if added.consistent_cells:
-            _note(args, f"verify: listed the consistent cells of {added.consistent_cells} policy region(s) "
-                        "that listed none (untrusted; checked by the recognition obligation)")
+            _note(
+                args,
+                f"verify: listed the consistent cells of {added.consistent_cells} policy region(s) "
+                "that listed none (untrusted; checked by the recognition obligation)",
+            )
         if added.witnesses or added.witnesses_failed:
-            _note(args, f"verify: built witnesses for {added.witnesses} policy region(s) that carried none"
-                        + (f"; the builder found none for {added.witnesses_failed} (their motion does not "
-                           "provably reach the next subgoal)" if added.witnesses_failed else ""))
+            _note(
+                args,
+                f"verify: built witnesses for {added.witnesses} policy region(s) that carried none"
+                + (
+                    f"; the builder found none for {added.witnesses_failed} (their motion does not "
+                    "provably reach the next subgoal)"
+                    if added.witnesses_failed
+                    else ""
+                ),
+            )
     strategy = core_form(typed)  # what the checker reads
     if remote_mode:
         certificate = _remote_verify(args, loaded.msg if loaded is not None else None, typed)
     else:
         termination = Termination.never()
         with _cancel_on_interrupt(termination):
-            certificate = pipeline.certify_strategy(loaded.task, strategy, space=loaded.space,
-                                                    termination=termination).certificate
+            certificate = pipeline.certify_strategy(
+                loaded.task, strategy, space=loaded.space, termination=termination
+            ).certificate
         if termination.cancelled():
             raise KeyboardInterrupt
     certificate = model.Certificate.coerce(certificate)
     certified = certificate.certified
     if args.json:
-        print(json.dumps({"task": str(args.task), "strategy": str(args.strategy), "certified": certified,
-                          "certificate": _certificate_json(certificate)}, indent=2, default=str))
+        print(
+            json.dumps(
+                {
+                    "task": str(args.task),
+                    "strategy": str(args.strategy),
+                    "certified": certified,
+                    "certificate": _certificate_json(certificate),
+                },
+                indent=2,
+                default=str,
+            )
+        )
     else:
         _print_lines(certificate_lines(certificate))
     return EXIT_OK if certified else EXIT_NOT_CERTIFIED
@@ -922,15 +1138,20 @@ def _remote_verify(args, msg, strategy) -> model.Certificate:
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
     p.add_argument("strategy", help="strategy file (canonical proto3 JSON of finemotion.v1.Strategy)")
-    p.add_argument("--runs", "-n", type=integer(1, MAX_SIMULATION_RUNS), default=DEFAULT_SIMULATION_RUNS,
-                   metavar="N", help=f"closed-loop runs (default {DEFAULT_SIMULATION_RUNS})")
-    p.add_argument("--seed", type=integer(0, 2 ** 63 - 1), default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--runs",
+        "-n",
+        type=integer(1, MAX_SIMULATION_RUNS),
+        default=DEFAULT_SIMULATION_RUNS,
+        metavar="N",
+        help=f"closed-loop runs (default {DEFAULT_SIMULATION_RUNS})",
+    )
+    p.add_argument("--seed", type=integer(0, 2**63 - 1), default=0, help="random seed (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     _server_option(p)
 
 
-@subcommand("simulate", "closed-loop Monte-Carlo execution of a strategy", _simulate_arguments,
-            _SIMULATE_EPILOG)
+@subcommand("simulate", "closed-loop Monte-Carlo execution of a strategy", _simulate_arguments, _SIMULATE_EPILOG)
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Success rate, mean motions and time over ``--runs`` runs; the failures listed."""
     strategy = _read_strategy(args.strategy)
@@ -949,8 +1170,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             Executor(executable)  # refuses what it does not implement, before any run
         except UnsupportedStrategy as e:
             raise CliError(EXIT_INVALID, f"strategy {args.strategy}: the executor cannot run it: {e}") from None
-        report = simulation_report(simulate_strategy(loaded.task, executable, Executor, args.runs, seed=args.seed,
-                                                     space=loaded.space))
+        report = simulation_report(
+            simulate_strategy(loaded.task, executable, Executor, args.runs, seed=args.seed, space=loaded.space)
+        )
     _print_simulation(args, report)
     return EXIT_OK if report.runs and report.successes == report.runs else EXIT_NOT_CERTIFIED
 
@@ -958,26 +1180,49 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def _print_simulation(args, report: model.SimulationReport) -> None:
     """The closed-loop report as text or (``--json``) one JSON object."""
     origin = model.Vec2()
-    failures = [{"start": list((f.start or origin).xy), "reason": f.reason, "history": f.history,
-                 "rest_positions": [list(p.xy) for p in f.path]} for f in report.failures]
+    failures = [
+        {
+            "start": list((f.start or origin).xy),
+            "reason": f.reason,
+            "history": f.history,
+            "rest_positions": [list(p.xy) for p in f.path],
+        }
+        for f in report.failures
+    ]
     if args.json:
-        print(json.dumps({"task": str(args.task), "strategy": str(args.strategy), "runs": report.runs,
-                          "successes": report.successes, "success_rate": report.success_rate,
-                          "mean_motions": report.mean_motions, "mean_time": report.mean_time,
-                          "wall_seconds": report.wall_seconds, "failures": failures}, indent=2))
+        print(
+            json.dumps(
+                {
+                    "task": str(args.task),
+                    "strategy": str(args.strategy),
+                    "runs": report.runs,
+                    "successes": report.successes,
+                    "success_rate": report.success_rate,
+                    "mean_motions": report.mean_motions,
+                    "mean_time": report.mean_time,
+                    "wall_seconds": report.wall_seconds,
+                    "failures": failures,
+                },
+                indent=2,
+            )
+        )
     else:
         print(f"closed-loop simulation of {args.strategy} on {args.task}: {report.runs} runs (seed {args.seed})")
         print(f"  success rate  {report.success_rate:.4f} ({report.successes}/{report.runs})")
-        print(f"  mean motions  {report.mean_motions:.2f}   mean time {report.mean_time:.2f} s (simulated, "
-              f"successful runs)   wall {report.wall_seconds:.1f} s")
+        print(
+            f"  mean motions  {report.mean_motions:.2f}   mean time {report.mean_time:.2f} s (simulated, "
+            f"successful runs)   wall {report.wall_seconds:.1f} s"
+        )
         if failures:
             print(f"  failures ({len(failures)}):")
             for f in report.failures[:20]:
                 start = f.start or origin
                 rest = " → ".join(f"({p.x:.3g}, {p.y:.3g})" for p in f.path[1:6])
-                print(f"    start ({start.x:.4g}, {start.y:.4g}): {f.reason}"
-                      + (f"; error histories {f.history}" if f.history else "")
-                      + (f"; came to rest at {rest}" if rest else ""))
+                print(
+                    f"    start ({start.x:.4g}, {start.y:.4g}): {f.reason}"
+                    + (f"; error histories {f.history}" if f.history else "")
+                    + (f"; came to rest at {rest}" if rest else "")
+                )
             if len(failures) > 20:
                 print(f"    ... and {len(failures) - 20} more")
         else:
@@ -987,13 +1232,22 @@ def _print_simulation(args, report: model.SimulationReport) -> None:
 # ---------------------------------------------------------------------------
 # serve, and --server for the subcommands that have an RPC (finemotion/cli/remote.py)
 
+
 def _server_option(p: argparse.ArgumentParser) -> None:
     """``--server HOST:PORT`` and ``--timeout`` for a subcommand that has an RPC."""
-    p.add_argument("--server", metavar="HOST:PORT",
-                   help="send the request to a running finemotion service instead of computing in-process")
-    p.add_argument("--timeout", type=positive_float, default=None, metavar="SECONDS",
-                   help=f"deadline of the request with --server (default {DEFAULT_TIMEOUT:g} s; "
-                        "plan: at least the task's time limit plus a margin)")
+    p.add_argument(
+        "--server",
+        metavar="HOST:PORT",
+        help="send the request to a running finemotion service instead of computing in-process",
+    )
+    p.add_argument(
+        "--timeout",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help=f"deadline of the request with --server (default {DEFAULT_TIMEOUT:g} s; "
+        "plan: at least the task's time limit plus a margin)",
+    )
 
 
 def _remote_preimage(args: argparse.Namespace) -> dict:
@@ -1031,8 +1285,11 @@ def _demo_arguments(p: argparse.ArgumentParser) -> None:
     demo.add_arguments(p)
 
 
-@subcommand("demo", "plan the bundled reference tasks of LMT's Figs. 10 and 17 (no server needed), "
-                    "print and draw them", _demo_arguments)
+@subcommand(
+    "demo",
+    "plan the bundled reference tasks of LMT's Figs. 10 and 17 (no server needed), print and draw them",
+    _demo_arguments,
+)
 def cmd_demo(args: argparse.Namespace) -> int:
     return demo.run(args)
 
@@ -1047,22 +1304,33 @@ def cmd_serve(args: argparse.Namespace) -> int:
 # Entry point
 # ---------------------------------------------------------------------------
 
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every registered subcommand."""
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                        help="show the traceback of internal errors")
-    common.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
-                        help="no progress or notes on stderr")
+    common.add_argument(
+        "--debug", action="store_true", default=argparse.SUPPRESS, help="show the traceback of internal errors"
+    )
+    common.add_argument(
+        "--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help="no progress or notes on stderr"
+    )
     parser = argparse.ArgumentParser(
-        prog=PROG, parents=[common],
+        prog=PROG,
+        parents=[common],
         description="Certified fine-motion strategies: planning, checking, simulation, pre-images, "
-                    "direction sweeps and pictures.",
-        epilog=EXIT_CODES_TEXT)
+        "direction sweeps and pictures.",
+        epilog=EXIT_CODES_TEXT,
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for command in _COMMANDS.values():
-        p = sub.add_parser(command.name, help=command.help, description=command.help, parents=[common],
-                           epilog=command.epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
+        p = sub.add_parser(
+            command.name,
+            help=command.help,
+            description=command.help,
+            parents=[common],
+            epilog=command.epilog,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
         command.arguments(p)
         p.set_defaults(_run=command.run)
     return parser

@@ -82,15 +82,19 @@ def _error(error: PlannerError, source: Optional[str], target: str) -> Exception
     if code == grpc.StatusCode.INVALID_ARGUMENT and error.violations:
         task_fields = [v for v in error.violations if v.field == "task" or v.field.startswith("task.")]
         if len(task_fields) == len(error.violations):
-            return TaskValidationError([FieldViolation(v.field[5:] or "task", v.description)
-                                        for v in error.violations], source=source)
-        return RemoteError(EXIT_INVALID, "invalid request: " + "; ".join(
-            f"{v.field}: {v.description}" for v in error.violations))
+            return TaskValidationError(
+                [FieldViolation(v.field[5:] or "task", v.description) for v in error.violations], source=source
+            )
+        return RemoteError(
+            EXIT_INVALID, "invalid request: " + "; ".join(f"{v.field}: {v.description}" for v in error.violations)
+        )
     if code == grpc.StatusCode.RESOURCE_EXHAUSTED:
         if error.limits and all(lim.subject != "server" for lim in error.limits):
             where = f" {source}" if source else ""
-            return RemoteError(EXIT_INVALID, f"task{where} exceeds the server's limits: " + "; ".join(
-                lim.description for lim in error.limits))
+            return RemoteError(
+                EXIT_INVALID,
+                f"task{where} exceeds the server's limits: " + "; ".join(lim.description for lim in error.limits),
+            )
         if "larger than max" in error.message.lower():  # gRPC's message size limit
             return RemoteError(EXIT_INVALID, f"the request is too large for the server {target}: {error.message}")
         return RemoteError(EXIT_INTERNAL, f"server {target} is busy, retry later: {error.message}")
@@ -142,8 +146,15 @@ def _stat(key: str, value: float):
     return value
 
 
-def plan(planner: Planner, task: task_pb2.Task, *, progress=None, seed: int = 0,
-         skip_certification: bool = False, timeout: Optional[float] = None) -> model.PlanResult:
+def plan(
+    planner: Planner,
+    task: task_pb2.Task,
+    *,
+    progress=None,
+    seed: int = 0,
+    skip_certification: bool = False,
+    timeout: Optional[float] = None,
+) -> model.PlanResult:
     """SynthesizeStrategy, with ``progress`` called for each event of the stream.
 
     The counts among ``stats`` are ints again, as the in-process planner gives them.
@@ -152,19 +163,22 @@ def plan(planner: Planner, task: task_pb2.Task, *, progress=None, seed: int = 0,
     return replace(r, stats={k: _stat(k, v) for k, v in r.stats.items()})
 
 
-def preimage(planner: Planner, task: task_pb2.Task, theta: float, *,
-             timeout: Optional[float] = None) -> model.PreimageResult:
+def preimage(
+    planner: Planner, task: task_pb2.Task, theta: float, *, timeout: Optional[float] = None
+) -> model.PreimageResult:
     """ComputePreimage: areas, covers_start, ..."""
     return planner.preimage(task, theta, timeout=timeout)
 
 
-def verify(planner: Planner, task: task_pb2.Task, strategy: Any, *,
-           timeout: Optional[float] = None) -> model.Certificate:
+def verify(
+    planner: Planner, task: task_pb2.Task, strategy: Any, *, timeout: Optional[float] = None
+) -> model.Certificate:
     """VerifyStrategy: the certificate (``strategy`` a model Strategy or its dict)."""
     return planner.verify(task, strategy, timeout=timeout)
 
 
-def simulate(planner: Planner, task: task_pb2.Task, strategy: Any, runs: int, *, seed: int = 0,
-             timeout: Optional[float] = None) -> model.SimulationReport:
+def simulate(
+    planner: Planner, task: task_pb2.Task, strategy: Any, runs: int, *, seed: int = 0, timeout: Optional[float] = None
+) -> model.SimulationReport:
     """SimulateStrategy: the closed-loop report."""
     return planner.simulate(task, strategy, runs, seed=seed, timeout=timeout)

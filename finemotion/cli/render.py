@@ -55,16 +55,29 @@ BOUNDS_COLOR = "#117a65"
 PathLike = Union[str, os.PathLike]
 
 __all__ = [
-    "render_task", "render_preimage", "render_trajectories", "render_command",
-    "render_sweep", "save_task_png", "save_preimage_png", "save_sweep_png",
-    "mu_label", "outcome_succeeded", "render_region", "render_policy", "render_strategy_level",
-    "save_strategy_level_png", "save_strategy_pngs", "strategy_png_paths",
+    "render_task",
+    "render_preimage",
+    "render_trajectories",
+    "render_command",
+    "render_sweep",
+    "save_task_png",
+    "save_preimage_png",
+    "save_sweep_png",
+    "mu_label",
+    "outcome_succeeded",
+    "render_region",
+    "render_policy",
+    "render_strategy_level",
+    "save_strategy_level_png",
+    "save_strategy_pngs",
+    "strategy_png_paths",
 ]
 
 
 # ---------------------------------------------------------------------------
 # Shapely -> matplotlib
 # ---------------------------------------------------------------------------
+
 
 def _polygons(geom) -> List[Polygon]:
     if geom is None or geom.is_empty:
@@ -120,6 +133,7 @@ def _add_region(ax, geom, *, line_kw=None, **patch_kw) -> None:
 # Drawing on an Axes
 # ---------------------------------------------------------------------------
 
+
 def mu_label(task: Task, space: Optional[FreeSpace] = None) -> str:
     """``"0.25"`` for one friction coefficient, ``"0.1–0.3"`` for several."""
     values = sorted({round(s.friction, 6) for s in space.surfaces}) if space is not None else []
@@ -164,15 +178,23 @@ def render_task(ax, task: Task, space: FreeSpace) -> None:
     for cob in space.c_obstacles:
         _add_region(ax, cob.intersection(ws), facecolor=OBSTACLE_COLOR, edgecolor="none", zorder=1)
     for s in space.surfaces:
-        ax.plot([s.a[0], s.b[0]], [s.a[1], s.b[1]], color=SURFACE_COLOR, linewidth=1.6,
-                solid_capstyle="round", zorder=6)
-    ax.plot([xmin, xmax, xmax, xmin, xmin], [ymin, ymin, ymax, ymax, ymin], color=WORKSPACE_COLOR,
-            linewidth=1.0, linestyle="-.", zorder=6)
+        ax.plot(
+            [s.a[0], s.b[0]], [s.a[1], s.b[1]], color=SURFACE_COLOR, linewidth=1.6, solid_capstyle="round", zorder=6
+        )
+    ax.plot(
+        [xmin, xmax, xmax, xmin, xmin],
+        [ymin, ymin, ymax, ymax, ymin],
+        color=WORKSPACE_COLOR,
+        linewidth=1.0,
+        linestyle="-.",
+        zorder=6,
+    )
     goal = Polygon(task.goal).intersection(space.region)
     _add_region(ax, goal, facecolor=GOAL_COLOR, edgecolor="#1d6b2d", linewidth=1.0, alpha=0.85, zorder=4)
     start = Polygon(task.start).intersection(space.region)
-    _add_region(ax, start, facecolor=(0.12, 0.37, 0.75, 0.10), edgecolor=START_COLOR, hatch="///",
-                linewidth=1.4, zorder=5)
+    _add_region(
+        ax, start, facecolor=(0.12, 0.37, 0.75, 0.10), edgecolor=START_COLOR, hatch="///", linewidth=1.4, zorder=5
+    )
     _set_view(ax, space)
     ax.set_xlabel("x")
     ax.set_ylabel("y")
@@ -188,12 +210,12 @@ def render_preimage(ax, pre) -> None:
     """
     strong = pre.strong_region
     weak = pre.weak_region
-    _add_region(ax, strong, facecolor=STRONG_COLOR, edgecolor=STRONG_EDGE, linewidth=1.0,
-                alpha=0.55, zorder=2)
+    _add_region(ax, strong, facecolor=STRONG_COLOR, edgecolor=STRONG_EDGE, linewidth=1.0, alpha=0.55, zorder=2)
     path = _polygon_path(weak)
     if path is not None:
-        ax.add_patch(PathPatch(path, facecolor="none", edgecolor=WEAK_COLOR, linewidth=1.3,
-                               linestyle=(0, (5, 3)), zorder=3))
+        ax.add_patch(
+            PathPatch(path, facecolor="none", edgecolor=WEAK_COLOR, linewidth=1.3, linestyle=(0, (5, 3)), zorder=3)
+        )
 
 
 _SUCCESS_STATUSES = {"goal", "success", "succeeded", "reached", "reached_goal", "in_goal", "ok"}
@@ -239,8 +261,9 @@ def _as_points(item) -> np.ndarray:
     return pts.reshape(-1, 2) if pts.size else np.zeros((0, 2))
 
 
-def render_trajectories(ax, paths: Iterable, *, color: Optional[str] = None,
-                        linewidth: float = 1.0) -> Tuple[int, int, int]:
+def render_trajectories(
+    ax, paths: Iterable, *, color: Optional[str] = None, linewidth: float = 1.0
+) -> Tuple[int, int, int]:
     """Draw trajectories as polylines with a dot at the start and a mark at the end.
 
     Parameters
@@ -271,15 +294,18 @@ def render_trajectories(ax, paths: Iterable, *, color: Optional[str] = None,
         c = color or (TRAJ_FAIL_COLOR if failed else TRAJ_OK_COLOR)
         ax.plot(pts[:, 0], pts[:, 1], color=c, linewidth=linewidth, alpha=0.9, zorder=7)
         ax.plot(pts[0, 0], pts[0, 1], "o", color=c, markersize=3.2, zorder=8)
-        ax.plot(pts[-1, 0], pts[-1, 1], "x" if failed else "s", color=c,
-                markersize=5 if failed else 3.2, zorder=8)
+        ax.plot(pts[-1, 0], pts[-1, 1], "x" if failed else "s", color=c, markersize=5 if failed else 3.2, zorder=8)
         counts[0 if success else 1 if failed else 2] += 1
     return tuple(counts)
 
 
 _INSET_W, _INSET_H = 0.18, 0.36
-_INSET_CORNERS = {"upper right": (0.805, 0.6), "lower right": (0.805, 0.02),
-                  "upper left": (0.01, 0.6), "lower left": (0.01, 0.02)}
+_INSET_CORNERS = {
+    "upper right": (0.805, 0.6),
+    "lower right": (0.805, 0.02),
+    "upper left": (0.01, 0.6),
+    "lower left": (0.01, 0.02),
+}
 
 
 def _quiet_corner(ax, avoid: Sequence[Tuple[object, float]]) -> Tuple[float, float]:
@@ -287,17 +313,25 @@ def _quiet_corner(ax, avoid: Sequence[Tuple[object, float]]) -> Tuple[float, flo
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
     best, best_score = _INSET_CORNERS["upper right"], math.inf
     for fx, fy in _INSET_CORNERS.values():
-        rect = box(x0 + fx * (x1 - x0), y0 + fy * (y1 - y0),
-                   x0 + (fx + _INSET_W) * (x1 - x0), y0 + (fy + _INSET_H) * (y1 - y0))
+        rect = box(
+            x0 + fx * (x1 - x0), y0 + fy * (y1 - y0), x0 + (fx + _INSET_W) * (x1 - x0), y0 + (fy + _INSET_H) * (y1 - y0)
+        )
         score = sum(w * rect.intersection(g).area for g, w in avoid if g is not None and not g.is_empty)
         if score < best_score - 1e-12:
             best, best_score = (fx, fy), score
     return best
 
 
-def render_command(ax, theta: float, eps_v: float, *, bounds=None, label: bool = True,
-                   avoid: Sequence[Tuple[object, float]] = (),
-                   intervals: Sequence[Tuple[float, float]] = ()) -> None:
+def render_command(
+    ax,
+    theta: float,
+    eps_v: float,
+    *,
+    bounds=None,
+    label: bool = True,
+    avoid: Sequence[Tuple[object, float]] = (),
+    intervals: Sequence[Tuple[float, float]] = (),
+) -> None:
     """Draw the commanded direction θ with its cone [θ − ε_v, θ + ε_v] as an inset.
 
     The inset is a small compass in a corner of ``ax``: it shows the direction
@@ -325,24 +359,41 @@ def render_command(ax, theta: float, eps_v: float, *, bounds=None, label: bool =
     if bounds is not None:
         lo, hi = bounds
         arc = np.linspace(lo, hi, 60)
-        inset.plot(1.12 * np.cos(arc), 1.12 * np.sin(arc), color=BOUNDS_COLOR, linewidth=2.2,
-                   solid_capstyle="butt")
+        inset.plot(1.12 * np.cos(arc), 1.12 * np.sin(arc), color=BOUNDS_COLOR, linewidth=2.2, solid_capstyle="butt")
     for lo, hi in intervals:
         arc = np.linspace(lo, hi, max(2, int(math.degrees(hi - lo)) + 2))
-        inset.plot(np.cos(arc), np.sin(arc), color=STRONG_EDGE, linewidth=4.0, alpha=0.8,
-                   solid_capstyle="round")
+        inset.plot(np.cos(arc), np.sin(arc), color=STRONG_EDGE, linewidth=4.0, alpha=0.8, solid_capstyle="round")
     d0, d1 = math.degrees(theta - eps_v), math.degrees(theta + eps_v)
-    inset.add_patch(Wedge((0, 0), 1.0, d0, d1, facecolor=CONE_COLOR, alpha=0.3, edgecolor=CONE_COLOR,
-                          linewidth=0.8))
-    inset.add_patch(FancyArrowPatch((0, 0), (math.cos(theta), math.sin(theta)), arrowstyle="-|>",
-                                    mutation_scale=12, color=CONE_COLOR, linewidth=1.6))
+    inset.add_patch(Wedge((0, 0), 1.0, d0, d1, facecolor=CONE_COLOR, alpha=0.3, edgecolor=CONE_COLOR, linewidth=0.8))
+    inset.add_patch(
+        FancyArrowPatch(
+            (0, 0),
+            (math.cos(theta), math.sin(theta)),
+            arrowstyle="-|>",
+            mutation_scale=12,
+            color=CONE_COLOR,
+            linewidth=1.6,
+        )
+    )
     if label:
-        inset.text(0.0, 1.42, f"θ = {math.degrees(theta):.1f}° ± {math.degrees(eps_v):.1f}°",
-                   ha="center", va="center", fontsize=7.5)
+        inset.text(
+            0.0,
+            1.42,
+            f"θ = {math.degrees(theta):.1f}° ± {math.degrees(eps_v):.1f}°",
+            ha="center",
+            va="center",
+            fontsize=7.5,
+        )
 
 
-def render_sweep(ax, points: Sequence, *, intervals: Sequence[Tuple[float, float]] = (),
-                 bounds: Optional[Tuple[float, float]] = None, chosen: Optional[float] = None) -> None:
+def render_sweep(
+    ax,
+    points: Sequence,
+    *,
+    intervals: Sequence[Tuple[float, float]] = (),
+    bounds: Optional[Tuple[float, float]] = None,
+    chosen: Optional[float] = None,
+) -> None:
     """Strong pre-image area against commanded direction, certifying samples marked.
 
     Parameters
@@ -393,9 +444,16 @@ def render_sweep(ax, points: Sequence, *, intervals: Sequence[Tuple[float, float
 # Whole figures
 # ---------------------------------------------------------------------------
 
-def _legend_handles(*, pre: bool, command: bool, trajectories: Tuple[int, ...],
-                    bounds: bool = False, bounds_label: str = "predicted range of θ",
-                    intervals: bool = False) -> list:
+
+def _legend_handles(
+    *,
+    pre: bool,
+    command: bool,
+    trajectories: Tuple[int, ...],
+    bounds: bool = False,
+    bounds_label: str = "predicted range of θ",
+    intervals: bool = False,
+) -> list:
     handles = [
         Patch(facecolor=OBSTACLE_COLOR, edgecolor="none", label="C-obstacle"),
         Line2D([], [], color=SURFACE_COLOR, linewidth=1.6, label="C-surface"),
@@ -406,8 +464,7 @@ def _legend_handles(*, pre: bool, command: bool, trajectories: Tuple[int, ...],
     if pre:
         handles += [
             Patch(facecolor=STRONG_COLOR, edgecolor=STRONG_EDGE, alpha=0.55, label="strong pre-image"),
-            Patch(facecolor="none", edgecolor=WEAK_COLOR, linestyle=(0, (5, 3)), linewidth=1.3,
-                  label="weak pre-image"),
+            Patch(facecolor="none", edgecolor=WEAK_COLOR, linestyle=(0, (5, 3)), linewidth=1.3, label="weak pre-image"),
         ]
     if command:
         handles.append(Patch(facecolor=CONE_COLOR, alpha=0.3, edgecolor=CONE_COLOR, label="command cone"))
@@ -417,14 +474,35 @@ def _legend_handles(*, pre: bool, command: bool, trajectories: Tuple[int, ...],
         handles.append(Line2D([], [], color=BOUNDS_COLOR, linewidth=2.0, label=bounds_label))
     ok, bad, unknown = (tuple(trajectories) + (0,))[:3]
     if ok:
-        handles.append(Line2D([], [], color=TRAJ_OK_COLOR, marker="s", markersize=3.2, linewidth=1.0,
-                              label=f"simulated, stopped in goal ({ok})"))
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color=TRAJ_OK_COLOR,
+                marker="s",
+                markersize=3.2,
+                linewidth=1.0,
+                label=f"simulated, stopped in goal ({ok})",
+            )
+        )
     if unknown:
-        handles.append(Line2D([], [], color=TRAJ_OK_COLOR, marker="s", markersize=3.2, linewidth=1.0,
-                              label=f"simulated ({unknown})"))
+        handles.append(
+            Line2D(
+                [], [], color=TRAJ_OK_COLOR, marker="s", markersize=3.2, linewidth=1.0, label=f"simulated ({unknown})"
+            )
+        )
     if bad:
-        handles.append(Line2D([], [], color=TRAJ_FAIL_COLOR, marker="x", markersize=5, linewidth=1.0,
-                              label=f"simulated, failed ({bad})"))
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color=TRAJ_FAIL_COLOR,
+                marker="x",
+                markersize=5,
+                linewidth=1.0,
+                label=f"simulated, failed ({bad})",
+            )
+        )
     return handles
 
 
@@ -475,8 +553,11 @@ def _compose(ax, task, space, pre, theta, trajectories, bounds, intervals=()) ->
     if trajectories:
         counts = render_trajectories(ax, trajectories)
     if theta is not None:
-        avoid = [(Polygon(task.start).intersection(space.region), 10.0),
-                 (Polygon(task.goal).intersection(space.region), 10.0), (space.region, 1.0)]
+        avoid = [
+            (Polygon(task.start).intersection(space.region), 10.0),
+            (Polygon(task.goal).intersection(space.region), 10.0),
+            (space.region, 1.0),
+        ]
         if pre is not None:
             avoid.append((pre.strong_region, 3.0))
         for item in trajectories or ():
@@ -495,16 +576,29 @@ def save_task_png(path: PathLike, task: Task, space: FreeSpace, title: Optional[
     fig, (ax,) = _new_figure(task, space)
     counts = _compose(ax, task, space, None, None, None, None)
     ax.set_title(title or _title(task, space, None), fontsize=10.5)
-    fig.legend(handles=_legend_handles(pre=False, command=False, trajectories=counts),
-               loc="outside lower center", ncol=6, fontsize=8, frameon=False)
+    fig.legend(
+        handles=_legend_handles(pre=False, command=False, trajectories=counts),
+        loc="outside lower center",
+        ncol=6,
+        fontsize=8,
+        frameon=False,
+    )
     return _save(fig, path)
 
 
-def save_preimage_png(path: PathLike, task: Task, space: FreeSpace, pre, theta: float,
-                      trajectories: Optional[Sequence] = None, title: Optional[str] = None, *,
-                      bounds: Optional[Tuple[float, float]] = None,
-                      bounds_label: str = "predicted range of θ",
-                      intervals: Sequence[Tuple[float, float]] = ()) -> Path:
+def save_preimage_png(
+    path: PathLike,
+    task: Task,
+    space: FreeSpace,
+    pre,
+    theta: float,
+    trajectories: Optional[Sequence] = None,
+    title: Optional[str] = None,
+    *,
+    bounds: Optional[Tuple[float, float]] = None,
+    bounds_label: str = "predicted range of θ",
+    intervals: Sequence[Tuple[float, float]] = (),
+) -> Path:
     """Write the pre-image picture for one commanded direction (after LMT Fig. 10).
 
     Parameters
@@ -536,17 +630,36 @@ def save_preimage_png(path: PathLike, task: Task, space: FreeSpace, pre, theta: 
     fig, (ax,) = _new_figure(task, space)
     counts = _compose(ax, task, space, pre, theta, trajectories, bounds, intervals)
     ax.set_title(title or _title(task, space, theta), fontsize=10.5)
-    fig.legend(handles=_legend_handles(pre=pre is not None, command=True, trajectories=counts,
-                                       bounds=bounds is not None, bounds_label=bounds_label,
-                                       intervals=bool(intervals)),
-               loc="outside lower center", ncol=6, fontsize=8, frameon=False)
+    fig.legend(
+        handles=_legend_handles(
+            pre=pre is not None,
+            command=True,
+            trajectories=counts,
+            bounds=bounds is not None,
+            bounds_label=bounds_label,
+            intervals=bool(intervals),
+        ),
+        loc="outside lower center",
+        ncol=6,
+        fontsize=8,
+        frameon=False,
+    )
     return _save(fig, path)
 
 
-def save_sweep_png(path: PathLike, task: Task, space: FreeSpace, points: Sequence, *,
-                   intervals: Sequence[Tuple[float, float]] = (), pre=None, theta: Optional[float] = None,
-                   trajectories: Optional[Sequence] = None, bounds: Optional[Tuple[float, float]] = None,
-                   title: Optional[str] = None) -> Path:
+def save_sweep_png(
+    path: PathLike,
+    task: Task,
+    space: FreeSpace,
+    points: Sequence,
+    *,
+    intervals: Sequence[Tuple[float, float]] = (),
+    pre=None,
+    theta: Optional[float] = None,
+    trajectories: Optional[Sequence] = None,
+    bounds: Optional[Tuple[float, float]] = None,
+    title: Optional[str] = None,
+) -> Path:
     """Write a direction-sweep picture: C-space with the pre-image for ``theta``
     above, strong pre-image area against direction below.
 
@@ -556,8 +669,13 @@ def save_sweep_png(path: PathLike, task: Task, space: FreeSpace, points: Sequenc
     counts = _compose(ax, task, space, pre, theta, trajectories, bounds, intervals)
     ax.set_title(title or _title(task, space, theta), fontsize=10.5)
     render_sweep(ax_sweep, points, intervals=intervals, bounds=bounds, chosen=theta)
-    handles = _legend_handles(pre=pre is not None, command=theta is not None, trajectories=counts,
-                              bounds=bounds is not None, intervals=bool(intervals))
+    handles = _legend_handles(
+        pre=pre is not None,
+        command=theta is not None,
+        trajectories=counts,
+        bounds=bounds is not None,
+        intervals=bool(intervals),
+    )
     fig.legend(handles=handles, loc="outside lower center", ncol=6, fontsize=8, frameon=False)
     return _save(fig, path)
 
@@ -570,8 +688,18 @@ SUBGOAL_COLOR = "#e07b00"
 NEXT_COLOR = "#0f6e3a"
 DONE_COLOR = "#9ccc9c"
 #: Colours of the policy regions, one per distinct commanded direction.
-POLICY_COLORS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860",
-                 "#da8bc3", "#8c8c8c", "#ccb974", "#64b5cd")
+POLICY_COLORS = (
+    "#4c72b0",
+    "#dd8452",
+    "#55a868",
+    "#c44e52",
+    "#8172b3",
+    "#937860",
+    "#da8bc3",
+    "#8c8c8c",
+    "#ccb974",
+    "#64b5cd",
+)
 
 
 _ORIGIN = Vec2()
@@ -593,8 +721,17 @@ def _next_subgoal(strategy: Strategy, index: int) -> Optional[Region]:
     return levels[index + 1].subgoal if index + 1 < len(levels) else strategy.goal
 
 
-def render_region(ax, region, *, color: str, linewidth: float = 4.5, marker: str = "o",
-                  markersize: float = 7.0, fill_alpha: float = 0.0, zorder: float = 9) -> None:
+def render_region(
+    ax,
+    region,
+    *,
+    color: str,
+    linewidth: float = 4.5,
+    marker: str = "o",
+    markersize: float = 7.0,
+    fill_alpha: float = 0.0,
+    zorder: float = 9,
+) -> None:
     """Draw a :class:`~finemotion.model.Region` (or its dict, or None for an
     empty one): intervals as thick lines, corners as dots, areas outlined
     dashed (and filled with ``fill_alpha`` > 0)."""
@@ -604,15 +741,32 @@ def render_region(ax, region, *, color: str, linewidth: float = 4.5, marker: str
             _add_region(ax, areas, facecolor=color, edgecolor="none", alpha=fill_alpha, zorder=zorder - 6)
         path = _polygon_path(areas)
         if path is not None:
-            ax.add_patch(PathPatch(path, facecolor="none", edgecolor=color, linewidth=2.4,
-                                   linestyle=(0, (6, 3)), zorder=zorder))
+            ax.add_patch(
+                PathPatch(path, facecolor="none", edgecolor=color, linewidth=2.4, linestyle=(0, (6, 3)), zorder=zorder)
+            )
     for a, b in segs:
-        ax.plot([a[0], b[0]], [a[1], b[1]], color=color, linewidth=linewidth, solid_capstyle="butt",
-                alpha=0.9, zorder=zorder)
+        ax.plot(
+            [a[0], b[0]],
+            [a[1], b[1]],
+            color=color,
+            linewidth=linewidth,
+            solid_capstyle="butt",
+            alpha=0.9,
+            zorder=zorder,
+        )
     if corners:
         xs, ys = zip(*corners)
-        ax.plot(xs, ys, marker, color=color, markersize=markersize, markeredgecolor="white",
-                markeredgewidth=0.8, linestyle="none", zorder=zorder + 0.5)
+        ax.plot(
+            xs,
+            ys,
+            marker,
+            color=color,
+            markersize=markersize,
+            markeredgecolor="white",
+            markeredgewidth=0.8,
+            linestyle="none",
+            zorder=zorder + 0.5,
+        )
 
 
 def _direction_colors(policy: Sequence[PolicyRegion]) -> dict:
@@ -634,8 +788,7 @@ def _arrow_anchor(geom, space: FreeSpace, view=None):
     return None
 
 
-def render_policy(ax, space: FreeSpace, policy: Sequence, *, eps_v: float = 0.0,
-                  view=None) -> list:
+def render_policy(ax, space: FreeSpace, policy: Sequence, *, eps_v: float = 0.0, view=None) -> list:
     """Fill the policy regions of one level (:class:`~finemotion.model.PolicyRegion`
     objects or their dicts) coloured by command, with an arrow of the
     commanded direction in each; returns legend handles (one per command).
@@ -665,22 +818,58 @@ def render_policy(ax, space: FreeSpace, policy: Sequence, *, eps_v: float = 0.0,
             x, y = anchor
             dx, dy = length * math.cos(theta), length * math.sin(theta)
             if eps_v > 0:
-                ax.add_patch(Wedge((x - dx / 2, y - dy / 2), length, math.degrees(theta - eps_v),
-                                   math.degrees(theta + eps_v), facecolor=color, alpha=0.35,
-                                   edgecolor="none", zorder=10))
-            ax.add_patch(FancyArrowPatch((x - dx / 2, y - dy / 2), (x + dx / 2, y + dy / 2), arrowstyle="-|>",
-                                         mutation_scale=16, color="black", linewidth=2.2, zorder=11))
-            ax.text(x + 0.6 * dx + 0.01 * diag, y + 0.6 * dy, f"{ri}: {math.degrees(theta):.0f}°",
-                    fontsize=8, color="black", zorder=12, ha="left", va="center",
-                    bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=color, alpha=0.85))
+                ax.add_patch(
+                    Wedge(
+                        (x - dx / 2, y - dy / 2),
+                        length,
+                        math.degrees(theta - eps_v),
+                        math.degrees(theta + eps_v),
+                        facecolor=color,
+                        alpha=0.35,
+                        edgecolor="none",
+                        zorder=10,
+                    )
+                )
+            ax.add_patch(
+                FancyArrowPatch(
+                    (x - dx / 2, y - dy / 2),
+                    (x + dx / 2, y + dy / 2),
+                    arrowstyle="-|>",
+                    mutation_scale=16,
+                    color="black",
+                    linewidth=2.2,
+                    zorder=11,
+                )
+            )
+            ax.text(
+                x + 0.6 * dx + 0.01 * diag,
+                y + 0.6 * dy,
+                f"{ri}: {math.degrees(theta):.0f}°",
+                fontsize=8,
+                color="black",
+                zorder=12,
+                ha="left",
+                va="center",
+                bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=color, alpha=0.85),
+            )
         elif anchor is not None:
-            ax.text(anchor[0], anchor[1], f"{ri}: done", fontsize=8, zorder=12, ha="center",
-                    bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=color, alpha=0.85))
+            ax.text(
+                anchor[0],
+                anchor[1],
+                f"{ri}: done",
+                fontsize=8,
+                zorder=12,
+                ha="center",
+                bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=color, alpha=0.85),
+            )
         key = "done" if done else round(theta, 9)
         if key not in seen:
             seen.add(key)
-            label = "observation ⇒ done (goal recognized)" if done else (
-                f"observation ⇒ θ = {math.degrees(theta):.1f}° (margin {math.degrees(pol.margin):.1f}°)")
+            label = (
+                "observation ⇒ done (goal recognized)"
+                if done
+                else (f"observation ⇒ θ = {math.degrees(theta):.1f}° (margin {math.degrees(pol.margin):.1f}°)")
+            )
             handles.append(Patch(facecolor=color, edgecolor=color, alpha=0.45, label=label))
     return handles
 
@@ -710,13 +899,18 @@ def strategy_view(task: Task, space: FreeSpace, strategy, index: int, runs: Sequ
         return (wx0 - pad_w, wy0 - pad_w, wx1 + pad_w, wy1 + pad_w)
     x0, y0, x1, y1 = unary_union(parts).bounds
     pad = max(0.12 * max(x1 - x0, y1 - y0), 0.04 * max(wx1 - wx0, wy1 - wy0))
-    x0, y0, x1, y1 = (max(x0 - pad, wx0 - pad_w), max(y0 - pad, wy0 - pad_w),
-                      min(x1 + pad, wx1 + pad_w), min(y1 + pad, wy1 + pad_w))
+    x0, y0, x1, y1 = (
+        max(x0 - pad, wx0 - pad_w),
+        max(y0 - pad, wy0 - pad_w),
+        min(x1 + pad, wx1 + pad_w),
+        min(y1 + pad, wy1 + pad_w),
+    )
     return (x0, y0, x1, y1)
 
 
-def render_strategy_level(ax, task: Task, space: FreeSpace, strategy, index: int,
-                          runs: Sequence = ()) -> Tuple[list, Tuple[int, int]]:
+def render_strategy_level(
+    ax, task: Task, space: FreeSpace, strategy, index: int, runs: Sequence = ()
+) -> Tuple[list, Tuple[int, int]]:
     """Draw level ``strategy.levels[index]``: C-space, its policy regions
     coloured by command (arrow and cone in each), the subgoal R^l, the next
     subgoal R^(l-1) (the goal for level 1) and the motions of ``runs``
@@ -732,8 +926,9 @@ def render_strategy_level(ax, task: Task, space: FreeSpace, strategy, index: int
     render_task(ax, task, space)
     handles = render_policy(ax, space, lv.policy, eps_v=task.eps_v, view=view)
     render_region(ax, lv.subgoal, color=SUBGOAL_COLOR, linewidth=5.0, markersize=8)
-    render_region(ax, _next_subgoal(strategy, index), color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=6,
-                  zorder=9.2)
+    render_region(
+        ax, _next_subgoal(strategy, index), color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=6, zorder=9.2
+    )
     ok = bad = earlier = 0
     for run in runs:
         for m in run.motions:
@@ -747,8 +942,14 @@ def render_strategy_level(ax, task: Task, space: FreeSpace, strategy, index: int
             c = TRAJ_OK_COLOR if run.success else TRAJ_FAIL_COLOR
             ax.plot(pts[:, 0], pts[:, 1], color=c, linewidth=1.1, alpha=0.9, zorder=13)
             ax.plot(pts[0, 0], pts[0, 1], "o", color=c, markersize=3.2, zorder=14)
-            ax.plot(pts[-1, 0], pts[-1, 1], "s" if run.success else "x", color=c,
-                    markersize=3.5 if run.success else 6, zorder=14)
+            ax.plot(
+                pts[-1, 0],
+                pts[-1, 1],
+                "s" if run.success else "x",
+                color=c,
+                markersize=3.5 if run.success else 6,
+                zorder=14,
+            )
             if run.success:
                 ok += 1
             else:
@@ -761,25 +962,58 @@ def render_strategy_level(ax, task: Task, space: FreeSpace, strategy, index: int
         Patch(facecolor=OBSTACLE_COLOR, edgecolor="none", label="C-obstacle"),
         Patch(facecolor=(0.12, 0.37, 0.75, 0.10), edgecolor=START_COLOR, hatch="///", label="start region"),
         Patch(facecolor=GOAL_COLOR, edgecolor="#1d6b2d", alpha=0.85, label="goal"),
-        Line2D([], [], color=SUBGOAL_COLOR, linewidth=4.0, marker="o", markersize=6,
-               linestyle=(0, (6, 3)) if what == "areas" else "-",
-               label=f"$R^{{{level}}}$: where level {level} starts ({what})"),
-        Line2D([], [], color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=5,
-               label=("the goal $R^0$" if level == 1 else f"$R^{{{level - 1}}}$: where the motion must end")),
+        Line2D(
+            [],
+            [],
+            color=SUBGOAL_COLOR,
+            linewidth=4.0,
+            marker="o",
+            markersize=6,
+            linestyle=(0, (6, 3)) if what == "areas" else "-",
+            label=f"$R^{{{level}}}$: where level {level} starts ({what})",
+        ),
+        Line2D(
+            [],
+            [],
+            color=NEXT_COLOR,
+            linewidth=3.0,
+            marker="D",
+            markersize=5,
+            label=("the goal $R^0$" if level == 1 else f"$R^{{{level - 1}}}$: where the motion must end"),
+        ),
     ] + handles
     if ok:
-        legend.append(Line2D([], [], color=TRAJ_OK_COLOR, marker="s", markersize=3.2, linewidth=1.0,
-                             label=f"simulated motion, run succeeded ({ok})"))
+        legend.append(
+            Line2D(
+                [],
+                [],
+                color=TRAJ_OK_COLOR,
+                marker="s",
+                markersize=3.2,
+                linewidth=1.0,
+                label=f"simulated motion, run succeeded ({ok})",
+            )
+        )
     if bad:
-        legend.append(Line2D([], [], color=TRAJ_FAIL_COLOR, marker="x", markersize=5, linewidth=1.0,
-                             label=f"simulated motion, run failed ({bad})"))
+        legend.append(
+            Line2D(
+                [],
+                [],
+                color=TRAJ_FAIL_COLOR,
+                marker="x",
+                markersize=5,
+                linewidth=1.0,
+                label=f"simulated motion, run failed ({bad})",
+            )
+        )
     if earlier:
         legend.append(Line2D([], [], color="#8a8a8a", linewidth=0.8, label="earlier motions of those runs"))
     return legend, (ok, bad)
 
 
-def save_strategy_level_png(path: PathLike, task: Task, space: FreeSpace, strategy, index: int,
-                            runs: Sequence = (), title: Optional[str] = None) -> Path:
+def save_strategy_level_png(
+    path: PathLike, task: Task, space: FreeSpace, strategy, index: int, runs: Sequence = (), title: Optional[str] = None
+) -> Path:
     """Write the picture of one strategy level (PNG, or SVG for ``.svg``)."""
     strategy = Strategy.coerce(strategy)
     levels = strategy.levels
@@ -789,10 +1023,12 @@ def save_strategy_level_png(path: PathLike, task: Task, space: FreeSpace, strate
     n = len(levels)
     policy = levels[index].policy
     target = "the goal" if level == 1 else f"$R^{{{level - 1}}}$"
-    default = (f"{task.name or 'task'}: level {level} of {n} (motion {n - level + 1}) — from $R^{{{level}}}$ "
-               f"to {target}\n"
-               f"{len(policy)} policy region{'s' * (len(policy) != 1)} chosen by the observed position;  "
-               f"ε_c = {task.eps_c:g},  ε_v = {math.degrees(task.eps_v):.1f}°,  μ = {mu_label(task, space)}")
+    default = (
+        f"{task.name or 'task'}: level {level} of {n} (motion {n - level + 1}) — from $R^{{{level}}}$ "
+        f"to {target}\n"
+        f"{len(policy)} policy region{'s' * (len(policy) != 1)} chosen by the observed position;  "
+        f"ε_c = {task.eps_c:g},  ε_v = {math.degrees(task.eps_v):.1f}°,  μ = {mu_label(task, space)}"
+    )
     ax.set_title(title or default, fontsize=10.5)
     fig.legend(handles=legend, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
     return _save(fig, path)
@@ -815,8 +1051,9 @@ def strategy_png_paths(out: PathLike, strategy, *, prefix: Optional[str] = None)
     return [out.with_name(f"{out.stem}-level-{lv}{out.suffix}") for lv in levels]
 
 
-def save_strategy_pngs(out: PathLike, task: Task, space: FreeSpace, strategy, runs=(), *,
-                       prefix: Optional[str] = None) -> List[Path]:
+def save_strategy_pngs(
+    out: PathLike, task: Task, space: FreeSpace, strategy, runs=(), *, prefix: Optional[str] = None
+) -> List[Path]:
     """One picture per level of ``strategy`` (a :class:`~finemotion.model.Strategy`
     or its dict; names: :func:`strategy_png_paths`).
 
@@ -825,6 +1062,7 @@ def save_strategy_pngs(out: PathLike, task: Task, space: FreeSpace, strategy, ru
     """
     strategy = Strategy.coerce(strategy)
     paths = strategy_png_paths(out, strategy, prefix=prefix)
-    return [save_strategy_level_png(p, task, space, strategy, i,
-                                     runs.get(i, ()) if isinstance(runs, dict) else runs)
-            for i, p in enumerate(paths)]
+    return [
+        save_strategy_level_png(p, task, space, strategy, i, runs.get(i, ()) if isinstance(runs, dict) else runs)
+        for i, p in enumerate(paths)
+    ]

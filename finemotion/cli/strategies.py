@@ -40,9 +40,23 @@ from shapely.geometry import Point as ShPoint, Polygon
 
 from finemotion import model
 from finemotion.core import pipeline
-from finemotion.model import (Area, Certificate, Counterexample, ModelAssumptions, ModelError, ObligationKind,
-                              PolicyRegion, PredicateKind, Region, SimulatedFailure, SimulationReport, Strategy,
-                              TerminationPredicate, Vec2, Verdict)
+from finemotion.model import (
+    Area,
+    Certificate,
+    Counterexample,
+    ModelAssumptions,
+    ModelError,
+    ObligationKind,
+    PolicyRegion,
+    PredicateKind,
+    Region,
+    SimulatedFailure,
+    SimulationReport,
+    Strategy,
+    TerminationPredicate,
+    Vec2,
+    Verdict,
+)
 from finemotion.core.closedloop import sample_starts
 from finemotion.core.simulate import DamperWorld, simulate_motion, standard_histories
 from finemotion.executor import Executor, StrategyFault
@@ -63,8 +77,11 @@ KIND_NAMES = {
 # never a word a reader could take for a decision.
 VERDICT_NAMES = {Verdict.PROVED: "PROVED", Verdict.REFUTED: "REFUTED", Verdict.UNKNOWN: "UNKNOWN"}
 PROVED = VERDICT_NAMES[Verdict.PROVED]
-METHOD_NAMES = {model.Method.EXACT_RATIONAL: "exact rational", model.Method.Z3_LRA: "z3 (LRA)",
-                model.Method.SIMULATION: "simulation"}
+METHOD_NAMES = {
+    model.Method.EXACT_RATIONAL: "exact rational",
+    model.Method.Z3_LRA: "z3 (LRA)",
+    model.Method.SIMULATION: "simulation",
+}
 
 _ORIGIN = Vec2()
 _NO_REGION = Region()
@@ -89,6 +106,7 @@ def core_form(strategy: Any) -> dict:
 # Reading and writing
 # ---------------------------------------------------------------------------
 
+
 def canonical(strategy: Any) -> dict:
     """The canonical proto3 JSON form of a strategy (a model object or a dict).
 
@@ -111,8 +129,10 @@ def shape_problems(strategy: Strategy) -> List[str]:
         for ri, region in enumerate(level.policy):
             bad = [i for i in region.consistent_cells if not 0 <= i < n]
             if bad:
-                out.append(f"strategy.levels[{li}].policy[{ri}].consistent_cells: index {bad[0]} is outside "
-                           f"the level's {n} {what}")
+                out.append(
+                    f"strategy.levels[{li}].policy[{ri}].consistent_cells: index {bad[0]} is outside "
+                    f"the level's {n} {what}"
+                )
     return out
 
 
@@ -159,8 +179,10 @@ def read_strategy(path: PathLike) -> Strategy:
     if alias:
         # The model would accept it as the proto name, so the checker would
         # read a strategy that a robot-side reader of lowerCamel JSON does not.
-        raise StrategyFileError(f"strategy {path}: {alias}: field names must be proto3 JSON's lowerCamelCase "
-                                "(the executor reads only those)")
+        raise StrategyFileError(
+            f"strategy {path}: {alias}: field names must be proto3 JSON's lowerCamelCase "
+            "(the executor reads only those)"
+        )
     try:
         strategy = Strategy.from_dict(data)
     except ModelError as e:
@@ -190,6 +212,7 @@ make_replay = pipeline.make_replay
 # ---------------------------------------------------------------------------
 # Words
 # ---------------------------------------------------------------------------
+
 
 def _polys(areas: Sequence[Area]):
     out = []
@@ -226,18 +249,26 @@ def region_summary(region: Optional[Region]) -> dict:
     if pts:
         xs, ys = [p[0] for p in pts], [p[1] for p in pts]
         b = [min(xs), min(ys), max(xs), max(ys)]
-        bounds = b if bounds is None else [min(b[0], bounds[0]), min(b[1], bounds[1]),
-                                           max(b[2], bounds[2]), max(b[3], bounds[3])]
-    return {"intervals": len(intervals), "interval_length": length, "corners": len(region.corners),
-            "areas": len(region.areas), "area": float(union.area), "bbox": bounds}
+        bounds = (
+            b
+            if bounds is None
+            else [min(b[0], bounds[0]), min(b[1], bounds[1]), max(b[2], bounds[2]), max(b[3], bounds[3])]
+        )
+    return {
+        "intervals": len(intervals),
+        "interval_length": length,
+        "corners": len(region.corners),
+        "areas": len(region.areas),
+        "area": float(union.area),
+        "bbox": bounds,
+    }
 
 
 def predicate_text(pred: Optional[TerminationPredicate]) -> str:
     """A termination predicate in words."""
     pred = pred or _NO_PREDICATE
     if pred.kind is PredicateKind.STICK:
-        return (f"stop when the speed stays below {pred.speed_threshold:g} × nominal "
-                f"for {pred.settle_time:g} s")
+        return f"stop when the speed stays below {pred.speed_threshold:g} × nominal for {pred.settle_time:g} s"
     if pred.kind is PredicateKind.POSITION:
         return "stop when the observation ball lies in the goal"
     if pred.kind is PredicateKind.VELOCITY_SIGNATURE:
@@ -249,21 +280,28 @@ def predicate_text(pred: Optional[TerminationPredicate]) -> str:
 
 def _region_entry(ri: int, pol: PolicyRegion) -> dict:
     obs = area_union(pol.observation)
-    entry = {"region": ri, "observation_bbox": _bbox(obs), "observation_area": float(obs.area),
-             "observation_pieces": len(pol.observation), "consistent_cells": len(pol.consistent_cells)}
+    entry = {
+        "region": ri,
+        "observation_bbox": _bbox(obs),
+        "observation_area": float(obs.area),
+        "observation_pieces": len(pol.observation),
+        "consistent_cells": len(pol.consistent_cells),
+    }
     if pol.done:
         entry["done"] = True
         return entry
     theta, safe = pol.direction, pol.safe_interval
-    entry.update({
-        "done": False,
-        "direction_deg": math.degrees(theta),
-        "direction_rad": theta,
-        "safe_interval_deg": [math.degrees(safe.lo), math.degrees(safe.hi)] if safe is not None else None,
-        "margin_deg": math.degrees(pol.margin),
-        "predicate": predicate_text(pol.predicate),
-        "witness_pieces": len(pol.witness.pieces) if pol.witness is not None else 0,
-    })
+    entry.update(
+        {
+            "done": False,
+            "direction_deg": math.degrees(theta),
+            "direction_rad": theta,
+            "safe_interval_deg": [math.degrees(safe.lo), math.degrees(safe.hi)] if safe is not None else None,
+            "margin_deg": math.degrees(pol.margin),
+            "predicate": predicate_text(pol.predicate),
+            "witness_pieces": len(pol.witness.pieces) if pol.witness is not None else 0,
+        }
+    )
     return entry
 
 
@@ -275,12 +313,22 @@ def level_number(strategy: Strategy, index: int) -> int:
 def describe(strategy: Any) -> dict:
     """A strategy summarized level by level (what the text and ``--json`` print)."""
     strategy = Strategy.coerce(strategy)
-    out = [{"level": level_number(strategy, li), "subgoal": region_summary(lv.subgoal),
-            "policy": [_region_entry(ri, pol) for ri, pol in enumerate(lv.policy)]}
-           for li, lv in enumerate(strategy.levels)]
+    out = [
+        {
+            "level": level_number(strategy, li),
+            "subgoal": region_summary(lv.subgoal),
+            "policy": [_region_entry(ri, pol) for ri, pol in enumerate(lv.policy)],
+        }
+        for li, lv in enumerate(strategy.levels)
+    ]
     a = strategy.assumptions or _NO_ASSUMPTIONS
-    return {"task": strategy.task_name, "motions": len(strategy.levels), "levels": out,
-            "assumptions": {"eps_c": a.position_uncertainty, "eps_v": a.velocity_angle, "friction": a.friction}}
+    return {
+        "task": strategy.task_name,
+        "motions": len(strategy.levels),
+        "levels": out,
+        "assumptions": {"eps_c": a.position_uncertainty, "eps_v": a.velocity_angle, "friction": a.friction},
+    }
+
 
 def _num(v: float) -> str:
     return f"{v:.3g}" if abs(v) < 1e-3 or abs(v) >= 1e4 else f"{v:.2f}".rstrip("0").rstrip(".")
@@ -296,8 +344,10 @@ def subgoal_text(s: dict) -> str:
     """``"22 intervals (length 9.6), 4 corners"`` etc. for a region summary."""
     parts = []
     if s["intervals"]:
-        parts.append(f"{s['intervals']} C-surface interval{'s' * (s['intervals'] != 1)} "
-                     f"(total length {_num(s['interval_length'])})")
+        parts.append(
+            f"{s['intervals']} C-surface interval{'s' * (s['intervals'] != 1)} "
+            f"(total length {_num(s['interval_length'])})"
+        )
     if s["corners"]:
         parts.append(f"{s['corners']} corner{'s' * (s['corners'] != 1)}")
     if s["areas"]:
@@ -310,26 +360,34 @@ def strategy_lines(strategy: dict) -> List[str]:
     d = describe(strategy)
     a = d["assumptions"]
     n = d["motions"]
-    lines = [f"strategy for {d['task'] or 'the task'}: {n} motion{'s' * (n != 1)} "
-             f"({f'levels {n} … 1' if n > 1 else 'level 1'}); ε_c = {a['eps_c']:g}, ε_v = {a['eps_v']:g} rad "
-             f"({math.degrees(a['eps_v']):.1f}°), μ ≤ {a['friction']:g}"]
+    lines = [
+        f"strategy for {d['task'] or 'the task'}: {n} motion{'s' * (n != 1)} "
+        f"({f'levels {n} … 1' if n > 1 else 'level 1'}); ε_c = {a['eps_c']:g}, ε_v = {a['eps_v']:g} rad "
+        f"({math.degrees(a['eps_v']):.1f}°), μ ≤ {a['friction']:g}"
+    ]
     for lv in d["levels"]:
         level = lv["level"]
         nxt = "the goal" if level == 1 else f"R^{level - 1}"
         lines.append(f"level {level}: the robot is in R^{level} = {subgoal_text(lv['subgoal'])}")
-        lines.append(f"  reads its position c* and commands by region ({len(lv['policy'])} region"
-                     f"{'s' * (len(lv['policy']) != 1)}); the motion ends in {nxt}")
+        lines.append(
+            f"  reads its position c* and commands by region ({len(lv['policy'])} region"
+            f"{'s' * (len(lv['policy']) != 1)}); the motion ends in {nxt}"
+        )
         for r in lv["policy"]:
-            where = (f"c* in {_box_text(r['observation_bbox'])} (area {_num(r['observation_area'])}, "
-                     f"{r['observation_pieces']} convex piece{'s' * (r['observation_pieces'] != 1)})")
+            where = (
+                f"c* in {_box_text(r['observation_bbox'])} (area {_num(r['observation_area'])}, "
+                f"{r['observation_pieces']} convex piece{'s' * (r['observation_pieces'] != 1)})"
+            )
             if r["done"]:
                 lines.append(f"  region {r['region']}: {where}: done, the goal is recognized")
                 continue
             safe = r["safe_interval_deg"]
             safe_text = f"safe [{safe[0]:.1f}°, {safe[1]:.1f}°], " if safe else ""
             lines.append(f"  region {r['region']}: {where}")
-            lines.append(f"    command θ = {r['direction_deg']:.1f}° ({safe_text}margin {r['margin_deg']:.1f}°); "
-                         f"{r['predicate']}")
+            lines.append(
+                f"    command θ = {r['direction_deg']:.1f}° ({safe_text}margin {r['margin_deg']:.1f}°); "
+                f"{r['predicate']}"
+            )
     return lines
 
 
@@ -337,19 +395,23 @@ def strategy_lines(strategy: dict) -> List[str]:
 # Certificates
 # ---------------------------------------------------------------------------
 
+
 def obligation_rows(certificate: Any) -> List[dict]:
     """One plain row per obligation: kind, level, region, verdict, method, seconds, detail,
     counterexample (its JSON dict, or None)."""
-    return [{
-        "kind": KIND_NAMES.get(o.kind, o.kind.name.lower()),
-        "level": o.level,
-        "region": "-" if o.region < 0 else str(o.region),
-        "verdict": VERDICT_NAMES.get(o.verdict, o.verdict.value),
-        "method": METHOD_NAMES.get(o.method, "?"),
-        "seconds": o.seconds,
-        "detail": o.detail,
-        "counterexample": o.counterexample.to_dict() if o.counterexample is not None else None,
-    } for o in Certificate.coerce(certificate).obligations]
+    return [
+        {
+            "kind": KIND_NAMES.get(o.kind, o.kind.name.lower()),
+            "level": o.level,
+            "region": "-" if o.region < 0 else str(o.region),
+            "verdict": VERDICT_NAMES.get(o.verdict, o.verdict.value),
+            "method": METHOD_NAMES.get(o.method, "?"),
+            "seconds": o.seconds,
+            "detail": o.detail,
+            "counterexample": o.counterexample.to_dict() if o.counterexample is not None else None,
+        }
+        for o in Certificate.coerce(certificate).obligations
+    ]
 
 
 def _pt(p: Optional[Vec2]) -> str:
@@ -380,19 +442,23 @@ def certificate_lines(certificate: Any) -> List[str]:
     counts: Dict[str, int] = {}
     for r in rows:
         counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
-    tally = ", ".join(f"{counts[v]} {v}" for v in (*VERDICT_NAMES.values(), Verdict.UNSPECIFIED.value)
-                      if counts.get(v))
+    tally = ", ".join(f"{counts[v]} {v}" for v in (*VERDICT_NAMES.values(), Verdict.UNSPECIFIED.value) if counts.get(v))
     head = "CERTIFIED: every obligation PROVED" if certificate.certified else "NOT CERTIFIED"
-    lines = [f"certificate: {head} ({len(rows)} obligations: {tally or 'none'}; "
-             f"checked in {certificate.seconds:.1f} s)"]
+    lines = [
+        f"certificate: {head} ({len(rows)} obligations: {tally or 'none'}; checked in {certificate.seconds:.1f} s)"
+    ]
     widths = (11, 5, 6, 7, 14, 8)
-    lines.append(f"  {'obligation':<{widths[0]}} {'level':>{widths[1]}} {'region':>{widths[2]}} "
-                 f"{'verdict':<{widths[3]}} {'method':<{widths[4]}} {'seconds':>{widths[5]}}  detail")
+    lines.append(
+        f"  {'obligation':<{widths[0]}} {'level':>{widths[1]}} {'region':>{widths[2]}} "
+        f"{'verdict':<{widths[3]}} {'method':<{widths[4]}} {'seconds':>{widths[5]}}  detail"
+    )
     for r in rows:
         detail = r["detail"] if len(r["detail"]) <= 100 else r["detail"][:97] + "..."
-        lines.append(f"  {r['kind']:<{widths[0]}} {r['level']:>{widths[1]}} {r['region']:>{widths[2]}} "
-                     f"{r['verdict']:<{widths[3]}} {r['method']:<{widths[4]}} {r['seconds']:>{widths[5]}.2f}  "
-                     f"{detail}")
+        lines.append(
+            f"  {r['kind']:<{widths[0]}} {r['level']:>{widths[1]}} {r['region']:>{widths[2]}} "
+            f"{r['verdict']:<{widths[3]}} {r['method']:<{widths[4]}} {r['seconds']:>{widths[5]}.2f}  "
+            f"{detail}"
+        )
     failed = [(r, o) for r, o in zip(rows, certificate.obligations) if r["verdict"] != PROVED]
     if failed:
         lines.append(f"not proved ({len(failed)}):")
@@ -417,16 +483,28 @@ def simulation_report(report: Any) -> SimulationReport:
     if isinstance(report, SimulationReport):
         return report
     return SimulationReport(
-        runs=report.runs, successes=report.successes, success_rate=report.success_rate,
-        mean_motions=report.mean_motions, mean_time=report.mean_time, wall_seconds=report.wall_time,
-        failures=tuple(SimulatedFailure(start=Vec2(*map(float, f.start)), reason=f.reason, history=f.history,
-                                        path=tuple(Vec2(*map(float, q)) for q in f.positions))
-                       for f in report.failures))
+        runs=report.runs,
+        successes=report.successes,
+        success_rate=report.success_rate,
+        mean_motions=report.mean_motions,
+        mean_time=report.mean_time,
+        wall_seconds=report.wall_time,
+        failures=tuple(
+            SimulatedFailure(
+                start=Vec2(*map(float, f.start)),
+                reason=f.reason,
+                history=f.history,
+                path=tuple(Vec2(*map(float, q)) for q in f.positions),
+            )
+            for f in report.failures
+        ),
+    )
 
 
 # ---------------------------------------------------------------------------
 # Closed-loop runs with full paths (for pictures)
 # ---------------------------------------------------------------------------
+
 
 @dataclass
 class Motion:
@@ -553,8 +631,17 @@ class _ClosedLoop:
         hs = standard_histories(task.eps_v, self.rng, 4)
         _, hist = hs[int(self.rng.integers(len(hs)))]
         theta = math.atan2(d[1], d[0])
-        out = simulate_motion(self.world, tuple(p), theta, task.eps_v, hist, speed=self.speed, dt=self.dt,
-                              stop_speed_fraction=thr, settle_time=settle)
+        out = simulate_motion(
+            self.world,
+            tuple(p),
+            theta,
+            task.eps_v,
+            hist,
+            speed=self.speed,
+            dt=self.dt,
+            stop_speed_fraction=thr,
+            settle_time=settle,
+        )
         run.motions.append(Motion(ex.level, theta, [tuple(map(float, q)) for q in out.path], out.status))
         if out.status != "stopped":
             run.reason = f"motion {len(run.motions)} {out.status}"
@@ -569,8 +656,9 @@ class _ClosedLoop:
         return dec
 
 
-def closed_loop_runs(task, space, strategy: Any, n: int, *, seed: int = 0, level_index: int = 0,
-                     dt: float = 0.01) -> List[Run]:
+def closed_loop_runs(
+    task, space, strategy: Any, n: int, *, seed: int = 0, level_index: int = 0, dt: float = 0.01
+) -> List[Run]:
     """Execute ``strategy`` ``n`` times with the executor on the damper simulator, keeping paths.
 
     With ``level_index`` 0 the runs start at random points of start ∩ F; with

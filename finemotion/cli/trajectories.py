@@ -126,12 +126,25 @@ def _stopped_in(goal, outcome, sim, tol: float = 1e-9) -> bool:
     if hasattr(sim, "in_goal"):
         return bool(sim.in_goal(outcome, goal, tol))
     position = getattr(outcome, "position", None)
-    return (getattr(outcome, "status", None) == "stopped" and position is not None
-            and goal.distance(ShPoint(position)) <= tol)
+    return (
+        getattr(outcome, "status", None) == "stopped"
+        and position is not None
+        and goal.distance(ShPoint(position)) <= tol
+    )
 
 
-def simulate_trajectories(space: FreeSpace, start_region, goal, theta: float, eps_v: float, n: int = 12, *,
-                          seed: int = 0, n_random: Optional[int] = None, **options: Any) -> List[Trajectory]:
+def simulate_trajectories(
+    space: FreeSpace,
+    start_region,
+    goal,
+    theta: float,
+    eps_v: float,
+    n: int = 12,
+    *,
+    seed: int = 0,
+    n_random: Optional[int] = None,
+    **options: Any,
+) -> List[Trajectory]:
     """Simulate ``n`` motions under command ``theta`` from random starts.
 
     Starts are drawn uniformly from ``start_region``; error histories are picked
@@ -181,8 +194,10 @@ def simulate_trajectories(space: FreeSpace, start_region, goal, theta: float, ep
         raise SimulatorUnavailable(f"unexpected standard_histories interface: {e}") from None
     if not family:
         raise SimulatorUnavailable("the simulator returned no error histories")
-    named = [h if isinstance(h, tuple) and len(h) == 2 and callable(h[1]) else (f"history-{i}", h)
-             for i, h in enumerate(family)]
+    named = [
+        h if isinstance(h, tuple) and len(h) == 2 and callable(h[1]) else (f"history-{i}", h)
+        for i, h in enumerate(family)
+    ]
     # Mix the kinds of history: evenly spaced picks when there are more than n.
     if len(named) > n:
         picks = [named[int(i)] for i in np.linspace(0, len(named) - 1, n).round()]

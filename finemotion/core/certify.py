@@ -114,15 +114,15 @@ MIN_QUERY_SECONDS = 0.1
 BALL_ENLARGEMENT = 1e-6
 #: tan_upper rounds its angle up to a multiple of 2^-48 rad: a short
 #: denominator keeps the Taylor sums small; tan grows, so the bound holds.
-TAN_ANGLE_GRID = 2 ** 48
+TAN_ANGLE_GRID = 2**48
 #: The stop angle's tangent bound is raised by this relative amount: a push at
 #: the stop angle itself, which the executor's floating-point speed test may
 #: see on either side of the threshold, counts as one that may stop (a wider
 #: stop arc only adds places where a motion may end).
-STOP_TANGENT_RAISE = Q(1, 10 ** 9)
+STOP_TANGENT_RAISE = Q(1, 10**9)
 #: A stop-angle tangent above this (an angle within about 1e-9 rad of a right
 #: angle) counts as "every push may stop".
-STOP_TANGENT_MAX = 10 ** 9
+STOP_TANGENT_MAX = 10**9
 
 V = Tuple[Q, Q]
 #: A cell of a region (:func:`region_cells`): ("interval", (p, q)),
@@ -136,14 +136,14 @@ RegionCell = Tuple[str, Any]
 # Exact vectors, pseudo-angles and arcs of directions
 # ---------------------------------------------------------------------------
 
+
 def qv(p) -> V:
     """Exact point from floats, ints, strings, a ``model.Vec2`` or ``model.ExactPoint``, or a dict with x/y."""
     if isinstance(p, (model.Vec2, model.ExactPoint)):
         return (Q(p.x), Q(p.y))
     if isinstance(p, dict):
         p = (p.get("x", 0), p.get("y", 0))
-    return (Q(p[0]) if not isinstance(p[0], str) else Q(p[0]),
-            Q(p[1]) if not isinstance(p[1], str) else Q(p[1]))
+    return (Q(p[0]) if not isinstance(p[0], str) else Q(p[0]), Q(p[1]) if not isinstance(p[1], str) else Q(p[1]))
 
 
 def sub(a: V, b: V) -> V:
@@ -263,6 +263,7 @@ def dir_of(p: Q) -> V:
 # Exact task geometry: convex C-obstacle pieces
 # ---------------------------------------------------------------------------
 
+
 def area2(poly: Sequence[V]) -> Q:
     s = Q(0)
     if poly:
@@ -298,6 +299,7 @@ def hull(points: Iterable[V]) -> List[V]:
     pts = sorted(set(points))
     if len(pts) <= 2:
         return pts
+
     def chain(seq):
         out: List[V] = []
         for p in seq:
@@ -326,8 +328,11 @@ def in_simple(p: V, ring: Sequence[V]) -> bool:
     n = len(ring)
     for i in range(n):
         a, b = ring[i], ring[(i + 1) % n]
-        if cross(sub(b, a), sub(p, a)) == 0 and min(a[0], b[0]) <= p[0] <= max(a[0], b[0]) \
-                and min(a[1], b[1]) <= p[1] <= max(a[1], b[1]):
+        if (
+            cross(sub(b, a), sub(p, a)) == 0
+            and min(a[0], b[0]) <= p[0] <= max(a[0], b[0])
+            and min(a[1], b[1]) <= p[1] <= max(a[1], b[1])
+        ):
             return True
         if (a[1] > p[1]) != (b[1] > p[1]):
             if a[0] + (p[1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1]) > p[0]:
@@ -525,8 +530,9 @@ def closed_meet(p: Sequence[V], q: Sequence[V]) -> bool:
     return not _separating_edge(p, q, strict=True)
 
 
-def uncovered(pieces: Sequence[Sequence[V]], covers: Sequence[Sequence[V]],
-              index: Optional["_BoxIndex"] = None) -> Optional[List[V]]:
+def uncovered(
+    pieces: Sequence[Sequence[V]], covers: Sequence[Sequence[V]], index: Optional["_BoxIndex"] = None
+) -> Optional[List[V]]:
     """A positive-area part of the union of ``pieces`` outside every cover, or None.
 
     Exact clipping.  Covers are closed, so covering all but a null set
@@ -577,16 +583,18 @@ def intersection_area2(p: Sequence[V], q: Sequence[V]) -> Q:
     return area2(r)
 
 
-def pairwise_disjoint(polys: Sequence[Sequence[V]],
-                      index: Optional["_BoxIndex"] = None) -> Optional[Tuple[int, int]]:
+def pairwise_disjoint(polys: Sequence[Sequence[V]], index: Optional["_BoxIndex"] = None) -> Optional[Tuple[int, int]]:
     """A pair of polygons with overlapping interiors, or None (``index``: a _BoxIndex of polys)."""
     if index is None:
         index = _BoxIndex(polys)
     for i, p in enumerate(polys):
         for j in index.near_box(p):
             # Exact boxes apart (touching allowed) already separate the interiors.
-            if j > i and not _boxes_apart(index.exact_box(i), index.exact_box(j)) \
-                    and not interiors_disjoint(p, polys[j]):
+            if (
+                j > i
+                and not _boxes_apart(index.exact_box(i), index.exact_box(j))
+                and not interiors_disjoint(p, polys[j])
+            ):
                 return (i, j)
     return None
 
@@ -742,8 +750,10 @@ class Geometry:
             return False
         box = exact_box(poly) if poly else None
         # Apart bounding boxes (touching allowed) already separate the interiors.
-        return all((box is not None and cb is not None and _boxes_apart(box, cb)) or interiors_disjoint(poly, c)
-                   for (c, _), cb in zip(self.pieces, self.piece_exact))
+        return all(
+            (box is not None and cb is not None and _boxes_apart(box, cb)) or interiors_disjoint(poly, c)
+            for (c, _), cb in zip(self.pieces, self.piece_exact)
+        )
 
 
 # ---------------------------------------------------------------------------
@@ -835,16 +845,17 @@ def cone_of(theta: float, eps_v: float, eta: float) -> PseudoArc:
     hi = (Q(math.cos(base + h)), Q(math.sin(base + h)))
     need = Q(eps_v) + Q(eta) / 4
     t_need = tan_upper(need)
-    if not (turns_at_least(lo, c, need, t_need) and turns_at_least(c, hi, need, t_need)
-            and cross(lo, hi) > 0):
-        raise ArithmeticError(f"the rational cone for direction {theta!r} could not be verified "
-                              "to contain the control cone")
+    if not (turns_at_least(lo, c, need, t_need) and turns_at_least(c, hi, need, t_need) and cross(lo, hi) > 0):
+        raise ArithmeticError(
+            f"the rational cone for direction {theta!r} could not be verified to contain the control cone"
+        )
     return arc(lo, hi)
 
 
 # ---------------------------------------------------------------------------
 # Exact mechanics (docs/DESIGN.md §1), for a rational cone
 # ---------------------------------------------------------------------------
+
 
 def _sqrt_lower(d: Q) -> Q:
     """A rational r with 0 <= r <= sqrt(d) (d >= 0), within about 1e-12 relative of it."""
@@ -853,9 +864,9 @@ def _sqrt_lower(d: Q) -> Q:
     # The float root (within an ulp, ~1e-16 relative) is only a guess: shrunk by
     # a relative 1e-12 it almost always passes the exact test; if not, by 1e-6 more
     # until it does.
-    r = Q(math.sqrt(float(d))) * (1 - Q(1, 10 ** 12))
+    r = Q(math.sqrt(float(d))) * (1 - Q(1, 10**12))
     while r * r > d:
-        r = r * (1 - Q(1, 10 ** 6))
+        r = r * (1 - Q(1, 10**6))
     return r
 
 
@@ -897,8 +908,12 @@ def _stop_arc(t: V, mu_stop: Optional[Q]) -> PseudoArc:
 def surface_arcs(t: V, mu_lo: Q, mu_stop: Optional[Q]):
     """(stop, slide toward +t, slide toward −t, leave) for a wall along t."""
     dn = neg(left(t))
-    return (_stop_arc(t, mu_stop), arc(add(dn, scale(t, mu_lo)), t),
-            arc(neg(t), sub(dn, scale(t, mu_lo))), arc(t, neg(t)))
+    return (
+        _stop_arc(t, mu_stop),
+        arc(add(dn, scale(t, mu_lo)), t),
+        arc(neg(t), sub(dn, scale(t, mu_lo))),
+        arc(t, neg(t)),
+    )
 
 
 def corner_arcs(t1: V, t2: V, mu_lo: Q, mu_stop: Optional[Q]):
@@ -916,6 +931,7 @@ def corner_arcs(t1: V, t2: V, mu_lo: Q, mu_stop: Optional[Q]):
 # ---------------------------------------------------------------------------
 # Z3 (linear real arithmetic)
 # ---------------------------------------------------------------------------
+
 
 class LRA:
     """A fresh Z3 context per check, with a time limit; answers kept verbatim."""
@@ -945,9 +961,12 @@ class LRA:
 
     def on_segment(self, p, a: V, b: V, name: str):
         u = self.real(name)
-        return self.z3.And(u >= 0, u <= 1,
-                           p[0] == self.val(a[0]) + u * self.val(b[0] - a[0]),
-                           p[1] == self.val(a[1]) + u * self.val(b[1] - a[1]))
+        return self.z3.And(
+            u >= 0,
+            u <= 1,
+            p[0] == self.val(a[0]) + u * self.val(b[0] - a[0]),
+            p[1] == self.val(a[1]) + u * self.val(b[1] - a[1]),
+        )
 
     def in_cell(self, p, cell, name: str):
         kind, geom = cell
@@ -976,8 +995,10 @@ def ball_polygon(eps: Q) -> List[V]:
     if eps == 0:
         return [(Q(0), Q(0))]
     r = float(eps) / math.cos(math.pi / BALL_SIDES) * (1 + BALL_ENLARGEMENT)
-    pts = [(Q(r * math.cos(2 * math.pi * (k + 0.5) / BALL_SIDES)),
-            Q(r * math.sin(2 * math.pi * (k + 0.5) / BALL_SIDES))) for k in range(BALL_SIDES)]
+    pts = [
+        (Q(r * math.cos(2 * math.pi * (k + 0.5) / BALL_SIDES)), Q(r * math.sin(2 * math.pi * (k + 0.5) / BALL_SIDES)))
+        for k in range(BALL_SIDES)
+    ]
     if not disk_inside(pts, eps):
         raise ArithmeticError("ball polygon does not contain the disk")
     return pts
@@ -1006,7 +1027,7 @@ def disk_inside(pts: Sequence[V], radius: Q) -> bool:
 #: point-in-polygon test (a few units of 2^-53 M) can pick a region whose
 #: consistent cells miss the true state.
 EXECUTOR_BOUNDARY_TOL_REL = 1e-8
-EXECUTOR_BOUNDARY_TOL_ULP = Q(1, 2 ** 44)
+EXECUTOR_BOUNDARY_TOL_ULP = Q(1, 2**44)
 
 
 def observation_magnitude(strategy) -> Q:
@@ -1181,8 +1202,15 @@ _SegMotion = Tuple[Tuple[Q, Q], bool, bool, bool, bool, bool]
 class WitnessCheck:
     """Local checks of one policy region's ranked witness (see module docstring)."""
 
-    def __init__(self, geo: Geometry, cone: PseudoArc, target: List[RegionCell],
-                 target_goal: Optional[List[List[V]]], pieces: Sequence[model.WitnessPiece], stop_speed: float):
+    def __init__(
+        self,
+        geo: Geometry,
+        cone: PseudoArc,
+        target: List[RegionCell],
+        target_goal: Optional[List[List[V]]],
+        pieces: Sequence[model.WitnessPiece],
+        stop_speed: float,
+    ):
         self.geo, self.cone, self.s = geo, cone, stop_speed
         self.target = target
         self.goal = target_goal
@@ -1211,8 +1239,9 @@ class WitnessCheck:
         self._covers: List[List[V]] = []
         self._seg_lines: Optional[_LineIndex] = None
         self._edge_lines: Optional[_LineIndex] = None
-        self._edges = [(i, pts[k], pts[(k + 1) % len(pts)]) for i, (pts, _) in enumerate(self.areas)
-                       for k in range(len(pts))]
+        self._edges = [
+            (i, pts[k], pts[(k + 1) % len(pts)]) for i, (pts, _) in enumerate(self.areas) for k in range(len(pts))
+        ]
         self._seg_index: Optional[_BoxIndex] = None
         self._cover_index: Optional[_BoxIndex] = None
 
@@ -1229,8 +1258,9 @@ class WitnessCheck:
                 t = sub(q, p)
                 arcs_ = surface_arcs(t, wall[0], stop_tangent(wall[1], self.s))
                 st, f, b, lv = (arcs_meet(self.cone, a) for a in arcs_)
-                prog = not (f and b) and (not f or dot(t, self.bisector) > 0) \
-                    and (not b or dot(neg(t), self.bisector) > 0)
+                prog = (
+                    not (f and b) and (not f or dot(t, self.bisector) > 0) and (not b or dot(neg(t), self.bisector) > 0)
+                )
                 self._walls[j] = (wall, st, f, b, lv, prog)
         return self._walls[j]
 
@@ -1277,8 +1307,7 @@ class WitnessCheck:
         segs = [g for k, g in self.target if k == "interval"]
         if kind == "interval":
             return interval_covered(geom[0], geom[1], segs)
-        return any(g == geom for k, g in self.target if k == "corner") or \
-            any(point_on(geom, a, b) for a, b in segs)
+        return any(g == geom for k, g in self.target if k == "corner") or any(point_on(geom, a, b) for a, b in segs)
 
     def lower_at(self, x: V, r: int, own: int) -> bool:
         """Leaving area piece ``own`` (rank r) at its vertex x leads only to lower ranks.
@@ -1321,8 +1350,11 @@ class WitnessCheck:
         if st and not self.in_target("corner", x):
             return self.fail(f"at {fmt(x)} the part may stop outside the next subgoal")
         for go, ahead in ((f, True), (b, False)):
-            if go and not any(self.step_ok(r, prog, self.segs[j][2], self.seg_prog(j))
-                              and (self.segs[j][1] != x if ahead else self.segs[j][0] != x) for j in here):
+            if go and not any(
+                self.step_ok(r, prog, self.segs[j][2], self.seg_prog(j))
+                and (self.segs[j][1] != x if ahead else self.segs[j][0] != x)
+                for j in here
+            ):
                 return self.fail(f"at {fmt(x)} a slide enters no wall piece of rank < {r}")
         return True
 
@@ -1407,9 +1439,14 @@ class WitnessCheck:
             # Area edges that may be collinear with p→q (interval_covered ignores the rest).
             if self._edge_lines is None:
                 self._edge_lines = _LineIndex((a, b) for _, a, b in self._edges)
-            edges = [(a, b) for a, b, rr in ((self._edges[e][1], self._edges[e][2], self.areas[self._edges[e][0]][1])
-                                             for e in self._edge_lines.candidates(p, q))
-                     if self.step_ok(r, prog, rr, True)]
+            edges = [
+                (a, b)
+                for a, b, rr in (
+                    (self._edges[e][1], self._edges[e][2], self.areas[self._edges[e][0]][1])
+                    for e in self._edge_lines.candidates(p, q)
+                )
+                if self.step_ok(r, prog, rr, True)
+            ]
             if not interval_covered(p, q, edges):
                 return self.fail(f"interval {fmt(p)}-{fmt(q)}: leaving it enters nothing of lower rank")
         return True
@@ -1435,8 +1472,12 @@ class WitnessCheck:
         d = sub(q, p) if end == q else sub(p, q)
         for k in self.seg_lines().candidates(p, q):  # only those that may be collinear with p→q
             a, b, rr = self.segs[k]
-            if k != j and self.step_ok(r, prog, rr, self.seg_prog(k)) and _collinear(p, q, a, b) \
-                    and ((a == end and dot(sub(b, a), d) > 0) or (b == end and dot(sub(a, b), d) > 0)):
+            if (
+                k != j
+                and self.step_ok(r, prog, rr, self.seg_prog(k))
+                and _collinear(p, q, a, b)
+                and ((a == end and dot(sub(b, a), d) > 0) or (b == end and dot(sub(a, b), d) > 0))
+            ):
                 return True
         return self.fail(f"slide reaches {fmt(end)} with no wall piece of lower rank beyond it")
 
@@ -1452,10 +1493,14 @@ class WitnessCheck:
         if any(arcs_meet(self.cone, a) for a in stops) and not self.in_target("corner", x):
             return self.fail(f"corner {fmt(x)} may stop outside the next subgoal")
         for go, direction in ((arcs_meet(self.cone, back), neg(t1)), (arcs_meet(self.cone, fwd), t2)):
-            if go and not any(self.step_ok(r, True, rr, self.seg_prog(jj))
-                              and ((a == x and cross(sub(b, a), direction) == 0 and dot(sub(b, a), direction) > 0)
-                                   or (b == x and cross(sub(a, b), direction) == 0 and dot(sub(a, b), direction) > 0))
-                              for jj, (a, b, rr) in enumerate(self.segs)):
+            if go and not any(
+                self.step_ok(r, True, rr, self.seg_prog(jj))
+                and (
+                    (a == x and cross(sub(b, a), direction) == 0 and dot(sub(b, a), direction) > 0)
+                    or (b == x and cross(sub(a, b), direction) == 0 and dot(sub(a, b), direction) > 0)
+                )
+                for jj, (a, b, rr) in enumerate(self.segs)
+            ):
                 return self.fail(f"corner {fmt(x)}: a slide leads onto no wall piece of lower rank")
         if any(arcs_meet(self.cone, f) for f in free):
             near = [self.areas[i] for i in self._index.near(x)]
@@ -1480,8 +1525,11 @@ class WitnessCheck:
                     return False
             return True
 
-        return each(self.check_area, len(self.areas)) and each(self.check_segment, len(self.segs)) \
+        return (
+            each(self.check_area, len(self.areas))
+            and each(self.check_segment, len(self.segs))
             and each(self.check_corner, len(self.corners))
+        )
 
     def _area_covered(self, g: List[V]) -> bool:
         """Free points of convex cell g lie in the area pieces (exact clipping).
@@ -1554,8 +1602,10 @@ class _BoxIndex:
         self.h = 1.0
         if self.boxes:
             spans = sorted(max(b[2] - b[0], b[3] - b[1]) for b in self.boxes)
-            extent = max(max(b[2] for b in self.boxes) - min(b[0] for b in self.boxes),
-                         max(b[3] for b in self.boxes) - min(b[1] for b in self.boxes))
+            extent = max(
+                max(b[2] for b in self.boxes) - min(b[0] for b in self.boxes),
+                max(b[3] for b in self.boxes) - min(b[1] for b in self.boxes),
+            )
             self.h = max(spans[len(spans) // 2], extent / self.SIDE) or 1.0
         self.grid: Dict[Tuple[int, int], List[int]] = {}
         self.large: List[int] = []
@@ -1584,8 +1634,11 @@ class _BoxIndex:
             for gx in range(gx0, gx1 + 1):
                 for gy in range(gy0, gy1 + 1):
                     out.update(self.grid.get((gx, gy), []))
-        return [i for i in out if not (self.boxes[i][2] < x0 or self.boxes[i][0] > x1
-                                       or self.boxes[i][3] < y0 or self.boxes[i][1] > y1)]
+        return [
+            i
+            for i in out
+            if not (self.boxes[i][2] < x0 or self.boxes[i][0] > x1 or self.boxes[i][3] < y0 or self.boxes[i][1] > y1)
+        ]
 
     def exact_box(self, i: int) -> Tuple[Q, Q, Q, Q]:
         """Exact bounding box of polygon i (computed once)."""
@@ -1597,8 +1650,9 @@ class _BoxIndex:
     def near(self, p: V) -> List[int]:
         x, y = float(p[0]), float(p[1])
         cands = self.grid.get((math.floor(x / self.h), math.floor(y / self.h)), []) + self.large
-        return [i for i in cands if self.boxes[i][0] <= x <= self.boxes[i][2]
-                and self.boxes[i][1] <= y <= self.boxes[i][3]]
+        return [
+            i for i in cands if self.boxes[i][0] <= x <= self.boxes[i][2] and self.boxes[i][1] <= y <= self.boxes[i][3]
+        ]
 
 
 def fmt(p: V) -> str:
@@ -1669,7 +1723,7 @@ def level_number(level: model.Level, index: int, n_levels: int) -> int:
 
 def _path(field: str) -> str:
     """A model error's field path in the checker's style (``levels[0].direction``, not ``strategy.levels…``)."""
-    return field[len("strategy."):] if field.startswith("strategy.") else field
+    return field[len("strategy.") :] if field.startswith("strategy.") else field
 
 
 def _proto_name(node, path: str = "") -> str:
@@ -1788,13 +1842,13 @@ class _Validator:
         for k, s in (("x", e.x), ("y", e.y)):
             p = f"{path}.{k}"
             if not s:
-                self.bad(p, "required: an exact number as a string (decimal or \"p/q\")")
+                self.bad(p, 'required: an exact number as a string (decimal or "p/q")')
                 return None
             if len(s) > MAX_RATIONAL_CHARS:
                 self.bad(p, f"exact number of {len(s)} characters, more than {MAX_RATIONAL_CHARS}")
                 return None
             if not _EXACT_RE.fullmatch(s):
-                self.bad(p, f"not a decimal or \"p/q\" number: {s[:40]!r}")
+                self.bad(p, f'not a decimal or "p/q" number: {s[:40]!r}')
                 return None
             q = Q(s)
             if abs(q) > self.max_coord:
@@ -1809,8 +1863,9 @@ class _Validator:
             return
         for q, d, k in zip(exact, double, "xy"):
             if abs(q - Q(d)) > Q(math.ulp(d)):
-                self.bad(f"{path}.{k}", f"exact value {float(q)!r} disagrees with its double {d!r} "
-                                        "by more than rounding")
+                self.bad(
+                    f"{path}.{k}", f"exact value {float(q)!r} disagrees with its double {d!r} by more than rounding"
+                )
 
     def polygon(self, poly: Optional[model.Polygon], path: str) -> None:
         pts = self.entries(poly.points if poly is not None else (), f"{path}.points")
@@ -1854,17 +1909,24 @@ class _Validator:
         if p.kind not in STICK_KINDS:
             self.bad(f"{path}.kind", f"predicate kind {p.kind.value!r} is not implemented by the checker (STICK only)")
         s = speed_threshold(p)
-        self.within(s, f"{path}.speedThreshold", 0 < s < 1,
-                    "must lie strictly between 0 and 1 (a fraction of the nominal speed; 0 or absent: "
-                    f"the executor's {EXECUTOR_SPEED_THRESHOLD})")
+        self.within(
+            s,
+            f"{path}.speedThreshold",
+            0 < s < 1,
+            "must lie strictly between 0 and 1 (a fraction of the nominal speed; 0 or absent: "
+            f"the executor's {EXECUTOR_SPEED_THRESHOLD})",
+        )
         t, most = settle_time(p), self.task.options.settle_time
-        self.within(t, f"{path}.settleTime", MIN_SETTLE_TIME <= t <= most,
-                    f"must lie in [{MIN_SETTLE_TIME:g}, {most!r}] (at most the task's settleTime; "
-                    f"0 or absent: the executor's {EXECUTOR_SETTLE_TIME})")
+        self.within(
+            t,
+            f"{path}.settleTime",
+            MIN_SETTLE_TIME <= t <= most,
+            f"must lie in [{MIN_SETTLE_TIME:g}, {most!r}] (at most the task's settleTime; "
+            f"0 or absent: the executor's {EXECUTOR_SETTLE_TIME})",
+        )
         d = self.finite(p.max_duration, f"{path}.maxDuration")
         if d:
-            self.bad(f"{path}.maxDuration", f"a duration bound ({d!r}) is not proved by the checker "
-                                            "(0 or absent only)")
+            self.bad(f"{path}.maxDuration", f"a duration bound ({d!r}) is not proved by the checker (0 or absent only)")
         if p.goal is not None:
             self.polygon(p.goal, f"{path}.goal")
 
@@ -1876,20 +1938,29 @@ class _Validator:
         s = a.stop_speed_fraction
         self.within(s, f"{path}.stopSpeedFraction", 0 <= s < 1, "must lie in [0, 1)")
         t = a.settle_time
-        self.within(t, f"{path}.settleTime", 0 <= t <= task.options.settle_time,
-                    f"must lie in [0, {task.options.settle_time!r}] (at most the task's settleTime)")
+        self.within(
+            t,
+            f"{path}.settleTime",
+            0 <= t <= task.options.settle_time,
+            f"must lie in [0, {task.options.settle_time!r}] (at most the task's settleTime)",
+        )
         # The speed the strategy is simulated at: one length unit per second
         # (docs/DESIGN.md §2.1).  No obligation depends on it (the model is
         # massless and the executor's threshold is a fraction of the robot's own
         # speed), but a strategy may not change what it means.
         unit = length_unit(task.workspace)
         n = _or_default(a.nominal_speed, unit)
-        self.within(n, f"{path}.nominalSpeed", n == unit,
-                    f"must be the task's length unit per second, {unit!r}, or absent")
+        self.within(
+            n, f"{path}.nominalSpeed", n == unit, f"must be the task's length unit per second, {unit!r}, or absent"
+        )
         # The executor's boundary tolerance is a fraction of this one (recognition_ball).
         e = a.position_uncertainty
-        self.within(e, f"{path}.positionUncertainty", 0 <= e <= task.eps_c,
-                    f"must lie in [0, {task.eps_c!r}] (at most the task's ε_c)")
+        self.within(
+            e,
+            f"{path}.positionUncertainty",
+            0 <= e <= task.eps_c,
+            f"must lie in [0, {task.eps_c!r}] (at most the task's ε_c)",
+        )
         # Records only (the checker uses the task's ε_v, μ and its own ball).
         for k, x in (("velocityAngle", a.velocity_angle), ("friction", a.friction)):
             self.within(x, f"{path}.{k}", x >= 0, "must not be negative")
@@ -1904,8 +1975,10 @@ class _Validator:
             self.area(a, f"{path}.observation[{i}]")
         th = self.finite(pol.direction, f"{path}.direction")
         if th is not None and abs(th) > MAX_DIRECTION:
-            self.bad(f"{path}.direction", f"{th!r} lies beyond ±4π (the checker reduces directions "
-                                          f"only within ±{MAX_DIRECTION:.6f})")
+            self.bad(
+                f"{path}.direction",
+                f"{th!r} lies beyond ±4π (the checker reduces directions only within ±{MAX_DIRECTION:.6f})",
+            )
         si = pol.safe_interval or model.SafeInterval()
         self.finite(si.lo, f"{path}.safeInterval.lo")
         self.finite(si.hi, f"{path}.safeInterval.hi")
@@ -1932,8 +2005,11 @@ class _Validator:
 
     def strategy(self, s: model.Strategy) -> None:
         if s.format_version not in FORMAT_VERSIONS:
-            self.bad("formatVersion", f"format version {s.format_version!r} is not implemented by the checker "
-                                      f"(it implements {FORMAT_VERSION!r})"[:200])
+            self.bad(
+                "formatVersion",
+                f"format version {s.format_version!r} is not implemented by the checker "
+                f"(it implements {FORMAT_VERSION!r})"[:200],
+            )
         self.assumptions(s.assumptions, "assumptions")
         levels = self.entries(s.levels, "levels")
         if not levels:
@@ -2015,12 +2091,20 @@ def _problem_entry(path: str, reason: str, levels_n: int, t0: float) -> model.Ob
         kind = Kind.POLICY_TOTALITY
     else:
         kind = Kind.COVERAGE
-    return _entry(kind, level, region, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
-                  f"invalid strategy, no obligation decided: {path}: {reason}")
+    return _entry(
+        kind,
+        level,
+        region,
+        Verdict.UNKNOWN,
+        Method.EXACT_RATIONAL,
+        t0,
+        f"invalid strategy, no obligation decided: {path}: {reason}",
+    )
 
 
-def _invalid(strategy, typed: Optional[model.Strategy], problems: List[Tuple[str, str]],
-             t0: float) -> List[model.Obligation]:
+def _invalid(
+    strategy, typed: Optional[model.Strategy], problems: List[Tuple[str, str]], t0: float
+) -> List[model.Obligation]:
     """The obligations of a strategy that did not validate: one UNKNOWN per invalid field (at most
     MAX_LISTED_PROBLEMS, the rest counted); nothing is decided."""
     if typed is not None:
@@ -2030,8 +2114,17 @@ def _invalid(strategy, typed: Optional[model.Strategy], problems: List[Tuple[str
         n_levels = len(raw) if isinstance(raw, list) else 0
     out = [_problem_entry(path, reason, n_levels, t0) for path, reason in problems[:MAX_LISTED_PROBLEMS]]
     if len(problems) > MAX_LISTED_PROBLEMS:
-        out.append(_entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
-                          f"invalid strategy: {len(problems) - MAX_LISTED_PROBLEMS} more invalid fields not listed"))
+        out.append(
+            _entry(
+                Kind.COVERAGE,
+                0,
+                -1,
+                Verdict.UNKNOWN,
+                Method.EXACT_RATIONAL,
+                t0,
+                f"invalid strategy: {len(problems) - MAX_LISTED_PROBLEMS} more invalid fields not listed",
+            )
+        )
     return out
 
 
@@ -2039,14 +2132,32 @@ def _invalid(strategy, typed: Optional[model.Strategy], problems: List[Tuple[str
 # Obligations
 # ---------------------------------------------------------------------------
 
-def _entry(kind: model.ObligationKind, level: int, region: int, verdict: model.Verdict, method: model.Method,
-           t0: float, detail: str, counterexample: Optional[model.Counterexample] = None) -> model.Obligation:
-    return model.Obligation(kind=kind, level=level, region=region, verdict=verdict, method=method,
-                            seconds=time.monotonic() - t0, detail=detail, counterexample=counterexample)
+
+def _entry(
+    kind: model.ObligationKind,
+    level: int,
+    region: int,
+    verdict: model.Verdict,
+    method: model.Method,
+    t0: float,
+    detail: str,
+    counterexample: Optional[model.Counterexample] = None,
+) -> model.Obligation:
+    return model.Obligation(
+        kind=kind,
+        level=level,
+        region=region,
+        verdict=verdict,
+        method=method,
+        seconds=time.monotonic() - t0,
+        detail=detail,
+        counterexample=counterexample,
+    )
 
 
-def _z3_outside(geo: Geometry, cells, covers: List[List[V]], *, ball: Optional[List[V]],
-                free_only: bool, timeout: float):
+def _z3_outside(
+    geo: Geometry, cells, covers: List[List[V]], *, ball: Optional[List[V]], free_only: bool, timeout: float
+):
     """Find a point of some cell (moved by a ball vector) outside every cover piece.
 
     Returns ("unsat", None) when none exists, ("sat", (cell, point, moved)) or
@@ -2082,8 +2193,11 @@ def _z3_outside(geo: Geometry, cells, covers: List[List[V]], *, ball: Optional[L
 
 def _cx(point: V, obs: Optional[V], failure: str) -> model.Counterexample:
     """The checker's own counterexample: the state (and observation) a failed check points at."""
-    return model.Counterexample(start=model.Vec2(float(point[0]), float(point[1])), failure=failure,
-                                observations=() if obs is None else (model.Vec2(float(obs[0]), float(obs[1])),))
+    return model.Counterexample(
+        start=model.Vec2(float(point[0]), float(point[1])),
+        failure=failure,
+        observations=() if obs is None else (model.Vec2(float(obs[0]), float(obs[1])),),
+    )
 
 
 class _Interrupted(Exception):
@@ -2098,8 +2212,16 @@ class _Context:
     more conservative, the Z3 time limit, and the obligations decided so far.
     """
 
-    def __init__(self, task: Task, strategy: model.Strategy, *, replay, timeout: float,
-                 termination, obligations: List[model.Obligation]):
+    def __init__(
+        self,
+        task: Task,
+        strategy: model.Strategy,
+        *,
+        replay,
+        timeout: float,
+        termination,
+        obligations: List[model.Obligation],
+    ):
         self.task, self.replay, self._timeout = task, replay, timeout
         self.termination = termination
         self.obligations = obligations
@@ -2116,26 +2238,64 @@ class _Context:
         self.eta = max(cone_widening(a), MIN_WIDENING)
         self.stop_speed = max(a.stop_speed_fraction, task.options.stop_speed_fraction)
 
-    def add(self, kind: model.ObligationKind, level: int, region: int, verdict: model.Verdict,
-            method: model.Method, t0: float, detail: str) -> None:
+    def add(
+        self,
+        kind: model.ObligationKind,
+        level: int,
+        region: int,
+        verdict: model.Verdict,
+        method: model.Method,
+        t0: float,
+        detail: str,
+    ) -> None:
         self.obligations.append(_entry(kind, level, region, verdict, method, t0, detail))
 
-    def proved(self, kind: model.ObligationKind, level: int, region: int, method: model.Method,
-               t0: float, detail: str) -> None:
+    def proved(
+        self, kind: model.ObligationKind, level: int, region: int, method: model.Method, t0: float, detail: str
+    ) -> None:
         self.add(kind, level, region, Verdict.PROVED, method, t0, detail)
 
-    def failed(self, kind: model.ObligationKind, level: int, region: int, point: Optional[V],
-               obs: Optional[V], why: str, t0: float, method: model.Method) -> None:
+    def failed(
+        self,
+        kind: model.ObligationKind,
+        level: int,
+        region: int,
+        point: Optional[V],
+        obs: Optional[V],
+        why: str,
+        t0: float,
+        method: model.Method,
+    ) -> None:
         """A check that did not prove its obligation: REFUTED if the replay turns the
         point into a failing execution, else UNKNOWN (with the point, if any)."""
         if self.replay is not None and point is not None:
             cex = self.replay(kind.name, level, region, point, obs)
             if cex:
-                self.obligations.append(_entry(kind, level, region, Verdict.REFUTED, Method.SIMULATION, t0, why,
-                                               model.Counterexample.coerce(cex)))
+                self.obligations.append(
+                    _entry(
+                        kind,
+                        level,
+                        region,
+                        Verdict.REFUTED,
+                        Method.SIMULATION,
+                        t0,
+                        why,
+                        model.Counterexample.coerce(cex),
+                    )
+                )
                 return
-        self.obligations.append(_entry(kind, level, region, Verdict.UNKNOWN, method, t0, why,
-                                       _cx(point, obs, why) if point is not None else None))
+        self.obligations.append(
+            _entry(
+                kind,
+                level,
+                region,
+                Verdict.UNKNOWN,
+                method,
+                t0,
+                why,
+                _cx(point, obs, why) if point is not None else None,
+            )
+        )
 
     @property
     def timeout(self) -> float:
@@ -2151,8 +2311,7 @@ class _Context:
             raise _Interrupted(self.termination.reason())
 
 
-def check(task: Task, strategy, *, replay=None, timeout: float = 60.0,
-          termination=None) -> model.Certificate:
+def check(task: Task, strategy, *, replay=None, timeout: float = 60.0, termination=None) -> model.Certificate:
     """Decide every obligation of docs/DESIGN.md §3 for ``strategy`` on ``task``.
 
     Every value the strategy supplies is read and validated against the task
@@ -2191,32 +2350,53 @@ def check(task: Task, strategy, *, replay=None, timeout: float = 60.0,
     assert typed is not None  # _read_and_validate names a problem whenever it has no strategy
     obligations: List[model.Obligation] = []
     if not typed.levels:  # refused by the validator; kept so that no strategy certifies vacuously
-        obligations.append(_entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
-                                  "strategy has no levels"))
+        obligations.append(
+            _entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all, "strategy has no levels")
+        )
     try:
-        ctx = _Context(task, typed, replay=replay, timeout=timeout, termination=termination,
-                       obligations=obligations)
+        ctx = _Context(task, typed, replay=replay, timeout=timeout, termination=termination, obligations=obligations)
         _check_levels(ctx, typed.levels)
     except _Interrupted as stop:
-        obligations.append(_entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
-                                  f"check stopped ({stop}); remaining obligations not decided"))
+        obligations.append(
+            _entry(
+                Kind.COVERAGE,
+                0,
+                -1,
+                Verdict.UNKNOWN,
+                Method.EXACT_RATIONAL,
+                t_all,
+                f"check stopped ({stop}); remaining obligations not decided",
+            )
+        )
     except Exception as err:  # a malformed witness or strategy must never crash the caller
-        obligations.append(_entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all,
-                                  f"checker error: {type(err).__name__}: {err}"))
+        obligations.append(
+            _entry(
+                Kind.COVERAGE,
+                0,
+                -1,
+                Verdict.UNKNOWN,
+                Method.EXACT_RATIONAL,
+                t_all,
+                f"checker error: {type(err).__name__}: {err}",
+            )
+        )
     return _certificate(typed, obligations, t_all)
 
 
-def _certificate(strategy: Optional[model.Strategy], obligations: List[model.Obligation],
-                 t_all: float) -> model.Certificate:
+def _certificate(
+    strategy: Optional[model.Strategy], obligations: List[model.Obligation], t_all: float
+) -> model.Certificate:
     """The certificate: certified only when there are obligations and every one is PROVED."""
     return model.Certificate(
         format_version=FORMAT_VERSION,
         task_hash=strategy.task_hash if strategy is not None else "",
         strategy_hash=strategy_hash(strategy) if strategy is not None else "",
-        checker_version=CHECKER_VERSION, z3_version=z3.get_version_string(),
+        checker_version=CHECKER_VERSION,
+        z3_version=z3.get_version_string(),
         obligations=tuple(obligations),
         certified=bool(obligations) and all(o.verdict is Verdict.PROVED for o in obligations),
-        seconds=time.monotonic() - t_all)
+        seconds=time.monotonic() - t_all,
+    )
 
 
 def level_cells(lv) -> List[List[RegionCell]]:
@@ -2236,8 +2416,11 @@ def level_cells(lv) -> List[List[RegionCell]]:
 def _convex_areas(lv: model.Level, cells, region_polys: List[List[List[V]]]) -> bool:
     """Every area the level states (observation polygons, its cells' areas) is a convex
     counter-clockwise polygon without holes: the only areas the exact checks handle."""
-    areas = [a for ps in region_polys for a in ps] + _areas([x for r in lv.cells for x in r.areas]) \
+    areas = (
+        [a for ps in region_polys for a in ps]
+        + _areas([x for r in lv.cells for x in r.areas])
         + [g for k, g in cells if k == "area"]
+    )
     return all(convex_ccw(a) for a in areas)
 
 
@@ -2251,8 +2434,15 @@ def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
         cells = [c for g in grouped for c in g]
         region_polys = [_areas(p.observation) for p in lv.policy]
         if not _convex_areas(lv, cells, region_polys):
-            ctx.add(Kind.POLICY_TOTALITY, level, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
-                    "areas must be convex counter-clockwise polygons")
+            ctx.add(
+                Kind.POLICY_TOTALITY,
+                level,
+                -1,
+                Verdict.UNKNOWN,
+                Method.EXACT_RATIONAL,
+                t0,
+                "areas must be convex counter-clockwise polygons",
+            )
             continue
         eps_c = ctx.task.eps_c
         dil = [dilated(c, ctx.ball) for c in cells] if eps_c > 0 else []
@@ -2281,14 +2471,23 @@ def _check_coverage(ctx: _Context, level: int, cells) -> None:
     """Coverage (docs/DESIGN.md §3.1): start ∩ F ⊆ R^L, by exact clipping (start minus the
     C-obstacles minus the top level's areas leaves nothing of positive area)."""
     t0 = time.monotonic()
-    rest = uncovered(convex_parts(ctx.task.start),
-                     [c for c, _ in ctx.geo.pieces] + [g for k, g in cells if k == "area"])
+    rest = uncovered(
+        convex_parts(ctx.task.start), [c for c, _ in ctx.geo.pieces] + [g for k, g in cells if k == "area"]
+    )
     if rest is None:
         ctx.proved(Kind.COVERAGE, level, -1, Method.EXACT_RATIONAL, t0, "start ∩ F lies in the top subgoal")
     else:
         pt = _centroid(rest)
-        ctx.failed(Kind.COVERAGE, level, -1, pt, pt, f"start point {fmt(pt)} lies outside the top subgoal",
-                   t0, Method.EXACT_RATIONAL)
+        ctx.failed(
+            Kind.COVERAGE,
+            level,
+            -1,
+            pt,
+            pt,
+            f"start point {fmt(pt)} lies outside the top subgoal",
+            t0,
+            Method.EXACT_RATIONAL,
+        )
 
 
 def _check_totality(ctx: _Context, level: int, cells, dil: List[List[V]], policy: List[List[V]]) -> None:
@@ -2323,15 +2522,23 @@ def _check_totality(ctx: _Context, level: int, cells, dil: List[List[V]], policy
     if res == "unsat":
         ctx.proved(Kind.POLICY_TOTALITY, level, -1, method, t0, f"R^{level} ⊕ B(ε_c) lies in the policy regions")
     elif res == "sat":
-        ctx.failed(Kind.POLICY_TOTALITY, level, -1, info[0], info[1],
-                   f"an observation near {fmt(info[1])} of a state near {fmt(info[0])} is in no policy region",
-                   t0, method)
+        ctx.failed(
+            Kind.POLICY_TOTALITY,
+            level,
+            -1,
+            info[0],
+            info[1],
+            f"an observation near {fmt(info[1])} of a state near {fmt(info[0])} is in no policy region",
+            t0,
+            method,
+        )
     else:
         ctx.add(Kind.POLICY_TOTALITY, level, -1, Verdict.UNKNOWN, method, t0, f"z3: {info}")
 
 
-def _check_recognition(ctx: _Context, level: int, ri: int, cells, mine, others, rec_dil: List[List[V]],
-                       observation: List[List[V]]) -> None:
+def _check_recognition(
+    ctx: _Context, level: int, ri: int, cells, mine, others, rec_dil: List[List[V]], observation: List[List[V]]
+) -> None:
     """Recognition (docs/DESIGN.md §3.5): no cell of R^l outside policy region ``ri``'s consistent
     cells can be observed in the region, so its motion was checked from every state its
     observation allows.
@@ -2347,8 +2554,10 @@ def _check_recognition(ctx: _Context, level: int, ri: int, cells, mine, others, 
     if exact:
         others_i = [i for i in range(len(cells)) if cells[i] not in mine]
         near = _BoxIndex([rec_dil[i] for i in others_i])
-        hit = next((cells[others_i[k]] for a in observation for k in near.near_box(a)
-                    if closed_meet(rec_dil[others_i[k]], a)), None)
+        hit = next(
+            (cells[others_i[k]] for a in observation for k in near.near_box(a) if closed_meet(rec_dil[others_i[k]], a)),
+            None,
+        )
         res, info = ("unsat", None) if hit is None else ("sat", (_sample_point([hit]), None))
     else:
         res, info = _z3_inside_any(ctx.geo, others, observation, ctx.rec_ball, ctx.timeout)
@@ -2356,8 +2565,16 @@ def _check_recognition(ctx: _Context, level: int, ri: int, cells, mine, others, 
     if res == "unsat":
         ctx.proved(Kind.RECOGNITION, level, ri, method, t0, "every cell the observation allows was checked")
     elif res == "sat":
-        ctx.failed(Kind.RECOGNITION, level, ri, info[0], info[1],
-                   f"a state near {fmt(info[0])} can be observed in this region but was not checked", t0, method)
+        ctx.failed(
+            Kind.RECOGNITION,
+            level,
+            ri,
+            info[0],
+            info[1],
+            f"a state near {fmt(info[0])} can be observed in this region but was not checked",
+            t0,
+            method,
+        )
     else:
         ctx.add(Kind.RECOGNITION, level, ri, Verdict.UNKNOWN, Method.Z3_LRA, t0, f"z3: {info}")
 
@@ -2374,8 +2591,9 @@ def _check_done(ctx: _Context, level: int, ri: int, mine) -> None:
     ctx.failed(Kind.TERMINATION, level, ri, info[0] if res == "sat" else None, None, why, t0, Method.Z3_LRA)
 
 
-def _check_motion(ctx: _Context, level: int, ri: int, pol: model.PolicyRegion, mine, target,
-                  target_goal: Optional[List[List[V]]]) -> None:
+def _check_motion(
+    ctx: _Context, level: int, ri: int, pol: model.PolicyRegion, mine, target, target_goal: Optional[List[List[V]]]
+) -> None:
     """Pre-image and termination of a commanded region (docs/DESIGN.md §3.3, §3.4).
 
     The region's ranked witness must cover its consistent cells and pass the
@@ -2388,8 +2606,15 @@ def _check_motion(ctx: _Context, level: int, ri: int, pol: model.PolicyRegion, m
     t0 = time.monotonic()
     pred = pol.predicate or _NO_PREDICATE
     if pred.kind not in STICK_KINDS:  # refused by the validator
-        ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0,
-                f"predicate {pred.kind.value} is not supported by the checker")
+        ctx.add(
+            Kind.TERMINATION,
+            level,
+            ri,
+            Verdict.UNKNOWN,
+            Method.EXACT_RATIONAL,
+            t0,
+            f"predicate {pred.kind.value} is not supported by the checker",
+        )
         return
     depends = "depends on the pre-image obligation"
     try:
@@ -2403,12 +2628,23 @@ def _check_motion(ctx: _Context, level: int, ri: int, pol: model.PolicyRegion, m
     wc = WitnessCheck(ctx.geo, cone, target, target_goal, pol.witness.pieces if pol.witness else (), region_stop)
     ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, ctx.timeout) and wc.run(ctx.interrupt)
     if ok:
-        ctx.proved(Kind.PRE_IMAGE, level, ri, Method.EXACT_RATIONAL, t0,
-                   f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, {len(wc.corners)} corners; "
-                   "ranks decrease")
-        ctx.proved(Kind.TERMINATION, level, ri, Method.EXACT_RATIONAL, t0,
-                   "the motion stops (ranks), only in the next subgoal; the stick predicate then fires "
-                   "(settle time within the task's)")
+        ctx.proved(
+            Kind.PRE_IMAGE,
+            level,
+            ri,
+            Method.EXACT_RATIONAL,
+            t0,
+            f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, {len(wc.corners)} corners; ranks decrease",
+        )
+        ctx.proved(
+            Kind.TERMINATION,
+            level,
+            ri,
+            Method.EXACT_RATIONAL,
+            t0,
+            "the motion stops (ranks), only in the next subgoal; the stick predicate then fires "
+            "(settle time within the task's)",
+        )
     else:
         why = "; ".join(wc.problems[:3]) if wc.problems else "strategy carries no witness"
         ctx.failed(Kind.PRE_IMAGE, level, ri, _sample_point(mine), None, why, t0, Method.EXACT_RATIONAL)
@@ -2428,8 +2664,10 @@ def _z3_inside_any(geo, cells, polys, ball, timeout):
     z.s.add(z.z3.Or(*[z.inside(o, poly) for poly in polys]))
     res, m = z.check()
     if res == "sat":
-        return "sat", ((z.value(m, p[0]), z.value(m, p[1])),
-                       (z.value(m, p[0]) + z.value(m, b[0]), z.value(m, p[1]) + z.value(m, b[1])))
+        return "sat", (
+            (z.value(m, p[0]), z.value(m, p[1])),
+            (z.value(m, p[0]) + z.value(m, b[0]), z.value(m, p[1]) + z.value(m, b[1])),
+        )
     return res, m
 
 

@@ -71,10 +71,14 @@ class SimulationReport:
 
     def scaled(self, k: float) -> "SimulationReport":
         """The same report with its positions multiplied by ``k``."""
+
         def pt(p):
             return (p[0] * k, p[1] * k)
-        return replace(self, failures=[replace(f, start=pt(f.start), positions=[pt(p) for p in f.positions])
-                                       for f in self.failures])
+
+        return replace(
+            self,
+            failures=[replace(f, start=pt(f.start), positions=[pt(p) for p in f.positions]) for f in self.failures],
+        )
 
     @property
     def success_rate(self) -> float:
@@ -112,10 +116,18 @@ def _noise(rng: np.random.Generator, eps_c: float) -> np.ndarray:
     return np.array([r * math.cos(a), r * math.sin(a)])
 
 
-def simulate_strategy(task: Task, strategy, executor_factory: Callable, runs: int, *,
-                      seed: int = 0, space: Optional[FreeSpace] = None,
-                      dt: float = 0.01, keep_failures: int = 10,
-                      termination: Optional[Termination] = None) -> SimulationReport:
+def simulate_strategy(
+    task: Task,
+    strategy,
+    executor_factory: Callable,
+    runs: int,
+    *,
+    seed: int = 0,
+    space: Optional[FreeSpace] = None,
+    dt: float = 0.01,
+    keep_failures: int = 10,
+    termination: Optional[Termination] = None,
+) -> SimulationReport:
     """Execute ``strategy`` (a ``model.Strategy`` or its proto3 JSON) ``runs`` times
     in closed loop and report the outcome.
 
@@ -128,8 +140,16 @@ def simulate_strategy(task: Task, strategy, executor_factory: Callable, runs: in
     strategy = model.Strategy.coerce(strategy)
     frame = Frame.of(task)
     if not frame.identity:  # simulated in the task's frame (finemotion.core.frame), like the planning
-        report = simulate_strategy(frame.task_in(task), frame.strategy_in(strategy), executor_factory, runs,
-                                   seed=seed, dt=dt, keep_failures=keep_failures, termination=termination)
+        report = simulate_strategy(
+            frame.task_in(task),
+            frame.strategy_in(strategy),
+            executor_factory,
+            runs,
+            seed=seed,
+            dt=dt,
+            keep_failures=keep_failures,
+            termination=termination,
+        )
         return report.scaled(frame.unit)
     t_wall = time.monotonic()
     rng = np.random.default_rng(seed)
@@ -156,10 +176,15 @@ def simulate_strategy(task: Task, strategy, executor_factory: Callable, runs: in
             failures.append(RunFailure(tuple(s), reason, ",".join(run.histories), run.positions))
         else:
             failures.append(RunFailure(tuple(s), reason, "", []))
-    return SimulationReport(runs=len(starts), successes=successes,
-                            mean_motions=motions_total / successes if successes else 0.0,
-                            mean_time=time_total / successes if successes else 0.0,
-                            wall_time=time.monotonic() - t_wall, failures=failures, stopped=stopped)
+    return SimulationReport(
+        runs=len(starts),
+        successes=successes,
+        mean_motions=motions_total / successes if successes else 0.0,
+        mean_time=time_total / successes if successes else 0.0,
+        wall_time=time.monotonic() - t_wall,
+        failures=failures,
+        stopped=stopped,
+    )
 
 
 @dataclass
@@ -232,15 +257,26 @@ def _motion(loop: _Loop, run: _Run, ex, d, stepwise: bool):
     seen: dict = {}
     stop_when = None
     if stepwise:
+
         def stop_when(t, pos, vel):
             dec = ex.step(tuple(np.asarray(pos) + _noise(rng, eps_c)), vel, dt)
             if dec.kind != "continue":
                 seen["decision"] = dec
                 return True
             return False
-    out = simulate_motion(loop.world, tuple(run.p), math.atan2(d[1], d[0]), loop.task.eps_v, hist,
-                          speed=loop.speed, dt=dt, stop_speed_fraction=pred[0], settle_time=pred[1],
-                          stop_when=stop_when)
+
+    out = simulate_motion(
+        loop.world,
+        tuple(run.p),
+        math.atan2(d[1], d[0]),
+        loop.task.eps_v,
+        hist,
+        speed=loop.speed,
+        dt=dt,
+        stop_speed_fraction=pred[0],
+        settle_time=pred[1],
+        stop_when=stop_when,
+    )
     run.time += out.time
     run.p = np.array(out.position)
     run.positions.append(tuple(run.p))

@@ -109,15 +109,23 @@ def _area(a: model.Area, k: float) -> model.Area:
 
 
 def _region(r: model.Region, k: float, q: Fraction) -> model.Region:
-    return replace(r, intervals=tuple(_segment(s, k, q) for s in r.intervals),
-                   corners=tuple(_vec(c, k) for c in r.corners),
-                   areas=tuple(_area(a, k) for a in r.areas),
-                   exact_corners=tuple(_exact_point(c, q) for c in r.exact_corners))
+    return replace(
+        r,
+        intervals=tuple(_segment(s, k, q) for s in r.intervals),
+        corners=tuple(_vec(c, k) for c in r.corners),
+        areas=tuple(_area(a, k) for a in r.areas),
+        exact_corners=tuple(_exact_point(c, q) for c in r.exact_corners),
+    )
 
 
 def _segment(s: model.Segment, k: float, q: Fraction) -> model.Segment:
-    return replace(s, a=_maybe(_vec, s.a, k), b=_maybe(_vec, s.b, k),
-                   exact_a=_maybe(_exact_point, s.exact_a, q), exact_b=_maybe(_exact_point, s.exact_b, q))
+    return replace(
+        s,
+        a=_maybe(_vec, s.a, k),
+        b=_maybe(_vec, s.b, k),
+        exact_a=_maybe(_exact_point, s.exact_a, q),
+        exact_b=_maybe(_exact_point, s.exact_b, q),
+    )
 
 
 def _policy_region(p: model.PolicyRegion, k: float, q: Fraction) -> model.PolicyRegion:
@@ -126,14 +134,20 @@ def _policy_region(p: model.PolicyRegion, k: float, q: Fraction) -> model.Policy
         pred = replace(pred, goal=_polygon(pred.goal, k))
     witness = p.witness
     if witness is not None:
-        witness = replace(witness, pieces=tuple(replace(w, points=tuple(_exact_point(v, q) for v in w.points))
-                                                for w in witness.pieces))
+        witness = replace(
+            witness,
+            pieces=tuple(replace(w, points=tuple(_exact_point(v, q) for v in w.points)) for w in witness.pieces),
+        )
     return replace(p, observation=tuple(_area(a, k) for a in p.observation), predicate=pred, witness=witness)
 
 
 def _level(lv: model.Level, k: float, q: Fraction) -> model.Level:
-    return replace(lv, subgoal=_maybe(_region, lv.subgoal, k, q), cells=tuple(_region(c, k, q) for c in lv.cells),
-                   policy=tuple(_policy_region(p, k, q) for p in lv.policy))
+    return replace(
+        lv,
+        subgoal=_maybe(_region, lv.subgoal, k, q),
+        cells=tuple(_region(c, k, q) for c in lv.cells),
+        policy=tuple(_policy_region(p, k, q) for p in lv.policy),
+    )
 
 
 def scale_strategy(strategy, k: float) -> model.Strategy:
@@ -146,8 +160,12 @@ def scale_strategy(strategy, k: float) -> model.Strategy:
     a = strategy.assumptions
     if a is not None:
         a = replace(a, position_uncertainty=a.position_uncertainty * k, nominal_speed=a.nominal_speed * k)
-    return replace(strategy, assumptions=a, levels=tuple(_level(lv, k, q) for lv in strategy.levels),
-                   goal=_maybe(_region, strategy.goal, k, q))
+    return replace(
+        strategy,
+        assumptions=a,
+        levels=tuple(_level(lv, k, q) for lv in strategy.levels),
+        goal=_maybe(_region, strategy.goal, k, q),
+    )
 
 
 @dataclass(frozen=True)
@@ -189,5 +207,9 @@ class Frame:
 def scale_counterexample(cex, k: float) -> model.Counterexample:
     """A counterexample (a ``model.Counterexample`` or its proto3 JSON) with its points scaled by ``k``."""
     cex = model.Counterexample.coerce(cex)
-    return replace(cex, start=_maybe(_vec, cex.start, k), observations=tuple(_vec(p, k) for p in cex.observations),
-                   path=tuple(_vec(p, k) for p in cex.path))
+    return replace(
+        cex,
+        start=_maybe(_vec, cex.start, k),
+        observations=tuple(_vec(p, k) for p in cex.observations),
+        path=tuple(_vec(p, k) for p in cex.path),
+    )

@@ -30,6 +30,7 @@ from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 from .task import Point, Task
+
 # F's snapping grid, the edge-classification distance (frame units) and the
 # convexity test's slack (finemotion/core/tolerances.py says why).
 from .tolerances import CONVEX_AREA_TOL_REL, GEOM_TOL, SNAP_GRID
@@ -101,6 +102,7 @@ class FreeSpace:
 # ---------------------------------------------------------------------------
 # Construction
 # ---------------------------------------------------------------------------
+
 
 def convex_pieces(ring: Sequence[Point], *, tol: float = CONVEX_AREA_TOL_REL) -> List[np.ndarray]:
     """Split a simple polygon into convex pieces.
@@ -197,8 +199,7 @@ def build_free_space(task: Task, *, tol: float = GEOM_TOL) -> FreeSpace:
     xmin, ymin, xmax, ymax = task.workspace
     edges = _EdgeClassifier(cobs, frictions, tol * max(1.0, xmax - xmin, ymax - ymin))
     surfaces, rings = _surfaces_and_rings(region, edges)
-    return FreeSpace(region=region, workspace=task.workspace, c_obstacles=cobs,
-                     surfaces=tuple(surfaces), rings=rings)
+    return FreeSpace(region=region, workspace=task.workspace, c_obstacles=cobs, surfaces=tuple(surfaces), rings=rings)
 
 
 def _free_region(task: Task) -> Tuple[BaseGeometry, List[BaseGeometry], List[float]]:
@@ -231,16 +232,18 @@ class _EdgeClassifier:
         bounds = [c.boundary for c in cobs]
         self.frictions = list(frictions)
         self.near_tol = near_tol
-        self.vertices = np.concatenate(
-            [np.asarray(shapely.get_coordinates(bd), float) for bd in bounds]) if bounds else np.empty((0, 2))
+        self.vertices = (
+            np.concatenate([np.asarray(shapely.get_coordinates(bd), float) for bd in bounds])
+            if bounds
+            else np.empty((0, 2))
+        )
         self.vertex_tree = shapely.STRtree(shapely.points(self.vertices))
         self.bound_tree = shapely.STRtree(bounds)
 
     def classify(self, p: Point, q: Point) -> Optional[float]:
         """The largest friction of the C-obstacles touching the midpoint of p–q, None for none."""
         mid = ShPoint((p[0] + q[0]) / 2, (p[1] + q[1]) / 2)
-        touching = [self.frictions[i] for i in self.bound_tree.query(mid, predicate="dwithin",
-                                                                     distance=self.near_tol)]
+        touching = [self.frictions[i] for i in self.bound_tree.query(mid, predicate="dwithin", distance=self.near_tol)]
         return max(touching) if touching else None
 
     def pieces(self, a: Point, b: Point) -> List[Tuple[Point, Point, Optional[float]]]:
@@ -249,8 +252,15 @@ class _EdgeClassifier:
         L2 = float(d @ d)
         near = self.vertex_tree.query(LineString([a, b]), predicate="dwithin", distance=self.near_tol)
         us = sorted({float((self.vertices[k] - a) @ d) / L2 for k in near})
-        cuts = [a] + [(float(a[0] + u * d[0]), float(a[1] + u * d[1])) for u in us
-                      if self.near_tol < u * math.sqrt(L2) < math.sqrt(L2) - self.near_tol] + [b]
+        cuts = (
+            [a]
+            + [
+                (float(a[0] + u * d[0]), float(a[1] + u * d[1]))
+                for u in us
+                if self.near_tol < u * math.sqrt(L2) < math.sqrt(L2) - self.near_tol
+            ]
+            + [b]
+        )
         out: List[Tuple[Point, Point, Optional[float]]] = []
         for p, q in zip(cuts[:-1], cuts[1:]):
             f = self.classify(p, q)
@@ -261,8 +271,9 @@ class _EdgeClassifier:
         return out
 
 
-def _surfaces_and_rings(region: BaseGeometry, edges: _EdgeClassifier
-                        ) -> Tuple[List[CSurface], List[List[BoundaryEdge]]]:
+def _surfaces_and_rings(
+    region: BaseGeometry, edges: _EdgeClassifier
+) -> Tuple[List[CSurface], List[List[BoundaryEdge]]]:
     """The C-surfaces of F (pieces of its boundary with an obstacle behind, F on
     their left) and every boundary ring as edges that name their C-surface or None."""
     surfaces: List[CSurface] = []

@@ -173,8 +173,7 @@ def _edge_arcs(normal_angle: float, alpha_stop: float, phi: Optional[float] = No
     return stop, forward, back, leave
 
 
-def edge_behaviour(cone: CentredArc, normal_angle: float, alpha_stop: float,
-                   phi: Optional[float] = None) -> Behaviour:
+def edge_behaviour(cone: CentredArc, normal_angle: float, alpha_stop: float, phi: Optional[float] = None) -> Behaviour:
     """Behaviour of the cone on the interior of a C-surface (docs/DESIGN.md §1).
 
     Parameters
@@ -210,8 +209,15 @@ def edge_behaviour(cone: CentredArc, normal_angle: float, alpha_stop: float,
     )
 
 
-def vertex_arcs(n_in: float, n_out: float, stop_in: float, stop_out: float, turn: float,
-                phi_in: Optional[float] = None, phi_out: Optional[float] = None):
+def vertex_arcs(
+    n_in: float,
+    n_out: float,
+    stop_in: float,
+    stop_out: float,
+    turn: float,
+    phi_in: Optional[float] = None,
+    phi_out: Optional[float] = None,
+):
     """Stop, slide and free arcs at a vertex of F.
 
     ``n_in``/``n_out`` are the inward normals of the incoming and outgoing
@@ -243,9 +249,16 @@ def vertex_arcs(n_in: float, n_out: float, stop_in: float, stop_out: float, turn
     return stop, back, forward, free
 
 
-def vertex_behaviour(cone: CentredArc, n_in: float, n_out: float, stop_in: float,
-                     stop_out: float, turn: float, phi_in: Optional[float] = None,
-                     phi_out: Optional[float] = None) -> Behaviour:
+def vertex_behaviour(
+    cone: CentredArc,
+    n_in: float,
+    n_out: float,
+    stop_in: float,
+    stop_out: float,
+    turn: float,
+    phi_in: Optional[float] = None,
+    phi_out: Optional[float] = None,
+) -> Behaviour:
     """Behaviour of the cone at a vertex of F (concave corner or convex vertex).
 
     Examples

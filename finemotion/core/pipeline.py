@@ -104,6 +104,7 @@ def _planning(task: Task, space: Optional[FreeSpace]) -> Tuple[Frame, Task, Free
 # Evidence
 # ---------------------------------------------------------------------------
 
+
 def _rings(areas: Sequence[model.Area]) -> List[Polygon]:
     out = []
     for a in areas:
@@ -134,13 +135,16 @@ def _subgoal_cells(region: Optional[model.Region]) -> List[model.Region]:
     indexes a level that lists no cells (:func:`finemotion.core.certify.level_cells`)."""
     if region is None:
         return []
-    return ([model.Region(intervals=(i,)) for i in region.intervals]
-            + [model.Region(corners=(c,)) for c in region.corners]
-            + [model.Region(areas=(a,)) for a in region.areas])
+    return (
+        [model.Region(intervals=(i,)) for i in region.intervals]
+        + [model.Region(corners=(c,)) for c in region.corners]
+        + [model.Region(areas=(a,)) for a in region.areas]
+    )
 
 
-def _observable_cells(cells: Sequence[model.Region], observation: Sequence[model.Area],
-                      eps_c: float) -> Tuple[int, ...]:
+def _observable_cells(
+    cells: Sequence[model.Region], observation: Sequence[model.Area], eps_c: float
+) -> Tuple[int, ...]:
     """Indices of the cells that an observation in ``observation`` can come from:
     those whose dilation by a disk of radius ε_c / cos(π/8) (which contains
     every regular polygon of 8 or more sides circumscribing the ε_c-disk)
@@ -179,8 +183,9 @@ def _lacks_witness(pol: model.PolicyRegion) -> bool:
     return not pol.done and not (pol.witness is not None and pol.witness.pieces)
 
 
-def complete_evidence(task: Task, strategy, space: Optional[FreeSpace] = None, *,
-                      termination: Optional[Termination] = None) -> Tuple[model.Strategy, Evidence]:
+def complete_evidence(
+    task: Task, strategy, space: Optional[FreeSpace] = None, *, termination: Optional[Termination] = None
+) -> Tuple[model.Strategy, Evidence]:
     """``strategy`` with the evidence it lacks, from untrusted builders, and what was added.
 
     * a policy region without consistent cells gets the cells of its level
@@ -216,12 +221,21 @@ _complete_evidence = complete_evidence
 # Replay and check
 # ---------------------------------------------------------------------------
 
-def make_replay(task: Task, strategy, space: Optional[FreeSpace] = None, *,
-                termination: Optional[Termination] = None, seed: int = 0, budget_runs: int = 400) -> Callable:
+
+def make_replay(
+    task: Task,
+    strategy,
+    space: Optional[FreeSpace] = None,
+    *,
+    termination: Optional[Termination] = None,
+    seed: int = 0,
+    budget_runs: int = 400,
+) -> Callable:
     """The replay that turns the checker's failed checks into counterexamples
     (:func:`finemotion.core.replay.make_replay`, running the robot-side executor)."""
-    return replay.make_replay(task, strategy, space, executor_factory=Executor, seed=seed,
-                              budget_runs=budget_runs, termination=termination)
+    return replay.make_replay(
+        task, strategy, space, executor_factory=Executor, seed=seed, budget_runs=budget_runs, termination=termination
+    )
 
 
 def _readable(task: Task, strategy) -> Optional[model.Strategy]:
@@ -238,10 +252,16 @@ def _readable(task: Task, strategy) -> Optional[model.Strategy]:
     return model.Strategy.from_dict(strategy)
 
 
-def certify_strategy(task: Task, strategy, *, space: Optional[FreeSpace] = None,
-                     termination: Optional[Termination] = None, complete_evidence: bool = False,
-                     progress: Optional[Callable[[str], None]] = None,
-                     timeout: Optional[float] = None) -> Certification:
+def certify_strategy(
+    task: Task,
+    strategy,
+    *,
+    space: Optional[FreeSpace] = None,
+    termination: Optional[Termination] = None,
+    complete_evidence: bool = False,
+    progress: Optional[Callable[[str], None]] = None,
+    timeout: Optional[float] = None,
+) -> Certification:
     """Check every obligation of ``strategy`` on ``task``, with replayed counterexamples.
 
     Parameters

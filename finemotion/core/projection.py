@@ -148,8 +148,12 @@ class ForwardProjection:
     reached: List[int]
 
     def ends_only_in(self, goal_cells_flags) -> bool:
-        return (not self.may_escape and not self.may_not_stop and not self.unmodelled
-                and all(goal_cells_flags[i] for i in self.rest_cells))
+        return (
+            not self.may_escape
+            and not self.may_not_stop
+            and not self.unmodelled
+            and all(goal_cells_flags[i] for i in self.rest_cells)
+        )
 
 
 # ---------------------------------------------------------------------------
@@ -167,6 +171,7 @@ class ForwardProjection:
 #   7. each face's sides matched to the boundary pieces (_match_face_sides);
 #   8. 2-D and 1-D cells, free flight across sides (_face_cells, _ray_face_crossings);
 #   9. contact behaviour of 1-D and 0-D cells (_add_contact_behaviour).
+
 
 def _unit(a: float) -> np.ndarray:
     return np.array([math.cos(a), math.sin(a)])
@@ -206,8 +211,17 @@ def _workspace_scale(space: FreeSpace) -> float:
     return max(xmax - xmin, ymax - ymin, 1.0)
 
 
-def _ray_sources(space: FreeSpace, A, B, goal, point_sources, scale: float, *,
-                 tol: float = GEOM_TOL, param_tol: float = tolerances.EDGE_PARAM_TOL):
+def _ray_sources(
+    space: FreeSpace,
+    A,
+    B,
+    goal,
+    point_sources,
+    scale: float,
+    *,
+    tol: float = GEOM_TOL,
+    param_tol: float = tolerances.EDGE_PARAM_TOL,
+):
     """Ray sources other than F's vertices, and the cuts they put on F's boundary.
 
     Returns ``(cuts, edge_sources, inner)``: ``cuts`` maps a boundary edge to
@@ -226,8 +240,9 @@ def _ray_sources(space: FreeSpace, A, B, goal, point_sources, scale: float, *,
     return cuts, edge_sources, inner
 
 
-def _vertex_ray_sources(space: FreeSpace, A: np.ndarray, D: np.ndarray, dirs: Sequence[float], *,
-                        tol: float = tolerances.RAY_ANGLE_TOL):
+def _vertex_ray_sources(
+    space: FreeSpace, A: np.ndarray, D: np.ndarray, dirs: Sequence[float], *, tol: float = tolerances.RAY_ANGLE_TOL
+):
     """Rays from the vertices of F into F: (start, direction angle, edges to skip).
 
     Precondition: ``A`` and ``D = B - A`` are the boundary edges in
@@ -256,8 +271,14 @@ def _vertex_ray_sources(space: FreeSpace, A: np.ndarray, D: np.ndarray, dirs: Se
     return out
 
 
-def _edge_ray_sources(A: np.ndarray, D: np.ndarray, edge_sources: Sequence[Tuple[int, float]],
-                      dirs: Sequence[float], *, tol: float = tolerances.RAY_ANGLE_TOL):
+def _edge_ray_sources(
+    A: np.ndarray,
+    D: np.ndarray,
+    edge_sources: Sequence[Tuple[int, float]],
+    dirs: Sequence[float],
+    *,
+    tol: float = tolerances.RAY_ANGLE_TOL,
+):
     """Rays from points inside boundary edges: (start, direction angle, edges to skip).
 
     A point at parameter u of edge e sends the rays that point into the open
@@ -274,11 +295,18 @@ def _edge_ray_sources(A: np.ndarray, D: np.ndarray, edge_sources: Sequence[Tuple
     return out
 
 
-def _cast_rays(space: FreeSpace, A: np.ndarray, B: np.ndarray, dirs: Sequence[float], scale: float,
-               extra_sources: Sequence[Tuple[int, float]] = (),
-               point_sources: Sequence[Point] = (), *,
-               angle_tol: float = tolerances.RAY_ANGLE_TOL,
-               tol: float = tolerances.RAY_MIN_T_REL):
+def _cast_rays(
+    space: FreeSpace,
+    A: np.ndarray,
+    B: np.ndarray,
+    dirs: Sequence[float],
+    scale: float,
+    extra_sources: Sequence[Tuple[int, float]] = (),
+    point_sources: Sequence[Point] = (),
+    *,
+    angle_tol: float = tolerances.RAY_ANGLE_TOL,
+    tol: float = tolerances.RAY_MIN_T_REL,
+):
     """Rays from every F vertex along ``dirs`` into F, clipped at the first hit.
 
     Sources are F's vertices (:func:`_vertex_ray_sources`), the points
@@ -341,9 +369,20 @@ def _first_hits(A, B, P, R, skip, scale: float, eps_t: float):
     return best_e, best_u
 
 
-def _ray_hits(tree, P, R, A, D, skip, todo, length: float, eps_t: float, *,
-              parallel_tol: float = tolerances.RAY_PARALLEL_TOL,
-              param_tol: float = tolerances.EDGE_PARAM_TOL):
+def _ray_hits(
+    tree,
+    P,
+    R,
+    A,
+    D,
+    skip,
+    todo,
+    length: float,
+    eps_t: float,
+    *,
+    parallel_tol: float = tolerances.RAY_PARALLEL_TOL,
+    param_tol: float = tolerances.EDGE_PARAM_TOL,
+):
     """Valid (ray, edge) hits of rays ``todo`` cut at ``length``: t (inf when not valid), u, ray, edge.
 
     A hit is valid when the ray is not parallel to the edge (``parallel_tol``),
@@ -367,8 +406,9 @@ def _ray_hits(tree, P, R, A, D, skip, todo, length: float, eps_t: float, *,
     return np.where(ok, t, np.inf), u, ri, ei
 
 
-def _classify_sources(space: FreeSpace, A, B, points, scale: float, *,
-                      tol: float = GEOM_TOL, param_tol: float = tolerances.EDGE_PARAM_TOL):
+def _classify_sources(
+    space: FreeSpace, A, B, points, scale: float, *, tol: float = GEOM_TOL, param_tol: float = tolerances.EDGE_PARAM_TOL
+):
     """Split extra ray sources into interior points and (edge, parameter) pairs.
 
     A point within ``tol`` × ``scale`` of F's boundary is on its nearest
@@ -396,8 +436,9 @@ def _classify_sources(space: FreeSpace, A, B, points, scale: float, *,
     return inner, on_edge
 
 
-def _boundary_cuts(rays, goal_cuts: Dict[int, List[float]],
-                   extra: Optional[Dict[int, List[float]]]) -> Dict[int, List[float]]:
+def _boundary_cuts(
+    rays, goal_cuts: Dict[int, List[float]], extra: Optional[Dict[int, List[float]]]
+) -> Dict[int, List[float]]:
     """Every cut on F's boundary: ray feet, then goal crossings, then the caller's ``extra``."""
     cuts: Dict[int, List[float]] = {}
     for _, _, e, u in rays:
@@ -488,7 +529,7 @@ def _face_rings(faces) -> List[List[List[Tuple[float, float]]]]:
     pts = list(map(tuple, coords.tolist()))
     out: List[List[List[Tuple[float, float]]]] = [[] for _ in faces]
     for f, lo, hi in zip(owner.tolist(), bounds[:-1], bounds[1:]):
-        out[f].append(pts[lo:hi - 1])  # rings are closed: drop the repeated point
+        out[f].append(pts[lo : hi - 1])  # rings are closed: drop the repeated point
     return out
 
 
@@ -587,10 +628,12 @@ def _match_face_sides(faces, bsegs, bseg_geoms, max_distance: float) -> _FaceSid
         else:
             nearest[j], dist[j] = piece, 0.0
     if misses:
-        mids = [((all_segs[j][0][0] + all_segs[j][1][0]) / 2, (all_segs[j][0][1] + all_segs[j][1][1]) / 2)
-                for j in misses]
+        mids = [
+            ((all_segs[j][0][0] + all_segs[j][1][0]) / 2, (all_segs[j][0][1] + all_segs[j][1][1]) / 2) for j in misses
+        ]
         near, d = shapely.STRtree(bseg_geoms).query_nearest(
-            shapely.points(mids), max_distance=max_distance, return_distance=True, all_matches=False)
+            shapely.points(mids), max_distance=max_distance, return_distance=True, all_matches=False
+        )
         miss = np.asarray(misses)
         nearest[miss[near[0]]] = near[1]
         dist[miss[near[0]]] = d
@@ -669,8 +712,9 @@ def _face_cells(parts: _Parts, faces, sides: _FaceSides, bowner, surf, cone, bou
             for i in range(m):
                 j = cursor + i
                 edge = bowner[int(sides.nearest[j])] if sides.dist[j] <= boundary_tol else None
-                _face_side(parts, fid, coords[i], coords[(i + 1) % m], _side_key(keys[i], keys[(i + 1) % m]),
-                           edge, surf, cone)
+                _face_side(
+                    parts, fid, coords[i], coords[(i + 1) % m], _side_key(keys[i], keys[(i + 1) % m]), edge, surf, cone
+                )
             cursor += m
             _face_sectors(parts, fid, coords, keys)
 
@@ -691,12 +735,18 @@ def _ray_face_crossings(parts: _Parts, cone) -> None:
                         cells[fid].succ.append(gid)
 
 
-def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
-                  eta: float = DEFAULT_ETA,
-                  stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
-                  splits: Optional[Dict[int, List[float]]] = None,
-                  point_sources: Sequence[Point] = (),
-                  tol: float = GEOM_TOL) -> Complex:
+def build_complex(
+    space: FreeSpace,
+    theta: float,
+    eps_v: float,
+    goal=None,
+    *,
+    eta: float = DEFAULT_ETA,
+    stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
+    splits: Optional[Dict[int, List[float]]] = None,
+    point_sources: Sequence[Point] = (),
+    tol: float = GEOM_TOL,
+) -> Complex:
     """Cell complex and transition graph for command θ (docs/DESIGN.md §4.3–4.4).
 
     Parameters
@@ -743,6 +793,7 @@ def build_complex(space: FreeSpace, theta: float, eps_v: float, goal=None, *,
 # Contact behaviour (LMT's generalized damper, docs/DESIGN.md §1; mechanics.py)
 # ---------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class _Damper:
     """Per C-surface: stop angle, friction angle φ = atan μ and inward normal's angle."""
@@ -753,9 +804,11 @@ class _Damper:
 
     @classmethod
     def of(cls, surfaces, stop_speed_fraction: float) -> "_Damper":
-        return cls([mech.stop_angle(s.friction, stop_speed_fraction) for s in surfaces],
-                   [math.atan(s.friction) for s in surfaces],
-                   [mech.angle_of(s.normal) for s in surfaces])
+        return cls(
+            [mech.stop_angle(s.friction, stop_speed_fraction) for s in surfaces],
+            [math.atan(s.friction) for s in surfaces],
+            [mech.angle_of(s.normal) for s in surfaces],
+        )
 
 
 def _goal_cover(goal, tol: float):
@@ -849,8 +902,7 @@ def _face_vertex_entries(parts: _Parts, cone) -> Dict[int, List[Tuple[int, float
     return sectors_at
 
 
-def _vertex_successors(parts: _Parts, pieces_on, sectors_at, A, B, surf, damper: _Damper, cone,
-                       goal_cover) -> None:
+def _vertex_successors(parts: _Parts, pieces_on, sectors_at, A, B, surf, damper: _Damper, cone, goal_cover) -> None:
     """Successors of VERTEX cells: slide onto an incident piece, leave into a face, stick.
 
     A vertex on the workspace box is bad (and may stop there).  Otherwise
@@ -869,9 +921,16 @@ def _vertex_successors(parts: _Parts, pieces_on, sectors_at, A, B, surf, damper:
             continue
         d_in, d_out = B[i_in] - A[i_in], B[i_out] - A[i_out]
         turn = mech.wrap(math.atan2(d_out[1], d_out[0]) - math.atan2(d_in[1], d_in[0]))
-        beh = mech.vertex_behaviour(cone, damper.normal[s_in], damper.normal[s_out],
-                                    damper.stop[s_in], damper.stop[s_out], turn,
-                                    damper.phi[s_in], damper.phi[s_out])
+        beh = mech.vertex_behaviour(
+            cone,
+            damper.normal[s_in],
+            damper.normal[s_out],
+            damper.stop[s_in],
+            damper.stop[s_out],
+            turn,
+            damper.phi[s_in],
+            damper.phi[s_out],
+        )
         c.may_stop = beh.may_stop
         c.in_goal = goal_cover is not None and goal_cover.covers(c.geom)
         lst_in, lst_out = pieces_on.get(s_in, []), pieces_on.get(s_out, [])
@@ -887,8 +946,9 @@ def _vertex_successors(parts: _Parts, pieces_on, sectors_at, A, B, surf, damper:
             c.bad, c.reason = True, "unmodelled contact behaviour"
 
 
-def _add_contact_behaviour(space: FreeSpace, parts: _Parts, A, B, surf, cone, goal, stop_speed_fraction,
-                           *, tol: float = GEOM_TOL) -> None:
+def _add_contact_behaviour(
+    space: FreeSpace, parts: _Parts, A, B, surf, cone, goal, stop_speed_fraction, *, tol: float = GEOM_TOL
+) -> None:
     """Successors of edge and vertex cells, and face-to-vertex transitions.
 
     Runs after every face, edge and vertex cell exists; ends with every
@@ -910,6 +970,7 @@ def _add_contact_behaviour(space: FreeSpace, parts: _Parts, A, B, surf, cone, go
 # ---------------------------------------------------------------------------
 # Graph analysis
 # ---------------------------------------------------------------------------
+
 
 def _tarjan(succ: List[List[int]]) -> List[List[int]]:
     """Strongly connected components in reverse topological order (iterative)."""
@@ -1083,14 +1144,25 @@ def forward_project(cx: Complex, geom, *, at_rest_on_boundary: bool = False) -> 
     unmodelled = any(cells[v].bad and "unmodelled" in cells[v].reason for v in reached)
     not_stop = any(not cx.transient_scc[cx.scc_of[v]] for v in reached)
     not_stop = not_stop or any(not cells[v].succ and not cells[v].may_stop for v in reached)
-    return ForwardProjection(rest=[cells[v].geom for v in rest], rest_cells=rest,
-                             may_escape=escape, may_not_stop=not_stop,
-                             unmodelled=unmodelled, reached=reached)
+    return ForwardProjection(
+        rest=[cells[v].geom for v in rest],
+        rest_cells=rest,
+        may_escape=escape,
+        may_not_stop=not_stop,
+        unmodelled=unmodelled,
+        reached=reached,
+    )
 
 
-def preimage(space: FreeSpace, goal, theta: float, eps_v: float, *,
-             eta: float = DEFAULT_ETA,
-             stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION) -> Preimage:
+def preimage(
+    space: FreeSpace,
+    goal,
+    theta: float,
+    eps_v: float,
+    *,
+    eta: float = DEFAULT_ETA,
+    stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
+) -> Preimage:
     """Strong and weak pre-images of ``goal`` (a shapely Polygon) under θ.
 
     Examples

@@ -97,6 +97,7 @@ Spec = Tuple  # ("const", e) | ("switch", a, b, period) | ("walk", seed, sigma) 
 # Error histories as replayable specifications
 # ---------------------------------------------------------------------------
 
+
 def history_of(spec: Spec, eps_v: float):
     """A fresh error history for ``spec``."""
     kind = spec[0]
@@ -151,7 +152,7 @@ def history_family(eps_v: float, rng: np.random.Generator, stage: int) -> List[S
             out += [("switch", e, -e, period), ("switch", -e, e, period)]
     if stage >= 2:
         for i in range(8):
-            seed = int(rng.integers(2 ** 31))
+            seed = int(rng.integers(2**31))
             if i % 2 == 0:
                 out.append(("walk", seed, e * float(rng.uniform(0.5, 4.0))))
             else:
@@ -163,13 +164,14 @@ def history_family(eps_v: float, rng: np.random.Generator, stage: int) -> List[S
 # The execution model shared by the search and the replay
 # ---------------------------------------------------------------------------
 
+
 class _Exhausted(Exception):
     pass
 
 
 @dataclass(frozen=True)
 class _Decision:
-    kind: str                  # "command", "done" or "fault"
+    kind: str  # "command", "done" or "fault"
     theta: float = 0.0
     threshold: float = 0.05
     settle: float = 0.2
@@ -183,8 +185,7 @@ class _Decision:
 class _Context:
     """Task, strategy and simulator state shared by one search or replay."""
 
-    def __init__(self, task: Task, strategy: model.Strategy, space: Optional[FreeSpace],
-                 executor_factory: Callable):
+    def __init__(self, task: Task, strategy: model.Strategy, space: Optional[FreeSpace], executor_factory: Callable):
         self.task = task
         self.strategy = strategy
         self.factory = executor_factory
@@ -196,8 +197,10 @@ class _Context:
         self.start_region = Polygon(task.start).intersection(self.space.region)
         a = strategy.assumptions or model.ModelAssumptions()
         self.speed = a.nominal_speed or 1.0
-        self.default_pred = (a.stop_speed_fraction or task.options.stop_speed_fraction,
-                             a.settle_time or task.options.settle_time)
+        self.default_pred = (
+            a.stop_speed_fraction or task.options.stop_speed_fraction,
+            a.settle_time or task.options.settle_time,
+        )
         self.max_motions = len(self.levels) + 1
         self.sims = 0
         #: Ends the current search when it holds (None: only the budget does).
@@ -245,9 +248,17 @@ class _Context:
         if budget is not None and (self.sims >= budget or self.stopped()):
             raise _Exhausted()
         self.sims += 1
-        out = simulate_motion(self.world, p, dec.theta, self.task.eps_v, history_of(spec, self.task.eps_v),
-                              speed=self.speed, dt=DT, stop_speed_fraction=dec.threshold,
-                              settle_time=dec.settle)
+        out = simulate_motion(
+            self.world,
+            p,
+            dec.theta,
+            self.task.eps_v,
+            history_of(spec, self.task.eps_v),
+            speed=self.speed,
+            dt=DT,
+            stop_speed_fraction=dec.threshold,
+            settle_time=dec.settle,
+        )
         self._motions[key] = out
         return out
 
@@ -346,6 +357,7 @@ def _representatives(geom, most: int = 3) -> List[Vec]:
 # Running one fixed execution
 # ---------------------------------------------------------------------------
 
+
 def _run(ctx: _Context, start: Vec, observations: Sequence[Vec], specs: Sequence[Spec]):
     """Run exactly this execution; returns (failure reason or None, path, observations used)."""
     obs = [(float(o[0]), float(o[1])) for o in observations]
@@ -380,21 +392,25 @@ def _v2(p: Vec) -> model.Vec2:
     return model.Vec2(float(p[0]), float(p[1]))
 
 
-def _counterexample(ctx: _Context, start: Vec, observations: Sequence[Vec], specs: Sequence[Spec],
-                    reason: str, path: Sequence[Vec]) -> model.Counterexample:
+def _counterexample(
+    ctx: _Context, start: Vec, observations: Sequence[Vec], specs: Sequence[Spec], reason: str, path: Sequence[Vec]
+) -> model.Counterexample:
     if len(path) > MAX_PATH_POINTS:
         stride = math.ceil(len(path) / MAX_PATH_POINTS)
         path = list(path[::stride]) + [path[-1]]
     eps_v = ctx.task.eps_v
     return model.Counterexample(
-        start=_v2(start), error_history=tuple(first_value(s, eps_v) for s in specs),
+        start=_v2(start),
+        error_history=tuple(first_value(s, eps_v) for s in specs),
         observations=tuple(_v2(o) for o in observations),
         failure=f"{reason}; histories: " + " ".join(describe(s) for s in specs),
-        path=tuple(_v2(p) for p in path))
+        path=tuple(_v2(p) for p in path),
+    )
 
 
-def replay_counterexample(task: Task, strategy, cex, executor_factory: Callable, *,
-                          space: Optional[FreeSpace] = None) -> bool:
+def replay_counterexample(
+    task: Task, strategy, cex, executor_factory: Callable, *, space: Optional[FreeSpace] = None
+) -> bool:
     """Re-run exactly the execution ``cex`` describes; True if it fails.
 
     ``strategy`` and ``cex`` are the model's (or their proto3 JSON).  The
@@ -409,8 +425,12 @@ def replay_counterexample(task: Task, strategy, cex, executor_factory: Callable,
         return False
     frame = Frame.of(task)
     if not frame.identity:  # replayed in the task's frame (finemotion.core.frame), like the planning
-        return replay_counterexample(frame.task_in(task), frame.strategy_in(strategy),
-                                     scale_counterexample(cex, 1.0 / frame.unit), executor_factory)
+        return replay_counterexample(
+            frame.task_in(task),
+            frame.strategy_in(strategy),
+            scale_counterexample(cex, 1.0 / frame.unit),
+            executor_factory,
+        )
     ctx = _Context(task, model.Strategy.coerce(strategy), space, executor_factory)
     start = cex.start.xy
     if not ctx.is_start(start):
@@ -438,8 +458,14 @@ def _histories_of(cex: model.Counterexample, errors: Sequence[float]) -> List[Sp
     return [("const", e) for e in errors]
 
 
-def _legitimate_histories(specs: Sequence[Spec], errors: Sequence[float], eps_v: float, *,
-                          tol: float = ERROR_TOL, tol_rel: float = ERROR_TOL_REL) -> bool:
+def _legitimate_histories(
+    specs: Sequence[Spec],
+    errors: Sequence[float],
+    eps_v: float,
+    *,
+    tol: float = ERROR_TOL,
+    tol_rel: float = ERROR_TOL_REL,
+) -> bool:
     """Do the histories stay within ±ε_v (``tol_rel`` relative) and start at ``errors`` (``tol`` radians)?
 
     ``errors`` is empty or has one error per history.
@@ -449,8 +475,9 @@ def _legitimate_histories(specs: Sequence[Spec], errors: Sequence[float], eps_v:
     eps_v = abs(float(eps_v))
     padded: Sequence[Optional[float]] = errors or [None] * len(specs)
     for s, e in zip(specs, padded):
-        if s[0] in ("const", "switch") and any(abs(v) > eps_v * (1 + tol_rel)
-                                               for v in s[1:3 if s[0] == "switch" else 2]):
+        if s[0] in ("const", "switch") and any(
+            abs(v) > eps_v * (1 + tol_rel) for v in s[1 : 3 if s[0] == "switch" else 2]
+        ):
             return False
         if e is not None and abs(first_value(s, eps_v) - e) > tol:
             return False
@@ -475,9 +502,17 @@ def _decision_positions(ctx: _Context, start: Vec, used: Sequence[Vec], specs: S
 # The search
 # ---------------------------------------------------------------------------
 
-def make_replay(task: Task, strategy, space: Optional[FreeSpace] = None, *,
-                executor_factory: Callable, seed: int = 0, budget_runs: int = 400,
-                termination: Optional[Termination] = None) -> Callable:
+
+def make_replay(
+    task: Task,
+    strategy,
+    space: Optional[FreeSpace] = None,
+    *,
+    executor_factory: Callable,
+    seed: int = 0,
+    budget_runs: int = 400,
+    termination: Optional[Termination] = None,
+) -> Callable:
     """A ``replay(kind, level, region, point, observation)`` for :func:`finemotion.core.certify.check`.
 
     ``strategy`` is a ``model.Strategy`` (or its proto3 JSON).  ``point`` (a
@@ -491,8 +526,14 @@ def make_replay(task: Task, strategy, space: Optional[FreeSpace] = None, *,
     strategy = model.Strategy.coerce(strategy)
     frame = Frame.of(task)
     if not frame.identity:  # searched in the task's frame (finemotion.core.frame), like the planning
-        inner = make_replay(frame.task_in(task), frame.strategy_in(strategy), executor_factory=executor_factory,
-                            seed=seed, budget_runs=budget_runs, termination=termination)
+        inner = make_replay(
+            frame.task_in(task),
+            frame.strategy_in(strategy),
+            executor_factory=executor_factory,
+            seed=seed,
+            budget_runs=budget_runs,
+            termination=termination,
+        )
 
         def in_frame(p):
             v = _vec(p)
@@ -532,8 +573,16 @@ def _vec(p) -> Optional[Vec]:
     return (float(p[0]), float(p[1]))
 
 
-def _search(ctx: _Context, kind, level: int, region: int, point: Optional[Vec], hint: Optional[Vec],
-            rng: np.random.Generator, budget: int) -> Optional[model.Counterexample]:
+def _search(
+    ctx: _Context,
+    kind,
+    level: int,
+    region: int,
+    point: Optional[Vec],
+    hint: Optional[Vec],
+    rng: np.random.Generator,
+    budget: int,
+) -> Optional[model.Counterexample]:
     """One replay call's search: its target, its starts, then the staged executions."""
     target_li, target_theta = _target(ctx, level, region)
     primary, others = _search_starts(ctx, point, target_li, region, rng)
@@ -553,8 +602,9 @@ def _target(ctx: _Context, level: int, region: int) -> Tuple[Optional[int], Opti
     return target_li, target_theta
 
 
-def _search_starts(ctx: _Context, point: Optional[Vec], target_li: Optional[int], region: int,
-                   rng: np.random.Generator) -> Tuple[List[Vec], List[Vec]]:
+def _search_starts(
+    ctx: _Context, point: Optional[Vec], target_li: Optional[int], region: int, rng: np.random.Generator
+) -> Tuple[List[Vec], List[Vec]]:
     """The starts of a search: ``(primary, others)``.
 
     ``primary`` is the given point, or the start point nearest to it.
@@ -590,8 +640,15 @@ class _Search:
     :class:`_Exhausted`, which ends that stage's attempt.
     """
 
-    def __init__(self, ctx: _Context, rng: np.random.Generator, budget: int, target_li: Optional[int],
-                 target_theta: Optional[float], hint: Optional[Vec]):
+    def __init__(
+        self,
+        ctx: _Context,
+        rng: np.random.Generator,
+        budget: int,
+        target_li: Optional[int],
+        target_theta: Optional[float],
+        hint: Optional[Vec],
+    ):
         self.ctx = ctx
         self.rng = rng
         self.budget = budget
@@ -609,8 +666,12 @@ class _Search:
         ctx = self.ctx
         # A confirmation re-run needs up to max_motions motions: keep them in reserve.
         room = max(0, self.budget - ctx.max_motions)
-        plan = [(primary, 0, room), (primary, 1, int(0.5 * room)),
-                (others, 0, int(0.85 * room)), (others[:6], 1, int(0.9 * room))]
+        plan = [
+            (primary, 0, room),
+            (primary, 1, int(0.5 * room)),
+            (others, 0, int(0.85 * room)),
+            (others[:6], 1, int(0.9 * room)),
+        ]
         for starts, stage, cap in plan:
             if starts and ctx.sims < cap and self.attempt(starts, stage, cap):
                 return self.found[0]
@@ -633,8 +694,9 @@ class _Search:
                 return False
         return False
 
-    def explore(self, start: Vec, obs: List[Vec], specs: List[Spec], p: Vec, path: List[Vec],
-                stage: int, cap: int) -> bool:
+    def explore(
+        self, start: Vec, obs: List[Vec], specs: List[Spec], p: Vec, path: List[Vec], stage: int, cap: int
+    ) -> bool:
         """Try every distinct decision at true position ``p`` after ``obs`` and ``specs``."""
         for o, dec in self.branches(obs, p, len(specs)):
             if self.follow(start, obs + [o], specs, p, path, dec, stage, cap):
@@ -664,24 +726,47 @@ class _Search:
 
     def is_target(self, dec: _Decision, li: int, *, tol: float = DIRECTION_TOL) -> bool:
         """Is ``dec`` the obligation's own command (to within ``tol`` radians)?"""
-        return (self.target_li == li and dec.kind == "command" and self.target_theta is not None
-                and abs(dec.theta - self.target_theta) < tol)
+        return (
+            self.target_li == li
+            and dec.kind == "command"
+            and self.target_theta is not None
+            and abs(dec.theta - self.target_theta) < tol
+        )
 
-    def follow(self, start: Vec, o_seq: List[Vec], specs: List[Spec], p: Vec, path: List[Vec],
-               dec: _Decision, stage: int, cap: int) -> bool:
+    def follow(
+        self,
+        start: Vec,
+        o_seq: List[Vec],
+        specs: List[Spec],
+        p: Vec,
+        path: List[Vec],
+        dec: _Decision,
+        stage: int,
+        cap: int,
+    ) -> bool:
         """Take decision ``dec`` (made after observations ``o_seq``) at ``p``."""
         li = len(specs)
         if dec.kind == "fault":
             return self.confirm(start, o_seq, specs, f"executor fault after {li} motion(s): {dec.reason}", path)
         if dec.kind == "done":
             return not self.ctx.in_goal(p) and self.confirm(
-                start, o_seq, specs, f"done outside the goal at {_fmt(p)} after {li} motion(s)", path)
+                start, o_seq, specs, f"done outside the goal at {_fmt(p)} after {li} motion(s)", path
+            )
         if li >= self.ctx.max_motions:
             return self.confirm(start, o_seq, specs, "too many motions", path)
         return self.move(start, o_seq, specs, p, path, dec, stage, cap)
 
-    def move(self, start: Vec, o_seq: List[Vec], specs: List[Spec], p: Vec, path: List[Vec],
-             dec: _Decision, stage: int, cap: int) -> bool:
+    def move(
+        self,
+        start: Vec,
+        o_seq: List[Vec],
+        specs: List[Spec],
+        p: Vec,
+        path: List[Vec],
+        dec: _Decision,
+        stage: int,
+        cap: int,
+    ) -> bool:
         """Run the command ``dec`` from ``p`` under each history of the stage's family."""
         ctx = self.ctx
         li = len(specs)
@@ -693,8 +778,7 @@ class _Search:
             q = (float(out.position[0]), float(out.position[1]))
             new_path = path + [(float(x), float(y)) for x, y in out.path[1:]]
             if out.status != "stopped":
-                if self.confirm(start, o_seq, specs + [spec], f"motion {li + 1} {out.status} at {_fmt(q)}",
-                                new_path):
+                if self.confirm(start, o_seq, specs + [spec], f"motion {li + 1} {out.status} at {_fmt(q)}", new_path):
                     return True
                 continue
             if self.explore(start, o_seq, specs + [spec], q, new_path, stage, cap):

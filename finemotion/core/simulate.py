@@ -252,8 +252,7 @@ class _BangBang(ErrorHistory):
 
     def _extend(self, t_max: float) -> None:
         while self._switch[-1] <= t_max:
-            more = self._switch[-1] + np.cumsum(
-                self.rng.exponential(self.mean_dwell, size=len(self._switch)))
+            more = self._switch[-1] + np.cumsum(self.rng.exponential(self.mean_dwell, size=len(self._switch)))
             self._switch = np.concatenate([self._switch, more])
 
     def __call__(self, t):
@@ -294,8 +293,7 @@ def switching(values: Sequence[float], period: float) -> ErrorHistory:
     return _Switching(values, period)
 
 
-def random_walk(rng, eps_v: float, sigma: float, *, step: float = 0.01,
-                start: Optional[float] = None) -> ErrorHistory:
+def random_walk(rng, eps_v: float, sigma: float, *, step: float = 0.01, start: Optional[float] = None) -> ErrorHistory:
     """A Gaussian random walk reflected into ``[-eps_v, eps_v]``.
 
     Parameters
@@ -335,8 +333,7 @@ def bang_bang(rng, eps_v: float, mean_dwell: float) -> ErrorHistory:
     return _BangBang(np.random.default_rng(rng), eps_v, mean_dwell)
 
 
-def standard_histories(eps_v: float, rng=None, n_random: int = 8
-                       ) -> List[Tuple[str, Callable]]:
+def standard_histories(eps_v: float, rng=None, n_random: int = 8) -> List[Tuple[str, Callable]]:
     """A standard family of adversarial and random error histories.
 
     Always contains the constants ``-eps_v``, ``0`` and ``+eps_v`` and
@@ -352,13 +349,12 @@ def standard_histories(eps_v: float, rng=None, n_random: int = 8
     """
     rng = np.random.default_rng(rng)
     e = abs(float(eps_v))
-    out: List[Tuple[str, Callable]] = [
-        ("const-", constant(-e)), ("const0", constant(0.0)), ("const+", constant(e))]
+    out: List[Tuple[str, Callable]] = [("const-", constant(-e)), ("const0", constant(0.0)), ("const+", constant(e))]
     for period in (0.1, 0.5, 2.0):
         out.append((f"switch+-{period:g}", switching([e, -e], period)))
         out.append((f"switch-+{period:g}", switching([-e, e], period)))
     for i in range(n_random):
-        child = np.random.default_rng(rng.integers(2 ** 63))
+        child = np.random.default_rng(rng.integers(2**63))
         if i % 2 == 0:
             sigma = e * float(rng.uniform(0.5, 4.0))
             out.append((f"random-walk-{i}", random_walk(child, e, sigma)))
@@ -438,9 +434,24 @@ class ContactInfo:
 class _Sector:
     """One free sector at a vertex: from ray ``cw`` counter-clockwise to ``ccw``."""
 
-    __slots__ = ("cw_wall", "ccw_wall", "r_cw", "r_ccw", "n_cw", "n_ccw", "mu_cw",
-                 "mu_ccw", "phi_cw", "phi_ccw", "beta", "start", "span", "whole",
-                 "single", "r_mid")
+    __slots__ = (
+        "cw_wall",
+        "ccw_wall",
+        "r_cw",
+        "r_ccw",
+        "n_cw",
+        "n_ccw",
+        "mu_cw",
+        "mu_ccw",
+        "phi_cw",
+        "phi_ccw",
+        "beta",
+        "start",
+        "span",
+        "whole",
+        "single",
+        "r_mid",
+    )
 
     # Set by DamperWorld._sectors; the wall on each side, its ray away from
     # the vertex, inward normal, friction coefficient and friction angle.
@@ -625,7 +636,7 @@ class DamperWorld:
             ((xmin, ymax), (0.0, -1.0), ymax - ymin, (1.0, 0.0)),
         ]
         EA, EB, EN = [], [], []
-        for (o, d, length, n) in sides:
+        for o, d, length, n in sides:
             covered = []
             for i in range(self.m):
                 ha = (self.A[i, 0] - o[0]) * n[0] + (self.A[i, 1] - o[1]) * n[1]
@@ -691,7 +702,7 @@ class DamperWorld:
             v.walls = tuple(sorted({r[3] for r in rays}))
             v.sectors = self._sectors(rays)
             self.vertices.append(v)
-        self.vpts = (np.array([v.point for v in self.vertices], dtype=float).reshape(-1, 2))
+        self.vpts = np.array([v.point for v in self.vertices], dtype=float).reshape(-1, 2)
 
     def _sectors(self, rays) -> List[_Sector]:
         out = []
@@ -797,10 +808,8 @@ class DamperWorld:
         vt = V0[:, 0] * t[0] + V0[:, 1] * t[1]
         alpha = np.arctan2(np.abs(vt), -vn)
         stick = alpha <= self.PHI[i] + self.angle_tol
-        mode = np.where(vn >= 0, _M_FREE,
-                        np.where(stick, _M_STICK, np.where(vt > 0, _M_SLIDE_A, _M_SLIDE_B)))
-        speed = np.where(mode >= _M_SLIDE_A,
-                         s * np.maximum(np.abs(vt) - self.MU[i] * np.abs(vn), 0.0), 0.0)
+        mode = np.where(vn >= 0, _M_FREE, np.where(stick, _M_STICK, np.where(vt > 0, _M_SLIDE_A, _M_SLIDE_B)))
+        speed = np.where(mode >= _M_SLIDE_A, s * np.maximum(np.abs(vt) - self.MU[i] * np.abs(vn), 0.0), 0.0)
         return mode, speed
 
     def _slide_ok(self, V0, r, n, mu, phi):
@@ -840,15 +849,15 @@ class DamperWorld:
             free = (vn_a >= 0) | (vn_b >= 0)
         pick_a = ok_a & (~ok_b | (spd_a >= spd_b))
         pick_b = ok_b & ~pick_a
-        mode = np.where(free, _M_FREE,
-                        np.where(pick_a, _M_SLIDE_A, np.where(pick_b, _M_SLIDE_B, _M_STICK)))
-        speed = np.where(mode == _M_SLIDE_A, s * spd_a,
-                         np.where(mode == _M_SLIDE_B, s * spd_b, 0.0))
+        mode = np.where(free, _M_FREE, np.where(pick_a, _M_SLIDE_A, np.where(pick_b, _M_SLIDE_B, _M_STICK)))
+        speed = np.where(mode == _M_SLIDE_A, s * spd_a, np.where(mode == _M_SLIDE_B, s * spd_b, 0.0))
         # Stuck: report the wall pressed hardest.
         stick_wall = np.where(vn_a <= vn_b, sec.cw_wall, sec.ccw_wall)
-        surf = np.where(mode == _M_SLIDE_A, sec.cw_wall,
-                        np.where(mode == _M_SLIDE_B, sec.ccw_wall,
-                                 np.where(mode == _M_STICK, stick_wall, -1)))
+        surf = np.where(
+            mode == _M_SLIDE_A,
+            sec.cw_wall,
+            np.where(mode == _M_SLIDE_B, sec.ccw_wall, np.where(mode == _M_STICK, stick_wall, -1)),
+        )
         return mode, speed, surf
 
     def _pick_sector(self, vtx: _Vertex, v0) -> Optional[_Sector]:
@@ -1061,8 +1070,7 @@ class DamperWorld:
             pt = self.vertices[loc.vertex].point
             vertex = (float(pt[0]), float(pt[1]))
         active = loc.active if loc is not None else ()
-        return ContactInfo(_MODE_NAMES[st.mode], None if st.surface < 0 else st.surface,
-                           tuple(active), vertex)
+        return ContactInfo(_MODE_NAMES[st.mode], None if st.surface < 0 else st.surface, tuple(active), vertex)
 
     def step(self, p, v0, dt: float, speed: float = 1.0):
         """Integrate one step of length ``dt`` under a constant nominal velocity.
@@ -1119,8 +1127,7 @@ class DamperWorld:
         Ps, Pe = P[:-1], P[1:]
         mg = self._margin
         xmin, ymin, xmax, ymax = self.box
-        bad = ((Pe[:, 0] <= xmin + mg) | (Pe[:, 0] >= xmax - mg)
-               | (Pe[:, 1] <= ymin + mg) | (Pe[:, 1] >= ymax - mg))
+        bad = (Pe[:, 0] <= xmin + mg) | (Pe[:, 0] >= xmax - mg) | (Pe[:, 1] <= ymin + mg) | (Pe[:, 1] >= ymax - mg)
         if self.m:
             hs = Ps[:, :1] * self.N[:, 0] + Ps[:, 1:] * self.N[:, 1] - self.cN
             dn = D[:, :1] * self.N[:, 0] + D[:, 1:] * self.N[:, 1]
@@ -1291,8 +1298,7 @@ class _Motion:
         pos = (float(pos[0]), float(pos[1]))
         if self.path[-1] != pos:
             self.path.append(pos)
-        return MotionOutcome(status, pos, float(t), self.path,
-                             None if surf is None or surf < 0 else int(surf))
+        return MotionOutcome(status, pos, float(t), self.path, None if surf is None or surf < 0 else int(surf))
 
     def run(self, vectorize: bool) -> MotionOutcome:
         """Integrate until the motion stops, escapes or times out.
@@ -1351,8 +1357,7 @@ class _Motion:
         if escaped:
             t_end = t + (pieces[-1][0] + pieces[-1][1] if pieces else 0.0)
             return self.finish("escaped", self.p, t_end, None)
-        if self.stop_when is not None and self.stop_when(
-                self.k * self.dt, (self.p[0], self.p[1]), (vel[0], vel[1])):
+        if self.stop_when is not None and self.stop_when(self.k * self.dt, (self.p[0], self.p[1]), (vel[0], vel[1])):
             return self.finish("stopped", self.p, self.k * self.dt, info.surface)
         return None
 
@@ -1457,13 +1462,21 @@ class _Motion:
         self.path.extend((float(x), float(y)) for x, y in P[PATH_STRIDE:stop:PATH_STRIDE])
 
 
-def simulate_motion(space, start, theta: float, eps_v: float, history: Callable, *,
-                    speed: float = 1.0, dt: float = 0.01,
-                    stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
-                    settle_time: float = DEFAULT_SETTLE_TIME,
-                    max_time: Optional[float] = None,
-                    stop_when: Optional[Callable] = None,
-                    vectorize: bool = True) -> MotionOutcome:
+def simulate_motion(
+    space,
+    start,
+    theta: float,
+    eps_v: float,
+    history: Callable,
+    *,
+    speed: float = 1.0,
+    dt: float = 0.01,
+    stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
+    settle_time: float = DEFAULT_SETTLE_TIME,
+    max_time: Optional[float] = None,
+    stop_when: Optional[Callable] = None,
+    vectorize: bool = True,
+) -> MotionOutcome:
     """Simulate one guarded compliant motion from rest at ``start``.
 
     Parameters
@@ -1516,10 +1529,18 @@ def simulate_motion(space, start, theta: float, eps_v: float, history: Callable,
         # fast it got there (a fast robot on a small part is not a timeout).
         max_time = _default_max_time(world, speed) + 2 * settle_time
     p = _start_point(world, start)
-    motion = _Motion(world=world, hist=_HistoryEval(history, eps_v), theta=float(theta), speed=speed, dt=dt,
-                     max_steps=max(0, int(math.ceil(max_time / dt - STEP_ROUNDING))),
-                     det=_StopDetector(stop_speed_fraction * speed, settle_time), stop_when=stop_when,
-                     p=p, path=[(p[0], p[1])])
+    motion = _Motion(
+        world=world,
+        hist=_HistoryEval(history, eps_v),
+        theta=float(theta),
+        speed=speed,
+        dt=dt,
+        max_steps=max(0, int(math.ceil(max_time / dt - STEP_ROUNDING))),
+        det=_StopDetector(stop_speed_fraction * speed, settle_time),
+        stop_when=stop_when,
+        p=p,
+        path=[(p[0], p[1])],
+    )
     return motion.run(vectorize)
 
 

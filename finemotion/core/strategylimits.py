@@ -83,13 +83,14 @@ def rational_digits(text: str) -> int:
     if len(parts) == 2:
         exp = parts[1].strip().lstrip("+-")
         if len(exp) > 9 or not exp.isdigit():
-            return max(digits, len(s)) + (10 ** 9 if len(exp) > 9 else 0)
+            return max(digits, len(s)) + (10**9 if len(exp) > 9 else 0)
         digits += int(exp)
     return digits
 
 
-def strategy_limit_violations(strategy: Any, limits: StrategyLimits = DEFAULT_STRATEGY_LIMITS,
-                              path: str = "strategy") -> List[StrategyLimitViolation]:
+def strategy_limit_violations(
+    strategy: Any, limits: StrategyLimits = DEFAULT_STRATEGY_LIMITS, path: str = "strategy"
+) -> List[StrategyLimitViolation]:
     """The limits ``strategy`` exceeds, as (limit name, field path, description).
 
     ``strategy`` is a ``finemotion.model.Strategy`` (counted on its canonical
@@ -118,11 +119,21 @@ def strategy_limit_violations(strategy: Any, limits: StrategyLimits = DEFAULT_ST
         n = len(policy) if isinstance(policy, list) else 0
         total_regions += n
         if n > limits.max_regions_per_level:
-            exceeds("max_regions_per_level", f"{path}.levels[{i}].policy", "number of policy regions", n,
-                    limits.max_regions_per_level)
+            exceeds(
+                "max_regions_per_level",
+                f"{path}.levels[{i}].policy",
+                "number of policy regions",
+                n,
+                limits.max_regions_per_level,
+            )
     if total_regions > limits.max_total_regions:
-        exceeds("max_total_regions", f"{path}.levels", "total number of policy regions", total_regions,
-                limits.max_total_regions)
+        exceeds(
+            "max_total_regions",
+            f"{path}.levels",
+            "total number of policy regions",
+            total_regions,
+            limits.max_total_regions,
+        )
 
     counts = {"vertices": 0, "pieces": 0, "digits": 0}
     stack: List[Tuple[str, Any, str]] = [(path, strategy, "")]
@@ -141,20 +152,25 @@ def strategy_limit_violations(strategy: Any, limits: StrategyLimits = DEFAULT_ST
                     if d > limits.max_rational_digits:
                         counts["digits"] += 1
                         if counts["digits"] <= MAX_LISTED:
-                            out.append(("max_rational_digits", f"{where}.{k}",
-                                        f"an exact number of {d:,} digits exceeds the limit "
-                                        f"max_rational_digits = {limits.max_rational_digits:,}"))
+                            out.append(
+                                (
+                                    "max_rational_digits",
+                                    f"{where}.{k}",
+                                    f"an exact number of {d:,} digits exceeds the limit "
+                                    f"max_rational_digits = {limits.max_rational_digits:,}",
+                                )
+                            )
         elif isinstance(node, list):
             for j in range(len(node) - 1, -1, -1):
                 v = node[j]
                 if isinstance(v, (dict, list)):
                     stack.append((f"{where}[{j}]", v, key))
     if counts["vertices"] > limits.max_total_vertices:
-        exceeds("max_total_vertices", path, "total number of vertices", counts["vertices"],
-                limits.max_total_vertices)
+        exceeds("max_total_vertices", path, "total number of vertices", counts["vertices"], limits.max_total_vertices)
     if counts["pieces"] > limits.max_witness_pieces:
-        exceeds("max_witness_pieces", path, "total number of witness pieces", counts["pieces"],
-                limits.max_witness_pieces)
+        exceeds(
+            "max_witness_pieces", path, "total number of witness pieces", counts["pieces"], limits.max_witness_pieces
+        )
     return out
 
 

@@ -84,12 +84,19 @@ def sweep_directions(n: int) -> List[float]:
     return [-math.pi + 2.0 * math.pi * k / n for k in range(n)]
 
 
-def direction_sweep(space: FreeSpace, goal, start_region, eps_v: float, n: int, *,
-                    stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
-                    eta: float = DEFAULT_ETA,
-                    progress: Optional[Callable[[int, int], None]] = None,
-                    cancel: Optional[Callable[[], bool]] = None,
-                    termination: Optional[Termination] = None) -> List[SweepPoint]:
+def direction_sweep(
+    space: FreeSpace,
+    goal,
+    start_region,
+    eps_v: float,
+    n: int,
+    *,
+    stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
+    eta: float = DEFAULT_ETA,
+    progress: Optional[Callable[[int, int], None]] = None,
+    cancel: Optional[Callable[[], bool]] = None,
+    termination: Optional[Termination] = None,
+) -> List[SweepPoint]:
     """Evaluate ``n`` uniformly spaced commanded directions for one motion.
 
     Parameters
@@ -265,9 +272,16 @@ def contains_direction(interval: Interval, theta: float) -> bool:
     return d <= hi - lo + 1e-12 or d >= 2.0 * math.pi - 1e-12
 
 
-def best_direction(space: FreeSpace, goal, start_region, eps_v: float, points: Sequence[SweepPoint], *,
-                   stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
-                   eta: float = DEFAULT_ETA):
+def best_direction(
+    space: FreeSpace,
+    goal,
+    start_region,
+    eps_v: float,
+    points: Sequence[SweepPoint],
+    *,
+    stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
+    eta: float = DEFAULT_ETA,
+):
     """The command with the largest sampled margin, checked again: ``(θ, pre-image)``.
 
     The candidate is the middle of the widest certifying interval of ``points``
@@ -310,8 +324,10 @@ def best_direction(space: FreeSpace, goal, start_region, eps_v: float, points: S
     pre = preimage(space, goal, theta, eps_v, eta=eta, stop_speed_fraction=stop_speed_fraction)
     if pre.strong_contains(start_region):
         return theta, pre
-    run = sorted((p for p in points if p.covers_start and contains_direction(best, p.theta)),
-                 key=lambda p: (p.theta - best[0]) % (2.0 * math.pi))
+    run = sorted(
+        (p for p in points if p.covers_start and contains_direction(best, p.theta)),
+        key=lambda p: (p.theta - best[0]) % (2.0 * math.pi),
+    )
     theta = run[len(run) // 2].theta
     pre = preimage(space, goal, theta, eps_v, eta=eta, stop_speed_fraction=stop_speed_fraction)
     return theta, pre

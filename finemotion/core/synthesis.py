@@ -123,6 +123,7 @@ class Cell:
 # Cells
 # ---------------------------------------------------------------------------
 
+
 def _ring_edges(space: FreeSpace):
     out = []
     for ring in space.rings:
@@ -130,8 +131,9 @@ def _ring_edges(space: FreeSpace):
     return out
 
 
-def terminal_cells(space: FreeSpace, goal: Polygon, h: float, *, tol: float = GEOM_TOL,
-                   param_tol: float = tolerances.EDGE_PARAM_TOL):
+def terminal_cells(
+    space: FreeSpace, goal: Polygon, h: float, *, tol: float = GEOM_TOL, param_tol: float = tolerances.EDGE_PARAM_TOL
+):
     """Terminal places common to all directions, and the edge splits they need.
 
     Returns ``(cells, splits)`` where ``splits`` maps boundary-edge index to
@@ -156,7 +158,7 @@ def terminal_cells(space: FreeSpace, goal: Polygon, h: float, *, tol: float = GE
         inter = seg.intersection(goal_b)
         for g in getattr(inter, "geoms", [inter]):
             for x, y in getattr(g, "coords", []):
-                us.add(min(1.0, max(0.0, float(((x - a[0]) * d[0] + (y - a[1]) * d[1]) / (length ** 2)))))
+                us.add(min(1.0, max(0.0, float(((x - a[0]) * d[0] + (y - a[1]) * d[1]) / (length**2)))))
         ordered = sorted(us)
         fine = [0.0]
         for u0, u1 in zip(ordered[:-1], ordered[1:]):
@@ -238,17 +240,32 @@ def ball(radius: float, sides: int = BALL_SIDES) -> Polygon:
     """
     # Larger than the checker's ball, so policy regions cover what it checks.
     r = radius / math.cos(math.pi / sides) * (1 + tolerances.BALL_MARGIN_REL) + tolerances.BALL_MARGIN_ABS
-    return Polygon([(r * math.cos(2 * math.pi * (k + 0.5) / sides),
-                     r * math.sin(2 * math.pi * (k + 0.5) / sides)) for k in range(sides)])
+    return Polygon(
+        [
+            (r * math.cos(2 * math.pi * (k + 0.5) / sides), r * math.sin(2 * math.pi * (k + 0.5) / sides))
+            for k in range(sides)
+        ]
+    )
 
 
 def dilate(geom, radius: float) -> Polygon:
     """``geom ⊕ ball(radius)`` for a point, a segment or a polygon."""
     b = np.asarray(ball(radius).exterior.coords[:-1])
     if geom.geom_type == "Polygon":
-        pieces = [shapely.MultiPoint(np.asarray(t.exterior.coords[:-1])[:, None, :].__add__(b[None]).reshape(-1, 2)).convex_hull
-                  for t in shapely.constrained_delaunay_triangles(geom).geoms] if not _is_convex(geom) else \
-            [shapely.MultiPoint((np.asarray(geom.exterior.coords[:-1])[:, None, :] + b[None]).reshape(-1, 2)).convex_hull]
+        pieces = (
+            [
+                shapely.MultiPoint(
+                    np.asarray(t.exterior.coords[:-1])[:, None, :].__add__(b[None]).reshape(-1, 2)
+                ).convex_hull
+                for t in shapely.constrained_delaunay_triangles(geom).geoms
+            ]
+            if not _is_convex(geom)
+            else [
+                shapely.MultiPoint(
+                    (np.asarray(geom.exterior.coords[:-1])[:, None, :] + b[None]).reshape(-1, 2)
+                ).convex_hull
+            ]
+        )
         return unary_union(pieces)
     pts = np.asarray(geom.coords)
     return shapely.MultiPoint((pts[:, None, :] + b[None]).reshape(-1, 2)).convex_hull
@@ -270,8 +287,7 @@ class Observation:
     face_owner: List[int]  # index into maximal for every face
 
 
-def observation_sets(cells: Sequence[Cell], eps_c: float, *,
-                     tol: float = tolerances.OBSERVATION_HAIR) -> Observation:
+def observation_sets(cells: Sequence[Cell], eps_c: float, *, tol: float = tolerances.OBSERVATION_HAIR) -> Observation:
     """Faces of the arrangement of ε_c-dilated cells and their consistent sets.
 
     A face is consistent with every dilation within ``tol`` × max(1, radius)
@@ -323,9 +339,16 @@ def _valid_faces(faces) -> List[Polygon]:
 # Directions
 # ---------------------------------------------------------------------------
 
-def candidate_directions(space: FreeSpace, eps_v: float, n: int, stop_speed_fraction: float,
-                         max_candidates: int = MAX_CANDIDATES, *,
-                         tol: float = tolerances.DIRECTION_RESOLUTION) -> List[float]:
+
+def candidate_directions(
+    space: FreeSpace,
+    eps_v: float,
+    n: int,
+    stop_speed_fraction: float,
+    max_candidates: int = MAX_CANDIDATES,
+    *,
+    tol: float = tolerances.DIRECTION_RESOLUTION,
+) -> List[float]:
     """Uniform grid of ``n`` angles plus a representative between critical angles.
 
     Critical angles (docs/DESIGN.md §4.2) are where the cone's edge crosses a stick-arc
@@ -362,6 +385,7 @@ def candidate_directions(space: FreeSpace, eps_v: float, n: int, stop_speed_frac
 # Out(c, θ)
 # ---------------------------------------------------------------------------
 
+
 class _CellIndex:
     """Maps per-direction rest cells back to terminal cells."""
 
@@ -385,8 +409,9 @@ class _CellIndex:
             else:
                 segs.append(k)
         if segs and len(self.intervals):
-            mids = shapely.line_interpolate_point(np.array([geoms[k] for k in segs], dtype=object), 0.5,
-                                                  normalized=True)
+            mids = shapely.line_interpolate_point(
+                np.array([geoms[k] for k in segs], dtype=object), 0.5, normalized=True
+            )
             near = self.tree.query_nearest(mids, max_distance=tol, all_matches=False)
             for q, t in zip(near[0].tolist(), near[1].tolist()):
                 out[segs[q]] = int(self.intervals[t])
@@ -519,16 +544,31 @@ def _direction_out(cx, index: _CellIndex, t_geoms, s_geoms, sweeps, box_lines):
     rest = [v for v, c in enumerate(cx.cells) if c.may_stop and not c.bad]
     term_of = dict(zip(rest, index.of_rest([cx.cells[v].geom for v in rest])))
     contacts = _ContactIndex(cx)
-    escape = shapely.intersects(np.array(sweeps, dtype=object), box_lines).tolist() \
-        if box_lines is not None and sweeps else [False] * len(sweeps)
-    row_t = _out_row(len(t_geoms), contacts.entries(t_geoms, True, sweeps), [False] * len(t_geoms),
-                     mask, fail, term_of)
+    escape = (
+        shapely.intersects(np.array(sweeps, dtype=object), box_lines).tolist()
+        if box_lines is not None and sweeps
+        else [False] * len(sweeps)
+    )
+    row_t = _out_row(len(t_geoms), contacts.entries(t_geoms, True, sweeps), [False] * len(t_geoms), mask, fail, term_of)
     row_s = _out_row(len(s_geoms), contacts.entries(s_geoms, False, sweeps), escape, mask, fail, term_of)
     return row_t, row_s
 
 
-def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta, stop_speed_fraction,
-              check: Callable[[], None], progress: Callable[[Progress], None], t0: float):
+def out_table(
+    space,
+    terminals,
+    starts,
+    splits,
+    directions,
+    eps_v,
+    goal,
+    *,
+    eta,
+    stop_speed_fraction,
+    check: Callable[[], None],
+    progress: Callable[[Progress], None],
+    t0: float,
+):
     """Out(c, θ) for every terminal cell and start piece and every direction.
 
     Uses :func:`finemotion.core.projection.reach_summary`, i.e. the forward projection
@@ -548,15 +588,17 @@ def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta,
     out_s: List[List[Optional[FrozenSet[int]]]] = []
     for j, theta in enumerate(directions):
         check()
-        cx = build_complex(space, theta, eps_v, goal, eta=eta,
-                           stop_speed_fraction=stop_speed_fraction, splits=splits)
+        cx = build_complex(space, theta, eps_v, goal, eta=eta, stop_speed_fraction=stop_speed_fraction, splits=splits)
         sweeps = _sweeps(start_hulls, theta, eps_v + eta / 2, length)
         row_t, row_s = _direction_out(cx, index, t_geoms, s_geoms, sweeps, box_lines)
         out_t.append(row_t)
         out_s.append(row_s)
         if j % 8 == 0 or j == len(directions) - 1:
-            progress(Progress("projection", cells=len(terminals) + len(starts), directions=j + 1,
-                              elapsed=time.monotonic() - t0))
+            progress(
+                Progress(
+                    "projection", cells=len(terminals) + len(starts), directions=j + 1, elapsed=time.monotonic() - t0
+                )
+            )
     return out_t, out_s
 
 
@@ -564,8 +606,8 @@ def out_table(space, terminals, starts, splits, directions, eps_v, goal, *, eta,
 # Encoding
 # ---------------------------------------------------------------------------
 
-def widen_for_margin(table, directions: Sequence[float], margin: float, *,
-                     tol: float = tolerances.MARGIN_ANGLE_TOL):
+
+def widen_for_margin(table, directions: Sequence[float], margin: float, *, tol: float = tolerances.MARGIN_ANGLE_TOL):
     """Out'(c, θ) = everything Out(c, θ') may do for θ' within ``margin`` of θ.
 
     Planning with Out' makes every chosen command keep at least ``margin``
@@ -723,8 +765,9 @@ class _InLiteral:
     def __init__(self, possible: Dict[int, set]):
         self.goal = possible[0]
         # Names made once: the clauses ask for them many times over.
-        self.names = {level: {c: SmtVar.name("in", level, c) for c in cells}
-                      for level, cells in possible.items() if level > 0}
+        self.names = {
+            level: {c: SmtVar.name("in", level, c) for c in cells} for level, cells in possible.items() if level > 0
+        }
 
     def __call__(self, level: int, c: int):
         if level == 0:
@@ -760,13 +803,13 @@ def _choice_clauses(x: str, M, row, level: int, top: bool, in_lit: _InLiteral) -
                     return None
                 clauses.append(f"(or (not {x}) (not {guard}))")
                 break
-            clauses.append(f"(or (not {x}) {tgt})" if guard is None
-                           else f"(or (not {x}) (not {guard}) {tgt})")
+            clauses.append(f"(or (not {x}) {tgt})" if guard is None else f"(or (not {x}) (not {guard}) {tgt})")
     return clauses
 
 
-def _encode_set(level: int, top: bool, mi: int, M, ab: Abstraction, in_lit: _InLiteral,
-                decl: List[str], asserts: List[str]) -> None:
+def _encode_set(
+    level: int, top: bool, mi: int, M, ab: Abstraction, in_lit: _InLiteral, decl: List[str], asserts: List[str]
+) -> None:
     """Declarations and assertions of maximal consistent set ``M`` (index ``mi``) at ``level``.
 
     Every set that may meet R^level needs a choice: a direction class whose
@@ -806,8 +849,9 @@ def encode(L: int, ab: Abstraction) -> str:
     """SMT-LIB text of the L-motion problem (see module docstring)."""
     possible = possible_subgoals(L, ab.terminals, ab.out_t, ab.members)
     in_lit = _InLiteral(possible)
-    decl = [f"(declare-const {SmtVar.name('in', level, c)} Bool)"
-            for level in range(1, L) for c in sorted(possible[level])]
+    decl = [
+        f"(declare-const {SmtVar.name('in', level, c)} Bool)" for level in range(1, L) for c in sorted(possible[level])
+    ]
     asserts: List[str] = []
     for level in range(L, 0, -1):
         top = level == L
@@ -850,8 +894,7 @@ def _enlarge(z3, ctx, solver, text: str, true_names: set, level: int, rounds: in
     return set(_TRUE_DEF.findall(solver.model().sexpr())) if res == z3.sat else true_names
 
 
-def _solve(text: str, time_left: float, termination: Optional[Termination], seed: int,
-           enlarge_level: int = 0):
+def _solve(text: str, time_left: float, termination: Optional[Termination], seed: int, enlarge_level: int = 0):
     """Solve ``text`` in a fresh context: ``(status, names true in the model, why unknown)``.
 
     Z3 gives up after ``time_left`` seconds, or when ``termination`` comes to
@@ -880,6 +923,7 @@ def _solve(text: str, time_left: float, termination: Optional[Termination], seed
 # ---------------------------------------------------------------------------
 # Extraction
 # ---------------------------------------------------------------------------
+
 
 def _runs(ok: List[bool]) -> List[Tuple[int, int]]:
     """Maximal circular runs of True as (first, last) index pairs."""
@@ -943,8 +987,7 @@ def _safe_samples(live, table, target, n) -> List[bool]:
     return safe
 
 
-def _policy_groups(obs, members_here, cells, table, target, directions, is_done, is_chosen,
-                   true_table=None):
+def _policy_groups(obs, members_here, cells, table, target, directions, is_done, is_chosen, true_table=None):
     """Group consistent sets under shared commands (fewer, larger policy regions).
 
     Each set keeps a command that is safe for it; a group's command is safe
@@ -984,12 +1027,18 @@ def _policy_groups(obs, members_here, cells, table, target, directions, is_done,
         common = [all(safes[mi][j] for mi in group) for j in range(n)]
         theta, lo, hi, margin = _choose_direction(directions, common, {best})
         if true_table is not table:
-            true_common = [all(s_ for s_ in (_safe_samples([c for c in obs.maximal[mi] if c in members_here],
-                                                            true_table, target, n)[j] for mi in group))
-                           for j in range(n)]
+            true_common = [
+                all(
+                    s_
+                    for s_ in (
+                        _safe_samples([c for c in obs.maximal[mi] if c in members_here], true_table, target, n)[j]
+                        for mi in group
+                    )
+                )
+                for j in range(n)
+            ]
             margin = _run_margin(directions, true_common, theta)
-        groups.append({"sets": set(group), "done": False, "direction": theta,
-                       "lo": lo, "hi": hi, "margin": margin})
+        groups.append({"sets": set(group), "done": False, "direction": theta, "lo": lo, "hi": hi, "margin": margin})
         todo = [mi for mi in todo if mi not in group]
     return groups
 
@@ -1023,7 +1072,9 @@ def _area(poly: Polygon) -> model.Area:
 def convex_polygons(geom) -> List[Polygon]:
     """Convex pieces of a polygonal geometry: convex parts as they are, the
     rest as constrained Delaunay triangles (whose vertices are the input's)."""
-    polys = [geom] if geom.geom_type == "Polygon" else [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon"]
+    polys = (
+        [geom] if geom.geom_type == "Polygon" else [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon"]
+    )
     out = []
     for p in polys:
         if p.area <= 0:
@@ -1032,8 +1083,11 @@ def convex_polygons(geom) -> List[Polygon]:
         if not p.interiors and _exactly_convex(p):
             out.append(p)
         else:
-            tris = [shapely.orient_polygons(t, exterior_cw=False)
-                    for t in shapely.constrained_delaunay_triangles(p).geoms if t.area > 0]
+            tris = [
+                shapely.orient_polygons(t, exterior_cw=False)
+                for t in shapely.constrained_delaunay_triangles(p).geoms
+                if t.area > 0
+            ]
             out.extend(Polygon(r) for r in _merge_convex([list(t.exterior.coords)[:-1] for t in tris]))
     return [shapely.orient_polygons(p, exterior_cw=False) for p in out]
 
@@ -1058,13 +1112,16 @@ def _merge_convex(rings: List[List[Tuple[float, float]]]) -> List[List[Tuple[flo
                 continue
             a, b = alive[i], alive[j]
             ia, jb = a.index(u), b.index(v)
-            a_rot = a[ia + 1:] + a[:ia + 1]  # v ... u
-            b_rot = b[jb + 1:] + b[:jb + 1]  # u ... v
+            a_rot = a[ia + 1 :] + a[: ia + 1]  # v ... u
+            b_rot = b[jb + 1 :] + b[: jb + 1]  # u ... v
             merged = a_rot + b_rot[1:-1]
             # Two convex pieces glued along an edge: only the turns at its
             # ends can fail (exact test there; the checker re-tests it all).
-            if _left_turn(a_rot[-2], u, b_rot[1]) and _left_turn(b_rot[-2], v, a_rot[1]) \
-                    and len(set(merged)) == len(merged):
+            if (
+                _left_turn(a_rot[-2], u, b_rot[1])
+                and _left_turn(b_rot[-2], v, a_rot[1])
+                and len(set(merged)) == len(merged)
+            ):
                 alive[i] = merged
                 del alive[j]
                 used.update((i, j))
@@ -1140,15 +1197,17 @@ def _in_sets(L: int, model_names: set, terminals) -> Dict[int, set]:
     return in_sets
 
 
-def _policy_region(group: dict, obs: Observation, members_here: set, local: Dict[int, int],
-                   opts) -> model.PolicyRegion:
+def _policy_region(group: dict, obs: Observation, members_here: set, local: Dict[int, int], opts) -> model.PolicyRegion:
     """One policy region of a level: its observation area, its cells and its command (or done).
 
     The region is the union of the arrangement faces whose maximal set is in
     the group and that meet the level's cells.
     """
-    faces = [obs.faces[f] for f in range(len(obs.faces)) if obs.face_owner[f] in group["sets"]
-             and any(c in members_here for c in obs.face_sets[f])]
+    faces = [
+        obs.faces[f]
+        for f in range(len(obs.faces))
+        if obs.face_owner[f] in group["sets"] and any(c in members_here for c in obs.face_sets[f])
+    ]
     # The faces form a coverage: merging them without re-noding keeps
     # every shared boundary identical, so policy regions never overlap.
     region = shapely.coverage_union_all(faces) if faces else Polygon()
@@ -1156,15 +1215,20 @@ def _policy_region(group: dict, obs: Observation, members_here: set, local: Dict
     entry = model.PolicyRegion(observation=_areas(region), consistent_cells=tuple(local[c] for c in live))
     if group["done"]:
         return replace(entry, done=True)
-    return replace(entry, direction=group["direction"],
-                   safe_interval=model.SafeInterval(group["lo"], group["hi"]), margin=group["margin"],
-                   predicate=model.TerminationPredicate(kind=model.PredicateKind.STICK,
-                                                        speed_threshold=opts.stop_speed_fraction,
-                                                        settle_time=opts.settle_time))
+    return replace(
+        entry,
+        direction=group["direction"],
+        safe_interval=model.SafeInterval(group["lo"], group["hi"]),
+        margin=group["margin"],
+        predicate=model.TerminationPredicate(
+            kind=model.PredicateKind.STICK, speed_threshold=opts.stop_speed_fraction, settle_time=opts.settle_time
+        ),
+    )
 
 
-def _level(level: int, top: bool, ab: Abstraction, in_sets: Dict[int, set], model_names: set,
-           opts, places) -> model.Level:
+def _level(
+    level: int, top: bool, ab: Abstraction, in_sets: Dict[int, set], model_names: set, opts, places
+) -> model.Level:
     """One level of the strategy: its subgoal R^level, its cells and its policy.
 
     The level's commands take every cell of R^level into R^(level−1)
@@ -1174,14 +1238,24 @@ def _level(level: int, top: bool, ab: Abstraction, in_sets: Dict[int, set], mode
     members_here = set(range(len(cells))) if top else in_sets[level]
     level_cells = sorted(members_here)
     local = {c: i for i, c in enumerate(level_cells)}
-    groups = _policy_groups(obs, members_here, cells, table, in_sets[level - 1], ab.directions,
-                            lambda mi: SmtVar.name("done", level, mi) in model_names,
-                            lambda mi, j: SmtVar.name("choice", level, mi, ab.class_of[j]) in model_names,
-                            true_table)
+    groups = _policy_groups(
+        obs,
+        members_here,
+        cells,
+        table,
+        in_sets[level - 1],
+        ab.directions,
+        lambda mi: SmtVar.name("done", level, mi) in model_names,
+        lambda mi, j: SmtVar.name("choice", level, mi, ab.class_of[j]) in model_names,
+        true_table,
+    )
     chosen_cells = [cells[c] for c in level_cells]
-    return model.Level(level=level, subgoal=_region(chosen_cells, places),
-                       policy=tuple(_policy_region(g, obs, members_here, local, opts) for g in groups),
-                       cells=tuple(_region([c], places) for c in chosen_cells))
+    return model.Level(
+        level=level,
+        subgoal=_region(chosen_cells, places),
+        policy=tuple(_policy_region(g, obs, members_here, local, opts) for g in groups),
+        cells=tuple(_region([c], places) for c in chosen_cells),
+    )
 
 
 def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> model.Strategy:
@@ -1196,20 +1270,29 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
     places = PlaceSnapper(task)
     in_sets = _in_sets(L, model_names, ab.terminals)
     return model.Strategy(
-        format_version=FORMAT_VERSION, task_hash=task_hash(task), task_name=task.name,
+        format_version=FORMAT_VERSION,
+        task_hash=task_hash(task),
+        task_name=task.name,
         assumptions=model.ModelAssumptions(
-            position_uncertainty=task.eps_c, velocity_angle=task.eps_v,
+            position_uncertainty=task.eps_c,
+            velocity_angle=task.eps_v,
             friction=max([o.friction for o in task.obstacles] + [task.friction]),
-            time_varying_error=True, stop_speed_fraction=opts.stop_speed_fraction,
-            settle_time=opts.settle_time, cone_widening=eta, ball_sides=BALL_SIDES, nominal_speed=1.0),
-        levels=tuple(_level(level, level == L, ab, in_sets, model_names, opts, places)
-                     for level in range(L, 0, -1)),
-        goal=_region([c for c in ab.terminals if c.in_goal], places))
+            time_varying_error=True,
+            stop_speed_fraction=opts.stop_speed_fraction,
+            settle_time=opts.settle_time,
+            cone_widening=eta,
+            ball_sides=BALL_SIDES,
+            nominal_speed=1.0,
+        ),
+        levels=tuple(_level(level, level == L, ab, in_sets, model_names, opts, places) for level in range(L, 0, -1)),
+        goal=_region([c for c in ab.terminals if c.in_goal], places),
+    )
 
 
 # ---------------------------------------------------------------------------
 # Driver
 # ---------------------------------------------------------------------------
+
 
 def default_resolution(task: Task, space: FreeSpace) -> Tuple[float, float]:
     """Interval length for terminal places and grid side for start pieces."""
@@ -1228,11 +1311,13 @@ def abstraction_note(space: FreeSpace, h_t: float, h_s: float, unit: float = 1.0
     """
     feature = min((sf.length for sf in space.surfaces), default=math.inf)
     finer = h_t <= feature
-    return (f"abstraction: terminal intervals of at most {h_t * unit:.3g} and start pieces of at most "
-            f"{h_s * unit:.3g} (task units), {'finer' if finer else 'coarser'} than the smallest feature "
-            f"(the shortest C-surface edge, {feature * unit:.3g}); every C-surface edge is split at its "
-            "own ends, so features are resolved exactly, and a finer subdivision or more directions "
-            "can only find more")
+    return (
+        f"abstraction: terminal intervals of at most {h_t * unit:.3g} and start pieces of at most "
+        f"{h_s * unit:.3g} (task units), {'finer' if finer else 'coarser'} than the smallest feature "
+        f"(the shortest C-surface edge, {feature * unit:.3g}); every C-surface edge is split at its "
+        "own ends, so features are resolved exactly, and a finer subdivision or more directions "
+        "can only find more"
+    )
 
 
 @dataclass
@@ -1250,16 +1335,17 @@ class _Cells:
 
 def _stop_check(termination: Termination) -> Callable[[], None]:
     """A check that raises :class:`_Stop` once ``termination`` holds (ABORTED when cancelled, else TIMEOUT)."""
+
     def check():
         try:
             termination.check()
         except Stopped as stop:
             raise _Stop(PlanStatus.ABORTED if stop.cancelled else PlanStatus.TIMEOUT, stop.reason) from None
+
     return check
 
 
-def _geometry_phase(task: Task, space: FreeSpace, stats: Dict[str, float], report, t0: float,
-                    unit: float) -> _Cells:
+def _geometry_phase(task: Task, space: FreeSpace, stats: Dict[str, float], report, t0: float, unit: float) -> _Cells:
     """Terminal places, start pieces (coarsened until at most MAX_START_PIECES) and directions.
 
     ``task`` is in its planning frame; ``unit`` is the frame's length unit
@@ -1276,20 +1362,39 @@ def _geometry_phase(task: Task, space: FreeSpace, stats: Dict[str, float], repor
             break
         h_s *= 1.2
     directions = candidate_directions(space, task.eps_v, opts.directions, opts.stop_speed_fraction)
-    stats.update(terminal_cells=len(terminals), start_pieces=len(starts),
-                 directions=len(directions), start_area=start_region.area * unit ** 2)
-    report(Progress("geometry", cells=len(terminals) + len(starts), directions=len(directions),
-                    elapsed=time.monotonic() - t0))
+    stats.update(
+        terminal_cells=len(terminals),
+        start_pieces=len(starts),
+        directions=len(directions),
+        start_area=start_region.area * unit**2,
+    )
+    report(
+        Progress(
+            "geometry", cells=len(terminals) + len(starts), directions=len(directions), elapsed=time.monotonic() - t0
+        )
+    )
     return _Cells(goal, terminals, splits, starts, directions, h_t, h_s)
 
 
-def _abstraction_phase(task: Task, space: FreeSpace, geo: _Cells, eta: float, stats: Dict[str, float],
-                       check, report, t0: float) -> Abstraction:
+def _abstraction_phase(
+    task: Task, space: FreeSpace, geo: _Cells, eta: float, stats: Dict[str, float], check, report, t0: float
+) -> Abstraction:
     """Out tables (widened for ``min_margin``), observation sets and direction classes."""
     opts = task.options
-    out_t, out_s = out_table(space, geo.terminals, geo.starts, geo.splits, geo.directions, task.eps_v,
-                             geo.goal, eta=eta, stop_speed_fraction=opts.stop_speed_fraction,
-                             check=check, progress=report, t0=t0)
+    out_t, out_s = out_table(
+        space,
+        geo.terminals,
+        geo.starts,
+        geo.splits,
+        geo.directions,
+        task.eps_v,
+        geo.goal,
+        eta=eta,
+        stop_speed_fraction=opts.stop_speed_fraction,
+        check=check,
+        progress=report,
+        t0=t0,
+    )
     stats["projection_time"] = time.monotonic() - t0
     true_t = true_s = None
     if opts.min_margin > 0:
@@ -1300,15 +1405,16 @@ def _abstraction_phase(task: Task, space: FreeSpace, geo: _Cells, eta: float, st
     obs_t = observation_sets(geo.terminals, task.eps_c)
     obs_s = observation_sets(geo.starts, task.eps_c)
     class_of, members = _classes(out_t, out_s)
-    stats.update(direction_classes=len(members), terminal_sets=len(obs_t.maximal),
-                 start_sets=len(obs_s.maximal))
+    stats.update(direction_classes=len(members), terminal_sets=len(obs_t.maximal), start_sets=len(obs_s.maximal))
     stats["geometry_time"] = time.monotonic() - t0
-    return Abstraction(geo.terminals, geo.starts, obs_t, obs_s, out_t, out_s, geo.directions,
-                       class_of, members, true_t, true_s)
+    return Abstraction(
+        geo.terminals, geo.starts, obs_t, obs_s, out_t, out_s, geo.directions, class_of, members, true_t, true_s
+    )
 
 
-def _solve_level(L: int, ab: Abstraction, stats: Dict[str, float], report, t0: float,
-                 termination: Termination, seed: int) -> Optional[set]:
+def _solve_level(
+    L: int, ab: Abstraction, stats: Dict[str, float], report, t0: float, termination: Termination, seed: int
+) -> Optional[set]:
     """Encode and solve the L-motion problem: the model's true names, or None when unsat.
 
     Raises :class:`_Stop` when the solver gives up (time limit or cancel).
@@ -1320,9 +1426,17 @@ def _solve_level(L: int, ab: Abstraction, stats: Dict[str, float], report, t0: f
     status, names, why = _solve(text, termination.time_left(), termination, seed, enlarge_level=L - 1)
     solver_time = stats.get("solver_time", 0.0) + (time.monotonic() - ts)
     stats["solver_time"] = solver_time
-    report(Progress("solve", level=L, cells=len(ab.terminals) + len(ab.starts),
-                    directions=len(ab.directions), elapsed=time.monotonic() - t0,
-                    solver_time=solver_time, message=status))
+    report(
+        Progress(
+            "solve",
+            level=L,
+            cells=len(ab.terminals) + len(ab.starts),
+            directions=len(ab.directions),
+            elapsed=time.monotonic() - t0,
+            solver_time=solver_time,
+            message=status,
+        )
+    )
     if status == "unknown":
         if termination.cancelled():
             raise _Stop(PlanStatus.ABORTED, f"cancelled ({why})")
@@ -1344,47 +1458,78 @@ def _certification_detail(certificate: Optional[model.Certificate]) -> str:
 def _not_proved_reason(certificate: model.Certificate) -> str:
     failed = certificate.not_proved()
     return f"{len(failed)} obligation(s) not proved: " + "; ".join(
-        f"{o.kind.name} level {o.level} region {o.region}: {o.verdict.name} ({o.detail})" for o in failed[:3])
+        f"{o.kind.name} level {o.level} region {o.region}: {o.verdict.name} ({o.detail})" for o in failed[:3]
+    )
 
 
-def _found(given: Task, strategy: model.Strategy, space: Optional[FreeSpace], L: int, infeasible: List[int],
-           stats: Dict[str, float], report, t0: float, termination: Termination, certify: bool) -> model.PlanResult:
+def _found(
+    given: Task,
+    strategy: model.Strategy,
+    space: Optional[FreeSpace],
+    L: int,
+    infeasible: List[int],
+    stats: Dict[str, float],
+    report,
+    t0: float,
+    termination: Termination,
+    certify: bool,
+) -> model.PlanResult:
     """The result for a strategy found.  With ``certify``: witnesses and the independent
     check (with replayed counterexamples) on the task as given, EXACT_SOLUTION only when
     it certifies; a check that raises leaves the strategy standing, not certified.
     Without: EXACT_SOLUTION, not certified."""
+
     def phase(name: str) -> None:
         report(Progress(name, elapsed=time.monotonic() - t0))
 
-    found: Dict[str, Any] = dict(motions=L, infeasible_motions=tuple(infeasible), stats=stats, task_hash=strategy.task_hash)
+    found: Dict[str, Any] = dict(
+        motions=L, infeasible_motions=tuple(infeasible), stats=stats, task_hash=strategy.task_hash
+    )
     if not certify:
         stats["total_time"] = time.monotonic() - t0
-        return model.PlanResult(status=PlanStatus.EXACT_SOLUTION, strategy=strategy,
-                                certification_detail="certificate check skipped on request", **found)
+        return model.PlanResult(
+            status=PlanStatus.EXACT_SOLUTION,
+            strategy=strategy,
+            certification_detail="certificate check skipped on request",
+            **found,
+        )
     try:
-        done = pipeline.certify_strategy(given, strategy, space=space, termination=termination,
-                                         complete_evidence=True, progress=phase)
+        done = pipeline.certify_strategy(
+            given, strategy, space=space, termination=termination, complete_evidence=True, progress=phase
+        )
     except MemoryError:
         raise
     except Exception as err:  # noqa: BLE001 - the strategy stands; it is just not certified
         detail = f"the certificate check failed: {type(err).__name__}: {err}"
         stats["total_time"] = time.monotonic() - t0
-        return model.PlanResult(status=PlanStatus.UNCERTIFIED, strategy=strategy, certification_detail=detail,
-                                reason=detail, **found)
+        return model.PlanResult(
+            status=PlanStatus.UNCERTIFIED, strategy=strategy, certification_detail=detail, reason=detail, **found
+        )
     stats.update(done.stats)
     stats["total_time"] = time.monotonic() - t0
     cert = done.certificate
     return model.PlanResult(
         status=PlanStatus.EXACT_SOLUTION if cert.certified else PlanStatus.UNCERTIFIED,
-        strategy=done.strategy, certificate=cert, certified=cert.certified,
-        certification_detail=_certification_detail(cert), reason="" if cert.certified else _not_proved_reason(cert),
-        **found)
+        strategy=done.strategy,
+        certificate=cert,
+        certified=cert.certified,
+        certification_detail=_certification_detail(cert),
+        reason="" if cert.certified else _not_proved_reason(cert),
+        **found,
+    )
 
 
-def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
-               progress: Optional[Callable[[Progress], None]] = None,
-               termination: Optional[Termination] = None, time_limit: Optional[float] = None,
-               seed: int = 0, eta: float = DEFAULT_ETA, certify: bool = True) -> model.PlanResult:
+def synthesize(
+    task: Task,
+    *,
+    space: Optional[FreeSpace] = None,
+    progress: Optional[Callable[[Progress], None]] = None,
+    termination: Optional[Termination] = None,
+    time_limit: Optional[float] = None,
+    seed: int = 0,
+    eta: float = DEFAULT_ETA,
+    certify: bool = True,
+) -> model.PlanResult:
     """Plan a strategy with the fewest motions up to ``task.options.max_motions``.
 
     Phases: geometry (cells, directions), abstraction (Out tables, observation
@@ -1428,15 +1573,30 @@ def synthesize(task: Task, *, space: Optional[FreeSpace] = None,
             if names is None:
                 infeasible.append(L)
                 continue
-            strategy = replace(frame.strategy_out(extract(task, L, names, ab, eta=eta)),
-                               task_hash=hash_given, task_name=given.name)
-            return _found(given, strategy, space if frame.identity else None, L, infeasible, stats, report, t0,
-                          termination, certify)
+            strategy = replace(
+                frame.strategy_out(extract(task, L, names, ab, eta=eta)), task_hash=hash_given, task_name=given.name
+            )
+            return _found(
+                given,
+                strategy,
+                space if frame.identity else None,
+                L,
+                infeasible,
+                stats,
+                report,
+                t0,
+                termination,
+                certify,
+            )
         stats["total_time"] = time.monotonic() - t0
         note = abstraction_note(space, geo.h_t, geo.h_s, frame.unit)
-        return model.PlanResult(status=PlanStatus.INFEASIBLE, reason=(
-            f"no strategy with at most {opts.max_motions} motion(s) within the limits; {note}"),
-            infeasible_motions=tuple(infeasible), stats=stats, task_hash=hash_given)
+        return model.PlanResult(
+            status=PlanStatus.INFEASIBLE,
+            reason=(f"no strategy with at most {opts.max_motions} motion(s) within the limits; {note}"),
+            infeasible_motions=tuple(infeasible),
+            stats=stats,
+            task_hash=hash_given,
+        )
     except _Stop as stop:
         stats["total_time"] = time.monotonic() - t0
         return model.PlanResult(status=stop.status, reason=stop.reason, stats=stats, task_hash=hash_given)

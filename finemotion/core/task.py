@@ -76,9 +76,17 @@ class Task:
 
 def task_hash(task: Task) -> str:
     """SHA-256 of the task's content (independent of field order)."""
-    payload = json.dumps({
-        "robot": task.robot, "obstacles": [(o.points, o.friction) for o in task.obstacles],
-        "workspace": task.workspace, "start": task.start, "goal": task.goal,
-        "eps_c": task.eps_c, "eps_v": task.eps_v, "friction": task.friction,
-    }, sort_keys=True)
+    payload = json.dumps(
+        {
+            "robot": task.robot,
+            "obstacles": [(o.points, o.friction) for o in task.obstacles],
+            "workspace": task.workspace,
+            "start": task.start,
+            "goal": task.goal,
+            "eps_c": task.eps_c,
+            "eps_v": task.eps_v,
+            "friction": task.friction,
+        },
+        sort_keys=True,
+    )
     return hashlib.sha256(payload.encode()).hexdigest()

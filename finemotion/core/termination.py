@@ -59,8 +59,9 @@ class Termination:
         The time limit the deadline came from, for messages only.
     """
 
-    def __init__(self, deadline: Optional[float] = None, event: Optional[threading.Event] = None,
-                 limit: Optional[float] = None):
+    def __init__(
+        self, deadline: Optional[float] = None, event: Optional[threading.Event] = None, limit: Optional[float] = None
+    ):
         if deadline is not None and math.isnan(deadline):
             raise ValueError("deadline must be a number, not NaN")
         self.deadline = None if deadline is None or deadline == math.inf else float(deadline)

@@ -49,17 +49,23 @@ class Snapper:
         own = sorted({v for poly, _ in geo.pieces for v in poly})
         self._own_vertices = len(own)
         self.vertices = own + sorted({v for poly in polys for v in poly} - set(own))
-        self.edges = [(poly[i], poly[(i + 1) % len(poly)]) for poly in polys for i in range(len(poly))
-                      if len(poly) >= 2]
+        self.edges = [
+            (poly[i], poly[(i + 1) % len(poly)]) for poly in polys for i in range(len(poly)) if len(poly) >= 2
+        ]
         xmin, ymin, xmax, ymax = geo.box
-        self.box_lines = [((xmin, ymin), (xmax, ymin)), ((xmax, ymin), (xmax, ymax)),
-                          ((xmax, ymax), (xmin, ymax)), ((xmin, ymax), (xmin, ymin))]
+        self.box_lines = [
+            ((xmin, ymin), (xmax, ymin)),
+            ((xmax, ymin), (xmax, ymax)),
+            ((xmax, ymax), (xmin, ymax)),
+            ((xmin, ymax), (xmin, ymin)),
+        ]
         self.cache: Dict[Tuple[float, float], cert.V] = {}
         # Float copies, only to find candidates; the snapped point is exact.
         self._vf = np.array([(float(v[0]), float(v[1])) for v in self.vertices], float).reshape(-1, 2)
         self._segs = [(a, b) for a, b in self.edges + self.box_lines]
-        ef = np.array([(float(a[0]), float(a[1]), float(b[0]), float(b[1])) for a, b in self._segs],
-                      float).reshape(-1, 4)
+        ef = np.array([(float(a[0]), float(a[1]), float(b[0]), float(b[1])) for a, b in self._segs], float).reshape(
+            -1, 4
+        )
         self._ea, self._ed = ef[:, :2], ef[:, 2:] - ef[:, :2]
         self._el2 = np.einsum("ij,ij->i", self._ed, self._ed)
 
@@ -189,8 +195,18 @@ def _cell_geom(kind: str, g):
     return Polygon([(float(x), float(y)) for x, y in g])
 
 
-def build_witness(task: Task, space: FreeSpace, theta: float, states, target, goal_polygon,
-                  *, eta: float, stop_speed_fraction: float, snapper: Snapper) -> Optional[model.Witness]:
+def build_witness(
+    task: Task,
+    space: FreeSpace,
+    theta: float,
+    states,
+    target,
+    goal_polygon,
+    *,
+    eta: float,
+    stop_speed_fraction: float,
+    snapper: Snapper,
+) -> Optional[model.Witness]:
     """The witness of one policy region, or None if its motion is not provable this way.
 
     ``states`` and ``target`` are lists of checker cells ("interval", (p, q)),
@@ -208,12 +224,23 @@ def build_witness(task: Task, space: FreeSpace, theta: float, states, target, go
             points.extend((float(p[0]), float(p[1])) for p in g)
         else:
             points.extend((float(p[0]), float(p[1])) for p in g)
-    cx = build_complex(space, theta, task.eps_v, goal_polygon, eta=eta,
-                       stop_speed_fraction=stop_speed_fraction,
-                       splits=_edge_splits(space, points),
-                       point_sources=_outline([g for (k, _), g in zip(states, geoms) if k == "area"]))
-    target_geom = goal_polygon.buffer(GEOM_TOL) if goal_polygon is not None else \
-        unary_union([g.buffer(GEOM_TOL) for g in tgeoms]) if tgeoms else Polygon()
+    cx = build_complex(
+        space,
+        theta,
+        task.eps_v,
+        goal_polygon,
+        eta=eta,
+        stop_speed_fraction=stop_speed_fraction,
+        splits=_edge_splits(space, points),
+        point_sources=_outline([g for (k, _), g in zip(states, geoms) if k == "area"]),
+    )
+    target_geom = (
+        goal_polygon.buffer(GEOM_TOL)
+        if goal_polygon is not None
+        else unary_union([g.buffer(GEOM_TOL) for g in tgeoms])
+        if tgeoms
+        else Polygon()
+    )
     shapely.prepare(target_geom)
     for c in cx.cells:
         c.in_goal = c.kind != FACE and target_geom.covers(c.geom)
@@ -227,8 +254,10 @@ def build_witness(task: Task, space: FreeSpace, theta: float, states, target, go
             # 0-D cells that lie within SNAP_TOL of the state.
             tube = g.buffer(SNAP_TOL)
             near = cx.tree.query(tube, predicate="intersects")
-            hits = sorted({h for h in hits if cx.cells[h].kind != FACE}
-                          | {int(h) for h in near if cx.cells[h].kind != FACE and tube.covers(cx.cells[h].geom)})
+            hits = sorted(
+                {h for h in hits if cx.cells[h].kind != FACE}
+                | {int(h) for h in near if cx.cells[h].kind != FACE and tube.covers(cx.cells[h].geom)}
+            )
         else:
             # A point on a one-way face boundary moves into the downstream
             # cell, which the graph reaches anyway; the checker verifies it.
@@ -273,8 +302,9 @@ def _holds_states(cell, area, vertices) -> bool:
     return True
 
 
-def attach_witnesses(task: Task, strategy, space: FreeSpace, *, missing_only: bool = False,
-                     termination: Optional[Termination] = None) -> Tuple[model.Strategy, int]:
+def attach_witnesses(
+    task: Task, strategy, space: FreeSpace, *, missing_only: bool = False, termination: Optional[Termination] = None
+) -> Tuple[model.Strategy, int]:
     """``strategy`` (a ``model.Strategy`` or its proto3 JSON) with a new witness on
     every commanded policy region, and how many regions got none (they keep what
     they carried).
@@ -308,8 +338,17 @@ def attach_witnesses(task: Task, strategy, space: FreeSpace, *, missing_only: bo
             w = None
             if termination is None or not termination.should_stop():
                 states = [c for i in pol.consistent_cells if 0 <= i < len(grouped) for c in grouped[i]]
-                w = build_witness(task, space, pol.direction, states, target, goal_polygon,
-                                  eta=eta, stop_speed_fraction=stop, snapper=snapper)
+                w = build_witness(
+                    task,
+                    space,
+                    pol.direction,
+                    states,
+                    target,
+                    goal_polygon,
+                    eta=eta,
+                    stop_speed_fraction=stop,
+                    snapper=snapper,
+                )
             failed += w is None
             policy.append(pol if w is None else replace(pol, witness=w))
         out.append(replace(lv, policy=tuple(policy)))

@@ -62,6 +62,7 @@ def _int(text: str, what: str) -> int:
 
 def integer(lo: int, hi: Optional[int] = None) -> Callable[[str], int]:
     """The type of an integer option in ``[lo, hi]`` (``hi`` None: no upper bound)."""
+
     def parse(text: str) -> int:
         value = _int(text, "an integer")
         if hi is None and value < lo:
@@ -69,6 +70,7 @@ def integer(lo: int, hi: Optional[int] = None) -> Callable[[str], int]:
         if hi is not None and not lo <= value <= hi:
             raise argparse.ArgumentTypeError(f"must be between {lo} and {hi}, got {value}")
         return value
+
     return parse
 
 

@@ -85,8 +85,11 @@ def areas(geom) -> List[strategy_pb2.Area]:
         polys: Iterable = [geom]
     else:
         polys = [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon"]
-    return [strategy_pb2.Area(exterior=_ring(p.exterior.coords), holes=[_ring(r.coords) for r in p.interiors])
-            for p in polys if p.area > 0]
+    return [
+        strategy_pb2.Area(exterior=_ring(p.exterior.coords), holes=[_ring(r.coords) for r in p.interiors])
+        for p in polys
+        if p.area > 0
+    ]
 
 
 def vec(p) -> task_pb2.Vec2:

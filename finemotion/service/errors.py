@@ -32,17 +32,26 @@ ERROR_DOMAIN = "finemotion.v1"
 class RequestError(Exception):
     """A request the service refuses; becomes a gRPC status with details."""
 
-    def __init__(self, code: grpc.StatusCode, message: str,
-                 violations: Sequence[FieldViolation] = (), limits: Sequence[LimitViolation] = (),
-                 reason: str = "", metadata: Optional[Dict[str, str]] = None):
+    def __init__(
+        self,
+        code: grpc.StatusCode,
+        message: str,
+        violations: Sequence[FieldViolation] = (),
+        limits: Sequence[LimitViolation] = (),
+        reason: str = "",
+        metadata: Optional[Dict[str, str]] = None,
+    ):
         super().__init__(message)
         self.code = code
         self.message = message
         self.violations: List[FieldViolation] = list(violations)
         self.limits: List[LimitViolation] = list(limits)
         if not reason:
-            reason = ("LIMIT_EXCEEDED" if self.limits else "INVALID_REQUEST") \
-                if code == grpc.StatusCode.INVALID_ARGUMENT else ""
+            reason = (
+                ("LIMIT_EXCEEDED" if self.limits else "INVALID_REQUEST")
+                if code == grpc.StatusCode.INVALID_ARGUMENT
+                else ""
+            )
         self.reason = reason
         self.metadata: Dict[str, str] = dict(metadata or {})
         if self.limits and "limits" not in self.metadata:
@@ -52,18 +61,25 @@ class RequestError(Exception):
         """The ``grpc.Status`` to abort the RPC with."""
         details = []
         if self.violations:
-            bad = error_details_pb2.BadRequest(field_violations=[
-                error_details_pb2.BadRequest.FieldViolation(field=v.field, description=v.description)
-                for v in self.violations])
+            bad = error_details_pb2.BadRequest(
+                field_violations=[
+                    error_details_pb2.BadRequest.FieldViolation(field=v.field, description=v.description)
+                    for v in self.violations
+                ]
+            )
             details.append(_pack(bad))
         if self.limits:
-            quota = error_details_pb2.QuotaFailure(violations=[
-                error_details_pb2.QuotaFailure.Violation(subject=subject, description=description)
-                for _, subject, description in self.limits])
+            quota = error_details_pb2.QuotaFailure(
+                violations=[
+                    error_details_pb2.QuotaFailure.Violation(subject=subject, description=description)
+                    for _, subject, description in self.limits
+                ]
+            )
             details.append(_pack(quota))
         if self.reason:
-            details.append(_pack(error_details_pb2.ErrorInfo(reason=self.reason, domain=ERROR_DOMAIN,
-                                                             metadata=self.metadata)))
+            details.append(
+                _pack(error_details_pb2.ErrorInfo(reason=self.reason, domain=ERROR_DOMAIN, metadata=self.metadata))
+            )
         proto = status_pb2.Status(code=self.code.value[0], message=self.message, details=details)
         return rpc_status.to_status(proto)
 
@@ -105,11 +121,18 @@ def over_limit(limits: Sequence[LimitViolation], violations: Sequence[FieldViola
     """
     head = "; ".join(f"{subject}: {description}" for _, subject, description in limits)
     fields = [FieldViolation(subject, description) for _, subject, description in limits]
-    return RequestError(grpc.StatusCode.INVALID_ARGUMENT, f"request exceeds service limits: {head}",
-                        fields + list(violations), limits, "LIMIT_EXCEEDED")
+    return RequestError(
+        grpc.StatusCode.INVALID_ARGUMENT,
+        f"request exceeds service limits: {head}",
+        fields + list(violations),
+        limits,
+        "LIMIT_EXCEEDED",
+    )
 
 
 def unavailable_checker(detail: str) -> RequestError:
-    return RequestError(grpc.StatusCode.UNIMPLEMENTED,
-                        f"the certificate checker is not available on this server ({detail})",
-                        reason="CHECKER_UNAVAILABLE")
+    return RequestError(
+        grpc.StatusCode.UNIMPLEMENTED,
+        f"the certificate checker is not available on this server ({detail})",
+        reason="CHECKER_UNAVAILABLE",
+    )

@@ -34,8 +34,11 @@ def check(target: str, service: str = "", timeout: float = 3.0) -> str:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     port = os.environ.get(PORT_ENV) or str(DEFAULT_PORT)
     p = argparse.ArgumentParser(prog="python -m finemotion.service.health", description=__doc__.splitlines()[0])
-    p.add_argument("--target", default=f"127.0.0.1:{port}",
-                   help=f"server address (default 127.0.0.1:${PORT_ENV}, i.e. 127.0.0.1:{port})")
+    p.add_argument(
+        "--target",
+        default=f"127.0.0.1:{port}",
+        help=f"server address (default 127.0.0.1:${PORT_ENV}, i.e. 127.0.0.1:{port})",
+    )
     p.add_argument("--service", default="", help="service name to ask about (default: the whole server)")
     p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the answer (default 3)")
     args = p.parse_args(argv)

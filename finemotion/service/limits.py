@@ -85,7 +85,7 @@ class ServiceConfig:
     max_simulation_runs: int = 10_000
     limits: Limits = Limits()
     strategy_limits: StrategyLimits = StrategyLimits()
-    request_memory_bytes: int = 4 * 2 ** 30
+    request_memory_bytes: int = 4 * 2**30
     extra_rpcs: int = 32
     max_concurrent_streams: int = 32
     max_request_seconds: float = 900.0
@@ -108,7 +108,7 @@ class ServiceConfig:
 
 def format_bytes(n: int) -> str:
     """``4 GiB``, ``512 MiB``, ``3.5 MiB``: a byte count for messages."""
-    for unit, size in (("GiB", 2 ** 30), ("MiB", 2 ** 20), ("KiB", 2 ** 10)):
+    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
         if n >= size:
             value = n / size
             return f"{value:.0f} {unit}" if value == int(value) else f"{value:.1f} {unit}"
@@ -118,7 +118,7 @@ def format_bytes(n: int) -> str:
 def parse_bytes(text: str) -> int:
     """``4G``, ``512M``, ``64k``, ``1000`` (bytes): a byte count from the command line."""
     t = text.strip().upper().removesuffix("B").removesuffix("I")
-    scale = {"K": 2 ** 10, "M": 2 ** 20, "G": 2 ** 30, "T": 2 ** 40}
+    scale = {"K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
     factor = 1
     if t and t[-1] in scale:
         factor, t = scale[t[-1]], t[:-1]
@@ -148,19 +148,25 @@ def task_limit_violations(msg: task_pb2.Task, limits: Limits) -> List[LimitViola
         polygons += [(f"obstacles[{i}].points", o.points) for i, o in enumerate(msg.obstacles)]
     for path, points in polygons:
         if len(points) > limits.max_vertices_per_polygon:
-            exceeds("max_vertices_per_polygon", path, "number of vertices", len(points),
-                    limits.max_vertices_per_polygon)
-    total = len(msg.start.points) + len(msg.goal.points) + len(msg.robot.points) + sum(
-        len(o.points) for o in msg.obstacles)
+            exceeds(
+                "max_vertices_per_polygon", path, "number of vertices", len(points), limits.max_vertices_per_polygon
+            )
+    total = (
+        len(msg.start.points) + len(msg.goal.points) + len(msg.robot.points) + sum(len(o.points) for o in msg.obstacles)
+    )
     if total > limits.max_total_vertices:
         exceeds("max_total_vertices", "task", "total number of vertices", total, limits.max_total_vertices)
     o = msg.options
     if o.max_motions > limits.max_motions:
         exceeds("max_motions", "options.max_motions", "options.max_motions", o.max_motions, limits.max_motions)
     if o.directions > limits.max_directions:
-        exceeds("max_directions", "options.directions", "options.directions", o.directions,
-                limits.max_directions)
+        exceeds("max_directions", "options.directions", "options.directions", o.directions, limits.max_directions)
     if math.isfinite(o.time_limit_seconds) and o.time_limit_seconds > limits.max_time_limit_seconds:
-        exceeds("max_time_limit_seconds", "options.time_limit_seconds", "options.time_limit_seconds",
-                o.time_limit_seconds, limits.max_time_limit_seconds)
+        exceeds(
+            "max_time_limit_seconds",
+            "options.time_limit_seconds",
+            "options.time_limit_seconds",
+            o.time_limit_seconds,
+            limits.max_time_limit_seconds,
+        )
     return out

@@ -88,8 +88,9 @@ def _with_request_violations(bad: list, load):
         result = load()
     except RequestError as e:
         if bad and e.code == grpc.StatusCode.INVALID_ARGUMENT:
-            raise RequestError(e.code, invalid(bad + e.violations).message, bad + e.violations, e.limits,
-                               e.reason, e.metadata) from None
+            raise RequestError(
+                e.code, invalid(bad + e.violations).message, bad + e.violations, e.limits, e.reason, e.metadata
+            ) from None
         raise
     if bad:
         raise invalid(bad)
@@ -105,8 +106,9 @@ class _Call:
     period is over.
     """
 
-    def __init__(self, method: str, context: grpc.ServicerContext, arrival_seconds: float,
-                 max_seconds: float = math.inf):
+    def __init__(
+        self, method: str, context: grpc.ServicerContext, arrival_seconds: float, max_seconds: float = math.inf
+    ):
         self.method = method
         self.context = context
         self.record = RequestRecord(method, context.peer() or "")
@@ -132,16 +134,21 @@ class _Call:
             if self.shutdown_reason is not None:
                 self.record.set_code("UNAVAILABLE", self.shutdown_reason)
             elif self.arrival_timed_out:
-                self.record.set_code("CANCELLED", f"the request message did not arrive within "
-                                                  f"{self.arrival_seconds:g} s (request_arrival_seconds)")
+                self.record.set_code(
+                    "CANCELLED",
+                    f"the request message did not arrive within {self.arrival_seconds:g} s (request_arrival_seconds)",
+                )
             elif self.deadline is not None and time.monotonic() >= self.deadline - DEADLINE_SLACK_SECONDS:
                 self.record.set_code("DEADLINE_EXCEEDED", "client deadline exceeded")
             elif self.receiving:
                 # gRPC does not tell the handler why; both look the same here.
-                self.record.set_code("CANCELLED", "the call ended before its request message arrived: "
-                                                  "cancelled by the client, or refused by the transport as "
-                                                  "larger than its limit (the client then saw "
-                                                  "RESOURCE_EXHAUSTED)")
+                self.record.set_code(
+                    "CANCELLED",
+                    "the call ended before its request message arrived: "
+                    "cancelled by the client, or refused by the transport as "
+                    "larger than its limit (the client then saw "
+                    "RESOURCE_EXHAUSTED)",
+                )
             else:
                 self.record.set_code("CANCELLED", "cancelled by the client")
         self.cancel.set()
@@ -208,8 +215,7 @@ def unknown_field_paths(msg: pb_message.Message, path: str, out: List[FieldViola
     for f in UnknownFieldSet(msg):
         if len(out) >= limit:
             return
-        out.append(FieldViolation(path, f"unknown field number {f.field_number} "
-                                        f"(not in {msg.DESCRIPTOR.full_name})"))
+        out.append(FieldViolation(path, f"unknown field number {f.field_number} (not in {msg.DESCRIPTOR.full_name})"))
     for fd, value in msg.ListFields():
         if fd.type != FieldDescriptor.TYPE_MESSAGE:
             continue
@@ -246,8 +252,15 @@ def _checker_available(name: str) -> Optional[str]:
 
 def _progress_message(item) -> planner_pb2.SynthesisProgress:
     phase, level, cells, directions, elapsed, solver_time, message = item
-    return planner_pb2.SynthesisProgress(phase=phase, level=level, cells=cells, directions=directions,
-                                         elapsed_seconds=elapsed, solver_seconds=solver_time, message=message)
+    return planner_pb2.SynthesisProgress(
+        phase=phase,
+        level=level,
+        cells=cells,
+        directions=directions,
+        elapsed_seconds=elapsed,
+        solver_seconds=solver_time,
+        message=message,
+    )
 
 
 class PlannerServicer:
@@ -272,12 +285,14 @@ class PlannerServicer:
         for name, (cls, streaming) in METHODS.items():
             if streaming:
                 handlers[name] = grpc.stream_stream_rpc_method_handler(
-                    functools.partial(self._streaming, name, cls), request_deserializer=None,
-                    response_serializer=serialize)
+                    functools.partial(self._streaming, name, cls),
+                    request_deserializer=None,
+                    response_serializer=serialize,
+                )
             else:
                 handlers[name] = grpc.stream_unary_rpc_method_handler(
-                    functools.partial(self._unary, name, cls), request_deserializer=None,
-                    response_serializer=serialize)
+                    functools.partial(self._unary, name, cls), request_deserializer=None, response_serializer=serialize
+                )
         server.add_generic_rpc_handlers((grpc.method_handlers_generic_handler(SERVICE_NAME, handlers),))
 
     @property
@@ -322,11 +337,15 @@ class PlannerServicer:
         """The decoded request, or None when the call ended before it arrived."""
         if call.expired_on_arrival:
             call.completed = True
-            raise RequestError(grpc.StatusCode.DEADLINE_EXCEEDED,
-                               "the deadline had passed when the request arrived", reason="DEADLINE_ON_ARRIVAL")
+            raise RequestError(
+                grpc.StatusCode.DEADLINE_EXCEEDED,
+                "the deadline had passed when the request arrived",
+                reason="DEADLINE_ON_ARRIVAL",
+            )
         if call.record.code == "UNAVAILABLE":
-            raise RequestError(grpc.StatusCode.UNAVAILABLE, call.record.error or "the server is shutting down",
-                               reason="SHUTTING_DOWN")
+            raise RequestError(
+                grpc.StatusCode.UNAVAILABLE, call.record.error or "the server is shutting down", reason="SHUTTING_DOWN"
+            )
         self.watchdog.watch(call)
         call.receiving = True
         try:
@@ -334,8 +353,12 @@ class PlannerServicer:
         except StopIteration:
             if call.arrival_timed_out or call.cancel.is_set():
                 return None  # the stream ended because the call was cancelled (logged as such)
-            raise RequestError(grpc.StatusCode.INVALID_ARGUMENT, "the call ended without a request message",
-                               [FieldViolation("request", "missing")], reason="MISSING_REQUEST") from None
+            raise RequestError(
+                grpc.StatusCode.INVALID_ARGUMENT,
+                "the call ended without a request message",
+                [FieldViolation("request", "missing")],
+                reason="MISSING_REQUEST",
+            ) from None
         except grpc.RpcError:
             return None  # cancelled (the termination callback logged why)
         finally:
@@ -350,10 +373,12 @@ class PlannerServicer:
             msg = cls.FromString(data)
         except pb_message.DecodeError as e:
             call.record.task_hash = convert.bytes_hash(data)
-            raise RequestError(grpc.StatusCode.INVALID_ARGUMENT,
-                               f"the request is not a valid {cls.DESCRIPTOR.full_name} message: {e}",
-                               [FieldViolation("request", f"cannot be decoded as {cls.DESCRIPTOR.full_name}: {e}")],
-                               reason="UNDECODABLE_REQUEST") from None
+            raise RequestError(
+                grpc.StatusCode.INVALID_ARGUMENT,
+                f"the request is not a valid {cls.DESCRIPTOR.full_name} message: {e}",
+                [FieldViolation("request", f"cannot be decoded as {cls.DESCRIPTOR.full_name}: {e}")],
+                reason="UNDECODABLE_REQUEST",
+            ) from None
         if _has_unknown_fields(msg):
             found: List[FieldViolation] = []
             unknown_field_paths(msg, "", found)
@@ -361,9 +386,12 @@ class PlannerServicer:
                 found = [FieldViolation(v.field or "request", v.description) for v in found]
                 if msg.HasField("task") if "task" in cls.DESCRIPTOR.fields_by_name else False:
                     call.record.task_hash = convert.request_task_hash(msg.task)
-                raise RequestError(grpc.StatusCode.INVALID_ARGUMENT,
-                                   invalid(found, "request has unknown fields").message, found,
-                                   reason="UNKNOWN_FIELDS")
+                raise RequestError(
+                    grpc.StatusCode.INVALID_ARGUMENT,
+                    invalid(found, "request has unknown fields").message,
+                    found,
+                    reason="UNKNOWN_FIELDS",
+                )
         return msg
 
     # ------------------------------------------------------------------
@@ -439,6 +467,7 @@ class PlannerServicer:
             if goal_in_request and (field == "goal" or field.startswith("goal.")):
                 return field
             return prefixed([FieldViolation(field, "")], "task")[0].field
+
         return rename
 
     def _compute(self, call: _Call, kind: str, payload: dict, rename, on_progress=None):
@@ -451,18 +480,23 @@ class PlannerServicer:
         def job():
             record.worker_start = time.monotonic()
             try:
-                outcome = worker.run(kind, payload, memory_bytes=budget, cancel=call.cancel,
-                                     deadline=call.server_deadline,
-                                     on_message=(lambda item: call.inbox.put(item)) if on_progress else None)
+                outcome = worker.run(
+                    kind,
+                    payload,
+                    memory_bytes=budget,
+                    cancel=call.cancel,
+                    deadline=call.server_deadline,
+                    on_message=(lambda item: call.inbox.put(item)) if on_progress else None,
+                )
             except worker.WorkerFailed as e:
-                record.extra["worker_peak_rss_mib"] = round(e.peak_rss_bytes / 2 ** 20, 1)
+                record.extra["worker_peak_rss_mib"] = round(e.peak_rss_bytes / 2**20, 1)
                 record.extra["worker_error"] = f"{e.kind}: {e.message}"
                 raise
             except BaseException as e:
                 record.extra["worker_error"] = f"{type(e).__name__}: {e}"
                 raise
             else:
-                record.extra["worker_peak_rss_mib"] = round(outcome.peak_rss_bytes / 2 ** 20, 1)
+                record.extra["worker_peak_rss_mib"] = round(outcome.peak_rss_bytes / 2**20, 1)
                 if outcome.stopped:
                     record.extra["worker_killed"] = True
                 return outcome
@@ -494,10 +528,16 @@ class PlannerServicer:
         except worker.WorkerFailed as e:
             raise self._worker_error(e, rename) from None
         if outcome is not None and outcome.timed_out and not call.cancel.is_set():
-            text = (f"the request ran longer than the server's limit of {call.max_seconds:g} s per request "
-                    f"(ServiceConfig.max_request_seconds, --max-request-seconds)")
-            raise RequestError(grpc.StatusCode.DEADLINE_EXCEEDED, text,
-                               limits=[("max_request_seconds", "request", text)], reason="SERVER_TIME_LIMIT")
+            text = (
+                f"the request ran longer than the server's limit of {call.max_seconds:g} s per request "
+                f"(ServiceConfig.max_request_seconds, --max-request-seconds)"
+            )
+            raise RequestError(
+                grpc.StatusCode.DEADLINE_EXCEEDED,
+                text,
+                limits=[("max_request_seconds", "request", text)],
+                reason="SERVER_TIME_LIMIT",
+            )
         if outcome is None or outcome.stopped:
             if call.shutdown_reason is not None:
                 raise RequestError(grpc.StatusCode.UNAVAILABLE, call.shutdown_reason, reason="SHUTTING_DOWN")
@@ -509,12 +549,17 @@ class PlannerServicer:
             return invalid(rename_all([FieldViolation(f, d) for f, d in e.payload], rename), "invalid task")
         if e.kind == "memory":
             budget = self.config.request_memory_bytes
-            text = (f"per-request memory budget of {format_bytes(budget)} (ServiceConfig.request_memory_bytes, "
-                    f"--request-memory) exceeded")
-            return RequestError(grpc.StatusCode.RESOURCE_EXHAUSTED, f"{text}: {e.message}",
-                                limits=[("request_memory_bytes", "request", text)],
-                                reason="MEMORY_BUDGET_EXCEEDED",
-                                metadata={"request_memory_bytes": str(budget)})
+            text = (
+                f"per-request memory budget of {format_bytes(budget)} (ServiceConfig.request_memory_bytes, "
+                f"--request-memory) exceeded"
+            )
+            return RequestError(
+                grpc.StatusCode.RESOURCE_EXHAUSTED,
+                f"{text}: {e.message}",
+                limits=[("request_memory_bytes", "request", text)],
+                reason="MEMORY_BUDGET_EXCEEDED",
+                metadata={"request_memory_bytes": str(budget)},
+            )
         if e.kind == "crash":
             return RuntimeError(e.message)
         return RuntimeError(f"{e.message}\n{e.detail}" if e.detail else e.message)
@@ -526,13 +571,27 @@ class PlannerServicer:
         levels = request.strategy.levels
         sl = self.strategy_limits
         # Refuse the obviously oversized before converting the message.
-        quick = [("max_levels", "strategy.levels",
-                  f"number of levels {len(levels):,} exceeds the limit max_levels = {sl.max_levels:,}")] \
-            if len(levels) > sl.max_levels else []
-        quick += [("max_regions_per_level", f"strategy.levels[{i}].policy",
-                   f"number of policy regions {len(lv.policy):,} exceeds the limit "
-                   f"max_regions_per_level = {sl.max_regions_per_level:,}")
-                  for i, lv in enumerate(levels) if len(lv.policy) > sl.max_regions_per_level][:10]
+        quick = (
+            [
+                (
+                    "max_levels",
+                    "strategy.levels",
+                    f"number of levels {len(levels):,} exceeds the limit max_levels = {sl.max_levels:,}",
+                )
+            ]
+            if len(levels) > sl.max_levels
+            else []
+        )
+        quick += [
+            (
+                "max_regions_per_level",
+                f"strategy.levels[{i}].policy",
+                f"number of policy regions {len(lv.policy):,} exceeds the limit "
+                f"max_regions_per_level = {sl.max_regions_per_level:,}",
+            )
+            for i, lv in enumerate(levels)
+            if len(lv.policy) > sl.max_regions_per_level
+        ][:10]
         if quick:
             raise over_limit(quick)
         data = convert.to_dict(request.strategy)
@@ -563,8 +622,9 @@ class PlannerServicer:
             else:
                 strategy = got
         if limits:
-            raise RequestError(grpc.StatusCode.INVALID_ARGUMENT, over_limit(limits).message, errors, limits,
-                               "LIMIT_EXCEEDED")
+            raise RequestError(
+                grpc.StatusCode.INVALID_ARGUMENT, over_limit(limits).message, errors, limits, "LIMIT_EXCEEDED"
+            )
         if errors:
             raise invalid(errors)
         return task, rename, strategy
@@ -574,8 +634,12 @@ class PlannerServicer:
 
     def _SynthesizeStrategy(self, call: _Call, request):
         _, task, rename = self._task(call, request)
-        payload = {"task": task, "seed": request.seed, "skip_certification": request.skip_certification,
-                   "checker": CHECKER_MODULE}
+        payload = {
+            "task": task,
+            "seed": request.seed,
+            "skip_certification": request.skip_certification,
+            "checker": CHECKER_MODULE,
+        }
         pending: "queue.SimpleQueue" = queue.SimpleQueue()
         result: list = []
         failure: list = []
@@ -631,8 +695,7 @@ class PlannerServicer:
         missing = _checker_available(CHECKER_MODULE)
         if missing:
             raise unavailable_checker(missing)
-        data = self._compute(call, "verify", {"task": task, "strategy": strategy, "checker": CHECKER_MODULE},
-                             rename)
+        data = self._compute(call, "verify", {"task": task, "strategy": strategy, "checker": CHECKER_MODULE}, rename)
         if data is None:
             return None
         response = planner_pb2.VerifyStrategyResponse.FromString(data)
@@ -646,8 +709,9 @@ class PlannerServicer:
         runs = request.runs or DEFAULT_SIMULATION_RUNS
         bad = []
         if runs < 0:
-            bad.append(FieldViolation("runs", f"must be positive (0 for the default {DEFAULT_SIMULATION_RUNS}), "
-                                              f"got {runs}"))
+            bad.append(
+                FieldViolation("runs", f"must be positive (0 for the default {DEFAULT_SIMULATION_RUNS}), got {runs}")
+            )
         if request.seed < 0:
             bad.append(FieldViolation("seed", f"must not be negative, got {request.seed}"))
         if runs > self.config.max_simulation_runs:
@@ -658,8 +722,9 @@ class PlannerServicer:
             check_supported(strategy)
         except UnsupportedStrategy as e:
             raise invalid([FieldViolation(f"strategy.{e.field}", e.reason)], "strategy not executable") from None
-        data = self._compute(call, "simulate", {"task": task, "strategy": strategy, "runs": runs,
-                                                "seed": int(request.seed)}, rename)
+        data = self._compute(
+            call, "simulate", {"task": task, "strategy": strategy, "runs": runs, "seed": int(request.seed)}, rename
+        )
         if data is None:
             return None
         response = planner_pb2.SimulateStrategyResponse.FromString(data)

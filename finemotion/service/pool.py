@@ -52,12 +52,16 @@ class WorkerPool:
         with self._lock:
             if self._admitted >= self.capacity:
                 running, waiting = self._running, self._admitted - self._running
-                limit = ("max_queued_requests", "server",
-                         f"{running} requests running and {waiting} waiting: the server's limit of "
-                         f"{self.workers} workers + max_queued_requests = {self.max_queued} is reached; "
-                         "retry later")
-                raise RequestError(grpc.StatusCode.RESOURCE_EXHAUSTED,
-                                   "server busy: " + limit[2], limits=[limit], reason="SERVER_BUSY")
+                limit = (
+                    "max_queued_requests",
+                    "server",
+                    f"{running} requests running and {waiting} waiting: the server's limit of "
+                    f"{self.workers} workers + max_queued_requests = {self.max_queued} is reached; "
+                    "retry later",
+                )
+                raise RequestError(
+                    grpc.StatusCode.RESOURCE_EXHAUSTED, "server busy: " + limit[2], limits=[limit], reason="SERVER_BUSY"
+                )
             self._admitted += 1
 
         def run():
@@ -84,8 +88,9 @@ class WorkerPool:
         except RuntimeError:  # the pool is shut down
             with self._lock:
                 self._admitted -= 1
-            raise RequestError(grpc.StatusCode.UNAVAILABLE, "the server is shutting down",
-                               reason="SHUTTING_DOWN") from None
+            raise RequestError(
+                grpc.StatusCode.UNAVAILABLE, "the server is shutting down", reason="SHUTTING_DOWN"
+            ) from None
 
     def shutdown(self, wait: bool = True) -> None:
         self._executor.shutdown(wait=wait, cancel_futures=True)

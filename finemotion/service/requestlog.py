@@ -21,8 +21,10 @@ LOGGER_NAME = "finemotion.service"
 
 class JsonFormatter(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
-        entry = {"ts": datetime.fromtimestamp(record.created, timezone.utc).isoformat(timespec="milliseconds"),
-                 "level": record.levelname.lower()}
+        entry = {
+            "ts": datetime.fromtimestamp(record.created, timezone.utc).isoformat(timespec="milliseconds"),
+            "level": record.levelname.lower(),
+        }
         fields = getattr(record, "fields", None)
         if fields:
             entry.update(fields)
@@ -98,8 +100,12 @@ class RequestRecord:
 
     def _log(self) -> None:
         now = time.monotonic()
-        fields = {"method": self.method, "task_hash": self.task_hash, "status": self.code,
-                  "duration_s": round(now - self.t0, 6)}
+        fields = {
+            "method": self.method,
+            "task_hash": self.task_hash,
+            "status": self.code,
+            "duration_s": round(now - self.t0, 6),
+        }
         if self.result is not None:
             fields["result"] = self.result
         if self.worker_start is not None:

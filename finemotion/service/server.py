@@ -43,7 +43,7 @@ DEFAULT_PORT = 50051
 HOST_ENV = "FINEMOTION_HOST"
 PORT_ENV = "FINEMOTION_PORT"
 #: Smallest per-request memory budget accepted on the command line.
-MIN_REQUEST_MEMORY = 256 * 2 ** 20
+MIN_REQUEST_MEMORY = 256 * 2**20
 
 
 def address(host: str, port: int) -> str:
@@ -72,6 +72,7 @@ class _OwnThreads:
         def wrapper(behavior):
             def run(*args, **kwargs):
                 return behavior(*args, **kwargs)
+
             run.experimental_thread_pool = pool
             return run
 
@@ -91,7 +92,8 @@ class _OwnThreads:
 
     def add_registered_method_handlers(self, service_name, method_handlers) -> None:
         self._server.add_registered_method_handlers(
-            service_name, {name: self._wrap(h) for name, h in method_handlers.items()})
+            service_name, {name: self._wrap(h) for name, h in method_handlers.items()}
+        )
 
 
 class PlannerServer:
@@ -138,11 +140,12 @@ class PlannerServer:
         # No maximum_concurrent_rpcs: it would refuse health checks too.
         # Admission is the worker pool's (RESOURCE_EXHAUSTED, logged).
         self._server = grpc.server(
-            futures.ThreadPoolExecutor(max_workers=self.config.planning_threads,
-                                       thread_name_prefix="finemotion-rpc"),
-            options=options)
-        self._health_threads = futures.ThreadPoolExecutor(max_workers=self.config.health_threads,
-                                                          thread_name_prefix="finemotion-health")
+            futures.ThreadPoolExecutor(max_workers=self.config.planning_threads, thread_name_prefix="finemotion-rpc"),
+            options=options,
+        )
+        self._health_threads = futures.ThreadPoolExecutor(
+            max_workers=self.config.health_threads, thread_name_prefix="finemotion-health"
+        )
         own = _OwnThreads(self._server, self._health_threads)
         self.servicer = PlannerServicer(self.config, self.pool)
         self.servicer.add_to_server(self._server)
@@ -150,8 +153,7 @@ class PlannerServer:
         health_pb2_grpc.add_HealthServicer_to_server(self.health, own)
         for name in ("", SERVICE_NAME):
             self.health.set(name, health_pb2.HealthCheckResponse.NOT_SERVING)
-        reflection.enable_server_reflection(
-            (SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), own)
+        reflection.enable_server_reflection((SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), own)
         try:
             self.port = self._server.add_insecure_port(address(host, port))
         except RuntimeError as e:
@@ -174,11 +176,16 @@ class PlannerServer:
         self._server.start()
         for name in ("", SERVICE_NAME):
             self.health.set(name, health_pb2.HealthCheckResponse.SERVING)
-        requestlog.event("serving", host=self.host, port=self.port, workers=self.config.workers,
-                         max_queued_requests=self.config.max_queued_requests,
-                         request_memory_bytes=self.config.request_memory_bytes,
-                         max_concurrent_streams=self.config.max_concurrent_streams,
-                         worker_start_s=round(warm, 3))
+        requestlog.event(
+            "serving",
+            host=self.host,
+            port=self.port,
+            workers=self.config.workers,
+            max_queued_requests=self.config.max_queued_requests,
+            request_memory_bytes=self.config.request_memory_bytes,
+            max_concurrent_streams=self.config.max_concurrent_streams,
+            worker_start_s=round(warm, 3),
+        )
         return self
 
     def stop(self, grace: Optional[float] = None, drain: Optional[float] = None) -> threading.Event:
@@ -195,11 +202,13 @@ class PlannerServer:
             drain = self.config.drain_seconds if drain is None else drain
             self.health.enter_graceful_shutdown()
             running, waiting = self.pool.load()
-            requestlog.event("shutdown", grace_s=grace, drain_s=drain, running=running, waiting=waiting,
-                             calls=self.servicer.active)
+            requestlog.event(
+                "shutdown", grace_s=grace, drain_s=drain, running=running, waiting=waiting, calls=self.servicer.active
+            )
             self._stopped = threading.Event()
-            threading.Thread(target=self._shutdown, args=(grace, drain), daemon=True,
-                             name="finemotion-shutdown").start()
+            threading.Thread(
+                target=self._shutdown, args=(grace, drain), daemon=True, name="finemotion-shutdown"
+            ).start()
             return self._stopped
 
     def hurry(self) -> None:
@@ -226,19 +235,26 @@ class PlannerServer:
             if not self._wait_idle(grace):
                 stopped = self.servicer.stop_all(
                     f"the server is shutting down: the request did not finish within the shutdown grace "
-                    f"period of {grace:g} s; retry on another server")
+                    f"period of {grace:g} s; retry on another server"
+                )
             self._hurry.clear()
             finished = self._wait_idle(self.KILL_SECONDS)
             self._server.stop(0).wait(self.KILL_SECONDS)
             self._health_threads.shutdown(wait=False, cancel_futures=True)
-            self.shutdown_report = {"clean": finished, "stopped_at_grace": stopped,
-                                    "unfinished": self.servicer.active,
-                                    "duration_s": round(time.monotonic() - t0, 3)}
+            self.shutdown_report = {
+                "clean": finished,
+                "stopped_at_grace": stopped,
+                "unfinished": self.servicer.active,
+                "duration_s": round(time.monotonic() - t0, 3),
+            }
         except Exception as e:  # noqa: BLE001 - reported, and the shutdown is not clean
             requestlog.event("shutdown_error", logging.ERROR, exc_info=True)
-            self.shutdown_report = {"clean": False, "error": f"{type(e).__name__}: {e}",
-                                    "unfinished": self.servicer.active,
-                                    "duration_s": round(time.monotonic() - t0, 3)}
+            self.shutdown_report = {
+                "clean": False,
+                "error": f"{type(e).__name__}: {e}",
+                "unfinished": self.servicer.active,
+                "duration_s": round(time.monotonic() - t0, 3),
+            }
         finally:
             self._stopped.set()
 
@@ -257,8 +273,9 @@ class PlannerServer:
         return done.wait(timeout)
 
 
-def create_server(port: int = 0, host: str = DEFAULT_HOST, config: Optional[ServiceConfig] = None,
-                  start: bool = True) -> Tuple[PlannerServer, int]:
+def create_server(
+    port: int = 0, host: str = DEFAULT_HOST, config: Optional[ServiceConfig] = None, start: bool = True
+) -> Tuple[PlannerServer, int]:
     """Build (and by default start) a server; returns ``(server, bound port)``.
 
     ``port=0`` binds a free port.  Stop it with ``server.stop(grace)``.
@@ -271,6 +288,7 @@ def create_server(port: int = 0, host: str = DEFAULT_HOST, config: Optional[Serv
 
 # ---------------------------------------------------------------------------
 # Command line (python -m finemotion.service, finemotion serve)
+
 
 def _env_port() -> int:
     text = os.environ.get(PORT_ENV)
@@ -286,85 +304,200 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """The server's command-line options (shared by ``finemotion serve``)."""
     base = ServiceConfig()
     lim = base.limits
-    p.add_argument("--host", default=os.environ.get(HOST_ENV, DEFAULT_HOST),
-                   help=f"address to listen on (default ${HOST_ENV} or {DEFAULT_HOST}; 0.0.0.0 for all)")
-    p.add_argument("--port", type=argtypes.port, default=None,
-                   help=f"port to listen on, 0 for any free port (default ${PORT_ENV} or {DEFAULT_PORT})")
-    p.add_argument("--workers", type=argtypes.positive_int, default=base.workers, metavar="N",
-                   help=f"requests computed at the same time (default {base.workers})")
-    p.add_argument("--max-queued", type=int, default=base.max_queued_requests, metavar="N",
-                   help="requests that may wait for a worker before new ones are refused with "
-                        f"RESOURCE_EXHAUSTED (default {base.max_queued_requests})")
-    p.add_argument("--max-message-bytes", type=argtypes.positive_int, default=base.max_message_bytes, metavar="BYTES",
-                   help=f"largest request or response (default {base.max_message_bytes})")
-    p.add_argument("--max-vertices", type=argtypes.positive_int, default=lim.max_vertices_per_polygon, metavar="N",
-                   help=f"vertices per polygon (default {lim.max_vertices_per_polygon})")
-    p.add_argument("--max-total-vertices", type=argtypes.positive_int, default=lim.max_total_vertices, metavar="N",
-                   help=f"vertices per task (default {lim.max_total_vertices})")
-    p.add_argument("--max-directions", type=argtypes.positive_int, default=lim.max_directions, metavar="N",
-                   help=f"largest options.directions (default {lim.max_directions})")
-    p.add_argument("--max-motions", type=argtypes.positive_int, default=lim.max_motions, metavar="N",
-                   help=f"largest options.maxMotions (default {lim.max_motions})")
-    p.add_argument("--max-time-limit", type=argtypes.non_negative_float, default=lim.max_time_limit_seconds,
-                   metavar="SECONDS",
-                   help=f"largest options.timeLimitSeconds (default {lim.max_time_limit_seconds:g})")
-    p.add_argument("--max-simulation-runs", type=argtypes.positive_int, default=base.max_simulation_runs, metavar="N",
-                   help=f"largest SimulateStrategy runs (default {base.max_simulation_runs})")
+    p.add_argument(
+        "--host",
+        default=os.environ.get(HOST_ENV, DEFAULT_HOST),
+        help=f"address to listen on (default ${HOST_ENV} or {DEFAULT_HOST}; 0.0.0.0 for all)",
+    )
+    p.add_argument(
+        "--port",
+        type=argtypes.port,
+        default=None,
+        help=f"port to listen on, 0 for any free port (default ${PORT_ENV} or {DEFAULT_PORT})",
+    )
+    p.add_argument(
+        "--workers",
+        type=argtypes.positive_int,
+        default=base.workers,
+        metavar="N",
+        help=f"requests computed at the same time (default {base.workers})",
+    )
+    p.add_argument(
+        "--max-queued",
+        type=int,
+        default=base.max_queued_requests,
+        metavar="N",
+        help="requests that may wait for a worker before new ones are refused with "
+        f"RESOURCE_EXHAUSTED (default {base.max_queued_requests})",
+    )
+    p.add_argument(
+        "--max-message-bytes",
+        type=argtypes.positive_int,
+        default=base.max_message_bytes,
+        metavar="BYTES",
+        help=f"largest request or response (default {base.max_message_bytes})",
+    )
+    p.add_argument(
+        "--max-vertices",
+        type=argtypes.positive_int,
+        default=lim.max_vertices_per_polygon,
+        metavar="N",
+        help=f"vertices per polygon (default {lim.max_vertices_per_polygon})",
+    )
+    p.add_argument(
+        "--max-total-vertices",
+        type=argtypes.positive_int,
+        default=lim.max_total_vertices,
+        metavar="N",
+        help=f"vertices per task (default {lim.max_total_vertices})",
+    )
+    p.add_argument(
+        "--max-directions",
+        type=argtypes.positive_int,
+        default=lim.max_directions,
+        metavar="N",
+        help=f"largest options.directions (default {lim.max_directions})",
+    )
+    p.add_argument(
+        "--max-motions",
+        type=argtypes.positive_int,
+        default=lim.max_motions,
+        metavar="N",
+        help=f"largest options.maxMotions (default {lim.max_motions})",
+    )
+    p.add_argument(
+        "--max-time-limit",
+        type=argtypes.non_negative_float,
+        default=lim.max_time_limit_seconds,
+        metavar="SECONDS",
+        help=f"largest options.timeLimitSeconds (default {lim.max_time_limit_seconds:g})",
+    )
+    p.add_argument(
+        "--max-simulation-runs",
+        type=argtypes.positive_int,
+        default=base.max_simulation_runs,
+        metavar="N",
+        help=f"largest SimulateStrategy runs (default {base.max_simulation_runs})",
+    )
     sl = base.strategy_limits
-    p.add_argument("--request-memory", type=argtypes.byte_count, default=base.request_memory_bytes, metavar="BYTES",
-                   help="per-request memory budget: address-space limit of the worker process that computes "
-                        f"a request, e.g. 4G or 512M, 0 for none (default {format_bytes(base.request_memory_bytes)})")
-    p.add_argument("--max-concurrent-streams", type=argtypes.positive_int, default=base.max_concurrent_streams,
-                   metavar="N", help=f"concurrent calls per client connection (default {base.max_concurrent_streams})")
-    p.add_argument("--max-request-seconds", type=argtypes.non_negative_float, default=base.max_request_seconds,
-                   metavar="SECONDS",
-                   help="the server's bound on one request, whatever the client's deadline, 0 for none "
-                        f"(default {base.max_request_seconds:g})")
-    p.add_argument("--request-arrival", type=argtypes.non_negative_float, default=base.request_arrival_seconds,
-                   metavar="SECONDS",
-                   help="time a request message may take to arrive once its call has started, 0 for no "
-                        f"bound (default {base.request_arrival_seconds:g})")
-    p.add_argument("--max-strategy-levels", type=argtypes.positive_int, default=sl.max_levels, metavar="N",
-                   help=f"levels of a strategy sent to VerifyStrategy/SimulateStrategy (default {sl.max_levels})")
-    p.add_argument("--max-strategy-regions", type=argtypes.positive_int, default=sl.max_total_regions, metavar="N",
-                   help=f"policy regions of such a strategy (default {sl.max_total_regions})")
-    p.add_argument("--max-strategy-vertices", type=argtypes.positive_int, default=sl.max_total_vertices, metavar="N",
-                   help=f"vertices of such a strategy (default {sl.max_total_vertices})")
-    p.add_argument("--grace", type=argtypes.non_negative_float, default=base.shutdown_grace_seconds, metavar="SECONDS",
-                   help="on SIGTERM, time running requests get before they are cancelled "
-                        f"(default {base.shutdown_grace_seconds:g})")
-    p.add_argument("--drain", type=argtypes.non_negative_float, default=base.drain_seconds, metavar="SECONDS",
-                   help="on SIGTERM, time health checks answer NOT_SERVING before the server stops "
-                        f"accepting requests (default {base.drain_seconds:g})")
-    p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"],
-                   help="log level of the JSON log on stderr (default info)")
+    p.add_argument(
+        "--request-memory",
+        type=argtypes.byte_count,
+        default=base.request_memory_bytes,
+        metavar="BYTES",
+        help="per-request memory budget: address-space limit of the worker process that computes "
+        f"a request, e.g. 4G or 512M, 0 for none (default {format_bytes(base.request_memory_bytes)})",
+    )
+    p.add_argument(
+        "--max-concurrent-streams",
+        type=argtypes.positive_int,
+        default=base.max_concurrent_streams,
+        metavar="N",
+        help=f"concurrent calls per client connection (default {base.max_concurrent_streams})",
+    )
+    p.add_argument(
+        "--max-request-seconds",
+        type=argtypes.non_negative_float,
+        default=base.max_request_seconds,
+        metavar="SECONDS",
+        help="the server's bound on one request, whatever the client's deadline, 0 for none "
+        f"(default {base.max_request_seconds:g})",
+    )
+    p.add_argument(
+        "--request-arrival",
+        type=argtypes.non_negative_float,
+        default=base.request_arrival_seconds,
+        metavar="SECONDS",
+        help="time a request message may take to arrive once its call has started, 0 for no "
+        f"bound (default {base.request_arrival_seconds:g})",
+    )
+    p.add_argument(
+        "--max-strategy-levels",
+        type=argtypes.positive_int,
+        default=sl.max_levels,
+        metavar="N",
+        help=f"levels of a strategy sent to VerifyStrategy/SimulateStrategy (default {sl.max_levels})",
+    )
+    p.add_argument(
+        "--max-strategy-regions",
+        type=argtypes.positive_int,
+        default=sl.max_total_regions,
+        metavar="N",
+        help=f"policy regions of such a strategy (default {sl.max_total_regions})",
+    )
+    p.add_argument(
+        "--max-strategy-vertices",
+        type=argtypes.positive_int,
+        default=sl.max_total_vertices,
+        metavar="N",
+        help=f"vertices of such a strategy (default {sl.max_total_vertices})",
+    )
+    p.add_argument(
+        "--grace",
+        type=argtypes.non_negative_float,
+        default=base.shutdown_grace_seconds,
+        metavar="SECONDS",
+        help="on SIGTERM, time running requests get before they are cancelled "
+        f"(default {base.shutdown_grace_seconds:g})",
+    )
+    p.add_argument(
+        "--drain",
+        type=argtypes.non_negative_float,
+        default=base.drain_seconds,
+        metavar="SECONDS",
+        help="on SIGTERM, time health checks answer NOT_SERVING before the server stops "
+        f"accepting requests (default {base.drain_seconds:g})",
+    )
+    p.add_argument(
+        "--log-level",
+        default="info",
+        choices=["debug", "info", "warning", "error"],
+        help="log level of the JSON log on stderr (default info)",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> ServiceConfig:
     if args.max_queued < 0:
         raise ValueError(f"--max-queued must not be negative, got {args.max_queued}")
     if 0 < args.max_request_seconds < args.max_time_limit:
-        raise ValueError(f"--max-request-seconds ({args.max_request_seconds:g}) must be 0 (no bound) or at least "
-                         f"--max-time-limit ({args.max_time_limit:g}): planning would be cut short")
+        raise ValueError(
+            f"--max-request-seconds ({args.max_request_seconds:g}) must be 0 (no bound) or at least "
+            f"--max-time-limit ({args.max_time_limit:g}): planning would be cut short"
+        )
     if 0 < args.request_memory < MIN_REQUEST_MEMORY:
-        raise ValueError(f"--request-memory must be 0 (no budget) or at least {format_bytes(MIN_REQUEST_MEMORY)} "
-                         f"(a worker process maps about 190 MiB when it starts), got {args.request_memory}")
-    limits = replace(Limits(), max_vertices_per_polygon=args.max_vertices,
-                     max_total_vertices=args.max_total_vertices, max_directions=args.max_directions,
-                     max_motions=args.max_motions, max_time_limit_seconds=args.max_time_limit)
-    strategy_limits = replace(StrategyLimits(), max_levels=args.max_strategy_levels,
-                              max_total_regions=args.max_strategy_regions,
-                              max_regions_per_level=min(StrategyLimits().max_regions_per_level,
-                                                        args.max_strategy_regions),
-                              max_total_vertices=args.max_strategy_vertices)
-    return ServiceConfig(workers=args.workers, max_queued_requests=args.max_queued,
-                         max_message_bytes=args.max_message_bytes, max_simulation_runs=args.max_simulation_runs,
-                         limits=limits, strategy_limits=strategy_limits,
-                         request_memory_bytes=args.request_memory,
-                         max_concurrent_streams=args.max_concurrent_streams,
-                         request_arrival_seconds=args.request_arrival or float("inf"),
-                         max_request_seconds=args.max_request_seconds or float("inf"),
-                         shutdown_grace_seconds=args.grace, drain_seconds=args.drain)
+        raise ValueError(
+            f"--request-memory must be 0 (no budget) or at least {format_bytes(MIN_REQUEST_MEMORY)} "
+            f"(a worker process maps about 190 MiB when it starts), got {args.request_memory}"
+        )
+    limits = replace(
+        Limits(),
+        max_vertices_per_polygon=args.max_vertices,
+        max_total_vertices=args.max_total_vertices,
+        max_directions=args.max_directions,
+        max_motions=args.max_motions,
+        max_time_limit_seconds=args.max_time_limit,
+    )
+    strategy_limits = replace(
+        StrategyLimits(),
+        max_levels=args.max_strategy_levels,
+        max_total_regions=args.max_strategy_regions,
+        max_regions_per_level=min(StrategyLimits().max_regions_per_level, args.max_strategy_regions),
+        max_total_vertices=args.max_strategy_vertices,
+    )
+    return ServiceConfig(
+        workers=args.workers,
+        max_queued_requests=args.max_queued,
+        max_message_bytes=args.max_message_bytes,
+        max_simulation_runs=args.max_simulation_runs,
+        limits=limits,
+        strategy_limits=strategy_limits,
+        request_memory_bytes=args.request_memory,
+        max_concurrent_streams=args.max_concurrent_streams,
+        request_arrival_seconds=args.request_arrival or float("inf"),
+        max_request_seconds=args.max_request_seconds or float("inf"),
+        shutdown_grace_seconds=args.grace,
+        drain_seconds=args.drain,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -412,8 +545,12 @@ def run(args: argparse.Namespace) -> int:
         if clean:
             requestlog.event("stopped", **report)
         else:
-            requestlog.event("stopped", logging.WARNING, **report,
-                             message="requests or workers still running after shutdown; exiting with status 1")
+            requestlog.event(
+                "stopped",
+                logging.WARNING,
+                **report,
+                message="requests or workers still running after shutdown; exiting with status 1",
+            )
         # Exit now: the interpreter's own exit would join every thread pool
         # thread without a time limit (a gRPC thread still sending to a slow
         # client, say), and the shutdown's bound would no longer hold.
@@ -427,7 +564,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m finemotion.service", description="The finemotion gRPC planning service.")
+    parser = argparse.ArgumentParser(
+        prog="python -m finemotion.service", description="The finemotion gRPC planning service."
+    )
     add_arguments(parser)
     args = parser.parse_args(argv)
     return run(args)

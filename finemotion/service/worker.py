@@ -156,10 +156,16 @@ def _status_bytes(pid: int) -> Dict[str, int]:
     return out
 
 
-def run(kind: str, payload: dict, *, memory_bytes: int, cancel: threading.Event,
-        deadline: Optional[float] = None,
-        on_message: Optional[Callable[[Any], None]] = None,
-        on_start: Optional[Callable[[int], None]] = None) -> Outcome:
+def run(
+    kind: str,
+    payload: dict,
+    *,
+    memory_bytes: int,
+    cancel: threading.Event,
+    deadline: Optional[float] = None,
+    on_message: Optional[Callable[[Any], None]] = None,
+    on_start: Optional[Callable[[int], None]] = None,
+) -> Outcome:
     """Compute job ``kind`` in a child process; kill it when ``cancel`` is set.
 
     ``on_message`` gets every progress report; the outcome holds the final
@@ -172,8 +178,7 @@ def run(kind: str, payload: dict, *, memory_bytes: int, cancel: threading.Event,
     ctx = context()
     t0 = time.monotonic()
     r, w = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child_main, args=(w, kind, payload, memory_bytes), daemon=True,
-                       name=NAME_PREFIX + kind)
+    proc = ctx.Process(target=_child_main, args=(w, kind, payload, memory_bytes), daemon=True, name=NAME_PREFIX + kind)
     proc.start()
     w.close()
     out = Outcome()
@@ -194,8 +199,16 @@ def run(kind: str, payload: dict, *, memory_bytes: int, cancel: threading.Event,
         raise
 
 
-def _relay(proc, r, out: Outcome, t0: float, cancel: threading.Event, deadline: Optional[float],
-           on_message: Optional[Callable[[Any], None]], last: Dict[str, int]) -> Optional[Tuple]:
+def _relay(
+    proc,
+    r,
+    out: Outcome,
+    t0: float,
+    cancel: threading.Event,
+    deadline: Optional[float],
+    on_message: Optional[Callable[[Any], None]],
+    last: Dict[str, int],
+) -> Optional[Tuple]:
     """Watch the child until it answers, dies, or has to be killed.
 
     Relays progress reports to ``on_message``, records the child's start
@@ -254,8 +267,9 @@ def _answer(out: Outcome, result, last: Dict[str, int], memory_bytes: int, code)
     if result is None:
         size = last.get("VmSize", 0)
         if memory_bytes and size >= 0.85 * memory_bytes:
-            raise WorkerFailed("memory", f"worker process died at {size / 2**20:.0f} MiB of address space "
-                                         f"(exit {code})")
+            raise WorkerFailed(
+                "memory", f"worker process died at {size / 2**20:.0f} MiB of address space (exit {code})"
+            )
         how = f"signal {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit status {code}"
         raise WorkerFailed("crash", f"worker process died without an answer ({how})")
     tag = result[0]
@@ -273,6 +287,7 @@ def _answer(out: Outcome, result, last: Dict[str, int], memory_bytes: int, code)
 
 # ---------------------------------------------------------------------------
 # The child
+
 
 def _is_memory_error(e: BaseException) -> bool:
     if isinstance(e, MemoryError):
@@ -310,4 +325,3 @@ def _child_main(conn, kind: str, payload: dict, memory_bytes: int) -> None:
             conn.close()
         except BaseException:  # noqa: BLE001
             pass
-

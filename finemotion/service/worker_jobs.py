@@ -61,6 +61,7 @@ def checker(name: str):
 # ---------------------------------------------------------------------------
 # Jobs
 
+
 def _termination(deadline, limit: float = math.inf) -> Termination:
     """The job's termination condition: ``limit`` seconds, or less to the request's
     ``deadline``.  Nothing cancels it here: when the request ends early the
@@ -73,18 +74,35 @@ def synthesize_job(p: dict, progress: Callable) -> bytes:
     space = free_space(task)
 
     def report(item):
-        progress((str(item.phase), int(item.level), int(item.cells), int(item.directions),
-                  float(item.elapsed), float(item.solver_time), str(item.message)))
+        progress(
+            (
+                str(item.phase),
+                int(item.level),
+                int(item.cells),
+                int(item.directions),
+                float(item.elapsed),
+                float(item.solver_time),
+                str(item.message),
+            )
+        )
 
     skip = p.get("skip_certification", False)
     checker_name = p.get("checker", CHECKER_MODULE)
     available = skip or checker(checker_name) is not None
-    result = synthesis.synthesize(task, space=space, progress=report, seed=p.get("seed", 0),
-                                  termination=_termination(deadline, task.options.time_limit_seconds),
-                                  certify=not skip and available)
+    result = synthesis.synthesize(
+        task,
+        space=space,
+        progress=report,
+        seed=p.get("seed", 0),
+        termination=_termination(deadline, task.options.time_limit_seconds),
+        certify=not skip and available,
+    )
     if not available and result.strategy is not None:
-        result = replace(result, certification_detail=f"the certificate checker is not available on this "
-                                                      f"server (module {checker_name} is not installed)")
+        result = replace(
+            result,
+            certification_detail=f"the certificate checker is not available on this "
+            f"server (module {checker_name} is not installed)",
+        )
     return json_format.ParseDict(result.to_dict(), planner_pb2.SynthesisResult()).SerializeToString()
 
 
@@ -92,14 +110,20 @@ def preimage_job(p: dict, progress: Callable) -> bytes:
     task, theta = p["task"], p["direction"]
     space = free_space(task)
     start = Polygon(task.start).intersection(space.region)
-    pre = projection.preimage(space, Polygon(task.goal), theta, task.eps_v,
-                              stop_speed_fraction=task.options.stop_speed_fraction)
+    pre = projection.preimage(
+        space, Polygon(task.goal), theta, task.eps_v, stop_speed_fraction=task.options.stop_speed_fraction
+    )
     strong, weak = pre.strong_region, pre.weak_region
     covers = bool(pre.strong_contains(start)) if not start.is_empty else False
     return planner_pb2.ComputePreimageResponse(
-        direction=theta, strong=convert.areas(strong), weak=convert.areas(weak),
-        strong_area=float(strong.area), weak_area=float(weak.area), start_area=float(start.area),
-        covers_start=covers).SerializeToString()
+        direction=theta,
+        strong=convert.areas(strong),
+        weak=convert.areas(weak),
+        strong_area=float(strong.area),
+        weak_area=float(weak.area),
+        start_area=float(start.area),
+        covers_start=covers,
+    ).SerializeToString()
 
 
 def verify_job(p: dict, progress: Callable) -> bytes:
@@ -109,20 +133,31 @@ def verify_job(p: dict, progress: Callable) -> bytes:
         raise RuntimeError(f"checker {p.get('checker')} disappeared")
     done = pipeline.certify_strategy(task, strategy, space=space, termination=_termination(p.get("deadline")))
     return planner_pb2.VerifyStrategyResponse(
-        certificate=convert.certificate_message(done.certificate.to_dict())).SerializeToString()
+        certificate=convert.certificate_message(done.certificate.to_dict())
+    ).SerializeToString()
 
 
 def simulate_job(p: dict, progress: Callable) -> bytes:
     task, strategy = p["task"], p["strategy"]
     space = free_space(task)
-    report = closedloop.simulate_strategy(task, strategy, Executor, p["runs"], seed=int(p.get("seed", 0)),
-                                          space=space)
+    report = closedloop.simulate_strategy(task, strategy, Executor, p["runs"], seed=int(p.get("seed", 0)), space=space)
     return planner_pb2.SimulateStrategyResponse(
-        runs=report.runs, successes=report.successes, success_rate=report.success_rate,
-        mean_motions=report.mean_motions, mean_time=report.mean_time, wall_seconds=report.wall_time,
-        failures=[planner_pb2.SimulatedFailure(start=convert.vec(f.start), reason=f.reason, history=f.history,
-                                               path=[convert.vec(q) for q in f.positions])
-                  for f in report.failures]).SerializeToString()
+        runs=report.runs,
+        successes=report.successes,
+        success_rate=report.success_rate,
+        mean_motions=report.mean_motions,
+        mean_time=report.mean_time,
+        wall_seconds=report.wall_time,
+        failures=[
+            planner_pb2.SimulatedFailure(
+                start=convert.vec(f.start),
+                reason=f.reason,
+                history=f.history,
+                path=[convert.vec(q) for q in f.positions],
+            )
+            for f in report.failures
+        ],
+    ).SerializeToString()
 
 
 def allocate_job(p: dict, progress: Callable) -> bytes:
@@ -134,5 +169,10 @@ def allocate_job(p: dict, progress: Callable) -> bytes:
     return b""
 
 
-JOBS: Dict[str, Callable] = {"synthesize": synthesize_job, "preimage": preimage_job, "verify": verify_job,
-                             "simulate": simulate_job, "allocate": allocate_job}
+JOBS: Dict[str, Callable] = {
+    "synthesize": synthesize_job,
+    "preimage": preimage_job,
+    "verify": verify_job,
+    "simulate": simulate_job,
+    "allocate": allocate_job,
+}
