@@ -463,16 +463,6 @@ class Executor:
         """The index of :attr:`region` in the current level's policy, or ``None``."""
         return self._active.policy_index if self._active is not None else None
 
-    @property
-    def _region(self) -> Optional[dict]:
-        # The active region's predicate as proto3 JSON, for the caller that
-        # still reads the executor's state as dicts (finemotion.cli.strategies);
-        # use `region`.
-        if self._active is None:
-            return None
-        pred = self._active.region.predicate
-        return {"predicate": pred.to_dict()} if pred is not None else {}
-
     def locate(self, observed_position: Vec) -> Optional[Location]:
         """The policy region of the current level that holds ``observed_position``, without changing state.
 

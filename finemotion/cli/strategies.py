@@ -555,12 +555,8 @@ def _subgoal_points(region: Optional[Region], n: int, rng) -> List[Tuple[float, 
 
 def _active_predicate(ex: Executor) -> TerminationPredicate:
     """The termination predicate of the motion ``ex`` is running."""
-    region = getattr(ex, "region", None)
-    if isinstance(region, PolicyRegion):
-        return region.predicate or _NO_PREDICATE
-    # An executor that keeps its state as the strategy's dicts.
-    state = getattr(ex, "_region", None) or {}
-    return TerminationPredicate.from_dict(state.get("predicate", {}))
+    region = ex.region
+    return (region.predicate if region is not None else None) or _NO_PREDICATE
 
 
 @dataclass
