@@ -50,7 +50,6 @@ from finemotion.model import (
     PolicyRegion,
     PredicateKind,
     Region,
-    SimulatedFailure,
     SimulationReport,
     Strategy,
     TerminationPredicate,
@@ -480,25 +479,7 @@ def failed_obligations(certificate: Any) -> List[dict]:
 
 def simulation_report(report: Any) -> SimulationReport:
     """The typed report of closed-loop runs (:func:`finemotion.core.closedloop.simulate_strategy`'s, or one already typed)."""
-    if isinstance(report, SimulationReport):
-        return report
-    return SimulationReport(
-        runs=report.runs,
-        successes=report.successes,
-        success_rate=report.success_rate,
-        mean_motions=report.mean_motions,
-        mean_time=report.mean_time,
-        wall_seconds=report.wall_time,
-        failures=tuple(
-            SimulatedFailure(
-                start=Vec2(*map(float, f.start)),
-                reason=f.reason,
-                history=f.history,
-                path=tuple(Vec2(*map(float, q)) for q in f.positions),
-            )
-            for f in report.failures
-        ),
-    )
+    return report if isinstance(report, SimulationReport) else report.to_model()
 
 
 # ---------------------------------------------------------------------------

@@ -84,6 +84,26 @@ class SimulationReport:
     def success_rate(self) -> float:
         return self.successes / self.runs if self.runs else 0.0
 
+    def to_model(self) -> model.SimulationReport:
+        """The report as the API's typed model (``SimulateStrategyResponse``)."""
+        return model.SimulationReport(
+            runs=self.runs,
+            successes=self.successes,
+            success_rate=self.success_rate,
+            mean_motions=self.mean_motions,
+            mean_time=self.mean_time,
+            wall_seconds=self.wall_time,
+            failures=tuple(
+                model.SimulatedFailure(
+                    start=model.Vec2(float(f.start[0]), float(f.start[1])),
+                    reason=f.reason,
+                    history=f.history,
+                    path=tuple(model.Vec2(float(q[0]), float(q[1])) for q in f.positions),
+                )
+                for f in self.failures
+            ),
+        )
+
 
 def sample_starts(region, n: int, rng: np.random.Generator) -> List[tuple]:
     """Random points of ``region``: its vertices, points on its boundary, interior."""

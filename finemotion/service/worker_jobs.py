@@ -18,6 +18,7 @@ from typing import Callable, Dict
 from google.protobuf import json_format
 from shapely.geometry import Polygon
 
+from finemotion import model
 from finemotion.v1 import planner_pb2
 from finemotion.core import closedloop, geometry, mechanics, pipeline, projection, synthesis  # noqa: F401 - preload
 from finemotion.core.termination import Termination
@@ -141,23 +142,8 @@ def simulate_job(p: dict, progress: Callable) -> bytes:
     task, strategy = p["task"], p["strategy"]
     space = free_space(task)
     report = closedloop.simulate_strategy(task, strategy, Executor, p["runs"], seed=int(p.get("seed", 0)), space=space)
-    return planner_pb2.SimulateStrategyResponse(
-        runs=report.runs,
-        successes=report.successes,
-        success_rate=report.success_rate,
-        mean_motions=report.mean_motions,
-        mean_time=report.mean_time,
-        wall_seconds=report.wall_time,
-        failures=[
-            planner_pb2.SimulatedFailure(
-                start=convert.vec(f.start),
-                reason=f.reason,
-                history=f.history,
-                path=[convert.vec(q) for q in f.positions],
-            )
-            for f in report.failures
-        ],
-    ).SerializeToString()
+    response = convert.to_message(report.to_model(), model.SimulationReport, planner_pb2.SimulateStrategyResponse)
+    return response.SerializeToString()
 
 
 def allocate_job(p: dict, progress: Callable) -> bytes:
