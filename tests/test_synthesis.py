@@ -293,27 +293,60 @@ def test_strategy_form(name):
 
 
 @pytest.mark.parametrize("name", FEASIBLE)
-def test_commands_have_positive_margin(name):
-    """Every command keeps a proved angular margin to the directions that break it.
+def test_commands_sit_at_the_centre_of_their_exact_safe_interval(name):
+    """Every command keeps a positive margin, measured on its exact safe interval.
 
-    The margin is proved at the sampling resolution, so it is 0 exactly when a
-    single sampled direction is safe (the chamfered peg's safe interval is
-    about ±3° wide, narrower than the 5° grid): then the direction must be
-    that sample, and the interval must really be a single sample.
+    The interval ends at critical angles, not at grid samples, so a command
+    whose room is narrower than the 5° grid still has a margin (the chamfered
+    peg: −90° with about ±2.84° of room, once reported as [−90°, −90°] with
+    margin 0), and the command is the interval's centre.
     """
     for lv in plan(name).strategy.levels:
         for p in commands(lv):
             si = p.safe_interval
             where = (
-                f"level {lv.level}: command {math.degrees(p.direction):.2f} deg, "
-                f"safe interval [{math.degrees(si.lo):.2f}, {math.degrees(si.hi):.2f}] deg"
+                f"level {lv.level}: command {math.degrees(p.direction):.3f} deg, "
+                f"safe interval [{math.degrees(si.lo):.3f}, {math.degrees(si.hi):.3f}] deg"
             )
-            if p.margin == 0:
-                assert si.lo == si.hi == p.direction, where
-            else:
-                assert p.margin > 0, where
-    if name != "chamfered-peg":
-        assert all(p.margin > 0 for lv in plan(name).strategy.levels for p in commands(lv))
+            assert p.margin > 0, where
+            assert p.direction - si.lo == pytest.approx(p.margin, abs=1e-9), where
+            assert si.hi - p.direction == pytest.approx(p.margin, abs=1e-9), where
+    if name == "chamfered-peg":
+        (p,) = commands(plan(name).strategy.levels[0])
+        assert math.degrees(p.margin) == pytest.approx(2.84, abs=0.02)
+
+
+def _with_min_margin(name: str, margin: float):
+    task = task_of(name)
+    return replace(task, options=replace(task.options, min_margin=margin, directions=72))
+
+
+@pytest.mark.parametrize("name, margin", [("chamfered-peg", 0.04), ("lmt-fig17-sensing", 0.05)])
+def test_min_margin_below_the_grid_spacing_is_kept(name, margin):
+    """``minMargin`` smaller than the 5° grid spacing is kept by every command.
+
+    On a sampled safe interval such a margin had no effect (the chamfered
+    peg's command was reported with margin 0 under ``minMargin 0.05``); the
+    planning cone is widened by it instead, and the strategy is certified.
+    """
+    task = _with_min_margin(name, margin)
+    res = synthesize(task)
+    assert res.status is Status.EXACT_SOLUTION and res.certified, res.reason
+    margins = [p.margin for lv in res.strategy.levels for p in commands(lv)]
+    assert margins and min(margins) >= margin, margins
+    rep = simulate_strategy(task, res.strategy, Executor, 300, seed=11)
+    assert rep.successes == rep.runs == 300
+
+
+def test_min_margin_that_no_command_can_keep_is_infeasible():
+    """No strategy of the chamfered peg within 3 motions keeps 0.2 rad: INFEASIBLE, saying why.
+
+    (0.06 rad, beyond its one-motion command's 0.0495 rad of room, still has a
+    two-motion strategy.)
+    """
+    res = synthesize(_with_min_margin("chamfered-peg", 0.2))
+    assert res.status is Status.INFEASIBLE and res.strategy is None
+    assert "minMargin" in res.reason and "0.2 rad" in res.reason, res.reason
 
 
 # ---------------------------------------------------------------------------

@@ -340,6 +340,19 @@ def _valid_faces(faces) -> List[Polygon]:
 # ---------------------------------------------------------------------------
 
 
+def critical_angles(space: FreeSpace, eps_v: float, stop_speed_fraction: float) -> List[float]:
+    """The critical angles of docs/DESIGN.md §4.2, sorted in [−π, π) and rounded to
+    ``tolerances.CRITICAL_ANGLE_DIGITS`` so that equal angles of different C-surfaces merge."""
+    angles: Set[float] = set()
+    for s in space.surfaces:
+        nu = mech.angle_of(s.normal)
+        a = mech.stop_angle(s.friction, stop_speed_fraction)
+        for base in (nu + math.pi + a, nu + math.pi - a, nu + math.pi / 2, nu - math.pi / 2):
+            for sgn in (1, -1):
+                angles.add(round(mech.wrap(base + sgn * eps_v), tolerances.CRITICAL_ANGLE_DIGITS))
+    return sorted(angles)
+
+
 def candidate_directions(
     space: FreeSpace,
     eps_v: float,
@@ -357,14 +370,7 @@ def candidate_directions(
     radians are one, and an interval narrower than it gets no representative.
     """
     grid = [-math.pi + 2 * math.pi * k / n for k in range(n)]
-    angles: Set[float] = set()
-    for s in space.surfaces:
-        nu = mech.angle_of(s.normal)
-        a = mech.stop_angle(s.friction, stop_speed_fraction)
-        for base in (nu + math.pi + a, nu + math.pi - a, nu + math.pi / 2, nu - math.pi / 2):
-            for sgn in (1, -1):
-                angles.add(round(mech.wrap(base + sgn * eps_v), tolerances.CRITICAL_ANGLE_DIGITS))
-    crit = sorted(angles)
+    crit = critical_angles(space, eps_v, stop_speed_fraction)
     reps = []
     for i, c in enumerate(crit):
         nxt = crit[(i + 1) % len(crit)] + (2 * math.pi if i + 1 == len(crit) else 0.0)
@@ -704,7 +710,8 @@ class Abstraction:
     cells), possibly widened for a minimum margin; ``true_t``/``true_s`` are
     the tables before that widening (None when there was none), against
     which margins are reported.  Directions with identical Out for every
-    cell form one class: ``class_of[j]`` and ``members[k]``.
+    cell form one class: ``class_of[j]`` and ``members[k]``.  ``exact`` (None
+    in hand-made abstractions) is what exact safe intervals are computed from.
     """
 
     terminals: Sequence[Cell]
@@ -718,6 +725,7 @@ class Abstraction:
     members: Sequence[Sequence[int]]
     true_t: Optional[Sequence] = None
     true_s: Optional[Sequence] = None
+    exact: Optional["_Exact"] = None
 
     def level(self, top: bool):
         """``(observation, cells, Out table, true Out table or None)`` of a level.
@@ -973,6 +981,65 @@ def _choose_direction(directions, safe: List[bool], preferred: set):
     return theta, lo, hi, margin
 
 
+@dataclass(frozen=True)
+class _Exact:
+    """What a command's exact safe interval is computed from (:func:`_exact_command`).
+
+    ``critical`` are the critical angles of the planning cone, of half-angle
+    ``eps_plan`` = ε_v + ``min_margin`` (the Out tables are computed for it);
+    ``project(θ, half_angle)`` is Out(·, θ) for a cone of that half-angle, as
+    ``(terminal row, start row)``; ``slack`` keeps a verified cone's edges off
+    the critical angles that bound the interval (more than the projection's η).
+    """
+
+    critical: Sequence[float]
+    project: Callable[[float, float], Tuple[List, List]]
+    eps_plan: float
+    min_margin: float
+    slack: float
+
+
+def _exact_command(directions, safe: List[bool], pick: int, live, target, ex: _Exact, top: bool):
+    """The centre of a command's exact safe interval, verified: (direction, lo, hi, margin) or None.
+
+    The run of safe samples holding ``pick`` is extended on each side to the
+    critical angle nearest the run's end sample, short of the unsafe sample
+    beyond it (between two critical angles the contact behaviour is constant);
+    with no critical angle in that gap the end sample bounds it.  The ends are
+    open: the command is the centre θ* and the half-width h shrunk by
+    ``slack``.  The interval is not taken on trust: Out(·, θ*) is computed for
+    the cone widened by h, which holds every motion any command within h of θ*
+    may make, and h counts only if that takes every cell of ``live`` into
+    ``target`` (else h/2 is tried).  The margin reported adds ``min_margin``,
+    which the planning cone already holds.
+    """
+    n = len(directions)
+    a = b = pick
+    while safe[(a - 1) % n]:
+        a = (a - 1) % n
+    while safe[(b + 1) % n]:
+        b = (b + 1) % n
+    base = directions[(a - 1) % n]  # the unsafe sample before the run: offsets count from it
+
+    def ccw(x: float) -> float:
+        return (x - base) % (2 * math.pi)
+
+    first, last = ccw(directions[a]), ccw(directions[b])
+    beyond = ccw(directions[(b + 1) % n]) or 2 * math.pi
+    lo = max((ccw(c) for c in ex.critical if 0 < ccw(c) <= first), default=first)
+    hi = min((ccw(c) for c in ex.critical if last <= ccw(c) < beyond), default=last)
+    half = (hi - lo) / 2 - ex.slack
+    if half <= 0:
+        return None
+    centre = mech.wrap(base + (lo + hi) / 2)
+    for extra in (half, half / 2):
+        row = ex.project(centre, ex.eps_plan + extra)[1 if top else 0]
+        if all(row[c] is not FAIL and row[c] <= target for c in live):
+            m = ex.min_margin + extra
+            return centre, centre - m, centre + m, m
+    return None
+
+
 def _safe_samples(live, table, target, n) -> List[bool]:
     """Which sampled directions take every cell of ``live`` into ``target``."""
     safe = []
@@ -987,7 +1054,19 @@ def _safe_samples(live, table, target, n) -> List[bool]:
     return safe
 
 
-def _policy_groups(obs, members_here, cells, table, target, directions, is_done, is_chosen, true_table=None):
+def _policy_groups(
+    obs,
+    members_here,
+    cells,
+    table,
+    target,
+    directions,
+    is_done,
+    is_chosen,
+    true_table=None,
+    exact=None,
+    top_level=False,
+):
     """Group consistent sets under shared commands (fewer, larger policy regions).
 
     Each set keeps a command that is safe for it; a group's command is safe
@@ -995,6 +1074,9 @@ def _policy_groups(obs, members_here, cells, table, target, directions, is_done,
     is the middle of the widest such run.  Greedy: the direction safe for the
     most remaining sets first.  ``true_table`` (the Out table before widening
     for a minimum margin) is what the reported margin is measured against.
+    With ``exact`` (:class:`_Exact`) the command is the verified centre of its
+    exact safe interval (:func:`_exact_command`); when that cannot be verified
+    the sample stays, with the margin the planning cone proves (``min_margin``).
     """
     true_table = table if true_table is None else true_table
     n = len(directions)
@@ -1026,7 +1108,12 @@ def _policy_groups(obs, members_here, cells, table, target, directions, is_done,
         group = [mi for mi in todo if safes[mi][best]]
         common = [all(safes[mi][j] for mi in group) for j in range(n)]
         theta, lo, hi, margin = _choose_direction(directions, common, {best})
-        if true_table is not table:
+        if exact is not None and not all(common):
+            live = sorted({c for mi in group for c in obs.maximal[mi] if c in members_here})
+            got = _exact_command(directions, common, directions.index(theta), live, target, exact, top_level)
+            mm = exact.min_margin
+            theta, lo, hi, margin = got if got is not None else (theta, theta - mm, theta + mm, mm)
+        elif true_table is not table:
             true_common = [
                 all(
                     s_
@@ -1248,6 +1335,8 @@ def _level(
         lambda mi: SmtVar.name("done", level, mi) in model_names,
         lambda mi, j: SmtVar.name("choice", level, mi, ab.class_of[j]) in model_names,
         true_table,
+        ab.exact,
+        top,
     )
     chosen_cells = [cells[c] for c in level_cells]
     return model.Level(
@@ -1361,7 +1450,7 @@ def _geometry_phase(task: Task, space: FreeSpace, stats: Dict[str, float], repor
         if len(starts) <= MAX_START_PIECES:
             break
         h_s *= 1.2
-    directions = candidate_directions(space, task.eps_v, opts.directions, opts.stop_speed_fraction)
+    directions = candidate_directions(space, task.eps_v + opts.min_margin, opts.directions, opts.stop_speed_fraction)
     stats.update(
         terminal_cells=len(terminals),
         start_pieces=len(starts),
@@ -1379,28 +1468,45 @@ def _geometry_phase(task: Task, space: FreeSpace, stats: Dict[str, float], repor
 def _abstraction_phase(
     task: Task, space: FreeSpace, geo: _Cells, eta: float, stats: Dict[str, float], check, report, t0: float
 ) -> Abstraction:
-    """Out tables (widened for ``min_margin``), observation sets and direction classes."""
+    """Out tables, observation sets and direction classes.
+
+    The Out tables are computed for the cone widened by ``min_margin``: every
+    motion of a command within ``min_margin`` of θ is a motion of θ's wider
+    cone, so a model on these tables keeps that margin exactly, not only at
+    the sampled directions.
+    """
     opts = task.options
-    out_t, out_s = out_table(
-        space,
-        geo.terminals,
-        geo.starts,
-        geo.splits,
-        geo.directions,
-        task.eps_v,
-        geo.goal,
-        eta=eta,
-        stop_speed_fraction=opts.stop_speed_fraction,
-        check=check,
-        progress=report,
-        t0=t0,
-    )
+    eps_plan = task.eps_v + opts.min_margin
+    cache: Dict[Tuple[float, float], Tuple[List, List]] = {}
+
+    def project(directions, half_angle, progress=lambda p: None):
+        return out_table(
+            space,
+            geo.terminals,
+            geo.starts,
+            geo.splits,
+            directions,
+            half_angle,
+            geo.goal,
+            eta=eta,
+            stop_speed_fraction=opts.stop_speed_fraction,
+            check=check,
+            progress=progress,
+            t0=t0,
+        )
+
+    def project_one(theta: float, half_angle: float) -> Tuple[List, List]:
+        if (theta, half_angle) not in cache:
+            out_t1, out_s1 = project([theta], half_angle)
+            cache[theta, half_angle] = (out_t1[0], out_s1[0])
+        return cache[theta, half_angle]
+
+    out_t, out_s = project(geo.directions, eps_plan, report)
     stats["projection_time"] = time.monotonic() - t0
-    true_t = true_s = None
-    if opts.min_margin > 0:
-        true_t, true_s = out_t, out_s
-        out_t = widen_for_margin(out_t, geo.directions, opts.min_margin)
-        out_s = widen_for_margin(out_s, geo.directions, opts.min_margin)
+    critical = critical_angles(space, eps_plan, opts.stop_speed_fraction)
+    # The projection counts a cone edge within a few η of a boundary as crossing it (measured:
+    # 3.9 η on the chamfered peg), so a verified cone stays 5 η inside the critical angles.
+    exact = _Exact(critical, project_one, eps_plan, opts.min_margin, 5 * eta)
     check()
     obs_t = observation_sets(geo.terminals, task.eps_c)
     obs_s = observation_sets(geo.starts, task.eps_c)
@@ -1408,7 +1514,7 @@ def _abstraction_phase(
     stats.update(direction_classes=len(members), terminal_sets=len(obs_t.maximal), start_sets=len(obs_s.maximal))
     stats["geometry_time"] = time.monotonic() - t0
     return Abstraction(
-        geo.terminals, geo.starts, obs_t, obs_s, out_t, out_s, geo.directions, class_of, members, true_t, true_s
+        geo.terminals, geo.starts, obs_t, obs_s, out_t, out_s, geo.directions, class_of, members, exact=exact
     )
 
 
@@ -1590,9 +1696,10 @@ def synthesize(
             )
         stats["total_time"] = time.monotonic() - t0
         note = abstraction_note(space, geo.h_t, geo.h_s, frame.unit)
+        kept = f" keeping a margin of {opts.min_margin:g} rad (minMargin) to every command" if opts.min_margin else ""
         return model.PlanResult(
             status=PlanStatus.INFEASIBLE,
-            reason=(f"no strategy with at most {opts.max_motions} motion(s) within the limits; {note}"),
+            reason=(f"no strategy with at most {opts.max_motions} motion(s){kept} within the limits; {note}"),
             infeasible_motions=tuple(infeasible),
             stats=stats,
             task_hash=hash_given,
