@@ -371,14 +371,6 @@ def test_every_named_tolerance_is_in_the_table_with_a_unit():
     assert set(names) == set(rows), set(names) ^ set(rows)
 
 
-def test_widen_for_margin_takes_its_angle_tolerance():
-    dirs = [0.0, 0.1, 0.2]
-    table = [[frozenset({0})], [syn.FAIL], [frozenset({1})]]
-    assert syn.widen_for_margin(table, dirs, 0.1)[0] == [syn.FAIL]  # 0.1 away counts as within
-    assert syn.widen_for_margin(table, dirs, 0.1 - 1e-9)[0] == [frozenset({0})]
-    assert syn.widen_for_margin(table, dirs, 0.1 - 1e-9, tol=1e-8)[0] == [syn.FAIL]
-
-
 def test_candidate_directions_merge_within_their_tolerance():
     space = build_free_space(geo.peg_in_hole())
     fine = syn.candidate_directions(space, 0.1, 8, 0.05)

@@ -613,31 +613,6 @@ def out_table(
 # ---------------------------------------------------------------------------
 
 
-def widen_for_margin(table, directions: Sequence[float], margin: float, *, tol: float = tolerances.MARGIN_ANGLE_TOL):
-    """Out'(c, θ) = everything Out(c, θ') may do for θ' within ``margin`` of θ.
-
-    Planning with Out' makes every chosen command keep at least ``margin``
-    (at the sampling resolution) to the nearest sampled direction that fails;
-    a direction ``margin`` + ``tol`` radians away is within it.
-    """
-    n = len(directions)
-    out = []
-    for j in range(n):
-        near = [k for k in range(n) if mech.angular_distance(directions[j], directions[k]) <= margin + tol]
-        row = []
-        for c in range(len(table[j])):
-            dest = set()
-            for k in near:
-                d = table[k][c]
-                if d is FAIL:
-                    dest = FAIL
-                    break
-                dest |= d
-            row.append(FAIL if dest is FAIL else frozenset(dest))
-        out.append(row)
-    return out
-
-
 def _classes(out_t, out_s) -> Tuple[List[int], List[List[int]]]:
     """Direction classes: directions with identical Out for every cell."""
     sig_to_class: Dict[Tuple, int] = {}

@@ -103,9 +103,6 @@ CRITICAL_ANGLE_DIGITS       rad        decimal digits of critical angles (1e-12)
 DIRECTION_RESOLUTION        rad        candidate directions closer than this are one,
                                        and a critical interval narrower than this
                                        gets no representative of its own
-MARGIN_ANGLE_TOL            rad        a sampled direction exactly ``margin`` away
-                                       (up to the rounding of the angular distance)
-                                       is within the margin
 MIN_CELL_SIZE               frame      floor on the terminal interval length and the
                                        start piece side when ε_c is tiny (a
                                        resolution, not a slack): 1/16000 to 1/32000
@@ -166,7 +163,6 @@ MIN_BALL_RADIUS = 1e-9
 OBSERVATION_HAIR = 1e-9
 CRITICAL_ANGLE_DIGITS = 12
 DIRECTION_RESOLUTION = 1e-6
-MARGIN_ANGLE_TOL = 1e-12
 MIN_CELL_SIZE = 1e-3
 
 # ---------------------------------------------------------------------------
