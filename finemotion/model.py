@@ -182,6 +182,56 @@ def _json_name(name: str) -> str:
     return head + "".join(p[:1].upper() + p[1:] for p in rest)
 
 
+def proto_name_field(d: Any) -> str:
+    """The path of the first key of a JSON dict spelled as a proto field name
+    (snake_case) instead of its lowerCamelCase JSON name, or "".
+
+    :meth:`Message.from_dict` accepts both, as protobuf does; a reader of the
+    raw JSON that knows only the JSON names may not, so the checker and the
+    CLI's strategy files refuse them.
+
+    >>> proto_name_field({"levels": [{"policy": [{"safe_interval": {}}]}]})
+    'levels[0].policy[0].safe_interval'
+    >>> proto_name_field({"taskName": "t"})
+    ''
+    """
+    if not _has_underscore_key(d):  # a quick pass; paths only when needed
+        return ""
+    return _underscore_path(d, "")
+
+
+def _has_underscore_key(node: Any) -> bool:
+    stack = [node]
+    while stack:
+        x = stack.pop()
+        if isinstance(x, dict):
+            for k, v in x.items():
+                if "_" in str(k):
+                    return True
+                if isinstance(v, (dict, list)):
+                    stack.append(v)
+        elif isinstance(x, list):
+            stack.extend(v for v in x if isinstance(v, (dict, list)))
+    return False
+
+
+def _underscore_path(node: Any, path: str) -> str:
+    if isinstance(node, dict):
+        for key, value in node.items():
+            here = f"{path}.{key}" if path else str(key)
+            if "_" in str(key):
+                return here
+            found = _underscore_path(value, here)
+            if found:
+                return found
+    elif isinstance(node, list):
+        for i, value in enumerate(node):
+            found = _underscore_path(value, f"{path}[{i}]")
+            if found:
+                return found
+    return ""
+
+
 def _f(kind: Any, default: Any = None, *, repeated: bool = False, map_of: Optional[str] = None):
     """A message field: ``kind`` is a scalar name, a ProtoEnum or a Message class."""
     meta = {"kind": kind, "repeated": repeated, "map_of": map_of}

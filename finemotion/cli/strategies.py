@@ -135,24 +135,6 @@ def shape_problems(strategy: Strategy) -> List[str]:
     return out
 
 
-def _non_canonical_name(node, path: str) -> str:
-    """The path of the first field named in snake_case (a proto field-name alias), or ""."""
-    if isinstance(node, dict):
-        for key, value in node.items():
-            here = f"{path}.{key}" if path else str(key)
-            if "_" in str(key):
-                return here
-            found = _non_canonical_name(value, here)
-            if found:
-                return found
-    elif isinstance(node, list):
-        for i, value in enumerate(node):
-            found = _non_canonical_name(value, f"{path}[{i}]")
-            if found:
-                return found
-    return ""
-
-
 def read_strategy(path: PathLike) -> Strategy:
     """Read and shape-check a strategy file.
 
@@ -174,13 +156,13 @@ def read_strategy(path: PathLike) -> Strategy:
         raise StrategyFileError(f"strategy {path}: not JSON: {e.msg} at line {e.lineno}, column {e.colno}") from None
     if not isinstance(data, dict):
         raise StrategyFileError(f"strategy {path}: a strategy must be a JSON object, got {type(data).__name__}")
-    alias = _non_canonical_name(data, "")
+    alias = model.proto_name_field(data)
     if alias:
         # The model would accept it as the proto name, so the checker would
         # read a strategy that a robot-side reader of lowerCamel JSON does not.
         raise StrategyFileError(
             f"strategy {path}: {alias}: field names must be proto3 JSON's lowerCamelCase "
-            "(the executor reads only those)"
+            "(a reader of the raw JSON may know only those)"
         )
     try:
         strategy = Strategy.from_dict(data)

@@ -1726,50 +1726,13 @@ def _path(field: str) -> str:
     return field[len("strategy.") :] if field.startswith("strategy.") else field
 
 
-def _proto_name(node, path: str = "") -> str:
-    """The path of the first key of a strategy dict that is a proto field name
-    (snake_case) rather than its lowerCamelCase JSON name, or ""."""
-    if not path and not _any_proto_name(node):
-        return ""
-    if isinstance(node, dict):
-        for key, value in node.items():
-            here = f"{path}.{key}" if path else str(key)
-            if "_" in str(key):
-                return here
-            found = _proto_name(value, here)
-            if found:
-                return found
-    elif isinstance(node, list):
-        for i, value in enumerate(node):
-            found = _proto_name(value, f"{path}[{i}]")
-            if found:
-                return found
-    return ""
-
-
-def _any_proto_name(node) -> bool:
-    """Some key of the (read) strategy dict holds "_": a quick pass, paths only when needed."""
-    stack = [node]
-    while stack:
-        x = stack.pop()
-        if isinstance(x, dict):
-            for k, v in x.items():
-                if "_" in str(k):
-                    return True
-                if isinstance(v, (dict, list)):
-                    stack.append(v)
-        elif isinstance(x, list):
-            stack.extend(v for v in x if isinstance(v, (dict, list)))
-    return False
-
-
 def _read(strategy) -> Tuple[Optional[model.Strategy], List[Tuple[str, str]]]:
     """The typed strategy to decide, read strictly, or the (field path, reason) that stops it.
 
     A dict is read with ``model.Strategy.from_dict`` (proto3 JSON: every
     type checked, the field named).  Its keys must be the lowerCamelCase
-    JSON names: protobuf also accepts the proto names, but a reader of the
-    dict itself (the executor given ``json.load`` of the file) does not, and
+    JSON names: protobuf and finemotion.model also accept the proto names,
+    but a robot-side reader of the raw JSON that knows only the JSON names
     would run other numbers than the ones proved.  A ``model.Strategy`` was
     built in-process, where nothing checks the types of a dataclass's
     fields, so it is re-read from its canonical JSON.
@@ -1783,9 +1746,11 @@ def _read(strategy) -> Tuple[Optional[model.Strategy], List[Tuple[str, str]]]:
         typed = model.Strategy.from_dict(raw)
     except model.ModelError as err:
         return None, [(_path(err.field), err.reason)]
-    alias = "" if built else _proto_name(raw)  # to_dict writes lowerCamelCase only
+    alias = "" if built else model.proto_name_field(raw)  # to_dict writes lowerCamelCase only
     if alias:
-        return None, [(alias, "field names must be proto3 JSON's lowerCamelCase (the executor reads only those)")]
+        return None, [
+            (alias, "field names must be proto3 JSON's lowerCamelCase (a reader of the raw JSON may know only those)")
+        ]
     return typed, []
 
 
