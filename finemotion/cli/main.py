@@ -300,6 +300,18 @@ def _bound_text(lo: float, hi: float) -> str:
 # ---------------------------------------------------------------------------
 
 
+def _drawn_motions_options(p: argparse.ArgumentParser) -> None:
+    """``--trajectories`` and ``--seed`` of a picture of single motions (preimage, sweep)."""
+    p.add_argument(
+        "--trajectories",
+        type=integer(0, 1000),
+        default=DEFAULT_TRAJECTORIES,
+        metavar="N",
+        help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
+
+
 def _preimage_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
     p.add_argument(
@@ -313,14 +325,7 @@ def _preimage_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--png", type=_picture_path("--png"), metavar="OUT", help="write a picture (PNG, or SVG if OUT ends in .svg)"
     )
-    p.add_argument(
-        "--trajectories",
-        type=integer(0, 1000),
-        default=DEFAULT_TRAJECTORIES,
-        metavar="N",
-        help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})",
-    )
-    p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
+    _drawn_motions_options(p)
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     _server_option(p)
 
@@ -407,14 +412,7 @@ def _sweep_arguments(p: argparse.ArgumentParser) -> None:
         metavar="OUT",
         help="write a picture of the best direction and the sweep (PNG, or SVG)",
     )
-    p.add_argument(
-        "--trajectories",
-        type=integer(0, 1000),
-        default=DEFAULT_TRAJECTORIES,
-        metavar="N",
-        help=f"simulated motions drawn in the picture (default {DEFAULT_TRAJECTORIES})",
-    )
-    p.add_argument("--seed", type=int, default=0, help="seed for the simulated motions (default 0)")
+    _drawn_motions_options(p)
     p.add_argument(
         "--time-limit",
         type=positive_float,
