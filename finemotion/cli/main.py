@@ -832,7 +832,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     progress.flush()
     seconds = time.monotonic() - t0
     result = planned.result
-    status = _status(result)
+    status = result.status
     _note(args, f"plan: done        {status.name} after {seconds:.1f} s")
     out = {
         "task": planned.name,
@@ -865,12 +865,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
 class _Planned(NamedTuple):
     """What ``plan`` computed, in-process or by a service."""
 
-    #: The core's SynthesisResult in-process, a model.PlanResult from a service.
-    result: object
-    #: A model.Certificate or its dict.
-    certificate: object
-    #: Why a strategy found carries no certificate, as the service says ("" in-process).
-    detail: str
+    #: In-process and from a service alike.
+    result: model.PlanResult
     name: str
     max_motions: int
     #: The task as loaded in-process (None when a service planned it).
@@ -881,18 +877,12 @@ def _local_plan(args, progress) -> _Planned:
     loaded = load(args.task)
     task = loaded.task
     result = _synthesize(loaded, progress, args)
-    certificate = result.certificate.to_dict() if result.certificate is not None else None
-    return _Planned(result, certificate, result.certification_detail, task.name, task.options.max_motions, loaded)
-
-
-def _status(result) -> model.PlanStatus:
-    """The status of an in-process (``finemotion.core.synthesis.Status``) or a service's result, typed."""
-    return model.PlanStatus[result.status.name]
+    return _Planned(result, task.name, task.options.max_motions, loaded)
 
 
 def _plan_not_found(planned: _Planned, seconds: float, out: dict, lines: list) -> int:
     """The result of a plan without a strategy (infeasible, time limit, other): its exit code and lines."""
-    result, name, status = planned.result, planned.name, _status(planned.result)
+    result, name, status = planned.result, planned.name, planned.result.status
     if status is model.PlanStatus.INFEASIBLE:
         # In-process the reason ends with the abstraction's resolution (synthesis.abstraction_note).
         note = (
@@ -919,7 +909,7 @@ def _plan_not_found(planned: _Planned, seconds: float, out: dict, lines: list) -
 def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list) -> int:
     """Write the strategy found, describe it and its certificate, draw it: the exit code."""
     result = planned.result
-    certificate = None if planned.certificate is None else model.Certificate.coerce(planned.certificate)
+    certificate = result.certificate
     strategy = model.Strategy.coerce(result.strategy)
     try:
         out["strategy_file"] = write_strategy(args.output, strategy)
@@ -948,7 +938,9 @@ def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list)
         out["certification"] = "certified: every obligation PROVED"
     else:
         code = EXIT_NOT_CERTIFIED
-        out["certification"] = f"strategy found but NOT certified: {_not_certified(args, certificate, planned.detail)}"
+        out["certification"] = (
+            f"strategy found but NOT certified: {_not_certified(args, certificate, result.certification_detail)}"
+        )
     lines.append(f"strategy written to {out['strategy_file']}")
     for path in out["png"]:
         lines.append(f"picture: {path}")
@@ -1034,9 +1026,7 @@ def _remote_plan(args, progress):
             )
     except remote.RemoteError as e:
         raise CliError(e.code, e.message) from None
-    return _Planned(
-        r, r.certificate, r.certification_detail, msg.name, msg.options.max_motions or DEFAULT_MAX_MOTIONS, None
-    )
+    return _Planned(r, msg.name, msg.options.max_motions or DEFAULT_MAX_MOTIONS, None)
 
 
 def _verify_arguments(p: argparse.ArgumentParser) -> None:

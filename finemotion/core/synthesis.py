@@ -97,12 +97,6 @@ class Progress:
     message: str = ""
 
 
-#: The planner's outcome and result are the API's (finemotion.model); these names
-#: are the ones the CLI's remote mode builds its results with.
-Status = PlanStatus
-SynthesisResult = model.PlanResult
-
-
 class _Stop(Exception):
     def __init__(self, status: PlanStatus, reason: str):
         super().__init__(reason)

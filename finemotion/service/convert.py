@@ -114,7 +114,7 @@ def bytes_hash(data: bytes) -> str:
 
 
 def synthesis_status(name: str) -> int:
-    """``SynthesisStatus`` number of a :class:`finemotion.core.synthesis.Status` name (``EXACT_SOLUTION``)."""
+    """``SynthesisStatus`` number of a :class:`finemotion.model.PlanStatus` name (``EXACT_SOLUTION``)."""
     return model.PlanStatus[name].number
 
 
