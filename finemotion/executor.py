@@ -164,8 +164,9 @@ def _as_strategy(strategy: Any) -> Strategy:
 
 
 #: Strategies read from dicts, by the marshal serialization of the dict, at
-#: most ``_READ_LIMIT`` of them: closed-loop simulation builds an executor per
-#: run from one dict, and reading it is most of the construction time.
+#: most ``_READ_LIMIT`` of them: a caller that builds an executor per run from
+#: one dict (``json.load`` of a file) would otherwise read it every time, and
+#: reading is most of the construction time.  The model object needs no cache.
 #: marshal takes only the exact built-in types (what json.load gives) and
 #: writes the type and exact value of each (bool is not int, tuple is not
 #: list, a float is its bits), so equal bytes are read alike.

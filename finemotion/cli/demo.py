@@ -40,7 +40,6 @@ from finemotion.cli.strategies import (
     area_union,
     certificate_lines,
     closed_loop_runs,
-    core_form,
     describe,
     obligation_rows,
     simulation_report,
@@ -450,7 +449,7 @@ def _fig17_simulation(task, space, strategy: Strategy, runs: int, seed: int, say
         f"closed-loop simulation: {runs} runs (random starts including the start region's corners and edges, "
         f"random and switching error histories, sensing error up to ε_c) ..."
     )
-    report = simulation_report(simulate_strategy(task, core_form(strategy), Executor, runs, seed=seed, space=space))
+    report = simulation_report(simulate_strategy(task, strategy, Executor, runs, seed=seed, space=space))
     say(
         f"  success rate {report.success_rate:.4f} ({report.successes}/{report.runs}), mean motions "
         f"{report.mean_motions:.2f}, mean simulated time {report.mean_time:.1f} s ({report.wall_seconds:.1f} s wall)"

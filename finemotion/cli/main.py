@@ -58,7 +58,6 @@ from finemotion.cli.strategies import (
     StrategyFileError,
     certificate_lines,
     closed_loop_runs,
-    core_form,
     describe,
     failed_obligations,
     obligation_rows,
@@ -714,7 +713,7 @@ def _read_strategy(path) -> model.Strategy:
         strategy = read_strategy(path)
     except StrategyFileError as e:
         raise CliError(EXIT_INVALID, str(e)) from None
-    too_large = strategylimits.strategy_limit_violations(core_form(strategy))
+    too_large = strategylimits.strategy_limit_violations(strategy)
     if too_large:
         raise CliError(EXIT_INVALID, f"strategy {path} exceeds the size limits: {strategylimits.describe(too_large)}")
     return strategy
@@ -1082,18 +1081,16 @@ def cmd_verify(args: argparse.Namespace) -> int:
                     else ""
                 ),
             )
-    strategy = core_form(typed)  # what the checker reads
     if remote_mode:
         certificate = _remote_verify(args, loaded.msg if loaded is not None else None, typed)
     else:
         termination = Termination.never()
         with _cancel_on_interrupt(termination):
             certificate = pipeline.certify_strategy(
-                loaded.task, strategy, space=loaded.space, termination=termination
+                loaded.task, typed, space=loaded.space, termination=termination
             ).certificate
         if termination.cancelled():
             raise KeyboardInterrupt
-    certificate = model.Certificate.coerce(certificate)
     certified = certificate.certified
     if args.json:
         print(
@@ -1153,13 +1150,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     else:
         loaded = load(args.task)
         _task_hash_note(args, loaded.task, strategy)
-        executable = core_form(strategy)
         try:
-            Executor(executable)  # refuses what it does not implement, before any run
+            Executor(strategy)  # refuses what it does not implement, before any run
         except UnsupportedStrategy as e:
             raise CliError(EXIT_INVALID, f"strategy {args.strategy}: the executor cannot run it: {e}") from None
         report = simulation_report(
-            simulate_strategy(loaded.task, executable, Executor, args.runs, seed=args.seed, space=loaded.space)
+            simulate_strategy(loaded.task, strategy, Executor, args.runs, seed=args.seed, space=loaded.space)
         )
     _print_simulation(args, report)
     return EXIT_OK if report.runs and report.successes == report.runs else EXIT_NOT_CERTIFIED

@@ -20,8 +20,7 @@ A strategy file is the canonical proto3 JSON form of ``finemotion.v1.Strategy``
   (:func:`closed_loop_runs`; :mod:`finemotion.core.closedloop` gives the statistics).
 
 Every function takes a strategy (or certificate) as the model object or its
-JSON dict, so that it reads what the core returns in either form; the core
-itself is handed dicts (:func:`core_form`).  Nothing here decides whether a
+JSON dict.  Nothing here decides whether a
 strategy is correct: that is the certificate checker's job
 (:func:`finemotion.core.certify.check`).
 """
@@ -90,15 +89,6 @@ _NO_ASSUMPTIONS = ModelAssumptions()
 
 class StrategyFileError(ValueError):
     """A strategy file that cannot be used; the message names the problem."""
-
-
-def core_form(strategy: Any) -> dict:
-    """What the core and the executor read today: the strategy's proto3 JSON dict.
-
-    A model object is written out; a dict (what the core itself returned) is
-    handed back as it is.
-    """
-    return strategy.to_dict() if isinstance(strategy, model.Message) else strategy
 
 
 # ---------------------------------------------------------------------------
@@ -539,7 +529,6 @@ class _ClosedLoop:
         self.speed = self.assumptions.nominal_speed or 1.0
         self.max_motions = len(self.strategy.levels) + 1
         self.goal = Polygon(self.task.goal).buffer(1e-6)
-        self.executable = core_form(self.strategy)  # what the executor reads (it also takes the model)
 
     def noise(self) -> np.ndarray:
         """A sensing error: up to ε_c, a share of it on the circle."""
@@ -553,7 +542,7 @@ class _ClosedLoop:
     def run(self, s) -> Run:
         """One execution from ``s`` until the executor is done, faults, or a motion does not stop."""
         p = np.array(s, dtype=float)
-        ex = Executor(self.executable, nominal_speed=self.speed)
+        ex = Executor(self.strategy, nominal_speed=self.speed)
         run = Run(tuple(map(float, s)), False, "")
         try:
             d = ex.start(tuple(p + self.noise()))
