@@ -224,6 +224,51 @@ def test_a_request_that_does_not_arrive_in_time_is_cancelled_and_logged(logged):
     assert line["status"] == "CANCELLED" and "did not arrive within 0.5 s" in line["error"]
 
 
+class _LateCallbackContext:
+    """A servicer context whose termination callback gRPC has not run yet."""
+
+    def __init__(self):
+        self.callbacks = []
+
+    def peer(self):
+        return "ipv4:127.0.0.1:1"
+
+    def time_remaining(self):
+        return None
+
+    def add_callback(self, fn):
+        self.callbacks.append(fn)
+        return True
+
+
+@pytest.mark.parametrize("arrival_timed_out", [False, True])
+def test_a_call_that_ends_before_its_request_is_not_logged_ok_when_the_callback_comes_late(arrival_timed_out):
+    # The handler can leave before gRPC runs the termination callback; the
+    # request line is written when the handler leaves and must say why.
+    from finemotion.service.planner import PlannerServicer
+
+    stream = io.StringIO()
+    requestlog.configure(stream)
+    try:
+        servicer = PlannerServicer(ServiceConfig(request_arrival_seconds=float("inf")), pool=None)
+        context = _LateCallbackContext()
+
+        def requests():
+            call = next(iter(servicer._calls))
+            call.arrival_timed_out = arrival_timed_out
+            raise grpc.RpcError()
+            yield b""
+
+        servicer._unary("ComputePreimage", planner_pb2.ComputePreimageRequest, requests(), context)
+        assert context.callbacks, "the termination callback was registered and has not run"
+    finally:
+        requestlog.configure()
+    [line] = [json.loads(x) for x in stream.getvalue().splitlines() if '"request"' in x]
+    assert line["status"] == "CANCELLED", line
+    want = "did not arrive within" if arrival_timed_out else "ended before its request message arrived"
+    assert want in line["error"], line
+
+
 def test_undecodable_bytes_are_invalid_argument_and_logged(logged):
     srv = logged(workers=1)
     with grpc.insecure_channel(srv.target) as channel:

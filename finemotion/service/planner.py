@@ -129,8 +129,18 @@ class _Call:
             self._terminated()
 
     def _terminated(self) -> None:
+        self.note_early_end()
+        self.cancel.set()
+        self.inbox.put(_CANCELLED)
+
+    def note_early_end(self) -> None:
+        """Record why the RPC ended before the handler answered (if it did).
+
+        Called from the termination callback and when the handler leaves:
+        either may run first, and the log line must not say OK when the
+        handler leaves before the callback has run.
+        """
         if not self.completed:
-            # The RPC ended before the handler answered.
             if self.shutdown_reason is not None:
                 self.record.set_code("UNAVAILABLE", self.shutdown_reason)
             elif self.arrival_timed_out:
@@ -151,8 +161,6 @@ class _Call:
                 )
             else:
                 self.record.set_code("CANCELLED", "cancelled by the client")
-        self.cancel.set()
-        self.inbox.put(_CANCELLED)
 
     def stop_for_shutdown(self, reason: str) -> None:
         self.shutdown_reason = reason
@@ -328,6 +336,8 @@ class PlannerServicer:
     def _leave(self, call: _Call) -> None:
         with self._lock:
             self._calls.discard(call)
+        # The handler can leave before gRPC runs the termination callback.
+        call.note_early_end()
         call.record.release()
 
     # ------------------------------------------------------------------
@@ -360,7 +370,7 @@ class PlannerServicer:
                 reason="MISSING_REQUEST",
             ) from None
         except grpc.RpcError:
-            return None  # cancelled (the termination callback logged why)
+            return None  # cancelled (logged as such)
         finally:
             self.watchdog.unwatch(call)
         call.receiving = False
