@@ -597,6 +597,25 @@ class Obligation(Message):
 
 
 @dataclass(frozen=True)
+class FrictionRange(Message):
+    """A closed range of friction coefficients."""
+
+    ROOT: ClassVar[str] = "friction"
+    min: float = _f("double", 0.0)
+    max: float = _f("double", 0.0)
+
+
+@dataclass(frozen=True)
+class CertifiedTolerances(Message):
+    """The tolerance set a certificate covers (docs/DESIGN.md §3.2)."""
+
+    ROOT: ClassVar[str] = "tolerances"
+    geometry: float = _f("double", 0.0)
+    orientation: float = _f("double", 0.0)
+    friction: Tuple[FrictionRange, ...] = _f(FrictionRange, repeated=True)
+
+
+@dataclass(frozen=True)
 class Certificate(Message):
     """The independent checker's verdicts; ``certified`` only when every obligation is PROVED."""
 
@@ -609,6 +628,7 @@ class Certificate(Message):
     obligations: Tuple[Obligation, ...] = _f(Obligation, repeated=True)
     certified: bool = _f("bool", False)
     seconds: float = _f("double", 0.0)
+    tolerances: Optional[CertifiedTolerances] = _f(CertifiedTolerances)
 
     def not_proved(self) -> Tuple[Obligation, ...]:
         """The obligations whose verdict is not PROVED."""

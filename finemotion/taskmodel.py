@@ -355,7 +355,73 @@ def validate_task(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> list[
         out.append(FieldViolation("friction", "required when an obstacle has no friction of its own"))
 
     _check_options(msg, limits, out)
+    _check_tolerances(msg, workspace, out)
     return out
+
+
+#: Largest orientation error accepted (radians): the widened contact arcs
+#: stay far from degenerate, and a part that may turn by more is not a
+#: fine-motion task.
+MAX_ORIENTATION_ERROR = 0.2
+
+
+def _check_tolerances(msg, workspace: Optional[Polygon], out: list[FieldViolation]) -> None:
+    t = msg.tolerances
+    if _check_number("tolerances.geometry", t.geometry, out):
+        if t.geometry < 0:
+            out.append(FieldViolation("tolerances.geometry", f"must not be negative, got {t.geometry:g}"))
+        elif workspace is not None and math.isfinite(msg.uncertainty.position):
+            xmin, ymin, xmax, ymax = workspace.bounds
+            diagonal = math.hypot(xmax - xmin, ymax - ymin)
+            if msg.uncertainty.position + t.geometry > diagonal:
+                out.append(
+                    FieldViolation(
+                        "tolerances.geometry",
+                        f"uncertainty.position + tolerances.geometry = {msg.uncertainty.position + t.geometry:g} "
+                        f"is larger than the workspace diagonal ({diagonal:g})",
+                    )
+                )
+    if _check_number("tolerances.orientation", t.orientation, out):
+        if not 0 <= t.orientation <= MAX_ORIENTATION_ERROR:
+            out.append(
+                FieldViolation(
+                    "tolerances.orientation",
+                    f"must lie in [0, {MAX_ORIENTATION_ERROR:g}] rad, got {t.orientation:g}",
+                )
+            )
+        elif t.orientation > 0 and msg.HasField("robot"):
+            out.append(
+                FieldViolation(
+                    "tolerances.orientation",
+                    "not supported for a polygonal robot yet: turning the part moves its C-surfaces "
+                    "(by up to its radius times the angle), which the planner does not model; use 0",
+                )
+            )
+    default_friction = msg.friction if msg.HasField("friction") else None
+    for name in ("friction_min", "friction_max"):
+        if t.HasField(name):
+            _check_friction(f"tolerances.{name}", getattr(t, name), out)
+    for i, ob in enumerate(msg.obstacles):
+        mu = ob.friction if ob.HasField("friction") else default_friction
+        if mu is None or not math.isfinite(mu):
+            continue
+        for name, sign in (("friction_min", 1), ("friction_max", -1)):
+            own = ob.HasField(name)
+            if own:
+                _check_friction(f"obstacles[{i}].{name}", getattr(ob, name), out)
+            value = getattr(ob, name) if own else getattr(t, name) if t.HasField(name) else mu
+            if not math.isfinite(value):
+                continue
+            if sign * (mu - value) < 0:
+                field = f"obstacles[{i}].{name}" if own else f"tolerances.{name}"
+                side = "more" if sign > 0 else "less"
+                out.append(
+                    FieldViolation(
+                        field,
+                        f"{value:g} is {side} than the friction {mu:g} of obstacles[{i}]: "
+                        "a friction range must contain the nominal friction",
+                    )
+                )
 
 
 def validate_start_in_free_space(task: tm.Task, free_region) -> list[FieldViolation]:
@@ -422,9 +488,7 @@ def task_from_proto(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> tm.
         name=msg.name,
         description=msg.description,
         robot=_ring(msg.robot.points) if msg.HasField("robot") else None,
-        obstacles=tuple(
-            tm.Obstacle(_ring(ob.points), ob.friction if ob.HasField("friction") else friction) for ob in msg.obstacles
-        ),
+        obstacles=tuple(_obstacle(ob, friction, msg.tolerances) for ob in msg.obstacles),
         workspace=(ws.min.x, ws.min.y, ws.max.x, ws.max.y),
         start=_ring(msg.start.points),
         goal=_ring(msg.goal.points),
@@ -432,7 +496,21 @@ def task_from_proto(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> tm.
         eps_v=msg.uncertainty.velocity_angle,
         friction=friction,
         options=options,
+        tolerances=tm.Tolerances(geometry=msg.tolerances.geometry, orientation=msg.tolerances.orientation),
     )
+
+
+def _obstacle(ob, friction: float, tol) -> tm.Obstacle:
+    mu = ob.friction if ob.HasField("friction") else friction
+
+    def bound(name: str) -> Optional[float]:
+        if ob.HasField(name):
+            return getattr(ob, name)
+        if tol.HasField(name):
+            return getattr(tol, name)
+        return None
+
+    return tm.Obstacle(_ring(ob.points), mu, bound("friction_min"), bound("friction_max"))
 
 
 _AT_PATH = re.compile(r' at "?Task((?:\.\w+|\[\d+\])*)"?')

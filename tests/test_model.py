@@ -40,6 +40,8 @@ PAIRS = [
     (model.Strategy, strategy_pb2.Strategy),
     (model.Counterexample, certificate_pb2.Counterexample),
     (model.Obligation, certificate_pb2.Obligation),
+    (model.FrictionRange, certificate_pb2.FrictionRange),
+    (model.CertifiedTolerances, certificate_pb2.CertifiedTolerances),
     (model.Certificate, certificate_pb2.Certificate),
     (model.PlanProgress, planner_pb2.SynthesisProgress),
     (model.PlanResult, planner_pb2.SynthesisResult),

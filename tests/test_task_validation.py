@@ -111,6 +111,60 @@ def test_task_friction_may_be_absent_when_every_obstacle_has_its_own():
     assert task.friction == 0.0 and task.obstacles[0].friction == 0.25
 
 
+def test_tolerances_resolve_per_obstacle_and_change_the_hash_only_when_present():
+    msg = fig10()
+    plain = task_from_proto(msg)
+    assert not plain.has_tolerances and plain.sensing_bound == plain.eps_c
+    msg.tolerances.geometry = 0.02
+    msg.tolerances.orientation = 0.01
+    msg.tolerances.friction_min = 0.2
+    msg.tolerances.friction_max = 0.3
+    extra = msg.obstacles.add(friction=0.5, friction_min=0.45)
+    set_ring(extra, square(5, 3))
+    msg.obstacles[1].friction_max = 0.6
+    task = task_from_proto(msg)
+    assert (task.obstacles[0].mu_min, task.obstacles[0].mu_max) == (0.2, 0.3)  # the task's range
+    assert (task.obstacles[1].mu_min, task.obstacles[1].mu_max) == (0.45, 0.6)  # its own
+    assert task.sensing_bound == pytest.approx(plain.eps_c + 0.02)
+    assert task.has_tolerances
+    msg.ClearField("tolerances")
+    del msg.obstacles[1]
+    assert tm.task_hash(task_from_proto(msg)) == tm.task_hash(plain)
+    msg.tolerances.friction_max = 0.3
+    assert tm.task_hash(task_from_proto(msg)) != tm.task_hash(plain)
+
+
+@pytest.mark.parametrize(
+    "field, value, word",
+    [
+        ("geometry", -0.1, "negative"),
+        ("geometry", math.inf, "finite"),
+        ("geometry", 1e6, "diagonal"),
+        ("orientation", 0.5, "[0, 0.2]"),
+        ("orientation", math.nan, "finite"),
+        ("friction_min", 0.3, "contain the nominal"),
+        ("friction_max", 0.2, "contain the nominal"),
+        ("friction_max", -1.0, "negative"),
+    ],
+)
+def test_bad_tolerances_are_rejected_naming_the_field(field, value, word):
+    msg = fig10()
+    setattr(msg.tolerances, field, value)
+    rejected(msg, f"tolerances.{field}", word)
+
+
+def test_an_obstacle_friction_range_must_contain_its_friction():
+    msg = fig10()
+    msg.obstacles[0].friction_max = 0.1
+    rejected(msg, "obstacles[0].friction_max", "contain the nominal")
+
+
+def test_orientation_error_of_a_polygonal_part_is_refused_with_the_reason():
+    msg = json_format.Parse((EXAMPLES / "chamfered-peg.json").read_text(), task_pb2.Task())
+    msg.tolerances.orientation = 0.01
+    rejected(msg, "tolerances.orientation", "polygonal robot")
+
+
 def test_explicit_options_are_kept():
     msg = fig10()
     o = msg.options

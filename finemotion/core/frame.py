@@ -37,7 +37,7 @@ from typing import Any, Callable, Optional, Tuple, TypeVar
 
 from .. import model
 
-from .task import Obstacle, Task
+from .task import Task
 
 #: The larger workspace side of a task in the planning frame lies in
 #: [FRAME_SIDE, 2 * FRAME_SIDE).
@@ -72,11 +72,12 @@ def scale_task(task: Task, k: float) -> Task:
     return replace(
         task,
         robot=None if task.robot is None else _ring(task.robot, k),
-        obstacles=tuple(Obstacle(_ring(o.points, k), o.friction) for o in task.obstacles),
+        obstacles=tuple(replace(o, points=_ring(o.points, k)) for o in task.obstacles),
         workspace=(task.workspace[0] * k, task.workspace[1] * k, task.workspace[2] * k, task.workspace[3] * k),
         start=_ring(task.start, k),
         goal=_ring(task.goal, k),
         eps_c=task.eps_c * k,
+        tolerances=replace(task.tolerances, geometry=task.tolerances.geometry * k),
     )
 
 

@@ -34,10 +34,41 @@ DEFAULT_SETTLE_TIME = 0.2
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A polygonal obstacle (a C-obstacle when the robot is a point)."""
+    """A polygonal obstacle (a C-obstacle when the robot is a point).
+
+    ``friction`` is the nominal μ; the actual world's lies anywhere in
+    ``[friction_min, friction_max]`` (docs/DESIGN.md §3.2), which default
+    to ``friction`` (exact).
+    """
 
     points: Ring
     friction: float
+    friction_min: Optional[float] = None
+    friction_max: Optional[float] = None
+
+    @property
+    def mu_min(self) -> float:
+        return self.friction if self.friction_min is None else self.friction_min
+
+    @property
+    def mu_max(self) -> float:
+        return self.friction if self.friction_max is None else self.friction_max
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """How far the actual world may differ from the nominal one (docs/DESIGN.md §3.2).
+
+    ``geometry`` is the placement tolerance δ (length units): the whole
+    fixture may be displaced by any fixed vector of length ≤ δ relative to
+    the robot, which to the robot is a sensing bias, so consistency is
+    decided with ε_c + δ.  ``orientation`` is ε_θ (radians): contact
+    normals may lie within ε_θ of nominal, which widens the may-stick arcs
+    and narrows the may-not-slide ones (LMT §2.4).
+    """
+
+    geometry: float = 0.0
+    orientation: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -72,21 +103,36 @@ class Task:
     friction: float
     options: Options = field(default_factory=Options)
     description: str = ""
+    tolerances: Tolerances = field(default_factory=Tolerances)
+
+    @property
+    def sensing_bound(self) -> float:
+        """ε_c + δ: how far an observation may lie from the nominal-frame position."""
+        return self.eps_c + self.tolerances.geometry
+
+    @property
+    def has_tolerances(self) -> bool:
+        t = self.tolerances
+        return bool(
+            t.geometry or t.orientation or any(o.mu_min != o.friction or o.mu_max != o.friction for o in self.obstacles)
+        )
 
 
 def task_hash(task: Task) -> str:
     """SHA-256 of the task's content (independent of field order)."""
-    payload = json.dumps(
-        {
-            "robot": task.robot,
-            "obstacles": [(o.points, o.friction) for o in task.obstacles],
-            "workspace": task.workspace,
-            "start": task.start,
-            "goal": task.goal,
-            "eps_c": task.eps_c,
-            "eps_v": task.eps_v,
-            "friction": task.friction,
-        },
-        sort_keys=True,
-    )
+    content = {
+        "robot": task.robot,
+        "obstacles": [(o.points, o.friction) for o in task.obstacles],
+        "workspace": task.workspace,
+        "start": task.start,
+        "goal": task.goal,
+        "eps_c": task.eps_c,
+        "eps_v": task.eps_v,
+        "friction": task.friction,
+    }
+    if task.has_tolerances:
+        # Only then: a task without tolerances keeps the hash it always had.
+        t = task.tolerances
+        content["tolerances"] = [t.geometry, t.orientation, [(o.mu_min, o.mu_max) for o in task.obstacles]]
+    payload = json.dumps(content, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()

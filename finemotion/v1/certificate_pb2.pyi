@@ -80,7 +80,7 @@ class Obligation(_message.Message):
     def __init__(self, kind: _Optional[_Union[ObligationKind, str]] = ..., level: _Optional[int] = ..., region: _Optional[int] = ..., verdict: _Optional[_Union[Verdict, str]] = ..., method: _Optional[_Union[Method, str]] = ..., seconds: _Optional[float] = ..., detail: _Optional[str] = ..., counterexample: _Optional[_Union[Counterexample, _Mapping]] = ...) -> None: ...
 
 class Certificate(_message.Message):
-    __slots__ = ("format_version", "task_hash", "strategy_hash", "checker_version", "z3_version", "obligations", "certified", "seconds")
+    __slots__ = ("format_version", "task_hash", "strategy_hash", "checker_version", "z3_version", "obligations", "certified", "seconds", "tolerances")
     FORMAT_VERSION_FIELD_NUMBER: _ClassVar[int]
     TASK_HASH_FIELD_NUMBER: _ClassVar[int]
     STRATEGY_HASH_FIELD_NUMBER: _ClassVar[int]
@@ -89,6 +89,7 @@ class Certificate(_message.Message):
     OBLIGATIONS_FIELD_NUMBER: _ClassVar[int]
     CERTIFIED_FIELD_NUMBER: _ClassVar[int]
     SECONDS_FIELD_NUMBER: _ClassVar[int]
+    TOLERANCES_FIELD_NUMBER: _ClassVar[int]
     format_version: str
     task_hash: str
     strategy_hash: str
@@ -97,4 +98,23 @@ class Certificate(_message.Message):
     obligations: _containers.RepeatedCompositeFieldContainer[Obligation]
     certified: bool
     seconds: float
-    def __init__(self, format_version: _Optional[str] = ..., task_hash: _Optional[str] = ..., strategy_hash: _Optional[str] = ..., checker_version: _Optional[str] = ..., z3_version: _Optional[str] = ..., obligations: _Optional[_Iterable[_Union[Obligation, _Mapping]]] = ..., certified: bool = ..., seconds: _Optional[float] = ...) -> None: ...
+    tolerances: CertifiedTolerances
+    def __init__(self, format_version: _Optional[str] = ..., task_hash: _Optional[str] = ..., strategy_hash: _Optional[str] = ..., checker_version: _Optional[str] = ..., z3_version: _Optional[str] = ..., obligations: _Optional[_Iterable[_Union[Obligation, _Mapping]]] = ..., certified: bool = ..., seconds: _Optional[float] = ..., tolerances: _Optional[_Union[CertifiedTolerances, _Mapping]] = ...) -> None: ...
+
+class CertifiedTolerances(_message.Message):
+    __slots__ = ("geometry", "orientation", "friction")
+    GEOMETRY_FIELD_NUMBER: _ClassVar[int]
+    ORIENTATION_FIELD_NUMBER: _ClassVar[int]
+    FRICTION_FIELD_NUMBER: _ClassVar[int]
+    geometry: float
+    orientation: float
+    friction: _containers.RepeatedCompositeFieldContainer[FrictionRange]
+    def __init__(self, geometry: _Optional[float] = ..., orientation: _Optional[float] = ..., friction: _Optional[_Iterable[_Union[FrictionRange, _Mapping]]] = ...) -> None: ...
+
+class FrictionRange(_message.Message):
+    __slots__ = ("min", "max")
+    MIN_FIELD_NUMBER: _ClassVar[int]
+    MAX_FIELD_NUMBER: _ClassVar[int]
+    min: float
+    max: float
+    def __init__(self, min: _Optional[float] = ..., max: _Optional[float] = ...) -> None: ...

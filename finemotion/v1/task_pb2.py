@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x18\x66inemotion/v1/task.proto\x12\rfinemotion.v1\"\x1c\n\x04Vec2\x12\t\n\x01x\x18\x01 \x01(\x01\x12\t\n\x01y\x18\x02 \x01(\x01\".\n\x07Polygon\x12#\n\x06points\x18\x01 \x03(\x0b\x32\x13.finemotion.v1.Vec2\"S\n\x08Obstacle\x12#\n\x06points\x18\x01 \x03(\x0b\x32\x13.finemotion.v1.Vec2\x12\x15\n\x08\x66riction\x18\x02 \x01(\x01H\x00\x88\x01\x01\x42\x0b\n\t_friction\"I\n\x03\x42ox\x12 \n\x03min\x18\x01 \x01(\x0b\x32\x13.finemotion.v1.Vec2\x12 \n\x03max\x18\x02 \x01(\x0b\x32\x13.finemotion.v1.Vec2\"7\n\x0bUncertainty\x12\x10\n\x08position\x18\x01 \x01(\x01\x12\x16\n\x0evelocity_angle\x18\x02 \x01(\x01\"\x9c\x01\n\x0fPlanningOptions\x12\x13\n\x0bmax_motions\x18\x01 \x01(\x05\x12\x12\n\ndirections\x18\x02 \x01(\x05\x12\x1a\n\x12time_limit_seconds\x18\x03 \x01(\x01\x12\x1b\n\x13stop_speed_fraction\x18\x04 \x01(\x01\x12\x13\n\x0bsettle_time\x18\x05 \x01(\x01\x12\x12\n\nmin_margin\x18\x06 \x01(\x01\"\xf6\x02\n\x04Task\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x13\n\x0b\x64\x65scription\x18\x02 \x01(\t\x12%\n\x05robot\x18\x03 \x01(\x0b\x32\x16.finemotion.v1.Polygon\x12*\n\tobstacles\x18\x04 \x03(\x0b\x32\x17.finemotion.v1.Obstacle\x12%\n\tworkspace\x18\x05 \x01(\x0b\x32\x12.finemotion.v1.Box\x12%\n\x05start\x18\x06 \x01(\x0b\x32\x16.finemotion.v1.Polygon\x12$\n\x04goal\x18\x07 \x01(\x0b\x32\x16.finemotion.v1.Polygon\x12/\n\x0buncertainty\x18\x08 \x01(\x0b\x32\x1a.finemotion.v1.Uncertainty\x12\x15\n\x08\x66riction\x18\t \x01(\x01H\x00\x88\x01\x01\x12/\n\x07options\x18\n \x01(\x0b\x32\x1e.finemotion.v1.PlanningOptionsB\x0b\n\t_frictionb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x18\x66inemotion/v1/task.proto\x12\rfinemotion.v1\"\x1c\n\x04Vec2\x12\t\n\x01x\x18\x01 \x01(\x01\x12\t\n\x01y\x18\x02 \x01(\x01\".\n\x07Polygon\x12#\n\x06points\x18\x01 \x03(\x0b\x32\x13.finemotion.v1.Vec2\"\xab\x01\n\x08Obstacle\x12#\n\x06points\x18\x01 \x03(\x0b\x32\x13.finemotion.v1.Vec2\x12\x15\n\x08\x66riction\x18\x02 \x01(\x01H\x00\x88\x01\x01\x12\x19\n\x0c\x66riction_min\x18\x03 \x01(\x01H\x01\x88\x01\x01\x12\x19\n\x0c\x66riction_max\x18\x04 \x01(\x01H\x02\x88\x01\x01\x42\x0b\n\t_frictionB\x0f\n\r_friction_minB\x0f\n\r_friction_max\"I\n\x03\x42ox\x12 \n\x03min\x18\x01 \x01(\x0b\x32\x13.finemotion.v1.Vec2\x12 \n\x03max\x18\x02 \x01(\x0b\x32\x13.finemotion.v1.Vec2\"7\n\x0bUncertainty\x12\x10\n\x08position\x18\x01 \x01(\x01\x12\x16\n\x0evelocity_angle\x18\x02 \x01(\x01\"\x8b\x01\n\nTolerances\x12\x10\n\x08geometry\x18\x01 \x01(\x01\x12\x13\n\x0borientation\x18\x02 \x01(\x01\x12\x19\n\x0c\x66riction_min\x18\x03 \x01(\x01H\x00\x88\x01\x01\x12\x19\n\x0c\x66riction_max\x18\x04 \x01(\x01H\x01\x88\x01\x01\x42\x0f\n\r_friction_minB\x0f\n\r_friction_max\"\x9c\x01\n\x0fPlanningOptions\x12\x13\n\x0bmax_motions\x18\x01 \x01(\x05\x12\x12\n\ndirections\x18\x02 \x01(\x05\x12\x1a\n\x12time_limit_seconds\x18\x03 \x01(\x01\x12\x1b\n\x13stop_speed_fraction\x18\x04 \x01(\x01\x12\x13\n\x0bsettle_time\x18\x05 \x01(\x01\x12\x12\n\nmin_margin\x18\x06 \x01(\x01\"\xa5\x03\n\x04Task\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x13\n\x0b\x64\x65scription\x18\x02 \x01(\t\x12%\n\x05robot\x18\x03 \x01(\x0b\x32\x16.finemotion.v1.Polygon\x12*\n\tobstacles\x18\x04 \x03(\x0b\x32\x17.finemotion.v1.Obstacle\x12%\n\tworkspace\x18\x05 \x01(\x0b\x32\x12.finemotion.v1.Box\x12%\n\x05start\x18\x06 \x01(\x0b\x32\x16.finemotion.v1.Polygon\x12$\n\x04goal\x18\x07 \x01(\x0b\x32\x16.finemotion.v1.Polygon\x12/\n\x0buncertainty\x18\x08 \x01(\x0b\x32\x1a.finemotion.v1.Uncertainty\x12\x15\n\x08\x66riction\x18\t \x01(\x01H\x00\x88\x01\x01\x12/\n\x07options\x18\n \x01(\x0b\x32\x1e.finemotion.v1.PlanningOptions\x12-\n\ntolerances\x18\x0b \x01(\x0b\x32\x19.finemotion.v1.TolerancesB\x0b\n\t_frictionb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -35,14 +35,16 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_VEC2']._serialized_end=71
   _globals['_POLYGON']._serialized_start=73
   _globals['_POLYGON']._serialized_end=119
-  _globals['_OBSTACLE']._serialized_start=121
-  _globals['_OBSTACLE']._serialized_end=204
-  _globals['_BOX']._serialized_start=206
-  _globals['_BOX']._serialized_end=279
-  _globals['_UNCERTAINTY']._serialized_start=281
-  _globals['_UNCERTAINTY']._serialized_end=336
-  _globals['_PLANNINGOPTIONS']._serialized_start=339
-  _globals['_PLANNINGOPTIONS']._serialized_end=495
-  _globals['_TASK']._serialized_start=498
-  _globals['_TASK']._serialized_end=872
+  _globals['_OBSTACLE']._serialized_start=122
+  _globals['_OBSTACLE']._serialized_end=293
+  _globals['_BOX']._serialized_start=295
+  _globals['_BOX']._serialized_end=368
+  _globals['_UNCERTAINTY']._serialized_start=370
+  _globals['_UNCERTAINTY']._serialized_end=425
+  _globals['_TOLERANCES']._serialized_start=428
+  _globals['_TOLERANCES']._serialized_end=567
+  _globals['_PLANNINGOPTIONS']._serialized_start=570
+  _globals['_PLANNINGOPTIONS']._serialized_end=726
+  _globals['_TASK']._serialized_start=729
+  _globals['_TASK']._serialized_end=1150
 # @@protoc_insertion_point(module_scope)

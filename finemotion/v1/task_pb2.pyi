@@ -21,12 +21,16 @@ class Polygon(_message.Message):
     def __init__(self, points: _Optional[_Iterable[_Union[Vec2, _Mapping]]] = ...) -> None: ...
 
 class Obstacle(_message.Message):
-    __slots__ = ("points", "friction")
+    __slots__ = ("points", "friction", "friction_min", "friction_max")
     POINTS_FIELD_NUMBER: _ClassVar[int]
     FRICTION_FIELD_NUMBER: _ClassVar[int]
+    FRICTION_MIN_FIELD_NUMBER: _ClassVar[int]
+    FRICTION_MAX_FIELD_NUMBER: _ClassVar[int]
     points: _containers.RepeatedCompositeFieldContainer[Vec2]
     friction: float
-    def __init__(self, points: _Optional[_Iterable[_Union[Vec2, _Mapping]]] = ..., friction: _Optional[float] = ...) -> None: ...
+    friction_min: float
+    friction_max: float
+    def __init__(self, points: _Optional[_Iterable[_Union[Vec2, _Mapping]]] = ..., friction: _Optional[float] = ..., friction_min: _Optional[float] = ..., friction_max: _Optional[float] = ...) -> None: ...
 
 class Box(_message.Message):
     __slots__ = ("min", "max")
@@ -43,6 +47,18 @@ class Uncertainty(_message.Message):
     position: float
     velocity_angle: float
     def __init__(self, position: _Optional[float] = ..., velocity_angle: _Optional[float] = ...) -> None: ...
+
+class Tolerances(_message.Message):
+    __slots__ = ("geometry", "orientation", "friction_min", "friction_max")
+    GEOMETRY_FIELD_NUMBER: _ClassVar[int]
+    ORIENTATION_FIELD_NUMBER: _ClassVar[int]
+    FRICTION_MIN_FIELD_NUMBER: _ClassVar[int]
+    FRICTION_MAX_FIELD_NUMBER: _ClassVar[int]
+    geometry: float
+    orientation: float
+    friction_min: float
+    friction_max: float
+    def __init__(self, geometry: _Optional[float] = ..., orientation: _Optional[float] = ..., friction_min: _Optional[float] = ..., friction_max: _Optional[float] = ...) -> None: ...
 
 class PlanningOptions(_message.Message):
     __slots__ = ("max_motions", "directions", "time_limit_seconds", "stop_speed_fraction", "settle_time", "min_margin")
@@ -61,7 +77,7 @@ class PlanningOptions(_message.Message):
     def __init__(self, max_motions: _Optional[int] = ..., directions: _Optional[int] = ..., time_limit_seconds: _Optional[float] = ..., stop_speed_fraction: _Optional[float] = ..., settle_time: _Optional[float] = ..., min_margin: _Optional[float] = ...) -> None: ...
 
 class Task(_message.Message):
-    __slots__ = ("name", "description", "robot", "obstacles", "workspace", "start", "goal", "uncertainty", "friction", "options")
+    __slots__ = ("name", "description", "robot", "obstacles", "workspace", "start", "goal", "uncertainty", "friction", "options", "tolerances")
     NAME_FIELD_NUMBER: _ClassVar[int]
     DESCRIPTION_FIELD_NUMBER: _ClassVar[int]
     ROBOT_FIELD_NUMBER: _ClassVar[int]
@@ -72,6 +88,7 @@ class Task(_message.Message):
     UNCERTAINTY_FIELD_NUMBER: _ClassVar[int]
     FRICTION_FIELD_NUMBER: _ClassVar[int]
     OPTIONS_FIELD_NUMBER: _ClassVar[int]
+    TOLERANCES_FIELD_NUMBER: _ClassVar[int]
     name: str
     description: str
     robot: Polygon
@@ -82,4 +99,5 @@ class Task(_message.Message):
     uncertainty: Uncertainty
     friction: float
     options: PlanningOptions
-    def __init__(self, name: _Optional[str] = ..., description: _Optional[str] = ..., robot: _Optional[_Union[Polygon, _Mapping]] = ..., obstacles: _Optional[_Iterable[_Union[Obstacle, _Mapping]]] = ..., workspace: _Optional[_Union[Box, _Mapping]] = ..., start: _Optional[_Union[Polygon, _Mapping]] = ..., goal: _Optional[_Union[Polygon, _Mapping]] = ..., uncertainty: _Optional[_Union[Uncertainty, _Mapping]] = ..., friction: _Optional[float] = ..., options: _Optional[_Union[PlanningOptions, _Mapping]] = ...) -> None: ...
+    tolerances: Tolerances
+    def __init__(self, name: _Optional[str] = ..., description: _Optional[str] = ..., robot: _Optional[_Union[Polygon, _Mapping]] = ..., obstacles: _Optional[_Iterable[_Union[Obstacle, _Mapping]]] = ..., workspace: _Optional[_Union[Box, _Mapping]] = ..., start: _Optional[_Union[Polygon, _Mapping]] = ..., goal: _Optional[_Union[Polygon, _Mapping]] = ..., uncertainty: _Optional[_Union[Uncertainty, _Mapping]] = ..., friction: _Optional[float] = ..., options: _Optional[_Union[PlanningOptions, _Mapping]] = ..., tolerances: _Optional[_Union[Tolerances, _Mapping]] = ...) -> None: ...
