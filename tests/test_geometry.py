@@ -499,7 +499,10 @@ def test_collinear_floors_keep_their_own_friction(robot):
         mid = (np.array(s.a) + np.array(s.b)) / 2
         hit = overlapping_obstacles(task, mid - STEP * np.array(s.normal))
         assert s.friction == max(task.obstacles[i].friction for i in hit), s
-    assert sorted(s.friction for s in fs.surfaces) == [0.05, 0.9]
+        # Where both touch, either may be the one the part meets.
+        assert s.mu_lo == min(task.obstacles[i].friction for i in hit), s
+    assert sorted({s.friction for s in fs.surfaces}) == [0.05, 0.9]
+    assert len([s for s in fs.surfaces if s.mu_lo == 0.05]) in (1, 2)
 
 
 def test_obstacle_touching_part_of_a_box_side_from_outside():

@@ -377,19 +377,21 @@ def convex_parts(ring: Sequence) -> List[List[V]]:
     return out
 
 
-def c_obstacle_pieces(task: Task) -> List[Tuple[List[V], Q]]:
-    """Convex pieces of every C-obstacle, with the obstacle's friction."""
+def c_obstacle_pieces(task: Task) -> List[Tuple[List[V], Tuple[Q, Q]]]:
+    """Convex pieces of every C-obstacle, with the obstacle's friction range
+    (μ_min, μ_max): its friction where the task states no range."""
     pieces = []
     neg_robot = None
     if task.robot is not None:
         neg_robot = convex_parts([(-Q(x), -Q(y)) for x, y in task.robot])
     for ob in task.obstacles:
+        mu = (Q(ob.mu_min), Q(ob.mu_max))
         for part in convex_parts(ob.points):
             if neg_robot is None:
-                pieces.append((part, Q(ob.friction)))
+                pieces.append((part, mu))
             else:
                 for r in neg_robot:
-                    pieces.append((hull(add(a, b) for a in part for b in r), Q(ob.friction)))
+                    pieces.append((hull(add(a, b) for a in part for b in r), mu))
     return pieces
 
 
@@ -665,13 +667,19 @@ class Geometry:
         self.piece_exact = [exact_box(c) if c else None for c, _ in self.pieces]
         xmin, ymin, xmax, ymax = (Q(v) for v in task.workspace)
         self.box = (xmin, ymin, xmax, ymax)
+        #: An upper bound on tan ε_θ, the contact normals' tilt (docs/DESIGN.md §3.2);
+        #: validation keeps ε_θ <= 0.2, where tan_upper always answers.
+        tilt = tan_upper(Q(task.tolerances.orientation))
+        if tilt is None:
+            raise ValueError("tolerances.orientation out of range")
+        self.tilt = tilt
         # blocked, wall and corner depend on their point(s) alone: memoized.
-        self._blocked: Dict[V, Tuple[List[PseudoArc], List[Q]]] = {}
+        self._blocked: Dict[V, Tuple[List[PseudoArc], List[Tuple[Q, Q]]]] = {}
         self._wall: Dict[Tuple[V, V], Optional[Tuple[Q, Q]]] = {}
         self._corner: Dict[V, Optional[Tuple[V, V, Q, Q]]] = {}
 
-    def blocked(self, p: V) -> Tuple[List[PseudoArc], List[Q]]:
-        """Directions into C-obstacles at p, and the frictions met there."""
+    def blocked(self, p: V) -> Tuple[List[PseudoArc], List[Tuple[Q, Q]]]:
+        """Directions into C-obstacles at p, and the friction ranges met there."""
         hit = self._blocked.get(p)
         if hit is None:
             arcs, mus = [], []
@@ -712,14 +720,14 @@ class Geometry:
                     cut_set.add((ax * ey - ay * ex) / den)
         cuts = sorted(u for u in cut_set if 0 <= u <= 1)
         samples = [(u0 + u1) / 2 for u0, u1 in zip(cuts, cuts[1:])] + [u for u in cuts if 0 < u < 1]
-        mus: List[Q] = []
+        mus: List[Tuple[Q, Q]] = []
         for u in samples:
             x = add(p, scale(t, u))
             arcs, m = self.blocked(x)
             if not arcs or not pseudo_arcs_cover(half, arcs) or not all(pseudo_arc_within(a, half) for a in arcs):
                 return None
             mus.extend(m)
-        return (min(mus), max(mus)) if mus else None
+        return (min(lo for lo, _ in mus), max(hi for _, hi in mus)) if mus else None
 
     def corner(self, p: V) -> Optional[Tuple[V, V, Q, Q]]:
         """(t_in, t_out, μ_min, μ_max) if p is a vertex of F with one free wedge."""
@@ -739,7 +747,7 @@ class Geometry:
         w1, w2 = dir_of(s + w), dir_of(s)
         if cross(w1, w2) == 0 and dot(w1, w2) < 0:
             return None  # a point inside a straight wall, not a vertex
-        return (neg(w2), w1, min(mus), max(mus))
+        return (neg(w2), w1, min(lo for lo, _ in mus), max(hi for _, hi in mus))
 
     def in_box(self, poly: Sequence[V]) -> bool:
         xmin, ymin, xmax, ymax = self.box
@@ -898,6 +906,28 @@ def stop_tangent(mu: Q, s: float) -> Optional[Q]:
     return None if up > STOP_TANGENT_MAX else max(mu, up)
 
 
+def tilted_tangents(mu_lo: Q, mu_stop: Optional[Q], tilt: Q) -> Tuple[Q, Optional[Q]]:
+    """(slide, stop) tangents with the contact normal uncertain by an angle of
+    tangent at most ``tilt``: the slide angle's tangent bounded from below,
+    the stop angle's from above (None: every push may stop).
+
+    tan(a − e) = (μ − T) / (1 + μT) decreases and tan(a + e) = (m + T) / (1 − mT)
+    increases in T ≥ tan e, so the bound T gives sound bounds exactly.
+    """
+    if tilt == 0:
+        return mu_lo, mu_stop
+    lo = max(Q(0), (mu_lo - tilt) / (1 + mu_lo * tilt))
+    if mu_stop is None or mu_stop * tilt >= 1:
+        return lo, None
+    up = (mu_stop + tilt) / (1 - mu_stop * tilt)
+    return lo, None if up > STOP_TANGENT_MAX else up
+
+
+def _turned(t: V, tilt: Q) -> V:
+    """``t`` turned counter-clockwise by the angle of tangent ``tilt``."""
+    return add(t, scale(left(t), tilt)) if tilt else t
+
+
 def _stop_arc(t: V, mu_stop: Optional[Q]) -> PseudoArc:
     dn = neg(left(t))
     if mu_stop is None:
@@ -905,26 +935,35 @@ def _stop_arc(t: V, mu_stop: Optional[Q]) -> PseudoArc:
     return arc(sub(dn, scale(t, mu_stop)), add(dn, scale(t, mu_stop)))
 
 
-def surface_arcs(t: V, mu_lo: Q, mu_stop: Optional[Q]):
-    """(stop, slide toward +t, slide toward −t, leave) for a wall along t."""
+def surface_arcs(t: V, mu_lo: Q, mu_stop: Optional[Q], tilt: Q = Q(0)):
+    """(stop, slide toward +t, slide toward −t, leave) for a wall along t.
+
+    With the normal uncertain by ``tilt`` (tangent of the angle, already
+    applied to ``mu_lo`` and ``mu_stop`` by :func:`tilted_tangents`), the
+    slide and leave arcs reach past the tangent by that angle.
+    """
     dn = neg(left(t))
     return (
         _stop_arc(t, mu_stop),
-        arc(add(dn, scale(t, mu_lo)), t),
-        arc(neg(t), sub(dn, scale(t, mu_lo))),
-        arc(t, neg(t)),
+        arc(add(dn, scale(t, mu_lo)), _turned(t, tilt)),
+        arc(_turned(neg(t), -tilt), sub(dn, scale(t, mu_lo))),
+        arc(_turned(t, -tilt), _turned(neg(t), tilt)),
     )
 
 
-def corner_arcs(t1: V, t2: V, mu_lo: Q, mu_stop: Optional[Q]):
-    """(stops, slide back along t1, slide on along t2, free) at a vertex."""
+def corner_arcs(t1: V, t2: V, mu_lo: Q, mu_stop: Optional[Q], tilt: Q = Q(0)):
+    """(stops, slide back along t1, slide on along t2, free) at a vertex
+    (``tilt`` as in :func:`surface_arcs`)."""
     dn1, dn2 = neg(left(t1)), neg(left(t2))
     concave = cross(t1, t2) > 0
     between = arc(dn1, dn2) if concave else arc(dn2, dn1)
     stops = [_stop_arc(t1, mu_stop), _stop_arc(t2, mu_stop), between]
-    back = arc(neg(t1), sub(dn1, scale(t1, mu_lo)))
-    fwd = arc(add(dn2, scale(t2, mu_lo)), t2)
-    free = [arc(t2, neg(t1))] if concave else [arc(t1, neg(t1)), arc(t2, neg(t2))]
+    back = arc(_turned(neg(t1), -tilt), sub(dn1, scale(t1, mu_lo)))
+    fwd = arc(add(dn2, scale(t2, mu_lo)), _turned(t2, tilt))
+    if concave:
+        free = [arc(_turned(t2, -tilt), _turned(neg(t1), tilt))]
+    else:
+        free = [arc(_turned(t, -tilt), _turned(neg(t), tilt)) for t in (t1, t2)]
     return stops, back, fwd, free
 
 
@@ -1256,7 +1295,8 @@ class WitnessCheck:
                 self._walls[j] = None
             else:
                 t = sub(q, p)
-                arcs_ = surface_arcs(t, wall[0], stop_tangent(wall[1], self.s))
+                tilt = self.geo.tilt
+                arcs_ = surface_arcs(t, *tilted_tangents(wall[0], stop_tangent(wall[1], self.s), tilt), tilt)
                 st, f, b, lv = (arcs_meet(self.cone, a) for a in arcs_)
                 prog = (
                     not (f and b) and (not f or dot(t, self.bisector) > 0) and (not b or dot(neg(t), self.bisector) > 0)
@@ -1489,7 +1529,8 @@ class WitnessCheck:
         if c is None:
             return self.fail(f"corner {fmt(x)} is not a vertex of free space with one free wedge")
         t1, t2, mu_lo, mu_hi = c
-        stops, back, fwd, free = corner_arcs(t1, t2, mu_lo, stop_tangent(mu_hi, self.s))
+        tilt = self.geo.tilt
+        stops, back, fwd, free = corner_arcs(t1, t2, *tilted_tangents(mu_lo, stop_tangent(mu_hi, self.s), tilt), tilt)
         if any(arcs_meet(self.cone, a) for a in stops) and not self.in_target("corner", x):
             return self.fail(f"corner {fmt(x)} may stop outside the next subgoal")
         for go, direction in ((arcs_meet(self.cone, back), neg(t1)), (arcs_meet(self.cone, fwd), t2)):
@@ -1765,7 +1806,7 @@ class _Validator:
     def __init__(self, task: Task):
         self.task = task
         self.problems: List[Tuple[str, str]] = []
-        ext = max([abs(float(v)) for v in task.workspace] + [1.0, float(task.eps_c)])
+        ext = max([abs(float(v)) for v in task.workspace] + [1.0, float(task.sensing_bound)])
         self.max_coord = MAX_COORD_FACTOR * ext
 
     def bad(self, path: str, reason: str) -> None:
@@ -1923,8 +1964,8 @@ class _Validator:
         self.within(
             e,
             f"{path}.positionUncertainty",
-            0 <= e <= task.eps_c,
-            f"must lie in [0, {task.eps_c!r}] (at most the task's ε_c)",
+            0 <= e <= task.sensing_bound,
+            f"must lie in [0, {task.sensing_bound!r}] (at most the task's ε_c + tolerances.geometry)",
         )
         # Records only (the checker uses the task's ε_v, μ and its own ball).
         for k, x in (("velocityAngle", a.velocity_angle), ("friction", a.friction)):
@@ -2191,10 +2232,13 @@ class _Context:
         self.termination = termination
         self.obligations = obligations
         self.geo = Geometry(task)
-        self.ball = ball_polygon(Q(task.eps_c))
+        #: ε_c + δ: the placement tolerance δ displaces the whole fixture, which
+        #: to the robot is a sensing bias (docs/DESIGN.md §3.2).
+        self.sensing = Q(task.eps_c) + Q(task.tolerances.geometry)
+        self.ball = ball_polygon(self.sensing)
         self.goal = convex_parts(task.goal)
         # Recognition also covers the executor's boundary tolerance (see recognition_ball).
-        self.rec_ball = recognition_ball(Q(task.eps_c), self.ball, observation_magnitude(strategy))
+        self.rec_ball = recognition_ball(self.sensing, self.ball, observation_magnitude(strategy))
         # The strategy's own numbers (validated) may only make the analysis
         # more conservative: the cone is widened by at least MIN_WIDENING, and
         # the stop threshold is the largest of the recorded one, the task's and
@@ -2311,7 +2355,7 @@ def check(task: Task, strategy, *, replay=None, timeout: float = 60.0, terminati
     t_all = time.monotonic()
     typed, problems = _read_and_validate(task, strategy)
     if problems:
-        return _certificate(typed, _invalid(strategy, typed, problems, t_all), t_all)
+        return _certificate(task, typed, _invalid(strategy, typed, problems, t_all), t_all)
     assert typed is not None  # _read_and_validate names a problem whenever it has no strategy
     obligations: List[model.Obligation] = []
     if not typed.levels:  # refused by the validator; kept so that no strategy certifies vacuously
@@ -2345,11 +2389,22 @@ def check(task: Task, strategy, *, replay=None, timeout: float = 60.0, terminati
                 f"checker error: {type(err).__name__}: {err}",
             )
         )
-    return _certificate(typed, obligations, t_all)
+    return _certificate(task, typed, obligations, t_all)
+
+
+def covered_tolerances(task: Task) -> Optional[model.CertifiedTolerances]:
+    """The tolerance set the obligations were decided for, None for the nominal world."""
+    if not task.has_tolerances:
+        return None
+    return model.CertifiedTolerances(
+        geometry=task.tolerances.geometry,
+        orientation=task.tolerances.orientation,
+        friction=tuple(model.FrictionRange(min=o.mu_min, max=o.mu_max) for o in task.obstacles),
+    )
 
 
 def _certificate(
-    strategy: Optional[model.Strategy], obligations: List[model.Obligation], t_all: float
+    task: Task, strategy: Optional[model.Strategy], obligations: List[model.Obligation], t_all: float
 ) -> model.Certificate:
     """The certificate: certified only when there are obligations and every one is PROVED."""
     return model.Certificate(
@@ -2361,6 +2416,7 @@ def _certificate(
         obligations=tuple(obligations),
         certified=bool(obligations) and all(o.verdict is Verdict.PROVED for o in obligations),
         seconds=time.monotonic() - t_all,
+        tolerances=covered_tolerances(task),
     )
 
 
@@ -2409,7 +2465,7 @@ def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
                 "areas must be convex counter-clockwise polygons",
             )
             continue
-        eps_c = ctx.task.eps_c
+        eps_c = ctx.sensing
         dil = [dilated(c, ctx.ball) for c in cells] if eps_c > 0 else []
         rec_dil = dil if ctx.rec_ball is ctx.ball else ([dilated(c, ctx.rec_ball) for c in cells] if eps_c > 0 else [])
         if li == 0:
@@ -2466,7 +2522,7 @@ def _check_totality(ctx: _Context, level: int, cells, dil: List[List[V]], policy
     t0 = time.monotonic()
     res: str
     info: Any  # "sat": (state, observation); "unknown": Z3's reason
-    if ctx.task.eps_c > 0:
+    if ctx.sensing > 0:
         gap = None
         index = _BoxIndex(policy)
         overlap = pairwise_disjoint(policy, index)
@@ -2515,7 +2571,7 @@ def _check_recognition(
     t0 = time.monotonic()
     res: str
     info: Any  # "sat": (state, observation or None); "unknown": Z3's reason
-    exact = ctx.task.eps_c > 0
+    exact = ctx.sensing > 0
     if exact:
         others_i = [i for i in range(len(cells)) if cells[i] not in mine]
         near = _BoxIndex([rec_dil[i] for i in others_i])

@@ -41,13 +41,27 @@ class CSurface:
     """A C-surface: one boundary edge of F lying on a C-obstacle.
 
     F lies to the left of ``a -> b``; ``normal`` is the unit inward normal
-    (pointing into F); ``friction`` is μ (friction angle φ = atan μ).
+    (pointing into F); ``friction`` is the nominal μ (friction angle
+    φ = atan μ).  In the actual world μ lies in [``mu_lo``, ``mu_hi``] and
+    the contact normal within ``normal_tilt`` of ``normal``
+    (docs/DESIGN.md §3.2); by default both are exact.
     """
 
     a: Point
     b: Point
     normal: Point
     friction: float
+    friction_min: Optional[float] = None
+    friction_max: Optional[float] = None
+    normal_tilt: float = 0.0
+
+    @property
+    def mu_lo(self) -> float:
+        return self.friction if self.friction_min is None else self.friction_min
+
+    @property
+    def mu_hi(self) -> float:
+        return self.friction if self.friction_max is None else self.friction_max
 
     @property
     def tangent(self) -> Point:
@@ -198,18 +212,18 @@ def build_free_space(task: Task, *, tol: float = GEOM_TOL) -> FreeSpace:
     region, cobs, frictions = _free_region(task)
     xmin, ymin, xmax, ymax = task.workspace
     edges = _EdgeClassifier(cobs, frictions, tol * max(1.0, xmax - xmin, ymax - ymin))
-    surfaces, rings = _surfaces_and_rings(region, edges)
+    surfaces, rings = _surfaces_and_rings(region, edges, task.tolerances.orientation)
     return FreeSpace(region=region, workspace=task.workspace, c_obstacles=cobs, surfaces=tuple(surfaces), rings=rings)
 
 
-def _free_region(task: Task) -> Tuple[BaseGeometry, List[BaseGeometry], List[float]]:
+def _free_region(task: Task) -> Tuple[BaseGeometry, List[BaseGeometry], List[Tuple[float, float, float]]]:
     """F = workspace box minus the union of the C-obstacles, on the snap grid,
     without collinear vertices (so each C-surface is one edge), counter-clockwise
-    exteriors; with the C-obstacles and their frictions."""
+    exteriors; with the C-obstacles and their frictions (nominal, lowest, highest)."""
     xmin, ymin, xmax, ymax = task.workspace
     ws_box = box(xmin, ymin, xmax, ymax)
     cobs = [c_obstacle(ob.points, task.robot) for ob in task.obstacles]
-    frictions = [ob.friction for ob in task.obstacles]
+    frictions = [(ob.friction, ob.mu_min, ob.mu_max) for ob in task.obstacles]
     region = ws_box.difference(unary_union(cobs)) if cobs else ws_box
     region = shapely.set_precision(region, SNAP_GRID)
     region = shapely.simplify(region, 0.0)
@@ -228,7 +242,7 @@ class _EdgeClassifier:
     piece by its midpoint, and merges consecutive pieces that classify alike.
     """
 
-    def __init__(self, cobs: Sequence[BaseGeometry], frictions: Sequence[float], near_tol: float):
+    def __init__(self, cobs: Sequence[BaseGeometry], frictions: Sequence[Tuple[float, float, float]], near_tol: float):
         bounds = [c.boundary for c in cobs]
         self.frictions = list(frictions)
         self.near_tol = near_tol
@@ -240,13 +254,16 @@ class _EdgeClassifier:
         self.vertex_tree = shapely.STRtree(shapely.points(self.vertices))
         self.bound_tree = shapely.STRtree(bounds)
 
-    def classify(self, p: Point, q: Point) -> Optional[float]:
-        """The largest friction of the C-obstacles touching the midpoint of p–q, None for none."""
+    def classify(self, p: Point, q: Point) -> Optional[Tuple[float, float, float]]:
+        """Of the C-obstacles touching the midpoint of p–q: the largest nominal
+        friction, the lowest and the highest possible one; None for none."""
         mid = ShPoint((p[0] + q[0]) / 2, (p[1] + q[1]) / 2)
         touching = [self.frictions[i] for i in self.bound_tree.query(mid, predicate="dwithin", distance=self.near_tol)]
-        return max(touching) if touching else None
+        if not touching:
+            return None
+        return (max(t[0] for t in touching), min(t[1] for t in touching), max(t[2] for t in touching))
 
-    def pieces(self, a: Point, b: Point) -> List[Tuple[Point, Point, Optional[float]]]:
+    def pieces(self, a: Point, b: Point) -> List[Tuple[Point, Point, Optional[Tuple[float, float, float]]]]:
         """Edge a–b as maximal consecutive pieces (p, q, friction or None) that classify alike."""
         d = np.array([b[0] - a[0], b[1] - a[1]])
         L2 = float(d @ d)
@@ -261,7 +278,7 @@ class _EdgeClassifier:
             ]
             + [b]
         )
-        out: List[Tuple[Point, Point, Optional[float]]] = []
+        out: List[Tuple[Point, Point, Optional[Tuple[float, float, float]]]] = []
         for p, q in zip(cuts[:-1], cuts[1:]):
             f = self.classify(p, q)
             if out and out[-1][2] == f:
@@ -272,7 +289,7 @@ class _EdgeClassifier:
 
 
 def _surfaces_and_rings(
-    region: BaseGeometry, edges: _EdgeClassifier
+    region: BaseGeometry, edges: _EdgeClassifier, normal_tilt: float = 0.0
 ) -> Tuple[List[CSurface], List[List[BoundaryEdge]]]:
     """The C-surfaces of F (pieces of its boundary with an obstacle behind, F on
     their left) and every boundary ring as edges that name their C-surface or None."""
@@ -288,7 +305,12 @@ def _surfaces_and_rings(
                         continue
                     dx, dy = b[0] - a[0], b[1] - a[1]
                     n = math.hypot(dx, dy)
-                    surfaces.append(CSurface(a, b, (-dy / n + 0.0, dx / n + 0.0), friction))
+                    mu, lo, hi = friction
+                    normal = (-dy / n + 0.0, dx / n + 0.0)
+                    if lo == mu == hi and not normal_tilt:
+                        surfaces.append(CSurface(a, b, normal, mu))
+                    else:
+                        surfaces.append(CSurface(a, b, normal, mu, lo, hi, normal_tilt))
                     out.append(BoundaryEdge(a, b, len(surfaces) - 1))
             rings.append(out)
     return surfaces, rings

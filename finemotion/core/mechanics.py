@@ -135,6 +135,28 @@ def stop_angle(mu: float, stop_speed_fraction: float) -> float:
     return min(math.pi / 2, phi + math.asin(min(1.0, stop_speed_fraction * math.cos(phi))))
 
 
+def surface_angles(mu_lo: float, mu_hi: float, stop_speed_fraction: float, tilt: float = 0.0) -> Tuple[float, float]:
+    """(stop angle, slide angle) of a surface whose friction lies in [μ_lo, μ_hi]
+    and whose contact normal lies within ``tilt`` of nominal (docs/DESIGN.md §3.2).
+
+    Both are measured from the nominal −n.  The part may stop for pushes up
+    to the widest stop angle (μ_hi, the normal turned away by ``tilt``) and
+    may slide from the narrowest friction angle on (μ_lo, turned toward):
+    over every admissible world both are "may" answers, so the stop arc
+    only grows and the slide arcs only grow (LMT §2.4: the sticking range
+    "can be conservatively bounded by a cone, which may be wider").
+
+    >>> a, p = surface_angles(0.25, 0.25, 0.0)
+    >>> a == p == math.atan(0.25)
+    True
+    >>> a, p = surface_angles(0.2, 0.3, 0.0, tilt=0.01)
+    >>> round(a - math.atan(0.3), 9), round(math.atan(0.2) - p, 9)
+    (0.01, 0.01)
+    """
+    stop = min(math.pi / 2, stop_angle(mu_hi, stop_speed_fraction) + tilt)
+    return stop, min(stop, max(0.0, math.atan(mu_lo) - tilt))
+
+
 @dataclass(frozen=True)
 class Behaviour:
     """What a cone may do in one contact state (all inclusive "may" answers).
@@ -154,26 +176,30 @@ class Behaviour:
     covered: bool = True
 
 
-def _edge_arcs(normal_angle: float, alpha_stop: float, phi: Optional[float] = None):
+def _edge_arcs(normal_angle: float, alpha_stop: float, phi: Optional[float] = None, tilt: float = 0.0):
     """Stop, slide-forward, slide-back and leave arcs of one surface.
 
     Slides start at the friction angle φ (not at the stop angle): between φ
     and the stop angle the part slides slower than the stop threshold, so it
     *may* be called stopped, but it also creeps along the surface, and both
-    behaviours must be kept.
+    behaviours must be kept.  With the contact normal uncertain by ``tilt``
+    a push up to ``tilt`` past the tangent may still slide, and one up to
+    ``tilt`` below it may leave: both arcs reach across the tangent.
     """
     phi = alpha_stop if phi is None else min(phi, alpha_stop)
     down = normal_angle + math.pi  # −n
-    # Slide toward b (tangent t = −n rotated +90°) for α in [φ, 90°].
-    half = max(0.0, (math.pi / 2 - phi) / 2.0)
+    # Slide toward b (tangent t = −n rotated +90°) for α in [φ, 90° + tilt].
+    half = max(0.0, (math.pi / 2 + tilt - phi) / 2.0)
     forward = (down + phi + half, half) if phi < math.pi / 2 else (0.0, -1.0)
     back = (down - phi - half, half) if phi < math.pi / 2 else (0.0, -1.0)
     stop = (down, alpha_stop)
-    leave = (normal_angle, math.pi / 2)
+    leave = (normal_angle, math.pi / 2 + tilt)
     return stop, forward, back, leave
 
 
-def edge_behaviour(cone: CentredArc, normal_angle: float, alpha_stop: float, phi: Optional[float] = None) -> Behaviour:
+def edge_behaviour(
+    cone: CentredArc, normal_angle: float, alpha_stop: float, phi: Optional[float] = None, tilt: float = 0.0
+) -> Behaviour:
     """Behaviour of the cone on the interior of a C-surface (docs/DESIGN.md §1).
 
     Parameters
@@ -182,6 +208,9 @@ def edge_behaviour(cone: CentredArc, normal_angle: float, alpha_stop: float, phi
     normal_angle : direction of the inward normal n
     alpha_stop : :func:`stop_angle` of the surface
     phi : friction angle atan μ (default: ``alpha_stop``, no creeping band)
+    tilt : how far the contact normal may lie from ``normal_angle``
+        (:func:`surface_angles` has already widened ``alpha_stop`` and
+        narrowed ``phi`` by it)
 
     Examples
     --------
@@ -197,7 +226,7 @@ def edge_behaviour(cone: CentredArc, normal_angle: float, alpha_stop: float, phi
     >>> b.may_stop, b.slide_forward, b.slide_back
     (False, True, False)
     """
-    stop, forward, back, leave = _edge_arcs(normal_angle, alpha_stop, phi)
+    stop, forward, back, leave = _edge_arcs(normal_angle, alpha_stop, phi, tilt)
     arcs = [stop, forward, back, leave]
     return Behaviour(
         may_stop=arcs_intersect(cone, stop),
@@ -217,6 +246,7 @@ def vertex_arcs(
     turn: float,
     phi_in: Optional[float] = None,
     phi_out: Optional[float] = None,
+    tilt: float = 0.0,
 ):
     """Stop, slide and free arcs at a vertex of F.
 
@@ -236,16 +266,17 @@ def vertex_arcs(
     lo = min(-stop_in, turn - stop_out)
     hi = max(stop_in, turn + stop_out)
     stop = (down_in + (lo + hi) / 2.0, (hi - lo) / 2.0)
-    _, _, back, _ = _edge_arcs(n_in, stop_in, phi_in)
-    _, forward, _, _ = _edge_arcs(n_out, stop_out, phi_out)
+    _, _, back, _ = _edge_arcs(n_in, stop_in, phi_in, tilt)
+    _, forward, _, _ = _edge_arcs(n_out, stop_out, phi_out, tilt)
     t_out = n_out - math.pi / 2
     t_in = n_in - math.pi / 2
     if turn > 0:
-        # Concave: free directions form the wedge from t_out round to −t_in.
-        free = [arc_from_to(t_out, t_in + math.pi)]
+        # Concave: free directions form the wedge from t_out round to −t_in
+        # (widened by the normals' tilt on both sides).
+        free = [arc_from_to(t_out - tilt, t_in + math.pi + tilt)]
     else:
         # Convex: free unless pushing into both edges at once.
-        free = [(n_in, math.pi / 2), (n_out, math.pi / 2)]
+        free = [(n_in, math.pi / 2 + tilt), (n_out, math.pi / 2 + tilt)]
     return stop, back, forward, free
 
 
@@ -258,6 +289,7 @@ def vertex_behaviour(
     turn: float,
     phi_in: Optional[float] = None,
     phi_out: Optional[float] = None,
+    tilt: float = 0.0,
 ) -> Behaviour:
     """Behaviour of the cone at a vertex of F (concave corner or convex vertex).
 
@@ -271,7 +303,7 @@ def vertex_behaviour(
     >>> b.must_stop, b.may_leave
     (True, False)
     """
-    stop, back, forward, free = vertex_arcs(n_in, n_out, stop_in, stop_out, turn, phi_in, phi_out)
+    stop, back, forward, free = vertex_arcs(n_in, n_out, stop_in, stop_out, turn, phi_in, phi_out, tilt)
     arcs: List[CentredArc] = [stop, back, forward, *free]
     return Behaviour(
         may_stop=arcs_intersect(cone, stop),

@@ -203,7 +203,7 @@ def complete_evidence(
     if not any(_lacks_witness(p) or not p.consistent_cells for lv in strategy.levels for p in lv.policy):
         return strategy, Evidence()
     frame, inner, inner_space = _planning(task, space)
-    built, cells = _with_consistent_cells(frame.strategy_in(strategy), inner.eps_c)
+    built, cells = _with_consistent_cells(frame.strategy_in(strategy), inner.sensing_bound)
     missing = sum(_lacks_witness(p) for lv in built.levels for p in lv.policy)
     failed = 0
     if missing:

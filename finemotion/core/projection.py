@@ -796,18 +796,22 @@ def build_complex(
 
 @dataclass(frozen=True)
 class _Damper:
-    """Per C-surface: stop angle, friction angle φ = atan μ and inward normal's angle."""
+    """Per C-surface: stop angle, friction angle φ = atan μ and inward normal's angle,
+    over every admissible world (mechanics.surface_angles), and the normals' tilt."""
 
     stop: List[float]
     phi: List[float]
     normal: List[float]
+    tilt: float = 0.0
 
     @classmethod
     def of(cls, surfaces, stop_speed_fraction: float) -> "_Damper":
+        angles = [mech.surface_angles(s.mu_lo, s.mu_hi, stop_speed_fraction, s.normal_tilt) for s in surfaces]
         return cls(
-            [mech.stop_angle(s.friction, stop_speed_fraction) for s in surfaces],
-            [math.atan(s.friction) for s in surfaces],
+            [a for a, _ in angles],
+            [p for _, p in angles],
             [mech.angle_of(s.normal) for s in surfaces],
+            max((s.normal_tilt for s in surfaces), default=0.0),
         )
 
 
@@ -869,7 +873,7 @@ def _edge_successors(parts: _Parts, pieces_on, surfaces, damper: _Damper, cone) 
     cells = parts.cells
     for s_idx, lst in pieces_on.items():
         s = surfaces[s_idx]
-        beh = mech.edge_behaviour(cone, damper.normal[s_idx], damper.stop[s_idx], damper.phi[s_idx])
+        beh = mech.edge_behaviour(cone, damper.normal[s_idx], damper.stop[s_idx], damper.phi[s_idx], damper.tilt)
         va = parts.vertex_index.get(point_key(s.a))
         vb = parts.vertex_index.get(point_key(s.b))
         for j, (_, ec) in enumerate(lst):
@@ -930,6 +934,7 @@ def _vertex_successors(parts: _Parts, pieces_on, sectors_at, A, B, surf, damper:
             turn,
             damper.phi[s_in],
             damper.phi[s_out],
+            damper.tilt,
         )
         c.may_stop = beh.may_stop
         c.in_goal = goal_cover is not None and goal_cover.covers(c.geom)

@@ -312,7 +312,7 @@ class _Context:
 
     def observation_candidates(self, p: Vec, li: int, hint: Optional[Vec]) -> List[Vec]:
         """Observations of the true position ``p`` (all within ε_c) reaching every distinct decision."""
-        eps = float(self.task.eps_c)
+        eps = float(self.task.sensing_bound)
         out: List[Vec] = []
         if hint is not None:
             out.append(_toward(p, hint, eps * OBS_SHRINK))
@@ -447,7 +447,7 @@ def replay_counterexample(
     positions = _decision_positions(ctx, start, used, specs)
     if positions is None:
         return False
-    return all(math.hypot(o[0] - q[0], o[1] - q[1]) <= task.eps_c for o, q in zip(used, positions))
+    return all(math.hypot(o[0] - q[0], o[1] - q[1]) <= task.sensing_bound for o, q in zip(used, positions))
 
 
 def _histories_of(cex: model.Counterexample, errors: Sequence[float]) -> List[Spec]:

@@ -340,8 +340,14 @@ def critical_angles(space: FreeSpace, eps_v: float, stop_speed_fraction: float) 
     angles: Set[float] = set()
     for s in space.surfaces:
         nu = mech.angle_of(s.normal)
-        a = mech.stop_angle(s.friction, stop_speed_fraction)
-        for base in (nu + math.pi + a, nu + math.pi - a, nu + math.pi / 2, nu - math.pi / 2):
+        a, phi = mech.surface_angles(s.mu_lo, s.mu_hi, stop_speed_fraction, s.normal_tilt)
+        bases = [nu + math.pi + a, nu + math.pi - a, nu + math.pi / 2, nu - math.pi / 2]
+        if s.normal_tilt or s.mu_lo != s.mu_hi:
+            # Where slides may begin, and the tangents widened by the normal's tilt.
+            bases += [nu + math.pi + phi, nu + math.pi - phi]
+            t = s.normal_tilt
+            bases += [nu + math.pi / 2 + t, nu + math.pi / 2 - t, nu - math.pi / 2 + t, nu - math.pi / 2 - t]
+        for base in bases:
             for sgn in (1, -1):
                 angles.add(round(mech.wrap(base + sgn * eps_v), tolerances.CRITICAL_ANGLE_DIGITS))
     return sorted(angles)
@@ -1332,7 +1338,7 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
         task_hash=task_hash(task),
         task_name=task.name,
         assumptions=model.ModelAssumptions(
-            position_uncertainty=task.eps_c,
+            position_uncertainty=task.sensing_bound,
             velocity_angle=task.eps_v,
             friction=max([o.friction for o in task.obstacles] + [task.friction]),
             time_varying_error=True,
@@ -1477,8 +1483,8 @@ def _abstraction_phase(
     # 3.9 η on the chamfered peg), so a verified cone stays 5 η inside the critical angles.
     exact = _Exact(critical, project_one, eps_plan, opts.min_margin, 5 * eta)
     check()
-    obs_t = observation_sets(geo.terminals, task.eps_c)
-    obs_s = observation_sets(geo.starts, task.eps_c)
+    obs_t = observation_sets(geo.terminals, task.sensing_bound)
+    obs_s = observation_sets(geo.starts, task.sensing_bound)
     class_of, members = _classes(out_t, out_s)
     stats.update(direction_classes=len(members), terminal_sets=len(obs_t.maximal), start_sets=len(obs_s.maximal))
     stats["geometry_time"] = time.monotonic() - t0
