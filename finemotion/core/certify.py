@@ -916,7 +916,9 @@ def tilted_tangents(mu_lo: Q, mu_stop: Optional[Q], tilt: Q) -> Tuple[Q, Optiona
     """
     if tilt == 0:
         return mu_lo, mu_stop
-    lo = max(Q(0), (mu_lo - tilt) / (1 + mu_lo * tilt))
+    # Negative when μ_lo < tan ε_θ: a push a little behind the nominal
+    # normal may slide forward on a tilted, nearly frictionless wall.
+    lo = (mu_lo - tilt) / (1 + mu_lo * tilt)
     if mu_stop is None or mu_stop * tilt >= 1:
         return lo, None
     up = (mu_stop + tilt) / (1 - mu_stop * tilt)

@@ -154,7 +154,9 @@ def surface_angles(mu_lo: float, mu_hi: float, stop_speed_fraction: float, tilt:
     (0.01, 0.01)
     """
     stop = min(math.pi / 2, stop_angle(mu_hi, stop_speed_fraction) + tilt)
-    return stop, min(stop, max(0.0, math.atan(mu_lo) - tilt))
+    # The slide angle may be negative (μ_lo < tan tilt): on a tilted, nearly
+    # frictionless wall a push a little behind the nominal normal may slide.
+    return stop, min(stop, math.atan(mu_lo) - tilt)
 
 
 @dataclass(frozen=True)

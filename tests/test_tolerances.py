@@ -1,0 +1,141 @@
+"""Tolerances of the actual world (docs/DESIGN.md §3.2): the contact rules
+over-approximate every admissible world, and the checker decides for all of them.
+
+The contact rules are tested against brute force: a world is one friction
+coefficient in [μ_min, μ_max] and one contact normal within ε_θ of nominal;
+what the part does there under the plain damper rule (DESIGN §1) must be a
+behaviour that both the planner's arcs (mechanics) and the checker's exact
+arcs allow.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from fractions import Fraction as Q
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from finemotion import taskmodel
+from finemotion.core import certify as cert
+from finemotion.core import mechanics as mech
+from finemotion.core.synthesis import synthesize
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def _world_behaviour(v: float, normal: float, mu: float, s: float) -> str:
+    """What the part does pushing along direction ``v`` on a wall with inward normal ``normal``."""
+    down = normal + math.pi
+    alpha = mech.wrap(v - down)  # signed angle from −n
+    if abs(alpha) > math.pi / 2:
+        return "leave"
+    speed = math.sin(abs(alpha)) - mu * math.cos(alpha)
+    if speed <= s:
+        return "stop" if speed <= 0 else "creep-" + ("forward" if alpha > 0 else "back")
+    return "forward" if alpha > 0 else "back"
+
+
+def _in(arc, d: float) -> bool:
+    return arc[1] >= 0 and mech.angular_distance(arc[0], d) <= arc[1]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_contact_arcs_contain_what_every_admissible_world_does(seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(300):
+        normal = rng.uniform(-math.pi, math.pi)
+        lo = rng.uniform(0, 1.0)
+        hi = lo * rng.uniform(1.0, 1.5)
+        tilt = rng.uniform(0, 0.2)
+        s = rng.choice([0.0, 0.05])
+        stop, phi = mech.surface_angles(lo, hi, s, tilt)
+        arcs = dict(zip(("stop", "forward", "back", "leave"), mech._edge_arcs(normal, stop, phi, tilt)))
+        t = (math.cos(normal - math.pi / 2), math.sin(normal - math.pi / 2))
+        q_t = (Q(t[0]), Q(t[1]))
+        T = cert.tan_upper(Q(tilt))
+        exact = dict(
+            zip(
+                ("stop", "forward", "back", "leave"),
+                cert.surface_arcs(q_t, *cert.tilted_tangents(Q(lo), cert.stop_tangent(Q(hi), s), T), T),
+            )
+        )
+        for _ in range(20):
+            mu = rng.uniform(lo, hi)
+            tau = rng.uniform(-tilt, tilt)
+            v = rng.uniform(-math.pi, math.pi)
+            did = _world_behaviour(v, normal + tau, mu, s)
+            # The world's tangent is turned by tau too, so "forward" keeps its meaning.
+            need = ["stop", did[len("creep-") :]] if did.startswith("creep-") else [did]
+            vq = (Q(math.cos(v)), Q(math.sin(v)))
+            for k in need:
+                assert _in(arcs[k], v), (k, did, normal, lo, hi, tilt, s, mu, tau, v)
+                assert cert.in_arc(cert.pang(vq), exact[k]), (k, did, normal, lo, hi, tilt, s, mu, tau, v)
+
+
+def test_without_tolerances_the_contact_arcs_are_exactly_the_nominal_ones():
+    for mu, s in ((0.25, 0.0), (0.25, 0.05), (0.0, 0.05)):
+        stop, phi = mech.surface_angles(mu, mu, s)
+        assert stop == mech.stop_angle(mu, s) and phi == min(stop, math.atan(mu))
+        t = (Q(1), Q(0))
+        assert cert.surface_arcs(t, *cert.tilted_tangents(Q(mu), cert.stop_tangent(Q(mu), s), Q(0))) == (
+            cert.surface_arcs(t, Q(mu), cert.stop_tangent(Q(mu), s))
+        )
+
+
+def test_a_push_just_above_the_tangent_may_slide_when_the_normal_may_tilt():
+    # Floor (n = +y), command 0.5° above the +x tangent: nominally it leaves.
+    cone = (math.radians(0.5), 0.001)
+    stop, phi = mech.surface_angles(0.25, 0.25, 0.05)
+    assert not mech.edge_behaviour(cone, math.pi / 2, stop, phi).slide_forward
+    stop, phi = mech.surface_angles(0.25, 0.25, 0.05, tilt=0.02)
+    assert mech.edge_behaviour(cone, math.pi / 2, stop, phi, tilt=0.02).slide_forward
+
+
+def _task(name: str, **tolerances):
+    t = json.loads((EXAMPLES / f"{name}.json").read_text())
+    if tolerances:
+        t["tolerances"] = tolerances
+    return taskmodel.parse_task_json(json.dumps(t))[1]
+
+
+@pytest.fixture(scope="module")
+def fig17_nominal():
+    r = synthesize(_task("lmt-fig17-sensing"))
+    assert r.certified
+    return r.strategy
+
+
+def test_a_nominal_strategy_is_not_certified_for_a_placement_error_it_cannot_absorb(fig17_nominal):
+    # δ as large as ε_c: observations may lie 2 ε_c away; the levels' regions were cut for ε_c.
+    task = _task("lmt-fig17-sensing", geometry=0.6)
+    c = cert.check(task, fig17_nominal)
+    assert not c.certified
+    assert c.tolerances is not None and c.tolerances.geometry == 0.6
+
+
+def test_a_nominal_strategy_is_not_certified_when_the_friction_may_be_higher(fig17_nominal):
+    # μ up to 3: every push within 71.6° of the normal may stick, also where the strategy slides.
+    task = _task("lmt-fig17-sensing", frictionMax=3.0)
+    c = cert.check(task, fig17_nominal)
+    assert not c.certified
+    assert [(f.min, f.max) for f in c.tolerances.friction] == [(0.25, 3.0)]
+
+
+@pytest.mark.parametrize("name", ["lmt-fig10-biased-search", "lmt-fig17-sensing"])
+def test_a_strategy_planned_within_tolerances_is_certified_for_them(name):
+    tol = {"geometry": 0.02, "orientation": 0.01, "frictionMin": 0.2, "frictionMax": 0.3}
+    task = _task(name, **tol)
+    r = synthesize(task)
+    assert r.certified, r.reason
+    c = cert.check(task, r.strategy)
+    assert c.certified
+    assert c.tolerances.to_dict() == {
+        "geometry": 0.02,
+        "orientation": 0.01,
+        "friction": [{"min": 0.2, "max": 0.3}],
+    }
+    # The strategy records the sensing bound it was planned for: ε_c + δ.
+    assert r.strategy.assumptions.position_uncertainty == pytest.approx(task.eps_c + 0.02)
