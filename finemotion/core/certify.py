@@ -45,7 +45,10 @@ Model assumptions the checker relies on (and nothing else):
    vertices and concave corners (the same rules as finemotion.core.mechanics), with
    sticking over-approximated by the stop angle φ + asin(s cos φ) and slides
    starting at the friction angle φ.  The stop angle's tangent is bounded
-   from above in exact arithmetic (then raised by a relative 1e-9).
+   from above in exact arithmetic (then raised by a relative 1e-9).  With
+   task tolerances (docs/DESIGN.md §3.2) every admissible world: sensing
+   ε_c + δ, the stop angle of μ_max and the slide angle of μ_min, both
+   moved by ε_θ (tilted_tangents), slide and leave arcs past the tangent.
 2. The control error lies in the cone of half-width ε_v around the command
    the executor issues, (cos θ, sin θ) for the strategy's double θ.  The
    checker's rational cone is verified exactly to contain every direction
