@@ -120,7 +120,7 @@ class Task:
 
 def task_hash(task: Task) -> str:
     """SHA-256 of the task's content (independent of field order)."""
-    content = {
+    content: dict = {
         "robot": task.robot,
         "obstacles": [(o.points, o.friction) for o in task.obstacles],
         "workspace": task.workspace,
