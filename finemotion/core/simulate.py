@@ -68,6 +68,7 @@ Example
 
 from __future__ import annotations
 
+import copy
 import math
 import weakref
 from dataclasses import dataclass, field
@@ -445,6 +446,8 @@ class _Sector:
         "mu_ccw",
         "phi_cw",
         "phi_ccw",
+        "tau_cw",
+        "tau_ccw",
         "beta",
         "start",
         "span",
@@ -465,6 +468,11 @@ class _Sector:
     mu_ccw: float
     phi_cw: float
     phi_ccw: float
+    #: Each wall's cone tilt seen from its ray (counter-clockwise positive
+    #: toward the ray, so that a slide away from the vertex compares
+    #: ``angle(-n, v0) - tau`` with φ).
+    tau_cw: float
+    tau_ccw: float
     #: Opening angle (2π for a lone wall end).
     beta: float
     #: The union of both friction cones: its first direction, angular span,
@@ -478,10 +486,12 @@ class _Sector:
 
 
 class _Vertex:
-    __slots__ = ("point", "walls", "sectors")
+    __slots__ = ("point", "walls", "rays", "sectors")
 
     point: np.ndarray
     walls: Tuple[int, ...]
+    #: ``(angle, direction, typ, wall)`` of every wall leaving the vertex, by angle.
+    rays: list
     sectors: List[_Sector]
 
 
@@ -542,6 +552,12 @@ def _rot(v, ang):
     return (c * v[0] - s * v[1], s * v[0] + c * v[1])
 
 
+def _tilt(vt, vn, tau: float):
+    """Tangential and normal components in the frame of a normal turned by ``tau`` (counter-clockwise toward the tangent)."""
+    c, s = math.cos(tau), math.sin(tau)
+    return vt * c + vn * s, vn * c - vt * s
+
+
 def _ccw_angle(a, b):
     """Counter-clockwise angle from direction ``a`` to ``b`` in ``[0, 2π)``."""
     ang = math.atan2(a[0] * b[1] - a[1] * b[0], a[0] * b[0] + a[1] * b[1])
@@ -591,6 +607,47 @@ class DamperWorld:
         self._margin = 2.0 * self.contact_tol
         self._end_margin = _END_MARGIN_FACTOR * self.contact_tol
 
+    def with_contact(self, friction=None, tilt=None) -> "DamperWorld":
+        """The same walls with other friction coefficients and friction-cone tilts.
+
+        Parameters
+        ----------
+        friction : sequence of float, optional
+            μ of each wall (in ``space.surfaces`` order); default unchanged.
+        tilt : sequence of float, optional
+            Radians each wall's friction cone is turned by, counter-clockwise
+            (the contact normal's error; the wall itself stays where it is);
+            default unchanged.
+
+        Examples
+        --------
+        >>> from finemotion.core.geometry import CSurface, FreeSpace
+        >>> floor = CSurface((-5.0, 0.0), (5.0, 0.0), (0.0, 1.0), 0.25)
+        >>> world = DamperWorld(FreeSpace(None, (-5.0, -1.0, 5.0, 5.0), [], (floor,)))
+        >>> # 0.17 rad off the normal: outside the cone of μ 0.1 (0.0997 rad), inside it turned by 0.1
+        >>> v0 = (math.cos(-1.4), math.sin(-1.4))
+        >>> [w.step((0.0, 0.0), v0, 0.1)[2].mode for w in (world.with_contact([0.1]), world.with_contact([0.1], [0.1]))]
+        ['slide', 'stick']
+        """
+        w = copy.copy(self)
+        if friction is not None:
+            mu = np.array(friction, dtype=float).reshape(-1)
+            if mu.shape != (self.m,) or not np.all(np.isfinite(mu)) or np.any(mu < 0):
+                raise ValueError(f"friction must be {self.m} finite non-negative values")
+            w.MU, w.PHI = mu, np.arctan(mu)
+        if tilt is not None:
+            tau = np.array(tilt, dtype=float).reshape(-1)
+            if tau.shape != (self.m,) or not np.all(np.abs(tau) < 0.5 * math.pi):
+                raise ValueError(f"tilt must be {self.m} values of magnitude below pi/2")
+            w.TAU, w.tilted = tau, bool(np.any(tau))
+        w.vertices = []
+        for v in self.vertices:
+            nv = _Vertex()
+            nv.point, nv.walls, nv.rays = v.point, v.walls, v.rays
+            nv.sectors = w._sectors(v.rays)
+            w.vertices.append(nv)
+        return w
+
     # -- preprocessing ----------------------------------------------------
 
     def _init_walls(self, surfaces) -> None:
@@ -622,6 +679,10 @@ class DamperWorld:
         self.N = np.array(N, dtype=float).reshape(m, 2)
         self.MU = np.array(MU, dtype=float)
         self.PHI = np.arctan(self.MU)
+        # Friction-cone tilt per wall (:meth:`with_contact`); all zero takes
+        # the untilted code paths, bit for bit those of a nominal world.
+        self.TAU = np.zeros(m)
+        self.tilted = False
         self.cN = np.einsum("ij,ij->i", self.A, self.N)
         self.cT = np.einsum("ij,ij->i", self.A, self.T)
 
@@ -700,6 +761,7 @@ class DamperWorld:
             v = _Vertex()
             v.point = np.array(pt)
             v.walls = tuple(sorted({r[3] for r in rays}))
+            v.rays = rays
             v.sectors = self._sectors(rays)
             self.vertices.append(v)
         self.vpts = np.array([v.point for v in self.vertices], dtype=float).reshape(-1, 2)
@@ -715,6 +777,7 @@ class DamperWorld:
             s.n_cw = s.n_ccw = tuple(self.N[i])
             s.mu_cw = s.mu_ccw = float(self.MU[i])
             s.phi_cw = s.phi_ccw = float(self.PHI[i])
+            s.tau_cw = s.tau_ccw = typ * float(self.TAU[i])
             s.beta = _TWO_PI
             s.start, s.span, s.whole = (0.0, 0.0), 0.0, False
             s.r_mid = (-d[0], -d[1])
@@ -735,13 +798,21 @@ class DamperWorld:
             s.n_cw, s.n_ccw = tuple(self.N[a[3]]), tuple(self.N[b[3]])
             s.mu_cw, s.mu_ccw = float(self.MU[a[3]]), float(self.MU[b[3]])
             s.phi_cw, s.phi_ccw = float(self.PHI[a[3]]), float(self.PHI[b[3]])
+            tilt_cw, tilt_ccw = float(self.TAU[a[3]]), float(self.TAU[b[3]])
+            s.tau_cw, s.tau_ccw = a[2] * tilt_cw, b[2] * tilt_ccw
             s.beta = beta
             # Cone spanned by both friction cones, angles relative to n_ccw
             # (n_cw lies pi - beta counter-clockwise of n_ccw).
             off = _ccw_angle(s.n_ccw, s.n_cw)
             if off > math.pi:
                 off -= _TWO_PI
-            angs = (-s.phi_ccw, s.phi_ccw, off - s.phi_cw, off + s.phi_cw)
+            # A tilt turns a wall's cone with its normal.
+            angs = (
+                tilt_ccw - s.phi_ccw,
+                tilt_ccw + s.phi_ccw,
+                off + tilt_cw - s.phi_cw,
+                off + tilt_cw + s.phi_cw,
+            )
             lo, hi = min(angs), max(angs)
             s.start = _rot(s.n_ccw, lo)
             s.span = hi - lo
@@ -806,16 +877,35 @@ class DamperWorld:
         t = self.T[i]
         vn = V0[:, 0] * n[0] + V0[:, 1] * n[1]
         vt = V0[:, 0] * t[0] + V0[:, 1] * t[1]
+        if self.tilted and self.TAU[i]:
+            return self._tilted_edge_modes(i, vn, vt, s)
         alpha = np.arctan2(np.abs(vt), -vn)
         stick = alpha <= self.PHI[i] + self.angle_tol
         mode = np.where(vn >= 0, _M_FREE, np.where(stick, _M_STICK, np.where(vt > 0, _M_SLIDE_A, _M_SLIDE_B)))
         speed = np.where(mode >= _M_SLIDE_A, s * np.maximum(np.abs(vt) - self.MU[i] * np.abs(vn), 0.0), 0.0)
         return mode, speed
 
-    def _slide_ok(self, V0, r, n, mu, phi):
-        """Can the robot slide along ray ``r`` (away from the vertex) on a wall?"""
+    def _tilted_edge_modes(self, i: int, vn, vt, s: float):
+        """:meth:`_edge_modes` with wall ``i``'s friction cone turned by ``TAU[i]``.
+
+        The wall stays where it is (pressing into it or not is decided by the
+        nominal normal); only stick or slide, and the slide's direction and
+        speed, are decided in the frame of the tilted normal.
+        """
+        vt2, vn2 = _tilt(vt, vn, float(self.TAU[i]))
+        stick = np.arctan2(np.abs(vt2), -vn2) <= self.PHI[i] + self.angle_tol
+        mode = np.where(vn >= 0, _M_FREE, np.where(stick, _M_STICK, np.where(vt2 > 0, _M_SLIDE_A, _M_SLIDE_B)))
+        slide = np.maximum(np.abs(vt2) - self.MU[i] * np.maximum(-vn2, 0.0), 0.0)
+        return mode, np.where(mode >= _M_SLIDE_A, s * slide, 0.0)
+
+    def _slide_ok(self, V0, r, n, mu, phi, tau: float = 0.0):
+        """Can the robot slide along ray ``r`` (away from the vertex) on a wall (cone tilted by ``tau`` toward ``r``)?"""
         vn = V0[:, 0] * n[0] + V0[:, 1] * n[1]
         vr = V0[:, 0] * r[0] + V0[:, 1] * r[1]
+        if tau:
+            vr2, vn2 = _tilt(vr, vn, tau)
+            ok = (vn < 0) & (vr2 > 0) & (np.arctan2(vr2, -vn2) > phi + self.angle_tol)
+            return ok, np.maximum(vr2 - mu * np.maximum(-vn2, 0.0), 0.0), vn
         ok = (vn < 0) & (vr > 0) & (np.arctan2(vr, -vn) > phi + self.angle_tol)
         return ok, np.maximum(vr - mu * np.abs(vn), 0.0), vn
 
@@ -826,13 +916,13 @@ class DamperWorld:
             vn = V0[:, 0] * n[0] + V0[:, 1] * n[1]
             vr = V0[:, 0] * r[0] + V0[:, 1] * r[1]
             free = (vn >= 0) | (vr <= 0)
-            ok, spd, _ = self._slide_ok(V0, r, n, sec.mu_cw, sec.phi_cw)
+            ok, spd, _ = self._slide_ok(V0, r, n, sec.mu_cw, sec.phi_cw, sec.tau_cw)
             mode = np.where(free, _M_FREE, np.where(ok, _M_SLIDE_A, _M_STICK))
             speed = np.where(mode == _M_SLIDE_A, s * spd, 0.0)
             surf = np.where(free, -1, sec.cw_wall)
             return mode, speed, surf
-        ok_a, spd_a, vn_a = self._slide_ok(V0, sec.r_cw, sec.n_cw, sec.mu_cw, sec.phi_cw)
-        ok_b, spd_b, vn_b = self._slide_ok(V0, sec.r_ccw, sec.n_ccw, sec.mu_ccw, sec.phi_ccw)
+        ok_a, spd_a, vn_a = self._slide_ok(V0, sec.r_cw, sec.n_cw, sec.mu_cw, sec.phi_cw, sec.tau_cw)
+        ok_b, spd_b, vn_b = self._slide_ok(V0, sec.r_ccw, sec.n_ccw, sec.mu_ccw, sec.phi_ccw, sec.tau_ccw)
         concave = sec.beta <= math.pi + self.angle_tol
         if concave:
             free = (vn_a >= 0) & (vn_b >= 0)
