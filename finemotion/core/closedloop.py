@@ -7,7 +7,20 @@ does not depend on the executor) against the independent damper simulator of
 :mod:`finemotion.core.simulate`: random starts in the start region (its corners and
 edges included), a fresh error history for every motion (constant at the
 cone's edges, switching, random-walk, bang-bang) and sensing error up to
-ε_c, a share of it exactly on the ε_c circle.
+ε_c (:data:`SENSING_MODES`: by default a share of it exactly on the ε_c
+circle; ``at-bound`` puts every error on it).
+
+Every run happens in its own *world* (:class:`World`, :func:`sample_world`)
+inside the task's tolerances (docs/DESIGN.md §3.2), fixed during the run and
+unknown to the executor: the fixture displaced by an offset of length at most
+δ (``tolerances.geometry``), which the executor sees as a bias of every
+observation on top of the sensing error; each obstacle's friction anywhere
+in its ``[mu_min, mu_max]``; each C-surface's friction cone turned by up to
+ε_θ (``tolerances.orientation``; the walls themselves stay nominal).  A
+share :data:`EXTREME_SHARE` of every parameter lies at its range's ends.
+World ``k`` is drawn from its own generator seeded ``(seed, 1, k)``, so the
+other random draws, and a task without tolerances, are those of a nominal
+simulation.
 
 The simulation runs in the task's frame (:mod:`finemotion.core.frame`), so its
 tolerances and time step mean the same at every scale; reported positions
@@ -28,7 +41,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import Callable, List, Optional
+from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 import shapely
@@ -37,7 +50,7 @@ from shapely.geometry import Point as ShPoint, Polygon
 from .. import model
 from . import tolerances
 from .frame import Frame
-from .geometry import FreeSpace, build_free_space
+from .geometry import GEOM_TOL, FreeSpace, build_free_space
 from .simulate import DamperWorld, simulate_motion, standard_histories
 from .task import Task
 from .termination import Termination
@@ -48,6 +61,81 @@ CIRCLE_SHARE = 0.3
 STEPWISE_SHARE = 0.05
 #: finemotion/core/tolerances.py
 GOAL_TOL = tolerances.GOAL_TOL
+#: How the sensing error of each observation is drawn (``sensing=``).
+SENSING_MODES = {
+    "mixed": f"a share {CIRCLE_SHARE} exactly on the ε_c circle, the rest uniform in the disk",
+    "at-bound": "every error exactly ε_c long, in a random direction",
+    "adversarial": "every error exactly ε_c long, in one direction per run (the placement offset's, if any)",
+    "uniform": "uniform in the ε_c disk",
+}
+DEFAULT_SENSING = "mixed"
+#: Share of the runs in which each world parameter lies at an end of its
+#: range (the offset on the δ circle, a friction at μmin or μmax, a tilt at ±ε_θ).
+EXTREME_SHARE = CIRCLE_SHARE
+# World k's generator is seeded (seed, _WORLD_STREAM, k): independent of the
+# stream the starts, histories and sensing errors come from.
+_WORLD_STREAM = 1
+
+
+@dataclass(frozen=True)
+class World:
+    """The actual world of one run, within the task's tolerances.
+
+    ``offset`` displaces the fixture (every observation the executor gets is
+    biased by it); ``friction`` is each obstacle's μ (task order);
+    ``tilt`` turns each C-surface's friction cone (radians, counter-clockwise;
+    ``FreeSpace.surfaces`` order); ``sensing_direction`` (radians) is the
+    direction of every sensing error in the ``adversarial`` mode.  Empty
+    ``friction`` or ``tilt`` means nominal.
+    """
+
+    offset: Tuple[float, float] = (0.0, 0.0)
+    friction: Tuple[float, ...] = ()
+    tilt: Tuple[float, ...] = ()
+    sensing_direction: float = 0.0
+
+    def scaled(self, k: float) -> "World":
+        return replace(self, offset=(self.offset[0] * k, self.offset[1] * k))
+
+    def describe(self) -> str:
+        """The world in words, enough to rebuild it."""
+        out = [f"offset ({self.offset[0]:.6g}, {self.offset[1]:.6g})"]
+        if self.friction:
+            out.append("friction per obstacle [" + ", ".join(f"{m:.6g}" for m in self.friction) + "]")
+        if self.tilt:
+            out.append("tilt per C-surface [" + ", ".join(f"{t:.6g}" for t in self.tilt) + "] rad")
+        out.append(f"sensing direction {self.sensing_direction:.6g} rad")
+        return "; ".join(out)
+
+
+def sample_world(task: Task, n_surfaces: int, rng: np.random.Generator) -> World:
+    """A world within ``task``'s tolerances (each parameter at an end of its range with share :data:`EXTREME_SHARE`).
+
+    Examples
+    --------
+    >>> from finemotion.core.task import Obstacle, Tolerances
+    >>> t = Task("t", None, (Obstacle(((0, 0), (1, 0), (1, 1)), 0.3, 0.2, 0.4),), (-2, -2, 2, 2),
+    ...          ((0, 1), (1, 1), (1, 2)), ((0, 0), (1, 0), (1, 1)), 0.1, 0.1, 0.3, tolerances=Tolerances(0.05, 0.02))
+    >>> w = sample_world(t, 3, np.random.default_rng(0))
+    >>> bool(math.hypot(*w.offset) <= 0.05), bool(0.2 <= w.friction[0] <= 0.4), all(abs(a) <= 0.02 for a in w.tilt)
+    (True, True, True)
+    """
+    delta, eps_t = task.tolerances.geometry, task.tolerances.orientation
+    a = float(rng.uniform(0.0, 2.0 * math.pi))
+    r = delta if rng.random() < EXTREME_SHARE else delta * math.sqrt(rng.random())
+    offset = (r * math.cos(a), r * math.sin(a)) if delta > 0 else (0.0, 0.0)
+    friction = tuple(_in_range(rng, o.mu_min, o.mu_max) for o in task.obstacles)
+    tilt = tuple(_in_range(rng, -eps_t, eps_t) for _ in range(n_surfaces)) if eps_t > 0 else ()
+    direction = a if r > 0 else float(rng.uniform(0.0, 2.0 * math.pi))
+    return World(offset, friction, tilt, direction)
+
+
+def _in_range(rng: np.random.Generator, lo: float, hi: float) -> float:
+    if not hi > lo:
+        return float(lo)
+    if rng.random() < EXTREME_SHARE:
+        return float(lo if rng.random() < 0.5 else hi)
+    return float(rng.uniform(lo, hi))
 
 
 @dataclass
@@ -56,6 +144,9 @@ class RunFailure:
     reason: str
     history: str
     positions: List[tuple]
+    #: Index of the run (0-based) and the world it ran in.
+    run: int = -1
+    world: Optional[World] = None
 
 
 @dataclass
@@ -68,16 +159,42 @@ class SimulationReport:
     failures: List[RunFailure] = field(default_factory=list)
     #: Why the simulation stopped before its last run ("" when it did them all).
     stopped: str = ""
+    #: What was sampled: the sensing mode, ε_c, δ, ε_θ, each obstacle's
+    #: friction range, and how many distinct worlds the runs used (1: nominal).
+    sensing: str = DEFAULT_SENSING
+    eps_c: float = 0.0
+    geometry: float = 0.0
+    orientation: float = 0.0
+    friction_ranges: Tuple[Tuple[float, float], ...] = ()
+    worlds: int = 1
 
     def scaled(self, k: float) -> "SimulationReport":
-        """The same report with its positions multiplied by ``k``."""
+        """The same report with its lengths multiplied by ``k``."""
 
         def pt(p):
             return (p[0] * k, p[1] * k)
 
         return replace(
             self,
-            failures=[replace(f, start=pt(f.start), positions=[pt(p) for p in f.positions]) for f in self.failures],
+            eps_c=self.eps_c * k,
+            geometry=self.geometry * k,
+            failures=[
+                replace(
+                    f,
+                    start=pt(f.start),
+                    positions=[pt(p) for p in f.positions],
+                    world=f.world.scaled(k) if f.world is not None else None,
+                )
+                for f in self.failures
+            ],
+        )
+
+    def sampled(self) -> str:
+        """What the runs sampled, in words."""
+        ranges = ", ".join(f"[{lo:.6g}, {hi:.6g}]" for lo, hi in self.friction_ranges)
+        return (
+            f"{self.worlds} world(s) within δ {self.geometry:.6g}, ε_θ {self.orientation:.6g} rad, "
+            f"friction per obstacle {ranges or 'none'}; sensing {self.sensing} with ε_c {self.eps_c:.6g}"
         )
 
     @property
@@ -128,12 +245,58 @@ def sample_starts(region, n: int, rng: np.random.Generator) -> List[tuple]:
     return pts[:n]
 
 
-def _noise(rng: np.random.Generator, eps_c: float) -> np.ndarray:
+def _noise(rng: np.random.Generator, eps_c: float, mode: str = DEFAULT_SENSING, direction: float = 0.0) -> np.ndarray:
+    """One sensing error of length at most ``eps_c`` (:data:`SENSING_MODES`)."""
     if eps_c <= 0:
         return np.zeros(2)
+    if mode == "adversarial":
+        return np.array([eps_c * math.cos(direction), eps_c * math.sin(direction)])
     a = rng.uniform(0, 2 * math.pi)
-    r = eps_c if rng.random() < CIRCLE_SHARE else eps_c * math.sqrt(rng.random())
+    if mode == "at-bound":
+        r = eps_c
+    elif mode == "uniform":
+        r = eps_c * math.sqrt(rng.random())
+    else:
+        r = eps_c if rng.random() < CIRCLE_SHARE else eps_c * math.sqrt(rng.random())
     return np.array([r * math.cos(a), r * math.sin(a)])
+
+
+def surface_obstacles(task: Task, space: FreeSpace) -> List[Tuple[int, ...]]:
+    """For each C-surface, the obstacles behind it (whose C-obstacle touches its midpoint).
+
+    The rule :func:`finemotion.core.geometry.build_free_space` gives a
+    C-surface its friction by (the largest of theirs), so a sampled world
+    gives it the largest of their sampled ones.
+    """
+    xmin, ymin, xmax, ymax = task.workspace
+    near = GEOM_TOL * max(1.0, xmax - xmin, ymax - ymin)
+    tree = shapely.STRtree([c.boundary for c in space.c_obstacles])
+    out = []
+    for s in space.surfaces:
+        mid = ShPoint((s.a[0] + s.b[0]) / 2, (s.a[1] + s.b[1]) / 2)
+        out.append(tuple(sorted(int(i) for i in tree.query(mid, predicate="dwithin", distance=near))))
+    return out
+
+
+def _world_contact(loop: "_Loop", world: World) -> DamperWorld:
+    """The damper world of ``world``: its frictions and tilts on the nominal walls."""
+    mu = None
+    if world.friction and any(m != o.friction for m, o in zip(world.friction, loop.task.obstacles)):
+        mu = [
+            max(world.friction[i] for i in obs) if obs else s.friction
+            for s, obs in zip(loop.world.space.surfaces, loop.surface_obstacles)
+        ]
+    tilt = world.tilt if world.tilt and any(world.tilt) else None
+    if mu is None and tilt is None:
+        return loop.world
+    return loop.world.with_contact(mu, tilt)
+
+
+def _check_world(task: Task, n_surfaces: int, world: World) -> None:
+    if world.friction and len(world.friction) != len(task.obstacles):
+        raise ValueError(f"world.friction: {len(world.friction)} values for {len(task.obstacles)} obstacles")
+    if world.tilt and len(world.tilt) != n_surfaces:
+        raise ValueError(f"world.tilt: {len(world.tilt)} values for {n_surfaces} C-surfaces")
 
 
 def simulate_strategy(
@@ -147,6 +310,8 @@ def simulate_strategy(
     dt: float = 0.01,
     keep_failures: int = 10,
     termination: Optional[Termination] = None,
+    sensing: str = DEFAULT_SENSING,
+    world: Optional[World] = None,
 ) -> SimulationReport:
     """Execute ``strategy`` (a ``model.Strategy`` or its proto3 JSON) ``runs`` times
     in closed loop and report the outcome.
@@ -156,7 +321,13 @@ def simulate_strategy(
     motions or a ``done`` outside the goal is a failure.  Once
     ``termination`` holds no further run starts: the report counts the runs
     done and ``stopped`` says why.
+
+    ``sensing`` is one of :data:`SENSING_MODES`.  Every run samples its own
+    :class:`World` within the task's tolerances unless ``world`` (task
+    units) is given, which then holds for every run (to replay a failure's).
     """
+    if sensing not in SENSING_MODES:
+        raise ValueError(f"sensing: {sensing!r} is not one of {', '.join(SENSING_MODES)}")
     strategy = model.Strategy.coerce(strategy)
     frame = Frame.of(task)
     if not frame.identity:  # simulated in the task's frame (finemotion.core.frame), like the planning
@@ -169,13 +340,32 @@ def simulate_strategy(
             dt=dt,
             keep_failures=keep_failures,
             termination=termination,
+            sensing=sensing,
+            world=world.scaled(frame.to_frame(1.0)) if world is not None else None,
         )
         return report.scaled(frame.unit)
     t_wall = time.monotonic()
     rng = np.random.default_rng(seed)
     space = space or build_free_space(task)
     speed = (strategy.assumptions.nominal_speed if strategy.assumptions is not None else 0.0) or 1.0
-    loop = _Loop(task, strategy, executor_factory, DamperWorld(space), speed, len(strategy.levels) + 1, dt, rng)
+    loop = _Loop(
+        task,
+        strategy,
+        executor_factory,
+        DamperWorld(space),
+        speed,
+        len(strategy.levels) + 1,
+        dt,
+        rng,
+        sensing,
+        surface_obstacles(task, space)
+        if world is not None or any(o.mu_min != o.mu_max for o in task.obstacles)
+        else [],
+    )
+    if world is not None:
+        _check_world(task, len(space.surfaces), world)
+    sampled = world is None and task.has_tolerances
+    fixed = _world_contact(loop, world) if world is not None else loop.world
     goal = Polygon(task.goal).buffer(GOAL_TOL)
     starts = sample_starts(Polygon(task.start).intersection(space.region), runs, rng)
     successes, motions_total, time_total = 0, 0, 0.0
@@ -186,16 +376,19 @@ def simulate_strategy(
             stopped = f"{termination.reason()} after {k} of {len(starts)} runs"
             starts = starts[:k]
             break
-        run = _execute(loop, s)
+        w = world
+        if w is None:
+            w = sample_world(task, len(space.surfaces), np.random.default_rng((seed, _WORLD_STREAM, k)))
+        run = _execute(loop, s, w, _world_contact(loop, w) if sampled else fixed)
         reason = _failure_reason(run, goal)
         if not reason:
             successes += 1
             motions_total += run.motions
             time_total += run.time
         elif len(failures) < keep_failures:
-            failures.append(RunFailure(tuple(s), reason, ",".join(run.histories), run.positions))
+            failures.append(RunFailure(tuple(s), reason, ",".join(run.histories), run.positions, k, w))
         else:
-            failures.append(RunFailure(tuple(s), reason, "", []))
+            failures.append(RunFailure(tuple(s), reason, "", [], k, w))
     return SimulationReport(
         runs=len(starts),
         successes=successes,
@@ -204,6 +397,12 @@ def simulate_strategy(
         wall_time=time.monotonic() - t_wall,
         failures=failures,
         stopped=stopped,
+        sensing=sensing,
+        eps_c=task.eps_c,
+        geometry=task.tolerances.geometry,
+        orientation=task.tolerances.orientation,
+        friction_ranges=tuple((o.mu_min, o.mu_max) for o in task.obstacles),
+        worlds=len(starts) if sampled else 1,
     )
 
 
@@ -219,6 +418,9 @@ class _Loop:
     max_motions: int
     dt: float
     rng: np.random.Generator
+    sensing: str = DEFAULT_SENSING
+    #: :func:`surface_obstacles` (empty when no friction is uncertain).
+    surface_obstacles: Sequence[Tuple[int, ...]] = ()
 
 
 @dataclass
@@ -233,6 +435,8 @@ class _Run:
     """
 
     p: np.ndarray
+    world: World = field(default_factory=World)
+    contact: Optional[DamperWorld] = None
     positions: List[tuple] = field(default_factory=list)
     histories: List[str] = field(default_factory=list)
     motions: int = 0
@@ -241,16 +445,27 @@ class _Run:
     reason: str = ""
 
 
-def _execute(loop: _Loop, start) -> _Run:
-    """Run the executor from ``start`` until it is done, faults, or a motion fails."""
-    rng, eps_c = loop.rng, loop.task.eps_c
+def _observe(loop: _Loop, run: _Run, pos) -> tuple:
+    """What the executor senses at the true position ``pos``: biased by the placement offset, plus sensing error."""
+    w = run.world
+    noise = _noise(loop.rng, loop.task.eps_c, loop.sensing, w.sensing_direction)
+    return tuple(np.asarray(pos) + np.asarray(w.offset) + noise)
+
+
+def _execute(loop: _Loop, start, world: Optional[World] = None, contact: Optional[DamperWorld] = None) -> _Run:
+    """Run the executor from ``start`` in ``world`` until it is done, faults, or a motion fails."""
+    rng = loop.rng
     ex = loop.factory(loop.strategy, nominal_speed=loop.speed)
-    run = _Run(np.array(start, dtype=float))
+    run = _Run(
+        np.array(start, dtype=float),
+        world if world is not None else World(),
+        contact if contact is not None else loop.world,
+    )
     run.positions.append(tuple(run.p))
     stepwise = rng.random() < STEPWISE_SHARE
     d = None
     try:
-        d = ex.start(tuple(run.p + _noise(rng, eps_c)))
+        d = ex.start(_observe(loop, run, run.p))
     except Exception as err:  # a fault of the strategy at the start
         run.reason = f"fault at start: {err}"
     run.decision = "command" if d is not None else ("done" if not run.reason else "fault")
@@ -269,7 +484,7 @@ def _motion(loop: _Loop, run: _Run, ex, d, stepwise: bool):
     may end the motion; otherwise the simulator's stop rule ends it and the
     executor then observes the settled robot.
     """
-    rng, eps_c, dt = loop.rng, loop.task.eps_c, loop.dt
+    rng, dt = loop.rng, loop.dt
     run.motions += 1
     name, hist = _pick_history(loop.task.eps_v, rng)
     run.histories.append(name)
@@ -279,14 +494,14 @@ def _motion(loop: _Loop, run: _Run, ex, d, stepwise: bool):
     if stepwise:
 
         def stop_when(t, pos, vel):
-            dec = ex.step(tuple(np.asarray(pos) + _noise(rng, eps_c)), vel, dt)
+            dec = ex.step(_observe(loop, run, pos), vel, dt)
             if dec.kind != "continue":
                 seen["decision"] = dec
                 return True
             return False
 
     out = simulate_motion(
-        loop.world,
+        run.contact,
         tuple(run.p),
         math.atan2(d[1], d[0]),
         loop.task.eps_v,
@@ -306,7 +521,7 @@ def _motion(loop: _Loop, run: _Run, ex, d, stepwise: bool):
     dec = seen.get("decision")
     guard = 0
     while dec is None or dec.kind == "continue":
-        dec = ex.step(tuple(run.p + _noise(rng, eps_c)), (0.0, 0.0), dt)
+        dec = ex.step(_observe(loop, run, run.p), (0.0, 0.0), dt)
         guard += 1
         if guard > 10_000:
             break
