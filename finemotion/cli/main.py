@@ -6,7 +6,7 @@ Subcommands::
     sweep    TASK [--directions N] [--png OUT] [--json]
     plan     TASK -o STRATEGY.json [--png DIR] [--time-limit S] [--no-certify] [--json]
     verify   TASK STRATEGY.json [--no-build-witness] [--json]
-    simulate TASK STRATEGY.json [--runs N] [--seed S] [--json]
+    simulate TASK STRATEGY.json [--runs N] [--seed S] [--sensing MODE] [--json]
     render   TASK -o OUT.png|OUT.svg [--direction DEG | --strategy STRATEGY.json]
     serve    [--host HOST] [--port PORT] [--workers N] ...   (the gRPC service)
 
@@ -70,7 +70,7 @@ from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajector
 from finemotion import model
 from finemotion.client import DEFAULT_TIMEOUT
 from finemotion.core import pipeline, strategylimits
-from finemotion.core.closedloop import simulate_strategy
+from finemotion.core.closedloop import SENSING_MODES, simulate_strategy
 from finemotion.core.geometry import build_free_space
 from finemotion.core.mechanics import wrap
 from finemotion.core.projection import preimage
@@ -1120,6 +1120,10 @@ def _remote_verify(args, msg, strategy) -> model.Certificate:
         raise CliError(e.code, e.message) from None
 
 
+#: ``simulate`` tests what a certificate claims: every sensing error exactly ε_c long.
+DEFAULT_SENSING = "at-bound"
+
+
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", help="task file (canonical proto3 JSON)")
     p.add_argument("strategy", help="strategy file (canonical proto3 JSON of finemotion.v1.Strategy)")
@@ -1132,6 +1136,13 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
         help=f"closed-loop runs (default {DEFAULT_SIMULATION_RUNS})",
     )
     p.add_argument("--seed", type=integer(0, 2**63 - 1), default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--sensing",
+        choices=tuple(SENSING_MODES),
+        default=None,
+        help=f"how each observation's sensing error is drawn (default {DEFAULT_SENSING}; not with --server): "
+        + "; ".join(f"{k}: {v}" for k, v in SENSING_MODES.items()),
+    )
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     _server_option(p)
 
@@ -1140,7 +1151,10 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Success rate, mean motions and time over ``--runs`` runs; the failures listed."""
     strategy = _read_strategy(args.strategy)
+    sampled = None
     if getattr(args, "server", None):
+        if args.sensing is not None:
+            raise CliError(EXIT_INVALID, "--sensing: the service draws its own sensing errors; omit it with --server")
         msg = remote.read_task(args.task)
         try:
             with remote.connect(args, source=args.task) as planner:
@@ -1154,15 +1168,35 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             Executor(strategy)  # refuses what it does not implement, before any run
         except UnsupportedStrategy as e:
             raise CliError(EXIT_INVALID, f"strategy {args.strategy}: the executor cannot run it: {e}") from None
-        report = simulation_report(
-            simulate_strategy(loaded.task, strategy, Executor, args.runs, seed=args.seed, space=loaded.space)
+        sampled = simulate_strategy(
+            loaded.task,
+            strategy,
+            Executor,
+            args.runs,
+            seed=args.seed,
+            space=loaded.space,
+            sensing=args.sensing or DEFAULT_SENSING,
         )
-    _print_simulation(args, report)
+        report = simulation_report(sampled)
+    _print_simulation(args, report, sampled)
     return EXIT_OK if report.runs and report.successes == report.runs else EXIT_NOT_CERTIFIED
 
 
-def _print_simulation(args, report: model.SimulationReport) -> None:
-    """The closed-loop report as text or (``--json``) one JSON object."""
+def _world_json(world) -> dict:
+    return {
+        "offset": list(world.offset),
+        "friction": list(world.friction),
+        "tilt": list(world.tilt),
+        "sensing_direction": world.sensing_direction,
+    }
+
+
+def _print_simulation(args, report: model.SimulationReport, sampled=None) -> None:
+    """The closed-loop report as text or (``--json``) one JSON object.
+
+    ``sampled`` (the core's report, in-process runs only) adds what the runs
+    sampled and each failure's run index and world, so that it can be replayed.
+    """
     origin = model.Vec2()
     failures = [
         {
@@ -1173,25 +1207,38 @@ def _print_simulation(args, report: model.SimulationReport) -> None:
         }
         for f in report.failures
     ]
+    worlds = list(sampled.failures) if sampled is not None else []
+    for f, w in zip(failures, worlds):
+        f["run"] = w.run
+        if w.world is not None:
+            f["world"] = _world_json(w.world)
     if args.json:
-        print(
-            json.dumps(
-                {
-                    "task": str(args.task),
-                    "strategy": str(args.strategy),
-                    "runs": report.runs,
-                    "successes": report.successes,
-                    "success_rate": report.success_rate,
-                    "mean_motions": report.mean_motions,
-                    "mean_time": report.mean_time,
-                    "wall_seconds": report.wall_seconds,
-                    "failures": failures,
-                },
-                indent=2,
-            )
-        )
+        doc = {
+            "task": str(args.task),
+            "strategy": str(args.strategy),
+            "runs": report.runs,
+            "successes": report.successes,
+            "success_rate": report.success_rate,
+            "mean_motions": report.mean_motions,
+            "mean_time": report.mean_time,
+            "wall_seconds": report.wall_seconds,
+            "failures": failures,
+        }
+        if sampled is not None:
+            doc["sampled"] = {
+                "seed": args.seed,
+                "sensing": sampled.sensing,
+                "eps_c": sampled.eps_c,
+                "geometry": sampled.geometry,
+                "orientation": sampled.orientation,
+                "friction_ranges": [list(r) for r in sampled.friction_ranges],
+                "worlds": sampled.worlds,
+            }
+        print(json.dumps(doc, indent=2))
     else:
         print(f"closed-loop simulation of {args.strategy} on {args.task}: {report.runs} runs (seed {args.seed})")
+        if sampled is not None:
+            print(f"  sampled       {sampled.sampled()}")
         print(f"  success rate  {report.success_rate:.4f} ({report.successes}/{report.runs})")
         print(
             f"  mean motions  {report.mean_motions:.2f}   mean time {report.mean_time:.2f} s (simulated, "
@@ -1199,13 +1246,16 @@ def _print_simulation(args, report: model.SimulationReport) -> None:
         )
         if failures:
             print(f"  failures ({len(failures)}):")
-            for f in report.failures[:20]:
+            for i, f in enumerate(report.failures[:20]):
                 start = f.start or origin
                 rest = " → ".join(f"({p.x:.3g}, {p.y:.3g})" for p in f.path[1:6])
+                world = worlds[i] if i < len(worlds) else None
                 print(
-                    f"    start ({start.x:.4g}, {start.y:.4g}): {f.reason}"
+                    (f"    run {world.run} " if world is not None else "    ")
+                    + f"start ({start.x:.4g}, {start.y:.4g}): {f.reason}"
                     + (f"; error histories {f.history}" if f.history else "")
                     + (f"; came to rest at {rest}" if rest else "")
+                    + (f"\n      world: {world.world.describe()}" if world is not None and world.world else "")
                 )
             if len(failures) > 20:
                 print(f"    ... and {len(failures) - 20} more")
