@@ -49,7 +49,7 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Dict, NamedTuple, Optional, Sequence, TextIO, Tuple
+from typing import Any, Callable, Dict, List, NamedTuple, Optional, Sequence, TextIO, Tuple
 
 from shapely.geometry import Polygon
 
@@ -1198,7 +1198,7 @@ def _print_simulation(args, report: model.SimulationReport, sampled=None) -> Non
     sampled and each failure's run index and world, so that it can be replayed.
     """
     origin = model.Vec2()
-    failures = [
+    failures: List[Dict[str, Any]] = [
         {
             "start": list((f.start or origin).xy),
             "reason": f.reason,
@@ -1208,10 +1208,10 @@ def _print_simulation(args, report: model.SimulationReport, sampled=None) -> Non
         for f in report.failures
     ]
     worlds = list(sampled.failures) if sampled is not None else []
-    for f, w in zip(failures, worlds):
-        f["run"] = w.run
+    for row, w in zip(failures, worlds):
+        row["run"] = w.run
         if w.world is not None:
-            f["world"] = _world_json(w.world)
+            row["world"] = _world_json(w.world)
     if args.json:
         doc = {
             "task": str(args.task),
