@@ -139,3 +139,18 @@ def test_a_strategy_planned_within_tolerances_is_certified_for_them(name):
     }
     # The strategy records the sensing bound it was planned for: ε_c + δ.
     assert r.strategy.assumptions.position_uncertainty == pytest.approx(task.eps_c + 0.02)
+
+
+def test_in_sampled_worlds_the_tolerant_strategy_succeeds_where_the_nominal_one_fails(fig17_nominal):
+    from finemotion.core.closedloop import simulate_strategy
+    from finemotion.executor import Executor
+
+    tol = {"geometry": 0.02, "orientation": 0.01, "frictionMin": 0.2, "frictionMax": 0.3}
+    task = _task("lmt-fig17-sensing", **tol)
+    planned = synthesize(task)
+    assert planned.certified
+    nominal = simulate_strategy(task, fig17_nominal, Executor, 400, seed=3, sensing="at-bound")
+    robust = simulate_strategy(task, planned.strategy, Executor, 400, seed=3, sensing="at-bound")
+    assert nominal.worlds > 1 and robust.worlds > 1
+    assert nominal.successes < nominal.runs  # the worlds are hard enough to matter
+    assert robust.successes == robust.runs, robust.failures[:3]
