@@ -8,6 +8,7 @@ Subcommands::
     verify   TASK STRATEGY.json [--no-build-witness] [--json]
     simulate TASK STRATEGY.json [--runs N] [--seed S] [--json]
     render   TASK -o OUT.png|OUT.svg [--direction DEG | --strategy STRATEGY.json]
+    tolerance TASK --vary NAME[,NAME] [--range LO HI] [--precision F] [--out DIR] [--png OUT]
     serve    [--host HOST] [--port PORT] [--workers N] ...   (the gRPC service)
 
 ``--server HOST:PORT`` on a subcommand that has an RPC (``preimage``,
@@ -53,7 +54,7 @@ from typing import Callable, Dict, NamedTuple, Optional, Sequence, TextIO, Tuple
 
 from shapely.geometry import Polygon
 
-from finemotion.cli import demo, remote
+from finemotion.cli import demo, remote, tolerance
 from finemotion.cli.strategies import (
     StrategyFileError,
     certificate_lines,
@@ -1276,6 +1277,19 @@ def _demo_arguments(p: argparse.ArgumentParser) -> None:
 )
 def cmd_demo(args: argparse.Namespace) -> int:
     return demo.run(args)
+
+
+@subcommand(
+    "tolerance",
+    "the largest error (or friction) a task tolerates: bisection between a certified and an infeasible value",
+    tolerance.add_arguments,
+    tolerance.EPILOG,
+)
+def cmd_tolerance(args: argparse.Namespace) -> int:
+    try:
+        return tolerance.run(args, _render)
+    except tolerance.ToleranceError as e:
+        raise CliError(EXIT_INVALID, str(e)) from None
 
 
 @subcommand("serve", "run the gRPC planning service (until SIGTERM or Ctrl-C)", _serve_arguments)

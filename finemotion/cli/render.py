@@ -24,7 +24,9 @@ from pathlib import Path
 from typing import Iterable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import FancyArrowPatch, Patch, PathPatch, Wedge
@@ -71,6 +73,8 @@ __all__ = [
     "save_strategy_level_png",
     "save_strategy_pngs",
     "strategy_png_paths",
+    "save_frontier_png",
+    "save_feasibility_map_png",
 ]
 
 
@@ -1066,3 +1070,116 @@ def save_strategy_pngs(
         save_strategy_level_png(p, task, space, strategy, i, runs.get(i, ()) if isinstance(runs, dict) else runs)
         for i, p in enumerate(paths)
     ]
+
+
+# ---------------------------------------------------------------------------
+# Tolerance design (finemotion tolerance)
+# ---------------------------------------------------------------------------
+
+#: Colours of probe outcomes (finemotion.core.tolerancedesign).
+OUTCOME_COLORS = {"certified": GOAL_COLOR, "infeasible": CONE_COLOR, "unbacked": "#9e9e9e"}
+OUTCOME_LABELS = {
+    "certified": "certified strategy",
+    "infeasible": "proved infeasible",
+    "unbacked": "unbacked (timeout, not certified, aborted)",
+}
+
+
+def save_frontier_png(path: PathLike, frontier, label: str, title: Optional[str] = None) -> Path:
+    """The probes of a 1-D tolerance search on one axis, coloured by outcome, the final bracket shaded.
+
+    ``frontier`` is a :class:`finemotion.core.tolerancedesign.Frontier`; each
+    probe is drawn at its value, raised by the round order so that repeated
+    values stay visible.
+    """
+    fig = Figure(figsize=(8.0, 3.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    seen = set()
+    for i, p in enumerate(frontier.probes):
+        kind = p.outcome
+        ax.scatter(
+            [p.value],
+            [i + 1],
+            color=OUTCOME_COLORS.get(kind, "#000000"),
+            marker={"certified": "o", "infeasible": "X"}.get(kind, "s"),
+            s=46,
+            zorder=3,
+            label=OUTCOME_LABELS.get(kind, kind) if kind not in seen else None,
+        )
+        seen.add(kind)
+    if frontier.backed:
+        lo, hi = sorted((frontier.below, frontier.above))
+        ax.axvspan(lo, hi, color=STRONG_COLOR, alpha=0.5, zorder=1, label="bracket")
+        ax.axvline(frontier.below, color=GOAL_COLOR, lw=1.0, zorder=2)
+        ax.axvline(frontier.above, color=CONE_COLOR, lw=1.0, zorder=2)
+    ax.set_xlim(frontier.lo - 0.02 * (frontier.hi - frontier.lo), frontier.hi + 0.02 * (frontier.hi - frontier.lo))
+    ax.set_xlabel(label)
+    ax.set_ylabel("probe")
+    ax.grid(True, axis="x", alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    if frontier.backed:
+        text = f"certified at {frontier.below:.4g}, infeasible at {frontier.above:.4g}" + (
+            "" if frontier.converged else " (not converged)"
+        )
+    else:
+        text = f"no backed bracket: {frontier.stop}"
+    ax.set_title((title + "\n" if title else "") + text, fontsize=10)
+    return _save(fig, path)
+
+
+def save_feasibility_map_png(
+    path: PathLike,
+    xs: Sequence[float],
+    ys: Sequence[float],
+    grid: Sequence[Sequence],
+    xlabel: str,
+    ylabel: str,
+    title: Optional[str] = None,
+) -> Path:
+    """A 2-D feasibility map: one cell per grid point, coloured by the motions
+    of its certified strategy; proved-infeasible and unbacked cells in their own colours.
+
+    ``grid[j][i]`` is the probe (:class:`finemotion.core.tolerancedesign.Probe`)
+    at ``(xs[i], ys[j])``.
+    """
+    certified = [p.motions for row in grid for p in row if p.outcome == "certified"]
+    most = max(certified, default=1)
+    greens = colormaps["Greens"]
+    shades = [greens(0.35 + 0.55 * (m - 1) / max(1, most - 1)) for m in range(1, most + 1)]
+    # Codes: -2 unbacked, -1 infeasible, 1..most motions.
+    colors = [OUTCOME_COLORS["unbacked"], OUTCOME_COLORS["infeasible"], "#ffffff"] + shades
+    cmap = ListedColormap(colors)
+    norm = BoundaryNorm([c - 0.5 for c in range(-2, most + 2)], cmap.N)
+    codes = np.array(
+        [
+            [p.motions if p.outcome == "certified" else -1 if p.outcome == "infeasible" else -2 for p in row]
+            for row in grid
+        ]
+    )
+
+    def edges(v: Sequence[float]) -> np.ndarray:
+        v = np.asarray(v, dtype=float)
+        if len(v) == 1:
+            return np.array([v[0] - 0.5, v[0] + 0.5])
+        mid = (v[1:] + v[:-1]) / 2
+        return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+
+    fig = Figure(figsize=(6.4, 5.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.pcolormesh(edges(xs), edges(ys), codes, cmap=cmap, norm=norm, edgecolors="#ffffff", linewidth=1.0)
+    for j, y in enumerate(ys):
+        for i, x in enumerate(xs):
+            c = codes[j][i]
+            ax.text(x, y, str(c) if c > 0 else "×" if c == -1 else "?", ha="center", va="center", fontsize=9)
+    handles = [Patch(color=shades[m - 1], label=f"certified, {m} motion(s)") for m in sorted(set(certified))]
+    handles += [
+        Patch(color=OUTCOME_COLORS["infeasible"], label=OUTCOME_LABELS["infeasible"]),
+        Patch(color=OUTCOME_COLORS["unbacked"], label=OUTCOME_LABELS["unbacked"]),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncols=2, fontsize=8)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title((title + "\n" if title else "") + "feasibility map", fontsize=10)
+    return _save(fig, path)

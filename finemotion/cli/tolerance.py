@@ -1,0 +1,621 @@
+"""``finemotion tolerance TASK --vary NAME``: the largest error a task can take.
+
+Plans copies of the task with one parameter changed, in-process and exactly
+as ``finemotion plan`` does (:func:`finemotion.core.synthesis.synthesize`,
+certified by the independent checker), and brackets the value where planning
+stops succeeding (:func:`finemotion.core.tolerancedesign.find_frontier`):
+a certified strategy at the value below, an INFEASIBLE proof ("no strategy
+of this class within maxMotions") at the value above.  A probe that ends
+otherwise (time limit, not certified, cancelled) backs neither side and
+never narrows the bracket; it is reported.
+
+With two names (``--vary A,B``) it maps feasibility on a grid instead.
+
+Probes run in a process pool (``--jobs``); each plans within the task's time
+limit (or ``--time-limit``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import multiprocessing
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+from finemotion import model
+from finemotion.cli.strategies import write_strategy
+from finemotion.core import tolerancedesign as td
+from finemotion.core.geometry import build_free_space
+from finemotion.core.synthesis import synthesize
+from finemotion.core.termination import Termination
+from finemotion.service.argtypes import integer, positive_float
+from finemotion.taskmodel import (
+    MAX_FRICTION,
+    MAX_ORIENTATION_ERROR,
+    TaskValidationError,
+    parse_task_json,
+    validate_start_in_free_space,
+)
+
+EXIT_OK = 0
+EXIT_INVALID = 2
+EXIT_INFEASIBLE = 3
+EXIT_UNBACKED = 5
+
+#: The parameters ``--vary`` accepts, with their label in tables and pictures.
+PARAMETERS: Dict[str, str] = {
+    "position": "ε_c (uncertainty.position)",
+    "velocityAngle": "ε_v (uncertainty.velocityAngle, rad)",
+    "friction": "μ (friction)",
+    "geometry": "δ (tolerances.geometry)",
+    "orientation": "ε_θ (tolerances.orientation, rad)",
+}
+#: Default upper end of the range: this multiple of the task's own value (capped by the field's limit).
+RANGE_MULTIPLE = 4.0
+DEFAULT_GRID = 6
+DEFAULT_PRECISION = 0.01
+#: Keeps the default velocityAngle range below its strict limit π/2.
+_BELOW_HALF_PI = 1e-6
+
+EPILOG = f"""\
+--vary NAME sets one field of the task:
+  position       uncertainty.position (ε_c)
+  velocityAngle  uncertainty.velocityAngle (ε_v, rad)
+  friction       the task's friction; every obstacle's own friction and every friction
+                 range (tolerances/obstacles frictionMin, frictionMax) is scaled by the
+                 same factor (value / the task's friction), so their ratios stay fixed
+  geometry       tolerances.geometry (δ)
+  orientation    tolerances.orientation (ε_θ, rad)
+The error parameters are searched for their LARGEST feasible value (more error is
+harder).  Friction: --find max by default (the fine motions slide along surfaces, which
+more friction prevents); --find min for a strategy that relies on sticking.
+Default range: from 0 to {RANGE_MULTIPLE:g} times the task's value, capped by the field's
+validation limit (the limit itself when the task's value is 0).
+Only backed probes narrow the bracket: CERTIFIED (EXACT_SOLUTION, every obligation
+proved) on one side, INFEASIBLE (proved: no strategy of this class within maxMotions)
+on the other; TIMEOUT, UNCERTIFIED and ABORTED probes are listed as unbacked.
+
+exit codes:
+  0  the frontier is bracketed to the precision by a certified and an infeasible value
+     (a map: every grid point backed)
+  2  invalid input (task file, option, range)
+  3  infeasible even at the easy end of the range
+  5  no backed bracket to the precision (unbacked probes, the frontier outside the
+     range, the probe budget spent), or an unbacked grid point
+"""
+
+
+class ToleranceError(Exception):
+    """Bad input: the message names the option; exit code 2."""
+
+
+# ---------------------------------------------------------------------------
+# The task as a JSON dict, with one parameter set
+# ---------------------------------------------------------------------------
+
+
+def _frictions(d: dict) -> List[Tuple[dict, str]]:
+    """Every friction field of the task dict that scales with its friction: (container, key)."""
+    out = []
+    for container in [d, d.get("tolerances") or {}] + list(d.get("obstacles") or []):
+        for key in ("friction", "frictionMin", "frictionMax"):
+            if isinstance(container, dict) and key in container:
+                out.append((container, key))
+    return out
+
+
+def task_value(d: dict, name: str) -> float:
+    """The task's own value of ``name`` (0 when absent).
+
+    >>> task_value({"uncertainty": {"position": 0.6}}, "position")
+    0.6
+    >>> task_value({}, "geometry")
+    0.0
+    """
+    if name == "position":
+        return float((d.get("uncertainty") or {}).get("position", 0.0))
+    if name == "velocityAngle":
+        return float((d.get("uncertainty") or {}).get("velocityAngle", 0.0))
+    if name == "friction":
+        if "friction" in d:
+            return float(d["friction"])
+        own = [float(o["friction"]) for o in d.get("obstacles") or [] if "friction" in o]
+        return max(own, default=0.0)
+    return float((d.get("tolerances") or {}).get(name, 0.0))
+
+
+def with_value(d: dict, name: str, value: float) -> dict:
+    """A copy of the task dict with ``name`` set to ``value``.
+
+    Friction: every friction field is scaled by ``value`` over the task's
+    friction (set to ``value`` when that is 0).
+
+    >>> t = {"friction": 0.25, "obstacles": [{"friction": 0.5}], "uncertainty": {}}
+    >>> with_value(t, "friction", 0.5)["obstacles"][0]["friction"]
+    1.0
+    >>> with_value(t, "geometry", 0.1)["tolerances"]
+    {'geometry': 0.1}
+    """
+    out = copy.deepcopy(d)
+    if name in ("position", "velocityAngle"):
+        out.setdefault("uncertainty", {})[name] = value
+    elif name in ("geometry", "orientation"):
+        out.setdefault("tolerances", {})[name] = value
+    elif name == "friction":
+        nominal = task_value(d, "friction")
+        for container, key in _frictions(out):
+            container[key] = container[key] * value / nominal if nominal > 0 else value
+    else:
+        raise ToleranceError(f"--vary: unknown parameter {name!r}")
+    return out
+
+
+def _diagonal(d: dict) -> float:
+    ws = d.get("workspace") or {}
+    lo, hi = ws.get("min") or {}, ws.get("max") or {}
+    return math.hypot(hi.get("x", 0.0) - lo.get("x", 0.0), hi.get("y", 0.0) - lo.get("y", 0.0))
+
+
+def limit(d: dict, name: str) -> float:
+    """The largest value of ``name`` that task validation accepts (taskmodel's limits)."""
+    if name == "position":
+        return _diagonal(d)
+    if name == "geometry":
+        return max(0.0, _diagonal(d) - task_value(d, "position"))
+    if name == "velocityAngle":
+        return math.pi / 2 - _BELOW_HALF_PI
+    if name == "orientation":
+        return MAX_ORIENTATION_ERROR
+    return MAX_FRICTION
+
+
+def default_range(d: dict, name: str) -> Tuple[float, float]:
+    """From 0 to :data:`RANGE_MULTIPLE` times the task's value, capped by :func:`limit`."""
+    own = task_value(d, name)
+    cap = limit(d, name)
+    return 0.0, (min(cap, RANGE_MULTIPLE * own) if own > 0 else cap)
+
+
+# ---------------------------------------------------------------------------
+# One probe: plan the changed task as ``finemotion plan`` does
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ProbeSpec:
+    """What every probe shares (picklable: it goes to the worker processes)."""
+
+    task: dict
+    names: Tuple[str, ...]
+    max_motions: Optional[int]
+    time_limit: Optional[float]
+    seed: int = 0
+
+
+def task_at(spec: ProbeSpec, value) -> dict:
+    """The task dict of ``spec`` at ``value`` (one number, or one per name)."""
+    values = value if isinstance(value, tuple) else (value,)
+    d = spec.task
+    for name, v in zip(spec.names, values):
+        d = with_value(d, name, float(v))
+    if spec.max_motions is not None:
+        d = copy.deepcopy(d)
+        d.setdefault("options", {})["maxMotions"] = spec.max_motions
+    return d
+
+
+def _parse(d: dict):
+    """The core task of a task dict, validated like a task file (TaskValidationError)."""
+    _, task = parse_task_json(json.dumps(d))
+    space = build_free_space(task)
+    violations = validate_start_in_free_space(task, space.region)
+    if violations:
+        raise TaskValidationError(violations)
+    return task, space
+
+
+def evaluate(spec: ProbeSpec, value) -> td.Probe:
+    """Plan and certify the task at ``value``; the probe carries the result and the task dict."""
+    t0 = time.monotonic()
+    d = task_at(spec, value)
+    try:
+        task, space = _parse(d)
+    except TaskValidationError as e:
+        # Validated at both ends of the range before any probe; kept honest anyway.
+        reason = "; ".join(f"{v.field}: {v.description}" for v in e.violations)
+        return td.Probe(value, td.UNBACKED, "INVALID", 0, time.monotonic() - t0, reason, {"task": d})
+    limit_s = spec.time_limit if spec.time_limit is not None else task.options.time_limit_seconds
+    result = synthesize(task, space=space, termination=Termination.after(limit_s), seed=spec.seed, certify=True)
+    outcome = td.classify(result)
+    reason = result.reason or result.certification_detail
+    return td.Probe(
+        value,
+        outcome,
+        result.status.name,
+        int(result.motions),
+        time.monotonic() - t0,
+        reason,
+        {"task": d, "result": result.to_dict()},
+    )
+
+
+def _probe_line(p: td.Probe, names: Sequence[str]) -> str:
+    value = p.value if isinstance(p.value, tuple) else (p.value,)
+    shown = ", ".join(f"{n} = {v:.6g}" for n, v in zip(names, value))
+    motions = f"{p.motions} motion(s)" if p.motions else "-"
+    return f"tolerance: {shown:<28} {p.status:<15} {p.outcome:<10} {motions:<12} {p.seconds:6.1f} s"
+
+
+def make_map(jobs: int, names: Sequence[str], quiet: bool) -> Tuple[Callable, Callable[[], None]]:
+    """``map_probes`` for the core, and a function closing its pool.
+
+    Each probe is written to stderr as it finishes; ``jobs`` > 1 runs them
+    in a pool of spawned processes (a fresh interpreter: no solver state or
+    threads inherited by a fork).
+    """
+
+    def note(p: td.Probe) -> None:
+        if not quiet:
+            print(_probe_line(p, names), file=sys.stderr, flush=True)
+
+    if jobs <= 1:
+
+        def sequential(probe, values):
+            out = []
+            for v in values:
+                out.append(probe(v))
+                note(out[-1])
+            return out
+
+        return sequential, lambda: None
+
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+
+    def parallel(probe, values):
+        futures = [pool.submit(probe, v) for v in values]
+        for f in as_completed(futures):
+            note(f.result())
+        return [f.result() for f in futures]
+
+    return parallel, lambda: pool.shutdown(wait=True, cancel_futures=True)
+
+
+# ---------------------------------------------------------------------------
+# Arguments
+# ---------------------------------------------------------------------------
+
+
+def _names(text: str) -> Tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(","))
+    for n in names:
+        if n not in PARAMETERS:
+            raise argparse.ArgumentTypeError(f"unknown parameter {n!r}; choose from {', '.join(PARAMETERS)}")
+    if len(names) > 2 or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"one parameter, or two different ones separated by a comma, got {text!r}")
+    return names
+
+
+def _precision(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and 0 < value < 1):
+        raise argparse.ArgumentTypeError(f"must be a fraction strictly between 0 and 1 (0.01 = 1 %), got {text!r}")
+    return value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", help="task file (canonical proto3 JSON)")
+    p.add_argument(
+        "--vary",
+        type=_names,
+        required=True,
+        metavar="NAME[,NAME]",
+        help=f"the parameter to search ({', '.join(PARAMETERS)}); two, comma-separated, map a grid",
+    )
+    p.add_argument(
+        "--find",
+        choices=("max", "min"),
+        default=None,
+        help="friction only: the largest (default) or smallest friction for which a strategy exists",
+    )
+    p.add_argument(
+        "--range",
+        nargs=2,
+        type=float,
+        action="append",
+        metavar=("LO", "HI"),
+        help="the range searched (once per varied parameter; default 0 to "
+        f"{RANGE_MULTIPLE:g}x the task's value, capped by the field's limit)",
+    )
+    p.add_argument(
+        "--precision",
+        type=_precision,
+        default=DEFAULT_PRECISION,
+        metavar="FRACTION",
+        help="stop once the bracket is no wider than this fraction of the value found (default 0.01)",
+    )
+    p.add_argument(
+        "--max-motions",
+        type=integer(1, 16),
+        metavar="N",
+        help="plan with at most N motions (default: the task's options.maxMotions)",
+    )
+    p.add_argument(
+        "--time-limit",
+        type=positive_float,
+        metavar="SECONDS",
+        help="time limit of each probe (default: the task's options.timeLimitSeconds)",
+    )
+    p.add_argument(
+        "--max-probes", type=integer(2, 1000), default=td.DEFAULT_MAX_PROBES, help="probe budget of a 1-D search"
+    )
+    p.add_argument(
+        "--grid", type=integer(2, 50), default=DEFAULT_GRID, metavar="N", help="grid points per axis of a 2-D map"
+    )
+    p.add_argument(
+        "--jobs",
+        "-j",
+        type=integer(1, 256),
+        default=os.cpu_count() or 1,
+        metavar="N",
+        help="probes run in parallel (default: the number of CPUs); a 1-D search probes N values per round",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the solver (default 0)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="write summary.json and both backed sides: below-task/-strategy/-certificate.json "
+        "and above-task/-result.json",
+    )
+    p.add_argument("--png", type=Path, metavar="OUT", help="draw the frontier (or the map): .png or .svg")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+
+
+# ---------------------------------------------------------------------------
+# The command
+# ---------------------------------------------------------------------------
+
+
+def _read(path: str) -> dict:
+    """The task file as a JSON dict, validated as a whole first (TaskValidationError)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ToleranceError(f"cannot read task file {path}: {e}") from None
+    try:
+        parse_task_json(text)
+        d = json.loads(text)
+    except TaskValidationError as e:
+        raise TaskValidationError(e.violations, source=path) from None
+    return d
+
+
+def _ranges(args, d: dict) -> List[Tuple[float, float]]:
+    given = args.range or []
+    if given and len(given) != len(args.vary):
+        raise ToleranceError(f"--range: give it once per varied parameter ({len(args.vary)}), got {len(given)}")
+    out = []
+    for i, name in enumerate(args.vary):
+        lo, hi = given[i] if given else default_range(d, name)
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ToleranceError(f"--range: {name}: LO and HI must be finite numbers, got {lo:g} {hi:g}")
+        if not lo < hi:
+            raise ToleranceError(f"--range: {name}: LO ({lo:g}) must be less than HI ({hi:g})")
+        out.append((lo, hi))
+    return out
+
+
+def _check_ends(spec: ProbeSpec, ranges: Sequence[Tuple[float, float]]) -> None:
+    """Both ends of every range give a valid task (else exit 2 naming --range and the field)."""
+    for i, (name, (lo, hi)) in enumerate(zip(spec.names, ranges)):
+        for v in (lo, hi):
+            value = tuple(v if j == i else ranges[j][0] for j in range(len(ranges)))
+            try:
+                _parse(task_at(spec, value if len(value) > 1 else value[0]))
+            except TaskValidationError as e:
+                why = "; ".join(f"{x.field}: {x.description}" for x in e.violations)
+                raise ToleranceError(f"--range: {name} = {v:g} makes the task invalid: {why}") from None
+
+
+def _writable_dir(path: Path, option: str) -> Path:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ToleranceError(f"{option}: cannot create directory {path}: {e.strerror or e}") from None
+    return path
+
+
+def _probe_row(p: td.Probe) -> dict:
+    return {
+        "value": list(p.value) if isinstance(p.value, tuple) else p.value,
+        "outcome": p.outcome,
+        "status": p.status,
+        "motions": p.motions,
+        "seconds": p.seconds,
+        "reason": p.reason,
+    }
+
+
+def _write_json(path: Path, data) -> str:
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(json.dumps(data, indent=2, default=str) + "\n")
+    return str(path)
+
+
+def _write_sides(out: Path, frontier: td.Frontier) -> List[str]:
+    """The backed sides: the task, strategy and certificate below; the task and result above."""
+    written = []
+    below, above = frontier.probe_at(frontier.below), frontier.probe_at(frontier.above)
+    if below is not None:
+        result = model.PlanResult.from_dict(below.data["result"])
+        written.append(_write_json(out / "below-task.json", below.data["task"]))
+        written.append(write_strategy(out / "below-strategy.json", result.strategy))
+        written.append(_write_json(out / "below-certificate.json", result.certificate.to_dict()))
+    if above is not None:
+        written.append(_write_json(out / "above-task.json", above.data["task"]))
+        written.append(_write_json(out / "above-result.json", above.data["result"]))
+    return written
+
+
+def run(args: argparse.Namespace, render: Callable[[], object]) -> int:
+    """``finemotion tolerance``; ``render()`` gives the picture module (matplotlib, loaded when drawing)."""
+    names: Tuple[str, ...] = args.vary
+    if args.find is not None and names != ("friction",):
+        raise ToleranceError("--find: only for --vary friction (error parameters are searched for their maximum)")
+    if args.png is not None and args.png.suffix.lower() not in (".png", ".svg"):
+        raise ToleranceError(f"--png: the picture's name must end in .png or .svg, got {str(args.png)!r}")
+    d = _read(args.task)
+    ranges = _ranges(args, d)
+    spec = ProbeSpec(d, names, args.max_motions, args.time_limit, args.seed)
+    _check_ends(spec, ranges)
+    if args.out is not None:
+        _writable_dir(args.out, "--out")
+    mapper, close = make_map(args.jobs, names, args.quiet)
+    t0 = time.monotonic()
+    try:
+        if len(names) == 1:
+            return _one(args, spec, ranges[0], mapper, t0, render)
+        return _two(args, spec, ranges, mapper, t0, render)
+    finally:
+        close()
+
+
+def _one(args, spec: ProbeSpec, rng: Tuple[float, float], mapper, t0: float, render) -> int:
+    name = spec.names[0]
+    find = args.find or "max"
+    frontier = td.find_frontier(
+        partial(evaluate, spec),
+        rng[0],
+        rng[1],
+        find=find,
+        precision=args.precision,
+        points_per_round=max(1, args.jobs),
+        max_probes=args.max_probes,
+        map_probes=mapper,
+    )
+    wall = time.monotonic() - t0
+    summary = {
+        "task": str(args.task),
+        "vary": name,
+        "find": find,
+        "range": list(rng),
+        "precision": args.precision,
+        "max_motions": args.max_motions,
+        "time_limit": args.time_limit,
+        "below": frontier.below,
+        "above": frontier.above,
+        "width": frontier.width,
+        "backed": frontier.backed,
+        "converged": frontier.converged,
+        "monotone": frontier.monotone,
+        "stop": frontier.stop,
+        "unbacked_in_bracket": list(frontier.unbacked),
+        "probes": [_probe_row(p) for p in frontier.probes],
+        "wall_seconds": wall,
+        "files": [],
+        "png": None,
+    }
+    if args.out is not None:
+        summary["files"] = _write_sides(args.out, frontier)
+    if args.png is not None:
+        summary["png"] = str(render().save_frontier_png(args.png, frontier, PARAMETERS[name], title=str(args.task)))
+    if args.out is not None:
+        summary["files"].append(_write_json(args.out / "summary.json", summary))
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    else:
+        _print_one(frontier, summary, name)
+    if frontier.converged:
+        return EXIT_OK
+    if frontier.below is None and frontier.above is not None and frontier.monotone:
+        easy = rng[0] if find == "max" else rng[1]
+        if frontier.above == easy:
+            return EXIT_INFEASIBLE
+    return EXIT_UNBACKED
+
+
+def _print_one(frontier: td.Frontier, summary: dict, name: str) -> None:
+    print(f"tolerance design of {summary['task']}: {PARAMETERS[name]}, {summary['find']}imum feasible value")
+    print(f"{'#':>3}  {'value':>12}  {'status':<15} {'backs':<10} {'motions':>7}  {'seconds':>8}")
+    for i, p in enumerate(frontier.probes, 1):
+        print(f"{i:3d}  {p.value:12.6g}  {p.status:<15} {p.outcome:<10} {p.motions or '-':>7}  {p.seconds:8.1f}")
+    below = "-" if frontier.below is None else f"{frontier.below:.6g}"
+    above = "-" if frontier.above is None else f"{frontier.above:.6g}"
+    print(f"bracket: certified at {below}, infeasible at {above}", end="")
+    if frontier.backed and frontier.below:
+        print(f" (width {frontier.width:.3g} = {100 * frontier.width / abs(frontier.below):.2f} % of the value)")
+    else:
+        print()
+    if frontier.unbacked:
+        print("unbacked probes inside the bracket: " + ", ".join(f"{v:.6g}" for v in frontier.unbacked))
+    verdict = "converged" if frontier.converged else "NOT converged"
+    print(f"result: {verdict}: {frontier.stop}; {len(frontier.probes)} probes in {summary['wall_seconds']:.1f} s")
+    for path in summary["files"]:
+        print(f"written: {path}")
+    if summary["png"]:
+        print(f"picture: {summary['png']}")
+
+
+def _two(args, spec: ProbeSpec, ranges, mapper, t0: float, render) -> int:
+    xs = td.grid_values(*ranges[0], args.grid)
+    ys = td.grid_values(*ranges[1], args.grid)
+    grid = td.feasibility_grid(partial(evaluate, spec), xs, ys, map_probes=mapper)
+    wall = time.monotonic() - t0
+    summary = {
+        "task": str(args.task),
+        "vary": list(spec.names),
+        "x": xs,
+        "y": ys,
+        "max_motions": args.max_motions,
+        "time_limit": args.time_limit,
+        "grid": [[_probe_row(p) for p in row] for row in grid],
+        "wall_seconds": wall,
+        "files": [],
+        "png": None,
+    }
+    if args.png is not None:
+        summary["png"] = str(
+            render().save_feasibility_map_png(
+                args.png, xs, ys, grid, PARAMETERS[spec.names[0]], PARAMETERS[spec.names[1]], title=str(args.task)
+            )
+        )
+    if args.out is not None:
+        summary["files"].append(_write_json(args.out / "summary.json", summary))
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    else:
+        _print_two(grid, xs, ys, spec.names, summary)
+    return EXIT_OK if all(p.outcome != td.UNBACKED for row in grid for p in row) else EXIT_UNBACKED
+
+
+def _cell(p: td.Probe) -> str:
+    if p.outcome == td.CERTIFIED:
+        return str(p.motions)
+    return "×" if p.outcome == td.INFEASIBLE else "?"
+
+
+def _print_two(grid, xs, ys, names, summary: dict) -> None:
+    print(f"feasibility map of {summary['task']}: {names[1]} (rows) × {names[0]} (columns)")
+    print("cell: motions of the certified strategy, × proved infeasible, ? unbacked (timeout, not certified)")
+    print(f"{'':>10} " + " ".join(f"{x:>8.4g}" for x in xs))
+    for y, row in reversed(list(zip(ys, grid))):
+        print(f"{y:>10.4g} " + " ".join(f"{_cell(p):>8}" for p in row))
+    unbacked = sum(p.outcome == td.UNBACKED for row in grid for p in row)
+    print(f"{len(xs) * len(ys)} probes in {summary['wall_seconds']:.1f} s; {unbacked} unbacked")
+    for path in summary["files"]:
+        print(f"written: {path}")
+    if summary["png"]:
+        print(f"picture: {summary['png']}")
