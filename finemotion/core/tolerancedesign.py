@@ -295,8 +295,10 @@ def find_frontier(
             return True, "certified across the whole range: the frontier lies beyond it"
         if good is not None and bad is not None:
             width = bad - good
-            if width <= precision * abs(good) or width <= floor:
+            if width <= precision * abs(good):
                 return True, "precision reached"
+            if width <= floor:
+                return True, "precision reached (as the absolute floor precision² × range: the value is near 0)"
         return False, ""
 
     def result(converged: bool, stop: str) -> Frontier:
@@ -318,7 +320,7 @@ def find_frontier(
     while True:
         finished, why = done()
         if finished:
-            return result(why == "precision reached", why)
+            return result(why.startswith("precision reached"), why)
         if len(probes) >= max_probes:
             return result(False, f"probe budget of {max_probes} spent")
         if termination is not None and termination.should_stop():
