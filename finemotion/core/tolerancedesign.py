@@ -174,7 +174,9 @@ class Frontier:
 
     @property
     def width(self) -> Optional[float]:
-        return abs(self.above - self.below) if self.backed else None
+        if self.below is None or self.above is None:
+            return None
+        return abs(self.above - self.below)
 
     def probe_at(self, value: Optional[float]) -> Optional[Probe]:
         """The backed probe made at ``value`` (None for None)."""
@@ -186,7 +188,7 @@ class Frontier:
         return None
 
 
-def _run_map(probe: Callable[[float], Probe], values: Sequence[float]) -> List[Probe]:
+def _run_map(probe: Callable[[Any], Probe], values: Sequence[Any]) -> List[Probe]:
     return [probe(v) for v in values]
 
 
