@@ -616,6 +616,15 @@ class CertifiedTolerances(Message):
 
 
 @dataclass(frozen=True)
+class LevelRobustness(Message):
+    """One level's robustness radius: extra position error its policy regions take."""
+
+    ROOT: ClassVar[str] = "robustness"
+    level: int = _f("int32", 0)
+    radius: float = _f("double", 0.0)
+
+
+@dataclass(frozen=True)
 class Certificate(Message):
     """The independent checker's verdicts; ``certified`` only when every obligation is PROVED."""
 
@@ -629,6 +638,7 @@ class Certificate(Message):
     certified: bool = _f("bool", False)
     seconds: float = _f("double", 0.0)
     tolerances: Optional[CertifiedTolerances] = _f(CertifiedTolerances)
+    robustness: Tuple[LevelRobustness, ...] = _f(LevelRobustness, repeated=True)
 
     def not_proved(self) -> Tuple[Obligation, ...]:
         """The obligations whose verdict is not PROVED."""

@@ -42,6 +42,7 @@ PAIRS = [
     (model.Obligation, certificate_pb2.Obligation),
     (model.FrictionRange, certificate_pb2.FrictionRange),
     (model.CertifiedTolerances, certificate_pb2.CertifiedTolerances),
+    (model.LevelRobustness, certificate_pb2.LevelRobustness),
     (model.Certificate, certificate_pb2.Certificate),
     (model.PlanProgress, planner_pb2.SynthesisProgress),
     (model.PlanResult, planner_pb2.SynthesisResult),

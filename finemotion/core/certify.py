@@ -77,6 +77,7 @@ shortcut to try and to propose rationals that are then verified exactly
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -2243,7 +2244,9 @@ class _Context:
         self.ball = ball_polygon(self.sensing)
         self.goal = convex_parts(task.goal)
         # Recognition also covers the executor's boundary tolerance (see recognition_ball).
-        self.rec_ball = recognition_ball(self.sensing, self.ball, observation_magnitude(strategy))
+        self.magnitude = observation_magnitude(strategy)
+        self.rec_ball = recognition_ball(self.sensing, self.ball, self.magnitude)
+        self.box = self.geo.box
         # The strategy's own numbers (validated) may only make the analysis
         # more conservative: the cone is widened by at least MIN_WIDENING, and
         # the stop threshold is the largest of the recorded one, the task's and
@@ -2325,7 +2328,9 @@ class _Context:
             raise _Interrupted(self.termination.reason())
 
 
-def check(task: Task, strategy, *, replay=None, timeout: float = 60.0, termination=None) -> model.Certificate:
+def check(
+    task: Task, strategy, *, replay=None, timeout: float = 60.0, termination=None, robustness: bool = False
+) -> model.Certificate:
     """Decide every obligation of docs/DESIGN.md §3 for ``strategy`` on ``task``.
 
     Every value the strategy supplies is read and validated against the task
@@ -2351,6 +2356,9 @@ def check(task: Task, strategy, *, replay=None, timeout: float = 60.0, terminati
         Time limit for each Z3 query (seconds).
     termination : finemotion.core.termination.Termination, optional
         When to stop (never without one).
+    robustness : bool
+        Once certified, also find each level's robustness radius
+        (:func:`robustness_radii`) and record it.
 
     Returns
     -------
@@ -2394,7 +2402,82 @@ def check(task: Task, strategy, *, replay=None, timeout: float = 60.0, terminati
                 f"checker error: {type(err).__name__}: {err}",
             )
         )
-    return _certificate(task, typed, obligations, t_all)
+    cert = _certificate(task, typed, obligations, t_all)
+    if robustness and cert.certified:
+        try:
+            radii = robustness_radii(ctx, typed.levels)
+        except _Interrupted:
+            radii = ()
+        found = tuple(model.LevelRobustness(level=lv, radius=float(r)) for lv, r in radii)
+        cert = dataclasses.replace(cert, robustness=found, seconds=time.monotonic() - t_all)
+    return cert
+
+
+#: The robustness radius is found to this fraction of itself (or of ε_c + δ).
+ROBUSTNESS_PRECISION = Q(1, 20)
+#: At most this many trials per level (doubling, then bisection).
+ROBUSTNESS_TRIALS = 12
+
+
+def _observation_checks_hold(ctx: _Context, levels: Sequence[model.Level], li: int, extra: Q) -> bool:
+    """Level ``li``'s totality and recognition, decided again with the sensing ball
+    of radius ε_c + δ + ``extra``: whether the level's policy regions also
+    take observations that far off (its motions do not depend on the ball)."""
+    saved = (ctx.sensing, ctx.ball, ctx.rec_ball, ctx.obligations, ctx.replay)
+    try:
+        ctx.sensing = saved[0] + extra
+        ctx.ball = ball_polygon(ctx.sensing)
+        ctx.rec_ball = recognition_ball(ctx.sensing, ctx.ball, ctx.magnitude)
+        ctx.obligations, ctx.replay = [], None
+        lv = levels[li]
+        level = level_number(lv, li, len(levels))
+        grouped = level_cells(lv)
+        cells = [c for g in grouped for c in g]
+        region_polys = [_areas(p.observation) for p in lv.policy]
+        dil = [dilated(c, ctx.ball) for c in cells]
+        rec_dil = dil if ctx.rec_ball is ctx.ball else [dilated(c, ctx.rec_ball) for c in cells]
+        _check_totality(ctx, level, cells, dil, [a for ps in region_polys for a in ps])
+        for ri, pol in enumerate(lv.policy):
+            listed = set(pol.consistent_cells)
+            mine = [c for i in sorted(listed) if 0 <= i < len(grouped) for c in grouped[i]]
+            others = [c for i, g in enumerate(grouped) if i not in listed for c in g]
+            _check_recognition(ctx, level, ri, cells, mine, others, rec_dil, region_polys[ri])
+        return all(o.verdict is Verdict.PROVED for o in ctx.obligations)
+    finally:
+        ctx.sensing, ctx.ball, ctx.rec_ball, ctx.obligations, ctx.replay = saved
+
+
+def robustness_radii(ctx: _Context, levels: Sequence[model.Level]) -> List[Tuple[int, Q]]:
+    """Per level, how much position error beyond ε_c + δ its policy regions tolerate.
+
+    The radius r of level l is proved: with every observation of that level
+    off by up to ε_c + δ + r, totality and recognition still hold exactly
+    (the level's motions and the other levels are as certified).  Found by
+    doubling from ε_c + δ, then bisection to :data:`ROBUSTNESS_PRECISION`,
+    at most :data:`ROBUSTNESS_TRIALS` trials; the proved lower end is kept.
+    """
+    out = []
+    side = max(ctx.box[2] - ctx.box[0], ctx.box[3] - ctx.box[1])
+    for li, lv in enumerate(levels):
+        ctx.interrupt()
+        lo, hi = Q(0), None
+        step = ctx.sensing if ctx.sensing > 0 else side / 1024
+        trials = 0
+        while trials < ROBUSTNESS_TRIALS:
+            trials += 1
+            r = step if hi is None else (lo + hi) / 2
+            if _observation_checks_hold(ctx, levels, li, r):
+                lo = r
+                if hi is None:
+                    if lo >= side:
+                        break
+                    step *= 2
+            else:
+                hi = r
+            if hi is not None and hi - lo <= ROBUSTNESS_PRECISION * max(lo, ctx.sensing, side / 1024):
+                break
+        out.append((level_number(lv, li, len(levels)), lo))
+    return out
 
 
 def covered_tolerances(task: Task) -> Optional[model.CertifiedTolerances]:

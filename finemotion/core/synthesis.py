@@ -1259,12 +1259,9 @@ def _in_sets(L: int, model_names: set, terminals) -> Dict[int, set]:
     return in_sets
 
 
-def _policy_region(group: dict, obs: Observation, members_here: set, local: Dict[int, int], opts) -> model.PolicyRegion:
-    """One policy region of a level: its observation area, its cells and its command (or done).
-
-    The region is the union of the arrangement faces whose maximal set is in
-    the group and that meet the level's cells.
-    """
+def _region_faces(group: dict, obs: Observation, members_here: set) -> BaseGeometry:
+    """The union of the arrangement faces whose maximal set is in the group and
+    that meet the level's cells."""
     faces = [
         obs.faces[f]
         for f in range(len(obs.faces))
@@ -1272,9 +1269,50 @@ def _policy_region(group: dict, obs: Observation, members_here: set, local: Dict
     ]
     # The faces form a coverage: merging them without re-noding keeps
     # every shared boundary identical, so policy regions never overlap.
-    region = shapely.coverage_union_all(faces) if faces else Polygon()
+    return shapely.coverage_union_all(faces) if faces else Polygon()
+
+
+def with_halos(regions: Sequence[BaseGeometry], radius: float, steps: int = 4) -> List[List[BaseGeometry]]:
+    """Each region, followed by the observations beyond the regions' union
+    U = R ⊕ B (within ``HALO_WIDTH_REL`` × ``radius``) that lie nearest to it.
+
+    Observations outside U are ruled out by the model, so any region may take
+    them at no cost to any obligation; giving each to the nearest region lets
+    a somewhat larger sensing error still find a region whose command is
+    right (the checker's robustness radius proves how much larger).  Growth
+    in ``steps`` rings approximates "nearest".  The region itself is kept as
+    it is (its vertices are the arrangement's) and its halo pieces are
+    separate areas that start ``HALO_OVERLAP_REL`` × ``radius`` inside what is
+    already taken, so rounding leaves no gap; that sliver of U is far inside
+    the margin by which the planner's dilations exceed the checker's, so
+    recognition is unaffected.
+    """
+    width = tolerances.HALO_WIDTH_REL * radius
+    overlap = tolerances.HALO_OVERLAP_REL * radius
+    out = [[r] for r in regions]
+    live = [r for r in regions if not r.is_empty]
+    if width <= 0 or not live:
+        return out
+    taken = unary_union(live)
+    for k in range(1, steps + 1):
+        for i, r in enumerate(regions):
+            if r.is_empty:
+                continue
+            ring = r.buffer(width * k / steps, quad_segs=2).difference(taken.buffer(-overlap, join_style="mitre"))
+            if ring.area > 0:
+                out[i].append(ring)
+                taken = taken.union(ring)
+    return out
+
+
+def _policy_region(
+    group: dict, pieces: Sequence[BaseGeometry], obs: Observation, members_here: set, local: Dict[int, int], opts
+) -> model.PolicyRegion:
+    """One policy region of a level: its observation areas (the region, then its
+    halo, :func:`with_halos`), its cells and its command (or done)."""
     live = sorted({c for mi in group["sets"] for c in obs.maximal[mi] if c in members_here})
-    entry = model.PolicyRegion(observation=_areas(region), consistent_cells=tuple(local[c] for c in live))
+    areas = tuple(a for piece in pieces for a in _areas(piece))
+    entry = model.PolicyRegion(observation=areas, consistent_cells=tuple(local[c] for c in live))
     if group["done"]:
         return replace(entry, done=True)
     return replace(
@@ -1289,7 +1327,7 @@ def _policy_region(group: dict, obs: Observation, members_here: set, local: Dict
 
 
 def _level(
-    level: int, top: bool, ab: Abstraction, in_sets: Dict[int, set], model_names: set, opts, places
+    level: int, top: bool, ab: Abstraction, in_sets: Dict[int, set], model_names: set, opts, places, sensing: float
 ) -> model.Level:
     """One level of the strategy: its subgoal R^level, its cells and its policy.
 
@@ -1314,10 +1352,11 @@ def _level(
         top,
     )
     chosen_cells = [cells[c] for c in level_cells]
+    regions = with_halos([_region_faces(g, obs, members_here) for g in groups], sensing)
     return model.Level(
         level=level,
         subgoal=_region(chosen_cells, places),
-        policy=tuple(_policy_region(g, obs, members_here, local, opts) for g in groups),
+        policy=tuple(_policy_region(g, r, obs, members_here, local, opts) for g, r in zip(groups, regions)),
         cells=tuple(_region([c], places) for c in chosen_cells),
     )
 
@@ -1348,7 +1387,10 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
             ball_sides=BALL_SIDES,
             nominal_speed=1.0,
         ),
-        levels=tuple(_level(level, level == L, ab, in_sets, model_names, opts, places) for level in range(L, 0, -1)),
+        levels=tuple(
+            _level(level, level == L, ab, in_sets, model_names, opts, places, task.sensing_bound)
+            for level in range(L, 0, -1)
+        ),
         goal=_region([c for c in ab.terminals if c.in_goal], places),
     )
 

@@ -98,6 +98,15 @@ MIN_BALL_RADIUS             frame      the dilation radius at ε_c = 0: dilated 
 OBSERVATION_HAIR            frame      × max(1, radius): an arrangement face is
                                        consistent with every dilation this close to
                                        its interior point (a superset: the safe side)
+HALO_WIDTH_REL              relative   of ε_c + δ: each level's policy regions also
+                                       take observations this much beyond R ⊕ B,
+                                       which the model rules out (slack that costs
+                                       nothing; the robustness radius says what it
+                                       buys)
+HALO_OVERLAP_REL            relative   of ε_c + δ: the halo starts this far inside
+                                       R ⊕ B, so rounding leaves no gap; 100 times
+                                       below the planner's ball margin over the
+                                       checker's, which recognition keeps
 CRITICAL_ANGLE_DIGITS       rad        decimal digits of critical angles (1e-12):
                                        equal angles from different C-surfaces merge
 DIRECTION_RESOLUTION        rad        candidate directions closer than this are one,
@@ -161,6 +170,8 @@ BALL_MARGIN_REL = 1e-5
 BALL_MARGIN_ABS = 1e-12
 MIN_BALL_RADIUS = 1e-9
 OBSERVATION_HAIR = 1e-9
+HALO_WIDTH_REL = 1.0
+HALO_OVERLAP_REL = 1e-7
 CRITICAL_ANGLE_DIGITS = 12
 DIRECTION_RESOLUTION = 1e-6
 MIN_CELL_SIZE = 1e-3

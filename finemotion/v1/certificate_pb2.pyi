@@ -80,7 +80,7 @@ class Obligation(_message.Message):
     def __init__(self, kind: _Optional[_Union[ObligationKind, str]] = ..., level: _Optional[int] = ..., region: _Optional[int] = ..., verdict: _Optional[_Union[Verdict, str]] = ..., method: _Optional[_Union[Method, str]] = ..., seconds: _Optional[float] = ..., detail: _Optional[str] = ..., counterexample: _Optional[_Union[Counterexample, _Mapping]] = ...) -> None: ...
 
 class Certificate(_message.Message):
-    __slots__ = ("format_version", "task_hash", "strategy_hash", "checker_version", "z3_version", "obligations", "certified", "seconds", "tolerances")
+    __slots__ = ("format_version", "task_hash", "strategy_hash", "checker_version", "z3_version", "obligations", "certified", "seconds", "tolerances", "robustness")
     FORMAT_VERSION_FIELD_NUMBER: _ClassVar[int]
     TASK_HASH_FIELD_NUMBER: _ClassVar[int]
     STRATEGY_HASH_FIELD_NUMBER: _ClassVar[int]
@@ -90,6 +90,7 @@ class Certificate(_message.Message):
     CERTIFIED_FIELD_NUMBER: _ClassVar[int]
     SECONDS_FIELD_NUMBER: _ClassVar[int]
     TOLERANCES_FIELD_NUMBER: _ClassVar[int]
+    ROBUSTNESS_FIELD_NUMBER: _ClassVar[int]
     format_version: str
     task_hash: str
     strategy_hash: str
@@ -99,7 +100,16 @@ class Certificate(_message.Message):
     certified: bool
     seconds: float
     tolerances: CertifiedTolerances
-    def __init__(self, format_version: _Optional[str] = ..., task_hash: _Optional[str] = ..., strategy_hash: _Optional[str] = ..., checker_version: _Optional[str] = ..., z3_version: _Optional[str] = ..., obligations: _Optional[_Iterable[_Union[Obligation, _Mapping]]] = ..., certified: bool = ..., seconds: _Optional[float] = ..., tolerances: _Optional[_Union[CertifiedTolerances, _Mapping]] = ...) -> None: ...
+    robustness: _containers.RepeatedCompositeFieldContainer[LevelRobustness]
+    def __init__(self, format_version: _Optional[str] = ..., task_hash: _Optional[str] = ..., strategy_hash: _Optional[str] = ..., checker_version: _Optional[str] = ..., z3_version: _Optional[str] = ..., obligations: _Optional[_Iterable[_Union[Obligation, _Mapping]]] = ..., certified: bool = ..., seconds: _Optional[float] = ..., tolerances: _Optional[_Union[CertifiedTolerances, _Mapping]] = ..., robustness: _Optional[_Iterable[_Union[LevelRobustness, _Mapping]]] = ...) -> None: ...
+
+class LevelRobustness(_message.Message):
+    __slots__ = ("level", "radius")
+    LEVEL_FIELD_NUMBER: _ClassVar[int]
+    RADIUS_FIELD_NUMBER: _ClassVar[int]
+    level: int
+    radius: float
+    def __init__(self, level: _Optional[int] = ..., radius: _Optional[float] = ...) -> None: ...
 
 class CertifiedTolerances(_message.Message):
     __slots__ = ("geometry", "orientation", "friction")
