@@ -15,6 +15,13 @@ seconds.  Both numbers come from the strategy (the planner proved the
 strategy for exactly that rule; 0 or absent means the defaults 0.05 and
 0.2 s); the planner counts every place where the slowest cone-consistent
 slide can fall below the threshold as a place where the motion may end.
+The rule is armed only once the motion has got going: the observed speed
+has reached the threshold since the command, or the strategy's
+``assumptions.accelerationTime`` (default 0.1 s) has passed since it,
+whichever is first.  A part with mass starts from rest below the threshold,
+and without arming a settle time shorter than its acceleration would end
+every motion at its start; a motion that sticks at once still ends, after
+the acceleration time and the settle time (docs/DESIGN.md §3.1, "Stopping").
 
 Example
 -------
@@ -63,6 +70,7 @@ Ring = Tuple[Vec, ...]
 
 DEFAULT_SPEED_THRESHOLD = 0.05
 DEFAULT_SETTLE_TIME = 0.2
+DEFAULT_ACCELERATION_TIME = 0.1
 
 
 class DecisionKind(str, enum.Enum):
@@ -232,8 +240,8 @@ def check_supported(strategy: Any) -> None:
 
     ``strategy`` is a :class:`~finemotion.model.Strategy`, its proto3 JSON
     dict (read strictly: an unknown field or a wrong type is refused) or the
-    protobuf message.  Checked: ``assumptions.positionUncertainty`` (finite,
-    not negative); the format version; at least one level; every level's number (an integer; 0,
+    protobuf message.  Checked: ``assumptions.positionUncertainty`` and
+    ``assumptions.accelerationTime`` (finite, not negative); the format version; at least one level; every level's number (an integer; 0,
     proto3's absent, means its position from the end); in every policy
     region the observation polygons (at least 3 finite points), and unless
     ``done`` the direction (finite, within ±4π) and the termination
@@ -248,9 +256,14 @@ def check_supported(strategy: Any) -> None:
     "Infinity") are refused, naming the field.
     """
     s = _as_strategy(strategy)
-    eps = (s.assumptions or ModelAssumptions()).position_uncertainty
+    a = s.assumptions or ModelAssumptions()
+    eps = a.position_uncertainty
     if not _finite(eps, "assumptions.positionUncertainty") >= 0:
         raise UnsupportedStrategy("assumptions.positionUncertainty", f"must not be negative, got {eps!r}")
+    if not _finite(a.acceleration_time, "assumptions.accelerationTime") >= 0:
+        raise UnsupportedStrategy(
+            "assumptions.accelerationTime", f"must not be negative (0 or absent: the default), got {a.acceleration_time!r}"
+        )
     if s.format_version not in FORMAT_VERSIONS:
         raise UnsupportedStrategy(
             "formatVersion",
@@ -403,6 +416,10 @@ class Executor:
         self.levels = self.strategy.levels
         self.nominal_speed = float(nominal_speed)
         self._tol = boundary_tolerance(self.strategy)
+        #: Seconds after a command by which the stop rule is armed even if the speed never reached the threshold.
+        self.acceleration_time = (
+            self.strategy.assumptions or ModelAssumptions()
+        ).acceleration_time or DEFAULT_ACCELERATION_TIME
         # Compiled once: the lookup and the stop rule read plain tuples of floats, not the dataclasses.
         n = len(self.levels)
         self._levels = tuple(
@@ -415,6 +432,8 @@ class Executor:
         self._index = 0  # into self.levels
         self._active: Optional[_Region] = None  # the region whose motion is running
         self._low_time = 0.0
+        self._elapsed = 0.0  # since the running motion's command
+        self._armed = False
         self._finished = False
 
     # -- policy lookup --------------------------------------------------------
@@ -443,6 +462,8 @@ class Executor:
             return Decision(DecisionKind.DONE, level=level, reason="goal recognized")
         self._active = region
         self._low_time = 0.0
+        self._elapsed = 0.0
+        self._armed = False
         return Decision(DecisionKind.COMMAND, region.direction, level=level)
 
     # -- public API -----------------------------------------------------------
@@ -507,10 +528,18 @@ class Executor:
         if region is None:
             return Decision(DecisionKind.FAULT, reason="no active motion (start() not called or a fault occurred)")
         speed = math.hypot(float(observed_velocity[0]), float(observed_velocity[1]))
-        if speed < region.threshold:
-            self._low_time += dt
-        else:
-            self._low_time = 0.0
+        self._elapsed += dt
+        low = speed < region.threshold
+        if self._armed:
+            self._low_time = self._low_time + dt if low else 0.0
+        elif not low:
+            self._armed = True  # the motion has got going
+        elif self._elapsed + 1e-12 >= self.acceleration_time:
+            # Armed by time: only the part of this step after the acceleration time counts as settling.
+            self._armed = True
+            self._low_time = max(0.0, self._elapsed - self.acceleration_time)
+        if not self._armed:
+            return Decision(DecisionKind.CONTINUE, level=self._levels[self._index].number)
         if self._low_time + 1e-12 < region.settle:
             return Decision(DecisionKind.CONTINUE, level=self._levels[self._index].number)
         # The motion has ended: the robot is now in the next level's subgoal.

@@ -522,6 +522,7 @@ class ModelAssumptions(Message):
     cone_widening: float = _f("double", 0.0)
     ball_sides: int = _f("int32", 0)
     nominal_speed: float = _f("double", 0.0)
+    acceleration_time: float = _f("double", 0.0)
 
 
 @dataclass(frozen=True)

@@ -292,6 +292,48 @@ def _check_options(msg, limits: Limits, out: list[FieldViolation]) -> None:
     if _check_number("options.min_margin", o.min_margin, out):
         if not 0 <= o.min_margin < math.pi:
             bad("min_margin", f"must lie in [0, pi) rad, got {o.min_margin:g}")
+    accel_ok = _check_number("options.acceleration_time", o.acceleration_time, out)
+    if accel_ok and o.acceleration_time < 0:
+        bad("acceleration_time", f"must be positive (0 for the default), got {o.acceleration_time:g}")
+        accel_ok = False
+    if _check_number("options.time_constant", o.time_constant, out):
+        if o.time_constant < 0:
+            bad("time_constant", f"must not be negative (0 or absent: not declared), got {o.time_constant:g}")
+        elif o.time_constant > 0:
+            _check_dynamics(o, accel_ok, bad)
+
+
+def _check_dynamics(o, accel_ok: bool, bad) -> None:
+    """The stop rule's times against the declared time constant τ (docs/DESIGN.md §3.1, "Stopping").
+
+    From rest the speed reaches the threshold s after t_s = −τ ln(1 − s):
+    the stop rule must not be armed by time before then, and a dip below the
+    threshold as long as t_s (the part recovering after an impact) must not
+    pass for a stop; both times must be at least ``ACCELERATION_MARGIN`` t_s.
+    Options already reported invalid are not checked again.
+    """
+    s = o.stop_speed_fraction or tm.DEFAULT_STOP_SPEED_FRACTION
+    if not (math.isfinite(s) and 0 < s < 1):
+        return
+    t_s = tm.threshold_time(o.time_constant, s)
+    need = tm.ACCELERATION_MARGIN * t_s
+    why = (
+        f"the declared time_constant {o.time_constant:g} s needs t_s = -tau ln(1 - {s:g}) = {t_s:.4g} s "
+        f"to reach the stop threshold from rest; at least {tm.ACCELERATION_MARGIN:g} t_s = {need:.4g} s is required"
+    )
+    if accel_ok:
+        a = o.acceleration_time or tm.DEFAULT_ACCELERATION_TIME
+        if a < need:
+            given = f"{a:g} s" + ("" if o.acceleration_time else " (the default)")
+            bad("acceleration_time", f"{given} is too short: {why} (else the stop rule may arm before the part moves)")
+    if math.isfinite(o.settle_time) and o.settle_time >= 0:
+        t = o.settle_time or tm.DEFAULT_SETTLE_TIME
+        if t < need:
+            given = f"{t:g} s" + ("" if o.settle_time else " (the default)")
+            bad(
+                "settle_time",
+                f"{given} is too short: {why} (else the part recovering from an impact may pass for stopped)",
+            )
 
 
 def validate_task(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> list[FieldViolation]:
@@ -482,6 +524,8 @@ def task_from_proto(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> tm.
         stop_speed_fraction=o.stop_speed_fraction or tm.DEFAULT_STOP_SPEED_FRACTION,
         settle_time=o.settle_time or tm.DEFAULT_SETTLE_TIME,
         min_margin=o.min_margin,
+        acceleration_time=o.acceleration_time or tm.DEFAULT_ACCELERATION_TIME,
+        time_constant=o.time_constant,
     )
     ws = msg.workspace
     return tm.Task(

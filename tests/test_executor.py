@@ -150,8 +150,11 @@ def test_zero_threshold_and_settle_time_mean_the_defaults():
         assert _motion_end(with_pred(**pred), speeds) == 7, pred
     # The numbers are read: another threshold or settle time decides otherwise.
     assert _motion_end(with_pred(speedThreshold=0.04), speeds) is None
-    assert _motion_end(with_pred(speedThreshold=0.06), speeds) == 3  # 0.051 is low too: 0.2 s after 4 steps
-    assert _motion_end(with_pred(settleTime=0.1), speeds) == 1
+    # 0.051 is low too: never armed by speed, so armed 0.1 s (the acceleration time) after the
+    # command, then stopped 0.2 s later.
+    assert _motion_end(with_pred(speedThreshold=0.06), speeds) == 5
+    # Armed by time after 2 steps, reset by the 0.051, then 0.1 s low.
+    assert _motion_end(with_pred(settleTime=0.1), speeds) == 5
 
 
 def test_runs_what_it_implements():

@@ -13,6 +13,7 @@ non-degenerate and finite; ``0 <= eps_c``; ``0 <= eps_v < pi/2``;
 from __future__ import annotations
 
 import hashlib
+import math
 import json
 from dataclasses import dataclass, field
 from typing import Optional, Tuple
@@ -30,6 +31,28 @@ DEFAULT_TIME_LIMIT_SECONDS = 60.0
 #: slowest cone-consistent slide can fall below it as a place the motion may end.
 DEFAULT_STOP_SPEED_FRACTION = 0.05
 DEFAULT_SETTLE_TIME = 0.2
+#: The executor arms the stop rule once the speed has reached the threshold
+#: or this long after the command (docs/DESIGN.md §3.1, "Stopping").  A
+#: motion that gets going arms at once, so only a motion that sticks at once
+#: pays it (it stops after 0.3 s instead of 0.2 s); it covers dynamics that
+#: reach the threshold within 0.05 s (``ACCELERATION_MARGIN``), nine times
+#: the 5.6 ms measured for a part with mass in two rigid-body engines.
+DEFAULT_ACCELERATION_TIME = 0.1
+#: With a declared time constant τ, the acceleration time and every settle
+#: time must be at least this many times t_s = −τ ln(1 − s), the time the
+#: dynamics need from rest to the stop threshold s.
+ACCELERATION_MARGIN = 2.0
+
+
+def threshold_time(time_constant: float, stop_speed_fraction: float) -> float:
+    """t_s = −τ ln(1 − s): how long first-order dynamics need from rest to speed ``s`` × nominal.
+
+    >>> round(threshold_time(0.1, 0.05), 6)
+    0.005129
+    >>> threshold_time(0.0, 0.05)
+    0.0
+    """
+    return -time_constant * math.log1p(-stop_speed_fraction) if time_constant > 0 else 0.0
 
 
 @dataclass(frozen=True)
@@ -81,6 +104,9 @@ class Options:
     stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION
     settle_time: float = DEFAULT_SETTLE_TIME
     min_margin: float = 0.0
+    acceleration_time: float = DEFAULT_ACCELERATION_TIME
+    #: The robot's first-order time constant τ (seconds); 0: not declared.
+    time_constant: float = 0.0
 
 
 @dataclass(frozen=True)
