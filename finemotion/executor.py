@@ -262,7 +262,8 @@ def check_supported(strategy: Any) -> None:
         raise UnsupportedStrategy("assumptions.positionUncertainty", f"must not be negative, got {eps!r}")
     if not _finite(a.acceleration_time, "assumptions.accelerationTime") >= 0:
         raise UnsupportedStrategy(
-            "assumptions.accelerationTime", f"must not be negative (0 or absent: the default), got {a.acceleration_time!r}"
+            "assumptions.accelerationTime",
+            f"must not be negative (0 or absent: the default), got {a.acceleration_time!r}",
         )
     if s.format_version not in FORMAT_VERSIONS:
         raise UnsupportedStrategy(

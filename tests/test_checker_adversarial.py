@@ -135,6 +135,7 @@ def executor_view(strategy: dict) -> str:
             strategy.get("formatVersion"),
             assumptions.get("nominalSpeed"),
             assumptions.get("positionUncertainty"),
+            assumptions.get("accelerationTime"),
             levels,
         ],
         sort_keys=True,
@@ -357,6 +358,7 @@ _assumption("velocityAngle", [0.0, 0.05, 1.0, -0.1, NAN, None])
 # one would let it take observations far outside a region as inside.
 _assumption("positionUncertainty", [0.0, 1e-9, 0.5, 1.0, 2.0, 1e3, 1e7, -0.1, NAN, INF, None])
 _assumption("ballSides", [3, 16, 0, -4, 2**40, 1.5, None])
+_assumption("accelerationTime", [0.0, -0.0, 1e-9, 0.05, 0.1, 0.5, 1e6, -0.1, NAN, INF, "NaN", None])
 
 
 def _predicate(key, values):
@@ -708,6 +710,8 @@ _task_patch("friction", lambda s, rng: {"friction": rng.choice([0.0, 0.5, 1.0])}
 _task_patch("settle_time", lambda s, rng: {"options": {"settleTime": rng.choice([0.05, 0.19999, 0.2, 1.0])}})
 _task_patch("stop_speed", lambda s, rng: {"options": {"stopSpeedFraction": rng.choice([0.01, 0.2, 0.5, 0.9])}})
 _task_patch("max_motions", lambda s, rng: {"options": {"maxMotions": rng.choice([1, 2, 8])}})
+_task_patch("acceleration_time", lambda s, rng: {"options": {"accelerationTime": rng.choice([0.01, 0.1, 0.2])}})
+_task_patch("time_constant", lambda s, rng: {"options": {"timeConstant": rng.choice([0.01, 0.1, 0.5, 0.95])}})
 
 
 def mutate(base: str, ops: List[str], seed: int) -> Tuple[dict, dict, str]:
@@ -755,6 +759,9 @@ PAIRS = [
     ("predicate_settleTime", "task_settle_time"),
     ("predicate_speedThreshold", "task_stop_speed"),
     ("assumptions_stopSpeedFraction", "task_stop_speed"),
+    ("assumptions_accelerationTime", "task_acceleration_time"),
+    ("predicate_settleTime", "task_time_constant"),
+    ("predicate_speedThreshold", "task_time_constant"),
 ]
 
 
@@ -946,6 +953,7 @@ def test_checker_defaults_match_the_executor():
 
     assert certify.EXECUTOR_SPEED_THRESHOLD == executor.DEFAULT_SPEED_THRESHOLD
     assert certify.EXECUTOR_SETTLE_TIME == executor.DEFAULT_SETTLE_TIME
+    assert certify.EXECUTOR_ACCELERATION_TIME == executor.DEFAULT_ACCELERATION_TIME
     assert certify.MAX_DIRECTION == executor.MAX_DIRECTION
     assert certify.MIN_SETTLE_TIME == executor.MIN_SETTLE_TIME
     assert certify.FORMAT_VERSIONS == executor.FORMAT_VERSIONS
@@ -970,3 +978,83 @@ def test_executor_runs_the_predicate_kinds_the_checker_implements():
             with pytest.raises(UnsupportedStrategy) as info:
                 Executor(canonical)
             assert info.value.field == field
+
+
+# ---------------------------------------------------------------------------
+# The stop rule's acceleration time and the declared dynamics
+# ---------------------------------------------------------------------------
+
+#: A part that needs 5.6 ms to reach 5 % of the commanded speed (t_s at the default threshold).
+TAU_5_6_MS = 0.0056 / -math.log(0.95)
+
+
+def _refused_naming(task, s: dict, field: str, word: str) -> None:
+    cert = certify.check(task, s)
+    assert not cert.certified
+    assert cert.obligations and all(o.verdict is model.Verdict.UNKNOWN for o in cert.obligations)
+    details = [o.detail for o in cert.obligations]
+    assert any(d.startswith(f"invalid strategy, no obligation decided: {field}: ") and word in d for d in details), (
+        details
+    )
+    assert field in [p for p, _ in certify.validate_strategy(task, s)]
+
+
+@pytest.mark.parametrize(
+    "value, word",
+    [
+        (-0.1, "task's accelerationTime"),
+        (-0.0, "task's accelerationTime"),
+        (NAN, "finite"),
+        (INF, "finite"),
+        ("NaN", "finite"),
+        (0.05, "task's accelerationTime"),
+        (1e6, "task's accelerationTime"),
+    ],
+)
+def test_checker_refuses_a_bad_acceleration_time(value, word):
+    """Negative, non-finite, shorter than the task's (0.1 s by default) or longer (a motion that
+    sticks at once would end only after it): UNKNOWN, the field named."""
+    base = "lmt-fig10-biased-search"
+    s = base_strategy(base)
+    s.setdefault("assumptions", {})["accelerationTime"] = value
+    _refused_naming(task_for(base)[1], s, "assumptions.accelerationTime", word)
+
+
+def test_checker_takes_acceleration_times_consistent_with_the_task():
+    base = "lmt-fig10-biased-search"
+    _, task = task_for(base)
+    for value in (0.0, 0.1, None):  # 0 or absent: the executor's 0.1 s, the task's default
+        s = base_strategy(base)
+        s.setdefault("assumptions", {}).pop("accelerationTime", None)
+        if value is not None:
+            s["assumptions"]["accelerationTime"] = value
+        assert certify.check(task, s).certified, value
+    # A task asking for a longer one: the planner's record (absent: 0.1 s) no longer suffices.
+    _, slow = task_for(base, {"options": {"accelerationTime": 0.2}})
+    s = base_strategy(base)
+    _refused_naming(slow, s, "assumptions.accelerationTime", "task's accelerationTime 0.2")
+    s["assumptions"]["accelerationTime"] = 0.2
+    assert certify.check(slow, s).certified
+
+
+def test_checker_holds_settle_and_acceleration_times_to_the_declared_dynamics():
+    """With timeConstant declared, a predicate's settle time and the acceleration time must be at
+    least 2 t_s for that predicate's threshold (t_s = −τ ln(1 − s))."""
+    base = "lmt-fig10-biased-search"
+    _, task = task_for(base, {"options": {"timeConstant": TAU_5_6_MS}})
+    s = base_strategy(base)
+    assert certify.check(task, s).certified  # 0.2 s settle, 0.1 s acceleration: ample
+    site = regions(s, commanded=True)[0]
+    path = f"levels[{site[0]}].policy[{site[1]}].predicate"
+    s = base_strategy(base)
+    policy(s, *site)["predicate"]["settleTime"] = 0.002  # the rigid-body case
+    _refused_naming(task, s, f"{path}.settleTime", "timeConstant")
+    # A high threshold takes the dynamics longer to reach: t_s(0.9) = 0.25 s, so 0.5 s is needed.
+    s = base_strategy(base)
+    policy(s, *site)["predicate"]["speedThreshold"] = 0.9
+    _refused_naming(task, s, "assumptions.accelerationTime", path)
+    _refused_naming(task, s, f"{path}.settleTime", "timeConstant")
+    # Without the declared dynamics the same settle time is only held to the task's bound.
+    s = base_strategy(base)
+    policy(s, *site)["predicate"]["settleTime"] = 0.002
+    assert "levels" not in " ".join(p for p, _ in certify.validate_strategy(task_for(base)[1], s))

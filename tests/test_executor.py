@@ -13,6 +13,7 @@ from google.protobuf import json_format
 
 from finemotion.cli import main as cli
 from finemotion.executor import (
+    DEFAULT_ACCELERATION_TIME,
     DecisionKind,
     Executor,
     Location,
@@ -277,3 +278,99 @@ def test_every_refusal_is_also_refused_by_the_checker():
     assert not accepted, accepted
     assert validate_strategy(task, FIG11) == []
     assert math.isfinite(FIG11["levels"][0]["policy"][0]["direction"])
+
+
+# --- arming the stop rule ---------------------------------------------------------------
+
+#: A part with mass: first-order lag reaching 5 % of the commanded speed after 5.6 ms.
+TAU = 0.0056 / -math.log(0.95)
+
+
+def _wall_strategy(settle: float, accel: float = 0.0) -> dict:
+    """One motion straight down (−y) from the unit box onto the surface y = 0, STICK with ``settle``."""
+    box = [{"x": -1.0, "y": -0.1}, {"x": 1.0, "y": -0.1}, {"x": 1.0, "y": 1.0}, {"x": -1.0, "y": 1.0}]
+    s = {
+        "levels": [
+            {
+                "level": 1,
+                "policy": [
+                    {
+                        "observation": [{"exterior": {"points": box}}],
+                        "direction": -math.pi / 2,
+                        "predicate": {"kind": "PREDICATE_KIND_STICK", "speedThreshold": 0.05, "settleTime": settle},
+                    }
+                ],
+            }
+        ]
+    }
+    if accel:
+        s["assumptions"] = {"accelerationTime": accel}
+    return s
+
+
+def _massive_run(ex: Executor, y0: float = 0.05, dt: float = 1e-4, t_end: float = 1.0):
+    """Feed ``ex`` the observations of a part with time constant TAU commanded down from rest at
+    height ``y0``, stopped by the surface y = 0; returns (time the executor ended the motion,
+    time the part reached the surface)."""
+    y, t, hit = y0, 0.0, None
+    assert ex.start((0.0, y)) == pytest.approx((0.0, -1.0))
+    while t < t_end:
+        v = 0.0 if hit is not None else 1.0 - math.exp(-(t + dt) / TAU)
+        y = max(0.0, y - v * dt)
+        t += dt
+        if hit is None and y == 0.0:
+            hit, v = t, 0.0
+        if ex.step((0.0, y), (0.0, -v), dt).kind != DecisionKind.CONTINUE:
+            return t, hit
+    return None, hit
+
+
+def test_a_part_with_mass_is_not_stopped_at_the_start():
+    """settleTime 2 ms, a part needing 5.6 ms to reach the threshold: without arming the rule
+    fires at 2 ms (shown by an executor armed by time at once); armed, the motion ends only
+    once the part has reached the surface and rested there for the settle time."""
+    settle = 0.002
+    # The speed is below the threshold for the whole first settle time ...
+    assert 1 - math.exp(-settle / TAU) < 0.05
+    end, hit = _massive_run(Executor(_wall_strategy(settle, accel=1e-9)))
+    # ... so the unarmed rule stops the motion in mid-air,
+    assert end == pytest.approx(settle, abs=2e-4) and (hit is None or end < hit)
+    end, hit = _massive_run(Executor(_wall_strategy(settle)))
+    assert hit is not None and end is not None
+    assert end >= hit and end == pytest.approx(hit + settle, abs=2e-4)
+
+
+def test_a_motion_that_sticks_at_once_stops_after_acceleration_and_settle_time():
+    """Never faster than the threshold: armed by time, then ended after the settle time."""
+    for accel, settle in ((0.0, 0.2), (0.05, 0.2), (0.3, 0.1)):
+        ex = Executor(_wall_strategy(settle, accel))
+        assert ex.acceleration_time == (accel or DEFAULT_ACCELERATION_TIME)
+        ex.start((0.0, 0.0))
+        dt, n = 0.01, 0
+        while ex.step((0.0, 0.0), (0.0, 0.04), dt).kind == DecisionKind.CONTINUE:
+            n += 1
+            assert n < 1000
+        assert (n + 1) * dt == pytest.approx(ex.acceleration_time + settle, abs=1e-9)
+
+
+def test_arming_by_time_is_per_motion():
+    """A new command restarts the acceleration time: the second motion is not armed by the first's."""
+    s = _wall_strategy(0.1, accel=0.05)
+    s["levels"].insert(0, copy.deepcopy(s["levels"][0]))
+    s["levels"][0]["level"], s["levels"][1]["level"] = 2, 1
+    ex = Executor(s)
+    ex.start((0.0, 0.5))
+    assert ex.step((0.0, 0.5), (0.0, -1.0), 0.01).kind == DecisionKind.CONTINUE  # armed by speed
+    steps = [ex.step((0.0, 0.0), (0.0, 0.0), 0.01).kind for _ in range(10)]
+    assert steps.index(DecisionKind.COMMAND) == 9  # 0.1 s low
+    n = 0
+    while ex.step((0.0, 0.0), (0.0, 0.0), 0.01).kind == DecisionKind.CONTINUE:
+        n += 1
+    assert (n + 1) * 0.01 == pytest.approx(0.05 + 0.1, abs=1e-9)
+
+
+@pytest.mark.parametrize("value", [-0.1, -1e-300, "NaN", "Infinity"])
+def test_refuses_a_bad_acceleration_time_naming_the_field(value):
+    with pytest.raises(UnsupportedStrategy) as info:
+        Executor(_wall_strategy(0.2, accel=value))
+    assert info.value.field == "assumptions.accelerationTime"

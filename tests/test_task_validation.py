@@ -463,6 +463,10 @@ def test_velocity_cone_too_wide(value):
         ("settle_time", -0.2, "positive"),
         ("min_margin", -0.01, "[0, pi)"),
         ("min_margin", math.nan, "finite"),
+        ("acceleration_time", -0.1, "positive"),
+        ("acceleration_time", math.inf, "finite"),
+        ("time_constant", -0.1, "negative"),
+        ("time_constant", math.nan, "finite"),
     ],
 )
 def test_bad_option(name, value, word):
@@ -580,3 +584,63 @@ def test_a_nan_coordinate_is_always_named(pts, data):
     assert FieldViolation(f"{target}.points[{i}].{axis}", "not a finite number (nan)") in violations
     with pytest.raises(TaskValidationError):
         task_from_proto(msg)
+
+
+# --- declared dynamics ----------------------------------------------------------------
+
+#: The time constant of a part that needs 5.6 ms to reach 5 % of the commanded speed.
+TAU_5_6_MS = 0.0056 / -math.log(0.95)
+
+
+def test_acceleration_and_time_constant_are_kept():
+    msg = fig10()
+    assert task_from_proto(msg).options.acceleration_time == tm.DEFAULT_ACCELERATION_TIME
+    assert task_from_proto(msg).options.time_constant == 0.0
+    msg.options.acceleration_time, msg.options.time_constant = 0.3, TAU_5_6_MS
+    o = task_from_proto(msg).options
+    assert (o.acceleration_time, o.time_constant) == (0.3, TAU_5_6_MS)
+
+
+def test_threshold_time_is_the_first_order_rise_time():
+    t_s = tm.threshold_time(TAU_5_6_MS, 0.05)
+    assert t_s == pytest.approx(0.0056, rel=1e-12)
+    # At t_s the first-order response has reached the threshold exactly.
+    assert 1 - math.exp(-t_s / TAU_5_6_MS) == pytest.approx(0.05, rel=1e-12)
+
+
+def test_settle_time_shorter_than_the_dynamics_is_rejected():
+    """The rigid-body case: settleTime 0.002 s for a part that needs 5.6 ms to reach the threshold."""
+    msg = fig10()
+    msg.options.time_constant = TAU_5_6_MS
+    assert validate_task(msg) == []  # the defaults (0.1 s, 0.2 s) are long enough
+    msg.options.settle_time = 0.002
+    violations = rejected(msg, "options.settle_time", "too short")
+    assert [v.field for v in violations] == ["options.settle_time"]
+    assert "t_s" in violations[0].description and "0.0056" in violations[0].description
+    # At the margin (2 t_s) it is accepted, just below it is not.
+    msg.options.settle_time = 2 * 0.0056 * (1 + 1e-9)
+    assert validate_task(msg) == []
+    msg.options.settle_time = 2 * 0.0056 * (1 - 1e-6)
+    rejected(msg, "options.settle_time", "too short")
+
+
+def test_acceleration_time_shorter_than_the_dynamics_is_rejected():
+    msg = fig10()
+    msg.options.time_constant = TAU_5_6_MS
+    msg.options.acceleration_time = 0.01  # below 2 t_s = 11.2 ms
+    violations = rejected(msg, "options.acceleration_time", "too short")
+    assert [v.field for v in violations] == ["options.acceleration_time"]
+    # A heavier part: the default acceleration time itself is too short, and said to be the default.
+    msg.options.acceleration_time = 0.0
+    msg.options.time_constant = 1.0  # t_s = 51 ms at the default threshold
+    violations = rejected(msg, "options.acceleration_time", "(the default)")
+    # The threshold is the task's: a higher one needs longer.
+    msg = fig10()
+    msg.options.time_constant = TAU_5_6_MS
+    msg.options.acceleration_time = 0.02
+    assert validate_task(msg) == []
+    msg.options.stop_speed_fraction = 0.2
+    rejected(msg, "options.acceleration_time", "too short")
+    # Without a declared time constant nothing is checked against dynamics.
+    msg.options.time_constant = 0.0
+    assert validate_task(msg) == []

@@ -88,7 +88,7 @@ from shapely.geometry import Polygon
 
 from .. import model
 from .frame import length_unit
-from .task import Task
+from .task import ACCELERATION_MARGIN, Task, threshold_time
 
 CHECKER_VERSION = "1.0"
 FORMAT_VERSION = "1"
@@ -1673,6 +1673,9 @@ STICK_KINDS = (model.PredicateKind.UNSPECIFIED, model.PredicateKind.STICK)
 #: (finemotion.executor.DEFAULT_SPEED_THRESHOLD / DEFAULT_SETTLE_TIME; a test keeps them equal).
 EXECUTOR_SPEED_THRESHOLD = 0.05
 EXECUTOR_SETTLE_TIME = 0.2
+#: The executor's acceleration time when ``assumptions.accelerationTime`` is 0
+#: or absent (finemotion.executor.DEFAULT_ACCELERATION_TIME; a test keeps them equal).
+EXECUTOR_ACCELERATION_TIME = 0.1
 #: Shortest settle time accepted: the executor ends a motion once the low
 #: speed has lasted settle − 1e-12 s, so a shorter one fires at any speed.
 MIN_SETTLE_TIME = 1e-9
@@ -1767,6 +1770,8 @@ class _Validator:
         self.problems: List[Tuple[str, str]] = []
         ext = max([abs(float(v)) for v in task.workspace] + [1.0, float(task.eps_c)])
         self.max_coord = MAX_COORD_FACTOR * ext
+        # With a declared time constant: the longest acceleration time any predicate's threshold needs, and where.
+        self.accel_need: Tuple[float, str] = (0.0, "")
 
     def bad(self, path: str, reason: str) -> None:
         self.problems.append((path, reason))
@@ -1882,18 +1887,53 @@ class _Validator:
             f"the executor's {EXECUTOR_SPEED_THRESHOLD})",
         )
         t, most = settle_time(p), self.task.options.settle_time
+        need = self.dynamics_need(s) if 0 < s < 1 else 0.0
         self.within(
             t,
             f"{path}.settleTime",
-            MIN_SETTLE_TIME <= t <= most,
-            f"must lie in [{MIN_SETTLE_TIME:g}, {most!r}] (at most the task's settleTime; "
-            f"0 or absent: the executor's {EXECUTOR_SETTLE_TIME})",
+            max(MIN_SETTLE_TIME, need) <= t <= most,
+            f"must lie in [{max(MIN_SETTLE_TIME, need):g}, {most!r}] (at most the task's settleTime"
+            + (f"; at least {ACCELERATION_MARGIN:g} t_s for the task's timeConstant" if need else "")
+            + f"; 0 or absent: the executor's {EXECUTOR_SETTLE_TIME})",
         )
+        if need > self.accel_need[0]:
+            self.accel_need = (need, path)
         d = self.finite(p.max_duration, f"{path}.maxDuration")
         if d:
             self.bad(f"{path}.maxDuration", f"a duration bound ({d!r}) is not proved by the checker (0 or absent only)")
         if p.goal is not None:
             self.polygon(p.goal, f"{path}.goal")
+
+    def dynamics_need(self, s: float) -> float:
+        """``ACCELERATION_MARGIN`` × t_s for stop threshold ``s`` under the task's time constant (0: none declared)."""
+        return ACCELERATION_MARGIN * threshold_time(self.task.options.time_constant, s)
+
+    def acceleration(self, a: Optional[model.ModelAssumptions], path: str) -> None:
+        """The strategy's acceleration time against the task's and every predicate's threshold.
+
+        The executor arms a STICK predicate by time this long after the
+        command.  It must be the task's: not shorter, which validation keeps
+        at least 2 t_s for the task's threshold, and not longer, since a
+        motion that sticks at once ends only after it and the settle time
+        (as the settle time is at most the task's).  Under a declared time
+        constant it must also be at least 2 t_s for the largest threshold
+        any predicate uses.
+        """
+        x = _or_default((a or _NO_ASSUMPTIONS).acceleration_time, EXECUTOR_ACCELERATION_TIME)
+        task_time = self.task.options.acceleration_time
+        need, where = self.accel_need
+        self.within(
+            x,
+            f"{path}.accelerationTime",
+            x == task_time and need <= x,
+            f"must be the task's accelerationTime {task_time!r}"
+            + (
+                f", which is shorter than {need:.6g} s ({ACCELERATION_MARGIN:g} t_s for the threshold of {where})"
+                if need > task_time
+                else ""
+            )
+            + f" (0 or absent: the executor's {EXECUTOR_ACCELERATION_TIME})",
+        )
 
     def assumptions(self, a: Optional[model.ModelAssumptions], path: str) -> None:
         a = a or _NO_ASSUMPTIONS
@@ -1903,11 +1943,14 @@ class _Validator:
         s = a.stop_speed_fraction
         self.within(s, f"{path}.stopSpeedFraction", 0 <= s < 1, "must lie in [0, 1)")
         t = a.settle_time
+        need = self.dynamics_need(max(s, task.options.stop_speed_fraction)) if 0 <= s < 1 else 0.0
         self.within(
             t,
             f"{path}.settleTime",
-            0 <= t <= task.options.settle_time,
-            f"must lie in [0, {task.options.settle_time!r}] (at most the task's settleTime)",
+            t == 0 or need <= t <= task.options.settle_time,
+            f"must be 0 or lie in [{need:g}, {task.options.settle_time!r}] (at most the task's settleTime"
+            + (f"; at least {ACCELERATION_MARGIN:g} t_s for the task's timeConstant" if need else "")
+            + ")",
         )
         # The speed the strategy is simulated at: one length unit per second
         # (docs/DESIGN.md §2.1).  No obligation depends on it (the model is
@@ -1998,6 +2041,7 @@ class _Validator:
                 self.policy_region(pol, f"{lp}.policy[{ri}]", len(cells) if cells else n_sub)
         if s.goal is not None:
             self.region(s.goal, "goal")
+        self.acceleration(s.assumptions, "assumptions")
 
 
 def _read_and_validate(task: Task, strategy) -> Tuple[Optional[model.Strategy], List[Tuple[str, str]]]:
@@ -2032,7 +2076,9 @@ def validate_strategy(task: Task, strategy) -> List[Tuple[str, str]]:
     The stop rule may be stricter than the task's options, never looser:
     STICK predicates only, speed thresholds in (0, 1) (the analysis uses the
     largest of them, the strategy's record and the task's), settle times in
-    [``MIN_SETTLE_TIME``, the task's settleTime], no duration bound; at most
+    [``MIN_SETTLE_TIME``, the task's settleTime] (with a declared
+    timeConstant, at least 2 t_s for their threshold), the acceleration
+    time the task's (and at least 2 t_s for every threshold), no duration bound; at most
     the task's maxMotions levels; the format version implemented ("1";
     absent counts as "1").  As in proto3, a number 0 is the same as absent,
     and absent fields read as the executor reads them (a 0 threshold or

@@ -1341,6 +1341,7 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
             cone_widening=eta,
             ball_sides=BALL_SIDES,
             nominal_speed=1.0,
+            acceleration_time=opts.acceleration_time,
         ),
         levels=tuple(_level(level, level == L, ab, in_sets, model_names, opts, places) for level in range(L, 0, -1)),
         goal=_region([c for c in ab.terminals if c.in_goal], places),
