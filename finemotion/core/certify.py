@@ -2453,7 +2453,7 @@ def check(
         try:
             radii = robustness_radii(ctx, typed.levels)
         except _Interrupted:
-            radii = ()
+            radii = []
         found = tuple(model.LevelRobustness(level=lv, radius=float(r)) for lv, r in radii)
         cert = dataclasses.replace(cert, robustness=found, seconds=time.monotonic() - t_all)
     return cert
