@@ -18,7 +18,6 @@ limit (or ``--time-limit``).
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import math
 import multiprocessing
@@ -26,23 +25,28 @@ import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Callable, List, Sequence, Tuple
 
 from finemotion import model
 from finemotion.cli.strategies import write_strategy
 from finemotion.core import tolerancedesign as td
-from finemotion.core.geometry import build_free_space
 from finemotion.core.synthesis import synthesize
 from finemotion.core.termination import Termination
-from finemotion.taskmodel import (
-    MAX_FRICTION,
-    MAX_ORIENTATION_ERROR,
-    TaskValidationError,
-    parse_task_json,
-    validate_start_in_free_space,
+from finemotion.taskmodel import TaskValidationError, parse_task_json
+from finemotion.tolerancetask import (  # noqa: F401 - the CLI's names for the shared definitions
+    PARAMETERS,
+    RANGE_MULTIPLE,
+    ProbeSpec,
+    default_range,
+    invalid_probe,
+    limit,
+    parse_probe_task,
+    probe_of,
+    task_at,
+    task_value,
+    with_value,
 )
 
 EXIT_OK = 0
@@ -50,20 +54,8 @@ EXIT_INVALID = 2
 EXIT_INFEASIBLE = 3
 EXIT_UNBACKED = 5
 
-#: The parameters ``--vary`` accepts, with their label in tables and pictures.
-PARAMETERS: Dict[str, str] = {
-    "position": "ε_c (uncertainty.position)",
-    "velocityAngle": "ε_v (uncertainty.velocityAngle, rad)",
-    "friction": "μ (friction)",
-    "geometry": "δ (tolerances.geometry)",
-    "orientation": "ε_θ (tolerances.orientation, rad)",
-}
-#: Default upper end of the range: this multiple of the task's own value (capped by the field's limit).
-RANGE_MULTIPLE = 4.0
 DEFAULT_GRID = 6
 DEFAULT_PRECISION = 0.01
-#: Keeps the default velocityAngle range below its strict limit π/2.
-_BELOW_HALF_PI = 1e-6
 
 EPILOG = f"""\
 --vary NAME sets one field of the task:
@@ -97,154 +89,18 @@ class ToleranceError(Exception):
     """Bad input: the message names the option; exit code 2."""
 
 
-# ---------------------------------------------------------------------------
-# The task as a JSON dict, with one parameter set
-# ---------------------------------------------------------------------------
-
-
-def _frictions(d: dict) -> List[Tuple[dict, str]]:
-    """Every friction field of the task dict that scales with its friction: (container, key)."""
-    out = []
-    for container in [d, d.get("tolerances") or {}] + list(d.get("obstacles") or []):
-        for key in ("friction", "frictionMin", "frictionMax"):
-            if isinstance(container, dict) and key in container:
-                out.append((container, key))
-    return out
-
-
-def task_value(d: dict, name: str) -> float:
-    """The task's own value of ``name`` (0 when absent).
-
-    >>> task_value({"uncertainty": {"position": 0.6}}, "position")
-    0.6
-    >>> task_value({}, "geometry")
-    0.0
-    """
-    if name == "position":
-        return float((d.get("uncertainty") or {}).get("position", 0.0))
-    if name == "velocityAngle":
-        return float((d.get("uncertainty") or {}).get("velocityAngle", 0.0))
-    if name == "friction":
-        if "friction" in d:
-            return float(d["friction"])
-        own = [float(o["friction"]) for o in d.get("obstacles") or [] if "friction" in o]
-        return max(own, default=0.0)
-    return float((d.get("tolerances") or {}).get(name, 0.0))
-
-
-def with_value(d: dict, name: str, value: float) -> dict:
-    """A copy of the task dict with ``name`` set to ``value``.
-
-    Friction: every friction field is scaled by ``value`` over the task's
-    friction (set to ``value`` when that is 0).
-
-    >>> t = {"friction": 0.25, "obstacles": [{"friction": 0.5}], "uncertainty": {}}
-    >>> with_value(t, "friction", 0.5)["obstacles"][0]["friction"]
-    1.0
-    >>> with_value(t, "geometry", 0.1)["tolerances"]
-    {'geometry': 0.1}
-    """
-    out = copy.deepcopy(d)
-    if name in ("position", "velocityAngle"):
-        out.setdefault("uncertainty", {})[name] = value
-    elif name in ("geometry", "orientation"):
-        out.setdefault("tolerances", {})[name] = value
-    elif name == "friction":
-        nominal = task_value(d, "friction")
-        for container, key in _frictions(out):
-            container[key] = container[key] * value / nominal if nominal > 0 else value
-    else:
-        raise ToleranceError(f"--vary: unknown parameter {name!r}")
-    return out
-
-
-def _diagonal(d: dict) -> float:
-    ws = d.get("workspace") or {}
-    lo, hi = ws.get("min") or {}, ws.get("max") or {}
-    return math.hypot(hi.get("x", 0.0) - lo.get("x", 0.0), hi.get("y", 0.0) - lo.get("y", 0.0))
-
-
-def limit(d: dict, name: str) -> float:
-    """The largest value of ``name`` that task validation accepts (taskmodel's limits)."""
-    if name == "position":
-        return _diagonal(d)
-    if name == "geometry":
-        return max(0.0, _diagonal(d) - task_value(d, "position"))
-    if name == "velocityAngle":
-        return math.pi / 2 - _BELOW_HALF_PI
-    if name == "orientation":
-        return MAX_ORIENTATION_ERROR
-    return MAX_FRICTION
-
-
-def default_range(d: dict, name: str) -> Tuple[float, float]:
-    """From 0 to :data:`RANGE_MULTIPLE` times the task's value, capped by :func:`limit`."""
-    own = task_value(d, name)
-    cap = limit(d, name)
-    return 0.0, (min(cap, RANGE_MULTIPLE * own) if own > 0 else cap)
-
-
-# ---------------------------------------------------------------------------
-# One probe: plan the changed task as ``finemotion plan`` does
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ProbeSpec:
-    """What every probe shares (picklable: it goes to the worker processes)."""
-
-    task: dict
-    names: Tuple[str, ...]
-    max_motions: Optional[int]
-    time_limit: Optional[float]
-    seed: int = 0
-
-
-def task_at(spec: ProbeSpec, value) -> dict:
-    """The task dict of ``spec`` at ``value`` (one number, or one per name)."""
-    values = value if isinstance(value, tuple) else (value,)
-    d = spec.task
-    for name, v in zip(spec.names, values):
-        d = with_value(d, name, float(v))
-    if spec.max_motions is not None:
-        d = copy.deepcopy(d)
-        d.setdefault("options", {})["maxMotions"] = spec.max_motions
-    return d
-
-
-def _parse(d: dict):
-    """The core task of a task dict, validated like a task file (TaskValidationError)."""
-    _, task = parse_task_json(json.dumps(d))
-    space = build_free_space(task)
-    violations = validate_start_in_free_space(task, space.region)
-    if violations:
-        raise TaskValidationError(violations)
-    return task, space
-
-
 def evaluate(spec: ProbeSpec, value) -> td.Probe:
     """Plan and certify the task at ``value``; the probe carries the result and the task dict."""
     t0 = time.monotonic()
     d = task_at(spec, value)
     try:
-        task, space = _parse(d)
+        task, space = parse_probe_task(d)
     except TaskValidationError as e:
         # Validated at both ends of the range before any probe; kept honest anyway.
-        reason = "; ".join(f"{v.field}: {v.description}" for v in e.violations)
-        return td.Probe(value, td.UNBACKED, "INVALID", 0, time.monotonic() - t0, reason, {"task": d})
+        return invalid_probe(value, d, e, t0)
     limit_s = spec.time_limit if spec.time_limit is not None else task.options.time_limit_seconds
     result = synthesize(task, space=space, termination=Termination.after(limit_s), seed=spec.seed, certify=True)
-    outcome = td.classify(result)
-    reason = result.reason or result.certification_detail
-    return td.Probe(
-        value,
-        outcome,
-        result.status.name,
-        int(result.motions),
-        time.monotonic() - t0,
-        reason,
-        {"task": d, "result": result.to_dict()},
-    )
+    return probe_of(value, d, result, t0)
 
 
 def _probe_line(p: td.Probe, names: Sequence[str]) -> str:
@@ -449,7 +305,7 @@ def _check_ends(spec: ProbeSpec, ranges: Sequence[Tuple[float, float]]) -> None:
         for v in (lo, hi):
             value = tuple(v if j == i else ranges[j][0] for j in range(len(ranges)))
             try:
-                _parse(task_at(spec, value if len(value) > 1 else value[0]))
+                parse_probe_task(task_at(spec, value if len(value) > 1 else value[0]))
             except TaskValidationError as e:
                 why = "; ".join(f"{x.field}: {x.description}" for x in e.violations)
                 raise ToleranceError(f"--range: {name} = {v:g} makes the task invalid: {why}") from None

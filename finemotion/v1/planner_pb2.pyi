@@ -18,12 +18,47 @@ class SynthesisStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     SYNTHESIS_STATUS_TIMEOUT: _ClassVar[SynthesisStatus]
     SYNTHESIS_STATUS_ABORTED: _ClassVar[SynthesisStatus]
     SYNTHESIS_STATUS_UNCERTIFIED: _ClassVar[SynthesisStatus]
+
+class ToleranceParameter(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    TOLERANCE_PARAMETER_UNSPECIFIED: _ClassVar[ToleranceParameter]
+    TOLERANCE_PARAMETER_POSITION: _ClassVar[ToleranceParameter]
+    TOLERANCE_PARAMETER_VELOCITY_ANGLE: _ClassVar[ToleranceParameter]
+    TOLERANCE_PARAMETER_FRICTION: _ClassVar[ToleranceParameter]
+    TOLERANCE_PARAMETER_GEOMETRY: _ClassVar[ToleranceParameter]
+    TOLERANCE_PARAMETER_ORIENTATION: _ClassVar[ToleranceParameter]
+
+class ToleranceSearch(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    TOLERANCE_SEARCH_UNSPECIFIED: _ClassVar[ToleranceSearch]
+    TOLERANCE_SEARCH_MAX: _ClassVar[ToleranceSearch]
+    TOLERANCE_SEARCH_MIN: _ClassVar[ToleranceSearch]
+
+class ProbeOutcome(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    PROBE_OUTCOME_UNSPECIFIED: _ClassVar[ProbeOutcome]
+    PROBE_OUTCOME_CERTIFIED: _ClassVar[ProbeOutcome]
+    PROBE_OUTCOME_INFEASIBLE: _ClassVar[ProbeOutcome]
+    PROBE_OUTCOME_UNBACKED: _ClassVar[ProbeOutcome]
 SYNTHESIS_STATUS_UNSPECIFIED: SynthesisStatus
 SYNTHESIS_STATUS_EXACT_SOLUTION: SynthesisStatus
 SYNTHESIS_STATUS_INFEASIBLE: SynthesisStatus
 SYNTHESIS_STATUS_TIMEOUT: SynthesisStatus
 SYNTHESIS_STATUS_ABORTED: SynthesisStatus
 SYNTHESIS_STATUS_UNCERTIFIED: SynthesisStatus
+TOLERANCE_PARAMETER_UNSPECIFIED: ToleranceParameter
+TOLERANCE_PARAMETER_POSITION: ToleranceParameter
+TOLERANCE_PARAMETER_VELOCITY_ANGLE: ToleranceParameter
+TOLERANCE_PARAMETER_FRICTION: ToleranceParameter
+TOLERANCE_PARAMETER_GEOMETRY: ToleranceParameter
+TOLERANCE_PARAMETER_ORIENTATION: ToleranceParameter
+TOLERANCE_SEARCH_UNSPECIFIED: ToleranceSearch
+TOLERANCE_SEARCH_MAX: ToleranceSearch
+TOLERANCE_SEARCH_MIN: ToleranceSearch
+PROBE_OUTCOME_UNSPECIFIED: ProbeOutcome
+PROBE_OUTCOME_CERTIFIED: ProbeOutcome
+PROBE_OUTCOME_INFEASIBLE: ProbeOutcome
+PROBE_OUTCOME_UNBACKED: ProbeOutcome
 
 class SynthesizeStrategyRequest(_message.Message):
     __slots__ = ("task", "seed", "skip_certification")
@@ -175,3 +210,97 @@ class SimulateStrategyResponse(_message.Message):
     wall_seconds: float
     failures: _containers.RepeatedCompositeFieldContainer[SimulatedFailure]
     def __init__(self, runs: _Optional[int] = ..., successes: _Optional[int] = ..., success_rate: _Optional[float] = ..., mean_motions: _Optional[float] = ..., mean_time: _Optional[float] = ..., wall_seconds: _Optional[float] = ..., failures: _Optional[_Iterable[_Union[SimulatedFailure, _Mapping]]] = ...) -> None: ...
+
+class ToleranceRange(_message.Message):
+    __slots__ = ("lo", "hi")
+    LO_FIELD_NUMBER: _ClassVar[int]
+    HI_FIELD_NUMBER: _ClassVar[int]
+    lo: float
+    hi: float
+    def __init__(self, lo: _Optional[float] = ..., hi: _Optional[float] = ...) -> None: ...
+
+class DesignToleranceRequest(_message.Message):
+    __slots__ = ("task", "vary", "find", "ranges", "precision", "max_motions", "max_probes", "grid", "probe_time_limit_seconds", "seed")
+    TASK_FIELD_NUMBER: _ClassVar[int]
+    VARY_FIELD_NUMBER: _ClassVar[int]
+    FIND_FIELD_NUMBER: _ClassVar[int]
+    RANGES_FIELD_NUMBER: _ClassVar[int]
+    PRECISION_FIELD_NUMBER: _ClassVar[int]
+    MAX_MOTIONS_FIELD_NUMBER: _ClassVar[int]
+    MAX_PROBES_FIELD_NUMBER: _ClassVar[int]
+    GRID_FIELD_NUMBER: _ClassVar[int]
+    PROBE_TIME_LIMIT_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    task: _task_pb2.Task
+    vary: _containers.RepeatedScalarFieldContainer[ToleranceParameter]
+    find: ToleranceSearch
+    ranges: _containers.RepeatedCompositeFieldContainer[ToleranceRange]
+    precision: float
+    max_motions: int
+    max_probes: int
+    grid: int
+    probe_time_limit_seconds: float
+    seed: int
+    def __init__(self, task: _Optional[_Union[_task_pb2.Task, _Mapping]] = ..., vary: _Optional[_Iterable[_Union[ToleranceParameter, str]]] = ..., find: _Optional[_Union[ToleranceSearch, str]] = ..., ranges: _Optional[_Iterable[_Union[ToleranceRange, _Mapping]]] = ..., precision: _Optional[float] = ..., max_motions: _Optional[int] = ..., max_probes: _Optional[int] = ..., grid: _Optional[int] = ..., probe_time_limit_seconds: _Optional[float] = ..., seed: _Optional[int] = ...) -> None: ...
+
+class ToleranceProbe(_message.Message):
+    __slots__ = ("values", "status", "outcome", "motions", "seconds", "reason")
+    VALUES_FIELD_NUMBER: _ClassVar[int]
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    OUTCOME_FIELD_NUMBER: _ClassVar[int]
+    MOTIONS_FIELD_NUMBER: _ClassVar[int]
+    SECONDS_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    values: _containers.RepeatedScalarFieldContainer[float]
+    status: SynthesisStatus
+    outcome: ProbeOutcome
+    motions: int
+    seconds: float
+    reason: str
+    def __init__(self, values: _Optional[_Iterable[float]] = ..., status: _Optional[_Union[SynthesisStatus, str]] = ..., outcome: _Optional[_Union[ProbeOutcome, str]] = ..., motions: _Optional[int] = ..., seconds: _Optional[float] = ..., reason: _Optional[str] = ...) -> None: ...
+
+class ToleranceDesignResult(_message.Message):
+    __slots__ = ("vary", "find", "ranges", "below", "above", "backed", "converged", "monotone", "stop", "unbacked", "probes", "below_result", "above_result", "x", "y", "cells", "wall_seconds")
+    VARY_FIELD_NUMBER: _ClassVar[int]
+    FIND_FIELD_NUMBER: _ClassVar[int]
+    RANGES_FIELD_NUMBER: _ClassVar[int]
+    BELOW_FIELD_NUMBER: _ClassVar[int]
+    ABOVE_FIELD_NUMBER: _ClassVar[int]
+    BACKED_FIELD_NUMBER: _ClassVar[int]
+    CONVERGED_FIELD_NUMBER: _ClassVar[int]
+    MONOTONE_FIELD_NUMBER: _ClassVar[int]
+    STOP_FIELD_NUMBER: _ClassVar[int]
+    UNBACKED_FIELD_NUMBER: _ClassVar[int]
+    PROBES_FIELD_NUMBER: _ClassVar[int]
+    BELOW_RESULT_FIELD_NUMBER: _ClassVar[int]
+    ABOVE_RESULT_FIELD_NUMBER: _ClassVar[int]
+    X_FIELD_NUMBER: _ClassVar[int]
+    Y_FIELD_NUMBER: _ClassVar[int]
+    CELLS_FIELD_NUMBER: _ClassVar[int]
+    WALL_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    vary: _containers.RepeatedScalarFieldContainer[ToleranceParameter]
+    find: ToleranceSearch
+    ranges: _containers.RepeatedCompositeFieldContainer[ToleranceRange]
+    below: ToleranceProbe
+    above: ToleranceProbe
+    backed: bool
+    converged: bool
+    monotone: bool
+    stop: str
+    unbacked: _containers.RepeatedScalarFieldContainer[float]
+    probes: _containers.RepeatedCompositeFieldContainer[ToleranceProbe]
+    below_result: SynthesisResult
+    above_result: SynthesisResult
+    x: _containers.RepeatedScalarFieldContainer[float]
+    y: _containers.RepeatedScalarFieldContainer[float]
+    cells: _containers.RepeatedCompositeFieldContainer[ToleranceProbe]
+    wall_seconds: float
+    def __init__(self, vary: _Optional[_Iterable[_Union[ToleranceParameter, str]]] = ..., find: _Optional[_Union[ToleranceSearch, str]] = ..., ranges: _Optional[_Iterable[_Union[ToleranceRange, _Mapping]]] = ..., below: _Optional[_Union[ToleranceProbe, _Mapping]] = ..., above: _Optional[_Union[ToleranceProbe, _Mapping]] = ..., backed: bool = ..., converged: bool = ..., monotone: bool = ..., stop: _Optional[str] = ..., unbacked: _Optional[_Iterable[float]] = ..., probes: _Optional[_Iterable[_Union[ToleranceProbe, _Mapping]]] = ..., below_result: _Optional[_Union[SynthesisResult, _Mapping]] = ..., above_result: _Optional[_Union[SynthesisResult, _Mapping]] = ..., x: _Optional[_Iterable[float]] = ..., y: _Optional[_Iterable[float]] = ..., cells: _Optional[_Iterable[_Union[ToleranceProbe, _Mapping]]] = ..., wall_seconds: _Optional[float] = ...) -> None: ...
+
+class DesignToleranceResponse(_message.Message):
+    __slots__ = ("progress", "result")
+    PROGRESS_FIELD_NUMBER: _ClassVar[int]
+    RESULT_FIELD_NUMBER: _ClassVar[int]
+    progress: ToleranceProbe
+    result: ToleranceDesignResult
+    def __init__(self, progress: _Optional[_Union[ToleranceProbe, _Mapping]] = ..., result: _Optional[_Union[ToleranceDesignResult, _Mapping]] = ...) -> None: ...

@@ -58,6 +58,11 @@ class PlannerServiceStub(object):
                 request_serializer=finemotion_dot_v1_dot_planner__pb2.SimulateStrategyRequest.SerializeToString,
                 response_deserializer=finemotion_dot_v1_dot_planner__pb2.SimulateStrategyResponse.FromString,
                 _registered_method=True)
+        self.DesignTolerance = channel.unary_stream(
+                '/finemotion.v1.PlannerService/DesignTolerance',
+                request_serializer=finemotion_dot_v1_dot_planner__pb2.DesignToleranceRequest.SerializeToString,
+                response_deserializer=finemotion_dot_v1_dot_planner__pb2.DesignToleranceResponse.FromString,
+                _registered_method=True)
 
 
 class PlannerServiceServicer(object):
@@ -97,6 +102,18 @@ class PlannerServiceServicer(object):
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def DesignTolerance(self, request, context):
+        """Tolerance design: the largest (or smallest) value of one task parameter
+        for which a certified strategy exists, bracketed between a certified
+        probe and an INFEASIBLE one; or feasibility on a grid of two parameters.
+        Probes run one after another in the request's worker. Streams one
+        progress message per finished probe, then exactly one result, which is
+        the last message of the stream.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_PlannerServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -119,6 +136,11 @@ def add_PlannerServiceServicer_to_server(servicer, server):
                     servicer.SimulateStrategy,
                     request_deserializer=finemotion_dot_v1_dot_planner__pb2.SimulateStrategyRequest.FromString,
                     response_serializer=finemotion_dot_v1_dot_planner__pb2.SimulateStrategyResponse.SerializeToString,
+            ),
+            'DesignTolerance': grpc.unary_stream_rpc_method_handler(
+                    servicer.DesignTolerance,
+                    request_deserializer=finemotion_dot_v1_dot_planner__pb2.DesignToleranceRequest.FromString,
+                    response_serializer=finemotion_dot_v1_dot_planner__pb2.DesignToleranceResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -233,6 +255,33 @@ class PlannerService(object):
             '/finemotion.v1.PlannerService/SimulateStrategy',
             finemotion_dot_v1_dot_planner__pb2.SimulateStrategyRequest.SerializeToString,
             finemotion_dot_v1_dot_planner__pb2.SimulateStrategyResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def DesignTolerance(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_stream(
+            request,
+            target,
+            '/finemotion.v1.PlannerService/DesignTolerance',
+            finemotion_dot_v1_dot_planner__pb2.DesignToleranceRequest.SerializeToString,
+            finemotion_dot_v1_dot_planner__pb2.DesignToleranceResponse.FromString,
             options,
             channel_credentials,
             insecure,
