@@ -13,6 +13,8 @@ call                                   returns
 :meth:`Planner.verify`                 :class:`~finemotion.model.Certificate`
 :meth:`Planner.simulate`               :class:`~finemotion.model.SimulationReport`
 :meth:`Planner.preimage`               :class:`~finemotion.model.PreimageResult`
+:meth:`Planner.design_tolerance`       :class:`~finemotion.model.ToleranceDesignResult`
+                                       (``progress`` gets :class:`~finemotion.model.ToleranceProbe`)
 :meth:`Planner.plan_stream`            the raw ``SynthesizeStrategyResponse`` messages
 =====================================  ==========================================
 
@@ -59,7 +61,7 @@ EXACT_SOLUTION
 from __future__ import annotations
 
 import math
-from typing import Callable, Iterator, List, NamedTuple, Optional, Type, TypeVar, Union
+from typing import Callable, Iterator, List, NamedTuple, Optional, Sequence, Tuple, Type, TypeVar, Union
 
 import grpc
 from google.protobuf import json_format
@@ -362,6 +364,72 @@ class Planner:
             task=task_message(task), strategy=strategy_message(strategy), runs=runs, seed=seed
         )
         return typed(self._unary(self._stub.SimulateStrategy, request, timeout), model.SimulationReport)
+
+    def design_tolerance(
+        self,
+        task: TaskLike,
+        vary: Union[str, model.ToleranceParameter, Sequence[Union[str, model.ToleranceParameter]]],
+        *,
+        find: Union[None, str, model.ToleranceSearch] = None,
+        ranges: Optional[Sequence[Tuple[float, float]]] = None,
+        precision: float = 0.0,
+        max_motions: int = 0,
+        max_probes: int = 0,
+        grid: int = 0,
+        probe_time_limit: float = 0.0,
+        seed: int = 0,
+        progress: Optional[Callable[[model.ToleranceProbe], None]] = None,
+        timeout: Optional[float] = None,
+    ) -> model.ToleranceDesignResult:
+        """Tolerance design by the service: a frontier bracket (one parameter) or a grid (two).
+
+        ``vary`` names the parameter(s) as the task format does
+        (``"position"``, ``"velocityAngle"``, ``"friction"``, ``"geometry"``,
+        ``"orientation"``) or as :class:`~finemotion.model.ToleranceParameter`;
+        ``find`` is ``"max"`` (the default) or ``"min"`` (friction only);
+        ``ranges`` one ``(lo, hi)`` per parameter (None: the defaults).  Zero
+        for a number means the service's default (DesignToleranceRequest).
+        ``progress`` is called with each probe as it finishes.  The probes run
+        one after another on the server, within ``timeout`` (default: the
+        planner's): about a second before it the server stops probing and
+        answers with what it found; a probe that cannot stop in time ends
+        the call DEADLINE_EXCEEDED.
+        """
+        names = [vary] if isinstance(vary, (str, model.ToleranceParameter)) else list(vary)
+        params = [
+            v if isinstance(v, model.ToleranceParameter) else model.ToleranceParameter.of_task_name(v) for v in names
+        ]
+        if find is None or isinstance(find, model.ToleranceSearch):
+            search = find or model.ToleranceSearch.UNSPECIFIED
+        elif find in ("max", "min"):
+            search = model.ToleranceSearch.MAX if find == "max" else model.ToleranceSearch.MIN
+        else:
+            raise ValueError(f"find must be 'max' or 'min', got {find!r}")
+        request = planner_pb2.DesignToleranceRequest(
+            task=task_message(task),
+            vary=[p.number for p in params],
+            find=search.number,
+            ranges=[planner_pb2.ToleranceRange(lo=float(lo), hi=float(hi)) for lo, hi in (ranges or ())],
+            precision=precision,
+            max_motions=max_motions,
+            max_probes=max_probes,
+            grid=grid,
+            probe_time_limit_seconds=probe_time_limit,
+            seed=seed,
+        )
+        call = self._stub.DesignTolerance(request, timeout=self._timeout(timeout))
+        try:
+            for response in call:
+                if response.HasField("progress"):
+                    if progress is not None:
+                        progress(typed(response.progress, model.ToleranceProbe))
+                elif response.HasField("result"):
+                    return typed(response.result, model.ToleranceDesignResult)
+        except grpc.RpcError as e:
+            raise PlannerError.from_rpc_error(e) from None
+        finally:
+            call.cancel()  # a no-op once the stream has ended
+        raise PlannerError(grpc.StatusCode.INTERNAL, "the server's stream ended without a result")
 
     def _unary(self, method, request, timeout):
         try:

@@ -71,6 +71,12 @@ __all__ = [
     "SimulatedFailure",
     "SimulationReport",
     "PreimageResult",
+    "ToleranceParameter",
+    "ToleranceSearch",
+    "ProbeOutcome",
+    "ToleranceRange",
+    "ToleranceProbe",
+    "ToleranceDesignResult",
 ]
 
 M = TypeVar("M", bound="Message")
@@ -729,3 +735,104 @@ class PreimageResult(Message):
     weak_area: float = _f("double", 0.0)
     start_area: float = _f("double", 0.0)
     covers_start: bool = _f("bool", False)
+
+
+class ToleranceParameter(ProtoEnum):
+    """A task parameter a tolerance design varies (``finemotion tolerance --vary`` names)."""
+
+    UNSPECIFIED = ("TOLERANCE_PARAMETER_UNSPECIFIED", 0)
+    POSITION = ("TOLERANCE_PARAMETER_POSITION", 1)
+    VELOCITY_ANGLE = ("TOLERANCE_PARAMETER_VELOCITY_ANGLE", 2)
+    FRICTION = ("TOLERANCE_PARAMETER_FRICTION", 3)
+    GEOMETRY = ("TOLERANCE_PARAMETER_GEOMETRY", 4)
+    ORIENTATION = ("TOLERANCE_PARAMETER_ORIENTATION", 5)
+
+    @property
+    def task_name(self) -> str:
+        """The parameter's name in the task format and the CLI (``velocityAngle``)."""
+        return _TOLERANCE_NAMES[self.name]
+
+    @classmethod
+    def of_task_name(cls, name: str) -> "ToleranceParameter":
+        """The member of a task-format name (``"position"``); ValueError for any other."""
+        for m in cls:
+            if m is not cls.UNSPECIFIED and m.task_name == name:
+                return m
+        raise ValueError(f"unknown parameter {name!r}; one of {', '.join(_TOLERANCE_NAMES.values())}")
+
+
+_TOLERANCE_NAMES = {
+    "UNSPECIFIED": "",
+    "POSITION": "position",
+    "VELOCITY_ANGLE": "velocityAngle",
+    "FRICTION": "friction",
+    "GEOMETRY": "geometry",
+    "ORIENTATION": "orientation",
+}
+
+
+class ToleranceSearch(ProtoEnum):
+    """Which end of the feasible values a one-parameter search looks for (UNSPECIFIED: MAX)."""
+
+    UNSPECIFIED = ("TOLERANCE_SEARCH_UNSPECIFIED", 0)
+    MAX = ("TOLERANCE_SEARCH_MAX", 1)
+    MIN = ("TOLERANCE_SEARCH_MIN", 2)
+
+
+class ProbeOutcome(ProtoEnum):
+    """Which side of the frontier a probe backs."""
+
+    UNSPECIFIED = ("PROBE_OUTCOME_UNSPECIFIED", 0)
+    CERTIFIED = ("PROBE_OUTCOME_CERTIFIED", 1)
+    INFEASIBLE = ("PROBE_OUTCOME_INFEASIBLE", 2)
+    UNBACKED = ("PROBE_OUTCOME_UNBACKED", 3)
+
+
+@dataclass(frozen=True)
+class ToleranceRange(Message):
+    """A closed range of one parameter's values."""
+
+    ROOT: ClassVar[str] = "range"
+    lo: float = _f("double", 0.0)
+    hi: float = _f("double", 0.0)
+
+
+@dataclass(frozen=True)
+class ToleranceProbe(Message):
+    """One finished probe of a tolerance design: the task planned at one value."""
+
+    ROOT: ClassVar[str] = "probe"
+    values: Tuple[float, ...] = _f("double", repeated=True)
+    status: PlanStatus = _f(PlanStatus)
+    outcome: ProbeOutcome = _f(ProbeOutcome)
+    motions: int = _f("int32", 0)
+    seconds: float = _f("double", 0.0)
+    reason: str = _f("string", "")
+
+
+@dataclass(frozen=True)
+class ToleranceDesignResult(Message):
+    """The outcome of a tolerance design (``ToleranceDesignResult``): a bracket, or a grid."""
+
+    ROOT: ClassVar[str] = "result"
+    vary: Tuple[ToleranceParameter, ...] = _f(ToleranceParameter, repeated=True)
+    find: ToleranceSearch = _f(ToleranceSearch)
+    ranges: Tuple[ToleranceRange, ...] = _f(ToleranceRange, repeated=True)
+    below: Optional[ToleranceProbe] = _f(ToleranceProbe)
+    above: Optional[ToleranceProbe] = _f(ToleranceProbe)
+    backed: bool = _f("bool", False)
+    converged: bool = _f("bool", False)
+    monotone: bool = _f("bool", False)
+    stop: str = _f("string", "")
+    unbacked: Tuple[float, ...] = _f("double", repeated=True)
+    probes: Tuple[ToleranceProbe, ...] = _f(ToleranceProbe, repeated=True)
+    below_result: Optional[PlanResult] = _f(PlanResult)
+    above_result: Optional[PlanResult] = _f(PlanResult)
+    x: Tuple[float, ...] = _f("double", repeated=True)
+    y: Tuple[float, ...] = _f("double", repeated=True)
+    cells: Tuple[ToleranceProbe, ...] = _f(ToleranceProbe, repeated=True)
+    wall_seconds: float = _f("double", 0.0)
+
+    def cell(self, i: int, j: int) -> ToleranceProbe:
+        """The grid probe at ``(x[i], y[j])``."""
+        return self.cells[j * len(self.x) + i]

@@ -60,6 +60,12 @@ PARAMETERS: Dict[str, str] = {
 }
 #: Default upper end of the range: this multiple of the task's own value (capped by the field's limit).
 RANGE_MULTIPLE = 4.0
+#: Relative precision of a frontier search unless told otherwise.
+DEFAULT_PRECISION = 0.01
+#: Probe budget of a frontier search unless told otherwise.
+DEFAULT_MAX_PROBES = td.DEFAULT_MAX_PROBES
+#: Grid points per axis of a feasibility grid unless told otherwise.
+DEFAULT_GRID = 6
 #: Keeps the default velocityAngle range below its strict limit π/2.
 _BELOW_HALF_PI = 1e-6
 

@@ -49,6 +49,9 @@ PAIRS = [
     (model.SimulatedFailure, planner_pb2.SimulatedFailure),
     (model.SimulationReport, planner_pb2.SimulateStrategyResponse),
     (model.PreimageResult, planner_pb2.ComputePreimageResponse),
+    (model.ToleranceRange, planner_pb2.ToleranceRange),
+    (model.ToleranceProbe, planner_pb2.ToleranceProbe),
+    (model.ToleranceDesignResult, planner_pb2.ToleranceDesignResult),
 ]
 ENUMS = [
     (model.PredicateKind, strategy_pb2.PredicateKind),
@@ -56,6 +59,9 @@ ENUMS = [
     (model.Verdict, certificate_pb2.Verdict),
     (model.Method, certificate_pb2.Method),
     (model.PlanStatus, planner_pb2.SynthesisStatus),
+    (model.ToleranceParameter, planner_pb2.ToleranceParameter),
+    (model.ToleranceSearch, planner_pb2.ToleranceSearch),
+    (model.ProbeOutcome, planner_pb2.ProbeOutcome),
 ]
 SCALAR = {
     FieldDescriptor.TYPE_DOUBLE: "double",

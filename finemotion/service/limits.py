@@ -43,6 +43,11 @@ class ServiceConfig:
         ``transport_message_bytes`` (gRPC's own RESOURCE_EXHAUSTED).
     max_simulation_runs : int
         Upper bound of ``SimulateStrategyRequest.runs``.
+    max_tolerance_probes : int
+        Upper bound of the probes of one DesignTolerance request: its
+        ``max_probes`` (a frontier search), ``grid`` squared (a grid).  Each
+        probe is a whole synthesis, so the request's deadline (and
+        ``max_request_seconds``) bounds it too.
     limits : finemotion.taskmodel.Limits
         Size limits of tasks (vertices, obstacles, directions, motions, time).
     strategy_limits : finemotion.core.strategylimits.StrategyLimits
@@ -83,6 +88,7 @@ class ServiceConfig:
     max_queued_requests: int = 64
     max_message_bytes: int = 16 * 1024 * 1024
     max_simulation_runs: int = 10_000
+    max_tolerance_probes: int = 256
     limits: Limits = Limits()
     strategy_limits: StrategyLimits = StrategyLimits()
     request_memory_bytes: int = 4 * 2**30

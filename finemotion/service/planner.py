@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import json
 from concurrent import futures
 import logging
 import math
@@ -38,13 +39,13 @@ from google.protobuf import message as pb_message
 from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.unknown_fields import UnknownFieldSet
 
-from finemotion import model
+from finemotion import model, tolerancetask
 from finemotion.executor import UnsupportedStrategy, check_supported
 from finemotion.v1 import planner_pb2, task_pb2
 from finemotion.core.mechanics import wrap
 from finemotion.core.strategylimits import strategy_limit_violations
 from finemotion.strategymodel import validate_strategy
-from finemotion.taskmodel import FieldViolation, task_from_proto, validate_task
+from finemotion.taskmodel import FieldViolation, TaskValidationError, parse_task_json, task_from_proto, validate_task
 
 from . import convert, worker
 from .errors import RequestError, invalid, over_limit, prefixed, unavailable_checker
@@ -70,6 +71,7 @@ METHODS: Dict[str, Tuple[type, bool]] = {
     "ComputePreimage": (planner_pb2.ComputePreimageRequest, False),
     "VerifyStrategy": (planner_pb2.VerifyStrategyRequest, False),
     "SimulateStrategy": (planner_pb2.SimulateStrategyRequest, False),
+    "DesignTolerance": (planner_pb2.DesignToleranceRequest, True),
 }
 
 
@@ -438,7 +440,7 @@ class PlannerServicer:
         try:
             request = self._receive(call, requests, cls)
             if request is not None:
-                yield from self._SynthesizeStrategy(call, request)
+                yield from getattr(self, "_" + method)(call, request)
         except Exception as e:  # noqa: BLE001
             self._fail(call, context, e)
         finally:
@@ -650,13 +652,30 @@ class PlannerServicer:
             "skip_certification": request.skip_certification,
             "checker": CHECKER_MODULE,
         }
+        response = yield from self._relay(
+            call,
+            "synthesize",
+            payload,
+            rename,
+            lambda item: planner_pb2.SynthesizeStrategyResponse(progress=_progress_message(item)),
+        )
+        if response is None:
+            return
+        result = planner_pb2.SynthesisResult.FromString(response)
+        call.record.result = convert.status_name(result.status)
+        call.completed = True
+        yield planner_pb2.SynthesizeStrategyResponse(result=result)
+
+    def _relay(self, call: _Call, kind: str, payload: dict, rename, progress_response):
+        """Run job ``kind`` and yield ``progress_response(item)`` for each progress item;
+        returns the job's serialized answer (None if the RPC ended first)."""
         pending: "queue.SimpleQueue" = queue.SimpleQueue()
         result: list = []
         failure: list = []
 
         def compute():
             try:
-                result.append(self._compute(call, "synthesize", payload, rename, on_progress=pending.put))
+                result.append(self._compute(call, kind, payload, rename, on_progress=pending.put))
             except BaseException as e:  # noqa: BLE001 - handed to the handler thread
                 failure.append(e)
             finally:
@@ -669,17 +688,176 @@ class PlannerServicer:
             item = pending.get()
             if item is _DONE:
                 break
-            yield planner_pb2.SynthesizeStrategyResponse(progress=_progress_message(item))
+            yield progress_response(item)
         helper.join()
         if failure:
             raise failure[0]
-        data = result[0] if result else None
-        if data is None:
+        return result[0] if result else None
+
+    # ------------------------------------------------------------------
+    # DesignTolerance
+
+    def _DesignTolerance(self, call: _Call, request):
+        options, bad, limits = self._tolerance_options(request)
+        if limits:
+            raise over_limit(limits, bad)
+        msg, _, rename = _with_request_violations(bad, lambda: self._task(call, request))
+        missing = _checker_available(CHECKER_MODULE)
+        if missing:
+            raise unavailable_checker(missing)
+        d = convert.to_dict(msg)
+        ranges, bad = self._tolerance_ranges(request, d, options)
+        if bad:
+            raise invalid(bad)
+        payload = dict(options, task=d, ranges=ranges, limits=self.limits)
+        response = yield from self._relay(
+            call,
+            "tolerance",
+            payload,
+            rename,
+            lambda item: planner_pb2.DesignToleranceResponse(progress=planner_pb2.ToleranceProbe.FromString(item)),
+        )
+        if response is None:
             return
-        response = planner_pb2.SynthesisResult.FromString(data)
-        call.record.result = convert.status_name(response.status)
+        result = planner_pb2.ToleranceDesignResult.FromString(response)
+        if len(options["names"]) == 1:
+            call.record.result = "converged" if result.converged else ("backed" if result.backed else "not_backed")
+        else:
+            unbacked = sum(c.outcome == planner_pb2.PROBE_OUTCOME_UNBACKED for c in result.cells)
+            call.record.result = f"grid {len(result.cells) - unbacked}/{len(result.cells)} backed"
         call.completed = True
-        yield planner_pb2.SynthesizeStrategyResponse(result=response)
+        yield planner_pb2.DesignToleranceResponse(result=result)
+
+    def _tolerance_options(self, request) -> Tuple[dict, List[FieldViolation], list]:
+        """The request's search options with defaults filled in, its field violations and exceeded limits."""
+        bad: List[FieldViolation] = []
+        limits: list = []
+        known = ", ".join(m.value for m in model.ToleranceParameter if m is not model.ToleranceParameter.UNSPECIFIED)
+        names: List[str] = []
+        vary = list(request.vary)
+        if not 1 <= len(vary) <= 2:
+            bad.append(
+                FieldViolation("vary", f"give one parameter (a frontier search) or two (a grid), got {len(vary)}")
+            )
+        for i, number in enumerate(vary):
+            member = next((m for m in model.ToleranceParameter if m.number == number), None)
+            if member is None or member is model.ToleranceParameter.UNSPECIFIED:
+                bad.append(FieldViolation(f"vary[{i}]", f"not a parameter ({number}); one of {known}"))
+            else:
+                names.append(member.task_name)
+        if len(set(vary)) != len(vary):
+            bad.append(FieldViolation("vary", "the two parameters of a grid must differ"))
+        find = {0: "max", 1: "max", 2: "min"}.get(request.find)
+        if find is None:
+            bad.append(FieldViolation("find", f"not a ToleranceSearch ({request.find})"))
+        elif find == "min" and names != ["friction"]:
+            bad.append(FieldViolation("find", "TOLERANCE_SEARCH_MIN is only for TOLERANCE_PARAMETER_FRICTION alone"))
+        precision = request.precision or tolerancetask.DEFAULT_PRECISION
+        if not (math.isfinite(precision) and 0 < precision < 1):
+            bad.append(FieldViolation("precision", f"must be a fraction strictly between 0 and 1, got {precision!r}"))
+        max_motions = request.max_motions or None
+        if max_motions is not None and max_motions < 0:
+            bad.append(FieldViolation("max_motions", f"must be positive (0: the task's), got {max_motions}"))
+        elif max_motions is not None and max_motions > self.limits.max_motions:
+            text = f"max_motions {max_motions} exceeds the limit max_motions = {self.limits.max_motions}"
+            limits.append(("max_motions", "max_motions", text))
+        cap = self.config.max_tolerance_probes
+        max_probes = request.max_probes or tolerancetask.DEFAULT_MAX_PROBES
+        if max_probes < 2:
+            bad.append(
+                FieldViolation(
+                    "max_probes", f"must be at least 2 (0: {tolerancetask.DEFAULT_MAX_PROBES}), got {max_probes}"
+                )
+            )
+        elif len(vary) == 1 and max_probes > cap:
+            limits.append(
+                (
+                    "max_tolerance_probes",
+                    "max_probes",
+                    f"max_probes {max_probes} exceeds the limit max_tolerance_probes = {cap}",
+                )
+            )
+        grid = request.grid or tolerancetask.DEFAULT_GRID
+        if grid < 2:
+            bad.append(FieldViolation("grid", f"must be at least 2 (0: {tolerancetask.DEFAULT_GRID}), got {grid}"))
+        elif len(vary) == 2 and grid * grid > cap:
+            limits.append(
+                (
+                    "max_tolerance_probes",
+                    "grid",
+                    f"grid {grid} gives {grid * grid} probes, over the limit max_tolerance_probes = {cap}",
+                )
+            )
+        probe_limit = request.probe_time_limit_seconds or None
+        if probe_limit is not None and not (math.isfinite(probe_limit) and probe_limit > 0):
+            bad.append(
+                FieldViolation(
+                    "probe_time_limit_seconds",
+                    f"must be a positive number of seconds (0: the task's), got {probe_limit!r}",
+                )
+            )
+        elif probe_limit is not None and probe_limit > self.limits.max_time_limit_seconds:
+            text = f"probe_time_limit_seconds {probe_limit:g} exceeds the limit max_time_limit_seconds = {self.limits.max_time_limit_seconds:g}"
+            limits.append(("max_time_limit_seconds", "probe_time_limit_seconds", text))
+        options = {
+            "names": names,
+            "find": find or "max",
+            "precision": precision,
+            "max_motions": max_motions,
+            "max_probes": max_probes,
+            "grid": grid,
+            "probe_time_limit": probe_limit,
+            "seed": int(request.seed),
+        }
+        return options, bad, limits
+
+    def _tolerance_ranges(
+        self, request, d: dict, options: dict
+    ) -> Tuple[List[Tuple[float, float]], List[FieldViolation]]:
+        """The ranges searched (given, or the defaults of the task ``d``) and their violations.
+
+        Both ends of every range must give a valid task (validated as a task
+        file is, without free space: a start outside it is an unbacked probe).
+        """
+        names = options["names"]
+        given = list(request.ranges)
+        bad: List[FieldViolation] = []
+        if given and len(given) != len(names):
+            return [], [
+                FieldViolation(
+                    "ranges", f"give one range per varied parameter ({len(names)}) or none, got {len(given)}"
+                )
+            ]
+        ranges: List[Tuple[float, float]] = []
+        for i, name in enumerate(names):
+            lo, hi = (given[i].lo, given[i].hi) if given else tolerancetask.default_range(d, name)
+            where = f"ranges[{i}]" if given else "ranges"
+            if not (math.isfinite(lo) and math.isfinite(hi)):
+                bad.append(FieldViolation(where, f"lo and hi must be finite numbers, got {lo!r}, {hi!r}"))
+            elif not lo < hi:
+                bad.append(
+                    FieldViolation(
+                        where,
+                        f"lo ({lo:g}) must be less than hi ({hi:g})"
+                        + ("" if given else f" (the default range of {name})"),
+                    )
+                )
+            ranges.append((lo, hi))
+        if bad:
+            return ranges, bad
+        spec = tolerancetask.ProbeSpec(d, tuple(names), options["max_motions"], None)
+        for i, name in enumerate(names):
+            for end, v in (("lo", ranges[i][0]), ("hi", ranges[i][1])):
+                value = tuple(v if j == i else ranges[j][0] for j in range(len(names)))
+                try:
+                    parse_task_json(
+                        json.dumps(tolerancetask.task_at(spec, value if len(value) > 1 else value[0])), self.limits
+                    )
+                except TaskValidationError as e:
+                    why = "; ".join(f"{x.field}: {x.description}" for x in e.violations)
+                    where = f"ranges[{i}].{end}" if given else "ranges"
+                    bad.append(FieldViolation(where, f"{name} = {v:g} makes the task invalid: {why}"))
+        return ranges, bad
 
     # ------------------------------------------------------------------
     # ComputePreimage

@@ -18,12 +18,13 @@ from typing import Callable, Dict
 from google.protobuf import json_format
 from shapely.geometry import Polygon
 
-from finemotion import model
+from finemotion import model, tolerancetask
 from finemotion.v1 import planner_pb2
 from finemotion.core import closedloop, geometry, mechanics, pipeline, projection, synthesis  # noqa: F401 - preload
+from finemotion.core import tolerancedesign as td
 from finemotion.core.termination import Termination
 from finemotion.executor import Executor
-from finemotion.taskmodel import validate_start_in_free_space
+from finemotion.taskmodel import TaskValidationError, validate_start_in_free_space
 
 from . import convert
 from .worker import InvalidTask
@@ -155,7 +156,118 @@ def allocate_job(p: dict, progress: Callable) -> bytes:
     return b""
 
 
+#: Seconds before the request's deadline at which a tolerance design stops
+#: probing and answers with what it found: the worker is killed at the
+#: deadline, and the result must still reach the client.
+TOLERANCE_RESERVE_SECONDS = 1.0
+
+_OUTCOMES = {
+    td.CERTIFIED: model.ProbeOutcome.CERTIFIED,
+    td.INFEASIBLE: model.ProbeOutcome.INFEASIBLE,
+    td.UNBACKED: model.ProbeOutcome.UNBACKED,
+}
+
+
+def probe_model(p: td.Probe) -> model.ToleranceProbe:
+    """The API's form of a probe (an invalid task at the value has status UNSPECIFIED)."""
+    values = p.value if isinstance(p.value, tuple) else (p.value,)
+    status = model.PlanStatus.__members__.get(p.status, model.PlanStatus.UNSPECIFIED)
+    return model.ToleranceProbe(
+        values=tuple(float(v) for v in values),
+        status=status,
+        outcome=_OUTCOMES[p.outcome],
+        motions=int(p.motions),
+        seconds=float(p.seconds),
+        reason=p.reason,
+    )
+
+
+def _probe_message(p: td.Probe) -> planner_pb2.ToleranceProbe:
+    return json_format.ParseDict(probe_model(p).to_dict(), planner_pb2.ToleranceProbe())
+
+
+def tolerance_job(p: dict, progress: Callable) -> bytes:
+    """A tolerance design (:mod:`finemotion.core.tolerancedesign`), one probe after another.
+
+    Every probe plans and certifies the task at one value exactly as
+    ``finemotion tolerance`` does (:mod:`finemotion.tolerancetask`), within
+    the probe's time limit and the request's deadline less
+    :data:`TOLERANCE_RESERVE_SECONDS`; each finished probe is reported as a
+    serialized ``ToleranceProbe``.  Once that time is spent no new probe
+    starts and the result says so (its ``stop``); a probe whose planning
+    cannot be interrupted in time loses the request to the deadline.
+    """
+    t0 = time.monotonic()
+    names = tuple(p["names"])
+    spec = tolerancetask.ProbeSpec(p["task"], names, p.get("max_motions"), p.get("probe_time_limit"), p.get("seed", 0))
+    limits = p["limits"]
+    deadline = p.get("deadline")
+    end = None if deadline is None else deadline - TOLERANCE_RESERVE_SECONDS
+    late = f"the request's deadline is {TOLERANCE_RESERVE_SECONDS:g} s away: no further probe started"
+
+    def probe(value) -> td.Probe:
+        started = time.monotonic()
+        d = tolerancetask.task_at(spec, value)
+        if _time_left(end) <= 0:
+            found = td.Probe(value, td.UNBACKED, "ABORTED", 0, 0.0, late, {"task": d})
+        else:
+            try:
+                task, space = tolerancetask.parse_probe_task(d, limits)
+            except TaskValidationError as e:
+                found = tolerancetask.invalid_probe(value, d, e, started)
+            else:
+                limit_s = spec.time_limit if spec.time_limit is not None else task.options.time_limit_seconds
+                result = synthesis.synthesize(
+                    task, space=space, termination=_termination(end, limit_s), seed=spec.seed, certify=True
+                )
+                found = tolerancetask.probe_of(value, d, result, started)
+        progress(_probe_message(found).SerializeToString())
+        return found
+
+    ranges = [tuple(r) for r in p["ranges"]]
+    out = planner_pb2.ToleranceDesignResult(
+        vary=[model.ToleranceParameter.of_task_name(n).number for n in names],
+        ranges=[planner_pb2.ToleranceRange(lo=lo, hi=hi) for lo, hi in ranges],
+    )
+    if len(names) == 1:
+        find = p.get("find", "max")
+        stop_at = Termination.after(max(0.0, _time_left(end)))
+        frontier = td.find_frontier(
+            probe,
+            ranges[0][0],
+            ranges[0][1],
+            find=find,
+            precision=p["precision"],
+            points_per_round=1,
+            max_probes=p["max_probes"],
+            termination=stop_at,
+        )
+        out.find = (model.ToleranceSearch.MAX if find == "max" else model.ToleranceSearch.MIN).number
+        out.backed, out.converged, out.monotone = frontier.backed, frontier.converged, frontier.monotone
+        out.stop = late if (stop_at.should_stop() and frontier.stop == stop_at.reason()) else frontier.stop
+        out.unbacked.extend(frontier.unbacked)
+        out.probes.extend(_probe_message(x) for x in frontier.probes)
+        for side, result_field in (("below", "below_result"), ("above", "above_result")):
+            found = frontier.probe_at(getattr(frontier, side))
+            if found is not None:
+                getattr(out, side).CopyFrom(_probe_message(found))
+                json_format.ParseDict(found.data["result"], getattr(out, result_field))
+    else:
+        xs = td.grid_values(*ranges[0], p["grid"])
+        ys = td.grid_values(*ranges[1], p["grid"])
+        grid = td.feasibility_grid(probe, xs, ys)
+        out.x.extend(xs)
+        out.y.extend(ys)
+        out.cells.extend(_probe_message(x) for row in grid for x in row)
+        unbacked = sum(x.outcome == td.UNBACKED for row in grid for x in row)
+        out.stop = f"{len(xs) * len(ys)} grid points probed, {unbacked} unbacked"
+        out.monotone = True
+    out.wall_seconds = time.monotonic() - t0
+    return out.SerializeToString()
+
+
 JOBS: Dict[str, Callable] = {
+    "tolerance": tolerance_job,
     "synthesize": synthesize_job,
     "preimage": preimage_job,
     "verify": verify_job,
