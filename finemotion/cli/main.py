@@ -1332,14 +1332,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
 @subcommand(
     "tolerance",
     "the largest error (or friction) a task tolerates: bisection between a certified and an infeasible value",
-    tolerance.add_arguments,
+    lambda p: (tolerance.add_arguments(p), _server_option(p)),
     tolerance.EPILOG,
 )
 def cmd_tolerance(args: argparse.Namespace) -> int:
     try:
         return tolerance.run(args, _render)
     except tolerance.ToleranceError as e:
-        raise CliError(EXIT_INVALID, str(e)) from None
+        raise CliError(e.code, str(e)) from None
 
 
 @subcommand("serve", "run the gRPC planning service (until SIGTERM or Ctrl-C)", _serve_arguments)

@@ -12,7 +12,10 @@ never narrows the bracket; it is reported.
 With two names (``--vary A,B``) it maps feasibility on a grid instead.
 
 Probes run in a process pool (``--jobs``); each plans within the task's time
-limit (or ``--time-limit``).
+limit (or ``--time-limit``).  With ``--server HOST:PORT`` the service's
+DesignTolerance computes the same search, its probes one after another
+(bisection; ``--jobs`` does not apply), and the result is printed and
+written the same way.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from pathlib import Path
 from typing import Callable, List, Sequence, Tuple
 
 from finemotion import model
+from finemotion.cli import remote
 from finemotion.cli.strategies import write_strategy
 from finemotion.core import tolerancedesign as td
 from finemotion.core.synthesis import synthesize
@@ -86,7 +90,11 @@ exit codes:
 
 
 class ToleranceError(Exception):
-    """Bad input: the message names the option; exit code 2."""
+    """Bad input: the message names the option; exit code 2 (or ``code``, for a failed --server call)."""
+
+    def __init__(self, message: str, code: int = EXIT_INVALID):
+        super().__init__(message)
+        self.code = code
 
 
 def evaluate(spec: ProbeSpec, value) -> td.Probe:
@@ -250,7 +258,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=integer(1, 256),
         default=os.cpu_count() or 1,
         metavar="N",
-        help="probes run in parallel (default: the number of CPUs); a 1-D search probes N values per round",
+        help="probes run in parallel (default: the number of CPUs); a 1-D search probes N values per round; "
+        "with --server the service runs the probes one after another (bisection) and this does not apply",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the solver (default 0)")
     p.add_argument(
@@ -361,6 +370,10 @@ def run(args: argparse.Namespace, render: Callable[[], object]) -> int:
     d = _read(args.task)
     ranges = _ranges(args, d)
     spec = ProbeSpec(d, names, args.max_motions, args.time_limit, args.seed)
+    if getattr(args, "server", None):
+        if args.out is not None:
+            _writable_dir(args.out, "--out")
+        return _remote(args, spec, ranges, render)
     _check_ends(spec, ranges)
     if args.out is not None:
         _writable_dir(args.out, "--out")
@@ -374,10 +387,71 @@ def run(args: argparse.Namespace, render: Callable[[], object]) -> int:
         close()
 
 
-def _one(args, spec: ProbeSpec, rng: Tuple[float, float], mapper, t0: float, render) -> int:
+def _td_probe(p: model.ToleranceProbe, data=None) -> td.Probe:
+    outcome = {model.ProbeOutcome.CERTIFIED: td.CERTIFIED, model.ProbeOutcome.INFEASIBLE: td.INFEASIBLE}
+    value = p.values[0] if len(p.values) == 1 else tuple(p.values)
+    status = p.status.name if p.status is not model.PlanStatus.UNSPECIFIED else "INVALID"
+    return td.Probe(value, outcome.get(p.outcome, td.UNBACKED), status, p.motions, p.seconds, p.reason, data)
+
+
+def _remote(args, spec: ProbeSpec, ranges, render) -> int:
+    """``tolerance --server``: DesignTolerance computes the search; printed and written as in-process."""
+    t0 = time.monotonic()
+    names = spec.names
+
+    def note(p: model.ToleranceProbe) -> None:
+        if not args.quiet:
+            print(_probe_line(_td_probe(p), names), file=sys.stderr, flush=True)
+
+    try:
+        with remote.connect(args, source=args.task) as planner:
+            r = planner.design_tolerance(
+                spec.task,
+                list(names),
+                find=args.find,
+                ranges=ranges,
+                precision=args.precision,
+                max_motions=args.max_motions or 0,
+                max_probes=args.max_probes if len(names) == 1 else 0,
+                grid=args.grid if len(names) == 2 else 0,
+                probe_time_limit=args.time_limit or 0.0,
+                seed=args.seed,
+                progress=note,
+                timeout=args.timeout,
+            )
+    except remote.RemoteError as e:
+        raise ToleranceError(e.message, e.code) from None
+    if len(names) == 2:
+        row = len(r.x)
+        cells = [_td_probe(c) for c in r.cells]
+        grid = [cells[j * row : (j + 1) * row] for j in range(len(r.y))]
+        return _two(args, spec, ranges, None, t0, render, done=(list(r.x), list(r.y), grid))
+    sides = {}
+    for side, result in ((r.below, r.below_result), (r.above, r.above_result)):
+        if side is not None and result is not None:
+            sides[side.values[0]] = {"task": task_at(spec, side.values[0]), "result": result.to_dict()}
+    probes = [
+        _td_probe(p, sides.get(p.values[0]) if p.outcome is not model.ProbeOutcome.UNBACKED else None) for p in r.probes
+    ]
+    frontier = td.Frontier(
+        "min" if r.find is model.ToleranceSearch.MIN else "max",
+        ranges[0][0],
+        ranges[0][1],
+        r.below.values[0] if r.below is not None else None,
+        r.above.values[0] if r.above is not None else None,
+        tuple(probes),
+        tuple(r.unbacked),
+        r.converged,
+        r.stop,
+        r.monotone,
+    )
+    return _one(args, spec, ranges[0], None, t0, render, done=frontier)
+
+
+def _one(args, spec: ProbeSpec, rng: Tuple[float, float], mapper, t0: float, render, done=None) -> int:
     name = spec.names[0]
     find = args.find or "max"
-    frontier = td.find_frontier(
+    frontier = done or td.find_frontier(
         partial(evaluate, spec),
         rng[0],
         rng[1],
@@ -450,10 +524,13 @@ def _print_one(frontier: td.Frontier, summary: dict, name: str) -> None:
         print(f"picture: {summary['png']}")
 
 
-def _two(args, spec: ProbeSpec, ranges, mapper, t0: float, render) -> int:
-    xs = td.grid_values(*ranges[0], args.grid)
-    ys = td.grid_values(*ranges[1], args.grid)
-    grid = td.feasibility_grid(partial(evaluate, spec), xs, ys, map_probes=mapper)
+def _two(args, spec: ProbeSpec, ranges, mapper, t0: float, render, done=None) -> int:
+    if done is not None:
+        xs, ys, grid = done
+    else:
+        xs = td.grid_values(*ranges[0], args.grid)
+        ys = td.grid_values(*ranges[1], args.grid)
+        grid = td.feasibility_grid(partial(evaluate, spec), xs, ys, map_probes=mapper)
     wall = time.monotonic() - t0
     summary = {
         "task": str(args.task),

@@ -762,7 +762,8 @@ class PlannerServicer:
             text = f"max_motions {max_motions} exceeds the limit max_motions = {self.limits.max_motions}"
             limits.append(("max_motions", "max_motions", text))
         cap = self.config.max_tolerance_probes
-        max_probes = request.max_probes or tolerancetask.DEFAULT_MAX_PROBES
+        # The default budget is the service's limit when that is smaller.
+        max_probes = request.max_probes or min(tolerancetask.DEFAULT_MAX_PROBES, cap)
         if max_probes < 2:
             bad.append(
                 FieldViolation(

@@ -261,7 +261,6 @@ def tolerance_job(p: dict, progress: Callable) -> bytes:
         out.cells.extend(_probe_message(x) for row in grid for x in row)
         unbacked = sum(x.outcome == td.UNBACKED for row in grid for x in row)
         out.stop = f"{len(xs) * len(ys)} grid points probed, {unbacked} unbacked"
-        out.monotone = True
     out.wall_seconds = time.monotonic() - t0
     return out.SerializeToString()
 
