@@ -274,7 +274,7 @@ def _progress_message(item) -> planner_pb2.SynthesisProgress:
 
 
 class PlannerServicer:
-    """The four planner RPCs as raw-bytes handlers (see the module docstring)."""
+    """The planner RPCs as raw-bytes handlers (see the module docstring)."""
 
     def __init__(self, config: ServiceConfig, pool: WorkerPool):
         self.config = config
