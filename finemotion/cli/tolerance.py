@@ -12,13 +12,15 @@ never narrows the bracket; it is reported.
 With two names (``--vary A,B``) it maps feasibility on a grid instead.
 
 Probes run in a process pool (``--jobs``); each plans within the task's time
-limit (or ``--time-limit``).
+limit (or ``--time-limit``).  With ``--server HOST:PORT`` the service's
+DesignTolerance computes the same search, its probes one after another
+(bisection; ``--jobs`` does not apply), and the result is printed and
+written the same way.
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import math
 import multiprocessing
@@ -26,23 +28,29 @@ import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Callable, List, Sequence, Tuple
 
 from finemotion import model
+from finemotion.cli import remote
 from finemotion.cli.strategies import write_strategy
 from finemotion.core import tolerancedesign as td
-from finemotion.core.geometry import build_free_space
 from finemotion.core.synthesis import synthesize
 from finemotion.core.termination import Termination
-from finemotion.taskmodel import (
-    MAX_FRICTION,
-    MAX_ORIENTATION_ERROR,
-    TaskValidationError,
-    parse_task_json,
-    validate_start_in_free_space,
+from finemotion.taskmodel import TaskValidationError, parse_task_json
+from finemotion.tolerancetask import (  # noqa: F401 - the CLI's names for the shared definitions
+    PARAMETERS,
+    RANGE_MULTIPLE,
+    ProbeSpec,
+    default_range,
+    invalid_probe,
+    limit,
+    parse_probe_task,
+    probe_of,
+    task_at,
+    task_value,
+    with_value,
 )
 
 EXIT_OK = 0
@@ -50,20 +58,8 @@ EXIT_INVALID = 2
 EXIT_INFEASIBLE = 3
 EXIT_UNBACKED = 5
 
-#: The parameters ``--vary`` accepts, with their label in tables and pictures.
-PARAMETERS: Dict[str, str] = {
-    "position": "ε_c (uncertainty.position)",
-    "velocityAngle": "ε_v (uncertainty.velocityAngle, rad)",
-    "friction": "μ (friction)",
-    "geometry": "δ (tolerances.geometry)",
-    "orientation": "ε_θ (tolerances.orientation, rad)",
-}
-#: Default upper end of the range: this multiple of the task's own value (capped by the field's limit).
-RANGE_MULTIPLE = 4.0
 DEFAULT_GRID = 6
 DEFAULT_PRECISION = 0.01
-#: Keeps the default velocityAngle range below its strict limit π/2.
-_BELOW_HALF_PI = 1e-6
 
 EPILOG = f"""\
 --vary NAME sets one field of the task:
@@ -94,132 +90,11 @@ exit codes:
 
 
 class ToleranceError(Exception):
-    """Bad input: the message names the option; exit code 2."""
+    """Bad input: the message names the option; exit code 2 (or ``code``, for a failed --server call)."""
 
-
-# ---------------------------------------------------------------------------
-# The task as a JSON dict, with one parameter set
-# ---------------------------------------------------------------------------
-
-
-def _frictions(d: dict) -> List[Tuple[dict, str]]:
-    """Every friction field of the task dict that scales with its friction: (container, key)."""
-    out = []
-    for container in [d, d.get("tolerances") or {}] + list(d.get("obstacles") or []):
-        for key in ("friction", "frictionMin", "frictionMax"):
-            if isinstance(container, dict) and key in container:
-                out.append((container, key))
-    return out
-
-
-def task_value(d: dict, name: str) -> float:
-    """The task's own value of ``name`` (0 when absent).
-
-    >>> task_value({"uncertainty": {"position": 0.6}}, "position")
-    0.6
-    >>> task_value({}, "geometry")
-    0.0
-    """
-    if name == "position":
-        return float((d.get("uncertainty") or {}).get("position", 0.0))
-    if name == "velocityAngle":
-        return float((d.get("uncertainty") or {}).get("velocityAngle", 0.0))
-    if name == "friction":
-        if "friction" in d:
-            return float(d["friction"])
-        own = [float(o["friction"]) for o in d.get("obstacles") or [] if "friction" in o]
-        return max(own, default=0.0)
-    return float((d.get("tolerances") or {}).get(name, 0.0))
-
-
-def with_value(d: dict, name: str, value: float) -> dict:
-    """A copy of the task dict with ``name`` set to ``value``.
-
-    Friction: every friction field is scaled by ``value`` over the task's
-    friction (set to ``value`` when that is 0).
-
-    >>> t = {"friction": 0.25, "obstacles": [{"friction": 0.5}], "uncertainty": {}}
-    >>> with_value(t, "friction", 0.5)["obstacles"][0]["friction"]
-    1.0
-    >>> with_value(t, "geometry", 0.1)["tolerances"]
-    {'geometry': 0.1}
-    """
-    out = copy.deepcopy(d)
-    if name in ("position", "velocityAngle"):
-        out.setdefault("uncertainty", {})[name] = value
-    elif name in ("geometry", "orientation"):
-        out.setdefault("tolerances", {})[name] = value
-    elif name == "friction":
-        nominal = task_value(d, "friction")
-        for container, key in _frictions(out):
-            container[key] = container[key] * value / nominal if nominal > 0 else value
-    else:
-        raise ToleranceError(f"--vary: unknown parameter {name!r}")
-    return out
-
-
-def _diagonal(d: dict) -> float:
-    ws = d.get("workspace") or {}
-    lo, hi = ws.get("min") or {}, ws.get("max") or {}
-    return math.hypot(hi.get("x", 0.0) - lo.get("x", 0.0), hi.get("y", 0.0) - lo.get("y", 0.0))
-
-
-def limit(d: dict, name: str) -> float:
-    """The largest value of ``name`` that task validation accepts (taskmodel's limits)."""
-    if name == "position":
-        return _diagonal(d)
-    if name == "geometry":
-        return max(0.0, _diagonal(d) - task_value(d, "position"))
-    if name == "velocityAngle":
-        return math.pi / 2 - _BELOW_HALF_PI
-    if name == "orientation":
-        return MAX_ORIENTATION_ERROR
-    return MAX_FRICTION
-
-
-def default_range(d: dict, name: str) -> Tuple[float, float]:
-    """From 0 to :data:`RANGE_MULTIPLE` times the task's value, capped by :func:`limit`."""
-    own = task_value(d, name)
-    cap = limit(d, name)
-    return 0.0, (min(cap, RANGE_MULTIPLE * own) if own > 0 else cap)
-
-
-# ---------------------------------------------------------------------------
-# One probe: plan the changed task as ``finemotion plan`` does
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ProbeSpec:
-    """What every probe shares (picklable: it goes to the worker processes)."""
-
-    task: dict
-    names: Tuple[str, ...]
-    max_motions: Optional[int]
-    time_limit: Optional[float]
-    seed: int = 0
-
-
-def task_at(spec: ProbeSpec, value) -> dict:
-    """The task dict of ``spec`` at ``value`` (one number, or one per name)."""
-    values = value if isinstance(value, tuple) else (value,)
-    d = spec.task
-    for name, v in zip(spec.names, values):
-        d = with_value(d, name, float(v))
-    if spec.max_motions is not None:
-        d = copy.deepcopy(d)
-        d.setdefault("options", {})["maxMotions"] = spec.max_motions
-    return d
-
-
-def _parse(d: dict):
-    """The core task of a task dict, validated like a task file (TaskValidationError)."""
-    _, task = parse_task_json(json.dumps(d))
-    space = build_free_space(task)
-    violations = validate_start_in_free_space(task, space.region)
-    if violations:
-        raise TaskValidationError(violations)
-    return task, space
+    def __init__(self, message: str, code: int = EXIT_INVALID):
+        super().__init__(message)
+        self.code = code
 
 
 def evaluate(spec: ProbeSpec, value) -> td.Probe:
@@ -227,24 +102,13 @@ def evaluate(spec: ProbeSpec, value) -> td.Probe:
     t0 = time.monotonic()
     d = task_at(spec, value)
     try:
-        task, space = _parse(d)
+        task, space = parse_probe_task(d)
     except TaskValidationError as e:
         # Validated at both ends of the range before any probe; kept honest anyway.
-        reason = "; ".join(f"{v.field}: {v.description}" for v in e.violations)
-        return td.Probe(value, td.UNBACKED, "INVALID", 0, time.monotonic() - t0, reason, {"task": d})
+        return invalid_probe(value, d, e, t0)
     limit_s = spec.time_limit if spec.time_limit is not None else task.options.time_limit_seconds
     result = synthesize(task, space=space, termination=Termination.after(limit_s), seed=spec.seed, certify=True)
-    outcome = td.classify(result)
-    reason = result.reason or result.certification_detail
-    return td.Probe(
-        value,
-        outcome,
-        result.status.name,
-        int(result.motions),
-        time.monotonic() - t0,
-        reason,
-        {"task": d, "result": result.to_dict()},
-    )
+    return probe_of(value, d, result, t0)
 
 
 def _probe_line(p: td.Probe, names: Sequence[str]) -> str:
@@ -394,7 +258,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=integer(1, 256),
         default=os.cpu_count() or 1,
         metavar="N",
-        help="probes run in parallel (default: the number of CPUs); a 1-D search probes N values per round",
+        help="probes run in parallel (default: the number of CPUs); a 1-D search probes N values per round; "
+        "with --server the service runs the probes one after another (bisection) and this does not apply",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the solver (default 0)")
     p.add_argument(
@@ -449,7 +314,7 @@ def _check_ends(spec: ProbeSpec, ranges: Sequence[Tuple[float, float]]) -> None:
         for v in (lo, hi):
             value = tuple(v if j == i else ranges[j][0] for j in range(len(ranges)))
             try:
-                _parse(task_at(spec, value if len(value) > 1 else value[0]))
+                parse_probe_task(task_at(spec, value if len(value) > 1 else value[0]))
             except TaskValidationError as e:
                 why = "; ".join(f"{x.field}: {x.description}" for x in e.violations)
                 raise ToleranceError(f"--range: {name} = {v:g} makes the task invalid: {why}") from None
@@ -505,6 +370,10 @@ def run(args: argparse.Namespace, render: Callable[[], object]) -> int:
     d = _read(args.task)
     ranges = _ranges(args, d)
     spec = ProbeSpec(d, names, args.max_motions, args.time_limit, args.seed)
+    if getattr(args, "server", None):
+        if args.out is not None:
+            _writable_dir(args.out, "--out")
+        return _remote(args, spec, ranges, render)
     _check_ends(spec, ranges)
     if args.out is not None:
         _writable_dir(args.out, "--out")
@@ -518,10 +387,71 @@ def run(args: argparse.Namespace, render: Callable[[], object]) -> int:
         close()
 
 
-def _one(args, spec: ProbeSpec, rng: Tuple[float, float], mapper, t0: float, render) -> int:
+def _td_probe(p: model.ToleranceProbe, data=None) -> td.Probe:
+    outcome = {model.ProbeOutcome.CERTIFIED: td.CERTIFIED, model.ProbeOutcome.INFEASIBLE: td.INFEASIBLE}
+    value = p.values[0] if len(p.values) == 1 else tuple(p.values)
+    status = p.status.name if p.status is not model.PlanStatus.UNSPECIFIED else "INVALID"
+    return td.Probe(value, outcome.get(p.outcome, td.UNBACKED), status, p.motions, p.seconds, p.reason, data)
+
+
+def _remote(args, spec: ProbeSpec, ranges, render) -> int:
+    """``tolerance --server``: DesignTolerance computes the search; printed and written as in-process."""
+    t0 = time.monotonic()
+    names = spec.names
+
+    def note(p: model.ToleranceProbe) -> None:
+        if not args.quiet:
+            print(_probe_line(_td_probe(p), names), file=sys.stderr, flush=True)
+
+    try:
+        with remote.connect(args, source=args.task) as planner:
+            r = planner.design_tolerance(
+                spec.task,
+                list(names),
+                find=args.find,
+                ranges=ranges,
+                precision=args.precision,
+                max_motions=args.max_motions or 0,
+                max_probes=args.max_probes if len(names) == 1 else 0,
+                grid=args.grid if len(names) == 2 else 0,
+                probe_time_limit=args.time_limit or 0.0,
+                seed=args.seed,
+                progress=note,
+                timeout=args.timeout,
+            )
+    except remote.RemoteError as e:
+        raise ToleranceError(e.message, e.code) from None
+    if len(names) == 2:
+        row = len(r.x)
+        cells = [_td_probe(c) for c in r.cells]
+        grid = [cells[j * row : (j + 1) * row] for j in range(len(r.y))]
+        return _two(args, spec, ranges, None, t0, render, done=(list(r.x), list(r.y), grid))
+    sides = {}
+    for side, result in ((r.below, r.below_result), (r.above, r.above_result)):
+        if side is not None and result is not None:
+            sides[side.values[0]] = {"task": task_at(spec, side.values[0]), "result": result.to_dict()}
+    probes = [
+        _td_probe(p, sides.get(p.values[0]) if p.outcome is not model.ProbeOutcome.UNBACKED else None) for p in r.probes
+    ]
+    frontier = td.Frontier(
+        "min" if r.find is model.ToleranceSearch.MIN else "max",
+        ranges[0][0],
+        ranges[0][1],
+        r.below.values[0] if r.below is not None else None,
+        r.above.values[0] if r.above is not None else None,
+        tuple(probes),
+        tuple(r.unbacked),
+        r.converged,
+        r.stop,
+        r.monotone,
+    )
+    return _one(args, spec, ranges[0], None, t0, render, done=frontier)
+
+
+def _one(args, spec: ProbeSpec, rng: Tuple[float, float], mapper, t0: float, render, done=None) -> int:
     name = spec.names[0]
     find = args.find or "max"
-    frontier = td.find_frontier(
+    frontier = done or td.find_frontier(
         partial(evaluate, spec),
         rng[0],
         rng[1],
@@ -594,10 +524,13 @@ def _print_one(frontier: td.Frontier, summary: dict, name: str) -> None:
         print(f"picture: {summary['png']}")
 
 
-def _two(args, spec: ProbeSpec, ranges, mapper, t0: float, render) -> int:
-    xs = td.grid_values(*ranges[0], args.grid)
-    ys = td.grid_values(*ranges[1], args.grid)
-    grid = td.feasibility_grid(partial(evaluate, spec), xs, ys, map_probes=mapper)
+def _two(args, spec: ProbeSpec, ranges, mapper, t0: float, render, done=None) -> int:
+    if done is not None:
+        xs, ys, grid = done
+    else:
+        xs = td.grid_values(*ranges[0], args.grid)
+        ys = td.grid_values(*ranges[1], args.grid)
+        grid = td.feasibility_grid(partial(evaluate, spec), xs, ys, map_probes=mapper)
     wall = time.monotonic() - t0
     summary = {
         "task": str(args.task),
