@@ -1272,7 +1272,7 @@ def _region_faces(group: dict, obs: Observation, members_here: set) -> BaseGeome
     return shapely.coverage_union_all(faces) if faces else Polygon()
 
 
-def with_halos(regions: Sequence[BaseGeometry], radius: float, steps: int = 4) -> List[List[BaseGeometry]]:
+def with_halos(regions: Sequence[BaseGeometry], radius: float, steps: int = 2) -> List[List[BaseGeometry]]:
     """Each region, followed by the observations beyond the regions' union
     U = R ⊕ B (within ``HALO_WIDTH_REL`` × ``radius``) that lie nearest to it.
 
@@ -1293,15 +1293,21 @@ def with_halos(regions: Sequence[BaseGeometry], radius: float, steps: int = 4) -
     live = [r for r in regions if not r.is_empty]
     if width <= 0 or not live:
         return out
-    taken = unary_union(live)
+    union = unary_union(live)
+    inside = union.buffer(overlap, join_style="mitre")
+    shapely.prepare(inside)
+    taken = union
     for k in range(1, steps + 1):
         for i, r in enumerate(regions):
             if r.is_empty:
                 continue
-            ring = r.buffer(width * k / steps, quad_segs=2).difference(taken.buffer(-overlap, join_style="mitre"))
-            if ring.area > 0:
-                out[i].append(ring)
-                taken = taken.union(ring)
+            grown = r.buffer(width * k / steps, join_style="mitre", mitre_limit=2.0)
+            ring = grown.difference(taken.buffer(-overlap, join_style="mitre"))
+            if ring.area <= 0:
+                continue
+            taken = taken.union(ring)
+            # Convex pieces lying within U add nothing (U is covered already).
+            out[i].extend(c for c in convex_polygons(ring) if not inside.contains(c))
     return out
 
 
