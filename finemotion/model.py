@@ -523,6 +523,7 @@ class ModelAssumptions(Message):
     ball_sides: int = _f("int32", 0)
     nominal_speed: float = _f("double", 0.0)
     acceleration_time: float = _f("double", 0.0)
+    stop_speed_margin: float = _f("double", 0.0)
 
 
 @dataclass(frozen=True)

@@ -292,6 +292,19 @@ def _check_options(msg, limits: Limits, out: list[FieldViolation]) -> None:
     if _check_number("options.min_margin", o.min_margin, out):
         if not 0 <= o.min_margin < math.pi:
             bad("min_margin", f"must lie in [0, pi) rad, got {o.min_margin:g}")
+    if _check_number("options.stop_speed_margin", o.stop_speed_margin, out):
+        k = o.stop_speed_margin or tm.DEFAULT_STOP_SPEED_MARGIN
+        s = o.stop_speed_fraction or tm.DEFAULT_STOP_SPEED_FRACTION
+        if o.stop_speed_margin != 0 and not 1 <= o.stop_speed_margin <= MAX_STOP_SPEED_MARGIN:
+            bad(
+                "stop_speed_margin",
+                f"must lie in [1, {MAX_STOP_SPEED_MARGIN:g}] (0 for the default), got {o.stop_speed_margin:g}",
+            )
+        elif 0 < s < 1 and not k * s < 1:
+            bad(
+                "stop_speed_margin",
+                f"{k:g} x stop_speed_fraction {s:g} = {k * s:g} must be below 1 (every slide would count as a stop)",
+            )
     accel_ok = _check_number("options.acceleration_time", o.acceleration_time, out)
     if accel_ok and o.acceleration_time < 0:
         bad("acceleration_time", f"must be positive (0 for the default), got {o.acceleration_time:g}")
@@ -405,6 +418,8 @@ def validate_task(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> list[
 #: stay far from degenerate, and a part that may turn by more is not a
 #: fine-motion task.
 MAX_ORIENTATION_ERROR = 0.2
+#: Largest stop-speed margin factor accepted.
+MAX_STOP_SPEED_MARGIN = 10.0
 
 
 def _check_tolerances(msg, workspace: Optional[Polygon], out: list[FieldViolation]) -> None:
@@ -526,6 +541,7 @@ def task_from_proto(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> tm.
         min_margin=o.min_margin,
         acceleration_time=o.acceleration_time or tm.DEFAULT_ACCELERATION_TIME,
         time_constant=o.time_constant,
+        stop_speed_margin=o.stop_speed_margin or tm.DEFAULT_STOP_SPEED_MARGIN,
     )
     ws = msg.workspace
     return tm.Task(

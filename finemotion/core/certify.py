@@ -1989,6 +1989,8 @@ class _Validator:
         self.within(w, f"{path}.coneWidening", 0 <= w <= MAX_WIDENING, f"must lie in [0, {MAX_WIDENING}]")
         s = a.stop_speed_fraction
         self.within(s, f"{path}.stopSpeedFraction", 0 <= s < 1, "must lie in [0, 1)")
+        k = a.stop_speed_margin
+        self.within(k, f"{path}.stopSpeedMargin", k == 0 or 1 <= k <= 10, "must be 0 (absent) or lie in [1, 10]")
         t = a.settle_time
         need = self.dynamics_need(max(s, task.options.stop_speed_fraction)) if 0 <= s < 1 else 0.0
         self.within(
@@ -2300,6 +2302,9 @@ class _Context:
         a = strategy.assumptions or _NO_ASSUMPTIONS
         self.eta = max(cone_widening(a), MIN_WIDENING)
         self.stop_speed = max(a.stop_speed_fraction, task.options.stop_speed_fraction)
+        #: The stop rule's margin factor k: slides slower than k × the threshold
+        #: may end a motion (the larger of the recorded one and the task's).
+        self.stop_margin = max(a.stop_speed_margin, task.options.stop_speed_margin, 1.0)
 
     def add(
         self,
@@ -2779,7 +2784,7 @@ def _check_motion(
         ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, depends)
         return
     # The executor's threshold (its default when absent) counts if it is the largest.
-    region_stop = max(ctx.stop_speed, speed_threshold(pred))
+    region_stop = min(1.0, max(ctx.stop_speed, speed_threshold(pred)) * ctx.stop_margin)
     wc = WitnessCheck(ctx.geo, cone, target, target_goal, pol.witness.pieces if pol.witness else (), region_stop)
     ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, ctx.timeout) and wc.run(ctx.interrupt)
     if ok:

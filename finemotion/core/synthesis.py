@@ -1387,6 +1387,7 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
             ball_sides=BALL_SIDES,
             nominal_speed=1.0,
             acceleration_time=opts.acceleration_time,
+            stop_speed_margin=opts.stop_speed_margin,
         ),
         levels=tuple(
             _level(level, level == L, ab, in_sets, model_names, opts, places, task.sensing_bound)
@@ -1468,7 +1469,8 @@ def _geometry_phase(task: Task, space: FreeSpace, stats: Dict[str, float], repor
         if len(starts) <= MAX_START_PIECES:
             break
         h_s *= 1.2
-    directions = candidate_directions(space, task.eps_v + opts.min_margin, opts.directions, opts.stop_speed_fraction)
+    # The analysis counts a slide as a possible end below k × s (opts.may_end_speed).
+    directions = candidate_directions(space, task.eps_v + opts.min_margin, opts.directions, opts.may_end_speed)
     stats.update(
         terminal_cells=len(terminals),
         start_pieces=len(starts),
@@ -1507,7 +1509,7 @@ def _abstraction_phase(
             half_angle,
             geo.goal,
             eta=eta,
-            stop_speed_fraction=opts.stop_speed_fraction,
+            stop_speed_fraction=opts.may_end_speed,
             check=check,
             progress=progress,
             t0=t0,
@@ -1521,7 +1523,7 @@ def _abstraction_phase(
 
     out_t, out_s = project(geo.directions, eps_plan, report)
     stats["projection_time"] = time.monotonic() - t0
-    critical = critical_angles(space, eps_plan, opts.stop_speed_fraction)
+    critical = critical_angles(space, eps_plan, opts.may_end_speed)
     # The projection counts a cone edge within a few η of a boundary as crossing it (measured:
     # 3.9 η on the chamfered peg), so a verified cone stays 5 η inside the critical angles.
     exact = _Exact(critical, project_one, eps_plan, opts.min_margin, 5 * eta)

@@ -38,6 +38,10 @@ DEFAULT_SETTLE_TIME = 0.2
 #: reach the threshold within 0.05 s (``ACCELERATION_MARGIN``), nine times
 #: the 5.6 ms measured for a part with mass in two rigid-body engines.
 DEFAULT_ACCELERATION_TIME = 0.1
+#: A slide counts as a place where the motion may end unless it is faster
+#: than this many times the stop threshold: in physics a slide 5 % above the
+#: threshold stalled on the ridge contact slop leaves at a polygon joint.
+DEFAULT_STOP_SPEED_MARGIN = 2.0
 #: With a declared time constant τ, the acceleration time and every settle
 #: time must be at least this many times t_s = −τ ln(1 − s), the time the
 #: dynamics need from rest to the stop threshold s.
@@ -107,6 +111,12 @@ class Options:
     acceleration_time: float = DEFAULT_ACCELERATION_TIME
     #: The robot's first-order time constant τ (seconds); 0: not declared.
     time_constant: float = 0.0
+    stop_speed_margin: float = DEFAULT_STOP_SPEED_MARGIN
+
+    @property
+    def may_end_speed(self) -> float:
+        """k × s: slides slower than this fraction of nominal may end a motion."""
+        return min(1.0, self.stop_speed_margin * self.stop_speed_fraction)
 
 
 @dataclass(frozen=True)

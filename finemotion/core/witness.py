@@ -318,7 +318,11 @@ def attach_witnesses(
     a = strategy.assumptions or model.ModelAssumptions()
     # The widening and stop threshold the checker will use (0, absent: their defaults).
     eta = a.cone_widening or cert.DEFAULT_WIDENING
-    stop = a.stop_speed_fraction or task.options.stop_speed_fraction
+    stop = min(
+        1.0,
+        (a.stop_speed_fraction or task.options.stop_speed_fraction)
+        * max(a.stop_speed_margin, task.options.stop_speed_margin),
+    )
     levels = strategy.levels
     failed = 0
     out = []

@@ -130,7 +130,7 @@ class Level(_message.Message):
     def __init__(self, level: _Optional[int] = ..., subgoal: _Optional[_Union[Region, _Mapping]] = ..., policy: _Optional[_Iterable[_Union[PolicyRegion, _Mapping]]] = ..., cells: _Optional[_Iterable[_Union[Region, _Mapping]]] = ...) -> None: ...
 
 class ModelAssumptions(_message.Message):
-    __slots__ = ("position_uncertainty", "velocity_angle", "friction", "time_varying_error", "stop_speed_fraction", "settle_time", "cone_widening", "ball_sides", "nominal_speed", "acceleration_time")
+    __slots__ = ("position_uncertainty", "velocity_angle", "friction", "time_varying_error", "stop_speed_fraction", "settle_time", "cone_widening", "ball_sides", "nominal_speed", "acceleration_time", "stop_speed_margin")
     POSITION_UNCERTAINTY_FIELD_NUMBER: _ClassVar[int]
     VELOCITY_ANGLE_FIELD_NUMBER: _ClassVar[int]
     FRICTION_FIELD_NUMBER: _ClassVar[int]
@@ -141,6 +141,7 @@ class ModelAssumptions(_message.Message):
     BALL_SIDES_FIELD_NUMBER: _ClassVar[int]
     NOMINAL_SPEED_FIELD_NUMBER: _ClassVar[int]
     ACCELERATION_TIME_FIELD_NUMBER: _ClassVar[int]
+    STOP_SPEED_MARGIN_FIELD_NUMBER: _ClassVar[int]
     position_uncertainty: float
     velocity_angle: float
     friction: float
@@ -151,7 +152,8 @@ class ModelAssumptions(_message.Message):
     ball_sides: int
     nominal_speed: float
     acceleration_time: float
-    def __init__(self, position_uncertainty: _Optional[float] = ..., velocity_angle: _Optional[float] = ..., friction: _Optional[float] = ..., time_varying_error: bool = ..., stop_speed_fraction: _Optional[float] = ..., settle_time: _Optional[float] = ..., cone_widening: _Optional[float] = ..., ball_sides: _Optional[int] = ..., nominal_speed: _Optional[float] = ..., acceleration_time: _Optional[float] = ...) -> None: ...
+    stop_speed_margin: float
+    def __init__(self, position_uncertainty: _Optional[float] = ..., velocity_angle: _Optional[float] = ..., friction: _Optional[float] = ..., time_varying_error: bool = ..., stop_speed_fraction: _Optional[float] = ..., settle_time: _Optional[float] = ..., cone_widening: _Optional[float] = ..., ball_sides: _Optional[int] = ..., nominal_speed: _Optional[float] = ..., acceleration_time: _Optional[float] = ..., stop_speed_margin: _Optional[float] = ...) -> None: ...
 
 class Strategy(_message.Message):
     __slots__ = ("format_version", "task_hash", "task_name", "assumptions", "levels", "goal")

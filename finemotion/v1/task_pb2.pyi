@@ -61,7 +61,7 @@ class Tolerances(_message.Message):
     def __init__(self, geometry: _Optional[float] = ..., orientation: _Optional[float] = ..., friction_min: _Optional[float] = ..., friction_max: _Optional[float] = ...) -> None: ...
 
 class PlanningOptions(_message.Message):
-    __slots__ = ("max_motions", "directions", "time_limit_seconds", "stop_speed_fraction", "settle_time", "min_margin", "acceleration_time", "time_constant")
+    __slots__ = ("max_motions", "directions", "time_limit_seconds", "stop_speed_fraction", "settle_time", "min_margin", "acceleration_time", "time_constant", "stop_speed_margin")
     MAX_MOTIONS_FIELD_NUMBER: _ClassVar[int]
     DIRECTIONS_FIELD_NUMBER: _ClassVar[int]
     TIME_LIMIT_SECONDS_FIELD_NUMBER: _ClassVar[int]
@@ -70,6 +70,7 @@ class PlanningOptions(_message.Message):
     MIN_MARGIN_FIELD_NUMBER: _ClassVar[int]
     ACCELERATION_TIME_FIELD_NUMBER: _ClassVar[int]
     TIME_CONSTANT_FIELD_NUMBER: _ClassVar[int]
+    STOP_SPEED_MARGIN_FIELD_NUMBER: _ClassVar[int]
     max_motions: int
     directions: int
     time_limit_seconds: float
@@ -78,7 +79,8 @@ class PlanningOptions(_message.Message):
     min_margin: float
     acceleration_time: float
     time_constant: float
-    def __init__(self, max_motions: _Optional[int] = ..., directions: _Optional[int] = ..., time_limit_seconds: _Optional[float] = ..., stop_speed_fraction: _Optional[float] = ..., settle_time: _Optional[float] = ..., min_margin: _Optional[float] = ..., acceleration_time: _Optional[float] = ..., time_constant: _Optional[float] = ...) -> None: ...
+    stop_speed_margin: float
+    def __init__(self, max_motions: _Optional[int] = ..., directions: _Optional[int] = ..., time_limit_seconds: _Optional[float] = ..., stop_speed_fraction: _Optional[float] = ..., settle_time: _Optional[float] = ..., min_margin: _Optional[float] = ..., acceleration_time: _Optional[float] = ..., time_constant: _Optional[float] = ..., stop_speed_margin: _Optional[float] = ...) -> None: ...
 
 class Task(_message.Message):
     __slots__ = ("name", "description", "robot", "obstacles", "workspace", "start", "goal", "uncertainty", "friction", "options", "tolerances")
