@@ -34,6 +34,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 import pytest
+import shapely
 from google.protobuf import json_format
 from shapely import affinity
 from shapely.geometry import LineString, Point as ShPoint, Polygon, box
@@ -355,6 +356,9 @@ def mutants(name: str, task, space, strategy: dict) -> List[Mutant]:
             pol = m["levels"][li]["policy"]
             for a in pol[0]["observation"]:
                 big = affinity.scale(Polygon(model.Area.coerce(a).exterior.coords), 1.5, 1.5, origin="centroid")
+                # Scaling can turn a nearly straight vertex reflex by rounding: keep
+                # the mutant a valid strategy (convex CCW areas), only larger.
+                big = shapely.orient_polygons(big.convex_hull, exterior_cw=False)
                 a["exterior"]["points"] = [{"x": x, "y": y} for x, y in list(big.exterior.coords)[:-1]]
             del pol[1]
             out.append(Mutant("enlarge", f"enlarge L{lv['level']}R0, delete R1", task, m))
