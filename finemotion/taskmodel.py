@@ -301,13 +301,19 @@ def _check_options(msg, limits: Limits, out: list[FieldViolation]) -> None:
                 f"must lie in [1, {MAX_STOP_SPEED_MARGIN:g}] (0 for the default), got {o.stop_speed_margin:g}",
             )
         elif 0 < s < 1 and not k * s < 1:
+            which = f"{k:g}" + ("" if o.stop_speed_margin else " (the default)")
             bad(
                 "stop_speed_margin",
-                f"{k:g} x stop_speed_fraction {s:g} = {k * s:g} must be below 1 (every slide would count as a stop)",
+                f"{which} x stop_speed_fraction {s:g} = {k * s:g} must be below 1 (every slide would count "
+                "as a stop): lower stop_speed_fraction or set stop_speed_margin",
             )
     accel_ok = _check_number("options.acceleration_time", o.acceleration_time, out)
-    if accel_ok and o.acceleration_time < 0:
-        bad("acceleration_time", f"must be positive (0 for the default), got {o.acceleration_time:g}")
+    if accel_ok and not 0 <= o.acceleration_time <= MAX_ACCELERATION_TIME:
+        bad(
+            "acceleration_time",
+            f"must be positive and at most {MAX_ACCELERATION_TIME:g} s (0 for the default), "
+            f"got {o.acceleration_time:g}",
+        )
         accel_ok = False
     if _check_number("options.time_constant", o.time_constant, out):
         if o.time_constant < 0:
@@ -418,6 +424,10 @@ def validate_task(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> list[
 #: stay far from degenerate, and a part that may turn by more is not a
 #: fine-motion task.
 MAX_ORIENTATION_ERROR = 0.2
+#: Longest acceleration time accepted (seconds): a motion that sticks at once
+#: waits this long before its stop rule is armed, and a part that needs
+#: longer to get going is not doing fine motion.
+MAX_ACCELERATION_TIME = 10.0
 #: Largest stop-speed margin factor accepted.
 MAX_STOP_SPEED_MARGIN = 10.0
 

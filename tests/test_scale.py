@@ -81,7 +81,8 @@ def test_same_answer_at_every_scale(name, variant):
         assert result.certified
         assert _all_succeed(task, result.strategy)
     else:
-        assert "finer than the smallest feature" in result.reason
+        assert "than the smallest feature" in result.reason
+        assert "(finer)" in result.reason.split("start pieces")[0]
 
 
 def test_closed_loop_runs_of_a_scaled_strategy_succeed_like_the_original():

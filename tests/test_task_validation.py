@@ -159,6 +159,19 @@ def test_an_obstacle_friction_range_must_contain_its_friction():
     rejected(msg, "obstacles[0].friction_max", "contain the nominal")
 
 
+@pytest.mark.parametrize("value, word", [(11.0, "at most 10"), (-1.0, "positive")])
+def test_an_acceleration_time_out_of_range_is_refused(value, word):
+    msg = fig10()
+    msg.options.acceleration_time = value
+    rejected(msg, "options.acceleration_time", word)
+
+
+def test_the_default_stop_margin_is_named_when_it_makes_the_threshold_too_high():
+    msg = fig10()
+    msg.options.stop_speed_fraction = 0.6
+    rejected(msg, "options.stop_speed_margin", "(the default)")
+
+
 def test_orientation_error_of_a_polygonal_part_is_refused_with_the_reason():
     msg = json_format.Parse((EXAMPLES / "chamfered-peg.json").read_text(), task_pb2.Task())
     msg.tolerances.orientation = 0.01

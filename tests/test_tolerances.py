@@ -156,3 +156,20 @@ def test_in_sampled_worlds_the_tolerant_strategy_succeeds_and_the_worlds_can_bre
     far = _task("lmt-fig17-sensing", geometry=1.0)
     broken = simulate_strategy(far, fig17_nominal, Executor, 200, seed=3, sensing="at-bound")
     assert broken.successes < broken.runs
+
+
+@pytest.mark.parametrize("name", ["lmt-fig10-biased-search", "lmt-fig17-sensing"])
+def test_the_robustness_radius_is_what_the_whole_check_confirms(name):
+    task = _task(name)
+    r = synthesize(task)
+    assert r.certified
+    radii = {x.level: x.radius for x in r.certificate.robustness}
+    assert set(radii) == {lv.level for lv in r.strategy.levels}
+    smallest = min(radii.values())
+    assert all(0 <= v <= 1.001 * task.eps_c for v in radii.values())  # at most the halo's width
+    if smallest > 0:
+        # Every observation off by up to ε_c + 0.9 r is still handled: the whole
+        # check passes with that much placement error.
+        assert cert.check(_task(name, geometry=0.9 * smallest), r.strategy).certified
+    # Far beyond the halo no region takes the observation.
+    assert not cert.check(_task(name, geometry=2.5 * task.eps_c), r.strategy).certified

@@ -779,11 +779,16 @@ def _print_lines(lines) -> None:
 def _certificate_json(certificate: Optional[model.Certificate]) -> Optional[dict]:
     if certificate is None:
         return None
-    return {
+    out = {
         "certified": certificate.certified,
         "seconds": certificate.seconds,
         "obligations": obligation_rows(certificate),
     }
+    full = certificate.to_dict()
+    for key in ("tolerances", "robustness"):
+        if key in full:
+            out[key] = full[key]
+    return out
 
 
 def _plan_arguments(p: argparse.ArgumentParser) -> None:

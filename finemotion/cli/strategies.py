@@ -334,7 +334,7 @@ def strategy_lines(strategy: dict) -> List[str]:
     lines = [
         f"strategy for {d['task'] or 'the task'}: {n} motion{'s' * (n != 1)} "
         f"({f'levels {n} … 1' if n > 1 else 'level 1'}); ε_c = {a['eps_c']:g}, ε_v = {a['eps_v']:g} rad "
-        f"({math.degrees(a['eps_v']):.1f}°), μ ≤ {a['friction']:g}"
+        f"({math.degrees(a['eps_v']):.1f}°), μ ≤ {a['friction']:g} nominal"
     ]
     for lv in d["levels"]:
         level = lv["level"]
@@ -406,6 +406,23 @@ def counterexample_lines(cex: Counterexample, indent: str = "      ") -> List[st
     return lines
 
 
+def coverage_lines(certificate: Certificate) -> List[str]:
+    """Which worlds the certificate covers, and each level's robustness radius."""
+    t = certificate.tolerances
+    if t is None:
+        lines = ["  covers: the nominal world (the task states no tolerances)"]
+    else:
+        frictions = ", ".join(f"[{f.min:g}, {f.max:g}]" for f in t.friction)
+        lines = [
+            f"  covers: every world within placement δ = {t.geometry:g}, orientation ε_θ = {t.orientation:g} rad, "
+            f"friction per obstacle {frictions}"
+        ]
+    if certificate.robustness:
+        radii = "; ".join(f"level {r.level}: {r.radius:.4g}" for r in certificate.robustness)
+        lines.append(f"  robustness radius (extra position error beyond ε_c + δ, proved): {radii}")
+    return lines
+
+
 def certificate_lines(certificate: Any) -> List[str]:
     """The certificate as a table, then what was not proved (with counterexamples)."""
     certificate = Certificate.coerce(certificate)
@@ -418,6 +435,7 @@ def certificate_lines(certificate: Any) -> List[str]:
     lines = [
         f"certificate: {head} ({len(rows)} obligations: {tally or 'none'}; checked in {certificate.seconds:.1f} s)"
     ]
+    lines.extend(coverage_lines(certificate))
     widths = (11, 5, 6, 7, 14, 8)
     lines.append(
         f"  {'obligation':<{widths[0]}} {'level':>{widths[1]}} {'region':>{widths[2]}} "

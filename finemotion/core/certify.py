@@ -2504,8 +2504,10 @@ def robustness_radii(ctx: _Context, levels: Sequence[model.Level]) -> List[Tuple
     The radius r of level l is proved: with every observation of that level
     off by up to ε_c + δ + r, totality and recognition still hold exactly
     (the level's motions and the other levels are as certified).  Found by
-    doubling from ε_c + δ, then bisection to :data:`ROBUSTNESS_PRECISION`,
-    at most :data:`ROBUSTNESS_TRIALS` trials; the proved lower end is kept.
+    doubling from ε_c + δ (after one trial at a thousandth of it, which
+    settles the common radius 0 at once), then bisection to
+    :data:`ROBUSTNESS_PRECISION`, at most :data:`ROBUSTNESS_TRIALS` trials;
+    the proved lower end is kept.
     """
     out = []
     side = max(ctx.box[2] - ctx.box[0], ctx.box[3] - ctx.box[1])
@@ -2513,7 +2515,12 @@ def robustness_radii(ctx: _Context, levels: Sequence[model.Level]) -> List[Tuple
         ctx.interrupt()
         lo, hi = Q(0), None
         step = ctx.sensing if ctx.sensing > 0 else side / 1024
-        trials = 0
+        # Where two regions meet at the edge of R ⊕ B no extra error is
+        # tolerated at all: one trial at a thousandth of the step says so.
+        if not _observation_checks_hold(ctx, levels, li, step / 1000):
+            out.append((level_number(lv, li, len(levels)), Q(0)))
+            continue
+        trials = 1
         while trials < ROBUSTNESS_TRIALS:
             trials += 1
             r = step if hi is None else (lo + hi) / 2

@@ -1424,10 +1424,13 @@ def abstraction_note(space: FreeSpace, h_t: float, h_s: float, unit: float = 1.0
     the shortest C-surface edge (the smallest feature the cells must resolve).
     """
     feature = min((sf.length for sf in space.surfaces), default=math.inf)
-    finer = h_t <= feature
+
+    def than(h: float) -> str:
+        return "finer" if h <= feature else "coarser"
+
     return (
-        f"abstraction: terminal intervals of at most {h_t * unit:.3g} and start pieces of at most "
-        f"{h_s * unit:.3g} (task units), {'finer' if finer else 'coarser'} than the smallest feature "
+        f"abstraction: terminal intervals of at most {h_t * unit:.3g} ({than(h_t)}) and start pieces of at "
+        f"most {h_s * unit:.3g} ({than(h_s)}) (task units) than the smallest feature "
         f"(the shortest C-surface edge, {feature * unit:.3g}); every C-surface edge is split at its "
         "own ends, so features are resolved exactly, and a finer subdivision or more directions "
         "can only find more"
