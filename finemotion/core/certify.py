@@ -1989,8 +1989,10 @@ class _Validator:
         self.within(w, f"{path}.coneWidening", 0 <= w <= MAX_WIDENING, f"must lie in [0, {MAX_WIDENING}]")
         s = a.stop_speed_fraction
         self.within(s, f"{path}.stopSpeedFraction", 0 <= s < 1, "must lie in [0, 1)")
-        k = a.stop_speed_margin
-        self.within(k, f"{path}.stopSpeedMargin", k == 0 or 1 <= k <= 10, "must be 0 (absent) or lie in [1, 10]")
+        margin = a.stop_speed_margin
+        self.within(
+            margin, f"{path}.stopSpeedMargin", margin == 0 or 1 <= margin <= 10, "must be 0 (absent) or lie in [1, 10]"
+        )
         t = a.settle_time
         need = self.dynamics_need(max(s, task.options.stop_speed_fraction)) if 0 <= s < 1 else 0.0
         self.within(
