@@ -173,3 +173,24 @@ def test_the_robustness_radius_is_what_the_whole_check_confirms(name):
         assert cert.check(_task(name, geometry=0.9 * smallest), r.strategy).certified
     # Far beyond the halo no region takes the observation.
     assert not cert.check(_task(name, geometry=2.5 * task.eps_c), r.strategy).certified
+
+
+@pytest.mark.parametrize("value", [float("nan"), 0.5, 11.0, -1.0])
+def test_a_strategy_with_a_bad_stop_margin_is_not_certified_naming_the_field(value, fig17_nominal):
+    import dataclasses
+
+    bad = dataclasses.replace(
+        fig17_nominal, assumptions=dataclasses.replace(fig17_nominal.assumptions, stop_speed_margin=value)
+    )
+    c = cert.check(_task("lmt-fig17-sensing"), bad)
+    assert not c.certified
+    assert any("stopSpeedMargin" in o.detail for o in c.obligations)
+
+
+def test_the_stop_margin_makes_slow_slides_possible_ends():
+    # On a floor with μ = 0.25 a push 30° from the normal slides at
+    # sin 30° − 0.25 cos 30° ≈ 0.28 of nominal: a possible end only when
+    # k × s exceeds that.
+    a1, _ = mech.surface_angles(0.25, 0.25, 0.1)
+    a3, _ = mech.surface_angles(0.25, 0.25, 0.3)
+    assert a1 < math.radians(30) < a3
