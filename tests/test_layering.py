@@ -218,6 +218,7 @@ SERVICE_USERS = {
         "finemotion.service.server",  # finemotion serve
         "finemotion.service.argtypes",
     },  # the same option value types
+    "finemotion.cli.tolerance": {"finemotion.service.argtypes"},  # the same option value types
 }
 
 

@@ -39,6 +39,7 @@ from finemotion.core import tolerancedesign as td
 from finemotion.core.synthesis import synthesize
 from finemotion.core.termination import Termination
 from finemotion.taskmodel import TaskValidationError, parse_task_json
+from finemotion.service.argtypes import integer, positive_float
 from finemotion.tolerancetask import (  # noqa: F401 - the CLI's names for the shared definitions
     PARAMETERS,
     RANGE_MULTIPLE,
@@ -155,32 +156,6 @@ def make_map(jobs: int, names: Sequence[str], quiet: bool) -> Tuple[Callable, Ca
 # ---------------------------------------------------------------------------
 # Arguments
 # ---------------------------------------------------------------------------
-
-
-def integer(lo: int, hi: int) -> Callable[[str], int]:
-    """An argparse type: a whole number in [lo, hi]."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-        if not lo <= value <= hi:
-            raise argparse.ArgumentTypeError(f"must be between {lo} and {hi}, got {value}")
-        return value
-
-    return parse
-
-
-def positive_float(text: str) -> float:
-    """An argparse type: a finite number above 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return value
 
 
 def _names(text: str) -> Tuple[str, ...]:
