@@ -293,19 +293,10 @@ def _check_options(msg, limits: Limits, out: list[FieldViolation]) -> None:
         if not 0 <= o.min_margin < math.pi:
             bad("min_margin", f"must lie in [0, pi) rad, got {o.min_margin:g}")
     if _check_number("options.stop_speed_margin", o.stop_speed_margin, out):
-        k = o.stop_speed_margin or tm.DEFAULT_STOP_SPEED_MARGIN
-        s = o.stop_speed_fraction or tm.DEFAULT_STOP_SPEED_FRACTION
         if o.stop_speed_margin != 0 and not 1 <= o.stop_speed_margin <= MAX_STOP_SPEED_MARGIN:
             bad(
                 "stop_speed_margin",
                 f"must lie in [1, {MAX_STOP_SPEED_MARGIN:g}] (0 for the default), got {o.stop_speed_margin:g}",
-            )
-        elif 0 < s < 1 and not k * s < 1:
-            which = f"{k:g}" + ("" if o.stop_speed_margin else " (the default)")
-            bad(
-                "stop_speed_margin",
-                f"{which} x stop_speed_fraction {s:g} = {k * s:g} must be below 1 (every slide would count "
-                "as a stop): lower stop_speed_fraction or set stop_speed_margin",
             )
     accel_ok = _check_number("options.acceleration_time", o.acceleration_time, out)
     if accel_ok and not 0 <= o.acceleration_time <= MAX_ACCELERATION_TIME:

@@ -166,12 +166,6 @@ def test_an_acceleration_time_out_of_range_is_refused(value, word):
     rejected(msg, "options.acceleration_time", word)
 
 
-def test_the_default_stop_margin_is_named_when_it_makes_the_threshold_too_high():
-    msg = fig10()
-    msg.options.stop_speed_fraction = 0.6
-    rejected(msg, "options.stop_speed_margin", "(the default)")
-
-
 def test_orientation_error_of_a_polygonal_part_is_refused_with_the_reason():
     msg = json_format.Parse((EXAMPLES / "chamfered-peg.json").read_text(), task_pb2.Task())
     msg.tolerances.orientation = 0.01
