@@ -194,3 +194,74 @@ def test_the_stop_margin_makes_slow_slides_possible_ends():
     a1, _ = mech.surface_angles(0.25, 0.25, 0.1)
     a3, _ = mech.surface_angles(0.25, 0.25, 0.3)
     assert a1 < math.radians(30) < a3
+
+
+def _vertex_world(t1, t2, lo):
+    from finemotion.core.geometry import CSurface, FreeSpace
+    from finemotion.core.simulate import DamperWorld
+
+    a, b = (-3 * t1[0], -3 * t1[1]), (3 * t2[0], 3 * t2[1])
+    surfaces = (CSurface(a, (0.0, 0.0), (-t1[1], t1[0]), lo), CSurface((0.0, 0.0), b, (-t2[1], t2[0]), lo))
+    return DamperWorld(FreeSpace(None, (-10, -10, 10, 10), [], surfaces))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_vertex_arcs_contain_what_the_simulator_does_in_every_admissible_world(seed):
+    """Concave corners (wedges included: two stop cones spanning a half-turn
+    stick every push into the walls) and convex vertices, under friction
+    ranges and tilted normals, against the damper simulator's own rule."""
+    from finemotion.core import simulate as sim
+
+    rng = np.random.default_rng(seed)
+    for _ in range(60):
+        a_in = rng.uniform(-math.pi, math.pi)
+        turn = rng.choice([1, -1]) * rng.uniform(0.05, math.pi - 0.05)
+        q1 = (Q(round(math.cos(a_in) * 1e6), 10**6), Q(round(math.sin(a_in) * 1e6), 10**6))
+        q2 = (Q(round(math.cos(a_in + turn) * 1e6), 10**6), Q(round(math.sin(a_in + turn) * 1e6), 10**6))
+        t1, t2 = (float(q1[0]), float(q1[1])), (float(q2[0]), float(q2[1]))
+        a_in, a_out = math.atan2(t1[1], t1[0]), math.atan2(t2[1], t2[0])
+        turn = mech.wrap(a_out - a_in)
+        lo = float(rng.choice([0.0, rng.uniform(0, 1.0)]))
+        hi = lo * rng.uniform(1.0, 2.0) + float(rng.choice([0.0, rng.uniform(0, 0.5)]))
+        tilt = float(rng.choice([0.0, rng.uniform(0, 0.2), 0.2]))
+        s = float(rng.choice([0.0, 0.05, 0.3]))
+        stop, phi = mech.surface_angles(lo, hi, s, tilt)
+        p_stop, p_back, p_fwd, p_free = mech.vertex_arcs(
+            a_in + math.pi / 2, a_out + math.pi / 2, stop, stop, turn, phi, phi, tilt
+        )
+        T = cert.tan_upper(Q(tilt))
+        stops, back, fwd, free = cert.corner_arcs(
+            q1, q2, *cert.tilted_tangents(Q(lo), cert.stop_tangent(Q(hi), s), T), T
+        )
+        base = _vertex_world(t1, t2, lo)
+        for _ in range(6):
+            mus = [float(rng.choice([lo, hi, rng.uniform(lo, hi)])) for _ in range(2)]
+            taus = [float(rng.choice([-tilt, tilt, rng.uniform(-tilt, tilt)])) for _ in range(2)]
+            world = base.with_contact(mus, taus)
+            vtx = next(v for v in world.vertices if math.hypot(*v.point) < 1e-9)
+            for v in rng.uniform(-math.pi, math.pi, 40):
+                v0 = np.array([math.cos(v), math.sin(v)])
+                sec = world._pick_sector(vtx, v0)
+                mode, speed, _ = world._sector_modes(sec, v0[None, :], 1.0)
+                mode, speed = int(mode[0]), float(speed[0])
+                if mode in (sim._M_SLIDE_A, sim._M_SLIDE_B):
+                    r = sec.r_cw if mode == sim._M_SLIDE_A else sec.r_ccw
+                    kind = "fwd" if abs(r[0] - t2[0]) + abs(r[1] - t2[1]) < 1e-4 else "back"
+                    need = [kind] + (["stop"] if speed <= s else [])
+                else:
+                    need = ["stop"] if mode == sim._M_STICK else ["free"]
+                pv = cert.pang((Q(v0[0]), Q(v0[1])))
+                for k in need:
+                    planner = {
+                        "stop": _in(p_stop, v),
+                        "back": _in(p_back, v),
+                        "fwd": _in(p_fwd, v),
+                        "free": any(_in(f, v) for f in p_free),
+                    }[k]
+                    exact = {
+                        "stop": any(cert.in_arc(pv, a) for a in stops),
+                        "back": cert.in_arc(pv, back),
+                        "fwd": cert.in_arc(pv, fwd),
+                        "free": any(cert.in_arc(pv, f) for f in free),
+                    }[k]
+                    assert planner and exact, (k, planner, exact, turn, lo, hi, tilt, s, mus, taus, v)

@@ -964,6 +964,16 @@ def corner_arcs(t1: V, t2: V, mu_lo: Q, mu_stop: Optional[Q], tilt: Q = Q(0)):
     concave = cross(t1, t2) > 0
     between = arc(dn1, dn2) if concave else arc(dn2, dn1)
     stops = [_stop_arc(t1, mu_stop), _stop_arc(t2, mu_stop), between]
+    # The cone the two stop cones span, from cone 1's far edge round to cone 2's:
+    # a pseudo-angle width of 2 or more is a half-turn or more.
+    if concave and (mu_stop is None or arc(sub(dn1, scale(t1, mu_stop)), add(dn2, scale(t2, mu_stop)))[1] >= 2):
+        # The stop cones span the whole plane (DESIGN §1: a wedge): every push
+        # that does not leave into the free wedge, shrunk by the tilt, may stick.
+        shrunk = arc(_turned(t2, tilt), _turned(neg(t1), -tilt))
+        if pseudo_arc_within(shrunk, arc(t2, neg(t1))):
+            stops.append(arc(_turned(neg(t1), -tilt), _turned(t2, tilt)))
+        else:  # a tilted wedge may have no free directions left
+            stops.append((Q(0), Q(4)))
     back = arc(_turned(neg(t1), -tilt), sub(dn1, scale(t1, mu_lo)))
     fwd = arc(add(dn2, scale(t2, mu_lo)), _turned(t2, tilt))
     if concave:

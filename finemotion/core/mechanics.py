@@ -268,10 +268,19 @@ def vertex_arcs(
     lo = min(-stop_in, turn - stop_out)
     hi = max(stop_in, turn + stop_out)
     stop = (down_in + (lo + hi) / 2.0, (hi - lo) / 2.0)
-    _, _, back, _ = _edge_arcs(n_in, stop_in, phi_in, tilt)
-    _, forward, _, _ = _edge_arcs(n_out, stop_out, phi_out, tilt)
     t_out = n_out - math.pi / 2
     t_in = n_in - math.pi / 2
+    if turn > 0 and hi - lo >= math.pi - ANGLE_TOL:
+        # The cone the two stop cones span is the whole plane (a wedge: the
+        # corner's angle is at most the sum of the stop angles), so every push
+        # that does not leave into the free wedge may stick: all but the free
+        # wedge shrunk by the normals' tilt.
+        if math.pi - turn > 2 * tilt:
+            stop = arc_from_to(t_in + math.pi - tilt, t_out + tilt)
+        else:  # a tilted wedge may have no free directions left
+            stop = (0.0, math.pi)
+    _, _, back, _ = _edge_arcs(n_in, stop_in, phi_in, tilt)
+    _, forward, _, _ = _edge_arcs(n_out, stop_out, phi_out, tilt)
     if turn > 0:
         # Concave: free directions form the wedge from t_out round to −t_in
         # (widened by the normals' tilt on both sides).
