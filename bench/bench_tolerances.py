@@ -43,7 +43,7 @@ def tolerant(task):
 def margin(result) -> str:
     if result.strategy is None:
         return "-"
-    ms = [p.margin for lv in result.strategy.levels for p in lv.policy]
+    ms = [p.margin for lv in result.strategy.levels for p in lv.policy if not p.done]
     return f"{min(ms):.4f}" if ms else "-"
 
 
