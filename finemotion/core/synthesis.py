@@ -1301,9 +1301,15 @@ def with_halos(regions: Sequence[BaseGeometry], radius: float, steps: int = 2) -
         for i, r in enumerate(regions):
             if r.is_empty:
                 continue
-            grown = r.buffer(width * k / steps, join_style="mitre", mitre_limit=2.0)
-            ring = grown.difference(taken.buffer(-overlap, join_style="mitre"))
-            if ring.area <= 0:
+            # GEOS's mitre joins can raise floating-point flags on nearly
+            # repeated vertices while still giving a valid result; a halo is
+            # optional, so one that is not finite and valid is left out.
+            with np.errstate(divide="ignore", invalid="ignore"):
+                grown = r.buffer(width * k / steps, join_style="mitre", mitre_limit=2.0)
+                ring = grown.difference(taken.buffer(-overlap, join_style="mitre"))
+            if ring.is_empty or ring.area <= 0 or not ring.is_valid:
+                continue
+            if not np.isfinite(shapely.get_coordinates(ring)).all():
                 continue
             taken = taken.union(ring)
             # Convex pieces lying within U add nothing (U is covered already).
