@@ -59,7 +59,7 @@ def test_contact_arcs_contain_what_every_admissible_world_does(seed):
         exact = dict(
             zip(
                 ("stop", "forward", "back", "leave"),
-                cert.surface_arcs(q_t, *cert.tilted_tangents(Q(lo), cert.stop_tangent(Q(hi), s), T), T),
+                cert.surface_arcs(q_t, Q(lo), cert.stop_tangent(Q(hi), s), T),
             )
         )
         for _ in range(20):
@@ -79,10 +79,17 @@ def test_without_tolerances_the_contact_arcs_are_exactly_the_nominal_ones():
     for mu, s in ((0.25, 0.0), (0.25, 0.05), (0.0, 0.05)):
         stop, phi = mech.surface_angles(mu, mu, s)
         assert stop == mech.stop_angle(mu, s) and phi == min(stop, math.atan(mu))
-        t = (Q(1), Q(0))
-        assert cert.surface_arcs(t, *cert.tilted_tangents(Q(mu), cert.stop_tangent(Q(mu), s), Q(0))) == (
-            cert.surface_arcs(t, Q(mu), cert.stop_tangent(Q(mu), s))
+        t, dn = (Q(1), Q(0)), (Q(0), Q(-1))
+        m, top = Q(mu), cert.stop_tangent(Q(mu), s)
+        assert cert.tilted_tangents(m, top, Q(0)) == (m, top)
+        # The nominal wall's arcs, written out: stop, slide +t, slide −t, leave.
+        assert cert.surface_arcs(t, m, top, Q(0)) == (
+            cert.arc((Q(0) - top, Q(-1)), (top, Q(-1))),
+            cert.arc((m, Q(-1)), t),
+            cert.arc((Q(-1), Q(0)), (-m, Q(-1))),
+            cert.arc(t, (Q(-1), Q(0))),
         )
+        assert dn == cert.neg(cert.left(t))
 
 
 def test_a_push_just_above_the_tangent_may_slide_when_the_normal_may_tilt():
@@ -230,9 +237,7 @@ def test_vertex_arcs_contain_what_the_simulator_does_in_every_admissible_world(s
             a_in + math.pi / 2, a_out + math.pi / 2, stop, stop, turn, phi, phi, tilt
         )
         T = cert.tan_upper(Q(tilt))
-        stops, back, fwd, free = cert.corner_arcs(
-            q1, q2, *cert.tilted_tangents(Q(lo), cert.stop_tangent(Q(hi), s), T), T
-        )
+        stops, back, fwd, free = cert.corner_arcs(q1, q2, Q(lo), cert.stop_tangent(Q(hi), s), T)
         base = _vertex_world(t1, t2, lo)
         for _ in range(6):
             mus = [float(rng.choice([lo, hi, rng.uniform(lo, hi)])) for _ in range(2)]

@@ -92,7 +92,7 @@ from shapely.geometry import Polygon
 
 from .. import model
 from .frame import length_unit
-from .task import ACCELERATION_MARGIN, Task, threshold_time
+from .task import ACCELERATION_MARGIN, Task, may_end_speed, threshold_time
 
 CHECKER_VERSION = "1.0"
 FORMAT_VERSION = "1"
@@ -944,10 +944,12 @@ def _stop_arc(t: V, mu_stop: Optional[Q]) -> PseudoArc:
 def surface_arcs(t: V, mu_lo: Q, mu_stop: Optional[Q], tilt: Q = Q(0)):
     """(stop, slide toward +t, slide toward −t, leave) for a wall along t.
 
-    With the normal uncertain by ``tilt`` (tangent of the angle, already
-    applied to ``mu_lo`` and ``mu_stop`` by :func:`tilted_tangents`), the
-    slide and leave arcs reach past the tangent by that angle.
+    ``mu_lo`` and ``mu_stop`` are the nominal normal's slide and stop
+    tangents.  With the normal uncertain by ``tilt`` (tangent of the angle)
+    they are moved by :func:`tilted_tangents`, and the slide and leave arcs
+    reach past the tangent by that angle.
     """
+    mu_lo, mu_stop = tilted_tangents(mu_lo, mu_stop, tilt)
     dn = neg(left(t))
     return (
         _stop_arc(t, mu_stop),
@@ -959,7 +961,8 @@ def surface_arcs(t: V, mu_lo: Q, mu_stop: Optional[Q], tilt: Q = Q(0)):
 
 def corner_arcs(t1: V, t2: V, mu_lo: Q, mu_stop: Optional[Q], tilt: Q = Q(0)):
     """(stops, slide back along t1, slide on along t2, free) at a vertex
-    (``tilt`` as in :func:`surface_arcs`)."""
+    (the tangents and ``tilt`` as in :func:`surface_arcs`)."""
+    mu_lo, mu_stop = tilted_tangents(mu_lo, mu_stop, tilt)
     dn1, dn2 = neg(left(t1)), neg(left(t2))
     concave = cross(t1, t2) > 0
     between = arc(dn1, dn2) if concave else arc(dn2, dn1)
@@ -1311,8 +1314,7 @@ class WitnessCheck:
                 self._walls[j] = None
             else:
                 t = sub(q, p)
-                tilt = self.geo.tilt
-                arcs_ = surface_arcs(t, *tilted_tangents(wall[0], stop_tangent(wall[1], self.s), tilt), tilt)
+                arcs_ = surface_arcs(t, wall[0], stop_tangent(wall[1], self.s), self.geo.tilt)
                 st, f, b, lv = (arcs_meet(self.cone, a) for a in arcs_)
                 prog = (
                     not (f and b) and (not f or dot(t, self.bisector) > 0) and (not b or dot(neg(t), self.bisector) > 0)
@@ -1545,8 +1547,7 @@ class WitnessCheck:
         if c is None:
             return self.fail(f"corner {fmt(x)} is not a vertex of free space with one free wedge")
         t1, t2, mu_lo, mu_hi = c
-        tilt = self.geo.tilt
-        stops, back, fwd, free = corner_arcs(t1, t2, *tilted_tangents(mu_lo, stop_tangent(mu_hi, self.s), tilt), tilt)
+        stops, back, fwd, free = corner_arcs(t1, t2, mu_lo, stop_tangent(mu_hi, self.s), self.geo.tilt)
         if any(arcs_meet(self.cone, a) for a in stops) and not self.in_target("corner", x):
             return self.fail(f"corner {fmt(x)} may stop outside the next subgoal")
         for go, direction in ((arcs_meet(self.cone, back), neg(t1)), (arcs_meet(self.cone, fwd), t2)):
@@ -2306,7 +2307,6 @@ class _Context:
         # Recognition also covers the executor's boundary tolerance (see recognition_ball).
         self.magnitude = observation_magnitude(strategy)
         self.rec_ball = recognition_ball(self.sensing, self.ball, self.magnitude)
-        self.box = self.geo.box
         # The strategy's own numbers (validated) may only make the analysis
         # more conservative: the cone is widened by at least MIN_WIDENING, and
         # the stop threshold is the largest of the recorded one, the task's and
@@ -2316,7 +2316,7 @@ class _Context:
         self.stop_speed = max(a.stop_speed_fraction, task.options.stop_speed_fraction)
         #: The stop rule's margin factor k: slides slower than k × the threshold
         #: may end a motion (the larger of the recorded one and the task's).
-        self.stop_margin = max(a.stop_speed_margin, task.options.stop_speed_margin, 1.0)
+        self.stop_margin = max(a.stop_speed_margin, task.options.stop_speed_margin)
 
     def add(
         self,
@@ -2497,13 +2497,10 @@ def _observation_checks_hold(ctx: _Context, levels: Sequence[model.Level], li: i
         grouped = level_cells(lv)
         cells = [c for g in grouped for c in g]
         region_polys = [_areas(p.observation) for p in lv.policy]
-        dil = [dilated(c, ctx.ball) for c in cells]
-        rec_dil = dil if ctx.rec_ball is ctx.ball else [dilated(c, ctx.rec_ball) for c in cells]
+        dil, rec_dil = _dilations(ctx, cells)
         _check_totality(ctx, level, cells, dil, [a for ps in region_polys for a in ps])
         for ri, pol in enumerate(lv.policy):
-            listed = set(pol.consistent_cells)
-            mine = [c for i in sorted(listed) if 0 <= i < len(grouped) for c in grouped[i]]
-            others = [c for i, g in enumerate(grouped) if i not in listed for c in g]
+            mine, others = _consistent_split(pol, grouped)
             _check_recognition(ctx, level, ri, cells, mine, others, rec_dil, region_polys[ri])
         return all(o.verdict is Verdict.PROVED for o in ctx.obligations)
     finally:
@@ -2522,7 +2519,8 @@ def robustness_radii(ctx: _Context, levels: Sequence[model.Level]) -> List[Tuple
     the proved lower end is kept.
     """
     out = []
-    side = max(ctx.box[2] - ctx.box[0], ctx.box[3] - ctx.box[1])
+    xmin, ymin, xmax, ymax = ctx.geo.box
+    side = max(xmax - xmin, ymax - ymin)
     for li, lv in enumerate(levels):
         ctx.interrupt()
         lo, hi = Q(0), None
@@ -2623,9 +2621,7 @@ def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
                 "areas must be convex counter-clockwise polygons",
             )
             continue
-        eps_c = ctx.sensing
-        dil = [dilated(c, ctx.ball) for c in cells] if eps_c > 0 else []
-        rec_dil = dil if ctx.rec_ball is ctx.ball else ([dilated(c, ctx.rec_ball) for c in cells] if eps_c > 0 else [])
+        dil, rec_dil = _dilations(ctx, cells)
         if li == 0:
             _check_coverage(ctx, level, cells)
         _check_totality(ctx, level, cells, dil, [a for ps in region_polys for a in ps])
@@ -2636,14 +2632,28 @@ def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
             target, target_goal = [], ctx.goal
         for ri, pol in enumerate(lv.policy):
             ctx.interrupt()
-            listed = set(pol.consistent_cells)
-            mine = [c for i in sorted(listed) if 0 <= i < len(grouped) for c in grouped[i]]
-            others = [c for i, g in enumerate(grouped) if i not in listed for c in g]
+            mine, others = _consistent_split(pol, grouped)
             _check_recognition(ctx, level, ri, cells, mine, others, rec_dil, region_polys[ri])
             if pol.done:
                 _check_done(ctx, level, ri, mine)
             else:
                 _check_motion(ctx, level, ri, pol, mine, target, target_goal)
+
+
+def _dilations(ctx: _Context, cells) -> Tuple[List[List[V]], List[List[V]]]:
+    """The cells dilated by the sensing ball and by the recognition ball (none at ε_c + δ = 0)."""
+    if not ctx.sensing > 0:
+        return [], []
+    dil = [dilated(c, ctx.ball) for c in cells]
+    return dil, dil if ctx.rec_ball is ctx.ball else [dilated(c, ctx.rec_ball) for c in cells]
+
+
+def _consistent_split(pol: model.PolicyRegion, grouped) -> Tuple[list, list]:
+    """A region's consistent cells, and the level's other cells."""
+    listed = set(pol.consistent_cells)
+    mine = [c for i in sorted(listed) if 0 <= i < len(grouped) for c in grouped[i]]
+    others = [c for i, g in enumerate(grouped) if i not in listed for c in g]
+    return mine, others
 
 
 def _check_coverage(ctx: _Context, level: int, cells) -> None:
@@ -2803,7 +2813,7 @@ def _check_motion(
         ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, depends)
         return
     # The executor's threshold (its default when absent) counts if it is the largest.
-    region_stop = min(1.0, max(ctx.stop_speed, speed_threshold(pred)) * ctx.stop_margin)
+    region_stop = may_end_speed(max(ctx.stop_speed, speed_threshold(pred)), ctx.stop_margin)
     wc = WitnessCheck(ctx.geo, cone, target, target_goal, pol.witness.pieces if pol.witness else (), region_stop)
     ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, ctx.timeout) and wc.run(ctx.interrupt)
     if ok:

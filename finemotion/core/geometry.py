@@ -306,11 +306,7 @@ def _surfaces_and_rings(
                     dx, dy = b[0] - a[0], b[1] - a[1]
                     n = math.hypot(dx, dy)
                     mu, lo, hi = friction
-                    normal = (-dy / n + 0.0, dx / n + 0.0)
-                    if lo == mu == hi and not normal_tilt:
-                        surfaces.append(CSurface(a, b, normal, mu))
-                    else:
-                        surfaces.append(CSurface(a, b, normal, mu, lo, hi, normal_tilt))
+                    surfaces.append(CSurface(a, b, (-dy / n + 0.0, dx / n + 0.0), mu, lo, hi, normal_tilt))
                     out.append(BoundaryEdge(a, b, len(surfaces) - 1))
             rings.append(out)
     return surfaces, rings

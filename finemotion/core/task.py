@@ -48,6 +48,17 @@ DEFAULT_STOP_SPEED_MARGIN = 2.0
 ACCELERATION_MARGIN = 2.0
 
 
+def may_end_speed(stop_speed_fraction: float, stop_speed_margin: float) -> float:
+    """k × s, capped at the nominal speed: slides slower than this fraction of it may end a motion.
+
+    A margin below 1 counts as 1 (the threshold itself always counts).
+
+    >>> may_end_speed(0.05, 2.0), may_end_speed(0.6, 2.0), may_end_speed(0.05, 0.0)
+    (0.1, 1.0, 0.05)
+    """
+    return min(1.0, stop_speed_fraction * max(stop_speed_margin, 1.0))
+
+
 def threshold_time(time_constant: float, stop_speed_fraction: float) -> float:
     """t_s = −τ ln(1 − s): how long first-order dynamics need from rest to speed ``s`` × nominal.
 
@@ -116,7 +127,7 @@ class Options:
     @property
     def may_end_speed(self) -> float:
         """k × s: slides slower than this fraction of nominal may end a motion."""
-        return min(1.0, self.stop_speed_margin * self.stop_speed_fraction)
+        return may_end_speed(self.stop_speed_fraction, self.stop_speed_margin)
 
 
 @dataclass(frozen=True)

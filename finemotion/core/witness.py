@@ -29,7 +29,7 @@ from . import certify as cert
 from . import tolerances
 from .geometry import FreeSpace, GEOM_TOL
 from .projection import EDGE, FACE, VERTEX, backproject, build_complex, point_key, reachable
-from .task import Task
+from .task import Task, may_end_speed
 from .termination import Termination
 
 #: finemotion/core/tolerances.py
@@ -318,10 +318,9 @@ def attach_witnesses(
     a = strategy.assumptions or model.ModelAssumptions()
     # The widening and stop threshold the checker will use (0, absent: their defaults).
     eta = a.cone_widening or cert.DEFAULT_WIDENING
-    stop = min(
-        1.0,
-        (a.stop_speed_fraction or task.options.stop_speed_fraction)
-        * max(a.stop_speed_margin, task.options.stop_speed_margin),
+    stop = may_end_speed(
+        a.stop_speed_fraction or task.options.stop_speed_fraction,
+        max(a.stop_speed_margin, task.options.stop_speed_margin),
     )
     levels = strategy.levels
     failed = 0
