@@ -261,7 +261,6 @@ def certify_strategy(
     complete_evidence: bool = False,
     progress: Optional[Callable[[str], None]] = None,
     timeout: Optional[float] = None,
-    robustness: bool = True,
 ) -> Certification:
     """Check every obligation of ``strategy`` on ``task``, with replayed counterexamples.
 
@@ -284,9 +283,6 @@ def certify_strategy(
         then ``"certify"``, as each begins.
     timeout : float, optional
         Time limit of each Z3 query (the checker's default when None).
-    robustness : bool
-        Once certified, also prove each level's robustness radius
-        (``certify.robustness_radii``), recorded in the certificate.
 
     Returns
     -------
@@ -310,6 +306,7 @@ def certify_strategy(
     kwargs: Dict[str, Any] = {} if timeout is None else {"timeout": timeout}
     if typed is not None:
         kwargs["replay"] = make_replay(task, typed, space, termination=termination)
-    certificate = certify.check(task, checked, termination=termination, robustness=robustness, **kwargs)
+    # Once certified, each level's robustness radius is proved and recorded too.
+    certificate = certify.check(task, checked, termination=termination, robustness=True, **kwargs)
     stats["certify_time"] = time.monotonic() - t0
     return Certification(certificate, checked, added, stats)
