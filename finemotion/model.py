@@ -452,7 +452,8 @@ class PredicateKind(ProtoEnum):
 
 @dataclass(frozen=True)
 class TerminationPredicate(Message):
-    """When a motion ends: STICK is "observed speed below threshold × nominal speed for settle_time"."""
+    """When a motion ends: STICK is "observed speed below threshold × nominal speed for settle_time";
+    POSITION is "the ball of ``ball_radius`` around the observation lies in ``goal``, or STICK"."""
 
     ROOT: ClassVar[str] = "predicate"
     kind: PredicateKind = _f(PredicateKind)
@@ -460,6 +461,7 @@ class TerminationPredicate(Message):
     settle_time: float = _f("double", 0.0)
     goal: Optional[Polygon] = _f(Polygon)
     max_duration: float = _f("double", 0.0)
+    ball_radius: float = _f("double", 0.0)
 
 
 @dataclass(frozen=True)
@@ -478,6 +480,7 @@ class WitnessPiece(Message):
     ROOT: ClassVar[str] = "witnessPiece"
     rank: int = _f("int32", 0)
     points: Tuple[ExactPoint, ...] = _f(ExactPoint, repeated=True)
+    absorbing: bool = _f("bool", False)
 
 
 @dataclass(frozen=True)
@@ -530,6 +533,7 @@ class ModelAssumptions(Message):
     nominal_speed: float = _f("double", 0.0)
     acceleration_time: float = _f("double", 0.0)
     stop_speed_margin: float = _f("double", 0.0)
+    control_period: float = _f("double", 0.0)
 
 
 @dataclass(frozen=True)

@@ -54,18 +54,20 @@ class Region(_message.Message):
     def __init__(self, intervals: _Optional[_Iterable[_Union[Segment, _Mapping]]] = ..., corners: _Optional[_Iterable[_Union[_task_pb2.Vec2, _Mapping]]] = ..., areas: _Optional[_Iterable[_Union[Area, _Mapping]]] = ..., exact_corners: _Optional[_Iterable[_Union[ExactPoint, _Mapping]]] = ...) -> None: ...
 
 class TerminationPredicate(_message.Message):
-    __slots__ = ("kind", "speed_threshold", "settle_time", "goal", "max_duration")
+    __slots__ = ("kind", "speed_threshold", "settle_time", "goal", "max_duration", "ball_radius")
     KIND_FIELD_NUMBER: _ClassVar[int]
     SPEED_THRESHOLD_FIELD_NUMBER: _ClassVar[int]
     SETTLE_TIME_FIELD_NUMBER: _ClassVar[int]
     GOAL_FIELD_NUMBER: _ClassVar[int]
     MAX_DURATION_FIELD_NUMBER: _ClassVar[int]
+    BALL_RADIUS_FIELD_NUMBER: _ClassVar[int]
     kind: PredicateKind
     speed_threshold: float
     settle_time: float
     goal: _task_pb2.Polygon
     max_duration: float
-    def __init__(self, kind: _Optional[_Union[PredicateKind, str]] = ..., speed_threshold: _Optional[float] = ..., settle_time: _Optional[float] = ..., goal: _Optional[_Union[_task_pb2.Polygon, _Mapping]] = ..., max_duration: _Optional[float] = ...) -> None: ...
+    ball_radius: float
+    def __init__(self, kind: _Optional[_Union[PredicateKind, str]] = ..., speed_threshold: _Optional[float] = ..., settle_time: _Optional[float] = ..., goal: _Optional[_Union[_task_pb2.Polygon, _Mapping]] = ..., max_duration: _Optional[float] = ..., ball_radius: _Optional[float] = ...) -> None: ...
 
 class SafeInterval(_message.Message):
     __slots__ = ("lo", "hi")
@@ -104,12 +106,14 @@ class ExactPoint(_message.Message):
     def __init__(self, x: _Optional[str] = ..., y: _Optional[str] = ...) -> None: ...
 
 class WitnessPiece(_message.Message):
-    __slots__ = ("rank", "points")
+    __slots__ = ("rank", "points", "absorbing")
     RANK_FIELD_NUMBER: _ClassVar[int]
     POINTS_FIELD_NUMBER: _ClassVar[int]
+    ABSORBING_FIELD_NUMBER: _ClassVar[int]
     rank: int
     points: _containers.RepeatedCompositeFieldContainer[ExactPoint]
-    def __init__(self, rank: _Optional[int] = ..., points: _Optional[_Iterable[_Union[ExactPoint, _Mapping]]] = ...) -> None: ...
+    absorbing: bool
+    def __init__(self, rank: _Optional[int] = ..., points: _Optional[_Iterable[_Union[ExactPoint, _Mapping]]] = ..., absorbing: bool = ...) -> None: ...
 
 class Witness(_message.Message):
     __slots__ = ("pieces",)
@@ -130,7 +134,7 @@ class Level(_message.Message):
     def __init__(self, level: _Optional[int] = ..., subgoal: _Optional[_Union[Region, _Mapping]] = ..., policy: _Optional[_Iterable[_Union[PolicyRegion, _Mapping]]] = ..., cells: _Optional[_Iterable[_Union[Region, _Mapping]]] = ...) -> None: ...
 
 class ModelAssumptions(_message.Message):
-    __slots__ = ("position_uncertainty", "velocity_angle", "friction", "time_varying_error", "stop_speed_fraction", "settle_time", "cone_widening", "ball_sides", "nominal_speed", "acceleration_time", "stop_speed_margin")
+    __slots__ = ("position_uncertainty", "velocity_angle", "friction", "time_varying_error", "stop_speed_fraction", "settle_time", "cone_widening", "ball_sides", "nominal_speed", "acceleration_time", "stop_speed_margin", "control_period")
     POSITION_UNCERTAINTY_FIELD_NUMBER: _ClassVar[int]
     VELOCITY_ANGLE_FIELD_NUMBER: _ClassVar[int]
     FRICTION_FIELD_NUMBER: _ClassVar[int]
@@ -142,6 +146,7 @@ class ModelAssumptions(_message.Message):
     NOMINAL_SPEED_FIELD_NUMBER: _ClassVar[int]
     ACCELERATION_TIME_FIELD_NUMBER: _ClassVar[int]
     STOP_SPEED_MARGIN_FIELD_NUMBER: _ClassVar[int]
+    CONTROL_PERIOD_FIELD_NUMBER: _ClassVar[int]
     position_uncertainty: float
     velocity_angle: float
     friction: float
@@ -153,7 +158,8 @@ class ModelAssumptions(_message.Message):
     nominal_speed: float
     acceleration_time: float
     stop_speed_margin: float
-    def __init__(self, position_uncertainty: _Optional[float] = ..., velocity_angle: _Optional[float] = ..., friction: _Optional[float] = ..., time_varying_error: bool = ..., stop_speed_fraction: _Optional[float] = ..., settle_time: _Optional[float] = ..., cone_widening: _Optional[float] = ..., ball_sides: _Optional[int] = ..., nominal_speed: _Optional[float] = ..., acceleration_time: _Optional[float] = ..., stop_speed_margin: _Optional[float] = ...) -> None: ...
+    control_period: float
+    def __init__(self, position_uncertainty: _Optional[float] = ..., velocity_angle: _Optional[float] = ..., friction: _Optional[float] = ..., time_varying_error: bool = ..., stop_speed_fraction: _Optional[float] = ..., settle_time: _Optional[float] = ..., cone_widening: _Optional[float] = ..., ball_sides: _Optional[int] = ..., nominal_speed: _Optional[float] = ..., acceleration_time: _Optional[float] = ..., stop_speed_margin: _Optional[float] = ..., control_period: _Optional[float] = ...) -> None: ...
 
 class Strategy(_message.Message):
     __slots__ = ("format_version", "task_hash", "task_name", "assumptions", "levels", "goal")
