@@ -19,9 +19,11 @@ bounds coordinates relative to the unit instead
 
 Strategy fields that carry lengths (and so scale): every ``Vec2`` and
 ``ExactPoint`` (subgoal and cell regions, observation areas, witness pieces,
-the goal region, position predicates' goals), ``assumptions.positionUncertainty``
-and ``assumptions.nominalSpeed`` (length per second).  Angles, friction,
-speed *fractions*, times and counts do not scale.
+the goal region, position predicates' goals), position predicates'
+``ballRadius``, ``assumptions.positionUncertainty`` and
+``assumptions.nominalSpeed`` (length per second).  Angles, friction, speed
+*fractions*, times (``controlPeriod`` too: the length it stands for is
+``controlPeriod`` × ``nominalSpeed``, which scales) and counts do not scale.
 
 >>> from finemotion.core.frame import length_unit
 >>> length_unit((-9.0, -4.0, 9.0, 6.0)), length_unit((0.0, 0.0, 1e-4, 1e-4))
@@ -133,6 +135,8 @@ def _policy_region(p: model.PolicyRegion, k: float, q: Fraction) -> model.Policy
     pred = p.predicate
     if pred is not None and pred.goal is not None:
         pred = replace(pred, goal=_polygon(pred.goal, k))
+    if pred is not None and pred.ball_radius:
+        pred = replace(pred, ball_radius=pred.ball_radius * k)
     witness = p.witness
     if witness is not None:
         witness = replace(

@@ -28,10 +28,16 @@ the stop threshold).  Because both directions use the same graph,
 ``c ∈ strong(G) ⇔ forward(c) ends only in G`` holds by construction; the
 simulator (:mod:`finemotion.core.simulate`) is the independent check.
 
+Termination by position (LMT §2.5 (1)): built with ``absorb=K``, the core
+of the goal where a POSITION predicate is sure to fire (:func:`absorbing_core`),
+the complex is also cut along K's boundary and the cells inside K are
+*absorbing*: no successors, and reaching one is success (the motion ends
+there).  Without it, motion *through* the goal without stopping does not
+count as reaching it.
+
 Limits (stated, not hidden): the abstraction is conservative, so near the
 boundaries of the true pre-image it may leave out points that would succeed
-(never the reverse); motion *through* the goal without stopping does not
-count as reaching it (position termination is the synthesis layer's job).
+(never the reverse).
 """
 
 from __future__ import annotations
@@ -76,6 +82,11 @@ class Cell:
     #: For an EDGE cell: the FACE cell beside it, which a part leaving the
     #: C-surface enters (None for the other kinds).
     leave_face: Optional[int] = None
+    #: Inside the absorbing core K (``build_complex(absorb=K)``): a POSITION
+    #: predicate is sure to fire here, so the motion ends in this cell.  It
+    #: has no successors and counts as success, never as a rest place or a
+    #: failure (unless it is also ``bad``).
+    absorbing: bool = False
 
 
 @dataclass
@@ -146,6 +157,8 @@ class ForwardProjection:
     may_not_stop: bool
     unmodelled: bool
     reached: List[int]
+    #: Some trajectory reaches an absorbing cell (ends there by position).
+    absorbed: bool = False
 
     def ends_only_in(self, goal_cells_flags) -> bool:
         return (
@@ -170,7 +183,9 @@ class ForwardProjection:
 #   6. 0-D cells at F's vertices (_vertex_cells);
 #   7. each face's sides matched to the boundary pieces (_match_face_sides);
 #   8. 2-D and 1-D cells, free flight across sides (_face_cells, _ray_face_crossings);
-#   9. contact behaviour of 1-D and 0-D cells (_add_contact_behaviour).
+#   9. contact behaviour of 1-D and 0-D cells (_add_contact_behaviour);
+#  10. with an absorbing core K: its boundary joins steps 2-5 (_absorb_lines),
+#      and the cells inside it lose their successors (_mark_absorbing).
 
 
 def _unit(a: float) -> np.ndarray:
@@ -489,22 +504,154 @@ def _goal_splits(A, B, goal) -> Dict[int, List[float]]:
     return out
 
 
+def absorbing_radius(sensing: float, ball_radius: float, travel: float, ball_sides: int) -> float:
+    """How far the goal is eroded to make a POSITION predicate's absorbing core.
+
+    At x with B(x, r_K) ⊆ P, r_K = ``sensing`` + ``ball_radius`` + ``travel``
+    (the sensing bound ε, the predicate's ball radius ρ and the farthest the
+    part moves between two executor steps), the predicate fires at the next
+    step: the part is then within ``travel`` of x and every observation
+    ball within ε + ρ of it.  The checker tests that with a polygon of
+    ``ball_sides`` sides circumscribing the disk of radius r_K (1 + 1e-6);
+    this returns that polygon's circumradius, enlarged by
+    ``tolerances.ABSORB_EROSION_REL``.
+    """
+    r_k = sensing + ball_radius + travel
+    return r_k / math.cos(math.pi / ball_sides) * (1 + tolerances.ABSORB_EROSION_REL)
+
+
+def absorbing_core(goal, radius: float, *, box=None, quad_segs: int = tolerances.ABSORB_QUAD_SEGS):
+    """The points x with B(x, ``radius``) ⊆ ``goal`` (∩ ``box``): ``goal`` eroded.
+
+    GEOS draws the round joins of an erosion (at the goal's reflex corners)
+    with chords inscribed in the arcs, which leaves the result up to
+    ``radius`` × (1 − cos(π / (4 ``quad_segs``))) too large there; the
+    erosion radius is divided by that cosine, so the result lies inside the
+    true erosion.  ``box`` (xmin, ymin, xmax, ymax), optional, is intersected
+    with the goal first (a part within ``radius`` of the workspace box is
+    not safe from it).  Returns a Polygon or MultiPolygon, possibly empty.
+
+    >>> core = absorbing_core(Polygon([(0, 0), (4, 0), (4, 3), (0, 3)]), 1.0)
+    >>> [round(v, 6) for v in core.bounds]
+    [1.004839, 1.004839, 2.995161, 1.995161]
+    """
+    if goal is None or goal.is_empty or radius < 0:
+        return Polygon()
+    if box is not None:
+        goal = goal.intersection(shapely.box(*box))
+    grown = radius / math.cos(math.pi / (4 * quad_segs))
+    core = goal.buffer(-grown, quad_segs=quad_segs)
+    return core if not core.is_empty and core.area > 0 else Polygon()
+
+
+def _absorb_lines(
+    space: FreeSpace,
+    A: np.ndarray,
+    B: np.ndarray,
+    absorb,
+    scale: float,
+    *,
+    tol: float = GEOM_TOL,
+    param_tol: float = tolerances.EDGE_PARAM_TOL,
+):
+    """The absorbing core's boundary inside F, and the ray sources it adds.
+
+    Returns ``(segments, inner, on_edge)``: ``segments`` are the pieces of
+    K's boundary that lie in F and not along F's boundary, as point pairs;
+    ``inner`` their ends in F's interior (K's vertices: ray sources in
+    every direction); ``on_edge`` the (edge, parameter) pairs of the ends
+    within ``tol`` × ``scale`` of F's boundary (where K's boundary crosses a
+    C-surface, a cut and a ray source, as goal crossings are).  An end on
+    F's boundary is moved to ``A + u (B − A)``, the formula of the boundary
+    cuts (:func:`_split_boundary`), or onto the vertex of F it is at, so that
+    the arrangement nodes it with the boundary piece's end.
+    """
+    region = space.region
+    lines = shapely.intersection(absorb.boundary, region)
+    pieces = []
+    for g in shapely.get_parts(shapely.get_parts(lines)):
+        if g.geom_type != "LineString":
+            continue  # a point where K touches F from outside adds no side
+        c = list(g.coords)
+        pieces.extend((tuple(c[i]), tuple(c[i + 1])) for i in range(len(c) - 1) if c[i] != c[i + 1])
+    if not pieces or len(A) == 0:
+        return [], [], []
+    D = B - A
+    L2 = np.einsum("ij,ij->i", D, D)
+    rb = region.boundary
+    snapped: Dict[Tuple[float, float], Tuple[float, float]] = {}
+    inner: List[Point] = []
+    on_edge: List[Tuple[int, float]] = []
+
+    def snap(p):
+        if p in snapped:
+            return snapped[p]
+        q = np.asarray(p, float)
+        u = np.clip(np.einsum("ij,ij->i", q - A, D) / L2, 0.0, 1.0)
+        dist = np.hypot(*(A + u[:, None] * D - q).T)
+        e = int(np.argmin(dist))
+        if dist[e] <= tol * scale:
+            ue = float(u[e])
+            if param_tol < ue < 1 - param_tol:
+                on_edge.append((e, ue))
+                out = tuple(float(v) for v in A[e] + ue * D[e])
+            else:
+                out = tuple(float(v) for v in (A[e] if ue <= param_tol else B[e]))
+        else:
+            inner.append(p)
+            out = p
+        snapped[p] = out
+        return out
+
+    segs = []
+    for p, q in pieces:
+        mid = ShPoint((p[0] + q[0]) / 2, (p[1] + q[1]) / 2)
+        if rb.distance(mid) <= tol * scale:
+            continue  # along F's boundary: the wall itself separates the two sides
+        a, b = snap(p), snap(q)
+        if a != b:
+            segs.append((a, b))
+    for p, q in pieces:  # ends of pieces along F's boundary are sources too
+        snap(p), snap(q)
+    return segs, inner, on_edge
+
+
+def _mark_absorbing(cells: List[Cell], absorb, tol: float = GEOM_TOL) -> None:
+    """Cells the absorbing core grown by ``tol`` covers: absorbing, without successors.
+
+    Precondition: K's boundary is in the arrangement (:func:`_absorb_lines`)
+    and cuts the C-surfaces, so every cell lies inside or outside K; ``tol``
+    only absorbs rounding.  Runs after every cell's successors are known:
+    transitions *into* an absorbing cell stay, those out of it go.
+    """
+    cover = _goal_cover(absorb, tol)
+    if cover is None or not cells:
+        return
+    inside = shapely.covers(cover, np.array([c.geom for c in cells], dtype=object))
+    for c, k in zip(cells, inside.tolist()):
+        if k:
+            c.absorbing = True
+            c.succ = []
+
+
 def point_key(p) -> Tuple[float, float]:
     """A point rounded to 1e-9 (``tolerances.POINT_KEY_DIGITS``): how cells of
     one complex find shared vertices."""
     return (round(p[0], tolerances.POINT_KEY_DIGITS), round(p[1], tolerances.POINT_KEY_DIGITS))
 
 
-def _arrangement_faces(space: FreeSpace, bsegs, rays):
+def _arrangement_faces(space: FreeSpace, bsegs, rays, extra: Sequence[Tuple[Point, Point]] = ()):
     """The 2-D cells: faces of F's split boundary and the ray segments, noded.
 
     Precondition: ray ends coincide with split points (same formula,
     :func:`_split_boundary`), so each foot is a shared vertex after
-    noding.  Only positive-area faces whose interior point lies in F are
+    noding; so do the ends of the ``extra`` segments inside F (the
+    absorbing core's boundary, :func:`_absorb_lines`) that lie on F's
+    boundary.  Only positive-area faces whose interior point lies in F are
     kept (docs/DESIGN.md §4.7), oriented counter-clockwise (F's interior on the left
     of every exterior side).  Returns ``(faces, boundary segment geometries)``.
     """
-    ray_segs = [(s, e) for s, e, _, _ in rays if s != e]
+    ray_segs = [(s, e) for s, e, _, _ in rays if s != e] + [(p, q) for p, q in extra if p != q]
     bseg_geoms = shapely.linestrings(np.asarray(bsegs, float).reshape(-1, 2, 2))
     all_lines = bseg_geoms
     if ray_segs:
@@ -746,6 +893,7 @@ def build_complex(
     splits: Optional[Dict[int, List[float]]] = None,
     point_sources: Sequence[Point] = (),
     tol: float = GEOM_TOL,
+    absorb=None,
 ) -> Complex:
     """Cell complex and transition graph for command θ (docs/DESIGN.md §4.3–4.4).
 
@@ -770,19 +918,40 @@ def build_complex(
     tol : frame units, relative to the workspace's size
         A face side this close to F's boundary (× the workspace's larger
         side) lies on it, and a point this close is on it.
+    absorb : shapely Polygon or MultiPolygon, optional
+        The absorbing core K of a POSITION predicate (:func:`absorbing_core`):
+        where the part, once there, is sure to be stopped by the predicate
+        at the executor's next step.  K's boundary inside F joins the
+        arrangement as segments that block nothing, its vertices are ray
+        sources and its crossings with C-surfaces cut them, so every cell
+        lies inside or outside K; the cells inside are ``absorbing`` (no
+        successors, success).  Absorbing cells only cut motions short, so
+        the rest places reachable with K are among those without it.  None
+        (or empty): no absorption, the complex of today exactly.
     """
     cone, dirs = _widened_cone(theta, eps_v, eta)
     scale = _workspace_scale(space)
     A, B, surf = _boundary_arrays(space)
     goal_cuts, edge_sources, inner = _ray_sources(space, A, B, goal, point_sources, scale, tol=tol)
+    k_segs: List[Tuple[Point, Point]] = []
+    if absorb is not None and not absorb.is_empty:
+        k_segs, k_inner, k_on_edge = _absorb_lines(space, A, B, absorb, scale, tol=tol)
+        inner = list(inner) + k_inner
+        for e, u in k_on_edge:
+            goal_cuts.setdefault(e, []).append(u)
+            edge_sources.append((e, u))
+    else:
+        absorb = None
     rays = _cast_rays(space, A, B, dirs, scale, edge_sources, inner)
     bsegs, bowner = _split_boundary(A, B, _boundary_cuts(rays, goal_cuts, splits))
-    faces, bseg_geoms = _arrangement_faces(space, bsegs, rays)
+    faces, bseg_geoms = _arrangement_faces(space, bsegs, rays, k_segs)
     parts = _vertex_cells(space, A)
     sides = _match_face_sides(faces, bsegs, bseg_geoms, 2 * tol * scale)
     _face_cells(parts, faces, sides, bowner, surf, cone, tol * scale)
     _ray_face_crossings(parts, cone)
     _add_contact_behaviour(space, parts, A, B, surf, cone, goal, stop_speed_fraction)
+    if absorb is not None:
+        _mark_absorbing(parts.cells, absorb)
     tree = shapely.STRtree([c.geom for c in parts.cells])
     cx = Complex(theta=theta, eps_v=eps_v, eta=eta, cells=parts.cells, tree=tree)
     _mark_sccs(cx)
@@ -1075,6 +1244,8 @@ def backproject(cx: Complex) -> Preimage:
 
     Strong: the least fixed point described in the module docstring.
     Weak: cells with a path to a goal cell where the motion may end.
+    Absorbing cells (``build_complex(absorb=K)``) are in both: the motion
+    ends there, by position, in the goal.
     """
     cells = cx.cells
     comps = cx.components
@@ -1086,6 +1257,8 @@ def backproject(cx: Complex) -> Preimage:
             c = cells[v]
             if not ok:
                 break
+            if c.absorbing and not c.bad:
+                continue  # the motion ends here by position: success
             if c.bad or (c.may_stop and not c.in_goal) or (not c.succ and not c.may_stop):
                 ok = False
                 break
@@ -1102,7 +1275,7 @@ def backproject(cx: Complex) -> Preimage:
         for w in c.succ:
             pred[w].append(v)
     weak = [False] * len(cells)
-    frontier = [v for v, c in enumerate(cells) if c.may_stop and c.in_goal and not c.bad]
+    frontier = [v for v, c in enumerate(cells) if (c.absorbing or (c.may_stop and c.in_goal)) and not c.bad]
     for v in frontier:
         weak[v] = True
     while frontier:
@@ -1133,7 +1306,9 @@ def forward_project(cx: Complex, geom, *, at_rest_on_boundary: bool = False) -> 
 
     Returns where the motion may end (terminal places), and whether the part
     may reach the workspace boundary, may never stop (a non-transient cycle),
-    or meets a contact state the model does not cover.
+    or meets a contact state the model does not cover; absorbing cells
+    (motions ended by position) are none of these, ``absorbed`` says
+    whether some trajectory reaches one.
 
     With ``at_rest_on_boundary`` the part is known to rest in contact on
     ``geom`` (a C-surface interval or vertex), so the motion starts from the
@@ -1144,11 +1319,13 @@ def forward_project(cx: Complex, geom, *, at_rest_on_boundary: bool = False) -> 
         start = [i for i in start if cx.cells[i].kind != FACE]
     reached = reachable(cx, start)
     cells = cx.cells
-    rest = [v for v in reached if cells[v].may_stop and not cells[v].bad]
+    rest = [v for v in reached if cells[v].may_stop and not cells[v].bad and not cells[v].absorbing]
     escape = any(cells[v].bad and "workspace" in cells[v].reason for v in reached)
     unmodelled = any(cells[v].bad and "unmodelled" in cells[v].reason for v in reached)
     not_stop = any(not cx.transient_scc[cx.scc_of[v]] for v in reached)
-    not_stop = not_stop or any(not cells[v].succ and not cells[v].may_stop for v in reached)
+    not_stop = not_stop or any(
+        not cells[v].succ and not cells[v].may_stop and not cells[v].absorbing for v in reached
+    )
     return ForwardProjection(
         rest=[cells[v].geom for v in rest],
         rest_cells=rest,
@@ -1156,6 +1333,7 @@ def forward_project(cx: Complex, geom, *, at_rest_on_boundary: bool = False) -> 
         may_not_stop=not_stop,
         unmodelled=unmodelled,
         reached=reached,
+        absorbed=any(cells[v].absorbing and not cells[v].bad for v in reached),
     )
 
 
@@ -1190,7 +1368,9 @@ def reach_summary(cx: Complex) -> Tuple[List[int], List[bool]]:
 
     Failure means the motion may reach the workspace boundary, may never stop
     (a non-transient cycle, or a cell with no way on that cannot stop), or
-    meets an unmodelled contact state.  Computed once per complex over the
+    meets an unmodelled contact state.  An absorbing cell is neither: the
+    motion ends there by position, so a cell whose motions all end in
+    absorbing cells has an empty mask and no failure.  Computed once per complex over the
     condensation (successor components first), so that the forward
     projection of many sets costs one lookup each; it must agree with
     :func:`forward_project`.
@@ -1204,7 +1384,9 @@ def reach_summary(cx: Complex) -> Tuple[List[int], List[bool]]:
         m, f = 0, not cx.transient_scc[k]
         for v in comp:
             c = cells[v]
-            if c.bad or (not c.succ and not c.may_stop):
+            if c.absorbing and not c.bad:
+                pass  # ends here by position: neither a rest place nor a failure
+            elif c.bad or (not c.succ and not c.may_stop):
                 f = True
             elif c.may_stop:
                 m |= 1 << v

@@ -59,7 +59,15 @@ from . import tolerances
 from .certify import Q, c_obstacle_pieces, convex_ccw, cross, dot, qv, sub
 from .frame import Frame
 from .geometry import FreeSpace, GEOM_TOL, build_free_space
-from .projection import DEFAULT_ETA, FACE, build_complex, point_key, reach_summary
+from .projection import (
+    DEFAULT_ETA,
+    FACE,
+    absorbing_core,
+    absorbing_radius,
+    build_complex,
+    point_key,
+    reach_summary,
+)
 from .task import Task, task_hash
 from .termination import Stopped, Termination
 from .witness import PlaceSnapper
@@ -81,7 +89,55 @@ MIN_CELL_SIZE = tolerances.MIN_CELL_SIZE
 #: the rounded F) that lie within this distance of it.
 START_CONTACT_TOL = tolerances.START_CONTACT_TOL
 
+#: The executor's control period (seconds at unit nominal speed, so the
+#: farthest the part moves between two executor steps, in length units) that
+#: POSITION predicates are planned for: the executor's default, recorded in
+#: the strategy's ``assumptions.controlPeriod`` when a predicate relies on it.
+CONTROL_PERIOD = 0.01
+
+#: A POSITION command's margin is searched by halving the gap between the
+#: unsafe samples around its safe run at most this many times
+#: (:func:`_exact_command`): a margin below 1/64 of the gap is not sought.
+ABSORB_MARGIN_HALVINGS = 6
+
 FAIL = None
+
+
+@dataclass(frozen=True)
+class Position:
+    """The POSITION predicate the last motion may end with (LMT §2.5 (1)), in the planning frame.
+
+    It fires when the ball of ``ball_radius`` ρ around the observation lies
+    in ``goal`` P (the task's goal polygon), so only in the goal (ρ ≥ ε, the
+    sensing bound); it is sure to fire at the executor's next step once the
+    part is in ``core`` K, P eroded by ε + ρ + the travel of one
+    ``control_period`` (:func:`finemotion.core.projection.absorbing_radius`).
+    """
+
+    goal: Polygon
+    ball_radius: float
+    control_period: float
+    core: BaseGeometry
+
+
+def position_ball_radius(sensing: float) -> float:
+    """ρ = ε (1 + ``tolerances.POSITION_BALL_REL``) for the sensing bound ε (at least MIN_BALL_RADIUS)."""
+    return max(sensing * (1 + tolerances.POSITION_BALL_REL), tolerances.MIN_BALL_RADIUS)
+
+
+def position_option(task: Task, control_period: float = CONTROL_PERIOD) -> Optional[Position]:
+    """The POSITION predicate of ``task`` (in its planning frame), or None when its core is empty.
+
+    The nominal speed is one length unit per second there, so one control
+    period's travel is ``control_period`` length units.
+    """
+    goal = Polygon(task.goal)
+    rho = position_ball_radius(task.sensing_bound)
+    radius = absorbing_radius(task.sensing_bound, rho, control_period, BALL_SIDES)
+    core = absorbing_core(goal, radius, box=task.workspace)
+    if core.is_empty:
+        return None
+    return Position(goal, rho, control_period, core)
 
 
 @dataclass
@@ -541,23 +597,45 @@ def _out_row(n: int, pairs, fail_first: Sequence[bool], mask, fail, term_of) -> 
     return row
 
 
-def _direction_out(cx, index: _CellIndex, t_geoms, s_geoms, sweeps, box_lines):
+def _direction_out(cx, index: _CellIndex, t_geoms, s_geoms, sweeps, box_lines, absorbing: bool = False):
     """Out(·, θ) for the terminal cells and the start pieces on one direction's complex.
 
     A start piece whose sweep meets the workspace box may escape (FAIL).
+    On a complex with an absorbing core (``absorbing``) a start piece enters
+    the graph at every cell within ``START_CONTACT_TOL`` of it instead
+    (:func:`_located_entries`): its free flight may end in the core before
+    any contact, which the sweep's first contacts do not see.
     """
     mask, fail = reach_summary(cx)
-    rest = [v for v, c in enumerate(cx.cells) if c.may_stop and not c.bad]
+    rest = [v for v, c in enumerate(cx.cells) if c.may_stop and not c.bad and not c.absorbing]
     term_of = dict(zip(rest, index.of_rest([cx.cells[v].geom for v in rest])))
     contacts = _ContactIndex(cx)
+    row_t = _out_row(len(t_geoms), contacts.entries(t_geoms, True, sweeps), [False] * len(t_geoms), mask, fail, term_of)
+    if absorbing:
+        row_s = _out_row(len(s_geoms), _located_entries(cx, s_geoms), [False] * len(s_geoms), mask, fail, term_of)
+        return row_t, row_s
     escape = (
         shapely.intersects(np.array(sweeps, dtype=object), box_lines).tolist()
         if box_lines is not None and sweeps
         else [False] * len(sweeps)
     )
-    row_t = _out_row(len(t_geoms), contacts.entries(t_geoms, True, sweeps), [False] * len(t_geoms), mask, fail, term_of)
     row_s = _out_row(len(s_geoms), contacts.entries(s_geoms, False, sweeps), escape, mask, fail, term_of)
     return row_t, row_s
+
+
+def _located_entries(cx, geoms, *, tol: float = START_CONTACT_TOL):
+    """(piece, cell) pairs: every cell of the complex within ``tol`` of each piece.
+
+    Every trajectory from a piece starts in a cell whose closure meets it
+    (the cells cover F), so the cells reachable from these hold all its
+    motions, through free cells, absorbing ones and contacts alike; ``tol``
+    covers start pieces cut from the task's own walls while the complex is
+    built on the rounded F.
+    """
+    if not len(geoms):
+        return []
+    src, dst = cx.tree.query(geoms, predicate="dwithin", distance=tol)
+    return list(zip(src.tolist(), dst.tolist()))
 
 
 def out_table(
@@ -574,6 +652,7 @@ def out_table(
     check: Callable[[], None],
     progress: Callable[[Progress], None],
     t0: float,
+    absorb=None,
 ):
     """Out(c, θ) for every terminal cell and start piece and every direction.
 
@@ -582,6 +661,13 @@ def out_table(
     piece (in free space, or resting in contact) enters the graph at the
     contact cells it touches or that its sweep meets, which is tighter than
     entering at every free cell it overlaps.
+
+    With ``absorb`` (the core K of a POSITION predicate) the complexes are
+    built with it (:func:`finemotion.core.projection.build_complex`): a
+    motion that reaches K ends there, by position, which adds nothing to
+    Out (it is success, the pseudo-terminal "goal by position" of R^0), and
+    start pieces enter at every cell they meet.  Such tables serve the last
+    motion only, whose subgoal is the goal.
     """
     index = _CellIndex(terminals)
     xmin, ymin, xmax, ymax = space.workspace
@@ -594,9 +680,11 @@ def out_table(
     out_s: List[List[Optional[FrozenSet[int]]]] = []
     for j, theta in enumerate(directions):
         check()
-        cx = build_complex(space, theta, eps_v, goal, eta=eta, stop_speed_fraction=stop_speed_fraction, splits=splits)
+        cx = build_complex(
+            space, theta, eps_v, goal, eta=eta, stop_speed_fraction=stop_speed_fraction, splits=splits, absorb=absorb
+        )
         sweeps = _sweeps(start_hulls, theta, eps_v + eta / 2, length)
-        row_t, row_s = _direction_out(cx, index, t_geoms, s_geoms, sweeps, box_lines)
+        row_t, row_s = _direction_out(cx, index, t_geoms, s_geoms, sweeps, box_lines, absorb is not None)
         out_t.append(row_t)
         out_s.append(row_s)
         if j % 8 == 0 or j == len(directions) - 1:
@@ -613,13 +701,13 @@ def out_table(
 # ---------------------------------------------------------------------------
 
 
-def _classes(out_t, out_s) -> Tuple[List[int], List[List[int]]]:
-    """Direction classes: directions with identical Out for every cell."""
+def _classes(*tables) -> Tuple[List[int], List[List[int]]]:
+    """Direction classes: directions with identical Out for every cell in every table."""
     sig_to_class: Dict[Tuple, int] = {}
     class_of: List[int] = []
     members: List[List[int]] = []
-    for j in range(len(out_t)):
-        sig = (tuple(out_t[j]), tuple(out_s[j]))
+    for j in range(len(tables[0])):
+        sig = tuple(tuple(t[j]) for t in tables)
         k = sig_to_class.setdefault(sig, len(members))
         if k == len(members):
             members.append([])
@@ -687,6 +775,11 @@ class Abstraction:
     which margins are reported.  Directions with identical Out for every
     cell form one class: ``class_of[j]`` and ``members[k]``.  ``exact`` (None
     in hand-made abstractions) is what exact safe intervals are computed from.
+
+    ``position`` (None: STICK termination only) is the POSITION predicate
+    the last motion (level 1) may use; ``out_t1``/``out_s1`` are then the
+    Out tables of that motion, computed with its absorbing core (reaching
+    the core is success), and the classes are over all four tables.
     """
 
     terminals: Sequence[Cell]
@@ -701,36 +794,45 @@ class Abstraction:
     true_t: Optional[Sequence] = None
     true_s: Optional[Sequence] = None
     exact: Optional["_Exact"] = None
+    position: Optional[Position] = None
+    out_t1: Optional[Sequence] = None
+    out_s1: Optional[Sequence] = None
 
-    def level(self, top: bool):
+    def level(self, top: bool, last: bool = False):
         """``(observation, cells, Out table, true Out table or None)`` of a level.
 
         The top level's cells are the start pieces, every lower level's the
         terminal places (the robot is at rest when each later motion starts).
+        The ``last`` motion's (level 1's) tables are those with absorption
+        when the abstraction has a POSITION predicate.
         """
+        if last and self.position is not None:
+            return (self.obs_s, self.starts, self.out_s1, None) if top else (self.obs_t, self.terminals, self.out_t1, None)
         if top:
             return self.obs_s, self.starts, self.out_s, self.true_s
         return self.obs_t, self.terminals, self.out_t, self.true_t
 
 
-def possible_subgoals(L: int, terminals, out_t, members) -> Dict[int, set]:
+def possible_subgoals(L: int, terminals, out_t, members, last=None) -> Dict[int, set]:
     """Cells that can belong to R^l at all: an over-approximation by levels.
 
     ``possible[0]`` is the goal; a cell is possible at level l if it is in the
     goal or some direction class takes it into ``possible[l−1]``.  Cells
     outside are fixed to false, which shrinks the encoding without changing
-    its models.
+    its models.  ``last`` (optional) is the terminal cells' Out table of the
+    last motion, level 1 (with absorption), where it differs from ``out_t``.
     """
     reps = [m[0] for m in members]
     possible = {0: {c for c, cell in enumerate(terminals) if cell.in_goal}}
     for level in range(1, L):
         prev = possible[level - 1]
         cur = set(prev)
+        table = last if level == 1 and last is not None else out_t
         for c in range(len(terminals)):
             if c in cur:
                 continue
             for j in reps:
-                dest = out_t[j][c]
+                dest = table[j][c]
                 if dest is not FAIL and dest <= prev:
                     cur.add(c)
                     break
@@ -800,7 +902,7 @@ def _encode_set(
     if every piece of M is in the goal, below only where no cell of M
     outside the goal is in R^level).
     """
-    _, cells, table, _ = ab.level(top)
+    _, cells, table, _ = ab.level(top, level == 1)
     choice = []
     for k, j in enumerate(m[0] for m in ab.members):
         x = SmtVar.name("choice", level, mi, k)
@@ -830,7 +932,7 @@ def _encode_set(
 
 def encode(L: int, ab: Abstraction) -> str:
     """SMT-LIB text of the L-motion problem (see module docstring)."""
-    possible = possible_subgoals(L, ab.terminals, ab.out_t, ab.members)
+    possible = possible_subgoals(L, ab.terminals, ab.out_t, ab.members, ab.out_t1 if ab.position else None)
     in_lit = _InLiteral(possible)
     decl = [
         f"(declare-const {SmtVar.name('in', level, c)} Bool)" for level in range(1, L) for c in sorted(possible[level])
@@ -965,6 +1067,8 @@ class _Exact:
     ``project(θ, half_angle)`` is Out(·, θ) for a cone of that half-angle, as
     ``(terminal row, start row)``; ``slack`` keeps a verified cone's edges off
     the critical angles that bound the interval (more than the projection's η).
+    ``project_last`` is the same with the POSITION predicate's absorbing core
+    (the last motion's tables), None without one.
     """
 
     critical: Sequence[float]
@@ -972,9 +1076,10 @@ class _Exact:
     eps_plan: float
     min_margin: float
     slack: float
+    project_last: Optional[Callable[[float, float], Tuple[List, List]]] = None
 
 
-def _exact_command(directions, safe: List[bool], pick: int, live, target, ex: _Exact, top: bool):
+def _exact_command(directions, safe: List[bool], pick: int, live, target, ex: _Exact, top: bool, absorbing=False):
     """The centre of a command's exact safe interval, verified: (direction, lo, hi, margin) or None.
 
     The run of safe samples holding ``pick`` is extended on each side to the
@@ -987,6 +1092,13 @@ def _exact_command(directions, safe: List[bool], pick: int, live, target, ex: _E
     may make, and h counts only if that takes every cell of ``live`` into
     ``target`` (else h/2 is tried).  The margin reported adds ``min_margin``,
     which the planning cone already holds.
+
+    With ``absorbing`` the motion ends by position in the core too
+    (``ex.project_last``).  Whether the cone sweeps past the core changes
+    at angles set by the core's corners and the cells, not only at the
+    critical angles, so then the centre of the whole gap between the two
+    unsafe samples around the run is also tried, with its half-width halved
+    up to ``ABSORB_MARGIN_HALVINGS`` times: the first verified pair wins.
     """
     n = len(directions)
     a = b = pick
@@ -1004,11 +1116,18 @@ def _exact_command(directions, safe: List[bool], pick: int, live, target, ex: _E
     lo = max((ccw(c) for c in ex.critical if 0 < ccw(c) <= first), default=first)
     hi = min((ccw(c) for c in ex.critical if last <= ccw(c) < beyond), default=last)
     half = (hi - lo) / 2 - ex.slack
-    if half <= 0:
-        return None
-    centre = mech.wrap(base + (lo + hi) / 2)
-    for extra in (half, half / 2):
-        row = ex.project(centre, ex.eps_plan + extra)[1 if top else 0]
+    tries = []
+    if half > 0:
+        centre = mech.wrap(base + (lo + hi) / 2)
+        tries = [(centre, half), (centre, half / 2)]
+    project = ex.project
+    if absorbing and ex.project_last is not None:
+        project = ex.project_last
+        gap = beyond / 2 - ex.slack
+        centre = mech.wrap(base + beyond / 2)
+        tries += [(centre, gap / 2**k) for k in range(ABSORB_MARGIN_HALVINGS + 1) if gap / 2**k > ex.slack]
+    for centre, extra in tries:
+        row = project(centre, ex.eps_plan + extra)[1 if top else 0]
         if all(row[c] is not FAIL and row[c] <= target for c in live):
             m = ex.min_margin + extra
             return centre, centre - m, centre + m, m
@@ -1041,6 +1160,7 @@ def _policy_groups(
     true_table=None,
     exact=None,
     top_level=False,
+    stick_table=None,
 ):
     """Group consistent sets under shared commands (fewer, larger policy regions).
 
@@ -1052,10 +1172,15 @@ def _policy_groups(
     With ``exact`` (:class:`_Exact`) the command is the verified centre of its
     exact safe interval (:func:`_exact_command`); when that cannot be verified
     the sample stays, with the margin the planning cone proves (``min_margin``).
+
+    ``stick_table`` (the last motion with a POSITION predicate) is the Out
+    table of STICK termination while ``table`` is that with the absorbing
+    core: the simplest predicate that works is preferred, so the sets with
+    some safe direction in ``stick_table`` are grouped on it (STICK), the
+    others on ``table`` (POSITION).  Each group says its ``kind``.
     """
-    true_table = table if true_table is None else true_table
     n = len(directions)
-    todo, done_sets, safes = [], [], {}
+    todo, stick, done_sets, safes = [], [], [], {}
     for mi, M in enumerate(obs.maximal):
         live = [c for c in M if c in members_here]
         if not live:
@@ -1063,11 +1188,33 @@ def _policy_groups(
         if is_done(mi) and all(cells[c].in_goal for c in live):
             done_sets.append(mi)
             continue
+        if stick_table is not None:
+            safe = _safe_samples(live, stick_table, target, n)
+            if any(safe):
+                safes[mi] = safe
+                stick.append(mi)
+                continue
         safes[mi] = _safe_samples(live, table, target, n)
         todo.append(mi)
     groups = []
     if done_sets:
         groups.append({"sets": set(done_sets), "done": True})
+    common = (obs, members_here, target, directions, exact, top_level)
+    if stick_table is None:
+        groups += _greedy_groups(todo, safes, table, true_table, *common, kind=model.PredicateKind.STICK)
+    else:
+        groups += _greedy_groups(stick, safes, stick_table, None, *common, kind=model.PredicateKind.STICK)
+        groups += _greedy_groups(todo, safes, table, None, *common, kind=model.PredicateKind.POSITION)
+    return groups
+
+
+def _greedy_groups(todo, safes, table, true_table, obs, members_here, target, directions, exact, top_level, *, kind):
+    """The commanded groups of :func:`_policy_groups` for the sets ``todo`` (safe samples ``safes``
+    in ``table``), each with a predicate of ``kind`` (POSITION: ``table`` has absorption)."""
+    true_table = table if true_table is None else true_table
+    n = len(directions)
+    absorbing = kind is model.PredicateKind.POSITION
+    groups = []
     while todo:
         counts = [sum(safes[mi][j] for mi in todo) for j in range(n)]
         top = max(counts)
@@ -1085,7 +1232,9 @@ def _policy_groups(
         theta, lo, hi, margin = _choose_direction(directions, common, {best})
         if exact is not None and not all(common):
             live = sorted({c for mi in group for c in obs.maximal[mi] if c in members_here})
-            got = _exact_command(directions, common, directions.index(theta), live, target, exact, top_level)
+            got = _exact_command(
+                directions, common, directions.index(theta), live, target, exact, top_level, absorbing
+            )
             mm = exact.min_margin
             theta, lo, hi, margin = got if got is not None else (theta, theta - mm, theta + mm, mm)
         elif true_table is not table:
@@ -1100,7 +1249,17 @@ def _policy_groups(
                 for j in range(n)
             ]
             margin = _run_margin(directions, true_common, theta)
-        groups.append({"sets": set(group), "done": False, "direction": theta, "lo": lo, "hi": hi, "margin": margin})
+        groups.append(
+            {
+                "sets": set(group),
+                "done": False,
+                "direction": theta,
+                "lo": lo,
+                "hi": hi,
+                "margin": margin,
+                "kind": kind,
+            }
+        )
         todo = [mi for mi in todo if mi not in group]
     return groups
 
@@ -1318,23 +1477,43 @@ def with_halos(regions: Sequence[BaseGeometry], radius: float, steps: int = 2) -
 
 
 def _policy_region(
-    group: dict, pieces: Sequence[BaseGeometry], obs: Observation, members_here: set, local: Dict[int, int], opts
+    group: dict,
+    pieces: Sequence[BaseGeometry],
+    obs: Observation,
+    members_here: set,
+    local: Dict[int, int],
+    opts,
+    position: Optional[Position] = None,
 ) -> model.PolicyRegion:
     """One policy region of a level: its observation areas (the region, then its
-    halo, :func:`with_halos`), its cells and its command (or done)."""
+    halo, :func:`with_halos`), its cells and its command (or done).
+
+    A POSITION group's predicate carries the goal polygon P and the ball
+    radius ρ of ``position`` (planning frame, like every other coordinate),
+    and the STICK fields, as the predicate also ends a motion that sticks.
+    """
     live = sorted({c for mi in group["sets"] for c in obs.maximal[mi] if c in members_here})
     areas = tuple(a for piece in pieces for a in _areas(piece))
     entry = model.PolicyRegion(observation=areas, consistent_cells=tuple(local[c] for c in live))
     if group["done"]:
         return replace(entry, done=True)
+    predicate = model.TerminationPredicate(
+        kind=model.PredicateKind.STICK, speed_threshold=opts.stop_speed_fraction, settle_time=opts.settle_time
+    )
+    if group["kind"] is model.PredicateKind.POSITION:
+        assert position is not None, "a POSITION group comes from an abstraction with a POSITION predicate"
+        predicate = replace(
+            predicate,
+            kind=model.PredicateKind.POSITION,
+            goal=_polygon(position.goal.exterior),
+            ball_radius=position.ball_radius,
+        )
     return replace(
         entry,
         direction=group["direction"],
         safe_interval=model.SafeInterval(group["lo"], group["hi"]),
         margin=group["margin"],
-        predicate=model.TerminationPredicate(
-            kind=model.PredicateKind.STICK, speed_threshold=opts.stop_speed_fraction, settle_time=opts.settle_time
-        ),
+        predicate=predicate,
     )
 
 
@@ -1344,9 +1523,12 @@ def _level(
     """One level of the strategy: its subgoal R^level, its cells and its policy.
 
     The level's commands take every cell of R^level into R^(level−1)
-    (``in_sets``); at the top level R^L is every start piece.
+    (``in_sets``); at the top level R^L is every start piece.  The last
+    motion's (level 1's) may end by position when ``ab`` has a POSITION
+    predicate, where STICK alone would not do (:func:`_policy_groups`).
     """
-    obs, cells, table, true_table = ab.level(top)
+    last = level == 1 and ab.position is not None
+    obs, cells, table, true_table = ab.level(top, last)
     members_here = set(range(len(cells))) if top else in_sets[level]
     level_cells = sorted(members_here)
     local = {c: i for i, c in enumerate(level_cells)}
@@ -1362,13 +1544,16 @@ def _level(
         true_table,
         ab.exact,
         top,
+        ab.level(top)[2] if last else None,
     )
     chosen_cells = [cells[c] for c in level_cells]
     regions = with_halos([_region_faces(g, obs, members_here) for g in groups], sensing)
     return model.Level(
         level=level,
         subgoal=_region(chosen_cells, places),
-        policy=tuple(_policy_region(g, r, obs, members_here, local, opts) for g, r in zip(groups, regions)),
+        policy=tuple(
+            _policy_region(g, r, obs, members_here, local, opts, ab.position) for g, r in zip(groups, regions)
+        ),
         cells=tuple(_region([c], places) for c in chosen_cells),
     )
 
@@ -1380,10 +1565,21 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
     ``task`` is in its planning frame (finemotion.core.frame), where the nominal speed
     is one frame unit per second; scaled back, one task length unit per second.
     The cells of a level are listed in the order consistent-cell indices use.
+    A strategy with a POSITION predicate records the control period it was
+    planned for (``assumptions.controlPeriod``); one without leaves it unset.
     """
     opts = task.options
     places = PlaceSnapper(task)
     in_sets = _in_sets(L, model_names, ab.terminals)
+    levels = tuple(
+        _level(level, level == L, ab, in_sets, model_names, opts, places, task.sensing_bound)
+        for level in range(L, 0, -1)
+    )
+    by_position = any(
+        p.predicate is not None and p.predicate.kind is model.PredicateKind.POSITION
+        for lv in levels
+        for p in lv.policy
+    )
     return model.Strategy(
         format_version=FORMAT_VERSION,
         task_hash=task_hash(task),
@@ -1400,11 +1596,9 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
             nominal_speed=1.0,
             acceleration_time=opts.acceleration_time,
             stop_speed_margin=opts.stop_speed_margin,
+            control_period=ab.position.control_period if by_position and ab.position is not None else 0.0,
         ),
-        levels=tuple(
-            _level(level, level == L, ab, in_sets, model_names, opts, places, task.sensing_bound)
-            for level in range(L, 0, -1)
-        ),
+        levels=levels,
         goal=_region([c for c in ab.terminals if c.in_goal], places),
     )
 
@@ -1454,6 +1648,8 @@ class _Cells:
     directions: List[float]
     h_t: float
     h_s: float
+    #: The last motion's POSITION predicate, None when the goal has no core.
+    position: Optional[Position] = None
 
 
 def _stop_check(termination: Termination) -> Callable[[], None]:
@@ -1497,21 +1693,13 @@ def _geometry_phase(task: Task, space: FreeSpace, stats: Dict[str, float], repor
             "geometry", cells=len(terminals) + len(starts), directions=len(directions), elapsed=time.monotonic() - t0
         )
     )
-    return _Cells(goal, terminals, splits, starts, directions, h_t, h_s)
+    return _Cells(goal, terminals, splits, starts, directions, h_t, h_s, position_option(task))
 
 
-def _abstraction_phase(
-    task: Task, space: FreeSpace, geo: _Cells, eta: float, stats: Dict[str, float], check, report, t0: float
-) -> Abstraction:
-    """Out tables, observation sets and direction classes.
-
-    The Out tables are computed for the cone widened by ``min_margin``: every
-    motion of a command within ``min_margin`` of θ is a motion of θ's wider
-    cone, so a model on these tables keeps that margin exactly, not only at
-    the sampled directions.
-    """
+def _projector(task: Task, space: FreeSpace, geo: _Cells, eta: float, check, t0: float, absorb=None):
+    """``(project, project_one)``: Out tables for many directions, and cached for one
+    (:func:`out_table`), with the absorbing core ``absorb`` or without."""
     opts = task.options
-    eps_plan = task.eps_v + opts.min_margin
     cache: Dict[Tuple[float, float], Tuple[List, List]] = {}
 
     def project(directions, half_angle, progress=lambda p: None):
@@ -1528,6 +1716,7 @@ def _abstraction_phase(
             check=check,
             progress=progress,
             t0=t0,
+            absorb=absorb,
         )
 
     def project_one(theta: float, half_angle: float) -> Tuple[List, List]:
@@ -1536,6 +1725,22 @@ def _abstraction_phase(
             cache[theta, half_angle] = (out_t1[0], out_s1[0])
         return cache[theta, half_angle]
 
+    return project, project_one
+
+
+def _abstraction_phase(
+    task: Task, space: FreeSpace, geo: _Cells, eta: float, stats: Dict[str, float], check, report, t0: float
+) -> Abstraction:
+    """Out tables, observation sets and direction classes.
+
+    The Out tables are computed for the cone widened by ``min_margin``: every
+    motion of a command within ``min_margin`` of θ is a motion of θ's wider
+    cone, so a model on these tables keeps that margin exactly, not only at
+    the sampled directions.
+    """
+    opts = task.options
+    eps_plan = task.eps_v + opts.min_margin
+    project, project_one = _projector(task, space, geo, eta, check, t0)
     out_t, out_s = project(geo.directions, eps_plan, report)
     stats["projection_time"] = time.monotonic() - t0
     critical = critical_angles(space, eps_plan, opts.may_end_speed)
@@ -1553,23 +1758,69 @@ def _abstraction_phase(
     )
 
 
+def _position_phase(
+    task: Task,
+    space: FreeSpace,
+    geo: _Cells,
+    ab: Abstraction,
+    eta: float,
+    stats: Dict[str, float],
+    check,
+    report,
+    t0: float,
+) -> Abstraction:
+    """``ab`` with the last motion's POSITION predicate: its Out tables with absorption.
+
+    Precondition: ``geo.position`` is set.  The tables of every other motion
+    stay ``ab``'s; direction classes are recomputed over all four tables.
+    """
+    assert geo.position is not None and ab.exact is not None
+    project, project_one = _projector(task, space, geo, eta, check, t0, absorb=geo.position.core)
+    ts = time.monotonic()
+    out_t1, out_s1 = project(geo.directions, ab.exact.eps_plan)
+    stats["position_projection_time"] = time.monotonic() - ts
+    class_of, members = _classes(ab.out_t, ab.out_s, out_t1, out_s1)
+    stats["position_direction_classes"] = len(members)
+    report(
+        Progress(
+            "position",
+            cells=len(geo.terminals) + len(geo.starts),
+            directions=len(geo.directions),
+            elapsed=time.monotonic() - t0,
+            message="Out tables of the last motion with its POSITION predicate's core",
+        )
+    )
+    return replace(
+        ab,
+        class_of=class_of,
+        members=members,
+        position=geo.position,
+        out_t1=out_t1,
+        out_s1=out_s1,
+        exact=replace(ab.exact, project_last=project_one),
+    )
+
+
 def _solve_level(
     L: int, ab: Abstraction, stats: Dict[str, float], report, t0: float, termination: Termination, seed: int
 ) -> Optional[set]:
     """Encode and solve the L-motion problem: the model's true names, or None when unsat.
 
-    Raises :class:`_Stop` when the solver gives up (time limit or cancel).
+    With a POSITION predicate in ``ab`` the stats' keys and the progress
+    phase say so ("position").  Raises :class:`_Stop` when the solver gives
+    up (time limit or cancel).
     """
     text = encode(L, ab)
-    stats[f"clauses_L{L}"] = text.count("(assert")
-    stats[f"variables_L{L}"] = text.count("(declare-const")
+    tag = "_position" if ab.position is not None else ""
+    stats[f"clauses_L{L}{tag}"] = text.count("(assert")
+    stats[f"variables_L{L}{tag}"] = text.count("(declare-const")
     ts = time.monotonic()
     status, names, why = _solve(text, termination.time_left(), termination, seed, enlarge_level=L - 1)
     solver_time = stats.get("solver_time", 0.0) + (time.monotonic() - ts)
     stats["solver_time"] = solver_time
     report(
         Progress(
-            "solve",
+            "position" if ab.position is not None else "solve",
             level=L,
             cells=len(ab.terminals) + len(ab.starts),
             directions=len(ab.directions),
@@ -1707,15 +1958,24 @@ def synthesize(
         space = space or build_free_space(task)
         geo = _geometry_phase(task, space, stats, report, t0, frame.unit)
         ab = _abstraction_phase(task, space, geo, eta, stats, check, report, t0)
+        with_position: Optional[Abstraction] = None
         infeasible: List[int] = []
         for L in range(1, opts.max_motions + 1):
             check()
+            # STICK termination first; where it fails and the goal has a core,
+            # the last motion may also end by position (same L: fewest motions first).
+            used = ab
             names = _solve_level(L, ab, stats, report, t0, termination, seed)
+            if names is None and geo.position is not None:
+                if with_position is None:
+                    with_position = _position_phase(task, space, geo, ab, eta, stats, check, report, t0)
+                used = with_position
+                names = _solve_level(L, used, stats, report, t0, termination, seed)
             if names is None:
                 infeasible.append(L)
                 continue
             strategy = replace(
-                frame.strategy_out(extract(task, L, names, ab, eta=eta)), task_hash=hash_given, task_name=given.name
+                frame.strategy_out(extract(task, L, names, used, eta=eta)), task_hash=hash_given, task_name=given.name
             )
             return _found(
                 given,

@@ -112,6 +112,22 @@ CRITICAL_ANGLE_DIGITS       rad        decimal digits of critical angles (1e-12)
 DIRECTION_RESOLUTION        rad        candidate directions closer than this are one,
                                        and a critical interval narrower than this
                                        gets no representative of its own
+POSITION_BALL_REL           relative   of the sensing bound ε = ε_c + δ: a POSITION
+                                       predicate's ball radius is ρ = ε (1 + this);
+                                       the checker wants ρ ≥ ε (1 + 1e-6), and 1e-3
+                                       keeps that through decimal output and the
+                                       frame's scaling while shrinking the core
+                                       by only 0.1 % of ε
+ABSORB_EROSION_REL          relative   the absorbing core is the goal eroded by this
+                                       much more than the checker's test needs
+                                       (r_K (1 + 1e-6) / cos(π/16) with r_K = ε +
+                                       ρ + the control period's travel): far above
+                                       that 1e-6 and float rounding, so every
+                                       piece the planner calls absorbing passes
+ABSORB_QUAD_SEGS            count      chords per quarter circle of the erosion's
+                                       round joins; absorbing_core divides the
+                                       radius by cos(π / (4 × this)), as the
+                                       chords lie inside the arcs
 MIN_CELL_SIZE               frame      floor on the terminal interval length and the
                                        start piece side when ε_c is tiny (a
                                        resolution, not a slack): 1/16000 to 1/32000
@@ -175,6 +191,9 @@ HALO_OVERLAP_REL = 1e-7
 CRITICAL_ANGLE_DIGITS = 12
 DIRECTION_RESOLUTION = 1e-6
 MIN_CELL_SIZE = 1e-3
+POSITION_BALL_REL = 1e-3
+ABSORB_EROSION_REL = 1e-3
+ABSORB_QUAD_SEGS = 8
 
 # ---------------------------------------------------------------------------
 # The simulator's step and time tolerances and the replayer's bounds

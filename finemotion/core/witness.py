@@ -9,6 +9,14 @@ successor has a smaller rank).  Coordinates are then made exact: points on a
 C-obstacle vertex or edge are snapped onto it in rational arithmetic, so
 that the checker's exact tests see the walls the pieces lie on.
 
+A region whose predicate is POSITION (the last motion only) gets its
+witness on the complex built with the predicate's absorbing core K
+(:func:`finemotion.core.projection.absorbing_core`: the goal polygon eroded
+by ε + ρ + one control period's travel, as the checker tests it): the cells
+inside K are *absorbing* pieces, where the predicate is sure to fire, with
+rank 0 below every other piece (whose ranks are then one more than their
+component's), so every motion may flow into them.
+
 Nothing here is trusted: :func:`finemotion.core.certify.check` verifies every piece.
 """
 
@@ -28,12 +36,24 @@ from .. import model
 from . import certify as cert
 from . import tolerances
 from .geometry import FreeSpace, GEOM_TOL
-from .projection import EDGE, FACE, VERTEX, backproject, build_complex, point_key, reachable
+from .projection import (
+    EDGE,
+    FACE,
+    VERTEX,
+    absorbing_core,
+    absorbing_radius,
+    backproject,
+    build_complex,
+    point_key,
+    reachable,
+)
 from .task import Task, may_end_speed
 from .termination import Termination
 
 #: finemotion/core/tolerances.py
 SNAP_TOL = tolerances.WITNESS_SNAP_TOL
+#: The executor's control period when a strategy states none (its default).
+DEFAULT_CONTROL_PERIOD = 0.01
 
 
 class Snapper:
@@ -206,12 +226,14 @@ def build_witness(
     eta: float,
     stop_speed_fraction: float,
     snapper: Snapper,
+    absorb=None,
 ) -> Optional[model.Witness]:
     """The witness of one policy region, or None if its motion is not provable this way.
 
     ``states`` and ``target`` are lists of checker cells ("interval", (p, q)),
     ("corner", p), ("area", pts); ``goal_polygon`` (shapely) replaces
-    ``target`` on the last level.
+    ``target`` on the last level.  ``absorb`` is the absorbing core of the
+    region's POSITION predicate (:func:`position_core`), None for STICK.
     """
     geoms = [_cell_geom(k, g) for k, g in states]
     snapper = snapper.with_cells(states)
@@ -233,6 +255,7 @@ def build_witness(
         stop_speed_fraction=stop_speed_fraction,
         splits=_edge_splits(space, points),
         point_sources=_outline([g for (k, _), g in zip(states, geoms) if k == "area"]),
+        absorb=absorb,
     )
     target_geom = (
         goal_polygon.buffer(GEOM_TOL)
@@ -272,23 +295,43 @@ def build_witness(
     pieces = []
     for v in seen:
         c = cx.cells[v]
-        rank = cx.scc_of[v]
+        # Absorbing pieces lie below everything (rank 0), the others keep their order above them.
+        rank = cx.scc_of[v] if absorb is None else 0 if c.absorbing else cx.scc_of[v] + 1
         if c.kind == FACE:
             ring = list(shapely.orient_polygons(c.geom, exterior_cw=False).exterior.coords)[:-1]
             pts = [snapper(p) for p in ring]
             dedup = [p for i, p in enumerate(pts) if p != pts[i - 1]]
             if len(dedup) < 3 or cert.area2(dedup) <= 0:
                 continue  # collapsed by snapping: nothing left to cover
-            pieces.append(model.WitnessPiece(rank, tuple(_qs(p) for p in dedup)))
+            pieces.append(model.WitnessPiece(rank, tuple(_qs(p) for p in dedup), c.absorbing))
         elif c.kind == EDGE:
             p, q = c.geom.coords
             a, b = snapper(p), snapper(q)
             if a == b:
                 continue
-            pieces.append(model.WitnessPiece(rank, (_qs(a), _qs(b))))
+            pieces.append(model.WitnessPiece(rank, (_qs(a), _qs(b)), c.absorbing))
         else:
-            pieces.append(model.WitnessPiece(rank, (_qs(snapper(c.geom.coords[0])),)))
+            pieces.append(model.WitnessPiece(rank, (_qs(snapper(c.geom.coords[0])),), c.absorbing))
     return model.Witness(tuple(pieces))
+
+
+def position_core(task: Task, predicate: model.TerminationPredicate, assumptions: model.ModelAssumptions):
+    """The absorbing core of a POSITION predicate on ``task`` (shapely; empty when there is none).
+
+    Its goal polygon eroded by ε + ρ + the travel of one control period
+    (``controlPeriod`` × ``nominalSpeed``; 0 or absent: the executor's
+    default period and one length unit per second), as the checker tests
+    absorbing pieces (:func:`finemotion.core.projection.absorbing_radius`).
+    All lengths in the frame ``task`` and the strategy share.
+    """
+    if predicate.goal is None or len(predicate.goal.points) < 3:
+        return Polygon()
+    goal = Polygon([(float(v.x), float(v.y)) for v in predicate.goal.points])
+    if not goal.is_valid:
+        return Polygon()
+    travel = (assumptions.control_period or DEFAULT_CONTROL_PERIOD) * (assumptions.nominal_speed or 1.0)
+    radius = absorbing_radius(task.sensing_bound, predicate.ball_radius, travel, cert.BALL_SIDES)
+    return absorbing_core(goal, radius, box=task.workspace)
 
 
 def _holds_states(cell, area, vertices) -> bool:
@@ -339,6 +382,9 @@ def attach_witnesses(
                 policy.append(pol)
                 continue
             w = None
+            absorb = None
+            if pol.predicate is not None and pol.predicate.kind is model.PredicateKind.POSITION and goal_polygon is not None:
+                absorb = position_core(task, pol.predicate, a)
             if termination is None or not termination.should_stop():
                 states = [c for i in pol.consistent_cells if 0 <= i < len(grouped) for c in grouped[i]]
                 w = build_witness(
@@ -351,6 +397,7 @@ def attach_witnesses(
                     eta=eta,
                     stop_speed_fraction=stop,
                     snapper=snapper,
+                    absorb=absorb,
                 )
             failed += w is None
             policy.append(pol if w is None else replace(pol, witness=w))
