@@ -30,7 +30,7 @@ from finemotion.core.termination import Termination
 from finemotion.model import PlanStatus
 from tests import geometries as geo
 
-KINDS = ("in", "choice", "done")
+KINDS = ("in", "choice", "position", "done")
 
 
 # ---------------------------------------------------------------------------
@@ -53,7 +53,7 @@ def test_variable_names_are_distinct_across_kinds_levels_and_indices():
         for lv in range(12)
         for ix in itertools.product(range(12), repeat=syn.SmtVar.ARITY[k])
     }
-    assert len(names) == 12 * 12 + 12 * 144 + 12 * 12
+    assert len(names) == 12 * 12 + 2 * 12 * 144 + 12 * 12
 
 
 @pytest.mark.parametrize(

@@ -623,7 +623,8 @@ _PLAN_EPILOG = _STRATEGY_EXIT_TEXT.format(
     ok="a strategy was found, written, and every obligation of its certificate PROVED",
     extra=(
         "  3  infeasible: proved that no strategy of this class (candidate directions,\n"
-        "     subgoal cells, stick termination) has 1..maxMotions motions; nothing written\n"
+        "     subgoal cells, stick termination and position termination of the last\n"
+        "     motion) has 1..maxMotions motions; nothing written\n"
         "  4  time limit reached (--time-limit, default the task's options.timeLimitSeconds)\n"
     ),
     five=(
@@ -690,6 +691,11 @@ class PhaseProgress:
             message = {
                 "sat": f"a strategy with {level} motion(s) exists",
                 "unsat": f"proved: no strategy with {level} motion(s)",
+            }.get(message, message)
+        elif p.phase == "position":
+            message = {
+                "sat": f"a strategy with {level} motion(s) exists, the last ending by position",
+                "unsat": f"proved: no strategy with {level} motion(s), also with position termination",
             }.get(message, message)
         elif p.phase == "witness":
             message = message or "building inductive witnesses (untrusted)"
@@ -898,7 +904,8 @@ def _plan_not_found(planned: _Planned, seconds: float, out: dict, lines: list) -
         upto = max(list(result.infeasible_motions) or [planned.max_motions])
         out["reason"] = (
             f"proved infeasible for 1..{upto} motions: no strategy of this class (candidate "
-            f"directions, subgoal cells, stick termination) has at most {upto} motion(s); "
+            f"directions, subgoal cells, stick termination and position termination of the last "
+            f"motion) has at most {upto} motion(s); "
             f"no strategy written" + (f"; {note}" if note else "")
         )
         lines.append(f"task {name}: INFEASIBLE — {out['reason']} ({seconds:.1f} s)")

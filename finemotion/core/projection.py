@@ -63,6 +63,12 @@ from .task import DEFAULT_STOP_SPEED_FRACTION, Point
 #: keeps ray faces one-way and only ever adds behaviours.
 DEFAULT_ETA = tolerances.DEFAULT_ETA
 
+#: Chords per quarter circle of the round joins of the absorbing core's
+#: erosion (:func:`absorbing_core`, which divides the erosion radius by
+#: cos(π / (4 × this)) since GEOS's chords lie inside the arcs): a count,
+#: few vertices at a non-convex goal's reflex corners, each a ray source.
+ABSORB_QUAD_SEGS = 8
+
 FACE, EDGE, VERTEX = 0, 1, 2
 KIND_NAMES = {FACE: "face", EDGE: "edge", VERTEX: "vertex"}
 
@@ -520,7 +526,7 @@ def absorbing_radius(sensing: float, ball_radius: float, travel: float, ball_sid
     return r_k / math.cos(math.pi / ball_sides) * (1 + tolerances.ABSORB_EROSION_REL)
 
 
-def absorbing_core(goal, radius: float, *, box=None, quad_segs: int = tolerances.ABSORB_QUAD_SEGS):
+def absorbing_core(goal, radius: float, *, box=None, quad_segs: int = ABSORB_QUAD_SEGS):
     """The points x with B(x, ``radius``) ⊆ ``goal`` (∩ ``box``): ``goal`` eroded.
 
     GEOS draws the round joins of an erosion (at the goal's reflex corners)

@@ -27,11 +27,22 @@ docs/DESIGN.md §4.5–4.6, LMT §3.2–3.5 (Figs. 15–18).
   a fresh ``z3.Context`` with a time limit and an interrupt wired to the
   termination condition (:mod:`finemotion.core.termination`).  Iterative
   deepening on L gives the fewest motions.
+* **Termination by position** (LMT §2.5 (1)).  Motions end by sticking
+  (STICK predicates).  Where that fails for L motions and the goal has a
+  core K (:func:`position_option`: the goal eroded by ε + ρ + one control
+  period's travel, where a POSITION predicate with ball radius ρ is sure to
+  fire), the same L is tried again with the last motion (level 1, whose
+  subgoal is the goal) also allowed to end by position: its Out tables are
+  recomputed on complexes cut by K, where reaching K is success (the
+  pseudo-terminal "goal by position", in R^0), and each of its consistent
+  sets may choose a class under either table (``position`` variables).
+  Extraction gives a region POSITION only where no STICK command works.
 
 Limits: INFEASIBLE means *no strategy of this class* — commands from the
-candidate set, subgoals made of these cells, sticking termination — within
-``maxMotions``.  The answer is exact for that class; a finer subdivision or
-more directions can only find more.
+candidate set, subgoals made of these cells, sticking termination and
+position termination of the last motion — within ``maxMotions``.  The
+answer is exact for that class; a finer subdivision or more directions can
+only find more.
 """
 
 from __future__ import annotations
@@ -721,6 +732,8 @@ class SmtVar:
 
     ``in`` (level, c): cell c is in R^level.  ``choice`` (level, M, k): the
     policy for maximal consistent set M at that level uses direction class k.
+    ``position`` (1, M, k): the same for the last motion, ending it by a
+    POSITION predicate (Out with absorption).
     ``done`` (level, M): from set M the goal is recognized (no motion).
     :func:`encode` declares them, :func:`_enlarge` and :func:`extract` read
     them back from the model.
@@ -734,7 +747,7 @@ class SmtVar:
     """
 
     #: kind -> (prefix letter, number of indices after the level).
-    SPEC = {"in": ("i", 1), "choice": ("x", 2), "done": ("d", 1)}
+    SPEC = {"in": ("i", 1), "choice": ("x", 2), "position": ("p", 2), "done": ("d", 1)}
     ARITY = {k: a for k, (_, a) in SPEC.items()}
     _FORMAT = {k: p + "{}" + "_{}" * a for k, (p, a) in SPEC.items()}
     _KIND = {p: k for k, (p, _) in SPEC.items()}
@@ -820,22 +833,20 @@ def possible_subgoals(L: int, terminals, out_t, members, last=None) -> Dict[int,
     goal or some direction class takes it into ``possible[l−1]``.  Cells
     outside are fixed to false, which shrinks the encoding without changing
     its models.  ``last`` (optional) is the terminal cells' Out table of the
-    last motion, level 1 (with absorption), where it differs from ``out_t``.
+    last motion, level 1, with absorption: there a cell is possible if
+    either table takes it into the goal.
     """
     reps = [m[0] for m in members]
     possible = {0: {c for c, cell in enumerate(terminals) if cell.in_goal}}
     for level in range(1, L):
         prev = possible[level - 1]
         cur = set(prev)
-        table = last if level == 1 and last is not None else out_t
+        tables = [out_t, last] if level == 1 and last is not None else [out_t]
         for c in range(len(terminals)):
             if c in cur:
                 continue
-            for j in reps:
-                dest = table[j][c]
-                if dest is not FAIL and dest <= prev:
-                    cur.add(c)
-                    break
+            if any(t[j][c] is not FAIL and t[j][c] <= prev for t in tables for j in reps):
+                cur.add(c)
         possible[level] = cur
     return possible
 
@@ -900,18 +911,25 @@ def _encode_set(
     Every set that may meet R^level needs a choice: a direction class whose
     clauses hold, or ``done`` (the goal is recognized: at the top level only
     if every piece of M is in the goal, below only where no cell of M
-    outside the goal is in R^level).
+    outside the goal is in R^level).  With a POSITION predicate the last
+    motion's classes come twice: ending by sticking (``choice``, Out
+    without absorption) and by position (``position``, Out with it), so
+    each set may take whichever works.
     """
-    _, cells, table, _ = ab.level(top, level == 1)
+    _, cells, table, _ = ab.level(top)
+    flavours = [("choice", table)]
+    if level == 1 and ab.position is not None:
+        flavours.append(("position", ab.level(top, True)[2]))
     choice = []
-    for k, j in enumerate(m[0] for m in ab.members):
-        x = SmtVar.name("choice", level, mi, k)
-        clauses = _choice_clauses(x, M, table[j], level, top, in_lit)
-        if clauses is None:
-            continue
-        decl.append(f"(declare-const {x} Bool)")
-        asserts.extend(dict.fromkeys(clauses))
-        choice.append(x)
+    for kind, tab in flavours:
+        for k, j in enumerate(m[0] for m in ab.members):
+            x = SmtVar.name(kind, level, mi, k)
+            clauses = _choice_clauses(x, M, tab[j], level, top, in_lit)
+            if clauses is None:
+                continue
+            decl.append(f"(declare-const {x} Bool)")
+            asserts.extend(dict.fromkeys(clauses))
+            choice.append(x)
     if not top or all(cells[c].in_goal for c in M):
         dn = SmtVar.name("done", level, mi)
         decl.append(f"(declare-const {dn} Bool)")

@@ -124,10 +124,6 @@ ABSORB_EROSION_REL          relative   the absorbing core is the goal eroded by 
                                        ρ + the control period's travel): far above
                                        that 1e-6 and float rounding, so every
                                        piece the planner calls absorbing passes
-ABSORB_QUAD_SEGS            count      chords per quarter circle of the erosion's
-                                       round joins; absorbing_core divides the
-                                       radius by cos(π / (4 × this)), as the
-                                       chords lie inside the arcs
 MIN_CELL_SIZE               frame      floor on the terminal interval length and the
                                        start piece side when ε_c is tiny (a
                                        resolution, not a slack): 1/16000 to 1/32000
@@ -193,7 +189,6 @@ DIRECTION_RESOLUTION = 1e-6
 MIN_CELL_SIZE = 1e-3
 POSITION_BALL_REL = 1e-3
 ABSORB_EROSION_REL = 1e-3
-ABSORB_QUAD_SEGS = 8
 
 # ---------------------------------------------------------------------------
 # The simulator's step and time tolerances and the replayer's bounds
