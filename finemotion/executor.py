@@ -23,6 +23,13 @@ and without arming a settle time shorter than its acceleration would end
 every motion at its start; a motion that sticks at once still ends, after
 the acceleration time and the settle time (docs/DESIGN.md §3.1, "Stopping").
 
+Position termination (the POSITION predicate, LMT §2.5 (1)): the motion also
+ends as soon as the disk of the predicate's ``ballRadius`` about the observed
+position lies inside its polygon, checked at every step before the stick
+rule.  The checker proves such a motion only if the executor is stepped at
+least every ``assumptions.controlPeriod`` seconds (default 0.01); a POSITION
+motion stepped more slowly faults rather than run on an unproved premise.
+
 Example
 -------
 >>> strategy = {"levels": [{"level": 1, "policy": [
@@ -71,6 +78,9 @@ Ring = Tuple[Vec, ...]
 DEFAULT_SPEED_THRESHOLD = 0.05
 DEFAULT_SETTLE_TIME = 0.2
 DEFAULT_ACCELERATION_TIME = 0.1
+#: The longest time between two steps when ``assumptions.controlPeriod`` is 0
+#: or absent (seconds): a POSITION motion stepped more slowly faults.
+DEFAULT_CONTROL_PERIOD = 0.01
 
 
 class DecisionKind(str, enum.Enum):
@@ -221,9 +231,15 @@ def _check_polygon(poly: Optional[Polygon], field: str) -> None:
 
 
 def _check_predicate(pred: TerminationPredicate, path: str) -> None:
-    if pred.kind not in STICK_KINDS:
+    if pred.kind is PredicateKind.POSITION:
+        _check_polygon(pred.goal, f"{path}.goal")
+        r = _finite(pred.ball_radius, f"{path}.ballRadius")
+        if not r > 0:
+            raise UnsupportedStrategy(f"{path}.ballRadius", f"a POSITION predicate needs a positive radius, got {r!r}")
+    elif pred.kind not in STICK_KINDS:
         raise UnsupportedStrategy(
-            f"{path}.kind", f"predicate kind {pred.kind.value!r} is not implemented by this executor (STICK only)"
+            f"{path}.kind",
+            f"predicate kind {pred.kind.value!r} is not implemented by this executor (STICK and POSITION only)",
         )
     s = _setting(pred.speed_threshold, f"{path}.speedThreshold", DEFAULT_SPEED_THRESHOLD)
     if not 0 < s < 1:
@@ -245,10 +261,11 @@ def check_supported(strategy: Any) -> None:
     proto3's absent, means its position from the end); in every policy
     region the observation polygons (at least 3 finite points), and unless
     ``done`` the direction (finite, within ±4π) and the termination
-    predicate: STICK only (UNSPECIFIED is an absent kind and counts as
-    STICK), a speed threshold in (0, 1), a settle time of at least
+    predicate: STICK (UNSPECIFIED is an absent kind and counts as STICK) or
+    POSITION (a polygon of at least 3 finite points and a positive ball
+    radius), a speed threshold in (0, 1), a settle time of at least
     ``MIN_SETTLE_TIME``, and no duration bound (``maxDuration``), which this
-    executor does not implement.
+    executor does not implement; ``assumptions.controlPeriod`` not negative.
 
     As in proto3, a threshold or settle time of 0 is the same as absent and
     means the default (``DEFAULT_SPEED_THRESHOLD``, ``DEFAULT_SETTLE_TIME``),
@@ -260,6 +277,10 @@ def check_supported(strategy: Any) -> None:
     eps = a.position_uncertainty
     if not _finite(eps, "assumptions.positionUncertainty") >= 0:
         raise UnsupportedStrategy("assumptions.positionUncertainty", f"must not be negative, got {eps!r}")
+    if not _finite(a.control_period, "assumptions.controlPeriod") >= 0:
+        raise UnsupportedStrategy(
+            "assumptions.controlPeriod", f"must not be negative (0 or absent: the default), got {a.control_period!r}"
+        )
     if not _finite(a.acceleration_time, "assumptions.accelerationTime") >= 0:
         raise UnsupportedStrategy(
             "assumptions.accelerationTime",
@@ -366,6 +387,8 @@ class _Region(NamedTuple):
     direction: Vec  # the commanded unit vector
     threshold: float  # speed threshold × nominal speed
     settle: float
+    #: POSITION: (polygon, ball radius); the motion also ends once the ball about the observation lies inside.
+    position: Optional[Tuple[Ring, float]] = None
 
 
 class _Level(NamedTuple):
@@ -384,7 +407,21 @@ def _compile_region(index: int, region: PolicyRegion, nominal_speed: float) -> _
         (math.cos(th), math.sin(th)),
         (pred.speed_threshold or DEFAULT_SPEED_THRESHOLD) * nominal_speed,
         pred.settle_time or DEFAULT_SETTLE_TIME,
+        (_ring(pred.goal), pred.ball_radius) if pred.kind is PredicateKind.POSITION else None,
     )
+
+
+def ball_inside(p: Vec, ring: Sequence[Vec], radius: float) -> bool:
+    """The closed disk of ``radius`` about ``p`` lies inside the polygon ``ring`` (LMT §2.5 (1)).
+
+    >>> square = [(0, 0), (4, 0), (4, 4), (0, 4)]
+    >>> ball_inside((2, 2), square, 1.0), ball_inside((2, 3.5), square, 1.0), ball_inside((5, 2), square, 0.1)
+    (True, False, False)
+    """
+    if not point_in_ring(p, ring):
+        return False
+    n = len(ring)
+    return all(not _on_segment(p, ring[i], ring[(i + 1) % n], radius) for i in range(n))
 
 
 class Executor:
@@ -421,6 +458,9 @@ class Executor:
         self.acceleration_time = (
             self.strategy.assumptions or ModelAssumptions()
         ).acceleration_time or DEFAULT_ACCELERATION_TIME
+        #: Longest step (seconds) a POSITION motion may be stepped with: at the
+        #: nominal speed the part moves at most this far (× speed) between observations.
+        self.control_period = (self.strategy.assumptions or ModelAssumptions()).control_period or DEFAULT_CONTROL_PERIOD
         # Compiled once: the lookup and the stop rule read plain tuples of floats, not the dataclasses.
         n = len(self.levels)
         self._levels = tuple(
@@ -530,6 +570,19 @@ class Executor:
             return Decision(DecisionKind.FAULT, reason="no active motion (start() not called or a fault occurred)")
         speed = math.hypot(float(observed_velocity[0]), float(observed_velocity[1]))
         self._elapsed += dt
+        if region.position is not None:
+            if not dt <= self.control_period * (1 + 1e-9):
+                self._active = None
+                return Decision(
+                    DecisionKind.FAULT,
+                    level=self._levels[self._index].number,
+                    reason=f"stepped after {dt!r} s, longer than the strategy's control period "
+                    f"{self.control_period!r} s, which its position predicate relies on",
+                )
+            # Checked before the stick rule: where it must fire, it fires at the first step there.
+            ring, radius = region.position
+            if ball_inside((float(observed_position[0]), float(observed_position[1])), ring, radius):
+                return self._motion_ended(observed_position, "position predicate fired")
         low = speed < region.threshold
         if self._armed:
             self._low_time = self._low_time + dt if low else 0.0
@@ -543,10 +596,13 @@ class Executor:
             return Decision(DecisionKind.CONTINUE, level=self._levels[self._index].number)
         if self._low_time + 1e-12 < region.settle:
             return Decision(DecisionKind.CONTINUE, level=self._levels[self._index].number)
-        # The motion has ended: the robot is now in the next level's subgoal.
+        return self._motion_ended(observed_position, "last motion ended")
+
+    def _motion_ended(self, observed_position: Vec, why: str) -> Decision:
+        # The robot is now in the next level's subgoal (the goal after the last motion).
         if self._index + 1 >= len(self._levels):
             self._finished = True
             self._active = None
-            return Decision(DecisionKind.DONE, level=0, reason="last motion ended")
+            return Decision(DecisionKind.DONE, level=0, reason=why)
         self._index += 1
         return self._decide((float(observed_position[0]), float(observed_position[1])))

@@ -51,7 +51,19 @@ REFUSED = [
     (["formatVersion"], 1, "formatVersion"),
     (PRED + ["kind"], "PREDICATE_KIND_TIME", "levels[1].policy[0].predicate.kind"),
     (PRED + ["kind"], 4, "levels[1].policy[0].predicate.kind"),
-    (PRED + ["kind"], "PREDICATE_KIND_POSITION", "levels[1].policy[0].predicate.kind"),
+    # POSITION is implemented, but needs its polygon and a positive ball radius.
+    (PRED + ["kind"], "PREDICATE_KIND_POSITION", "levels[1].policy[0].predicate.goal.points"),
+    (
+        PRED,
+        {"kind": "PREDICATE_KIND_POSITION", "goal": {"points": [{"x": 0}, {"x": 1}, {"y": 1}]}},
+        "levels[1].policy[0].predicate.ballRadius",
+    ),
+    (
+        PRED,
+        {"kind": "PREDICATE_KIND_POSITION", "goal": {"points": [{"x": 0}, {"x": 1}, {"y": 1}]}, "ballRadius": "NaN"},
+        "levels[1].policy[0].predicate.ballRadius",
+    ),
+    (["assumptions", "controlPeriod"], -0.01, "assumptions.controlPeriod"),
     (PRED + ["kind"], "PREDICATE_KIND_VELOCITY_SIGNATURE", "levels[1].policy[0].predicate.kind"),
     (PRED + ["kind"], "PREDICATE_KIND_NONE", "levels[1].policy[0].predicate.kind"),
     (PRED + ["speedThreshold"], -0.05, "levels[1].policy[0].predicate.speedThreshold"),

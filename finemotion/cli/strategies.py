@@ -241,7 +241,10 @@ def predicate_text(pred: Optional[TerminationPredicate]) -> str:
     if pred.kind is PredicateKind.STICK:
         return f"stop when the speed stays below {pred.speed_threshold:g} × nominal for {pred.settle_time:g} s"
     if pred.kind is PredicateKind.POSITION:
-        return "stop when the observation ball lies in the goal"
+        return (
+            f"stop when every position within {pred.ball_radius:g} of the observed one lies in the goal, "
+            f"or when the speed stays below {pred.speed_threshold:g} × nominal for {pred.settle_time:g} s"
+        )
     if pred.kind is PredicateKind.VELOCITY_SIGNATURE:
         return "stop on the goal surface's velocity signature"
     if pred.kind is PredicateKind.TIME:

@@ -1257,6 +1257,41 @@ def point_on(p: V, a: V, b: V) -> bool:
 _SegMotion = Tuple[Tuple[Q, Q], bool, bool, bool, bool, bool]
 
 
+#: The rank an absorbing witness piece counts as: below every rank a strategy
+#: can state (int32), so any piece may flow into it (the motion ends there).
+ABSORBED_RANK = -(2**40)
+#: A POSITION predicate's ball must exceed ε_c + δ by this relative amount
+#: (plus ULPs of its polygon's coordinates): the executor's float test of
+#: "ball inside the polygon" may then err only where the true position is
+#: still inside it.
+POSITION_BALL_SLACK_REL = 1e-6
+#: The executor's control period when ``assumptions.controlPeriod`` is 0 or
+#: absent (finemotion.executor.DEFAULT_CONTROL_PERIOD; a test keeps them equal).
+EXECUTOR_CONTROL_PERIOD = 0.01
+#: Longest control period accepted (seconds).
+MAX_CONTROL_PERIOD = 1.0
+
+
+class Absorb:
+    """Where a region's POSITION predicate is sure to fire (docs/DESIGN.md §3.6).
+
+    ``parts``: the convex parts of the predicate's polygon P; ``ball``: a
+    rational polygon containing the disk of radius r = ε + ρ + d (sensing
+    bound, the predicate's ball radius, the travel in one control period),
+    enlarged.  A part at x moves at most d before the executor's next step,
+    whose observation lies within ε of where it then is, so the ball of ρ
+    about it lies in P whenever x ⊕ ball ⊆ P.
+    """
+
+    def __init__(self, parts: List[List[V]], ball: List[V]):
+        self.parts, self.ball = parts, ball
+        self.index = _BoxIndex(parts)
+
+    def holds(self, convex: Sequence[V]) -> bool:
+        """The convex polygon lies in P (exact)."""
+        return covered_by_partition(convex, self.parts, self.index)
+
+
 class WitnessCheck:
     """Local checks of one policy region's ranked witness (see module docstring)."""
 
@@ -1268,14 +1303,30 @@ class WitnessCheck:
         target_goal: Optional[List[List[V]]],
         pieces: Sequence[model.WitnessPiece],
         stop_speed: float,
+        absorb: Optional["Absorb"] = None,
     ):
         self.geo, self.cone, self.s = geo, cone, stop_speed
         self.target = target
         self.goal = target_goal
-        self.areas, self.segs, self.corners = [], [], []
+        self.absorb = absorb
+        self.areas: List[Tuple[List[V], int]] = []
+        self.segs: List[Tuple[V, V, int]] = []
+        self.corners: List[Tuple[V, int]] = []
+        #: Indices (per kind) of the pieces marked absorbing; their rank is
+        #: ABSORBED_RANK, below every other, since the motion ends in them.
+        self.absorbing: Dict[str, set] = {"area": set(), "interval": set(), "corner": set()}
         for p in pieces:
             pts = [qv(x) for x in p.points]
-            r = p.rank
+            r = ABSORBED_RANK if p.absorbing else p.rank
+            if p.absorbing:
+                kind, n = (
+                    ("corner", len(self.corners))
+                    if len(pts) == 1
+                    else ("interval", len(self.segs))
+                    if len(pts) == 2
+                    else ("area", len(self.areas))
+                )
+                self.absorbing[kind].add(n)
             if len(pts) == 1:
                 self.corners.append((pts[0], r))
             elif len(pts) == 2:
@@ -1357,6 +1408,19 @@ class WitnessCheck:
         self.problems.append(msg)
         return False
 
+    def absorbed(self, pts: Sequence[V], what: str) -> bool:
+        """The region's POSITION predicate is sure to fire once the part is at any point of ``pts``' hull."""
+        if self.absorb is None:
+            return self.fail(f"{what} is marked absorbing, but the region's predicate is not POSITION")
+        grown = hull(add(p, b) for p in pts for b in self.absorb.ball)
+        if not self.geo.in_box(grown):
+            return self.fail(f"{what}: the travel before the predicate fires may reach the workspace boundary")
+        if not self.absorb.holds(grown):
+            return self.fail(
+                f"{what} is marked absorbing, but not every observation there puts the predicate's ball inside its goal"
+            )
+        return True
+
     def in_target(self, kind: str, geom) -> bool:
         if self.goal is not None:
             pts = [geom[0], geom[1]] if kind == "interval" else [geom]
@@ -1424,6 +1488,8 @@ class WitnessCheck:
             return self.fail(f"area piece {i} is not a convex counter-clockwise polygon")
         if not self.geo.free_polygon(pts):
             return self.fail(f"area piece {i} is not in free space")
+        if i in self.absorbing["area"]:
+            return self.absorbed(pts, f"area piece {i}")  # the motion ends here: no exits to check
         n = len(pts)
         for k in range(n):
             a, b = pts[k], pts[(k + 1) % n]
@@ -1485,6 +1551,8 @@ class WitnessCheck:
         m = self.seg_motion(j)
         if m is None:
             return self.fail(f"interval {fmt(p)}-{fmt(q)} is not a C-surface with free space on its left")
+        if j in self.absorbing["interval"]:
+            return self.absorbed([p, q], f"interval {fmt(p)}-{fmt(q)}")
         _, may_stop, f, b, lv, prog = m
         if f and b:
             return self.fail(f"interval {fmt(p)}-{fmt(q)}: sliding both ways is possible")
@@ -1543,6 +1611,8 @@ class WitnessCheck:
         x, r = self.corners[k]
         if not self.geo.in_box([x]):
             return self.fail(f"corner {fmt(x)} lies outside the workspace")
+        if k in self.absorbing["corner"]:
+            return self.absorbed([x], f"corner {fmt(x)}")
         c = self.geo.corner(x)
         if c is None:
             return self.fail(f"corner {fmt(x)} is not a vertex of free space with one free wedge")
@@ -1932,10 +2002,15 @@ class _Validator:
             self.area(a, f"{path}.areas[{i}]")
         return len(intervals) + len(corners) + len(areas)
 
-    def predicate(self, p: Optional[model.TerminationPredicate], path: str) -> None:
+    def predicate(self, p: Optional[model.TerminationPredicate], path: str, last: bool = True) -> None:
         p = p or _NO_PREDICATE
-        if p.kind not in STICK_KINDS:
-            self.bad(f"{path}.kind", f"predicate kind {p.kind.value!r} is not implemented by the checker (STICK only)")
+        if p.kind is model.PredicateKind.POSITION:
+            self.position(p, path, last)
+        elif p.kind not in STICK_KINDS:
+            self.bad(
+                f"{path}.kind",
+                f"predicate kind {p.kind.value!r} is not implemented by the checker (STICK and POSITION only)",
+            )
         s = speed_threshold(p)
         self.within(
             s,
@@ -1959,8 +2034,41 @@ class _Validator:
         d = self.finite(p.max_duration, f"{path}.maxDuration")
         if d:
             self.bad(f"{path}.maxDuration", f"a duration bound ({d!r}) is not proved by the checker (0 or absent only)")
-        if p.goal is not None:
+        if p.goal is not None and p.kind is not model.PredicateKind.POSITION:
             self.polygon(p.goal, f"{path}.goal")
+
+    def position(self, p: model.TerminationPredicate, path: str, last: bool) -> None:
+        """A POSITION predicate: on the last motion, a simple polygon, a ball of at least the sensing bound."""
+        if not last:
+            self.bad(
+                f"{path}.kind",
+                "a POSITION predicate is checked only on the last motion (where its polygon must lie in the goal)",
+            )
+        if p.goal is None:
+            self.bad(f"{path}.goal.points", "a POSITION predicate needs its polygon (at least 3 points)")
+            return
+        self.polygon(p.goal, f"{path}.goal")
+        n_bad = len(self.problems)
+        pts = [(Q(q.x), Q(q.y)) for q in p.goal.points if math.isfinite(q.x) and math.isfinite(q.y)]
+        if len(self.problems) == n_bad and len(pts) >= 3:
+            try:
+                if area2(pts) == 0:
+                    raise ValueError("it has no area")
+                convex_parts(pts)
+            except (
+                Exception
+            ) as err:  # shapely's GEOSException on a self-crossing ring, ValueError from the tiling check
+                self.bad(f"{path}.goal", f"must be a simple polygon: {err}"[:200])
+        rho = self.finite(p.ball_radius, f"{path}.ballRadius")
+        if rho is not None and len(pts) == len(p.goal.points):
+            need = position_ball_need(self.task, pts)
+            self.within(
+                rho,
+                f"{path}.ballRadius",
+                Q(rho) >= need and rho <= self.max_coord,
+                f"must be at least {float(need):.9g} (the task's ε_c + tolerances.geometry, enlarged by a "
+                f"relative {POSITION_BALL_SLACK_REL:g}, so that the predicate fires only inside its polygon)",
+            )
 
     def dynamics_need(self, s: float) -> float:
         """``ACCELERATION_MARGIN`` × t_s for stop threshold ``s`` under the task's time constant (0: none declared)."""
@@ -2036,8 +2144,15 @@ class _Validator:
             self.within(x, f"{path}.{k}", x >= 0, "must not be negative")
         if not 0 <= a.ball_sides <= 1 << 20:
             self.bad(f"{path}.ballSides", f"must lie in [0, {1 << 20}], got {a.ball_sides}")
+        cp = a.control_period
+        self.within(
+            cp,
+            f"{path}.controlPeriod",
+            0 <= cp <= MAX_CONTROL_PERIOD,
+            f"must lie in [0, {MAX_CONTROL_PERIOD:g}] seconds (0 or absent: the executor's {EXECUTOR_CONTROL_PERIOD})",
+        )
 
-    def policy_region(self, pol: model.PolicyRegion, path: str, n_cells: int) -> None:
+    def policy_region(self, pol: model.PolicyRegion, path: str, n_cells: int, last: bool = True) -> None:
         obs = self.entries(pol.observation, f"{path}.observation")
         if not obs:
             self.bad(f"{path}.observation", "a policy region needs at least one observation area")
@@ -2054,7 +2169,8 @@ class _Validator:
         self.finite(si.hi, f"{path}.safeInterval.hi")
         self.within(pol.margin, f"{path}.margin", pol.margin >= 0, "must not be negative")
         if not pol.done:
-            self.predicate(pol.predicate, f"{path}.predicate")
+            self.predicate(pol.predicate, f"{path}.predicate", last)
+        position = not pol.done and (pol.predicate or _NO_PREDICATE).kind is model.PredicateKind.POSITION
         seen = set()
         for i, c in enumerate(self.entries(pol.consistent_cells, f"{path}.consistentCells")):
             cp = f"{path}.consistentCells[{i}]"
@@ -2072,6 +2188,8 @@ class _Validator:
                 self.bad(f"{pp}.points", "a witness piece needs at least one point")
             for j, q in enumerate(pts):
                 self.exact(q, f"{pp}.points[{j}]")
+            if piece.absorbing and not position:
+                self.bad(f"{pp}.absorbing", "only the witness of a POSITION predicate can have absorbing pieces")
 
     def strategy(self, s: model.Strategy) -> None:
         if s.format_version not in FORMAT_VERSIONS:
@@ -2100,7 +2218,7 @@ class _Validator:
             if not policy:
                 self.bad(f"{lp}.policy", "a level needs at least one policy region")
             for ri, pol in enumerate(policy):
-                self.policy_region(pol, f"{lp}.policy[{ri}]", len(cells) if cells else n_sub)
+                self.policy_region(pol, f"{lp}.policy[{ri}]", len(cells) if cells else n_sub, li == len(levels) - 1)
         if s.goal is not None:
             self.region(s.goal, "goal")
         self.acceleration(s.assumptions, "assumptions")
@@ -2296,6 +2414,7 @@ class _Context:
         obligations: List[model.Obligation],
     ):
         self.task, self.replay, self._timeout = task, replay, timeout
+        self.strategy = strategy
         self.termination = termination
         self.obligations = obligations
         self.geo = Geometry(task)
@@ -2794,7 +2913,8 @@ def _check_motion(
     """
     t0 = time.monotonic()
     pred = pol.predicate or _NO_PREDICATE
-    if pred.kind not in STICK_KINDS:  # refused by the validator
+    position = pred.kind is model.PredicateKind.POSITION
+    if pred.kind not in STICK_KINDS and not position:  # refused by the validator
         ctx.add(
             Kind.TERMINATION,
             level,
@@ -2814,9 +2934,45 @@ def _check_motion(
         return
     # The executor's threshold (its default when absent) counts if it is the largest.
     region_stop = may_end_speed(max(ctx.stop_speed, speed_threshold(pred)), ctx.stop_margin)
-    wc = WitnessCheck(ctx.geo, cone, target, target_goal, pol.witness.pieces if pol.witness else (), region_stop)
+    absorb, fires_in_goal = (_position_absorb(ctx, pred), _fires_in_goal(ctx, pred)) if position else (None, True)
+    wc = WitnessCheck(
+        ctx.geo, cone, target, target_goal, pol.witness.pieces if pol.witness else (), region_stop, absorb
+    )
     ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, ctx.timeout) and wc.run(ctx.interrupt)
-    if ok:
+    if ok and position:
+        n_abs = sum(len(v) for v in wc.absorbing.values())
+        ctx.proved(
+            Kind.PRE_IMAGE,
+            level,
+            ri,
+            Method.EXACT_RATIONAL,
+            t0,
+            f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, {len(wc.corners)} corners ({n_abs} absorbing, "
+            "where the position predicate is sure to fire); ranks decrease",
+        )
+        if fires_in_goal:
+            ctx.proved(
+                Kind.TERMINATION,
+                level,
+                ri,
+                Method.EXACT_RATIONAL,
+                t0,
+                "the motion reaches an absorbing piece, where the position predicate fires within one control "
+                "period, or stops in the goal (the stick rule then fires); the predicate fires only in the goal "
+                "(its polygon lies in the goal, its ball covers the sensing error)",
+            )
+        else:
+            ctx.failed(
+                Kind.TERMINATION,
+                level,
+                ri,
+                None,
+                None,
+                "the position predicate's polygon is not inside the goal: it may fire outside the goal",
+                t0,
+                Method.EXACT_RATIONAL,
+            )
+    elif ok:
         ctx.proved(
             Kind.PRE_IMAGE,
             level,
@@ -2838,6 +2994,36 @@ def _check_motion(
         why = "; ".join(wc.problems[:3]) if wc.problems else "strategy carries no witness"
         ctx.failed(Kind.PRE_IMAGE, level, ri, _sample_point(mine), None, why, t0, Method.EXACT_RATIONAL)
         ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, depends)
+
+
+def position_ball_need(task: Task, pts: Sequence[V]) -> Q:
+    """The smallest ball radius a POSITION predicate on polygon ``pts`` may have (exact):
+    the sensing bound ε_c + δ, enlarged by POSITION_BALL_SLACK_REL and ULPs of the coordinates."""
+    eps = Q(task.eps_c) + Q(task.tolerances.geometry)
+    mag = max([abs(c) for p in pts for c in p] + [Q(0)])
+    return eps * (1 + Q(POSITION_BALL_SLACK_REL)) + 4 * EXECUTOR_BOUNDARY_TOL_ULP * mag
+
+
+def _position_polygon(pred: model.TerminationPredicate) -> List[V]:
+    assert pred.goal is not None  # the validator requires it
+    return [(Q(p.x), Q(p.y)) for p in pred.goal.points]
+
+
+def _position_absorb(ctx: "_Context", pred: model.TerminationPredicate) -> Absorb:
+    """Where ``pred`` (POSITION, validated) is sure to fire at the executor's next step."""
+    pts = _position_polygon(pred)
+    cp = _or_default((ctx.strategy.assumptions or _NO_ASSUMPTIONS).control_period, EXECUTOR_CONTROL_PERIOD)
+    travel = Q(cp) * Q(length_unit(ctx.task.workspace))  # at the nominal speed, one length unit per second
+    radius = (ctx.sensing + Q(pred.ball_radius) + travel) * (1 + Q(POSITION_BALL_SLACK_REL))
+    mag = max(abs(c) for p in pts for c in p)
+    return Absorb(convex_parts(pts), ball_polygon(radius + 4 * EXECUTOR_BOUNDARY_TOL_ULP * mag))
+
+
+def _fires_in_goal(ctx: "_Context", pred: model.TerminationPredicate) -> bool:
+    """The predicate's polygon lies in the goal, so (its ball covering the sensing
+    error, by validation) it fires only where the part is in the goal (exact)."""
+    index = _BoxIndex(ctx.goal)
+    return all(covered_by_partition(part, ctx.goal, index) for part in convex_parts(_position_polygon(pred)))
 
 
 def _z3_inside_any(geo, cells, polys, ball, timeout):

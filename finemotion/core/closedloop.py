@@ -57,7 +57,8 @@ from .termination import Termination
 
 #: Share of observations whose error lies exactly on the ε_c circle.
 CIRCLE_SHARE = 0.3
-#: Share of runs in which the executor sees every integration step.
+#: Share of runs in which the executor sees every integration step (always,
+#: for a motion whose predicate is POSITION: it watches every observation).
 STEPWISE_SHARE = 0.05
 #: finemotion/core/tolerances.py
 GOAL_TOL = tolerances.GOAL_TOL
@@ -491,7 +492,7 @@ def _motion(loop: _Loop, run: _Run, ex, d, stepwise: bool):
     pred = _predicate(ex)
     seen: dict = {}
     stop_when = None
-    if stepwise:
+    if stepwise or _watches_position(ex):
 
         def stop_when(t, pos, vel):
             dec = ex.step(_observe(loop, run, pos), vel, dt)
@@ -544,6 +545,12 @@ def _pick_history(eps_v: float, rng: np.random.Generator):
     hs = standard_histories(eps_v, rng, 4)
     name, h = hs[int(rng.integers(len(hs)))]
     return name, h
+
+
+def _watches_position(ex) -> bool:
+    region = getattr(ex, "region", None)
+    pred = region.predicate if region is not None else None
+    return pred is not None and pred.kind is model.PredicateKind.POSITION
 
 
 def _predicate(ex) -> tuple:

@@ -131,8 +131,8 @@ def _segment(s: model.Segment, k: float, q: Fraction) -> model.Segment:
 
 def _policy_region(p: model.PolicyRegion, k: float, q: Fraction) -> model.PolicyRegion:
     pred = p.predicate
-    if pred is not None and pred.goal is not None:
-        pred = replace(pred, goal=_polygon(pred.goal, k))
+    if pred is not None:
+        pred = replace(pred, goal=_maybe(_polygon, pred.goal, k), ball_radius=pred.ball_radius * k)
     witness = p.witness
     if witness is not None:
         witness = replace(

@@ -522,8 +522,14 @@ def make_replay(
     most ``budget_runs`` motions and returns the first failing execution as
     a ``model.Counterexample``, or None; none either once ``termination``
     holds.  The simulator is set up at the first call (most checks need none).
+
+    Limit: the search replays motions with the stick rule only, so for a
+    strategy with a POSITION predicate it returns None (a failure it found
+    might be one that the predicate prevents): such a check stays UNKNOWN.
     """
     strategy = model.Strategy.coerce(strategy)
+    if _uses_position(strategy):
+        return lambda kind, level, region, point, observation: None
     frame = Frame.of(task)
     if not frame.identity:  # searched in the task's frame (finemotion.core.frame), like the planning
         inner = make_replay(
@@ -561,6 +567,14 @@ def make_replay(
         return _search(ctx, kind, int(level), int(region), _vec(point), _vec(observation), rng, budget_runs)
 
     return replay
+
+
+def _uses_position(strategy: model.Strategy) -> bool:
+    return any(
+        pol.predicate is not None and pol.predicate.kind is model.PredicateKind.POSITION
+        for lv in strategy.levels
+        for pol in lv.policy
+    )
 
 
 def _vec(p) -> Optional[Vec]:
