@@ -27,14 +27,18 @@ What is proved, per level l and policy region Q with command θ:
   convex piece ends in finite time, so every motion stops, and only in
   R^(l−1), and never reaches the workspace boundary.
 * **termination**: for STICK predicates this is the stop part of the
-  pre-image check; a "done" region must have all its consistent cells in
-  the goal.
+  pre-image check; a POSITION predicate (last motion only) must have its
+  polygon inside the goal and a ball of at least ε_c + δ, and its witness
+  may mark pieces absorbing: grown by ε_c + δ, the ball and one control
+  period of travel, they lie inside the polygon, so the predicate is sure to
+  fire there and the motion needs no exits (docs/DESIGN.md §3.6); a "done"
+  region must have all its consistent cells in the goal.
 
 Before any obligation the strategy is read into the typed model
 (``finemotion.model.Strategy``: a dict strictly as proto3 JSON, lowerCamelCase
 names only) and ``validate_strategy`` checks every value the
 strategy supplies against the task (finite doubles, directions within ±4π,
-the cone widening, STICK predicates only with thresholds in (0, 1) and
+the cone widening, STICK or (last motion) POSITION predicates with thresholds in (0, 1) and
 settle times within the task's, no duration bound, exact numbers of bounded
 length that agree with their doubles, indices and counts in range, the
 format version); anything out of bounds makes every obligation UNKNOWN,
