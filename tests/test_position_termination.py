@@ -1,283 +1,224 @@
-"""Termination by position (LMT §2.5 (1)): absorbing cores, the planner's POSITION predicates.
+"""POSITION termination (LMT §2.5 (1)): the checker, the executor and the closed loop.
 
-* The per-direction complex cut by an absorbing core K: without one it is
-  the complex of old (a core outside F changes nothing); with one, every
-  cell inside K is absorbing and no absorbing cell reaches outside it
-  (brute force on sample points of every cell), absorbing cells have no
-  successors, and absorption only ever removes outcomes (forward
-  projections from sample points).
-* The planner: ``free-space-goal`` (a goal in mid-air) is infeasible with
-  STICK predicates and plans to one motion with a POSITION predicate whose
-  fields are the task's; its witness marks absorbing pieces that pass the
-  checker's exact test; a task that STICK solves gets STICK only, even
-  when the last motion may end by position.
+The motion ends once the ball of ``ballRadius`` about the observed position
+lies inside the predicate's polygon.  Here a hand-built strategy reaches a goal
+in mid-air, which no STICK strategy can: the part falls from the start region
+through the goal onto a floor far below it.  Its witness is a corridor from the
+start down into an *absorbing* piece, where the predicate is sure to fire.  The
+checker must prove it, and refuse every mutant that fires outside the goal,
+may never fire, or relies on a slower executor; the closed loop (an independent
+simulator with the executor in the loop) must succeed in every run, with the
+sensing error at its bound.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
-import random
-from typing import List
+import copy
+import json
 
 import pytest
-import shapely
-from shapely.geometry import LineString, Point as ShPoint, Polygon
 
-from finemotion import model
-from finemotion.core import certify as cert
-from finemotion.core import projection as pj
-from finemotion.core import synthesis as syn
-from finemotion.core.geometry import build_free_space
-from finemotion.core.task import Obstacle, Task
-from finemotion.core.termination import Termination
-from finemotion.core.witness import attach_witnesses, position_core
-from finemotion.model import PlanStatus, PredicateKind
-from tests.geometries import load_example
+from finemotion.core import certify
+from finemotion.core.closedloop import simulate_strategy
+from finemotion.executor import DEFAULT_CONTROL_PERIOD, DecisionKind, Executor
+from finemotion.taskmodel import parse_task_json
 
-ETA = pj.DEFAULT_ETA
-#: A point this far inside (outside) K is inside (outside) it whatever the rounding.
-DEEP = 1e-6
+EPS = 0.3
+GOAL = [(6, 6), (14, 6), (14, 9), (6, 9)]
+START = [(9, 14), (11, 14), (11, 15), (9, 15)]
 
-
-def _free_space_goal() -> Task:
-    return load_example("free-space-goal")
-
-
-def _goal_on_floor(task: Task) -> Task:
-    """free-space-goal with its goal box resting on the floor: STICK reaches it straight down."""
-    return dataclasses.replace(
-        task, name="goal-on-floor", goal=((-2.0, -1.0), (2.0, -1.0), (2.0, 3.0), (-2.0, 3.0))
-    )
+TASK = {
+    "name": "mid-air-goal",
+    "obstacles": [{"points": [{"x": 0, "y": 0}, {"x": 20, "y": 0}, {"x": 20, "y": 1}, {"x": 0, "y": 1}]}],
+    "workspace": {"min": {"x": 0, "y": 0}, "max": {"x": 20, "y": 20}},
+    "start": {"points": [{"x": x, "y": y} for x, y in START]},
+    "goal": {"points": [{"x": x, "y": y} for x, y in GOAL]},
+    "uncertainty": {"position": EPS, "velocityAngle": 0.05},
+    "friction": 0.3,
+    "options": {"maxMotions": 2},
+}
 
 
-def _core(task: Task):
-    rho = syn.position_ball_radius(task.sensing_bound)
-    radius = pj.absorbing_radius(task.sensing_bound, rho, syn.CONTROL_PERIOD, syn.BALL_SIDES)
-    return pj.absorbing_core(Polygon(task.goal), radius, box=task.workspace)
+def _poly(pts):
+    return {"points": [{"x": x, "y": y} for x, y in pts]}
 
 
-def _samples(cell, rng: random.Random, n: int = 12) -> List[ShPoint]:
-    """Points of a cell: its vertex, points along its segment, or points inside its face."""
-    g = cell.geom
-    if cell.kind == pj.VERTEX:
-        return [g]
-    if cell.kind == pj.EDGE:
-        return [g.interpolate(t, normalized=True) for t in [0.5] + [rng.uniform(0.01, 0.99) for _ in range(n)]]
-    out = [g.representative_point()]
-    xmin, ymin, xmax, ymax = g.bounds
-    tries = 0
-    while len(out) < n and tries < 50 * n:
-        tries += 1
-        p = ShPoint(rng.uniform(xmin, xmax), rng.uniform(ymin, ymax))
-        if g.contains(p):
-            out.append(p)
-    return out
+def _piece(pts, rank, absorbing=False):
+    d = {"rank": rank, "points": [{"x": str(x), "y": str(y)} for x, y in pts]}
+    if absorbing:
+        d["absorbing"] = True
+    return d
 
 
-def _cells_key(cx):
-    return [
-        (c.kind, shapely.to_wkb(c.geom), tuple(c.succ), c.may_stop, c.in_goal, c.bad, c.leave_face, c.absorbing)
-        for c in cx.cells
-    ]
+# The corridor from the start widens downward faster than the control cone
+# (0.75 over 7 against ε_v = 0.05), so free flight leaves it only through its
+# bottom edge, which is the top edge of the absorbing piece [7, 13] × [7, 8];
+# that piece lies in the goal shrunk by ε_c + ρ + one control period's travel.
+CORRIDOR = [(8.25, 8), (11.75, 8), (11, 15), (9, 15)]
+ABSORBING = [(7, 7), (13, 7), (13, 8), (11.75, 8), (8.25, 8), (7, 8)]
 
 
-# ---------------------------------------------------------------------------
-# The complex
-# ---------------------------------------------------------------------------
+def strategy(**changes) -> dict:
+    region = {
+        "observation": [{"exterior": _poly([(8.5, 13.5), (11.5, 13.5), (11.5, 15.5), (8.5, 15.5)])}],
+        "direction": -1.5707963267948966,
+        "predicate": {
+            "kind": "PREDICATE_KIND_POSITION",
+            "speedThreshold": 0.05,
+            "settleTime": 0.2,
+            "goal": _poly(GOAL),
+            "ballRadius": EPS * 1.001,
+        },
+        "consistentCells": [0],
+        "witness": {"pieces": [_piece(CORRIDOR, 1), _piece(ABSORBING, 0, absorbing=True)]},
+    }
+    s = {
+        "formatVersion": "1",
+        "assumptions": {"positionUncertainty": EPS, "velocityAngle": 0.05, "friction": 0.3},
+        "levels": [
+            {
+                "level": 1,
+                "subgoal": {"areas": [{"exterior": _poly(START)}]},
+                "cells": [{"areas": [{"exterior": _poly(START)}]}],
+                "policy": [region],
+            }
+        ],
+    }
+    for path, value in changes.items():
+        d = s
+        keys = path.split(".")
+        for k in keys[:-1]:
+            d = d[int(k)] if k.isdigit() else d[k]
+        d[keys[-1]] = value
+    return s
 
 
-@pytest.mark.parametrize("theta", [-math.pi / 2, -1.2, 0.4, math.pi])
-def test_a_core_outside_free_space_changes_nothing(theta):
-    """absorb=None, an empty core and a core inside the floor (no point of F) give one complex, with no
-    absorbing cell: the old complex is kept whenever there is nothing to absorb."""
-    task = _free_space_goal()
-    space = build_free_space(task)
-    goal = Polygon(task.goal)
-    inside_floor = Polygon([(-3, -3), (3, -3), (3, -1), (-3, -1)])
-    plain = pj.build_complex(space, theta, task.eps_v, goal, eta=ETA)
-    assert not any(c.absorbing for c in plain.cells)
-    for absorb in (None, Polygon(), inside_floor):
-        cx = pj.build_complex(space, theta, task.eps_v, goal, eta=ETA, absorb=absorb)
-        assert _cells_key(cx) == _cells_key(plain)
-        assert pj.reach_summary(cx) == pj.reach_summary(plain)
-
-
-def _core_across_the_floor(task: Task):
-    """A core that crosses the floor's C-surface, so that wall cells are split by it."""
-    return Polygon([(-4.0, -1.0), (3.0, -1.0), (3.0, 2.5), (-4.0, 2.5)])
-
-
-@pytest.mark.parametrize("theta", [-math.pi / 2, -1.9, -0.3, 0.0, 2.0])
-@pytest.mark.parametrize("which", ["free-space core", "core across a wall"])
-def test_absorbing_cells_are_exactly_those_inside_the_core(theta, which):
-    task = _free_space_goal()
-    space = build_free_space(task)
-    K = _core(task) if which == "free-space core" else _core_across_the_floor(task)
-    assert not K.is_empty
-    cx = pj.build_complex(space, theta, task.eps_v, Polygon(task.goal), eta=ETA, absorb=K)
-    inner, outer = K.buffer(-DEEP), K.buffer(DEEP)
-    rng = random.Random(7)
-    kinds_absorbing = set()
-    for i, c in enumerate(cx.cells):
-        pts = _samples(c, rng)
-        if c.absorbing:
-            kinds_absorbing.add(c.kind)
-            assert not c.succ, f"absorbing cell {i} has successors"
-            assert all(outer.covers(p) for p in pts), f"absorbing {pj.KIND_NAMES[c.kind]} cell {i} reaches outside K"
-        else:
-            assert not any(inner.contains(p) for p in pts), f"{pj.KIND_NAMES[c.kind]} cell {i} inside K is not absorbing"
-    assert pj.FACE in kinds_absorbing
-    if which == "core across a wall":
-        assert pj.EDGE in kinds_absorbing  # the floor is cut where K's boundary crosses it
-    # The absorbing faces tile K ∩ F.
-    area = sum(c.geom.area for c in cx.cells if c.absorbing and c.kind == pj.FACE)
-    assert area == pytest.approx(K.intersection(space.region).area, rel=1e-9)
-
-
-@pytest.mark.parametrize("theta", [-math.pi / 2, -1.3, -2.2, 0.2])
-def test_absorption_only_removes_outcomes(theta):
-    """From any point, the forward projection with a core rests only where the one without may
-    rest, and fails only where it may fail: Out with absorption ⊆ Out without ∪ {success}."""
-    task = _free_space_goal()
-    space = build_free_space(task)
-    goal = Polygon(task.goal)
-    K = _core(task)
-    plain = pj.build_complex(space, theta, task.eps_v, goal, eta=ETA)
-    cut = pj.build_complex(space, theta, task.eps_v, goal, eta=ETA, absorb=K)
-    rng = random.Random(3)
-    xmin, ymin, xmax, ymax = task.workspace
-    absorbed = 0
-    for _ in range(60):
-        p = ShPoint(rng.uniform(xmin + 0.5, xmax - 0.5), rng.uniform(0.3, ymax - 0.5))
-        without, with_k = pj.forward_project(plain, p), pj.forward_project(cut, p)
-        rest_before = shapely.union_all([g.buffer(1e-7) for g in without.rest]) if without.rest else Polygon()
-        assert all(rest_before.covers(g) for g in with_k.rest)
-        assert not with_k.may_escape or without.may_escape
-        assert not with_k.may_not_stop or without.may_not_stop
-        assert not with_k.unmodelled or without.unmodelled
-        absorbed += with_k.absorbed
-    assert absorbed > 0  # some trajectories do end in K
-
-
-def test_the_core_lies_inside_the_true_erosion():
-    """absorbing_core's result is inside the goal eroded by the radius, reflex corners included
-    (GEOS's chords are allowed for): every vertex is at least the radius from the goal's boundary."""
-    goal = Polygon([(0, 0), (6, 0), (6, 2), (2, 2), (2, 6), (0, 6)])  # an L: one reflex corner
-    radius = 0.7
-    core = pj.absorbing_core(goal, radius)
-    assert not core.is_empty
-    # Along the core's boundary, not only at its vertices: GEOS's chords sag between them.
-    for x, y in shapely.get_coordinates(shapely.segmentize(core.exterior, radius / 200)):
-        assert goal.exterior.distance(ShPoint(x, y)) >= radius * (1 - 1e-12)
-    assert pj.absorbing_core(goal, 1.5).is_empty  # arms 2 wide, eroded by more than 1
-
-
-# ---------------------------------------------------------------------------
-# The planner
-# ---------------------------------------------------------------------------
+REGION = "levels.0.policy.0"
 
 
 @pytest.fixture(scope="module")
-def planned_free_space_goal():
-    task = _free_space_goal()
-    space = build_free_space(task)
-    return task, space, syn.synthesize(task, space=space, certify=False)
+def task():
+    return parse_task_json(json.dumps(TASK))[1]
 
 
-def test_free_space_goal_is_infeasible_with_stick_termination_alone(monkeypatch):
-    monkeypatch.setattr(syn, "position_option", lambda task, *a, **k: None)
-    result = syn.synthesize(_free_space_goal(), certify=False)
-    assert result.status == PlanStatus.INFEASIBLE
-    assert list(result.infeasible_motions) == [1, 2]
+def _verdicts(cert) -> dict:
+    return {(o.kind.name, o.level, o.region): o.verdict.name for o in cert.obligations}
 
 
-def test_free_space_goal_plans_one_motion_ending_by_position(planned_free_space_goal):
-    task, _, result = planned_free_space_goal
-    assert result.status == PlanStatus.EXACT_SOLUTION, result.reason
-    assert result.motions == 1
-    strategy = result.strategy
-    assert strategy.assumptions.control_period == syn.CONTROL_PERIOD
-    commanded = [p for lv in strategy.levels for p in lv.policy if not p.done]
-    assert commanded
-    opts = task.options
-    for p in commanded:
-        pred = p.predicate
-        assert pred.kind is PredicateKind.POSITION
-        assert [(v.x, v.y) for v in pred.goal.points] == [tuple(map(float, q)) for q in task.goal]
-        assert pred.ball_radius >= task.sensing_bound * (1 + 1e-6)
-        assert pred.speed_threshold == opts.stop_speed_fraction and pred.settle_time == opts.settle_time
-        # Straight down, through the goal, with a margin that is verified, not zero.
-        assert abs(p.direction + math.pi / 2) < p.margin
-        assert p.margin > 0
-        assert p.safe_interval.lo < p.direction < p.safe_interval.hi
+def test_the_mid_air_strategy_is_certified(task):
+    cert = certify.check(task, strategy())
+    assert cert.certified, [(o.kind.name, o.verdict.name, o.detail) for o in cert.obligations]
+    details = {o.kind.name: o.detail for o in cert.obligations}
+    assert "1 absorbing" in details["PRE_IMAGE"]
+    assert "position predicate" in details["TERMINATION"]
 
 
-def test_free_space_goal_witness_has_absorbing_pieces_the_checker_accepts(planned_free_space_goal):
-    """Absorbing pieces: rank 0 below every other piece, and each passes the checker's exact test:
-    the hull of its points plus the polygon circumscribing the disk of radius r_K (1 + 1e-6)
-    (r_K = ε + ρ + the control period's travel) lies inside the predicate's goal."""
-    task, space, result = planned_free_space_goal
-    strategy, failed = attach_witnesses(task, result.strategy, space)
-    assert failed == 0
-    a = strategy.assumptions
-    for lv in strategy.levels:
-        for p in lv.policy:
-            if p.done:
-                continue
-            pieces = p.witness.pieces
-            absorbing = [w for w in pieces if w.absorbing]
-            assert absorbing, "a POSITION region's witness ends in the core"
-            assert {w.rank for w in absorbing} == {0}
-            assert all(w.rank >= 1 for w in pieces if not w.absorbing)
-            r_k = cert.Q(task.sensing_bound) + cert.Q(p.predicate.ball_radius) + cert.Q(a.control_period * a.nominal_speed)
-            disk = cert.ball_polygon(r_k)
-            goal = cert.hull([cert.qv((v.x, v.y)) for v in p.predicate.goal.points])  # the goal is a box
-            for w in absorbing:
-                pts = [cert.qv((cert.Q(e.x), cert.Q(e.y))) for e in w.points]
-                grown = cert.hull([cert.add(x, d) for x in pts for d in disk])
-                assert cert.convex_within(grown, goal), f"absorbing piece {pts[:3]}... is not deep in the goal"
-            assert not position_core(task, p.predicate, a).is_empty
+def test_the_executor_default_control_period_is_the_checkers():
+    assert DEFAULT_CONTROL_PERIOD == certify.EXECUTOR_CONTROL_PERIOD
 
 
-def test_a_task_stick_solves_gets_stick_only():
-    """The goal sits on the floor and has a core: STICK solves it, so no predicate is POSITION and no
-    control period is recorded — also when the last motion is allowed to end by position."""
-    task = _goal_on_floor(_free_space_goal())
-    assert syn.position_option(task) is not None
-    result = syn.synthesize(task, certify=False)
-    assert result.status == PlanStatus.EXACT_SOLUTION and result.motions == 1
-    kinds = {p.predicate.kind for lv in result.strategy.levels for p in lv.policy if not p.done}
-    assert kinds == {PredicateKind.STICK}
-    assert result.strategy.assumptions.control_period == 0.0
-    # With the POSITION option in the abstraction, each region still prefers STICK.
-    space = build_free_space(task)
-    stats: dict = {}
-    geo = syn._geometry_phase(task, space, stats, lambda p: None, 0.0, 1.0)
-    ab = syn._abstraction_phase(task, space, geo, ETA, stats, lambda: None, lambda p: None, 0.0)
-    with_position = syn._position_phase(task, space, geo, ab, ETA, stats, lambda: None, lambda p: None, 0.0)
-    names = syn._solve_level(1, with_position, stats, lambda p: None, 0.0, Termination.after(120), 0)
-    assert names is not None
-    strategy = syn.extract(task, 1, names, with_position, eta=ETA)
-    kinds = {p.predicate.kind for lv in strategy.levels for p in lv.policy if not p.done}
-    assert kinds == {PredicateKind.STICK}
-    assert strategy.assumptions.control_period == 0.0
+def _not_certified(task, s, kind) -> str:
+    cert = certify.check(task, s)
+    assert not cert.certified
+    bad = [o for o in cert.obligations if o.verdict.name != "PROVED"]
+    assert any(kind is None or o.kind.name == kind for o in bad), [(o.kind.name, o.detail) for o in bad]
+    return " ".join(o.detail for o in bad)
 
 
-def test_terminal_rows_with_absorption_keep_only_outcomes_without_it():
-    """Level-1 Out tables of terminal places: with the core, a place is FAIL only where it was, and
-    rests only where it could rest without the core (plus success in the core, which is no outcome)."""
-    task = _goal_on_floor(_free_space_goal())
-    space = build_free_space(task)
-    stats: dict = {}
-    geo = syn._geometry_phase(task, space, stats, lambda p: None, 0.0, 1.0)
-    ab = syn._abstraction_phase(task, space, geo, ETA, stats, lambda: None, lambda p: None, 0.0)
-    with_position = syn._position_phase(task, space, geo, ab, ETA, stats, lambda: None, lambda p: None, 0.0)
-    changed = 0
-    for row, row1 in zip(ab.out_t, with_position.out_t1):
-        for dest, dest1 in zip(row, row1):
-            if dest is syn.FAIL:
-                continue
-            assert dest1 is not syn.FAIL and dest1 <= dest
-            changed += dest1 != dest
-    assert changed > 0  # the core does cut some motions short
+def test_a_polygon_beyond_the_goal_may_fire_outside_it(task):
+    wider = [(5, 5), (15, 5), (15, 10), (5, 10)]
+    why = _not_certified(task, strategy(**{f"{REGION}.predicate.goal": _poly(wider)}), "TERMINATION")
+    assert "outside the goal" in why
+
+
+def test_a_ball_smaller_than_the_sensing_error_is_refused(task):
+    why = _not_certified(task, strategy(**{f"{REGION}.predicate.ballRadius": EPS * 0.99}), None)
+    assert "invalid strategy" in why and "ballRadius" in why
+
+
+def test_an_absorbing_piece_where_the_predicate_may_not_fire_is_refuted(task):
+    # Reaching down to y = 6.5 puts the piece within ε_c + ρ of the goal's edge.
+    low = [(7, 6.5), (13, 6.5), (13, 8), (11.75, 8), (8.25, 8), (7, 8)]
+    s = strategy()
+    s["levels"][0]["policy"][0]["witness"]["pieces"][1] = _piece(low, 0, absorbing=True)
+    why = _not_certified(task, s, "PRE_IMAGE")
+    assert "absorbing" in why
+
+
+def test_a_slow_control_period_breaks_the_guarantee(task):
+    # Half a second of travel between observations: the part may cross the goal unseen.
+    why = _not_certified(task, strategy(**{"assumptions.controlPeriod": 0.5}), "PRE_IMAGE")
+    assert "absorbing" in why
+
+
+def test_without_absorption_the_same_witness_proves_nothing(task):
+    s = strategy()
+    s["levels"][0]["policy"][0]["witness"]["pieces"][1].pop("absorbing")
+    _not_certified(task, s, "PRE_IMAGE")
+
+
+def test_absorbing_pieces_belong_to_position_predicates_only(task):
+    s = strategy(**{f"{REGION}.predicate": {"kind": "PREDICATE_KIND_STICK", "speedThreshold": 0.05}})
+    problems = certify.validate_strategy(task, s)
+    assert any(p.endswith("witness.pieces[1].absorbing") for p, _ in problems), problems
+
+
+def test_position_is_refused_before_the_last_motion(task):
+    s = strategy()
+    upper = copy.deepcopy(s["levels"][0])
+    upper["level"] = 2
+    s["levels"].insert(0, upper)
+    problems = certify.validate_strategy(task, s)
+    assert ("levels[0].policy[0].predicate.kind") in [p for p, _ in problems], problems
+    assert "levels[1].policy[0].predicate.kind" not in [p for p, _ in problems]
+
+
+@pytest.mark.parametrize(
+    "goal, why",
+    [
+        (_poly([(6, 6), (14, 9), (14, 6), (6, 9)]), "simple polygon"),  # a bow tie
+        (_poly([(6, 6), (14, 6)]), "at least 3 points"),
+    ],
+)
+def test_the_polygon_must_be_a_simple_one(task, goal, why):
+    problems = certify.validate_strategy(task, strategy(**{f"{REGION}.predicate.goal": goal}))
+    assert any(p.startswith("levels[0].policy[0].predicate.goal") and why in r for p, r in problems), problems
+
+
+def test_the_executor_ends_the_motion_inside_the_goal_and_faults_when_stepped_too_slowly():
+    ex = Executor(strategy())
+    assert ex.start((10.0, 14.5)) is not None
+    assert ex.step((10.0, 10.0), (0.0, -1.0), 0.01).kind is DecisionKind.CONTINUE  # above the goal
+    assert ex.step((10.0, 8.8), (0.0, -1.0), 0.01).kind is DecisionKind.CONTINUE  # ball crosses the top edge
+    d = ex.step((10.0, 8.0), (0.0, -1.0), 0.01)
+    assert d.kind is DecisionKind.DONE and d.reason == "position predicate fired"
+    ex = Executor(strategy())
+    ex.start((10.0, 14.5))
+    assert ex.step((10.0, 8.0), (0.0, -1.0), 0.05).kind is DecisionKind.FAULT
+
+
+@pytest.mark.parametrize("sensing", ["at-bound", "adversarial"])
+def test_every_closed_loop_run_ends_in_the_goal(task, sensing):
+    report = simulate_strategy(task, strategy(), Executor, 300, seed=7, sensing=sensing)
+    assert report.successes == report.runs == 300, report.failures[:3]
+
+
+def test_a_stick_predicate_on_the_same_command_fails_in_the_closed_loop(task):
+    """The simulator is able to fail: without position termination the part lands on the floor."""
+    s = strategy(**{f"{REGION}.predicate": {"kind": "PREDICATE_KIND_STICK", "speedThreshold": 0.05}})
+    s["levels"][0]["policy"][0].pop("witness")
+    report = simulate_strategy(task, s, Executor, 50, seed=7)
+    assert report.successes == 0
+
+
+def test_the_replayer_never_refutes_a_position_motion_it_cannot_model(task):
+    """The counterexample search replays the stick rule only: on a POSITION
+    strategy its "failures" (the part landing on the floor) are ones the
+    predicate prevents, so it must find none rather than refute a sound motion."""
+    from finemotion.core.replay import make_replay
+
+    s = strategy()
+    s["levels"][0]["policy"][0]["witness"]["pieces"][1].pop("absorbing")  # the checker cannot prove this one
+    cert = certify.check(task, s, replay=make_replay(task, s, executor_factory=Executor))
+    assert not cert.certified
+    assert all(o.verdict.name != "REFUTED" for o in cert.obligations)
