@@ -10,12 +10,14 @@
   STICK predicates and plans to one motion with a POSITION predicate whose
   fields are the task's; its witness marks absorbing pieces that pass the
   checker's exact test; a task that STICK solves gets STICK only, even
-  when the last motion may end by position.
+  when the last motion may end by position; a two-motion task (STICK into
+  a corner, then POSITION) is certified and succeeds in closed loop.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import random
 from typing import List
@@ -28,11 +30,14 @@ from finemotion import model
 from finemotion.core import certify as cert
 from finemotion.core import projection as pj
 from finemotion.core import synthesis as syn
+from finemotion.core.closedloop import simulate_strategy
 from finemotion.core.geometry import build_free_space
 from finemotion.core.task import Obstacle, Task
 from finemotion.core.termination import Termination
 from finemotion.core.witness import attach_witnesses, position_core
+from finemotion.executor import Executor
 from finemotion.model import PlanStatus, PredicateKind
+from finemotion.taskmodel import parse_task_json
 from tests.geometries import load_example
 
 ETA = pj.DEFAULT_ETA
@@ -281,3 +286,36 @@ def test_terminal_rows_with_absorption_keep_only_outcomes_without_it():
             assert dest1 is not syn.FAIL and dest1 <= dest
             changed += dest1 != dest
     assert changed > 0  # the core does cut some motions short
+
+
+#: Two motions: slide into the corner between the floor and a wall (STICK), then fly from the
+#: corner through a goal in mid-air, which only a POSITION predicate can end the motion in.
+CORNER_THEN_MID_AIR = {
+    "name": "corner-then-mid-air",
+    "obstacles": [
+        {"points": [{"x": -10, "y": -4}, {"x": 10, "y": -4}, {"x": 10, "y": 0}, {"x": -10, "y": 0}]},
+        {"points": [{"x": -10, "y": 0}, {"x": -8, "y": 0}, {"x": -8, "y": 12}, {"x": -10, "y": 12}]},
+    ],
+    "workspace": {"min": {"x": -10, "y": -4}, "max": {"x": 10, "y": 16}},
+    "start": {"points": [{"x": -6, "y": 0}, {"x": 8, "y": 0}, {"x": 8, "y": 0.5}, {"x": -6, "y": 0.5}]},
+    "goal": {"points": [{"x": -7, "y": 1.5}, {"x": -4.6, "y": 1.5}, {"x": -4.6, "y": 3.9}, {"x": -7, "y": 3.9}]},
+    "uncertainty": {"position": 0.3, "velocityAngle": 0.05},
+    "friction": 0.25,
+    "options": {"maxMotions": 2},
+}
+
+
+def test_a_stick_motion_then_a_position_motion_is_planned_and_certified():
+    """L = 2 with POSITION on the last motion only: its cells are a terminal place (the corner), and
+    the motion from it passes K's corner, where the flight goes on only through the point itself
+    (the complex's point passages), so the witness holds every face there and the checker proves it."""
+    task = parse_task_json(json.dumps(CORNER_THEN_MID_AIR))[1]
+    result = syn.synthesize(task)
+    assert result.status == PlanStatus.EXACT_SOLUTION, result.reason
+    assert result.motions == 2 and list(result.infeasible_motions) == [1]
+    top, last = result.strategy.levels
+    assert {p.predicate.kind for p in top.policy if not p.done} == {PredicateKind.STICK}
+    assert {p.predicate.kind for p in last.policy if not p.done} == {PredicateKind.POSITION}
+    assert result.certified, [(o.kind.name, o.level, o.verdict.name, o.detail) for o in result.certificate.not_proved()]
+    report = simulate_strategy(task, result.strategy, Executor, 100, seed=2)
+    assert report.successes == report.runs == 100

@@ -191,7 +191,8 @@ class ForwardProjection:
 #   8. 2-D and 1-D cells, free flight across sides (_face_cells, _ray_face_crossings);
 #   9. contact behaviour of 1-D and 0-D cells (_add_contact_behaviour);
 #  10. with an absorbing core K: its boundary joins steps 2-5 (_absorb_lines),
-#      and the cells inside it lose their successors (_mark_absorbing).
+#      free flight passes through the interior ray sources (_point_passages),
+#      and the cells inside K lose their successors (_mark_absorbing).
 
 
 def _unit(a: float) -> np.ndarray:
@@ -703,6 +704,10 @@ class _Parts:
     seg_faces: Dict[Tuple, List[Tuple[int, float]]] = field(default_factory=dict)
     #: (face cell, vertex cell, from, to): the face's angular sector at an F vertex.
     face_vertex_sectors: List[Tuple[int, int, float, float]] = field(default_factory=list)
+    #: point_key of the interior ray sources whose faces pass motion through them
+    #: (:func:`_point_passages`), and (face, key, from, to): each face's sector there.
+    passage_keys: set = field(default_factory=set)
+    passage_sectors: List[Tuple[int, Tuple[float, float], float, float]] = field(default_factory=list)
 
 
 def _vertex_cells(space: FreeSpace, A: np.ndarray) -> _Parts:
@@ -842,12 +847,16 @@ def _face_sectors(parts: _Parts, fid: int, coords, keys) -> None:
     m = len(coords)
     for i in range(m):
         vc = parts.vertex_index.get(keys[i])
-        if vc is None:
+        passage = keys[i] in parts.passage_keys
+        if vc is None and not passage:
             continue
         prev_p, nxt_p = coords[(i - 1) % m], coords[(i + 1) % m]
         a_from = math.atan2(nxt_p[1] - coords[i][1], nxt_p[0] - coords[i][0])
         a_to = math.atan2(prev_p[1] - coords[i][1], prev_p[0] - coords[i][0])
-        parts.face_vertex_sectors.append((fid, vc, a_from, a_to))
+        if vc is not None:
+            parts.face_vertex_sectors.append((fid, vc, a_from, a_to))
+        else:
+            parts.passage_sectors.append((fid, keys[i], a_from, a_to))
 
 
 def _face_cells(parts: _Parts, faces, sides: _FaceSides, bowner, surf, cone, boundary_tol: float) -> None:
@@ -870,6 +879,29 @@ def _face_cells(parts: _Parts, faces, sides: _FaceSides, bowner, surf, cone, bou
                 )
             cursor += m
             _face_sectors(parts, fid, coords, keys)
+
+
+def _point_passages(parts: _Parts, cone) -> None:
+    """Free flight through an interior ray source: face to the faces across the point.
+
+    At a ray source x inside F (an absorbing core's vertex, a caller's point
+    source) faces may meet at x alone: the wedge between the two reversed
+    rays from x leads into the wedge between the forward ones only through
+    x.  A face whose sector at x some velocity of the cone leaves towards x
+    gets as successors the other faces at x whose sectors the cone points
+    into (motion through a point takes no time and changes nothing else).
+    Ends with the successors it touched sorted and without repeats.
+    """
+    at: Dict[Tuple[float, float], List[Tuple[int, float, float]]] = {}
+    for fid, key, a_from, a_to in parts.passage_sectors:
+        at.setdefault(key, []).append((fid, a_from, a_to))
+    back_cone = (cone[0] + math.pi, cone[1])
+    cells = parts.cells
+    for lst in at.values():
+        into = [g for g, a, b in lst if mech.arcs_intersect(cone, mech.arc_from_to(a, b))]
+        for fid, a, b in lst:
+            if mech.arcs_intersect(back_cone, mech.arc_from_to(a, b)):
+                cells[fid].succ = sorted(set(cells[fid].succ) | {g for g in into if g != fid})
 
 
 def _ray_face_crossings(parts: _Parts, cone) -> None:
@@ -952,11 +984,14 @@ def build_complex(
     bsegs, bowner = _split_boundary(A, B, _boundary_cuts(rays, goal_cuts, splits))
     faces, bseg_geoms = _arrangement_faces(space, bsegs, rays, k_segs)
     parts = _vertex_cells(space, A)
+    if absorb is not None:
+        parts.passage_keys = {point_key(p) for p in inner} - set(parts.vertex_index)
     sides = _match_face_sides(faces, bsegs, bseg_geoms, 2 * tol * scale)
     _face_cells(parts, faces, sides, bowner, surf, cone, tol * scale)
     _ray_face_crossings(parts, cone)
     _add_contact_behaviour(space, parts, A, B, surf, cone, goal, stop_speed_fraction)
     if absorb is not None:
+        _point_passages(parts, cone)
         _mark_absorbing(parts.cells, absorb)
     tree = shapely.STRtree([c.geom for c in parts.cells])
     cx = Complex(theta=theta, eps_v=eps_v, eta=eta, cells=parts.cells, tree=tree)
