@@ -57,7 +57,7 @@ def _goal_on_floor(task: Task) -> Task:
 
 
 def _core(task: Task):
-    rho = syn.position_ball_radius(task.sensing_bound)
+    rho = syn.position_ball_radius(task.sensing_bound, Polygon(task.goal))
     radius = pj.absorbing_radius(task.sensing_bound, rho, syn.CONTROL_PERIOD, syn.BALL_SIDES)
     return pj.absorbing_core(Polygon(task.goal), radius, box=task.workspace)
 

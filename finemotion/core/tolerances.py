@@ -118,6 +118,12 @@ POSITION_BALL_REL           relative   of the sensing bound ε = ε_c + δ: a PO
                                        keeps that through decimal output and the
                                        frame's scaling while shrinking the core
                                        by only 0.1 % of ε
+POSITION_BALL_MAG_REL       relative   of the goal's largest coordinate magnitude,
+                                       added to ρ: the executor's float test of
+                                       "ball inside the goal" errs by ULPs of the
+                                       coordinates, which the checker requires ρ to
+                                       cover (4 × 2^-44 × that magnitude); 1e-12 is
+                                       four times that
 ABSORB_EROSION_REL          relative   the absorbing core is the goal eroded by this
                                        much more than the checker's test needs
                                        (r_K (1 + 1e-6) / cos(π/16) with r_K = ε +
@@ -188,6 +194,7 @@ CRITICAL_ANGLE_DIGITS = 12
 DIRECTION_RESOLUTION = 1e-6
 MIN_CELL_SIZE = 1e-3
 POSITION_BALL_REL = 1e-3
+POSITION_BALL_MAG_REL = 1e-12
 ABSORB_EROSION_REL = 1e-3
 
 # ---------------------------------------------------------------------------
