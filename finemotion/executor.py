@@ -89,6 +89,8 @@ class DecisionKind(str, enum.Enum):
     CONTINUE = "continue"
     COMMAND = "command"
     DONE = "done"
+    #: A failed region holds the observation: the goal was not reached, and the strategy knows it (EDR).
+    FAILED = "failed"
     FAULT = "fault"
 
     # Messages built with f-strings show the value, as they did when the kinds were plain strings.
@@ -105,8 +107,10 @@ class Decision:
 
     ``kind`` is ``CONTINUE`` (keep the current command), ``COMMAND`` (start
     a new motion along ``direction``, a unit (dx, dy)), ``DONE`` (the goal
-    is reached) or ``FAULT`` (an observation no level accounts for: the
-    strategy's assumptions were violated; stop the robot).
+    is reached), ``FAILED`` (a recognized failure: the observation lies in a
+    failed region, error detection; ``reason`` says what was recognized) or
+    ``FAULT`` (an observation no level accounts for: the strategy's
+    assumptions were violated; stop the robot).
     """
 
     kind: DecisionKind
@@ -304,7 +308,9 @@ def check_supported(strategy: Any) -> None:
                 _check_polygon(area.exterior, f"{ap}.exterior")
                 for hi, hole in enumerate(area.holes):
                     _check_polygon(hole, f"{ap}.holes[{hi}]")
-            if region.done:
+            if region.done and region.failed:
+                raise UnsupportedStrategy(f"{rp}.failed", "a region is done or failed, not both")
+            if region.done or region.failed:
                 continue
             if abs(_finite(region.direction, f"{rp}.direction")) > MAX_DIRECTION:
                 raise UnsupportedStrategy(f"{rp}.direction", f"{region.direction!r} lies beyond ±4π")
@@ -476,6 +482,8 @@ class Executor:
         self._elapsed = 0.0  # since the running motion's command
         self._armed = False
         self._finished = False
+        #: What a failed region recognized, once the executor has stopped in one ("" otherwise).
+        self.failure = ""
 
     # -- policy lookup --------------------------------------------------------
 
@@ -501,6 +509,11 @@ class Executor:
             self._finished = True
             self._active = None
             return Decision(DecisionKind.DONE, level=level, reason="goal recognized")
+        if region.region.failed:
+            self._finished = True
+            self._active = None
+            self.failure = region.region.failure or "recognized failure"
+            return Decision(DecisionKind.FAILED, level=level, reason=self.failure)
         self._active = region
         self._low_time = 0.0
         self._elapsed = 0.0
@@ -551,11 +564,13 @@ class Executor:
         """First command from the observed start position.
 
         Returns the unit direction ``(dx, dy)``, or ``None`` when the goal is
-        already recognized.  Raises :class:`StrategyFault` if the observation
-        lies outside every policy region of the top level.
+        already recognized or a failure is (then :attr:`failure` says which).
+        Raises :class:`StrategyFault` if the observation lies outside every
+        policy region of the top level.
         """
         self._index = 0
         self._finished = False
+        self.failure = ""
         d = self._decide((float(observed_position[0]), float(observed_position[1])))
         if d.kind is DecisionKind.FAULT:
             raise StrategyFault(d.reason)

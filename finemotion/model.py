@@ -504,6 +504,8 @@ class PolicyRegion(Message):
     predicate: Optional[TerminationPredicate] = _f(TerminationPredicate)
     consistent_cells: Tuple[int, ...] = _f("int32", repeated=True)
     witness: Optional[Witness] = _f(Witness)
+    failed: bool = _f("bool", False)
+    failure: str = _f("string", "")
 
 
 @dataclass(frozen=True)
@@ -636,6 +638,14 @@ class LevelRobustness(Message):
     radius: float = _f("double", 0.0)
 
 
+class Claim(ProtoEnum):
+    """What a certificate proves of every execution (docs/DESIGN.md §3.7)."""
+
+    UNSPECIFIED = ("CLAIM_UNSPECIFIED", 0)
+    GOAL = ("CLAIM_GOAL", 1)
+    GOAL_OR_RECOGNIZED_FAILURE = ("CLAIM_GOAL_OR_RECOGNIZED_FAILURE", 2)
+
+
 @dataclass(frozen=True)
 class Certificate(Message):
     """The independent checker's verdicts; ``certified`` only when every obligation is PROVED."""
@@ -651,6 +661,7 @@ class Certificate(Message):
     seconds: float = _f("double", 0.0)
     tolerances: Optional[CertifiedTolerances] = _f(CertifiedTolerances)
     robustness: Tuple[LevelRobustness, ...] = _f(LevelRobustness, repeated=True)
+    claim: Claim = _f(Claim)
 
     def not_proved(self) -> Tuple[Obligation, ...]:
         """The obligations whose verdict is not PROVED."""
@@ -670,6 +681,8 @@ class PlanStatus(ProtoEnum):
     ABORTED = ("SYNTHESIS_STATUS_ABORTED", 4)
     #: A strategy was found, but the checker did not prove every obligation.
     UNCERTIFIED = ("SYNTHESIS_STATUS_UNCERTIFIED", 5)
+    #: No guaranteed strategy within the limits; one that ends in the goal or a recognized failure.
+    EDR_SOLUTION = ("SYNTHESIS_STATUS_EDR_SOLUTION", 6)
 
 
 @dataclass(frozen=True)
@@ -726,6 +739,7 @@ class SimulationReport(Message):
     mean_time: float = _f("double", 0.0)
     wall_seconds: float = _f("double", 0.0)
     failures: Tuple[SimulatedFailure, ...] = _f(SimulatedFailure, repeated=True)
+    recognized_failures: int = _f("int32", 0)
 
 
 @dataclass(frozen=True)

@@ -70,10 +70,10 @@ def validate_strategy(strategy: Optional[Strategy], path: str = "strategy") -> L
         for ri, region in enumerate(level.policy):
             rp = f"{lp}.policy[{ri}]"
             _check_areas(f"{rp}.observation", region.observation, out)
-            if not region.done and not math.isfinite(region.direction):
+            if not region.done and not region.failed and not math.isfinite(region.direction):
                 out.append(FieldViolation(f"{rp}.direction", f"not a finite number ({region.direction})"))
             pred = region.predicate or _NO_PREDICATE
-            for name in ("speed_threshold", "settle_time", "max_duration"):
+            for name in ("speed_threshold", "settle_time", "max_duration", "ball_radius"):
                 value = getattr(pred, name)
                 if not math.isfinite(value) or value < 0:
                     out.append(FieldViolation(f"{rp}.predicate.{name}", f"must be a finite number >= 0, got {value}"))

@@ -343,7 +343,7 @@ def _side_commands(strategy: Strategy) -> dict:
     out = {"left": [], "right": [], "middle": []}
     last = strategy.levels[-1].policy if strategy.levels else ()
     for pol in last:
-        if pol.done:
+        if pol.done or pol.failed:
             continue
         obs = area_union(pol.observation)
         if obs.is_empty:

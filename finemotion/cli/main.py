@@ -785,7 +785,7 @@ def _certificate_json(certificate: Optional[model.Certificate]) -> Optional[dict
         "obligations": obligation_rows(certificate),
     }
     full = certificate.to_dict()
-    for key in ("tolerances", "robustness"):
+    for key in ("tolerances", "robustness", "claim"):
         if key in full:
             out[key] = full[key]
     return out
@@ -1185,7 +1185,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
         report = simulation_report(sampled)
     _print_simulation(args, report, sampled)
-    return EXIT_OK if report.runs and report.successes == report.runs else EXIT_NOT_CERTIFIED
+    # A recognized failure (an error-detection strategy's failed region) is an outcome the strategy claims.
+    ended_as_claimed = report.successes + report.recognized_failures
+    return EXIT_OK if report.runs and ended_as_claimed == report.runs else EXIT_NOT_CERTIFIED
 
 
 def _world_json(world) -> dict:
@@ -1225,6 +1227,7 @@ def _print_simulation(args, report: model.SimulationReport, sampled=None) -> Non
             "runs": report.runs,
             "successes": report.successes,
             "success_rate": report.success_rate,
+            "recognized_failures": report.recognized_failures,
             "mean_motions": report.mean_motions,
             "mean_time": report.mean_time,
             "wall_seconds": report.wall_seconds,
@@ -1246,6 +1249,11 @@ def _print_simulation(args, report: model.SimulationReport, sampled=None) -> Non
         if sampled is not None:
             print(f"  sampled       {sampled.sampled()}")
         print(f"  success rate  {report.success_rate:.4f} ({report.successes}/{report.runs})")
+        if report.recognized_failures:
+            print(
+                f"  recognized failures {report.recognized_failures / report.runs:.4f} "
+                f"({report.recognized_failures}/{report.runs}; ended in a failed region, reported by the executor)"
+            )
         print(
             f"  mean motions  {report.mean_motions:.2f}   mean time {report.mean_time:.2f} s (simulated, "
             f"successful runs)   wall {report.wall_seconds:.1f} s"

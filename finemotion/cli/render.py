@@ -691,6 +691,8 @@ def save_sweep_png(
 SUBGOAL_COLOR = "#e07b00"
 NEXT_COLOR = "#0f6e3a"
 DONE_COLOR = "#9ccc9c"
+#: Failed regions (error detection: the goal was not reached, and the executor says so).
+FAILED_COLOR = "#b0b0b0"
 #: Colours of the policy regions, one per distinct commanded direction.
 POLICY_COLORS = (
     "#4c72b0",
@@ -774,7 +776,7 @@ def render_region(
 
 
 def _direction_colors(policy: Sequence[PolicyRegion]) -> dict:
-    thetas = sorted({round(p.direction, 9) for p in policy if not p.done})
+    thetas = sorted({round(p.direction, 9) for p in policy if not p.done and not p.failed})
     return {t: POLICY_COLORS[i % len(POLICY_COLORS)] for i, t in enumerate(thetas)}
 
 
@@ -810,9 +812,9 @@ def render_policy(ax, space: FreeSpace, policy: Sequence, *, eps_v: float = 0.0,
         geom = area_union(pol.observation)
         if geom.is_empty:
             continue
-        done = pol.done
+        done = pol.done or pol.failed  # no motion is issued from either
         theta = pol.direction
-        color = DONE_COLOR if done else colors[round(theta, 9)]
+        color = DONE_COLOR if pol.done else FAILED_COLOR if pol.failed else colors[round(theta, 9)]
         _add_region(ax, geom, facecolor=color, edgecolor=color, alpha=0.30, linewidth=1.0, zorder=2)
         path = _polygon_path(geom)
         if path is not None:  # a crisp outline over the translucent fill
@@ -860,18 +862,20 @@ def render_policy(ax, space: FreeSpace, policy: Sequence, *, eps_v: float = 0.0,
             ax.text(
                 anchor[0],
                 anchor[1],
-                f"{ri}: done",
+                f"{ri}: {'done' if pol.done else 'failed'}",
                 fontsize=8,
                 zorder=12,
                 ha="center",
                 bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=color, alpha=0.85),
             )
-        key = "done" if done else round(theta, 9)
+        key = "done" if pol.done else "failed" if pol.failed else round(theta, 9)
         if key not in seen:
             seen.add(key)
             label = (
                 "observation ⇒ done (goal recognized)"
-                if done
+                if pol.done
+                else "observation ⇒ failed (goal not reached, recognized)"
+                if pol.failed
                 else (f"observation ⇒ θ = {math.degrees(theta):.1f}° (margin {math.degrees(pol.margin):.1f}°)")
             )
             handles.append(Patch(facecolor=color, edgecolor=color, alpha=0.45, label=label))

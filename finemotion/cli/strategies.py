@@ -42,6 +42,7 @@ from finemotion.core import pipeline
 from finemotion.model import (
     Area,
     Certificate,
+    Claim,
     Counterexample,
     ModelAssumptions,
     ModelError,
@@ -264,6 +265,9 @@ def _region_entry(ri: int, pol: PolicyRegion) -> dict:
     if pol.done:
         entry["done"] = True
         return entry
+    if pol.failed:
+        entry.update({"done": False, "failed": True, "failure": pol.failure or "recognized failure"})
+        return entry
     theta, safe = pol.direction, pol.safe_interval
     entry.update(
         {
@@ -438,6 +442,11 @@ def certificate_lines(certificate: Any) -> List[str]:
     lines = [
         f"certificate: {head} ({len(rows)} obligations: {tally or 'none'}; checked in {certificate.seconds:.1f} s)"
     ]
+    if certificate.claim is Claim.GOAL_OR_RECOGNIZED_FAILURE:
+        lines.append(
+            "  claim: every execution ends in the goal or in a failure the executor recognizes and reports "
+            "(error detection), never done outside the goal"
+        )
     lines.extend(coverage_lines(certificate))
     widths = (11, 5, 6, 7, 14, 8)
     lines.append(

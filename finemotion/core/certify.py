@@ -1817,6 +1817,8 @@ MAX_RATIONAL_CHARS = 4000
 MAX_LIST = 200_000
 #: Coordinates must lie within this factor of the task's extent.
 MAX_COORD_FACTOR = 1e6
+#: Longest ``failure`` text of a failed region (characters).
+MAX_FAILURE_TEXT = 1000
 #: Invalid fields listed in a certificate (the rest are counted).
 MAX_LISTED_PROBLEMS = 20
 
@@ -2172,9 +2174,17 @@ class _Validator:
         self.finite(si.lo, f"{path}.safeInterval.lo")
         self.finite(si.hi, f"{path}.safeInterval.hi")
         self.within(pol.margin, f"{path}.margin", pol.margin >= 0, "must not be negative")
-        if not pol.done:
+        if pol.done and pol.failed:
+            self.bad(f"{path}.failed", "a region is done or failed, not both")
+        if len(pol.failure) > MAX_FAILURE_TEXT:
+            self.bad(f"{path}.failure", f"at most {MAX_FAILURE_TEXT} characters, got {len(pol.failure)}")
+        if pol.failure and not pol.failed:
+            self.bad(f"{path}.failure", "only a failed region says what failure it recognized")
+        if not pol.done and not pol.failed:
             self.predicate(pol.predicate, f"{path}.predicate", last)
-        position = not pol.done and (pol.predicate or _NO_PREDICATE).kind is model.PredicateKind.POSITION
+        position = (
+            not pol.done and not pol.failed and (pol.predicate or _NO_PREDICATE).kind is model.PredicateKind.POSITION
+        )
         seen = set()
         for i, c in enumerate(self.entries(pol.consistent_cells, f"{path}.consistentCells")):
             cp = f"{path}.consistentCells[{i}]"
@@ -2696,7 +2706,15 @@ def _certificate(
         certified=bool(obligations) and all(o.verdict is Verdict.PROVED for o in obligations),
         seconds=time.monotonic() - t_all,
         tolerances=covered_tolerances(task),
+        claim=strategy_claim(strategy),
     )
+
+
+def strategy_claim(strategy: Optional[model.Strategy]) -> model.Claim:
+    """What the obligations of ``strategy`` prove: the goal, or (with any failed
+    region: error detection) the goal or a recognized failure (docs/DESIGN.md §3.7)."""
+    failed = strategy is not None and any(pol.failed for lv in strategy.levels for pol in lv.policy)
+    return model.Claim.GOAL_OR_RECOGNIZED_FAILURE if failed else model.Claim.GOAL
 
 
 def level_cells(lv) -> List[List[RegionCell]]:
@@ -2759,6 +2777,16 @@ def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
             _check_recognition(ctx, level, ri, cells, mine, others, rec_dil, region_polys[ri])
             if pol.done:
                 _check_done(ctx, level, ri, mine)
+            elif pol.failed:
+                ctx.proved(
+                    Kind.TERMINATION,
+                    level,
+                    ri,
+                    Method.EXACT_RATIONAL,
+                    time.monotonic(),
+                    "failed region: the executor stops here and reports a recognized failure "
+                    "(claim: goal or recognized failure)",
+                )
             else:
                 _check_motion(ctx, level, ri, pol, mine, target, target_goal)
 

@@ -158,6 +158,9 @@ class SimulationReport:
     mean_time: float
     wall_time: float
     failures: List[RunFailure] = field(default_factory=list)
+    #: Runs that ended in a failed region: a failure the strategy recognized and
+    #: reported (error detection), counted apart from successes and failures.
+    recognized_failures: int = 0
     #: Why the simulation stopped before its last run ("" when it did them all).
     stopped: str = ""
     #: What was sampled: the sensing mode, ε_c, δ, ε_θ, each obstacle's
@@ -211,6 +214,7 @@ class SimulationReport:
             mean_motions=self.mean_motions,
             mean_time=self.mean_time,
             wall_seconds=self.wall_time,
+            recognized_failures=self.recognized_failures,
             failures=tuple(
                 model.SimulatedFailure(
                     start=model.Vec2(float(f.start[0]), float(f.start[1])),
@@ -369,7 +373,7 @@ def simulate_strategy(
     fixed = _world_contact(loop, world) if world is not None else loop.world
     goal = Polygon(task.goal).buffer(GOAL_TOL)
     starts = sample_starts(Polygon(task.start).intersection(space.region), runs, rng)
-    successes, motions_total, time_total = 0, 0, 0.0
+    successes, motions_total, time_total, recognized = 0, 0, 0.0, 0
     failures: List[RunFailure] = []
     stopped = ""
     for k, s in enumerate(starts):
@@ -382,7 +386,9 @@ def simulate_strategy(
             w = sample_world(task, len(space.surfaces), np.random.default_rng((seed, _WORLD_STREAM, k)))
         run = _execute(loop, s, w, _world_contact(loop, w) if sampled else fixed)
         reason = _failure_reason(run, goal)
-        if not reason:
+        if reason == RECOGNIZED:
+            recognized += 1
+        elif not reason:
             successes += 1
             motions_total += run.motions
             time_total += run.time
@@ -397,6 +403,7 @@ def simulate_strategy(
         mean_time=time_total / successes if successes else 0.0,
         wall_time=time.monotonic() - t_wall,
         failures=failures,
+        recognized_failures=recognized,
         stopped=stopped,
         sensing=sensing,
         eps_c=task.eps_c,
@@ -469,7 +476,10 @@ def _execute(loop: _Loop, start, world: Optional[World] = None, contact: Optiona
         d = ex.start(_observe(loop, run, run.p))
     except Exception as err:  # a fault of the strategy at the start
         run.reason = f"fault at start: {err}"
-    run.decision = "command" if d is not None else ("done" if not run.reason else "fault")
+    if d is not None:
+        run.decision = "command"
+    else:
+        run.decision = "fault" if run.reason else ("failed" if getattr(ex, "failure", "") else "done")
     while run.decision == "command" and not run.reason:
         if run.motions >= loop.max_motions:
             run.reason = "too many motions"
@@ -532,8 +542,14 @@ def _motion(loop: _Loop, run: _Run, ex, d, stepwise: bool):
     return dec.direction
 
 
+#: What :func:`_failure_reason` says of a run that ended in a failed region.
+RECOGNIZED = "recognized failure"
+
+
 def _failure_reason(run: _Run, goal) -> str:
-    """Why the run failed; empty for a success (``done`` in the goal)."""
+    """Why the run failed; empty for a success (``done`` in the goal); RECOGNIZED when a failed region ended it."""
+    if not run.reason and run.decision == "failed":
+        return RECOGNIZED
     if not run.reason and run.decision == "done":
         if goal.covers(ShPoint(run.p)):
             return ""

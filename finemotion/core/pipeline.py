@@ -180,7 +180,7 @@ def _with_consistent_cells(strategy: model.Strategy, eps_c: float) -> Tuple[mode
 
 
 def _lacks_witness(pol: model.PolicyRegion) -> bool:
-    return not pol.done and not (pol.witness is not None and pol.witness.pieces)
+    return not pol.done and not pol.failed and not (pol.witness is not None and pol.witness.pieces)
 
 
 def complete_evidence(

@@ -611,7 +611,7 @@ def _target(ctx: _Context, level: int, region: int) -> Tuple[Optional[int], Opti
     target_theta = None
     if target_li is not None and 0 <= region < len(levels[target_li].policy):
         pol = levels[target_li].policy[region]
-        if not pol.done:
+        if not pol.done and not pol.failed:
             target_theta = pol.direction
     return target_li, target_theta
 

@@ -335,7 +335,7 @@ def attach_witnesses(
             target, goal_polygon = [], Polygon(task.goal)
         policy = []
         for pol in lv.policy:
-            if pol.done or (missing_only and pol.witness is not None and pol.witness.pieces):
+            if pol.done or pol.failed or (missing_only and pol.witness is not None and pol.witness.pieces):
                 policy.append(pol)
                 continue
             w = None

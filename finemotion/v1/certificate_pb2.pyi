@@ -30,6 +30,12 @@ class Method(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     METHOD_EXACT_RATIONAL: _ClassVar[Method]
     METHOD_Z3_LRA: _ClassVar[Method]
     METHOD_SIMULATION: _ClassVar[Method]
+
+class Claim(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    CLAIM_UNSPECIFIED: _ClassVar[Claim]
+    CLAIM_GOAL: _ClassVar[Claim]
+    CLAIM_GOAL_OR_RECOGNIZED_FAILURE: _ClassVar[Claim]
 OBLIGATION_KIND_UNSPECIFIED: ObligationKind
 OBLIGATION_KIND_COVERAGE: ObligationKind
 OBLIGATION_KIND_POLICY_TOTALITY: ObligationKind
@@ -44,6 +50,9 @@ METHOD_UNSPECIFIED: Method
 METHOD_EXACT_RATIONAL: Method
 METHOD_Z3_LRA: Method
 METHOD_SIMULATION: Method
+CLAIM_UNSPECIFIED: Claim
+CLAIM_GOAL: Claim
+CLAIM_GOAL_OR_RECOGNIZED_FAILURE: Claim
 
 class Counterexample(_message.Message):
     __slots__ = ("start", "error_history", "observations", "failure", "path")
@@ -80,7 +89,7 @@ class Obligation(_message.Message):
     def __init__(self, kind: _Optional[_Union[ObligationKind, str]] = ..., level: _Optional[int] = ..., region: _Optional[int] = ..., verdict: _Optional[_Union[Verdict, str]] = ..., method: _Optional[_Union[Method, str]] = ..., seconds: _Optional[float] = ..., detail: _Optional[str] = ..., counterexample: _Optional[_Union[Counterexample, _Mapping]] = ...) -> None: ...
 
 class Certificate(_message.Message):
-    __slots__ = ("format_version", "task_hash", "strategy_hash", "checker_version", "z3_version", "obligations", "certified", "seconds", "tolerances", "robustness")
+    __slots__ = ("format_version", "task_hash", "strategy_hash", "checker_version", "z3_version", "obligations", "certified", "seconds", "tolerances", "robustness", "claim")
     FORMAT_VERSION_FIELD_NUMBER: _ClassVar[int]
     TASK_HASH_FIELD_NUMBER: _ClassVar[int]
     STRATEGY_HASH_FIELD_NUMBER: _ClassVar[int]
@@ -91,6 +100,7 @@ class Certificate(_message.Message):
     SECONDS_FIELD_NUMBER: _ClassVar[int]
     TOLERANCES_FIELD_NUMBER: _ClassVar[int]
     ROBUSTNESS_FIELD_NUMBER: _ClassVar[int]
+    CLAIM_FIELD_NUMBER: _ClassVar[int]
     format_version: str
     task_hash: str
     strategy_hash: str
@@ -101,7 +111,8 @@ class Certificate(_message.Message):
     seconds: float
     tolerances: CertifiedTolerances
     robustness: _containers.RepeatedCompositeFieldContainer[LevelRobustness]
-    def __init__(self, format_version: _Optional[str] = ..., task_hash: _Optional[str] = ..., strategy_hash: _Optional[str] = ..., checker_version: _Optional[str] = ..., z3_version: _Optional[str] = ..., obligations: _Optional[_Iterable[_Union[Obligation, _Mapping]]] = ..., certified: bool = ..., seconds: _Optional[float] = ..., tolerances: _Optional[_Union[CertifiedTolerances, _Mapping]] = ..., robustness: _Optional[_Iterable[_Union[LevelRobustness, _Mapping]]] = ...) -> None: ...
+    claim: Claim
+    def __init__(self, format_version: _Optional[str] = ..., task_hash: _Optional[str] = ..., strategy_hash: _Optional[str] = ..., checker_version: _Optional[str] = ..., z3_version: _Optional[str] = ..., obligations: _Optional[_Iterable[_Union[Obligation, _Mapping]]] = ..., certified: bool = ..., seconds: _Optional[float] = ..., tolerances: _Optional[_Union[CertifiedTolerances, _Mapping]] = ..., robustness: _Optional[_Iterable[_Union[LevelRobustness, _Mapping]]] = ..., claim: _Optional[_Union[Claim, str]] = ...) -> None: ...
 
 class LevelRobustness(_message.Message):
     __slots__ = ("level", "radius")

@@ -18,6 +18,7 @@ class SynthesisStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     SYNTHESIS_STATUS_TIMEOUT: _ClassVar[SynthesisStatus]
     SYNTHESIS_STATUS_ABORTED: _ClassVar[SynthesisStatus]
     SYNTHESIS_STATUS_UNCERTIFIED: _ClassVar[SynthesisStatus]
+    SYNTHESIS_STATUS_EDR_SOLUTION: _ClassVar[SynthesisStatus]
 
 class ToleranceParameter(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -46,6 +47,7 @@ SYNTHESIS_STATUS_INFEASIBLE: SynthesisStatus
 SYNTHESIS_STATUS_TIMEOUT: SynthesisStatus
 SYNTHESIS_STATUS_ABORTED: SynthesisStatus
 SYNTHESIS_STATUS_UNCERTIFIED: SynthesisStatus
+SYNTHESIS_STATUS_EDR_SOLUTION: SynthesisStatus
 TOLERANCE_PARAMETER_UNSPECIFIED: ToleranceParameter
 TOLERANCE_PARAMETER_POSITION: ToleranceParameter
 TOLERANCE_PARAMETER_VELOCITY_ANGLE: ToleranceParameter
@@ -61,14 +63,16 @@ PROBE_OUTCOME_INFEASIBLE: ProbeOutcome
 PROBE_OUTCOME_UNBACKED: ProbeOutcome
 
 class SynthesizeStrategyRequest(_message.Message):
-    __slots__ = ("task", "seed", "skip_certification")
+    __slots__ = ("task", "seed", "skip_certification", "edr")
     TASK_FIELD_NUMBER: _ClassVar[int]
     SEED_FIELD_NUMBER: _ClassVar[int]
     SKIP_CERTIFICATION_FIELD_NUMBER: _ClassVar[int]
+    EDR_FIELD_NUMBER: _ClassVar[int]
     task: _task_pb2.Task
     seed: int
     skip_certification: bool
-    def __init__(self, task: _Optional[_Union[_task_pb2.Task, _Mapping]] = ..., seed: _Optional[int] = ..., skip_certification: bool = ...) -> None: ...
+    edr: bool
+    def __init__(self, task: _Optional[_Union[_task_pb2.Task, _Mapping]] = ..., seed: _Optional[int] = ..., skip_certification: bool = ..., edr: bool = ...) -> None: ...
 
 class SynthesisProgress(_message.Message):
     __slots__ = ("phase", "level", "cells", "directions", "elapsed_seconds", "solver_seconds", "message")
@@ -194,7 +198,7 @@ class SimulatedFailure(_message.Message):
     def __init__(self, start: _Optional[_Union[_task_pb2.Vec2, _Mapping]] = ..., reason: _Optional[str] = ..., history: _Optional[str] = ..., path: _Optional[_Iterable[_Union[_task_pb2.Vec2, _Mapping]]] = ...) -> None: ...
 
 class SimulateStrategyResponse(_message.Message):
-    __slots__ = ("runs", "successes", "success_rate", "mean_motions", "mean_time", "wall_seconds", "failures")
+    __slots__ = ("runs", "successes", "success_rate", "mean_motions", "mean_time", "wall_seconds", "failures", "recognized_failures")
     RUNS_FIELD_NUMBER: _ClassVar[int]
     SUCCESSES_FIELD_NUMBER: _ClassVar[int]
     SUCCESS_RATE_FIELD_NUMBER: _ClassVar[int]
@@ -202,6 +206,7 @@ class SimulateStrategyResponse(_message.Message):
     MEAN_TIME_FIELD_NUMBER: _ClassVar[int]
     WALL_SECONDS_FIELD_NUMBER: _ClassVar[int]
     FAILURES_FIELD_NUMBER: _ClassVar[int]
+    RECOGNIZED_FAILURES_FIELD_NUMBER: _ClassVar[int]
     runs: int
     successes: int
     success_rate: float
@@ -209,7 +214,8 @@ class SimulateStrategyResponse(_message.Message):
     mean_time: float
     wall_seconds: float
     failures: _containers.RepeatedCompositeFieldContainer[SimulatedFailure]
-    def __init__(self, runs: _Optional[int] = ..., successes: _Optional[int] = ..., success_rate: _Optional[float] = ..., mean_motions: _Optional[float] = ..., mean_time: _Optional[float] = ..., wall_seconds: _Optional[float] = ..., failures: _Optional[_Iterable[_Union[SimulatedFailure, _Mapping]]] = ...) -> None: ...
+    recognized_failures: int
+    def __init__(self, runs: _Optional[int] = ..., successes: _Optional[int] = ..., success_rate: _Optional[float] = ..., mean_motions: _Optional[float] = ..., mean_time: _Optional[float] = ..., wall_seconds: _Optional[float] = ..., failures: _Optional[_Iterable[_Union[SimulatedFailure, _Mapping]]] = ..., recognized_failures: _Optional[int] = ...) -> None: ...
 
 class ToleranceRange(_message.Message):
     __slots__ = ("lo", "hi")

@@ -78,7 +78,7 @@ class SafeInterval(_message.Message):
     def __init__(self, lo: _Optional[float] = ..., hi: _Optional[float] = ...) -> None: ...
 
 class PolicyRegion(_message.Message):
-    __slots__ = ("observation", "done", "direction", "safe_interval", "margin", "predicate", "consistent_cells", "witness")
+    __slots__ = ("observation", "done", "direction", "safe_interval", "margin", "predicate", "consistent_cells", "witness", "failed", "failure")
     OBSERVATION_FIELD_NUMBER: _ClassVar[int]
     DONE_FIELD_NUMBER: _ClassVar[int]
     DIRECTION_FIELD_NUMBER: _ClassVar[int]
@@ -87,6 +87,8 @@ class PolicyRegion(_message.Message):
     PREDICATE_FIELD_NUMBER: _ClassVar[int]
     CONSISTENT_CELLS_FIELD_NUMBER: _ClassVar[int]
     WITNESS_FIELD_NUMBER: _ClassVar[int]
+    FAILED_FIELD_NUMBER: _ClassVar[int]
+    FAILURE_FIELD_NUMBER: _ClassVar[int]
     observation: _containers.RepeatedCompositeFieldContainer[Area]
     done: bool
     direction: float
@@ -95,7 +97,9 @@ class PolicyRegion(_message.Message):
     predicate: TerminationPredicate
     consistent_cells: _containers.RepeatedScalarFieldContainer[int]
     witness: Witness
-    def __init__(self, observation: _Optional[_Iterable[_Union[Area, _Mapping]]] = ..., done: bool = ..., direction: _Optional[float] = ..., safe_interval: _Optional[_Union[SafeInterval, _Mapping]] = ..., margin: _Optional[float] = ..., predicate: _Optional[_Union[TerminationPredicate, _Mapping]] = ..., consistent_cells: _Optional[_Iterable[int]] = ..., witness: _Optional[_Union[Witness, _Mapping]] = ...) -> None: ...
+    failed: bool
+    failure: str
+    def __init__(self, observation: _Optional[_Iterable[_Union[Area, _Mapping]]] = ..., done: bool = ..., direction: _Optional[float] = ..., safe_interval: _Optional[_Union[SafeInterval, _Mapping]] = ..., margin: _Optional[float] = ..., predicate: _Optional[_Union[TerminationPredicate, _Mapping]] = ..., consistent_cells: _Optional[_Iterable[int]] = ..., witness: _Optional[_Union[Witness, _Mapping]] = ..., failed: bool = ..., failure: _Optional[str] = ...) -> None: ...
 
 class ExactPoint(_message.Message):
     __slots__ = ("x", "y")

@@ -1,0 +1,194 @@
+"""Error detection (Donald 1988): strategies that end in the goal or in a failure they recognize.
+
+A hand-built strategy drops the part from the start region onto a floor, of
+which only a short stretch is the goal.  No strategy can guarantee the goal
+(the drift of the control cone spreads the landings over five times the
+goal's width); this one always lands, and then its last level classifies the
+observation: *done* where every consistent place is in the goal, *failed*
+everywhere else.  The checker must prove it with the claim "goal or
+recognized failure", refuse mutants that say done outside the goal or leave
+an observation unclassified, and the closed loop must end every run in the
+goal or in a failed region, never in a fault or "done" elsewhere.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import pytest
+
+from finemotion import model
+from finemotion.core import certify
+from finemotion.core.closedloop import simulate_strategy
+from finemotion.executor import DecisionKind, Executor
+from finemotion.taskmodel import parse_task_json
+
+EPS = 0.3
+START = [(9, 14), (11, 14), (11, 15), (9, 15)]
+GOAL = [(9.5, 0.5), (10.5, 0.5), (10.5, 1.5), (9.5, 1.5)]
+
+TASK = {
+    "name": "floor-with-a-short-goal",
+    "obstacles": [{"points": [{"x": 0, "y": 0}, {"x": 20, "y": 0}, {"x": 20, "y": 1}, {"x": 0, "y": 1}]}],
+    "workspace": {"min": {"x": 0, "y": 0}, "max": {"x": 20, "y": 20}},
+    "start": {"points": [{"x": x, "y": y} for x, y in START]},
+    "goal": {"points": [{"x": x, "y": y} for x, y in GOAL]},
+    "uncertainty": {"position": EPS, "velocityAngle": 0.05},
+    "friction": 0.3,
+    "options": {"maxMotions": 2},
+}
+
+
+def _poly(pts):
+    return {"points": [{"x": x, "y": y} for x, y in pts]}
+
+
+def _box(x0, y0, x1, y1):
+    return [{"exterior": _poly([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])}]
+
+
+def _piece(pts, rank):
+    return {"rank": rank, "points": [{"x": str(x), "y": str(y)} for x, y in pts]}
+
+
+def _interval(a, b):
+    return {"intervals": [{"a": {"x": a, "y": 1}, "b": {"x": b, "y": 1}}]}
+
+
+# Where the part may land: the corridor from the start widens faster than the cone.
+LANDINGS = [(7.5, 9.5), (9.5, 10.5), (10.5, 12.5)]
+
+
+def strategy() -> dict:
+    fall = {
+        "observation": _box(8.5, 13.5, 11.5, 15.5),
+        "direction": -1.5707963267948966,
+        "predicate": {"kind": "PREDICATE_KIND_STICK", "speedThreshold": 0.05, "settleTime": 0.2},
+        "consistentCells": [0],
+        "witness": {
+            "pieces": [
+                _piece([(7.5, 1), (12.5, 1), (11, 15), (9, 15)], 1),
+                _piece([(7.5, 1), (12.5, 1)], 0),
+            ]
+        },
+    }
+    landed = [_interval(a, b) for a, b in LANDINGS]
+    return {
+        "formatVersion": "1",
+        "assumptions": {"positionUncertainty": EPS, "velocityAngle": 0.05, "friction": 0.3},
+        "levels": [
+            {
+                "level": 2,
+                "subgoal": {"areas": _box(9, 14, 11, 15)},
+                "cells": [{"areas": _box(9, 14, 11, 15)}],
+                "policy": [fall],
+            },
+            {
+                "level": 1,
+                "subgoal": {"intervals": [i for c in landed for i in c["intervals"]]},
+                "cells": landed,
+                "policy": [
+                    # Every place within ε_c of these observations lies in the goal.
+                    {"observation": _box(9.85, 0.5, 10.15, 1.5), "done": True, "consistentCells": [1]},
+                    {
+                        "observation": _box(6.5, 0.5, 9.85, 1.5),
+                        "failed": True,
+                        "failure": "landed left of the goal, or cannot tell",
+                        "consistentCells": [0, 1],
+                    },
+                    {
+                        "observation": _box(10.15, 0.5, 13.5, 1.5),
+                        "failed": True,
+                        "failure": "landed right of the goal, or cannot tell",
+                        "consistentCells": [1, 2],
+                    },
+                ],
+            },
+        ],
+    }
+
+
+@pytest.fixture(scope="module")
+def task():
+    return parse_task_json(json.dumps(TASK))[1]
+
+
+def test_the_edr_strategy_is_certified_with_its_claim(task):
+    cert = certify.check(task, strategy())
+    assert cert.certified, [
+        (o.kind.name, o.verdict.name, o.detail) for o in cert.obligations if o.verdict.name != "PROVED"
+    ]
+    assert cert.claim is model.Claim.GOAL_OR_RECOGNIZED_FAILURE
+
+
+def test_a_strategy_without_failed_regions_claims_the_goal(task):
+    s = strategy()
+    s["levels"][1]["policy"] = [s["levels"][1]["policy"][0]]
+    cert = certify.check(task, s)
+    assert cert.claim is model.Claim.GOAL
+    assert not cert.certified  # observations off the goal's stretch now fall in no region
+
+
+def test_done_outside_the_goal_is_refused(task):
+    s = strategy()
+    done = s["levels"][1]["policy"][0]
+    done["observation"] = _box(9.5, 0.5, 10.5, 1.5)
+    done["consistentCells"] = [0, 1, 2]
+    cert = certify.check(task, s)
+    assert not cert.certified
+    bad = [o for o in cert.obligations if o.verdict.name != "PROVED"]
+    assert any(o.kind.name == "TERMINATION" and "not in the goal" in o.detail for o in bad), bad
+
+
+def test_an_unclassified_observation_is_refused(task):
+    s = strategy()
+    s["levels"][1]["policy"].pop()  # nothing for landings right of the goal
+    cert = certify.check(task, s)
+    assert not cert.certified
+    assert any(o.kind.name == "POLICY_TOTALITY" and o.verdict.name != "PROVED" for o in cert.obligations)
+
+
+def test_a_region_cannot_be_done_and_failed(task):
+    s = strategy()
+    s["levels"][1]["policy"][1]["done"] = True
+    assert any(p == "levels[1].policy[1].failed" for p, _ in certify.validate_strategy(task, s))
+    with pytest.raises(ValueError, match="failed"):
+        Executor(s)
+
+
+def test_failure_text_belongs_to_failed_regions(task):
+    s = strategy()
+    s["levels"][1]["policy"][0]["failure"] = "oops"
+    assert any(p == "levels[1].policy[0].failure" for p, _ in certify.validate_strategy(task, s))
+
+
+def test_the_executor_reports_the_recognized_failure():
+    ex = Executor(strategy())
+    ex.start((10.0, 14.5))
+    d = None
+    for _ in range(100):
+        d = ex.step((8.0, 1.0), (0.0, 0.0), 0.01)
+        if d.kind is not DecisionKind.CONTINUE:
+            break
+    assert d.kind is DecisionKind.FAILED and d.reason == "landed left of the goal, or cannot tell"
+    assert ex.failure == d.reason and ex.level == 0
+
+
+def test_every_closed_loop_run_ends_in_the_goal_or_a_recognized_failure(task):
+    report = simulate_strategy(task, strategy(), Executor, 400, seed=3)
+    assert not report.failures, report.failures[:3]
+    assert report.successes + report.recognized_failures == report.runs == 400
+    assert report.successes > 0 and report.recognized_failures > 0
+
+
+def test_the_closed_loop_counts_a_wrong_done_as_a_failure(task):
+    """The simulator is able to fail an EDR strategy: one that says done everywhere."""
+    s = strategy()
+    for pol in s["levels"][1]["policy"]:
+        pol.pop("failed", None)
+        pol.pop("failure", None)
+        pol["done"] = True
+    report = simulate_strategy(task, copy.deepcopy(s), Executor, 200, seed=3)
+    assert report.failures and report.recognized_failures == 0
+    assert all("done outside the goal" in f.reason for f in report.failures)
