@@ -293,7 +293,13 @@ class Planner:
         return self.timeout if timeout is None else timeout
 
     def plan_stream(
-        self, task: TaskLike, *, seed: int = 0, skip_certification: bool = False, timeout: Optional[float] = None
+        self,
+        task: TaskLike,
+        *,
+        seed: int = 0,
+        skip_certification: bool = False,
+        edr: bool = False,
+        timeout: Optional[float] = None,
     ) -> Iterator[planner_pb2.SynthesizeStrategyResponse]:
         """The raw SynthesizeStrategy stream: progress events, then the result, as protobuf messages.
 
@@ -305,7 +311,9 @@ class Planner:
         if timeout is None:
             limit = msg.options.time_limit_seconds or 60.0
             timeout = max(self.timeout, limit + PLAN_MARGIN) if math.isfinite(limit) else self.timeout
-        request = planner_pb2.SynthesizeStrategyRequest(task=msg, seed=seed, skip_certification=skip_certification)
+        request = planner_pb2.SynthesizeStrategyRequest(
+            task=msg, seed=seed, skip_certification=skip_certification, edr=edr
+        )
         call = self._stub.SynthesizeStrategy(request, timeout=timeout)
         try:
             for response in call:
@@ -322,15 +330,20 @@ class Planner:
         progress: Optional[Callable[[model.PlanProgress], None]] = None,
         seed: int = 0,
         skip_certification: bool = False,
+        edr: bool = False,
         timeout: Optional[float] = None,
     ) -> model.PlanResult:
         """Plan a strategy; ``progress`` is called with each progress event.
+
+        With ``edr``, when no guaranteed strategy exists the planner looks for
+        one that ends in the goal or a recognized failure (status
+        ``PlanStatus.EDR_SOLUTION``).
 
         Returns the final result (an infeasible task is a result with status
         ``PlanStatus.INFEASIBLE``, not an error; a task time limit reached is
         ``PlanStatus.TIMEOUT``).
         """
-        stream = self.plan_stream(task, seed=seed, skip_certification=skip_certification, timeout=timeout)
+        stream = self.plan_stream(task, seed=seed, skip_certification=skip_certification, edr=edr, timeout=timeout)
         try:
             for response in stream:
                 if response.HasField("progress"):

@@ -192,3 +192,53 @@ def test_the_closed_loop_counts_a_wrong_done_as_a_failure(task):
     report = simulate_strategy(task, copy.deepcopy(s), Executor, 200, seed=3)
     assert report.failures and report.recognized_failures == 0
     assert all("done outside the goal" in f.reason for f in report.failures)
+
+
+# -- planning error-detection strategies -----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def planned(task):
+    from finemotion.core.synthesis import synthesize
+
+    return synthesize(task, edr=True)
+
+
+def test_without_edr_the_task_is_infeasible(task):
+    from finemotion.core.synthesis import synthesize
+
+    r = synthesize(task)
+    assert r.status is model.PlanStatus.INFEASIBLE and r.strategy is None
+
+
+def test_the_planner_finds_a_certified_edr_strategy(planned):
+    assert planned.status is model.PlanStatus.EDR_SOLUTION and planned.certified
+    assert planned.certificate.claim is model.Claim.GOAL_OR_RECOGNIZED_FAILURE
+    verdict = planned.strategy.levels[-1].policy
+    assert all(p.done or p.failed for p in verdict)
+    assert any(p.done for p in verdict) and any(p.failed for p in verdict)
+
+
+def test_planned_edr_runs_end_in_the_goal_or_a_recognized_failure(task, planned):
+    report = simulate_strategy(task, planned.strategy, Executor, 500, seed=11)
+    assert not report.failures, report.failures[:3]
+    assert report.successes > 0 and report.recognized_failures > 0
+    assert report.successes + report.recognized_failures == report.runs
+
+
+def test_infeasible_sticky_gets_an_edr_strategy_from_the_cli(tmp_path, capsys):
+    from pathlib import Path
+
+    from finemotion.cli import main as cli
+
+    root = Path(__file__).resolve().parents[1]
+    task_file = root / "examples" / "infeasible-sticky.json"
+    out = tmp_path / "edr.json"
+    assert cli.main(["plan", str(task_file), "-o", str(out)]) == cli.EXIT_INFEASIBLE
+    assert cli.main(["plan", str(task_file), "-o", str(out), "--edr"]) == cli.EXIT_EDR
+    text = capsys.readouterr().out
+    assert "result: CERTIFIED (goal or recognized failure)" in text
+    code = cli.main(["simulate", str(task_file), str(out), "--runs", "300", "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert code == cli.EXIT_OK and not doc["failures"]
+    assert doc["successes"] + doc["recognized_failures"] == doc["runs"] == 300

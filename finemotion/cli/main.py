@@ -4,7 +4,7 @@ Subcommands::
 
     preimage TASK --direction DEG [--png OUT] [--json]
     sweep    TASK [--directions N] [--png OUT] [--json]
-    plan     TASK -o STRATEGY.json [--png DIR] [--time-limit S] [--no-certify] [--json]
+    plan     TASK -o STRATEGY.json [--png DIR] [--time-limit S] [--no-certify] [--edr] [--json]
     verify   TASK STRATEGY.json [--no-build-witness] [--json]
     simulate TASK STRATEGY.json [--runs N] [--seed S] [--sensing MODE] [--json]
     render   TASK -o OUT.png|OUT.svg [--direction DEG | --strategy STRATEGY.json]
@@ -101,9 +101,12 @@ EXIT_INVALID = 2
 EXIT_INFEASIBLE = 3
 EXIT_TIME_LIMIT = 4
 EXIT_NOT_CERTIFIED = 5
+#: ``plan --edr``: no guaranteed strategy, but a certified one that ends in the goal or a recognized failure.
+EXIT_EDR = 6
 
 EXIT_CODES_TEXT = (
-    "exit codes: 0 success, 1 internal error, 2 invalid input, 3 infeasible, 4 time limit, 5 not certified"
+    "exit codes: 0 success, 1 internal error, 2 invalid input, 3 infeasible, 4 time limit, 5 not certified, "
+    "6 error-detection strategy (plan --edr)"
 )
 
 PROG = "finemotion"
@@ -628,7 +631,9 @@ _PLAN_EPILOG = _STRATEGY_EXIT_TEXT.format(
     ),
     five=(
         "strategy found but NOT certified: it is written, the obligations that were\n"
-        "     not proved are listed (also with --no-certify, which skips the check)"
+        "     not proved are listed (also with --no-certify, which skips the check)\n"
+        "  6  (--edr) no guaranteed strategy exists, but one that ends in the goal or in\n"
+        "     a failure it recognizes and reports was found, written and certified"
     ),
 )
 _VERIFY_EPILOG = _STRATEGY_EXIT_TEXT.format(
@@ -820,6 +825,12 @@ def _plan_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="skip the certificate check (the strategy is then NOT certified: exit code 5)",
     )
+    p.add_argument(
+        "--edr",
+        action="store_true",
+        help="when no guaranteed strategy exists, plan one that ends in the goal or in a failure it "
+        "recognizes (error detection; exit code 6)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the solver and of the pictures' runs (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     _server_option(p)
@@ -854,7 +865,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
         "stats": dict(result.stats),
     }
     lines = []
-    if status in (model.PlanStatus.EXACT_SOLUTION, model.PlanStatus.UNCERTIFIED) and result.strategy is not None:
+    found = (model.PlanStatus.EXACT_SOLUTION, model.PlanStatus.EDR_SOLUTION, model.PlanStatus.UNCERTIFIED)
+    if status in found and result.strategy is not None:
         code = _plan_found(args, planned, seconds, out, lines)
     else:
         code = _plan_not_found(planned, seconds, out, lines)
@@ -938,7 +950,13 @@ def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list)
         )
     certified = certificate is not None and certificate.certified
     out["certified"] = certified
-    if certified:
+    if certified and result.status is model.PlanStatus.EDR_SOLUTION:
+        code = EXIT_EDR
+        out["certification"] = (
+            "certified as an error-detection strategy: every obligation PROVED for the claim "
+            "'the goal or a recognized failure' (no guaranteed strategy exists within the limits)"
+        )
+    elif certified:
         code = EXIT_OK
         out["certification"] = "certified: every obligation PROVED"
     else:
@@ -949,7 +967,11 @@ def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list)
     lines.append(f"strategy written to {out['strategy_file']}")
     for path in out["png"]:
         lines.append(f"picture: {path}")
-    lines.append(("result: CERTIFIED" if certified else "result: " + out["certification"]))
+    lines.append(
+        ("result: CERTIFIED (goal or recognized failure)" if code == EXIT_EDR else "result: CERTIFIED")
+        if certified
+        else "result: " + out["certification"]
+    )
     return code
 
 
@@ -1008,6 +1030,7 @@ def _synthesize(loaded: LoadedTask, progress, args):
             termination=termination,
             seed=args.seed,
             certify=not args.no_certify,
+            edr=args.edr,
         )
     if termination.cancelled():
         raise KeyboardInterrupt
@@ -1027,6 +1050,7 @@ def _remote_plan(args, progress):
                 progress=progress,
                 seed=args.seed,
                 skip_certification=args.no_certify,
+                edr=args.edr,
                 timeout=args.timeout,
             )
     except remote.RemoteError as e:

@@ -153,13 +153,16 @@ def plan(
     progress=None,
     seed: int = 0,
     skip_certification: bool = False,
+    edr: bool = False,
     timeout: Optional[float] = None,
 ) -> model.PlanResult:
     """SynthesizeStrategy, with ``progress`` called for each event of the stream.
 
     The counts among ``stats`` are ints again, as the in-process planner gives them.
     """
-    r = planner.plan(task, progress=progress, seed=seed, skip_certification=skip_certification, timeout=timeout)
+    r = planner.plan(
+        task, progress=progress, seed=seed, skip_certification=skip_certification, edr=edr, timeout=timeout
+    )
     return replace(r, stats={k: _stat(k, v) for k, v in r.stats.items()})
 
 

@@ -302,7 +302,8 @@ def describe(strategy: Any) -> dict:
     a = strategy.assumptions or _NO_ASSUMPTIONS
     return {
         "task": strategy.task_name,
-        "motions": len(strategy.levels),
+        # A level whose regions are all done or failed issues no motion (error detection's verdict).
+        "motions": sum(1 for lv in strategy.levels if any(not p.done and not p.failed for p in lv.policy)),
         "levels": out,
         "assumptions": {"eps_c": a.position_uncertainty, "eps_v": a.velocity_angle, "friction": a.friction},
     }
@@ -333,6 +334,14 @@ def subgoal_text(s: dict) -> str:
     return (", ".join(parts) or "empty") + (f"; {_box_text(s['bbox'])}" if s["bbox"] else "")
 
 
+def _motion_levels_text(d: dict) -> str:
+    """Which levels issue motions ("levels 3 … 1", "level 2"): not the verdict level of error detection."""
+    labels = [lv["level"] for lv in d["levels"] if not all(r["done"] or r.get("failed") for r in lv["policy"])]
+    if not labels:
+        return "no level"
+    return f"levels {labels[0]} … {labels[-1]}" if len(labels) > 1 else f"level {labels[0]}"
+
+
 def strategy_lines(strategy: dict) -> List[str]:
     """The strategy in words, one level after the other."""
     d = describe(strategy)
@@ -340,17 +349,23 @@ def strategy_lines(strategy: dict) -> List[str]:
     n = d["motions"]
     lines = [
         f"strategy for {d['task'] or 'the task'}: {n} motion{'s' * (n != 1)} "
-        f"({f'levels {n} … 1' if n > 1 else 'level 1'}); ε_c = {a['eps_c']:g}, ε_v = {a['eps_v']:g} rad "
+        f"({_motion_levels_text(d)}); ε_c = {a['eps_c']:g}, ε_v = {a['eps_v']:g} rad "
         f"({math.degrees(a['eps_v']):.1f}°), μ ≤ {a['friction']:g} nominal"
     ]
     for lv in d["levels"]:
         level = lv["level"]
         nxt = "the goal" if level == 1 else f"R^{level - 1}"
         lines.append(f"level {level}: the robot is in R^{level} = {subgoal_text(lv['subgoal'])}")
-        lines.append(
-            f"  reads its position c* and commands by region ({len(lv['policy'])} region"
-            f"{'s' * (len(lv['policy']) != 1)}); the motion ends in {nxt}"
-        )
+        if all(r["done"] or r.get("failed") for r in lv["policy"]):
+            lines.append(
+                "  no motion: reads its position c* and says done where it proves the goal reached, "
+                "failed (a recognized failure) elsewhere"
+            )
+        else:
+            lines.append(
+                f"  reads its position c* and commands by region ({len(lv['policy'])} region"
+                f"{'s' * (len(lv['policy']) != 1)}); the motion ends in {nxt}"
+            )
         for r in lv["policy"]:
             where = (
                 f"c* in {_box_text(r['observation_bbox'])} (area {_num(r['observation_area'])}, "
@@ -358,6 +373,9 @@ def strategy_lines(strategy: dict) -> List[str]:
             )
             if r["done"]:
                 lines.append(f"  region {r['region']}: {where}: done, the goal is recognized")
+                continue
+            if r.get("failed"):
+                lines.append(f"  region {r['region']}: {where}: failed ({r['failure']})")
                 continue
             safe = r["safe_interval_deg"]
             safe_text = f"safe [{safe[0]:.1f}°, {safe[1]:.1f}°], " if safe else ""

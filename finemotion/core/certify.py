@@ -2217,8 +2217,10 @@ class _Validator:
         if not levels:
             self.bad("levels", "a strategy needs at least one level")
         limit = self.task.options.max_motions
-        if limit > 0 and len(levels) > limit:
-            self.bad("levels", f"{len(levels)} levels (motions), more than the task's maxMotions {limit}")
+        # A level whose regions are all done or failed issues no motion (error detection's verdict).
+        motions = sum(1 for lv in levels if any(not p.done and not p.failed for p in lv.policy))
+        if limit > 0 and motions > limit:
+            self.bad("levels", f"{motions} levels with motions, more than the task's maxMotions {limit}")
         for li, lv in enumerate(levels):
             lp = f"levels[{li}]"
             # The level number is a label (checker and executor read levels in order).

@@ -701,6 +701,11 @@ class Abstraction:
     true_t: Optional[Sequence] = None
     true_s: Optional[Sequence] = None
     exact: Optional["_Exact"] = None
+    #: Error detection (Donald 1988; docs/DESIGN.md §3.7): R^0 is every
+    #: terminal place, not only the goal's, and the last motion must be able
+    #: to reach the goal; extraction then adds a level that tells done from
+    #: failed by the observation.
+    edr: bool = False
 
     def level(self, top: bool):
         """``(observation, cells, Out table, true Out table or None)`` of a level.
@@ -713,16 +718,16 @@ class Abstraction:
         return self.obs_t, self.terminals, self.out_t, self.true_t
 
 
-def possible_subgoals(L: int, terminals, out_t, members) -> Dict[int, set]:
+def possible_subgoals(L: int, terminals, out_t, members, edr: bool = False) -> Dict[int, set]:
     """Cells that can belong to R^l at all: an over-approximation by levels.
 
-    ``possible[0]`` is the goal; a cell is possible at level l if it is in the
+    ``possible[0]`` is the goal (with ``edr``: every terminal place); a cell is possible at level l if it is in the
     goal or some direction class takes it into ``possible[l−1]``.  Cells
     outside are fixed to false, which shrinks the encoding without changing
     its models.
     """
     reps = [m[0] for m in members]
-    possible = {0: {c for c, cell in enumerate(terminals) if cell.in_goal}}
+    possible = {0: {c for c, cell in enumerate(terminals) if cell.in_goal or edr}}
     for level in range(1, L):
         prev = possible[level - 1]
         cur = set(prev)
@@ -803,6 +808,8 @@ def _encode_set(
     _, cells, table, _ = ab.level(top)
     choice = []
     for k, j in enumerate(m[0] for m in ab.members):
+        if ab.edr and level == 1 and not _may_reach_goal(table[j], M, ab.terminals):
+            continue  # error detection still has to try for the goal
         x = SmtVar.name("choice", level, mi, k)
         clauses = _choice_clauses(x, M, table[j], level, top, in_lit)
         if clauses is None:
@@ -828,9 +835,14 @@ def _encode_set(
             asserts.append(f"(or (not (or {guards} false)) {body} false)")
 
 
+def _may_reach_goal(row, M, terminals) -> bool:
+    """Some cell of M may end its motion (the class whose Out row is ``row``) in the goal."""
+    return any(row[c] is not FAIL and any(terminals[d].in_goal for d in row[c]) for c in M)
+
+
 def encode(L: int, ab: Abstraction) -> str:
     """SMT-LIB text of the L-motion problem (see module docstring)."""
-    possible = possible_subgoals(L, ab.terminals, ab.out_t, ab.members)
+    possible = possible_subgoals(L, ab.terminals, ab.out_t, ab.members, ab.edr)
     in_lit = _InLiteral(possible)
     decl = [
         f"(declare-const {SmtVar.name('in', level, c)} Bool)" for level in range(1, L) for c in sorted(possible[level])
@@ -1251,9 +1263,10 @@ def _segment(a, b) -> model.Segment:
     return model.Segment(_vec(a), _vec(b), _exact_point(a), _exact_point(b))
 
 
-def _in_sets(L: int, model_names: set, terminals) -> Dict[int, set]:
-    """R^0 (the goal's cells) and, from the model, R^1 … R^(L−1) as terminal cell sets."""
-    in_sets = {0: {c for c, cell in enumerate(terminals) if cell.in_goal}}
+def _in_sets(L: int, model_names: set, terminals, edr: bool = False) -> Dict[int, set]:
+    """R^0 (the goal's cells; with ``edr`` every terminal place) and, from the model,
+    R^1 … R^(L−1) as terminal cell sets."""
+    in_sets = {0: {c for c, cell in enumerate(terminals) if cell.in_goal or edr}}
     for level in range(1, L):
         in_sets[level] = {c for c in range(len(terminals)) if SmtVar.name("in", level, c) in model_names}
     return in_sets
@@ -1383,7 +1396,15 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
     """
     opts = task.options
     places = PlaceSnapper(task)
-    in_sets = _in_sets(L, model_names, ab.terminals)
+    in_sets = _in_sets(L, model_names, ab.terminals, ab.edr)
+    levels = tuple(
+        _level(level, level == L, ab, in_sets, model_names, opts, places, task.sensing_bound)
+        for level in range(L, 0, -1)
+    )
+    if ab.edr:
+        # The verdict is a level of its own, without motion: labelled 1, the motions L + 1 … 2.
+        levels = tuple(replace(lv, level=lv.level + 1) for lv in levels)
+        levels += (_classification_level(ab, in_sets[0], places, task.sensing_bound),)
     return model.Strategy(
         format_version=FORMAT_VERSION,
         task_hash=task_hash(task),
@@ -1401,11 +1422,50 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
             acceleration_time=opts.acceleration_time,
             stop_speed_margin=opts.stop_speed_margin,
         ),
-        levels=tuple(
-            _level(level, level == L, ab, in_sets, model_names, opts, places, task.sensing_bound)
-            for level in range(L, 0, -1)
-        ),
+        levels=levels,
         goal=_region([c for c in ab.terminals if c.in_goal], places),
+    )
+
+
+def _classification_level(ab: Abstraction, rest: set, places, sensing: float) -> model.Level:
+    """The last level of an error-detection strategy (Donald 1988): no motion, only
+    the verdict on the observation of where the last motion ended (``rest``, R^0).
+
+    A consistent set all of whose places lie in the goal is *done*; any other
+    is *failed*: the robot may be off the goal, and says so.  Sound either way:
+    "done" is proved like any done region, "failed" claims nothing of the place.
+    """
+    obs = ab.obs_t
+    level_cells = sorted(rest)
+    local = {c: i for i, c in enumerate(level_cells)}
+    done: Set[int] = set()
+    failed: Set[int] = set()
+    for mi, M in enumerate(obs.maximal):
+        live = [c for c in M if c in rest]
+        if live:
+            (done if all(ab.terminals[c].in_goal for c in live) else failed).add(mi)
+    groups: List[Dict[str, Any]] = [
+        g for g in ({"sets": done, "done": True}, {"sets": failed, "done": False}) if g["sets"]
+    ]
+    regions = with_halos([_region_faces(g, obs, rest) for g in groups], sensing)
+    policy = []
+    for g, pieces in zip(groups, regions):
+        live = sorted({c for mi in g["sets"] for c in obs.maximal[mi] if c in rest})
+        entry = model.PolicyRegion(
+            observation=tuple(a for piece in pieces for a in _areas(piece)),
+            consistent_cells=tuple(local[c] for c in live),
+        )
+        policy.append(
+            replace(entry, done=True)
+            if g["done"]
+            else replace(entry, failed=True, failure="the last motion may have ended off the goal")
+        )
+    chosen = [ab.terminals[c] for c in level_cells]
+    return model.Level(
+        level=1,
+        subgoal=_region(chosen, places),
+        policy=tuple(policy),
+        cells=tuple(_region([c], places) for c in chosen),
     )
 
 
@@ -1614,8 +1674,9 @@ def _found(
     t0: float,
     termination: Termination,
     certify: bool,
+    solved: PlanStatus = PlanStatus.EXACT_SOLUTION,
 ) -> model.PlanResult:
-    """The result for a strategy found.  With ``certify``: witnesses and the independent
+    """The result for a strategy found (``solved``: its status once certified, EXACT_SOLUTION or EDR_SOLUTION).  With ``certify``: witnesses and the independent
     check (with replayed counterexamples) on the task as given, EXACT_SOLUTION only when
     it certifies; a check that raises leaves the strategy standing, not certified.
     Without: EXACT_SOLUTION, not certified."""
@@ -1629,7 +1690,7 @@ def _found(
     if not certify:
         stats["total_time"] = time.monotonic() - t0
         return model.PlanResult(
-            status=PlanStatus.EXACT_SOLUTION,
+            status=solved,
             strategy=strategy,
             certification_detail="certificate check skipped on request",
             **found,
@@ -1650,7 +1711,7 @@ def _found(
     stats["total_time"] = time.monotonic() - t0
     cert = done.certificate
     return model.PlanResult(
-        status=PlanStatus.EXACT_SOLUTION if cert.certified else PlanStatus.UNCERTIFIED,
+        status=solved if cert.certified else PlanStatus.UNCERTIFIED,
         strategy=done.strategy,
         certificate=cert,
         certified=cert.certified,
@@ -1670,8 +1731,15 @@ def synthesize(
     seed: int = 0,
     eta: float = DEFAULT_ETA,
     certify: bool = True,
+    edr: bool = False,
 ) -> model.PlanResult:
     """Plan a strategy with the fewest motions up to ``task.options.max_motions``.
+
+    With ``edr``, when no such strategy exists, plan one that ends in the goal
+    or in a failure it recognizes (error detection, docs/DESIGN.md §3.7): the
+    same solve with every terminal place allowed after the last motion, which
+    must be able to reach the goal, and a last level that tells done from
+    failed by the observation; EDR_SOLUTION once certified.
 
     Phases: geometry (cells, directions), abstraction (Out tables, observation
     sets), one solve per motion count L = 1, 2, … (the first sat L has the
@@ -1729,12 +1797,41 @@ def synthesize(
                 termination,
                 certify,
             )
+        if edr:
+            ab_edr = replace(ab, edr=True)
+            for L in range(1, opts.max_motions + 1):
+                check()
+                names = _solve_level(L, ab_edr, stats, report, t0, termination, seed)
+                if names is None:
+                    continue
+                strategy = replace(
+                    frame.strategy_out(extract(task, L, names, ab_edr, eta=eta)),
+                    task_hash=hash_given,
+                    task_name=given.name,
+                )
+                return _found(
+                    given,
+                    strategy,
+                    space if frame.identity else None,
+                    L,
+                    infeasible,
+                    stats,
+                    report,
+                    t0,
+                    termination,
+                    certify,
+                    PlanStatus.EDR_SOLUTION,
+                )
         stats["total_time"] = time.monotonic() - t0
         note = abstraction_note(space, geo.h_t, geo.h_s, frame.unit)
         kept = f" keeping a margin of {opts.min_margin:g} rad (minMargin) to every command" if opts.min_margin else ""
         return model.PlanResult(
             status=PlanStatus.INFEASIBLE,
-            reason=(f"no strategy with at most {opts.max_motions} motion(s){kept} within the limits; {note}"),
+            reason=(
+                f"no strategy with at most {opts.max_motions} motion(s){kept} within the limits"
+                + (", and none that ends in the goal or a recognized failure" if edr else "")
+                + f"; {note}"
+            ),
             infeasible_motions=tuple(infeasible),
             stats=stats,
             task_hash=hash_given,

@@ -650,6 +650,7 @@ class PlannerServicer:
             "task": task,
             "seed": request.seed,
             "skip_certification": request.skip_certification,
+            "edr": request.edr,
             "checker": CHECKER_MODULE,
         }
         response = yield from self._relay(

@@ -98,6 +98,7 @@ def synthesize_job(p: dict, progress: Callable) -> bytes:
         seed=p.get("seed", 0),
         termination=_termination(deadline, task.options.time_limit_seconds),
         certify=not skip and available,
+        edr=bool(p.get("edr", False)),
     )
     if not available and result.strategy is not None:
         result = replace(
