@@ -222,3 +222,54 @@ def test_the_replayer_never_refutes_a_position_motion_it_cannot_model(task):
     cert = certify.check(task, s, replay=make_replay(task, s, executor_factory=Executor))
     assert not cert.certified
     assert all(o.verdict.name != "REFUTED" for o in cert.obligations)
+
+
+def _mutants(rng, n):
+    """Random mutants of the mid-air strategy: its polygon, ball, control period and absorbing pieces."""
+    for k in range(n):
+        s = strategy()
+        region = s["levels"][0]["policy"][0]
+        pred, pieces = region["predicate"], region["witness"]["pieces"]
+        what = rng.choice(["polygon", "ball", "period", "absorbing-point", "flag", "direction"])
+        if what == "polygon":
+            i = rng.randrange(4)
+            x, y = GOAL[i]
+            pts = list(GOAL)
+            pts[i] = (x + rng.uniform(-1.5, 1.5), y + rng.uniform(-1.5, 1.5))
+            pred["goal"] = _poly(pts)
+        elif what == "ball":
+            pred["ballRadius"] = EPS * rng.choice([0.5, 0.999, 1.0, 1.000001, 1.5, 3.0])
+        elif what == "period":
+            s["assumptions"]["controlPeriod"] = rng.choice([0.005, 0.01, 0.05, 0.2, 0.6, 1.0])
+        elif what == "absorbing-point":
+            j = rng.randrange(len(pieces[1]["points"]))
+            p = pieces[1]["points"][j]
+            p["x"], p["y"] = str(float(p["x"]) + rng.uniform(-1, 1)), str(float(p["y"]) + rng.uniform(-1, 1))
+        elif what == "flag":
+            pieces[0]["absorbing"] = True
+        else:
+            region["direction"] = -1.5707963267948966 + rng.uniform(-0.4, 0.4)
+        yield f"{k}: {what}", s
+
+
+def test_no_mutant_is_certified_and_fails_in_the_closed_loop(task):
+    """Soundness under mutation: every certified mutant succeeds in every simulated run.
+
+    Prints the kill rate (mutants not certified) for the notes; a mutant that
+    only makes the strategy more conservative may stay certified, and is then
+    simulated like any other.
+    """
+    import random
+
+    rng = random.Random(20261224)
+    certified, total = 0, 0
+    for what, s in _mutants(rng, 48):
+        total += 1
+        cert = certify.check(task, s)
+        if not cert.certified:
+            continue
+        certified += 1
+        report = simulate_strategy(task, s, Executor, 60, seed=5, sensing="adversarial")
+        assert report.successes == report.runs, (what, report.failures[:2])
+    print(f"POSITION mutants: {total - certified}/{total} refused, {certified} certified and simulated")
+    assert certified < total

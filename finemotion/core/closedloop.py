@@ -353,6 +353,10 @@ def simulate_strategy(
     rng = np.random.default_rng(seed)
     space = space or build_free_space(task)
     speed = (strategy.assumptions.nominal_speed if strategy.assumptions is not None else 0.0) or 1.0
+    # A POSITION predicate is proved for an executor stepped at least every control period.
+    period = (strategy.assumptions.control_period if strategy.assumptions is not None else 0.0) or 0.01
+    if _uses_position(strategy):
+        dt = min(dt, period)
     loop = _Loop(
         task,
         strategy,
@@ -561,6 +565,14 @@ def _pick_history(eps_v: float, rng: np.random.Generator):
     hs = standard_histories(eps_v, rng, 4)
     name, h = hs[int(rng.integers(len(hs)))]
     return name, h
+
+
+def _uses_position(strategy: model.Strategy) -> bool:
+    return any(
+        p.predicate is not None and p.predicate.kind is model.PredicateKind.POSITION
+        for lv in strategy.levels
+        for p in lv.policy
+    )
 
 
 def _watches_position(ex) -> bool:
