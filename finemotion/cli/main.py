@@ -4,7 +4,7 @@ Subcommands::
 
     preimage TASK --direction DEG [--png OUT] [--json]
     sweep    TASK [--directions N] [--png OUT] [--json]
-    plan     TASK -o STRATEGY.json [--png DIR] [--time-limit S] [--no-certify] [--json]
+    plan     TASK -o STRATEGY.json [--png DIR] [--time-limit S] [--no-certify] [--edr] [--json]
     verify   TASK STRATEGY.json [--no-build-witness] [--json]
     simulate TASK STRATEGY.json [--runs N] [--seed S] [--sensing MODE] [--json]
     render   TASK -o OUT.png|OUT.svg [--direction DEG | --strategy STRATEGY.json]
@@ -101,9 +101,12 @@ EXIT_INVALID = 2
 EXIT_INFEASIBLE = 3
 EXIT_TIME_LIMIT = 4
 EXIT_NOT_CERTIFIED = 5
+#: ``plan --edr``: no guaranteed strategy, but a certified one that ends in the goal or a recognized failure.
+EXIT_EDR = 6
 
 EXIT_CODES_TEXT = (
-    "exit codes: 0 success, 1 internal error, 2 invalid input, 3 infeasible, 4 time limit, 5 not certified"
+    "exit codes: 0 success, 1 internal error, 2 invalid input, 3 infeasible, 4 time limit, 5 not certified, "
+    "6 error-detection strategy (plan --edr)"
 )
 
 PROG = "finemotion"
@@ -629,7 +632,9 @@ _PLAN_EPILOG = _STRATEGY_EXIT_TEXT.format(
     ),
     five=(
         "strategy found but NOT certified: it is written, the obligations that were\n"
-        "     not proved are listed (also with --no-certify, which skips the check)"
+        "     not proved are listed (also with --no-certify, which skips the check)\n"
+        "  6  (--edr) no guaranteed strategy exists, but one that ends in the goal or in\n"
+        "     a failure it recognizes and reports was found, written and certified"
     ),
 )
 _VERIFY_EPILOG = _STRATEGY_EXIT_TEXT.format(
@@ -791,7 +796,7 @@ def _certificate_json(certificate: Optional[model.Certificate]) -> Optional[dict
         "obligations": obligation_rows(certificate),
     }
     full = certificate.to_dict()
-    for key in ("tolerances", "robustness"):
+    for key in ("tolerances", "robustness", "claim"):
         if key in full:
             out[key] = full[key]
     return out
@@ -825,6 +830,12 @@ def _plan_arguments(p: argparse.ArgumentParser) -> None:
         "--no-certify",
         action="store_true",
         help="skip the certificate check (the strategy is then NOT certified: exit code 5)",
+    )
+    p.add_argument(
+        "--edr",
+        action="store_true",
+        help="when no guaranteed strategy exists, plan one that ends in the goal or in a failure it "
+        "recognizes (error detection; exit code 6)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the solver and of the pictures' runs (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -860,7 +871,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
         "stats": dict(result.stats),
     }
     lines = []
-    if status in (model.PlanStatus.EXACT_SOLUTION, model.PlanStatus.UNCERTIFIED) and result.strategy is not None:
+    found = (model.PlanStatus.EXACT_SOLUTION, model.PlanStatus.EDR_SOLUTION, model.PlanStatus.UNCERTIFIED)
+    if status in found and result.strategy is not None:
         code = _plan_found(args, planned, seconds, out, lines)
     else:
         code = _plan_not_found(planned, seconds, out, lines)
@@ -945,7 +957,13 @@ def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list)
         )
     certified = certificate is not None and certificate.certified
     out["certified"] = certified
-    if certified:
+    if certified and result.status is model.PlanStatus.EDR_SOLUTION:
+        code = EXIT_EDR
+        out["certification"] = (
+            "certified as an error-detection strategy: every obligation PROVED for the claim "
+            "'the goal or a recognized failure' (no guaranteed strategy exists within the limits)"
+        )
+    elif certified:
         code = EXIT_OK
         out["certification"] = "certified: every obligation PROVED"
     else:
@@ -956,7 +974,11 @@ def _plan_found(args, planned: _Planned, seconds: float, out: dict, lines: list)
     lines.append(f"strategy written to {out['strategy_file']}")
     for path in out["png"]:
         lines.append(f"picture: {path}")
-    lines.append(("result: CERTIFIED" if certified else "result: " + out["certification"]))
+    lines.append(
+        ("result: CERTIFIED (goal or recognized failure)" if code == EXIT_EDR else "result: CERTIFIED")
+        if certified
+        else "result: " + out["certification"]
+    )
     return code
 
 
@@ -1015,6 +1037,7 @@ def _synthesize(loaded: LoadedTask, progress, args):
             termination=termination,
             seed=args.seed,
             certify=not args.no_certify,
+            edr=args.edr,
         )
     if termination.cancelled():
         raise KeyboardInterrupt
@@ -1034,6 +1057,7 @@ def _remote_plan(args, progress):
                 progress=progress,
                 seed=args.seed,
                 skip_certification=args.no_certify,
+                edr=args.edr,
                 timeout=args.timeout,
             )
     except remote.RemoteError as e:
@@ -1192,7 +1216,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
         report = simulation_report(sampled)
     _print_simulation(args, report, sampled)
-    return EXIT_OK if report.runs and report.successes == report.runs else EXIT_NOT_CERTIFIED
+    # A recognized failure (an error-detection strategy's failed region) is an outcome the strategy claims.
+    ended_as_claimed = report.successes + report.recognized_failures
+    return EXIT_OK if report.runs and ended_as_claimed == report.runs else EXIT_NOT_CERTIFIED
 
 
 def _world_json(world) -> dict:
@@ -1232,6 +1258,7 @@ def _print_simulation(args, report: model.SimulationReport, sampled=None) -> Non
             "runs": report.runs,
             "successes": report.successes,
             "success_rate": report.success_rate,
+            "recognized_failures": report.recognized_failures,
             "mean_motions": report.mean_motions,
             "mean_time": report.mean_time,
             "wall_seconds": report.wall_seconds,
@@ -1253,6 +1280,11 @@ def _print_simulation(args, report: model.SimulationReport, sampled=None) -> Non
         if sampled is not None:
             print(f"  sampled       {sampled.sampled()}")
         print(f"  success rate  {report.success_rate:.4f} ({report.successes}/{report.runs})")
+        if report.recognized_failures:
+            print(
+                f"  recognized failures {report.recognized_failures / report.runs:.4f} "
+                f"({report.recognized_failures}/{report.runs}; ended in a failed region, reported by the executor)"
+            )
         print(
             f"  mean motions  {report.mean_motions:.2f}   mean time {report.mean_time:.2f} s (simulated, "
             f"successful runs)   wall {report.wall_seconds:.1f} s"
