@@ -24,15 +24,14 @@ from typing import List
 
 import pytest
 import shapely
-from shapely.geometry import LineString, Point as ShPoint, Polygon
+from shapely.geometry import Point as ShPoint, Polygon
 
-from finemotion import model
 from finemotion.core import certify as cert
 from finemotion.core import projection as pj
 from finemotion.core import synthesis as syn
 from finemotion.core.closedloop import simulate_strategy
 from finemotion.core.geometry import build_free_space
-from finemotion.core.task import Obstacle, Task
+from finemotion.core.task import Task
 from finemotion.core.termination import Termination
 from finemotion.core.witness import attach_witnesses, position_core
 from finemotion.executor import Executor
@@ -51,9 +50,7 @@ def _free_space_goal() -> Task:
 
 def _goal_on_floor(task: Task) -> Task:
     """free-space-goal with its goal box resting on the floor: STICK reaches it straight down."""
-    return dataclasses.replace(
-        task, name="goal-on-floor", goal=((-2.0, -1.0), (2.0, -1.0), (2.0, 3.0), (-2.0, 3.0))
-    )
+    return dataclasses.replace(task, name="goal-on-floor", goal=((-2.0, -1.0), (2.0, -1.0), (2.0, 3.0), (-2.0, 3.0)))
 
 
 def _core(task: Task):
@@ -131,7 +128,9 @@ def test_absorbing_cells_are_exactly_those_inside_the_core(theta, which):
             assert not c.succ, f"absorbing cell {i} has successors"
             assert all(outer.covers(p) for p in pts), f"absorbing {pj.KIND_NAMES[c.kind]} cell {i} reaches outside K"
         else:
-            assert not any(inner.contains(p) for p in pts), f"{pj.KIND_NAMES[c.kind]} cell {i} inside K is not absorbing"
+            assert not any(inner.contains(p) for p in pts), (
+                f"{pj.KIND_NAMES[c.kind]} cell {i} inside K is not absorbing"
+            )
     assert pj.FACE in kinds_absorbing
     if which == "core across a wall":
         assert pj.EDGE in kinds_absorbing  # the floor is cut where K's boundary crosses it
@@ -235,7 +234,11 @@ def test_free_space_goal_witness_has_absorbing_pieces_the_checker_accepts(planne
             assert absorbing, "a POSITION region's witness ends in the core"
             assert {w.rank for w in absorbing} == {0}
             assert all(w.rank >= 1 for w in pieces if not w.absorbing)
-            r_k = cert.Q(task.sensing_bound) + cert.Q(p.predicate.ball_radius) + cert.Q(a.control_period * a.nominal_speed)
+            r_k = (
+                cert.Q(task.sensing_bound)
+                + cert.Q(p.predicate.ball_radius)
+                + cert.Q(a.control_period * a.nominal_speed)
+            )
             disk = cert.ball_polygon(r_k)
             goal = cert.hull([cert.qv((v.x, v.y)) for v in p.predicate.goal.points])  # the goal is a box
             for w in absorbing:

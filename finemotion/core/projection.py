@@ -1364,9 +1364,7 @@ def forward_project(cx: Complex, geom, *, at_rest_on_boundary: bool = False) -> 
     escape = any(cells[v].bad and "workspace" in cells[v].reason for v in reached)
     unmodelled = any(cells[v].bad and "unmodelled" in cells[v].reason for v in reached)
     not_stop = any(not cx.transient_scc[cx.scc_of[v]] for v in reached)
-    not_stop = not_stop or any(
-        not cells[v].succ and not cells[v].may_stop and not cells[v].absorbing for v in reached
-    )
+    not_stop = not_stop or any(not cells[v].succ and not cells[v].may_stop and not cells[v].absorbing for v in reached)
     return ForwardProjection(
         rest=[cells[v].geom for v in rest],
         rest_cells=rest,

@@ -828,7 +828,9 @@ class Abstraction:
         when the abstraction has a POSITION predicate.
         """
         if last and self.position is not None:
-            return (self.obs_s, self.starts, self.out_s1, None) if top else (self.obs_t, self.terminals, self.out_t1, None)
+            return (
+                (self.obs_s, self.starts, self.out_s1, None) if top else (self.obs_t, self.terminals, self.out_t1, None)
+            )
         if top:
             return self.obs_s, self.starts, self.out_s, self.true_s
         return self.obs_t, self.terminals, self.out_t, self.true_t
@@ -1265,9 +1267,7 @@ def _greedy_groups(todo, safes, table, true_table, obs, members_here, target, di
         theta, lo, hi, margin = _choose_direction(directions, common, {best})
         if exact is not None and not all(common):
             live = sorted({c for mi in group for c in obs.maximal[mi] if c in members_here})
-            got = _exact_command(
-                directions, common, directions.index(theta), live, target, exact, top_level, absorbing
-            )
+            got = _exact_command(directions, common, directions.index(theta), live, target, exact, top_level, absorbing)
             mm = exact.min_margin
             theta, lo, hi, margin = got if got is not None else (theta, theta - mm, theta + mm, mm)
         elif true_table is not table:
@@ -1610,9 +1610,7 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
         for level in range(L, 0, -1)
     )
     by_position = any(
-        p.predicate is not None and p.predicate.kind is model.PredicateKind.POSITION
-        for lv in levels
-        for p in lv.policy
+        p.predicate is not None and p.predicate.kind is model.PredicateKind.POSITION for lv in levels for p in lv.policy
     )
     if ab.edr:
         # The verdict is a level of its own, without motion: labelled 1, the motions L + 1 … 2.

@@ -383,7 +383,11 @@ def attach_witnesses(
                 continue
             w = None
             absorb = None
-            if pol.predicate is not None and pol.predicate.kind is model.PredicateKind.POSITION and goal_polygon is not None:
+            if (
+                pol.predicate is not None
+                and pol.predicate.kind is model.PredicateKind.POSITION
+                and goal_polygon is not None
+            ):
                 absorb = position_core(task, pol.predicate, a)
             if termination is None or not termination.should_stop():
                 states = [c for i in pol.consistent_cells if 0 <= i < len(grouped) for c in grouped[i]]
