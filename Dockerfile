@@ -2,6 +2,10 @@
 #
 #   DOCKER_BUILDKIT=1 docker build -t finemotion .
 #   docker run --rm -p 50051:50051 finemotion
+#   docker run --rm -p 50051:50051 --read-only --tmpfs /tmp --cap-drop ALL finemotion
+#
+# (With --read-only the server still needs a writable /tmp: its worker
+# processes' fork server listens on a socket there.)
 #
 # Needs BuildKit (the default builder since Docker 23; DOCKER_BUILDKIT=1 with
 # an older client) for the secret mounts below, and nothing else: no
@@ -48,13 +52,19 @@ RUN --mount=type=secret,id=ca.crt --mount=type=secret,id=pip.conf \
     sh docker/install.sh /src /opt/finemotion /tmp/finemotion-build && rm -rf /tmp/finemotion-build
 
 FROM ${PYTHON_IMAGE} AS runtime
+RUN groupadd --system --gid 10001 finemotion \
+    && useradd --system --uid 10001 --gid finemotion --no-create-home --home-dir /nonexistent \
+       --shell /usr/sbin/nologin finemotion
+COPY --from=build /opt/finemotion /opt/finemotion
+# VERSION is the project's (pyproject.toml; tests/test_container.py checks
+# that they agree); docker/ci-container.sh passes the commit as REVISION and
+# the repository's address as SOURCE where it has one (the project names no
+# public address of its own).  pyproject.toml declares no licence, hence
+# SPDX's NOASSERTION.
 ARG PYTHON_IMAGE
-# The project's version (pyproject.toml; tests/test_container.py checks that
-# they agree); .ci/run passes the commit as REVISION.  pyproject.toml
-# declares no licence, hence SPDX's NOASSERTION.
 ARG VERSION=0.1.0
 ARG REVISION=unknown
-ARG SOURCE=https://github.com/finemotion/finemotion
+ARG SOURCE=
 ARG LICENSES=NOASSERTION
 LABEL org.opencontainers.image.title="finemotion" \
       org.opencontainers.image.description="gRPC planning service for certified robot fine-motion strategies" \
@@ -63,10 +73,6 @@ LABEL org.opencontainers.image.title="finemotion" \
       org.opencontainers.image.source="${SOURCE}" \
       org.opencontainers.image.licenses="${LICENSES}" \
       org.opencontainers.image.base.name="${PYTHON_IMAGE}"
-RUN groupadd --system --gid 10001 finemotion \
-    && useradd --system --uid 10001 --gid finemotion --no-create-home --home-dir /nonexistent \
-       --shell /usr/sbin/nologin finemotion
-COPY --from=build /opt/finemotion /opt/finemotion
 ENV PATH=/opt/finemotion/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \

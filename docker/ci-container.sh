@@ -256,6 +256,8 @@ build() {
     done
     local args=(build --progress=plain -t "$IMAGE" --build-arg "PYTHON_IMAGE=$BASE"
         --build-arg "REVISION=$(git rev-parse HEAD 2>/dev/null || echo unknown)")
+    v=$(git remote get-url origin 2>/dev/null || true)
+    if [[ "$v" =~ ^https?://[^@]*$ ]]; then args+=(--build-arg "SOURCE=$v"); fi
     if [ -n "$ca" ]; then
         args+=(--secret "id=ca.crt,src=$ca")
         say "pip in the build trusts $ca (secret ca.crt)"
