@@ -74,7 +74,7 @@ phase() { # phase [NAME]: ends the running phase (prints its time), starts NAME
     if [ -n "$PHASE" ]; then say "== $PHASE"; fi
 }
 show_tail() { # show_tail FILE [N]
-    if [ -s "$1" ]; then sed -n "$(($(wc -l <"$1") - ${2:-30} + 1)),\$p" "$1" | sed 's/^/  | /' >&2; fi
+    if [ -s "$1" ]; then tail -n "${2:-30}" "$1" | sed 's/^/  | /' >&2; fi
 }
 dk() { timeout "${DK_TIMEOUT:-120}" "$DOCKER" "$@"; }
 
@@ -244,7 +244,7 @@ base() {
     say "base $BASE (bootstrapped, $(size_mb "$BASE") MB)"
 }
 
-size_mb() { echo $(($(dk image inspect -f '{{.Size}}' "$1") / 1000000)); }
+size_mb() { echo $((($(dk image inspect -f '{{.Size}}' "$1") + 500000) / 1000000)); }
 
 build() {
     local ca="" v
