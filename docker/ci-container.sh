@@ -51,6 +51,7 @@ HEALTH_SECONDS=120
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/finemotion-ci.XXXXXX")
 DOCKER=
 STARTED_DOCKERD=
+HAD_BRIDGE=
 CONTAINER=
 
 say() { echo "ci-container: $*"; }
@@ -98,6 +99,10 @@ cleanup() {
             echo "ci-container: dockerd (pid $STARTED_DOCKERD) did not stop within 30 s; killing it" >&2
             kill -KILL "$STARTED_DOCKERD" 2>/dev/null
         fi
+        # What a stopped dockerd leaves: its network namespace's bind mount
+        # and the bridge it made (its iptables chains stay, reused next time).
+        awk '$2 ~ "^/run/docker/netns/" { print $2 }' /proc/mounts | while read -r m; do umount "$m"; done
+        if [ -z "$HAD_BRIDGE" ] && [ -e /sys/class/net/docker0 ]; then ip link delete docker0 2>/dev/null; fi
         if [ "$status" -ne 0 ]; then
             echo "ci-container: dockerd's log:" >&2
             show_tail "$WORK/dockerd.log" 20
@@ -154,6 +159,7 @@ engine() {
         say "using the running engine"
     else
         say "starting dockerd ($(dockerd --version))"
+        if [ -e /sys/class/net/docker0 ]; then HAD_BRIDGE=1; fi
         dockerd >"$WORK/dockerd.log" 2>&1 &
         STARTED_DOCKERD=$!
         local deadline=$(($(ms) + 60000))
