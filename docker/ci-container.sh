@@ -52,6 +52,7 @@ WORK=$(mktemp -d "${TMPDIR:-/tmp}/finemotion-ci.XXXXXX")
 DOCKER=
 STARTED_DOCKERD=
 HAD_BRIDGE=
+APT_UPDATED=
 CONTAINER=
 
 say() { echo "ci-container: $*"; }
@@ -122,11 +123,17 @@ apt_install() { # apt_install PACKAGE...: Debian's packages, as root
     command -v apt-get >/dev/null || fail "$* missing, and there is no apt-get to install it with"
     say "installing $* (apt-get)"
     export DEBIAN_FRONTEND=noninteractive
-    if ! { timeout 300 apt-get update -q && timeout 600 apt-get install -y -q --no-install-recommends "$@"; } \
-        >"$WORK/apt.log" 2>&1; then
+    if [ -z "$APT_UPDATED" ]; then
+        timeout 300 apt-get update -q >"$WORK/apt.log" 2>&1 || {
+            show_tail "$WORK/apt.log"
+            fail "apt-get update failed"
+        }
+        APT_UPDATED=1
+    fi
+    timeout 600 apt-get install -y -q --no-install-recommends "$@" >"$WORK/apt.log" 2>&1 || {
         show_tail "$WORK/apt.log"
         fail "apt-get install $* failed"
-    fi
+    }
 }
 
 # A client that builds with BuildKit: one with the buildx plugin, or one
