@@ -192,10 +192,17 @@ def test_wheel_installs_and_the_entrypoint_passes_its_healthcheck(dockerfile, tm
     venv_in_image = script_args[1]
     venv = tmp_path / "venv"
     build_env = dict(os.environ, **env_prefix)
+    # The secrets' paths are the image build's. Here the CA bundle is this
+    # host's own, if pip is told of one (the same certificate authorities, by
+    # the script's route), and pip keeps this host's configuration.
+    assert set(SECRET_VARIABLES) <= set(env_prefix), env_prefix
     for name in SECRET_VARIABLES:
-        # No secret here (the paths are the image's): pip keeps this host's
-        # configuration and certificate authorities.
-        assert not Path(build_env[name]).exists(), build_env[name]
+        del build_env[name]
+    host_ca = next(
+        (f for f in (os.environ.get("PIP_CERT"), os.environ.get("SSL_CERT_FILE")) if f and Path(f).is_file()), None
+    )
+    if host_ca:
+        build_env["INSTALL_CA_BUNDLE"] = host_ca
     if "PYTHON" in env_prefix and not _is_python311_or_later(env_prefix["PYTHON"]):
         # The image's interpreter is 3.11; where that name is older here, use
         # the interpreter running the tests.
@@ -210,6 +217,8 @@ def test_wheel_installs_and_the_entrypoint_passes_its_healthcheck(dockerfile, tm
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     build_seconds = time.monotonic() - t0
+    if host_ca:
+        assert f"pip trusts the certificate authorities in {host_ca}" in proc.stderr
 
     # The installed package is the wheel's, with the generated code inside.
     site = subprocess.run(
