@@ -961,10 +961,12 @@ def test_checker_defaults_match_the_executor():
 
 def test_executor_runs_the_predicate_kinds_the_checker_implements():
     """STICK, and UNSPECIFIED (proto3's absent kind, read as STICK): the executor runs
-    them as handed over (canonical JSON); every other kind both refuse, naming the field."""
+    them as handed over (canonical JSON).  POSITION without its polygon: both refuse,
+    naming the polygon.  Every other kind: both refuse, naming the kind."""
     _, task = task_for("lmt-fig15-history")
     s = base_strategy("lmt-fig15-history")
-    field = "levels[0].policy[0].predicate.kind"
+    kind_field = "levels[0].policy[0].predicate.kind"
+    polygon_field = "levels[0].policy[0].predicate.goal.points"
     assert set(certify.STICK_KINDS) == {model.PredicateKind.UNSPECIFIED, model.PredicateKind.STICK}
     for kind in model.PredicateKind:
         policy(s, 0, 0)["predicate"]["kind"] = kind.value
@@ -973,11 +975,12 @@ def test_executor_runs_the_predicate_kinds_the_checker_implements():
         if kind in certify.STICK_KINDS:
             assert problems == [], kind
             Executor(canonical)
-        else:
-            assert problems == [field], kind
-            with pytest.raises(UnsupportedStrategy) as info:
-                Executor(canonical)
-            assert info.value.field == field
+            continue
+        field = polygon_field if kind is model.PredicateKind.POSITION else kind_field
+        assert problems == [field], kind
+        with pytest.raises(UnsupportedStrategy) as info:
+            Executor(canonical)
+        assert info.value.field == field
 
 
 # ---------------------------------------------------------------------------
