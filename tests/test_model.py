@@ -58,6 +58,7 @@ ENUMS = [
     (model.ObligationKind, certificate_pb2.ObligationKind),
     (model.Verdict, certificate_pb2.Verdict),
     (model.Method, certificate_pb2.Method),
+    (model.Claim, certificate_pb2.Claim),
     (model.PlanStatus, planner_pb2.SynthesisStatus),
     (model.ToleranceParameter, planner_pb2.ToleranceParameter),
     (model.ToleranceSearch, planner_pb2.ToleranceSearch),
