@@ -31,8 +31,10 @@ $(GEN_STAMP): $(VENV)/.stamp $(PROTOS)
 	$(PY) -m grpc_tools.protoc -I proto --python_out=. --pyi_out=. --grpc_python_out=. $(PROTOS)
 	@touch $@
 
+# Test files run in parallel, one worker per core (pytest-xdist); a file stays on
+# one worker, so its module fixtures (planned strategies) are computed once.
 test: gen
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 
 # The inner loop: everything but the wheel/container builds and the long
 # adversarial and scale matrices (CI runs the full suite).
