@@ -370,3 +370,23 @@ FIXED = {
     "unchamfered_peg": unchamfered_peg,
     "l_robot_scene": l_robot_scene,
 }
+
+
+def poly_json(points: Sequence[Sequence[float]]) -> dict:
+    """A polygon as task/strategy JSON (``{"points": [{"x": …, "y": …}, …]}``)."""
+    return {"points": [{"x": x, "y": y} for x, y in points]}
+
+
+def floor_task_json(name: str, start, goal, eps_c: float = 0.3, friction: float = 0.3) -> dict:
+    """Task JSON: a 20 × 1 floor at the bottom of a 20 × 20 workspace, the part
+    starting at rest in ``start`` and the goal ``goal`` (point lists), up to 2 motions."""
+    return {
+        "name": name,
+        "obstacles": [poly_json([(0, 0), (20, 0), (20, 1), (0, 1)])],
+        "workspace": {"min": {"x": 0, "y": 0}, "max": {"x": 20, "y": 20}},
+        "start": poly_json(start),
+        "goal": poly_json(goal),
+        "uncertainty": {"position": eps_c, "velocityAngle": 0.05},
+        "friction": friction,
+        "options": {"maxMotions": 2},
+    }

@@ -22,25 +22,14 @@ from finemotion.core import certify
 from finemotion.core.closedloop import simulate_strategy
 from finemotion.executor import DEFAULT_CONTROL_PERIOD, DecisionKind, Executor
 from finemotion.taskmodel import parse_task_json
+from tests.geometries import floor_task_json, poly_json
 
 EPS = 0.3
 GOAL = [(6, 6), (14, 6), (14, 9), (6, 9)]
 START = [(9, 14), (11, 14), (11, 15), (9, 15)]
 
-TASK = {
-    "name": "mid-air-goal",
-    "obstacles": [{"points": [{"x": 0, "y": 0}, {"x": 20, "y": 0}, {"x": 20, "y": 1}, {"x": 0, "y": 1}]}],
-    "workspace": {"min": {"x": 0, "y": 0}, "max": {"x": 20, "y": 20}},
-    "start": {"points": [{"x": x, "y": y} for x, y in START]},
-    "goal": {"points": [{"x": x, "y": y} for x, y in GOAL]},
-    "uncertainty": {"position": EPS, "velocityAngle": 0.05},
-    "friction": 0.3,
-    "options": {"maxMotions": 2},
-}
-
-
-def _poly(pts):
-    return {"points": [{"x": x, "y": y} for x, y in pts]}
+TASK = floor_task_json("mid-air-goal", START, GOAL, eps_c=EPS)
+_poly = poly_json
 
 
 def _piece(pts, rank, absorbing=False):

@@ -2973,29 +2973,19 @@ def _check_motion(
         ctx.geo, cone, target, target_goal, pol.witness.pieces if pol.witness else (), region_stop, absorb
     )
     ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, ctx.timeout) and wc.run(ctx.interrupt)
-    if ok and position:
+    if ok:
         n_abs = sum(len(v) for v in wc.absorbing.values())
+        absorbing = f" ({n_abs} absorbing, where the position predicate is sure to fire)" if position else ""
         ctx.proved(
             Kind.PRE_IMAGE,
             level,
             ri,
             Method.EXACT_RATIONAL,
             t0,
-            f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, {len(wc.corners)} corners ({n_abs} absorbing, "
-            "where the position predicate is sure to fire); ranks decrease",
+            f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, {len(wc.corners)} corners{absorbing}; "
+            "ranks decrease",
         )
-        if fires_in_goal:
-            ctx.proved(
-                Kind.TERMINATION,
-                level,
-                ri,
-                Method.EXACT_RATIONAL,
-                t0,
-                "the motion reaches an absorbing piece, where the position predicate fires within one control "
-                "period, or stops in the goal (the stick rule then fires); the predicate fires only in the goal "
-                "(its polygon lies in the goal, its ball covers the sensing error)",
-            )
-        else:
+        if not fires_in_goal:
             ctx.failed(
                 Kind.TERMINATION,
                 level,
@@ -3006,24 +2996,16 @@ def _check_motion(
                 t0,
                 Method.EXACT_RATIONAL,
             )
-    elif ok:
-        ctx.proved(
-            Kind.PRE_IMAGE,
-            level,
-            ri,
-            Method.EXACT_RATIONAL,
-            t0,
-            f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, {len(wc.corners)} corners; ranks decrease",
-        )
-        ctx.proved(
-            Kind.TERMINATION,
-            level,
-            ri,
-            Method.EXACT_RATIONAL,
-            t0,
-            "the motion stops (ranks), only in the next subgoal; the stick predicate then fires "
-            "(settle time within the task's)",
-        )
+        else:
+            why = (
+                "the motion reaches an absorbing piece, where the position predicate fires within one control "
+                "period, or stops in the goal (the stick rule then fires); the predicate fires only in the goal "
+                "(its polygon lies in the goal, its ball covers the sensing error)"
+                if position
+                else "the motion stops (ranks), only in the next subgoal; the stick predicate then fires "
+                "(settle time within the task's)"
+            )
+            ctx.proved(Kind.TERMINATION, level, ri, Method.EXACT_RATIONAL, t0, why)
     else:
         why = "; ".join(wc.problems[:3]) if wc.problems else "strategy carries no witness"
         ctx.failed(Kind.PRE_IMAGE, level, ri, _sample_point(mine), None, why, t0, Method.EXACT_RATIONAL)

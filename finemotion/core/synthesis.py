@@ -2046,6 +2046,13 @@ def synthesize(
         ab = _abstraction_phase(task, space, geo, eta, stats, check, report, t0)
         with_position: Optional[Abstraction] = None
         infeasible: List[int] = []
+
+        def found(L: int, names: set, used: Abstraction, solved: PlanStatus) -> model.PlanResult:
+            strategy = frame.strategy_out(extract(task, L, names, used, eta=eta))
+            strategy = replace(strategy, task_hash=hash_given, task_name=given.name)
+            space_given = space if frame.identity else None
+            return _found(given, strategy, space_given, L, infeasible, stats, report, t0, termination, certify, solved)
+
         for L in range(1, opts.max_motions + 1):
             check()
             # STICK termination first; where it fails and the goal has a core,
@@ -2060,46 +2067,14 @@ def synthesize(
             if names is None:
                 infeasible.append(L)
                 continue
-            strategy = replace(
-                frame.strategy_out(extract(task, L, names, used, eta=eta)), task_hash=hash_given, task_name=given.name
-            )
-            return _found(
-                given,
-                strategy,
-                space if frame.identity else None,
-                L,
-                infeasible,
-                stats,
-                report,
-                t0,
-                termination,
-                certify,
-            )
+            return found(L, names, used, PlanStatus.EXACT_SOLUTION)
         if edr:
             ab_edr = replace(ab, edr=True)
             for L in range(1, opts.max_motions + 1):
                 check()
                 names = _solve_level(L, ab_edr, stats, report, t0, termination, seed)
-                if names is None:
-                    continue
-                strategy = replace(
-                    frame.strategy_out(extract(task, L, names, ab_edr, eta=eta)),
-                    task_hash=hash_given,
-                    task_name=given.name,
-                )
-                return _found(
-                    given,
-                    strategy,
-                    space if frame.identity else None,
-                    L,
-                    infeasible,
-                    stats,
-                    report,
-                    t0,
-                    termination,
-                    certify,
-                    PlanStatus.EDR_SOLUTION,
-                )
+                if names is not None:
+                    return found(L, names, ab_edr, PlanStatus.EDR_SOLUTION)
         stats["total_time"] = time.monotonic() - t0
         note = abstraction_note(space, geo.h_t, geo.h_s, frame.unit)
         kept = f" keeping a margin of {opts.min_margin:g} rad (minMargin) to every command" if opts.min_margin else ""
