@@ -307,7 +307,9 @@ def test_demo_fig17(tmp_path):
 
 def test_ctrl_c_stops_a_plan_as_an_interrupted_command(tmp_path):
     """SIGINT cancels the planner's termination condition: the plan stops at its next
-    check (inside Z3 too) and the command ends as an interrupted one (exit 130)."""
+    check and the command ends as an interrupted one (exit 130).  The signal comes
+    once the geometry is built, while the projection of 360 directions runs (it
+    checks between directions)."""
     import signal
     import subprocess
     import sys
@@ -328,9 +330,9 @@ def test_ctrl_c_stops_a_plan_as_an_interrupted_command(tmp_path):
         seen = []
         for line in proc.stderr:
             seen.append(line)
-            if line.startswith("plan: projection"):  # planning is under way
+            if line.startswith("plan: geometry"):  # planning is under way
                 break
-        assert seen and seen[-1].startswith("plan: projection"), "".join(seen)
+        assert seen and seen[-1].startswith("plan: geometry"), "".join(seen)
         proc.send_signal(signal.SIGINT)
         t0 = time.monotonic()
         out, err = proc.communicate(timeout=60)

@@ -575,12 +575,12 @@ def _absorb_lines(
     """
     region = space.region
     lines = shapely.intersection(absorb.boundary, region)
-    pieces = []
+    pieces: List[Tuple[Point, Point]] = []
     for g in shapely.get_parts(shapely.get_parts(lines)):
         if g.geom_type != "LineString":
             continue  # a point where K touches F from outside adds no side
         c = list(g.coords)
-        pieces.extend((tuple(c[i]), tuple(c[i + 1])) for i in range(len(c) - 1) if c[i] != c[i + 1])
+        pieces.extend(((c[i][0], c[i][1]), (c[i + 1][0], c[i + 1][1])) for i in range(len(c) - 1) if c[i] != c[i + 1])
     if not pieces or len(A) == 0:
         return [], [], []
     D = B - A
@@ -601,9 +601,10 @@ def _absorb_lines(
             ue = float(u[e])
             if param_tol < ue < 1 - param_tol:
                 on_edge.append((e, ue))
-                out = tuple(float(v) for v in A[e] + ue * D[e])
+                x, y = A[e] + ue * D[e]
             else:
-                out = tuple(float(v) for v in (A[e] if ue <= param_tol else B[e]))
+                x, y = A[e] if ue <= param_tol else B[e]
+            out = (float(x), float(y))
         else:
             inner.append(p)
             out = p
