@@ -2060,6 +2060,11 @@ class _Validator:
             try:
                 if area2(pts) == 0:
                     raise ValueError("it has no area")
+                # Simple as the task's polygons must be (no crossing, touching or spike);
+                # shapely's triangulation may also not return on a tangled ring.
+                ring = Polygon([(float(x), float(y)) for x, y in pts])
+                if not ring.is_valid:
+                    raise ValueError(shapely.is_valid_reason(ring))
                 convex_parts(pts)
             except (
                 Exception
@@ -2072,7 +2077,8 @@ class _Validator:
                 rho,
                 f"{path}.ballRadius",
                 Q(rho) >= need and rho <= self.max_coord,
-                f"must be at least {float(need):.9g} (the task's ε_c + tolerances.geometry, enlarged by a "
+                f"must be at least {float(need):.9g} (the task's ε_c + tolerances.geometry, plus timeConstant × "
+                f"the nominal speed for coasting, enlarged by a "
                 f"relative {POSITION_BALL_SLACK_REL:g}, so that the predicate fires only inside its polygon)",
             )
 
@@ -3014,10 +3020,13 @@ def _check_motion(
 
 def position_ball_need(task: Task, pts: Sequence[V]) -> Q:
     """The smallest ball radius a POSITION predicate on polygon ``pts`` may have (exact):
-    the sensing bound ε_c + δ, enlarged by POSITION_BALL_SLACK_REL and ULPs of the coordinates."""
+    the sensing bound ε_c + δ, plus the coasting τ × nominal speed of a part with the
+    task's declared time constant τ (it moves at up to the nominal speed when the
+    predicate fires), enlarged by POSITION_BALL_SLACK_REL and ULPs of the coordinates."""
     eps = Q(task.eps_c) + Q(task.tolerances.geometry)
+    coast = Q(task.options.time_constant) * Q(length_unit(task.workspace))
     mag = max([abs(c) for p in pts for c in p] + [Q(0)])
-    return eps * (1 + Q(POSITION_BALL_SLACK_REL)) + 4 * EXECUTOR_BOUNDARY_TOL_ULP * mag
+    return (eps + coast) * (1 + Q(POSITION_BALL_SLACK_REL)) + 4 * EXECUTOR_BOUNDARY_TOL_ULP * mag
 
 
 def _position_polygon(pred: model.TerminationPredicate) -> List[V]:

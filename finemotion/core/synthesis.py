@@ -131,11 +131,12 @@ class Position:
     core: BaseGeometry
 
 
-def position_ball_radius(sensing: float, goal: Polygon) -> float:
-    """ρ = ε (1 + ``POSITION_BALL_REL``) + ``POSITION_BALL_MAG_REL`` × the goal's largest
-    coordinate magnitude, for the sensing bound ε (at least MIN_BALL_RADIUS)."""
+def position_ball_radius(sensing: float, goal: Polygon, coast: float = 0.0) -> float:
+    """ρ = (ε + c) (1 + ``POSITION_BALL_REL``) + ``POSITION_BALL_MAG_REL`` × the goal's largest
+    coordinate magnitude, for the sensing bound ε and the coasting c of a part with mass
+    (its time constant × the nominal speed; at least MIN_BALL_RADIUS)."""
     mag = float(np.abs(shapely.get_coordinates(goal)).max()) if not goal.is_empty else 0.0
-    rho = sensing * (1 + tolerances.POSITION_BALL_REL) + tolerances.POSITION_BALL_MAG_REL * mag
+    rho = (sensing + coast) * (1 + tolerances.POSITION_BALL_REL) + tolerances.POSITION_BALL_MAG_REL * mag
     return max(rho, tolerances.MIN_BALL_RADIUS)
 
 
@@ -146,7 +147,8 @@ def position_option(task: Task, control_period: float = CONTROL_PERIOD) -> Optio
     period's travel is ``control_period`` length units.
     """
     goal = Polygon(task.goal)
-    rho = position_ball_radius(task.sensing_bound, goal)
+    # One length unit per second: a part with time constant τ coasts up to τ units once the predicate fires.
+    rho = position_ball_radius(task.sensing_bound, goal, task.options.time_constant)
     radius = absorbing_radius(task.sensing_bound, rho, control_period, BALL_SIDES)
     core = absorbing_core(goal, radius, box=task.workspace)
     if core.is_empty:
