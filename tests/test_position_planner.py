@@ -322,3 +322,11 @@ def test_a_stick_motion_then_a_position_motion_is_planned_and_certified():
     assert result.certified, [(o.kind.name, o.level, o.verdict.name, o.detail) for o in result.certificate.not_proved()]
     report = simulate_strategy(task, result.strategy, Executor, 100, seed=2)
     assert report.successes == report.runs == 100
+
+
+def test_free_space_goal_succeeds_in_2000_closed_loop_runs(planned_free_space_goal):
+    """Every run ends in the goal, stopped by the predicate in mid-air (no fault, no stop on the
+    floor), with every sensing error exactly ε_c long and aimed against the strategy."""
+    task, space, result = planned_free_space_goal
+    report = simulate_strategy(task, result.strategy, Executor, 2000, seed=19, space=space, sensing="adversarial")
+    assert report.successes == report.runs == 2000, report.failures[:3]
