@@ -204,8 +204,13 @@ def test_simulate(capsys, planned):
     code, out, err = run(capsys, "simulate", FIG15, planned[3], "--runs", "150", "--seed", "3")
     assert code == EXIT_OK, err
     assert "success rate  1.0000 (150/150)" in out
-    code, out, _ = run(capsys, "simulate", FIG15, planned[3], "--runs", "20", "--json")
+    # Progress on stderr (not a terminal here): counts, time, an estimate, the last line complete.
+    lines = [ln for ln in err.splitlines() if ln.startswith("simulate: runs: ")]
+    assert len(lines) >= 3 and lines[-1].startswith("simulate: runs: 150/150 ("), err
+    assert "s left)" in lines[0]
+    code, out, err = run(capsys, "simulate", FIG15, planned[3], "--runs", "20", "--json", "--quiet")
     assert code == EXIT_OK and json.loads(out)["success_rate"] == 1.0
+    assert "simulate: runs" not in err
 
 
 def test_render_strategy(capsys, planned, tmp_path):

@@ -212,7 +212,8 @@ class Progress:
     """Progress of a long computation on stderr.
 
     On a terminal one line is rewritten in place; otherwise a line is written
-    every tenth of the work.  ``quiet`` writes nothing.
+    every fifth of the work.  Each gives the count, the time so far and an
+    estimate of the time left.  ``quiet`` writes nothing.
     """
 
     def __init__(self, what: str, stream: Optional[TextIO] = None, quiet: bool = False):
@@ -227,7 +228,8 @@ class Progress:
         if self.quiet or total <= 0:
             return
         elapsed = time.monotonic() - self._t0
-        text = f"{self.what}: {done}/{total} ({elapsed:.1f} s)"
+        left = f", about {elapsed * (total - done) / done:.0f} s left" if 0 < done < total else ""
+        text = f"{self.what}: {done}/{total} ({elapsed:.1f} s{left})"
         if self.tty:
             self.stream.write("\r" + text + ("\n" if done >= total else ""))
             self.stream.flush()
@@ -1213,6 +1215,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             seed=args.seed,
             space=loaded.space,
             sensing=args.sensing or DEFAULT_SENSING,
+            progress=Progress("simulate: runs", quiet=args.quiet),
         )
         report = simulation_report(sampled)
     _print_simulation(args, report, sampled)

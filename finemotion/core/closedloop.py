@@ -317,6 +317,7 @@ def simulate_strategy(
     termination: Optional[Termination] = None,
     sensing: str = DEFAULT_SENSING,
     world: Optional[World] = None,
+    progress: Optional[Callable[[int, int], None]] = None,
 ) -> SimulationReport:
     """Execute ``strategy`` (a ``model.Strategy`` or its proto3 JSON) ``runs`` times
     in closed loop and report the outcome.
@@ -330,6 +331,7 @@ def simulate_strategy(
     ``sensing`` is one of :data:`SENSING_MODES`.  Every run samples its own
     :class:`World` within the task's tolerances unless ``world`` (task
     units) is given, which then holds for every run (to replay a failure's).
+    ``progress(done, total)``, if given, is called after every run.
     """
     if sensing not in SENSING_MODES:
         raise ValueError(f"sensing: {sensing!r} is not one of {', '.join(SENSING_MODES)}")
@@ -347,6 +349,7 @@ def simulate_strategy(
             termination=termination,
             sensing=sensing,
             world=world.scaled(frame.to_frame(1.0)) if world is not None else None,
+            progress=progress,
         )
         return report.scaled(frame.unit)
     t_wall = time.monotonic()
@@ -400,6 +403,8 @@ def simulate_strategy(
             failures.append(RunFailure(tuple(s), reason, ",".join(run.histories), run.positions, k, w))
         else:
             failures.append(RunFailure(tuple(s), reason, "", [], k, w))
+        if progress is not None:
+            progress(k + 1, len(starts))
     return SimulationReport(
         runs=len(starts),
         successes=successes,
