@@ -215,6 +215,18 @@ def test_planned_edr_runs_end_in_the_goal_or_a_recognized_failure(task, planned)
     assert report.successes + report.recognized_failures == report.runs
 
 
+def test_picture_runs_tell_recognized_failures_from_failed_runs(task, planned):
+    """The runs drawn in pictures end in the goal or in a failure the strategy recognizes, never otherwise."""
+    from finemotion.cli.strategies import closed_loop_runs
+    from finemotion.core.geometry import build_free_space
+
+    runs = closed_loop_runs(task, build_free_space(task), planned.strategy, 40, seed=3)
+    assert len(runs) == 40
+    recognized = [r for r in runs if r.reason.startswith("recognized failure after motion")]
+    assert all(r.success or r in recognized for r in runs), [r.reason for r in runs if not r.success]
+    assert recognized and any(r.success for r in runs)
+
+
 def test_infeasible_sticky_gets_an_edr_strategy_from_the_cli(tmp_path, capsys):
     from pathlib import Path
 

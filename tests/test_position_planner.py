@@ -330,3 +330,17 @@ def test_free_space_goal_succeeds_in_2000_closed_loop_runs(planned_free_space_go
     task, space, result = planned_free_space_goal
     report = simulate_strategy(task, result.strategy, Executor, 2000, seed=19, space=space, sensing="adversarial")
     assert report.successes == report.runs == 2000, report.failures[:3]
+
+
+def test_picture_runs_stop_in_mid_air_by_position(planned_free_space_goal):
+    """The runs drawn in pictures watch the POSITION predicate as the executor does on the robot:
+    every one stops inside the goal, above the floor (a run that is not watched falls to the floor)."""
+    from finemotion.cli.strategies import closed_loop_runs
+
+    task, space, result = planned_free_space_goal
+    runs = closed_loop_runs(task, space, result.strategy, 30, seed=4)
+    assert len(runs) == 30 and all(r.success for r in runs), [r.reason for r in runs if not r.success]
+    goal = Polygon(task.goal)
+    for r in runs:
+        end = r.motions[-1].path[-1]
+        assert goal.covers(ShPoint(end)) and end[1] > 1.0

@@ -52,6 +52,7 @@ WEAK_COLOR = "#7b4fa6"
 CONE_COLOR = "#c0392b"
 TRAJ_OK_COLOR = "#0b2e59"
 TRAJ_FAIL_COLOR = "#d6336c"
+TRAJ_RECOGNIZED_COLOR = "#d98200"  # a run that ended in a recognized failure (error detection)
 BOUNDS_COLOR = "#117a65"
 
 PathLike = Union[str, os.PathLike]
@@ -937,7 +938,7 @@ def render_strategy_level(
     render_region(
         ax, _next_subgoal(strategy, index), color=NEXT_COLOR, linewidth=3.0, marker="D", markersize=6, zorder=9.2
     )
-    ok = bad = earlier = 0
+    ok = bad = rec = earlier = 0
     for run in runs:
         for m in run.motions:
             if m.level > level and len(m.path) >= 2:  # how the robot got here, for context
@@ -947,19 +948,23 @@ def render_strategy_level(
             if m.level != level or len(m.path) < 1:
                 continue
             pts = np.asarray(m.path, float)
-            c = TRAJ_OK_COLOR if run.success else TRAJ_FAIL_COLOR
+            # An error-detection strategy's recognized failure is an outcome it claims, not a failed run.
+            recognized = not run.success and run.reason.startswith("recognized failure")
+            c = TRAJ_OK_COLOR if run.success else TRAJ_RECOGNIZED_COLOR if recognized else TRAJ_FAIL_COLOR
             ax.plot(pts[:, 0], pts[:, 1], color=c, linewidth=1.1, alpha=0.9, zorder=13)
             ax.plot(pts[0, 0], pts[0, 1], "o", color=c, markersize=3.2, zorder=14)
             ax.plot(
                 pts[-1, 0],
                 pts[-1, 1],
-                "s" if run.success else "x",
+                "s" if run.success else "D" if recognized else "x",
                 color=c,
-                markersize=3.5 if run.success else 6,
+                markersize=3.5 if run.success or recognized else 6,
                 zorder=14,
             )
             if run.success:
                 ok += 1
+            elif recognized:
+                rec += 1
             else:
                 bad += 1
     ax.set_xlim(view[0], view[2])
@@ -1000,6 +1005,18 @@ def render_strategy_level(
                 markersize=3.2,
                 linewidth=1.0,
                 label=f"simulated motion, run succeeded ({ok})",
+            )
+        )
+    if rec:
+        legend.append(
+            Line2D(
+                [],
+                [],
+                color=TRAJ_RECOGNIZED_COLOR,
+                marker="D",
+                markersize=3.5,
+                linewidth=1.0,
+                label=f"simulated motion, failure recognized ({rec})",
             )
         )
     if bad:

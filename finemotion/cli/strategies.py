@@ -602,23 +602,28 @@ class _ClosedLoop:
             if len(run.motions) >= self.max_motions:
                 run.reason = "too many motions"
                 break
-            p = self._motion(ex, run, p, d)
+            p, dec = self._motion(ex, run, p, d)
             if run.reason:
                 break
-            dec = self._decision(ex, p)
+            dec = dec or self._decision(ex, p)
             kind, d = dec.kind, dec.direction
             if kind == "fault":
                 run.reason = f"executor fault after motion {len(run.motions)}: {dec.reason}"
+            elif kind == "failed":
+                run.reason = f"recognized failure after motion {len(run.motions)}: {dec.reason}"
         if not run.reason and kind == "done":
             run.success = bool(self.goal.covers(ShPoint(p)))
             if not run.success:
                 run.reason = f"done outside the goal at ({p[0]:.4g}, {p[1]:.4g})"
         return run
 
-    def _motion(self, ex: Executor, run: Run, p: np.ndarray, d) -> np.ndarray:
+    def _motion(self, ex: Executor, run: Run, p: np.ndarray, d):
         """Simulate the motion commanded along ``d`` from ``p`` under a random
         error history and add it to ``run``; returns where it came to rest
-        (``run.reason`` says why when it did not)."""
+        (``run.reason`` says why when it did not) and the executor's decision
+        if it ended the motion.  A POSITION motion is watched by the executor
+        at every step (no coarser than the strategy's control period), as on
+        the robot; any other ends by the simulator's stop rule."""
         task, a = self.task, self.assumptions
         # proto3: a zero is absent, and the next source decides (as the executor reads it).
         pred = _active_predicate(ex)
@@ -627,6 +632,17 @@ class _ClosedLoop:
         hs = standard_histories(task.eps_v, self.rng, 4)
         _, hist = hs[int(self.rng.integers(len(hs)))]
         theta = math.atan2(d[1], d[0])
+        dt, seen, stop_when = self.dt, {}, None
+        if pred.kind is PredicateKind.POSITION:
+            dt = min(dt, a.control_period or dt)
+
+            def stop_when(t, pos, vel):
+                dec = ex.step(tuple(np.asarray(pos, dtype=float) + self.noise()), vel, dt)
+                if dec.kind != "continue":
+                    seen["decision"] = dec
+                    return True
+                return False
+
         out = simulate_motion(
             self.world,
             tuple(p),
@@ -634,14 +650,15 @@ class _ClosedLoop:
             task.eps_v,
             hist,
             speed=self.speed,
-            dt=self.dt,
+            dt=dt,
             stop_speed_fraction=thr,
             settle_time=settle,
+            stop_when=stop_when,
         )
         run.motions.append(Motion(ex.level, theta, [tuple(map(float, q)) for q in out.path], out.status))
         if out.status != "stopped":
             run.reason = f"motion {len(run.motions)} {out.status}"
-        return np.array(out.position, dtype=float)
+        return np.array(out.position, dtype=float), seen.get("decision")
 
     def _decision(self, ex: Executor, p: np.ndarray):
         """The executor's next decision for the robot at rest at ``p`` (sensed with error)."""
