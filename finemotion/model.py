@@ -550,6 +550,10 @@ class Strategy(Message):
     levels: Tuple[Level, ...] = _f(Level, repeated=True)
     goal: Optional[Region] = _f(Region)
 
+    def uses_predicate(self, kind: PredicateKind) -> bool:
+        """Whether some policy region's termination predicate is of ``kind``."""
+        return any(p.predicate is not None and p.predicate.kind is kind for lv in self.levels for p in lv.policy)
+
 
 # -- certificate.proto --------------------------------------------------------
 

@@ -334,9 +334,14 @@ def subgoal_text(s: dict) -> str:
     return (", ".join(parts) or "empty") + (f"; {_box_text(s['bbox'])}" if s["bbox"] else "")
 
 
+def _verdict_only(level: dict) -> bool:
+    """Whether a described level only says done or failed (error detection's verdict): it issues no motion."""
+    return all(r["done"] or r.get("failed") for r in level["policy"])
+
+
 def _motion_levels_text(d: dict) -> str:
     """Which levels issue motions ("levels 3 … 1", "level 2"): not the verdict level of error detection."""
-    labels = [lv["level"] for lv in d["levels"] if not all(r["done"] or r.get("failed") for r in lv["policy"])]
+    labels = [lv["level"] for lv in d["levels"] if not _verdict_only(lv)]
     if not labels:
         return "no level"
     return f"levels {labels[0]} … {labels[-1]}" if len(labels) > 1 else f"level {labels[0]}"
@@ -356,7 +361,7 @@ def strategy_lines(strategy: dict) -> List[str]:
         level = lv["level"]
         nxt = "the goal" if level == 1 else f"R^{level - 1}"
         lines.append(f"level {level}: the robot is in R^{level} = {subgoal_text(lv['subgoal'])}")
-        if all(r["done"] or r.get("failed") for r in lv["policy"]):
+        if _verdict_only(lv):
             lines.append(
                 "  no motion: reads its position c* and says done where it proves the goal reached, "
                 "failed (a recognized failure) elsewhere"

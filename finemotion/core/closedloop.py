@@ -358,7 +358,7 @@ def simulate_strategy(
     speed = (strategy.assumptions.nominal_speed if strategy.assumptions is not None else 0.0) or 1.0
     # A POSITION predicate is proved for an executor stepped at least every control period.
     period = (strategy.assumptions.control_period if strategy.assumptions is not None else 0.0) or 0.01
-    if _uses_position(strategy):
+    if strategy.uses_predicate(model.PredicateKind.POSITION):
         dt = min(dt, period)
     loop = _Loop(
         task,
@@ -570,14 +570,6 @@ def _pick_history(eps_v: float, rng: np.random.Generator):
     hs = standard_histories(eps_v, rng, 4)
     name, h = hs[int(rng.integers(len(hs)))]
     return name, h
-
-
-def _uses_position(strategy: model.Strategy) -> bool:
-    return any(
-        p.predicate is not None and p.predicate.kind is model.PredicateKind.POSITION
-        for lv in strategy.levels
-        for p in lv.policy
-    )
 
 
 def _watches_position(ex) -> bool:

@@ -528,7 +528,7 @@ def make_replay(
     might be one that the predicate prevents): such a check stays UNKNOWN.
     """
     strategy = model.Strategy.coerce(strategy)
-    if _uses_position(strategy):
+    if strategy.uses_predicate(model.PredicateKind.POSITION):
         return lambda kind, level, region, point, observation: None
     frame = Frame.of(task)
     if not frame.identity:  # searched in the task's frame (finemotion.core.frame), like the planning
@@ -567,14 +567,6 @@ def make_replay(
         return _search(ctx, kind, int(level), int(region), _vec(point), _vec(observation), rng, budget_runs)
 
     return replay
-
-
-def _uses_position(strategy: model.Strategy) -> bool:
-    return any(
-        pol.predicate is not None and pol.predicate.kind is model.PredicateKind.POSITION
-        for lv in strategy.levels
-        for pol in lv.policy
-    )
 
 
 def _vec(p) -> Optional[Vec]:

@@ -838,6 +838,11 @@ class Abstraction:
         return self.obs_t, self.terminals, self.out_t, self.true_t
 
 
+def _subgoal_zero(terminals, edr: bool) -> set:
+    """R^0 as terminal cells: the goal's, or with error detection every terminal place."""
+    return {c for c, cell in enumerate(terminals) if cell.in_goal or edr}
+
+
 def possible_subgoals(L: int, terminals, out_t, members, last=None, edr: bool = False) -> Dict[int, set]:
     """Cells that can belong to R^l at all: an over-approximation by levels.
 
@@ -849,7 +854,7 @@ def possible_subgoals(L: int, terminals, out_t, members, last=None, edr: bool = 
     either table takes it into the goal.
     """
     reps = [m[0] for m in members]
-    possible = {0: {c for c, cell in enumerate(terminals) if cell.in_goal or edr}}
+    possible = {0: _subgoal_zero(terminals, edr)}
     for level in range(1, L):
         prev = possible[level - 1]
         cur = set(prev)
@@ -1448,7 +1453,7 @@ def _segment(a, b) -> model.Segment:
 def _in_sets(L: int, model_names: set, terminals, edr: bool = False) -> Dict[int, set]:
     """R^0 (the goal's cells; with ``edr`` every terminal place) and, from the model,
     R^1 … R^(L−1) as terminal cell sets."""
-    in_sets = {0: {c for c, cell in enumerate(terminals) if cell.in_goal or edr}}
+    in_sets = {0: _subgoal_zero(terminals, edr)}
     for level in range(1, L):
         in_sets[level] = {c for c in range(len(terminals)) if SmtVar.name("in", level, c) in model_names}
     return in_sets
@@ -1611,9 +1616,7 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
         _level(level, level == L, ab, in_sets, model_names, opts, places, task.sensing_bound)
         for level in range(L, 0, -1)
     )
-    by_position = any(
-        p.predicate is not None and p.predicate.kind is model.PredicateKind.POSITION for lv in levels for p in lv.policy
-    )
+    by_position = model.Strategy(levels=levels).uses_predicate(model.PredicateKind.POSITION)
     if ab.edr:
         # The verdict is a level of its own, without motion: labelled 1, the motions L + 1 … 2.
         levels = tuple(replace(lv, level=lv.level + 1) for lv in levels)
