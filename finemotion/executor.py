@@ -3,7 +3,9 @@
 The executor runs LMT's recursive strategy unrolled into levels (docs/DESIGN.md §1):
 at level l it knows it is in subgoal R^l, reads the observed position c*,
 finds the policy region containing c*, commands that region's direction and
-watches the termination predicate; when it fires the robot is in R^(l-1).
+watches the termination predicate; when it fires the robot is in R^(l-1), or
+in R^(l-1-k) when the region skips k levels (``skipLevels``: its motion was
+proved to end in that lower subgoal) and it continues there.
 
 It reads the typed model (:class:`finemotion.model.Strategy`); a dict is
 read as the strategy's proto3 JSON and a protobuf message is converted, so
@@ -282,7 +284,8 @@ def check_supported(strategy: Any) -> None:
     ``assumptions.accelerationTime`` (finite, not negative); the format version; at least one level; every level's number (an integer; 0,
     proto3's absent, means its position from the end); in every policy
     region the observation polygons (at least 3 finite points), and unless
-    ``done`` the direction (finite, within ±4π) and the termination
+    ``done`` the direction (finite, within ±4π), ``skipLevels`` (from 0 to
+    the number of levels below the region's) and the termination
     predicate: STICK (UNSPECIFIED is an absent kind and counts as STICK) or
     POSITION (a polygon of at least 3 finite points and a positive ball
     radius), a speed threshold in (0, 1), a settle time of at least
@@ -328,6 +331,16 @@ def check_supported(strategy: Any) -> None:
                     _check_polygon(hole, f"{ap}.holes[{hi}]")
             if region.done and region.failed:
                 raise UnsupportedStrategy(f"{rp}.failed", "a region is done or failed, not both")
+            skip = region.skip_levels
+            if isinstance(skip, bool) or not isinstance(skip, int) or not 0 <= skip <= len(s.levels) - li - 1:
+                raise UnsupportedStrategy(
+                    f"{rp}.skipLevels",
+                    f"must be an integer from 0 to {len(s.levels) - li - 1} (the levels below this one), got {skip!r}"[
+                        :200
+                    ],
+                )
+            if skip and (region.done or region.failed):
+                raise UnsupportedStrategy(f"{rp}.skipLevels", "a done or failed region issues no motion to skip with")
             if region.done or region.failed:
                 continue
             if abs(_finite(region.direction, f"{rp}.direction")) > MAX_DIRECTION:
@@ -647,10 +660,12 @@ class Executor:
         return self._motion_ended(observed_position, "last motion ended")
 
     def _motion_ended(self, observed_position: Vec, why: str) -> Decision:
-        # The robot is now in the next level's subgoal (the goal after the last motion).
-        if self._index + 1 >= len(self._levels):
+        # The robot is now in the subgoal of the level the region's motion ends in: the next
+        # level's, or a lower one's when the region skips levels (the goal after the last motion).
+        skip = self._active.region.skip_levels if self._active is not None else 0
+        if self._index + 1 + skip >= len(self._levels):
             self._finished = True
             self._active = None
             return Decision(DecisionKind.DONE, level=0, reason=why)
-        self._index += 1
+        self._index += 1 + skip
         return self._decide((float(observed_position[0]), float(observed_position[1])))

@@ -512,6 +512,8 @@ class PolicyRegion(Message):
     witness: Optional[Witness] = _f(Witness)
     failed: bool = _f("bool", False)
     failure: str = _f("string", "")
+    #: Level skipping: the motion ends in R^(l − 1 − skip_levels) (0: the level below).
+    skip_levels: int = _f("int32", 0)
 
 
 @dataclass(frozen=True)

@@ -166,6 +166,7 @@ class Program:
     reg_pos_ring: Tuple[int, ...]  # -1: no POSITION predicate
     reg_pos_radius: Tuple[float, ...]
     reg_message: Tuple[str, ...]  # failed regions: what was recognized
+    reg_skip: Tuple[int, ...]  # levels the region's motion skips (skipLevels)
     level_numbers: Tuple[int, ...]
     level_reg_start: Tuple[int, ...]
     level_reg_count: Tuple[int, ...]
@@ -270,6 +271,7 @@ def build_program(strategy: Any, options: URScriptOptions) -> Program:
     pos_ring: List[int] = []
     pos_radius: List[float] = []
     message: List[str] = []
+    skip: List[int] = []
     level_numbers: List[int] = []
     level_reg_start: List[int] = []
     level_reg_count: List[int] = []
@@ -297,6 +299,7 @@ def build_program(strategy: Any, options: URScriptOptions) -> Program:
                 pos_ring.append(-1)
                 pos_radius.append(0.0)
                 message.append(_message(region.failure or "recognized failure") if region.failed else "")
+                skip.append(0)
                 continue
             kind.append(KIND_MOVE)
             th = float(region.direction)
@@ -313,6 +316,7 @@ def build_program(strategy: Any, options: URScriptOptions) -> Program:
                 pos_ring.append(-1)
                 pos_radius.append(0.0)
             message.append("")
+            skip.append(int(region.skip_levels))
     return Program(
         options=options,
         task_name=s.task_name,
@@ -342,6 +346,7 @@ def build_program(strategy: Any, options: URScriptOptions) -> Program:
         reg_pos_ring=tuple(pos_ring),
         reg_pos_radius=tuple(pos_radius),
         reg_message=tuple(message),
+        reg_skip=tuple(skip),
         level_numbers=tuple(level_numbers),
         level_reg_start=tuple(level_reg_start),
         level_reg_count=tuple(level_reg_count),
@@ -448,6 +453,7 @@ def render(program: Program) -> str:
         _table("FM_REG_SETTLE", _floats(program.reg_settle)),
         _table("FM_REG_POS_RING", _ints(program.reg_pos_ring)),
         _table("FM_REG_POS_RADIUS", _floats(program.reg_pos_radius)),
+        _table("FM_REG_SKIP", _ints(program.reg_skip)),
         _table("FM_LEVEL_NUMBER", _ints(program.level_numbers)),
         _table("FM_LEVEL_REG_START", _ints(program.level_reg_start)),
         _table("FM_LEVEL_REG_COUNT", _ints(program.level_reg_count)),
@@ -672,7 +678,7 @@ _MAIN = """\
       end
       if st_ended:
         end_force_mode()
-        st_li = st_li + 1
+        st_li = st_li + 1 + FM_REG_SKIP[st_r]
         if st_li >= FM_LEVELS:
           textmsg("finemotion: done", "last motion ended")
           popup("last motion ended: the goal is reached", "finemotion: done", False, False, False)

@@ -58,7 +58,7 @@ DEG = math.pi / 180
 #: counterexamples, the third kind of evidence that a mutant really fails).
 SIM_RUNS = 120
 #: Checking lmt-fig17-sensing takes ~15-30 s per mutant: only these kinds run there.
-FIG17_KINDS = ("drop-top", "enlarge", "rotate-margin-top")
+FIG17_KINDS = ("drop-top", "enlarge", "rotate-margin-top", "skip-unsafe")
 #: The strategies that end by POSITION or VELOCITY need only be refused (the
 #: search cannot refute them): a rotated command, a shrunk subgoal and a
 #: larger sensing error there.
@@ -171,6 +171,18 @@ def mutants(name: str, task, space, strategy: dict) -> List[Mutant]:
             del pol[1]
             out.append(Mutant("enlarge", f"enlarge L{lv['level']}R0, delete R1", task, m))
     if len(levels) >= 2:
+        # Level skipping made unsafe: the top level's widest region that goes to the next
+        # level is said to reach the goal straight away.
+        plain = [
+            k
+            for k, p in enumerate(levels[0]["policy"])
+            if not p.get("done") and not p.get("failed") and not p.get("skipLevels")
+        ]
+        if plain:
+            ri = max(plain, key=lambda k: len(levels[0]["policy"][k].get("consistentCells", [])))
+            m = _strip(strategy)
+            m["levels"][0]["policy"][ri]["skipLevels"] = len(levels) - 1
+            out.append(Mutant("skip-unsafe", f"L{levels[0]['level']}R{ri} skips to the goal", task, m))
         m = _strip(strategy)
         del m["levels"][0]
         out.append(Mutant("drop-top", f"drop level {levels[0]['level']}", task, m))

@@ -268,9 +268,9 @@ def test_cli_states_what_was_sampled_and_each_failures_world(capsys, tmp_path, f
     f = out["failures"][0]
     assert math.hypot(*f["world"]["offset"]) <= DELTA * (1 + 1e-12) and 0 <= f["run"] < 60
     assert len(f["world"]["tilt"]) > 0 and all(abs(t) <= 0.05 for t in f["world"]["tilt"])
-    code = main(["simulate", str(task_path), str(strategy_path), "--runs", "20", "--sensing", "mixed"])
+    code = main(["simulate", str(task_path), str(strategy_path), "--runs", "60", "--sensing", "mixed"])
     text = capsys.readouterr().out
-    assert "sensing mixed" in text and "20 world(s) within δ 1" in text and "world: offset (" in text
+    assert "sensing mixed" in text and "60 world(s) within δ 1" in text and "world: offset (" in text
     code = main(["simulate", str(task_path), str(strategy_path), "--sensing", "gaussian"])
     assert code == 2 and "--sensing" in capsys.readouterr().err
 

@@ -1054,6 +1054,8 @@ def render_policy(
             text = f"{ri}: θ = {_deg_text(theta)}"
             if safe is not None:
                 text += f" ± {math.degrees((safe[1] - safe[0]) / 2):.1f}°"
+            if pol.skip_levels:
+                text += f", skips {pol.skip_levels}"
             found.append(CommandMark(ri, anchor, tail, head, text, color))
         elif anchor is not None:
             found.append(CommandMark(ri, anchor, None, None, f"{ri}: {'done' if pol.done else 'failed'}", color))
@@ -1067,6 +1069,11 @@ def render_policy(
                 if pol.failed
                 else f"policy region: sensed position here ⇒ command θ = {math.degrees(theta):.1f}°"
                 + (f" (margin ± {math.degrees((safe[1] - safe[0]) / 2):.1f}°)" if safe is not None else "")
+                + (
+                    f", skipping {pol.skip_levels} level{'s' * (pol.skip_levels != 1)} (ends in a lower subgoal)"
+                    if pol.skip_levels
+                    else ""
+                )
             )
             handles.append(Patch(facecolor=color, edgecolor=color, alpha=0.45, label=label))
     if marks is None:

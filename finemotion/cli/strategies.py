@@ -282,6 +282,7 @@ def _region_entry(ri: int, pol: PolicyRegion) -> dict:
             "margin_deg": math.degrees(pol.margin),
             "predicate": predicate_text(pol.predicate),
             "witness_pieces": len(pol.witness.pieces) if pol.witness is not None else 0,
+            "skip_levels": pol.skip_levels,
         }
     )
     return entry
@@ -393,6 +394,13 @@ def strategy_lines(strategy: dict) -> List[str]:
                 f"    command θ = {r['direction_deg']:.1f}° ({safe_text}margin {r['margin_deg']:.1f}°); "
                 f"{r['predicate']}"
             )
+            skip = r.get("skip_levels", 0)
+            if skip:
+                to = level - 1 - skip
+                lines.append(
+                    f"    skips {skip} level{'s' * (skip != 1)}: this motion ends in "
+                    f"{'the goal' if to == 0 else f'R^{to}'} (the observation already tells which way to go)"
+                )
     return lines
 
 

@@ -2371,7 +2371,19 @@ class _Validator:
             f"must lie in [0, {MAX_CONTROL_PERIOD:g}] seconds (0 or absent: the executor's {EXECUTOR_CONTROL_PERIOD})",
         )
 
-    def policy_region(self, pol: model.PolicyRegion, path: str, n_cells: int, last: bool = True) -> None:
+    def policy_region(self, pol: model.PolicyRegion, path: str, n_cells: int, below: int = 0) -> None:
+        """``below``: how many levels follow this region's in the strategy."""
+        skip = pol.skip_levels
+        self.within(
+            skip,
+            f"{path}.skipLevels",
+            0 <= skip <= below,
+            f"must lie from 0 to {below} (the levels below this one)",
+        )
+        if skip and (pol.done or pol.failed):
+            self.bad(f"{path}.skipLevels", "a done or failed region issues no motion to skip with")
+        # POSITION and VELOCITY are proved against the goal: only a motion that ends in it may use them.
+        last = skip >= below
         obs = self.entries(pol.observation, f"{path}.observation")
         if not obs:
             self.bad(f"{path}.observation", "a policy region needs at least one observation area")
@@ -2452,7 +2464,7 @@ class _Validator:
             if not policy:
                 self.bad(f"{lp}.policy", "a level needs at least one policy region")
             for ri, pol in enumerate(policy):
-                self.policy_region(pol, f"{lp}.policy[{ri}]", len(cells) if cells else n_sub, li == len(levels) - 1)
+                self.policy_region(pol, f"{lp}.policy[{ri}]", len(cells) if cells else n_sub, len(levels) - li - 1)
         if s.goal is not None:
             self.region(s.goal, "goal")
         self.acceleration(s.assumptions, "assumptions")
@@ -2986,13 +2998,9 @@ def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
         if li == 0:
             _check_coverage(ctx, level, cells)
         _check_totality(ctx, level, cells, dil, [a for ps in region_polys for a in ps])
-        # Target of this level's motions: the next level's cells, or the goal at the last.
-        if li + 1 < len(levels):
-            target, target_goal = [c for g in level_cells(levels[li + 1]) for c in g], None
-        else:
-            target, target_goal = [], ctx.goal
         for ri, pol in enumerate(lv.policy):
             ctx.interrupt()
+            target, target_goal = motion_target(levels, li, pol, ctx.goal)
             mine, others = _consistent_split(pol, grouped)
             _check_recognition(ctx, level, ri, cells, mine, others, rec_dil, region_polys[ri])
             if pol.done:
@@ -3009,6 +3017,19 @@ def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
                 )
             else:
                 _check_motion(ctx, level, ri, pol, mine, target, target_goal)
+
+
+def motion_target(levels: Sequence[model.Level], li: int, pol: model.PolicyRegion, goal):
+    """Where the motion of policy region ``pol`` of ``levels[li]`` must end: ``(cells, None)``,
+    the cells of the level its motion ends in (the next one's, or with ``skipLevels``
+    = k the one k levels further down), or ``([], goal)`` after the last.
+
+    The one reading of a region's target, for the checker and the witness builder.
+    """
+    nxt = li + 1 + max(0, pol.skip_levels)
+    if nxt < len(levels):
+        return [c for g in level_cells(levels[nxt]) for c in g], None
+    return [], goal
 
 
 def _dilations(ctx: _Context, cells) -> Tuple[List[List[V]], List[List[V]]]:

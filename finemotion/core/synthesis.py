@@ -56,6 +56,7 @@ only find more.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import re
 import time
@@ -89,6 +90,7 @@ from .projection import (
     point_key,
     reach_summary,
 )
+from .simulate import DamperWorld, constant, simulate_motion
 from .task import Task, task_hash
 from .termination import Stopped, Termination
 from .witness import PlaceSnapper
@@ -120,6 +122,10 @@ CONTROL_PERIOD = 0.01
 #: unsafe samples around its safe run at most this many times
 #: (:func:`_exact_command`): a margin below 1/64 of the gap is not sought.
 ABSORB_MARGIN_HALVINGS = 6
+
+#: A skipping command's margin is verified for the room to its safe run's ends,
+#: halved at most this many times (:func:`_verified_margin`).
+SKIP_MARGIN_HALVINGS = 3
 
 FAIL = None
 
@@ -1356,6 +1362,8 @@ def _policy_groups(
     top_level=False,
     stick_table=None,
     alt_kind=model.PredicateKind.POSITION,
+    skip_targets: Sequence[Tuple[int, set]] = (),
+    skip_cost: Optional[Callable[[List[int], float, int], float]] = None,
 ):
     """Group consistent sets under shared commands (fewer, larger policy regions).
 
@@ -1373,15 +1381,37 @@ def _policy_groups(
     core: the simplest predicate that works is preferred, so the sets with
     some safe direction in ``stick_table`` are grouped on it (STICK), the
     others on ``table`` (``alt_kind``: POSITION or VELOCITY).  Each group says its ``kind``.
+
+    ``skip_targets`` (level skipping) are ``(k, subgoal)`` pairs, most levels
+    skipped first: a set some direction takes straight into the lower
+    ``subgoal`` (by sticking, in ``table``) is grouped on it, and its group
+    says ``skip`` = k, so that its motion saves k motions (fewest motions
+    first).  Any model's sets may do so: the lower subgoals are the model's
+    own.  A skip group's command is the sample, in the middle half of every
+    member's safe run, with the shortest estimated worst execution time
+    (``skip_cost(sets, θ, k)``: fewest motions first, then the shortest
+    execution); a skip group whose
+    verified margin is no more than the planning cone's (``min_margin``)
+    gives its sets back to the plain grouping: a skip never trades away the
+    slack the plain motions keep (docs/DESIGN.md §3.9).
     """
     n = len(directions)
     todo, stick, done_sets, safes = [], [], [], {}
+    skips: Dict[int, List[int]] = {k: [] for k, _ in skip_targets}
     for mi, M in enumerate(obs.maximal):
         live = [c for c in M if c in members_here]
         if not live:
             continue
         if is_done(mi) and all(cells[c].in_goal for c in live):
             done_sets.append(mi)
+            continue
+        skip = next(
+            ((k, safe) for k, tgt in skip_targets for safe in [_safe_samples(live, table, tgt, n)] if any(safe)),
+            None,
+        )
+        if skip is not None:
+            skips[skip[0]].append(mi)
+            safes[mi] = skip[1]
             continue
         if stick_table is not None:
             safe = _safe_samples(live, stick_table, target, n)
@@ -1394,6 +1424,30 @@ def _policy_groups(
     groups = []
     if done_sets:
         groups.append({"sets": set(done_sets), "done": True})
+    for k, tgt in skip_targets:
+        for g in _greedy_groups(
+            skips[k],
+            safes,
+            table,
+            true_table,
+            obs,
+            members_here,
+            tgt,
+            directions,
+            exact,
+            top_level,
+            kind=model.PredicateKind.STICK,
+            central=True,
+            cost=None if skip_cost is None else functools.partial(_skip_cost_at, skip_cost, k),
+        ):
+            g = {**g, "skip": k}
+            if g["margin"] > (exact.min_margin if exact is not None else 0.0):
+                groups.append(g)
+                continue
+            for mi in g["sets"]:
+                live = [c for c in obs.maximal[mi] if c in members_here]
+                safes[mi] = _safe_samples(live, table, target, n)
+                todo.append(mi)
     common = (obs, members_here, target, directions, exact, top_level)
     if stick_table is None:
         groups += _greedy_groups(todo, safes, table, true_table, *common, kind=model.PredicateKind.STICK)
@@ -1403,29 +1457,96 @@ def _policy_groups(
     return groups
 
 
-def _greedy_groups(todo, safes, table, true_table, obs, members_here, target, directions, exact, top_level, *, kind):
+def _skip_cost_at(skip_cost: Callable[[List[int], float, int], float], k: int, sets: List[int], theta: float) -> float:
+    """``skip_cost`` of a skip of ``k`` levels (bound with :func:`functools.partial`)."""
+    return skip_cost(sets, theta, k)
+
+
+def _run_core(directions, safe: List[bool]) -> List[bool]:
+    """The samples in the middle half (by angle) of the widest run of ``safe`` samples.
+
+    A command taken there keeps at least a quarter of the run's width on each
+    side, and lies far from the ends, where slides are slowest.
+
+    >>> _run_core([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7], [False, True, True, True, True, True, False, False])
+    [False, False, True, True, True, False, False, False]
+    """
+    n = len(directions)
+    if all(safe):
+        return list(safe)
+    best = None
+    for a, b in _runs(safe):
+        lo = directions[a]
+        hi = directions[b] + (2 * math.pi if b < a else 0.0)
+        if best is None or hi - lo > best[1] - best[0]:
+            best = (lo, hi, a, b)
+    core = [False] * n
+    if best is None:
+        return core
+    lo, hi, a, b = best
+    quarter = (hi - lo) / 4
+    for k in range(((b - a) % n) + 1):
+        i = (a + k) % n
+        t = lo + ((directions[i] - lo) % (2 * math.pi))
+        core[i] = lo + quarter - 1e-12 <= t <= hi - quarter + 1e-12
+    if not any(core):  # a run too sparse for its middle: its middle sample
+        core[(a + ((b - a) % n) // 2) % n] = True
+    return core
+
+
+def _greedy_groups(
+    todo,
+    safes,
+    table,
+    true_table,
+    obs,
+    members_here,
+    target,
+    directions,
+    exact,
+    top_level,
+    *,
+    kind,
+    central=False,
+    cost: Optional[Callable[[List[int], float], float]] = None,
+):
     """The commanded groups of :func:`_policy_groups` for the sets ``todo`` (safe samples ``safes``
-    in ``table``), each with a predicate of ``kind`` (POSITION: ``table`` has absorption)."""
+    in ``table``), each with a predicate of ``kind`` (POSITION: ``table`` has absorption).
+
+    With ``central`` a group's command must lie in the middle half of each
+    member's widest safe run (:func:`_run_core`), so that no set gives up
+    most of its own margin to share a command with the others; with ``cost``
+    too (``cost(sets, θ)``: their estimated worst execution time) the
+    command is the cheapest sample there, not the run's centre, and its
+    margin is verified as :func:`_exact_command` verifies one."""
     true_table = table if true_table is None else true_table
     n = len(directions)
     absorbing = kind in (model.PredicateKind.POSITION, model.PredicateKind.VELOCITY)
+    member = {mi: _run_core(directions, safes[mi]) for mi in todo} if central else safes
     groups = []
     while todo:
-        counts = [sum(safes[mi][j] for mi in todo) for j in range(n)]
+        counts = [sum(member[mi][j] for mi in todo) for j in range(n)]
         top = max(counts)
         if top == 0:
             raise RuntimeError("internal: a consistent set has no safe direction in the model")
 
         def margin_of(j):
-            grp = [mi for mi in todo if safes[mi][j]]
+            grp = [mi for mi in todo if member[mi][j]]
             return _run_margin(directions, [all(safes[mi][k] for mi in grp) for k in range(n)], directions[j])
 
         # Among the directions safe for the most sets, the one with the widest margin.
         best = max((j for j in range(n) if counts[j] == top), key=margin_of)
-        group = [mi for mi in todo if safes[mi][best]]
+        group = [mi for mi in todo if member[mi][best]]
         common = [all(safes[mi][j] for mi in group) for j in range(n)]
         theta, lo, hi, margin = _choose_direction(directions, common, {best})
-        if exact is not None and not all(common):
+        if cost is not None:
+            cheapest = min(
+                (j for j in range(n) if all(member[mi][j] for mi in group)), key=lambda j: cost(group, directions[j])
+            )
+            theta, lo, hi, margin = _verified_margin(
+                directions, common, cheapest, group, obs, members_here, target, exact, top_level
+            )
+        elif exact is not None and not all(common):
             live = sorted({c for mi in group for c in obs.maximal[mi] if c in members_here})
             got = _exact_command(directions, common, directions.index(theta), live, target, exact, top_level, absorbing)
             mm = exact.min_margin
@@ -1455,6 +1576,31 @@ def _greedy_groups(todo, safes, table, true_table, obs, members_here, target, di
         )
         todo = [mi for mi in todo if mi not in group]
     return groups
+
+
+def _verified_margin(directions, common, pick: int, group, obs, members_here, target, exact, top_level):
+    """(direction, lo, hi, margin) of the sample ``pick``: the margin the planning cone holds
+    (``min_margin``), widened by as much of the room to the ends of its safe run as a
+    projection with the cone widened by it verifies (the room less the slack, halved up
+    to ``SKIP_MARGIN_HALVINGS`` times)."""
+    theta = directions[pick]
+    mm = exact.min_margin if exact is not None else 0.0
+    if exact is None:
+        return theta, theta - mm, theta + mm, mm
+    _, lo, hi, _ = _choose_direction(directions, common, {pick})
+    t_un = lo + ((theta - lo) % (2 * math.pi))
+    room = min(t_un - lo, hi - t_un) - exact.slack if not all(common) else math.pi / 2
+    live = sorted({c for mi in group for c in obs.maximal[mi] if c in members_here})
+    for extra in (room / 2**k for k in range(SKIP_MARGIN_HALVINGS + 1)):
+        if extra <= exact.slack:
+            break
+        row = exact.project(theta, exact.eps_plan + extra)[1 if top_level else 0]
+        if all(row[c] is not FAIL and row[c] <= target for c in live):
+            m = mm + extra
+            return theta, theta - m, theta + m, m
+    # No room between samples: the exact safe interval about the sample (its critical angles).
+    got = _exact_command(directions, common, pick, live, target, exact, top_level)
+    return got if got is not None else (theta, theta - mm, theta + mm, mm)
 
 
 def _run_margin(directions, safe, theta: float) -> float:
@@ -1717,11 +1863,100 @@ def _policy_region(
         safe_interval=model.SafeInterval(group["lo"], group["hi"]),
         margin=group["margin"],
         predicate=predicate,
+        skip_levels=group.get("skip", 0),
     )
 
 
+class _Durations:
+    """Worst execution times to the goal, estimated by simulation: what a skipping region's
+    command is chosen by (fewest motions first, then the shortest execution; docs/DESIGN.md §3.9).
+
+    A heuristic that only chooses among commands already proved safe: never a
+    bound, never part of a certificate.  Motions are simulated in the nominal
+    world with the two constant errors at the cone's edges (slides are
+    slowest there), the observation taken at the true position; a level's
+    policy is known once it is registered (:meth:`register`), so levels are
+    extracted from the last motion up.
+    """
+
+    def __init__(self, task: Task, space: FreeSpace):
+        self.world = DamperWorld(space)
+        self.task = task
+        self.policies: Dict[int, List[Tuple[Any, dict]]] = {}
+        self._motions: Dict[tuple, Tuple[float, Optional[tuple]]] = {}
+
+    def register(self, level: int, groups: Sequence[dict], regions: Sequence[Sequence[BaseGeometry]]) -> None:
+        """Level ``level``'s policy: each group with the union of its observation areas."""
+        entries = []
+        for g, pieces in zip(groups, regions):
+            geom = unary_union([p for p in pieces if not p.is_empty])
+            shapely.prepare(geom)
+            entries.append((geom, g))
+        self.policies[level] = entries
+
+    def motion(self, p: tuple, theta: float, e: float) -> Tuple[float, Optional[tuple]]:
+        """(time, end) of the motion from rest at ``p``; end None unless it stopped."""
+        key = (p, theta, e)
+        hit = self._motions.get(key)
+        if hit is None:
+            opts = self.task.options
+            out = simulate_motion(
+                self.world,
+                p,
+                theta,
+                self.task.eps_v,
+                constant(e),
+                stop_speed_fraction=opts.stop_speed_fraction,
+                settle_time=opts.settle_time,
+            )
+            end = (float(out.position[0]), float(out.position[1]))
+            hit = (out.time, end if out.status == "stopped" else None)
+            self._motions[key] = hit
+        return hit
+
+    def to_goal(self, level: int, p: tuple) -> float:
+        """Worst time from rest at ``p`` in R^level to the goal under the registered policy."""
+        if level <= 0:
+            return 0.0
+        pt = ShPoint(p)
+        g = next((g for geom, g in self.policies.get(level, ()) if geom.covers(pt)), None)
+        if g is None:
+            return math.inf
+        if g["done"]:
+            return 0.0
+        return self.after(level, p, g["direction"], g.get("skip", 0))
+
+    def after(self, level: int, p: tuple, theta: float, skip: int) -> float:
+        """Worst time of commanding ``theta`` at ``p`` in R^level, skipping ``skip`` levels, to the goal."""
+        worst = 0.0
+        for e in (-self.task.eps_v, self.task.eps_v):
+            t, end = self.motion(p, theta, e)
+            if end is None:
+                return math.inf
+            worst = max(worst, t + self.to_goal(level - 1 - skip, end))
+        return worst
+
+
+def _points_of(cells: Sequence[Cell], live: Sequence[int], k: int = 3) -> List[tuple]:
+    """Up to ``k`` representative points of the cells ``live``, spread over the list."""
+    pick = live if len(live) <= k else [live[round(i * (len(live) - 1) / (k - 1))] for i in range(k)]
+    out = []
+    for c in pick:
+        q = cells[c].geom.representative_point()
+        out.append((float(q.x), float(q.y)))
+    return out
+
+
 def _level(
-    level: int, top: bool, ab: Abstraction, in_sets: Dict[int, set], model_names: set, opts, places, sensing: float
+    level: int,
+    top: bool,
+    ab: Abstraction,
+    in_sets: Dict[int, set],
+    model_names: set,
+    opts,
+    places,
+    sensing: float,
+    durations: Optional[_Durations] = None,
 ) -> model.Level:
     """One level of the strategy: its subgoal R^level, its cells and its policy.
 
@@ -1729,13 +1964,17 @@ def _level(
     (``in_sets``); at the top level R^L is every start piece.  The last
     motion's (level 1's) may end by position when ``ab`` has a POSITION
     predicate, where STICK alone would not do (:func:`_policy_groups`).
+    With ``durations`` (every lower level registered in it) a region skips
+    levels where one command, with a margin, takes its cells straight into a
+    lower subgoal (the command estimated fastest among such); the level is
+    then registered too.
     """
     last = level == 1 and ab.position is not None
     obs, cells, table, true_table = ab.level(top, last)
     members_here = set(range(len(cells))) if top else in_sets[level]
     level_cells = sorted(members_here)
     local = {c: i for i, c in enumerate(level_cells)}
-    groups = _policy_groups(
+    group_args = (
         obs,
         members_here,
         cells,
@@ -1750,8 +1989,27 @@ def _level(
         ab.level(top)[2] if last else None,
         ab.position.kind if ab.position is not None else model.PredicateKind.POSITION,
     )
+    skip_targets = [] if ab.edr or durations is None else [(level - 1 - k, in_sets[k]) for k in range(level - 1)]
+
+    def skip_cost(sets, theta: float, k: int) -> float:
+        assert durations is not None
+        return max(
+            (
+                durations.after(level, p, theta, k)
+                for mi in sets
+                for p in _points_of(cells, [c for c in obs.maximal[mi] if c in members_here])
+            ),
+            default=0.0,
+        )
+
+    # Level skipping (fewest motions, then the shortest execution): straight into R^k,
+    # k < level − 1, where a command does; not with error detection, whose R^0 is every
+    # terminal place.
+    groups = _policy_groups(*group_args, skip_targets, skip_cost if skip_targets else None)
     chosen_cells = [cells[c] for c in level_cells]
     regions = with_halos([_region_faces(g, obs, members_here) for g in groups], sensing)
+    if durations is not None:
+        durations.register(level, groups, regions)
     return model.Level(
         level=level,
         subgoal=_region(chosen_cells, places),
@@ -1762,7 +2020,9 @@ def _level(
     )
 
 
-def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> model.Strategy:
+def extract(
+    task, L: int, model_names: set, ab: Abstraction, *, eta: float, space: Optional[FreeSpace] = None
+) -> model.Strategy:
     """The strategy (``finemotion.v1.Strategy``) of a model of the L-motion problem.
 
     ``model_names`` is the set of variable names (:class:`SmtVar`) true in it.
@@ -1771,13 +2031,20 @@ def extract(task, L: int, model_names: set, ab: Abstraction, *, eta: float) -> m
     The cells of a level are listed in the order consistent-cell indices use.
     A strategy with a POSITION predicate records the control period it was
     planned for (``assumptions.controlPeriod``); one without leaves it unset.
+    With ``space`` (the task's free space) regions skip levels where they can
+    (:func:`_level`); the levels are then read from the last up.
     """
     opts = task.options
     places = PlaceSnapper(task)
     in_sets = _in_sets(L, model_names, ab.terminals, ab.edr)
+    durations = _Durations(task, space) if space is not None and L > 1 and not ab.edr else None
     levels = tuple(
-        _level(level, level == L, ab, in_sets, model_names, opts, places, task.sensing_bound)
-        for level in range(L, 0, -1)
+        reversed(
+            [
+                _level(level, level == L, ab, in_sets, model_names, opts, places, task.sensing_bound, durations)
+                for level in range(1, L + 1)
+            ]
+        )
     )
     planned = model.Strategy(levels=levels)
     by_position = planned.uses_predicate(model.PredicateKind.POSITION) or planned.uses_predicate(
@@ -2237,8 +2504,14 @@ def synthesize(
     eta: float = DEFAULT_ETA,
     certify: bool = True,
     edr: bool = False,
+    level_skipping: bool = True,
 ) -> model.PlanResult:
     """Plan a strategy with the fewest motions up to ``task.options.max_motions``.
+
+    With ``level_skipping`` (the default) a policy region whose cells one
+    command takes straight into a lower subgoal skips the levels between
+    (docs/DESIGN.md §3.9), so that a run often needs fewer motions than the
+    strategy has levels; without, every motion ends in the next level's.
 
     With ``edr``, when no such strategy exists, plan one that ends in the goal
     or in a failure it recognizes (error detection, docs/DESIGN.md §3.7): the
@@ -2297,7 +2570,9 @@ def synthesize(
 
         def found(L: int, names: set, used: Abstraction, solved: PlanStatus) -> model.PlanResult:
             report(Progress("extract", level=L, elapsed=time.monotonic() - t0, done=0, total=1))
-            strategy = frame.strategy_out(extract(task, L, names, used, eta=eta))
+            strategy = frame.strategy_out(
+                extract(task, L, names, used, eta=eta, space=space if level_skipping else None)
+            )
             check()
             report(Progress("extract", level=L, elapsed=time.monotonic() - t0, done=1, total=1))
             strategy = replace(strategy, task_hash=hash_given, task_name=given.name)

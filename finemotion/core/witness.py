@@ -390,16 +390,13 @@ def attach_witnesses(
     for li, lv in enumerate(levels):
         # The checker's own reading of R^l.
         grouped = cert.level_cells(lv)
-        if li + 1 < len(levels):
-            target = [c for g in cert.level_cells(levels[li + 1]) for c in g]
-            goal_polygon = None
-        else:
-            target, goal_polygon = [], Polygon(task.goal)
         policy = []
         for pol in lv.policy:
             if pol.done or pol.failed or (missing_only and pol.witness is not None and pol.witness.pieces):
                 policy.append(pol)
                 continue
+            target, at_goal = cert.motion_target(levels, li, pol, True)
+            goal_polygon = Polygon(task.goal) if at_goal else None
             w = None
             absorb = None
             if (

@@ -84,7 +84,7 @@ class SafeInterval(_message.Message):
     def __init__(self, lo: _Optional[float] = ..., hi: _Optional[float] = ...) -> None: ...
 
 class PolicyRegion(_message.Message):
-    __slots__ = ("observation", "done", "direction", "safe_interval", "margin", "predicate", "consistent_cells", "witness", "failed", "failure")
+    __slots__ = ("observation", "done", "direction", "safe_interval", "margin", "predicate", "consistent_cells", "witness", "failed", "failure", "skip_levels")
     OBSERVATION_FIELD_NUMBER: _ClassVar[int]
     DONE_FIELD_NUMBER: _ClassVar[int]
     DIRECTION_FIELD_NUMBER: _ClassVar[int]
@@ -95,6 +95,7 @@ class PolicyRegion(_message.Message):
     WITNESS_FIELD_NUMBER: _ClassVar[int]
     FAILED_FIELD_NUMBER: _ClassVar[int]
     FAILURE_FIELD_NUMBER: _ClassVar[int]
+    SKIP_LEVELS_FIELD_NUMBER: _ClassVar[int]
     observation: _containers.RepeatedCompositeFieldContainer[Area]
     done: bool
     direction: float
@@ -105,7 +106,8 @@ class PolicyRegion(_message.Message):
     witness: Witness
     failed: bool
     failure: str
-    def __init__(self, observation: _Optional[_Iterable[_Union[Area, _Mapping]]] = ..., done: bool = ..., direction: _Optional[float] = ..., safe_interval: _Optional[_Union[SafeInterval, _Mapping]] = ..., margin: _Optional[float] = ..., predicate: _Optional[_Union[TerminationPredicate, _Mapping]] = ..., consistent_cells: _Optional[_Iterable[int]] = ..., witness: _Optional[_Union[Witness, _Mapping]] = ..., failed: bool = ..., failure: _Optional[str] = ...) -> None: ...
+    skip_levels: int
+    def __init__(self, observation: _Optional[_Iterable[_Union[Area, _Mapping]]] = ..., done: bool = ..., direction: _Optional[float] = ..., safe_interval: _Optional[_Union[SafeInterval, _Mapping]] = ..., margin: _Optional[float] = ..., predicate: _Optional[_Union[TerminationPredicate, _Mapping]] = ..., consistent_cells: _Optional[_Iterable[int]] = ..., witness: _Optional[_Union[Witness, _Mapping]] = ..., failed: bool = ..., failure: _Optional[str] = ..., skip_levels: _Optional[int] = ...) -> None: ...
 
 class ExactPoint(_message.Message):
     __slots__ = ("x", "y")
