@@ -61,12 +61,16 @@ EXACT_SOLUTION
 from __future__ import annotations
 
 import math
+import time
 from typing import Callable, Iterator, List, NamedTuple, Optional, Sequence, Tuple, Type, TypeVar, Union
 
 import grpc
 from google.protobuf import json_format
 from google.protobuf.message import Message
-from google.rpc import error_details_pb2
+from google.longrunning import operations_pb2_grpc
+from google.longrunning import operations_proto_pb2 as operations_pb2
+from google.protobuf import duration_pb2
+from google.rpc import error_details_pb2, status_pb2
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_status import rpc_status
 
@@ -138,12 +142,22 @@ class PlannerError(Exception):
     def from_rpc_error(cls, error: grpc.RpcError) -> "PlannerError":
         code = error.code() if hasattr(error, "code") else grpc.StatusCode.UNKNOWN
         message = error.details() if hasattr(error, "details") else str(error)
-        violations, limits = [], []
-        reason, metadata = "", {}
         try:
             status = rpc_status.from_call(error)
         except ValueError:  # inconsistent status details; keep the plain message
             status = None
+        return cls._with_details(code, message or "", status)
+
+    @classmethod
+    def from_status(cls, status: status_pb2.Status) -> "PlannerError":
+        """The error of a ``google.rpc.Status`` (a long-running operation's ``error``)."""
+        code = next((c for c in grpc.StatusCode if c.value[0] == status.code), grpc.StatusCode.UNKNOWN)
+        return cls._with_details(code, status.message, status)
+
+    @classmethod
+    def _with_details(cls, code: grpc.StatusCode, message: str, status) -> "PlannerError":
+        violations, limits = [], []
+        reason, metadata = "", {}
         if status is not None:
             for detail in status.details:
                 if detail.Is(error_details_pb2.BadRequest.DESCRIPTOR):
@@ -158,7 +172,23 @@ class PlannerError(Exception):
                     info = error_details_pb2.ErrorInfo()
                     detail.Unpack(info)
                     reason, metadata = info.reason, dict(info.metadata)
-        return cls(code, message or "", violations, limits, reason, metadata)
+        return cls(code, message, violations, limits, reason, metadata)
+
+
+class PlanOperation(NamedTuple):
+    """A long-running plan (:meth:`Planner.start_plan`) as the server last reported it.
+
+    ``progress`` is the latest progress event (None before the first),
+    ``result`` the plan's result once ``done`` without ``error``, ``error``
+    what ended it otherwise (CANCELLED after :meth:`Planner.cancel_operation`,
+    UNAVAILABLE when the server shut down, ...).
+    """
+
+    name: str
+    done: bool
+    progress: Optional[model.PlanProgress]
+    result: Optional[model.PlanResult]
+    error: Optional[PlannerError]
 
 
 def _message(value, cls, what: str):
@@ -253,6 +283,7 @@ class Planner:
             ],
         )
         self._stub = planner_pb2_grpc.PlannerServiceStub(self._channel)
+        self._operations = operations_pb2_grpc.OperationsStub(self._channel)
 
     # -- lifecycle -----------------------------------------------------------
 
@@ -354,6 +385,86 @@ class Planner:
         finally:
             stream.close()
         raise PlannerError(grpc.StatusCode.INTERNAL, "the server's stream ended without a result")
+
+    # -- long-running plans ----------------------------------------------------
+
+    def start_plan(self, task: TaskLike, *, seed: int = 0, skip_certification: bool = False, edr: bool = False) -> str:
+        """Start a plan as a long-running operation and return its name at once.
+
+        The plan runs on the server whatever happens to this client; any
+        client may then ask for it by name (:meth:`operation`,
+        :meth:`wait_operation`, :meth:`cancel_operation`).  An invalid task is
+        refused here (PlannerError INVALID_ARGUMENT, as by :meth:`plan`).
+        """
+        request = planner_pb2.StartSynthesisRequest(
+            task=task_message(task), seed=seed, skip_certification=skip_certification, edr=edr
+        )
+        return self._unary(self._stub.StartSynthesis, request, None).operation_name
+
+    @staticmethod
+    def _operation(op: operations_pb2.Operation) -> PlanOperation:
+        progress = result = error = None
+        if op.HasField("metadata"):
+            meta = planner_pb2.SynthesisProgress()
+            if op.metadata.Unpack(meta):
+                progress = typed(meta, model.PlanProgress)
+        if op.done and op.HasField("error"):
+            error = PlannerError.from_status(op.error)
+        elif op.done and op.HasField("response"):
+            res = planner_pb2.SynthesisResult()
+            if op.response.Unpack(res):
+                result = typed(res, model.PlanResult)
+        return PlanOperation(op.name, op.done, progress, result, error)
+
+    def operation(self, name: str, *, timeout: Optional[float] = None) -> PlanOperation:
+        """The operation ``name`` as it stands (PlannerError NOT_FOUND when the server has no such one)."""
+        return self._operation(
+            self._unary(self._operations.GetOperation, operations_pb2.GetOperationRequest(name=name), timeout)
+        )
+
+    def wait_operation(
+        self, name: str, *, timeout: float, progress: Optional[Callable[[model.PlanProgress], None]] = None
+    ) -> PlanOperation:
+        """Wait up to ``timeout`` seconds for the operation to finish; it as it then stands.
+
+        Waits in calls of at most a minute each (the server's bound on one
+        WaitOperation), so a long wait survives nothing worse than a lost
+        connection between two of them; ``progress`` gets the latest event
+        after each.
+        """
+        end = time.monotonic() + timeout
+        while True:
+            left = max(0.0, end - time.monotonic())
+            step = min(left, 55.0)
+            request = operations_pb2.WaitOperationRequest(
+                name=name, timeout=duration_pb2.Duration(seconds=int(step), nanos=int((step % 1) * 1e9))
+            )
+            op = self._operation(self._unary(self._operations.WaitOperation, request, step + 10.0))
+            if progress is not None and op.progress is not None:
+                progress(op.progress)
+            if op.done or time.monotonic() >= end:
+                return op
+
+    def cancel_operation(self, name: str, *, timeout: Optional[float] = None) -> None:
+        """Stop the operation's work; it then ends with CANCELLED."""
+        self._unary(self._operations.CancelOperation, operations_pb2.CancelOperationRequest(name=name), timeout)
+
+    def delete_operation(self, name: str, *, timeout: Optional[float] = None) -> None:
+        """Forget a finished operation (FAILED_PRECONDITION while it runs)."""
+        self._unary(self._operations.DeleteOperation, operations_pb2.DeleteOperationRequest(name=name), timeout)
+
+    def operations(self, *, timeout: Optional[float] = None) -> List[PlanOperation]:
+        """Every operation the server keeps, newest first."""
+        out: List[PlanOperation] = []
+        token = ""
+        while True:
+            reply = self._unary(
+                self._operations.ListOperations, operations_pb2.ListOperationsRequest(page_token=token), timeout
+            )
+            out += [self._operation(op) for op in reply.operations]
+            token = reply.next_page_token
+            if not token:
+                return out
 
     def preimage(
         self, task: TaskLike, direction: float, *, goal: Optional[PolygonLike] = None, timeout: Optional[float] = None

@@ -76,6 +76,7 @@ from finemotion.cli.strategies import (
 from finemotion.cli.trajectories import SimulatorUnavailable, simulate_trajectories, summarize
 from finemotion import model
 from finemotion.client import DEFAULT_TIMEOUT
+
 from finemotion.core import pipeline, strategylimits
 from finemotion.core.closedloop import SENSING_MODES, simulate_strategy
 from finemotion.core.geometry import build_free_space
@@ -101,6 +102,9 @@ from finemotion.service.argtypes import finite_float, integer, positive_float
 from finemotion.taskio import load_task
 from finemotion.taskmodel import EMBEDDED_LIMITS, Limits, TaskValidationError, validate_start_in_free_space
 
+#: How long ``plan --attach`` waits for its operation unless --timeout says (the longest task
+#: time limit plus the certificate check).
+ATTACH_TIMEOUT = 900.0
 EXIT_OK = 0
 EXIT_INTERNAL = 1
 EXIT_INVALID = 2
@@ -791,11 +795,28 @@ def _plan_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the solver and of the pictures' runs (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     _server_option(p)
+    group = p.add_mutually_exclusive_group()
+    group.add_argument(
+        "--detach",
+        action="store_true",
+        help="with --server: start the plan as a long-running operation, print its name and exit 0 "
+        "(nothing is written; the plan runs on the server whatever happens to this command)",
+    )
+    group.add_argument(
+        "--attach",
+        metavar="OPERATION",
+        help="with --server: do not start a plan, wait for the operation OPERATION (printed by --detach, "
+        "from any machine) and report and write its result as if planned now (--timeout bounds the wait)",
+    )
 
 
 @subcommand("plan", "synthesize a certified multi-motion strategy for a task", _plan_arguments, _PLAN_EPILOG)
 def cmd_plan(args: argparse.Namespace) -> int:
     """Plan, certify, print the strategy in words and its certificate, write it."""
+    if (args.detach or args.attach) and not getattr(args, "server", None):
+        raise CliError(EXIT_INVALID, f"{'--detach' if args.detach else '--attach'} needs --server HOST:PORT")
+    if args.detach:
+        return _detach_plan(args)
     _writable_file(args.output, "-o")
     if args.png is not None:
         _picture_dir(args.png, "--png")
@@ -996,24 +1017,46 @@ def _synthesize(loaded: LoadedTask, progress, args):
 
 
 def _remote_plan(args, progress):
-    """``plan --server``: the same result, computed by the service."""
+    """``plan --server``: the same result, computed by the service (``--attach``: by an operation started earlier)."""
     msg = remote.read_task(args.task)
     if args.time_limit is not None:
         msg.options.time_limit_seconds = args.time_limit
     try:
         with remote.connect(args, source=args.task) as planner:
-            r = remote.plan(
-                planner,
-                msg,
-                progress=progress,
-                seed=args.seed,
-                skip_certification=args.no_certify,
-                edr=args.edr,
-                timeout=args.timeout,
-            )
+            if args.attach:
+                wait = args.timeout if args.timeout is not None else ATTACH_TIMEOUT
+                r = remote.attach(planner, args.attach, progress=progress, timeout=wait)
+            else:
+                r = remote.plan(
+                    planner,
+                    msg,
+                    progress=progress,
+                    seed=args.seed,
+                    skip_certification=args.no_certify,
+                    edr=args.edr,
+                    timeout=args.timeout,
+                )
     except remote.RemoteError as e:
         raise CliError(e.code, e.message) from None
     return _Planned(r, msg.name, msg.options.max_motions or DEFAULT_MAX_MOTIONS, None)
+
+
+def _detach_plan(args) -> int:
+    """``plan --server --detach``: start a long-running operation and print how to fetch it."""
+    msg = remote.read_task(args.task)
+    if args.time_limit is not None:
+        msg.options.time_limit_seconds = args.time_limit
+    try:
+        with remote.connect(args, source=args.task) as planner:
+            name = planner.start_plan(msg, seed=args.seed, skip_certification=args.no_certify, edr=args.edr)
+    except remote.RemoteError as e:
+        raise CliError(e.code, e.message) from None
+    if args.json:
+        print(json.dumps({"operation": name, "server": args.server, "task": str(args.task)}, indent=2))
+    else:
+        print(f"operation {name} started on {args.server}")
+        print(f"fetch it with: finemotion plan {args.task} -o {args.output} --server {args.server} --attach {name}")
+    return 0
 
 
 def _verify_arguments(p: argparse.ArgumentParser) -> None:

@@ -166,6 +166,27 @@ def plan(
     return replace(r, stats={k: _stat(k, v) for k, v in r.stats.items()})
 
 
+def attach(planner: Planner, name: str, *, progress=None, timeout: float) -> model.PlanResult:
+    """Wait for the long-running plan ``name`` (started by ``plan --detach``) and return its result.
+
+    An operation that ended in an error raises it as the streaming call
+    would have (CANCELLED, UNAVAILABLE, ...); one still running after
+    ``timeout`` seconds raises DEADLINE_EXCEEDED (it keeps running: attach
+    again later).
+    """
+    op = planner.wait_operation(name, timeout=timeout, progress=progress)
+    if not op.done:
+        raise PlannerError(
+            grpc.StatusCode.DEADLINE_EXCEEDED, f"{name} is still running after {timeout:g} s; attach again later"
+        )
+    if op.error is not None:
+        raise op.error
+    if op.result is None:
+        raise PlannerError(grpc.StatusCode.INTERNAL, f"{name} ended without a result")
+    r = op.result
+    return replace(r, stats={k: _stat(k, v) for k, v in r.stats.items()})
+
+
 def preimage(
     planner: Planner, task: task_pb2.Task, theta: float, *, timeout: Optional[float] = None
 ) -> model.PreimageResult:

@@ -59,6 +59,10 @@ class RequestError(Exception):
 
     def status(self) -> grpc.Status:
         """The ``grpc.Status`` to abort the RPC with."""
+        return rpc_status.to_status(self.status_proto())
+
+    def status_proto(self) -> status_pb2.Status:
+        """The ``google.rpc.Status`` (code, message, details), e.g. an operation's error."""
         details = []
         if self.violations:
             bad = error_details_pb2.BadRequest(
@@ -80,8 +84,7 @@ class RequestError(Exception):
             details.append(
                 _pack(error_details_pb2.ErrorInfo(reason=self.reason, domain=ERROR_DOMAIN, metadata=self.metadata))
             )
-        proto = status_pb2.Status(code=self.code.value[0], message=self.message, details=details)
-        return rpc_status.to_status(proto)
+        return status_pb2.Status(code=self.code.value[0], message=self.message, details=details)
 
 
 def _pack(msg) -> any_pb2.Any:

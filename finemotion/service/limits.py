@@ -82,6 +82,13 @@ class ServiceConfig:
         On SIGTERM: time the server keeps answering NOT_SERVING to health
         checks (so that load balancers stop routing to it) before it stops
         accepting requests.
+    max_operations : int
+        Long-running operations (StartSynthesis) the server keeps, running
+        or finished; when full of running ones a new one is refused with
+        RESOURCE_EXHAUSTED, and the oldest finished ones make room.
+    operation_keep_seconds : float
+        How long a finished operation's result stays available to
+        GetOperation and WaitOperation (it is then forgotten).
     """
 
     workers: int = field(default_factory=_default_workers)
@@ -99,6 +106,8 @@ class ServiceConfig:
     health_threads: int = 8
     shutdown_grace_seconds: float = 10.0
     drain_seconds: float = 0.0
+    max_operations: int = 64
+    operation_keep_seconds: float = 3600.0
 
     @property
     def planning_threads(self) -> int:

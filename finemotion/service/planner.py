@@ -38,6 +38,7 @@ import grpc
 from google.protobuf import message as pb_message
 from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.unknown_fields import UnknownFieldSet
+from google.rpc import status_pb2
 
 from finemotion import engines, model, tolerancetask
 from finemotion.executor import UnsupportedStrategy, check_supported
@@ -50,6 +51,7 @@ from finemotion.taskmodel import FieldViolation, TaskValidationError, parse_task
 from . import convert, worker
 from .errors import RequestError, invalid, over_limit, prefixed, unavailable_checker
 from .limits import ServiceConfig, format_bytes, task_limit_violations
+from .operations import Operation, OperationStore
 from .pool import WorkerPool
 from .requestlog import RequestRecord, event
 
@@ -72,11 +74,13 @@ METHODS: Dict[str, Tuple[type, bool]] = {
     "VerifyStrategy": (planner_pb2.VerifyStrategyRequest, False),
     "SimulateStrategy": (planner_pb2.SimulateStrategyRequest, False),
     "DesignTolerance": (planner_pb2.DesignToleranceRequest, True),
+    "StartSynthesis": (planner_pb2.StartSynthesisRequest, False),
 }
 
 
 #: What a unary handler returns when its RPC already ended (nobody reads it).
 EMPTY_RESPONSES = {
+    "StartSynthesis": planner_pb2.StartSynthesisResponse,
     "ComputePreimage": planner_pb2.ComputePreimageResponse,
     "VerifyStrategy": planner_pb2.VerifyStrategyResponse,
     "SimulateStrategy": planner_pb2.SimulateStrategyResponse,
@@ -176,6 +180,24 @@ class _Call:
         """When the work must stop: the client's deadline or the server's bound."""
         ends = [t for t in (self.deadline, self.server_deadline) if t is not None]
         return min(ends) if ends else None
+
+
+class _Detached:
+    """The context of an operation's work, which outlives the RPC that started it: no
+    client deadline and no termination callback (CancelOperation and the server's
+    shutdown stop it; the server's ``max_request_seconds`` bounds it)."""
+
+    def __init__(self, peer: str):
+        self._peer = peer
+
+    def peer(self) -> str:
+        return self._peer
+
+    def time_remaining(self) -> None:
+        return None
+
+    def add_callback(self, callback) -> bool:
+        return True
 
 
 class ArrivalWatchdog:
@@ -326,6 +348,8 @@ class PlannerServicer:
         self._calls: set = set()
         self._refusing: Optional[str] = None
         self.watchdog = ArrivalWatchdog()
+        #: Long-running plans (StartSynthesis; the Operations service reads them).
+        self.operations = OperationStore(config.max_operations, config.operation_keep_seconds)
 
     # ------------------------------------------------------------------
     # Registration, lifecycle
@@ -687,13 +711,7 @@ class PlannerServicer:
 
     def _SynthesizeStrategy(self, call: _Call, request):
         _, task, rename = self._task(call, request)
-        payload = {
-            "task": task,
-            "seed": request.seed,
-            "skip_certification": request.skip_certification,
-            "edr": request.edr,
-            "checker": CHECKER_MODULE,
-        }
+        payload = self._synthesis_payload(task, request)
         response = yield from self._relay(
             call,
             "synthesize",
@@ -708,6 +726,78 @@ class PlannerServicer:
         call.record.result = convert.status_name(result.status)
         call.completed = True
         yield planner_pb2.SynthesizeStrategyResponse(result=result)
+
+    def _synthesis_payload(self, task, request) -> dict:
+        return {
+            "task": task,
+            "seed": request.seed,
+            "skip_certification": request.skip_certification,
+            "edr": request.edr,
+            "checker": CHECKER_MODULE,
+        }
+
+    # ------------------------------------------------------------------
+    # StartSynthesis: the same plan as a long-running operation
+
+    def _StartSynthesis(self, call: _Call, request):
+        _, task, rename = self._task(call, request)
+        work = _Call(
+            "StartSynthesis.operation",
+            _Detached(call.context.peer() or ""),
+            self.config.request_arrival_seconds,
+            self.config.max_request_seconds,
+        )
+
+        def cancel() -> None:
+            work.cancel.set()
+            work.inbox.put(_CANCELLED)
+
+        op = self.operations.create("SynthesizeStrategy", cancel)
+        work.record.task_hash = call.record.task_hash
+        work.record.extra["operation"] = op.name
+        call.record.extra["operation"] = op.name
+        with self._lock:
+            self._calls.add(work)
+        threading.Thread(
+            target=self._operate,
+            args=(op, work, self._synthesis_payload(task, request), rename),
+            daemon=True,
+            name="finemotion-operation",
+        ).start()
+        return planner_pb2.StartSynthesisResponse(operation_name=op.name)
+
+    def _operate(self, op: Operation, work: _Call, payload: dict, rename) -> None:
+        """Run an operation's plan to its end and record the outcome in ``op``."""
+        try:
+            response = self._compute(
+                work,
+                "synthesize",
+                payload,
+                rename,
+                on_progress=lambda item: OperationStore.progress(op, _progress_message(item)),
+            )
+            if response is None:
+                text = "cancelled (CancelOperation)"
+                work.record.set_code("CANCELLED", text)
+                self.operations.finish(
+                    op, error=status_pb2.Status(code=grpc.StatusCode.CANCELLED.value[0], message=text)
+                )
+            else:
+                result = planner_pb2.SynthesisResult.FromString(response)
+                work.record.result = convert.status_name(result.status)
+                self.operations.finish(op, response=result)
+        except RequestError as e:
+            work.record.set_code(e.code.name, e.message)
+            self.operations.finish(op, error=e.status_proto())
+        except Exception as e:  # noqa: BLE001 - a bug: the operation says so (INTERNAL)
+            work.record.set_code("INTERNAL", f"{type(e).__name__}: {e}")
+            event("internal_error", logging.ERROR, method=work.method, exc_info=(type(e), e, e.__traceback__))
+            text = f"internal error: {type(e).__name__}: {e}"
+            self.operations.finish(op, error=status_pb2.Status(code=grpc.StatusCode.INTERNAL.value[0], message=text))
+        finally:
+            work.completed = True  # its code is set: the log line must not say it was cut short
+            work.cancel.set()
+            self._leave(work)
 
     def _relay(self, call: _Call, kind: str, payload: dict, rename, progress_response, heartbeat=None):
         """Run job ``kind`` and yield ``progress_response(item)`` for each progress item;

@@ -31,7 +31,7 @@ from grpc_reflection.v1alpha import reflection
 from finemotion.core.strategylimits import StrategyLimits
 from finemotion.taskmodel import Limits
 
-from . import argtypes, requestlog, worker
+from . import argtypes, operations, requestlog, worker
 from .limits import ServiceConfig, format_bytes
 from .planner import SERVICE_NAME, PlannerServicer
 from .pool import WorkerPool
@@ -149,11 +149,15 @@ class PlannerServer:
         own = _OwnThreads(self._server, self._health_threads)
         self.servicer = PlannerServicer(self.config, self.pool)
         self.servicer.add_to_server(self._server)
+        # Long-running plans: WaitOperation may block, so it runs on the planning threads.
+        self.operations = operations.add_to_server(self.servicer.operations, self._server)
         self.health = health.HealthServicer()
         health_pb2_grpc.add_HealthServicer_to_server(self.health, own)
         for name in ("", SERVICE_NAME):
             self.health.set(name, health_pb2.HealthCheckResponse.NOT_SERVING)
-        reflection.enable_server_reflection((SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), own)
+        reflection.enable_server_reflection(
+            (SERVICE_NAME, operations.SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), own
+        )
         try:
             self.port = self._server.add_insecure_port(address(host, port))
         except RuntimeError as e:
@@ -436,6 +440,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         f"accepting requests (default {base.drain_seconds:g})",
     )
     p.add_argument(
+        "--max-operations",
+        type=argtypes.positive_int,
+        default=base.max_operations,
+        metavar="N",
+        help="long-running operations (StartSynthesis) kept, running or finished; when all run, a new one is "
+        f"refused with RESOURCE_EXHAUSTED (default {base.max_operations})",
+    )
+    p.add_argument(
+        "--operation-keep-seconds",
+        type=argtypes.positive_float,
+        default=base.operation_keep_seconds,
+        metavar="SECONDS",
+        help=f"how long a finished operation's result stays available (default {base.operation_keep_seconds:g})",
+    )
+    p.add_argument(
         "--log-level",
         default="info",
         choices=["debug", "info", "warning", "error"],
@@ -485,6 +504,8 @@ def config_from_args(args: argparse.Namespace) -> ServiceConfig:
         max_request_seconds=args.max_request_seconds or float("inf"),
         shutdown_grace_seconds=args.grace,
         drain_seconds=args.drain,
+        max_operations=args.max_operations,
+        operation_keep_seconds=args.operation_keep_seconds,
     )
 
 

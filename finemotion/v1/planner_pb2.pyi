@@ -135,6 +135,24 @@ class SynthesizeStrategyResponse(_message.Message):
     result: SynthesisResult
     def __init__(self, progress: _Optional[_Union[SynthesisProgress, _Mapping]] = ..., result: _Optional[_Union[SynthesisResult, _Mapping]] = ...) -> None: ...
 
+class StartSynthesisRequest(_message.Message):
+    __slots__ = ("task", "seed", "skip_certification", "edr")
+    TASK_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    SKIP_CERTIFICATION_FIELD_NUMBER: _ClassVar[int]
+    EDR_FIELD_NUMBER: _ClassVar[int]
+    task: _task_pb2.Task
+    seed: int
+    skip_certification: bool
+    edr: bool
+    def __init__(self, task: _Optional[_Union[_task_pb2.Task, _Mapping]] = ..., seed: _Optional[int] = ..., skip_certification: bool = ..., edr: bool = ...) -> None: ...
+
+class StartSynthesisResponse(_message.Message):
+    __slots__ = ("operation_name",)
+    OPERATION_NAME_FIELD_NUMBER: _ClassVar[int]
+    operation_name: str
+    def __init__(self, operation_name: _Optional[str] = ...) -> None: ...
+
 class ComputePreimageRequest(_message.Message):
     __slots__ = ("task", "direction", "goal")
     TASK_FIELD_NUMBER: _ClassVar[int]

@@ -63,6 +63,11 @@ class PlannerServiceStub(object):
                 request_serializer=finemotion_dot_v1_dot_planner__pb2.DesignToleranceRequest.SerializeToString,
                 response_deserializer=finemotion_dot_v1_dot_planner__pb2.DesignToleranceResponse.FromString,
                 _registered_method=True)
+        self.StartSynthesis = channel.unary_unary(
+                '/finemotion.v1.PlannerService/StartSynthesis',
+                request_serializer=finemotion_dot_v1_dot_planner__pb2.StartSynthesisRequest.SerializeToString,
+                response_deserializer=finemotion_dot_v1_dot_planner__pb2.StartSynthesisResponse.FromString,
+                _registered_method=True)
 
 
 class PlannerServiceServicer(object):
@@ -114,6 +119,18 @@ class PlannerServiceServicer(object):
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def StartSynthesis(self, request, context):
+        """Start a plan as a long-running operation and answer at once with its
+        name. The server's google.longrunning.Operations service then gets,
+        waits on, lists, cancels and deletes it, from this connection or any
+        later one: the operation's metadata is the latest SynthesisProgress,
+        its response the SynthesisResult; a task that is not valid is refused
+        here with INVALID_ARGUMENT, as by SynthesizeStrategy.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_PlannerServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -141,6 +158,11 @@ def add_PlannerServiceServicer_to_server(servicer, server):
                     servicer.DesignTolerance,
                     request_deserializer=finemotion_dot_v1_dot_planner__pb2.DesignToleranceRequest.FromString,
                     response_serializer=finemotion_dot_v1_dot_planner__pb2.DesignToleranceResponse.SerializeToString,
+            ),
+            'StartSynthesis': grpc.unary_unary_rpc_method_handler(
+                    servicer.StartSynthesis,
+                    request_deserializer=finemotion_dot_v1_dot_planner__pb2.StartSynthesisRequest.FromString,
+                    response_serializer=finemotion_dot_v1_dot_planner__pb2.StartSynthesisResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -282,6 +304,33 @@ class PlannerService(object):
             '/finemotion.v1.PlannerService/DesignTolerance',
             finemotion_dot_v1_dot_planner__pb2.DesignToleranceRequest.SerializeToString,
             finemotion_dot_v1_dot_planner__pb2.DesignToleranceResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def StartSynthesis(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/finemotion.v1.PlannerService/StartSynthesis',
+            finemotion_dot_v1_dot_planner__pb2.StartSynthesisRequest.SerializeToString,
+            finemotion_dot_v1_dot_planner__pb2.StartSynthesisResponse.FromString,
             options,
             channel_credentials,
             insecure,
