@@ -20,7 +20,7 @@ venv: $(VENV)/.stamp
 $(VENV)/.stamp: pyproject.toml constraints.txt
 	@test -x $(PY) || { test -n "$(PYTHON)" || { echo "python3.11 or python3 not found" >&2; exit 1; }; \
 		$(PYTHON) -m venv $(VENV); }
-	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e ".[plot,progress,test,gen,lint,cad,mujoco]"
+	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e ".[plot,progress,test,gen,lint,cad,mujoco,ray]"
 	@touch $@
 
 # One protoc run for all protos (they import each other); the stamp makes it

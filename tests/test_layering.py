@@ -213,6 +213,7 @@ LAZY = {
     ("finemotion.cli.demo", "finemotion.cli.animation"): "the demo's animation needs the plot extra (matplotlib)",
     ("finemotion.engines", "finemotion.mujoco_engine"): "the MuJoCo engine needs the mujoco extra",
     ("finemotion.cli.progress", "finemotion.cli.bars"): "progress bars need the progress extra (tqdm)",
+    ("finemotion.batch", "finemotion.raybatch"): "batches on Ray need the ray extra",
 }
 #: Our modules that need an optional extra (pyproject.toml), by extra; modules
 #: of the same extra may import each other at the top.
@@ -222,6 +223,7 @@ EXTRA_MODULES = {
     "finemotion.cad": "cad",
     "finemotion.mujoco_engine": "mujoco",
     "finemotion.cli.bars": "progress",
+    "finemotion.raybatch": "ray",
 }
 #: The modules outside the service that may import it, and what they import.
 SERVICE_USERS = {

@@ -56,7 +56,7 @@ from typing import Any, Callable, Dict, List, NamedTuple, Optional, Sequence, Tu
 
 from shapely.geometry import Polygon
 
-from finemotion import engines
+from finemotion import batch, engines
 from finemotion.cli import cadimport, compare, demo, remote, tolerance
 from finemotion.cli import export as export_cli
 from finemotion.cli import limits as cli_limits
@@ -1389,6 +1389,122 @@ def _remote_preimage(args: argparse.Namespace) -> dict:
         "png": None,
         "trajectories": None,
     }
+
+
+def _batch_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("tasks", nargs="+", metavar="TASK", help="task files (canonical proto3 JSON)")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="directory for the strategies, one per task named after its file (TASKFILE.strategy.json), "
+        "and batch.json (every task's status, motions, certification and time)",
+    )
+    p.add_argument(
+        "--ray",
+        metavar="local|ADDRESS",
+        help="plan on Ray: 'local' starts a local instance on every core (stopped at the end), an address "
+        "('auto', HOST:PORT) joins a running cluster whose nodes have finemotion installed; "
+        "default: one after another in this process",
+    )
+    p.add_argument("--cpus", type=integer(1), metavar="N", help="with --ray local: CPUs to use (default: all)")
+    p.add_argument("--time-limit", type=positive_float, metavar="SECONDS", help="per task (default: each task's own)")
+    p.add_argument("--no-certify", action="store_true", help="skip the certificate checks (exit code 5)")
+    p.add_argument("--edr", action="store_true", help="plan with error detection where no guaranteed strategy exists")
+    p.add_argument("--seed", type=int, default=0, help="seed of the solver (default 0)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+
+
+_BATCH_EPILOG = """Results are printed as each task finishes. Exit code: 0 when every task has a
+certified strategy, else that of `finemotion plan` for the first task (in the
+order given) without one (3 infeasible, 4 time limit, 5 not certified, 6 EDR).
+Every task file is read and validated before any is planned (exit 2 naming
+the file and the field).
+"""
+
+
+@subcommand("batch", "plan many tasks (a part family, variants) in-process or on Ray", _batch_arguments, _BATCH_EPILOG)
+def cmd_batch(args: argparse.Namespace) -> int:
+    loaded = []
+    for path in args.tasks:
+        try:
+            loaded.append((Path(path).stem, load(path).task))
+        except TaskValidationError as e:
+            raise CliError(EXIT_INVALID, f"{path}: {e}") from None
+    stems = [n for n, _ in loaded]
+    dup = sorted({n for n in stems if stems.count(n) > 1})
+    if dup:
+        raise CliError(
+            EXIT_INVALID, f"task files must have distinct names (the strategies are named after them): {dup}"
+        )
+    if args.cpus is not None and args.ray != batch.LOCAL:
+        raise CliError(EXIT_INVALID, "--cpus: only with --ray local")
+    try:
+        args.output.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CliError(EXIT_INVALID, f"-o: cannot create {args.output}: {e.strerror or e}") from None
+    t0 = time.monotonic()
+    rows: Dict[str, dict] = {}
+    try:
+        for item in batch.plan_batch(
+            loaded,
+            ray=args.ray,
+            certify=not args.no_certify,
+            edr=args.edr,
+            seed=args.seed,
+            time_limit=args.time_limit,
+            num_cpus=args.cpus,
+        ):
+            r = item.result
+            row = {
+                "status": r.status.name,
+                "motions": int(r.motions),
+                "certified": bool(r.certified),
+                "seconds": round(item.seconds, 3),
+                "where": item.where,
+                "strategy_file": None,
+                "reason": r.reason,
+            }
+            if r.strategy is not None:
+                row["strategy_file"] = write_strategy(args.output / f"{item.name}.strategy.json", r.strategy)
+            rows[item.name] = row
+            if not args.json:
+                _note(
+                    args,
+                    f"batch: {len(rows)}/{len(loaded)} {item.name}: {r.status.name}, {r.motions} motion(s), "
+                    f"{'certified' if r.certified else 'not certified'}, {item.seconds:.1f} s ({item.where})",
+                )
+    except batch.RayUnavailable as e:
+        raise CliError(EXIT_INTERNAL, str(e)) from None
+    summary = {
+        "tasks": {name: rows[name] for name in stems},
+        "ray": args.ray,
+        "seconds": round(time.monotonic() - t0, 3),
+    }
+    (args.output / "batch.json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        for name in stems:
+            row = rows[name]
+            print(
+                f"{name}: {row['status']}, {row['motions']} motion(s), "
+                f"{'certified' if row['certified'] else 'NOT certified'}, {row['seconds']:.1f} s"
+            )
+        print(f"{len(stems)} task(s) in {summary['seconds']:.1f} s; strategies in {args.output}")
+    for name in stems:
+        row = rows[name]
+        if row["status"] == "EXACT_SOLUTION" and row["certified"]:
+            continue
+        if row["status"] == "EDR_SOLUTION" and row["certified"]:
+            return EXIT_EDR
+        return _BATCH_EXIT.get(row["status"], EXIT_NOT_CERTIFIED)
+    return EXIT_OK
+
+
+_BATCH_EXIT = {"INFEASIBLE": EXIT_INFEASIBLE, "TIMEOUT": EXIT_TIME_LIMIT}
 
 
 def _serve_arguments(p: argparse.ArgumentParser) -> None:

@@ -1364,6 +1364,7 @@ def _policy_groups(
     alt_kind=model.PredicateKind.POSITION,
     skip_targets: Sequence[Tuple[int, set]] = (),
     skip_cost: Optional[Callable[[List[int], float, int], float]] = None,
+    skip_limit: Optional[float] = None,
 ):
     """Group consistent sets under shared commands (fewer, larger policy regions).
 
@@ -1391,9 +1392,11 @@ def _policy_groups(
     member's safe run, with the shortest estimated worst execution time
     (``skip_cost(sets, θ, k)``: fewest motions first, then the shortest
     execution); a skip group whose
-    verified margin is no more than the planning cone's (``min_margin``)
-    gives its sets back to the plain grouping: a skip never trades away the
-    slack the plain motions keep (docs/DESIGN.md §3.9).
+    verified margin is no more than the planning cone's (``min_margin``),
+    or whose estimated worst execution exceeds ``skip_limit`` (the plain
+    strategy's), gives its sets back to the plain grouping: a skip never
+    trades away the slack the plain motions keep, nor makes the strategy's
+    worst case slower (docs/DESIGN.md §3.9).
     """
     n = len(directions)
     todo, stick, done_sets, safes = [], [], [], {}
@@ -1441,7 +1444,9 @@ def _policy_groups(
             cost=None if skip_cost is None else functools.partial(_skip_cost_at, skip_cost, k),
         ):
             g = {**g, "skip": k}
-            if g["margin"] > (exact.min_margin if exact is not None else 0.0):
+            if g["margin"] > (exact.min_margin if exact is not None else 0.0) and (
+                skip_limit is None or skip_cost is None or skip_cost(sorted(g["sets"]), g["direction"], k) <= skip_limit
+            ):
                 groups.append(g)
                 continue
             for mi in g["sets"]:
@@ -1966,8 +1971,9 @@ def _level(
     predicate, where STICK alone would not do (:func:`_policy_groups`).
     With ``durations`` (every lower level registered in it) a region skips
     levels where one command, with a margin, takes its cells straight into a
-    lower subgoal (the command estimated fastest among such); the level is
-    then registered too.
+    lower subgoal (the command estimated fastest among such) and its
+    estimated worst execution is no longer than the plain strategy's worst
+    from this level; the level is then registered too.
     """
     last = level == 1 and ab.position is not None
     obs, cells, table, true_table = ab.level(top, last)
@@ -2005,7 +2011,13 @@ def _level(
     # Level skipping (fewest motions, then the shortest execution): straight into R^k,
     # k < level − 1, where a command does; not with error detection, whose R^0 is every
     # terminal place.
-    groups = _policy_groups(*group_args, skip_targets, skip_cost if skip_targets else None)
+    skip_limit = None
+    if skip_targets:
+        # The plain strategy's worst execution from this level (each set under the command the
+        # plain grouping gives it): skips may not make the strategy's worst case slower.
+        plain = [g for g in _policy_groups(*group_args) if not g["done"]]
+        skip_limit = max((skip_cost(sorted(g["sets"]), g["direction"], 0) for g in plain), default=math.inf)
+    groups = _policy_groups(*group_args, skip_targets, skip_cost if skip_targets else None, skip_limit)
     chosen_cells = [cells[c] for c in level_cells]
     regions = with_halos([_region_faces(g, obs, members_here) for g in groups], sensing)
     if durations is not None:
