@@ -176,10 +176,14 @@ class _Decision:
     threshold: float = 0.05
     settle: float = 0.2
     reason: str = ""
+    #: The region's ``skipLevels``: its motion ends k levels further down (docs/DESIGN.md §3.9).
+    skip: int = 0
 
     @property
     def key(self):
-        return (self.kind, self.theta, self.threshold, self.settle) if self.kind == "command" else (self.kind,)
+        return (
+            (self.kind, self.theta, self.threshold, self.settle, self.skip) if self.kind == "command" else (self.kind,)
+        )
 
 
 class _Context:
@@ -236,7 +240,8 @@ class _Context:
         pred = region.predicate if region is not None else None
         thr = pred.speed_threshold if pred is not None and pred.speed_threshold else self.default_pred[0]
         settle = pred.settle_time if pred is not None and pred.settle_time else self.default_pred[1]
-        return _Decision("command", math.atan2(direction[1], direction[0]), thr, settle)
+        skip = region.skip_levels if region is not None else 0
+        return _Decision("command", math.atan2(direction[1], direction[0]), thr, settle, skip=skip)
 
     # -- motions ----------------------------------------------------------------
 
@@ -695,18 +700,19 @@ class _Search:
         """Explore from each start in turn, simulating while ``ctx.sims < cap``."""
         for s in starts:
             try:
-                if self.explore(s, [], [], s, [s], stage, cap):
+                if self.explore(s, [], [], s, [s], stage, cap, 0):
                     return True
             except _Exhausted:
                 return False
         return False
 
     def explore(
-        self, start: Vec, obs: List[Vec], specs: List[Spec], p: Vec, path: List[Vec], stage: int, cap: int
+        self, start: Vec, obs: List[Vec], specs: List[Spec], p: Vec, path: List[Vec], stage: int, cap: int, li: int
     ) -> bool:
-        """Try every distinct decision at true position ``p`` after ``obs`` and ``specs``."""
-        for o, dec in self.branches(obs, p, len(specs)):
-            if self.follow(start, obs + [o], specs, p, path, dec, stage, cap):
+        """Try every distinct decision at true position ``p`` after ``obs`` and ``specs``, the
+        executor being at level index ``li`` (not the number of motions once a region skips levels)."""
+        for o, dec in self.branches(obs, p, li):
+            if self.follow(start, obs + [o], specs, p, path, dec, stage, cap, li):
                 return True
         return False
 
@@ -750,18 +756,19 @@ class _Search:
         dec: _Decision,
         stage: int,
         cap: int,
+        li: int,
     ) -> bool:
-        """Take decision ``dec`` (made after observations ``o_seq``) at ``p``."""
-        li = len(specs)
+        """Take decision ``dec`` (made after observations ``o_seq``) at ``p``, at level index ``li``."""
+        n = len(specs)
         if dec.kind == "fault":
-            return self.confirm(start, o_seq, specs, f"executor fault after {li} motion(s): {dec.reason}", path)
+            return self.confirm(start, o_seq, specs, f"executor fault after {n} motion(s): {dec.reason}", path)
         if dec.kind == "done":
             return not self.ctx.in_goal(p) and self.confirm(
-                start, o_seq, specs, f"done outside the goal at {_fmt(p)} after {li} motion(s)", path
+                start, o_seq, specs, f"done outside the goal at {_fmt(p)} after {n} motion(s)", path
             )
-        if li >= self.ctx.max_motions:
+        if n >= self.ctx.max_motions:
             return self.confirm(start, o_seq, specs, "too many motions", path)
-        return self.move(start, o_seq, specs, p, path, dec, stage, cap)
+        return self.move(start, o_seq, specs, p, path, dec, stage, cap, li)
 
     def move(
         self,
@@ -773,10 +780,11 @@ class _Search:
         dec: _Decision,
         stage: int,
         cap: int,
+        li: int,
     ) -> bool:
         """Run the command ``dec`` from ``p`` under each history of the stage's family."""
         ctx = self.ctx
-        li = len(specs)
+        n = len(specs)
         fam = history_family(ctx.task.eps_v, self.rng, stage)
         if stage >= 2:
             fam = [fam[int(self.rng.integers(len(fam)))]]
@@ -785,10 +793,11 @@ class _Search:
             q = (float(out.position[0]), float(out.position[1]))
             new_path = path + [(float(x), float(y)) for x, y in out.path[1:]]
             if out.status != "stopped":
-                if self.confirm(start, o_seq, specs + [spec], f"motion {li + 1} {out.status} at {_fmt(q)}", new_path):
+                if self.confirm(start, o_seq, specs + [spec], f"motion {n + 1} {out.status} at {_fmt(q)}", new_path):
                     return True
                 continue
-            if self.explore(start, o_seq, specs + [spec], q, new_path, stage, cap):
+            # The executor continues at the level the motion ends in (skipLevels further down).
+            if self.explore(start, o_seq, specs + [spec], q, new_path, stage, cap, li + 1 + dec.skip):
                 return True
         return False
 
