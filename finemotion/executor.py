@@ -582,7 +582,8 @@ class Executor:
         the running motion would pick: the first in the level's policy whose
         observation areas hold the observation, within the boundary tolerance
         (:func:`boundary_tolerance`).  During a motion the current level is
-        the motion's own; when it ends the executor looks in the next one.
+        the motion's own; when it ends the executor looks in the next one
+        (or, when the motion's region skips levels, the one it skips to).
         ``None`` when no region holds the observation (the executor would
         fault) or once done.
         """

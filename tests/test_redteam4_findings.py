@@ -235,7 +235,7 @@ def test_strategy_attacks_are_refused(sliding, name, mutate, kind, words):
         # fires (0.11) it leaves a goal that ends at -3.2, mid-floor.
         (3.2, "the travel before the velocity predicate fires may leave the goal"),
         # The part lands beyond the goal's end, on the floor, where it may stick.
-        (1.6, "may stop outside the next subgoal"),
+        (1.6, "may stop outside the subgoal it must end in"),
     ],
 )
 def test_a_goal_ending_mid_floor_is_refused(sliding, half_width, words):

@@ -1629,7 +1629,7 @@ class WitnessCheck:
             return self.fail(f"interval {fmt(p)}-{fmt(q)} is not a C-surface")
         _, st, f, b, _, _ = m
         if st and not self.in_target("corner", x):
-            return self.fail(f"at {fmt(x)} the part may stop outside the next subgoal")
+            return self.fail(f"at {fmt(x)} the part may stop outside the subgoal it must end in")
         for go, ahead in ((f, True), (b, False)):
             if go and not any(
                 self.step_ok(r, prog, self.segs[j][2], self.seg_prog(j))
@@ -1720,7 +1720,7 @@ class WitnessCheck:
         if f and b:
             return self.fail(f"interval {fmt(p)}-{fmt(q)}: sliding both ways is possible")
         if may_stop and not self.in_target("interval", (p, q)):
-            return self.fail(f"interval {fmt(p)}-{fmt(q)} may stop outside the next subgoal")
+            return self.fail(f"interval {fmt(p)}-{fmt(q)} may stop outside the subgoal it must end in")
         for end, go in ((q, f), (p, b)):
             if go and not self._continues(end, j):
                 return False
@@ -1784,7 +1784,7 @@ class WitnessCheck:
         t1, t2, mu_lo, mu_hi = c
         stops, back, fwd, free = corner_arcs(t1, t2, mu_lo, stop_tangent(mu_hi, self.s), self.geo.tilt)
         if any(arcs_meet(self.cone, a) for a in stops) and not self.in_target("corner", x):
-            return self.fail(f"corner {fmt(x)} may stop outside the next subgoal")
+            return self.fail(f"corner {fmt(x)} may stop outside the subgoal it must end in")
         for go, direction in ((arcs_meet(self.cone, back), neg(t1)), (arcs_meet(self.cone, fwd), t2)):
             if go and not any(
                 self.step_ok(r, True, rr, self.seg_prog(jj))
@@ -3019,6 +3019,12 @@ def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
                 _check_motion(ctx, level, ri, pol, mine, target, target_goal)
 
 
+def _target_words(pol: model.PolicyRegion) -> str:
+    """Where the region's motion must end, in words (obligation details)."""
+    k = pol.skip_levels
+    return "the next subgoal" if k <= 0 else f"the subgoal {k} level{'s' * (k != 1)} further down (it skips)"
+
+
 def motion_target(levels: Sequence[model.Level], li: int, pol: model.PolicyRegion, goal):
     """Where the motion of policy region ``pol`` of ``levels[li]`` must end: ``(cells, None)``,
     the cells of the level its motion ends in (the next one's, or with ``skipLevels``
@@ -3252,7 +3258,7 @@ def _check_motion(
                 "that wall in the goal, or stops in the goal (the stick rule then fires); every piece outside the "
                 "goal has only velocities whose observations cannot satisfy it"
                 if by_velocity
-                else "the motion stops (ranks), only in the next subgoal; the stick predicate then fires "
+                else f"the motion stops (ranks), only in {_target_words(pol)}; the stick predicate then fires "
                 "(settle time within the task's)"
             )
             ctx.proved(Kind.TERMINATION, level, ri, Method.EXACT_RATIONAL, t0, why)
