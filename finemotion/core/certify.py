@@ -3097,7 +3097,7 @@ def _check_totality(ctx: _Context, level: int, cells, dil: List[List[V]], policy
                 ctx.interrupt()
             if overlap is None and covered_by_partition(d, policy, index):
                 continue
-            rest = uncovered([d], policy)
+            rest = uncovered([d], policy, index)
             if rest is not None:
                 gap = (_sample_point([c]), _centroid(rest))
                 break
