@@ -109,7 +109,10 @@ def evaluate(spec: ProbeSpec, value) -> td.Probe:
         # Validated at both ends of the range before any probe; kept honest anyway.
         return invalid_probe(value, d, e, t0)
     limit_s = spec.time_limit if spec.time_limit is not None else task.options.time_limit_seconds
-    result = synthesize(task, space=space, termination=Termination.after(limit_s), seed=spec.seed, certify=True)
+    # A probe asks whether a strategy exists: level skipping changes how it runs, not that.
+    result = synthesize(
+        task, space=space, termination=Termination.after(limit_s), seed=spec.seed, certify=True, level_skipping=False
+    )
     return probe_of(value, d, result, t0)
 
 

@@ -226,8 +226,14 @@ def tolerance_job(p: dict, progress: Callable) -> bytes:
                 found = tolerancetask.invalid_probe(value, d, e, started)
             else:
                 limit_s = spec.time_limit if spec.time_limit is not None else task.options.time_limit_seconds
+                # A probe asks whether a strategy exists: level skipping changes how it runs, not that.
                 result = synthesis.synthesize(
-                    task, space=space, termination=_termination(end, limit_s), seed=spec.seed, certify=True
+                    task,
+                    space=space,
+                    termination=_termination(end, limit_s),
+                    seed=spec.seed,
+                    certify=True,
+                    level_skipping=False,
                 )
                 found = tolerancetask.probe_of(value, d, result, started)
         progress(_probe_message(found).SerializeToString())
