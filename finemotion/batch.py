@@ -52,6 +52,13 @@ class RayUnavailable(RuntimeError):
     """Ray is not installed, or the cluster cannot be reached."""
 
 
+def check_names(names: Sequence[str]) -> None:
+    """Raise ValueError naming the repeated ones unless ``names`` are unique."""
+    dup = sorted({n for n in names if list(names).count(n) > 1})
+    if dup:
+        raise ValueError(f"task names must be unique, repeated: {', '.join(dup)}")
+
+
 def _with_time_limit(task: Task, time_limit: Optional[float]) -> Task:
     if time_limit is None:
         return task
@@ -97,10 +104,7 @@ def plan_batch(
     ValueError
         When two tasks have the same name.
     """
-    names = [n for n, _ in tasks]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise ValueError(f"task names must be unique, repeated: {', '.join(dup)}")
+    check_names([n for n, _ in tasks])
     jobs = [(name, _with_time_limit(task, time_limit)) for name, task in tasks]
     if ray is None:
         for name, task in jobs:

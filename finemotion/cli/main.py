@@ -1016,11 +1016,17 @@ def _synthesize(loaded: LoadedTask, progress, args):
     return result
 
 
-def _remote_plan(args, progress):
-    """``plan --server``: the same result, computed by the service (``--attach``: by an operation started earlier)."""
+def _remote_task(args):
+    """The task message of ``plan --server`` (unvalidated: the server validates it), with ``--time-limit``."""
     msg = remote.read_task(args.task)
     if args.time_limit is not None:
         msg.options.time_limit_seconds = args.time_limit
+    return msg
+
+
+def _remote_plan(args, progress):
+    """``plan --server``: the same result, computed by the service (``--attach``: by an operation started earlier)."""
+    msg = _remote_task(args)
     try:
         with remote.connect(args, source=args.task) as planner:
             if args.attach:
@@ -1043,9 +1049,7 @@ def _remote_plan(args, progress):
 
 def _detach_plan(args) -> int:
     """``plan --server --detach``: start a long-running operation and print how to fetch it."""
-    msg = remote.read_task(args.task)
-    if args.time_limit is not None:
-        msg.options.time_limit_seconds = args.time_limit
+    msg = _remote_task(args)
     try:
         with remote.connect(args, source=args.task) as planner:
             name = planner.start_plan(msg, seed=args.seed, skip_certification=args.no_certify, edr=args.edr)
@@ -1434,11 +1438,12 @@ def cmd_batch(args: argparse.Namespace) -> int:
         except TaskValidationError as e:
             raise CliError(EXIT_INVALID, f"{path}: {e}") from None
     stems = [n for n, _ in loaded]
-    dup = sorted({n for n in stems if stems.count(n) > 1})
-    if dup:
+    try:
+        batch.check_names(stems)
+    except ValueError as e:
         raise CliError(
-            EXIT_INVALID, f"task files must have distinct names (the strategies are named after them): {dup}"
-        )
+            EXIT_INVALID, f"task files must have distinct names (the strategies are named after them): {e}"
+        ) from None
     if args.cpus is not None and args.ray != batch.LOCAL:
         raise CliError(EXIT_INVALID, "--cpus: only with --ray local")
     try:

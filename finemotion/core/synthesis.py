@@ -1327,11 +1327,17 @@ def _exact_command(directions, safe: List[bool], pick: int, live, target, ex: _E
         centre = mech.wrap(base + beyond / 2)
         tries += [(centre, gap / 2**k) for k in range(ABSORB_MARGIN_HALVINGS + 1) if gap / 2**k > ex.slack]
     for centre, extra in tries:
-        row = project(centre, ex.eps_plan + extra)[1 if top else 0]
-        if all(row[c] is not FAIL and row[c] <= target for c in live):
+        if _widened_safe(project, ex, centre, extra, live, target, top):
             m = ex.min_margin + extra
             return centre, centre - m, centre + m, m
     return None
+
+
+def _widened_safe(project, ex: "_Exact", theta: float, extra: float, live, target, top: bool) -> bool:
+    """Out(·, θ) for the planning cone widened by ``extra`` takes every cell of ``live`` into
+    ``target``: then every command within ``extra`` of θ does (the proof of a margin)."""
+    row = project(theta, ex.eps_plan + extra)[1 if top else 0]
+    return all(row[c] is not FAIL and row[c] <= target for c in live)
 
 
 def _safe_samples(live, table, target, n) -> List[bool]:
@@ -1599,8 +1605,7 @@ def _verified_margin(directions, common, pick: int, group, obs, members_here, ta
     for extra in (room / 2**k for k in range(SKIP_MARGIN_HALVINGS + 1)):
         if extra <= exact.slack:
             break
-        row = exact.project(theta, exact.eps_plan + extra)[1 if top_level else 0]
-        if all(row[c] is not FAIL and row[c] <= target for c in live):
+        if _widened_safe(exact.project, exact, theta, extra, live, target, top_level):
             m = mm + extra
             return theta, theta - m, theta + m, m
     # No room between samples: the exact safe interval about the sample (its critical angles).

@@ -64,6 +64,16 @@ class Operation:
         self.response: Optional[pb_message.Message] = None
         self.error: Optional[status_pb2.Status] = None
 
+    def report(self, metadata: pb_message.Message) -> None:
+        """The latest progress (the operation's ``metadata``)."""
+        self.metadata = metadata
+
+    def finish(self, response: Optional[pb_message.Message] = None, error: Optional[status_pb2.Status] = None) -> None:
+        """Record the outcome (a response or an error) and wake the waiters."""
+        self.response, self.error = response, error
+        self.finished = time.monotonic()
+        self.done.set()
+
     def cancel(self) -> None:
         """Stop the work (a no-op once done)."""
         if not self.done.is_set():
@@ -126,23 +136,6 @@ class OperationStore:
     def delete(self, name: str) -> None:
         with self._lock:
             self._ops.pop(name, None)
-
-    @staticmethod
-    def progress(op: Operation, metadata: pb_message.Message) -> None:
-        op.metadata = metadata
-
-    @staticmethod
-    def finish(
-        op: Operation, response: Optional[pb_message.Message] = None, error: Optional[status_pb2.Status] = None
-    ) -> None:
-        """Record the outcome (a response or an error) and wake the waiters."""
-        op.response, op.error = response, error
-        op.finished = time.monotonic()
-        op.done.set()
-
-    def running(self) -> List[Operation]:
-        with self._lock:
-            return [o for o in self._ops.values() if not o.done.is_set()]
 
     def _forget_old(self, now: float) -> None:
         for name in [

@@ -774,26 +774,24 @@ class PlannerServicer:
                 "synthesize",
                 payload,
                 rename,
-                on_progress=lambda item: OperationStore.progress(op, _progress_message(item)),
+                on_progress=lambda item: op.report(_progress_message(item)),
             )
             if response is None:
                 text = "cancelled (CancelOperation)"
                 work.record.set_code("CANCELLED", text)
-                self.operations.finish(
-                    op, error=status_pb2.Status(code=grpc.StatusCode.CANCELLED.value[0], message=text)
-                )
+                op.finish(error=status_pb2.Status(code=grpc.StatusCode.CANCELLED.value[0], message=text))
             else:
                 result = planner_pb2.SynthesisResult.FromString(response)
                 work.record.result = convert.status_name(result.status)
-                self.operations.finish(op, response=result)
+                op.finish(response=result)
         except RequestError as e:
             work.record.set_code(e.code.name, e.message)
-            self.operations.finish(op, error=e.status_proto())
+            op.finish(error=e.status_proto())
         except Exception as e:  # noqa: BLE001 - a bug: the operation says so (INTERNAL)
             work.record.set_code("INTERNAL", f"{type(e).__name__}: {e}")
             event("internal_error", logging.ERROR, method=work.method, exc_info=(type(e), e, e.__traceback__))
             text = f"internal error: {type(e).__name__}: {e}"
-            self.operations.finish(op, error=status_pb2.Status(code=grpc.StatusCode.INTERNAL.value[0], message=text))
+            op.finish(error=status_pb2.Status(code=grpc.StatusCode.INTERNAL.value[0], message=text))
         finally:
             work.completed = True  # its code is set: the log line must not say it was cut short
             work.cancel.set()
