@@ -650,6 +650,18 @@ class LevelRobustness(Message):
     radius: float = _f("double", 0.0)
 
 
+@dataclass(frozen=True)
+class RegionMargin(Message):
+    """One policy region's margin, and whether the checker proved it (the widened cone)."""
+
+    ROOT: ClassVar[str] = "margin"
+    level: int = _f("int32", 0)
+    region: int = _f("int32", 0)
+    margin: float = _f("double", 0.0)
+    verdict: Verdict = _f(Verdict)
+    detail: str = _f("string", "")
+
+
 class Claim(ProtoEnum):
     """What a certificate proves of every execution (docs/DESIGN.md §3.7)."""
 
@@ -674,6 +686,7 @@ class Certificate(Message):
     tolerances: Optional[CertifiedTolerances] = _f(CertifiedTolerances)
     robustness: Tuple[LevelRobustness, ...] = _f(LevelRobustness, repeated=True)
     claim: Claim = _f(Claim)
+    margins: Tuple[RegionMargin, ...] = _f(RegionMargin, repeated=True)
 
     def not_proved(self) -> Tuple[Obligation, ...]:
         """The obligations whose verdict is not PROVED."""

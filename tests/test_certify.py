@@ -25,7 +25,7 @@ from finemotion import model
 from finemotion.executor import Executor
 from finemotion.v1 import certificate_pb2
 from finemotion.core import replay as replay_mod
-from finemotion.core.certify import Kind, Method, Verdict, check
+from finemotion.core.certify import Kind, Method, Verdict, check, level_number
 from finemotion.core.closedloop import simulate_strategy
 from finemotion.core.geometry import build_free_space
 from finemotion.core.replay import describe, make_replay, parse_spec, replay_counterexample
@@ -68,6 +68,15 @@ def test_reference_strategy_is_fully_proved(planned, name):
     assert kinds.count(Kind.PRE_IMAGE) == regions
     assert kinds.count(Kind.COVERAGE) == 1
     assert kinds.count(Kind.POLICY_TOTALITY) == len(result.strategy.levels)
+    # Every stated margin is proved (the witness is built for the widened cone).
+    stated = [
+        (level_number(lv, li, len(result.strategy.levels)), ri, p.margin)
+        for li, lv in enumerate(result.strategy.levels)
+        for ri, p in enumerate(lv.policy)
+        if not p.done and not p.failed and p.margin > 0
+    ]
+    assert [(m.level, m.region, m.margin) for m in cert.margins] == stated
+    assert all(m.verdict is Verdict.PROVED for m in cert.margins), [m.detail for m in cert.margins]
     # Its dict is the proto3 JSON form of finemotion.v1.Certificate.
     assert (
         json_format.MessageToDict(json_format.ParseDict(cert.to_dict(), certificate_pb2.Certificate()))
@@ -500,3 +509,70 @@ def test_an_absent_level_number_is_its_place():
     cert = check(task, s)
     assert cert.certified
     assert sorted({o.level for o in cert.obligations}) == [1, 2]
+
+
+# ---------------------------------------------------------------------------
+# Margins (Certificate.margins): proved for the widened cone, never taken on trust
+# ---------------------------------------------------------------------------
+
+
+def _certified_at(task, space, strategy: dict, li: int, ri: int, delta: float) -> bool:
+    """The strategy with one command turned by ``delta``, fresh witnesses, checked for the nominal cone."""
+    m = _strip(strategy)
+    _turn(m["levels"][li]["policy"][ri], delta)
+    for pol in m["levels"][li]["policy"]:
+        pol.pop("margin", None)
+    built, _ = attach_witnesses(task, m, space)
+    return check(task, built).certified
+
+
+def test_a_proved_margin_holds_at_both_ends_and_an_inflated_one_is_not_proved(planned):
+    """Cross-check against the nominal checker: a margin m the certificate proves means that the
+    commands θ ± m certify on their own; a margin stated wider than the commands that certify is
+    not proved, and the strategy stays certified for its nominal cone."""
+    task, space, result = planned("lmt-fig11-two-motions")
+    base = result.strategy.to_dict()
+    li, ri = 0, 0
+    pol = result.strategy.levels[li].policy[ri]
+    proved = {(m.level, m.region): m for m in result.certificate.margins}
+    mine = proved[(level_number(result.strategy.levels[li], li, len(result.strategy.levels)), ri)]
+    assert mine.verdict is Verdict.PROVED and mine.margin == pol.margin > 0
+    for sign in (-1.0, 1.0):
+        assert _certified_at(task, space, base, li, ri, sign * pol.margin * 0.999)
+    # Inflate the margin past a turn that no longer certifies.
+    past = abs(_past_margin(base["levels"][li]["policy"][ri], 10 * DEG))
+    sign = math.copysign(1.0, _past_margin(base["levels"][li]["policy"][ri], 10 * DEG))
+    assert not _certified_at(task, space, base, li, ri, sign * past)
+    m = copy.deepcopy(base)
+    m["levels"][li]["policy"][ri]["margin"] = past
+    cert = check(task, m)
+    assert cert.certified, _unproved(cert)
+    entry = [x for x in cert.margins if (x.level, x.region) == (mine.level, ri)]
+    assert entry and entry[0].verdict is Verdict.UNKNOWN and "not proved" in entry[0].detail
+    # The other regions keep their proved margins.
+    assert all(x.verdict is Verdict.PROVED for x in cert.margins if (x.level, x.region) != (mine.level, ri))
+
+
+def test_a_margin_too_wide_for_any_cone_is_not_proved_and_does_not_crash(planned):
+    task, _, result = planned("lmt-fig11-two-motions")
+    m = result.strategy.to_dict()
+    m["levels"][0]["policy"][0]["margin"] = math.pi  # ε_v + m is wider than a half-plane
+    cert = check(task, m)
+    assert cert.certified, _unproved(cert)
+    top = level_number(result.strategy.levels[0], 0, len(result.strategy.levels))
+    entry = [x for x in cert.margins if (x.level, x.region) == (top, 0)]
+    assert entry and entry[0].verdict is Verdict.UNKNOWN
+    # A region without a margin states none, and none is recorded.
+    m["levels"][0]["policy"][0]["margin"] = 0.0
+    assert all((x.level, x.region) != (top, 0) for x in check(task, m).margins)
+
+
+def test_a_hand_written_strategy_gets_a_witness_for_its_stated_margin(planned):
+    """The untrusted builder makes the witness for the widened cone, so a hand-written
+    strategy's stated margin is proved when it holds."""
+    task, space, result = planned("lmt-fig11-two-motions")
+    m = _strip(result.strategy.to_dict())
+    built, failed = attach_witnesses(task, m, space)
+    assert failed == 0
+    cert = check(task, built)
+    assert cert.certified and cert.margins and all(x.verdict is Verdict.PROVED for x in cert.margins)

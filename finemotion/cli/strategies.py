@@ -462,6 +462,16 @@ def coverage_lines(certificate: Certificate) -> List[str]:
     if certificate.robustness:
         radii = "; ".join(f"level {r.level}: {r.radius:.4g}" for r in certificate.robustness)
         lines.append(f"  robustness radius (extra position error beyond ε_c + δ, proved): {radii}")
+    if certificate.margins:
+        proved = [m for m in certificate.margins if m.verdict is Verdict.PROVED]
+        lines.append(
+            f"  command margins proved (every command that close is safe): {len(proved)} of {len(certificate.margins)}"
+        )
+        for m in certificate.margins:
+            if m.verdict is not Verdict.PROVED:
+                lines.append(
+                    f"    level {m.level} region {m.region}: margin {math.degrees(m.margin):.2f}° not proved ({m.detail})"
+                )
     return lines
 
 

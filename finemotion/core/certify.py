@@ -1436,6 +1436,8 @@ class WitnessCheck:
             for k in range(len(pts)):
                 self.edge_owner[(pts[k], pts[(k + 1) % len(pts)])] = i
         self.problems: List[str] = []
+        #: Set by :func:`_motion_witness_check`: the witness covers the cells and passed.
+        self.holds = False
         s_, w_ = cone
         self._cone_edges = (dir_of(s_), dir_of(s_ + w_))
         self.bisector = add(*self._cone_edges)
@@ -2658,11 +2660,14 @@ class _Context:
         timeout: float,
         termination,
         obligations: List[model.Obligation],
+        margins: List[model.RegionMargin],
     ):
         self.task, self.replay, self._timeout = task, replay, timeout
         self.strategy = strategy
         self.termination = termination
         self.obligations = obligations
+        #: Each commanded region's stated margin, proved or not (Certificate.margins).
+        self.margins = margins
         self.geo = Geometry(task)
         #: ε_c + δ: the placement tolerance δ displaces the whole fixture, which
         #: to the robot is a sensing bias (docs/DESIGN.md §3.2).
@@ -2694,6 +2699,12 @@ class _Context:
         detail: str,
     ) -> None:
         self.obligations.append(_entry(kind, level, region, verdict, method, t0, detail))
+
+    def margin(self, level: int, region: int, margin: float, verdict: model.Verdict, detail: str) -> None:
+        """Record whether a region's stated margin was proved (Certificate.margins)."""
+        self.margins.append(
+            model.RegionMargin(level=level, region=region, margin=margin, verdict=verdict, detail=detail)
+        )
 
     def proved(
         self, kind: model.ObligationKind, level: int, region: int, method: model.Method, t0: float, detail: str
@@ -2757,7 +2768,13 @@ class _Context:
 
 
 def check(
-    task: Task, strategy, *, replay=None, timeout: float = 60.0, termination=None, robustness: bool = False
+    task: Task,
+    strategy,
+    *,
+    replay=None,
+    timeout: float = 60.0,
+    termination=None,
+    robustness: bool = False,
 ) -> model.Certificate:
     """Decide every obligation of docs/DESIGN.md §3 for ``strategy`` on ``task``.
 
@@ -2799,12 +2816,21 @@ def check(
         return _certificate(task, typed, _invalid(strategy, typed, problems, t_all), t_all)
     assert typed is not None  # _read_and_validate names a problem whenever it has no strategy
     obligations: List[model.Obligation] = []
+    margins: List[model.RegionMargin] = []
     if not typed.levels:  # refused by the validator; kept so that no strategy certifies vacuously
         obligations.append(
             _entry(Kind.COVERAGE, 0, -1, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t_all, "strategy has no levels")
         )
     try:
-        ctx = _Context(task, typed, replay=replay, timeout=timeout, termination=termination, obligations=obligations)
+        ctx = _Context(
+            task,
+            typed,
+            replay=replay,
+            timeout=timeout,
+            termination=termination,
+            obligations=obligations,
+            margins=margins,
+        )
         _check_levels(ctx, typed.levels)
     except _Interrupted as stop:
         obligations.append(
@@ -2830,7 +2856,7 @@ def check(
                 f"checker error: {type(err).__name__}: {err}",
             )
         )
-    cert = _certificate(task, typed, obligations, t_all)
+    cert = dataclasses.replace(_certificate(task, typed, obligations, t_all), margins=tuple(margins))
     if robustness and cert.certified:
         try:
             radii = robustness_radii(ctx, typed.levels)
@@ -3212,15 +3238,9 @@ def _check_motion(
         ctx.add(Kind.PRE_IMAGE, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, str(err))
         ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, depends)
         return
-    # The executor's threshold (its default when absent) counts if it is the largest.
-    region_stop = may_end_speed(max(ctx.stop_speed, speed_threshold(pred)), ctx.stop_margin)
-    absorb, fires_in_goal = (_position_absorb(ctx, pred), _fires_in_goal(ctx, pred)) if position else (None, True)
-    velocity = _velocity_rule(ctx, pred) if by_velocity else None
-    wc = WitnessCheck(
-        ctx.geo, cone, target, target_goal, pol.witness.pieces if pol.witness else (), region_stop, absorb, velocity
-    )
-    ok = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, ctx.timeout) and wc.run(ctx.interrupt)
-    if ok:
+    fires_in_goal = _fires_in_goal(ctx, pred) if position else True
+    wc, widened = _motion_check(ctx, level, ri, pol, cone, mine, target, target_goal)
+    if wc.holds:
         n_abs = sum(len(v) for v in wc.absorbing.values())
         absorbing = (
             f" ({n_abs} absorbing, where the {'position' if position else 'velocity'} predicate is sure to fire)"
@@ -3234,7 +3254,7 @@ def _check_motion(
             Method.EXACT_RATIONAL,
             t0,
             f"{len(wc.areas)} areas, {len(wc.segs)} wall intervals, {len(wc.corners)} corners{absorbing}; "
-            "ranks decrease",
+            "ranks decrease" + (f"; for every command within the margin {pol.margin:.6g} rad" if widened else ""),
         )
         if not fires_in_goal:
             ctx.failed(
@@ -3266,6 +3286,51 @@ def _check_motion(
         why = "; ".join(wc.problems[:3]) if wc.problems else "strategy carries no witness"
         ctx.failed(Kind.PRE_IMAGE, level, ri, _sample_point(mine), None, why, t0, Method.EXACT_RATIONAL)
         ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, depends)
+
+
+def _motion_check(
+    ctx: _Context, level: int, ri: int, pol: model.PolicyRegion, cone: PseudoArc, mine, target, target_goal
+) -> Tuple[WitnessCheck, bool]:
+    """The region's witness checked for the cone widened by its margin m, and whether that held.
+
+    Every command within m of θ has its velocities in the widened cone, so a
+    proof for it proves the region's margin as well as its motion (the
+    analysis only over-approximates, so a wider cone is only more
+    conservative).  Where it does not hold, or m = 0, the witness is checked
+    for the nominal cone; a stated margin is then recorded as not proved.
+    """
+    if not pol.margin > 0:
+        return _motion_witness_check(ctx, pol, cone, pol.witness, mine, target, target_goal), False
+    try:
+        wide = cone_of(pol.direction, ctx.task.eps_v + pol.margin, ctx.eta)
+    except (ValueError, ArithmeticError) as err:
+        why = str(err)
+    else:
+        wc = _motion_witness_check(ctx, pol, wide, pol.witness, mine, target, target_goal)
+        if wc.holds:
+            ctx.margin(level, ri, pol.margin, Verdict.PROVED, f"every command within {pol.margin:.6g} rad is safe")
+            return wc, True
+        why = "; ".join(wc.problems[:3]) or "the witness does not cover the consistent cells"
+    ctx.margin(level, ri, pol.margin, Verdict.UNKNOWN, f"not proved for the cone widened by the margin: {why}")
+    return _motion_witness_check(ctx, pol, cone, pol.witness, mine, target, target_goal), False
+
+
+def _motion_witness_check(
+    ctx: _Context, pol: model.PolicyRegion, cone: PseudoArc, witness, mine, target, target_goal
+) -> WitnessCheck:
+    """The local checks of ``witness`` for the motion of ``pol`` under ``cone``, run;
+    ``holds`` says whether it covers the consistent cells ``mine`` and every check passed."""
+    pred = pol.predicate or _NO_PREDICATE
+    position = pred.kind is model.PredicateKind.POSITION
+    # The executor's threshold (its default when absent) counts if it is the largest.
+    region_stop = may_end_speed(max(ctx.stop_speed, speed_threshold(pred)), ctx.stop_margin)
+    absorb = _position_absorb(ctx, pred) if position else None
+    velocity = _velocity_rule(ctx, pred) if pred.kind is model.PredicateKind.VELOCITY else None
+    wc = WitnessCheck(
+        ctx.geo, cone, target, target_goal, witness.pieces if witness else (), region_stop, absorb, velocity
+    )
+    wc.holds = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, ctx.timeout) and wc.run(ctx.interrupt)
+    return wc
 
 
 def position_ball_need(task: Task, pts: Sequence[V]) -> Q:

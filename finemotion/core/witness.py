@@ -364,6 +364,70 @@ def _holds_states(cell, area, vertices) -> bool:
     return True
 
 
+#: The widest cone a witness is built for (the checker's cones are narrower than a half-plane).
+MAX_WIDE_CONE = math.pi / 2 - 0.01
+
+
+class RegionWitnesses:
+    """Builds the witness of any commanded region of one strategy, for its cone or a widened one.
+
+    The widening, stop threshold and targets are the ones the checker will
+    use (``cert.motion_target``, the strategy's recorded assumptions).
+    """
+
+    def __init__(self, task: Task, strategy, space: FreeSpace):
+        self.task, self.space = task, space
+        self.strategy = model.Strategy.coerce(strategy)
+        self.snapper = Snapper(cert.Geometry(task))
+        a = self.strategy.assumptions or model.ModelAssumptions()
+        self.assumptions = a
+        # The widening and stop threshold the checker will use (0, absent: their defaults).
+        self.eta = a.cone_widening or cert.DEFAULT_WIDENING
+        self.stop = may_end_speed(
+            a.stop_speed_fraction or task.options.stop_speed_fraction,
+            max(a.stop_speed_margin, task.options.stop_speed_margin),
+        )
+        # The checker's own reading of each R^l.
+        self.grouped = [cert.level_cells(lv) for lv in self.strategy.levels]
+
+    def build(self, li: int, ri: int, widen: float = 0.0) -> Optional[model.Witness]:
+        """The witness of region ``ri`` of level index ``li`` for the velocity cone widened by
+        ``widen`` radians (0: the task's cone), or None if its motion is not provable this way."""
+        task, levels = self.task, self.strategy.levels
+        pol = levels[li].policy[ri]
+        target, at_goal = cert.motion_target(levels, li, pol, True)
+        goal_polygon = Polygon(task.goal) if at_goal else None
+        pred = pol.predicate
+        absorb = velocity = None
+        if pred is not None and goal_polygon is not None:
+            if pred.kind is model.PredicateKind.POSITION:
+                absorb = position_core(task, pred, self.assumptions)
+            elif pred.kind is model.PredicateKind.VELOCITY:
+                velocity = velocity_mark(task, pred, self.assumptions)
+        grouped = self.grouped[li]
+        states = [c for i in pol.consistent_cells if 0 <= i < len(grouped) for c in grouped[i]]
+        return build_witness(
+            replace(task, eps_v=task.eps_v + widen) if widen else task,
+            self.space,
+            pol.direction,
+            states,
+            target,
+            goal_polygon,
+            eta=self.eta,
+            stop_speed_fraction=self.stop,
+            snapper=self.snapper,
+            absorb=absorb,
+            velocity=velocity,
+        )
+
+    def build_for_margin(self, li: int, ri: int) -> Optional[model.Witness]:
+        """The witness the checker proves the region's motion and margin m with: built for
+        the cone widened by m, else (it does not hold there) for the task's cone."""
+        m = self.strategy.levels[li].policy[ri].margin
+        w = self.build(li, ri, m) if m > 0 and self.task.eps_v + m < MAX_WIDE_CONE else None
+        return w if w is not None else self.build(li, ri)
+
+
 def attach_witnesses(
     task: Task, strategy, space: FreeSpace, *, missing_only: bool = False, termination: Optional[Termination] = None
 ) -> Tuple[model.Strategy, int]:
@@ -375,58 +439,19 @@ def attach_witnesses(
     is not counted.  Once ``termination`` holds no further witness is built
     (the regions left count as getting none).
     """
-    strategy = model.Strategy.coerce(strategy)
-    snapper = Snapper(cert.Geometry(task))
-    a = strategy.assumptions or model.ModelAssumptions()
-    # The widening and stop threshold the checker will use (0, absent: their defaults).
-    eta = a.cone_widening or cert.DEFAULT_WIDENING
-    stop = may_end_speed(
-        a.stop_speed_fraction or task.options.stop_speed_fraction,
-        max(a.stop_speed_margin, task.options.stop_speed_margin),
-    )
-    levels = strategy.levels
+    builder = RegionWitnesses(task, strategy, space)
+    strategy = builder.strategy
     failed = 0
     out = []
-    for li, lv in enumerate(levels):
-        # The checker's own reading of R^l.
-        grouped = cert.level_cells(lv)
+    for li, lv in enumerate(strategy.levels):
         policy = []
-        for pol in lv.policy:
+        for ri, pol in enumerate(lv.policy):
             if pol.done or pol.failed or (missing_only and pol.witness is not None and pol.witness.pieces):
                 policy.append(pol)
                 continue
-            target, at_goal = cert.motion_target(levels, li, pol, True)
-            goal_polygon = Polygon(task.goal) if at_goal else None
             w = None
-            absorb = None
-            if (
-                pol.predicate is not None
-                and pol.predicate.kind is model.PredicateKind.POSITION
-                and goal_polygon is not None
-            ):
-                absorb = position_core(task, pol.predicate, a)
-            velocity = None
-            if (
-                pol.predicate is not None
-                and pol.predicate.kind is model.PredicateKind.VELOCITY
-                and goal_polygon is not None
-            ):
-                velocity = velocity_mark(task, pol.predicate, a)
             if termination is None or not termination.should_stop():
-                states = [c for i in pol.consistent_cells if 0 <= i < len(grouped) for c in grouped[i]]
-                w = build_witness(
-                    task,
-                    space,
-                    pol.direction,
-                    states,
-                    target,
-                    goal_polygon,
-                    eta=eta,
-                    stop_speed_fraction=stop,
-                    snapper=snapper,
-                    absorb=absorb,
-                    velocity=velocity,
-                )
+                w = builder.build_for_margin(li, ri)
             failed += w is None
             policy.append(pol if w is None else replace(pol, witness=w))
         out.append(replace(lv, policy=tuple(policy)))
