@@ -593,24 +593,30 @@ def intersection_area2(p: Sequence[V], q: Sequence[V]) -> Q:
     return area2(r)
 
 
-def pairwise_disjoint(polys: Sequence[Sequence[V]], index: Optional["_BoxIndex"] = None) -> Optional[Tuple[int, int]]:
-    """A pair of polygons with overlapping interiors, or None (``index``: a _BoxIndex of polys)."""
-    if index is None:
-        index = _BoxIndex(polys)
-    for i, p in enumerate(polys):
-        for j in index.near_box(p):
-            # Exact boxes apart (touching allowed) already separate the interiors.
+def disjoint_parts(polys: Sequence[Sequence[V]], index: "_BoxIndex") -> Tuple[List[List[V]], "_BoxIndex"]:
+    """Convex CCW pieces with pairwise disjoint interiors and the same union as ``polys``,
+    with their box index: each polygon minus the earlier ones whose interiors it overlaps
+    (exact clipping).  ``polys`` and ``index`` themselves when none overlap."""
+    out: List[List[V]] = []
+    changed = False
+    for j, p in enumerate(polys):
+        pieces = [list(p)]
+        for i in index.near_box(p):
             if (
-                j > i
+                i < j
                 and not _boxes_apart(index.exact_box(i), index.exact_box(j))
-                and not interiors_disjoint(p, polys[j])
+                and not interiors_disjoint(p, polys[i])
             ):
-                return (i, j)
-    return None
+                pieces = [r for q in pieces for r in convex_minus(q, polys[i])]
+                changed = True
+        out.extend(pieces)
+    if not changed:
+        return [list(p) for p in polys], index
+    return out, _BoxIndex(out)
 
 
 def covered_by_partition(g: Sequence[V], parts: Sequence[Sequence[V]], index: "_BoxIndex") -> bool:
-    """g lies in the union of ``parts`` (pairwise interior-disjoint, checked by the caller).
+    """g lies in the union of ``parts`` (pairwise interior-disjoint: :func:`disjoint_parts`).
 
     With disjoint interiors the areas of the pieces of g add up to g's area
     exactly when the closed parts cover g.
@@ -1835,7 +1841,11 @@ class WitnessCheck:
         """
         if self._cover_index is None:
             self._covers = [c for c, _ in self.geo.pieces] + [pts for pts, _ in self.areas]
-            self._cover_index = _BoxIndex(self._covers, self.geo.piece_boxes + self._index.boxes)
+            index = _BoxIndex(self._covers, self.geo.piece_boxes + self._index.boxes)
+            # Snapped pieces overlap their neighbours (and obstacles) by slivers: made disjoint once.
+            self._covers, self._cover_index = disjoint_parts(self._covers, index)
+        if covered_by_partition(g, self._covers, self._cover_index):
+            return True
         left_over = uncovered([g], self._covers, self._cover_index)
         if left_over is None:
             return True
@@ -3116,14 +3126,14 @@ def _check_totality(ctx: _Context, level: int, cells, dil: List[List[V]], policy
     info: Any  # "sat": (state, observation); "unknown": Z3's reason
     if ctx.sensing > 0:
         gap = None
-        index = _BoxIndex(policy)
-        overlap = pairwise_disjoint(policy, index)
+        # Rounded region outlines overlap by slivers: made disjoint once, the areas add up.
+        parts, index = disjoint_parts(policy, _BoxIndex(policy))
         for k, (c, d) in enumerate(zip(cells, dil)):
             if k % 8 == 0:
                 ctx.interrupt()
-            if overlap is None and covered_by_partition(d, policy, index):
+            if covered_by_partition(d, parts, index):
                 continue
-            rest = uncovered([d], policy, index)
+            rest = uncovered([d], parts, index)
             if rest is not None:
                 gap = (_sample_point([c]), _centroid(rest))
                 break

@@ -1,0 +1,83 @@
+"""The checker's area-sum cover test against exact clipping (docs/checker.md §3).
+
+``covered_by_partition`` adds up areas, so it needs parts with disjoint
+interiors; ``disjoint_parts`` makes them so (each part minus the earlier
+ones it overlaps) without changing their union.  Random convex covers
+(tilings with slivers of overlap, large overlaps, gaps) are decided both
+that way and by ``uncovered``, which clips the original parts exactly: the
+two must agree, and the union of the disjoint pieces must have the area
+of the original union.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction as Q
+
+from hypothesis import given, settings, strategies as st
+
+from finemotion.core.certify import (
+    _BoxIndex,
+    area2,
+    covered_by_partition,
+    disjoint_parts,
+    interiors_disjoint,
+    uncovered,
+)
+
+
+def _rect(x0, y0, x1, y1):
+    return [(Q(x0), Q(y0)), (Q(x1), Q(y0)), (Q(x1), Q(y1)), (Q(x0), Q(y1))]
+
+
+def _grid(n: int, grow: Q, holes=()):
+    """An n × n tiling of [0, n]², each tile grown by ``grow`` (overlap) or shrunk (gap), some left out."""
+    return [
+        _rect(i - grow, j - grow, i + 1 + grow, j + 1 + grow) for i in range(n) for j in range(n) if (i, j) not in holes
+    ]
+
+
+def _decide(g, parts):
+    index = _BoxIndex(parts)
+    pieces, pindex = disjoint_parts(parts, index)
+    return covered_by_partition(g, pieces, pindex), uncovered([g], parts, index) is None
+
+
+coords = st.fractions(min_value=Q(-1, 2), max_value=Q(7, 2), max_denominator=64)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    n=st.integers(min_value=1, max_value=4),
+    grow=st.fractions(min_value=Q(-1, 8), max_value=Q(1, 2), max_denominator=1000),
+    hole=st.one_of(st.none(), st.tuples(st.integers(0, 3), st.integers(0, 3))),
+    box=st.tuples(coords, coords, coords, coords),
+)
+def test_the_area_sum_over_disjoint_pieces_agrees_with_exact_clipping(n, grow, hole, box):
+    x0, x1 = sorted(box[:2])
+    y0, y1 = sorted(box[2:])
+    if x0 == x1 or y0 == y1:
+        x1, y1 = x0 + Q(1, 3), y0 + Q(1, 3)
+    g = _rect(x0, y0, x1, y1)
+    parts = _grid(n, grow, holes={hole} if hole else ())
+    by_sum, by_clipping = _decide(g, parts)
+    assert by_sum == by_clipping, (g, grow, hole)
+
+
+def test_a_tiling_with_sliver_overlaps_is_proved_by_the_area_sum():
+    parts = _grid(3, Q(1, 10**7))
+    g = _rect(Q(1, 3), Q(1, 5), Q(8, 3), Q(14, 5))
+    assert _decide(g, parts) == (True, True)
+    pieces, _ = disjoint_parts(parts, _BoxIndex(parts))
+    assert len(pieces) > len(parts)
+    # Pairwise disjoint interiors, and the area of the union kept: the whole grown square.
+    assert all(interiors_disjoint(p, q) for i, p in enumerate(pieces) for q in pieces[i + 1 :])
+    side = 3 + 2 * Q(1, 10**7)
+    assert sum(area2(p) for p in pieces) == 2 * side * side
+
+
+def test_a_gap_is_never_covered_whatever_the_overlaps_elsewhere():
+    parts = _grid(3, Q(1, 10**7), holes={(1, 1)})
+    g = _rect(Q(1, 3), Q(1, 5), Q(8, 3), Q(14, 5))
+    assert _decide(g, parts) == (False, False)
+    # Large overlaps are made disjoint just the same.
+    assert _decide(_rect(0, 0, 2, 2), _grid(2, Q(2, 5))) == (True, True)
