@@ -1,17 +1,20 @@
 """Benchmark: free space and one strong backprojection against shapely's union.
 
 For random staircases and combs of 8 … 1024 edges (point robot, goal in the
-corner at the foot of one rising step / at the bottom of one slot) this times
+corner at the foot of one rising step / at the bottom of one slot), the comb
+also as one polygon, and a floor carrying separate pins that overlap it
+(``tests.geometries.pins``: many obstacles meeting), this times
 
 * ``finemotion.core.geometry.build_free_space`` (median of 3 runs),
 * ``finemotion.core.projection.preimage`` for the fixed command θ = −45° with the
   task's ε_v (median of 3 runs; includes building the cell complex), and
 * ``shapely.unary_union`` of the same C-obstacles (median of many runs),
 
-Each environment's single obstacle is cut into n/2 vertical slabs
+The staircase's and the comb's single obstacle is cut into n/2 vertical slabs
 (``tests.geometries.sliced``: same F, same C-surfaces up to pieces split by
 a cut through a slanted edge) so that the union does real work; the union of
-one polygon alone takes microseconds whatever its size.
+one polygon alone takes microseconds whatever its size (the ``comb-1`` rows'
+ratio is therefore large by construction).
 
 prints one table with the ratio backprojection / unary_union, fits the growth
 exponent (least-squares slope of log time against log edges over the sizes
@@ -73,10 +76,16 @@ def _union_time(polys) -> float:
     return statistics.median(times)
 
 
+FAMILIES = ("staircase", "comb", "comb-1", "pins")
+
+
 def _families(n: int):
-    """The two environments of about ``n`` edges, each obstacle cut into n/2 slabs."""
+    """The environments of about ``n`` edges: a staircase and a comb each cut into n/2 slabs,
+    the comb as one polygon, and a floor with (n − 4) / 4 separate pins overlapping it."""
     yield "staircase", geo.sliced(geo.staircase(n, seed=n), n // 2)
     yield "comb", geo.sliced(geo.comb(max(1, round((n - 1) / 8)), seed=n), n // 2)
+    yield "comb-1", geo.comb(max(1, round((n - 1) / 8)), seed=n)
+    yield "pins", geo.pins(max(1, round((n - 4) / 4)))
 
 
 def _slope(xs, ys) -> float:
@@ -120,22 +129,23 @@ def main() -> None:
                 flush=True,
             )
     print()
-    for family in ("staircase", "comb"):
-        fam = [r for r in rows if r[0] == family and r[1] >= FIT_FROM]
-        edges = [r[1] for r in fam]
-        print(
-            f"{family}: growth exponent over edges >= {FIT_FROM}: "
-            f"backprojection {_slope(edges, [r[4] for r in fam]):.2f}, "
-            f"free space {_slope(edges, [r[3] for r in fam]):.2f}, "
-            f"cells {_slope(edges, [r[2] for r in fam]):.2f}"
-        )
-    for family in ("staircase", "comb"):
+    for family in FAMILIES:
+        for lo in (16, FIT_FROM):
+            fam = [r for r in rows if r[0] == family and r[1] >= lo]
+            edges = [r[1] for r in fam]
+            print(
+                f"{family}: growth exponent over edges >= {lo}: "
+                f"backprojection {_slope(edges, [r[4] for r in fam]):.2f}, "
+                f"free space {_slope(edges, [r[3] for r in fam]):.2f}, "
+                f"cells {_slope(edges, [r[2] for r in fam]):.2f}"
+            )
+    for family in FAMILIES:
         big = max((r for r in rows if r[0] == family), key=lambda r: r[1])
         total = big[3] + big[4]
         verdict = "under" if big[4] < TARGET_SECONDS else "NOT under"
         print(
             f"{family} with {big[1]} edges: backprojection {big[4]:.3f} s ({verdict} {TARGET_SECONDS} s); "
-            f"with free space {total:.3f} s"
+            f"with free space {total:.3f} s; {big[4] / big[5]:.0f}x unary_union"
         )
     print(f"total benchmark time {time.perf_counter() - t_all:.1f} s")
 

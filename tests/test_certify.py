@@ -576,3 +576,24 @@ def test_a_hand_written_strategy_gets_a_witness_for_its_stated_margin(planned):
     assert failed == 0
     cert = check(task, built)
     assert cert.certified and cert.margins and all(x.verdict is Verdict.PROVED for x in cert.margins)
+
+
+def test_a_widened_witness_that_fails_falls_back_to_the_nominal_one(monkeypatch):
+    """When the witness for the cone widened by a region's margin does not hold, certification
+    rebuilds that region's witness for the nominal cone and checks again: the strategy is
+    certified as before, and its margin is reported as not proved."""
+    from finemotion.core import pipeline, witness
+
+    task = load_example("chamfered-peg")
+    space = build_free_space(task)
+    plain = synthesize(task, space=space, certify=False)
+    assert plain.status == Status.EXACT_SOLUTION
+    stripped = model.Strategy.coerce(_strip(plain.strategy.to_dict()))
+    assert any(p.margin > 0 for lv in stripped.levels for p in lv.policy)
+    monkeypatch.setattr(witness.RegionWitnesses, "build_for_margin", lambda self, li, ri: model.Witness(()))
+    done = pipeline.certify_strategy(task, stripped, space=space, complete_evidence=True)
+    assert done.certificate.certified, _unproved(done.certificate)
+    assert done.certificate.margins and all(m.verdict is Verdict.UNKNOWN for m in done.certificate.margins)
+    assert all(
+        p.witness is not None and p.witness.pieces for lv in done.strategy.levels for p in lv.policy if not p.done
+    )

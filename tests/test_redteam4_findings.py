@@ -20,6 +20,8 @@ from finemotion import urscript
 from finemotion.cli.main import main as cli
 from finemotion.core import certify as cert
 from finemotion.core.closedloop import simulate_strategy
+from finemotion.core.geometry import build_free_space
+from finemotion.core.witness import attach_witnesses
 from finemotion.executor import DecisionKind, Executor
 from finemotion.model import Strategy
 from finemotion.taskmodel import parse_task_json
@@ -169,6 +171,20 @@ def _task(**goal_x):
     return parse_task_json(json.dumps(d))[1]
 
 
+def _nominal(task, strategy) -> Strategy:
+    """``strategy`` with its witnesses built for the nominal cone.  The planner builds them for
+    the cone widened by each region's margin; checked against a goal other than the one it was
+    planned for, such a witness also covers places only the wider cone reaches, and may be
+    refused there first (the planner then rebuilds it for the nominal cone)."""
+    m = _json(strategy)
+    for pol in m["levels"][0]["policy"]:
+        pol.pop("witness", None)
+        pol.pop("margin", None)
+    nominal, failed = attach_witnesses(task, Strategy.coerce(m), build_free_space(task))
+    assert failed == 0
+    return nominal
+
+
 def _refusals(task, strategy) -> list:
     r = cert.check(task, strategy, timeout=30)
     assert not r.certified
@@ -239,15 +255,14 @@ def test_strategy_attacks_are_refused(sliding, name, mutate, kind, words):
     ],
 )
 def test_a_goal_ending_mid_floor_is_refused(sliding, half_width, words):
-    _, strategy = sliding
-    problems = _refusals(_task(half_width=half_width), strategy)
+    problems = _refusals(_task(half_width=half_width), _nominal(*sliding))
     assert any(k == "OBLIGATION_KIND_PRE_IMAGE" and words in d for k, _, d in problems), problems
 
 
 def test_a_goal_ending_just_beyond_the_travel_is_certified_and_succeeds(sliding):
     """The same goal ending at x = ±3.3, just beyond the absorbing intervals grown by 0.11:
     certified, and the part stops in it in every closed-loop run (adversarial sensing)."""
-    _, strategy = sliding
+    strategy = _nominal(*sliding)
     task = _task(half_width=3.3)
     assert cert.check(task, strategy, timeout=30).certified
     report = simulate_strategy(task, strategy, Executor, 20, seed=4, sensing="adversarial")

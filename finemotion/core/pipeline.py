@@ -44,7 +44,7 @@ from .frame import Frame
 from .geometry import FreeSpace, build_free_space
 from .task import Task
 from .termination import Termination
-from .witness import attach_witnesses
+from .witness import RegionWitnesses, attach_witnesses
 
 __all__ = ["Evidence", "Certification", "complete_evidence", "make_replay", "certify_strategy"]
 
@@ -294,6 +294,7 @@ def certify_strategy(
     stats: Dict[str, float] = {}
     added = Evidence()
     typed = _readable(task, strategy)
+    lacking = _regions_lacking_witness(typed) if typed is not None and complete_evidence else set()
     if typed is not None and complete_evidence:
         report("witness")
         t0 = time.monotonic()
@@ -308,5 +309,50 @@ def certify_strategy(
         kwargs["replay"] = make_replay(task, typed, space, termination=termination)
     # Once certified, each level's robustness radius is proved and recorded too.
     certificate = certify.check(task, checked, termination=termination, robustness=True, **kwargs)
+    retry = _widened_failures(typed, certificate, lacking) if typed is not None else []
+    if typed is not None and retry and not (termination is not None and termination.should_stop()):
+        # A witness built for the cone widened by its region's margin can fail where one
+        # built for the nominal cone holds (it also covers places only the wider cone reaches).
+        report("witness")
+        rebuilt = _nominal_witnesses(task, typed, retry, space)
+        report("certify")
+        kwargs["replay"] = make_replay(task, rebuilt, space, termination=termination)
+        again = certify.check(task, rebuilt, termination=termination, robustness=True, **kwargs)
+        if again.certified:
+            checked, certificate = rebuilt, again
     stats["certify_time"] = time.monotonic() - t0
     return Certification(certificate, checked, added, stats)
+
+
+def _regions_lacking_witness(strategy: model.Strategy) -> set:
+    """(level index, region index) of every commanded region without witness pieces."""
+    return {(li, ri) for li, lv in enumerate(strategy.levels) for ri, p in enumerate(lv.policy) if _lacks_witness(p)}
+
+
+def _widened_failures(strategy: model.Strategy, certificate: model.Certificate, built: set) -> List[Tuple[int, int]]:
+    """The regions given a witness here for a margin > 0 whose pre-image was not proved."""
+    n = len(strategy.levels)
+    index = {certify.level_number(lv, li, n): li for li, lv in enumerate(strategy.levels)}
+    out = []
+    for o in certificate.not_proved():
+        li = index.get(o.level)
+        if o.kind is model.ObligationKind.PRE_IMAGE and li is not None and (li, o.region) in built:
+            if strategy.levels[li].policy[o.region].margin > 0:
+                out.append((li, o.region))
+    return out
+
+
+def _nominal_witnesses(
+    task: Task, strategy: model.Strategy, regions: Sequence[Tuple[int, int]], space: Optional[FreeSpace]
+) -> model.Strategy:
+    """``strategy`` with the witness of each of ``regions`` rebuilt for the nominal cone (or kept)."""
+    frame, inner, inner_space = _planning(task, space)
+    inside = frame.strategy_in(strategy)
+    builder = RegionWitnesses(inner, inside, inner_space)
+    levels = [list(lv.policy) for lv in inside.levels]
+    for li, ri in regions:
+        w = builder.build(li, ri)
+        if w is not None:
+            levels[li][ri] = replace(levels[li][ri], witness=w)
+    out = replace(inside, levels=tuple(replace(lv, policy=tuple(p)) for lv, p in zip(inside.levels, levels)))
+    return frame.strategy_out(out)
