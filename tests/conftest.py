@@ -37,3 +37,26 @@ def planned():
         return cache[name][:3]
 
     return get
+
+
+#: The longest test files (seconds of test time on a 2-core machine, measured with
+#: ``--durations=0``), started first so that the parallel workers (``make test``
+#: distributes whole files) finish together instead of one waiting on a long file
+#: picked up last.  A file not listed keeps its place after these.
+LONG_FILES = (
+    "test_certify_mutants.py",
+    "test_tolerances.py",
+    "test_synthesis.py",
+    "test_checker_adversarial.py",
+    "test_scale.py",
+    "test_certify.py",
+    "test_service_e2e.py",
+    "test_tolerance_rpc.py",
+    "test_wheel.py",
+    "test_closedloop_worlds.py",
+)
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(LONG_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FILES)))
