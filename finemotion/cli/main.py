@@ -793,6 +793,14 @@ def _plan_arguments(p: argparse.ArgumentParser) -> None:
         "recognizes (error detection; exit code 6)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the solver and of the pictures' runs (default 0)")
+    p.add_argument(
+        "--jobs",
+        type=integer(0, 256),
+        default=0,
+        metavar="N",
+        help="processes that compute the per-direction projections (default 0: every usable core; "
+        "the strategy is the same for any N; in-process plans only)",
+    )
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     _server_option(p)
     group = p.add_mutually_exclusive_group()
@@ -1010,6 +1018,7 @@ def _synthesize(loaded: LoadedTask, progress, args):
             seed=args.seed,
             certify=not args.no_certify,
             edr=args.edr,
+            jobs=args.jobs,
         )
     if termination.cancelled():
         raise KeyboardInterrupt

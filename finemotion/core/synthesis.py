@@ -74,7 +74,7 @@ import z3
 from .. import model
 from ..model import PlanStatus
 from . import mechanics as mech
-from . import pipeline
+from . import parallel, pipeline
 from . import tolerances
 from .certify import Q, c_obstacle_pieces, convex_ccw, cross, dot, qv, sub
 from .frame import Frame
@@ -774,6 +774,7 @@ def out_table(
     absorb=None,
     level: int = 0,
     velocity=None,
+    jobs: int = 1,
 ):
     """Out(c, θ) for every terminal cell and start piece and every direction.
 
@@ -796,7 +797,9 @@ def out_table(
     ``check`` is called before each direction and inside the construction of
     its complex (:func:`finemotion.core.projection.build_complex`); ``progress``
     gets a "projection" report (at ``level``) before the first direction
-    (``done`` 0) and after each.
+    (``done`` 0) and after each.  With ``jobs`` > 1 the directions are
+    computed in that many forked processes (:func:`finemotion.core.parallel.map_indices`):
+    the same tables; ``check`` is then called here while they work.
     """
     index = _CellIndex(terminals)
     xmin, ymin, xmax, ymax = space.workspace
@@ -805,12 +808,11 @@ def out_table(
     start_hulls = _Stacked([np.asarray(c.geom.convex_hull.exterior.coords) for c in starts])
     t_geoms = np.array([c.geom for c in terminals], dtype=object)
     s_geoms = np.array([c.geom for c in starts], dtype=object)
-    out_t: List[List[Optional[FrozenSet[int]]]] = []
-    out_s: List[List[Optional[FrozenSet[int]]]] = []
     cells = len(terminals) + len(starts)
     progress(Progress("projection", level=level, cells=cells, elapsed=time.monotonic() - t0, total=len(directions)))
-    for j, theta in enumerate(directions):
-        check()
+
+    def one(j: int, stop: Callable[[], None]):
+        theta = directions[j]
         cx = build_complex(
             space,
             theta,
@@ -820,7 +822,7 @@ def out_table(
             stop_speed_fraction=stop_speed_fraction,
             splits=splits,
             absorb=absorb,
-            check=check,
+            check=stop,
             velocity=velocity,
         )
         sweeps = _sweeps(start_hulls, theta, eps_v + eta / 2, length)
@@ -829,19 +831,25 @@ def out_table(
             # The start pieces enter at their sweeps' first contacts, which miss free
             # cells where the predicate may fire: such motions are not planned.
             row_s = [FAIL] * len(row_s)
-        out_t.append(row_t)
-        out_s.append(row_s)
+        return row_t, row_s
+
+    def reported(k: int) -> None:
         progress(
             Progress(
                 "projection",
                 level=level,
-                cells=len(terminals) + len(starts),
-                directions=j + 1,
+                cells=cells,
+                directions=k,
                 elapsed=time.monotonic() - t0,
-                done=j + 1,
+                done=k,
                 total=len(directions),
             )
         )
+
+    # Directions are independent: on several cores each process takes every jobs-th one.
+    rows = parallel.map_indices(one, len(directions), jobs, check, reported)
+    out_t: List[List[Optional[FrozenSet[int]]]] = [r[0] for r in rows]
+    out_s: List[List[Optional[FrozenSet[int]]]] = [r[1] for r in rows]
     return out_t, out_s
 
 
@@ -2250,9 +2258,11 @@ def _geometry_phase(
     )
 
 
-def _projector(task: Task, space: FreeSpace, geo: _Cells, eta: float, check, t0: float, absorb=None, velocity=None):
-    """``(project, project_one)``: Out tables for many directions, and cached for one
-    (:func:`out_table`), with the absorbing core ``absorb`` or without."""
+def _projector(
+    task: Task, space: FreeSpace, geo: _Cells, eta: float, check, t0: float, absorb=None, velocity=None, jobs: int = 1
+):
+    """``(project, project_one)``: Out tables for many directions (on ``jobs`` processes),
+    and cached for one (:func:`out_table`), with the absorbing core ``absorb`` or without."""
     opts = task.options
     cache: Dict[Tuple[float, float], Tuple[List, List]] = {}
 
@@ -2273,6 +2283,7 @@ def _projector(task: Task, space: FreeSpace, geo: _Cells, eta: float, check, t0:
             absorb=absorb,
             level=level,
             velocity=velocity,
+            jobs=jobs,
         )
 
     def project_one(theta: float, half_angle: float) -> Tuple[List, List]:
@@ -2285,7 +2296,15 @@ def _projector(task: Task, space: FreeSpace, geo: _Cells, eta: float, check, t0:
 
 
 def _abstraction_phase(
-    task: Task, space: FreeSpace, geo: _Cells, eta: float, stats: Dict[str, float], check, report, t0: float
+    task: Task,
+    space: FreeSpace,
+    geo: _Cells,
+    eta: float,
+    stats: Dict[str, float],
+    check,
+    report,
+    t0: float,
+    jobs: int = 1,
 ) -> Abstraction:
     """Out tables, observation sets and direction classes.
 
@@ -2296,7 +2315,7 @@ def _abstraction_phase(
     """
     opts = task.options
     eps_plan = task.eps_v + opts.min_margin
-    project, project_one = _projector(task, space, geo, eta, check, t0)
+    project, project_one = _projector(task, space, geo, eta, check, t0, jobs=jobs)
     out_t, out_s = project(geo.directions, eps_plan, report)
     stats["projection_time"] = time.monotonic() - t0
     critical = critical_angles(space, eps_plan, opts.may_end_speed)
@@ -2327,6 +2346,7 @@ def _predicate_phase(
     check,
     report,
     t0: float,
+    jobs: int = 1,
 ) -> Abstraction:
     """``ab`` with the last motion ending by ``predicate``: its Out tables on the complexes
     built with it (:func:`finemotion.core.projection.build_complex`: a POSITION
@@ -2344,7 +2364,7 @@ def _predicate_phase(
         marked = {"velocity": predicate.mark}
         what = "its VELOCITY predicate"
     name = predicate.kind.name.lower()
-    project, project_one = _projector(task, space, geo, eta, check, t0, **marked)
+    project, project_one = _projector(task, space, geo, eta, check, t0, jobs=jobs, **marked)
     ts = time.monotonic()
     out_t1, out_s1 = project(geo.directions, ab.exact.eps_plan, report, level=1)
     stats[f"{name}_projection_time"] = time.monotonic() - ts
@@ -2522,6 +2542,7 @@ def synthesize(
     certify: bool = True,
     edr: bool = False,
     level_skipping: bool = True,
+    jobs: int = 1,
 ) -> model.PlanResult:
     """Plan a strategy with the fewest motions up to ``task.options.max_motions``.
 
@@ -2557,8 +2578,13 @@ def synthesize(
 
     ``progress`` gets :class:`Progress` reports with each phase's ``done`` of
     ``total`` (no I/O here: the caller draws them).
+
+    ``jobs`` processes compute the per-direction Out tables (0: every usable
+    core; :mod:`finemotion.core.parallel`); the strategy is the same for any
+    number.
     """
     t0 = time.monotonic()
+    jobs = parallel.resolve_jobs(jobs)
     opts = task.options
     if termination is None:
         termination = Termination.after(opts.time_limit_seconds if time_limit is None else time_limit)
@@ -2581,7 +2607,7 @@ def synthesize(
         space = space or build_free_space(task)
         check()
         geo = _geometry_phase(task, space, stats, report, t0, frame.unit, check)
-        ab = _abstraction_phase(task, space, geo, eta, stats, check, report, t0)
+        ab = _abstraction_phase(task, space, geo, eta, stats, check, report, t0, jobs)
         with_position: Optional[Abstraction] = None
         with_velocity: Optional[Abstraction] = None
 
@@ -2604,13 +2630,17 @@ def synthesize(
             names = _solve_level(L, ab, stats, report, t0, termination, seed, opts.max_motions)
             if names is None and geo.position is not None:
                 if with_position is None:
-                    with_position = _predicate_phase(task, space, geo, ab, geo.position, eta, stats, check, report, t0)
+                    with_position = _predicate_phase(
+                        task, space, geo, ab, geo.position, eta, stats, check, report, t0, jobs
+                    )
                 used = with_position
                 names = _solve_level(L, used, stats, report, t0, termination, seed, opts.max_motions)
             if names is None and geo.velocity is not None:
                 # Then by velocity (LMT §2.5 (2)), where neither sticking nor position certifies.
                 if with_velocity is None:
-                    with_velocity = _predicate_phase(task, space, geo, ab, geo.velocity, eta, stats, check, report, t0)
+                    with_velocity = _predicate_phase(
+                        task, space, geo, ab, geo.velocity, eta, stats, check, report, t0, jobs
+                    )
                 used = with_velocity
                 names = _solve_level(L, used, stats, report, t0, termination, seed, opts.max_motions)
             if names is None:
