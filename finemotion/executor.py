@@ -68,6 +68,8 @@ Location(level=1, level_index=0, region_index=0, done=False)
 
 from __future__ import annotations
 
+import copy
+
 import enum
 import math
 import marshal
@@ -512,6 +514,10 @@ class Executor:
             )
             for li, level in enumerate(self.levels)
         )
+        self._reset()
+
+    def _reset(self) -> None:
+        """The state of an executor that has not started (everything a run changes)."""
         self._index = 0  # into self.levels
         self._active: Optional[_Region] = None  # the region whose motion is running
         self._low_time = 0.0
@@ -520,6 +526,26 @@ class Executor:
         self._finished = False
         #: What a failed region recognized, once the executor has stopped in one ("" otherwise).
         self.failure = ""
+
+    def fresh(self) -> "Executor":
+        """A new executor of the same strategy and nominal speed, not started.
+
+        The strategy was validated and compiled when this executor was made;
+        the new one shares that (it is never modified), so it costs no
+        validation: the closed-loop simulator and the counterexample search
+        start thousands of runs of one strategy.
+
+        >>> ex = Executor({"levels": [{"level": 1, "policy": [{"done": True,
+        ...     "observation": [{"exterior": {"points": [{"x": 0, "y": 0}, {"x": 1, "y": 0}, {"x": 0, "y": 1}]}}]}]}]})
+        >>> ex.start((0.2, 0.2)) is None
+        True
+        >>> again = ex.fresh()
+        >>> again is not ex, again.strategy is ex.strategy, again.start((0.2, 0.2)) is None
+        (True, True, True)
+        """
+        new = copy.copy(self)
+        new._reset()
+        return new
 
     # -- policy lookup --------------------------------------------------------
 

@@ -284,7 +284,13 @@ def evaluate(name: str, m: Mutant) -> Outcome:
     t0 = time.monotonic()
     task = m.task
     space = build_free_space(task)
-    strategy, _ = attach_witnesses(task, m.strategy, space)
+    # The obligations are under test here, not the margins (tests/test_certify.py tests those):
+    # without a stated margin the witness is built, and checked, for the nominal cone only.
+    plain = copy.deepcopy(m.strategy)
+    for lv in plain["levels"]:
+        for pol in lv["policy"]:
+            pol.pop("margin", None)
+    strategy, _ = attach_witnesses(task, plain, space)
     failing_run = None
     evidence = ""
     rep = simulate_strategy(task, strategy, Executor, SIM_RUNS, space=space, seed=11)

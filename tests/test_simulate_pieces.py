@@ -377,15 +377,46 @@ def test_simulate_strategy_stops_between_runs_when_told():
     termination = Termination.never()
     made = []
 
-    def third_run_cancels(s, nominal_speed):
-        made.append(1)
-        if len(made) == 3:
-            termination.cancel()
-        return Executor(s, nominal_speed=nominal_speed)
+    class ThirdRunCancels(Executor):
+        # Every run starts from a fresh copy of the executor built once.
+        def fresh(self):
+            made.append(1)
+            if len(made) == 3:
+                termination.cancel()
+            return super().fresh()
 
-    report = closedloop.simulate_strategy(task, strategy, third_run_cancels, 20, seed=1, termination=termination)
+    report = closedloop.simulate_strategy(task, strategy, ThirdRunCancels, 20, seed=1, termination=termination)
     assert report.runs == 3 and report.stopped == "cancelled after 3 of 20 runs"
     full = closedloop.simulate_strategy(task, strategy.to_dict(), Executor, 3, seed=1)
     assert (full.runs, full.successes, full.stopped) == (3, report.successes, "")
     late = closedloop.simulate_strategy(task, strategy, Executor, 20, termination=Termination(time.monotonic() - 1))
     assert late.runs == 0 and late.stopped == "time limit reached after 0 of 20 runs"
+
+
+def test_runs_from_fresh_copies_are_the_runs_of_new_executors():
+    """The closed loop copies one executor per run (``Executor.fresh``); an executor class
+    without ``fresh`` is built anew each run: the same runs, the same figures."""
+    from finemotion.executor import Executor
+    from tests.geometries import load_example
+    from tests.test_certify import lmt_fig11_by_hand
+
+    task = load_example("lmt-fig11-two-motions")
+    strategy = model.Strategy.from_dict(lmt_fig11_by_hand(-35 * math.pi / 180))
+    built = []
+
+    class Rebuilt:
+        def __init__(self, s, nominal_speed):
+            built.append(1)
+            self._ex = Executor(s, nominal_speed=nominal_speed)
+
+        def __getattr__(self, name):
+            if name == "fresh":
+                raise AttributeError(name)
+            return getattr(self._ex, name)
+
+    copied = closedloop.simulate_strategy(task, strategy, Executor, 30, seed=3, sensing="adversarial")
+    rebuilt = closedloop.simulate_strategy(task, strategy, Rebuilt, 30, seed=3, sensing="adversarial")
+    assert len(built) == 30
+    for key in ("runs", "successes", "mean_motions", "mean_time"):
+        assert getattr(copied, key) == getattr(rebuilt, key), key
+    assert [f.reason for f in copied.failures] == [f.reason for f in rebuilt.failures]

@@ -52,7 +52,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import Callable, List, Optional, Sequence, Tuple
+from typing import Any, Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 import shapely
@@ -501,6 +501,8 @@ class _Loop:
     surface_obstacles: Sequence[Tuple[int, ...]] = ()
     #: The plugged-in engine's motion function (None: the built-in simulator).
     motion: Optional[Callable] = None
+    #: The executor every run copies (:func:`_executor`), once made.
+    proto: Any = None
 
 
 @dataclass
@@ -545,10 +547,21 @@ def _observe_velocity(loop: _Loop, vel) -> tuple:
     return (float(vel[0]) + float(e[0]), float(vel[1]) + float(e[1]))
 
 
+def _executor(loop: _Loop):
+    """A new executor of the loop's strategy: a fresh copy of one built once, when the factory's
+    executors offer ``fresh()`` (they then validate the strategy once, not per run)."""
+    if loop.proto is None:
+        made = loop.factory(loop.strategy, nominal_speed=loop.speed)
+        if not callable(getattr(made, "fresh", None)):
+            return made
+        loop.proto = made
+    return loop.proto.fresh()
+
+
 def _execute(loop: _Loop, start, world: Optional[World] = None, contact: Optional[DamperWorld] = None) -> _Run:
     """Run the executor from ``start`` in ``world`` until it is done, faults, or a motion fails."""
     rng = loop.rng
-    ex = loop.factory(loop.strategy, nominal_speed=loop.speed)
+    ex = _executor(loop)
     run = _Run(
         np.array(start, dtype=float),
         world if world is not None else World(),
