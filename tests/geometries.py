@@ -315,7 +315,8 @@ def pins(n_pins: int = 8, *, friction: float = 0.25, eps_v: float = 0.1) -> Task
 
     The floor's top is y = 1; pin i spans x ∈ [1.5 + 2i, 2.1 + 2i], y ∈ [0.5, 1.8], so
     every pin meets the floor and F has 4 C-surfaces per pin plus the floor's.  The goal
-    is a box on the floor left of the first pin, the start a box above it.
+    is a box in the corner between the floor and the first pin (where a push down and to
+    the right ends), the start a box above and left of it.
     """
     width = 2.0 * n_pins + 2.0
     obstacles = [Obstacle(box_ring(-1.0, -1.0, width + 1.0, 1.0), friction)]
@@ -328,7 +329,7 @@ def pins(n_pins: int = 8, *, friction: float = 0.25, eps_v: float = 0.1) -> Task
         obstacles=tuple(obstacles),
         workspace=(0.0, -1.0, width, 6.0),
         start=box_ring(0.2, 3.0, 0.8, 3.5),
-        goal=box_ring(0.3, 1.0, 0.9, 1.2),
+        goal=box_ring(1.2, 1.0, 1.5, 1.2),
         eps_c=0.1,
         eps_v=eps_v,
         friction=friction,
