@@ -662,6 +662,19 @@ class RegionMargin(Message):
     detail: str = _f("string", "")
 
 
+@dataclass(frozen=True)
+class LevelTime(Message):
+    """One level's worst-case execution time, proved or not (docs/checker.md §1)."""
+
+    ROOT: ClassVar[str] = "execution"
+    level: int = _f("int32", 0)
+    seconds: float = _f("double", 0.0)
+    to_goal_seconds: float = _f("double", 0.0)
+    nominal_speed: float = _f("double", 0.0)
+    verdict: Verdict = _f(Verdict)
+    detail: str = _f("string", "")
+
+
 class Claim(ProtoEnum):
     """What a certificate proves of every execution (docs/DESIGN.md §3.7)."""
 
@@ -687,6 +700,7 @@ class Certificate(Message):
     robustness: Tuple[LevelRobustness, ...] = _f(LevelRobustness, repeated=True)
     claim: Claim = _f(Claim)
     margins: Tuple[RegionMargin, ...] = _f(RegionMargin, repeated=True)
+    execution: Tuple[LevelTime, ...] = _f(LevelTime, repeated=True)
 
     def not_proved(self) -> Tuple[Obligation, ...]:
         """The obligations whose verdict is not PROVED."""

@@ -44,6 +44,7 @@ PAIRS = [
     (model.CertifiedTolerances, certificate_pb2.CertifiedTolerances),
     (model.LevelRobustness, certificate_pb2.LevelRobustness),
     (model.RegionMargin, certificate_pb2.RegionMargin),
+    (model.LevelTime, certificate_pb2.LevelTime),
     (model.Certificate, certificate_pb2.Certificate),
     (model.PlanProgress, planner_pb2.SynthesisProgress),
     (model.PlanResult, planner_pb2.SynthesisResult),

@@ -751,7 +751,7 @@ def _certificate_json(certificate: Optional[model.Certificate]) -> Optional[dict
         "obligations": obligation_rows(certificate),
     }
     full = certificate.to_dict()
-    for key in ("tolerances", "robustness", "margins", "claim"):
+    for key in ("tolerances", "robustness", "margins", "execution", "claim"):
         if key in full:
             out[key] = full[key]
     return out

@@ -462,6 +462,15 @@ def coverage_lines(certificate: Certificate) -> List[str]:
     if certificate.robustness:
         radii = "; ".join(f"level {r.level}: {r.radius:.4g}" for r in certificate.robustness)
         lines.append(f"  robustness radius (extra position error beyond ε_c + δ, proved): {radii}")
+    if certificate.execution:
+        speed = certificate.execution[0].nominal_speed or 1.0
+        parts = [
+            f"level {e.level}: {e.seconds:.3g} s (to the goal {e.to_goal_seconds:.3g} s)"
+            if e.verdict is Verdict.PROVED
+            else f"level {e.level}: no bound proved ({e.detail})"
+            for e in certificate.execution
+        ]
+        lines.append(f"  worst-case execution at nominal speed {speed:g} (proved where stated): " + "; ".join(parts))
     if certificate.margins:
         proved = [m for m in certificate.margins if m.verdict is Verdict.PROVED]
         lines.append(

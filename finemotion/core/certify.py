@@ -1815,6 +1815,97 @@ class WitnessCheck:
                 return self.fail(f"corner {fmt(x)}: some departure leads outside the witness")
         return True
 
+    def travel_bound(self) -> Tuple[Optional[Q], str]:
+        """An upper bound on how far the part travels before the motion ends, in length units
+        per unit nominal speed (so the time is at most this / V plus the stop rule's delays),
+        or None with the reason.  Meaningful once :meth:`run` has held.
+
+        φ(x) = b·x, b the cone's bisector, grows along every motion that is not over:
+        in free flight at least min over the cone's edges e of b·e / |e| per unit speed;
+        on a wall piece where the cone meets no stop arc the part slides at least k × s
+        of the speed (that is what the stop arc leaves out), so at least k s b·t / |t| along
+        its direction t, if b·t > 0; at a vertex it spends no time.  Where the cone
+        meets both a stop arc and a slide or leave arc the part may creep, stopped and
+        going by turns under a time-varying error, without the stop rule ever firing:
+        no bound exists in the model (None).  Pieces where it surely sticks, and the
+        absorbing ones, end the motion.  The states stay in the pieces, so the travel
+        is at most (max φ − min φ over them) / (least rate).
+        """
+        b = self.bisector
+        rates: List[Q] = []
+        if any(i not in self.absorbing["area"] for i in range(len(self.areas))):
+            rates.extend(dot(b, e) / _sqrt_upper(dot(e, e)) for e in self._cone_edges)
+        for j, (p, q, _) in enumerate(self.segs):
+            if j in self.absorbing["interval"]:
+                continue
+            m = self.seg_motion(j)
+            if m is None:
+                return None, f"the interval {fmt(p)}-{fmt(q)} is not a wall"
+            _, may_stop, fwd, back, leave, _ = m
+            if may_stop and (fwd or back or leave):
+                return None, (
+                    f"on the wall at {fmt(p)}-{fmt(q)} the part may creep (stop and slide slowly by turns), "
+                    "which a time-varying control error can keep up without the stop rule firing"
+                )
+            wall = m[0]
+            for go, t in ((fwd, sub(q, p)), (back, sub(p, q))):
+                if not go:
+                    continue
+                bt = dot(b, t)
+                if bt <= 0:
+                    return None, f"a slide along {fmt(p)}-{fmt(q)} does not advance along the command"
+                rates.append(self._slide_speed(t, sub(q, p), wall[1]) * bt / _sqrt_upper(dot(t, t)))
+        for k, (x, _) in enumerate(self.corners):
+            c = self.geo.corner(x)
+            if k in self.absorbing["corner"] or c is None:
+                continue
+            t1, t2, mu_lo, mu_hi = c
+            stops, back_arc, fwd_arc, free = corner_arcs(t1, t2, mu_lo, stop_tangent(mu_hi, self.s), self.geo.tilt)
+            sticks = any(arcs_meet(self.cone, a) for a in stops)
+            moves = (
+                arcs_meet(self.cone, back_arc)
+                or arcs_meet(self.cone, fwd_arc)
+                or any(arcs_meet(self.cone, a) for a in free)
+            )
+            if sticks and moves:
+                return None, f"at the vertex {fmt(x)} the part may creep (stop and slide slowly by turns)"
+        if not rates:
+            return Q(0), "the part does not move before it sticks"
+        rate = min(rates)
+        if not rate > 0:
+            return None, "the part may not advance along the command"
+        phis = (
+            [dot(b, v) for pts, _ in self.areas for v in pts]
+            + [dot(b, v) for p, q, _ in self.segs for v in (p, q)]
+            + [dot(b, x) for x, _ in self.corners]
+        )
+        return (max(phis) - min(phis)) / rate, "every motion advances along the command until it ends"
+
+    def _slide_speed(self, t: V, along: V, mu_hi: Q) -> Q:
+        """A lower bound on the speed (per unit nominal speed) of a slide in direction ``t``
+        on the wall ``along`` (free space on its left), where the cone meets no stop arc.
+
+        Without tilt it is |u·t̂| − μ_max (−u·n̂) at the cone edge that pushes in deepest
+        (a linear function's least value over an arc is at an end, and the part of the
+        cone pushing in ends at an edge or at the tangent, where the speed is 1); at
+        least k × s, which is what the stop arc leaves out; k × s alone with tilt.
+        """
+        floor = Q(self.s)
+        if self.geo.tilt:
+            return floor
+        n = left(along)
+        best: Optional[Q] = None
+        for e in self._cone_edges:
+            into = -dot(e, n)
+            if into <= 0:
+                continue  # this edge leaves the wall: the slide part ends at the tangent
+            num = dot(e, t) - mu_hi * into
+            if num <= 0:
+                return floor
+            lb = num / (_sqrt_upper(dot(e, e)) * _sqrt_upper(dot(t, t)))
+            best = lb if best is None else min(best, lb)
+        return floor if best is None else max(floor, best)
+
     def run(self, interrupt=None) -> bool:
         tick = interrupt or (lambda: None)
 
@@ -2678,6 +2769,8 @@ class _Context:
         self.obligations = obligations
         #: Each commanded region's stated margin, proved or not (Certificate.margins).
         self.margins = margins
+        #: (level, region) -> the proved motion's travel bound or None, and why (WitnessCheck.travel_bound).
+        self.travel: Dict[Tuple[int, int], Tuple[Optional[Q], str]] = {}
         self.geo = Geometry(task)
         #: ε_c + δ: the placement tolerance δ displaces the whole fixture, which
         #: to the robot is a sensing bias (docs/DESIGN.md §3.2).
@@ -2867,6 +2960,8 @@ def check(
             )
         )
     cert = dataclasses.replace(_certificate(task, typed, obligations, t_all), margins=tuple(margins))
+    if cert.certified:
+        cert = dataclasses.replace(cert, execution=tuple(execution_bounds(ctx, typed)))
     if robustness and cert.certified:
         try:
             radii = robustness_radii(ctx, typed.levels)
@@ -2875,6 +2970,76 @@ def check(
         found = tuple(model.LevelRobustness(level=lv, radius=float(r)) for lv, r in radii)
         cert = dataclasses.replace(cert, robustness=found, seconds=time.monotonic() - t_all)
     return cert
+
+
+def execution_bounds(ctx: _Context, strategy: model.Strategy) -> List[model.LevelTime]:
+    """Per level (highest first), the worst-case execution time, proved or UNKNOWN (docs/checker.md §1).
+
+    A commanded region's motion takes at most travel / V + accelerationTime +
+    settleTime + one control period: V the strategy's nominal speed (the task's
+    length unit per second),
+    travel its witness's bound (:meth:`WitnessCheck.travel_bound`), then the
+    stop rule arms at the latest after the acceleration time and fires a
+    settle time after the part is at rest, seen within a control period.
+    A level's bound is its slowest region's; from a level to the goal, the
+    slowest region's plus the bound of the level its motion ends in (with
+    skips).  The model's part is massless: with a declared timeConstant no
+    bound is given.
+    """
+    levels = strategy.levels
+    n = len(levels)
+    a = strategy.assumptions or _NO_ASSUMPTIONS
+    # One length unit per second (docs/DESIGN.md §2.1), as the validator requires.
+    speed = a.nominal_speed or length_unit(ctx.task.workspace)
+    fixed = (a.acceleration_time or EXECUTOR_ACCELERATION_TIME) + (a.control_period or EXECUTOR_CONTROL_PERIOD)
+    own: List[Tuple[Optional[float], str]] = []
+    for li, lv in enumerate(levels):
+        level, why = level_number(lv, li, n), ""
+        worst: Optional[float] = 0.0
+        for ri, pol in enumerate(lv.policy):
+            if pol.done or pol.failed:
+                continue
+            travel, reason = ctx.travel.get((level, ri), (None, "the motion was not proved"))
+            if ctx.task.options.time_constant > 0:
+                travel, reason = None, "a part with mass (timeConstant) is outside the bound's massless model"
+            if travel is None:
+                worst, why = None, f"region {ri}: {reason}"
+                break
+            worst = max(worst or 0.0, float(travel) / speed + fixed + settle_time(pol.predicate))
+        own.append((worst, why))
+    to_goal: List[Optional[float]] = [None] * n
+    for li in range(n - 1, -1, -1):
+        total: Optional[float] = 0.0
+        for pol in levels[li].policy:
+            if pol.done or pol.failed:
+                continue
+            nxt = li + 1 + max(0, pol.skip_levels)
+            rest = to_goal[nxt] if nxt < n else 0.0
+            mine = own[li][0]
+            if mine is None or rest is None or total is None:
+                total = None
+                break
+            total = max(total, mine + rest)
+        to_goal[li] = total
+    out = []
+    for li, lv in enumerate(levels):
+        sec, why = own[li]
+        proved = sec is not None and to_goal[li] is not None
+        out.append(
+            model.LevelTime(
+                level=level_number(lv, li, n),
+                seconds=sec or 0.0,
+                to_goal_seconds=to_goal[li] or 0.0,
+                nominal_speed=speed,
+                verdict=Verdict.PROVED if proved else Verdict.UNKNOWN,
+                detail=(
+                    f"at most {sec:.4g} s for this level's motion, {to_goal[li]:.4g} s to the goal"
+                    if proved
+                    else why or "a level it leads to has no bound"
+                ),
+            )
+        )
+    return out
 
 
 #: The robustness radius is found to this fraction of itself (or of ε_c + δ).
@@ -3251,6 +3416,10 @@ def _check_motion(
     fires_in_goal = _fires_in_goal(ctx, pred) if position else True
     wc, widened = _motion_check(ctx, level, ri, pol, cone, mine, target, target_goal)
     if wc.holds:
+        # Proved for the widened cone, the motion of the command itself stays in the same
+        # pieces; its own, narrower cone moves it faster along its own bisector.
+        own = _witness_check(ctx, pol, cone, pol.witness, target, target_goal) if widened else wc
+        ctx.travel[(level, ri)] = own.travel_bound()
         n_abs = sum(len(v) for v in wc.absorbing.values())
         absorbing = (
             f" ({n_abs} absorbing, where the {'position' if position else 'velocity'} predicate is sure to fire)"
@@ -3325,20 +3494,25 @@ def _motion_check(
     return _motion_witness_check(ctx, pol, cone, pol.witness, mine, target, target_goal), False
 
 
-def _motion_witness_check(
-    ctx: _Context, pol: model.PolicyRegion, cone: PseudoArc, witness, mine, target, target_goal
-) -> WitnessCheck:
-    """The local checks of ``witness`` for the motion of ``pol`` under ``cone``, run;
-    ``holds`` says whether it covers the consistent cells ``mine`` and every check passed."""
+def _witness_check(ctx: _Context, pol: model.PolicyRegion, cone: PseudoArc, witness, target, target_goal):
+    """The :class:`WitnessCheck` of ``witness`` for the motion of ``pol`` under ``cone`` (not run)."""
     pred = pol.predicate or _NO_PREDICATE
     position = pred.kind is model.PredicateKind.POSITION
     # The executor's threshold (its default when absent) counts if it is the largest.
     region_stop = may_end_speed(max(ctx.stop_speed, speed_threshold(pred)), ctx.stop_margin)
     absorb = _position_absorb(ctx, pred) if position else None
     velocity = _velocity_rule(ctx, pred) if pred.kind is model.PredicateKind.VELOCITY else None
-    wc = WitnessCheck(
+    return WitnessCheck(
         ctx.geo, cone, target, target_goal, witness.pieces if witness else (), region_stop, absorb, velocity
     )
+
+
+def _motion_witness_check(
+    ctx: _Context, pol: model.PolicyRegion, cone: PseudoArc, witness, mine, target, target_goal
+) -> WitnessCheck:
+    """The local checks of ``witness`` for the motion of ``pol`` under ``cone``, run;
+    ``holds`` says whether it covers the consistent cells ``mine`` and every check passed."""
+    wc = _witness_check(ctx, pol, cone, witness, target, target_goal)
     wc.holds = bool(wc.areas or wc.segs or wc.corners) and wc.covers(mine, ctx.timeout) and wc.run(ctx.interrupt)
     return wc
 

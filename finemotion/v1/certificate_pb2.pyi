@@ -89,7 +89,7 @@ class Obligation(_message.Message):
     def __init__(self, kind: _Optional[_Union[ObligationKind, str]] = ..., level: _Optional[int] = ..., region: _Optional[int] = ..., verdict: _Optional[_Union[Verdict, str]] = ..., method: _Optional[_Union[Method, str]] = ..., seconds: _Optional[float] = ..., detail: _Optional[str] = ..., counterexample: _Optional[_Union[Counterexample, _Mapping]] = ...) -> None: ...
 
 class Certificate(_message.Message):
-    __slots__ = ("format_version", "task_hash", "strategy_hash", "checker_version", "z3_version", "obligations", "certified", "seconds", "tolerances", "robustness", "claim", "margins")
+    __slots__ = ("format_version", "task_hash", "strategy_hash", "checker_version", "z3_version", "obligations", "certified", "seconds", "tolerances", "robustness", "claim", "margins", "execution")
     FORMAT_VERSION_FIELD_NUMBER: _ClassVar[int]
     TASK_HASH_FIELD_NUMBER: _ClassVar[int]
     STRATEGY_HASH_FIELD_NUMBER: _ClassVar[int]
@@ -102,6 +102,7 @@ class Certificate(_message.Message):
     ROBUSTNESS_FIELD_NUMBER: _ClassVar[int]
     CLAIM_FIELD_NUMBER: _ClassVar[int]
     MARGINS_FIELD_NUMBER: _ClassVar[int]
+    EXECUTION_FIELD_NUMBER: _ClassVar[int]
     format_version: str
     task_hash: str
     strategy_hash: str
@@ -114,7 +115,24 @@ class Certificate(_message.Message):
     robustness: _containers.RepeatedCompositeFieldContainer[LevelRobustness]
     claim: Claim
     margins: _containers.RepeatedCompositeFieldContainer[RegionMargin]
-    def __init__(self, format_version: _Optional[str] = ..., task_hash: _Optional[str] = ..., strategy_hash: _Optional[str] = ..., checker_version: _Optional[str] = ..., z3_version: _Optional[str] = ..., obligations: _Optional[_Iterable[_Union[Obligation, _Mapping]]] = ..., certified: bool = ..., seconds: _Optional[float] = ..., tolerances: _Optional[_Union[CertifiedTolerances, _Mapping]] = ..., robustness: _Optional[_Iterable[_Union[LevelRobustness, _Mapping]]] = ..., claim: _Optional[_Union[Claim, str]] = ..., margins: _Optional[_Iterable[_Union[RegionMargin, _Mapping]]] = ...) -> None: ...
+    execution: _containers.RepeatedCompositeFieldContainer[LevelTime]
+    def __init__(self, format_version: _Optional[str] = ..., task_hash: _Optional[str] = ..., strategy_hash: _Optional[str] = ..., checker_version: _Optional[str] = ..., z3_version: _Optional[str] = ..., obligations: _Optional[_Iterable[_Union[Obligation, _Mapping]]] = ..., certified: bool = ..., seconds: _Optional[float] = ..., tolerances: _Optional[_Union[CertifiedTolerances, _Mapping]] = ..., robustness: _Optional[_Iterable[_Union[LevelRobustness, _Mapping]]] = ..., claim: _Optional[_Union[Claim, str]] = ..., margins: _Optional[_Iterable[_Union[RegionMargin, _Mapping]]] = ..., execution: _Optional[_Iterable[_Union[LevelTime, _Mapping]]] = ...) -> None: ...
+
+class LevelTime(_message.Message):
+    __slots__ = ("level", "seconds", "to_goal_seconds", "nominal_speed", "verdict", "detail")
+    LEVEL_FIELD_NUMBER: _ClassVar[int]
+    SECONDS_FIELD_NUMBER: _ClassVar[int]
+    TO_GOAL_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    NOMINAL_SPEED_FIELD_NUMBER: _ClassVar[int]
+    VERDICT_FIELD_NUMBER: _ClassVar[int]
+    DETAIL_FIELD_NUMBER: _ClassVar[int]
+    level: int
+    seconds: float
+    to_goal_seconds: float
+    nominal_speed: float
+    verdict: Verdict
+    detail: str
+    def __init__(self, level: _Optional[int] = ..., seconds: _Optional[float] = ..., to_goal_seconds: _Optional[float] = ..., nominal_speed: _Optional[float] = ..., verdict: _Optional[_Union[Verdict, str]] = ..., detail: _Optional[str] = ...) -> None: ...
 
 class RegionMargin(_message.Message):
     __slots__ = ("level", "region", "margin", "verdict", "detail")
