@@ -6,6 +6,7 @@
   subgoals shrunk, the task changed after the fact) are in
   ``tests/test_certify_mutants.py``; here stale witnesses, the replay search
   and counterexamples.
+* Margins and worst-case execution times: proved, or reported as not proved.
 * A hand-written strategy (LMT's Fig. 11 plan typed in as JSON, no witness)
   is verified with the untrusted witness builder and the checker alone.
 """
@@ -27,6 +28,7 @@ from finemotion.v1 import certificate_pb2
 from finemotion.core import replay as replay_mod
 from finemotion.core.certify import Kind, Method, Verdict, check, level_number
 from finemotion.core.closedloop import simulate_strategy
+from finemotion.core.frame import scale_strategy, scale_task
 from finemotion.core.geometry import build_free_space
 from finemotion.core.replay import describe, make_replay, parse_spec, replay_counterexample
 from finemotion.core.synthesis import synthesize
@@ -597,3 +599,63 @@ def test_a_widened_witness_that_fails_falls_back_to_the_nominal_one(monkeypatch)
     assert all(
         p.witness is not None and p.witness.pieces for lv in done.strategy.levels for p in lv.policy if not p.done
     )
+
+
+# ---------------------------------------------------------------------------
+# Worst-case execution times the checker proves (Certificate.execution, docs/checker.md §1)
+# * Where a bound is PROVED no closed-loop run takes longer: every reference
+#   strategy's proved bound from the top level is checked against the slowest
+#   of many runs with the sensing error at its bound, adversarial and mixed.
+# * Where the part may creep (stick and slide slowly by turns) the model admits
+#   no bound, and the certificate says so with the place, instead of a number.
+# * A declared time constant (a part with mass) gets no bound.
+# * The same task in another length unit gets the same times.
+# ---------------------------------------------------------------------------
+
+#: Closed-loop runs per sensing mode.
+BOUND_RUNS = 100
+
+
+@pytest.mark.parametrize("name", ["chamfered-peg", "lmt-fig10-biased-search", "lmt-fig11-two-motions", "sliding-goal"])
+def test_no_run_takes_longer_than_a_proved_bound(planned, name):
+    task, space, result = planned(name)
+    cert = result.certificate
+    assert cert.certified and len(cert.execution) == len(result.strategy.levels)
+    top = cert.execution[0]
+    if top.verdict is not Verdict.PROVED:
+        # The only reason these tasks have: a place where the part may creep (the test below).
+        assert "creep" in top.detail and top.to_goal_seconds == 0, top.detail
+        return
+    assert top.to_goal_seconds >= top.seconds > 0
+    for sensing in ("at-bound", "adversarial", "mixed"):
+        rep = simulate_strategy(task, result.strategy, Executor, BOUND_RUNS, seed=7, space=space, sensing=sensing)
+        assert rep.successes == rep.runs == BOUND_RUNS
+        assert rep.max_time <= top.to_goal_seconds, (sensing, rep.max_time, top.to_goal_seconds)
+
+
+def test_a_place_where_the_part_may_creep_gets_no_bound(planned):
+    """fig17's level 2 ends one region's motion at the hole's edge, where a push may stick or slide
+    slowly: under a time-varying error the part can creep there without the stop rule firing."""
+    task, _, result = planned("lmt-fig17-sensing")
+    by_level = {e.level: e for e in result.certificate.execution}
+    top = by_level[max(by_level)]
+    assert top.verdict is Verdict.UNKNOWN and "creep" in top.detail and top.seconds == 0
+    # The level below is bounded on its own.
+    low = by_level[min(by_level)]
+    assert low.verdict is Verdict.PROVED and low.seconds > 0
+
+
+def test_a_part_with_mass_gets_no_bound_and_the_length_unit_does_not_matter(planned):
+    task, _, result = planned("chamfered-peg")
+    heavy = dataclasses.replace(task, options=dataclasses.replace(task.options, time_constant=0.01))
+    cert = check(heavy, result.strategy)
+    if cert.certified:
+        assert all(e.verdict is Verdict.UNKNOWN and "mass" in e.detail for e in cert.execution)
+    # The same task and strategy in a unit 1024 times smaller: the same times.
+    base = result.certificate.execution[0]
+    assert base.verdict is Verdict.PROVED
+    scaled = check(scale_task(task, 1024.0), scale_strategy(result.strategy, 1024.0))
+    assert scaled.certified
+    big = scaled.execution[0]
+    assert big.verdict is Verdict.PROVED and big.nominal_speed == 1024 * base.nominal_speed
+    assert big.seconds == pytest.approx(base.seconds, rel=1e-6)
