@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from bench.bench_synthesis import with_options, with_start  # noqa: E402
+from bench.bench_synthesis import size_target  # noqa: E402
 from finemotion.core import parallel  # noqa: E402
 from finemotion.core.geometry import build_free_space  # noqa: E402
 from finemotion.core.synthesis import synthesize  # noqa: E402
@@ -37,34 +37,7 @@ REFERENCE = ("chamfered-peg", "lmt-fig10-biased-search", "lmt-fig11-two-motions"
 
 def cases(quick: bool):
     out = [(n, geo.load_example(n)) for n in REFERENCE]
-    if not quick:
-        st = geo.staircase(200, 0)
-        gx = st.goal[1][0]
-        out.append(
-            (
-                "staircase-200 wide start",
-                with_options(
-                    with_start(st, "stair200-wide", gx - 3.0, 5.5, gx - 0.5, 6.5),
-                    max_motions=3,
-                    directions=72,
-                    time_limit_seconds=600,
-                ),
-            )
-        )
-        cb = geo.comb(25, 0)
-        x0 = cb.start[0][0]
-        out.append(
-            (
-                "comb-25 start 4.0 wide",
-                with_options(
-                    with_start(cb, "comb25-wide", x0 - 2.0, 0.5, x0 + 2.0, 1.5),
-                    max_motions=3,
-                    directions=72,
-                    time_limit_seconds=600,
-                ),
-            )
-        )
-    return out
+    return out if quick else out + size_target()
 
 
 def _projection(stats) -> float:

@@ -108,35 +108,27 @@ def cases(quick: bool):
             )
         )
     if not quick:
-        st = geo.staircase(200, 0)
-        gx = st.goal[1][0]
-        out.append(
-            (
-                "staircase-200 wide start",
-                with_options(
-                    with_start(st, "stair200-wide", gx - 3.0, 5.5, gx - 0.5, 6.5),
-                    max_motions=3,
-                    directions=72,
-                    time_limit_seconds=600,
-                ),
-                True,
-            )
-        )
-        cb = geo.comb(25, 0)
-        x0 = cb.start[0][0]
-        out.append(
-            (
-                "comb-25 start 4.0 wide",
-                with_options(
-                    with_start(cb, "comb25-wide", x0 - 2.0, 0.5, x0 + 2.0, 1.5),
-                    max_motions=3,
-                    directions=72,
-                    time_limit_seconds=600,
-                ),
-                False,
-            )
-        )
+        (stair, stair_task), (comb, comb_task) = size_target()
+        out += [(stair, stair_task, True), (comb, comb_task, False)]
     return out
+
+
+def size_target():
+    """(label, task) of the issue's size target: a 200-edge staircase whose start spans several
+    treads above the goal corner, and a 25-slot comb (201 edges) whose start spans the
+    neighbouring slots; 72 directions, at most 3 motions."""
+    st = geo.staircase(200, 0)
+    gx = st.goal[1][0]
+    cb = geo.comb(25, 0)
+    x0 = cb.start[0][0]
+    limits = dict(max_motions=3, directions=72, time_limit_seconds=600)
+    return [
+        (
+            "staircase-200 wide start",
+            with_options(with_start(st, "stair200-wide", gx - 3.0, 5.5, gx - 0.5, 6.5), **limits),
+        ),
+        ("comb-25 start 4.0 wide", with_options(with_start(cb, "comb25-wide", x0 - 2.0, 0.5, x0 + 2.0, 1.5), **limits)),
+    ]
 
 
 COLUMNS = [

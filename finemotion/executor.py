@@ -696,3 +696,24 @@ class Executor:
             return Decision(DecisionKind.DONE, level=0, reason=why)
         self._index += 1 + skip
         return self._decide((float(observed_position[0]), float(observed_position[1])))
+
+
+def executor_runs(factory: Any, strategy: Any, nominal_speed: float) -> Any:
+    """A function that gives a new, unstarted executor of ``strategy`` for each run.
+
+    ``factory(strategy, nominal_speed=...)`` is called once; when its executor
+    has ``fresh()`` (as :class:`Executor` has), every run gets a fresh copy of
+    that one, so the strategy is validated once, not per run.  Otherwise the
+    factory is called for every run.
+    """
+    made: list = []
+
+    def new() -> Any:
+        if not made:
+            ex = factory(strategy, nominal_speed=nominal_speed)
+            if not callable(getattr(ex, "fresh", None)):
+                return ex
+            made.append(ex)
+        return made[0].fresh()
+
+    return new

@@ -52,12 +52,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, List, Optional, Sequence, Tuple
+from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 import shapely
 from shapely.geometry import Point as ShPoint, Polygon
 
+from ..executor import executor_runs
 from .. import model
 from . import tolerances
 from .frame import Frame
@@ -501,8 +502,11 @@ class _Loop:
     surface_obstacles: Sequence[Tuple[int, ...]] = ()
     #: The plugged-in engine's motion function (None: the built-in simulator).
     motion: Optional[Callable] = None
-    #: The executor every run copies (:func:`_executor`), once made.
-    proto: Any = None
+    #: A new executor for each run (:func:`finemotion.executor.executor_runs`).
+    new_executor: Callable = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.new_executor = executor_runs(self.factory, self.strategy, self.speed)
 
 
 @dataclass
@@ -547,21 +551,10 @@ def _observe_velocity(loop: _Loop, vel) -> tuple:
     return (float(vel[0]) + float(e[0]), float(vel[1]) + float(e[1]))
 
 
-def _executor(loop: _Loop):
-    """A new executor of the loop's strategy: a fresh copy of one built once, when the factory's
-    executors offer ``fresh()`` (they then validate the strategy once, not per run)."""
-    if loop.proto is None:
-        made = loop.factory(loop.strategy, nominal_speed=loop.speed)
-        if not callable(getattr(made, "fresh", None)):
-            return made
-        loop.proto = made
-    return loop.proto.fresh()
-
-
 def _execute(loop: _Loop, start, world: Optional[World] = None, contact: Optional[DamperWorld] = None) -> _Run:
     """Run the executor from ``start`` in ``world`` until it is done, faults, or a motion fails."""
     rng = loop.rng
-    ex = _executor(loop)
+    ex = loop.new_executor()
     run = _Run(
         np.array(start, dtype=float),
         world if world is not None else World(),

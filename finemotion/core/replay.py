@@ -63,6 +63,7 @@ import shapely
 from shapely.geometry import Point as ShPoint, Polygon
 from shapely.ops import nearest_points, unary_union
 
+from ..executor import executor_runs
 from .. import model
 from . import tolerances
 from .closedloop import GOAL_TOL, sample_starts
@@ -211,23 +212,13 @@ class _Context:
         self.termination: Optional[Termination] = None
         self._motions: Dict[tuple, object] = {}
         self._regions: Dict[int, tuple] = {}
-        self._proto: Any = None
+        self._new_executor = executor_runs(executor_factory, strategy, self.speed)
 
     # -- the executor, as a function of the observations ------------------------
 
-    def _executor(self):
-        """A new executor of the strategy: a fresh copy of one built once, when the factory's
-        executors offer ``fresh()`` (they then validate the strategy once, not per run)."""
-        if self._proto is None:
-            made = self.factory(self.strategy, nominal_speed=self.speed)
-            if not callable(getattr(made, "fresh", None)):
-                return made
-            self._proto = made
-        return self._proto.fresh()
-
     def decide(self, observations: Sequence[Vec]) -> _Decision:
         """The executor's decision after ``observations`` (start, then one per ended motion)."""
-        ex = self._executor()
+        ex = self._new_executor()
         try:
             d = ex.start(tuple(observations[0]))
         except Exception as err:  # noqa: BLE001 - any refusal of the start observation is a fault
