@@ -659,3 +659,23 @@ def test_a_part_with_mass_gets_no_bound_and_the_length_unit_does_not_matter(plan
     big = scaled.execution[0]
     assert big.verdict is Verdict.PROVED and big.nominal_speed == 1024 * base.nominal_speed
     assert big.seconds == pytest.approx(base.seconds, rel=1e-6)
+
+
+def test_a_doubled_region_with_a_repeated_vertex_does_not_fake_totality(planned):
+    """A regression found by review: the policy region replaced by two copies of a box that misses
+    part of R ⊕ B(ε_c), one copy with a repeated vertex (which convex_ccw accepts).  The
+    zero-length edge once passed as a separating axis, the copies' areas were added twice, and
+    totality was PROVED: the executor then faulted on an observation outside both."""
+    task, _, result = planned("sliding-goal")
+    m = result.strategy.to_dict()
+    pol = m["levels"][0]["policy"][0]
+    xs = [p.get("x", 0.0) for a in pol["observation"] for p in a["exterior"]["points"]]
+    ys = [p.get("y", 0.0) for a in pol["observation"] for p in a["exterior"]["points"]]
+    x0, x1, y0, y1 = min(xs), max(xs), min(ys), max(ys)
+    x1 -= 0.15 * (x1 - x0)
+    pts = [{"x": x0, "y": y0}, {"x": x1, "y": y0}, {"x": x1, "y": y1}, {"x": x0, "y": y1}]
+    pol["observation"] = [{"exterior": {"points": pts}}, {"exterior": {"points": [pts[0]] + pts}}]
+    cert = check(task, m)
+    assert not cert.certified
+    tot = [o for o in cert.obligations if o.kind is Kind.POLICY_TOTALITY]
+    assert tot and tot[0].verdict is not Verdict.PROVED

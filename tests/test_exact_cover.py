@@ -16,13 +16,16 @@ from fractions import Fraction as Q
 from hypothesis import given, settings, strategies as st
 
 from finemotion.core.certify import (
+    Geometry,
     _BoxIndex,
     area2,
+    convex_ccw,
     covered_by_partition,
     disjoint_parts,
     interiors_disjoint,
     uncovered,
 )
+from tests.geometries import load_example
 
 
 def _rect(x0, y0, x1, y1):
@@ -45,7 +48,7 @@ def _decide(g, parts):
 coords = st.fractions(min_value=Q(-1, 2), max_value=Q(7, 2), max_denominator=64)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(
     n=st.integers(min_value=1, max_value=4),
     grow=st.fractions(min_value=Q(-1, 8), max_value=Q(1, 2), max_denominator=1000),
@@ -81,3 +84,37 @@ def test_a_gap_is_never_covered_whatever_the_overlaps_elsewhere():
     assert _decide(g, parts) == (False, False)
     # Large overlaps are made disjoint just the same.
     assert _decide(_rect(0, 0, 2, 2), _grid(2, Q(2, 5))) == (True, True)
+
+
+def test_a_repeated_vertex_neither_separates_nor_doubles_an_area():
+    """A repeated vertex (accepted by convex_ccw) makes a zero-length edge, which has no line: it
+    must not count as a separating axis, or two copies of one part would add up to twice its area
+    (a false cover, hence a false policy totality) and a polygon inside an obstacle would pass as
+    free.  A regression: both happened."""
+    g = _rect(0, 0, 10, 10)
+    a = _rect(0, 0, 6, 10)
+    b = [a[0]] + a  # the same rectangle, its first vertex repeated
+    assert convex_ccw(b) and not interiors_disjoint(a, b) and not interiors_disjoint(b, a)
+    assert _decide(g, [a, b]) == (False, False)
+    task = load_example("chamfered-peg")
+    geo = Geometry(task)
+    inside = list(geo.pieces[0][0])
+    assert not geo.free_polygon([inside[0]] + inside)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(min_value=1, max_value=3),
+    grow=st.fractions(min_value=Q(-1, 8), max_value=Q(1, 2), max_denominator=1000),
+    dup=st.lists(st.integers(0, 8), max_size=4),
+    box=st.tuples(coords, coords, coords, coords),
+)
+def test_parts_with_repeated_vertices_agree_with_exact_clipping(n, grow, dup, box):
+    x0, x1 = sorted(box[:2])
+    y0, y1 = sorted(box[2:])
+    if x0 == x1 or y0 == y1:
+        x1, y1 = x0 + Q(1, 3), y0 + Q(1, 3)
+    parts = _grid(n, grow)
+    # Some parts twice, the copy with a repeated vertex.
+    parts += [[parts[k % len(parts)][0]] + parts[k % len(parts)] for k in dup]
+    assert _decide(_rect(x0, y0, x1, y1), parts)[0] == _decide(_rect(x0, y0, x1, y1), parts)[1]

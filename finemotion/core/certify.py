@@ -440,12 +440,16 @@ def tangent_cone(p: V, poly: Sequence[V]) -> Optional[PseudoArc]:
 
 def _separating_edge(p: Sequence[V], q: Sequence[V], strict: bool) -> bool:
     """Some edge line of one CCW convex polygon has the other on its outer
-    side (strictly, or allowing contact)."""
+    side (strictly, or allowing contact).  A repeated vertex (which
+    ``convex_ccw`` accepts) makes a zero-length edge: it has no line, and
+    every point would lie "on" it, so it separates nothing."""
     for poly, other in ((p, q), (q, p)):
         n = len(poly)
         for i in range(n):
             (ax, ay), (bx, by) = poly[i], poly[(i + 1) % n]
             tx, ty = bx - ax, by - ay
+            if tx == 0 and ty == 0:
+                continue
             # all(cross(b - a, v - a) < 0 (or <= 0) for v in other)
             for vx, vy in other:
                 c = tx * (vy - ay) - ty * (vx - ax)
@@ -2984,14 +2988,19 @@ def execution_bounds(ctx: _Context, strategy: model.Strategy) -> List[model.Leve
     A level's bound is its slowest region's; from a level to the goal, the
     slowest region's plus the bound of the level its motion ends in (with
     skips).  The model's part is massless: with a declared timeConstant no
-    bound is given.
+    bound is given.  Assumed: the executor is stepped at least every
+    max(controlPeriod, 0.01 s) (it enforces controlPeriod only for POSITION
+    and VELOCITY motions).
     """
     levels = strategy.levels
     n = len(levels)
     a = strategy.assumptions or _NO_ASSUMPTIONS
     # One length unit per second (docs/DESIGN.md §2.1), as the validator requires.
     speed = a.nominal_speed or length_unit(ctx.task.workspace)
-    fixed = (a.acceleration_time or EXECUTOR_ACCELERATION_TIME) + (a.control_period or EXECUTOR_CONTROL_PERIOD)
+    # The stop rule is seen at the executor's steps: at least every control period
+    # (and every default period, which is what STICK motions are stepped at).
+    step = max(a.control_period or EXECUTOR_CONTROL_PERIOD, EXECUTOR_CONTROL_PERIOD)
+    fixed = (a.acceleration_time or EXECUTOR_ACCELERATION_TIME) + step
     own: List[Tuple[Optional[float], str]] = []
     for li, lv in enumerate(levels):
         level, why = level_number(lv, li, n), ""
