@@ -69,7 +69,6 @@ Location(level=1, level_index=0, region_index=0, done=False)
 from __future__ import annotations
 
 import copy
-
 import enum
 import math
 import marshal

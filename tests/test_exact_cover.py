@@ -45,6 +45,15 @@ def _decide(g, parts):
     return covered_by_partition(g, pieces, pindex), uncovered([g], parts, index) is None
 
 
+def _query(box):
+    """The rectangle spanned by a drawn (x, x, y, y), a small square where it is degenerate."""
+    x0, x1 = sorted(box[:2])
+    y0, y1 = sorted(box[2:])
+    if x0 == x1 or y0 == y1:
+        x1, y1 = x0 + Q(1, 3), y0 + Q(1, 3)
+    return _rect(x0, y0, x1, y1)
+
+
 coords = st.fractions(min_value=Q(-1, 2), max_value=Q(7, 2), max_denominator=64)
 
 
@@ -56,11 +65,7 @@ coords = st.fractions(min_value=Q(-1, 2), max_value=Q(7, 2), max_denominator=64)
     box=st.tuples(coords, coords, coords, coords),
 )
 def test_the_area_sum_over_disjoint_pieces_agrees_with_exact_clipping(n, grow, hole, box):
-    x0, x1 = sorted(box[:2])
-    y0, y1 = sorted(box[2:])
-    if x0 == x1 or y0 == y1:
-        x1, y1 = x0 + Q(1, 3), y0 + Q(1, 3)
-    g = _rect(x0, y0, x1, y1)
+    g = _query(box)
     parts = _grid(n, grow, holes={hole} if hole else ())
     by_sum, by_clipping = _decide(g, parts)
     assert by_sum == by_clipping, (g, grow, hole)
@@ -110,11 +115,8 @@ def test_a_repeated_vertex_neither_separates_nor_doubles_an_area():
     box=st.tuples(coords, coords, coords, coords),
 )
 def test_parts_with_repeated_vertices_agree_with_exact_clipping(n, grow, dup, box):
-    x0, x1 = sorted(box[:2])
-    y0, y1 = sorted(box[2:])
-    if x0 == x1 or y0 == y1:
-        x1, y1 = x0 + Q(1, 3), y0 + Q(1, 3)
     parts = _grid(n, grow)
     # Some parts twice, the copy with a repeated vertex.
     parts += [[parts[k % len(parts)][0]] + parts[k % len(parts)] for k in dup]
-    assert _decide(_rect(x0, y0, x1, y1), parts)[0] == _decide(_rect(x0, y0, x1, y1), parts)[1]
+    by_sum, by_clipping = _decide(_query(box), parts)
+    assert by_sum == by_clipping, (box, grow, dup)

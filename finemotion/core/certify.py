@@ -1793,8 +1793,8 @@ class WitnessCheck:
         c = self.geo.corner(x)
         if c is None:
             return self.fail(f"corner {fmt(x)} is not a vertex of free space with one free wedge")
-        t1, t2, mu_lo, mu_hi = c
-        stops, back, fwd, free = corner_arcs(t1, t2, mu_lo, stop_tangent(mu_hi, self.s), self.geo.tilt)
+        t1, t2, _, _ = c
+        stops, back, fwd, free = self.corner_motion(c)
         if any(arcs_meet(self.cone, a) for a in stops) and not self.in_target("corner", x):
             return self.fail(f"corner {fmt(x)} may stop outside the subgoal it must end in")
         for go, direction in ((arcs_meet(self.cone, back), neg(t1)), (arcs_meet(self.cone, fwd), t2)):
@@ -1818,6 +1818,11 @@ class WitnessCheck:
             if not pseudo_arcs_cover(self.cone, [c for c in cones if c is not None] + blocked):
                 return self.fail(f"corner {fmt(x)}: some departure leads outside the witness")
         return True
+
+    def corner_motion(self, corner: Tuple[V, V, Q, Q]):
+        """(stops, slide back, slide on, free) arcs at a vertex of F (``Geometry.corner``), for this cone's stop speed."""
+        t1, t2, mu_lo, mu_hi = corner
+        return corner_arcs(t1, t2, mu_lo, stop_tangent(mu_hi, self.s), self.geo.tilt)
 
     def travel_bound(self) -> Tuple[Optional[Q], str]:
         """An upper bound on how far the part travels before the motion ends, in length units
@@ -1845,13 +1850,12 @@ class WitnessCheck:
             m = self.seg_motion(j)
             if m is None:
                 return None, f"the interval {fmt(p)}-{fmt(q)} is not a wall"
-            _, may_stop, fwd, back, leave, _ = m
+            wall, may_stop, fwd, back, leave, _ = m
             if may_stop and (fwd or back or leave):
                 return None, (
                     f"on the wall at {fmt(p)}-{fmt(q)} the part may creep (stop and slide slowly by turns), "
                     "which a time-varying control error can keep up without the stop rule firing"
                 )
-            wall = m[0]
             for go, t in ((fwd, sub(q, p)), (back, sub(p, q))):
                 if not go:
                     continue
@@ -1863,8 +1867,7 @@ class WitnessCheck:
             c = self.geo.corner(x)
             if k in self.absorbing["corner"] or c is None:
                 continue
-            t1, t2, mu_lo, mu_hi = c
-            stops, back_arc, fwd_arc, free = corner_arcs(t1, t2, mu_lo, stop_tangent(mu_hi, self.s), self.geo.tilt)
+            stops, back_arc, fwd_arc, free = self.corner_motion(c)
             sticks = any(arcs_meet(self.cone, a) for a in stops)
             moves = (
                 arcs_meet(self.cone, back_arc)
@@ -2875,13 +2878,7 @@ class _Context:
 
 
 def check(
-    task: Task,
-    strategy,
-    *,
-    replay=None,
-    timeout: float = 60.0,
-    termination=None,
-    robustness: bool = False,
+    task: Task, strategy, *, replay=None, timeout: float = 60.0, termination=None, robustness: bool = False
 ) -> model.Certificate:
     """Decide every obligation of docs/DESIGN.md §3 for ``strategy`` on ``task``.
 
@@ -3001,6 +2998,7 @@ def execution_bounds(ctx: _Context, strategy: model.Strategy) -> List[model.Leve
     # (and every default period, which is what STICK motions are stepped at).
     step = max(a.control_period or EXECUTOR_CONTROL_PERIOD, EXECUTOR_CONTROL_PERIOD)
     fixed = (a.acceleration_time or EXECUTOR_ACCELERATION_TIME) + step
+    massive = ctx.task.options.time_constant > 0
     own: List[Tuple[Optional[float], str]] = []
     for li, lv in enumerate(levels):
         level, why = level_number(lv, li, n), ""
@@ -3008,9 +3006,11 @@ def execution_bounds(ctx: _Context, strategy: model.Strategy) -> List[model.Leve
         for ri, pol in enumerate(lv.policy):
             if pol.done or pol.failed:
                 continue
-            travel, reason = ctx.travel.get((level, ri), (None, "the motion was not proved"))
-            if ctx.task.options.time_constant > 0:
-                travel, reason = None, "a part with mass (timeConstant) is outside the bound's massless model"
+            travel, reason = (
+                (None, "a part with mass (timeConstant) is outside the bound's massless model")
+                if massive
+                else ctx.travel.get((level, ri), (None, "the motion was not proved"))
+            )
             if travel is None:
                 worst, why = None, f"region {ri}: {reason}"
                 break

@@ -44,7 +44,7 @@ from .frame import Frame
 from .geometry import FreeSpace, build_free_space
 from .task import Task
 from .termination import Termination
-from .witness import RegionWitnesses, attach_witnesses
+from .witness import attach_witnesses
 
 __all__ = ["Evidence", "Certification", "complete_evidence", "make_replay", "certify_strategy"]
 
@@ -347,12 +347,5 @@ def _nominal_witnesses(
 ) -> model.Strategy:
     """``strategy`` with the witness of each of ``regions`` rebuilt for the nominal cone (or kept)."""
     frame, inner, inner_space = _planning(task, space)
-    inside = frame.strategy_in(strategy)
-    builder = RegionWitnesses(inner, inside, inner_space)
-    levels = [list(lv.policy) for lv in inside.levels]
-    for li, ri in regions:
-        w = builder.build(li, ri)
-        if w is not None:
-            levels[li][ri] = replace(levels[li][ri], witness=w)
-    out = replace(inside, levels=tuple(replace(lv, policy=tuple(p)) for lv, p in zip(inside.levels, levels)))
-    return frame.strategy_out(out)
+    built, _ = attach_witnesses(inner, frame.strategy_in(strategy), inner_space, only=set(regions), for_margins=False)
+    return frame.strategy_out(built)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 from fractions import Fraction as Q
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Set, Tuple
 
 import numpy as np
 import shapely
@@ -429,7 +429,14 @@ class RegionWitnesses:
 
 
 def attach_witnesses(
-    task: Task, strategy, space: FreeSpace, *, missing_only: bool = False, termination: Optional[Termination] = None
+    task: Task,
+    strategy,
+    space: FreeSpace,
+    *,
+    missing_only: bool = False,
+    termination: Optional[Termination] = None,
+    only: Optional[Set[Tuple[int, int]]] = None,
+    for_margins: bool = True,
 ) -> Tuple[model.Strategy, int]:
     """``strategy`` (a ``model.Strategy`` or its proto3 JSON) with a new witness on
     every commanded policy region, and how many regions got none (they keep what
@@ -437,7 +444,11 @@ def attach_witnesses(
 
     With ``missing_only`` a region that carries witness pieces keeps them and
     is not counted.  Once ``termination`` holds no further witness is built
-    (the regions left count as getting none).
+    (the regions left count as getting none).  With ``only`` (level index,
+    region index) pairs, just those regions get one.  Each witness is built
+    for the cone widened by its region's margin where that holds
+    (:meth:`RegionWitnesses.build_for_margin`); without ``for_margins``, for
+    the task's cone.
     """
     builder = RegionWitnesses(task, strategy, space)
     strategy = builder.strategy
@@ -446,12 +457,17 @@ def attach_witnesses(
     for li, lv in enumerate(strategy.levels):
         policy = []
         for ri, pol in enumerate(lv.policy):
-            if pol.done or pol.failed or (missing_only and pol.witness is not None and pol.witness.pieces):
+            if (
+                pol.done
+                or pol.failed
+                or (missing_only and pol.witness is not None and pol.witness.pieces)
+                or (only is not None and (li, ri) not in only)
+            ):
                 policy.append(pol)
                 continue
             w = None
             if termination is None or not termination.should_stop():
-                w = builder.build_for_margin(li, ri)
+                w = builder.build_for_margin(li, ri) if for_margins else builder.build(li, ri)
             failed += w is None
             policy.append(pol if w is None else replace(pol, witness=w))
         out.append(replace(lv, policy=tuple(policy)))
