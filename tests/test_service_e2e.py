@@ -653,7 +653,14 @@ def test_embedded_and_remote_planners_give_the_same_typed_result(both_planners):
         assert {o.verdict for o in r.certificate.obligations} == {model.Verdict.PROVED}
     assert _untimed(embedded.to_dict()) == _untimed(remote.to_dict())
     assert embedded.strategy == remote.strategy  # the typed objects themselves are equal
-    assert [e.phase for e in events["embedded"]] == [e.phase for e in events["remote"]]
+
+    # The same reports; the stream also repeats the last one every HEARTBEAT_SECONDS while a
+    # phase runs, as many times as the machine's speed makes it: those repeats are left out.
+    def reports(evs):
+        keys = [(e.phase, e.level, e.directions, e.done, e.total) for e in evs]
+        return [k for i, k in enumerate(keys) if i == 0 or k != keys[i - 1]]
+
+    assert reports(events["embedded"]) == reports(events["remote"])
     assert all(isinstance(e, model.PlanProgress) for e in events["embedded"] + events["remote"])
     # Verify, simulate and pre-image answer alike too.
     certs = [p.verify(task, embedded.strategy) for p in both_planners.values()]
