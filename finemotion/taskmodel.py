@@ -328,6 +328,9 @@ def _check_options(msg, limits: Limits, out: list[FieldViolation]) -> None:
     def bad(name: str, reason: str) -> None:
         out.append(FieldViolation(f"options.{name}", reason))
 
+    if o.prefer_velocity and not (msg.HasField("uncertainty") and msg.uncertainty.HasField("velocity_sensing")):
+        bad("prefer_velocity", "needs uncertainty.velocity_sensing (a VELOCITY predicate reads the observed velocity)")
+
     if o.max_motions < 0 or o.max_motions > limits.max_motions:
         bad("max_motions", f"must be between 1 and {limits.max_motions} (0 for the default), got {o.max_motions}")
     if o.directions != 0 and not 4 <= o.directions <= limits.max_directions:
@@ -600,6 +603,7 @@ def task_from_proto(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> tm.
         acceleration_time=o.acceleration_time or tm.DEFAULT_ACCELERATION_TIME,
         time_constant=o.time_constant,
         stop_speed_margin=o.stop_speed_margin or tm.DEFAULT_STOP_SPEED_MARGIN,
+        prefer_velocity=o.prefer_velocity,
     )
     ws = msg.workspace
     return tm.Task(

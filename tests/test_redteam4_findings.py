@@ -230,7 +230,8 @@ def _predicate(**change):
             "some velocity along it may not satisfy the predicate",
         ),
         ("absorbing area", _absorbing_area, "PRE_IMAGE", "absorbs on wall intervals only"),
-        ("on a non-last motion", _on_the_first_of_two_motions, "TERMINATION", "checked only on the last motion"),
+        # Accepted before the last motion, but proved into R^1 (the start pieces here), not the goal.
+        ("on a non-last motion", _on_the_first_of_two_motions, "PRE_IMAGE", "outside the subgoal it must end in"),
     ],
 )
 def test_strategy_attacks_are_refused(sliding, name, mutate, kind, words):

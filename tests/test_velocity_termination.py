@@ -297,17 +297,24 @@ def _mutant_predicate():
 
 
 def test_wall_velocity_tests_against_brute_force():
-    """May fire: some s t̂ (|s| <= 1) has a component in W; must fire: all of them in M (sampled s)."""
+    """May fire: some σ t̂ (σ in one of the wall's speed spans) has a component in W; must fire:
+    every s t̂ (|s| <= 1) has it in M (sampled σ).  The planner's may-fire test
+    (``VelocityMark``) says so wherever the checker's does."""
     import random
 
+    from finemotion.core.mechanics import Behaviour
+    from finemotion.core.projection import VelocityMark
     from finemotion.model import TerminationPredicate
 
     rng = random.Random(8)
-    for _ in range(300):
+    fired = 0
+    for _ in range(600):
         axis = rng.uniform(-4, 4)
         lo = rng.uniform(-1.2, 1.0)
         hi = lo + rng.uniform(0.0, 1.5)
         eps = rng.uniform(0.0, 0.1)
+        s = rng.choice([0.05, 0.1, 0.3, 1.0])
+        stop, fwd, back = (rng.random() < 0.5 for _ in range(3))
         t = (cert.Q(rng.randint(-5, 5)), cert.Q(rng.randint(-5, 5)))
         if t == (0, 0):
             continue
@@ -315,12 +322,24 @@ def test_wall_velocity_tests_against_brute_force():
         rule = cert.VelocityRule(pred, cert.Q(eps), cert.Q(0))
         n = math.hypot(float(t[0]), float(t[1]))
         a = (math.cos(axis) * float(t[0]) + math.sin(axis) * float(t[1])) / n
-        comps = [a * (-1 + 2 * k / 200) for k in range(201)]
         e = eps + 1e-9
         if rule.wall_must_fire(t):
-            assert all(lo + eps - 1e-9 <= c <= hi - eps + 1e-9 for c in comps)
-        if any(lo - e <= c <= hi + e for c in comps):
-            assert rule.wall_may_fire(t)
+            assert all(lo + eps - 1e-9 <= a * (-1 + 2 * k / 200) <= hi - eps + 1e-9 for k in range(201))
+        spans = rule.wall_speeds(stop, fwd, back, cert.Q(s))
+        sigmas = [float(x0) + (float(x1) - float(x0)) * k / 100 for x0, x1 in spans for k in range(101)]
+        # The spans are the wall's speeds: slow either way where it may stop, fast each way it slides.
+        assert 0.0 in sigmas if stop else all(abs(x) >= s - 1e-12 for x in sigmas)
+        may = rule.speeds_may_fire(t, spans)
+        if any(lo - e <= a * x <= hi + e for x in sigmas):
+            assert may
+            fired += 1
+        beh = Behaviour(
+            may_stop=stop, must_stop=False, slide_back=back, slide_forward=fwd, may_leave=False, covered=True
+        )
+        mark = VelocityMark(axis, lo, hi, eps * (1 + 1e-3) + 1e-9, 0.0, terminal=True)
+        if may:
+            assert mark.speeds_may_fire((float(t[0]), float(t[1])), mark.wall_speeds(beh, s))
+    assert fired > 50
 
 
 def test_a_refused_mutant_really_fails(planned):

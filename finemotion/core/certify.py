@@ -1381,11 +1381,35 @@ class VelocityRule:
         c = dot(self.u, t)
         return c * c / dot(t, t)
 
-    def wall_may_fire(self, t: V) -> bool:
-        """Some s t̂, |s| <= 1, has u · (s t̂) in W: W meets [−A, A], A = |u · t̂|."""
-        a2 = self._a2(t)
+    def speeds_may_fire(self, t: V, spans: Sequence[Tuple[Q, Q]]) -> bool:
+        """Some σ t̂ with σ in one of the ``spans`` (signed speeds along t̂, fractions of the
+        nominal speed) has u · (σ t̂) in W.  The products σ (u · t̂) of a span with the
+        exact bounds of u · t̂ (:meth:`_unit_component`) span an interval that holds
+        every such component (bilinear: its extremes lie at the corners)."""
+        a_lo, a_hi = self._unit_component(t)
         w_lo, w_hi = self.w
-        return w_lo <= w_hi and (w_lo <= 0 or w_lo * w_lo <= a2) and (w_hi >= 0 or w_hi * w_hi <= a2)
+        for s_lo, s_hi in spans:
+            prods = [s_lo * a_lo, s_lo * a_hi, s_hi * a_lo, s_hi * a_hi]
+            if max(prods) >= w_lo and min(prods) <= w_hi:
+                return True
+        return False
+
+    @staticmethod
+    def wall_speeds(stop: bool, forward: bool, back: bool, s: Q) -> List[Tuple[Q, Q]]:
+        """The signed speeds along a wall (docs/DESIGN.md §3.8): up to ``s`` either way where
+        the cone meets the stop arc (rest, sticking, a creep slower than the stop rule's
+        speed ``s``), and from ``s`` to the nominal speed along each way it may slide, since
+        outside the stop arc every slide is faster than ``s`` (what the stop rule's proof
+        rests on, §3.1)."""
+        s = min(s, Q(1))
+        spans = []
+        if stop:
+            spans.append((-s, s))
+        if forward:
+            spans.append((s, Q(1)))
+        if back:
+            spans.append((Q(-1), -s))
+        return spans
 
     def wall_must_fire(self, t: V) -> bool:
         """Every s t̂, |s| <= 1, has u · (s t̂) in M: [−A, A] ⊆ M."""
@@ -1409,6 +1433,8 @@ class WitnessCheck:
         velocity: Optional[VelocityRule] = None,
     ):
         self.geo, self.cone, self.s = geo, cone, stop_speed
+        #: The stop rule's speed as an exact rational: outside the stop arc every slide is faster.
+        self.s_q = Q(stop_speed)
         self.target = target
         self.goal = target_goal
         self.absorb = absorb
@@ -1580,17 +1606,37 @@ class WitnessCheck:
             fires = self._free_fires
             inside = fires and self._area_in_goal(geom)
         elif kind == "interval":
-            p, q, leaves = geom
-            fires = v.wall_may_fire(sub(q, p)) or (leaves and self._free_fires)
+            p, q, (stop, forward, back, leaves) = geom
+            t = sub(q, p)
+            fires = v.speeds_may_fire(t, v.wall_speeds(stop, forward, back, self.s_q)) or (leaves and self._free_fires)
             inside = fires and self.in_target("interval", (p, q))
         else:
             c = self.geo.corner(geom)
-            ts = [c[0], c[1]] if c is not None else []
-            fires = c is None or self._free_fires or any(v.wall_may_fire(t) for t in ts)
+            fires = c is None or self._corner_may_fire(c)
             inside = fires and self.in_target("corner", geom)
         if fires and not inside:
             return self.fail(f"the velocity predicate may fire on {what}, which is not inside the goal")
         return True
+
+    def _corner_may_fire(self, c: Tuple[V, V, Q, Q]) -> bool:
+        """Some velocity the part may have at vertex ``c`` (``Geometry.corner``) satisfies the
+        VELOCITY predicate.  Over-approximated: a creep either way along both walls where it
+        may stop; the speeds of each wall as the part slides onto or off it (each wall's own
+        arcs, with the corner's friction range); free flight where it may leave."""
+        v = self.velocity
+        assert v is not None
+        t1, t2, mu_lo, mu_hi = c
+        stops, back, fwd, free = self.corner_motion(c)
+        mu_stop = stop_tangent(mu_hi, self.s)
+        leaves = any(arcs_meet(self.cone, f) for f in free)
+        slow = [(-self.s_q, self.s_q)] if any(arcs_meet(self.cone, a) for a in stops) else []
+        # Sliding back off the vertex runs along −t1, sliding on along +t2.
+        for t, back_off, on in ((t1, arcs_meet(self.cone, back), False), (t2, False, arcs_meet(self.cone, fwd))):
+            st, f, b, lv = (arcs_meet(self.cone, a) for a in surface_arcs(t, mu_lo, mu_stop, self.geo.tilt))
+            leaves = leaves or lv
+            if v.speeds_may_fire(t, slow + v.wall_speeds(st, f or on, b or back_off, self.s_q)):
+                return True
+        return leaves and self._free_fires
 
     def in_target(self, kind: str, geom) -> bool:
         if self.goal is not None:
@@ -1727,7 +1773,7 @@ class WitnessCheck:
         if j in self.absorbing["interval"]:
             return self.absorbed([p, q], f"interval {fmt(p)}-{fmt(q)}")
         _, may_stop, f, b, lv, prog = m
-        if not self.velocity_recognized("interval", (p, q, lv), f"interval {fmt(p)}-{fmt(q)}"):
+        if not self.velocity_recognized("interval", (p, q, (may_stop, f, b, lv)), f"interval {fmt(p)}-{fmt(q)}"):
             return False
         if f and b:
             return self.fail(f"interval {fmt(p)}-{fmt(q)}: sliding both ways is possible")
@@ -2328,14 +2374,9 @@ class _Validator:
             self.polygon(p.goal, f"{path}.goal")
 
     def velocity(self, p: model.TerminationPredicate, path: str, last: bool) -> None:
-        """A VELOCITY predicate: on the last motion, a task that declares velocity sensing and no
-        time constant, a finite axis within ±4π and a finite interval (docs/DESIGN.md §3.8)."""
-        if not last:
-            self.bad(
-                f"{path}.kind",
-                "a VELOCITY predicate is checked only on the last motion (where the places it fires must lie in "
-                "the goal)",
-            )
+        """A VELOCITY predicate: on any motion (it ends in the next level's cells or the goal
+        like any other), a task that declares velocity sensing and no time constant, a finite
+        axis within ±4π and a finite interval (docs/DESIGN.md §3.8)."""
         if self.task.eps_s is None:
             self.bad(
                 f"{path}.kind",

@@ -51,7 +51,7 @@ from __future__ import annotations
 import functools
 import math
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -706,8 +706,18 @@ class VelocityMark:
     once on a wall where the predicate must fire before it does (the
     acceleration time plus one control period at the nominal speed, enlarged).
     Velocities as the checker over-approximates them: the cone's unit vectors
-    in free flight, s t̂ with |s| <= 1 on a wall along t (and the cone's if
-    the part may leave it), 0 and both walls' at a vertex.
+    in free flight; on a wall along t̂ the speeds σ t̂ with |σ| up to the stop
+    rule's speed s where the cone may stop there and from s to 1 each way it
+    may slide (and the cone's if the part may leave it); at a vertex a creep
+    along both walls where it may stop, and both walls' own speeds.
+
+    ``terminal``: the motion is not the last one.  Its subgoal is made of
+    terminal places, so a wall or vertex cell where the predicate may fire is
+    a place the motion may end (as where it may stick), and a free cell where
+    it may fire makes the motion unplannable; no cell absorbs (the motion's
+    end is proved by the STICK rules).  Otherwise (the last motion) a cell
+    where it may fire outside the goal is bad and wall cells in the goal
+    where it must fire absorb.
     """
 
     axis: float
@@ -715,6 +725,7 @@ class VelocityMark:
     hi: float
     eps: float
     travel: float
+    terminal: bool = False
 
     def component_range(self, centre: float, half: float) -> Tuple[float, float]:
         """[min, max] of cos(φ − axis) over φ ∈ [centre − half, centre + half] (half < π)."""
@@ -731,53 +742,126 @@ class VelocityMark:
         lo, hi = self.component_range(cone[0], cone[1] + 1e-6)
         return not (hi < self.lo - self.eps or lo > self.hi + self.eps)
 
-    def wall_may_fire(self, t) -> bool:
-        a = abs(math.cos(mech.angle_of(t) - self.axis))
-        return self.lo - self.eps <= a and self.hi + self.eps >= -a
+    def speeds_may_fire(self, t, spans: Sequence[Tuple[float, float]]) -> bool:
+        """Some σ t̂, σ in one of ``spans``, has a component u · (σ t̂) the predicate may accept
+        (with a hair more slack than the checker's)."""
+        a = math.cos(mech.angle_of(t) - self.axis)
+        w_lo, w_hi = self.lo - self.eps - MARK_SLACK, self.hi + self.eps + MARK_SLACK
+        return any(max(s0 * a, s1 * a) >= w_lo and min(s0 * a, s1 * a) <= w_hi for s0, s1 in spans)
+
+    @staticmethod
+    def wall_speeds(beh: mech.Behaviour, s: float) -> List[Tuple[float, float]]:
+        """Signed speeds along a wall (``beh`` its :func:`mechanics.edge_behaviour`), as
+        ``certify.VelocityRule.wall_speeds``; the fast slides start a hair below ``s``."""
+        s = min(s, 1.0)
+        fast = s * (1 - MARK_SLACK_REL)
+        spans = [(-s, s)] if beh.may_stop else []
+        if beh.slide_forward:
+            spans.append((fast, 1.0))
+        if beh.slide_back:
+            spans.append((-1.0, -fast))
+        return spans
 
     def wall_must_fire(self, t) -> bool:
         a = abs(math.cos(mech.angle_of(t) - self.axis))
         return a + self.eps <= min(self.hi, -self.lo)
 
 
-def _mark_velocity(space: FreeSpace, parts: "_Parts", cone, goal, mark: VelocityMark, tol: float) -> None:
-    """Bad where the VELOCITY predicate may fire outside the goal; absorbing where it must fire in it.
+#: Absolute slack (fractions of the nominal speed) of the planner's VELOCITY tests over the checker's.
+MARK_SLACK = 1e-9
+#: Relative slack of the planner's slowest slide below the stop rule's speed.
+MARK_SLACK_REL = 1e-6
 
-    Runs after every cell's successors are known.  A wall cell is absorbing
-    when it lies in the goal, the cone cannot leave its C-surface, every
-    velocity on it satisfies the predicate and the cell grown by ``travel``
-    along its surface stays on that surface and in the goal.
+
+def _vertex_velocity_fires(mark: VelocityMark, beh, beh_in, beh_out, t_in, t_out, s: float, free_fires: bool) -> bool:
+    """Some velocity of the part at a vertex of F may satisfy ``mark``: a creep along either
+    wall where it may stop there, each wall's own speeds (sliding onto or off the vertex;
+    slides off it count as slides of that wall), free flight where it may leave."""
+    slow = [(-s, s)] if beh.may_stop else []
+    spans_in = slow + mark.wall_speeds(replace(beh_in, slide_back=beh_in.slide_back or beh.slide_back), s)
+    spans_out = slow + mark.wall_speeds(replace(beh_out, slide_forward=beh_out.slide_forward or beh.slide_forward), s)
+    if mark.speeds_may_fire(t_in, spans_in) or mark.speeds_may_fire(t_out, spans_out):
+        return True
+    return (beh.may_leave or beh_in.may_leave or beh_out.may_leave) and free_fires
+
+
+def _mark_velocity(
+    space: FreeSpace, parts: "_Parts", cone, goal, mark: VelocityMark, tol: float, stop_speed_fraction: float, surf
+) -> None:
+    """Mark a complex with a VELOCITY predicate (``mark``; its ``terminal`` says how).
+
+    Runs after every cell's successors are known.  Last motion: a cell
+    where the predicate may fire outside the goal is bad, and a wall cell
+    is absorbing when it lies in the goal, the cone cannot leave its
+    C-surface, every velocity on it satisfies the predicate and the cell
+    grown by ``travel`` along its surface stays on that surface and in the
+    goal.  An earlier motion (``terminal``): a wall or vertex cell where it
+    may fire is a place the motion may end (``may_stop``), a free cell where
+    it may fire is bad.
     """
-    cover = _goal_cover(goal, tol)
+    cover = None if mark.terminal else _goal_cover(goal, tol)
     free_fires = mark.free_may_fire(cone)
     surfaces = space.surfaces
-    damper = _Damper.of(surfaces, DEFAULT_STOP_SPEED_FRACTION)
-    leaves: Dict[int, bool] = {}
-    for c in parts.cells:
+    damper = _Damper.of(surfaces, stop_speed_fraction)
+    s = stop_speed_fraction
+    behs: Dict[int, mech.Behaviour] = {}
+
+    def edge_beh(i: int) -> mech.Behaviour:
+        if i not in behs:
+            behs[i] = mech.edge_behaviour(cone, damper.normal[i], damper.stop[i], damper.phi[i], damper.tilt)
+        return behs[i]
+
+    def tangent(i: int):
+        srf = surfaces[i]
+        return (srf.b[0] - srf.a[0], srf.b[1] - srf.a[1])
+
+    for vc, c in enumerate(parts.cells):
         if c.bad:
             continue
-        inside = cover is not None and bool(cover.covers(c.geom))
+        inside = mark.terminal or (cover is not None and bool(cover.covers(c.geom)))
         if c.kind == FACE:
-            if free_fires and not inside:
-                c.bad, c.reason = True, "the velocity predicate may fire here, outside the goal"
+            if free_fires and not (inside and not mark.terminal):
+                c.bad, c.reason = True, "the velocity predicate may fire here, " + (
+                    "in free flight" if mark.terminal else "outside the goal"
+                )
             continue
         if c.kind == VERTEX:
-            if not inside:
-                c.bad, c.reason = True, "the velocity predicate may fire here (at rest), outside the goal"
+            edges = parts.vertex_edges.get(vc)
+            fires = True
+            if edges is not None and int(surf[edges[0]]) >= 0 and int(surf[edges[1]]) >= 0:
+                s_in, s_out = int(surf[edges[0]]), int(surf[edges[1]])
+                d_in, d_out = tangent(s_in), tangent(s_out)
+                turn = mech.wrap(math.atan2(d_out[1], d_out[0]) - math.atan2(d_in[1], d_in[0]))
+                beh = mech.vertex_behaviour(
+                    cone,
+                    damper.normal[s_in],
+                    damper.normal[s_out],
+                    damper.stop[s_in],
+                    damper.stop[s_out],
+                    turn,
+                    damper.phi[s_in],
+                    damper.phi[s_out],
+                    damper.tilt,
+                )
+                fires = _vertex_velocity_fires(mark, beh, edge_beh(s_in), edge_beh(s_out), d_in, d_out, s, free_fires)
+            if fires and mark.terminal:
+                c.may_stop = True
+            elif fires and not inside:
+                c.bad, c.reason = True, "the velocity predicate may fire here, outside the goal"
             continue
         assert c.surface is not None
         srf = surfaces[c.surface]
-        t = (srf.b[0] - srf.a[0], srf.b[1] - srf.a[1])
-        if c.surface not in leaves:
-            i = c.surface
-            beh = mech.edge_behaviour(cone, damper.normal[i], damper.stop[i], damper.phi[i], damper.tilt)
-            leaves[i] = beh.may_leave
-        leave = leaves[c.surface]
-        if mark.wall_may_fire(t) or (leave and free_fires):
+        t = tangent(c.surface)
+        beh = edge_beh(c.surface)
+        leave = beh.may_leave
+        if mark.speeds_may_fire(t, mark.wall_speeds(beh, s)) or (leave and free_fires):
+            if mark.terminal:
+                c.may_stop = True
+                continue
             if not inside:
                 c.bad, c.reason = True, "the velocity predicate may fire here, outside the goal"
                 continue
-        if leave or not inside or not mark.wall_must_fire(t):
+        if mark.terminal or leave or not inside or not mark.wall_must_fire(t):
             continue
         (px, py), (qx, qy) = c.geom.coords
         length = math.hypot(t[0], t[1])
@@ -1202,7 +1286,7 @@ def build_complex(
         _point_passages(parts, cone)
         _mark_absorbing(parts.cells, absorb)
     if velocity is not None:
-        _mark_velocity(space, parts, cone, goal, velocity, tol)
+        _mark_velocity(space, parts, cone, goal, velocity, tol, stop_speed_fraction, surf)
     check()
     tree = shapely.STRtree([c.geom for c in parts.cells])
     cx = Complex(theta=theta, eps_v=eps_v, eta=eta, cells=parts.cells, tree=tree)

@@ -44,11 +44,18 @@ docs/DESIGN.md §4.5–4.6, LMT §3.2–3.5 (Figs. 15–18).
   near zero): its Out tables are recomputed on complexes marked with it
   (:class:`finemotion.core.projection.VelocityMark`), where a place it may
   fire outside the goal is failure and a wall place in the goal where it
-  must fire is success (docs/DESIGN.md §3.8, §4 step 8).
+  must fire is success (docs/DESIGN.md §3.8, §4 step 8).  Where that fails
+  too, the motions before the last may also end by a VELOCITY predicate
+  (:func:`velocity_mid_options`, one surface-normal axis at a time): their
+  Out tables are recomputed on complexes where a wall or vertex place it
+  may fire on is a place the motion may end (``velocity`` variables); with
+  ``options.preferVelocity`` that is tried first, and extraction then
+  prefers it where it works (LMT Fig. 11's first motion).
 
 Limits: INFEASIBLE means *no strategy of this class* — commands from the
-candidate set, subgoals made of these cells, sticking termination and
-position and velocity termination of the last motion — within ``maxMotions``.  The
+candidate set, subgoals made of these cells, sticking termination,
+position and velocity termination of the last motion, and velocity
+termination (on the axes tried) of the earlier ones — within ``maxMotions``.  The
 answer is exact for that class; a finer subdivision or more directions can
 only find more.
 """
@@ -201,6 +208,40 @@ def velocity_option(task: Task, space: FreeSpace, control_period: float = CONTRO
     travel = (control_period + task.options.acceleration_time) * (1 + VELOCITY_EPS_REL) + VELOCITY_BAND_ABS
     mark = VelocityMark(axis, -band, band, eps_s * (1 + VELOCITY_EPS_REL) + 1e-9, travel)
     return Velocity(axis, -band, band, control_period, mark)
+
+
+#: How many velocity axes the motions before the last may end with are tried (the
+#: normals of the longest C-surface orientations, longest first).
+MAX_MID_AXES = 2
+
+
+def velocity_mid_options(task: Task, space: FreeSpace, control_period: float = CONTROL_PERIOD) -> List[Velocity]:
+    """The VELOCITY predicates a motion before the last may end with (LMT §2.5 (2), Fig. 11's
+    "until the x component of observed velocity is zero"), in the planning frame.
+
+    Each fires when the observed velocity's component along a C-surface
+    normal lies within the band of :func:`velocity_option`: the part slides
+    along a wall of that orientation (or rests).  One per orientation (normals
+    taken modulo a half-turn, the band being symmetric), longest total length
+    first, at most ``MAX_MID_AXES``.  Empty when the task declares no velocity
+    sensing or a time constant.
+    """
+    eps_s = task.eps_s
+    if eps_s is None or task.options.time_constant:
+        return []
+    length: Dict[float, float] = {}
+    for srf in space.surfaces:
+        a = math.atan2(srf.normal[1], srf.normal[0]) % math.pi
+        key = round(a, 9) % round(math.pi, 9)
+        length[key] = length.get(key, 0.0) + math.hypot(srf.b[0] - srf.a[0], srf.b[1] - srf.a[1])
+    band = eps_s * (1 + VELOCITY_BAND_REL) + VELOCITY_BAND_ABS
+    travel = (control_period + task.options.acceleration_time) * (1 + VELOCITY_EPS_REL) + VELOCITY_BAND_ABS
+    eps = eps_s * (1 + VELOCITY_EPS_REL) + 1e-9
+    axes = sorted(length, key=lambda a: (-length[a], a))[:MAX_MID_AXES]
+    return [
+        Velocity(axis, -band, band, control_period, VelocityMark(axis, -band, band, eps, travel, terminal=True))
+        for axis in axes
+    ]
 
 
 def position_ball_radius(sensing: float, goal: Polygon, coast: float = 0.0) -> float:
@@ -880,6 +921,8 @@ class SmtVar:
     policy for maximal consistent set M at that level uses direction class k.
     ``position`` (1, M, k): the same for the last motion, ending it by a
     POSITION predicate (Out with absorption).
+    ``velocity`` (level, M, k), level >= 2: the same for a motion before the
+    last, ending it by a VELOCITY predicate (Out where it may fire).
     ``done`` (level, M): from set M the goal is recognized (no motion).
     :func:`encode` declares them, :func:`_enlarge` and :func:`extract` read
     them back from the model.
@@ -893,7 +936,7 @@ class SmtVar:
     """
 
     #: kind -> (prefix letter, number of indices after the level).
-    SPEC = {"in": ("i", 1), "choice": ("x", 2), "position": ("p", 2), "done": ("d", 1)}
+    SPEC = {"in": ("i", 1), "choice": ("x", 2), "position": ("p", 2), "velocity": ("v", 2), "done": ("d", 1)}
     ARITY = {k: a for k, (_, a) in SPEC.items()}
     _FORMAT = {k: p + "{}" + "_{}" * a for k, (p, a) in SPEC.items()}
     _KIND = {p: k for k, (p, _) in SPEC.items()}
@@ -961,6 +1004,19 @@ class Abstraction:
     #: to reach the goal; extraction then adds a level that tells done from
     #: failed by the observation.
     edr: bool = False
+    #: The VELOCITY predicate the motions before the last may end with (None: not
+    #: offered), and their Out tables with it: where it may fire is a place the
+    #: motion may end (docs/DESIGN.md §3.8).
+    mid: Optional[Velocity] = None
+    out_tm: Optional[Sequence] = None
+    out_sm: Optional[Sequence] = None
+    #: The motions before the last end by :attr:`mid` (no STICK choice; it also
+    #: ends a motion that sticks), and extraction prefers it.
+    prefer_mid: bool = False
+
+    def mid_table(self, top: bool):
+        """The Out table of a motion before the last ending by :attr:`mid`."""
+        return self.out_sm if top else self.out_tm
 
     def level(self, top: bool, last: bool = False):
         """``(observation, cells, Out table, true Out table or None)`` of a level.
@@ -984,7 +1040,7 @@ def _subgoal_zero(terminals, edr: bool) -> set:
     return {c for c, cell in enumerate(terminals) if cell.in_goal or edr}
 
 
-def possible_subgoals(L: int, terminals, out_t, members, last=None, edr: bool = False) -> Dict[int, set]:
+def possible_subgoals(L: int, terminals, out_t, members, last=None, edr: bool = False, mid=None) -> Dict[int, set]:
     """Cells that can belong to R^l at all: an over-approximation by levels.
 
     ``possible[0]`` is the goal (with ``edr``: every terminal place); a cell is possible at level l if it is in the
@@ -992,7 +1048,9 @@ def possible_subgoals(L: int, terminals, out_t, members, last=None, edr: bool = 
     outside are fixed to false, which shrinks the encoding without changing
     its models.  ``last`` (optional) is the terminal cells' Out table of the
     last motion, level 1, with absorption: there a cell is possible if
-    either table takes it into the goal.
+    either table takes it into the goal.  ``mid`` (optional) is the terminal
+    cells' table of the motions before the last ending by VELOCITY: above
+    level 1 a cell is possible if either table takes it into the level below.
     """
     reps = [m[0] for m in members]
     possible = {0: _subgoal_zero(terminals, edr)}
@@ -1000,6 +1058,8 @@ def possible_subgoals(L: int, terminals, out_t, members, last=None, edr: bool = 
         prev = possible[level - 1]
         cur = set(prev)
         tables = [out_t, last] if level == 1 and last is not None else [out_t]
+        if level >= 2 and mid is not None:
+            tables.append(mid)
         for c in range(len(terminals)):
             if c in cur:
                 continue
@@ -1075,9 +1135,11 @@ def _encode_set(
     each set may take whichever works.
     """
     _, cells, table, _ = ab.level(top)
-    flavours = [("choice", table)]
+    flavours = [] if level >= 2 and ab.mid is not None and ab.prefer_mid else [("choice", table)]
     if level == 1 and ab.position is not None:
         flavours.append(("position", ab.level(top, True)[2]))
+    if level >= 2 and ab.mid is not None:
+        flavours.append(("velocity", ab.mid_table(top)))
     choice = []
     for kind, tab in flavours:
         for k, j in enumerate(m[0] for m in ab.members):
@@ -1117,7 +1179,9 @@ def encode(L: int, ab: Abstraction, check: Callable[[], None] = lambda: None) ->
     """SMT-LIB text of the L-motion problem (see module docstring); ``check`` is
     called every :data:`finemotion.core.projection.CHECK_EVERY` consistent sets
     (it stops the encoding by raising)."""
-    possible = possible_subgoals(L, ab.terminals, ab.out_t, ab.members, ab.out_t1 if ab.position else None, ab.edr)
+    possible = possible_subgoals(
+        L, ab.terminals, ab.out_t, ab.members, ab.out_t1 if ab.position else None, ab.edr, ab.out_tm
+    )
     in_lit = _InLiteral(possible)
     decl = [
         f"(declare-const {SmtVar.name('in', level, c)} Bool)" for level in range(1, L) for c in sorted(possible[level])
@@ -1285,6 +1349,8 @@ class _Exact:
     min_margin: float
     slack: float
     project_last: Optional[Callable[[float, float], Tuple[List, List]]] = None
+    #: The same for a motion before the last ending by the abstraction's ``mid`` VELOCITY predicate.
+    project_mid: Optional[Callable[[float, float], Tuple[List, List]]] = None
 
 
 def _exact_command(directions, safe: List[bool], pick: int, live, target, ex: _Exact, top: bool, absorbing=False):
@@ -1379,6 +1445,8 @@ def _policy_groups(
     skip_targets: Sequence[Tuple[int, set]] = (),
     skip_cost: Optional[Callable[[List[int], float, int], float]] = None,
     skip_limit: Optional[float] = None,
+    prefer_alt: bool = False,
+    alt_exact=None,
 ):
     """Group consistent sets under shared commands (fewer, larger policy regions).
 
@@ -1396,6 +1464,9 @@ def _policy_groups(
     core: the simplest predicate that works is preferred, so the sets with
     some safe direction in ``stick_table`` are grouped on it (STICK), the
     others on ``table`` (``alt_kind``: POSITION or VELOCITY).  Each group says its ``kind``.
+    With ``prefer_alt`` the other way round: ``table`` first, where it has a
+    safe direction.  ``alt_exact`` (default ``exact``) is what the commands on
+    ``table`` get their exact safe intervals from.
 
     ``skip_targets`` (level skipping) are ``(k, subgoal)`` pairs, most levels
     skipped first: a set some direction takes straight into the lower
@@ -1415,6 +1486,23 @@ def _policy_groups(
     n = len(directions)
     todo, stick, done_sets, safes = [], [], [], {}
     skips: Dict[int, List[int]] = {k: [] for k, _ in skip_targets}
+    # Skips end by sticking: on the STICK table.
+    plain = table if stick_table is None else stick_table
+
+    def classify(mi: int, live: List[int]) -> None:
+        """Put set mi on the table whose predicate is preferred and has a safe direction."""
+        if stick_table is None:
+            safes[mi] = _safe_samples(live, table, target, n)
+            todo.append(mi)
+            return
+        order = [(table, todo), (stick_table, stick)] if prefer_alt else [(stick_table, stick), (table, todo)]
+        for k, (tab, bucket) in enumerate(order):
+            safe = _safe_samples(live, tab, target, n)
+            if any(safe) or k == len(order) - 1:
+                safes[mi] = safe
+                bucket.append(mi)
+                return
+
     for mi, M in enumerate(obs.maximal):
         live = [c for c in M if c in members_here]
         if not live:
@@ -1423,21 +1511,14 @@ def _policy_groups(
             done_sets.append(mi)
             continue
         skip = next(
-            ((k, safe) for k, tgt in skip_targets for safe in [_safe_samples(live, table, tgt, n)] if any(safe)),
+            ((k, safe) for k, tgt in skip_targets for safe in [_safe_samples(live, plain, tgt, n)] if any(safe)),
             None,
         )
         if skip is not None:
             skips[skip[0]].append(mi)
             safes[mi] = skip[1]
             continue
-        if stick_table is not None:
-            safe = _safe_samples(live, stick_table, target, n)
-            if any(safe):
-                safes[mi] = safe
-                stick.append(mi)
-                continue
-        safes[mi] = _safe_samples(live, table, target, n)
-        todo.append(mi)
+        classify(mi, live)
     groups = []
     if done_sets:
         groups.append({"sets": set(done_sets), "done": True})
@@ -1445,7 +1526,7 @@ def _policy_groups(
         for g in _greedy_groups(
             skips[k],
             safes,
-            table,
+            plain,
             true_table,
             obs,
             members_here,
@@ -1464,15 +1545,14 @@ def _policy_groups(
                 groups.append(g)
                 continue
             for mi in g["sets"]:
-                live = [c for c in obs.maximal[mi] if c in members_here]
-                safes[mi] = _safe_samples(live, table, target, n)
-                todo.append(mi)
+                classify(mi, [c for c in obs.maximal[mi] if c in members_here])
     common = (obs, members_here, target, directions, exact, top_level)
     if stick_table is None:
         groups += _greedy_groups(todo, safes, table, true_table, *common, kind=model.PredicateKind.STICK)
     else:
+        alt = (obs, members_here, target, directions, exact if alt_exact is None else alt_exact, top_level)
         groups += _greedy_groups(stick, safes, stick_table, None, *common, kind=model.PredicateKind.STICK)
-        groups += _greedy_groups(todo, safes, table, None, *common, kind=alt_kind)
+        groups += _greedy_groups(todo, safes, table, None, *alt, kind=alt_kind)
     return groups
 
 
@@ -1989,7 +2069,15 @@ def _level(
     from this level; the level is then registered too.
     """
     last = level == 1 and ab.position is not None
+    mid = level >= 2 and ab.mid is not None
     obs, cells, table, true_table = ab.level(top, last)
+    alt = None
+    if last:
+        alt = ab.position
+    elif mid:
+        # A motion before the last may end by VELOCITY: its table is the alternative.
+        alt = ab.mid
+        table, true_table = ab.mid_table(top), None
     members_here = set(range(len(cells))) if top else in_sets[level]
     level_cells = sorted(members_here)
     local = {c: i for i, c in enumerate(level_cells)}
@@ -2005,9 +2093,16 @@ def _level(
         true_table,
         ab.exact,
         top,
-        ab.level(top)[2] if last else None,
-        ab.position.kind if ab.position is not None else model.PredicateKind.POSITION,
+        ab.level(top)[2] if last or mid else None,
+        alt.kind if alt is not None else model.PredicateKind.POSITION,
     )
+    alt_args = {}
+    if mid:
+        assert ab.exact is not None and ab.exact.project_mid is not None, "a VELOCITY abstraction projects with it"
+        alt_args = {
+            "prefer_alt": ab.prefer_mid,
+            "alt_exact": replace(ab.exact, project=ab.exact.project_mid, project_last=None),
+        }
     skip_targets = [] if ab.edr or durations is None else [(level - 1 - k, in_sets[k]) for k in range(level - 1)]
 
     def skip_cost(sets, theta: float, k: int) -> float:
@@ -2028,9 +2123,9 @@ def _level(
     if skip_targets:
         # The plain strategy's worst execution from this level (each set under the command the
         # plain grouping gives it): skips may not make the strategy's worst case slower.
-        plain = [g for g in _policy_groups(*group_args) if not g["done"]]
+        plain = [g for g in _policy_groups(*group_args, **alt_args) if not g["done"]]
         skip_limit = max((skip_cost(sorted(g["sets"]), g["direction"], 0) for g in plain), default=math.inf)
-    groups = _policy_groups(*group_args, skip_targets, skip_cost if skip_targets else None, skip_limit)
+    groups = _policy_groups(*group_args, skip_targets, skip_cost if skip_targets else None, skip_limit, **alt_args)
     chosen_cells = [cells[c] for c in level_cells]
     regions = with_halos([_region_faces(g, obs, members_here) for g in groups], sensing)
     if durations is not None:
@@ -2039,7 +2134,7 @@ def _level(
         level=level,
         subgoal=_region(chosen_cells, places),
         policy=tuple(
-            _policy_region(g, r, obs, members_here, local, opts, ab.position) for g, r in zip(groups, regions)
+            _policy_region(g, r, obs, members_here, local, opts, alt) for g, r in zip(groups, regions)
         ),
         cells=tuple(_region([c], places) for c in chosen_cells),
     )
@@ -2095,7 +2190,9 @@ def extract(
             nominal_speed=1.0,
             acceleration_time=opts.acceleration_time,
             stop_speed_margin=opts.stop_speed_margin,
-            control_period=ab.position.control_period if by_position and ab.position is not None else 0.0,
+            control_period=next(
+                (p.control_period for p in (ab.position, ab.mid) if by_position and p is not None), 0.0
+            ),
         ),
         levels=levels,
         goal=_region([c for c in ab.terminals if c.in_goal], places),
@@ -2392,6 +2489,45 @@ def _predicate_phase(
     )
 
 
+def _mid_phase(
+    task: Task,
+    space: FreeSpace,
+    geo: _Cells,
+    ab: Abstraction,
+    mid: Velocity,
+    eta: float,
+    stats: Dict[str, float],
+    check,
+    report,
+    t0: float,
+    jobs: int = 1,
+) -> Abstraction:
+    """``ab`` with the motions before the last also able to end by ``mid`` (a VELOCITY
+    predicate, :func:`velocity_mid_options`): their Out tables on complexes marked with it,
+    where a wall or vertex cell it may fire on is a place the motion may end.
+
+    The last motion's tables stay ``ab``'s (with its own predicate, if any); direction
+    classes are recomputed over every table.
+    """
+    assert ab.exact is not None
+    project, project_one = _projector(task, space, geo, eta, check, t0, jobs=jobs, velocity=mid.mark)
+    ts = time.monotonic()
+    out_tm, out_sm = project(geo.directions, ab.exact.eps_plan, report, level=2)
+    stats["velocity_mid_projection_time"] = stats.get("velocity_mid_projection_time", 0.0) + time.monotonic() - ts
+    last = [ab.out_t1, ab.out_s1] if ab.position is not None else []
+    class_of, members = _classes(ab.out_t, ab.out_s, *last, out_tm, out_sm)
+    stats["velocity_mid_direction_classes"] = len(members)
+    return replace(
+        ab,
+        class_of=class_of,
+        members=members,
+        mid=mid,
+        out_tm=out_tm,
+        out_sm=out_sm,
+        exact=replace(ab.exact, project_mid=project_one),
+    )
+
+
 def _solve_level(
     L: int,
     ab: Abstraction,
@@ -2409,7 +2545,7 @@ def _solve_level(
     L − 1 of ``max_motions``) and when it is decided (``done`` L).  Raises
     :class:`_Stop` when the solver gives up (time limit or cancel).
     """
-    phase = "solve" if ab.position is None else ab.position.kind.name.lower()
+    phase = "velocity" if ab.mid is not None else "solve" if ab.position is None else ab.position.kind.name.lower()
     cells = len(ab.terminals) + len(ab.starts)
     report(
         Progress(
@@ -2425,7 +2561,7 @@ def _solve_level(
         )
     )
     text = encode(L, ab, _stop_check(termination))
-    tag = "" if ab.position is None else f"_{phase}"
+    tag = "_velocity_mid" if ab.mid is not None else "" if ab.position is None else f"_{phase}"
     stats[f"clauses_L{L}{tag}"] = text.count("(assert")
     stats[f"variables_L{L}{tag}"] = text.count("(declare-const")
     ts = time.monotonic()
@@ -2622,8 +2758,29 @@ def synthesize(
             space_given = space if frame.identity else None
             return _found(given, strategy, space_given, L, infeasible, stats, report, t0, termination, certify, solved)
 
+        mids = velocity_mid_options(task, space) if opts.max_motions > 1 else []
+        with_mid: Dict[Tuple[int, int], Abstraction] = {}
+
+        def solve_mid(L: int, base: Abstraction, only: bool):
+            """Motions before the last may end by VELOCITY too (each axis in turn); with
+            ``only``, they must (the predicate preferred: options.preferVelocity)."""
+            for i, mid in enumerate(mids):
+                key = (id(base), i)
+                if key not in with_mid:
+                    with_mid[key] = _mid_phase(task, space, geo, base, mid, eta, stats, check, report, t0, jobs)
+                used = replace(with_mid[key], prefer_mid=only)
+                got = _solve_level(L, used, stats, report, t0, termination, seed, opts.max_motions)
+                if got is not None:
+                    return got, used
+            return None, base
+
         for L in range(1, opts.max_motions + 1):
             check()
+            if L > 1 and opts.prefer_velocity and mids:
+                # Asked for: the motions before the last end by VELOCITY where that works.
+                names, used = solve_mid(L, ab, True)
+                if names is not None:
+                    return found(L, names, used, PlanStatus.EXACT_SOLUTION)
             # STICK termination first; where it fails and the goal has a core,
             # the last motion may also end by position (same L: fewest motions first).
             used = ab
@@ -2643,6 +2800,9 @@ def synthesize(
                     )
                 used = with_velocity
                 names = _solve_level(L, used, stats, report, t0, termination, seed, opts.max_motions)
+            if names is None and L > 1 and mids:
+                # Then the motions before the last may end by velocity too, on the widest tables.
+                names, used = solve_mid(L, used, False)
             if names is None:
                 infeasible.append(L)
                 continue

@@ -123,6 +123,8 @@ class Options:
     #: The robot's first-order time constant τ (seconds); 0: not declared.
     time_constant: float = 0.0
     stop_speed_margin: float = DEFAULT_STOP_SPEED_MARGIN
+    #: Motions before the last end by VELOCITY, where it works, before STICK.
+    prefer_velocity: bool = False
 
     @property
     def may_end_speed(self) -> float:

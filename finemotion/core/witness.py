@@ -338,10 +338,13 @@ def position_core(task: Task, predicate: model.TerminationPredicate, assumptions
     return absorbing_core(goal, radius, box=task.workspace)
 
 
-def velocity_mark(task: Task, predicate: model.TerminationPredicate, assumptions: model.ModelAssumptions):
+def velocity_mark(
+    task: Task, predicate: model.TerminationPredicate, assumptions: model.ModelAssumptions, terminal: bool = False
+):
     """The :class:`~finemotion.core.projection.VelocityMark` of a VELOCITY predicate on ``task``, with
     the task's ε_s and the travel (acceleration time + control period, at the nominal speed) enlarged
-    over what the checker tests (``synthesis.VELOCITY_EPS_REL``), or None without velocity sensing."""
+    over what the checker tests (``synthesis.VELOCITY_EPS_REL``), or None without velocity sensing.
+    ``terminal``: the predicate ends a motion before the last (its places are terminal places)."""
     if task.eps_s is None:
         return None
     rel = 1e-3
@@ -349,7 +352,12 @@ def velocity_mark(task: Task, predicate: model.TerminationPredicate, assumptions
     at = assumptions.acceleration_time or task.options.acceleration_time
     travel = (cp + at) * (assumptions.nominal_speed or 1.0) * (1 + rel)
     return VelocityMark(
-        predicate.velocity_axis, predicate.velocity_min, predicate.velocity_max, task.eps_s * (1 + rel) + 1e-9, travel
+        predicate.velocity_axis,
+        predicate.velocity_min,
+        predicate.velocity_max,
+        task.eps_s * (1 + rel) + 1e-9,
+        travel,
+        terminal,
     )
 
 
@@ -399,11 +407,12 @@ class RegionWitnesses:
         goal_polygon = Polygon(task.goal) if at_goal else None
         pred = pol.predicate
         absorb = velocity = None
-        if pred is not None and goal_polygon is not None:
-            if pred.kind is model.PredicateKind.POSITION:
+        if pred is not None:
+            if pred.kind is model.PredicateKind.POSITION and goal_polygon is not None:
                 absorb = position_core(task, pred, self.assumptions)
             elif pred.kind is model.PredicateKind.VELOCITY:
-                velocity = velocity_mark(task, pred, self.assumptions)
+                # Before the last motion the places it fires are places the motion ends.
+                velocity = velocity_mark(task, pred, self.assumptions, terminal=goal_polygon is None)
         grouped = self.grouped[li]
         states = [c for i in pol.consistent_cells if 0 <= i < len(grouped) for c in grouped[i]]
         return build_witness(

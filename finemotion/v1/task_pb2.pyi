@@ -63,7 +63,7 @@ class Tolerances(_message.Message):
     def __init__(self, geometry: _Optional[float] = ..., orientation: _Optional[float] = ..., friction_min: _Optional[float] = ..., friction_max: _Optional[float] = ...) -> None: ...
 
 class PlanningOptions(_message.Message):
-    __slots__ = ("max_motions", "directions", "time_limit_seconds", "stop_speed_fraction", "settle_time", "min_margin", "acceleration_time", "time_constant", "stop_speed_margin")
+    __slots__ = ("max_motions", "directions", "time_limit_seconds", "stop_speed_fraction", "settle_time", "min_margin", "acceleration_time", "time_constant", "stop_speed_margin", "prefer_velocity")
     MAX_MOTIONS_FIELD_NUMBER: _ClassVar[int]
     DIRECTIONS_FIELD_NUMBER: _ClassVar[int]
     TIME_LIMIT_SECONDS_FIELD_NUMBER: _ClassVar[int]
@@ -73,6 +73,7 @@ class PlanningOptions(_message.Message):
     ACCELERATION_TIME_FIELD_NUMBER: _ClassVar[int]
     TIME_CONSTANT_FIELD_NUMBER: _ClassVar[int]
     STOP_SPEED_MARGIN_FIELD_NUMBER: _ClassVar[int]
+    PREFER_VELOCITY_FIELD_NUMBER: _ClassVar[int]
     max_motions: int
     directions: int
     time_limit_seconds: float
@@ -82,7 +83,8 @@ class PlanningOptions(_message.Message):
     acceleration_time: float
     time_constant: float
     stop_speed_margin: float
-    def __init__(self, max_motions: _Optional[int] = ..., directions: _Optional[int] = ..., time_limit_seconds: _Optional[float] = ..., stop_speed_fraction: _Optional[float] = ..., settle_time: _Optional[float] = ..., min_margin: _Optional[float] = ..., acceleration_time: _Optional[float] = ..., time_constant: _Optional[float] = ..., stop_speed_margin: _Optional[float] = ...) -> None: ...
+    prefer_velocity: bool
+    def __init__(self, max_motions: _Optional[int] = ..., directions: _Optional[int] = ..., time_limit_seconds: _Optional[float] = ..., stop_speed_fraction: _Optional[float] = ..., settle_time: _Optional[float] = ..., min_margin: _Optional[float] = ..., acceleration_time: _Optional[float] = ..., time_constant: _Optional[float] = ..., stop_speed_margin: _Optional[float] = ..., prefer_velocity: bool = ...) -> None: ...
 
 class Task(_message.Message):
     __slots__ = ("name", "description", "robot", "obstacles", "workspace", "start", "goal", "uncertainty", "friction", "options", "tolerances")
