@@ -821,8 +821,10 @@ def _mark_velocity(
         inside = mark.terminal or (cover is not None and bool(cover.covers(c.geom)))
         if c.kind == FACE:
             if free_fires and not (inside and not mark.terminal):
-                c.bad, c.reason = True, "the velocity predicate may fire here, " + (
-                    "in free flight" if mark.terminal else "outside the goal"
+                c.bad, c.reason = (
+                    True,
+                    "the velocity predicate may fire here, "
+                    + ("in free flight" if mark.terminal else "outside the goal"),
                 )
             continue
         if c.kind == VERTEX:

@@ -1484,7 +1484,10 @@ def _policy_groups(
     worst case slower (docs/DESIGN.md §3.9).
     """
     n = len(directions)
-    todo, stick, done_sets, safes = [], [], [], {}
+    todo: List[int] = []
+    stick: List[int] = []
+    done_sets: List[int] = []
+    safes: Dict[int, List[bool]] = {}
     skips: Dict[int, List[int]] = {k: [] for k, _ in skip_targets}
     # Skips end by sticking: on the STICK table.
     plain = table if stick_table is None else stick_table
@@ -2096,7 +2099,7 @@ def _level(
         ab.level(top)[2] if last or mid else None,
         alt.kind if alt is not None else model.PredicateKind.POSITION,
     )
-    alt_args = {}
+    alt_args: Dict[str, Any] = {}
     if mid:
         assert ab.exact is not None and ab.exact.project_mid is not None, "a VELOCITY abstraction projects with it"
         alt_args = {
@@ -2133,9 +2136,7 @@ def _level(
     return model.Level(
         level=level,
         subgoal=_region(chosen_cells, places),
-        policy=tuple(
-            _policy_region(g, r, obs, members_here, local, opts, alt) for g, r in zip(groups, regions)
-        ),
+        policy=tuple(_policy_region(g, r, obs, members_here, local, opts, alt) for g, r in zip(groups, regions)),
         cells=tuple(_region([c], places) for c in chosen_cells),
     )
 
