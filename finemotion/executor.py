@@ -43,6 +43,11 @@ The checker proves such a motion for an executor stepped at least every
 control period (docs/DESIGN.md §3.8); a VELOCITY motion stepped more slowly
 faults, as a POSITION one does.
 
+Time termination (the TIME predicate, LMT §2.5 (3)): the motion also ends at
+the first step at which ``maxDuration`` seconds have elapsed since its
+command, tested before everything else; stepped more slowly than the control
+period it faults, as a POSITION one does (docs/DESIGN.md §3.11).
+
 Example
 -------
 >>> strategy = {"levels": [{"level": 1, "policy": [
@@ -174,6 +179,8 @@ FORMAT_VERSIONS = ("", "1")
 STICK_KINDS = (PredicateKind.UNSPECIFIED, PredicateKind.STICK)
 #: Largest |direction| (radians) accepted, as the checker (finemotion.core.certify.MAX_DIRECTION).
 MAX_DIRECTION = 4 * math.pi
+#: Longest duration of a TIME predicate accepted (seconds).
+MAX_TIME_DURATION = 3600.0
 #: Shortest settle time accepted: a motion ends once the low speed has lasted
 #: settle − 1e-12 s, so a shorter one would end every motion at once.
 MIN_SETTLE_TIME = 1e-9
@@ -261,10 +268,17 @@ def _check_predicate(pred: TerminationPredicate, path: str) -> None:
         hi = _finite(pred.velocity_max, f"{path}.velocityMax")
         if not lo <= hi:
             raise UnsupportedStrategy(f"{path}.velocityMax", f"must not be below velocityMin ({lo!r}), got {hi!r}")
+    elif pred.kind is PredicateKind.TIME:
+        d = _finite(pred.max_duration, f"{path}.maxDuration")
+        if not 0 < d <= MAX_TIME_DURATION:
+            raise UnsupportedStrategy(
+                f"{path}.maxDuration", f"a TIME predicate needs a duration in (0, {MAX_TIME_DURATION:g}] s, got {d!r}"
+            )
     elif pred.kind not in STICK_KINDS:
         raise UnsupportedStrategy(
             f"{path}.kind",
-            f"predicate kind {pred.kind.value!r} is not implemented by this executor (STICK, POSITION and VELOCITY)",
+            f"predicate kind {pred.kind.value!r} is not implemented by this executor (STICK, POSITION, VELOCITY "
+            "and TIME)",
         )
     s = _setting(pred.speed_threshold, f"{path}.speedThreshold", DEFAULT_SPEED_THRESHOLD)
     if not 0 < s < 1:
@@ -272,8 +286,8 @@ def _check_predicate(pred: TerminationPredicate, path: str) -> None:
     t = _setting(pred.settle_time, f"{path}.settleTime", DEFAULT_SETTLE_TIME)
     if t < MIN_SETTLE_TIME:
         raise UnsupportedStrategy(f"{path}.settleTime", f"must be at least {MIN_SETTLE_TIME:g} s, got {t!r}")
-    if _finite(pred.max_duration, f"{path}.maxDuration") != 0:
-        raise UnsupportedStrategy(f"{path}.maxDuration", "a duration bound is not implemented by this executor")
+    if pred.kind is not PredicateKind.TIME and _finite(pred.max_duration, f"{path}.maxDuration") != 0:
+        raise UnsupportedStrategy(f"{path}.maxDuration", "only a TIME predicate has a duration")
 
 
 def check_supported(strategy: Any) -> None:
@@ -429,6 +443,8 @@ class _Region(NamedTuple):
     position: Optional[Tuple[Ring, float]] = None
     #: VELOCITY: (u_x, u_y, lo, hi); the motion also ends once armed and lo <= u · v* / nominal speed <= hi.
     velocity: Optional[Tuple[float, float, float, float]] = None
+    #: TIME: the duration (s); the motion also ends at the first step once it has lasted that long.
+    time: Optional[float] = None
 
 
 class _Level(NamedTuple):
@@ -451,6 +467,7 @@ def _compile_region(index: int, region: PolicyRegion, nominal_speed: float) -> _
         (math.cos(pred.velocity_axis), math.sin(pred.velocity_axis), pred.velocity_min, pred.velocity_max)
         if pred.kind is PredicateKind.VELOCITY
         else None,
+        pred.max_duration if pred.kind is PredicateKind.TIME else None,
     )
 
 
@@ -647,16 +664,19 @@ class Executor:
             return Decision(DecisionKind.FAULT, reason="no active motion (start() not called or a fault occurred)")
         speed = math.hypot(float(observed_velocity[0]), float(observed_velocity[1]))
         self._elapsed += dt
-        if region.position is not None or region.velocity is not None:
+        if region.position is not None or region.velocity is not None or region.time is not None:
             if not dt <= self.control_period * (1 + 1e-9):
                 self._active = None
+                kind = "position" if region.position else "velocity" if region.velocity else "time"
                 return Decision(
                     DecisionKind.FAULT,
                     level=self._levels[self._index].number,
                     reason=f"stepped after {dt!r} s, longer than the strategy's control period "
-                    f"{self.control_period!r} s, which its {'position' if region.position else 'velocity'} "
-                    "predicate relies on",
+                    f"{self.control_period!r} s, which its {kind} predicate relies on",
                 )
+        if region.time is not None and self._elapsed + 1e-12 >= region.time:
+            # Dead reckoning (LMT §2.5 (3)): the duration since the command has elapsed.
+            return self._motion_ended(observed_position, "time predicate fired")
         if region.position is not None:
             # Checked before the stick rule: where it must fire, it fires at the first step there.
             ring, radius = region.position

@@ -285,6 +285,27 @@ def _check_uncertainty(msg, workspace: Optional[Polygon], out: list[FieldViolati
             )
 
 
+def _check_speed_min(msg, out: list[FieldViolation]) -> None:
+    """``uncertainty.speed_min`` (docs/DESIGN.md §3.11): a finite fraction in (0, 1], and not
+    with velocity sensing (the velocity model holds at the nominal speed only)."""
+    u = msg.uncertainty
+    if not msg.HasField("uncertainty") or not u.HasField("speed_min"):
+        return
+    name = "uncertainty.speed_min"
+    if not _check_number(name, u.speed_min, out):
+        return
+    if not 0 < u.speed_min <= 1:
+        out.append(FieldViolation(name, f"must lie in (0, 1] (a fraction of the nominal speed), got {u.speed_min:g}"))
+    elif u.HasField("velocity_sensing") and u.speed_min < 1:
+        out.append(
+            FieldViolation(
+                name,
+                "below 1 it cannot be declared with uncertainty.velocity_sensing (velocity termination is "
+                "proved at the nominal speed only)",
+            )
+        )
+
+
 def _check_velocity_sensing(msg, out: list[FieldViolation]) -> None:
     """``uncertainty.velocity_sensing`` ε_s (docs/DESIGN.md §3.8): finite, not negative, below the
     stop threshold s and at most (k − 1) s (k the stop-speed margin), so that the stop rule, which
@@ -467,6 +488,7 @@ def validate_task(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> list[
 
     _check_options(msg, limits, out)
     _check_velocity_sensing(msg, out)
+    _check_speed_min(msg, out)
     _check_tolerances(msg, workspace, out)
     return out
 
@@ -620,6 +642,7 @@ def task_from_proto(msg: task_pb2.Task, limits: Limits = _DEFAULT_LIMITS) -> tm.
         options=options,
         tolerances=tm.Tolerances(geometry=msg.tolerances.geometry, orientation=msg.tolerances.orientation),
         eps_s=msg.uncertainty.velocity_sensing if msg.uncertainty.HasField("velocity_sensing") else None,
+        speed_min=msg.uncertainty.speed_min if msg.uncertainty.HasField("speed_min") else None,
     )
 
 

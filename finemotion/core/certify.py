@@ -2331,10 +2331,13 @@ class _Validator:
             self.position(p, path, last)
         elif p.kind is model.PredicateKind.VELOCITY:
             self.velocity(p, path, last)
+        elif p.kind is model.PredicateKind.TIME:
+            self.time(p, path, last)
         elif p.kind not in STICK_KINDS:
             self.bad(
                 f"{path}.kind",
-                f"predicate kind {p.kind.value!r} is not implemented by the checker (STICK, POSITION and VELOCITY)",
+                f"predicate kind {p.kind.value!r} is not implemented by the checker (STICK, POSITION, VELOCITY "
+                "and TIME)",
             )
         s = speed_threshold(p)
         eps_s = self.task.eps_s
@@ -2368,9 +2371,9 @@ class _Validator:
         if need > self.accel_need[0]:
             self.accel_need = (need, path)
         d = self.finite(p.max_duration, f"{path}.maxDuration")
-        if d:
-            self.bad(f"{path}.maxDuration", f"a duration bound ({d!r}) is not proved by the checker (0 or absent only)")
-        if p.goal is not None and p.kind is not model.PredicateKind.POSITION:
+        if d and p.kind is not model.PredicateKind.TIME:
+            self.bad(f"{path}.maxDuration", f"only a TIME predicate has a duration (got {d!r}; 0 or absent)")
+        if p.goal is not None and p.kind not in (model.PredicateKind.POSITION, model.PredicateKind.TIME):
             self.polygon(p.goal, f"{path}.goal")
 
     def velocity(self, p: model.TerminationPredicate, path: str, last: bool) -> None:
@@ -2400,6 +2403,27 @@ class _Validator:
             self.bad(f"{path}.velocityMax", f"must not be below velocityMin ({lo!r}), got {hi!r}")
         if p.goal is not None or p.ball_radius:
             self.bad(f"{path}.goal", "a VELOCITY predicate has no polygon or ball radius")
+
+    def time(self, p: model.TerminationPredicate, path: str, last: bool) -> None:
+        """A TIME predicate (docs/DESIGN.md §3.11): on the last motion, a task that declares its
+        speed error (speedMin) and no time constant, a duration in (0, MAX_TIME_DURATION] s."""
+        if not last:
+            self.bad(
+                f"{path}.kind",
+                "a TIME predicate is checked only on the last motion (where the place it fires must lie in the goal)",
+            )
+        if self.task.speed_min is None:
+            self.bad(f"{path}.kind", "a TIME predicate needs the task's uncertainty.speedMin (how well speed is held)")
+        if self.task.options.time_constant:
+            self.bad(
+                f"{path}.kind",
+                "a TIME predicate is not checked under a declared timeConstant (a part with mass lags and coasts)",
+            )
+        d = self.finite(p.max_duration, f"{path}.maxDuration")
+        if d is not None and not 0 < d <= MAX_TIME_DURATION:
+            self.bad(f"{path}.maxDuration", f"must lie in (0, {MAX_TIME_DURATION:g}] seconds, got {d!r}")
+        if p.goal is not None or p.ball_radius:
+            self.bad(f"{path}.goal", "a TIME predicate has no polygon or ball radius")
 
     def position(self, p: model.TerminationPredicate, path: str, last: bool) -> None:
         """A POSITION predicate: on the last motion, a simple polygon, a ball of at least the sensing bound."""
@@ -3034,7 +3058,8 @@ def execution_bounds(ctx: _Context, strategy: model.Strategy) -> List[model.Leve
     n = len(levels)
     a = strategy.assumptions or _NO_ASSUMPTIONS
     # One length unit per second (docs/DESIGN.md §2.1), as the validator requires.
-    speed = a.nominal_speed or length_unit(ctx.task.workspace)
+    # A speed error (speedMin) lets the part move that much slower (docs/DESIGN.md §3.11).
+    speed = (a.nominal_speed or length_unit(ctx.task.workspace)) * ctx.task.speed_floor
     # The stop rule is seen at the executor's steps: at least every control period
     # (and every default period, which is what STICK motions are stepped at).
     step = max(a.control_period or EXECUTOR_CONTROL_PERIOD, EXECUTOR_CONTROL_PERIOD)
@@ -3046,6 +3071,10 @@ def execution_bounds(ctx: _Context, strategy: model.Strategy) -> List[model.Leve
         worst: Optional[float] = 0.0
         for ri, pol in enumerate(lv.policy):
             if pol.done or pol.failed:
+                continue
+            if (pol.predicate or _NO_PREDICATE).kind is model.PredicateKind.TIME and (level, ri) in ctx.travel:
+                # Proved to end by its duration, at the first step after it (or sooner, stuck).
+                worst = max(worst or 0.0, (pol.predicate or _NO_PREDICATE).max_duration + step)
                 continue
             travel, reason = (
                 (None, "a part with mass (timeConstant) is outside the bound's massless model")
@@ -3445,6 +3474,9 @@ def _check_motion(
     pred = pol.predicate or _NO_PREDICATE
     position = pred.kind is model.PredicateKind.POSITION
     by_velocity = pred.kind is model.PredicateKind.VELOCITY
+    if pred.kind is model.PredicateKind.TIME:
+        _check_time_motion(ctx, level, ri, pol, mine, target_goal)
+        return
     if pred.kind not in STICK_KINDS and not position and not by_velocity:  # refused by the validator
         ctx.add(
             Kind.TERMINATION,
@@ -3517,6 +3549,187 @@ def _check_motion(
         ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, depends)
 
 
+#: Longest TIME duration accepted (seconds), as the executor's.
+MAX_TIME_DURATION = 3600.0
+
+
+def _clip_dot(poly: Sequence[V], m: V, c: Q) -> List[V]:
+    """Convex polygon ∩ the closed half-plane {x : x · m >= c} (exact)."""
+    s = [dot(p, m) - c for p in poly]
+    if min(s, default=0) >= 0:
+        return list(poly)
+    if max(s) < 0:
+        return []
+    out: List[V] = []
+    n = len(poly)
+    for i in range(n):
+        j = (i + 1) % n
+        if s[i] >= 0:
+            out.append(poly[i])
+        if (s[i] > 0 > s[j]) or (s[i] < 0 < s[j]):
+            k = s[i] / (s[i] - s[j])
+            out.append(add(poly[i], scale(sub(poly[j], poly[i]), k)))
+    return out
+
+
+def minkowski(a: Sequence[V], b: Sequence[V]) -> List[V]:
+    """The convex hull of the Minkowski sum of two point sets (exact)."""
+    return hull(add(p, q) for p in a for q in b)
+
+
+def speed_sets(cone: PseudoArc, speed: Q, floor: Q) -> Tuple[List[V], List[V]]:
+    """Rational convex polygons ``(C0, C1)`` holding the part's velocity in free flight
+    (docs/DESIGN.md §3.11): C0 ⊇ {σ u : u a unit vector of the cone, 0 <= σ <= V} (and 0),
+    C1 ⊇ the same with σ >= ``floor`` × V, V = ``speed``.
+
+    C0 is the cone's wedge clipped from a rational polygon holding the disk of
+    radius V; C1 is C0 beyond the line x · m = floor V L, m = e1 + e2 the sum of
+    the cone's edge vectors and L <= min over the cone's unit vectors u of u · m
+    (the minimum lies at an edge), by exact square-root bounds.
+
+    >>> c0, c1 = speed_sets(arc((Q(1), Q(-1, 10)), (Q(1), Q(1, 10))), Q(1), Q(1, 2))
+    >>> max(x for x, _ in c0) >= 1 and min(x for x, _ in c1) >= Q(49, 100)
+    True
+    """
+    e1, e2 = dir_of(cone[0]), dir_of(cone[0] + cone[1])
+    o = (Q(0), Q(0))
+    wedge = clip_half(clip_half(ball_polygon(speed), o, e1, True), o, e2, False)
+    c0 = hull(list(wedge) + [o])
+    m = add(e1, e2)
+    low = []
+    for e in (e1, e2):
+        num, d2 = dot(e, m), dot(e, e)
+        low.append(num / (_sqrt_upper(d2) if num >= 0 else _sqrt_lower(d2)))
+    c1 = hull(_clip_dot(c0, m, floor * speed * min(low)))
+    return c0, c1
+
+
+def _cell_points(kind: str, geom) -> List[V]:
+    return [geom] if kind == "corner" else list(geom) if kind == "interval" else list(geom)
+
+
+def _in_cell(x: V, kind: str, geom) -> bool:
+    if kind == "corner":
+        return x == geom
+    if kind == "interval":
+        return point_on(x, geom[0], geom[1])
+    return locate_convex(x, geom) is not None
+
+
+def time_motion_problem(
+    geo: Geometry, goal_parts, goal_index, cone: PseudoArc, cells, duration: Q, speed: Q, floor: Q, accel: Q, step: Q
+) -> Optional[str]:
+    """Why a TIME motion from ``cells`` may not end in the goal (None: it always does).
+
+    The part leaves its cell in free flight and the predicate ends the motion at
+    the first executor step once ``duration`` T has elapsed, at most ``step``
+    later (docs/DESIGN.md §3.11).  Its displacement after t seconds lies in
+    min(t, t_a) C0 ⊕ max(0, t − t_a) C1 (:func:`speed_sets`; during the
+    acceleration time t_a = ``accel`` it may move at any speed up to V, after it
+    at least ``floor`` × V), so up to T + step it stays in S ⊕ (T + step) C0 (S
+    the cell) and it ends in S ⊕ min(T, t_a) C0 ⊕ max(0, T − t_a) C1 ⊕ step C0.
+    Obligations: the first set inside the workspace and meeting every C-obstacle
+    piece only within S (no contact after the start, so the motion is free
+    flight throughout), the second inside the goal.
+    """
+    c0, c1 = speed_sets(cone, speed, floor)
+    sweep = [scale(p, duration + step) for p in c0]
+    pre = minkowski([scale(p, min(duration, accel)) for p in c0], [scale(p, max(Q(0), duration - accel)) for p in c1])
+    end = minkowski(pre, [scale(p, step) for p in c0])
+    for kind, geom in cells:
+        s = _cell_points(kind, geom)
+        reach = minkowski(s, sweep)
+        if not geo.in_box(reach):
+            return f"from {fmt(s[0])} the motion may reach the workspace boundary before it ends"
+        for piece, _ in geo.pieces:
+            meet = reach
+            ccw = area2(piece) > 0
+            for i in range(len(piece)):
+                meet = clip_half(meet, piece[i], piece[(i + 1) % len(piece)], ccw)
+                if not meet:
+                    break
+            if meet and not all(_in_cell(x, kind, geom) for x in meet):
+                bad = next(x for x in meet if not _in_cell(x, kind, geom))
+                return f"from {fmt(s[0])} the motion may touch an obstacle at {fmt(bad)} before it ends"
+        final = minkowski(s, end)
+        if not covered_by_partition(final, goal_parts, goal_index):
+            return f"from {fmt(s[0])} the motion may end outside the goal (after {float(duration):g} s)"
+    return None
+
+
+def _check_time_motion(ctx: _Context, level: int, ri: int, pol: model.PolicyRegion, mine, target_goal) -> None:
+    """Pre-image and termination of a TIME region (LMT §2.5 (3), docs/DESIGN.md §3.11), from its
+    consistent cells directly (no witness): :func:`time_motion_problem`, for the cone of the
+    command and, for the margin, the cone widened by it."""
+    t0 = time.monotonic()
+    pred = pol.predicate or _NO_PREDICATE
+    a = ctx.strategy.assumptions or _NO_ASSUMPTIONS
+    depends = "depends on the pre-image obligation"
+    floor = Q(ctx.task.speed_floor)
+    accel = max(Q(ctx.task.options.acceleration_time), Q(a.acceleration_time or EXECUTOR_ACCELERATION_TIME))
+    why = None
+    if not floor > Q(speed_threshold(pred)):
+        why = "the slowest free flight (speedMin) is not faster than the stop threshold: the stick rule may fire"
+    elif not Q(settle_time(pred)) > accel:
+        why = "the settle time does not exceed the acceleration time: the stick rule may fire while the part speeds up"
+    elif target_goal is None:
+        why = "a TIME motion must end in the goal"
+    if why is not None:
+        ctx.failed(Kind.PRE_IMAGE, level, ri, _sample_point(mine), None, why, t0, Method.EXACT_RATIONAL)
+        ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, depends)
+        return
+    args = (
+        Q(pred.max_duration),
+        Q(a.nominal_speed or length_unit(ctx.task.workspace)),
+        floor,
+        accel,
+        Q(a.control_period or EXECUTOR_CONTROL_PERIOD),
+    )
+    index = _BoxIndex(target_goal)
+
+    def problem(widen: float) -> Optional[str]:
+        try:
+            cone = cone_of(pol.direction, ctx.task.eps_v + widen, ctx.eta)
+        except (ValueError, ArithmeticError) as err:
+            return str(err)
+        return time_motion_problem(ctx.geo, target_goal, index, cone, mine, *args)
+
+    why = problem(0.0) if mine else "the region has no consistent cells"
+    if why is not None:
+        ctx.failed(Kind.PRE_IMAGE, level, ri, _sample_point(mine), None, why, t0, Method.EXACT_RATIONAL)
+        ctx.add(Kind.TERMINATION, level, ri, Verdict.UNKNOWN, Method.EXACT_RATIONAL, t0, depends)
+        return
+    ctx.travel[(level, ri)] = (Q(0), "")
+    ctx.proved(
+        Kind.PRE_IMAGE,
+        level,
+        ri,
+        Method.EXACT_RATIONAL,
+        t0,
+        f"from {len(mine)} cells the motion is free flight until it ends, in the goal, "
+        f"{float(pred.max_duration):g} s after its command",
+    )
+    ctx.proved(
+        Kind.TERMINATION,
+        level,
+        ri,
+        Method.EXACT_RATIONAL,
+        t0,
+        "the time predicate fires at the first step after its duration (the executor steps every control period); "
+        "the stick rule cannot fire first (free flight after the acceleration time is faster than its threshold, "
+        "and its settle time exceeds the acceleration time)",
+    )
+    if pol.margin > 0:
+        wide = problem(pol.margin)
+        ctx.margin(
+            level,
+            ri,
+            pol.margin,
+            Verdict.PROVED if wide is None else Verdict.UNKNOWN,
+            f"every command within {pol.margin:.6g} rad is safe" if wide is None else wide,
+        )
+
+
 def _motion_check(
     ctx: _Context, level: int, ri: int, pol: model.PolicyRegion, cone: PseudoArc, mine, target, target_goal
 ) -> Tuple[WitnessCheck, bool]:
@@ -3549,7 +3762,10 @@ def _witness_check(ctx: _Context, pol: model.PolicyRegion, cone: PseudoArc, witn
     pred = pol.predicate or _NO_PREDICATE
     position = pred.kind is model.PredicateKind.POSITION
     # The executor's threshold (its default when absent) counts if it is the largest.
-    region_stop = may_end_speed(max(ctx.stop_speed, speed_threshold(pred)), ctx.stop_margin)
+    # With a speed error every slide may be slower by the factor speedMin (docs/DESIGN.md §3.11).
+    region_stop = min(
+        1.0, may_end_speed(max(ctx.stop_speed, speed_threshold(pred)), ctx.stop_margin) / ctx.task.speed_floor
+    )
     absorb = _position_absorb(ctx, pred) if position else None
     velocity = _velocity_rule(ctx, pred) if pred.kind is model.PredicateKind.VELOCITY else None
     return WitnessCheck(

@@ -101,13 +101,16 @@ class World:
     ``tilt`` turns each C-surface's friction cone (radians, counter-clockwise;
     ``FreeSpace.surfaces`` order); ``sensing_direction`` (radians) is the
     direction of every sensing error in the ``adversarial`` mode.  Empty
-    ``friction`` or ``tilt`` means nominal.
+    ``friction`` or ``tilt`` means nominal.  ``speed`` is the factor, within
+    the task's [speedMin, 1], at which the part moves (of what the damper
+    gives at the nominal speed; docs/DESIGN.md §3.11).
     """
 
     offset: Tuple[float, float] = (0.0, 0.0)
     friction: Tuple[float, ...] = ()
     tilt: Tuple[float, ...] = ()
     sensing_direction: float = 0.0
+    speed: float = 1.0
 
     def scaled(self, k: float) -> "World":
         return replace(self, offset=(self.offset[0] * k, self.offset[1] * k))
@@ -120,6 +123,8 @@ class World:
         if self.tilt:
             out.append("tilt per C-surface [" + ", ".join(f"{t:.6g}" for t in self.tilt) + "] rad")
         out.append(f"sensing direction {self.sensing_direction:.6g} rad")
+        if self.speed != 1.0:
+            out.append(f"speed factor {self.speed:.6g}")
         return "; ".join(out)
 
 
@@ -142,7 +147,9 @@ def sample_world(task: Task, n_surfaces: int, rng: np.random.Generator) -> World
     friction = tuple(_in_range(rng, o.mu_min, o.mu_max) for o in task.obstacles)
     tilt = tuple(_in_range(rng, -eps_t, eps_t) for _ in range(n_surfaces)) if eps_t > 0 else ()
     direction = a if r > 0 else float(rng.uniform(0.0, 2.0 * math.pi))
-    return World(offset, friction, tilt, direction)
+    # Drawn last and only when declared: a task without a speed error samples the worlds it always did.
+    speed = _in_range(rng, task.speed_floor, 1.0) if task.speed_floor < 1.0 else 1.0
+    return World(offset, friction, tilt, direction, speed)
 
 
 def _in_range(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -410,7 +417,7 @@ def simulate_strategy(
     speed = (strategy.assumptions.nominal_speed if strategy.assumptions is not None else 0.0) or 1.0
     # A POSITION predicate is proved for an executor stepped at least every control period.
     period = (strategy.assumptions.control_period if strategy.assumptions is not None else 0.0) or 0.01
-    if strategy.uses_predicate(model.PredicateKind.POSITION) or strategy.uses_predicate(model.PredicateKind.VELOCITY):
+    if any(strategy.uses_predicate(k) for k in WATCHED):
         dt = min(dt, period)
     loop = _Loop(
         task,
@@ -608,9 +615,10 @@ def _motion(loop: _Loop, run: _Run, ex, d, stepwise: bool):
         math.atan2(d[1], d[0]),
         loop.task.eps_v,
         hist,
-        speed=loop.speed,
+        speed=loop.speed * run.world.speed,
         dt=dt,
-        stop_speed_fraction=pred[0],
+        # The executor's threshold is a fraction of the nominal speed, not of the slower actual one.
+        stop_speed_fraction=pred[0] / run.world.speed,
         settle_time=pred[1],
         stop_when=stop_when,
     )
@@ -654,10 +662,14 @@ def _pick_history(eps_v: float, rng: np.random.Generator):
     return name, h
 
 
+#: Predicates the executor tests at every step (not only where the part stops).
+WATCHED = (model.PredicateKind.POSITION, model.PredicateKind.VELOCITY, model.PredicateKind.TIME)
+
+
 def _watches_position(ex) -> bool:
     region = getattr(ex, "region", None)
     pred = region.predicate if region is not None else None
-    return pred is not None and pred.kind in (model.PredicateKind.POSITION, model.PredicateKind.VELOCITY)
+    return pred is not None and pred.kind in WATCHED
 
 
 def _predicate(ex) -> tuple:

@@ -536,7 +536,10 @@ def make_replay(
     UNKNOWN.
     """
     strategy = model.Strategy.coerce(strategy)
-    if strategy.uses_predicate(model.PredicateKind.POSITION) or strategy.uses_predicate(model.PredicateKind.VELOCITY):
+    if any(
+        strategy.uses_predicate(k)
+        for k in (model.PredicateKind.POSITION, model.PredicateKind.VELOCITY, model.PredicateKind.TIME)
+    ):
         return lambda kind, level, region, point, observation: None
     frame = Frame.of(task)
     if not frame.identity:  # searched in the task's frame (finemotion.core.frame), like the planning

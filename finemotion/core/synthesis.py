@@ -2333,8 +2333,8 @@ def _geometry_phase(
             break
         h_s *= 1.2
     check()
-    # The analysis counts a slide as a possible end below k × s (opts.may_end_speed).
-    directions = candidate_directions(space, task.eps_v + opts.min_margin, opts.directions, opts.may_end_speed)
+    # The analysis counts a slide as a possible end below k × s (task.may_end_speed).
+    directions = candidate_directions(space, task.eps_v + opts.min_margin, opts.directions, task.may_end_speed)
     stats.update(
         terminal_cells=len(terminals),
         start_pieces=len(starts),
@@ -2361,7 +2361,6 @@ def _projector(
 ):
     """``(project, project_one)``: Out tables for many directions (on ``jobs`` processes),
     and cached for one (:func:`out_table`), with the absorbing core ``absorb`` or without."""
-    opts = task.options
     cache: Dict[Tuple[float, float], Tuple[List, List]] = {}
 
     def project(directions, half_angle, progress=lambda p: None, level: int = 0):
@@ -2374,7 +2373,7 @@ def _projector(
             half_angle,
             geo.goal,
             eta=eta,
-            stop_speed_fraction=opts.may_end_speed,
+            stop_speed_fraction=task.may_end_speed,
             check=check,
             progress=progress,
             t0=t0,
@@ -2416,7 +2415,7 @@ def _abstraction_phase(
     project, project_one = _projector(task, space, geo, eta, check, t0, jobs=jobs)
     out_t, out_s = project(geo.directions, eps_plan, report)
     stats["projection_time"] = time.monotonic() - t0
-    critical = critical_angles(space, eps_plan, opts.may_end_speed)
+    critical = critical_angles(space, eps_plan, task.may_end_speed)
     # The projection counts a cone edge within a few η of a boundary as crossing it (measured:
     # 3.9 η on the chamfered peg), so a verified cone stays 5 η inside the critical angles.
     exact = _Exact(critical, project_one, eps_plan, opts.min_margin, 5 * eta)

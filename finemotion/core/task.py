@@ -156,6 +156,20 @@ class Task:
     #: Velocity sensing error bound ε_s (fraction of the nominal speed,
     #: docs/DESIGN.md §3.8); None: not declared, no velocity termination.
     eps_s: Optional[float] = None
+    #: Slowest speed as a fraction of the nominal one (docs/DESIGN.md §3.11); None:
+    #: not declared (exactly the nominal speed), no time termination.
+    speed_min: Optional[float] = None
+
+    @property
+    def speed_floor(self) -> float:
+        """The slowest speed factor: ``speed_min``, 1 when not declared."""
+        return 1.0 if self.speed_min is None else self.speed_min
+
+    @property
+    def may_end_speed(self) -> float:
+        """k × s / speed_min, capped at 1: a slide slower than this fraction of the nominal
+        speed at nominal speed may be slower than k × s in fact, so it may end a motion."""
+        return min(1.0, self.options.may_end_speed / self.speed_floor)
 
     @property
     def sensing_bound(self) -> float:
@@ -189,5 +203,7 @@ def task_hash(task: Task) -> str:
     if task.eps_s is not None:
         # Only then: a task without velocity sensing keeps the hash it always had.
         content["eps_s"] = task.eps_s
+    if task.speed_min is not None:
+        content["speed_min"] = task.speed_min
     payload = json.dumps(content, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()

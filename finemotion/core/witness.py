@@ -391,9 +391,14 @@ class RegionWitnesses:
         self.assumptions = a
         # The widening and stop threshold the checker will use (0, absent: their defaults).
         self.eta = a.cone_widening or cert.DEFAULT_WIDENING
-        self.stop = may_end_speed(
-            a.stop_speed_fraction or task.options.stop_speed_fraction,
-            max(a.stop_speed_margin, task.options.stop_speed_margin),
+        # A speed error (speedMin) slows every slide: the checker divides by it too.
+        self.stop = min(
+            1.0,
+            may_end_speed(
+                a.stop_speed_fraction or task.options.stop_speed_fraction,
+                max(a.stop_speed_margin, task.options.stop_speed_margin),
+            )
+            / task.speed_floor,
         )
         # The checker's own reading of each R^l.
         self.grouped = [cert.level_cells(lv) for lv in self.strategy.levels]

@@ -41,14 +41,16 @@ class Box(_message.Message):
     def __init__(self, min: _Optional[_Union[Vec2, _Mapping]] = ..., max: _Optional[_Union[Vec2, _Mapping]] = ...) -> None: ...
 
 class Uncertainty(_message.Message):
-    __slots__ = ("position", "velocity_angle", "velocity_sensing")
+    __slots__ = ("position", "velocity_angle", "velocity_sensing", "speed_min")
     POSITION_FIELD_NUMBER: _ClassVar[int]
     VELOCITY_ANGLE_FIELD_NUMBER: _ClassVar[int]
     VELOCITY_SENSING_FIELD_NUMBER: _ClassVar[int]
+    SPEED_MIN_FIELD_NUMBER: _ClassVar[int]
     position: float
     velocity_angle: float
     velocity_sensing: float
-    def __init__(self, position: _Optional[float] = ..., velocity_angle: _Optional[float] = ..., velocity_sensing: _Optional[float] = ...) -> None: ...
+    speed_min: float
+    def __init__(self, position: _Optional[float] = ..., velocity_angle: _Optional[float] = ..., velocity_sensing: _Optional[float] = ..., speed_min: _Optional[float] = ...) -> None: ...
 
 class Tolerances(_message.Message):
     __slots__ = ("geometry", "orientation", "friction_min", "friction_max")
