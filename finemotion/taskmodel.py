@@ -294,8 +294,20 @@ def _check_speed_min(msg, out: list[FieldViolation]) -> None:
     name = "uncertainty.speed_min"
     if not _check_number(name, u.speed_min, out):
         return
+    o = msg.options
+    s = o.stop_speed_fraction or tm.DEFAULT_STOP_SPEED_FRACTION
+    k = o.stop_speed_margin or tm.DEFAULT_STOP_SPEED_MARGIN
+    floor = tm.may_end_speed(s, k) if math.isfinite(s) and math.isfinite(k) else 0.0
     if not 0 < u.speed_min <= 1:
         out.append(FieldViolation(name, f"must lie in (0, 1] (a fraction of the nominal speed), got {u.speed_min:g}"))
+    elif u.speed_min < floor:
+        out.append(
+            FieldViolation(
+                name,
+                f"{u.speed_min:g} is below stop_speed_margin x stop_speed_fraction = {floor:g}: free flight that "
+                "slow could read as stopped",
+            )
+        )
     elif u.HasField("velocity_sensing") and u.speed_min < 1:
         out.append(
             FieldViolation(

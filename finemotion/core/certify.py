@@ -2391,6 +2391,8 @@ class _Validator:
                 "a VELOCITY predicate is not checked under a declared timeConstant (the velocity transients of a "
                 "part with mass are outside the model)",
             )
+        if self.task.speed_floor < 1:
+            self.bad(f"{path}.kind", "a VELOCITY predicate is not checked with a speed error (uncertainty.speedMin)")
         ax = self.finite(p.velocity_axis, f"{path}.velocityAxis")
         if ax is not None and abs(ax) > MAX_DIRECTION:
             self.bad(f"{path}.velocityAxis", f"{ax!r} lies beyond ±4π")

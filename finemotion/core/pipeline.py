@@ -180,7 +180,9 @@ def _with_consistent_cells(strategy: model.Strategy, eps_c: float) -> Tuple[mode
 
 
 def _lacks_witness(pol: model.PolicyRegion) -> bool:
-    return not pol.done and not pol.failed and not (pol.witness is not None and pol.witness.pieces)
+    """A commanded region the checker reads a witness for (a TIME motion is proved without one)."""
+    timed = pol.predicate is not None and pol.predicate.kind is model.PredicateKind.TIME
+    return not pol.done and not pol.failed and not timed and not (pol.witness is not None and pol.witness.pieces)
 
 
 def complete_evidence(

@@ -81,10 +81,11 @@ import z3
 from .. import model
 from ..model import PlanStatus
 from . import mechanics as mech
-from . import parallel, pipeline
+from . import parallel, pipeline, timing
 from . import tolerances
 from .certify import Q, c_obstacle_pieces, convex_ccw, cross, dot, qv, sub
 from .frame import Frame
+from .timing import Timed
 from .geometry import FreeSpace, GEOM_TOL, build_free_space
 from .projection import (
     CHECK_EVERY,
@@ -193,7 +194,7 @@ def velocity_option(task: Task, space: FreeSpace, control_period: float = CONTRO
     C-surface runs through the goal.
     """
     eps_s = task.eps_s
-    if eps_s is None or task.options.time_constant:
+    if eps_s is None or task.options.time_constant or task.speed_floor < 1:
         return None
     goal = Polygon(task.goal).buffer(GEOM_TOL)
     best, best_len = None, 0.0
@@ -227,7 +228,7 @@ def velocity_mid_options(task: Task, space: FreeSpace, control_period: float = C
     sensing or a time constant.
     """
     eps_s = task.eps_s
-    if eps_s is None or task.options.time_constant:
+    if eps_s is None or task.options.time_constant or task.speed_floor < 1:
         return []
     length: Dict[float, float] = {}
     for srf in space.surfaces:
@@ -923,6 +924,8 @@ class SmtVar:
     POSITION predicate (Out with absorption).
     ``velocity`` (level, M, k), level >= 2: the same for a motion before the
     last, ending it by a VELOCITY predicate (Out where it may fire).
+    ``time`` (1, M, j): the last motion from set M is a TIME motion along
+    direction j (sampled direction, not class) from its vertex cells.
     ``done`` (level, M): from set M the goal is recognized (no motion).
     :func:`encode` declares them, :func:`_enlarge` and :func:`extract` read
     them back from the model.
@@ -936,7 +939,14 @@ class SmtVar:
     """
 
     #: kind -> (prefix letter, number of indices after the level).
-    SPEC = {"in": ("i", 1), "choice": ("x", 2), "position": ("p", 2), "velocity": ("v", 2), "done": ("d", 1)}
+    SPEC = {
+        "in": ("i", 1),
+        "choice": ("x", 2),
+        "position": ("p", 2),
+        "velocity": ("v", 2),
+        "time": ("t", 2),
+        "done": ("d", 1),
+    }
     ARITY = {k: a for k, (_, a) in SPEC.items()}
     _FORMAT = {k: p + "{}" + "_{}" * a for k, (p, a) in SPEC.items()}
     _KIND = {p: k for k, (p, _) in SPEC.items()}
@@ -1013,6 +1023,8 @@ class Abstraction:
     #: The motions before the last end by :attr:`mid` (no STICK choice; it also
     #: ends a motion that sticks), and extraction prefers it.
     prefer_mid: bool = False
+    #: The TIME predicate the last motion may end with from a vertex cell (None: not offered).
+    timed: Optional[Timed] = None
 
     def mid_table(self, top: bool):
         """The Out table of a motion before the last ending by :attr:`mid`."""
@@ -1040,7 +1052,9 @@ def _subgoal_zero(terminals, edr: bool) -> set:
     return {c for c, cell in enumerate(terminals) if cell.in_goal or edr}
 
 
-def possible_subgoals(L: int, terminals, out_t, members, last=None, edr: bool = False, mid=None) -> Dict[int, set]:
+def possible_subgoals(
+    L: int, terminals, out_t, members, last=None, edr: bool = False, mid=None, timed=frozenset()
+) -> Dict[int, set]:
     """Cells that can belong to R^l at all: an over-approximation by levels.
 
     ``possible[0]`` is the goal (with ``edr``: every terminal place); a cell is possible at level l if it is in the
@@ -1051,12 +1065,13 @@ def possible_subgoals(L: int, terminals, out_t, members, last=None, edr: bool = 
     either table takes it into the goal.  ``mid`` (optional) is the terminal
     cells' table of the motions before the last ending by VELOCITY: above
     level 1 a cell is possible if either table takes it into the level below.
+    ``timed``: cells a TIME motion takes into the goal (possible at level 1).
     """
     reps = [m[0] for m in members]
     possible = {0: _subgoal_zero(terminals, edr)}
     for level in range(1, L):
         prev = possible[level - 1]
-        cur = set(prev)
+        cur = set(prev) | (set(timed) if level == 1 else set())
         tables = [out_t, last] if level == 1 and last is not None else [out_t]
         if level >= 2 and mid is not None:
             tables.append(mid)
@@ -1140,7 +1155,7 @@ def _encode_set(
         flavours.append(("position", ab.level(top, True)[2]))
     if level >= 2 and ab.mid is not None:
         flavours.append(("velocity", ab.mid_table(top)))
-    choice = []
+    choice: List[str] = []
     for kind, tab in flavours:
         for k, j in enumerate(m[0] for m in ab.members):
             if ab.edr and level == 1 and not _may_reach_goal(tab[j], M, ab.terminals):
@@ -1152,6 +1167,8 @@ def _encode_set(
             decl.append(f"(declare-const {x} Bool)")
             asserts.extend(dict.fromkeys(clauses))
             choice.append(x)
+    if level == 1 and not top and ab.timed is not None:
+        _encode_time(mi, M, ab, in_lit, decl, asserts, choice)
     if not top or all(cells[c].in_goal for c in M):
         dn = SmtVar.name("done", level, mi)
         decl.append(f"(declare-const {dn} Bool)")
@@ -1170,6 +1187,24 @@ def _encode_set(
             asserts.append(f"(or (not (or {guards} false)) {body} false)")
 
 
+def _encode_time(mi: int, M, ab: Abstraction, in_lit: _InLiteral, decl: List[str], asserts: List[str], choice) -> None:
+    """TIME choices of set M at level 1: along each direction j, the duration most of its
+    vertex cells share (:func:`timing.common_duration`); every other cell of M must then be
+    out of R^1 (dead reckoning needs a known start)."""
+    assert ab.timed is not None
+    for j in range(len(ab.directions)):
+        _, ok = timing.common_duration(ab.timed.feasible, M, j)
+        if not ok:
+            continue
+        x = SmtVar.name("time", 1, mi, j)
+        decl.append(f"(declare-const {x} Bool)")
+        for c in M:
+            g = in_lit(1, c)
+            if c not in ok and g is not False:
+                asserts.append(f"(or (not {x}) (not {g}))")
+        choice.append(x)
+
+
 def _may_reach_goal(row, M, terminals) -> bool:
     """Some cell of M may end its motion (the class whose Out row is ``row``) in the goal."""
     return any(row[c] is not FAIL and any(terminals[d].in_goal for d in row[c]) for c in M)
@@ -1179,8 +1214,10 @@ def encode(L: int, ab: Abstraction, check: Callable[[], None] = lambda: None) ->
     """SMT-LIB text of the L-motion problem (see module docstring); ``check`` is
     called every :data:`finemotion.core.projection.CHECK_EVERY` consistent sets
     (it stops the encoding by raising)."""
+    # A vertex cell a TIME motion takes into the goal may be in R^1.
+    timed = frozenset(c for c, _ in ab.timed.feasible) if ab.timed is not None else frozenset()
     possible = possible_subgoals(
-        L, ab.terminals, ab.out_t, ab.members, ab.out_t1 if ab.position else None, ab.edr, ab.out_tm
+        L, ab.terminals, ab.out_t, ab.members, ab.out_t1 if ab.position else None, ab.edr, ab.out_tm, timed
     )
     in_lit = _InLiteral(possible)
     decl = [
@@ -1447,6 +1484,7 @@ def _policy_groups(
     skip_limit: Optional[float] = None,
     prefer_alt: bool = False,
     alt_exact=None,
+    exclude: Callable[[int], bool] = lambda mi: False,
 ):
     """Group consistent sets under shared commands (fewer, larger policy regions).
 
@@ -1466,7 +1504,8 @@ def _policy_groups(
     others on ``table`` (``alt_kind``: POSITION or VELOCITY).  Each group says its ``kind``.
     With ``prefer_alt`` the other way round: ``table`` first, where it has a
     safe direction.  ``alt_exact`` (default ``exact``) is what the commands on
-    ``table`` get their exact safe intervals from.
+    ``table`` get their exact safe intervals from.  Sets for which ``exclude``
+    holds are grouped elsewhere (TIME motions, :func:`_time_groups`).
 
     ``skip_targets`` (level skipping) are ``(k, subgoal)`` pairs, most levels
     skipped first: a set some direction takes straight into the lower
@@ -1508,7 +1547,7 @@ def _policy_groups(
 
     for mi, M in enumerate(obs.maximal):
         live = [c for c in M if c in members_here]
-        if not live:
+        if not live or exclude(mi):
             continue
         if is_done(mi) and all(cells[c].in_goal for c in live):
             done_sets.append(mi)
@@ -1950,6 +1989,8 @@ def _policy_region(
             velocity_min=position.lo,
             velocity_max=position.hi,
         )
+    if group["kind"] is model.PredicateKind.TIME:
+        predicate = replace(predicate, kind=model.PredicateKind.TIME, max_duration=group["duration"])
     if group["kind"] is model.PredicateKind.POSITION:
         assert isinstance(position, Position), "a POSITION group comes from an abstraction with a POSITION predicate"
         predicate = replace(
@@ -2036,6 +2077,57 @@ class _Durations:
                 return math.inf
             worst = max(worst, t + self.to_goal(level - 1 - skip, end))
         return worst
+
+
+def _time_groups(ab: Abstraction, obs, members_here: set, cells, model_names: set, tables) -> List[dict]:
+    """The last motion's TIME regions (LMT §2.5 (3)) for the consistent sets the model gives a
+    ``time`` choice and no STICK (or other) command of ``tables`` takes into the goal; sets
+    that share a direction and a duration share a region.
+
+    The duration is one every cell of the set in R^1 shares along the chosen
+    direction (the model excludes the others); the margin is the widest of
+    half the direction spacing, halved up to four times, for which the planner's
+    own test still holds for every cell with the cone widened by it.
+    """
+    assert ab.timed is not None and ab.exact is not None
+    timed, n = ab.timed, len(ab.directions)
+    goal = {c for c in range(len(ab.terminals)) if ab.terminals[c].in_goal}
+    chosen: Dict[Tuple[int, int], List[Tuple[int, List[int]]]] = {}
+    for mi, M in enumerate(obs.maximal):
+        live = [c for c in M if c in members_here]
+        js = [j for j in range(n) if SmtVar.name("time", 1, mi, j) in model_names]
+        if not live or not js:
+            continue
+        if any(any(_safe_samples(live, t, goal, n)) for t in tables if t is not None):
+            continue  # the simplest predicate that works: STICK (or the one the model also allows)
+        j = js[0]
+        ks = set.intersection(*(set(timed.feasible.get((c, j), ())) for c in live))
+        if not ks:
+            raise RuntimeError("internal: a TIME choice of the model has no shared duration")
+        chosen.setdefault((j, min(ks)), []).append((mi, live))
+    out = []
+    spacing = 2 * math.pi / max(n, 1)
+    for (j, k), members in sorted(chosen.items()):
+        theta = ab.directions[j]
+        points = {cells[c].geom.coords[0] for _, live in members for c in live}
+        extra = next(
+            (m for m in (spacing / 2 / 2**i for i in range(5)) if all(timed.holds(p, theta, k, m) for p in points)),
+            0.0,
+        )
+        margin = ab.exact.min_margin + extra
+        out.append(
+            {
+                "sets": {mi for mi, _ in members},
+                "done": False,
+                "direction": theta,
+                "lo": theta - margin,
+                "hi": theta + margin,
+                "margin": margin,
+                "kind": model.PredicateKind.TIME,
+                "duration": timed.duration(k),
+            }
+        )
+    return out
 
 
 def _points_of(cells: Sequence[Cell], live: Sequence[int], k: int = 3) -> List[tuple]:
@@ -2128,7 +2220,14 @@ def _level(
         # plain grouping gives it): skips may not make the strategy's worst case slower.
         plain = [g for g in _policy_groups(*group_args, **alt_args) if not g["done"]]
         skip_limit = max((skip_cost(sorted(g["sets"]), g["direction"], 0) for g in plain), default=math.inf)
-    groups = _policy_groups(*group_args, skip_targets, skip_cost if skip_targets else None, skip_limit, **alt_args)
+    time_groups: List[dict] = []
+    if level == 1 and not top and ab.timed is not None:
+        time_groups = _time_groups(ab, obs, members_here, cells, model_names, [group_args[3], group_args[11]])
+        taken = {mi for g in time_groups for mi in g["sets"]}
+        alt_args["exclude"] = lambda mi: mi in taken
+    groups = time_groups + _policy_groups(
+        *group_args, skip_targets, skip_cost if skip_targets else None, skip_limit, **alt_args
+    )
     chosen_cells = [cells[c] for c in level_cells]
     regions = with_halos([_region_faces(g, obs, members_here) for g in groups], sensing)
     if durations is not None:
@@ -2168,8 +2267,9 @@ def extract(
         )
     )
     planned = model.Strategy(levels=levels)
-    by_position = planned.uses_predicate(model.PredicateKind.POSITION) or planned.uses_predicate(
-        model.PredicateKind.VELOCITY
+    by_position = any(
+        planned.uses_predicate(k)
+        for k in (model.PredicateKind.POSITION, model.PredicateKind.VELOCITY, model.PredicateKind.TIME)
     )
     if ab.edr:
         # The verdict is a level of its own, without motion: labelled 1, the motions L + 1 … 2.
@@ -2192,7 +2292,7 @@ def extract(
             acceleration_time=opts.acceleration_time,
             stop_speed_margin=opts.stop_speed_margin,
             control_period=next(
-                (p.control_period for p in (ab.position, ab.mid) if by_position and p is not None), 0.0
+                (p.control_period for p in (ab.position, ab.mid, ab.timed) if by_position and p is not None), 0.0
             ),
         ),
         levels=levels,
@@ -2528,6 +2628,41 @@ def _mid_phase(
     )
 
 
+def _time_phase(task: Task, space: FreeSpace, geo: _Cells, ab: Abstraction, eta: float, stats, report, t0: float):
+    """``ab`` with the last motion able to end by TIME from a vertex cell (:mod:`timing`), or
+    ``ab`` itself when the task declares no speed error (speedMin) or a time constant."""
+    if task.speed_min is None or task.options.time_constant or ab.exact is None:
+        return ab
+    ts = time.monotonic()
+    xmin, ymin, xmax, ymax = space.workspace
+    points = [(c, cell.geom.coords[0]) for c, cell in enumerate(geo.terminals) if cell.kind == "corner"]
+    timed = timing.build_timed(
+        space,
+        geo.goal,
+        points,
+        geo.directions,
+        ab.exact.eps_plan + eta,
+        task.speed_floor,
+        task.options.acceleration_time,
+        CONTROL_PERIOD,
+        tol=1e-6 * max(xmax - xmin, ymax - ymin),
+    )
+    stats["time_phase_time"] = time.monotonic() - ts
+    stats["time_options"] = len(timed.feasible)
+    report(
+        Progress(
+            "time",
+            cells=len(points),
+            directions=len(geo.directions),
+            elapsed=time.monotonic() - t0,
+            message="TIME motions of the last motion from the vertices",
+            done=1,
+            total=1,
+        )
+    )
+    return replace(ab, timed=timed) if timed.feasible else ab
+
+
 def _solve_level(
     L: int,
     ab: Abstraction,
@@ -2760,6 +2895,7 @@ def synthesize(
 
         mids = velocity_mid_options(task, space) if opts.max_motions > 1 else []
         with_mid: Dict[Tuple[int, int], Abstraction] = {}
+        with_time: Dict[int, Abstraction] = {}
 
         def solve_mid(L: int, base: Abstraction, only: bool):
             """Motions before the last may end by VELOCITY too (each axis in turn); with
@@ -2800,6 +2936,13 @@ def synthesize(
                     )
                 used = with_velocity
                 names = _solve_level(L, used, stats, report, t0, termination, seed, opts.max_motions)
+            if names is None and L > 1 and task.speed_min is not None:
+                # Then the last motion may end by time, from a vertex (dead reckoning, LMT §2.5 (3)).
+                if id(used) not in with_time:
+                    with_time[id(used)] = _time_phase(task, space, geo, used, eta, stats, report, t0)
+                if with_time[id(used)] is not used:
+                    used = with_time[id(used)]
+                    names = _solve_level(L, used, stats, report, t0, termination, seed, opts.max_motions)
             if names is None and L > 1 and mids:
                 # Then the motions before the last may end by velocity too, on the widest tables.
                 names, used = solve_mid(L, used, False)

@@ -474,6 +474,7 @@ def attach_witnesses(
             if (
                 pol.done
                 or pol.failed
+                or (pol.predicate is not None and pol.predicate.kind is model.PredicateKind.TIME)
                 or (missing_only and pol.witness is not None and pol.witness.pieces)
                 or (only is not None and (li, ri) not in only)
             ):
