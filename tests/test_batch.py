@@ -4,6 +4,7 @@ Ray instance, with the very strategies a single plan gives."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -17,7 +18,13 @@ NAMES = ("lmt-fig15-history", "chamfered-peg")
 
 
 def _tasks():
-    return [(n, load_example(n)) for n in NAMES]
+    # A time limit no load reaches: the test compares strategies, not speed (a Ray worker sharing
+    # two cores with the other test worker has taken over 60 s for a 5 s plan).
+    out = []
+    for n in NAMES:
+        t = load_example(n)
+        out.append((n, replace(t, options=replace(t.options, time_limit_seconds=600.0))))
+    return out
 
 
 def test_cli_batch_in_process_writes_one_certified_strategy_per_task(tmp_path, capsys):
