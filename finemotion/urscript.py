@@ -231,13 +231,12 @@ def build_program(strategy: Any, options: URScriptOptions) -> Program:
         raise ExportError(f"strategy.{e.field}", e.reason) from None
     for li, level in enumerate(s.levels):
         for ri, region in enumerate(level.policy):
-            if not (region.done or region.failed) and (region.predicate or TerminationPredicate()).kind is (
-                PredicateKind.VELOCITY
-            ):
+            kind = (region.predicate or TerminationPredicate()).kind
+            if not (region.done or region.failed) and kind in (PredicateKind.VELOCITY, PredicateKind.TIME):
                 # Run on the stick guard alone, the motion would not end where the certificate proves it does.
                 raise ExportError(
                     f"strategy.levels[{li}].policy[{ri}].predicate.kind",
-                    "the URScript export has no VELOCITY guard (STICK and POSITION only): the program would "
+                    f"the URScript export has no {kind.name} guard (STICK and POSITION only): the program would "
                     "not end this motion where the strategy is proved to",
                 )
     a = s.assumptions or ModelAssumptions()

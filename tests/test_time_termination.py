@@ -302,3 +302,12 @@ def test_the_strategy_file_round_trips(planned):
     _, result = planned
     again = Strategy.from_dict(json.loads(json.dumps(result.strategy.to_dict())))
     assert _timed_regions(again)[0].predicate.max_duration == _timed_regions(result.strategy)[0].predicate.max_duration
+
+
+def test_the_urscript_export_refuses_a_timed_motion(planned):
+    from finemotion.urscript import ExportError, URScriptOptions, build_program
+
+    _, result = planned
+    with pytest.raises(ExportError) as err:
+        build_program(result.strategy, URScriptOptions(unit_m=0.01))
+    assert "TIME" in str(err.value) and "predicate.kind" in str(err.value)

@@ -3060,8 +3060,9 @@ def execution_bounds(ctx: _Context, strategy: model.Strategy) -> List[model.Leve
     n = len(levels)
     a = strategy.assumptions or _NO_ASSUMPTIONS
     # One length unit per second (docs/DESIGN.md §2.1), as the validator requires.
+    speed = a.nominal_speed or length_unit(ctx.task.workspace)
     # A speed error (speedMin) lets the part move that much slower (docs/DESIGN.md §3.11).
-    speed = (a.nominal_speed or length_unit(ctx.task.workspace)) * ctx.task.speed_floor
+    slowest = speed * ctx.task.speed_floor
     # The stop rule is seen at the executor's steps: at least every control period
     # (and every default period, which is what STICK motions are stepped at).
     step = max(a.control_period or EXECUTOR_CONTROL_PERIOD, EXECUTOR_CONTROL_PERIOD)
@@ -3086,7 +3087,7 @@ def execution_bounds(ctx: _Context, strategy: model.Strategy) -> List[model.Leve
             if travel is None:
                 worst, why = None, f"region {ri}: {reason}"
                 break
-            worst = max(worst or 0.0, float(travel) / speed + fixed + settle_time(pol.predicate))
+            worst = max(worst or 0.0, float(travel) / slowest + fixed + settle_time(pol.predicate))
         own.append((worst, why))
     to_goal: List[Optional[float]] = [None] * n
     for li in range(n - 1, -1, -1):
