@@ -121,7 +121,7 @@ def test_speed_min_is_optional_and_hashed_only_when_declared():
 def test_speed_sets_hold_every_velocity():
     rng = random.Random(3)
     for _ in range(60):
-        theta, eps = rng.uniform(-math.pi, math.pi), rng.uniform(0.0, 0.6)
+        theta, eps = rng.uniform(-math.pi, math.pi), rng.uniform(0.0, 1.5)
         speed, floor = cert.Q(rng.choice([1, 2, 1 / 2])), cert.Q(rng.choice([1, 0.95, 0.5, 0.2]))
         c0, c1 = cert.speed_sets(cert.cone_of(theta, eps, 1e-4), speed, floor)
         assert cert.convex_ccw(c0) and cert.convex_ccw(c1)
@@ -311,3 +311,125 @@ def test_the_urscript_export_refuses_a_timed_motion(planned):
     with pytest.raises(ExportError) as err:
         build_program(result.strategy, URScriptOptions(unit_m=0.01))
     assert "TIME" in str(err.value) and "predicate.kind" in str(err.value)
+
+
+# -- found by review: both certified before their fix, and really failed ----------------------
+
+
+def _wide_cone_case(duration: float = 8.0):
+    """A TIME region under a 70° control error (ε_v = 1.2217), the goal the checker's own end set
+    grown by 1e-4: full speed along one edge of the cone ends outside it."""
+    theta, eps = math.radians(110), 1.2217
+    start = [(-0.1, -0.1), (0.1, -0.1), (0.1, 0.1), (-0.1, 0.1)]
+    cone = cert.cone_of(theta, eps, 1e-4)
+    speed = 0.5  # the length unit of a 20-wide workspace
+    # The end set as the checker computed it before the fix: C1 clipped by the edges' σ V l alone.
+    c0, _ = cert.speed_sets(cone, cert.Q(speed), cert.Q(95, 100))
+    e1, e2 = cert.dir_of(cone[0]), cert.dir_of(cone[0] + cone[1])
+    m = cert.add(e1, e2)
+    low = min(cert.dot(e, m) / cert._sqrt_upper(cert.dot(e, e)) for e in (e1, e2))
+    c1 = cert.hull(cert._clip_dot(c0, m, cert.Q(95, 100) * cert.Q(speed) * low))
+    t, accel, step = cert.Q(duration), cert.Q(1, 10), cert.Q(1, 100)
+    end = cert.minkowski(
+        cert.minkowski([cert.scale(p, accel) for p in c0], [cert.scale(p, t - accel) for p in c1]),
+        [cert.scale(p, step) for p in c0],
+    )
+    final = cert.minkowski([(cert.Q(x), cert.Q(y)) for x, y in start], end)
+    cx = sum(float(p[0]) for p in final) / len(final)
+    cy = sum(float(p[1]) for p in final) / len(final)
+    goal = [(cx + (float(x) - cx) * 1.0001, cy + (float(y) - cy) * 1.0001) for x, y in final]
+
+    def pts(ring):
+        return [{"x": x, "y": y} for x, y in ring]
+
+    d = {
+        "name": "wide-cone-time",
+        "obstacles": [{"points": pts([(-9, -9), (-8, -9), (-8, -8), (-9, -8)]), "friction": 0.3}],
+        "workspace": {"min": {"x": -10, "y": -10}, "max": {"x": 10, "y": 10}},
+        "start": {"points": pts(start)},
+        "goal": {"points": pts(goal)},
+        "uncertainty": {"position": 0.05, "velocityAngle": eps, "speedMin": 0.95},
+        "friction": 0.3,
+        "options": {"maxMotions": 1},
+    }
+    task = _parse(d)
+    area = {"exterior": {"points": pts(start)}}
+    strategy = {
+        "formatVersion": "1",
+        "taskHash": task_hash(task),
+        "taskName": d["name"],
+        "assumptions": {
+            "positionUncertainty": 0.05,
+            "velocityAngle": eps,
+            "friction": 0.3,
+            "timeVaryingError": True,
+            "stopSpeedFraction": 0.05,
+            "settleTime": 0.2,
+            "coneWidening": 0.0001,
+            "ballSides": 16,
+            "nominalSpeed": speed,
+            "accelerationTime": 0.1,
+            "stopSpeedMargin": 2.0,
+            "controlPeriod": 0.01,
+        },
+        "levels": [
+            {
+                "level": 1,
+                "subgoal": {"areas": [area]},
+                "cells": [{"areas": [area]}],
+                "policy": [
+                    {
+                        "observation": [{"exterior": {"points": pts([(-1, -1), (1, -1), (1, 1), (-1, 1)])}}],
+                        "direction": theta,
+                        "predicate": {
+                            "kind": "PREDICATE_KIND_TIME",
+                            "speedThreshold": 0.05,
+                            "settleTime": 0.2,
+                            "maxDuration": duration,
+                        },
+                        "consistentCells": [0],
+                    }
+                ],
+            }
+        ],
+        "goal": {},
+    }
+    return task, strategy, theta - eps, speed
+
+
+def test_a_wide_cone_keeps_the_fastest_velocity_along_its_edge():
+    """C1 must hold full speed along an edge more than 90° from the sum of the edge vectors."""
+    task, strategy, edge, speed = _wide_cone_case()
+    assert not cert.check(task, strategy).certified
+    # The motion the refused end set missed: constant full speed along the cone's edge, which the
+    # executor ends by its duration outside the goal.
+    ex = Executor(strategy, nominal_speed=speed)
+    pos = (0.1, -0.1)
+    ex.start(pos)
+    v = (speed * math.cos(edge), speed * math.sin(edge))
+    for _ in range(2000):
+        pos = (pos[0] + v[0] * 0.01, pos[1] + v[1] * 0.01)
+        dec = ex.step(pos, v, 0.01)
+        if dec.kind != DecisionKind.CONTINUE:
+            break
+    assert dec.reason == "time predicate fired"
+    goal = [(cert.Q(x), cert.Q(y)) for x, y in task.goal]
+    assert cert.locate_convex((cert.Q(pos[0]), cert.Q(pos[1])), cert.hull(goal)) is None
+
+
+def test_a_stop_threshold_above_the_slowest_free_flight_is_refused(planned):
+    """With speedMin σ, free flight at σ × nominal must not read as stopped: a threshold above
+    σ / k (k the stop margin) is refused, naming the field (a threshold of 0.6 with σ = 0.5 was
+    certified on free-space-goal and failed 35 of 100 adversarial runs, stopped in mid-air)."""
+    task, result = planned
+    levels = tuple(
+        replace(
+            lv,
+            policy=tuple(
+                replace(p, predicate=replace(p.predicate, speed_threshold=0.6)) if p.predicate else p for p in lv.policy
+            ),
+        )
+        for lv in result.strategy.levels
+    )
+    problems = cert.validate_strategy(task, replace(result.strategy, levels=levels))
+    assert any(field.endswith("speedThreshold") and "speedMin" in why for field, why in problems), problems

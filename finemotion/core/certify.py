@@ -2340,6 +2340,7 @@ class _Validator:
                 "and TIME)",
             )
         s = speed_threshold(p)
+        self.free_flight_moves(s, f"{path}.speedThreshold")
         eps_s = self.task.eps_s
         if eps_s is not None and 0 < s < 1:
             k = self.task.options.stop_speed_margin
@@ -2405,6 +2406,22 @@ class _Validator:
             self.bad(f"{path}.velocityMax", f"must not be below velocityMin ({lo!r}), got {hi!r}")
         if p.goal is not None or p.ball_radius:
             self.bad(f"{path}.goal", "a VELOCITY predicate has no polygon or ball radius")
+
+    def free_flight_moves(self, s: float, path: str) -> None:
+        """With a speed error (speedMin σ), a stop threshold s must leave free flight at σ × the
+        nominal speed faster than k × s (k the stop margin), as the task's own must
+        (docs/DESIGN.md §3.11): else the stop rule may end a motion in mid-air."""
+        sigma = self.task.speed_min
+        if sigma is None or not 0 < s < 1:
+            return
+        k = max(self.task.options.stop_speed_margin, 1.0)
+        self.within(
+            s,
+            path,
+            may_end_speed(s, k) <= sigma,
+            f"must be at most speedMin / stopSpeedMargin = {sigma / k:g} (free flight at speedMin x the nominal "
+            "speed must not read as stopped)",
+        )
 
     def time(self, p: model.TerminationPredicate, path: str, last: bool) -> None:
         """A TIME predicate (docs/DESIGN.md §3.11): on the last motion, a task that declares its
@@ -2504,6 +2521,8 @@ class _Validator:
         self.within(w, f"{path}.coneWidening", 0 <= w <= MAX_WIDENING, f"must lie in [0, {MAX_WIDENING}]")
         s = a.stop_speed_fraction
         self.within(s, f"{path}.stopSpeedFraction", 0 <= s < 1, "must lie in [0, 1)")
+        if s:
+            self.free_flight_moves(s, f"{path}.stopSpeedFraction")
         margin = a.stop_speed_margin
         self.within(
             margin, f"{path}.stopSpeedMargin", margin == 0 or 1 <= margin <= 10, "must be 0 (absent) or lie in [1, 10]"
@@ -3554,6 +3573,9 @@ def _check_motion(
 
 #: Longest TIME duration accepted (seconds), as the executor's.
 MAX_TIME_DURATION = 3600.0
+#: How much earlier than its duration, and the relative amount later than one control period after
+#: it, the executor may fire a TIME predicate (its float tolerances, 1e-12 s and 1e-9, covered).
+TIME_FIRE_SLACK = Q(1, 10**9)
 
 
 def _clip_dot(poly: Sequence[V], m: V, c: Q) -> List[V]:
@@ -3599,11 +3621,14 @@ def speed_sets(cone: PseudoArc, speed: Q, floor: Q) -> Tuple[List[V], List[V]]:
     wedge = clip_half(clip_half(ball_polygon(speed), o, e1, True), o, e2, False)
     c0 = hull(list(wedge) + [o])
     m = add(e1, e2)
+    # x · m over the velocities: σ' (u · m), σ' in [floor V, V]; u · m is least at an edge, and
+    # where it is negative (an edge more than 90° from m, in a wide cone) the fastest is least.
     low = []
     for e in (e1, e2):
         num, d2 = dot(e, m), dot(e, e)
-        low.append(num / (_sqrt_upper(d2) if num >= 0 else _sqrt_lower(d2)))
-    c1 = hull(_clip_dot(c0, m, floor * speed * min(low)))
+        lo = num / (_sqrt_upper(d2) if num >= 0 else _sqrt_lower(d2))
+        low.append(floor * speed * lo if lo >= 0 else speed * lo)
+    c1 = hull(_clip_dot(c0, m, min(low)))
     return c0, c1
 
 
@@ -3636,9 +3661,13 @@ def time_motion_problem(
     flight throughout), the second inside the goal.
     """
     c0, c1 = speed_sets(cone, speed, floor)
-    sweep = [scale(p, duration + step) for p in c0]
-    pre = minkowski([scale(p, min(duration, accel)) for p in c0], [scale(p, max(Q(0), duration - accel)) for p in c1])
-    end = minkowski(pre, [scale(p, step) for p in c0])
+    # The executor fires once elapsed + 1e-12 >= T and accepts steps up to d (1 + 1e-9): the
+    # firing time lies in [T − 1e-9, T + d (1 + 1e-9)].
+    early = max(Q(0), duration - TIME_FIRE_SLACK)
+    late = step * (1 + TIME_FIRE_SLACK) + (duration - early)
+    sweep = [scale(p, early + late) for p in c0]
+    pre = minkowski([scale(p, min(early, accel)) for p in c0], [scale(p, max(Q(0), early - accel)) for p in c1])
+    end = minkowski(pre, [scale(p, late) for p in c0])
     for kind, geom in cells:
         s = _cell_points(kind, geom)
         reach = minkowski(s, sweep)
