@@ -963,8 +963,9 @@ def test_executor_runs_the_predicate_kinds_the_checker_implements():
     """STICK, and UNSPECIFIED (proto3's absent kind, read as STICK): the executor runs
     them as handed over (canonical JSON).  POSITION without its polygon: both refuse,
     naming the polygon.  VELOCITY on a task without velocity sensing: the checker refuses,
-    naming the kind; the executor, which does not see the task, runs it.  Every other kind:
-    both refuse, naming the kind."""
+    naming the kind; the executor, which does not see the task, runs it.  TIME without its
+    duration on a task without speedMin: the checker refuses both, the executor the duration.
+    Every other kind: both refuse, naming the kind."""
     _, task = task_for("lmt-fig15-history")
     s = base_strategy("lmt-fig15-history")
     kind_field = "levels[0].policy[0].predicate.kind"
@@ -981,6 +982,13 @@ def test_executor_runs_the_predicate_kinds_the_checker_implements():
         if kind is model.PredicateKind.VELOCITY:
             assert problems and set(problems) == {kind_field}, problems
             Executor(canonical)
+            continue
+        if kind is model.PredicateKind.TIME:
+            duration = "levels[0].policy[0].predicate.maxDuration"
+            assert set(problems) == {kind_field, duration}, problems
+            with pytest.raises(UnsupportedStrategy) as info:
+                Executor(canonical)
+            assert info.value.field == duration
             continue
         field = polygon_field if kind is model.PredicateKind.POSITION else kind_field
         assert problems == [field], kind

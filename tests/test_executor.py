@@ -49,8 +49,10 @@ OBS_X = REGION + ["observation", 0, "exterior", "points", 0, "x"]
 REFUSED = [
     (["formatVersion"], "99", "formatVersion"),
     (["formatVersion"], 1, "formatVersion"),
-    (PRED + ["kind"], "PREDICATE_KIND_TIME", "levels[1].policy[0].predicate.kind"),
-    (PRED + ["kind"], 4, "levels[1].policy[0].predicate.kind"),
+    # TIME is implemented, but needs its duration.
+    (PRED + ["kind"], "PREDICATE_KIND_TIME", "levels[1].policy[0].predicate.maxDuration"),
+    (PRED + ["kind"], 4, "levels[1].policy[0].predicate.maxDuration"),
+    (PRED + ["kind"], 9, "levels[1].policy[0].predicate.kind"),
     # POSITION is implemented, but needs its polygon and a positive ball radius.
     (PRED + ["kind"], "PREDICATE_KIND_POSITION", "levels[1].policy[0].predicate.goal.points"),
     (
@@ -253,7 +255,7 @@ def test_cli_simulate_refuses_with_exit_2(tmp_path, capsys):
     code = cli.main(["simulate", str(ROOT / "examples" / "lmt-fig11-two-motions.json"), str(strategy), "--runs", "3"])
     err = capsys.readouterr().err
     assert code == cli.EXIT_INVALID
-    assert "levels[1].policy[0].predicate.kind" in err and "Traceback" not in err
+    assert "levels[1].policy[0].predicate.maxDuration" in err and "Traceback" not in err
     strategy.write_text(json.dumps(_with(["formatVersion"], "99")))
     assert (
         cli.main(["simulate", str(ROOT / "examples" / "lmt-fig11-two-motions.json"), str(strategy)]) == cli.EXIT_INVALID

@@ -454,7 +454,7 @@ def test_a_request_without_a_deadline_is_bounded_by_the_server(logged):
 
 def test_a_strategy_the_executor_cannot_run_is_invalid_argument_naming_the_field(logged):
     # SimulateStrategy runs the robot-side executor: what it refuses (here a
-    # TIME predicate it does not implement) is the client's error, named.
+    # TIME predicate without its duration) is the client's error, named.
     srv = logged(workers=1)
     task = example("lmt-fig10-biased-search")
     strategy = _strategy()
@@ -465,7 +465,7 @@ def test_a_strategy_the_executor_cannot_run_is_invalid_argument_naming_the_field
     error = info.value
     assert error.code == grpc.StatusCode.INVALID_ARGUMENT, error
     fields = {v.field: v.description for v in error.violations}
-    assert "strategy.levels[0].policy[0].predicate.kind" in fields, fields
+    assert "strategy.levels[0].policy[0].predicate.maxDuration" in fields, fields
     assert len(srv.requests(status="INVALID_ARGUMENT")) == 1
 
 
