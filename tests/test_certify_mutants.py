@@ -274,9 +274,12 @@ class Outcome:
 
 
 def _ends_by_unmodelled_predicate(strategy: dict) -> bool:
-    """Some motion ends by POSITION or VELOCITY, which the counterexample search does not model."""
+    """Some motion ends by POSITION, VELOCITY or TIME, which the counterexample search does not model."""
     s = model.Strategy.coerce(strategy)
-    return s.uses_predicate(model.PredicateKind.POSITION) or s.uses_predicate(model.PredicateKind.VELOCITY)
+    return any(
+        s.uses_predicate(k)
+        for k in (model.PredicateKind.POSITION, model.PredicateKind.VELOCITY, model.PredicateKind.TIME)
+    )
 
 
 def evaluate(name: str, m: Mutant) -> Outcome:
