@@ -26,7 +26,7 @@ from finemotion.taskmodel import parse_task_json
 from tests.service_helpers import EXAMPLES, example, heavy_task
 from tests.test_service_hardening import HEAVY, LoggedServer
 
-FIG17 = "lmt-fig17-sensing"
+FIG15 = "lmt-fig15-history"
 FIG10 = "lmt-fig10-biased-search"
 
 
@@ -37,15 +37,17 @@ def target():
     server.stop(0).wait()
 
 
-def test_the_rpc_brackets_fig17_as_the_in_process_search_does(target):
-    task = example(FIG17)
+def test_the_rpc_brackets_fig15_as_the_in_process_search_does(target):
+    # Fig. 15's control error frontier for 2 motions lies near 0.43 rad: six probes, each a plan of
+    # a few seconds (fig17's position frontier took twice as long for the same check).
+    task = example(FIG15)
     seen = []
     with Planner(target, timeout=300) as p:
         r = p.design_tolerance(
-            task, "position", max_motions=2, ranges=[(0.5, 1.5)], precision=0.2, progress=seen.append
+            task, "velocityAngle", max_motions=2, ranges=[(0.1, 0.8)], precision=0.2, progress=seen.append
         )
-    spec = tolerance.ProbeSpec(task, ("position",), 2, None, 0)
-    local = td.find_frontier(partial(tolerance.evaluate, spec), 0.5, 1.5, precision=0.2, points_per_round=1)
+    spec = tolerance.ProbeSpec(task, ("velocityAngle",), 2, None, 0)
+    local = td.find_frontier(partial(tolerance.evaluate, spec), 0.1, 0.8, precision=0.2, points_per_round=1)
     # The same probes, in the same order, with the same outcomes.
     outcome = {td.CERTIFIED: "CERTIFIED", td.INFEASIBLE: "INFEASIBLE", td.UNBACKED: "UNBACKED"}
     assert [(x.values[0], x.outcome.name) for x in r.probes] == [(x.value, outcome[x.outcome]) for x in local.probes]
@@ -54,13 +56,13 @@ def test_the_rpc_brackets_fig17_as_the_in_process_search_does(target):
     assert r.converged and r.below.values[0] < r.above.values[0] <= 1.2 * r.below.values[0] + 1e-12
     # One progress message per probe, each as the result lists it.
     assert seen == list(r.probes) and len(seen) >= 3
-    assert r.vary == (model.ToleranceParameter.POSITION,) and r.find is model.ToleranceSearch.MAX
-    assert r.ranges == (model.ToleranceRange(0.5, 1.5),)
+    assert r.vary == (model.ToleranceParameter.VELOCITY_ANGLE,) and r.find is model.ToleranceSearch.MAX
+    assert r.ranges == (model.ToleranceRange(0.1, 0.8),)
     # Below: a strategy the checker proves again for the task at that value.
     below = r.below_result
     assert below.status is model.PlanStatus.EXACT_SOLUTION and below.certified
     _, task_below = parse_task_json(json.dumps(tolerance.task_at(spec, r.below.values[0])))
-    assert task_below.eps_c == pytest.approx(r.below.values[0])
+    assert task_below.eps_v == pytest.approx(r.below.values[0])
     assert certify.check(task_below, below.strategy).certified
     # Above: proved infeasible.
     assert r.above_result.status is model.PlanStatus.INFEASIBLE and r.above_result.strategy is None
