@@ -49,6 +49,7 @@ SCALE_OF = {
     "lmt-fig15-history": "x1e3",
     "lmt-fig17-sensing": "x1e-3",
     "sliding-goal": "x1e-5",
+    "dead-reckoning": "x1e3",
 }
 
 

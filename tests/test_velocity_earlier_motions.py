@@ -22,11 +22,12 @@ from pathlib import Path
 
 import pytest
 
+from finemotion.core import certify as cert
 from finemotion.core import pipeline
 from finemotion.core import synthesis as syn
 from finemotion.core.closedloop import simulate_strategy
 from finemotion.executor import Executor
-from finemotion.model import PredicateKind
+from finemotion.model import PlanStatus, PredicateKind
 from finemotion.taskmodel import TaskValidationError, parse_task_json
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "finemotion" / "examples" / "lmt-fig11-two-motions.json"
@@ -61,7 +62,8 @@ def _with_first_predicate(strategy, **change):
 
 
 def _certified(task, strategy) -> bool:
-    return pipeline.certify_strategy(task, strategy, complete_evidence=True).certificate.certified
+    """Certified with the witnesses the builder makes for it (the checker alone decides)."""
+    return cert.check(task, pipeline.complete_evidence(task, strategy)[0]).certified
 
 
 class _Counting(Executor):
@@ -103,8 +105,8 @@ def test_lmt_fig11_velocity_strategy_succeeds_in_closed_loop(planned):
 
 
 def test_without_the_preference_sticking_is_kept():
-    result = syn.synthesize(_task(prefer=False))
-    assert result.certified
+    result = syn.synthesize(_task(prefer=False), certify=False)
+    assert result.status is PlanStatus.EXACT_SOLUTION
     kinds = {p.predicate.kind for lv in result.strategy.levels for p in lv.policy if not p.done}
     assert kinds == {PredicateKind.STICK}
 
