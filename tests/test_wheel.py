@@ -6,8 +6,8 @@ generated protobuf modules are part of the tree, the example tasks package
 data).  Then, from a directory outside any source tree:
 
 * a clean virtual environment with the wheel and its dependencies (at the
-  versions of constraints.txt) runs ``finemotion --help``, ``finemotion demo``
-  and ``finemotion plan`` on a bundled example, then ``finemotion serve`` on
+  versions of constraints.txt) runs ``finemotion --help`` and ``finemotion
+  plan`` on a bundled example with its pictures, then ``finemotion serve`` on
   a free port, plans through it with ``plan --server`` and stops it with
   SIGTERM (a clean shutdown exits 0);
 * a second clean environment gets the wheel *without* dependencies, as a
@@ -101,7 +101,7 @@ def test_wheel_carries_the_generated_code_and_the_examples(wheel):
     assert not any(n.split("/")[0] in ("solver", "service", "clients", "tests") for n in names)
 
 
-def test_installed_wheel_runs_help_demo_and_plan(wheel, tmp_path):
+def test_installed_wheel_runs_help_and_plan(wheel, tmp_path):
     bin_ = _venv(tmp_path / "venv")
     proc = _run(
         [
@@ -121,9 +121,6 @@ def test_installed_wheel_runs_help_demo_and_plan(wheel, tmp_path):
     work.mkdir()
     help_ = _run([str(bin_ / "finemotion"), "--help"], cwd=work)
     assert help_.returncode == 0 and "demo" in help_.stdout and "plan" in help_.stdout, help_.stderr
-    demo = _run([str(bin_ / "finemotion"), "demo", "--out-dir", "pics", "--runs", "20", "--directions", "36"], cwd=work)
-    assert demo.returncode == 0, demo.stdout[-2000:] + demo.stderr[-2000:]
-    assert (work / "pics" / "fig17-level-1.png").exists()
     example = _run(
         [
             str(bin_ / "python"),
@@ -133,9 +130,15 @@ def test_installed_wheel_runs_help_demo_and_plan(wheel, tmp_path):
         cwd=work,
     ).stdout.strip()
     assert str(ROOT) not in example
-    plan = _run([str(bin_ / "finemotion"), "plan", f"{example}/lmt-fig10-biased-search.json", "-o", "s.json"], cwd=work)
+    # Planning a bundled example with its pictures exercises the package data and the plot extra;
+    # the demo itself (two plans and their simulations) is tested in-process (test_cli_plan).
+    plan = _run(
+        [str(bin_ / "finemotion"), "plan", f"{example}/lmt-fig10-biased-search.json", "-o", "s.json", "--png", "pics"],
+        cwd=work,
+    )
     assert plan.returncode == 0, plan.stdout + plan.stderr
     assert json.loads((work / "s.json").read_text())["levels"]
+    assert list((work / "pics").glob("*.png"))
     _serve_and_plan_remotely(bin_, work, f"{example}/lmt-fig10-biased-search.json")
 
 
