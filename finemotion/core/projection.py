@@ -833,18 +833,7 @@ def _mark_velocity(
             if edges is not None and int(surf[edges[0]]) >= 0 and int(surf[edges[1]]) >= 0:
                 s_in, s_out = int(surf[edges[0]]), int(surf[edges[1]])
                 d_in, d_out = tangent(s_in), tangent(s_out)
-                turn = mech.wrap(math.atan2(d_out[1], d_out[0]) - math.atan2(d_in[1], d_in[0]))
-                beh = mech.vertex_behaviour(
-                    cone,
-                    damper.normal[s_in],
-                    damper.normal[s_out],
-                    damper.stop[s_in],
-                    damper.stop[s_out],
-                    turn,
-                    damper.phi[s_in],
-                    damper.phi[s_out],
-                    damper.tilt,
-                )
+                beh = damper.vertex(cone, s_in, s_out, d_in, d_out)
                 fires = _vertex_velocity_fires(mark, beh, edge_beh(s_in), edge_beh(s_out), d_in, d_out, s, free_fires)
             if fires and mark.terminal:
                 c.may_stop = True
@@ -1321,6 +1310,21 @@ class _Damper:
             max((s.normal_tilt for s in surfaces), default=0.0),
         )
 
+    def vertex(self, cone, s_in: int, s_out: int, d_in, d_out) -> mech.Behaviour:
+        """The cone's behaviour at the vertex where C-surface ``s_in`` (direction ``d_in``) meets ``s_out``."""
+        turn = mech.wrap(math.atan2(d_out[1], d_out[0]) - math.atan2(d_in[1], d_in[0]))
+        return mech.vertex_behaviour(
+            cone,
+            self.normal[s_in],
+            self.normal[s_out],
+            self.stop[s_in],
+            self.stop[s_out],
+            turn,
+            self.phi[s_in],
+            self.phi[s_out],
+            self.tilt,
+        )
+
 
 def _goal_cover(goal, tol: float):
     """The goal grown by ``tol`` (prepared), or None: a 1-D or 0-D cell it covers is in the goal."""
@@ -1430,19 +1434,7 @@ def _vertex_successors(parts: _Parts, pieces_on, sectors_at, A, B, surf, damper:
             c.bad, c.reason = True, "on the workspace boundary"
             c.may_stop = True
             continue
-        d_in, d_out = B[i_in] - A[i_in], B[i_out] - A[i_out]
-        turn = mech.wrap(math.atan2(d_out[1], d_out[0]) - math.atan2(d_in[1], d_in[0]))
-        beh = mech.vertex_behaviour(
-            cone,
-            damper.normal[s_in],
-            damper.normal[s_out],
-            damper.stop[s_in],
-            damper.stop[s_out],
-            turn,
-            damper.phi[s_in],
-            damper.phi[s_out],
-            damper.tilt,
-        )
+        beh = damper.vertex(cone, s_in, s_out, B[i_in] - A[i_in], B[i_out] - A[i_out])
         c.may_stop = beh.may_stop
         c.in_goal = goal_cover is not None and goal_cover.covers(c.geom)
         lst_in, lst_out = pieces_on.get(s_in, []), pieces_on.get(s_out, [])
