@@ -7,18 +7,21 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from hypothesis import settings  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
 
+# The suite runs on loaded machines (two workers on two cores): how long drawing
+# an example takes says nothing about the code under test.
+settings.register_profile("loaded", suppress_health_check=[HealthCheck.too_slow])
 # CI runs the same examples every time (no flaky first sightings there);
 # locally, hypothesis explores as usual.
-settings.register_profile("ci", derandomize=True, print_blob=True)
-if __import__("os").environ.get("CI"):
-    settings.load_profile("ci")
+settings.register_profile("ci", parent=settings.get_profile("loaded"), derandomize=True, print_blob=True)
+settings.load_profile("ci" if __import__("os").environ.get("CI") else "loaded")
 
 
-@__import__("pytest").fixture(scope="module")
+@__import__("pytest").fixture(scope="session")
 def planned():
-    """``planned(name) -> (task, space, SynthesisResult)``: a reference task planned (and certified) once per module."""
+    """``planned(name) -> (task, space, SynthesisResult)``: a reference task planned (and certified) once per
+    test worker, shared by every module the worker runs (the results are frozen values: nothing may change them)."""
     import time
 
     from finemotion.core.geometry import build_free_space

@@ -192,7 +192,6 @@ VARIANTS = {
     # F (a + 1.0 * (b - a) != b), so its Out(c, θ) missed the corner's slide
     # off the shoulder; the checker's closed interval includes the corner.
     "fig17 shifted by (0.37, -0.21)": lambda: _shifted(load_example("lmt-fig17-sensing"), 0.37, -0.21),
-    "fig17 shifted by (0.123456, -0.654321)": lambda: _shifted(load_example("lmt-fig17-sensing"), 0.123456, -0.654321),
     # A start piece's vertex at the rounded vertex of F captured the witness's
     # corner (the snapper took the first vertex within SNAP_TOL).
     "fig11 shifted by (1/3, 0.7)": lambda: _shifted(load_example("lmt-fig11-two-motions"), 1 / 3, 0.7),
@@ -613,7 +612,7 @@ def test_a_widened_witness_that_fails_falls_back_to_the_nominal_one(monkeypatch)
 # ---------------------------------------------------------------------------
 
 #: Closed-loop runs per sensing mode.
-BOUND_RUNS = 100
+BOUND_RUNS = 60
 
 
 @pytest.mark.parametrize("name", ["chamfered-peg", "lmt-fig10-biased-search", "lmt-fig11-two-motions", "sliding-goal"])

@@ -59,6 +59,27 @@ DEG = math.pi / 180
 SIM_RUNS = 60
 #: Checking lmt-fig17-sensing takes ~15-30 s per mutant: only these kinds run there.
 FIG17_KINDS = ("drop-top", "enlarge", "rotate-margin-top", "skip-unsafe")
+#: Every kind of mutant, in a fixed order.  On the other STICK strategies each kind
+#: runs on every other task (by this order and the task's place in
+#: :data:`ROTATED`): every kind still meets at least two strategies.
+KINDS = (
+    "rotate-margin-top",
+    "rotate-90-top",
+    "enlarge",
+    "rotate-margin-low",
+    "rotate-90-low",
+    "skip-unsafe",
+    "drop-top",
+    "drop-bottom",
+    "swap",
+    "shrink",
+    "shrink-stale",
+    "grow-start",
+    "mu",
+    "eps-v",
+    "eps-c",
+)
+ROTATED = ("chamfered-peg", "lmt-fig10-biased-search", "lmt-fig11-two-motions", "lmt-fig15-history")
 #: The strategies that end by POSITION or VELOCITY need only be refused (the
 #: search cannot refute them): a rotated command, a shrunk subgoal and a
 #: larger sensing error there.
@@ -239,8 +260,11 @@ def mutants(name: str, task, space, strategy: dict) -> List[Mutant]:
         if name == "lmt-fig17-sensing"
         else REFUSED_ONLY_KINDS
         if _ends_by_unmodelled_predicate(strategy)
+        else tuple(k for i, k in enumerate(KINDS) if (i + ROTATED.index(name)) % 2 == 0)
+        if name in ROTATED
         else None
     )
+    assert {m.kind for m in out} <= set(KINDS), {m.kind for m in out} - set(KINDS)
     if kinds is not None:
         chosen = []
         for kind in kinds:

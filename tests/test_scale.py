@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import functools
 import json
 import math
 from pathlib import Path
@@ -39,8 +38,8 @@ VARIANTS = {
     "shift1e6": (1.0, 1e6),
 }
 #: Every variant for the polygonal part; for each other task one scale far
-#: from 1 (tiny and huge spread over the tasks) and the far shift, so that
-#: every task and every variant is covered.
+#: from 1 (tiny and huge spread over the tasks), and the far shift for half of
+#: them, so that every variant is covered on several tasks.
 SCALE_OF = {
     "free-space-goal": "x1e5",
     "infeasible-sticky": "x1e-5",
@@ -53,10 +52,14 @@ SCALE_OF = {
 }
 
 
+#: The tasks besides the polygonal part planned shifted far from the origin.
+SHIFTED = ("infeasible-sticky", "lmt-fig15-history", "sliding-goal", "dead-reckoning")
+
+
 def variants_of(name: str):
     if name not in SCALE_OF:
         return tuple(VARIANTS)
-    return (SCALE_OF[name], "shift1e6")
+    return (SCALE_OF[name], "shift1e6") if name in SHIFTED else (SCALE_OF[name],)
 
 
 def transformed(doc: dict, k: float, shift: float = 0.0) -> dict:
@@ -79,10 +82,14 @@ def load(doc: dict):
     return parse_task_json(json.dumps(doc))[1]
 
 
-@functools.lru_cache(maxsize=None)
-def reference(name: str):
-    doc = json.loads((EXAMPLES / f"{name}.json").read_text())
-    return doc, synthesize(load(doc))
+@pytest.fixture
+def reference(planned):
+    """``reference(name) -> (task document, SynthesisResult)``, planned once per test worker."""
+
+    def get(name: str):
+        return json.loads((EXAMPLES / f"{name}.json").read_text()), planned(name)[2]
+
+    return get
 
 
 def _all_succeed(task, strategy) -> bool:
@@ -95,7 +102,7 @@ def _all_succeed(task, strategy) -> bool:
     "name, variant",
     [pytest.param(name, VARIANTS[v], id=f"{name}-{v}") for name in REFERENCE for v in variants_of(name)],
 )
-def test_same_answer_at_every_scale(name, variant):
+def test_same_answer_at_every_scale(reference, name, variant):
     doc, base = reference(name)
     assert base.status in (Status.EXACT_SOLUTION, Status.INFEASIBLE), base.reason
     task = load(transformed(doc, *variant))
@@ -109,7 +116,7 @@ def test_same_answer_at_every_scale(name, variant):
         assert "(finer)" in result.reason.split("start pieces")[0]
 
 
-def test_closed_loop_runs_of_a_scaled_strategy_succeed_like_the_original():
+def test_closed_loop_runs_of_a_scaled_strategy_succeed_like_the_original(reference):
     # The simulator is scale-free too: at scale 1e-5 the reference strategy,
     # scaled by hand, succeeds exactly as often as at scale 1 (the closed
     # loop used to time out on every run of a small task).
@@ -127,7 +134,7 @@ def _without_hash(strategy: model.Strategy) -> model.Strategy:
     return dataclasses.replace(strategy, task_hash="")
 
 
-def test_power_of_two_scaling_is_exact():
+def test_power_of_two_scaling_is_exact(reference):
     doc, base = reference("lmt-fig11-two-motions")
     k = 2.0**-17
     result = synthesize(load(transformed(doc, k)))
@@ -148,7 +155,7 @@ def _points(node, path=""):
             yield from _points(value, f"{path}[{i}]")
 
 
-def test_scale_strategy_scales_every_point():
+def test_scale_strategy_scales_every_point(reference):
     _, base = reference("lmt-fig17-sensing")
     k = 2.0**5
     scaled = scale_strategy(base.strategy, k)

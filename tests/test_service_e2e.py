@@ -124,11 +124,11 @@ def test_reflection_lists_the_planner_service(server):
 # --- planning -----------------------------------------------------------------------------
 
 
-def test_plan_fig17_over_grpc_equals_in_process(planner, server):
+def test_plan_fig17_over_grpc_equals_in_process(planner, server, planned):
     task = example("lmt-fig17-sensing")
     events = []
     result = planner.plan(task, progress=events.append)
-    local = in_process(task)
+    local = planned("lmt-fig17-sensing")[2]  # planned and certified in-process, witnesses attached
 
     assert local.status.name == "EXACT_SOLUTION" and local.motions == 2
     assert isinstance(result, model.PlanResult) and result.status is EXACT

@@ -6,7 +6,10 @@ generated protobuf modules are part of the tree, the example tasks package
 data).  Then, from a directory outside any source tree:
 
 * a clean virtual environment with the wheel and its dependencies (at the
-  versions of constraints.txt) runs ``finemotion --help`` and ``finemotion
+  versions of constraints.txt; where the container image was built and run,
+  ``FINEMOTION_IMAGE_TESTED``, which installs the wheel with its dependencies
+  from the index itself, the dependencies are the test environment's, read
+  after the wheel's own files) runs ``finemotion --help`` and ``finemotion
   plan`` on a bundled example with its pictures, then ``finemotion serve`` on
   a free port, plans through it with ``plan --server`` and stops it with
   SIGTERM (a clean shutdown exits 0);
@@ -101,21 +104,26 @@ def test_wheel_carries_the_generated_code_and_the_examples(wheel):
     assert not any(n.split("/")[0] in ("solver", "service", "clients", "tests") for n in names)
 
 
+def _borrow_dependencies(bin_: Path) -> None:
+    """Put the test environment's installed packages on the new environment's path, after its own
+    (a path line in a ``.pth`` file: the editable install's own ``.pth`` files there are not read)."""
+    import sysconfig
+
+    own = _run([str(bin_ / "python"), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], cwd=bin_)
+    assert own.returncode == 0, own.stderr
+    paths = dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))
+    (Path(own.stdout.strip()) / "test-dependencies.pth").write_text("".join(f"{p}\n" for p in paths))
+
+
 def test_installed_wheel_runs_help_and_plan(wheel, tmp_path):
     bin_ = _venv(tmp_path / "venv")
-    proc = _run(
-        [
-            str(bin_ / "pip"),
-            "install",
-            "-q",
-            "--disable-pip-version-check",
-            "-c",
-            str(ROOT / "constraints.txt"),
-            f"{wheel}[plot]",
-        ],
-        cwd=tmp_path,
-        env=dict(os.environ),
-    )
+    install = [str(bin_ / "pip"), "install", "-q", "--disable-pip-version-check", "-c", str(ROOT / "constraints.txt")]
+    if os.environ.get("FINEMOTION_IMAGE_TESTED"):
+        _borrow_dependencies(bin_)
+        install += ["--no-deps", str(wheel)]
+    else:
+        install.append(f"{wheel}[plot]")
+    proc = _run(install, cwd=tmp_path, env=dict(os.environ))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     work = tmp_path / "elsewhere"
     work.mkdir()
