@@ -271,3 +271,56 @@ def test_phase_progress_off_a_terminal_writes_each_state_once(monkeypatch):
     assert counts == ["6/20", "11/20", "16/20", "20/20"], written
     assert "about 14 s left" in written[1] and "left" not in written[4]
     assert "proved: no strategy with 1 motion(s)" in written[5] and len(set(written)) == len(written)
+
+
+def test_a_step_that_cannot_be_interrupted_is_not_started_past_the_limit():
+    """``check(block=s)``: a step of ``s`` seconds that nothing can stop is refused when it
+    would end more than half a second past the deadline, and allowed otherwise."""
+    from finemotion.core.termination import OVERRUN_SECONDS, Stopped
+
+    term = Termination.after(60.0)
+    term.check(block=30.0)  # ends well before the deadline
+    term.deadline = time.monotonic() + 1.0
+    term.check(block=1.0 + OVERRUN_SECONDS / 2)  # ends within the allowed overrun
+    with pytest.raises(Stopped) as stop:
+        term.check(block=1.0 + 4 * OVERRUN_SECONDS)
+    assert stop.value.reason.startswith("time limit of 60 s reached: stopped ") and not stop.value.cancelled
+    assert "cannot be interrupted" in stop.value.reason
+    Termination.never().check(block=1e9)  # no deadline: nothing to overrun
+
+
+def test_the_polygonization_is_announced_with_an_estimate_that_grows_with_the_complex():
+    """Before the one step of a complex that holds the interpreter, ``check`` gets its
+    estimated length; a complex of more cells gets a longer estimate."""
+    from finemotion.core.geometry import build_free_space
+    from finemotion.core.projection import build_complex
+
+    blocks = {}
+    for teeth in (5, 60):
+        _, task = parse_task_json(json.dumps(comb_task(teeth)), EMBEDDED_LIMITS)
+        space = build_free_space(task)
+        seen = []
+        build_complex(space, -1.5707963267948966, task.eps_v, None, check=lambda block=0.0: seen.append(block))
+        blocks[teeth] = [b for b in seen if b > 0]
+    assert len(blocks[5]) == len(blocks[60]) == 1, blocks
+    assert blocks[60][0] > 2 * blocks[5][0] > 0, blocks
+
+
+def test_extraction_stops_when_its_condition_holds(monkeypatch):
+    """Extraction (level skipping simulates hundreds of motions) calls its check:
+    a condition that comes to hold while it runs ends the plan as TIMEOUT."""
+    _, task = parse_task_json(json.dumps(example("lmt-fig17-sensing")))
+    termination = Termination.never()
+    real = syn._Durations.motion
+    calls = []
+
+    def motion(self, p, theta, e):
+        calls.append(1)
+        if len(calls) == 3:
+            termination.deadline = time.monotonic() - 1.0
+        return real(self, p, theta, e)
+
+    monkeypatch.setattr(syn._Durations, "motion", motion)
+    result = syn.synthesize(task, termination=termination, certify=False)
+    assert result.status is model.PlanStatus.TIMEOUT and result.strategy is None, result.status
+    assert len(calls) == 3, len(calls)

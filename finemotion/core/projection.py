@@ -51,6 +51,7 @@ from __future__ import annotations
 import functools
 import math
 import threading
+import time
 from dataclasses import dataclass, field, replace
 from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
@@ -85,8 +86,22 @@ CHECK_EVERY = 512
 FACE, EDGE, VERTEX = 0, 1, 2
 
 
-def _no_check() -> None:
-    """The default ``check``: never stops."""
+def _no_check(block: float = 0.0) -> None:
+    """The default ``check``: never stops.
+
+    A ``check`` is called with no argument between steps, and with
+    ``block``, the estimated seconds of a step that cannot be interrupted,
+    just before it (:meth:`finemotion.core.termination.Termination.check`).
+    """
+
+
+#: The estimate of a polygonization's seconds (:func:`_arrangement_faces`): this
+#: many times the noding's, which ran just before under the same load, plus
+#: this many seconds per noded vertex.  Measured on the 2-core machine: 0.3-1.5
+#: times the noding and 5-10 µs per vertex on complexes of 10^4-10^5 vertices
+#: (27 µs on a few hundred, where it takes milliseconds).
+POLYGONIZE_PER_NODING = 2.0
+POLYGONIZE_PER_VERTEX = 1e-5
 
 
 #: How often :func:`_polled` looks at ``check`` while a native call runs (seconds).
@@ -895,16 +910,20 @@ def _arrangement_faces(
     boundary.  Only positive-area faces whose interior point lies in F are
     kept (docs/DESIGN.md §4.7), oriented counter-clockwise (F's interior on the left
     of every exterior side).  Returns ``(faces, boundary segment geometries)``.
-    ``check`` is polled while the segments are noded (:func:`_polled`; the
-    polygonization holds the interpreter and is the one step it cannot stop).
+    ``check`` is polled while the segments are noded (:func:`_polled`); the
+    polygonization holds the interpreter and is the one step it cannot stop,
+    so ``check`` is told its estimated length first (``block``).
     """
     ray_segs = [(s, e) for s, e, _, _ in rays if s != e] + [(p, q) for p, q in extra if p != q]
     bseg_geoms = shapely.linestrings(np.asarray(bsegs, float).reshape(-1, 2, 2))
     all_lines = bseg_geoms
     if ray_segs:
         all_lines = np.concatenate([bseg_geoms, shapely.linestrings(np.asarray(ray_segs, float))])
+    t0 = time.perf_counter()
     noded = _polled(check, shapely.union_all, all_lines)
-    check()
+    noding = time.perf_counter() - t0
+    # The polygonization holds the interpreter: nothing can stop it once it runs.
+    check(block=POLYGONIZE_PER_NODING * noding + POLYGONIZE_PER_VERTEX * shapely.get_num_coordinates(noded))
     raw_faces = shapely.get_parts(shapely.polygonize([noded]))
     check()
     region = space.region

@@ -2021,9 +2021,10 @@ class _Durations:
     extracted from the last motion up.
     """
 
-    def __init__(self, task: Task, space: FreeSpace):
+    def __init__(self, task: Task, space: FreeSpace, check: Callable[[], None] = lambda: None):
         self.world = DamperWorld(space)
         self.task = task
+        self.check = check
         self.policies: Dict[int, List[Tuple[Any, dict]]] = {}
         self._motions: Dict[tuple, Tuple[float, Optional[tuple]]] = {}
 
@@ -2041,6 +2042,7 @@ class _Durations:
         key = (p, theta, e)
         hit = self._motions.get(key)
         if hit is None:
+            self.check()  # extraction may simulate hundreds of motions: each is a place to stop
             opts = self.task.options
             out = simulate_motion(
                 self.world,
@@ -2150,6 +2152,7 @@ def _level(
     places,
     sensing: float,
     durations: Optional[_Durations] = None,
+    check: Callable[[], None] = lambda: None,
 ) -> model.Level:
     """One level of the strategy: its subgoal R^level, its cells and its policy.
 
@@ -2229,19 +2232,33 @@ def _level(
         *group_args, skip_targets, skip_cost if skip_targets else None, skip_limit, **alt_args
     )
     chosen_cells = [cells[c] for c in level_cells]
+    check()
     regions = with_halos([_region_faces(g, obs, members_here) for g in groups], sensing)
+    check()
     if durations is not None:
         durations.register(level, groups, regions)
+    policy = []
+    for g, r in zip(groups, regions):
+        check()
+        policy.append(_policy_region(g, r, obs, members_here, local, opts, alt))
+    check()
     return model.Level(
         level=level,
         subgoal=_region(chosen_cells, places),
-        policy=tuple(_policy_region(g, r, obs, members_here, local, opts, alt) for g, r in zip(groups, regions)),
+        policy=tuple(policy),
         cells=tuple(_region([c], places) for c in chosen_cells),
     )
 
 
 def extract(
-    task, L: int, model_names: set, ab: Abstraction, *, eta: float, space: Optional[FreeSpace] = None
+    task,
+    L: int,
+    model_names: set,
+    ab: Abstraction,
+    *,
+    eta: float,
+    space: Optional[FreeSpace] = None,
+    check: Callable[[], None] = lambda: None,
 ) -> model.Strategy:
     """The strategy (``finemotion.v1.Strategy``) of a model of the L-motion problem.
 
@@ -2252,20 +2269,21 @@ def extract(
     A strategy with a POSITION predicate records the control period it was
     planned for (``assumptions.controlPeriod``); one without leaves it unset.
     With ``space`` (the task's free space) regions skip levels where they can
-    (:func:`_level`); the levels are then read from the last up.
+    (:func:`_level`); the levels are then read from the last up.  ``check``
+    is called between levels and before each simulation that chooses a
+    skipping command: it stops extraction by raising.
     """
     opts = task.options
     places = PlaceSnapper(task)
     in_sets = _in_sets(L, model_names, ab.terminals, ab.edr)
-    durations = _Durations(task, space) if space is not None and L > 1 and not ab.edr else None
-    levels = tuple(
-        reversed(
-            [
-                _level(level, level == L, ab, in_sets, model_names, opts, places, task.sensing_bound, durations)
-                for level in range(1, L + 1)
-            ]
+    durations = _Durations(task, space, check) if space is not None and L > 1 and not ab.edr else None
+    read = []
+    for level in range(1, L + 1):
+        check()
+        read.append(
+            _level(level, level == L, ab, in_sets, model_names, opts, places, task.sensing_bound, durations, check)
         )
-    )
+    levels = tuple(reversed(read))
     planned = model.Strategy(levels=levels)
     by_position = any(
         planned.uses_predicate(k)
@@ -2396,9 +2414,9 @@ class _Cells:
 def _stop_check(termination: Termination) -> Callable[[], None]:
     """A check that raises :class:`_Stop` once ``termination`` holds (ABORTED when cancelled, else TIMEOUT)."""
 
-    def check():
+    def check(block: float = 0.0):
         try:
-            termination.check()
+            termination.check(block)
         except Stopped as stop:
             raise _Stop(PlanStatus.ABORTED if stop.cancelled else PlanStatus.TIMEOUT, stop.reason) from None
 
@@ -2885,7 +2903,7 @@ def synthesize(
         def found(L: int, names: set, used: Abstraction, solved: PlanStatus) -> model.PlanResult:
             report(Progress("extract", level=L, elapsed=time.monotonic() - t0, done=0, total=1))
             strategy = frame.strategy_out(
-                extract(task, L, names, used, eta=eta, space=space if level_skipping else None)
+                extract(task, L, names, used, eta=eta, space=space if level_skipping else None, check=check)
             )
             check()
             report(Progress("extract", level=L, elapsed=time.monotonic() - t0, done=1, total=1))

@@ -33,6 +33,10 @@ __all__ = ["Termination", "Stopped"]
 #: How often a watcher thread looks at the clock while waiting on the event (seconds).
 POLL_SECONDS = 0.05
 
+#: How far past its deadline a step that cannot be interrupted may be let run
+#: (:meth:`Termination.check` with ``block``): half the second a limit is kept within.
+OVERRUN_SECONDS = 0.5
+
 
 class Stopped(Exception):
     """Raised by :meth:`Termination.check` once the condition holds.
@@ -122,10 +126,27 @@ class Termination:
             return f"time limit of {self.limit:g} s reached" if self.limit is not None else "time limit reached"
         return ""
 
-    def check(self) -> None:
-        """Raise :class:`Stopped` if the condition holds."""
+    def check(self, block: float = 0.0) -> None:
+        """Raise :class:`Stopped` if the condition holds.
+
+        With ``block``, the estimated seconds of a step about to run that
+        cannot be interrupted (a native call that holds the interpreter),
+        also raise when that step would end more than :data:`OVERRUN_SECONDS`
+        past the deadline: a request is kept within a second of its limit
+        even where nothing can be polled.
+        """
         if self.should_stop():
             raise Stopped(self.reason(), self.cancelled())
+        left = self.time_left()
+        if block > 0.0 and self.deadline is not None and left + OVERRUN_SECONDS < block:
+            raise Stopped(
+                f"{self._limit_text()}: stopped {left:.1f} s early, before a step of about {block:.1f} s "
+                "that cannot be interrupted",
+                False,
+            )
+
+    def _limit_text(self) -> str:
+        return f"time limit of {self.limit:g} s reached" if self.limit is not None else "time limit reached"
 
     # -- for code that blocks ----------------------------------------------------
 
