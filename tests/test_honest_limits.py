@@ -299,8 +299,13 @@ def test_the_polygonization_is_announced_with_an_estimate_that_grows_with_the_co
     for teeth in (5, 60):
         _, task = parse_task_json(json.dumps(comb_task(teeth)), EMBEDDED_LIMITS)
         space = build_free_space(task)
-        seen = []
-        build_complex(space, -1.5707963267948966, task.eps_v, None, check=lambda block=0.0: seen.append(block))
+        seen: list = []
+
+        def check():
+            seen.append(0.0)
+
+        check.before_block = seen.append  # type: ignore[attr-defined]
+        build_complex(space, -1.5707963267948966, task.eps_v, None, check=check)
         blocks[teeth] = [b for b in seen if b > 0]
     assert len(blocks[5]) == len(blocks[60]) == 1, blocks
     assert blocks[60][0] > 2 * blocks[5][0] > 0, blocks

@@ -46,7 +46,7 @@ POLL_SECONDS = 0.05
 _FN: Optional[Callable[[int, Callable[[], None]], Any]] = None
 
 
-def _no_stop(block: float = 0.0) -> None:
+def _no_stop() -> None:
     """The children's stop condition: the parent stops them (it kills them)."""
 
 

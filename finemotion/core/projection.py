@@ -86,13 +86,19 @@ CHECK_EVERY = 512
 FACE, EDGE, VERTEX = 0, 1, 2
 
 
-def _no_check(block: float = 0.0) -> None:
-    """The default ``check``: never stops.
+def _no_check() -> None:
+    """The default ``check``: never stops."""
 
-    A ``check`` is called with no argument between steps, and with
-    ``block``, the estimated seconds of a step that cannot be interrupted,
-    just before it (:meth:`finemotion.core.termination.Termination.check`).
-    """
+
+def _check_before_block(check: Callable[[], None], seconds: float) -> None:
+    """Call ``check`` before a step of about ``seconds`` that cannot be interrupted: its
+    ``before_block(seconds)`` when it has one (it may stop early rather than overrun a
+    deadline; :meth:`finemotion.core.termination.Termination.check`), else ``check()``."""
+    hook = getattr(check, "before_block", None)
+    if hook is not None:
+        hook(seconds)
+    else:
+        check()
 
 
 #: The estimate of a polygonization's seconds (:func:`_arrangement_faces`): this
@@ -912,7 +918,7 @@ def _arrangement_faces(
     of every exterior side).  Returns ``(faces, boundary segment geometries)``.
     ``check`` is polled while the segments are noded (:func:`_polled`); the
     polygonization holds the interpreter and is the one step it cannot stop,
-    so ``check`` is told its estimated length first (``block``).
+    so ``check`` is told its estimated length first (:func:`_check_before_block`).
     """
     ray_segs = [(s, e) for s, e, _, _ in rays if s != e] + [(p, q) for p, q in extra if p != q]
     bseg_geoms = shapely.linestrings(np.asarray(bsegs, float).reshape(-1, 2, 2))
@@ -923,7 +929,8 @@ def _arrangement_faces(
     noded = _polled(check, shapely.union_all, all_lines)
     noding = time.perf_counter() - t0
     # The polygonization holds the interpreter: nothing can stop it once it runs.
-    check(block=POLYGONIZE_PER_NODING * noding + POLYGONIZE_PER_VERTEX * shapely.get_num_coordinates(noded))
+    estimate = POLYGONIZE_PER_NODING * noding + POLYGONIZE_PER_VERTEX * shapely.get_num_coordinates(noded)
+    _check_before_block(check, estimate)
     raw_faces = shapely.get_parts(shapely.polygonize([noded]))
     check()
     region = space.region

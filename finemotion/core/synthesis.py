@@ -2414,12 +2414,19 @@ class _Cells:
 def _stop_check(termination: Termination) -> Callable[[], None]:
     """A check that raises :class:`_Stop` once ``termination`` holds (ABORTED when cancelled, else TIMEOUT)."""
 
-    def check(block: float = 0.0):
+    def check():
         try:
-            termination.check(block)
+            termination.check()
         except Stopped as stop:
             raise _Stop(PlanStatus.ABORTED if stop.cancelled else PlanStatus.TIMEOUT, stop.reason) from None
 
+    def before_block(seconds: float) -> None:
+        try:
+            termination.check(block=seconds)
+        except Stopped as stop:
+            raise _Stop(PlanStatus.ABORTED if stop.cancelled else PlanStatus.TIMEOUT, stop.reason) from None
+
+    check.before_block = before_block  # type: ignore[attr-defined]
     return check
 
 
