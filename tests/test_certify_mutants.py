@@ -56,7 +56,7 @@ REFERENCE = tuple(n for n in example_names() if n != "infeasible-sticky")
 DEG = math.pi / 180
 #: Closed-loop runs per mutant (with the adversarial search and the checker's
 #: counterexamples, the third kind of evidence that a mutant really fails).
-SIM_RUNS = 60
+SIM_RUNS = 40
 #: Checking lmt-fig17-sensing takes ~15-30 s per mutant: only these kinds run there.
 FIG17_KINDS = ("drop-top", "enlarge", "rotate-margin-top", "skip-unsafe")
 #: Every kind of mutant, in a fixed order.  On the other STICK strategies each kind

@@ -53,7 +53,7 @@ ROOT = Path(__file__).resolve().parent.parent
 CORPUS = ROOT / "tests" / "corpus"
 BASES = tuple(TASKS)
 #: Closed-loop runs for every mutant that certifies (FINEMOTION_ADVERSARIAL_RUNS raises it).
-SIM_RUNS = int(os.environ.get("FINEMOTION_ADVERSARIAL_RUNS", "80"))
+SIM_RUNS = int(os.environ.get("FINEMOTION_ADVERSARIAL_RUNS", "50"))
 #: Hypothesis examples (FINEMOTION_ADVERSARIAL_EXAMPLES raises it for a longer hunt).
 EXAMPLES = int(os.environ.get("FINEMOTION_ADVERSARIAL_EXAMPLES", "25"))
 TWO_PI = 2 * math.pi

@@ -378,13 +378,20 @@ def test_demo_fig10(tmp_path):
     assert result["directions"] == 180
 
 
-def test_demo_main(tmp_path, capsys):
-    from finemotion.cli.demo import main as demo_main
+def test_demo_main(tmp_path, capsys, monkeypatch):
+    from finemotion.cli import demo
 
-    # The Fig. 17 part with few runs: test_cli_plan.py::test_demo_fig17 runs it in full.
-    code = demo_main(["--out-dir", str(tmp_path), "--directions", "36", "--runs", "20"])
+    # The Fig. 17 part is test_cli_plan.py::test_demo_fig17's: here only what main hands it.
+    handed = {}
+
+    def fig17(out_dir, runs, seed):
+        handed.update(out_dir=out_dir, runs=runs)
+        return {"strategy_file": "fig17.json", "certified": True, "successes": runs, "runs": runs}
+
+    monkeypatch.setattr(demo, "demo_fig17", fig17)
+    code = demo.main(["--out-dir", str(tmp_path), "--directions", "36", "--runs", "20"])
     out, _ = capsys.readouterr()
-    assert code == 0
+    assert code == 0 and handed == {"out_dir": str(tmp_path), "runs": 20}
     assert "down-right" in out and "inside that range: yes" in out
     assert str(tmp_path / "fig10-preimage.png") in out
     assert is_png(tmp_path / "fig10-preimage.png")

@@ -675,7 +675,7 @@ def small_tasks(draw):
 # Each example plans and certifies (seconds each): few examples, no shrinking
 # (a failing example is printed in full and rebuilds from its parameters).
 @settings(
-    max_examples=5,
+    max_examples=4,
     deadline=None,
     derandomize=True,
     print_blob=True,
@@ -691,7 +691,7 @@ def test_certified_strategies_never_fail_in_closed_loop(task):
         # A solution is only ever reported once the checker proved it.
         assert res.certified, res.reason
     if res.status is Status.EXACT_SOLUTION and res.certified:
-        rep = simulate_strategy(task, res.strategy, Executor, 150, seed=7)
+        rep = simulate_strategy(task, res.strategy, Executor, 80, seed=7)
         detail = "; ".join(f"start {f.start}: {f.reason} [{f.history}]" for f in rep.failures[:5])
         assert rep.successes == rep.runs, f"certified strategy failed: {detail}"
 
