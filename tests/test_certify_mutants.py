@@ -15,11 +15,11 @@ a mutant *really* fails is decided by closed-loop simulation
   :func:`finemotion.core.replay.replay_counterexample` re-runs to a failure.
 
 The kill rate (refuted / really failing) is printed as a table
-(``pytest -s``) and kept in :data:`KILL_RATE`.  A mutant whose strategy
-ends a motion by POSITION (``free-space-goal``) or VELOCITY
-(``sliding-goal``) only has to be refused: the counterexample search
-models the stick rule only (docs/DESIGN.md §3.6, §3.8), so its failed
-checks stay UNKNOWN, and it is left out of the rate.
+(``pytest -s``) and kept in :data:`KILL_RATE`.  Strategies that end a motion
+by POSITION (``free-space-goal``), VELOCITY (``sliding-goal``) or TIME
+(``dead-reckoning``) are refuted the same way: the counterexample search runs
+the executor through those motions under the sensing it chooses
+(docs/DESIGN.md §3).
 (A file of its own, so that the test workers share the suite's longest
 tests between them.)
 """
@@ -80,10 +80,10 @@ KINDS = (
     "eps-c",
 )
 ROTATED = ("chamfered-peg", "lmt-fig10-biased-search", "lmt-fig11-two-motions", "lmt-fig15-history")
-#: The strategies that end by POSITION or VELOCITY need only be refused (the
-#: search cannot refute them): a rotated command, a shrunk subgoal and a
-#: larger sensing error there.
-REFUSED_ONLY_KINDS = ("rotate-margin-top", "shrink", "eps-c")
+#: On the strategies that end a motion by POSITION, VELOCITY or TIME (the predicate
+#: fires too early, too late or never): a command rotated past its margin, a level
+#: dropped, a larger start region and a wider control cone.
+WATCHED_KINDS = ("rotate-margin-top", "drop-top", "grow-start", "eps-v")
 #: One row per evaluated mutant, filled by the mutation tests (see test_kill_rate).
 KILL_RATE: List[dict] = []
 
@@ -258,8 +258,8 @@ def mutants(name: str, task, space, strategy: dict) -> List[Mutant]:
     kinds = (
         FIG17_KINDS
         if name == "lmt-fig17-sensing"
-        else REFUSED_ONLY_KINDS
-        if _ends_by_unmodelled_predicate(strategy)
+        else WATCHED_KINDS
+        if _ends_by_watched_predicate(strategy)
         else tuple(k for i, k in enumerate(KINDS) if (i + ROTATED.index(name)) % 2 == 0)
         if name in ROTATED
         else None
@@ -291,14 +291,9 @@ class Outcome:
     def killed(self) -> bool:
         return bool(self.refuted) and all(self.confirmed)
 
-    @property
-    def refutable(self) -> bool:
-        """Whether the counterexample search can refute it: it models the stick rule only."""
-        return not _ends_by_unmodelled_predicate(self.mutant.strategy)
 
-
-def _ends_by_unmodelled_predicate(strategy: dict) -> bool:
-    """Some motion ends by POSITION, VELOCITY or TIME, which the counterexample search does not model."""
+def _ends_by_watched_predicate(strategy: dict) -> bool:
+    """Some motion ends by POSITION, VELOCITY or TIME (the executor tests it at every step)."""
     s = model.Strategy.coerce(strategy)
     return any(
         s.uses_predicate(k)
@@ -402,20 +397,16 @@ def test_mutants_are_refuted_when_they_really_fail(outcomes, name):
             )
         if r.really_fails:
             assert not r.certified
-    # Mutants that really fail are refuted (and not merely UNKNOWN), where the search can refute them.
-    missed = [
-        f"{r.mutant.label} ({r.evidence}; {r.counts})"
-        for r in results
-        if r.really_fails and r.refutable and not r.killed
-    ]
+    # Mutants that really fail are refuted (and not merely UNKNOWN).
+    missed = [f"{r.mutant.label} ({r.evidence}; {r.counts})" for r in results if r.really_fails and not r.killed]
     assert not missed, f"{name}: really failing mutants not refuted: {missed}"
 
 
 def test_kill_rate(outcomes):
     rows = [r for name in REFERENCE for r in outcomes(name)]
-    failing = [r for r in rows if r.really_fails and r.refutable]
+    failing = [r for r in rows if r.really_fails]
     killed = [r for r in failing if r.killed]
-    refused = [r for r in rows if r.really_fails and not r.refutable]
+    watched = [r for r in failing if _ends_by_watched_predicate(r.mutant.strategy)]
     lines = [
         f"{'task':26s} {'mutant':40s} {'really fails':>24s} {'verdicts P/R/U':>15s} {'cert':>5s} "
         f"{'killed':>6s} {'s':>6s}"
@@ -425,14 +416,15 @@ def test_kill_rate(outcomes):
         lines.append(
             f"{r.task_name:26s} {r.mutant.label:40s} {r.evidence if r.really_fails else 'no':>24s} "
             f"{c['PROVED']:>5d}/{c['REFUTED']}/{c['UNKNOWN']:<7d} {str(r.certified):>5s} "
-            f"{('yes' if r.killed else 'NO' if r.refutable else 'n/a') if r.really_fails else '-':>6s} "
+            f"{('yes' if r.killed else 'NO') if r.really_fails else '-':>6s} "
             f"{r.seconds:6.1f}"
         )
     lines.append(
         f"kill rate: {len(killed)}/{len(failing)} really failing mutants refuted"
         f" ({100.0 * len(killed) / max(1, len(failing)):.0f}%); {len(rows) - len(failing)} mutants"
         f" do not fail ({sum(1 for r in rows if not r.really_fails and r.certified)} of them certified);"
-        f" {len(refused)} failing mutants ending by POSITION or VELOCITY, which the search does not model, refused"
+        f" {sum(r.killed for r in watched)}/{len(watched)} of the failing ones ending a motion by POSITION,"
+        " VELOCITY or TIME refuted"
     )
     print("\n" + "\n".join(lines))
     KILL_RATE[:] = [
@@ -448,5 +440,5 @@ def test_kill_rate(outcomes):
         for r in rows
     ]
     assert failing, "no mutant fails: the mutants are too weak"
-    assert not [r for r in failing + refused if r.certified], "a really failing mutant was certified"
+    assert not [r for r in failing if r.certified], "a really failing mutant was certified"
     assert len(killed) == len(failing), "kill rate below 100%"

@@ -14,6 +14,7 @@ sensing error at its bound.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 
 import pytest
@@ -200,10 +201,10 @@ def test_a_stick_predicate_on_the_same_command_fails_in_the_closed_loop(task):
     assert report.successes == 0
 
 
-def test_the_replayer_never_refutes_a_position_motion_it_cannot_model(task):
-    """The counterexample search replays the stick rule only: on a POSITION
-    strategy its "failures" (the part landing on the floor) are ones the
-    predicate prevents, so it must find none rather than refute a sound motion."""
+def test_the_replayer_never_refutes_a_sound_position_motion(task):
+    """The counterexample search runs the executor through a POSITION motion: the part
+    landing on the floor, which the stick rule alone would let happen, is one the
+    predicate prevents, so on a sound strategy it finds no failure rather than refute it."""
     from finemotion.core.replay import make_replay
 
     s = strategy()
@@ -262,3 +263,41 @@ def test_no_mutant_is_certified_and_fails_in_the_closed_loop(task):
         assert report.successes == report.runs, (what, report.failures[:2])
     print(f"POSITION mutants: {total - certified}/{total} refused, {certified} certified and simulated")
     assert certified < total
+
+
+@pytest.mark.parametrize(
+    "change, early",
+    [
+        ({f"{REGION}.predicate.goal": _poly([(5, 5), (15, 5), (15, 10), (5, 10)])}, True),  # fires above the goal
+        ({f"{REGION}.predicate.goal": _poly([(20, 6), (28, 6), (28, 9), (20, 9)])}, False),  # never fires
+    ],
+    ids=["fires-too-early", "never-fires"],
+)
+def test_the_replayer_refutes_a_position_predicate_that_fires_too_early_or_never(task, change, early):
+    """A mutant whose predicate fires above the goal, or nowhere on the way down, is REFUTED
+    with an execution that re-runs to a failure, the motion run by the executor under the
+    sensing the counterexample states."""
+    from finemotion.core.replay import make_replay, replay_counterexample
+
+    s = strategy(**change)
+    cert = certify.check(task, s, replay=make_replay(task, s, executor_factory=Executor))
+    refuted = [o for o in cert.obligations if o.verdict.name == "REFUTED"]
+    assert not cert.certified and refuted, [(o.kind.name, o.verdict.name, o.detail) for o in cert.obligations]
+    for o in refuted:
+        cex = o.counterexample
+        assert "+sense(" in cex.failure, cex.failure
+        assert "done outside the goal" in cex.failure, cex.failure
+        assert replay_counterexample(task, s, cex, Executor)
+        end = cex.path[-1]
+        assert (end.y > 9.0) if early else (end.y < 6.0), (end, cex.failure)
+        # The same execution with a sensing offset beyond ε_c is no counterexample.
+        tampered = dataclasses.replace(cex, failure=_with_offset(cex.failure, 3 * EPS))
+        assert not replay_counterexample(task, s, tampered, Executor)
+
+
+def _with_offset(failure: str, dx: float) -> str:
+    """``failure`` with the first motion's sensing offset set to (dx, 0)."""
+    head, _, tail = failure.partition("+sense(")
+    values = tail.split(",")
+    values[0], values[1] = repr(dx), "0.0"
+    return head + "+sense(" + ",".join(values)

@@ -435,3 +435,27 @@ def test_a_stop_threshold_above_the_slowest_free_flight_is_refused(planned):
     )
     problems = cert.validate_strategy(task, replace(result.strategy, levels=levels))
     assert any(field.endswith("speedThreshold") and "speedMin" in why for field, why in problems), problems
+
+
+@pytest.mark.parametrize("factor", [0.7, 1.5])
+def test_a_duration_off_the_goal_is_refuted_by_a_timed_execution(planned, factor):
+    """The counterexample search runs the timed motion with the executor: a duration that ends
+    the motion short of the goal, or past it, is REFUTED by an execution that re-runs to a
+    failure; the same execution at a speed below the declared minimum is no counterexample."""
+    import dataclasses
+
+    from finemotion.core.replay import make_replay, replay_counterexample
+
+    task, result = planned
+    t = _timed_regions(result.strategy)[0].predicate.max_duration
+    mutant = _with_time(result.strategy, max_duration=t * factor)
+    r = cert.check(task, mutant, replay=make_replay(task, mutant, executor_factory=Executor))
+    refuted = [o for o in r.obligations if o.verdict.name == "REFUTED"]
+    assert refuted, [(o.kind.name, o.verdict.name, o.detail) for o in r.obligations]
+    cex = refuted[0].counterexample
+    assert "+sense(" in cex.failure and replay_counterexample(task, mutant, cex, Executor), cex.failure
+    head, _, tail = cex.failure.rpartition("+sense(")
+    values = tail.rstrip(")").split(",")
+    values[4] = repr(task.speed_min * 0.5)
+    slow = dataclasses.replace(cex, failure=head + "+sense(" + ",".join(values) + ")")
+    assert not replay_counterexample(task, mutant, slow, Executor)

@@ -3540,12 +3540,13 @@ def _check_motion(
             "ranks decrease" + (f"; for every command within the margin {pol.margin:.6g} rad" if widened else ""),
         )
         if not fires_in_goal:
+            outside = _outside_goal_hint(ctx, pred)
             ctx.failed(
                 Kind.TERMINATION,
                 level,
                 ri,
-                None,
-                None,
+                outside,
+                outside,
                 "the position predicate's polygon is not inside the goal: it may fire outside the goal",
                 t0,
                 Method.EXACT_RATIONAL,
@@ -3850,6 +3851,19 @@ def _velocity_rule(ctx: "_Context", pred: model.TerminationPredicate) -> Velocit
     travel = (Q(cp) + Q(at)) * Q(length_unit(ctx.task.workspace)) * (1 + Q(POSITION_BALL_SLACK_REL))
     assert ctx.task.eps_s is not None  # the validator requires it
     return VelocityRule(pred, Q(ctx.task.eps_s), travel)
+
+
+def _outside_goal_hint(ctx: "_Context", pred: model.TerminationPredicate) -> Optional[V]:
+    """A point of the predicate's polygon outside the goal, in floats: where the counterexample
+    search starts looking (a hint only: a refutation is an execution it re-ran), or None."""
+    try:
+        rest = Polygon([(float(x), float(y)) for x, y in _position_polygon(pred)]).difference(Polygon(ctx.task.goal))
+    except (ValueError, shapely.errors.GEOSException):
+        return None
+    if rest.is_empty:
+        return None
+    q = rest.representative_point()
+    return (float(q.x), float(q.y))
 
 
 def _fires_in_goal(ctx: "_Context", pred: model.TerminationPredicate) -> bool:

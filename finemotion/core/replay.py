@@ -91,7 +91,16 @@ CIRCLE_DIRECTIONS = 8
 MAX_PATH_POINTS = 400
 
 Vec = Tuple[float, float]
-Spec = Tuple  # ("const", e) | ("switch", a, b, period) | ("walk", seed, sigma) | ("bang", seed, dwell)
+#: ("const", e) | ("switch", a, b, period) | ("walk", seed, sigma) | ("bang", seed, dwell); a motion
+#: ended by a POSITION, VELOCITY or TIME predicate has its sensing appended (:data:`Sense`).
+Spec = Tuple
+#: ("sense", dx, dy, vx, vy, k): during the motion the executor observes the position off by
+#: (dx, dy) and the velocity off by (vx, vy), and the part moves at k times the nominal speed.
+Sense = Tuple
+#: The predicates the executor tests at every step (the search runs their motions with it).
+WATCHED = (model.PredicateKind.POSITION, model.PredicateKind.VELOCITY, model.PredicateKind.TIME)
+#: The sensing of a watched motion whose specification states none.
+NO_SENSE: Sense = ("sense", 0.0, 0.0, 0.0, 0.0, 1.0)
 
 
 # ---------------------------------------------------------------------------
@@ -99,8 +108,19 @@ Spec = Tuple  # ("const", e) | ("switch", a, b, period) | ("walk", seed, sigma) 
 # ---------------------------------------------------------------------------
 
 
+def sense_of(spec: Spec) -> Optional[Sense]:
+    """The sensing ``spec`` states for a watched motion, or None."""
+    return spec[-1] if spec and isinstance(spec[-1], tuple) else None
+
+
+def base_of(spec: Spec) -> Spec:
+    """``spec`` without its sensing: the error history alone."""
+    return spec[:-1] if sense_of(spec) is not None else spec
+
+
 def history_of(spec: Spec, eps_v: float):
     """A fresh error history for ``spec``."""
+    spec = base_of(spec)
     kind = spec[0]
     if kind == "const":
         return constant(spec[1])
@@ -114,6 +134,9 @@ def history_of(spec: Spec, eps_v: float):
 
 
 def describe(spec: Spec) -> str:
+    sense = sense_of(spec)
+    if sense is not None:
+        return describe(base_of(spec)) + "+sense(" + ",".join(repr(float(v)) for v in sense[1:]) + ")"
     kind = spec[0]
     if kind == "const":
         return f"const({spec[1]!r})"
@@ -126,7 +149,14 @@ _SPEC_RE = re.compile(r"^(const|switch|walk|bang)\((.*)\)$")
 
 
 def parse_spec(text: str) -> Spec:
-    m = _SPEC_RE.match(text.strip())
+    text = text.strip()
+    if "+sense(" in text:
+        head, _, tail = text.partition("+sense(")
+        values = tuple(float(v) for v in tail.rstrip(")").split(","))
+        if len(values) != 5 or not tail.endswith(")"):
+            raise ValueError(f"not a sensing: {tail!r}")
+        return parse_spec(head) + (("sense",) + values,)
+    m = _SPEC_RE.match(text)
     if not m:
         raise ValueError(f"not a history: {text!r}")
     kind, body = m.groups()
@@ -137,6 +167,45 @@ def parse_spec(text: str) -> Spec:
         a, b = head.split(",")
         return ("switch", float(a), float(b), float(tail))
     return (kind, int(head), float(tail))
+
+
+def sense_family(task: Task, speed: float, rng: np.random.Generator, stage: int) -> List[Sense]:
+    """Sensings tried for one watched motion: stage 0 the position off toward the ε_c circle's
+    8 points (and exact), the velocity off along the axes, the slowest speed; 1 adds their
+    combinations; 2 one random sensing."""
+    r = task.sensing_bound * OBS_SHRINK
+    rv = (task.eps_s or 0.0) * speed * OBS_SHRINK
+    slow = [task.speed_floor] if task.speed_floor < 1.0 else []
+    ring = [
+        (r * math.cos(a), r * math.sin(a)) for a in np.arange(CIRCLE_DIRECTIONS) * (2 * math.pi / CIRCLE_DIRECTIONS)
+    ]
+    axes = [(rv, 0.0), (-rv, 0.0), (0.0, rv), (0.0, -rv)] if rv > 0 else []
+    out: List[Sense] = [NO_SENSE]
+    out += [("sense", dx, dy, 0.0, 0.0, 1.0) for dx, dy in ring]
+    out += [("sense", 0.0, 0.0, vx, vy, 1.0) for vx, vy in axes]
+    out += [("sense", 0.0, 0.0, 0.0, 0.0, k) for k in slow]
+    if stage >= 1:
+        out += [("sense", dx, dy, vx, vy, k) for dx, dy in ring for vx, vy in axes[:2] for k in [1.0] + slow]
+        out += [("sense", dx, dy, 0.0, 0.0, k) for dx, dy in ring for k in slow]
+    if stage >= 2:
+        a, b = rng.uniform(0, 2 * math.pi, 2)
+        ra, rb = r * math.sqrt(rng.uniform()), rv * math.sqrt(rng.uniform())
+        k = float(rng.uniform(task.speed_floor, 1.0))
+        out = [("sense", ra * math.cos(a), ra * math.sin(a), rb * math.cos(b), rb * math.sin(b), k)]
+    return out
+
+
+def legitimate_sense(sense: Sense, task: Task, speed: float) -> bool:
+    """Is ``sense`` one an admissible world may show: within ε_c, the velocity sensing error, and
+    the speed range (each with the replay's relative slack)?"""
+    _, dx, dy, vx, vy, k = sense
+    slack = 1 + ERROR_TOL_REL
+    return (
+        all(math.isfinite(v) for v in sense[1:])
+        and math.hypot(dx, dy) <= task.sensing_bound * slack
+        and math.hypot(vx, vy) <= (task.eps_s or 0.0) * speed * slack
+        and task.speed_floor / slack <= k <= 1.0
+    )
 
 
 def first_value(spec: Spec, eps_v: float) -> float:
@@ -179,11 +248,15 @@ class _Decision:
     reason: str = ""
     #: The region's ``skipLevels``: its motion ends k levels further down (docs/DESIGN.md §3.9).
     skip: int = 0
+    #: Its predicate is tested at every step (:data:`WATCHED`): the motion runs with the executor.
+    watched: bool = False
 
     @property
     def key(self):
         return (
-            (self.kind, self.theta, self.threshold, self.settle, self.skip) if self.kind == "command" else (self.kind,)
+            (self.kind, self.theta, self.threshold, self.settle, self.skip, self.watched)
+            if self.kind == "command"
+            else (self.kind,)
         )
 
 
@@ -213,27 +286,39 @@ class _Context:
         self._motions: Dict[tuple, object] = {}
         self._regions: Dict[int, tuple] = {}
         self._new_executor = executor_runs(executor_factory, strategy, self.speed)
+        # Watched predicates are tested once per control period: their motions are stepped no slower.
+        self.dt = min(DT, a.control_period) if a.control_period and a.control_period > 0 else DT
 
     # -- the executor, as a function of the observations ------------------------
 
     def decide(self, observations: Sequence[Vec]) -> _Decision:
         """The executor's decision after ``observations`` (start, then one per ended motion)."""
+        return self.executor_at(observations)[1]
+
+    def executor_at(self, observations: Sequence[Vec]):
+        """``(executor, decision)`` after ``observations``: the executor as it starts the
+        decision's motion (None after a fault at the start).
+
+        Premise (the executor's): what it decides once a motion has ended depends
+        on the observation at its end, not on how the motion ended (its predicate
+        or the stick rule it is ORed with).
+        """
         ex = self._new_executor()
         try:
             d = ex.start(tuple(observations[0]))
         except Exception as err:  # noqa: BLE001 - any refusal of the start observation is a fault
-            return _Decision("fault", reason=f"fault at start: {err}")
+            return None, _Decision("fault", reason=f"fault at start: {err}")
         dec = self._as_decision(ex, "command" if d is not None else "done", d, "")
         for obs in observations[1:]:
             if dec.kind != "command":
                 break
-            step = ex.step(tuple(obs), (0.0, 0.0), DT)
+            step = ex.step(tuple(obs), (0.0, 0.0), self.dt)
             guard = 0
             while step.kind == "continue" and guard < 100_000:
-                step = ex.step(tuple(obs), (0.0, 0.0), DT)
+                step = ex.step(tuple(obs), (0.0, 0.0), self.dt)
                 guard += 1
             dec = self._as_decision(ex, step.kind, step.direction, step.reason)
-        return dec
+        return ex, dec
 
     def _as_decision(self, ex, kind, direction, reason) -> _Decision:
         if kind != "command":
@@ -243,31 +328,56 @@ class _Context:
         thr = pred.speed_threshold if pred is not None and pred.speed_threshold else self.default_pred[0]
         settle = pred.settle_time if pred is not None and pred.settle_time else self.default_pred[1]
         skip = region.skip_levels if region is not None else 0
-        return _Decision("command", math.atan2(direction[1], direction[0]), thr, settle, skip=skip)
+        watched = pred is not None and pred.kind in WATCHED
+        return _Decision("command", math.atan2(direction[1], direction[0]), thr, settle, skip=skip, watched=watched)
 
     # -- motions ----------------------------------------------------------------
 
-    def motion(self, p: Vec, dec: _Decision, spec: Spec, budget: Optional[int]):
-        key = (p, dec.theta, dec.threshold, dec.settle, spec)
+    def motion(self, p: Vec, dec: _Decision, spec: Spec, budget: Optional[int], observations: Sequence[Vec] = ()):
+        """The motion of command ``dec`` from ``p`` under ``spec``; a watched one (``dec.watched``)
+        runs with the executor as it is after ``observations`` (the ones ``dec`` was made after),
+        stepped at every integration step with the observations ``spec``'s sensing gives."""
+        sense = (sense_of(spec) or NO_SENSE) if dec.watched else None
+        key = (p, dec.theta, dec.threshold, dec.settle, spec, tuple(observations) if dec.watched else ())
         hit = self._motions.get(key)
         if hit is not None:
             return hit
         if budget is not None and (self.sims >= budget or self.stopped()):
             raise _Exhausted()
         self.sims += 1
+        k, stop_when = 1.0, None
+        if sense is not None:
+            _, dx, dy, vx, vy, k = sense
+            ex, _ = self.executor_at(observations)
+
+            def stop_when(t, pos, vel):
+                step = ex.step(
+                    (float(pos[0]) + dx, float(pos[1]) + dy), (float(vel[0]) + vx, float(vel[1]) + vy), self.dt
+                )
+                return step.kind != "continue"
+
         out = simulate_motion(
             self.world,
             p,
             dec.theta,
             self.task.eps_v,
             history_of(spec, self.task.eps_v),
-            speed=self.speed,
-            dt=DT,
-            stop_speed_fraction=dec.threshold,
+            speed=self.speed * k,
+            dt=self.dt if sense is not None else DT,
+            # The executor's threshold is a fraction of the nominal speed, not of the slower actual one.
+            stop_speed_fraction=dec.threshold / k,
             settle_time=dec.settle,
+            stop_when=stop_when,
         )
         self._motions[key] = out
         return out
+
+    def observed_end(self, q: Vec, dec: _Decision, spec: Spec) -> Optional[Vec]:
+        """What the executor observed where a watched motion ended (None: not a watched motion)."""
+        if not dec.watched:
+            return None
+        _, dx, dy, _, _, _ = sense_of(spec) or NO_SENSE
+        return (q[0] + dx, q[1] + dy)
 
     def stopped(self) -> bool:
         return self.termination is not None and self.termination.should_stop()
@@ -376,13 +486,15 @@ def _run(ctx: _Context, start: Vec, observations: Sequence[Vec], specs: Sequence
     while dec.kind == "command":
         if n >= ctx.max_motions or n >= len(specs):
             return ("too many motions" if n >= ctx.max_motions else "incomplete"), path, used
-        out = ctx.motion(p, dec, specs[n], None)
+        out = ctx.motion(p, dec, specs[n], None, used)
         n += 1
         path.extend((float(x), float(y)) for x, y in out.path[1:])
         p = (float(out.position[0]), float(out.position[1]))
         if out.status != "stopped":
             return f"motion {n} {out.status} at {_fmt(p)}", path, used
-        used.append(obs[n] if n < len(obs) else p)
+        # A watched motion ended where the executor observed it (its sensing's offset).
+        seen = ctx.observed_end(p, dec, specs[n - 1])
+        used.append(seen if seen is not None else obs[n] if n < len(obs) else p)
         dec = ctx.decide(used)
     if dec.kind == "fault":
         return f"executor fault after {n} motion(s): {dec.reason}", path, used
@@ -446,6 +558,8 @@ def replay_counterexample(
     specs = _histories_of(cex, errors)
     if not _legitimate_histories(specs, errors, task.eps_v):
         return False
+    if not all(sense_of(sp) is None or legitimate_sense(sense_of(sp), task, ctx.speed) for sp in specs):
+        return False
     observations = [o.xy for o in cex.observations]
     reason, path, used = _run(ctx, start, observations, specs)
     if reason in (None, "incomplete"):
@@ -481,7 +595,7 @@ def _legitimate_histories(
         return False
     eps_v = abs(float(eps_v))
     padded: Sequence[Optional[float]] = errors or [None] * len(specs)
-    for s, e in zip(specs, padded):
+    for s, e in zip((base_of(sp) for sp in specs), padded):
         if s[0] in ("const", "switch") and any(
             abs(v) > eps_v * (1 + tol_rel) for v in s[1 : 3 if s[0] == "switch" else 2]
         ):
@@ -499,7 +613,7 @@ def _decision_positions(ctx: _Context, start: Vec, used: Sequence[Vec], specs: S
         dec = ctx.decide(used[:n])
         if dec.kind != "command":
             return None
-        o = ctx.motion(p, dec, specs[n - 1], None)
+        o = ctx.motion(p, dec, specs[n - 1], None, used[:n])
         p = (float(o.position[0]), float(o.position[1]))
         out.append(p)
     return out
@@ -530,17 +644,13 @@ def make_replay(
     a ``model.Counterexample``, or None; none either once ``termination``
     holds.  The simulator is set up at the first call (most checks need none).
 
-    Limit: the search replays motions with the stick rule only, so for a
-    strategy with a POSITION or VELOCITY predicate it returns None (a failure
-    it found might be one that the predicate prevents): such a check stays
-    UNKNOWN.
+    A motion ended by a POSITION, VELOCITY or TIME predicate runs with the
+    executor stepped at every integration step, under a sensing the search
+    chooses (:func:`sense_family`: constant offsets of the observed position
+    and velocity within their bounds, and the speed factor within the declared
+    range); the observation where it ends is the one the executor made there.
     """
     strategy = model.Strategy.coerce(strategy)
-    if any(
-        strategy.uses_predicate(k)
-        for k in (model.PredicateKind.POSITION, model.PredicateKind.VELOCITY, model.PredicateKind.TIME)
-    ):
-        return lambda kind, level, region, point, observation: None
     frame = Frame.of(task)
     if not frame.identity:  # searched in the task's frame (finemotion.core.frame), like the planning
         inner = make_replay(
@@ -793,8 +903,11 @@ class _Search:
         fam = history_family(ctx.task.eps_v, self.rng, stage)
         if stage >= 2:
             fam = [fam[int(self.rng.integers(len(fam)))]]
+        if dec.watched:
+            senses = sense_family(ctx.task, ctx.speed, self.rng, stage)
+            fam = [h + (sense,) for sense in senses for h in fam]
         for spec in fam:
-            out = ctx.motion(p, dec, spec, cap)
+            out = ctx.motion(p, dec, spec, cap, o_seq)
             q = (float(out.position[0]), float(out.position[1]))
             new_path = path + [(float(x), float(y)) for x, y in out.path[1:]]
             if out.status != "stopped":
@@ -802,7 +915,14 @@ class _Search:
                     return True
                 continue
             # The executor continues at the level the motion ends in (skipLevels further down).
-            if self.explore(start, o_seq, specs + [spec], q, new_path, stage, cap, li + 1 + dec.skip):
+            nxt = li + 1 + dec.skip
+            seen = ctx.observed_end(q, dec, spec)
+            if seen is not None:
+                # It observed the end of a watched motion itself: that observation decides.
+                o_next = o_seq + [seen]
+                if self.follow(start, o_next, specs + [spec], q, new_path, ctx.decide(o_next), stage, cap, nxt):
+                    return True
+            elif self.explore(start, o_seq, specs + [spec], q, new_path, stage, cap, nxt):
                 return True
         return False
 
