@@ -558,7 +558,8 @@ def replay_counterexample(
     specs = _histories_of(cex, errors)
     if not _legitimate_histories(specs, errors, task.eps_v):
         return False
-    if not all(sense_of(sp) is None or legitimate_sense(sense_of(sp), task, ctx.speed) for sp in specs):
+    senses = [sense_of(sp) for sp in specs]
+    if not all(sense is None or legitimate_sense(sense, task, ctx.speed) for sense in senses):
         return False
     observations = [o.xy for o in cex.observations]
     reason, path, used = _run(ctx, start, observations, specs)
