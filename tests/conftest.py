@@ -47,16 +47,28 @@ def planned():
 #: distributes whole files) finish together instead of one waiting on a long file
 #: picked up last.  A file not listed keeps its place after these.
 LONG_FILES = (
-    "test_certify_mutants.py",
-    "test_tolerances.py",
+    "test_certify.py",
     "test_synthesis.py",
+    "test_certify_mutants.py",
     "test_checker_adversarial.py",
     "test_scale.py",
-    "test_certify.py",
+    "test_tolerances.py",
     "test_service_e2e.py",
     "test_tolerance_rpc.py",
+    "test_cli_plan.py",
     "test_wheel.py",
+    "test_position_planner.py",
+    "test_service_hardening.py",
+    "test_layering.py",
+    "test_batch.py",
+    "test_cli.py",
+    "test_level_skipping.py",
+    "test_edr.py",
+    "test_position_termination.py",
+    "test_tolerance_design.py",
+    "test_doctests.py",
     "test_closedloop_worlds.py",
+    "test_simulate.py",
 )
 
 

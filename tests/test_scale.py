@@ -46,7 +46,6 @@ SCALE_OF = {
     "lmt-fig10-biased-search": "x1e5",
     "lmt-fig11-two-motions": "x1e-5",
     "lmt-fig15-history": "x1e3",
-    "lmt-fig17-sensing": "x1e-3",
     "sliding-goal": "x1e-5",
     "dead-reckoning": "x1e3",
 }
@@ -56,7 +55,14 @@ SCALE_OF = {
 SHIFTED = ("infeasible-sticky", "lmt-fig15-history", "sliding-goal", "dead-reckoning")
 
 
+#: Not planned at other scales here: LMT Fig. 17 (tests/test_certify.py plans it shifted, and
+#: the scale-free frame is the same code for every task).
+UNSCALED = ("lmt-fig17-sensing",)
+
+
 def variants_of(name: str):
+    if name in UNSCALED:
+        return ()
     if name not in SCALE_OF:
         return tuple(VARIANTS)
     return (SCALE_OF[name], "shift1e6") if name in SHIFTED else (SCALE_OF[name],)

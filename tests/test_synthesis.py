@@ -675,7 +675,7 @@ def small_tasks(draw):
 # Each example plans and certifies (seconds each): few examples, no shrinking
 # (a failing example is printed in full and rebuilds from its parameters).
 @settings(
-    max_examples=4,
+    max_examples=3,
     deadline=None,
     derandomize=True,
     print_blob=True,

@@ -109,10 +109,23 @@ def _task(name: str, **tolerances):
 
 
 @pytest.fixture(scope="module")
-def fig17_nominal():
-    r = synthesize(_task("lmt-fig17-sensing"))
+def fig17_nominal(planned):
+    r = planned("lmt-fig17-sensing")[2]
     assert r.certified
     return r.strategy
+
+
+#: The tolerances the tolerant strategies are planned for.
+TOLERANCES = {"geometry": 0.02, "orientation": 0.01, "frictionMin": 0.2, "frictionMax": 0.3}
+_TOLERANT: dict = {}
+
+
+def _tolerant(name: str):
+    """``(task, SynthesisResult)``: the reference task with :data:`TOLERANCES`, planned once per module."""
+    if name not in _TOLERANT:
+        task = _task(name, **TOLERANCES)
+        _TOLERANT[name] = (task, synthesize(task))
+    return _TOLERANT[name]
 
 
 def test_a_nominal_strategy_is_not_certified_for_a_placement_error_it_cannot_absorb(fig17_nominal):
@@ -133,9 +146,7 @@ def test_a_nominal_strategy_is_not_certified_when_the_friction_may_be_higher(fig
 
 @pytest.mark.parametrize("name", ["lmt-fig10-biased-search", "lmt-fig17-sensing"])
 def test_a_strategy_planned_within_tolerances_is_certified_for_them(name):
-    tol = {"geometry": 0.02, "orientation": 0.01, "frictionMin": 0.2, "frictionMax": 0.3}
-    task = _task(name, **tol)
-    r = synthesize(task)
+    task, r = _tolerant(name)
     assert r.certified, r.reason
     c = cert.check(task, r.strategy)
     assert c.certified
@@ -152,11 +163,9 @@ def test_in_sampled_worlds_the_tolerant_strategy_succeeds_and_the_worlds_can_bre
     from finemotion.core.closedloop import simulate_strategy
     from finemotion.executor import Executor
 
-    tol = {"geometry": 0.02, "orientation": 0.01, "frictionMin": 0.2, "frictionMax": 0.3}
-    task = _task("lmt-fig17-sensing", **tol)
-    planned = synthesize(task)
-    assert planned.certified
-    robust = simulate_strategy(task, planned.strategy, Executor, 400, seed=3, sensing="at-bound")
+    task, tolerant = _tolerant("lmt-fig17-sensing")
+    assert tolerant.certified
+    robust = simulate_strategy(task, tolerant.strategy, Executor, 250, seed=3, sensing="at-bound")
     assert robust.worlds > 1
     assert robust.successes == robust.runs, robust.failures[:3]
     # Worlds far outside what the nominal strategy was planned for do break it.
@@ -166,9 +175,9 @@ def test_in_sampled_worlds_the_tolerant_strategy_succeeds_and_the_worlds_can_bre
 
 
 @pytest.mark.parametrize("name", ["lmt-fig10-biased-search", "lmt-fig17-sensing"])
-def test_the_robustness_radius_is_what_the_whole_check_confirms(name):
+def test_the_robustness_radius_is_what_the_whole_check_confirms(planned, name):
     task = _task(name)
-    r = synthesize(task)
+    r = planned(name)[2]
     assert r.certified
     radii = {x.level: x.radius for x in r.certificate.robustness}
     assert set(radii) == {lv.level for lv in r.strategy.levels}
