@@ -44,7 +44,7 @@ from finemotion import model
 from finemotion.executor import Executor
 from finemotion.v1 import certificate_pb2
 from finemotion.core.certify import Verdict, check
-from finemotion.core.closedloop import sample_starts, simulate_strategy
+from finemotion.core.closedloop import WATCHED, sample_starts, simulate_strategy
 from finemotion.core.geometry import build_free_space
 from finemotion.core.replay import make_replay, replay_counterexample
 from finemotion.core.simulate import constant, simulate_motion
@@ -295,10 +295,7 @@ class Outcome:
 def _ends_by_watched_predicate(strategy: dict) -> bool:
     """Some motion ends by POSITION, VELOCITY or TIME (the executor tests it at every step)."""
     s = model.Strategy.coerce(strategy)
-    return any(
-        s.uses_predicate(k)
-        for k in (model.PredicateKind.POSITION, model.PredicateKind.VELOCITY, model.PredicateKind.TIME)
-    )
+    return any(s.uses_predicate(k) for k in WATCHED)
 
 
 def evaluate(name: str, m: Mutant) -> Outcome:

@@ -66,7 +66,7 @@ from shapely.ops import nearest_points, unary_union
 from ..executor import executor_runs
 from .. import model
 from . import tolerances
-from .closedloop import GOAL_TOL, sample_starts
+from .closedloop import GOAL_TOL, WATCHED, sample_starts
 from .frame import Frame, scale_counterexample
 from .geometry import FreeSpace, build_free_space
 from .simulate import DamperWorld, bang_bang, constant, random_walk, simulate_motion, switching
@@ -97,8 +97,6 @@ Spec = Tuple
 #: ("sense", dx, dy, vx, vy, k): during the motion the executor observes the position off by
 #: (dx, dy) and the velocity off by (vx, vy), and the part moves at k times the nominal speed.
 Sense = Tuple
-#: The predicates the executor tests at every step (the search runs their motions with it).
-WATCHED = (model.PredicateKind.POSITION, model.PredicateKind.VELOCITY, model.PredicateKind.TIME)
 #: The sensing of a watched motion whose specification states none.
 NO_SENSE: Sense = ("sense", 0.0, 0.0, 0.0, 0.0, 1.0)
 

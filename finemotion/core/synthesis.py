@@ -2414,17 +2414,14 @@ class _Cells:
 def _stop_check(termination: Termination) -> Callable[[], None]:
     """A check that raises :class:`_Stop` once ``termination`` holds (ABORTED when cancelled, else TIMEOUT)."""
 
-    def check():
-        try:
-            termination.check()
-        except Stopped as stop:
-            raise _Stop(PlanStatus.ABORTED if stop.cancelled else PlanStatus.TIMEOUT, stop.reason) from None
-
     def before_block(seconds: float) -> None:
         try:
             termination.check(block=seconds)
         except Stopped as stop:
             raise _Stop(PlanStatus.ABORTED if stop.cancelled else PlanStatus.TIMEOUT, stop.reason) from None
+
+    def check():
+        before_block(0.0)  # nothing blocks: the condition alone
 
     check.before_block = before_block  # type: ignore[attr-defined]
     return check

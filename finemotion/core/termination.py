@@ -123,7 +123,7 @@ class Termination:
         if self.cancelled():
             return "cancelled"
         if self.expired():
-            return f"time limit of {self.limit:g} s reached" if self.limit is not None else "time limit reached"
+            return self._limit_text()
         return ""
 
     def check(self, block: float = 0.0) -> None:
