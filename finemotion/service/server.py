@@ -44,6 +44,9 @@ HOST_ENV = "FINEMOTION_HOST"
 PORT_ENV = "FINEMOTION_PORT"
 #: Smallest per-request memory budget accepted on the command line.
 MIN_REQUEST_MEMORY = 256 * 2**20
+#: How often the main thread wakes while it serves, to run a signal handler whose signal another
+#: thread received (seconds).
+SIGNAL_POLL_SECONDS = 0.25
 
 
 def address(host: str, port: int) -> str:
@@ -544,7 +547,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 2 if isinstance(e, ValueError) else 1
         print(f"finemotion service listening on {address(args.host, bound)}", flush=True)
-        while not stop.wait(3600):
+        # A short wait, not one long one: a signal another thread receives only sets a flag,
+        # which this thread reads when it next runs (a long wait slept through a SIGTERM).
+        while not stop.wait(SIGNAL_POLL_SECONDS):
             pass
         t0 = time.monotonic()
         requestlog.event("signal", signal=received[0] if received else "?")
