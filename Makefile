@@ -10,7 +10,7 @@ PROTOS := $(wildcard proto/finemotion/v1/*.proto)
 GEN_STAMP := finemotion/v1/.gen-stamp
 BENCHES := $(wildcard bench/bench_*.py)
 
-.PHONY: all venv gen test test-fast lint demo bench clean distclean
+.PHONY: all venv gen test test-deep test-fast lint demo bench clean distclean
 
 all: test
 
@@ -33,7 +33,13 @@ $(GEN_STAMP): $(VENV)/.stamp $(PROTOS)
 
 # Test files run in parallel, one worker per core (pytest-xdist); a file stays on
 # one worker, so its module fixtures (planned strategies) are computed once.
+# Every check runs; the cases marked `deep` (the same check on further tasks,
+# scales and variants) wait for test-deep, which keeps CI within its time.
 test: gen
+	$(PY) -m pytest -q -n auto --dist loadfile --durations=15 -m "not deep"
+
+# Everything, the deep cases included (about twice as long as `make test`).
+test-deep: gen
 	$(PY) -m pytest -q -n auto --dist loadfile --durations=15
 
 # The inner loop: everything but the wheel/container builds and the long

@@ -15,7 +15,7 @@
 #   run     read-only (a tmpfs on /tmp), every capability dropped, no new
 #           privileges, on a free loopback port; waits (bounded) until its
 #           HEALTHCHECK says healthy
-#   plan    `finemotion plan examples/lmt-fig17-sensing.json --server
+#   plan    `finemotion plan examples/lmt-fig11-two-motions.json --server
 #           127.0.0.1:PORT` (the project's .venv if there is one, otherwise
 #           the image's own CLI in a second container); must be certified
 #   stop    `docker stop`: exit status 0 and a clean "stopped" event in the log
@@ -45,7 +45,7 @@ CACHE=${FINEMOTION_CI_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/finemotion-ci}
 DEBIAN_MIRROR=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
 BOOT_SUITE=bookworm
 BOOT_PACKAGES=python3,python3-venv
-TASK=examples/lmt-fig17-sensing.json
+TASK=examples/lmt-fig11-two-motions.json
 HEALTH_SECONDS=120
 
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/finemotion-ci.XXXXXX")
@@ -366,7 +366,7 @@ import json, sys
 r = json.load(open(sys.argv[1]))
 print(f"ci-container: {r['task']}: {r['status']}, {r['motions']} motions, {r['certification']} "
       f"({r['seconds']:.1f} s on the server)")
-sys.exit(0 if r["certified"] is True and r["task"] == "lmt-fig17-sensing" else 1)
+sys.exit(0 if r["certified"] is True and r["task"] == "lmt-fig11-two-motions" else 1)
 EOF
 }
 

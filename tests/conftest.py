@@ -19,24 +19,46 @@ settings.load_profile("ci" if __import__("os").environ.get("CI") else "loaded")
 
 
 @__import__("pytest").fixture(scope="session")
-def planned():
+def planned(tmp_path_factory, worker_id):
     """``planned(name) -> (task, space, SynthesisResult)``: a reference task planned (and certified) once per
-    test worker, shared by every module the worker runs (the results are frozen values: nothing may change them)."""
+    test run, shared by every module (the results are frozen values: nothing may change them).
+
+    Parallel workers share the plans through files in the run's temporary directory: the first worker to
+    need a task plans it under a lock, the others wait for it and read it."""
+    import fcntl
+    import pickle
     import time
 
     from finemotion.core.geometry import build_free_space
     from finemotion.core.synthesis import synthesize
     from tests.geometries import load_example
 
+    shared = None if worker_id == "master" else tmp_path_factory.getbasetemp().parent / "planned"
     cache = {}
+
+    def plan(name: str):
+        task = load_example(name)
+        space = build_free_space(task)
+        t0 = time.monotonic()
+        result = synthesize(task, space=space)
+        return task, space, result, time.monotonic() - t0
+
+    def shared_plan(name: str):
+        shared.mkdir(exist_ok=True)
+        path = shared / f"{name}.pickle"
+        with open(shared / f"{name}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if path.exists():
+                return pickle.loads(path.read_bytes())
+            value = plan(name)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_bytes(pickle.dumps(value))
+            tmp.replace(path)
+            return value
 
     def get(name: str):
         if name not in cache:
-            task = load_example(name)
-            space = build_free_space(task)
-            t0 = time.monotonic()
-            result = synthesize(task, space=space)
-            cache[name] = (task, space, result, time.monotonic() - t0)
+            cache[name] = plan(name) if shared is None else shared_plan(name)
         return cache[name][:3]
 
     return get

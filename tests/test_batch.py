@@ -10,7 +10,6 @@ import pytest
 
 from finemotion import batch
 from finemotion.cli.main import main
-from finemotion.core.synthesis import synthesize
 from tests.geometries import EXAMPLES, load_example
 
 #: Quick reference tasks (a few seconds each).
@@ -27,7 +26,7 @@ def _tasks():
     return out
 
 
-def test_cli_batch_in_process_writes_one_certified_strategy_per_task(tmp_path, capsys):
+def test_cli_batch_in_process_writes_one_certified_strategy_per_task(tmp_path, capsys, planned):
     out = tmp_path / "out"
     code = main(["--quiet", "batch", *(str(EXAMPLES / f"{n}.json") for n in NAMES), "-o", str(out), "--json"])
     assert code == 0
@@ -39,16 +38,15 @@ def test_cli_batch_in_process_writes_one_certified_strategy_per_task(tmp_path, c
         assert row["certified"] and row["where"] == "in-process"
         written = json.loads((out / f"{name}.strategy.json").read_text())
         # The same strategy a single plan writes.
-        assert written["levels"] == synthesize(load_example(name)).strategy.to_dict()["levels"]
+        assert written["levels"] == planned(name)[2].strategy.to_dict()["levels"]
 
 
-def test_batch_on_a_local_ray_instance_equals_in_process():
+def test_batch_on_a_local_ray_instance_equals_in_process(planned):
     pytest.importorskip("ray")
-    here = {item.name: item for item in batch.plan_batch(_tasks())}
     there = {item.name: item for item in batch.plan_batch(_tasks(), ray=batch.LOCAL, num_cpus=2)}
     assert set(there) == set(NAMES)
     for name in NAMES:
-        a, b = here[name].result, there[name].result
+        a, b = planned(name)[2], there[name].result  # in-process: the batch's in-process path is the test above
         assert b.certified and b.status == a.status
         assert b.strategy.to_dict() == a.strategy.to_dict()
         assert there[name].where == "ray-local"

@@ -111,9 +111,8 @@ def signature(result):
 
 
 @pytest.fixture(scope="module")
-def reference_plan():
-    _, task = load_task(REFERENCE)
-    result = synthesize(task)
+def reference_plan(planned):
+    _, _, result = planned(REFERENCE.stem)
     assert result.certified, result.reason
     return signature(result)
 

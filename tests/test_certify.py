@@ -202,7 +202,13 @@ VARIANTS = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(VARIANTS))
+#: Shifts that found nothing of their own (``make test-deep`` runs them).
+DEEP_VARIANTS = ("fig11 shifted by (0.1, 0.1)", "fig10 shifted by (-5/3, -1/9)")
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=[pytest.mark.deep] if n in DEEP_VARIANTS else []) for n in sorted(VARIANTS)]
+)
 def test_reference_variants_certify(name):
     task = VARIANTS[name]()
     result = synthesize(task)

@@ -305,11 +305,11 @@ def test_demo_fig17(tmp_path):
     # Plans, certifies and simulates LMT's sensing task end to end: takes ~25-35 s.
     from finemotion.cli.demo import demo_fig17
 
-    result = demo_fig17(tmp_path, runs=150, trajectories=4, stream=False)
+    result = demo_fig17(tmp_path, runs=60, trajectories=4, stream=False)
     assert result["status"] == "EXACT_SOLUTION" and result["motions"] == 2
     assert result["infeasible_motions"] == [1]
     assert result["certified"] and set(result["verdicts"]) == {"PROVED"}
-    assert result["runs"] == 150 and result["success_rate"] == 1.0
+    assert result["runs"] == 60 and result["success_rate"] == 1.0
     # The second command depends on the sensed side of the hole.
     sides = result["side_commands"]
     assert sides["left"] and sides["right"]

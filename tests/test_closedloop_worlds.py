@@ -25,7 +25,6 @@ from finemotion.core import closedloop
 from finemotion.core.closedloop import World, sample_world, simulate_strategy
 from finemotion.core.geometry import CSurface, FreeSpace, build_free_space
 from finemotion.core.simulate import DamperWorld
-from finemotion.core.synthesis import synthesize
 from finemotion.core.task import Obstacle, Task, Tolerances
 from finemotion.executor import Executor
 from finemotion.model import PlanStatus
@@ -44,9 +43,8 @@ def _with_tolerances(task: Task, delta: float, eps_t: float = 0.0, mu=None) -> T
 
 
 @pytest.fixture(scope="module")
-def fig17():
-    task = parse_task_json(FIG17.read_text())[1]
-    result = synthesize(task)
+def fig17(planned):
+    task, _, result = planned("lmt-fig17-sensing")
     assert result.status == PlanStatus.EXACT_SOLUTION
     return task, result.strategy
 

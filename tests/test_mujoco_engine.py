@@ -30,7 +30,6 @@ from finemotion.core import closedloop
 from finemotion.core.closedloop import World, simulate_strategy
 from finemotion.core.geometry import build_free_space
 from finemotion.core.simulate import DamperWorld, constant, simulate_motion
-from finemotion.core.synthesis import synthesize
 from finemotion.core.task import Obstacle, Task
 from finemotion.executor import Executor
 from finemotion.model import PlanStatus
@@ -167,10 +166,9 @@ def test_the_chamfered_peg_drops_into_its_hole_as_in_the_builtin_simulator():
 
 
 @pytest.fixture(scope="module")
-def fig15():
+def fig15(planned):
     path = EXAMPLES / "lmt-fig15-history.json"
-    task = parse_task_json(path.read_text())[1]
-    result = synthesize(task)
+    task, _, result = planned(path.stem)
     assert result.status == PlanStatus.EXACT_SOLUTION
     return path, task, result.strategy
 

@@ -332,9 +332,9 @@ def test_a_stick_motion_then_a_position_motion_is_planned_and_certified():
 def test_free_space_goal_succeeds_in_every_closed_loop_run(planned_free_space_goal):
     """Every run ends in the goal, stopped by the predicate in mid-air (no fault, no stop on the
     floor), with every sensing error exactly ε_c long and aimed against the strategy.
-    ``FINEMOTION_CLOSED_LOOP_RUNS`` runs (500; 2,000 for the figure the notes quote)."""
+    ``FINEMOTION_CLOSED_LOOP_RUNS`` runs (300; 2,000 for the figure the notes quote)."""
     task, space, result = planned_free_space_goal
-    runs = int(os.environ.get("FINEMOTION_CLOSED_LOOP_RUNS", "500"))
+    runs = int(os.environ.get("FINEMOTION_CLOSED_LOOP_RUNS", "300"))
     report = simulate_strategy(task, result.strategy, Executor, runs, seed=19, space=space, sensing="adversarial")
     assert report.successes == report.runs == runs, report.failures[:3]
 

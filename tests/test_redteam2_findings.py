@@ -339,10 +339,8 @@ def test_stick_slide_chattering_motion_terminates():
     ft = frame.task_in(task)
     k = 1.0 / frame.unit
     h = _chatter_history(ft.eps_v, 8.0, 0.15, 0.04, 0.999)
-    out = simulate_motion(
-        build_free_space(ft), (5.5 * k, 3.5 * k), CHATTER_THETA, ft.eps_v, h, dt=0.001, max_time=120.0
-    )
-    # observed: 'timeout' at t = 120 s on the floor; by construction it never stops
+    out = simulate_motion(build_free_space(ft), (5.5 * k, 3.5 * k), CHATTER_THETA, ft.eps_v, h, dt=0.001, max_time=30.0)
+    # observed: 'timeout' at t = 30 s (as at 120 s) on the floor; by construction it never stops
     assert out.status == "stopped", f"certified, but the motion {out.status} at {out.position} after {out.time} s"
 
 

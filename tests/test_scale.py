@@ -60,6 +60,15 @@ SHIFTED = ("infeasible-sticky", "lmt-fig15-history", "sliding-goal", "dead-recko
 UNSCALED = ("lmt-fig17-sensing",)
 
 
+#: Run by ``make test-deep`` only.  The default run keeps at least one variant
+#: of every task and every variant on at least one task.
+DEEP = {
+    ("chamfered-peg", "x1e3"),
+    ("sliding-goal", "x1e-5"),
+    ("dead-reckoning", "x1e3"),
+}
+
+
 def variants_of(name: str):
     if name in UNSCALED:
         return ()
@@ -106,7 +115,11 @@ def _all_succeed(task, strategy) -> bool:
 
 @pytest.mark.parametrize(
     "name, variant",
-    [pytest.param(name, VARIANTS[v], id=f"{name}-{v}") for name in REFERENCE for v in variants_of(name)],
+    [
+        pytest.param(name, VARIANTS[v], id=f"{name}-{v}", marks=[pytest.mark.deep] if (name, v) in DEEP else [])
+        for name in REFERENCE
+        for v in variants_of(name)
+    ],
 )
 def test_same_answer_at_every_scale(reference, name, variant):
     doc, base = reference(name)

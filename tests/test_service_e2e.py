@@ -430,11 +430,11 @@ def test_preimage_equals_in_process(planner):
     assert union(r.weak).buffer(1e-9).covers(union(r.strong))
 
 
-def test_verify_and_simulate_a_planned_strategy(planner):
+def test_verify_and_simulate_a_planned_strategy(planner, planned):
     from finemotion.executor import Executor
 
     d = example("lmt-fig17-sensing")
-    local = in_process(d)
+    local = planned("lmt-fig17-sensing")[2]  # with its witnesses, as the service returns it
     cert = planner.verify(d, local.strategy.to_dict())
     assert_well_formed_certificate(cert)
     assert cert.certified, [o.detail for o in cert.not_proved()]
@@ -595,7 +595,7 @@ def test_without_the_checker_verify_is_unimplemented_and_plans_are_not_certified
         server.stop(0).wait()
 
 
-def test_the_embedded_default_plans_like_a_server():
+def test_the_embedded_default_plans_like_a_server(planned):
     # Planner() runs the same service in this process: same result as the
     # in-process solver, and the embedded server is gone after close().
     task = example("lmt-fig10-biased-search")
@@ -603,7 +603,7 @@ def test_the_embedded_default_plans_like_a_server():
         assert embedded.health() == "SERVING"
         result = embedded.plan(task)
         target = embedded.target
-    local = in_process(task)
+    local = planned("lmt-fig10-biased-search")[2]
     assert result.status is EXACT and result.motions == local.motions == 1
     assert canonical_strategy(result.strategy) == canonical_strategy(local.strategy)
     assert result.certificate.certified

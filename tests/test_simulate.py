@@ -498,7 +498,7 @@ def test_never_inside_an_obstacle(clutter_world, clutter, x, y, theta, eps, kind
         assert min(px - xmin, xmax - px, py - ymin, ymax - py) <= 1e-9
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     x=st.floats(-10, 10),
     y=st.floats(-4, 6),

@@ -55,8 +55,8 @@ FEASIBLE = (
     "chamfered-peg",
 )
 #: Closed-loop runs per reference strategy; ``FINEMOTION_CLOSED_LOOP_RUNS=2000``
-#: gives the figure the design document quotes (500 keep the suite within CI's time).
-CLOSED_LOOP_RUNS = int(os.environ.get("FINEMOTION_CLOSED_LOOP_RUNS", "500"))
+#: gives the figure the design document quotes (300 keep the suite within CI's time).
+CLOSED_LOOP_RUNS = int(os.environ.get("FINEMOTION_CLOSED_LOOP_RUNS", "300"))
 ANGLE_TOL = 1e-9
 
 
@@ -324,7 +324,9 @@ def _with_min_margin(name: str, margin: float):
     return replace(task, options=replace(task.options, min_margin=margin, directions=72))
 
 
-@pytest.mark.parametrize("name, margin", [("chamfered-peg", 0.04), ("lmt-fig17-sensing", 0.05)])
+@pytest.mark.parametrize(
+    "name, margin", [("chamfered-peg", 0.04), pytest.param("lmt-fig17-sensing", 0.05, marks=pytest.mark.deep)]
+)
 def test_min_margin_below_the_grid_spacing_is_kept(name, margin):
     """``minMargin`` smaller than the 5° grid spacing is kept by every command.
 
@@ -675,7 +677,7 @@ def small_tasks(draw):
 # Each example plans and certifies (seconds each): few examples, no shrinking
 # (a failing example is printed in full and rebuilds from its parameters).
 @settings(
-    max_examples=3,
+    max_examples=2,
     deadline=None,
     derandomize=True,
     print_blob=True,

@@ -203,11 +203,12 @@ def test_end_to_end_fig17_both_sides_backed(tmp_path, capsys):
             "position",
             "--max-motions",
             "2",
+            # Around the frontier (between 0.875 and 1): the two ends are the two probes.
             "--range",
-            "0.5",
-            "1.5",
+            "0.85",
+            "1.05",
             "--precision",
-            "0.2",
+            "0.25",
             "--jobs",
             "1",
             "--out",
@@ -222,7 +223,7 @@ def test_end_to_end_fig17_both_sides_backed(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["converged"] and summary["backed"]
     below, above = summary["below"], summary["above"]
-    assert below < above <= below * 1.2 + 1e-12
+    assert below < above <= below * 1.25 + 1e-12
     assert "bracket: certified at" in printed
     # Below: the task written is the task at the value, and its strategy is proved again.
     _, task = load_task(out / "below-task.json")

@@ -38,16 +38,16 @@ def target():
 
 
 def test_the_rpc_brackets_fig15_as_the_in_process_search_does(target):
-    # Fig. 15's control error frontier for 2 motions lies near 0.43 rad: a few probes, each a plan of
+    # Fig. 15's control error frontier for 2 motions lies near 0.43 rad: three probes, each a plan of
     # a few seconds (fig17's position frontier took twice as long for the same check).
     task = example(FIG15)
     seen = []
     with Planner(target, timeout=300) as p:
         r = p.design_tolerance(
-            task, "velocityAngle", max_motions=2, ranges=[(0.25, 0.7)], precision=0.2, progress=seen.append
+            task, "velocityAngle", max_motions=2, ranges=[(0.35, 0.5)], precision=0.2, progress=seen.append
         )
     spec = tolerance.ProbeSpec(task, ("velocityAngle",), 2, None, 0)
-    local = td.find_frontier(partial(tolerance.evaluate, spec), 0.25, 0.7, precision=0.2, points_per_round=1)
+    local = td.find_frontier(partial(tolerance.evaluate, spec), 0.35, 0.5, precision=0.2, points_per_round=1)
     # The same probes, in the same order, with the same outcomes.
     outcome = {td.CERTIFIED: "CERTIFIED", td.INFEASIBLE: "INFEASIBLE", td.UNBACKED: "UNBACKED"}
     assert [(x.values[0], x.outcome.name) for x in r.probes] == [(x.value, outcome[x.outcome]) for x in local.probes]
@@ -57,7 +57,7 @@ def test_the_rpc_brackets_fig15_as_the_in_process_search_does(target):
     # One progress message per probe, each as the result lists it.
     assert seen == list(r.probes) and len(seen) >= 3
     assert r.vary == (model.ToleranceParameter.VELOCITY_ANGLE,) and r.find is model.ToleranceSearch.MAX
-    assert r.ranges == (model.ToleranceRange(0.25, 0.7),)
+    assert r.ranges == (model.ToleranceRange(0.35, 0.5),)
     # Below: a strategy the checker proves again for the task at that value.
     below = r.below_result
     assert below.status is model.PlanStatus.EXACT_SOLUTION and below.certified
