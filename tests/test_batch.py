@@ -1,8 +1,12 @@
-"""Batch planning (finemotion/batch.py, ``finemotion batch``): in-process and on a local
-Ray instance, with the very strategies a single plan gives."""
+"""Batch work in-process and on a local Ray instance, with the very results one process gives:
+planning (finemotion/batch.py, ``finemotion batch``) and the probes of ``finemotion tolerance``
+(a frontier and a 2-D map, finemotion/raybatch.py ``probe_map``)."""
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import io
 import json
 from dataclasses import replace
 
@@ -73,3 +77,78 @@ def test_plan_batch_refuses_repeated_names():
     task = load_example("lmt-fig15-history")
     with pytest.raises(ValueError, match="unique"):
         list(batch.plan_batch([("a", task), ("a", task)]))
+
+
+#: A 1-D search of Fig. 10's control error with one motion: certified at 0, infeasible at 0.4, and
+#: one probe between (the budget): the same three probes however many values a round sends.
+FRONTIER = ["--vary", "velocityAngle", "--range", "0", "0.4", "--max-motions", "1", "--max-probes", "3"]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A local Ray instance this test module starts (after the batch test, which starts its own)."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, object_store_memory=100 * 2**20)
+    yield ray
+    ray.shutdown()
+
+
+@functools.lru_cache(maxsize=None)
+def _in_process_frontier() -> str:
+    return json.dumps(_tolerance_json([str(EXAMPLES / "lmt-fig10-biased-search.json"), *FRONTIER, "-j", "1"]))
+
+
+def _tolerance_json(argv) -> dict:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(["tolerance", *argv, "--json", "--quiet"])
+    assert code in (0, 5), out.getvalue()  # 5: the probe budget ends the search before its precision
+    return json.loads(out.getvalue())
+
+
+def _outcomes(rows):
+    return [(r["value"], r["outcome"], r["status"], r["motions"]) for r in rows]
+
+
+def test_tolerance_probes_on_ray_are_the_in_process_search(cluster):
+    """``tolerance --ray local -j 2``: both ends in one round of Ray tasks, then the middle; the
+    probes, outcomes and bracket of the same search in one process.  An instance the process
+    already runs is used and left running."""
+    there = _tolerance_json([str(EXAMPLES / "lmt-fig10-biased-search.json"), *FRONTIER, "-j", "2", "--ray", "local"])
+    assert cluster.is_initialized()
+    here = json.loads(_in_process_frontier())
+    assert _outcomes(there["probes"]) == _outcomes(here["probes"])
+    assert [r["outcome"] for r in here["probes"]] == ["certified", "infeasible", "certified"]
+    for key in ("below", "above", "backed", "stop"):
+        assert there[key] == here[key], key
+
+
+def test_design_tolerance_runs_its_probes_on_the_services_ray_cluster(cluster):
+    """``ServiceConfig.ray``: DesignTolerance joins the cluster, runs its probes there and answers
+    with the probes of the same search in one process."""
+    from finemotion import Planner
+    from finemotion.service.limits import ServiceConfig
+    from finemotion.service.server import create_server
+    from tests.service_helpers import example
+
+    from ray._private import state  # Ray's own job table: which drivers joined
+
+    drivers = len(state.state.job_table())
+    server, port = create_server(0, config=ServiceConfig(workers=1, ray=cluster.get_runtime_context().gcs_address))
+    try:
+        with Planner(f"127.0.0.1:{port}", timeout=300) as p:
+            r = p.design_tolerance(
+                example("lmt-fig10-biased-search"),
+                "velocityAngle",
+                ranges=[(0.0, 0.4)],
+                max_motions=1,
+                max_probes=3,
+            )
+    finally:
+        server.stop(0).wait()
+    assert len(state.state.job_table()) == drivers + 1  # the worker computing the request
+    here = json.loads(_in_process_frontier())
+    assert [(x.values[0], x.outcome.name.lower(), x.motions or None) for x in r.probes] == [
+        (row["value"], row["outcome"], row["motions"] or None) for row in here["probes"]
+    ]
+    assert r.below.values[0] == here["below"] and r.above.values[0] == here["above"]

@@ -11,8 +11,11 @@ never narrows the bracket; it is reported.
 
 With two names (``--vary A,B``) it maps feasibility on a grid instead.
 
-Probes run in a process pool (``--jobs``); each plans within the task's time
-limit (or ``--time-limit``).  With ``--server HOST:PORT`` the service's
+Probes run in a process pool (``--jobs``), or as Ray tasks (``--ray local``
+starts a local instance, ``--ray ADDRESS`` joins a cluster; ``--jobs`` values
+per round of a 1-D search), with the same probes and bracket as in one
+process for the same ``--jobs``; each plans within the task's time limit (or
+``--time-limit``).  With ``--server HOST:PORT`` the service's
 DesignTolerance computes the same search, its probes one after another
 (bisection; ``--jobs`` does not apply), and the result is printed and
 written the same way.
@@ -56,6 +59,7 @@ from finemotion.tolerancetask import (  # noqa: F401 - the CLI's names for the s
 )
 
 EXIT_OK = 0
+EXIT_INTERNAL = 1
 EXIT_INVALID = 2
 EXIT_INFEASIBLE = 3
 EXIT_UNBACKED = 5
@@ -124,14 +128,21 @@ def _probe_line(p: td.Probe, names: Sequence[str]) -> str:
 
 
 def make_map(
-    jobs: int, names: Sequence[str], quiet: bool, total: Optional[int] = None
+    jobs: int,
+    names: Sequence[str],
+    quiet: bool,
+    total: Optional[int] = None,
+    ray: Optional[str] = None,
+    cpus: Optional[int] = None,
 ) -> Tuple[Callable, Callable[[], None]]:
     """``map_probes`` for the core, and a function closing its pool (and its progress bar).
 
     Each probe is written to stderr as it finishes; on a terminal above a
     progress bar of the probes done of at most ``total`` (tqdm, when
     installed).  ``jobs`` > 1 runs them in a pool of spawned processes (a
-    fresh interpreter: no solver state or threads inherited by a fork).
+    fresh interpreter: no solver state or threads inherited by a fork);
+    ``ray`` (``"local"`` or an address) runs each as a Ray task instead
+    (:func:`finemotion.raybatch.probe_map`; ``cpus`` for a local instance).
     """
     bar = make_bar(sys.stderr, "tolerance: probes", total, "probe") if not quiet and sys.stderr.isatty() else None
 
@@ -147,6 +158,26 @@ def make_map(
     def close_bar() -> None:
         if bar is not None:
             bar.close()
+
+    if ray is not None:
+        try:
+            from finemotion import batch, raybatch
+        except ImportError:
+            close_bar()
+            raise ToleranceError(
+                "--ray: Ray is not installed: pip install 'finemotion[ray]' (or run without --ray)"
+            ) from None
+        try:
+            on_ray, close_ray = raybatch.probe_map(ray, cpus, note)
+        except batch.RayUnavailable as e:
+            close_bar()
+            raise ToleranceError(f"--ray: {e}", EXIT_INTERNAL) from None
+
+        def close_all() -> None:
+            close_ray()
+            close_bar()
+
+        return on_ray, close_all
 
     if jobs <= 1:
 
@@ -254,9 +285,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=integer(1, 256),
         default=os.cpu_count() or 1,
         metavar="N",
-        help="probes run in parallel (default: the number of CPUs); a 1-D search probes N values per round; "
+        help="probes run in parallel (default: the number of CPUs); a 1-D search probes N values per round "
+        "(also with --ray: give the cluster's CPUs); "
         "with --server the service runs the probes one after another (bisection) and this does not apply",
     )
+    p.add_argument(
+        "--ray",
+        metavar="local|ADDRESS",
+        help="run the probes as Ray tasks: 'local' starts a local instance (stopped at the end), an address "
+        "('auto', HOST:PORT) joins a running cluster whose nodes have finemotion installed",
+    )
+    p.add_argument("--cpus", type=integer(1), metavar="N", help="with --ray local: CPUs to use (default: all)")
     p.add_argument("--seed", type=int, default=0, help="seed of the solver (default 0)")
     p.add_argument(
         "--out",
@@ -367,7 +406,11 @@ def run(args: argparse.Namespace, render: Callable[[], object]) -> int:
     d = _read(args.task, limits)
     ranges = _ranges(args, d)
     spec = ProbeSpec(d, names, args.max_motions, args.time_limit, args.seed, limits)
+    if args.cpus is not None and args.ray != "local":
+        raise ToleranceError("--cpus: only with --ray local")
     if getattr(args, "server", None):
+        if args.ray is not None:
+            raise ToleranceError("--ray: not with --server (the service runs the probes)")
         if args.out is not None:
             _writable_dir(args.out, "--out")
         return _remote(args, spec, ranges, render)
@@ -375,7 +418,9 @@ def run(args: argparse.Namespace, render: Callable[[], object]) -> int:
     if args.out is not None:
         _writable_dir(args.out, "--out")
     # The probes are at most --max-probes (a frontier) or the grid's points (a map).
-    mapper, close = make_map(args.jobs, names, args.quiet, args.max_probes if len(names) == 1 else args.grid**2)
+    mapper, close = make_map(
+        args.jobs, names, args.quiet, args.max_probes if len(names) == 1 else args.grid**2, args.ray, args.cpus
+    )
     t0 = time.monotonic()
     try:
         if len(names) == 1:

@@ -89,6 +89,14 @@ class ServiceConfig:
     operation_keep_seconds : float
         How long a finished operation's result stays available to
         GetOperation and WaitOperation (it is then forgotten).
+    ray : str
+        The address of a Ray cluster (``HOST:PORT`` or ``"auto"``; ``""``,
+        the default: none) whose nodes have finemotion installed: a
+        DesignTolerance request then runs its probes there as Ray tasks (a
+        grid all at once, a frontier one per round as without Ray), from a
+        worker process that is not under ``request_memory_bytes`` (a Ray
+        driver maps the cluster's object store; the probes run under the
+        cluster's limits).  Its deadline still holds.
     """
 
     workers: int = field(default_factory=_default_workers)
@@ -108,6 +116,7 @@ class ServiceConfig:
     drain_seconds: float = 0.0
     max_operations: int = 64
     operation_keep_seconds: float = 3600.0
+    ray: str = ""
 
     @property
     def planning_threads(self) -> int:

@@ -552,7 +552,9 @@ class PlannerServicer:
         if the RPC ended first.  Blocks until the worker has stopped."""
         record = call.record
         payload = dict(payload, deadline=call.work_deadline())
-        budget = self.config.request_memory_bytes
+        # A Ray driver maps the cluster's object store: the budget bounds the work, which runs on
+        # the cluster under its own limits (ServiceConfig.ray).
+        budget = 0 if payload.get("ray") else self.config.request_memory_bytes
 
         def job():
             record.worker_start = time.monotonic()
@@ -850,7 +852,9 @@ class PlannerServicer:
         ranges, bad = self._tolerance_ranges(request, d, options)
         if bad:
             raise invalid(bad)
-        payload = dict(options, task=d, ranges=ranges, limits=self.limits)
+        payload = dict(options, task=d, ranges=ranges, limits=self.limits, ray=self.config.ray)
+        if self.config.ray:
+            call.record.extra["ray"] = self.config.ray
         response = yield from self._relay(
             call,
             "tolerance",

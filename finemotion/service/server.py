@@ -458,6 +458,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"how long a finished operation's result stays available (default {base.operation_keep_seconds:g})",
     )
     p.add_argument(
+        "--ray",
+        default=base.ray,
+        metavar="ADDRESS",
+        help="a Ray cluster (HOST:PORT or 'auto') whose nodes have finemotion installed: DesignTolerance "
+        "runs its probes there (a grid all at once), outside --request-memory (default: none, in the worker)",
+    )
+    p.add_argument(
         "--log-level",
         default="info",
         choices=["debug", "info", "warning", "error"],
@@ -473,6 +480,8 @@ def config_from_args(args: argparse.Namespace) -> ServiceConfig:
             f"--max-request-seconds ({args.max_request_seconds:g}) must be 0 (no bound) or at least "
             f"--max-time-limit ({args.max_time_limit:g}): planning would be cut short"
         )
+    if args.ray == "local":
+        raise ValueError("--ray: a cluster's address (HOST:PORT or 'auto'); start one with `ray start --head`")
     if 0 < args.request_memory < MIN_REQUEST_MEMORY:
         raise ValueError(
             f"--request-memory must be 0 (no budget) or at least {format_bytes(MIN_REQUEST_MEMORY)} "
@@ -509,6 +518,7 @@ def config_from_args(args: argparse.Namespace) -> ServiceConfig:
         drain_seconds=args.drain,
         max_operations=args.max_operations,
         operation_keep_seconds=args.operation_keep_seconds,
+        ray=args.ray,
     )
 
 

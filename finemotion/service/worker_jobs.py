@@ -13,6 +13,7 @@ import importlib
 import math
 import time
 from dataclasses import replace
+from functools import partial
 from typing import Callable, Dict
 
 from google.protobuf import json_format
@@ -195,6 +196,33 @@ def _probe_message(p: td.Probe) -> planner_pb2.ToleranceProbe:
     return json_format.ParseDict(probe_model(p).to_dict(), planner_pb2.ToleranceProbe())
 
 
+def probe_within(spec: tolerancetask.ProbeSpec, limits, late: str, budget: float, value) -> td.Probe:
+    """One probe of a tolerance design: the task at ``value`` planned and certified within its time
+    limit and ``budget`` seconds (no probe at all when the budget is spent: ``late`` says why).
+
+    A function of plain values (no clock of this machine, no pipe), so a Ray worker elsewhere
+    computes the same probe."""
+    started = time.monotonic()
+    d = tolerancetask.task_at(spec, value)
+    if budget <= 0:
+        return td.Probe(value, td.UNBACKED, "ABORTED", 0, 0.0, late, {"task": d})
+    try:
+        task, space = tolerancetask.parse_probe_task(d, limits)
+    except TaskValidationError as e:
+        return tolerancetask.invalid_probe(value, d, e, started)
+    limit_s = spec.time_limit if spec.time_limit is not None else task.options.time_limit_seconds
+    # A probe asks whether a strategy exists: level skipping changes how it runs, not that.
+    result = synthesis.synthesize(
+        task,
+        space=space,
+        termination=Termination.after(max(0.0, min(limit_s, budget))),
+        seed=spec.seed,
+        certify=True,
+        level_skipping=False,
+    )
+    return tolerancetask.probe_of(value, d, result, started)
+
+
 def tolerance_job(p: dict, progress: Callable) -> bytes:
     """A tolerance design (:mod:`finemotion.core.tolerancedesign`), one probe after another.
 
@@ -205,6 +233,10 @@ def tolerance_job(p: dict, progress: Callable) -> bytes:
     serialized ``ToleranceProbe``.  Once that time is spent no new probe
     starts and the result says so (its ``stop``); a probe whose planning
     cannot be interrupted in time loses the request to the deadline.
+
+    With ``p["ray"]`` (a cluster's address, ``ServiceConfig.ray``) the probes are Ray tasks
+    (:func:`finemotion.raybatch.probe_map`): a frontier still one per round (the same search), a
+    grid all its points at once; each gets the time left to the deadline when its round starts.
     """
     t0 = time.monotonic()
     names = tuple(p["names"])
@@ -214,31 +246,31 @@ def tolerance_job(p: dict, progress: Callable) -> bytes:
     end = None if deadline is None else deadline - TOLERANCE_RESERVE_SECONDS
     late = f"the request's deadline is {TOLERANCE_RESERVE_SECONDS:g} s away: no further probe started"
 
-    def probe(value) -> td.Probe:
-        started = time.monotonic()
-        d = tolerancetask.task_at(spec, value)
-        if _time_left(end) <= 0:
-            found = td.Probe(value, td.UNBACKED, "ABORTED", 0, 0.0, late, {"task": d})
-        else:
-            try:
-                task, space = tolerancetask.parse_probe_task(d, limits)
-            except TaskValidationError as e:
-                found = tolerancetask.invalid_probe(value, d, e, started)
-            else:
-                limit_s = spec.time_limit if spec.time_limit is not None else task.options.time_limit_seconds
-                # A probe asks whether a strategy exists: level skipping changes how it runs, not that.
-                result = synthesis.synthesize(
-                    task,
-                    space=space,
-                    termination=_termination(end, limit_s),
-                    seed=spec.seed,
-                    certify=True,
-                    level_skipping=False,
-                )
-                found = tolerancetask.probe_of(value, d, result, started)
+    def report(found: td.Probe) -> None:
         progress(_probe_message(found).SerializeToString())
+
+    def probe(value) -> td.Probe:
+        found = probe_within(spec, limits, late, _time_left(end), value)
+        report(found)
         return found
 
+    map_probes, close = None, lambda: None
+    if p.get("ray"):
+        from finemotion import raybatch
+
+        on_ray, close = raybatch.probe_map(p["ray"], None, report)
+
+        def map_probes(_, values):
+            return on_ray(partial(probe_within, spec, limits, late, _time_left(end)), values)
+
+    try:
+        return _tolerance_result(p, names, t0, late, end, probe, map_probes)
+    finally:
+        close()
+
+
+def _tolerance_result(p: dict, names, t0: float, late: str, end, probe, map_probes) -> bytes:
+    """The search of :func:`tolerance_job` (a frontier or a grid) and its serialized result."""
     ranges = [tuple(r) for r in p["ranges"]]
     out = planner_pb2.ToleranceDesignResult(
         vary=[model.ToleranceParameter.of_task_name(n).number for n in names],
@@ -256,6 +288,7 @@ def tolerance_job(p: dict, progress: Callable) -> bytes:
             points_per_round=1,
             max_probes=p["max_probes"],
             termination=stop_at,
+            map_probes=map_probes,
         )
         out.find = (model.ToleranceSearch.MAX if find == "max" else model.ToleranceSearch.MIN).number
         out.backed, out.converged, out.monotone = frontier.backed, frontier.converged, frontier.monotone
@@ -270,7 +303,7 @@ def tolerance_job(p: dict, progress: Callable) -> bytes:
     else:
         xs = td.grid_values(*ranges[0], p["grid"])
         ys = td.grid_values(*ranges[1], p["grid"])
-        grid = td.feasibility_grid(probe, xs, ys)
+        grid = td.feasibility_grid(probe, xs, ys, map_probes=map_probes)
         out.x.extend(xs)
         out.y.extend(ys)
         out.cells.extend(_probe_message(x) for row in grid for x in row)
