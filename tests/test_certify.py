@@ -202,8 +202,9 @@ VARIANTS = {
 }
 
 
-#: Shifts that found nothing of their own (``make test-deep`` runs them).
-DEEP_VARIANTS = ("fig11 shifted by (0.1, 0.1)", "fig10 shifted by (-5/3, -1/9)")
+#: Run by ``make test-deep`` only: shifts that found nothing of their own, and Fig. 17's
+#: (planning it takes the longest; fig11 shifted by (1/3, 0.7) keeps an ulp-level regression).
+DEEP_VARIANTS = ("fig11 shifted by (0.1, 0.1)", "fig10 shifted by (-5/3, -1/9)", "fig17 shifted by (0.37, -0.21)")
 
 
 @pytest.mark.parametrize(

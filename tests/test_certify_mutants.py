@@ -61,7 +61,7 @@ SIM_RUNS = 40
 FIG17_KINDS = ("drop-top", "enlarge", "rotate-margin-top", "skip-unsafe")
 #: Every kind of mutant, in a fixed order.  On the other STICK strategies each kind
 #: runs on every other task (by this order and the task's place in
-#: :data:`ROTATED`): every kind still meets at least two strategies.
+#: :data:`ROTATED`): every kind still meets two strategies (one without the deep cases).
 KINDS = (
     "rotate-margin-top",
     "rotate-90-top",
@@ -361,10 +361,16 @@ def outcomes(planned) -> Callable[[str], List[Outcome]]:
             cache[name] = [evaluate(name, m) for m in mutants(name, task, space, result.strategy.to_dict())]
         return cache[name]
 
+    get.evaluated = cache  # type: ignore[attr-defined]
     return get
 
 
-@pytest.mark.parametrize("name", REFERENCE)
+#: Run by ``make test-deep`` only: of the four strategies the kinds alternate over
+#: (:data:`ROTATED`), these two; the other two still meet every kind.
+DEEP = ("chamfered-peg", "lmt-fig10-biased-search")
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=[pytest.mark.deep] if n in DEEP else []) for n in REFERENCE])
 def test_mutants_are_refuted_when_they_really_fail(outcomes, name):
     results = outcomes(name)
     assert len(results) >= 2
@@ -400,7 +406,9 @@ def test_mutants_are_refuted_when_they_really_fail(outcomes, name):
 
 
 def test_kill_rate(outcomes):
-    rows = [r for name in REFERENCE for r in outcomes(name)]
+    # The strategies this run's mutation tests evaluated (all of them when this test runs alone).
+    names = [n for n in REFERENCE if n in outcomes.evaluated] or list(REFERENCE)
+    rows = [r for name in names for r in outcomes(name)]
     failing = [r for r in rows if r.really_fails]
     killed = [r for r in failing if r.killed]
     watched = [r for r in failing if _ends_by_watched_predicate(r.mutant.strategy)]

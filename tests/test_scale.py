@@ -55,7 +55,7 @@ SCALE_OF = {
 SHIFTED = ("infeasible-sticky", "lmt-fig15-history", "sliding-goal", "dead-reckoning")
 
 
-#: Not planned at other scales here: LMT Fig. 17 (tests/test_certify.py plans it shifted, and
+#: Not planned at other scales here: LMT Fig. 17 (tests/test_certify.py plans it shifted, a deep case, and
 #: the scale-free frame is the same code for every task).
 UNSCALED = ("lmt-fig17-sensing",)
 

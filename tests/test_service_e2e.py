@@ -366,7 +366,7 @@ def test_16_concurrent_plans_all_complete_correctly(planner):
 def test_requests_beyond_the_pool_are_queued_or_refused_never_lost():
     workers, queued, n = 1, 1, 6
     server, port = create_server(0, config=ServiceConfig(workers=workers, max_queued_requests=queued))
-    task = with_options(example("lmt-fig17-sensing"), directions=4)
+    task = with_options(example("lmt-fig15-history"), directions=4)
     expected = canonical_strategy(in_process(task, witnesses=False).strategy)
     outcomes = []
     lock = threading.Lock()

@@ -144,7 +144,7 @@ def test_a_nominal_strategy_is_not_certified_when_the_friction_may_be_higher(fig
     assert [(f.min, f.max) for f in c.tolerances.friction] == [(0.25, 3.0)]
 
 
-@pytest.mark.parametrize("name", ["lmt-fig10-biased-search", "lmt-fig17-sensing"])
+@pytest.mark.parametrize("name", ["lmt-fig10-biased-search", pytest.param("lmt-fig17-sensing", marks=pytest.mark.deep)])
 def test_a_strategy_planned_within_tolerances_is_certified_for_them(name):
     task, r = _tolerant(name)
     assert r.certified, r.reason
@@ -163,7 +163,7 @@ def test_in_sampled_worlds_the_tolerant_strategy_succeeds_and_the_worlds_can_bre
     from finemotion.core.closedloop import simulate_strategy
     from finemotion.executor import Executor
 
-    task, tolerant = _tolerant("lmt-fig17-sensing")
+    task, tolerant = _tolerant("lmt-fig10-biased-search")  # planned for the test above (fig17 is its deep case)
     assert tolerant.certified
     robust = simulate_strategy(task, tolerant.strategy, Executor, 250, seed=3, sensing="at-bound")
     assert robust.worlds > 1
