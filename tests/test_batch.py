@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import io
+import os
 import json
 from dataclasses import replace
 
@@ -86,8 +87,14 @@ FRONTIER = ["--vary", "velocityAngle", "--range", "0", "0.4", "--max-motions", "
 
 @pytest.fixture(scope="module")
 def cluster():
-    """A local Ray instance this test module starts (after the batch test, which starts its own)."""
+    """A local Ray instance this test module starts (after the batch test, which starts its own).
+
+    The service's fork server is started first, as in a server that ran before Ray did: its
+    workers do not inherit what ``ray.init`` puts in this process's environment (the token mode)."""
     ray = pytest.importorskip("ray")
+    from finemotion.service import worker
+
+    worker.warm_up()
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, object_store_memory=100 * 2**20)
     yield ray
     ray.shutdown()
@@ -152,3 +159,29 @@ def test_design_tolerance_runs_its_probes_on_the_services_ray_cluster(cluster):
         (row["value"], row["outcome"], row["motions"] or None) for row in here["probes"]
     ]
     assert r.below.values[0] == here["below"] and r.above.values[0] == here["above"]
+
+
+def test_the_worker_joins_ray_with_the_servers_token(tmp_path, monkeypatch):
+    """What a service's worker takes along to join its cluster: the ``RAY_*`` variables, and the
+    token Ray would use in the server's process (the variable, else the file named, else the
+    default file), whatever the environment its fork server was started with."""
+    from finemotion.service.planner import _ray_environment
+
+    for key in [k for k in os.environ if k.startswith("RAY_")]:
+        monkeypatch.delenv(key)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert _ray_environment() == {}  # no token anywhere: Ray's own error at the join
+    (tmp_path / ".ray").mkdir()
+    (tmp_path / ".ray" / "auth_token").write_text("default-token\n")
+    assert _ray_environment() == {"RAY_AUTH_TOKEN": "default-token"}
+    named = tmp_path / "token"
+    named.write_text("named-token")
+    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(named))
+    monkeypatch.setenv("RAY_AUTH_MODE", "token")
+    assert _ray_environment() == {
+        "RAY_AUTH_TOKEN_PATH": str(named),
+        "RAY_AUTH_MODE": "token",
+        "RAY_AUTH_TOKEN": "named-token",
+    }
+    monkeypatch.setenv("RAY_AUTH_TOKEN", "given")
+    assert _ray_environment()["RAY_AUTH_TOKEN"] == "given"

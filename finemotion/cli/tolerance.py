@@ -35,7 +35,7 @@ from functools import partial
 from pathlib import Path
 from typing import Callable, List, Optional, Sequence, Tuple
 
-from finemotion import model
+from finemotion import batch, model
 from finemotion.cli import remote
 from finemotion.cli.progress import make_bar
 from finemotion.cli.strategies import write_strategy
@@ -161,7 +161,7 @@ def make_map(
 
     if ray is not None:
         try:
-            from finemotion import batch, raybatch
+            from finemotion import raybatch
         except ImportError:
             close_bar()
             raise ToleranceError(

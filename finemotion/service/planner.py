@@ -29,6 +29,7 @@ import json
 from concurrent import futures
 import logging
 import math
+import os
 import queue
 import threading
 import time
@@ -855,6 +856,7 @@ class PlannerServicer:
         payload = dict(options, task=d, ranges=ranges, limits=self.limits, ray=self.config.ray)
         if self.config.ray:
             call.record.extra["ray"] = self.config.ray
+            payload["ray_env"] = _ray_environment()
         response = yield from self._relay(
             call,
             "tolerance",
@@ -1075,3 +1077,22 @@ class PlannerServicer:
 
 def rename_all(violations, rename: Callable[[str], str]) -> List[FieldViolation]:
     return [FieldViolation(rename(v.field), v.description) for v in violations]
+
+
+def _ray_environment() -> Dict[str, str]:
+    """What the worker that joins the Ray cluster (ServiceConfig.ray) takes from this process:
+    its ``RAY_*`` variables, and the token Ray would use here (``RAY_AUTH_TOKEN``, else the file
+    ``RAY_AUTH_TOKEN_PATH`` names, else ``~/.ray/auth_token``, Ray's documented order), so that the
+    worker joins as this process would even when its fork server was started before they were set
+    or with another home directory."""
+    env = {k: v for k, v in os.environ.items() if k.startswith("RAY_")}
+    if not env.get("RAY_AUTH_TOKEN"):
+        path = env.get("RAY_AUTH_TOKEN_PATH") or os.path.expanduser(os.path.join("~", ".ray", "auth_token"))
+        try:
+            with open(path, encoding="utf-8") as f:
+                token = f.read().strip()
+        except OSError:
+            token = ""
+        if token:
+            env["RAY_AUTH_TOKEN"] = token
+    return env

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import os
 import time
 from dataclasses import replace
 from functools import partial
@@ -256,6 +257,8 @@ def tolerance_job(p: dict, progress: Callable) -> bytes:
 
     map_probes, close = None, lambda: None
     if p.get("ray"):
+        # Before Ray is imported: it reads its mode (RAY_AUTH_MODE) when it loads.
+        os.environ.update(p.get("ray_env", {}))
         from finemotion import raybatch
 
         on_ray, close = raybatch.probe_map(p["ray"], None, report)
