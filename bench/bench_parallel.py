@@ -3,15 +3,13 @@
 For the reference tasks and the issue's size target (the 200-edge staircase
 and the 201-edge comb of ``bench_synthesis.py``, 72 directions, at most 3
 motions) this plans each task with ``jobs=1`` and with ``jobs=N`` (N the
-usable cores, or ``--jobs``), without certification, and prints per row the
-projection time (all Out tables) and the total planning time of both, their
-ratios measured in the same run, and whether the two strategies are identical
-(they must be).  With ``--certify`` it plans and certifies, and adds the
-check's time (witnesses and check, ``certify_time``) of both, its ratio, and
-whether the two certificates decided the same (they must).  Times are
+usable cores, or ``--jobs``), without certification (the check runs in one
+process either way), and prints per row the projection time (all Out tables)
+and the total planning time of both, their ratios measured in the same run,
+and whether the two strategies are identical (they must be).  Times are
 wall-clock seconds on this machine; nothing is asserted.
 
-Run: ``.venv/bin/python bench/bench_parallel.py [--quick] [--certify] [--jobs N]``
+Run: ``.venv/bin/python bench/bench_parallel.py [--quick] [--jobs N]``
 (``--quick`` skips the 200-edge rows).
 """
 
@@ -50,7 +48,6 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="skip the 200-edge rows")
     ap.add_argument("--jobs", type=int, default=0, help="processes of the parallel run (default: every usable core)")
-    ap.add_argument("--certify", action="store_true", help="certify too, and time the check on 1 and N processes")
     args = ap.parse_args()
     jobs = parallel.resolve_jobs(args.jobs)
     print(
@@ -60,7 +57,6 @@ def main() -> None:
     header = (
         f"{'task':<26} {'status':<15} {'L':>2} {'proj 1':>7} {'proj N':>7} {'ratio':>6} "
         f"{'plan 1':>7} {'plan N':>7} {'ratio':>6} identical"
-        + (f" {'check 1':>7} {'check N':>7} {'ratio':>6} same verdicts" if args.certify else "")
     )
     print(header)
     print("-" * len(header))
@@ -69,27 +65,18 @@ def main() -> None:
         runs = []
         for j in (1, jobs):
             t0 = time.perf_counter()
-            r = synthesize(task, space=space, certify=args.certify, jobs=j)
+            r = synthesize(task, space=space, certify=False, jobs=j)
             runs.append((r, time.perf_counter() - t0))
         (r1, t1), (rn, tn) = runs
         p1, pn = _projection(r1.stats), _projection(rn.stats)
         same = r1.status == rn.status and (r1.strategy is None) == (rn.strategy is None)
         if same and r1.strategy is not None:
             same = r1.strategy.to_dict() == rn.strategy.to_dict()
-        row = (
+        print(
             f"{label:<26} {r1.status.name:<15} {r1.motions or '-':>2} {p1:>7.2f} {pn:>7.2f} {pn / p1:>6.2f} "
-            f"{t1:>7.2f} {tn:>7.2f} {tn / t1:>6.2f} {'yes' if same else 'NO':<9}"
+            f"{t1:>7.2f} {tn:>7.2f} {tn / t1:>6.2f} {'yes' if same else 'NO'}",
+            flush=True,
         )
-        if args.certify and r1.certificate is not None and rn.certificate is not None:
-            c1, cn = r1.stats.get("certify_time", 0.0), rn.stats.get("certify_time", 0.0)
-            agree = _decided(r1.certificate) == _decided(rn.certificate)
-            row += f" {c1:>7.2f} {cn:>7.2f} {cn / c1 if c1 else float('nan'):>6.2f} {'yes' if agree else 'NO'}"
-        print(row, flush=True)
-
-
-def _decided(cert):
-    """What a certificate decided, in order, without its timings."""
-    return [(o.kind, o.level, o.region, o.verdict, o.detail) for o in cert.obligations], cert.margins
 
 
 if __name__ == "__main__":

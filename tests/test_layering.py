@@ -6,8 +6,7 @@
 * the checker (``finemotion.core.certify``) imports only the task model,
   the API's typed data model (``finemotion.model``, itself standard library
   only), exact arithmetic and the standard library (plus shapely's triangulation of
-  the task's own polygons, and ``finemotion.core.parallel``, the standard
-  library's forked processes), never the synthesis, projection or witness code
+  the task's own polygons), never the synthesis, projection or witness code
   whose work it checks;
 * the robot-side executor imports only the standard library (protobuf only
   lazily, for a strategy handed over as a message);
@@ -143,7 +142,6 @@ def test_checker_imports_only_the_task_model_and_exact_arithmetic():
     allowed = {
         "finemotion.core.task",
         "finemotion.core.frame",
-        "finemotion.core.parallel",
         "finemotion.model",
         "gmpy2",
         "z3",
@@ -159,9 +157,6 @@ def test_checker_imports_only_the_task_model_and_exact_arithmetic():
         "finemotion.core.task",
         "finemotion.model",
     }
-    # The process map it may run its motion checks on is the standard library alone.
-    par = {m for m, _, _ in imports("finemotion.core.parallel", PKG / "core" / "parallel.py")}
-    assert {m for m in par if top(m) not in STDLIB and m != "__future__"} == set()
     # The typed model it reads strategies with is the standard library alone.
     data = {m for m, _, _ in imports("finemotion.model", PKG / "model.py")}
     assert {m for m in data if top(m) not in STDLIB and m != "__future__"} == set()

@@ -6,7 +6,6 @@
 * A stop condition that fires while the children work kills them and
   propagates its own exception.
 * ``synthesize(jobs=2)`` plans the very strategy ``synthesize(jobs=1)`` does.
-* ``certify.check(jobs=2)`` gives the very certificate ``jobs=1`` does.
 """
 
 from __future__ import annotations
@@ -110,47 +109,3 @@ def test_two_jobs_plan_the_same_strategy(name):
     assert one.strategy.to_dict() == two.strategy.to_dict()
     for key in ("direction_classes", "terminal_sets", "start_sets"):
         assert one.stats[key] == two.stats[key], key
-
-
-def _decided(cert):
-    """A certificate without its timings: what a check decided, in order."""
-    return (
-        cert.certified,
-        [(o.kind, o.level, o.region, o.verdict, o.method, o.detail, o.counterexample) for o in cert.obligations],
-        cert.margins,
-        cert.execution,
-        cert.robustness,
-    )
-
-
-@needs_fork
-def test_the_checker_on_two_jobs_decides_what_it_decides_in_one(planned, monkeypatch):
-    """``certify.check(jobs=2)`` runs the motion checks in two forked children: the same
-    certificate, obligation for obligation and in order, for a certified strategy and for a
-    broken one whose refutations carry counterexamples."""
-    import dataclasses
-    import math
-
-    from finemotion.core import certify, pipeline
-
-    task, space, result = planned("lmt-fig11-two-motions")
-    forks = []
-    real = parallel._forked
-    monkeypatch.setattr(parallel, "_forked", lambda *a: forks.append(a[1]) or real(*a))
-    # The plan's own certificate is the one-process check of this very strategy.
-    two = pipeline.certify_strategy(task, result.strategy, space=space, jobs=2).certificate
-    assert result.certificate.certified and _decided(two) == _decided(result.certificate)
-    # Turned by 90° past every margin: the motion checks fail and the search replays failures.
-    top = result.strategy.levels[0]
-    turned = dataclasses.replace(
-        top,
-        policy=tuple(p if p.done else dataclasses.replace(p, direction=p.direction + math.pi / 2) for p in top.policy),
-    )
-    broken = dataclasses.replace(result.strategy, levels=(turned, *result.strategy.levels[1:]))
-    one = pipeline.certify_strategy(task, broken, space=space, jobs=1).certificate
-    two = pipeline.certify_strategy(task, broken, space=space, jobs=2).certificate
-    assert not one.certified and any(o.verdict is certify.Verdict.REFUTED for o in one.obligations)
-    assert _decided(two) == _decided(one)
-    # The motion checks (one per commanded region) really ran forked, in both jobs=2 checks.
-    regions = sum(1 for lv in result.strategy.levels for p in lv.policy if not p.done and not p.failed)
-    assert regions >= 2 and forks.count(regions) >= 2, forks

@@ -78,7 +78,6 @@ from finemotion import model
 from finemotion.client import DEFAULT_TIMEOUT
 
 from finemotion.core import pipeline, strategylimits
-from finemotion.core.parallel import resolve_jobs
 from finemotion.core.closedloop import SENSING_MODES, simulate_strategy
 from finemotion.core.geometry import build_free_space
 from finemotion.core.mechanics import wrap
@@ -799,9 +798,8 @@ def _plan_arguments(p: argparse.ArgumentParser) -> None:
         type=integer(0, 256),
         default=0,
         metavar="N",
-        help="processes that compute the per-direction projections and the checker's motion checks "
-        "(default 0: every usable core; the strategy and its certificate are the same for any N; "
-        "in-process plans only)",
+        help="processes that compute the per-direction projections (default 0: every usable core; "
+        "the strategy is the same for any N; in-process plans only)",
     )
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     _server_option(p)
@@ -1093,14 +1091,6 @@ def _verify_arguments(p: argparse.ArgumentParser) -> None:
         action="store_false",
         help="check the strategy exactly as written (regions without a witness are not proved)",
     )
-    p.add_argument(
-        "--jobs",
-        type=integer(0, 256),
-        default=0,
-        metavar="N",
-        help="processes for the motion checks (default 0: every usable core; the certificate is the same "
-        "for any N; in-process checks only)",
-    )
     p.add_argument("--json", action="store_true", help="print the certificate as JSON")
     _server_option(p)
 
@@ -1141,7 +1131,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
         termination = Termination.never()
         with _cancel_on_interrupt(termination):
             certificate = pipeline.certify_strategy(
-                loaded.task, typed, space=loaded.space, termination=termination, jobs=resolve_jobs(args.jobs)
+                loaded.task, typed, space=loaded.space, termination=termination
             ).certificate
         if termination.cancelled():
             raise KeyboardInterrupt

@@ -95,7 +95,6 @@ from gmpy2 import mpq as Q
 from shapely.geometry import Polygon
 
 from .. import model
-from . import parallel
 from .frame import length_unit
 from .task import ACCELERATION_MARGIN, Task, may_end_speed, threshold_time
 
@@ -2856,11 +2855,8 @@ class _Context:
         termination,
         obligations: List[model.Obligation],
         margins: List[model.RegionMargin],
-        jobs: int = 1,
     ):
         self.task, self.replay, self._timeout = task, replay, timeout
-        #: Processes for the commanded regions' pre-image and termination checks (_check_motions).
-        self.jobs = jobs
         self.strategy = strategy
         self.termination = termination
         self.obligations = obligations
@@ -2968,14 +2964,7 @@ class _Context:
 
 
 def check(
-    task: Task,
-    strategy,
-    *,
-    replay=None,
-    timeout: float = 60.0,
-    termination=None,
-    robustness: bool = False,
-    jobs: int = 1,
+    task: Task, strategy, *, replay=None, timeout: float = 60.0, termination=None, robustness: bool = False
 ) -> model.Certificate:
     """Decide every obligation of docs/DESIGN.md §3 for ``strategy`` on ``task``.
 
@@ -3005,11 +2994,6 @@ def check(
     robustness : bool
         Once certified, also find each level's robustness radius
         (:func:`robustness_radii`) and record it.
-    jobs : int
-        Forked processes for the commanded regions' pre-image and
-        termination checks, the longest part (:func:`_check_motions`); the
-        certificate is the same for every ``jobs`` (its timings aside).
-        1 (the default): everything in this process, in order.
 
     Returns
     -------
@@ -3036,7 +3020,6 @@ def check(
             termination=termination,
             obligations=obligations,
             margins=margins,
-            jobs=jobs,
         )
         _check_levels(ctx, typed.levels)
     except _Interrupted as stop:
@@ -3294,11 +3277,7 @@ def _convex_areas(lv: model.Level, cells, region_polys: List[List[List[V]]]) -> 
 
 
 def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
-    """Decide the obligations of every level, top (l = L) first (docs/DESIGN.md §3.1–§3.5).
-
-    With ``ctx.jobs`` > 1 the commanded regions' motion checks are set aside where they belong in
-    the order and decided together at the end (:func:`_check_motions`)."""
-    deferred: List[Tuple[int, int, tuple]] = []
+    """Decide the obligations of every level, top (l = L) first (docs/DESIGN.md §3.1–§3.5)."""
     for li, lv in enumerate(levels):
         ctx.interrupt()
         t0 = time.monotonic()
@@ -3338,43 +3317,8 @@ def _check_levels(ctx: _Context, levels: Sequence[model.Level]) -> None:
                     "failed region: the executor stops here and reports a recognized failure "
                     "(claim: goal or recognized failure)",
                 )
-            elif ctx.jobs > 1:
-                deferred.append((len(ctx.obligations), len(ctx.margins), (level, ri, pol, mine, target, target_goal)))
             else:
                 _check_motion(ctx, level, ri, pol, mine, target, target_goal)
-    _check_motions(ctx, deferred)
-
-
-def _check_motions(ctx: _Context, deferred: List[Tuple[int, int, tuple]]) -> None:
-    """The motion checks :func:`_check_levels` set aside, on ``ctx.jobs`` forked processes
-    (:func:`finemotion.core.parallel.map_indices`), their obligations and margins put back at
-    their places: the certificate :func:`_check_motion` in order would give.
-
-    Each check is independent of the others: it reads the strategy and the task and writes only
-    its own obligations, margins and travel bound, which come back from the child.  In a child the
-    stop condition is the parent's (which kills the children when it holds), so a child never
-    stops half-way with a verdict of its own.
-    """
-    if not deferred:
-        return
-    here = ctx.interrupt
-
-    def one(j: int, check) -> tuple:
-        saved = ctx.obligations, ctx.margins, ctx.termination, ctx.travel
-        ctx.obligations, ctx.margins, ctx.travel = [], [], {}
-        if check is not here:  # a forked child
-            ctx.termination = None
-        try:
-            _check_motion(ctx, *deferred[j][2])
-            return ctx.obligations, ctx.margins, ctx.travel
-        finally:
-            ctx.obligations, ctx.margins, ctx.termination, ctx.travel = saved
-
-    decided = parallel.map_indices(one, len(deferred), ctx.jobs, check=here, min_per_job=1)
-    for (at, at_margin, _), (obligations, margins, travel) in reversed(list(zip(deferred, decided))):
-        ctx.obligations[at:at] = obligations
-        ctx.margins[at_margin:at_margin] = margins
-        ctx.travel.update(travel)
 
 
 def _target_words(pol: model.PolicyRegion) -> str:

@@ -1,9 +1,7 @@
-"""Independent work on several cores: forked worker processes.
+"""Independent per-direction work on several cores: forked worker processes.
 
 The Out tables of synthesis (:func:`finemotion.core.synthesis.out_table`) are
-one independent computation per commanded direction, and the checker's
-motion checks one per commanded region (:func:`finemotion.core.certify.check`
-with ``jobs``).  :func:`map_indices`
+one independent computation per commanded direction.  :func:`map_indices`
 computes ``fn(0, check) … fn(n − 1, check)`` in ``jobs`` forked children, each taking every
 ``jobs``-th index, and returns them in order: the values are the ones the
 same calls make in this process, so the result does not depend on ``jobs``.
@@ -94,7 +92,6 @@ def map_indices(
     jobs: int,
     check: Callable[[], None] = lambda: None,
     done: Callable[[int], None] = lambda k: None,
-    min_per_job: int = MIN_PER_JOB,
 ) -> List[Any]:
     """``[fn(0, check), …, fn(n − 1, check)]``, on ``jobs`` forked processes where that pays.
 
@@ -102,10 +99,9 @@ def map_indices(
     it gets a stop condition that never holds, and ``check`` is called here
     while waiting for the children.  An exception ``check`` raises stops the
     work (children are killed) and propagates.  ``done(k)`` is called with the number of values
-    computed so far, each time it grows.  A child is forked for every ``min_per_job`` indices
-    at most (fewer: the work is too short to pay for a fork).
+    computed so far, each time it grows.
     """
-    jobs = min(jobs, n // max(1, min_per_job))
+    jobs = min(jobs, n // MIN_PER_JOB)
     if jobs <= 1 or not fork_available():
         out = []
         for j in range(n):

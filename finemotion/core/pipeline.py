@@ -263,7 +263,6 @@ def certify_strategy(
     complete_evidence: bool = False,
     progress: Optional[Callable[[str], None]] = None,
     timeout: Optional[float] = None,
-    jobs: int = 1,
 ) -> Certification:
     """Check every obligation of ``strategy`` on ``task``, with replayed counterexamples.
 
@@ -286,8 +285,6 @@ def certify_strategy(
         then ``"certify"``, as each begins.
     timeout : float, optional
         Time limit of each Z3 query (the checker's default when None).
-    jobs : int
-        Processes for the checker's motion checks (``certify.check``'s ``jobs``).
 
     Returns
     -------
@@ -309,7 +306,7 @@ def certify_strategy(
     report("certify")
     t0 = time.monotonic()
     checked = typed if typed is not None else strategy
-    kwargs: Dict[str, Any] = {"jobs": jobs} if timeout is None else {"timeout": timeout, "jobs": jobs}
+    kwargs: Dict[str, Any] = {} if timeout is None else {"timeout": timeout}
     if typed is not None:
         kwargs["replay"] = make_replay(task, typed, space, termination=termination)
     # Once certified, each level's robustness radius is proved and recorded too.

@@ -2776,7 +2776,6 @@ def _found(
     termination: Termination,
     certify: bool,
     solved: PlanStatus = PlanStatus.EXACT_SOLUTION,
-    jobs: int = 1,
 ) -> model.PlanResult:
     """The result for a strategy found (``solved``: its status once certified, EXACT_SOLUTION or EDR_SOLUTION).  With ``certify``: witnesses and the independent
     check (with replayed counterexamples) on the task as given, EXACT_SOLUTION only when
@@ -2799,7 +2798,7 @@ def _found(
         )
     try:
         done = pipeline.certify_strategy(
-            given, strategy, space=space, termination=termination, complete_evidence=True, progress=phase, jobs=jobs
+            given, strategy, space=space, termination=termination, complete_evidence=True, progress=phase
         )
     except MemoryError:
         raise
@@ -2873,10 +2872,9 @@ def synthesize(
     ``progress`` gets :class:`Progress` reports with each phase's ``done`` of
     ``total`` (no I/O here: the caller draws them).
 
-    ``jobs`` processes compute the per-direction Out tables and the checker's
-    per-region motion checks (0: every usable core;
-    :mod:`finemotion.core.parallel`); the strategy and its certificate are the
-    same for any number.
+    ``jobs`` processes compute the per-direction Out tables (0: every usable
+    core; :mod:`finemotion.core.parallel`); the strategy is the same for any
+    number.
     """
     t0 = time.monotonic()
     jobs = parallel.resolve_jobs(jobs)
@@ -2915,9 +2913,7 @@ def synthesize(
             report(Progress("extract", level=L, elapsed=time.monotonic() - t0, done=1, total=1))
             strategy = replace(strategy, task_hash=hash_given, task_name=given.name)
             space_given = space if frame.identity else None
-            return _found(
-                given, strategy, space_given, L, infeasible, stats, report, t0, termination, certify, solved, jobs
-            )
+            return _found(given, strategy, space_given, L, infeasible, stats, report, t0, termination, certify, solved)
 
         mids = velocity_mid_options(task, space) if opts.max_motions > 1 else []
         with_mid: Dict[Tuple[int, int], Abstraction] = {}
