@@ -9,6 +9,10 @@ the batch joins a running Ray cluster, whose nodes must have finemotion (and
 its version) installed.  The planner is deterministic for a given task and
 seed, so a task planned on Ray gives the very strategy it gives in-process.
 
+:func:`probe` is one probe of a tolerance design, the unit of the batch work
+``finemotion tolerance`` and the service's DesignTolerance make (in a process
+pool, a worker process, or a Ray task).
+
 What crosses to a Ray worker is the task's canonical JSON and the options;
 what comes back is the result's proto3 JSON, read again with the strict
 model reader.  Ray is optional (the ``ray`` extra); without it only the
@@ -28,12 +32,16 @@ Example
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from typing import Iterator, NamedTuple, Optional, Sequence, Tuple
 
-from finemotion import model
+from finemotion import model, tolerancetask
+from finemotion.core import tolerancedesign as td
 from finemotion.core.synthesis import synthesize
 from finemotion.core.task import Task
+from finemotion.core.termination import Termination
+from finemotion.taskmodel import TaskValidationError
 
 #: What ``ray=`` accepts besides an address.
 LOCAL = "local"
@@ -70,6 +78,34 @@ def plan_one(task: Task, *, certify: bool = True, edr: bool = False, seed: int =
     t0 = time.monotonic()
     result = synthesize(task, certify=certify, edr=edr, seed=seed)
     return result.to_dict(), time.monotonic() - t0
+
+
+def probe(spec: tolerancetask.ProbeSpec, value, budget: float = math.inf, late: str = "") -> td.Probe:
+    """One probe of a tolerance design: the task of ``spec`` at ``value`` planned and certified
+    within its time limit (``spec.time_limit``, else the task's) and ``budget`` seconds; the probe
+    carries the result and the task dict.  With the budget spent no probe is made (unbacked,
+    ``late`` says why).  A function of plain values (no clock, no pipe), so a Ray worker elsewhere
+    computes the same probe."""
+    t0 = time.monotonic()
+    d = tolerancetask.task_at(spec, value)
+    if budget <= 0:
+        return td.Probe(value, td.UNBACKED, "ABORTED", 0, 0.0, late, {"task": d})
+    try:
+        task, space = tolerancetask.parse_probe_task(d, spec.limits)
+    except TaskValidationError as e:
+        # Validated at both ends of the range before any probe; kept honest anyway.
+        return tolerancetask.invalid_probe(value, d, e, t0)
+    limit_s = spec.time_limit if spec.time_limit is not None else task.options.time_limit_seconds
+    # A probe asks whether a strategy exists: level skipping changes how it runs, not that.
+    result = synthesize(
+        task,
+        space=space,
+        termination=Termination.after(max(0.0, min(limit_s, budget))),
+        seed=spec.seed,
+        certify=True,
+        level_skipping=False,
+    )
+    return tolerancetask.probe_of(value, d, result, t0)
 
 
 def plan_batch(

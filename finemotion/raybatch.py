@@ -48,7 +48,7 @@ def on_ray(jobs: List[Tuple[str, Task]], address: str, options: Dict[str, Any], 
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(_plan_on_worker)
         pending.update({remote.remote(task, options): name for name, task in jobs})
-        where = _where(address)
+        where = "ray-local" if address == LOCAL else f"ray {address}"
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             for ref in done:
@@ -66,10 +66,6 @@ def on_ray(jobs: List[Tuple[str, Task]], address: str, options: Dict[str, Any], 
 
 def _plan_on_worker(task: Task, options: Dict[str, Any]) -> Tuple[dict, float]:
     return plan_one(task, **options)
-
-
-def _where(address: str) -> str:
-    return "ray-local" if address == LOCAL else f"ray {address}"
 
 
 def probe_map(

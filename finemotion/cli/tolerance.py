@@ -40,8 +40,6 @@ from finemotion.cli import remote
 from finemotion.cli.progress import make_bar
 from finemotion.cli.strategies import write_strategy
 from finemotion.core import tolerancedesign as td
-from finemotion.core.synthesis import synthesize
-from finemotion.core.termination import Termination
 from finemotion.taskmodel import EMBEDDED_LIMITS, Limits, TaskValidationError, parse_task_json
 from finemotion.service.argtypes import integer, positive_float
 from finemotion.tolerancetask import (  # noqa: F401 - the CLI's names for the shared definitions
@@ -103,21 +101,8 @@ class ToleranceError(Exception):
         self.code = code
 
 
-def evaluate(spec: ProbeSpec, value) -> td.Probe:
-    """Plan and certify the task at ``value``; the probe carries the result and the task dict."""
-    t0 = time.monotonic()
-    d = task_at(spec, value)
-    try:
-        task, space = parse_probe_task(d, spec.limits)
-    except TaskValidationError as e:
-        # Validated at both ends of the range before any probe; kept honest anyway.
-        return invalid_probe(value, d, e, t0)
-    limit_s = spec.time_limit if spec.time_limit is not None else task.options.time_limit_seconds
-    # A probe asks whether a strategy exists: level skipping changes how it runs, not that.
-    result = synthesize(
-        task, space=space, termination=Termination.after(limit_s), seed=spec.seed, certify=True, level_skipping=False
-    )
-    return probe_of(value, d, result, t0)
+#: Plan and certify the task at a value (:func:`finemotion.batch.probe`, the service's too).
+evaluate = batch.probe
 
 
 def _probe_line(p: td.Probe, names: Sequence[str]) -> str:

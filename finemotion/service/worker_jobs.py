@@ -20,13 +20,13 @@ from typing import Callable, Dict
 from google.protobuf import json_format
 from shapely.geometry import Polygon
 
-from finemotion import engines, model, tolerancetask
+from finemotion import batch, engines, model, tolerancetask
 from finemotion.v1 import planner_pb2
 from finemotion.core import closedloop, geometry, mechanics, pipeline, projection, synthesis  # noqa: F401 - preload
 from finemotion.core import tolerancedesign as td
 from finemotion.core.termination import Termination
 from finemotion.executor import Executor
-from finemotion.taskmodel import FieldViolation, TaskValidationError, validate_start_in_free_space
+from finemotion.taskmodel import FieldViolation, validate_start_in_free_space
 
 from . import convert
 from .worker import InvalidTask
@@ -197,33 +197,6 @@ def _probe_message(p: td.Probe) -> planner_pb2.ToleranceProbe:
     return json_format.ParseDict(probe_model(p).to_dict(), planner_pb2.ToleranceProbe())
 
 
-def probe_within(spec: tolerancetask.ProbeSpec, limits, late: str, budget: float, value) -> td.Probe:
-    """One probe of a tolerance design: the task at ``value`` planned and certified within its time
-    limit and ``budget`` seconds (no probe at all when the budget is spent: ``late`` says why).
-
-    A function of plain values (no clock of this machine, no pipe), so a Ray worker elsewhere
-    computes the same probe."""
-    started = time.monotonic()
-    d = tolerancetask.task_at(spec, value)
-    if budget <= 0:
-        return td.Probe(value, td.UNBACKED, "ABORTED", 0, 0.0, late, {"task": d})
-    try:
-        task, space = tolerancetask.parse_probe_task(d, limits)
-    except TaskValidationError as e:
-        return tolerancetask.invalid_probe(value, d, e, started)
-    limit_s = spec.time_limit if spec.time_limit is not None else task.options.time_limit_seconds
-    # A probe asks whether a strategy exists: level skipping changes how it runs, not that.
-    result = synthesis.synthesize(
-        task,
-        space=space,
-        termination=Termination.after(max(0.0, min(limit_s, budget))),
-        seed=spec.seed,
-        certify=True,
-        level_skipping=False,
-    )
-    return tolerancetask.probe_of(value, d, result, started)
-
-
 def tolerance_job(p: dict, progress: Callable) -> bytes:
     """A tolerance design (:mod:`finemotion.core.tolerancedesign`), one probe after another.
 
@@ -241,8 +214,9 @@ def tolerance_job(p: dict, progress: Callable) -> bytes:
     """
     t0 = time.monotonic()
     names = tuple(p["names"])
-    spec = tolerancetask.ProbeSpec(p["task"], names, p.get("max_motions"), p.get("probe_time_limit"), p.get("seed", 0))
-    limits = p["limits"]
+    spec = tolerancetask.ProbeSpec(
+        p["task"], names, p.get("max_motions"), p.get("probe_time_limit"), p.get("seed", 0), p["limits"]
+    )
     deadline = p.get("deadline")
     end = None if deadline is None else deadline - TOLERANCE_RESERVE_SECONDS
     late = f"the request's deadline is {TOLERANCE_RESERVE_SECONDS:g} s away: no further probe started"
@@ -251,7 +225,7 @@ def tolerance_job(p: dict, progress: Callable) -> bytes:
         progress(_probe_message(found).SerializeToString())
 
     def probe(value) -> td.Probe:
-        found = probe_within(spec, limits, late, _time_left(end), value)
+        found = batch.probe(spec, value, _time_left(end), late)
         report(found)
         return found
 
@@ -264,7 +238,7 @@ def tolerance_job(p: dict, progress: Callable) -> bytes:
         on_ray, close = raybatch.probe_map(p["ray"], None, report)
 
         def map_probes(_, values):
-            return on_ray(partial(probe_within, spec, limits, late, _time_left(end)), values)
+            return on_ray(partial(batch.probe, spec, budget=_time_left(end), late=late), values)
 
     try:
         return _tolerance_result(p, names, t0, late, end, probe, map_probes)
