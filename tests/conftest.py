@@ -27,7 +27,6 @@ def planned(tmp_path_factory, worker_id):
     need a task plans it under a lock, the others wait for it and read it."""
     import fcntl
     import pickle
-    import time
 
     from finemotion.core.geometry import build_free_space
     from finemotion.core.synthesis import synthesize
@@ -39,9 +38,7 @@ def planned(tmp_path_factory, worker_id):
     def plan(name: str):
         task = load_example(name)
         space = build_free_space(task)
-        t0 = time.monotonic()
-        result = synthesize(task, space=space)
-        return task, space, result, time.monotonic() - t0
+        return task, space, synthesize(task, space=space)
 
     def shared_plan(name: str):
         shared.mkdir(exist_ok=True)
@@ -59,7 +56,7 @@ def planned(tmp_path_factory, worker_id):
     def get(name: str):
         if name not in cache:
             cache[name] = plan(name) if shared is None else shared_plan(name)
-        return cache[name][:3]
+        return cache[name]
 
     return get
 
