@@ -525,6 +525,9 @@ class Level(Message):
     subgoal: Optional[Region] = _f(Region)
     policy: Tuple[PolicyRegion, ...] = _f(PolicyRegion, repeated=True)
     cells: Tuple[Region, ...] = _f(Region, repeated=True)
+    #: Worst-case execution times the strategy states (0: none); the checker proves them or not.
+    worst_case_seconds: float = _f("double", 0.0)
+    worst_case_to_goal_seconds: float = _f("double", 0.0)
 
 
 @dataclass(frozen=True)
@@ -673,6 +676,10 @@ class LevelTime(Message):
     nominal_speed: float = _f("double", 0.0)
     verdict: Verdict = _f(Verdict)
     detail: str = _f("string", "")
+    stated_seconds: float = _f("double", 0.0)
+    stated_to_goal_seconds: float = _f("double", 0.0)
+    #: PROVED: the level's stated times are no shorter than the proved ones; UNSPECIFIED: none stated.
+    stated: Verdict = _f(Verdict)
 
 
 class Claim(ProtoEnum):

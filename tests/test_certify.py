@@ -633,6 +633,10 @@ def test_no_run_takes_longer_than_a_proved_bound(planned, name):
         assert "creep" in top.detail and top.to_goal_seconds == 0, top.detail
         return
     assert top.to_goal_seconds >= top.seconds > 0
+    # The strategy states the proved bound itself, backed.
+    stated = result.strategy.levels[0]
+    assert (stated.worst_case_seconds, stated.worst_case_to_goal_seconds) == (top.seconds, top.to_goal_seconds)
+    assert top.stated is Verdict.PROVED
     for sensing in ("at-bound", "adversarial", "mixed"):
         rep = simulate_strategy(task, result.strategy, Executor, BOUND_RUNS, seed=7, space=space, sensing=sensing)
         assert rep.successes == rep.runs == BOUND_RUNS
@@ -649,6 +653,68 @@ def test_a_place_where_the_part_may_creep_gets_no_bound(planned):
     # The level below is bounded on its own.
     low = by_level[min(by_level)]
     assert low.verdict is Verdict.PROVED and low.seconds > 0
+
+
+@pytest.mark.parametrize("name", ["sliding-goal", "lmt-fig17-sensing"])
+def test_the_stated_times_are_the_certificate_a_fresh_check_gives(planned, name):
+    """The planner writes each proved bound into its level after the check and derives the
+    certificate (pipeline.state_execution_bounds); checking the strategy it returns from scratch
+    must give that certificate: the same hash, obligations, margins and times, stated verdicts
+    included.  fig17's top level has no bound (it may creep) and so states none."""
+    task, space, result = planned(name)
+    cert = result.certificate
+    by_level = {e.level: e for e in cert.execution}
+    n = len(result.strategy.levels)
+    for li, lv in enumerate(result.strategy.levels):
+        e = by_level[level_number(lv, li, n)]
+        if e.verdict is Verdict.PROVED:
+            assert (lv.worst_case_seconds, lv.worst_case_to_goal_seconds) == (e.seconds, e.to_goal_seconds) != (0, 0)
+            assert e.stated is Verdict.PROVED and "backed" in e.detail
+        else:
+            assert lv.worst_case_seconds == lv.worst_case_to_goal_seconds == 0 and e.stated is Verdict.UNSPECIFIED
+    fresh = check(task, result.strategy)
+    assert fresh.certified and fresh.strategy_hash == cert.strategy_hash
+    assert fresh.execution == cert.execution
+    assert [(o.kind, o.level, o.region, o.verdict) for o in fresh.obligations] == [
+        (o.kind, o.level, o.region, o.verdict) for o in cert.obligations
+    ]
+    assert [(m.level, m.region, m.verdict) for m in fresh.margins] == [
+        (m.level, m.region, m.verdict) for m in cert.margins
+    ]
+
+
+def test_a_stated_time_the_proof_does_not_reach_is_not_backed(planned):
+    """Stated times are claims, never trusted: one shorter than the checker's bound, or one on a
+    level with no bound (fig17's top level, where the part may creep), is UNKNOWN with the reason.
+    It does not decide certification, which is about reaching the goal."""
+    task, _, result = planned("lmt-fig17-sensing")
+    m = result.strategy.to_dict()
+    low = next(i for i, lv in enumerate(m["levels"]) if lv.get("worstCaseSeconds"))
+    top = next(i for i, lv in enumerate(m["levels"]) if not lv.get("worstCaseSeconds"))
+    m["levels"][low]["worstCaseToGoalSeconds"] *= 0.5
+    m["levels"][top]["worstCaseSeconds"] = 30.0
+    cert = check(task, m)
+    assert cert.certified
+    n = len(m["levels"])
+    by_index = {li: e for li, e in enumerate(cert.execution)}
+    assert by_index[low].stated is Verdict.UNKNOWN and "proved only" in by_index[low].detail
+    assert by_index[top].stated is Verdict.UNKNOWN and "no bound proved" in by_index[top].detail
+    assert by_index[low].stated_to_goal_seconds == m["levels"][low]["worstCaseToGoalSeconds"]
+    assert len(by_index) == n
+    from finemotion.cli.strategies import coverage_lines
+
+    text = "\n".join(coverage_lines(cert))
+    assert "backed by these bounds: 0 of 2 levels" in text and "not backed" in text
+
+
+@pytest.mark.parametrize("value", [-1.0, float("nan"), float("inf")])
+def test_a_stated_time_must_be_a_number_of_seconds(planned, value):
+    task, _, result = planned("sliding-goal")
+    m = result.strategy.to_dict()
+    m["levels"][0]["worstCaseSeconds"] = value
+    cert = check(task, m)
+    assert not cert.certified
+    assert any("levels[0].worstCaseSeconds" in o.detail for o in cert.obligations), [o.detail for o in cert.obligations]
 
 
 def test_a_part_with_mass_gets_no_bound_and_the_length_unit_does_not_matter(planned):

@@ -471,6 +471,18 @@ def coverage_lines(certificate: Certificate) -> List[str]:
             for e in certificate.execution
         ]
         lines.append(f"  worst-case execution at nominal speed {speed:g} (proved where stated): " + "; ".join(parts))
+        stated = [e for e in certificate.execution if e.stated is not Verdict.UNSPECIFIED]
+        if stated:
+            backed = [e for e in stated if e.stated is Verdict.PROVED]
+            lines.append(
+                f"  worst-case times the strategy states, backed by these bounds: {len(backed)} of {len(stated)} levels"
+            )
+            for e in stated:
+                if e.stated is not Verdict.PROVED:
+                    lines.append(
+                        f"    level {e.level}: states {e.stated_seconds:.6g} s "
+                        f"(to the goal {e.stated_to_goal_seconds:.6g} s): not backed"
+                    )
     if certificate.margins:
         proved = [m for m in certificate.margins if m.verdict is Verdict.PROVED]
         lines.append(

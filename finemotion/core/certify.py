@@ -2661,6 +2661,11 @@ class _Validator:
                 self.bad(f"{lp}.policy", "a level needs at least one policy region")
             for ri, pol in enumerate(policy):
                 self.policy_region(pol, f"{lp}.policy[{ri}]", len(cells) if cells else n_sub, len(levels) - li - 1)
+            for name, x in (
+                ("worstCaseSeconds", lv.worst_case_seconds),
+                ("worstCaseToGoalSeconds", lv.worst_case_to_goal_seconds),
+            ):
+                self.within(x, f"{lp}.{name}", x >= 0, "must not be negative (0: not stated)")
         if s.goal is not None:
             self.region(s.goal, "goal")
         self.acceleration(s.assumptions, "assumptions")
@@ -3126,6 +3131,12 @@ def execution_bounds(ctx: _Context, strategy: model.Strategy) -> List[model.Leve
     for li, lv in enumerate(levels):
         sec, why = own[li]
         proved = sec is not None and to_goal[li] is not None
+        detail = (
+            f"at most {sec:.4g} s for this level's motion, {to_goal[li]:.4g} s to the goal"
+            if proved
+            else why or "a level it leads to has no bound"
+        )
+        stated, note = stated_times(lv, sec if proved else None, to_goal[li] if proved else None)
         out.append(
             model.LevelTime(
                 level=level_number(lv, li, n),
@@ -3133,14 +3144,40 @@ def execution_bounds(ctx: _Context, strategy: model.Strategy) -> List[model.Leve
                 to_goal_seconds=to_goal[li] or 0.0,
                 nominal_speed=speed,
                 verdict=Verdict.PROVED if proved else Verdict.UNKNOWN,
-                detail=(
-                    f"at most {sec:.4g} s for this level's motion, {to_goal[li]:.4g} s to the goal"
-                    if proved
-                    else why or "a level it leads to has no bound"
-                ),
+                detail=detail + note,
+                stated_seconds=lv.worst_case_seconds,
+                stated_to_goal_seconds=lv.worst_case_to_goal_seconds,
+                stated=stated,
             )
         )
     return out
+
+
+def stated_times(lv: model.Level, seconds: Optional[float], to_goal: Optional[float]) -> Tuple[Verdict, str]:
+    """Whether the times a level states are backed by the proved ones (None: none proved).
+
+    A stated time is an upper bound the strategy claims; it is proved when
+    the checker's own upper bound is no longer.  A shorter one may still be
+    true, so it is UNKNOWN, never REFUTED; no statement is UNSPECIFIED.
+    """
+    claims = [
+        (what, stated, bound)
+        for what, stated, bound in (
+            ("this level's motion", lv.worst_case_seconds, seconds),
+            ("the goal", lv.worst_case_to_goal_seconds, to_goal),
+        )
+        if stated > 0
+    ]
+    if not claims:
+        return Verdict.UNSPECIFIED, ""
+    short = [
+        f"{stated:.6g} s for {what}, " + ("no bound proved" if bound is None else f"proved only {bound:.6g} s")
+        for what, stated, bound in claims
+        if bound is None or stated < bound
+    ]
+    if short:
+        return Verdict.UNKNOWN, "; the strategy states " + " and ".join(short) + ": not backed"
+    return Verdict.PROVED, "; the times the strategy states are backed"
 
 
 #: The robustness radius is found to this fraction of itself (or of ε_c + δ).

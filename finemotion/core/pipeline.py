@@ -326,6 +326,54 @@ def certify_strategy(
     return Certification(certificate, checked, added, stats)
 
 
+def state_execution_bounds(
+    strategy: model.Strategy, certificate: model.Certificate
+) -> Tuple[model.Strategy, model.Certificate]:
+    """``strategy`` with each level's proved worst-case times stated in it, and its certificate.
+
+    Stated times enter no obligation: the checker only compares them with its
+    own bounds (:func:`finemotion.core.certify.stated_times`).  So the
+    certificate of the strategy with them is ``certificate`` with the stated
+    times, their verdicts and the new strategy's hash: what checking that
+    strategy again gives (tests/test_execution_bounds.py checks it against a
+    fresh check).  A level without a proved bound states none; both come
+    back unchanged unless ``certificate`` certifies exactly ``strategy``.
+
+    Examples
+    --------
+    >>> from finemotion import model
+    >>> s = model.Strategy(levels=(model.Level(level=1),))
+    >>> state_execution_bounds(s, model.Certificate())[0] is s  # not certified: nothing stated
+    True
+    """
+    if not certificate.certified or certificate.strategy_hash != certify.strategy_hash(strategy):
+        return strategy, certificate
+    n = len(strategy.levels)
+    times = {e.level: e for e in certificate.execution}
+    levels, execution = [], []
+    for li, lv in enumerate(strategy.levels):
+        e = times.get(certify.level_number(lv, li, n))
+        if e is None or e.verdict is not model.Verdict.PROVED:
+            levels.append(lv)
+            if e is not None:
+                execution.append(e)
+            continue
+        stated_lv = replace(lv, worst_case_seconds=e.seconds, worst_case_to_goal_seconds=e.to_goal_seconds)
+        verdict, note = certify.stated_times(stated_lv, e.seconds, e.to_goal_seconds)
+        levels.append(stated_lv)
+        execution.append(
+            replace(
+                e,
+                stated_seconds=stated_lv.worst_case_seconds,
+                stated_to_goal_seconds=stated_lv.worst_case_to_goal_seconds,
+                stated=verdict,
+                detail=e.detail + note,
+            )
+        )
+    stated = replace(strategy, levels=tuple(levels))
+    return stated, replace(certificate, execution=tuple(execution), strategy_hash=certify.strategy_hash(stated))
+
+
 def _regions_lacking_witness(strategy: model.Strategy) -> set:
     """(level index, region index) of every commanded region without witness pieces."""
     return {(li, ri) for li, lv in enumerate(strategy.levels) for ri, p in enumerate(lv.policy) if _lacks_witness(p)}

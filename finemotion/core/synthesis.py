@@ -2811,10 +2811,11 @@ def _found(
     stats.update(done.stats)
     stats["total_time"] = time.monotonic() - t0
     report(Progress("certify", level=L, elapsed=stats["total_time"], done=1, total=1))
-    cert = done.certificate
+    # The strategy states the worst-case times the checker proved (docs/checker.md §1).
+    checked, cert = pipeline.state_execution_bounds(done.strategy, done.certificate)
     return model.PlanResult(
         status=solved if cert.certified else PlanStatus.UNCERTIFIED,
-        strategy=done.strategy,
+        strategy=checked,
         certificate=cert,
         certified=cert.certified,
         certification_detail=_certification_detail(cert),

@@ -25,21 +25,21 @@ _sym_db = _symbol_database.Default()
 from finemotion.v1 import task_pb2 as finemotion_dot_v1_dot_task__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1f\x66inemotion/v1/certificate.proto\x12\rfinemotion.v1\x1a\x18\x66inemotion/v1/task.proto\"\xaa\x01\n\x0e\x43ounterexample\x12\"\n\x05start\x18\x01 \x01(\x0b\x32\x13.finemotion.v1.Vec2\x12\x15\n\rerror_history\x18\x02 \x03(\x01\x12)\n\x0cobservations\x18\x03 \x03(\x0b\x32\x13.finemotion.v1.Vec2\x12\x0f\n\x07\x66\x61ilure\x18\x04 \x01(\t\x12!\n\x04path\x18\x05 \x03(\x0b\x32\x13.finemotion.v1.Vec2\"\x80\x02\n\nObligation\x12+\n\x04kind\x18\x01 \x01(\x0e\x32\x1d.finemotion.v1.ObligationKind\x12\r\n\x05level\x18\x02 \x01(\x05\x12\x0e\n\x06region\x18\x03 \x01(\x05\x12\'\n\x07verdict\x18\x04 \x01(\x0e\x32\x16.finemotion.v1.Verdict\x12%\n\x06method\x18\x05 \x01(\x0e\x32\x15.finemotion.v1.Method\x12\x0f\n\x07seconds\x18\x06 \x01(\x01\x12\x0e\n\x06\x64\x65tail\x18\x07 \x01(\t\x12\x35\n\x0e\x63ounterexample\x18\x08 \x01(\x0b\x32\x1d.finemotion.v1.Counterexample\"\xbc\x03\n\x0b\x43\x65rtificate\x12\x16\n\x0e\x66ormat_version\x18\x01 \x01(\t\x12\x11\n\ttask_hash\x18\x02 \x01(\t\x12\x15\n\rstrategy_hash\x18\x03 \x01(\t\x12\x17\n\x0f\x63hecker_version\x18\x04 \x01(\t\x12\x12\n\nz3_version\x18\x05 \x01(\t\x12.\n\x0bobligations\x18\x06 \x03(\x0b\x32\x19.finemotion.v1.Obligation\x12\x11\n\tcertified\x18\x07 \x01(\x08\x12\x0f\n\x07seconds\x18\x08 \x01(\x01\x12\x36\n\ntolerances\x18\t \x01(\x0b\x32\".finemotion.v1.CertifiedTolerances\x12\x32\n\nrobustness\x18\n \x03(\x0b\x32\x1e.finemotion.v1.LevelRobustness\x12#\n\x05\x63laim\x18\x0b \x01(\x0e\x32\x14.finemotion.v1.Claim\x12,\n\x07margins\x18\x0c \x03(\x0b\x32\x1b.finemotion.v1.RegionMargin\x12+\n\texecution\x18\r \x03(\x0b\x32\x18.finemotion.v1.LevelTime\"\x94\x01\n\tLevelTime\x12\r\n\x05level\x18\x01 \x01(\x05\x12\x0f\n\x07seconds\x18\x02 \x01(\x01\x12\x17\n\x0fto_goal_seconds\x18\x03 \x01(\x01\x12\x15\n\rnominal_speed\x18\x04 \x01(\x01\x12\'\n\x07verdict\x18\x05 \x01(\x0e\x32\x16.finemotion.v1.Verdict\x12\x0e\n\x06\x64\x65tail\x18\x06 \x01(\t\"v\n\x0cRegionMargin\x12\r\n\x05level\x18\x01 \x01(\x05\x12\x0e\n\x06region\x18\x02 \x01(\x05\x12\x0e\n\x06margin\x18\x03 \x01(\x01\x12\'\n\x07verdict\x18\x04 \x01(\x0e\x32\x16.finemotion.v1.Verdict\x12\x0e\n\x06\x64\x65tail\x18\x05 \x01(\t\"0\n\x0fLevelRobustness\x12\r\n\x05level\x18\x01 \x01(\x05\x12\x0e\n\x06radius\x18\x02 \x01(\x01\"l\n\x13\x43\x65rtifiedTolerances\x12\x10\n\x08geometry\x18\x01 \x01(\x01\x12\x13\n\x0borientation\x18\x02 \x01(\x01\x12.\n\x08\x66riction\x18\x03 \x03(\x0b\x32\x1c.finemotion.v1.FrictionRange\")\n\rFrictionRange\x12\x0b\n\x03min\x18\x01 \x01(\x01\x12\x0b\n\x03max\x18\x02 \x01(\x01*\xd5\x01\n\x0eObligationKind\x12\x1f\n\x1bOBLIGATION_KIND_UNSPECIFIED\x10\x00\x12\x1c\n\x18OBLIGATION_KIND_COVERAGE\x10\x01\x12#\n\x1fOBLIGATION_KIND_POLICY_TOTALITY\x10\x02\x12\x1d\n\x19OBLIGATION_KIND_PRE_IMAGE\x10\x03\x12\x1f\n\x1bOBLIGATION_KIND_TERMINATION\x10\x04\x12\x1f\n\x1bOBLIGATION_KIND_RECOGNITION\x10\x05*`\n\x07Verdict\x12\x17\n\x13VERDICT_UNSPECIFIED\x10\x00\x12\x12\n\x0eVERDICT_PROVED\x10\x01\x12\x13\n\x0fVERDICT_REFUTED\x10\x02\x12\x13\n\x0fVERDICT_UNKNOWN\x10\x03*e\n\x06Method\x12\x16\n\x12METHOD_UNSPECIFIED\x10\x00\x12\x19\n\x15METHOD_EXACT_RATIONAL\x10\x01\x12\x11\n\rMETHOD_Z3_LRA\x10\x02\x12\x15\n\x11METHOD_SIMULATION\x10\x03*T\n\x05\x43laim\x12\x15\n\x11\x43LAIM_UNSPECIFIED\x10\x00\x12\x0e\n\nCLAIM_GOAL\x10\x01\x12$\n CLAIM_GOAL_OR_RECOGNIZED_FAILURE\x10\x02\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1f\x66inemotion/v1/certificate.proto\x12\rfinemotion.v1\x1a\x18\x66inemotion/v1/task.proto\"\xaa\x01\n\x0e\x43ounterexample\x12\"\n\x05start\x18\x01 \x01(\x0b\x32\x13.finemotion.v1.Vec2\x12\x15\n\rerror_history\x18\x02 \x03(\x01\x12)\n\x0cobservations\x18\x03 \x03(\x0b\x32\x13.finemotion.v1.Vec2\x12\x0f\n\x07\x66\x61ilure\x18\x04 \x01(\t\x12!\n\x04path\x18\x05 \x03(\x0b\x32\x13.finemotion.v1.Vec2\"\x80\x02\n\nObligation\x12+\n\x04kind\x18\x01 \x01(\x0e\x32\x1d.finemotion.v1.ObligationKind\x12\r\n\x05level\x18\x02 \x01(\x05\x12\x0e\n\x06region\x18\x03 \x01(\x05\x12\'\n\x07verdict\x18\x04 \x01(\x0e\x32\x16.finemotion.v1.Verdict\x12%\n\x06method\x18\x05 \x01(\x0e\x32\x15.finemotion.v1.Method\x12\x0f\n\x07seconds\x18\x06 \x01(\x01\x12\x0e\n\x06\x64\x65tail\x18\x07 \x01(\t\x12\x35\n\x0e\x63ounterexample\x18\x08 \x01(\x0b\x32\x1d.finemotion.v1.Counterexample\"\xbc\x03\n\x0b\x43\x65rtificate\x12\x16\n\x0e\x66ormat_version\x18\x01 \x01(\t\x12\x11\n\ttask_hash\x18\x02 \x01(\t\x12\x15\n\rstrategy_hash\x18\x03 \x01(\t\x12\x17\n\x0f\x63hecker_version\x18\x04 \x01(\t\x12\x12\n\nz3_version\x18\x05 \x01(\t\x12.\n\x0bobligations\x18\x06 \x03(\x0b\x32\x19.finemotion.v1.Obligation\x12\x11\n\tcertified\x18\x07 \x01(\x08\x12\x0f\n\x07seconds\x18\x08 \x01(\x01\x12\x36\n\ntolerances\x18\t \x01(\x0b\x32\".finemotion.v1.CertifiedTolerances\x12\x32\n\nrobustness\x18\n \x03(\x0b\x32\x1e.finemotion.v1.LevelRobustness\x12#\n\x05\x63laim\x18\x0b \x01(\x0e\x32\x14.finemotion.v1.Claim\x12,\n\x07margins\x18\x0c \x03(\x0b\x32\x1b.finemotion.v1.RegionMargin\x12+\n\texecution\x18\r \x03(\x0b\x32\x18.finemotion.v1.LevelTime\"\xf4\x01\n\tLevelTime\x12\r\n\x05level\x18\x01 \x01(\x05\x12\x0f\n\x07seconds\x18\x02 \x01(\x01\x12\x17\n\x0fto_goal_seconds\x18\x03 \x01(\x01\x12\x15\n\rnominal_speed\x18\x04 \x01(\x01\x12\'\n\x07verdict\x18\x05 \x01(\x0e\x32\x16.finemotion.v1.Verdict\x12\x0e\n\x06\x64\x65tail\x18\x06 \x01(\t\x12\x16\n\x0estated_seconds\x18\x07 \x01(\x01\x12\x1e\n\x16stated_to_goal_seconds\x18\x08 \x01(\x01\x12&\n\x06stated\x18\t \x01(\x0e\x32\x16.finemotion.v1.Verdict\"v\n\x0cRegionMargin\x12\r\n\x05level\x18\x01 \x01(\x05\x12\x0e\n\x06region\x18\x02 \x01(\x05\x12\x0e\n\x06margin\x18\x03 \x01(\x01\x12\'\n\x07verdict\x18\x04 \x01(\x0e\x32\x16.finemotion.v1.Verdict\x12\x0e\n\x06\x64\x65tail\x18\x05 \x01(\t\"0\n\x0fLevelRobustness\x12\r\n\x05level\x18\x01 \x01(\x05\x12\x0e\n\x06radius\x18\x02 \x01(\x01\"l\n\x13\x43\x65rtifiedTolerances\x12\x10\n\x08geometry\x18\x01 \x01(\x01\x12\x13\n\x0borientation\x18\x02 \x01(\x01\x12.\n\x08\x66riction\x18\x03 \x03(\x0b\x32\x1c.finemotion.v1.FrictionRange\")\n\rFrictionRange\x12\x0b\n\x03min\x18\x01 \x01(\x01\x12\x0b\n\x03max\x18\x02 \x01(\x01*\xd5\x01\n\x0eObligationKind\x12\x1f\n\x1bOBLIGATION_KIND_UNSPECIFIED\x10\x00\x12\x1c\n\x18OBLIGATION_KIND_COVERAGE\x10\x01\x12#\n\x1fOBLIGATION_KIND_POLICY_TOTALITY\x10\x02\x12\x1d\n\x19OBLIGATION_KIND_PRE_IMAGE\x10\x03\x12\x1f\n\x1bOBLIGATION_KIND_TERMINATION\x10\x04\x12\x1f\n\x1bOBLIGATION_KIND_RECOGNITION\x10\x05*`\n\x07Verdict\x12\x17\n\x13VERDICT_UNSPECIFIED\x10\x00\x12\x12\n\x0eVERDICT_PROVED\x10\x01\x12\x13\n\x0fVERDICT_REFUTED\x10\x02\x12\x13\n\x0fVERDICT_UNKNOWN\x10\x03*e\n\x06Method\x12\x16\n\x12METHOD_UNSPECIFIED\x10\x00\x12\x19\n\x15METHOD_EXACT_RATIONAL\x10\x01\x12\x11\n\rMETHOD_Z3_LRA\x10\x02\x12\x15\n\x11METHOD_SIMULATION\x10\x03*T\n\x05\x43laim\x12\x15\n\x11\x43LAIM_UNSPECIFIED\x10\x00\x12\x0e\n\nCLAIM_GOAL\x10\x01\x12$\n CLAIM_GOAL_OR_RECOGNIZED_FAILURE\x10\x02\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'finemotion.v1.certificate_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_OBLIGATIONKIND']._serialized_start=1430
-  _globals['_OBLIGATIONKIND']._serialized_end=1643
-  _globals['_VERDICT']._serialized_start=1645
-  _globals['_VERDICT']._serialized_end=1741
-  _globals['_METHOD']._serialized_start=1743
-  _globals['_METHOD']._serialized_end=1844
-  _globals['_CLAIM']._serialized_start=1846
-  _globals['_CLAIM']._serialized_end=1930
+  _globals['_OBLIGATIONKIND']._serialized_start=1526
+  _globals['_OBLIGATIONKIND']._serialized_end=1739
+  _globals['_VERDICT']._serialized_start=1741
+  _globals['_VERDICT']._serialized_end=1837
+  _globals['_METHOD']._serialized_start=1839
+  _globals['_METHOD']._serialized_end=1940
+  _globals['_CLAIM']._serialized_start=1942
+  _globals['_CLAIM']._serialized_end=2026
   _globals['_COUNTEREXAMPLE']._serialized_start=77
   _globals['_COUNTEREXAMPLE']._serialized_end=247
   _globals['_OBLIGATION']._serialized_start=250
@@ -47,13 +47,13 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_CERTIFICATE']._serialized_start=509
   _globals['_CERTIFICATE']._serialized_end=953
   _globals['_LEVELTIME']._serialized_start=956
-  _globals['_LEVELTIME']._serialized_end=1104
-  _globals['_REGIONMARGIN']._serialized_start=1106
-  _globals['_REGIONMARGIN']._serialized_end=1224
-  _globals['_LEVELROBUSTNESS']._serialized_start=1226
-  _globals['_LEVELROBUSTNESS']._serialized_end=1274
-  _globals['_CERTIFIEDTOLERANCES']._serialized_start=1276
-  _globals['_CERTIFIEDTOLERANCES']._serialized_end=1384
-  _globals['_FRICTIONRANGE']._serialized_start=1386
-  _globals['_FRICTIONRANGE']._serialized_end=1427
+  _globals['_LEVELTIME']._serialized_end=1200
+  _globals['_REGIONMARGIN']._serialized_start=1202
+  _globals['_REGIONMARGIN']._serialized_end=1320
+  _globals['_LEVELROBUSTNESS']._serialized_start=1322
+  _globals['_LEVELROBUSTNESS']._serialized_end=1370
+  _globals['_CERTIFIEDTOLERANCES']._serialized_start=1372
+  _globals['_CERTIFIEDTOLERANCES']._serialized_end=1480
+  _globals['_FRICTIONRANGE']._serialized_start=1482
+  _globals['_FRICTIONRANGE']._serialized_end=1523
 # @@protoc_insertion_point(module_scope)

@@ -119,20 +119,26 @@ class Certificate(_message.Message):
     def __init__(self, format_version: _Optional[str] = ..., task_hash: _Optional[str] = ..., strategy_hash: _Optional[str] = ..., checker_version: _Optional[str] = ..., z3_version: _Optional[str] = ..., obligations: _Optional[_Iterable[_Union[Obligation, _Mapping]]] = ..., certified: bool = ..., seconds: _Optional[float] = ..., tolerances: _Optional[_Union[CertifiedTolerances, _Mapping]] = ..., robustness: _Optional[_Iterable[_Union[LevelRobustness, _Mapping]]] = ..., claim: _Optional[_Union[Claim, str]] = ..., margins: _Optional[_Iterable[_Union[RegionMargin, _Mapping]]] = ..., execution: _Optional[_Iterable[_Union[LevelTime, _Mapping]]] = ...) -> None: ...
 
 class LevelTime(_message.Message):
-    __slots__ = ("level", "seconds", "to_goal_seconds", "nominal_speed", "verdict", "detail")
+    __slots__ = ("level", "seconds", "to_goal_seconds", "nominal_speed", "verdict", "detail", "stated_seconds", "stated_to_goal_seconds", "stated")
     LEVEL_FIELD_NUMBER: _ClassVar[int]
     SECONDS_FIELD_NUMBER: _ClassVar[int]
     TO_GOAL_SECONDS_FIELD_NUMBER: _ClassVar[int]
     NOMINAL_SPEED_FIELD_NUMBER: _ClassVar[int]
     VERDICT_FIELD_NUMBER: _ClassVar[int]
     DETAIL_FIELD_NUMBER: _ClassVar[int]
+    STATED_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    STATED_TO_GOAL_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    STATED_FIELD_NUMBER: _ClassVar[int]
     level: int
     seconds: float
     to_goal_seconds: float
     nominal_speed: float
     verdict: Verdict
     detail: str
-    def __init__(self, level: _Optional[int] = ..., seconds: _Optional[float] = ..., to_goal_seconds: _Optional[float] = ..., nominal_speed: _Optional[float] = ..., verdict: _Optional[_Union[Verdict, str]] = ..., detail: _Optional[str] = ...) -> None: ...
+    stated_seconds: float
+    stated_to_goal_seconds: float
+    stated: Verdict
+    def __init__(self, level: _Optional[int] = ..., seconds: _Optional[float] = ..., to_goal_seconds: _Optional[float] = ..., nominal_speed: _Optional[float] = ..., verdict: _Optional[_Union[Verdict, str]] = ..., detail: _Optional[str] = ..., stated_seconds: _Optional[float] = ..., stated_to_goal_seconds: _Optional[float] = ..., stated: _Optional[_Union[Verdict, str]] = ...) -> None: ...
 
 class RegionMargin(_message.Message):
     __slots__ = ("level", "region", "margin", "verdict", "detail")

@@ -134,16 +134,20 @@ class Witness(_message.Message):
     def __init__(self, pieces: _Optional[_Iterable[_Union[WitnessPiece, _Mapping]]] = ...) -> None: ...
 
 class Level(_message.Message):
-    __slots__ = ("level", "subgoal", "policy", "cells")
+    __slots__ = ("level", "subgoal", "policy", "cells", "worst_case_seconds", "worst_case_to_goal_seconds")
     LEVEL_FIELD_NUMBER: _ClassVar[int]
     SUBGOAL_FIELD_NUMBER: _ClassVar[int]
     POLICY_FIELD_NUMBER: _ClassVar[int]
     CELLS_FIELD_NUMBER: _ClassVar[int]
+    WORST_CASE_SECONDS_FIELD_NUMBER: _ClassVar[int]
+    WORST_CASE_TO_GOAL_SECONDS_FIELD_NUMBER: _ClassVar[int]
     level: int
     subgoal: Region
     policy: _containers.RepeatedCompositeFieldContainer[PolicyRegion]
     cells: _containers.RepeatedCompositeFieldContainer[Region]
-    def __init__(self, level: _Optional[int] = ..., subgoal: _Optional[_Union[Region, _Mapping]] = ..., policy: _Optional[_Iterable[_Union[PolicyRegion, _Mapping]]] = ..., cells: _Optional[_Iterable[_Union[Region, _Mapping]]] = ...) -> None: ...
+    worst_case_seconds: float
+    worst_case_to_goal_seconds: float
+    def __init__(self, level: _Optional[int] = ..., subgoal: _Optional[_Union[Region, _Mapping]] = ..., policy: _Optional[_Iterable[_Union[PolicyRegion, _Mapping]]] = ..., cells: _Optional[_Iterable[_Union[Region, _Mapping]]] = ..., worst_case_seconds: _Optional[float] = ..., worst_case_to_goal_seconds: _Optional[float] = ...) -> None: ...
 
 class ModelAssumptions(_message.Message):
     __slots__ = ("position_uncertainty", "velocity_angle", "friction", "time_varying_error", "stop_speed_fraction", "settle_time", "cone_widening", "ball_sides", "nominal_speed", "acceleration_time", "stop_speed_margin", "control_period")
