@@ -11,6 +11,7 @@ completion.
 
 from __future__ import annotations
 
+import socket
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import ray
@@ -20,8 +21,36 @@ from finemotion.batch import LOCAL, BatchItem, RayUnavailable, plan_one
 from finemotion.core.task import Task
 
 
+#: Seconds to wait for a cluster's GCS port to accept a connection before giving up.
+REACH_TIMEOUT = 5.0
+
+
+def _reach(address: str, timeout: float = REACH_TIMEOUT) -> None:
+    """Raise RayUnavailable unless a ``HOST:PORT`` address accepts a TCP connection within ``timeout``.
+
+    ``ray.init`` retries an address nobody answers at for minutes; this turns
+    that into a prompt error.  Other forms (``auto``, ``ray://…``) are left to Ray.
+
+    Examples
+    --------
+    >>> _reach("auto")  # not HOST:PORT: Ray resolves it
+    """
+    host, sep, port = address.rpartition(":")
+    if not sep or not host or "://" in address or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as e:
+        raise RayUnavailable(
+            f"cannot join Ray ({address}): no connection within {timeout:g} s ({e}); "
+            "is the cluster running (`ray start --head`) and the address its GCS address?"
+        ) from None
+
+
 def _join(address: str, num_cpus: Optional[int]) -> bool:
     """Start (``"local"``) or join Ray unless this process runs it already; True when this call did."""
+    if address != LOCAL:
+        _reach(address)  # even when this process runs Ray: an address nobody answers at is an error
     if ray.is_initialized():
         return False
     try:

@@ -161,6 +161,47 @@ def test_design_tolerance_runs_its_probes_on_the_services_ray_cluster(cluster):
     assert r.below.values[0] == here["below"] and r.above.values[0] == here["above"]
 
 
+def _closed_port() -> int:
+    """A local TCP port nothing listens at (bound, then released)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_cluster_nobody_answers_at_is_a_prompt_error(capsys):
+    """``ray.init`` retries an address nobody answers at for minutes: the CLI exits 1 at once naming
+    ``--ray``, and a service's DesignTolerance answers UNAVAILABLE (reason RAY_UNAVAILABLE)."""
+    import time
+
+    import grpc
+
+    from finemotion import Planner, PlannerError, raybatch
+    from finemotion.service.limits import ServiceConfig
+    from finemotion.service.server import create_server
+    from tests.service_helpers import example
+
+    address = f"127.0.0.1:{_closed_port()}"
+    t0 = time.monotonic()
+    task = str(EXAMPLES / "lmt-fig10-biased-search.json")
+    code = main(["tolerance", task, "--vary", "velocityAngle", "--range", "0", "0.4", "--ray", address])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "--ray" in err and address in err and "no connection" in err and "Traceback" not in err
+    server, port = create_server(0, config=ServiceConfig(workers=1, ray=address))
+    try:
+        with Planner(f"127.0.0.1:{port}", timeout=120) as p:
+            with pytest.raises(PlannerError) as e:
+                p.design_tolerance(example("lmt-fig10-biased-search"), "velocityAngle", ranges=[(0.0, 0.4)])
+    finally:
+        server.stop(0).wait()
+    assert e.value.code == grpc.StatusCode.UNAVAILABLE and e.value.reason == "RAY_UNAVAILABLE", e.value
+    assert address in str(e.value)
+    # Both within the reach timeout, not Ray's minutes of retries.
+    assert time.monotonic() - t0 < 4 * raybatch.REACH_TIMEOUT + 60
+
+
 def test_the_worker_joins_ray_with_the_servers_token(tmp_path, monkeypatch):
     """What a service's worker takes along to join its cluster: the ``RAY_*`` variables, and the
     token Ray would use in the server's process (the variable, else the file named, else the

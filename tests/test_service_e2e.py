@@ -79,12 +79,19 @@ def in_process(d: dict, witnesses: bool = True):
 
 
 def canonical_strategy(strategy) -> dict:
-    """The canonical JSON form of a strategy given as a model object, a dict or a message."""
+    """The canonical JSON form of a strategy given as a model object, a dict or a message, without the
+    worst-case times the check states in its levels (:func:`in_process` skips the check; the stated
+    times are compared with the certificate where a test has one)."""
     if isinstance(strategy, model.Strategy):
-        return strategy.to_dict()
-    if isinstance(strategy, dict):
-        strategy = json_format.ParseDict(strategy, strategy_pb2.Strategy())
-    return json_format.MessageToDict(strategy)
+        out = strategy.to_dict()
+    else:
+        if isinstance(strategy, dict):
+            strategy = json_format.ParseDict(strategy, strategy_pb2.Strategy())
+        out = json_format.MessageToDict(strategy)
+    for lv in out.get("levels", []):
+        lv.pop("worstCaseSeconds", None)
+        lv.pop("worstCaseToGoalSeconds", None)
+    return out
 
 
 def violations_of(error: PlannerError) -> dict:
@@ -474,6 +481,9 @@ def test_remote_functions_return_the_typed_model(planner):
     assert isinstance(got, model.PlanResult)
     assert (got.status.name, got.motions) == (local.status.name, local.motions)
     assert canonical_strategy(got.strategy) == canonical_strategy(local.strategy)
+    # The times the service's check proved are stated in the strategy it returns.
+    times = [(e.seconds, e.to_goal_seconds) for e in got.certificate.execution]
+    assert times and [(lv.worst_case_seconds, lv.worst_case_to_goal_seconds) for lv in got.strategy.levels] == times
     # Counts are ints again, as in-process; times stay floats.
     assert got.stats["directions"] == local.stats["directions"] and isinstance(got.stats["directions"], int)
     assert isinstance(got.stats["projection_time"], float)

@@ -640,6 +640,8 @@ class PlannerServicer:
                 reason="MEMORY_BUDGET_EXCEEDED",
                 metadata={"request_memory_bytes": str(budget)},
             )
+        if e.kind == "unavailable":
+            return RequestError(grpc.StatusCode.UNAVAILABLE, e.message, reason="RAY_UNAVAILABLE")
         if e.kind == "crash":
             return RuntimeError(e.message)
         return RuntimeError(f"{e.message}\n{e.detail}" if e.detail else e.message)

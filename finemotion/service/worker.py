@@ -119,12 +119,17 @@ class InvalidTask(Exception):
         self.violations = violations
 
 
+class Unavailable(Exception):
+    """Raised by a job: a service it needs (a Ray cluster) cannot be reached; the child
+    answers ``("unavailable", message)`` and the call is UNAVAILABLE, worth a retry."""
+
+
 class WorkerFailed(Exception):
     """The child failed in a way that is not the request's answer."""
 
     def __init__(self, kind: str, message: str, detail: str = ""):
         super().__init__(message)
-        self.kind = kind  # "memory", "crash", "internal", "invalid"
+        self.kind = kind  # "memory", "crash", "internal", "invalid", "unavailable"
         self.message = message
         self.detail = detail
         self.payload: Any = None
@@ -278,6 +283,8 @@ def _answer(out: Outcome, result, last: Dict[str, int], memory_bytes: int, code)
         return out
     if tag == "memory":
         raise WorkerFailed("memory", result[1])
+    if tag == "unavailable":
+        raise WorkerFailed("unavailable", result[1])
     if tag == "invalid":
         e = WorkerFailed("invalid", "invalid task")
         e.payload = result[1]
@@ -312,6 +319,8 @@ def _child_main(conn, kind: str, payload: dict, memory_bytes: int) -> None:
         conn.send(("result", value))
     except InvalidTask as e:
         conn.send(("invalid", [(v.field, v.description) for v in e.violations]))
+    except Unavailable as e:
+        conn.send(("unavailable", str(e)[:2000]))
     except BaseException as e:  # noqa: BLE001 - everything goes to the parent
         try:
             if _is_memory_error(e):

@@ -29,7 +29,7 @@ from finemotion.executor import Executor
 from finemotion.taskmodel import FieldViolation, validate_start_in_free_space
 
 from . import convert
-from .worker import InvalidTask
+from .worker import InvalidTask, Unavailable
 
 CHECKER_MODULE = "finemotion.core.certify"
 
@@ -235,7 +235,10 @@ def tolerance_job(p: dict, progress: Callable) -> bytes:
         os.environ.update(p.get("ray_env", {}))
         from finemotion import raybatch
 
-        on_ray, close = raybatch.probe_map(p["ray"], None, report)
+        try:
+            on_ray, close = raybatch.probe_map(p["ray"], None, report)
+        except batch.RayUnavailable as e:
+            raise Unavailable(f"the server's Ray cluster (--ray {p['ray']}): {e}") from None
 
         def map_probes(_, values):
             return on_ray(partial(batch.probe, spec, budget=_time_left(end), late=late), values)
