@@ -570,11 +570,11 @@ def _goal_splits(A, B, goal) -> Dict[int, List[float]]:
     if goal is None or goal.is_empty:
         return out
     gb = goal.boundary
-    for e in range(len(A)):
-        seg = LineString([A[e], B[e]])
-        if not seg.intersects(gb):
-            continue
-        inter = seg.intersection(gb)
+    if not len(A):
+        return out
+    segs = shapely.linestrings(np.stack([np.asarray(A, float), np.asarray(B, float)], axis=1))
+    for e in np.flatnonzero(shapely.intersects(segs, gb)).tolist():
+        inter = segs[e].intersection(gb)
         d = B[e] - A[e]
         L2 = float(d @ d)
         pts = []
@@ -894,10 +894,39 @@ def _mark_velocity(
             c.succ = []
 
 
+#: 10 ** POINT_KEY_DIGITS: point keys are multiples of its inverse.
+_KEY_SCALE = 10.0**tolerances.POINT_KEY_DIGITS
+
+
 def point_key(p) -> Tuple[float, float]:
     """A point rounded to 1e-9 (``tolerances.POINT_KEY_DIGITS``): how cells of
-    one complex find shared vertices."""
-    return (round(p[0], tolerances.POINT_KEY_DIGITS), round(p[1], tolerances.POINT_KEY_DIGITS))
+    one complex find shared vertices.
+
+    Each coordinate is ``round(x × 10⁹) / 10⁹`` in doubles, which
+    :func:`point_keys` computes for many points at once with the same result
+    (a scaled round-half-even, not Python's decimal ``round(x, 9)``, which is
+    several times slower).
+
+    Examples
+    --------
+    >>> point_key((0.1 + 0.2, 1.0000000004))
+    (0.3, 1.0)
+    """
+    return (round(p[0] * _KEY_SCALE) / _KEY_SCALE, round(p[1] * _KEY_SCALE) / _KEY_SCALE)
+
+
+def point_keys(coords: np.ndarray) -> List[Tuple[float, float]]:
+    """:func:`point_key` of every row of an (n, 2) array, in one pass.
+
+    Examples
+    --------
+    >>> pts = np.array([[0.1 + 0.2, 2.5e-10], [-3.0000000006, 7.0]])
+    >>> point_keys(pts) == [point_key(p) for p in pts.tolist()]
+    True
+    """
+    if not len(coords):
+        return []
+    return list(map(tuple, (np.rint(np.asarray(coords, float) * _KEY_SCALE) / _KEY_SCALE).tolist()))
 
 
 def _arrangement_faces(
@@ -941,22 +970,26 @@ def _arrangement_faces(
     return list(shapely.orient_polygons(raw_faces[keep], exterior_cw=False)), bseg_geoms
 
 
-def _face_rings(faces, check: Callable[[], None] = _no_check) -> List[List[List[Tuple[float, float]]]]:
-    """Per face, its rings (exterior first) as open lists of (x, y) tuples."""
+def _face_rings(faces, check: Callable[[], None] = _no_check):
+    """Per face, its rings (exterior first) as open lists of (x, y) tuples, and the same as
+    point keys (:func:`point_keys`, computed for every coordinate at once)."""
     if not faces:
-        return []
+        return [], []
     rings, owner = shapely.get_rings(np.asarray(faces, dtype=object), return_index=True)
     coords, ring_of = shapely.get_coordinates(rings, return_index=True)
     check()
     bounds = [0, *(np.flatnonzero(np.diff(ring_of)) + 1).tolist(), len(coords)]
     pts = list(map(tuple, coords.tolist()))
+    keys = point_keys(coords)
     check()
     out: List[List[List[Tuple[float, float]]]] = [[] for _ in faces]
+    out_keys: List[List[List[Tuple[float, float]]]] = [[] for _ in faces]
     for n, (f, lo, hi) in enumerate(zip(owner.tolist(), bounds[:-1], bounds[1:])):
         if n % CHECK_EVERY == 0:
             check()
         out[f].append(pts[lo : hi - 1])  # rings are closed: drop the repeated point
-    return out
+        out_keys[f].append(keys[lo : hi - 1])
+    return out, out_keys
 
 
 @dataclass
@@ -980,6 +1013,16 @@ class _Parts:
     #: (:func:`_point_passages`), and (face, key, from, to): each face's sector there.
     passage_keys: set = field(default_factory=set)
     passage_sectors: List[Tuple[int, Tuple[float, float], float, float]] = field(default_factory=list)
+    #: out angle -> whether the complex's cone crosses a side with that outward normal
+    #: (:func:`_crosses`; one cone per complex, and sides share few directions).
+    crossing: Dict[float, bool] = field(default_factory=dict)
+
+    def crosses(self, cone, out_angle: float) -> bool:
+        """:func:`_crosses` for the complex's one cone, memoized by angle."""
+        hit = self.crossing.get(out_angle)
+        if hit is None:
+            hit = self.crossing[out_angle] = _crosses(cone, out_angle)
+        return hit
 
 
 def _vertex_cells(space: FreeSpace, A: np.ndarray) -> _Parts:
@@ -1031,30 +1074,21 @@ def _match_face_sides(
     keys, pieces GEOS noded differently) go to one nearest-piece query by
     midpoint, up to ``max_distance``; beyond it a side is inside F.
     """
-    memo: Dict[Tuple[float, float], Tuple[float, float]] = {}
-
-    def key_of(p):  # point_key, once per distinct point
-        k = memo.get(p)
-        if k is None:
-            k = memo[p] = point_key(p)
-        return k
-
     piece_of_key: Dict[Tuple, Optional[int]] = {}
-    for k, (p, q) in enumerate(bsegs):
+    ends = point_keys(np.asarray(bsegs, float).reshape(-1, 2)) if len(bsegs) else []
+    for k in range(len(bsegs)):
         if k % CHECK_EVERY == 0:
             check()
-        kp, kq = key_of(p), key_of(q)
+        kp, kq = ends[2 * k], ends[2 * k + 1]
         kk = _side_key(kp, kq)
         # Keys shared by two segments, or by both ends of a tiny one, are
         # ambiguous: those go to the nearest-segment query.
         piece_of_key[kk] = None if (kk in piece_of_key or kp == kq) else k
-    rings_of = _face_rings(faces, check)
+    rings_of, keys_of = _face_rings(faces, check)
     check()
-    keys_of = [[[key_of(p) for p in c] for c in rs] for rs in rings_of]
+    all_segs = [side for rs in rings_of for c in rs for side in zip(c, c[1:] + c[:1])]
     check()
-    all_segs = [(c[i], c[(i + 1) % len(c)]) for rs in rings_of for c in rs for i in range(len(c))]
-    check()
-    all_keys = [(ks[i], ks[(i + 1) % len(ks)]) for rk in keys_of for ks in rk for i in range(len(ks))]
+    all_keys = [side for rk in keys_of for ks in rk for side in zip(ks, ks[1:] + ks[:1])]
     check()
     nearest = np.full(len(all_segs), -1)
     dist = np.full(len(all_segs), np.inf)
@@ -1103,7 +1137,7 @@ def _face_side(parts: _Parts, fid: int, p, q, key, edge: Optional[int], surf, co
         return
     s = int(surf[edge])
     if s < 0:
-        if _crosses(cone, out_angle):
+        if parts.crosses(cone, out_angle):
             cells[fid].bad = True
             cells[fid].reason = "may leave the workspace"
         return
@@ -1114,7 +1148,7 @@ def _face_side(parts: _Parts, fid: int, p, q, key, edge: Optional[int], surf, co
         parts.edge_ends[len(cells) - 1] = (p, q)
     ec = parts.edge_cells[key]
     cells[ec].leave_face = fid
-    if _crosses(cone, out_angle):
+    if parts.crosses(cone, out_angle):
         cells[fid].succ.append(ec)
 
 
@@ -1155,6 +1189,11 @@ def _face_cells(
     A side lies on a boundary piece when its matched piece is within
     ``boundary_tol`` (frame units); otherwise it is inside F.
     """
+    on = sides.dist <= boundary_tol
+    owner = np.full(len(on), -1)
+    if on.any():
+        owner[on] = np.asarray(bowner)[sides.nearest[on]]
+    edge_of = [None if e < 0 else e for e in owner.tolist()]
     cursor = 0
     for n, (f, rings, ring_keys) in enumerate(zip(faces, sides.rings, sides.keys)):
         if n % CHECK_EVERY == 0:
@@ -1163,12 +1202,8 @@ def _face_cells(
         parts.cells.append(Cell(FACE, f))
         for coords, keys in zip(rings, ring_keys):
             m = len(coords)
-            for i in range(m):
-                j = cursor + i
-                edge = bowner[int(sides.nearest[j])] if sides.dist[j] <= boundary_tol else None
-                _face_side(
-                    parts, fid, coords[i], coords[(i + 1) % m], _side_key(keys[i], keys[(i + 1) % m]), edge, surf, cone
-                )
+            for i, (p, q, kp, kq) in enumerate(zip(coords, coords[1:] + coords[:1], keys, keys[1:] + keys[:1])):
+                _face_side(parts, fid, p, q, _side_key(kp, kq), edge_of[cursor + i], surf, cone)
             cursor += m
             _face_sectors(parts, fid, coords, keys)
 
@@ -1208,7 +1243,7 @@ def _ray_face_crossings(parts: _Parts, cone, check: Callable[[], None] = _no_che
         if n % CHECK_EVERY == 0:
             check()
         for fid, out_angle in lst:
-            if _crosses(cone, out_angle):
+            if parts.crosses(cone, out_angle):
                 for gid, _ in lst:
                     if gid != fid:
                         cells[fid].succ.append(gid)
@@ -1336,11 +1371,13 @@ class _Damper:
             max((s.normal_tilt for s in surfaces), default=0.0),
         )
 
-    def vertex(self, cone, s_in: int, s_out: int, d_in, d_out) -> mech.Behaviour:
-        """The cone's behaviour at the vertex where C-surface ``s_in`` (direction ``d_in``) meets ``s_out``."""
+    def vertex(self, cone, s_in: int, s_out: int, d_in, d_out, memo: Optional[dict] = None) -> mech.Behaviour:
+        """The cone's behaviour at the vertex where C-surface ``s_in`` (direction ``d_in``) meets ``s_out``.
+
+        ``memo`` (a dict for one cone) keeps the behaviour of each distinct set of
+        arguments: vertices of one shape repeat their normals and friction."""
         turn = mech.wrap(math.atan2(d_out[1], d_out[0]) - math.atan2(d_in[1], d_in[0]))
-        return mech.vertex_behaviour(
-            cone,
+        args = (
             self.normal[s_in],
             self.normal[s_out],
             self.stop[s_in],
@@ -1350,6 +1387,20 @@ class _Damper:
             self.phi[s_out],
             self.tilt,
         )
+        if memo is None:
+            return mech.vertex_behaviour(cone, *args)
+        beh = memo.get(args)
+        if beh is None:
+            beh = memo[args] = mech.vertex_behaviour(cone, *args)
+        return beh
+
+    def edge(self, cone, s_idx: int, memo: dict) -> mech.Behaviour:
+        """The cone's behaviour on C-surface ``s_idx``, kept in ``memo`` (a dict for one cone)."""
+        args = (self.normal[s_idx], self.stop[s_idx], self.phi[s_idx], self.tilt)
+        beh = memo.get(args)
+        if beh is None:
+            beh = memo[args] = mech.edge_behaviour(cone, *args)
+        return beh
 
 
 def _goal_cover(goal, tol: float):
@@ -1408,9 +1459,10 @@ def _edge_successors(parts: _Parts, pieces_on, surfaces, damper: _Damper, cone) 
     slide with nowhere to go, makes the cell bad.
     """
     cells = parts.cells
+    memo: dict = {}
     for s_idx, lst in pieces_on.items():
         s = surfaces[s_idx]
-        beh = mech.edge_behaviour(cone, damper.normal[s_idx], damper.stop[s_idx], damper.phi[s_idx], damper.tilt)
+        beh = damper.edge(cone, s_idx, memo)
         va = parts.vertex_index.get(point_key(s.a))
         vb = parts.vertex_index.get(point_key(s.b))
         for j, (_, ec) in enumerate(lst):
@@ -1453,16 +1505,24 @@ def _vertex_successors(parts: _Parts, pieces_on, sectors_at, A, B, surf, damper:
     face sector the cone points into.
     """
     cells = parts.cells
-    for vc, (i_in, i_out) in parts.vertex_edges.items():
+    memo: dict = {}
+    order = list(parts.vertex_edges)
+    covered = (
+        shapely.covers(goal_cover, [cells[vc].geom for vc in order]).tolist()
+        if goal_cover is not None and order
+        else [False] * len(order)
+    )
+    for vc, in_goal in zip(order, covered):
+        i_in, i_out = parts.vertex_edges[vc]
         c = cells[vc]
         s_in, s_out = int(surf[i_in]), int(surf[i_out])
         if s_in < 0 or s_out < 0:
             c.bad, c.reason = True, "on the workspace boundary"
             c.may_stop = True
             continue
-        beh = damper.vertex(cone, s_in, s_out, B[i_in] - A[i_in], B[i_out] - A[i_out])
+        beh = damper.vertex(cone, s_in, s_out, B[i_in] - A[i_in], B[i_out] - A[i_out], memo)
         c.may_stop = beh.may_stop
-        c.in_goal = goal_cover is not None and goal_cover.covers(c.geom)
+        c.in_goal = bool(in_goal)
         lst_in, lst_out = pieces_on.get(s_in, []), pieces_on.get(s_out, [])
         if beh.slide_back and lst_in:
             c.succ.append(lst_in[-1][1])
