@@ -1062,6 +1062,9 @@ class _FaceSides:
     #: (index into the split boundary) and its distance (inf: none near).
     nearest: np.ndarray
     dist: np.ndarray
+    #: Every side's outward normal angle (F's interior, the face, on its left),
+    #: in the same order.
+    out_angle: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _match_face_sides(
@@ -1110,7 +1113,29 @@ def _match_face_sides(
         miss = np.asarray(misses)
         nearest[miss[near[0]]] = near[1]
         dist[miss[near[0]]] = d
-    return _FaceSides(rings_of, keys_of, nearest, dist)
+    return _FaceSides(rings_of, keys_of, nearest, dist, _out_angles(all_segs))
+
+
+def _out_angles(segs) -> np.ndarray:
+    """The outward normal angle of each side p -> q (its left is inside): atan2(−dx, dy)
+    of the unit direction (a zero-length side: of (−0, 0))."""
+    if not segs:
+        return np.zeros(0)
+    pq = np.asarray(segs, float)
+    dx, dy = pq[:, 1, 0] - pq[:, 0, 0], pq[:, 1, 1] - pq[:, 0, 1]
+    ln = np.hypot(dx, dy)
+    ln[ln == 0] = 1e-300  # no tolerance: only guards a zero-length side
+    return np.arctan2(-dx / ln, dy / ln)
+
+
+def _cone_crosses(cone, out_angle: np.ndarray) -> np.ndarray:
+    """:func:`_crosses` for many angles: the arc test of ``mechanics.arcs_intersect``
+    (centred distance within the half-widths plus its slack), in arrays."""
+    if cone[1] < 0:
+        return np.zeros(len(out_angle), bool)
+    a = np.fmod(cone[0] - out_angle + math.pi, mech.TWO_PI)
+    a = np.where(a <= 0.0, a + mech.TWO_PI, a) - math.pi
+    return np.abs(a) <= cone[1] + math.pi / 2 + mech.ANGLE_TOL
 
 
 def _crosses(cone, out_angle: float) -> bool:
@@ -1118,37 +1143,36 @@ def _crosses(cone, out_angle: float) -> bool:
     return mech.arcs_intersect(cone, (out_angle, math.pi / 2))
 
 
-def _face_side(parts: _Parts, fid: int, p, q, key, edge: Optional[int], surf, cone) -> None:
+def _face_side(parts: _Parts, fid: int, p, q, key, s: Optional[int], out_angle: float, crosses: bool) -> None:
     """One side p -> q of face ``fid`` (the face on its left).
 
-    ``edge`` is the boundary edge the side lies on, or None for a side inside
-    F (a ray segment: recorded for :func:`_ray_face_crossings`).  On the
-    workspace box the face is bad when the cone may cross the side (reaching
-    the box is failure).  On a C-surface the side is an EDGE cell (one per
-    piece, shared by key); the cone may carry the part from the face onto it,
-    and a part leaving the C-surface enters this face.
+    ``s`` is the C-surface of the boundary edge the side lies on (negative:
+    the workspace box), or None for a side inside F (a ray segment:
+    recorded for :func:`_ray_face_crossings`); ``out_angle`` the side's
+    outward normal and ``crosses`` whether the cone may cross it
+    (:func:`_out_angles`, :func:`_cone_crosses`).  On the workspace box the
+    face is bad when the cone may cross the side (reaching the box is
+    failure).  On a C-surface the side is an EDGE cell (one per piece,
+    shared by key); the cone may carry the part from the face onto it, and a
+    part leaving the C-surface enters this face.
     """
-    dx, dy = q[0] - p[0], q[1] - p[1]
-    ln = math.hypot(dx, dy) or 1e-300  # no tolerance: only guards a zero-length side
-    out_angle = math.atan2(-dx / ln, dy / ln)
     cells = parts.cells
-    if edge is None:
+    if s is None:
         parts.seg_faces.setdefault(key, []).append((fid, out_angle))
         return
-    s = int(surf[edge])
     if s < 0:
-        if parts.crosses(cone, out_angle):
+        if crosses:
             cells[fid].bad = True
             cells[fid].reason = "may leave the workspace"
         return
-    if key not in parts.edge_cells:
-        parts.edge_cells[key] = len(cells)
+    ec = parts.edge_cells.get(key)
+    if ec is None:
+        ec = parts.edge_cells[key] = len(cells)
         # Geometry made in one batch by _add_contact_behaviour.
         cells.append(Cell(EDGE, None, surface=s))
-        parts.edge_ends[len(cells) - 1] = (p, q)
-    ec = parts.edge_cells[key]
+        parts.edge_ends[ec] = (p, q)
     cells[ec].leave_face = fid
-    if parts.crosses(cone, out_angle):
+    if crosses:
         cells[fid].succ.append(ec)
 
 
@@ -1194,6 +1218,9 @@ def _face_cells(
     if on.any():
         owner[on] = np.asarray(bowner)[sides.nearest[on]]
     edge_of = [None if e < 0 else e for e in owner.tolist()]
+    angles = sides.out_angle.tolist()
+    crossing = _cone_crosses(cone, sides.out_angle).tolist()
+    surface_of = [int(surf[e]) if e is not None else None for e in edge_of]
     cursor = 0
     for n, (f, rings, ring_keys) in enumerate(zip(faces, sides.rings, sides.keys)):
         if n % CHECK_EVERY == 0:
@@ -1203,7 +1230,8 @@ def _face_cells(
         for coords, keys in zip(rings, ring_keys):
             m = len(coords)
             for i, (p, q, kp, kq) in enumerate(zip(coords, coords[1:] + coords[:1], keys, keys[1:] + keys[:1])):
-                _face_side(parts, fid, p, q, _side_key(kp, kq), edge_of[cursor + i], surf, cone)
+                j = cursor + i
+                _face_side(parts, fid, p, q, _side_key(kp, kq), surface_of[j], angles[j], crossing[j])
             cursor += m
             _face_sectors(parts, fid, coords, keys)
 
