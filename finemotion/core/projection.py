@@ -48,7 +48,10 @@ boundaries of the true pre-image it may leave out points that would succeed
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import gc
+import itertools
 import math
 import threading
 import time
@@ -351,13 +354,14 @@ def _vertex_ray_sources(
     """
     out = []
     ring_start = 0
+    d_list = np.asarray(D, float).tolist()
     for ring in space.rings:
         m = len(ring)
         for k in range(m):
             i_out = ring_start + k
             i_in = ring_start + (k - 1) % m
-            t_in = math.atan2(*(D[i_in][::-1]))
-            t_out = math.atan2(*(D[i_out][::-1]))
+            t_in = math.atan2(d_list[i_in][1], d_list[i_in][0])
+            t_out = math.atan2(d_list[i_out][1], d_list[i_out][0])
             wedge = (t_in + math.pi - t_out) % mech.TWO_PI
             for a in dirs:
                 off = (a - t_out) % mech.TWO_PI
@@ -554,9 +558,12 @@ def _split_boundary(A, B, splits: Dict[int, List[float]], *, tol: float = tolera
     cut are the same double.  Returns ``(segments, owner edge of each)``.
     """
     segs, owner = [], []
-    for e in range(len(A)):
+    # Python floats, the same operations as numpy's A + u (B − A) (and the rays' feet).
+    a_list, b_list = np.asarray(A, float).tolist(), np.asarray(B, float).tolist()
+    for e, ((ax, ay), (bx, by)) in enumerate(zip(a_list, b_list)):
         us = sorted(set(u for u in splits.get(e, []) if tol < u < 1 - tol))
-        pts = [tuple(A[e])] + [tuple(A[e] + u * (B[e] - A[e])) for u in us] + [tuple(B[e])]
+        dx, dy = bx - ax, by - ay
+        pts = [(ax, ay)] + [(ax + u * dx, ay + u * dy) for u in us] + [(bx, by)]
         for p, q in zip(pts[:-1], pts[1:]):
             if p != q:
                 segs.append((p, q))
@@ -971,10 +978,12 @@ def _arrangement_faces(
 
 
 def _face_rings(faces, check: Callable[[], None] = _no_check):
-    """Per face, its rings (exterior first) as open lists of (x, y) tuples, and the same as
-    point keys (:func:`point_keys`, computed for every coordinate at once)."""
+    """Per face, its rings (exterior first) as open lists of (x, y) tuples and the same as
+    point keys (:func:`point_keys`, computed for every coordinate at once); then every
+    side, in face / ring / side order, as its start and end points (two (n, 2) arrays)
+    and its pair of end keys."""
     if not faces:
-        return [], []
+        return [], [], np.zeros((0, 2)), np.zeros((0, 2)), []
     rings, owner = shapely.get_rings(np.asarray(faces, dtype=object), return_index=True)
     coords, ring_of = shapely.get_coordinates(rings, return_index=True)
     check()
@@ -989,7 +998,12 @@ def _face_rings(faces, check: Callable[[], None] = _no_check):
             check()
         out[f].append(pts[lo : hi - 1])  # rings are closed: drop the repeated point
         out_keys[f].append(keys[lo : hi - 1])
-    return out, out_keys
+    # A ring's sides run from each point to the next; its last point repeats the first.
+    starts = np.ones(len(coords), bool)
+    starts[np.asarray(bounds[1:]) - 1] = False
+    side_keys = list(itertools.compress(zip(keys, keys[1:]), starts[:-1].tolist()))
+    first = np.flatnonzero(starts)
+    return out, out_keys, coords[first], coords[first + 1], side_keys
 
 
 @dataclass
@@ -1031,11 +1045,12 @@ def _vertex_cells(space: FreeSpace, A: np.ndarray) -> _Parts:
     vertex_index: Dict[Tuple[float, float], int] = {}
     vertex_edges: Dict[int, Tuple[int, int]] = {}
     ring_start = 0
+    keys = point_keys(A[: sum(len(ring) for ring in space.rings)])
     for ring in space.rings:
         m = len(ring)
         for k in range(m):
             i_out = ring_start + k
-            vertex_index[point_key(tuple(A[i_out]))] = len(cells)
+            vertex_index[keys[i_out]] = len(cells)
             vertex_edges[len(cells)] = (ring_start + (k - 1) % m, i_out)
             cells.append(Cell(VERTEX, None))
         ring_start += m
@@ -1077,7 +1092,7 @@ def _match_face_sides(
     keys, pieces GEOS noded differently) go to one nearest-piece query by
     midpoint, up to ``max_distance``; beyond it a side is inside F.
     """
-    piece_of_key: Dict[Tuple, Optional[int]] = {}
+    piece_of_key: Dict[Tuple, int] = {}
     ends = point_keys(np.asarray(bsegs, float).reshape(-1, 2)) if len(bsegs) else []
     for k in range(len(bsegs)):
         if k % CHECK_EVERY == 0:
@@ -1086,43 +1101,30 @@ def _match_face_sides(
         kk = _side_key(kp, kq)
         # Keys shared by two segments, or by both ends of a tiny one, are
         # ambiguous: those go to the nearest-segment query.
-        piece_of_key[kk] = None if (kk in piece_of_key or kp == kq) else k
-    rings_of, keys_of = _face_rings(faces, check)
+        piece_of_key[kk] = -1 if (kk in piece_of_key or kp == kq) else k
+    rings_of, keys_of, p, q, all_keys = _face_rings(faces, check)
     check()
-    all_segs = [side for rs in rings_of for c in rs for side in zip(c, c[1:] + c[:1])]
+    pieces = [piece_of_key.get((kp, kq) if kp < kq else (kq, kp), -1) for kp, kq in all_keys]
+    nearest = np.asarray(pieces, int) if pieces else np.full(0, -1)
+    dist = np.where(nearest >= 0, 0.0, np.inf)
     check()
-    all_keys = [side for rk in keys_of for ks in rk for side in zip(ks, ks[1:] + ks[:1])]
-    check()
-    nearest = np.full(len(all_segs), -1)
-    dist = np.full(len(all_segs), np.inf)
-    misses: List[int] = []
-    for j, (kp, kq) in enumerate(all_keys):
-        piece = piece_of_key.get(_side_key(kp, kq))
-        if piece is None:
-            misses.append(j)
-        else:
-            nearest[j], dist[j] = piece, 0.0
-    check()
-    if misses:
-        mids = [
-            ((all_segs[j][0][0] + all_segs[j][1][0]) / 2, (all_segs[j][0][1] + all_segs[j][1][1]) / 2) for j in misses
-        ]
+    miss = np.flatnonzero(nearest < 0)
+    if len(miss):
+        mids = (p[miss] + q[miss]) / 2
         near, d = shapely.STRtree(bseg_geoms).query_nearest(
             shapely.points(mids), max_distance=max_distance, return_distance=True, all_matches=False
         )
-        miss = np.asarray(misses)
         nearest[miss[near[0]]] = near[1]
         dist[miss[near[0]]] = d
-    return _FaceSides(rings_of, keys_of, nearest, dist, _out_angles(all_segs))
+    return _FaceSides(rings_of, keys_of, nearest, dist, _out_angles(p, q))
 
 
-def _out_angles(segs) -> np.ndarray:
-    """The outward normal angle of each side p -> q (its left is inside): atan2(−dx, dy)
+def _out_angles(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The outward normal angle of each side p -> q (rows; its left is inside): atan2(−dx, dy)
     of the unit direction (a zero-length side: of (−0, 0))."""
-    if not segs:
+    if not len(p):
         return np.zeros(0)
-    pq = np.asarray(segs, float)
-    dx, dy = pq[:, 1, 0] - pq[:, 0, 0], pq[:, 1, 1] - pq[:, 0, 1]
+    dx, dy = q[:, 0] - p[:, 0], q[:, 1] - p[:, 1]
     ln = np.hypot(dx, dy)
     ln[ln == 0] = 1e-300  # no tolerance: only guards a zero-length side
     return np.arctan2(-dx / ln, dy / ln)
@@ -1335,6 +1337,57 @@ def build_complex(
         fire outside ``goal`` are bad, wall cells in the goal where it must
         fire are absorbing.
     """
+    with _collector_paused():
+        return _build_complex(
+            space,
+            theta,
+            eps_v,
+            goal,
+            eta=eta,
+            stop_speed_fraction=stop_speed_fraction,
+            splits=splits,
+            point_sources=point_sources,
+            tol=tol,
+            absorb=absorb,
+            check=check,
+            velocity=velocity,
+        )
+
+
+@contextlib.contextmanager
+def _collector_paused():
+    """Python's cyclic garbage collector off for the block (as it was, after).
+
+    A complex allocates tens of thousands of small lists and tuples, which
+    sets off full collections over everything the process holds (about a
+    tenth of the time on 1,000 edges); the block makes no reference cycles
+    that need collecting meanwhile.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+def _build_complex(
+    space: FreeSpace,
+    theta: float,
+    eps_v: float,
+    goal=None,
+    *,
+    eta: float = DEFAULT_ETA,
+    stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
+    splits: Optional[Dict[int, List[float]]] = None,
+    point_sources: Sequence[Point] = (),
+    tol: float = GEOM_TOL,
+    absorb=None,
+    check: Callable[[], None] = _no_check,
+    velocity: Optional[VelocityMark] = None,
+) -> Complex:
+    """The work of :func:`build_complex`, which runs it with the collector paused."""
     cone, dirs = _widened_cone(theta, eps_v, eta)
     scale = _workspace_scale(space)
     A, B, surf = _boundary_arrays(space)
