@@ -1135,47 +1135,12 @@ def _cone_crosses(cone, out_angle: np.ndarray) -> np.ndarray:
     (centred distance within the half-widths plus its slack), in arrays."""
     if cone[1] < 0:
         return np.zeros(len(out_angle), bool)
-    a = np.fmod(cone[0] - out_angle + math.pi, mech.TWO_PI)
-    a = np.where(a <= 0.0, a + mech.TWO_PI, a) - math.pi
-    return np.abs(a) <= cone[1] + math.pi / 2 + mech.ANGLE_TOL
+    return np.abs(_wrap(cone[0] - out_angle)) <= cone[1] + math.pi / 2 + mech.ANGLE_TOL
 
 
 def _crosses(cone, out_angle: float) -> bool:
     """Some velocity of the cone has a positive component along ``out_angle``."""
     return mech.arcs_intersect(cone, (out_angle, math.pi / 2))
-
-
-def _face_side(parts: _Parts, fid: int, p, q, key, s: Optional[int], out_angle: float, crosses: bool) -> None:
-    """One side p -> q of face ``fid`` (the face on its left).
-
-    ``s`` is the C-surface of the boundary edge the side lies on (negative:
-    the workspace box), or None for a side inside F (a ray segment:
-    recorded for :func:`_ray_face_crossings`); ``out_angle`` the side's
-    outward normal and ``crosses`` whether the cone may cross it
-    (:func:`_out_angles`, :func:`_cone_crosses`).  On the workspace box the
-    face is bad when the cone may cross the side (reaching the box is
-    failure).  On a C-surface the side is an EDGE cell (one per piece,
-    shared by key); the cone may carry the part from the face onto it, and a
-    part leaving the C-surface enters this face.
-    """
-    cells = parts.cells
-    if s is None:
-        parts.seg_faces.setdefault(key, []).append((fid, out_angle))
-        return
-    if s < 0:
-        if crosses:
-            cells[fid].bad = True
-            cells[fid].reason = "may leave the workspace"
-        return
-    ec = parts.edge_cells.get(key)
-    if ec is None:
-        ec = parts.edge_cells[key] = len(cells)
-        # Geometry made in one batch by _add_contact_behaviour.
-        cells.append(Cell(EDGE, None, surface=s))
-        parts.edge_ends[ec] = (p, q)
-    cells[ec].leave_face = fid
-    if crosses:
-        cells[fid].succ.append(ec)
 
 
 def _face_sectors(parts: _Parts, fid: int, coords, keys) -> None:
@@ -1213,7 +1178,12 @@ def _face_cells(
     """A FACE cell per face, after the vertex cells; EDGE cells as their sides meet C-surfaces.
 
     A side lies on a boundary piece when its matched piece is within
-    ``boundary_tol`` (frame units); otherwise it is inside F.
+    ``boundary_tol`` (frame units); otherwise it is inside F, a ray segment,
+    recorded for :func:`_ray_face_crossings` with its outward normal.  On
+    the workspace box the face is bad when the cone may cross the side
+    (reaching the box is failure).  On a C-surface the side is an EDGE cell
+    (one per piece, shared by key); the cone may carry the part from the
+    face onto it, and a part leaving the C-surface enters this face.
     """
     on = sides.dist <= boundary_tol
     owner = np.full(len(on), -1)
@@ -1223,18 +1193,33 @@ def _face_cells(
     angles = sides.out_angle.tolist()
     crossing = _cone_crosses(cone, sides.out_angle).tolist()
     surface_of = [int(surf[e]) if e is not None else None for e in edge_of]
-    cursor = 0
+    cells, seg_faces, edge_cells, edge_ends = parts.cells, parts.seg_faces, parts.edge_cells, parts.edge_ends
+    j = 0
     for n, (f, rings, ring_keys) in enumerate(zip(faces, sides.rings, sides.keys)):
         if n % CHECK_EVERY == 0:
             check()
-        fid = len(parts.cells)
-        parts.cells.append(Cell(FACE, f))
+        fid = len(cells)
+        face = Cell(FACE, f)
+        cells.append(face)
         for coords, keys in zip(rings, ring_keys):
-            m = len(coords)
-            for i, (p, q, kp, kq) in enumerate(zip(coords, coords[1:] + coords[:1], keys, keys[1:] + keys[:1])):
-                j = cursor + i
-                _face_side(parts, fid, p, q, _side_key(kp, kq), surface_of[j], angles[j], crossing[j])
-            cursor += m
+            for p, q, kp, kq in zip(coords, coords[1:] + coords[:1], keys, keys[1:] + keys[:1]):
+                s, key = surface_of[j], ((kp, kq) if kp < kq else (kq, kp))
+                if s is None:
+                    seg_faces.setdefault(key, []).append((fid, angles[j]))
+                elif s < 0:
+                    if crossing[j]:
+                        face.bad, face.reason = True, "may leave the workspace"
+                else:
+                    ec = edge_cells.get(key)
+                    if ec is None:
+                        ec = edge_cells[key] = len(cells)
+                        # Geometry made in one batch by _add_contact_behaviour.
+                        cells.append(Cell(EDGE, None, surface=s))
+                        edge_ends[ec] = (p, q)
+                    cells[ec].leave_face = fid
+                    if crossing[j]:
+                        face.succ.append(ec)
+                j += 1
             _face_sectors(parts, fid, coords, keys)
 
 
@@ -1569,11 +1554,29 @@ def _face_vertex_entries(parts: _Parts, cone) -> Dict[int, List[Tuple[int, float
     """
     sectors_at: Dict[int, List[Tuple[int, float, float]]] = {}
     back_cone = (cone[0] + math.pi, cone[1])
-    for fid, vc, a_from, a_to in parts.face_vertex_sectors:
+    enters = _cone_meets_sectors(back_cone, parts.face_vertex_sectors)
+    for (fid, vc, a_from, a_to), hit in zip(parts.face_vertex_sectors, enters):
         sectors_at.setdefault(vc, []).append((fid, a_from, a_to))
-        if mech.arcs_intersect(back_cone, mech.arc_from_to(a_from, a_to)):
+        if hit:
             parts.cells[fid].succ.append(vc)
     return sectors_at
+
+
+def _cone_meets_sectors(cone, sectors: Sequence[Tuple[int, int, float, float]]) -> List[bool]:
+    """``mechanics.arcs_intersect(cone, mechanics.arc_from_to(a_from, a_to))`` for every
+    (face, vertex, a_from, a_to) of ``sectors``, in arrays (the same operations)."""
+    if not sectors or cone[1] < 0:
+        return [False] * len(sectors)
+    ang = np.asarray([(a, b) for _, _, a, b in sectors], float)
+    half = np.mod(ang[:, 1] - ang[:, 0], mech.TWO_PI) / 2.0
+    centre = _wrap(ang[:, 0] + half)
+    return (np.abs(_wrap(cone[0] - centre)) <= cone[1] + half + mech.ANGLE_TOL).tolist()
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    """``mechanics.wrap`` of every angle: into (−π, π]."""
+    a = np.fmod(a + math.pi, mech.TWO_PI)
+    return np.where(a <= 0.0, a + mech.TWO_PI, a) - math.pi
 
 
 def _vertex_successors(parts: _Parts, pieces_on, sectors_at, A, B, surf, damper: _Damper, cone, goal_cover) -> None:
