@@ -701,6 +701,9 @@ class _ContactIndex:
         self.reached = {w for c in cx.cells if c.kind == FACE for w in c.succ if cx.cells[w].kind != FACE}
         self.cells = np.array([v for v, c in enumerate(cx.cells) if c.kind != FACE], dtype=int)
         self.tree = shapely.STRtree([cx.cells[v].geom for v in self.cells])
+        # The sweeps' first contacts are looked up among the reached cells only (fewer candidates).
+        self.reached_cells = np.array(sorted(self.reached), dtype=int)
+        self.reached_tree = shapely.STRtree([cx.cells[v].geom for v in self.reached_cells])
 
     def entries(self, geoms, resting: bool, sweeps, *, tol: float = START_CONTACT_TOL):
         """(piece, contact cell) pairs: where a motion from each piece enters the graph.
@@ -719,9 +722,9 @@ class _ContactIndex:
         else:
             src, dst = self.tree.query(geoms, predicate="dwithin", distance=tol)
         pairs = list(zip(src.tolist(), self.cells[dst].tolist()))
-        if not resting:
-            src, dst = self.tree.query(np.array(sweeps, dtype=object), predicate="intersects")
-            pairs.extend((a, v) for a, v in zip(src.tolist(), self.cells[dst].tolist()) if v in self.reached)
+        if not resting and len(self.reached_cells):
+            src, dst = self.reached_tree.query(np.array(sweeps, dtype=object), predicate="intersects")
+            pairs.extend(zip(src.tolist(), self.reached_cells[dst].tolist()))
         return pairs
 
 
