@@ -34,6 +34,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Optional
 
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
@@ -57,12 +58,16 @@ FIT_FROM = 64
 TARGET_SECONDS = 0.5
 
 
-def _median_time(fn, runs: int):
+def _median_time(fn, runs: int, best: Optional[list] = None):
+    """Median wall time of ``runs`` calls and the last result; ``best`` gets the fastest run
+    appended (the least disturbed by other work on a shared machine)."""
     times, out = [], None
     for _ in range(runs):
         t0 = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t0)
+    if best is not None:
+        best.append(min(times))
     return statistics.median(times), out
 
 
@@ -118,11 +123,12 @@ def main() -> None:
         for family, task in _families(n):
             t_fs, fs = _median_time(lambda: build_free_space(task), RUNS)
             goal = Polygon(task.goal)
-            t_pre, pre = _median_time(lambda: preimage(fs, goal, THETA, task.eps_v), RUNS)
+            fastest: list = []
+            t_pre, pre = _median_time(lambda: preimage(fs, goal, THETA, task.eps_v), RUNS, fastest)
             t_union = _union_time(fs.c_obstacles)
             edges = len(fs.surfaces)
             cells = len(pre.complex.cells)
-            rows.append((family, edges, cells, t_fs, t_pre, t_union))
+            rows.append((family, edges, cells, t_fs, t_pre, t_union, fastest[0]))
             print(
                 f"{family:<10} {edges:>6} {len(task.obstacles):>5} {cells:>6} {sum(pre.strong):>6} {t_fs * 1e3:>13.2f} "
                 f"{t_pre * 1e3:>17.2f} {t_union * 1e3:>14.4f} {t_pre / t_union:>8.0f}",
@@ -144,8 +150,8 @@ def main() -> None:
         total = big[3] + big[4]
         verdict = "under" if big[4] < TARGET_SECONDS else "NOT under"
         print(
-            f"{family} with {big[1]} edges: backprojection {big[4]:.3f} s ({verdict} {TARGET_SECONDS} s); "
-            f"with free space {total:.3f} s; {big[4] / big[5]:.0f}x unary_union"
+            f"{family} with {big[1]} edges: backprojection {big[4]:.3f} s, fastest run {big[6]:.3f} s "
+            f"({verdict} {TARGET_SECONDS} s); with free space {total:.3f} s; {big[4] / big[5]:.0f}x unary_union"
         )
     print(f"total benchmark time {time.perf_counter() - t_all:.1f} s")
 
