@@ -322,3 +322,39 @@ def test_partial_wall_goal_reached_by_horizontal_motion(eps_v):
     assert _pre("peg_in_hole", 0.0, eps_v).strong_contains(Point(-0.05, -1.958))
     # Higher up the part may stick on the wall above the goal.
     assert not _pre("peg_in_hole", 0.0, eps_v).strong_contains(Point(-0.05, -1.5))
+
+
+def test_building_a_complex_leaves_the_garbage_collector_as_it_found_it():
+    """build_complex pauses Python's cyclic collector while it allocates (a tenth of its time
+    on 1,000 edges went to full collections); afterwards, and after a stop raised inside it,
+    the collector is on or off as the caller had it."""
+    import gc
+
+    from finemotion.core.projection import build_complex
+
+    task = geo.pins(3)
+    space = build_free_space(task)
+    seen = []
+
+    def check():
+        seen.append(gc.isenabled())
+
+    class Stop(Exception):
+        pass
+
+    def stop():
+        raise Stop
+
+    was = gc.isenabled()
+    try:
+        for enabled in (True, False):
+            gc.enable() if enabled else gc.disable()
+            seen.clear()
+            cx = build_complex(space, -math.pi / 2, task.eps_v, Polygon(task.goal), check=check)
+            assert cx.cells and seen and not any(seen)  # paused throughout
+            assert gc.isenabled() is enabled
+            with pytest.raises(Stop):
+                build_complex(space, -math.pi / 2, task.eps_v, check=stop)
+            assert gc.isenabled() is enabled
+    finally:
+        gc.enable() if was else gc.disable()

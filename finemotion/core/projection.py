@@ -48,7 +48,6 @@ boundaries of the true pre-image it may leave out points that would succeed
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import gc
 import itertools
@@ -1264,6 +1263,29 @@ def _ray_face_crossings(parts: _Parts, cone, check: Callable[[], None] = _no_che
                         cells[fid].succ.append(gid)
 
 
+def _collector_paused(fn):
+    """``fn`` with Python's cyclic garbage collector off while it runs (as it was, after).
+
+    A complex allocates tens of thousands of small lists and tuples, which
+    sets off full collections over everything the process holds (about a
+    tenth of the time on 1,000 edges); building one makes no reference
+    cycles that need collecting meanwhile.
+    """
+
+    @functools.wraps(fn)
+    def paused(*args, **kwargs):
+        was = gc.isenabled()
+        gc.disable()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            if was:
+                gc.enable()
+
+    return paused
+
+
+@_collector_paused
 def build_complex(
     space: FreeSpace,
     theta: float,
@@ -1322,57 +1344,6 @@ def build_complex(
         fire outside ``goal`` are bad, wall cells in the goal where it must
         fire are absorbing.
     """
-    with _collector_paused():
-        return _build_complex(
-            space,
-            theta,
-            eps_v,
-            goal,
-            eta=eta,
-            stop_speed_fraction=stop_speed_fraction,
-            splits=splits,
-            point_sources=point_sources,
-            tol=tol,
-            absorb=absorb,
-            check=check,
-            velocity=velocity,
-        )
-
-
-@contextlib.contextmanager
-def _collector_paused():
-    """Python's cyclic garbage collector off for the block (as it was, after).
-
-    A complex allocates tens of thousands of small lists and tuples, which
-    sets off full collections over everything the process holds (about a
-    tenth of the time on 1,000 edges); the block makes no reference cycles
-    that need collecting meanwhile.
-    """
-    was = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was:
-            gc.enable()
-
-
-def _build_complex(
-    space: FreeSpace,
-    theta: float,
-    eps_v: float,
-    goal=None,
-    *,
-    eta: float = DEFAULT_ETA,
-    stop_speed_fraction: float = DEFAULT_STOP_SPEED_FRACTION,
-    splits: Optional[Dict[int, List[float]]] = None,
-    point_sources: Sequence[Point] = (),
-    tol: float = GEOM_TOL,
-    absorb=None,
-    check: Callable[[], None] = _no_check,
-    velocity: Optional[VelocityMark] = None,
-) -> Complex:
-    """The work of :func:`build_complex`, which runs it with the collector paused."""
     cone, dirs = _widened_cone(theta, eps_v, eta)
     scale = _workspace_scale(space)
     A, B, surf = _boundary_arrays(space)
