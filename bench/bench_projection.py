@@ -9,6 +9,8 @@ also as one polygon, and a floor carrying separate pins that overlap it
 * ``finemotion.core.projection.preimage`` for the fixed command θ = −45° with the
   task's ε_v (median of 3 runs; includes building the cell complex), and
 * ``shapely.unary_union`` of the same C-obstacles (median of many runs),
+* the Python heap's peak during one more backprojection (``tracemalloc``;
+  GEOS's own allocations are not in it), and the process's peak RSS at the end,
 
 The staircase's and the comb's single obstacle is cut into n/2 vertical slabs
 (``tests.geometries.sliced``: same F, same C-surfaces up to pieces split by
@@ -30,9 +32,11 @@ from __future__ import annotations
 import math
 import os
 import platform
+import resource
 import statistics
 import sys
 import time
+import tracemalloc
 from pathlib import Path
 from typing import Optional
 
@@ -69,6 +73,21 @@ def _median_time(fn, runs: int, best: Optional[list] = None):
     if best is not None:
         best.append(min(times))
     return statistics.median(times), out
+
+
+def _python_peak_mib(fn) -> float:
+    """Peak of the Python heap (tracemalloc) while ``fn`` runs once, in MiB above its start.
+
+    GEOS's own allocations are outside Python's heap and not counted; the
+    cells, transitions and keys the complex holds are."""
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        base = tracemalloc.get_traced_memory()[0]
+        fn()
+        return (tracemalloc.get_traced_memory()[1] - base) / 2**20
+    finally:
+        tracemalloc.stop()
 
 
 def _union_time(polys) -> float:
@@ -113,7 +132,7 @@ def main() -> None:
     )
     header = (
         f"{'family':<10} {'edges':>6} {'obst':>5} {'cells':>6} {'strong':>6} {'free space ms':>13} "
-        f"{'backprojection ms':>17} {'unary_union ms':>14} {'ratio':>8}"
+        f"{'backprojection ms':>17} {'unary_union ms':>14} {'ratio':>8} {'py peak MiB':>11}"
     )
     print(header)
     print("-" * len(header))
@@ -126,12 +145,13 @@ def main() -> None:
             fastest: list = []
             t_pre, pre = _median_time(lambda: preimage(fs, goal, THETA, task.eps_v), RUNS, fastest)
             t_union = _union_time(fs.c_obstacles)
+            peak = _python_peak_mib(lambda: preimage(fs, goal, THETA, task.eps_v))
             edges = len(fs.surfaces)
             cells = len(pre.complex.cells)
-            rows.append((family, edges, cells, t_fs, t_pre, t_union, fastest[0]))
+            rows.append((family, edges, cells, t_fs, t_pre, t_union, fastest[0], peak))
             print(
                 f"{family:<10} {edges:>6} {len(task.obstacles):>5} {cells:>6} {sum(pre.strong):>6} {t_fs * 1e3:>13.2f} "
-                f"{t_pre * 1e3:>17.2f} {t_union * 1e3:>14.4f} {t_pre / t_union:>8.0f}",
+                f"{t_pre * 1e3:>17.2f} {t_union * 1e3:>14.4f} {t_pre / t_union:>8.0f} {peak:>11.1f}",
                 flush=True,
             )
     print()
@@ -151,9 +171,13 @@ def main() -> None:
         verdict = "under" if big[4] < TARGET_SECONDS else "NOT under"
         print(
             f"{family} with {big[1]} edges: backprojection {big[4]:.3f} s, fastest run {big[6]:.3f} s "
-            f"({verdict} {TARGET_SECONDS} s); with free space {total:.3f} s; {big[4] / big[5]:.0f}x unary_union"
+            f"({verdict} {TARGET_SECONDS} s); with free space {total:.3f} s; {big[4] / big[5]:.0f}x unary_union; "
+            f"Python heap peak {big[7]:.1f} MiB"
         )
-    print(f"total benchmark time {time.perf_counter() - t_all:.1f} s")
+    print(
+        f"total benchmark time {time.perf_counter() - t_all:.1f} s; "
+        f"process peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB"
+    )
 
 
 if __name__ == "__main__":
