@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from fractions import Fraction as Q
 
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from finemotion.core.certify import (
@@ -120,3 +121,21 @@ def test_parts_with_repeated_vertices_agree_with_exact_clipping(n, grow, dup, bo
     parts += [[parts[k % len(parts)][0]] + parts[k % len(parts)] for k in dup]
     by_sum, by_clipping = _decide(_query(box), parts)
     assert by_sum == by_clipping, (box, grow, dup)
+
+
+def test_convex_parts_refuses_a_triangulation_that_crosses_the_polygon(monkeypatch):
+    """convex_parts trusts no triangulation: a U whose 'triangles' span its notch (the hull's) is
+    refused for a side crossing the ring (the side candidates come from a box index, which must
+    keep every ring edge a side could cross), and the real triangulation tiles the U exactly."""
+    import shapely
+    from shapely.geometry import GeometryCollection, Polygon
+
+    from finemotion.core import certify
+
+    u = [(0, 0), (3, 0), (3, 3), (2, 3), (2, 1), (1, 1), (1, 3), (0, 3)]
+    parts = certify.convex_parts(u)
+    assert sum(certify.area2(p) for p in parts) == certify.area2([certify.qv(p) for p in u])
+    hull = GeometryCollection([Polygon([(0, 0), (3, 0), (3, 3)]), Polygon([(0, 0), (3, 3), (0, 3)])])
+    monkeypatch.setattr(shapely, "constrained_delaunay_triangles", lambda poly: hull)
+    with pytest.raises(ValueError, match="crosses the polygon boundary"):
+        certify.convex_parts(u)

@@ -336,10 +336,11 @@ def in_simple(p: V, ring: Sequence[V]) -> bool:
     n = len(ring)
     for i in range(n):
         a, b = ring[i], ring[(i + 1) % n]
+        # The box test first: it is cheaper, and decides most edges.
         if (
-            cross(sub(b, a), sub(p, a)) == 0
-            and min(a[0], b[0]) <= p[0] <= max(a[0], b[0])
+            min(a[0], b[0]) <= p[0] <= max(a[0], b[0])
             and min(a[1], b[1]) <= p[1] <= max(a[1], b[1])
+            and cross(sub(b, a), sub(p, a)) == 0
         ):
             return True
         if (a[1] > p[1]) != (b[1] > p[1]):
@@ -371,12 +372,15 @@ def convex_parts(ring: Sequence) -> List[List[V]]:
         out.append(tri)
     vertex_set = set(pts)
     n = len(pts)
+    edges = [(pts[j], pts[(j + 1) % n]) for j in range(n)]
+    # Only ring edges whose (padded) boxes meet a triangle side can cross it properly.
+    near = _BoxIndex(edges)
     for tri in out:
         if not all(v in vertex_set for v in tri):
             raise ValueError("triangulation introduced a vertex")
         for i in range(3):
             a, b = tri[i], tri[(i + 1) % 3]
-            if any(_proper_cross(a, b, pts[j], pts[(j + 1) % n]) for j in range(n)):
+            if any(_proper_cross(a, b, *edges[j]) for j in near.near_box((a, b))):
                 raise ValueError("triangle crosses the polygon boundary")
         if not in_simple(scale(add(add(tri[0], tri[1]), tri[2]), Q(1, 3)), pts):
             raise ValueError("triangle outside the polygon")
