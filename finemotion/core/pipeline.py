@@ -335,7 +335,7 @@ def state_execution_bounds(
     own bounds (:func:`finemotion.core.certify.stated_times`).  So the
     certificate of the strategy with them is ``certificate`` with the stated
     times, their verdicts and the new strategy's hash: what checking that
-    strategy again gives (tests/test_execution_bounds.py checks it against a
+    strategy again gives (tests/test_certify.py checks it against a
     fresh check).  A level without a proved bound states none; both come
     back unchanged unless ``certificate`` certifies exactly ``strategy``.
 
