@@ -835,7 +835,7 @@ def _mark_velocity(
 
     def edge_beh(i: int) -> mech.Behaviour:
         if i not in behs:
-            behs[i] = mech.edge_behaviour(cone, damper.normal[i], damper.stop[i], damper.phi[i], damper.tilt)
+            behs[i] = damper.edge(cone, i)
         return behs[i]
 
     def tangent(i: int):
@@ -1026,16 +1026,6 @@ class _Parts:
     #: (:func:`_point_passages`), and (face, key, from, to): each face's sector there.
     passage_keys: set = field(default_factory=set)
     passage_sectors: List[Tuple[int, Tuple[float, float], float, float]] = field(default_factory=list)
-    #: out angle -> whether the complex's cone crosses a side with that outward normal
-    #: (:func:`_crosses`; one cone per complex, and sides share few directions).
-    crossing: Dict[float, bool] = field(default_factory=dict)
-
-    def crosses(self, cone, out_angle: float) -> bool:
-        """:func:`_crosses` for the complex's one cone, memoized by angle."""
-        hit = self.crossing.get(out_angle)
-        if hit is None:
-            hit = self.crossing[out_angle] = _crosses(cone, out_angle)
-        return hit
 
 
 def _vertex_cells(space: FreeSpace, A: np.ndarray) -> _Parts:
@@ -1076,9 +1066,10 @@ class _FaceSides:
     #: (index into the split boundary) and its distance (inf: none near).
     nearest: np.ndarray
     dist: np.ndarray
-    #: Every side's outward normal angle (F's interior, the face, on its left),
-    #: in the same order.
-    out_angle: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: Every side's key (:func:`_side_key`) and outward normal angle (F's
+    #: interior, the face, on its left), in the same order.
+    side_key: List[Tuple]
+    out_angle: np.ndarray
 
 
 def _match_face_sides(
@@ -1103,7 +1094,8 @@ def _match_face_sides(
         piece_of_key[kk] = -1 if (kk in piece_of_key or kp == kq) else k
     rings_of, keys_of, p, q, all_keys = _face_rings(faces, check)
     check()
-    pieces = [piece_of_key.get((kp, kq) if kp < kq else (kq, kp), -1) for kp, kq in all_keys]
+    side_key = [_side_key(kp, kq) for kp, kq in all_keys]
+    pieces = [piece_of_key.get(k, -1) for k in side_key]
     nearest = np.asarray(pieces, int) if pieces else np.full(0, -1)
     dist = np.where(nearest >= 0, 0.0, np.inf)
     check()
@@ -1115,7 +1107,7 @@ def _match_face_sides(
         )
         nearest[miss[near[0]]] = near[1]
         dist[miss[near[0]]] = d
-    return _FaceSides(rings_of, keys_of, nearest, dist, _out_angles(p, q))
+    return _FaceSides(rings_of, keys_of, nearest, dist, side_key, _out_angles(p, q))
 
 
 def _out_angles(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -1131,15 +1123,17 @@ def _out_angles(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 def _cone_crosses(cone, out_angle: np.ndarray) -> np.ndarray:
     """:func:`_crosses` for many angles: the arc test of ``mechanics.arcs_intersect``
-    (centred distance within the half-widths plus its slack), in arrays."""
+    (centred distance within the half-widths plus its slack) against each side's
+    half-plane of outward directions, in arrays."""
     if cone[1] < 0:
         return np.zeros(len(out_angle), bool)
     return np.abs(_wrap(cone[0] - out_angle)) <= cone[1] + math.pi / 2 + mech.ANGLE_TOL
 
 
 def _crosses(cone, out_angle: float) -> bool:
-    """Some velocity of the cone has a positive component along ``out_angle``."""
-    return mech.arcs_intersect(cone, (out_angle, math.pi / 2))
+    """Some velocity of the cone has a positive component along ``out_angle`` (:func:`_cone_crosses`
+    of one angle)."""
+    return bool(_cone_crosses(cone, np.asarray([out_angle], float))[0])
 
 
 def _face_sectors(parts: _Parts, fid: int, coords, keys) -> None:
@@ -1188,10 +1182,10 @@ def _face_cells(
     owner = np.full(len(on), -1)
     if on.any():
         owner[on] = np.asarray(bowner)[sides.nearest[on]]
-    edge_of = [None if e < 0 else e for e in owner.tolist()]
+    # The C-surface of the boundary edge each side lies on (negative: the box), None inside F.
+    surface_of = [int(surf[e]) if e >= 0 else None for e in owner.tolist()]
     angles = sides.out_angle.tolist()
     crossing = _cone_crosses(cone, sides.out_angle).tolist()
-    surface_of = [int(surf[e]) if e is not None else None for e in edge_of]
     cells, seg_faces, edge_cells, edge_ends = parts.cells, parts.seg_faces, parts.edge_cells, parts.edge_ends
     j = 0
     for n, (f, rings, ring_keys) in enumerate(zip(faces, sides.rings, sides.keys)):
@@ -1201,8 +1195,8 @@ def _face_cells(
         face = Cell(FACE, f)
         cells.append(face)
         for coords, keys in zip(rings, ring_keys):
-            for p, q, kp, kq in zip(coords, coords[1:] + coords[:1], keys, keys[1:] + keys[:1]):
-                s, key = surface_of[j], ((kp, kq) if kp < kq else (kq, kp))
+            for p, q in zip(coords, coords[1:] + coords[:1]):
+                s, key = surface_of[j], sides.side_key[j]
                 if s is None:
                     seg_faces.setdefault(key, []).append((fid, angles[j]))
                 elif s < 0:
@@ -1253,11 +1247,13 @@ def _ray_face_crossings(parts: _Parts, cone, check: Callable[[], None] = _no_che
     it from one side only.
     """
     cells = parts.cells
-    for n, lst in enumerate(parts.seg_faces.values()):
+    lists = list(parts.seg_faces.values())
+    hits = iter(_cone_crosses(cone, np.asarray([a for lst in lists for _, a in lst], float)).tolist())
+    for n, lst in enumerate(lists):
         if n % CHECK_EVERY == 0:
             check()
-        for fid, out_angle in lst:
-            if parts.crosses(cone, out_angle):
+        for fid, _ in lst:
+            if next(hits):
                 for gid, _ in lst:
                     if gid != fid:
                         cells[fid].succ.append(gid)
@@ -1408,13 +1404,11 @@ class _Damper:
             max((s.normal_tilt for s in surfaces), default=0.0),
         )
 
-    def vertex(self, cone, s_in: int, s_out: int, d_in, d_out, memo: Optional[dict] = None) -> mech.Behaviour:
-        """The cone's behaviour at the vertex where C-surface ``s_in`` (direction ``d_in``) meets ``s_out``.
-
-        ``memo`` (a dict for one cone) keeps the behaviour of each distinct set of
-        arguments: vertices of one shape repeat their normals and friction."""
+    def vertex(self, cone, s_in: int, s_out: int, d_in, d_out) -> mech.Behaviour:
+        """The cone's behaviour at the vertex where C-surface ``s_in`` (direction ``d_in``) meets ``s_out``."""
         turn = mech.wrap(math.atan2(d_out[1], d_out[0]) - math.atan2(d_in[1], d_in[0]))
-        args = (
+        return _vertex_behaviour(
+            cone,
             self.normal[s_in],
             self.normal[s_out],
             self.stop[s_in],
@@ -1424,20 +1418,16 @@ class _Damper:
             self.phi[s_out],
             self.tilt,
         )
-        if memo is None:
-            return mech.vertex_behaviour(cone, *args)
-        beh = memo.get(args)
-        if beh is None:
-            beh = memo[args] = mech.vertex_behaviour(cone, *args)
-        return beh
 
-    def edge(self, cone, s_idx: int, memo: dict) -> mech.Behaviour:
-        """The cone's behaviour on C-surface ``s_idx``, kept in ``memo`` (a dict for one cone)."""
-        args = (self.normal[s_idx], self.stop[s_idx], self.phi[s_idx], self.tilt)
-        beh = memo.get(args)
-        if beh is None:
-            beh = memo[args] = mech.edge_behaviour(cone, *args)
-        return beh
+    def edge(self, cone, s_idx: int) -> mech.Behaviour:
+        """The cone's behaviour on C-surface ``s_idx``."""
+        return _edge_behaviour(cone, self.normal[s_idx], self.stop[s_idx], self.phi[s_idx], self.tilt)
+
+
+# The contact rules are pure functions of their angles, which the walls and vertices of one
+# shape repeat (a complex asks for thousands): each distinct question is answered once.
+_vertex_behaviour = functools.lru_cache(maxsize=1 << 14)(mech.vertex_behaviour)
+_edge_behaviour = functools.lru_cache(maxsize=1 << 14)(mech.edge_behaviour)
 
 
 def _goal_cover(goal, tol: float):
@@ -1496,10 +1486,9 @@ def _edge_successors(parts: _Parts, pieces_on, surfaces, damper: _Damper, cone) 
     slide with nowhere to go, makes the cell bad.
     """
     cells = parts.cells
-    memo: dict = {}
     for s_idx, lst in pieces_on.items():
         s = surfaces[s_idx]
-        beh = damper.edge(cone, s_idx, memo)
+        beh = damper.edge(cone, s_idx)
         va = parts.vertex_index.get(point_key(s.a))
         vb = parts.vertex_index.get(point_key(s.b))
         for j, (_, ec) in enumerate(lst):
@@ -1560,7 +1549,6 @@ def _vertex_successors(parts: _Parts, pieces_on, sectors_at, A, B, surf, damper:
     face sector the cone points into.
     """
     cells = parts.cells
-    memo: dict = {}
     order = list(parts.vertex_edges)
     covered = (
         shapely.covers(goal_cover, [cells[vc].geom for vc in order]).tolist()
@@ -1575,7 +1563,7 @@ def _vertex_successors(parts: _Parts, pieces_on, sectors_at, A, B, surf, damper:
             c.bad, c.reason = True, "on the workspace boundary"
             c.may_stop = True
             continue
-        beh = damper.vertex(cone, s_in, s_out, B[i_in] - A[i_in], B[i_out] - A[i_out], memo)
+        beh = damper.vertex(cone, s_in, s_out, B[i_in] - A[i_in], B[i_out] - A[i_out])
         c.may_stop = beh.may_stop
         c.in_goal = bool(in_goal)
         lst_in, lst_out = pieces_on.get(s_in, []), pieces_on.get(s_out, [])
